@@ -1,0 +1,24 @@
+"""Arm models. Every arm offers the same interface.
+
+``n_joints``, ``nc`` (task-space dimension), ``q_min``/``q_max`` (rad, arrays
+``(n_joints,)``), ``q_home``, ``position(q) -> (nc,)`` and ``jacob0(q) -> (nc,
+n_joints)`` (NumPy or JAX inputs), ``fkine(q) -> (4, 4)`` homogeneous transform
+of the end effector in the arm's base frame, ``project_reachable(p)`` (the
+nearest reachable point), and ``workspace_center``/``workspace_radius`` (a ball
+inside the reachable set where generated target motions live).
+"""
+
+from .planar import PlanarArm, planar_arm
+
+__all__ = ["PlanarArm", "planar_arm", "make_arm"]
+
+
+def make_arm(name: str, **kwargs):
+    """The arm named in a task config (``"planar"`` or ``"icub"``)."""
+    if name == "planar":
+        return planar_arm()
+    if name == "icub":
+        from .icub import icub_left_arm
+
+        return icub_left_arm(**kwargs)
+    raise ValueError(f"unknown arm {name!r}; allowed: 'planar', 'icub'")

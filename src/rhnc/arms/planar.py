@@ -1,0 +1,137 @@
+"""Two-link planar arm (the paper's first model), link lengths of the iCub arm.
+
+Joint angles ``q = (shoulder, elbow)`` in radians, positions in metres in the
+base frame (x forward, y to the side). The elbow is kept within
+``[10 deg, 160 deg]``, away from the singular configurations 0 and pi, so the
+reachable set (the image of the joint box) has no singular point inside.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .._xp import array_namespace
+
+__all__ = ["PlanarArm", "planar_arm"]
+
+
+def _nearest_on_arc(p: np.ndarray, center: np.ndarray, radius: float, lo: float, hi: float) -> np.ndarray:
+    """Nearest point to ``p`` on the circle arc of angles ``[lo, hi]`` (``hi - lo < 2 pi``)."""
+    d = p - center
+    ang = np.arctan2(d[1], d[0])
+    mid = 0.5 * (lo + hi)
+    ang = mid + (ang - mid + np.pi) % (2 * np.pi) - np.pi  # the angle's copy nearest the arc's middle
+    if ang < lo or ang > hi:
+        ends = [center + radius * np.array([np.cos(a), np.sin(a)]) for a in (lo, hi)]
+        return min(ends, key=lambda e: float(np.sum((e - p) ** 2)))
+    return center + radius * np.array([np.cos(ang), np.sin(ang)])
+
+
+@dataclass(frozen=True)
+class PlanarArm:
+    """Two-link planar arm.
+
+    Parameters
+    ----------
+    l1, l2
+        Upper-arm and forearm (to wrist) lengths [m].
+    q_min, q_max
+        Joint limits [rad].
+    q_home
+        Start configuration of closed-loop runs [rad].
+
+    Examples
+    --------
+    >>> arm = planar_arm()
+    >>> arm.position(np.zeros(2)).round(3)
+    array([0.289, 0.   ])
+    """
+
+    l1: float = 0.152
+    l2: float = 0.137
+    q_min: np.ndarray = field(default_factory=lambda: np.radians([-90.0, 10.0]))
+    q_max: np.ndarray = field(default_factory=lambda: np.radians([90.0, 160.0]))
+    q_home: np.ndarray = field(default_factory=lambda: np.radians([-10.0, 95.0]))
+    workspace_center: np.ndarray = field(default_factory=lambda: np.array([0.12, 0.10]))
+    workspace_radius: float = 0.09
+    name: str = "planar"
+    n_joints: int = 2
+    nc: int = 2
+
+    def position(self, q):
+        """End-effector position ``(2,)`` for joint angles ``q`` ``(2,)`` (NumPy or JAX)."""
+        xp = array_namespace(q)
+        a, b = q[0], q[0] + q[1]
+        return xp.stack([self.l1 * xp.cos(a) + self.l2 * xp.cos(b), self.l1 * xp.sin(a) + self.l2 * xp.sin(b)])
+
+    def jacob0(self, q):
+        """Position Jacobian ``d position / dq``, shape ``(2, 2)``."""
+        xp = array_namespace(q)
+        a, b = q[0], q[0] + q[1]
+        s1, c1, s12, c12 = xp.sin(a), xp.cos(a), xp.sin(b), xp.cos(b)
+        return xp.stack([
+            xp.stack([-self.l1 * s1 - self.l2 * s12, -self.l2 * s12]),
+            xp.stack([self.l1 * c1 + self.l2 * c12, self.l2 * c12]),
+        ])
+
+    def fkine(self, q):
+        """Homogeneous transform ``(4, 4)`` of the end effector in the base frame (rotation about z)."""
+        xp = array_namespace(q)
+        p, th = self.position(q), q[0] + q[1]
+        c, s, z, o = xp.cos(th), xp.sin(th), xp.zeros(()), xp.ones(())
+        return xp.stack([
+            xp.stack([c, -s, z, p[0]]), xp.stack([s, c, z, p[1]]),
+            xp.stack([z, z, o, z]), xp.stack([z, z, z, o]),
+        ])
+
+    def elbow_position(self, q) -> np.ndarray:
+        """Position of the elbow ``(2,)`` (for drawing)."""
+        return np.array([self.l1 * np.cos(q[0]), self.l1 * np.sin(q[0])])
+
+    def _reach(self, elbow: float) -> float:
+        return float(np.sqrt(self.l1**2 + self.l2**2 + 2 * self.l1 * self.l2 * np.cos(elbow)))
+
+    def _beta(self, elbow: float) -> float:
+        return float(np.arctan2(self.l2 * np.sin(elbow), self.l1 + self.l2 * np.cos(elbow)))
+
+    def ik(self, p: np.ndarray) -> np.ndarray | None:
+        """Joint angles (elbow positive) placing the end effector at ``p``, or ``None`` if out of reach."""
+        r2 = float(p[0] ** 2 + p[1] ** 2)
+        c2 = (r2 - self.l1**2 - self.l2**2) / (2 * self.l1 * self.l2)
+        if not -1.0 <= c2 <= 1.0:
+            return None
+        q2 = float(np.arccos(c2))
+        q1 = float(np.arctan2(p[1], p[0])) - self._beta(q2)
+        q1 = (q1 + np.pi) % (2 * np.pi) - np.pi
+        return np.array([q1, q2])
+
+    def is_reachable(self, p: np.ndarray, tol: float = 1e-12) -> bool:
+        """Whether ``p`` is the image of a configuration within the joint limits."""
+        q = self.ik(p)
+        return q is not None and bool(np.all(q >= self.q_min - tol) and np.all(q <= self.q_max + tol))
+
+    def project_reachable(self, p: np.ndarray) -> np.ndarray:
+        """The nearest reachable point to ``p`` (``p`` itself when reachable).
+
+        The reachable set is the image of the joint box; with no singularity
+        inside, its boundary lies on the images of the box's four edges, each a
+        circle arc, so the nearest point is the nearest of four arc projections.
+        """
+        p = np.asarray(p, dtype=float)
+        if self.is_reachable(p):
+            return p.copy()
+        (a_lo, e_lo), (a_hi, e_hi) = self.q_min, self.q_max
+        candidates = []
+        for a in (a_lo, a_hi):  # shoulder at a limit: the hand circles the elbow
+            candidates.append(_nearest_on_arc(p, self.elbow_position([a, 0.0]), self.l2, a + e_lo, a + e_hi))
+        for e in (e_lo, e_hi):  # elbow at a limit: the hand circles the base
+            beta = self._beta(e)
+            candidates.append(_nearest_on_arc(p, np.zeros(2), self._reach(e), a_lo + beta, a_hi + beta))
+        return min(candidates, key=lambda c: float(np.sum((c - p) ** 2)))
+
+
+def planar_arm() -> PlanarArm:
+    """The planar two-link arm of DESIGN section 3 (``l1 = 0.152 m``, ``l2 = 0.137 m``)."""
+    return PlanarArm()

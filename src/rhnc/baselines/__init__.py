@@ -1,0 +1,1 @@
+"""Reference solutions: closed-form minimum jerk, Riccati (LQ) optimum, online NMPC."""

@@ -1,0 +1,280 @@
+"""Task configuration: a TOML file validated into frozen dataclasses.
+
+A task file has the sections below; ``[task]``, ``[dynamics]``, ``[cost]`` and
+``[bounds]`` are required, the others fall back to the defaults documented on
+each field. Every field is checked for type and range, and an unknown or
+missing field is refused with a :class:`~rhnc.errors.ConfigError` naming it
+(``cost.r: must be >= 0, got -1``). Units are SI: metres, seconds, radians.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import tomllib
+from dataclasses import MISSING, dataclass, field, fields
+from pathlib import Path
+from typing import Any, Mapping
+
+from .errors import ConfigError
+
+__all__ = [
+    "TaskSection", "DynamicsSection", "CostSection", "BoundsSection", "SamplingSection",
+    "PolicySection", "TrainSection", "PlantSection", "EstimatorSection", "TrackSection",
+    "TaskConfig", "load_config", "config_from_dict", "config_to_dict", "with_overrides",
+]
+
+
+def _f(default: Any = MISSING, *, ge: float | None = None, gt: float | None = None,
+       le: float | None = None, choices: tuple | None = None, doc: str = "") -> Any:
+    """A config field with its allowed range or choices kept as metadata."""
+    return field(default=default, metadata={"ge": ge, "gt": gt, "le": le, "choices": choices, "doc": doc})
+
+
+def _allowed(meta: Mapping[str, Any]) -> str:
+    if meta["choices"] is not None:
+        return "one of " + ", ".join(repr(c) for c in meta["choices"])
+    parts = []
+    if meta["gt"] is not None:
+        parts.append(f"> {meta['gt']}")
+    if meta["ge"] is not None:
+        parts.append(f">= {meta['ge']}")
+    if meta["le"] is not None:
+        parts.append(f"<= {meta['le']}")
+    return " and ".join(parts) if parts else "any value"
+
+
+def _check(section: str, obj: Any) -> None:
+    """Validate every field of a section dataclass against its metadata."""
+    for f in fields(obj):
+        name, value, meta = f"{section}.{f.name}", getattr(obj, f.name), f.metadata
+        kind = {"int": int, "float": float, "str": str, "bool": bool}[f.type]
+        if kind is float and isinstance(value, int) and not isinstance(value, bool):
+            value = float(value)
+            object.__setattr__(obj, f.name, value)
+        if not isinstance(value, kind) or (kind is int and isinstance(value, bool)):
+            raise ConfigError(f"{name}: must be a {f.type} ({_allowed(meta)}), got {value!r}")
+        if kind is float and value != value:
+            raise ConfigError(f"{name}: must be a number, got NaN")
+        bad = (
+            (meta["choices"] is not None and value not in meta["choices"])
+            or (meta["gt"] is not None and not value > meta["gt"])
+            or (meta["ge"] is not None and not value >= meta["ge"])
+            or (meta["le"] is not None and not value <= meta["le"])
+        )
+        if bad:
+            raise ConfigError(f"{name}: must be {_allowed(meta)}, got {value!r}")
+
+
+@dataclass(frozen=True)
+class TaskSection:
+    name: str = _f(doc="short task name, used in file names")
+    arm: str = _f(choices=("planar", "icub"), doc="arm model")
+    order: int = _f(2, choices=(2, 3), doc="2: state (p, v), command = acceleration; 3: (p, v, a), command = jerk")
+    end_effector: str = _f("palm", choices=("palm", "wrist"), doc="iCub end-effector frame (ignored by the planar arm)")
+
+
+@dataclass(frozen=True)
+class DynamicsSection:
+    dt: float = _f(gt=0.0, le=1.0, doc="control period [s]")
+    horizon: int = _f(ge=1, le=2000, doc="number of stages T of the finite-horizon problem")
+    discretisation: str = _f("exact", choices=("exact", "euler"), doc="zero-order hold (exact) or explicit Euler (the paper's)")
+    predictor: str = _f("constant_velocity", choices=("hold", "constant_velocity"),
+                        doc="target prediction over the horizon: stays put (paper) or keeps its estimated velocity")
+
+
+@dataclass(frozen=True)
+class CostSection:
+    kind: str = _f(choices=("energy", "minjerk"), doc="eq. (2) energy + proximity, or eq. (1) minimum jerk")
+    energy: str = _f("quadratic_quartic", choices=("quadratic", "quadratic_quartic", "logcosh"),
+                     doc="convex control cost c(u) per axis (energy kind)")
+    r: float = _f(0.01, ge=0.0, doc="weight of c(u) (energy kind; minjerk uses dt)")
+    shape: float = _f(0.5, gt=0.0, doc="quartic weight kappa in r(u^2 + kappa u^4/U^2), or log-cosh scale as a fraction of U")
+    q_pos: float = _f(1.0, ge=0.0, doc="stage weight on the position error [1/m^2] (energy kind)")
+    q_vel: float = _f(0.0, ge=0.0, doc="stage weight on the velocity error [s^2/m^2] (energy kind)")
+    q_acc: float = _f(0.0, ge=0.0, doc="stage weight on the acceleration error (order 3, energy kind)")
+    terminal_pos: float = _f(1.0, ge=0.0, doc="terminal weight on the position error")
+    terminal_vel: float = _f(0.0, ge=0.0, doc="terminal weight on the velocity error")
+    terminal_acc: float = _f(0.0, ge=0.0, doc="terminal weight on the acceleration error (order 3)")
+
+
+@dataclass(frozen=True)
+class BoundsSection:
+    u_max: float = _f(gt=0.0, doc="bound U on every command component (m/s^2 for order 2, m/s^3 for order 3)")
+
+
+@dataclass(frozen=True)
+class SamplingSection:
+    ee_speed_max: float = _f(0.3, ge=0.0, doc="end-effector speeds of the initial states drawn up to this [m/s] (order 2)")
+    target_speed_max: float = _f(0.3, ge=0.0, doc="target speeds drawn up to this [m/s] (constant_velocity predictor)")
+    amplitude_min: float = _f(0.02, ge=0.0, doc="smallest start-goal distance [m] (order 3)")
+    amplitude_max: float = _f(0.25, gt=0.0, doc="largest start-goal distance [m] (order 3)")
+
+
+@dataclass(frozen=True)
+class PolicySection:
+    hidden: int = _f(32, ge=1, le=4096, doc="hidden units nu of every stage network")
+
+
+@dataclass(frozen=True)
+class TrainSection:
+    steps: int = _f(3000, ge=1, doc="optimisation steps")
+    batch: int = _f(256, ge=1, doc="initial states drawn afresh at every step")
+    optimizer: str = _f("adam", choices=("adam", "sgd"), doc="adam with a decaying step, or the paper's stochastic gradient")
+    learning_rate: float = _f(0.003, gt=0.0, doc="initial step size (alpha0 for sgd)")
+    lr_final: float = _f(0.01, gt=0.0, le=1.0, doc="adam: final step size as a fraction of the initial one")
+    momentum: float = _f(0.9, ge=0.0, le=1.0, doc="sgd: momentum eta of eq. (10)")
+    rm_c: float = _f(1000.0, gt=0.0, doc="sgd: Robbins-Monro step alpha0 * c / (c + k)")
+    validation: int = _f(2048, ge=1, doc="size of the fixed validation set")
+    eval_every: int = _f(100, ge=1, doc="validation cost computed every this many steps")
+    seed: int = _f(0, ge=0, doc="seed of initialisation and sampling")
+    dtype: str = _f("float32", choices=("float32", "float64"), doc="floating-point type of training")
+
+
+@dataclass(frozen=True)
+class PlantSection:
+    model: str = _f("kinematic", choices=("kinematic", "mujoco"), doc="plant simulated in closed loop")
+    servo_tau: float = _f(0.02, ge=0.0, le=1.0, doc="time constant of the joint velocity servos [s] (0: ideal)")
+    delay_steps: int = _f(0, ge=0, le=50, doc="transport delay of the joint commands [control steps]")
+    joint_speed_max: float = _f(3.0, gt=0.0, doc="joint velocity limit [rad/s]")
+    damping: float = _f(0.02, gt=0.0, doc="damped-least-squares lambda_max near singularities")
+
+
+@dataclass(frozen=True)
+class EstimatorSection:
+    kind: str = _f("kalman", choices=("kalman", "alpha_beta"), doc="target velocity estimator")
+    accel_std: float = _f(3.0, gt=0.0, doc="kalman: target acceleration noise [m/s^2]")
+    meas_std: float = _f(0.002, gt=0.0, doc="kalman: position measurement noise assumed [m]")
+    alpha: float = _f(0.5, gt=0.0, le=1.0, doc="alpha_beta: position gain")
+    beta: float = _f(0.1, gt=0.0, le=2.0, doc="alpha_beta: velocity gain")
+
+
+@dataclass(frozen=True)
+class TrackSection:
+    duration: float = _f(10.0, gt=0.0, doc="closed-loop run length [s]")
+    target: str = _f("lissajous", choices=("random_accel", "turns", "jumps", "lissajous", "static"), doc="target motion")
+    target_speed: float = _f(0.15, ge=0.0, doc="typical target speed of the generated motions [m/s]")
+    measurement_noise: float = _f(0.0, ge=0.0, le=0.1, doc="std of the noise on the measured target position [m]")
+    seed: int = _f(0, ge=0, doc="seed of the target motion and the noise")
+
+
+_SECTIONS = {
+    "task": TaskSection, "dynamics": DynamicsSection, "cost": CostSection, "bounds": BoundsSection,
+    "sampling": SamplingSection, "policy": PolicySection, "train": TrainSection, "plant": PlantSection,
+    "estimator": EstimatorSection, "track": TrackSection,
+}
+_REQUIRED = ("task", "dynamics", "cost", "bounds")
+_ENERGY_ONLY = ("energy", "r", "shape", "q_pos", "q_vel", "q_acc")
+
+
+@dataclass(frozen=True)
+class TaskConfig:
+    """A whole task: arm, dynamics, cost, bounds, sampling, network, training, closed loop."""
+
+    task: TaskSection
+    dynamics: DynamicsSection
+    cost: CostSection
+    bounds: BoundsSection
+    sampling: SamplingSection = field(default_factory=SamplingSection)
+    policy: PolicySection = field(default_factory=PolicySection)
+    train: TrainSection = field(default_factory=TrainSection)
+    plant: PlantSection = field(default_factory=PlantSection)
+    estimator: EstimatorSection = field(default_factory=EstimatorSection)
+    track: TrackSection = field(default_factory=TrackSection)
+
+    @property
+    def nc(self) -> int:
+        """Task-space dimension: 2 for the planar arm, 3 for the 7-DOF arm."""
+        return 2 if self.task.arm == "planar" else 3
+
+
+def _section(name: str, table: Any) -> Any:
+    cls = _SECTIONS[name]
+    if not isinstance(table, dict):
+        raise ConfigError(f"[{name}]: must be a table of fields, got {table!r}")
+    known = {f.name: f for f in fields(cls)}
+    for key in table:
+        if key not in known:
+            raise ConfigError(f"{name}.{key}: unknown field; allowed: {', '.join(known)}")
+    for key, f in known.items():
+        if key not in table and f.default is MISSING:
+            raise ConfigError(f"{name}.{key}: missing required field ({f.metadata['doc']}; {_allowed(f.metadata)})")
+    obj = cls(**table)
+    _check(name, obj)
+    return obj
+
+
+def config_from_dict(data: Mapping[str, Any]) -> TaskConfig:
+    """Build and validate a :class:`TaskConfig` from a nested mapping (a parsed TOML file).
+
+    Raises
+    ------
+    ConfigError
+        Naming the first field that is unknown, missing or out of range.
+    """
+    for key in data:
+        if key not in _SECTIONS:
+            raise ConfigError(f"[{key}]: unknown section; allowed: {', '.join(_SECTIONS)}")
+    for key in _REQUIRED:
+        if key not in data:
+            raise ConfigError(f"[{key}]: missing required section")
+    sections = {name: _section(name, data[name]) for name in _SECTIONS if name in data}
+    cfg = TaskConfig(**sections)
+    if cfg.cost.kind == "minjerk":
+        for key in _ENERGY_ONLY:
+            if key in data["cost"]:
+                raise ConfigError(f"cost.{key}: not used with cost.kind = 'minjerk' (its control weight is dt); remove it")
+        if cfg.task.order != 3:
+            raise ConfigError("task.order: must be 3 with cost.kind = 'minjerk' (the control is the jerk)")
+    if cfg.sampling.amplitude_min > cfg.sampling.amplitude_max:
+        raise ConfigError("sampling.amplitude_min: must be <= sampling.amplitude_max")
+    return cfg
+
+
+def load_config(path: str | Path) -> TaskConfig:
+    """Read and validate a task TOML file.
+
+    Parameters
+    ----------
+    path
+        A TOML file such as ``configs/planar_track.toml``.
+
+    Returns
+    -------
+    TaskConfig
+
+    Raises
+    ------
+    ConfigError
+        If the file cannot be read or parsed, or any field is wrong.
+    """
+    path = Path(path)
+    try:
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise ConfigError(f"{path}: no such config file") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"{path}: cannot read config ({exc})") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{path}: not valid TOML ({exc})") from None
+    try:
+        return config_from_dict(data)
+    except ConfigError as exc:
+        raise ConfigError(f"{path}: {exc}") from None
+
+
+def config_to_dict(cfg: TaskConfig) -> dict[str, dict[str, Any]]:
+    """The config as a nested dict of plain values (inverse of :func:`config_from_dict`)."""
+    return {name: dataclasses.asdict(getattr(cfg, name)) for name in _SECTIONS}
+
+
+def with_overrides(cfg: TaskConfig, overrides: Mapping[str, Any]) -> TaskConfig:
+    """A new validated config with dotted fields replaced, e.g. ``{"train.steps": 100}``."""
+    data = config_to_dict(cfg)
+    if cfg.cost.kind == "minjerk":
+        data["cost"] = {k: v for k, v in data["cost"].items() if k not in _ENERGY_ONLY}
+    for key, value in overrides.items():
+        section, _, name = key.partition(".")
+        if section not in data or not name:
+            raise ConfigError(f"{key}: unknown field; use section.field, sections: {', '.join(_SECTIONS)}")
+        data[section][name] = value
+    return config_from_dict(data)

@@ -1,0 +1,175 @@
+"""The finite-horizon problem the networks are trained on.
+
+Notation (used throughout rhnc): task-space dimension ``nc`` (2 planar, 3 for
+the 7-DOF arm), chain order ``k`` (2: position and velocity, command =
+acceleration; 3: adds acceleration, command = jerk), state ``x`` shape
+``(n,) = (k * nc,)`` laid out by derivative, ``x = (e_p, e_v[, e_a])`` with
+``e = target - end effector`` per axis, command ``u`` shape ``(m,) = (nc,)``,
+horizon ``T`` stages of ``dt`` seconds, stage index ``t = 0..T-1``, rollout
+states ``(T+1, n)``, commands ``(T, m)``; a batch adds a leading axis.
+
+Under certainty equivalence the target keeps its current state over the
+horizon (``hold``: at rest; ``constant_velocity``: with its estimated
+velocity), so the error dynamics are linear, ``x_{t+1} = A x_t - B u_t``,
+and the predictor only decides how the state is formed from measurements and
+which states training samples. Cost, eq. (2) form::
+
+    J(x_0) = sum_{t<T} c(u_t) + ||x_{t+1}||^2_{W_{t+1}},  W_t = Q (t < T), W_T = Q_f
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .config import SamplingSection, TaskConfig
+from .costs import control_cost, quadratic_form
+
+__all__ = ["Problem", "chain_matrices", "build_problem"]
+
+
+def chain_matrices(order: int, nc: int, dt: float, discretisation: str) -> tuple[np.ndarray, np.ndarray]:
+    """Discrete ``(A, B)`` of ``nc`` integrator chains of length ``order``, ``x' = A x + B u``.
+
+    ``exact`` is the zero-order hold (``A = expm(A_c dt)``, closed form for a
+    chain: ``dt^j / j!`` on the ``j``-th superdiagonal); ``euler`` is
+    ``A = I + A_c dt``, ``B = B_c dt``.
+    """
+    if discretisation not in ("exact", "euler"):
+        raise ValueError(f"unknown discretisation {discretisation!r}; allowed: 'exact', 'euler'")
+    a = np.zeros((order, order))
+    b = np.zeros((order, 1))
+    for i in range(order):
+        for j in range(i, order):
+            if discretisation == "exact" or j - i <= 1:
+                a[i, j] = dt ** (j - i) / math.factorial(j - i)
+        k = order - i
+        b[i, 0] = dt**k / math.factorial(k) if discretisation == "exact" else (dt if i == order - 1 else 0.0)
+    eye = np.eye(nc)
+    return np.kron(a, eye), np.kron(b, eye)
+
+
+@dataclass(frozen=True, eq=False)
+class Problem:
+    """Linear error dynamics, bounded command, eq. (2)-form cost and the initial-state law.
+
+    Attributes
+    ----------
+    A, B
+        ``(n, n)`` and ``(n, m)``; the error evolves as ``x' = A x - B u``.
+    q, qf
+        Diagonal stage and terminal state weights ``(n,)``.
+    energy, r, shape
+        The control cost ``c(u)`` (see :mod:`rhnc.costs`).
+    u_max
+        Bound ``U`` on every component of ``u``.
+    """
+
+    order: int
+    nc: int
+    dt: float
+    horizon: int
+    discretisation: str
+    predictor: str
+    A: np.ndarray
+    B: np.ndarray
+    q: np.ndarray
+    qf: np.ndarray
+    energy: str
+    r: float
+    shape: float
+    u_max: float
+    arm: object
+    sampling: SamplingSection
+
+    @property
+    def n(self) -> int:
+        return self.order * self.nc
+
+    @property
+    def m(self) -> int:
+        return self.nc
+
+    def step(self, x, u):
+        """One step of the error dynamics, ``A x - B u`` (batched over leading axes)."""
+        return x @ self.A.T - u @ self.B.T
+
+    def control_cost(self, u):
+        """``c(u)`` summed over axes."""
+        return control_cost(u, self.energy, self.r, self.shape, self.u_max)
+
+    def state_weights(self) -> np.ndarray:
+        """``W_{t+1}`` for ``t = 0..T-1``, shape ``(T, n)``: ``q`` then ``qf`` last."""
+        w = np.tile(self.q, (self.horizon, 1))
+        w[-1] = self.qf
+        return w
+
+    def rollout_cost(self, us, xs):
+        """Cost of a rollout, states ``(T+1, n)``, commands ``(T, m)`` (any leading batch axes)."""
+        w = self.state_weights()
+        return self.control_cost(us).sum(-1) + quadratic_form(xs[..., 1:, :], w).sum(-1)
+
+    def sample_x0(self, key, batch: int):
+        """Draw ``(batch, n)`` initial states (JAX, traceable).
+
+        Order 2: end effector and target placed in the arm's reachable
+        workspace by forward kinematics of joint angles drawn uniformly within
+        the limits (not a box), their velocities uniform in discs of radius
+        ``ee_speed_max`` and ``target_speed_max`` (the target at rest under the
+        ``hold`` predictor). Order 3: a reaching movement from rest between a
+        start and a goal both in the workspace, ``amplitude_min <= |goal -
+        start| <= amplitude_max``.
+        """
+        import jax
+        import jax.numpy as jnp
+
+        arm, s, nc = self.arm, self.sampling, self.nc
+        qlo, qhi = jnp.asarray(arm.q_min), jnp.asarray(arm.q_max)
+        fk = jax.vmap(arm.position)
+
+        def points(k, count):
+            return fk(jax.random.uniform(k, (count, arm.n_joints), minval=qlo, maxval=qhi))
+
+        def ball(k, radius, count):
+            d = jax.random.normal(k, (count, nc))
+            d = d / jnp.linalg.norm(d, axis=1, keepdims=True)
+            rad = radius * jax.random.uniform(jax.random.fold_in(k, 1), (count, 1)) ** (1.0 / nc)
+            return d * rad
+
+        k1, k2, k3, k4 = jax.random.split(key, 4)
+        if self.order == 2:
+            e_p = points(k1, batch) - points(k2, batch)
+            v_ee = ball(k3, s.ee_speed_max, batch)
+            v_tg = ball(k4, s.target_speed_max, batch) if self.predictor == "constant_velocity" else 0.0 * v_ee
+            return jnp.concatenate([e_p, v_tg - v_ee], axis=1)
+        # Order 3: oversample start/goal pairs and keep the first ones whose amplitude is in range.
+        over = 8 * batch
+        d = points(k1, over) - points(k2, over)
+        amp = jnp.linalg.norm(d, axis=1)
+        ok = (amp >= s.amplitude_min) & (amp <= s.amplitude_max)
+        d = d[jnp.argsort(~ok, stable=True)[:batch]]
+        return jnp.concatenate([d, jnp.zeros((batch, (self.order - 1) * nc), d.dtype)], axis=1)
+
+
+def build_problem(cfg: TaskConfig, arm: object | None = None) -> Problem:
+    """The :class:`Problem` a task config describes (``arm`` defaults to the config's arm)."""
+    from .arms import make_arm
+
+    if arm is None:
+        arm = make_arm(cfg.task.arm, **({"end_effector": cfg.task.end_effector} if cfg.task.arm == "icub" else {}))
+    d, c, nc, order = cfg.dynamics, cfg.cost, cfg.nc, cfg.task.order
+    A, B = chain_matrices(order, nc, d.dt, d.discretisation)
+    if c.kind == "minjerk":
+        q = np.zeros(order * nc)
+        energy, r = "quadratic", d.dt
+    else:
+        q = np.repeat([c.q_pos, c.q_vel, c.q_acc][:order], nc)
+        energy, r = c.energy, c.r
+    qf = np.repeat([c.terminal_pos, c.terminal_vel, c.terminal_acc][:order], nc)
+    return Problem(
+        order=order, nc=nc, dt=d.dt, horizon=d.horizon, discretisation=d.discretisation, predictor=d.predictor,
+        A=A, B=B, q=q, qf=qf, energy=energy, r=r, shape=c.shape, u_max=cfg.bounds.u_max, arm=arm,
+        sampling=cfg.sampling,
+    )
