@@ -15,3 +15,7 @@ class ControllerFileError(RhncError, ValueError):
 
 class InputError(RhncError, ValueError):
     """An argument, target file or state given by the user is invalid."""
+
+
+class TrainingError(RhncError, RuntimeError):
+    """Training diverged (non-finite cost)."""

@@ -21,6 +21,7 @@ import numpy as np
 from .baselines.lq import lq_from_problem
 from .config import TaskConfig, TrainSection
 from .costs import control_cost, quadratic_form
+from .errors import TrainingError
 from .policy import PARAM_NAMES, init_params, input_scale, mlp
 from .problem import Problem, build_problem
 
@@ -199,7 +200,7 @@ def train(cfg: TaskConfig, *, progress: Progress | None = None, resume: "Trained
             train_cost = float(val_loss(params, x_val))
         val_cost = float(val_loss(params, x_val))
         if not np.isfinite(val_cost):
-            raise FloatingPointError(f"training diverged at step {step} (validation cost {val_cost}); lower train.learning_rate")
+            raise TrainingError(f"training diverged at step {step} (validation cost {val_cost}); lower train.learning_rate")
         elapsed = elapsed0 + time.perf_counter() - t0
         for name, v in zip(("step", "train_cost", "val_cost", "time_s"), (step, train_cost, val_cost, elapsed)):
             history[name].append(v)

@@ -87,8 +87,12 @@ class PlanarArm:
         ])
 
     def elbow_position(self, q) -> np.ndarray:
-        """Position of the elbow ``(2,)`` (for drawing)."""
+        """Position of the elbow ``(2,)``."""
         return np.array([self.l1 * np.cos(q[0]), self.l1 * np.sin(q[0])])
+
+    def link_points(self, q) -> np.ndarray:
+        """Base, elbow and end-effector positions ``(3, 2)``, for drawing the arm."""
+        return np.stack([np.zeros(2), self.elbow_position(q), self.position(np.asarray(q, float))])
 
     def _reach(self, elbow: float) -> float:
         return float(np.sqrt(self.l1**2 + self.l2**2 + 2 * self.l1 * self.l2 * np.cos(elbow)))

@@ -1,0 +1,49 @@
+"""Command line: ``rhnc train | track | demo | ...``.
+
+Every user mistake (a bad config, a corrupt controller file, a wrong
+argument) ends the command with one line on stderr, ``rhnc: error: ...``, and
+exit status 2; no traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+from .errors import RhncError
+
+__all__ = ["main", "COMMANDS"]
+
+# Each module in rhnc.commands defines register(subparsers); the order is the one --help shows.
+COMMANDS = ("train", "track", "demo")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="rhnc",
+        description="Receding-horizon neural control: train a chain of small networks off line "
+                    "(Extended Ritz Method), then track a moving target with the first one.",
+    )
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    for name in COMMANDS:
+        importlib.import_module(f"rhnc.commands.{name}").register(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the command line; returns the exit status."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except RhncError as exc:
+        print(f"rhnc: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("rhnc: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,70 @@
+"""``rhnc train CONFIG -o FILE``: train the stage networks of a task."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from . import nonneg_int, positive_int, progress_bar
+
+HELP = "train a controller from a task config (TOML) and save it"
+
+
+def register(sub) -> None:
+    p = sub.add_parser("train", help=HELP, description=HELP + ". The file is also a checkpoint: "
+                       "rhnc train CONFIG --resume FILE --steps N continues a run.",
+                       formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p.add_argument("config", help="task file, e.g. configs/planar_track.toml")
+    p.add_argument("-o", "--output", default=None, help="controller file to write (default: <task name>.npz)")
+    p.add_argument("--steps", type=positive_int, default=None, help="optimisation steps (default: train.steps of the config)")
+    p.add_argument("--seed", type=nonneg_int, default=None, help="seed (default: train.seed of the config)")
+    p.add_argument("--optimizer", choices=("adam", "sgd"), default=None, help="adam, or the paper's stochastic gradient")
+    p.add_argument("--resume", default=None, metavar="FILE", help="continue from this controller file / checkpoint")
+    p.add_argument("--checkpoint-every", type=nonneg_int, default=500, metavar="N",
+                   help="save the output file (with optimiser state) every N steps; 0: only at the end")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    from ..config import load_config, with_overrides
+    from ..errors import InputError
+    from ..io import load_controller, save_controller
+    from ..train import Trained, train
+
+    cfg = load_config(args.config)
+    overrides = {k: v for k, v in (("train.steps", args.steps), ("train.seed", args.seed),
+                                   ("train.optimizer", args.optimizer)) if v is not None}
+    cfg = with_overrides(cfg, overrides)
+    out = Path(args.output or f"{cfg.task.name}.npz")
+    resume = None
+    if args.resume:
+        data = load_controller(args.resume)
+        if not data.opt_state:
+            raise InputError(f"{args.resume}: holds no optimiser state, so it cannot be resumed")
+        if (data.config.task, data.config.dynamics, data.config.cost, data.config.bounds, data.config.policy,
+                data.config.sampling) != (cfg.task, cfg.dynamics, cfg.cost, cfg.bounds, cfg.policy, cfg.sampling):
+            raise InputError(f"{args.resume}: was trained for a different task than {args.config}")
+        if data.config.train.seed != cfg.train.seed or data.config.train.optimizer != cfg.train.optimizer:
+            raise InputError(f"{args.resume}: was trained with another seed or optimiser")
+        resume = Trained(config=cfg, params=data.params, scale=data.scale, history=data.training["history"],
+                         steps_done=int(data.training["steps"]), wall_time_s=float(data.training["wall_time_s"]),
+                         reference_cost=float(data.training["reference_cost"]), opt_state=data.opt_state)
+    bar, update = (None, None) if args.quiet else progress_bar(cfg.train.steps, f"train {cfg.task.name}")
+    last_saved = [resume.steps_done if resume else 0]
+
+    def checkpoint(trained) -> None:
+        if args.checkpoint_every and trained.steps_done - last_saved[0] >= args.checkpoint_every:
+            save_controller(out, trained, with_optimizer=True)
+            last_saved[0] = trained.steps_done
+
+    try:
+        trained = train(cfg, progress=update, resume=resume, checkpoint=checkpoint)
+    finally:
+        if bar is not None:
+            bar.close()
+    save_controller(out, trained, with_optimizer=True)
+    gap = trained.val_cost / trained.reference_cost - 1.0
+    print(f"wrote {out}: {trained.steps_done} steps in {trained.wall_time_s:.1f} s, validation cost "
+          f"{trained.val_cost:.6g} ({100 * gap:+.2f}% against the Riccati reference {trained.reference_cost:.6g})")
+    return 0

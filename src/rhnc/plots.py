@@ -1,0 +1,136 @@
+"""Figures: tracking (the paper's Figure 3), training curves, and an animated GIF of the arm.
+
+Matplotlib (the ``cli`` extra) is imported when a figure is drawn, with the
+non-interactive Agg back end.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["plot_tracking", "animate_arm", "plot_training", "workspace_outline"]
+
+
+def _plt():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def workspace_outline(arm, points: int = 100) -> np.ndarray:
+    """Closed outline ``(4 * points, 2)`` of a 2-joint arm's reachable set: images of the joint box's edges."""
+    lo, hi = arm.q_min, arm.q_max
+    s = np.linspace(0.0, 1.0, points)
+    edges = [
+        np.stack([lo[0] + s * (hi[0] - lo[0]), np.full(points, lo[1])], 1),
+        np.stack([np.full(points, hi[0]), lo[1] + s * (hi[1] - lo[1])], 1),
+        np.stack([hi[0] - s * (hi[0] - lo[0]), np.full(points, hi[1])], 1),
+        np.stack([np.full(points, lo[0]), hi[1] - s * (hi[1] - lo[1])], 1),
+    ]
+    return np.array([arm.position(q) for q in np.concatenate(edges)])
+
+
+def _draw_plane(ax, run, arm, instants: int = 6) -> None:
+    outline = workspace_outline(arm)
+    ax.fill(outline[:, 0], outline[:, 1], color="0.93", zorder=0, label="reachable workspace")
+    for i, k in enumerate(np.linspace(0, len(run.t) - 1, instants).astype(int)):
+        pts = arm.link_points(run.q[k])
+        shade = 0.75 - 0.5 * i / max(instants - 1, 1)
+        ax.plot(pts[:, 0], pts[:, 1], "-o", color=str(shade), lw=2.5, ms=4, zorder=1)
+        ax.annotate(f"{run.t[k]:.1f}s", pts[-1], textcoords="offset points", xytext=(4, 4), fontsize=7, color="0.4")
+    ax.plot(run.target[:, 0], run.target[:, 1], color="tab:green", lw=1.5, label="target")
+    ax.plot(run.ee[:, 0], run.ee[:, 1], color="k", lw=1.2, label="end effector")
+    ax.plot(*run.target[0], "o", color="tab:green", ms=5)
+    ax.plot(*run.ee[0], "ko", ms=5)
+    ax.set_aspect("equal")
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.legend(loc="lower left", fontsize=8)
+
+
+def plot_tracking(run, arm, path: str | Path, title: str = "") -> Path:
+    """End-effector path against target path with the arm drawn at a few instants, and the error over time."""
+    plt = _plt()
+    fig = plt.figure(figsize=(12, 5.2))
+    gs = fig.add_gridspec(2, 2, width_ratios=[1.1, 1.0])
+    ax = fig.add_subplot(gs[:, 0])
+    _draw_plane(ax, run, arm)
+    ax.set_title(title or "receding-horizon neural tracking")
+    err = 1e3 * np.linalg.norm(run.target - run.ee, axis=1)
+    ax1 = fig.add_subplot(gs[0, 1])
+    ax1.plot(run.t, err, color="tab:red")
+    ax1.set_ylabel("tracking error [mm]")
+    ax1.grid(alpha=0.3)
+    m = run.metrics
+    ax1.set_title(f"RMS {1e3 * m['rms_error_m']:.1f} mm, max {1e3 * m['max_error_m']:.1f} mm, "
+                  f"joint-limit violations {m['joint_limit_violations']}", fontsize=9)
+    ax2 = fig.add_subplot(gs[1, 1], sharex=ax1)
+    for j, name in enumerate("xyz"[: run.u.shape[1]]):
+        ax2.plot(run.t, run.u[:, j], lw=1, label=f"u_{name}")
+    ax2.set_ylabel("command u [m/s²]")
+    ax2.set_xlabel("t [s]")
+    ax2.legend(fontsize=8, ncol=3)
+    ax2.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return Path(path)
+
+
+def animate_arm(run, arm, path: str | Path, fps: int = 20, max_seconds: float = 12.0) -> Path:
+    """Animated GIF of the arm following the target (frames subsampled to ``fps``)."""
+    plt = _plt()
+    from matplotlib.animation import FuncAnimation, PillowWriter
+
+    step = max(1, int(round(1.0 / (fps * run.dt))))
+    frames = np.arange(0, len(run.t), step)[: int(max_seconds * fps)]
+    fig, ax = plt.subplots(figsize=(4.8, 4.8))
+    outline = workspace_outline(arm)
+    ax.fill(outline[:, 0], outline[:, 1], color="0.93", zorder=0)
+    pad = 0.02
+    ax.set_xlim(outline[:, 0].min() - pad, outline[:, 0].max() + pad)
+    ax.set_ylim(outline[:, 1].min() - pad, outline[:, 1].max() + pad)
+    ax.set_aspect("equal")
+    (links,) = ax.plot([], [], "-o", color="0.3", lw=3, ms=5)
+    (trail,) = ax.plot([], [], "k", lw=1)
+    (tpath,) = ax.plot([], [], color="tab:green", lw=1, alpha=0.6)
+    (tdot,) = ax.plot([], [], "o", color="tab:green", ms=8)
+    label = ax.text(0.02, 0.96, "", transform=ax.transAxes, va="top", fontsize=9)
+
+    def draw(k):
+        pts = arm.link_points(run.q[k])
+        links.set_data(pts[:, 0], pts[:, 1])
+        lo = max(0, k - int(2.0 / run.dt))
+        trail.set_data(run.ee[lo:k + 1, 0], run.ee[lo:k + 1, 1])
+        tpath.set_data(run.target[lo:k + 1, 0], run.target[lo:k + 1, 1])
+        tdot.set_data([run.target[k, 0]], [run.target[k, 1]])
+        label.set_text(f"t = {run.t[k]:.2f} s   error {1e3 * np.linalg.norm(run.target[k] - run.ee[k]):.1f} mm")
+        return links, trail, tpath, tdot, label
+
+    anim = FuncAnimation(fig, draw, frames=frames, blit=True)
+    anim.save(path, writer=PillowWriter(fps=fps))
+    plt.close(fig)
+    return Path(path)
+
+
+def plot_training(history: dict, path: str | Path, reference: float | None = None, label: str = "validation") -> Path:
+    """Validation cost against step (and wall time), with the Riccati reference if given."""
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(6, 4))
+    ax.plot(history["step"], history["val_cost"], label=label)
+    if reference is not None:
+        ax.axhline(reference, color="k", ls="--", lw=1, label="Riccati (LQ) reference")
+    ax.set_xlabel("step")
+    ax.set_ylabel("expected cost")
+    ax.set_yscale("log")
+    ax.grid(alpha=0.3, which="both")
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return Path(path)

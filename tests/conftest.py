@@ -1,0 +1,45 @@
+"""Test setup: JAX strict (float64 available, no silent rank promotion), small fixtures."""
+
+import jax
+import numpy as np
+import pytest
+
+jax.config.update("jax_enable_x64", True)
+jax.config.update("jax_numpy_rank_promotion", "raise")
+
+from rhnc.config import load_config, with_overrides  # noqa: E402
+
+PLANAR = "configs/planar_track.toml"
+
+
+@pytest.fixture(scope="session")
+def planar_cfg():
+    """The shipped planar tracking task."""
+    return load_config(PLANAR)
+
+
+@pytest.fixture(scope="session")
+def lq_cfg(planar_cfg):
+    """The planar task made linear-quadratic: quadratic c(u) and a bound that never binds."""
+    return with_overrides(planar_cfg, {"cost.energy": "quadratic", "bounds.u_max": 20.0, "train.learning_rate": 0.01,
+                                       "train.eval_every": 50, "train.validation": 1024})
+
+
+@pytest.fixture(scope="session")
+def small_trained(planar_cfg):
+    """The planar task trained on a small budget (shared by runtime, CLI and closed-loop tests)."""
+    from rhnc.train import train
+
+    return train(with_overrides(planar_cfg, {"train.steps": 300, "train.eval_every": 100, "train.validation": 512}))
+
+
+@pytest.fixture(scope="session")
+def small_controller_file(small_trained, tmp_path_factory):
+    from rhnc.io import save_controller
+
+    return save_controller(tmp_path_factory.mktemp("ctrl") / "planar.npz", small_trained, with_optimizer=True)
+
+
+@pytest.fixture
+def rng():
+    return np.random.default_rng(1234)
