@@ -17,7 +17,7 @@ from __future__ import annotations
 import numpy as np
 
 from .costs import control_cost_grad
-from .policy import INPUT_CLIP
+from .policy import INPUT_CLIP, rollout_numpy
 from .problem import Problem
 
 __all__ = ["expected_cost_gradient"]
@@ -35,16 +35,12 @@ def expected_cost_gradient(problem: Problem, params: dict, scale: np.ndarray, x0
     p = {k: np.asarray(v, dtype=float) for k, v in params.items()}
     A, B, T, U = problem.A, problem.B, problem.horizon, problem.u_max
     N = x0.shape[0]
-    # Forward phase: unroll the closed loop and keep what the backward phase needs.
-    xs, zs, hs, us = [np.asarray(x0, dtype=float)], [], [], []
-    for t in range(T):
-        z = np.clip(xs[t] * scale[t], -INPUT_CLIP, INPUT_CLIP)
-        h = np.tanh(z @ p["W1"][t].T + p["b1"][t])
-        u = U * np.tanh(h @ p["W2"][t].T + p["b2"][t])
-        zs.append(z), hs.append(h), us.append(u)
-        xs.append(xs[t] @ A.T - u @ B.T)
-    w = problem.state_weights()
-    cost = sum(problem.control_cost(us[t]) + np.sum(w[t] * xs[t + 1] ** 2, axis=-1) for t in range(T))
+    # Forward phase: unroll the closed loop; keep the scaled inputs and hidden activations for the backward phase.
+    X, Us = rollout_numpy(p, scale, x0, problem.step, U)
+    xs, us = [X[:, t] for t in range(T + 1)], [Us[:, t] for t in range(T)]
+    zs = [np.clip(xs[t] * scale[t], -INPUT_CLIP, INPUT_CLIP) for t in range(T)]
+    hs = [np.tanh(zs[t] @ p["W1"][t].T + p["b1"][t]) for t in range(T)]
+    cost = problem.rollout_cost(Us, X)
     # Backward phase.
     grads = {k: np.zeros_like(v) for k, v in p.items()}
     lam = 2.0 * problem.qf * xs[T]  # dJ/dx_T = dh_T/dx_T

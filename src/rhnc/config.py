@@ -137,6 +137,8 @@ class PlantSection:
     delay_steps: int = _f(0, ge=0, le=50, doc="transport delay of the joint commands [control steps]")
     joint_speed_max: float = _f(3.0, gt=0.0, doc="joint velocity limit [rad/s]")
     damping: float = _f(0.02, gt=0.0, doc="damped-least-squares lambda_max near singularities")
+    posture_gain: float = _f(0.5, ge=0.0, doc="redundant arms: null-space pull towards the home posture [1/s]")
+    limit_gain: float = _f(1.0, ge=0.0, doc="redundant arms: null-space push away from joint limits and cable constraints [rad/s]")
 
 
 @dataclass(frozen=True)

@@ -14,19 +14,22 @@ is read with ``allow_pickle=False``, so no file can run code):
              ``nu = policy.hidden``), float, all finite
 ``opt_0000``...  optimiser state, only in checkpoints (for ``--resume``)
 
-A file that is not a zip archive, is truncated, has a bad checksum, lacks a
-member, comes from a newer format version, or holds wrong shapes or
-non-finite weights is refused with a :class:`~rhnc.errors.ControllerFileError`
-naming the problem. Files are written to a temporary name and renamed, so an
-interrupted save never leaves a half-written controller behind.
+A file that is not a zip archive, is truncated, has a bad checksum (every
+member carries a CRC-32 that is checked on reading), lacks a member, holds
+pickled objects, comes from a newer format version, has corrupt metadata, or
+holds wrong shapes, non-floating, non-finite or implausibly large
+(``|value| > MAX_ABS``) weights is refused with a
+:class:`~rhnc.errors.ControllerFileError` naming the problem; nothing in it is
+executed. The magnitude limit also guarantees that every back end (NumPy, C in
+float or double, ONNX) evaluates the networks without overflow. Files are
+written to a temporary name and renamed, so an interrupted save never leaves a
+half-written controller behind.
 """
 
 from __future__ import annotations
 
 import json
 import os
-import zipfile
-import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -37,10 +40,12 @@ from .config import TaskConfig, config_from_dict, config_to_dict
 from .errors import ConfigError, ControllerFileError
 from .policy import PARAM_NAMES
 
-__all__ = ["FORMAT", "VERSION", "ControllerData", "save_controller", "load_controller", "expected_shapes"]
+__all__ = ["FORMAT", "VERSION", "MAX_ABS", "ControllerData", "save_controller", "load_controller", "expected_shapes", "check_arrays"]
 
 FORMAT = "rhnc-controller"
 VERSION = 1
+_ZIP_MAGIC = b"PK\x03\x04"
+MAX_ABS = 1.0e12  # largest |weight| or |scale| accepted: far above any trained value, far below float overflow
 
 
 @dataclass(frozen=True, eq=False)
@@ -110,44 +115,75 @@ def load_controller(path: str | Path) -> ControllerData:
     if not path.is_file():
         raise ControllerFileError(f"{where}: no such controller file")
     try:
+        with open(path, "rb") as fh:
+            magic = fh.read(4)
+    except OSError as exc:
+        raise ControllerFileError(f"{where}: cannot read the controller file ({exc.strerror})") from None
+    if magic != _ZIP_MAGIC:
+        if _ZIP_MAGIC.startswith(magic):
+            raise ControllerFileError(f"{where}: " + ("empty file, not a controller" if not magic
+                                                      else f"truncated controller file ({len(magic)} bytes)"))
+        raise ControllerFileError(f"{where}: not an rhnc controller file (not a zip archive; expected an .npz "
+                                  "written by rhnc train)")
+    try:
         with np.load(path, allow_pickle=False) as z:
             names = set(z.files)
             data = {k: z[k] for k in names}
-    except (zipfile.BadZipFile, zlib.error, EOFError, OSError, ValueError, KeyError) as exc:
+    except ValueError as exc:
+        if "allow_pickle" in str(exc):
+            raise ControllerFileError(f"{where}: holds pickled Python objects, which are never loaded "
+                                      "(a controller file holds plain arrays only)") from None
         raise ControllerFileError(f"{where}: not a readable controller file (truncated or corrupt: {exc})") from None
+    except Exception as exc:  # noqa: BLE001 - any failure to parse an untrusted archive means it is damaged
+        raise ControllerFileError(f"{where}: not a readable controller file (truncated or corrupt: "
+                                  f"{exc.__class__.__name__}: {exc})") from None
     for key in ("format", "version", "meta"):
         if key not in data:
             raise ControllerFileError(f"{where}: not an rhnc controller file (no '{key}' member)")
     if data["format"].shape != () or str(data["format"]) != FORMAT:
         raise ControllerFileError(f"{where}: not an rhnc controller file (format {str(data['format'])[:40]!r})")
-    try:
-        version = int(data["version"])
-    except (TypeError, ValueError):
-        raise ControllerFileError(f"{where}: invalid format version {data['version']!r}") from None
+    if data["version"].shape != () or data["version"].dtype.kind not in "iu":
+        raise ControllerFileError(f"{where}: invalid format version {str(data['version'])[:40]!r}")
+    version = int(data["version"])
     if version > VERSION:
         raise ControllerFileError(f"{where}: written by a newer rhnc (format version {version}); this rhnc reads version {VERSION}: upgrade rhnc")
     if version < 1:
         raise ControllerFileError(f"{where}: invalid format version {version}")
     try:
+        if data["meta"].shape != () or data["meta"].dtype.kind != "U":
+            raise TypeError(f"'meta' must be a JSON string, got a {data['meta'].dtype} array of shape {data['meta'].shape}")
         meta = json.loads(str(data["meta"]))
         config = config_from_dict(meta["config"])
         training = dict(meta.get("training", {}))
-    except (json.JSONDecodeError, KeyError, TypeError, AttributeError) as exc:
-        raise ControllerFileError(f"{where}: corrupt metadata ({exc.__class__.__name__}: {exc})") from None
     except ConfigError as exc:
         raise ControllerFileError(f"{where}: its task config is invalid ({exc})") from None
-    shapes = expected_shapes(config)
-    for key, shape in shapes.items():
-        if key not in data:
+    except (ValueError, KeyError, TypeError, AttributeError) as exc:  # ValueError includes json.JSONDecodeError
+        raise ControllerFileError(f"{where}: corrupt metadata ({exc.__class__.__name__}: {exc})") from None
+    check_arrays(where, config, data)
+    opt = [data[k] for k in sorted(n for n in names if n.startswith("opt_"))]
+    return ControllerData(
+        config=config, params={k: data[k] for k in PARAM_NAMES}, scale=data["scale"], training=training, opt_state=opt,
+    )
+
+
+def check_arrays(where: str, config: TaskConfig, arrays: dict) -> None:
+    """Refuse stage arrays that are missing, not floating point, misshapen, non-finite or beyond ``MAX_ABS``.
+
+    Raises
+    ------
+    ControllerFileError
+        Naming ``where`` (the file), the array and the problem.
+    """
+    for key, shape in expected_shapes(config).items():
+        if key not in arrays:
             raise ControllerFileError(f"{where}: missing array '{key}'")
-        a = data[key]
+        a = arrays[key]
         if a.dtype.kind != "f":
             raise ControllerFileError(f"{where}: array '{key}' has dtype {a.dtype}, expected floating point")
         if a.shape != shape:
             raise ControllerFileError(f"{where}: array '{key}' has shape {a.shape}, expected {shape} for this task")
         if not np.all(np.isfinite(a)):
             raise ControllerFileError(f"{where}: array '{key}' holds non-finite values")
-    opt = [data[k] for k in sorted(n for n in names if n.startswith("opt_"))]
-    return ControllerData(
-        config=config, params={k: data[k] for k in PARAM_NAMES}, scale=data["scale"], training=training, opt_state=opt,
-    )
+        if a.size and np.abs(a).max() > MAX_ABS:
+            raise ControllerFileError(f"{where}: array '{key}' holds implausibly large values "
+                                      f"(|value| up to {np.abs(a).max():.3g} > {MAX_ABS:g})")

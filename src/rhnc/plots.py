@@ -10,7 +10,8 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["plot_tracking", "animate_arm", "plot_training", "workspace_outline"]
+__all__ = ["plot_tracking", "animate_arm", "plot_training", "workspace_outline", "plot_tracking_3d", "plot_joints",
+           "animate_arm_3d"]
 
 
 def _plt():
@@ -53,14 +54,8 @@ def _draw_plane(ax, run, arm, instants: int = 6) -> None:
     ax.legend(loc="lower left", fontsize=8)
 
 
-def plot_tracking(run, arm, path: str | Path, title: str = "") -> Path:
-    """End-effector path against target path with the arm drawn at a few instants, and the error over time."""
-    plt = _plt()
-    fig = plt.figure(figsize=(12, 5.2))
-    gs = fig.add_gridspec(2, 2, width_ratios=[1.1, 1.0])
-    ax = fig.add_subplot(gs[:, 0])
-    _draw_plane(ax, run, arm)
-    ax.set_title(title or "receding-horizon neural tracking")
+def _draw_error_and_commands(fig, gs, run) -> None:
+    """Tracking error (top right of ``gs``) and commands (bottom right) over time."""
     err = 1e3 * np.linalg.norm(run.target - run.ee, axis=1)
     ax1 = fig.add_subplot(gs[0, 1])
     ax1.plot(run.t, err, color="tab:red")
@@ -76,6 +71,17 @@ def plot_tracking(run, arm, path: str | Path, title: str = "") -> Path:
     ax2.set_xlabel("t [s]")
     ax2.legend(fontsize=8, ncol=3)
     ax2.grid(alpha=0.3)
+
+
+def plot_tracking(run, arm, path: str | Path, title: str = "") -> Path:
+    """End-effector path against target path with the arm drawn at a few instants, and the error over time."""
+    plt = _plt()
+    fig = plt.figure(figsize=(12, 5.2))
+    gs = fig.add_gridspec(2, 2, width_ratios=[1.1, 1.0])
+    ax = fig.add_subplot(gs[:, 0])
+    _draw_plane(ax, run, arm)
+    ax.set_title(title or "receding-horizon neural tracking")
+    _draw_error_and_commands(fig, gs, run)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
@@ -132,5 +138,118 @@ def plot_training(history: dict, path: str | Path, reference: float | None = Non
     ax.legend()
     fig.tight_layout()
     fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return Path(path)
+
+
+def _draw_space(ax, run, arm, instants: int = 5) -> None:
+    """3-D paths of target and end effector, with the arm drawn at a few instants."""
+    for i, k in enumerate(np.linspace(0, len(run.t) - 1, instants).astype(int)):
+        pts = arm.link_points(run.q[k])
+        shade = 0.75 - 0.5 * i / max(instants - 1, 1)
+        ax.plot(pts[:, 0], pts[:, 1], pts[:, 2], "-o", color=str(shade), lw=2.5, ms=3)
+    ax.plot(*run.target.T, color="tab:green", lw=1.5, label="target")
+    ax.plot(*run.ee.T, color="k", lw=1.2, label="end effector")
+    ax.plot(*run.target[0], "o", color="tab:green", ms=5)
+    ax.plot(*run.ee[0], "ko", ms=5)
+    _equal_3d(ax, np.vstack([run.target, run.ee, arm.link_points(run.q[0])]))
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.set_zlabel("z [m]")
+    ax.legend(loc="upper left", fontsize=8)
+
+
+def _equal_3d(ax, pts: np.ndarray, pad: float = 0.02) -> None:
+    """Equal scales on the three axes around ``pts`` ``(k, 3)``."""
+    mid, half = 0.5 * (pts.max(0) + pts.min(0)), 0.5 * np.max(pts.max(0) - pts.min(0)) + pad
+    ax.set_xlim(mid[0] - half, mid[0] + half)
+    ax.set_ylim(mid[1] - half, mid[1] + half)
+    ax.set_zlim(mid[2] - half, mid[2] + half)
+    ax.set_box_aspect((1, 1, 1))
+
+
+def plot_tracking_3d(run, arm, path: str | Path, title: str = "") -> Path:
+    """3-D paths with the arm at a few instants, and the error and commands over time (``nc = 3``)."""
+    plt = _plt()
+    fig = plt.figure(figsize=(12, 5.2))
+    gs = fig.add_gridspec(2, 2, width_ratios=[1.1, 1.0])
+    ax = fig.add_subplot(gs[:, 0], projection="3d")
+    _draw_space(ax, run, arm)
+    ax.set_title(title or "receding-horizon neural tracking")
+    _draw_error_and_commands(fig, gs, run)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return Path(path)
+
+
+def plot_joints(run, arm, path: str | Path) -> Path:
+    """Every joint angle against its limits over time, and the slack of the coupled (cable) constraints."""
+    from .resolved_rate import JointConstraints
+
+    plt = _plt()
+    nq = run.q.shape[1]
+    cons = JointConstraints.of_arm(arm)
+    coupled = len(cons.G) > nq
+    cols = 4
+    rows = -(-(nq + coupled) // cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(3.2 * cols, 2.3 * rows), sharex=True, squeeze=False)
+    for j, ax in enumerate(axes.flat):
+        if j < nq:
+            lo, hi = np.degrees(arm.q_min[j]), np.degrees(arm.q_max[j])
+            ax.axhspan(lo, hi, color="0.93")
+            ax.axhline(lo, color="tab:red", lw=0.8)
+            ax.axhline(hi, color="tab:red", lw=0.8)
+            ax.plot(run.t, np.degrees(run.q[:, j]), color="k", lw=1)
+            ax.set_title(f"q{j + 1} [deg]", fontsize=9)
+        elif j == nq and coupled:
+            g = run.q @ cons.G[nq:].T
+            slack = np.minimum(g - cons.lo[nq:], cons.hi[nq:] - g) / np.linalg.norm(cons.G[nq:], axis=1)
+            ax.plot(run.t, np.degrees(slack), lw=1)
+            ax.axhline(0.0, color="tab:red", lw=0.8)
+            ax.set_title("cable constraints: slack [deg]", fontsize=9)
+        else:
+            ax.axis("off")
+            continue
+        ax.grid(alpha=0.3)
+    for ax in axes[-1]:
+        ax.set_xlabel("t [s]")
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return Path(path)
+
+
+def animate_arm_3d(run, arm, path: str | Path, fps: int = 15, max_seconds: float = 12.0) -> Path:
+    """Animated GIF of the arm following the target in 3-D (frames subsampled to ``fps``)."""
+    plt = _plt()
+    from matplotlib.animation import FuncAnimation, PillowWriter
+
+    step = max(1, int(round(1.0 / (fps * run.dt))))
+    frames = np.arange(0, len(run.t), step)[: int(max_seconds * fps)]
+    fig = plt.figure(figsize=(5, 5))
+    ax = fig.add_subplot(projection="3d")
+    _equal_3d(ax, np.vstack([run.target, run.ee] + [arm.link_points(run.q[k]) for k in frames[::10]]))
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.set_zlabel("z [m]")
+    (links,) = ax.plot([], [], [], "-o", color="0.3", lw=3, ms=4)
+    (trail,) = ax.plot([], [], [], "k", lw=1)
+    (tpath,) = ax.plot([], [], [], color="tab:green", lw=1, alpha=0.6)
+    (tdot,) = ax.plot([], [], [], "o", color="tab:green", ms=7)
+    label = ax.text2D(0.02, 0.96, "", transform=ax.transAxes, va="top", fontsize=9)
+
+    def draw(k):
+        pts = arm.link_points(run.q[k])
+        links.set_data_3d(pts[:, 0], pts[:, 1], pts[:, 2])
+        lo = max(0, k - int(2.0 / run.dt))
+        trail.set_data_3d(*run.ee[lo:k + 1].T)
+        tpath.set_data_3d(*run.target[lo:k + 1].T)
+        tdot.set_data_3d([run.target[k, 0]], [run.target[k, 1]], [run.target[k, 2]])
+        label.set_text(f"t = {run.t[k]:.2f} s   error {1e3 * np.linalg.norm(run.target[k] - run.ee[k]):.1f} mm")
+        return links, trail, tpath, tdot, label
+
+    anim = FuncAnimation(fig, draw, frames=frames, blit=False)
+    anim.save(path, writer=PillowWriter(fps=fps), dpi=72)
     plt.close(fig)
     return Path(path)

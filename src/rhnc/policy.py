@@ -19,7 +19,7 @@ import numpy as np
 
 from ._xp import array_namespace
 
-__all__ = ["PARAM_NAMES", "init_params", "mlp", "input_scale", "INPUT_CLIP"]
+__all__ = ["PARAM_NAMES", "init_params", "mlp", "input_scale", "rollout_numpy", "INPUT_CLIP"]
 
 PARAM_NAMES = ("W1", "b1", "W2", "b2")
 INPUT_CLIP = 1.0e6  # scaled inputs are clipped here: tanh saturates long before, and W1 @ inf could give NaN
@@ -44,9 +44,9 @@ def init_params(key, horizon: int, n: int, m: int, hidden: int, dtype: Any = "fl
 
     k1, k2, k3 = jax.random.split(key, 3)
     return {
-        "W1": jax.random.normal(k1, (horizon, hidden, n), dtype) / np.sqrt(n),
+        "W1": jax.random.normal(k1, (horizon, hidden, n), dtype) * n**-0.5,
         "b1": 0.1 * jax.random.normal(k2, (horizon, hidden), dtype),
-        "W2": 0.1 * jax.random.normal(k3, (horizon, m, hidden), dtype) / np.sqrt(hidden),
+        "W2": 0.1 * hidden**-0.5 * jax.random.normal(k3, (horizon, m, hidden), dtype),
         "b2": jnp.zeros((horizon, m), dtype),
     }
 
@@ -62,3 +62,16 @@ def input_scale(states: np.ndarray, floor: float = 0.05) -> np.ndarray:
     std = np.maximum(std, floor * std.max(axis=0, keepdims=True))
     std = np.where(std > 0, std, 1.0)
     return 1.0 / std
+
+
+def rollout_numpy(params: dict, scale: np.ndarray, x0: np.ndarray, step, u_max: float) -> tuple[np.ndarray, np.ndarray]:
+    """Closed loop of the stage networks in float64 NumPy: ``u_t = mu_t(x_t)``, ``x_{t+1} = step(x_t, u_t)``.
+
+    Returns states ``(..., T+1, n)`` and commands ``(..., T, m)`` for ``x0`` ``(..., n)``.
+    """
+    p = {k: np.asarray(v, dtype=np.float64) for k, v in params.items()}
+    xs, us = [np.asarray(x0, dtype=np.float64)], []
+    for t in range(p["W1"].shape[0]):
+        us.append(mlp(p["W1"][t], p["b1"][t], p["W2"][t], p["b2"][t], scale[t], xs[-1], u_max))
+        xs.append(step(xs[-1], us[-1]))
+    return np.stack(xs, axis=-2), np.stack(us, axis=-2)

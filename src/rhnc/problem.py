@@ -130,6 +130,8 @@ class Problem:
         fk = jax.vmap(arm.position)
 
         def points(k, count):
+            if hasattr(arm, "sample_joints"):  # an arm with coupled joint constraints draws its feasible set
+                return fk(arm.sample_joints(k, count))
             return fk(jax.random.uniform(k, (count, arm.n_joints), minval=qlo, maxval=qhi))
 
         def ball(k, radius, count):

@@ -3,22 +3,79 @@
 ``qdot = J#(q) xdot`` with the damped-least-squares pseudo-inverse (the damping
 rises smoothly from 0 as the smallest singular value falls below ``eps``, so
 away from singularities it is the Moore-Penrose inverse and at an exact
-singularity the command stays bounded). A secondary joint velocity (null-space
-task) may be added through ``I - J# J``. Joint velocities are kept inside
-per-joint bounds by clamping the offending joints and re-solving the task with
-the rest, then scaled as a whole (direction kept) to the speed limit.
+singularity the command stays bounded). With redundancy a secondary joint
+velocity (joint-limit avoidance and a preferred posture) moves the joints in
+the exact null space of ``J``, so it leaves the end effector still.
+
+Joint constraints are linear, ``lo <= G q <= hi`` (:class:`JointConstraints`):
+the joint limits (identity rows) and coupled ones such as iCub's shoulder
+cables. A row the command would violate is held at its bound and the task is
+re-solved in the null space of the held rows (saturation in the null space);
+the result is then scaled as a whole (direction kept) to the joint speed
+limit and, if still needed, into the bounds, which contain the zero command.
 
 Joint-limit safety for velocity servos with lag ``tau`` and a delay of ``d``
 steps: with ``z = q + tau qdot`` the servo gives ``dz/dt = command`` and ``q``
-is a low-pass filtered ``z``, so keeping ``z`` (after the commands still in
-flight) inside the limits keeps ``q`` inside them for ever.
+is a low-pass filtered ``z``, so keeping ``G z`` (after the commands still in
+flight) inside the bounds keeps ``G q`` inside them for ever (the constraint
+set is convex).
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
-__all__ = ["dls_pinv", "joint_velocity_bounds", "resolved_rate"]
+__all__ = ["JointConstraints", "dls_pinv", "constraint_velocity_bounds", "joint_velocity_bounds", "secondary_velocity",
+           "resolved_rate"]
+
+_RANK_TOL = 1e-9
+
+
+@dataclass(frozen=True, eq=False)
+class JointConstraints:
+    """Linear constraints ``lo <= G q <= hi`` on the joint angles (``+-inf`` for a one-sided row).
+
+    Attributes
+    ----------
+    G
+        ``(k, n_joints)``; the first ``n_joints`` rows are the identity (joint limits).
+    lo, hi
+        ``(k,)`` bounds [rad].
+    """
+
+    G: np.ndarray
+    lo: np.ndarray
+    hi: np.ndarray
+
+    @classmethod
+    def of_arm(cls, arm) -> "JointConstraints":
+        """The joint limits of ``arm`` and its coupled constraints ``arm.coupled_constraints`` if it has any."""
+        n = arm.n_joints
+        G, lo, hi = [np.eye(n)], [np.asarray(arm.q_min, float)], [np.asarray(arm.q_max, float)]
+        coupled = getattr(arm, "coupled_constraints", None)
+        if coupled is not None:
+            G.append(coupled[0])
+            lo.append(coupled[1])
+            hi.append(coupled[2])
+        return cls(np.concatenate(G), np.concatenate(lo), np.concatenate(hi))
+
+    def violation(self, q: np.ndarray) -> np.ndarray:
+        """How far ``G q`` lies outside the bounds, per row (0 inside), for ``q`` ``(..., n)``."""
+        g = np.asarray(q) @ self.G.T
+        return np.maximum(np.maximum(self.lo - g, g - self.hi), 0.0)
+
+
+def _svd_parts(J: np.ndarray, damping: float, eps: float | None):
+    """SVD of ``J``, the damped inverse of its singular values and an orthonormal basis of its null space."""
+    eps = 2.0 * damping if eps is None else eps
+    U, s, Vt = np.linalg.svd(J, full_matrices=True)
+    r = min(J.shape)
+    s_min = s[r - 1] if r else np.inf
+    lam2 = damping**2 * (1.0 - (s_min / eps) ** 2) if s_min < eps else 0.0
+    rank = int(np.sum(s > _RANK_TOL * max(1.0, s[0] if r else 1.0)))
+    return U[:, :r], s / (s**2 + lam2), Vt[:r], Vt[rank:].T
 
 
 def dls_pinv(J: np.ndarray, damping: float = 0.02, eps: float | None = None) -> np.ndarray:
@@ -27,26 +84,70 @@ def dls_pinv(J: np.ndarray, damping: float = 0.02, eps: float | None = None) -> 
     ``lambda^2 = damping^2 (1 - (s_min / eps)^2)`` when ``s_min < eps`` (else 0),
     ``eps`` defaulting to ``2 * damping``; ``J# = V diag(s / (s^2 + lambda^2)) U'``.
     """
-    eps = 2.0 * damping if eps is None else eps
-    U, s, Vt = np.linalg.svd(J, full_matrices=False)
-    lam2 = damping**2 * (1.0 - (s[-1] / eps) ** 2) if s[-1] < eps else 0.0
-    return (Vt.T * (s / (s**2 + lam2))) @ U.T
+    U, s_inv, Vt, _ = _svd_parts(J, damping, eps)
+    return (Vt.T * s_inv) @ U.T
 
 
-def joint_velocity_bounds(q: np.ndarray, qd: np.ndarray, in_flight: np.ndarray, q_min: np.ndarray, q_max: np.ndarray,
-                          dt: float, tau: float, margin: float, speed_max: float) -> tuple[np.ndarray, np.ndarray]:
-    """Per-joint ``(lo, hi)`` on the next command that keep the joints inside their limits.
+def constraint_velocity_bounds(q: np.ndarray, qd: np.ndarray, in_flight: np.ndarray, constraints: JointConstraints,
+                               dt: float, tau: float, margin: float) -> tuple[np.ndarray, np.ndarray]:
+    """Bounds ``(lo, hi)`` on ``G @ command`` for the next command that keep the joints inside the constraints.
 
-    ``in_flight`` is the sum of the commands issued but not yet applied (delay).
+    ``in_flight`` is the sum of the commands issued but not yet applied (delay);
+    each row keeps ``margin`` [rad] (scaled by the row's norm) from its bound.
     """
-    z = q + tau * qd + dt * in_flight
-    lo = np.maximum((q_min + margin - z) / dt, -speed_max)
-    hi = np.minimum((q_max - margin - z) / dt, speed_max)
+    G = constraints.G
+    z = G @ (q + tau * qd + dt * in_flight)
+    m = margin * np.linalg.norm(G, axis=1)
+    lo = (constraints.lo + m - z) / dt
+    hi = (constraints.hi - m - z) / dt
     return np.minimum(lo, hi), hi
 
 
-def resolved_rate(J: np.ndarray, xdot: np.ndarray, lo: np.ndarray, hi: np.ndarray, *, damping: float = 0.02,
-                  speed_max: float = np.inf, qd_null: np.ndarray | None = None) -> np.ndarray:
+def joint_velocity_bounds(q: np.ndarray, qd: np.ndarray, in_flight: np.ndarray, q_min: np.ndarray, q_max: np.ndarray,
+                          dt: float, tau: float, margin: float, speed_max: float = np.inf) -> tuple[np.ndarray, np.ndarray]:
+    """Per-joint ``(lo, hi)`` on the next command: the joint limits only (see :func:`constraint_velocity_bounds`), within ``speed_max``."""
+    box = JointConstraints(np.eye(len(q)), np.asarray(q_min, float), np.asarray(q_max, float))
+    lo, hi = constraint_velocity_bounds(q, qd, in_flight, box, dt, tau, margin)
+    lo, hi = np.maximum(lo, -speed_max), np.minimum(hi, speed_max)
+    return np.minimum(lo, hi), hi
+
+
+def secondary_velocity(q: np.ndarray, constraints: JointConstraints, q_pref: np.ndarray, *, posture_gain: float = 0.5,
+                       limit_gain: float = 1.0, zone: float = np.radians(15.0)) -> np.ndarray:
+    """Joint velocity ``(n,)`` towards the preferred posture and away from the constraints.
+
+    ``posture_gain * (q_pref - q)`` plus, for every constraint row whose bound
+    is nearer than ``zone`` [rad, distance along the row's normal], a push along
+    the normal growing linearly to ``limit_gain`` [rad/s] at the bound.
+    """
+    G = constraints.G
+    norm = np.linalg.norm(G, axis=1)
+    g = G @ q
+    push_lo = np.clip(1.0 - (g - constraints.lo) / (norm * zone), 0.0, 1.0)
+    push_hi = np.clip(1.0 - (constraints.hi - g) / (norm * zone), 0.0, 1.0)
+    return posture_gain * (q_pref - q) + limit_gain * ((push_lo - push_hi) / norm) @ G
+
+
+def _task_solution(J, xdot, GA, bA, damping, qd_null):
+    """Joint velocity meeting ``GA qd = bA``, then ``J qd = xdot`` (DLS) with the rest, then ``qd_null`` in what remains."""
+    n = J.shape[1]
+    if len(GA):
+        _, s, Vt = np.linalg.svd(GA, full_matrices=True)
+        rank = int(np.sum(s > _RANK_TOL * max(1.0, s[0])))
+        q0, Z = np.linalg.lstsq(GA, bA, rcond=None)[0], Vt[rank:].T
+    else:
+        q0, Z = np.zeros(n), np.eye(n)
+    if Z.shape[1] == 0:
+        return q0
+    U, s_inv, Vt, N = _svd_parts(J @ Z, damping, None)
+    w = (Vt.T * s_inv) @ (U.T @ (xdot - J @ q0))
+    if qd_null is not None and N.shape[1]:
+        w = w + N @ (N.T @ (Z.T @ qd_null))
+    return q0 + Z @ w
+
+
+def resolved_rate(J: np.ndarray, xdot: np.ndarray, lo: np.ndarray, hi: np.ndarray, *, G: np.ndarray | None = None,
+                  damping: float = 0.02, speed_max: float = np.inf, qd_null: np.ndarray | None = None) -> np.ndarray:
     """Joint velocities ``(n_joints,)`` realising ``xdot`` ``(nc,)`` as well as the bounds allow.
 
     Parameters
@@ -56,32 +157,34 @@ def resolved_rate(J: np.ndarray, xdot: np.ndarray, lo: np.ndarray, hi: np.ndarra
     xdot
         Cartesian velocity command; a non-finite one is treated as zero.
     lo, hi
-        Per-joint bounds on the result (see :func:`joint_velocity_bounds`).
+        Bounds on ``G @ qd`` (see :func:`constraint_velocity_bounds`); a bound that
+        excludes 0 is met as well as the others allow.
+    G
+        Constraint rows ``(k, n_joints)``; default the identity (per-joint bounds).
     speed_max
         Joint speed limit, enforced by scaling the whole vector.
     qd_null
-        Secondary joint velocity projected into the null space of ``J``.
+        Secondary joint velocity, projected into the null space of ``J``
+        (and of the constraints held at their bounds).
     """
     xdot = np.where(np.isfinite(xdot), xdot, 0.0)
-    nq = J.shape[1]
-    free = np.ones(nq, dtype=bool)
-    qd = np.zeros(nq)
-    for _ in range(nq):
-        Jf = J[:, free]
-        fixed_part = J[:, ~free] @ qd[~free]
-        pinv = dls_pinv(Jf, damping)
-        qd_f = pinv @ (xdot - fixed_part)
-        if qd_null is not None:
-            qd_f = qd_f + (np.eye(Jf.shape[1]) - pinv @ Jf) @ qd_null[free]
-        qd[free] = qd_f
-        over = free & ((qd < lo) | (qd > hi))
+    n = J.shape[1]
+    G = np.eye(n) if G is None else G
+    held, b = np.zeros(len(G), dtype=bool), np.zeros(len(G))
+    for _ in range(n):
+        qd = _task_solution(J, xdot, G[held], b[held], damping, qd_null)
+        g = G @ qd
+        over = ~held & ((g < lo - 1e-12) | (g > hi + 1e-12))
         if not over.any():
             break
-        qd[over] = np.clip(qd[over], lo[over], hi[over])  # clamp those joints at their bound, re-solve with the rest
-        free &= ~over
-        if not free.any():
-            break
+        b[over] = np.clip(g[over], lo[over], hi[over])  # hold those rows at their bound, re-solve with the rest
+        held |= over
+    s = 1.0
     peak = np.max(np.abs(qd))
     if peak > speed_max:
-        qd = qd * (speed_max / peak)
-    return np.clip(qd, lo, hi)
+        s = speed_max / peak
+    g = G @ qd
+    lo0, hi0 = np.minimum(lo, 0.0), np.maximum(hi, 0.0)  # scaling keeps the rows that admit the zero command
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ratio = np.where(g > hi0, hi0 / g, np.where(g < lo0, lo0 / g, 1.0))
+    return min(s, float(np.min(ratio))) * qd

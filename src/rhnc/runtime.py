@@ -8,17 +8,24 @@
 :mod:`rhnc.problem`. Every command returned is finite and within ``[-U, U]``:
 a state with a non-finite component gets the zero command (the safe choice for
 an acceleration or jerk), and ``return_status=True`` reports which rows were valid.
+
+A single state of ordinary size takes a short path (about 3 us here, see
+``benchmarks/bench_deploy.py``) that folds the input scaling into ``W1``; it
+differs from :func:`rhnc.policy.mlp` only by rounding. States whose scaled
+components could reach the input clip, and batches, go through
+:func:`rhnc.policy.mlp` itself.
 """
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import numpy as np
 
 from .errors import InputError
 from .io import ControllerData, load_controller
-from .policy import mlp
+from .policy import INPUT_CLIP, mlp
 
 __all__ = ["Controller", "load"]
 
@@ -34,21 +41,31 @@ class Controller:
         Bound ``U`` on every command component.
     stages
         Number ``T`` of stage networks.
+    hidden
+        Hidden units ``nu`` per stage network.
+    dt
+        Control period [s] the controller was trained for.
     config
         The task config it was trained for.
+    params, scale
+        Stacked float64 weights ``W1 b1 W2 b2`` and input scaling ``(T, n)`` (:mod:`rhnc.policy`).
     """
 
     def __init__(self, data: ControllerData):
         self.config = data.config
         self.training = data.training
         p = {k: np.ascontiguousarray(v, dtype=np.float64) for k, v in data.params.items()}
-        self._stages = [(p["W1"][t], p["b1"][t], p["W2"][t], p["b2"][t], np.asarray(data.scale[t], np.float64))
-                        for t in range(p["W1"].shape[0])]
-        self.params, self.scale = p, np.asarray(data.scale, np.float64)
+        self.params, self.scale = p, np.ascontiguousarray(data.scale, dtype=np.float64)
         self.stages, self.hidden = p["W1"].shape[0], p["W1"].shape[1]
         self.n, self.m = p["W1"].shape[2], p["W2"].shape[1]
         self.u_max = float(self.config.bounds.u_max)
         self.dt = float(self.config.dynamics.dt)
+        self._single = (self.n,)
+        # Short path: W1 @ (s * x) == (W1 * s) @ x while no scaled component reaches the clip, which
+        # ||x|| <= INPUT_CLIP / max s guarantees; NaN and inf fail that test and take the long path
+        # (math.hypot neither overflows nor warns, unlike x @ x).
+        self._folded = [(p["W1"][t] * self.scale[t], p["b1"][t], p["W2"][t], p["b2"][t]) for t in range(self.stages)]
+        self._limit = [INPUT_CLIP / max(float(np.abs(s).max()), 1e-300) for s in self.scale]
 
     def control(self, x, stage: int = 0, *, return_status: bool = False):
         """Command ``mu_stage(x)``.
@@ -65,19 +82,28 @@ class Controller:
         Returns
         -------
         u : ndarray
-            ``(m,)`` or ``(N, m)``, finite, ``|u_j| <= U``.
+            ``(m,)`` or ``(N, m)``, finite, ``|u_j| <= U``; zero for a state with a non-finite component.
+        ok : bool or ndarray
+            Only with ``return_status``: ``True`` where the state was finite.
         """
         if not 0 <= stage < self.stages:
             raise InputError(f"stage must be in 0..{self.stages - 1}, got {stage}")
         x = np.asarray(x, dtype=np.float64)
-        if x.shape[-1:] != (self.n,) or x.ndim not in (1, 2):
+        if x.shape == self._single and math.hypot(*x.tolist()) <= self._limit[stage]:
+            w1s, b1, w2, b2 = self._folded[stage]
+            u = self.u_max * np.tanh(w2 @ np.tanh(w1s @ x + b1) + b2)
+            return (u, True) if return_status else u
+        if x.shape[-1:] != self._single or x.ndim not in (1, 2):
             raise InputError(f"state must have shape ({self.n},) or (N, {self.n}), got {x.shape}")
-        ok = np.isfinite(x).all(axis=-1)
-        if np.all(ok):
-            u = mlp(*self._stages[stage][:4], self._stages[stage][4], x, self.u_max)
-        else:
-            u = mlp(*self._stages[stage][:4], self._stages[stage][4], np.where(np.isfinite(x), x, 0.0), self.u_max)
-            u = np.where(ok[..., None], u, 0.0)
+        finite = np.isfinite(x)
+        ok = finite.all(axis=-1)
+        p = self.params
+        with np.errstate(over="ignore"):  # huge states overflow x * scale to inf, which the clip in mlp bounds
+            u = mlp(p["W1"][stage], p["b1"][stage], p["W2"][stage], p["b2"][stage], self.scale[stage],
+                    np.where(finite, x, 0.0), self.u_max)
+        u = np.where(ok[..., None], u, 0.0)
+        if x.ndim == 1:
+            ok = bool(ok)
         return (u, ok) if return_status else u
 
     __call__ = control

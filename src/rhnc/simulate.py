@@ -6,8 +6,10 @@ At every control step ``k`` (period ``dt``):
    gives its position and velocity; the position is replaced by the nearest
    reachable point;
 2. the end-effector state comes from the measured joints, ``p = f(q)``,
-   ``v = J(q) qdot``, and the error state ``x`` is formed as the predictor says
-   (``hold``: target velocity taken as zero);
+   ``v = J(q) qdot`` (plus the part of the last command's velocity ramp that a
+   velocity servo, holding one velocity per step, has not yet shown), and the
+   error state ``x`` is formed as the predictor says (``hold``: target
+   velocity taken as zero);
 3. only the first network is applied, ``u = mu_0(x)`` (the NumPy runtime);
 4. ``u`` is integrated into a Cartesian velocity command (with the midpoint
    of the step for the exact discretisation), mapped to joint velocities by
@@ -29,10 +31,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from .config import TaskConfig
+from .errors import InputError
 from .estimate import make_estimator
-from .resolved_rate import joint_velocity_bounds, resolved_rate
+from .resolved_rate import JointConstraints, constraint_velocity_bounds, resolved_rate, secondary_velocity
 
-__all__ = ["KinematicPlant", "ClosedLoop", "simulate", "tracking_metrics"]
+__all__ = ["KinematicPlant", "ClosedLoop", "make_plant", "simulate", "tracking_metrics"]
 
 LIMIT_MARGIN = np.radians(1.0)  # the command keeps this far from the joint limits
 
@@ -72,6 +75,18 @@ class KinematicPlant:
     def in_flight(self) -> np.ndarray:
         """Sum of the commands issued but not yet applied."""
         return np.sum(list(self.queue), axis=0) if self.queue else np.zeros(len(self.q))
+
+
+def make_plant(arm, cfg: TaskConfig):
+    """The plant ``cfg.plant.model`` names: a :class:`KinematicPlant` or a MuJoCo one (imported only then)."""
+    dt, pc = cfg.dynamics.dt, cfg.plant
+    if pc.model == "mujoco":
+        try:
+            from .plant_mujoco import MujocoPlant
+            return MujocoPlant(arm, dt, pc.servo_tau, pc.delay_steps)
+        except ImportError as exc:
+            raise InputError("the MuJoCo plant needs mujoco: pip install 'rhnc[physics]'") from exc
+    return KinematicPlant(arm, dt, pc.servo_tau, pc.delay_steps)
 
 
 @dataclass(frozen=True, eq=False)
@@ -131,7 +146,7 @@ def simulate(controller, arm, cfg: TaskConfig, target: np.ndarray, *, plant=None
     target
         True target positions ``(K+1, nc)`` at the control instants.
     plant
-        The simulated plant; default a :class:`KinematicPlant` from ``cfg.plant``.
+        The simulated plant; default the one ``cfg.plant`` describes (:func:`make_plant`).
     measurement_noise, seed
         Std of the position measurement noise [m] and its seed (default from ``cfg.track``).
 
@@ -143,9 +158,10 @@ def simulate(controller, arm, cfg: TaskConfig, target: np.ndarray, *, plant=None
     nc, K = arm.nc, len(target) - 1
     noise = cfg.track.measurement_noise if measurement_noise is None else measurement_noise
     rng = np.random.default_rng(cfg.track.seed if seed is None else seed)
-    plant = KinematicPlant(arm, dt, pc.servo_tau, pc.delay_steps) if plant is None else plant
+    plant = make_plant(arm, cfg) if plant is None else plant
     plant.reset(arm.q_home if q0 is None else q0)
     estimator = make_estimator(cfg.estimator, dt)
+    cons = JointConstraints.of_arm(arm)  # joint limits and coupled (cable) constraints
     gamma = 0.5 if cfg.dynamics.discretisation == "exact" else 0.0  # share of u dt sent within the step
     use_velocity = cfg.dynamics.predictor == "constant_velocity"
 
@@ -154,23 +170,27 @@ def simulate(controller, arm, cfg: TaskConfig, target: np.ndarray, *, plant=None
     est, ee = np.empty((rows, nc)), np.empty((rows, nc))
     qs, qds = np.empty((rows, arm.n_joints)), np.empty((rows, arm.n_joints))
     us, times = np.empty((rows, nc)), np.empty(rows)
-    xdot = np.zeros(nc)
+    xdot, u_prev = np.zeros(nc), np.zeros(nc)
     for k in range(rows):
         q, qd = plant.q.copy(), plant.qd.copy()
         p_g, v_g = estimator.update(meas[k])
         goal = arm.project_reachable(p_g)
         J = arm.jacob0(q)
-        p, v = arm.position(q), J @ qd
+        # The joints held the last command through the step; the model's velocity is that plus the rest of u's ramp.
+        p, v = arm.position(q), J @ qd + (1.0 - gamma) * dt * u_prev
         x = np.concatenate([goal - p, (v_g if use_velocity else 0.0) - v])
         tic = time.perf_counter()
         u = controller.control(x)
         times[k] = time.perf_counter() - tic
         est[k], ee[k], qs[k], qds[k], us[k] = goal, p, q, qd, u
+        u_prev = u
         if k == K:
             break
-        lo, hi = joint_velocity_bounds(q, qd, plant.in_flight(), arm.q_min, arm.q_max, dt, pc.servo_tau,
-                                       LIMIT_MARGIN, pc.joint_speed_max)
-        qd_cmd = resolved_rate(J, xdot + gamma * dt * u, lo, hi, damping=pc.damping, speed_max=pc.joint_speed_max)
+        lo, hi = constraint_velocity_bounds(q, qd, plant.in_flight(), cons, dt, pc.servo_tau, LIMIT_MARGIN)
+        qd_null = (secondary_velocity(q, cons, arm.q_home, posture_gain=pc.posture_gain, limit_gain=pc.limit_gain)
+                   if arm.n_joints > nc else None)
+        qd_cmd = resolved_rate(J, xdot + gamma * dt * u, lo, hi, G=cons.G, damping=pc.damping,
+                               speed_max=pc.joint_speed_max, qd_null=qd_null)
         xdot = J @ qd_cmd + (1.0 - gamma) * dt * u
         plant.step(qd_cmd)
     return ClosedLoop(t=t0 + dt * np.arange(rows), target=np.asarray(target, float), target_measured=meas,

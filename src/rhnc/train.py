@@ -22,7 +22,7 @@ from .baselines.lq import lq_from_problem
 from .config import TaskConfig, TrainSection
 from .costs import control_cost, quadratic_form
 from .errors import TrainingError
-from .policy import PARAM_NAMES, init_params, input_scale, mlp
+from .policy import PARAM_NAMES, init_params, input_scale, mlp, rollout_numpy
 from .problem import Problem, build_problem
 
 __all__ = ["Trained", "make_rollout", "make_optimizer", "train", "evaluate"]
@@ -112,14 +112,10 @@ def _reference(problem: Problem, x0: np.ndarray) -> tuple[np.ndarray, float]:
     return input_scale(lq.rollout(x0)[0]), float(np.mean(problem.rollout_cost(us, xs)))
 
 
-def evaluate(problem: Problem, params: dict, scale: np.ndarray, x0: np.ndarray, dtype: str = "float64") -> np.ndarray:
-    """Finite-horizon cost of the stage networks from each ``x0`` ``(N, n)``, shape ``(N,)``."""
-    import jax
-    import jax.numpy as jnp
-
-    rollout = make_rollout(problem, dtype)
-    p = {k: jnp.asarray(v, dtype) for k, v in params.items()}
-    return np.asarray(jax.jit(jax.vmap(rollout, (None, None, 0)))(p, jnp.asarray(scale, dtype), jnp.asarray(x0, dtype))[2])
+def evaluate(problem: Problem, params: dict, scale: np.ndarray, x0: np.ndarray) -> np.ndarray:
+    """Finite-horizon cost of the stage networks from each ``x0`` ``(N, n)``, shape ``(N,)`` (float64 NumPy)."""
+    xs, us = rollout_numpy(params, scale, x0, problem.step, problem.u_max)
+    return problem.rollout_cost(us, xs)
 
 
 def train(cfg: TaskConfig, *, progress: Progress | None = None, resume: "Trained | None" = None,
@@ -205,7 +201,8 @@ def train(cfg: TaskConfig, *, progress: Progress | None = None, resume: "Trained
         for name, v in zip(("step", "train_cost", "val_cost", "time_s"), (step, train_cost, val_cost, elapsed)):
             history[name].append(v)
         trained = Trained(
-            config=cfg, params={k: np.asarray(v) for k, v in params.items()}, scale=scale, history=history,
+            config=cfg, params={k: np.asarray(v) for k, v in params.items()}, scale=scale,
+            history={k: list(v) for k, v in history.items()},
             steps_done=step, wall_time_s=elapsed, reference_cost=reference,
             opt_state=[np.asarray(v) for v in jax.tree_util.tree_leaves(opt_state)],
         )

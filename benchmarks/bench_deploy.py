@@ -1,0 +1,328 @@
+"""Deployment back ends side by side: time per call of mu_0, a floor from the operation count, memory, accuracy.
+
+Back ends, all timed in this one run on the same controller and states: JAX
+(jitted, one state per call), the NumPy runtime (one state; a batch, per
+state), ONNX Runtime (one state; a batch, per state) and the generated C in
+double and float, called in a loop by a timing harness this script compiles
+with ``gcc -std=c99 -O2``. The same harness measures the throughput of
+``tanh``/``tanhf`` and of a multiply-add on this machine, which with the
+operation count of one call (``nu + m`` tanh, ``nu n + m nu`` multiply-adds)
+gives a floor for the C call. Also: the bytes of the stage-0 weights, the code
+and data size of the compiled object, the file sizes of every export, the
+largest difference of each back end from the NumPy runtime on 10,000 states,
+and, when ``benchmarks/results/nmpc.json`` exists, the ratio of the online NMPC
+step time to the C and NumPy call.
+
+    python benchmarks/bench_deploy.py                      # full (about a minute)
+    python benchmarks/bench_deploy.py --quick              # shorter training and timing
+    python benchmarks/bench_deploy.py --controller c.npz   # time an existing controller
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+import timeit
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _common import RESULTS, write_result  # noqa: E402
+
+from rhnc import runtime  # noqa: E402
+from rhnc.export import export_c, export_json, export_onnx  # noqa: E402
+from rhnc.export.c_harness import CFLAGS, evaluate_c  # noqa: E402
+
+ROOT = Path(__file__).resolve().parent.parent
+CONFIG = ROOT / "configs" / "planar_track.toml"
+
+# Times K calls over K different states, R times; prints one JSON line with the per-call medians in ns.
+HARNESS = r"""
+#define _POSIX_C_SOURCE 199309L
+#include <math.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <time.h>
+#include "rhnc_d.h"
+#include "rhnc_f.h"
+
+#define K 4096
+static double now(void) { struct timespec t; clock_gettime(CLOCK_MONOTONIC, &t); return t.tv_sec * 1e9 + t.tv_nsec; }
+static int cmp(const void *a, const void *b) { double d = *(const double *)a - *(const double *)b; return (d > 0) - (d < 0); }
+static double median(double *v, int r) { qsort(v, (size_t)r, sizeof *v, cmp); return v[r / 2]; }
+
+int main(int argc, char **argv)
+{
+    static double xd[K][RHNC_D_N], ad[K], bd[K];
+    static float xf[K][RHNC_F_N], af[K], bf[K];
+    static double td[1000], tf[1000], tt[1000], ttf[1000], tm[1000];
+    volatile double sink = 0.0;
+    int r, k, j, R = argc > 1 ? atoi(argv[1]) : 200;
+    FILE *in = fopen(argv[2], "rb");
+    if (R > 1000 || !in || fread(xd, sizeof xd, 1, in) != 1) return 2;
+    fclose(in);
+    for (k = 0; k < K; ++k) {
+        for (j = 0; j < RHNC_D_N; ++j) xf[k][j] = (float)xd[k][j];
+        ad[k] = xd[k][0] * 50.0; af[k] = (float)ad[k]; bd[k] = xd[k][1]; bf[k] = (float)bd[k];
+    }
+    for (r = 0; r < R; ++r) {
+        double t0, u[RHNC_D_M], acc = 0.0, s = 0.0;
+        float uf[RHNC_F_M], accf = 0.0f;
+        t0 = now();
+        for (k = 0; k < K; ++k) { rhnc_d_control(xd[k], u); acc += u[0]; }
+        td[r] = (now() - t0) / K;
+        t0 = now();
+        for (k = 0; k < K; ++k) { rhnc_f_control(xf[k], uf); accf += uf[0]; }
+        tf[r] = (now() - t0) / K;
+        t0 = now();
+        for (k = 0; k < K; ++k) acc += tanh(ad[k]);
+        tt[r] = (now() - t0) / K;
+        t0 = now();
+        for (k = 0; k < K; ++k) accf += tanhf(af[k]);
+        ttf[r] = (now() - t0) / K;
+        t0 = now();
+        for (k = 0; k < K; ++k) s += ad[k] * bd[k];
+        tm[r] = (now() - t0) / K;
+        sink += acc + (double)accf + s;
+    }
+    printf("{\"c_double_ns\": %.3f, \"c_float_ns\": %.3f, \"tanh_ns\": %.3f, \"tanhf_ns\": %.3f, \"madd_ns\": %.4f, \"sink\": %g}\n",
+           median(td, R), median(tf, R), median(tt, R), median(ttf, R), median(tm, R), (double)sink);
+    return 0;
+}
+"""
+
+
+def controller(args) -> tuple[runtime.Controller, str, Path]:
+    """The controller to time (with a label and its file): ``--controller``, or the planar task briefly trained."""
+    if args.controller:
+        return runtime.load(args.controller), str(args.controller), Path(args.controller)
+    from rhnc.config import load_config, with_overrides
+    from rhnc.io import save_controller
+    from rhnc.train import train
+
+    steps = 100 if args.quick else 500  # the weights' values do not change the timings; sizes do
+    cfg = with_overrides(load_config(CONFIG), {"train.steps": steps, "train.eval_every": steps, "train.validation": 256})
+    path = Path(tempfile.mkdtemp()) / "planar.npz"
+    save_controller(path, train(cfg))
+    return runtime.load(path), f"{CONFIG.name} trained {steps} steps", path
+
+
+def per_call_us(fn, items, repeat: int) -> dict:
+    """Median and min over ``repeat`` passes of the time per call of ``fn`` over ``items``, in us."""
+    def one_pass():
+        for it in items:
+            fn(it)
+    times = [t / len(items) * 1e6 for t in timeit.repeat(one_pass, number=1, repeat=repeat)]
+    return {"median": statistics.median(times), "min": min(times)}
+
+
+def batch_us(fn, X, repeat: int) -> dict:
+    times = [t / len(X) * 1e6 for t in timeit.repeat(lambda: fn(X), number=1, repeat=repeat)]
+    return {"median": statistics.median(times), "min": min(times), "batch": len(X)}
+
+
+def time_jax(ctrl, states, repeat):
+    import jax
+
+    jax.config.update("jax_enable_x64", True)
+    import jax.numpy as jnp
+
+    from rhnc.policy import mlp
+
+    p = {k: jnp.asarray(ctrl.params[k][0]) for k in ("W1", "b1", "W2", "b2")}
+    s, u_max = jnp.asarray(ctrl.scale[0]), ctrl.u_max
+    f = jax.jit(lambda x: mlp(p["W1"], p["b1"], p["W2"], p["b2"], s, x, u_max))
+    xs = [jnp.asarray(x) for x in states]
+    f(xs[0]).block_until_ready()
+    return per_call_us(lambda x: f(x).block_until_ready(), xs, repeat), jax.__version__
+
+
+def time_onnx(ctrl, states, X_batch, out, repeat):
+    try:
+        import onnxruntime as ort
+    except ImportError:
+        return None
+    (path,) = export_onnx(ctrl, out, name="rhnc_policy", precision="double")
+    opts = ort.SessionOptions()
+    opts.intra_op_num_threads = 1
+    sess = ort.InferenceSession(str(path), opts, providers=["CPUExecutionProvider"])
+    singles = [x[None, :] for x in states]
+    return {"single": per_call_us(lambda x: sess.run(None, {"x": x}), singles, repeat),
+            "batched": batch_us(lambda X: sess.run(None, {"x": X}), X_batch, repeat)}
+
+
+def time_c(ctrl, states, out: Path, repeat: int):
+    """Compile the timing harness with both exports; returns its figures and the object sizes."""
+    gcc = shutil.which("gcc")
+    if gcc is None:
+        return None
+    export_c(ctrl, out, name="rhnc_d", precision="double")
+    export_c(ctrl, out, name="rhnc_f", precision="float")
+    (out / "harness.c").write_text(HARNESS)
+    X = np.ascontiguousarray(np.resize(np.asarray(states), (4096, ctrl.n)), np.float64)
+    (out / "states.bin").write_bytes(X.tobytes())
+    sizes = {}
+    for name, prec in (("rhnc_d", "double"), ("rhnc_f", "float")):
+        obj = out / f"{name}.o"
+        subprocess.run([gcc, *CFLAGS, "-c", "-o", str(obj), str(out / f"{name}.c")], check=True)
+        if shutil.which("size"):  # Berkeley format: text data bss dec hex filename
+            text, data, bss = subprocess.run(["size", str(obj)], capture_output=True, text=True,
+                                             check=True).stdout.splitlines()[1].split()[:3]
+            sizes[prec] = {"text": int(text), "data": int(data), "bss": int(bss)}
+    subprocess.run([gcc, *CFLAGS, f"-I{out}", "-o", str(out / "harness"), str(out / "harness.c"),
+                    str(out / "rhnc_d.o"), str(out / "rhnc_f.o"), "-lm"], check=True)
+    res = json.loads(subprocess.run([str(out / "harness"), str(repeat), str(out / "states.bin")], check=True,
+                                    capture_output=True, text=True).stdout)
+    return res, sizes, subprocess.run([gcc, "--version"], capture_output=True, text=True).stdout.split("\n")[0]
+
+
+def accuracy(ctrl, out: Path, rng) -> dict:
+    """Largest |u - u_numpy| / U of C (double, float) and ONNX (double, float) on 10,000 typical states."""
+    X = rng.normal(size=(10_000, ctrl.n)) / ctrl.scale[0]
+    res = {}
+    if shutil.which("gcc"):
+        for prec, dtype in (("double", np.float64), ("float", np.float32)):
+            d = out / f"acc_{prec}"
+            export_c(ctrl, d, name="acc", precision=prec)
+            Xp = X.astype(dtype).astype(np.float64)
+            u, _ = evaluate_c(d, "acc", prec, Xp)
+            res[f"c_{prec}"] = float(np.abs(u - ctrl.control(Xp)).max() / ctrl.u_max)
+    try:
+        import onnxruntime as ort
+    except ImportError:
+        return res
+    for prec, dtype in (("double", np.float64), ("float", np.float32)):
+        (path,) = export_onnx(ctrl, out / f"onnx_{prec}", precision=prec)
+        Xp = X.astype(dtype)
+        u, _ = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"]).run(None, {"x": Xp})
+        res[f"onnx_{prec}"] = float(np.abs(u - ctrl.control(Xp.astype(np.float64))).max() / ctrl.u_max)
+    return res
+
+
+def op_count(ctrl) -> dict:
+    n, m, nu = ctrl.n, ctrl.m, ctrl.hidden
+    return {"tanh": nu + m, "multiply_adds": nu * n + m * nu, "other_flops": n + nu + m + m, "compares": 2 * n + n}
+
+
+def nmpc_step_times() -> dict | None:
+    """The online NMPC step time(s) recorded by bench_nmpc.py, in us, per task (None if not run)."""
+    path = RESULTS / "nmpc.json"
+    if not path.is_file():
+        return None
+    data = json.loads(path.read_text())
+    out = {}
+    for task, r in (data.get("tasks") or {}).items():
+        solver = r.get("nmpc_solver")
+        entry = ((r.get("survey") or {}).get("solvers") or {}).get(solver) or {}
+        if "step_time_us_median" in entry:
+            out[task] = {"solver": solver, "step_time_us_median": float(entry["step_time_us_median"])}
+    return out or None
+
+
+def section(d: dict) -> str:
+    t = d["time_per_call_us"]
+    rows = [("JAX, jitted, one state", t.get("jax_single")), ("NumPy runtime, one state", t["numpy_single"]),
+            (f"NumPy runtime, batch of {t['numpy_batched']['batch']}, per state", t["numpy_batched"]),
+            ("ONNX Runtime, one state", (t.get("onnx") or {}).get("single")),
+            (f"ONNX Runtime, batch, per state", (t.get("onnx") or {}).get("batched")),
+            ("C double (gcc -O2)", t.get("c_double")), ("C float (gcc -O2)", t.get("c_float"))]
+    c_d = (t.get("c_double") or {}).get("median")
+    md = ["## Deployment: time per call, footprint, accuracy\n",
+          f"Controller: {d['controller']} (n = {d['n']}, m = {d['m']}, nu = {d['hidden']} hidden units; stage 0). "
+          "Each back end evaluates `mu_0` on the same states, in one run; medians over repeated passes over "
+          f"{d['states']} different states. C: the generated code called by a harness compiled with "
+          f"`{' '.join(CFLAGS)}` ({d.get('gcc', 'gcc not found')}).\n",
+          "| back end | median [us] | best pass [us] | / C double |", "|---|---|---|---|"]
+    for label, v in rows:
+        if v:
+            md.append(f"| {label} | {v['median']:.3g} | {v['min']:.3g} | "
+                      f"{(v['median'] / c_d) if c_d else float('nan'):.3g} |")
+    f = d.get("floor")
+    if f:
+        md += ["", f"**Floor from the operation count**: one call is {f['ops']['tanh']} tanh and "
+               f"{f['ops']['multiply_adds']} multiply-adds; at the measured throughput of this machine "
+               f"(tanh {f['tanh_ns']:.2f} ns, tanhf {f['tanhf_ns']:.2f} ns, multiply-add {f['madd_ns']:.3f} ns) the "
+               f"floor is {f['double_ns']:.0f} ns in double and {f['float_ns']:.0f} ns in float: the C call takes "
+               f"{f['double_ratio']:.2f}x and {f['float_ratio']:.2f}x its floor."]
+    mem = d["memory"]
+    md += ["", f"**Footprint**: stage-0 weights {mem['weights_bytes_double']} bytes in double, "
+           f"{mem['weights_bytes_float']} in float; compiled object (text + data) "
+           + ", ".join(f"{k} {v['text'] + v['data']} bytes" for k, v in (mem.get("object") or {}).items())
+           + f"; files: controller .npz {mem['npz_bytes']} bytes, ONNX {mem.get('onnx_bytes', '-')}, "
+             f"JSON (all {d['stages']} stages) {mem['json_bytes']}."]
+    acc = d.get("accuracy") or {}
+    if acc:
+        md += ["", "**Accuracy** (largest `|u - u_numpy| / U` on 10,000 states): "
+               + ", ".join(f"{k.replace('_', ' ')} {v:.1e}" for k, v in acc.items()) + "."]
+    nm = d.get("nmpc")
+    if nm:
+        md += ["", "**Against online NMPC** (step time from `benchmarks/results/nmpc.json`): "
+               + "; ".join(f"{task}: {v['solver']} {v['step_time_us_median']:.0f} us per step = "
+                           f"{v['ratio_to_numpy_single']:.0f}x the NumPy call"
+                           + (f", {v['ratio_to_c_double']:.0f}x the C call" if "ratio_to_c_double" in v else "")
+                           for task, v in nm.items()) + "."]
+    else:
+        md += ["", "**Against online NMPC**: `benchmarks/results/nmpc.json` was not there when this ran "
+               "(run `benchmarks/bench_nmpc.py`, then this script, for the ratio)."]
+    return "\n".join(md)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--quick", action="store_true", help="short training and fewer timing passes")
+    ap.add_argument("--controller", type=Path, default=None, help="time this controller file instead of training one")
+    args = ap.parse_args()
+    repeat = 7 if args.quick else 25
+    rng = np.random.default_rng(0)
+    ctrl, label, npz = controller(args)
+    states = list(rng.normal(size=(1000, ctrl.n)) / ctrl.scale[0])
+    X = rng.normal(size=(10_000, ctrl.n)) / ctrl.scale[0]
+    out = Path(tempfile.mkdtemp())
+    times = {"numpy_single": per_call_us(ctrl.control, states, repeat),
+             "numpy_batched": batch_us(ctrl.control, X, repeat)}
+    jax_t, jax_version = time_jax(ctrl, states, repeat)
+    times["jax_single"] = jax_t
+    times["onnx"] = time_onnx(ctrl, states, X, out / "onnx", repeat)
+    data = {"quick": args.quick, "controller": label, "n": ctrl.n, "m": ctrl.m, "hidden": ctrl.hidden,
+            "stages": ctrl.stages, "states": len(states), "time_per_call_us": times}
+    c = time_c(ctrl, states, out / "c", 50 if args.quick else 400)
+    ops = op_count(ctrl)
+    w_count = ctrl.hidden * ctrl.n + ctrl.hidden + ctrl.m * ctrl.hidden + ctrl.m + ctrl.n
+    memory = {"weights": w_count, "weights_bytes_double": 8 * w_count, "weights_bytes_float": 4 * w_count}
+    if c:
+        res, sizes, data["gcc"] = c
+        times["c_double"] = {"median": res["c_double_ns"] / 1e3, "min": res["c_double_ns"] / 1e3}
+        times["c_float"] = {"median": res["c_float_ns"] / 1e3, "min": res["c_float_ns"] / 1e3}
+        floor_d = ops["tanh"] * res["tanh_ns"] + ops["multiply_adds"] * res["madd_ns"]
+        floor_f = ops["tanh"] * res["tanhf_ns"] + ops["multiply_adds"] * res["madd_ns"]
+        data["floor"] = {"ops": ops, "tanh_ns": res["tanh_ns"], "tanhf_ns": res["tanhf_ns"], "madd_ns": res["madd_ns"],
+                         "double_ns": floor_d, "float_ns": floor_f, "double_ratio": res["c_double_ns"] / floor_d,
+                         "float_ratio": res["c_float_ns"] / floor_f}
+        memory["object"] = sizes
+    memory["npz_bytes"] = npz.stat().st_size
+    memory["json_bytes"] = export_json(ctrl, out / "json")[0].stat().st_size
+    if (out / "onnx" / "rhnc_policy.onnx").exists():
+        memory["onnx_bytes"] = (out / "onnx" / "rhnc_policy.onnx").stat().st_size
+    data["memory"] = memory
+    data["accuracy"] = accuracy(ctrl, out / "acc", rng)
+    nm = nmpc_step_times()
+    if nm:
+        for v in nm.values():
+            v["ratio_to_numpy_single"] = v["step_time_us_median"] / times["numpy_single"]["median"]
+            if "c_double" in times:
+                v["ratio_to_c_double"] = v["step_time_us_median"] / times["c_double"]["median"]
+    data["nmpc"] = nm
+    data["jax_version"] = jax_version
+    write_result("deploy", data, section(data))
+    print(section(data))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,361 @@
+"""The neural receding horizon against online NMPC: suboptimality, closed loops, controller time.
+
+Used by ``rhnc bench`` and ``benchmarks/bench_nmpc.py``. For one task:
+
+1. **Solver survey**: every NMPC configuration of
+   :data:`rhnc.baselines.nmpc.SOLVERS` replays, warm-started step after step,
+   the states of one closed-loop run; each solve is timed and its cost compared
+   with the exact optimum at that state. The fastest configuration whose costs
+   all lie within ``correct_rtol`` of the optimum, with no failed solve, is the
+   NMPC baseline ("nmpc"); IPOPT is kept beside it ("nmpc_ipopt").
+2. **Suboptimality** of the networks on held-out initial states (not the
+   training or validation ones): per sample ``J_nn(x0) / J_opt(x0) - 1`` with
+   ``J_nn`` the finite-horizon cost of the ``T`` stage networks applied in turn
+   (NumPy runtime, float64) and ``J_opt`` the exact optimum
+   (:func:`rhnc.baselines.nmpc.optimum`); and ``E[J_nn] / E[J_opt] - 1``.
+3. **Closed loops**: the neural RH law, NMPC, IPOPT NMPC and a clipped PD law
+   (:class:`PDController`) on the same target motions and seeds, interleaved
+   in one process so their step times are comparable. Accumulated cost of a
+   run (:func:`closed_loop_cost`)::
+
+       J_cl = sum_{k=0}^{K-1} c(u_k) + ||x_{k+1}||^2_Q
+
+   on the *true* error states ``x_k = (p_target - p_ee, v_target - v_ee)``
+   (target velocity by central differences of the true positions, end-effector
+   velocity ``J(q) qdot``), with the task's ``c`` and stage weight ``Q``.
+"""
+
+from __future__ import annotations
+
+import shutil
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from .baselines.lq import lq_from_problem
+from .baselines.nmpc import NMPC, SOLVERS, optimum
+from .config import TaskConfig
+from .problem import Problem, build_problem
+from .simulate import ClosedLoop, simulate
+from .targets import MOTIONS, target_trajectory
+
+__all__ = ["BenchOptions", "QUICK", "FULL", "PDController", "pd_from_problem", "held_out_states", "network_costs",
+           "suboptimality", "closed_loop_cost", "survey_solvers", "compare_closed_loop", "bench_task", "plot_bench"]
+
+Log = Callable[[str], None]
+
+
+@dataclass(frozen=True)
+class BenchOptions:
+    """What one benchmark run covers.
+
+    Attributes
+    ----------
+    samples
+        Held-out initial states for the suboptimality.
+    motions, seeds, duration
+        Closed-loop runs: every motion with every seed, ``duration`` seconds each.
+    solvers
+        NMPC configurations surveyed (keys of :data:`~rhnc.baselines.nmpc.SOLVERS`).
+    survey_duration
+        Length [s] of the closed-loop run whose states the survey replays.
+    tols
+        Tolerances every solver is surveyed at; ``correct_rtol`` the largest
+        relative cost excess over the exact optimum a solve may have to count as correct.
+    """
+
+    samples: int = 1000
+    motions: tuple[str, ...] = MOTIONS
+    seeds: tuple[int, ...] = (0, 1, 2)
+    duration: float = 10.0
+    solvers: tuple[str, ...] = tuple(SOLVERS)
+    survey_duration: float = 4.0
+    tols: tuple[float, ...] = (1e-6, 1e-8)
+    correct_rtol: float = 1e-6
+
+
+# Compiled (+jit) variants join the survey where a C compiler is installed.
+_JIT = ("ipopt+jit", "fatrop+jit", "sqp-qrqp+jit") if shutil.which("gcc") else ()
+FULL = BenchOptions(solvers=tuple(SOLVERS) + _JIT)
+QUICK = BenchOptions(samples=500, motions=("lissajous", "random_accel", "jumps"), seeds=(0, 1), duration=5.0,
+                     solvers=("ipopt", "fatrop", "sqp-qrqp", "sqp-osqp") + _JIT[-1:], survey_duration=2.0)
+
+
+class PDController:
+    """The floor: ``u = clip(sum_j g_j e_j, -U, U)``, a fixed gain per derivative (``g = (Kp, Kd[, Ka])``).
+
+    With the simulation's pseudo-inverse resolved-rate mapping this is the
+    plain pseudo-inverse proportional-derivative controller.
+    """
+
+    def __init__(self, gains, nc: int, u_max: float):
+        self.gains = np.asarray(gains, dtype=float)
+        self.nc, self.u_max = nc, float(u_max)
+        self._K = np.kron(self.gains, np.eye(nc))
+
+    def control(self, x, stage: int = 0) -> np.ndarray:
+        x = np.asarray(x, dtype=float)
+        return np.clip(self._K @ np.where(np.isfinite(x), x, 0.0), -self.u_max, self.u_max)
+
+    __call__ = control
+
+
+def pd_from_problem(problem: Problem) -> PDController:
+    """PD gains from the first-stage Riccati gain of the task's linear-quadratic approximation.
+
+    ``u = -K_0 x`` is decoupled per axis, ``K_0 = -kron(g, I)``; ``g`` is read off the first axis.
+    """
+    K0 = lq_from_problem(problem).K[0]
+    return PDController(-K0[0, :: problem.nc], problem.nc, problem.u_max)
+
+
+def held_out_states(problem: Problem, count: int, seed: int) -> np.ndarray:
+    """``(count, n)`` initial states from the training law, on a key training never uses."""
+    import jax
+
+    key = jax.random.fold_in(jax.random.PRNGKey(seed), 0x0B5E7)  # training splits PRNGKey(seed); this folds in
+    return np.asarray(problem.sample_x0(key, count), dtype=float)
+
+
+def network_costs(controller, problem: Problem, x0: np.ndarray) -> np.ndarray:
+    """Finite-horizon cost ``(N,)`` of the stage networks applied in turn from each ``x0`` (NumPy runtime)."""
+    xs, us = [np.asarray(x0, dtype=float)], []
+    for t in range(problem.horizon):
+        us.append(controller.control(xs[-1], stage=t))
+        xs.append(problem.step(xs[-1], us[-1]))
+    return problem.rollout_cost(np.stack(us, 1), np.stack(xs, 1))
+
+
+def _quantiles(v: np.ndarray, prefix: str = "") -> dict:
+    return {f"{prefix}median": float(np.median(v)), f"{prefix}p95": float(np.percentile(v, 95)),
+            f"{prefix}p99": float(np.percentile(v, 99)), f"{prefix}worst": float(np.max(v))}
+
+
+def suboptimality(controller, problem: Problem, x0: np.ndarray) -> dict:
+    """Per-sample ``J_nn / J_opt - 1`` on ``x0`` ``(N, n)``: its distribution and ``E[J_nn] / E[J_opt] - 1``."""
+    j_nn = network_costs(controller, problem, x0)
+    opt = optimum(problem, x0)
+    s = j_nn / opt.cost - 1.0
+    return {"samples": int(len(x0)), **_quantiles(s), "min": float(s.min()),
+            "mean_ratio": float(np.mean(j_nn) / np.mean(opt.cost) - 1.0),
+            "optimum_failures": int(np.sum(~opt.success)), "j_nn_mean": float(np.mean(j_nn)),
+            "j_opt_mean": float(np.mean(opt.cost)), "per_sample": s.tolist()}
+
+
+def closed_loop_cost(run: ClosedLoop, problem: Problem, arm) -> float:
+    """Accumulated cost of a closed-loop run on its true error states (see the module docstring)."""
+    v_target = np.gradient(run.target, run.dt, axis=0)
+    v_ee = np.einsum("kij,kj->ki", np.stack([arm.jacob0(q) for q in run.q]), run.qd)
+    x = np.concatenate([run.target - run.ee, v_target - v_ee], axis=1)
+    return float(np.sum(problem.control_cost(run.u[:-1])) + np.sum(x[1:] ** 2 * problem.q))
+
+
+class _Recorder:
+    """Wraps a controller and keeps the states it was asked about."""
+
+    def __init__(self, inner):
+        self.inner, self.states = inner, []
+
+    def control(self, x, stage: int = 0):
+        self.states.append(np.array(x, dtype=float))
+        return self.inner.control(x)
+
+
+def survey_solvers(problem: Problem, cfg: TaskConfig, arm, solvers, *, duration: float, tols,
+                   correct_rtol: float, log: Log = print) -> dict:
+    """Time every NMPC configuration (solver x tolerance) on the same warm-started states; pick the fastest correct.
+
+    The states are those of a closed-loop 'jumps' run (the bound becomes active)
+    under IPOPT NMPC; each configuration replays them in order, warm-starting
+    itself, and each solve's cost is compared with the exact optimum there.
+
+    Returns
+    -------
+    dict
+        ``configs`` (per configuration: step-time quantiles in us, largest
+        relative cost excess, failures, ``correct``), ``fastest`` and
+        ``fastest_ipopt`` (each ``{"solver", "tol"}``), and the ``states``.
+    """
+    rec = _Recorder(NMPC(problem, "ipopt", tol=min(tols)))
+    _, target = target_trajectory(cfg, arm, kind="jumps", duration=duration, seed=0)
+    simulate(rec, arm, cfg, target)
+    states = np.stack(rec.states)
+    best = optimum(problem, states).cost
+    out = {}
+    for name in solvers:
+        for tol in tols:
+            ctrl = NMPC(problem, name, tol=tol)
+            times, costs = [], []
+            for x in states:
+                tic = time.perf_counter()
+                ctrl.control(x)
+                times.append(time.perf_counter() - tic)
+                costs.append(ctrl.last_solution().cost)
+            excess = np.array(costs) / best - 1.0
+            key = f"{name} tol={tol:g}"
+            out[key] = {"solver": name, "tol": tol, **_quantiles(1e6 * np.array(times), "step_time_us_"),
+                        "max_cost_excess": float(excess.max()), "failures": ctrl.failures,
+                        "correct": bool(ctrl.failures == 0 and excess.max() <= correct_rtol)}
+            log(f"  {key:22s} {out[key]['step_time_us_median']:9.1f} us/step (median)  "
+                f"cost excess <= {excess.max():.1e}  failures {ctrl.failures}")
+
+    def fastest(keys):
+        keys = [k for k in keys if out[k]["correct"]]
+        k = min(keys, key=lambda k: out[k]["step_time_us_median"]) if keys else None
+        return {"solver": out[k]["solver"], "tol": out[k]["tol"]} if k else {"solver": "ipopt", "tol": min(tols)}
+
+    return {"configs": out, "fastest": fastest(list(out)),
+            "fastest_ipopt": fastest([k for k in out if out[k]["solver"].startswith("ipopt")]), "states": states}
+
+
+def compare_closed_loop(controllers: dict, problem: Problem, cfg: TaskConfig, arm, *, motions, seeds,
+                        duration: float, log: Log = print) -> dict:
+    """Every controller on every (motion, seed), interleaved; metrics per run and pooled summaries."""
+    runs = {name: [] for name in controllers}
+    times = {name: [] for name in controllers}
+    for motion in motions:
+        for seed in seeds:
+            _, target = target_trajectory(cfg, arm, kind=motion, duration=duration, seed=seed)
+            for name, ctrl in controllers.items():
+                if hasattr(ctrl, "reset"):
+                    ctrl.reset()
+                run = simulate(ctrl, arm, cfg, target, seed=seed)
+                m = run.metrics
+                m = {k: m[k] for k in ("rms_error_m", "max_error_m", "effort", "joint_limit_violations",
+                                       "step_time_us_median", "step_time_us_p99", "step_time_us_max")}
+                runs[name].append({"motion": motion, "seed": seed, **m, "cost": closed_loop_cost(run, problem, arm),
+                                   "solver_failures": getattr(ctrl, "failures", 0)})
+                times[name].append(1e6 * run.step_time_s)
+            log(f"  {motion:13s} seed {seed}: " + "  ".join(f"{n} {runs[n][-1]['cost']:.5g}" for n in controllers))
+    summary = {}
+    for name in controllers:
+        r, us = runs[name], np.concatenate(times[name])
+        summary[name] = {"rms_error_m": float(np.mean([x["rms_error_m"] for x in r])),
+                         "max_error_m": float(np.max([x["max_error_m"] for x in r])),
+                         "effort": float(np.mean([x["effort"] for x in r])),
+                         "cost_total": float(np.sum([x["cost"] for x in r])),
+                         "solver_failures": int(np.sum([x["solver_failures"] for x in r])),
+                         **_quantiles(us, "step_time_us_")}
+    return {"runs": runs, "summary": summary, "step_times_us": {n: np.concatenate(t).tolist() for n, t in times.items()}}
+
+
+def bench_task(cfg: TaskConfig, controller, options: BenchOptions = FULL, *, arm=None, log: Log = print) -> dict:
+    """The whole comparison for one task and its trained ``controller`` (a :class:`rhnc.runtime.Controller`).
+
+    Returns
+    -------
+    dict
+        ``suboptimality_median``, ``suboptimality_p95``, ``suboptimality_worst``,
+        ``suboptimality_mean_ratio``, ``closed_loop_cost_ratio`` (neural over
+        NMPC, summed over the runs), ``step_time_ratio`` (NMPC over neural,
+        medians), ``step_times_us`` (raw per-step times of every controller),
+        and the survey, suboptimality and closed-loop records.
+    """
+    from .arms import make_arm
+
+    problem = build_problem(cfg)
+    arm = arm if arm is not None else make_arm(cfg.task.arm, **({"end_effector": cfg.task.end_effector}
+                                                              if cfg.task.arm == "icub" else {}))
+    log(f"{cfg.task.name}: NMPC solver survey ({options.survey_duration:g} s of 'jumps', warm-started)")
+    survey = survey_solvers(problem, cfg, arm, options.solvers, duration=options.survey_duration, tols=options.tols,
+                            correct_rtol=options.correct_rtol, log=log)
+    fastest, ipopt = survey["fastest"], survey["fastest_ipopt"]
+    log(f"  fastest correct: {fastest['solver']} (tol {fastest['tol']:g}); IPOPT: tol {ipopt['tol']:g}")
+    states = survey.pop("states")
+    on_loop = network_costs(controller, problem, states) / optimum(problem, states).cost - 1.0
+    tic = time.perf_counter()
+    sub = suboptimality(controller, problem, held_out_states(problem, options.samples, cfg.train.seed))
+    log(f"suboptimality on {options.samples} held-out x0: median {100 * sub['median']:.3f}%  "
+        f"p95 {100 * sub['p95']:.3f}%  worst {100 * sub['worst']:.3f}%  E-ratio {100 * sub['mean_ratio']:.3f}%  "
+        f"({time.perf_counter() - tic:.1f} s); on the {len(states)} closed-loop states of the survey: median "
+        f"{100 * np.median(on_loop):.3f}%  p95 {100 * np.percentile(on_loop, 95):.3f}%")
+    sub["closed_loop_states"] = {"states": int(len(states)), **_quantiles(on_loop), "per_sample": on_loop.tolist()}
+    controllers = {"neural": controller, "nmpc": NMPC(problem, fastest["solver"], tol=fastest["tol"])}
+    if fastest != ipopt:
+        controllers["nmpc_ipopt"] = NMPC(problem, ipopt["solver"], tol=ipopt["tol"])
+    controllers["pd"] = pd_from_problem(problem)
+    log(f"closed loops: {len(options.motions)} motions x {len(options.seeds)} seeds x {options.duration:g} s "
+        f"({', '.join(controllers)}); accumulated cost:")
+    cl = compare_closed_loop(controllers, problem, cfg, arm, motions=options.motions, seeds=options.seeds,
+                             duration=options.duration, log=log)
+    s = cl["summary"]
+    per_run = np.array([a["cost"] / b["cost"] for a, b in zip(cl["runs"]["neural"], cl["runs"]["nmpc"])])
+    result = {
+        "task": cfg.task.name, "nmpc_solver": fastest["solver"], "nmpc_tol": fastest["tol"], "nmpc_ipopt": ipopt,
+        "options": asdict(options),
+        "suboptimality_median": sub["median"], "suboptimality_p95": sub["p95"], "suboptimality_worst": sub["worst"],
+        "suboptimality_mean_ratio": sub["mean_ratio"],
+        "closed_loop_cost_ratio": s["neural"]["cost_total"] / s["nmpc"]["cost_total"],
+        "closed_loop_cost_ratio_runs": {"median": float(np.median(per_run)), "min": float(per_run.min()),
+                                        "max": float(per_run.max())},
+        "closed_loop_cost_ratio_pd": s["pd"]["cost_total"] / s["nmpc"]["cost_total"],
+        "step_time_ratio": s["nmpc"]["step_time_us_median"] / s["neural"]["step_time_us_median"],
+        **({"step_time_ratio_ipopt": s["nmpc_ipopt"]["step_time_us_median"] / s["neural"]["step_time_us_median"]}
+           if "nmpc_ipopt" in s else {}),
+        "closed_loop": {"summary": s, "runs": cl["runs"]},
+        "suboptimality": sub, "survey": survey, "step_times_us": cl["step_times_us"],
+    }
+    log(f"closed-loop cost neural/NMPC {result['closed_loop_cost_ratio']:.4f} (per run {per_run.min():.3f}.."
+        f"{per_run.max():.3f}), PD/NMPC "
+        f"{result['closed_loop_cost_ratio_pd']:.4f}; step time NMPC ({fastest['solver']})/neural {result['step_time_ratio']:.0f}x")
+    return result
+
+
+def plot_bench(result: dict, outdir: str | Path) -> list[Path]:
+    """Figures of one task's result: suboptimality distribution, step times, closed-loop costs."""
+    from .plots import _plt
+
+    plt, outdir, name = _plt(), Path(outdir), result["task"]
+    paths = []
+    sub = result["suboptimality"]
+    fig, ax = plt.subplots(figsize=(6, 4))
+    for values, label, color in ((sub["per_sample"], f"{sub['samples']} held-out x0 (training law)", "k"),
+                                 (sub["closed_loop_states"]["per_sample"], "states of a closed-loop run", "tab:blue")):
+        v = np.sort(np.maximum(100 * np.asarray(values), 1e-4))
+        ax.plot(v, np.arange(1, len(v) + 1) / len(v), color=color, label=label)
+    ax.axvline(1.0, color="tab:red", ls="--", lw=1, label="1% goal")
+    ax.set_xscale("log")
+    ax.set_xlabel("suboptimality J_nn / J_opt - 1 [%] (floored at 1e-4 %)")
+    ax.set_ylabel("cumulative fraction")
+    ax.set_title(f"{name}: median {100 * result['suboptimality_median']:.3f}% on held-out x0")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    paths.append(outdir / f"{name}_suboptimality.png")
+    fig.savefig(paths[-1], dpi=120)
+    plt.close(fig)
+
+    times = result["step_times_us"]
+    fig, ax = plt.subplots(figsize=(7, 4))
+    labels = list(times)
+    ax.boxplot([times[k] for k in labels], whis=(1, 99), showfliers=False)
+    ax.set_xticks(range(1, len(labels) + 1), [k if k != "nmpc" else f"nmpc ({result['nmpc_solver']})" for k in labels])
+    ax.set_yscale("log")
+    ax.set_ylabel("controller time per step [us]")
+    ax.set_title(f"{name}: per-step time (whiskers p1-p99); NMPC/neural {result['step_time_ratio']:.0f}x")
+    fig.tight_layout()
+    paths.append(outdir / f"{name}_step_time.png")
+    fig.savefig(paths[-1], dpi=120)
+    plt.close(fig)
+
+    runs = result["closed_loop"]["runs"]
+    keys = [(r["motion"], r["seed"]) for r in runs["nmpc"]]
+    fig, ax = plt.subplots(figsize=(max(6, 0.5 * len(keys) + 2), 4))
+    width = 0.8 / len(runs)
+    for i, (ctrl, rs) in enumerate(runs.items()):
+        ratio = [r["cost"] / b["cost"] for r, b in zip(rs, runs["nmpc"])]
+        ax.bar(np.arange(len(keys)) + i * width, ratio, width, label=ctrl)
+    ax.axhline(1.02, color="tab:red", ls="--", lw=1, label="+2% goal")
+    ax.set_xticks(np.arange(len(keys)) + 0.4 - width / 2, [f"{m}\n{s}" for m, s in keys], fontsize=7)
+    ax.set_ylabel("accumulated cost / NMPC's")
+    ratios = [r["cost"] / b["cost"] for rs in runs.values() for r, b in zip(rs, runs["nmpc"])]
+    ax.set_ylim(min(0.9, min(ratios) - 0.05), max(1.1, min(3.0, max(ratios) + 0.05)))
+    ax.set_title(f"{name}: closed-loop cost relative to NMPC")
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    paths.append(outdir / f"{name}_closed_loop_cost.png")
+    fig.savefig(paths[-1], dpi=120)
+    plt.close(fig)
+    return paths

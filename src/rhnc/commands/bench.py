@@ -1,0 +1,96 @@
+"""``rhnc bench [--quick] -o DIR``: the neural receding horizon against online NMPC, side by side."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from . import nonneg_int, positive_float, positive_int
+from ..errors import InputError
+
+HELP = "compare the trained networks with online NMPC (CasADi): suboptimality, closed loops, controller time"
+
+
+def _names(allowed):
+    def parse(text: str) -> tuple[str, ...]:
+        names = tuple(s.strip() for s in text.split(",") if s.strip())
+        bad = [s for s in names if s not in allowed]
+        if bad or not names:
+            raise argparse.ArgumentTypeError(f"must be a comma-separated list of {', '.join(allowed)}; got {text!r}")
+        return names
+
+    return parse
+
+
+def register(sub) -> None:
+    from ..baselines.nmpc import SOLVERS
+    from ..targets import MOTIONS
+
+    p = sub.add_parser("bench", help=HELP, description=HELP + ". Trains each task (or loads --controller), surveys "
+                       "the NMPC solvers and keeps the fastest correct one, measures the suboptimality on held-out "
+                       "initial states against the exact optimum, runs neural, NMPC, IPOPT NMPC and PD in closed loop "
+                       "on the same targets, and writes DIR/bench.json and DIR/<task>_*.png. --quick takes a couple "
+                       "of minutes.", formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p.add_argument("-o", "--output", required=True, metavar="DIR", help="output directory")
+    p.add_argument("--quick", action="store_true", help="fewer motions, seeds and solvers, shorter runs")
+    src = p.add_mutually_exclusive_group()
+    src.add_argument("--config", action="append", default=None, metavar="FILE",
+                     help="task file to train and benchmark (repeatable; default configs/planar_track.toml)")
+    src.add_argument("--controller", action="append", default=None, metavar="FILE",
+                     help="benchmark this trained controller file instead of training (repeatable)")
+    p.add_argument("--steps", type=positive_int, default=None, help="training steps (default: the config's)")
+    p.add_argument("--samples", type=positive_int, default=None, help="held-out initial states for the suboptimality")
+    p.add_argument("--duration", type=positive_float, default=None, help="length of each closed-loop run [s]")
+    p.add_argument("--seeds", type=positive_int, default=None, help="seeds per target motion (0..N-1)")
+    p.add_argument("--motions", type=_names(MOTIONS), default=None, help="comma-separated target motions")
+    p.add_argument("--solvers", type=_names(tuple(SOLVERS)), default=None, help="comma-separated NMPC solvers to survey")
+    p.add_argument("--survey-duration", type=positive_float, default=None, help="length of the survey run [s]")
+    p.add_argument("--seed", type=nonneg_int, default=None, help="training seed (default: the config's)")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    from dataclasses import replace
+
+    from ..bench import FULL, QUICK, bench_task, plot_bench
+    from ..config import load_config, with_overrides
+    from ..io import ControllerData
+    from ..outputs import write_json
+    from ..runtime import Controller, load
+    from ..train import train
+
+    try:
+        import casadi  # noqa: F401
+    except ImportError:
+        raise InputError("rhnc bench needs CasADi: pip install 'rhnc[mpc]'") from None
+    options = QUICK if args.quick else FULL
+    given = {"samples": args.samples, "duration": args.duration, "motions": args.motions, "solvers": args.solvers,
+             "survey_duration": args.survey_duration,
+             "seeds": tuple(range(args.seeds)) if args.seeds else None}
+    options = replace(options, **{k: v for k, v in given.items() if v is not None})
+    out = Path(args.output)
+    out.mkdir(parents=True, exist_ok=True)
+
+    controllers = []
+    if args.controller:
+        controllers = [load(path) for path in args.controller]
+    else:
+        for path in args.config or ["configs/planar_track.toml"]:
+            cfg = load_config(path)
+            over = {k: v for k, v in {"train.steps": args.steps, "train.seed": args.seed}.items() if v is not None}
+            cfg = with_overrides(cfg, over) if over else cfg
+            print(f"training {cfg.task.name} ({cfg.train.steps} steps)")
+            trained = train(cfg)
+            print(f"  {trained.wall_time_s:.1f} s, validation cost {trained.val_cost:.5g}")
+            controllers.append(Controller(ControllerData(config=cfg, params=trained.params, scale=trained.scale,
+                                                         training={"steps": trained.steps_done,
+                                                                   "wall_time_s": trained.wall_time_s})))
+    results = {}
+    for ctrl in controllers:
+        r = bench_task(ctrl.config, ctrl, options)
+        r["training"] = ctrl.training
+        results[ctrl.config.task.name] = r
+        plot_bench(r, out)
+    write_json({"tasks": results}, out / "bench.json")
+    print(f"wrote {out / 'bench.json'} and figures {out}/<task>_suboptimality.png, _step_time.png, _closed_loop_cost.png")
+    return 0

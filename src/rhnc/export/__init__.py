@@ -1,0 +1,39 @@
+"""Deployment forms of a trained controller: C99 source, ONNX graph, JSON.
+
+Each takes a :class:`rhnc.runtime.Controller` and writes into a directory:
+
+``c``     ``<name>.h``, ``<name>.c`` (``mu_0`` in float or double), ``main.c``, ``Makefile`` (:mod:`rhnc.export.c`)
+``onnx``  ``<name>.onnx`` (``mu_0``; needs ``onnx``) (:mod:`rhnc.export.onnx`)
+``json``  ``<name>.json`` (every stage, with the config and layout) (:mod:`rhnc.export.json`)
+
+C and ONNX hold only ``mu_0``, the receding-horizon law used on line; JSON
+holds all ``T`` stages. ``rhnc export FILE --format c|onnx|json -o DIR`` is
+the command line.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from .c import PRECISIONS, export_c
+from .json import export_json
+from .onnx import export_onnx
+
+__all__ = ["FORMATS", "PRECISIONS", "export", "export_c", "export_onnx", "export_json"]
+
+FORMATS = ("c", "onnx", "json")
+
+
+def export(ctrl, fmt: str, out_dir: str | Path, name: str = "rhnc_policy", precision: str = "double",
+           source: str = "") -> list[Path]:
+    """Write ``ctrl`` in format ``fmt`` (one of :data:`FORMATS`) into ``out_dir``; returns the files written.
+
+    ``precision`` (``"double"`` or ``"float"``) applies to C and ONNX; JSON always holds doubles.
+    """
+    if fmt == "c":
+        return export_c(ctrl, out_dir, name, precision, source)
+    if fmt == "onnx":
+        return export_onnx(ctrl, out_dir, name, precision, source)
+    if fmt == "json":
+        return export_json(ctrl, out_dir, name, source)
+    raise ValueError(f"format must be one of {FORMATS}, got {fmt!r}")

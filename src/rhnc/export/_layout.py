@@ -1,0 +1,53 @@
+"""What every export documents: the state layout and units, the command, the bound, the scaling, the formula."""
+
+from __future__ import annotations
+
+import keyword
+import re
+
+import numpy as np
+
+from ..errors import InputError
+from ..policy import INPUT_CLIP
+
+__all__ = ["FORMULA", "state_layout", "command_layout", "stage_arrays", "check_name"]
+
+FORMULA = ("z = clip(s * x, -C, C);  h = tanh(W1 z + b1);  u = U * tanh(W2 h + b2)  "
+           "(s the input scaling, C = %g the input clip, U the bound; a state with a non-finite component "
+           "gets u = 0)" % INPUT_CLIP)
+
+_DERIVATIVES = (("p", "position", "m"), ("v", "velocity", "m/s"), ("a", "acceleration", "m/s^2"))
+_COMMANDS = {2: ("acceleration", "m/s^2"), 3: ("jerk", "m/s^3")}
+_C_KEYWORDS = frozenset("auto break case char const continue default do double else enum extern float for goto if "
+                        "inline int long register restrict return short signed sizeof static struct switch typedef "
+                        "union unsigned void volatile while main".split())
+
+
+def state_layout(cfg) -> list[dict]:
+    """One entry per state component: ``index``, ``name``, ``unit``, ``meaning`` (laid out by derivative)."""
+    axes = "xyz"[: cfg.nc]
+    return [{"index": k * cfg.nc + j, "name": f"e_{sym}_{ax}", "unit": unit,
+             "meaning": f"{word} error along {ax}: target minus end effector, arm base frame"}
+            for k, (sym, word, unit) in enumerate(_DERIVATIVES[: cfg.task.order]) for j, ax in enumerate(axes)]
+
+
+def command_layout(cfg) -> list[dict]:
+    """One entry per command component: ``index``, ``name``, ``unit``, ``meaning``."""
+    word, unit = _COMMANDS[cfg.task.order]
+    return [{"index": j, "name": f"u_{ax}", "unit": unit, "meaning": f"Cartesian {word} command along {ax}"}
+            for j, ax in enumerate("xyz"[: cfg.nc])]
+
+
+def stage_arrays(ctrl, stage: int = 0) -> dict[str, np.ndarray]:
+    """``W1 (nu, n)``, ``b1 (nu,)``, ``W2 (m, nu)``, ``b2 (m,)``, ``scale (n,)`` of one stage, float64."""
+    out = {k: np.asarray(ctrl.params[k][stage], np.float64) for k in ("W1", "b1", "W2", "b2")}
+    out["scale"] = np.asarray(ctrl.scale[stage], np.float64)
+    return out
+
+
+def check_name(name: str) -> str:
+    """``name`` if it can prefix C identifiers and file names, else an :class:`InputError`."""
+    if not re.fullmatch(r"[A-Za-z_][A-Za-z0-9_]{0,39}", name) or name in _C_KEYWORDS or keyword.iskeyword(name):
+        raise InputError(f"--name must be a C identifier of at most 40 letters, digits and '_' "
+                         f"(not a keyword), got {name!r}")
+    return name

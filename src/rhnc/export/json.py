@@ -1,0 +1,86 @@
+"""JSON export of every stage network with its metadata, for a browser or another language.
+
+The file (``format`` ``"rhnc-policy-json"``, ``version`` 1) holds: ``n``,
+``m``, ``hidden``, ``stages``, ``u_max``, ``dt``, ``input_clip``,
+``formula``; ``state`` and ``command`` (index, name, unit, meaning of each
+component); ``networks``, one object per stage ``t`` (``networks[0]`` is
+``mu_0``, the receding-horizon law) with ``W1`` (``hidden`` rows of ``n``),
+``b1``, ``W2`` (``m`` rows of ``hidden``), ``b2``, ``scale``; ``config`` (the
+task config), ``training`` (steps, wall time, validation and reference costs)
+and ``source``. Numbers are written with 17 significant digits, so reading
+them back gives the weights bit for bit (:func:`load_json`).
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from ..config import config_from_dict, config_to_dict
+from ..errors import ConfigError, ControllerFileError
+from ..io import ControllerData, check_arrays
+from ..policy import INPUT_CLIP, PARAM_NAMES
+from ._layout import FORMULA, check_name, command_layout, state_layout
+
+__all__ = ["FORMAT", "VERSION", "policy_json", "export_json", "load_json"]
+
+FORMAT = "rhnc-policy-json"
+VERSION = 1
+_ARRAYS = PARAM_NAMES + ("scale",)
+
+
+def policy_json(ctrl, source: str = "") -> dict:
+    """The JSON document (a dict of plain values) for a :class:`rhnc.runtime.Controller`."""
+    arrays = dict(ctrl.params, scale=ctrl.scale)
+    training = {k: ctrl.training.get(k) for k in ("steps", "wall_time_s", "val_cost", "reference_cost")}
+    return {
+        "format": FORMAT, "version": VERSION, "source": source,
+        "n": ctrl.n, "m": ctrl.m, "hidden": ctrl.hidden, "stages": ctrl.stages, "u_max": ctrl.u_max, "dt": ctrl.dt,
+        "input_clip": INPUT_CLIP, "formula": FORMULA,
+        "state": state_layout(ctrl.config), "command": command_layout(ctrl.config),
+        "networks": [{"stage": t, **{k: np.asarray(arrays[k][t], np.float64).tolist() for k in _ARRAYS}}
+                     for t in range(ctrl.stages)],
+        "config": config_to_dict(ctrl.config), "training": training,
+    }
+
+
+def export_json(ctrl, out_dir: str | Path, name: str = "rhnc_policy", source: str = "") -> list[Path]:
+    """Write ``out_dir/<name>.json`` (see :func:`policy_json`)."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    path = out / f"{check_name(name)}.json"
+    path.write_text(json.dumps(policy_json(ctrl, source), allow_nan=False) + "\n")
+    return [path]
+
+
+def load_json(path: str | Path) -> ControllerData:
+    """Read a policy JSON file back, validated like a controller file (:func:`rhnc.io.check_arrays`).
+
+    ``rhnc.runtime.Controller(load_json(path))`` evaluates it.
+
+    Raises
+    ------
+    ControllerFileError
+        If the file is unreadable, not ours, from a newer version or malformed.
+    """
+    where = str(path)
+    try:
+        doc = json.loads(Path(path).read_text())
+        if not isinstance(doc, dict) or doc.get("format") != FORMAT:
+            raise ControllerFileError(f"{where}: not an rhnc policy JSON file")
+        if not isinstance(doc.get("version"), int) or doc["version"] > VERSION:
+            raise ControllerFileError(f"{where}: policy JSON version {doc.get('version')!r}; this rhnc reads {VERSION}")
+        config = config_from_dict(doc["config"])
+        nets = doc["networks"]
+        arrays = {k: np.array([net[k] for net in nets], dtype=np.float64) for k in _ARRAYS}
+    except ControllerFileError:
+        raise
+    except ConfigError as exc:
+        raise ControllerFileError(f"{where}: its task config is invalid ({exc})") from None
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise ControllerFileError(f"{where}: not a readable policy JSON file ({exc.__class__.__name__}: {exc})") from None
+    check_arrays(where, config, arrays)
+    return ControllerData(config=config, params={k: arrays[k] for k in PARAM_NAMES}, scale=arrays["scale"],
+                          training=dict(doc.get("training") or {}))

@@ -1,0 +1,94 @@
+"""ONNX graph of the receding-horizon law ``mu_0`` (needs the ``onnx`` package: ``pip install 'rhnc[export]'``).
+
+Input ``x``: ``(batch, n)`` float or double (one state is a batch of one).
+Outputs ``u``: ``(batch, m)``, finite, ``|u_j| <= U``, zero on rows with a
+non-finite component; ``ok``: ``(batch,)`` bool, ``False`` on those rows. The
+graph's doc string and metadata give the state layout, units and bound.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import InputError
+from ..policy import INPUT_CLIP
+from ._layout import FORMULA, check_name, command_layout, stage_arrays, state_layout
+
+__all__ = ["OPSET", "onnx_model", "export_onnx"]
+
+OPSET = 17
+
+
+def _onnx():
+    try:
+        import onnx
+    except ImportError:
+        raise InputError("--format onnx needs the onnx package: pip install 'rhnc[export]'") from None
+    return onnx
+
+
+def onnx_model(ctrl, name: str = "rhnc_policy", precision: str = "double", source: str = ""):
+    """The ONNX ``ModelProto`` of ``mu_0`` for a :class:`rhnc.runtime.Controller`, checked by ``onnx.checker``."""
+    onnx = _onnx()
+    from onnx import TensorProto, helper, numpy_helper
+
+    name = check_name(name)
+    dtype = {"double": np.float64, "float": np.float32}[precision]
+    elem = {"double": TensorProto.DOUBLE, "float": TensorProto.FLOAT}[precision]
+    w = stage_arrays(ctrl, 0)
+    u_max = np.asarray(ctrl.u_max, dtype)
+    if float(u_max) > ctrl.u_max:  # keep |u| <= U in double too
+        u_max = np.nextafter(u_max, dtype(0))
+    consts = {"s": w["scale"], "W1T": w["W1"].T, "b1": w["b1"], "W2T": w["W2"].T, "b2": w["b2"],
+              "clip_lo": np.asarray(-INPUT_CLIP), "clip_hi": np.asarray(INPUT_CLIP), "U": u_max, "zero": np.asarray(0.0)}
+    inits = [numpy_helper.from_array(np.ascontiguousarray(v, dtype), k) for k, v in consts.items()]
+    node = helper.make_node
+    nodes = [
+        node("IsNaN", ["x"], ["nan"]), node("IsInf", ["x"], ["inf"]), node("Or", ["nan", "inf"], ["bad"]),
+        node("Not", ["bad"], ["finite"]),
+        node("Where", ["finite", "x", "zero"], ["x_safe"]),            # non-finite entries -> 0 before the net
+        node("Cast", ["finite"], ["finite_t"], to=elem),
+        node("ReduceMin", ["finite_t"], ["row_ok_t"], axes=[1], keepdims=1),
+        node("Cast", ["row_ok_t"], ["row_ok"], to=TensorProto.BOOL),
+        node("ReduceMin", ["finite_t"], ["ok_t"], axes=[1], keepdims=0),
+        node("Cast", ["ok_t"], ["ok"], to=TensorProto.BOOL),
+        node("Mul", ["x_safe", "s"], ["sx"]), node("Clip", ["sx", "clip_lo", "clip_hi"], ["z"]),
+        node("MatMul", ["z", "W1T"], ["a1"]), node("Add", ["a1", "b1"], ["a1b"]), node("Tanh", ["a1b"], ["h"]),
+        node("MatMul", ["h", "W2T"], ["a2"]), node("Add", ["a2", "b2"], ["a2b"]), node("Tanh", ["a2b"], ["t2"]),
+        node("Mul", ["t2", "U"], ["u_net"]),
+        node("Where", ["row_ok", "u_net", "zero"], ["u"]),
+    ]
+    layout = {"state": state_layout(ctrl.config), "command": command_layout(ctrl.config)}
+    doc = (f"rhnc receding-horizon controller, stage 0 (mu_0) of {ctrl.stages}, task '{ctrl.config.task.name}', "
+           f"dt = {ctrl.dt:g} s, from {source or 'a controller file'}. Input x (batch, {ctrl.n}): "
+           + ", ".join(f"{s['name']} [{s['unit']}]" for s in layout["state"])
+           + f". Output u (batch, {ctrl.m}): " + ", ".join(f"{c['name']} [{c['unit']}]" for c in layout["command"])
+           + f", |u_j| <= U = {float(u_max)!r}; ok (batch,) false where x had a non-finite entry (u = 0 there). "
+           + FORMULA)
+    graph = helper.make_graph(
+        nodes, name, [helper.make_tensor_value_info("x", elem, ["batch", ctrl.n])],
+        [helper.make_tensor_value_info("u", elem, ["batch", ctrl.m]),
+         helper.make_tensor_value_info("ok", TensorProto.BOOL, ["batch"])],
+        initializer=inits, doc_string=doc)
+    model = helper.make_model(graph, producer_name="rhnc", opset_imports=[helper.make_opsetid("", OPSET)],
+                              doc_string=doc)
+    model.ir_version = 8  # the IR of opset 17, readable by onnxruntime >= 1.11
+    helper.set_model_props(model, {"n": str(ctrl.n), "m": str(ctrl.m), "u_max": repr(float(u_max)),
+                                   "dt": repr(ctrl.dt), "stage": "0", "stages": str(ctrl.stages),
+                                   "layout": json.dumps(layout)})
+    onnx.checker.check_model(model, full_check=True)
+    return model
+
+
+def export_onnx(ctrl, out_dir: str | Path, name: str = "rhnc_policy", precision: str = "double",
+                source: str = "") -> list[Path]:
+    """Write ``out_dir/<name>.onnx`` (see :func:`onnx_model`)."""
+    model = onnx_model(ctrl, name, precision, source)
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    path = out / f"{name}.onnx"
+    path.write_bytes(model.SerializeToString())
+    return [path]

@@ -1,0 +1,112 @@
+"""Command line smoke runs on tiny budgets, with outputs checked against the files they write."""
+
+import csv
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from rhnc.cli import COMMANDS, main
+
+from conftest import PLANAR
+
+
+def _tiny_config(tmp_path):
+    text = open(PLANAR).read().replace("steps = 3000", "steps = 40").replace("validation = 2048", "validation = 64")
+    path = tmp_path / "tiny.toml"
+    path.write_text(text)
+    return path
+
+
+def test_train_then_track_a_csv_target(tmp_path, capsys):
+    cfg = _tiny_config(tmp_path)
+    ctrl = tmp_path / "c.npz"
+    assert main(["train", str(cfg), "-o", str(ctrl), "--steps", "30", "--seed", "2", "--quiet"]) == 0
+    assert "wrote" in capsys.readouterr().out
+    target = tmp_path / "target.csv"
+    ts = np.array([0.0, 0.3, 1.1, 2.0])
+    with open(target, "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["t", "x", "y"])
+        for t in ts:
+            w.writerow([t, 0.12 + 0.05 * np.sin(t), 0.1 + 0.04 * t])
+    out = tmp_path / "run"
+    assert main(["track", str(ctrl), "--target-file", str(target), "-o", str(out)]) == 0
+    rows = np.genfromtxt(out / "trajectory.csv", delimiter=",", names=True)
+    for col in ("t", "target_x", "target_y", "ee_x", "ee_y", "q1", "q2", "qd1", "qd2", "u_x", "u_y"):
+        assert col in rows.dtype.names
+    assert len(rows) == 101  # 2 s at 50 Hz, both ends
+    np.testing.assert_allclose(rows["target_x"][15], 0.12 + 0.05 * np.sin(0.3), atol=1e-9)  # t = 0.3 is a sample
+    err = np.hypot(rows["target_x"] - rows["ee_x"], rows["target_y"] - rows["ee_y"])
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["rms_error_m"] == pytest.approx(np.sqrt(np.mean(err**2)), rel=1e-6)
+    assert m["max_error_m"] == pytest.approx(err.max(), rel=1e-6)
+    assert m["joint_limit_violations"] == 0 and m["steps"] == 100
+    assert (out / "tracking.png").stat().st_size > 10_000
+
+
+def test_resume_continues_a_checkpoint(tmp_path):
+    cfg = _tiny_config(tmp_path)
+    ctrl = tmp_path / "c.npz"
+    assert main(["train", str(cfg), "-o", str(ctrl), "--steps", "20", "--quiet"]) == 0
+    more = tmp_path / "more.npz"
+    assert main(["train", str(cfg), "-o", str(more), "--steps", "40", "--resume", str(ctrl), "--quiet"]) == 0
+    from rhnc.io import load_controller
+
+    assert load_controller(more).training["steps"] == 40
+
+
+@pytest.mark.parametrize("edit, message", [
+    (("horizon = 25", "horizon = 0"), "dynamics.horizon: must be >= 1"),
+    (("[bounds]\nu_max = 3.0", "[bounds]"), "bounds.u_max: missing required field"),
+    (("energy = \"quadratic_quartic\"", "energy = \"cubic\""), "cost.energy: must be one of"),
+])
+def test_bad_config_gives_one_clear_line(tmp_path, capsys, edit, message):
+    text = open(PLANAR).read()
+    assert edit[0] in text
+    bad = tmp_path / "bad.toml"
+    bad.write_text(text.replace(*edit))
+    assert main(["train", str(bad), "-o", str(tmp_path / "x.npz"), "--quiet"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("rhnc: error: ") and message in err[0]
+    assert not (tmp_path / "x.npz").exists()
+
+
+def test_bad_target_file_and_arguments(tmp_path, capsys, small_controller_file):
+    bad = tmp_path / "t.csv"
+    bad.write_text("time,x,y\n0,0,0\n")
+    assert main(["track", str(small_controller_file), "--target-file", str(bad), "-o", str(tmp_path / "o")]) == 2
+    assert "header must be 't,x,y'" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as exc:
+        main(["track", str(small_controller_file), "--duration", "-1", "-o", str(tmp_path / "o")])
+    assert exc.value.code == 2
+    assert "must be a finite number > 0" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("command", COMMANDS)
+def test_every_command_explains_its_options(command, capsys):
+    with pytest.raises(SystemExit) as exc:
+        main([command, "--help"])
+    assert exc.value.code == 0
+    out = capsys.readouterr().out
+    assert out.startswith("usage: rhnc " + command)
+    assert out.count("--") >= 2
+
+
+def test_entry_point_runs_in_a_fresh_process(tmp_path):
+    res = subprocess.run([sys.executable, "-m", "rhnc.cli", "track", str(tmp_path / "none.npz"), "-o", str(tmp_path)],
+                         capture_output=True, text=True)
+    assert res.returncode == 2
+    assert res.stderr.strip() == f"rhnc: error: {tmp_path / 'none.npz'}: no such controller file"
+
+
+def test_demo_smoke(tmp_path):
+    out = tmp_path / "demo"
+    assert main(["demo", "-o", str(out), "--steps", "30"]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert set(summary) == {"random_accel", "turns", "jumps", "lissajous", "static"}
+    assert all(m["joint_limit_violations"] == 0 for m in summary.values())
+    assert (out / "lissajous" / "tracking.gif").stat().st_size > 10_000
+    assert (out / "training.png").exists()

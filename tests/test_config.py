@@ -1,0 +1,80 @@
+"""Task config validation: every wrong or missing field is named, with what is allowed."""
+
+import tomllib
+
+import pytest
+
+from rhnc.config import config_from_dict, config_to_dict, load_config, with_overrides
+from rhnc.errors import ConfigError
+
+from conftest import PLANAR
+
+
+def _data():
+    with open(PLANAR, "rb") as fh:
+        return tomllib.load(fh)
+
+
+def test_shipped_config_loads_and_round_trips(planar_cfg):
+    assert planar_cfg.task.arm == "planar" and planar_cfg.nc == 2
+    assert config_from_dict(config_to_dict(planar_cfg)) == planar_cfg
+
+
+@pytest.mark.parametrize("section, key, value, message", [
+    ("dynamics", "discretisation", "rk4", "dynamics.discretisation: must be one of 'exact', 'euler', got 'rk4'"),
+    ("dynamics", "dt", -0.01, "dynamics.dt: must be > 0.0 and <= 1.0, got -0.01"),
+    ("dynamics", "horizon", 2.5, "dynamics.horizon: must be a int"),
+    ("cost", "r", -1, "cost.r: must be >= 0.0, got -1.0"),
+    ("bounds", "u_max", "big", "bounds.u_max: must be a float"),
+    ("train", "optimizer", "lbfgs", "train.optimizer: must be one of 'adam', 'sgd'"),
+    ("train", "steps", True, "train.steps: must be a int"),
+    ("dynamics", "dt", float("nan"), "dynamics.dt: must be a number, got NaN"),
+])
+def test_wrong_field_is_named(section, key, value, message):
+    data = _data()
+    data[section][key] = value
+    with pytest.raises(ConfigError) as err:
+        config_from_dict(data)
+    assert message in str(err.value)
+
+
+def test_missing_and_unknown_fields_are_named():
+    data = _data()
+    del data["bounds"]["u_max"]
+    with pytest.raises(ConfigError, match=r"bounds\.u_max: missing required field"):
+        config_from_dict(data)
+    data = _data()
+    data["cost"]["weight"] = 1.0
+    with pytest.raises(ConfigError, match=r"cost\.weight: unknown field; allowed: kind, energy"):
+        config_from_dict(data)
+    data = _data()
+    del data["dynamics"]
+    with pytest.raises(ConfigError, match=r"\[dynamics\]: missing required section"):
+        config_from_dict(data)
+    data = _data()
+    data["extras"] = {}
+    with pytest.raises(ConfigError, match=r"\[extras\]: unknown section"):
+        config_from_dict(data)
+
+
+def test_bad_files_are_refused(tmp_path):
+    with pytest.raises(ConfigError, match="no such config file"):
+        load_config(tmp_path / "missing.toml")
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[task\nname = 1")
+    with pytest.raises(ConfigError, match="not valid TOML"):
+        load_config(bad)
+
+
+def test_overrides_are_validated(planar_cfg):
+    assert with_overrides(planar_cfg, {"train.steps": 7}).train.steps == 7
+    with pytest.raises(ConfigError, match="train.steps: must be >= 1"):
+        with_overrides(planar_cfg, {"train.steps": 0})
+    with pytest.raises(ConfigError, match="nosuch: unknown field"):
+        with_overrides(planar_cfg, {"nosuch": 1})
+
+
+def test_defaults_fill_optional_sections():
+    data = {k: v for k, v in _data().items() if k in ("task", "dynamics", "cost", "bounds")}
+    cfg = config_from_dict(data)
+    assert cfg.train.optimizer == "adam" and cfg.dynamics.discretisation == "exact"

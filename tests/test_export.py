@@ -1,0 +1,195 @@
+"""Exports against the NumPy runtime: compiled C (double and float), ONNX via onnxruntime, JSON round trip."""
+
+import json
+import math
+import re
+import shutil
+import subprocess
+
+import numpy as np
+import pytest
+
+from rhnc import runtime
+from rhnc.cli import main
+from rhnc.errors import ControllerFileError, InputError
+from rhnc.export import export_c, export_json, export_onnx
+from rhnc.export.c_harness import CFLAGS, evaluate_c
+from rhnc.export.json import load_json
+
+GCC = shutil.which("gcc")
+STRICT = list(CFLAGS) + ["-pedantic", "-Wconversion", "-Wdouble-promotion", "-Wshadow", "-Wstrict-prototypes"]
+needs_gcc = pytest.mark.skipif(GCC is None, reason="gcc not installed")
+
+@pytest.fixture(scope="module")
+def ctrl(small_controller_file):
+    return runtime.load(small_controller_file)
+
+
+@pytest.fixture(scope="module")
+def states(ctrl):
+    """>= 10,000 states: typical, wide-ranging (subnormal to 1e308), with NaN/inf entries, and edge values."""
+    rng = np.random.default_rng(7)
+    n, s = ctrl.n, ctrl.scale[0]
+    typical = rng.normal(size=(6000, n)) / s * rng.choice([0.01, 0.3, 1.0, 3.0], size=(6000, 1))
+    wide = rng.choice([-1.0, 1.0], size=(2000, n)) * 10.0 ** rng.uniform(-320, 308, size=(2000, n))
+    bad = rng.normal(size=(2000, n)) / s
+    hit = rng.random((2000, n)) < 0.4
+    hit[np.arange(2000), rng.integers(n, size=2000)] = True  # at least one non-finite entry per row
+    bad[hit] = rng.choice([np.nan, np.inf, -np.inf], size=int(hit.sum()))
+    edges = np.array([[0.0] * n, [-0.0] * n, [5e-324] * n, [1.7976931348623157e308] * n,
+                      [-1.7976931348623157e308] * n, [1e6 / s.max()] * n, [3.4e38] * n, [-3.5e38] * n])
+    return np.concatenate([typical, wide, bad, edges])
+
+
+def _to_precision(X, precision):
+    """The states a caller of the float version passes (values beyond float range become +-inf)."""
+    if precision == "double":
+        return X
+    with np.errstate(over="ignore"):
+        return X.astype(np.float32).astype(np.float64)
+
+
+def _check_against_runtime(ctrl, X, u, ok, rtol):
+    """Compare a back end's (u, ok) with the NumPy runtime: relative tolerance, U as the scale near zero."""
+    ref, ref_ok = ctrl.control(X, return_status=True)
+    np.testing.assert_array_equal(ok, ref_ok)
+    np.testing.assert_array_equal(u[~ref_ok], 0.0)
+    assert np.all(np.isfinite(u)) and np.all(np.abs(u) <= ctrl.u_max)
+    np.testing.assert_allclose(u, ref, rtol=rtol, atol=rtol * ctrl.u_max)
+
+
+@needs_gcc
+@pytest.mark.parametrize("precision, rtol", [("double", 1e-9), ("float", 1e-5)])
+def test_c_matches_numpy(ctrl, states, tmp_path, precision, rtol):
+    src = tmp_path / "gen"
+    export_c(ctrl, src, name="arm_ctrl", precision=precision)
+    X = _to_precision(states, precision)
+    assert len(X) >= 10_000 and not np.isfinite(X).all(axis=1).all()
+    u, codes = evaluate_c(src, "arm_ctrl", precision, X)  # compiled with gcc -std=c99 -Wall -Wextra -Werror -O2
+    assert set(np.unique(codes)) == {0, 1}
+    _check_against_runtime(ctrl, X, u, codes == 0, rtol)
+
+
+@needs_gcc
+@pytest.mark.parametrize("precision", ["double", "float"])
+def test_c_code_is_self_contained(ctrl, tmp_path, precision):
+    """Strict warnings clean; only <math.h>; every file-scope object static const; nothing writable in the object."""
+    export_c(ctrl, tmp_path, precision=precision)
+    c_text = (tmp_path / "rhnc_policy.c").read_text()
+    h_text = (tmp_path / "rhnc_policy.h").read_text()
+    assert re.findall(r"#include\s*\S+", c_text) == ["#include <math.h>", '#include "rhnc_policy.h"']
+    assert "#include" not in h_text
+    assert not re.search(r"\b(malloc|calloc|realloc|free|alloca)\b", c_text)
+    assert all(line.startswith("static const ") for line in c_text.splitlines() if line.startswith("static"))
+    assert f"int rhnc_policy_control(const {precision} x[RHNC_POLICY_N], {precision} u[RHNC_POLICY_M]);" in h_text
+    for needle in ("stage 0", "x[0]  e_p_x   [m]", "e_v_y   [m/s]", "[m/s^2]", "RHNC_POLICY_U_MAX", "scale s ="):
+        assert needle in h_text, needle
+    obj = tmp_path / "rhnc_policy.o"
+    subprocess.run([GCC, *STRICT, "-c", "-o", str(obj), str(tmp_path / "rhnc_policy.c")], check=True,
+                   capture_output=True, text=True)
+    nm = shutil.which("nm")
+    if nm:
+        symbols = subprocess.run([nm, "--defined-only", str(obj)], check=True, capture_output=True, text=True).stdout
+        kinds = {line.split()[1]: line.split()[2] for line in symbols.splitlines()}
+        assert kinds == {"T": "rhnc_policy_control", **{k: v for k, v in kinds.items() if k in "rR"}}
+        assert not {"D", "d", "B", "b", "C", "G", "g", "S", "s"} & set(kinds)
+
+
+@needs_gcc
+@pytest.mark.parametrize("precision", ["double", "float"])
+def test_example_builds_and_runs(ctrl, tmp_path, precision):
+    if shutil.which("make") is None:
+        pytest.skip("make not installed")
+    export_c(ctrl, tmp_path, precision=precision)
+    subprocess.run(["make", "-C", str(tmp_path), f"CFLAGS={' '.join(STRICT)}"], check=True, capture_output=True)
+    out = subprocess.run([str(tmp_path / "example")], check=True, capture_output=True, text=True).stdout
+    first, second = out.splitlines()
+    x = np.zeros(ctrl.n)
+    x[0] = 0.05
+    u_c = [float(v) for v in re.search(r"u = \(([^)]*)\)", first).group(1).split(",")]
+    np.testing.assert_allclose(u_c, ctrl.control(x), rtol=1e-5)  # printed with %g: 6 digits
+    assert first.endswith("return 0") and second == "x[0] = NaN -> u[0] = 0, return 1"
+
+
+def test_c_float_bound_rounds_down(ctrl, tmp_path):
+    """In float, U is the largest float <= U, so |u| <= U holds in double arithmetic too."""
+    from rhnc.export.c import _bound
+
+    for u_max in (0.1, 3.0, 1.0 / 3.0, 7.3):
+        b = _bound(u_max, "float")
+        assert b <= u_max and float(np.float32(b)) == b and u_max - b < 1e-7 * u_max
+
+
+@pytest.mark.parametrize("precision, rtol", [("double", 1e-9), ("float", 1e-5)])
+def test_onnx_matches_numpy(ctrl, states, tmp_path, precision, rtol):
+    ort = pytest.importorskip("onnxruntime")
+    onnx = pytest.importorskip("onnx")
+    (path,) = export_onnx(ctrl, tmp_path, precision=precision)
+    model = onnx.load(str(path))
+    props = {p.key: p.value for p in model.metadata_props}
+    assert (int(props["n"]), int(props["m"]), props["stage"]) == (ctrl.n, ctrl.m, "0")
+    assert [s["name"] for s in json.loads(props["layout"])["state"]] == ["e_p_x", "e_p_y", "e_v_x", "e_v_y"]
+    sess = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
+    assert [i.name for i in sess.get_inputs()] == ["x"] and [o.name for o in sess.get_outputs()] == ["u", "ok"]
+    X = _to_precision(states, precision)
+    dtype = np.float64 if precision == "double" else np.float32
+    u, ok = sess.run(None, {"x": X.astype(dtype)})
+    assert u.dtype == dtype and ok.dtype == bool and ok.shape == (len(X),)
+    _check_against_runtime(ctrl, X, u.astype(np.float64), ok, rtol)
+    u1, ok1 = sess.run(None, {"x": X[:1].astype(dtype)})  # one state = a batch of one
+    np.testing.assert_array_equal(u1, u[:1])
+
+
+def test_json_round_trip(ctrl, tmp_path, rng):
+    (path,) = export_json(ctrl, tmp_path, name="arm")
+    back = runtime.Controller(load_json(path))
+    for k in ("W1", "b1", "W2", "b2"):
+        np.testing.assert_array_equal(back.params[k], ctrl.params[k])  # bit for bit
+    np.testing.assert_array_equal(back.scale, ctrl.scale)
+    assert (back.n, back.m, back.stages, back.u_max, back.dt) == (ctrl.n, ctrl.m, ctrl.stages, ctrl.u_max, ctrl.dt)
+    # what another language does with the file: eq. (7) from the JSON alone
+    doc = json.loads(path.read_text())
+    net = doc["networks"][0]
+    assert doc["n"] == ctrl.n and [c["unit"] for c in doc["command"]] == ["m/s^2"] * ctrl.m
+    for x in rng.normal(size=(20, ctrl.n)).tolist():
+        z = [min(max(s * v, -doc["input_clip"]), doc["input_clip"]) for s, v in zip(net["scale"], x)]
+        h = [math.tanh(sum(w * zj for w, zj in zip(row, z)) + b) for row, b in zip(net["W1"], net["b1"])]
+        u = [doc["u_max"] * math.tanh(sum(w * hj for w, hj in zip(row, h)) + b) for row, b in zip(net["W2"], net["b2"])]
+        np.testing.assert_allclose(u, ctrl.control(np.array(x)), rtol=1e-12, atol=1e-13)
+
+
+def test_json_refuses_bad_files(ctrl, tmp_path):
+    (path,) = export_json(ctrl, tmp_path)
+    doc = json.loads(path.read_text())
+    cases = {
+        "newer": ({**doc, "version": 2}, "version 2"),
+        "foreign": ({**doc, "format": "x"}, "not an rhnc policy JSON file"),
+        "nan": ({**doc, "networks": [{**doc["networks"][0], "b2": [float("nan")] * ctrl.m}] + doc["networks"][1:]},
+                "'b2' holds non-finite values"),
+        "short": ({**doc, "networks": doc["networks"][:3]}, "array 'W1' has shape (3, 32, 4)"),
+    }
+    for label, (bad, message) in cases.items():
+        p = tmp_path / f"{label}.json"
+        p.write_text(json.dumps(bad))
+        with pytest.raises(ControllerFileError, match=re.escape(message)):
+            load_json(p)
+    p = tmp_path / "garbage.json"
+    p.write_text('{"format": "rhnc-policy-json", "version": 1, "networks": [')
+    with pytest.raises(ControllerFileError, match="not a readable policy JSON file"):
+        load_json(p)
+
+
+def test_cli_export(small_controller_file, tmp_path, capsys):
+    assert main(["export", str(small_controller_file), "--format", "c", "-o", str(tmp_path / "c"),
+                 "--name", "arm", "--precision", "float"]) == 0
+    assert sorted(p.name for p in (tmp_path / "c").iterdir()) == ["Makefile", "arm.c", "arm.h", "main.c"]
+    assert "int arm_control(const float x[ARM_N], float u[ARM_M]);" in (tmp_path / "c" / "arm.h").read_text()
+    for fmt, suffix in (("onnx", ".onnx"), ("json", ".json")):
+        assert main(["export", str(small_controller_file), "--format", fmt, "-o", str(tmp_path / fmt)]) == 0
+        assert (tmp_path / fmt / f"rhnc_policy{suffix}").is_file()
+    capsys.readouterr()
+    for name in ("int", "9lives", "a-b", "x" * 41):
+        assert main(["export", str(small_controller_file), "--format", "c", "-o", str(tmp_path / "n"), "--name", name]) == 2
+        assert capsys.readouterr().err.startswith("rhnc: error: --name must be a C identifier")
+    with pytest.raises(InputError):
+        export_c(runtime.load(small_controller_file), tmp_path, name="static")

@@ -1,0 +1,96 @@
+"""Closed loop: exactness against the Cartesian model, servo plant, reachability, joint limits."""
+
+import numpy as np
+import pytest
+
+from rhnc.arms import planar_arm
+from rhnc.baselines.lq import lq_from_problem
+from rhnc.config import with_overrides
+from rhnc.problem import build_problem
+from rhnc.simulate import KinematicPlant, simulate
+from rhnc.targets import generate_motion
+
+
+class LinearLaw:
+    """u = clip(-K x): the Riccati law's first gain as a time-invariant controller."""
+
+    def __init__(self, K, u_max):
+        self.K, self.u_max = K, u_max
+
+    def control(self, x):
+        return np.clip(-self.K @ x, -self.u_max, self.u_max)
+
+
+def _ideal(cfg, **extra):
+    return with_overrides(cfg, {"plant.servo_tau": 0.0, "plant.delay_steps": 0, "track.measurement_noise": 0.0, **extra})
+
+
+@pytest.mark.parametrize("discretisation", ["exact", "euler"])
+def test_ideal_servos_reproduce_the_cartesian_model(planar_cfg, discretisation):
+    """With ideal servos the end effector follows the error dynamics x' = A x - B u the controller was designed on."""
+    cfg = _ideal(planar_cfg, **{"dynamics.discretisation": discretisation, "bounds.u_max": 50.0})
+    p, arm = build_problem(cfg), planar_arm()
+    law = LinearLaw(lq_from_problem(p).K[0], cfg.bounds.u_max)
+    goal = arm.position(arm.q_home) + np.array([0.04, -0.03])
+    run = simulate(law, arm, cfg, np.tile(goal, (101, 1)))
+    x = np.concatenate([goal - run.ee[0], np.zeros(2)])
+    model = [x]
+    for _ in range(100):
+        model.append(p.step(model[-1], law.control(model[-1])))
+    model_ee = goal - np.array(model)[:, :2]
+    assert np.max(np.linalg.norm(run.ee - model_ee, axis=1)) < 2e-4  # only the arm's curvature within a step
+    np.testing.assert_allclose(run.u[:20], [law.control(m) for m in model[:20]], atol=0.05)
+
+
+def test_servo_lag_and_delay_match_the_exact_solution():
+    arm = planar_arm()
+    dt, tau, d = 0.01, 0.05, 3
+    plant = KinematicPlant(arm, dt, tau, d)
+    q0 = plant.q.copy()
+    c = np.array([0.3, -0.2])
+    for _ in range(40):
+        plant.step(c)
+    t = (40 - d) * dt  # the command arrives after d steps
+    np.testing.assert_allclose(plant.qd, c * (1 - np.exp(-t / tau)), rtol=1e-12)
+    np.testing.assert_allclose(plant.q, q0 + c * (t - tau * (1 - np.exp(-t / tau))), rtol=1e-10)
+
+
+def test_unreachable_target_is_followed_to_the_nearest_reachable_point(planar_cfg, small_controller_file):
+    from rhnc.runtime import load
+
+    arm = planar_arm()
+    far = np.array([0.5, 0.3])
+    run = simulate(load(small_controller_file), arm, planar_cfg, np.tile(far, (301, 1)))
+    nearest = arm.project_reachable(far)
+    assert np.linalg.norm(run.ee[-1] - nearest) < 2e-3
+    assert run.metrics["final_error_m"] == pytest.approx(np.linalg.norm(far - nearest), abs=2e-3)
+    assert run.joint_limit_violations == 0
+
+
+@pytest.mark.parametrize("tau, delay", [(0.0, 0), (0.03, 0), (0.03, 3)])
+def test_joint_limits_are_never_exceeded(planar_cfg, small_controller_file, tau, delay):
+    """Targets swept across and beyond the workspace edges, with lag and delay: the joints stay within limits."""
+    from rhnc.runtime import load
+
+    cfg = with_overrides(planar_cfg, {"plant.servo_tau": tau, "plant.delay_steps": delay})
+    arm = planar_arm()
+    target = generate_motion("jumps", 20.0, cfg.dynamics.dt, 7, np.array([0.0, 0.0]), 0.4, 0.0)
+    run = simulate(load(small_controller_file), arm, cfg, target)
+    assert run.joint_limit_violations == 0
+    assert np.all(run.q >= arm.q_min - 1e-12) and np.all(run.q <= arm.q_max + 1e-12)
+    assert np.all(np.abs(run.qd) <= cfg.plant.joint_speed_max + 1e-9)
+
+
+def test_metrics_are_those_of_the_recorded_trajectory(planar_cfg, small_controller_file):
+    from rhnc.runtime import load
+
+    arm = planar_arm()
+    target = generate_motion("lissajous", 3.0, planar_cfg.dynamics.dt, 1, arm.workspace_center, arm.workspace_radius, 0.1)
+    run = simulate(load(small_controller_file), arm, planar_cfg, target)
+    err = np.linalg.norm(run.target - run.ee, axis=1)
+    m = run.metrics
+    assert m["steps"] == 150 and len(run.t) == 151
+    assert m["rms_error_m"] == pytest.approx(np.sqrt(np.mean(err**2)))
+    assert m["max_error_m"] == pytest.approx(err.max())
+    assert m["effort"] == pytest.approx(planar_cfg.dynamics.dt * np.sum(run.u[:-1] ** 2))
+    np.testing.assert_allclose(run.ee, [arm.position(q) for q in run.q], atol=1e-12)
