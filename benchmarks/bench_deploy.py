@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import shutil
 import statistics
 import subprocess
@@ -31,19 +32,25 @@ import time
 import timeit
 from pathlib import Path
 
-import numpy as np
+# One core, as a controller runs: BLAS threads would only contend with the timing loops on a shared machine.
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+import numpy as np  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import RESULTS, write_result  # noqa: E402
 
 from rhnc import runtime  # noqa: E402
 from rhnc.export import export_c, export_json, export_onnx  # noqa: E402
+from rhnc.export.c import tanh_source  # noqa: E402
 from rhnc.export.c_harness import CFLAGS, evaluate_c  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 CONFIG = ROOT / "configs" / "planar_track.toml"
 
-# Times K calls over K different states, R times; prints one JSON line with the per-call medians in ns.
+# Times R passes of K calls (K states from a pool of NS), for each body; prints the per-call median and best pass in
+# ns as one JSON line. Short passes keep a preemption on a shared machine to one pass, which the median ignores.
 HARNESS = r"""
 #define _POSIX_C_SOURCE 199309L
 #include <math.h>
@@ -53,47 +60,59 @@ HARNESS = r"""
 #include "rhnc_d.h"
 #include "rhnc_f.h"
 
-#define K 4096
+TANH_SOURCES
+
+#define NS 4096
+#define K 256
+#define RMAX 20000
+static double xd[NS][RHNC_D_N], ad[NS], bd[NS];
+static float xf[NS][RHNC_F_N], af[NS];
+static double times[RMAX];
+static volatile double sink;
+
 static double now(void) { struct timespec t; clock_gettime(CLOCK_MONOTONIC, &t); return t.tv_sec * 1e9 + t.tv_nsec; }
 static int cmp(const void *a, const void *b) { double d = *(const double *)a - *(const double *)b; return (d > 0) - (d < 0); }
-static double median(double *v, int r) { qsort(v, (size_t)r, sizeof *v, cmp); return v[r / 2]; }
+
+static void report(const char *name, int R, int last)
+{
+    qsort(times, (size_t)R, sizeof *times, cmp);
+    printf("\"%s\": [%.4f, %.4f]%s", name, times[R / 2] / K, times[0] / K, last ? "}\n" : ", ");
+}
+
+#define TIME(body) for (r = 0; r < R; ++r) { int o = (r % (NS / K)) * K; double t0 = now(); \
+    for (k = o; k < o + K; ++k) { body; } times[r] = now() - t0; }
 
 int main(int argc, char **argv)
 {
-    static double xd[K][RHNC_D_N], ad[K], bd[K];
-    static float xf[K][RHNC_F_N], af[K], bf[K];
-    static double td[1000], tf[1000], tt[1000], ttf[1000], tm[1000];
-    volatile double sink = 0.0;
-    int r, k, j, R = argc > 1 ? atoi(argv[1]) : 200;
+    int r, k, j, R = argc > 1 ? atoi(argv[1]) : 1000;
+    double u[RHNC_D_M], acc = 0.0, s[8] = {0.0};
+    float uf[RHNC_F_M], accf = 0.0f;
     FILE *in = fopen(argv[2], "rb");
-    if (R > 1000 || !in || fread(xd, sizeof xd, 1, in) != 1) return 2;
+    if (R > RMAX || !in || fread(xd, sizeof xd, 1, in) != 1) return 2;
     fclose(in);
-    for (k = 0; k < K; ++k) {
+    for (k = 0; k < NS; ++k) {
         for (j = 0; j < RHNC_D_N; ++j) xf[k][j] = (float)xd[k][j];
-        ad[k] = xd[k][0] * 50.0; af[k] = (float)ad[k]; bd[k] = xd[k][1]; bf[k] = (float)bd[k];
+        ad[k] = xd[k][0] * 50.0; af[k] = (float)ad[k]; bd[k] = xd[k][1];
     }
+    printf("{");
+    TIME(rhnc_d_control(xd[k], u); acc += u[0]) report("c_double_ns", R, 0);
+    TIME(rhnc_f_control(xf[k], uf); accf += uf[0]) report("c_float_ns", R, 0);
+    TIME(acc += gen_tanh(ad[k])) report("tanh_ns", R, 0);
+    TIME(accf += genf_tanh(af[k])) report("tanhf_ns", R, 0);
+    TIME(acc += tanh(ad[k])) report("libm_tanh_ns", R, 0);
+    TIME(accf += tanhf(af[k])) report("libm_tanhf_ns", R, 0);
+    /* 8 independent chains: the throughput of a multiply-add, not its latency */
     for (r = 0; r < R; ++r) {
-        double t0, u[RHNC_D_M], acc = 0.0, s = 0.0;
-        float uf[RHNC_F_M], accf = 0.0f;
-        t0 = now();
-        for (k = 0; k < K; ++k) { rhnc_d_control(xd[k], u); acc += u[0]; }
-        td[r] = (now() - t0) / K;
-        t0 = now();
-        for (k = 0; k < K; ++k) { rhnc_f_control(xf[k], uf); accf += uf[0]; }
-        tf[r] = (now() - t0) / K;
-        t0 = now();
-        for (k = 0; k < K; ++k) acc += tanh(ad[k]);
-        tt[r] = (now() - t0) / K;
-        t0 = now();
-        for (k = 0; k < K; ++k) accf += tanhf(af[k]);
-        ttf[r] = (now() - t0) / K;
-        t0 = now();
-        for (k = 0; k < K; ++k) s += ad[k] * bd[k];
-        tm[r] = (now() - t0) / K;
-        sink += acc + (double)accf + s;
+        int o = (r % (NS / K)) * K;
+        double t0 = now();
+        for (k = o; k < o + K; k += 8) {
+            for (j = 0; j < 8; ++j) s[j] += ad[k + j] * bd[k + j];
+        }
+        times[r] = now() - t0;
     }
-    printf("{\"c_double_ns\": %.3f, \"c_float_ns\": %.3f, \"tanh_ns\": %.3f, \"tanhf_ns\": %.3f, \"madd_ns\": %.4f, \"sink\": %g}\n",
-           median(td, R), median(tf, R), median(tt, R), median(ttf, R), median(tm, R), (double)sink);
+    report("madd_ns", R, 1);
+    for (j = 0; j < 8; ++j) acc += s[j];
+    sink = acc + (double)accf;
     return 0;
 }
 """
@@ -165,8 +184,9 @@ def time_c(ctrl, states, out: Path, repeat: int):
         return None
     export_c(ctrl, out, name="rhnc_d", precision="double")
     export_c(ctrl, out, name="rhnc_f", precision="float")
-    (out / "harness.c").write_text(HARNESS)
-    X = np.ascontiguousarray(np.resize(np.asarray(states), (4096, ctrl.n)), np.float64)
+    (out / "harness.c").write_text(HARNESS.replace("TANH_SOURCES", tanh_source("gen", "double") + "\n\n"
+                                                   + tanh_source("genf", "float")))
+    X = np.ascontiguousarray(np.resize(np.asarray(states), (4096, ctrl.n)), np.float64)  # the harness's pool NS
     (out / "states.bin").write_bytes(X.tobytes())
     sizes = {}
     for name, prec in (("rhnc_d", "double"), ("rhnc_f", "float")):
@@ -247,9 +267,10 @@ def section(d: dict) -> str:
     f = d.get("floor")
     if f:
         md += ["", f"**Floor from the operation count**: one call is {f['ops']['tanh']} tanh and "
-               f"{f['ops']['multiply_adds']} multiply-adds; at the measured throughput of this machine "
-               f"(tanh {f['tanh_ns']:.2f} ns, tanhf {f['tanhf_ns']:.2f} ns, multiply-add {f['madd_ns']:.3f} ns) the "
-               f"floor is {f['double_ns']:.0f} ns in double and {f['float_ns']:.0f} ns in float: the C call takes "
+               f"{f['ops']['multiply_adds']} multiply-adds; at the throughput measured in the same run (the "
+               f"generated code's tanh {f['tanh_ns']:.2f} ns in double, {f['tanhf_ns']:.2f} ns in float; "
+               f"`<math.h>` tanh {f['libm_tanh_ns']:.2f} ns, tanhf {f['libm_tanhf_ns']:.2f} ns; one multiply-add "
+               f"{f['madd_ns']:.3f} ns) the floor is {f['double_ns']:.0f} ns in double and {f['float_ns']:.0f} ns in float: the C call takes "
                f"{f['double_ratio']:.2f}x and {f['float_ratio']:.2f}x its floor."]
     mem = d["memory"]
     md += ["", f"**Footprint**: stage-0 weights {mem['weights_bytes_double']} bytes in double, "
@@ -292,19 +313,20 @@ def main() -> None:
     times["onnx"] = time_onnx(ctrl, states, X, out / "onnx", repeat)
     data = {"quick": args.quick, "controller": label, "n": ctrl.n, "m": ctrl.m, "hidden": ctrl.hidden,
             "stages": ctrl.stages, "states": len(states), "time_per_call_us": times}
-    c = time_c(ctrl, states, out / "c", 50 if args.quick else 400)
+    c = time_c(ctrl, states, out / "c", 1000 if args.quick else 10000)
     ops = op_count(ctrl)
     w_count = ctrl.hidden * ctrl.n + ctrl.hidden + ctrl.m * ctrl.hidden + ctrl.m + ctrl.n
     memory = {"weights": w_count, "weights_bytes_double": 8 * w_count, "weights_bytes_float": 4 * w_count}
     if c:
         res, sizes, data["gcc"] = c
-        times["c_double"] = {"median": res["c_double_ns"] / 1e3, "min": res["c_double_ns"] / 1e3}
-        times["c_float"] = {"median": res["c_float_ns"] / 1e3, "min": res["c_float_ns"] / 1e3}
-        floor_d = ops["tanh"] * res["tanh_ns"] + ops["multiply_adds"] * res["madd_ns"]
-        floor_f = ops["tanh"] * res["tanhf_ns"] + ops["multiply_adds"] * res["madd_ns"]
-        data["floor"] = {"ops": ops, "tanh_ns": res["tanh_ns"], "tanhf_ns": res["tanhf_ns"], "madd_ns": res["madd_ns"],
-                         "double_ns": floor_d, "float_ns": floor_f, "double_ratio": res["c_double_ns"] / floor_d,
-                         "float_ratio": res["c_float_ns"] / floor_f}
+        med = {k: v[0] for k, v in res.items()}  # [median, best pass] per call in ns
+        for prec in ("double", "float"):
+            times[f"c_{prec}"] = {"median": res[f"c_{prec}_ns"][0] / 1e3, "min": res[f"c_{prec}_ns"][1] / 1e3}
+        floor_d = ops["tanh"] * med["tanh_ns"] + ops["multiply_adds"] * med["madd_ns"]
+        floor_f = ops["tanh"] * med["tanhf_ns"] + ops["multiply_adds"] * med["madd_ns"]
+        data["floor"] = {"ops": ops, **{k: med[k] for k in ("tanh_ns", "tanhf_ns", "libm_tanh_ns", "libm_tanhf_ns", "madd_ns")},
+                         "double_ns": floor_d, "float_ns": floor_f, "double_ratio": med["c_double_ns"] / floor_d,
+                         "float_ratio": med["c_float_ns"] / floor_f}
         memory["object"] = sizes
     memory["npz_bytes"] = npz.stat().st_size
     memory["json_bytes"] = export_json(ctrl, out / "json")[0].stat().st_size

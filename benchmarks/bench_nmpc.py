@@ -44,23 +44,29 @@ def section(results: dict) -> str:
           "in one process.\n"]
     for name, r in results.items():
         sub, cl, sv = r["suboptimality"], r["closed_loop"]["summary"], r["survey"]
-        md += [f"### {name}\n", f"**Solver survey** ({sv['states']} warm-started states of a 'jumps' run; correct = "
-               f"every cost within {r['options']['correct_rtol']:g} of the optimum, no failure):\n",
-               "| solver | median [us] | p99 [us] | max [us] | max cost excess | failures | correct |",
-               "|---|---|---|---|---|---|---|"]
-        for s, v in sorted(sv["solvers"].items(), key=lambda kv: kv[1]["step_time_us_median"]):
-            md.append(f"| {s}{' (chosen)' if s == r['nmpc_solver'] else ''} | {v['step_time_us_median']:.0f} | "
+        loop = sub["closed_loop_states"]
+        md += [f"### {name}\n", f"**Solver survey** ({loop['states']} warm-started states of a 'jumps' run; correct = "
+               f"every cost within a relative {r['options']['correct_rtol']:g} of the optimum, no failure):\n",
+               "| solver | tol | median [us] | p99 [us] | max [us] | max cost excess | failures | correct |",
+               "|---|---|---|---|---|---|---|---|"]
+        for s, v in sorted(sv["configs"].items(), key=lambda kv: kv[1]["step_time_us_median"]):
+            chosen = v["solver"] == r["nmpc_solver"] and v["tol"] == r["nmpc_tol"]
+            md.append(f"| {v['solver']}{' (chosen)' if chosen else ''} | {v['tol']:g} | {v['step_time_us_median']:.0f} | "
                       f"{v['step_time_us_p99']:.0f} | {v['step_time_us_max']:.0f} | {v['max_cost_excess']:.1e} | "
                       f"{v['failures']} | {'yes' if v['correct'] else 'no'} |")
         md += ["", f"**Suboptimality** on {sub['samples']} held-out x0: median {100 * sub['median']:.3f}%, "
                f"p95 {100 * sub['p95']:.3f}%, p99 {100 * sub['p99']:.3f}%, worst {100 * sub['worst']:.3f}%, "
-               f"`E[J_nn]/E[J_opt] - 1` = {100 * sub['mean_ratio']:.3f}%.\n",
+               f"`E[J_nn]/E[J_opt] - 1` = {100 * sub['mean_ratio']:.3f}%. On the survey's closed-loop states "
+               f"(small tracking errors, rarely drawn by the training law): median {100 * loop['median']:.2f}%, "
+               f"p95 {100 * loop['p95']:.1f}% (the largest ratios are states at rest near the target, where "
+               "`J_opt` is nearly zero).\n",
                f"**Closed loop** ({len(r['options']['motions'])} motions x {len(r['options']['seeds'])} seeds x "
                f"{r['options']['duration']:g} s):\n",
                "| controller | RMS error [mm] | max error [mm] | effort | cost (sum) | cost / NMPC | "
                "median [us] | p99 [us] | max [us] |", "|---|---|---|---|---|---|---|---|---|"]
         for c, v in cl.items():
-            label = f"nmpc ({r['nmpc_solver']})" if c == "nmpc" else c
+            label = {"nmpc": f"nmpc ({r['nmpc_solver']}, tol {r['nmpc_tol']:g})",
+                     "nmpc_ipopt": f"nmpc (ipopt, tol {r['nmpc_ipopt']['tol']:g})"}.get(c, c)
             md.append(f"| {label} | {1e3 * v['rms_error_m']:.2f} | {1e3 * v['max_error_m']:.2f} | {v['effort']:.3f} | "
                       f"{v['cost_total']:.4f} | {v['cost_total'] / cl['nmpc']['cost_total']:.4f} | "
                       f"{v['step_time_us_median']:.1f} | {v['step_time_us_p99']:.1f} | {v['step_time_us_max']:.1f} |")

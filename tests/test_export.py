@@ -80,7 +80,9 @@ def test_c_code_is_self_contained(ctrl, tmp_path, precision):
     assert re.findall(r"#include\s*\S+", c_text) == ["#include <math.h>", '#include "rhnc_policy.h"']
     assert "#include" not in h_text
     assert not re.search(r"\b(malloc|calloc|realloc|free|alloca)\b", c_text)
-    assert all(line.startswith("static const ") for line in c_text.splitlines() if line.startswith("static"))
+    statics = [line for line in c_text.splitlines() if line.startswith("static")]
+    assert all(line.startswith("static const ") for line in statics if "(" not in line)
+    assert [line for line in statics if "(" in line] == [f"static {precision} rhnc_policy_tanh({precision} a)"]
     assert f"int rhnc_policy_control(const {precision} x[RHNC_POLICY_N], {precision} u[RHNC_POLICY_M]);" in h_text
     for needle in ("stage 0", "x[0]  e_p_x   [m]", "e_v_y   [m/s]", "[m/s^2]", "RHNC_POLICY_U_MAX", "scale s ="):
         assert needle in h_text, needle
@@ -90,9 +92,9 @@ def test_c_code_is_self_contained(ctrl, tmp_path, precision):
     nm = shutil.which("nm")
     if nm:
         symbols = subprocess.run([nm, "--defined-only", str(obj)], check=True, capture_output=True, text=True).stdout
-        kinds = {line.split()[1]: line.split()[2] for line in symbols.splitlines()}
-        assert kinds == {"T": "rhnc_policy_control", **{k: v for k, v in kinds.items() if k in "rR"}}
-        assert not {"D", "d", "B", "b", "C", "G", "g", "S", "s"} & set(kinds)
+        kinds = [tuple(line.split()[1:]) for line in symbols.splitlines()]
+        assert [name for kind, name in kinds if kind == "T"] == ["rhnc_policy_control"]  # the only global symbol
+        assert {kind for kind, _ in kinds} <= {"T", "t", "r", "R"}  # code and read-only data: nothing writable
 
 
 @needs_gcc

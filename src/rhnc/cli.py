@@ -16,7 +16,7 @@ from .errors import RhncError
 __all__ = ["main", "COMMANDS"]
 
 # Each module in rhnc.commands defines register(subparsers); the order is the one --help shows.
-COMMANDS = ("train", "track", "demo", "export", "bench")
+COMMANDS = ("train", "track", "demo", "export", "bench", "minjerk")
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -19,7 +19,7 @@ from .errors import ConfigError
 
 __all__ = [
     "TaskSection", "DynamicsSection", "CostSection", "BoundsSection", "SamplingSection",
-    "PolicySection", "TrainSection", "PlantSection", "EstimatorSection", "TrackSection",
+    "PolicySection", "TrainSection", "PlantSection", "EstimatorSection", "TrackSection", "FaultsSection",
     "TaskConfig", "load_config", "config_from_dict", "config_to_dict", "with_overrides",
 ]
 
@@ -80,6 +80,8 @@ class DynamicsSection:
     discretisation: str = _f("exact", choices=("exact", "euler"), doc="zero-order hold (exact) or explicit Euler (the paper's)")
     predictor: str = _f("constant_velocity", choices=("hold", "constant_velocity"),
                         doc="target prediction over the horizon: stays put (paper) or keeps its estimated velocity")
+    delay_steps: int = _f(0, ge=0, le=20, doc="delay-aware training: commands act this many steps late; the state "
+                          "is augmented with the commands in flight (set it to plant.delay_steps)")
 
 
 @dataclass(frozen=True)
@@ -159,10 +161,21 @@ class TrackSection:
     seed: int = _f(0, ge=0, doc="seed of the target motion and the noise")
 
 
+@dataclass(frozen=True)
+class FaultsSection:
+    """Faults injected in closed loop (all off by default); the controller is not told of them."""
+
+    dropout: float = _f(0.0, ge=0.0, le=0.9, doc="probability that a target measurement is lost")
+    extra_delay_steps: int = _f(0, ge=0, le=50, doc="actuation delay beyond plant.delay_steps [control steps]")
+    servo_tau_scale: float = _f(1.0, gt=0.0, le=20.0, doc="actual servo lag as a multiple of plant.servo_tau")
+    gain_error: float = _f(0.0, ge=-0.5, le=0.5, doc="relative error of the joint velocity servos' gain")
+    jitter: float = _f(0.0, ge=0.0, le=0.5, doc="control period drawn uniformly in dt * [1 - jitter, 1 + jitter]")
+
+
 _SECTIONS = {
     "task": TaskSection, "dynamics": DynamicsSection, "cost": CostSection, "bounds": BoundsSection,
     "sampling": SamplingSection, "policy": PolicySection, "train": TrainSection, "plant": PlantSection,
-    "estimator": EstimatorSection, "track": TrackSection,
+    "estimator": EstimatorSection, "track": TrackSection, "faults": FaultsSection,
 }
 _REQUIRED = ("task", "dynamics", "cost", "bounds")
 _ENERGY_ONLY = ("energy", "r", "shape", "q_pos", "q_vel", "q_acc")
@@ -182,6 +195,7 @@ class TaskConfig:
     plant: PlantSection = field(default_factory=PlantSection)
     estimator: EstimatorSection = field(default_factory=EstimatorSection)
     track: TrackSection = field(default_factory=TrackSection)
+    faults: FaultsSection = field(default_factory=FaultsSection)
 
     @property
     def nc(self) -> int:

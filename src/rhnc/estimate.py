@@ -3,7 +3,8 @@
 Both filters take one measured position ``(nc,)`` per control step and give
 the estimated position and velocity. A non-finite or missing measurement
 (``None``, NaN) is skipped: the filter predicts through it and recovers at
-the next good one.
+the next good one. Until the first good measurement there is no estimate
+(``(None, None)``).
 """
 
 from __future__ import annotations
@@ -38,7 +39,7 @@ class KalmanFilter:
         good = z is not None and bool(np.all(np.isfinite(z)))
         if self.s is None:
             if not good:
-                raise ValueError("the first target measurement must be finite")
+                return None, None
             self.s = np.stack([np.asarray(z, float), np.zeros(len(z))])
             self.P = np.diag([self.r, 1.0])
             return self.s[0].copy(), self.s[1].copy()
@@ -63,7 +64,7 @@ class AlphaBetaFilter:
         good = z is not None and bool(np.all(np.isfinite(z)))
         if self.p is None:
             if not good:
-                raise ValueError("the first target measurement must be finite")
+                return None, None
             self.p, self.v = np.asarray(z, float).copy(), np.zeros(len(z))
             return self.p.copy(), self.v.copy()
         self.p = self.p + self.dt * self.v

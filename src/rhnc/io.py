@@ -61,7 +61,7 @@ class ControllerData:
 
 def expected_shapes(cfg: TaskConfig) -> dict[str, tuple[int, ...]]:
     """Array shapes a controller for ``cfg`` must have."""
-    T, n, m, nu = cfg.dynamics.horizon, cfg.task.order * cfg.nc, cfg.nc, cfg.policy.hidden
+    T, n, m, nu = cfg.dynamics.horizon, (cfg.task.order + cfg.dynamics.delay_steps) * cfg.nc, cfg.nc, cfg.policy.hidden
     return {"W1": (T, nu, n), "b1": (T, nu), "W2": (T, m, nu), "b2": (T, m), "scale": (T, n)}
 
 

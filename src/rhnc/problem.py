@@ -12,7 +12,13 @@ Under certainty equivalence the target keeps its current state over the
 horizon (``hold``: at rest; ``constant_velocity``: with its estimated
 velocity), so the error dynamics are linear, ``x_{t+1} = A x_t - B u_t``,
 and the predictor only decides how the state is formed from measurements and
-which states training samples. Cost, eq. (2) form::
+which states training samples.
+
+Delay-aware training (``dynamics.delay_steps = d > 0``): a command acts ``d``
+steps after it is issued, so the state is augmented with the commands in
+flight, ``x = (e_p, e_v[, e_a], w_1, ..., w_d)`` (``w_1`` acts now, ``w_d`` was
+issued last; ``n = (k + d) nc``), and ``x' = A x - B u`` still holds with the
+augmented ``A``, ``B`` (see :func:`augment_delay`). Cost, eq. (2) form::
 
     J(x_0) = sum_{t<T} c(u_t) + ||x_{t+1}||^2_{W_{t+1}},  W_t = Q (t < T), W_T = Q_f
 """
@@ -27,7 +33,7 @@ import numpy as np
 from .config import SamplingSection, TaskConfig
 from .costs import control_cost, quadratic_form
 
-__all__ = ["Problem", "chain_matrices", "build_problem"]
+__all__ = ["Problem", "chain_matrices", "augment_delay", "build_problem"]
 
 
 def chain_matrices(order: int, nc: int, dt: float, discretisation: str) -> tuple[np.ndarray, np.ndarray]:
@@ -49,6 +55,21 @@ def chain_matrices(order: int, nc: int, dt: float, discretisation: str) -> tuple
         b[i, 0] = dt**k / math.factorial(k) if discretisation == "exact" else (dt if i == order - 1 else 0.0)
     eye = np.eye(nc)
     return np.kron(a, eye), np.kron(b, eye)
+
+
+def augment_delay(A: np.ndarray, B: np.ndarray, delay: int) -> tuple[np.ndarray, np.ndarray]:
+    """``(A, B)`` of ``x' = A x - B u`` for the state augmented with ``delay`` commands in flight."""
+    if delay == 0:
+        return A, B
+    n, m = B.shape
+    size = n + delay * m
+    Aa, Ba = np.zeros((size, size)), np.zeros((size, m))
+    Aa[:n, :n] = A
+    Aa[:n, n:n + m] = -B  # the oldest command in flight acts now
+    for i in range(delay - 1):  # the others move one place up
+        Aa[n + i * m:n + (i + 1) * m, n + (i + 1) * m:n + (i + 2) * m] = np.eye(m)
+    Ba[n + (delay - 1) * m:] = -np.eye(m)  # the new command joins the end of the queue
+    return Aa, Ba
 
 
 @dataclass(frozen=True, eq=False)
@@ -83,10 +104,11 @@ class Problem:
     u_max: float
     arm: object
     sampling: SamplingSection
+    delay: int = 0
 
     @property
     def n(self) -> int:
-        return self.order * self.nc
+        return (self.order + self.delay) * self.nc
 
     @property
     def m(self) -> int:
@@ -145,14 +167,16 @@ class Problem:
             e_p = points(k1, batch) - points(k2, batch)
             v_ee = ball(k3, s.ee_speed_max, batch)
             v_tg = ball(k4, s.target_speed_max, batch) if self.predictor == "constant_velocity" else 0.0 * v_ee
-            return jnp.concatenate([e_p, v_tg - v_ee], axis=1)
+            # commands in flight (delay-aware training): anything within the bound
+            w = self.u_max * jax.random.uniform(jax.random.fold_in(key, 7), (batch, self.delay * nc), minval=-1.0)
+            return jnp.concatenate([e_p, v_tg - v_ee, w], axis=1)
         # Order 3: oversample start/goal pairs and keep the first ones whose amplitude is in range.
         over = 8 * batch
         d = points(k1, over) - points(k2, over)
         amp = jnp.linalg.norm(d, axis=1)
         ok = (amp >= s.amplitude_min) & (amp <= s.amplitude_max)
         d = d[jnp.argsort(~ok, stable=True)[:batch]]
-        return jnp.concatenate([d, jnp.zeros((batch, (self.order - 1) * nc), d.dtype)], axis=1)
+        return jnp.concatenate([d, jnp.zeros((batch, (self.order - 1 + self.delay) * nc), d.dtype)], axis=1)
 
 
 def build_problem(cfg: TaskConfig, arm: object | None = None) -> Problem:
@@ -170,8 +194,11 @@ def build_problem(cfg: TaskConfig, arm: object | None = None) -> Problem:
         q = np.repeat([c.q_pos, c.q_vel, c.q_acc][:order], nc)
         energy, r = c.energy, c.r
     qf = np.repeat([c.terminal_pos, c.terminal_vel, c.terminal_acc][:order], nc)
+    delay = d.delay_steps
+    A, B = augment_delay(A, B, delay)
+    q, qf = (np.concatenate([w, np.zeros(delay * nc)]) for w in (q, qf))  # commands in flight are not penalised
     return Problem(
         order=order, nc=nc, dt=d.dt, horizon=d.horizon, discretisation=d.discretisation, predictor=d.predictor,
         A=A, B=B, q=q, qf=qf, energy=energy, r=r, shape=c.shape, u_max=cfg.bounds.u_max, arm=arm,
-        sampling=cfg.sampling,
+        sampling=cfg.sampling, delay=delay,
     )

@@ -20,6 +20,14 @@ At every control step ``k`` (period ``dt``):
 
 Rollout arrays have ``K+1`` rows, one per control instant; the command on a
 row is the one computed at that instant (the last is computed, not applied).
+
+:class:`Loop` holds the loop's state and advances it one step at a time, in
+constant memory (long soaks); :func:`simulate` runs it over a target
+trajectory and records every row. Faults (``[faults]``: lost measurements,
+unmodelled delay, servo lag and gain errors, period jitter) are injected in
+the plant and the measurements, never told to the controller. With
+delay-aware training (``dynamics.delay_steps = d``) the controller's state
+carries its last ``d`` commands, as the training model did.
 """
 
 from __future__ import annotations
@@ -35,7 +43,7 @@ from .errors import InputError
 from .estimate import make_estimator
 from .resolved_rate import JointConstraints, constraint_velocity_bounds, resolved_rate, secondary_velocity
 
-__all__ = ["KinematicPlant", "ClosedLoop", "make_plant", "simulate", "tracking_metrics"]
+__all__ = ["KinematicPlant", "ClosedLoop", "Loop", "make_plant", "simulate", "tracking_metrics"]
 
 LIMIT_MARGIN = np.radians(1.0)  # the command keeps this far from the joint limits
 
@@ -49,9 +57,8 @@ class KinematicPlant:
     servo model is right).
     """
 
-    def __init__(self, arm, dt: float, tau: float, delay: int):
-        self.arm, self.dt, self.tau, self.delay = arm, dt, tau, delay
-        self.a = 1.0 - np.exp(-dt / tau) if tau > 0 else 1.0
+    def __init__(self, arm, dt: float, tau: float, delay: int, gain: float = 1.0):
+        self.arm, self.dt, self.tau, self.delay, self.gain = arm, dt, tau, delay, gain
         self.reset(arm.q_home)
 
     def reset(self, q0: np.ndarray) -> None:
@@ -59,12 +66,14 @@ class KinematicPlant:
         self.queue: deque = deque(np.zeros(len(q0)) for _ in range(self.delay))
         self.violations = 0
 
-    def step(self, command: np.ndarray) -> None:
-        """Apply one joint velocity command (after the delay) for one period."""
-        self.queue.append(np.asarray(command, float))
+    def step(self, command: np.ndarray, duration: float | None = None) -> None:
+        """Apply one joint velocity command (after the delay) for one period (or ``duration`` seconds)."""
+        dt = self.dt if duration is None else duration
+        self.queue.append(self.gain * np.asarray(command, float))
         c = self.queue.popleft()
-        q = self.q + self.dt * c + (self.qd - c) * self.tau * self.a
-        self.qd = self.qd + self.a * (c - self.qd)
+        a = 1.0 - np.exp(-dt / self.tau) if self.tau > 0 else 1.0
+        q = self.q + dt * c + (self.qd - c) * self.tau * a
+        self.qd = self.qd + a * (c - self.qd)
         out = (q < self.arm.q_min - 1e-9) | (q > self.arm.q_max + 1e-9)
         if out.any():
             self.violations += 1
@@ -78,15 +87,19 @@ class KinematicPlant:
 
 
 def make_plant(arm, cfg: TaskConfig):
-    """The plant ``cfg.plant.model`` names: a :class:`KinematicPlant` or a MuJoCo one (imported only then)."""
-    dt, pc = cfg.dynamics.dt, cfg.plant
+    """The plant ``cfg.plant.model`` names, with the faults of ``cfg.faults``: a :class:`KinematicPlant`
+    or a MuJoCo one (imported only then)."""
+    dt, pc, f = cfg.dynamics.dt, cfg.plant, cfg.faults
+    tau, delay = pc.servo_tau * f.servo_tau_scale, pc.delay_steps + f.extra_delay_steps
     if pc.model == "mujoco":
+        if f.gain_error or f.jitter:
+            raise InputError("faults.gain_error and faults.jitter are simulated on the kinematic plant only")
         try:
             from .plant_mujoco import MujocoPlant
-            return MujocoPlant(arm, dt, pc.servo_tau, pc.delay_steps)
         except ImportError as exc:
             raise InputError("the MuJoCo plant needs mujoco: pip install 'rhnc[physics]'") from exc
-    return KinematicPlant(arm, dt, pc.servo_tau, pc.delay_steps)
+        return MujocoPlant(arm, dt, tau, delay)
+    return KinematicPlant(arm, dt, tau, delay, gain=1.0 + f.gain_error)
 
 
 @dataclass(frozen=True, eq=False)
@@ -130,9 +143,8 @@ def tracking_metrics(run: ClosedLoop) -> dict:
     }
 
 
-def simulate(controller, arm, cfg: TaskConfig, target: np.ndarray, *, plant=None, t0: float = 0.0,
-             measurement_noise: float | None = None, seed: int | None = None, q0: np.ndarray | None = None) -> ClosedLoop:
-    """Run the receding-horizon loop against a target trajectory.
+class Loop:
+    """The receding-horizon loop's state, advanced one control step at a time.
 
     Parameters
     ----------
@@ -141,58 +153,122 @@ def simulate(controller, arm, cfg: TaskConfig, target: np.ndarray, *, plant=None
     arm
         The arm model (see :mod:`rhnc.arms`).
     cfg
-        Task config: ``dynamics`` (period, predictor, discretisation),
-        ``plant`` (servo model, limits) and ``estimator``.
-    target
-        True target positions ``(K+1, nc)`` at the control instants.
+        Task config: ``dynamics`` (period, predictor, discretisation, delay
+        the controller was trained for), ``plant`` (the servo model the
+        controller assumes, limits), ``estimator`` and ``faults``.
     plant
-        The simulated plant; default the one ``cfg.plant`` describes (:func:`make_plant`).
+        The simulated plant; default the one ``cfg`` describes (:func:`make_plant`).
+    q0
+        Start configuration (default ``arm.q_home``).
+    seed
+        Seed of the measurement dropouts and the period jitter.
+    """
+
+    def __init__(self, controller, arm, cfg: TaskConfig, *, plant=None, q0=None, seed: int = 0):
+        self.controller, self.arm, self.cfg = controller, arm, cfg
+        self.dt, pc = cfg.dynamics.dt, cfg.plant
+        self.plant = make_plant(arm, cfg) if plant is None else plant
+        self.plant.reset(arm.q_home if q0 is None else np.asarray(q0, float))
+        self.estimator = make_estimator(cfg.estimator, self.dt)
+        self.cons = JointConstraints.of_arm(arm)  # joint limits and coupled (cable) constraints
+        self.gamma = 0.5 if cfg.dynamics.discretisation == "exact" else 0.0  # share of u dt sent within the step
+        self.use_velocity = cfg.dynamics.predictor == "constant_velocity"
+        self.rng = np.random.default_rng(seed)
+        nc, nq = arm.nc, arm.n_joints
+        self.xdot, self.u_applied = np.zeros(nc), np.zeros(nc)
+        self.in_flight = deque(np.zeros(nc) for _ in range(cfg.dynamics.delay_steps))  # the model's commands in flight
+        self.sent = deque((np.zeros(nq) for _ in range(pc.delay_steps)), maxlen=pc.delay_steps)  # joint commands in flight
+        self.time = 0.0
+
+    def observe(self, measurement) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+        """Fold in a target measurement and compute the command.
+
+        Returns the reachable goal the state was formed with ``(nc,)``, the
+        end-effector position ``(nc,)``, the command ``u`` ``(m,)`` and the
+        controller's evaluation time [s].
+        """
+        f = self.cfg.faults
+        if f.dropout and self.rng.uniform() < f.dropout:
+            measurement = None
+        q, qd = self.plant.q, self.plant.qd
+        J = self.arm.jacob0(q)
+        # The joints held the last command through the step; the model's velocity is that plus the rest of u's ramp.
+        p, v = self.arm.position(q), J @ qd + (1.0 - self.gamma) * self.dt * self.u_applied
+        p_g, v_g = self.estimator.update(measurement)
+        if p_g is None:  # no target seen yet: hold still
+            p_g, v_g = p, np.zeros_like(p)
+        goal = self.arm.project_reachable(p_g)
+        x = np.concatenate([goal - p, (v_g if self.use_velocity else 0.0) - v, *self.in_flight])
+        tic = time.perf_counter()
+        u = self.controller.control(x)
+        elapsed = time.perf_counter() - tic
+        self._J, self._u = J, u
+        return goal, p, u, elapsed
+
+    def act(self) -> float:
+        """Send the last computed command to the joints and advance the plant; returns the period used [s]."""
+        pc, f, dt, J, u = self.cfg.plant, self.cfg.faults, self.dt, self._J, self._u
+        q, qd = self.plant.q, self.plant.qd
+        in_flight = np.sum(self.sent, axis=0) if self.sent else np.zeros(len(q))
+        lo, hi = constraint_velocity_bounds(q, qd, in_flight, self.cons, dt, pc.servo_tau, LIMIT_MARGIN)
+        qd_null = (secondary_velocity(q, self.cons, self.arm.q_home, posture_gain=pc.posture_gain,
+                                      limit_gain=pc.limit_gain) if self.arm.n_joints > self.arm.nc else None)
+        qd_cmd = resolved_rate(J, self.xdot + self.gamma * dt * u, lo, hi, G=self.cons.G, damping=pc.damping,
+                               speed_max=pc.joint_speed_max, qd_null=qd_null)
+        self.xdot = J @ qd_cmd + (1.0 - self.gamma) * dt * u
+        if self.sent.maxlen:
+            self.sent.append(qd_cmd)
+        if self.in_flight:  # delay-aware: u joins the queue, the oldest acts now
+            self.in_flight.append(u)
+            self.u_applied = self.in_flight.popleft()
+        else:
+            self.u_applied = u
+        period = dt * (1.0 + f.jitter * self.rng.uniform(-1.0, 1.0)) if f.jitter else dt
+        if f.jitter:
+            self.plant.step(qd_cmd, period)
+        else:
+            self.plant.step(qd_cmd)
+        self.time += period
+        return period
+
+
+def simulate(controller, arm, cfg: TaskConfig, target: np.ndarray, *, plant=None, t0: float = 0.0,
+             measurement_noise: float | None = None, seed: int | None = None, q0: np.ndarray | None = None) -> ClosedLoop:
+    """Run the receding-horizon loop against a target trajectory and record every control instant.
+
+    Parameters
+    ----------
+    controller, arm, cfg, plant, q0
+        As for :class:`Loop`.
+    target
+        True target positions ``(K+1, nc)`` at the nominal control instants
+        ``t0 + k dt``; with period jitter the target is interpolated at the actual instants.
     measurement_noise, seed
-        Std of the position measurement noise [m] and its seed (default from ``cfg.track``).
+        Std of the position measurement noise [m] and the seed of noise and
+        faults (default from ``cfg.track``).
 
     Returns
     -------
     ClosedLoop
     """
-    dt, pc = cfg.dynamics.dt, cfg.plant
-    nc, K = arm.nc, len(target) - 1
+    dt = cfg.dynamics.dt
+    nc, rows = arm.nc, len(target)
     noise = cfg.track.measurement_noise if measurement_noise is None else measurement_noise
-    rng = np.random.default_rng(cfg.track.seed if seed is None else seed)
-    plant = make_plant(arm, cfg) if plant is None else plant
-    plant.reset(arm.q_home if q0 is None else q0)
-    estimator = make_estimator(cfg.estimator, dt)
-    cons = JointConstraints.of_arm(arm)  # joint limits and coupled (cable) constraints
-    gamma = 0.5 if cfg.dynamics.discretisation == "exact" else 0.0  # share of u dt sent within the step
-    use_velocity = cfg.dynamics.predictor == "constant_velocity"
-
-    rows = K + 1
-    meas = target + noise * rng.normal(size=target.shape)
-    est, ee = np.empty((rows, nc)), np.empty((rows, nc))
+    seed = cfg.track.seed if seed is None else seed
+    rng = np.random.default_rng(seed)
+    loop = Loop(controller, arm, cfg, plant=plant, q0=q0, seed=seed + 1)
+    target = np.asarray(target, float)
+    grid = dt * np.arange(rows)
+    t, truth, meas = np.empty(rows), np.empty((rows, nc)), np.empty((rows, nc))
+    est, ee, us, times = np.empty((rows, nc)), np.empty((rows, nc)), np.empty((rows, nc)), np.empty(rows)
     qs, qds = np.empty((rows, arm.n_joints)), np.empty((rows, arm.n_joints))
-    us, times = np.empty((rows, nc)), np.empty(rows)
-    xdot, u_prev = np.zeros(nc), np.zeros(nc)
     for k in range(rows):
-        q, qd = plant.q.copy(), plant.qd.copy()
-        p_g, v_g = estimator.update(meas[k])
-        goal = arm.project_reachable(p_g)
-        J = arm.jacob0(q)
-        # The joints held the last command through the step; the model's velocity is that plus the rest of u's ramp.
-        p, v = arm.position(q), J @ qd + (1.0 - gamma) * dt * u_prev
-        x = np.concatenate([goal - p, (v_g if use_velocity else 0.0) - v])
-        tic = time.perf_counter()
-        u = controller.control(x)
-        times[k] = time.perf_counter() - tic
-        est[k], ee[k], qs[k], qds[k], us[k] = goal, p, q, qd, u
-        u_prev = u
-        if k == K:
-            break
-        lo, hi = constraint_velocity_bounds(q, qd, plant.in_flight(), cons, dt, pc.servo_tau, LIMIT_MARGIN)
-        qd_null = (secondary_velocity(q, cons, arm.q_home, posture_gain=pc.posture_gain, limit_gain=pc.limit_gain)
-                   if arm.n_joints > nc else None)
-        qd_cmd = resolved_rate(J, xdot + gamma * dt * u, lo, hi, G=cons.G, damping=pc.damping,
-                               speed_max=pc.joint_speed_max, qd_null=qd_null)
-        xdot = J @ qd_cmd + (1.0 - gamma) * dt * u
-        plant.step(qd_cmd)
-    return ClosedLoop(t=t0 + dt * np.arange(rows), target=np.asarray(target, float), target_measured=meas,
-                      target_estimate=est, ee=ee, q=qs, qd=qds, u=us, step_time_s=times,
-                      joint_limit_violations=plant.violations, dt=dt)
+        t[k] = loop.time
+        truth[k] = target[k] if not cfg.faults.jitter else [np.interp(loop.time, grid, target[:, j]) for j in range(nc)]
+        meas[k] = truth[k] + noise * rng.normal(size=nc)
+        qs[k], qds[k] = loop.plant.q, loop.plant.qd
+        est[k], ee[k], us[k], times[k] = loop.observe(meas[k])
+        if k < rows - 1:
+            loop.act()
+    return ClosedLoop(t=t0 + t, target=truth, target_measured=meas, target_estimate=est, ee=ee, q=qs, qd=qds, u=us,
+                      step_time_s=times, joint_limit_violations=loop.plant.violations, dt=dt)

@@ -8,9 +8,11 @@ nearest reachable point), and ``workspace_center``/``workspace_radius`` (a ball
 inside the reachable set where generated target motions live).
 """
 
+from .dh import DHChain
+from .icub import ICubArm, icub_left_arm
 from .planar import PlanarArm, planar_arm
 
-__all__ = ["PlanarArm", "planar_arm", "make_arm"]
+__all__ = ["PlanarArm", "planar_arm", "DHChain", "ICubArm", "icub_left_arm", "make_arm"]
 
 
 def make_arm(name: str, **kwargs):
@@ -18,7 +20,5 @@ def make_arm(name: str, **kwargs):
     if name == "planar":
         return planar_arm()
     if name == "icub":
-        from .icub import icub_left_arm
-
         return icub_left_arm(**kwargs)
     raise ValueError(f"unknown arm {name!r}; allowed: 'planar', 'icub'")

@@ -145,22 +145,32 @@ class ICubArm:
                                maxval=jnp.asarray(self.q_max))
         return q[jnp.argsort(~self.feasible(q), stable=True)[:count]]
 
-    def ik(self, p: np.ndarray, q0: np.ndarray, iterations: int = 200, tol: float = 1e-7) -> np.ndarray:
+    def ik(self, p: np.ndarray, q0: np.ndarray, iterations: int = 200, tol: float = 1e-10) -> np.ndarray:
         """Joint angles within the constraints whose end effector is nearest ``p``, from the start ``q0``.
 
         Damped Gauss-Newton steps solved by :func:`rhnc.resolved_rate.resolved_rate`
-        with the constraints as bounds on the step (a local solution).
+        with the constraints as bounds on the step, halved until the distance
+        to ``p`` falls (a local solution; every iterate stays feasible, the
+        feasible set being convex).
         """
         from ..resolved_rate import JointConstraints, resolved_rate
 
         cons = JointConstraints.of_arm(self)
         q = np.clip(np.asarray(q0, float), self.q_min, self.q_max)
+        err = float(np.linalg.norm(p - self.position(q)))
         for _ in range(iterations):
             g = cons.G @ q
             step = resolved_rate(self.jacob0(q), p - self.position(q), cons.lo - g, cons.hi - g, G=cons.G,
                                  damping=0.01, speed_max=0.3)
-            q = q + step
-            if np.max(np.abs(step)) < tol:
+            for _ in range(8):
+                new_err = float(np.linalg.norm(p - self.position(q + step)))
+                if new_err < err:
+                    break
+                step = 0.5 * step
+            else:
+                break
+            q, gain, err = q + step, err - new_err, new_err
+            if gain < tol:
                 break
         return q
 

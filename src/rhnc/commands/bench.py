@@ -43,7 +43,8 @@ def register(sub) -> None:
     p.add_argument("--duration", type=positive_float, default=None, help="length of each closed-loop run [s]")
     p.add_argument("--seeds", type=positive_int, default=None, help="seeds per target motion (0..N-1)")
     p.add_argument("--motions", type=_names(MOTIONS), default=None, help="comma-separated target motions")
-    p.add_argument("--solvers", type=_names(tuple(SOLVERS)), default=None, help="comma-separated NMPC solvers to survey")
+    p.add_argument("--solvers", type=_names(tuple(SOLVERS) + tuple(f"{k}+jit" for k in SOLVERS)), default=None,
+                   help="comma-separated NMPC solvers to survey (+jit: compiled to C)")
     p.add_argument("--survey-duration", type=positive_float, default=None, help="length of the survey run [s]")
     p.add_argument("--seed", type=nonneg_int, default=None, help="training seed (default: the config's)")
     p.set_defaults(func=run)

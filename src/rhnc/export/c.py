@@ -17,9 +17,48 @@ import numpy as np
 from ..policy import INPUT_CLIP
 from ._layout import FORMULA, check_name, command_layout, stage_arrays, state_layout
 
-__all__ = ["PRECISIONS", "c_sources", "export_c"]
+__all__ = ["PRECISIONS", "c_sources", "export_c", "tanh_source"]
 
 PRECISIONS = ("double", "float")
+
+# tanh by Cephes' method (S. Moshier): a rational form below 0.625, exp above, 1 beyond where tanh rounds to 1.
+# Within about 1 ulp of <math.h>'s tanh/tanhf and two to three times faster, which matters: tanh is most of a call.
+_TANH = {
+    "double": """static double NAME_tanh(double a)
+{
+    double z = fabs(a), t;
+    if (z > 22.0) {
+        t = 1.0;
+    } else if (z > 0.625) {
+        t = 1.0 - 2.0 / (exp(2.0 * z) + 1.0);
+    } else {
+        double s = z * z;
+        t = z + z * s * (((-9.64399179425052238628e-1 * s - 9.92877231001918586564e1) * s - 1.61468768441708447952e3)
+                         / (((s + 1.12811678491632931402e2) * s + 2.23548839060100448583e3) * s
+                            + 4.84406305325125486048e3));
+    }
+    return a < 0.0 ? -t : t;
+}""",
+    "float": """static float NAME_tanh(float a)
+{
+    float z = fabsf(a), t;
+    if (z > 10.0f) {
+        t = 1.0f;
+    } else if (z > 0.625f) {
+        t = 1.0f - 2.0f / (expf(2.0f * z) + 1.0f);
+    } else {
+        float s = z * z;
+        t = ((((-5.70498872745e-3f * s + 2.06390887954e-2f) * s - 5.37397155531e-2f) * s + 1.33314422036e-1f) * s
+             - 3.33332819422e-1f) * s * z + z;
+    }
+    return a < 0.0f ? -t : t;
+}""",
+}
+
+
+def tanh_source(name: str, precision: str) -> str:
+    """The C definition of ``static T <name>_tanh(T a)``, the tanh the generated code uses."""
+    return _TANH[precision].replace("NAME", name)
 
 
 def _literal(value: float, precision: str) -> str:
@@ -66,7 +105,7 @@ def c_sources(ctrl, name: str = "rhnc_policy", precision: str = "double", source
         raise ValueError(f"precision must be one of {PRECISIONS}, got {precision!r}")
     cfg, w = ctrl.config, stage_arrays(ctrl, 0)
     T, up = precision, name.upper()
-    tanh = "tanhf" if precision == "float" else "tanh"
+    tanh = f"{name}_tanh"
     zero = _literal(0.0, T)
     u_max = _bound(ctrl.u_max, T)
     n, m, nu = ctrl.n, ctrl.m, ctrl.hidden
@@ -127,6 +166,8 @@ static const {T} {name}_B1[{up}_HIDDEN] = {_array(w['b1'], T)};
 static const {T} {name}_W2[{up}_M][{up}_HIDDEN] = {_array(w['W2'], T)};
 static const {T} {name}_B2[{up}_M] = {_array(w['b2'], T)};
 static const {T} {name}_CLIP = {_literal(INPUT_CLIP, T)};
+
+{tanh_source(name, T)}
 
 int {name}_control(const {T} x[{up}_N], {T} u[{up}_M])
 {{
