@@ -28,7 +28,6 @@ import statistics
 import subprocess
 import sys
 import tempfile
-import time
 import timeit
 from pathlib import Path
 
@@ -232,17 +231,18 @@ def op_count(ctrl) -> dict:
 
 
 def nmpc_step_times() -> dict | None:
-    """The online NMPC step time(s) recorded by bench_nmpc.py, in us, per task (None if not run)."""
+    """Online NMPC step times (closed-loop medians, us) recorded by bench_nmpc.py, per task and solver; None if absent."""
     path = RESULTS / "nmpc.json"
     if not path.is_file():
         return None
-    data = json.loads(path.read_text())
     out = {}
-    for task, r in (data.get("tasks") or {}).items():
-        solver = r.get("nmpc_solver")
-        entry = ((r.get("survey") or {}).get("solvers") or {}).get(solver) or {}
-        if "step_time_us_median" in entry:
-            out[task] = {"solver": solver, "step_time_us_median": float(entry["step_time_us_median"])}
+    for task, r in (json.loads(path.read_text()).get("tasks") or {}).items():
+        summary = (r.get("closed_loop") or {}).get("summary") or {}
+        labels = {"nmpc": r.get("nmpc_solver"), "nmpc_ipopt": (r.get("nmpc_ipopt") or {}).get("solver")}
+        for key, solver in labels.items():
+            if "step_time_us_median" in summary.get(key, {}):
+                out[f"{task}, {solver or key}"] = {"solver": solver or key,
+                                                   "step_time_us_median": float(summary[key]["step_time_us_median"])}
     return out or None
 
 
@@ -285,7 +285,7 @@ def section(d: dict) -> str:
     nm = d.get("nmpc")
     if nm:
         md += ["", "**Against online NMPC** (step time from `benchmarks/results/nmpc.json`): "
-               + "; ".join(f"{task}: {v['solver']} {v['step_time_us_median']:.0f} us per step = "
+               + "; ".join(f"{task}: {v['step_time_us_median']:.0f} us per step = "
                            f"{v['ratio_to_numpy_single']:.0f}x the NumPy call"
                            + (f", {v['ratio_to_c_double']:.0f}x the C call" if "ratio_to_c_double" in v else "")
                            for task, v in nm.items()) + "."]

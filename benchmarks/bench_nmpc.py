@@ -60,8 +60,8 @@ def section(results: dict) -> str:
                f"(small tracking errors, rarely drawn by the training law): median {100 * loop['median']:.2f}%, "
                f"p95 {100 * loop['p95']:.1f}% (the largest ratios are states at rest near the target, where "
                "`J_opt` is nearly zero).\n",
-               f"**Closed loop** ({len(r['options']['motions'])} motions x {len(r['options']['seeds'])} seeds x "
-               f"{r['options']['duration']:g} s):\n",
+               f"**Closed loop** (motions {', '.join(r['options']['motions'])}; seeds {r['options']['seeds']}; "
+               f"{r['options']['duration']:g} s each):\n",
                "| controller | RMS error [mm] | max error [mm] | effort | cost (sum) | cost / NMPC | "
                "median [us] | p99 [us] | max [us] |", "|---|---|---|---|---|---|---|---|---|"]
         for c, v in cl.items():
@@ -73,7 +73,9 @@ def section(results: dict) -> str:
         ratio_ipopt = r.get("step_time_ratio_ipopt")
         md += ["", "**Goals**:\n",
                f"- closed-loop cost within 2% of NMPC: neural/NMPC = {r['closed_loop_cost_ratio']:.4f} "
-               f"({'met' if r['closed_loop_cost_ratio'] <= GOALS['closed_loop_cost_ratio'] else 'not met'})",
+               f"({'met' if r['closed_loop_cost_ratio'] <= GOALS['closed_loop_cost_ratio'] else 'not met'}; per run "
+               f"{r['closed_loop_cost_ratio_runs']['min']:.3f} to {r['closed_loop_cost_ratio_runs']['max']:.3f}, "
+               f"median {r['closed_loop_cost_ratio_runs']['median']:.3f}; PD/NMPC {r['closed_loop_cost_ratio_pd']:.4f})",
                f"- per-step time >= 1000x shorter (NumPy runtime): NMPC ({r['nmpc_solver']})/neural = "
                f"{r['step_time_ratio']:.0f}x ({'met' if r['step_time_ratio'] >= GOALS['step_time_ratio'] else 'not met'})"
                + (f"; IPOPT/neural = {ratio_ipopt:.0f}x" if ratio_ipopt else ""),

@@ -195,3 +195,16 @@ def test_cli_export(small_controller_file, tmp_path, capsys):
         assert capsys.readouterr().err.startswith("rhnc: error: --name must be a C identifier")
     with pytest.raises(InputError):
         export_c(runtime.load(small_controller_file), tmp_path, name="static")
+
+
+def test_export_refuses_unchecked_weights(small_controller_file, tmp_path):
+    """A Controller built from unvalidated data with a NaN weight never reaches generated code."""
+    from rhnc.io import load_controller
+
+    data = load_controller(small_controller_file)
+    data.params["b1"][0, 0] = np.nan
+    bad = runtime.Controller(data)
+    for export in (export_c, export_json, export_onnx):
+        with pytest.raises(ControllerFileError, match="'b1' holds non-finite values"):
+            export(bad, tmp_path / "out")
+    assert not (tmp_path / "out").exists()

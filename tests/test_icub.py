@@ -145,7 +145,7 @@ def icub_controller(tmp_path_factory):
     from rhnc.train import train
 
     cfg = with_overrides(load_config("configs/icub_track.toml"),
-                         {"train.steps": 300, "train.eval_every": 150, "train.validation": 256})
+                         {"train.steps": 200, "train.batch": 64, "train.eval_every": 100, "train.validation": 256})
     return save_controller(tmp_path_factory.mktemp("icub") / "icub.npz", train(cfg))
 
 

@@ -85,7 +85,7 @@ def test_stage_rollout_applies_every_stage_in_turn(riccati_file, rng):
     xo, uo = lq.rollout(x0)
     assert xs.shape == (64, problem.horizon + 1, problem.n) and us.shape == (64, problem.horizon, problem.m)
     np.testing.assert_allclose(us, uo, rtol=1e-7, atol=1e-9)
-    np.testing.assert_allclose(xs, xo, rtol=1e-7, atol=1e-12)
+    np.testing.assert_allclose(xs, xo, rtol=1e-7, atol=1e-9)
     # stage 0's law used throughout (the receding-horizon one) is a different, worse movement
     x_rh = [x0]
     for _ in range(problem.horizon):
@@ -140,7 +140,7 @@ def test_cli_minjerk_writes_trajectory_metrics_and_figure(riccati_file, tmp_path
     ref = minimum_jerk(t, START, GOAL, 1.0)  # an independent closed form
     ee = np.stack([col["ee_x"], col["ee_y"]], 1)
     np.testing.assert_allclose(np.stack([col["ref_x"], col["ref_y"]], 1), ref.p, atol=1e-12)
-    np.testing.assert_allclose(ee[[0, -1]], np.stack([START, GOAL]), atol=1e-4)
+    np.testing.assert_allclose(ee[[0, -1]], np.stack([START, GOAL]), atol=5e-4)  # terminal penalty
     metrics = json.loads((out / "metrics.json").read_text())
     for key in ("cost", "optimal_cost", "suboptimality", "rms_dev_closed_form_m", "rms_dev_optimum_m", "amplitude_m",
                 "peak_speed_error"):

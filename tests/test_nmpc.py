@@ -39,6 +39,27 @@ def test_nmpc_matches_riccati_on_lq_instance(lq_problem, solver):
         np.testing.assert_allclose(sol.us, u_ref, atol=1e-5 * lq_problem.u_max)
 
 
+@pytest.mark.parametrize("path, overrides, dims", [
+    ("configs/icub_track.toml", {"cost.energy": "quadratic", "bounds.u_max": 50.0}, (6, 3)),  # 3-D
+    ("configs/planar_minjerk.toml", {}, (6, 2)),  # order 3, minimum jerk: LQ with stiff terminal weights
+])
+def test_nmpc_matches_riccati_on_other_tasks(path, overrides, dims):
+    from pathlib import Path
+
+    from rhnc.config import load_config
+
+    if not Path(path).exists():
+        pytest.skip(f"no task file {path}")
+    problem = build_problem(with_overrides(load_config(path), overrides))
+    assert (problem.n, problem.m) == dims
+    lq = lq_from_problem(problem)
+    x0 = held_out_states(problem, 3, seed=4)
+    assert np.abs(lq.rollout(x0)[1]).max() < problem.u_max
+    for solver in ("sqp-qrqp", "fatrop"):
+        ctrl = NMPC(problem, solver, tol=1e-10)
+        np.testing.assert_allclose([ctrl.solve(x).cost for x in x0], lq.cost(x0), rtol=1e-7)
+
+
 def test_receding_horizon_commands_follow_riccati_gain(lq_problem):
     """Warm-started along a closed loop, every first command is the Riccati law's ``-K_0 x``."""
     K0 = lq_from_problem(lq_problem).K[0]

@@ -101,8 +101,8 @@ def test_held_joint_is_compensated_by_the_others():
 def test_secondary_velocity_pushes_away_from_a_near_bound():
     arm = icub_left_arm()
     cons = JointConstraints.of_arm(arm)
-    q = arm.q_home.copy()
-    q[3] = arm.q_max[3] - np.radians(2.0)  # elbow near its upper limit
+    q = 0.5 * (arm.q_min + arm.q_max)  # every constraint more than the 15 deg zone away ...
+    q[3] = arm.q_max[3] - np.radians(2.0)  # ... but the elbow, near its upper limit
     v = secondary_velocity(q, cons, q, posture_gain=0.0, limit_gain=1.0)
     assert v[3] < -0.8 and np.all(np.abs(np.delete(v, 3)) < 1e-12)
 
@@ -114,7 +114,7 @@ def test_limits_and_cable_constraints_hold_over_long_random_runs(tau, delay, rng
     dt, margin, speed = 0.01, np.radians(1.0), 2.0
     plant = KinematicPlant(arm, dt, tau, delay)
     plant.reset(arm.q_home)
-    worst, top = 0.0, 0.0
+    worst, top, near_joint, near_cable = 0.0, 0.0, np.inf, np.inf
     xdot = np.zeros(3)
     for k in range(6000):  # 60 s of random Cartesian velocity commands that keep pushing outwards
         if k % 50 == 0:
@@ -126,5 +126,9 @@ def test_limits_and_cable_constraints_hold_over_long_random_runs(tau, delay, rng
         plant.step(cmd)
         worst = max(worst, cons.violation(plant.q).max())
         top = max(top, np.max(np.abs(cmd)))
+        g = cons.G @ plant.q
+        slack = np.minimum(g - cons.lo, cons.hi - g) / np.linalg.norm(cons.G, axis=1)
+        near_joint, near_cable = min(near_joint, slack[:7].min()), min(near_cable, slack[7:].min())
     assert plant.violations == 0 and worst == 0.0
     assert top <= speed + 1e-12
+    assert near_joint < np.radians(1.5) and near_cable < np.radians(3.0)  # the runs did press on the bounds

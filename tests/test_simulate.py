@@ -94,3 +94,35 @@ def test_metrics_are_those_of_the_recorded_trajectory(planar_cfg, small_controll
     assert m["max_error_m"] == pytest.approx(err.max())
     assert m["effort"] == pytest.approx(planar_cfg.dynamics.dt * np.sum(run.u[:-1] ** 2))
     np.testing.assert_allclose(run.ee, [arm.position(q) for q in run.q], atol=1e-12)
+
+
+def test_delay_augmentation_is_the_delayed_system(planar_cfg, rng):
+    """x' = A x - B u on the augmented state equals the error dynamics driven by the command of d steps ago."""
+    d = 3
+    p0 = build_problem(planar_cfg)
+    p = build_problem(with_overrides(planar_cfg, {"dynamics.delay_steps": d}))
+    assert p.n == p0.n + d * p0.m
+    us = rng.normal(size=(20, 2))
+    x, xa = rng.normal(size=4), np.concatenate([rng.normal(size=4), np.zeros(2 * d)])
+    x = xa[:4].copy()
+    for k in range(20):
+        xa = p.step(xa, us[k])
+        x = p0.step(x, us[k - d] if k >= d else np.zeros(2))
+        np.testing.assert_allclose(xa[:4], x, atol=1e-12)
+        np.testing.assert_allclose(xa[4:], us[max(0, k - d + 1):k + 1].ravel() if k >= d - 1 else
+                                   np.concatenate([np.zeros(2 * (d - 1 - k)), us[:k + 1].ravel()]), atol=1e-12)
+
+
+@pytest.mark.parametrize("delay", [1, 3])
+def test_delay_aware_loop_reproduces_the_augmented_model(planar_cfg, delay):
+    """Plant delayed by d steps, controller state carrying its d commands in flight: the arm follows the model."""
+    cfg = _ideal(planar_cfg, **{"bounds.u_max": 50.0, "dynamics.delay_steps": delay, "plant.delay_steps": delay})
+    p, arm = build_problem(cfg), planar_arm()
+    law = LinearLaw(lq_from_problem(p).K[0], cfg.bounds.u_max)
+    goal = arm.position(arm.q_home) + np.array([0.03, 0.02])
+    run = simulate(law, arm, cfg, np.tile(goal, (101, 1)))
+    model = [np.concatenate([goal - run.ee[0], np.zeros(2 + 2 * delay)])]
+    for _ in range(100):
+        model.append(p.step(model[-1], law.control(model[-1])))
+    model_ee = goal - np.array(model)[:, :2]
+    assert np.max(np.linalg.norm(run.ee - model_ee, axis=1)) < 5e-4  # 1.4% of the move: curvature within steps

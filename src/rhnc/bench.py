@@ -129,9 +129,9 @@ def network_costs(controller, problem: Problem, x0: np.ndarray) -> np.ndarray:
     return problem.rollout_cost(np.stack(us, 1), np.stack(xs, 1))
 
 
-def _quantiles(v: np.ndarray, prefix: str = "") -> dict:
+def _quantiles(v: np.ndarray, prefix: str = "", top: str = "max") -> dict:
     return {f"{prefix}median": float(np.median(v)), f"{prefix}p95": float(np.percentile(v, 95)),
-            f"{prefix}p99": float(np.percentile(v, 99)), f"{prefix}worst": float(np.max(v))}
+            f"{prefix}p99": float(np.percentile(v, 99)), f"{prefix}{top}": float(np.max(v))}
 
 
 def suboptimality(controller, problem: Problem, x0: np.ndarray) -> dict:
@@ -139,7 +139,7 @@ def suboptimality(controller, problem: Problem, x0: np.ndarray) -> dict:
     j_nn = network_costs(controller, problem, x0)
     opt = optimum(problem, x0)
     s = j_nn / opt.cost - 1.0
-    return {"samples": int(len(x0)), **_quantiles(s), "min": float(s.min()),
+    return {"samples": int(len(x0)), **_quantiles(s, top="worst"), "min": float(s.min()),
             "mean_ratio": float(np.mean(j_nn) / np.mean(opt.cost) - 1.0),
             "optimum_failures": int(np.sum(~opt.success)), "j_nn_mean": float(np.mean(j_nn)),
             "j_opt_mean": float(np.mean(opt.cost)), "per_sample": s.tolist()}
@@ -239,7 +239,8 @@ def compare_closed_loop(controllers: dict, problem: Problem, cfg: TaskConfig, ar
                          "cost_total": float(np.sum([x["cost"] for x in r])),
                          "solver_failures": int(np.sum([x["solver_failures"] for x in r])),
                          **_quantiles(us, "step_time_us_")}
-    return {"runs": runs, "summary": summary, "step_times_us": {n: np.concatenate(t).tolist() for n, t in times.items()}}
+    return {"runs": runs, "summary": summary,
+            "step_times_us": {n: np.round(np.concatenate(t), 3).tolist() for n, t in times.items()}}
 
 
 def bench_task(cfg: TaskConfig, controller, options: BenchOptions = FULL, *, arm=None, log: Log = print) -> dict:
@@ -272,7 +273,7 @@ def bench_task(cfg: TaskConfig, controller, options: BenchOptions = FULL, *, arm
         f"p95 {100 * sub['p95']:.3f}%  worst {100 * sub['worst']:.3f}%  E-ratio {100 * sub['mean_ratio']:.3f}%  "
         f"({time.perf_counter() - tic:.1f} s); on the {len(states)} closed-loop states of the survey: median "
         f"{100 * np.median(on_loop):.3f}%  p95 {100 * np.percentile(on_loop, 95):.3f}%")
-    sub["closed_loop_states"] = {"states": int(len(states)), **_quantiles(on_loop), "per_sample": on_loop.tolist()}
+    sub["closed_loop_states"] = {"states": int(len(states)), **_quantiles(on_loop, top="worst"), "per_sample": on_loop.tolist()}
     controllers = {"neural": controller, "nmpc": NMPC(problem, fastest["solver"], tol=fastest["tol"])}
     if fastest != ipopt:
         controllers["nmpc_ipopt"] = NMPC(problem, ipopt["solver"], tol=ipopt["tol"])

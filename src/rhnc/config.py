@@ -121,7 +121,9 @@ class PolicySection:
 class TrainSection:
     steps: int = _f(3000, ge=1, doc="optimisation steps")
     batch: int = _f(256, ge=1, doc="initial states drawn afresh at every step")
-    optimizer: str = _f("adam", choices=("adam", "sgd"), doc="adam with a decaying step, or the paper's stochastic gradient")
+    optimizer: str = _f("adam", choices=("adam", "sgd", "gauss_newton"),
+                        doc="adam with a decaying step, the paper's stochastic gradient, or Gauss-Newton "
+                            "(Levenberg-Marquardt, for stiff sum-of-squares costs such as minimum jerk)")
     learning_rate: float = _f(0.003, gt=0.0, doc="initial step size (alpha0 for sgd)")
     lr_final: float = _f(0.01, gt=0.0, le=1.0, doc="adam: final step size as a fraction of the initial one")
     momentum: float = _f(0.9, ge=0.0, le=1.0, doc="sgd: momentum eta of eq. (10)")
@@ -130,6 +132,8 @@ class TrainSection:
     eval_every: int = _f(100, ge=1, doc="validation cost computed every this many steps")
     seed: int = _f(0, ge=0, doc="seed of initialisation and sampling")
     dtype: str = _f("float32", choices=("float32", "float64"), doc="floating-point type of training")
+    cg_iterations: int = _f(100, ge=1, doc="gauss_newton: conjugate-gradient iterations per step")
+    lm_damping: float = _f(1.0, gt=0.0, doc="gauss_newton: initial damping, a multiple of the mean curvature")
 
 
 @dataclass(frozen=True)
@@ -280,14 +284,15 @@ def load_config(path: str | Path) -> TaskConfig:
 
 def config_to_dict(cfg: TaskConfig) -> dict[str, dict[str, Any]]:
     """The config as a nested dict of plain values (inverse of :func:`config_from_dict`)."""
-    return {name: dataclasses.asdict(getattr(cfg, name)) for name in _SECTIONS}
+    data = {name: dataclasses.asdict(getattr(cfg, name)) for name in _SECTIONS}
+    if cfg.cost.kind == "minjerk":  # config_from_dict refuses the energy-only fields with this kind
+        data["cost"] = {k: v for k, v in data["cost"].items() if k not in _ENERGY_ONLY}
+    return data
 
 
 def with_overrides(cfg: TaskConfig, overrides: Mapping[str, Any]) -> TaskConfig:
     """A new validated config with dotted fields replaced, e.g. ``{"train.steps": 100}``."""
     data = config_to_dict(cfg)
-    if cfg.cost.kind == "minjerk":
-        data["cost"] = {k: v for k, v in data["cost"].items() if k not in _ENERGY_ONLY}
     for key, value in overrides.items():
         section, _, name = key.partition(".")
         if section not in data or not name:

@@ -3,15 +3,22 @@
 Both filters take one measured position ``(nc,)`` per control step and give
 the estimated position and velocity. A non-finite or missing measurement
 (``None``, NaN) is skipped: the filter predicts through it and recovers at
-the next good one. Until the first good measurement there is no estimate
-(``(None, None)``).
+the next good one. A position farther than ``MAX_POSITION`` from the origin is
+no measurement of an arm's target and is skipped likewise. Until the first
+good measurement there is no estimate (``(None, None)``).
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["KalmanFilter", "AlphaBetaFilter", "make_estimator"]
+__all__ = ["KalmanFilter", "AlphaBetaFilter", "make_estimator", "MAX_POSITION"]
+
+MAX_POSITION = 1.0e3  # [m]
+
+
+def _usable(z) -> bool:
+    return z is not None and bool(np.all(np.isfinite(z))) and bool(np.all(np.abs(z) <= MAX_POSITION))
 
 
 class KalmanFilter:
@@ -36,7 +43,7 @@ class KalmanFilter:
 
     def update(self, z) -> tuple[np.ndarray, np.ndarray]:
         """Fold in one measurement; return the estimated ``(position, velocity)``."""
-        good = z is not None and bool(np.all(np.isfinite(z)))
+        good = _usable(z)
         if self.s is None:
             if not good:
                 return None, None
@@ -61,7 +68,7 @@ class AlphaBetaFilter:
 
     def update(self, z) -> tuple[np.ndarray, np.ndarray]:
         """Fold in one measurement; return the estimated ``(position, velocity)``."""
-        good = z is not None and bool(np.all(np.isfinite(z)))
+        good = _usable(z)
         if self.p is None:
             if not good:
                 return None, None

@@ -113,7 +113,8 @@ def load_controller(path: str | Path) -> ControllerData:
     path = Path(path)
     where = f"{path}"
     if not path.is_file():
-        raise ControllerFileError(f"{where}: no such controller file")
+        raise ControllerFileError(f"{where}: " + ("is a directory, not a controller file" if path.is_dir()
+                                                  else "no such controller file"))
     try:
         with open(path, "rb") as fh:
             magic = fh.read(4)

@@ -121,9 +121,9 @@ def joint_trajectory(arm, p: np.ndarray, v: np.ndarray, dt: float, damping: floa
 
     ``q_0`` is the inverse kinematics of ``p_0``; then each step moves the
     joints by the damped-least-squares pseudo-inverse of the Jacobian applied
-    to the Cartesian step still to make, ``q_{k+1} = q_k + dt J#(q_k) (p_{k+1} -
-    f(q_k)) / dt`` (a Gauss-Newton step: the joints stay on the path to second
-    order and any residual is corrected at the next step), within the joint
+    to the Cartesian step still to make, ``q <- q + dt J#(q) (p_{k+1} - f(q)) / dt``,
+    twice per step (Gauss-Newton: the joints stay on the path to fourth order
+    in the step, any residual is corrected at the next step), within the joint
     limits. The joint velocities are ``qd_k = J#(q_k) v_k``.
     """
     q = arm.ik(p[0])
@@ -134,9 +134,9 @@ def joint_trajectory(arm, p: np.ndarray, v: np.ndarray, dt: float, damping: floa
     for k in range(len(p)):
         J = arm.jacob0(q)
         qs[k], qds[k] = q, resolved_rate(J, v[k], -free, free, damping=damping)
-        if k + 1 < len(p):
+        for _ in range(2 if k + 1 < len(p) else 0):
             lo, hi = joint_velocity_bounds(q, np.zeros(nq), np.zeros(nq), arm.q_min, arm.q_max, dt, 0.0, 0.0, np.inf)
-            q = q + dt * resolved_rate(J, (p[k + 1] - arm.position(q)) / dt, lo, hi, damping=damping)
+            q = q + dt * resolved_rate(arm.jacob0(q), (p[k + 1] - arm.position(q)) / dt, lo, hi, damping=damping)
     return qs, qds
 
 

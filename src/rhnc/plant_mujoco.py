@@ -9,7 +9,7 @@ contacts, and a site at the end effector.
 
 The robot's joint velocity loops (iCub's DSP integrates the velocity reference
 and runs a position PID on it) are a ``position`` actuator on the integrated
-reference (kept within the joint limits) plus a ``velocity`` actuator on the
+reference (kept just inside the joint limits) plus a ``velocity`` actuator on the
 command: a critically damped loop of natural frequency ``2 / tau`` whose gains
 are scaled by each joint's inertia at home. The joint follows its reference
 without steady lag and without overshoot (after a step of the command it
@@ -67,11 +67,12 @@ def _dh_model(arm):
     raise InputError(f"no MuJoCo model for the arm {arm.name!r}")
 
 
-def arm_mjcf(arm, *, timestep: float = 0.001, armature: float = 0.01) -> str:
+def arm_mjcf(arm, *, timestep: float = 0.001, armature: float = 0.01, gravity_compensation: bool = False) -> str:
     """MJCF text of an arm from its DH table (see :func:`_dh_model`), limits and ``coupled_constraints``.
 
     The end effector is the site ``ee`` (origin of DH frame ``ee_links``);
-    every body feels gravity ``(0, 0, -9.81)`` (z up in the root frame).
+    every body feels gravity ``(0, 0, -9.81)`` (z up in the root frame),
+    cancelled at the joints with ``gravity_compensation`` (``gravcomp``).
     """
     chain, ee_links, masses, radii = _dh_model(arm)
     n = arm.n_joints
@@ -84,7 +85,8 @@ def arm_mjcf(arm, *, timestep: float = 0.001, armature: float = 0.01) -> str:
     pos, quat = base[:3, 3], _quat(base[:3, :3])
     for i in range(n):
         indent = "  " * (i + 2)
-        lines.append(f'{indent}<body name="link{i}" pos="{_fmt(pos)}" quat="{_fmt(quat)}">')
+        lines.append(f'{indent}<body name="link{i}" pos="{_fmt(pos)}" quat="{_fmt(quat)}" '
+                     f'gravcomp="{int(gravity_compensation)}">')
         lines.append(f'{indent}  <joint name="j{i}" type="hinge" axis="0 0 1" range="{arm.q_min[i]:.12g} {arm.q_max[i]:.12g}" '
                      f'armature="{armature:.6g}"/>')
         off = _link_offset(chain, i)
@@ -130,6 +132,10 @@ class MujocoPlant:
     gravity_compensation
         Cancel gravity in the joint loops (MuJoCo's ``gravcomp``); off by
         default, so the loops carry the arm's weight.
+    soft_limit
+        The integrated reference stays this far [rad] inside the joint limits
+        (the software limits of the robot's joint controllers), so that the
+        loop's following error does not press a joint on its stop.
 
     Attributes
     ----------
@@ -139,16 +145,16 @@ class MujocoPlant:
     """
 
     def __init__(self, arm, dt: float, tau: float, delay: int, *, timestep: float = 0.001,
-                 gravity_compensation: bool = False):
+                 gravity_compensation: bool = False, soft_limit: float = np.radians(0.5)):
         import mujoco
 
         self._mj = mujoco
         self.arm, self.dt, self.delay = arm, dt, delay
+        self._ref_lo, self._ref_hi = arm.q_min + soft_limit, arm.q_max - soft_limit
         self.substeps = max(1, int(round(dt / timestep)))
-        self.model = mujoco.MjModel.from_xml_string(arm_mjcf(arm, timestep=dt / self.substeps))
+        self.model = mujoco.MjModel.from_xml_string(arm_mjcf(arm, timestep=dt / self.substeps,
+                                                             gravity_compensation=gravity_compensation))
         self.data = mujoco.MjData(self.model)
-        if gravity_compensation:
-            self.model.body_gravcomp[:] = 1.0
         self._ee = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_SITE, "ee")
         self._set_gains(2.0 / max(tau, 4.0 * dt / self.substeps))
         coupled = getattr(arm, "coupled_constraints", None)
@@ -172,7 +178,7 @@ class MujocoPlant:
         mj = self._mj
         mj.mj_resetData(self.model, self.data)
         self.data.qpos[:] = q0
-        self.q_ref = np.array(q0, float)
+        self.q_ref = np.clip(q0, self._ref_lo, self._ref_hi)
         mj.mj_forward(self.model, self.data)
         self.queue: deque = deque(np.zeros(len(q0)) for _ in range(self.delay))
         self.violations = 0
@@ -193,7 +199,7 @@ class MujocoPlant:
         C, lo, hi = self._coupled
         broken = False
         for _ in range(self.substeps):
-            self.q_ref = np.clip(self.q_ref + h * c, self.arm.q_min, self.arm.q_max)
+            self.q_ref = np.clip(self.q_ref + h * c, self._ref_lo, self._ref_hi)
             self.data.ctrl[:n], self.data.ctrl[n:] = self.q_ref, c
             self._mj.mj_step(self.model, self.data)
             q = self.data.qpos

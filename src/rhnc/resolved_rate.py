@@ -32,6 +32,8 @@ __all__ = ["JointConstraints", "dls_pinv", "constraint_velocity_bounds", "joint_
 
 _RANK_TOL = 1e-9
 
+XDOT_MAX = 1.0e3  # [m/s]: far beyond any arm; larger commands are scaled to it
+
 
 @dataclass(frozen=True, eq=False)
 class JointConstraints:
@@ -155,7 +157,8 @@ def resolved_rate(J: np.ndarray, xdot: np.ndarray, lo: np.ndarray, hi: np.ndarra
     J
         Position Jacobian ``(nc, n_joints)``.
     xdot
-        Cartesian velocity command; a non-finite one is treated as zero.
+        Cartesian velocity command; a non-finite one is treated as zero, and one
+        faster than ``XDOT_MAX`` is scaled down to it (direction kept).
     lo, hi
         Bounds on ``G @ qd`` (see :func:`constraint_velocity_bounds`); a bound that
         excludes 0 is met as well as the others allow.
@@ -168,6 +171,9 @@ def resolved_rate(J: np.ndarray, xdot: np.ndarray, lo: np.ndarray, hi: np.ndarra
         (and of the constraints held at their bounds).
     """
     xdot = np.where(np.isfinite(xdot), xdot, 0.0)
+    peak = np.max(np.abs(xdot))
+    if peak > XDOT_MAX:  # keep the direction; huge finite commands would overflow the solve
+        xdot = xdot * (XDOT_MAX / peak)
     n = J.shape[1]
     G = np.eye(n) if G is None else G
     held, b = np.zeros(len(G), dtype=bool), np.zeros(len(G))

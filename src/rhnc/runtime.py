@@ -9,7 +9,7 @@
 a state with a non-finite component gets the zero command (the safe choice for
 an acceleration or jerk), and ``return_status=True`` reports which rows were valid.
 
-A single state of ordinary size takes a short path (about 3 us here, see
+A single state of ordinary size takes a short path (a few microseconds, see
 ``benchmarks/bench_deploy.py``) that folds the input scaling into ``W1``; it
 differs from :func:`rhnc.policy.mlp` only by rounding. States whose scaled
 components could reach the input clip, and batches, go through

@@ -21,7 +21,7 @@ import numpy as np
 from .baselines.lq import lq_from_problem
 from .config import TaskConfig, TrainSection
 from .costs import control_cost, quadratic_form
-from .errors import TrainingError
+from .errors import ConfigError, TrainingError
 from .policy import PARAM_NAMES, init_params, input_scale, mlp, rollout_numpy
 from .problem import Problem, build_problem
 
@@ -101,6 +101,23 @@ def make_optimizer(tc: TrainSection, total_steps: int):
     return optax.chain(optax.scale_by_schedule(lambda k: -alpha0 * c / (c + k)), optax.trace(decay=tc.momentum))
 
 
+def _batch_residuals(problem: Problem, rollout, scale):
+    """Residuals of a batch ``(N, n)`` whose sum of squares is the mean cost (quadratic ``c`` only)."""
+    import jax
+    import jax.numpy as jnp
+
+    sqrt_w, sqrt_r = jnp.sqrt(jnp.asarray(problem.state_weights(), scale.dtype)), float(np.sqrt(problem.r))
+
+    def one(params, x0):
+        xs, us, _ = rollout(params, scale, x0)
+        return jnp.concatenate([sqrt_r * us.ravel(), (sqrt_w * xs).ravel()])
+
+    def batch(params, x0s):
+        return jax.vmap(one, (None, 0))(params, x0s).ravel() / np.sqrt(x0s.shape[0])
+
+    return batch
+
+
 def _reference(problem: Problem, x0: np.ndarray) -> tuple[np.ndarray, float]:
     """Riccati rollouts of ``x0``: input scaling from their states, and their mean cost (commands clipped)."""
     lq = lq_from_problem(problem)
@@ -153,9 +170,20 @@ def train(cfg: TaskConfig, *, progress: Progress | None = None, resume: "Trained
     _, reference = _reference(problem, np.asarray(x_val, dtype=float))
     scale_j = jnp.asarray(scale, tc.dtype)
 
-    opt = make_optimizer(tc, tc.steps)
     rollout = make_rollout(problem, tc.dtype)
     batched = jax.vmap(rollout, (None, None, 0))
+    gauss_newton = tc.optimizer == "gauss_newton"
+    if gauss_newton:
+        from .gauss_newton import GaussNewton
+
+        if problem.energy != "quadratic":
+            raise ConfigError("train.optimizer: 'gauss_newton' needs a sum-of-squares cost "
+                              "(cost.energy = 'quadratic' or cost.kind = 'minjerk')")
+        opt = GaussNewton(_batch_residuals(problem, rollout, scale_j), cg_iterations=tc.cg_iterations,
+                          damping=tc.lm_damping)
+        k_probe = jax.random.fold_in(key, 7)
+    else:
+        opt = make_optimizer(tc, tc.steps)
 
     def loss(params, x0s):
         return jnp.mean(batched(params, scale_j, x0s)[2])
@@ -174,7 +202,11 @@ def train(cfg: TaskConfig, *, progress: Progress | None = None, resume: "Trained
 
     def one_step(k, carry):
         params, opt_state, acc = carry
-        value, grads = jax.value_and_grad(loss)(params, problem.sample_x0(jax.random.fold_in(k_sample, k), tc.batch).astype(tc.dtype))
+        x0s = problem.sample_x0(jax.random.fold_in(k_sample, k), tc.batch).astype(tc.dtype)
+        if gauss_newton:
+            params, opt_state, value = opt.update(params, opt_state, x0s, jax.random.fold_in(k_probe, k))
+            return params, opt_state, acc + value
+        value, grads = jax.value_and_grad(loss)(params, x0s)
         updates, opt_state = opt.update(grads, opt_state, params)
         return optax.apply_updates(params, updates), opt_state, acc + value
 

@@ -186,10 +186,11 @@ class ICubArm:
         """The nearest reachable point to ``p`` (``p`` itself when reachable), found numerically.
 
         Points in the workspace ball are returned at once; others by :meth:`ik`
-        started from the last solution and from the three stored feasible
-        configurations whose end effectors lie nearest ``p`` (the best of them
-        is kept: a local search, so a point hidden behind an unreachable
-        region may map to a farther one). The last answers are remembered.
+        started from the last solution, then (unless that reached ``p``) from
+        the three stored feasible configurations whose end effectors lie
+        nearest ``p``, keeping the best (a local search: a point hidden behind
+        an unreachable region may map to a farther one). The last answers are
+        remembered.
         """
         p = np.asarray(p, dtype=float)
         if np.linalg.norm(p - self.workspace_center) <= self.workspace_radius:
@@ -199,7 +200,7 @@ class ICubArm:
         if key not in answers:
             table_q, table_p = self._table()
             near = np.argsort(np.sum((table_p - p) ** 2, axis=1))[:3]
-            starts = [table_q[i] for i in near] + ([self._memo["last_q"]] if "last_q" in self._memo else [])
+            starts = ([self._memo["last_q"]] if "last_q" in self._memo else []) + [table_q[i] for i in near]
             best, best_err = None, np.inf
             for q0 in starts:
                 q = self.ik(p, q0)

@@ -28,7 +28,35 @@ def register(sub) -> None:
     p.add_argument("--plant", choices=("kinematic", "mujoco"), default=None,
                    help="simulated plant: velocity servos on the kinematic model, or MuJoCo physics "
                         "(default: plant.model of the controller's config)")
+    faults = p.add_argument_group("faults", "injected in the loop, not told to the controller "
+                                  "(range checks as for the [faults] config section)")
+    faults.add_argument("--dropout", type=float, default=None, metavar="P", help="probability a target measurement is lost (0-0.9)")
+    faults.add_argument("--extra-delay", type=int, default=None, metavar="STEPS", help="actuation delay beyond the model's (0-50 steps)")
+    faults.add_argument("--servo-tau-scale", type=float, default=None, metavar="S", help="actual servo lag / modelled lag")
+    faults.add_argument("--gain-error", type=float, default=None, metavar="E", help="joint servo gain error (-0.5-0.5)")
+    faults.add_argument("--jitter", type=float, default=None, metavar="J", help="control period jitter, fraction of dt (0-0.5)")
+    faults.add_argument("--q0", default=None, metavar="DEG,DEG,...", help="start joint angles [deg] (default: the arm's home)")
     p.set_defaults(func=run)
+
+
+def _q0(text: str | None, arm):
+    """Start configuration from comma-separated degrees, checked against the arm's limits."""
+    import numpy as np
+
+    from ..errors import InputError
+
+    if text is None:
+        return None
+    try:
+        q = np.radians([float(v) for v in text.split(",")])
+    except ValueError:
+        raise InputError(f"--q0: expected {arm.n_joints} comma-separated angles in degrees, got {text!r}") from None
+    if q.shape != (arm.n_joints,) or not np.all(np.isfinite(q)):
+        raise InputError(f"--q0: expected {arm.n_joints} finite angles in degrees, got {text!r}")
+    if np.any(q < arm.q_min) or np.any(q > arm.q_max):
+        lims = ", ".join(f"[{a:.1f}, {b:.1f}]" for a, b in zip(np.degrees(arm.q_min), np.degrees(arm.q_max)))
+        raise InputError(f"--q0: outside the joint limits {lims} deg")
+    return q
 
 
 def run(args) -> int:
@@ -40,10 +68,14 @@ def run(args) -> int:
     from ..targets import target_trajectory
 
     ctrl = load(args.controller)
-    cfg = ctrl.config if args.plant is None else with_overrides(ctrl.config, {"plant.model": args.plant})
+    overrides = {key: value for key, value in (
+        ("plant.model", args.plant), ("faults.dropout", args.dropout), ("faults.extra_delay_steps", args.extra_delay),
+        ("faults.servo_tau_scale", args.servo_tau_scale), ("faults.gain_error", args.gain_error),
+        ("faults.jitter", args.jitter), ("track.measurement_noise", args.noise)) if value is not None}
+    cfg = with_overrides(ctrl.config, overrides)
     arm = make_arm(cfg.task.arm, **({"end_effector": cfg.task.end_effector} if cfg.task.arm == "icub" else {}))
     t0, target = target_trajectory(cfg, arm, kind=args.target, csv_path=args.target_file, duration=args.duration, seed=args.seed)
-    run_ = simulate(ctrl, arm, cfg, target, t0=t0, measurement_noise=args.noise, seed=args.seed)
+    run_ = simulate(ctrl, arm, cfg, target, t0=t0, seed=args.seed, q0=_q0(args.q0, arm))
     label = args.target_file or args.target or cfg.track.target
     m = write_run(run_, arm, args.output, title=f"{cfg.task.name}: {label} ({cfg.plant.model} plant)", gif=args.gif,
                   extra={"plant": cfg.plant.model})

@@ -2,15 +2,15 @@
 
 from __future__ import annotations
 
-import keyword
 import re
 
 import numpy as np
 
 from ..errors import InputError
+from ..io import check_arrays
 from ..policy import INPUT_CLIP
 
-__all__ = ["FORMULA", "state_layout", "command_layout", "stage_arrays", "check_name"]
+__all__ = ["FORMULA", "state_layout", "command_layout", "checked", "stage_arrays", "check_name"]
 
 FORMULA = ("z = clip(s * x, -C, C);  h = tanh(W1 z + b1);  u = U * tanh(W2 h + b2)  "
            "(s the input scaling, C = %g the input clip, U the bound; a state with a non-finite component "
@@ -18,7 +18,8 @@ FORMULA = ("z = clip(s * x, -C, C);  h = tanh(W1 z + b1);  u = U * tanh(W2 h + b
 
 _DERIVATIVES = (("p", "position", "m"), ("v", "velocity", "m/s"), ("a", "acceleration", "m/s^2"))
 _COMMANDS = {2: ("acceleration", "m/s^2"), 3: ("jerk", "m/s^3")}
-_C_KEYWORDS = frozenset("auto break case char const continue default do double else enum extern float for goto if "
+# C keywords, and "main", which would overwrite the example main.c
+_RESERVED = frozenset("auto break case char const continue default do double else enum extern float for goto if "
                         "inline int long register restrict return short signed sizeof static struct switch typedef "
                         "union unsigned void volatile while main".split())
 
@@ -38,8 +39,15 @@ def command_layout(cfg) -> list[dict]:
             for j, ax in enumerate("xyz"[: cfg.nc])]
 
 
+def checked(ctrl):
+    """``ctrl`` after the checks of a controller file (shapes, finite, ``|w| <= MAX_ABS``): exports never hold NaN."""
+    check_arrays("controller", ctrl.config, dict(ctrl.params, scale=ctrl.scale))
+    return ctrl
+
+
 def stage_arrays(ctrl, stage: int = 0) -> dict[str, np.ndarray]:
-    """``W1 (nu, n)``, ``b1 (nu,)``, ``W2 (m, nu)``, ``b2 (m,)``, ``scale (n,)`` of one stage, float64."""
+    """``W1 (nu, n)``, ``b1 (nu,)``, ``W2 (m, nu)``, ``b2 (m,)``, ``scale (n,)`` of one stage, float64, checked."""
+    checked(ctrl)
     out = {k: np.asarray(ctrl.params[k][stage], np.float64) for k in ("W1", "b1", "W2", "b2")}
     out["scale"] = np.asarray(ctrl.scale[stage], np.float64)
     return out
@@ -47,7 +55,7 @@ def stage_arrays(ctrl, stage: int = 0) -> dict[str, np.ndarray]:
 
 def check_name(name: str) -> str:
     """``name`` if it can prefix C identifiers and file names, else an :class:`InputError`."""
-    if not re.fullmatch(r"[A-Za-z_][A-Za-z0-9_]{0,39}", name) or name in _C_KEYWORDS or keyword.iskeyword(name):
+    if not re.fullmatch(r"[A-Za-z_][A-Za-z0-9_]{0,39}", name) or name in _RESERVED:
         raise InputError(f"--name must be a C identifier of at most 40 letters, digits and '_' "
-                         f"(not a keyword), got {name!r}")
+                         f"(not a C keyword nor 'main'), got {name!r}")
     return name

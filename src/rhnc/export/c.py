@@ -62,12 +62,11 @@ def tanh_source(name: str, precision: str) -> str:
 
 
 def _literal(value: float, precision: str) -> str:
-    """A C literal that parses back to exactly ``value`` rounded to ``precision``."""
-    if precision == "float":
-        text = str(np.float32(value))
-        return text + ("" if any(c in text for c in ".en") else ".0") + "f"
-    text = repr(float(value))
-    return text if any(c in text for c in ".en") else text + ".0"
+    """A C literal that parses back to exactly ``value`` rounded to ``precision`` (shortest round-trip digits).
+
+    Finite values only (the arrays are checked): their repr always holds a ``.`` or an exponent.
+    """
+    return str(np.float32(value)) + "f" if precision == "float" else repr(float(value))
 
 
 def _array(values: np.ndarray, precision: str, indent: str = "    ") -> str:
@@ -263,10 +262,11 @@ clean:
 def export_c(ctrl, out_dir: str | Path, name: str = "rhnc_policy", precision: str = "double",
              source: str = "") -> list[Path]:
     """Write ``out_dir/<name>.h``, ``<name>.c``, ``main.c`` and ``Makefile`` (see :func:`c_sources`)."""
+    files = c_sources(ctrl, name, precision, source)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     paths = []
-    for fname, text in c_sources(ctrl, name, precision, source).items():
+    for fname, text in files.items():
         (out / fname).write_text(text)
         paths.append(out / fname)
     return paths

@@ -22,7 +22,7 @@ from ..config import config_from_dict, config_to_dict
 from ..errors import ConfigError, ControllerFileError
 from ..io import ControllerData, check_arrays
 from ..policy import INPUT_CLIP, PARAM_NAMES
-from ._layout import FORMULA, check_name, command_layout, state_layout
+from ._layout import FORMULA, check_name, checked, command_layout, state_layout
 
 __all__ = ["FORMAT", "VERSION", "policy_json", "export_json", "load_json"]
 
@@ -33,7 +33,7 @@ _ARRAYS = PARAM_NAMES + ("scale",)
 
 def policy_json(ctrl, source: str = "") -> dict:
     """The JSON document (a dict of plain values) for a :class:`rhnc.runtime.Controller`."""
-    arrays = dict(ctrl.params, scale=ctrl.scale)
+    arrays = dict(checked(ctrl).params, scale=ctrl.scale)
     training = {k: ctrl.training.get(k) for k in ("steps", "wall_time_s", "val_cost", "reference_cost")}
     return {
         "format": FORMAT, "version": VERSION, "source": source,
@@ -48,10 +48,11 @@ def policy_json(ctrl, source: str = "") -> dict:
 
 def export_json(ctrl, out_dir: str | Path, name: str = "rhnc_policy", source: str = "") -> list[Path]:
     """Write ``out_dir/<name>.json`` (see :func:`policy_json`)."""
+    text = json.dumps(policy_json(ctrl, source), allow_nan=False) + "\n"
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     path = out / f"{check_name(name)}.json"
-    path.write_text(json.dumps(policy_json(ctrl, source), allow_nan=False) + "\n")
+    path.write_text(text)
     return [path]
 
 
