@@ -28,6 +28,7 @@ import statistics
 import subprocess
 import sys
 import tempfile
+import time
 import timeit
 from pathlib import Path
 
@@ -132,12 +133,19 @@ def controller(args) -> tuple[runtime.Controller, str, Path]:
     return runtime.load(path), f"{CONFIG.name} trained {steps} steps", path
 
 
-def per_call_us(fn, items, repeat: int) -> dict:
-    """Median and min over ``repeat`` passes of the time per call of ``fn`` over ``items``, in us."""
-    def one_pass():
-        for it in items:
+def per_call_us(fn, items, repeat: int, pass_size: int = 50) -> dict:
+    """Median and best over ``20 * repeat`` passes of ``pass_size`` calls of ``fn`` (cycling through ``items``), us.
+
+    Short passes keep a preemption on a shared machine to one pass, which the median ignores.
+    """
+    chunks = [items[i:i + pass_size] for i in range(0, len(items) - pass_size + 1, pass_size)]
+    times = []
+    for r in range(20 * repeat):
+        chunk = chunks[r % len(chunks)]
+        t0 = time.perf_counter()
+        for it in chunk:
             fn(it)
-    times = [t / len(items) * 1e6 for t in timeit.repeat(one_pass, number=1, repeat=repeat)]
+        times.append((time.perf_counter() - t0) / len(chunk) * 1e6)
     return {"median": statistics.median(times), "min": min(times)}
 
 
@@ -231,7 +239,8 @@ def op_count(ctrl) -> dict:
 
 
 def nmpc_step_times() -> dict | None:
-    """Online NMPC step times (closed-loop medians, us) recorded by bench_nmpc.py, per task and solver; None if absent."""
+    """Closed-loop median step times (us) recorded by bench_nmpc.py: per task, the NMPC solvers and the neural step
+    of that same run; None if it has not run."""
     path = RESULTS / "nmpc.json"
     if not path.is_file():
         return None
@@ -239,10 +248,11 @@ def nmpc_step_times() -> dict | None:
     for task, r in (json.loads(path.read_text()).get("tasks") or {}).items():
         summary = (r.get("closed_loop") or {}).get("summary") or {}
         labels = {"nmpc": r.get("nmpc_solver"), "nmpc_ipopt": (r.get("nmpc_ipopt") or {}).get("solver")}
-        for key, solver in labels.items():
-            if "step_time_us_median" in summary.get(key, {}):
-                out[f"{task}, {solver or key}"] = {"solver": solver or key,
-                                                   "step_time_us_median": float(summary[key]["step_time_us_median"])}
+        solvers = {solver or key: {"step_time_us_median": float(summary[key]["step_time_us_median"])}
+                   for key, solver in labels.items() if "step_time_us_median" in summary.get(key, {})}
+        if solvers:
+            out[task] = {"neural_step_time_us_median": (summary.get("neural") or {}).get("step_time_us_median"),
+                         "solvers": solvers}
     return out or None
 
 
@@ -284,11 +294,16 @@ def section(d: dict) -> str:
                + ", ".join(f"{k.replace('_', ' ')} {v:.1e}" for k, v in acc.items()) + "."]
     nm = d.get("nmpc")
     if nm:
-        md += ["", "**Against online NMPC** (step time from `benchmarks/results/nmpc.json`): "
-               + "; ".join(f"{task}: {v['step_time_us_median']:.0f} us per step = "
-                           f"{v['ratio_to_numpy_single']:.0f}x the NumPy call"
-                           + (f", {v['ratio_to_c_double']:.0f}x the C call" if "ratio_to_c_double" in v else "")
-                           for task, v in nm.items()) + "."]
+        parts = []
+        for task, r in nm.items():
+            same = f" (neural step in that run {r['neural_step_time_us_median']:.1f} us)" if r["neural_step_time_us_median"] else ""
+            parts.append(f"{task}{same}: " + ", ".join(
+                f"{solver} {v['step_time_us_median']:.0f} us = {v['ratio_to_numpy_single']:.0f}x the NumPy call"
+                + (f", {v['ratio_to_c_double']:.0f}x the C call" if "ratio_to_c_double" in v else "")
+                for solver, v in r["solvers"].items()))
+        md += ["", "**Against online NMPC** (closed-loop median step time per solver, from "
+               "`benchmarks/results/nmpc.json`, written by `bench_nmpc.py` in its own run; ratios to the planar "
+               "controller's NumPy and C calls timed above): " + "; ".join(parts) + "."]
     else:
         md += ["", "**Against online NMPC**: `benchmarks/results/nmpc.json` was not there when this ran "
                "(run `benchmarks/bench_nmpc.py`, then this script, for the ratio)."]
@@ -335,11 +350,10 @@ def main() -> None:
     data["memory"] = memory
     data["accuracy"] = accuracy(ctrl, out / "acc", rng)
     nm = nmpc_step_times()
-    if nm:
-        for v in nm.values():
-            v["ratio_to_numpy_single"] = v["step_time_us_median"] / times["numpy_single"]["median"]
-            if "c_double" in times:
-                v["ratio_to_c_double"] = v["step_time_us_median"] / times["c_double"]["median"]
+    for v in (s for r in (nm or {}).values() for s in r["solvers"].values()):
+        v["ratio_to_numpy_single"] = v["step_time_us_median"] / times["numpy_single"]["median"]
+        if "c_double" in times:
+            v["ratio_to_c_double"] = v["step_time_us_median"] / times["c_double"]["median"]
     data["nmpc"] = nm
     data["jax_version"] = jax_version
     write_result("deploy", data, section(data))

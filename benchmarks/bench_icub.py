@@ -5,7 +5,8 @@ Trains ``configs/icub_track.toml`` (palm end effector), then:
 
 - reaching: targets at the end effector of joint configurations drawn uniformly
   over the feasible set (limits and cable constraints), each reached from the
-  home posture at rest; success = within 5 mm at t = 3 s; on the kinematic and
+  home posture at rest, 4 s runs; success = within 5 mm at t = 3 s (also reported
+  at 2 s and 4 s); time to 5 mm = the time after which the error stays within 5 mm; on the kinematic and
   the MuJoCo plant;
 - tracking: every target motion, 3 seeds, 10 s, on both plants;
 - violations: steps with a joint beyond its limit (plant count) and recorded
@@ -44,7 +45,8 @@ from rhnc.train import train  # noqa: E402
 
 CONFIG = Path(__file__).resolve().parent.parent / "configs" / "icub_track.toml"
 PLANTS = ("kinematic", "mujoco")
-REACH_TIME, REACH_TOL = 3.0, 0.005
+REACH_TIME, REACH_TOL = 3.0, 0.005  # success: within REACH_TOL at REACH_TIME
+REACH_RUN, REACH_ALSO = 4.0, (2.0, 4.0)  # runs last REACH_RUN; success also reported at these times
 
 
 def feasible_configs(arm, count: int, seed: int) -> np.ndarray:
@@ -65,10 +67,12 @@ def cable_breaks(arm, q: np.ndarray) -> int:
 def reaching(ctrl, arm, cfgs: dict, n: int) -> dict:
     """Reach ``n`` random reachable targets from home on every plant."""
     dt = ctrl.config.dynamics.dt
-    K = int(round(REACH_TIME / dt))
+    K = int(round(REACH_RUN / dt))
     goals = arm.position(feasible_configs(arm, n, seed=7))
     plants = {name: make_plant(arm, cfg) for name, cfg in cfgs.items()}
-    res = {name: {"final_error_m": [], "time_to_5mm_s": [], "violations": 0, "cable_breaks": 0} for name in cfgs}
+    at = {t: int(round(t / dt)) for t in (REACH_TIME, *REACH_ALSO)}
+    res = {name: {"error_m": {t: [] for t in at}, "time_to_5mm_s": [], "violations": 0, "cable_breaks": 0}
+           for name in cfgs}
     moved = 0
     for p in goals:
         moved += bool(np.linalg.norm(arm.project_reachable(p) - p) > 1e-6)
@@ -77,17 +81,19 @@ def reaching(ctrl, arm, cfgs: dict, n: int) -> dict:
             err = np.linalg.norm(run.target - run.ee, axis=1)
             out = np.nonzero(err > REACH_TOL)[0]
             r = res[name]
-            r["final_error_m"].append(float(err[-1]))
+            for t, k in at.items():
+                r["error_m"][t].append(float(err[k]))
             r["time_to_5mm_s"].append(float(run.t[out[-1] + 1]) if len(out) and out[-1] < K else
                                       (0.0 if not len(out) else float("nan")))
             r["violations"] += run.joint_limit_violations
             r["cable_breaks"] += cable_breaks(arm, run.q)
     summary = {}
     for name, r in res.items():
-        fe, tt = np.array(r["final_error_m"]), np.array(r["time_to_5mm_s"])
+        fe, tt = np.array(r["error_m"][REACH_TIME]), np.array(r["time_to_5mm_s"])
         ok = fe <= REACH_TOL
         summary[name] = {
             "targets": int(n), "success_rate": float(ok.mean()), "failures": int((~ok).sum()),
+            **{f"success_rate_at_{t:g}s": float(np.mean(np.array(r["error_m"][t]) <= REACH_TOL)) for t in REACH_ALSO},
             "final_error_median_m": float(np.median(fe)), "final_error_p95_m": float(np.percentile(fe, 95)),
             "final_error_max_m": float(fe.max()),
             "time_to_5mm_median_s": float(np.nanmedian(tt)), "time_to_5mm_p95_s": float(np.nanpercentile(tt, 95)),
@@ -167,12 +173,14 @@ def markdown(data: dict) -> str:
         f"success = within {1e3 * REACH_TOL:.0f} mm at t = {REACH_TIME:.0f} s "
         f"({reach['goals_moved_by_projection']} goals were moved by the reachability projection, a local search).",
         "",
-        "| plant | success | final error median / p95 / max [mm] | time to 5 mm median / p95 [s] | joint-limit violations | cable breaks |",
-        "|---|---|---|---|---|---|",
+        f"| plant | success at {REACH_TIME:g} s | at {REACH_ALSO[0]:g} s / {REACH_ALSO[1]:g} s | error at {REACH_TIME:g} s "
+        "median / p95 / max [mm] | time to 5 mm median / p95 [s] | joint-limit violations | cable breaks |",
+        "|---|---|---|---|---|---|---|",
     ]
     for name in PLANTS:
         r = reach[name]
-        lines.append(f"| {name} | {100 * r['success_rate']:.1f}% ({r['failures']} fail) | "
+        also = " / ".join(f"{100 * r[f'success_rate_at_{t:g}s']:.1f}%" for t in REACH_ALSO)
+        lines.append(f"| {name} | {100 * r['success_rate']:.1f}% ({r['failures']} fail) | {also} | "
                      f"{1e3 * r['final_error_median_m']:.2f} / {1e3 * r['final_error_p95_m']:.2f} / "
                      f"{1e3 * r['final_error_max_m']:.1f} | {r['time_to_5mm_median_s']:.2f} / "
                      f"{r['time_to_5mm_p95_s']:.2f} | {r['joint_limit_violations']} | {r['cable_constraint_breaks']} |")

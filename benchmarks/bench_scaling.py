@@ -55,6 +55,8 @@ def measure(cfg, reference: float) -> dict:
            "optimum_mean": reference, "history": h}
     for g in GAPS:
         out[f"time_to_{100 * g:g}pct_s"] = time_to(h, reference, g)
+        out[f"steps_to_{100 * g:g}pct"] = next((k for k, v in zip(h["step"], h["val_cost"]) if v <= (1 + g) * reference),
+                                              None)
     return out
 
 
@@ -64,7 +66,7 @@ def main() -> None:
     args = ap.parse_args()
     base = load_config(PLANAR)
     budget = {"train.steps": 400 if args.quick else base.train.steps, "train.validation": 256 if args.quick else 512,
-              "train.eval_every": 50 if args.quick else 100}
+              "train.eval_every": 50}
     base = with_overrides(base, budget)
     grid = {
         "horizon": ("dynamics.horizon", (10, 25) if args.quick else (10, 25, 50)),
@@ -106,12 +108,14 @@ def main() -> None:
           f"batch {base.train.batch}, Adam), {base.train.steps} steps each; suboptimality `E[J_nn]/E[J_opt] - 1` on the "
           f"run's {base.train.validation} validation states against the exact optimum (IPOPT). SGD is the paper's "
           "eq. (10) with the foundation benchmark's tuned step. Time per step is steady state; times to a "
-          "suboptimality include compilation.\n",
-          "| case | n | T | nu | batch | optimiser | ms/step | final subopt. | time to 5% [s] | time to 1% [s] |",
-          "|---|---|---|---|---|---|---|---|---|---|"]
+          f"suboptimality include compilation and are resolved to the validation period ({base.train.eval_every} steps).\n",
+          "| case | n | T | nu | batch | optimiser | ms/step | compile + first chunk [s] | final subopt. | "
+          "steps to 5% | time to 5% [s] | steps to 1% | time to 1% [s] |",
+          "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for name, r in rows.items():
         md.append(f"| {name} | {r['n']} | {r['horizon']} | {r['hidden']} | {r['batch']} | {r['optimizer']} | "
-                  f"{r['time_per_step_ms']:.2f} | {100 * r['final_suboptimality']:.3f}% | {fmt(r['time_to_5pct_s'])} | "
+                  f"{r['time_per_step_ms']:.2f} | {r['first_chunk_s']:.1f} | {100 * r['final_suboptimality']:.3f}% | "
+                  f"{r['steps_to_5pct'] or 'never'} | {fmt(r['time_to_5pct_s'])} | {r['steps_to_1pct'] or 'never'} | "
                   f"{fmt(r['time_to_1pct_s'])} |")
     if skipped:
         md.append(f"\n{skipped}.")

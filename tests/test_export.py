@@ -208,3 +208,22 @@ def test_export_refuses_unchecked_weights(small_controller_file, tmp_path):
         with pytest.raises(ControllerFileError, match="'b1' holds non-finite values"):
             export(bad, tmp_path / "out")
     assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize("config, overrides", [("configs/planar_track.toml", {"dynamics.delay_steps": 2}),
+                                               ("configs/planar_minjerk.toml", {}), ("configs/icub_track.toml", {})])
+def test_layout_covers_the_state(config, overrides):
+    """Every state component is named once, in the order of rhnc.problem, with the unit of its derivative."""
+    from rhnc.config import load_config, with_overrides
+    from rhnc.export._layout import command_layout, state_layout
+    from rhnc.io import expected_shapes
+
+    cfg = with_overrides(load_config(config), overrides)
+    layout = state_layout(cfg)
+    T, nu, n = expected_shapes(cfg)["W1"]
+    assert [e["index"] for e in layout] == list(range(n))
+    assert len({e["name"] for e in layout}) == n
+    units = ["m", "m/s", "m/s^2"][: cfg.task.order]
+    command_unit = command_layout(cfg)[0]["unit"]
+    assert [e["unit"] for e in layout] == [u for u in units for _ in range(cfg.nc)] + [command_unit] * (
+        cfg.dynamics.delay_steps * cfg.nc)

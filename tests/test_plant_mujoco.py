@@ -64,8 +64,9 @@ def test_velocity_loops_follow_the_command_and_carry_gravity():
     assert 1e-4 < np.abs(sag).max() < np.radians(0.5)  # gravity acts, the loops hold the arm within half a degree
     assert np.abs(runs[True][0]).max() < 1e-6  # and none with the weight compensated
     np.testing.assert_allclose(qd, c, rtol=0.02, atol=1e-3)
-    # Without steady lag the joints reach the integrated command (to the sag and a small transient).
-    np.testing.assert_allclose(moved, steps * DT * c, atol=np.radians(0.6))
+    # The first-order servo's response to a velocity step, to the sag and the velocity loops' own lag.
+    lag = TAU * (1.0 - np.exp(-steps * DT / TAU))
+    np.testing.assert_allclose(moved, (steps * DT - lag) * c, atol=np.radians(0.3))
 
 
 def test_same_commands_give_the_kinematic_plants_motion(rng):

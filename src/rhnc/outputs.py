@@ -40,17 +40,16 @@ def write_json(obj: dict, path: str | Path) -> Path:
 
 def write_run(run, arm, outdir: str | Path, *, title: str = "", gif: bool = False, extra: dict | None = None) -> dict:
     """Write trajectory, metrics and the tracking figure (and a GIF) of a run; return the metrics."""
-    from .plots import animate_arm, animate_arm_3d, plot_joints, plot_tracking, plot_tracking_3d
+    from .plots import animate_arm, plot_joints, plot_tracking
 
     outdir = Path(outdir)
     outdir.mkdir(parents=True, exist_ok=True)
     metrics = {**run.metrics, **(extra or {})}
     write_trajectory(run, outdir / "trajectory.csv")
     write_json(metrics, outdir / "metrics.json")
-    space = run.ee.shape[1] == 3  # 3-D arms also get their joints against the limits
-    (plot_tracking_3d if space else plot_tracking)(run, arm, outdir / "tracking.png", title=title)
-    if space:
+    plot_tracking(run, arm, outdir / "tracking.png", title=title)
+    if run.ee.shape[1] == 3:  # the 7-DOF arm: its joints against their limits
         plot_joints(run, arm, outdir / "joints.png")
     if gif:
-        (animate_arm_3d if space else animate_arm)(run, arm, outdir / "tracking.gif")
+        animate_arm(run, arm, outdir / "tracking.gif")
     return metrics

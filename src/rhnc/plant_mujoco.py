@@ -7,15 +7,14 @@ frame of link ``i`` being DH frame ``i`` turned by ``q_i``, so MuJoCo's
 armature, coupled joint constraints as limited fixed tendons, gravity, no
 contacts, and a site at the end effector.
 
-The robot's joint velocity loops (iCub's DSP integrates the velocity reference
-and runs a position PID on it) are a ``position`` actuator on the integrated
-reference (kept just inside the joint limits) plus a ``velocity`` actuator on the
-command: a critically damped loop of natural frequency ``2 / tau`` whose gains
-are scaled by each joint's inertia at home. The joint follows its reference
-without steady lag and without overshoot (after a step of the command it
-trails by at most ``tau / (2 e)`` times the step), so the controller's servo
-model ``z = q + tau qdot`` errs on the safe side. :class:`MujocoPlant` has the
-interface of :class:`rhnc.simulate.KinematicPlant`.
+The robot's joint velocity servos are modelled as the controller assumes
+them, a first-order lag ``tau``: ``q + tau qdot`` follows the integrated
+command ``q_ref`` (kept just inside the joint limits, like the software limits
+of the robot's joint controllers). A MuJoCo ``velocity`` actuator per joint
+(the joint's velocity loop, time constant ``tau / 5`` at the joint's inertia
+at home) tracks the setpoint ``(q_ref - q) / tau`` against gravity and the
+arm's dynamics; gravity leaves a small steady following error.
+:class:`MujocoPlant` has the interface of :class:`rhnc.simulate.KinematicPlant`.
 """
 
 from __future__ import annotations
@@ -110,7 +109,6 @@ def arm_mjcf(arm, *, timestep: float = 0.001, armature: float = 0.01, gravity_co
             lines.append(f'    <fixed name="coupled{k}" range="{lo:.12g} {hi:.12g}">{terms}</fixed>')
         lines.append('  </tendon>')
     lines.append('  <actuator>')
-    lines += [f'    <position name="pos{i}" joint="j{i}" kp="1"/>' for i in range(n)]
     lines += [f'    <velocity name="vel{i}" joint="j{i}" kv="1"/>' for i in range(n)]
     lines += ['  </actuator>', '</mujoco>']
     return "\n".join(lines) + "\n"
@@ -126,7 +124,7 @@ class MujocoPlant:
     dt
         Control period [s]; the physics runs ``round(dt / timestep)`` steps per period.
     tau
-        Lag of the velocity loops [s] (the loop's natural frequency is ``2 / tau``).
+        Lag of the velocity servos [s] (at least five physics steps).
     delay
         Transport delay of the commands [control steps].
     gravity_compensation
@@ -156,22 +154,21 @@ class MujocoPlant:
                                                              gravity_compensation=gravity_compensation))
         self.data = mujoco.MjData(self.model)
         self._ee = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_SITE, "ee")
-        self._set_gains(2.0 / max(tau, 4.0 * dt / self.substeps))
+        self.tau = max(tau, 5.0 * dt / self.substeps)
+        self._set_gains(5.0 / self.tau)
         coupled = getattr(arm, "coupled_constraints", None)
         self._coupled = coupled if coupled is not None else (np.zeros((0, arm.n_joints)), np.zeros(0), np.zeros(0))
         self.reset(arm.q_home)
 
-    def _set_gains(self, omega: float) -> None:
-        """Critically damped loops: ``kp = I omega^2``, ``kv = 2 I omega`` with ``I`` the joint's inertia at home."""
+    def _set_gains(self, bandwidth: float) -> None:
+        """Velocity loops ``kv = I bandwidth`` with ``I`` the joint's inertia at home (armature included)."""
         mj, m, d, n = self._mj, self.model, self.data, self.arm.n_joints
         d.qpos[:] = self.arm.q_home
         mj.mj_forward(m, d)
         M = np.zeros((m.nv, m.nv))
         mj.mj_fullM(m, d, M)
-        inertia = np.diag(M)
-        kp, kv = inertia * omega**2, 2.0 * inertia * omega
-        m.actuator_gainprm[:n, 0], m.actuator_biasprm[:n, 1] = kp, -kp
-        m.actuator_gainprm[n:, 0], m.actuator_biasprm[n:, 2] = kv, -kv
+        kv = np.diag(M) * bandwidth
+        m.actuator_gainprm[:n, 0], m.actuator_biasprm[:n, 2] = kv, -kv
 
     def reset(self, q0: np.ndarray) -> None:
         """Start at rest at ``q0``."""
@@ -200,7 +197,7 @@ class MujocoPlant:
         broken = False
         for _ in range(self.substeps):
             self.q_ref = np.clip(self.q_ref + h * c, self._ref_lo, self._ref_hi)
-            self.data.ctrl[:n], self.data.ctrl[n:] = self.q_ref, c
+            self.data.ctrl[:] = (self.q_ref - self.data.qpos) / self.tau
             self._mj.mj_step(self.model, self.data)
             q = self.data.qpos
             g = C @ q

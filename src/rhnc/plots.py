@@ -10,8 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["plot_tracking", "animate_arm", "plot_training", "workspace_outline", "plot_tracking_3d", "plot_joints",
-           "animate_arm_3d"]
+__all__ = ["plot_tracking", "animate_arm", "plot_training", "workspace_outline", "plot_joints"]
 
 
 def _plt():
@@ -74,12 +73,17 @@ def _draw_error_and_commands(fig, gs, run) -> None:
 
 
 def plot_tracking(run, arm, path: str | Path, title: str = "") -> Path:
-    """End-effector path against target path with the arm drawn at a few instants, and the error over time."""
+    """End-effector path against target path with the arm drawn at a few instants (in 3-D when ``nc = 3``),
+    and the error and commands over time."""
     plt = _plt()
     fig = plt.figure(figsize=(12, 5.2))
     gs = fig.add_gridspec(2, 2, width_ratios=[1.1, 1.0])
-    ax = fig.add_subplot(gs[:, 0])
-    _draw_plane(ax, run, arm)
+    if run.ee.shape[1] == 3:
+        ax = fig.add_subplot(gs[:, 0], projection="3d")
+        _draw_space(ax, run, arm)
+    else:
+        ax = fig.add_subplot(gs[:, 0])
+        _draw_plane(ax, run, arm)
     ax.set_title(title or "receding-horizon neural tracking")
     _draw_error_and_commands(fig, gs, run)
     fig.tight_layout()
@@ -88,38 +92,55 @@ def plot_tracking(run, arm, path: str | Path, title: str = "") -> Path:
     return Path(path)
 
 
-def animate_arm(run, arm, path: str | Path, fps: int = 20, max_seconds: float = 12.0) -> Path:
-    """Animated GIF of the arm following the target (frames subsampled to ``fps``)."""
+def _put(line, pts: np.ndarray) -> None:
+    """Set a line's points ``(k, 2)`` or ``(k, 3)``."""
+    if pts.shape[1] == 3:
+        line.set_data_3d(pts[:, 0], pts[:, 1], pts[:, 2])
+    else:
+        line.set_data(pts[:, 0], pts[:, 1])
+
+
+def animate_arm(run, arm, path: str | Path, fps: int = 15, max_seconds: float = 12.0) -> Path:
+    """Animated GIF of the arm following the target, in the plane or in 3-D (frames subsampled to ``fps``)."""
     plt = _plt()
     from matplotlib.animation import FuncAnimation, PillowWriter
 
     step = max(1, int(round(1.0 / (fps * run.dt))))
     frames = np.arange(0, len(run.t), step)[: int(max_seconds * fps)]
-    fig, ax = plt.subplots(figsize=(4.8, 4.8))
-    outline = workspace_outline(arm)
-    ax.fill(outline[:, 0], outline[:, 1], color="0.93", zorder=0)
-    pad = 0.02
-    ax.set_xlim(outline[:, 0].min() - pad, outline[:, 0].max() + pad)
-    ax.set_ylim(outline[:, 1].min() - pad, outline[:, 1].max() + pad)
-    ax.set_aspect("equal")
-    (links,) = ax.plot([], [], "-o", color="0.3", lw=3, ms=5)
-    (trail,) = ax.plot([], [], "k", lw=1)
-    (tpath,) = ax.plot([], [], color="tab:green", lw=1, alpha=0.6)
-    (tdot,) = ax.plot([], [], "o", color="tab:green", ms=8)
-    label = ax.text(0.02, 0.96, "", transform=ax.transAxes, va="top", fontsize=9)
+    space = run.ee.shape[1] == 3
+    fig = plt.figure(figsize=(4.8, 4.8))
+    if space:
+        ax = fig.add_subplot(projection="3d")
+        _equal_3d(ax, np.vstack([run.target, run.ee] + [arm.link_points(run.q[k]) for k in frames[::10]]))
+        ax.set_xlabel("x [m]")
+        ax.set_ylabel("y [m]")
+        ax.set_zlabel("z [m]")
+    else:
+        ax = fig.add_subplot()
+        outline = workspace_outline(arm)
+        ax.fill(outline[:, 0], outline[:, 1], color="0.93", zorder=0)
+        pad = 0.02
+        ax.set_xlim(outline[:, 0].min() - pad, outline[:, 0].max() + pad)
+        ax.set_ylim(outline[:, 1].min() - pad, outline[:, 1].max() + pad)
+        ax.set_aspect("equal")
+    empty = [[]] * run.ee.shape[1]
+    (links,) = ax.plot(*empty, "-o", color="0.3", lw=3, ms=5)
+    (trail,) = ax.plot(*empty, "k", lw=1)
+    (tpath,) = ax.plot(*empty, color="tab:green", lw=1, alpha=0.6)
+    (tdot,) = ax.plot(*empty, "o", color="tab:green", ms=8)
+    label = (ax.text2D if space else ax.text)(0.02, 0.96, "", transform=ax.transAxes, va="top", fontsize=9)
 
     def draw(k):
-        pts = arm.link_points(run.q[k])
-        links.set_data(pts[:, 0], pts[:, 1])
+        _put(links, arm.link_points(run.q[k]))
         lo = max(0, k - int(2.0 / run.dt))
-        trail.set_data(run.ee[lo:k + 1, 0], run.ee[lo:k + 1, 1])
-        tpath.set_data(run.target[lo:k + 1, 0], run.target[lo:k + 1, 1])
-        tdot.set_data([run.target[k, 0]], [run.target[k, 1]])
+        _put(trail, run.ee[lo:k + 1])
+        _put(tpath, run.target[lo:k + 1])
+        _put(tdot, run.target[k:k + 1])
         label.set_text(f"t = {run.t[k]:.2f} s   error {1e3 * np.linalg.norm(run.target[k] - run.ee[k]):.1f} mm")
         return links, trail, tpath, tdot, label
 
-    anim = FuncAnimation(fig, draw, frames=frames, blit=True)
-    anim.save(path, writer=PillowWriter(fps=fps))
+    anim = FuncAnimation(fig, draw, frames=frames, blit=not space)  # 3-D axes do not blit
+    anim.save(path, writer=PillowWriter(fps=fps), dpi=80)
     plt.close(fig)
     return Path(path)
 
@@ -168,21 +189,6 @@ def _equal_3d(ax, pts: np.ndarray, pad: float = 0.02) -> None:
     ax.set_box_aspect((1, 1, 1))
 
 
-def plot_tracking_3d(run, arm, path: str | Path, title: str = "") -> Path:
-    """3-D paths with the arm at a few instants, and the error and commands over time (``nc = 3``)."""
-    plt = _plt()
-    fig = plt.figure(figsize=(12, 5.2))
-    gs = fig.add_gridspec(2, 2, width_ratios=[1.1, 1.0])
-    ax = fig.add_subplot(gs[:, 0], projection="3d")
-    _draw_space(ax, run, arm)
-    ax.set_title(title or "receding-horizon neural tracking")
-    _draw_error_and_commands(fig, gs, run)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return Path(path)
-
-
 def plot_joints(run, arm, path: str | Path) -> Path:
     """Every joint angle against its limits over time, and the slack of the coupled (cable) constraints."""
     from .resolved_rate import JointConstraints
@@ -216,40 +222,5 @@ def plot_joints(run, arm, path: str | Path) -> Path:
         ax.set_xlabel("t [s]")
     fig.tight_layout()
     fig.savefig(path, dpi=100)
-    plt.close(fig)
-    return Path(path)
-
-
-def animate_arm_3d(run, arm, path: str | Path, fps: int = 15, max_seconds: float = 12.0) -> Path:
-    """Animated GIF of the arm following the target in 3-D (frames subsampled to ``fps``)."""
-    plt = _plt()
-    from matplotlib.animation import FuncAnimation, PillowWriter
-
-    step = max(1, int(round(1.0 / (fps * run.dt))))
-    frames = np.arange(0, len(run.t), step)[: int(max_seconds * fps)]
-    fig = plt.figure(figsize=(5, 5))
-    ax = fig.add_subplot(projection="3d")
-    _equal_3d(ax, np.vstack([run.target, run.ee] + [arm.link_points(run.q[k]) for k in frames[::10]]))
-    ax.set_xlabel("x [m]")
-    ax.set_ylabel("y [m]")
-    ax.set_zlabel("z [m]")
-    (links,) = ax.plot([], [], [], "-o", color="0.3", lw=3, ms=4)
-    (trail,) = ax.plot([], [], [], "k", lw=1)
-    (tpath,) = ax.plot([], [], [], color="tab:green", lw=1, alpha=0.6)
-    (tdot,) = ax.plot([], [], [], "o", color="tab:green", ms=7)
-    label = ax.text2D(0.02, 0.96, "", transform=ax.transAxes, va="top", fontsize=9)
-
-    def draw(k):
-        pts = arm.link_points(run.q[k])
-        links.set_data_3d(pts[:, 0], pts[:, 1], pts[:, 2])
-        lo = max(0, k - int(2.0 / run.dt))
-        trail.set_data_3d(*run.ee[lo:k + 1].T)
-        tpath.set_data_3d(*run.target[lo:k + 1].T)
-        tdot.set_data_3d([run.target[k, 0]], [run.target[k, 1]], [run.target[k, 2]])
-        label.set_text(f"t = {run.t[k]:.2f} s   error {1e3 * np.linalg.norm(run.target[k] - run.ee[k]):.1f} mm")
-        return links, trail, tpath, tdot, label
-
-    anim = FuncAnimation(fig, draw, frames=frames, blit=False)
-    anim.save(path, writer=PillowWriter(fps=fps), dpi=72)
     plt.close(fig)
     return Path(path)

@@ -25,11 +25,20 @@ _RESERVED = frozenset("auto break case char const continue default do double els
 
 
 def state_layout(cfg) -> list[dict]:
-    """One entry per state component: ``index``, ``name``, ``unit``, ``meaning`` (laid out by derivative)."""
-    axes = "xyz"[: cfg.nc]
-    return [{"index": k * cfg.nc + j, "name": f"e_{sym}_{ax}", "unit": unit,
-             "meaning": f"{word} error along {ax}: target minus end effector, arm base frame"}
-            for k, (sym, word, unit) in enumerate(_DERIVATIVES[: cfg.task.order]) for j, ax in enumerate(axes)]
+    """One entry per state component: ``index``, ``name``, ``unit``, ``meaning``.
+
+    Laid out by derivative, then (delay-aware training, ``dynamics.delay_steps = d``) the ``d`` commands in
+    flight ``w_1 .. w_d`` (:mod:`rhnc.problem`).
+    """
+    axes, order, delay = "xyz"[: cfg.nc], cfg.task.order, cfg.dynamics.delay_steps
+    errors = [{"name": f"e_{sym}_{ax}", "unit": unit,
+               "meaning": f"{word} error along {ax}: target minus end effector, arm base frame"}
+              for sym, word, unit in _DERIVATIVES[:order] for ax in axes]
+    word, unit = _COMMANDS[order]
+    flight = [{"name": f"w{i}_{ax}", "unit": unit,
+               "meaning": f"command in flight {i} of {delay} along {ax} (w1 acts now, w{delay} was issued last)"}
+              for i in range(1, delay + 1) for ax in axes]
+    return [{"index": i, **entry} for i, entry in enumerate(errors + flight)]
 
 
 def command_layout(cfg) -> list[dict]:

@@ -108,6 +108,8 @@ def c_sources(ctrl, name: str = "rhnc_policy", precision: str = "double", source
     zero = _literal(0.0, T)
     u_max = _bound(ctrl.u_max, T)
     n, m, nu = ctrl.n, ctrl.m, ctrl.hidden
+    float_note = ("\n * (A double beyond the float range becomes infinite when converted to float, so it counts as "
+                  "non-finite.)" if T == "float" else "")
 
     rows = [f" *   x[{s['index']}]  {s['name']:<7} {'[' + s['unit'] + ']':<8} scale s = {w['scale'][s['index']]:<10.6g} "
             f"{s['meaning']}" for s in state_layout(cfg)]
@@ -119,7 +121,7 @@ def c_sources(ctrl, name: str = "rhnc_policy", precision: str = "double", source
  * u = mu_0(x), applied afresh at every control step.
  *
  * State x[{n}] ({up}_N): the error target minus end effector, laid out by derivative
- * (all positions, then all velocities{', then all accelerations' if cfg.task.order == 3 else ''}):
+ * (all positions, then all velocities{', then all accelerations' if cfg.task.order == 3 else ''}{', then the commands in flight' if cfg.dynamics.delay_steps else ''}):
 {chr(10).join(rows)}
  * Command u[{m}] ({up}_M), each component bounded by |u[j]| <= {up}_U_MAX = {u_max!r}:
 {chr(10).join(cmds)}
@@ -127,7 +129,7 @@ def c_sources(ctrl, name: str = "rhnc_policy", precision: str = "double", source
  * Evaluation ({nu} hidden units, {T} arithmetic):
  *   {FORMULA}
  *
- * Return value: 0 if every x[j] is finite; 1 if some x[j] is NaN or infinite, and then u is all zero.
+ * Return value: 0 if every x[j] is finite; 1 if some x[j] is NaN or infinite, and then u is all zero.{float_note}
  * Every u[j] written is finite and within [-{up}_U_MAX, {up}_U_MAX].
  * No heap, no global mutable state (reentrant, thread-safe), only <math.h>: link with -lm.
  * Do not compile with -ffast-math or -ffinite-math-only: they remove the non-finite test.
