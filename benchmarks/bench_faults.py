@@ -27,6 +27,7 @@ from _common import RESULTS, write_result  # noqa: E402
 from rhnc.arms import planar_arm  # noqa: E402
 from rhnc.config import load_config, with_overrides  # noqa: E402
 from rhnc.io import save_controller  # noqa: E402
+from rhnc.problem import build_problem  # noqa: E402
 from rhnc.runtime import load  # noqa: E402
 from rhnc.simulate import Loop, simulate  # noqa: E402
 from rhnc.targets import generate_motion  # noqa: E402
@@ -56,6 +57,7 @@ def run_scenario(ctrl, cfg, arm, seeds, *, motions=MOTIONS, center=None, radius=
     """
     rows = []
     dt = cfg.dynamics.dt
+    problem = build_problem(cfg)
     for kind in motions:
         for seed in seeds:
             target = generate_motion(kind, 10.0, dt, seed, arm.workspace_center if center is None else center,
@@ -66,14 +68,17 @@ def run_scenario(ctrl, cfg, arm, seeds, *, motions=MOTIONS, center=None, radius=
             reach = np.array([arm.project_reachable(p) for p in run.target])
             err_r = np.linalg.norm(reach - run.ee, axis=1)
             err = np.linalg.norm(run.target - run.ee, axis=1)[:moving]
+            e = np.hstack([reach - run.ee, np.gradient(reach - run.ee, dt, axis=0)])[:moving]
+            stage = problem.control_cost(run.u[:moving - 1]) + e[1:] ** 2 @ problem.q[:e.shape[1]]
             rows.append({
+                "closed_loop_cost": float(np.sum(stage)),
                 "rms_error_m": float(np.sqrt(np.mean(err**2))), "max_error_m": float(err.max()),
                 "rms_error_reachable_m": float(np.sqrt(np.mean(err_r[:moving] ** 2))),
                 "effort": float(dt * np.sum(run.u[:moving - 1] ** 2)),
                 "joint_limit_violations": run.joint_limit_violations,
                 "stable": bool(np.all(np.isfinite(run.ee)) and np.all(np.isfinite(run.u)) and err_r[-1] < STABLE_ERROR_M),
             })
-    out = {k: float(np.mean([r[k] for r in rows])) for k in ("rms_error_m", "rms_error_reachable_m", "effort")}
+    out = {k: float(np.mean([r[k] for r in rows])) for k in ("rms_error_m", "rms_error_reachable_m", "effort", "closed_loop_cost")}
     out["max_error_m"] = float(max(r["max_error_m"] for r in rows))
     out["joint_limit_violations"] = int(sum(r["joint_limit_violations"] for r in rows))
     out["stable"] = all(r["stable"] for r in rows)
@@ -145,7 +150,7 @@ def main() -> None:
     for name, over, kw in scenarios:
         table[name] = run_scenario(ctrl, with_overrides(base, over), arm, seeds, **kw)
         print(f"{name:40s} RMS {1e3 * table[name]['rms_error_m']:6.2f} mm  stable {table[name]['stable']}")
-    delays = {}
+    delays = {0: {"unaware": run_scenario(ctrl, base, arm, seeds, motions=DELAY_MOTIONS)}}
     for d in (1, 3, 5):
         plant = with_overrides(base, {"plant.delay_steps": d})
         aware = controller_for(with_overrides(plant, {"dynamics.delay_steps": d}), steps)
@@ -171,13 +176,20 @@ def main() -> None:
         lines.append(f"| {name} | {1e3 * m['rms_error_m']:.2f} mm | {m['rms_error_m'] / free:.2f}x | "
                      f"{1e3 * m['rms_error_reachable_m']:.2f} mm | {1e3 * m['max_error_m']:.1f} mm | "
                      f"{m['joint_limit_violations']} | {'yes' if m['stable'] else 'NO'} |")
-    lines.append(f"| (delay rows below: motions {', '.join(DELAY_MOTIONS)}; degradation against the fault-free run "
-                 f"on the first table's motions) | | | | | | |")
+    free_d = delays[0]["unaware"]["rms_error_m"]
+    lines += ["", f"**Actuation delay**, with and without delay-aware training (motions {', '.join(DELAY_MOTIONS)}; "
+              f"degradation against the fault-free run on the same motions, {1e3 * free_d:.2f} mm). *Cost* is the "
+              f"task's eq. (2) stage cost accumulated over the run on the actual errors to the reachable target "
+              f"(mean per run), the figure the training minimises:\n",
+              "| fault | RMS error | degradation | cost | max error | joint-limit violations | stable |",
+              "|---|---|---|---|---|---|---|"]
     for d, pair in delays.items():
+        if d == 0:
+            continue
         for kind in ("unaware", "aware"):
             m = pair[kind]
             lines.append(f"| actuation delay {d} step{'s' if d > 1 else ''}, {'delay-aware training' if kind == 'aware' else 'trained without delay'} | "
-                         f"{1e3 * m['rms_error_m']:.2f} mm | {m['rms_error_m'] / free:.2f}x | {1e3 * m['rms_error_reachable_m']:.2f} mm | "
+                         f"{1e3 * m['rms_error_m']:.2f} mm | {m['rms_error_m'] / free_d:.2f}x | {m['closed_loop_cost']:.3f} | "
                          f"{1e3 * m['max_error_m']:.1f} mm | {m['joint_limit_violations']} | {'yes' if m['stable'] else 'NO'} |")
     ws = soak_res["windows"]
     lines += ["", f"**Soak**: {soak_res['steps']:,} control steps ({soak_res['time_s'] / 3600:.1f} h of simulated time) on a "

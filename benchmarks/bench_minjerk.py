@@ -86,15 +86,18 @@ def evaluate(trained, starts: np.ndarray, goals: np.ndarray, workdir: Path) -> t
 def train_timed(cfg) -> tuple[object, float]:
     from rhnc.train import train
 
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     trained = train(cfg)
-    return trained, time.perf_counter() - t0
+    return trained, (time.perf_counter() - t0, time.process_time() - c0)
 
 
-def training_record(trained, total_s: float) -> dict:
+def training_record(trained, total: tuple[float, float]) -> dict:
     h = trained.history
-    return {"steps": trained.steps_done, "optimizer": trained.config.train.optimizer, "train_s": total_s,
+    return {"steps": trained.steps_done, "optimizer": trained.config.train.optimizer, "train_s": total[0],
+            "train_cpu_s": total[1],
             "loop_s": trained.wall_time_s, "val_gap": trained.val_cost / trained.reference_cost - 1.0,
+            "time_to_goal_s": next((t for t, v in zip(h["time_s"], h["val_cost"])
+                                    if v / trained.reference_cost - 1.0 <= GOALS["cost_gap"]), None),
             "curve": {"time_s": h["time_s"], "val_gap": [v / trained.reference_cost - 1.0 for v in h["val_cost"]]}}
 
 
@@ -161,11 +164,13 @@ def markdown(data: dict) -> str:
         else:
             cells = [f"{pct(r[key]['mean'])} / {pct(r[key]['max'])}" for r in (ex, eu)]
         lines.append(f"| {label} | {cells[0]} | {cells[1]} | {goal} |")
-    for name, r in (("exact", ex), ("euler", eu)):
+    cells = []
+    for r in (ex, eu):
         t = r["training"]
-        lines.append(f"| training ({name}): {t['optimizer']}, {t['steps']} steps | {t['train_s']:.1f} s | | < 60 s |"
-                     if name == "exact" else
-                     f"| training ({name}): {t['optimizer']}, {t['steps']} steps | | {t['train_s']:.1f} s | |")
+        goal = "never" if t["time_to_goal_s"] is None else f"{t['time_to_goal_s']:.0f} s"
+        cells.append(f"{t['steps']} {t['optimizer']} steps: {t['train_s']:.0f} s wall ({t['train_cpu_s']:.0f} s CPU); "
+                     f"validation within 0.1% after {goal}")
+    lines.append(f"| training | {cells[0]} | {cells[1]} | < 60 s |")
     w = ex["worst_pair"]
     lines += [
         "", f"Worst pair (exact, largest deviation from the optimum): start {np.round(w['start'], 4).tolist()}, goal "
@@ -192,11 +197,16 @@ def markdown(data: dict) -> str:
         "- *The terminal weights* trade boundary-condition accuracy against stiffness: 1e6 (position, velocity) and "
         "1e5 (acceleration) put the exact optimum about 0.05% of the amplitude from the closed form, far inside the 1% "
         "goal, while Gauss-Newton still converges; with 1e4 even a linear policy trained by Adam stays 7% above the optimum.",
-        "- *float64*: the curvature spread is beyond float32's reach for the conjugate-gradient solves.",
-        "- *Output bound*: `u_max = 100` m/s^3 keeps the `tanh` output layer in its near-linear range (the largest "
-        "movement needs 15 m/s^3), so the bound never binds and the Riccati solution is the exact optimum.",
-        "- *Discretisation*: with Euler the optimum itself lies ~2.4% RMS from the closed form, which is the whole of "
-        "the Euler network's distance to it; the exact (zero-order-hold) chain removes it.",
+        "- *Float64* training (`train.dtype`); float32 was not tried with Gauss-Newton.",
+        "- *Output bound*: `u_max = 100` m/s^3 keeps the `tanh` output layer near its linear range (the largest "
+        "movement needs 15 m/s^3), so the bound never binds and the Riccati solution is the exact optimum. With Adam "
+        "the bound mattered (3000 steps: ~90% above the optimum with `u_max = 20`, 500-900% with 100, as it sets the "
+        "output weights' scale against the step size); Gauss-Newton, invariant to such rescaling but for its "
+        "damping, does not need it.",
+        f"- *Discretisation*: with Euler the optimum itself lies {pct(eu['optimum_rms_dev_closed_form_rel']['mean'])} "
+        f"RMS of the amplitude from the closed form (the network: {pct(eu['rms_dev_closed_form_rel']['mean'])}); "
+        f"the exact (zero-order-hold) chain brings the optimum to {pct(ex['optimum_rms_dev_closed_form_rel']['mean'])}, "
+        "most of which is the terminal penalty (with hard boundary conditions it would be 0.007%).",
     ]
     return "\n".join(lines)
 
@@ -229,7 +239,7 @@ def main(argv=None) -> int:
             trained, total = train_timed(c)
             summary, ctrls[disc], rels[disc] = evaluate(trained, starts, goals, Path(tmp))
             data["runs"][disc] = {**summary, "training": training_record(trained, total)}
-            print(f"{disc}: trained in {total:.1f} s, cost gap {pct(summary['cost_gap'])}, RMS dev from optimum max "
+            print(f"{disc}: trained in {total[0]:.1f} s, cost gap {pct(summary['cost_gap'])}, RMS dev from optimum max "
                   f"{pct(summary['rms_dev_optimum_rel']['max'])}, from closed form max "
                   f"{pct(summary['rms_dev_closed_form_rel']['max'])}", flush=True)
         if not args.quick:
@@ -239,7 +249,7 @@ def main(argv=None) -> int:
             summary, _, _ = evaluate(trained, starts, goals, Path(tmp))
             data["adam"] = {**training_record(trained, total), "cost_gap": summary["cost_gap"],
                             "rms_dev_optimum_rel_max": summary["rms_dev_optimum_rel"]["max"]}
-            print(f"adam: {total:.1f} s, validation gap {pct(data['adam']['val_gap'])}", flush=True)
+            print(f"adam: {total[0]:.1f} s, validation gap {pct(data['adam']['val_gap'])}", flush=True)
     runs = {f"{k} (gauss_newton)": v for k, v in data["runs"].items()}
     if "adam" in data:
         runs["exact (adam)"] = {"training": data["adam"]}

@@ -113,13 +113,16 @@ def test_example_builds_and_runs(ctrl, tmp_path, precision):
     assert first.endswith("return 0") and second == "x[0] = NaN -> u[0] = 0, return 1"
 
 
-def test_c_float_bound_rounds_down(ctrl, tmp_path):
+def test_float_bound_rounds_down():
     """In float, U is the largest float <= U, so |u| <= U holds in double arithmetic too."""
-    from rhnc.export.c import _bound
+    from rhnc.export._layout import bound
 
     for u_max in (0.1, 3.0, 1.0 / 3.0, 7.3):
-        b = _bound(u_max, "float")
+        b = bound(u_max, "float")
         assert b <= u_max and float(np.float32(b)) == b and u_max - b < 1e-7 * u_max
+        assert bound(u_max, "double") == u_max
+    with pytest.raises(InputError, match="does not fit in a float"):
+        bound(1e39, "float")
 
 
 @pytest.mark.parametrize("precision, rtol", [("double", 1e-9), ("float", 1e-5)])

@@ -85,8 +85,8 @@ def test_trained_minjerk_networks_within_one_percent_of_riccati():
     from rhnc.train import evaluate, train
 
     cfg = with_overrides(load_config(MINJERK), {
-        "dynamics.horizon": 20, "dynamics.dt": 0.05, "policy.hidden": 16, "train.steps": 30, "train.batch": 256,
-        "train.cg_iterations": 60, "train.validation": 256, "train.eval_every": 30,
+        "dynamics.horizon": 20, "dynamics.dt": 0.05, "policy.hidden": 16, "train.steps": 60, "train.batch": 256,
+        "train.cg_iterations": 60, "train.validation": 256, "train.eval_every": 60,
     })
     trained = train(cfg)
     problem = build_problem(cfg)

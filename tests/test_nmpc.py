@@ -43,7 +43,7 @@ def test_nmpc_matches_riccati_on_lq_instance(lq_problem, solver):
     ("configs/icub_track.toml", {"cost.energy": "quadratic", "bounds.u_max": 50.0}, (6, 3)),  # 3-D
     ("configs/planar_minjerk.toml", {}, (6, 2)),  # order 3, minimum jerk: LQ with stiff terminal weights
 ])
-def test_nmpc_matches_riccati_on_other_tasks(path, overrides, dims):
+def test_nmpc_matches_riccati_on_other_tasks(path, overrides, dims, rng):
     from pathlib import Path
 
     from rhnc.config import load_config
@@ -53,7 +53,7 @@ def test_nmpc_matches_riccati_on_other_tasks(path, overrides, dims):
     problem = build_problem(with_overrides(load_config(path), overrides))
     assert (problem.n, problem.m) == dims
     lq = lq_from_problem(problem)
-    x0 = held_out_states(problem, 3, seed=4)
+    x0 = 0.1 * rng.normal(size=(3, problem.n))
     assert np.abs(lq.rollout(x0)[1]).max() < problem.u_max
     for solver in ("sqp-qrqp", "fatrop"):
         ctrl = NMPC(problem, solver, tol=1e-10)

@@ -8,7 +8,10 @@ is solved from the current state ``x``::
 
 with the :class:`~rhnc.problem.Problem`'s own ``A``, ``B``, weights, ``c(u)``
 (built by :func:`rhnc.costs.control_cost` itself, evaluated on CasADi symbols)
-and bound, and ``u_0`` is applied. The problem is convex (``c`` convex, linear
+and bound, and ``u_0`` is applied. The target predictor enters, as for the
+networks, through the state ``x`` the closed loop forms (``hold``: target
+velocity zero), the error dynamics being the same for both predictors
+(:mod:`rhnc.problem`). The problem is convex (``c`` convex, linear
 dynamics, quadratic state cost, box bounds), so every local solution is the
 global one. Two transcriptions:
 

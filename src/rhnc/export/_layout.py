@@ -10,7 +10,7 @@ from ..errors import InputError
 from ..io import check_arrays
 from ..policy import INPUT_CLIP
 
-__all__ = ["FORMULA", "state_layout", "command_layout", "checked", "stage_arrays", "check_name"]
+__all__ = ["FORMULA", "state_layout", "command_layout", "checked", "stage_arrays", "bound", "check_name"]
 
 FORMULA = ("z = clip(s * x, -C, C);  h = tanh(W1 z + b1);  u = U * tanh(W2 h + b2)  "
            "(s the input scaling, C = %g the input clip, U the bound; a state with a non-finite component "
@@ -60,6 +60,16 @@ def stage_arrays(ctrl, stage: int = 0) -> dict[str, np.ndarray]:
     out = {k: np.asarray(ctrl.params[k][stage], np.float64) for k in ("W1", "b1", "W2", "b2")}
     out["scale"] = np.asarray(ctrl.scale[stage], np.float64)
     return out
+
+
+def bound(u_max: float, precision: str) -> float:
+    """``U`` in ``precision`` (``"double"`` or ``"float"``), rounded down so that ``|u| <= U`` holds in double too."""
+    if precision == "double":
+        return u_max
+    b = np.float32(u_max) if u_max <= np.finfo(np.float32).max else np.float32(np.inf)
+    if not np.isfinite(b):
+        raise InputError(f"the bound U = {u_max:g} does not fit in a float: export with --precision double")
+    return float(b if float(b) <= u_max else np.nextafter(b, np.float32(0)))
 
 
 def check_name(name: str) -> str:

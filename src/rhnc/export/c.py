@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from ..policy import INPUT_CLIP
-from ._layout import FORMULA, check_name, command_layout, stage_arrays, state_layout
+from ._layout import FORMULA, bound, check_name, command_layout, stage_arrays, state_layout
 
 __all__ = ["PRECISIONS", "c_sources", "export_c", "tanh_source"]
 
@@ -77,14 +77,6 @@ def _array(values: np.ndarray, precision: str, indent: str = "    ") -> str:
     return "{\n" + ",\n".join(rows) + "\n}"
 
 
-def _bound(u_max: float, precision: str) -> float:
-    """``U`` in the target precision, rounded down so that ``|u| <= U`` holds in double too."""
-    if precision == "double":
-        return u_max
-    b = np.float32(u_max)
-    return float(b if float(b) <= u_max else np.nextafter(b, np.float32(0)))
-
-
 def c_sources(ctrl, name: str = "rhnc_policy", precision: str = "double", source: str = "") -> dict[str, str]:
     """The generated files as ``{file name: text}``.
 
@@ -106,7 +98,7 @@ def c_sources(ctrl, name: str = "rhnc_policy", precision: str = "double", source
     T, up = precision, name.upper()
     tanh = f"{name}_tanh"
     zero = _literal(0.0, T)
-    u_max = _bound(ctrl.u_max, T)
+    u_max = bound(ctrl.u_max, T)
     n, m, nu = ctrl.n, ctrl.m, ctrl.hidden
     float_note = ("\n * (A double beyond the float range becomes infinite when converted to float, so it counts as "
                   "non-finite.)" if T == "float" else "")

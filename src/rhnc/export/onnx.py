@@ -15,7 +15,7 @@ import numpy as np
 
 from ..errors import InputError
 from ..policy import INPUT_CLIP
-from ._layout import FORMULA, check_name, command_layout, stage_arrays, state_layout
+from ._layout import FORMULA, bound, check_name, command_layout, stage_arrays, state_layout
 
 __all__ = ["OPSET", "onnx_model", "export_onnx"]
 
@@ -39,9 +39,7 @@ def onnx_model(ctrl, name: str = "rhnc_policy", precision: str = "double", sourc
     dtype = {"double": np.float64, "float": np.float32}[precision]
     elem = {"double": TensorProto.DOUBLE, "float": TensorProto.FLOAT}[precision]
     w = stage_arrays(ctrl, 0)
-    u_max = np.asarray(ctrl.u_max, dtype)
-    if float(u_max) > ctrl.u_max:  # keep |u| <= U in double too
-        u_max = np.nextafter(u_max, dtype(0))
+    u_max = np.asarray(bound(ctrl.u_max, precision), dtype)
     consts = {"s": w["scale"], "W1T": w["W1"].T, "b1": w["b1"], "W2T": w["W2"].T, "b2": w["b2"],
               "clip_lo": np.asarray(-INPUT_CLIP), "clip_hi": np.asarray(INPUT_CLIP), "U": u_max, "zero": np.asarray(0.0)}
     inits = [numpy_helper.from_array(np.ascontiguousarray(v, dtype), k) for k, v in consts.items()]
