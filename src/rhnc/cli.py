@@ -1,8 +1,9 @@
 """Command line: ``rhnc train | track | demo | ...``.
 
 Every user mistake (a bad config, a corrupt controller file, a wrong
-argument) ends the command with one line on stderr, ``rhnc: error: ...``, and
-exit status 2; no traceback.
+argument, an unwritable output directory) ends the command with one line on
+stderr, ``rhnc: error: ...`` (``rhnc <command>: error: ...`` for a malformed
+argument), and exit status 2; no traceback.
 """
 
 from __future__ import annotations
@@ -19,8 +20,15 @@ __all__ = ["main", "COMMANDS"]
 COMMANDS = ("train", "track", "demo", "export", "bench", "minjerk")
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse with a one-line error: ``rhnc <command>: error: ...`` (exit status 2)."""
+
+    def error(self, message: str):
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="rhnc",
         description="Receding-horizon neural control: train a chain of small networks off line "
                     "(Extended Ritz Method), then track a moving target with the first one.",
@@ -39,6 +47,9 @@ def main(argv: list[str] | None = None) -> int:
         return int(args.func(args) or 0)
     except RhncError as exc:
         print(f"rhnc: error: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:  # an unwritable output directory, a full disk
+        print(f"rhnc: error: {exc.filename or ''}: {exc.strerror or exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("rhnc: interrupted", file=sys.stderr)

@@ -102,6 +102,29 @@ def save_controller(path: str | Path, trained: Any, *, with_optimizer: bool = Fa
     return path
 
 
+def _read_members(fh, where: str) -> dict[str, np.ndarray]:
+    """Every member of the open archive ``fh`` as an array, never unpickling; damage raises ControllerFileError."""
+    magic = fh.read(4)
+    if magic != _ZIP_MAGIC:
+        if _ZIP_MAGIC.startswith(magic):
+            raise ControllerFileError(f"{where}: " + ("empty file, not a controller" if not magic
+                                                      else f"truncated controller file ({len(magic)} bytes)"))
+        raise ControllerFileError(f"{where}: not an rhnc controller file (not a zip archive; expected an .npz "
+                                  "written by rhnc train)")
+    fh.seek(0)
+    try:
+        with np.load(fh, allow_pickle=False) as z:
+            return {k: z[k] for k in z.files}
+    except ValueError as exc:
+        if "allow_pickle" in str(exc):
+            raise ControllerFileError(f"{where}: holds pickled Python objects, which are never loaded "
+                                      "(a controller file holds plain arrays only)") from None
+        raise ControllerFileError(f"{where}: not a readable controller file (truncated or corrupt: {exc})") from None
+    except Exception as exc:  # noqa: BLE001 - any failure to parse an untrusted archive means it is damaged
+        raise ControllerFileError(f"{where}: not a readable controller file (truncated or corrupt: "
+                                  f"{exc.__class__.__name__}: {exc})") from None
+
+
 def load_controller(path: str | Path) -> ControllerData:
     """Read and validate a controller file.
 
@@ -117,27 +140,10 @@ def load_controller(path: str | Path) -> ControllerData:
                                                   else "no such controller file"))
     try:
         with open(path, "rb") as fh:
-            magic = fh.read(4)
+            data = _read_members(fh, where)
     except OSError as exc:
-        raise ControllerFileError(f"{where}: cannot read the controller file ({exc.strerror})") from None
-    if magic != _ZIP_MAGIC:
-        if _ZIP_MAGIC.startswith(magic):
-            raise ControllerFileError(f"{where}: " + ("empty file, not a controller" if not magic
-                                                      else f"truncated controller file ({len(magic)} bytes)"))
-        raise ControllerFileError(f"{where}: not an rhnc controller file (not a zip archive; expected an .npz "
-                                  "written by rhnc train)")
-    try:
-        with np.load(path, allow_pickle=False) as z:
-            names = set(z.files)
-            data = {k: z[k] for k in names}
-    except ValueError as exc:
-        if "allow_pickle" in str(exc):
-            raise ControllerFileError(f"{where}: holds pickled Python objects, which are never loaded "
-                                      "(a controller file holds plain arrays only)") from None
-        raise ControllerFileError(f"{where}: not a readable controller file (truncated or corrupt: {exc})") from None
-    except Exception as exc:  # noqa: BLE001 - any failure to parse an untrusted archive means it is damaged
-        raise ControllerFileError(f"{where}: not a readable controller file (truncated or corrupt: "
-                                  f"{exc.__class__.__name__}: {exc})") from None
+        raise ControllerFileError(f"{where}: cannot read the controller file ({exc.strerror or exc})") from None
+    names = set(data)
     for key in ("format", "version", "meta"):
         if key not in data:
             raise ControllerFileError(f"{where}: not an rhnc controller file (no '{key}' member)")

@@ -66,9 +66,9 @@ def bound(u_max: float, precision: str) -> float:
     """``U`` in ``precision`` (``"double"`` or ``"float"``), rounded down so that ``|u| <= U`` holds in double too."""
     if precision == "double":
         return u_max
-    b = np.float32(u_max) if u_max <= np.finfo(np.float32).max else np.float32(np.inf)
-    if not np.isfinite(b):
+    if not u_max <= float(np.finfo(np.float32).max):
         raise InputError(f"the bound U = {u_max:g} does not fit in a float: export with --precision double")
+    b = np.float32(u_max)
     return float(b if float(b) <= u_max else np.nextafter(b, np.float32(0)))
 
 
