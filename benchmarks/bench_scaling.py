@@ -33,7 +33,7 @@ from rhnc.train import train  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 PLANAR, ICUB = ROOT / "configs" / "planar_track.toml", ROOT / "configs" / "icub_track.toml"
-GAPS = (0.05, 0.01)
+GAPS = (0.01, 0.005)
 
 
 def validation_optimum(cfg) -> float:
@@ -110,13 +110,13 @@ def main() -> None:
           "eq. (10) with the foundation benchmark's tuned step. Time per step is steady state; times to a "
           f"suboptimality include compilation and are resolved to the validation period ({base.train.eval_every} steps).\n",
           "| case | n | T | nu | batch | optimiser | ms/step | compile + first chunk [s] | final subopt. | "
-          "steps to 5% | time to 5% [s] | steps to 1% | time to 1% [s] |",
-          "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+          + " | ".join(f"steps to {100 * g:g}% | time to {100 * g:g}% [s]" for g in GAPS) + " |",
+          "|---" * (9 + 2 * len(GAPS)) + "|"]
     for name, r in rows.items():
         md.append(f"| {name} | {r['n']} | {r['horizon']} | {r['hidden']} | {r['batch']} | {r['optimizer']} | "
                   f"{r['time_per_step_ms']:.2f} | {r['first_chunk_s']:.1f} | {100 * r['final_suboptimality']:.3f}% | "
-                  f"{r['steps_to_5pct'] or 'never'} | {fmt(r['time_to_5pct_s'])} | {r['steps_to_1pct'] or 'never'} | "
-                  f"{fmt(r['time_to_1pct_s'])} |")
+                  + " | ".join(f"{r[f'steps_to_{100 * g:g}pct'] or 'never'} | {fmt(r[f'time_to_{100 * g:g}pct_s'])}"
+                               for g in GAPS) + " |")
     if skipped:
         md.append(f"\n{skipped}.")
     write_result("scaling", {"quick": args.quick, "budget": budget, "cases": rows, "skipped": skipped}, "\n".join(md))

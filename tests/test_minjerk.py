@@ -182,3 +182,10 @@ def test_cli_minjerk_rejects_malformed_point(riccati_file, tmp_path):
     with pytest.raises(SystemExit) as exc:
         main(["minjerk", str(riccati_file), "--start", "a,b", "--goal", "0.08,0.17", "-o", str(tmp_path / "x")])
     assert exc.value.code == 2
+
+
+def test_cli_minjerk_accepts_negative_coordinates():
+    from rhnc.cli import build_parser
+
+    args = build_parser().parse_args(["minjerk", "f.npz", "--start", "-0.02,0.25", "--goal", "-1e-2,-0.1", "-o", "x"])
+    assert args.start == (-0.02, 0.25) and args.goal == (-0.01, -0.1)

@@ -42,6 +42,8 @@ def test_nmpc_matches_riccati_on_lq_instance(lq_problem, solver):
 @pytest.mark.parametrize("path, overrides, dims", [
     ("configs/icub_track.toml", {"cost.energy": "quadratic", "bounds.u_max": 50.0}, (6, 3)),  # 3-D
     ("configs/planar_minjerk.toml", {}, (6, 2)),  # order 3, minimum jerk: LQ with stiff terminal weights
+    ("configs/planar_track.toml", {"cost.energy": "quadratic", "bounds.u_max": 20.0, "dynamics.delay_steps": 2},
+     (8, 2)),  # delay-aware: the state carries the 2 commands in flight
 ])
 def test_nmpc_matches_riccati_on_other_tasks(path, overrides, dims, rng):
     from pathlib import Path

@@ -22,7 +22,8 @@ Used by ``rhnc bench`` and ``benchmarks/bench_nmpc.py``. For one task:
 
    on the *true* error states ``x_k = (p_target - p_ee, v_target - v_ee)``
    (target velocity by central differences of the true positions, end-effector
-   velocity ``J(q) qdot``), with the task's ``c`` and stage weight ``Q``.
+   velocity ``J(q) qdot``), with the task's ``c`` and the position and
+   velocity entries of its stage weight ``Q``.
 """
 
 from __future__ import annotations
@@ -150,7 +151,8 @@ def closed_loop_cost(run: ClosedLoop, problem: Problem, arm) -> float:
     v_target = np.gradient(run.target, run.dt, axis=0)
     v_ee = np.einsum("kij,kj->ki", np.stack([arm.jacob0(q) for q in run.q]), run.qd)
     x = np.concatenate([run.target - run.ee, v_target - v_ee], axis=1)
-    return float(np.sum(problem.control_cost(run.u[:-1])) + np.sum(x[1:] ** 2 * problem.q))
+    q = problem.q[: x.shape[1]]  # position and velocity weights (commands in flight, if any, weigh nothing)
+    return float(np.sum(problem.control_cost(run.u[:-1])) + np.sum(x[1:] ** 2 * q))
 
 
 class _Recorder:

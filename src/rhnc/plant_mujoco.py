@@ -162,13 +162,17 @@ class MujocoPlant:
 
     def _set_gains(self, bandwidth: float) -> None:
         """Velocity loops ``kv = I bandwidth`` with ``I`` the joint's inertia at home (armature included)."""
-        mj, m, d, n = self._mj, self.model, self.data, self.arm.n_joints
+        mj, m, d = self._mj, self.model, self.data
         d.qpos[:] = self.arm.q_home
         mj.mj_forward(m, d)
-        M = np.zeros((m.nv, m.nv))
-        mj.mj_fullM(m, d, M)
-        kv = np.diag(M) * bandwidth
-        m.actuator_gainprm[:n, 0], m.actuator_biasprm[:n, 2] = kv, -kv
+        inertia, e, Me = np.empty(m.nv), np.zeros(m.nv), np.zeros(m.nv)
+        for i in range(m.nv):  # diag(M) by products (mj_mulM's signature is the same across MuJoCo versions)
+            e[:] = 0.0
+            e[i] = 1.0
+            mj.mj_mulM(m, d, Me, e)
+            inertia[i] = Me[i]
+        kv = inertia * bandwidth
+        m.actuator_gainprm[:, 0], m.actuator_biasprm[:, 2] = kv, -kv
 
     def reset(self, q0: np.ndarray) -> None:
         """Start at rest at ``q0``."""
@@ -192,7 +196,7 @@ class MujocoPlant:
         """Apply one joint velocity command (after the delay) for one period."""
         self.queue.append(np.asarray(command, float))
         c = self.queue.popleft()
-        n, h = self.arm.n_joints, self.dt / self.substeps
+        h = self.dt / self.substeps
         C, lo, hi = self._coupled
         broken = False
         for _ in range(self.substeps):

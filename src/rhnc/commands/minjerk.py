@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import re
 import sys
 
 HELP = "make one minimum-jerk reaching movement with all stage networks and compare it with the references"
@@ -28,6 +29,8 @@ def register(sub) -> None:
     p.add_argument("--start", type=point, required=True, metavar="X,Y", help="start point [m], at rest")
     p.add_argument("--goal", type=point, required=True, metavar="X,Y", help="goal point [m], reached at rest after T*dt s")
     p.add_argument("-o", "--output", required=True, metavar="DIR", help="output directory")
+    # Let "--goal -0.05,0.2" be a value, not an unknown option (argparse only knows plain negative numbers).
+    p._negative_number_matcher = re.compile(r"^-\d*\.?\d+(e[-+]?\d+)?(,[-+]?\d*\.?\d+(e[-+]?\d+)?)*$", re.I)
     p.set_defaults(func=run)
 
 
@@ -67,7 +70,7 @@ def run(args) -> int:
     cols = (["t", "ee_x", "ee_y", "ee_vx", "ee_vy", "ref_x", "ref_y", "opt_x", "opt_y"]
             + [f"q{i + 1}" for i in range(nq)] + [f"qd{i + 1}" for i in range(nq)]
             + ["ref_vx", "ref_vy", "opt_vx", "opt_vy"])
-    data = np.column_stack([r.t, r.ee_p, r.ee_v, r.ref_p, r.opt_p, r.q, r.qd, r.ref_v, r.opt_v])
+    data = np.column_stack([r.t, r.ee_p, r.ee_v, r.ref_p, r.opt_p, r.q, r.qd, r.ref_v, r.opt_v]) + 0.0  # no "-0"
     np.savetxt(out / "trajectory.csv", data, delimiter=",", header=",".join(cols), comments="", fmt="%.12g")
     write_json(m, out / "metrics.json")
     plot_reach(r, arm, out / "minjerk.png", title=f"{cfg.task.name}: {m['duration_s']:g} s, {problem.discretisation} "
