@@ -179,6 +179,10 @@ def markdown(data: dict) -> str:
         "the optimum, peak speed " f"{pct(w['peak_speed_error'])}. "
         f"Figure: `benchmarks/results/minjerk.png` (training curves, deviation against amplitude), "
         "`benchmarks/results/minjerk_worst.png` (the worst pair, as the paper's Figure 2).", "",
+        *([f"Other seeds (exact): " + "; ".join(
+            f"seed {o['seed']}: cost {pct(o['cost_gap'])} above the optimum, worst RMS deviation "
+            f"{pct(o['rms_dev_optimum_rel_max'])} (optimum) / {pct(o['rms_dev_closed_form_rel_max'])} (closed form), "
+            f"{o['train_s']:.0f} s" for o in data["other_seeds"]) + ".", ""] if "other_seeds" in data else []),
         f"The exact optimum's cost is {pct(ex['optimal_over_closed_form_cost'] - 1)} off the continuous closed form's "
         f"`720 A^2/D^5` (Euler: {pct(eu['optimal_over_closed_form_cost'] - 1)}).", "",
         "**What mattered.**", "",
@@ -197,6 +201,11 @@ def markdown(data: dict) -> str:
         "- *The terminal weights* trade boundary-condition accuracy against stiffness: 1e6 (position, velocity) and "
         "1e5 (acceleration) put the exact optimum about 0.05% of the amplitude from the closed form, far inside the 1% "
         "goal, while Gauss-Newton still converges; with 1e4 even a linear policy trained by Adam stays 7% above the optimum.",
+        "- *Gauss-Newton's budget* (measured once each on this task, seed 0, held-out cost above the optimum after "
+        "100 steps): 100 conjugate-gradient iterations per step (50: 0.21% at batch 256, against 0.05% with 100); "
+        "batch 128 (64: 0.32%, too noisy; 256: 0.05%, no better at twice the cost); the diagonal preconditioner and "
+        "the warm start (an early version, batch 512, validation cost after 38 steps: 6.5% above the optimum with neither, "
+        "2.5% with the preconditioner alone, 0.5% with both).",
         "- *Float64* training (`train.dtype`); float32 was not tried with Gauss-Newton.",
         "- *Output bound*: `u_max = 100` m/s^3 keeps the `tanh` output layer near its linear range (the largest "
         "movement needs 15 m/s^3), so the bound never binds and the Riccati solution is the exact optimum. With Adam "
@@ -243,6 +252,14 @@ def main(argv=None) -> int:
                   f"{pct(summary['rms_dev_optimum_rel']['max'])}, from closed form max "
                   f"{pct(summary['rms_dev_closed_form_rel']['max'])}", flush=True)
         if not args.quick:
+            data["other_seeds"] = []
+            for seed in (1, 2):
+                trained, total = train_timed(with_overrides(cfg, {"train.seed": seed}))
+                summary, _, _ = evaluate(trained, starts, goals, Path(tmp))
+                data["other_seeds"].append({"seed": seed, "train_s": total[0], "cost_gap": summary["cost_gap"],
+                                            "rms_dev_optimum_rel_max": summary["rms_dev_optimum_rel"]["max"],
+                                            "rms_dev_closed_form_rel_max": summary["rms_dev_closed_form_rel"]["max"]})
+                print(f"seed {seed}: {total[0]:.1f} s, cost gap {pct(summary['cost_gap'])}", flush=True)
             c = with_overrides(cfg, {"train.optimizer": "adam", "train.steps": 3000, "train.batch": 256,
                                      "train.eval_every": 250, "train.learning_rate": 0.003})
             trained, total = train_timed(c)

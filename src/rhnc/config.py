@@ -110,6 +110,9 @@ class SamplingSection:
     target_speed_max: float = _f(0.3, ge=0.0, doc="target speeds drawn up to this [m/s] (constant_velocity predictor)")
     amplitude_min: float = _f(0.02, ge=0.0, doc="smallest start-goal distance [m] (order 3)")
     amplitude_max: float = _f(0.25, gt=0.0, doc="largest start-goal distance [m] (order 3)")
+    near_fraction: float = _f(0.0, ge=0.0, le=1.0, doc="share of order-2 initial states whose error is shrunk by a "
+                              "log-uniform factor in [near_scale_min, 1]: the small errors of closed-loop tracking")
+    near_scale_min: float = _f(0.01, gt=0.0, le=1.0, doc="smallest shrink factor of the near states")
 
 
 @dataclass(frozen=True)

@@ -2,7 +2,7 @@
 
 The finite-horizon cost of a batch is a sum of squares, ``J = sum_i r_i(w)^2``
 with residuals ``sqrt(r) u_t`` and ``sqrt(W_{t+1}) x_{t+1}`` (quadratic ``c``,
-diagonal weights), so each step solves the damped Gauss-Newton system
+diagonal weights), so each step solves the damped Gauss-Newton system::
 
     (G + lambda I) d = -g,   G = Jr' Jr,   g = Jr' r
 

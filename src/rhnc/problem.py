@@ -142,7 +142,9 @@ class Problem:
         ``ee_speed_max`` and ``target_speed_max`` (the target at rest under the
         ``hold`` predictor). Order 3: a reaching movement from rest between a
         start and a goal both in the workspace, ``amplitude_min <= |goal -
-        start| <= amplitude_max``.
+        start| <= amplitude_max``. A share ``near_fraction`` of the order-2
+        states has its error shrunk by ``near_scale_min ** U(0, 1)``, so that
+        the small errors met when tracking in closed loop are sampled too.
         """
         import jax
         import jax.numpy as jnp
@@ -169,7 +171,12 @@ class Problem:
             v_tg = ball(k4, s.target_speed_max, batch) if self.predictor == "constant_velocity" else 0.0 * v_ee
             # commands in flight (delay-aware training): anything within the bound
             w = self.u_max * jax.random.uniform(jax.random.fold_in(key, 7), (batch, self.delay * nc), minval=-1.0)
-            return jnp.concatenate([e_p, v_tg - v_ee, w], axis=1)
+            x = jnp.concatenate([e_p, v_tg - v_ee], axis=1)
+            if s.near_fraction > 0:  # closed-loop tracking lives at small errors: draw some there too
+                kn, kf = jax.random.split(jax.random.fold_in(key, 11))
+                shrink = s.near_scale_min ** jax.random.uniform(kf, (batch, 1))
+                x = jnp.where(jax.random.uniform(kn, (batch, 1)) < s.near_fraction, shrink * x, x)
+            return jnp.concatenate([x, w], axis=1)
         # Order 3: oversample start/goal pairs and keep the first ones whose amplitude is in range.
         over = 8 * batch
         d = points(k1, over) - points(k2, over)
