@@ -7,7 +7,7 @@ import pytest
 from rhnc.baselines.lq import lq_from_problem
 from rhnc.config import with_overrides
 from rhnc.problem import build_problem
-from rhnc.train import _reference, evaluate, train
+from rhnc.train import clipped_riccati_cost, evaluate, train
 
 
 def test_lq_variant_comes_within_2_percent_of_riccati(lq_cfg):
@@ -54,5 +54,5 @@ def test_both_optimisers_decrease_the_cost(planar_cfg, optimizer, lr):
     v = trained.history["val_cost"]
     assert np.isfinite(v).all() and v[-1] <= v[0]
     assert nn < 0.6 * zero  # much better than doing nothing
-    clipped_riccati = _reference(p, x0)[1]
+    clipped_riccati = clipped_riccati_cost(p, x0)
     assert nn < 1.10 * clipped_riccati  # and near the clipped Riccati law after only 200 small steps

@@ -25,7 +25,7 @@ from .errors import ConfigError, TrainingError
 from .policy import PARAM_NAMES, init_params, input_scale, mlp, rollout_numpy
 from .problem import Problem, build_problem
 
-__all__ = ["Trained", "make_rollout", "make_optimizer", "train", "evaluate"]
+__all__ = ["Trained", "make_rollout", "make_optimizer", "train", "evaluate", "clipped_riccati_cost"]
 
 Progress = Callable[[int, int, float, float], None]  # (step, total, train cost, validation cost)
 
@@ -118,15 +118,18 @@ def _batch_residuals(problem: Problem, rollout, scale):
     return batch
 
 
-def _reference(problem: Problem, x0: np.ndarray) -> tuple[np.ndarray, float]:
-    """Riccati rollouts of ``x0``: input scaling from their states, and their mean cost (commands clipped)."""
+def clipped_riccati_cost(problem: Problem, x0: np.ndarray) -> float:
+    """Mean cost from ``x0`` ``(N, n)`` of the Riccati law with its commands clipped to the bound.
+
+    The exact optimum when ``c`` is quadratic and the bound never binds; a
+    reference otherwise.
+    """
     lq = lq_from_problem(problem)
     xs, us = [x0], []
     for K in lq.K:
         us.append(np.clip(-xs[-1] @ K.T, -problem.u_max, problem.u_max))
         xs.append(problem.step(xs[-1], us[-1]))
-    xs, us = np.stack(xs, 1), np.stack(us, 1)
-    return input_scale(lq.rollout(x0)[0]), float(np.mean(problem.rollout_cost(us, xs)))
+    return float(np.mean(problem.rollout_cost(np.stack(us, 1), np.stack(xs, 1))))
 
 
 def evaluate(problem: Problem, params: dict, scale: np.ndarray, x0: np.ndarray) -> np.ndarray:
@@ -166,8 +169,8 @@ def train(cfg: TaskConfig, *, progress: Progress | None = None, resume: "Trained
     key = jax.random.PRNGKey(tc.seed)
     k_init, k_sample, k_val, k_scale = jax.random.split(key, 4)
     x_val = problem.sample_x0(k_val, tc.validation).astype(tc.dtype)
-    scale, reference = _reference(problem, np.asarray(problem.sample_x0(k_scale, 4096), dtype=float))
-    _, reference = _reference(problem, np.asarray(x_val, dtype=float))
+    scale = input_scale(lq_from_problem(problem).rollout(np.asarray(problem.sample_x0(k_scale, 4096), dtype=float))[0])
+    reference = clipped_riccati_cost(problem, np.asarray(x_val, dtype=float))
     scale_j = jnp.asarray(scale, tc.dtype)
 
     rollout = make_rollout(problem, tc.dtype)
