@@ -179,6 +179,7 @@ def markdown(data: dict) -> str:
         "the optimum, peak speed " f"{pct(w['peak_speed_error'])}. "
         f"Figure: `benchmarks/results/minjerk.png` (training curves, deviation against amplitude), "
         "`benchmarks/results/minjerk_worst.png` (the worst pair, as the paper's Figure 2).", "",
+        "![minjerk](results/minjerk.png)", "", "![worst pair](results/minjerk_worst.png)", "",
         *([f"Other seeds (exact): " + "; ".join(
             f"seed {o['seed']}: cost {pct(o['cost_gap'])} above the optimum, worst RMS deviation "
             f"{pct(o['rms_dev_optimum_rel_max'])} (optimum) / {pct(o['rms_dev_closed_form_rel_max'])} (closed form), "

@@ -80,7 +80,9 @@ def section(results: dict) -> str:
                f"{r['step_time_ratio']:.0f}x ({'met' if r['step_time_ratio'] >= GOALS['step_time_ratio'] else 'not met'})"
                + (f"; IPOPT/neural = {ratio_ipopt:.0f}x" if ratio_ipopt else ""),
                f"- suboptimality median < 1%: {100 * r['suboptimality_median']:.3f}% "
-               f"({'met' if r['suboptimality_median'] < GOALS['suboptimality_median'] else 'not met'})", ""]
+               f"({'met' if r['suboptimality_median'] < GOALS['suboptimality_median'] else 'not met'})", "",
+               " ".join(f"![{name} {kind}](results/nmpc_{name}_{kind}.png)"
+                        for kind in ("suboptimality", "closed_loop_cost", "step_time")), ""]
     return "\n".join(md)
 
 
