@@ -27,6 +27,7 @@ from _common import RESULTS, write_result  # noqa: E402
 from rhnc.arms import planar_arm  # noqa: E402
 from rhnc.config import load_config, with_overrides  # noqa: E402
 from rhnc.io import save_controller  # noqa: E402
+from rhnc.bench import closed_loop_cost  # noqa: E402
 from rhnc.problem import build_problem  # noqa: E402
 from rhnc.runtime import load  # noqa: E402
 from rhnc.simulate import Loop, simulate  # noqa: E402
@@ -68,10 +69,8 @@ def run_scenario(ctrl, cfg, arm, seeds, *, motions=MOTIONS, center=None, radius=
             reach = np.array([arm.project_reachable(p) for p in run.target])
             err_r = np.linalg.norm(reach - run.ee, axis=1)
             err = np.linalg.norm(run.target - run.ee, axis=1)[:moving]
-            e = np.hstack([reach - run.ee, np.gradient(reach - run.ee, dt, axis=0)])[:moving]
-            stage = problem.control_cost(run.u[:moving - 1]) + e[1:] ** 2 @ problem.q[:e.shape[1]]
             rows.append({
-                "closed_loop_cost": float(np.sum(stage)),
+                "closed_loop_cost": closed_loop_cost(run, problem, arm),
                 "rms_error_m": float(np.sqrt(np.mean(err**2))), "max_error_m": float(err.max()),
                 "rms_error_reachable_m": float(np.sqrt(np.mean(err_r[:moving] ** 2))),
                 "effort": float(dt * np.sum(run.u[:moving - 1] ** 2)),
@@ -179,8 +178,9 @@ def main() -> None:
     free_d = delays[0]["unaware"]["rms_error_m"]
     lines += ["", f"**Actuation delay**, with and without delay-aware training (motions {', '.join(DELAY_MOTIONS)}; "
               f"degradation against the fault-free run on the same motions, {1e3 * free_d:.2f} mm). *Cost* is the "
-              f"task's eq. (2) stage cost accumulated over the run on the actual errors to the reachable target "
-              f"(mean per run), the figure the training minimises:\n",
+              f"closed-loop cost of the NMPC comparison (`rhnc.bench.closed_loop_cost`: the task's eq. (2) stage "
+              f"cost accumulated on the true error states, here over the run and its settling phase; mean per run), "
+              f"the figure the training minimises:\n",
               "| fault | RMS error | degradation | cost | max error | joint-limit violations | stable |",
               "|---|---|---|---|---|---|---|"]
     for d, pair in delays.items():

@@ -14,7 +14,9 @@ from conftest import PLANAR
 
 
 def _tiny_config(tmp_path):
-    text = open(PLANAR).read().replace("steps = 3000", "steps = 40").replace("validation = 2048", "validation = 64")
+    text = open(PLANAR).read()
+    assert "steps = 3000" in text and "validation = 2048" in text
+    text = text.replace("steps = 3000", "steps = 40").replace("validation = 2048", "validation = 64")
     path = tmp_path / "tiny.toml"
     path.write_text(text)
     return path
@@ -110,3 +112,17 @@ def test_demo_smoke(tmp_path):
     assert all(m["joint_limit_violations"] == 0 for m in summary.values())
     assert (out / "lissajous" / "tracking.gif").stat().st_size > 10_000
     assert (out / "training.png").exists()
+
+
+def test_a_minimum_jerk_controller_is_not_tracked(tmp_path, capsys):
+    from rhnc.config import load_config, with_overrides
+    from rhnc.io import save_controller
+    from rhnc.train import train
+
+    cfg = with_overrides(load_config("configs/planar_minjerk.toml"),
+                         {"train.steps": 1, "train.eval_every": 1, "train.validation": 8, "train.batch": 8,
+                          "policy.hidden": 4, "dynamics.horizon": 5})
+    path = save_controller(tmp_path / "mj.npz", train(cfg))
+    assert main(["track", str(path), "-o", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "minimum-jerk" in err[0] and "rhnc minjerk" in err[0]

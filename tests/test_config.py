@@ -28,7 +28,8 @@ def test_shipped_config_loads_and_round_trips(planar_cfg):
     ("bounds", "u_max", "big", "bounds.u_max: must be a float"),
     ("train", "optimizer", "lbfgs", "train.optimizer: must be one of 'adam', 'sgd'"),
     ("train", "steps", True, "train.steps: must be a int"),
-    ("dynamics", "dt", float("nan"), "dynamics.dt: must be a number, got NaN"),
+    ("dynamics", "dt", float("nan"), "dynamics.dt: must be a finite number, got nan"),
+    ("bounds", "u_max", float("inf"), "bounds.u_max: must be a finite number, got inf"),
 ])
 def test_wrong_field_is_named(section, key, value, message):
     data = _data()

@@ -103,7 +103,7 @@ def test_delay_augmentation_is_the_delayed_system(planar_cfg, rng):
     p = build_problem(with_overrides(planar_cfg, {"dynamics.delay_steps": d}))
     assert p.n == p0.n + d * p0.m
     us = rng.normal(size=(20, 2))
-    x, xa = rng.normal(size=4), np.concatenate([rng.normal(size=4), np.zeros(2 * d)])
+    xa = np.concatenate([rng.normal(size=4), np.zeros(2 * d)])
     x = xa[:4].copy()
     for k in range(20):
         xa = p.step(xa, us[k])

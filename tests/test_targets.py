@@ -18,7 +18,7 @@ def test_motions_are_seeded_and_stay_near_their_ball(kind):
     assert np.max(np.linalg.norm(a - c, axis=1)) <= R + speed * dt + 1e-12
     steps = np.linalg.norm(np.diff(a, axis=0), axis=1) / dt
     if kind in ("random_accel", "turns", "lissajous"):
-        assert steps.max() <= speed * np.sqrt(2) + 1e-9
+        assert steps.max() <= speed + 1e-9
     if kind == "jumps":
         assert np.sum(steps > 0) >= 2  # it jumps, and otherwise stands still
         assert np.sum(steps > 0) <= 5
@@ -47,3 +47,19 @@ def test_bad_csv_is_refused(tmp_path, text, message):
     f.write_text(text)
     with pytest.raises(InputError, match=message):
         load_target_csv(f, 2)
+
+
+def test_csv_errors_name_the_file_line_and_a_bom_is_accepted(tmp_path):
+    f = tmp_path / "t.csv"
+    f.write_text("\ufefft,x,y\n\n0,0.1,0.1\n\n1,0.2,x\n", encoding="utf-8")
+    with pytest.raises(InputError, match=r"t\.csv:5: not a number"):
+        load_target_csv(f, 2)
+    f.write_text("\ufefft,x,y\n0,0.1,0.1\n1,0.2,0.2\n", encoding="utf-8")
+    assert load_target_csv(f, 2)[1].shape == (2, 2)
+
+
+def test_absurd_durations_are_refused():
+    with pytest.raises(InputError, match="more than 10,000,000 steps"):
+        generate_motion("static", 1e300, 0.02, 0, np.zeros(2), 0.1, 0.1)
+    with pytest.raises(InputError, match="more than"):
+        resample(np.array([0.0, 1e300]), np.zeros((2, 2)), 0.02)

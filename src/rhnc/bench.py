@@ -257,11 +257,10 @@ def bench_task(cfg: TaskConfig, controller, options: BenchOptions = FULL, *, arm
         medians), ``step_times_us`` (raw per-step times of every controller),
         and the survey, suboptimality and closed-loop records.
     """
-    from .arms import make_arm
+    from .arms import arm_for
 
     problem = build_problem(cfg)
-    arm = arm if arm is not None else make_arm(cfg.task.arm, **({"end_effector": cfg.task.end_effector}
-                                                              if cfg.task.arm == "icub" else {}))
+    arm = arm if arm is not None else arm_for(cfg)
     log(f"{cfg.task.name}: NMPC solver survey ({options.survey_duration:g} s of 'jumps', warm-started)")
     survey = survey_solvers(problem, cfg, arm, options.solvers, duration=options.survey_duration, tols=options.tols,
                             correct_rtol=options.correct_rtol, log=log)

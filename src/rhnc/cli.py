@@ -49,7 +49,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"rhnc: error: {exc}", file=sys.stderr)
         return 2
     except OSError as exc:  # an unwritable output directory, a full disk
-        print(f"rhnc: error: {exc.filename or ''}: {exc.strerror or exc}", file=sys.stderr)
+        where = f"{exc.filename}: " if exc.filename else ""
+        print(f"rhnc: error: {where}{exc.strerror or exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("rhnc: interrupted", file=sys.stderr)

@@ -10,6 +10,7 @@ missing field is refused with a :class:`~rhnc.errors.ConfigError` naming it
 from __future__ import annotations
 
 import dataclasses
+import math
 import tomllib
 from dataclasses import MISSING, dataclass, field, fields
 from pathlib import Path
@@ -47,14 +48,14 @@ def _check(section: str, obj: Any) -> None:
     """Validate every field of a section dataclass against its metadata."""
     for f in fields(obj):
         name, value, meta = f"{section}.{f.name}", getattr(obj, f.name), f.metadata
-        kind = {"int": int, "float": float, "str": str, "bool": bool}[f.type]
+        kind = {"int": int, "float": float, "str": str}[f.type]
         if kind is float and isinstance(value, int) and not isinstance(value, bool):
             value = float(value)
             object.__setattr__(obj, f.name, value)
         if not isinstance(value, kind) or (kind is int and isinstance(value, bool)):
             raise ConfigError(f"{name}: must be a {f.type} ({_allowed(meta)}), got {value!r}")
-        if kind is float and value != value:
-            raise ConfigError(f"{name}: must be a number, got NaN")
+        if kind is float and not math.isfinite(value):
+            raise ConfigError(f"{name}: must be a finite number, got {value}")
         bad = (
             (meta["choices"] is not None and value not in meta["choices"])
             or (meta["gt"] is not None and not value > meta["gt"])
@@ -134,7 +135,8 @@ class TrainSection:
     validation: int = _f(2048, ge=1, doc="size of the fixed validation set")
     eval_every: int = _f(100, ge=1, doc="validation cost computed every this many steps")
     seed: int = _f(0, ge=0, doc="seed of initialisation and sampling")
-    dtype: str = _f("float32", choices=("float32", "float64"), doc="floating-point type of training")
+    dtype: str = _f("float32", choices=("float32", "float64"),
+                    doc="floating-point type of training (float64 turns on JAX's x64 mode for the whole process)")
     cg_iterations: int = _f(100, ge=1, doc="gauss_newton: conjugate-gradient iterations per step")
     lm_damping: float = _f(1.0, gt=0.0, doc="gauss_newton: initial damping, a multiple of the mean curvature")
 
@@ -250,6 +252,9 @@ def config_from_dict(data: Mapping[str, Any]) -> TaskConfig:
             raise ConfigError("task.order: must be 3 with cost.kind = 'minjerk' (the control is the jerk)")
     if cfg.sampling.amplitude_min > cfg.sampling.amplitude_max:
         raise ConfigError("sampling.amplitude_min: must be <= sampling.amplitude_max")
+    if cfg.train.optimizer == "gauss_newton" and cfg.cost.kind == "energy" and cfg.cost.energy != "quadratic":
+        raise ConfigError("train.optimizer: 'gauss_newton' needs a sum-of-squares cost "
+                          "(cost.energy = 'quadratic' or cost.kind = 'minjerk')")
     return cfg
 
 
@@ -294,9 +299,11 @@ def config_to_dict(cfg: TaskConfig) -> dict[str, dict[str, Any]]:
 
 
 def with_overrides(cfg: TaskConfig, overrides: Mapping[str, Any]) -> TaskConfig:
-    """A new validated config with dotted fields replaced, e.g. ``{"train.steps": 100}``."""
+    """A new validated config with dotted fields replaced, e.g. ``{"train.steps": 100}``; ``None`` values are skipped."""
     data = config_to_dict(cfg)
     for key, value in overrides.items():
+        if value is None:
+            continue
         section, _, name = key.partition(".")
         if section not in data or not name:
             raise ConfigError(f"{key}: unknown field; use section.field, sections: {', '.join(_SECTIONS)}")

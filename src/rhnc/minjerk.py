@@ -194,11 +194,11 @@ def reach(controller, start, goal, arm=None) -> Reach:
     InputError
         Not a minimum-jerk controller, a point outside the workspace, or ``start == goal``.
     """
-    from .arms import make_arm
+    from .arms import arm_for
 
     problem = check_minjerk_controller(controller)
     cfg = controller.config
-    arm = make_arm(cfg.task.arm) if arm is None else arm
+    arm = arm_for(cfg) if arm is None else arm
     start, goal = np.asarray(start, dtype=float), np.asarray(goal, dtype=float)
     for name, point in (("start", start), ("goal", goal)):
         if point.shape != (problem.nc,) or not np.all(np.isfinite(point)):

@@ -14,7 +14,12 @@ __all__ = ["plot_tracking", "animate_arm", "plot_training", "workspace_outline",
 
 
 def _plt():
-    import matplotlib
+    try:
+        import matplotlib
+    except ImportError as exc:  # the cli extra is missing
+        from .errors import InputError
+
+        raise InputError("figures need matplotlib: pip install 'rhnc[cli]'") from exc
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt

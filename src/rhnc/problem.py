@@ -188,10 +188,10 @@ class Problem:
 
 def build_problem(cfg: TaskConfig, arm: object | None = None) -> Problem:
     """The :class:`Problem` a task config describes (``arm`` defaults to the config's arm)."""
-    from .arms import make_arm
+    from .arms import arm_for
 
     if arm is None:
-        arm = make_arm(cfg.task.arm, **({"end_effector": cfg.task.end_effector} if cfg.task.arm == "icub" else {}))
+        arm = arm_for(cfg)
     d, c, nc, order = cfg.dynamics, cfg.cost, cfg.nc, cfg.task.order
     A, B = chain_matrices(order, nc, d.dt, d.discretisation)
     if c.kind == "minjerk":

@@ -165,6 +165,9 @@ class Loop:
     """
 
     def __init__(self, controller, arm, cfg: TaskConfig, *, plant=None, q0=None, seed: int = 0):
+        if cfg.task.order != 2:
+            raise InputError(f"task {cfg.task.name!r} is a minimum-jerk (order {cfg.task.order}) controller: "
+                             "it reaches by its T stage networks in turn (rhnc minjerk), it does not track")
         self.controller, self.arm, self.cfg = controller, arm, cfg
         self.dt, pc = cfg.dynamics.dt, cfg.plant
         self.plant = make_plant(arm, cfg) if plant is None else plant

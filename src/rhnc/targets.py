@@ -27,6 +27,15 @@ from .errors import InputError
 __all__ = ["MOTIONS", "generate_motion", "load_target_csv", "resample"]
 
 MOTIONS = ("random_accel", "turns", "jumps", "lissajous", "static")
+MAX_STEPS = 10_000_000  # a run longer than this is a typing mistake (55 h at 50 Hz)
+
+
+def _steps(duration: float, dt: float) -> int:
+    """Control steps of a run, refused beyond :data:`MAX_STEPS`."""
+    steps = duration / dt
+    if not steps <= MAX_STEPS:
+        raise InputError(f"a run of {duration:g} s at dt = {dt:g} s has more than {MAX_STEPS:,} steps; shorten it")
+    return int(round(steps))
 
 
 def _unit(rng: np.random.Generator, nc: int) -> np.ndarray:
@@ -62,14 +71,14 @@ def generate_motion(kind: str, duration: float, dt: float, seed: int, center, ra
     center, radius
         The ball ``(nc,)``, ``[m]`` the motion lives in.
     speed
-        Typical speed [m/s] (the cap for ``random_accel``, the speed for ``turns``,
-        the peak speed per axis for ``lissajous``).
+        Typical speed [m/s]: the cap for ``random_accel``, the speed for ``turns``,
+        a bound on the path speed for ``lissajous``.
     """
     if kind not in MOTIONS:
         raise InputError(f"unknown target motion {kind!r}; allowed: {', '.join(MOTIONS)}")
     rng = np.random.default_rng(seed)
     center = np.asarray(center, float)
-    nc, K = len(center), int(round(duration / dt))
+    nc, K = len(center), _steps(duration, dt)
     t = dt * np.arange(K + 1)
     if kind == "lissajous":
         ratios = [(1, 2), (3, 2), (3, 4), (5, 4), (2, 3)]
@@ -114,38 +123,38 @@ def load_target_csv(path: str | Path, nc: int) -> tuple[np.ndarray, np.ndarray]:
     path = Path(path)
     want = ["t", "x", "y", "z"][: nc + 1]
     try:
-        with open(path, newline="", encoding="utf-8") as fh:
+        with open(path, newline="", encoding="utf-8-sig") as fh:  # -sig: files saved by spreadsheets
             rows = list(csv.reader(fh))
     except FileNotFoundError:
         raise InputError(f"{path}: no such target file") from None
     except (OSError, UnicodeDecodeError) as exc:
         raise InputError(f"{path}: cannot read target file ({exc})") from None
-    rows = [r for r in rows if r and any(c.strip() for c in r)]
-    if not rows or [c.strip().lower() for c in rows[0]] != want:
-        got = ",".join(rows[0]) if rows else "an empty file"
+    rows = [(i, r) for i, r in enumerate(rows, start=1) if r and any(c.strip() for c in r)]  # keep file line numbers
+    if not rows or [c.strip().lower() for c in rows[0][1]] != want:
+        got = ",".join(rows[0][1]) if rows else "an empty file"
         raise InputError(f"{path}: header must be '{','.join(want)}', got '{got}'")
     if len(rows) < 2:
         raise InputError(f"{path}: no samples after the header")
     data = np.empty((len(rows) - 1, nc + 1))
-    for i, row in enumerate(rows[1:], start=2):
+    for k, (i, row) in enumerate(rows[1:]):
         if len(row) != nc + 1:
             raise InputError(f"{path}:{i}: expected {nc + 1} values, got {len(row)}")
         try:
-            data[i - 2] = [float(c) for c in row]
+            data[k] = [float(c) for c in row]
         except ValueError:
             raise InputError(f"{path}:{i}: not a number in {row}") from None
-        if not np.all(np.isfinite(data[i - 2])):
+        if not np.all(np.isfinite(data[k])):
             raise InputError(f"{path}:{i}: non-finite value in {row}")
-    if np.any(np.diff(data[:, 0]) <= 0):
-        i = int(np.argmax(np.diff(data[:, 0]) <= 0)) + 3
-        raise InputError(f"{path}:{i}: times must increase strictly")
+    bad = np.diff(data[:, 0]) <= 0
+    if np.any(bad):
+        raise InputError(f"{path}:{rows[int(np.argmax(bad)) + 2][0]}: times must increase strictly")
     return data[:, 0], data[:, 1:]
 
 
 def resample(times: np.ndarray, positions: np.ndarray, dt: float, duration: float | None = None) -> np.ndarray:
     """Positions ``(K+1, nc)`` at ``t = t0 + k dt``, linear interpolation, held past the ends."""
     duration = times[-1] - times[0] if duration is None else duration
-    K = max(int(round(duration / dt)), 1)
+    K = max(_steps(duration, dt), 1)
     grid = times[0] + dt * np.arange(K + 1)
     return np.stack([np.interp(grid, times, positions[:, j]) for j in range(positions.shape[1])], axis=1)
 

@@ -21,7 +21,7 @@ import numpy as np
 from .baselines.lq import lq_from_problem
 from .config import TaskConfig, TrainSection
 from .costs import control_cost, quadratic_form
-from .errors import ConfigError, TrainingError
+from .errors import InputError, TrainingError
 from .policy import PARAM_NAMES, init_params, input_scale, mlp, rollout_numpy
 from .problem import Problem, build_problem
 
@@ -179,9 +179,6 @@ def train(cfg: TaskConfig, *, progress: Progress | None = None, resume: "Trained
     if gauss_newton:
         from .gauss_newton import GaussNewton
 
-        if problem.energy != "quadratic":
-            raise ConfigError("train.optimizer: 'gauss_newton' needs a sum-of-squares cost "
-                              "(cost.energy = 'quadratic' or cost.kind = 'minjerk')")
         opt = GaussNewton(_batch_residuals(problem, rollout, scale_j), cg_iterations=tc.cg_iterations,
                           damping=tc.lm_damping)
         k_probe = jax.random.fold_in(key, 7)
@@ -198,6 +195,9 @@ def train(cfg: TaskConfig, *, progress: Progress | None = None, resume: "Trained
     else:
         params = {k: jnp.asarray(resume.params[k], tc.dtype) for k in PARAM_NAMES}
         template = opt.init(params)
+        shapes = [np.shape(t) for t in jax.tree_util.tree_leaves(template)]
+        if [np.shape(v) for v in resume.opt_state] != shapes:
+            raise InputError("the checkpoint's optimiser state does not fit this task's optimiser; train anew")
         treedef = jax.tree_util.tree_structure(template)
         leaves = [jnp.asarray(v, jnp.asarray(t).dtype) for v, t in zip(resume.opt_state, jax.tree_util.tree_leaves(template))]
         opt_state = jax.tree_util.tree_unflatten(treedef, leaves)

@@ -12,7 +12,7 @@ from .dh import DHChain
 from .icub import ICubArm, icub_left_arm
 from .planar import PlanarArm, planar_arm
 
-__all__ = ["PlanarArm", "planar_arm", "DHChain", "ICubArm", "icub_left_arm", "make_arm"]
+__all__ = ["PlanarArm", "planar_arm", "DHChain", "ICubArm", "icub_left_arm", "make_arm", "arm_for"]
 
 
 def make_arm(name: str, **kwargs):
@@ -22,3 +22,10 @@ def make_arm(name: str, **kwargs):
     if name == "icub":
         return icub_left_arm(**kwargs)
     raise ValueError(f"unknown arm {name!r}; allowed: 'planar', 'icub'")
+
+
+def arm_for(cfg):
+    """The arm a task config describes (``task.arm``, and ``task.end_effector`` for the iCub)."""
+    if cfg.task.arm == "icub":
+        return make_arm("icub", end_effector=cfg.task.end_effector)
+    return make_arm(cfg.task.arm)

@@ -78,8 +78,7 @@ def run(args) -> int:
     else:
         for path in args.config or ["configs/planar_track.toml"]:
             cfg = load_config(path)
-            over = {k: v for k, v in {"train.steps": args.steps, "train.seed": args.seed}.items() if v is not None}
-            cfg = with_overrides(cfg, over) if over else cfg
+            cfg = with_overrides(cfg, {"train.steps": args.steps, "train.seed": args.seed})
             print(f"training {cfg.task.name} ({cfg.train.steps} steps)")
             trained = train(cfg)
             print(f"  {trained.wall_time_s:.1f} s, validation cost {trained.val_cost:.5g}")

@@ -20,7 +20,7 @@ def register(sub) -> None:
 
 
 def run(args) -> int:
-    from ..arms import make_arm
+    from ..arms import arm_for
     from ..config import load_config, with_overrides
     from ..io import save_controller
     from ..outputs import write_json, write_run
@@ -45,7 +45,7 @@ def run(args) -> int:
     print(f"trained in {trained.wall_time_s:.1f} s: validation cost {trained.val_cost:.5g} "
           f"(Riccati reference {trained.reference_cost:.5g}); wrote {path}")
     ctrl = load(path)
-    arm = make_arm(cfg.task.arm)
+    arm = arm_for(cfg)
     summary = {}
     for kind in MOTIONS:
         _, target = target_trajectory(cfg, arm, kind=kind)

@@ -39,7 +39,7 @@ def run(args) -> int:
 
     import numpy as np
 
-    from ..arms import make_arm
+    from ..arms import arm_for
     from ..errors import InputError
     from ..minjerk import check_minjerk_controller, plot_reach, reach
     from ..outputs import write_json
@@ -53,7 +53,7 @@ def run(args) -> int:
     for name, value in (("--start", args.start), ("--goal", args.goal)):
         if len(value) != problem.nc:
             raise InputError(f"{name} must have {problem.nc} coordinates (x,y), got {len(value)}")
-    arm = make_arm(cfg.task.arm)
+    arm = arm_for(cfg)
     r = reach(ctrl, args.start, args.goal, arm)
     m = r.metrics
     s = cfg.sampling

@@ -60,7 +60,7 @@ def _q0(text: str | None, arm):
 
 
 def run(args) -> int:
-    from ..arms import make_arm
+    from ..arms import arm_for
     from ..config import with_overrides
     from ..outputs import write_run
     from ..runtime import load
@@ -68,12 +68,11 @@ def run(args) -> int:
     from ..targets import target_trajectory
 
     ctrl = load(args.controller)
-    overrides = {key: value for key, value in (
-        ("plant.model", args.plant), ("faults.dropout", args.dropout), ("faults.extra_delay_steps", args.extra_delay),
-        ("faults.servo_tau_scale", args.servo_tau_scale), ("faults.gain_error", args.gain_error),
-        ("faults.jitter", args.jitter), ("track.measurement_noise", args.noise)) if value is not None}
-    cfg = with_overrides(ctrl.config, overrides)
-    arm = make_arm(cfg.task.arm, **({"end_effector": cfg.task.end_effector} if cfg.task.arm == "icub" else {}))
+    cfg = with_overrides(ctrl.config, {
+        "plant.model": args.plant, "faults.dropout": args.dropout, "faults.extra_delay_steps": args.extra_delay,
+        "faults.servo_tau_scale": args.servo_tau_scale, "faults.gain_error": args.gain_error,
+        "faults.jitter": args.jitter, "track.measurement_noise": args.noise})
+    arm = arm_for(cfg)
     t0, target = target_trajectory(cfg, arm, kind=args.target, csv_path=args.target_file, duration=args.duration, seed=args.seed)
     run_ = simulate(ctrl, arm, cfg, target, t0=t0, seed=args.seed, q0=_q0(args.q0, arm))
     label = args.target_file or args.target or cfg.track.target

@@ -34,9 +34,7 @@ def run(args) -> int:
     from ..train import Trained, train
 
     cfg = load_config(args.config)
-    overrides = {k: v for k, v in (("train.steps", args.steps), ("train.seed", args.seed),
-                                   ("train.optimizer", args.optimizer)) if v is not None}
-    cfg = with_overrides(cfg, overrides)
+    cfg = with_overrides(cfg, {"train.steps": args.steps, "train.seed": args.seed, "train.optimizer": args.optimizer})
     out = Path(args.output or f"{cfg.task.name}.npz")
     resume = None
     if args.resume:
@@ -48,9 +46,12 @@ def run(args) -> int:
             raise InputError(f"{args.resume}: was trained for a different task than {args.config}")
         if data.config.train.seed != cfg.train.seed or data.config.train.optimizer != cfg.train.optimizer:
             raise InputError(f"{args.resume}: was trained with another seed or optimiser")
-        resume = Trained(config=cfg, params=data.params, scale=data.scale, history=data.training["history"],
-                         steps_done=int(data.training["steps"]), wall_time_s=float(data.training["wall_time_s"]),
-                         reference_cost=float(data.training["reference_cost"]), opt_state=data.opt_state)
+        try:
+            resume = Trained(config=cfg, params=data.params, scale=data.scale, history=data.training["history"],
+                             steps_done=int(data.training["steps"]), wall_time_s=float(data.training["wall_time_s"]),
+                             reference_cost=float(data.training["reference_cost"]), opt_state=data.opt_state)
+        except (KeyError, TypeError, ValueError):
+            raise InputError(f"{args.resume}: its training record is incomplete, so it cannot be resumed") from None
     bar, update = (None, None) if args.quiet else progress_bar(cfg.train.steps, f"train {cfg.task.name}")
     last_saved = [resume.steps_done if resume else 0]
 
