@@ -67,12 +67,16 @@ def test_unreachable_target_is_followed_to_the_nearest_reachable_point(planar_cf
     assert run.joint_limit_violations == 0
 
 
-@pytest.mark.parametrize("tau, delay", [(0.0, 0), (0.03, 0), (0.03, 3)])
-def test_joint_limits_are_never_exceeded(planar_cfg, small_controller_file, tau, delay):
-    """Targets swept across and beyond the workspace edges, with lag and delay: the joints stay within limits."""
+@pytest.mark.parametrize("tau, delay, faults", [
+    (0.0, 0, {}), (0.03, 0, {}), (0.03, 3, {}),
+    (0.02, 0, {"faults.extra_delay_steps": 5}),  # unmodelled delay: the guard covers it
+    (0.02, 1, {"faults.extra_delay_steps": 3, "faults.servo_tau_scale": 3.0}),
+])
+def test_joint_limits_are_never_exceeded(planar_cfg, small_controller_file, tau, delay, faults):
+    """Targets swept across and beyond the workspace edges, with lag, delay and faults: the joints never hit a stop."""
     from rhnc.runtime import load
 
-    cfg = with_overrides(planar_cfg, {"plant.servo_tau": tau, "plant.delay_steps": delay})
+    cfg = with_overrides(planar_cfg, {"plant.servo_tau": tau, "plant.delay_steps": delay, **faults})
     arm = planar_arm()
     target = generate_motion("jumps", 20.0, cfg.dynamics.dt, 7, np.array([0.0, 0.0]), 0.4, 0.0)
     run = simulate(load(small_controller_file), arm, cfg, target)

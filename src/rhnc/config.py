@@ -90,27 +90,27 @@ class CostSection:
     kind: str = _f(choices=("energy", "minjerk"), doc="eq. (2) energy + proximity, or eq. (1) minimum jerk")
     energy: str = _f("quadratic_quartic", choices=("quadratic", "quadratic_quartic", "logcosh"),
                      doc="convex control cost c(u) per axis (energy kind)")
-    r: float = _f(0.01, ge=0.0, doc="weight of c(u) (energy kind; minjerk uses dt)")
-    shape: float = _f(0.5, gt=0.0, doc="quartic weight kappa in r(u^2 + kappa u^4/U^2), or log-cosh scale as a fraction of U")
-    q_pos: float = _f(1.0, ge=0.0, doc="stage weight on the position error [1/m^2] (energy kind)")
-    q_vel: float = _f(0.0, ge=0.0, doc="stage weight on the velocity error [s^2/m^2] (energy kind)")
-    q_acc: float = _f(0.0, ge=0.0, doc="stage weight on the acceleration error (order 3, energy kind)")
-    terminal_pos: float = _f(1.0, ge=0.0, doc="terminal weight on the position error")
-    terminal_vel: float = _f(0.0, ge=0.0, doc="terminal weight on the velocity error")
-    terminal_acc: float = _f(0.0, ge=0.0, doc="terminal weight on the acceleration error (order 3)")
+    r: float = _f(0.01, ge=0.0, le=1e6, doc="weight of c(u) (energy kind; minjerk uses dt)")
+    shape: float = _f(0.5, gt=0.0, le=1e3, doc="quartic weight kappa in r(u^2 + kappa u^4/U^2), or log-cosh scale as a fraction of U")
+    q_pos: float = _f(1.0, ge=0.0, le=1e9, doc="stage weight on the position error [1/m^2] (energy kind)")
+    q_vel: float = _f(0.0, ge=0.0, le=1e9, doc="stage weight on the velocity error [s^2/m^2] (energy kind)")
+    q_acc: float = _f(0.0, ge=0.0, le=1e9, doc="stage weight on the acceleration error (order 3, energy kind)")
+    terminal_pos: float = _f(1.0, ge=0.0, le=1e9, doc="terminal weight on the position error")
+    terminal_vel: float = _f(0.0, ge=0.0, le=1e9, doc="terminal weight on the velocity error")
+    terminal_acc: float = _f(0.0, ge=0.0, le=1e9, doc="terminal weight on the acceleration error (order 3)")
 
 
 @dataclass(frozen=True)
 class BoundsSection:
-    u_max: float = _f(gt=0.0, doc="bound U on every command component (m/s^2 for order 2, m/s^3 for order 3)")
+    u_max: float = _f(gt=0.0, le=1e4, doc="bound U on every command component (m/s^2 for order 2, m/s^3 for order 3)")
 
 
 @dataclass(frozen=True)
 class SamplingSection:
-    ee_speed_max: float = _f(0.3, ge=0.0, doc="end-effector speeds of the initial states drawn up to this [m/s] (order 2)")
-    target_speed_max: float = _f(0.3, ge=0.0, doc="target speeds drawn up to this [m/s] (constant_velocity predictor)")
-    amplitude_min: float = _f(0.02, ge=0.0, doc="smallest start-goal distance [m] (order 3)")
-    amplitude_max: float = _f(0.25, gt=0.0, doc="largest start-goal distance [m] (order 3)")
+    ee_speed_max: float = _f(0.3, ge=0.0, le=10.0, doc="end-effector speeds of the initial states drawn up to this [m/s] (order 2)")
+    target_speed_max: float = _f(0.3, ge=0.0, le=10.0, doc="target speeds drawn up to this [m/s] (constant_velocity predictor)")
+    amplitude_min: float = _f(0.02, ge=0.0, le=10.0, doc="smallest start-goal distance [m] (order 3)")
+    amplitude_max: float = _f(0.25, gt=0.0, le=10.0, doc="largest start-goal distance [m] (order 3)")
     near_fraction: float = _f(0.0, ge=0.0, le=1.0, doc="share of order-2 initial states whose error is shrunk by a "
                               "log-uniform factor in [near_scale_min, 1]: the small errors of closed-loop tracking")
     near_scale_min: float = _f(0.01, gt=0.0, le=1.0, doc="smallest shrink factor of the near states")
@@ -128,10 +128,10 @@ class TrainSection:
     optimizer: str = _f("adam", choices=("adam", "sgd", "gauss_newton"),
                         doc="adam with a decaying step, the paper's stochastic gradient, or Gauss-Newton "
                             "(Levenberg-Marquardt, for stiff sum-of-squares costs such as minimum jerk)")
-    learning_rate: float = _f(0.003, gt=0.0, doc="initial step size (alpha0 for sgd)")
+    learning_rate: float = _f(0.003, gt=0.0, le=10.0, doc="initial step size (alpha0 for sgd)")
     lr_final: float = _f(0.01, gt=0.0, le=1.0, doc="adam: final step size as a fraction of the initial one")
     momentum: float = _f(0.9, ge=0.0, le=1.0, doc="sgd: momentum eta of eq. (10)")
-    rm_c: float = _f(1000.0, gt=0.0, doc="sgd: Robbins-Monro step alpha0 * c / (c + k)")
+    rm_c: float = _f(1000.0, gt=0.0, le=1e9, doc="sgd: Robbins-Monro step alpha0 * c / (c + k)")
     validation: int = _f(2048, ge=1, doc="size of the fixed validation set")
     eval_every: int = _f(100, ge=1, doc="validation cost computed every this many steps")
     seed: int = _f(0, ge=0, doc="seed of initialisation and sampling")
@@ -146,26 +146,28 @@ class PlantSection:
     model: str = _f("kinematic", choices=("kinematic", "mujoco"), doc="plant simulated in closed loop")
     servo_tau: float = _f(0.02, ge=0.0, le=1.0, doc="time constant of the joint velocity servos [s] (0: ideal)")
     delay_steps: int = _f(0, ge=0, le=50, doc="transport delay of the joint commands [control steps]")
-    joint_speed_max: float = _f(3.0, gt=0.0, doc="joint velocity limit [rad/s]")
-    damping: float = _f(0.02, gt=0.0, doc="damped-least-squares lambda_max near singularities")
-    posture_gain: float = _f(0.5, ge=0.0, doc="redundant arms: null-space pull towards the home posture [1/s]")
-    limit_gain: float = _f(1.0, ge=0.0, doc="redundant arms: null-space push away from joint limits and cable constraints [rad/s]")
+    joint_speed_max: float = _f(3.0, gt=0.0, le=100.0, doc="joint velocity limit [rad/s]")
+    damping: float = _f(0.02, gt=0.0, le=1.0, doc="damped-least-squares lambda_max near singularities")
+    guard_steps: int = _f(5, ge=0, le=50, doc="the joint-limit guard also treats the last this-many applied commands "
+                          "as possibly still in flight (towards a limit only): covers an unmodelled delay that long")
+    posture_gain: float = _f(0.5, ge=0.0, le=100.0, doc="redundant arms: null-space pull towards the home posture [1/s]")
+    limit_gain: float = _f(1.0, ge=0.0, le=100.0, doc="redundant arms: null-space push away from joint limits and cable constraints [rad/s]")
 
 
 @dataclass(frozen=True)
 class EstimatorSection:
     kind: str = _f("kalman", choices=("kalman", "alpha_beta"), doc="target velocity estimator")
-    accel_std: float = _f(3.0, gt=0.0, doc="kalman: target acceleration noise [m/s^2]")
-    meas_std: float = _f(0.002, gt=0.0, doc="kalman: position measurement noise assumed [m]")
+    accel_std: float = _f(3.0, gt=0.0, le=1e3, doc="kalman: target acceleration noise [m/s^2]")
+    meas_std: float = _f(0.002, gt=0.0, le=10.0, doc="kalman: position measurement noise assumed [m]")
     alpha: float = _f(0.5, gt=0.0, le=1.0, doc="alpha_beta: position gain")
     beta: float = _f(0.1, gt=0.0, le=2.0, doc="alpha_beta: velocity gain")
 
 
 @dataclass(frozen=True)
 class TrackSection:
-    duration: float = _f(10.0, gt=0.0, doc="closed-loop run length [s]")
+    duration: float = _f(10.0, gt=0.0, le=1e6, doc="closed-loop run length [s]")
     target: str = _f("lissajous", choices=("random_accel", "turns", "jumps", "lissajous", "static"), doc="target motion")
-    target_speed: float = _f(0.15, ge=0.0, doc="typical target speed of the generated motions [m/s]")
+    target_speed: float = _f(0.15, ge=0.0, le=10.0, doc="typical target speed of the generated motions [m/s]")
     measurement_noise: float = _f(0.0, ge=0.0, le=0.1, doc="std of the noise on the measured target position [m]")
     seed: int = _f(0, ge=0, doc="seed of the target motion and the noise")
 

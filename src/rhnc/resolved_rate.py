@@ -91,17 +91,26 @@ def dls_pinv(J: np.ndarray, damping: float = 0.02, eps: float | None = None) -> 
 
 
 def constraint_velocity_bounds(q: np.ndarray, qd: np.ndarray, in_flight: np.ndarray, constraints: JointConstraints,
-                               dt: float, tau: float, margin: float) -> tuple[np.ndarray, np.ndarray]:
+                               dt: float, tau: float, margin: float,
+                               guard: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Bounds ``(lo, hi)`` on ``G @ command`` for the next command that keep the joints inside the constraints.
 
     ``in_flight`` is the sum of the commands issued but not yet applied (delay);
     each row keeps ``margin`` [rad] (scaled by the row's norm) from its bound.
+    ``guard`` ``(k, n_joints)`` holds earlier commands that may, for all the
+    controller knows, still be in flight (an actuation delay longer than
+    modelled): each row counts those that push it towards a bound against that
+    bound only, so the guard never loosens a bound.
     """
     G = constraints.G
     z = G @ (q + tau * qd + dt * in_flight)
     m = margin * np.linalg.norm(G, axis=1)
-    lo = (constraints.lo + m - z) / dt
-    hi = (constraints.hi - m - z) / dt
+    up = down = 0.0
+    if guard is not None and len(guard):
+        g = np.asarray(guard) @ G.T  # (k, rows)
+        up, down = dt * np.maximum(g, 0.0).sum(0), dt * np.minimum(g, 0.0).sum(0)
+    lo = (constraints.lo + m - z - down) / dt
+    hi = (constraints.hi - m - z - up) / dt
     return np.minimum(lo, hi), hi
 
 

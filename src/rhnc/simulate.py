@@ -180,7 +180,9 @@ class Loop:
         nc, nq = arm.nc, arm.n_joints
         self.xdot, self.u_applied = np.zeros(nc), np.zeros(nc)
         self.in_flight = deque(np.zeros(nc) for _ in range(cfg.dynamics.delay_steps))  # the model's commands in flight
-        self.sent = deque((np.zeros(nq) for _ in range(pc.delay_steps)), maxlen=pc.delay_steps)  # joint commands in flight
+        # joint commands sent: the last delay_steps are in flight, the guard_steps before may be (unmodelled delay)
+        self.sent = deque((np.zeros(nq) for _ in range(pc.delay_steps + pc.guard_steps)),
+                          maxlen=pc.delay_steps + pc.guard_steps)
         self.time = 0.0
 
     def observe(self, measurement) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
@@ -212,8 +214,10 @@ class Loop:
         """Send the last computed command to the joints and advance the plant; returns the period used [s]."""
         pc, f, dt, J, u = self.cfg.plant, self.cfg.faults, self.dt, self._J, self._u
         q, qd = self.plant.q, self.plant.qd
-        in_flight = np.sum(self.sent, axis=0) if self.sent else np.zeros(len(q))
-        lo, hi = constraint_velocity_bounds(q, qd, in_flight, self.cons, dt, pc.servo_tau, LIMIT_MARGIN)
+        sent = list(self.sent)
+        in_flight = np.sum(sent[pc.guard_steps:], axis=0) if pc.delay_steps else np.zeros(len(q))
+        lo, hi = constraint_velocity_bounds(q, qd, in_flight, self.cons, dt, pc.servo_tau, LIMIT_MARGIN,
+                                            guard=np.array(sent[:pc.guard_steps]) if pc.guard_steps else None)
         qd_null = (secondary_velocity(q, self.cons, self.arm.q_home, posture_gain=pc.posture_gain,
                                       limit_gain=pc.limit_gain) if self.arm.n_joints > self.arm.nc else None)
         qd_cmd = resolved_rate(J, self.xdot + self.gamma * dt * u, lo, hi, G=self.cons.G, damping=pc.damping,

@@ -27,6 +27,7 @@ from .errors import InputError
 __all__ = ["MOTIONS", "generate_motion", "load_target_csv", "resample"]
 
 MOTIONS = ("random_accel", "turns", "jumps", "lissajous", "static")
+MAX_POSITION = 1.0e3  # [m]
 MAX_STEPS = 10_000_000  # a run longer than this is a typing mistake (55 h at 50 Hz)
 
 
@@ -145,6 +146,8 @@ def load_target_csv(path: str | Path, nc: int) -> tuple[np.ndarray, np.ndarray]:
             raise InputError(f"{path}:{i}: not a number in {row}") from None
         if not np.all(np.isfinite(data[k])):
             raise InputError(f"{path}:{i}: non-finite value in {row}")
+        if np.any(np.abs(data[k, 1:]) > MAX_POSITION):
+            raise InputError(f"{path}:{i}: position beyond {MAX_POSITION:g} m in {row}: not a target for an arm")
     bad = np.diff(data[:, 0]) <= 0
     if np.any(bad):
         raise InputError(f"{path}:{rows[int(np.argmax(bad)) + 2][0]}: times must increase strictly")

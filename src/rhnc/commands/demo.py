@@ -21,6 +21,7 @@ def register(sub) -> None:
 
 def run(args) -> int:
     from ..arms import arm_for
+    from ..errors import InputError
     from ..config import load_config, with_overrides
     from ..io import save_controller
     from ..outputs import write_json, write_run
@@ -32,6 +33,8 @@ def run(args) -> int:
 
     out = Path(args.output)
     out.mkdir(parents=True, exist_ok=True)
+    if not Path(args.config).is_file():
+        raise InputError(f"{args.config}: no such config file (run from the repository root, or pass --config FILE)")
     cfg = load_config(args.config)
     if args.steps:
         cfg = with_overrides(cfg, {"train.steps": args.steps})

@@ -35,7 +35,7 @@ def register(sub) -> None:
     faults.add_argument("--servo-tau-scale", type=float, default=None, metavar="S", help="actual servo lag / modelled lag")
     faults.add_argument("--gain-error", type=float, default=None, metavar="E", help="joint servo gain error (-0.5-0.5)")
     faults.add_argument("--jitter", type=float, default=None, metavar="J", help="control period jitter, fraction of dt (0-0.5)")
-    faults.add_argument("--q0", default=None, metavar="DEG,DEG,...", help="start joint angles [deg] (default: the arm's home)")
+    faults.add_argument("--q0", default=None, metavar="DEG,DEG,...", help="start joint angles [deg] (default: the arm's home); write --q0=-30,45 when the first is negative")
     p.set_defaults(func=run)
 
 

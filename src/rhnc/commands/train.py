@@ -36,6 +36,8 @@ def run(args) -> int:
     cfg = load_config(args.config)
     cfg = with_overrides(cfg, {"train.steps": args.steps, "train.seed": args.seed, "train.optimizer": args.optimizer})
     out = Path(args.output or f"{cfg.task.name}.npz")
+    if out.is_dir():
+        raise InputError(f"{out}: is a directory; give a file name for the controller, e.g. {out / (cfg.task.name + '.npz')}")
     resume = None
     if args.resume:
         data = load_controller(args.resume)
