@@ -86,7 +86,7 @@ class Controller:
         ok : bool or ndarray
             Only with ``return_status``: ``True`` where the state was finite.
         """
-        if not 0 <= stage < self.stages:
+        if isinstance(stage, bool) or not isinstance(stage, (int, np.integer)) or not 0 <= stage < self.stages:
             raise InputError(f"stage must be in 0..{self.stages - 1}, got {stage}")
         x = np.asarray(x, dtype=np.float64)
         if x.shape == self._single and math.hypot(*x.tolist()) <= self._limit[stage]:
