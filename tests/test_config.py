@@ -24,7 +24,7 @@ def test_shipped_config_loads_and_round_trips(planar_cfg):
     ("dynamics", "discretisation", "rk4", "dynamics.discretisation: must be one of 'exact', 'euler', got 'rk4'"),
     ("dynamics", "dt", -0.01, "dynamics.dt: must be > 0.0 and <= 1.0, got -0.01"),
     ("dynamics", "horizon", 2.5, "dynamics.horizon: must be a int"),
-    ("cost", "r", -1, "cost.r: must be >= 0.0, got -1.0"),
+    ("cost", "r", -1, "cost.r: must be >= 0.0 and <= 1000000.0, got -1.0"),
     ("bounds", "u_max", "big", "bounds.u_max: must be a float"),
     ("train", "optimizer", "lbfgs", "train.optimizer: must be one of 'adam', 'sgd'"),
     ("train", "steps", True, "train.steps: must be a int"),

@@ -102,7 +102,7 @@ class CostSection:
 
 @dataclass(frozen=True)
 class BoundsSection:
-    u_max: float = _f(gt=0.0, le=1e4, doc="bound U on every command component (m/s^2 for order 2, m/s^3 for order 3)")
+    u_max: float = _f(gt=0.0, le=1e8, doc="bound U on every command component (m/s^2 for order 2, m/s^3 for order 3)")
 
 
 @dataclass(frozen=True)
