@@ -200,6 +200,6 @@ def resolved_rate(J: np.ndarray, xdot: np.ndarray, lo: np.ndarray, hi: np.ndarra
         s = speed_max / peak
     g = G @ qd
     lo0, hi0 = np.minimum(lo, 0.0), np.maximum(hi, 0.0)  # scaling keeps the rows that admit the zero command
-    with np.errstate(divide="ignore", invalid="ignore"):
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         ratio = np.where(g > hi0, hi0 / g, np.where(g < lo0, lo0 / g, 1.0))
     return min(s, float(np.min(ratio))) * qd
