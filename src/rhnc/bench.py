@@ -40,7 +40,7 @@ from .baselines.lq import lq_from_problem
 from .baselines.nmpc import NMPC, SOLVERS, optimum
 from .config import TaskConfig
 from .problem import Problem, build_problem
-from .simulate import ClosedLoop, simulate
+from .simulate import ClosedLoop, simulate, stage_rollout
 from .targets import MOTIONS, target_trajectory
 
 __all__ = ["BenchOptions", "QUICK", "FULL", "PDController", "pd_from_problem", "held_out_states", "network_costs",
@@ -123,11 +123,8 @@ def held_out_states(problem: Problem, count: int, seed: int) -> np.ndarray:
 
 def network_costs(controller, problem: Problem, x0: np.ndarray) -> np.ndarray:
     """Finite-horizon cost ``(N,)`` of the stage networks applied in turn from each ``x0`` (NumPy runtime)."""
-    xs, us = [np.asarray(x0, dtype=float)], []
-    for t in range(problem.horizon):
-        us.append(controller.control(xs[-1], stage=t))
-        xs.append(problem.step(xs[-1], us[-1]))
-    return problem.rollout_cost(np.stack(us, 1), np.stack(xs, 1))
+    xs, us = stage_rollout(controller, problem, x0)
+    return problem.rollout_cost(us, xs)
 
 
 def _quantiles(v: np.ndarray, prefix: str = "", top: str = "max") -> dict:
@@ -306,6 +303,16 @@ def bench_task(cfg: TaskConfig, controller, options: BenchOptions = FULL, *, arm
     return result
 
 
+def _save(fig, path: Path) -> Path:
+    """Lay out, write and close a figure."""
+    import matplotlib.pyplot as plt
+
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
 def plot_bench(result: dict, outdir: str | Path) -> list[Path]:
     """Figures of one task's result: suboptimality distribution, step times, closed-loop costs."""
     from .plots import _plt
@@ -324,10 +331,7 @@ def plot_bench(result: dict, outdir: str | Path) -> list[Path]:
     ax.set_ylabel("cumulative fraction")
     ax.set_title(f"{name}: median {100 * result['suboptimality_median']:.3f}% on held-out x0")
     ax.legend(fontsize=8)
-    fig.tight_layout()
-    paths.append(outdir / f"{name}_suboptimality.png")
-    fig.savefig(paths[-1], dpi=120)
-    plt.close(fig)
+    paths.append(_save(fig, outdir / f"{name}_suboptimality.png"))
 
     times = result["step_times_us"]
     fig, ax = plt.subplots(figsize=(7, 4))
@@ -337,10 +341,7 @@ def plot_bench(result: dict, outdir: str | Path) -> list[Path]:
     ax.set_yscale("log")
     ax.set_ylabel("controller time per step [us]")
     ax.set_title(f"{name}: per-step time (whiskers p1-p99); NMPC/neural {result['step_time_ratio']:.0f}x")
-    fig.tight_layout()
-    paths.append(outdir / f"{name}_step_time.png")
-    fig.savefig(paths[-1], dpi=120)
-    plt.close(fig)
+    paths.append(_save(fig, outdir / f"{name}_step_time.png"))
 
     runs = result["closed_loop"]["runs"]
     keys = [(r["motion"], r["seed"]) for r in runs["nmpc"]]
@@ -356,8 +357,5 @@ def plot_bench(result: dict, outdir: str | Path) -> list[Path]:
     ax.set_ylim(min(0.9, min(ratios) - 0.05), max(1.1, min(3.0, max(ratios) + 0.05)))
     ax.set_title(f"{name}: closed-loop cost relative to NMPC")
     ax.legend(fontsize=7)
-    fig.tight_layout()
-    paths.append(outdir / f"{name}_closed_loop_cost.png")
-    fig.savefig(paths[-1], dpi=120)
-    plt.close(fig)
+    paths.append(_save(fig, outdir / f"{name}_closed_loop_cost.png"))
     return paths

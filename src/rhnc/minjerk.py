@@ -30,6 +30,7 @@ from .baselines.minjerk import PEAK_SPEED_FACTOR, minimum_jerk, minimum_jerk_cos
 from .errors import InputError
 from .problem import Problem, build_problem
 from .resolved_rate import joint_velocity_bounds, resolved_rate
+from .simulate import stage_rollout
 
 __all__ = ["Reach", "check_minjerk_controller", "stage_rollout", "compare", "joint_trajectory", "reach", "plot_reach"]
 
@@ -43,23 +44,6 @@ def check_minjerk_controller(controller) -> Problem:
     if controller.stages != cfg.dynamics.horizon:
         raise InputError(f"the controller has {controller.stages} stage networks, its task {cfg.dynamics.horizon} stages")
     return build_problem(cfg)
-
-
-def stage_rollout(controller, problem: Problem, x0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """All ``T`` stage networks applied in turn from ``x0`` ``(n,)`` or ``(N, n)``.
-
-    Returns
-    -------
-    xs : ndarray
-        States ``(..., T+1, n)``.
-    us : ndarray
-        Commands (jerks) ``(..., T, m)``, ``u_t = mu_t(x_t)``.
-    """
-    xs, us = [np.asarray(x0, dtype=float)], []
-    for t in range(problem.horizon):
-        us.append(controller.control(xs[-1], stage=t))
-        xs.append(problem.step(xs[-1], us[-1]))
-    return np.stack(xs, axis=-2), np.stack(us, axis=-2)
 
 
 def _rms_distance(a: np.ndarray, b: np.ndarray) -> np.ndarray:
