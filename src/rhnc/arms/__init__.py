@@ -8,11 +8,12 @@ nearest reachable point), and ``workspace_center``/``workspace_radius`` (a ball
 inside the reachable set where generated target motions live).
 """
 
+from .chain import SerialChain, chain_of
 from .dh import DHChain
 from .icub import ICubArm, icub_left_arm
 from .planar import PlanarArm, planar_arm
 
-__all__ = ["PlanarArm", "planar_arm", "DHChain", "ICubArm", "icub_left_arm", "make_arm", "arm_for"]
+__all__ = ["DHChain", "ICubArm", "PlanarArm", "SerialChain", "arm_for", "chain_of", "icub_left_arm", "make_arm", "planar_arm"]
 
 
 def make_arm(name: str, **kwargs):

@@ -1,0 +1,261 @@
+"""A serial kinematic chain as data, with forward kinematics for NumPy, JAX and CasADi.
+
+Joint ``i`` sits at a fixed transform ``origin_i`` from the frame of the joint
+before it and moves about (revolute) or along (prismatic) a unit ``axis_i`` of
+its own frame, as a URDF joint does::
+
+    FK(q) = base  origin_0 M_0(q_0)  origin_1 M_1(q_1) ... origin_{n-1} M_{n-1}(q_{n-1})  tool
+
+with ``M_i`` the rotation by ``q_i`` about ``axis_i`` (Rodrigues' formula) or
+the translation by ``q_i axis_i``. Lengths in metres, angles in radians.
+
+One product of transforms serves every array kind: the transforms are kept as
+nested lists of entries, each entry a constant (a Python float, folded at
+once: a multiplication by 0 or 1 costs nothing) or an expression of ``q``
+(a NumPy array over the leading batch axes, a JAX array or tracer, a CasADi
+``SX``/``MX`` scalar), and turned into an array of the input's kind at the
+end. So the same code is traceable and ``vmap``-able under JAX and builds the
+small symbolic expressions an NMPC solver wants under CasADi (imported only
+when a CasADi symbol is passed).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from types import SimpleNamespace
+
+import numpy as np
+
+from .._xp import array_namespace
+
+__all__ = ["JOINT_KINDS", "SerialChain", "chain_of"]
+
+JOINT_KINDS = ("revolute", "prismatic")
+
+
+def _is_const(a) -> bool:
+    return isinstance(a, float)  # np.float64 is a float too
+
+
+def _mul(a, b):
+    for x, y in ((a, b), (b, a)):
+        if _is_const(x):
+            if x == 0.0:
+                return 0.0
+            if x == 1.0:
+                return y
+    return a * b
+
+
+def _add(*terms):
+    out = 0.0
+    for t in terms:
+        if not (_is_const(t) and t == 0.0):
+            out = t if _is_const(out) and out == 0.0 else out + t
+    return out
+
+
+def _compose(A, B):
+    """``A @ B`` of two affine transforms held as 3 rows of 4 entries (the last row ``0 0 0 1`` implied)."""
+    return [[_add(*(_mul(A[i][k], B[k][j]) for k in range(3)), A[i][3] if j == 3 else 0.0) for j in range(4)]
+            for i in range(3)]
+
+
+def _const(T: np.ndarray):
+    return [[float(T[i, j]) for j in range(4)] for i in range(3)]
+
+
+def _motion(kind: str, axis: np.ndarray, qi, xp):
+    """``M(q_i)``: rotation by ``q_i`` about the unit ``axis`` (Rodrigues) or translation by ``q_i axis``."""
+    x, y, z = (float(a) for a in axis)
+    if kind == "prismatic":
+        return [[1.0, 0.0, 0.0, _mul(x, qi)], [0.0, 1.0, 0.0, _mul(y, qi)], [0.0, 0.0, 1.0, _mul(z, qi)]]
+    c, s = xp.cos(qi), xp.sin(qi)
+    v = 1.0 - c
+    k = (x, y, z)
+    # R = c I + s [k]x + (1 - c) k k^T
+    skew = ((0.0, -z, y), (z, 0.0, -x), (-y, x, 0.0))
+    return [[_add(c if i == j else 0.0, _mul(skew[i][j], s), _mul(k[i] * k[j], v)) for j in range(3)] + [0.0]
+            for i in range(3)]
+
+
+def _backend(q):
+    """``(q, ops)``: the input as an array of its kind, and how to index it, take cos/sin and build arrays."""
+    if type(q).__module__.startswith("casadi"):
+        import casadi as ca
+
+        def matrix(rows, _):
+            return ca.vertcat(*[ca.horzcat(*row) for row in rows])
+
+        return q, SimpleNamespace(cos=ca.cos, sin=ca.sin, item=lambda q, i: q[i], matrix=matrix,
+                                  vector=lambda entries, _: ca.vertcat(*entries), n=q.numel())
+    xp = array_namespace(q)
+    q = xp.asarray(q, dtype=float) if xp is np else q
+
+    def matrix(rows, q):
+        return xp.stack([vector(row, q) for row in rows], axis=-2)
+
+    def vector(entries, q):
+        z = 0.0 * q[..., 0]  # the batch shape, dtype of q
+        return xp.stack([z + e for e in entries], axis=-1)
+
+    return q, SimpleNamespace(cos=xp.cos, sin=xp.sin, item=lambda q, i: q[..., i], matrix=matrix, vector=vector,
+                              n=q.shape[-1])
+
+
+@dataclass(frozen=True, eq=False)
+class SerialChain:
+    """A serial chain of revolute and prismatic joints.
+
+    Parameters
+    ----------
+    origins
+        ``(n, 4, 4)``: the fixed transform of each joint's frame in the frame of the joint before it (the
+        first one's in the base frame).
+    kinds
+        ``n`` joint types, ``"revolute"`` or ``"prismatic"``.
+    axes
+        ``(n, 3)``: unit joint axes, each in its joint's frame.
+    base, tool
+        Fixed transforms ``(4, 4)`` before the first joint and after the last.
+    n_q
+        Length of ``q`` (default ``n``). Entries past the first ``n`` belong to joints beyond the tool frame:
+        they do not move it and their Jacobian columns are zero.
+
+    Examples
+    --------
+    >>> reach = np.eye(4); reach[0, 3] = 1.0
+    >>> two = SerialChain(origins=np.stack([np.eye(4), reach]), kinds=("revolute", "revolute"),
+    ...                   axes=np.array([[0, 0, 1.0], [0, 0, 1.0]]), tool=reach)
+    >>> two.position(np.array([0.0, np.pi / 2])).round(6)
+    array([1., 1., 0.])
+    """
+
+    origins: np.ndarray
+    kinds: tuple[str, ...]
+    axes: np.ndarray
+    base: np.ndarray = field(default_factory=lambda: np.eye(4))
+    tool: np.ndarray = field(default_factory=lambda: np.eye(4))
+    n_q: int | None = None
+
+    def __post_init__(self):
+        n = len(self.kinds)
+        if np.shape(self.origins) != (n, 4, 4) or np.shape(self.axes) != (n, 3):
+            raise ValueError(f"origins must be ({n}, 4, 4) and axes ({n}, 3) for {n} joints")
+        if any(k not in JOINT_KINDS for k in self.kinds):
+            raise ValueError(f"joint kinds must be among {JOINT_KINDS}, got {self.kinds}")
+        if not np.allclose(np.linalg.norm(self.axes, axis=1), 1.0, atol=1e-9):
+            raise ValueError("joint axes must be unit vectors")
+        if self.n_q is not None and self.n_q < n:
+            raise ValueError(f"n_q = {self.n_q} is fewer than the chain's {n} joints")
+
+    @property
+    def n(self) -> int:
+        """Number of joints that move the tool."""
+        return len(self.kinds)
+
+    @property
+    def n_joints(self) -> int:
+        """Length of ``q``."""
+        return self.n if self.n_q is None else self.n_q
+
+    def _frames(self, q, ops):
+        """Each joint's frame (before its motion), then the tool frame, as nested entries."""
+        if ops.n != self.n_joints:
+            raise ValueError(f"q has {ops.n} entries, the chain {self.n_joints}")
+        T, out = _const(self.base), []
+        for i, kind in enumerate(self.kinds):
+            T = _compose(T, _const(self.origins[i]))
+            out.append(T)
+            T = _compose(T, _motion(kind, self.axes[i], ops.item(q, i), ops))
+        out.append(_compose(T, _const(self.tool)))
+        return out
+
+    def fkine(self, q):
+        """Transform ``(..., 4, 4)`` of the tool frame in the base frame (``(4, 4)`` for a CasADi ``q``)."""
+        q, ops = _backend(q)
+        T = self._frames(q, ops)[-1]
+        return ops.matrix(T + [[0.0, 0.0, 0.0, 1.0]], q)
+
+    def position(self, q):
+        """Origin ``(..., 3)`` of the tool frame (``(3, 1)`` for a CasADi ``q``)."""
+        q, ops = _backend(q)
+        T = self._frames(q, ops)[-1]
+        return ops.vector([T[i][3] for i in range(3)], q)
+
+    def jacob0(self, q):
+        """Position Jacobian ``(..., 3, n_joints)`` of the tool frame's origin, in the base frame.
+
+        Column ``i`` is ``w_i x (p - o_i)`` for a revolute joint and ``w_i`` for a prismatic one, with
+        ``w_i`` the joint's axis and ``o_i`` its origin in the base frame.
+        """
+        q, ops = _backend(q)
+        F = self._frames(q, ops)
+        p = [F[-1][r][3] for r in range(3)]
+        cols = []
+        for i, kind in enumerate(self.kinds):
+            R, o = F[i], [F[i][r][3] for r in range(3)]
+            w = [_add(*(_mul(R[r][k], float(self.axes[i][k])) for k in range(3))) for r in range(3)]
+            if kind == "prismatic":
+                cols.append(w)
+                continue
+            d = [_add(p[r], _mul(-1.0, o[r])) for r in range(3)]
+            cols.append([_add(_mul(w[(r + 1) % 3], d[(r + 2) % 3]), _mul(-1.0, _mul(w[(r + 2) % 3], d[(r + 1) % 3])))
+                         for r in range(3)])
+        cols += [[0.0, 0.0, 0.0]] * (self.n_joints - self.n)
+        return ops.matrix([[c[r] for c in cols] for r in range(3)], q)
+
+
+def _snap(T: np.ndarray) -> np.ndarray:
+    """``T`` with the round-off of right-angle sines and cosines (|x| < 1e-15 off 0 or +-1) removed."""
+    for v in (0.0, 1.0, -1.0):
+        T = np.where(np.abs(T - v) < 1e-15, v, T)
+    return T
+
+
+def _from_dh(dh, links: int | None = None) -> SerialChain:
+    """``Rz(q_i + offset_i) Tz(d_i) Tx(a_i) Rx(alpha_i)`` as a joint rotation ``Rz(offset_i) Rz(q_i)`` then the
+    fixed ``Tz Tx Rx``, which becomes the next joint's origin (or the tool)."""
+    from .dh import dh_transform
+
+    k = dh.n if links is None else links
+    turn = [dh_transform(np.float64(dh.offset[i]), 0.0, 0.0, 0.0) for i in range(k)]
+    fixed = [dh_transform(np.float64(0.0), dh.d[i], dh.a[i], dh.alpha[i]) for i in range(k)]
+    origins = [turn[0]] + [fixed[i - 1] @ turn[i] for i in range(1, k)]
+    return SerialChain(origins=_snap(np.stack(origins)), kinds=("revolute",) * k, axes=np.tile([0.0, 0.0, 1.0], (k, 1)),
+                       base=np.asarray(dh.base, float), tool=_snap(fixed[-1]), n_q=dh.n)
+
+
+def chain_of(arm) -> SerialChain:
+    """The :class:`SerialChain` of any rhnc arm (or of a :class:`~rhnc.arms.dh.DHChain`).
+
+    The planar arm is two revolute joints about z in the plane (its positions are the first two of the
+    chain's three coordinates); the iCub arm is its DH table up to its end effector; an arm built from a
+    URDF holds its chain.
+
+    Examples
+    --------
+    >>> from rhnc.arms import planar_arm
+    >>> arm = planar_arm()
+    >>> q = np.array([0.3, 1.2])
+    >>> bool(np.allclose(chain_of(arm).position(q)[:2], arm.position(q)))
+    True
+    """
+    from .dh import DHChain
+    from .icub import ICubArm
+    from .planar import PlanarArm
+
+    if isinstance(arm, SerialChain):
+        return arm
+    if isinstance(getattr(arm, "chain", None), SerialChain):
+        return arm.chain
+    if isinstance(arm, ICubArm):
+        return _from_dh(arm.chain, arm.ee_links)
+    if isinstance(arm, DHChain):
+        return _from_dh(arm)
+    if isinstance(arm, PlanarArm):
+        reach = [np.eye(4), np.eye(4)]
+        reach[0][0, 3], reach[1][0, 3] = arm.l1, arm.l2
+        return SerialChain(origins=np.stack([np.eye(4), reach[0]]), kinds=("revolute", "revolute"),
+                           axes=np.array([[0.0, 0.0, 1.0], [0.0, 0.0, 1.0]]), tool=reach[1])
+    raise TypeError(f"no serial chain known for {type(arm).__name__}")
