@@ -19,7 +19,7 @@ from typing import Any, Mapping
 from .errors import ConfigError
 
 __all__ = [
-    "TaskSection", "DynamicsSection", "CostSection", "BoundsSection", "SamplingSection",
+    "TaskSection", "DynamicsSection", "CostSection", "BoundsSection", "SamplingSection", "JointSection",
     "PolicySection", "TrainSection", "PlantSection", "EstimatorSection", "TrackSection", "FaultsSection",
     "TaskConfig", "load_config", "config_from_dict", "config_to_dict", "with_overrides",
 ]
@@ -48,22 +48,37 @@ def _check(section: str, obj: Any) -> None:
     """Validate every field of a section dataclass against its metadata."""
     for f in fields(obj):
         name, value, meta = f"{section}.{f.name}", getattr(obj, f.name), f.metadata
-        kind = {"int": int, "float": float, "str": str}[f.type]
-        if kind is float and isinstance(value, int) and not isinstance(value, bool):
-            value = float(value)
+        if f.type.endswith(" | tuple"):  # a number or a non-empty list of numbers, each checked alike
+            item = f.type.split(" ")[0]
+            if isinstance(value, (list, tuple)):
+                if not value:
+                    raise ConfigError(f"{name}: must be a {item} or a non-empty list of them, got []")
+                value = tuple(_checked_value(f"{name}[{i}]", item, v, meta) for i, v in enumerate(value))
+            else:
+                value = _checked_value(name, item, value, meta)
             object.__setattr__(obj, f.name, value)
-        if not isinstance(value, kind) or (kind is int and isinstance(value, bool)):
-            raise ConfigError(f"{name}: must be a {f.type} ({_allowed(meta)}), got {value!r}")
-        if kind is float and not math.isfinite(value):
-            raise ConfigError(f"{name}: must be a finite number, got {value}")
-        bad = (
-            (meta["choices"] is not None and value not in meta["choices"])
-            or (meta["gt"] is not None and not value > meta["gt"])
-            or (meta["ge"] is not None and not value >= meta["ge"])
-            or (meta["le"] is not None and not value <= meta["le"])
-        )
-        if bad:
-            raise ConfigError(f"{name}: must be {_allowed(meta)}, got {value!r}")
+            continue
+        object.__setattr__(obj, f.name, _checked_value(name, f.type, value, meta))
+
+
+def _checked_value(name: str, type_name: str, value: Any, meta: Mapping[str, Any]) -> Any:
+    """``value`` checked against a field's type and metadata (ints given for floats become floats)."""
+    kind = {"int": int, "float": float, "str": str}[type_name]
+    if kind is float and isinstance(value, int) and not isinstance(value, bool):
+        value = float(value)
+    if not isinstance(value, kind) or (kind is int and isinstance(value, bool)):
+        raise ConfigError(f"{name}: must be a {type_name} ({_allowed(meta)}), got {value!r}")
+    if kind is float and not math.isfinite(value):
+        raise ConfigError(f"{name}: must be a finite number, got {value}")
+    bad = (
+        (meta["choices"] is not None and value not in meta["choices"])
+        or (meta["gt"] is not None and not value > meta["gt"])
+        or (meta["ge"] is not None and not value >= meta["ge"])
+        or (meta["le"] is not None and not value <= meta["le"])
+    )
+    if bad:
+        raise ConfigError(f"{name}: must be {_allowed(meta)}, got {value!r}")
+    return value
 
 
 @dataclass(frozen=True)
@@ -72,6 +87,9 @@ class TaskSection:
     arm: str = _f(choices=("planar", "icub"), doc="arm model")
     order: int = _f(2, choices=(2, 3), doc="2: state (p, v), command = acceleration; 3: (p, v, a), command = jerk")
     end_effector: str = _f("palm", choices=("palm", "wrist"), doc="iCub end-effector frame (ignored by the planar arm)")
+    space: str = _f("cartesian", choices=("cartesian", "joint"),
+                    doc="cartesian: the networks command the end effector's acceleration, mapped to the joints by "
+                        "resolved rate; joint: they command the joint velocities directly ([joint] section)")
 
 
 @dataclass(frozen=True)
@@ -117,8 +135,33 @@ class SamplingSection:
 
 
 @dataclass(frozen=True)
+class JointSection:
+    """Joint-space tasks (``task.space = "joint"``): command bound, network input and cost (see :mod:`rhnc.joint`)."""
+
+    u_max: float | tuple = _f(2.0, gt=0.0, le=100.0, doc="bound U_j on each joint velocity command [rad/s]: one "
+                              "value for every joint or a list with one per joint")
+    features: str = _f("trig", choices=("trig", "state"),
+                       doc="network input: the state and the cos and sin of the joint angles (trig), or the state only")
+    q_e: float = _f(1000.0, ge=0.0, le=1e9, doc="stage weight on the Cartesian error ||e_{t+1}||^2 [1/m^2]")
+    terminal_e: float = _f(1000.0, ge=0.0, le=1e9, doc="terminal weight on ||e_T||^2, added to the last stage's [1/m^2]")
+    r: float = _f(0.01, ge=0.0, le=1e6, doc="weight of the effort sum_j (u_j / U_j)^2")
+    q_post: float = _f(0.01, ge=0.0, le=1e6, doc="redundant arms: weight on ||q_{t+1} - q_home||^2 [1/rad^2]")
+    q_lim: float = _f(100.0, ge=0.0, le=1e9, doc="weight of the barrier on the joint limits and coupled constraints")
+    limit_margin: float = _f(0.0873, gt=0.0, le=1.0, doc="the barrier starts this far inside each limit [rad] "
+                             "(scaled by the row norm for coupled constraints)")
+    speed_fraction: float = _f(0.5, ge=0.0, le=1.0, doc="initial servo velocities drawn uniformly within this "
+                               "fraction of +-U_j")
+
+
+@dataclass(frozen=True)
 class PolicySection:
-    hidden: int = _f(32, ge=1, le=4096, doc="hidden units nu of every stage network")
+    hidden: int | tuple = _f(32, ge=1, le=4096, doc="hidden units nu of every stage network: one number (one hidden "
+                             "layer, the paper's) or a list, one entry per hidden layer")
+
+    @property
+    def layers(self) -> tuple[int, ...]:
+        """Hidden-layer widths, first to last."""
+        return self.hidden if isinstance(self.hidden, tuple) else (self.hidden,)
 
 
 @dataclass(frozen=True)
@@ -185,10 +228,12 @@ class FaultsSection:
 
 _SECTIONS = {
     "task": TaskSection, "dynamics": DynamicsSection, "cost": CostSection, "bounds": BoundsSection,
-    "sampling": SamplingSection, "policy": PolicySection, "train": TrainSection, "plant": PlantSection,
+    "sampling": SamplingSection, "joint": JointSection, "policy": PolicySection, "train": TrainSection, "plant": PlantSection,
     "estimator": EstimatorSection, "track": TrackSection, "faults": FaultsSection,
 }
 _REQUIRED = ("task", "dynamics", "cost", "bounds")
+_CARTESIAN_ONLY = ("cost", "bounds")
+_JOINT_COUNT = {"planar": 2, "icub": 7}
 _ENERGY_ONLY = ("energy", "r", "shape", "q_pos", "q_vel", "q_acc")
 
 
@@ -198,9 +243,10 @@ class TaskConfig:
 
     task: TaskSection
     dynamics: DynamicsSection
-    cost: CostSection
-    bounds: BoundsSection
+    cost: CostSection | None = None  # None for joint-space tasks: their cost and bound are in [joint]
+    bounds: BoundsSection | None = None
     sampling: SamplingSection = field(default_factory=SamplingSection)
+    joint: JointSection = field(default_factory=JointSection)
     policy: PolicySection = field(default_factory=PolicySection)
     train: TrainSection = field(default_factory=TrainSection)
     plant: PlantSection = field(default_factory=PlantSection)
@@ -241,12 +287,21 @@ def config_from_dict(data: Mapping[str, Any]) -> TaskConfig:
     for key in data:
         if key not in _SECTIONS:
             raise ConfigError(f"[{key}]: unknown section; allowed: {', '.join(_SECTIONS)}")
+    joint = isinstance(data.get("task"), dict) and data["task"].get("space") == "joint"
     for key in _REQUIRED:
-        if key not in data:
+        if joint and key in _CARTESIAN_ONLY:
+            if key in data:
+                raise ConfigError(f"[{key}]: not used with task.space = 'joint' (the cost and the command bound "
+                                  "are in [joint]); remove it")
+        elif key not in data:
             raise ConfigError(f"[{key}]: missing required section")
     sections = {name: _section(name, data[name]) for name in _SECTIONS if name in data}
     cfg = TaskConfig(**sections)
-    if cfg.cost.kind == "minjerk":
+    if joint:
+        _check_joint(cfg)
+    elif "joint" in data:
+        raise ConfigError("[joint]: only used with task.space = 'joint'; remove it")
+    if cfg.cost is not None and cfg.cost.kind == "minjerk":
         for key in _ENERGY_ONLY:
             if key in data["cost"]:
                 raise ConfigError(f"cost.{key}: not used with cost.kind = 'minjerk' (its control weight is dt); remove it")
@@ -254,10 +309,25 @@ def config_from_dict(data: Mapping[str, Any]) -> TaskConfig:
             raise ConfigError("task.order: must be 3 with cost.kind = 'minjerk' (the control is the jerk)")
     if cfg.sampling.amplitude_min > cfg.sampling.amplitude_max:
         raise ConfigError("sampling.amplitude_min: must be <= sampling.amplitude_max")
-    if cfg.train.optimizer == "gauss_newton" and cfg.cost.kind == "energy" and cfg.cost.energy != "quadratic":
+    if (cfg.train.optimizer == "gauss_newton" and cfg.cost is not None and cfg.cost.kind == "energy"
+            and cfg.cost.energy != "quadratic"):
         raise ConfigError("train.optimizer: 'gauss_newton' needs a sum-of-squares cost "
                           "(cost.energy = 'quadratic' or cost.kind = 'minjerk')")
     return cfg
+
+
+def _check_joint(cfg: TaskConfig) -> None:
+    """What a joint-space task needs beyond its fields' own ranges."""
+    if cfg.task.order != 2:
+        raise ConfigError("task.order: must be 2 with task.space = 'joint' (the command is a joint velocity)")
+    if cfg.dynamics.delay_steps:
+        raise ConfigError("dynamics.delay_steps: delay-aware training is for Cartesian tasks; use 0 with "
+                          "task.space = 'joint' (the joint-limit guard covers the plant's delay)")
+    count = _JOINT_COUNT.get(cfg.task.arm)
+    u_max = cfg.joint.u_max
+    if isinstance(u_max, tuple) and count is not None and len(u_max) != count:
+        raise ConfigError(f"joint.u_max: needs one bound per joint ({count} for the {cfg.task.arm} arm) or one "
+                          f"value for all, got {len(u_max)}")
 
 
 def load_config(path: str | Path) -> TaskConfig:
@@ -294,8 +364,10 @@ def load_config(path: str | Path) -> TaskConfig:
 
 def config_to_dict(cfg: TaskConfig) -> dict[str, dict[str, Any]]:
     """The config as a nested dict of plain values (inverse of :func:`config_from_dict`)."""
-    data = {name: dataclasses.asdict(getattr(cfg, name)) for name in _SECTIONS}
-    if cfg.cost.kind == "minjerk":  # config_from_dict refuses the energy-only fields with this kind
+    data = {name: dataclasses.asdict(getattr(cfg, name)) for name in _SECTIONS if getattr(cfg, name) is not None}
+    if cfg.task.space != "joint":
+        del data["joint"]
+    if cfg.cost is not None and cfg.cost.kind == "minjerk":  # config_from_dict refuses the energy-only fields with this kind
         data["cost"] = {k: v for k, v in data["cost"].items() if k not in _ENERGY_ONLY}
     return data
 

@@ -2,7 +2,7 @@
 
 ``n_joints``, ``nc`` (task-space dimension), ``q_min``/``q_max`` (rad, arrays
 ``(n_joints,)``), ``q_home``, ``position(q) -> (nc,)`` and ``jacob0(q) -> (nc,
-n_joints)`` (NumPy or JAX inputs), ``fkine(q) -> (4, 4)`` homogeneous transform
+n_joints)`` (NumPy or JAX inputs, batched over leading axes of ``q``), ``fkine(q) -> (4, 4)`` homogeneous transform
 of the end effector in the arm's base frame, ``project_reachable(p)`` (the
 nearest reachable point), and ``workspace_center``/``workspace_radius`` (a ball
 inside the reachable set where generated target motions live).

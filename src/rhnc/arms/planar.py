@@ -61,20 +61,20 @@ class PlanarArm:
     nc: int = 2
 
     def position(self, q):
-        """End-effector position ``(2,)`` for joint angles ``q`` ``(2,)`` (NumPy or JAX)."""
+        """End-effector position ``(..., 2)`` for joint angles ``q`` ``(..., 2)`` (NumPy or JAX)."""
         xp = array_namespace(q)
-        a, b = q[0], q[0] + q[1]
-        return xp.stack([self.l1 * xp.cos(a) + self.l2 * xp.cos(b), self.l1 * xp.sin(a) + self.l2 * xp.sin(b)])
+        a, b = q[..., 0], q[..., 0] + q[..., 1]
+        return xp.stack([self.l1 * xp.cos(a) + self.l2 * xp.cos(b), self.l1 * xp.sin(a) + self.l2 * xp.sin(b)], axis=-1)
 
     def jacob0(self, q):
-        """Position Jacobian ``d position / dq``, shape ``(2, 2)``."""
+        """Position Jacobian ``d position / dq``, shape ``(..., 2, 2)``."""
         xp = array_namespace(q)
-        a, b = q[0], q[0] + q[1]
+        a, b = q[..., 0], q[..., 0] + q[..., 1]
         s1, c1, s12, c12 = xp.sin(a), xp.cos(a), xp.sin(b), xp.cos(b)
         return xp.stack([
-            xp.stack([-self.l1 * s1 - self.l2 * s12, -self.l2 * s12]),
-            xp.stack([self.l1 * c1 + self.l2 * c12, self.l2 * c12]),
-        ])
+            xp.stack([-self.l1 * s1 - self.l2 * s12, -self.l2 * s12], axis=-1),
+            xp.stack([self.l1 * c1 + self.l2 * c12, self.l2 * c12], axis=-1),
+        ], axis=-2)
 
     def fkine(self, q):
         """Homogeneous transform ``(4, 4)`` of the end effector in the base frame (rotation about z)."""

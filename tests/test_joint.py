@@ -1,0 +1,131 @@
+"""The joint-space problem: model against the plant and the arm's kinematics, cost, gradients, sampler."""
+
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from rhnc.config import load_config, with_overrides
+from rhnc.joint import build_joint_problem
+from rhnc.resolved_rate import JointConstraints
+from rhnc.simulate import KinematicPlant
+
+CONFIGS = Path(__file__).resolve().parents[1] / "configs"
+TASKS = ["icub_joint.toml", "planar_joint.toml"]
+
+
+@pytest.fixture(scope="module", params=TASKS)
+def problem(request):
+    return build_joint_problem(load_config(CONFIGS / request.param))
+
+
+def _states(problem, count=64, seed=0):
+    return np.asarray(problem.sample_x0(jax.random.PRNGKey(seed), count), dtype=float)
+
+
+def test_step_moves_the_joints_as_the_plant_and_the_error_by_fkine(problem, rng):
+    """q, qd follow KinematicPlant; e' = p + dt w - fkine(q') with p = e + fkine(q) (the arm's own fkine)."""
+    arm = problem.arm
+    x = _states(problem, 8)
+    u = problem.u_max * rng.uniform(-1, 1, (8, problem.nq))
+    x1 = problem.step(x, u)
+    q, qd, e, w = problem.split(x)
+    for i in range(8):
+        plant = KinematicPlant(arm, problem.dt, problem.tau, 0)
+        plant.q, plant.qd = q[i].copy(), qd[i].copy()
+        plant.step(u[i])
+        q1 = x1[i, :problem.nq]
+        if not plant.violations:  # the plant's hard stops aside, the model is the plant
+            np.testing.assert_allclose(q1, plant.q, atol=1e-13)
+            np.testing.assert_allclose(x1[i, problem.nq:2 * problem.nq], plant.qd, atol=1e-13)
+        p = e[i] + np.asarray(arm.fkine(q[i]))[:arm.nc, 3]
+        np.testing.assert_allclose(x1[i, -2 * arm.nc:-arm.nc], p + problem.dt * w[i] - np.asarray(arm.fkine(q1))[:arm.nc, 3],
+                                   atol=1e-13)
+        np.testing.assert_array_equal(x1[i, -arm.nc:], w[i])
+
+
+def test_ideal_servos_drop_the_velocity_state():
+    cfg = with_overrides(load_config(CONFIGS / "planar_joint.toml"), {"plant.servo_tau": 0.0})
+    p = build_joint_problem(cfg)
+    assert p.n == p.nq + 2 * p.nc
+    x = _states(p, 4)
+    u = np.full((4, p.nq), 0.5)
+    np.testing.assert_allclose(p.step(x, u)[:, :p.nq], x[:, :p.nq] + p.dt * u, atol=1e-15)
+
+
+def test_residuals_give_the_cost_and_the_terms_by_hand(problem, rng):
+    x0 = _states(problem, 16)
+    us = problem.u_max * rng.uniform(-1, 1, (16, problem.horizon, problem.nq))
+    xs = [x0]
+    for t in range(problem.horizon):
+        xs.append(problem.step(xs[-1], us[:, t]))
+    xs = np.stack(xs, 1)
+    J = problem.rollout_cost(us, xs)
+    np.testing.assert_allclose(np.sum(problem.residuals(us, xs) ** 2, -1), J, rtol=1e-12)
+    # the same cost term by term, written out independently
+    arm, cons = problem.arm, JointConstraints.of_arm(problem.arm)
+    q, e = xs[:, 1:, :problem.nq], xs[:, 1:, -2 * problem.nc:-problem.nc]
+    g = q @ cons.G.T
+    delta = load_config(CONFIGS / f"{arm.name}_joint.toml").joint.limit_margin * np.linalg.norm(cons.G, axis=1)
+    with np.errstate(invalid="ignore"):
+        over = np.nan_to_num(np.maximum(g - (cons.hi - delta), 0) / delta) ** 2
+        under = np.nan_to_num(np.maximum((cons.lo + delta) - g, 0) / delta) ** 2
+    stage = (problem.q_e * np.sum(e**2, -1) + problem.r * np.sum((us / problem.u_max) ** 2, -1)
+             + problem.q_lim * np.sum(over + under, -1))
+    if arm.n_joints > arm.nc:
+        stage = stage + problem.q_post * np.sum((q - arm.q_home) ** 2, -1)
+    expected = stage.sum(-1) + problem.terminal_e * np.sum(xs[:, -1, -2 * problem.nc:-problem.nc] ** 2, -1)
+    np.testing.assert_allclose(J, expected, rtol=1e-12)
+
+
+def test_barrier_is_zero_inside_the_margin_and_grows_beyond():
+    p = build_joint_problem(load_config(CONFIGS / "planar_joint.toml"))
+    arm = p.arm
+    mid = 0.5 * (arm.q_min + arm.q_max)
+    assert np.all(p.barrier_residuals(mid) == 0.0)
+    q = mid.copy()
+    q[1] = arm.q_max[1]  # at the limit: one margin beyond the barrier's start
+    np.testing.assert_allclose(np.sum(p.barrier_residuals(q) ** 2), 1.0, rtol=1e-12)
+
+
+def test_cost_gradient_matches_finite_differences(problem):
+    """d J / d u of a whole rollout (JAX autodiff through the kinematics) against central differences."""
+    x0 = jnp.asarray(_states(problem, 1, seed=3)[0])
+    us = 0.3 * jnp.asarray(problem.u_max)[None, :] * jnp.sin(jnp.arange(problem.horizon * problem.nq).reshape(problem.horizon, -1))
+
+    def cost(us):
+        def body(x, u):
+            x1 = problem.step(x, u)
+            return x1, (x1, problem.stage_cost(x1, u))
+
+        xT, (_, c) = jax.lax.scan(body, x0, us)
+        return c.sum() + problem.terminal_cost(xT)
+
+    g = np.asarray(jax.grad(cost)(us))
+    eps, flat = 1e-6, np.asarray(us).ravel()
+    rng = np.random.default_rng(0)
+    for i in rng.choice(flat.size, 12, replace=False):
+        d = np.zeros_like(flat)
+        d[i] = eps
+        fd = (cost(jnp.asarray((flat + d).reshape(us.shape))) - cost(jnp.asarray((flat - d).reshape(us.shape)))) / (2 * eps)
+        assert g.ravel()[i] == pytest.approx(float(fd), rel=1e-5, abs=1e-6)
+
+
+def test_samples_are_feasible_and_in_range(problem):
+    x = _states(problem, 2000)
+    q, qd, e, w = problem.split(x)
+    cons = JointConstraints.of_arm(problem.arm)
+    assert np.all(cons.violation(q) <= 1e-12)
+    assert np.all(np.abs(qd) <= problem.speed_fraction * problem.u_max + 1e-12)
+    assert np.all(np.linalg.norm(w, axis=1) <= problem.sampling.target_speed_max + 1e-12)
+    # the targets are end effectors of feasible configurations: within the arm's reach of its base
+    reach = np.linalg.norm(problem.arm.position(q) + e, axis=1)
+    assert reach.max() < 0.8
+    # the same draw without near states: the near ones are the far ones shrunk by factors in [near_scale_min, 1]
+    far = build_joint_problem(with_overrides(load_config(CONFIGS / f"{problem.arm.name}_joint.toml"),
+                                             {"sampling.near_fraction": 0.0}))
+    ratio = np.linalg.norm(e, axis=1) / np.linalg.norm(far.split(_states(far, 2000))[2], axis=1)
+    assert np.all((ratio >= problem.sampling.near_scale_min - 1e-12) & (ratio <= 1 + 1e-12))
+    assert np.mean(ratio < 1 - 1e-12) == pytest.approx(problem.sampling.near_fraction, abs=0.04)
