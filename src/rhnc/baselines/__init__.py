@@ -1,1 +1,1 @@
-"""Reference solutions: closed-form minimum jerk, Riccati (LQ) optimum, online NMPC."""
+"""Reference solutions: closed-form minimum jerk, Riccati (LQ) optimum, online NMPC (Cartesian and joint space)."""

@@ -24,6 +24,10 @@ global one. Two transcriptions:
 :data:`SOLVERS` lists the configurations (solver, QP solver, transcription).
 Each step is warm-started from the previous solution shifted by one stage
 (primal and dual values), the last stage repeated.
+
+The joint-space problem (forward kinematics inside the cost) has its own
+transcriptions and solver survey in :mod:`rhnc.baselines.nmpc_joint`, whose
+:class:`JointNMPC` and :func:`joint_optimum` are re-exported here.
 """
 
 from __future__ import annotations
@@ -34,8 +38,9 @@ import numpy as np
 
 from ..errors import InputError
 from ..problem import Problem
+from .nmpc_joint import JointNMPC, joint_optimum
 
-__all__ = ["SOLVERS", "NMPC", "Optimum", "optimum"]
+__all__ = ["SOLVERS", "NMPC", "Optimum", "optimum", "JointNMPC", "joint_optimum"]
 
 # name -> (CasADi nlpsol plugin, QP solver of the SQP method, transcription)
 SOLVERS: dict[str, tuple[str, str | None, str]] = {

@@ -1,0 +1,124 @@
+"""Joint-space NMPC and the per-sample optimum against rhnc.joint's own cost, the arms' kinematics and JAX."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from rhnc.baselines.nmpc_joint import (
+    JointNMPC,
+    casadi_cost,
+    casadi_position,
+    joint_optimum,
+)
+from rhnc.config import load_config, with_overrides
+from rhnc.joint import build_joint_problem
+
+CONFIGS = Path(__file__).resolve().parent.parent / "configs"
+
+
+def _problem(name: str, **overrides):
+    return build_joint_problem(with_overrides(load_config(CONFIGS / f"{name}.toml"), overrides))
+
+
+@pytest.fixture(scope="module")
+def planar_short():
+    """The planar joint task with a short horizon: small instances that every solver handles quickly."""
+    return _problem("planar_joint", **{"dynamics.horizon": 8})
+
+
+def _rollout(problem, x0, us):
+    xs = [x0]
+    for t in range(problem.horizon):
+        xs.append(problem.step(xs[-1], us[..., t, :]))
+    return np.stack(xs, axis=-2)
+
+
+def _states(problem, count: int, seed: int) -> np.ndarray:
+    """Feasible joints, servo velocities, errors up to 5 cm and target velocities (NumPy: no JAX compilation)."""
+    rng, arm = np.random.default_rng(seed), problem.arm
+    q = rng.uniform(arm.q_min, arm.q_max, (20 * count, problem.nq))
+    if hasattr(arm, "feasible"):
+        q = q[arm.feasible(q)]
+    q = q[:count]
+    qd = 0.5 * problem.u_max * rng.uniform(-1, 1, q.shape)
+    e, w = rng.uniform(-0.05, 0.05, (count, problem.nc)), rng.uniform(-0.2, 0.2, (count, problem.nc))
+    return problem.state(q, qd, e, w)
+
+
+@pytest.mark.parametrize("name", ["planar_joint", "icub_joint"])
+def test_casadi_cost_is_the_joint_cost(name, rng):
+    problem = _problem(name)
+    x0 = _states(problem, 6, seed=1)
+    us = 1.5 * problem.u_max * rng.uniform(-1, 1, (6, problem.horizon, problem.nq))  # beyond the bound too
+    expected = problem.rollout_cost(us, _rollout(problem, x0, us))
+    cost = casadi_cost(problem)
+    got = np.array([float(cost(x, u.T)) for x, u in zip(x0, us)])
+    np.testing.assert_allclose(got, expected, rtol=1e-12)
+
+
+@pytest.mark.parametrize("name", ["planar_joint", "icub_joint"])
+def test_casadi_kinematics_is_fkine(name, rng):
+    import casadi as ca
+
+    problem = _problem(name)
+    arm = problem.arm
+    q = ca.SX.sym("q", arm.n_joints)
+    f = ca.Function("f", [q], [casadi_position(problem, q)])
+    for qv in rng.uniform(arm.q_min, arm.q_max, (20, arm.n_joints)):
+        np.testing.assert_allclose(f(qv).full().ravel(), arm.fkine(qv)[:arm.nc, 3], atol=1e-13)
+
+
+def test_optimum_is_stationary_and_never_worse_than_its_starts(planar_short):
+    """Projected gradient of rhnc.joint's cost (finite differences) vanishes at the optimum; no start beats it."""
+    problem = planar_short
+    x0 = _states(problem, 8, seed=2)
+    law = problem.rollout_law(lambda x: problem.pinv_command(x, gain=5.0), x0)[1]
+    opt = joint_optimum(problem, x0, {"pinv": law})
+    assert opt.success.all()
+    start_cost = problem.rollout_cost(law, _rollout(problem, x0, law))
+    assert np.all(opt.cost <= start_cost + 1e-12)
+
+    def J(us):
+        return problem.rollout_cost(us, _rollout(problem, x0, us))
+
+    h, grad = 1e-6, np.zeros_like(opt.us)  # central differences of rhnc.joint's NumPy cost, all states at once
+    for t in range(problem.horizon):
+        for j in range(problem.nq):
+            d = np.zeros_like(opt.us)
+            d[:, t, j] = h
+            grad[:, t, j] = (J(opt.us + d) - J(opt.us - d)) / (2 * h)
+    U = problem.u_max
+    free = np.abs(opt.us) < U - 1e-6
+    assert np.abs(grad[free]).max() < 1e-5
+    at_bound = ~free  # a command at its bound may only be pushed further out by the gradient
+    assert np.all(grad[at_bound] * np.sign(opt.us[at_bound]) <= 1e-6)
+
+
+@pytest.mark.parametrize("solver", ["ipopt", "ipopt-ms", "fatrop", "sqp-qrqp", "sqp-hpipm"])
+def test_nmpc_agrees_with_the_optimum(planar_short, solver):
+    problem = planar_short
+    x0 = _states(problem, 5, seed=3)
+    opt = joint_optimum(problem, x0)
+    ctrl = JointNMPC(problem, solver, tol=1e-10)
+    for x, j_opt, us_opt in zip(x0, opt.cost, opt.us):
+        sol = ctrl.solve(x, us_guess=np.zeros_like(us_opt))
+        assert sol.success
+        np.testing.assert_allclose(sol.cost, j_opt, rtol=1e-7)
+        np.testing.assert_allclose(ctrl.control(x), us_opt[0], atol=1e-4 * problem.u_max.max())
+
+
+def test_real_time_iteration_converges_along_a_fixed_state(planar_short):
+    """One SQP iteration per call: repeated calls from the same state reach the optimum."""
+    problem = planar_short
+    x = _states(problem, 1, seed=4)[0]
+    opt = joint_optimum(problem, x[None])
+    ctrl = JointNMPC(problem, "rti-hpipm")
+    us, costs = np.zeros((problem.horizon, problem.nq)), []
+    for _ in range(12):
+        sol = ctrl.solve(x, us_guess=us)  # the same problem again, from the last iterate
+        us = sol.us
+        costs.append(sol.cost)
+    assert sol.iterations == 1 and ctrl.failures == 0
+    assert costs[0] > 1.01 * opt.cost[0]  # one iteration is not enough from zero commands
+    np.testing.assert_allclose(costs[-1], opt.cost[0], rtol=1e-6)
