@@ -62,8 +62,8 @@ def test_residuals_give_the_cost_and_the_terms_by_hand(problem, rng):
     for t in range(problem.horizon):
         xs.append(problem.step(xs[-1], us[:, t]))
     xs = np.stack(xs, 1)
-    J = problem.rollout_cost(us, xs)
-    np.testing.assert_allclose(np.sum(problem.residuals(us, xs) ** 2, -1), J, rtol=1e-12)
+    J = problem.rollout_cost(xs, us)
+    np.testing.assert_allclose(np.sum(problem.rollout_residuals(xs, us) ** 2, -1), J, rtol=1e-12)
     # the same cost term by term, written out independently
     arm, cons = problem.arm, JointConstraints.of_arm(problem.arm)
     q, e = xs[:, 1:, :problem.nq], xs[:, 1:, -2 * problem.nc:-problem.nc]

@@ -20,7 +20,7 @@ equivalence)::
     e'  = e + dt w - (f(q') - f(q))
     w'  = w
 
-Cost of a rollout, every term a square (so Gauss-Newton applies, :meth:`JointProblem.residuals`)::
+Cost of a rollout, every term a square (so Gauss-Newton applies, :meth:`JointProblem.rollout_residuals`)::
 
     J = sum_{t<T} l(x_{t+1}, u_t) + l_T(x_T)
     l(x', u) = q_e ||e'||^2 + r sum_j (u_j / U_j)^2 + q_post ||q' - q_home||^2 + q_lim B(q')
@@ -47,7 +47,9 @@ from ._xp import array_namespace
 from .config import SamplingSection, TaskConfig
 from .errors import ConfigError
 
-__all__ = ["JointProblem", "barrier_rows", "build_joint_problem"]
+__all__ = ["REFERENCE_GAIN", "JointProblem", "barrier_rows", "build_joint_problem"]
+
+REFERENCE_GAIN = 10.0  # [1/s]: the reference law closes the Cartesian error with this rate (5 steps at 50 Hz)
 
 
 def _lead(c, like):
@@ -196,16 +198,16 @@ class JointProblem:
         xp = array_namespace(x)
         return xp.sum(self.terminal_residuals(x) ** 2, axis=-1)
 
-    def residuals(self, us, xs):
-        """All residuals of a rollout, ``us (..., T, m)``, ``xs (..., T+1, n)`` -> ``(..., R)``: ``J = sum r^2``."""
-        xp = array_namespace(us, xs)
+    def rollout_residuals(self, xs, us):
+        """All residuals of a rollout, states ``(..., T+1, n)``, commands ``(..., T, m)`` -> ``(..., R)``: ``J = sum r^2``."""
+        xp = array_namespace(xs, us)
         stage = self.stage_residuals(xs[..., 1:, :], us)
         flat = xp.reshape(stage, stage.shape[:-2] + (-1,))
         return xp.concatenate([flat, self.terminal_residuals(xs[..., -1, :])], axis=-1)
 
-    def rollout_cost(self, us, xs):
-        """Cost ``J`` of a rollout, commands ``(..., T, m)``, states ``(..., T+1, n)`` -> ``(...)``."""
-        xp = array_namespace(us, xs)
+    def rollout_cost(self, xs, us):
+        """Cost ``J`` of a rollout, states ``(..., T+1, n)``, commands ``(..., T, m)`` -> ``(...)``."""
+        xp = array_namespace(xs, us)
         return xp.sum(self.stage_cost(xs[..., 1:, :], us), axis=-1) + self.terminal_cost(xs[..., -1, :])
 
     def joints(self, key, count: int):
@@ -265,6 +267,14 @@ class JointProblem:
             us.append(law(xs[-1]))
             xs.append(self.step(xs[-1], us[-1]))
         return xp.stack(xs, axis=-2), xp.stack(us, axis=-2)
+
+    def reference_rollout(self, x0):
+        """Rollouts ``(xs, us)`` from ``x0`` ``(N, n)`` of the reference law :meth:`pinv_command` (gain ``REFERENCE_GAIN``)."""
+        return self.rollout_law(lambda x: self.pinv_command(x, REFERENCE_GAIN), np.asarray(x0, dtype=float))
+
+    def scaling_states(self, x0):
+        """States ``(N, T+1, n)`` the input scaling is taken from: the reference law's rollouts from ``x0``."""
+        return self.reference_rollout(x0)[0]
 
 
 def build_joint_problem(cfg: TaskConfig, arm: object | None = None) -> JointProblem:
