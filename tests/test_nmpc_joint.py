@@ -51,7 +51,7 @@ def test_casadi_cost_is_the_joint_cost(name, rng):
     problem = _problem(name)
     x0 = _states(problem, 6, seed=1)
     us = 1.5 * problem.u_max * rng.uniform(-1, 1, (6, problem.horizon, problem.nq))  # beyond the bound too
-    expected = problem.rollout_cost(us, _rollout(problem, x0, us))
+    expected = problem.rollout_cost(us=us, xs=_rollout(problem, x0, us))
     cost = casadi_cost(problem)
     got = np.array([float(cost(x, u.T)) for x, u in zip(x0, us)])
     np.testing.assert_allclose(got, expected, rtol=1e-12)
@@ -73,14 +73,14 @@ def test_optimum_is_stationary_and_never_worse_than_its_starts(planar_short):
     """Projected gradient of rhnc.joint's cost (finite differences) vanishes at the optimum; no start beats it."""
     problem = planar_short
     x0 = _states(problem, 8, seed=2)
-    law = problem.rollout_law(lambda x: problem.pinv_command(x, gain=5.0), x0)[1]
+    law = problem.reference_rollout(x0)[1]
     opt = joint_optimum(problem, x0, {"pinv": law})
     assert opt.success.all()
-    start_cost = problem.rollout_cost(law, _rollout(problem, x0, law))
+    start_cost = problem.rollout_cost(us=law, xs=_rollout(problem, x0, law))
     assert np.all(opt.cost <= start_cost + 1e-12)
 
     def J(us):
-        return problem.rollout_cost(us, _rollout(problem, x0, us))
+        return problem.rollout_cost(us=us, xs=_rollout(problem, x0, us))
 
     h, grad = 1e-6, np.zeros_like(opt.us)  # central differences of rhnc.joint's NumPy cost, all states at once
     for t in range(problem.horizon):
