@@ -223,8 +223,7 @@ def _options(cfg: SolverConfig, tol: float, ng: int, warm: bool, problem) -> dic
     qp_opts = {
         "qrqp": {"print_iter": False, "print_header": False, "print_info": False},
         "qpoases": {"printLevel": "none"},
-        "osqp": {"osqp": {"verbose": False, "eps_abs": 0.01 * tol, "eps_rel": 0.01 * tol, "polish": True,
-                          "max_iter": 20000}},
+        "osqp": {"osqp": {"verbose": False, "eps_abs": tol, "eps_rel": tol, "polish": True, "max_iter": 4000}},
         "hpipm": {"hpipm": {"mode": "robust", "warm_start": 0, "iter_max": 50},  # hpipm's warm start and tight
                   # residual targets each made a step 10-20x slower here; the SQP's own tolerance decides
                   # the stage structure (z_t, u_t; the initial state as stage 0's constraint rows), told not guessed

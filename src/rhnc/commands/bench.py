@@ -24,13 +24,16 @@ def _names(allowed):
 
 def register(sub) -> None:
     from ..baselines.nmpc import SOLVERS
+    from ..baselines.nmpc_joint import SOLVERS as JOINT_SOLVERS
     from ..targets import MOTIONS
 
     p = sub.add_parser("bench", help=HELP, description=HELP + ". Trains each task (or loads --controller), surveys "
                        "the NMPC solvers and keeps the fastest correct one, measures the suboptimality on held-out "
                        "initial states against the exact optimum, runs neural, NMPC, IPOPT NMPC and PD in closed loop "
-                       "on the same targets, and writes DIR/bench.json and DIR/<task>_*.png. --quick takes a couple "
-                       "of minutes.", formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+                       "on the same targets, and writes DIR/bench.json and DIR/<task>_*.png. A joint-space task "
+                       "(task.space = 'joint') is compared with joint-space NMPC (rhnc.baselines.nmpc_joint) on the "
+                       "kinematic and MuJoCo plants, and its entry adds step_time_ratio_c (NMPC over the generated C "
+                       "call). --quick takes a couple of minutes.", formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     p.add_argument("-o", "--output", required=True, metavar="DIR", help="output directory")
     p.add_argument("--quick", action="store_true", help="fewer motions, seeds and solvers, shorter runs")
     src = p.add_mutually_exclusive_group()
@@ -43,8 +46,10 @@ def register(sub) -> None:
     p.add_argument("--duration", type=positive_float, default=None, help="length of each closed-loop run [s]")
     p.add_argument("--seeds", type=positive_int, default=None, help="seeds per target motion (0..N-1)")
     p.add_argument("--motions", type=_names(MOTIONS), default=None, help="comma-separated target motions")
-    p.add_argument("--solvers", type=_names(tuple(SOLVERS) + tuple(f"{k}+jit" for k in SOLVERS)), default=None,
-                   help="comma-separated NMPC solvers to survey (+jit: compiled to C)")
+    names = tuple(dict.fromkeys([*SOLVERS, *JOINT_SOLVERS]))
+    p.add_argument("--solvers", type=_names(names + tuple(f"{k}+jit" for k in names)), default=None,
+                   help="comma-separated NMPC solvers to survey (+jit: compiled to C); Cartesian tasks: "
+                        f"{', '.join(SOLVERS)}; joint-space tasks: {', '.join(JOINT_SOLVERS)}")
     p.add_argument("--survey-duration", type=positive_float, default=None, help="length of the survey run [s]")
     p.add_argument("--seed", type=nonneg_int, default=None, help="training seed (default: the config's)")
     p.set_defaults(func=run)
@@ -54,6 +59,7 @@ def run(args) -> int:
     from dataclasses import replace
 
     from ..bench import FULL, QUICK, bench_task, plot_bench
+    from ..bench_joint import JOINT_FULL, JOINT_QUICK, bench_joint_task, plot_joint_bench
     from ..config import load_config, with_overrides
     from ..io import ControllerData
     from ..outputs import write_json
@@ -69,6 +75,7 @@ def run(args) -> int:
              "survey_duration": args.survey_duration,
              "seeds": tuple(range(args.seeds)) if args.seeds else None}
     options = replace(options, **{k: v for k, v in given.items() if v is not None})
+    joint_options = replace(JOINT_QUICK if args.quick else JOINT_FULL, **{k: v for k, v in given.items() if v is not None})
     out = Path(args.output)
     out.mkdir(parents=True, exist_ok=True)
 
@@ -87,10 +94,14 @@ def run(args) -> int:
                                                                    "wall_time_s": trained.wall_time_s})))
     results = {}
     for ctrl in controllers:
-        r = bench_task(ctrl.config, ctrl, options)
+        if ctrl.config.task.space == "joint":
+            r = bench_joint_task(ctrl.config, ctrl, joint_options)
+            plot_joint_bench(r, out)
+        else:
+            r = bench_task(ctrl.config, ctrl, options)
+            plot_bench(r, out)
         r["training"] = ctrl.training
         results[ctrl.config.task.name] = r
-        plot_bench(r, out)
     write_json({"tasks": results}, out / "bench.json")
     print(f"wrote {out / 'bench.json'} and figures {out}/<task>_suboptimality.png, _step_time.png, _closed_loop_cost.png")
     return 0

@@ -60,15 +60,16 @@ int main(int argc, char **argv)
 
 
 def compile_driver(src_dir: str | Path, name: str, precision: str, exe: str | Path,
-                   cc: str = "gcc", flags: tuple[str, ...] = CFLAGS) -> Path:
-    """Build ``exe`` from the driver and ``src_dir/<name>.c``; a compiler diagnostic raises ``CalledProcessError``."""
+                   cc: str = "gcc", flags: tuple[str, ...] = CFLAGS, driver: str = DRIVER) -> Path:
+    """Build ``exe`` from a driver (default :data:`DRIVER`; ``NAME``, ``UPPER`` and ``TYPE`` are filled in) and
+    ``src_dir/<name>.c``; a compiler diagnostic raises ``CalledProcessError``."""
     compiler = shutil.which(cc)
     if compiler is None:
         raise InputError(f"no C compiler {cc!r} on this machine")
     src_dir, exe = Path(src_dir), Path(exe)
-    driver = exe.with_suffix(".driver.c")
-    driver.write_text(DRIVER.replace("UPPER", name.upper()).replace("NAME", name).replace("TYPE", precision))
-    subprocess.run([compiler, *flags, f"-I{src_dir}", "-o", str(exe), str(driver), str(src_dir / f"{name}.c"), "-lm"],
+    source = exe.with_suffix(".driver.c")
+    source.write_text(driver.replace("UPPER", name.upper()).replace("NAME", name).replace("TYPE", precision))
+    subprocess.run([compiler, *flags, f"-I{src_dir}", "-o", str(exe), str(source), str(src_dir / f"{name}.c"), "-lm"],
                    check=True, capture_output=True, text=True)
     return exe
 
