@@ -3,13 +3,13 @@
 Used by ``rhnc bench`` for joint-space tasks and by ``benchmarks/bench_joint.py``. For one task
 (:class:`rhnc.joint.JointProblem`) and its trained controller:
 
-1. **Solver survey**: the states of one closed-loop run ('jumps') under IPOPT NMPC are replayed, in order,
-   by every configuration of :data:`rhnc.baselines.nmpc_joint.SOLVERS` at every tolerance, each warm-starting
-   itself; each solve is timed and its cost compared with the exact optimum there (:func:`joint_optimum`,
+1. **Solver survey**: the states of one closed-loop run ('jumps', on the problem's own model) under IPOPT
+   NMPC are replayed, in order, by every configuration of :data:`rhnc.baselines.nmpc_joint.SOLVERS` at every
+   tolerance, interleaved state by state, each warm-starting itself; each solve is timed and its cost compared with the exact optimum there (:func:`joint_optimum`,
    started also from the replayed solution and the networks' rollout). A configuration is *correct* when
    every one of its costs is within ``correct_rtol`` (relative) of the optimum and no solve failed; the
    fastest correct one is the NMPC baseline. A configuration that exceeds its time budget is stopped and
-   reported with the states it solved (not correct). Real-time iterations (``rti-*``) are not meant to
+   reported with the states it solved (not correct; its first states are the hardest, from rest). Real-time iterations (``rti-*``) are not meant to
    converge: their closed-loop cost is reported instead.
 2. **Suboptimality** on held-out states (the training law, a key training never uses): ``J_nn`` of the
    ``T`` stage networks applied in turn against ``J_opt``, the per-sample optimum started from zero
@@ -144,6 +144,9 @@ def survey_joint_solvers(problem, states: np.ndarray, solvers, *, tols, correct_
                          starts: dict[str, np.ndarray] | None = None, log: Log = print) -> dict:
     """Time every configuration (solver x tolerance) on the same warm-started ``states`` ``(S, n)``.
 
+    Compiled (``+jit``) configurations are surveyed at the tightest tolerance only (their compilation takes
+    about a minute each for the 7-DOF arm; the tolerance does not change the compiled code).
+
     ``starts`` (name -> ``(S, T, nq)``) are extra starts of the exact optimum at the states.
 
     Returns
@@ -154,30 +157,37 @@ def survey_joint_solvers(problem, states: np.ndarray, solvers, *, tols, correct_
         (``{"solver", "tol"}`` or ``None``), ``optimum_cost`` ``(S,)``.
     """
     best = joint_optimum(problem, states, starts).cost
-    out = {}
+    # Interleaved: each state is solved by every configuration in turn (each warm-starting itself), so a
+    # change of load on a shared machine touches all of them alike.
+    ctrls, build = {}, {}
     for name in solvers:
-        for tol in tols:
+        for tol in tols if not name.endswith("+jit") else (min(tols),):  # compiled: a minute each, once
             tic = time.perf_counter()
-            ctrl = JointNMPC(problem, name, tol=tol)
-            build = time.perf_counter() - tic
-            times, costs, start = [], [], time.perf_counter()
-            for x in states:
-                tic = time.perf_counter()
-                ctrl.control(x)
-                times.append(time.perf_counter() - tic)
-                costs.append(ctrl.last_solution().cost)
-                if time.perf_counter() - start > budget_s:
-                    break
-            excess = np.array(costs) / best[:len(costs)] - 1.0
-            complete = len(costs) == len(states)
-            key = f"{name} tol={tol:g}"
-            out[key] = {"solver": name, "tol": tol, **_quantiles(1e6 * np.array(times), "step_time_us_"),
-                        "build_s": build, "states": len(costs), "complete": complete,
-                        "max_cost_excess": float(excess.max()), "median_cost_excess": float(np.median(excess)),
-                        "failures": ctrl.failures, "real_time_iteration": SOLVERS[_key(name)].max_iter is not None,
-                        "correct": bool(complete and ctrl.failures == 0 and excess.max() <= correct_rtol)}
-            log(f"  {key:24s} {1e-3 * out[key]['step_time_us_median']:9.2f} ms/step (median, {len(costs)} states)"
-                f"  cost excess <= {excess.max():.1e}  failures {ctrl.failures}  build {build:.0f} s")
+            ctrls[(name, tol)] = JointNMPC(problem, name, tol=tol)
+            build[(name, tol)] = time.perf_counter() - tic
+    times = {k: [] for k in ctrls}
+    costs = {k: [] for k in ctrls}
+    for x in states:
+        for k, ctrl in ctrls.items():
+            if sum(times[k]) > budget_s:
+                continue
+            tic = time.perf_counter()
+            ctrl.control(x)
+            times[k].append(time.perf_counter() - tic)
+            costs[k].append(ctrl.last_solution().cost)
+    out = {}
+    for (name, tol), ctrl in ctrls.items():
+        c = np.array(costs[(name, tol)])
+        excess = c / best[:len(c)] - 1.0
+        complete = len(c) == len(states)
+        key = f"{name} tol={tol:g}"
+        out[key] = {"solver": name, "tol": tol, **_quantiles(1e6 * np.array(times[(name, tol)]), "step_time_us_"),
+                    "build_s": build[(name, tol)], "states": len(c), "complete": complete,
+                    "max_cost_excess": float(excess.max()), "median_cost_excess": float(np.median(excess)),
+                    "failures": ctrl.failures, "real_time_iteration": SOLVERS[_key(name)].max_iter is not None,
+                    "correct": bool(complete and ctrl.failures == 0 and excess.max() <= correct_rtol)}
+        log(f"  {key:24s} {1e-3 * out[key]['step_time_us_median']:9.2f} ms/step (median, {len(c)} states)"
+            f"  cost excess <= {excess.max():.1e}  failures {ctrl.failures}  build {build[(name, tol)]:.0f} s")
 
     def fastest(keys):
         keys = [k for k in keys if out[k]["correct"]]

@@ -64,9 +64,10 @@ SOLVERS: dict[str, SolverConfig] = {
     "fatrop": SolverConfig("fatrop", None, "multiple", "exact"),
     "sqp-qrqp": SolverConfig("sqpmethod", "qrqp", "multiple", "gauss-newton"),
     "sqp-osqp": SolverConfig("sqpmethod", "osqp", "multiple", "gauss-newton"),
-    "sqp-qpoases": SolverConfig("sqpmethod", "qpoases", "multiple", "gauss-newton"),
     "sqp-hpipm": SolverConfig("sqpmethod", "hpipm", "multiple", "gauss-newton"),
-    "sqp-qpoases-ss": SolverConfig("sqpmethod", "qpoases", "single", "exact"),
+    # qpOASES is a dense active-set solver: the condensed problem (T nq commands, bounds only) suits it; on the
+    # stage-wise one a single step of the iCub arm took about a minute here
+    "sqp-qpoases": SolverConfig("sqpmethod", "qpoases", "single", "exact"),
     "rti-qrqp": SolverConfig("sqpmethod", "qrqp", "multiple", "gauss-newton", 1),
     "rti-hpipm": SolverConfig("sqpmethod", "hpipm", "multiple", "gauss-newton", 1),
 }

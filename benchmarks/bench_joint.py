@@ -1,0 +1,183 @@
+"""Joint-space control: the trained joint-space networks against joint-space online NMPC and the Cartesian
+controller with the pseudo-inverse.
+
+For ``configs/icub_joint.toml`` and ``configs/planar_joint.toml`` (shipped settings): the training time; the
+NMPC solver survey (every configuration of ``rhnc.baselines.nmpc_joint.SOLVERS`` at two tolerances, with
+compiled ``+jit`` variants when gcc is present, on the same warm-started states; the fastest correct one is
+the baseline); the suboptimality on held-out states against the multi-start per-sample optimum; closed loops
+of neural, NMPC, IPOPT NMPC, the real-time iteration, the pseudo-inverse law and the Cartesian neural
+controller (``configs/icub_track.toml`` / ``configs/planar_track.toml``, trained here too) on the same
+targets, seeds and plants (kinematic and MuJoCo); the slow 3 cm, 0.25 Hz circle, a start near a singular
+configuration and a target beyond reach; the per-step times of the same run and the generated C call.
+All of it is :func:`rhnc.bench_joint.bench_joint_task`.
+
+Writes ``benchmarks/results/joint.json``, ``joint.md``, ``joint_<task>_*.png`` and rebuilds
+``benchmarks/RESULTS.md``.
+
+    python benchmarks/bench_joint.py            # both tasks, full survey (about 15-20 minutes on 2 cores)
+    python benchmarks/bench_joint.py --quick    # the quick options of rhnc bench
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _common import RESULTS, write_result  # noqa: E402
+
+from rhnc.bench_joint import JOINT_FULL, JOINT_QUICK, bench_joint_task, plot_joint_bench  # noqa: E402
+from rhnc.config import load_config  # noqa: E402
+from rhnc.io import ControllerData  # noqa: E402
+from rhnc.runtime import Controller  # noqa: E402
+from rhnc.train import train  # noqa: E402
+
+ROOT = Path(__file__).resolve().parent.parent
+TASKS = {"icub_joint": ("icub_joint.toml", "icub_track.toml"), "planar_joint": ("planar_joint.toml", "planar_track.toml")}
+GOALS = {"suboptimality_median": 0.02, "suboptimality_mean_ratio": 0.01, "closed_loop_cost_ratio": 1.05,
+         "step_time_ratio": 1000.0, "step_time_ratio_c": 10000.0, "circle_rms_after_1s_m": 0.005,
+         "training_time_s": 600.0}
+
+
+def trained_controller(path: Path) -> Controller:
+    cfg = load_config(path)
+    trained = train(cfg)
+    print(f"trained {cfg.task.name}: {trained.steps_done} steps in {trained.wall_time_s:.1f} s")
+    return Controller(ControllerData(config=cfg, params=trained.params, scale=trained.scale,
+                                     training={"steps": trained.steps_done, "wall_time_s": trained.wall_time_s}))
+
+
+def _met(ok: bool) -> str:
+    return "met" if ok else "not met"
+
+
+def _mm(v) -> str:
+    return "-" if v is None else f"{1e3 * v:.2f}"
+
+
+def task_section(name: str, r: dict) -> list[str]:
+    sub, sv, st = r["suboptimality"], r["survey"], r["closed_loop"]["step_time_us"]
+    md = [f"### {name}\n", f"Training: {r['training']['steps']} steps in {r['training']['wall_time_s']:.0f} s "
+          f"(the Cartesian controller compared below: {r['cartesian_training']['wall_time_s']:.0f} s).\n",
+          f"**Solver survey** ({len(sv['optimum_cost'])} warm-started states of a 'jumps' run, interleaved; correct "
+          f"= every cost within a relative {r['options']['correct_rtol']:g} of the per-sample optimum and no failed "
+          f"solve; a configuration is stopped after {r['options']['survey_budget_s']:g} s of solving):\n",
+          "| configuration | tol | median [ms] | p99 [ms] | max [ms] | states | max cost excess | failures | correct |",
+          "|---|---|---|---|---|---|---|---|---|"]
+    for v in sorted(sv["configs"].values(), key=lambda v: v["step_time_us_median"]):
+        chosen = v["solver"] == r["nmpc_solver"] and v["tol"] == r["nmpc_tol"]
+        kind = " (one iteration per step)" if v["real_time_iteration"] else ""
+        md.append(f"| {v['solver']}{kind}{' **chosen**' if chosen else ''} | {v['tol']:g} | "
+                  f"{1e-3 * v['step_time_us_median']:.2f} | {1e-3 * v['step_time_us_p99']:.2f} | "
+                  f"{1e-3 * v['step_time_us_max']:.2f} | {v['states']} | {v['max_cost_excess']:.1e} | {v['failures']} | "
+                  f"{'yes' if v['correct'] else 'no'} |")
+    md += ["", f"**Suboptimality** on {sub['samples']} held-out states (the training law, a key training never "
+           f"uses), `J_opt` the best of IPOPT (tol 1e-10, multiple shooting) from zero commands, the reference "
+           f"law's rollout and the networks' rollout: median {100 * sub['median']:.2f}%, p95 "
+           f"{100 * sub['p95']:.1f}%, worst {100 * sub['worst']:.0f}%, `E[J_nn]/E[J_opt] - 1` = "
+           f"{100 * sub['mean_ratio']:.2f}% (best start: {sub['best_start']}). On the survey's closed-loop states: "
+           f"median {100 * sub['closed_loop_states']['median']:.2f}%, p95 {100 * sub['closed_loop_states']['p95']:.1f}%. "
+           "Per decile of `J_opt` (the large ratios are states whose optimum is nearly zero):\n",
+           "| J_opt range | median | p95 | worst | E-ratio | mean J_nn - J_opt |", "|---|---|---|---|---|---|"]
+    for b in sub["by_j_opt_decile"]:
+        md.append(f"| {b['j_opt_min']:.3g} - {b['j_opt_max']:.3g} | {100 * b['median']:.2f}% | {100 * b['p95']:.1f}% | "
+                  f"{100 * b['worst']:.0f}% | {100 * b['mean_ratio']:.2f}% | {b['mean_excess']:.3g} |")
+    o = r["options"]
+    for plant, summary in r["closed_loop"]["summary"].items():
+        md += ["", f"**Closed loop, {plant} plant** (motions {', '.join(o['motions'])}; seeds {o['seeds']}; "
+               f"{o['duration']:g} s each; cost = the joint problem's stage cost summed on the true states; effort "
+               "= dt sum ||qdot_cmd||^2):\n",
+               "| controller | RMS [mm] | RMS after 1 s [mm] | max [mm] | effort | cost (sum) | cost / NMPC | "
+               "limit violations | guard activations |", "|---|---|---|---|---|---|---|---|---|"]
+        for c, v in summary.items():
+            md.append(f"| {_label(c, r)} | {_mm(v['rms_error_m'])} | {_mm(v['rms_error_after_1s_m'])} | "
+                      f"{_mm(v['max_error_m'])} | {v['effort']:.3f} | {v['cost_total']:.4g} | "
+                      f"{v['cost_total'] / summary['nmpc']['cost_total']:.3f} | {v['joint_limit_violations']} | "
+                      f"{'-' if v['guard_activations'] is None else int(v['guard_activations'])} |")
+    md += ["", "**Per-step controller time** (all closed loops of this task, the same run):\n",
+           "| controller | median [us] | p99 [us] | max [us] |", "|---|---|---|---|"]
+    for c, v in st.items():
+        md.append(f"| {_label(c, r)} | {v['median']:.1f} | {v['p99']:.1f} | {v['max']:.1f} |")
+    if r.get("c_step_time_us"):
+        c = r["c_step_time_us"]
+        md.append(f"| generated C (harness, per call) | {c['median']:.2f} | {c['p99']:.2f} | {c['max']:.2f} |")
+    md += ["", "**Hard cases** (kinematic plant):\n",
+           "| case | controller | RMS after 1 s [mm] | max [mm] | peak joint speed [rad/s] | limit violations | guard |",
+           "|---|---|---|---|---|---|---|"]
+    for case, rows in r["cases"].items():
+        for c, v in rows.items():
+            if not isinstance(v, dict):
+                continue
+            rms = v.get("rms_error_to_reachable_m", v["rms_error_after_1s_m"])
+            md.append(f"| {case}{' (RMS to the nearest reachable point)' if 'rms_error_to_reachable_m' in v else ''} | "
+                      f"{_label(c, r)} | {_mm(rms)} | {_mm(v['max_error_m'])} | {v['peak_joint_speed']:.2f} | "
+                      f"{v['joint_limit_violations']} | {'-' if v['guard_activations'] is None else v['guard_activations']} |")
+    circle = r["cases"]["circle"]["neural"]["rms_error_after_1s_m"]
+    violations = sum(v["joint_limit_violations"] for p in r["closed_loop"]["summary"].values() for v in p.values())
+    violations += sum(v["joint_limit_violations"] for rows in r["cases"].values() for v in rows.values()
+                      if isinstance(v, dict))
+    ratio_c = r.get("step_time_ratio_c")
+    md += ["", "**Goals**:\n",
+           f"- median per-sample suboptimality < 2%: {100 * r['suboptimality_median']:.2f}% "
+           f"({_met(r['suboptimality_median'] < GOALS['suboptimality_median'])}); `E[J_nn]/E[J_opt] - 1` < 1%: "
+           f"{100 * r['suboptimality_mean_ratio']:.2f}% ({_met(r['suboptimality_mean_ratio'] < GOALS['suboptimality_mean_ratio'])})",
+           f"- closed-loop cost within 5% of NMPC ({o['plants'][0]} plant): neural/NMPC = "
+           f"{r['closed_loop_cost_ratio']:.3f} ({_met(r['closed_loop_cost_ratio'] <= GOALS['closed_loop_cost_ratio'])}; "
+           f"per run {r['closed_loop_cost_ratio_runs']['min']:.3f} to {r['closed_loop_cost_ratio_runs']['max']:.3f}); "
+           "by plant: " + "; ".join(f"{p} {v['neural']:.3f}" for p, v in r["closed_loop_cost_ratio_by_plant"].items()),
+           f"- per-step time >= 1000x shorter with the NumPy runtime: NMPC ({r['nmpc_solver']})/neural = "
+           f"{r['step_time_ratio']:.0f}x ({_met(r['step_time_ratio'] >= GOALS['step_time_ratio'])})",
+           f"- >= 10000x with the generated C: NMPC/C = "
+           + (f"{ratio_c:.0f}x ({_met(ratio_c >= GOALS['step_time_ratio_c'])})" if ratio_c else "not measured (no gcc)"),
+           f"- 3 cm, 0.25 Hz circle within 5 mm RMS after the first second: {1e3 * circle:.2f} mm "
+           f"({_met(circle <= GOALS['circle_rms_after_1s_m'])})",
+           f"- 0 joint-limit violations (every run above): {violations} ({_met(violations == 0)})",
+           f"- training under 10 minutes: {r['training']['wall_time_s']:.0f} s "
+           f"({_met(r['training']['wall_time_s'] < GOALS['training_time_s'])})", "",
+           " ".join(f"![{name} {kind}](results/joint_{name}_{kind}.png)"
+                    for kind in ("suboptimality", "closed_loop_cost", "step_time")), ""]
+    return md
+
+
+def _label(c: str, r: dict) -> str:
+    return {"nmpc": f"nmpc ({r['nmpc_solver']}, tol {r['nmpc_tol']:g})",
+            "nmpc_ipopt": f"nmpc ({r['nmpc_ipopt']['solver']}, tol {r['nmpc_ipopt']['tol']:g})",
+            "rti": "real-time iteration", "pd": "pseudo-inverse law (joint)",
+            "cartesian": "Cartesian neural + pseudo-inverse"}.get(c, c)
+
+
+def section(results: dict) -> str:
+    md = ["## Joint-space control (issue 10)\n",
+          "The networks command the joint velocities (the forward kinematics inside the cost, the joint limits and "
+          "cable constraints as a barrier, no pseudo-inverse on line); the same finite-horizon problem is solved on "
+          "line at every step by CasADi (`rhnc.baselines.nmpc_joint`), warm-started from the shifted previous "
+          "solution, the limits entering through the same barrier (only the command bound is a hard constraint), so "
+          "the costs compare. All controllers run on the same targets, seeds and plants, interleaved in one "
+          "process.\n"]
+    for name, r in results.items():
+        md += task_section(name, r)
+    return "\n".join(md)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--quick", action="store_true", help="the quick options of rhnc bench")
+    ap.add_argument("--tasks", default=",".join(TASKS), help="comma-separated tasks (default: both)")
+    args = ap.parse_args()
+    options = JOINT_QUICK if args.quick else JOINT_FULL
+    results = {}
+    for name in args.tasks.split(","):
+        joint_file, cartesian_file = TASKS[name]
+        ctrl = trained_controller(ROOT / "configs" / joint_file)
+        cart = trained_controller(ROOT / "configs" / cartesian_file)
+        r = bench_joint_task(ctrl.config, ctrl, options, cartesian=(cart, cart.config))
+        r["training"], r["cartesian_training"] = ctrl.training, cart.training
+        for p in plot_joint_bench(r, RESULTS):
+            p.rename(RESULTS / f"joint_{p.name}")
+        results[name] = r
+    write_result("joint", {"quick": args.quick, "goals": GOALS, "tasks": results}, section(results))
+
+
+if __name__ == "__main__":
+    main()
