@@ -31,17 +31,14 @@ import tempfile
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Callable
-
 import numpy as np
 
 from .baselines.nmpc_joint import SOLVERS, JointNMPC, joint_optimum
+from .bench import Log, _quantiles
+from .simulate import stage_rollout
 
-__all__ = ["JointBenchOptions", "JOINT_FULL", "JOINT_QUICK", "PinvLaw", "network_rollout", "joint_suboptimality",
+__all__ = ["JointBenchOptions", "JOINT_FULL", "JOINT_QUICK", "PinvLaw", "joint_suboptimality",
            "survey_joint_solvers", "model_loop_states", "joint_closed_loop_cost", "c_step_time_us"]
-
-Log = Callable[[str], None]
-
 
 @dataclass(frozen=True)
 class JointBenchOptions:
@@ -95,18 +92,6 @@ class PinvLaw:
     __call__ = control
 
 
-def network_rollout(controller, problem, x0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """States ``(N, T+1, n)`` and commands ``(N, T, nq)`` of the ``T`` stage networks applied in turn."""
-    from .simulate import stage_rollout
-
-    return stage_rollout(controller, problem, x0)
-
-
-def _quantiles(v: np.ndarray, prefix: str = "", top: str = "max") -> dict:
-    return {f"{prefix}median": float(np.median(v)), f"{prefix}p95": float(np.percentile(v, 95)),
-            f"{prefix}p99": float(np.percentile(v, 99)), f"{prefix}{top}": float(np.max(v))}
-
-
 def _by_decile(j_opt: np.ndarray, j_nn: np.ndarray) -> list[dict]:
     """The suboptimality per decile of ``J_opt``: where the large ratios live, and what they weigh."""
     edges = np.quantile(j_opt, np.linspace(0, 1, 11))
@@ -125,7 +110,7 @@ def _by_decile(j_opt: np.ndarray, j_nn: np.ndarray) -> list[dict]:
 
 def joint_suboptimality(controller, problem, x0: np.ndarray, *, log: Log = print) -> dict:
     """``J_nn / J_opt - 1`` on ``x0`` ``(N, n)`` against the multi-start per-sample optimum (module docstring)."""
-    xs, us = network_rollout(controller, problem, x0)
+    xs, us = stage_rollout(controller, problem, x0)
     j_nn = problem.rollout_cost(xs=xs, us=us)
     tic = time.perf_counter()
     opt = joint_optimum(problem, x0, {"reference": problem.reference_rollout(x0)[1], "network": us})
@@ -482,14 +467,15 @@ def bench_joint_task(cfg, controller, options: JointBenchOptions = JOINT_FULL, *
     log(f"{cfg.task.name}: NMPC solver survey ({options.survey_duration:g} s of 'jumps' on the model, warm-started)")
     _, target = _target(cfg, arm, "jumps", options.survey_duration, 0)
     states = model_loop_states(problem, JointNMPC(problem, "ipopt-ms", tol=1e-10), target)
+    xs_nn, us_nn = stage_rollout(controller, problem, states)
     survey = survey_joint_solvers(problem, states, options.solvers, tols=options.tols,
                                   correct_rtol=options.correct_rtol, budget_s=options.survey_budget_s,
-                                  starts={"network": network_rollout(controller, problem, states)[1]}, log=log)
+                                  starts={"network": us_nn}, log=log)
     fastest = survey["fastest"] or {"solver": "ipopt-ms", "tol": min(options.tols)}
     ipopt = survey["fastest_ipopt"] or {"solver": "ipopt-ms", "tol": min(options.tols)}
     log(f"  fastest correct: {fastest['solver']} (tol {fastest['tol']:g}); IPOPT: {ipopt['solver']} "
         f"(tol {ipopt['tol']:g})")
-    on_loop = problem.rollout_cost(*network_rollout(controller, problem, states)) / np.array(survey["optimum_cost"]) - 1
+    on_loop = problem.rollout_cost(xs=xs_nn, us=us_nn) / np.array(survey["optimum_cost"]) - 1.0
     log(f"suboptimality on {options.samples} held-out states")
     sub = joint_suboptimality(controller, problem, held_out_states(problem, options.samples, cfg.train.seed), log=log)
     sub["closed_loop_states"] = {"states": int(len(states)), **_quantiles(on_loop, top="worst"),
