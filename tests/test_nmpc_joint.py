@@ -46,9 +46,10 @@ def _states(problem, count: int, seed: int) -> np.ndarray:
     return problem.state(q, qd, e, w)
 
 
-@pytest.mark.parametrize("name", ["planar_joint", "icub_joint"])
-def test_casadi_cost_is_the_joint_cost(name, rng):
-    problem = _problem(name)
+@pytest.mark.parametrize("name, overrides", [("planar_joint", {}), ("icub_joint", {}),
+                                             ("planar_joint", {"plant.servo_tau": 0.0})])  # ideal servos: x = (q, e, w)
+def test_casadi_cost_is_the_joint_cost(name, overrides, rng):
+    problem = _problem(name, **overrides)
     x0 = _states(problem, 6, seed=1)
     us = 1.5 * problem.u_max * rng.uniform(-1, 1, (6, problem.horizon, problem.nq))  # beyond the bound too
     expected = problem.rollout_cost(us=us, xs=_rollout(problem, x0, us))
@@ -122,3 +123,14 @@ def test_real_time_iteration_converges_along_a_fixed_state(planar_short):
     assert sol.iterations == 1 and ctrl.failures == 0
     assert costs[0] > 1.01 * opt.cost[0]  # one iteration is not enough from zero commands
     np.testing.assert_allclose(costs[-1], opt.cost[0], rtol=1e-6)
+
+
+@pytest.mark.parametrize("solver", ["fatrop", "sqp-hpipm"])
+def test_nmpc_with_ideal_servos(solver):
+    """tau = 0: the stage state is the joints alone."""
+    problem = _problem("planar_joint", **{"dynamics.horizon": 6, "plant.servo_tau": 0.0})
+    x0 = _states(problem, 3, seed=5)
+    opt = joint_optimum(problem, x0)
+    ctrl = JointNMPC(problem, solver, tol=1e-10)
+    for x, j_opt in zip(x0, opt.cost):
+        np.testing.assert_allclose(ctrl.solve(x, us_guess=np.zeros((6, problem.nq))).cost, j_opt, rtol=1e-7)

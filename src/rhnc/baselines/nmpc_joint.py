@@ -86,7 +86,7 @@ def _residuals(problem, x0, q1, u, t: int):
     import casadi as ca
 
     nq, nc, n = problem.nq, problem.nc, problem.n
-    p = x0[n - 2 * nc:n - nc] + casadi_position(problem, x0[:nq])  # the target now, and its velocity
+    p = x0[n - 2 * nc:n - nc] + casadi_position(problem, x0[:nq])  # the target now
     e = p + (t + 1) * problem.dt * x0[n - nc:] - casadi_position(problem, q1)
     rows = [np.sqrt(problem.q_e) * e, np.sqrt(problem.r) * u / problem.u_max]
     if problem.redundant:
