@@ -105,14 +105,13 @@ def test_sampled_joints_are_feasible_and_spread(palm):
 def test_workspace_ball_is_reachable(ee, rng):
     arm = icub_left_arm(ee)
     cons = JointConstraints.of_arm(arm)
-    table_q, table_p = arm._table()
     for _ in range(12):
         d = rng.normal(size=3)
         p = arm.workspace_center + arm.workspace_radius * rng.uniform(0.9, 1.0) * d / np.linalg.norm(d)
-        q = min((arm.ik(p, table_q[i]) for i in np.argsort(np.sum((table_p - p) ** 2, 1))[:3]),
-                key=lambda q: np.linalg.norm(arm.position(q) - p))
-        assert np.linalg.norm(arm.position(q) - p) < 1e-6
-        assert cons.violation(q).max() < 1e-9
+        res = arm.ik(p)
+        assert res.success and res.error == pytest.approx(np.linalg.norm(arm.position(res.q) - p))
+        assert np.linalg.norm(arm.position(res.q) - p) < 1e-6
+        assert cons.violation(res.q).max() < 1e-9
 
 
 def test_project_reachable_is_reachable_and_no_farther_than_any_sample(palm, rng):

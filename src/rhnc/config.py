@@ -20,15 +20,18 @@ from .errors import ConfigError
 
 __all__ = [
     "TaskSection", "DynamicsSection", "CostSection", "BoundsSection", "SamplingSection",
-    "PolicySection", "TrainSection", "PlantSection", "EstimatorSection", "TrackSection", "FaultsSection",
+    "PolicySection", "TrainSection", "PlantSection", "EstimatorSection", "TrackSection", "FaultsSection", "ArmSection",
     "TaskConfig", "load_config", "config_from_dict", "config_to_dict", "with_overrides",
 ]
 
 
 def _f(default: Any = MISSING, *, ge: float | None = None, gt: float | None = None,
        le: float | None = None, choices: tuple | None = None, doc: str = "") -> Any:
-    """A config field with its allowed range or choices kept as metadata."""
-    return field(default=default, metadata={"ge": ge, "gt": gt, "le": le, "choices": choices, "doc": doc})
+    """A config field with its allowed range or choices kept as metadata (a list or table default is copied)."""
+    meta = {"ge": ge, "gt": gt, "le": le, "choices": choices, "doc": doc}
+    if isinstance(default, (list, dict)):
+        return field(default_factory=lambda: type(default)(default), metadata=meta)
+    return field(default=default, metadata=meta)
 
 
 def _allowed(meta: Mapping[str, Any]) -> str:
@@ -48,6 +51,9 @@ def _check(section: str, obj: Any) -> None:
     """Validate every field of a section dataclass against its metadata."""
     for f in fields(obj):
         name, value, meta = f"{section}.{f.name}", getattr(obj, f.name), f.metadata
+        if f.type in ("list", "dict"):
+            object.__setattr__(obj, f.name, _numbers(name, f.type, value))
+            continue
         kind = {"int": int, "float": float, "str": str}[f.type]
         if kind is float and isinstance(value, int) and not isinstance(value, bool):
             value = float(value)
@@ -66,10 +72,25 @@ def _check(section: str, obj: Any) -> None:
             raise ConfigError(f"{name}: must be {_allowed(meta)}, got {value!r}")
 
 
+def _numbers(name: str, kind: str, value: Any) -> Any:
+    """A list of finite numbers, or a table of them by name, as floats (``kind`` ``"list"`` or ``"dict"``)."""
+    items = value.items() if kind == "dict" and isinstance(value, dict) else enumerate(value) if (
+        kind == "list" and isinstance(value, list)) else None
+    what = "a list of numbers" if kind == "list" else "a table of numbers by joint name (name = value)"
+    if items is None:
+        raise ConfigError(f"{name}: must be {what}, got {value!r}")
+    out = {}
+    for k, v in items:
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+            raise ConfigError(f"{name}: must be {what}; {k!r} is {v!r}, not a finite number")
+        out[k] = float(v)
+    return list(out.values()) if kind == "list" else out
+
+
 @dataclass(frozen=True)
 class TaskSection:
     name: str = _f(doc="short task name, used in file names")
-    arm: str = _f(choices=("planar", "icub"), doc="arm model")
+    arm: str = _f(choices=("planar", "icub", "urdf"), doc="arm model ('urdf': the chain of the [arm] section)")
     order: int = _f(2, choices=(2, 3), doc="2: state (p, v), command = acceleration; 3: (p, v, a), command = jerk")
     end_effector: str = _f("palm", choices=("palm", "wrist"), doc="iCub end-effector frame (ignored by the planar arm)")
 
@@ -183,10 +204,31 @@ class FaultsSection:
     jitter: float = _f(0.0, ge=0.0, le=0.5, doc="control period drawn uniformly in dt * [1 - jitter, 1 + jitter]")
 
 
+@dataclass(frozen=True)
+class ArmSection:
+    """A serial chain of a URDF robot model, the arm of ``task.arm = "urdf"`` (see :func:`rhnc.arms.from_urdf`).
+
+    Joint values are radians (metres for prismatic joints), tables are by joint name.
+    """
+
+    urdf: str = _f(doc="URDF file (relative to the config file) or 'example-robot-data:<robot>'")
+    base_link: str = _f("", doc="first link of the chain (default: the URDF's root link)")
+    tip_link: str = _f("", doc="end-effector link (default: the only end link below base_link)")
+    locked: dict = _f({}, doc="chain joints held at a value, e.g. { torso_pitch = 0.0 }")
+    tool_offset: list = _f([], doc="end-effector point [x, y, z] in the tip link's frame [m] (default: its origin)")
+    q_home: list = _f([], doc="start posture, one value per moving joint in chain order (default: mid-limits)")
+    q_min: dict = _f({}, doc="lower joint limits overriding the URDF's")
+    q_max: dict = _f({}, doc="upper joint limits overriding the URDF's")
+    qd_max: dict = _f({}, doc="joint velocity limits overriding the URDF's [rad/s, m/s]")
+    workspace_center: list = _f([], doc="centre [x, y, z] of the generated target motions [m] (default: computed "
+                                "from the reachable set when training and stored in the controller file)")
+    workspace_radius: float = _f(0.0, ge=0.0, le=10.0, doc="their radius [m] (0: computed with the centre)")
+
+
 _SECTIONS = {
     "task": TaskSection, "dynamics": DynamicsSection, "cost": CostSection, "bounds": BoundsSection,
     "sampling": SamplingSection, "policy": PolicySection, "train": TrainSection, "plant": PlantSection,
-    "estimator": EstimatorSection, "track": TrackSection, "faults": FaultsSection,
+    "estimator": EstimatorSection, "track": TrackSection, "faults": FaultsSection, "arm": ArmSection,
 }
 _REQUIRED = ("task", "dynamics", "cost", "bounds")
 _ENERGY_ONLY = ("energy", "r", "shape", "q_pos", "q_vel", "q_acc")
@@ -207,10 +249,11 @@ class TaskConfig:
     estimator: EstimatorSection = field(default_factory=EstimatorSection)
     track: TrackSection = field(default_factory=TrackSection)
     faults: FaultsSection = field(default_factory=FaultsSection)
+    arm: ArmSection | None = None
 
     @property
     def nc(self) -> int:
-        """Task-space dimension: 2 for the planar arm, 3 for the 7-DOF arm."""
+        """Task-space dimension: 2 for the planar arm, 3 for the others."""
         return 2 if self.task.arm == "planar" else 3
 
 
@@ -223,7 +266,7 @@ def _section(name: str, table: Any) -> Any:
         if key not in known:
             raise ConfigError(f"{name}.{key}: unknown field; allowed: {', '.join(known)}")
     for key, f in known.items():
-        if key not in table and f.default is MISSING:
+        if key not in table and f.default is MISSING and f.default_factory is MISSING:
             raise ConfigError(f"{name}.{key}: missing required field ({f.metadata['doc']}; {_allowed(f.metadata)})")
     obj = cls(**table)
     _check(name, obj)
@@ -252,6 +295,13 @@ def config_from_dict(data: Mapping[str, Any]) -> TaskConfig:
                 raise ConfigError(f"cost.{key}: not used with cost.kind = 'minjerk' (its control weight is dt); remove it")
         if cfg.task.order != 3:
             raise ConfigError("task.order: must be 3 with cost.kind = 'minjerk' (the control is the jerk)")
+    if (cfg.task.arm == "urdf") != (cfg.arm is not None):
+        raise ConfigError("[arm]: required with task.arm = 'urdf'" if cfg.arm is None
+                          else f"[arm]: only used with task.arm = 'urdf' (task.arm is {cfg.task.arm!r})")
+    if cfg.arm is not None:
+        from .arms import check_arm_section
+
+        check_arm_section(cfg.arm)
     if cfg.sampling.amplitude_min > cfg.sampling.amplitude_max:
         raise ConfigError("sampling.amplitude_min: must be <= sampling.amplitude_max")
     if cfg.train.optimizer == "gauss_newton" and cfg.cost.kind == "energy" and cfg.cost.energy != "quadratic":
@@ -286,6 +336,9 @@ def load_config(path: str | Path) -> TaskConfig:
         raise ConfigError(f"{path}: cannot read config ({exc})") from None
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{path}: not valid TOML ({exc})") from None
+    urdf = data.get("arm", {}).get("urdf") if isinstance(data.get("arm"), dict) else None
+    if isinstance(urdf, str) and not urdf.startswith("example-robot-data:") and not Path(urdf).is_absolute():
+        data["arm"]["urdf"] = str((path.parent / urdf).resolve())  # a URDF next to the config file
     try:
         return config_from_dict(data)
     except ConfigError as exc:
@@ -294,7 +347,7 @@ def load_config(path: str | Path) -> TaskConfig:
 
 def config_to_dict(cfg: TaskConfig) -> dict[str, dict[str, Any]]:
     """The config as a nested dict of plain values (inverse of :func:`config_from_dict`)."""
-    data = {name: dataclasses.asdict(getattr(cfg, name)) for name in _SECTIONS}
+    data = {name: dataclasses.asdict(getattr(cfg, name)) for name in _SECTIONS if getattr(cfg, name) is not None}
     if cfg.cost.kind == "minjerk":  # config_from_dict refuses the energy-only fields with this kind
         data["cost"] = {k: v for k, v in data["cost"].items() if k not in _ENERGY_ONLY}
     return data

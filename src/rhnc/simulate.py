@@ -218,6 +218,11 @@ class Loop:
         in_flight = np.sum(sent[pc.guard_steps:], axis=0) if pc.delay_steps else np.zeros(len(q))
         lo, hi = constraint_velocity_bounds(q, qd, in_flight, self.cons, dt, pc.servo_tau, LIMIT_MARGIN,
                                             guard=np.array(sent[:pc.guard_steps]) if pc.guard_steps else None)
+        qd_max = getattr(self.arm, "qd_max", None)
+        if qd_max is not None:  # per-joint velocity limits (a URDF's): bounds on the identity rows of G
+            n = len(q)
+            hi[:n] = np.minimum(hi[:n], qd_max)
+            lo[:n] = np.minimum(np.maximum(lo[:n], -qd_max), hi[:n])
         qd_null = (secondary_velocity(q, self.cons, self.arm.q_home, posture_gain=pc.posture_gain,
                                       limit_gain=pc.limit_gain) if self.arm.n_joints > self.arm.nc else None)
         qd_cmd = resolved_rate(J, self.xdot + self.gamma * dt * u, lo, hi, G=self.cons.G, damping=pc.damping,

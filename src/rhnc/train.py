@@ -162,6 +162,9 @@ def train(cfg: TaskConfig, *, progress: Progress | None = None, resume: "Trained
     import jax.numpy as jnp
     import optax
 
+    from .arms import pin_workspace
+
+    cfg = pin_workspace(cfg)  # a URDF arm's target ball, computed once, is kept in the controller file
     tc = cfg.train
     if tc.dtype == "float64":
         jax.config.update("jax_enable_x64", True)

@@ -183,6 +183,11 @@ class SerialChain:
         T = self._frames(q, ops)[-1]
         return ops.vector([T[i][3] for i in range(3)], q)
 
+    def points(self, q):
+        """Origins ``(..., n + 1, 3)`` of the joint frames and the tool frame, in the base frame."""
+        q, ops = _backend(q)
+        return ops.matrix([[T[r][3] for r in range(3)] for T in self._frames(q, ops)], q)
+
     def jacob0(self, q):
         """Position Jacobian ``(..., 3, n_joints)`` of the tool frame's origin, in the base frame.
 

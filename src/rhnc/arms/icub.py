@@ -22,6 +22,7 @@ import numpy as np
 
 from .._xp import array_namespace
 from .dh import DHChain
+from .reach import IKResult, nearest_reachable, reach_ik
 
 __all__ = ["ICubArm", "icub_left_arm", "ICUB_LEFT_ARM_DH", "H0"]
 
@@ -145,75 +146,14 @@ class ICubArm:
                                maxval=jnp.asarray(self.q_max))
         return q[jnp.argsort(~self.feasible(q), stable=True)[:count]]
 
-    def ik(self, p: np.ndarray, q0: np.ndarray, iterations: int = 200, tol: float = 1e-10) -> np.ndarray:
-        """Joint angles within the constraints whose end effector is nearest ``p``, from the start ``q0``.
-
-        Damped Gauss-Newton steps solved by :func:`rhnc.resolved_rate.resolved_rate`
-        with the constraints as bounds on the step, halved until the distance
-        to ``p`` falls (a local solution; every iterate stays feasible, the
-        feasible set being convex).
-        """
-        from ..resolved_rate import JointConstraints, resolved_rate
-
-        cons = JointConstraints.of_arm(self)
-        q = np.clip(np.asarray(q0, float), self.q_min, self.q_max)
-        err = float(np.linalg.norm(p - self.position(q)))
-        for _ in range(iterations):
-            g = cons.G @ q
-            step = resolved_rate(self.jacob0(q), p - self.position(q), cons.lo - g, cons.hi - g, G=cons.G,
-                                 damping=0.01, speed_max=0.3)
-            for _ in range(8):
-                new_err = float(np.linalg.norm(p - self.position(q + step)))
-                if new_err < err:
-                    break
-                step = 0.5 * step
-            else:
-                break
-            q, gain, err = q + step, err - new_err, new_err
-            if gain < tol:
-                break
-        return q
-
-    def _table(self) -> tuple[np.ndarray, np.ndarray]:
-        """Feasible configurations (a fixed seeded draw) and their end-effector positions: IK starts."""
-        if "table" not in self._memo:
-            q = np.random.default_rng(0).uniform(self.q_min, self.q_max, (8000, self.n_joints))
-            q = q[self.feasible(q)]
-            self._memo["table"] = (q, self.position(q))
-        return self._memo["table"]
+    def ik(self, p: np.ndarray, q0: np.ndarray | None = None) -> IKResult:
+        """Joint angles within the constraints whose end effector is nearest ``p`` (see :func:`~rhnc.arms.reach.reach_ik`)."""
+        return reach_ik(self, p, self._memo, q0)
 
     def project_reachable(self, p: np.ndarray) -> np.ndarray:
-        """The nearest reachable point to ``p`` (``p`` itself when reachable), found numerically.
-
-        Points in the workspace ball are returned at once; others by :meth:`ik`
-        started from the last solution, then (unless that reached ``p``) from
-        the three stored feasible configurations whose end effectors lie
-        nearest ``p``, keeping the best (a local search: a point hidden behind
-        an unreachable region may map to a farther one). The last answers are
-        remembered.
-        """
-        p = np.asarray(p, dtype=float)
-        if np.linalg.norm(p - self.workspace_center) <= self.workspace_radius:
-            return p.copy()
-        answers = self._memo.setdefault("answers", {})
-        key = p.tobytes()
-        if key not in answers:
-            table_q, table_p = self._table()
-            near = np.argsort(np.sum((table_p - p) ** 2, axis=1))[:3]
-            starts = ([self._memo["last_q"]] if "last_q" in self._memo else []) + [table_q[i] for i in near]
-            best, best_err = None, np.inf
-            for q0 in starts:
-                q = self.ik(p, q0)
-                err = float(np.linalg.norm(self.position(q) - p))
-                if err < best_err:
-                    best, best_err = q, err
-                if best_err < 1e-6:
-                    break
-            if len(answers) > 256:
-                answers.clear()
-            answers[key] = p.copy() if best_err < 1e-6 else self.position(best)
-            self._memo["last_q"] = best
-        return answers[key].copy()
+        """The nearest reachable point to ``p`` (``p`` itself when reachable), found numerically
+        (see :func:`~rhnc.arms.reach.nearest_reachable`)."""
+        return nearest_reachable(self, p, self._memo)
 
 
 def icub_left_arm(end_effector: str = "palm") -> ICubArm:

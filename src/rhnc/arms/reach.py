@@ -1,0 +1,139 @@
+"""Reachability of arms without a closed-form inverse: numerical IK, the nearest reachable point, a workspace ball.
+
+Every function takes an arm with the common interface (``position``,
+``jacob0``, ``q_min``/``q_max``, optionally ``coupled_constraints`` and
+``feasible``) and a ``memo`` dict the arm owns (its table of sampled
+configurations and its last answers).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["IKResult", "joint_table", "nearest_reachable", "reach_ik", "solve_ik", "workspace_ball"]
+
+SUCCESS_TOL = 1e-6  # [m]: an IK solution this close to the target reaches it
+
+
+@dataclass(frozen=True)
+class IKResult:
+    """An inverse-kinematics answer: joint angles ``q`` within the constraints, whether they reach the
+    target (``error <= 1e-6 m``) and the remaining distance ``error`` [m]."""
+
+    q: np.ndarray
+    success: bool
+    error: float
+
+
+def solve_ik(arm, p: np.ndarray, q0: np.ndarray, iterations: int = 200, tol: float = 1e-10) -> IKResult:
+    """Joint angles within the constraints whose end effector is nearest ``p``, from the start ``q0``.
+
+    Damped Gauss-Newton steps solved by :func:`rhnc.resolved_rate.resolved_rate`
+    with the constraints as bounds on the step, halved until the distance
+    to ``p`` falls (a local solution; every iterate stays feasible, the
+    feasible set being convex).
+    """
+    from ..resolved_rate import JointConstraints, resolved_rate
+
+    cons = JointConstraints.of_arm(arm)
+    q = np.clip(np.asarray(q0, float), arm.q_min, arm.q_max)
+    err = float(np.linalg.norm(p - arm.position(q)))
+    for _ in range(iterations):
+        g = cons.G @ q
+        step = resolved_rate(arm.jacob0(q), p - arm.position(q), cons.lo - g, cons.hi - g, G=cons.G,
+                             damping=0.01, speed_max=0.3)
+        for _ in range(8):
+            new_err = float(np.linalg.norm(p - arm.position(q + step)))
+            if new_err < err:
+                break
+            step = 0.5 * step
+        else:
+            break
+        q, gain, err = q + step, err - new_err, new_err
+        if gain < tol:
+            break
+    return IKResult(q=q, success=err <= SUCCESS_TOL, error=err)
+
+
+def joint_table(arm, memo: dict, count: int = 8000) -> tuple[np.ndarray, np.ndarray]:
+    """Feasible configurations (a fixed seeded draw, uniform in the joint box) and their end-effector positions."""
+    if "table" not in memo:
+        q = np.random.default_rng(0).uniform(arm.q_min, arm.q_max, (count, arm.n_joints))
+        if hasattr(arm, "feasible"):
+            q = q[arm.feasible(q)]
+        memo["table"] = (q, np.asarray(arm.position(q))[:, :arm.nc])
+    return memo["table"]
+
+
+def reach_ik(arm, p: np.ndarray, memo: dict, q0: np.ndarray | None = None) -> IKResult:
+    """:func:`solve_ik` from ``q0`` (default the last solution), then, unless that reached ``p``, from the
+    three stored configurations whose end effectors lie nearest ``p``: the best answer (a local search)."""
+    p = np.asarray(p, dtype=float)
+    table_q, table_p = joint_table(arm, memo)
+    near = np.argsort(np.sum((table_p - p) ** 2, axis=1))[:3]
+    first = q0 if q0 is not None else memo.get("last_q")
+    starts = ([np.asarray(first, float)] if first is not None else []) + [table_q[i] for i in near]
+    best = None
+    for start in starts:
+        res = solve_ik(arm, p, start)
+        if best is None or res.error < best.error:
+            best = res
+        if best.success:
+            break
+    memo["last_q"] = best.q
+    return best
+
+
+def nearest_reachable(arm, p: np.ndarray, memo: dict) -> np.ndarray:
+    """The nearest reachable point to ``p`` (``p`` itself when reachable), found numerically.
+
+    Points in the workspace ball are returned at once; others by
+    :func:`reach_ik` (a local search: a point hidden behind an unreachable
+    region may map to a farther one). The last answers are remembered.
+    """
+    p = np.asarray(p, dtype=float)
+    if np.linalg.norm(p - arm.workspace_center) <= arm.workspace_radius:
+        return p.copy()
+    answers = memo.setdefault("answers", {})
+    key = p.tobytes()
+    if key not in answers:
+        res = reach_ik(arm, p, memo)
+        if len(answers) > 256:
+            answers.clear()
+        answers[key] = p.copy() if res.success else np.asarray(arm.position(res.q), float)[:arm.nc]
+    return answers[key].copy()
+
+
+def workspace_ball(arm, samples: int = 40000, cells: int = 32, seed: int = 0,
+                   radius_max: float = 0.2) -> tuple[np.ndarray, float]:
+    """A ball ``(center (nc,), radius)`` inside the well-conditioned part of the reachable set, from forward
+    kinematics alone.
+
+    Of ``samples`` configurations drawn uniformly over the feasible joint set,
+    the better-conditioned half (smallest singular value of the position
+    Jacobian above its median) marks the voxels (``cells`` across the largest
+    extent) of a region where the arm is dexterous; its holes closed, the
+    centre is the voxel deepest inside (Euclidean distance transform) and the
+    radius 0.7 of that depth, at most ``radius_max`` [m], so the ball stays
+    clear of the boundary, where the arm is singular or at its limits.
+    """
+    from scipy import ndimage
+
+    q = np.random.default_rng(seed).uniform(arm.q_min, arm.q_max, (samples, arm.n_joints))
+    if hasattr(arm, "feasible"):
+        q = q[arm.feasible(q)]
+    pts = np.asarray(arm.position(q))[:, :arm.nc]
+    s_min = np.linalg.svd(np.asarray(arm.jacob0(q))[:, :arm.nc], compute_uv=False)[:, -1]
+    pts = pts[s_min >= np.median(s_min)]
+    lo, hi = pts.min(0), pts.max(0)
+    h = float((hi - lo).max()) / cells
+    idx = np.floor((pts - lo) / h).astype(int) + 2  # a margin of empty cells around the set
+    grid = np.zeros(tuple(idx.max(0) + 3), dtype=bool)
+    grid[tuple(idx.T)] = True
+    grid = ndimage.binary_fill_holes(ndimage.binary_closing(grid))
+    depth = ndimage.distance_transform_edt(grid)
+    best = np.unravel_index(np.argmax(depth), depth.shape)
+    center = lo + (np.array(best) - 2 + 0.5) * h
+    return center, min(0.7 * float(depth[best] - 0.5) * h, radius_max)

@@ -1,0 +1,410 @@
+"""Any serial chain of a URDF robot model as an rhnc arm.
+
+:func:`from_urdf` reads a URDF (a file, or ``"example-robot-data:<robot>"``
+for a model of the ``example-robot-data`` package) with ``yourdfpy``, without
+its meshes, and keeps the chain of joints from ``base_link`` to ``tip_link``
+as a :class:`~rhnc.arms.chain.SerialChain`: fixed joints and ``locked`` joints
+(held at given values) fold into the link transforms; revolute, continuous
+and prismatic joints about any axis stay. Positions are in metres in the
+base link's frame, joint values in radians (metres for prismatic joints), in
+the order of :attr:`UrdfArm.joint_names` (the chain's order from the base).
+
+Limits: a continuous joint is given ``[-pi, pi]`` (a full turn; every
+position it can reach is reached in it); a joint without a velocity limit is
+given :data:`DEFAULT_QD_MAX` with a warning. Any limit can be overridden.
+"""
+
+from __future__ import annotations
+
+import warnings
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from functools import lru_cache
+from pathlib import Path
+from xml.etree import ElementTree
+
+import numpy as np
+
+from ..errors import InputError
+from .chain import SerialChain
+from .reach import IKResult, nearest_reachable, reach_ik, workspace_ball
+
+__all__ = ["DEFAULT_QD_MAX", "ERD_PREFIX", "UrdfArm", "UrdfError", "from_urdf", "resolve_source", "robot_names"]
+
+ERD_PREFIX = "example-robot-data:"
+DEFAULT_QD_MAX = {"revolute": 2.0, "prismatic": 0.5}  # [rad/s], [m/s]
+_MOVING = {"revolute": "revolute", "continuous": "revolute", "prismatic": "prismatic"}
+
+
+class UrdfError(InputError):
+    """A URDF or a chain request is wrong; ``field`` names the argument at fault (``source``, ``base_link``,
+    ``tip_link``, ``locked``, ``q_home``, ``q_min``, ``q_max``, ``qd_max``, ``tool_offset``)."""
+
+    def __init__(self, field_name: str, message: str):
+        super().__init__(message)
+        self.field = field_name
+
+
+def _robots_dir() -> Path:
+    from importlib.metadata import PackageNotFoundError, distribution
+
+    try:
+        root = Path(distribution("example-robot-data").locate_file("cmeel.prefix/share/example-robot-data/robots"))
+    except PackageNotFoundError:
+        raise UrdfError("source", "example-robot-data is not installed: pip install 'rhnc[robots]'") from None
+    if not root.is_dir():
+        raise UrdfError("source", f"example-robot-data is installed but has no robots directory ({root})")
+    return root
+
+
+def robot_names() -> dict[str, Path]:
+    """The URDF models of the installed ``example-robot-data``: ``{name: path}``, the name the file's stem
+    (``<package>/<stem>`` where two packages share a stem)."""
+    files = sorted(_robots_dir().glob("*/*/*.urdf"))
+    stems = [f.stem for f in files]
+    return {(f.stem if stems.count(f.stem) == 1 else f"{f.parts[-3]}/{f.stem}"): f for f in files}
+
+
+def resolve_source(source: str | Path) -> Path:
+    """The URDF file ``source`` names: a path, or ``"example-robot-data:<robot>"`` (see :func:`robot_names`)."""
+    text = str(source)
+    if text.startswith(ERD_PREFIX):
+        name, names = text[len(ERD_PREFIX):], robot_names()
+        if name not in names:
+            raise UrdfError("source", f"no robot {name!r} in example-robot-data; available: {', '.join(names)}")
+        return names[name]
+    path = Path(text)
+    if not path.is_file():
+        raise UrdfError("source", f"{path}: no such URDF file" + (" (a directory)" if path.is_dir() else ""))
+    return path
+
+
+def _load(path: Path):
+    """The URDF's model (``yourdfpy``), no meshes loaded; any failure to parse is an :class:`UrdfError`."""
+    return _parse(str(path.resolve()), path.stat().st_mtime_ns)
+
+
+@lru_cache(maxsize=32)
+def _parse(path: str, _stamp: int):
+    """:func:`_load`, remembered per file and modification time (configs are validated often)."""
+    try:
+        import yourdfpy
+    except ImportError:
+        raise UrdfError("source", "reading URDF needs yourdfpy: pip install 'rhnc[robots]'") from None
+    try:  # strict XML first: yourdfpy would recover a truncated file
+        tag = ElementTree.parse(path).getroot().tag
+    except (ElementTree.ParseError, OSError) as exc:
+        raise UrdfError("source", f"{path}: not a valid URDF (not well-formed XML: {exc})") from None
+    if tag != "robot":
+        raise UrdfError("source", f"{path}: not a valid URDF (the root element is <{tag}>, not <robot>)")
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            robot = yourdfpy.URDF.load(path, build_scene_graph=False, load_meshes=False,
+                                       build_collision_scene_graph=False, load_collision_meshes=False).robot
+    except Exception as exc:  # noqa: BLE001 - lxml, KeyError, ValueError...: the file is not a URDF we can read
+        raise UrdfError("source", f"{path}: not a valid URDF ({exc.__class__.__name__}: {exc})") from None
+    if not robot.links:
+        raise UrdfError("source", f"{path}: not a valid URDF (no links)")
+    return robot
+
+
+def _tree(robot, where: str) -> tuple[dict, str]:
+    """``({child link: joint}, root link)``; a link with two parents or a cycle (a closed chain) is refused."""
+    links = {link.name for link in robot.links}
+    parent_joint: dict = {}
+    for j in robot.joints:
+        for end in (j.parent, j.child):
+            if end not in links:
+                raise UrdfError("source", f"{where}: joint {j.name!r} refers to the unknown link {end!r}")
+        if j.child in parent_joint:
+            raise UrdfError("source", f"{where}: a closed kinematic chain (link {j.child!r} is the child of joints "
+                                      f"{parent_joint[j.child].name!r} and {j.name!r}); only trees are supported")
+        parent_joint[j.child] = j
+    roots = sorted(links - set(parent_joint))
+    if len(roots) != 1:
+        raise UrdfError("source", f"{where}: a closed kinematic chain (no root link: every link has a parent)" if not roots
+                        else f"{where}: several root links ({', '.join(roots)}); a URDF is one tree")
+    return parent_joint, roots[0]
+
+
+def _path_to(parent_joint: dict, base: str, tip: str) -> list:
+    """The joints from ``base`` down to ``tip``, or ``None`` when ``tip`` does not descend from ``base``."""
+    out, link = [], tip
+    while link != base:
+        if link not in parent_joint:
+            return None
+        out.append(parent_joint[link])
+        link = parent_joint[link].parent
+    return out[::-1]
+
+
+def _check_link(name: str, value: str, links: list[str]) -> None:
+    if value not in links:
+        raise UrdfError(name, f"no link {value!r}; links: {', '.join(links)}")
+
+
+def _default_tip(parent_joint: dict, base: str, links: list[str]) -> str:
+    leaves = [k for k in links if k not in {j.parent for j in parent_joint.values()}
+              and _path_to(parent_joint, base, k) is not None and k != base]
+    if len(leaves) != 1:
+        raise UrdfError("tip_link", f"the chain from {base!r} has {len(leaves)} end links; choose tip_link among: "
+                                    + ", ".join(leaves) if leaves else f"link {base!r} has no child link")
+    return leaves[0]
+
+
+def _per_joint(name: str, values: Mapping[str, float] | None, names: Sequence[str]) -> dict[str, float]:
+    """``values`` checked to name chain joints (``name`` is the argument, for messages)."""
+    values = dict(values or {})
+    for k, v in values.items():
+        if k not in names:
+            raise UrdfError(name, f"no joint {k!r} on the chain; its joints: {', '.join(names)}")
+        if not isinstance(v, (int, float)) or isinstance(v, bool) or not np.isfinite(v):
+            raise UrdfError(name, f"{k}: must be a finite number, got {v!r}")
+    return {k: float(v) for k, v in values.items()}
+
+
+def _limits(j) -> tuple[float, float, float | None]:
+    lim = j.limit
+    if j.type == "continuous":
+        lo, hi = -np.pi, np.pi
+    else:
+        lo, hi = (None, None) if lim is None else (lim.lower, lim.upper)
+        if lo is None or hi is None:
+            raise UrdfError("source", f"joint {j.name!r} ({j.type}) has no lower/upper limit")
+    vel = None if lim is None or lim.velocity is None or not lim.velocity > 0 else float(lim.velocity)
+    return float(lo), float(hi), vel
+
+
+def _tool(tool_offset) -> np.ndarray:
+    T = np.eye(4)
+    if tool_offset is None:
+        return T
+    a = np.asarray(tool_offset, dtype=float)
+    if a.shape == (3,):
+        T[:3, 3] = a
+    elif a.shape == (4, 4):
+        T = a
+    else:
+        raise UrdfError("tool_offset", f"must be a point (3,) or a transform (4, 4) in the tip link's frame, got shape {a.shape}")
+    if not np.all(np.isfinite(T)):
+        raise UrdfError("tool_offset", "must be finite")
+    return T
+
+
+@dataclass(frozen=True, eq=False)
+class UrdfArm:
+    """A serial chain of a URDF as an arm (build it with :func:`from_urdf`).
+
+    Attributes
+    ----------
+    name
+        The robot's name in the URDF.
+    chain
+        The kinematics (:class:`~rhnc.arms.chain.SerialChain`), base link frame to tip (and tool offset).
+    joint_names
+        The moving joints, from the base.
+    q_min, q_max, q_home, qd_max
+        Joint limits, start posture and velocity limits ``(n_joints,)`` [rad, rad/s; m, m/s for prismatic].
+    source, base_link, tip_link, locked
+        Where the chain comes from: URDF file, end links, joints held (name: value).
+    workspace
+        ``(center (3,), radius)`` of a ball inside the reachable set where generated target motions live;
+        ``None``: computed on first use by :func:`~rhnc.arms.reach.workspace_ball` and kept.
+    """
+
+    name: str
+    chain: SerialChain
+    joint_names: tuple[str, ...]
+    q_min: np.ndarray
+    q_max: np.ndarray
+    q_home: np.ndarray
+    qd_max: np.ndarray
+    source: Path
+    base_link: str
+    tip_link: str
+    locked: dict = field(default_factory=dict)
+    workspace: tuple | None = None
+    nc: int = 3
+    coupled_constraints: None = None
+    _memo: dict = field(default_factory=dict, repr=False)
+
+    @property
+    def n_joints(self) -> int:
+        return len(self.joint_names)
+
+    def _ball(self) -> tuple[np.ndarray, float]:
+        if "ball" not in self._memo:
+            c, r = self.workspace if self.workspace is not None else workspace_ball(self)
+            self._memo["ball"] = (np.asarray(c, float), float(r))
+        return self._memo["ball"]
+
+    @property
+    def workspace_center(self) -> np.ndarray:
+        return self._ball()[0].copy()
+
+    @property
+    def workspace_radius(self) -> float:
+        return self._ball()[1]
+
+    def fkine(self, q):
+        """Transform ``(..., 4, 4)`` of the tip (with the tool offset) in the base link's frame (NumPy, JAX, CasADi)."""
+        return self.chain.fkine(q)
+
+    def position(self, q):
+        """Tip position ``(..., 3)`` in the base link's frame (traceable under JAX)."""
+        return self.chain.position(q)
+
+    def jacob0(self, q):
+        """Position Jacobian ``(..., 3, n_joints)`` in the base link's frame."""
+        return self.chain.jacob0(q)
+
+    def link_points(self, q) -> np.ndarray:
+        """Base, joint origins and tip ``(n_joints + 2, 3)``, for drawing the arm."""
+        return np.vstack([self.chain.base[:3, 3], self.chain.points(np.asarray(q, float))])
+
+    def feasible(self, q, tol: float = 1e-9):
+        """Whether ``q`` ``(..., n_joints)`` is within the joint limits."""
+        return np.all((q >= self.q_min - tol) & (q <= self.q_max + tol), axis=-1)
+
+    def sample_joints(self, key, count: int):
+        """``count`` configurations drawn uniformly within the joint limits (JAX, traceable)."""
+        import jax
+        import jax.numpy as jnp
+
+        return jax.random.uniform(key, (count, self.n_joints), minval=jnp.asarray(self.q_min),
+                                  maxval=jnp.asarray(self.q_max))
+
+    def ik(self, p: np.ndarray, q0: np.ndarray | None = None) -> IKResult:
+        """Joint angles within the limits whose tip is nearest ``p`` (see :func:`~rhnc.arms.reach.reach_ik`)."""
+        return reach_ik(self, p, self._memo, q0)
+
+    def project_reachable(self, p: np.ndarray) -> np.ndarray:
+        """The nearest reachable point to ``p`` (see :func:`~rhnc.arms.reach.nearest_reachable`)."""
+        return nearest_reachable(self, p, self._memo)
+
+
+def from_urdf(source: str | Path, base_link: str | None = None, tip_link: str | None = None,
+              locked: Mapping[str, float] | None = None, tool_offset=None, *,
+              q_home: Sequence[float] | Mapping[str, float] | None = None, q_min: Mapping[str, float] | None = None,
+              q_max: Mapping[str, float] | None = None, qd_max: Mapping[str, float] | None = None,
+              workspace: tuple | None = None) -> UrdfArm:
+    """The serial chain of a URDF from ``base_link`` to ``tip_link`` as an arm.
+
+    Parameters
+    ----------
+    source
+        A ``.urdf`` file, or ``"example-robot-data:<robot>"`` (e.g. ``"example-robot-data:panda"``).
+    base_link, tip_link
+        The chain's ends; defaults: the root link, and the only end link below ``base_link``.
+    locked
+        Chain joints held at a value (``{"torso_pitch": 0.0}``): they fold into the link transforms.
+    tool_offset
+        A point ``(3,)`` or a transform ``(4, 4)`` in the tip link's frame [m]: the end effector.
+    q_home
+        Start posture, in the order of ``joint_names`` or by name (default the middle of the limits).
+    q_min, q_max, qd_max
+        Limits overriding the URDF's, by joint name.
+    workspace
+        ``(center, radius)`` of the target ball, when known (default: computed on first use).
+
+    Raises
+    ------
+    UrdfError
+        (an :class:`~rhnc.errors.InputError`) naming the argument at fault: an unreadable or malformed
+        URDF, a closed chain, an unknown link or joint (the existing ones are listed), several candidate
+        tips (named), a locked value or home posture outside the limits.
+
+    Examples
+    --------
+    >>> arm = from_urdf("example-robot-data:panda", tip_link="panda_hand")  # doctest: +SKIP
+    >>> arm.joint_names[0], arm.n_joints  # doctest: +SKIP
+    ('panda_joint1', 7)
+    """
+    path = resolve_source(source)
+    robot = _load(path)
+    parent_joint, root = _tree(robot, str(path))
+    links = [link.name for link in robot.links]
+    base = root if base_link is None else base_link
+    _check_link("base_link", base, links)
+    tip = _default_tip(parent_joint, base, links) if tip_link is None else tip_link
+    _check_link("tip_link", tip, links)
+    path_joints = _path_to(parent_joint, base, tip)
+    if path_joints is None:
+        raise UrdfError("tip_link", f"link {tip!r} is not below {base!r} in the URDF tree "
+                                    f"(the links below {base!r}: "
+                        + ", ".join(k for k in links if k != base and _path_to(parent_joint, base, k) is not None) + ")")
+    for j in path_joints:
+        if j.type not in _MOVING and j.type != "fixed":
+            raise UrdfError("source", f"joint {j.name!r} is {j.type}; a chain holds revolute, continuous, "
+                                      "prismatic and fixed joints")
+    chain_names = [j.name for j in path_joints if j.type in _MOVING]
+    held = _per_joint("locked", locked, chain_names)
+    for j in path_joints:
+        if j.type in _MOVING and j.name not in held and j.mimic is not None:
+            raise UrdfError("locked", f"joint {j.name!r} mimics {j.mimic.joint!r}; lock it (mimic joints are not supported)")
+    moving = [j for j in path_joints if j.type in _MOVING and j.name not in held]
+    if not moving:
+        raise UrdfError("tip_link", f"no moving joint between {base!r} and {tip!r}")
+    names = [j.name for j in moving]
+
+    # Fold fixed and locked joints: each moving joint's origin is the product since the previous moving joint.
+    T, origins, kinds, axes, bounds, missing_vel = np.eye(4), [], [], [], [], []
+    for j in path_joints:
+        T = T @ np.asarray(j.origin if j.origin is not None else np.eye(4), float)
+        if j.type == "fixed":
+            continue
+        kind, axis = _MOVING[j.type], np.asarray(j.axis if j.axis is not None else [1.0, 0.0, 0.0], float)
+        if not np.linalg.norm(axis) > 1e-9:
+            raise UrdfError("source", f"joint {j.name!r} has a zero axis")
+        axis = axis / np.linalg.norm(axis)
+        lo, hi, vel = _limits(j)
+        if j.name in held:
+            v = held[j.name]
+            if not lo - 1e-12 <= v <= hi + 1e-12:
+                raise UrdfError("locked", f"{j.name} = {v:g} is outside its limits [{lo:g}, {hi:g}]")
+            one = SerialChain(origins=np.eye(4)[None], kinds=(kind,), axes=axis[None])
+            T = T @ one.fkine(np.array([v]))
+            continue
+        origins.append(T)
+        kinds.append(kind)
+        axes.append(axis)
+        T = np.eye(4)
+        if vel is None:
+            missing_vel.append(j.name)
+            vel = DEFAULT_QD_MAX[kind]
+        bounds.append((lo, hi, vel))
+    if missing_vel:
+        warnings.warn(f"{path.name}: no velocity limit for {', '.join(missing_vel)}; using "
+                      f"{DEFAULT_QD_MAX['revolute']} rad/s ({DEFAULT_QD_MAX['prismatic']} m/s prismatic)",
+                      stacklevel=2)
+    lo, hi, vel = (np.array(c) for c in zip(*bounds))
+    for arg, override, arr in (("q_min", q_min, lo), ("q_max", q_max, hi), ("qd_max", qd_max, vel)):
+        for k, v in _per_joint(arg, override, names).items():
+            arr[names.index(k)] = v
+    if np.any(vel <= 0):
+        raise UrdfError("qd_max", f"velocity limits must be > 0, got {dict(zip(names, vel.tolist()))}")
+    if np.any(lo >= hi):
+        bad = [k for k, a, b in zip(names, lo, hi) if a >= b]
+        raise UrdfError("q_min", f"lower limit not below the upper one for {', '.join(bad)}")
+    home = _home(q_home, names, lo, hi)
+    chain = SerialChain(origins=np.stack(origins), kinds=tuple(kinds), axes=np.stack(axes), tool=T @ _tool(tool_offset))
+    return UrdfArm(name=robot.name or path.stem, chain=chain, joint_names=tuple(names), q_min=lo, q_max=hi,
+                   q_home=home, qd_max=vel, source=path, base_link=base, tip_link=tip, locked=held, workspace=workspace)
+
+
+def _home(q_home, names: list[str], lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    if q_home is None:
+        return 0.5 * (lo + hi)
+    if isinstance(q_home, Mapping):
+        home = 0.5 * (lo + hi)
+        for k, v in _per_joint("q_home", q_home, names).items():
+            home[names.index(k)] = v
+    else:
+        home = np.asarray(q_home, dtype=float)
+        if home.shape != (len(names),) or not np.all(np.isfinite(home)):
+            raise UrdfError("q_home", f"must be {len(names)} finite values (joints {', '.join(names)}), got {q_home!r}")
+    out = [f"{k} = {v:g} not in [{a:g}, {b:g}]" for k, v, a, b in zip(names, home, lo, hi) if not a <= v <= b]
+    if out:
+        raise UrdfError("q_home", "must be inside the joint limits: " + "; ".join(out))
+    return home
