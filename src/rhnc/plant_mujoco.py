@@ -1,4 +1,5 @@
-"""A physics plant: the arm as a MuJoCo model generated from its DH table, joints driven by velocity loops.
+"""A physics plant: the arm as a MuJoCo model generated from its DH table (or read from its URDF), joints
+driven by velocity loops.
 
 :func:`arm_mjcf` writes the MJCF of a DH arm (one body per link, the body
 frame of link ``i`` being DH frame ``i`` turned by ``q_i``, so MuJoCo's
@@ -120,7 +121,7 @@ class MujocoPlant:
     Parameters
     ----------
     arm
-        A DH arm (see :func:`arm_mjcf`).
+        A DH arm (see :func:`arm_mjcf`) or a URDF arm (its own file, see :func:`rhnc.mujoco_urdf.urdf_model`).
     dt
         Control period [s]; the physics runs ``round(dt / timestep)`` steps per period.
     tau
@@ -150,9 +151,17 @@ class MujocoPlant:
         self.arm, self.dt, self.delay = arm, dt, delay
         self._ref_lo, self._ref_hi = arm.q_min + soft_limit, arm.q_max - soft_limit
         self.substeps = max(1, int(round(dt / timestep)))
-        self.model = mujoco.MjModel.from_xml_string(arm_mjcf(arm, timestep=dt / self.substeps,
-                                                             gravity_compensation=gravity_compensation))
+        if hasattr(arm, "source"):  # a URDF arm: the robot's own file
+            from .mujoco_urdf import urdf_model
+
+            self.model, base = urdf_model(arm, timestep=dt / self.substeps, gravity_compensation=gravity_compensation)
+        else:
+            self.model, base = mujoco.MjModel.from_xml_string(arm_mjcf(arm, timestep=dt / self.substeps,
+                                                                       gravity_compensation=gravity_compensation)), 0
         self.data = mujoco.MjData(self.model)
+        mujoco.mj_kinematics(self.model, self.data)
+        # the arm's base frame in MuJoCo's world (the identity but for a URDF's base link below its root)
+        self._base_R, self._base_p = self.data.xmat[base].reshape(3, 3).copy(), self.data.xpos[base].copy()
         self._ee = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_SITE, "ee")
         self.tau = max(tau, 5.0 * dt / self.substeps)
         self._set_gains(5.0 / self.tau)
@@ -214,9 +223,9 @@ class MujocoPlant:
         return np.sum(list(self.queue), axis=0) if self.queue else np.zeros(self.arm.n_joints)
 
     def ee_position(self) -> np.ndarray:
-        """End-effector position ``(3,)`` in the root frame, as MuJoCo computes it (z = 0 for the planar arm)."""
+        """End-effector position ``(3,)`` in the arm's base frame, as MuJoCo computes it (z = 0 for the planar arm)."""
         self._mj.mj_kinematics(self.model, self.data)
-        return self.data.site_xpos[self._ee].copy()
+        return self._base_R.T @ (self.data.site_xpos[self._ee] - self._base_p)
 
     def ee_jacobian(self) -> np.ndarray:
         """Position Jacobian ``(3, n_joints)`` of the end-effector site, as MuJoCo computes it."""
@@ -225,4 +234,4 @@ class MujocoPlant:
         mj.mj_comPos(self.model, self.data)
         jacp = np.zeros((3, self.model.nv))
         mj.mj_jacSite(self.model, self.data, jacp, None, self._ee)
-        return jacp
+        return self._base_R.T @ jacp
