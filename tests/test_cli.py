@@ -104,9 +104,10 @@ def test_entry_point_runs_in_a_fresh_process(tmp_path):
     assert res.stderr.strip() == f"rhnc: error: {tmp_path / 'none.npz'}: no such controller file"
 
 
-def test_demo_smoke(tmp_path):
+def test_demo_smoke(tmp_path, capsys):
     out = tmp_path / "demo"
     assert main(["demo", "-o", str(out), "--steps", "30"]) == 0
+    assert capsys.readouterr().out.strip().splitlines()[-1] == f"play with it in the browser: rhnc serve {out / 'planar_track.npz'}"
     summary = json.loads((out / "summary.json").read_text())
     assert set(summary) == {"random_accel", "turns", "jumps", "lissajous", "static"}
     assert all(m["joint_limit_violations"] == 0 for m in summary.values())

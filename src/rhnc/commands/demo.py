@@ -59,4 +59,5 @@ def run(args) -> int:
               f"violations {m['joint_limit_violations']}  {m['step_time_us_median']:.1f} us/step")
     write_json(summary, out / "summary.json")
     print(f"figures in {out}/<motion>/tracking.png, animation {out}/{cfg.track.target}/tracking.gif")
+    print(f"play with it in the browser: rhnc serve {path}")
     return 0

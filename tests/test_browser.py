@@ -1,0 +1,223 @@
+"""The page in a real browser (headless Chromium via Playwright): the JavaScript loop against the Python one.
+
+Needs the system's Chromium (``apt-get install -y chromium``) and ``playwright``
+(``pip install 'rhnc[browser]'``); without them these tests fail saying so.
+"""
+
+import csv
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from rhnc.arms import arm_for
+from rhnc.config import load_config, with_overrides
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="module")
+def controllers(tmp_path_factory):
+    """Planar and iCub tracking controllers trained on a tiny budget: ``{name: path}``."""
+    from rhnc.io import save_controller
+    from rhnc.train import train
+
+    out = tmp_path_factory.mktemp("browser")
+    budget = {"train.steps": 300, "train.eval_every": 100, "train.validation": 512}
+    planar = with_overrides(load_config(ROOT / "configs/planar_track.toml"), budget)
+    icub = with_overrides(load_config(ROOT / "configs/icub_track.toml"), {**budget, "train.steps": 200, "train.batch": 64})
+    return {"planar": save_controller(out / "planar.npz", train(planar)),
+            "icub": save_controller(out / "icub.npz", train(icub))}
+
+
+@pytest.fixture(scope="module")
+def served(controllers):
+    from rhnc.serve import load_served, make_server, routes
+
+    ctrls = load_served([str(p) for p in controllers.values()])
+    srv = make_server(routes(ctrls), port=0)
+    srv.serve_in_thread()
+    yield srv, dict(ctrls)
+    srv.shutdown()
+    srv.server_close()
+
+
+@pytest.fixture(scope="module")
+def page(served):
+    from rhnc.browser import browser_page
+
+    with browser_page(served[0].url) as (pg, messages):
+        pg.evaluate("rhnc.pause()")
+        yield pg, messages
+    assert messages == []
+
+
+def _states(ctrl, rng, count=10_000):
+    """Typical states (the training scale, some shrunk to tiny errors) and extreme ones (huge, tiny, 0, inf, NaN)."""
+    x = rng.normal(size=(count, ctrl.n)) / ctrl.scale[0]
+    x[: count // 4] *= 10.0 ** rng.uniform(-6, 0, (count // 4, 1))
+    ext, pick = x[count // 2:], rng.uniform(size=(count - count // 2, ctrl.n))
+    huge = 10.0 ** rng.uniform(-300, 300, ext.shape) * rng.choice([-1.0, 1.0], ext.shape)
+    ext[pick < 0.3] = huge[pick < 0.3]
+    ext[(pick > 0.90) & (pick <= 0.92)] = 0.0
+    ext[(pick > 0.92) & (pick <= 0.94)] = -np.inf
+    ext[(pick > 0.94) & (pick <= 0.97)] = np.inf
+    ext[pick > 0.97] = np.nan
+    return x
+
+
+def test_the_page_loads_without_console_errors(page):
+    pg, messages = page
+    assert pg.evaluate("rhnc.controllers()") == ["planar", "icub"]
+    st = pg.evaluate("rhnc.state()")
+    assert set(st) >= {"t", "target", "ee", "q", "error_m"} and len(st["q"]) == 2
+    assert messages == []
+
+
+@pytest.mark.parametrize("name", ["planar", "icub"])
+def test_control_agrees_with_the_numpy_runtime(page, served, name):
+    from rhnc.browser import js_control
+
+    pg, _ = page
+    ctrl = served[1][name]
+    pg.evaluate("(n) => rhnc.load(n)", name)
+    x = _states(ctrl, np.random.default_rng(3))
+    u_js, u_py = js_control(pg, x), np.array([ctrl.control(row) for row in x])
+    bad = ~np.isfinite(x).all(axis=1)
+    assert bad.sum() > 1000 and np.all(u_js[bad] == 0.0) and np.all(u_py[bad] == 0.0)
+    # Relative to |u|, floored at 1e-3 U: components near 0 come out of cancelling sums, where rounding
+    # alone (NumPy's batch path against its single-state one) differs by more than 1e-12 of |u|.
+    np.testing.assert_array_less(np.abs(u_js - u_py), 1e-12 * np.maximum(np.abs(u_py), 1e-3 * ctrl.u_max))
+
+
+def _track(controller, target_fn, nc, tmp_path):
+    """``rhnc track`` on a 10 s CSV target; returns the resampled target and its trajectory.csv columns."""
+    from rhnc.cli import main
+    from rhnc.targets import load_target_csv, resample
+
+    path = tmp_path / "target.csv"
+    with open(path, "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["t", "x", "y", "z"][: nc + 1])
+        for t in np.linspace(0.0, 10.0, 201):
+            w.writerow([repr(float(t)), *map(repr, target_fn(t).tolist())])
+    assert main(["track", str(controller), "--target-file", str(path), "--noise", "0", "-o", str(tmp_path / "run")]) == 0
+    times, pos = load_target_csv(path, nc)
+    data = np.genfromtxt(tmp_path / "run" / "trajectory.csv", delimiter=",", names=True)
+    return resample(times, pos, 0.02), data
+
+
+@pytest.mark.parametrize("name", ["planar", "icub"])
+def test_closed_loop_follows_rhnc_track(page, served, controllers, name, tmp_path):
+    from rhnc.browser import js_closed_loop
+
+    pg, _ = page
+    arm = arm_for(served[1][name].config)
+    c, r = arm.workspace_center, arm.workspace_radius
+    if name == "planar":  # a Lissajous path that leaves the reachable set (the projection acts)
+        fn = lambda t: c + np.array([2.2 * r * np.sin(0.9 * t), 2.0 * r * np.sin(1.3 * t + 0.4)])
+    else:  # inside the workspace ball, then a second out of it (the projection's search acts)
+        fn = lambda t: c + (0.8 * r if t < 9.0 else 1.6 * r) * np.array(
+            [np.cos(1.1 * t), np.sin(1.1 * t), 0.5 * np.sin(1.7 * t)])
+    target, data = _track(controllers[name], fn, arm.nc, tmp_path)
+    js = js_closed_loop(pg, name, target)
+    axes = "xyz"[: arm.nc]
+    ee = np.stack([data[f"ee_{a}"] for a in axes], axis=1)
+    assert len(ee) == len(js["ee"]) == 501
+    np.testing.assert_allclose(js["t"], data["t"], atol=1e-9)
+    assert np.abs(js["ee"] - ee).max() < 1e-6  # trajectory.csv holds 9 significant digits
+    np.testing.assert_allclose(js["q"], np.stack([data[f"q{i + 1}"] for i in range(arm.n_joints)], 1), atol=1e-6)
+    if name == "planar":
+        assert np.abs(js["goal"] - target).max() > 0.01  # the targets did leave the reachable set
+
+
+def test_set_target_reachable_is_reached_within_2_s(page, served):
+    pg, _ = page
+    arm = arm_for(served[1]["planar"].config)
+    pg.evaluate("rhnc.load('planar')")
+    point = [0.15, 0.14]
+    assert arm.is_reachable(np.array(point))
+    pg.evaluate("(p) => rhnc.setTarget(...p)", point)
+    errors = [pg.evaluate("rhnc.step(5)")["error_m"] for _ in range(20)]  # 100 steps = 2 s
+    st = pg.evaluate("rhnc.state()")
+    assert st["t"] == pytest.approx(2.0) and st["target"] == point and errors[0] > 0.02
+    assert errors[-1] < 2e-3 and np.linalg.norm(np.subtract(st["ee"], point)) < 2e-3
+
+
+def test_set_target_3d_closes_in(page, served):
+    """The iCub controller of the fixture is trained for seconds: it closes in, slower than a trained one."""
+    pg, _ = page
+    arm = arm_for(served[1]["icub"].config)
+    pg.evaluate("rhnc.load('icub')")
+    home = arm.position(arm.q_home)
+    point = (home + 0.3 * (arm.workspace_center - home)).tolist()
+    pg.evaluate("(p) => rhnc.setTarget(...p)", point)
+    errors = [pg.evaluate("rhnc.step(10)")["error_m"] for _ in range(10)]
+    assert errors[0] > 0.01 and np.all(np.diff(errors) < 0) and errors[-1] < 0.15 * errors[0]
+    assert pg.evaluate("rhnc.state()")["target"] == point
+
+
+def test_an_unreachable_target_brings_the_arm_to_its_nearest_reachable_point(page, served):
+    pg, _ = page
+    arm = arm_for(served[1]["planar"].config)
+    pg.evaluate("rhnc.load('planar')")
+    far = np.array([0.40, 0.30])
+    pg.evaluate("(p) => rhnc.setTarget(...p)", far.tolist())
+    st = pg.evaluate("rhnc.step(150)")
+    assert np.linalg.norm(np.subtract(st["ee"], arm.project_reachable(far))) < 2e-3
+    assert st["error_m"] > 0.15  # still far from the target itself
+
+
+def test_mouse_moves_over_the_canvas_move_the_target(page):
+    pg, _ = page
+    pg.evaluate("rhnc.load('planar')")
+    for p in ([0.16, 0.05], [0.10, 0.18]):
+        x, y = pg.evaluate("(p) => rhnc.canvasPoint(p)", p)
+        pg.mouse.move(x, y, steps=4)
+        np.testing.assert_allclose(pg.evaluate("rhnc.state()")["target"], p, atol=1e-3)  # a pixel is under 1 mm
+    pg.evaluate("rhnc.pause(false)")  # in real time the arm now follows the mouse
+    pg.wait_for_function("rhnc.state().error_m < 0.002", timeout=20_000)
+    pg.evaluate("rhnc.pause()")
+    box = pg.locator("#arm").bounding_box()
+    pg.mouse.move(box["x"] + 2, box["y"] + 2)  # the canvas corner: the target is clamped to the drawing's inner box
+    corner = pg.evaluate("(p) => rhnc.canvasPoint(p)", pg.evaluate("rhnc.state()")["target"])
+    np.testing.assert_allclose(corner, [box["x"] + 18, box["y"] + 18], atol=0.5)
+
+
+def test_mouse_in_a_3d_pane_moves_the_target_in_its_plane(page):
+    pg, _ = page
+    pg.evaluate("rhnc.load('icub')")
+    before = pg.evaluate("rhnc.state()")["target"]
+    want = [before[0], -0.15, 0.10]  # the pane seen from behind shows (y, z)
+    x, y = pg.evaluate("(p) => rhnc.canvasPoint(p, 0)", want)
+    pg.mouse.move(x, y, steps=3)
+    np.testing.assert_allclose(pg.evaluate("rhnc.state()")["target"], want, atol=1.5e-3)
+    want2 = [-0.22, want[1], want[2]]  # the pane seen from above shows (y, x)
+    x, y = pg.evaluate("(p) => rhnc.canvasPoint(p, 1)", want2)
+    pg.mouse.move(x, y)  # one jump: a path through the first pane would move z on the way
+    np.testing.assert_allclose(pg.evaluate("rhnc.state()")["target"], want2, atol=1.5e-3)
+
+
+@pytest.mark.parametrize("name", ["planar", "icub"])
+def test_screenshot(page, name):
+    pg, _ = page
+    pg.evaluate("(n) => rhnc.load(n)", name)
+    pg.evaluate("rhnc.source('lissajous')")
+    pg.evaluate("rhnc.step(150)")
+    out = ROOT / "out" / f"browser_{name}.png"
+    out.parent.mkdir(exist_ok=True)
+    pg.screenshot(path=str(out))
+    assert out.stat().st_size > 20_000
+
+
+@pytest.mark.parametrize("path", ["/../README.md", "/..%2f..%2fetc%2fpasswd", "/controllers/", "/src/rhnc/serve.py", "/x.js"])
+def test_paths_outside_the_served_files_are_404(page, served, path):
+    pg, messages = page
+    seen = len(messages)
+    status = pg.evaluate("(p) => fetch(p).then((r) => r.status)", path)
+    assert status == 404
+    pg.wait_for_timeout(50)  # the console reports the failed load; expected here, so taken off the list
+    assert all("404" in m for m in messages[seen:])
+    del messages[seen:]
+    res = pg.context.request.get(served[0].url.rstrip("/") + path)
+    assert res.status == 404
