@@ -2,17 +2,18 @@
 
 ``n_joints``, ``nc`` (task-space dimension), ``q_min``/``q_max`` (rad, arrays
 ``(n_joints,)``), ``q_home``, ``position(q) -> (nc,)`` and ``jacob0(q) -> (nc,
-n_joints)`` (NumPy or JAX inputs), ``fkine(q) -> (4, 4)`` homogeneous transform
+n_joints)`` (NumPy or JAX inputs, batched over leading axes of ``q``), ``fkine(q) -> (4, 4)`` homogeneous transform
 of the end effector in the arm's base frame, ``project_reachable(p)`` (the
 nearest reachable point), and ``workspace_center``/``workspace_radius`` (a ball
 inside the reachable set where generated target motions live).
 """
 
+from .chain import SerialChain, chain_of
 from .dh import DHChain
 from .icub import ICubArm, icub_left_arm
 from .planar import PlanarArm, planar_arm
 
-__all__ = ["PlanarArm", "planar_arm", "DHChain", "ICubArm", "icub_left_arm", "make_arm", "arm_for"]
+__all__ = ["DHChain", "ICubArm", "PlanarArm", "SerialChain", "arm_for", "chain_of", "icub_left_arm", "make_arm", "planar_arm"]
 
 
 def make_arm(name: str, **kwargs):
