@@ -17,7 +17,7 @@ from .errors import RhncError
 __all__ = ["main", "COMMANDS"]
 
 # Each module in rhnc.commands defines register(subparsers); the order is the one --help shows.
-COMMANDS = ("train", "track", "demo", "export", "bench", "minjerk")
+COMMANDS = ("train", "track", "demo", "export", "bench", "minjerk", "sweep")
 
 
 class _Parser(argparse.ArgumentParser):

@@ -21,7 +21,7 @@ from .errors import ConfigError
 __all__ = [
     "TaskSection", "DynamicsSection", "CostSection", "BoundsSection", "SamplingSection",
     "PolicySection", "TrainSection", "PlantSection", "EstimatorSection", "TrackSection", "FaultsSection",
-    "TaskConfig", "load_config", "config_from_dict", "config_to_dict", "with_overrides",
+    "TaskConfig", "load_config", "config_from_dict", "config_to_dict", "check_field", "with_overrides",
 ]
 
 
@@ -300,14 +300,29 @@ def config_to_dict(cfg: TaskConfig) -> dict[str, dict[str, Any]]:
     return data
 
 
+def check_field(key: str) -> None:
+    """Refuse a dotted field name such as ``"policy.hidden"`` that names no config field.
+
+    Raises
+    ------
+    ConfigError
+        Naming the key and what is allowed in its place.
+    """
+    section, _, name = key.partition(".")
+    if section not in _SECTIONS or not name:
+        raise ConfigError(f"{key}: unknown field; use section.field, sections: {', '.join(_SECTIONS)}")
+    known = [f.name for f in fields(_SECTIONS[section])]
+    if name not in known:
+        raise ConfigError(f"{key}: unknown field; allowed in [{section}]: {', '.join(known)}")
+
+
 def with_overrides(cfg: TaskConfig, overrides: Mapping[str, Any]) -> TaskConfig:
     """A new validated config with dotted fields replaced, e.g. ``{"train.steps": 100}``; ``None`` values are skipped."""
     data = config_to_dict(cfg)
     for key, value in overrides.items():
         if value is None:
             continue
+        check_field(key)
         section, _, name = key.partition(".")
-        if section not in data or not name:
-            raise ConfigError(f"{key}: unknown field; use section.field, sections: {', '.join(_SECTIONS)}")
         data[section][name] = value
     return config_from_dict(data)
