@@ -246,18 +246,25 @@ class JointProblem:
         return self.state(q, qd, e, w)
 
     def pinv_command(self, x, gain: float, damping: float = 0.01):
-        """A simple law: ``clip(J(q)^# (gain e + w), -U, U)`` (damped least squares), ``x (..., n)`` -> ``(..., nq)``.
+        """A simple law: ``J(q)^# (gain e + w)`` (damped least squares), clipped per joint to ``+-U`` and so
+        that the next joint angles stay inside the barrier's margin; ``x (..., n)`` -> ``(..., nq)``.
 
         The reference the trained networks must beat, and the law whose rollouts set the input scaling.
         """
         xp = array_namespace(x)
-        q, _, e, w = self.split(x)
+        q, qd, e, w = self.split(x)
         J = self.arm.jacob0(q)
         v = (gain * e + w)[..., None]
         JJt = J @ xp.swapaxes(J, -1, -2) + damping**2 * xp.eye(self.nc).reshape((1,) * (J.ndim - 2) + (self.nc, self.nc))
         u = (xp.swapaxes(J, -1, -2) @ xp.linalg.solve(JJt, v))[..., 0]
+        # q' = z + (dt - tau a) u with z where the servo's lag carries the joints on its own
+        gain_u = self.dt - self.tau * self.lag
+        z = q + self.tau * self.lag * qd if self.tau > 0 else q
+        margin = self.d_lim[:self.nq]
+        hi = (_lead(self.arm.q_max - margin, z) - z) / gain_u
+        lo = xp.minimum((_lead(self.arm.q_min + margin, z) - z) / gain_u, hi)
         U = _lead(self.u_max, u)
-        return xp.clip(u, -U, U)
+        return xp.clip(xp.clip(u, lo, hi), -U, U)
 
     def rollout_law(self, law, x0):
         """Closed loop of a time-invariant ``law(x) -> u`` from ``x0`` ``(..., n)``: states ``(..., T+1, n)``, commands ``(..., T, m)``."""

@@ -13,6 +13,7 @@ frame.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -88,8 +89,24 @@ class DHChain:
         return self.frames(q, links)[..., -1, :, :]
 
     def position(self, q, links: int | None = None):
-        """Origin ``(..., 3)`` of frame ``links`` (default the last)."""
-        return self.fkine(q, links)[..., :3, 3]
+        """Origin ``(..., 3)`` of frame ``links`` (default the last).
+
+        The same product as :meth:`fkine`, written out entry by entry (rotation ``R`` and origin ``p``,
+        ``p += R (a cos, a sin, d)``, ``R = R Rz(theta) Rx(alpha)``) on arrays of the batch shape: under
+        JAX the whole chain fuses into a few elementwise kernels instead of many tiny batched matrix
+        products, which makes training through the kinematics tens of times faster.
+        """
+        xp = array_namespace(q)
+        R = [[float(v) for v in row[:3]] for row in np.asarray(self.base)[:3]]
+        p = [float(v) for v in np.asarray(self.base)[:3, 3]]
+        for i in range(self.n if links is None else links):
+            th = q[..., i] + self.offset[i]
+            c, s = xp.cos(th), xp.sin(th)
+            ca, sa, a, d = math.cos(self.alpha[i]), math.sin(self.alpha[i]), float(self.a[i]), float(self.d[i])
+            p = [p[r] + a * (R[r][0] * c + R[r][1] * s) + d * R[r][2] for r in range(3)]
+            M = ((c, -s * ca, s * sa), (s, c * ca, -c * sa), (0.0, sa, ca))  # Rz(theta) Rx(alpha)
+            R = [[R[r][0] * M[0][j] + R[r][1] * M[1][j] + R[r][2] * M[2][j] for j in range(3)] for r in range(3)]
+        return xp.stack([xp.asarray(v) + 0.0 * q[..., 0] for v in p], axis=-1)
 
     def jacob0(self, q, links: int | None = None):
         """Position Jacobian ``(..., 3, n)`` of frame ``links``'s origin: ``z_i x (p - o_i)``, zero beyond ``links``."""
