@@ -26,10 +26,9 @@ from _common import RESULTS, write_result  # noqa: E402
 
 from rhnc.arms import planar_arm  # noqa: E402
 from rhnc.config import load_config, with_overrides  # noqa: E402
-from rhnc.io import save_controller  # noqa: E402
 from rhnc.bench import closed_loop_cost  # noqa: E402
 from rhnc.problem import build_problem  # noqa: E402
-from rhnc.runtime import load  # noqa: E402
+from rhnc.runtime import Controller  # noqa: E402
 from rhnc.simulate import Loop, simulate  # noqa: E402
 from rhnc.targets import generate_motion  # noqa: E402
 from rhnc.train import train  # noqa: E402
@@ -42,10 +41,7 @@ SETTLE_S = 2.0
 
 
 def controller_for(cfg, steps: int):
-    path = save_controller(RESULTS / f"_faults_{cfg.dynamics.delay_steps}.npz", train(with_overrides(cfg, {"train.steps": steps})))
-    ctrl = load(path)
-    path.unlink()
-    return ctrl
+    return Controller.from_trained(train(with_overrides(cfg, {"train.steps": steps})))
 
 
 def run_scenario(ctrl, cfg, arm, seeds, *, motions=MOTIONS, center=None, radius=None, q0=None):

@@ -20,8 +20,7 @@ from _common import RESULTS, write_result  # noqa: E402
 
 from rhnc.arms import planar_arm  # noqa: E402
 from rhnc.config import load_config, with_overrides  # noqa: E402
-from rhnc.io import save_controller  # noqa: E402
-from rhnc.runtime import load  # noqa: E402
+from rhnc.runtime import Controller  # noqa: E402
 from rhnc.simulate import simulate  # noqa: E402
 from rhnc.targets import MOTIONS, target_trajectory  # noqa: E402
 from rhnc.train import train  # noqa: E402
@@ -82,9 +81,7 @@ def main() -> None:
     # Closed-loop tracking with the shipped task at its default budget.
     cfg = base if not args.quick else with_overrides(base, {"train.steps": 1000})
     tr = train(cfg)
-    ctrl_path = save_controller(RESULTS / "planar_track.npz.tmp", tr)
-    ctrl = load(ctrl_path)
-    ctrl_path.unlink()
+    ctrl = Controller.from_trained(tr)
     arm = planar_arm()
     tracking = {}
     for kind in MOTIONS:

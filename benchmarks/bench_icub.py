@@ -38,7 +38,7 @@ from rhnc.arms import icub_left_arm  # noqa: E402
 from rhnc.config import load_config, with_overrides  # noqa: E402
 from rhnc.io import save_controller  # noqa: E402
 from rhnc.resolved_rate import JointConstraints, constraint_velocity_bounds, resolved_rate  # noqa: E402
-from rhnc.runtime import load  # noqa: E402
+from rhnc.runtime import Controller  # noqa: E402
 from rhnc.simulate import LIMIT_MARGIN, make_plant, simulate  # noqa: E402
 from rhnc.targets import MOTIONS, target_trajectory  # noqa: E402
 from rhnc.train import train  # noqa: E402
@@ -223,8 +223,8 @@ def main() -> None:
     n = args.targets or (100 if args.quick else 1000)
     seeds = args.seeds or (1 if args.quick else 3)
     trained = train(base)
-    path = save_controller(Path(__file__).resolve().parent / "results" / "icub_controller.npz", trained)
-    ctrl = load(path)
+    save_controller(Path(__file__).resolve().parent / "results" / "icub_controller.npz", trained)
+    ctrl = Controller.from_trained(trained)
     print(f"trained {trained.steps_done} steps in {trained.wall_time_s:.1f} s", flush=True)
     arm = icub_left_arm(base.task.end_effector)
     cfgs = {name: with_overrides(base, {"plant.model": name}) for name in PLANTS}

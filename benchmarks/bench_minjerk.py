@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import argparse
 import sys
-import tempfile
 import time
 from pathlib import Path
 
@@ -49,14 +48,13 @@ def stats(values: np.ndarray) -> dict:
     return {"mean": float(values.mean()), "p99": float(np.quantile(values, 0.99)), "max": float(values.max())}
 
 
-def evaluate(trained, starts: np.ndarray, goals: np.ndarray, workdir: Path) -> tuple[dict, object, dict]:
+def evaluate(trained, starts: np.ndarray, goals: np.ndarray) -> tuple[dict, object, dict]:
     """Per-pair comparison of a trained controller, its summary and the NumPy runtime controller."""
-    from rhnc.io import save_controller
     from rhnc.minjerk import compare
     from rhnc.problem import build_problem
-    from rhnc.runtime import load
+    from rhnc.runtime import Controller
 
-    ctrl = load(save_controller(workdir / f"{trained.config.dynamics.discretisation}.npz", trained))
+    ctrl = Controller.from_trained(trained)
     problem = build_problem(ctrl.config)
     x0 = np.concatenate([goals - starts, np.zeros((len(starts), 2 * problem.nc))], axis=1)
     r = compare(ctrl, problem, x0)
@@ -243,31 +241,30 @@ def main(argv=None) -> int:
     data = {"config": str(CONFIG.name), "quick": args.quick, "horizon": cfg.dynamics.horizon, "dt": cfg.dynamics.dt,
             "amplitude_range_m": [cfg.sampling.amplitude_min, cfg.sampling.amplitude_max], "goals": GOALS, "runs": {}}
     rels, ctrls = {}, {}
-    with tempfile.TemporaryDirectory() as tmp:
-        for disc in ("exact", "euler"):
-            c = with_overrides(cfg, {"dynamics.discretisation": disc})
-            trained, total = train_timed(c)
-            summary, ctrls[disc], rels[disc] = evaluate(trained, starts, goals, Path(tmp))
-            data["runs"][disc] = {**summary, "training": training_record(trained, total)}
-            print(f"{disc}: trained in {total[0]:.1f} s, cost gap {pct(summary['cost_gap'])}, RMS dev from optimum max "
-                  f"{pct(summary['rms_dev_optimum_rel']['max'])}, from closed form max "
-                  f"{pct(summary['rms_dev_closed_form_rel']['max'])}", flush=True)
-        if not args.quick:
-            data["other_seeds"] = []
-            for seed in (1, 2):
-                trained, total = train_timed(with_overrides(cfg, {"train.seed": seed}))
-                summary, _, _ = evaluate(trained, starts, goals, Path(tmp))
-                data["other_seeds"].append({"seed": seed, "train_s": total[0], "cost_gap": summary["cost_gap"],
-                                            "rms_dev_optimum_rel_max": summary["rms_dev_optimum_rel"]["max"],
-                                            "rms_dev_closed_form_rel_max": summary["rms_dev_closed_form_rel"]["max"]})
-                print(f"seed {seed}: {total[0]:.1f} s, cost gap {pct(summary['cost_gap'])}", flush=True)
-            c = with_overrides(cfg, {"train.optimizer": "adam", "train.steps": 3000, "train.batch": 256,
-                                     "train.eval_every": 250, "train.learning_rate": 0.003})
-            trained, total = train_timed(c)
-            summary, _, _ = evaluate(trained, starts, goals, Path(tmp))
-            data["adam"] = {**training_record(trained, total), "cost_gap": summary["cost_gap"],
-                            "rms_dev_optimum_rel_max": summary["rms_dev_optimum_rel"]["max"]}
-            print(f"adam: {total[0]:.1f} s, validation gap {pct(data['adam']['val_gap'])}", flush=True)
+    for disc in ("exact", "euler"):
+        c = with_overrides(cfg, {"dynamics.discretisation": disc})
+        trained, total = train_timed(c)
+        summary, ctrls[disc], rels[disc] = evaluate(trained, starts, goals)
+        data["runs"][disc] = {**summary, "training": training_record(trained, total)}
+        print(f"{disc}: trained in {total[0]:.1f} s, cost gap {pct(summary['cost_gap'])}, RMS dev from optimum max "
+              f"{pct(summary['rms_dev_optimum_rel']['max'])}, from closed form max "
+              f"{pct(summary['rms_dev_closed_form_rel']['max'])}", flush=True)
+    if not args.quick:
+        data["other_seeds"] = []
+        for seed in (1, 2):
+            trained, total = train_timed(with_overrides(cfg, {"train.seed": seed}))
+            summary, _, _ = evaluate(trained, starts, goals)
+            data["other_seeds"].append({"seed": seed, "train_s": total[0], "cost_gap": summary["cost_gap"],
+                                        "rms_dev_optimum_rel_max": summary["rms_dev_optimum_rel"]["max"],
+                                        "rms_dev_closed_form_rel_max": summary["rms_dev_closed_form_rel"]["max"]})
+            print(f"seed {seed}: {total[0]:.1f} s, cost gap {pct(summary['cost_gap'])}", flush=True)
+        c = with_overrides(cfg, {"train.optimizer": "adam", "train.steps": 3000, "train.batch": 256,
+                                 "train.eval_every": 250, "train.learning_rate": 0.003})
+        trained, total = train_timed(c)
+        summary, _, _ = evaluate(trained, starts, goals)
+        data["adam"] = {**training_record(trained, total), "cost_gap": summary["cost_gap"],
+                        "rms_dev_optimum_rel_max": summary["rms_dev_optimum_rel"]["max"]}
+        print(f"adam: {total[0]:.1f} s, validation gap {pct(data['adam']['val_gap'])}", flush=True)
     runs = {f"{k} (gauss_newton)": v for k, v in data["runs"].items()}
     if "adam" in data:
         runs["exact (adam)"] = {"training": data["adam"]}

@@ -25,7 +25,6 @@ from _common import RESULTS, write_result  # noqa: E402
 
 from rhnc.bench import FULL, QUICK, bench_task, plot_bench  # noqa: E402
 from rhnc.config import load_config  # noqa: E402
-from rhnc.io import ControllerData  # noqa: E402
 from rhnc.runtime import Controller  # noqa: E402
 from rhnc.train import train  # noqa: E402
 
@@ -99,7 +98,7 @@ def main() -> None:
         cfg = load_config(path)
         trained = train(cfg)
         print(f"trained {cfg.task.name}: {trained.steps_done} steps in {trained.wall_time_s:.1f} s")
-        ctrl = Controller(ControllerData(config=cfg, params=trained.params, scale=trained.scale, training={}))
+        ctrl = Controller.from_trained(trained)
         r = bench_task(cfg, ctrl, options)
         r["training"] = {"steps": trained.steps_done, "wall_time_s": trained.wall_time_s}
         for p in plot_bench(r, RESULTS):

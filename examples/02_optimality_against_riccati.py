@@ -12,7 +12,9 @@ import numpy as np
 from rhnc.baselines.lq import lq_from_problem
 from rhnc.config import load_config, with_overrides
 from rhnc.problem import build_problem
-from rhnc.train import evaluate, train
+from rhnc.rollout import finite_horizon_cost
+from rhnc.runtime import Controller
+from rhnc.train import train
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -27,7 +29,7 @@ cfg = with_overrides(load_config(ROOT / "configs/planar_track.toml"),
 trained = train(cfg)
 problem = build_problem(cfg)
 x0 = np.asarray(problem.sample_x0(jax.random.PRNGKey(2024), 2000), dtype=float)  # held-out initial states
-nn = evaluate(problem, trained.params, trained.scale, x0)
+nn = finite_horizon_cost(problem, Controller.from_trained(trained).policy, x0)  # every stage network in turn
 opt = lq_from_problem(problem).cost(x0)
 print(f"networks {nn.mean():.5f}, Riccati optimum {opt.mean():.5f}: suboptimality {100 * (nn.mean() / opt.mean() - 1):.3f}%")
 print(f"per state: median {100 * np.median(nn / opt - 1):.3f}%, worst {100 * np.max(nn / opt - 1):.3f}%")

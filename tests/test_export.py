@@ -55,7 +55,7 @@ def _check_against_runtime(ctrl, X, u, ok, rtol):
     np.testing.assert_array_equal(ok, ref_ok)
     np.testing.assert_array_equal(u[~ref_ok], 0.0)
     assert np.all(np.isfinite(u)) and np.all(np.abs(u) <= ctrl.u_max)
-    np.testing.assert_allclose(u, ref, rtol=rtol, atol=rtol * ctrl.u_max)
+    np.testing.assert_allclose(u, ref, rtol=rtol, atol=rtol * float(ctrl.u_max.max()))
 
 
 @needs_gcc
@@ -147,11 +147,12 @@ def test_onnx_matches_numpy(ctrl, states, tmp_path, precision, rtol):
 
 def test_json_round_trip(ctrl, tmp_path, rng):
     (path,) = export_json(ctrl, tmp_path, name="arm")
-    back = runtime.Controller(load_json(path))
+    back = runtime.Controller.from_trained(load_json(path))
     for k in ("W1", "b1", "W2", "b2"):
         np.testing.assert_array_equal(back.params[k], ctrl.params[k])  # bit for bit
     np.testing.assert_array_equal(back.scale, ctrl.scale)
-    assert (back.n, back.m, back.stages, back.u_max, back.dt) == (ctrl.n, ctrl.m, ctrl.stages, ctrl.u_max, ctrl.dt)
+    assert (back.n, back.m, back.stages, back.dt) == (ctrl.n, ctrl.m, ctrl.stages, ctrl.dt)
+    np.testing.assert_array_equal(back.u_max, ctrl.u_max)
     # what another language does with the file: eq. (7) from the JSON alone
     doc = json.loads(path.read_text())
     net = doc["networks"][0]
@@ -159,20 +160,28 @@ def test_json_round_trip(ctrl, tmp_path, rng):
     for x in rng.normal(size=(20, ctrl.n)).tolist():
         z = [min(max(s * v, -doc["input_clip"]), doc["input_clip"]) for s, v in zip(net["scale"], x)]
         h = [math.tanh(sum(w * zj for w, zj in zip(row, z)) + b) for row, b in zip(net["W1"], net["b1"])]
-        u = [doc["u_max"] * math.tanh(sum(w * hj for w, hj in zip(row, h)) + b) for row, b in zip(net["W2"], net["b2"])]
+        u = [U * math.tanh(sum(w * hj for w, hj in zip(row, h)) + b)
+             for row, b, U in zip(net["W2"], net["b2"], doc["u_max"])]
         np.testing.assert_allclose(u, ctrl.control(np.array(x)), rtol=1e-12, atol=1e-13)
+
+
+def _write(path, doc):
+    path.write_text(json.dumps(doc))
+    return path
 
 
 def test_json_refuses_bad_files(ctrl, tmp_path):
     (path,) = export_json(ctrl, tmp_path)
     doc = json.loads(path.read_text())
     cases = {
-        "newer": ({**doc, "version": 2}, "version 2"),
+        "newer": ({**doc, "version": 3}, "version 3"),
         "foreign": ({**doc, "format": "x"}, "not an rhnc policy JSON file"),
         "nan": ({**doc, "networks": [{**doc["networks"][0], "b2": [float("nan")] * ctrl.m}] + doc["networks"][1:]},
                 "'b2' holds non-finite values"),
         "short": ({**doc, "networks": doc["networks"][:3]}, "array 'W1' has shape (3, 32, 4)"),
     }
+    v1 = load_json(_write(tmp_path / "v1.json", {**doc, "version": 1, "u_max": doc["u_max"][0]}))  # one bound for all
+    np.testing.assert_array_equal(v1.u_max, ctrl.u_max)
     for label, (bad, message) in cases.items():
         p = tmp_path / f"{label}.json"
         p.write_text(json.dumps(bad))
@@ -206,7 +215,7 @@ def test_export_refuses_unchecked_weights(small_controller_file, tmp_path):
 
     data = load_controller(small_controller_file)
     data.params["b1"][0, 0] = np.nan
-    bad = runtime.Controller(data)
+    bad = runtime.Controller.from_trained(data)
     for export in (export_c, export_json, export_onnx):
         with pytest.raises(ControllerFileError, match="'b1' holds non-finite values"):
             export(bad, tmp_path / "out")

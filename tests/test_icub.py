@@ -109,7 +109,7 @@ def test_workspace_ball_is_reachable(ee, rng):
     for _ in range(12):
         d = rng.normal(size=3)
         p = arm.workspace_center + arm.workspace_radius * rng.uniform(0.9, 1.0) * d / np.linalg.norm(d)
-        q = min((arm.ik(p, table_q[i]) for i in np.argsort(np.sum((table_p - p) ** 2, 1))[:3]),
+        q = min((arm.ik(p, table_q[i]).q for i in np.argsort(np.sum((table_p - p) ** 2, 1))[:3]),
                 key=lambda q: np.linalg.norm(arm.position(q) - p))
         assert np.linalg.norm(arm.position(q) - p) < 1e-6
         assert cons.violation(q).max() < 1e-9

@@ -89,7 +89,7 @@ def _meta(fn):
 
 
 BAD_CONTENT = {
-    "newer version": (_set("version", np.array(VERSION + 1)), "newer rhnc (format version 2)"),
+    "newer version": (_set("version", np.array(VERSION + 1)), f"newer rhnc (format version {VERSION + 1})"),
     "version not an integer": (_set("version", np.array("one")), "invalid format version"),
     "version zero": (_set("version", np.array(0)), "invalid format version 0"),
     "foreign format": (_set("format", np.array("something-else")), "not an rhnc controller file (format"),
@@ -108,7 +108,23 @@ BAD_CONTENT = {
     "infinite scale": (_poke("scale", np.inf), "array 'scale' holds non-finite values"),
     "huge weight": (_poke("b1", 10 * MAX_ABS), "array 'b1' holds implausibly large values"),
     "integer weights": (_edit("b2", lambda a: a.astype(np.int64)), "array 'b2' has dtype int64"),
+    "missing u_max": (_drop("u_max"), "missing array 'u_max'"),
+    "u_max of another size": (_set("u_max", np.ones(3)), "array 'u_max' has shape (3,), expected (2,)"),
+    "zero u_max": (_set("u_max", np.array([1.0, 0.0])), "array 'u_max' must be positive"),
 }
+
+
+def test_version_1_file_reads_with_the_config_bound(small_controller_file, tmp_path):
+    """Version 1 had no ``u_max`` member: every component takes ``bounds.u_max`` of its config."""
+    def as_v1(d):
+        d["version"] = np.array(1)
+        del d["u_max"]
+
+    old = load_controller(rewrite(small_controller_file, tmp_path / "v1.npz", as_v1))
+    np.testing.assert_array_equal(old.u_max, np.full(2, old.config.bounds.u_max))
+    new = load_controller(rewrite(small_controller_file, tmp_path / "v2.npz", _set("u_max", np.array([0.5, 2.0]))))
+    np.testing.assert_array_equal(new.u_max, [0.5, 2.0])
+    np.testing.assert_array_equal(old.params["W1"], new.params["W1"])
 
 
 @pytest.mark.parametrize("case", list(BAD_CONTENT))

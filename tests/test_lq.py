@@ -49,7 +49,7 @@ def test_riccati_matches_direct_least_squares(which, lq_cfg, rng):
     u_ls, cost_ls = least_squares_optimum(problem, x0)
     np.testing.assert_allclose(us, u_ls, rtol=1e-6, atol=1e-8 * np.abs(u_ls).max())
     np.testing.assert_allclose(lq.cost(x0), cost_ls, rtol=1e-8)
-    np.testing.assert_allclose(problem.rollout_cost(us, xs), cost_ls, rtol=1e-8)
+    np.testing.assert_allclose(problem.rollout_cost(xs, us), cost_ls, rtol=1e-8)
 
 
 def _optimum_deviation(T, discretisation, D=1.0, weight=1e12):
@@ -73,7 +73,7 @@ def test_discrete_optimum_approaches_the_closed_form_as_dt_shrinks():
         cost_err = np.array(costs) / minimum_jerk_cost(1.0, 1.0) - 1.0
         assert np.all(cost_err > 0) and cost_err[-1] < 3e-4  # the discrete optimum costs more: jerk held per step
         np.testing.assert_allclose(np.log2(cost_err[:-1] / cost_err[1:])[-2:], 2.0, atol=0.1)
-    # the figures DESIGN quotes for 50 steps: Euler ~2.4% RMS from the closed form, the exact chain ~0.007%
+    # 50 steps: Euler ~2.4% RMS from the closed form, the exact chain ~0.007%
     np.testing.assert_allclose(_optimum_deviation(50, "euler")[0], 0.0237, rtol=0.02)
     np.testing.assert_allclose(_optimum_deviation(50, "exact")[0], 7.1e-5, rtol=0.05)
 
@@ -82,7 +82,9 @@ def test_trained_minjerk_networks_within_one_percent_of_riccati():
     """A small budget (a shorter chain, small networks, few Gauss-Newton steps) on held-out start/goal pairs."""
     import jax
 
-    from rhnc.train import evaluate, train
+    from rhnc.rollout import finite_horizon_cost
+    from rhnc.runtime import Controller
+    from rhnc.train import train
 
     cfg = with_overrides(load_config(MINJERK), {
         "dynamics.horizon": 20, "dynamics.dt": 0.05, "policy.hidden": 16, "train.steps": 60, "train.batch": 256,
@@ -91,7 +93,7 @@ def test_trained_minjerk_networks_within_one_percent_of_riccati():
     trained = train(cfg)
     problem = build_problem(cfg)
     x0 = np.asarray(problem.sample_x0(jax.random.PRNGKey(987), 1000))
-    cost = evaluate(problem, trained.params, trained.scale, x0)
+    cost = finite_horizon_cost(problem, Controller.from_trained(trained).policy, x0)
     optimum = lq_from_problem(problem).cost(x0)
     gap = cost.mean() / optimum.mean() - 1.0
     assert 0.0 <= gap < 0.01

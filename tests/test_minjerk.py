@@ -6,16 +6,18 @@ import json
 import numpy as np
 import pytest
 
-from rhnc.arms import planar_arm
+from rhnc.arms import icub_left_arm, planar_arm
 from rhnc.baselines.lq import lq_from_problem
 from rhnc.baselines.minjerk import minimum_jerk, minimum_jerk_cost
 from rhnc.cli import main
 from rhnc.config import load_config, with_overrides
 from rhnc.io import save_controller
-from rhnc.minjerk import compare, joint_trajectory, reach, stage_rollout
+from rhnc.minjerk import compare, joint_trajectory, reach
 from rhnc.problem import build_problem
-from rhnc.runtime import load
-from rhnc.train import Trained
+from rhnc.rollout import rollout
+from rhnc.errors import InputError
+from rhnc.runtime import Controller, load
+from rhnc.trained import Trained
 
 MINJERK = "configs/planar_minjerk.toml"
 START, GOAL = np.array([0.16, -0.04]), np.array([0.08, 0.17])
@@ -26,23 +28,42 @@ def minjerk_cfg():
     return load_config(MINJERK)
 
 
-@pytest.fixture(scope="module")
-def riccati_file(minjerk_cfg, tmp_path_factory):
-    """A controller whose stage networks reproduce the Riccati law ``u_t = -K_t x`` to ~1e-8.
+def riccati_trained(cfg):
+    """Stage networks that reproduce the Riccati law ``u_t = -K_t x`` to ~1e-8.
 
     ``U tanh(W2 tanh(eps x))`` with ``W2 = -K_t / (eps U)`` is ``-K_t x`` up to
     relative terms of order ``eps^2 |x|^2`` and ``(K_t x / U)^2``: an independent
     reference for the stage indexing and everything downstream of the networks.
     """
-    cfg = with_overrides(minjerk_cfg, {"policy.hidden": 6, "bounds.u_max": 1.0e7})
     problem = build_problem(cfg)
     lq = lq_from_problem(problem)
     T, n, eps, U = problem.horizon, problem.n, 1e-5, cfg.bounds.u_max
     params = {"W1": np.tile(eps * np.eye(n), (T, 1, 1)), "b1": np.zeros((T, n)),
               "W2": -lq.K / (eps * U), "b2": np.zeros((T, problem.m))}
-    trained = Trained(config=cfg, params=params, scale=np.ones((T, n)), steps_done=0, wall_time_s=0.0,
-                      reference_cost=0.0, history={"step": [0], "train_cost": [0.0], "val_cost": [0.0], "time_s": [0.0]})
-    return save_controller(tmp_path_factory.mktemp("mj") / "riccati.npz", trained)
+    return Trained(config=cfg, params=params, scale=np.ones((T, n)), u_max=np.full(problem.m, U), steps_done=1,
+                   reference_cost=0.0, history={"step": [1], "train_cost": [0.0], "val_cost": [0.0], "time_s": [0.0]})
+
+
+@pytest.fixture(scope="module")
+def riccati_file(minjerk_cfg, tmp_path_factory):
+    """A controller file of :func:`riccati_trained` on the planar minimum-jerk task."""
+    cfg = with_overrides(minjerk_cfg, {"policy.hidden": 6, "bounds.u_max": 1.0e7})
+    return save_controller(tmp_path_factory.mktemp("mj") / "riccati.npz", riccati_trained(cfg))
+
+
+def test_reach_on_the_icub_arm(minjerk_cfg):
+    """The 3-D arm reaches too: the networks give the Riccati movement, the joints follow it within the limits."""
+    cfg = with_overrides(minjerk_cfg, {"task.arm": "icub", "policy.hidden": 9, "bounds.u_max": 1.0e7})
+    arm = icub_left_arm()
+    start = arm.workspace_center + np.array([0.03, -0.02, 0.0])
+    goal = arm.workspace_center + np.array([-0.03, 0.03, 0.02])
+    r = reach(Controller.from_trained(riccati_trained(cfg)), start, goal, arm)
+    assert abs(r.metrics["suboptimality"]) < 1e-9 and r.metrics["rms_dev_optimum_m"] < 1e-9
+    assert r.metrics["joint_path_error_max_m"] < 1e-3
+    np.testing.assert_allclose(r.ee_p[[0, -1]], np.stack([start, goal]), atol=5e-4)
+    assert np.all(r.q >= arm.q_min - 1e-9) and np.all(r.q <= arm.q_max + 1e-9)
+    with pytest.raises(InputError, match="outside the arm's reachable workspace"):
+        reach(Controller.from_trained(riccati_trained(cfg)), start, start + np.array([1.0, 0.0, 0.0]), arm)
 
 
 def test_closed_form_boundary_conditions_and_peak_speed():
@@ -76,12 +97,12 @@ def test_closed_form_derivatives_and_cost():
     assert not np.any(outside.v) and not np.any(outside.a) and not np.any(outside.j)
 
 
-def test_stage_rollout_applies_every_stage_in_turn(riccati_file, rng):
+def test_rollout_applies_every_stage_in_turn(riccati_file, rng):
     ctrl = load(riccati_file)
     problem = build_problem(ctrl.config)
     lq = lq_from_problem(problem)
     x0 = np.concatenate([rng.uniform(-0.2, 0.2, (64, 2)), np.zeros((64, 4))], axis=1)
-    xs, us = stage_rollout(ctrl, problem, x0)
+    xs, us = rollout(problem.step, ctrl.policy, x0, problem.horizon)
     xo, uo = lq.rollout(x0)
     assert xs.shape == (64, problem.horizon + 1, problem.n) and us.shape == (64, problem.horizon, problem.m)
     np.testing.assert_allclose(us, uo, rtol=1e-7, atol=1e-9)

@@ -9,11 +9,11 @@ pytest.importorskip("casadi")
 
 from rhnc.baselines.lq import lq_from_problem  # noqa: E402
 from rhnc.baselines.nmpc import NMPC, optimum  # noqa: E402
-from rhnc.bench import closed_loop_cost, held_out_states, network_costs, pd_from_problem  # noqa: E402
+from rhnc.bench import closed_loop_cost, held_out_states, pd_from_problem  # noqa: E402
 from rhnc.config import with_overrides  # noqa: E402
 from rhnc.errors import InputError  # noqa: E402
-from rhnc.io import ControllerData  # noqa: E402
 from rhnc.problem import build_problem  # noqa: E402
+from rhnc.rollout import finite_horizon_cost  # noqa: E402
 from rhnc.runtime import Controller  # noqa: E402
 from rhnc.simulate import ClosedLoop  # noqa: E402
 
@@ -94,10 +94,7 @@ def test_bounded_optimum_meets_kkt_conditions(planar_cfg, energy, solver):
         sol = NMPC(problem, solver, tol=1e-10, warm_start=False).solve(x)
 
         def cost(us):
-            xs = [x]
-            for u in us:
-                xs.append(problem.step(xs[-1], u))
-            return float(problem.rollout_cost(us, np.stack(xs)))
+            return float(finite_horizon_cost(problem, lambda t, _: us[t], x))
 
         g = _numerical_grad(cost, sol.us)
         # Box-constrained KKT residual: the projected gradient step moves nothing.
@@ -126,16 +123,19 @@ def test_warm_start_does_not_change_the_solution(planar_cfg):
 def test_optimum_is_never_worse_than_the_networks(small_trained):
     cfg = small_trained.config
     problem = build_problem(cfg)
-    ctrl = Controller(ControllerData(config=cfg, params=small_trained.params, scale=small_trained.scale, training={}))
+    ctrl = Controller.from_trained(small_trained)
     x0 = held_out_states(problem, 40, seed=cfg.train.seed)
-    j_nn = network_costs(ctrl, problem, x0)
+    j_nn = finite_horizon_cost(problem, ctrl.policy, x0)
     opt = optimum(problem, x0)
     assert opt.success.all()
     assert np.all(opt.cost <= j_nn * (1 + 1e-9))
-    # The networks' rollout cost is the training objective: same as the JAX evaluation.
-    from rhnc.train import evaluate
+    # The networks' rollout cost is the training objective: same as the JAX rollout training differentiates.
+    import jax
 
-    np.testing.assert_allclose(j_nn, evaluate(problem, small_trained.params, small_trained.scale, x0), rtol=1e-6)
+    from rhnc.train import make_rollout
+
+    j_jax = jax.vmap(make_rollout(problem, "float64"), (None, None, 0))(small_trained.params, small_trained.scale, x0)[2]
+    np.testing.assert_allclose(j_nn, np.asarray(j_jax), rtol=1e-6)
 
 
 def test_pd_floor_is_first_riccati_gain_when_unsaturated(planar_cfg):

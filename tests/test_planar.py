@@ -34,7 +34,9 @@ def test_link_lengths_and_ik_round_trip(rng):
     arm = planar_arm()
     assert np.linalg.norm(arm.position(np.zeros(2))) == pytest.approx(0.152 + 0.137)
     for q in _random_q(arm, rng, 100):
-        np.testing.assert_allclose(arm.ik(arm.position(q)), q, atol=1e-9)
+        res = arm.ik(arm.position(q))
+        assert res.success and res.error < 1e-12
+        np.testing.assert_allclose(res.q, q, atol=1e-9)
 
 
 def test_projection_is_the_nearest_reachable_point(rng):

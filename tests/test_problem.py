@@ -65,4 +65,4 @@ def test_rollout_cost_is_eq2(planar_cfg, rng):
     xs, us = rng.normal(size=(p.horizon + 1, p.n)), rng.normal(size=(p.horizon, p.m))
     direct = sum(p.control_cost(us[t]) + np.sum((p.q if t < p.horizon - 1 else p.qf) * xs[t + 1] ** 2)
                  for t in range(p.horizon))
-    assert p.rollout_cost(us, xs) == pytest.approx(direct, rel=1e-12)
+    assert p.rollout_cost(xs, us) == pytest.approx(direct, rel=1e-12)

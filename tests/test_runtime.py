@@ -29,14 +29,28 @@ def reference(ctrl, x, stage):
     z = [min(max(si * xi if abs(xi) < 1e300 else math.copysign(math.inf, si * xi), -INPUT_CLIP), INPUT_CLIP)
          for si, xi in zip(s, x)]
     h = [math.tanh(math.fsum(w * zj for w, zj in zip(row, z)) + b) for row, b in zip(W1, b1)]
-    return [ctrl.u_max * math.tanh(math.fsum(w * hj for w, hj in zip(row, h)) + b) for row, b in zip(W2, b2)]
+    return [U * math.tanh(math.fsum(w * hj for w, hj in zip(row, h)) + b) for row, b, U in zip(W2, b2, ctrl.u_max)]
 
 
 def test_attributes(ctrl, small_trained):
     cfg = small_trained.config
     assert (ctrl.n, ctrl.m, ctrl.stages, ctrl.hidden) == (cfg.task.order * cfg.nc, cfg.nc, cfg.dynamics.horizon,
                                                           cfg.policy.hidden)
-    assert ctrl.u_max == cfg.bounds.u_max and ctrl.dt == cfg.dynamics.dt
+    np.testing.assert_array_equal(ctrl.u_max, np.full(cfg.nc, cfg.bounds.u_max))
+    assert ctrl.dt == cfg.dynamics.dt
+
+
+def test_one_bound_per_component(small_trained, rng):
+    """A per-component bound scales each output of the same networks: within it and against plain Python."""
+    from dataclasses import replace
+
+    ctrl = runtime.Controller.from_trained(replace(small_trained, u_max=np.array([0.3, 7.0])))
+    X = rng.normal(size=(100, ctrl.n)) / ctrl.scale[0] * 10.0
+    u = ctrl.control(X)
+    assert np.all(np.abs(u) <= ctrl.u_max) and np.abs(u[:, 0]).max() > 0.25 and np.abs(u[:, 1]).max() > 5.0
+    np.testing.assert_allclose(u, [reference(ctrl, x, 0) for x in X.tolist()], rtol=1e-12, atol=1e-13)
+    np.testing.assert_allclose(u / ctrl.u_max, runtime.Controller.from_trained(small_trained).control(X)
+                               / small_trained.u_max, rtol=1e-12, atol=1e-13)
 
 
 @pytest.mark.parametrize("stage", [0, 7, -1])

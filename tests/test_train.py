@@ -7,7 +7,14 @@ import pytest
 from rhnc.baselines.lq import lq_from_problem
 from rhnc.config import with_overrides
 from rhnc.problem import build_problem
-from rhnc.train import clipped_riccati_cost, evaluate, train
+from rhnc.rollout import finite_horizon_cost
+from rhnc.runtime import Controller
+from rhnc.train import train
+
+
+def networks_cost(problem, trained, x0):
+    """Finite-horizon cost of every stage network in turn from each ``x0`` (NumPy runtime, float64)."""
+    return finite_horizon_cost(problem, Controller.from_trained(trained).policy, x0)
 
 
 def test_lq_variant_comes_within_2_percent_of_riccati(lq_cfg):
@@ -20,8 +27,8 @@ def test_lq_variant_comes_within_2_percent_of_riccati(lq_cfg):
     xs, us = lq.rollout(x0)
     assert np.abs(us).max() < cfg.bounds.u_max  # the bound indeed never binds
     optimal = lq.cost(x0).mean()
-    np.testing.assert_allclose(p.rollout_cost(us, xs).mean(), optimal, rtol=1e-10)  # Riccati cost = its rollout's cost
-    nn = evaluate(p, trained.params, trained.scale, x0).mean()
+    np.testing.assert_allclose(p.rollout_cost(xs, us).mean(), optimal, rtol=1e-10)  # Riccati cost = its rollout's cost
+    nn = networks_cost(p, trained, x0).mean()
     assert optimal <= nn <= 1.02 * optimal
 
 
@@ -46,13 +53,10 @@ def test_both_optimisers_decrease_the_cost(planar_cfg, optimizer, lr):
     trained = train(cfg)
     p = build_problem(cfg)
     x0 = np.asarray(p.sample_x0(jax.random.PRNGKey(5), 1000), dtype=float)
-    xs = [x0]
-    for _ in range(p.horizon):
-        xs.append(p.step(xs[-1], np.zeros((len(x0), p.m))))
-    zero = p.rollout_cost(np.zeros((len(x0), p.horizon, p.m)), np.stack(xs, 1)).mean()
-    nn = evaluate(p, trained.params, trained.scale, x0).mean()
+    zero = finite_horizon_cost(p, lambda t, x: np.zeros((len(x), p.m)), x0).mean()
+    nn = networks_cost(p, trained, x0).mean()
     v = trained.history["val_cost"]
     assert np.isfinite(v).all() and v[-1] <= v[0]
     assert nn < 0.6 * zero  # much better than doing nothing
-    clipped_riccati = clipped_riccati_cost(p, x0)
+    clipped_riccati = p.rollout_cost(*p.reference_rollout(x0)).mean()
     assert nn < 1.10 * clipped_riccati  # and near the clipped Riccati law after only 200 small steps

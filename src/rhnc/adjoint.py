@@ -17,8 +17,9 @@ from __future__ import annotations
 import numpy as np
 
 from .costs import control_cost_grad
-from .policy import INPUT_CLIP, rollout_numpy
+from .policy import INPUT_CLIP, mlp
 from .problem import Problem
+from .rollout import rollout
 
 __all__ = ["expected_cost_gradient"]
 
@@ -36,11 +37,12 @@ def expected_cost_gradient(problem: Problem, params: dict, scale: np.ndarray, x0
     A, B, T, U = problem.A, problem.B, problem.horizon, problem.u_max
     N = x0.shape[0]
     # Forward phase: unroll the closed loop; keep the scaled inputs and hidden activations for the backward phase.
-    X, Us = rollout_numpy(p, scale, x0, problem.step, U)
+    X, Us = rollout(problem.step, lambda t, x: mlp(p["W1"][t], p["b1"][t], p["W2"][t], p["b2"][t], scale[t], x, U),
+                    x0, T)
     xs, us = [X[:, t] for t in range(T + 1)], [Us[:, t] for t in range(T)]
     zs = [np.clip(xs[t] * scale[t], -INPUT_CLIP, INPUT_CLIP) for t in range(T)]
     hs = [np.tanh(zs[t] @ p["W1"][t].T + p["b1"][t]) for t in range(T)]
-    cost = problem.rollout_cost(Us, X)
+    cost = problem.rollout_cost(X, Us)
     # Backward phase.
     grads = {k: np.zeros_like(v) for k, v in p.items()}
     lam = 2.0 * problem.qf * xs[T]  # dJ/dx_T = dh_T/dx_T

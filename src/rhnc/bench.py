@@ -11,7 +11,7 @@ Used by ``rhnc bench`` and ``benchmarks/bench_nmpc.py``. For one task:
 2. **Suboptimality** of the networks on held-out initial states (not the
    training or validation ones): per sample ``J_nn(x0) / J_opt(x0) - 1`` with
    ``J_nn`` the finite-horizon cost of the ``T`` stage networks applied in turn
-   (NumPy runtime, float64) and ``J_opt`` the exact optimum
+   (:func:`rhnc.rollout.finite_horizon_cost`, NumPy runtime, float64) and ``J_opt`` the exact optimum
    (:func:`rhnc.baselines.nmpc.optimum`); and ``E[J_nn] / E[J_opt] - 1``.
 3. **Closed loops**: the neural RH law, NMPC, IPOPT NMPC and a clipped PD law
    (:class:`PDController`) on the same target motions and seeds, interleaved
@@ -40,10 +40,11 @@ from .baselines.lq import lq_from_problem
 from .baselines.nmpc import NMPC, SOLVERS, optimum
 from .config import TaskConfig
 from .problem import Problem, build_problem
-from .simulate import ClosedLoop, simulate, stage_rollout
+from .rollout import finite_horizon_cost
+from .simulate import ClosedLoop, simulate
 from .targets import MOTIONS, target_trajectory
 
-__all__ = ["BenchOptions", "QUICK", "FULL", "PDController", "pd_from_problem", "held_out_states", "network_costs",
+__all__ = ["BenchOptions", "QUICK", "FULL", "PDController", "pd_from_problem", "held_out_states",
            "suboptimality", "closed_loop_cost", "survey_solvers", "compare_closed_loop", "bench_task", "plot_bench"]
 
 Log = Callable[[str], None]
@@ -121,12 +122,6 @@ def held_out_states(problem: Problem, count: int, seed: int) -> np.ndarray:
     return np.asarray(problem.sample_x0(key, count), dtype=float)
 
 
-def network_costs(controller, problem: Problem, x0: np.ndarray) -> np.ndarray:
-    """Finite-horizon cost ``(N,)`` of the stage networks applied in turn from each ``x0`` (NumPy runtime)."""
-    xs, us = stage_rollout(controller, problem, x0)
-    return problem.rollout_cost(us, xs)
-
-
 def _quantiles(v: np.ndarray, prefix: str = "", top: str = "max") -> dict:
     return {f"{prefix}median": float(np.median(v)), f"{prefix}p95": float(np.percentile(v, 95)),
             f"{prefix}p99": float(np.percentile(v, 99)), f"{prefix}{top}": float(np.max(v))}
@@ -134,7 +129,7 @@ def _quantiles(v: np.ndarray, prefix: str = "", top: str = "max") -> dict:
 
 def suboptimality(controller, problem: Problem, x0: np.ndarray) -> dict:
     """Per-sample ``J_nn / J_opt - 1`` on ``x0`` ``(N, n)``: its distribution and ``E[J_nn] / E[J_opt] - 1``."""
-    j_nn = network_costs(controller, problem, x0)
+    j_nn = finite_horizon_cost(problem, controller.policy, x0)
     opt = optimum(problem, x0)
     s = j_nn / opt.cost - 1.0
     return {"samples": int(len(x0)), **_quantiles(s, top="worst"), "min": float(s.min()),
@@ -264,7 +259,7 @@ def bench_task(cfg: TaskConfig, controller, options: BenchOptions = FULL, *, arm
     fastest, ipopt = survey["fastest"], survey["fastest_ipopt"]
     log(f"  fastest correct: {fastest['solver']} (tol {fastest['tol']:g}); IPOPT: tol {ipopt['tol']:g}")
     states = survey.pop("states")
-    on_loop = network_costs(controller, problem, states) / optimum(problem, states).cost - 1.0
+    on_loop = finite_horizon_cost(problem, controller.policy, states) / optimum(problem, states).cost - 1.0
     tic = time.perf_counter()
     sub = suboptimality(controller, problem, held_out_states(problem, options.samples, cfg.train.seed))
     log(f"suboptimality on {options.samples} held-out x0: median {100 * sub['median']:.3f}%  "

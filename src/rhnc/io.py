@@ -1,10 +1,10 @@
 """Controller files: versioned NumPy ``.npz`` archives, read without pickle.
 
-Format ``rhnc-controller`` version 1. Members (all plain arrays; the archive
+Format ``rhnc-controller`` version 2 (version 1 is read too). Members (all plain arrays; the archive
 is read with ``allow_pickle=False``, so no file can run code):
 
 ``format``   string ``"rhnc-controller"``
-``version``  integer format version (this rhnc reads 1)
+``version``  integer format version (this rhnc reads 1 and 2)
 ``meta``     JSON string: ``config`` (the task config as a nested dict),
              ``training`` (steps, wall time, validation and reference costs,
              history) and ``rhnc_version``
@@ -12,6 +12,8 @@ is read with ``allow_pickle=False``, so no file can run code):
              stacked stage parameters, shapes of :mod:`rhnc.policy`
              (``T = dynamics.horizon``, ``n = order * nc``, ``m = nc``,
              ``nu = policy.hidden``), float, all finite
+``u_max``    bound of each command component ``(m,)``, positive (version 2;
+             a version-1 file has the one bound ``bounds.u_max`` of its config)
 ``opt_0000``...  optimiser state, only in checkpoints (for ``--resume``)
 
 A file that is not a zip archive, is truncated, has a bad checksum (every
@@ -30,39 +32,30 @@ from __future__ import annotations
 
 import json
 import os
-from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
 from .config import TaskConfig, config_from_dict, config_to_dict
 from .errors import ConfigError, ControllerFileError
 from .policy import PARAM_NAMES
+from .trained import HISTORY_KEYS, Trained, empty_history
 
-__all__ = ["FORMAT", "VERSION", "MAX_ABS", "ControllerData", "save_controller", "load_controller", "expected_shapes", "check_arrays"]
+__all__ = ["FORMAT", "VERSION", "MAX_ABS", "save_controller", "load_controller", "expected_shapes", "check_arrays",
+           "trained_from_record"]
 
 FORMAT = "rhnc-controller"
-VERSION = 1
+VERSION = 2
 _ZIP_MAGIC = b"PK\x03\x04"
 MAX_ABS = 1.0e12  # largest |weight| or |scale| accepted: far above any trained value, far below float overflow
 
 
-@dataclass(frozen=True, eq=False)
-class ControllerData:
-    """The validated content of a controller file."""
-
-    config: TaskConfig
-    params: dict
-    scale: np.ndarray
-    training: dict
-    opt_state: list = field(default_factory=list)
-
-
 def expected_shapes(cfg: TaskConfig) -> dict[str, tuple[int, ...]]:
     """Array shapes a controller for ``cfg`` must have."""
-    T, n, m, nu = cfg.dynamics.horizon, (cfg.task.order + cfg.dynamics.delay_steps) * cfg.nc, cfg.nc, cfg.policy.hidden
-    return {"W1": (T, nu, n), "b1": (T, nu), "W2": (T, m, nu), "b2": (T, m), "scale": (T, n)}
+    from .problem import dimensions
+
+    (n, m), T, nu = dimensions(cfg), cfg.dynamics.horizon, cfg.policy.hidden
+    return {"W1": (T, nu, n), "b1": (T, nu), "W2": (T, m, nu), "b2": (T, m), "scale": (T, n), "u_max": (m,)}
 
 
 def _package_version() -> str:
@@ -74,8 +67,8 @@ def _package_version() -> str:
         return "unknown"
 
 
-def save_controller(path: str | Path, trained: Any, *, with_optimizer: bool = False) -> Path:
-    """Write a trained controller (a :class:`rhnc.train.Trained`) to ``path``.
+def save_controller(path: str | Path, trained: Trained, *, with_optimizer: bool = False) -> Path:
+    """Write a trained controller to ``path``.
 
     Parameters
     ----------
@@ -84,14 +77,10 @@ def save_controller(path: str | Path, trained: Any, *, with_optimizer: bool = Fa
         ``rhnc train --resume`` can continue from.
     """
     path = Path(path)
-    training = {
-        "steps": trained.steps_done, "wall_time_s": trained.wall_time_s,
-        "val_cost": trained.history["val_cost"][-1] if trained.history["val_cost"] else None,
-        "reference_cost": trained.reference_cost, "history": trained.history,
-    }
-    meta = {"config": config_to_dict(trained.config), "training": training, "rhnc_version": _package_version()}
+    meta = {"config": config_to_dict(trained.config), "training": trained.training, "rhnc_version": _package_version()}
     arrays = {k: np.asarray(trained.params[k]) for k in PARAM_NAMES}
     arrays["scale"] = np.asarray(trained.scale)
+    arrays["u_max"] = np.asarray(trained.u_max, dtype=np.float64)
     if with_optimizer:
         arrays.update({f"opt_{i:04d}": np.asarray(v) for i, v in enumerate(trained.opt_state)})
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -125,7 +114,7 @@ def _read_members(fh, where: str) -> dict[str, np.ndarray]:
                                   f"{exc.__class__.__name__}: {exc})") from None
 
 
-def load_controller(path: str | Path) -> ControllerData:
+def load_controller(path: str | Path) -> Trained:
     """Read and validate a controller file.
 
     Raises
@@ -166,11 +155,30 @@ def load_controller(path: str | Path) -> ControllerData:
         raise ControllerFileError(f"{where}: its task config is invalid ({exc})") from None
     except (ValueError, KeyError, TypeError, AttributeError) as exc:  # ValueError includes json.JSONDecodeError
         raise ControllerFileError(f"{where}: corrupt metadata ({exc.__class__.__name__}: {exc})") from None
+    if version == 1:  # one bound for every component, from the config
+        data["u_max"] = np.full(expected_shapes(config)["u_max"], float(config.bounds.u_max))
     check_arrays(where, config, data)
     opt = [data[k] for k in sorted(n for n in names if n.startswith("opt_"))]
-    return ControllerData(
-        config=config, params={k: data[k] for k in PARAM_NAMES}, scale=data["scale"], training=training, opt_state=opt,
-    )
+    return trained_from_record(where, config, data, training, opt)
+
+
+def trained_from_record(where: str, config: TaskConfig, arrays: dict, training: dict,
+                        opt_state: list | None = None) -> Trained:
+    """A :class:`Trained` from checked arrays and a training record (as a controller file stores them).
+
+    A record with missing entries (an export's, an old file's) gives an empty
+    history and no reference cost; a malformed one is refused.
+    """
+    try:
+        history = training.get("history") or empty_history()
+        history = {k: [float(v) for v in history[k]] for k in HISTORY_KEYS}
+        reference = training.get("reference_cost")
+        return Trained(config=config, params={k: arrays[k] for k in PARAM_NAMES}, scale=arrays["scale"],
+                       u_max=np.asarray(arrays["u_max"], dtype=np.float64), history=history,
+                       steps_done=int(training.get("steps") or 0), wall_time_s=float(training.get("wall_time_s") or 0.0),
+                       reference_cost=None if reference is None else float(reference), opt_state=list(opt_state or []))
+    except (KeyError, TypeError, ValueError, AttributeError) as exc:
+        raise ControllerFileError(f"{where}: corrupt training record ({exc.__class__.__name__}: {exc})") from None
 
 
 def check_arrays(where: str, config: TaskConfig, arrays: dict) -> None:
@@ -194,3 +202,5 @@ def check_arrays(where: str, config: TaskConfig, arrays: dict) -> None:
         if a.size and np.abs(a).max() > MAX_ABS:
             raise ControllerFileError(f"{where}: array '{key}' holds implausibly large values "
                                       f"(|value| up to {np.abs(a).max():.3g} > {MAX_ABS:g})")
+    if not np.all(arrays["u_max"] > 0):
+        raise ControllerFileError(f"{where}: array 'u_max' must be positive, got {arrays['u_max'].tolist()}")

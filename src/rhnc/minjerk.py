@@ -30,9 +30,9 @@ from .baselines.minjerk import PEAK_SPEED_FACTOR, minimum_jerk, minimum_jerk_cos
 from .errors import InputError
 from .problem import Problem, build_problem
 from .resolved_rate import joint_velocity_bounds, resolved_rate
-from .simulate import stage_rollout
+from .rollout import rollout
 
-__all__ = ["Reach", "check_minjerk_controller", "stage_rollout", "compare", "joint_trajectory", "reach", "plot_reach"]
+__all__ = ["Reach", "check_minjerk_controller", "compare", "joint_trajectory", "reach", "plot_reach"]
 
 
 def check_minjerk_controller(controller) -> Problem:
@@ -71,7 +71,7 @@ def compare(controller, problem: Problem, x0: np.ndarray) -> dict[str, np.ndarra
     x0 = np.atleast_2d(np.asarray(x0, dtype=float))
     nc, T, dt = problem.nc, problem.horizon, problem.dt
     duration = T * dt
-    xs, us = stage_rollout(controller, problem, x0)
+    xs, us = rollout(problem.step, controller.policy, x0, T)
     lq = lq_from_problem(problem)
     xo = lq.rollout(x0)[0]
     d = x0[:, :nc]
@@ -81,7 +81,7 @@ def compare(controller, problem: Problem, x0: np.ndarray) -> dict[str, np.ndarra
     p_ref = -d[:, None, :] * (1.0 - shape)[None, :, None]
     p_nn, p_opt = -xs[..., :nc], -xo[..., :nc]
     speed = np.linalg.norm(xs[..., nc:2 * nc], axis=-1)
-    cost, optimal = problem.rollout_cost(us, xs), lq.cost(x0)
+    cost, optimal = problem.rollout_cost(xs, us), lq.cost(x0)
     peak_ref = PEAK_SPEED_FACTOR * amp / duration
     return {
         "amplitude_m": amp,
@@ -110,9 +110,10 @@ def joint_trajectory(arm, p: np.ndarray, v: np.ndarray, dt: float, damping: floa
     in the step, any residual is corrected at the next step), within the joint
     limits. The joint velocities are ``qd_k = J#(q_k) v_k``.
     """
-    q = arm.ik(p[0])
-    if q is None or not arm.is_reachable(p[0]):
+    start = arm.ik(p[0])
+    if not start.success:
         raise InputError(f"the start point ({', '.join(f'{c:g}' for c in p[0])}) is outside the arm's reachable workspace")
+    q = start.q
     nq, free = len(q), np.full(len(q), np.inf)
     qs, qds = np.empty((len(p), nq)), np.empty((len(p), nq))
     for k in range(len(p)):
@@ -187,13 +188,13 @@ def reach(controller, start, goal, arm=None) -> Reach:
     for name, point in (("start", start), ("goal", goal)):
         if point.shape != (problem.nc,) or not np.all(np.isfinite(point)):
             raise InputError(f"{name} must be {problem.nc} finite coordinates, got {point.tolist()}")
-        if not arm.is_reachable(point):
+        if not arm.ik(point).success:
             raise InputError(f"{name} point ({', '.join(f'{c:g}' for c in point)}) is outside the arm's reachable workspace")
     if np.linalg.norm(goal - start) == 0.0:
         raise InputError("start and goal coincide: there is no movement to make")
     nc, dt, T = problem.nc, problem.dt, problem.horizon
     x0 = np.concatenate([goal - start, np.zeros((problem.order - 1) * nc)])
-    xs, us = stage_rollout(controller, problem, x0)
+    xs, us = rollout(problem.step, controller.policy, x0, T)
     xo = lq_from_problem(problem).rollout(x0)[0]
     t = dt * np.arange(T + 1)
     ref = minimum_jerk(t, start, goal, T * dt)

@@ -54,13 +54,14 @@ def _dh_model(arm):
 
     A DH arm carries them; the planar arm is the 2-link chain ``a = (l1, l2)``
     in the horizontal plane (gravity along -z loads no joint) with the masses
-    of Li & Todorov's arm (DESIGN section 3).
+    of Li & Todorov's iLQR arm (Li & Todorov 2004).
     """
-    if hasattr(arm, "chain"):
-        return arm.chain, arm.ee_links, arm.link_masses, arm.link_radii
-    if arm.name == "planar":
-        from .arms.dh import DHChain
+    from .arms import ICubArm, PlanarArm
+    from .arms.dh import DHChain
 
+    if isinstance(arm, ICubArm):
+        return arm.chain, arm.ee_links, arm.link_masses, arm.link_radii
+    if isinstance(arm, PlanarArm):
         chain = DHChain(a=np.array([arm.l1, arm.l2]), d=np.zeros(2), alpha=np.zeros(2), offset=np.zeros(2))
         return chain, 2, np.array([1.4, 1.0]), np.array([0.03, 0.025])
     raise InputError(f"no MuJoCo model for the arm {arm.name!r}")
@@ -100,7 +101,7 @@ def arm_mjcf(arm, *, timestep: float = 0.001, armature: float = 0.01, gravity_co
         pos, quat = tip, _quat(off[:3, :3])
     lines += ["  " * (i + 2 - k) + "</body>" for k in range(n)]
     lines.append('  </worldbody>')
-    coupled = getattr(arm, "coupled_constraints", None)
+    coupled = arm.coupled_constraints
     if coupled is not None:
         lines.append('  <tendon>')
         for k, (row, lo, hi) in enumerate(zip(*coupled)):
@@ -156,7 +157,7 @@ class MujocoPlant:
         self._ee = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_SITE, "ee")
         self.tau = max(tau, 5.0 * dt / self.substeps)
         self._set_gains(5.0 / self.tau)
-        coupled = getattr(arm, "coupled_constraints", None)
+        coupled = arm.coupled_constraints
         self._coupled = coupled if coupled is not None else (np.zeros((0, arm.n_joints)), np.zeros(0), np.zeros(0))
         self.reset(arm.q_home)
 

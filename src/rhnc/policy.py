@@ -1,8 +1,8 @@
 """The ERIM controller: one one-hidden-layer network per stage, eq. (7).
 
 ``mu_t(x) = U * tanh(W2_t tanh(W1_t (s_t * x) + b1_t) + b2_t)``: ``nu`` tanh
-hidden units, a ``U * tanh`` output layer that embeds the bound ``|u_j| <= U``
-(the paper's modification), and a fixed input scaling ``s_t`` ``(n,)`` taken
+hidden units, a ``U * tanh`` output layer that embeds the bound ``|u_j| <= U_j``
+(the paper's modification; ``U`` a float or one bound per component ``(m,)``), and a fixed input scaling ``s_t`` ``(n,)`` taken
 from the state distribution. The ``T`` stages' parameters are stacked along a
 leading stage axis::
 
@@ -19,14 +19,14 @@ import numpy as np
 
 from ._xp import array_namespace
 
-__all__ = ["PARAM_NAMES", "init_params", "mlp", "input_scale", "rollout_numpy", "INPUT_CLIP"]
+__all__ = ["PARAM_NAMES", "init_params", "mlp", "input_scale", "INPUT_CLIP"]
 
 PARAM_NAMES = ("W1", "b1", "W2", "b2")
 INPUT_CLIP = 1.0e6  # scaled inputs are clipped here: tanh saturates long before, and W1 @ inf could give NaN
 
 
-def mlp(w1, b1, w2, b2, scale, x, u_max: float):
-    """One stage network on one state ``x`` ``(n,)`` or a batch ``(N, n)`` (NumPy or JAX)."""
+def mlp(w1, b1, w2, b2, scale, x, u_max):
+    """One stage network on one state ``x`` ``(n,)`` or a batch ``(N, n)`` (NumPy or JAX); ``u_max`` float or ``(m,)``."""
     xp = array_namespace(w1, x)
     z = xp.clip(x * scale, -INPUT_CLIP, INPUT_CLIP)
     h = xp.tanh(z @ w1.T + b1)
@@ -62,16 +62,3 @@ def input_scale(states: np.ndarray, floor: float = 0.05) -> np.ndarray:
     std = np.maximum(std, floor * std.max(axis=0, keepdims=True))
     std = np.where(std > 0, std, 1.0)
     return 1.0 / std
-
-
-def rollout_numpy(params: dict, scale: np.ndarray, x0: np.ndarray, step, u_max: float) -> tuple[np.ndarray, np.ndarray]:
-    """Closed loop of the stage networks in float64 NumPy: ``u_t = mu_t(x_t)``, ``x_{t+1} = step(x_t, u_t)``.
-
-    Returns states ``(..., T+1, n)`` and commands ``(..., T, m)`` for ``x0`` ``(..., n)``.
-    """
-    p = {k: np.asarray(v, dtype=np.float64) for k, v in params.items()}
-    xs, us = [np.asarray(x0, dtype=np.float64)], []
-    for t in range(p["W1"].shape[0]):
-        us.append(mlp(p["W1"][t], p["b1"][t], p["W2"][t], p["b2"][t], scale[t], xs[-1], u_max))
-        xs.append(step(xs[-1], us[-1]))
-    return np.stack(xs, axis=-2), np.stack(us, axis=-2)

@@ -30,10 +30,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ._xp import array_namespace
 from .config import SamplingSection, TaskConfig
 from .costs import control_cost, quadratic_form
+from .interfaces import Arm
+from .rollout import rollout
 
-__all__ = ["Problem", "chain_matrices", "augment_delay", "build_problem"]
+__all__ = ["Problem", "chain_matrices", "augment_delay", "build_problem", "dimensions"]
 
 
 def chain_matrices(order: int, nc: int, dt: float, discretisation: str) -> tuple[np.ndarray, np.ndarray]:
@@ -86,6 +89,10 @@ class Problem:
         The control cost ``c(u)`` (see :mod:`rhnc.costs`).
     u_max
         Bound ``U`` on every component of ``u``.
+
+    It implements :class:`rhnc.interfaces.Problem`, with the Riccati law of
+    its linear-quadratic approximation as the reference and the source of the
+    input scaling.
     """
 
     order: int
@@ -102,7 +109,7 @@ class Problem:
     r: float
     shape: float
     u_max: float
-    arm: object
+    arm: Arm
     sampling: SamplingSection
     delay: int = 0
 
@@ -128,10 +135,36 @@ class Problem:
         w[-1] = self.qf
         return w
 
-    def rollout_cost(self, us, xs):
+    def rollout_cost(self, xs, us):
         """Cost of a rollout, states ``(T+1, n)``, commands ``(T, m)`` (any leading batch axes)."""
         w = self.state_weights()
         return self.control_cost(us).sum(-1) + quadratic_form(xs[..., 1:, :], w).sum(-1)
+
+    def rollout_residuals(self, xs, us):
+        """Residuals ``(..., T (m + n))`` whose sum of squares is :meth:`rollout_cost`; ``None`` unless ``c`` is quadratic."""
+        if self.energy != "quadratic":
+            return None
+        xp = array_namespace(xs, us)
+        lead = xs.shape[:-2]
+        sqrt_w = np.sqrt(self.state_weights())
+        return xp.concatenate([np.sqrt(self.r) * us.reshape(lead + (-1,)),
+                               (sqrt_w * xs[..., 1:, :]).reshape(lead + (-1,))], axis=-1)
+
+    def reference_rollout(self, x0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Rollouts from ``x0`` ``(N, n)`` of the Riccati law with its commands clipped to the bound.
+
+        The exact optimum when ``c`` is quadratic and the bound never binds; a reference otherwise.
+        """
+        from .baselines.lq import lq_from_problem
+
+        K = lq_from_problem(self).K
+        return rollout(self.step, lambda t, x: np.clip(-x @ K[t].T, -self.u_max, self.u_max), x0, self.horizon)
+
+    def scaling_states(self, x0: np.ndarray) -> np.ndarray:
+        """States ``(N, T+1, n)`` of the (unclipped) Riccati law from ``x0``: where the networks' inputs lie."""
+        from .baselines.lq import lq_from_problem
+
+        return lq_from_problem(self).rollout(x0)[0]
 
     def sample_x0(self, key, batch: int):
         """Draw ``(batch, n)`` initial states (JAX, traceable).
@@ -150,13 +183,10 @@ class Problem:
         import jax.numpy as jnp
 
         arm, s, nc = self.arm, self.sampling, self.nc
-        qlo, qhi = jnp.asarray(arm.q_min), jnp.asarray(arm.q_max)
         fk = jax.vmap(arm.position)
 
         def points(k, count):
-            if hasattr(arm, "sample_joints"):  # an arm with coupled joint constraints draws its feasible set
-                return fk(arm.sample_joints(k, count))
-            return fk(jax.random.uniform(k, (count, arm.n_joints), minval=qlo, maxval=qhi))
+            return fk(arm.sample_joints(k, count))
 
         def ball(k, radius, count):
             d = jax.random.normal(k, (count, nc))
@@ -186,7 +216,12 @@ class Problem:
         return jnp.concatenate([d, jnp.zeros((batch, (self.order - 1 + self.delay) * nc), d.dtype)], axis=1)
 
 
-def build_problem(cfg: TaskConfig, arm: object | None = None) -> Problem:
+def dimensions(cfg: TaskConfig) -> tuple[int, int]:
+    """State and command dimensions ``(n, m)`` of the problem a config describes (without building it)."""
+    return (cfg.task.order + cfg.dynamics.delay_steps) * cfg.nc, cfg.nc
+
+
+def build_problem(cfg: TaskConfig, arm: Arm | None = None) -> Problem:
     """The :class:`Problem` a task config describes (``arm`` defaults to the config's arm)."""
     from .arms import arm_for
 

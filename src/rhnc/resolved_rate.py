@@ -53,10 +53,10 @@ class JointConstraints:
 
     @classmethod
     def of_arm(cls, arm) -> "JointConstraints":
-        """The joint limits of ``arm`` and its coupled constraints ``arm.coupled_constraints`` if it has any."""
+        """The joint limits of ``arm`` and its coupled constraints ``arm.coupled_constraints`` (if not ``None``)."""
         n = arm.n_joints
         G, lo, hi = [np.eye(n)], [np.asarray(arm.q_min, float)], [np.asarray(arm.q_max, float)]
-        coupled = getattr(arm, "coupled_constraints", None)
+        coupled = arm.coupled_constraints
         if coupled is not None:
             G.append(coupled[0])
             lo.append(coupled[1])

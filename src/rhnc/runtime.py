@@ -5,7 +5,7 @@
 >>> u_t = ctrl.control(x, stage=t)         # mu_t(x): finite-horizon use
 
 ``x`` is one state ``(n,)`` or a batch ``(N, n)`` laid out as in
-:mod:`rhnc.problem`. Every command returned is finite and within ``[-U, U]``:
+:mod:`rhnc.problem`. Every command returned is finite and within ``[-U_j, U_j]``:
 a state with a non-finite component gets the zero command (the safe choice for
 an acceleration or jerk), and ``return_status=True`` reports which rows were valid.
 
@@ -20,25 +20,28 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
+from .config import TaskConfig
 from .errors import InputError
-from .io import ControllerData, load_controller
+from .io import load_controller
 from .policy import INPUT_CLIP, mlp
+from .trained import Trained
 
 __all__ = ["Controller", "load"]
 
 
 class Controller:
-    """The stage networks of a controller file, evaluated with NumPy.
+    """Stage networks evaluated with NumPy; build one with :meth:`from_trained` (or :func:`load` a file).
 
     Attributes
     ----------
     n, m
         State and command dimensions.
     u_max
-        Bound ``U`` on every command component.
+        Bound ``U_j`` of each command component ``(m,)``.
     stages
         Number ``T`` of stage networks.
     hidden
@@ -49,16 +52,19 @@ class Controller:
         The task config it was trained for.
     params, scale
         Stacked float64 weights ``W1 b1 W2 b2`` and input scaling ``(T, n)`` (:mod:`rhnc.policy`).
+    training
+        The training record (steps, wall time, validation and reference costs, history).
     """
 
-    def __init__(self, data: ControllerData):
-        self.config = data.config
-        self.training = data.training
-        p = {k: np.ascontiguousarray(v, dtype=np.float64) for k, v in data.params.items()}
-        self.params, self.scale = p, np.ascontiguousarray(data.scale, dtype=np.float64)
+    def __init__(self, config: TaskConfig, params: dict, scale: np.ndarray, u_max: Any,
+                 training: dict | None = None):
+        self.config = config
+        self.training = dict(training or {})
+        p = {k: np.ascontiguousarray(v, dtype=np.float64) for k, v in params.items()}
+        self.params, self.scale = p, np.ascontiguousarray(scale, dtype=np.float64)
         self.stages, self.hidden = p["W1"].shape[0], p["W1"].shape[1]
         self.n, self.m = p["W1"].shape[2], p["W2"].shape[1]
-        self.u_max = float(self.config.bounds.u_max)
+        self.u_max = np.ascontiguousarray(np.broadcast_to(np.asarray(u_max, dtype=np.float64), (self.m,)))
         self.dt = float(self.config.dynamics.dt)
         self._single = (self.n,)
         # Short path: W1 @ (s * x) == (W1 * s) @ x while no scaled component reaches the clip, which
@@ -66,6 +72,15 @@ class Controller:
         # (math.hypot neither overflows nor warns, unlike x @ x).
         self._folded = [(p["W1"][t] * self.scale[t], p["b1"][t], p["W2"][t], p["b2"][t]) for t in range(self.stages)]
         self._limit = [INPUT_CLIP / max(float(np.abs(s).max()), 1e-300) for s in self.scale]
+
+    @classmethod
+    def from_trained(cls, trained: Trained) -> "Controller":
+        """The controller of a :class:`~rhnc.trained.Trained` (from :func:`rhnc.train.train` or a file)."""
+        return cls(trained.config, trained.params, trained.scale, trained.u_max, trained.training)
+
+    def policy(self, t: int, x) -> np.ndarray:
+        """``mu_t(x)``: the stage networks in turn, as :func:`rhnc.rollout.rollout` calls a policy."""
+        return self.control(x, stage=t)
 
     def control(self, x, stage: int = 0, *, return_status: bool = False):
         """Command ``mu_stage(x)``.
@@ -82,7 +97,7 @@ class Controller:
         Returns
         -------
         u : ndarray
-            ``(m,)`` or ``(N, m)``, finite, ``|u_j| <= U``; zero for a state with a non-finite component.
+            ``(m,)`` or ``(N, m)``, finite, ``|u_j| <= U_j``; zero for a state with a non-finite component.
         ok : bool or ndarray
             Only with ``return_status``: ``True`` where the state was finite.
         """
@@ -111,4 +126,4 @@ class Controller:
 
 def load(path: str | Path) -> Controller:
     """Load a controller file (see :mod:`rhnc.io`) for NumPy evaluation."""
-    return Controller(load_controller(path))
+    return Controller.from_trained(load_controller(path))

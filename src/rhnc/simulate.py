@@ -43,7 +43,7 @@ from .errors import InputError
 from .estimate import make_estimator
 from .resolved_rate import JointConstraints, constraint_velocity_bounds, resolved_rate, secondary_velocity
 
-__all__ = ["KinematicPlant", "ClosedLoop", "Loop", "make_plant", "simulate", "stage_rollout", "tracking_metrics"]
+__all__ = ["KinematicPlant", "ClosedLoop", "Loop", "make_plant", "simulate", "tracking_metrics"]
 
 LIMIT_MARGIN = np.radians(1.0)  # the command keeps this far from the joint limits
 
@@ -279,20 +279,3 @@ def simulate(controller, arm, cfg: TaskConfig, target: np.ndarray, *, plant=None
             loop.act()
     return ClosedLoop(t=t0 + t, target=truth, target_measured=meas, target_estimate=est, ee=ee, q=qs, qd=qds, u=us,
                       step_time_s=times, joint_limit_violations=loop.plant.violations, dt=dt)
-
-
-def stage_rollout(controller, problem, x0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """All ``T`` stage networks applied in turn from ``x0`` ``(n,)`` or ``(N, n)``.
-
-    Returns
-    -------
-    xs : ndarray
-        States ``(..., T+1, n)``.
-    us : ndarray
-        Commands ``(..., T, m)``, ``u_t = mu_t(x_t)`` (the finite-horizon use of the networks).
-    """
-    xs, us = [np.asarray(x0, dtype=float)], []
-    for t in range(problem.horizon):
-        us.append(controller.control(xs[-1], stage=t))
-        xs.append(problem.step(xs[-1], us[-1]))
-    return np.stack(xs, axis=-2), np.stack(us, axis=-2)

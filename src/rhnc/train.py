@@ -1,87 +1,50 @@
 """Training by the Extended Ritz Method: minimise the expected finite-horizon cost, eq. (8).
 
 Each step draws fresh initial states, rolls the ``T`` stage networks forward
-in closed loop (``lax.scan``, batched by ``vmap``: the forward phase),
+in closed loop (:func:`rhnc.rollout.scan_rollout`, batched by ``vmap``: the forward phase),
 differentiates the mean cost (autodiff: the backward phase of eqs. (12)-(13),
 see :mod:`rhnc.adjoint` for the explicit recursion) and updates. Steps run in
 compiled chunks (``lax.fori_loop``; one compilation for the whole run), each
 followed by the cost on a fixed validation set, a progress callback and an
 optional checkpoint. Results are reproducible from the seed: step ``k`` draws
 its states from ``fold_in(key, k)``, so a resumed run repeats an uninterrupted one.
+
+Training sees the problem only through :class:`rhnc.interfaces.Problem`
+(dynamics, cost, sampler, bound, and the optional reference law, scaling
+states and residuals), so any problem that has them trains the same way.
 """
 
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
 from typing import Callable
 
 import numpy as np
 
-from .baselines.lq import lq_from_problem
 from .config import TaskConfig, TrainSection
-from .costs import control_cost, quadratic_form
 from .errors import InputError, TrainingError
-from .policy import PARAM_NAMES, init_params, input_scale, mlp, rollout_numpy
-from .problem import Problem, build_problem
+from .interfaces import Problem
+from .policy import PARAM_NAMES, init_params, input_scale, mlp
+from .problem import build_problem
+from .rollout import scan_rollout
+from .trained import Trained, empty_history
 
-__all__ = ["Trained", "make_rollout", "make_optimizer", "train", "evaluate", "clipped_riccati_cost"]
+__all__ = ["Trained", "make_rollout", "make_optimizer", "check_resume", "train"]
 
 Progress = Callable[[int, int, float, float], None]  # (step, total, train cost, validation cost)
 
 
-@dataclass(frozen=True, eq=False)
-class Trained:
-    """A trained controller and its record.
-
-    Attributes
-    ----------
-    config
-        The task it was trained for.
-    params, scale
-        Stacked stage parameters (NumPy) and input scaling ``(T, n)``.
-    history
-        ``step``, ``train_cost``, ``val_cost``, ``time_s`` lists, one entry per validation.
-    reference_cost
-        Mean cost of the Riccati law on the validation set: the exact optimum
-        when ``c`` is quadratic and the bound does not bind, else the cost of
-        the linear-quadratic approximation's law (saturated at the bound).
-    opt_state
-        Optimiser state leaves, kept so training can resume.
-    """
-
-    config: TaskConfig
-    params: dict
-    scale: np.ndarray
-    history: dict
-    steps_done: int
-    wall_time_s: float
-    reference_cost: float
-    opt_state: list = field(default_factory=list)
-
-    @property
-    def val_cost(self) -> float:
-        return float(self.history["val_cost"][-1])
-
-
 def make_rollout(problem: Problem, dtype: str = "float32"):
-    """``rollout(params, scale, x0) -> (xs (T, n) = x_1..x_T, us (T, m), cost)`` for one ``x0`` (JAX)."""
-    import jax
-    import jax.numpy as jnp
+    """``rollout(params, scale, x0) -> (xs (T+1, n), us (T, m), cost)`` for one ``x0`` (JAX, differentiable)."""
+    U = np.asarray(problem.u_max, dtype)
 
-    At, Bt = jnp.asarray(problem.A.T, dtype), jnp.asarray(problem.B.T, dtype)
-    W = jnp.asarray(problem.state_weights(), dtype)
-    U, kind, r, shape = problem.u_max, problem.energy, problem.r, problem.shape
+    def policy(stage, x):
+        p, s = stage
+        return mlp(p["W1"], p["b1"], p["W2"], p["b2"], s, x, U)
 
     def rollout(params, scale, x0):
-        def step(x, inp):
-            p, s, w = inp
-            u = mlp(p["W1"], p["b1"], p["W2"], p["b2"], s, x, U)
-            x1 = x @ At - u @ Bt
-            return x1, (x1, u, control_cost(u, kind, r, shape, U) + quadratic_form(x1, w))
-
-        _, (xs, us, cs) = jax.lax.scan(step, x0, (params, scale, W))
-        return xs, us, cs.sum()
+        xs, us = scan_rollout(problem.step, policy, (params, scale), x0)
+        return xs, us, problem.rollout_cost(xs, us).astype(x0.dtype)
 
     return rollout
 
@@ -102,15 +65,12 @@ def make_optimizer(tc: TrainSection, total_steps: int):
 
 
 def _batch_residuals(problem: Problem, rollout, scale):
-    """Residuals of a batch ``(N, n)`` whose sum of squares is the mean cost (quadratic ``c`` only)."""
+    """Residuals of a batch ``(N, n)`` whose sum of squares is the mean cost (:meth:`Problem.rollout_residuals`)."""
     import jax
-    import jax.numpy as jnp
-
-    sqrt_w, sqrt_r = jnp.sqrt(jnp.asarray(problem.state_weights(), scale.dtype)), float(np.sqrt(problem.r))
 
     def one(params, x0):
         xs, us, _ = rollout(params, scale, x0)
-        return jnp.concatenate([sqrt_r * us.ravel(), (sqrt_w * xs).ravel()])
+        return problem.rollout_residuals(xs, us).astype(x0.dtype)
 
     def batch(params, x0s):
         return jax.vmap(one, (None, 0))(params, x0s).ravel() / np.sqrt(x0s.shape[0])
@@ -118,39 +78,42 @@ def _batch_residuals(problem: Problem, rollout, scale):
     return batch
 
 
-def clipped_riccati_cost(problem: Problem, x0: np.ndarray) -> float:
-    """Mean cost from ``x0`` ``(N, n)`` of the Riccati law with its commands clipped to the bound.
+def check_resume(checkpoint: Trained, cfg: TaskConfig) -> None:
+    """Refuse a checkpoint that cannot continue as ``cfg``: no optimiser state, another task, seed or optimiser.
 
-    The exact optimum when ``c`` is quadratic and the bound never binds; a
-    reference otherwise.
+    Raises
+    ------
+    InputError
+        Saying why (the caller adds which file).
     """
-    lq = lq_from_problem(problem)
-    xs, us = [x0], []
-    for K in lq.K:
-        us.append(np.clip(-xs[-1] @ K.T, -problem.u_max, problem.u_max))
-        xs.append(problem.step(xs[-1], us[-1]))
-    return float(np.mean(problem.rollout_cost(np.stack(us, 1), np.stack(xs, 1))))
+    if not checkpoint.opt_state:
+        raise InputError("holds no optimiser state, so it cannot be resumed")
+    old = checkpoint.config
+    if (old.task, old.dynamics, old.cost, old.bounds, old.policy, old.sampling) != (
+            cfg.task, cfg.dynamics, cfg.cost, cfg.bounds, cfg.policy, cfg.sampling):
+        raise InputError("was trained for a different task")
+    if old.train.seed != cfg.train.seed or old.train.optimizer != cfg.train.optimizer:
+        raise InputError("was trained with another seed or optimiser")
+    if not checkpoint.history["step"] or checkpoint.history["step"][-1] != checkpoint.steps_done:
+        raise InputError("its training record is incomplete, so it cannot be resumed")
 
 
-def evaluate(problem: Problem, params: dict, scale: np.ndarray, x0: np.ndarray) -> np.ndarray:
-    """Finite-horizon cost of the stage networks from each ``x0`` ``(N, n)``, shape ``(N,)`` (float64 NumPy)."""
-    xs, us = rollout_numpy(params, scale, x0, problem.step, problem.u_max)
-    return problem.rollout_cost(us, xs)
-
-
-def train(cfg: TaskConfig, *, progress: Progress | None = None, resume: "Trained | None" = None,
-          checkpoint: Callable[["Trained"], None] | None = None) -> Trained:
+def train(cfg: TaskConfig, *, problem: Problem | None = None, progress: Progress | None = None,
+          resume: Trained | None = None, checkpoint: Callable[[Trained], None] | None = None) -> Trained:
     """Train the stage networks of a task.
 
     Parameters
     ----------
     cfg
-        The task; ``cfg.train`` sets steps, batch, optimiser, seed and validation.
+        The task; ``cfg.train`` sets steps, batch, optimiser, seed and validation, ``cfg.policy`` the networks.
+    problem
+        The problem to train on (any :class:`rhnc.interfaces.Problem`); default the one ``cfg`` describes
+        (:func:`rhnc.problem.build_problem`).
     progress
         Called after every chunk of ``cfg.train.eval_every`` steps.
     resume
         A checkpoint (a :class:`Trained` with its optimiser state) to continue
-        from; it must come from the same task and seed.
+        from; it must come from the same task, seed and optimiser (:func:`check_resume`).
     checkpoint
         Called with the current :class:`Trained` after every chunk (to save it).
 
@@ -165,12 +128,15 @@ def train(cfg: TaskConfig, *, progress: Progress | None = None, resume: "Trained
     tc = cfg.train
     if tc.dtype == "float64":
         jax.config.update("jax_enable_x64", True)
-    problem = build_problem(cfg)
+    problem = build_problem(cfg) if problem is None else problem
+    T, n, m = problem.horizon, problem.n, problem.m
+    u_max = np.broadcast_to(np.asarray(problem.u_max, dtype=float), (m,)).copy()
     key = jax.random.PRNGKey(tc.seed)
     k_init, k_sample, k_val, k_scale = jax.random.split(key, 4)
     x_val = problem.sample_x0(k_val, tc.validation).astype(tc.dtype)
-    scale = input_scale(lq_from_problem(problem).rollout(np.asarray(problem.sample_x0(k_scale, 4096), dtype=float))[0])
-    reference = clipped_riccati_cost(problem, np.asarray(x_val, dtype=float))
+    scale = input_scale(np.asarray(problem.scaling_states(np.asarray(problem.sample_x0(k_scale, 4096), dtype=float))))
+    ref = problem.reference_rollout(np.asarray(x_val, dtype=float))
+    reference = None if ref is None else float(np.mean(problem.rollout_cost(*ref)))
     scale_j = jnp.asarray(scale, tc.dtype)
 
     rollout = make_rollout(problem, tc.dtype)
@@ -178,6 +144,10 @@ def train(cfg: TaskConfig, *, progress: Progress | None = None, resume: "Trained
     gauss_newton = tc.optimizer == "gauss_newton"
     if gauss_newton:
         from .gauss_newton import GaussNewton
+
+        if problem.rollout_residuals(np.zeros((T + 1, n)), np.zeros((T, m))) is None:
+            raise InputError("train.optimizer: 'gauss_newton' needs a sum-of-squares cost (this problem offers "
+                             "no residuals)")
 
         opt = GaussNewton(_batch_residuals(problem, rollout, scale_j), cg_iterations=tc.cg_iterations,
                           damping=tc.lm_damping)
@@ -189,10 +159,11 @@ def train(cfg: TaskConfig, *, progress: Progress | None = None, resume: "Trained
         return jnp.mean(batched(params, scale_j, x0s)[2])
 
     if resume is None:
-        params = init_params(k_init, problem.horizon, problem.n, problem.m, cfg.policy.hidden, tc.dtype)
+        params = init_params(k_init, T, n, m, cfg.policy.hidden, tc.dtype)
         opt_state = opt.init(params)
-        start, history, elapsed0 = 0, {"step": [], "train_cost": [], "val_cost": [], "time_s": []}, 0.0
+        start, history, elapsed0 = 0, empty_history(), 0.0
     else:
+        check_resume(resume, cfg)
         params = {k: jnp.asarray(resume.params[k], tc.dtype) for k in PARAM_NAMES}
         template = opt.init(params)
         shapes = [np.shape(t) for t in jax.tree_util.tree_leaves(template)]
@@ -208,10 +179,10 @@ def train(cfg: TaskConfig, *, progress: Progress | None = None, resume: "Trained
         x0s = problem.sample_x0(jax.random.fold_in(k_sample, k), tc.batch).astype(tc.dtype)
         if gauss_newton:
             params, opt_state, value = opt.update(params, opt_state, x0s, jax.random.fold_in(k_probe, k))
-            return params, opt_state, acc + value
+            return params, opt_state, acc + value.astype(acc.dtype)
         value, grads = jax.value_and_grad(loss)(params, x0s)
         updates, opt_state = opt.update(grads, opt_state, params)
-        return optax.apply_updates(params, updates), opt_state, acc + value
+        return optax.apply_updates(params, updates), opt_state, acc + value.astype(acc.dtype)
 
     @jax.jit
     def run(params, opt_state, first, count):
@@ -236,7 +207,7 @@ def train(cfg: TaskConfig, *, progress: Progress | None = None, resume: "Trained
         for name, v in zip(("step", "train_cost", "val_cost", "time_s"), (step, train_cost, val_cost, elapsed)):
             history[name].append(v)
         trained = Trained(
-            config=cfg, params={k: np.asarray(v) for k, v in params.items()}, scale=scale,
+            config=cfg, params={k: np.asarray(v) for k, v in params.items()}, scale=scale, u_max=u_max,
             history={k: list(v) for k, v in history.items()},
             steps_done=step, wall_time_s=elapsed, reference_cost=reference,
             opt_state=[np.asarray(v) for v in jax.tree_util.tree_leaves(opt_state)],

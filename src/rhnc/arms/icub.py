@@ -1,4 +1,4 @@
-"""The iCub left arm (iKin v1 DH table, DESIGN section 3), torso held at zero: 7 arm joints in 3-D.
+"""The iCub left arm (the DH table of iKin's ``iCubArm("left")``, version 1), torso held at zero: 7 arm joints in 3-D.
 
 Joint angles ``q = (shoulder pitch, roll, yaw, elbow, wrist pronosupination,
 pitch, yaw)`` in radians; positions in metres in iCub's root frame (the torso
@@ -21,6 +21,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .._xp import array_namespace
+from ..interfaces import IKResult
 from .dh import DHChain
 
 __all__ = ["ICubArm", "icub_left_arm", "ICUB_LEFT_ARM_DH", "H0"]
@@ -75,6 +76,9 @@ class ICubArm:
         ``"palm"`` or ``"wrist"``.
     q_min, q_max, q_home
         Joint limits and the start (and preferred) posture [rad], ``(7,)``.
+    qd_max
+        Joint speed limits [rad/s]: 2 rad/s, the bound joint-space tasks
+        command within (a chosen figure, not the motors' rating).
     coupled_constraints
         ``(C (4, 7), lo (4,), hi (4,))``: the shoulder cable constraints [rad].
     workspace_center, workspace_radius
@@ -95,9 +99,12 @@ class ICubArm:
     workspace_radius: float = _WORKSPACE["palm"][1]
     link_masses: np.ndarray = field(default_factory=lambda: np.array([0.189, 0.179, 0.884, 0.074, 0.525, 0.05, 0.213]))
     link_radii: np.ndarray = field(default_factory=lambda: np.array([0.03, 0.03, 0.03, 0.025, 0.025, 0.02, 0.02]))
+    qd_max: np.ndarray = field(default_factory=lambda: np.full(7, 2.0))
     name: str = "icub"
     n_joints: int = 7
     nc: int = 3
+    joint_names: tuple[str, ...] = ("shoulder_pitch", "shoulder_roll", "shoulder_yaw", "elbow", "wrist_prosup",
+                                    "wrist_pitch", "wrist_yaw")
     _memo: dict = field(default_factory=dict, repr=False)
 
     @property
@@ -145,7 +152,19 @@ class ICubArm:
                                maxval=jnp.asarray(self.q_max))
         return q[jnp.argsort(~self.feasible(q), stable=True)[:count]]
 
-    def ik(self, p: np.ndarray, q0: np.ndarray, iterations: int = 200, tol: float = 1e-10) -> np.ndarray:
+    def ik(self, p: np.ndarray, q0: np.ndarray | None = None) -> IKResult:
+        """Joint angles within the constraints whose end effector is nearest ``p``.
+
+        From the start ``q0`` by :meth:`descend`; without one, the best of the
+        starts :meth:`project_reachable` tries. ``success`` when the distance
+        is below 1e-6 m.
+        """
+        p = np.asarray(p, dtype=float)
+        q = self._best(p) if q0 is None else self.descend(p, q0)
+        error = float(np.linalg.norm(self.position(q) - p))
+        return IKResult(q=q, success=error < 1e-6, error=error)
+
+    def descend(self, p: np.ndarray, q0: np.ndarray, iterations: int = 200, tol: float = 1e-10) -> np.ndarray:
         """Joint angles within the constraints whose end effector is nearest ``p``, from the start ``q0``.
 
         Damped Gauss-Newton steps solved by :func:`rhnc.resolved_rate.resolved_rate`
@@ -185,7 +204,7 @@ class ICubArm:
     def project_reachable(self, p: np.ndarray) -> np.ndarray:
         """The nearest reachable point to ``p`` (``p`` itself when reachable), found numerically.
 
-        Points in the workspace ball are returned at once; others by :meth:`ik`
+        Points in the workspace ball are returned at once; others by :meth:`descend`
         started from the last solution, then (unless that reached ``p``) from
         the three stored feasible configurations whose end effectors lie
         nearest ``p``, keeping the best (a local search: a point hidden behind
@@ -198,26 +217,31 @@ class ICubArm:
         answers = self._memo.setdefault("answers", {})
         key = p.tobytes()
         if key not in answers:
-            table_q, table_p = self._table()
-            near = np.argsort(np.sum((table_p - p) ** 2, axis=1))[:3]
-            starts = ([self._memo["last_q"]] if "last_q" in self._memo else []) + [table_q[i] for i in near]
-            best, best_err = None, np.inf
-            for q0 in starts:
-                q = self.ik(p, q0)
-                err = float(np.linalg.norm(self.position(q) - p))
-                if err < best_err:
-                    best, best_err = q, err
-                if best_err < 1e-6:
-                    break
+            best = self._best(p)
             if len(answers) > 256:
                 answers.clear()
-            answers[key] = p.copy() if best_err < 1e-6 else self.position(best)
-            self._memo["last_q"] = best
+            answers[key] = p.copy() if np.linalg.norm(self.position(best) - p) < 1e-6 else self.position(best)
         return answers[key].copy()
+
+    def _best(self, p: np.ndarray) -> np.ndarray:
+        """:meth:`descend` from the last solution, then from the three stored configurations nearest ``p``: the best."""
+        table_q, table_p = self._table()
+        near = np.argsort(np.sum((table_p - p) ** 2, axis=1))[:3]
+        starts = ([self._memo["last_q"]] if "last_q" in self._memo else []) + [table_q[i] for i in near]
+        best, best_err = starts[0], np.inf
+        for q0 in starts:
+            q = self.descend(p, q0)
+            err = float(np.linalg.norm(self.position(q) - p))
+            if err < best_err:
+                best, best_err = q, err
+            if best_err < 1e-6:
+                break
+        self._memo["last_q"] = best
+        return best
 
 
 def icub_left_arm(end_effector: str = "palm") -> ICubArm:
-    """The iCub left arm of DESIGN section 3, torso at 0, end effector ``"palm"`` (link 9) or ``"wrist"`` (link 7).
+    """The iCub left arm (iKin's ``iCubArm("left")``), torso at 0, end effector ``"palm"`` (link 9) or ``"wrist"`` (link 7).
 
     Examples
     --------

@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .._xp import array_namespace
+from ..interfaces import IKResult
 
 __all__ = ["PlanarArm", "planar_arm"]
 
@@ -41,6 +42,9 @@ class PlanarArm:
         Joint limits [rad].
     q_home
         Start configuration of closed-loop runs [rad].
+    qd_max
+        Joint speed limits [rad/s]: 2 rad/s, the bound joint-space tasks
+        command within (a chosen figure, not a motor's rating).
 
     Examples
     --------
@@ -54,11 +58,14 @@ class PlanarArm:
     q_min: np.ndarray = field(default_factory=lambda: np.radians([-90.0, 10.0]))
     q_max: np.ndarray = field(default_factory=lambda: np.radians([90.0, 160.0]))
     q_home: np.ndarray = field(default_factory=lambda: np.radians([-10.0, 95.0]))
+    qd_max: np.ndarray = field(default_factory=lambda: np.full(2, 2.0))
     workspace_center: np.ndarray = field(default_factory=lambda: np.array([0.12, 0.10]))
     workspace_radius: float = 0.09
     name: str = "planar"
     n_joints: int = 2
     nc: int = 2
+    joint_names: tuple[str, ...] = ("shoulder", "elbow")
+    coupled_constraints: None = None
 
     def position(self, q):
         """End-effector position ``(2,)`` for joint angles ``q`` ``(2,)`` (NumPy or JAX)."""
@@ -100,7 +107,7 @@ class PlanarArm:
     def _beta(self, elbow: float) -> float:
         return float(np.arctan2(self.l2 * np.sin(elbow), self.l1 + self.l2 * np.cos(elbow)))
 
-    def ik(self, p: np.ndarray) -> np.ndarray | None:
+    def _elbow_up(self, p: np.ndarray) -> np.ndarray | None:
         """Joint angles (elbow positive) placing the end effector at ``p``, or ``None`` if out of reach."""
         r2 = float(p[0] ** 2 + p[1] ** 2)
         c2 = (r2 - self.l1**2 - self.l2**2) / (2 * self.l1 * self.l2)
@@ -113,8 +120,29 @@ class PlanarArm:
 
     def is_reachable(self, p: np.ndarray, tol: float = 1e-12) -> bool:
         """Whether ``p`` is the image of a configuration within the joint limits."""
-        q = self.ik(p)
+        q = self._elbow_up(p)
         return q is not None and bool(np.all(q >= self.q_min - tol) and np.all(q <= self.q_max + tol))
+
+    def ik(self, p: np.ndarray, q0: np.ndarray | None = None) -> IKResult:
+        """The joint angles within the limits whose end effector is nearest ``p`` (closed form; ``q0`` is unused).
+
+        The elbow-positive solution of the nearest reachable point
+        (:meth:`project_reachable`); ``success`` when that is ``p`` itself.
+        """
+        p = np.asarray(p, dtype=float)
+        q = self._elbow_up(self.project_reachable(p))
+        assert q is not None  # a reachable point has a solution
+        q = np.clip(q, self.q_min, self.q_max)
+        error = float(np.linalg.norm(self.position(q) - p))
+        return IKResult(q=q, success=error <= 1e-9, error=error)
+
+    def sample_joints(self, key, count: int):
+        """``count`` configurations uniform in the joint box (JAX, traceable): the feasible set."""
+        import jax
+        import jax.numpy as jnp
+
+        return jax.random.uniform(key, (count, self.n_joints), minval=jnp.asarray(self.q_min),
+                                  maxval=jnp.asarray(self.q_max))
 
     def project_reachable(self, p: np.ndarray) -> np.ndarray:
         """The nearest reachable point to ``p`` (``p`` itself when reachable).
@@ -137,5 +165,5 @@ class PlanarArm:
 
 
 def planar_arm() -> PlanarArm:
-    """The planar two-link arm of DESIGN section 3 (``l1 = 0.152 m``, ``l2 = 0.137 m``)."""
+    """The planar two-link arm with the iCub arm's upper-arm and forearm lengths (``l1 = 0.152 m``, ``l2 = 0.137 m``)."""
     return PlanarArm()

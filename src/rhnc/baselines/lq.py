@@ -15,6 +15,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..rollout import rollout
+
 __all__ = ["LQSolution", "riccati", "lq_from_problem"]
 
 
@@ -33,12 +35,7 @@ class LQSolution:
 
     def rollout(self, x0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Optimal states ``(..., T+1, n)`` and commands ``(..., T, m)`` from ``x0``."""
-        xs, us = [np.asarray(x0, dtype=float)], []
-        for K in self.K:
-            u = -xs[-1] @ K.T
-            us.append(u)
-            xs.append(xs[-1] @ self.A.T + u @ self.B.T)
-        return np.stack(xs, axis=-2), np.stack(us, axis=-2)
+        return rollout(lambda x, u: x @ self.A.T + u @ self.B.T, lambda t, x: -x @ self.K[t].T, x0, len(self.K))
 
 
 def riccati(A: np.ndarray, B: np.ndarray, R: np.ndarray, Q: np.ndarray, Qf: np.ndarray, horizon: int) -> LQSolution:

@@ -4,7 +4,7 @@ At every control step the finite-horizon problem the networks are trained on
 is solved from the current state ``x``::
 
     min_{u_0..u_{T-1}}  sum_{t<T} c(u_t) + ||x_{t+1}||^2_{W_{t+1}}
-    s.t.  x_{t+1} = A x_t - B u_t,  x_0 = x,  |u_t,j| <= U
+    s.t.  x_{t+1} = A x_t - B u_t,  x_0 = x,  |u_t,j| <= U_j
 
 with the :class:`~rhnc.problem.Problem`'s own ``A``, ``B``, weights, ``c(u)``
 (built by :func:`rhnc.costs.control_cost` itself, evaluated on CasADi symbols)
@@ -34,6 +34,7 @@ import numpy as np
 
 from ..errors import InputError
 from ..problem import Problem
+from ..rollout import rollout
 
 __all__ = ["SOLVERS", "NMPC", "Optimum", "optimum"]
 
@@ -59,16 +60,15 @@ def _transcribe(problem: Problem, form: str):
     """The NLP (``x``, ``p``, ``f``, ``g``), bounds, equality flags and warm-start shift permutations."""
     import casadi as ca
 
-    T, n, m, U = problem.horizon, problem.n, problem.m, problem.u_max
+    T, n, m = problem.horizon, problem.n, problem.m
+    U = np.broadcast_to(np.asarray(problem.u_max, dtype=float), (m,))  # one bound per command component
     p, x0 = _symbols(ca, "x0", n)
     if form == "condensed":
         w, u = _symbols(ca, "u", T * m)
         us = u.reshape(T, m)
-        xs = [x0]
-        for t in range(T):
-            xs.append(problem.step(xs[-1], us[t]))
-        f = problem.rollout_cost(us, np.stack(xs))
-        lbx, ubx = np.full(T * m, -U), np.full(T * m, U)
+        xs, _ = rollout(problem.step, lambda t, x: us[t], x0, T)
+        f = problem.rollout_cost(xs, us)
+        lbx, ubx = np.tile(-U, T), np.tile(U, T)
         blocks = np.arange(T * m).reshape(T, m)
         shift_w = np.concatenate([blocks[1:], blocks[-1:]]).ravel()
         return {"x": w, "p": p, "f": f, "g": ca.SX(0, 1)}, lbx, ubx, [], shift_w, np.zeros(0, int)
@@ -80,15 +80,15 @@ def _transcribe(problem: Problem, form: str):
     parts, gaps, lbx, ubx = [], [], [], []
     for t in range(T):
         parts += [xsym[t * n:(t + 1) * n], usym[t * m:(t + 1) * m]]
-        lbx += [-np.inf] * n + [-U] * m
-        ubx += [np.inf] * n + [U] * m
+        lbx += [-np.inf] * n + list(-U)
+        ubx += [np.inf] * n + list(U)
         gaps.append(ca.vertcat(*(xs[t + 1] - problem.step(xs[t], us[t]))))
         if t == 0:
             gaps.append(ca.vertcat(*(xs[0] - x0)))
     parts.append(xsym[T * n:])
     lbx += [-np.inf] * n
     ubx += [np.inf] * n
-    f = problem.rollout_cost(us, xs)
+    f = problem.rollout_cost(xs, us)
     stage = n + m
     vblocks = np.arange(T * stage).reshape(T, stage)
     shift_w = np.concatenate([vblocks[1:].ravel(), vblocks[-1], T * stage + np.arange(n)])
@@ -229,11 +229,8 @@ class NMPC:
     def last_solution(self) -> Solution:
         """The latest solve, its cost recomputed from the commands by :meth:`rhnc.problem.Problem.rollout_cost`."""
         x0, us, success, iterations = self._last
-        xs = [x0]
-        for u in us:
-            xs.append(self.problem.step(xs[-1], u))
-        xs = np.stack(xs)
-        return Solution(us=us, xs=xs, cost=float(self.problem.rollout_cost(us, xs)), success=success,
+        xs, _ = rollout(self.problem.step, lambda t, x: us[t], x0, self.stages)
+        return Solution(us=us, xs=xs, cost=float(self.problem.rollout_cost(xs, us)), success=success,
                         iterations=iterations)
 
     def control(self, x, stage: int = 0) -> np.ndarray:

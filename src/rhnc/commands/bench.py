@@ -55,7 +55,6 @@ def run(args) -> int:
 
     from ..bench import FULL, QUICK, bench_task, plot_bench
     from ..config import load_config, with_overrides
-    from ..io import ControllerData
     from ..outputs import write_json
     from ..runtime import Controller, load
     from ..train import train
@@ -82,9 +81,7 @@ def run(args) -> int:
             print(f"training {cfg.task.name} ({cfg.train.steps} steps)")
             trained = train(cfg)
             print(f"  {trained.wall_time_s:.1f} s, validation cost {trained.val_cost:.5g}")
-            controllers.append(Controller(ControllerData(config=cfg, params=trained.params, scale=trained.scale,
-                                                         training={"steps": trained.steps_done,
-                                                                   "wall_time_s": trained.wall_time_s})))
+            controllers.append(Controller.from_trained(trained))
     results = {}
     for ctrl in controllers:
         r = bench_task(ctrl.config, ctrl, options)

@@ -26,7 +26,7 @@ def run(args) -> int:
     from ..io import save_controller
     from ..outputs import write_json, write_run
     from ..plots import plot_training
-    from ..runtime import load
+    from ..runtime import Controller
     from ..simulate import simulate
     from ..targets import MOTIONS, target_trajectory
     from ..train import train
@@ -47,7 +47,7 @@ def run(args) -> int:
     plot_training(trained.history, out / "training.png", reference=trained.reference_cost)
     print(f"trained in {trained.wall_time_s:.1f} s: validation cost {trained.val_cost:.5g} "
           f"(Riccati reference {trained.reference_cost:.5g}); wrote {path}")
-    ctrl = load(path)
+    ctrl = Controller.from_trained(trained)
     arm = arm_for(cfg)
     summary = {}
     for kind in MOTIONS:

@@ -28,6 +28,8 @@ def register(sub) -> None:
 def run(args) -> int:
     from pathlib import Path
 
+    import numpy as np
+
     from ..export import export
     from ..runtime import load
 
@@ -38,5 +40,7 @@ def run(args) -> int:
     except OSError as exc:
         raise InputError(f"cannot write to {args.output}: {exc.strerror or exc}") from None
     what = f"all {ctrl.stages} stages" if args.format == "json" else f"stage 0 of {ctrl.stages}"
-    print(f"wrote {', '.join(str(p) for p in paths)} ({what}, n = {ctrl.n}, m = {ctrl.m}, |u| <= {ctrl.u_max:g})")
+    u = ctrl.u_max
+    bounds = f"{u[0]:g}" if np.all(u == u[0]) else "(" + ", ".join(f"{b:g}" for b in u) + ")"
+    print(f"wrote {', '.join(str(p) for p in paths)} ({what}, n = {ctrl.n}, m = {ctrl.m}, |u| <= {bounds})")
     return 0

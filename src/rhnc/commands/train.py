@@ -31,7 +31,7 @@ def run(args) -> int:
     from ..config import load_config, with_overrides
     from ..errors import InputError
     from ..io import load_controller, save_controller
-    from ..train import Trained, train
+    from ..train import check_resume, train
 
     cfg = load_config(args.config)
     cfg = with_overrides(cfg, {"train.steps": args.steps, "train.seed": args.seed, "train.optimizer": args.optimizer})
@@ -40,20 +40,11 @@ def run(args) -> int:
         raise InputError(f"{out}: is a directory; give a file name for the controller, e.g. {out / (cfg.task.name + '.npz')}")
     resume = None
     if args.resume:
-        data = load_controller(args.resume)
-        if not data.opt_state:
-            raise InputError(f"{args.resume}: holds no optimiser state, so it cannot be resumed")
-        if (data.config.task, data.config.dynamics, data.config.cost, data.config.bounds, data.config.policy,
-                data.config.sampling) != (cfg.task, cfg.dynamics, cfg.cost, cfg.bounds, cfg.policy, cfg.sampling):
-            raise InputError(f"{args.resume}: was trained for a different task than {args.config}")
-        if data.config.train.seed != cfg.train.seed or data.config.train.optimizer != cfg.train.optimizer:
-            raise InputError(f"{args.resume}: was trained with another seed or optimiser")
+        resume = load_controller(args.resume)
         try:
-            resume = Trained(config=cfg, params=data.params, scale=data.scale, history=data.training["history"],
-                             steps_done=int(data.training["steps"]), wall_time_s=float(data.training["wall_time_s"]),
-                             reference_cost=float(data.training["reference_cost"]), opt_state=data.opt_state)
-        except (KeyError, TypeError, ValueError):
-            raise InputError(f"{args.resume}: its training record is incomplete, so it cannot be resumed") from None
+            check_resume(resume, cfg)
+        except InputError as exc:
+            raise InputError(f"{args.resume}: {exc}") from None
     bar, update = (None, None) if args.quiet else progress_bar(cfg.train.steps, f"train {cfg.task.name}")
     last_saved = [resume.steps_done if resume else 0]
 
@@ -68,7 +59,8 @@ def run(args) -> int:
         if bar is not None:
             bar.close()
     save_controller(out, trained, with_optimizer=True)
-    gap = trained.val_cost / trained.reference_cost - 1.0
+    against = ("" if trained.reference_cost is None else f" ({100 * (trained.val_cost / trained.reference_cost - 1):+.2f}% "
+               f"against the reference {trained.reference_cost:.6g})")
     print(f"wrote {out}: {trained.steps_done} steps in {trained.wall_time_s:.1f} s, validation cost "
-          f"{trained.val_cost:.6g} ({100 * gap:+.2f}% against the Riccati reference {trained.reference_cost:.6g})")
+          f"{trained.val_cost:.6g}{against}")
     return 0

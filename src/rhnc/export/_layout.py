@@ -13,7 +13,7 @@ from ..policy import INPUT_CLIP
 __all__ = ["FORMULA", "state_layout", "command_layout", "checked", "stage_arrays", "bound", "check_name"]
 
 FORMULA = ("z = clip(s * x, -C, C);  h = tanh(W1 z + b1);  u = U * tanh(W2 h + b2)  "
-           "(s the input scaling, C = %g the input clip, U the bound; a state with a non-finite component "
+           "(s the input scaling, C = %g the input clip, U the bounds, one per command component; a state with a non-finite component "
            "gets u = 0)" % INPUT_CLIP)
 
 _DERIVATIVES = (("p", "position", "m"), ("v", "velocity", "m/s"), ("a", "acceleration", "m/s^2"))
@@ -50,7 +50,7 @@ def command_layout(cfg) -> list[dict]:
 
 def checked(ctrl):
     """``ctrl`` after the checks of a controller file (shapes, finite, ``|w| <= MAX_ABS``): exports never hold NaN."""
-    check_arrays("controller", ctrl.config, dict(ctrl.params, scale=ctrl.scale))
+    check_arrays("controller", ctrl.config, dict(ctrl.params, scale=ctrl.scale, u_max=ctrl.u_max))
     return ctrl
 
 
@@ -62,14 +62,18 @@ def stage_arrays(ctrl, stage: int = 0) -> dict[str, np.ndarray]:
     return out
 
 
-def bound(u_max: float, precision: str) -> float:
-    """``U`` in ``precision`` (``"double"`` or ``"float"``), rounded down so that ``|u| <= U`` holds in double too."""
+def bound(u_max, precision: str) -> np.ndarray:
+    """The bounds ``U_j`` (float or ``(m,)``) in ``precision`` (``"double"`` or ``"float"``), as float64.
+
+    In float each is rounded down, so that ``|u_j| <= U_j`` holds in double too.
+    """
+    u = np.asarray(u_max, dtype=np.float64)
     if precision == "double":
-        return u_max
-    if not u_max <= float(np.finfo(np.float32).max):
-        raise InputError(f"the bound U = {u_max:g} does not fit in a float: export with --precision double")
-    b = np.float32(u_max)
-    return float(b if float(b) <= u_max else np.nextafter(b, np.float32(0)))
+        return u
+    if not np.all(u <= float(np.finfo(np.float32).max)):
+        raise InputError(f"the bound U = {u.max():g} does not fit in a float: export with --precision double")
+    b = u.astype(np.float32)
+    return np.where(b.astype(np.float64) <= u, b, np.nextafter(b, np.float32(0))).astype(np.float64)
 
 
 def check_name(name: str) -> str:

@@ -5,7 +5,7 @@ The generated function ``int <name>_control(const T x[N], T u[M])`` (``T``
 arrays, allocates nothing, keeps no mutable state (so it is reentrant) and
 needs only ``<math.h>``. A state with a NaN or infinite component gives the
 zero command and return value 1; otherwise it returns 0. Every command is
-finite and within ``[-U, U]`` (in float, ``U`` rounded down to a float).
+finite and within ``[-U_j, U_j]`` (in float, each ``U_j`` rounded down to a float).
 """
 
 from __future__ import annotations
@@ -98,7 +98,7 @@ def c_sources(ctrl, name: str = "rhnc_policy", precision: str = "double", source
     T, up = precision, name.upper()
     tanh = f"{name}_tanh"
     zero = _literal(0.0, T)
-    u_max = bound(ctrl.u_max, T)
+    u_max = np.broadcast_to(bound(ctrl.u_max, T), (ctrl.m,))
     n, m, nu = ctrl.n, ctrl.m, ctrl.hidden
     float_note = ("\n * (A double beyond the float range becomes infinite when converted to float, so it counts as "
                   "non-finite.)" if T == "float" else "")
@@ -115,14 +115,15 @@ def c_sources(ctrl, name: str = "rhnc_policy", precision: str = "double", source
  * State x[{n}] ({up}_N): the error target minus end effector, laid out by derivative
  * (all positions, then all velocities{', then all accelerations' if cfg.task.order == 3 else ''}{', then the commands in flight' if cfg.dynamics.delay_steps else ''}):
 {chr(10).join(rows)}
- * Command u[{m}] ({up}_M), each component bounded by |u[j]| <= {up}_U_MAX = {u_max!r}:
+ * Command u[{m}] ({up}_M), component j bounded by |u[j]| <= U[j], U = {{{', '.join(repr(float(b)) for b in u_max)}}}
+ * (largest: {up}_U_MAX):
 {chr(10).join(cmds)}
  *
  * Evaluation ({nu} hidden units, {T} arithmetic):
  *   {FORMULA}
  *
  * Return value: 0 if every x[j] is finite; 1 if some x[j] is NaN or infinite, and then u is all zero.{float_note}
- * Every u[j] written is finite and within [-{up}_U_MAX, {up}_U_MAX].
+ * Every u[j] written is finite and within [-U[j], U[j]].
  * No heap, no global mutable state (reentrant, thread-safe), only <math.h>: link with -lm.
  * Do not compile with -ffast-math or -ffinite-math-only: they remove the non-finite test.
  */
@@ -136,7 +137,7 @@ extern "C" {{
 #define {up}_N {n}
 #define {up}_M {m}
 #define {up}_HIDDEN {nu}
-#define {up}_U_MAX {_literal(u_max, T)}
+#define {up}_U_MAX {_literal(float(u_max.max()), T)}
 #define {up}_DT {_literal(ctrl.dt, T)}
 
 int {name}_control(const {T} x[{up}_N], {T} u[{up}_M]);
@@ -158,6 +159,7 @@ static const {T} {name}_W1[{up}_HIDDEN][{up}_N] = {_array(w['W1'], T)};
 static const {T} {name}_B1[{up}_HIDDEN] = {_array(w['b1'], T)};
 static const {T} {name}_W2[{up}_M][{up}_HIDDEN] = {_array(w['W2'], T)};
 static const {T} {name}_B2[{up}_M] = {_array(w['b2'], T)};
+static const {T} {name}_U[{up}_M] = {_array(u_max, T)};
 static const {T} {name}_CLIP = {_literal(INPUT_CLIP, T)};
 
 {tanh_source(name, T)}
@@ -195,7 +197,7 @@ int {name}_control(const {T} x[{up}_N], {T} u[{up}_M])
         for (j = 0; j < {up}_HIDDEN; ++j) {{
             a += {name}_W2[i][j] * h[j];
         }}
-        u[i] = {up}_U_MAX * {tanh}(a + {name}_B2[i]);
+        u[i] = {name}_U[i] * {tanh}(a + {name}_B2[i]);
     }}
     return 0;
 }}

@@ -1,7 +1,8 @@
 """JSON export of every stage network with its metadata, for a browser or another language.
 
-The file (``format`` ``"rhnc-policy-json"``, ``version`` 1) holds: ``n``,
-``m``, ``hidden``, ``stages``, ``u_max``, ``dt``, ``input_clip``,
+The file (``format`` ``"rhnc-policy-json"``, ``version`` 2) holds: ``n``,
+``m``, ``hidden``, ``stages``, ``u_max`` (the bound of each command
+component, ``m`` numbers; version 1 had one number for all), ``dt``, ``input_clip``,
 ``formula``; ``state`` and ``command`` (index, name, unit, meaning of each
 component); ``networks``, one object per stage ``t`` (``networks[0]`` is
 ``mu_0``, the receding-horizon law) with ``W1`` (``hidden`` rows of ``n``),
@@ -20,14 +21,15 @@ import numpy as np
 
 from ..config import config_from_dict, config_to_dict
 from ..errors import ConfigError, ControllerFileError
-from ..io import ControllerData, check_arrays
+from ..io import check_arrays, trained_from_record
 from ..policy import INPUT_CLIP, PARAM_NAMES
+from ..trained import Trained
 from ._layout import FORMULA, check_name, checked, command_layout, state_layout
 
 __all__ = ["FORMAT", "VERSION", "policy_json", "export_json", "load_json"]
 
 FORMAT = "rhnc-policy-json"
-VERSION = 1
+VERSION = 2
 _ARRAYS = PARAM_NAMES + ("scale",)
 
 
@@ -37,7 +39,8 @@ def policy_json(ctrl, source: str = "") -> dict:
     training = {k: ctrl.training.get(k) for k in ("steps", "wall_time_s", "val_cost", "reference_cost")}
     return {
         "format": FORMAT, "version": VERSION, "source": source,
-        "n": ctrl.n, "m": ctrl.m, "hidden": ctrl.hidden, "stages": ctrl.stages, "u_max": ctrl.u_max, "dt": ctrl.dt,
+        "n": ctrl.n, "m": ctrl.m, "hidden": ctrl.hidden, "stages": ctrl.stages, "u_max": np.asarray(ctrl.u_max, np.float64).tolist(),
+        "dt": ctrl.dt,
         "input_clip": INPUT_CLIP, "formula": FORMULA,
         "state": state_layout(ctrl.config), "command": command_layout(ctrl.config),
         "networks": [{"stage": t, **{k: np.asarray(arrays[k][t], np.float64).tolist() for k in _ARRAYS}}
@@ -56,10 +59,10 @@ def export_json(ctrl, out_dir: str | Path, name: str = "rhnc_policy", source: st
     return [path]
 
 
-def load_json(path: str | Path) -> ControllerData:
+def load_json(path: str | Path) -> Trained:
     """Read a policy JSON file back, validated like a controller file (:func:`rhnc.io.check_arrays`).
 
-    ``rhnc.runtime.Controller(load_json(path))`` evaluates it.
+    ``rhnc.runtime.Controller.from_trained(load_json(path))`` evaluates it.
 
     Raises
     ------
@@ -76,12 +79,12 @@ def load_json(path: str | Path) -> ControllerData:
         config = config_from_dict(doc["config"])
         nets = doc["networks"]
         arrays = {k: np.array([net[k] for net in nets], dtype=np.float64) for k in _ARRAYS}
+        arrays["u_max"] = np.broadcast_to(np.asarray(doc["u_max"], dtype=np.float64), (len(arrays["b2"][0]),)).copy()
     except ControllerFileError:
         raise
     except ConfigError as exc:
         raise ControllerFileError(f"{where}: its task config is invalid ({exc})") from None
-    except (OSError, ValueError, KeyError, TypeError) as exc:
+    except (OSError, ValueError, KeyError, TypeError, IndexError) as exc:
         raise ControllerFileError(f"{where}: not a readable policy JSON file ({exc.__class__.__name__}: {exc})") from None
     check_arrays(where, config, arrays)
-    return ControllerData(config=config, params={k: arrays[k] for k in PARAM_NAMES}, scale=arrays["scale"],
-                          training=dict(doc.get("training") or {}))
+    return trained_from_record(where, config, arrays, dict(doc.get("training") or {}))

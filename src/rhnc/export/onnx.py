@@ -1,7 +1,7 @@
 """ONNX graph of the receding-horizon law ``mu_0`` (needs the ``onnx`` package: ``pip install 'rhnc[export]'``).
 
 Input ``x``: ``(batch, n)`` float or double (one state is a batch of one).
-Outputs ``u``: ``(batch, m)``, finite, ``|u_j| <= U``, zero on rows with a
+Outputs ``u``: ``(batch, m)``, finite, ``|u_j| <= U_j``, zero on rows with a
 non-finite component; ``ok``: ``(batch,)`` bool, ``False`` on those rows. The
 graph's doc string and metadata give the state layout, units and bound.
 """
@@ -39,7 +39,7 @@ def onnx_model(ctrl, name: str = "rhnc_policy", precision: str = "double", sourc
     dtype = {"double": np.float64, "float": np.float32}[precision]
     elem = {"double": TensorProto.DOUBLE, "float": TensorProto.FLOAT}[precision]
     w = stage_arrays(ctrl, 0)
-    u_max = np.asarray(bound(ctrl.u_max, precision), dtype)
+    u_max = np.broadcast_to(bound(ctrl.u_max, precision), (ctrl.m,)).astype(dtype)
     consts = {"s": w["scale"], "W1T": w["W1"].T, "b1": w["b1"], "W2T": w["W2"].T, "b2": w["b2"],
               "clip_lo": np.asarray(-INPUT_CLIP), "clip_hi": np.asarray(INPUT_CLIP), "U": u_max, "zero": np.asarray(0.0)}
     inits = [numpy_helper.from_array(np.ascontiguousarray(v, dtype), k) for k, v in consts.items()]
@@ -64,7 +64,7 @@ def onnx_model(ctrl, name: str = "rhnc_policy", precision: str = "double", sourc
            f"dt = {ctrl.dt:g} s, from {source or 'a controller file'}. Input x (batch, {ctrl.n}): "
            + ", ".join(f"{s['name']} [{s['unit']}]" for s in layout["state"])
            + f". Output u (batch, {ctrl.m}): " + ", ".join(f"{c['name']} [{c['unit']}]" for c in layout["command"])
-           + f", |u_j| <= U = {float(u_max)!r}; ok (batch,) false where x had a non-finite entry (u = 0 there). "
+           + f", |u_j| <= U_j, U = {[float(b) for b in u_max]!r}; ok (batch,) false where x had a non-finite entry (u = 0 there). "
            + FORMULA)
     graph = helper.make_graph(
         nodes, name, [helper.make_tensor_value_info("x", elem, ["batch", ctrl.n])],
@@ -74,7 +74,7 @@ def onnx_model(ctrl, name: str = "rhnc_policy", precision: str = "double", sourc
     model = helper.make_model(graph, producer_name="rhnc", opset_imports=[helper.make_opsetid("", OPSET)],
                               doc_string=doc)
     model.ir_version = 8  # the IR of opset 17, readable by onnxruntime >= 1.11
-    helper.set_model_props(model, {"n": str(ctrl.n), "m": str(ctrl.m), "u_max": repr(float(u_max)),
+    helper.set_model_props(model, {"n": str(ctrl.n), "m": str(ctrl.m), "u_max": json.dumps([float(b) for b in u_max]),
                                    "dt": repr(ctrl.dt), "stage": "0", "stages": str(ctrl.stages),
                                    "layout": json.dumps(layout)})
     onnx.checker.check_model(model, full_check=True)

@@ -1,0 +1,51 @@
+"""Every built-in arm implements the whole :class:`rhnc.interfaces.Arm`; the problem and runtime fit theirs."""
+
+import jax
+import numpy as np
+import pytest
+
+from rhnc.arms import icub_left_arm, planar_arm
+from rhnc.interfaces import Arm, IKResult
+from rhnc.resolved_rate import JointConstraints
+
+ARMS = {"planar": planar_arm, "icub_palm": lambda: icub_left_arm("palm"), "icub_wrist": lambda: icub_left_arm("wrist")}
+
+
+@pytest.fixture(params=list(ARMS), scope="module")
+def arm(request):
+    return ARMS[request.param]()
+
+
+def test_arm_has_every_member(arm):
+    assert isinstance(arm, Arm)
+    nq = arm.n_joints
+    assert len(arm.joint_names) == nq and all(isinstance(s, str) for s in arm.joint_names)
+    for a in (arm.q_min, arm.q_max, arm.q_home, arm.qd_max):
+        assert np.shape(a) == (nq,)
+    assert np.all(arm.q_min < arm.q_home) and np.all(arm.q_home < arm.q_max) and np.all(arm.qd_max > 0)
+    T = np.asarray(arm.fkine(arm.q_home))
+    assert T.shape == (4, 4)
+    np.testing.assert_allclose(T[:arm.nc, 3], arm.position(arm.q_home), atol=1e-12)
+    assert np.shape(arm.jacob0(arm.q_home)) == (arm.nc, nq)
+
+
+def test_ik_reaches_a_reachable_point_and_reports_an_unreachable_one(arm, rng):
+    cons = JointConstraints.of_arm(arm)
+    for q in np.asarray(arm.sample_joints(jax.random.PRNGKey(3), 5)):
+        p = arm.position(q)
+        res = arm.ik(p)
+        assert isinstance(res, IKResult) and res.success
+        assert res.error < 1e-6 and np.linalg.norm(arm.position(res.q) - p) == pytest.approx(res.error, abs=1e-12)
+        assert cons.violation(res.q).max() < 1e-9
+    far = arm.workspace_center + 10.0 * np.eye(arm.nc)[0]
+    res = arm.ik(far)
+    assert not res.success and res.error > 9.0
+    assert cons.violation(res.q).max() < 1e-9  # the best feasible answer, still within the constraints
+
+
+def test_sample_joints_is_feasible_and_fills_the_joint_range(arm):
+    q = np.asarray(arm.sample_joints(jax.random.PRNGKey(0), 2000))
+    assert q.shape == (2000, arm.n_joints)
+    assert JointConstraints.of_arm(arm).violation(q).max() < 1e-9
+    span = (q.max(0) - q.min(0)) / (arm.q_max - arm.q_min)
+    assert span.min() > 0.55  # spread over each joint's range, not stuck at one corner
