@@ -35,7 +35,7 @@ import numpy as np
 
 from .baselines.nmpc_joint import SOLVERS, JointNMPC, joint_optimum
 from .bench import Log, _quantiles
-from .simulate import stage_rollout
+from .rollout import rollout
 
 __all__ = ["JointBenchOptions", "JOINT_FULL", "JOINT_QUICK", "PinvLaw", "joint_suboptimality",
            "survey_joint_solvers", "model_loop_states", "joint_closed_loop_cost", "c_step_time_us"]
@@ -110,7 +110,7 @@ def _by_decile(j_opt: np.ndarray, j_nn: np.ndarray) -> list[dict]:
 
 def joint_suboptimality(controller, problem, x0: np.ndarray, *, log: Log = print) -> dict:
     """``J_nn / J_opt - 1`` on ``x0`` ``(N, n)`` against the multi-start per-sample optimum (module docstring)."""
-    xs, us = stage_rollout(controller, problem, x0)
+    xs, us = rollout(problem.step, controller.policy, x0, problem.horizon)
     j_nn = problem.rollout_cost(xs=xs, us=us)
     tic = time.perf_counter()
     opt = joint_optimum(problem, x0, {"reference": problem.reference_rollout(x0)[1], "network": us})
@@ -467,7 +467,7 @@ def bench_joint_task(cfg, controller, options: JointBenchOptions = JOINT_FULL, *
     log(f"{cfg.task.name}: NMPC solver survey ({options.survey_duration:g} s of 'jumps' on the model, warm-started)")
     _, target = _target(cfg, arm, "jumps", options.survey_duration, 0)
     states = model_loop_states(problem, JointNMPC(problem, "ipopt-ms", tol=1e-10), target)
-    xs_nn, us_nn = stage_rollout(controller, problem, states)
+    xs_nn, us_nn = rollout(problem.step, controller.policy, states, problem.horizon)
     survey = survey_joint_solvers(problem, states, options.solvers, tols=options.tols,
                                   correct_rtol=options.correct_rtol, budget_s=options.survey_budget_s,
                                   starts={"network": us_nn}, log=log)
