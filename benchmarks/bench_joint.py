@@ -16,11 +16,13 @@ Writes ``benchmarks/results/joint.json``, ``joint.md``, ``joint_<task>_*.png`` a
 
     python benchmarks/bench_joint.py            # both tasks, full survey (about 15-20 minutes on 2 cores)
     python benchmarks/bench_joint.py --quick    # the quick options of rhnc bench
+    python benchmarks/bench_joint.py --tasks planar_joint   # one task (the others' results in joint.json are kept)
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 from pathlib import Path
 
@@ -166,7 +168,9 @@ def main() -> None:
     ap.add_argument("--tasks", default=",".join(TASKS), help="comma-separated tasks (default: both)")
     args = ap.parse_args()
     options = JOINT_QUICK if args.quick else JOINT_FULL
-    results = {}
+    # Tasks run one by one may run in separate processes: the other tasks' results already written are kept.
+    path = RESULTS / "joint.json"
+    results = json.loads(path.read_text()).get("tasks", {}) if path.is_file() else {}
     for name in args.tasks.split(","):
         joint_file, cartesian_file = TASKS[name]
         ctrl = trained_controller(ROOT / "configs" / joint_file)

@@ -65,11 +65,12 @@ class JointBenchOptions:
     solvers: tuple[str, ...] = tuple(SOLVERS)
     tols: tuple[float, ...] = (1e-6, 1e-8)
     correct_rtol: float = 1e-6
-    survey_duration: float = 2.0
-    survey_budget_s: float = 30.0
+    survey_duration: float = 1.5
+    survey_budget_s: float = 15.0
 
 
-_JIT = ("fatrop+jit", "ipopt-ms+jit", "sqp-hpipm+jit", "rti-hpipm+jit") if shutil.which("gcc") else ()
+# Compiled variants of the kinds that are fastest uncompiled (each takes minutes to compile for the 7-DOF arm).
+_JIT = ("fatrop+jit", "sqp-hpipm+jit") if shutil.which("gcc") else ()
 JOINT_FULL = JointBenchOptions(solvers=tuple(SOLVERS) + _JIT)
 JOINT_QUICK = JointBenchOptions(samples=100, motions=("lissajous", "jumps"), seeds=(0,), duration=4.0,
                                 plants=("kinematic",), solvers=("ipopt", "ipopt-ms", "fatrop", "sqp-hpipm", "rti-hpipm"),
