@@ -138,8 +138,8 @@ class SamplingSection:
 class JointSection:
     """Joint-space tasks (``task.space = "joint"``): command bound, network input and cost (see :mod:`rhnc.joint`)."""
 
-    u_max: float | tuple = _f(2.0, gt=0.0, le=100.0, doc="bound U_j on each joint velocity command [rad/s]: one "
-                              "value for every joint or a list with one per joint")
+    u_max: float | tuple = _f(0.0, ge=0.0, le=100.0, doc="bound U_j on each joint velocity command [rad/s]: one "
+                              "value for every joint or a list with one per joint; 0: the arm's speed limits qd_max")
     features: str = _f("trig", choices=("trig", "state"),
                        doc="network input: the state and the cos and sin of the joint angles (trig), or the state only")
     q_e: float = _f(1000.0, ge=0.0, le=1e9, doc="stage weight on the Cartesian error ||e_{t+1}||^2 [1/m^2]")
@@ -325,9 +325,12 @@ def _check_joint(cfg: TaskConfig) -> None:
                           "task.space = 'joint' (the joint-limit guard covers the plant's delay)")
     count = _JOINT_COUNT.get(cfg.task.arm)
     u_max = cfg.joint.u_max
-    if isinstance(u_max, tuple) and count is not None and len(u_max) != count:
-        raise ConfigError(f"joint.u_max: needs one bound per joint ({count} for the {cfg.task.arm} arm) or one "
-                          f"value for all, got {len(u_max)}")
+    if isinstance(u_max, tuple):
+        if count is not None and len(u_max) != count:
+            raise ConfigError(f"joint.u_max: needs one bound per joint ({count} for the {cfg.task.arm} arm) or one "
+                              f"value for all, got {len(u_max)}")
+        if min(u_max) <= 0:
+            raise ConfigError(f"joint.u_max: every bound of a list must be > 0, got {list(u_max)}")
 
 
 def load_config(path: str | Path) -> TaskConfig:

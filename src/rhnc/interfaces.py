@@ -117,6 +117,9 @@ class Problem(Protocol):
         Number of stages ``T`` and their length [s].
     u_max
         Bound on the commands, ``|u_j| <= u_max_j``: a float (every component) or an ``(m,)`` array.
+    input_angles
+        Leading state entries that are angles: the networks also see their cos and sin
+        (:func:`rhnc.policy.input_map`); 0 for none.
     """
 
     n: int
@@ -124,6 +127,7 @@ class Problem(Protocol):
     horizon: int
     dt: float
     u_max: Any
+    input_angles: int
 
     def step(self, x: Any, u: Any) -> Any:
         """``x_{t+1}`` from ``x_t`` ``(..., n)`` and ``u_t`` ``(..., m)`` (NumPy or JAX, batched over leading axes)."""

@@ -10,8 +10,9 @@ is read with ``allow_pickle=False``, so no file can run code):
              history) and ``rhnc_version``
 ``W1`` ``b1`` ``W2`` ``b2`` ``scale``
              stacked stage parameters, shapes of :mod:`rhnc.policy`
-             (``T = dynamics.horizon``, ``n = order * nc``, ``m = nc``,
-             ``nu = policy.hidden``), float, all finite
+             (``T = dynamics.horizon``; Cartesian tasks ``n = order * nc``, ``m = nc``, joint-space
+             tasks :func:`rhnc.joint.joint_dimensions`; ``nu = policy.hidden``); with several hidden
+             layers ``W1 b1 .. W{L+1} b{L+1}``; float, all finite
 ``u_max``    bound of each command component ``(m,)``, positive (version 2;
              a version-1 file has the one bound ``bounds.u_max`` of its config)
 ``opt_0000``...  optimiser state, only in checkpoints (for ``--resume``)
@@ -38,7 +39,7 @@ import numpy as np
 
 from .config import TaskConfig, config_from_dict, config_to_dict
 from .errors import ConfigError, ControllerFileError
-from .policy import PARAM_NAMES
+from .policy import param_names
 from .trained import HISTORY_KEYS, Trained, empty_history
 
 __all__ = ["FORMAT", "VERSION", "MAX_ABS", "save_controller", "load_controller", "expected_shapes", "check_arrays",
@@ -52,10 +53,14 @@ MAX_ABS = 1.0e12  # largest |weight| or |scale| accepted: far above any trained 
 
 def expected_shapes(cfg: TaskConfig) -> dict[str, tuple[int, ...]]:
     """Array shapes a controller for ``cfg`` must have."""
-    from .problem import dimensions
+    from .problem import dimensions, input_angles
 
-    (n, m), T, nu = dimensions(cfg), cfg.dynamics.horizon, cfg.policy.hidden
-    return {"W1": (T, nu, n), "b1": (T, nu), "W2": (T, m, nu), "b2": (T, m), "scale": (T, n), "u_max": (m,)}
+    (n, m), T = dimensions(cfg), cfg.dynamics.horizon
+    widths = (n + 2 * input_angles(cfg), *cfg.policy.layers, m)
+    shapes = {}
+    for i, (a, b) in enumerate(zip(widths[:-1], widths[1:]), start=1):
+        shapes[f"W{i}"], shapes[f"b{i}"] = (T, b, a), (T, b)
+    return {**shapes, "scale": (T, widths[0]), "u_max": (m,)}
 
 
 def _package_version() -> str:
@@ -78,7 +83,7 @@ def save_controller(path: str | Path, trained: Trained, *, with_optimizer: bool 
     """
     path = Path(path)
     meta = {"config": config_to_dict(trained.config), "training": trained.training, "rhnc_version": _package_version()}
-    arrays = {k: np.asarray(trained.params[k]) for k in PARAM_NAMES}
+    arrays = {k: np.asarray(trained.params[k]) for k in param_names(len(trained.config.policy.layers))}
     arrays["scale"] = np.asarray(trained.scale)
     arrays["u_max"] = np.asarray(trained.u_max, dtype=np.float64)
     if with_optimizer:
@@ -173,7 +178,8 @@ def trained_from_record(where: str, config: TaskConfig, arrays: dict, training: 
         history = training.get("history") or empty_history()
         history = {k: [float(v) for v in history[k]] for k in HISTORY_KEYS}
         reference = training.get("reference_cost")
-        return Trained(config=config, params={k: arrays[k] for k in PARAM_NAMES}, scale=arrays["scale"],
+        names = param_names(len(config.policy.layers))
+        return Trained(config=config, params={k: arrays[k] for k in names}, scale=arrays["scale"],
                        u_max=np.asarray(arrays["u_max"], dtype=np.float64), history=history,
                        steps_done=int(training.get("steps") or 0), wall_time_s=float(training.get("wall_time_s") or 0.0),
                        reference_cost=None if reference is None else float(reference), opt_state=list(opt_state or []))

@@ -47,7 +47,7 @@ from ._xp import array_namespace
 from .config import SamplingSection, TaskConfig
 from .errors import ConfigError
 
-__all__ = ["REFERENCE_GAIN", "JointProblem", "barrier_rows", "build_joint_problem"]
+__all__ = ["REFERENCE_GAIN", "JointProblem", "barrier_rows", "build_joint_problem", "joint_dimensions"]
 
 REFERENCE_GAIN = 10.0  # [1/s]: the reference law closes the Cartesian error with this rate (5 steps at 50 Hz)
 
@@ -131,7 +131,7 @@ class JointProblem:
         return self.nq
 
     @property
-    def n_angles(self) -> int:
+    def input_angles(self) -> int:
         """Leading state entries whose cos and sin the networks also see (0 without trig features)."""
         return self.nq if self.features == "trig" else 0
 
@@ -284,6 +284,12 @@ class JointProblem:
         return self.reference_rollout(x0)[0]
 
 
+def joint_dimensions(n_joints: int, cfg: TaskConfig) -> tuple[int, int]:
+    """State and command dimensions ``(n, m)`` of a joint-space task with ``n_joints`` joints."""
+    nc = cfg.nc
+    return (2 if cfg.plant.servo_tau > 0 else 1) * n_joints + 2 * nc, n_joints
+
+
 def build_joint_problem(cfg: TaskConfig, arm: object | None = None) -> JointProblem:
     """The :class:`JointProblem` of a joint-space task config (``arm`` defaults to the config's arm)."""
     from .arms import arm_for
@@ -294,7 +300,7 @@ def build_joint_problem(cfg: TaskConfig, arm: object | None = None) -> JointProb
     j = cfg.joint
     u_max = np.asarray(j.u_max, float)
     if u_max.ndim == 0:
-        u_max = np.full(arm.n_joints, float(u_max))
+        u_max = np.asarray(arm.qd_max, float) if u_max == 0 else np.full(arm.n_joints, float(u_max))
     if u_max.shape != (arm.n_joints,):
         raise ConfigError(f"joint.u_max: needs one bound per joint ({arm.n_joints}) or one value, got {len(u_max)}")
     A, b, d = barrier_rows(arm, j.limit_margin)

@@ -121,6 +121,11 @@ class Problem:
     def m(self) -> int:
         return self.nc
 
+    @property
+    def input_angles(self) -> int:
+        """No state entry is an angle: the networks see the error state only."""
+        return 0
+
     def step(self, x, u):
         """One step of the error dynamics, ``A x - B u`` (batched over leading axes)."""
         return x @ self.A.T - u @ self.B.T
@@ -218,15 +223,34 @@ class Problem:
 
 def dimensions(cfg: TaskConfig) -> tuple[int, int]:
     """State and command dimensions ``(n, m)`` of the problem a config describes (without building it)."""
+    if cfg.task.space == "joint":
+        from .arms import arm_for
+        from .joint import joint_dimensions
+
+        return joint_dimensions(arm_for(cfg).n_joints, cfg)
     return (cfg.task.order + cfg.dynamics.delay_steps) * cfg.nc, cfg.nc
 
 
+def input_angles(cfg: TaskConfig) -> int:
+    """Leading state entries whose cos and sin the networks also see (:func:`rhnc.policy.input_map`)."""
+    if cfg.task.space == "joint" and cfg.joint.features == "trig":
+        return dimensions(cfg)[1]  # the joint angles, one per joint command
+    return 0
+
+
 def build_problem(cfg: TaskConfig, arm: Arm | None = None) -> Problem:
-    """The :class:`Problem` a task config describes (``arm`` defaults to the config's arm)."""
+    """The problem a task config describes (``arm`` defaults to the config's arm).
+
+    A :class:`Problem` for Cartesian tasks, a :class:`rhnc.joint.JointProblem` for ``task.space = "joint"``.
+    """
     from .arms import arm_for
 
     if arm is None:
         arm = arm_for(cfg)
+    if cfg.task.space == "joint":
+        from .joint import build_joint_problem
+
+        return build_joint_problem(cfg, arm)
     d, c, nc, order = cfg.dynamics, cfg.cost, cfg.nc, cfg.task.order
     A, B = chain_matrices(order, nc, d.dt, d.discretisation)
     if c.kind == "minjerk":

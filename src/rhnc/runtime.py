@@ -11,9 +11,9 @@ an acceleration or jerk), and ``return_status=True`` reports which rows were val
 
 A single state of ordinary size takes a short path (a few microseconds, see
 ``benchmarks/bench_deploy.py``) that folds the input scaling into ``W1``; it
-differs from :func:`rhnc.policy.mlp` only by rounding. States whose scaled
+differs from :func:`rhnc.policy.network` only by rounding. States whose scaled
 components could reach the input clip, and batches, go through
-:func:`rhnc.policy.mlp` itself.
+:func:`rhnc.policy.network` itself.
 """
 
 from __future__ import annotations
@@ -27,7 +27,8 @@ import numpy as np
 from .config import TaskConfig
 from .errors import InputError
 from .io import load_controller
-from .policy import INPUT_CLIP, mlp
+from .policy import INPUT_CLIP, depth, input_map, network
+from .problem import input_angles
 from .trained import Trained
 
 __all__ = ["Controller", "load"]
@@ -44,14 +45,17 @@ class Controller:
         Bound ``U_j`` of each command component ``(m,)``.
     stages
         Number ``T`` of stage networks.
-    hidden
-        Hidden units ``nu`` per stage network.
+    hidden, depth
+        Hidden units ``nu`` per stage network (a tuple, one per layer, when there are several) and the
+        number of hidden layers.
+    angles
+        Leading state entries whose cos and sin the networks also see (:func:`rhnc.policy.input_map`).
     dt
         Control period [s] the controller was trained for.
     config
         The task config it was trained for.
     params, scale
-        Stacked float64 weights ``W1 b1 W2 b2`` and input scaling ``(T, n)`` (:mod:`rhnc.policy`).
+        Stacked float64 weights ``W1 b1 .. W{L+1} b{L+1}`` and input scaling ``(T, n_in)`` (:mod:`rhnc.policy`).
     training
         The training record (steps, wall time, validation and reference costs, history).
     """
@@ -62,16 +66,24 @@ class Controller:
         self.training = dict(training or {})
         p = {k: np.ascontiguousarray(v, dtype=np.float64) for k, v in params.items()}
         self.params, self.scale = p, np.ascontiguousarray(scale, dtype=np.float64)
-        self.stages, self.hidden = p["W1"].shape[0], p["W1"].shape[1]
-        self.n, self.m = p["W1"].shape[2], p["W2"].shape[1]
+        self.depth = depth(p)
+        widths = tuple(p[f"W{i}"].shape[1] for i in range(1, self.depth + 1))
+        self.hidden = widths[0] if self.depth == 1 else widths
+        self.angles = input_angles(config)
+        self.stages, self.m = p["W1"].shape[0], p[f"W{self.depth + 1}"].shape[1]
+        self.n = p["W1"].shape[2] - 2 * self.angles
         self.u_max = np.ascontiguousarray(np.broadcast_to(np.asarray(u_max, dtype=np.float64), (self.m,)))
         self.dt = float(self.config.dynamics.dt)
         self._single = (self.n,)
-        # Short path: W1 @ (s * x) == (W1 * s) @ x while no scaled component reaches the clip, which
-        # ||x|| <= INPUT_CLIP / max s guarantees; NaN and inf fail that test and take the long path
-        # (math.hypot neither overflows nor warns, unlike x @ x).
-        self._folded = [(p["W1"][t] * self.scale[t], p["b1"][t], p["W2"][t], p["b2"][t]) for t in range(self.stages)]
-        self._limit = [INPUT_CLIP / max(float(np.abs(s).max()), 1e-300) for s in self.scale]
+        # Short path: W1 @ (s * phi(x)) == (W1 * s) @ phi(x) while no scaled component reaches the clip,
+        # which ||phi(x)|| <= INPUT_CLIP / max s guarantees (cos^2 + sin^2 = 1 adds the number of angles to
+        # the squared norm); NaN and inf fail that test and take the long path (math.hypot neither overflows
+        # nor warns, unlike x @ x).
+        self._stage = [{k: v[t] for k, v in p.items()} for t in range(self.stages)]
+        self._folded = [[(p["W1"][t] * self.scale[t], p["b1"][t])]
+                        + [(p[f"W{i}"][t], p[f"b{i}"][t]) for i in range(2, self.depth + 2)] for t in range(self.stages)]
+        self._limit = [math.sqrt(max((INPUT_CLIP / max(float(np.abs(s).max()), 1e-300)) ** 2 - self.angles, 0.0))
+                       for s in self.scale]
 
     @classmethod
     def from_trained(cls, trained: Trained) -> "Controller":
@@ -105,17 +117,18 @@ class Controller:
             raise InputError(f"stage must be in 0..{self.stages - 1}, got {stage}")
         x = np.asarray(x, dtype=np.float64)
         if x.shape == self._single and math.hypot(*x.tolist()) <= self._limit[stage]:
-            w1s, b1, w2, b2 = self._folded[stage]
-            u = self.u_max * np.tanh(w2 @ np.tanh(w1s @ x + b1) + b2)
+            *hidden, (w, b) = self._folded[stage]
+            h = input_map(x, self.angles)
+            for wi, bi in hidden:
+                h = np.tanh(wi @ h + bi)
+            u = self.u_max * np.tanh(w @ h + b)
             return (u, True) if return_status else u
         if x.shape[-1:] != self._single or x.ndim not in (1, 2):
             raise InputError(f"state must have shape ({self.n},) or (N, {self.n}), got {x.shape}")
         finite = np.isfinite(x)
         ok = finite.all(axis=-1)
-        p = self.params
-        with np.errstate(over="ignore"):  # huge states overflow x * scale to inf, which the clip in mlp bounds
-            u = mlp(p["W1"][stage], p["b1"][stage], p["W2"][stage], p["b2"][stage], self.scale[stage],
-                    np.where(finite, x, 0.0), self.u_max)
+        with np.errstate(over="ignore"):  # huge states overflow x * scale to inf, which the clip in network bounds
+            u = network(self._stage[stage], self.scale[stage], np.where(finite, x, 0.0), self.u_max, self.angles)
         u = np.where(ok[..., None], u, 0.0)
         if x.ndim == 1:
             ok = bool(ok)

@@ -24,7 +24,7 @@ import numpy as np
 from .config import TaskConfig, TrainSection
 from .errors import InputError, TrainingError
 from .interfaces import Problem
-from .policy import PARAM_NAMES, init_params, input_scale, mlp
+from .policy import init_params, input_map, input_scale, network, param_names
 from .problem import build_problem
 from .rollout import scan_rollout
 from .trained import Trained, empty_history
@@ -36,11 +36,11 @@ Progress = Callable[[int, int, float, float], None]  # (step, total, train cost,
 
 def make_rollout(problem: Problem, dtype: str = "float32"):
     """``rollout(params, scale, x0) -> (xs (T+1, n), us (T, m), cost)`` for one ``x0`` (JAX, differentiable)."""
-    U = np.asarray(problem.u_max, dtype)
+    U, angles = np.asarray(problem.u_max, dtype), problem.input_angles
 
     def policy(stage, x):
         p, s = stage
-        return mlp(p["W1"], p["b1"], p["W2"], p["b2"], s, x, U)
+        return network(p, s, x, U, angles)
 
     def rollout(params, scale, x0):
         xs, us = scan_rollout(problem.step, policy, (params, scale), x0)
@@ -89,8 +89,8 @@ def check_resume(checkpoint: Trained, cfg: TaskConfig) -> None:
     if not checkpoint.opt_state:
         raise InputError("holds no optimiser state, so it cannot be resumed")
     old = checkpoint.config
-    if (old.task, old.dynamics, old.cost, old.bounds, old.policy, old.sampling) != (
-            cfg.task, cfg.dynamics, cfg.cost, cfg.bounds, cfg.policy, cfg.sampling):
+    if (old.task, old.dynamics, old.cost, old.bounds, old.joint, old.policy, old.sampling) != (
+            cfg.task, cfg.dynamics, cfg.cost, cfg.bounds, cfg.joint, cfg.policy, cfg.sampling):
         raise InputError("was trained for a different task")
     if old.train.seed != cfg.train.seed or old.train.optimizer != cfg.train.optimizer:
         raise InputError("was trained with another seed or optimiser")
@@ -134,7 +134,8 @@ def train(cfg: TaskConfig, *, problem: Problem | None = None, progress: Progress
     key = jax.random.PRNGKey(tc.seed)
     k_init, k_sample, k_val, k_scale = jax.random.split(key, 4)
     x_val = problem.sample_x0(k_val, tc.validation).astype(tc.dtype)
-    scale = input_scale(np.asarray(problem.scaling_states(np.asarray(problem.sample_x0(k_scale, 4096), dtype=float))))
+    scale = input_scale(input_map(np.asarray(problem.scaling_states(np.asarray(problem.sample_x0(k_scale, 4096),
+                                                                                dtype=float))), problem.input_angles))
     ref = problem.reference_rollout(np.asarray(x_val, dtype=float))
     reference = None if ref is None else float(np.mean(problem.rollout_cost(*ref)))
     scale_j = jnp.asarray(scale, tc.dtype)
@@ -159,12 +160,12 @@ def train(cfg: TaskConfig, *, problem: Problem | None = None, progress: Progress
         return jnp.mean(batched(params, scale_j, x0s)[2])
 
     if resume is None:
-        params = init_params(k_init, T, n, m, cfg.policy.hidden, tc.dtype)
+        params = init_params(k_init, T, scale.shape[-1], m, cfg.policy.hidden, tc.dtype)
         opt_state = opt.init(params)
         start, history, elapsed0 = 0, empty_history(), 0.0
     else:
         check_resume(resume, cfg)
-        params = {k: jnp.asarray(resume.params[k], tc.dtype) for k in PARAM_NAMES}
+        params = {k: jnp.asarray(resume.params[k], tc.dtype) for k in param_names(len(cfg.policy.layers))}
         template = opt.init(params)
         shapes = [np.shape(t) for t in jax.tree_util.tree_leaves(template)]
         if [np.shape(v) for v in resume.opt_state] != shapes:
