@@ -217,13 +217,25 @@ class Problem:
 
 
 def dimensions(cfg: TaskConfig) -> tuple[int, int]:
-    """State and command dimensions ``(n, m)`` of the problem a config describes (without building it)."""
+    """State and command dimensions ``(n, m)`` of the problem a config describes."""
+    if cfg.task.space == "joint":
+        p = build_problem(cfg)
+        return p.n, p.m
     return (cfg.task.order + cfg.dynamics.delay_steps) * cfg.nc, cfg.nc
 
 
 def build_problem(cfg: TaskConfig, arm: Arm | None = None) -> Problem:
-    """The :class:`Problem` a task config describes (``arm`` defaults to the config's arm)."""
+    """The problem a task config describes (``arm`` defaults to the config's arm).
+
+    A Cartesian task gives a :class:`Problem`; a joint-space one (``task.space = 'joint'``) a
+    :class:`rhnc.joint.JointProblem`. Both are :class:`rhnc.interfaces.Problem`.
+    """
     from .arms import arm_for
+
+    if cfg.task.space == "joint":
+        from .joint import build_joint_problem
+
+        return build_joint_problem(cfg, arm)
 
     if arm is None:
         arm = arm_for(cfg)

@@ -63,6 +63,10 @@ class JointConstraints:
             hi.append(coupled[2])
         return cls(np.concatenate(G), np.concatenate(lo), np.concatenate(hi))
 
+    def contains(self, q: np.ndarray, tol: float = 1e-9) -> np.ndarray:
+        """Whether each ``q`` ``(..., n)`` satisfies every row within ``tol``."""
+        return np.all(self.violation(q) <= tol, axis=-1)
+
     def violation(self, q: np.ndarray) -> np.ndarray:
         """How far ``G q`` lies outside the bounds, per row (0 inside), for ``q`` ``(..., n)``."""
         g = np.asarray(q) @ self.G.T

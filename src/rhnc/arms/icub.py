@@ -21,8 +21,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .._xp import array_namespace
-from ..interfaces import IKResult
 from .dh import DHChain
+from .reach import IKResult, nearest_reachable, reach_ik
 
 __all__ = ["ICubArm", "icub_left_arm", "ICUB_LEFT_ARM_DH", "H0"]
 
@@ -77,8 +77,8 @@ class ICubArm:
     q_min, q_max, q_home
         Joint limits and the start (and preferred) posture [rad], ``(7,)``.
     qd_max
-        Joint speed limits [rad/s]: 2 rad/s, the bound joint-space tasks
-        command within (a chosen figure, not the motors' rating).
+        Per-joint speed limits [rad/s]: none (infinite); the loop's
+        ``plant.joint_speed_max`` bounds the joint velocity command.
     coupled_constraints
         ``(C (4, 7), lo (4,), hi (4,))``: the shoulder cable constraints [rad].
     workspace_center, workspace_radius
@@ -99,7 +99,7 @@ class ICubArm:
     workspace_radius: float = _WORKSPACE["palm"][1]
     link_masses: np.ndarray = field(default_factory=lambda: np.array([0.189, 0.179, 0.884, 0.074, 0.525, 0.05, 0.213]))
     link_radii: np.ndarray = field(default_factory=lambda: np.array([0.03, 0.03, 0.03, 0.025, 0.025, 0.02, 0.02]))
-    qd_max: np.ndarray = field(default_factory=lambda: np.full(7, 2.0))
+    qd_max: np.ndarray = field(default_factory=lambda: np.full(7, np.inf))
     name: str = "icub"
     n_joints: int = 7
     nc: int = 3
@@ -153,91 +153,14 @@ class ICubArm:
         return q[jnp.argsort(~self.feasible(q), stable=True)[:count]]
 
     def ik(self, p: np.ndarray, q0: np.ndarray | None = None) -> IKResult:
-        """Joint angles within the constraints whose end effector is nearest ``p``.
-
-        From the start ``q0`` by :meth:`descend`; without one, the best of the
-        starts :meth:`project_reachable` tries. ``success`` when the distance
-        is below 1e-6 m.
-        """
-        p = np.asarray(p, dtype=float)
-        q = self._best(p) if q0 is None else self.descend(p, q0)
-        error = float(np.linalg.norm(self.position(q) - p))
-        return IKResult(q=q, success=error < 1e-6, error=error)
-
-    def descend(self, p: np.ndarray, q0: np.ndarray, iterations: int = 200, tol: float = 1e-10) -> np.ndarray:
-        """Joint angles within the constraints whose end effector is nearest ``p``, from the start ``q0``.
-
-        Damped Gauss-Newton steps solved by :func:`rhnc.resolved_rate.resolved_rate`
-        with the constraints as bounds on the step, halved until the distance
-        to ``p`` falls (a local solution; every iterate stays feasible, the
-        feasible set being convex).
-        """
-        from ..resolved_rate import JointConstraints, resolved_rate
-
-        cons = JointConstraints.of_arm(self)
-        q = np.clip(np.asarray(q0, float), self.q_min, self.q_max)
-        err = float(np.linalg.norm(p - self.position(q)))
-        for _ in range(iterations):
-            g = cons.G @ q
-            step = resolved_rate(self.jacob0(q), p - self.position(q), cons.lo - g, cons.hi - g, G=cons.G,
-                                 damping=0.01, speed_max=0.3)
-            for _ in range(8):
-                new_err = float(np.linalg.norm(p - self.position(q + step)))
-                if new_err < err:
-                    break
-                step = 0.5 * step
-            else:
-                break
-            q, gain, err = q + step, err - new_err, new_err
-            if gain < tol:
-                break
-        return q
-
-    def _table(self) -> tuple[np.ndarray, np.ndarray]:
-        """Feasible configurations (a fixed seeded draw) and their end-effector positions: IK starts."""
-        if "table" not in self._memo:
-            q = np.random.default_rng(0).uniform(self.q_min, self.q_max, (8000, self.n_joints))
-            q = q[self.feasible(q)]
-            self._memo["table"] = (q, self.position(q))
-        return self._memo["table"]
+        """Joint angles within the constraints whose end effector is nearest ``p`` (see :func:`~rhnc.arms.reach.reach_ik`)."""
+        return reach_ik(self, p, self._memo, q0)
 
     def project_reachable(self, p: np.ndarray) -> np.ndarray:
-        """The nearest reachable point to ``p`` (``p`` itself when reachable), found numerically.
+        """The nearest reachable point to ``p`` (``p`` itself when reachable), found numerically
+        (see :func:`~rhnc.arms.reach.nearest_reachable`)."""
+        return nearest_reachable(self, p, self._memo)
 
-        Points in the workspace ball are returned at once; others by :meth:`descend`
-        started from the last solution, then (unless that reached ``p``) from
-        the three stored feasible configurations whose end effectors lie
-        nearest ``p``, keeping the best (a local search: a point hidden behind
-        an unreachable region may map to a farther one). The last answers are
-        remembered.
-        """
-        p = np.asarray(p, dtype=float)
-        if np.linalg.norm(p - self.workspace_center) <= self.workspace_radius:
-            return p.copy()
-        answers = self._memo.setdefault("answers", {})
-        key = p.tobytes()
-        if key not in answers:
-            best = self._best(p)
-            if len(answers) > 256:
-                answers.clear()
-            answers[key] = p.copy() if np.linalg.norm(self.position(best) - p) < 1e-6 else self.position(best)
-        return answers[key].copy()
-
-    def _best(self, p: np.ndarray) -> np.ndarray:
-        """:meth:`descend` from the last solution, then from the three stored configurations nearest ``p``: the best."""
-        table_q, table_p = self._table()
-        near = np.argsort(np.sum((table_p - p) ** 2, axis=1))[:3]
-        starts = ([self._memo["last_q"]] if "last_q" in self._memo else []) + [table_q[i] for i in near]
-        best, best_err = starts[0], np.inf
-        for q0 in starts:
-            q = self.descend(p, q0)
-            err = float(np.linalg.norm(self.position(q) - p))
-            if err < best_err:
-                best, best_err = q, err
-            if best_err < 1e-6:
-                break
-        self._memo["last_q"] = best
-        return best
 
 
 def icub_left_arm(end_effector: str = "palm") -> ICubArm:

@@ -43,8 +43,8 @@ class PlanarArm:
     q_home
         Start configuration of closed-loop runs [rad].
     qd_max
-        Joint speed limits [rad/s]: 2 rad/s, the bound joint-space tasks
-        command within (a chosen figure, not a motor's rating).
+        Per-joint speed limits [rad/s]: none (infinite); the loop's
+        ``plant.joint_speed_max`` bounds the joint velocity command.
 
     Examples
     --------
@@ -58,7 +58,7 @@ class PlanarArm:
     q_min: np.ndarray = field(default_factory=lambda: np.radians([-90.0, 10.0]))
     q_max: np.ndarray = field(default_factory=lambda: np.radians([90.0, 160.0]))
     q_home: np.ndarray = field(default_factory=lambda: np.radians([-10.0, 95.0]))
-    qd_max: np.ndarray = field(default_factory=lambda: np.full(2, 2.0))
+    qd_max: np.ndarray = field(default_factory=lambda: np.full(2, np.inf))
     workspace_center: np.ndarray = field(default_factory=lambda: np.array([0.12, 0.10]))
     workspace_radius: float = 0.09
     name: str = "planar"
@@ -68,20 +68,20 @@ class PlanarArm:
     coupled_constraints: None = None
 
     def position(self, q):
-        """End-effector position ``(2,)`` for joint angles ``q`` ``(2,)`` (NumPy or JAX)."""
+        """End-effector position ``(..., 2)`` for joint angles ``q`` ``(..., 2)`` (NumPy or JAX)."""
         xp = array_namespace(q)
-        a, b = q[0], q[0] + q[1]
-        return xp.stack([self.l1 * xp.cos(a) + self.l2 * xp.cos(b), self.l1 * xp.sin(a) + self.l2 * xp.sin(b)])
+        a, b = q[..., 0], q[..., 0] + q[..., 1]
+        return xp.stack([self.l1 * xp.cos(a) + self.l2 * xp.cos(b), self.l1 * xp.sin(a) + self.l2 * xp.sin(b)], axis=-1)
 
     def jacob0(self, q):
-        """Position Jacobian ``d position / dq``, shape ``(2, 2)``."""
+        """Position Jacobian ``d position / dq``, shape ``(..., 2, 2)``."""
         xp = array_namespace(q)
-        a, b = q[0], q[0] + q[1]
+        a, b = q[..., 0], q[..., 0] + q[..., 1]
         s1, c1, s12, c12 = xp.sin(a), xp.cos(a), xp.sin(b), xp.cos(b)
         return xp.stack([
-            xp.stack([-self.l1 * s1 - self.l2 * s12, -self.l2 * s12]),
-            xp.stack([self.l1 * c1 + self.l2 * c12, self.l2 * c12]),
-        ])
+            xp.stack([-self.l1 * s1 - self.l2 * s12, -self.l2 * s12], axis=-1),
+            xp.stack([self.l1 * c1 + self.l2 * c12, self.l2 * c12], axis=-1),
+        ], axis=-2)
 
     def fkine(self, q):
         """Homogeneous transform ``(4, 4)`` of the end effector in the base frame (rotation about z)."""
