@@ -31,7 +31,6 @@ from _common import RESULTS, write_result  # noqa: E402
 
 from rhnc.bench_joint import JOINT_FULL, JOINT_QUICK, bench_joint_task, plot_joint_bench  # noqa: E402
 from rhnc.config import load_config  # noqa: E402
-from rhnc.io import ControllerData  # noqa: E402
 from rhnc.runtime import Controller  # noqa: E402
 from rhnc.train import train  # noqa: E402
 
@@ -46,8 +45,7 @@ def trained_controller(path: Path) -> Controller:
     cfg = load_config(path)
     trained = train(cfg)
     print(f"trained {cfg.task.name}: {trained.steps_done} steps in {trained.wall_time_s:.1f} s")
-    return Controller(ControllerData(config=cfg, params=trained.params, scale=trained.scale,
-                                     training={"steps": trained.steps_done, "wall_time_s": trained.wall_time_s}))
+    return Controller.from_trained(trained)
 
 
 def _met(ok: bool) -> str:

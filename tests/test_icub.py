@@ -14,7 +14,7 @@ from rhnc.config import load_config, with_overrides
 from rhnc.problem import build_problem
 from rhnc.resolved_rate import JointConstraints
 
-# iKin iCubArm("left") v1, typed again from DESIGN section 3: a, d [m], alpha, offset [deg].
+# iKin iCubArm("left") v1 (iCub's iKin library, iKinFwd.cpp), typed again independently: a, d [m], alpha, offset [deg].
 IKIN_LEFT = [(0.032, 0, 90, 0), (0, -0.0055, 90, -90), (0.0233647, -0.1433, -90, 105), (0, 0.10774, -90, 90),
              (0, 0, 90, -90), (0.015, 0.15228, -90, 75), (-0.015, 0, 90, 0), (0, 0.1373, 90, -90), (0, 0, 90, 90),
              (0.0625, -0.016, 0, 0)]

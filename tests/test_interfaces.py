@@ -1,14 +1,19 @@
 """Every built-in arm implements the whole :class:`rhnc.interfaces.Arm`; the problem and runtime fit theirs."""
 
+from pathlib import Path
+
 import jax
 import numpy as np
 import pytest
 
-from rhnc.arms import icub_left_arm, planar_arm
+from rhnc.arms import arm_for, icub_left_arm, planar_arm
+from rhnc.config import load_config
 from rhnc.interfaces import Arm, IKResult
 from rhnc.resolved_rate import JointConstraints
 
-ARMS = {"planar": planar_arm, "icub_palm": lambda: icub_left_arm("palm"), "icub_wrist": lambda: icub_left_arm("wrist")}
+CONFIGS = Path(__file__).resolve().parents[1] / "configs"
+ARMS = {"planar": planar_arm, "icub_palm": lambda: icub_left_arm("palm"), "icub_wrist": lambda: icub_left_arm("wrist"),
+        "panda_urdf": lambda: arm_for(load_config(CONFIGS / "panda_track.toml"))}
 
 
 @pytest.fixture(params=list(ARMS), scope="module")
@@ -22,7 +27,11 @@ def test_arm_has_every_member(arm):
     assert len(arm.joint_names) == nq and all(isinstance(s, str) for s in arm.joint_names)
     for a in (arm.q_min, arm.q_max, arm.q_home, arm.qd_max):
         assert np.shape(a) == (nq,)
-    assert np.all(arm.q_min < arm.q_home) and np.all(arm.q_home < arm.q_max) and np.all(arm.qd_max > 0)
+    assert np.all(arm.q_min <= arm.q_home) and np.all(arm.q_home <= arm.q_max) and np.all(arm.qd_max > 0)
+    if arm.coupled_constraints is not None:
+        C, lo, hi = arm.coupled_constraints
+        assert C.shape == (len(lo), nq) and np.all(lo < hi)
+    assert np.shape(arm.link_points(arm.q_home))[1] in (2, 3)
     T = np.asarray(arm.fkine(arm.q_home))
     assert T.shape == (4, 4)
     np.testing.assert_allclose(T[:arm.nc, 3], arm.position(arm.q_home), atol=1e-12)

@@ -96,6 +96,28 @@ def test_optimum_is_stationary_and_never_worse_than_its_starts(planar_short):
     assert np.all(grad[at_bound] * np.sign(opt.us[at_bound]) <= 1e-6)
 
 
+def test_optimum_is_never_worse_than_a_network(planar_short):
+    """The networks' own rollout is one of the starts: the optimum is at most its cost, and below it here."""
+    import jax
+
+    from rhnc.policy import init_params
+    from rhnc.rollout import rollout
+    from rhnc.runtime import Controller
+
+    problem = planar_short
+    cfg = with_overrides(load_config(CONFIGS / "planar_joint.toml"), {"dynamics.horizon": 8})
+    n_in = problem.n + 2 * problem.input_angles
+    params = {k: np.asarray(v, float) for k, v in init_params(jax.random.PRNGKey(0), 8, n_in, problem.nq, 16).items()}
+    params["W2"] = 30.0 * params["W2"]  # far from the zero commands another start uses
+    net = Controller(cfg, params, np.ones((8, n_in)), problem.u_max)
+    x0 = _states(problem, 8, seed=6)
+    xs, us = rollout(problem.step, net.policy, x0, problem.horizon)
+    j_nn = problem.rollout_cost(xs=xs, us=us)
+    opt = joint_optimum(problem, x0, {"network": us})
+    assert np.all(opt.cost <= j_nn)
+    assert np.all(opt.cost < 0.99 * j_nn)
+
+
 @pytest.mark.parametrize("solver", ["ipopt", "ipopt-ms", "fatrop", "sqp-qrqp", "sqp-hpipm"])
 def test_nmpc_agrees_with_the_optimum(planar_short, solver):
     problem = planar_short

@@ -33,6 +33,7 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 import numpy as np
 
+from .arms.reach import feasible_draw
 from .baselines.nmpc_joint import SOLVERS, JointNMPC, joint_optimum
 from .bench import Log, _quantiles
 from .rollout import rollout
@@ -414,9 +415,7 @@ def hard_cases(problem, duration: float, dt: float, seed: int = 0) -> dict:
     """
     arm = problem.arm
     rng = np.random.default_rng(seed)
-    q = rng.uniform(arm.q_min, arm.q_max, (4000, arm.n_joints))
-    if hasattr(arm, "feasible"):
-        q = q[arm.feasible(q)]
+    q = feasible_draw(arm, rng, 4000)
     smin = np.array([np.linalg.svd(arm.jacob0(qi), compute_uv=False)[-1] for qi in q])
     q_sing = q[int(np.argmin(smin))]
     t = dt * np.arange(int(round(duration / dt)) + 1)

@@ -152,7 +152,9 @@ class MujocoPlant:
         self.arm, self.dt, self.delay = arm, dt, delay
         self._ref_lo, self._ref_hi = arm.q_min + soft_limit, arm.q_max - soft_limit
         self.substeps = max(1, int(round(dt / timestep)))
-        if hasattr(arm, "source"):  # a URDF arm: the robot's own file
+        from .arms import UrdfArm
+
+        if isinstance(arm, UrdfArm):  # the robot's own file
             from .mujoco_urdf import urdf_model
 
             self.model, base = urdf_model(arm, timestep=dt / self.substeps, gravity_compensation=gravity_compensation)
