@@ -241,16 +241,18 @@ def input_angles(cfg: TaskConfig) -> int:
 def build_problem(cfg: TaskConfig, arm: Arm | None = None) -> Problem:
     """The problem a task config describes (``arm`` defaults to the config's arm).
 
-    A :class:`Problem` for Cartesian tasks, a :class:`rhnc.joint.JointProblem` for ``task.space = "joint"``.
+    A Cartesian task gives a :class:`Problem`; a joint-space one (``task.space = 'joint'``) a
+    :class:`rhnc.joint.JointProblem`. Both are :class:`rhnc.interfaces.Problem`.
     """
     from .arms import arm_for
 
-    if arm is None:
-        arm = arm_for(cfg)
     if cfg.task.space == "joint":
         from .joint import build_joint_problem
 
         return build_joint_problem(cfg, arm)
+
+    if arm is None:
+        arm = arm_for(cfg)
     d, c, nc, order = cfg.dynamics, cfg.cost, cfg.nc, cfg.task.order
     A, B = chain_matrices(order, nc, d.dt, d.discretisation)
     if c.kind == "minjerk":

@@ -43,8 +43,8 @@ class PlanarArm:
     q_home
         Start configuration of closed-loop runs [rad].
     qd_max
-        Joint speed limits [rad/s]: 2 rad/s, the bound joint-space tasks
-        command within (a chosen figure, not a motor's rating).
+        Per-joint speed limits [rad/s]: none (infinite); the loop's
+        ``plant.joint_speed_max`` bounds the joint velocity command.
 
     Examples
     --------
@@ -58,7 +58,7 @@ class PlanarArm:
     q_min: np.ndarray = field(default_factory=lambda: np.radians([-90.0, 10.0]))
     q_max: np.ndarray = field(default_factory=lambda: np.radians([90.0, 160.0]))
     q_home: np.ndarray = field(default_factory=lambda: np.radians([-10.0, 95.0]))
-    qd_max: np.ndarray = field(default_factory=lambda: np.full(2, 2.0))
+    qd_max: np.ndarray = field(default_factory=lambda: np.full(2, np.inf))
     workspace_center: np.ndarray = field(default_factory=lambda: np.array([0.12, 0.10]))
     workspace_radius: float = 0.09
     name: str = "planar"
