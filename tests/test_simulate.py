@@ -1,5 +1,7 @@
 """Closed loop: exactness against the Cartesian model, servo plant, reachability, joint limits."""
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -130,3 +132,57 @@ def test_delay_aware_loop_reproduces_the_augmented_model(planar_cfg, delay):
         model.append(p.step(model[-1], law.control(model[-1])))
     model_ee = goal - np.array(model)[:, :2]
     assert np.max(np.linalg.norm(run.ee - model_ee, axis=1)) < 5e-4  # 1.4% of the move: curvature within steps
+
+
+# Joint-space loop (task.space = "joint"): the network's joint command goes to the same plants.
+
+JOINT_CONFIGS = Path(__file__).resolve().parents[1] / "configs"
+
+
+class _Recorder:
+    """A joint-space controller: a law of the state, recording every state it sees."""
+
+    def __init__(self, law, m):
+        self.law, self.m, self.states = law, m, []
+
+    def control(self, x, stage=0):
+        self.states.append(np.array(x))
+        return self.law(x)
+
+
+@pytest.mark.parametrize("name", ["planar_joint.toml", "icub_joint.toml"])
+def test_joint_loop_forms_the_state_the_model_predicts(name):
+    """Static reachable target, exact servo model: x_{k+1} seen by the controller = JointProblem.step(x_k, u_k)."""
+    from rhnc.arms import arm_for
+    from rhnc.config import load_config
+
+    cfg = with_overrides(load_config(JOINT_CONFIGS / name), {"estimator.kind": "alpha_beta"})
+    arm, problem = arm_for(cfg), build_problem(cfg)
+    ctrl = _Recorder(lambda x: problem.pinv_command(x, 5.0), problem.m)  # keeps 5 deg off the limits
+    goal = arm.position(arm.q_home + 0.2)
+    run = simulate(ctrl, arm, cfg, np.tile(goal, (40, 1)))
+    xs = np.array(ctrl.states)
+    assert run.guard_activations == 0 and run.joint_limit_violations == 0
+    np.testing.assert_allclose(xs[1:], problem.step(xs[:-1], run.u[:-1]), atol=1e-12)
+    np.testing.assert_allclose(run.u_cartesian, np.einsum("kij,kj->ki", arm.jacob0(run.q), run.u), atol=1e-15)
+
+
+@pytest.mark.parametrize("name", ["planar_joint.toml", "icub_joint.toml"])
+@pytest.mark.parametrize("plant_delay", [0, 3])
+def test_joint_loop_guard_keeps_the_limits_against_runaway_commands(name, plant_delay):
+    """Full-speed commands towards every limit, beyond-workspace targets: never a violation; the guard counts."""
+    from rhnc.arms import arm_for
+    from rhnc.config import load_config
+    from rhnc.resolved_rate import JointConstraints
+
+    cfg = with_overrides(load_config(JOINT_CONFIGS / name), {"plant.delay_steps": plant_delay})
+    arm, problem = arm_for(cfg), build_problem(cfg)
+    signs = np.where(np.arange(problem.nq) % 2, 1.0, -1.0)
+    ctrl = _Recorder(lambda x: problem.u_max * signs * np.sign(np.sin(len(ctrl.states) / 25.0)), problem.m)
+    far = arm.workspace_center + 2.0 * np.eye(arm.nc)[0]  # a target far outside the reach
+    run = simulate(ctrl, arm, cfg, np.tile(far, (200, 1)))
+    cons = JointConstraints.of_arm(arm)
+    assert run.joint_limit_violations == 0
+    assert np.all(cons.violation(run.q) <= 1e-9)
+    assert run.guard_activations > 20
+    assert run.metrics["guard_activations"] == run.guard_activations

@@ -11,12 +11,19 @@ __all__ = ["write_trajectory", "write_json", "write_run"]
 
 
 def write_trajectory(run, path: str | Path) -> Path:
-    """``trajectory.csv``: ``t``, ``target_*``, ``ee_*``, ``q1..``, ``qd1..``, ``u_*``, ``target_est_*``."""
+    """``trajectory.csv``: ``t``, ``target_*``, ``ee_*``, ``q1..``, ``qd1..``, ``u_*``, ``target_est_*``.
+
+    ``u_*`` is the Cartesian command (acceleration); a joint-space run writes there the end-effector
+    velocity its joint commands ask for, ``J(q) u``, and adds the joint commands ``uq1..`` [rad/s].
+    """
     axes = "xyz"[: run.ee.shape[1]]
     nq = run.q.shape[1]
+    joint = run.u_cartesian is not None
     cols = (["t"] + [f"target_{a}" for a in axes] + [f"ee_{a}" for a in axes] + [f"q{i + 1}" for i in range(nq)]
-            + [f"qd{i + 1}" for i in range(nq)] + [f"u_{a}" for a in axes] + [f"target_est_{a}" for a in axes])
-    data = np.column_stack([run.t, run.target, run.ee, run.q, run.qd, run.u, run.target_estimate])
+            + [f"qd{i + 1}" for i in range(nq)] + [f"u_{a}" for a in axes] + [f"target_est_{a}" for a in axes]
+            + ([f"uq{i + 1}" for i in range(run.u.shape[1])] if joint else []))
+    data = np.column_stack([run.t, run.target, run.ee, run.q, run.qd, run.u_cartesian if joint else run.u,
+                            run.target_estimate] + ([run.u] if joint else []))
     np.savetxt(path, data, delimiter=",", header=",".join(cols), comments="", fmt="%.9g")
     return Path(path)
 

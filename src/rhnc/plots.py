@@ -70,9 +70,11 @@ def _draw_error_and_commands(fig, gs, run) -> None:
     ax1.set_title(f"RMS {1e3 * m['rms_error_m']:.1f} mm, max {1e3 * m['max_error_m']:.1f} mm, "
                   f"joint-limit violations {m['joint_limit_violations']}", fontsize=9)
     ax2 = fig.add_subplot(gs[1, 1], sharex=ax1)
-    for j, name in enumerate("xyz"[: run.u.shape[1]]):
-        ax2.plot(run.t, run.u[:, j], lw=1, label=f"u_{name}")
-    ax2.set_ylabel("command u [m/s²]")
+    joint = run.u_cartesian is not None
+    names = [f"uq{j + 1}" for j in range(run.u.shape[1])] if joint else [f"u_{a}" for a in "xyz"[: run.u.shape[1]]]
+    for j, name in enumerate(names):
+        ax2.plot(run.t, run.u[:, j], lw=1, label=name)
+    ax2.set_ylabel("joint command [rad/s]" if joint else "command u [m/s²]")
     ax2.set_xlabel("t [s]")
     ax2.legend(fontsize=8, ncol=3)
     ax2.grid(alpha=0.3)

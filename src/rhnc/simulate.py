@@ -43,7 +43,7 @@ from .errors import InputError
 from .estimate import make_estimator
 from .resolved_rate import JointConstraints, constraint_velocity_bounds, resolved_rate, secondary_velocity
 
-__all__ = ["KinematicPlant", "ClosedLoop", "Loop", "make_plant", "simulate", "tracking_metrics"]
+__all__ = ["KinematicPlant", "ClosedLoop", "Loop", "JointLoop", "make_loop", "make_plant", "simulate", "tracking_metrics"]
 
 LIMIT_MARGIN = np.radians(1.0)  # the command keeps this far from the joint limits
 
@@ -104,7 +104,13 @@ def make_plant(arm, cfg: TaskConfig):
 
 @dataclass(frozen=True, eq=False)
 class ClosedLoop:
-    """A closed-loop run: arrays with ``K+1`` rows and its metrics."""
+    """A closed-loop run: arrays with ``K+1`` rows and its metrics.
+
+    ``u`` holds the controller's commands ``(K+1, m)``: Cartesian accelerations, or joint velocities for a
+    joint-space task, which also records ``u_cartesian = J(q) u`` (the end-effector velocity each joint
+    command asks for, ``(K+1, nc)``) and how often the joint-limit guard changed a command
+    (``guard_activations``).
+    """
 
     t: np.ndarray
     target: np.ndarray
@@ -117,6 +123,8 @@ class ClosedLoop:
     step_time_s: np.ndarray
     joint_limit_violations: int
     dt: float
+    guard_activations: int | None = None
+    u_cartesian: np.ndarray | None = None
 
     @property
     def metrics(self) -> dict:
@@ -135,6 +143,7 @@ def tracking_metrics(run: ClosedLoop) -> dict:
         "final_error_m": float(err[-1]),
         "effort": float(run.dt * np.sum(run.u[:-1] ** 2)),
         "joint_limit_violations": int(run.joint_limit_violations),
+        **({} if run.guard_activations is None else {"guard_activations": int(run.guard_activations)}),
         "step_time_us_median": float(np.median(us)),
         "step_time_us_p99": float(np.percentile(us, 99)),
         "step_time_us_max": float(us.max()),
@@ -212,29 +221,41 @@ class Loop:
 
     def act(self) -> float:
         """Send the last computed command to the joints and advance the plant; returns the period used [s]."""
-        pc, f, dt, J, u = self.cfg.plant, self.cfg.faults, self.dt, self._J, self._u
+        pc, dt, J, u = self.cfg.plant, self.dt, self._J, self._u
+        q = self.plant.q
+        lo, hi = self._safe_bounds()
+        qd_null = (secondary_velocity(q, self.cons, self.arm.q_home, posture_gain=pc.posture_gain,
+                                      limit_gain=pc.limit_gain) if self.arm.n_joints > self.arm.nc else None)
+        qd_cmd = resolved_rate(J, self.xdot + self.gamma * dt * u, lo, hi, G=self.cons.G, damping=pc.damping,
+                               speed_max=pc.joint_speed_max, qd_null=qd_null)
+        self.xdot = J @ qd_cmd + (1.0 - self.gamma) * dt * u
+        if self.in_flight:  # delay-aware: u joins the queue, the oldest acts now
+            self.in_flight.append(u)
+            self.u_applied = self.in_flight.popleft()
+        else:
+            self.u_applied = u
+        return self._send(qd_cmd)
+
+    def _safe_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """Bounds ``(lo, hi)`` on ``G @ command`` that keep the joints inside their constraints (the guard)."""
+        pc = self.cfg.plant
         q, qd = self.plant.q, self.plant.qd
         sent = list(self.sent)
         in_flight = np.sum(sent[pc.guard_steps:], axis=0) if pc.delay_steps else np.zeros(len(q))
-        lo, hi = constraint_velocity_bounds(q, qd, in_flight, self.cons, dt, pc.servo_tau, LIMIT_MARGIN,
+        lo, hi = constraint_velocity_bounds(q, qd, in_flight, self.cons, self.dt, pc.servo_tau, LIMIT_MARGIN,
                                             guard=np.array(sent[:pc.guard_steps]) if pc.guard_steps else None)
         qd_max = self.arm.qd_max
         if np.isfinite(qd_max).any():  # per-joint velocity limits (a URDF's): bounds on the identity rows of G
             n = len(q)
             hi[:n] = np.minimum(hi[:n], qd_max)
             lo[:n] = np.minimum(np.maximum(lo[:n], -qd_max), hi[:n])
-        qd_null = (secondary_velocity(q, self.cons, self.arm.q_home, posture_gain=pc.posture_gain,
-                                      limit_gain=pc.limit_gain) if self.arm.n_joints > self.arm.nc else None)
-        qd_cmd = resolved_rate(J, self.xdot + self.gamma * dt * u, lo, hi, G=self.cons.G, damping=pc.damping,
-                               speed_max=pc.joint_speed_max, qd_null=qd_null)
-        self.xdot = J @ qd_cmd + (1.0 - self.gamma) * dt * u
+        return lo, hi
+
+    def _send(self, qd_cmd: np.ndarray) -> float:
+        """Send a joint velocity command and advance the plant one period (with jitter); returns the period [s]."""
+        f, dt = self.cfg.faults, self.dt
         if self.sent.maxlen:
             self.sent.append(qd_cmd)
-        if self.in_flight:  # delay-aware: u joins the queue, the oldest acts now
-            self.in_flight.append(u)
-            self.u_applied = self.in_flight.popleft()
-        else:
-            self.u_applied = u
         period = dt * (1.0 + f.jitter * self.rng.uniform(-1.0, 1.0)) if f.jitter else dt
         if f.jitter:
             self.plant.step(qd_cmd, period)
@@ -242,6 +263,59 @@ class Loop:
             self.plant.step(qd_cmd)
         self.time += period
         return period
+
+
+class JointLoop(Loop):
+    """The loop of a joint-space controller (:mod:`rhnc.joint`): the network commands the joints directly.
+
+    The state is formed from the measured joints and the target estimate as the training model has it,
+    ``x = (q, qd, e, w)`` (``qd`` only with a servo lag), ``e = goal - f(q)`` with the goal the reachable
+    point nearest the estimated target position and ``w`` its estimated velocity (zero under the ``hold``
+    predictor); no pseudo-inverse is involved. The joint-limit guard of :class:`Loop` stays as the last line
+    of defence: a command that would break the joint limits or the coupled constraints (or exceed
+    ``plant.joint_speed_max``) is replaced by the nearest one that does not, found by
+    :func:`rhnc.resolved_rate.resolved_rate` on the identity task, and the step is counted in
+    ``guard_activations``.
+    """
+
+    def __init__(self, controller, arm, cfg: TaskConfig, *, plant=None, q0=None, seed: int = 0):
+        super().__init__(controller, arm, cfg, plant=plant, q0=q0, seed=seed)
+        self.guard_activations = 0
+        self._eye = np.eye(arm.n_joints)
+
+    def observe(self, measurement) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+        """Fold in a target measurement and compute the joint command; returns as :meth:`Loop.observe`."""
+        f = self.cfg.faults
+        if f.dropout and self.rng.uniform() < f.dropout:
+            measurement = None
+        q, qd = self.plant.q, self.plant.qd
+        p = self.arm.position(q)
+        p_g, v_g = self.estimator.update(measurement)
+        if p_g is None:  # no target seen yet: hold still
+            p_g, v_g = p, np.zeros_like(p)
+        goal = self.arm.project_reachable(p_g)
+        w = v_g if self.use_velocity else np.zeros_like(p)
+        x = np.concatenate([q, qd, goal - p, w] if self.cfg.plant.servo_tau > 0 else [q, goal - p, w])
+        tic = time.perf_counter()
+        u = self.controller.control(x)
+        elapsed = time.perf_counter() - tic
+        self._u = u
+        return goal, p, u, elapsed
+
+    def act(self) -> float:
+        """Send the last command, through the guard, to the joints and advance the plant; returns the period [s]."""
+        u, G = self._u, self.cons.G
+        lo, hi = self._safe_bounds()
+        g, speed = G @ u, self.cfg.plant.joint_speed_max
+        if np.any(g < lo - 1e-12) or np.any(g > hi + 1e-12) or np.max(np.abs(u)) > speed:
+            self.guard_activations += 1
+            u = resolved_rate(self._eye, u, lo, hi, G=G, damping=self.cfg.plant.damping, speed_max=speed)
+        return self._send(u)
+
+
+def make_loop(controller, arm, cfg: TaskConfig, **kwargs) -> Loop:
+    """The loop of the task's space: :class:`Loop` (Cartesian) or :class:`JointLoop` (``task.space = "joint"``)."""
+    return (JointLoop if cfg.task.space == "joint" else Loop)(controller, arm, cfg, **kwargs)
 
 
 def simulate(controller, arm, cfg: TaskConfig, target: np.ndarray, *, plant=None, t0: float = 0.0,
@@ -268,19 +342,25 @@ def simulate(controller, arm, cfg: TaskConfig, target: np.ndarray, *, plant=None
     noise = cfg.track.measurement_noise if measurement_noise is None else measurement_noise
     seed = cfg.track.seed if seed is None else seed
     rng = np.random.default_rng(seed)
-    loop = Loop(controller, arm, cfg, plant=plant, q0=q0, seed=seed + 1)
+    loop = make_loop(controller, arm, cfg, plant=plant, q0=q0, seed=seed + 1)
     target = np.asarray(target, float)
     grid = dt * np.arange(rows)
     t, truth, meas = np.empty(rows), np.empty((rows, nc)), np.empty((rows, nc))
-    est, ee, us, times = np.empty((rows, nc)), np.empty((rows, nc)), np.empty((rows, nc)), np.empty(rows)
+    est, ee, times = np.empty((rows, nc)), np.empty((rows, nc)), np.empty(rows)
     qs, qds = np.empty((rows, arm.n_joints)), np.empty((rows, arm.n_joints))
+    us = []
     for k in range(rows):
         t[k] = loop.time
         truth[k] = target[k] if not cfg.faults.jitter else [np.interp(loop.time, grid, target[:, j]) for j in range(nc)]
         meas[k] = truth[k] + noise * rng.normal(size=nc)
         qs[k], qds[k] = loop.plant.q, loop.plant.qd
-        est[k], ee[k], us[k], times[k] = loop.observe(meas[k])
+        est[k], ee[k], u, times[k] = loop.observe(meas[k])
+        us.append(u)
         if k < rows - 1:
             loop.act()
+    us = np.array(us, dtype=float)
+    joint = isinstance(loop, JointLoop)
     return ClosedLoop(t=t0 + t, target=truth, target_measured=meas, target_estimate=est, ee=ee, q=qs, qd=qds, u=us,
-                      step_time_s=times, joint_limit_violations=loop.plant.violations, dt=dt)
+                      step_time_s=times, joint_limit_violations=loop.plant.violations, dt=dt,
+                      guard_activations=loop.guard_activations if joint else None,
+                      u_cartesian=np.einsum("kij,kj->ki", arm.jacob0(qs), us) if joint else None)
