@@ -239,3 +239,78 @@ def test_layout_covers_the_state(config, overrides):
     command_unit = command_layout(cfg)[0]["unit"]
     assert [e["unit"] for e in layout] == [u for u in units for _ in range(cfg.nc)] + [command_unit] * (
         cfg.dynamics.delay_steps * cfg.nc)
+
+
+# Joint-space controllers: angle features (cos, sin of the joints), several hidden layers, per-joint bounds.
+
+@pytest.fixture(scope="module", params=[("planar_joint.toml", [6, 5]), ("icub_joint.toml", 4)], ids=["planar", "icub"])
+def joint_ctrl(request):
+    """A joint-space controller with random stage networks (the exports only evaluate them)."""
+    import jax
+    from pathlib import Path
+
+    from rhnc.config import load_config, with_overrides
+    from rhnc.io import expected_shapes
+    from rhnc.policy import init_params
+    from rhnc.trained import Trained
+
+    name, hidden = request.param
+    cfg = with_overrides(load_config(Path(__file__).resolve().parents[1] / "configs" / name),
+                         {"policy.hidden": hidden})
+    shapes = expected_shapes(cfg)
+    T, n_in = shapes["scale"]
+    m = shapes["u_max"][0]
+    params = {k: 3.0 * np.asarray(v) for k, v in init_params(jax.random.PRNGKey(2), T, n_in, m, cfg.policy.hidden,
+                                                             "float64").items()}
+    scale = np.random.default_rng(3).uniform(0.5, 4.0, (T, n_in))
+    u_max = np.linspace(1.0, 2.0, m)
+    return runtime.Controller.from_trained(Trained(config=cfg, params=params, scale=scale, u_max=u_max))
+
+
+@pytest.fixture(scope="module")
+def joint_states(joint_ctrl):
+    rng = np.random.default_rng(8)
+    X = rng.normal(size=(3000, joint_ctrl.n)) * rng.choice([0.01, 0.3, 1.0, 3.0], size=(3000, 1))
+    X[::7, 0] = np.nan
+    X[5::11, 1] = 1e300  # beyond the input clip, and cos/sin of a huge angle
+    return X
+
+
+def test_joint_runtime_is_the_network_of_the_angle_features(joint_ctrl, rng):
+    """The fast single-state path and the batch path both evaluate phi(x) = (x, cos q, sin q) by hand."""
+    x = rng.normal(size=joint_ctrl.n)
+    k, p, s = joint_ctrl.angles, joint_ctrl.params, joint_ctrl.scale[0]
+    assert k == joint_ctrl.m  # one angle per joint command
+    h = s * np.concatenate([x, np.cos(x[:k]), np.sin(x[:k])])
+    for i in range(1, joint_ctrl.depth + 1):
+        h = np.tanh(p[f"W{i}"][0] @ h + p[f"b{i}"][0])
+    last = joint_ctrl.depth + 1
+    expected = joint_ctrl.u_max * np.tanh(p[f"W{last}"][0] @ h + p[f"b{last}"][0])
+    np.testing.assert_allclose(joint_ctrl.control(x), expected, rtol=1e-12, atol=1e-14)
+    np.testing.assert_allclose(joint_ctrl.control(x[None])[0], expected, rtol=1e-12, atol=1e-14)
+
+
+@needs_gcc
+@pytest.mark.parametrize("precision, rtol", [("double", 1e-9), ("float", 1e-4)])
+def test_joint_c_matches_numpy(joint_ctrl, joint_states, tmp_path, precision, rtol):
+    src = tmp_path / "gen"
+    export_c(joint_ctrl, src, name="joint_ctrl", precision=precision)
+    header = (src / "joint_ctrl.h").read_text()
+    assert "q_" in header and "e_x" in header and "JOINT_CTRL_ANGLES" in header and "pseudo" in header
+    X = _to_precision(joint_states, precision)
+    u, codes = evaluate_c(src, "joint_ctrl", precision, X)
+    _check_against_runtime(joint_ctrl, X, u, codes == 0, rtol)
+
+
+@pytest.mark.parametrize("precision, rtol", [("double", 1e-9), ("float", 1e-4)])
+def test_joint_onnx_and_json_match_numpy(joint_ctrl, joint_states, tmp_path, precision, rtol):
+    ort = pytest.importorskip("onnxruntime")
+    (path,) = export_onnx(joint_ctrl, tmp_path, precision=precision)
+    sess = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
+    X = _to_precision(joint_states, precision)
+    u, ok = sess.run(None, {"x": X.astype(np.float64 if precision == "double" else np.float32)})
+    _check_against_runtime(joint_ctrl, X, u.astype(np.float64), ok, rtol)
+    (jpath,) = export_json(joint_ctrl, tmp_path, name="joint")
+    back = runtime.Controller.from_trained(load_json(jpath))
+    assert json.loads(jpath.read_text())["angles"] == joint_ctrl.angles
+    np.testing.assert_array_equal(back.control(joint_states), joint_ctrl.control(joint_states))

@@ -8,13 +8,15 @@ import numpy as np
 
 from ..errors import InputError
 from ..io import check_arrays
-from ..policy import INPUT_CLIP
+from ..policy import INPUT_CLIP, param_names
 
 __all__ = ["FORMULA", "state_layout", "command_layout", "checked", "stage_arrays", "bound", "check_name"]
 
-FORMULA = ("z = clip(s * x, -C, C);  h = tanh(W1 z + b1);  u = U * tanh(W2 h + b2)  "
-           "(s the input scaling, C = %g the input clip, U the bounds, one per command component; a state with a non-finite component "
-           "gets u = 0)" % INPUT_CLIP)
+FORMULA = ("z = clip(s * phi(x), -C, C);  h1 = tanh(W1 z + b1);  ..;  hL = tanh(WL h(L-1) + bL);  "
+           "u = U * tanh(W(L+1) hL + b(L+1))  (phi(x) = (x, cos x[0..K-1], sin x[0..K-1]) with K the number of "
+           "angle features, phi(x) = x when K = 0; L the number of hidden layers; s the input scaling, C = %g the "
+           "input clip, U the bounds, one per command component; a state with a non-finite component gets u = 0)"
+           % INPUT_CLIP)
 
 _DERIVATIVES = (("p", "position", "m"), ("v", "velocity", "m/s"), ("a", "acceleration", "m/s^2"))
 _COMMANDS = {2: ("acceleration", "m/s^2"), 3: ("jerk", "m/s^3")}
@@ -31,6 +33,8 @@ def state_layout(cfg) -> list[dict]:
     flight ``w_1 .. w_d`` (:mod:`rhnc.problem`).
     """
     axes, order, delay = "xyz"[: cfg.nc], cfg.task.order, cfg.dynamics.delay_steps
+    if cfg.task.space == "joint":
+        return _joint_state_layout(cfg)
     errors = [{"name": f"e_{sym}_{ax}", "unit": unit,
                "meaning": f"{word} error along {ax}: target minus end effector, arm base frame"}
               for sym, word, unit in _DERIVATIVES[:order] for ax in axes]
@@ -41,8 +45,27 @@ def state_layout(cfg) -> list[dict]:
     return [{"index": i, **entry} for i, entry in enumerate(errors + flight)]
 
 
+def _joint_state_layout(cfg) -> list[dict]:
+    """The joint-space state ``(q, qd, e, w)`` (:mod:`rhnc.joint`; no ``qd`` without servo lag)."""
+    from ..arms import arm_for
+
+    names, axes = arm_for(cfg).joint_names, "xyz"[: cfg.nc]
+    rows = [{"name": f"q_{j}", "unit": "rad", "meaning": f"joint angle {j}, measured"} for j in names]
+    if cfg.plant.servo_tau > 0:
+        rows += [{"name": f"qd_{j}", "unit": "rad/s", "meaning": f"velocity of joint {j}, measured"} for j in names]
+    rows += [{"name": f"e_{ax}", "unit": "m", "meaning": f"target (nearest reachable point of the estimate) minus "
+              f"end effector f(q) along {ax}, arm base frame"} for ax in axes]
+    rows += [{"name": f"w_{ax}", "unit": "m/s", "meaning": f"estimated target velocity along {ax}"} for ax in axes]
+    return [{"index": i, **entry} for i, entry in enumerate(rows)]
+
+
 def command_layout(cfg) -> list[dict]:
     """One entry per command component: ``index``, ``name``, ``unit``, ``meaning``."""
+    if cfg.task.space == "joint":
+        from ..arms import arm_for
+
+        return [{"index": j, "name": f"u_{name}", "unit": "rad/s", "meaning": f"velocity command of joint {name}"}
+                for j, name in enumerate(arm_for(cfg).joint_names)]
     word, unit = _COMMANDS[cfg.task.order]
     return [{"index": j, "name": f"u_{ax}", "unit": unit, "meaning": f"Cartesian {word} command along {ax}"}
             for j, ax in enumerate("xyz"[: cfg.nc])]
@@ -55,9 +78,10 @@ def checked(ctrl):
 
 
 def stage_arrays(ctrl, stage: int = 0) -> dict[str, np.ndarray]:
-    """``W1 (nu, n)``, ``b1 (nu,)``, ``W2 (m, nu)``, ``b2 (m,)``, ``scale (n,)`` of one stage, float64, checked."""
+    """``W1 (nu_1, n_in)``, ``b1 (nu_1,)``, .., ``W{L+1} (m, nu_L)``, ``b{L+1} (m,)``, ``scale (n_in,)`` of one
+    stage (:mod:`rhnc.policy`), float64, checked."""
     checked(ctrl)
-    out = {k: np.asarray(ctrl.params[k][stage], np.float64) for k in ("W1", "b1", "W2", "b2")}
+    out = {k: np.asarray(ctrl.params[k][stage], np.float64) for k in param_names(ctrl.depth)}
     out["scale"] = np.asarray(ctrl.scale[stage], np.float64)
     return out
 

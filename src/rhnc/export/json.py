@@ -5,8 +5,10 @@ The file (``format`` ``"rhnc-policy-json"``, ``version`` 2) holds: ``n``,
 component, ``m`` numbers; version 1 had one number for all), ``dt``, ``input_clip``,
 ``formula``; ``state`` and ``command`` (index, name, unit, meaning of each
 component); ``networks``, one object per stage ``t`` (``networks[0]`` is
-``mu_0``, the receding-horizon law) with ``W1`` (``hidden`` rows of ``n``),
-``b1``, ``W2`` (``m`` rows of ``hidden``), ``b2``, ``scale``; ``config`` (the
+``mu_0``, the receding-horizon law) with ``W1`` (``hidden`` rows of ``n_in``),
+``b1``, ``W2`` (``m`` rows of ``hidden``), ``b2``, ``scale`` (``n_in``) — with several hidden layers
+(``hidden`` a list) ``W1 b1 .. W{L+1} b{L+1}`` —; ``angles`` (the number ``K`` of leading state entries
+whose cos and sin the networks also see, ``n_in = n + 2 K``: see ``formula``); ``config`` (the
 task config), ``training`` (steps, wall time, validation and reference costs)
 and ``source``. Numbers are written with 17 significant digits, so reading
 them back gives the weights bit for bit (:func:`load_json`).
@@ -22,7 +24,7 @@ import numpy as np
 from ..config import config_from_dict, config_to_dict
 from ..errors import ConfigError, ControllerFileError
 from ..io import check_arrays, trained_from_record
-from ..policy import INPUT_CLIP, PARAM_NAMES
+from ..policy import INPUT_CLIP, param_names
 from ..trained import Trained
 from ._layout import FORMULA, check_name, checked, command_layout, state_layout
 
@@ -30,7 +32,10 @@ __all__ = ["FORMAT", "VERSION", "policy_json", "export_json", "load_json"]
 
 FORMAT = "rhnc-policy-json"
 VERSION = 2
-_ARRAYS = PARAM_NAMES + ("scale",)
+
+
+def _arrays(depth: int) -> tuple[str, ...]:
+    return param_names(depth) + ("scale",)
 
 
 def policy_json(ctrl, source: str = "") -> dict:
@@ -39,11 +44,11 @@ def policy_json(ctrl, source: str = "") -> dict:
     training = {k: ctrl.training.get(k) for k in ("steps", "wall_time_s", "val_cost", "reference_cost")}
     return {
         "format": FORMAT, "version": VERSION, "source": source,
-        "n": ctrl.n, "m": ctrl.m, "hidden": ctrl.hidden, "stages": ctrl.stages, "u_max": np.asarray(ctrl.u_max, np.float64).tolist(),
+        "n": ctrl.n, "m": ctrl.m, "hidden": ctrl.hidden, "angles": ctrl.angles, "stages": ctrl.stages, "u_max": np.asarray(ctrl.u_max, np.float64).tolist(),
         "dt": ctrl.dt,
         "input_clip": INPUT_CLIP, "formula": FORMULA,
         "state": state_layout(ctrl.config), "command": command_layout(ctrl.config),
-        "networks": [{"stage": t, **{k: np.asarray(arrays[k][t], np.float64).tolist() for k in _ARRAYS}}
+        "networks": [{"stage": t, **{k: np.asarray(arrays[k][t], np.float64).tolist() for k in _arrays(ctrl.depth)}}
                      for t in range(ctrl.stages)],
         "config": config_to_dict(ctrl.config), "training": training,
     }
@@ -78,8 +83,10 @@ def load_json(path: str | Path) -> Trained:
             raise ControllerFileError(f"{where}: policy JSON version {doc.get('version')!r}; this rhnc reads {VERSION}")
         config = config_from_dict(doc["config"])
         nets = doc["networks"]
-        arrays = {k: np.array([net[k] for net in nets], dtype=np.float64) for k in _ARRAYS}
-        arrays["u_max"] = np.broadcast_to(np.asarray(doc["u_max"], dtype=np.float64), (len(arrays["b2"][0]),)).copy()
+        depth = len(config.policy.layers)
+        arrays = {k: np.array([net[k] for net in nets], dtype=np.float64) for k in _arrays(depth)}
+        m = len(arrays[f"b{depth + 1}"][0])
+        arrays["u_max"] = np.broadcast_to(np.asarray(doc["u_max"], dtype=np.float64), (m,)).copy()
     except ControllerFileError:
         raise
     except ConfigError as exc:

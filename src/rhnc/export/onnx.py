@@ -40,10 +40,24 @@ def onnx_model(ctrl, name: str = "rhnc_policy", precision: str = "double", sourc
     elem = {"double": TensorProto.DOUBLE, "float": TensorProto.FLOAT}[precision]
     w = stage_arrays(ctrl, 0)
     u_max = np.broadcast_to(bound(ctrl.u_max, precision), (ctrl.m,)).astype(dtype)
-    consts = {"s": w["scale"], "W1T": w["W1"].T, "b1": w["b1"], "W2T": w["W2"].T, "b2": w["b2"],
+    last = ctrl.depth + 1
+    consts = {"s": w["scale"], **{f"W{i}T": w[f"W{i}"].T for i in range(1, last + 1)},
+              **{f"b{i}": w[f"b{i}"] for i in range(1, last + 1)},
               "clip_lo": np.asarray(-INPUT_CLIP), "clip_hi": np.asarray(INPUT_CLIP), "U": u_max, "zero": np.asarray(0.0)}
     inits = [numpy_helper.from_array(np.ascontiguousarray(v, dtype), k) for k, v in consts.items()]
     node = helper.make_node
+    if ctrl.angles:  # phi(x) = (x, cos x[:K], sin x[:K])
+        inits += [numpy_helper.from_array(np.asarray(v, np.int64), k)
+                  for k, v in (("k0", [0]), ("kK", [ctrl.angles]), ("axis1", [1]))]
+        features = [node("Slice", ["x_safe", "k0", "kK", "axis1"], ["angles"]), node("Cos", ["angles"], ["cos"]),
+                    node("Sin", ["angles"], ["sin"]), node("Concat", ["x_safe", "cos", "sin"], ["phi"], axis=1)]
+    else:
+        features = [node("Identity", ["x_safe"], ["phi"])]
+    layers = []
+    for i in range(1, last + 1):
+        src = "z" if i == 1 else f"h{i - 1}"
+        layers += [node("MatMul", [src, f"W{i}T"], [f"a{i}"]), node("Add", [f"a{i}", f"b{i}"], [f"a{i}b"]),
+                   node("Tanh", [f"a{i}b"], [f"h{i}" if i < last else "t_out"])]
     nodes = [
         node("IsNaN", ["x"], ["nan"]), node("IsInf", ["x"], ["inf"]), node("Or", ["nan", "inf"], ["bad"]),
         node("Not", ["bad"], ["finite"]),
@@ -53,10 +67,10 @@ def onnx_model(ctrl, name: str = "rhnc_policy", precision: str = "double", sourc
         node("Cast", ["row_ok_t"], ["row_ok"], to=TensorProto.BOOL),
         node("ReduceMin", ["finite_t"], ["ok_t"], axes=[1], keepdims=0),
         node("Cast", ["ok_t"], ["ok"], to=TensorProto.BOOL),
-        node("Mul", ["x_safe", "s"], ["sx"]), node("Clip", ["sx", "clip_lo", "clip_hi"], ["z"]),
-        node("MatMul", ["z", "W1T"], ["a1"]), node("Add", ["a1", "b1"], ["a1b"]), node("Tanh", ["a1b"], ["h"]),
-        node("MatMul", ["h", "W2T"], ["a2"]), node("Add", ["a2", "b2"], ["a2b"]), node("Tanh", ["a2b"], ["t2"]),
-        node("Mul", ["t2", "U"], ["u_net"]),
+        *features,
+        node("Mul", ["phi", "s"], ["sx"]), node("Clip", ["sx", "clip_lo", "clip_hi"], ["z"]),
+        *layers,
+        node("Mul", ["t_out", "U"], ["u_net"]),
         node("Where", ["row_ok", "u_net", "zero"], ["u"]),
     ]
     layout = {"state": state_layout(ctrl.config), "command": command_layout(ctrl.config)}
