@@ -160,7 +160,7 @@ class JointSection:
     """Joint-space tasks (``task.space = "joint"``): command bound, network input and cost (see :mod:`rhnc.joint`)."""
 
     u_max: float | tuple = _f(0.0, ge=0.0, le=100.0, doc="bound U_j on each joint velocity command [rad/s]: one "
-                              "value for every joint or a list with one per joint; 0: the arm's speed limits qd_max")
+                              "value for every joint or a list with one per joint; 0: the arm's speed limits qd_max within plant.joint_speed_max")
     features: str = _f("trig", choices=("trig", "state"),
                        doc="network input: the state and the cos and sin of the joint angles (trig), or the state only")
     q_e: float = _f(1000.0, ge=0.0, le=1e9, doc="stage weight on the Cartesian error ||e_{t+1}||^2 [1/m^2]")

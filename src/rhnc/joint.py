@@ -293,7 +293,8 @@ def build_joint_problem(cfg: TaskConfig, arm: object | None = None) -> JointProb
     j = cfg.joint
     u_max = np.asarray(j.u_max, float)
     if u_max.ndim == 0:
-        u_max = np.asarray(arm.qd_max, float) if u_max == 0 else np.full(arm.n_joints, float(u_max))
+        u_max = (np.minimum(np.asarray(arm.qd_max, float), cfg.plant.joint_speed_max) if u_max == 0
+                 else np.full(arm.n_joints, float(u_max)))
     if u_max.shape != (arm.n_joints,):
         raise ConfigError(f"joint.u_max: needs one bound per joint ({arm.n_joints}) or one value, got {len(u_max)}")
     A, b, d = barrier_rows(arm, j.limit_margin)
