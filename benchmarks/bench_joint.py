@@ -24,6 +24,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -164,11 +165,12 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--quick", action="store_true", help="the quick options of rhnc bench")
     ap.add_argument("--tasks", default=",".join(TASKS), help="comma-separated tasks (default: both)")
+    ap.add_argument("--samples", type=int, default=None, help="held-out states for the suboptimality")
     args = ap.parse_args()
     options = JOINT_QUICK if args.quick else JOINT_FULL
-    # Tasks run one by one may run in separate processes: the other tasks' results already written are kept.
-    path = RESULTS / "joint.json"
-    results = json.loads(path.read_text()).get("tasks", {}) if path.is_file() else {}
+    if args.samples:
+        options = replace(options, samples=args.samples)
+    results = {}
     for name in args.tasks.split(","):
         joint_file, cartesian_file = TASKS[name]
         ctrl = trained_controller(ROOT / "configs" / joint_file)
@@ -178,6 +180,10 @@ def main() -> None:
         for p in plot_joint_bench(r, RESULTS):
             p.rename(RESULTS / f"joint_{p.name}")
         results[name] = r
+    # Tasks may run in separate processes: the other tasks' results already written are kept.
+    path = RESULTS / "joint.json"
+    written = json.loads(path.read_text()).get("tasks", {}) if path.is_file() else {}
+    results = {**{k: v for k, v in written.items() if k not in results}, **results}
     write_result("joint", {"quick": args.quick, "goals": GOALS, "tasks": results}, section(results))
 
 
