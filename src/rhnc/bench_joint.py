@@ -94,6 +94,11 @@ class PinvLaw:
     __call__ = control
 
 
+# Relative excesses are taken over max(J_opt, this): a state at rest on the target of a non-redundant arm has
+# J_opt = 0 exactly, where any ratio is meaningless.
+_J_FLOOR = 1e-12
+
+
 def _by_decile(j_opt: np.ndarray, j_nn: np.ndarray) -> list[dict]:
     """The suboptimality per decile of ``J_opt``: where the large ratios live, and what they weigh."""
     edges = np.quantile(j_opt, np.linspace(0, 1, 11))
@@ -117,7 +122,7 @@ def joint_suboptimality(controller, problem, x0: np.ndarray, *, log: Log = print
     tic = time.perf_counter()
     opt = joint_optimum(problem, x0, {"reference": problem.reference_rollout(x0)[1], "network": us})
     log(f"  per-sample optimum of {len(x0)} states, 3 starts each: {time.perf_counter() - tic:.0f} s")
-    s = j_nn / opt.cost - 1.0
+    s = (j_nn - opt.cost) / np.maximum(opt.cost, _J_FLOOR)
     starts = ("zero", "reference", "network")
     return {"samples": int(len(x0)), **_quantiles(s, top="worst"), "min": float(s.min()),
             "mean_ratio": float(np.mean(j_nn) / np.mean(opt.cost) - 1.0),
@@ -165,7 +170,7 @@ def survey_joint_solvers(problem, states: np.ndarray, solvers, *, tols, correct_
     out = {}
     for (name, tol), ctrl in ctrls.items():
         c = np.array(costs[(name, tol)])
-        excess = c / best[:len(c)] - 1.0
+        excess = (c - best[:len(c)]) / np.maximum(best[:len(c)], _J_FLOOR)
         complete = len(c) == len(states)
         key = f"{name} tol={tol:g}"
         out[key] = {"solver": name, "tol": tol, **_quantiles(1e6 * np.array(times[(name, tol)]), "step_time_us_"),
@@ -475,7 +480,8 @@ def bench_joint_task(cfg, controller, options: JointBenchOptions = JOINT_FULL, *
     ipopt = survey["fastest_ipopt"] or {"solver": "ipopt-ms", "tol": min(options.tols)}
     log(f"  fastest correct: {fastest['solver']} (tol {fastest['tol']:g}); IPOPT: {ipopt['solver']} "
         f"(tol {ipopt['tol']:g})")
-    on_loop = problem.rollout_cost(xs=xs_nn, us=us_nn) / np.array(survey["optimum_cost"]) - 1.0
+    best = np.array(survey["optimum_cost"])
+    on_loop = (problem.rollout_cost(xs=xs_nn, us=us_nn) - best) / np.maximum(best, _J_FLOOR)
     log(f"suboptimality on {options.samples} held-out states")
     sub = joint_suboptimality(controller, problem, held_out_states(problem, options.samples, cfg.train.seed), log=log)
     sub["closed_loop_states"] = {"states": int(len(states)), **_quantiles(on_loop, top="worst"),
