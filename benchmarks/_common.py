@@ -19,7 +19,7 @@ from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
 RESULTS = HERE / "results"
-ORDER = ["foundation", "minjerk", "icub", "nmpc", "scaling", "deploy", "faults"]
+ORDER = ["foundation", "minjerk", "icub", "nmpc", "scaling", "deploy", "faults", "robots"]
 
 
 def machine() -> dict:

@@ -61,7 +61,8 @@ def feasible_configs(arm, count: int, seed: int) -> np.ndarray:
 
 def cable_breaks(arm, q: np.ndarray) -> int:
     """Recorded configurations ``(K, 7)`` outside a coupled (cable) constraint."""
-    return int(np.sum(JointConstraints.of_arm(arm).violation(q)[:, arm.n_joints:].max(1) > 1e-9))
+    coupled = JointConstraints.of_arm(arm).violation(q)[:, arm.n_joints:]  # none for an arm without them
+    return int(np.sum(coupled.max(1, initial=0.0) > 1e-9))
 
 
 def reaching(ctrl, arm, cfgs: dict, n: int) -> dict:

@@ -108,16 +108,18 @@ def nearest_reachable(arm, p: np.ndarray, memo: dict) -> np.ndarray:
 
 def workspace_ball(arm, samples: int = 40000, cells: int = 32, seed: int = 0,
                    radius_max: float = 0.2) -> tuple[np.ndarray, float]:
-    """A ball ``(center (nc,), radius)`` inside the well-conditioned part of the reachable set, from forward
-    kinematics alone.
+    """A ball ``(center (nc,), radius)`` inside the well-conditioned part of the reachable set, near the hand's
+    home position, from forward kinematics alone.
 
     Of ``samples`` configurations drawn uniformly over the feasible joint set,
     the better-conditioned half (smallest singular value of the position
     Jacobian above its median) marks the voxels (``cells`` across the largest
     extent) of a region where the arm is dexterous; its holes closed, the
-    centre is the voxel deepest inside (Euclidean distance transform) and the
-    radius 0.7 of that depth, at most ``radius_max`` [m], so the ball stays
-    clear of the boundary, where the arm is singular or at its limits.
+    centre is, of the voxels at least 0.7 as deep inside as the deepest
+    (Euclidean distance transform), the one nearest the end effector at
+    ``arm.q_home``, and the radius 0.7 of its depth, at most ``radius_max``
+    [m]: the ball stays clear of the boundary, where the arm is singular or at
+    its limits, and lies where the arm starts.
     """
     from scipy import ndimage
 
@@ -134,6 +136,8 @@ def workspace_ball(arm, samples: int = 40000, cells: int = 32, seed: int = 0,
     grid[tuple(idx.T)] = True
     grid = ndimage.binary_fill_holes(ndimage.binary_closing(grid))
     depth = ndimage.distance_transform_edt(grid)
-    best = np.unravel_index(np.argmax(depth), depth.shape)
-    center = lo + (np.array(best) - 2 + 0.5) * h
-    return center, min(0.7 * float(depth[best] - 0.5) * h, radius_max)
+    deep = np.argwhere(depth >= 0.7 * depth.max())
+    centers = lo + (deep - 2 + 0.5) * h
+    home = np.asarray(arm.position(np.asarray(arm.q_home, float)))[:arm.nc]
+    k = int(np.argmin(np.sum((centers - home) ** 2, axis=1)))
+    return centers[k], min(0.7 * float(depth[tuple(deep[k])] - 0.5) * h, radius_max)
