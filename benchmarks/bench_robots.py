@@ -119,7 +119,7 @@ def markdown(data: dict) -> str:
         "mean over motions [mm] | worst motion [mm] | violations |",
         "|---|---|---|---|---|---|---|---|---|---|",
     ]
-    for name, r in data["robots"].items():
+    for r in data["robots"].values():
         for p in PLANTS:
             re, tr = r["reaching"][p], r["tracking"][p]
             rms = [tr[k]["rms_error_after_1s_m"] for k in MOTIONS]
