@@ -170,9 +170,9 @@ def main() -> None:
             "icub_comparison": icub_comparison(), "robots": {}}
     for name in args.robots:
         data["robots"][name] = robot(name, args.quick, n, seeds)
-    data["total_joint_limit_violations"] = int(sum(r["joint_limit_violations"] for r in data["robots"].values()))
-    data["wall_time_s"] = time.perf_counter() - t0
-    path = write_result("robots", data, markdown(data))
+        data["total_joint_limit_violations"] = int(sum(r["joint_limit_violations"] for r in data["robots"].values()))
+        data["wall_time_s"] = time.perf_counter() - t0
+        path = write_result("robots", data, markdown(data))  # after every robot: a partial run keeps its numbers
     print(markdown(data))
     print(f"wrote {path}")
 

@@ -11,7 +11,7 @@ import pinocchio as pin
 import pytest
 from scipy.spatial.transform import Rotation
 
-from rhnc.arms import arm_for, from_urdf, pin_workspace
+from rhnc.arms import arm_for, chain_of, from_urdf, pin_workspace
 from rhnc.arms.urdf import UrdfError, robot_names
 from rhnc.baselines.lq import lq_from_problem
 from rhnc.config import config_from_dict, load_config, with_overrides
@@ -69,6 +69,7 @@ def test_shipped_chains_are_the_documented_ones(shipped):
     assert (arm.joint_names[0], arm.n_joints) == expected
     assert np.all(arm.q_min <= arm.q_home) and np.all(arm.q_home <= arm.q_max)
     assert arm.nc == 3 and arm.coupled_constraints is None and np.all(arm.qd_max > 0)
+    assert chain_of(arm) is arm.chain  # what the joint-space NMPC builds its CasADi kinematics from
 
 
 def test_jacobian_against_central_differences_and_jax(shipped, rng):

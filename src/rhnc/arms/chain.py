@@ -12,15 +12,17 @@ the translation by ``q_i axis_i``. Lengths in metres, angles in radians.
 One product of transforms serves every array kind: the transforms are kept as
 nested lists of entries, each entry a constant (a Python float, folded at
 once: a multiplication by 0 or 1 costs nothing) or an expression of ``q``
-(a NumPy array over the leading batch axes, a JAX array or tracer, a CasADi
-``SX``/``MX`` scalar), and turned into an array of the input's kind at the
-end. So the same code is traceable and ``vmap``-able under JAX and builds the
+(a NumPy array over the leading batch axes, a Python float for a single NumPy
+configuration, a JAX array or tracer, a CasADi ``SX``/``MX`` scalar), and turned into an array of the input's kind at the
+end; constant transforms (the origins, and every joint's for a single NumPy
+configuration) are multiplied as ``(4, 4)`` arrays. So the same code is traceable and ``vmap``-able under JAX and builds the
 small symbolic expressions an NMPC solver wants under CasADi (imported only
 when a CasADi symbol is passed).
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from types import SimpleNamespace
 
@@ -56,27 +58,32 @@ def _add(*terms):
 
 
 def _compose(A, B):
-    """``A @ B`` of two affine transforms held as 3 rows of 4 entries (the last row ``0 0 0 1`` implied)."""
+    """``A @ B`` of two affine transforms: ``(4, 4)`` arrays of numbers, or 3 rows of 4 entries (the last row
+    ``0 0 0 1`` implied)."""
+    if isinstance(A, np.ndarray) and isinstance(B, np.ndarray):  # two constants: one matrix product
+        return A @ B
     return [[_add(*(_mul(A[i][k], B[k][j]) for k in range(3)), A[i][3] if j == 3 else 0.0) for j in range(4)]
             for i in range(3)]
 
 
-def _const(T: np.ndarray):
-    return [[float(T[i, j]) for j in range(4)] for i in range(3)]
+def _const(T: np.ndarray) -> np.ndarray:
+    return np.asarray(T, dtype=float)
 
 
 def _motion(kind: str, axis: np.ndarray, qi, xp):
     """``M(q_i)``: rotation by ``q_i`` about the unit ``axis`` (Rodrigues) or translation by ``q_i axis``."""
     x, y, z = (float(a) for a in axis)
     if kind == "prismatic":
-        return [[1.0, 0.0, 0.0, _mul(x, qi)], [0.0, 1.0, 0.0, _mul(y, qi)], [0.0, 0.0, 1.0, _mul(z, qi)]]
+        rows = [[1.0, 0.0, 0.0, _mul(x, qi)], [0.0, 1.0, 0.0, _mul(y, qi)], [0.0, 0.0, 1.0, _mul(z, qi)]]
+        return np.array(rows + [[0.0, 0.0, 0.0, 1.0]]) if _is_const(qi) else rows
     c, s = xp.cos(qi), xp.sin(qi)
     v = 1.0 - c
     k = (x, y, z)
     # R = c I + s [k]x + (1 - c) k k^T
     skew = ((0.0, -z, y), (z, 0.0, -x), (-y, x, 0.0))
-    return [[_add(c if i == j else 0.0, _mul(skew[i][j], s), _mul(k[i] * k[j], v)) for j in range(3)] + [0.0]
+    rows = [[_add(c if i == j else 0.0, _mul(skew[i][j], s), _mul(k[i] * k[j], v)) for j in range(3)] + [0.0]
             for i in range(3)]
+    return np.array(rows + [[0.0, 0.0, 0.0, 1.0]]) if _is_const(qi) else rows
 
 
 def _backend(q):
@@ -90,6 +97,14 @@ def _backend(q):
         return q, SimpleNamespace(cos=ca.cos, sin=ca.sin, item=lambda q, i: q[i], matrix=matrix,
                                   vector=lambda entries, _: ca.vertcat(*entries), n=q.numel())
     xp = array_namespace(q)
+    if xp is np and np.ndim(q) == 1:  # one configuration: Python floats, far faster than 0-d arrays
+        q = [float(v) for v in q]
+
+        def build(rows, _):
+            return np.array(rows, dtype=float)
+
+        return q, SimpleNamespace(cos=math.cos, sin=math.sin, item=lambda q, i: q[i], matrix=build, vector=build,
+                                  n=len(q))
     q = xp.asarray(q, dtype=float) if xp is np else q
 
     def matrix(rows, q):
@@ -175,7 +190,7 @@ class SerialChain:
         """Transform ``(..., 4, 4)`` of the tool frame in the base frame (``(4, 4)`` for a CasADi ``q``)."""
         q, ops = _backend(q)
         T = self._frames(q, ops)[-1]
-        return ops.matrix(T + [[0.0, 0.0, 0.0, 1.0]], q)
+        return ops.matrix([list(T[i]) for i in range(3)] + [[0.0, 0.0, 0.0, 1.0]], q)
 
     def position(self, q):
         """Origin ``(..., 3)`` of the tool frame (``(3, 1)`` for a CasADi ``q``)."""
