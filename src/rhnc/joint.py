@@ -65,7 +65,7 @@ def barrier_rows(arm, margin: float) -> tuple[np.ndarray, np.ndarray, np.ndarray
     """
     nq = arm.n_joints
     A, b = [np.eye(nq), -np.eye(nq)], [np.asarray(arm.q_max, float), -np.asarray(arm.q_min, float)]
-    coupled = getattr(arm, "coupled_constraints", None)
+    coupled = arm.coupled_constraints
     if coupled is not None:
         C, lo, hi = (np.asarray(v, float) for v in coupled)
         up, down = np.isfinite(hi), np.isfinite(lo)
@@ -212,14 +212,7 @@ class JointProblem:
 
     def joints(self, key, count: int):
         """``count`` joint configurations uniform over the feasible set (JAX): limits and coupled constraints."""
-        import jax
-        import jax.numpy as jnp
-
-        arm = self.arm
-        if hasattr(arm, "sample_joints"):
-            return arm.sample_joints(key, count)
-        return jax.random.uniform(key, (count, arm.n_joints), minval=jnp.asarray(arm.q_min),
-                                  maxval=jnp.asarray(arm.q_max))
+        return self.arm.sample_joints(key, count)
 
     def sample_x0(self, key, batch: int):
         """Draw ``(batch, n)`` initial states (JAX, traceable).

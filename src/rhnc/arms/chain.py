@@ -264,10 +264,11 @@ def chain_of(arm) -> SerialChain:
     from .dh import DHChain
     from .icub import ICubArm
     from .planar import PlanarArm
+    from .urdf import UrdfArm
 
     if isinstance(arm, SerialChain):
         return arm
-    if isinstance(getattr(arm, "chain", None), SerialChain):
+    if isinstance(arm, UrdfArm):
         return arm.chain
     if isinstance(arm, ICubArm):
         return _from_dh(arm.chain, arm.ee_links)

@@ -1,4 +1,4 @@
-"""The iCub left arm (iKin v1 DH table, DESIGN section 3), torso held at zero: 7 arm joints in 3-D.
+"""The iCub left arm (the DH table of iKin's ``iCubArm("left")``, version 1), torso held at zero: 7 arm joints in 3-D.
 
 Joint angles ``q = (shoulder pitch, roll, yaw, elbow, wrist pronosupination,
 pitch, yaw)`` in radians; positions in metres in iCub's root frame (the torso
@@ -76,6 +76,9 @@ class ICubArm:
         ``"palm"`` or ``"wrist"``.
     q_min, q_max, q_home
         Joint limits and the start (and preferred) posture [rad], ``(7,)``.
+    qd_max
+        Per-joint speed limits [rad/s]: none (infinite); the loop's
+        ``plant.joint_speed_max`` bounds the joint velocity command.
     coupled_constraints
         ``(C (4, 7), lo (4,), hi (4,))``: the shoulder cable constraints [rad].
     workspace_center, workspace_radius
@@ -96,9 +99,12 @@ class ICubArm:
     workspace_radius: float = _WORKSPACE["palm"][1]
     link_masses: np.ndarray = field(default_factory=lambda: np.array([0.189, 0.179, 0.884, 0.074, 0.525, 0.05, 0.213]))
     link_radii: np.ndarray = field(default_factory=lambda: np.array([0.03, 0.03, 0.03, 0.025, 0.025, 0.02, 0.02]))
+    qd_max: np.ndarray = field(default_factory=lambda: np.full(7, np.inf))
     name: str = "icub"
     n_joints: int = 7
     nc: int = 3
+    joint_names: tuple[str, ...] = ("shoulder_pitch", "shoulder_roll", "shoulder_yaw", "elbow", "wrist_prosup",
+                                    "wrist_pitch", "wrist_yaw")
     _memo: dict = field(default_factory=dict, repr=False)
 
     @property
@@ -156,8 +162,9 @@ class ICubArm:
         return nearest_reachable(self, p, self._memo)
 
 
+
 def icub_left_arm(end_effector: str = "palm") -> ICubArm:
-    """The iCub left arm of DESIGN section 3, torso at 0, end effector ``"palm"`` (link 9) or ``"wrist"`` (link 7).
+    """The iCub left arm (iKin's ``iCubArm("left")``), torso at 0, end effector ``"palm"`` (link 9) or ``"wrist"`` (link 7).
 
     Examples
     --------

@@ -1,30 +1,27 @@
 """Reachability of arms without a closed-form inverse: numerical IK, the nearest reachable point, a workspace ball.
 
-Every function takes an arm with the common interface (``position``,
-``jacob0``, ``q_min``/``q_max``, optionally ``coupled_constraints`` and
-``feasible``) and a ``memo`` dict the arm owns (its table of sampled
+Every function takes an arm (:class:`rhnc.interfaces.Arm`: ``position``,
+``jacob0``, ``q_min``/``q_max``, ``coupled_constraints``) and a ``memo`` dict the arm owns (its table of sampled
 configurations and its last answers).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 
-__all__ = ["IKResult", "joint_table", "nearest_reachable", "reach_ik", "solve_ik", "workspace_ball"]
+from ..interfaces import IKResult
+
+__all__ = ["IKResult", "feasible_draw", "joint_table", "nearest_reachable", "reach_ik", "solve_ik", "workspace_ball"]
 
 SUCCESS_TOL = 1e-6  # [m]: an IK solution this close to the target reaches it
 
 
-@dataclass(frozen=True)
-class IKResult:
-    """An inverse-kinematics answer: joint angles ``q`` within the constraints, whether they reach the
-    target (``error <= 1e-6 m``) and the remaining distance ``error`` [m]."""
+def feasible_draw(arm, rng: np.random.Generator, count: int) -> np.ndarray:
+    """``count`` configurations uniform in the joint box, those breaking a coupled constraint left out."""
+    from ..resolved_rate import JointConstraints
 
-    q: np.ndarray
-    success: bool
-    error: float
+    q = rng.uniform(arm.q_min, arm.q_max, (count, arm.n_joints))
+    return q[JointConstraints.of_arm(arm).contains(q)]
 
 
 def solve_ik(arm, p: np.ndarray, q0: np.ndarray, iterations: int = 200, tol: float = 1e-10) -> IKResult:
@@ -60,9 +57,7 @@ def solve_ik(arm, p: np.ndarray, q0: np.ndarray, iterations: int = 200, tol: flo
 def joint_table(arm, memo: dict, count: int = 8000) -> tuple[np.ndarray, np.ndarray]:
     """Feasible configurations (a fixed seeded draw, uniform in the joint box) and their end-effector positions."""
     if "table" not in memo:
-        q = np.random.default_rng(0).uniform(arm.q_min, arm.q_max, (count, arm.n_joints))
-        if hasattr(arm, "feasible"):
-            q = q[arm.feasible(q)]
+        q = feasible_draw(arm, np.random.default_rng(0), count)
         memo["table"] = (q, np.asarray(arm.position(q))[:, :arm.nc])
     return memo["table"]
 
@@ -123,9 +118,7 @@ def workspace_ball(arm, samples: int = 40000, cells: int = 32, seed: int = 0,
     """
     from scipy import ndimage
 
-    q = np.random.default_rng(seed).uniform(arm.q_min, arm.q_max, (samples, arm.n_joints))
-    if hasattr(arm, "feasible"):
-        q = q[arm.feasible(q)]
+    q = feasible_draw(arm, np.random.default_rng(seed), samples)
     pts = np.asarray(arm.position(q))[:, :arm.nc]
     s_min = np.linalg.svd(np.asarray(arm.jacob0(q))[:, :arm.nc], compute_uv=False)[:, -1]
     pts = pts[s_min >= np.median(s_min)]
