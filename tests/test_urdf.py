@@ -312,3 +312,15 @@ def test_workspace_is_pinned_into_the_config():
     assert pin_workspace(pinned) is pinned
     moved = with_overrides(cfg, {"arm.workspace_center": [0.3, 0.0, 0.3], "arm.workspace_radius": 0.05})
     np.testing.assert_allclose(arm_for(moved).workspace_center, [0.3, 0.0, 0.3])
+
+
+def test_resume_refuses_a_checkpoint_of_another_chain():
+    from rhnc.train import check_resume
+    from rhnc.trained import Trained
+
+    cfg = load_config(CONFIGS / "so101_track.toml")
+    ckpt = Trained(config=pin_workspace(cfg), params={}, scale=np.ones(1), u_max=np.ones(3), history={"step": [5]},
+                   steps_done=5, opt_state=[np.zeros(1)])
+    check_resume(ckpt, cfg)  # the pinned workspace ball is no difference
+    with pytest.raises(InputError, match="different task"):
+        check_resume(ckpt, with_overrides(cfg, {"arm.tip_link": "gripper_link"}))

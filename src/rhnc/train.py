@@ -16,6 +16,7 @@ states and residuals), so any problem that has them trains the same way.
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from typing import Callable
 
@@ -78,6 +79,11 @@ def _batch_residuals(problem: Problem, rollout, scale):
     return batch
 
 
+def _chain_request(cfg: TaskConfig):
+    """The ``[arm]`` section without the workspace ball training writes into it (``None`` without a URDF arm)."""
+    return None if cfg.arm is None else dataclasses.replace(cfg.arm, workspace_center=[], workspace_radius=0.0)
+
+
 def check_resume(checkpoint: Trained, cfg: TaskConfig) -> None:
     """Refuse a checkpoint that cannot continue as ``cfg``: no optimiser state, another task, seed or optimiser.
 
@@ -89,8 +95,8 @@ def check_resume(checkpoint: Trained, cfg: TaskConfig) -> None:
     if not checkpoint.opt_state:
         raise InputError("holds no optimiser state, so it cannot be resumed")
     old = checkpoint.config
-    if (old.task, old.dynamics, old.cost, old.bounds, old.policy, old.sampling) != (
-            cfg.task, cfg.dynamics, cfg.cost, cfg.bounds, cfg.policy, cfg.sampling):
+    if (old.task, old.dynamics, old.cost, old.bounds, old.policy, old.sampling, _chain_request(old)) != (
+            cfg.task, cfg.dynamics, cfg.cost, cfg.bounds, cfg.policy, cfg.sampling, _chain_request(cfg)):
         raise InputError("was trained for a different task")
     if old.train.seed != cfg.train.seed or old.train.optimizer != cfg.train.optimizer:
         raise InputError("was trained with another seed or optimiser")
