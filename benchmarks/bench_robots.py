@@ -150,6 +150,9 @@ def markdown(data: dict) -> str:
               f"r = {c['workspace_urdf'][1]:.3f} m, DH (hand-picked, with the cable constraints) "
               f"r = {c['workspace_dh'][1]:.3f} m.",
               "", f"Wall time of the benchmark {data['wall_time_s']:.0f} s."]
+    if data["targets"] < 1000 and not data["quick"]:
+        lines.insert(2, f"_{data['targets']} reaching targets per robot and plant, not 1000: the run shared its 2 cores "
+                        "with other jobs (`--targets` sets the count)._\n")
     if data["quick"]:
         lines.insert(2, "_Quick run (`--quick`): 300 training steps, few targets; not the reference numbers._\n")
     return "\n".join(lines)
