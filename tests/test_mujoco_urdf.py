@@ -6,7 +6,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
-from test_urdf import THREE
 
 from rhnc.arms import arm_for, from_urdf
 from rhnc.baselines.lq import lq_from_problem
@@ -15,6 +14,7 @@ from rhnc.mujoco_urdf import rpy
 from rhnc.plant_mujoco import MujocoPlant
 from rhnc.problem import build_problem
 from rhnc.simulate import simulate
+from test_urdf import THREE
 
 CONFIGS = Path(__file__).resolve().parent.parent / "configs"
 
