@@ -97,8 +97,7 @@ def soak(ctrl, cfg, arm, steps: int, window: int) -> dict:
     for k in range(steps):
         truth = c + r / np.sqrt(2) * np.sin(w * loop.time + np.array([0.0, 1.0]))
         meas = truth + 0.002 * rng.normal(size=2)
-        goal, p, u, _ = loop.observe(meas)
-        loop.act()
+        p = loop.step(meas).ee
         acc["err"] += float(np.sum((truth - p) ** 2))
         acc["est"] += float(np.sum((loop.estimator.s[0] - truth) ** 2))
         acc["xdot"] += float(np.sum((loop.xdot - arm.jacob0(loop.plant.q) @ loop.plant.qd) ** 2))

@@ -58,24 +58,24 @@ def evaluate(trained, starts: np.ndarray, goals: np.ndarray) -> tuple[dict, obje
     problem = build_problem(ctrl.config)
     x0 = np.concatenate([goals - starts, np.zeros((len(starts), 2 * problem.nc))], axis=1)
     r = compare(ctrl, problem, x0)
-    amp = r["amplitude_m"]
-    rel = {k: r[k] / amp for k in ("rms_dev_optimum_m", "rms_dev_closed_form_m", "optimum_rms_dev_closed_form_m")}
+    amp = r.amplitude_m
+    rel = {k: getattr(r, k) / amp for k in ("rms_dev_optimum_m", "rms_dev_closed_form_m", "optimum_rms_dev_closed_form_m")}
     worst = int(np.argmax(rel["rms_dev_optimum_m"]))
     summary = {
         "pairs": len(starts),
-        "cost_gap": float(r["cost"].mean() / r["optimal_cost"].mean() - 1.0),
-        "suboptimality_per_pair": stats(r["suboptimality"]),
+        "cost_gap": float(r.cost.mean() / r.optimal_cost.mean() - 1.0),
+        "suboptimality_per_pair": stats(r.suboptimality),
         "rms_dev_optimum_rel": stats(rel["rms_dev_optimum_m"]),
         "rms_dev_closed_form_rel": stats(rel["rms_dev_closed_form_m"]),
         "optimum_rms_dev_closed_form_rel": stats(rel["optimum_rms_dev_closed_form_m"]),
-        "peak_speed_error_abs": stats(np.abs(r["peak_speed_error"])),
-        "optimal_over_closed_form_cost": float(r["optimal_cost"].mean() / r["closed_form_cost"].mean()),
+        "peak_speed_error_abs": stats(np.abs(r.peak_speed_error)),
+        "optimal_over_closed_form_cost": float(r.optimal_cost.mean() / r.closed_form_cost.mean()),
         "worst_pair": {
             "start": starts[worst].tolist(), "goal": goals[worst].tolist(), "amplitude_m": float(amp[worst]),
-            "suboptimality": float(r["suboptimality"][worst]),
+            "suboptimality": float(r.suboptimality[worst]),
             "rms_dev_optimum_rel": float(rel["rms_dev_optimum_m"][worst]),
             "rms_dev_closed_form_rel": float(rel["rms_dev_closed_form_m"][worst]),
-            "peak_speed_error": float(r["peak_speed_error"][worst]),
+            "peak_speed_error": float(r.peak_speed_error[worst]),
         },
     }
     return summary, ctrl, {"amplitude": amp, **rel}
@@ -230,7 +230,8 @@ def main(argv=None) -> int:
     jax.config.update("jax_enable_x64", True)
     from rhnc.arms import planar_arm
     from rhnc.config import load_config, with_overrides
-    from rhnc.minjerk import plot_reach, reach
+    from rhnc.minjerk import reach
+    from rhnc.plots import plot_reach
 
     cfg = load_config(CONFIG)
     if args.quick:

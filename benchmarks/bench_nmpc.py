@@ -23,7 +23,8 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import RESULTS, write_result  # noqa: E402
 
-from rhnc.bench import FULL, QUICK, bench_task, plot_bench  # noqa: E402
+from rhnc.bench import FULL, QUICK, bench_task  # noqa: E402
+from rhnc.plots import plot_bench  # noqa: E402
 from rhnc.config import load_config  # noqa: E402
 from rhnc.runtime import Controller  # noqa: E402
 from rhnc.train import train  # noqa: E402
@@ -99,9 +100,10 @@ def main() -> None:
         trained = train(cfg)
         print(f"trained {cfg.task.name}: {trained.steps_done} steps in {trained.wall_time_s:.1f} s")
         ctrl = Controller.from_trained(trained)
-        r = bench_task(cfg, ctrl, options)
+        res = bench_task(cfg, ctrl, options)
+        r = res.to_dict()
         r["training"] = {"steps": trained.steps_done, "wall_time_s": trained.wall_time_s}
-        for p in plot_bench(r, RESULTS):
+        for p in plot_bench(res, RESULTS):
             p.rename(RESULTS / f"nmpc_{p.name}")
         results[cfg.task.name] = r
     write_result("nmpc", {"quick": args.quick, "goals": GOALS, "tasks": results}, section(results))

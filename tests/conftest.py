@@ -1,5 +1,7 @@
 """Test setup: JAX strict (float64 available, no silent rank promotion), small fixtures."""
 
+from pathlib import Path
+
 import jax
 import numpy as np
 import pytest
@@ -9,7 +11,29 @@ jax.config.update("jax_numpy_rank_promotion", "raise")
 
 from rhnc.config import load_config, with_overrides  # noqa: E402
 
-PLANAR = "configs/planar_track.toml"
+ROOT = Path(__file__).resolve().parents[1]
+PLANAR = ROOT / "configs" / "planar_track.toml"
+
+
+def require_module(name: str, extra: str):
+    """Import ``name``, or fail (never skip) with how to install it."""
+    import importlib
+
+    try:
+        return importlib.import_module(name)
+    except ImportError:
+        pytest.fail(f"{name} is needed: pip install 'rhnc[{extra}]' (or make test, which installs .[all])",
+                    pytrace=False)
+
+
+def require_program(name: str, package: str) -> str:
+    """The path of program ``name``, or fail (never skip) with how to install it."""
+    import shutil
+
+    path = shutil.which(name)
+    if path is None:
+        pytest.fail(f"{name} is needed: apt-get install -y {package}", pytrace=False)
+    return path
 
 
 @pytest.fixture(scope="session")

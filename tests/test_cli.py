@@ -10,7 +10,8 @@ import pytest
 
 from rhnc.cli import COMMANDS, main
 
-from conftest import PLANAR
+
+from conftest import PLANAR, ROOT
 
 
 def _tiny_config(tmp_path):
@@ -92,9 +93,19 @@ def test_every_command_explains_its_options(command, capsys):
     with pytest.raises(SystemExit) as exc:
         main([command, "--help"])
     assert exc.value.code == 0
-    out = capsys.readouterr().out
+    out = " ".join(capsys.readouterr().out.split())  # argparse wraps lines
     assert out.startswith("usage: rhnc " + command)
-    assert out.count("--") >= 2
+    from rhnc.cli import build_parser
+
+    sub = next(a for a in build_parser()._actions if a.choices and command in a.choices).choices[command]
+    for action in sub._actions:
+        if action.dest == "help":
+            continue
+        assert action.help, f"{command} {action.dest}: no help text"
+        for opt in action.option_strings:
+            assert opt in out
+        for choice in action.choices or ():
+            assert str(choice) in out, f"{command} {action.dest}: choice {choice} not listed"
 
 
 def test_entry_point_runs_in_a_fresh_process(tmp_path):
@@ -104,9 +115,10 @@ def test_entry_point_runs_in_a_fresh_process(tmp_path):
     assert res.stderr.strip() == f"rhnc: error: {tmp_path / 'none.npz'}: no such controller file"
 
 
+@pytest.mark.slow
 def test_demo_smoke(tmp_path, capsys):
     out = tmp_path / "demo"
-    assert main(["demo", "-o", str(out), "--steps", "30"]) == 0
+    assert main(["demo", "-o", str(out), "--steps", "30", "--config", str(PLANAR)]) == 0
     assert capsys.readouterr().out.strip().splitlines()[-1] == f"play with it in the browser: rhnc serve {out / 'planar_track.npz'}"
     summary = json.loads((out / "summary.json").read_text())
     assert set(summary) == {"random_accel", "turns", "jumps", "lissajous", "static"}
@@ -120,7 +132,7 @@ def test_a_minimum_jerk_controller_is_not_tracked(tmp_path, capsys):
     from rhnc.io import save_controller
     from rhnc.train import train
 
-    cfg = with_overrides(load_config("configs/planar_minjerk.toml"),
+    cfg = with_overrides(load_config(ROOT / "configs/planar_minjerk.toml"),
                          {"train.steps": 1, "train.eval_every": 1, "train.validation": 8, "train.batch": 8,
                           "policy.hidden": 4, "dynamics.horizon": 5})
     path = save_controller(tmp_path / "mj.npz", train(cfg))

@@ -76,6 +76,35 @@ def test_overrides_are_validated(planar_cfg):
 
 
 def test_defaults_fill_optional_sections():
+    """A minimal file gets every optional section at its defaults, and every default passes its own check."""
+    from dataclasses import MISSING, fields
+
+    from rhnc import config as C
+
     data = {k: v for k, v in _data().items() if k in ("task", "dynamics", "cost", "bounds")}
     cfg = config_from_dict(data)
-    assert cfg.train.optimizer == "adam" and cfg.dynamics.discretisation == "exact"
+    for name in ("sampling", "policy", "train", "plant", "estimator", "track", "faults"):
+        section = getattr(cfg, name)
+        defaults = type(section)()
+        assert section == defaults
+        C._check(name, defaults)  # raises if a default broke its own range or choices
+        for f in fields(section):
+            assert f.default is not MISSING or f.default_factory is not MISSING
+    # one registry each: the config's choices are the owning modules' tuples
+    from rhnc.costs import ENERGY_KINDS
+    from rhnc.targets import MOTIONS
+
+    meta = {f.name: f.metadata for f in fields(C.CostSection)}
+    assert meta["energy"]["choices"] is ENERGY_KINDS
+    assert {f.name: f.metadata for f in fields(C.TrackSection)}["target"]["choices"] is MOTIONS
+    assert {f.name: f.metadata for f in fields(C.TrainSection)}["optimizer"]["choices"] is C.OPTIMIZERS
+
+
+def test_lifecycle_parts_cover_every_section_once(planar_cfg):
+    from rhnc.config import _SECTIONS, PROBLEM_SECTIONS, RUN_SECTIONS, TRAINING_SECTIONS
+
+    parts = PROBLEM_SECTIONS + TRAINING_SECTIONS + RUN_SECTIONS
+    assert sorted(parts) == sorted(_SECTIONS) and len(set(parts)) == len(parts)
+    changed = with_overrides(planar_cfg, {"plant.servo_tau": 0.05, "track.duration": 3.0, "train.steps": 9})
+    assert changed.problem == planar_cfg.problem and changed.run != planar_cfg.run
+    assert with_overrides(planar_cfg, {"cost.r": 0.5}).problem != planar_cfg.problem

@@ -16,9 +16,22 @@ from rhnc.export import export_c, export_json, export_onnx
 from rhnc.export.c_harness import CFLAGS, evaluate_c
 from rhnc.export.json import load_json
 
+from conftest import ROOT, require_module, require_program
+
 GCC = shutil.which("gcc")
 STRICT = list(CFLAGS) + ["-pedantic", "-Wconversion", "-Wdouble-promotion", "-Wshadow", "-Wstrict-prototypes"]
-needs_gcc = pytest.mark.skipif(GCC is None, reason="gcc not installed")
+
+
+def needs_gcc(test):
+    """The test compiles C: without gcc it fails saying how to install it (it never skips)."""
+    import functools
+
+    @functools.wraps(test)
+    def run(*args, **kwargs):
+        require_program("gcc", "gcc")
+        return test(*args, **kwargs)
+
+    return run
 
 @pytest.fixture(scope="module")
 def ctrl(small_controller_file):
@@ -100,8 +113,7 @@ def test_c_code_is_self_contained(ctrl, tmp_path, precision):
 @needs_gcc
 @pytest.mark.parametrize("precision", ["double", "float"])
 def test_example_builds_and_runs(ctrl, tmp_path, precision):
-    if shutil.which("make") is None:
-        pytest.skip("make not installed")
+    require_program("make", "make")
     export_c(ctrl, tmp_path, precision=precision)
     subprocess.run(["make", "-C", str(tmp_path), f"CFLAGS={' '.join(STRICT)}"], check=True, capture_output=True)
     out = subprocess.run([str(tmp_path / "example")], check=True, capture_output=True, text=True).stdout
@@ -127,8 +139,8 @@ def test_float_bound_rounds_down():
 
 @pytest.mark.parametrize("precision, rtol", [("double", 1e-9), ("float", 1e-5)])
 def test_onnx_matches_numpy(ctrl, states, tmp_path, precision, rtol):
-    ort = pytest.importorskip("onnxruntime")
-    onnx = pytest.importorskip("onnx")
+    ort = require_module("onnxruntime", "export")
+    onnx = require_module("onnx", "export")
     (path,) = export_onnx(ctrl, tmp_path, precision=precision)
     model = onnx.load(str(path))
     props = {p.key: p.value for p in model.metadata_props}
@@ -230,7 +242,7 @@ def test_layout_covers_the_state(config, overrides):
     from rhnc.export._layout import command_layout, state_layout
     from rhnc.io import expected_shapes
 
-    cfg = with_overrides(load_config(config), overrides)
+    cfg = with_overrides(load_config(ROOT / config), overrides)
     layout = state_layout(cfg)
     T, nu, n = expected_shapes(cfg)["W1"]
     assert [e["index"] for e in layout] == list(range(n))

@@ -10,6 +10,8 @@ from rhnc.policy import init_params
 from rhnc.problem import build_problem
 from rhnc.train import _batch_residuals, make_rollout
 
+from conftest import ROOT
+
 
 def test_one_step_solves_a_linear_least_squares_problem(rng):
     M, b = rng.normal(size=(40, 12)), rng.normal(size=40)
@@ -40,7 +42,7 @@ def test_rejected_step_keeps_the_parameters():
 
 
 def test_batch_residuals_sum_to_the_mean_cost():
-    cfg = load_config("configs/planar_minjerk.toml")
+    cfg = load_config(ROOT / "configs/planar_minjerk.toml")
     problem = build_problem(cfg)
     params = init_params(jax.random.PRNGKey(1), problem.horizon, problem.n, problem.m, 8, "float64")
     scale = jnp.ones((problem.horizon, problem.n))

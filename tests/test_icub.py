@@ -14,6 +14,8 @@ from rhnc.config import load_config, with_overrides
 from rhnc.problem import build_problem
 from rhnc.resolved_rate import JointConstraints
 
+from conftest import ROOT
+
 # iKin iCubArm("left") v1 (iCub's iKin library, iKinFwd.cpp), typed again independently: a, d [m], alpha, offset [deg].
 IKIN_LEFT = [(0.032, 0, 90, 0), (0, -0.0055, 90, -90), (0.0233647, -0.1433, -90, 105), (0, 0.10774, -90, 90),
              (0, 0, 90, -90), (0.015, 0.15228, -90, 75), (-0.015, 0, 90, 0), (0, 0.1373, 90, -90), (0, 0, 90, 90),
@@ -129,7 +131,7 @@ def test_project_reachable_is_reachable_and_no_farther_than_any_sample(palm, rng
 
 
 def test_sampler_draws_errors_between_reachable_points():
-    cfg = load_config("configs/icub_track.toml")
+    cfg = load_config(ROOT / "configs/icub_track.toml")
     problem = build_problem(cfg)
     x0 = np.asarray(jax.jit(lambda k: problem.sample_x0(k, 2000))(jax.random.PRNGKey(0)))
     assert x0.shape == (2000, 6) and problem.n == 6 and problem.m == 3
@@ -143,7 +145,7 @@ def icub_controller(tmp_path_factory):
     from rhnc.io import save_controller
     from rhnc.train import train
 
-    cfg = with_overrides(load_config("configs/icub_track.toml"),
+    cfg = with_overrides(load_config(ROOT / "configs/icub_track.toml"),
                          {"train.steps": 200, "train.batch": 64, "train.eval_every": 100, "train.validation": 256})
     return save_controller(tmp_path_factory.mktemp("icub") / "icub.npz", train(cfg))
 

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from rhnc.cli import main
-from rhnc.config import config_to_dict
+from rhnc.config import PROBLEM_SECTIONS, RUN_SECTIONS, config_to_dict
 from rhnc.errors import ControllerFileError
 from rhnc.io import FORMAT, MAX_ABS, VERSION, load_controller, save_controller
 
@@ -52,7 +52,11 @@ def test_format_is_plain_npz(small_controller_file):
     data = members(small_controller_file)
     assert str(data["format"]) == FORMAT and int(data["version"]) == VERSION
     assert not any(a.dtype.hasobject for a in data.values())
-    assert set(json.loads(str(data["meta"]))) == {"config", "training", "rhnc_version"}
+    meta = json.loads(str(data["meta"]))
+    assert set(meta) == {"config", "training", "run", "rhnc_version"}
+    # the lifecycle: the controller's identity, the run's defaults and the training record apart
+    assert set(meta["config"]) <= set(PROBLEM_SECTIONS) and set(meta["run"]) == set(RUN_SECTIONS)
+    assert "train" in meta["training"] and "train" not in meta["config"]
 
 
 def _set(key, value):

@@ -9,7 +9,9 @@ from rhnc.baselines.minjerk import minimum_jerk, minimum_jerk_cost
 from rhnc.config import load_config, with_overrides
 from rhnc.problem import build_problem, chain_matrices
 
-MINJERK = "configs/planar_minjerk.toml"
+from conftest import ROOT
+
+MINJERK = ROOT / "configs" / "planar_minjerk.toml"
 
 
 def least_squares_optimum(problem, x0):
@@ -78,6 +80,7 @@ def test_discrete_optimum_approaches_the_closed_form_as_dt_shrinks():
     np.testing.assert_allclose(_optimum_deviation(50, "exact")[0], 7.1e-5, rtol=0.05)
 
 
+@pytest.mark.slow
 def test_trained_minjerk_networks_within_one_percent_of_riccati():
     """A small budget (a shorter chain, small networks, few Gauss-Newton steps) on held-out start/goal pairs."""
     import jax

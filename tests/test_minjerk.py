@@ -19,7 +19,9 @@ from rhnc.errors import InputError
 from rhnc.runtime import Controller, load
 from rhnc.trained import Trained
 
-MINJERK = "configs/planar_minjerk.toml"
+from conftest import ROOT
+
+MINJERK = ROOT / "configs" / "planar_minjerk.toml"
 START, GOAL = np.array([0.16, -0.04]), np.array([0.08, 0.17])
 
 
@@ -119,16 +121,16 @@ def test_compare_against_independent_references(riccati_file):
     problem = build_problem(ctrl.config)
     d = np.array([[0.1, -0.05], [0.02, 0.0]])
     res = compare(ctrl, problem, np.concatenate([d, np.zeros((2, 4))], axis=1))
-    np.testing.assert_allclose(res["amplitude_m"], np.linalg.norm(d, axis=1))
-    np.testing.assert_allclose(res["suboptimality"], 0.0, atol=1e-9)
-    np.testing.assert_allclose(res["rms_dev_optimum_m"], 0.0, atol=1e-9)
+    np.testing.assert_allclose(res.amplitude_m, np.linalg.norm(d, axis=1))
+    np.testing.assert_allclose(res.suboptimality, 0.0, atol=1e-9)
+    np.testing.assert_allclose(res.rms_dev_optimum_m, 0.0, atol=1e-9)
     # the exact optimum of the penalised 50-step problem lies within 0.1% of the amplitude of the closed form
-    rel = res["rms_dev_closed_form_m"] / res["amplitude_m"]
+    rel = res.rms_dev_closed_form_m / res.amplitude_m
     assert np.all(rel < 1e-3) and np.all(rel > 1e-6)
-    np.testing.assert_allclose(res["optimum_rms_dev_closed_form_m"], res["rms_dev_closed_form_m"], rtol=1e-6)
-    np.testing.assert_allclose(res["closed_form_cost"], 720 * res["amplitude_m"] ** 2, rtol=1e-12)
-    np.testing.assert_allclose(res["optimal_cost"], res["closed_form_cost"], rtol=2e-2)
-    assert np.all(np.abs(res["peak_speed_error"]) < 2e-3)
+    np.testing.assert_allclose(res.optimum_rms_dev_closed_form_m, res.rms_dev_closed_form_m, rtol=1e-6)
+    np.testing.assert_allclose(res.closed_form_cost, 720 * res.amplitude_m ** 2, rtol=1e-12)
+    np.testing.assert_allclose(res.optimal_cost, res.closed_form_cost, rtol=2e-2)
+    assert np.all(np.abs(res.peak_speed_error) < 2e-3)
 
 
 def test_joint_trajectory_follows_the_path():

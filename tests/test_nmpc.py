@@ -5,17 +5,22 @@ import json
 import numpy as np
 import pytest
 
-pytest.importorskip("casadi")
+from conftest import require_module  # noqa: E402
+
+require_module("casadi", "mpc")
 
 from rhnc.baselines.lq import lq_from_problem  # noqa: E402
 from rhnc.baselines.nmpc import NMPC, optimum  # noqa: E402
-from rhnc.bench import closed_loop_cost, held_out_states, pd_from_problem  # noqa: E402
+from rhnc.baselines.pd import pd_from_problem  # noqa: E402
+from rhnc.bench import closed_loop_cost, held_out_states  # noqa: E402
 from rhnc.config import with_overrides  # noqa: E402
 from rhnc.errors import InputError  # noqa: E402
 from rhnc.problem import build_problem  # noqa: E402
 from rhnc.rollout import finite_horizon_cost  # noqa: E402
 from rhnc.runtime import Controller  # noqa: E402
 from rhnc.simulate import ClosedLoop  # noqa: E402
+
+from conftest import ROOT  # noqa: E402
 
 SOLVERS = ("ipopt", "ipopt-shooting", "fatrop", "sqp-qrqp", "sqp-osqp")
 
@@ -46,13 +51,9 @@ def test_nmpc_matches_riccati_on_lq_instance(lq_problem, solver):
      (8, 2)),  # delay-aware: the state carries the 2 commands in flight
 ])
 def test_nmpc_matches_riccati_on_other_tasks(path, overrides, dims, rng):
-    from pathlib import Path
-
     from rhnc.config import load_config
 
-    if not Path(path).exists():
-        pytest.skip(f"no task file {path}")
-    problem = build_problem(with_overrides(load_config(path), overrides))
+    problem = build_problem(with_overrides(load_config(ROOT / path), overrides))
     assert (problem.n, problem.m) == dims
     lq = lq_from_problem(problem)
     x0 = 0.1 * rng.normal(size=(3, problem.n))
@@ -167,6 +168,7 @@ def test_unknown_solver_is_refused(planar_cfg):
         NMPC(build_problem(planar_cfg), "snopt")
 
 
+@pytest.mark.slow
 def test_bench_quick_cli_tiny_budget(tmp_path, capsys):
     from rhnc.cli import main
 

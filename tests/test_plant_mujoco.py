@@ -3,7 +3,9 @@
 import numpy as np
 import pytest
 
-pytest.importorskip("mujoco")
+from conftest import require_module  # noqa: E402
+
+require_module("mujoco", "physics")
 
 from rhnc.arms import icub_left_arm, planar_arm  # noqa: E402
 from rhnc.plant_mujoco import MujocoPlant  # noqa: E402

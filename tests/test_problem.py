@@ -46,6 +46,11 @@ def test_samples_lie_in_the_reachable_workspace(planar_cfg):
     assert x.shape == (4000, 4)
     # Differences of two reachable points: bounded by the workspace diameter, and not a box (corners empty).
     assert np.max(np.linalg.norm(x[:, :2], axis=1)) <= 2 * (arm.l1 + arm.l2) + 1e-9
+    far = np.asarray(build_problem(with_overrides(planar_cfg, {"sampling.near_fraction": 0.0})).sample_x0(
+        jax.random.PRNGKey(4), 20000))[:, :2]
+    u = (far - far.min(0)) / (far.max(0) - far.min(0))  # position errors in their bounding box
+    corners = ((u[:, 0] < 0.15) | (u[:, 0] > 0.85)) & ((u[:, 1] < 0.15) | (u[:, 1] > 0.85))
+    assert corners.mean() < 0.01  # a uniform box would put 9% there
     speeds = np.linalg.norm(x[:, 2:], axis=1)
     assert speeds.max() <= planar_cfg.sampling.ee_speed_max + planar_cfg.sampling.target_speed_max + 1e-6
     # The end-effector points themselves come from forward kinematics within the limits.

@@ -17,6 +17,7 @@ def networks_cost(problem, trained, x0):
     return finite_horizon_cost(problem, Controller.from_trained(trained).policy, x0)
 
 
+@pytest.mark.slow
 def test_lq_variant_comes_within_2_percent_of_riccati(lq_cfg):
     """Quadratic c(u) and a bound that never binds: the problem is LQ, its optimum a Riccati recursion."""
     cfg = with_overrides(lq_cfg, {"train.steps": 800})
@@ -32,17 +33,24 @@ def test_lq_variant_comes_within_2_percent_of_riccati(lq_cfg):
     assert optimal <= nn <= 1.02 * optimal
 
 
+@pytest.mark.slow
 def test_reproducible_and_resume_equals_uninterrupted(planar_cfg):
     cfg = with_overrides(planar_cfg, {"train.steps": 60, "train.eval_every": 30, "train.batch": 32,
                                       "train.validation": 64, "policy.hidden": 8})
     a = train(cfg)
     b = train(cfg)
-    np.testing.assert_array_equal(a.params["W1"], b.params["W1"])
+    for k in a.params:
+        np.testing.assert_array_equal(a.params[k], b.params[k])
+    np.testing.assert_array_equal(a.scale, b.scale)
+    assert a.history["train_cost"] == b.history["train_cost"] and a.history["val_cost"] == b.history["val_cost"]
+    other = train(with_overrides(cfg, {"train.seed": 1}))
+    assert not np.allclose(other.params["W1"], a.params["W1"])  # the seed matters
     saved = []
     train(cfg, checkpoint=saved.append)  # an interrupted run: keep its checkpoint after the first chunk
     assert saved[0].steps_done == 30
     resumed = train(cfg, resume=saved[0])
-    np.testing.assert_allclose(resumed.params["W1"], a.params["W1"], rtol=1e-5, atol=1e-7)
+    for k in a.params:
+        np.testing.assert_allclose(resumed.params[k], a.params[k], rtol=1e-5, atol=1e-7)
     assert resumed.history["step"] == a.history["step"]
 
 
@@ -60,3 +68,26 @@ def test_both_optimisers_decrease_the_cost(planar_cfg, optimizer, lr):
     assert nn < 0.6 * zero  # much better than doing nothing
     clipped_riccati = p.rollout_cost(*p.reference_rollout(x0)).mean()
     assert nn < 1.10 * clipped_riccati  # and near the clipped Riccati law after only 200 small steps
+
+
+def test_resume_refuses_what_cannot_continue(planar_cfg):
+    """Checkpoint compatibility is checked by the library: optimiser state, task, seed, optimiser, record."""
+    from dataclasses import replace
+
+    from rhnc.errors import InputError
+    from rhnc.train import check_resume
+    from rhnc.trained import Trained
+
+    good = Trained(config=planar_cfg, params={}, scale=np.ones(1), u_max=np.ones(2), steps_done=100,
+                   history={"step": [100], "train_cost": [1.0], "val_cost": [1.0], "time_s": [1.0]},
+                   opt_state=[np.zeros(1)])
+    check_resume(good, with_overrides(planar_cfg, {"train.steps": 500, "plant.servo_tau": 0.05}))  # run settings may change
+    cases = {
+        "holds no optimiser state": (replace(good, opt_state=[]), planar_cfg),
+        "different task": (good, with_overrides(planar_cfg, {"cost.r": 0.5})),
+        "another seed or optimiser": (good, with_overrides(planar_cfg, {"train.seed": 3})),
+        "training record is incomplete": (replace(good, steps_done=200), planar_cfg),
+    }
+    for message, (checkpoint, cfg) in cases.items():
+        with pytest.raises(InputError, match=message):
+            check_resume(checkpoint, cfg)

@@ -14,7 +14,7 @@ Used by ``rhnc bench`` and ``benchmarks/bench_nmpc.py``. For one task:
    (:func:`rhnc.rollout.finite_horizon_cost`, NumPy runtime, float64) and ``J_opt`` the exact optimum
    (:func:`rhnc.baselines.nmpc.optimum`); and ``E[J_nn] / E[J_opt] - 1``.
 3. **Closed loops**: the neural RH law, NMPC, IPOPT NMPC and a clipped PD law
-   (:class:`PDController`) on the same target motions and seeds, interleaved
+   (:class:`rhnc.baselines.pd.PDController`) on the same target motions and seeds, interleaved
    in one process so their step times are comparable. Accumulated cost of a
    run (:func:`closed_loop_cost`)::
 
@@ -31,21 +31,21 @@ from __future__ import annotations
 import shutil
 import time
 from dataclasses import asdict, dataclass
-from pathlib import Path
 from typing import Callable
 
 import numpy as np
 
-from .baselines.lq import lq_from_problem
 from .baselines.nmpc import NMPC, SOLVERS, optimum
+from .baselines.pd import pd_from_problem
 from .config import TaskConfig
+from .interfaces import Problem as ProblemInterface
 from .problem import Problem, build_problem
 from .rollout import finite_horizon_cost
 from .simulate import ClosedLoop, simulate
 from .targets import MOTIONS, target_trajectory
 
-__all__ = ["BenchOptions", "QUICK", "FULL", "PDController", "pd_from_problem", "held_out_states",
-           "suboptimality", "closed_loop_cost", "survey_solvers", "compare_closed_loop", "bench_task", "plot_bench"]
+__all__ = ["BenchOptions", "QUICK", "FULL", "held_out_states",
+           "suboptimality", "closed_loop_cost", "survey_solvers", "compare_closed_loop", "BenchResult", "bench_task"]
 
 Log = Callable[[str], None]
 
@@ -86,35 +86,7 @@ QUICK = BenchOptions(samples=500, motions=("lissajous", "random_accel", "jumps")
                      solvers=("ipopt", "fatrop", "sqp-qrqp", "sqp-osqp") + _JIT[-1:], survey_duration=2.0)
 
 
-class PDController:
-    """The floor: ``u = clip(sum_j g_j e_j, -U, U)``, a fixed gain per derivative (``g = (Kp, Kd[, Ka])``).
-
-    With the simulation's pseudo-inverse resolved-rate mapping this is the
-    plain pseudo-inverse proportional-derivative controller.
-    """
-
-    def __init__(self, gains, nc: int, u_max: float):
-        self.gains = np.asarray(gains, dtype=float)
-        self.nc, self.u_max = nc, float(u_max)
-        self._K = np.kron(self.gains, np.eye(nc))
-
-    def control(self, x, stage: int = 0) -> np.ndarray:
-        x = np.asarray(x, dtype=float)
-        return np.clip(self._K @ np.where(np.isfinite(x), x, 0.0), -self.u_max, self.u_max)
-
-    __call__ = control
-
-
-def pd_from_problem(problem: Problem) -> PDController:
-    """PD gains from the first-stage Riccati gain of the task's linear-quadratic approximation.
-
-    ``u = -K_0 x`` is decoupled per axis, ``K_0 = -kron(g, I)``; ``g`` is read off the first axis.
-    """
-    K0 = lq_from_problem(problem).K[0]
-    return PDController(-K0[0, :: problem.nc], problem.nc, problem.u_max)
-
-
-def held_out_states(problem: Problem, count: int, seed: int) -> np.ndarray:
+def held_out_states(problem: ProblemInterface, count: int, seed: int) -> np.ndarray:
     """``(count, n)`` initial states from the training law, on a key training never uses."""
     import jax
 
@@ -208,8 +180,8 @@ def survey_solvers(problem: Problem, cfg: TaskConfig, arm, solvers, *, duration:
 def compare_closed_loop(controllers: dict, problem: Problem, cfg: TaskConfig, arm, *, motions, seeds,
                         duration: float, log: Log = print) -> dict:
     """Every controller on every (motion, seed), interleaved; metrics per run and pooled summaries."""
-    runs = {name: [] for name in controllers}
-    times = {name: [] for name in controllers}
+    runs: dict[str, list[dict]] = {name: [] for name in controllers}
+    times: dict[str, list[np.ndarray]] = {name: [] for name in controllers}
     for motion in motions:
         for seed in seeds:
             _, target = target_trajectory(cfg, arm, kind=motion, duration=duration, seed=seed)
@@ -237,17 +209,57 @@ def compare_closed_loop(controllers: dict, problem: Problem, cfg: TaskConfig, ar
             "step_times_us": {n: np.round(np.concatenate(t), 3).tolist() for n, t in times.items()}}
 
 
-def bench_task(cfg: TaskConfig, controller, options: BenchOptions = FULL, *, arm=None, log: Log = print) -> dict:
+@dataclass(frozen=True)
+class BenchResult:
+    """The comparison of one task (:func:`bench_task`); :meth:`to_dict` is its JSON record.
+
+    Attributes
+    ----------
+    task, nmpc_solver, nmpc_tol, nmpc_ipopt
+        Task name, the fastest correct NMPC configuration, and the fastest correct IPOPT one.
+    options
+        The :class:`BenchOptions` as a dict.
+    suboptimality_median, suboptimality_p95, suboptimality_worst, suboptimality_mean_ratio
+        ``J_nn / J_opt - 1`` on held-out initial states, and ``E[J_nn] / E[J_opt] - 1``.
+    closed_loop_cost_ratio, closed_loop_cost_ratio_runs, closed_loop_cost_ratio_pd
+        Accumulated cost neural over NMPC (summed over the runs; per run: median, min, max), PD over NMPC.
+    step_time_ratio, step_time_ratio_ipopt
+        NMPC (IPOPT NMPC, when it is another configuration) over neural, median step times.
+    closed_loop, suboptimality, survey, step_times_us
+        The records: per-run metrics and summaries, per-sample suboptimality, solver survey, raw step times [us].
+    """
+
+    task: str
+    nmpc_solver: str
+    nmpc_tol: float
+    nmpc_ipopt: dict
+    options: dict
+    suboptimality_median: float
+    suboptimality_p95: float
+    suboptimality_worst: float
+    suboptimality_mean_ratio: float
+    closed_loop_cost_ratio: float
+    closed_loop_cost_ratio_runs: dict
+    closed_loop_cost_ratio_pd: float
+    step_time_ratio: float
+    step_time_ratio_ipopt: float | None
+    closed_loop: dict
+    suboptimality: dict
+    survey: dict
+    step_times_us: dict
+
+    def to_dict(self) -> dict:
+        """Plain values, for JSON (``step_time_ratio_ipopt`` only when there is one)."""
+        d = asdict(self)
+        if d["step_time_ratio_ipopt"] is None:
+            del d["step_time_ratio_ipopt"]
+        return d
+
+
+def bench_task(cfg: TaskConfig, controller, options: BenchOptions = FULL, *, arm=None, log: Log = print) -> BenchResult:
     """The whole comparison for one task and its trained ``controller`` (a :class:`rhnc.runtime.Controller`).
 
-    Returns
-    -------
-    dict
-        ``suboptimality_median``, ``suboptimality_p95``, ``suboptimality_worst``,
-        ``suboptimality_mean_ratio``, ``closed_loop_cost_ratio`` (neural over
-        NMPC, summed over the runs), ``step_time_ratio`` (NMPC over neural,
-        medians), ``step_times_us`` (raw per-step times of every controller),
-        and the survey, suboptimality and closed-loop records.
+    ``log`` receives one line per stage of the comparison (``print`` by default).
     """
     from .arms import arm_for
 
@@ -277,80 +289,22 @@ def bench_task(cfg: TaskConfig, controller, options: BenchOptions = FULL, *, arm
                              duration=options.duration, log=log)
     s = cl["summary"]
     per_run = np.array([a["cost"] / b["cost"] for a, b in zip(cl["runs"]["neural"], cl["runs"]["nmpc"])])
-    result = {
-        "task": cfg.task.name, "nmpc_solver": fastest["solver"], "nmpc_tol": fastest["tol"], "nmpc_ipopt": ipopt,
-        "options": asdict(options),
-        "suboptimality_median": sub["median"], "suboptimality_p95": sub["p95"], "suboptimality_worst": sub["worst"],
-        "suboptimality_mean_ratio": sub["mean_ratio"],
-        "closed_loop_cost_ratio": s["neural"]["cost_total"] / s["nmpc"]["cost_total"],
-        "closed_loop_cost_ratio_runs": {"median": float(np.median(per_run)), "min": float(per_run.min()),
-                                        "max": float(per_run.max())},
-        "closed_loop_cost_ratio_pd": s["pd"]["cost_total"] / s["nmpc"]["cost_total"],
-        "step_time_ratio": s["nmpc"]["step_time_us_median"] / s["neural"]["step_time_us_median"],
-        **({"step_time_ratio_ipopt": s["nmpc_ipopt"]["step_time_us_median"] / s["neural"]["step_time_us_median"]}
-           if "nmpc_ipopt" in s else {}),
-        "closed_loop": {"summary": s, "runs": cl["runs"]},
-        "suboptimality": sub, "survey": survey, "step_times_us": cl["step_times_us"],
-    }
-    log(f"closed-loop cost neural/NMPC {result['closed_loop_cost_ratio']:.4f} (per run {per_run.min():.3f}.."
+    result = BenchResult(
+        task=cfg.task.name, nmpc_solver=fastest["solver"], nmpc_tol=fastest["tol"], nmpc_ipopt=ipopt,
+        options=asdict(options),
+        suboptimality_median=sub["median"], suboptimality_p95=sub["p95"], suboptimality_worst=sub["worst"],
+        suboptimality_mean_ratio=sub["mean_ratio"],
+        closed_loop_cost_ratio=s["neural"]["cost_total"] / s["nmpc"]["cost_total"],
+        closed_loop_cost_ratio_runs={"median": float(np.median(per_run)), "min": float(per_run.min()),
+                                     "max": float(per_run.max())},
+        closed_loop_cost_ratio_pd=s["pd"]["cost_total"] / s["nmpc"]["cost_total"],
+        step_time_ratio=s["nmpc"]["step_time_us_median"] / s["neural"]["step_time_us_median"],
+        step_time_ratio_ipopt=(s["nmpc_ipopt"]["step_time_us_median"] / s["neural"]["step_time_us_median"]
+                               if "nmpc_ipopt" in s else None),
+        closed_loop={"summary": s, "runs": cl["runs"]},
+        suboptimality=sub, survey=survey, step_times_us=cl["step_times_us"],
+    )
+    log(f"closed-loop cost neural/NMPC {result.closed_loop_cost_ratio:.4f} (per run {per_run.min():.3f}.."
         f"{per_run.max():.3f}), PD/NMPC "
-        f"{result['closed_loop_cost_ratio_pd']:.4f}; step time NMPC ({fastest['solver']})/neural {result['step_time_ratio']:.0f}x")
+        f"{result.closed_loop_cost_ratio_pd:.4f}; step time NMPC ({fastest['solver']})/neural {result.step_time_ratio:.0f}x")
     return result
-
-
-def _save(fig, path: Path) -> Path:
-    """Lay out, write and close a figure."""
-    import matplotlib.pyplot as plt
-
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
-
-
-def plot_bench(result: dict, outdir: str | Path) -> list[Path]:
-    """Figures of one task's result: suboptimality distribution, step times, closed-loop costs."""
-    from .plots import _plt
-
-    plt, outdir, name = _plt(), Path(outdir), result["task"]
-    paths = []
-    sub = result["suboptimality"]
-    fig, ax = plt.subplots(figsize=(6, 4))
-    for values, label, color in ((sub["per_sample"], f"{sub['samples']} held-out x0 (training law)", "k"),
-                                 (sub["closed_loop_states"]["per_sample"], "states of a closed-loop run", "tab:blue")):
-        v = np.sort(np.maximum(100 * np.asarray(values), 1e-4))
-        ax.plot(v, np.arange(1, len(v) + 1) / len(v), color=color, label=label)
-    ax.axvline(1.0, color="tab:red", ls="--", lw=1, label="1% goal")
-    ax.set_xscale("log")
-    ax.set_xlabel("suboptimality J_nn / J_opt - 1 [%] (floored at 1e-4 %)")
-    ax.set_ylabel("cumulative fraction")
-    ax.set_title(f"{name}: median {100 * result['suboptimality_median']:.3f}% on held-out x0")
-    ax.legend(fontsize=8)
-    paths.append(_save(fig, outdir / f"{name}_suboptimality.png"))
-
-    times = result["step_times_us"]
-    fig, ax = plt.subplots(figsize=(7, 4))
-    labels = list(times)
-    ax.boxplot([times[k] for k in labels], whis=(1, 99), showfliers=False)
-    ax.set_xticks(range(1, len(labels) + 1), [k if k != "nmpc" else f"nmpc ({result['nmpc_solver']})" for k in labels])
-    ax.set_yscale("log")
-    ax.set_ylabel("controller time per step [us]")
-    ax.set_title(f"{name}: per-step time (whiskers p1-p99); NMPC/neural {result['step_time_ratio']:.0f}x")
-    paths.append(_save(fig, outdir / f"{name}_step_time.png"))
-
-    runs = result["closed_loop"]["runs"]
-    keys = [(r["motion"], r["seed"]) for r in runs["nmpc"]]
-    fig, ax = plt.subplots(figsize=(max(6, 0.5 * len(keys) + 2), 4))
-    width = 0.8 / len(runs)
-    for i, (ctrl, rs) in enumerate(runs.items()):
-        ratio = [r["cost"] / b["cost"] for r, b in zip(rs, runs["nmpc"])]
-        ax.bar(np.arange(len(keys)) + i * width, ratio, width, label=ctrl)
-    ax.axhline(1.02, color="tab:red", ls="--", lw=1, label="+2% goal")
-    ax.set_xticks(np.arange(len(keys)) + 0.4 - width / 2, [f"{m}\n{s}" for m, s in keys], fontsize=7)
-    ax.set_ylabel("accumulated cost / NMPC's")
-    ratios = [r["cost"] / b["cost"] for rs in runs.values() for r, b in zip(rs, runs["nmpc"])]
-    ax.set_ylim(min(0.9, min(ratios) - 0.05), max(1.1, min(3.0, max(ratios) + 0.05)))
-    ax.set_title(f"{name}: closed-loop cost relative to NMPC")
-    ax.legend(fontsize=7)
-    paths.append(_save(fig, outdir / f"{name}_closed_loop_cost.png"))
-    return paths

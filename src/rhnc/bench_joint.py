@@ -36,8 +36,8 @@ from typing import Callable
 import numpy as np
 
 from .arms.reach import feasible_draw
-from .rollout import rollout
 from .baselines.nmpc_joint import SOLVERS, JointNMPC, joint_optimum
+from .rollout import rollout
 
 __all__ = ["JointBenchOptions", "JOINT_FULL", "JOINT_QUICK", "PinvLaw", "network_rollout", "joint_suboptimality",
            "survey_joint_solvers", "model_loop_states", "joint_closed_loop_cost", "c_step_time_us"]
@@ -273,8 +273,8 @@ def c_step_time_us(controller, states: np.ndarray, *, repeat: int = 2000) -> dic
 
     if shutil.which("gcc") is None:
         return None
-    with tempfile.TemporaryDirectory() as tmp:
-        tmp = Path(tmp)
+    with tempfile.TemporaryDirectory() as tmp_name:
+        tmp = Path(tmp_name)
         export_c(controller, tmp, name="rhnc_joint", precision="double")
         exe = compile_driver(tmp, "rhnc_joint", "double", tmp / "timing", driver=_TIMING_DRIVER)
         X = np.ascontiguousarray(states, np.float64)
@@ -356,17 +356,18 @@ def compare_joint_closed_loop(controllers: dict, problem, cfg, *, motions, seeds
     """
     arm = problem.arm
     names = list(controllers) + (["cartesian"] if cartesian else [])
-    runs = {p: {n: [] for n in names} for p in plants}
-    times = {n: [] for n in names}
+    cart_ctrl, cart_cfg = cartesian if cartesian else (None, None)
+    runs: dict[str, dict[str, list[dict]]] = {p: {n: [] for n in names} for p in plants}
+    times: dict[str, list[np.ndarray]] = {n: [] for n in names}
     for plant in plants:
         for motion in motions:
             for seed in seeds:
                 _, target = _target(cfg, arm, motion, duration, seed)
                 for name in names:
-                    ctrl = cartesian[0] if name == "cartesian" else controllers[name]
+                    ctrl = cart_ctrl if name == "cartesian" else controllers[name]
                     if hasattr(ctrl, "reset"):
                         ctrl.reset()
-                    run = (run_cartesian(ctrl, cartesian[1], arm, target, plant=plant, seed=seed) if name == "cartesian"
+                    run = (run_cartesian(ctrl, cart_cfg, arm, target, plant=plant, seed=seed) if name == "cartesian"
                            else run_joint(ctrl, cfg, arm, target, plant=plant, seed=seed))
                     m = loop_metrics(run, problem)
                     runs[plant][name].append({"motion": motion, "seed": seed, **m,
@@ -497,13 +498,14 @@ def bench_joint_task(cfg, controller, options: JointBenchOptions = JOINT_FULL, *
     cl = compare_joint_closed_loop(controllers, problem, cfg, motions=options.motions, seeds=options.seeds,
                                    duration=options.duration, plants=options.plants, cartesian=cartesian, log=log)
     cases = {}
+    cart_cfg = cartesian[1] if cartesian else None
     for case, spec in {"circle": {"target": circle_target(arm, options.duration, dt), "q0": None},
                        **hard_cases(problem, options.duration, dt)}.items():
         cases[case] = {k: v for k, v in spec.items() if k not in ("target", "q0")}
         for name, ctrl in list(controllers.items()) + ([("cartesian", cartesian[0])] if cartesian else []):
             if hasattr(ctrl, "reset"):
                 ctrl.reset()
-            run = (run_cartesian(ctrl, cartesian[1], arm, spec["target"], plant="kinematic", seed=0, q0=spec["q0"])
+            run = (run_cartesian(ctrl, cart_cfg, arm, spec["target"], plant="kinematic", seed=0, q0=spec["q0"])
                    if name == "cartesian" else
                    run_joint(ctrl, cfg, arm, spec["target"], plant="kinematic", seed=0, q0=spec["q0"]))
             m = loop_metrics(run, problem)
@@ -545,20 +547,14 @@ def bench_joint_task(cfg, controller, options: JointBenchOptions = JOINT_FULL, *
 def plot_joint_bench(result: dict, outdir: str | Path) -> list[Path]:
     """Figures of one joint-space task: suboptimality (distribution, and against ``J_opt``), step times,
     closed-loop costs relative to NMPC."""
-    from .bench import _save
-    from .plots import _plt
+    from .plots import _plt, suboptimality_cdf
+    from .plots import save_figure as _save
 
     plt, outdir, name = _plt(), Path(outdir), result["task"]
     sub, paths = result["suboptimality"], []
     fig, (ax, bx) = plt.subplots(1, 2, figsize=(11, 4))
-    for values, label, color in ((sub["per_sample"], f"{sub['samples']} held-out states", "k"),
-                                 (sub["closed_loop_states"]["per_sample"], "states of a closed-loop run", "tab:blue")):
-        v = np.sort(np.maximum(100 * np.asarray(values), 1e-4))
-        ax.plot(v, np.arange(1, len(v) + 1) / len(v), color=color, label=label)
-    ax.axvline(2.0, color="tab:red", ls="--", lw=1, label="2% (median goal)")
-    ax.set_xscale("log")
-    ax.set_xlabel("J_nn / J_opt - 1 [%] (floored at 1e-4 %)")
-    ax.set_ylabel("cumulative fraction")
+    suboptimality_cdf(ax, sub, f"{sub['samples']} held-out states", 2.0, "2% (median goal)",
+                      "J_nn / J_opt - 1 [%] (floored at 1e-4 %)")
     ax.set_title(f"{name}: median {100 * sub['median']:.2f}%, E-ratio {100 * sub['mean_ratio']:.2f}%")
     ax.legend(fontsize=8)
     bx.scatter(sub["j_opt"], np.maximum(100 * np.asarray(sub["per_sample"]), 1e-4), s=6, color="k")

@@ -16,13 +16,23 @@ from dataclasses import MISSING, dataclass, field, fields
 from pathlib import Path
 from typing import Any, Mapping
 
+from .costs import ENERGY_KINDS
 from .errors import ConfigError
+from .targets import MOTIONS
 
 __all__ = [
     "TaskSection", "DynamicsSection", "CostSection", "BoundsSection", "SamplingSection", "JointSection",
     "PolicySection", "TrainSection", "PlantSection", "EstimatorSection", "TrackSection", "FaultsSection", "ArmSection",
-    "TaskConfig", "load_config", "config_from_dict", "config_to_dict", "check_field", "with_overrides",
+    "TaskConfig", "ProblemConfig", "RunConfig", "PROBLEM_SECTIONS", "TRAINING_SECTIONS", "RUN_SECTIONS",
+    "DISCRETISATIONS", "OPTIMIZERS", "PLANT_MODELS", "load_config", "read_toml", "config_from_dict", "config_to_dict", "check_field", "with_overrides",
 ]
+
+
+# Registries of allowed values that no other module owns (the control costs are costs.ENERGY_KINDS, the target
+# motions targets.MOTIONS); the fields below and the command line's choices read them.
+DISCRETISATIONS = ("exact", "euler")
+OPTIMIZERS = ("adam", "sgd", "gauss_newton")
+PLANT_MODELS = ("kinematic", "mujoco")
 
 
 def _f(default: Any = MISSING, *, ge: float | None = None, gt: float | None = None,
@@ -64,7 +74,7 @@ def _check(section: str, obj: Any) -> None:
                 value = _checked_value(name, item, value, meta)
             object.__setattr__(obj, f.name, value)
             continue
-        object.__setattr__(obj, f.name, _checked_value(name, f.type, value, meta))
+        object.__setattr__(obj, f.name, _checked_value(name, str(f.type), value, meta))
 
 
 def _checked_value(name: str, type_name: str, value: Any, meta: Mapping[str, Any]) -> Any:
@@ -74,7 +84,7 @@ def _checked_value(name: str, type_name: str, value: Any, meta: Mapping[str, Any
         value = float(value)
     if not isinstance(value, kind) or (kind is int and isinstance(value, bool)):
         raise ConfigError(f"{name}: must be a {type_name} ({_allowed(meta)}), got {value!r}")
-    if kind is float and not math.isfinite(value):
+    if isinstance(value, float) and not math.isfinite(value):
         raise ConfigError(f"{name}: must be a finite number, got {value}")
     bad = (
         (meta["choices"] is not None and value not in meta["choices"])
@@ -117,7 +127,7 @@ class TaskSection:
 class DynamicsSection:
     dt: float = _f(gt=0.0, le=1.0, doc="control period [s]")
     horizon: int = _f(ge=1, le=2000, doc="number of stages T of the finite-horizon problem")
-    discretisation: str = _f("exact", choices=("exact", "euler"), doc="zero-order hold (exact) or explicit Euler (the paper's)")
+    discretisation: str = _f("exact", choices=DISCRETISATIONS, doc="zero-order hold (exact) or explicit Euler (the paper's)")
     predictor: str = _f("constant_velocity", choices=("hold", "constant_velocity"),
                         doc="target prediction over the horizon: stays put (paper) or keeps its estimated velocity")
     delay_steps: int = _f(0, ge=0, le=20, doc="delay-aware training: commands act this many steps late; the state "
@@ -127,7 +137,7 @@ class DynamicsSection:
 @dataclass(frozen=True)
 class CostSection:
     kind: str = _f(choices=("energy", "minjerk"), doc="eq. (2) energy + proximity, or eq. (1) minimum jerk")
-    energy: str = _f("quadratic_quartic", choices=("quadratic", "quadratic_quartic", "logcosh"),
+    energy: str = _f("quadratic_quartic", choices=ENERGY_KINDS,
                      doc="convex control cost c(u) per axis (energy kind)")
     r: float = _f(0.01, ge=0.0, le=1e6, doc="weight of c(u) (energy kind; minjerk uses dt)")
     shape: float = _f(0.5, gt=0.0, le=1e3, doc="quartic weight kappa in r(u^2 + kappa u^4/U^2), or log-cosh scale as a fraction of U")
@@ -189,7 +199,7 @@ class PolicySection:
 class TrainSection:
     steps: int = _f(3000, ge=1, doc="optimisation steps")
     batch: int = _f(256, ge=1, doc="initial states drawn afresh at every step")
-    optimizer: str = _f("adam", choices=("adam", "sgd", "gauss_newton"),
+    optimizer: str = _f("adam", choices=OPTIMIZERS,
                         doc="adam with a decaying step, the paper's stochastic gradient, or Gauss-Newton "
                             "(Levenberg-Marquardt, for stiff sum-of-squares costs such as minimum jerk)")
     learning_rate: float = _f(0.003, gt=0.0, le=10.0, doc="initial step size (alpha0 for sgd)")
@@ -207,7 +217,7 @@ class TrainSection:
 
 @dataclass(frozen=True)
 class PlantSection:
-    model: str = _f("kinematic", choices=("kinematic", "mujoco"), doc="plant simulated in closed loop")
+    model: str = _f("kinematic", choices=PLANT_MODELS, doc="plant simulated in closed loop")
     servo_tau: float = _f(0.02, ge=0.0, le=1.0, doc="time constant of the joint velocity servos [s] (0: ideal)")
     delay_steps: int = _f(0, ge=0, le=50, doc="transport delay of the joint commands [control steps]")
     joint_speed_max: float = _f(3.0, gt=0.0, le=100.0, doc="joint velocity limit [rad/s]")
@@ -230,7 +240,7 @@ class EstimatorSection:
 @dataclass(frozen=True)
 class TrackSection:
     duration: float = _f(10.0, gt=0.0, le=1e6, doc="closed-loop run length [s]")
-    target: str = _f("lissajous", choices=("random_accel", "turns", "jumps", "lissajous", "static"), doc="target motion")
+    target: str = _f("lissajous", choices=MOTIONS, doc="target motion")
     target_speed: float = _f(0.15, ge=0.0, le=10.0, doc="typical target speed of the generated motions [m/s]")
     measurement_noise: float = _f(0.0, ge=0.0, le=0.1, doc="std of the noise on the measured target position [m]")
     seed: int = _f(0, ge=0, doc="seed of the target motion and the noise")
@@ -302,6 +312,48 @@ class TaskConfig:
     def nc(self) -> int:
         """Task-space dimension: 2 for the planar arm, 3 for the others."""
         return 2 if self.task.arm == "planar" else 3
+
+    @property
+    def problem(self) -> ProblemConfig:
+        """The sections that define the problem and the controller (:data:`PROBLEM_SECTIONS`)."""
+        return ProblemConfig(**{name: getattr(self, name) for name in PROBLEM_SECTIONS})
+
+    @property
+    def run(self) -> RunConfig:
+        """The sections only a closed-loop run reads (:data:`RUN_SECTIONS`)."""
+        return RunConfig(**{name: getattr(self, name) for name in RUN_SECTIONS})
+
+
+# The lifecycle of a task's settings: what defines the problem and the controller (a controller is only valid
+# for these), what only training reads ([train]), and what only a closed-loop run reads. The joint-space
+# problem takes its servo lag from plant.servo_tau, the servo model it is trained for.
+PROBLEM_SECTIONS = ("task", "dynamics", "cost", "bounds", "joint", "sampling", "policy", "arm")
+TRAINING_SECTIONS = ("train",)
+RUN_SECTIONS = ("plant", "estimator", "track", "faults")
+
+
+@dataclass(frozen=True)
+class ProblemConfig:
+    """The sections of a :class:`TaskConfig` that define the problem and the controller."""
+
+    task: TaskSection
+    dynamics: DynamicsSection
+    cost: CostSection | None
+    bounds: BoundsSection | None
+    joint: JointSection
+    sampling: SamplingSection
+    policy: PolicySection
+    arm: ArmSection | None
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    """The sections of a :class:`TaskConfig` that only a closed-loop run reads: plant, estimator, target, faults."""
+
+    plant: PlantSection
+    estimator: EstimatorSection
+    track: TrackSection
+    faults: FaultsSection
 
 
 def _section(name: str, table: Any) -> Any:
@@ -381,6 +433,19 @@ def _check_joint(cfg: TaskConfig) -> None:
                           f"value for all, got {len(u_max)}")
 
 
+def read_toml(path: Path, kind: str, reading: str) -> dict[str, Any]:
+    """The parsed TOML file ``path``; a :class:`ConfigError` naming it if it is missing ("no such ``kind``"),
+    unreadable ("cannot read ``reading``") or not TOML."""
+    try:
+        return tomllib.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise ConfigError(f"{path}: no such {kind}") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"{path}: cannot read {reading} ({exc})") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{path}: not valid TOML ({exc})") from None
+
+
 def load_config(path: str | Path) -> TaskConfig:
     """Read and validate a task TOML file.
 
@@ -399,14 +464,7 @@ def load_config(path: str | Path) -> TaskConfig:
         If the file cannot be read or parsed, or any field is wrong.
     """
     path = Path(path)
-    try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise ConfigError(f"{path}: no such config file") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ConfigError(f"{path}: cannot read config ({exc})") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{path}: not valid TOML ({exc})") from None
+    data = read_toml(path, "config file", "config")
     urdf = data.get("arm", {}).get("urdf") if isinstance(data.get("arm"), dict) else None
     if isinstance(urdf, str) and not urdf.startswith("example-robot-data:") and not Path(urdf).is_absolute():
         data["arm"]["urdf"] = str((path.parent / urdf).resolve())  # a URDF next to the config file

@@ -38,10 +38,10 @@ class KalmanFilter:
         self.dt, self.r = dt, meas_std**2
         self.F = np.array([[1.0, dt], [0.0, 1.0]])
         self.Q = accel_std**2 * np.array([[dt**4 / 4, dt**3 / 2], [dt**3 / 2, dt**2]])
-        self.s = None  # (2, nc): position and velocity rows
-        self.P = None
+        self.s: np.ndarray | None = None  # (2, nc): position and velocity rows
+        self.P: np.ndarray | None = None
 
-    def update(self, z) -> tuple[np.ndarray, np.ndarray]:
+    def update(self, z) -> tuple[np.ndarray, np.ndarray] | tuple[None, None]:
         """Fold in one measurement; return the estimated ``(position, velocity)``."""
         good = _usable(z)
         if self.s is None:
@@ -50,6 +50,7 @@ class KalmanFilter:
             self.s = np.stack([np.asarray(z, float), np.zeros(len(z))])
             self.P = np.diag([self.r, 1.0])
             return self.s[0].copy(), self.s[1].copy()
+        assert self.P is not None  # set with s
         self.s = self.F @ self.s
         self.P = self.F @ self.P @ self.F.T + self.Q
         if good:
@@ -64,9 +65,10 @@ class AlphaBetaFilter:
 
     def __init__(self, dt: float, alpha: float, beta: float):
         self.dt, self.alpha, self.beta = dt, alpha, beta
-        self.p = self.v = None
+        self.p: np.ndarray | None = None
+        self.v: np.ndarray | None = None
 
-    def update(self, z) -> tuple[np.ndarray, np.ndarray]:
+    def update(self, z) -> tuple[np.ndarray, np.ndarray] | tuple[None, None]:
         """Fold in one measurement; return the estimated ``(position, velocity)``."""
         good = _usable(z)
         if self.p is None:
@@ -74,6 +76,7 @@ class AlphaBetaFilter:
                 return None, None
             self.p, self.v = np.asarray(z, float).copy(), np.zeros(len(z))
             return self.p.copy(), self.v.copy()
+        assert self.v is not None  # set with p
         self.p = self.p + self.dt * self.v
         if good:
             res = np.asarray(z, float) - self.p

@@ -22,7 +22,9 @@ Each step draws a fresh batch, like the stochastic methods.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 __all__ = ["GaussNewton"]
 
@@ -45,7 +47,7 @@ class GaussNewton:
         The previous step, scaled by this, starts the CG iterations.
     """
 
-    residuals: object
+    residuals: Callable[..., Any]
     cg_iterations: int = 100
     probes: int = 8
     damping: float = 1.0

@@ -62,17 +62,39 @@ class Arm(Protocol):
         A ball inside the reachable set where generated target motions live.
     """
 
-    name: str
-    n_joints: int
-    nc: int
-    joint_names: tuple[str, ...]
-    q_min: np.ndarray
-    q_max: np.ndarray
-    q_home: np.ndarray
-    qd_max: np.ndarray
-    coupled_constraints: tuple[np.ndarray, np.ndarray, np.ndarray] | None
-    workspace_center: np.ndarray
-    workspace_radius: float
+    @property
+    def name(self) -> str: ...
+
+    @property
+    def n_joints(self) -> int: ...
+
+    @property
+    def nc(self) -> int: ...
+
+    @property
+    def joint_names(self) -> tuple[str, ...]: ...
+
+    @property
+    def q_min(self) -> np.ndarray: ...
+
+    @property
+    def q_max(self) -> np.ndarray: ...
+
+    @property
+    def q_home(self) -> np.ndarray: ...
+
+    @property
+    def qd_max(self) -> np.ndarray: ...
+
+    @property
+    def coupled_constraints(self) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None: ...
+
+    @property
+    def workspace_center(self) -> np.ndarray: ...
+
+    @property
+    def workspace_radius(self) -> float: ...
+
 
     def fkine(self, q: Any) -> Any:
         """End-effector transform ``(4, 4)`` in the arm's base frame (NumPy or JAX ``q``)."""
@@ -119,11 +141,21 @@ class Problem(Protocol):
         Bound on the commands, ``|u_j| <= u_max_j``: a float (every component) or an ``(m,)`` array.
     """
 
-    n: int
-    m: int
-    horizon: int
-    dt: float
-    u_max: Any
+    @property
+    def n(self) -> int: ...
+
+    @property
+    def m(self) -> int: ...
+
+    @property
+    def horizon(self) -> int: ...
+
+    @property
+    def dt(self) -> float: ...
+
+    @property
+    def u_max(self) -> Any: ...
+
 
     def step(self, x: Any, u: Any) -> Any:
         """``x_{t+1}`` from ``x_t`` ``(..., n)`` and ``u_t`` ``(..., m)`` (NumPy or JAX, batched over leading axes)."""
@@ -156,8 +188,11 @@ class Controller(Protocol):
     Every command is finite and within ``|u_j| <= u_max_j``.
     """
 
-    n: int
-    m: int
+    @property
+    def n(self) -> int: ...
+
+    @property
+    def m(self) -> int: ...
 
     def control(self, x: Any, stage: int = 0) -> np.ndarray:
         """Command ``(m,)`` for the state ``x`` ``(n,)``."""
@@ -175,9 +210,15 @@ class Plant(Protocol):
         Steps in which a joint limit was hit since :meth:`reset`.
     """
 
-    q: np.ndarray
-    qd: np.ndarray
-    violations: int
+    @property
+    def q(self) -> np.ndarray: ...
+
+    @property
+    def qd(self) -> np.ndarray: ...
+
+    @property
+    def violations(self) -> int: ...
+
 
     def reset(self, q0: np.ndarray) -> None:
         """Start at rest at ``q0``."""

@@ -5,9 +5,13 @@ is read with ``allow_pickle=False``, so no file can run code):
 
 ``format``   string ``"rhnc-controller"``
 ``version``  integer format version (this rhnc reads 1 and 2)
-``meta``     JSON string: ``config`` (the task config as a nested dict),
-             ``training`` (steps, wall time, validation and reference costs,
-             history) and ``rhnc_version``
+``meta``     JSON string: ``config`` (the sections that define the problem
+             and the controller, :data:`rhnc.config.PROBLEM_SECTIONS`), ``training``
+             (steps, wall time, validation and reference costs, history, and the
+             ``train`` section it ran with), ``run`` (the run sections of the task
+             file, :data:`rhnc.config.RUN_SECTIONS`: only the defaults a later
+             closed-loop run starts from) and ``rhnc_version``. A version-1 file
+             has the whole task config in ``config``.
 ``W1`` ``b1`` ``W2`` ``b2`` ``scale``
              stacked stage parameters, shapes of :mod:`rhnc.policy`
              (``T = dynamics.horizon``, ``n = order * nc``, ``m = nc``,
@@ -36,7 +40,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .config import TaskConfig, config_from_dict, config_to_dict
+from .config import PROBLEM_SECTIONS, RUN_SECTIONS, TaskConfig, config_from_dict, config_to_dict
 from .errors import ConfigError, ControllerFileError
 from .policy import PARAM_NAMES
 from .trained import HISTORY_KEYS, Trained, empty_history
@@ -54,7 +58,7 @@ def expected_shapes(cfg: TaskConfig) -> dict[str, tuple[int, ...]]:
     """Array shapes a controller for ``cfg`` must have."""
     from .problem import dimensions
 
-    (n, m), T, nu = dimensions(cfg), cfg.dynamics.horizon, cfg.policy.hidden
+    (n, m), T, nu = dimensions(cfg), cfg.dynamics.horizon, cfg.policy.layers[0]
     return {"W1": (T, nu, n), "b1": (T, nu), "W2": (T, m, nu), "b2": (T, m), "scale": (T, n), "u_max": (m,)}
 
 
@@ -77,7 +81,10 @@ def save_controller(path: str | Path, trained: Trained, *, with_optimizer: bool 
         ``rhnc train --resume`` can continue from.
     """
     path = Path(path)
-    meta = {"config": config_to_dict(trained.config), "training": trained.training, "rhnc_version": _package_version()}
+    full = config_to_dict(trained.config)
+    meta = {"config": {k: v for k, v in full.items() if k in PROBLEM_SECTIONS},
+            "training": {**trained.training, "train": full["train"]},
+            "run": {k: v for k, v in full.items() if k in RUN_SECTIONS}, "rhnc_version": _package_version()}
     arrays = {k: np.asarray(trained.params[k]) for k in PARAM_NAMES}
     arrays["scale"] = np.asarray(trained.scale)
     arrays["u_max"] = np.asarray(trained.u_max, dtype=np.float64)
@@ -86,7 +93,8 @@ def save_controller(path: str | Path, trained: Trained, *, with_optimizer: bool 
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.name + ".tmp")
     with open(tmp, "wb") as fh:
-        np.savez(fh, format=np.array(FORMAT), version=np.array(VERSION), meta=np.array(json.dumps(meta)), **arrays)
+        members = {"format": np.array(FORMAT), "version": np.array(VERSION), "meta": np.array(json.dumps(meta)), **arrays}
+        np.savez(fh, allow_pickle=False, **members)
     os.replace(tmp, path)
     return path
 
@@ -149,14 +157,19 @@ def load_controller(path: str | Path) -> Trained:
         if data["meta"].shape != () or data["meta"].dtype.kind != "U":
             raise TypeError(f"'meta' must be a JSON string, got a {data['meta'].dtype} array of shape {data['meta'].shape}")
         meta = json.loads(str(data["meta"]))
-        config = config_from_dict(meta["config"])
         training = dict(meta.get("training", {}))
+        parts = {**meta["config"], **meta.get("run", {})}
+        if "train" in training:
+            parts["train"] = training.pop("train")
+        config = config_from_dict(parts)
     except ConfigError as exc:
         raise ControllerFileError(f"{where}: its task config is invalid ({exc})") from None
     except (ValueError, KeyError, TypeError, AttributeError) as exc:  # ValueError includes json.JSONDecodeError
         raise ControllerFileError(f"{where}: corrupt metadata ({exc.__class__.__name__}: {exc})") from None
-    if version == 1:  # one bound for every component, from the config
-        data["u_max"] = np.full(expected_shapes(config)["u_max"], float(config.bounds.u_max))
+    if version == 1:  # one bound for every component, from the config (version-1 files hold Cartesian tasks)
+        if config.bounds is None:
+            raise ControllerFileError(f"{where}: a version-1 file of a task without [bounds]")
+        data["u_max"] = np.full(config.nc, float(config.bounds.u_max))
     check_arrays(where, config, data)
     opt = [data[k] for k in sorted(n for n in names if n.startswith("opt_"))]
     return trained_from_record(where, config, data, training, opt)

@@ -46,6 +46,7 @@ import numpy as np
 from ._xp import array_namespace
 from .config import SamplingSection, TaskConfig
 from .errors import ConfigError
+from .interfaces import Arm
 
 __all__ = ["REFERENCE_GAIN", "JointProblem", "barrier_rows", "build_joint_problem"]
 
@@ -64,14 +65,14 @@ def barrier_rows(arm, margin: float) -> tuple[np.ndarray, np.ndarray, np.ndarray
     ``C q <= hi`` and ``-C q <= -lo`` for the finite bounds of ``arm.coupled_constraints``.
     """
     nq = arm.n_joints
-    A, b = [np.eye(nq), -np.eye(nq)], [np.asarray(arm.q_max, float), -np.asarray(arm.q_min, float)]
+    rows, rhs = [np.eye(nq), -np.eye(nq)], [np.asarray(arm.q_max, float), -np.asarray(arm.q_min, float)]
     coupled = arm.coupled_constraints
     if coupled is not None:
         C, lo, hi = (np.asarray(v, float) for v in coupled)
         up, down = np.isfinite(hi), np.isfinite(lo)
-        A += [C[up], -C[down]]
-        b += [hi[up], -lo[down]]
-    A, b = np.concatenate(A), np.concatenate(b)
+        rows += [C[up], -C[down]]
+        rhs += [hi[up], -lo[down]]
+    A, b = np.concatenate(rows), np.concatenate(rhs)
     return A, b, margin * np.linalg.norm(A, axis=1)
 
 
@@ -97,7 +98,7 @@ class JointProblem:
         The initial-state law (:meth:`sample_x0`).
     """
 
-    arm: object
+    arm: Arm
     dt: float
     horizon: int
     tau: float
@@ -270,7 +271,7 @@ class JointProblem:
         return self.reference_rollout(x0)[0]
 
 
-def build_joint_problem(cfg: TaskConfig, arm: object | None = None) -> JointProblem:
+def build_joint_problem(cfg: TaskConfig, arm: Arm | None = None) -> JointProblem:
     """The :class:`JointProblem` of a joint-space task config (``arm`` defaults to the config's arm)."""
     from .arms import arm_for
 

@@ -21,7 +21,8 @@ Cartesian path (closed-loop inverse kinematics).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
+from typing import Any
 
 import numpy as np
 
@@ -32,17 +33,20 @@ from .problem import Problem, build_problem
 from .resolved_rate import joint_velocity_bounds, resolved_rate
 from .rollout import rollout
 
-__all__ = ["Reach", "check_minjerk_controller", "compare", "joint_trajectory", "reach", "plot_reach"]
+__all__ = ["Comparison", "Reach", "check_minjerk_controller", "compare", "joint_trajectory", "reach"]
 
 
-def check_minjerk_controller(controller) -> Problem:
-    """The problem of a minimum-jerk controller; :class:`InputError` if it is not one."""
+def check_minjerk_controller(controller, *, planar: bool = False) -> Problem:
+    """The problem of a minimum-jerk controller; :class:`InputError` if it is not one (or, with ``planar``,
+    not one for the planar arm: the CSV columns and the figure of ``rhnc minjerk`` are planar)."""
     cfg = controller.config
     if cfg.cost.kind != "minjerk":
         raise InputError(f"the controller was trained for cost.kind = {cfg.cost.kind!r}; minimum-jerk reaching "
                          "needs one trained with cost.kind = 'minjerk' (e.g. configs/planar_minjerk.toml)")
     if controller.stages != cfg.dynamics.horizon:
         raise InputError(f"the controller has {controller.stages} stage networks, its task {cfg.dynamics.horizon} stages")
+    if planar and cfg.task.arm != "planar":
+        raise InputError(f"rhnc minjerk drives the planar arm; this controller is for the {cfg.task.arm!r} arm")
     return build_problem(cfg)
 
 
@@ -51,7 +55,44 @@ def _rms_distance(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.sqrt(np.mean(np.sum((a - b) ** 2, axis=-1), axis=-1))
 
 
-def compare(controller, problem: Problem, x0: np.ndarray) -> dict[str, np.ndarray]:
+@dataclass(frozen=True)
+class Comparison:
+    """Neural movements against the references, one entry per movement (arrays ``(N,)``).
+
+    Attributes
+    ----------
+    amplitude_m
+        ``|goal - start|``.
+    cost, optimal_cost, closed_form_cost
+        The networks' cost, the Riccati optimum's, and the continuous closed form's ``720 A^2 / D^5``.
+    suboptimality
+        ``cost / optimal_cost - 1``.
+    rms_dev_closed_form_m, rms_dev_optimum_m
+        RMS distance of the neural path from the closed form and from the optimum.
+    optimum_rms_dev_closed_form_m
+        The optimum's own distance to the closed form (discretisation and terminal penalty).
+    peak_speed_m_s, peak_speed_closed_form_m_s, peak_speed_error
+        Peak speeds and their relative error.
+    final_error_m, final_speed_m_s
+        Distance to the goal and speed at ``t = D``.
+    """
+
+    amplitude_m: np.ndarray
+    cost: np.ndarray
+    optimal_cost: np.ndarray
+    closed_form_cost: np.ndarray
+    suboptimality: np.ndarray
+    rms_dev_closed_form_m: np.ndarray
+    rms_dev_optimum_m: np.ndarray
+    optimum_rms_dev_closed_form_m: np.ndarray
+    peak_speed_m_s: np.ndarray
+    peak_speed_closed_form_m_s: np.ndarray
+    peak_speed_error: np.ndarray
+    final_error_m: np.ndarray
+    final_speed_m_s: np.ndarray
+
+
+def compare(controller, problem: Problem, x0: np.ndarray) -> Comparison:
     """Neural finite-horizon movements from ``x0`` ``(N, n)`` against the closed form and the Riccati optimum.
 
     Positions are taken relative to the goal (``-e_p``), which leaves every
@@ -59,14 +100,7 @@ def compare(controller, problem: Problem, x0: np.ndarray) -> dict[str, np.ndarra
 
     Returns
     -------
-    dict
-        Arrays ``(N,)``: ``amplitude_m``, ``cost``, ``optimal_cost``,
-        ``closed_form_cost`` (the continuous ``720 A^2 / D^5``),
-        ``suboptimality`` (``cost / optimal_cost - 1``), ``rms_dev_closed_form_m``,
-        ``rms_dev_optimum_m``, ``optimum_rms_dev_closed_form_m`` (the optimum's own
-        distance to the closed form: discretisation and terminal penalty),
-        ``peak_speed_m_s``, ``peak_speed_closed_form_m_s``, ``peak_speed_error``
-        (relative), ``final_error_m`` and ``final_speed_m_s``.
+    Comparison
     """
     x0 = np.atleast_2d(np.asarray(x0, dtype=float))
     nc, T, dt = problem.nc, problem.horizon, problem.dt
@@ -83,21 +117,21 @@ def compare(controller, problem: Problem, x0: np.ndarray) -> dict[str, np.ndarra
     speed = np.linalg.norm(xs[..., nc:2 * nc], axis=-1)
     cost, optimal = problem.rollout_cost(xs, us), lq.cost(x0)
     peak_ref = PEAK_SPEED_FACTOR * amp / duration
-    return {
-        "amplitude_m": amp,
-        "cost": cost,
-        "optimal_cost": optimal,
-        "closed_form_cost": minimum_jerk_cost(amp, duration),
-        "suboptimality": cost / optimal - 1.0,
-        "rms_dev_closed_form_m": _rms_distance(p_nn, p_ref),
-        "rms_dev_optimum_m": _rms_distance(p_nn, p_opt),
-        "optimum_rms_dev_closed_form_m": _rms_distance(p_opt, p_ref),
-        "peak_speed_m_s": speed.max(axis=-1),
-        "peak_speed_closed_form_m_s": peak_ref,
-        "peak_speed_error": speed.max(axis=-1) / peak_ref - 1.0,
-        "final_error_m": np.linalg.norm(p_nn[:, -1], axis=-1),
-        "final_speed_m_s": speed[:, -1],
-    }
+    return Comparison(
+        amplitude_m=amp,
+        cost=cost,
+        optimal_cost=optimal,
+        closed_form_cost=minimum_jerk_cost(amp, duration),
+        suboptimality=cost / optimal - 1.0,
+        rms_dev_closed_form_m=_rms_distance(p_nn, p_ref),
+        rms_dev_optimum_m=_rms_distance(p_nn, p_opt),
+        optimum_rms_dev_closed_form_m=_rms_distance(p_opt, p_ref),
+        peak_speed_m_s=speed.max(axis=-1),
+        peak_speed_closed_form_m_s=peak_ref,
+        peak_speed_error=speed.max(axis=-1) / peak_ref - 1.0,
+        final_error_m=np.linalg.norm(p_nn[:, -1], axis=-1),
+        final_speed_m_s=speed[:, -1],
+    )
 
 
 def joint_trajectory(arm, p: np.ndarray, v: np.ndarray, dt: float, damping: float = 0.02) -> tuple[np.ndarray, np.ndarray]:
@@ -203,7 +237,7 @@ def reach(controller, start, goal, arm=None) -> Reach:
     q, qd = joint_trajectory(arm, ee_p, ee_v, dt, damping)
     ref_q, ref_qd = joint_trajectory(arm, ref.p, ref.v, dt, damping)
     opt_q, opt_qd = joint_trajectory(arm, opt_p, opt_v, dt, damping)
-    metrics = {k: float(v[0]) for k, v in compare(controller, problem, x0).items()}
+    metrics: dict[str, Any] = {k: float(v[0]) for k, v in asdict(compare(controller, problem, x0)).items()}
     amp = metrics["amplitude_m"]
     metrics.update({
         "rms_dev_closed_form_rel": metrics["rms_dev_closed_form_m"] / amp,
@@ -215,59 +249,3 @@ def reach(controller, start, goal, arm=None) -> Reach:
     })
     return Reach(t=t, start=start, goal=goal, ee_p=ee_p, ee_v=ee_v, u=us, ref_p=ref.p, ref_v=ref.v, opt_p=opt_p,
                  opt_v=opt_v, q=q, qd=qd, ref_q=ref_q, ref_qd=ref_qd, opt_q=opt_q, opt_qd=opt_qd, metrics=metrics)
-
-
-def plot_reach(r: Reach, arm, path, title: str = ""):
-    """A figure like the paper's Figure 2: Cartesian and joint positions and velocities over time
-    (neural against closed form and optimum), and the path in the plane with the arm drawn."""
-    from .plots import _plt, workspace_outline
-
-    plt = _plt()
-    fig, axes = plt.subplots(2, 3, figsize=(14, 7.5))
-    styles = (("neural", "k", "-", 1.6), ("closed form", "tab:orange", "--", 1.4), ("Riccati optimum", "tab:blue", ":", 1.8))
-
-    def lines(ax, series, ylabel, names):
-        for (label, color, ls, lw), data in zip(styles, series):
-            for j, name in enumerate(names):
-                ax.plot(r.t, data[:, j], color=color, ls=ls, lw=lw, alpha=1.0 if j == 0 else 0.55,
-                        label=f"{name} {label}")
-        ax.set_ylabel(ylabel)
-        ax.set_xlabel("t [s]")
-        ax.grid(alpha=0.3)
-        ax.legend(fontsize=6.5, ncol=2)
-
-    ax = axes[0, 0]
-    outline = workspace_outline(arm)
-    ax.fill(outline[:, 0], outline[:, 1], color="0.93", zorder=0, label="reachable workspace")
-    for i, k in enumerate(np.linspace(0, len(r.t) - 1, 5).astype(int)):
-        pts = arm.link_points(r.q[k])
-        ax.plot(pts[:, 0], pts[:, 1], "-o", color=str(0.75 - 0.12 * i), lw=2.2, ms=3.5, zorder=1)
-    for (label, color, ls, lw), p in zip(styles, (r.ee_p, r.ref_p, r.opt_p)):
-        ax.plot(p[:, 0], p[:, 1], color=color, ls=ls, lw=lw, label=label, zorder=2)
-    ax.plot(*r.start, "ko", ms=5)
-    ax.plot(*r.goal, "*", color="tab:green", ms=11, label="goal")
-    ax.set_aspect("equal")
-    ax.set_xlabel("x [m]")
-    ax.set_ylabel("y [m]")
-    ax.legend(fontsize=7, loc="lower left")
-    ax.set_title(title or "minimum-jerk reaching", fontsize=10)
-    lines(axes[0, 1], (r.ee_p, r.ref_p, r.opt_p), "end-effector position [m]", ("x", "y"))
-    lines(axes[0, 2], (r.ee_v, r.ref_v, r.opt_v), "end-effector velocity [m/s]", ("vx", "vy"))
-    lines(axes[1, 0], (r.q, r.ref_q, r.opt_q), "joint angle [rad]", ("q1", "q2"))
-    lines(axes[1, 1], (r.qd, r.ref_qd, r.opt_qd), "joint velocity [rad/s]", ("qd1", "qd2"))
-    ax = axes[1, 2]
-    m = r.metrics
-    ax.plot(r.t, 1e3 * np.linalg.norm(r.ee_p - r.ref_p, axis=1), color="tab:orange", label="neural - closed form")
-    ax.plot(r.t, 1e3 * np.linalg.norm(r.ee_p - r.opt_p, axis=1), color="tab:blue", label="neural - optimum")
-    ax.plot(r.t, 1e3 * np.linalg.norm(r.opt_p - r.ref_p, axis=1), color="0.5", ls="--", label="optimum - closed form")
-    ax.set_ylabel("position deviation [mm]")
-    ax.set_xlabel("t [s]")
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=7)
-    ax.set_title(f"amplitude {1e3 * m['amplitude_m']:.0f} mm: RMS dev. {100 * m['rms_dev_optimum_rel']:.3f}% (optimum), "
-                 f"{100 * m['rms_dev_closed_form_rel']:.3f}% (closed form)\ncost {100 * m['suboptimality']:+.3f}% "
-                 f"against the optimum, peak speed {100 * m['peak_speed_error']:+.2f}%", fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path

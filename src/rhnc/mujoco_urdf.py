@@ -77,7 +77,7 @@ def _fix(joint, value: float, kind: str) -> None:
     joint.set("type", "fixed")
 
 
-def _rewrite(arm) -> tuple[str, str]:
+def _rewrite(arm) -> tuple[str, str | None]:
     """The URDF text MuJoCo reads (see the module docstring) and the link the end-effector site goes on."""
     root = ElementTree.parse(arm.source).getroot()
     for tag in ("transmission", "gazebo"):
@@ -97,8 +97,9 @@ def _rewrite(arm) -> tuple[str, str]:
     for joint in root.findall("joint"):
         name, kind = joint.get("name"), joint.get("type")
         if kind == "fixed" or name in arm.joint_names:
-            if name == arm.joint_names[-1]:
-                tip_body = joint.find("child").get("link")
+            child = joint.find("child")
+            if name == arm.joint_names[-1] and child is not None:
+                tip_body = child.get("link")
             continue
         _fix(joint, arm.locked.get(name, 0.0), "prismatic" if kind == "prismatic" else "revolute")
     mj = ElementTree.SubElement(root, "mujoco")

@@ -1,4 +1,5 @@
-"""Figures: tracking (the paper's Figure 3), training curves, an animated GIF of the arm, and sweeps.
+"""Figures: tracking (the paper's Figure 3), training curves, an animated GIF of the arm, minimum-jerk reaching
+(the paper's Figure 2), the NMPC comparison, and sweeps. Every figure is written by :func:`save_figure`.
 
 Matplotlib (the ``cli`` extra) is imported when a figure is drawn, with the
 non-interactive Agg back end.
@@ -7,11 +8,16 @@ non-interactive Agg back end.
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-__all__ = ["plot_tracking", "animate_arm", "plot_training", "workspace_outline", "plot_joints", "plot_sweep_fields",
-           "plot_tradeoff"]
+if TYPE_CHECKING:
+    from .bench import BenchResult
+    from .minjerk import Reach
+
+__all__ = ["save_figure", "plot_tracking", "animate_arm", "plot_training", "workspace_outline", "plot_joints",
+           "plot_reach", "plot_bench", "suboptimality_cdf", "plot_sweep_fields", "plot_tradeoff"]
 
 
 def _plt():
@@ -26,6 +32,16 @@ def _plt():
     import matplotlib.pyplot as plt
 
     return plt
+
+
+def save_figure(fig, path: str | Path, dpi: int = 120) -> Path:
+    """Lay out ``fig``, write it to ``path`` (the format from the suffix) and close it."""
+    import matplotlib.pyplot as plt
+
+    fig.tight_layout()
+    fig.savefig(path, dpi=dpi)
+    plt.close(fig)
+    return Path(path)
 
 
 def workspace_outline(arm, points: int = 100) -> np.ndarray:
@@ -92,10 +108,7 @@ def plot_tracking(run, arm, path: str | Path, title: str = "") -> Path:
         _draw_plane(ax, run, arm)
     ax.set_title(title or "receding-horizon neural tracking")
     _draw_error_and_commands(fig, gs, run)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return Path(path)
+    return save_figure(fig, path, dpi=110)
 
 
 def _put(line, pts: np.ndarray) -> None:
@@ -129,7 +142,7 @@ def animate_arm(run, arm, path: str | Path, fps: int = 15, max_seconds: float = 
         ax.set_xlim(outline[:, 0].min() - pad, outline[:, 0].max() + pad)
         ax.set_ylim(outline[:, 1].min() - pad, outline[:, 1].max() + pad)
         ax.set_aspect("equal")
-    empty = [[]] * run.ee.shape[1]
+    empty: list[list[float]] = [[]] * run.ee.shape[1]
     (links,) = ax.plot(*empty, "-o", color="0.3", lw=3, ms=5)
     (trail,) = ax.plot(*empty, "k", lw=1)
     (tpath,) = ax.plot(*empty, color="tab:green", lw=1, alpha=0.6)
@@ -163,10 +176,7 @@ def plot_training(history: dict, path: str | Path, reference: float | None = Non
     ax.set_yscale("log")
     ax.grid(alpha=0.3, which="both")
     ax.legend()
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return Path(path)
+    return save_figure(fig, path, dpi=110)
 
 
 def _draw_space(ax, run, arm, instants: int = 5) -> None:
@@ -226,10 +236,7 @@ def plot_joints(run, arm, path: str | Path) -> Path:
         ax.grid(alpha=0.3)
     for ax in axes[-1]:
         ax.set_xlabel("t [s]")
-    fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
-    return Path(path)
+    return save_figure(fig, path, dpi=100)
 
 
 def _numeric(values: list) -> bool:
@@ -273,10 +280,7 @@ def plot_sweep_fields(rows: list[dict], fields: list[str], figures: list[str], p
     axes[0, 0].legend(fontsize=7)
     fig.suptitle(f"{len(rows)} points: each figure against each varied field (line: mean over the other fields)",
                  fontsize=9)
-    fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
-    return Path(path)
+    return save_figure(fig, path, dpi=100)
 
 
 def plot_tradeoff(rows: list[dict], front: list[int], labels: dict, path: str | Path) -> Path:
@@ -298,7 +302,108 @@ def plot_tradeoff(rows: list[dict], front: list[int], labels: dict, path: str | 
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
     ax.set_title("tracking error against effort (lower left is better)", fontsize=9)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return Path(path)
+    return save_figure(fig, path, dpi=110)
+
+
+def plot_reach(r: Reach, arm, path, title: str = ""):
+    """A figure like the paper's Figure 2: Cartesian and joint positions and velocities over time
+    (neural against closed form and optimum), and the path in the plane with the arm drawn."""
+    plt = _plt()
+    fig, axes = plt.subplots(2, 3, figsize=(14, 7.5))
+    styles = (("neural", "k", "-", 1.6), ("closed form", "tab:orange", "--", 1.4), ("Riccati optimum", "tab:blue", ":", 1.8))
+
+    def lines(ax, series, ylabel, names):
+        for (label, color, ls, lw), data in zip(styles, series):
+            for j, name in enumerate(names):
+                ax.plot(r.t, data[:, j], color=color, ls=ls, lw=lw, alpha=1.0 if j == 0 else 0.55,
+                        label=f"{name} {label}")
+        ax.set_ylabel(ylabel)
+        ax.set_xlabel("t [s]")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=6.5, ncol=2)
+
+    ax = axes[0, 0]
+    outline = workspace_outline(arm)
+    ax.fill(outline[:, 0], outline[:, 1], color="0.93", zorder=0, label="reachable workspace")
+    for i, k in enumerate(np.linspace(0, len(r.t) - 1, 5).astype(int)):
+        pts = arm.link_points(r.q[k])
+        ax.plot(pts[:, 0], pts[:, 1], "-o", color=str(0.75 - 0.12 * i), lw=2.2, ms=3.5, zorder=1)
+    for (label, color, ls, lw), p in zip(styles, (r.ee_p, r.ref_p, r.opt_p)):
+        ax.plot(p[:, 0], p[:, 1], color=color, ls=ls, lw=lw, label=label, zorder=2)
+    ax.plot(*r.start, "ko", ms=5)
+    ax.plot(*r.goal, "*", color="tab:green", ms=11, label="goal")
+    ax.set_aspect("equal")
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.legend(fontsize=7, loc="lower left")
+    ax.set_title(title or "minimum-jerk reaching", fontsize=10)
+    lines(axes[0, 1], (r.ee_p, r.ref_p, r.opt_p), "end-effector position [m]", ("x", "y"))
+    lines(axes[0, 2], (r.ee_v, r.ref_v, r.opt_v), "end-effector velocity [m/s]", ("vx", "vy"))
+    lines(axes[1, 0], (r.q, r.ref_q, r.opt_q), "joint angle [rad]", ("q1", "q2"))
+    lines(axes[1, 1], (r.qd, r.ref_qd, r.opt_qd), "joint velocity [rad/s]", ("qd1", "qd2"))
+    ax = axes[1, 2]
+    m = r.metrics
+    ax.plot(r.t, 1e3 * np.linalg.norm(r.ee_p - r.ref_p, axis=1), color="tab:orange", label="neural - closed form")
+    ax.plot(r.t, 1e3 * np.linalg.norm(r.ee_p - r.opt_p, axis=1), color="tab:blue", label="neural - optimum")
+    ax.plot(r.t, 1e3 * np.linalg.norm(r.opt_p - r.ref_p, axis=1), color="0.5", ls="--", label="optimum - closed form")
+    ax.set_ylabel("position deviation [mm]")
+    ax.set_xlabel("t [s]")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7)
+    ax.set_title(f"amplitude {1e3 * m['amplitude_m']:.0f} mm: RMS dev. {100 * m['rms_dev_optimum_rel']:.3f}% (optimum), "
+                 f"{100 * m['rms_dev_closed_form_rel']:.3f}% (closed form)\ncost {100 * m['suboptimality']:+.3f}% "
+                 f"against the optimum, peak speed {100 * m['peak_speed_error']:+.2f}%", fontsize=8)
+    return save_figure(fig, path, dpi=110)
+
+
+def suboptimality_cdf(ax, sub: dict, samples_label: str, goal_pct: float, goal_label: str, xlabel: str) -> None:
+    """Cumulative distributions of ``J_nn / J_opt - 1`` [%] on held-out states and on closed-loop states."""
+    for values, label, color in ((sub["per_sample"], samples_label, "k"),
+                                 (sub["closed_loop_states"]["per_sample"], "states of a closed-loop run", "tab:blue")):
+        v = np.sort(np.maximum(100 * np.asarray(values), 1e-4))
+        ax.plot(v, np.arange(1, len(v) + 1) / len(v), color=color, label=label)
+    ax.axvline(goal_pct, color="tab:red", ls="--", lw=1, label=goal_label)
+    ax.set_xscale("log")
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel("cumulative fraction")
+
+
+def plot_bench(bench: BenchResult, outdir: str | Path) -> list[Path]:
+    """Figures of one task's :class:`rhnc.bench.BenchResult`: suboptimality distribution, step times, closed-loop costs."""
+    result = bench.to_dict()
+    plt, outdir, name = _plt(), Path(outdir), result["task"]
+    paths = []
+    sub = result["suboptimality"]
+    fig, ax = plt.subplots(figsize=(6, 4))
+    suboptimality_cdf(ax, sub, f"{sub['samples']} held-out x0 (training law)", 1.0, "1% goal",
+                      "suboptimality J_nn / J_opt - 1 [%] (floored at 1e-4 %)")
+    ax.set_title(f"{name}: median {100 * result['suboptimality_median']:.3f}% on held-out x0")
+    ax.legend(fontsize=8)
+    paths.append(save_figure(fig, outdir / f"{name}_suboptimality.png"))
+
+    times = result["step_times_us"]
+    fig, ax = plt.subplots(figsize=(7, 4))
+    labels = list(times)
+    ax.boxplot([times[k] for k in labels], whis=(1, 99), showfliers=False)
+    ax.set_xticks(range(1, len(labels) + 1), [k if k != "nmpc" else f"nmpc ({result['nmpc_solver']})" for k in labels])
+    ax.set_yscale("log")
+    ax.set_ylabel("controller time per step [us]")
+    ax.set_title(f"{name}: per-step time (whiskers p1-p99); NMPC/neural {result['step_time_ratio']:.0f}x")
+    paths.append(save_figure(fig, outdir / f"{name}_step_time.png"))
+
+    runs = result["closed_loop"]["runs"]
+    keys = [(r["motion"], r["seed"]) for r in runs["nmpc"]]
+    fig, ax = plt.subplots(figsize=(max(6, 0.5 * len(keys) + 2), 4))
+    width = 0.8 / len(runs)
+    for i, (ctrl, rs) in enumerate(runs.items()):
+        ratio = [r["cost"] / b["cost"] for r, b in zip(rs, runs["nmpc"])]
+        ax.bar(np.arange(len(keys)) + i * width, ratio, width, label=ctrl)
+    ax.axhline(1.02, color="tab:red", ls="--", lw=1, label="+2% goal")
+    ax.set_xticks(np.arange(len(keys)) + 0.4 - width / 2, [f"{m}\n{s}" for m, s in keys], fontsize=7)
+    ax.set_ylabel("accumulated cost / NMPC's")
+    ratios = [r["cost"] / b["cost"] for rs in runs.values() for r, b in zip(rs, runs["nmpc"])]
+    ax.set_ylim(min(0.9, min(ratios) - 0.05), max(1.1, min(3.0, max(ratios) + 0.05)))
+    ax.set_title(f"{name}: closed-loop cost relative to NMPC")
+    ax.legend(fontsize=7)
+    paths.append(save_figure(fig, outdir / f"{name}_closed_loop_cost.png"))
+    return paths

@@ -31,12 +31,14 @@ from dataclasses import dataclass
 import numpy as np
 
 from ._xp import array_namespace
-from .config import SamplingSection, TaskConfig
+from .config import DISCRETISATIONS, SamplingSection, TaskConfig
 from .costs import control_cost, quadratic_form
+from .errors import ConfigError
 from .interfaces import Arm
+from .interfaces import Problem as ProblemInterface
 from .rollout import rollout
 
-__all__ = ["Problem", "chain_matrices", "augment_delay", "build_problem", "dimensions"]
+__all__ = ["Problem", "chain_matrices", "augment_delay", "build_problem", "problem_for", "dimensions"]
 
 
 def chain_matrices(order: int, nc: int, dt: float, discretisation: str) -> tuple[np.ndarray, np.ndarray]:
@@ -46,8 +48,8 @@ def chain_matrices(order: int, nc: int, dt: float, discretisation: str) -> tuple
     chain: ``dt^j / j!`` on the ``j``-th superdiagonal); ``euler`` is
     ``A = I + A_c dt``, ``B = B_c dt``.
     """
-    if discretisation not in ("exact", "euler"):
-        raise ValueError(f"unknown discretisation {discretisation!r}; allowed: 'exact', 'euler'")
+    if discretisation not in DISCRETISATIONS:
+        raise ValueError(f"unknown discretisation {discretisation!r}; allowed: {', '.join(DISCRETISATIONS)}")
     a = np.zeros((order, order))
     b = np.zeros((order, 1))
     for i in range(order):
@@ -219,23 +221,30 @@ class Problem:
 def dimensions(cfg: TaskConfig) -> tuple[int, int]:
     """State and command dimensions ``(n, m)`` of the problem a config describes."""
     if cfg.task.space == "joint":
-        p = build_problem(cfg)
+        p = problem_for(cfg)
         return p.n, p.m
     return (cfg.task.order + cfg.dynamics.delay_steps) * cfg.nc, cfg.nc
 
 
-def build_problem(cfg: TaskConfig, arm: Arm | None = None) -> Problem:
-    """The problem a task config describes (``arm`` defaults to the config's arm).
+def problem_for(cfg: TaskConfig, arm: Arm | None = None) -> ProblemInterface:
+    """The problem a task config describes, whatever its space (``arm`` defaults to the config's arm).
 
-    A Cartesian task gives a :class:`Problem`; a joint-space one (``task.space = 'joint'``) a
-    :class:`rhnc.joint.JointProblem`. Both are :class:`rhnc.interfaces.Problem`.
+    A Cartesian task gives a :class:`Problem` (:func:`build_problem`); a joint-space one
+    (``task.space = 'joint'``) a :class:`rhnc.joint.JointProblem`.
     """
-    from .arms import arm_for
-
     if cfg.task.space == "joint":
         from .joint import build_joint_problem
 
         return build_joint_problem(cfg, arm)
+    return build_problem(cfg, arm)
+
+
+def build_problem(cfg: TaskConfig, arm: Arm | None = None) -> Problem:
+    """The :class:`Problem` of a Cartesian task config (``arm`` defaults to the config's arm)."""
+    from .arms import arm_for
+
+    if cfg.cost is None or cfg.bounds is None:
+        raise ConfigError(f"task {cfg.task.name!r}: a Cartesian problem needs [cost] and [bounds]")
 
     if arm is None:
         arm = arm_for(cfg)
@@ -245,9 +254,9 @@ def build_problem(cfg: TaskConfig, arm: Arm | None = None) -> Problem:
         q = np.zeros(order * nc)
         energy, r = "quadratic", d.dt
     else:
-        q = np.repeat([c.q_pos, c.q_vel, c.q_acc][:order], nc)
+        q = np.repeat(np.array([c.q_pos, c.q_vel, c.q_acc][:order]), nc)
         energy, r = c.energy, c.r
-    qf = np.repeat([c.terminal_pos, c.terminal_vel, c.terminal_acc][:order], nc)
+    qf = np.repeat(np.array([c.terminal_pos, c.terminal_vel, c.terminal_acc][:order]), nc)
     delay = d.delay_steps
     A, B = augment_delay(A, B, delay)
     q, qf = (np.concatenate([w, np.zeros(delay * nc)]) for w in (q, qf))  # commands in flight are not penalised

@@ -52,7 +52,7 @@ class JointConstraints:
     hi: np.ndarray
 
     @classmethod
-    def of_arm(cls, arm) -> "JointConstraints":
+    def of_arm(cls, arm) -> JointConstraints:
         """The joint limits of ``arm`` and its coupled constraints ``arm.coupled_constraints`` (if not ``None``)."""
         n = arm.n_joints
         G, lo, hi = [np.eye(n)], [np.asarray(arm.q_min, float)], [np.asarray(arm.q_max, float)]

@@ -74,7 +74,7 @@ class Controller:
         self._limit = [INPUT_CLIP / max(float(np.abs(s).max()), 1e-300) for s in self.scale]
 
     @classmethod
-    def from_trained(cls, trained: Trained) -> "Controller":
+    def from_trained(cls, trained: Trained) -> Controller:
         """The controller of a :class:`~rhnc.trained.Trained` (from :func:`rhnc.train.train` or a file)."""
         return cls(trained.config, trained.params, trained.scale, trained.u_max, trained.training)
 

@@ -22,6 +22,7 @@ from urllib.parse import urlsplit
 import numpy as np
 
 from .errors import InputError
+from .runtime import Controller
 
 __all__ = ["WEB_FILES", "Server", "arm_description", "load_served", "make_server", "routes"]
 
@@ -67,14 +68,14 @@ def arm_description(arm) -> dict:
     return out
 
 
-def load_served(paths: list[str]) -> list[tuple[str, object]]:
+def load_served(paths: list[str]) -> list[tuple[str, Controller]]:
     """``(name, controller)`` for each controller file (``.npz`` from rhnc train, or a JSON export).
 
     Names are the file stems (made URL-safe, numbered when repeated). Minimum-jerk
     controllers are refused: they reach in T stages, they do not track.
     """
     from .export.json import load_json
-    from .runtime import Controller, load
+    from .runtime import load
 
     out, seen = [], set()
     for path in paths:
@@ -90,7 +91,7 @@ def load_served(paths: list[str]) -> list[tuple[str, object]]:
     return out
 
 
-def routes(controllers: list[tuple[str, object]]) -> dict[str, tuple[str, bytes]]:
+def routes(controllers: list[tuple[str, Controller]]) -> dict[str, tuple[str, bytes]]:
     """Every served path and its ``(content type, body)``."""
     from .arms import arm_for
     from .export.json import policy_json
@@ -118,7 +119,7 @@ class Server(ThreadingHTTPServer):
     @property
     def url(self) -> str:
         host, port = self.server_address[:2]
-        return f"http://{host}:{port}/"
+        return f"http://{host!s}:{port}/"
 
     def serve_in_thread(self) -> threading.Thread:
         """Serve from a daemon thread (tests); stop with ``shutdown()``."""

@@ -21,8 +21,8 @@ At every control step ``k`` (period ``dt``):
 Rollout arrays have ``K+1`` rows, one per control instant; the command on a
 row is the one computed at that instant (the last is computed, not applied).
 
-:class:`Loop` holds the loop's state and advances it one step at a time, in
-constant memory (long soaks); :func:`simulate` runs it over a target
+:class:`Loop` holds the loop's state and advances it one control step per
+call to :meth:`Loop.step`, in constant memory (long soaks); :func:`simulate` runs it over a target
 trajectory and records every row. Faults (``[faults]``: lost measurements,
 unmodelled delay, servo lag and gain errors, period jitter) are injected in
 the plant and the measurements, never told to the controller. With
@@ -43,7 +43,7 @@ from .errors import InputError
 from .estimate import make_estimator
 from .resolved_rate import JointConstraints, constraint_velocity_bounds, resolved_rate, secondary_velocity
 
-__all__ = ["KinematicPlant", "ClosedLoop", "Loop", "make_plant", "simulate", "tracking_metrics"]
+__all__ = ["KinematicPlant", "ClosedLoop", "LoopStep", "Loop", "make_plant", "simulate", "tracking_metrics"]
 
 LIMIT_MARGIN = np.radians(1.0)  # the command keeps this far from the joint limits
 
@@ -143,8 +143,33 @@ def tracking_metrics(run: ClosedLoop) -> dict:
     }
 
 
+@dataclass(frozen=True)
+class LoopStep:
+    """One control step of a :class:`Loop`.
+
+    Attributes
+    ----------
+    goal
+        The reachable target estimate the state was formed with ``(nc,)``.
+    ee
+        The end-effector position at the step's start ``(nc,)``.
+    u
+        The command computed ``(m,)``.
+    control_time_s
+        The controller's evaluation time [s].
+    period_s
+        The period the plant was advanced by [s] (0 when the step did not advance it).
+    """
+
+    goal: np.ndarray
+    ee: np.ndarray
+    u: np.ndarray
+    control_time_s: float
+    period_s: float
+
+
 class Loop:
-    """The receding-horizon loop's state, advanced one control step at a time.
+    """The receding-horizon loop's state, advanced one control step per :meth:`step`.
 
     Parameters
     ----------
@@ -185,12 +210,15 @@ class Loop:
                           maxlen=pc.delay_steps + pc.guard_steps)
         self.time = 0.0
 
-    def observe(self, measurement) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
-        """Fold in a target measurement and compute the command.
+    def step(self, measurement, *, advance: bool = True) -> LoopStep:
+        """One control step: fold in a target measurement, compute the command, send it and advance the plant.
 
-        Returns the reachable goal the state was formed with ``(nc,)``, the
-        end-effector position ``(nc,)``, the command ``u`` ``(m,)`` and the
-        controller's evaluation time [s].
+        Parameters
+        ----------
+        measurement
+            The measured target position ``(nc,)``, or ``None`` (lost).
+        advance
+            Send the command and advance the plant (``False``: only compute it, as at a run's last instant).
         """
         f = self.cfg.faults
         if f.dropout and self.rng.uniform() < f.dropout:
@@ -207,13 +235,12 @@ class Loop:
         tic = time.perf_counter()
         u = self.controller.control(x)
         elapsed = time.perf_counter() - tic
-        self._J, self._u = J, u
-        return goal, p, u, elapsed
+        period = self._send(q, qd, J, u) if advance else 0.0
+        return LoopStep(goal=goal, ee=p, u=u, control_time_s=elapsed, period_s=period)
 
-    def act(self) -> float:
-        """Send the last computed command to the joints and advance the plant; returns the period used [s]."""
-        pc, f, dt, J, u = self.cfg.plant, self.cfg.faults, self.dt, self._J, self._u
-        q, qd = self.plant.q, self.plant.qd
+    def _send(self, q: np.ndarray, qd: np.ndarray, J: np.ndarray, u: np.ndarray) -> float:
+        """Map ``u`` to joint velocities within the bounds, send them and advance the plant; the period used [s]."""
+        pc, f, dt = self.cfg.plant, self.cfg.faults, self.dt
         sent = list(self.sent)
         in_flight = np.sum(sent[pc.guard_steps:], axis=0) if pc.delay_steps else np.zeros(len(q))
         lo, hi = constraint_velocity_bounds(q, qd, in_flight, self.cons, dt, pc.servo_tau, LIMIT_MARGIN,
@@ -279,8 +306,7 @@ def simulate(controller, arm, cfg: TaskConfig, target: np.ndarray, *, plant=None
         truth[k] = target[k] if not cfg.faults.jitter else [np.interp(loop.time, grid, target[:, j]) for j in range(nc)]
         meas[k] = truth[k] + noise * rng.normal(size=nc)
         qs[k], qds[k] = loop.plant.q, loop.plant.qd
-        est[k], ee[k], us[k], times[k] = loop.observe(meas[k])
-        if k < rows - 1:
-            loop.act()
+        s = loop.step(meas[k], advance=k < rows - 1)
+        est[k], ee[k], us[k], times[k] = s.goal, s.ee, s.u, s.control_time_s
     return ClosedLoop(t=t0 + t, target=truth, target_measured=meas, target_estimate=est, ee=ee, q=qs, qd=qds, u=us,
                       step_time_s=times, joint_limit_violations=loop.plant.violations, dt=dt)

@@ -62,7 +62,6 @@ import os
 import socket
 import tempfile
 import time
-import tomllib
 import traceback
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
@@ -70,7 +69,7 @@ from typing import Any, Callable, Mapping
 
 import numpy as np
 
-from .config import TaskConfig, _check, _f, check_field, config_to_dict, load_config, with_overrides
+from .config import TaskConfig, _check, _f, check_field, config_to_dict, load_config, read_toml, with_overrides
 from .errors import ConfigError, InputError, RhncError
 from .outputs import write_json
 from .targets import MOTIONS, load_target_csv, resample, target_trajectory
@@ -290,14 +289,7 @@ def load_sweep(path: str | Path) -> Sweep:
         Naming ``path`` and the first malformed field; nothing has run.
     """
     path = Path(path)
-    try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise ConfigError(f"{path}: no such sweep file") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ConfigError(f"{path}: cannot read the sweep file ({exc})") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{path}: not valid TOML ({exc})") from None
+    data = read_toml(path, "sweep file", "the sweep file")
     try:
         return _parse(data, path)
     except ConfigError as exc:
@@ -328,7 +320,8 @@ def _parse(data: Mapping[str, Any], path: Path) -> Sweep:
 
     combos = [dict(zip(grid, values)) for values in itertools.product(*grid.values())] if grid else []
     bases: dict[str, TaskConfig] = {}
-    points, seen = [], {}
+    points: list = []
+    seen: dict = {}
     for index, given in enumerate(combos + explicit):
         overrides = {**common, **given}
         where = f"points[{index - len(combos)}]" if index >= len(combos) else "grid"
@@ -440,7 +433,7 @@ def run_point(cfg: TaskConfig, evaluation: Evaluation, targets: Mapping[str, tup
         if evaluation.nmpc:
             from .bench import QUICK, bench_task
 
-            r = bench_task(cfg, ctrl, QUICK, log=lambda _: None)
+            r = bench_task(cfg, ctrl, QUICK, log=lambda _: None).to_dict()
             figures.update({k: r[k] for k in NMPC_FIGURES})
         return {"status": "ok", "figures": figures, "runs": runs, "controller": blob,
                 "train_time_s": trained.wall_time_s, "steps": trained.steps_done,
@@ -625,6 +618,7 @@ def run_sweep(sweep: Sweep, out: str | Path, *, address: str | None = None, max_
             while queue or pending:
                 while queue and (max_parallel is None or len(pending) < max_parallel):
                     p = queue.pop(0)
+                    assert p.config is not None  # a point without a config failed to build and was never queued
                     targets = {t: sweep.targets[(t, p.config.nc)] for t in sweep.evaluation.targets}
                     ref = task.options(num_cpus=res.cpus, num_gpus=res.gpus, name=f"rhnc-sweep-{p.key}").remote(
                         p.config, sweep.evaluation, targets)

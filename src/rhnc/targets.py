@@ -103,8 +103,8 @@ def generate_motion(kind: str, duration: float, dt: float, seed: int, center, ra
         if kind == "turns" and t[k] >= next_event:
             v, next_event = speed * _unit(rng, nc), t[k] + rng.exponential(0.8)
         if kind == "random_accel":
-            a = rng.normal(scale=4.0 * speed, size=nc)
-            v = v + dt * a
+            acc = rng.normal(scale=4.0 * speed, size=nc)
+            v = v + dt * acc
             s = np.linalg.norm(v)
             v = v if s <= speed else v * (speed / s)
         v = _reflect(p, v, center, radius)
@@ -130,14 +130,14 @@ def load_target_csv(path: str | Path, nc: int) -> tuple[np.ndarray, np.ndarray]:
         raise InputError(f"{path}: no such target file") from None
     except (OSError, UnicodeDecodeError) as exc:
         raise InputError(f"{path}: cannot read target file ({exc})") from None
-    rows = [(i, r) for i, r in enumerate(rows, start=1) if r and any(c.strip() for c in r)]  # keep file line numbers
-    if not rows or [c.strip().lower() for c in rows[0][1]] != want:
-        got = ",".join(rows[0][1]) if rows else "an empty file"
+    numbered = [(i, r) for i, r in enumerate(rows, start=1) if r and any(c.strip() for c in r)]  # file line numbers
+    if not numbered or [c.strip().lower() for c in numbered[0][1]] != want:
+        got = ",".join(numbered[0][1]) if numbered else "an empty file"
         raise InputError(f"{path}: header must be '{','.join(want)}', got '{got}'")
-    if len(rows) < 2:
+    if len(numbered) < 2:
         raise InputError(f"{path}: no samples after the header")
-    data = np.empty((len(rows) - 1, nc + 1))
-    for k, (i, row) in enumerate(rows[1:]):
+    data = np.empty((len(numbered) - 1, nc + 1))
+    for k, (i, row) in enumerate(numbered[1:]):
         if len(row) != nc + 1:
             raise InputError(f"{path}:{i}: expected {nc + 1} values, got {len(row)}")
         try:
@@ -150,7 +150,7 @@ def load_target_csv(path: str | Path, nc: int) -> tuple[np.ndarray, np.ndarray]:
             raise InputError(f"{path}:{i}: position beyond {MAX_POSITION:g} m in {row}: not a target for an arm")
     bad = np.diff(data[:, 0]) <= 0
     if np.any(bad):
-        raise InputError(f"{path}:{rows[int(np.argmax(bad)) + 2][0]}: times must increase strictly")
+        raise InputError(f"{path}:{numbered[int(np.argmax(bad)) + 2][0]}: times must increase strictly")
     return data[:, 0], data[:, 1:]
 
 

@@ -25,7 +25,7 @@ from .config import TaskConfig, TrainSection
 from .errors import InputError, TrainingError
 from .interfaces import Problem
 from .policy import PARAM_NAMES, init_params, input_scale, mlp
-from .problem import build_problem
+from .problem import problem_for
 from .rollout import scan_rollout
 from .trained import Trained, empty_history
 
@@ -86,11 +86,12 @@ def check_resume(checkpoint: Trained, cfg: TaskConfig) -> None:
     InputError
         Saying why (the caller adds which file).
     """
+    from .arms import pin_workspace
+
     if not checkpoint.opt_state:
         raise InputError("holds no optimiser state, so it cannot be resumed")
     old = checkpoint.config
-    if (old.task, old.dynamics, old.cost, old.bounds, old.policy, old.sampling) != (
-            cfg.task, cfg.dynamics, cfg.cost, cfg.bounds, cfg.policy, cfg.sampling):
+    if old.problem != pin_workspace(cfg).problem:
         raise InputError("was trained for a different task")
     if old.train.seed != cfg.train.seed or old.train.optimizer != cfg.train.optimizer:
         raise InputError("was trained with another seed or optimiser")
@@ -108,7 +109,7 @@ def train(cfg: TaskConfig, *, problem: Problem | None = None, progress: Progress
         The task; ``cfg.train`` sets steps, batch, optimiser, seed and validation, ``cfg.policy`` the networks.
     problem
         The problem to train on (any :class:`rhnc.interfaces.Problem`); default the one ``cfg`` describes
-        (:func:`rhnc.problem.build_problem`).
+        (:func:`rhnc.problem.problem_for`).
     progress
         Called after every chunk of ``cfg.train.eval_every`` steps.
     resume
@@ -131,7 +132,8 @@ def train(cfg: TaskConfig, *, problem: Problem | None = None, progress: Progress
     tc = cfg.train
     if tc.dtype == "float64":
         jax.config.update("jax_enable_x64", True)
-    problem = build_problem(cfg) if problem is None else problem
+    if problem is None:
+        problem = problem_for(cfg)
     T, n, m = problem.horizon, problem.n, problem.m
     u_max = np.broadcast_to(np.asarray(problem.u_max, dtype=float), (m,)).copy()
     key = jax.random.PRNGKey(tc.seed)
@@ -162,7 +164,9 @@ def train(cfg: TaskConfig, *, problem: Problem | None = None, progress: Progress
         return jnp.mean(batched(params, scale_j, x0s)[2])
 
     if resume is None:
-        params = init_params(k_init, T, n, m, cfg.policy.hidden, tc.dtype)
+        if len(cfg.policy.layers) != 1:
+            raise InputError("policy.hidden: training builds one hidden layer (the paper's); give one number")
+        params = init_params(k_init, T, n, m, cfg.policy.layers[0], tc.dtype)
         opt_state = opt.init(params)
         start, history, elapsed0 = 0, empty_history(), 0.0
     else:

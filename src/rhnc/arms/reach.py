@@ -70,13 +70,13 @@ def reach_ik(arm, p: np.ndarray, memo: dict, q0: np.ndarray | None = None) -> IK
     near = np.argsort(np.sum((table_p - p) ** 2, axis=1))[:3]
     first = q0 if q0 is not None else memo.get("last_q")
     starts = ([np.asarray(first, float)] if first is not None else []) + [table_q[i] for i in near]
-    best = None
-    for start in starts:
-        res = solve_ik(arm, p, start)
-        if best is None or res.error < best.error:
-            best = res
+    best = solve_ik(arm, p, starts[0])
+    for start in starts[1:]:
         if best.success:
             break
+        res = solve_ik(arm, p, start)
+        if res.error < best.error:
+            best = res
     memo["last_q"] = best.q
     return best
 

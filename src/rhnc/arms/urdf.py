@@ -49,7 +49,7 @@ def _robots_dir() -> Path:
     from importlib.metadata import PackageNotFoundError, distribution
 
     try:
-        root = Path(distribution("example-robot-data").locate_file("cmeel.prefix/share/example-robot-data/robots"))
+        root = Path(str(distribution("example-robot-data").locate_file("cmeel.prefix/share/example-robot-data/robots")))
     except PackageNotFoundError:
         raise UrdfError("source", "example-robot-data is not installed: pip install 'rhnc[robots]'") from None
     if not root.is_dir():
@@ -128,7 +128,7 @@ def _tree(robot, where: str) -> tuple[dict, str]:
     return parent_joint, roots[0]
 
 
-def _path_to(parent_joint: dict, base: str, tip: str) -> list:
+def _path_to(parent_joint: dict, base: str, tip: str) -> list | None:
     """The joints from ``base`` down to ``tip``, or ``None`` when ``tip`` does not descend from ``base``."""
     out, link = [], tip
     while link != base:
@@ -166,6 +166,8 @@ def _per_joint(name: str, values: Mapping[str, float] | None, names: Sequence[st
 
 def _limits(j) -> tuple[float, float, float | None]:
     lim = j.limit
+    lo: float | None
+    hi: float | None
     if j.type == "continuous":
         lo, hi = -np.pi, np.pi
     else:
@@ -358,11 +360,11 @@ def from_urdf(source: str | Path, base_link: str | None = None, tip_link: str | 
         if not np.linalg.norm(axis) > 1e-9:
             raise UrdfError("source", f"joint {j.name!r} has a zero axis")
         axis = axis / np.linalg.norm(axis)
-        lo, hi, vel = _limits(j)
+        j_lo, j_hi, j_vel = _limits(j)
         if j.name in held:
             v = held[j.name]
-            if not lo - 1e-12 <= v <= hi + 1e-12:
-                raise UrdfError("locked", f"{j.name} = {v:g} is outside its limits [{lo:g}, {hi:g}]")
+            if not j_lo - 1e-12 <= v <= j_hi + 1e-12:
+                raise UrdfError("locked", f"{j.name} = {v:g} is outside its limits [{j_lo:g}, {j_hi:g}]")
             one = SerialChain(origins=np.eye(4)[None], kinds=(kind,), axes=axis[None])
             T = T @ one.fkine(np.array([v]))
             continue
@@ -370,10 +372,10 @@ def from_urdf(source: str | Path, base_link: str | None = None, tip_link: str | 
         kinds.append(kind)
         axes.append(axis)
         T = np.eye(4)
-        if vel is None:
+        if j_vel is None:
             missing_vel.append(j.name)
-            vel = DEFAULT_QD_MAX[kind]
-        bounds.append((lo, hi, vel))
+            j_vel = DEFAULT_QD_MAX[kind]
+        bounds.append((j_lo, j_hi, j_vel))
     if missing_vel:
         warnings.warn(f"{path.name}: no velocity limit for {', '.join(missing_vel)}; using "
                       f"{DEFAULT_QD_MAX['revolute']} rad/s ({DEFAULT_QD_MAX['prismatic']} m/s prismatic)",

@@ -33,12 +33,14 @@ transcriptions and solver survey in :mod:`rhnc.baselines.nmpc_joint`, whose
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
 from ..errors import InputError
 from ..problem import Problem
 from ..rollout import rollout
+from ._warm import WarmStarts
 from .nmpc_joint import JointNMPC, joint_optimum
 
 __all__ = ["SOLVERS", "NMPC", "Optimum", "optimum", "JointNMPC", "joint_optimum"]
@@ -55,7 +57,7 @@ SOLVERS: dict[str, tuple[str, str | None, str]] = {
 }
 
 
-def _symbols(ca, name: str, size: int) -> tuple[object, np.ndarray]:
+def _symbols(ca, name: str, size: int) -> tuple[Any, np.ndarray]:
     """A CasADi symbol vector and the same as a NumPy object array, so rhnc's NumPy cost code runs on it."""
     s = ca.SX.sym(name, size)
     return s, np.array([s[i] for i in range(size)], dtype=object)
@@ -82,17 +84,20 @@ def _transcribe(problem: Problem, form: str):
     xsym, ex = _symbols(ca, "x", (T + 1) * n)
     usym, eu = _symbols(ca, "u", T * m)
     xs, us = ex.reshape(T + 1, n), eu.reshape(T, m)
-    parts, gaps, lbx, ubx = [], [], [], []
+    parts: list = []
+    gaps: list = []
+    lo: list[float] = []
+    hi: list[float] = []
     for t in range(T):
         parts += [xsym[t * n:(t + 1) * n], usym[t * m:(t + 1) * m]]
-        lbx += [-np.inf] * n + list(-U)
-        ubx += [np.inf] * n + list(U)
+        lo += [-np.inf] * n + list(-U)
+        hi += [np.inf] * n + list(U)
         gaps.append(ca.vertcat(*(xs[t + 1] - problem.step(xs[t], us[t]))))
         if t == 0:
             gaps.append(ca.vertcat(*(xs[0] - x0)))
     parts.append(xsym[T * n:])
-    lbx += [-np.inf] * n
-    ubx += [np.inf] * n
+    lo += [-np.inf] * n
+    hi += [np.inf] * n
     f = problem.rollout_cost(xs, us)
     stage = n + m
     vblocks = np.arange(T * stage).reshape(T, stage)
@@ -102,14 +107,14 @@ def _transcribe(problem: Problem, form: str):
     shifted = gap_rows[1:] + gap_rows[-1:]
     shift_g = np.concatenate([shifted[0], n + np.arange(n), *shifted[1:]])
     nlp = {"x": ca.vertcat(*parts), "p": p, "f": f, "g": ca.vertcat(*gaps)}
-    return nlp, np.array(lbx), np.array(ubx), [True] * ((T + 1) * n), shift_w, shift_g
+    return nlp, np.array(lo), np.array(hi), [True] * ((T + 1) * n), shift_w, shift_g
 
 
 def _options(solver: str, tol: float, equality: list, warm: bool) -> dict:
     """Quiet, tolerance-``tol`` options of a :data:`SOLVERS` entry."""
     plugin, qp, _ = SOLVERS[solver]
     if plugin == "ipopt":
-        opts = {"print_time": False, "ipopt.print_level": 0, "ipopt.sb": "yes", "ipopt.tol": tol}
+        opts: dict[str, Any] = {"print_time": False, "ipopt.print_level": 0, "ipopt.sb": "yes", "ipopt.tol": tol}
         if warm:  # start near the shifted solution, with a small barrier, instead of IPOPT's default pushes
             opts.update({"ipopt.warm_start_init_point": "yes", "ipopt.warm_start_bound_push": 1e-9,
                          "ipopt.warm_start_mult_bound_push": 1e-9, "ipopt.mu_init": 1e-4})
@@ -117,13 +122,15 @@ def _options(solver: str, tol: float, equality: list, warm: bool) -> dict:
     if plugin == "fatrop":
         return {"print_time": False, "structure_detection": "auto", "equality": equality,
                 "fatrop.print_level": 0, "fatrop.tol": tol}
-    qp_opts = {
+    assert qp is not None  # the SQP entries name their QP solver
+    by_qp: dict[str, dict[str, Any]] = {
         "qrqp": {"print_iter": False, "print_header": False, "print_info": False},
         "qpoases": {"printLevel": "none"},
         "osqp": {"osqp": {"verbose": False, "eps_abs": 0.01 * tol, "eps_rel": 0.01 * tol, "polish": True}},
         "hpipm": {"hpipm": {"res_g_max": 0.01 * tol, "res_b_max": 0.01 * tol, "res_d_max": 0.01 * tol,
                             "res_m_max": 0.01 * tol, "warm_start": 1, "iter_max": 100}},
-    }[qp]
+    }
+    qp_opts = by_qp[qp]
     return {"print_time": False, "print_header": False, "print_iteration": False, "print_status": False,
             "qpsol": qp, "qpsol_options": {**qp_opts, "error_on_fail": False}, "tol_pr": tol, "tol_du": tol,
             "max_iter": 100}
@@ -148,7 +155,7 @@ def _parse(solver: str) -> tuple[str, bool]:
     return key, jit
 
 
-class NMPC:
+class NMPC(WarmStarts):
     """Receding-horizon controller that solves the finite-horizon problem on line at every step.
 
     Parameters
@@ -195,13 +202,6 @@ class NMPC:
         self._ng, self._form = ng, form
         self.reset()
 
-    def reset(self) -> None:
-        """Forget the warm start and the counters (call between independent runs)."""
-        self._guess: dict = {}
-        self._last: tuple | None = None
-        self.failures = 0
-        self.solves = 0
-
     def _commands(self, w: np.ndarray) -> np.ndarray:
         T, n, m = self.stages, self.n, self.m
         if self._form == "condensed":
@@ -233,6 +233,8 @@ class NMPC:
 
     def last_solution(self) -> Solution:
         """The latest solve, its cost recomputed from the commands by :meth:`rhnc.problem.Problem.rollout_cost`."""
+        if self._last is None:
+            raise InputError("no solve yet: call solve() or control() first")
         x0, us, success, iterations = self._last
         xs, _ = rollout(self.problem.step, lambda t, x: us[t], x0, self.stages)
         return Solution(us=us, xs=xs, cost=float(self.problem.rollout_cost(xs, us)), success=success,

@@ -37,10 +37,12 @@ Every solve is warm-started from the previous solution shifted by one stage
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
 from ..errors import InputError
+from ._warm import WarmStarts
 
 __all__ = ["SOLVERS", "JointNMPC", "JointOptimum", "SolverConfig", "casadi_cost", "casadi_position", "joint_optimum"]
 
@@ -140,7 +142,7 @@ class _NLP:
     """A transcription: the NLP, bounds, and the maps between its unknowns and the commands."""
 
     nlp: dict
-    residuals: object
+    residuals: Any
     lbx: np.ndarray
     ubx: np.ndarray
     ng: int
@@ -173,7 +175,8 @@ def _transcribe(problem, form: str, sign: float = 1.0) -> _NLP:
     parts, gaps, res, lbx, ubx = [], [], [], [], []
     for t in range(T):
         parts += [zs[t], us[t]]
-        gaps.append(sign * (zs[t + 1] - _join_z(*_step(problem, *_split_z(problem, zs[t]), us[t]))))
+        q_t, qd_t = _split_z(problem, zs[t])
+        gaps.append(sign * (zs[t + 1] - _join_z(*_step(problem, q_t, qd_t, us[t]))))
         if t == 0:
             gaps.append(zs[0] - x0[:nz])  # stage 0: the initial state, as fatrop's structure detection wants
         res.append(_residuals(problem, x0, zs[t + 1][:nq], us[t], t))
@@ -220,7 +223,7 @@ def _options(cfg: SolverConfig, tol: float, ng: int, warm: bool, problem) -> dic
     if cfg.plugin == "fatrop":
         return {"print_time": False, "structure_detection": "auto", "equality": [True] * ng,
                 "fatrop.print_level": 0, "fatrop.tol": tol, "fatrop.max_iter": 500}
-    qp_opts = {
+    by_qp: dict[str, dict[str, Any]] = {
         "qrqp": {"print_iter": False, "print_header": False, "print_info": False},
         "qpoases": {"printLevel": "none"},
         "osqp": {"osqp": {"verbose": False, "eps_abs": tol, "eps_rel": tol, "polish": True, "max_iter": 4000}},
@@ -228,7 +231,8 @@ def _options(cfg: SolverConfig, tol: float, ng: int, warm: bool, problem) -> dic
                   # residual targets each made a step 10-20x slower here; the SQP's own tolerance decides
                   # the stage structure (z_t, u_t; the initial state as stage 0's constraint rows), told not guessed
                   "N": T, "nx": [nz] * (T + 1), "nu": [nq] * T + [0], "ng": [nz] + [0] * T},
-    }[cfg.qp]
+    }
+    qp_opts = by_qp[cfg.qp or ""]
     return {"print_time": False, "print_header": False, "print_iteration": False, "print_status": False,
             "qpsol": cfg.qp, "qpsol_options": {**qp_opts, "error_on_fail": False}, "tol_pr": tol, "tol_du": tol,
             "max_iter": cfg.max_iter or 100, "error_on_fail": False}
@@ -252,7 +256,7 @@ class JointSolution:
     iterations: int
 
 
-class JointNMPC:
+class JointNMPC(WarmStarts):
     """Receding-horizon controller solving the joint-space finite-horizon problem on line at every step.
 
     Parameters
@@ -306,13 +310,6 @@ class JointNMPC:
                        **({"lbg": ca.DM.zeros(ng), "ubg": ca.DM.zeros(ng)} if ng else {})}
         self.reset()
 
-    def reset(self) -> None:
-        """Forget the warm start and the counters (call between independent runs)."""
-        self._guess: dict = {}
-        self._last: tuple | None = None
-        self.failures = 0
-        self.solves = 0
-
     def initial_guess(self, x0: np.ndarray, us: np.ndarray) -> dict:
         """The unknowns of the commands ``us`` ``(T, nq)`` from ``x0`` (their rollout for multiple shooting)."""
         us = np.clip(np.asarray(us, float), -self.u_max, self.u_max)
@@ -353,6 +350,8 @@ class JointNMPC:
 
     def last_solution(self) -> JointSolution:
         """The latest solve, its cost recomputed from its commands."""
+        if self._last is None:
+            raise InputError("no solve yet: call solve() or control() first")
         x0, us, success, iterations = self._last
         return JointSolution(us=us, cost=float(self._cost(x0, us.T)), success=success, iterations=iterations)
 

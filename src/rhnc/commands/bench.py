@@ -5,8 +5,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from . import nonneg_int, positive_float, positive_int
 from ..errors import InputError
+from . import nonneg_int, positive_float, positive_int
 
 HELP = "compare the trained networks with online NMPC (CasADi): suboptimality, closed loops, controller time"
 
@@ -58,10 +58,11 @@ def register(sub) -> None:
 def run(args) -> int:
     from dataclasses import replace
 
-    from ..bench import FULL, QUICK, bench_task, plot_bench
+    from ..bench import FULL, QUICK, bench_task
     from ..bench_joint import JOINT_FULL, JOINT_QUICK, bench_joint_task, plot_joint_bench
     from ..config import load_config, with_overrides
     from ..outputs import write_json
+    from ..plots import plot_bench
     from ..runtime import Controller, load
     from ..train import train
 
@@ -95,8 +96,9 @@ def run(args) -> int:
             r = bench_joint_task(ctrl.config, ctrl, joint_options)
             plot_joint_bench(r, out)
         else:
-            r = bench_task(ctrl.config, ctrl, options)
-            plot_bench(r, out)
+            res = bench_task(ctrl.config, ctrl, options)
+            plot_bench(res, out)
+            r = res.to_dict()
         r["training"] = ctrl.training
         results[ctrl.config.task.name] = r
     write_json({"tasks": results}, out / "bench.json")

@@ -21,8 +21,8 @@ def register(sub) -> None:
 
 def run(args) -> int:
     from ..arms import arm_for
-    from ..errors import InputError
     from ..config import load_config, with_overrides
+    from ..errors import InputError
     from ..io import save_controller
     from ..outputs import write_json, write_run
     from ..plots import plot_training

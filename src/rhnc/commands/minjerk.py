@@ -41,15 +41,14 @@ def run(args) -> int:
 
     from ..arms import arm_for
     from ..errors import InputError
-    from ..minjerk import check_minjerk_controller, plot_reach, reach
+    from ..minjerk import check_minjerk_controller, reach
     from ..outputs import write_json
+    from ..plots import plot_reach
     from ..runtime import load
 
     ctrl = load(args.controller)
-    problem = check_minjerk_controller(ctrl)
+    problem = check_minjerk_controller(ctrl, planar=True)
     cfg = ctrl.config
-    if cfg.task.arm != "planar":
-        raise InputError(f"rhnc minjerk drives the planar arm; this controller is for the {cfg.task.arm!r} arm")
     for name, value in (("--start", args.start), ("--goal", args.goal)):
         if len(value) != problem.nc:
             raise InputError(f"{name} must have {problem.nc} coordinates (x,y), got {len(value)}")

@@ -4,8 +4,9 @@ from __future__ import annotations
 
 import argparse
 
-from . import nonneg_float, nonneg_int, positive_float
+from ..config import PLANT_MODELS
 from ..targets import MOTIONS
+from . import nonneg_float, nonneg_int, positive_float
 
 HELP = "track a moving target in closed loop with a trained controller"
 
@@ -25,7 +26,7 @@ def register(sub) -> None:
     p.add_argument("--noise", type=nonneg_float, default=None, help="std of the target measurement noise [m]")
     p.add_argument("-o", "--output", required=True, metavar="DIR", help="output directory")
     p.add_argument("--gif", action="store_true", help="also write an animated GIF of the arm")
-    p.add_argument("--plant", choices=("kinematic", "mujoco"), default=None,
+    p.add_argument("--plant", choices=PLANT_MODELS, default=None,
                    help="simulated plant: velocity servos on the kinematic model, or MuJoCo physics "
                         "(default: plant.model of the controller's config)")
     faults = p.add_argument_group("faults", "injected in the loop, not told to the controller "

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from ..config import OPTIMIZERS
 from . import nonneg_int, positive_int, progress_bar
 
 HELP = "train a controller from a task config (TOML) and save it"
@@ -18,7 +19,7 @@ def register(sub) -> None:
     p.add_argument("-o", "--output", default=None, help="controller file to write (default: <task name>.npz)")
     p.add_argument("--steps", type=positive_int, default=None, help="optimisation steps (default: train.steps of the config)")
     p.add_argument("--seed", type=nonneg_int, default=None, help="seed (default: train.seed of the config)")
-    p.add_argument("--optimizer", choices=("adam", "sgd", "gauss_newton"), default=None,
+    p.add_argument("--optimizer", choices=OPTIMIZERS, default=None,
                    help="adam, the paper's stochastic gradient, or gauss_newton (quadratic c(u) only)")
     p.add_argument("--resume", default=None, metavar="FILE", help="continue from this controller file / checkpoint")
     p.add_argument("--checkpoint-every", type=nonneg_int, default=500, metavar="N",

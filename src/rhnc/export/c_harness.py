@@ -81,8 +81,8 @@ def evaluate_c(src_dir: str | Path, name: str, precision: str, X: np.ndarray, ex
     ``X`` is passed in ``precision`` (values beyond the float range become +-inf in float).
     """
     dtype = np.float64 if precision == "double" else np.float32
-    with tempfile.TemporaryDirectory() as tmp:
-        tmp = Path(tmp)
+    with tempfile.TemporaryDirectory() as tmp_name:
+        tmp = Path(tmp_name)
         exe = compile_driver(src_dir, name, precision, exe or tmp / "driver", **compile_kw)
         header = (Path(src_dir) / f"{name}.h").read_text()
         m = int(header.split(f"#define {name.upper()}_M ")[1].split()[0])
