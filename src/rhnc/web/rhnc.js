@@ -181,7 +181,9 @@ export class Policy {
   /** The first stage network mu_0 of a policy JSON document (rhnc export --format json). */
   constructor(doc) {
     const net = doc.networks[0];
-    this.n = doc.n; this.m = doc.m; this.uMax = doc.u_max; this.dt = doc.dt; this.clip = doc.input_clip;
+    this.n = doc.n; this.m = doc.m; this.dt = doc.dt; this.clip = doc.input_clip;
+    // one bound per command component (policy JSON version 2), or one for all (version 1)
+    this.uMax = Array.isArray(doc.u_max) ? doc.u_max : new Array(doc.m).fill(doc.u_max);
     this.W1 = net.W1; this.b1 = net.b1; this.W2 = net.W2; this.b2 = net.b2; this.s = net.scale;
     this.W1s = net.W1.map((row) => row.map((w, j) => w * net.scale[j]));  // the runtime's folded short path
     this.limit = this.clip / Math.max(Math.max(...net.scale.map(Math.abs)), 1e-300);
@@ -197,7 +199,7 @@ export class Policy {
       z = x.map((v, j) => clip(v * this.s[j], -this.clip, this.clip));
     }
     const h = W1.map((row, i) => Math.tanh(dot(row, z) + this.b1[i]));
-    return this.W2.map((row, k) => this.uMax * Math.tanh(dot(row, h) + this.b2[k]));
+    return this.W2.map((row, k) => this.uMax[k] * Math.tanh(dot(row, h) + this.b2[k]));
   }
 }
 
