@@ -4,7 +4,6 @@ Needs the system's Chromium (``apt-get install -y chromium``) and ``playwright``
 (``pip install 'rhnc[browser]'``); without them these tests fail saying so.
 """
 
-import csv
 from pathlib import Path
 
 import numpy as np
@@ -52,20 +51,6 @@ def page(served):
     assert messages == []
 
 
-def _states(ctrl, rng, count=10_000):
-    """Typical states (the training scale, some shrunk to tiny errors) and extreme ones (huge, tiny, 0, inf, NaN)."""
-    x = rng.normal(size=(count, ctrl.n)) / ctrl.scale[0]
-    x[: count // 4] *= 10.0 ** rng.uniform(-6, 0, (count // 4, 1))
-    ext, pick = x[count // 2:], rng.uniform(size=(count - count // 2, ctrl.n))
-    huge = 10.0 ** rng.uniform(-300, 300, ext.shape) * rng.choice([-1.0, 1.0], ext.shape)
-    ext[pick < 0.3] = huge[pick < 0.3]
-    ext[(pick > 0.90) & (pick <= 0.92)] = 0.0
-    ext[(pick > 0.92) & (pick <= 0.94)] = -np.inf
-    ext[(pick > 0.94) & (pick <= 0.97)] = np.inf
-    ext[pick > 0.97] = np.nan
-    return x
-
-
 def test_the_page_loads_without_console_errors(page):
     pg, messages = page
     assert pg.evaluate("rhnc.controllers()") == ["planar", "icub"]
@@ -76,12 +61,12 @@ def test_the_page_loads_without_console_errors(page):
 
 @pytest.mark.parametrize("name", ["planar", "icub"])
 def test_control_agrees_with_the_numpy_runtime(page, served, name):
-    from rhnc.browser import js_control
+    from rhnc.browser import js_control, probe_states
 
     pg, _ = page
     ctrl = served[1][name]
     pg.evaluate("(n) => rhnc.load(n)", name)
-    x = _states(ctrl, np.random.default_rng(3))
+    x = probe_states(ctrl, np.random.default_rng(3))
     u_js, u_py = js_control(pg, x), np.array([ctrl.control(row) for row in x])
     bad = ~np.isfinite(x).all(axis=1)
     assert bad.sum() > 1000 and np.all(u_js[bad] == 0.0) and np.all(u_py[bad] == 0.0)
@@ -90,26 +75,9 @@ def test_control_agrees_with_the_numpy_runtime(page, served, name):
     np.testing.assert_array_less(np.abs(u_js - u_py), 1e-12 * np.maximum(np.abs(u_py), 1e-3 * ctrl.u_max))
 
 
-def _track(controller, target_fn, nc, tmp_path):
-    """``rhnc track`` on a 10 s CSV target; returns the resampled target and its trajectory.csv columns."""
-    from rhnc.cli import main
-    from rhnc.targets import load_target_csv, resample
-
-    path = tmp_path / "target.csv"
-    with open(path, "w", newline="") as fh:
-        w = csv.writer(fh)
-        w.writerow(["t", "x", "y", "z"][: nc + 1])
-        for t in np.linspace(0.0, 10.0, 201):
-            w.writerow([repr(float(t)), *map(repr, target_fn(t).tolist())])
-    assert main(["track", str(controller), "--target-file", str(path), "--noise", "0", "-o", str(tmp_path / "run")]) == 0
-    times, pos = load_target_csv(path, nc)
-    data = np.genfromtxt(tmp_path / "run" / "trajectory.csv", delimiter=",", names=True)
-    return resample(times, pos, 0.02), data
-
-
 @pytest.mark.parametrize("name", ["planar", "icub"])
 def test_closed_loop_follows_rhnc_track(page, served, controllers, name, tmp_path):
-    from rhnc.browser import js_closed_loop
+    from rhnc.browser import js_closed_loop, track_reference
 
     pg, _ = page
     arm = arm_for(served[1][name].config)
@@ -119,7 +87,7 @@ def test_closed_loop_follows_rhnc_track(page, served, controllers, name, tmp_pat
     else:  # inside the workspace ball, then a second out of it (the projection's search acts)
         fn = lambda t: c + (0.8 * r if t < 9.0 else 1.6 * r) * np.array(
             [np.cos(1.1 * t), np.sin(1.1 * t), 0.5 * np.sin(1.7 * t)])
-    target, data = _track(controllers[name], fn, arm.nc, tmp_path)
+    target, data = track_reference(controllers[name], fn, arm.nc, tmp_path)
     js = js_closed_loop(pg, name, target)
     axes = "xyz"[: arm.nc]
     ee = np.stack([data[f"ee_{a}"] for a in axes], axis=1)

@@ -78,3 +78,51 @@ def js_closed_loop(page, name: str, target: np.ndarray) -> dict[str, np.ndarray]
             return m.simulate(new m.Policy(doc), m.makeArm(arm), doc.config, target);
         }""", [name, np.asarray(target, float).tolist()])
     return {k: np.array([r[k] for r in rows], dtype=float) for k in ("t", "ee", "q", "u", "goal")}
+
+
+def probe_states(ctrl, rng: np.random.Generator, count: int = 10_000) -> np.ndarray:
+    """States ``(count, n)`` to compare back ends on: half typical, half extreme.
+
+    Typical: normal at the first stage's input scale (a quarter of them shrunk
+    by up to 1e-6, the small errors of closed-loop tracking). Extreme: components
+    replaced at random by magnitudes from 1e-300 to 1e300 of either sign, 0,
+    +-inf and NaN.
+    """
+    x = rng.normal(size=(count, ctrl.n)) / ctrl.scale[0]
+    x[: count // 4] *= 10.0 ** rng.uniform(-6, 0, (count // 4, 1))
+    ext, pick = x[count // 2:], rng.uniform(size=(count - count // 2, ctrl.n))
+    huge = 10.0 ** rng.uniform(-300, 300, ext.shape) * rng.choice([-1.0, 1.0], ext.shape)
+    ext[pick < 0.3] = huge[pick < 0.3]
+    ext[(pick > 0.90) & (pick <= 0.92)] = 0.0
+    ext[(pick > 0.92) & (pick <= 0.94)] = -np.inf
+    ext[(pick > 0.94) & (pick <= 0.97)] = np.inf
+    ext[pick > 0.97] = np.nan
+    return x
+
+
+def track_reference(controller: str | Path, position, nc: int, out_dir: str | Path,
+                    duration: float = 10.0) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+    """``rhnc track`` (noise off) on a CSV target sampled from ``position(t)`` ``(nc,)`` every 0.05 s.
+
+    Returns the target positions at the control instants (as ``rhnc track`` resamples
+    them) and the columns of the ``trajectory.csv`` it wrote.
+    """
+    import csv
+
+    from .cli import main
+    from .runtime import load
+    from .targets import load_target_csv, resample
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    path = out / "target.csv"
+    with open(path, "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["t", "x", "y", "z"][: nc + 1])
+        for t in np.linspace(0.0, duration, round(duration / 0.05) + 1):
+            w.writerow([repr(float(t)), *map(repr, np.asarray(position(t), float).tolist())])
+    if main(["track", str(controller), "--target-file", str(path), "--noise", "0", "-o", str(out / "run")]) != 0:
+        raise InputError(f"rhnc track failed on {controller}")
+    times, pos = load_target_csv(path, nc)
+    data = np.genfromtxt(out / "run" / "trajectory.csv", delimiter=",", names=True)
+    return resample(times, pos, load(controller).dt), {k: data[k] for k in data.dtype.names}

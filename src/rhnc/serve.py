@@ -71,7 +71,8 @@ def load_served(paths: list[str]) -> list[tuple[str, object]]:
     """``(name, controller)`` for each controller file (``.npz`` from rhnc train, or a JSON export).
 
     Names are the file stems (made URL-safe, numbered when repeated). Minimum-jerk
-    controllers are refused: they reach in T stages, they do not track.
+    controllers are refused (they reach in T stages, they do not track), and so are
+    joint-space ones (the page runs the Cartesian loop).
     """
     from .export.json import load_json
     from .runtime import Controller, load
@@ -81,6 +82,8 @@ def load_served(paths: list[str]) -> list[tuple[str, object]]:
         ctrl = Controller(load_json(path)) if str(path).endswith(".json") else load(path)
         if ctrl.config.task.order != 2:
             raise InputError(f"{path}: a minimum-jerk controller (rhnc minjerk) reaches, it does not track a target")
+        if ctrl.config.task.space != "cartesian":
+            raise InputError(f"{path}: the page runs Cartesian tracking controllers; this one is {ctrl.config.task.space}-space")
         base = re.sub(r"[^A-Za-z0-9_.-]", "_", Path(path).stem) or "controller"
         name, k = base, 2
         while name in seen:

@@ -42,12 +42,15 @@ export function svd(A) {
   const r = A.length, c = r ? A[0].length : 0;
   const W = Array.from({ length: c }, (_, j) => A.map((row) => row[j]));  // columns of A
   const V = Array.from({ length: c }, (_, j) => { const e = zeros(c); e[j] = 1; return e; });  // columns of V
+  // A column below eps |A| is in the null space already (far under the rank tolerance): rotating it
+  // against another only stirs rounding noise, and might never meet the relative test.
+  const negligible = (EPS * EPS) * W.reduce((acc, w) => acc + dot(w, w), 0);
   for (let sweep = 0; sweep < 80; sweep++) {
     let rotated = false;
     for (let p = 0; p < c - 1; p++) {
       for (let q = p + 1; q < c; q++) {
         const alpha = dot(W[p], W[p]), beta = dot(W[q], W[q]), gamma = dot(W[p], W[q]);
-        if (gamma === 0 || Math.abs(gamma) <= EPS * Math.sqrt(alpha * beta)) continue;
+        if (gamma === 0 || Math.abs(gamma) <= EPS * Math.sqrt(alpha * beta) || Math.min(alpha, beta) <= negligible) continue;
         rotated = true;
         const zeta = (beta - alpha) / (2 * gamma);
         const t = (zeta >= 0 ? 1 : -1) / (Math.abs(zeta) + Math.sqrt(1 + zeta * zeta));
@@ -395,8 +398,16 @@ export class ICubArm extends ArmBase {
     if (norm(sub(p, this.workspaceCenter)) <= this.workspaceRadius) return p.slice();
     const key = p.join(",");
     if (!this.answers.has(key)) {
-      const d = this.tableP.map((tp, i) => [sumsq(tp, p), i]).sort((x, y) => x[0] - y[0] || x[1] - y[1]);
-      const starts = (this.lastQ ? [this.lastQ] : []).concat(d.slice(0, 3).map(([, i]) => this.tableQ[i]));
+      const near = [];  // the three stored end effectors nearest p, nearest first (ties: the earlier row)
+      this.tableP.forEach((tp, i) => {
+        const d = sumsq(tp, p);
+        if (near.length < 3 || d < near[near.length - 1][0]) {
+          near.push([d, i]);
+          near.sort((x, y) => x[0] - y[0] || x[1] - y[1]);
+          if (near.length > 3) near.pop();
+        }
+      });
+      const starts = (this.lastQ ? [this.lastQ] : []).concat(near.map(([, i]) => this.tableQ[i]));
       let best = null, bestErr = Infinity;
       for (const q0 of starts) {
         const q = this.ik(p, q0);
