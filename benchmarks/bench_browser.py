@@ -92,12 +92,15 @@ def measure(page, name: str, ctrl, path: Path, work: Path) -> dict:
     ee = np.stack([data[f"ee_{a}"] for a in axes], axis=1)
     q = np.stack([data[f"q{i + 1}"] for i in range(arm.n_joints)], axis=1)
     tr = np.stack([data[f"target_{a}"] for a in axes], axis=1)
-    est = np.stack([data[f"target_est_{a}"] for a in axes], axis=1)  # the goal is its nearest reachable point
+    if arm.nc == 2:  # steps where the nearest reachable point replaces the target
+        inside = arm.is_reachable
+    else:  # steps where the search for it runs (outside the workspace ball)
+        inside = lambda p: np.linalg.norm(p - arm.workspace_center) <= arm.workspace_radius
     steps = len(ee) - 1
     loop = {
         "steps": steps, "max_ee_diff_m": float(np.abs(js["ee"] - ee).max()), "max_q_diff_rad": float(np.abs(js["q"] - q).max()),
         "rms_error_m": float(np.sqrt(np.mean(np.sum((tr - ee) ** 2, axis=1)))),
-        "steps_projected": int(np.sum(np.abs(js["goal"] - est).max(axis=1) > 1e-6)),
+        "steps_outside": int(np.sum([not inside(p) for p in target])),
         "js_ms_per_step": 1e3 * js_s / len(ee), "python_ms_per_step": 1e3 * py_s / len(ee),
     }
     typical = x[: len(x) // 2].tolist()
@@ -123,6 +126,9 @@ def screenshot(page, name: str, out: Path) -> None:
     page.evaluate("rhnc.step(200)")
     out.parent.mkdir(parents=True, exist_ok=True)
     page.screenshot(path=str(out), clip={"x": 0, "y": 0, "width": 1240, "height": 680})
+    from PIL import Image
+
+    Image.open(out).convert("RGB").quantize(256, method=Image.Quantize.FASTOCTREE).save(out, optimize=True)  # a small file for the repository
 
 
 def section(data: dict) -> str:
@@ -132,7 +138,7 @@ def section(data: dict) -> str:
         rows.append(f"| {name} | {c['max_diff_over_U']:.1e} | {c['max_rel_diff_floored']:.1e} | "
                     f"{c['max_rel_diff_elementwise']:.1e} ({c['components_rel_over_1e-12']}) | "
                     f"{c['numpy_batch_vs_single_max_rel']:.1e} | {c['nonfinite_states']} -> 0 | "
-                    f"{lp['max_ee_diff_m']:.1e} m | {lp['max_q_diff_rad']:.1e} | {lp['steps_projected']} / {lp['steps'] + 1} | "
+                    f"{lp['max_ee_diff_m']:.1e} m | {lp['max_q_diff_rad']:.1e} | {lp['steps_outside']} / {lp['steps'] + 1} | "
                     f"{t['js']:.2f} / {t['numpy']:.2f} us | {lp['js_ms_per_step']:.2f} / {lp['python_ms_per_step']:.2f} ms |")
     return "\n".join([
         "## In the browser (issue 12)", "",
@@ -142,11 +148,12 @@ def section(data: dict) -> str:
         "per component (how many above 1e-12); the same for NumPy's batch path against its single-state path "
         "(rounding alone); non-finite states (all get the zero command). Closed loop: the page's loop against "
         "`rhnc track` on the same 10 s CSV target, noise off, at every step (trajectory.csv holds 9 significant "
-        "digits); steps where the goal differs from the estimated target (its nearest reachable point replaced it); "
+        "digits); steps with the target outside the reachable set (planar: its nearest reachable point replaces "
+        "it) or outside the workspace ball (iCub: the search for that point runs); "
         "time per `mu_0` "
         "call and per loop step, page / Python, this run."), "",
         ("| task | control: / U | / max(abs u, 1e-3 U) | / abs u (n > 1e-12) | NumPy batch vs single | non-finite | "
-        "closed loop: max ee diff | max q diff [rad] | projected steps | mu_0 page / NumPy | loop step page / Python |"),
+        "closed loop: max ee diff | max q diff [rad] | target outside | mu_0 page / NumPy | loop step page / Python |"),
         "|---|---|---|---|---|---|---|---|---|---|---|",
         *rows, "",
         "![the page, planar arm](../docs/browser_planar.png)", ""])

@@ -16,16 +16,17 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 @pytest.fixture(scope="module")
-def controllers(tmp_path_factory):
-    """Planar and iCub tracking controllers trained on a tiny budget: ``{name: path}``."""
+def controllers(small_controller_file, tmp_path_factory):
+    """Planar (the shared small one) and iCub tracking controllers trained on tiny budgets: ``{name: path}``."""
+    import shutil
+
     from rhnc.io import save_controller
     from rhnc.train import train
 
     out = tmp_path_factory.mktemp("browser")
-    budget = {"train.steps": 300, "train.eval_every": 100, "train.validation": 512}
-    planar = with_overrides(load_config(ROOT / "configs/planar_track.toml"), budget)
-    icub = with_overrides(load_config(ROOT / "configs/icub_track.toml"), {**budget, "train.steps": 200, "train.batch": 64})
-    return {"planar": save_controller(out / "planar.npz", train(planar)),
+    icub = with_overrides(load_config(ROOT / "configs/icub_track.toml"),
+                          {"train.steps": 200, "train.batch": 64, "train.eval_every": 100, "train.validation": 512})
+    return {"planar": Path(shutil.copy(small_controller_file, out / "planar.npz")),
             "icub": save_controller(out / "icub.npz", train(icub))}
 
 

@@ -12,19 +12,17 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from rhnc.config import load_config, with_overrides
+from rhnc.config import load_config
 
 ROOT = Path(__file__).resolve().parents[1]
 
 
 @pytest.fixture(scope="module")
-def controller_file(tmp_path_factory):
-    from rhnc.io import save_controller
-    from rhnc.train import train
+def controller_file(small_controller_file, tmp_path_factory):
+    """The shared small planar controller, under the name the page lists."""
+    import shutil
 
-    cfg = with_overrides(load_config(ROOT / "configs/planar_track.toml"),
-                         {"train.steps": 5, "train.eval_every": 5, "train.validation": 16, "train.batch": 16})
-    return save_controller(tmp_path_factory.mktemp("serve") / "planar.npz", train(cfg))
+    return shutil.copy(small_controller_file, tmp_path_factory.mktemp("serve") / "planar.npz")
 
 
 @pytest.fixture(scope="module")
@@ -96,16 +94,18 @@ def test_query_strings_are_ignored_and_head_has_no_body(server):
 
 
 def test_names_are_made_unique_and_minimum_jerk_is_refused(controller_file, tmp_path):
+    from types import SimpleNamespace
+
     from rhnc.errors import InputError
-    from rhnc.io import save_controller
+    from rhnc.io import expected_shapes, save_controller
     from rhnc.serve import load_served
-    from rhnc.train import train
 
     assert [n for n, _ in load_served([str(controller_file)] * 3)] == ["planar", "planar-2", "planar-3"]
-    cfg = with_overrides(load_config(ROOT / "configs/planar_minjerk.toml"),
-                         {"train.steps": 1, "train.eval_every": 1, "train.validation": 8, "train.batch": 8,
-                          "policy.hidden": 4, "dynamics.horizon": 5})
-    mj = save_controller(tmp_path / "mj.npz", train(cfg))
+    cfg = load_config(ROOT / "configs/planar_minjerk.toml")  # untrained (ones): only its task matters here
+    arrays = {k: np.ones(shape) for k, shape in expected_shapes(cfg).items()}
+    trained = SimpleNamespace(config=cfg, params=arrays, scale=arrays["scale"], steps_done=0, wall_time_s=0.0,
+                              history={"val_cost": []}, reference_cost=None)
+    mj = save_controller(tmp_path / "mj.npz", trained)
     with pytest.raises(InputError, match="minimum-jerk"):
         load_served([str(mj)])
 
@@ -128,8 +128,10 @@ def test_rhnc_serve_prints_the_url_and_serves(controller_file):
         proc.wait(timeout=10)
 
 
-def test_rhnc_serve_refuses_a_missing_file(tmp_path, capsys):
+def test_rhnc_serve_refuses_a_missing_file_and_a_bad_port(tmp_path, controller_file, capsys):
     from rhnc.cli import main
 
     assert main(["serve", str(tmp_path / "none.npz"), "--port", "0"]) == 2
     assert capsys.readouterr().err.strip() == f"rhnc: error: {tmp_path / 'none.npz'}: no such controller file"
+    assert main(["serve", str(controller_file), "--port", "70000"]) == 2
+    assert capsys.readouterr().err.strip() == "rhnc: error: --port must be in 0..65535, got 70000"

@@ -22,8 +22,11 @@ def register(sub) -> None:
 
 
 def run(args) -> int:
+    from ..errors import InputError
     from ..serve import load_served, make_server, routes
 
+    if args.port > 65535:
+        raise InputError(f"--port must be in 0..65535, got {args.port}")
     served = load_served(args.controllers)
     server = make_server(routes(served), args.host, args.port)
     print(f"serving {', '.join(name for name, _ in served)} at {server.url}  (Ctrl-C to stop)", flush=True)

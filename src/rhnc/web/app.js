@@ -218,7 +218,7 @@ function plot(canvasEl, series, lo, hi, colors) {
   g.fillStyle = "#fff"; g.fillRect(0, 0, W, H);
   const X = (t) => 30 + (W - 36) * (1 - (t1 - t) / PLOT_S), Y = (v) => 6 + (H - 20) * (1 - (v - lo) / (hi - lo));
   g.strokeStyle = "#eee"; g.fillStyle = "#777"; g.font = "10px sans-serif";
-  for (const v of [lo, 0.5 * (lo + hi), hi]) { g.beginPath(); g.moveTo(30, Y(v)); g.lineTo(W - 6, Y(v)); g.stroke(); g.fillText(v.toPrecision(2), 2, Y(v) + 3); }
+  for (const v of [lo, 0.5 * (lo + hi), hi]) { g.beginPath(); g.moveTo(30, Y(v)); g.lineTo(W - 6, Y(v)); g.stroke(); g.fillText(String(Number(v.toPrecision(3))), 2, Y(v) + 3); }
   series.forEach((s, j) => {
     g.strokeStyle = colors[j]; g.beginPath();
     sim.history.forEach((h, i) => { const y = Y(Math.min(Math.max(s(h), lo), hi)); if (i) g.lineTo(X(h.t), y); else g.moveTo(X(h.t), y); });
