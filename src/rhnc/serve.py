@@ -45,6 +45,7 @@ def arm_description(arm) -> dict:
     :meth:`~rhnc.arms.icub.ICubArm.project_reachable` starts from, so the page
     finds the same nearest reachable points.
     """
+    from .arms.reach import joint_table
     from .resolved_rate import JointConstraints
 
     cons = JointConstraints.of_arm(arm)
@@ -58,7 +59,7 @@ def arm_description(arm) -> dict:
         out.update(l1=arm.l1, l2=arm.l2)
     else:
         ch = arm.chain
-        table_q, table_p = arm._table()
+        table_q, table_p = joint_table(arm, arm._memo)  # the arm's own table, as its project_reachable uses
         out.update(end_effector=arm.end_effector, ee_links=arm.ee_links,
                    chain={"a": ch.a.tolist(), "d": ch.d.tolist(), "alpha": ch.alpha.tolist(),
                           "offset": ch.offset.tolist(), "base": ch.base.tolist()},
@@ -72,7 +73,7 @@ def load_served(paths: list[str]) -> list[tuple[str, object]]:
 
     Names are the file stems (made URL-safe, numbered when repeated). Minimum-jerk
     controllers are refused (they reach in T stages, they do not track), and so are
-    joint-space ones (the page runs the Cartesian loop).
+    joint-space ones (the page runs the Cartesian loop) and URDF arms (the page has no kinematics for them).
     """
     from .export.json import load_json
     from .runtime import Controller, load
@@ -84,6 +85,9 @@ def load_served(paths: list[str]) -> list[tuple[str, object]]:
             raise InputError(f"{path}: a minimum-jerk controller (rhnc minjerk) reaches, it does not track a target")
         if ctrl.config.task.space != "cartesian":
             raise InputError(f"{path}: the page runs Cartesian tracking controllers; this one is {ctrl.config.task.space}-space")
+        if ctrl.config.task.arm not in ("planar", "icub"):
+            raise InputError(f"{path}: the page simulates the planar and the iCub arm; this controller is for a "
+                             f"{ctrl.config.task.arm} arm (track it with rhnc track)")
         base = re.sub(r"[^A-Za-z0-9_.-]", "_", Path(path).stem) or "controller"
         name, k = base, 2
         while name in seen:

@@ -413,10 +413,10 @@ export class ICubArm extends ArmBase {
         const q = this.ik(p, q0);
         const e = norm(sub(this.position(q), p));
         if (e < bestErr) { best = q; bestErr = e; }
-        if (bestErr < 1e-6) break;
+        if (bestErr <= 1e-6) break;  // rhnc.arms.reach.SUCCESS_TOL
       }
       if (this.answers.size > 256) this.answers.clear();
-      this.answers.set(key, bestErr < 1e-6 ? p.slice() : this.position(best));
+      this.answers.set(key, bestErr <= 1e-6 ? p.slice() : this.position(best));
       this.lastQ = best;
     }
     return this.answers.get(key).slice();
