@@ -190,3 +190,15 @@ def test_paths_outside_the_served_files_are_404(page, served, path):
     del messages[seen:]
     res = pg.context.request.get(served[0].url.rstrip("/") + path)
     assert res.status == 404
+
+
+def test_a_missing_chromium_fails_saying_how_to_install_it(monkeypatch):
+    import shutil
+
+    from rhnc import browser
+    from rhnc.errors import InputError
+
+    monkeypatch.setattr(browser.Path, "is_file", lambda self: False)
+    monkeypatch.setattr(shutil, "which", lambda name: None)
+    with pytest.raises(InputError, match=r"apt-get install -y chromium"):
+        browser.chromium_path()
