@@ -125,4 +125,4 @@ def track_reference(controller: str | Path, position, nc: int, out_dir: str | Pa
         raise InputError(f"rhnc track failed on {controller}")
     times, pos = load_target_csv(path, nc)
     data = np.genfromtxt(out / "run" / "trajectory.csv", delimiter=",", names=True)
-    return resample(times, pos, load(controller).dt), {k: data[k] for k in data.dtype.names}
+    return resample(times, pos, load(controller).dt), {k: data[k] for k in data.dtype.names or ()}

@@ -17,11 +17,15 @@ import threading
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from importlib.resources import files
 from pathlib import Path
+from typing import TYPE_CHECKING
 from urllib.parse import urlsplit
 
 import numpy as np
 
 from .errors import InputError
+
+if TYPE_CHECKING:
+    from .runtime import Controller
 
 __all__ = ["WEB_FILES", "Server", "arm_description", "load_served", "make_server", "routes"]
 
@@ -68,7 +72,7 @@ def arm_description(arm) -> dict:
     return out
 
 
-def load_served(paths: list[str]) -> list[tuple[str, object]]:
+def load_served(paths: list[str]) -> list[tuple[str, Controller]]:
     """``(name, controller)`` for each controller file (``.npz`` from rhnc train, or a JSON export).
 
     Names are the file stems (made URL-safe, numbered when repeated). Minimum-jerk
@@ -97,7 +101,7 @@ def load_served(paths: list[str]) -> list[tuple[str, object]]:
     return out
 
 
-def routes(controllers: list[tuple[str, object]]) -> dict[str, tuple[str, bytes]]:
+def routes(controllers: list[tuple[str, Controller]]) -> dict[str, tuple[str, bytes]]:
     """Every served path and its ``(content type, body)``."""
     from .arms import arm_for
     from .export.json import policy_json
@@ -124,7 +128,7 @@ class Server(ThreadingHTTPServer):
 
     @property
     def url(self) -> str:
-        host, port = self.server_address[:2]
+        host, port = str(self.server_address[0]), self.server_address[1]
         return f"http://{host}:{port}/"
 
     def serve_in_thread(self) -> threading.Thread:
