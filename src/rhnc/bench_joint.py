@@ -35,6 +35,8 @@ from typing import Callable
 
 import numpy as np
 
+from .arms.reach import feasible_draw
+from .rollout import rollout
 from .baselines.nmpc_joint import SOLVERS, JointNMPC, joint_optimum
 
 __all__ = ["JointBenchOptions", "JOINT_FULL", "JOINT_QUICK", "PinvLaw", "network_rollout", "joint_suboptimality",
@@ -97,9 +99,7 @@ class PinvLaw:
 
 def network_rollout(controller, problem, x0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """States ``(N, T+1, n)`` and commands ``(N, T, nq)`` of the ``T`` stage networks applied in turn."""
-    from .simulate import stage_rollout
-
-    return stage_rollout(controller, problem, x0)
+    return rollout(problem.step, controller.policy, x0, problem.horizon)
 
 
 def _quantiles(v: np.ndarray, prefix: str = "", top: str = "max") -> dict:
@@ -418,9 +418,7 @@ def hard_cases(problem, duration: float, dt: float, seed: int = 0) -> dict:
     """
     arm = problem.arm
     rng = np.random.default_rng(seed)
-    q = rng.uniform(arm.q_min, arm.q_max, (4000, arm.n_joints))
-    if hasattr(arm, "feasible"):
-        q = q[arm.feasible(q)]
+    q = feasible_draw(arm, rng, 4000)
     smin = np.array([np.linalg.svd(arm.jacob0(qi), compute_uv=False)[-1] for qi in q])
     q_sing = q[int(np.argmin(smin))]
     t = dt * np.arange(int(round(duration / dt)) + 1)

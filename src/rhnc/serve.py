@@ -84,7 +84,7 @@ def load_served(paths: list[str]) -> list[tuple[str, Controller]]:
 
     out, seen = [], set()
     for path in paths:
-        ctrl = Controller(load_json(path)) if str(path).endswith(".json") else load(path)
+        ctrl = Controller.from_trained(load_json(path)) if str(path).endswith(".json") else load(path)
         if ctrl.config.task.order != 2:
             raise InputError(f"{path}: a minimum-jerk controller (rhnc minjerk) reaches, it does not track a target")
         if ctrl.config.task.space != "cartesian":

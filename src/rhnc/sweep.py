@@ -5,7 +5,7 @@ A sweep file (TOML) names a base task file and the points to train: a grid
 overrides, each a dotted config field (``dynamics.horizon``, ``policy.hidden``,
 ``cost.r``, ``train.seed``, ...; ``base`` picks another task file, to compare
 robots). For every point the training's validation cost is reported against
-the Riccati reference of :func:`rhnc.train.clipped_riccati_cost`; optionally
+the reference law's cost (:meth:`rhnc.interfaces.Problem.reference_rollout`: the clipped Riccati law); optionally
 the point is tracked in closed loop (:func:`rhnc.simulate.simulate`) on
 generated motions and target CSVs, and compared with online NMPC
 (:func:`rhnc.bench.bench_task`, the ``rhnc bench --quick`` options)::
