@@ -75,7 +75,7 @@ def measure(page, name: str, ctrl, path: Path, work: Path) -> dict:
     control = {
         "states": len(x), "nonfinite_states": int(bad.sum()),
         "nonfinite_give_zero": bool(np.all(u_js[bad] == 0.0)),
-        "max_abs_diff": float(d.max()), "max_diff_over_U": float(d.max() / ctrl.u_max),
+        "max_abs_diff": float(d.max()), "max_diff_over_U": float(np.max(d / ctrl.u_max)),
         "max_rel_diff_floored": float(np.max(d / np.maximum(np.abs(u_py), 1e-3 * ctrl.u_max))),
         "max_rel_diff_elementwise": float(rel.max()), "components_rel_over_1e-12": int(np.sum(rel > 1e-12)),
         "numpy_batch_vs_single_max_rel": float(own.max()),
@@ -95,7 +95,8 @@ def measure(page, name: str, ctrl, path: Path, work: Path) -> dict:
     if arm.nc == 2:  # steps where the nearest reachable point replaces the target
         inside = arm.is_reachable
     else:  # steps where the search for it runs (outside the workspace ball)
-        inside = lambda p: np.linalg.norm(p - arm.workspace_center) <= arm.workspace_radius
+        def inside(p):
+            return np.linalg.norm(p - arm.workspace_center) <= arm.workspace_radius
     steps = len(ee) - 1
     loop = {
         "steps": steps, "max_ee_diff_m": float(np.abs(js["ee"] - ee).max()), "max_q_diff_rad": float(np.abs(js["q"] - q).max()),

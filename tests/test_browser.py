@@ -84,10 +84,12 @@ def test_closed_loop_follows_rhnc_track(page, served, controllers, name, tmp_pat
     arm = arm_for(served[1][name].config)
     c, r = arm.workspace_center, arm.workspace_radius
     if name == "planar":  # a Lissajous path that leaves the reachable set (the projection acts)
-        fn = lambda t: c + np.array([2.2 * r * np.sin(0.9 * t), 2.0 * r * np.sin(1.3 * t + 0.4)])
+        def fn(t):
+            return c + np.array([2.2 * r * np.sin(0.9 * t), 2.0 * r * np.sin(1.3 * t + 0.4)])
     else:  # inside the workspace ball, then a second out of it (the projection's search acts)
-        fn = lambda t: c + (0.8 * r if t < 9.0 else 1.6 * r) * np.array(
-            [np.cos(1.1 * t), np.sin(1.1 * t), 0.5 * np.sin(1.7 * t)])
+        def fn(t):
+            return c + (0.8 * r if t < 9.0 else 1.6 * r) * np.array(
+                    [np.cos(1.1 * t), np.sin(1.1 * t), 0.5 * np.sin(1.7 * t)])
     target, data = track_reference(controllers[name], fn, arm.nc, tmp_path)
     js = js_closed_loop(pg, name, target)
     axes = "xyz"[: arm.nc]

@@ -94,18 +94,16 @@ def test_query_strings_are_ignored_and_head_has_no_body(server):
 
 
 def test_names_are_made_unique_and_minimum_jerk_is_refused(controller_file, tmp_path):
-    from types import SimpleNamespace
-
     from rhnc.errors import InputError
     from rhnc.io import expected_shapes, save_controller
     from rhnc.serve import load_served
+    from rhnc.trained import Trained
 
     assert [n for n, _ in load_served([str(controller_file)] * 3)] == ["planar", "planar-2", "planar-3"]
     cfg = load_config(ROOT / "configs/planar_minjerk.toml")  # untrained (ones): only its task matters here
     arrays = {k: np.ones(shape) for k, shape in expected_shapes(cfg).items()}
-    trained = SimpleNamespace(config=cfg, params=arrays, scale=arrays["scale"], steps_done=0, wall_time_s=0.0,
-                              history={"val_cost": []}, reference_cost=None)
-    mj = save_controller(tmp_path / "mj.npz", trained)
+    mj = save_controller(tmp_path / "mj.npz", Trained(config=cfg, params=arrays, scale=arrays.pop("scale"),
+                                                       u_max=arrays.pop("u_max", np.ones(cfg.nc))))
     with pytest.raises(InputError, match="minimum-jerk"):
         load_served([str(mj)])
 

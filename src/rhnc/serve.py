@@ -55,7 +55,7 @@ def arm_description(arm) -> dict:
     cons = JointConstraints.of_arm(arm)
     out = {"kind": arm.name, "name": arm.name, "n_joints": arm.n_joints, "nc": arm.nc,
            "q_min": np.asarray(arm.q_min, float).tolist(), "q_max": np.asarray(arm.q_max, float).tolist(),
-           "q_home": np.asarray(arm.q_home, float).tolist(),
+           "q_home": np.asarray(arm.q_home, float).tolist(), "qd_max": _finite_or_none(arm.qd_max),
            "workspace_center": np.asarray(arm.workspace_center, float).tolist(),
            "workspace_radius": float(arm.workspace_radius),
            "constraints": {"G": cons.G.tolist(), "lo": _finite_or_none(cons.lo), "hi": _finite_or_none(cons.hi)}}

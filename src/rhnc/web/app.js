@@ -227,7 +227,7 @@ function plot(canvasEl, series, lo, hi, colors) {
 }
 
 function drawPlots() {
-  const top = Math.max(5, ...sim.history.map((h) => 1e3 * h.err)), U = sim.policy.uMax;
+  const top = Math.max(5, ...sim.history.map((h) => 1e3 * h.err)), U = Math.max(...sim.policy.uMax);
   plot($("plot-error"), [(h) => 1e3 * h.err], 0, Math.ceil(top / 5) * 5, ["#d33"]);
   plot($("plot-u"), [0, 1, 2].slice(0, sim.arm.nc).map((j) => (h) => h.u[j]), -U, U, ["#1e64c8", "#2a2", "#c80"]);
 }

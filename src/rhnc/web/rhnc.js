@@ -184,7 +184,8 @@ export class Policy {
   /** The first stage network mu_0 of a policy JSON document (rhnc export --format json). */
   constructor(doc) {
     const net = doc.networks[0];
-    this.n = doc.n; this.m = doc.m; this.uMax = doc.u_max; this.dt = doc.dt; this.clip = doc.input_clip;
+    this.n = doc.n; this.m = doc.m; this.dt = doc.dt; this.clip = doc.input_clip;
+    this.uMax = Array.isArray(doc.u_max) ? doc.u_max : new Array(doc.m).fill(doc.u_max);  // the bound U_j of each component
     this.W1 = net.W1; this.b1 = net.b1; this.W2 = net.W2; this.b2 = net.b2; this.s = net.scale;
     this.W1s = net.W1.map((row) => row.map((w, j) => w * net.scale[j]));  // the runtime's folded short path
     this.limit = this.clip / Math.max(Math.max(...net.scale.map(Math.abs)), 1e-300);
@@ -200,7 +201,7 @@ export class Policy {
       z = x.map((v, j) => clip(v * this.s[j], -this.clip, this.clip));
     }
     const h = W1.map((row, i) => Math.tanh(dot(row, z) + this.b1[i]));
-    return this.W2.map((row, k) => this.uMax * Math.tanh(dot(row, h) + this.b2[k]));
+    return this.W2.map((row, k) => this.uMax[k] * Math.tanh(dot(row, h) + this.b2[k]));
   }
 }
 
@@ -276,6 +277,7 @@ class ArmBase {
     this.qMin = d.q_min; this.qMax = d.q_max; this.qHome = d.q_home;
     this.workspaceCenter = d.workspace_center; this.workspaceRadius = d.workspace_radius;
     this.constraints = jointConstraints(d.constraints);
+    this.qdMax = (d.qd_max || new Array(d.n_joints).fill(null)).map((v) => (v === null ? Infinity : v));
   }
 }
 
@@ -507,6 +509,9 @@ export class Loop {
     const inFlight = pc.delay_steps ? this.sent.slice(pc.guard_steps).reduce(add, zeros(q.length)) : zeros(q.length);
     const [lo, hi] = constraintVelocityBounds(q, qd, inFlight, this.cons, dt, pc.servo_tau, LIMIT_MARGIN,
       pc.guard_steps ? this.sent.slice(0, pc.guard_steps) : null);
+    if (arm.qdMax.some(Number.isFinite)) {  // per-joint velocity limits: bounds on the identity rows of G
+      arm.qdMax.forEach((v, i) => { hi[i] = Math.min(hi[i], v); lo[i] = Math.min(Math.max(lo[i], -v), hi[i]); });
+    }
     const qdNull = arm.nJoints > arm.nc ? secondaryVelocity(q, this.cons, arm.qHome, pc.posture_gain, pc.limit_gain) : null;
     const qdCmd = resolvedRate(J, add(this.xdot, scale(u, this.gamma * dt)), lo, hi,
       { G: this.cons.G, damping: pc.damping, speedMax: pc.joint_speed_max, qdNull });
