@@ -204,3 +204,23 @@ def test_a_missing_chromium_fails_saying_how_to_install_it(monkeypatch):
     monkeypatch.setattr(shutil, "which", lambda name: None)
     with pytest.raises(InputError, match=r"apt-get install -y chromium"):
         browser.chromium_path()
+
+
+@pytest.mark.parametrize("robot", ["panda", "so101"])
+def test_urdf_chain_kinematics_and_nearest_reachable_point_agree(page, robot):
+    """The page's serial chain (a URDF arm) against rhnc.arms: positions, Jacobians, the searched projection."""
+    from rhnc.serve import arm_description
+
+    pg, _ = page
+    arm = arm_for(load_config(ROOT / f"configs/{robot}_track.toml"))
+    rng = np.random.default_rng(5)
+    q = rng.uniform(arm.q_min, arm.q_max, (50, arm.n_joints))
+    far = arm.workspace_center + rng.normal(size=(4, 3)) * 0.5  # most outside the reachable set
+    out = pg.evaluate("""async ([desc, qs, ps]) => {
+        const m = await import("./rhnc.js");
+        const a = m.makeArm(desc);
+        return { p: qs.map((q) => a.position(q)), J: qs.map((q) => a.jacob0(q)), goal: ps.map((p) => a.projectReachable(p)) };
+    }""", [arm_description(arm), q.tolist(), far.tolist()])
+    np.testing.assert_allclose(out["p"], arm.position(q), rtol=0, atol=1e-12)
+    np.testing.assert_allclose(out["J"], arm.jacob0(q), rtol=0, atol=1e-12)
+    np.testing.assert_allclose(out["goal"], [arm.project_reachable(p) for p in far], rtol=0, atol=1e-9)

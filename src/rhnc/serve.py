@@ -45,31 +45,41 @@ def _finite_or_none(a) -> list:
 def arm_description(arm) -> dict:
     """What the page needs to simulate and draw ``arm``: geometry, limits, constraints (``lo <= G q <= hi``).
 
-    For the iCub, the DH chain and the fixed table of feasible configurations its
-    :meth:`~rhnc.arms.icub.ICubArm.project_reachable` starts from, so the page
-    finds the same nearest reachable points.
+    ``kind`` is ``"planar"`` (link lengths), ``"icub"`` (the DH chain) or ``"chain"``
+    (a URDF's serial chain: joint origins, kinds, axes, base and tool). The arms
+    without a closed-form inverse also carry the fixed table of feasible
+    configurations their ``project_reachable`` starts from
+    (:func:`rhnc.arms.reach.joint_table`), so the page finds the same nearest
+    reachable points.
     """
+    from .arms import ICubArm, PlanarArm, UrdfArm
     from .arms.reach import joint_table
     from .resolved_rate import JointConstraints
 
     cons = JointConstraints.of_arm(arm)
-    out = {"kind": arm.name, "name": arm.name, "n_joints": arm.n_joints, "nc": arm.nc,
+    out = {"name": arm.name, "n_joints": arm.n_joints, "nc": arm.nc,
            "q_min": np.asarray(arm.q_min, float).tolist(), "q_max": np.asarray(arm.q_max, float).tolist(),
            "q_home": np.asarray(arm.q_home, float).tolist(), "qd_max": _finite_or_none(arm.qd_max),
            "workspace_center": np.asarray(arm.workspace_center, float).tolist(),
            "workspace_radius": float(arm.workspace_radius),
            "constraints": {"G": cons.G.tolist(), "lo": _finite_or_none(cons.lo), "hi": _finite_or_none(cons.hi)}}
-    if arm.name == "planar":
-        out.update(l1=arm.l1, l2=arm.l2)
-    else:
+    if isinstance(arm, PlanarArm):
+        return {**out, "kind": "planar", "l1": arm.l1, "l2": arm.l2}
+    table_q, table_p = joint_table(arm, arm._memo)  # the arm's own table, as its project_reachable uses
+    out["ik_table"] = {"q": table_q.tolist(), "p": table_p.tolist()}
+    if isinstance(arm, ICubArm):
         ch = arm.chain
-        table_q, table_p = joint_table(arm, arm._memo)  # the arm's own table, as its project_reachable uses
-        out.update(end_effector=arm.end_effector, ee_links=arm.ee_links,
-                   chain={"a": ch.a.tolist(), "d": ch.d.tolist(), "alpha": ch.alpha.tolist(),
+        return {**out, "kind": "icub", "end_effector": arm.end_effector, "ee_links": arm.ee_links,
+                "chain": {"a": ch.a.tolist(), "d": ch.d.tolist(), "alpha": ch.alpha.tolist(),
                           "offset": ch.offset.tolist(), "base": ch.base.tolist()},
-                   torso_points=np.asarray(arm.torso_points, float).tolist(),
-                   ik_table={"q": table_q.tolist(), "p": table_p.tolist()})
-    return out
+                "torso_points": np.asarray(arm.torso_points, float).tolist()}
+    if isinstance(arm, UrdfArm):
+        ch = arm.chain
+        return {**out, "kind": "chain",
+                "chain": {"origins": np.asarray(ch.origins, float).tolist(), "kinds": list(ch.kinds),
+                          "axes": np.asarray(ch.axes, float).tolist(), "base": np.asarray(ch.base, float).tolist(),
+                          "tool": np.asarray(ch.tool, float).tolist()}}
+    raise InputError(f"the page cannot draw a {type(arm).__name__}")
 
 
 def load_served(paths: list[str]) -> list[tuple[str, Controller]]:
@@ -77,7 +87,7 @@ def load_served(paths: list[str]) -> list[tuple[str, Controller]]:
 
     Names are the file stems (made URL-safe, numbered when repeated). Minimum-jerk
     controllers are refused (they reach in T stages, they do not track), and so are
-    joint-space ones (the page runs the Cartesian loop) and URDF arms (the page has no kinematics for them).
+    joint-space ones (the page runs the Cartesian loop).
     """
     from .export.json import load_json
     from .runtime import Controller, load
@@ -89,9 +99,6 @@ def load_served(paths: list[str]) -> list[tuple[str, Controller]]:
             raise InputError(f"{path}: a minimum-jerk controller (rhnc minjerk) reaches, it does not track a target")
         if ctrl.config.task.space != "cartesian":
             raise InputError(f"{path}: the page runs Cartesian tracking controllers; this one is {ctrl.config.task.space}-space")
-        if ctrl.config.task.arm not in ("planar", "icub"):
-            raise InputError(f"{path}: the page simulates the planar and the iCub arm; this controller is for a "
-                             f"{ctrl.config.task.arm} arm (track it with rhnc track)")
         base = re.sub(r"[^A-Za-z0-9_.-]", "_", Path(path).stem) or "controller"
         name, k = base, 2
         while name in seen:

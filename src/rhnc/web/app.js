@@ -84,11 +84,13 @@ function makeViews(arm) {
     const boundary = planarBoundary(arm);
     return { panes: [pane([0, 0, W, H], 0, 1, 1, -1, boundsOf([...boundary, [0, 0]], 0.02), "top view (x, y)")], boundary };
   }
-  // iCub root frame: x backwards, y to the robot's right, z up; both panes put y to the right.
-  const box = boundsOf([...arm.tableP, ...arm.torsoPoints], 0.03);
+  // Seen from behind and from above, forward up. iCub's root frame: x backwards, y to the right, z up;
+  // a URDF robot's base frame (REP 103): x forward, y to the left, z up.
+  const f = arm.xForward ? -1 : 1;
+  const box = boundsOf([...arm.tableP, ...arm.linkPoints(arm.qHome)], 0.03);
   return {
-    panes: [pane([0, 0, W / 2, H], 1, 2, 1, -1, box, "seen from behind (y, z)"),
-      pane([W / 2, 0, W / 2, H], 1, 0, 1, 1, box, "seen from above (y, x; forward is up)")],
+    panes: [pane([0, 0, W / 2, H], 1, 2, f, -1, box, "seen from behind (y, z)"),
+      pane([W / 2, 0, W / 2, H], 1, 0, f, f, box, "seen from above (y, x; forward is up)")],
     boundary: null,
   };
 }

@@ -6,7 +6,8 @@
 //   KalmanFilter,
 //   AlphaBetaFilter   rhnc.estimate
 //   PlanarArm,
-//   ICubArm           rhnc.arms.planar, rhnc.arms.dh and rhnc.arms.icub (geometry from the served arm file)
+//   ICubArm, ChainArm rhnc.arms.planar, rhnc.arms.icub (its DH chain), rhnc.arms.chain (a URDF's serial chain)
+//                     and rhnc.arms.reach (the nearest reachable point by search); geometry from the served arm file
 //   resolvedRate, constraintVelocityBounds, secondaryVelocity
 //                     rhnc.resolved_rate (damped least squares, bounds held in the null space)
 //   KinematicPlant,
@@ -336,43 +337,15 @@ export class PlanarArm extends ArmBase {
 
 const mat4mul = (A, B) => A.map((row) => [0, 1, 2, 3].map((j) => row[0] * B[0][j] + row[1] * B[1][j] + row[2] * B[2][j] + row[3] * B[3][j]));
 
-export class ICubArm extends ArmBase {
+/** Arms without a closed-form inverse: the nearest reachable point by search (rhnc.arms.reach). */
+class SearchArm extends ArmBase {
   constructor(d) {
     super(d);
-    this.chain = d.chain; this.eeLinks = d.ee_links; this.torsoPoints = d.torso_points;
-    this.tableQ = d.ik_table.q; this.tableP = d.ik_table.p;
+    this.tableQ = d.ik_table.q; this.tableP = d.ik_table.p;  // the arm's own seeded table of IK starts
     this.answers = new Map(); this.lastQ = null;
   }
 
-  frames(q, links = this.eeLinks) {
-    const { a, d, alpha, offset, base } = this.chain;
-    let T = base.map((row) => row.slice());
-    const out = [T];
-    for (let i = 0; i < links; i++) {
-      const th = q[i] + offset[i], ct = Math.cos(th), st = Math.sin(th), ca = Math.cos(alpha[i]), sa = Math.sin(alpha[i]);
-      const A = [[ct, -st * ca, st * sa, a[i] * ct], [st, ct * ca, -ct * sa, a[i] * st], [0, sa, ca, d[i]], [0, 0, 0, 1]];
-      T = mat4mul(T, A);
-      out.push(T);
-    }
-    return out;
-  }
-
-  position(q) { const T = this.frames(q).at(-1); return [T[0][3], T[1][3], T[2][3]]; }
-
-  jacob0(q) {
-    const F = this.frames(q), p = [0, 1, 2].map((r) => F.at(-1)[r][3]);
-    const J = [zeros(this.nJoints), zeros(this.nJoints), zeros(this.nJoints)];
-    for (let i = 0; i < this.eeLinks; i++) {
-      const z = [0, 1, 2].map((r) => F[i][r][2]), o = [0, 1, 2].map((r) => F[i][r][3]);
-      const w = [p[0] - o[0], p[1] - o[1], p[2] - o[2]];
-      J[0][i] = z[1] * w[2] - z[2] * w[1]; J[1][i] = z[2] * w[0] - z[0] * w[2]; J[2][i] = z[0] * w[1] - z[1] * w[0];
-    }
-    return J;
-  }
-
-  linkPoints(q) { return [...this.torsoPoints, ...this.frames(q).slice(1).map((T) => [T[0][3], T[1][3], T[2][3]])]; }
-
-  /** rhnc.arms.icub.ICubArm.ik: constrained damped Gauss-Newton from q0. */
+  /** rhnc.arms.reach.solve_ik: constrained damped Gauss-Newton from q0. */
   ik(p, q0, iterations = 200, tol = 1e-10) {
     const cons = this.constraints;
     let q = q0.map((v, i) => clip(v, this.qMin[i], this.qMax[i]));
@@ -395,7 +368,7 @@ export class ICubArm extends ArmBase {
     return q;
   }
 
-  /** rhnc.arms.icub.ICubArm.project_reachable, with the same starts (the served table) and memory. */
+  /** rhnc.arms.reach.nearest_reachable, with the same starts (the served table) and memory. */
   projectReachable(p) {
     if (norm(sub(p, this.workspaceCenter)) <= this.workspaceRadius) return p.slice();
     const key = p.join(",");
@@ -425,7 +398,96 @@ export class ICubArm extends ArmBase {
   }
 }
 
-export function makeArm(d) { return d.kind === "icub" ? new ICubArm(d) : new PlanarArm(d); }
+export class ICubArm extends SearchArm {
+  constructor(d) {
+    super(d);
+    this.chain = d.chain; this.eeLinks = d.ee_links; this.torsoPoints = d.torso_points;
+    this.xForward = false;  // iCub's root frame: x backwards, y to the right, z up
+  }
+
+  frames(q, links = this.eeLinks) {
+    const { a, d, alpha, offset, base } = this.chain;
+    let T = base.map((row) => row.slice());
+    const out = [T];
+    for (let i = 0; i < links; i++) {
+      const th = q[i] + offset[i], ct = Math.cos(th), st = Math.sin(th), ca = Math.cos(alpha[i]), sa = Math.sin(alpha[i]);
+      const A = [[ct, -st * ca, st * sa, a[i] * ct], [st, ct * ca, -ct * sa, a[i] * st], [0, sa, ca, d[i]], [0, 0, 0, 1]];
+      T = mat4mul(T, A);
+      out.push(T);
+    }
+    return out;
+  }
+
+  position(q) { const T = this.frames(q).at(-1); return [T[0][3], T[1][3], T[2][3]]; }
+
+  jacob0(q) {
+    const F = this.frames(q), p = [0, 1, 2].map((r) => F.at(-1)[r][3]);
+    const J = [zeros(this.nJoints), zeros(this.nJoints), zeros(this.nJoints)];
+    for (let i = 0; i < this.eeLinks; i++) {
+      const z = [0, 1, 2].map((r) => F[i][r][2]), o = [0, 1, 2].map((r) => F[i][r][3]);
+      const w = [p[0] - o[0], p[1] - o[1], p[2] - o[2]];
+      J[0][i] = z[1] * w[2] - z[2] * w[1]; J[1][i] = z[2] * w[0] - z[0] * w[2]; J[2][i] = z[0] * w[1] - z[1] * w[0];
+    }
+    return J;
+  }
+
+  linkPoints(q) { return [...this.torsoPoints, ...this.frames(q).slice(1).map((T) => [T[0][3], T[1][3], T[2][3]])]; }
+}
+
+/** Affine transforms as 3 rows of 4 (the last row 0 0 0 1 implied), composed as rhnc.arms.chain._compose. */
+const compose = (A, B) => A.map((row) => [0, 1, 2, 3].map((j) => row[0] * B[0][j] + row[1] * B[1][j] + row[2] * B[2][j] + (j === 3 ? row[3] : 0)));
+
+/** A URDF's serial chain (rhnc.arms.chain.SerialChain): joint origins, revolute/prismatic motions, tool. */
+export class ChainArm extends SearchArm {
+  constructor(d) {
+    super(d);
+    const c = d.chain, rows = (T) => T.slice(0, 3);
+    this.origins = c.origins.map(rows); this.kinds = c.kinds; this.axes = c.axes;
+    this.base = rows(c.base); this.tool = rows(c.tool);
+    this.xForward = true;  // REP 103 base frames: x forward, y left, z up
+  }
+
+  motion(i, qi) {
+    const [x, y, z] = this.axes[i];
+    if (this.kinds[i] === "prismatic") return [[1, 0, 0, x * qi], [0, 1, 0, y * qi], [0, 0, 1, z * qi]];
+    const c = Math.cos(qi), s = Math.sin(qi), v = 1 - c, k = [x, y, z];
+    const skew = [[0, -z, y], [z, 0, -x], [-y, x, 0]];  // R = c I + s [k]x + (1 - c) k k'
+    return [0, 1, 2].map((r) => [0, 1, 2].map((j) => (r === j ? c : 0) + skew[r][j] * s + (k[r] * k[j]) * v).concat([0]));
+  }
+
+  /** Each joint's frame (before its motion), then the tool frame. */
+  frames(q) {
+    let T = this.base;
+    const out = [];
+    for (let i = 0; i < this.kinds.length; i++) {
+      T = compose(T, this.origins[i]);
+      out.push(T);
+      T = compose(T, this.motion(i, q[i]));
+    }
+    out.push(compose(T, this.tool));
+    return out;
+  }
+
+  position(q) { const T = this.frames(q).at(-1); return [T[0][3], T[1][3], T[2][3]]; }
+
+  jacob0(q) {
+    const F = this.frames(q), p = [0, 1, 2].map((r) => F.at(-1)[r][3]);
+    const J = [zeros(this.nJoints), zeros(this.nJoints), zeros(this.nJoints)];
+    this.kinds.forEach((kind, i) => {
+      const R = F[i], o = [0, 1, 2].map((r) => R[r][3]), a = this.axes[i];
+      const w = [0, 1, 2].map((r) => R[r][0] * a[0] + R[r][1] * a[1] + R[r][2] * a[2]);
+      const d = [0, 1, 2].map((r) => p[r] - o[r]);
+      for (let r = 0; r < 3; r++) {
+        J[r][i] = kind === "prismatic" ? w[r] : w[(r + 1) % 3] * d[(r + 2) % 3] - w[(r + 2) % 3] * d[(r + 1) % 3];
+      }
+    });
+    return J;
+  }
+
+  linkPoints(q) { return [this.base.map((row) => row[3]), ...this.frames(q).map((T) => [T[0][3], T[1][3], T[2][3]])]; }
+}
+
+export function makeArm(d) { return d.kind === "icub" ? new ICubArm(d) : d.kind === "chain" ? new ChainArm(d) : new PlanarArm(d); }
 
 // ---------- plant and loop (rhnc.simulate) ----------
 
