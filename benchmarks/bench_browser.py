@@ -1,6 +1,6 @@
 """The page's JavaScript loop against the Python one, in headless Chromium: agreement, speed, screenshots.
 
-For the planar and the iCub tracking controllers, served by ``rhnc serve``'s
+For the planar, the iCub and the Panda (a URDF arm) tracking controllers, served by ``rhnc serve``'s
 server and driven through ``window.rhnc`` by Playwright:
 
 - ``rhnc.control`` against the NumPy runtime on 10,000 states (half typical,
@@ -12,7 +12,8 @@ server and driven through ``window.rhnc`` by Playwright:
   measured in this run (ratios);
 - screenshots of the page for the README (``docs/browser_planar.png``, ``docs/browser_icub.png``).
 
-    python benchmarks/bench_browser.py            # planar trained at the config's budget, the iCub bench's controller
+    python benchmarks/bench_browser.py            # planar trained at the config's budget, the iCub bench's
+                                                  # controller, the Panda trained for 300 steps
     python benchmarks/bench_browser.py --quick    # tiny training budgets
 """
 
@@ -44,7 +45,7 @@ def _controller(name: str, quick: bool, given: Path | None, work: Path) -> Path:
     if name == "icub" and not quick and (RESULTS / "icub_controller.npz").is_file():
         return RESULTS / "icub_controller.npz"
     cfg = load_config(ROOT / f"configs/{name}_track.toml")
-    if quick:
+    if quick or name == "panda":  # the URDF arm is here for the agreement, which needs no long training
         cfg = with_overrides(cfg, {"train.steps": 300 if name == "planar" else 200, "train.eval_every": 100,
                                    "train.validation": 512})
     return save_controller(work / f"{name}.npz", train(cfg))
@@ -165,6 +166,7 @@ def main() -> None:
     ap.add_argument("--quick", action="store_true", help="tiny training budgets")
     ap.add_argument("--planar", type=Path, default=None, help="use this planar controller file")
     ap.add_argument("--icub", type=Path, default=None, help="use this iCub controller file")
+    ap.add_argument("--panda", type=Path, default=None, help="use this Panda (URDF) controller file")
     args = ap.parse_args()
 
     from rhnc.browser import browser_page
@@ -172,7 +174,7 @@ def main() -> None:
 
     with tempfile.TemporaryDirectory() as tmp:
         work = Path(tmp)
-        paths = {n: _controller(n, args.quick, getattr(args, n), work) for n in ("planar", "icub")}
+        paths = {n: _controller(n, args.quick, getattr(args, n), work) for n in ("planar", "icub", "panda")}
         served = load_served([str(p) for p in paths.values()])
         names = [n for n, _ in served]
         srv = make_server(routes(served), port=0)
@@ -183,7 +185,7 @@ def main() -> None:
                 version = page.context.browser.version
                 tasks = {task: measure(page, name, ctrl, paths[task], work)
                          for task, (name, ctrl) in zip(paths, served)}
-                for task, name in zip(paths, names):
+                for task, name in zip(("planar", "icub"), names):
                     screenshot(page, name, DOCS / f"browser_{task}.png")
                 if messages:
                     raise RuntimeError(f"console errors: {messages}")
