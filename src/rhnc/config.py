@@ -58,7 +58,11 @@ def _check(section: str, obj: Any) -> None:
                 value = _checked_value(name, item, value, meta)
             object.__setattr__(obj, f.name, value)
             continue
-        object.__setattr__(obj, f.name, _checked_value(name, f.type, value, meta))
+        if f.type == "int | str" and value == "all":  # a count, or every one there is
+            continue
+        if f.type == "int | str" and not (isinstance(value, int) and not isinstance(value, bool)):
+            raise ConfigError(f"{name}: must be a whole number ({_allowed(meta)}) or 'all', got {value!r}")
+        object.__setattr__(obj, f.name, _checked_value(name, f.type.split(" ")[0], value, meta))
 
 
 def _checked_value(name: str, type_name: str, value: Any, meta: Mapping[str, Any]) -> Any:
@@ -182,6 +186,8 @@ class TrainSection:
                     doc="floating-point type of training (float64 turns on JAX's x64 mode for the whole process)")
     cg_iterations: int = _f(100, ge=1, doc="gauss_newton: conjugate-gradient iterations per step")
     lm_damping: float = _f(1.0, gt=0.0, doc="gauss_newton: initial damping, a multiple of the mean curvature")
+    devices: int | str = _f(1, ge=1, le=4096, doc="devices one training is split across (the batch and the validation "
+                            "set are divided among them; both must be multiples of the count), or 'all' JAX sees")
 
 
 @dataclass(frozen=True)
@@ -396,5 +402,5 @@ def with_overrides(cfg: TaskConfig, overrides: Mapping[str, Any]) -> TaskConfig:
             continue
         check_field(key)
         section, _, name = key.partition(".")
-        data[section][name] = value
+        data.setdefault(section, {})[name] = value  # a section the task lacks: config_from_dict says why
     return config_from_dict(data)

@@ -215,13 +215,18 @@ def _overrides(where: str, table: Mapping[str, Any], *, grid: bool) -> dict[str,
             except ConfigError as exc:
                 raise ConfigError(f"{where}.{exc}") from None
         if grid:
-            if not isinstance(value, list) or not value or not all(isinstance(v, _SCALARS) for v in value):
+            if not isinstance(value, list) or not value or not all(_is_value(v) for v in value):
                 raise ConfigError(f"{name}: must be a non-empty list of values, got {value!r}")
             if len({json.dumps(v) for v in value}) < len(value):
                 raise ConfigError(f"{name}: lists a value twice: {value!r}")
-        elif not isinstance(value, _SCALARS):
-            raise ConfigError(f"{name}: must be a single value (a number, string or boolean), got {value!r}")
+        elif not _is_value(value):
+            raise ConfigError(f"{name}: must be one value (a number, string, boolean or a list of them), got {value!r}")
     return out
+
+
+def _is_value(v: Any) -> bool:
+    """A config field's value: a scalar, or a list of scalars (``policy.hidden = [64, 64]``)."""
+    return isinstance(v, _SCALARS) or (isinstance(v, list) and all(isinstance(x, _SCALARS) for x in v))
 
 
 def _string_list(where: str, value: Any, allowed: tuple[str, ...] | None = None) -> tuple[str, ...]:

@@ -24,6 +24,7 @@ from .costs import control_cost, quadratic_form
 from .errors import InputError, TrainingError
 from .policy import PARAM_NAMES, init_params, input_scale, mlp, rollout_numpy
 from .problem import Problem, build_problem
+from .sharding import batch_splitter
 
 __all__ = ["Trained", "make_rollout", "make_optimizer", "train", "evaluate", "clipped_riccati_cost"]
 
@@ -165,6 +166,7 @@ def train(cfg: TaskConfig, *, progress: Progress | None = None, resume: "Trained
     tc = cfg.train
     if tc.dtype == "float64":
         jax.config.update("jax_enable_x64", True)
+    split = batch_splitter(tc.devices, {"batch": tc.batch, "validation": tc.validation})
     problem = build_problem(cfg)
     key = jax.random.PRNGKey(tc.seed)
     k_init, k_sample, k_val, k_scale = jax.random.split(key, 4)
@@ -186,7 +188,7 @@ def train(cfg: TaskConfig, *, progress: Progress | None = None, resume: "Trained
         opt = make_optimizer(tc, tc.steps)
 
     def loss(params, x0s):
-        return jnp.mean(batched(params, scale_j, x0s)[2])
+        return jnp.mean(batched(params, scale_j, split(x0s))[2])
 
     if resume is None:
         params = init_params(k_init, problem.horizon, problem.n, problem.m, cfg.policy.hidden, tc.dtype)

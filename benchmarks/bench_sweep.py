@@ -1,0 +1,204 @@
+"""Sweeps on Ray, and one training split across devices.
+
+1. **Sweep**: horizon (10, 25, 50) x width (16, 32) x seed (0..3) on the planar task
+   (``configs/planar_track.toml``), 24 points with small budgets, each tracked on
+   two generated motions. The same sweep runs twice on one local Ray instance of
+   2 CPUs (after a warm-up that starts both workers): with at most 1 point in
+   flight, then 2. Its figures (``sweep_fields.png``, ``sweep_tradeoff.png``) are
+   copied to ``benchmarks/results/``.
+2. **Ray's overhead per point**: a subset of the points is run again by calling
+   :func:`rhnc.sweep.run_point` directly in this process; per point, the time
+   between completions in the 1-in-flight sweep minus the direct time.
+3. **Sharded training** (``train.devices``): in a subprocess with
+   ``XLA_FLAGS=--xla_force_host_platform_device_count=2`` (the two cores as two
+   XLA devices), the planar task trained on 1 and on 2 devices at several batch
+   sizes: steady-state time per step and the largest difference of the results.
+
+Ray runs on the loopback interface (``RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER=0``: a
+one-node cluster that binds and advertises 127.0.0.1). Writes
+``benchmarks/results/sweep.json`` and ``sweep.md`` and rebuilds ``benchmarks/RESULTS.md``.
+
+    python benchmarks/bench_sweep.py            # full (about 10-15 minutes on 2 shared cores)
+    python benchmarks/bench_sweep.py --quick    # 8 points, smaller budgets
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _common import RESULTS, write_result  # noqa: E402
+
+ROOT = Path(__file__).resolve().parent.parent
+BASE = ROOT / "configs" / "planar_track.toml"
+
+SHARDED = """
+import json, sys, time
+import numpy as np
+from rhnc.config import load_config, with_overrides
+from rhnc.train import train
+import jax
+out = {"devices_available": jax.device_count(), "runs": []}
+for batch in json.loads(sys.argv[2]):
+    res = {}
+    for devices in (1, 2):
+        cfg = with_overrides(load_config(sys.argv[1]), {"train.batch": batch, "train.devices": devices,
+                             "train.steps": int(sys.argv[3]), "train.eval_every": int(sys.argv[3]) // 4})
+        tr = train(cfg)
+        h = tr.history
+        res[devices] = {"time_per_step_ms": 1e3 * (h["time_s"][-1] - h["time_s"][0]) / (h["step"][-1] - h["step"][0]),
+                        "first_chunk_s": h["time_s"][0], "val_cost": tr.val_cost, "params": tr.params}
+    diff = max(float(np.max(np.abs(res[1]["params"][k] - res[2]["params"][k]))) for k in res[1]["params"])
+    scale = max(float(np.max(np.abs(res[1]["params"][k]))) for k in res[1]["params"])
+    out["runs"].append({"batch": batch, **{f"time_per_step_ms_{d}": res[d]["time_per_step_ms"] for d in (1, 2)},
+                        **{f"first_chunk_s_{d}": res[d]["first_chunk_s"] for d in (1, 2)},
+                        "val_cost_1": res[1]["val_cost"], "val_cost_2": res[2]["val_cost"],
+                        "max_param_diff": diff, "max_param": scale})
+print(json.dumps(out))
+"""
+
+
+def sweep_file(path: Path, quick: bool) -> Path:
+    grid = ('"dynamics.horizon" = [10, 25]\n"policy.hidden" = [16, 32]\n"train.seed" = [0, 1]' if quick else
+            '"dynamics.horizon" = [10, 25, 50]\n"policy.hidden" = [16, 32]\n"train.seed" = [0, 1, 2, 3]')
+    steps = 200 if quick else 600
+    path.write_text(f"""[sweep]
+base = {json.dumps(str(BASE))}
+objective = "rms_error_m"
+[set]
+"train.steps" = {steps}
+"train.batch" = 128
+"train.validation" = 512
+"train.eval_every" = {steps // 2}
+[grid]
+{grid}
+[evaluate]
+motions = ["lissajous", "random_accel"]
+seeds = [0]
+duration = {5.0 if quick else 10.0}
+""")
+    return path
+
+
+def timed_sweep(sweep, out: Path, max_parallel: int) -> dict:
+    from rhnc.sweep import run_sweep
+
+    done = []
+    tic = time.perf_counter()
+    summary = run_sweep(sweep, out, max_parallel=max_parallel,
+                        progress=lambda p, r, b: done.append((p.index, time.perf_counter() - tic)))
+    return {"wall_time_s": time.perf_counter() - tic, "completions": done, "summary": summary}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--quick", action="store_true", help="8 points and smaller budgets")
+    ap.add_argument("--direct", type=int, default=6, help="points also run directly, for the overhead")
+    args = ap.parse_args()
+
+    os.environ.setdefault("RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER", "0")  # before Ray is imported: loopback only
+    os.environ.setdefault("RAY_GRACEFUL_SHUTDOWN_DRAIN_TIMEOUT_S", "0")
+    import ray
+
+    from rhnc.sweep import load_sweep, run_point
+
+    work = Path(tempfile.mkdtemp(prefix="rhnc-bench-sweep-"))
+    sweep = load_sweep(sweep_file(work / "sweep.toml", args.quick))
+    print(f"{len(sweep.points)} points; Ray on 127.0.0.1 with 2 CPUs")
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+    warm = load_sweep(sweep_file(work / "warm.toml", True))
+    warm = replace(warm, points=warm.points[:2])
+    timed_sweep(warm, work / "warm", 2)  # both workers started, JAX imported in each
+    runs = {}
+    for k in (1, 2):
+        runs[k] = timed_sweep(sweep, work / f"out{k}", k)
+        print(f"{k} in flight: {runs[k]['wall_time_s']:.1f} s ({runs[k]['summary']['ok']} ok)")
+    ray.shutdown()
+
+    # Ray's overhead: per point, time between completions (1 in flight) against the same call made directly.
+    gaps = np.diff([0.0] + [t for _, t in runs[1]["completions"]])
+    order = [i for i, _ in runs[1]["completions"]]
+    latency = dict(zip(order, gaps))
+    rows1 = {r["point"]: r for r in runs[1]["summary"]["rows"]}
+    direct = []
+    for p in sweep.points[: args.direct]:
+        tic = time.perf_counter()
+        r = run_point(p.config, sweep.evaluation)
+        direct.append({"point": p.index, "direct_s": time.perf_counter() - tic, "in_ray_s": float(latency[p.index]),
+                       "task_body_s": float(rows1[p.index]["point_time_s"]), "direct_train_s": r["train_time_s"],
+                       "same_val_cost": bool(np.isclose(r["figures"]["val_cost"], rows1[p.index]["val_cost"], rtol=1e-5))})
+        print(f"  point {p.index}: direct {direct[-1]['direct_s']:.2f} s, in Ray {direct[-1]['in_ray_s']:.2f} s")
+    overhead = np.array([d["in_ray_s"] - d["direct_s"] for d in direct])
+
+    for name in ("sweep_fields.png", "sweep_tradeoff.png"):
+        shutil.copyfile(work / "out2" / name, RESULTS / name)
+    rows = runs[2]["summary"]["rows"]
+
+    steps = 200 if args.quick else 1000
+    batches = [256, 1024] if args.quick else [256, 1024, 4096]
+    env = {**os.environ, "XLA_FLAGS": "--xla_force_host_platform_device_count=2"}
+    proc = subprocess.run([sys.executable, "-c", SHARDED, str(BASE), json.dumps(batches), str(steps)], env=env,
+                          capture_output=True, text=True, check=True)
+    sharded = json.loads(proc.stdout.strip().splitlines()[-1])
+
+    data = {
+        "points": len(sweep.points), "quick": args.quick,
+        "wall_time_s": {str(k): runs[k]["wall_time_s"] for k in runs},
+        "speedup_2_over_1": runs[1]["wall_time_s"] / runs[2]["wall_time_s"],
+        "overhead_per_point_s": {"median": float(np.median(overhead)), "min": float(overhead.min()),
+                                 "max": float(overhead.max()), "points": direct},
+        "rows": rows, "pareto_points": runs[2]["summary"]["pareto_points"], "sharded": sharded,
+    }
+    md = markdown(data, sweep)
+    write_result("sweep", data, md)
+    shutil.rmtree(work, ignore_errors=True)
+    print(md)
+
+
+def markdown(d: dict, sweep) -> str:
+    w1, w2 = d["wall_time_s"]["1"], d["wall_time_s"]["2"]
+    o = d["overhead_per_point_s"]
+    mean_direct = np.mean([p["direct_s"] for p in o["points"]])
+    lines = [
+        "## Sweeps (issue 15)", "",
+        f"`benchmarks/bench_sweep.py`: {d['points']} points (horizon x width x seed on the planar task, small "
+        "budgets, each tracked on two generated motions) on one local Ray instance of 2 CPUs, on this machine's 2 "
+        "cores **shared with six other agents' work** (their load varies during the run, so the ratios below are "
+        "indicative):", "",
+        "| points in flight | wall time | per point | speed-up |", "|---|---|---|---|",
+        f"| 1 | {w1:.1f} s | {w1 / d['points']:.2f} s | 1 |",
+        f"| 2 | {w2:.1f} s | {w2 / d['points']:.2f} s | {w1 / w2:.2f}x |", "",
+        f"Ray's overhead per point (time between completions with 1 in flight, minus the same `run_point` called "
+        f"directly in one process, {len(o['points'])} points): median {o['median']:.2f} s (range {o['min']:.2f} to "
+        f"{o['max']:.2f} s) against {mean_direct:.2f} s of work per point; the direct runs reproduce the sweep's "
+        f"validation costs: {all(p['same_val_cost'] for p in o['points'])}.", "",
+        "![each figure against each varied field](results/sweep_fields.png)", "",
+        "![tracking error against effort, Pareto front marked](results/sweep_tradeoff.png)", "",
+    ]
+    s = d["sharded"]
+    lines += [
+        f"**One training on several devices** (`train.devices`): the planar task on 1 and 2 XLA host devices "
+        f"(`--xla_force_host_platform_device_count=2`: the two cores as two devices), steady-state time per step:", "",
+        "| batch | 1 device | 2 devices | speed-up | largest parameter difference | validation cost 1 / 2 devices |",
+        "|---|---|---|---|---|---|",
+    ]
+    for r in s["runs"]:
+        lines.append(f"| {r['batch']} | {r['time_per_step_ms_1']:.2f} ms | {r['time_per_step_ms_2']:.2f} ms | "
+                     f"{r['time_per_step_ms_1'] / r['time_per_step_ms_2']:.2f}x | {r['max_param_diff']:.1e} "
+                     f"(largest parameter {r['max_param']:.2g}) | {r['val_cost_1']:.6g} / {r['val_cost_2']:.6g} |")
+    return "\n".join(lines) + "\n"
+
+
+if __name__ == "__main__":
+    main()
