@@ -19,7 +19,7 @@ from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
 RESULTS = HERE / "results"
-ORDER = ["foundation", "minjerk", "icub", "nmpc", "scaling", "deploy", "faults"]
+ORDER = ["foundation", "minjerk", "icub", "nmpc", "scaling", "deploy", "faults", "sweep"]
 
 
 def machine() -> dict:
@@ -33,7 +33,7 @@ def machine() -> dict:
     except OSError:
         pass
     pkgs = {}
-    for name in ("rhnc", "jax", "jaxlib", "optax", "numpy", "casadi", "mujoco", "onnx", "onnxruntime"):
+    for name in ("rhnc", "jax", "jaxlib", "optax", "numpy", "casadi", "mujoco", "onnx", "onnxruntime", "ray"):
         try:
             pkgs[name] = version(name)
         except PackageNotFoundError:

@@ -669,9 +669,10 @@ def _plot(sweep: Sweep, rows: list[dict], front: list[int], out: Path) -> list[P
     ok = [r for r in rows if r["status"] == "ok"]
     shown = [f for f in ("val_gap", "rms_error_m", "effort", "joint_limit_violations", *NMPC_FIGURES, "train_time_s")
              if any(isinstance(r.get(f), (int, float)) and math.isfinite(r[f]) for r in ok)]
+    varied = [k for k in sweep.varied if len({json.dumps(r[k], default=str) for r in ok}) > 1]
     paths = []
-    if sweep.varied:
-        paths.append(plot_sweep_fields(ok, list(sweep.varied), shown, out / "sweep_fields.png"))
+    if varied:
+        paths.append(plot_sweep_fields(ok, varied, shown, out / "sweep_fields.png"))
     if sweep.evaluation.tracking:
         labels = {p.index: p.label(sweep.varied) for p in sweep.points}
         paths.append(plot_tradeoff(ok, front, labels, out / "sweep_tradeoff.png"))
