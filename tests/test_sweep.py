@@ -57,9 +57,10 @@ def write_sweep(path: Path, grid: dict, points: list[dict] = (), set_: dict | No
 
 def test_grid_and_points_expand(tmp_path):
     path = write_sweep(tmp_path / "s.toml", {"dynamics.horizon": [5, 8], "train.seed": [0, 1, 2]},
-                       points=[{"cost.r": 0.05}, {"policy.hidden": 0}])
+                       points=[{"cost.r": 0.05}, {"policy.hidden": 0}, {"policy.hidden": [8, 4]}])
     sweep = load_sweep(path)
-    assert len(sweep.points) == 8
+    assert len(sweep.points) == 9
+    assert sweep.points[8].config.policy.layers == (8, 4)  # a list value: two hidden layers
     grid = [(p.config.dynamics.horizon, p.config.train.seed) for p in sweep.points[:6]]
     assert grid == [(5, 0), (5, 1), (5, 2), (8, 0), (8, 1), (8, 2)]
     assert all(p.config.policy.hidden == 8 and p.config.train.steps == 40 for p in sweep.points[:7])
@@ -67,7 +68,7 @@ def test_grid_and_points_expand(tmp_path):
     bad = sweep.points[7]
     assert bad.config is None and "policy.hidden" in bad.error
     assert set(sweep.varied) == {"dynamics.horizon", "train.seed", "cost.r", "policy.hidden"}
-    assert len({p.key for p in sweep.points}) == 8
+    assert len({p.key for p in sweep.points}) == 9
 
 
 def test_repeated_point_refused(tmp_path):

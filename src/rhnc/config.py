@@ -21,7 +21,8 @@ from .errors import ConfigError
 __all__ = [
     "TaskSection", "DynamicsSection", "CostSection", "BoundsSection", "SamplingSection", "JointSection",
     "PolicySection", "TrainSection", "PlantSection", "EstimatorSection", "TrackSection", "FaultsSection",
-    "TaskConfig", "load_config", "config_from_dict", "config_to_dict", "check_field", "with_overrides",
+    "TaskConfig", "load_config", "config_from_dict", "config_to_dict", "check_field", "read_toml",
+    "with_overrides",
 ]
 
 
@@ -336,6 +337,18 @@ def _check_joint(cfg: TaskConfig) -> None:
                           f"value for all, got {len(u_max)}")
 
 
+def read_toml(path: Path, what: str) -> dict[str, Any]:
+    """The tables of a TOML file; a missing, unreadable or malformed file raises ConfigError naming it as ``what``."""
+    try:
+        return tomllib.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise ConfigError(f"{path}: no such {what} file") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"{path}: cannot read {what} ({exc})") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{path}: not valid TOML ({exc})") from None
+
+
 def load_config(path: str | Path) -> TaskConfig:
     """Read and validate a task TOML file.
 
@@ -354,14 +367,7 @@ def load_config(path: str | Path) -> TaskConfig:
         If the file cannot be read or parsed, or any field is wrong.
     """
     path = Path(path)
-    try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise ConfigError(f"{path}: no such config file") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ConfigError(f"{path}: cannot read config ({exc})") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{path}: not valid TOML ({exc})") from None
+    data = read_toml(path, "config")
     try:
         return config_from_dict(data)
     except ConfigError as exc:

@@ -62,7 +62,6 @@ import os
 import socket
 import tempfile
 import time
-import tomllib
 import traceback
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
@@ -70,7 +69,7 @@ from typing import Any, Callable, Mapping
 
 import numpy as np
 
-from .config import TaskConfig, _check, _f, check_field, config_to_dict, load_config, with_overrides
+from .config import TaskConfig, _check, _f, check_field, config_to_dict, load_config, read_toml, with_overrides
 from .errors import ConfigError, InputError, RhncError
 from .outputs import write_json
 from .targets import MOTIONS, load_target_csv, resample, target_trajectory
@@ -295,14 +294,7 @@ def load_sweep(path: str | Path) -> Sweep:
         Naming ``path`` and the first malformed field; nothing has run.
     """
     path = Path(path)
-    try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise ConfigError(f"{path}: no such sweep file") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ConfigError(f"{path}: cannot read the sweep file ({exc})") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{path}: not valid TOML ({exc})") from None
+    data = read_toml(path, "sweep")
     try:
         return _parse(data, path)
     except ConfigError as exc:
