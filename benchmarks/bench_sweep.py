@@ -131,6 +131,8 @@ def main() -> None:
     order = [i for i, _ in runs[1]["completions"]]
     latency = dict(zip(order, gaps))
     rows1 = {r["point"]: r for r in runs[1]["summary"]["rows"]}
+    ray_own = np.array([latency[i] - float(rows1[i]["point_time_s"]) for i in order])
+    run_point(warm.points[0].config, sweep.evaluation)  # JAX started and compiled once in this process too
     direct = []
     for p in sweep.points[: args.direct]:
         tic = time.perf_counter()
@@ -145,7 +147,7 @@ def main() -> None:
         shutil.copyfile(work / "out2" / name, RESULTS / name)
     rows = runs[2]["summary"]["rows"]
 
-    steps = 200 if args.quick else 1000
+    steps = 200 if args.quick else 400
     batches = [256, 1024] if args.quick else [256, 1024, 4096]
     env = {**os.environ, "XLA_FLAGS": "--xla_force_host_platform_device_count=2"}
     proc = subprocess.run([sys.executable, "-c", SHARDED, str(BASE), json.dumps(batches), str(steps)], env=env,
@@ -158,6 +160,9 @@ def main() -> None:
         "speedup_2_over_1": runs[1]["wall_time_s"] / runs[2]["wall_time_s"],
         "overhead_per_point_s": {"median": float(np.median(overhead)), "min": float(overhead.min()),
                                  "max": float(overhead.max()), "points": direct},
+        "ray_own_overhead_s": {"median": float(np.median(ray_own)), "min": float(ray_own.min()),
+                               "max": float(ray_own.max())},
+        "task_body_s_median": float(np.median([float(r["point_time_s"]) for r in rows1.values()])),
         "rows": rows, "pareto_points": runs[2]["summary"]["pareto_points"], "sharded": sharded,
     }
     md = markdown(data, sweep)
@@ -168,7 +173,7 @@ def main() -> None:
 
 def markdown(d: dict, sweep) -> str:
     w1, w2 = d["wall_time_s"]["1"], d["wall_time_s"]["2"]
-    o = d["overhead_per_point_s"]
+    o, r = d["overhead_per_point_s"], d["ray_own_overhead_s"]
     mean_direct = np.mean([p["direct_s"] for p in o["points"]])
     lines = [
         "## Sweeps (issue 15)", "",
@@ -179,10 +184,14 @@ def markdown(d: dict, sweep) -> str:
         "| points in flight | wall time | per point | speed-up |", "|---|---|---|---|",
         f"| 1 | {w1:.1f} s | {w1 / d['points']:.2f} s | 1 |",
         f"| 2 | {w2:.1f} s | {w2 / d['points']:.2f} s | {w1 / w2:.2f}x |", "",
-        f"Ray's overhead per point (time between completions with 1 in flight, minus the same `run_point` called "
-        f"directly in one process, {len(o['points'])} points): median {o['median']:.2f} s (range {o['min']:.2f} to "
-        f"{o['max']:.2f} s) against {mean_direct:.2f} s of work per point; the direct runs reproduce the sweep's "
-        f"validation costs: {all(p['same_val_cost'] for p in o['points'])}.", "",
+        f"Ray's overhead per point, 1 in flight: the time between completions minus the task's own time (training, "
+        f"evaluation, writing the controller) is {1e3 * r['median']:.0f} ms median (range {1e3 * r['min']:.0f} to "
+        f"{1e3 * r['max']:.0f} ms, all {d['points']} points) against a task of {d['task_body_s_median']:.1f} s; the "
+        f"same `run_point` called directly in one process (after a warm-up, {len(o['points'])} points, measured "
+        f"after the sweeps) took {mean_direct:.2f} s on average, the time between completions minus it is "
+        f"{o['median']:.2f} s median ({o['min']:.2f} to {o['max']:.2f} s: the other agents' load drifts between "
+        f"the two measurements). The direct runs reproduce the sweep's validation costs: "
+        f"{all(p['same_val_cost'] for p in o['points'])}.", "",
         "![each figure against each varied field](results/sweep_fields.png)", "",
         "![tracking error against effort, Pareto front marked](results/sweep_tradeoff.png)", "",
     ]

@@ -448,6 +448,15 @@ def run_point(cfg: TaskConfig, evaluation: Evaluation, targets: Mapping[str, tup
                 "point_time_s": time.perf_counter() - tic, "worker": worker}
 
 
+def _point_task(cfg: TaskConfig, evaluation: Evaluation, targets: Mapping[str, tuple]) -> dict:
+    """:func:`run_point` as a Ray task: each point starts as in a fresh process (a float64 point turns on
+    JAX's x64 mode for the whole worker, which would change the float32 points it runs next)."""
+    import jax
+
+    jax.config.update("jax_enable_x64", False)
+    return run_point(cfg, evaluation, targets)
+
+
 # ---- the driver ----
 
 def pareto_front(error: np.ndarray, effort: np.ndarray) -> np.ndarray:
@@ -524,6 +533,18 @@ def _stored(out: Path, point: Point) -> dict | None:
     return result
 
 
+def _check_reachable(address: str) -> None:
+    """Refuse at once a ``host:port`` where nothing listens (Ray itself would retry for minutes)."""
+    host, sep, port = address.rpartition(":")
+    if "://" in address or not sep or not port.isdigit():  # 'auto', or a client address: left to Ray
+        return
+    try:
+        socket.create_connection((host, int(port)), timeout=5).close()
+    except OSError as exc:
+        raise InputError(f"--address {address}: no Ray cluster answers there ({exc.strerror or exc}); start one "
+                         "with 'ray start --head', or leave --address out to run Ray on this machine") from None
+
+
 def _connect(address: str | None):
     """Ray, initialised here (locally, or on the cluster at ``address``) unless it already is; and whether we did."""
     import logging
@@ -534,6 +555,8 @@ def _connect(address: str | None):
         raise InputError("rhnc sweep needs Ray: pip install 'rhnc[sweep]'") from None
     if ray.is_initialized():
         return ray, False
+    if address is not None:
+        _check_reachable(address)
     import rhnc
 
     # The workers import the driver's rhnc, shipped with the job: a cluster need not have it installed.
@@ -581,7 +604,6 @@ def run_sweep(sweep: Sweep, out: str | Path, *, address: str | None = None, max_
     out = Path(out)
     if (out / "points").is_dir() and any((out / "points").iterdir()) and not resume:
         raise InputError(f"{out}: holds results of a sweep; add --resume to continue it, or choose another directory")
-    out.mkdir(parents=True, exist_ok=True)
     tic = time.perf_counter()
     results: dict[int, dict] = {}
     for p in sweep.points:
@@ -591,6 +613,8 @@ def run_sweep(sweep: Sweep, out: str | Path, *, address: str | None = None, max_
             results[p.index] = {**stored, "resumed": True}
     resumed = sum(1 for r in results.values() if r.get("resumed"))
     todo = [p for p in sweep.points if p.index not in results]
+    ray, started = _connect(address) if todo else (None, False)  # first: a wrong address leaves nothing behind
+    out.mkdir(parents=True, exist_ok=True)
     best: dict | None = None
 
     def better(row: dict) -> bool:
@@ -613,9 +637,8 @@ def run_sweep(sweep: Sweep, out: str | Path, *, address: str | None = None, max_
             finish(p, results[p.index], write=False)
     _write_tables(sweep, out, results, {})
     if todo:
-        ray, started = _connect(address)
         res = sweep.resources
-        task = ray.remote(max_retries=res.max_retries, retry_exceptions=False)(run_point)
+        task = ray.remote(max_retries=res.max_retries, retry_exceptions=False)(_point_task)
         pending: dict = {}
         queue = list(todo)
         try:
