@@ -234,7 +234,7 @@ def test_tiny_sweep_matches_single_trainings(cluster, tmp_path):
 def test_failing_point_and_killed_worker(cluster, tmp_path):
     """A point with an invalid override fails alone; a point whose worker is killed is rerun by Ray."""
     path = write_sweep(tmp_path / "s.toml", {"dynamics.horizon": [5, 6, 7]}, points=[{"policy.hidden": 0}],
-                       set_={"train.steps": 400})
+                       set_={"train.steps": 100})
     out = tmp_path / "out"
     proc = sweep_cli(cluster, path, out, popen=True)
     victim = None
@@ -257,7 +257,7 @@ def test_failing_point_and_killed_worker(cluster, tmp_path):
 
 
 def test_resume_after_interruption(cluster, tmp_path):
-    path = write_sweep(tmp_path / "s.toml", {"dynamics.horizon": [5, 6, 7, 8]}, set_={"train.steps": 100})
+    path = write_sweep(tmp_path / "s.toml", {"dynamics.horizon": [5, 6, 7, 8]})
     out = tmp_path / "out"
     proc = sweep_cli(cluster, path, out, "--max-parallel", "1", popen=True)
     deadline = time.monotonic() + 300

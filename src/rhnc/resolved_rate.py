@@ -53,15 +53,19 @@ class JointConstraints:
 
     @classmethod
     def of_arm(cls, arm) -> "JointConstraints":
-        """The joint limits of ``arm`` and its coupled constraints ``arm.coupled_constraints`` if it has any."""
+        """The joint limits of ``arm`` and its coupled constraints ``arm.coupled_constraints`` (if not ``None``)."""
         n = arm.n_joints
         G, lo, hi = [np.eye(n)], [np.asarray(arm.q_min, float)], [np.asarray(arm.q_max, float)]
-        coupled = getattr(arm, "coupled_constraints", None)
+        coupled = arm.coupled_constraints
         if coupled is not None:
             G.append(coupled[0])
             lo.append(coupled[1])
             hi.append(coupled[2])
         return cls(np.concatenate(G), np.concatenate(lo), np.concatenate(hi))
+
+    def contains(self, q: np.ndarray, tol: float = 1e-9) -> np.ndarray:
+        """Whether each ``q`` ``(..., n)`` satisfies every row within ``tol``."""
+        return np.all(self.violation(q) <= tol, axis=-1)
 
     def violation(self, q: np.ndarray) -> np.ndarray:
         """How far ``G q`` lies outside the bounds, per row (0 inside), for ``q`` ``(..., n)``."""

@@ -43,7 +43,7 @@ from .errors import InputError
 from .estimate import make_estimator
 from .resolved_rate import JointConstraints, constraint_velocity_bounds, resolved_rate, secondary_velocity
 
-__all__ = ["KinematicPlant", "ClosedLoop", "Loop", "make_plant", "simulate", "stage_rollout", "tracking_metrics"]
+__all__ = ["KinematicPlant", "ClosedLoop", "Loop", "make_plant", "simulate", "tracking_metrics"]
 
 LIMIT_MARGIN = np.radians(1.0)  # the command keeps this far from the joint limits
 
@@ -218,6 +218,11 @@ class Loop:
         in_flight = np.sum(sent[pc.guard_steps:], axis=0) if pc.delay_steps else np.zeros(len(q))
         lo, hi = constraint_velocity_bounds(q, qd, in_flight, self.cons, dt, pc.servo_tau, LIMIT_MARGIN,
                                             guard=np.array(sent[:pc.guard_steps]) if pc.guard_steps else None)
+        qd_max = self.arm.qd_max
+        if np.isfinite(qd_max).any():  # per-joint velocity limits (a URDF's): bounds on the identity rows of G
+            n = len(q)
+            hi[:n] = np.minimum(hi[:n], qd_max)
+            lo[:n] = np.minimum(np.maximum(lo[:n], -qd_max), hi[:n])
         qd_null = (secondary_velocity(q, self.cons, self.arm.q_home, posture_gain=pc.posture_gain,
                                       limit_gain=pc.limit_gain) if self.arm.n_joints > self.arm.nc else None)
         qd_cmd = resolved_rate(J, self.xdot + self.gamma * dt * u, lo, hi, G=self.cons.G, damping=pc.damping,
@@ -279,20 +284,3 @@ def simulate(controller, arm, cfg: TaskConfig, target: np.ndarray, *, plant=None
             loop.act()
     return ClosedLoop(t=t0 + t, target=truth, target_measured=meas, target_estimate=est, ee=ee, q=qs, qd=qds, u=us,
                       step_time_s=times, joint_limit_violations=loop.plant.violations, dt=dt)
-
-
-def stage_rollout(controller, problem, x0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """All ``T`` stage networks applied in turn from ``x0`` ``(n,)`` or ``(N, n)``.
-
-    Returns
-    -------
-    xs : ndarray
-        States ``(..., T+1, n)``.
-    us : ndarray
-        Commands ``(..., T, m)``, ``u_t = mu_t(x_t)`` (the finite-horizon use of the networks).
-    """
-    xs, us = [np.asarray(x0, dtype=float)], []
-    for t in range(problem.horizon):
-        us.append(controller.control(xs[-1], stage=t))
-        xs.append(problem.step(xs[-1], us[-1]))
-    return np.stack(xs, axis=-2), np.stack(us, axis=-2)

@@ -5,7 +5,7 @@ A sweep file (TOML) names a base task file and the points to train: a grid
 overrides, each a dotted config field (``dynamics.horizon``, ``policy.hidden``,
 ``cost.r``, ``train.seed``, ...; ``base`` picks another task file, to compare
 robots). For every point the training's validation cost is reported against
-the Riccati reference of :func:`rhnc.train.clipped_riccati_cost`; optionally
+the reference law's cost (:meth:`rhnc.interfaces.Problem.reference_rollout`: the clipped Riccati law); optionally
 the point is tracked in closed loop (:func:`rhnc.simulate.simulate`) on
 generated motions and target CSVs, and compared with online NMPC
 (:func:`rhnc.bench.bench_task`, the ``rhnc bench --quick`` options)::
@@ -186,13 +186,15 @@ def _value(point: Point, key: str) -> Any:
 
 
 def _flatten(table: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
-    """Nested TOML tables as dotted keys (``[grid] policy.hidden = ...`` and ``"policy.hidden" = ...`` alike)."""
+    """Nested TOML tables as dotted keys (``[grid] policy.hidden = ...`` and ``"policy.hidden" = ...`` alike);
+    below ``section.field`` a table is a value (``"arm.locked" = { torso_pitch = 0.0 }``)."""
     out: dict[str, Any] = {}
     for key, value in table.items():
-        if isinstance(value, dict):
-            out.update(_flatten(value, f"{prefix}{key}."))
+        name = f"{prefix}{key}"
+        if isinstance(value, dict) and "." not in name:
+            out.update(_flatten(value, f"{name}."))
         else:
-            out[f"{prefix}{key}"] = value
+            out[name] = value
     return out
 
 
@@ -224,8 +226,9 @@ def _overrides(where: str, table: Mapping[str, Any], *, grid: bool) -> dict[str,
 
 
 def _is_value(v: Any) -> bool:
-    """A config field's value: a scalar, or a list of scalars (``policy.hidden = [64, 64]``)."""
-    return isinstance(v, _SCALARS) or (isinstance(v, list) and all(isinstance(x, _SCALARS) for x in v))
+    """A config field's value: a scalar, a list of scalars (``policy.hidden = [64, 64]``) or a table of them."""
+    return (isinstance(v, _SCALARS) or (isinstance(v, list) and all(isinstance(x, _SCALARS) for x in v))
+            or (isinstance(v, dict) and all(isinstance(x, _SCALARS) for x in v.values())))
 
 
 def _string_list(where: str, value: Any, allowed: tuple[str, ...] | None = None) -> tuple[str, ...]:
@@ -339,6 +342,9 @@ def _parse(data: Mapping[str, Any], path: Path) -> Sweep:
             except ConfigError as exc:
                 raise ConfigError(f"{'sweep' if base_name == head['base'] else where}.base: {exc}") from None
         fields_only = {k: v for k, v in overrides.items() if k != "base"}
+        urdf = fields_only.get("arm.urdf")
+        if isinstance(urdf, str) and not urdf.startswith("example-robot-data:"):
+            fields_only["arm.urdf"] = str((here / urdf).resolve())  # relative to the sweep file, as in a task file
         try:
             cfg, error = with_overrides(bases[str(base_path)], fields_only), None
             key = _point_key(cfg, evaluation)
@@ -686,8 +692,10 @@ def _plot(sweep: Sweep, rows: list[dict], front: list[int], out: Path) -> list[P
              if any(isinstance(r.get(f), (int, float)) and math.isfinite(r[f]) for r in ok)]
     varied = [k for k in sweep.varied if len({json.dumps(r[k], default=str) for r in ok}) > 1]
     paths = []
-    if varied:
-        paths.append(plot_sweep_fields(ok, varied, shown, out / "sweep_fields.png"))
+    if varied:  # lists and tables of values are drawn as categories, by their text
+        shown_rows = [{**r, **{k: r[k] if isinstance(r[k], (int, float, str)) else str(r[k]) for k in varied}}
+                      for r in ok]
+        paths.append(plot_sweep_fields(shown_rows, varied, shown, out / "sweep_fields.png"))
     if sweep.evaluation.tracking:
         labels = {p.index: p.label(sweep.varied) for p in sweep.points}
         paths.append(plot_tradeoff(ok, front, labels, out / "sweep_tradeoff.png"))
