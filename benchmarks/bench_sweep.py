@@ -1,14 +1,15 @@
 """Sweeps on Ray, and one training split across devices.
 
 1. **Sweep**: horizon (10, 25, 50) x width (16, 32) x seed (0..3) on the planar task
-   (``configs/planar_track.toml``), 24 points with small budgets, each tracked on
-   two generated motions. The same sweep runs twice on one local Ray instance of
+   (``configs/planar_track.toml``), 24 points with small budgets (300 steps, batch
+   128), each tracked on two generated motions of 5 s. The same sweep runs twice on one local Ray instance of
    2 CPUs (after a warm-up that starts both workers): with at most 1 point in
    flight, then 2. Its figures (``sweep_fields.png``, ``sweep_tradeoff.png``) are
    copied to ``benchmarks/results/``.
-2. **Ray's overhead per point**: a subset of the points is run again by calling
-   :func:`rhnc.sweep.run_point` directly in this process; per point, the time
-   between completions in the 1-in-flight sweep minus the direct time.
+2. **Ray's overhead per point**: in the 1-in-flight sweep, the time between
+   completions minus the task's own time; and, for a few points run again by
+   calling :func:`rhnc.sweep.run_point` directly in this process (after a warm-up),
+   the time between completions minus the direct time.
 3. **Sharded training** (``train.devices``): in a subprocess with
    ``XLA_FLAGS=--xla_force_host_platform_device_count=2`` (the two cores as two
    XLA devices), the planar task trained on 1 and on 2 devices at several batch
@@ -18,7 +19,7 @@ Ray runs on the loopback interface (``RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER=0``: a
 one-node cluster that binds and advertises 127.0.0.1). Writes
 ``benchmarks/results/sweep.json`` and ``sweep.md`` and rebuilds ``benchmarks/RESULTS.md``.
 
-    python benchmarks/bench_sweep.py            # full (about 10-15 minutes on 2 shared cores)
+    python benchmarks/bench_sweep.py            # full (about 20-30 minutes on 2 shared cores)
     python benchmarks/bench_sweep.py --quick    # 8 points, smaller budgets
 """
 
@@ -72,7 +73,7 @@ print(json.dumps(out))
 def sweep_file(path: Path, quick: bool) -> Path:
     grid = ('"dynamics.horizon" = [10, 25]\n"policy.hidden" = [16, 32]\n"train.seed" = [0, 1]' if quick else
             '"dynamics.horizon" = [10, 25, 50]\n"policy.hidden" = [16, 32]\n"train.seed" = [0, 1, 2, 3]')
-    steps = 200 if quick else 600
+    steps = 200 if quick else 300
     path.write_text(f"""[sweep]
 base = {json.dumps(str(BASE))}
 objective = "rms_error_m"
@@ -86,7 +87,7 @@ objective = "rms_error_m"
 [evaluate]
 motions = ["lissajous", "random_accel"]
 seeds = [0]
-duration = {5.0 if quick else 10.0}
+duration = 5.0
 """)
     return path
 
@@ -104,7 +105,7 @@ def timed_sweep(sweep, out: Path, max_parallel: int) -> dict:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--quick", action="store_true", help="8 points and smaller budgets")
-    ap.add_argument("--direct", type=int, default=6, help="points also run directly, for the overhead")
+    ap.add_argument("--direct", type=int, default=4, help="points also run directly, for the overhead")
     args = ap.parse_args()
 
     os.environ.setdefault("RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER", "0")  # before Ray is imported: loopback only
@@ -147,7 +148,7 @@ def main() -> None:
         shutil.copyfile(work / "out2" / name, RESULTS / name)
     rows = runs[2]["summary"]["rows"]
 
-    steps = 200 if args.quick else 400
+    steps = 200 if args.quick else 300
     batches = [256, 1024] if args.quick else [256, 1024, 4096]
     env = {**os.environ, "XLA_FLAGS": "--xla_force_host_platform_device_count=2"}
     proc = subprocess.run([sys.executable, "-c", SHARDED, str(BASE), json.dumps(batches), str(steps)], env=env,

@@ -34,7 +34,10 @@ try:
     odd = None
 except ConfigError as exc:
     odd = str(exc)
-print(json.dumps({"devices": jax.device_count(), "odd": odd,
+# Gauss-Newton (the minimum-jerk task) splits its residuals the same way
+mj = with_overrides(load_config(sys.argv[3]), {**json.loads(sys.argv[2]), "train.steps": 6, "train.eval_every": 3})
+gn = [train(with_overrides(mj, {"train.devices": d})).val_cost for d in (1, 2)]
+print(json.dumps({"devices": jax.device_count(), "odd": odd, "gauss_newton": gn,
                   "val_cost": {str(d): r.val_cost for d, r in runs.items()},
                   "params": {str(d): {k: np.asarray(v).tolist() for k, v in r.params.items()} for d, r in runs.items()}}))
 """
@@ -44,7 +47,7 @@ def test_two_devices_match_one():
     env = {**os.environ, "XLA_FLAGS": "--xla_force_host_platform_device_count=2",
            "PYTHONPATH": os.pathsep.join([str(ROOT / "src"), os.environ.get("PYTHONPATH", "")])}
     proc = subprocess.run([sys.executable, "-c", TWO_DEVICES, str(ROOT / "configs" / "planar_track.toml"),
-                           json.dumps(TINY)], env=env, capture_output=True, text=True, timeout=600)
+                           json.dumps(TINY), str(ROOT / "configs" / "planar_minjerk.toml")], env=env, capture_output=True, text=True, timeout=600)
     assert proc.returncode == 0, proc.stderr
     out = json.loads(proc.stdout.strip().splitlines()[-1])
     assert out["devices"] == 2
@@ -55,6 +58,8 @@ def test_two_devices_match_one():
             # float32 training: the devices' partial sums add up in another order, nothing more
             np.testing.assert_allclose(np.array(out["params"][d][k]), np.array(v), rtol=0, atol=1e-5, err_msg=k)
     assert "train.batch" in out["odd"] and "multiple" in out["odd"]
+    # its conjugate gradients and damping updates amplify the summation order's rounding; half a batch would be % off
+    assert out["gauss_newton"][1] == pytest.approx(out["gauss_newton"][0], rel=1e-4)
 
 
 def test_more_devices_than_there_are_refused(planar_cfg):

@@ -65,8 +65,9 @@ def make_optimizer(tc: TrainSection, total_steps: int):
     return optax.chain(optax.scale_by_schedule(lambda k: -alpha0 * c / (c + k)), optax.trace(decay=tc.momentum))
 
 
-def _batch_residuals(problem: Problem, rollout, scale):
-    """Residuals of a batch ``(N, n)`` whose sum of squares is the mean cost (:meth:`Problem.rollout_residuals`)."""
+def _batch_residuals(problem: Problem, rollout, scale, split):
+    """Residuals of a batch ``(N, n)`` (laid across devices by ``split``) whose sum of squares is the mean cost
+    (:meth:`Problem.rollout_residuals`)."""
     import jax
 
     def one(params, x0):
@@ -74,7 +75,7 @@ def _batch_residuals(problem: Problem, rollout, scale):
         return problem.rollout_residuals(xs, us).astype(x0.dtype)
 
     def batch(params, x0s):
-        return jax.vmap(one, (None, 0))(params, x0s).ravel() / np.sqrt(x0s.shape[0])
+        return jax.vmap(one, (None, 0))(params, split(x0s)).ravel() / np.sqrt(x0s.shape[0])
 
     return batch
 
@@ -154,7 +155,7 @@ def train(cfg: TaskConfig, *, problem: Problem | None = None, progress: Progress
             raise InputError("train.optimizer: 'gauss_newton' needs a sum-of-squares cost (this problem offers "
                              "no residuals)")
 
-        opt = GaussNewton(_batch_residuals(problem, rollout, scale_j), cg_iterations=tc.cg_iterations,
+        opt = GaussNewton(_batch_residuals(problem, rollout, scale_j, split), cg_iterations=tc.cg_iterations,
                           damping=tc.lm_damping)
         k_probe = jax.random.fold_in(key, 7)
     else:
