@@ -176,8 +176,7 @@ def cluster():
 
 
 def sweep_cli(cluster: Cluster, path: Path, out: Path, *extra: str, popen: bool = False):
-    cmd = [sys.executable, "-m", "rhnc.cli", "sweep", str(path), "-o", str(out), "--address", cluster.address,
-           "--quiet", *extra]
+    cmd = [sys.executable, "-m", "rhnc.cli", "sweep", str(path), "-o", str(out), "--address", cluster.address, *extra]
     if popen:
         return subprocess.Popen(cmd, env=cluster.env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     return subprocess.run(cmd, env=cluster.env, capture_output=True, text=True, timeout=900)
@@ -201,9 +200,9 @@ print(json.dumps({"val_cost": trained.val_cost, "reference_cost": trained.refere
 def test_tiny_sweep_matches_single_trainings(cluster, tmp_path):
     path = write_sweep(tmp_path / "s.toml", {"dynamics.horizon": [5, 8], "train.seed": [0, 1]})
     out = tmp_path / "out"
-    r = sweep_cli(cluster, path, out)
+    r = sweep_cli(cluster, path, out)  # with the progress bar
     assert r.returncode == 0, r.stderr
-    assert "4 points ok, 0 failed" in r.stdout
+    assert "4 points ok, 0 failed" in r.stdout and "4/4" in r.stderr and "best rms_error_m" in r.stderr
     rows = read_rows(out)
     assert [(row["dynamics.horizon"], row["train.seed"], row["status"]) for row in rows] == [
         ("5", "0", "ok"), ("5", "1", "ok"), ("8", "0", "ok"), ("8", "1", "ok")]
@@ -236,7 +235,7 @@ def test_failing_point_and_killed_worker(cluster, tmp_path):
     path = write_sweep(tmp_path / "s.toml", {"dynamics.horizon": [5, 6, 7]}, points=[{"policy.hidden": 0}],
                        set_={"train.steps": 100})
     out = tmp_path / "out"
-    proc = sweep_cli(cluster, path, out, popen=True)
+    proc = sweep_cli(cluster, path, out, "--quiet", popen=True)
     victim = None
     deadline = time.monotonic() + 300
     while victim is None and proc.poll() is None and time.monotonic() < deadline:
@@ -259,7 +258,7 @@ def test_failing_point_and_killed_worker(cluster, tmp_path):
 def test_resume_after_interruption(cluster, tmp_path):
     path = write_sweep(tmp_path / "s.toml", {"dynamics.horizon": [5, 6, 7, 8]})
     out = tmp_path / "out"
-    proc = sweep_cli(cluster, path, out, "--max-parallel", "1", popen=True)
+    proc = sweep_cli(cluster, path, out, "--max-parallel", "1", "--quiet", popen=True)
     deadline = time.monotonic() + 300
     while not list(out.glob("points/*/result.json")) and time.monotonic() < deadline and proc.poll() is None:
         time.sleep(0.05)
@@ -270,9 +269,9 @@ def test_resume_after_interruption(cluster, tmp_path):
     assert 1 <= len(done) < 4
     assert [row["status"] for row in read_rows(out)].count("ok") == len(done)
 
-    again = sweep_cli(cluster, path, out)
+    again = sweep_cli(cluster, path, out, "--quiet")
     assert again.returncode == 2 and "--resume" in again.stderr  # a directory with results is not overwritten
-    again = sweep_cli(cluster, path, out, "--resume")
+    again = sweep_cli(cluster, path, out, "--resume", "--quiet")
     assert again.returncode == 0, again.stderr
     assert f"4 points ok, 0 failed, {len(done)} resumed" in again.stdout
     assert {k: (out / "points" / k / "result.json").stat().st_mtime_ns for k in done} == done  # not rerun

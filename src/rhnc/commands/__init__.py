@@ -31,13 +31,18 @@ positive_float = _number(float, 0.0, strict=True)
 nonneg_float = _number(float, 0.0, strict=False)
 
 
-def progress_bar(total: int, desc: str):
-    """A tqdm bar on stderr and the training callback that advances it."""
+def new_bar(total: int, desc: str, unit: str):
+    """A tqdm progress bar on stderr."""
     try:
         from tqdm import tqdm
     except ImportError as exc:  # the cli extra is missing
         raise InputError("the progress bar needs tqdm: pip install 'rhnc[cli]'") from exc
-    bar = tqdm(total=total, desc=desc, unit="step", dynamic_ncols=True)
+    return tqdm(total=total, desc=desc, unit=unit, dynamic_ncols=True)
+
+
+def progress_bar(total: int, desc: str):
+    """A tqdm bar on stderr and the training callback that advances it."""
+    bar = new_bar(total, desc, "step")
 
     def update(step: int, total_: int, train_cost: float, val_cost: float) -> None:
         bar.n = step

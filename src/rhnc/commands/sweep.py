@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from . import positive_int
+from . import new_bar, positive_int
 
 HELP = "train and compare many controllers (a grid and/or a list of config overrides), each point a Ray task"
 
@@ -26,17 +26,10 @@ def register(sub) -> None:
 
 
 def run(args) -> int:
-    from ..errors import InputError
     from ..sweep import load_sweep, run_sweep
 
     sweep = load_sweep(args.sweep)
-    bar = None
-    if not args.quiet:
-        try:
-            from tqdm import tqdm
-        except ImportError as exc:  # the cli extra is missing
-            raise InputError("the progress bar needs tqdm: pip install 'rhnc[cli]' (or pass --quiet)") from exc
-        bar = tqdm(total=len(sweep.points), desc=f"sweep {sweep.path.stem}", unit="point", dynamic_ncols=True)
+    bar = None if args.quiet else new_bar(len(sweep.points), f"sweep {sweep.path.stem}", "point")
 
     failed = [0]
 
