@@ -21,7 +21,8 @@ from .errors import ConfigError
 __all__ = [
     "TaskSection", "DynamicsSection", "CostSection", "BoundsSection", "SamplingSection", "JointSection",
     "PolicySection", "TrainSection", "PlantSection", "EstimatorSection", "TrackSection", "FaultsSection", "ArmSection",
-    "TaskConfig", "load_config", "config_from_dict", "config_to_dict", "check_field", "with_overrides",
+    "TaskConfig", "load_config", "config_from_dict", "config_to_dict", "check_field", "read_toml",
+    "with_overrides",
 ]
 
 
@@ -64,7 +65,11 @@ def _check(section: str, obj: Any) -> None:
                 value = _checked_value(name, item, value, meta)
             object.__setattr__(obj, f.name, value)
             continue
-        object.__setattr__(obj, f.name, _checked_value(name, f.type, value, meta))
+        if f.type == "int | str" and value == "all":  # a count, or every one there is
+            continue
+        if f.type == "int | str" and not (isinstance(value, int) and not isinstance(value, bool)):
+            raise ConfigError(f"{name}: must be a whole number ({_allowed(meta)}) or 'all', got {value!r}")
+        object.__setattr__(obj, f.name, _checked_value(name, f.type.split(" ")[0], value, meta))
 
 
 def _checked_value(name: str, type_name: str, value: Any, meta: Mapping[str, Any]) -> Any:
@@ -203,6 +208,8 @@ class TrainSection:
                     doc="floating-point type of training (float64 turns on JAX's x64 mode for the whole process)")
     cg_iterations: int = _f(100, ge=1, doc="gauss_newton: conjugate-gradient iterations per step")
     lm_damping: float = _f(1.0, gt=0.0, doc="gauss_newton: initial damping, a multiple of the mean curvature")
+    devices: int | str = _f(1, ge=1, le=4096, doc="devices one training is split across (the batch and the validation "
+                            "set are divided among them; both must be multiples of the count), or 'all' JAX sees")
 
 
 @dataclass(frozen=True)
@@ -384,6 +391,18 @@ def _check_joint(cfg: TaskConfig) -> None:
             raise ConfigError(f"joint.u_max: every bound of a list must be > 0, got {list(u_max)}")
 
 
+def read_toml(path: Path, what: str) -> dict[str, Any]:
+    """The tables of a TOML file; a missing, unreadable or malformed file raises ConfigError naming it as ``what``."""
+    try:
+        return tomllib.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise ConfigError(f"{path}: no such {what} file") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"{path}: cannot read {what} ({exc})") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{path}: not valid TOML ({exc})") from None
+
+
 def load_config(path: str | Path) -> TaskConfig:
     """Read and validate a task TOML file.
 
@@ -402,14 +421,7 @@ def load_config(path: str | Path) -> TaskConfig:
         If the file cannot be read or parsed, or any field is wrong.
     """
     path = Path(path)
-    try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise ConfigError(f"{path}: no such config file") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ConfigError(f"{path}: cannot read config ({exc})") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{path}: not valid TOML ({exc})") from None
+    data = read_toml(path, "config")
     urdf = data.get("arm", {}).get("urdf") if isinstance(data.get("arm"), dict) else None
     if isinstance(urdf, str) and not urdf.startswith("example-robot-data:") and not Path(urdf).is_absolute():
         data["arm"]["urdf"] = str((path.parent / urdf).resolve())  # a URDF next to the config file
@@ -453,5 +465,5 @@ def with_overrides(cfg: TaskConfig, overrides: Mapping[str, Any]) -> TaskConfig:
             continue
         check_field(key)
         section, _, name = key.partition(".")
-        data[section][name] = value
+        data.setdefault(section, {})[name] = value  # a section the task lacks: config_from_dict says why
     return config_from_dict(data)

@@ -28,6 +28,7 @@ from .interfaces import Problem
 from .policy import init_params, input_map, input_scale, network, param_names
 from .problem import build_problem
 from .rollout import scan_rollout
+from .sharding import batch_splitter
 from .trained import Trained, empty_history
 
 __all__ = ["Trained", "make_rollout", "make_optimizer", "check_resume", "train"]
@@ -65,8 +66,9 @@ def make_optimizer(tc: TrainSection, total_steps: int):
     return optax.chain(optax.scale_by_schedule(lambda k: -alpha0 * c / (c + k)), optax.trace(decay=tc.momentum))
 
 
-def _batch_residuals(problem: Problem, rollout, scale):
-    """Residuals of a batch ``(N, n)`` whose sum of squares is the mean cost (:meth:`Problem.rollout_residuals`)."""
+def _batch_residuals(problem: Problem, rollout, scale, split):
+    """Residuals of a batch ``(N, n)`` (laid across devices by ``split``) whose sum of squares is the mean cost
+    (:meth:`Problem.rollout_residuals`)."""
     import jax
 
     def one(params, x0):
@@ -74,7 +76,7 @@ def _batch_residuals(problem: Problem, rollout, scale):
         return problem.rollout_residuals(xs, us).astype(x0.dtype)
 
     def batch(params, x0s):
-        return jax.vmap(one, (None, 0))(params, x0s).ravel() / np.sqrt(x0s.shape[0])
+        return jax.vmap(one, (None, 0))(params, split(x0s)).ravel() / np.sqrt(x0s.shape[0])
 
     return batch
 
@@ -137,6 +139,7 @@ def train(cfg: TaskConfig, *, problem: Problem | None = None, progress: Progress
     tc = cfg.train
     if tc.dtype == "float64":
         jax.config.update("jax_enable_x64", True)
+    split = batch_splitter(tc.devices, {"batch": tc.batch, "validation": tc.validation})
     problem = build_problem(cfg) if problem is None else problem
     T, n, m = problem.horizon, problem.n, problem.m
     u_max = np.broadcast_to(np.asarray(problem.u_max, dtype=float), (m,)).copy()
@@ -159,14 +162,14 @@ def train(cfg: TaskConfig, *, problem: Problem | None = None, progress: Progress
             raise InputError("train.optimizer: 'gauss_newton' needs a sum-of-squares cost (this problem offers "
                              "no residuals)")
 
-        opt = GaussNewton(_batch_residuals(problem, rollout, scale_j), cg_iterations=tc.cg_iterations,
+        opt = GaussNewton(_batch_residuals(problem, rollout, scale_j, split), cg_iterations=tc.cg_iterations,
                           damping=tc.lm_damping)
         k_probe = jax.random.fold_in(key, 7)
     else:
         opt = make_optimizer(tc, tc.steps)
 
     def loss(params, x0s):
-        return jnp.mean(batched(params, scale_j, x0s)[2])
+        return jnp.mean(batched(params, scale_j, split(x0s))[2])
 
     if resume is None:
         params = init_params(k_init, T, scale.shape[-1], m, cfg.policy.hidden, tc.dtype)
