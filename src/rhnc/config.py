@@ -24,7 +24,8 @@ __all__ = [
     "TaskSection", "DynamicsSection", "CostSection", "BoundsSection", "SamplingSection", "JointSection",
     "PolicySection", "TrainSection", "PlantSection", "EstimatorSection", "TrackSection", "FaultsSection", "ArmSection",
     "TaskConfig", "ProblemConfig", "RunConfig", "PROBLEM_SECTIONS", "TRAINING_SECTIONS", "RUN_SECTIONS",
-    "DISCRETISATIONS", "OPTIMIZERS", "PLANT_MODELS", "load_config", "read_toml", "config_from_dict", "config_to_dict", "check_field", "with_overrides",
+    "DISCRETISATIONS", "OPTIMIZERS", "PLANT_MODELS", "load_config", "config_from_dict", "config_to_dict",
+    "check_field", "read_toml", "with_overrides",
 ]
 
 
@@ -74,7 +75,11 @@ def _check(section: str, obj: Any) -> None:
                 value = _checked_value(name, item, value, meta)
             object.__setattr__(obj, f.name, value)
             continue
-        object.__setattr__(obj, f.name, _checked_value(name, str(f.type), value, meta))
+        if f.type == "int | str" and value == "all":  # a count, or every one there is
+            continue
+        if f.type == "int | str" and not (isinstance(value, int) and not isinstance(value, bool)):
+            raise ConfigError(f"{name}: must be a whole number ({_allowed(meta)}) or 'all', got {value!r}")
+        object.__setattr__(obj, f.name, _checked_value(name, str(f.type).split(" ")[0], value, meta))
 
 
 def _checked_value(name: str, type_name: str, value: Any, meta: Mapping[str, Any]) -> Any:
@@ -169,8 +174,8 @@ class SamplingSection:
 class JointSection:
     """Joint-space tasks (``task.space = "joint"``): command bound, network input and cost (see :mod:`rhnc.joint`)."""
 
-    u_max: float | tuple = _f(2.0, gt=0.0, le=100.0, doc="bound U_j on each joint velocity command [rad/s]: one "
-                              "value for every joint or a list with one per joint")
+    u_max: float | tuple = _f(0.0, ge=0.0, le=100.0, doc="bound U_j on each joint velocity command [rad/s]: one "
+                              "value for every joint or a list with one per joint; 0: the arm's speed limits qd_max within plant.joint_speed_max")
     features: str = _f("trig", choices=("trig", "state"),
                        doc="network input: the state and the cos and sin of the joint angles (trig), or the state only")
     q_e: float = _f(1000.0, ge=0.0, le=1e9, doc="stage weight on the Cartesian error ||e_{t+1}||^2 [1/m^2]")
@@ -213,6 +218,8 @@ class TrainSection:
                     doc="floating-point type of training (float64 turns on JAX's x64 mode for the whole process)")
     cg_iterations: int = _f(100, ge=1, doc="gauss_newton: conjugate-gradient iterations per step")
     lm_damping: float = _f(1.0, gt=0.0, doc="gauss_newton: initial damping, a multiple of the mean curvature")
+    devices: int | str = _f(1, ge=1, le=4096, doc="devices one training is split across (the batch and the validation "
+                            "set are divided among them; both must be multiples of the count), or 'all' JAX sees")
 
 
 @dataclass(frozen=True)
@@ -428,20 +435,22 @@ def _check_joint(cfg: TaskConfig) -> None:
                           "task.space = 'joint' (the joint-limit guard covers the plant's delay)")
     count = _JOINT_COUNT.get(cfg.task.arm)
     u_max = cfg.joint.u_max
-    if isinstance(u_max, tuple) and count is not None and len(u_max) != count:
-        raise ConfigError(f"joint.u_max: needs one bound per joint ({count} for the {cfg.task.arm} arm) or one "
-                          f"value for all, got {len(u_max)}")
+    if isinstance(u_max, tuple):
+        if count is not None and len(u_max) != count:
+            raise ConfigError(f"joint.u_max: needs one bound per joint ({count} for the {cfg.task.arm} arm) or one "
+                              f"value for all, got {len(u_max)}")
+        if min(u_max) <= 0:
+            raise ConfigError(f"joint.u_max: every bound of a list must be > 0, got {list(u_max)}")
 
 
-def read_toml(path: Path, kind: str, reading: str) -> dict[str, Any]:
-    """The parsed TOML file ``path``; a :class:`ConfigError` naming it if it is missing ("no such ``kind``"),
-    unreadable ("cannot read ``reading``") or not TOML."""
+def read_toml(path: Path, what: str) -> dict[str, Any]:
+    """The tables of a TOML file; a missing, unreadable or malformed file raises ConfigError naming it as ``what``."""
     try:
         return tomllib.loads(path.read_text(encoding="utf-8"))
     except FileNotFoundError:
-        raise ConfigError(f"{path}: no such {kind}") from None
+        raise ConfigError(f"{path}: no such {what} file") from None
     except (OSError, UnicodeDecodeError) as exc:
-        raise ConfigError(f"{path}: cannot read {reading} ({exc})") from None
+        raise ConfigError(f"{path}: cannot read {what} ({exc})") from None
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{path}: not valid TOML ({exc})") from None
 
@@ -464,7 +473,7 @@ def load_config(path: str | Path) -> TaskConfig:
         If the file cannot be read or parsed, or any field is wrong.
     """
     path = Path(path)
-    data = read_toml(path, "config file", "config")
+    data = read_toml(path, "config")
     urdf = data.get("arm", {}).get("urdf") if isinstance(data.get("arm"), dict) else None
     if isinstance(urdf, str) and not urdf.startswith("example-robot-data:") and not Path(urdf).is_absolute():
         data["arm"]["urdf"] = str((path.parent / urdf).resolve())  # a URDF next to the config file
@@ -508,5 +517,5 @@ def with_overrides(cfg: TaskConfig, overrides: Mapping[str, Any]) -> TaskConfig:
             continue
         check_field(key)
         section, _, name = key.partition(".")
-        data[section][name] = value
+        data.setdefault(section, {})[name] = value  # a section the task lacks: config_from_dict says why
     return config_from_dict(data)

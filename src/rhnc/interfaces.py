@@ -139,6 +139,9 @@ class Problem(Protocol):
         Number of stages ``T`` and their length [s].
     u_max
         Bound on the commands, ``|u_j| <= u_max_j``: a float (every component) or an ``(m,)`` array.
+    input_angles
+        Leading state entries that are angles: the networks also see their cos and sin
+        (:func:`rhnc.policy.input_map`); 0 for none.
     """
 
     @property
@@ -156,6 +159,8 @@ class Problem(Protocol):
     @property
     def u_max(self) -> Any: ...
 
+    @property
+    def input_angles(self) -> int: ...
 
     def step(self, x: Any, u: Any) -> Any:
         """``x_{t+1}`` from ``x_t`` ``(..., n)`` and ``u_t`` ``(..., m)`` (NumPy or JAX, batched over leading axes)."""

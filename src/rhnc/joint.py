@@ -48,7 +48,7 @@ from .config import SamplingSection, TaskConfig
 from .errors import ConfigError
 from .interfaces import Arm
 
-__all__ = ["REFERENCE_GAIN", "JointProblem", "barrier_rows", "build_joint_problem"]
+__all__ = ["REFERENCE_GAIN", "JointProblem", "barrier_rows", "build_joint_problem", "joint_dimensions"]
 
 REFERENCE_GAIN = 10.0  # [1/s]: the reference law closes the Cartesian error with this rate (5 steps at 50 Hz)
 
@@ -132,7 +132,7 @@ class JointProblem:
         return self.nq
 
     @property
-    def n_angles(self) -> int:
+    def input_angles(self) -> int:
         """Leading state entries whose cos and sin the networks also see (0 without trig features)."""
         return self.nq if self.features == "trig" else 0
 
@@ -240,18 +240,25 @@ class JointProblem:
         return self.state(q, qd, e, w)
 
     def pinv_command(self, x, gain: float, damping: float = 0.01):
-        """A simple law: ``clip(J(q)^# (gain e + w), -U, U)`` (damped least squares), ``x (..., n)`` -> ``(..., nq)``.
+        """A simple law: ``J(q)^# (gain e + w)`` (damped least squares), clipped per joint to ``+-U`` and so
+        that the next joint angles stay inside the barrier's margin; ``x (..., n)`` -> ``(..., nq)``.
 
         The reference the trained networks must beat, and the law whose rollouts set the input scaling.
         """
         xp = array_namespace(x)
-        q, _, e, w = self.split(x)
+        q, qd, e, w = self.split(x)
         J = self.arm.jacob0(q)
         v = (gain * e + w)[..., None]
         JJt = J @ xp.swapaxes(J, -1, -2) + damping**2 * xp.eye(self.nc).reshape((1,) * (J.ndim - 2) + (self.nc, self.nc))
         u = (xp.swapaxes(J, -1, -2) @ xp.linalg.solve(JJt, v))[..., 0]
+        # q' = z + (dt - tau a) u with z where the servo's lag carries the joints on its own
+        gain_u = self.dt - self.tau * self.lag
+        z = q + self.tau * self.lag * qd if self.tau > 0 else q
+        margin = self.d_lim[:self.nq]
+        hi = (_lead(self.arm.q_max - margin, z) - z) / gain_u
+        lo = xp.minimum((_lead(self.arm.q_min + margin, z) - z) / gain_u, hi)
         U = _lead(self.u_max, u)
-        return xp.clip(u, -U, U)
+        return xp.clip(xp.clip(u, lo, hi), -U, U)
 
     def rollout_law(self, law, x0):
         """Closed loop of a time-invariant ``law(x) -> u`` from ``x0`` ``(..., n)``: states ``(..., T+1, n)``, commands ``(..., T, m)``."""
@@ -271,6 +278,12 @@ class JointProblem:
         return self.reference_rollout(x0)[0]
 
 
+def joint_dimensions(n_joints: int, cfg: TaskConfig) -> tuple[int, int]:
+    """State and command dimensions ``(n, m)`` of a joint-space task with ``n_joints`` joints."""
+    nc = cfg.nc
+    return (2 if cfg.plant.servo_tau > 0 else 1) * n_joints + 2 * nc, n_joints
+
+
 def build_joint_problem(cfg: TaskConfig, arm: Arm | None = None) -> JointProblem:
     """The :class:`JointProblem` of a joint-space task config (``arm`` defaults to the config's arm)."""
     from .arms import arm_for
@@ -281,7 +294,8 @@ def build_joint_problem(cfg: TaskConfig, arm: Arm | None = None) -> JointProblem
     j = cfg.joint
     u_max = np.asarray(j.u_max, float)
     if u_max.ndim == 0:
-        u_max = np.full(arm.n_joints, float(u_max))
+        u_max = (np.minimum(np.asarray(arm.qd_max, float), cfg.plant.joint_speed_max) if u_max == 0
+                 else np.full(arm.n_joints, float(u_max)))
     if u_max.shape != (arm.n_joints,):
         raise ConfigError(f"joint.u_max: needs one bound per joint ({arm.n_joints}) or one value, got {len(u_max)}")
     A, b, d = barrier_rows(arm, j.limit_margin)

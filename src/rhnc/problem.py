@@ -123,6 +123,11 @@ class Problem:
     def m(self) -> int:
         return self.nc
 
+    @property
+    def input_angles(self) -> int:
+        """No state entry is an angle: the networks see the error state only."""
+        return 0
+
     def step(self, x, u):
         """One step of the error dynamics, ``A x - B u`` (batched over leading axes)."""
         return x @ self.A.T - u @ self.B.T
@@ -219,11 +224,20 @@ class Problem:
 
 
 def dimensions(cfg: TaskConfig) -> tuple[int, int]:
-    """State and command dimensions ``(n, m)`` of the problem a config describes."""
+    """State and command dimensions ``(n, m)`` of the problem a config describes (without building it)."""
     if cfg.task.space == "joint":
-        p = problem_for(cfg)
-        return p.n, p.m
+        from .arms import arm_for
+        from .joint import joint_dimensions
+
+        return joint_dimensions(arm_for(cfg).n_joints, cfg)
     return (cfg.task.order + cfg.dynamics.delay_steps) * cfg.nc, cfg.nc
+
+
+def input_angles(cfg: TaskConfig) -> int:
+    """Leading state entries whose cos and sin the networks also see (:func:`rhnc.policy.input_map`)."""
+    if cfg.task.space == "joint" and cfg.joint.features == "trig":
+        return dimensions(cfg)[1]  # the joint angles, one per joint command
+    return 0
 
 
 def problem_for(cfg: TaskConfig, arm: Arm | None = None) -> ProblemInterface:

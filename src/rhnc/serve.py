@@ -17,12 +17,15 @@ import threading
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from importlib.resources import files
 from pathlib import Path
+from typing import TYPE_CHECKING
 from urllib.parse import urlsplit
 
 import numpy as np
 
 from .errors import InputError
-from .runtime import Controller
+
+if TYPE_CHECKING:
+    from .runtime import Controller
 
 __all__ = ["WEB_FILES", "Server", "arm_description", "load_served", "make_server", "routes"]
 
@@ -42,37 +45,50 @@ def _finite_or_none(a) -> list:
 def arm_description(arm) -> dict:
     """What the page needs to simulate and draw ``arm``: geometry, limits, constraints (``lo <= G q <= hi``).
 
-    For the iCub, the DH chain and the fixed table of feasible configurations its
-    :meth:`~rhnc.arms.icub.ICubArm.project_reachable` starts from, so the page
-    finds the same nearest reachable points.
+    ``kind`` is ``"planar"`` (link lengths), ``"icub"`` (the DH chain) or ``"chain"``
+    (a URDF's serial chain: joint origins, kinds, axes, base and tool). The arms
+    without a closed-form inverse also carry the fixed table of feasible
+    configurations their ``project_reachable`` starts from
+    (:func:`rhnc.arms.reach.joint_table`), so the page finds the same nearest
+    reachable points.
     """
+    from .arms import ICubArm, PlanarArm, UrdfArm
+    from .arms.reach import joint_table
     from .resolved_rate import JointConstraints
 
     cons = JointConstraints.of_arm(arm)
-    out = {"kind": arm.name, "name": arm.name, "n_joints": arm.n_joints, "nc": arm.nc,
+    out = {"name": arm.name, "n_joints": arm.n_joints, "nc": arm.nc,
            "q_min": np.asarray(arm.q_min, float).tolist(), "q_max": np.asarray(arm.q_max, float).tolist(),
-           "q_home": np.asarray(arm.q_home, float).tolist(),
+           "q_home": np.asarray(arm.q_home, float).tolist(), "qd_max": _finite_or_none(arm.qd_max),
            "workspace_center": np.asarray(arm.workspace_center, float).tolist(),
            "workspace_radius": float(arm.workspace_radius),
            "constraints": {"G": cons.G.tolist(), "lo": _finite_or_none(cons.lo), "hi": _finite_or_none(cons.hi)}}
-    if arm.name == "planar":
-        out.update(l1=arm.l1, l2=arm.l2)
-    else:
+    if isinstance(arm, PlanarArm):
+        return {**out, "kind": "planar", "l1": arm.l1, "l2": arm.l2}
+    table_q, table_p = joint_table(arm, arm._memo)  # the arm's own table, as its project_reachable uses
+    out["ik_table"] = {"q": table_q.tolist(), "p": table_p.tolist()}
+    if isinstance(arm, ICubArm):
         ch = arm.chain
-        table_q, table_p = arm._table()
-        out.update(end_effector=arm.end_effector, ee_links=arm.ee_links,
-                   chain={"a": ch.a.tolist(), "d": ch.d.tolist(), "alpha": ch.alpha.tolist(),
+        return {**out, "kind": "icub", "end_effector": arm.end_effector, "ee_links": arm.ee_links,
+                "chain": {"a": ch.a.tolist(), "d": ch.d.tolist(), "alpha": ch.alpha.tolist(),
                           "offset": ch.offset.tolist(), "base": ch.base.tolist()},
-                   torso_points=np.asarray(arm.torso_points, float).tolist(),
-                   ik_table={"q": table_q.tolist(), "p": table_p.tolist()})
-    return out
+                "torso_points": np.asarray(arm.torso_points, float).tolist()}
+    if isinstance(arm, UrdfArm):
+        sc = arm.chain
+        return {**out, "kind": "chain",
+                "chain": {"origins": np.asarray(sc.origins, np.float64).tolist(), "kinds": list(sc.kinds),
+                          "axes": np.asarray(sc.axes, np.float64).tolist(),
+                          "base": np.asarray(sc.base, np.float64).tolist(),
+                          "tool": np.asarray(sc.tool, np.float64).tolist()}}
+    raise InputError(f"the page cannot draw a {type(arm).__name__}")
 
 
 def load_served(paths: list[str]) -> list[tuple[str, Controller]]:
     """``(name, controller)`` for each controller file (``.npz`` from rhnc train, or a JSON export).
 
     Names are the file stems (made URL-safe, numbered when repeated). Minimum-jerk
-    controllers are refused: they reach in T stages, they do not track.
+    controllers are refused (they reach in T stages, they do not track), and so are
+    joint-space ones (the page runs the Cartesian loop).
     """
     from .export.json import load_json
     from .runtime import load
@@ -82,6 +98,8 @@ def load_served(paths: list[str]) -> list[tuple[str, Controller]]:
         ctrl = Controller.from_trained(load_json(path)) if str(path).endswith(".json") else load(path)
         if ctrl.config.task.order != 2:
             raise InputError(f"{path}: a minimum-jerk controller (rhnc minjerk) reaches, it does not track a target")
+        if ctrl.config.task.space != "cartesian":
+            raise InputError(f"{path}: the page runs Cartesian tracking controllers; this one is {ctrl.config.task.space}-space")
         base = re.sub(r"[^A-Za-z0-9_.-]", "_", Path(path).stem) or "controller"
         name, k = base, 2
         while name in seen:
@@ -118,8 +136,8 @@ class Server(ThreadingHTTPServer):
 
     @property
     def url(self) -> str:
-        host, port = self.server_address[:2]
-        return f"http://{host!s}:{port}/"
+        host, port = str(self.server_address[0]), self.server_address[1]
+        return f"http://{host}:{port}/"
 
     def serve_in_thread(self) -> threading.Thread:
         """Serve from a daemon thread (tests); stop with ``shutdown()``."""

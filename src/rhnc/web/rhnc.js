@@ -6,7 +6,8 @@
 //   KalmanFilter,
 //   AlphaBetaFilter   rhnc.estimate
 //   PlanarArm,
-//   ICubArm           rhnc.arms.planar, rhnc.arms.dh and rhnc.arms.icub (geometry from the served arm file)
+//   ICubArm, ChainArm rhnc.arms.planar, rhnc.arms.icub (its DH chain), rhnc.arms.chain (a URDF's serial chain)
+//                     and rhnc.arms.reach (the nearest reachable point by search); geometry from the served arm file
 //   resolvedRate, constraintVelocityBounds, secondaryVelocity
 //                     rhnc.resolved_rate (damped least squares, bounds held in the null space)
 //   KinematicPlant,
@@ -42,12 +43,15 @@ export function svd(A) {
   const r = A.length, c = r ? A[0].length : 0;
   const W = Array.from({ length: c }, (_, j) => A.map((row) => row[j]));  // columns of A
   const V = Array.from({ length: c }, (_, j) => { const e = zeros(c); e[j] = 1; return e; });  // columns of V
+  // A column below eps |A| is in the null space already (far under the rank tolerance): rotating it
+  // against another only stirs rounding noise, and might never meet the relative test.
+  const negligible = (EPS * EPS) * W.reduce((acc, w) => acc + dot(w, w), 0);
   for (let sweep = 0; sweep < 80; sweep++) {
     let rotated = false;
     for (let p = 0; p < c - 1; p++) {
       for (let q = p + 1; q < c; q++) {
         const alpha = dot(W[p], W[p]), beta = dot(W[q], W[q]), gamma = dot(W[p], W[q]);
-        if (gamma === 0 || Math.abs(gamma) <= EPS * Math.sqrt(alpha * beta)) continue;
+        if (gamma === 0 || Math.abs(gamma) <= EPS * Math.sqrt(alpha * beta) || Math.min(alpha, beta) <= negligible) continue;
         rotated = true;
         const zeta = (beta - alpha) / (2 * gamma);
         const t = (zeta >= 0 ? 1 : -1) / (Math.abs(zeta) + Math.sqrt(1 + zeta * zeta));
@@ -182,8 +186,7 @@ export class Policy {
   constructor(doc) {
     const net = doc.networks[0];
     this.n = doc.n; this.m = doc.m; this.dt = doc.dt; this.clip = doc.input_clip;
-    // one bound per command component (policy JSON version 2), or one for all (version 1)
-    this.uMax = Array.isArray(doc.u_max) ? doc.u_max : new Array(doc.m).fill(doc.u_max);
+    this.uMax = Array.isArray(doc.u_max) ? doc.u_max : new Array(doc.m).fill(doc.u_max);  // the bound U_j of each component
     this.W1 = net.W1; this.b1 = net.b1; this.W2 = net.W2; this.b2 = net.b2; this.s = net.scale;
     this.W1s = net.W1.map((row) => row.map((w, j) => w * net.scale[j]));  // the runtime's folded short path
     this.limit = this.clip / Math.max(Math.max(...net.scale.map(Math.abs)), 1e-300);
@@ -275,6 +278,7 @@ class ArmBase {
     this.qMin = d.q_min; this.qMax = d.q_max; this.qHome = d.q_home;
     this.workspaceCenter = d.workspace_center; this.workspaceRadius = d.workspace_radius;
     this.constraints = jointConstraints(d.constraints);
+    this.qdMax = (d.qd_max || new Array(d.n_joints).fill(null)).map((v) => (v === null ? Infinity : v));
   }
 }
 
@@ -333,12 +337,72 @@ export class PlanarArm extends ArmBase {
 
 const mat4mul = (A, B) => A.map((row) => [0, 1, 2, 3].map((j) => row[0] * B[0][j] + row[1] * B[1][j] + row[2] * B[2][j] + row[3] * B[3][j]));
 
-export class ICubArm extends ArmBase {
+/** Arms without a closed-form inverse: the nearest reachable point by search (rhnc.arms.reach). */
+class SearchArm extends ArmBase {
+  constructor(d) {
+    super(d);
+    this.tableQ = d.ik_table.q; this.tableP = d.ik_table.p;  // the arm's own seeded table of IK starts
+    this.answers = new Map(); this.lastQ = null;
+  }
+
+  /** rhnc.arms.reach.solve_ik: constrained damped Gauss-Newton from q0. */
+  ik(p, q0, iterations = 200, tol = 1e-10) {
+    const cons = this.constraints;
+    let q = q0.map((v, i) => clip(v, this.qMin[i], this.qMax[i]));
+    let err = norm(sub(p, this.position(q)));
+    for (let it = 0; it < iterations; it++) {
+      const g = matvec(cons.G, q);
+      let step = resolvedRate(this.jacob0(q), sub(p, this.position(q)), cons.lo.map((v, j) => v - g[j]),
+        cons.hi.map((v, j) => v - g[j]), { G: cons.G, damping: 0.01, speedMax: 0.3 });
+      let newErr, improved = false;
+      for (let h = 0; h < 8; h++) {
+        newErr = norm(sub(p, this.position(add(q, step))));
+        if (newErr < err) { improved = true; break; }
+        step = scale(step, 0.5);
+      }
+      if (!improved) break;
+      const gain = err - newErr;
+      q = add(q, step); err = newErr;
+      if (gain < tol) break;
+    }
+    return q;
+  }
+
+  /** rhnc.arms.reach.nearest_reachable, with the same starts (the served table) and memory. */
+  projectReachable(p) {
+    if (norm(sub(p, this.workspaceCenter)) <= this.workspaceRadius) return p.slice();
+    const key = p.join(",");
+    if (!this.answers.has(key)) {
+      const near = [];  // the three stored end effectors nearest p, nearest first (ties: the earlier row)
+      this.tableP.forEach((tp, i) => {
+        const d = sumsq(tp, p);
+        if (near.length < 3 || d < near[near.length - 1][0]) {
+          near.push([d, i]);
+          near.sort((x, y) => x[0] - y[0] || x[1] - y[1]);
+          if (near.length > 3) near.pop();
+        }
+      });
+      const starts = (this.lastQ ? [this.lastQ] : []).concat(near.map(([, i]) => this.tableQ[i]));
+      let best = null, bestErr = Infinity;
+      for (const q0 of starts) {
+        const q = this.ik(p, q0);
+        const e = norm(sub(this.position(q), p));
+        if (e < bestErr) { best = q; bestErr = e; }
+        if (bestErr <= 1e-6) break;  // rhnc.arms.reach.SUCCESS_TOL
+      }
+      if (this.answers.size > 256) this.answers.clear();
+      this.answers.set(key, bestErr <= 1e-6 ? p.slice() : this.position(best));
+      this.lastQ = best;
+    }
+    return this.answers.get(key).slice();
+  }
+}
+
+export class ICubArm extends SearchArm {
   constructor(d) {
     super(d);
     this.chain = d.chain; this.eeLinks = d.ee_links; this.torsoPoints = d.torso_points;
-    this.tableQ = d.ik_table.q; this.tableP = d.ik_table.p;
-    this.answers = new Map(); this.lastQ = null;
+    this.xForward = false;  // iCub's root frame: x backwards, y to the right, z up
   }
 
   frames(q, links = this.eeLinks) {
@@ -368,53 +432,62 @@ export class ICubArm extends ArmBase {
   }
 
   linkPoints(q) { return [...this.torsoPoints, ...this.frames(q).slice(1).map((T) => [T[0][3], T[1][3], T[2][3]])]; }
-
-  /** rhnc.arms.icub.ICubArm.ik: constrained damped Gauss-Newton from q0. */
-  ik(p, q0, iterations = 200, tol = 1e-10) {
-    const cons = this.constraints;
-    let q = q0.map((v, i) => clip(v, this.qMin[i], this.qMax[i]));
-    let err = norm(sub(p, this.position(q)));
-    for (let it = 0; it < iterations; it++) {
-      const g = matvec(cons.G, q);
-      let step = resolvedRate(this.jacob0(q), sub(p, this.position(q)), cons.lo.map((v, j) => v - g[j]),
-        cons.hi.map((v, j) => v - g[j]), { G: cons.G, damping: 0.01, speedMax: 0.3 });
-      let newErr, improved = false;
-      for (let h = 0; h < 8; h++) {
-        newErr = norm(sub(p, this.position(add(q, step))));
-        if (newErr < err) { improved = true; break; }
-        step = scale(step, 0.5);
-      }
-      if (!improved) break;
-      const gain = err - newErr;
-      q = add(q, step); err = newErr;
-      if (gain < tol) break;
-    }
-    return q;
-  }
-
-  /** rhnc.arms.icub.ICubArm.project_reachable, with the same starts (the served table) and memory. */
-  projectReachable(p) {
-    if (norm(sub(p, this.workspaceCenter)) <= this.workspaceRadius) return p.slice();
-    const key = p.join(",");
-    if (!this.answers.has(key)) {
-      const d = this.tableP.map((tp, i) => [sumsq(tp, p), i]).sort((x, y) => x[0] - y[0] || x[1] - y[1]);
-      const starts = (this.lastQ ? [this.lastQ] : []).concat(d.slice(0, 3).map(([, i]) => this.tableQ[i]));
-      let best = null, bestErr = Infinity;
-      for (const q0 of starts) {
-        const q = this.ik(p, q0);
-        const e = norm(sub(this.position(q), p));
-        if (e < bestErr) { best = q; bestErr = e; }
-        if (bestErr < 1e-6) break;
-      }
-      if (this.answers.size > 256) this.answers.clear();
-      this.answers.set(key, bestErr < 1e-6 ? p.slice() : this.position(best));
-      this.lastQ = best;
-    }
-    return this.answers.get(key).slice();
-  }
 }
 
-export function makeArm(d) { return d.kind === "icub" ? new ICubArm(d) : new PlanarArm(d); }
+/** Affine transforms as 3 rows of 4 (the last row 0 0 0 1 implied), composed as rhnc.arms.chain._compose. */
+const compose = (A, B) => A.map((row) => [0, 1, 2, 3].map((j) => row[0] * B[0][j] + row[1] * B[1][j] + row[2] * B[2][j] + (j === 3 ? row[3] : 0)));
+
+/** A URDF's serial chain (rhnc.arms.chain.SerialChain): joint origins, revolute/prismatic motions, tool. */
+export class ChainArm extends SearchArm {
+  constructor(d) {
+    super(d);
+    const c = d.chain, rows = (T) => T.slice(0, 3);
+    this.origins = c.origins.map(rows); this.kinds = c.kinds; this.axes = c.axes;
+    this.base = rows(c.base); this.tool = rows(c.tool);
+    this.xForward = true;  // REP 103 base frames: x forward, y left, z up
+  }
+
+  motion(i, qi) {
+    const [x, y, z] = this.axes[i];
+    if (this.kinds[i] === "prismatic") return [[1, 0, 0, x * qi], [0, 1, 0, y * qi], [0, 0, 1, z * qi]];
+    const c = Math.cos(qi), s = Math.sin(qi), v = 1 - c, k = [x, y, z];
+    const skew = [[0, -z, y], [z, 0, -x], [-y, x, 0]];  // R = c I + s [k]x + (1 - c) k k'
+    return [0, 1, 2].map((r) => [0, 1, 2].map((j) => (r === j ? c : 0) + skew[r][j] * s + (k[r] * k[j]) * v).concat([0]));
+  }
+
+  /** Each joint's frame (before its motion), then the tool frame. */
+  frames(q) {
+    let T = this.base;
+    const out = [];
+    for (let i = 0; i < this.kinds.length; i++) {
+      T = compose(T, this.origins[i]);
+      out.push(T);
+      T = compose(T, this.motion(i, q[i]));
+    }
+    out.push(compose(T, this.tool));
+    return out;
+  }
+
+  position(q) { const T = this.frames(q).at(-1); return [T[0][3], T[1][3], T[2][3]]; }
+
+  jacob0(q) {
+    const F = this.frames(q), p = [0, 1, 2].map((r) => F.at(-1)[r][3]);
+    const J = [zeros(this.nJoints), zeros(this.nJoints), zeros(this.nJoints)];
+    this.kinds.forEach((kind, i) => {
+      const R = F[i], o = [0, 1, 2].map((r) => R[r][3]), a = this.axes[i];
+      const w = [0, 1, 2].map((r) => R[r][0] * a[0] + R[r][1] * a[1] + R[r][2] * a[2]);
+      const d = [0, 1, 2].map((r) => p[r] - o[r]);
+      for (let r = 0; r < 3; r++) {
+        J[r][i] = kind === "prismatic" ? w[r] : w[(r + 1) % 3] * d[(r + 2) % 3] - w[(r + 2) % 3] * d[(r + 1) % 3];
+      }
+    });
+    return J;
+  }
+
+  linkPoints(q) { return [this.base.map((row) => row[3]), ...this.frames(q).map((T) => [T[0][3], T[1][3], T[2][3]])]; }
+}
+
+export function makeArm(d) { return d.kind === "icub" ? new ICubArm(d) : d.kind === "chain" ? new ChainArm(d) : new PlanarArm(d); }
 
 // ---------- plant and loop (rhnc.simulate) ----------
 
@@ -498,6 +571,9 @@ export class Loop {
     const inFlight = pc.delay_steps ? this.sent.slice(pc.guard_steps).reduce(add, zeros(q.length)) : zeros(q.length);
     const [lo, hi] = constraintVelocityBounds(q, qd, inFlight, this.cons, dt, pc.servo_tau, LIMIT_MARGIN,
       pc.guard_steps ? this.sent.slice(0, pc.guard_steps) : null);
+    if (arm.qdMax.some(Number.isFinite)) {  // per-joint velocity limits: bounds on the identity rows of G
+      arm.qdMax.forEach((v, i) => { hi[i] = Math.min(hi[i], v); lo[i] = Math.min(Math.max(lo[i], -v), hi[i]); });
+    }
     const qdNull = arm.nJoints > arm.nc ? secondaryVelocity(q, this.cons, arm.qHome, pc.posture_gain, pc.limit_gain) : null;
     const qdCmd = resolvedRate(J, add(this.xdot, scale(u, this.gamma * dt)), lo, hi,
       { G: this.cons.G, damping: pc.damping, speedMax: pc.joint_speed_max, qdNull });
