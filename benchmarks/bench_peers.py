@@ -4,9 +4,9 @@ The linear-quadratic variant of `configs/planar_track.toml` (quadratic `c(u)`, t
 a network trained on it, exported to C, and DAQP (condensed dense QP, warm-started working set), OSQP
 (generated code, condensed QP, warm-started) and TinyMPC (ADMM, cached Riccati gain), all compiled into one
 harness (`rhnc.baselines.embedded`) that calls each controller once per control step along the same closed-loop
-sequence of states (a target 21 cm away that then moves along a Lissajous curve at 0.15 m/s: the bound binds in
-the first steps), repeated passes, interleaved. Every command is compared with the exact optimum (SciPy's
-bounded least squares on the condensed problem).
+sequence of states (a target 21 cm away that then moves along a Lissajous curve at 0.15 m/s and jumps by 18 cm
+half-way: the bound binds after the start and the jump), repeated passes, interleaved. Every command is compared
+with the exact optimum (SciPy's bounded least squares on the condensed problem).
 
     python benchmarks/bench_peers.py            # about 2 minutes on 2 shared cores
     python benchmarks/bench_peers.py --quick    # shorter training and fewer passes
@@ -38,12 +38,14 @@ CORRECT = 1e-3  # a peer is correct when every first command is within this frac
 
 def closed_loop_states(problem, steps: int, speed: float = 0.15) -> np.ndarray:
     """Error states ``(steps, n)`` of the exact optimal controller tracking a target that starts 21 cm away and
-    moves along a 1:2 Lissajous curve at about ``speed`` m/s (the end effector a point mass, exact ZOH)."""
+    moves along a 1:2 Lissajous curve at about ``speed`` m/s, jumping by 18 cm half-way (the end effector a point
+    mass, exact ZOH)."""
     dt = problem.dt
     t = dt * np.arange(steps + 1)
     w = speed / 0.05 / np.sqrt(2.5)  # radius 5 cm: |v| ~ speed on average
     tgt_p = 0.05 * np.stack([np.sin(w * t), np.sin(2 * w * t) / 2], 1)
     tgt_v = 0.05 * w * np.stack([np.cos(w * t), np.cos(2 * w * t)], 1)
+    tgt_p[len(t) // 2:] += [0.15, -0.1]  # and jumps half-way
     p, v = np.array([-0.2, 0.05]), np.zeros(2)
     xs = []
     for k in range(steps):
@@ -65,11 +67,12 @@ def train_controller(cfg, steps: int):
     return load(path)
 
 
-def summary(run, u_opt, u_max, timer_ns) -> dict:
+def summary(run, u_opt, u_max, timer_ns, binding) -> dict:
     t = run.times_ns / 1e3
     err = np.abs(run.u - u_opt).max(axis=1) / u_max
     return {"median_us": float(np.median(t)), "p99_us": float(np.percentile(t, 99)), "max_us": float(t.max()),
             "median_over_passes_of_step_max_us": float(np.median(t.max(axis=1))),
+            "binding_median_us": float(np.median(t[:, binding])), "free_median_us": float(np.median(t[:, ~binding])),
             "timer_us": timer_ns / 1e3, "iterations_median": float(np.median(run.iterations)),
             "iterations_max": int(run.iterations.max()), "failures": int(np.sum(run.iterations < 0)),
             "error_max_over_U": float(err.max()), "error_median_over_U": float(np.median(err)),
@@ -85,17 +88,17 @@ def section(d: dict) -> str:
           (f"The linear-quadratic variant of `planar_track` (quadratic `c(u)`, `|u_j| <= {d['u_max']:g}`, T = "
           f"{d['horizon']}, {d['variables']} QP variables): every controller compiled into one harness and called "
           f"once per control step along the same {d['states']} closed-loop states (a target 21 cm away, then a "
-          f"Lissajous curve at 0.15 m/s; the bound binds in {d['binding_steps']} steps), {d['passes']} passes, "
+          f"Lissajous curve at 0.15 m/s with a jump of 18 cm half-way; the bound binds in {d['binding_steps']} steps), {d['passes']} passes, "
           "interleaved; times per call include the timer "
           f"({rows['timer']['median_us'] * 1e3:.0f} ns). Error: largest `|u_0 - u_0*| / U` over the states "
           f"against the exact optimum (bounded least squares); correct = every error below {CORRECT:g}.\n"),
-          "| controller | median [us] | p99 [us] | max [us] | / mu_0 | iterations (median, max) | max error / U | correct |",
-          "|---|---|---|---|---|---|---|---|"]
+          "| controller | median [us] | bound binding: median [us] | p99 [us] | max [us] | / mu_0 | iterations (median, max) | max error / U | correct |",
+          "|---|---|---|---|---|---|---|---|---|"]
     for name in ("mu0", "daqp", "osqp", "tinympc"):
         r = rows.get(name)
         if r is None:
             continue
-        md.append(f"| {label[name]} | {r['median_us']:.3g} | {r['p99_us']:.3g} | {r['max_us']:.3g} | "
+        md.append(f"| {label[name]} | {r['median_us']:.3g} | {r['binding_median_us']:.3g} | {r['p99_us']:.3g} | {r['max_us']:.3g} | "
                   f"{r['median_us'] / mu:.3g} | {r['iterations_median']:.0f}, {r['iterations_max']} | "
                   f"{r['error_max_over_U']:.1e} | {'yes' if r['correct'] else 'no'} |")
     best = d["fastest_correct"]
@@ -128,7 +131,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--quick", action="store_true", help="shorter training and fewer passes")
     args = ap.parse_args()
-    cfg = with_overrides(load_config(CONFIG), {"cost.energy": "quadratic"})
+    cfg = with_overrides(load_config(CONFIG), embedded.LQ_VARIANT)
     problem = build_problem(cfg)
     steps = 300 if args.quick else cfg.train.steps
     ctrl = train_controller(cfg, steps)
@@ -138,15 +141,16 @@ def main() -> None:
     passes = 5 if args.quick else 40
     runs, _ = embedded.run_harness(exe, X, repeat=passes)
     timer = float(np.median(runs["timer"].times_ns))
-    rows = {name: summary(r, u_opt, problem.u_max, timer) for name, r in runs.items()}
+    binding = np.isclose(np.abs(u_opt), problem.u_max).any(axis=1)
+    rows = {name: summary(r, u_opt, problem.u_max, timer, binding) for name, r in runs.items()}
     peers = [p for p in embedded.PEERS if p in rows and rows[p]["correct"]]
     best = min(peers, key=lambda p: rows[p]["median_us"])
     import osqp
 
     data = {"quick": args.quick, "controller": f"{CONFIG.name} with quadratic c(u), trained {steps} steps",
-            "u_max": problem.u_max, "horizon": problem.horizon, "variables": problem.horizon * problem.m,
+            "u_max": problem.u_max, "horizon": problem.horizon, "predictor": problem.predictor, "n": problem.n, "variables": problem.horizon * problem.m,
             "states": len(X), "passes": passes,
-            "binding_steps": int(np.sum(np.isclose(np.abs(u_opt), problem.u_max).any(axis=1))),
+            "binding_steps": int(binding.sum()),
             "settings": embedded.PeerSettings().__dict__, "sources": embedded.SOURCES, "osqp_version": osqp.__version__,
             "controllers": rows, "fastest_correct": best, "ratio": rows[best]["median_us"] / rows["mu0"]["median_us"],
             "step_times_us": {k: (r.times_ns / 1e3).ravel().tolist() for k, r in runs.items()}}

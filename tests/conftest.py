@@ -19,9 +19,16 @@ def planar_cfg():
 
 
 @pytest.fixture(scope="session")
-def lq_cfg(planar_cfg):
-    """The planar task made linear-quadratic: quadratic c(u) and a bound that never binds."""
-    return with_overrides(planar_cfg, {"cost.energy": "quadratic", "bounds.u_max": 20.0, "train.learning_rate": 0.01,
+def cv_cfg(planar_cfg):
+    """The shipped planar task with the constant-velocity predictor and its estimator: the state (e_p, e_v)."""
+    return with_overrides(planar_cfg, {"dynamics.predictor": "constant_velocity", "estimator.kind": "kalman"})
+
+
+@pytest.fixture(scope="session")
+def lq_cfg(cv_cfg):
+    """The planar task (constant-velocity predictor) made linear-quadratic: quadratic c(u), and a position weight
+    (1, the paper's scale) with which the bound U = 20 never binds."""
+    return with_overrides(cv_cfg, {"cost.energy": "quadratic", "bounds.u_max": 20.0, "cost.q_pos": 1.0, "train.learning_rate": 0.01,
                                        "train.eval_every": 50, "train.validation": 1024})
 
 

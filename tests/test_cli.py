@@ -15,8 +15,8 @@ from conftest import PLANAR
 
 def _tiny_config(tmp_path):
     text = open(PLANAR).read()
-    assert "steps = 3000" in text and "validation = 2048" in text
-    text = text.replace("steps = 3000", "steps = 40").replace("validation = 2048", "validation = 64")
+    assert "steps = 6000" in text and "validation = 2048" in text
+    text = text.replace("steps = 6000", "steps = 40").replace("validation = 2048", "validation = 64")
     path = tmp_path / "tiny.toml"
     path.write_text(text)
     return path

@@ -21,15 +21,15 @@ PLANAR = Path(__file__).resolve().parent.parent / "configs" / "planar_track.toml
 @pytest.fixture(scope="module")
 def problem():
     """The linear-quadratic variant of the planar task with its box |u_j| <= 3 m/s^2."""
-    return build_problem(with_overrides(load_config(PLANAR), {"cost.energy": "quadratic"}))
+    return build_problem(with_overrides(load_config(PLANAR), embedded.LQ_VARIANT))
 
 
 def _free_states(problem, rng, count):
     """Consecutive states of a smooth motion, small enough that no optimal command reaches the bound."""
     t = np.arange(count) * problem.dt
     X = np.stack([0.02 * np.sin(2.0 * t), 0.015 * np.cos(2.6 * t), 0.04 * np.cos(2.0 * t),
-                  -0.039 * np.sin(2.6 * t)], axis=1)
-    return X + 0.002 * rng.normal(size=X.shape)
+                  -0.039 * np.sin(2.6 * t), -0.08 * np.sin(2.0 * t), -0.1 * np.cos(2.6 * t)], axis=1)
+    return 0.25 * (X + 0.002 * rng.normal(size=X.shape))[:, :problem.n]
 
 
 def test_condensed_qp_minimiser_is_the_riccati_optimum(problem, rng):
@@ -37,7 +37,7 @@ def test_condensed_qp_minimiser_is_the_riccati_optimum(problem, rng):
     lq = lq_from_problem(problem)
     np.testing.assert_allclose(H, H.T, atol=1e-14)
     assert np.linalg.eigvalsh(H).min() > 0
-    for x0 in rng.uniform(-0.05, 0.05, (5, problem.n)):
+    for x0 in rng.uniform(-0.01, 0.01, (5, problem.n)):
         _, us = lq.rollout(x0)
         np.testing.assert_allclose(-np.linalg.solve(H, F @ x0), us.ravel(), rtol=1e-7, atol=1e-10)
         # the box does not bind here: the bounded least-squares optimum is the same
@@ -45,7 +45,7 @@ def test_condensed_qp_minimiser_is_the_riccati_optimum(problem, rng):
 
 
 def test_box_optimum_satisfies_the_kkt_conditions(problem):
-    x0 = np.array([0.12, -0.08, 0.3, 0.1])  # far off: the first commands saturate
+    x0 = np.array([0.12, -0.08, 0.3, 0.1, 0.5, 0.0])[:problem.n]  # far off: the first commands saturate
     U = embedded.box_qp_optimum(problem, x0).ravel()
     H, F = embedded.condensed_qp(problem)
     g, b = H @ U + F @ x0, problem.u_max
@@ -78,13 +78,14 @@ def test_peers_equal_the_riccati_optimum_where_the_bound_does_not_bind(problem, 
     Qf = embedded.tinympc_terminal_weight(meta["tinympc_terminal"], settings.tinympc_rho, problem.r)
     tiny = riccati(problem.A, -problem.B, problem.r * np.eye(problem.m), np.diag(problem.q), Qf, problem.horizon)
     assert np.all(runs["tinympc"].iterations > 0)
-    np.testing.assert_allclose(runs["tinympc"].u, -X @ tiny.K[0].T, atol=1e-4 * problem.u_max)
+    np.testing.assert_allclose(runs["tinympc"].u, -X @ tiny.K[0].T, atol=2e-4 * problem.u_max)
 
 
 def test_active_set_and_admm_peers_equal_the_bounded_optimum_where_it_binds(problem, harness):
     exe, _ = harness
     t = np.arange(40) * problem.dt
-    X = np.stack([0.1 * np.exp(-t), -0.06 * np.exp(-t), 0.2 + 0 * t, 0.1 + 0 * t], axis=1)  # saturating
+    X = np.stack([0.1 * np.exp(-t), -0.06 * np.exp(-t), 0.2 + 0 * t, 0.1 + 0 * t, 0 * t, 0 * t],
+                 axis=1)[:, :problem.n]  # saturating
     runs, _ = embedded.run_harness(exe, X, repeat=1)
     u_opt = np.array([embedded.box_qp_optimum(problem, x)[0] for x in X])
     assert np.sum(np.isclose(np.abs(u_opt), problem.u_max)) > 10

@@ -133,7 +133,7 @@ def test_onnx_matches_numpy(ctrl, states, tmp_path, precision, rtol):
     model = onnx.load(str(path))
     props = {p.key: p.value for p in model.metadata_props}
     assert (int(props["n"]), int(props["m"]), props["stage"]) == (ctrl.n, ctrl.m, "0")
-    assert [s["name"] for s in json.loads(props["layout"])["state"]] == ["e_p_x", "e_p_y", "e_v_x", "e_v_y"]
+    assert [s["name"] for s in json.loads(props["layout"])["state"]] == ["e_p_x", "e_p_y", "e_v_x", "e_v_y", "a_T_x", "a_T_y"]
     sess = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
     assert [i.name for i in sess.get_inputs()] == ["x"] and [o.name for o in sess.get_outputs()] == ["u", "ok"]
     X = _to_precision(states, precision)
@@ -178,7 +178,7 @@ def test_json_refuses_bad_files(ctrl, tmp_path):
         "foreign": ({**doc, "format": "x"}, "not an rhnc policy JSON file"),
         "nan": ({**doc, "networks": [{**doc["networks"][0], "b2": [float("nan")] * ctrl.m}] + doc["networks"][1:]},
                 "'b2' holds non-finite values"),
-        "short": ({**doc, "networks": doc["networks"][:3]}, "array 'W1' has shape (3, 32, 4)"),
+        "short": ({**doc, "networks": doc["networks"][:3]}, "array 'W1' has shape (3, 32, 6)"),
     }
     v1 = load_json(_write(tmp_path / "v1.json", {**doc, "version": 1, "u_max": doc["u_max"][0]}))  # one bound for all
     np.testing.assert_array_equal(v1.u_max, ctrl.u_max)
@@ -235,7 +235,7 @@ def test_layout_covers_the_state(config, overrides):
     T, nu, n = expected_shapes(cfg)["W1"]
     assert [e["index"] for e in layout] == list(range(n))
     assert len({e["name"] for e in layout}) == n
-    units = ["m", "m/s", "m/s^2"][: cfg.task.order]
+    units = ["m", "m/s", "m/s^2"][: cfg.task.order] + ["m/s^2"] * (cfg.dynamics.predictor == "constant_acceleration")
     command_unit = command_layout(cfg)[0]["unit"]
     assert [e["unit"] for e in layout] == [u for u in units for _ in range(cfg.nc)] + [command_unit] * (
         cfg.dynamics.delay_steps * cfg.nc)

@@ -102,7 +102,7 @@ BAD_CONTENT = {
     "meta without config": (_meta(lambda m: m.pop("config")), "corrupt metadata (KeyError"),
     "invalid config": (_meta(lambda m: m["config"]["dynamics"].update(dt=-1.0)), "task config is invalid (dynamics.dt"),
     "config of another size": (_meta(lambda m: m["config"]["policy"].update(hidden=16)),
-                               "array 'W1' has shape (25, 32, 4), expected (25, 16, 4)"),
+                               "array 'W1' has shape (25, 32, 6), expected (25, 16, 6)"),
     "transposed W1": (_edit("W1", lambda a: np.ascontiguousarray(a.transpose(0, 2, 1))), "array 'W1' has shape"),
     "NaN weight": (_poke("W2", np.nan), "array 'W2' holds non-finite values"),
     "infinite scale": (_poke("scale", np.inf), "array 'scale' holds non-finite values"),

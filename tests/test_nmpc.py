@@ -40,10 +40,12 @@ def test_nmpc_matches_riccati_on_lq_instance(lq_problem, solver):
 
 
 @pytest.mark.parametrize("path, overrides, dims", [
-    ("configs/icub_track.toml", {"cost.energy": "quadratic", "bounds.u_max": 50.0}, (6, 3)),  # 3-D
+    ("configs/icub_track.toml", {"cost.energy": "quadratic", "bounds.u_max": 50.0, "cost.q_pos": 1.0},
+     (9, 3)),  # 3-D, with the target's acceleration (constant_acceleration predictor)
     ("configs/planar_minjerk.toml", {}, (6, 2)),  # order 3, minimum jerk: LQ with stiff terminal weights
-    ("configs/planar_track.toml", {"cost.energy": "quadratic", "bounds.u_max": 20.0, "dynamics.delay_steps": 2},
-     (8, 2)),  # delay-aware: the state carries the 2 commands in flight
+    ("configs/planar_track.toml", {"cost.energy": "quadratic", "bounds.u_max": 20.0, "dynamics.delay_steps": 2,
+                                   "cost.q_pos": 1.0},
+     (10, 2)),  # delay-aware: the state carries the target's acceleration and the 2 commands in flight
 ])
 def test_nmpc_matches_riccati_on_other_tasks(path, overrides, dims, rng):
     from pathlib import Path
@@ -142,7 +144,7 @@ def test_pd_floor_is_first_riccati_gain_when_unsaturated(planar_cfg):
     problem = build_problem(planar_cfg)
     pd = pd_from_problem(problem)
     K0 = lq_from_problem(problem).K[0]
-    x = np.array([0.01, -0.02, 0.05, 0.03])
+    x = np.array([0.001, -0.002, 0.005, 0.003, 0.02, -0.01])[:problem.n]
     np.testing.assert_allclose(pd.control(x), -K0 @ x, rtol=1e-12)
     assert np.all(np.abs(pd.control(100 * x)) <= problem.u_max)
 

@@ -28,9 +28,9 @@ def test_euler_discretisation():
     np.testing.assert_allclose(B, [[0.0], [0.1]])
 
 
-def test_error_dynamics_match_target_minus_double_integrator(planar_cfg, rng):
+def test_error_dynamics_match_target_minus_double_integrator(cv_cfg, rng):
     """x' = A x - B u equals (target moving at constant velocity) - (end effector accelerated by u)."""
-    p = build_problem(planar_cfg)
+    p = build_problem(cv_cfg)
     dt = p.dt
     pg, vg, pe, ve, u = (rng.normal(size=2) for _ in range(5))
     pe1, ve1 = pe + dt * ve + 0.5 * dt**2 * u, ve + dt * u
@@ -42,8 +42,7 @@ def test_error_dynamics_match_target_minus_double_integrator(planar_cfg, rng):
 def test_samples_lie_in_the_reachable_workspace(planar_cfg):
     p = build_problem(planar_cfg)
     arm = planar_arm()
-    x = np.asarray(p.sample_x0(jax.random.PRNGKey(0), 4000))
-    assert x.shape == (4000, 4)
+    x = np.asarray(p.sample_x0(jax.random.PRNGKey(0), 4000))[:, :4]  # (e_p, e_v; the target's acceleration)
     # Differences of two reachable points: bounded by the workspace diameter, and not a box (corners empty).
     assert np.max(np.linalg.norm(x[:, :2], axis=1)) <= 2 * (arm.l1 + arm.l2) + 1e-9
     speeds = np.linalg.norm(x[:, 2:], axis=1)
@@ -66,3 +65,33 @@ def test_rollout_cost_is_eq2(planar_cfg, rng):
     direct = sum(p.control_cost(us[t]) + np.sum((p.q if t < p.horizon - 1 else p.qf) * xs[t + 1] ** 2)
                  for t in range(p.horizon))
     assert p.rollout_cost(xs, us) == pytest.approx(direct, rel=1e-12)
+
+
+def _ca(cfg, **extra):
+    return with_overrides(cfg, {"dynamics.predictor": "constant_acceleration", "estimator.kind": "kalman_ca", **extra})
+
+
+@pytest.mark.parametrize("delay", [0, 2])
+def test_constant_acceleration_error_dynamics_match_a_direct_simulation(planar_cfg, rng, delay):
+    """x = (e_p, e_v, a_T[, w]) under x' = A x - B u equals a target moving with constant acceleration a_T minus an
+    end effector accelerated by u (d steps late), both integrated exactly."""
+    p = build_problem(_ca(planar_cfg, **{"dynamics.delay_steps": delay}))
+    dt, T = p.dt, 30
+    assert p.n == (3 + delay) * 2
+    pg, vg, a, pe, ve = (rng.normal(size=2) for _ in range(5))
+    us = rng.normal(size=(T, 2))
+    x = np.concatenate([pg - pe, vg - ve, a, np.zeros(2 * delay)])
+    for k in range(T):
+        x = p.step(x, us[k])
+        u = us[k - delay] if k >= delay else np.zeros(2)
+        pe, ve = pe + dt * ve + 0.5 * dt**2 * u, ve + dt * u
+        t = dt * (k + 1)
+        np.testing.assert_allclose(x[:6], np.concatenate([pg + vg * t + 0.5 * a * t**2 - pe, vg + a * t - ve, a]),
+                                   atol=1e-12)
+
+
+def test_constant_acceleration_samples_the_target_acceleration(planar_cfg):
+    cfg = _ca(planar_cfg)
+    x = np.asarray(build_problem(cfg).sample_x0(jax.random.PRNGKey(3), 4000))
+    a = np.linalg.norm(x[:, 4:6], axis=1)
+    assert a.max() <= cfg.sampling.target_accel_max + 1e-9 and a.max() > 0.9 * cfg.sampling.target_accel_max

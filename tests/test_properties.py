@@ -22,7 +22,7 @@ def controller(small_controller_file):
 
 
 @SETTINGS
-@given(x=arrays(np.float64, st.tuples(st.integers(1, 6), st.just(4)), elements=ANY_FLOAT))
+@given(x=arrays(np.float64, st.tuples(st.integers(1, 6), st.just(6)), elements=ANY_FLOAT))
 def test_runtime_command_is_finite_and_bounded_for_any_state(controller, x):
     u, ok = controller.control(x, return_status=True)
     assert u.shape == (len(x), 2)

@@ -13,6 +13,7 @@ from hypothesis import strategies as st
 from rhnc import runtime
 from rhnc.errors import InputError
 from rhnc.policy import INPUT_CLIP
+from rhnc.problem import dimensions
 
 
 @pytest.fixture(scope="module")
@@ -34,8 +35,7 @@ def reference(ctrl, x, stage):
 
 def test_attributes(ctrl, small_trained):
     cfg = small_trained.config
-    assert (ctrl.n, ctrl.m, ctrl.stages, ctrl.hidden) == (cfg.task.order * cfg.nc, cfg.nc, cfg.dynamics.horizon,
-                                                          cfg.policy.hidden)
+    assert (ctrl.n, ctrl.m, ctrl.stages, ctrl.hidden) == (*dimensions(cfg), cfg.dynamics.horizon, cfg.policy.hidden)
     np.testing.assert_array_equal(ctrl.u_max, np.full(cfg.nc, cfg.bounds.u_max))
     assert ctrl.dt == cfg.dynamics.dt
 
@@ -110,7 +110,7 @@ def test_non_finite_and_huge_states(ctrl):
 
 
 @settings(max_examples=200, deadline=None)
-@given(st.lists(st.floats(allow_nan=True, allow_infinity=True, width=64), min_size=4, max_size=4))
+@given(st.lists(st.floats(allow_nan=True, allow_infinity=True, width=64), min_size=6, max_size=6))
 def test_any_state_gives_a_bounded_command(ctrl, x):
     u, ok = ctrl.control(np.array(x), return_status=True)
     assert ok == all(math.isfinite(v) for v in x)

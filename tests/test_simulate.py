@@ -26,9 +26,10 @@ def _ideal(cfg, **extra):
 
 
 @pytest.mark.parametrize("discretisation", ["exact", "euler"])
-def test_ideal_servos_reproduce_the_cartesian_model(planar_cfg, discretisation):
+def test_ideal_servos_reproduce_the_cartesian_model(cv_cfg, discretisation):
     """With ideal servos the end effector follows the error dynamics x' = A x - B u the controller was designed on."""
-    cfg = _ideal(planar_cfg, **{"dynamics.discretisation": discretisation, "bounds.u_max": 50.0})
+    # q_pos = 1: a gentle move, so that the arm's curvature within a step stays below the tolerance
+    cfg = _ideal(cv_cfg, **{"dynamics.discretisation": discretisation, "bounds.u_max": 50.0, "cost.q_pos": 1.0})
     p, arm = build_problem(cfg), planar_arm()
     law = LinearLaw(lq_from_problem(p).K[0], cfg.bounds.u_max)
     goal = arm.position(arm.q_home) + np.array([0.04, -0.03])
@@ -100,11 +101,11 @@ def test_metrics_are_those_of_the_recorded_trajectory(planar_cfg, small_controll
     np.testing.assert_allclose(run.ee, [arm.position(q) for q in run.q], atol=1e-12)
 
 
-def test_delay_augmentation_is_the_delayed_system(planar_cfg, rng):
+def test_delay_augmentation_is_the_delayed_system(cv_cfg, rng):
     """x' = A x - B u on the augmented state equals the error dynamics driven by the command of d steps ago."""
     d = 3
-    p0 = build_problem(planar_cfg)
-    p = build_problem(with_overrides(planar_cfg, {"dynamics.delay_steps": d}))
+    p0 = build_problem(cv_cfg)
+    p = build_problem(with_overrides(cv_cfg, {"dynamics.delay_steps": d}))
     assert p.n == p0.n + d * p0.m
     us = rng.normal(size=(20, 2))
     xa = np.concatenate([rng.normal(size=4), np.zeros(2 * d)])
@@ -118,9 +119,10 @@ def test_delay_augmentation_is_the_delayed_system(planar_cfg, rng):
 
 
 @pytest.mark.parametrize("delay", [1, 3])
-def test_delay_aware_loop_reproduces_the_augmented_model(planar_cfg, delay):
+def test_delay_aware_loop_reproduces_the_augmented_model(cv_cfg, delay):
     """Plant delayed by d steps, controller state carrying its d commands in flight: the arm follows the model."""
-    cfg = _ideal(planar_cfg, **{"bounds.u_max": 50.0, "dynamics.delay_steps": delay, "plant.delay_steps": delay})
+    cfg = _ideal(cv_cfg, **{"bounds.u_max": 50.0, "dynamics.delay_steps": delay, "plant.delay_steps": delay,
+                            "cost.q_pos": 1.0})  # a gentle move, as above
     p, arm = build_problem(cfg), planar_arm()
     law = LinearLaw(lq_from_problem(p).K[0], cfg.bounds.u_max)
     goal = arm.position(arm.q_home) + np.array([0.03, 0.02])

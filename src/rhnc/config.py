@@ -97,8 +97,9 @@ class DynamicsSection:
     dt: float = _f(gt=0.0, le=1.0, doc="control period [s]")
     horizon: int = _f(ge=1, le=2000, doc="number of stages T of the finite-horizon problem")
     discretisation: str = _f("exact", choices=("exact", "euler"), doc="zero-order hold (exact) or explicit Euler (the paper's)")
-    predictor: str = _f("constant_velocity", choices=("hold", "constant_velocity"),
-                        doc="target prediction over the horizon: stays put (paper) or keeps its estimated velocity")
+    predictor: str = _f("constant_velocity", choices=("hold", "constant_velocity", "constant_acceleration"),
+                        doc="target prediction over the horizon: stays put (paper), keeps its estimated velocity, or "
+                            "keeps its estimated acceleration (an exogenous state; needs an estimator of it)")
     delay_steps: int = _f(0, ge=0, le=20, doc="delay-aware training: commands act this many steps late; the state "
                           "is augmented with the commands in flight (set it to plant.delay_steps)")
 
@@ -126,7 +127,10 @@ class BoundsSection:
 @dataclass(frozen=True)
 class SamplingSection:
     ee_speed_max: float = _f(0.3, ge=0.0, le=10.0, doc="end-effector speeds of the initial states drawn up to this [m/s] (order 2)")
-    target_speed_max: float = _f(0.3, ge=0.0, le=10.0, doc="target speeds drawn up to this [m/s] (constant_velocity predictor)")
+    target_speed_max: float = _f(0.3, ge=0.0, le=10.0, doc="target speeds drawn up to this [m/s] (constant_velocity "
+                                 "and constant_acceleration predictors)")
+    target_accel_max: float = _f(1.0, ge=0.0, le=100.0, doc="target accelerations drawn up to this [m/s^2] "
+                                 "(constant_acceleration predictor)")
     amplitude_min: float = _f(0.02, ge=0.0, le=10.0, doc="smallest start-goal distance [m] (order 3)")
     amplitude_max: float = _f(0.25, gt=0.0, le=10.0, doc="largest start-goal distance [m] (order 3)")
     near_fraction: float = _f(0.0, ge=0.0, le=1.0, doc="share of order-2 initial states whose error is shrunk by a "
@@ -199,9 +203,13 @@ class PlantSection:
 
 @dataclass(frozen=True)
 class EstimatorSection:
-    kind: str = _f("kalman", choices=("kalman", "alpha_beta"), doc="target velocity estimator")
+    kind: str = _f("kalman", choices=("kalman", "kalman_ca", "alpha_beta"),
+                   doc="target estimator: Kalman filter on a constant-velocity model (velocity), on a "
+                       "constant-acceleration model (velocity and acceleration), or an alpha-beta filter")
     accel_std: float = _f(3.0, gt=0.0, le=1e3, doc="kalman: target acceleration noise [m/s^2]")
-    meas_std: float = _f(0.002, gt=0.0, le=10.0, doc="kalman: position measurement noise assumed [m]")
+    jerk_std: float = _f(30.0, gt=0.0, le=1e5, doc="kalman_ca: target jerk noise [m/s^3] (larger: less lag, "
+                         "more noise)")
+    meas_std: float = _f(0.002, gt=0.0, le=10.0, doc="kalman, kalman_ca: position measurement noise assumed [m]")
     alpha: float = _f(0.5, gt=0.0, le=1.0, doc="alpha_beta: position gain")
     beta: float = _f(0.1, gt=0.0, le=2.0, doc="alpha_beta: velocity gain")
 
@@ -309,6 +317,14 @@ def config_from_dict(data: Mapping[str, Any]) -> TaskConfig:
             raise ConfigError("task.order: must be 3 with cost.kind = 'minjerk' (the control is the jerk)")
     if cfg.sampling.amplitude_min > cfg.sampling.amplitude_max:
         raise ConfigError("sampling.amplitude_min: must be <= sampling.amplitude_max")
+    if cfg.dynamics.predictor == "constant_acceleration":
+        if cfg.task.order != 2 or joint:
+            raise ConfigError("dynamics.predictor: 'constant_acceleration' is for Cartesian tasks of order 2")
+        if "kind" not in data.get("estimator", {}):  # the estimator it needs is the default
+            cfg = dataclasses.replace(cfg, estimator=dataclasses.replace(cfg.estimator, kind="kalman_ca"))
+        if cfg.estimator.kind != "kalman_ca":
+            raise ConfigError("estimator.kind: the 'constant_acceleration' predictor needs the target's "
+                              "acceleration: use 'kalman_ca'")
     if (cfg.train.optimizer == "gauss_newton" and cfg.cost is not None and cfg.cost.kind == "energy"
             and cfg.cost.energy != "quadratic"):
         raise ConfigError("train.optimizer: 'gauss_newton' needs a sum-of-squares cost "

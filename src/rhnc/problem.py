@@ -12,11 +12,15 @@ Under certainty equivalence the target keeps its current state over the
 horizon (``hold``: at rest; ``constant_velocity``: with its estimated
 velocity), so the error dynamics are linear, ``x_{t+1} = A x_t - B u_t``,
 and the predictor only decides how the state is formed from measurements and
-which states training samples.
+which states training samples. ``constant_acceleration`` (order 2): the
+target keeps its estimated acceleration ``a``, which drives the error like a
+command of the opposite sign; it joins the state as an exogenous part that
+stays constant, ``x = (e_p, e_v, a)`` (``n = 3 nc``, see
+:func:`augment_target_acceleration`).
 
 Delay-aware training (``dynamics.delay_steps = d > 0``): a command acts ``d``
 steps after it is issued, so the state is augmented with the commands in
-flight, ``x = (e_p, e_v[, e_a], w_1, ..., w_d)`` (``w_1`` acts now, ``w_d`` was
+flight, ``x = (e_p, e_v[, e_a | a], w_1, ..., w_d)`` (``w_1`` acts now, ``w_d`` was
 issued last; ``n = (k + d) nc``), and ``x' = A x - B u`` still holds with the
 augmented ``A``, ``B`` (see :func:`augment_delay`). Cost, eq. (2) form::
 
@@ -36,7 +40,7 @@ from .costs import control_cost, quadratic_form
 from .interfaces import Arm
 from .rollout import rollout
 
-__all__ = ["Problem", "chain_matrices", "augment_delay", "build_problem", "dimensions"]
+__all__ = ["Problem", "chain_matrices", "augment_delay", "augment_target_acceleration", "build_problem", "dimensions"]
 
 
 def chain_matrices(order: int, nc: int, dt: float, discretisation: str) -> tuple[np.ndarray, np.ndarray]:
@@ -73,6 +77,17 @@ def augment_delay(A: np.ndarray, B: np.ndarray, delay: int) -> tuple[np.ndarray,
         Aa[n + i * m:n + (i + 1) * m, n + (i + 1) * m:n + (i + 2) * m] = np.eye(m)
     Ba[n + (delay - 1) * m:] = -np.eye(m)  # the new command joins the end of the queue
     return Aa, Ba
+
+
+def augment_target_acceleration(A: np.ndarray, B: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(A, B)`` of ``x' = A x - B u`` for the order-2 error state followed by the target's acceleration ``a``.
+
+    The error ``e = target - end effector`` is driven by ``a - u``, so ``a`` enters through ``B`` with the sign
+    of a target motion, and it stays constant over the horizon: ``A' = [[A, B], [0, I]]``, ``B' = [B; 0]``.
+    """
+    n, m = B.shape
+    Aa = np.block([[A, B], [np.zeros((m, n)), np.eye(m)]])
+    return Aa, np.vstack([B, np.zeros((m, m))])
 
 
 @dataclass(frozen=True, eq=False)
@@ -115,7 +130,7 @@ class Problem:
 
     @property
     def n(self) -> int:
-        return (self.order + self.delay) * self.nc
+        return len(self.A)
 
     @property
     def m(self) -> int:
@@ -173,7 +188,8 @@ class Problem:
         workspace by forward kinematics of joint angles drawn uniformly within
         the limits (not a box), their velocities uniform in discs of radius
         ``ee_speed_max`` and ``target_speed_max`` (the target at rest under the
-        ``hold`` predictor). Order 3: a reaching movement from rest between a
+        ``hold`` predictor), the target's acceleration (``constant_acceleration``)
+        uniform in a disc of radius ``target_accel_max``. Order 3: a reaching movement from rest between a
         start and a goal both in the workspace, ``amplitude_min <= |goal -
         start| <= amplitude_max``. A share ``near_fraction`` of the order-2
         states has its error shrunk by ``near_scale_min ** U(0, 1)``, so that
@@ -198,7 +214,7 @@ class Problem:
         if self.order == 2:
             e_p = points(k1, batch) - points(k2, batch)
             v_ee = ball(k3, s.ee_speed_max, batch)
-            v_tg = ball(k4, s.target_speed_max, batch) if self.predictor == "constant_velocity" else 0.0 * v_ee
+            v_tg = ball(k4, s.target_speed_max, batch) if self.predictor != "hold" else 0.0 * v_ee
             # commands in flight (delay-aware training): anything within the bound
             w = self.u_max * jax.random.uniform(jax.random.fold_in(key, 7), (batch, self.delay * nc), minval=-1.0)
             x = jnp.concatenate([e_p, v_tg - v_ee], axis=1)
@@ -206,6 +222,8 @@ class Problem:
                 kn, kf = jax.random.split(jax.random.fold_in(key, 11))
                 shrink = s.near_scale_min ** jax.random.uniform(kf, (batch, 1))
                 x = jnp.where(jax.random.uniform(kn, (batch, 1)) < s.near_fraction, shrink * x, x)
+            if self.predictor == "constant_acceleration":  # the target's own acceleration: not an error, not shrunk
+                x = jnp.concatenate([x, ball(jax.random.fold_in(key, 13), s.target_accel_max, batch)], axis=1)
             return jnp.concatenate([x, w], axis=1)
         # Order 3: oversample start/goal pairs and keep the first ones whose amplitude is in range.
         over = 8 * batch
@@ -218,7 +236,8 @@ class Problem:
 
 def dimensions(cfg: TaskConfig) -> tuple[int, int]:
     """State and command dimensions ``(n, m)`` of the problem a config describes (without building it)."""
-    return (cfg.task.order + cfg.dynamics.delay_steps) * cfg.nc, cfg.nc
+    extra = 1 if cfg.dynamics.predictor == "constant_acceleration" else 0
+    return (cfg.task.order + extra + cfg.dynamics.delay_steps) * cfg.nc, cfg.nc
 
 
 def build_problem(cfg: TaskConfig, arm: Arm | None = None) -> Problem:
@@ -236,9 +255,12 @@ def build_problem(cfg: TaskConfig, arm: Arm | None = None) -> Problem:
         q = np.repeat([c.q_pos, c.q_vel, c.q_acc][:order], nc)
         energy, r = c.energy, c.r
     qf = np.repeat([c.terminal_pos, c.terminal_vel, c.terminal_acc][:order], nc)
+    if d.predictor == "constant_acceleration":
+        A, B = augment_target_acceleration(A, B)
     delay = d.delay_steps
     A, B = augment_delay(A, B, delay)
-    q, qf = (np.concatenate([w, np.zeros(delay * nc)]) for w in (q, qf))  # commands in flight are not penalised
+    # the target's acceleration and the commands in flight are not penalised
+    q, qf = (np.concatenate([w, np.zeros(len(A) - len(w))]) for w in (q, qf))
     return Problem(
         order=order, nc=nc, dt=d.dt, horizon=d.horizon, discretisation=d.discretisation, predictor=d.predictor,
         A=A, B=B, q=q, qf=qf, energy=energy, r=r, shape=c.shape, u_max=cfg.bounds.u_max, arm=arm,

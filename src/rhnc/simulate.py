@@ -9,7 +9,10 @@ At every control step ``k`` (period ``dt``):
    ``v = J(q) qdot`` (plus the part of the last command's velocity ramp that a
    velocity servo, holding one velocity per step, has not yet shown), and the
    error state ``x`` is formed as the predictor says (``hold``: target
-   velocity taken as zero);
+   velocity taken as zero; ``constant_acceleration``: the estimated target
+   acceleration appended, its norm clipped to the ``sampling.target_accel_max``
+   trained on, so that a jump, which the filter first reads as a huge
+   acceleration, stays within what the networks know);
 3. only the first network is applied, ``u = mu_0(x)`` (the NumPy runtime);
 4. ``u`` is integrated into a Cartesian velocity command (with the midpoint
    of the step for the exact discretisation), mapped to joint velocities by
@@ -175,7 +178,8 @@ class Loop:
         self.estimator = make_estimator(cfg.estimator, self.dt)
         self.cons = JointConstraints.of_arm(arm)  # joint limits and coupled (cable) constraints
         self.gamma = 0.5 if cfg.dynamics.discretisation == "exact" else 0.0  # share of u dt sent within the step
-        self.use_velocity = cfg.dynamics.predictor == "constant_velocity"
+        self.use_velocity = cfg.dynamics.predictor != "hold"
+        self.accel_max = cfg.sampling.target_accel_max if cfg.dynamics.predictor == "constant_acceleration" else None
         self.rng = np.random.default_rng(seed)
         nc, nq = arm.nc, arm.n_joints
         self.xdot, self.u_applied = np.zeros(nc), np.zeros(nc)
@@ -203,7 +207,12 @@ class Loop:
         if p_g is None:  # no target seen yet: hold still
             p_g, v_g = p, np.zeros_like(p)
         goal = self.arm.project_reachable(p_g)
-        x = np.concatenate([goal - p, (v_g if self.use_velocity else 0.0) - v, *self.in_flight])
+        parts = [goal - p, (v_g if self.use_velocity else 0.0) - v]
+        if self.accel_max is not None:
+            a = self.estimator.acceleration
+            a = np.zeros_like(p) if a is None else a
+            parts.append(a * min(1.0, self.accel_max / max(float(np.linalg.norm(a)), 1e-300)))
+        x = np.concatenate([*parts, *self.in_flight])
         tic = time.perf_counter()
         u = self.controller.control(x)
         elapsed = time.perf_counter() - tic

@@ -1,7 +1,8 @@
 """Embedded MPC solvers for the linear-quadratic variant of a task, compiled and timed in C beside ``mu_0``.
 
-The variant: the task's error dynamics ``x' = A x - B u``, the quadratic ``c(u) = r |u|^2`` and the box
-``|u_j| <= U``, the problem an embedded engineer would hand to a QP solver. Three peers, each in the formulation
+The variant (:data:`LQ_VARIANT`): the task's error dynamics ``x' = A x - B u`` (with the constant-acceleration
+predictor, the target's acceleration is part of ``x``, a mode no command moves), the quadratic ``c(u) = r |u|^2``
+and the box ``|u_j| <= U``, the problem an embedded engineer would hand to a QP solver. Three peers, each in the formulation
 it is written for:
 
 ``daqp``     the condensed dense QP in the ``T m`` commands (:func:`condensed_qp`) by DAQP's dual active-set
@@ -44,6 +45,7 @@ from pathlib import Path
 import numpy as np
 
 __all__ = [
+    "LQ_VARIANT",
     "PEERS",
     "SOURCES",
     "PeerBuildError",
@@ -58,6 +60,8 @@ __all__ = [
 ]
 
 PEERS = ("daqp", "osqp", "tinympc")
+# The linear-quadratic variant of a tracking task (config overrides): the quadratic c(u), the task's box.
+LQ_VARIANT = {"cost.energy": "quadratic"}
 SOURCES = {"daqp": "0.11.0", "tinympc": "0.0.8"}  # PyPI source distributions the peers are built from
 _OPT = ("-O3",)
 _DAQP_FLAGS = ("-O3", "-fassociative-math", "-fno-signed-zeros", "-fno-trapping-math")  # as DAQP's setup.py

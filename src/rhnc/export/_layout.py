@@ -27,13 +27,17 @@ _RESERVED = frozenset("auto break case char const continue default do double els
 def state_layout(cfg) -> list[dict]:
     """One entry per state component: ``index``, ``name``, ``unit``, ``meaning``.
 
-    Laid out by derivative, then (delay-aware training, ``dynamics.delay_steps = d``) the ``d`` commands in
-    flight ``w_1 .. w_d`` (:mod:`rhnc.problem`).
+    Laid out by derivative, then (``constant_acceleration`` predictor) the target's acceleration ``a_T``, then
+    (delay-aware training, ``dynamics.delay_steps = d``) the ``d`` commands in flight ``w_1 .. w_d``
+    (:mod:`rhnc.problem`).
     """
     axes, order, delay = "xyz"[: cfg.nc], cfg.task.order, cfg.dynamics.delay_steps
     errors = [{"name": f"e_{sym}_{ax}", "unit": unit,
                "meaning": f"{word} error along {ax}: target minus end effector, arm base frame"}
               for sym, word, unit in _DERIVATIVES[:order] for ax in axes]
+    if cfg.dynamics.predictor == "constant_acceleration":
+        errors += [{"name": f"a_T_{ax}", "unit": "m/s^2",
+                    "meaning": f"target's estimated acceleration along {ax}, held over the horizon"} for ax in axes]
     word, unit = _COMMANDS[order]
     flight = [{"name": f"w{i}_{ax}", "unit": unit,
                "meaning": f"command in flight {i} of {delay} along {ax} (w1 acts now, w{delay} was issued last)"}

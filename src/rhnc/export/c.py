@@ -113,7 +113,7 @@ def c_sources(ctrl, name: str = "rhnc_policy", precision: str = "double", source
  * u = mu_0(x), applied afresh at every control step.
  *
  * State x[{n}] ({up}_N): the error target minus end effector, laid out by derivative
- * (all positions, then all velocities{', then all accelerations' if cfg.task.order == 3 else ''}{', then the commands in flight' if cfg.dynamics.delay_steps else ''}):
+ * (all positions, then all velocities{', then all accelerations' if cfg.task.order == 3 else ''}{", then the target's acceleration" if cfg.dynamics.predictor == 'constant_acceleration' else ''}{', then the commands in flight' if cfg.dynamics.delay_steps else ''}):
 {chr(10).join(rows)}
  * Command u[{m}] ({up}_M), component j bounded by |u[j]| <= U[j], U = {{{', '.join(repr(float(b)) for b in u_max)}}}
  * (largest: {up}_U_MAX):
