@@ -217,13 +217,13 @@ def plot_figure_eight(old, new, path: Path) -> Path:
 
 def section(d: dict) -> str:
     md = ["### Human-speed tracking\n",
-          "Kinematic plant, 10 s runs, smooth motions (a figure-eight of amplitudes 5 cm and 3 cm at 0.3 Hz, peak "
+          ("Kinematic plant, 10 s runs, smooth motions (a figure-eight of amplitudes 5 cm and 3 cm at 0.3 Hz, peak "
           "speed 0.11 m/s; two Lissajous curves at 0.15 m/s; two smooth random motions within 0.15 m/s and "
           "0.5 m/s^2) and a jumping target. RMS: error after the first second, mean over the smooth motions "
           "(worst in brackets); overshoot: the largest distance of the end effector from the target's path after the "
           "first second, worst smooth motion; effort: `dt sum |u|^2` [(m/s^2)^2 s] after the first second and over "
           "the whole run (with the start, the arm at home and the target elsewhere), mean over the smooth motions. "
-          f"Goals: RMS under {GOALS['rms_mm']:g} mm, overshoot under {GOALS['overshoot_mm']:g} mm.\n",
+          f"Goals: RMS under {GOALS['rms_mm']:g} mm, overshoot under {GOALS['overshoot_mm']:g} mm.\n"),
           "| task | controller | RMS [mm] | overshoot [mm] | effort after 1 s | effort, whole run | jumps: RMS [mm], effort |",
           "|---|---|---|---|---|---|---|"]
     for task, rows in d["predictors"].items():
@@ -232,12 +232,12 @@ def section(d: dict) -> str:
             md.append(f"| {task} | {name} | {s['rms_mm_mean']:.2f} ({s['rms_mm_max']:.2f}) | "
                       f"{s['overshoot_mm_max']:.2f} | {s['effort_after_1s_mean']:.3g} | {s['effort_mean']:.3g} | "
                       f"{s['jumps_rms_mm']:.1f}, {s['jumps_effort']:.3g} |")
-    md += ["", "Networks trained with each task's budget (`previous`: the task as shipped before, constant-velocity "
+    md += ["", ("Networks trained with each task's budget (`previous`: the task as shipped before, constant-velocity "
            "prediction with effort-heavy weights `q_pos = 1`; the others: the shipped weights with that predictor "
-           "and its estimator).", ""]
+           "and its estimator)."), ""]
     md += ["![figure-eight](results/track_figure_eight.png)", "",
-           "**Trade-off** (planar, the task's Riccati law clipped to the bound, i.e. the optimum the networks learn; "
-           "smooth motions; `q_pos` swept with the other weights as shipped; cells: RMS, effort after 1 s):", "",
+           ("**Trade-off** (planar, the task's Riccati law clipped to the bound, i.e. the optimum the networks learn; "
+           "smooth motions; `q_pos` swept with the other weights as shipped; cells: RMS, effort after 1 s):"), "",
            "![trade-off](results/track_tradeoff.png)", "",
            "| predictor | " + " | ".join(f"q_pos {q:g}" for q in Q_POS) + " |",
            "|---|" + "---|" * len(Q_POS)]
@@ -245,11 +245,19 @@ def section(d: dict) -> str:
         md.append(f"| {pred} | " + " | ".join(f"{r['rms_mm_mean']:.2f} mm, {r['effort_after_1s_mean']:.3g}"
                                              for r in rows) + " |")
     e = d["estimator"]
-    md += ["", f"**Estimator**: `kalman_ca`, the Kalman filter on a constant-acceleration model (discrete Wiener "
-           f"process acceleration), assumed measurement noise {1e3 * e['meas_std']:g} mm, tuned by its jerk noise: "
-           "the sweep below (planar, Riccati law, constant-acceleration predictor, smooth motions, without and with "
-           "0.5 mm of measurement noise) puts the RMS minimum with noise at the shipped value; lower values lag, "
-           "higher ones pass the noise into the acceleration estimate.", "",
+    noisy = {r["jerk_std"]: r for r in e["sweep"]["0.5 mm"]}
+    best = min(noisy.values(), key=lambda r: r["rms_mm_mean"])
+    md += ["", (f"**Estimator**: `kalman_ca`, the Kalman filter on a constant-acceleration model (discrete Wiener "
+           f"process acceleration), assumed measurement noise {1e3 * e['meas_std']:g} mm, tuned by its jerk noise "
+           "(planar, Riccati law, constant-acceleration predictor, smooth motions, without and with 0.5 mm of "
+           "measurement noise): lower values lag, higher ones pass the noise into the acceleration estimate. With "
+           f"noise the RMS is lowest at {best['jerk_std']:g} m/s^3 ({best['rms_mm_mean']:.2f} mm, effort "
+           f"{best['effort_after_1s_mean']:.3g}); the shipped {e['jerk_std']:g} gives "
+           f"{noisy[e['jerk_std']]['rms_mm_mean']:.2f} mm at {noisy[e['jerk_std']]['effort_after_1s_mean']:.3g}. "
+           "Measurement noise is what makes the effort grow with the tight position weight (the shipped setting "
+           "assumes a clean position measurement): with a noisy sensor lower `jerk_std` (the smallest swept, "
+           f"{min(noisy):g}, gives {noisy[min(noisy)]['rms_mm_mean']:.2f} mm at "
+           f"{noisy[min(noisy)]['effort_after_1s_mean']:.3g}) and `q_pos`."), "",
            "| jerk_std [m/s^3] | " + " | ".join(f"{j:g}" for j in JERK) + " |", "|---|" + "---|" * len(JERK)]
     for noise, rows in e["sweep"].items():
         md.append(f"| RMS [mm], noise {noise} | " + " | ".join(f"{r['rms_mm_mean']:.2f}" for r in rows) + " |")
@@ -259,7 +267,7 @@ def section(d: dict) -> str:
     md += ["", f"Shipped: jerk_std = {e['jerk_std']:g} m/s^3, steady-state gains alpha = {g[0]:.3f}, "
            f"beta = {g[1] * d['dt']:.3f}, gamma = {g[2] * d['dt'] ** 2:.4f}; lag of the position, velocity and "
            "acceleration estimates behind a sinusoid: "
-           + "; ".join(f"{f:g} Hz: {v[0]:.1f}, {v[1]:.1f}, {v[2]:.1f} ms" for f, v in lag.items())
+           + "; ".join(f"{float(f):g} Hz: {v[0]:.1f}, {v[1]:.1f}, {v[2]:.1f} ms" for f, v in lag.items())
            + " (negative: ahead)."]
     return "\n".join(md)
 
@@ -267,7 +275,14 @@ def section(d: dict) -> str:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--quick", action="store_true", help="short training, planar only")
+    ap.add_argument("--from-json", action="store_true", help="rebuild results/track.md from results/track.json")
     args = ap.parse_args()
+    if args.from_json:
+        import json
+
+        data = json.loads((RESULTS / "track.json").read_text())  # the run's own machine and command are kept
+        write_result("track", {k: v for k, v in data.items() if k != "benchmark"}, section(data))
+        return
     steps = 300 if args.quick else None
     duration = 10.0
     data: dict = {"quick": args.quick, "predictors": {}}

@@ -22,9 +22,10 @@ ap = argparse.ArgumentParser(description=__doc__)
 ap.add_argument("--steps", type=int, default=3000)
 args = ap.parse_args()
 
-# Quadratic c(u) and a bound that never binds: the problem is LQ and Riccati gives its exact optimum.
+# Quadratic c(u) and a bound that never binds (with the position weight of the paper's scale, q_pos = 1): the
+# problem is LQ and Riccati gives its exact optimum.
 cfg = with_overrides(load_config(ROOT / "configs/planar_track.toml"),
-                     {"cost.energy": "quadratic", "bounds.u_max": 20.0, "train.learning_rate": 0.01,
+                     {"cost.energy": "quadratic", "bounds.u_max": 20.0, "cost.q_pos": 1.0, "train.learning_rate": 0.01,
                       "train.steps": args.steps})
 trained = train(cfg)
 problem = build_problem(cfg)

@@ -3,7 +3,13 @@
 import numpy as np
 import pytest
 
-from rhnc.estimate import AlphaBetaFilter, ConstantAccelerationKalman, KalmanFilter, ca_latency, ca_steady_gains
+from rhnc.estimate import (
+    AlphaBetaFilter,
+    ConstantAccelerationKalman,
+    KalmanFilter,
+    ca_latency,
+    ca_steady_gains,
+)
 
 
 @pytest.mark.parametrize("make", [lambda: KalmanFilter(0.02, 3.0, 0.002), lambda: AlphaBetaFilter(0.02, 0.5, 0.1)])
@@ -69,7 +75,7 @@ def test_constant_acceleration_kalman_recovers_a_parabola_through_dropouts(rng):
         z = np.array([0.1, 0.2]) + 0.05 * t + 0.5 * a * t**2
         if 200 <= k < 220 or rng.uniform() < 0.1:
             z = None
-        p, v = f.update(z)
+        _, v = f.update(z)
         acc = f.acceleration
     np.testing.assert_allclose(acc, a, atol=1e-3)
     np.testing.assert_allclose(v, 0.05 + a * t, atol=1e-4)

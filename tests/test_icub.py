@@ -133,10 +133,11 @@ def test_sampler_draws_errors_between_reachable_points():
     cfg = load_config("configs/icub_track.toml")
     problem = build_problem(cfg)
     x0 = np.asarray(jax.jit(lambda k: problem.sample_x0(k, 2000))(jax.random.PRNGKey(0)))
-    assert x0.shape == (2000, 6) and problem.n == 6 and problem.m == 3
+    assert x0.shape == (2000, 9) and problem.n == 9 and problem.m == 3  # (e_p, e_v, target acceleration)
     # The reachable set lies within the full arm length of the shoulder, so errors are within twice that.
     assert np.linalg.norm(x0[:, :3], axis=1).max() <= 2 * (0.10774 + 0.15228 + 0.1373 + 0.0625 + 0.03)
-    assert np.linalg.norm(x0[:, 3:], axis=1).max() <= cfg.sampling.ee_speed_max + cfg.sampling.target_speed_max
+    assert np.linalg.norm(x0[:, 3:6], axis=1).max() <= cfg.sampling.ee_speed_max + cfg.sampling.target_speed_max
+    assert np.linalg.norm(x0[:, 6:], axis=1).max() <= cfg.sampling.target_accel_max + 1e-9
 
 
 @pytest.fixture(scope="module")

@@ -14,8 +14,16 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["KalmanFilter", "ConstantAccelerationKalman", "AlphaBetaFilter", "make_estimator", "ca_transition",
-           "ca_steady_gains", "ca_latency", "MAX_POSITION"]
+__all__ = [
+    "MAX_POSITION",
+    "AlphaBetaFilter",
+    "ConstantAccelerationKalman",
+    "KalmanFilter",
+    "ca_latency",
+    "ca_steady_gains",
+    "ca_transition",
+    "make_estimator",
+]
 
 MAX_POSITION = 1.0e3  # [m]
 
