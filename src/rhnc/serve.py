@@ -97,6 +97,9 @@ def load_served(paths: list[str]) -> list[tuple[str, Controller]]:
         ctrl = Controller.from_trained(load_json(path)) if str(path).endswith(".json") else load(path)
         if ctrl.config.task.order != 2:
             raise InputError(f"{path}: a minimum-jerk controller (rhnc minjerk) reaches, it does not track a target")
+        if ctrl.depth != 1:
+            raise InputError(f"{path}: the page runs networks of one hidden layer (the JSON export's); "
+                             f"this one has {ctrl.depth}")
         if ctrl.config.task.space != "cartesian":
             raise InputError(f"{path}: the page runs Cartesian tracking controllers; this one is {ctrl.config.task.space}-space")
         base = re.sub(r"[^A-Za-z0-9_.-]", "_", Path(path).stem) or "controller"
