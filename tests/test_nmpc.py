@@ -5,17 +5,22 @@ import json
 import numpy as np
 import pytest
 
-pytest.importorskip("casadi")
+from conftest import require_module  # noqa: E402
+
+require_module("casadi", "mpc")
 
 from rhnc.baselines.lq import lq_from_problem  # noqa: E402
 from rhnc.baselines.nmpc import NMPC, optimum  # noqa: E402
-from rhnc.bench import closed_loop_cost, held_out_states, pd_from_problem  # noqa: E402
+from rhnc.baselines.pd import pd_from_problem  # noqa: E402
+from rhnc.bench import closed_loop_cost, held_out_states  # noqa: E402
 from rhnc.config import with_overrides  # noqa: E402
 from rhnc.errors import InputError  # noqa: E402
 from rhnc.problem import build_problem  # noqa: E402
 from rhnc.rollout import finite_horizon_cost  # noqa: E402
 from rhnc.runtime import Controller  # noqa: E402
 from rhnc.simulate import ClosedLoop  # noqa: E402
+
+from conftest import ROOT  # noqa: E402
 
 SOLVERS = ("ipopt", "ipopt-shooting", "fatrop", "sqp-qrqp", "sqp-osqp")
 
@@ -40,19 +45,17 @@ def test_nmpc_matches_riccati_on_lq_instance(lq_problem, solver):
 
 
 @pytest.mark.parametrize("path, overrides, dims", [
-    ("configs/icub_track.toml", {"cost.energy": "quadratic", "bounds.u_max": 50.0}, (6, 3)),  # 3-D
+    ("configs/icub_track.toml", {"cost.energy": "quadratic", "bounds.u_max": 50.0, "cost.q_pos": 1.0},
+     (9, 3)),  # 3-D, with the target's acceleration (constant_acceleration predictor)
     ("configs/planar_minjerk.toml", {}, (6, 2)),  # order 3, minimum jerk: LQ with stiff terminal weights
-    ("configs/planar_track.toml", {"cost.energy": "quadratic", "bounds.u_max": 20.0, "dynamics.delay_steps": 2},
-     (8, 2)),  # delay-aware: the state carries the 2 commands in flight
+    ("configs/planar_track.toml", {"cost.energy": "quadratic", "bounds.u_max": 20.0, "dynamics.delay_steps": 2,
+                                   "cost.q_pos": 1.0},
+     (10, 2)),  # delay-aware: the state carries the target's acceleration and the 2 commands in flight
 ])
 def test_nmpc_matches_riccati_on_other_tasks(path, overrides, dims, rng):
-    from pathlib import Path
-
     from rhnc.config import load_config
 
-    if not Path(path).exists():
-        pytest.skip(f"no task file {path}")
-    problem = build_problem(with_overrides(load_config(path), overrides))
+    problem = build_problem(with_overrides(load_config(ROOT / path), overrides))
     assert (problem.n, problem.m) == dims
     lq = lq_from_problem(problem)
     x0 = 0.1 * rng.normal(size=(3, problem.n))
@@ -142,7 +145,7 @@ def test_pd_floor_is_first_riccati_gain_when_unsaturated(planar_cfg):
     problem = build_problem(planar_cfg)
     pd = pd_from_problem(problem)
     K0 = lq_from_problem(problem).K[0]
-    x = np.array([0.01, -0.02, 0.05, 0.03])
+    x = np.array([0.001, -0.002, 0.005, 0.003, 0.02, -0.01])[:problem.n]
     np.testing.assert_allclose(pd.control(x), -K0 @ x, rtol=1e-12)
     assert np.all(np.abs(pd.control(100 * x)) <= problem.u_max)
 
@@ -167,6 +170,7 @@ def test_unknown_solver_is_refused(planar_cfg):
         NMPC(build_problem(planar_cfg), "snopt")
 
 
+@pytest.mark.slow
 def test_bench_quick_cli_tiny_budget(tmp_path, capsys):
     from rhnc.cli import main
 

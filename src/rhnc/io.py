@@ -5,13 +5,18 @@ is read with ``allow_pickle=False``, so no file can run code):
 
 ``format``   string ``"rhnc-controller"``
 ``version``  integer format version (this rhnc reads 1 and 2)
-``meta``     JSON string: ``config`` (the task config as a nested dict),
-             ``training`` (steps, wall time, validation and reference costs,
-             history) and ``rhnc_version``
+``meta``     JSON string: ``config`` (the sections that define the problem
+             and the controller, :data:`rhnc.config.PROBLEM_SECTIONS`), ``training``
+             (steps, wall time, validation and reference costs, history, and the
+             ``train`` section it ran with), ``run`` (the run sections of the task
+             file, :data:`rhnc.config.RUN_SECTIONS`: only the defaults a later
+             closed-loop run starts from) and ``rhnc_version``. A version-1 file
+             has the whole task config in ``config``.
 ``W1`` ``b1`` ``W2`` ``b2`` ``scale``
              stacked stage parameters, shapes of :mod:`rhnc.policy`
-             (``T = dynamics.horizon``, ``n = order * nc``, ``m = nc``,
-             ``nu = policy.hidden``), float, all finite
+             (``T = dynamics.horizon``; Cartesian tasks ``n = order * nc``, ``m = nc``, joint-space
+             tasks :func:`rhnc.joint.joint_dimensions`; ``nu = policy.hidden``); with several hidden
+             layers ``W1 b1 .. W{L+1} b{L+1}``; float, all finite
 ``u_max``    bound of each command component ``(m,)``, positive (version 2;
              a version-1 file has the one bound ``bounds.u_max`` of its config)
 ``opt_0000``...  optimiser state, only in checkpoints (for ``--resume``)
@@ -36,9 +41,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .config import TaskConfig, config_from_dict, config_to_dict
+from .config import PROBLEM_SECTIONS, RUN_SECTIONS, TaskConfig, config_from_dict, config_to_dict
 from .errors import ConfigError, ControllerFileError
-from .policy import PARAM_NAMES
+from .policy import param_names
 from .trained import HISTORY_KEYS, Trained, empty_history
 
 __all__ = ["FORMAT", "VERSION", "MAX_ABS", "save_controller", "load_controller", "expected_shapes", "check_arrays",
@@ -52,10 +57,14 @@ MAX_ABS = 1.0e12  # largest |weight| or |scale| accepted: far above any trained 
 
 def expected_shapes(cfg: TaskConfig) -> dict[str, tuple[int, ...]]:
     """Array shapes a controller for ``cfg`` must have."""
-    from .problem import dimensions
+    from .problem import dimensions, input_angles
 
-    (n, m), T, nu = dimensions(cfg), cfg.dynamics.horizon, cfg.policy.hidden
-    return {"W1": (T, nu, n), "b1": (T, nu), "W2": (T, m, nu), "b2": (T, m), "scale": (T, n), "u_max": (m,)}
+    (n, m), T = dimensions(cfg), cfg.dynamics.horizon
+    widths = (n + 2 * input_angles(cfg), *cfg.policy.layers, m)
+    shapes: dict[str, tuple[int, ...]] = {}
+    for i, (a, b) in enumerate(zip(widths[:-1], widths[1:]), start=1):
+        shapes[f"W{i}"], shapes[f"b{i}"] = (T, b, a), (T, b)
+    return {**shapes, "scale": (T, widths[0]), "u_max": (m,)}
 
 
 def _package_version() -> str:
@@ -77,8 +86,11 @@ def save_controller(path: str | Path, trained: Trained, *, with_optimizer: bool 
         ``rhnc train --resume`` can continue from.
     """
     path = Path(path)
-    meta = {"config": config_to_dict(trained.config), "training": trained.training, "rhnc_version": _package_version()}
-    arrays = {k: np.asarray(trained.params[k]) for k in PARAM_NAMES}
+    full = config_to_dict(trained.config)
+    meta = {"config": {k: v for k, v in full.items() if k in PROBLEM_SECTIONS},
+            "training": {**trained.training, "train": full["train"]},
+            "run": {k: v for k, v in full.items() if k in RUN_SECTIONS}, "rhnc_version": _package_version()}
+    arrays = {k: np.asarray(trained.params[k]) for k in param_names(len(trained.config.policy.layers))}
     arrays["scale"] = np.asarray(trained.scale)
     arrays["u_max"] = np.asarray(trained.u_max, dtype=np.float64)
     if with_optimizer:
@@ -86,7 +98,8 @@ def save_controller(path: str | Path, trained: Trained, *, with_optimizer: bool 
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.name + ".tmp")
     with open(tmp, "wb") as fh:
-        np.savez(fh, format=np.array(FORMAT), version=np.array(VERSION), meta=np.array(json.dumps(meta)), **arrays)
+        members = {"format": np.array(FORMAT), "version": np.array(VERSION), "meta": np.array(json.dumps(meta)), **arrays}
+        np.savez(fh, allow_pickle=False, **members)
     os.replace(tmp, path)
     return path
 
@@ -149,14 +162,19 @@ def load_controller(path: str | Path) -> Trained:
         if data["meta"].shape != () or data["meta"].dtype.kind != "U":
             raise TypeError(f"'meta' must be a JSON string, got a {data['meta'].dtype} array of shape {data['meta'].shape}")
         meta = json.loads(str(data["meta"]))
-        config = config_from_dict(meta["config"])
         training = dict(meta.get("training", {}))
+        parts = {**meta["config"], **meta.get("run", {})}
+        if "train" in training:
+            parts["train"] = training.pop("train")
+        config = config_from_dict(parts)
     except ConfigError as exc:
         raise ControllerFileError(f"{where}: its task config is invalid ({exc})") from None
     except (ValueError, KeyError, TypeError, AttributeError) as exc:  # ValueError includes json.JSONDecodeError
         raise ControllerFileError(f"{where}: corrupt metadata ({exc.__class__.__name__}: {exc})") from None
-    if version == 1:  # one bound for every component, from the config
-        data["u_max"] = np.full(expected_shapes(config)["u_max"], float(config.bounds.u_max))
+    if version == 1:  # one bound for every component, from the config (version-1 files hold Cartesian tasks)
+        if config.bounds is None:
+            raise ControllerFileError(f"{where}: a version-1 file of a task without [bounds]")
+        data["u_max"] = np.full(config.nc, float(config.bounds.u_max))
     check_arrays(where, config, data)
     opt = [data[k] for k in sorted(n for n in names if n.startswith("opt_"))]
     return trained_from_record(where, config, data, training, opt)
@@ -173,7 +191,8 @@ def trained_from_record(where: str, config: TaskConfig, arrays: dict, training: 
         history = training.get("history") or empty_history()
         history = {k: [float(v) for v in history[k]] for k in HISTORY_KEYS}
         reference = training.get("reference_cost")
-        return Trained(config=config, params={k: arrays[k] for k in PARAM_NAMES}, scale=arrays["scale"],
+        names = param_names(len(config.policy.layers))
+        return Trained(config=config, params={k: arrays[k] for k in names}, scale=arrays["scale"],
                        u_max=np.asarray(arrays["u_max"], dtype=np.float64), history=history,
                        steps_done=int(training.get("steps") or 0), wall_time_s=float(training.get("wall_time_s") or 0.0),
                        reference_cost=None if reference is None else float(reference), opt_state=list(opt_state or []))

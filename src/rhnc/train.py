@@ -25,9 +25,10 @@ import numpy as np
 from .config import TaskConfig, TrainSection
 from .errors import InputError, TrainingError
 from .interfaces import Problem
-from .policy import PARAM_NAMES, init_params, input_scale, mlp
-from .problem import build_problem
+from .policy import init_params, input_map, input_scale, network, param_names
+from .problem import problem_for
 from .rollout import scan_rollout
+from .sharding import batch_splitter
 from .trained import Trained, empty_history
 
 __all__ = ["Trained", "make_rollout", "make_optimizer", "check_resume", "train"]
@@ -37,11 +38,11 @@ Progress = Callable[[int, int, float, float], None]  # (step, total, train cost,
 
 def make_rollout(problem: Problem, dtype: str = "float32"):
     """``rollout(params, scale, x0) -> (xs (T+1, n), us (T, m), cost)`` for one ``x0`` (JAX, differentiable)."""
-    U = np.asarray(problem.u_max, dtype)
+    U, angles = np.asarray(problem.u_max, dtype), problem.input_angles
 
     def policy(stage, x):
         p, s = stage
-        return mlp(p["W1"], p["b1"], p["W2"], p["b2"], s, x, U)
+        return network(p, s, x, U, angles)
 
     def rollout(params, scale, x0):
         xs, us = scan_rollout(problem.step, policy, (params, scale), x0)
@@ -65,8 +66,9 @@ def make_optimizer(tc: TrainSection, total_steps: int):
     return optax.chain(optax.scale_by_schedule(lambda k: -alpha0 * c / (c + k)), optax.trace(decay=tc.momentum))
 
 
-def _batch_residuals(problem: Problem, rollout, scale):
-    """Residuals of a batch ``(N, n)`` whose sum of squares is the mean cost (:meth:`Problem.rollout_residuals`)."""
+def _batch_residuals(problem: Problem, rollout, scale, split):
+    """Residuals of a batch ``(N, n)`` (laid across devices by ``split``) whose sum of squares is the mean cost
+    (:meth:`Problem.rollout_residuals`)."""
     import jax
 
     def one(params, x0):
@@ -74,7 +76,7 @@ def _batch_residuals(problem: Problem, rollout, scale):
         return problem.rollout_residuals(xs, us).astype(x0.dtype)
 
     def batch(params, x0s):
-        return jax.vmap(one, (None, 0))(params, x0s).ravel() / np.sqrt(x0s.shape[0])
+        return jax.vmap(one, (None, 0))(params, split(x0s)).ravel() / np.sqrt(x0s.shape[0])
 
     return batch
 
@@ -95,8 +97,9 @@ def check_resume(checkpoint: Trained, cfg: TaskConfig) -> None:
     if not checkpoint.opt_state:
         raise InputError("holds no optimiser state, so it cannot be resumed")
     old = checkpoint.config
-    if (old.task, old.dynamics, old.cost, old.bounds, old.policy, old.sampling, _chain_request(old)) != (
-            cfg.task, cfg.dynamics, cfg.cost, cfg.bounds, cfg.policy, cfg.sampling, _chain_request(cfg)):
+    # the problem and controller sections (rhnc.config.PROBLEM_SECTIONS) must match; run settings may change
+    if (dataclasses.replace(old.problem, arm=_chain_request(old))
+            != dataclasses.replace(cfg.problem, arm=_chain_request(cfg))):
         raise InputError("was trained for a different task")
     if old.train.seed != cfg.train.seed or old.train.optimizer != cfg.train.optimizer:
         raise InputError("was trained with another seed or optimiser")
@@ -114,7 +117,7 @@ def train(cfg: TaskConfig, *, problem: Problem | None = None, progress: Progress
         The task; ``cfg.train`` sets steps, batch, optimiser, seed and validation, ``cfg.policy`` the networks.
     problem
         The problem to train on (any :class:`rhnc.interfaces.Problem`); default the one ``cfg`` describes
-        (:func:`rhnc.problem.build_problem`).
+        (:func:`rhnc.problem.problem_for`).
     progress
         Called after every chunk of ``cfg.train.eval_every`` steps.
     resume
@@ -137,13 +140,16 @@ def train(cfg: TaskConfig, *, problem: Problem | None = None, progress: Progress
     tc = cfg.train
     if tc.dtype == "float64":
         jax.config.update("jax_enable_x64", True)
-    problem = build_problem(cfg) if problem is None else problem
+    split = batch_splitter(tc.devices, {"batch": tc.batch, "validation": tc.validation})
+    if problem is None:
+        problem = problem_for(cfg)
     T, n, m = problem.horizon, problem.n, problem.m
     u_max = np.broadcast_to(np.asarray(problem.u_max, dtype=float), (m,)).copy()
     key = jax.random.PRNGKey(tc.seed)
     k_init, k_sample, k_val, k_scale = jax.random.split(key, 4)
     x_val = problem.sample_x0(k_val, tc.validation).astype(tc.dtype)
-    scale = input_scale(np.asarray(problem.scaling_states(np.asarray(problem.sample_x0(k_scale, 4096), dtype=float))))
+    scale = input_scale(input_map(np.asarray(problem.scaling_states(np.asarray(problem.sample_x0(k_scale, 4096),
+                                                                                dtype=float))), problem.input_angles))
     ref = problem.reference_rollout(np.asarray(x_val, dtype=float))
     reference = None if ref is None else float(np.mean(problem.rollout_cost(*ref)))
     scale_j = jnp.asarray(scale, tc.dtype)
@@ -158,22 +164,22 @@ def train(cfg: TaskConfig, *, problem: Problem | None = None, progress: Progress
             raise InputError("train.optimizer: 'gauss_newton' needs a sum-of-squares cost (this problem offers "
                              "no residuals)")
 
-        opt = GaussNewton(_batch_residuals(problem, rollout, scale_j), cg_iterations=tc.cg_iterations,
+        opt = GaussNewton(_batch_residuals(problem, rollout, scale_j, split), cg_iterations=tc.cg_iterations,
                           damping=tc.lm_damping)
         k_probe = jax.random.fold_in(key, 7)
     else:
         opt = make_optimizer(tc, tc.steps)
 
     def loss(params, x0s):
-        return jnp.mean(batched(params, scale_j, x0s)[2])
+        return jnp.mean(batched(params, scale_j, split(x0s))[2])
 
     if resume is None:
-        params = init_params(k_init, T, n, m, cfg.policy.hidden, tc.dtype)
+        params = init_params(k_init, T, scale.shape[-1], m, cfg.policy.hidden, tc.dtype)
         opt_state = opt.init(params)
         start, history, elapsed0 = 0, empty_history(), 0.0
     else:
         check_resume(resume, cfg)
-        params = {k: jnp.asarray(resume.params[k], tc.dtype) for k in PARAM_NAMES}
+        params = {k: jnp.asarray(resume.params[k], tc.dtype) for k in param_names(len(cfg.policy.layers))}
         template = opt.init(params)
         shapes = [np.shape(t) for t in jax.tree_util.tree_leaves(template)]
         if [np.shape(v) for v in resume.opt_state] != shapes:
