@@ -31,7 +31,6 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import write_result  # noqa: E402
 from bench_icub import REACH_ALSO, REACH_TIME, REACH_TOL, reaching, tracking  # noqa: E402
-
 from rhnc.arms import arm_for, icub_left_arm  # noqa: E402
 from rhnc.config import load_config, with_overrides  # noqa: E402
 from rhnc.io import save_controller  # noqa: E402
