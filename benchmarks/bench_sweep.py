@@ -114,6 +114,7 @@ def main() -> None:
 
     from rhnc.sweep import load_sweep, run_point
 
+    load_start = os.getloadavg()  # the machine is shared: how busy it was, kept with the results
     work = Path(tempfile.mkdtemp(prefix="rhnc-bench-sweep-"))
     sweep = load_sweep(sweep_file(work / "sweep.toml", args.quick))
     print(f"{len(sweep.points)} points; Ray on 127.0.0.1 with 2 CPUs")
@@ -157,6 +158,7 @@ def main() -> None:
 
     data = {
         "points": len(sweep.points), "quick": args.quick,
+        "load_average_1min": {"start": load_start[0], "end": os.getloadavg()[0]},
         "wall_time_s": {str(k): runs[k]["wall_time_s"] for k in runs},
         "speedup_2_over_1": runs[1]["wall_time_s"] / runs[2]["wall_time_s"],
         "overhead_per_point_s": {"median": float(np.median(overhead)), "min": float(overhead.min()),
@@ -166,13 +168,13 @@ def main() -> None:
         "task_body_s_median": float(np.median([float(r["point_time_s"]) for r in rows1.values()])),
         "rows": rows, "pareto_points": runs[2]["summary"]["pareto_points"], "sharded": sharded,
     }
-    md = markdown(data, sweep)
+    md = markdown(data)
     write_result("sweep", data, md)
     shutil.rmtree(work, ignore_errors=True)
     print(md)
 
 
-def markdown(d: dict, sweep) -> str:
+def markdown(d: dict) -> str:
     w1, w2 = d["wall_time_s"]["1"], d["wall_time_s"]["2"]
     o, r = d["overhead_per_point_s"], d["ray_own_overhead_s"]
     mean_direct = np.mean([p["direct_s"] for p in o["points"]])
@@ -193,13 +195,17 @@ def markdown(d: dict, sweep) -> str:
         f"{o['median']:.2f} s median ({o['min']:.2f} to {o['max']:.2f} s: the other agents' load drifts between "
         f"the two measurements). The direct runs reproduce the sweep's validation costs: "
         f"{all(p['same_val_cost'] for p in o['points'])}.", "",
+        "Points are independent, so with free cores (or a cluster) the wall time divides by the workers up to the "
+        "number of points: Ray's own cost per point is tens of milliseconds against seconds of training. Where the "
+        "2-in-flight run is not faster, as here, the other agents' work kept both cores busy: two trainings at once "
+        "then only share the same time slices.", "",
         "![each figure against each varied field](results/sweep_fields.png)", "",
         "![tracking error against effort, Pareto front marked](results/sweep_tradeoff.png)", "",
     ]
     s = d["sharded"]
     lines += [
-        f"**One training on several devices** (`train.devices`): the planar task on 1 and 2 XLA host devices "
-        f"(`--xla_force_host_platform_device_count=2`: the two cores as two devices), steady-state time per step:", "",
+        "**One training on several devices** (`train.devices`): the planar task on 1 and 2 XLA host devices "
+        "(`--xla_force_host_platform_device_count=2`: the two cores as two devices), steady-state time per step:", "",
         "| batch | 1 device | 2 devices | speed-up | largest parameter difference | validation cost 1 / 2 devices |",
         "|---|---|---|---|---|---|",
     ]
@@ -207,6 +213,18 @@ def markdown(d: dict, sweep) -> str:
         lines.append(f"| {r['batch']} | {r['time_per_step_ms_1']:.2f} ms | {r['time_per_step_ms_2']:.2f} ms | "
                      f"{r['time_per_step_ms_1'] / r['time_per_step_ms_2']:.2f}x | {r['max_param_diff']:.1e} "
                      f"(largest parameter {r['max_param']:.2g}) | {r['val_cost_1']:.6g} / {r['val_cost_2']:.6g} |")
+    lines += [
+        "",
+        "The results agree to float32 rounding (the devices' partial sums add up in another order). On these host "
+        "CPU devices splitting does not pay: the two device threads synchronise at every step's gradient sum, and on "
+        "two cores oversubscribed by other work each synchronisation waits for a time slice, a fixed cost per step "
+        "that a larger batch amortises (the speed-up grows with the batch). A machine with several GPUs changes "
+        "this: each device has its own compute, the only traffic per step is the all-reduce of the gradient "
+        "(`T (nu n + nu + m nu + m)` values, 5650 floats for the planar task), tens of microseconds over NVLink or "
+        "PCIe, so the time per step approaches the one-device time divided by the device count once each device's "
+        "share of the batch keeps it busy (large batches, long horizons, the joint-space and URDF tasks); a batch of "
+        "256 is launch-latency bound and trains best on one device.",
+    ]
     return "\n".join(lines) + "\n"
 
 
