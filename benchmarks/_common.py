@@ -19,7 +19,7 @@ from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
 RESULTS = HERE / "results"
-ORDER = ["foundation", "minjerk", "icub", "nmpc", "scaling", "deploy", "faults", "joint", "robots", "peers", "browser", "sweep"]
+ORDER = ["foundation", "minjerk", "icub", "nmpc", "scaling", "deploy", "faults", "joint", "robots", "peers", "track", "browser", "sweep"]
 
 
 def machine() -> dict:
