@@ -95,15 +95,15 @@ class ConstantAccelerationKalman:
         self.F = ca_transition(dt)
         g = jerk_std * dt * np.array([dt**2 / 2, dt, 1.0])
         self.Q = np.outer(g, g)
-        self.s = None  # (3, nc): position, velocity and acceleration rows
-        self.P = None
+        self.s: np.ndarray | None = None  # (3, nc): position, velocity and acceleration rows
+        self.P: np.ndarray | None = None
 
     @property
     def acceleration(self) -> np.ndarray | None:
         """The estimated acceleration ``(nc,)`` after the last :meth:`update` (None before the first measurement)."""
         return None if self.s is None else self.s[2].copy()
 
-    def update(self, z) -> tuple[np.ndarray, np.ndarray]:
+    def update(self, z) -> tuple[np.ndarray, np.ndarray] | tuple[None, None]:
         """Fold in one measurement; return the estimated ``(position, velocity)``."""
         good = _usable(z)
         if self.s is None:
@@ -112,6 +112,7 @@ class ConstantAccelerationKalman:
             self.s = np.stack([np.asarray(z, float), np.zeros(len(z)), np.zeros(len(z))])
             self.P = np.diag([self.r, 1.0, 100.0])  # at rest, give or take 1 m/s and 10 m/s^2
             return self.s[0].copy(), self.s[1].copy()
+        assert self.P is not None  # set with s
         self.s = self.F @ self.s
         self.P = self.F @ self.P @ self.F.T + self.Q
         if good:
