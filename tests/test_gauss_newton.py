@@ -48,6 +48,6 @@ def test_batch_residuals_sum_to_the_mean_cost():
     scale = jnp.ones((problem.horizon, problem.n))
     x0 = problem.sample_x0(jax.random.PRNGKey(2), 16)
     rollout = make_rollout(problem, "float64")
-    r = _batch_residuals(problem, rollout, scale)(params, x0)
+    r = _batch_residuals(problem, rollout, scale, lambda x: x)(params, x0)  # one device: no split
     cost = jax.vmap(rollout, (None, None, 0))(params, scale, x0)[2]
     np.testing.assert_allclose(jnp.sum(r**2), jnp.mean(cost), rtol=1e-12)
