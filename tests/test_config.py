@@ -77,6 +77,7 @@ def test_overrides_are_validated(planar_cfg):
 
 def test_defaults_fill_optional_sections():
     """A minimal file gets every optional section at its defaults, and every default passes its own check."""
+    import dataclasses
     from dataclasses import MISSING, fields
 
     from rhnc import config as C
@@ -86,6 +87,8 @@ def test_defaults_fill_optional_sections():
     for name in ("sampling", "policy", "train", "plant", "estimator", "track", "faults"):
         section = getattr(cfg, name)
         defaults = type(section)()
+        if name == "estimator":  # its kind follows the predictor (the constant-acceleration one needs its filter)
+            defaults = dataclasses.replace(defaults, kind=section.kind)
         assert section == defaults
         C._check(name, defaults)  # raises if a default broke its own range or choices
         for f in fields(section):
