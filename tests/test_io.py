@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from rhnc.cli import main
-from rhnc.config import config_to_dict
+from rhnc.config import PROBLEM_SECTIONS, RUN_SECTIONS, config_to_dict
 from rhnc.errors import ControllerFileError
 from rhnc.io import FORMAT, MAX_ABS, VERSION, load_controller, save_controller
 
@@ -52,7 +52,11 @@ def test_format_is_plain_npz(small_controller_file):
     data = members(small_controller_file)
     assert str(data["format"]) == FORMAT and int(data["version"]) == VERSION
     assert not any(a.dtype.hasobject for a in data.values())
-    assert set(json.loads(str(data["meta"]))) == {"config", "training", "rhnc_version"}
+    meta = json.loads(str(data["meta"]))
+    assert set(meta) == {"config", "training", "run", "rhnc_version"}
+    # the lifecycle: the controller's identity, the run's defaults and the training record apart
+    assert set(meta["config"]) <= set(PROBLEM_SECTIONS) and set(meta["run"]) == set(RUN_SECTIONS)
+    assert "train" in meta["training"] and "train" not in meta["config"]
 
 
 def _set(key, value):
@@ -102,7 +106,7 @@ BAD_CONTENT = {
     "meta without config": (_meta(lambda m: m.pop("config")), "corrupt metadata (KeyError"),
     "invalid config": (_meta(lambda m: m["config"]["dynamics"].update(dt=-1.0)), "task config is invalid (dynamics.dt"),
     "config of another size": (_meta(lambda m: m["config"]["policy"].update(hidden=16)),
-                               "array 'W1' has shape (25, 32, 4), expected (25, 16, 4)"),
+                               "array 'W1' has shape (25, 32, 6), expected (25, 16, 6)"),
     "transposed W1": (_edit("W1", lambda a: np.ascontiguousarray(a.transpose(0, 2, 1))), "array 'W1' has shape"),
     "NaN weight": (_poke("W2", np.nan), "array 'W2' holds non-finite values"),
     "infinite scale": (_poke("scale", np.inf), "array 'scale' holds non-finite values"),

@@ -74,11 +74,12 @@ def arm_description(arm) -> dict:
                           "offset": ch.offset.tolist(), "base": ch.base.tolist()},
                 "torso_points": np.asarray(arm.torso_points, float).tolist()}
     if isinstance(arm, UrdfArm):
-        ch = arm.chain
+        sc = arm.chain
         return {**out, "kind": "chain",
-                "chain": {"origins": np.asarray(ch.origins, float).tolist(), "kinds": list(ch.kinds),
-                          "axes": np.asarray(ch.axes, float).tolist(), "base": np.asarray(ch.base, float).tolist(),
-                          "tool": np.asarray(ch.tool, float).tolist()}}
+                "chain": {"origins": np.asarray(sc.origins, np.float64).tolist(), "kinds": list(sc.kinds),
+                          "axes": np.asarray(sc.axes, np.float64).tolist(),
+                          "base": np.asarray(sc.base, np.float64).tolist(),
+                          "tool": np.asarray(sc.tool, np.float64).tolist()}}
     raise InputError(f"the page cannot draw a {type(arm).__name__}")
 
 
@@ -90,7 +91,7 @@ def load_served(paths: list[str]) -> list[tuple[str, Controller]]:
     joint-space ones (the page runs the Cartesian loop).
     """
     from .export.json import load_json
-    from .runtime import Controller, load
+    from .runtime import load
 
     out, seen = [], set()
     for path in paths:

@@ -328,7 +328,8 @@ def _parse(data: Mapping[str, Any], path: Path) -> Sweep:
 
     combos = [dict(zip(grid, values)) for values in itertools.product(*grid.values())] if grid else []
     bases: dict[str, TaskConfig] = {}
-    points, seen = [], {}
+    points: list = []
+    seen: dict = {}
     for index, given in enumerate(combos + explicit):
         overrides = {**common, **given}
         where = f"points[{index - len(combos)}]" if index >= len(combos) else "grid"
@@ -443,7 +444,7 @@ def run_point(cfg: TaskConfig, evaluation: Evaluation, targets: Mapping[str, tup
         if evaluation.nmpc:
             from .bench import QUICK, bench_task
 
-            r = bench_task(cfg, ctrl, QUICK, log=lambda _: None)
+            r = bench_task(cfg, ctrl, QUICK, log=lambda _: None).to_dict()
             figures.update({k: r[k] for k in NMPC_FIGURES})
         return {"status": "ok", "figures": figures, "runs": runs, "controller": blob,
                 "train_time_s": trained.wall_time_s, "steps": trained.steps_done,
@@ -643,6 +644,7 @@ def run_sweep(sweep: Sweep, out: str | Path, *, address: str | None = None, max_
             finish(p, results[p.index], write=False)
     _write_tables(sweep, out, results, {})
     if todo:
+        assert ray is not None  # connected above whenever there is work to do
         res = sweep.resources
         task = ray.remote(max_retries=res.max_retries, retry_exceptions=False)(_point_task)
         pending: dict = {}
@@ -651,6 +653,7 @@ def run_sweep(sweep: Sweep, out: str | Path, *, address: str | None = None, max_
             while queue or pending:
                 while queue and (max_parallel is None or len(pending) < max_parallel):
                     p = queue.pop(0)
+                    assert p.config is not None  # a point without a config failed to build and was never queued
                     targets = {t: sweep.targets[(t, p.config.nc)] for t in sweep.evaluation.targets}
                     ref = task.options(num_cpus=res.cpus, num_gpus=res.gpus, name=f"rhnc-sweep-{p.key}").remote(
                         p.config, sweep.evaluation, targets)

@@ -26,7 +26,7 @@ from .config import TaskConfig, TrainSection
 from .errors import InputError, TrainingError
 from .interfaces import Problem
 from .policy import init_params, input_map, input_scale, network, param_names
-from .problem import build_problem
+from .problem import problem_for
 from .rollout import scan_rollout
 from .sharding import batch_splitter
 from .trained import Trained, empty_history
@@ -97,8 +97,9 @@ def check_resume(checkpoint: Trained, cfg: TaskConfig) -> None:
     if not checkpoint.opt_state:
         raise InputError("holds no optimiser state, so it cannot be resumed")
     old = checkpoint.config
-    if (old.task, old.dynamics, old.cost, old.bounds, old.joint, old.policy, old.sampling, _chain_request(old)) != (
-            cfg.task, cfg.dynamics, cfg.cost, cfg.bounds, cfg.joint, cfg.policy, cfg.sampling, _chain_request(cfg)):
+    # the problem and controller sections (rhnc.config.PROBLEM_SECTIONS) must match; run settings may change
+    if (dataclasses.replace(old.problem, arm=_chain_request(old))
+            != dataclasses.replace(cfg.problem, arm=_chain_request(cfg))):
         raise InputError("was trained for a different task")
     if old.train.seed != cfg.train.seed or old.train.optimizer != cfg.train.optimizer:
         raise InputError("was trained with another seed or optimiser")
@@ -116,7 +117,7 @@ def train(cfg: TaskConfig, *, problem: Problem | None = None, progress: Progress
         The task; ``cfg.train`` sets steps, batch, optimiser, seed and validation, ``cfg.policy`` the networks.
     problem
         The problem to train on (any :class:`rhnc.interfaces.Problem`); default the one ``cfg`` describes
-        (:func:`rhnc.problem.build_problem`).
+        (:func:`rhnc.problem.problem_for`).
     progress
         Called after every chunk of ``cfg.train.eval_every`` steps.
     resume
@@ -140,7 +141,8 @@ def train(cfg: TaskConfig, *, problem: Problem | None = None, progress: Progress
     if tc.dtype == "float64":
         jax.config.update("jax_enable_x64", True)
     split = batch_splitter(tc.devices, {"batch": tc.batch, "validation": tc.validation})
-    problem = build_problem(cfg) if problem is None else problem
+    if problem is None:
+        problem = problem_for(cfg)
     T, n, m = problem.horizon, problem.n, problem.m
     u_max = np.broadcast_to(np.asarray(problem.u_max, dtype=float), (m,)).copy()
     key = jax.random.PRNGKey(tc.seed)
