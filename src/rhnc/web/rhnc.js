@@ -3,7 +3,7 @@
 // One ES module shared by the page (app.js) and the tests. It mirrors the NumPy code it names, operation for
 // operation, so a run here follows `rhnc track` to rounding:
 //   Policy            rhnc.runtime.Controller.control (the first stage network, mu_0)
-//   KalmanFilter,
+//   KalmanFilter, ConstantAccelerationKalman,
 //   AlphaBetaFilter   rhnc.estimate
 //   PlanarArm,
 //   ICubArm, ChainArm rhnc.arms.planar, rhnc.arms.icub (its DH chain), rhnc.arms.chain (a URDF's serial chain)
@@ -261,7 +261,44 @@ export class AlphaBetaFilter {
   }
 }
 
+export class ConstantAccelerationKalman {
+  /** rhnc.estimate.ConstantAccelerationKalman: state (p, v, a) per axis, white jerk, shared covariance. */
+  constructor(dt, jerkStd, measStd) {
+    this.dt = dt; this.r = measStd ** 2;
+    this.F = [[1, dt, dt ** 2 / 2], [0, 1, dt], [0, 0, 1]];
+    const g = [dt ** 2 / 2, dt, 1].map((v) => jerkStd * dt * v);
+    this.Q = g.map((gi) => g.map((gj) => gi * gj));
+    this.s = null; this.P = null;
+  }
+
+  get acceleration() { return this.s === null ? null : this.s[2].slice(); }
+
+  update(z) {
+    const good = usable(z);
+    if (this.s === null) {
+      if (!good) return [null, null];
+      this.s = [z.slice(), zeros(z.length), zeros(z.length)];
+      this.P = [[this.r, 0, 0], [0, 1, 0], [0, 0, 100]];  // at rest, give or take 1 m/s and 10 m/s^2
+      return [this.s[0].slice(), this.s[1].slice()];
+    }
+    const F = this.F, Ft = [0, 1, 2].map((j) => F.map((row) => row[j]));
+    this.s = matmul(F, this.s);
+    this.P = add3(matmul(matmul(F, this.P), Ft), this.Q);
+    if (good) {
+      const k = this.P.map((row) => row[0] / (this.P[0][0] + this.r));
+      const res = z.map((zi, i) => zi - this.s[0][i]);
+      this.s = this.s.map((row, a) => row.map((v, i) => v + k[a] * res[i]));
+      const P0 = this.P[0].slice();
+      this.P = this.P.map((row, a) => row.map((v, b) => v - k[a] * P0[b]));
+    }
+    return [this.s[0].slice(), this.s[1].slice()];
+  }
+}
+
+const add3 = (A, B) => A.map((row, i) => row.map((v, j) => v + B[i][j]));
+
 export function makeEstimator(cfg, dt) {
+  if (cfg.kind === "kalman_ca") return new ConstantAccelerationKalman(dt, cfg.jerk_std, cfg.meas_std);
   return cfg.kind === "kalman" ? new KalmanFilter(dt, cfg.accel_std, cfg.meas_std) : new AlphaBetaFilter(dt, cfg.alpha, cfg.beta);
 }
 
@@ -539,7 +576,9 @@ export class Loop {
     this.estimator = makeEstimator(cfg.estimator, this.dt);
     this.cons = arm.constraints;
     this.gamma = cfg.dynamics.discretisation === "exact" ? 0.5 : 0;
-    this.useVelocity = cfg.dynamics.predictor === "constant_velocity";
+    this.useVelocity = cfg.dynamics.predictor !== "hold";
+    // constant_acceleration: the estimated acceleration joins the state, its norm clipped to what was trained on
+    this.accelMax = cfg.dynamics.predictor === "constant_acceleration" ? cfg.sampling.target_accel_max : null;
     const nc = arm.nc, nq = arm.nJoints;
     this.xdot = zeros(nc); this.uApplied = zeros(nc);
     this.inFlight = Array.from({ length: cfg.dynamics.delay_steps }, () => zeros(nc));
@@ -556,7 +595,12 @@ export class Loop {
     let [pg, vg] = this.estimator.update(measurement);
     if (pg === null) { pg = p; vg = zeros(p.length); }
     const goal = arm.projectReachable(pg);
-    const x = [...sub(goal, p), ...(this.useVelocity ? vg : zeros(p.length)).map((vi, i) => vi - v[i]), ...this.inFlight.flat()];
+    const parts = [sub(goal, p), (this.useVelocity ? vg : zeros(p.length)).map((vi, i) => vi - v[i])];
+    if (this.accelMax !== null) {
+      const a = this.estimator.acceleration || zeros(p.length);
+      parts.push(scale(a, Math.min(1, this.accelMax / Math.max(norm(a), 1e-300))));
+    }
+    const x = [...parts.flat(), ...this.inFlight.flat()];
     const tic = performance.now();
     const u = this.policy.control(x);
     const elapsed = performance.now() - tic;
