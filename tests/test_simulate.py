@@ -132,3 +132,34 @@ def test_delay_aware_loop_reproduces_the_augmented_model(cv_cfg, delay):
         model.append(p.step(model[-1], law.control(model[-1])))
     model_ee = goal - np.array(model)[:, :2]
     assert np.max(np.linalg.norm(run.ee - model_ee, axis=1)) < 5e-4  # 1.4% of the move: curvature within steps
+
+
+class _Recording(LinearLaw):
+    """A LinearLaw that keeps the states it is given."""
+
+    def __init__(self, K, u_max):
+        super().__init__(K, u_max)
+        self.states = []
+
+    def control(self, x):
+        self.states.append(np.array(x))
+        return super().control(x)
+
+
+def test_constant_acceleration_state_carries_the_clipped_target_acceleration(planar_cfg):
+    """The loop appends the estimated target acceleration: the true one on a parabola, clipped to the range trained
+    on after a jump."""
+    cfg = _ideal(planar_cfg)
+    assert cfg.dynamics.predictor == "constant_acceleration"
+    p, arm = build_problem(cfg), planar_arm()
+    law = _Recording(lq_from_problem(p).K[0], cfg.bounds.u_max)
+    t = cfg.dynamics.dt * np.arange(151)
+    a = np.array([0.02, 0.01])
+    target = arm.workspace_center - [0.03, 0.0] + 0.5 * np.outer(t**2, a)
+    target[t >= 2.0] += [0.0, 0.04]  # a jump at 2 s
+    simulate(law, arm, cfg, target)
+    x = np.array(law.states)
+    np.testing.assert_allclose(x[(t > 1.5) & (t < 2.0), 4:6], np.tile(a, (24, 1)), atol=1e-3)
+    norms = np.linalg.norm(x[:, 4:6], axis=1)
+    assert norms.max() <= cfg.sampling.target_accel_max * (1 + 1e-12)
+    np.testing.assert_allclose(norms[t >= 2.0].max(), cfg.sampling.target_accel_max)  # the jump saturates it
