@@ -25,7 +25,7 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 import numpy as np  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import write_result  # noqa: E402
+from _common import RESULTS, write_result  # noqa: E402
 
 from rhnc.baselines import embedded  # noqa: E402
 from rhnc.config import load_config, with_overrides  # noqa: E402
@@ -37,19 +37,20 @@ CORRECT = 1e-3  # a peer is correct when every first command is within this frac
 
 
 def closed_loop_states(problem, steps: int, speed: float = 0.15) -> np.ndarray:
-    """Error states ``(steps, n)`` of the exact optimal controller tracking a target that starts 21 cm away and
-    moves along a 1:2 Lissajous curve at about ``speed`` m/s, jumping by 18 cm half-way (the end effector a point
-    mass, exact ZOH)."""
+    """Error states ``(steps, n)`` (with the target's acceleration if the predictor holds it) of the exact optimal
+    controller tracking a target that starts 21 cm away and moves along a 1:2 Lissajous curve at about ``speed``
+    m/s, jumping by 18 cm half-way (the end effector a point mass, exact ZOH)."""
     dt = problem.dt
     t = dt * np.arange(steps + 1)
     w = speed / 0.05 / np.sqrt(2.5)  # radius 5 cm: |v| ~ speed on average
     tgt_p = 0.05 * np.stack([np.sin(w * t), np.sin(2 * w * t) / 2], 1)
     tgt_v = 0.05 * w * np.stack([np.cos(w * t), np.cos(2 * w * t)], 1)
+    tgt_a = -0.05 * w**2 * np.stack([np.sin(w * t), 2 * np.sin(2 * w * t)], 1)
     tgt_p[len(t) // 2:] += [0.15, -0.1]  # and jumps half-way
     p, v = np.array([-0.2, 0.05]), np.zeros(2)
     xs = []
     for k in range(steps):
-        x = np.concatenate([tgt_p[k] - p, tgt_v[k] - v])
+        x = np.concatenate([tgt_p[k] - p, tgt_v[k] - v, tgt_a[k]])[:problem.n]  # (a: constant_acceleration)
         xs.append(x)
         u = embedded.box_qp_optimum(problem, x)[0]
         p, v = p + dt * v + 0.5 * dt**2 * u, v + dt * u
@@ -85,7 +86,8 @@ def section(d: dict) -> str:
     label = {"mu0": "generated `mu_0` (C double, `-O2`)", "daqp": "DAQP, condensed, warm start",
              "osqp": "OSQP codegen, condensed, warm start", "tinympc": "TinyMPC (ADMM)"}
     md = ["## Human-speed tracking and embedded MPC peers (issue 14)\n", "### Embedded MPC peers\n",
-          (f"The linear-quadratic variant of `planar_track` (quadratic `c(u)`, `|u_j| <= {d['u_max']:g}`, T = "
+          (f"The linear-quadratic variant of `planar_track` (quadratic `c(u)`, `|u_j| <= {d['u_max']:g}`, "
+          f"{d['predictor']} predictor, n = {d['n']}, T = "
           f"{d['horizon']}, {d['variables']} QP variables): every controller compiled into one harness and called "
           f"once per control step along the same {d['states']} closed-loop states (a target 21 cm away, then a "
           f"Lissajous curve at 0.15 m/s with a jump of 18 cm half-way; the bound binds in {d['binding_steps']} steps), {d['passes']} passes, "
@@ -130,7 +132,14 @@ def section(d: dict) -> str:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--quick", action="store_true", help="shorter training and fewer passes")
+    ap.add_argument("--from-json", action="store_true", help="rebuild results/peers.md from results/peers.json")
     args = ap.parse_args()
+    if args.from_json:
+        import json
+
+        data = json.loads((RESULTS / "peers.json").read_text())  # the run's own machine and command are kept
+        write_result("peers", {k: v for k, v in data.items() if k != "benchmark"}, section(data))
+        return
     cfg = with_overrides(load_config(CONFIG), embedded.LQ_VARIANT)
     problem = build_problem(cfg)
     steps = 300 if args.quick else cfg.train.steps
