@@ -215,6 +215,18 @@ def plot_figure_eight(old, new, path: Path) -> Path:
     return path
 
 
+def nmpc_ratios() -> dict | None:
+    """Closed-loop cost ratios neural / NMPC per task from ``results/nmpc.json`` (None if it has not run)."""
+    import json
+
+    path = RESULTS / "nmpc.json"
+    if not path.is_file():
+        return None
+    tasks = json.loads(path.read_text()).get("tasks") or {}
+    return {t: {"ratio": r["closed_loop_cost_ratio"], **{k: r["closed_loop_cost_ratio_runs"][k] for k in ("min", "max")}}
+            for t, r in tasks.items()}
+
+
 def section(d: dict) -> str:
     md = ["### Human-speed tracking\n",
           ("Kinematic plant, 10 s runs, smooth motions (a figure-eight of amplitudes 5 cm and 3 cm at 0.3 Hz, peak "
@@ -232,6 +244,12 @@ def section(d: dict) -> str:
             md.append(f"| {task} | {name} | {s['rms_mm_mean']:.2f} ({s['rms_mm_max']:.2f}) | "
                       f"{s['overshoot_mm_max']:.2f} | {s['effort_after_1s_mean']:.3g} | {s['effort_mean']:.3g} | "
                       f"{s['jumps_rms_mm']:.1f}, {s['jumps_effort']:.3g} |")
+    nm = d.get("nmpc")
+    if nm:
+        md += ["", "**Against online NMPC with the same predictor** (`benchmarks/results/nmpc.json`, written by "
+               "`bench_nmpc.py` in its own run on the shipped tasks; closed-loop cost of the network over NMPC's, "
+               "summed over 5 motions x 3 seeds): " + "; ".join(
+                   f"{t} {r['ratio']:.3f} (per run {r['min']:.3f}..{r['max']:.3f})" for t, r in nm.items()) + "."]
     md += ["", ("Networks trained with each task's budget (`previous`: the task as shipped before, constant-velocity "
            "prediction with effort-heavy weights `q_pos = 1`; the others: the shipped weights with that predictor "
            "and its estimator)."), ""]
@@ -281,6 +299,7 @@ def main() -> None:
         import json
 
         data = json.loads((RESULTS / "track.json").read_text())  # the run's own machine and command are kept
+        data["nmpc"] = nmpc_ratios()
         write_result("track", {k: v for k, v in data.items() if k != "benchmark"}, section(data))
         return
     steps = 300 if args.quick else None
@@ -326,6 +345,7 @@ def main() -> None:
             rows.append({"jerk_std": j, **smooth_summary(res)})
         sweep[f"{1e3 * noise:g} mm"] = rows
     e = cfg.estimator
+    data["nmpc"] = nmpc_ratios()
     data["dt"] = cfg.dynamics.dt
     data["estimator"] = {"jerk_std": e.jerk_std, "meas_std": e.meas_std, "sweep": sweep,
                          "gains": ca_steady_gains(cfg.dynamics.dt, e.jerk_std, e.meas_std).tolist(),
