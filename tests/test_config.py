@@ -82,6 +82,9 @@ def test_defaults_fill_optional_sections():
     from rhnc import config as C
 
     data = {k: v for k, v in _data().items() if k in ("task", "dynamics", "cost", "bounds")}
+    # the constant-acceleration predictor of the shipped task brings its own estimator; defaults are checked without
+    assert config_from_dict(data).estimator.kind == "kalman_ca"
+    data["dynamics"] = {k: v for k, v in data["dynamics"].items() if k != "predictor"}
     cfg = config_from_dict(data)
     for name in ("sampling", "policy", "train", "plant", "estimator", "track", "faults"):
         section = getattr(cfg, name)
