@@ -21,7 +21,7 @@ test: $(STAMP)
 	$(BIN)/python -m pytest
 
 bench: $(STAMP)
-	for b in foundation minjerk icub nmpc scaling deploy faults peers; do $(BIN)/python benchmarks/bench_$$b.py || exit 1; done
+	for b in foundation minjerk icub nmpc scaling deploy faults peers joint_train; do $(BIN)/python benchmarks/bench_$$b.py || exit 1; done
 
 clean:
 	rm -rf out build *.egg-info src/*.egg-info .pytest_cache

@@ -1,5 +1,6 @@
 """Task config validation: every wrong or missing field is named, with what is allowed."""
 
+import json
 import tomllib
 
 import pytest
@@ -79,3 +80,35 @@ def test_defaults_fill_optional_sections():
     data = {k: v for k, v in _data().items() if k in ("task", "dynamics", "cost", "bounds")}
     cfg = config_from_dict(data)
     assert cfg.train.optimizer == "adam" and cfg.dynamics.discretisation == "exact"
+
+
+def _joint_data():
+    from pathlib import Path
+
+    return tomllib.loads((Path(__file__).resolve().parents[1] / "configs" / "icub_joint.toml").read_text())
+
+
+@pytest.mark.parametrize("change, message", [
+    (lambda d: d.update(cost={"kind": "energy"}), r"\[cost\]: not used with task.space = 'joint'"),
+    (lambda d: d["joint"].update(u_max=[1.0, 2.0]), "joint.u_max: needs one bound per joint"),
+    (lambda d: d["joint"].update(u_max=[1.0] * 6 + [0.0]), "every bound of a list must be > 0"),
+    (lambda d: d["joint"].update(features="raw"), "joint.features: must be one of 'trig', 'state'"),
+    (lambda d: d["policy"].update(hidden=[64, 0]), r"policy.hidden\[1\]: must be >= 1"),
+    (lambda d: d["policy"].update(hidden=[]), "policy.hidden: must be a int or a non-empty list"),
+    (lambda d: d["dynamics"].update(delay_steps=2), "dynamics.delay_steps: delay-aware training is for Cartesian"),
+])
+def test_joint_space_fields_are_checked(change, message):
+    data = _joint_data()
+    change(data)
+    with pytest.raises(ConfigError, match=message):
+        config_from_dict(data)
+
+
+def test_joint_section_is_refused_on_cartesian_tasks_and_lists_round_trip(planar_cfg):
+    data = config_to_dict(planar_cfg)
+    data["joint"] = {"q_e": 1.0}
+    with pytest.raises(ConfigError, match=r"\[joint\]: only used with task.space = 'joint'"):
+        config_from_dict(data)
+    cfg = config_from_dict(_joint_data())
+    assert cfg.policy.layers == (64, 64) and cfg.cost is None and cfg.bounds is None
+    assert config_from_dict(json.loads(json.dumps(config_to_dict(cfg)))) == cfg

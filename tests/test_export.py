@@ -246,8 +246,9 @@ def test_layout_covers_the_state(config, overrides):
 @pytest.fixture(scope="module", params=[("planar_joint.toml", [6, 5]), ("icub_joint.toml", 4)], ids=["planar", "icub"])
 def joint_ctrl(request):
     """A joint-space controller with random stage networks (the exports only evaluate them)."""
-    import jax
     from pathlib import Path
+
+    import jax
 
     from rhnc.config import load_config, with_overrides
     from rhnc.io import expected_shapes

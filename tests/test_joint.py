@@ -129,3 +129,22 @@ def test_samples_are_feasible_and_in_range(problem):
     ratio = np.linalg.norm(e, axis=1) / np.linalg.norm(far.split(_states(far, 2000))[2], axis=1)
     assert np.all((ratio >= problem.sampling.near_scale_min - 1e-12) & (ratio <= 1 + 1e-12))
     assert np.mean(ratio < 1 - 1e-12) == pytest.approx(problem.sampling.near_fraction, abs=0.04)
+
+
+def test_small_training_beats_the_pseudo_inverse_law():
+    """A small budget of train() on the joint problem already beats the clipped proportional law through the
+    pseudo-inverse (kept inside the limit margins, best of several gains) on the training cost."""
+    from rhnc.rollout import finite_horizon_cost
+    from rhnc.runtime import Controller
+    from rhnc.train import train
+
+    cfg = with_overrides(load_config(CONFIGS / "planar_joint.toml"),
+                         {"dynamics.horizon": 10, "policy.hidden": 16, "train.steps": 400, "train.batch": 128,
+                          "train.eval_every": 400, "train.validation": 256, "train.learning_rate": 0.01})
+    problem = build_joint_problem(cfg)
+    ctrl = Controller.from_trained(train(cfg))
+    x0 = _states(problem, 1000, seed=99)
+    nn = finite_horizon_cost(problem, ctrl.policy, x0).mean()
+    baseline = min(problem.rollout_cost(*problem.rollout_law(lambda x, g=g: problem.pinv_command(x, g), x0)).mean()
+                   for g in (2.0, 5.0, 10.0, 20.0, 50.0))
+    assert nn < 0.97 * baseline

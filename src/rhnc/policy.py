@@ -16,7 +16,8 @@ so one pytree drives JAX training, the NumPy runtime and every export.
 
 from __future__ import annotations
 
-from typing import Any, Mapping
+from collections.abc import Mapping
+from typing import Any
 
 import numpy as np
 

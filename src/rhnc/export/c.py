@@ -99,7 +99,7 @@ def c_sources(ctrl, name: str = "rhnc_policy", precision: str = "double", source
     tanh = f"{name}_tanh"
     zero = _literal(0.0, T)
     u_max = np.broadcast_to(bound(ctrl.u_max, T), (ctrl.m,))
-    n, m, nu, k, depth = ctrl.n, ctrl.m, ctrl.hidden, ctrl.angles, ctrl.depth
+    n, m, k, depth = ctrl.n, ctrl.m, ctrl.angles, ctrl.depth
     widths = [w[f"W{i}"].shape[0] for i in range(1, depth + 1)]
     float_note = ("\n * (A double beyond the float range becomes infinite when converted to float, so it counts as "
                   "non-finite.)" if T == "float" else "")

@@ -1,0 +1,86 @@
+"""Joint-space tasks: training time and validation cost with the shipped settings, and closed-loop tracking.
+
+For ``configs/planar_joint.toml`` and ``configs/icub_joint.toml``: train with the shipped settings (the
+wall time includes JAX's compilation), then track, on the kinematic and the MuJoCo plants, a slow circle
+(3 cm radius, 0.25 Hz, around the centre of the arm's workspace ball, in its first two axes) and the task's
+Lissajous motion. Writes ``benchmarks/results/joint_train.json`` and ``.md``. The comparison with online
+NMPC and the suboptimality against the per-sample optimum are ``benchmarks/bench_joint.py``'s.
+
+    python benchmarks/bench_joint_train.py [--quick]
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _common import write_result  # noqa: E402
+from rhnc.arms import arm_for  # noqa: E402
+from rhnc.config import load_config, with_overrides  # noqa: E402
+from rhnc.runtime import Controller  # noqa: E402
+from rhnc.simulate import simulate  # noqa: E402
+from rhnc.targets import target_trajectory  # noqa: E402
+from rhnc.train import train  # noqa: E402
+
+CONFIGS = Path(__file__).resolve().parents[1] / "configs"
+KEYS = ("rms_error_m", "rms_error_after_1s_m", "max_error_m", "joint_limit_violations", "guard_activations",
+        "step_time_us_median", "step_time_us_p99")
+
+
+def circle(arm, dt: float, duration: float, radius: float = 0.03, hz: float = 0.25) -> np.ndarray:
+    """``(K+1, nc)`` positions on a circle around the workspace centre, in the first two axes."""
+    t = np.arange(int(round(duration / dt)) + 1) * dt
+    p = np.tile(arm.workspace_center, (len(t), 1))
+    p[:, 0] += radius * np.cos(2 * np.pi * hz * t)
+    p[:, 1] += radius * np.sin(2 * np.pi * hz * t)
+    return p
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="300 training steps, kinematic plant only")
+    args = ap.parse_args()
+    data, rows = {"quick": args.quick, "tasks": {}}, []
+    for name in ("planar_joint", "icub_joint"):
+        cfg = load_config(CONFIGS / f"{name}.toml")
+        if args.quick:
+            cfg = with_overrides(cfg, {"train.steps": 300, "train.eval_every": 100})
+        t0 = time.perf_counter()
+        trained = train(cfg)
+        total = time.perf_counter() - t0
+        ctrl, arm = Controller.from_trained(trained), arm_for(cfg)
+        task = {"steps": trained.steps_done, "hidden": cfg.policy.hidden, "batch": cfg.train.batch,
+                "train_wall_s": total, "val_cost": trained.val_cost, "reference_cost": trained.reference_cost,
+                "runs": {}}
+        print(f"{name}: {trained.steps_done} steps in {total:.0f} s, validation cost {trained.val_cost:.4g} "
+              f"(reference law {trained.reference_cost:.4g})", flush=True)
+        for plant in ("kinematic",) if args.quick else ("kinematic", "mujoco"):
+            pcfg = with_overrides(cfg, {"plant.model": plant})
+            motions = {"circle": (0.0, circle(arm, cfg.dynamics.dt, 8.0)),
+                       "lissajous": target_trajectory(pcfg, arm, kind="lissajous")}
+            for motion, (start, target) in motions.items():
+                m = simulate(ctrl, arm, pcfg, target, t0=start).metrics
+                task["runs"][f"{motion}/{plant}"] = {k: m[k] for k in KEYS}
+                rows.append(f"| {name} | {motion} | {plant} | {1e3 * m['rms_error_after_1s_m']:.1f} | "
+                            f"{1e3 * m['max_error_m']:.1f} | {m['joint_limit_violations']} | {m['guard_activations']} | "
+                            f"{m['step_time_us_median']:.1f} |")
+                print(rows[-1], flush=True)
+        data["tasks"][name] = task
+    t = data["tasks"]
+    md = ["## Joint-space control: training and tracking", "",
+          "| task | steps | hidden | wall time [s] | validation cost | reference law's cost |", "|---|---|---|---|---|---|"]
+    md += [f"| {k} | {v['steps']} | {v['hidden']} | {v['train_wall_s']:.0f} | {v['val_cost']:.4g} | "
+           f"{v['reference_cost']:.4g} |" for k, v in t.items()]
+    md += ["", "Closed loop (circle: 3 cm radius, 0.25 Hz; RMS after the first second):", "",
+           "| task | motion | plant | RMS [mm] | max [mm] | violations | guard activations | step [us] |",
+           "|---|---|---|---|---|---|---|---|", *rows]
+    write_result("joint_train", data, "\n".join(md))
+
+
+if __name__ == "__main__":
+    main()
