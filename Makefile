@@ -4,7 +4,7 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed-stamp
 
-.PHONY: demo test bench install clean
+.PHONY: demo test lint bench install clean
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -17,11 +17,17 @@ install: $(STAMP)
 demo: $(STAMP)
 	$(BIN)/rhnc demo -o out/demo
 
-test: $(STAMP)
+# Lint and type check on src/, then the tests. The formatter's check joins once the tree has been formatted:
+#	$(BIN)/ruff format --check src tests benchmarks examples
+lint: $(STAMP)
+	$(BIN)/ruff check src
+	$(BIN)/mypy
+
+test: lint
 	$(BIN)/python -m pytest
 
 bench: $(STAMP)
-	for b in foundation minjerk icub nmpc scaling deploy faults peers joint_train; do $(BIN)/python benchmarks/bench_$$b.py || exit 1; done
+	for b in foundation minjerk icub nmpc scaling deploy faults peers track robots browser sweep joint_train; do $(BIN)/python benchmarks/bench_$$b.py || exit 1; done
 
 clean:
 	rm -rf out build *.egg-info src/*.egg-info .pytest_cache

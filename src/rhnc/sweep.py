@@ -62,7 +62,6 @@ import os
 import socket
 import tempfile
 import time
-import tomllib
 import traceback
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
@@ -70,7 +69,7 @@ from typing import Any, Callable, Mapping
 
 import numpy as np
 
-from .config import TaskConfig, _check, _f, check_field, config_to_dict, load_config, with_overrides
+from .config import TaskConfig, _check, _f, check_field, config_to_dict, load_config, read_toml, with_overrides
 from .errors import ConfigError, InputError, RhncError
 from .outputs import write_json
 from .targets import MOTIONS, load_target_csv, resample, target_trajectory
@@ -187,13 +186,15 @@ def _value(point: Point, key: str) -> Any:
 
 
 def _flatten(table: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
-    """Nested TOML tables as dotted keys (``[grid] policy.hidden = ...`` and ``"policy.hidden" = ...`` alike)."""
+    """Nested TOML tables as dotted keys (``[grid] policy.hidden = ...`` and ``"policy.hidden" = ...`` alike);
+    below ``section.field`` a table is a value (``"arm.locked" = { torso_pitch = 0.0 }``)."""
     out: dict[str, Any] = {}
     for key, value in table.items():
-        if isinstance(value, dict):
-            out.update(_flatten(value, f"{prefix}{key}."))
+        name = f"{prefix}{key}"
+        if isinstance(value, dict) and "." not in name:
+            out.update(_flatten(value, f"{name}."))
         else:
-            out[f"{prefix}{key}"] = value
+            out[name] = value
     return out
 
 
@@ -215,13 +216,19 @@ def _overrides(where: str, table: Mapping[str, Any], *, grid: bool) -> dict[str,
             except ConfigError as exc:
                 raise ConfigError(f"{where}.{exc}") from None
         if grid:
-            if not isinstance(value, list) or not value or not all(isinstance(v, _SCALARS) for v in value):
+            if not isinstance(value, list) or not value or not all(_is_value(v) for v in value):
                 raise ConfigError(f"{name}: must be a non-empty list of values, got {value!r}")
             if len({json.dumps(v) for v in value}) < len(value):
                 raise ConfigError(f"{name}: lists a value twice: {value!r}")
-        elif not isinstance(value, _SCALARS):
-            raise ConfigError(f"{name}: must be a single value (a number, string or boolean), got {value!r}")
+        elif not _is_value(value):
+            raise ConfigError(f"{name}: must be one value (a number, string, boolean or a list of them), got {value!r}")
     return out
+
+
+def _is_value(v: Any) -> bool:
+    """A config field's value: a scalar, a list of scalars (``policy.hidden = [64, 64]``) or a table of them."""
+    return (isinstance(v, _SCALARS) or (isinstance(v, list) and all(isinstance(x, _SCALARS) for x in v))
+            or (isinstance(v, dict) and all(isinstance(x, _SCALARS) for x in v.values())))
 
 
 def _string_list(where: str, value: Any, allowed: tuple[str, ...] | None = None) -> tuple[str, ...]:
@@ -290,14 +297,7 @@ def load_sweep(path: str | Path) -> Sweep:
         Naming ``path`` and the first malformed field; nothing has run.
     """
     path = Path(path)
-    try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise ConfigError(f"{path}: no such sweep file") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ConfigError(f"{path}: cannot read the sweep file ({exc})") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{path}: not valid TOML ({exc})") from None
+    data = read_toml(path, "sweep")
     try:
         return _parse(data, path)
     except ConfigError as exc:
@@ -328,7 +328,8 @@ def _parse(data: Mapping[str, Any], path: Path) -> Sweep:
 
     combos = [dict(zip(grid, values)) for values in itertools.product(*grid.values())] if grid else []
     bases: dict[str, TaskConfig] = {}
-    points, seen = [], {}
+    points: list = []
+    seen: dict = {}
     for index, given in enumerate(combos + explicit):
         overrides = {**common, **given}
         where = f"points[{index - len(combos)}]" if index >= len(combos) else "grid"
@@ -342,6 +343,9 @@ def _parse(data: Mapping[str, Any], path: Path) -> Sweep:
             except ConfigError as exc:
                 raise ConfigError(f"{'sweep' if base_name == head['base'] else where}.base: {exc}") from None
         fields_only = {k: v for k, v in overrides.items() if k != "base"}
+        urdf = fields_only.get("arm.urdf")
+        if isinstance(urdf, str) and not urdf.startswith("example-robot-data:"):
+            fields_only["arm.urdf"] = str((here / urdf).resolve())  # relative to the sweep file, as in a task file
         try:
             cfg, error = with_overrides(bases[str(base_path)], fields_only), None
             key = _point_key(cfg, evaluation)
@@ -440,7 +444,7 @@ def run_point(cfg: TaskConfig, evaluation: Evaluation, targets: Mapping[str, tup
         if evaluation.nmpc:
             from .bench import QUICK, bench_task
 
-            r = bench_task(cfg, ctrl, QUICK, log=lambda _: None)
+            r = bench_task(cfg, ctrl, QUICK, log=lambda _: None).to_dict()
             figures.update({k: r[k] for k in NMPC_FIGURES})
         return {"status": "ok", "figures": figures, "runs": runs, "controller": blob,
                 "train_time_s": trained.wall_time_s, "steps": trained.steps_done,
@@ -449,6 +453,15 @@ def run_point(cfg: TaskConfig, evaluation: Evaluation, targets: Mapping[str, tup
         message = str(exc) if isinstance(exc, RhncError) else f"{type(exc).__name__}: {exc}"
         return {"status": "failed", "error": message, "traceback": traceback.format_exc(limit=8),
                 "point_time_s": time.perf_counter() - tic, "worker": worker}
+
+
+def _point_task(cfg: TaskConfig, evaluation: Evaluation, targets: Mapping[str, tuple]) -> dict:
+    """:func:`run_point` as a Ray task: each point starts as in a fresh process (a float64 point turns on
+    JAX's x64 mode for the whole worker, which would change the float32 points it runs next)."""
+    import jax
+
+    jax.config.update("jax_enable_x64", False)
+    return run_point(cfg, evaluation, targets)
 
 
 # ---- the driver ----
@@ -527,6 +540,18 @@ def _stored(out: Path, point: Point) -> dict | None:
     return result
 
 
+def _check_reachable(address: str) -> None:
+    """Refuse at once a ``host:port`` where nothing listens (Ray itself would retry for minutes)."""
+    host, sep, port = address.rpartition(":")
+    if "://" in address or not sep or not port.isdigit():  # 'auto', or a client address: left to Ray
+        return
+    try:
+        socket.create_connection((host, int(port)), timeout=5).close()
+    except OSError as exc:
+        raise InputError(f"--address {address}: no Ray cluster answers there ({exc.strerror or exc}); start one "
+                         "with 'ray start --head', or leave --address out to run Ray on this machine") from None
+
+
 def _connect(address: str | None):
     """Ray, initialised here (locally, or on the cluster at ``address``) unless it already is; and whether we did."""
     import logging
@@ -537,6 +562,8 @@ def _connect(address: str | None):
         raise InputError("rhnc sweep needs Ray: pip install 'rhnc[sweep]'") from None
     if ray.is_initialized():
         return ray, False
+    if address is not None:
+        _check_reachable(address)
     import rhnc
 
     # The workers import the driver's rhnc, shipped with the job: a cluster need not have it installed.
@@ -584,7 +611,6 @@ def run_sweep(sweep: Sweep, out: str | Path, *, address: str | None = None, max_
     out = Path(out)
     if (out / "points").is_dir() and any((out / "points").iterdir()) and not resume:
         raise InputError(f"{out}: holds results of a sweep; add --resume to continue it, or choose another directory")
-    out.mkdir(parents=True, exist_ok=True)
     tic = time.perf_counter()
     results: dict[int, dict] = {}
     for p in sweep.points:
@@ -594,6 +620,8 @@ def run_sweep(sweep: Sweep, out: str | Path, *, address: str | None = None, max_
             results[p.index] = {**stored, "resumed": True}
     resumed = sum(1 for r in results.values() if r.get("resumed"))
     todo = [p for p in sweep.points if p.index not in results]
+    ray, started = _connect(address) if todo else (None, False)  # first: a wrong address leaves nothing behind
+    out.mkdir(parents=True, exist_ok=True)
     best: dict | None = None
 
     def better(row: dict) -> bool:
@@ -616,15 +644,16 @@ def run_sweep(sweep: Sweep, out: str | Path, *, address: str | None = None, max_
             finish(p, results[p.index], write=False)
     _write_tables(sweep, out, results, {})
     if todo:
-        ray, started = _connect(address)
+        assert ray is not None  # connected above whenever there is work to do
         res = sweep.resources
-        task = ray.remote(max_retries=res.max_retries, retry_exceptions=False)(run_point)
+        task = ray.remote(max_retries=res.max_retries, retry_exceptions=False)(_point_task)
         pending: dict = {}
         queue = list(todo)
         try:
             while queue or pending:
                 while queue and (max_parallel is None or len(pending) < max_parallel):
                     p = queue.pop(0)
+                    assert p.config is not None  # a point without a config failed to build and was never queued
                     targets = {t: sweep.targets[(t, p.config.nc)] for t in sweep.evaluation.targets}
                     ref = task.options(num_cpus=res.cpus, num_gpus=res.gpus, name=f"rhnc-sweep-{p.key}").remote(
                         p.config, sweep.evaluation, targets)
@@ -664,9 +693,12 @@ def _plot(sweep: Sweep, rows: list[dict], front: list[int], out: Path) -> list[P
     ok = [r for r in rows if r["status"] == "ok"]
     shown = [f for f in ("val_gap", "rms_error_m", "effort", "joint_limit_violations", *NMPC_FIGURES, "train_time_s")
              if any(isinstance(r.get(f), (int, float)) and math.isfinite(r[f]) for r in ok)]
+    varied = [k for k in sweep.varied if len({json.dumps(r[k], default=str) for r in ok}) > 1]
     paths = []
-    if sweep.varied:
-        paths.append(plot_sweep_fields(ok, list(sweep.varied), shown, out / "sweep_fields.png"))
+    if varied:  # lists and tables of values are drawn as categories, by their text
+        shown_rows = [{**r, **{k: r[k] if isinstance(r[k], (int, float, str)) else str(r[k]) for k in varied}}
+                      for r in ok]
+        paths.append(plot_sweep_fields(shown_rows, varied, shown, out / "sweep_fields.png"))
     if sweep.evaluation.tracking:
         labels = {p.index: p.label(sweep.varied) for p in sweep.points}
         paths.append(plot_tradeoff(ok, front, labels, out / "sweep_tradeoff.png"))

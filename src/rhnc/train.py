@@ -16,6 +16,7 @@ states and residuals), so any problem that has them trains the same way.
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from typing import Callable
 
@@ -25,8 +26,9 @@ from .config import TaskConfig, TrainSection
 from .errors import InputError, TrainingError
 from .interfaces import Problem
 from .policy import init_params, input_map, input_scale, network, param_names
-from .problem import build_problem
+from .problem import problem_for
 from .rollout import scan_rollout
+from .sharding import batch_splitter
 from .trained import Trained, empty_history
 
 __all__ = ["Trained", "make_rollout", "make_optimizer", "check_resume", "train"]
@@ -64,8 +66,9 @@ def make_optimizer(tc: TrainSection, total_steps: int):
     return optax.chain(optax.scale_by_schedule(lambda k: -alpha0 * c / (c + k)), optax.trace(decay=tc.momentum))
 
 
-def _batch_residuals(problem: Problem, rollout, scale):
-    """Residuals of a batch ``(N, n)`` whose sum of squares is the mean cost (:meth:`Problem.rollout_residuals`)."""
+def _batch_residuals(problem: Problem, rollout, scale, split):
+    """Residuals of a batch ``(N, n)`` (laid across devices by ``split``) whose sum of squares is the mean cost
+    (:meth:`Problem.rollout_residuals`)."""
     import jax
 
     def one(params, x0):
@@ -73,9 +76,14 @@ def _batch_residuals(problem: Problem, rollout, scale):
         return problem.rollout_residuals(xs, us).astype(x0.dtype)
 
     def batch(params, x0s):
-        return jax.vmap(one, (None, 0))(params, x0s).ravel() / np.sqrt(x0s.shape[0])
+        return jax.vmap(one, (None, 0))(params, split(x0s)).ravel() / np.sqrt(x0s.shape[0])
 
     return batch
+
+
+def _chain_request(cfg: TaskConfig):
+    """The ``[arm]`` section without the workspace ball training writes into it (``None`` without a URDF arm)."""
+    return None if cfg.arm is None else dataclasses.replace(cfg.arm, workspace_center=[], workspace_radius=0.0)
 
 
 def check_resume(checkpoint: Trained, cfg: TaskConfig) -> None:
@@ -89,8 +97,9 @@ def check_resume(checkpoint: Trained, cfg: TaskConfig) -> None:
     if not checkpoint.opt_state:
         raise InputError("holds no optimiser state, so it cannot be resumed")
     old = checkpoint.config
-    if (old.task, old.dynamics, old.cost, old.bounds, old.joint, old.policy, old.sampling) != (
-            cfg.task, cfg.dynamics, cfg.cost, cfg.bounds, cfg.joint, cfg.policy, cfg.sampling):
+    # the problem and controller sections (rhnc.config.PROBLEM_SECTIONS) must match; run settings may change
+    if (dataclasses.replace(old.problem, arm=_chain_request(old))
+            != dataclasses.replace(cfg.problem, arm=_chain_request(cfg))):
         raise InputError("was trained for a different task")
     if old.train.seed != cfg.train.seed or old.train.optimizer != cfg.train.optimizer:
         raise InputError("was trained with another seed or optimiser")
@@ -108,7 +117,7 @@ def train(cfg: TaskConfig, *, problem: Problem | None = None, progress: Progress
         The task; ``cfg.train`` sets steps, batch, optimiser, seed and validation, ``cfg.policy`` the networks.
     problem
         The problem to train on (any :class:`rhnc.interfaces.Problem`); default the one ``cfg`` describes
-        (:func:`rhnc.problem.build_problem`).
+        (:func:`rhnc.problem.problem_for`).
     progress
         Called after every chunk of ``cfg.train.eval_every`` steps.
     resume
@@ -131,7 +140,9 @@ def train(cfg: TaskConfig, *, problem: Problem | None = None, progress: Progress
     tc = cfg.train
     if tc.dtype == "float64":
         jax.config.update("jax_enable_x64", True)
-    problem = build_problem(cfg) if problem is None else problem
+    split = batch_splitter(tc.devices, {"batch": tc.batch, "validation": tc.validation})
+    if problem is None:
+        problem = problem_for(cfg)
     T, n, m = problem.horizon, problem.n, problem.m
     u_max = np.broadcast_to(np.asarray(problem.u_max, dtype=float), (m,)).copy()
     key = jax.random.PRNGKey(tc.seed)
@@ -153,14 +164,14 @@ def train(cfg: TaskConfig, *, problem: Problem | None = None, progress: Progress
             raise InputError("train.optimizer: 'gauss_newton' needs a sum-of-squares cost (this problem offers "
                              "no residuals)")
 
-        opt = GaussNewton(_batch_residuals(problem, rollout, scale_j), cg_iterations=tc.cg_iterations,
+        opt = GaussNewton(_batch_residuals(problem, rollout, scale_j, split), cg_iterations=tc.cg_iterations,
                           damping=tc.lm_damping)
         k_probe = jax.random.fold_in(key, 7)
     else:
         opt = make_optimizer(tc, tc.steps)
 
     def loss(params, x0s):
-        return jnp.mean(batched(params, scale_j, x0s)[2])
+        return jnp.mean(batched(params, scale_j, split(x0s))[2])
 
     if resume is None:
         params = init_params(k_init, T, scale.shape[-1], m, cfg.policy.hidden, tc.dtype)

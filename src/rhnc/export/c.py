@@ -277,6 +277,7 @@ def _state_words(cfg) -> str:
                 + "the target minus the end effector f(q), and the target's velocity")
     return ("the error target minus end effector, laid out by derivative (all positions, then all velocities"
             + (", then all accelerations" if cfg.task.order == 3 else "")
+            + (", then the target's acceleration" if cfg.dynamics.predictor == "constant_acceleration" else "")
             + (", then the commands in flight" if cfg.dynamics.delay_steps else "") + ")")
 
 
