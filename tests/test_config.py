@@ -5,10 +5,9 @@ import tomllib
 
 import pytest
 
+from conftest import PLANAR
 from rhnc.config import config_from_dict, config_to_dict, load_config, with_overrides
 from rhnc.errors import ConfigError
-
-from conftest import PLANAR
 
 
 def _data():
