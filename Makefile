@@ -27,7 +27,7 @@ test: lint
 	$(BIN)/python -m pytest
 
 bench: $(STAMP)
-	for b in foundation minjerk icub nmpc scaling deploy faults peers track robots browser sweep; do $(BIN)/python benchmarks/bench_$$b.py || exit 1; done
+	for b in foundation minjerk icub nmpc scaling deploy faults peers track robots browser sweep joint_train; do $(BIN)/python benchmarks/bench_$$b.py || exit 1; done
 
 clean:
 	rm -rf out build *.egg-info src/*.egg-info .pytest_cache

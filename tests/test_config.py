@@ -1,13 +1,13 @@
 """Task config validation: every wrong or missing field is named, with what is allowed."""
 
+import json
 import tomllib
 
 import pytest
 
+from conftest import PLANAR
 from rhnc.config import config_from_dict, config_to_dict, load_config, with_overrides
 from rhnc.errors import ConfigError
-
-from conftest import PLANAR
 
 
 def _data():
@@ -83,6 +83,9 @@ def test_defaults_fill_optional_sections():
     from rhnc import config as C
 
     data = {k: v for k, v in _data().items() if k in ("task", "dynamics", "cost", "bounds")}
+    # the constant-acceleration predictor of the shipped task brings its own estimator; defaults are checked without
+    assert config_from_dict(data).estimator.kind == "kalman_ca"
+    data["dynamics"] = {k: v for k, v in data["dynamics"].items() if k != "predictor"}
     cfg = config_from_dict(data)
     for name in ("sampling", "policy", "train", "plant", "estimator", "track", "faults"):
         section = getattr(cfg, name)
@@ -111,3 +114,35 @@ def test_lifecycle_parts_cover_every_section_once(planar_cfg):
     changed = with_overrides(planar_cfg, {"plant.servo_tau": 0.05, "track.duration": 3.0, "train.steps": 9})
     assert changed.problem == planar_cfg.problem and changed.run != planar_cfg.run
     assert with_overrides(planar_cfg, {"cost.r": 0.5}).problem != planar_cfg.problem
+
+
+def _joint_data():
+    from pathlib import Path
+
+    return tomllib.loads((Path(__file__).resolve().parents[1] / "configs" / "icub_joint.toml").read_text())
+
+
+@pytest.mark.parametrize("change, message", [
+    (lambda d: d.update(cost={"kind": "energy"}), r"\[cost\]: not used with task.space = 'joint'"),
+    (lambda d: d["joint"].update(u_max=[1.0, 2.0]), "joint.u_max: needs one bound per joint"),
+    (lambda d: d["joint"].update(u_max=[1.0] * 6 + [0.0]), "every bound of a list must be > 0"),
+    (lambda d: d["joint"].update(features="raw"), "joint.features: must be one of 'trig', 'state'"),
+    (lambda d: d["policy"].update(hidden=[64, 0]), r"policy.hidden\[1\]: must be >= 1"),
+    (lambda d: d["policy"].update(hidden=[]), "policy.hidden: must be a int or a non-empty list"),
+    (lambda d: d["dynamics"].update(delay_steps=2), "dynamics.delay_steps: delay-aware training is for Cartesian"),
+])
+def test_joint_space_fields_are_checked(change, message):
+    data = _joint_data()
+    change(data)
+    with pytest.raises(ConfigError, match=message):
+        config_from_dict(data)
+
+
+def test_joint_section_is_refused_on_cartesian_tasks_and_lists_round_trip(planar_cfg):
+    data = config_to_dict(planar_cfg)
+    data["joint"] = {"q_e": 1.0}
+    with pytest.raises(ConfigError, match=r"\[joint\]: only used with task.space = 'joint'"):
+        config_from_dict(data)
+    cfg = config_from_dict(_joint_data())
+    assert cfg.policy.layers == (64, 64) and cfg.cost is None and cfg.bounds is None
+    assert config_from_dict(json.loads(json.dumps(config_to_dict(cfg)))) == cfg
