@@ -385,7 +385,7 @@ def simulate(controller, arm, cfg: TaskConfig, target: np.ndarray, *, plant=None
     t, truth, meas = np.empty(rows), np.empty((rows, nc)), np.empty((rows, nc))
     est, ee, times = np.empty((rows, nc)), np.empty((rows, nc)), np.empty(rows)
     qs, qds = np.empty((rows, arm.n_joints)), np.empty((rows, arm.n_joints))
-    us = []  # (rows, m): m = nc for Cartesian tasks, n_joints for joint-space ones
+    u_rows: list[np.ndarray] = []  # (rows, m): m = nc for Cartesian tasks, n_joints for joint-space ones
     for k in range(rows):
         t[k] = loop.time
         truth[k] = target[k] if not cfg.faults.jitter else [np.interp(loop.time, grid, target[:, j]) for j in range(nc)]
@@ -393,10 +393,10 @@ def simulate(controller, arm, cfg: TaskConfig, target: np.ndarray, *, plant=None
         qs[k], qds[k] = loop.plant.q, loop.plant.qd
         s = loop.step(meas[k], advance=k < rows - 1)
         est[k], ee[k], times[k] = s.goal, s.ee, s.control_time_s
-        us.append(s.u)
-    us = np.array(us, dtype=float)
+        u_rows.append(s.u)
+    us = np.array(u_rows, dtype=float)
     joint = isinstance(loop, JointLoop)
     return ClosedLoop(t=t0 + t, target=truth, target_measured=meas, target_estimate=est, ee=ee, q=qs, qd=qds, u=us,
                       step_time_s=times, joint_limit_violations=loop.plant.violations, dt=dt,
-                      guard_activations=loop.guard_activations if joint else None,
+                      guard_activations=loop.guard_activations if isinstance(loop, JointLoop) else None,
                       u_cartesian=np.einsum("kij,kj->ki", arm.jacob0(qs), us) if joint else None)
