@@ -49,6 +49,7 @@ class KalmanFilter:
         self.dt, self.r = dt, meas_std**2
         self.F = np.array([[1.0, dt], [0.0, 1.0]])
         self.Q = accel_std**2 * np.array([[dt**4 / 4, dt**3 / 2], [dt**3 / 2, dt**2]])
+        self.P0 = np.diag([self.r, 1.0])  # covariance at the first measurement: at rest, give or take 1 m/s
         self.s: np.ndarray | None = None  # (2, nc): position and velocity rows
         self.P: np.ndarray | None = None
 
@@ -58,8 +59,8 @@ class KalmanFilter:
         if self.s is None:
             if not good:
                 return None, None
-            self.s = np.stack([np.asarray(z, float), np.zeros(len(z))])
-            self.P = np.diag([self.r, 1.0])
+            self.s = np.vstack([np.asarray(z, float), np.zeros((len(self.F) - 1, len(z)))])  # at rest
+            self.P = self.P0.copy()
             return self.s[0].copy(), self.s[1].copy()
         assert self.P is not None  # set with s
         self.s = self.F @ self.s
@@ -71,7 +72,7 @@ class KalmanFilter:
         return self.s[0].copy(), self.s[1].copy()
 
 
-class ConstantAccelerationKalman:
+class ConstantAccelerationKalman(KalmanFilter):
     """Kalman filter on a constant-acceleration model, one per axis with a shared covariance.
 
     State per axis ``(p, v, a)``, ``F = [[1, dt, dt^2/2], [0, 1, dt], [0, 0, 1]]``; the acceleration changes by
@@ -95,6 +96,7 @@ class ConstantAccelerationKalman:
         self.F = ca_transition(dt)
         g = jerk_std * dt * np.array([dt**2 / 2, dt, 1.0])
         self.Q = np.outer(g, g)
+        self.P0 = np.diag([self.r, 1.0, 100.0])  # at rest, give or take 1 m/s and 10 m/s^2
         self.s: np.ndarray | None = None  # (3, nc): position, velocity and acceleration rows
         self.P: np.ndarray | None = None
 
@@ -102,24 +104,6 @@ class ConstantAccelerationKalman:
     def acceleration(self) -> np.ndarray | None:
         """The estimated acceleration ``(nc,)`` after the last :meth:`update` (None before the first measurement)."""
         return None if self.s is None else self.s[2].copy()
-
-    def update(self, z) -> tuple[np.ndarray, np.ndarray] | tuple[None, None]:
-        """Fold in one measurement; return the estimated ``(position, velocity)``."""
-        good = _usable(z)
-        if self.s is None:
-            if not good:
-                return None, None
-            self.s = np.stack([np.asarray(z, float), np.zeros(len(z)), np.zeros(len(z))])
-            self.P = np.diag([self.r, 1.0, 100.0])  # at rest, give or take 1 m/s and 10 m/s^2
-            return self.s[0].copy(), self.s[1].copy()
-        assert self.P is not None  # set with s
-        self.s = self.F @ self.s
-        self.P = self.F @ self.P @ self.F.T + self.Q
-        if good:
-            k = self.P[:, 0] / (self.P[0, 0] + self.r)
-            self.s = self.s + np.outer(k, np.asarray(z, float) - self.s[0])
-            self.P = self.P - np.outer(k, self.P[0])
-        return self.s[0].copy(), self.s[1].copy()
 
 
 def ca_transition(dt: float) -> np.ndarray:
