@@ -220,7 +220,7 @@ def accuracy(ctrl, out: Path, rng) -> dict:
             export_c(ctrl, d, name="acc", precision=prec)
             Xp = X.astype(dtype).astype(np.float64)
             u, _ = evaluate_c(d, "acc", prec, Xp)
-            res[f"c_{prec}"] = float(np.abs(u - ctrl.control(Xp)).max() / ctrl.u_max)
+            res[f"c_{prec}"] = float(np.max(np.abs(u - ctrl.control(Xp)) / ctrl.u_max))
     try:
         import onnxruntime as ort
     except ImportError:
@@ -229,7 +229,7 @@ def accuracy(ctrl, out: Path, rng) -> dict:
         (path,) = export_onnx(ctrl, out / f"onnx_{prec}", precision=prec)
         Xp = X.astype(dtype)
         u, _ = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"]).run(None, {"x": Xp})
-        res[f"onnx_{prec}"] = float(np.abs(u - ctrl.control(Xp.astype(np.float64))).max() / ctrl.u_max)
+        res[f"onnx_{prec}"] = float(np.max(np.abs(u - ctrl.control(Xp.astype(np.float64))) / ctrl.u_max))
     return res
 
 

@@ -26,7 +26,10 @@ from rhnc.targets import MOTIONS, target_trajectory  # noqa: E402
 from rhnc.train import train  # noqa: E402
 
 CONFIG = Path(__file__).resolve().parent.parent / "configs" / "planar_track.toml"
-LQ = {"cost.energy": "quadratic", "bounds.u_max": 20.0}  # bound never binds: exact optimum by Riccati
+# The linear-quadratic variant of the first planar task (position weight 1, constant-velocity predictor), whose bound
+# never binds: its exact optimum is the Riccati law.
+LQ = {"cost.energy": "quadratic", "bounds.u_max": 20.0, "cost.q_pos": 1.0, "dynamics.predictor": "constant_velocity",
+      "estimator.kind": "kalman"}
 OPTIMIZERS = {"adam": {"train.optimizer": "adam", "train.learning_rate": 0.01},
               "sgd": {"train.optimizer": "sgd", "train.learning_rate": 0.05, "train.momentum": 0.9, "train.rm_c": 2000.0}}
 
