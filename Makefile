@@ -17,10 +17,10 @@ install: $(STAMP)
 demo: $(STAMP)
 	$(BIN)/rhnc demo -o out/demo
 
-# Lint and type check on src/, then the tests. The formatter's check joins once the tree has been formatted:
-#	$(BIN)/ruff format --check src tests benchmarks examples
+# Lint, format check and type check, then the tests.
 lint: $(STAMP)
 	$(BIN)/ruff check src
+	$(BIN)/ruff format --check src tests benchmarks examples
 	$(BIN)/mypy
 
 test: lint

@@ -19,7 +19,21 @@ from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
 RESULTS = HERE / "results"
-ORDER = ["foundation", "minjerk", "icub", "nmpc", "scaling", "deploy", "faults", "joint", "robots", "peers", "track", "browser", "sweep"]
+ORDER = [
+    "foundation",
+    "minjerk",
+    "icub",
+    "nmpc",
+    "scaling",
+    "deploy",
+    "faults",
+    "joint",
+    "robots",
+    "peers",
+    "track",
+    "browser",
+    "sweep",
+]
 
 
 def machine() -> dict:
@@ -38,30 +52,44 @@ def machine() -> dict:
             pkgs[name] = version(name)
         except PackageNotFoundError:
             pass
-    return {"cpu": cpu, "cores": os.cpu_count(), "python": sys.version.split()[0], "platform": platform.platform(),
-            "packages": pkgs, "date": time.strftime("%Y-%m-%d %H:%M:%S %Z")}
+    return {
+        "cpu": cpu,
+        "cores": os.cpu_count(),
+        "python": sys.version.split()[0],
+        "platform": platform.platform(),
+        "packages": pkgs,
+        "date": time.strftime("%Y-%m-%d %H:%M:%S %Z"),
+    }
 
 
 def write_result(name: str, data: dict, markdown: str) -> Path:
     """Write ``results/<name>.json`` and ``results/<name>.md``, then rebuild RESULTS.md."""
     RESULTS.mkdir(parents=True, exist_ok=True)
-    record = {"benchmark": name, "command": " ".join([Path(sys.executable).name] + sys.argv), "machine": machine(), **data}
+    record = {
+        "benchmark": name,
+        "command": " ".join([Path(sys.executable).name] + sys.argv),
+        "machine": machine(),
+        **data,
+    }
     path = RESULTS / f"{name}.json"
     path.write_text(json.dumps(record, indent=2, default=float) + "\n")
     m = record["machine"]
     (RESULTS / f"{name}.md").write_text(
         markdown.rstrip() + f"\n\n_Produced by `{record['command']}` on {m['cpu']} ({m['cores']} cores), "
         f"Python {m['python']}, jax {m['packages'].get('jax', '?')}, numpy {m['packages'].get('numpy', '?')}, "
-        f"{m['date']}. Raw: `benchmarks/results/{name}.json`._\n")
+        f"{m['date']}. Raw: `benchmarks/results/{name}.json`._\n"
+    )
     assemble()
     return path
 
 
 def assemble() -> Path:
     """Concatenate the sections into ``benchmarks/RESULTS.md``."""
-    parts = ["# rhnc benchmark results\n",
-             "Every figure here is written by a script in `benchmarks/` (see `benchmarks/README.md`); "
-             "rerun it to reproduce. Speeds are compared as ratios measured in the same run.\n"]
+    parts = [
+        "# rhnc benchmark results\n",
+        "Every figure here is written by a script in `benchmarks/` (see `benchmarks/README.md`); "
+        "rerun it to reproduce. Speeds are compared as ratios measured in the same run.\n",
+    ]
     names = sorted((p.stem for p in RESULTS.glob("*.md")), key=lambda s: (ORDER.index(s) if s in ORDER else 99, s))
     parts += [(RESULTS / f"{n}.md").read_text() for n in names]
     out = HERE / "RESULTS.md"

@@ -40,7 +40,6 @@ import numpy as np  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import RESULTS, write_result  # noqa: E402
-
 from rhnc import runtime  # noqa: E402
 from rhnc.export import export_c, export_json, export_onnx  # noqa: E402
 from rhnc.export.c import tanh_source  # noqa: E402
@@ -127,7 +126,9 @@ def controller(args) -> tuple[runtime.Controller, str, Path]:
     from rhnc.train import train
 
     steps = 100 if args.quick else 500  # the weights' values do not change the timings; sizes do
-    cfg = with_overrides(load_config(CONFIG), {"train.steps": steps, "train.eval_every": steps, "train.validation": 256})
+    cfg = with_overrides(
+        load_config(CONFIG), {"train.steps": steps, "train.eval_every": steps, "train.validation": 256}
+    )
     path = Path(tempfile.mkdtemp()) / "planar.npz"
     save_controller(path, train(cfg))
     return runtime.load(path), f"{CONFIG.name} trained {steps} steps", path
@@ -138,7 +139,7 @@ def per_call_us(fn, items, repeat: int, pass_size: int = 50) -> dict:
 
     Short passes keep a preemption on a shared machine to one pass, which the median ignores.
     """
-    chunks = [items[i:i + pass_size] for i in range(0, len(items) - pass_size + 1, pass_size)]
+    chunks = [items[i : i + pass_size] for i in range(0, len(items) - pass_size + 1, pass_size)]
     times = []
     for r in range(20 * repeat):
         chunk = chunks[r % len(chunks)]
@@ -180,8 +181,10 @@ def time_onnx(ctrl, states, X_batch, out, repeat):
     opts.intra_op_num_threads = 1
     sess = ort.InferenceSession(str(path), opts, providers=["CPUExecutionProvider"])
     singles = [x[None, :] for x in states]
-    return {"single": per_call_us(lambda x: sess.run(None, {"x": x}), singles, repeat),
-            "batched": batch_us(lambda X: sess.run(None, {"x": X}), X_batch, repeat)}
+    return {
+        "single": per_call_us(lambda x: sess.run(None, {"x": x}), singles, repeat),
+        "batched": batch_us(lambda X: sess.run(None, {"x": X}), X_batch, repeat),
+    }
 
 
 def time_c(ctrl, states, out: Path, repeat: int):
@@ -191,8 +194,9 @@ def time_c(ctrl, states, out: Path, repeat: int):
         return None
     export_c(ctrl, out, name="rhnc_d", precision="double")
     export_c(ctrl, out, name="rhnc_f", precision="float")
-    (out / "harness.c").write_text(HARNESS.replace("TANH_SOURCES", tanh_source("gen", "double") + "\n\n"
-                                                   + tanh_source("genf", "float")))
+    (out / "harness.c").write_text(
+        HARNESS.replace("TANH_SOURCES", tanh_source("gen", "double") + "\n\n" + tanh_source("genf", "float"))
+    )
     X = np.ascontiguousarray(np.resize(np.asarray(states), (4096, ctrl.n)), np.float64)  # the harness's pool NS
     (out / "states.bin").write_bytes(X.tobytes())
     sizes = {}
@@ -200,13 +204,31 @@ def time_c(ctrl, states, out: Path, repeat: int):
         obj = out / f"{name}.o"
         subprocess.run([gcc, *CFLAGS, "-c", "-o", str(obj), str(out / f"{name}.c")], check=True)
         if shutil.which("size"):  # Berkeley format: text data bss dec hex filename
-            text, data, bss = subprocess.run(["size", str(obj)], capture_output=True, text=True,
-                                             check=True).stdout.splitlines()[1].split()[:3]
+            text, data, bss = (
+                subprocess.run(["size", str(obj)], capture_output=True, text=True, check=True)
+                .stdout.splitlines()[1]
+                .split()[:3]
+            )
             sizes[prec] = {"text": int(text), "data": int(data), "bss": int(bss)}
-    subprocess.run([gcc, *CFLAGS, f"-I{out}", "-o", str(out / "harness"), str(out / "harness.c"),
-                    str(out / "rhnc_d.o"), str(out / "rhnc_f.o"), "-lm"], check=True)
-    res = json.loads(subprocess.run([str(out / "harness"), str(repeat), str(out / "states.bin")], check=True,
-                                    capture_output=True, text=True).stdout)
+    subprocess.run(
+        [
+            gcc,
+            *CFLAGS,
+            f"-I{out}",
+            "-o",
+            str(out / "harness"),
+            str(out / "harness.c"),
+            str(out / "rhnc_d.o"),
+            str(out / "rhnc_f.o"),
+            "-lm",
+        ],
+        check=True,
+    )
+    res = json.loads(
+        subprocess.run(
+            [str(out / "harness"), str(repeat), str(out / "states.bin")], check=True, capture_output=True, text=True
+        ).stdout
+    )
     return res, sizes, subprocess.run([gcc, "--version"], capture_output=True, text=True).stdout.split("\n")[0]
 
 
@@ -248,65 +270,102 @@ def nmpc_step_times() -> dict | None:
     for task, r in (json.loads(path.read_text()).get("tasks") or {}).items():
         summary = (r.get("closed_loop") or {}).get("summary") or {}
         labels = {"nmpc": r.get("nmpc_solver"), "nmpc_ipopt": (r.get("nmpc_ipopt") or {}).get("solver")}
-        solvers = {solver or key: {"step_time_us_median": float(summary[key]["step_time_us_median"])}
-                   for key, solver in labels.items() if "step_time_us_median" in summary.get(key, {})}
+        solvers = {
+            solver or key: {"step_time_us_median": float(summary[key]["step_time_us_median"])}
+            for key, solver in labels.items()
+            if "step_time_us_median" in summary.get(key, {})
+        }
         if solvers:
-            out[task] = {"neural_step_time_us_median": (summary.get("neural") or {}).get("step_time_us_median"),
-                         "solvers": solvers}
+            out[task] = {
+                "neural_step_time_us_median": (summary.get("neural") or {}).get("step_time_us_median"),
+                "solvers": solvers,
+            }
     return out or None
 
 
 def section(d: dict) -> str:
     t = d["time_per_call_us"]
-    rows = [("JAX, jitted, one state", t.get("jax_single")), ("NumPy runtime, one state", t["numpy_single"]),
-            (f"NumPy runtime, batch of {t['numpy_batched']['batch']}, per state", t["numpy_batched"]),
-            ("ONNX Runtime, one state", (t.get("onnx") or {}).get("single")),
-            (f"ONNX Runtime, batch, per state", (t.get("onnx") or {}).get("batched")),
-            ("C double (gcc -O2)", t.get("c_double")), ("C float (gcc -O2)", t.get("c_float"))]
+    rows = [
+        ("JAX, jitted, one state", t.get("jax_single")),
+        ("NumPy runtime, one state", t["numpy_single"]),
+        (f"NumPy runtime, batch of {t['numpy_batched']['batch']}, per state", t["numpy_batched"]),
+        ("ONNX Runtime, one state", (t.get("onnx") or {}).get("single")),
+        ("ONNX Runtime, batch, per state", (t.get("onnx") or {}).get("batched")),
+        ("C double (gcc -O2)", t.get("c_double")),
+        ("C float (gcc -O2)", t.get("c_float")),
+    ]
     c_d = (t.get("c_double") or {}).get("median")
-    md = ["## Deployment: time per call, footprint, accuracy\n",
-          f"Controller: {d['controller']} (n = {d['n']}, m = {d['m']}, nu = {d['hidden']} hidden units; stage 0). "
-          "Each back end evaluates `mu_0` on the same states, in one run; medians over repeated passes over "
-          f"{d['states']} different states. C: the generated code called by a harness compiled with "
-          f"`{' '.join(CFLAGS)}` ({d.get('gcc', 'gcc not found')}).\n",
-          "| back end | median [us] | best pass [us] | / C double |", "|---|---|---|---|"]
+    md = [
+        "## Deployment: time per call, footprint, accuracy\n",
+        f"Controller: {d['controller']} (n = {d['n']}, m = {d['m']}, nu = {d['hidden']} hidden units; stage 0). "
+        "Each back end evaluates `mu_0` on the same states, in one run; medians over repeated passes over "
+        f"{d['states']} different states. C: the generated code called by a harness compiled with "
+        f"`{' '.join(CFLAGS)}` ({d.get('gcc', 'gcc not found')}).\n",
+        "| back end | median [us] | best pass [us] | / C double |",
+        "|---|---|---|---|",
+    ]
     for label, v in rows:
         if v:
-            md.append(f"| {label} | {v['median']:.3g} | {v['min']:.3g} | "
-                      f"{(v['median'] / c_d) if c_d else float('nan'):.3g} |")
+            md.append(
+                f"| {label} | {v['median']:.3g} | {v['min']:.3g} | {(v['median'] / c_d) if c_d else float('nan'):.3g} |"
+            )
     f = d.get("floor")
     if f:
-        md += ["", f"**Floor from the operation count**: one call is {f['ops']['tanh']} tanh and "
-               f"{f['ops']['multiply_adds']} multiply-adds; at the throughput measured in the same run (the "
-               f"generated code's tanh {f['tanh_ns']:.2f} ns in double, {f['tanhf_ns']:.2f} ns in float; "
-               f"`<math.h>` tanh {f['libm_tanh_ns']:.2f} ns, tanhf {f['libm_tanhf_ns']:.2f} ns; one multiply-add "
-               f"{f['madd_ns']:.3f} ns) the floor is {f['double_ns']:.0f} ns in double and {f['float_ns']:.0f} ns in float: the C call takes "
-               f"{f['double_ratio']:.2f}x and {f['float_ratio']:.2f}x its floor."]
+        md += [
+            "",
+            f"**Floor from the operation count**: one call is {f['ops']['tanh']} tanh and "
+            f"{f['ops']['multiply_adds']} multiply-adds; at the throughput measured in the same run (the "
+            f"generated code's tanh {f['tanh_ns']:.2f} ns in double, {f['tanhf_ns']:.2f} ns in float; "
+            f"`<math.h>` tanh {f['libm_tanh_ns']:.2f} ns, tanhf {f['libm_tanhf_ns']:.2f} ns; one multiply-add "
+            f"{f['madd_ns']:.3f} ns) the floor is {f['double_ns']:.0f} ns in double and {f['float_ns']:.0f} ns in float: the C call takes "
+            f"{f['double_ratio']:.2f}x and {f['float_ratio']:.2f}x its floor.",
+        ]
     mem = d["memory"]
-    md += ["", f"**Footprint**: stage-0 weights {mem['weights_bytes_double']} bytes in double, "
-           f"{mem['weights_bytes_float']} in float; compiled object (text + data) "
-           + ", ".join(f"{k} {v['text'] + v['data']} bytes" for k, v in (mem.get("object") or {}).items())
-           + f"; files: controller .npz {mem['npz_bytes']} bytes, ONNX {mem.get('onnx_bytes', '-')}, "
-             f"JSON (all {d['stages']} stages) {mem['json_bytes']}."]
+    md += [
+        "",
+        f"**Footprint**: stage-0 weights {mem['weights_bytes_double']} bytes in double, "
+        f"{mem['weights_bytes_float']} in float; compiled object (text + data) "
+        + ", ".join(f"{k} {v['text'] + v['data']} bytes" for k, v in (mem.get("object") or {}).items())
+        + f"; files: controller .npz {mem['npz_bytes']} bytes, ONNX {mem.get('onnx_bytes', '-')}, "
+        f"JSON (all {d['stages']} stages) {mem['json_bytes']}.",
+    ]
     acc = d.get("accuracy") or {}
     if acc:
-        md += ["", "**Accuracy** (largest `|u - u_numpy| / U` on 10,000 states): "
-               + ", ".join(f"{k.replace('_', ' ')} {v:.1e}" for k, v in acc.items()) + "."]
+        md += [
+            "",
+            "**Accuracy** (largest `|u - u_numpy| / U` on 10,000 states): "
+            + ", ".join(f"{k.replace('_', ' ')} {v:.1e}" for k, v in acc.items())
+            + ".",
+        ]
     nm = d.get("nmpc")
     if nm:
         parts = []
         for task, r in nm.items():
-            same = f" (neural step in that run {r['neural_step_time_us_median']:.1f} us)" if r["neural_step_time_us_median"] else ""
-            parts.append(f"{task}{same}: " + ", ".join(
-                f"{solver} {v['step_time_us_median']:.0f} us = {v['ratio_to_numpy_single']:.0f}x the NumPy call"
-                + (f", {v['ratio_to_c_double']:.0f}x the C call" if "ratio_to_c_double" in v else "")
-                for solver, v in r["solvers"].items()))
-        md += ["", "**Against online NMPC** (closed-loop median step time per solver, from "
-               "`benchmarks/results/nmpc.json`, written by `bench_nmpc.py` in its own run; ratios to the planar "
-               "controller's NumPy and C calls timed above): " + "; ".join(parts) + "."]
+            same = (
+                f" (neural step in that run {r['neural_step_time_us_median']:.1f} us)"
+                if r["neural_step_time_us_median"]
+                else ""
+            )
+            parts.append(
+                f"{task}{same}: "
+                + ", ".join(
+                    f"{solver} {v['step_time_us_median']:.0f} us = {v['ratio_to_numpy_single']:.0f}x the NumPy call"
+                    + (f", {v['ratio_to_c_double']:.0f}x the C call" if "ratio_to_c_double" in v else "")
+                    for solver, v in r["solvers"].items()
+                )
+            )
+        md += [
+            "",
+            "**Against online NMPC** (closed-loop median step time per solver, from "
+            "`benchmarks/results/nmpc.json`, written by `bench_nmpc.py` in its own run; ratios to the planar "
+            "controller's NumPy and C calls timed above): " + "; ".join(parts) + ".",
+        ]
     else:
-        md += ["", "**Against online NMPC**: `benchmarks/results/nmpc.json` was not there when this ran "
-               "(run `benchmarks/bench_nmpc.py`, then this script, for the ratio)."]
+        md += [
+            "",
+            "**Against online NMPC**: `benchmarks/results/nmpc.json` was not there when this ran "
+            "(run `benchmarks/bench_nmpc.py`, then this script, for the ratio).",
+        ]
     return "\n".join(md)
 
 
@@ -321,13 +380,23 @@ def main() -> None:
     states = list(rng.normal(size=(1000, ctrl.n)) / ctrl.scale[0])
     X = rng.normal(size=(10_000, ctrl.n)) / ctrl.scale[0]
     out = Path(tempfile.mkdtemp())
-    times = {"numpy_single": per_call_us(ctrl.control, states, repeat),
-             "numpy_batched": batch_us(ctrl.control, X, repeat)}
+    times = {
+        "numpy_single": per_call_us(ctrl.control, states, repeat),
+        "numpy_batched": batch_us(ctrl.control, X, repeat),
+    }
     jax_t, jax_version = time_jax(ctrl, states, repeat)
     times["jax_single"] = jax_t
     times["onnx"] = time_onnx(ctrl, states, X, out / "onnx", repeat)
-    data = {"quick": args.quick, "controller": label, "n": ctrl.n, "m": ctrl.m, "hidden": ctrl.hidden,
-            "stages": ctrl.stages, "states": len(states), "time_per_call_us": times}
+    data = {
+        "quick": args.quick,
+        "controller": label,
+        "n": ctrl.n,
+        "m": ctrl.m,
+        "hidden": ctrl.hidden,
+        "stages": ctrl.stages,
+        "states": len(states),
+        "time_per_call_us": times,
+    }
     c = time_c(ctrl, states, out / "c", 1000 if args.quick else 10000)
     ops = op_count(ctrl)
     w_count = ctrl.hidden * ctrl.n + ctrl.hidden + ctrl.m * ctrl.hidden + ctrl.m + ctrl.n
@@ -339,9 +408,14 @@ def main() -> None:
             times[f"c_{prec}"] = {"median": res[f"c_{prec}_ns"][0] / 1e3, "min": res[f"c_{prec}_ns"][1] / 1e3}
         floor_d = ops["tanh"] * med["tanh_ns"] + ops["multiply_adds"] * med["madd_ns"]
         floor_f = ops["tanh"] * med["tanhf_ns"] + ops["multiply_adds"] * med["madd_ns"]
-        data["floor"] = {"ops": ops, **{k: med[k] for k in ("tanh_ns", "tanhf_ns", "libm_tanh_ns", "libm_tanhf_ns", "madd_ns")},
-                         "double_ns": floor_d, "float_ns": floor_f, "double_ratio": med["c_double_ns"] / floor_d,
-                         "float_ratio": med["c_float_ns"] / floor_f}
+        data["floor"] = {
+            "ops": ops,
+            **{k: med[k] for k in ("tanh_ns", "tanhf_ns", "libm_tanh_ns", "libm_tanhf_ns", "madd_ns")},
+            "double_ns": floor_d,
+            "float_ns": floor_f,
+            "double_ratio": med["c_double_ns"] / floor_d,
+            "float_ratio": med["c_float_ns"] / floor_f,
+        }
         memory["object"] = sizes
     memory["npz_bytes"] = npz.stat().st_size
     memory["json_bytes"] = export_json(ctrl, out / "json")[0].stat().st_size

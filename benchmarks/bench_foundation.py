@@ -17,7 +17,6 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import RESULTS, write_result  # noqa: E402
-
 from rhnc.arms import planar_arm  # noqa: E402
 from rhnc.config import load_config, with_overrides  # noqa: E402
 from rhnc.runtime import Controller  # noqa: E402
@@ -28,10 +27,17 @@ from rhnc.train import train  # noqa: E402
 CONFIG = Path(__file__).resolve().parent.parent / "configs" / "planar_track.toml"
 # The linear-quadratic variant of the first planar task (position weight 1, constant-velocity predictor), whose bound
 # never binds: its exact optimum is the Riccati law.
-LQ = {"cost.energy": "quadratic", "bounds.u_max": 20.0, "cost.q_pos": 1.0, "dynamics.predictor": "constant_velocity",
-      "estimator.kind": "kalman"}
-OPTIMIZERS = {"adam": {"train.optimizer": "adam", "train.learning_rate": 0.01},
-              "sgd": {"train.optimizer": "sgd", "train.learning_rate": 0.05, "train.momentum": 0.9, "train.rm_c": 2000.0}}
+LQ = {
+    "cost.energy": "quadratic",
+    "bounds.u_max": 20.0,
+    "cost.q_pos": 1.0,
+    "dynamics.predictor": "constant_velocity",
+    "estimator.kind": "kalman",
+}
+OPTIMIZERS = {
+    "adam": {"train.optimizer": "adam", "train.learning_rate": 0.01},
+    "sgd": {"train.optimizer": "sgd", "train.learning_rate": 0.05, "train.momentum": 0.9, "train.rm_c": 2000.0},
+}
 
 
 def time_to(history: dict, reference: float, gap: float) -> float | None:
@@ -54,10 +60,15 @@ def main() -> None:
     for name, over in OPTIMIZERS.items():
         cfg = with_overrides(base, {**LQ, **over, "train.steps": steps, "train.eval_every": 100})
         tr = train(cfg)
-        runs[name] = {"history": tr.history, "reference_cost": tr.reference_cost, "final_gap": tr.val_cost / tr.reference_cost - 1,
-                      "time_to_1pct_s": time_to(tr.history, tr.reference_cost, 0.01),
-                      "time_to_0.1pct_s": time_to(tr.history, tr.reference_cost, 0.001),
-                      "wall_time_s": tr.wall_time_s, "steps": steps}
+        runs[name] = {
+            "history": tr.history,
+            "reference_cost": tr.reference_cost,
+            "final_gap": tr.val_cost / tr.reference_cost - 1,
+            "time_to_1pct_s": time_to(tr.history, tr.reference_cost, 0.01),
+            "time_to_0.1pct_s": time_to(tr.history, tr.reference_cost, 0.001),
+            "wall_time_s": tr.wall_time_s,
+            "steps": steps,
+        }
         print(f"{name}: gap {100 * runs[name]['final_gap']:.3f}% after {tr.wall_time_s:.1f} s")
 
     import matplotlib
@@ -68,8 +79,11 @@ def main() -> None:
     fig, ax = plt.subplots(figsize=(6.5, 4))
     for name, r in runs.items():
         gap = np.array(r["history"]["val_cost"]) / r["reference_cost"] - 1
-        ax.plot(r["history"]["time_s"], np.maximum(gap, 1e-6), label={"adam": "Adam, decaying step",
-                                                                        "sgd": "paper: SGD + momentum, Robbins-Monro"}[name])
+        ax.plot(
+            r["history"]["time_s"],
+            np.maximum(gap, 1e-6),
+            label={"adam": "Adam, decaying step", "sgd": "paper: SGD + momentum, Robbins-Monro"}[name],
+        )
     for g in (0.01, 0.001):
         ax.axhline(g, color="0.5", ls=":", lw=1)
     ax.set_yscale("log")
@@ -109,21 +123,37 @@ def main() -> None:
         "|---|---|---|---|---|---|",
     ]
     for name, r in runs.items():
-        lines.append(f"| {name} | {r['steps']} | {fmt(r['time_to_1pct_s'])} | {fmt(r['time_to_0.1pct_s'])} | "
-                     f"{100 * r['final_gap']:.3f}% | {r['wall_time_s']:.1f} s |")
-    lines += ["", "![optimisers](results/foundation_optimizers.png)", "",
-              f"**Closed-loop tracking** (`configs/planar_track.toml`, {cfg.train.steps} training steps in "
-              f"{tr.wall_time_s:.1f} s; 10 s runs, {args.seeds} seeds per motion, kinematic plant with servo lag "
-              f"{cfg.plant.servo_tau} s; mean over seeds, max error the worst seed).\n",
-              "| target motion | RMS error | RMS after 1 s | max error | effort | joint-limit violations | step time median / p99 |",
-              "|---|---|---|---|---|---|---|"]
+        lines.append(
+            f"| {name} | {r['steps']} | {fmt(r['time_to_1pct_s'])} | {fmt(r['time_to_0.1pct_s'])} | "
+            f"{100 * r['final_gap']:.3f}% | {r['wall_time_s']:.1f} s |"
+        )
+    lines += [
+        "",
+        "![optimisers](results/foundation_optimizers.png)",
+        "",
+        f"**Closed-loop tracking** (`configs/planar_track.toml`, {cfg.train.steps} training steps in "
+        f"{tr.wall_time_s:.1f} s; 10 s runs, {args.seeds} seeds per motion, kinematic plant with servo lag "
+        f"{cfg.plant.servo_tau} s; mean over seeds, max error the worst seed).\n",
+        "| target motion | RMS error | RMS after 1 s | max error | effort | joint-limit violations | step time median / p99 |",
+        "|---|---|---|---|---|---|---|",
+    ]
     for kind, m in tracking.items():
-        lines.append(f"| {kind} | {1e3 * m['rms_error_m']:.2f} mm | {1e3 * m['rms_error_after_1s_m']:.2f} mm | "
-                     f"{1e3 * m['max_error_m']:.1f} mm | {m['effort']:.3f} | {m['joint_limit_violations']} | "
-                     f"{m['step_time_us_median']:.1f} / {m['step_time_us_p99']:.1f} us |")
-    data = {"quick": args.quick, "optimizers": runs, "tracking": tracking,
-            "tracking_training": {"steps": cfg.train.steps, "wall_time_s": tr.wall_time_s, "val_cost": tr.val_cost,
-                                  "reference_cost": tr.reference_cost}}
+        lines.append(
+            f"| {kind} | {1e3 * m['rms_error_m']:.2f} mm | {1e3 * m['rms_error_after_1s_m']:.2f} mm | "
+            f"{1e3 * m['max_error_m']:.1f} mm | {m['effort']:.3f} | {m['joint_limit_violations']} | "
+            f"{m['step_time_us_median']:.1f} / {m['step_time_us_p99']:.1f} us |"
+        )
+    data = {
+        "quick": args.quick,
+        "optimizers": runs,
+        "tracking": tracking,
+        "tracking_training": {
+            "steps": cfg.train.steps,
+            "wall_time_s": tr.wall_time_s,
+            "val_cost": tr.val_cost,
+            "reference_cost": tr.reference_cost,
+        },
+    }
     print(write_result("foundation", data, "\n".join(lines)))
 
 

@@ -33,7 +33,6 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import write_result  # noqa: E402
-
 from rhnc.arms import icub_left_arm  # noqa: E402
 from rhnc.config import load_config, with_overrides  # noqa: E402
 from rhnc.io import save_controller  # noqa: E402
@@ -61,7 +60,7 @@ def feasible_configs(arm, count: int, seed: int) -> np.ndarray:
 
 def cable_breaks(arm, q: np.ndarray) -> int:
     """Recorded configurations ``(K, 7)`` outside a coupled (cable) constraint."""
-    coupled = JointConstraints.of_arm(arm).violation(q)[:, arm.n_joints:]  # none for an arm without them
+    coupled = JointConstraints.of_arm(arm).violation(q)[:, arm.n_joints :]  # none for an arm without them
     return int(np.sum(coupled.max(1, initial=0.0) > 1e-9))
 
 
@@ -72,8 +71,9 @@ def reaching(ctrl, arm, cfgs: dict, n: int) -> dict:
     goals = arm.position(feasible_configs(arm, n, seed=7))
     plants = {name: make_plant(arm, cfg) for name, cfg in cfgs.items()}
     at = {t: int(round(t / dt)) for t in (REACH_TIME, *REACH_ALSO)}
-    res = {name: {"error_m": {t: [] for t in at}, "time_to_5mm_s": [], "violations": 0, "cable_breaks": 0}
-           for name in cfgs}
+    res = {
+        name: {"error_m": {t: [] for t in at}, "time_to_5mm_s": [], "violations": 0, "cable_breaks": 0} for name in cfgs
+    }
     moved = 0
     for p in goals:
         moved += bool(np.linalg.norm(arm.project_reachable(p) - p) > 1e-6)
@@ -84,8 +84,9 @@ def reaching(ctrl, arm, cfgs: dict, n: int) -> dict:
             r = res[name]
             for t, k in at.items():
                 r["error_m"][t].append(float(err[k]))
-            r["time_to_5mm_s"].append(float(run.t[out[-1] + 1]) if len(out) and out[-1] < K else
-                                      (0.0 if not len(out) else float("nan")))
+            r["time_to_5mm_s"].append(
+                float(run.t[out[-1] + 1]) if len(out) and out[-1] < K else (0.0 if not len(out) else float("nan"))
+            )
             r["violations"] += run.joint_limit_violations
             r["cable_breaks"] += cable_breaks(arm, run.q)
     summary = {}
@@ -93,12 +94,17 @@ def reaching(ctrl, arm, cfgs: dict, n: int) -> dict:
         fe, tt = np.array(r["error_m"][REACH_TIME]), np.array(r["time_to_5mm_s"])
         ok = fe <= REACH_TOL
         summary[name] = {
-            "targets": int(n), "success_rate": float(ok.mean()), "failures": int((~ok).sum()),
+            "targets": int(n),
+            "success_rate": float(ok.mean()),
+            "failures": int((~ok).sum()),
             **{f"success_rate_at_{t:g}s": float(np.mean(np.array(r["error_m"][t]) <= REACH_TOL)) for t in REACH_ALSO},
-            "final_error_median_m": float(np.median(fe)), "final_error_p95_m": float(np.percentile(fe, 95)),
+            "final_error_median_m": float(np.median(fe)),
+            "final_error_p95_m": float(np.percentile(fe, 95)),
             "final_error_max_m": float(fe.max()),
-            "time_to_5mm_median_s": float(np.nanmedian(tt)), "time_to_5mm_p95_s": float(np.nanpercentile(tt, 95)),
-            "joint_limit_violations": int(r["violations"]), "cable_constraint_breaks": int(r["cable_breaks"]),
+            "time_to_5mm_median_s": float(np.nanmedian(tt)),
+            "time_to_5mm_p95_s": float(np.nanpercentile(tt, 95)),
+            "joint_limit_violations": int(r["violations"]),
+            "cable_constraint_breaks": int(r["cable_breaks"]),
         }
     summary["goals_moved_by_projection"] = int(moved)
     return summary
@@ -120,8 +126,10 @@ def tracking(ctrl, arm, cfgs: dict, seeds: int) -> dict:
                 m["max_error_after_1s_m"] = float(np.linalg.norm(run.target - run.ee, axis=1)[after].max())
                 m["cable_constraint_breaks"] = cable_breaks(arm, run.q)
                 ms.append(m)
-            per[kind] = {k: float(np.mean([m[k] for m in ms])) for k in
-                         ("rms_error_m", "rms_error_after_1s_m", "max_error_after_1s_m", "step_time_us_median")}
+            per[kind] = {
+                k: float(np.mean([m[k] for m in ms]))
+                for k in ("rms_error_m", "rms_error_after_1s_m", "max_error_after_1s_m", "step_time_us_median")
+            }
             per[kind]["joint_limit_violations"] = int(sum(m["joint_limit_violations"] for m in ms))
             per[kind]["cable_constraint_breaks"] = int(sum(m["cable_constraint_breaks"] for m in ms))
         out[name] = per
@@ -152,11 +160,15 @@ def near_singular(ctrl, cfg, count: int) -> dict:
                 run = simulate(ctrl, arm, cfg, target, q0=q)
                 worst_loop_measured = max(worst_loop_measured, float(np.abs(run.qd).max()))
                 worst_loop = max(worst_loop, float(np.abs(np.diff(run.q, axis=0)).max() / dt))
-        out[ee] = {"configurations": int(count), "smallest_singular_value": float(np.sort(smin)[0]),
-                   "largest_of_those_singular_values": float(np.sort(smin)[count - 1]),
-                   "max_joint_speed_dls_rad_s": worst_dls, "max_joint_speed_pinv_rad_s": worst_pinv,
-                   "max_joint_speed_closed_loop_rad_s": max(worst_loop, worst_loop_measured),
-                   "joint_speed_limit_rad_s": pc.joint_speed_max}
+        out[ee] = {
+            "configurations": int(count),
+            "smallest_singular_value": float(np.sort(smin)[0]),
+            "largest_of_those_singular_values": float(np.sort(smin)[count - 1]),
+            "max_joint_speed_dls_rad_s": worst_dls,
+            "max_joint_speed_pinv_rad_s": worst_pinv,
+            "max_joint_speed_closed_loop_rad_s": max(worst_loop, worst_loop_measured),
+            "joint_speed_limit_rad_s": pc.joint_speed_max,
+        }
     return out
 
 
@@ -181,33 +193,51 @@ def markdown(data: dict) -> str:
     for name in PLANTS:
         r = reach[name]
         also = " / ".join(f"{100 * r[f'success_rate_at_{t:g}s']:.1f}%" for t in REACH_ALSO)
-        lines.append(f"| {name} | {100 * r['success_rate']:.1f}% ({r['failures']} fail) | {also} | "
-                     f"{1e3 * r['final_error_median_m']:.2f} / {1e3 * r['final_error_p95_m']:.2f} / "
-                     f"{1e3 * r['final_error_max_m']:.1f} | {r['time_to_5mm_median_s']:.2f} / "
-                     f"{r['time_to_5mm_p95_s']:.2f} | {r['joint_limit_violations']} | {r['cable_constraint_breaks']} |")
-    lines += ["", f"**Tracking** (10 s runs from home, mean over {data['seeds']} seeds; the first second is the "
-              "approach from home):", "",
-              "| motion | plant | RMS [mm] | RMS after 1 s [mm] | max after 1 s [mm] | violations | cable breaks |",
-              "|---|---|---|---|---|---|---|"]
+        lines.append(
+            f"| {name} | {100 * r['success_rate']:.1f}% ({r['failures']} fail) | {also} | "
+            f"{1e3 * r['final_error_median_m']:.2f} / {1e3 * r['final_error_p95_m']:.2f} / "
+            f"{1e3 * r['final_error_max_m']:.1f} | {r['time_to_5mm_median_s']:.2f} / "
+            f"{r['time_to_5mm_p95_s']:.2f} | {r['joint_limit_violations']} | {r['cable_constraint_breaks']} |"
+        )
+    lines += [
+        "",
+        f"**Tracking** (10 s runs from home, mean over {data['seeds']} seeds; the first second is the "
+        "approach from home):",
+        "",
+        "| motion | plant | RMS [mm] | RMS after 1 s [mm] | max after 1 s [mm] | violations | cable breaks |",
+        "|---|---|---|---|---|---|---|",
+    ]
     for kind in MOTIONS:
         for name in PLANTS:
             m = data["tracking"][name][kind]
-            lines.append(f"| {kind} | {name} | {1e3 * m['rms_error_m']:.2f} | {1e3 * m['rms_error_after_1s_m']:.2f} | "
-                         f"{1e3 * m['max_error_after_1s_m']:.2f} | {m['joint_limit_violations']} | "
-                         f"{m['cable_constraint_breaks']} |")
-    lines += ["", "**Near singular configurations**: the feasible configurations (of 20000 drawn) with the smallest "
-              "Jacobian singular value; a 0.2 m/s command along the lost direction (both signs) through the "
-              "resolved-rate map, and a closed-loop reach of 5 cm along it for 2 s:", "",
-              "| end effector | configurations (s_min range) | max joint speed, DLS + scaling [rad/s] | "
-              "undamped pseudo-inverse [rad/s] | closed loop [rad/s] | limit [rad/s] |", "|---|---|---|---|---|---|"]
+            lines.append(
+                f"| {kind} | {name} | {1e3 * m['rms_error_m']:.2f} | {1e3 * m['rms_error_after_1s_m']:.2f} | "
+                f"{1e3 * m['max_error_after_1s_m']:.2f} | {m['joint_limit_violations']} | "
+                f"{m['cable_constraint_breaks']} |"
+            )
+    lines += [
+        "",
+        "**Near singular configurations**: the feasible configurations (of 20000 drawn) with the smallest "
+        "Jacobian singular value; a 0.2 m/s command along the lost direction (both signs) through the "
+        "resolved-rate map, and a closed-loop reach of 5 cm along it for 2 s:",
+        "",
+        "| end effector | configurations (s_min range) | max joint speed, DLS + scaling [rad/s] | "
+        "undamped pseudo-inverse [rad/s] | closed loop [rad/s] | limit [rad/s] |",
+        "|---|---|---|---|---|---|",
+    ]
     for ee, s in sing.items():
-        lines.append(f"| {ee} | {s['configurations']} ({s['smallest_singular_value']:.2g}-"
-                     f"{s['largest_of_those_singular_values']:.2g} m) | {s['max_joint_speed_dls_rad_s']:.2f} | "
-                     f"{s['max_joint_speed_pinv_rad_s']:.1f} | {s['max_joint_speed_closed_loop_rad_s']:.2f} | "
-                     f"{s['joint_speed_limit_rad_s']:.1f} |")
-    lines += ["", f"Total joint-limit violations over every run: **{data['total_joint_limit_violations']}**; "
-              f"cable-constraint breaks: **{data['total_cable_breaks']}**. Wall time of the benchmark "
-              f"{data['wall_time_s']:.0f} s."]
+        lines.append(
+            f"| {ee} | {s['configurations']} ({s['smallest_singular_value']:.2g}-"
+            f"{s['largest_of_those_singular_values']:.2g} m) | {s['max_joint_speed_dls_rad_s']:.2f} | "
+            f"{s['max_joint_speed_pinv_rad_s']:.1f} | {s['max_joint_speed_closed_loop_rad_s']:.2f} | "
+            f"{s['joint_speed_limit_rad_s']:.1f} |"
+        )
+    lines += [
+        "",
+        f"Total joint-limit violations over every run: **{data['total_joint_limit_violations']}**; "
+        f"cable-constraint breaks: **{data['total_cable_breaks']}**. Wall time of the benchmark "
+        f"{data['wall_time_s']:.0f} s.",
+    ]
     return "\n".join(lines)
 
 
@@ -229,20 +259,32 @@ def main() -> None:
     print(f"trained {trained.steps_done} steps in {trained.wall_time_s:.1f} s", flush=True)
     arm = icub_left_arm(base.task.end_effector)
     cfgs = {name: with_overrides(base, {"plant.model": name}) for name in PLANTS}
-    data = {"training": {"steps": trained.steps_done, "wall_time_s": trained.wall_time_s, "val_cost": trained.val_cost,
-                         "reference_cost": trained.reference_cost, "horizon": base.dynamics.horizon, "dt": base.dynamics.dt,
-                         "gap_to_riccati": trained.val_cost / trained.reference_cost - 1.0},
-            "seeds": seeds, "reach_time_s": REACH_TIME, "reach_tolerance_m": REACH_TOL}
+    data = {
+        "training": {
+            "steps": trained.steps_done,
+            "wall_time_s": trained.wall_time_s,
+            "val_cost": trained.val_cost,
+            "reference_cost": trained.reference_cost,
+            "horizon": base.dynamics.horizon,
+            "dt": base.dynamics.dt,
+            "gap_to_riccati": trained.val_cost / trained.reference_cost - 1.0,
+        },
+        "seeds": seeds,
+        "reach_time_s": REACH_TIME,
+        "reach_tolerance_m": REACH_TOL,
+    }
     data["reaching"] = reaching(ctrl, arm, cfgs, n)
     print("reaching:", {k: v["success_rate"] for k, v in data["reaching"].items() if isinstance(v, dict)}, flush=True)
     data["tracking"] = tracking(ctrl, arm, cfgs, seeds)
     data["singular"] = near_singular(ctrl, base, 5 if args.quick else 20)
     data["total_joint_limit_violations"] = int(
         sum(data["reaching"][p]["joint_limit_violations"] for p in PLANTS)
-        + sum(m["joint_limit_violations"] for p in PLANTS for m in data["tracking"][p].values()))
+        + sum(m["joint_limit_violations"] for p in PLANTS for m in data["tracking"][p].values())
+    )
     data["total_cable_breaks"] = int(
         sum(data["reaching"][p]["cable_constraint_breaks"] for p in PLANTS)
-        + sum(m["cable_constraint_breaks"] for p in PLANTS for m in data["tracking"][p].values()))
+        + sum(m["cable_constraint_breaks"] for p in PLANTS for m in data["tracking"][p].values())
+    )
     data["wall_time_s"] = time.perf_counter() - t0
     path = write_result("icub", data, markdown(data))
     print(markdown(data))

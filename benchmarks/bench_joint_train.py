@@ -28,8 +28,15 @@ from rhnc.targets import target_trajectory  # noqa: E402
 from rhnc.train import train  # noqa: E402
 
 CONFIGS = Path(__file__).resolve().parents[1] / "configs"
-KEYS = ("rms_error_m", "rms_error_after_1s_m", "max_error_m", "joint_limit_violations", "guard_activations",
-        "step_time_us_median", "step_time_us_p99")
+KEYS = (
+    "rms_error_m",
+    "rms_error_after_1s_m",
+    "max_error_m",
+    "joint_limit_violations",
+    "guard_activations",
+    "step_time_us_median",
+    "step_time_us_p99",
+)
 
 
 def circle(arm, dt: float, duration: float, radius: float = 0.03, hz: float = 0.25) -> np.ndarray:
@@ -54,31 +61,56 @@ def main() -> None:
         trained = train(cfg)
         total = time.perf_counter() - t0
         ctrl, arm = Controller.from_trained(trained), arm_for(cfg)
-        task = {"steps": trained.steps_done, "hidden": cfg.policy.hidden, "batch": cfg.train.batch,
-                "train_wall_s": total, "val_cost": trained.val_cost, "reference_cost": trained.reference_cost,
-                "runs": {}}
-        print(f"{name}: {trained.steps_done} steps in {total:.0f} s, validation cost {trained.val_cost:.4g} "
-              f"(reference law {trained.reference_cost:.4g})", flush=True)
+        task = {
+            "steps": trained.steps_done,
+            "hidden": cfg.policy.hidden,
+            "batch": cfg.train.batch,
+            "train_wall_s": total,
+            "val_cost": trained.val_cost,
+            "reference_cost": trained.reference_cost,
+            "runs": {},
+        }
+        print(
+            f"{name}: {trained.steps_done} steps in {total:.0f} s, validation cost {trained.val_cost:.4g} "
+            f"(reference law {trained.reference_cost:.4g})",
+            flush=True,
+        )
         for plant in ("kinematic",) if args.quick else ("kinematic", "mujoco"):
             pcfg = with_overrides(cfg, {"plant.model": plant})
-            motions = {"circle": (0.0, circle(arm, cfg.dynamics.dt, 8.0)),
-                       "lissajous": target_trajectory(pcfg, arm, kind="lissajous")}
+            motions = {
+                "circle": (0.0, circle(arm, cfg.dynamics.dt, 8.0)),
+                "lissajous": target_trajectory(pcfg, arm, kind="lissajous"),
+            }
             for motion, (start, target) in motions.items():
                 m = simulate(ctrl, arm, pcfg, target, t0=start).metrics
                 task["runs"][f"{motion}/{plant}"] = {k: m[k] for k in KEYS}
-                rows.append(f"| {name} | {motion} | {plant} | {1e3 * m['rms_error_after_1s_m']:.1f} | "
-                            f"{1e3 * m['max_error_m']:.1f} | {m['joint_limit_violations']} | {m['guard_activations']} | "
-                            f"{m['step_time_us_median']:.1f} |")
+                rows.append(
+                    f"| {name} | {motion} | {plant} | {1e3 * m['rms_error_after_1s_m']:.1f} | "
+                    f"{1e3 * m['max_error_m']:.1f} | {m['joint_limit_violations']} | {m['guard_activations']} | "
+                    f"{m['step_time_us_median']:.1f} |"
+                )
                 print(rows[-1], flush=True)
         data["tasks"][name] = task
     t = data["tasks"]
-    md = ["## Joint-space control: training and tracking", "",
-          "| task | steps | hidden | wall time [s] | validation cost | reference law's cost |", "|---|---|---|---|---|---|"]
-    md += [f"| {k} | {v['steps']} | {v['hidden']} | {v['train_wall_s']:.0f} | {v['val_cost']:.4g} | "
-           f"{v['reference_cost']:.4g} |" for k, v in t.items()]
-    md += ["", "Closed loop (circle: 3 cm radius, 0.25 Hz; RMS after the first second):", "",
-           "| task | motion | plant | RMS [mm] | max [mm] | violations | guard activations | step [us] |",
-           "|---|---|---|---|---|---|---|---|", *rows]
+    md = [
+        "## Joint-space control: training and tracking",
+        "",
+        "| task | steps | hidden | wall time [s] | validation cost | reference law's cost |",
+        "|---|---|---|---|---|---|",
+    ]
+    md += [
+        f"| {k} | {v['steps']} | {v['hidden']} | {v['train_wall_s']:.0f} | {v['val_cost']:.4g} | "
+        f"{v['reference_cost']:.4g} |"
+        for k, v in t.items()
+    ]
+    md += [
+        "",
+        "Closed loop (circle: 3 cm radius, 0.25 Hz; RMS after the first second):",
+        "",
+        "| task | motion | plant | RMS [mm] | max [mm] | violations | guard activations | step [us] |",
+        "|---|---|---|---|---|---|---|---|",
+        *rows,
+    ]
     write_result("joint_train", data, "\n".join(md))
 
 

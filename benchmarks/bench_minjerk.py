@@ -59,7 +59,9 @@ def evaluate(trained, starts: np.ndarray, goals: np.ndarray) -> tuple[dict, obje
     x0 = np.concatenate([goals - starts, np.zeros((len(starts), 2 * problem.nc))], axis=1)
     r = compare(ctrl, problem, x0)
     amp = r.amplitude_m
-    rel = {k: getattr(r, k) / amp for k in ("rms_dev_optimum_m", "rms_dev_closed_form_m", "optimum_rms_dev_closed_form_m")}
+    rel = {
+        k: getattr(r, k) / amp for k in ("rms_dev_optimum_m", "rms_dev_closed_form_m", "optimum_rms_dev_closed_form_m")
+    }
     worst = int(np.argmax(rel["rms_dev_optimum_m"]))
     summary = {
         "pairs": len(starts),
@@ -71,7 +73,9 @@ def evaluate(trained, starts: np.ndarray, goals: np.ndarray) -> tuple[dict, obje
         "peak_speed_error_abs": stats(np.abs(r.peak_speed_error)),
         "optimal_over_closed_form_cost": float(r.optimal_cost.mean() / r.closed_form_cost.mean()),
         "worst_pair": {
-            "start": starts[worst].tolist(), "goal": goals[worst].tolist(), "amplitude_m": float(amp[worst]),
+            "start": starts[worst].tolist(),
+            "goal": goals[worst].tolist(),
+            "amplitude_m": float(amp[worst]),
             "suboptimality": float(r.suboptimality[worst]),
             "rms_dev_optimum_rel": float(rel["rms_dev_optimum_m"][worst]),
             "rms_dev_closed_form_rel": float(rel["rms_dev_closed_form_m"][worst]),
@@ -91,12 +95,19 @@ def train_timed(cfg) -> tuple[object, float]:
 
 def training_record(trained, total: tuple[float, float]) -> dict:
     h = trained.history
-    return {"steps": trained.steps_done, "optimizer": trained.config.train.optimizer, "train_s": total[0],
-            "train_cpu_s": total[1],
-            "loop_s": trained.wall_time_s, "val_gap": trained.val_cost / trained.reference_cost - 1.0,
-            "time_to_goal_s": next((t for t, v in zip(h["time_s"], h["val_cost"])
-                                    if v / trained.reference_cost - 1.0 <= GOALS["cost_gap"]), None),
-            "curve": {"time_s": h["time_s"], "val_gap": [v / trained.reference_cost - 1.0 for v in h["val_cost"]]}}
+    return {
+        "steps": trained.steps_done,
+        "optimizer": trained.config.train.optimizer,
+        "train_s": total[0],
+        "train_cpu_s": total[1],
+        "loop_s": trained.wall_time_s,
+        "val_gap": trained.val_cost / trained.reference_cost - 1.0,
+        "time_to_goal_s": next(
+            (t for t, v in zip(h["time_s"], h["val_cost"]) if v / trained.reference_cost - 1.0 <= GOALS["cost_gap"]),
+            None,
+        ),
+        "curve": {"time_s": h["time_s"], "val_gap": [v / trained.reference_cost - 1.0 for v in h["val_cost"]]},
+    }
 
 
 def figure(runs: dict, rels: dict, path: Path) -> None:
@@ -113,14 +124,22 @@ def figure(runs: dict, rels: dict, path: Path) -> None:
     ax.set_ylabel("validation cost / Riccati - 1")
     ax.grid(alpha=0.3, which="both")
     ax.legend(fontsize=8)
-    for ax, key, title, goal in ((axes[1], "rms_dev_optimum_m", "from the Riccati optimum", 5e-3),
-                                 (axes[2], "rms_dev_closed_form_m", "from the closed form", 1e-2)):
+    for ax, key, title, goal in (
+        (axes[1], "rms_dev_optimum_m", "from the Riccati optimum", 5e-3),
+        (axes[2], "rms_dev_closed_form_m", "from the closed form", 1e-2),
+    ):
         for name, rel in rels.items():
             ax.scatter(1e3 * rel["amplitude"], 100 * rel[key], s=4, alpha=0.5, label=name)
         if key == "rms_dev_closed_form_m":
             for name, rel in rels.items():
-                ax.scatter(1e3 * rel["amplitude"], 100 * rel["optimum_rms_dev_closed_form_m"], s=2, marker="x",
-                           alpha=0.4, label=f"{name}: optimum itself")
+                ax.scatter(
+                    1e3 * rel["amplitude"],
+                    100 * rel["optimum_rms_dev_closed_form_m"],
+                    s=2,
+                    marker="x",
+                    alpha=0.4,
+                    label=f"{name}: optimum itself",
+                )
         ax.axhline(100 * goal, color="k", ls="--", lw=1, label=f"goal {100 * goal:g}%")
         ax.set_yscale("log")
         ax.set_xlabel("amplitude [mm]")
@@ -143,18 +162,26 @@ def markdown(data: dict) -> str:
         ("mean cost / Riccati optimum - 1", "cost_gap", None, "<= 0.1%"),
         ("RMS deviation from Riccati, mean / max over pairs", "rms_dev_optimum_rel", "mean", "<= 0.5%"),
         ("RMS deviation from closed form, mean / max", "rms_dev_closed_form_rel", "mean", "<= 1% (exact)"),
-        ("of which the optimum itself (discretisation + penalty), mean / max", "optimum_rms_dev_closed_form_rel", "mean", ""),
+        (
+            "of which the optimum itself (discretisation + penalty), mean / max",
+            "optimum_rms_dev_closed_form_rel",
+            "mean",
+            "",
+        ),
         ("per-pair cost / optimum - 1, mean / max", "suboptimality_per_pair", "mean", ""),
         ("peak speed error, mean / max (abs)", "peak_speed_error_abs", "mean", ""),
     ]
     lines = [
-        "## Minimum-jerk reaching (finite horizon)", "",
+        "## Minimum-jerk reaching (finite horizon)",
+        "",
         f"Task `configs/planar_minjerk.toml`: planar arm, 1 s movement from rest to rest, T = {data['horizon']} stages "
         f"of {data['dt']} s, cost `sum dt u^2` + terminal penalty, amplitudes {data['amplitude_range_m'][0]}-"
         f"{data['amplitude_range_m'][1]} m. All {data['horizon']} stage networks applied in turn (NumPy runtime) on "
         f"**{ex['pairs']} held-out start/goal pairs** (drawn by a generator independent of training). Deviations: RMS "
-        "over the T+1 instants of the position distance, as a fraction of each pair's amplitude.", "",
-        "| | exact (ZOH) | Euler | goal |", "|---|---|---|---|",
+        "over the T+1 instants of the position distance, as a fraction of each pair's amplitude.",
+        "",
+        "| | exact (ZOH) | Euler | goal |",
+        "|---|---|---|---|",
     ]
     for label, key, sub, goal in rows:
         if sub is None:
@@ -166,36 +193,59 @@ def markdown(data: dict) -> str:
     for r in (ex, eu):
         t = r["training"]
         goal = "never" if t["time_to_goal_s"] is None else f"{t['time_to_goal_s']:.0f} s"
-        cells.append(f"{t['steps']} {t['optimizer']} steps: {t['train_s']:.0f} s wall ({t['train_cpu_s']:.0f} s CPU); "
-                     f"validation within 0.1% after {goal}")
+        cells.append(
+            f"{t['steps']} {t['optimizer']} steps: {t['train_s']:.0f} s wall ({t['train_cpu_s']:.0f} s CPU); "
+            f"validation within 0.1% after {goal}"
+        )
     lines.append(f"| training | {cells[0]} | {cells[1]} | < 60 s |")
     w = ex["worst_pair"]
     lines += [
-        "", f"Worst pair (exact, largest deviation from the optimum): start {np.round(w['start'], 4).tolist()}, goal "
+        "",
+        f"Worst pair (exact, largest deviation from the optimum): start {np.round(w['start'], 4).tolist()}, goal "
         f"{np.round(w['goal'], 4).tolist()}, amplitude {1e3 * w['amplitude_m']:.1f} mm: {pct(w['rms_dev_optimum_rel'])} "
         f"from the optimum, {pct(w['rms_dev_closed_form_rel'])} from the closed form, cost {pct(w['suboptimality'])} above "
-        "the optimum, peak speed " f"{pct(w['peak_speed_error'])}. "
+        "the optimum, peak speed "
+        f"{pct(w['peak_speed_error'])}. "
         f"Figure: `benchmarks/results/minjerk.png` (training curves, deviation against amplitude), "
-        "`benchmarks/results/minjerk_worst.png` (the worst pair, as the paper's Figure 2).", "",
-        "![minjerk](results/minjerk.png)", "", "![worst pair](results/minjerk_worst.png)", "",
-        *([f"Other seeds (exact): " + "; ".join(
-            f"seed {o['seed']}: cost {pct(o['cost_gap'])} above the optimum, worst RMS deviation "
-            f"{pct(o['rms_dev_optimum_rel_max'])} (optimum) / {pct(o['rms_dev_closed_form_rel_max'])} (closed form), "
-            f"{o['train_s']:.0f} s" for o in data["other_seeds"]) + ".", ""] if "other_seeds" in data else []),
+        "`benchmarks/results/minjerk_worst.png` (the worst pair, as the paper's Figure 2).",
+        "",
+        "![minjerk](results/minjerk.png)",
+        "",
+        "![worst pair](results/minjerk_worst.png)",
+        "",
+        *(
+            [
+                "Other seeds (exact): "
+                + "; ".join(
+                    f"seed {o['seed']}: cost {pct(o['cost_gap'])} above the optimum, worst RMS deviation "
+                    f"{pct(o['rms_dev_optimum_rel_max'])} (optimum) / {pct(o['rms_dev_closed_form_rel_max'])} (closed form), "
+                    f"{o['train_s']:.0f} s"
+                    for o in data["other_seeds"]
+                )
+                + ".",
+                "",
+            ]
+            if "other_seeds" in data
+            else []
+        ),
         f"The exact optimum's cost is {pct(ex['optimal_over_closed_form_cost'] - 1)} off the continuous closed form's "
-        f"`720 A^2/D^5` (Euler: {pct(eu['optimal_over_closed_form_cost'] - 1)}).", "",
-        "**What mattered.**", "",
+        f"`720 A^2/D^5` (Euler: {pct(eu['optimal_over_closed_form_cost'] - 1)}).",
+        "",
+        "**What mattered.**",
+        "",
     ]
     if "adam" in data:
         a = data["adam"]
-        lines.append(f"- *The optimiser.* The terminal penalty that imposes the boundary conditions makes the cost "
-                     f"stiff (curvature along the few directions that move the terminal state ~1e6 times the rest), "
-                     f"and first-order methods stall: Adam on the same task, {a['steps']} steps in "
-                     f"{a['train_s']:.0f} s, ends {pct(a['val_gap'])} above the optimum (its held-out cost gap "
-                     f"{pct(a['cost_gap'])}, RMS deviation from the optimum up to "
-                     f"{pct(a['rms_dev_optimum_rel_max'])}). Gauss-Newton (Levenberg-Marquardt, matrix-free conjugate "
-                     "gradients with a diagonal preconditioner and warm starts, `train.optimizer = 'gauss_newton'`) "
-                     "gets there in tens of steps.")
+        lines.append(
+            f"- *The optimiser.* The terminal penalty that imposes the boundary conditions makes the cost "
+            f"stiff (curvature along the few directions that move the terminal state ~1e6 times the rest), "
+            f"and first-order methods stall: Adam on the same task, {a['steps']} steps in "
+            f"{a['train_s']:.0f} s, ends {pct(a['val_gap'])} above the optimum (its held-out cost gap "
+            f"{pct(a['cost_gap'])}, RMS deviation from the optimum up to "
+            f"{pct(a['rms_dev_optimum_rel_max'])}). Gauss-Newton (Levenberg-Marquardt, matrix-free conjugate "
+            "gradients with a diagonal preconditioner and warm starts, `train.optimizer = 'gauss_newton'`) "
+            "gets there in tens of steps."
+        )
     lines += [
         "- *The terminal weights* trade boundary-condition accuracy against stiffness: 1e6 (position, velocity) and "
         "1e5 (acceleration) put the exact optimum about 0.05% of the amplitude from the closed form, far inside the 1% "
@@ -239,32 +289,59 @@ def main(argv=None) -> int:
     n_pairs = args.pairs or (300 if args.quick else 2000)
     arm = planar_arm()
     starts, goals = held_out_pairs(arm, n_pairs, cfg.sampling.amplitude_min, cfg.sampling.amplitude_max, seed=2024)
-    data = {"config": str(CONFIG.name), "quick": args.quick, "horizon": cfg.dynamics.horizon, "dt": cfg.dynamics.dt,
-            "amplitude_range_m": [cfg.sampling.amplitude_min, cfg.sampling.amplitude_max], "goals": GOALS, "runs": {}}
+    data = {
+        "config": str(CONFIG.name),
+        "quick": args.quick,
+        "horizon": cfg.dynamics.horizon,
+        "dt": cfg.dynamics.dt,
+        "amplitude_range_m": [cfg.sampling.amplitude_min, cfg.sampling.amplitude_max],
+        "goals": GOALS,
+        "runs": {},
+    }
     rels, ctrls = {}, {}
     for disc in ("exact", "euler"):
         c = with_overrides(cfg, {"dynamics.discretisation": disc})
         trained, total = train_timed(c)
         summary, ctrls[disc], rels[disc] = evaluate(trained, starts, goals)
         data["runs"][disc] = {**summary, "training": training_record(trained, total)}
-        print(f"{disc}: trained in {total[0]:.1f} s, cost gap {pct(summary['cost_gap'])}, RMS dev from optimum max "
-              f"{pct(summary['rms_dev_optimum_rel']['max'])}, from closed form max "
-              f"{pct(summary['rms_dev_closed_form_rel']['max'])}", flush=True)
+        print(
+            f"{disc}: trained in {total[0]:.1f} s, cost gap {pct(summary['cost_gap'])}, RMS dev from optimum max "
+            f"{pct(summary['rms_dev_optimum_rel']['max'])}, from closed form max "
+            f"{pct(summary['rms_dev_closed_form_rel']['max'])}",
+            flush=True,
+        )
     if not args.quick:
         data["other_seeds"] = []
         for seed in (1, 2):
             trained, total = train_timed(with_overrides(cfg, {"train.seed": seed}))
             summary, _, _ = evaluate(trained, starts, goals)
-            data["other_seeds"].append({"seed": seed, "train_s": total[0], "cost_gap": summary["cost_gap"],
-                                        "rms_dev_optimum_rel_max": summary["rms_dev_optimum_rel"]["max"],
-                                        "rms_dev_closed_form_rel_max": summary["rms_dev_closed_form_rel"]["max"]})
+            data["other_seeds"].append(
+                {
+                    "seed": seed,
+                    "train_s": total[0],
+                    "cost_gap": summary["cost_gap"],
+                    "rms_dev_optimum_rel_max": summary["rms_dev_optimum_rel"]["max"],
+                    "rms_dev_closed_form_rel_max": summary["rms_dev_closed_form_rel"]["max"],
+                }
+            )
             print(f"seed {seed}: {total[0]:.1f} s, cost gap {pct(summary['cost_gap'])}", flush=True)
-        c = with_overrides(cfg, {"train.optimizer": "adam", "train.steps": 3000, "train.batch": 256,
-                                 "train.eval_every": 250, "train.learning_rate": 0.003})
+        c = with_overrides(
+            cfg,
+            {
+                "train.optimizer": "adam",
+                "train.steps": 3000,
+                "train.batch": 256,
+                "train.eval_every": 250,
+                "train.learning_rate": 0.003,
+            },
+        )
         trained, total = train_timed(c)
         summary, _, _ = evaluate(trained, starts, goals)
-        data["adam"] = {**training_record(trained, total), "cost_gap": summary["cost_gap"],
-                        "rms_dev_optimum_rel_max": summary["rms_dev_optimum_rel"]["max"]}
+        data["adam"] = {
+            **training_record(trained, total),
+            "cost_gap": summary["cost_gap"],
+            "rms_dev_optimum_rel_max": summary["rms_dev_optimum_rel"]["max"],
+        }
         print(f"adam: {total[0]:.1f} s, validation gap {pct(data['adam']['val_gap'])}", flush=True)
     runs = {f"{k} (gauss_newton)": v for k, v in data["runs"].items()}
     if "adam" in data:
@@ -274,9 +351,11 @@ def main(argv=None) -> int:
     w = data["runs"]["exact"]["worst_pair"]
     r = reach(ctrls["exact"], w["start"], w["goal"], arm)
     plot_reach(r, arm, RESULTS / "minjerk_worst.png", title="worst held-out pair (exact discretisation)")
-    ok = (data["runs"]["exact"]["cost_gap"] <= GOALS["cost_gap"]
-          and data["runs"]["exact"]["rms_dev_optimum_rel"]["max"] <= GOALS["rms_dev_optimum_rel"]
-          and data["runs"]["exact"]["rms_dev_closed_form_rel"]["max"] <= GOALS["rms_dev_closed_form_rel"])
+    ok = (
+        data["runs"]["exact"]["cost_gap"] <= GOALS["cost_gap"]
+        and data["runs"]["exact"]["rms_dev_optimum_rel"]["max"] <= GOALS["rms_dev_optimum_rel"]
+        and data["runs"]["exact"]["rms_dev_closed_form_rel"]["max"] <= GOALS["rms_dev_closed_form_rel"]
+    )
     data["goals_met"] = bool(ok)
     write_result("minjerk", data, markdown(data))
     print(f"goals met: {ok}")

@@ -22,10 +22,9 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import RESULTS, write_result  # noqa: E402
-
 from rhnc.bench import FULL, QUICK, bench_task  # noqa: E402
-from rhnc.plots import plot_bench  # noqa: E402
 from rhnc.config import load_config  # noqa: E402
+from rhnc.plots import plot_bench  # noqa: E402
 from rhnc.runtime import Controller  # noqa: E402
 from rhnc.train import train  # noqa: E402
 
@@ -35,54 +34,76 @@ GOALS = {"closed_loop_cost_ratio": 1.02, "step_time_ratio": 1000.0, "suboptimali
 
 
 def section(results: dict) -> str:
-    md = ["## Against online NMPC\n",
-          "The same finite-horizon problem (dynamics, cost, bound, horizon, predictor) solved on line at every "
-          "step by CasADi, warm-started from the shifted previous solution, against the trained first network "
-          "(NumPy runtime). Suboptimality per held-out initial state `J_nn/J_opt - 1`, `J_opt` the exact optimum "
-          "(IPOPT over the whole command sequence, tol 1e-10). Closed-loop cost `sum_k c(u_k) + ||x_{k+1}||^2_Q` on "
-          "the true error states of each run; all controllers on the same targets, seeds and plant, interleaved "
-          "in one process.\n"]
+    md = [
+        "## Against online NMPC\n",
+        "The same finite-horizon problem (dynamics, cost, bound, horizon, predictor) solved on line at every "
+        "step by CasADi, warm-started from the shifted previous solution, against the trained first network "
+        "(NumPy runtime). Suboptimality per held-out initial state `J_nn/J_opt - 1`, `J_opt` the exact optimum "
+        "(IPOPT over the whole command sequence, tol 1e-10). Closed-loop cost `sum_k c(u_k) + ||x_{k+1}||^2_Q` on "
+        "the true error states of each run; all controllers on the same targets, seeds and plant, interleaved "
+        "in one process.\n",
+    ]
     for name, r in results.items():
         sub, cl, sv = r["suboptimality"], r["closed_loop"]["summary"], r["survey"]
         loop = sub["closed_loop_states"]
-        md += [f"### {name}\n", f"**Solver survey** ({loop['states']} warm-started states of a 'jumps' run; correct = "
-               f"every cost within a relative {r['options']['correct_rtol']:g} of the optimum, no failure):\n",
-               "| solver | tol | median [us] | p99 [us] | max [us] | max cost excess | failures | correct |",
-               "|---|---|---|---|---|---|---|---|"]
+        md += [
+            f"### {name}\n",
+            f"**Solver survey** ({loop['states']} warm-started states of a 'jumps' run; correct = "
+            f"every cost within a relative {r['options']['correct_rtol']:g} of the optimum, no failure):\n",
+            "| solver | tol | median [us] | p99 [us] | max [us] | max cost excess | failures | correct |",
+            "|---|---|---|---|---|---|---|---|",
+        ]
         for s, v in sorted(sv["configs"].items(), key=lambda kv: kv[1]["step_time_us_median"]):
             chosen = v["solver"] == r["nmpc_solver"] and v["tol"] == r["nmpc_tol"]
-            md.append(f"| {v['solver']}{' (chosen)' if chosen else ''} | {v['tol']:g} | {v['step_time_us_median']:.0f} | "
-                      f"{v['step_time_us_p99']:.0f} | {v['step_time_us_max']:.0f} | {v['max_cost_excess']:.1e} | "
-                      f"{v['failures']} | {'yes' if v['correct'] else 'no'} |")
-        md += ["", f"**Suboptimality** on {sub['samples']} held-out x0: median {100 * sub['median']:.3f}%, "
-               f"p95 {100 * sub['p95']:.3f}%, p99 {100 * sub['p99']:.3f}%, worst {100 * sub['worst']:.3f}%, "
-               f"`E[J_nn]/E[J_opt] - 1` = {100 * sub['mean_ratio']:.3f}%. On the survey's closed-loop states "
-               f"(small tracking errors, rarely drawn by the training law): median {100 * loop['median']:.2f}%, "
-               f"p95 {100 * loop['p95']:.1f}% (the largest ratios are states at rest near the target, where "
-               "`J_opt` is nearly zero).\n",
-               f"**Closed loop** (motions {', '.join(r['options']['motions'])}; seeds {r['options']['seeds']}; "
-               f"{r['options']['duration']:g} s each):\n",
-               "| controller | RMS error [mm] | max error [mm] | effort | cost (sum) | cost / NMPC | "
-               "median [us] | p99 [us] | max [us] |", "|---|---|---|---|---|---|---|---|---|"]
+            md.append(
+                f"| {v['solver']}{' (chosen)' if chosen else ''} | {v['tol']:g} | {v['step_time_us_median']:.0f} | "
+                f"{v['step_time_us_p99']:.0f} | {v['step_time_us_max']:.0f} | {v['max_cost_excess']:.1e} | "
+                f"{v['failures']} | {'yes' if v['correct'] else 'no'} |"
+            )
+        md += [
+            "",
+            f"**Suboptimality** on {sub['samples']} held-out x0: median {100 * sub['median']:.3f}%, "
+            f"p95 {100 * sub['p95']:.3f}%, p99 {100 * sub['p99']:.3f}%, worst {100 * sub['worst']:.3f}%, "
+            f"`E[J_nn]/E[J_opt] - 1` = {100 * sub['mean_ratio']:.3f}%. On the survey's closed-loop states "
+            f"(small tracking errors, rarely drawn by the training law): median {100 * loop['median']:.2f}%, "
+            f"p95 {100 * loop['p95']:.1f}% (the largest ratios are states at rest near the target, where "
+            "`J_opt` is nearly zero).\n",
+            f"**Closed loop** (motions {', '.join(r['options']['motions'])}; seeds {r['options']['seeds']}; "
+            f"{r['options']['duration']:g} s each):\n",
+            "| controller | RMS error [mm] | max error [mm] | effort | cost (sum) | cost / NMPC | "
+            "median [us] | p99 [us] | max [us] |",
+            "|---|---|---|---|---|---|---|---|---|",
+        ]
         for c, v in cl.items():
-            label = {"nmpc": f"nmpc ({r['nmpc_solver']}, tol {r['nmpc_tol']:g})",
-                     "nmpc_ipopt": f"nmpc (ipopt, tol {r['nmpc_ipopt']['tol']:g})"}.get(c, c)
-            md.append(f"| {label} | {1e3 * v['rms_error_m']:.2f} | {1e3 * v['max_error_m']:.2f} | {v['effort']:.3f} | "
-                      f"{v['cost_total']:.4f} | {v['cost_total'] / cl['nmpc']['cost_total']:.4f} | "
-                      f"{v['step_time_us_median']:.1f} | {v['step_time_us_p99']:.1f} | {v['step_time_us_max']:.1f} |")
+            label = {
+                "nmpc": f"nmpc ({r['nmpc_solver']}, tol {r['nmpc_tol']:g})",
+                "nmpc_ipopt": f"nmpc (ipopt, tol {r['nmpc_ipopt']['tol']:g})",
+            }.get(c, c)
+            md.append(
+                f"| {label} | {1e3 * v['rms_error_m']:.2f} | {1e3 * v['max_error_m']:.2f} | {v['effort']:.3f} | "
+                f"{v['cost_total']:.4f} | {v['cost_total'] / cl['nmpc']['cost_total']:.4f} | "
+                f"{v['step_time_us_median']:.1f} | {v['step_time_us_p99']:.1f} | {v['step_time_us_max']:.1f} |"
+            )
         ratio_ipopt = r.get("step_time_ratio_ipopt")
-        md += ["", "**Goals**:\n",
-               f"- closed-loop cost within 2% of NMPC: neural/NMPC = {r['closed_loop_cost_ratio']:.4f} "
-               f"({'met' if r['closed_loop_cost_ratio'] <= GOALS['closed_loop_cost_ratio'] else 'not met'}; per run "
-               f"{r['closed_loop_cost_ratio_runs']['min']:.3f} to {r['closed_loop_cost_ratio_runs']['max']:.3f}, "
-               f"median {r['closed_loop_cost_ratio_runs']['median']:.3f}; PD/NMPC {r['closed_loop_cost_ratio_pd']:.4f})",
-               f"- per-step time >= 1000x shorter (NumPy runtime): NMPC ({r['nmpc_solver']})/neural = "
-               f"{r['step_time_ratio']:.0f}x ({'met' if r['step_time_ratio'] >= GOALS['step_time_ratio'] else 'not met'})"
-               + (f"; IPOPT/neural = {ratio_ipopt:.0f}x" if ratio_ipopt else ""),
-               f"- suboptimality median < 1%: {100 * r['suboptimality_median']:.3f}% "
-               f"({'met' if r['suboptimality_median'] < GOALS['suboptimality_median'] else 'not met'})", "",
-               " ".join(f"![{name} {kind}](results/nmpc_{name}_{kind}.png)"
-                        for kind in ("suboptimality", "closed_loop_cost", "step_time")), ""]
+        md += [
+            "",
+            "**Goals**:\n",
+            f"- closed-loop cost within 2% of NMPC: neural/NMPC = {r['closed_loop_cost_ratio']:.4f} "
+            f"({'met' if r['closed_loop_cost_ratio'] <= GOALS['closed_loop_cost_ratio'] else 'not met'}; per run "
+            f"{r['closed_loop_cost_ratio_runs']['min']:.3f} to {r['closed_loop_cost_ratio_runs']['max']:.3f}, "
+            f"median {r['closed_loop_cost_ratio_runs']['median']:.3f}; PD/NMPC {r['closed_loop_cost_ratio_pd']:.4f})",
+            f"- per-step time >= 1000x shorter (NumPy runtime): NMPC ({r['nmpc_solver']})/neural = "
+            f"{r['step_time_ratio']:.0f}x ({'met' if r['step_time_ratio'] >= GOALS['step_time_ratio'] else 'not met'})"
+            + (f"; IPOPT/neural = {ratio_ipopt:.0f}x" if ratio_ipopt else ""),
+            f"- suboptimality median < 1%: {100 * r['suboptimality_median']:.3f}% "
+            f"({'met' if r['suboptimality_median'] < GOALS['suboptimality_median'] else 'not met'})",
+            "",
+            " ".join(
+                f"![{name} {kind}](results/nmpc_{name}_{kind}.png)"
+                for kind in ("suboptimality", "closed_loop_cost", "step_time")
+            ),
+            "",
+        ]
     return "\n".join(md)
 
 

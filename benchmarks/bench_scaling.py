@@ -25,7 +25,6 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import write_result  # noqa: E402
 from bench_foundation import OPTIMIZERS, time_to  # noqa: E402  (the tuned settings of the paper's SGD)
-
 from rhnc.baselines.nmpc import optimum  # noqa: E402
 from rhnc.config import load_config, with_overrides  # noqa: E402
 from rhnc.problem import build_problem  # noqa: E402
@@ -50,13 +49,20 @@ def measure(cfg, reference: float) -> dict:
     tr = train(cfg)
     h = tr.history
     steady = (h["time_s"][-1] - h["time_s"][0]) / max(h["step"][-1] - h["step"][0], 1)
-    out = {"steps": tr.steps_done, "wall_time_s": tr.wall_time_s, "first_chunk_s": h["time_s"][0],
-           "time_per_step_ms": 1e3 * steady, "final_suboptimality": tr.val_cost / reference - 1.0,
-           "optimum_mean": reference, "history": h}
+    out = {
+        "steps": tr.steps_done,
+        "wall_time_s": tr.wall_time_s,
+        "first_chunk_s": h["time_s"][0],
+        "time_per_step_ms": 1e3 * steady,
+        "final_suboptimality": tr.val_cost / reference - 1.0,
+        "optimum_mean": reference,
+        "history": h,
+    }
     for g in GAPS:
         out[f"time_to_{100 * g:g}pct_s"] = time_to(h, reference, g)
-        out[f"steps_to_{100 * g:g}pct"] = next((k for k, v in zip(h["step"], h["val_cost"]) if v <= (1 + g) * reference),
-                                              None)
+        out[f"steps_to_{100 * g:g}pct"] = next(
+            (k for k, v in zip(h["step"], h["val_cost"]) if v <= (1 + g) * reference), None
+        )
     return out
 
 
@@ -65,17 +71,28 @@ def main() -> None:
     ap.add_argument("--quick", action="store_true", help="small budgets, fewer variants")
     args = ap.parse_args()
     base = load_config(PLANAR)
-    budget = {"train.steps": 400 if args.quick else base.train.steps, "train.validation": 256 if args.quick else 512,
-              "train.eval_every": 50}
+    budget = {
+        "train.steps": 400 if args.quick else base.train.steps,
+        "train.validation": 256 if args.quick else 512,
+        "train.eval_every": 50,
+    }
     base = with_overrides(base, budget)
     grid = {
         "horizon": ("dynamics.horizon", (10, 25) if args.quick else (10, 25, 50)),
         "hidden": ("policy.hidden", (8, 32) if args.quick else (8, 32, 128)),
         "batch": ("train.batch", (32, 256) if args.quick else (32, 256, 1024)),
     }
-    cases = [("base", {})] + [(f"{axis}={v}", {key: v}) for axis, (key, vals) in grid.items() for v in vals
-                              if v != {"dynamics.horizon": base.dynamics.horizon, "policy.hidden": base.policy.hidden,
-                                       "train.batch": base.train.batch}[key]]
+    cases = [("base", {})] + [
+        (f"{axis}={v}", {key: v})
+        for axis, (key, vals) in grid.items()
+        for v in vals
+        if v
+        != {
+            "dynamics.horizon": base.dynamics.horizon,
+            "policy.hidden": base.policy.hidden,
+            "train.batch": base.train.batch,
+        }[key]
+    ]
     cases.append(("optimizer=sgd", OPTIMIZERS["sgd"]))
     skipped = None
     if ICUB.exists():
@@ -94,29 +111,46 @@ def main() -> None:
         if key not in references:
             references[key] = validation_optimum(cfg)
         r = measure(cfg, references[key])
-        r.update({"horizon": cfg.dynamics.horizon, "hidden": cfg.policy.hidden, "batch": cfg.train.batch,
-                  "optimizer": cfg.train.optimizer, "n": cfg.task.order * cfg.nc, "task": cfg.task.name})
+        r.update(
+            {
+                "horizon": cfg.dynamics.horizon,
+                "hidden": cfg.policy.hidden,
+                "batch": cfg.train.batch,
+                "optimizer": cfg.train.optimizer,
+                "n": cfg.task.order * cfg.nc,
+                "task": cfg.task.name,
+            }
+        )
         rows[name] = r
-        print(f"{name:22s} {r['time_per_step_ms']:7.2f} ms/step  final suboptimality {100 * r['final_suboptimality']:7.3f}%  "
-              + "  ".join(f"to {100 * g:g}%: {r[f'time_to_{100 * g:g}pct_s']}" for g in GAPS))
+        print(
+            f"{name:22s} {r['time_per_step_ms']:7.2f} ms/step  final suboptimality {100 * r['final_suboptimality']:7.3f}%  "
+            + "  ".join(f"to {100 * g:g}%: {r[f'time_to_{100 * g:g}pct_s']}" for g in GAPS)
+        )
 
     def fmt(v):
         return "never" if v is None else f"{v:.1f}"
 
-    md = ["## Training scaling\n",
-          f"One change at a time from the planar task (T = {base.dynamics.horizon}, nu = {base.policy.hidden}, "
-          f"batch {base.train.batch}, Adam), {base.train.steps} steps each; suboptimality `E[J_nn]/E[J_opt] - 1` on the "
-          f"run's {base.train.validation} validation states against the exact optimum (IPOPT). SGD is the paper's "
-          "eq. (10) with the foundation benchmark's tuned step. Time per step is steady state; times to a "
-          f"suboptimality include compilation and are resolved to the validation period ({base.train.eval_every} steps).\n",
-          "| case | n | T | nu | batch | optimiser | ms/step | compile + first chunk [s] | final subopt. | "
-          + " | ".join(f"steps to {100 * g:g}% | time to {100 * g:g}% [s]" for g in GAPS) + " |",
-          "|---" * (9 + 2 * len(GAPS)) + "|"]
+    md = [
+        "## Training scaling\n",
+        f"One change at a time from the planar task (T = {base.dynamics.horizon}, nu = {base.policy.hidden}, "
+        f"batch {base.train.batch}, Adam), {base.train.steps} steps each; suboptimality `E[J_nn]/E[J_opt] - 1` on the "
+        f"run's {base.train.validation} validation states against the exact optimum (IPOPT). SGD is the paper's "
+        "eq. (10) with the foundation benchmark's tuned step. Time per step is steady state; times to a "
+        f"suboptimality include compilation and are resolved to the validation period ({base.train.eval_every} steps).\n",
+        "| case | n | T | nu | batch | optimiser | ms/step | compile + first chunk [s] | final subopt. | "
+        + " | ".join(f"steps to {100 * g:g}% | time to {100 * g:g}% [s]" for g in GAPS)
+        + " |",
+        "|---" * (9 + 2 * len(GAPS)) + "|",
+    ]
     for name, r in rows.items():
-        md.append(f"| {name} | {r['n']} | {r['horizon']} | {r['hidden']} | {r['batch']} | {r['optimizer']} | "
-                  f"{r['time_per_step_ms']:.2f} | {r['first_chunk_s']:.1f} | {100 * r['final_suboptimality']:.3f}% | "
-                  + " | ".join(f"{r[f'steps_to_{100 * g:g}pct'] or 'never'} | {fmt(r[f'time_to_{100 * g:g}pct_s'])}"
-                               for g in GAPS) + " |")
+        md.append(
+            f"| {name} | {r['n']} | {r['horizon']} | {r['hidden']} | {r['batch']} | {r['optimizer']} | "
+            f"{r['time_per_step_ms']:.2f} | {r['first_chunk_s']:.1f} | {100 * r['final_suboptimality']:.3f}% | "
+            + " | ".join(
+                f"{r[f'steps_to_{100 * g:g}pct'] or 'never'} | {fmt(r[f'time_to_{100 * g:g}pct_s'])}" for g in GAPS
+            )
+            + " |"
+        )
     if skipped:
         md.append(f"\n{skipped}.")
     write_result("scaling", {"quick": args.quick, "budget": budget, "cases": rows, "skipped": skipped}, "\n".join(md))

@@ -71,8 +71,11 @@ print(json.dumps(out))
 
 
 def sweep_file(path: Path, quick: bool) -> Path:
-    grid = ('"dynamics.horizon" = [10, 25]\n"policy.hidden" = [16, 32]\n"train.seed" = [0, 1]' if quick else
-            '"dynamics.horizon" = [10, 25, 50]\n"policy.hidden" = [16, 32]\n"train.seed" = [0, 1, 2, 3]')
+    grid = (
+        '"dynamics.horizon" = [10, 25]\n"policy.hidden" = [16, 32]\n"train.seed" = [0, 1]'
+        if quick
+        else '"dynamics.horizon" = [10, 25, 50]\n"policy.hidden" = [16, 32]\n"train.seed" = [0, 1, 2, 3]'
+    )
     steps = 200 if quick else 300
     path.write_text(f"""[sweep]
 base = {json.dumps(str(BASE))}
@@ -97,8 +100,12 @@ def timed_sweep(sweep, out: Path, max_parallel: int) -> dict:
 
     done = []
     tic = time.perf_counter()
-    summary = run_sweep(sweep, out, max_parallel=max_parallel,
-                        progress=lambda p, r, b: done.append((p.index, time.perf_counter() - tic)))
+    summary = run_sweep(
+        sweep,
+        out,
+        max_parallel=max_parallel,
+        progress=lambda p, r, b: done.append((p.index, time.perf_counter() - tic)),
+    )
     return {"wall_time_s": time.perf_counter() - tic, "completions": done, "summary": summary}
 
 
@@ -139,9 +146,16 @@ def main() -> None:
     for p in sweep.points[: args.direct]:
         tic = time.perf_counter()
         r = run_point(p.config, sweep.evaluation)
-        direct.append({"point": p.index, "direct_s": time.perf_counter() - tic, "in_ray_s": float(latency[p.index]),
-                       "task_body_s": float(rows1[p.index]["point_time_s"]), "direct_train_s": r["train_time_s"],
-                       "same_val_cost": bool(np.isclose(r["figures"]["val_cost"], rows1[p.index]["val_cost"], rtol=1e-5))})
+        direct.append(
+            {
+                "point": p.index,
+                "direct_s": time.perf_counter() - tic,
+                "in_ray_s": float(latency[p.index]),
+                "task_body_s": float(rows1[p.index]["point_time_s"]),
+                "direct_train_s": r["train_time_s"],
+                "same_val_cost": bool(np.isclose(r["figures"]["val_cost"], rows1[p.index]["val_cost"], rtol=1e-5)),
+            }
+        )
         print(f"  point {p.index}: direct {direct[-1]['direct_s']:.2f} s, in Ray {direct[-1]['in_ray_s']:.2f} s")
     overhead = np.array([d["in_ray_s"] - d["direct_s"] for d in direct])
 
@@ -152,21 +166,36 @@ def main() -> None:
     steps = 200 if args.quick else 300
     batches = [256, 1024] if args.quick else [256, 1024, 4096]
     env = {**os.environ, "XLA_FLAGS": "--xla_force_host_platform_device_count=2"}
-    proc = subprocess.run([sys.executable, "-c", SHARDED, str(BASE), json.dumps(batches), str(steps)], env=env,
-                          capture_output=True, text=True, check=True)
+    proc = subprocess.run(
+        [sys.executable, "-c", SHARDED, str(BASE), json.dumps(batches), str(steps)],
+        env=env,
+        capture_output=True,
+        text=True,
+        check=True,
+    )
     sharded = json.loads(proc.stdout.strip().splitlines()[-1])
 
     data = {
-        "points": len(sweep.points), "quick": args.quick,
+        "points": len(sweep.points),
+        "quick": args.quick,
         "load_average_1min": {"start": load_start[0], "end": os.getloadavg()[0]},
         "wall_time_s": {str(k): runs[k]["wall_time_s"] for k in runs},
         "speedup_2_over_1": runs[1]["wall_time_s"] / runs[2]["wall_time_s"],
-        "overhead_per_point_s": {"median": float(np.median(overhead)), "min": float(overhead.min()),
-                                 "max": float(overhead.max()), "points": direct},
-        "ray_own_overhead_s": {"median": float(np.median(ray_own)), "min": float(ray_own.min()),
-                               "max": float(ray_own.max())},
+        "overhead_per_point_s": {
+            "median": float(np.median(overhead)),
+            "min": float(overhead.min()),
+            "max": float(overhead.max()),
+            "points": direct,
+        },
+        "ray_own_overhead_s": {
+            "median": float(np.median(ray_own)),
+            "min": float(ray_own.min()),
+            "max": float(ray_own.max()),
+        },
         "task_body_s_median": float(np.median([float(r["point_time_s"]) for r in rows1.values()])),
-        "rows": rows, "pareto_points": runs[2]["summary"]["pareto_points"], "sharded": sharded,
+        "rows": rows,
+        "pareto_points": runs[2]["summary"]["pareto_points"],
+        "sharded": sharded,
     }
     md = markdown(data)
     write_result("sweep", data, md)
@@ -179,14 +208,18 @@ def markdown(d: dict) -> str:
     o, r = d["overhead_per_point_s"], d["ray_own_overhead_s"]
     mean_direct = np.mean([p["direct_s"] for p in o["points"]])
     lines = [
-        "## Sweeps (issue 15)", "",
+        "## Sweeps (issue 15)",
+        "",
         f"`benchmarks/bench_sweep.py`: {d['points']} points (horizon x width x seed on the planar task, small "
         "budgets, each tracked on two generated motions) on one local Ray instance of 2 CPUs, on this machine's 2 "
         "cores **shared with six other agents' work** (their load varies during the run, so the ratios below are "
-        "indicative):", "",
-        "| points in flight | wall time | per point | speed-up |", "|---|---|---|---|",
+        "indicative):",
+        "",
+        "| points in flight | wall time | per point | speed-up |",
+        "|---|---|---|---|",
         f"| 1 | {w1:.1f} s | {w1 / d['points']:.2f} s | 1 |",
-        f"| 2 | {w2:.1f} s | {w2 / d['points']:.2f} s | {w1 / w2:.2f}x |", "",
+        f"| 2 | {w2:.1f} s | {w2 / d['points']:.2f} s | {w1 / w2:.2f}x |",
+        "",
         f"Ray's overhead per point, 1 in flight: the time between completions minus the task's own time (training, "
         f"evaluation, writing the controller) is {1e3 * r['median']:.0f} ms median (range {1e3 * r['min']:.0f} to "
         f"{1e3 * r['max']:.0f} ms, all {d['points']} points) against a task of {d['task_body_s_median']:.1f} s; the "
@@ -194,25 +227,32 @@ def markdown(d: dict) -> str:
         f"after the sweeps) took {mean_direct:.2f} s on average, the time between completions minus it is "
         f"{o['median']:.2f} s median ({o['min']:.2f} to {o['max']:.2f} s: the other agents' load drifts between "
         f"the two measurements). The direct runs reproduce the sweep's validation costs: "
-        f"{all(p['same_val_cost'] for p in o['points'])}.", "",
+        f"{all(p['same_val_cost'] for p in o['points'])}.",
+        "",
         "Points are independent, so with free cores (or a cluster) the wall time divides by the workers up to the "
         "number of points: Ray's own cost per point is tens of milliseconds against seconds of training. Where the "
         "2-in-flight run is not faster, as here, the other agents' work kept both cores busy: two trainings at once "
-        "then only share the same time slices.", "",
-        "![each figure against each varied field](results/sweep_fields.png)", "",
-        "![tracking error against effort, Pareto front marked](results/sweep_tradeoff.png)", "",
+        "then only share the same time slices.",
+        "",
+        "![each figure against each varied field](results/sweep_fields.png)",
+        "",
+        "![tracking error against effort, Pareto front marked](results/sweep_tradeoff.png)",
+        "",
     ]
     s = d["sharded"]
     lines += [
         "**One training on several devices** (`train.devices`): the planar task on 1 and 2 XLA host devices "
-        "(`--xla_force_host_platform_device_count=2`: the two cores as two devices), steady-state time per step:", "",
+        "(`--xla_force_host_platform_device_count=2`: the two cores as two devices), steady-state time per step:",
+        "",
         "| batch | 1 device | 2 devices | speed-up | largest parameter difference | validation cost 1 / 2 devices |",
         "|---|---|---|---|---|---|",
     ]
     for r in s["runs"]:
-        lines.append(f"| {r['batch']} | {r['time_per_step_ms_1']:.2f} ms | {r['time_per_step_ms_2']:.2f} ms | "
-                     f"{r['time_per_step_ms_1'] / r['time_per_step_ms_2']:.2f}x | {r['max_param_diff']:.1e} "
-                     f"(largest parameter {r['max_param']:.2g}) | {r['val_cost_1']:.6g} / {r['val_cost_2']:.6g} |")
+        lines.append(
+            f"| {r['batch']} | {r['time_per_step_ms_1']:.2f} ms | {r['time_per_step_ms_2']:.2f} ms | "
+            f"{r['time_per_step_ms_1'] / r['time_per_step_ms_2']:.2f}x | {r['max_param_diff']:.1e} "
+            f"(largest parameter {r['max_param']:.2g}) | {r['val_cost_1']:.6g} / {r['val_cost_2']:.6g} |"
+        )
     lines += [
         "",
         "The results agree to float32 rounding (the devices' partial sums add up in another order). On these host "

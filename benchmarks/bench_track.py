@@ -31,7 +31,6 @@ import numpy as np  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import RESULTS, write_result  # noqa: E402
-
 from rhnc.arms import arm_for  # noqa: E402
 from rhnc.baselines.lq import lq_from_problem  # noqa: E402
 from rhnc.bench import closed_loop_cost  # noqa: E402
@@ -44,12 +43,22 @@ from rhnc.targets import generate_motion  # noqa: E402
 ROOT = Path(__file__).resolve().parent.parent
 TASKS = {"planar_track": ROOT / "configs" / "planar_track.toml", "icub_track": ROOT / "configs" / "icub_track.toml"}
 # The tracking task as shipped before the re-tune (both arms): effort-heavy weights, constant-velocity prediction.
-PREVIOUS = {"cost.q_pos": 1.0, "cost.q_vel": 0.01, "cost.terminal_pos": 10.0, "cost.terminal_vel": 0.5,
-            "dynamics.predictor": "constant_velocity", "estimator.kind": "kalman", "estimator.accel_std": 3.0,
-            "estimator.meas_std": 0.002, "train.steps": 3000}
-PREDICTORS = {"hold": {"dynamics.predictor": "hold", "estimator.kind": "kalman"},
-              "constant_velocity": {"dynamics.predictor": "constant_velocity", "estimator.kind": "kalman"},
-              "constant_acceleration": {}}
+PREVIOUS = {
+    "cost.q_pos": 1.0,
+    "cost.q_vel": 0.01,
+    "cost.terminal_pos": 10.0,
+    "cost.terminal_vel": 0.5,
+    "dynamics.predictor": "constant_velocity",
+    "estimator.kind": "kalman",
+    "estimator.accel_std": 3.0,
+    "estimator.meas_std": 0.002,
+    "train.steps": 3000,
+}
+PREDICTORS = {
+    "hold": {"dynamics.predictor": "hold", "estimator.kind": "kalman"},
+    "constant_velocity": {"dynamics.predictor": "constant_velocity", "estimator.kind": "kalman"},
+    "constant_acceleration": {},
+}
 Q_POS = (1.0, 3.0, 10.0, 30.0, 100.0, 300.0, 1000.0)
 JERK = (3.0, 10.0, 30.0, 100.0, 300.0, 1000.0)
 GOALS = {"rms_mm": 5.0, "overshoot_mm": 3.0}
@@ -65,8 +74,9 @@ def figure_eight(center, duration: float, dt: float, amplitude=(0.05, 0.03), fre
     return out
 
 
-def smooth_random(center, radius: float, duration: float, dt: float, seed: int, speed: float = 0.15,
-                  accel: float = 0.5) -> np.ndarray:
+def smooth_random(
+    center, radius: float, duration: float, dt: float, seed: int, speed: float = 0.15, accel: float = 0.5
+) -> np.ndarray:
     """A smooth random motion: per axis three sinusoids of 0.1-0.5 Hz, scaled within ``speed``, ``accel`` and
     ``radius``."""
     rng = np.random.default_rng(seed)
@@ -77,8 +87,11 @@ def smooth_random(center, radius: float, duration: float, dt: float, seed: int, 
     p = np.sum(np.sin(2 * np.pi * f[:, None, :] * t[None, :, None] + ph[:, None, :]), axis=0)
     v = np.gradient(p, dt, axis=0)
     a = np.gradient(v, dt, axis=0)
-    scale = min(radius / (np.sqrt(nc) * np.abs(p).max()), speed / np.linalg.norm(v, axis=1).max(),
-                accel / np.linalg.norm(a, axis=1).max())
+    scale = min(
+        radius / (np.sqrt(nc) * np.abs(p).max()),
+        speed / np.linalg.norm(v, axis=1).max(),
+        accel / np.linalg.norm(a, axis=1).max(),
+    )
     return np.asarray(center, float) + scale * p
 
 
@@ -108,10 +121,14 @@ def path_deviation(run, settle: float = 1.0) -> float:
 def run_metrics(run, problem, arm) -> dict:
     m = run.metrics
     settled = (run.t - run.t[0] >= 1.0)[:-1]
-    return {"rms_mm": 1e3 * m["rms_error_after_1s_m"], "max_mm": 1e3 * m["max_error_m"],
-            "overshoot_mm": 1e3 * path_deviation(run), "effort": m["effort"],
-            "effort_after_1s": float(run.dt * np.sum(run.u[:-1][settled] ** 2)),
-            "cost": closed_loop_cost(run, problem, arm)}
+    return {
+        "rms_mm": 1e3 * m["rms_error_after_1s_m"],
+        "max_mm": 1e3 * m["max_error_m"],
+        "overshoot_mm": 1e3 * path_deviation(run),
+        "effort": m["effort"],
+        "effort_after_1s": float(run.dt * np.sum(run.u[:-1][settled] ** 2)),
+        "cost": closed_loop_cost(run, problem, arm),
+    }
 
 
 class RiccatiLaw:
@@ -145,13 +162,16 @@ def closed_loops(controller, cfg, arm, targets: dict) -> dict:
 
 def smooth_summary(rows: dict) -> dict:
     smooth = [v for k, v in rows.items() if k != "jumps"]
-    return {"rms_mm_mean": float(np.mean([v["rms_mm"] for v in smooth])),
-            "rms_mm_max": float(np.max([v["rms_mm"] for v in smooth])),
-            "overshoot_mm_max": float(np.max([v["overshoot_mm"] for v in smooth])),
-            "effort_mean": float(np.mean([v["effort"] for v in smooth])),
-            "effort_after_1s_mean": float(np.mean([v["effort_after_1s"] for v in smooth])),
-            "cost_total": float(np.sum([v["cost"] for v in smooth])),
-            "jumps_effort": rows["jumps"]["effort"], "jumps_rms_mm": rows["jumps"]["rms_mm"]}
+    return {
+        "rms_mm_mean": float(np.mean([v["rms_mm"] for v in smooth])),
+        "rms_mm_max": float(np.max([v["rms_mm"] for v in smooth])),
+        "overshoot_mm_max": float(np.max([v["overshoot_mm"] for v in smooth])),
+        "effort_mean": float(np.mean([v["effort"] for v in smooth])),
+        "effort_after_1s_mean": float(np.mean([v["effort_after_1s"] for v in smooth])),
+        "cost_total": float(np.sum([v["cost"] for v in smooth])),
+        "jumps_effort": rows["jumps"]["effort"],
+        "jumps_rms_mm": rows["jumps"]["rms_mm"],
+    }
 
 
 def strip(rows: dict) -> dict:
@@ -170,11 +190,18 @@ def plot_tradeoff(sweep: dict, chosen: float, path: Path) -> Path:
         s = [r["rms_mm_mean"] for r in rows]
         ax.plot(e, s, "o-", label=pred)
         for r in rows:
-            ax.annotate(f"{r['q_pos']:g}", (r["effort_after_1s_mean"], r["rms_mm_mean"]), fontsize=7,
-                        textcoords="offset points", xytext=(3, 3))
+            ax.annotate(
+                f"{r['q_pos']:g}",
+                (r["effort_after_1s_mean"], r["rms_mm_mean"]),
+                fontsize=7,
+                textcoords="offset points",
+                xytext=(3, 3),
+            )
         if pred == "constant_acceleration":
             best = next(r for r in rows if r["q_pos"] == chosen)
-            ax.plot(best["effort_after_1s_mean"], best["rms_mm_mean"], "r*", ms=14, label=f"shipped (q_pos = {chosen:g})")
+            ax.plot(
+                best["effort_after_1s_mean"], best["rms_mm_mean"], "r*", ms=14, label=f"shipped (q_pos = {chosen:g})"
+            )
     ax.axhline(GOALS["rms_mm"], color="gray", ls=":", lw=1)
     ax.set_yscale("log")
     ax.set_xlabel("effort dt sum |u|^2 after the first second [(m/s^2)^2 s]")
@@ -223,70 +250,111 @@ def nmpc_ratios() -> dict | None:
     if not path.is_file():
         return None
     tasks = json.loads(path.read_text()).get("tasks") or {}
-    return {t: {"ratio": r["closed_loop_cost_ratio"], **{k: r["closed_loop_cost_ratio_runs"][k] for k in ("min", "max")}}
-            for t, r in tasks.items()}
+    return {
+        t: {"ratio": r["closed_loop_cost_ratio"], **{k: r["closed_loop_cost_ratio_runs"][k] for k in ("min", "max")}}
+        for t, r in tasks.items()
+    }
 
 
 def section(d: dict) -> str:
-    md = ["### Human-speed tracking\n",
-          ("Kinematic plant, 10 s runs, smooth motions (a figure-eight of amplitudes 5 cm and 3 cm at 0.3 Hz, peak "
-          "speed 0.11 m/s; two Lissajous curves at 0.15 m/s; two smooth random motions within 0.15 m/s and "
-          "0.5 m/s^2) and a jumping target. RMS: error after the first second, mean over the smooth motions "
-          "(worst in brackets); overshoot: the largest distance of the end effector from the target's path after the "
-          "first second, worst smooth motion; effort: `dt sum |u|^2` [(m/s^2)^2 s] after the first second and over "
-          "the whole run (with the start, the arm at home and the target elsewhere), mean over the smooth motions. "
-          f"Goals: RMS under {GOALS['rms_mm']:g} mm, overshoot under {GOALS['overshoot_mm']:g} mm.\n"),
-          "| task | controller | RMS [mm] | overshoot [mm] | effort after 1 s | effort, whole run | jumps: RMS [mm], effort |",
-          "|---|---|---|---|---|---|---|"]
+    md = [
+        "### Human-speed tracking\n",
+        (
+            "Kinematic plant, 10 s runs, smooth motions (a figure-eight of amplitudes 5 cm and 3 cm at 0.3 Hz, peak "
+            "speed 0.11 m/s; two Lissajous curves at 0.15 m/s; two smooth random motions within 0.15 m/s and "
+            "0.5 m/s^2) and a jumping target. RMS: error after the first second, mean over the smooth motions "
+            "(worst in brackets); overshoot: the largest distance of the end effector from the target's path after the "
+            "first second, worst smooth motion; effort: `dt sum |u|^2` [(m/s^2)^2 s] after the first second and over "
+            "the whole run (with the start, the arm at home and the target elsewhere), mean over the smooth motions. "
+            f"Goals: RMS under {GOALS['rms_mm']:g} mm, overshoot under {GOALS['overshoot_mm']:g} mm.\n"
+        ),
+        "| task | controller | RMS [mm] | overshoot [mm] | effort after 1 s | effort, whole run | jumps: RMS [mm], effort |",
+        "|---|---|---|---|---|---|---|",
+    ]
     for task, rows in d["predictors"].items():
         for name, r in rows.items():
             s = r["summary"]
-            md.append(f"| {task} | {name} | {s['rms_mm_mean']:.2f} ({s['rms_mm_max']:.2f}) | "
-                      f"{s['overshoot_mm_max']:.2f} | {s['effort_after_1s_mean']:.3g} | {s['effort_mean']:.3g} | "
-                      f"{s['jumps_rms_mm']:.1f}, {s['jumps_effort']:.3g} |")
+            md.append(
+                f"| {task} | {name} | {s['rms_mm_mean']:.2f} ({s['rms_mm_max']:.2f}) | "
+                f"{s['overshoot_mm_max']:.2f} | {s['effort_after_1s_mean']:.3g} | {s['effort_mean']:.3g} | "
+                f"{s['jumps_rms_mm']:.1f}, {s['jumps_effort']:.3g} |"
+            )
     nm = d.get("nmpc")
     if nm:
-        md += ["", "**Against online NMPC with the same predictor** (`benchmarks/results/nmpc.json`, written by "
-               "`bench_nmpc.py` in its own run on the shipped tasks; closed-loop cost of the network over NMPC's, "
-               "summed over 5 motions x 3 seeds): " + "; ".join(
-                   f"{t} {r['ratio']:.3f} (per run {r['min']:.3f}..{r['max']:.3f})" for t, r in nm.items()) + "."]
-    md += ["", ("Networks trained with each task's budget (`previous`: the task as shipped before, constant-velocity "
-           "prediction with effort-heavy weights `q_pos = 1`; the others: the shipped weights with that predictor "
-           "and its estimator)."), ""]
-    md += ["![figure-eight](results/track_figure_eight.png)", "",
-           ("**Trade-off** (planar, the task's Riccati law clipped to the bound, i.e. the optimum the networks learn; "
-           "smooth motions; `q_pos` swept with the other weights as shipped; cells: RMS, effort after 1 s):"), "",
-           "![trade-off](results/track_tradeoff.png)", "",
-           "| predictor | " + " | ".join(f"q_pos {q:g}" for q in Q_POS) + " |",
-           "|---|" + "---|" * len(Q_POS)]
+        md += [
+            "",
+            "**Against online NMPC with the same predictor** (`benchmarks/results/nmpc.json`, written by "
+            "`bench_nmpc.py` in its own run on the shipped tasks; closed-loop cost of the network over NMPC's, "
+            "summed over 5 motions x 3 seeds): "
+            + "; ".join(f"{t} {r['ratio']:.3f} (per run {r['min']:.3f}..{r['max']:.3f})" for t, r in nm.items())
+            + ".",
+        ]
+    md += [
+        "",
+        (
+            "Networks trained with each task's budget (`previous`: the task as shipped before, constant-velocity "
+            "prediction with effort-heavy weights `q_pos = 1`; the others: the shipped weights with that predictor "
+            "and its estimator)."
+        ),
+        "",
+    ]
+    md += [
+        "![figure-eight](results/track_figure_eight.png)",
+        "",
+        (
+            "**Trade-off** (planar, the task's Riccati law clipped to the bound, i.e. the optimum the networks learn; "
+            "smooth motions; `q_pos` swept with the other weights as shipped; cells: RMS, effort after 1 s):"
+        ),
+        "",
+        "![trade-off](results/track_tradeoff.png)",
+        "",
+        "| predictor | " + " | ".join(f"q_pos {q:g}" for q in Q_POS) + " |",
+        "|---|" + "---|" * len(Q_POS),
+    ]
     for pred, rows in d["tradeoff"].items():
-        md.append(f"| {pred} | " + " | ".join(f"{r['rms_mm_mean']:.2f} mm, {r['effort_after_1s_mean']:.3g}"
-                                             for r in rows) + " |")
+        md.append(
+            f"| {pred} | "
+            + " | ".join(f"{r['rms_mm_mean']:.2f} mm, {r['effort_after_1s_mean']:.3g}" for r in rows)
+            + " |"
+        )
     e = d["estimator"]
     noisy = {r["jerk_std"]: r for r in e["sweep"]["0.5 mm"]}
     best = min(noisy.values(), key=lambda r: r["rms_mm_mean"])
-    md += ["", (f"**Estimator**: `kalman_ca`, the Kalman filter on a constant-acceleration model (discrete Wiener "
-           f"process acceleration), assumed measurement noise {1e3 * e['meas_std']:g} mm, tuned by its jerk noise "
-           "(planar, Riccati law, constant-acceleration predictor, smooth motions, without and with 0.5 mm of "
-           "measurement noise): lower values lag, higher ones pass the noise into the acceleration estimate. With "
-           f"noise the RMS is lowest at {best['jerk_std']:g} m/s^3 ({best['rms_mm_mean']:.2f} mm, effort "
-           f"{best['effort_after_1s_mean']:.3g}); the shipped {e['jerk_std']:g} gives "
-           f"{noisy[e['jerk_std']]['rms_mm_mean']:.2f} mm at {noisy[e['jerk_std']]['effort_after_1s_mean']:.3g}. "
-           "Measurement noise is what makes the effort grow with the tight position weight (the shipped setting "
-           "assumes a clean position measurement): with a noisy sensor lower `jerk_std` (the smallest swept, "
-           f"{min(noisy):g}, gives {noisy[min(noisy)]['rms_mm_mean']:.2f} mm at "
-           f"{noisy[min(noisy)]['effort_after_1s_mean']:.3g}) and `q_pos`."), "",
-           "| jerk_std [m/s^3] | " + " | ".join(f"{j:g}" for j in JERK) + " |", "|---|" + "---|" * len(JERK)]
+    md += [
+        "",
+        (
+            f"**Estimator**: `kalman_ca`, the Kalman filter on a constant-acceleration model (discrete Wiener "
+            f"process acceleration), assumed measurement noise {1e3 * e['meas_std']:g} mm, tuned by its jerk noise "
+            "(planar, Riccati law, constant-acceleration predictor, smooth motions, without and with 0.5 mm of "
+            "measurement noise): lower values lag, higher ones pass the noise into the acceleration estimate. With "
+            f"noise the RMS is lowest at {best['jerk_std']:g} m/s^3 ({best['rms_mm_mean']:.2f} mm, effort "
+            f"{best['effort_after_1s_mean']:.3g}); the shipped {e['jerk_std']:g} gives "
+            f"{noisy[e['jerk_std']]['rms_mm_mean']:.2f} mm at {noisy[e['jerk_std']]['effort_after_1s_mean']:.3g}. "
+            "Measurement noise is what makes the effort grow with the tight position weight (the shipped setting "
+            "assumes a clean position measurement): with a noisy sensor lower `jerk_std` (the smallest swept, "
+            f"{min(noisy):g}, gives {noisy[min(noisy)]['rms_mm_mean']:.2f} mm at "
+            f"{noisy[min(noisy)]['effort_after_1s_mean']:.3g}) and `q_pos`."
+        ),
+        "",
+        "| jerk_std [m/s^3] | " + " | ".join(f"{j:g}" for j in JERK) + " |",
+        "|---|" + "---|" * len(JERK),
+    ]
     for noise, rows in e["sweep"].items():
         md.append(f"| RMS [mm], noise {noise} | " + " | ".join(f"{r['rms_mm_mean']:.2f}" for r in rows) + " |")
-        md.append(f"| effort after 1 s, noise {noise} | " + " | ".join(f"{r['effort_after_1s_mean']:.3g}" for r in rows)
-                  + " |")
+        md.append(
+            f"| effort after 1 s, noise {noise} | "
+            + " | ".join(f"{r['effort_after_1s_mean']:.3g}" for r in rows)
+            + " |"
+        )
     g, lag = e["gains"], e["latency_ms"]
-    md += ["", f"Shipped: jerk_std = {e['jerk_std']:g} m/s^3, steady-state gains alpha = {g[0]:.3f}, "
-           f"beta = {g[1] * d['dt']:.3f}, gamma = {g[2] * d['dt'] ** 2:.4f}; lag of the position, velocity and "
-           "acceleration estimates behind a sinusoid: "
-           + "; ".join(f"{float(f):g} Hz: {v[0]:.1f}, {v[1]:.1f}, {v[2]:.1f} ms" for f, v in lag.items())
-           + " (negative: ahead)."]
+    md += [
+        "",
+        f"Shipped: jerk_std = {e['jerk_std']:g} m/s^3, steady-state gains alpha = {g[0]:.3f}, "
+        f"beta = {g[1] * d['dt']:.3f}, gamma = {g[2] * d['dt'] ** 2:.4f}; lag of the position, velocity and "
+        "acceleration estimates behind a sinusoid: "
+        + "; ".join(f"{float(f):g} Hz: {v[0]:.1f}, {v[1]:.1f}, {v[2]:.1f} ms" for f, v in lag.items())
+        + " (negative: ahead).",
+    ]
     return "\n".join(md)
 
 
@@ -314,8 +382,11 @@ def main() -> None:
         targets = motions(arm, cfg, duration)
         rows = {}
         variants = {"previous": with_overrides(cfg, PREVIOUS)}
-        variants.update({p: with_overrides(cfg, o) for p, o in PREDICTORS.items()} if task == "planar_track"
-                        else {"constant_acceleration": cfg})
+        variants.update(
+            {p: with_overrides(cfg, o) for p, o in PREDICTORS.items()}
+            if task == "planar_track"
+            else {"constant_acceleration": cfg}
+        )
         for name, c in variants.items():
             print(f"{task}: training {name}", flush=True)
             res = closed_loops(trained(c, steps), c, arm, targets)
@@ -347,14 +418,22 @@ def main() -> None:
     e = cfg.estimator
     data["nmpc"] = nmpc_ratios()
     data["dt"] = cfg.dynamics.dt
-    data["estimator"] = {"jerk_std": e.jerk_std, "meas_std": e.meas_std, "sweep": sweep,
-                         "gains": ca_steady_gains(cfg.dynamics.dt, e.jerk_std, e.meas_std).tolist(),
-                         "latency_ms": {f: (1e3 * ca_latency(cfg.dynamics.dt, e.jerk_std, e.meas_std, f)).tolist()
-                                        for f in (0.3, 1.0, 2.0)}}
+    data["estimator"] = {
+        "jerk_std": e.jerk_std,
+        "meas_std": e.meas_std,
+        "sweep": sweep,
+        "gains": ca_steady_gains(cfg.dynamics.dt, e.jerk_std, e.meas_std).tolist(),
+        "latency_ms": {
+            f: (1e3 * ca_latency(cfg.dynamics.dt, e.jerk_std, e.meas_std, f)).tolist() for f in (0.3, 1.0, 2.0)
+        },
+    }
     figs = [plot_tradeoff(data["tradeoff"], cfg.cost.q_pos, RESULTS / "track_tradeoff.png")]
     if len(figure_runs) == 2:
-        figs.append(plot_figure_eight(figure_runs["previous"], figure_runs["constant_acceleration"],
-                                      RESULTS / "track_figure_eight.png"))
+        figs.append(
+            plot_figure_eight(
+                figure_runs["previous"], figure_runs["constant_acceleration"], RESULTS / "track_figure_eight.png"
+            )
+        )
     data["figures"] = [str(p.relative_to(ROOT)) for p in figs]
     write_result("track", data, section(data))
     print(section(data))

@@ -1,6 +1,6 @@
 """Train the planar tracking controller and follow a Lissajous target with the NumPy runtime.
 
-    python examples/01_train_and_track.py [--steps N] [--out DIR]
+python examples/01_train_and_track.py [--steps N] [--out DIR]
 """
 
 import argparse

@@ -1,6 +1,6 @@
 """Follow a target recorded in a CSV file (header t,x,y; uneven sampling is fine), part of it out of reach.
 
-    python examples/03_target_from_csv.py [--steps N] [--out DIR]
+python examples/03_target_from_csv.py [--steps N] [--out DIR]
 """
 
 import argparse
@@ -37,4 +37,6 @@ arm = planar_arm()
 t0, target = target_trajectory(cfg, arm, csv_path=out / "target.csv")
 run = simulate(ctrl, arm, cfg, target, t0=t0)
 m = write_run(run, arm, out, title="CSV target (partly out of reach)")
-print(f"RMS error {1e3 * m['rms_error_m']:.1f} mm (includes the unreachable stretch), violations {m['joint_limit_violations']}")
+print(
+    f"RMS error {1e3 * m['rms_error_m']:.1f} mm (includes the unreachable stretch), violations {m['joint_limit_violations']}"
+)

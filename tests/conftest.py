@@ -22,8 +22,9 @@ def require_module(name: str, extra: str):
     try:
         return importlib.import_module(name)
     except ImportError:
-        pytest.fail(f"{name} is needed: pip install 'rhnc[{extra}]' (or make test, which installs .[all])",
-                    pytrace=False)
+        pytest.fail(
+            f"{name} is needed: pip install 'rhnc[{extra}]' (or make test, which installs .[all])", pytrace=False
+        )
 
 
 def require_program(name: str, package: str) -> str:
@@ -52,8 +53,17 @@ def cv_cfg(planar_cfg):
 def lq_cfg(cv_cfg):
     """The planar task (constant-velocity predictor) made linear-quadratic: quadratic c(u), and a position weight
     (1, the paper's scale) with which the bound U = 20 never binds."""
-    return with_overrides(cv_cfg, {"cost.energy": "quadratic", "bounds.u_max": 20.0, "cost.q_pos": 1.0, "train.learning_rate": 0.01,
-                                       "train.eval_every": 50, "train.validation": 1024})
+    return with_overrides(
+        cv_cfg,
+        {
+            "cost.energy": "quadratic",
+            "bounds.u_max": 20.0,
+            "cost.q_pos": 1.0,
+            "train.learning_rate": 0.01,
+            "train.eval_every": 50,
+            "train.validation": 1024,
+        },
+    )
 
 
 @pytest.fixture(scope="session")

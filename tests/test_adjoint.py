@@ -15,8 +15,16 @@ from rhnc.train import make_rollout
 @pytest.mark.parametrize("energy", ["quadratic", "quadratic_quartic", "logcosh"])
 @pytest.mark.parametrize("discretisation", ["exact", "euler"])
 def test_recursion_equals_autodiff(planar_cfg, energy, discretisation, rng):
-    cfg = with_overrides(planar_cfg, {"cost.energy": energy, "dynamics.discretisation": discretisation,
-                                      "dynamics.horizon": 8, "policy.hidden": 6, "cost.q_vel": 0.3})
+    cfg = with_overrides(
+        planar_cfg,
+        {
+            "cost.energy": energy,
+            "dynamics.discretisation": discretisation,
+            "dynamics.horizon": 8,
+            "policy.hidden": 6,
+            "cost.q_vel": 0.3,
+        },
+    )
     p = build_problem(cfg)
     params = init_params(jax.random.PRNGKey(3), p.horizon, p.n, p.m, 6, "float64")
     params = {k: v * 3.0 for k, v in params.items()}  # away from the linear regime, commands near the bound

@@ -24,10 +24,14 @@ def controllers(small_controller_file, tmp_path_factory):
     from rhnc.train import train
 
     out = tmp_path_factory.mktemp("browser")
-    icub = with_overrides(load_config(ROOT / "configs/icub_track.toml"),
-                          {"train.steps": 200, "train.batch": 64, "train.eval_every": 100, "train.validation": 512})
-    return {"planar": Path(shutil.copy(small_controller_file, out / "planar.npz")),
-            "icub": save_controller(out / "icub.npz", train(icub))}
+    icub = with_overrides(
+        load_config(ROOT / "configs/icub_track.toml"),
+        {"train.steps": 200, "train.batch": 64, "train.eval_every": 100, "train.validation": 512},
+    )
+    return {
+        "planar": Path(shutil.copy(small_controller_file, out / "planar.npz")),
+        "icub": save_controller(out / "icub.npz", train(icub)),
+    }
 
 
 @pytest.fixture(scope="module")
@@ -84,12 +88,16 @@ def test_closed_loop_follows_rhnc_track(page, served, controllers, name, tmp_pat
     arm = arm_for(served[1][name].config)
     c, r = arm.workspace_center, arm.workspace_radius
     if name == "planar":  # a Lissajous path that leaves the reachable set (the projection acts)
+
         def fn(t):
             return c + np.array([2.2 * r * np.sin(0.9 * t), 2.0 * r * np.sin(1.3 * t + 0.4)])
     else:  # inside the workspace ball, then a second out of it (the projection's search acts)
+
         def fn(t):
             return c + (0.8 * r if t < 9.0 else 1.6 * r) * np.array(
-                    [np.cos(1.1 * t), np.sin(1.1 * t), 0.5 * np.sin(1.7 * t)])
+                [np.cos(1.1 * t), np.sin(1.1 * t), 0.5 * np.sin(1.7 * t)]
+            )
+
     target, data = track_reference(controllers[name], fn, arm.nc, tmp_path)
     js = js_closed_loop(pg, name, target)
     axes = "xyz"[: arm.nc]
@@ -181,7 +189,9 @@ def test_screenshot(page, name):
     assert out.stat().st_size > 20_000
 
 
-@pytest.mark.parametrize("path", ["/../README.md", "/..%2f..%2fetc%2fpasswd", "/controllers/", "/src/rhnc/serve.py", "/x.js"])
+@pytest.mark.parametrize(
+    "path", ["/../README.md", "/..%2f..%2fetc%2fpasswd", "/controllers/", "/src/rhnc/serve.py", "/x.js"]
+)
 def test_paths_outside_the_served_files_are_404(page, served, path):
     pg, messages = page
     seen = len(messages)
@@ -216,11 +226,14 @@ def test_urdf_chain_kinematics_and_nearest_reachable_point_agree(page, robot):
     rng = np.random.default_rng(5)
     q = rng.uniform(arm.q_min, arm.q_max, (50, arm.n_joints))
     far = arm.workspace_center + rng.normal(size=(4, 3)) * 0.5  # most outside the reachable set
-    out = pg.evaluate("""async ([desc, qs, ps]) => {
+    out = pg.evaluate(
+        """async ([desc, qs, ps]) => {
         const m = await import("./rhnc.js");
         const a = m.makeArm(desc);
         return { p: qs.map((q) => a.position(q)), J: qs.map((q) => a.jacob0(q)), goal: ps.map((p) => a.projectReachable(p)) };
-    }""", [arm_description(arm), q.tolist(), far.tolist()])
+    }""",
+        [arm_description(arm), q.tolist(), far.tolist()],
+    )
     np.testing.assert_allclose(out["p"], arm.position(q), rtol=0, atol=1e-12)
     np.testing.assert_allclose(out["J"], arm.jacob0(q), rtol=0, atol=1e-12)
     np.testing.assert_allclose(out["goal"], [arm.project_reachable(p) for p in far], rtol=0, atol=1e-9)

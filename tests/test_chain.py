@@ -24,11 +24,16 @@ def mixed():
     """Four joints: revolute about a skew axis, prismatic along a skew axis, revolute about -y and x."""
     rng = np.random.default_rng(7)
     axes = np.array([[1.0, 2.0, -0.5], [0.3, -1.0, 0.4], [0.0, -1.0, 0.0], [1.0, 0.0, 0.0]])
-    origins = np.stack([_hom(Rotation.random(random_state=rng.integers(1 << 30)).as_matrix(), rng.normal(0, 0.2, 3))
-                        for _ in range(4)])
-    return SerialChain(origins=origins, kinds=("revolute", "prismatic", "revolute", "revolute"),
-                       axes=axes / np.linalg.norm(axes, axis=1, keepdims=True),
-                       base=_hom(Rotation.from_euler("z", 0.4).as_matrix(), (0.1, 0, 0.2)), tool=_hom(t=(0.05, 0.0, 0.1)))
+    origins = np.stack(
+        [_hom(Rotation.random(random_state=rng.integers(1 << 30)).as_matrix(), rng.normal(0, 0.2, 3)) for _ in range(4)]
+    )
+    return SerialChain(
+        origins=origins,
+        kinds=("revolute", "prismatic", "revolute", "revolute"),
+        axes=axes / np.linalg.norm(axes, axis=1, keepdims=True),
+        base=_hom(Rotation.from_euler("z", 0.4).as_matrix(), (0.1, 0, 0.2)),
+        tool=_hom(t=(0.05, 0.0, 0.1)),
+    )
 
 
 def _reference_fkine(chain: SerialChain, q: np.ndarray) -> np.ndarray:
@@ -49,8 +54,8 @@ def test_chain_of_an_arm_is_the_arm(name, rng):
     Q = rng.uniform(arm.q_min, arm.q_max, (30, arm.n_joints))
     for q in Q:
         np.testing.assert_allclose(chain.fkine(q), arm.fkine(q), atol=1e-12)
-        np.testing.assert_allclose(chain.jacob0(q)[:arm.nc], arm.jacob0(q), atol=1e-12)
-        np.testing.assert_allclose(chain.position(q)[:arm.nc], arm.position(q), atol=1e-12)
+        np.testing.assert_allclose(chain.jacob0(q)[: arm.nc], arm.jacob0(q), atol=1e-12)
+        np.testing.assert_allclose(chain.position(q)[: arm.nc], arm.position(q), atol=1e-12)
     np.testing.assert_allclose(chain.fkine(Q), np.stack([arm.fkine(q) for q in Q]), atol=1e-12)  # batched
 
 

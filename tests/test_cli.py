@@ -8,10 +8,8 @@ import sys
 import numpy as np
 import pytest
 
-from rhnc.cli import COMMANDS, main
-
-
 from conftest import PLANAR, ROOT
+from rhnc.cli import COMMANDS, main
 
 
 def _tiny_config(tmp_path):
@@ -61,11 +59,14 @@ def test_resume_continues_a_checkpoint(tmp_path):
     assert load_controller(more).training["steps"] == 40
 
 
-@pytest.mark.parametrize("edit, message", [
-    (("horizon = 25", "horizon = 0"), "dynamics.horizon: must be >= 1"),
-    (("[bounds]\nu_max = 3.0", "[bounds]"), "bounds.u_max: missing required field"),
-    (("energy = \"quadratic_quartic\"", "energy = \"cubic\""), "cost.energy: must be one of"),
-])
+@pytest.mark.parametrize(
+    "edit, message",
+    [
+        (("horizon = 25", "horizon = 0"), "dynamics.horizon: must be >= 1"),
+        (("[bounds]\nu_max = 3.0", "[bounds]"), "bounds.u_max: missing required field"),
+        (('energy = "quadratic_quartic"', 'energy = "cubic"'), "cost.energy: must be one of"),
+    ],
+)
 def test_bad_config_gives_one_clear_line(tmp_path, capsys, edit, message):
     text = open(PLANAR).read()
     assert edit[0] in text
@@ -109,8 +110,11 @@ def test_every_command_explains_its_options(command, capsys):
 
 
 def test_entry_point_runs_in_a_fresh_process(tmp_path):
-    res = subprocess.run([sys.executable, "-m", "rhnc.cli", "track", str(tmp_path / "none.npz"), "-o", str(tmp_path)],
-                         capture_output=True, text=True)
+    res = subprocess.run(
+        [sys.executable, "-m", "rhnc.cli", "track", str(tmp_path / "none.npz"), "-o", str(tmp_path)],
+        capture_output=True,
+        text=True,
+    )
     assert res.returncode == 2
     assert res.stderr.strip() == f"rhnc: error: {tmp_path / 'none.npz'}: no such controller file"
 
@@ -119,7 +123,10 @@ def test_entry_point_runs_in_a_fresh_process(tmp_path):
 def test_demo_smoke(tmp_path, capsys):
     out = tmp_path / "demo"
     assert main(["demo", "-o", str(out), "--steps", "30", "--config", str(PLANAR)]) == 0
-    assert capsys.readouterr().out.strip().splitlines()[-1] == f"play with it in the browser: rhnc serve {out / 'planar_track.npz'}"
+    assert (
+        capsys.readouterr().out.strip().splitlines()[-1]
+        == f"play with it in the browser: rhnc serve {out / 'planar_track.npz'}"
+    )
     summary = json.loads((out / "summary.json").read_text())
     assert set(summary) == {"random_accel", "turns", "jumps", "lissajous", "static"}
     assert all(m["joint_limit_violations"] == 0 for m in summary.values())
@@ -132,9 +139,17 @@ def test_a_minimum_jerk_controller_is_not_tracked(tmp_path, capsys):
     from rhnc.io import save_controller
     from rhnc.train import train
 
-    cfg = with_overrides(load_config(ROOT / "configs/planar_minjerk.toml"),
-                         {"train.steps": 1, "train.eval_every": 1, "train.validation": 8, "train.batch": 8,
-                          "policy.hidden": 4, "dynamics.horizon": 5})
+    cfg = with_overrides(
+        load_config(ROOT / "configs/planar_minjerk.toml"),
+        {
+            "train.steps": 1,
+            "train.eval_every": 1,
+            "train.validation": 8,
+            "train.batch": 8,
+            "policy.hidden": 4,
+            "dynamics.horizon": 5,
+        },
+    )
     path = save_controller(tmp_path / "mj.npz", train(cfg))
     assert main(["track", str(path), "-o", str(tmp_path / "o")]) == 2
     err = capsys.readouterr().err.strip().splitlines()

@@ -20,17 +20,20 @@ def test_shipped_config_loads_and_round_trips(planar_cfg):
     assert config_from_dict(config_to_dict(planar_cfg)) == planar_cfg
 
 
-@pytest.mark.parametrize("section, key, value, message", [
-    ("dynamics", "discretisation", "rk4", "dynamics.discretisation: must be one of 'exact', 'euler', got 'rk4'"),
-    ("dynamics", "dt", -0.01, "dynamics.dt: must be > 0.0 and <= 1.0, got -0.01"),
-    ("dynamics", "horizon", 2.5, "dynamics.horizon: must be a int"),
-    ("cost", "r", -1, "cost.r: must be >= 0.0 and <= 1000000.0, got -1.0"),
-    ("bounds", "u_max", "big", "bounds.u_max: must be a float"),
-    ("train", "optimizer", "lbfgs", "train.optimizer: must be one of 'adam', 'sgd'"),
-    ("train", "steps", True, "train.steps: must be a int"),
-    ("dynamics", "dt", float("nan"), "dynamics.dt: must be a finite number, got nan"),
-    ("bounds", "u_max", float("inf"), "bounds.u_max: must be a finite number, got inf"),
-])
+@pytest.mark.parametrize(
+    "section, key, value, message",
+    [
+        ("dynamics", "discretisation", "rk4", "dynamics.discretisation: must be one of 'exact', 'euler', got 'rk4'"),
+        ("dynamics", "dt", -0.01, "dynamics.dt: must be > 0.0 and <= 1.0, got -0.01"),
+        ("dynamics", "horizon", 2.5, "dynamics.horizon: must be a int"),
+        ("cost", "r", -1, "cost.r: must be >= 0.0 and <= 1000000.0, got -1.0"),
+        ("bounds", "u_max", "big", "bounds.u_max: must be a float"),
+        ("train", "optimizer", "lbfgs", "train.optimizer: must be one of 'adam', 'sgd'"),
+        ("train", "steps", True, "train.steps: must be a int"),
+        ("dynamics", "dt", float("nan"), "dynamics.dt: must be a finite number, got nan"),
+        ("bounds", "u_max", float("inf"), "bounds.u_max: must be a finite number, got inf"),
+    ],
+)
 def test_wrong_field_is_named(section, key, value, message):
     data = _data()
     data[section][key] = value
@@ -122,15 +125,18 @@ def _joint_data():
     return tomllib.loads((Path(__file__).resolve().parents[1] / "configs" / "icub_joint.toml").read_text())
 
 
-@pytest.mark.parametrize("change, message", [
-    (lambda d: d.update(cost={"kind": "energy"}), r"\[cost\]: not used with task.space = 'joint'"),
-    (lambda d: d["joint"].update(u_max=[1.0, 2.0]), "joint.u_max: needs one bound per joint"),
-    (lambda d: d["joint"].update(u_max=[1.0] * 6 + [0.0]), "every bound of a list must be > 0"),
-    (lambda d: d["joint"].update(features="raw"), "joint.features: must be one of 'trig', 'state'"),
-    (lambda d: d["policy"].update(hidden=[64, 0]), r"policy.hidden\[1\]: must be >= 1"),
-    (lambda d: d["policy"].update(hidden=[]), "policy.hidden: must be a int or a non-empty list"),
-    (lambda d: d["dynamics"].update(delay_steps=2), "dynamics.delay_steps: delay-aware training is for Cartesian"),
-])
+@pytest.mark.parametrize(
+    "change, message",
+    [
+        (lambda d: d.update(cost={"kind": "energy"}), r"\[cost\]: not used with task.space = 'joint'"),
+        (lambda d: d["joint"].update(u_max=[1.0, 2.0]), "joint.u_max: needs one bound per joint"),
+        (lambda d: d["joint"].update(u_max=[1.0] * 6 + [0.0]), "every bound of a list must be > 0"),
+        (lambda d: d["joint"].update(features="raw"), "joint.features: must be one of 'trig', 'state'"),
+        (lambda d: d["policy"].update(hidden=[64, 0]), r"policy.hidden\[1\]: must be >= 1"),
+        (lambda d: d["policy"].update(hidden=[]), "policy.hidden: must be a int or a non-empty list"),
+        (lambda d: d["dynamics"].update(delay_steps=2), "dynamics.delay_steps: delay-aware training is for Cartesian"),
+    ],
+)
 def test_joint_space_fields_are_checked(change, message):
     data = _joint_data()
     change(data)

@@ -35,8 +35,13 @@ def _tx(a):
 def chain(rng):
     n = 5
     base = _rz(0.3) @ _rx(-0.7) @ _tz(0.1)
-    return DHChain(a=rng.uniform(-0.2, 0.2, n), d=rng.uniform(-0.2, 0.2, n), alpha=rng.uniform(-np.pi, np.pi, n),
-                   offset=rng.uniform(-np.pi, np.pi, n), base=base)
+    return DHChain(
+        a=rng.uniform(-0.2, 0.2, n),
+        d=rng.uniform(-0.2, 0.2, n),
+        alpha=rng.uniform(-np.pi, np.pi, n),
+        offset=rng.uniform(-np.pi, np.pi, n),
+        base=base,
+    )
 
 
 def _explicit_fk(chain, q, links=None):
@@ -83,8 +88,10 @@ def test_jacobian_against_central_differences(chain, rng):
     h = 1e-6
     for links in (None, 3):
         q = rng.uniform(-np.pi, np.pi, chain.n)
-        num = np.stack([(chain.position(q + h * e, links) - chain.position(q - h * e, links)) / (2 * h)
-                        for e in np.eye(chain.n)], axis=1)
+        num = np.stack(
+            [(chain.position(q + h * e, links) - chain.position(q - h * e, links)) / (2 * h) for e in np.eye(chain.n)],
+            axis=1,
+        )
         np.testing.assert_allclose(chain.jacob0(q, links), num, atol=1e-9)
     assert np.all(chain.jacob0(q, 3)[:, 3:] == 0.0)
 

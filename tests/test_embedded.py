@@ -27,9 +27,18 @@ def problem():
 def _free_states(problem, rng, count):
     """Consecutive states of a smooth motion, small enough that no optimal command reaches the bound."""
     t = np.arange(count) * problem.dt
-    X = np.stack([0.02 * np.sin(2.0 * t), 0.015 * np.cos(2.6 * t), 0.04 * np.cos(2.0 * t),
-                  -0.039 * np.sin(2.6 * t), -0.08 * np.sin(2.0 * t), -0.1 * np.cos(2.6 * t)], axis=1)
-    return 0.25 * (X + 0.002 * rng.normal(size=X.shape))[:, :problem.n]
+    X = np.stack(
+        [
+            0.02 * np.sin(2.0 * t),
+            0.015 * np.cos(2.6 * t),
+            0.04 * np.cos(2.0 * t),
+            -0.039 * np.sin(2.6 * t),
+            -0.08 * np.sin(2.0 * t),
+            -0.1 * np.cos(2.6 * t),
+        ],
+        axis=1,
+    )
+    return 0.25 * (X + 0.002 * rng.normal(size=X.shape))[:, : problem.n]
 
 
 def test_condensed_qp_minimiser_is_the_riccati_optimum(problem, rng):
@@ -45,7 +54,7 @@ def test_condensed_qp_minimiser_is_the_riccati_optimum(problem, rng):
 
 
 def test_box_optimum_satisfies_the_kkt_conditions(problem):
-    x0 = np.array([0.12, -0.08, 0.3, 0.1, 0.5, 0.0])[:problem.n]  # far off: the first commands saturate
+    x0 = np.array([0.12, -0.08, 0.3, 0.1, 0.5, 0.0])[: problem.n]  # far off: the first commands saturate
     U = embedded.box_qp_optimum(problem, x0).ravel()
     H, F = embedded.condensed_qp(problem)
     g, b = H @ U + F @ x0, problem.u_max
@@ -84,8 +93,9 @@ def test_peers_equal_the_riccati_optimum_where_the_bound_does_not_bind(problem, 
 def test_active_set_and_admm_peers_equal_the_bounded_optimum_where_it_binds(problem, harness):
     exe, _ = harness
     t = np.arange(40) * problem.dt
-    X = np.stack([0.1 * np.exp(-t), -0.06 * np.exp(-t), 0.2 + 0 * t, 0.1 + 0 * t, 0 * t, 0 * t],
-                 axis=1)[:, :problem.n]  # saturating
+    X = np.stack([0.1 * np.exp(-t), -0.06 * np.exp(-t), 0.2 + 0 * t, 0.1 + 0 * t, 0 * t, 0 * t], axis=1)[
+        :, : problem.n
+    ]  # saturating
     runs, _ = embedded.run_harness(exe, X, repeat=1)
     u_opt = np.array([embedded.box_qp_optimum(problem, x)[0] for x in X])
     assert np.sum(np.isclose(np.abs(u_opt), problem.u_max)) > 10

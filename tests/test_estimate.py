@@ -49,8 +49,9 @@ def test_constant_acceleration_kalman_gain_is_the_alpha_beta_gamma_closed_form(j
     np.testing.assert_allclose(P[:, 0] / (P[0, 0] + f.r), ca_steady_gains(dt, jerk_std, meas_std), rtol=1e-9)
     a, b, g = ca_steady_gains(dt, jerk_std, meas_std) * np.array([1.0, dt, dt**2])
     lam = jerk_std * dt**3 / meas_std
-    np.testing.assert_allclose([b, g, g * g / (1 - a)], [2 * (2 - a) - 4 * np.sqrt(1 - a), b * b / (2 * a), lam**2],
-                               rtol=1e-9)
+    np.testing.assert_allclose(
+        [b, g, g * g / (1 - a)], [2 * (2 - a) - 4 * np.sqrt(1 - a), b * b / (2 * a), lam**2], rtol=1e-9
+    )
 
 
 @pytest.mark.parametrize("freq", [0.3, 1.0, 3.0])

@@ -9,14 +9,13 @@ import subprocess
 import numpy as np
 import pytest
 
+from conftest import ROOT, require_module, require_program
 from rhnc import runtime
 from rhnc.cli import main
 from rhnc.errors import ControllerFileError, InputError
 from rhnc.export import export_c, export_json, export_onnx
 from rhnc.export.c_harness import CFLAGS, evaluate_c
 from rhnc.export.json import load_json
-
-from conftest import ROOT, require_module, require_program
 
 GCC = shutil.which("gcc")
 STRICT = list(CFLAGS) + ["-pedantic", "-Wconversion", "-Wdouble-promotion", "-Wshadow", "-Wstrict-prototypes"]
@@ -32,6 +31,7 @@ def needs_gcc(test):
         return test(*args, **kwargs)
 
     return run
+
 
 @pytest.fixture(scope="module")
 def ctrl(small_controller_file):
@@ -49,8 +49,18 @@ def states(ctrl):
     hit = rng.random((2000, n)) < 0.4
     hit[np.arange(2000), rng.integers(n, size=2000)] = True  # at least one non-finite entry per row
     bad[hit] = rng.choice([np.nan, np.inf, -np.inf], size=int(hit.sum()))
-    edges = np.array([[0.0] * n, [-0.0] * n, [5e-324] * n, [1.7976931348623157e308] * n,
-                      [-1.7976931348623157e308] * n, [1e6 / s.max()] * n, [3.4e38] * n, [-3.5e38] * n])
+    edges = np.array(
+        [
+            [0.0] * n,
+            [-0.0] * n,
+            [5e-324] * n,
+            [1.7976931348623157e308] * n,
+            [-1.7976931348623157e308] * n,
+            [1e6 / s.max()] * n,
+            [3.4e38] * n,
+            [-3.5e38] * n,
+        ]
+    )
     return np.concatenate([typical, wide, bad, edges])
 
 
@@ -100,8 +110,12 @@ def test_c_code_is_self_contained(ctrl, tmp_path, precision):
     for needle in ("stage 0", "x[0]  e_p_x   [m]", "e_v_y   [m/s]", "[m/s^2]", "RHNC_POLICY_U_MAX", "scale s ="):
         assert needle in h_text, needle
     obj = tmp_path / "rhnc_policy.o"
-    subprocess.run([GCC, *STRICT, "-c", "-o", str(obj), str(tmp_path / "rhnc_policy.c")], check=True,
-                   capture_output=True, text=True)
+    subprocess.run(
+        [GCC, *STRICT, "-c", "-o", str(obj), str(tmp_path / "rhnc_policy.c")],
+        check=True,
+        capture_output=True,
+        text=True,
+    )
     nm = shutil.which("nm")
     if nm:
         symbols = subprocess.run([nm, "--defined-only", str(obj)], check=True, capture_output=True, text=True).stdout
@@ -145,7 +159,14 @@ def test_onnx_matches_numpy(ctrl, states, tmp_path, precision, rtol):
     model = onnx.load(str(path))
     props = {p.key: p.value for p in model.metadata_props}
     assert (int(props["n"]), int(props["m"]), props["stage"]) == (ctrl.n, ctrl.m, "0")
-    assert [s["name"] for s in json.loads(props["layout"])["state"]] == ["e_p_x", "e_p_y", "e_v_x", "e_v_y", "a_T_x", "a_T_y"]
+    assert [s["name"] for s in json.loads(props["layout"])["state"]] == [
+        "e_p_x",
+        "e_p_y",
+        "e_v_x",
+        "e_v_y",
+        "a_T_x",
+        "a_T_y",
+    ]
     sess = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
     assert [i.name for i in sess.get_inputs()] == ["x"] and [o.name for o in sess.get_outputs()] == ["u", "ok"]
     X = _to_precision(states, precision)
@@ -172,8 +193,10 @@ def test_json_round_trip(ctrl, tmp_path, rng):
     for x in rng.normal(size=(20, ctrl.n)).tolist():
         z = [min(max(s * v, -doc["input_clip"]), doc["input_clip"]) for s, v in zip(net["scale"], x)]
         h = [math.tanh(sum(w * zj for w, zj in zip(row, z)) + b) for row, b in zip(net["W1"], net["b1"])]
-        u = [U * math.tanh(sum(w * hj for w, hj in zip(row, h)) + b)
-             for row, b, U in zip(net["W2"], net["b2"], doc["u_max"])]
+        u = [
+            U * math.tanh(sum(w * hj for w, hj in zip(row, h)) + b)
+            for row, b, U in zip(net["W2"], net["b2"], doc["u_max"])
+        ]
         np.testing.assert_allclose(u, ctrl.control(np.array(x)), rtol=1e-12, atol=1e-13)
 
 
@@ -188,8 +211,10 @@ def test_json_refuses_bad_files(ctrl, tmp_path):
     cases = {
         "newer": ({**doc, "version": 3}, "version 3"),
         "foreign": ({**doc, "format": "x"}, "not an rhnc policy JSON file"),
-        "nan": ({**doc, "networks": [{**doc["networks"][0], "b2": [float("nan")] * ctrl.m}] + doc["networks"][1:]},
-                "'b2' holds non-finite values"),
+        "nan": (
+            {**doc, "networks": [{**doc["networks"][0], "b2": [float("nan")] * ctrl.m}] + doc["networks"][1:]},
+            "'b2' holds non-finite values",
+        ),
         "short": ({**doc, "networks": doc["networks"][:3]}, "array 'W1' has shape (3, 32, 6)"),
     }
     v1 = load_json(_write(tmp_path / "v1.json", {**doc, "version": 1, "u_max": doc["u_max"][0]}))  # one bound for all
@@ -206,8 +231,23 @@ def test_json_refuses_bad_files(ctrl, tmp_path):
 
 
 def test_cli_export(small_controller_file, tmp_path, capsys):
-    assert main(["export", str(small_controller_file), "--format", "c", "-o", str(tmp_path / "c"),
-                 "--name", "arm", "--precision", "float"]) == 0
+    assert (
+        main(
+            [
+                "export",
+                str(small_controller_file),
+                "--format",
+                "c",
+                "-o",
+                str(tmp_path / "c"),
+                "--name",
+                "arm",
+                "--precision",
+                "float",
+            ]
+        )
+        == 0
+    )
     assert sorted(p.name for p in (tmp_path / "c").iterdir()) == ["Makefile", "arm.c", "arm.h", "main.c"]
     assert "int arm_control(const float x[ARM_N], float u[ARM_M]);" in (tmp_path / "c" / "arm.h").read_text()
     for fmt, suffix in (("onnx", ".onnx"), ("json", ".json")):
@@ -215,7 +255,10 @@ def test_cli_export(small_controller_file, tmp_path, capsys):
         assert (tmp_path / fmt / f"rhnc_policy{suffix}").is_file()
     capsys.readouterr()
     for name in ("int", "9lives", "a-b", "x" * 41):
-        assert main(["export", str(small_controller_file), "--format", "c", "-o", str(tmp_path / "n"), "--name", name]) == 2
+        assert (
+            main(["export", str(small_controller_file), "--format", "c", "-o", str(tmp_path / "n"), "--name", name])
+            == 2
+        )
         assert capsys.readouterr().err.startswith("rhnc: error: --name must be a C identifier")
     with pytest.raises(InputError):
         export_c(runtime.load(small_controller_file), tmp_path, name="static")
@@ -234,8 +277,14 @@ def test_export_refuses_unchecked_weights(small_controller_file, tmp_path):
     assert not (tmp_path / "out").exists()
 
 
-@pytest.mark.parametrize("config, overrides", [("configs/planar_track.toml", {"dynamics.delay_steps": 2}),
-                                               ("configs/planar_minjerk.toml", {}), ("configs/icub_track.toml", {})])
+@pytest.mark.parametrize(
+    "config, overrides",
+    [
+        ("configs/planar_track.toml", {"dynamics.delay_steps": 2}),
+        ("configs/planar_minjerk.toml", {}),
+        ("configs/icub_track.toml", {}),
+    ],
+)
 def test_layout_covers_the_state(config, overrides):
     """Every state component is named once, in the order of rhnc.problem, with the unit of its derivative."""
     from rhnc.config import load_config, with_overrides
@@ -250,10 +299,12 @@ def test_layout_covers_the_state(config, overrides):
     units = ["m", "m/s", "m/s^2"][: cfg.task.order] + ["m/s^2"] * (cfg.dynamics.predictor == "constant_acceleration")
     command_unit = command_layout(cfg)[0]["unit"]
     assert [e["unit"] for e in layout] == [u for u in units for _ in range(cfg.nc)] + [command_unit] * (
-        cfg.dynamics.delay_steps * cfg.nc)
+        cfg.dynamics.delay_steps * cfg.nc
+    )
 
 
 # Joint-space controllers: angle features (cos, sin of the joints), several hidden layers, per-joint bounds.
+
 
 @pytest.fixture(scope="module", params=[("planar_joint.toml", [6, 5]), ("icub_joint.toml", 4)], ids=["planar", "icub"])
 def joint_ctrl(request):
@@ -268,13 +319,14 @@ def joint_ctrl(request):
     from rhnc.trained import Trained
 
     name, hidden = request.param
-    cfg = with_overrides(load_config(Path(__file__).resolve().parents[1] / "configs" / name),
-                         {"policy.hidden": hidden})
+    cfg = with_overrides(load_config(Path(__file__).resolve().parents[1] / "configs" / name), {"policy.hidden": hidden})
     shapes = expected_shapes(cfg)
     T, n_in = shapes["scale"]
     m = shapes["u_max"][0]
-    params = {k: 3.0 * np.asarray(v) for k, v in init_params(jax.random.PRNGKey(2), T, n_in, m, cfg.policy.hidden,
-                                                             "float64").items()}
+    params = {
+        k: 3.0 * np.asarray(v)
+        for k, v in init_params(jax.random.PRNGKey(2), T, n_in, m, cfg.policy.hidden, "float64").items()
+    }
     scale = np.random.default_rng(3).uniform(0.5, 4.0, (T, n_in))
     u_max = np.linspace(1.0, 2.0, m)
     return runtime.Controller.from_trained(Trained(config=cfg, params=params, scale=scale, u_max=u_max))

@@ -9,17 +9,25 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
+from conftest import ROOT
 from rhnc.arms import icub_left_arm, make_arm
 from rhnc.config import load_config, with_overrides
 from rhnc.problem import build_problem
 from rhnc.resolved_rate import JointConstraints
 
-from conftest import ROOT
-
 # iKin iCubArm("left") v1 (iCub's iKin library, iKinFwd.cpp), typed again independently: a, d [m], alpha, offset [deg].
-IKIN_LEFT = [(0.032, 0, 90, 0), (0, -0.0055, 90, -90), (0.0233647, -0.1433, -90, 105), (0, 0.10774, -90, 90),
-             (0, 0, 90, -90), (0.015, 0.15228, -90, 75), (-0.015, 0, 90, 0), (0, 0.1373, 90, -90), (0, 0, 90, 90),
-             (0.0625, -0.016, 0, 0)]
+IKIN_LEFT = [
+    (0.032, 0, 90, 0),
+    (0, -0.0055, 90, -90),
+    (0.0233647, -0.1433, -90, 105),
+    (0, 0.10774, -90, 90),
+    (0, 0, 90, -90),
+    (0.015, 0.15228, -90, 75),
+    (-0.015, 0, 90, 0),
+    (0, 0.1373, 90, -90),
+    (0, 0, 90, 90),
+    (0.0625, -0.016, 0, 0),
+]
 IKIN_H0 = np.array([[0, -1, 0, 0], [0, 0, -1, 0], [1, 0, 0, 0], [0, 0, 0, 1.0]])
 
 
@@ -35,8 +43,13 @@ def ikin_fkine(q_arm: np.ndarray, links: int = 10) -> np.ndarray:
     T = IKIN_H0.copy()
     for i in range(links):
         a, d, alpha, offset = IKIN_LEFT[i]
-        T = (T @ _hom(Rotation.from_euler("z", np.radians(offset) + theta[i])) @ _hom(Rotation.identity(), (0, 0, d))
-             @ _hom(Rotation.identity(), (a, 0, 0)) @ _hom(Rotation.from_euler("x", alpha, degrees=True)))
+        T = (
+            T
+            @ _hom(Rotation.from_euler("z", np.radians(offset) + theta[i]))
+            @ _hom(Rotation.identity(), (0, 0, d))
+            @ _hom(Rotation.identity(), (a, 0, 0))
+            @ _hom(Rotation.from_euler("x", alpha, degrees=True))
+        )
     return T
 
 
@@ -146,8 +159,10 @@ def icub_controller(tmp_path_factory):
     from rhnc.io import save_controller
     from rhnc.train import train
 
-    cfg = with_overrides(load_config(ROOT / "configs/icub_track.toml"),
-                         {"train.steps": 200, "train.batch": 64, "train.eval_every": 100, "train.validation": 256})
+    cfg = with_overrides(
+        load_config(ROOT / "configs/icub_track.toml"),
+        {"train.steps": 200, "train.batch": 64, "train.eval_every": 100, "train.validation": 256},
+    )
     return save_controller(tmp_path_factory.mktemp("icub") / "icub.npz", train(cfg))
 
 

@@ -12,8 +12,12 @@ from rhnc.interfaces import Arm, IKResult
 from rhnc.resolved_rate import JointConstraints
 
 CONFIGS = Path(__file__).resolve().parents[1] / "configs"
-ARMS = {"planar": planar_arm, "icub_palm": lambda: icub_left_arm("palm"), "icub_wrist": lambda: icub_left_arm("wrist"),
-        "panda_urdf": lambda: arm_for(load_config(CONFIGS / "panda_track.toml"))}
+ARMS = {
+    "planar": planar_arm,
+    "icub_palm": lambda: icub_left_arm("palm"),
+    "icub_wrist": lambda: icub_left_arm("wrist"),
+    "panda_urdf": lambda: arm_for(load_config(CONFIGS / "panda_track.toml")),
+}
 
 
 @pytest.fixture(params=list(ARMS), scope="module")
@@ -34,7 +38,7 @@ def test_arm_has_every_member(arm):
     assert np.shape(arm.link_points(arm.q_home))[1] in (2, 3)
     T = np.asarray(arm.fkine(arm.q_home))
     assert T.shape == (4, 4)
-    np.testing.assert_allclose(T[:arm.nc, 3], arm.position(arm.q_home), atol=1e-12)
+    np.testing.assert_allclose(T[: arm.nc, 3], arm.position(arm.q_home), atol=1e-12)
     assert np.shape(arm.jacob0(arm.q_home)) == (arm.nc, nq)
 
 

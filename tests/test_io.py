@@ -30,7 +30,10 @@ def rewrite(src, dst, change):
 
 
 def test_round_trip(small_trained, small_controller_file, tmp_path):
-    for path, with_opt in ((small_controller_file, True), (save_controller(tmp_path / "a" / "c.npz", small_trained), False)):
+    for path, with_opt in (
+        (small_controller_file, True),
+        (save_controller(tmp_path / "a" / "c.npz", small_trained), False),
+    ):
         d = load_controller(path)
         for k in ("W1", "b1", "W2", "b2"):
             np.testing.assert_array_equal(d.params[k], np.asarray(small_trained.params[k]))
@@ -62,18 +65,21 @@ def test_format_is_plain_npz(small_controller_file):
 def _set(key, value):
     def change(d):
         d[key] = value
+
     return change
 
 
 def _drop(key):
     def change(d):
         del d[key]
+
     return change
 
 
 def _edit(key, fn):
     def change(d):
         d[key] = fn(d[key].copy())
+
     return change
 
 
@@ -81,6 +87,7 @@ def _poke(key, value):
     def put(a):
         a.flat[3] = value
         return a
+
     return _edit(key, put)
 
 
@@ -89,6 +96,7 @@ def _meta(fn):
         meta = json.loads(str(d["meta"]))
         fn(meta)
         d["meta"] = np.array(json.dumps(meta))
+
     return change
 
 
@@ -105,8 +113,10 @@ BAD_CONTENT = {
     "meta not a string": (_set("meta", np.arange(3.0)), "corrupt metadata"),
     "meta without config": (_meta(lambda m: m.pop("config")), "corrupt metadata (KeyError"),
     "invalid config": (_meta(lambda m: m["config"]["dynamics"].update(dt=-1.0)), "task config is invalid (dynamics.dt"),
-    "config of another size": (_meta(lambda m: m["config"]["policy"].update(hidden=16)),
-                               "array 'W1' has shape (25, 32, 6), expected (25, 16, 6)"),
+    "config of another size": (
+        _meta(lambda m: m["config"]["policy"].update(hidden=16)),
+        "array 'W1' has shape (25, 32, 6), expected (25, 16, 6)",
+    ),
     "transposed W1": (_edit("W1", lambda a: np.ascontiguousarray(a.transpose(0, 2, 1))), "array 'W1' has shape"),
     "NaN weight": (_poke("W2", np.nan), "array 'W2' holds non-finite values"),
     "infinite scale": (_poke("scale", np.inf), "array 'scale' holds non-finite values"),
@@ -120,6 +130,7 @@ BAD_CONTENT = {
 
 def test_version_1_file_reads_with_the_config_bound(small_controller_file, tmp_path):
     """Version 1 had no ``u_max`` member: every component takes ``bounds.u_max`` of its config."""
+
     def as_v1(d):
         d["version"] = np.array(1)
         del d["u_max"]
@@ -151,11 +162,15 @@ def damaged_files(src, tmp_path):
         out.append((label, path, message))
 
     for cut in (0, 3, 100, len(raw) // 2, len(raw) - 1):
-        put(f"truncated_{cut}", raw[:cut], {0: "empty file", 3: "truncated controller file (3 bytes)"}.get(cut, "truncated or corrupt"))
+        put(
+            f"truncated_{cut}",
+            raw[:cut],
+            {0: "empty file", 3: "truncated controller file (3 bytes)"}.get(cut, "truncated or corrupt"),
+        )
     # a flipped byte inside the array data of W1 (after its .npy header): the member's CRC-32 catches it
     with zipfile.ZipFile(src) as z:
         info = z.getinfo("W1.npy")
-    name_len, extra_len = np.frombuffer(raw[info.header_offset + 26: info.header_offset + 30], "<u2")
+    name_len, extra_len = np.frombuffer(raw[info.header_offset + 26 : info.header_offset + 30], "<u2")
     start = info.header_offset + 30 + int(name_len) + int(extra_len) + 128 + 17  # past the 128-byte .npy header
     flipped = bytearray(raw)
     flipped[start] ^= 0x10
@@ -183,7 +198,9 @@ def test_every_flipped_byte_refused_or_harmless(small_controller_file, tmp_path,
     raw = small_controller_file.read_bytes()
     good = load_controller(small_controller_file)
     path = tmp_path / "flip.npz"
-    positions = np.concatenate([rng.choice(len(raw), 300, replace=False), np.arange(60), np.arange(len(raw) - 120, len(raw))])
+    positions = np.concatenate(
+        [rng.choice(len(raw), 300, replace=False), np.arange(60), np.arange(len(raw) - 120, len(raw))]
+    )
     refused = 0
     for pos in positions:
         data = bytearray(raw)
@@ -250,8 +267,16 @@ def test_cli_entry_point_one_line(small_controller_file, tmp_path):
     """The installed command (a fresh interpreter) prints one line and exits 2 on a truncated file."""
     bad = tmp_path / "bad.npz"
     bad.write_bytes(small_controller_file.read_bytes()[:500])
-    for args in (["track", str(bad), "-o", str(tmp_path / "o")], ["export", str(bad), "--format", "onnx", "-o", str(tmp_path / "o")]):
-        out = subprocess.run([sys.executable, "-m", "rhnc.cli", *args], capture_output=True, text=True, timeout=120,
-                             env={**os.environ, "PYTHONWARNINGS": "ignore"})
+    for args in (
+        ["track", str(bad), "-o", str(tmp_path / "o")],
+        ["export", str(bad), "--format", "onnx", "-o", str(tmp_path / "o")],
+    ):
+        out = subprocess.run(
+            [sys.executable, "-m", "rhnc.cli", *args],
+            capture_output=True,
+            text=True,
+            timeout=120,
+            env={**os.environ, "PYTHONWARNINGS": "ignore"},
+        )
         assert out.returncode == 2
         assert out.stderr.count("\n") == 1 and "truncated or corrupt" in out.stderr, out.stderr

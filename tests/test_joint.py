@@ -36,14 +36,15 @@ def test_step_moves_the_joints_as_the_plant_and_the_error_by_fkine(problem, rng)
         plant = KinematicPlant(arm, problem.dt, problem.tau, 0)
         plant.q, plant.qd = q[i].copy(), qd[i].copy()
         plant.step(u[i])
-        q1 = x1[i, :problem.nq]
+        q1 = x1[i, : problem.nq]
         if not plant.violations:  # the plant's hard stops aside, the model is the plant
             np.testing.assert_allclose(q1, plant.q, atol=1e-13)
-            np.testing.assert_allclose(x1[i, problem.nq:2 * problem.nq], plant.qd, atol=1e-13)
-        p = e[i] + np.asarray(arm.fkine(q[i]))[:arm.nc, 3]
-        np.testing.assert_allclose(x1[i, -2 * arm.nc:-arm.nc], p + problem.dt * w[i] - np.asarray(arm.fkine(q1))[:arm.nc, 3],
-                                   atol=1e-13)
-        np.testing.assert_array_equal(x1[i, -arm.nc:], w[i])
+            np.testing.assert_allclose(x1[i, problem.nq : 2 * problem.nq], plant.qd, atol=1e-13)
+        p = e[i] + np.asarray(arm.fkine(q[i]))[: arm.nc, 3]
+        np.testing.assert_allclose(
+            x1[i, -2 * arm.nc : -arm.nc], p + problem.dt * w[i] - np.asarray(arm.fkine(q1))[: arm.nc, 3], atol=1e-13
+        )
+        np.testing.assert_array_equal(x1[i, -arm.nc :], w[i])
 
 
 def test_ideal_servos_drop_the_velocity_state():
@@ -52,7 +53,7 @@ def test_ideal_servos_drop_the_velocity_state():
     assert p.n == p.nq + 2 * p.nc
     x = _states(p, 4)
     u = np.full((4, p.nq), 0.5)
-    np.testing.assert_allclose(p.step(x, u)[:, :p.nq], x[:, :p.nq] + p.dt * u, atol=1e-15)
+    np.testing.assert_allclose(p.step(x, u)[:, : p.nq], x[:, : p.nq] + p.dt * u, atol=1e-15)
 
 
 def test_residuals_give_the_cost_and_the_terms_by_hand(problem, rng):
@@ -66,17 +67,20 @@ def test_residuals_give_the_cost_and_the_terms_by_hand(problem, rng):
     np.testing.assert_allclose(np.sum(problem.rollout_residuals(xs, us) ** 2, -1), J, rtol=1e-12)
     # the same cost term by term, written out independently
     arm, cons = problem.arm, JointConstraints.of_arm(problem.arm)
-    q, e = xs[:, 1:, :problem.nq], xs[:, 1:, -2 * problem.nc:-problem.nc]
+    q, e = xs[:, 1:, : problem.nq], xs[:, 1:, -2 * problem.nc : -problem.nc]
     g = q @ cons.G.T
     delta = load_config(CONFIGS / f"{arm.name}_joint.toml").joint.limit_margin * np.linalg.norm(cons.G, axis=1)
     with np.errstate(invalid="ignore"):
         over = np.nan_to_num(np.maximum(g - (cons.hi - delta), 0) / delta) ** 2
         under = np.nan_to_num(np.maximum((cons.lo + delta) - g, 0) / delta) ** 2
-    stage = (problem.q_e * np.sum(e**2, -1) + problem.r * np.sum((us / problem.u_max) ** 2, -1)
-             + problem.q_lim * np.sum(over + under, -1))
+    stage = (
+        problem.q_e * np.sum(e**2, -1)
+        + problem.r * np.sum((us / problem.u_max) ** 2, -1)
+        + problem.q_lim * np.sum(over + under, -1)
+    )
     if arm.n_joints > arm.nc:
         stage = stage + problem.q_post * np.sum((q - arm.q_home) ** 2, -1)
-    expected = stage.sum(-1) + problem.terminal_e * np.sum(xs[:, -1, -2 * problem.nc:-problem.nc] ** 2, -1)
+    expected = stage.sum(-1) + problem.terminal_e * np.sum(xs[:, -1, -2 * problem.nc : -problem.nc] ** 2, -1)
     np.testing.assert_allclose(J, expected, rtol=1e-12)
 
 
@@ -93,7 +97,11 @@ def test_barrier_is_zero_inside_the_margin_and_grows_beyond():
 def test_cost_gradient_matches_finite_differences(problem):
     """d J / d u of a whole rollout (JAX autodiff through the kinematics) against central differences."""
     x0 = jnp.asarray(_states(problem, 1, seed=3)[0])
-    us = 0.3 * jnp.asarray(problem.u_max)[None, :] * jnp.sin(jnp.arange(problem.horizon * problem.nq).reshape(problem.horizon, -1))
+    us = (
+        0.3
+        * jnp.asarray(problem.u_max)[None, :]
+        * jnp.sin(jnp.arange(problem.horizon * problem.nq).reshape(problem.horizon, -1))
+    )
 
     def cost(us):
         def body(x, u):
@@ -109,7 +117,9 @@ def test_cost_gradient_matches_finite_differences(problem):
     for i in rng.choice(flat.size, 12, replace=False):
         d = np.zeros_like(flat)
         d[i] = eps
-        fd = (cost(jnp.asarray((flat + d).reshape(us.shape))) - cost(jnp.asarray((flat - d).reshape(us.shape)))) / (2 * eps)
+        fd = (cost(jnp.asarray((flat + d).reshape(us.shape))) - cost(jnp.asarray((flat - d).reshape(us.shape)))) / (
+            2 * eps
+        )
         assert g.ravel()[i] == pytest.approx(float(fd), rel=1e-5, abs=1e-6)
 
 
@@ -124,8 +134,9 @@ def test_samples_are_feasible_and_in_range(problem):
     reach = np.linalg.norm(problem.arm.position(q) + e, axis=1)
     assert reach.max() < 0.8
     # the same draw without near states: the near ones are the far ones shrunk by factors in [near_scale_min, 1]
-    far = build_joint_problem(with_overrides(load_config(CONFIGS / f"{problem.arm.name}_joint.toml"),
-                                             {"sampling.near_fraction": 0.0}))
+    far = build_joint_problem(
+        with_overrides(load_config(CONFIGS / f"{problem.arm.name}_joint.toml"), {"sampling.near_fraction": 0.0})
+    )
     ratio = np.linalg.norm(e, axis=1) / np.linalg.norm(far.split(_states(far, 2000))[2], axis=1)
     assert np.all((ratio >= problem.sampling.near_scale_min - 1e-12) & (ratio <= 1 + 1e-12))
     assert np.mean(ratio < 1 - 1e-12) == pytest.approx(problem.sampling.near_fraction, abs=0.04)
@@ -138,13 +149,24 @@ def test_small_training_beats_the_pseudo_inverse_law():
     from rhnc.runtime import Controller
     from rhnc.train import train
 
-    cfg = with_overrides(load_config(CONFIGS / "planar_joint.toml"),
-                         {"dynamics.horizon": 10, "policy.hidden": 16, "train.steps": 400, "train.batch": 128,
-                          "train.eval_every": 400, "train.validation": 256, "train.learning_rate": 0.01})
+    cfg = with_overrides(
+        load_config(CONFIGS / "planar_joint.toml"),
+        {
+            "dynamics.horizon": 10,
+            "policy.hidden": 16,
+            "train.steps": 400,
+            "train.batch": 128,
+            "train.eval_every": 400,
+            "train.validation": 256,
+            "train.learning_rate": 0.01,
+        },
+    )
     problem = build_joint_problem(cfg)
     ctrl = Controller.from_trained(train(cfg))
     x0 = _states(problem, 1000, seed=99)
     nn = finite_horizon_cost(problem, ctrl.policy, x0).mean()
-    baseline = min(problem.rollout_cost(*problem.rollout_law(lambda x, g=g: problem.pinv_command(x, g), x0)).mean()
-                   for g in (2.0, 5.0, 10.0, 20.0, 50.0))
+    baseline = min(
+        problem.rollout_cost(*problem.rollout_law(lambda x, g=g: problem.pinv_command(x, g), x0)).mean()
+        for g in (2.0, 5.0, 10.0, 20.0, 50.0)
+    )
     assert nn < 0.97 * baseline

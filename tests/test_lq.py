@@ -4,12 +4,11 @@ target of training (the minimum-jerk networks within 1% of its cost)."""
 import numpy as np
 import pytest
 
+from conftest import ROOT
 from rhnc.baselines.lq import lq_from_problem, riccati
 from rhnc.baselines.minjerk import minimum_jerk, minimum_jerk_cost
 from rhnc.config import load_config, with_overrides
 from rhnc.problem import build_problem, chain_matrices
-
-from conftest import ROOT
 
 MINJERK = ROOT / "configs" / "planar_minjerk.toml"
 
@@ -27,7 +26,7 @@ def least_squares_optimum(problem, x0):
     for k in range(1, T + 1):
         G = np.zeros((n, T * m))
         for j in range(k):
-            G[:, j * m:(j + 1) * m] = -powers[k - 1 - j] @ B
+            G[:, j * m : (j + 1) * m] = -powers[k - 1 - j] @ B
         sw = np.sqrt(W[k - 1])[:, None]
         rows.append(sw * G)
         rhs.append(-(sw[:, 0] * (powers[k] @ x0)))
@@ -42,8 +41,14 @@ def test_riccati_matches_direct_least_squares(which, lq_cfg, rng):
         cfg = lq_cfg
         x0 = np.concatenate([rng.uniform(-0.1, 0.1, 2), rng.uniform(-0.3, 0.3, 2)])
     else:
-        cfg = with_overrides(load_config(MINJERK), {"dynamics.horizon": 25, "dynamics.dt": 0.04, "dynamics.discretisation":
-                                                     "euler" if which.endswith("euler") else "exact"})
+        cfg = with_overrides(
+            load_config(MINJERK),
+            {
+                "dynamics.horizon": 25,
+                "dynamics.dt": 0.04,
+                "dynamics.discretisation": "euler" if which.endswith("euler") else "exact",
+            },
+        )
         x0 = np.concatenate([rng.uniform(-0.2, 0.2, 2), np.zeros(4)])
     problem = build_problem(cfg)
     lq = lq_from_problem(problem)
@@ -89,10 +94,19 @@ def test_trained_minjerk_networks_within_one_percent_of_riccati():
     from rhnc.runtime import Controller
     from rhnc.train import train
 
-    cfg = with_overrides(load_config(MINJERK), {
-        "dynamics.horizon": 20, "dynamics.dt": 0.05, "policy.hidden": 16, "train.steps": 60, "train.batch": 256,
-        "train.cg_iterations": 60, "train.validation": 256, "train.eval_every": 60,
-    })
+    cfg = with_overrides(
+        load_config(MINJERK),
+        {
+            "dynamics.horizon": 20,
+            "dynamics.dt": 0.05,
+            "policy.hidden": 16,
+            "train.steps": 60,
+            "train.batch": 256,
+            "train.cg_iterations": 60,
+            "train.validation": 256,
+            "train.eval_every": 60,
+        },
+    )
     trained = train(cfg)
     problem = build_problem(cfg)
     x0 = np.asarray(problem.sample_x0(jax.random.PRNGKey(987), 1000))

@@ -6,20 +6,19 @@ import json
 import numpy as np
 import pytest
 
+from conftest import ROOT
 from rhnc.arms import icub_left_arm, planar_arm
 from rhnc.baselines.lq import lq_from_problem
 from rhnc.baselines.minjerk import minimum_jerk, minimum_jerk_cost
 from rhnc.cli import main
 from rhnc.config import load_config, with_overrides
+from rhnc.errors import InputError
 from rhnc.io import save_controller
 from rhnc.minjerk import compare, joint_trajectory, reach
 from rhnc.problem import build_problem
 from rhnc.rollout import rollout
-from rhnc.errors import InputError
 from rhnc.runtime import Controller, load
 from rhnc.trained import Trained
-
-from conftest import ROOT
 
 MINJERK = ROOT / "configs" / "planar_minjerk.toml"
 START, GOAL = np.array([0.16, -0.04]), np.array([0.08, 0.17])
@@ -40,10 +39,21 @@ def riccati_trained(cfg):
     problem = build_problem(cfg)
     lq = lq_from_problem(problem)
     T, n, eps, U = problem.horizon, problem.n, 1e-5, cfg.bounds.u_max
-    params = {"W1": np.tile(eps * np.eye(n), (T, 1, 1)), "b1": np.zeros((T, n)),
-              "W2": -lq.K / (eps * U), "b2": np.zeros((T, problem.m))}
-    return Trained(config=cfg, params=params, scale=np.ones((T, n)), u_max=np.full(problem.m, U), steps_done=1,
-                   reference_cost=0.0, history={"step": [1], "train_cost": [0.0], "val_cost": [0.0], "time_s": [0.0]})
+    params = {
+        "W1": np.tile(eps * np.eye(n), (T, 1, 1)),
+        "b1": np.zeros((T, n)),
+        "W2": -lq.K / (eps * U),
+        "b2": np.zeros((T, problem.m)),
+    }
+    return Trained(
+        config=cfg,
+        params=params,
+        scale=np.ones((T, n)),
+        u_max=np.full(problem.m, U),
+        steps_done=1,
+        reference_cost=0.0,
+        history={"step": [1], "train_cost": [0.0], "val_cost": [0.0], "time_s": [0.0]},
+    )
 
 
 @pytest.fixture(scope="module")
@@ -128,7 +138,7 @@ def test_compare_against_independent_references(riccati_file):
     rel = res.rms_dev_closed_form_m / res.amplitude_m
     assert np.all(rel < 1e-3) and np.all(rel > 1e-6)
     np.testing.assert_allclose(res.optimum_rms_dev_closed_form_m, res.rms_dev_closed_form_m, rtol=1e-6)
-    np.testing.assert_allclose(res.closed_form_cost, 720 * res.amplitude_m ** 2, rtol=1e-12)
+    np.testing.assert_allclose(res.closed_form_cost, 720 * res.amplitude_m**2, rtol=1e-12)
     np.testing.assert_allclose(res.optimal_cost, res.closed_form_cost, rtol=2e-2)
     assert np.all(np.abs(res.peak_speed_error) < 2e-3)
 
@@ -165,8 +175,15 @@ def test_cli_minjerk_writes_trajectory_metrics_and_figure(riccati_file, tmp_path
     np.testing.assert_allclose(np.stack([col["ref_x"], col["ref_y"]], 1), ref.p, atol=1e-12)
     np.testing.assert_allclose(ee[[0, -1]], np.stack([START, GOAL]), atol=5e-4)  # terminal penalty
     metrics = json.loads((out / "metrics.json").read_text())
-    for key in ("cost", "optimal_cost", "suboptimality", "rms_dev_closed_form_m", "rms_dev_optimum_m", "amplitude_m",
-                "peak_speed_error"):
+    for key in (
+        "cost",
+        "optimal_cost",
+        "suboptimality",
+        "rms_dev_closed_form_m",
+        "rms_dev_optimum_m",
+        "amplitude_m",
+        "peak_speed_error",
+    ):
         assert np.isfinite(metrics[key])
     rms = np.sqrt(np.mean(np.sum((ee - ref.p) ** 2, axis=1)))
     np.testing.assert_allclose(metrics["rms_dev_closed_form_m"], rms, rtol=1e-6)
@@ -184,11 +201,14 @@ def test_reach_matches_cli_metrics_definition(riccati_file):
     np.testing.assert_allclose(m["peak_speed_closed_form_m_s"], 1.875 * np.linalg.norm(GOAL - START), rtol=1e-12)
 
 
-@pytest.mark.parametrize("args, message", [
-    (["--start", "0.5,0.5", "--goal", "0.08,0.17"], "outside the arm's reachable workspace"),
-    (["--start", "0.16,-0.04", "--goal", "0.16,-0.04"], "coincide"),
-    (["--start", "0.16,-0.04,0.1", "--goal", "0.08,0.17"], "must have 2 coordinates"),
-])
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["--start", "0.5,0.5", "--goal", "0.08,0.17"], "outside the arm's reachable workspace"),
+        (["--start", "0.16,-0.04", "--goal", "0.16,-0.04"], "coincide"),
+        (["--start", "0.16,-0.04,0.1", "--goal", "0.08,0.17"], "must have 2 coordinates"),
+    ],
+)
 def test_cli_minjerk_refuses_bad_points(riccati_file, tmp_path, capsys, args, message):
     assert main(["minjerk", str(riccati_file), *args, "-o", str(tmp_path / "x")]) == 2
     err = capsys.readouterr().err.strip()
@@ -196,8 +216,21 @@ def test_cli_minjerk_refuses_bad_points(riccati_file, tmp_path, capsys, args, me
 
 
 def test_cli_minjerk_refuses_a_tracking_controller(small_controller_file, tmp_path, capsys):
-    assert main(["minjerk", str(small_controller_file), "--start", "0.16,-0.04", "--goal", "0.08,0.17",
-                 "-o", str(tmp_path / "x")]) == 2
+    assert (
+        main(
+            [
+                "minjerk",
+                str(small_controller_file),
+                "--start",
+                "0.16,-0.04",
+                "--goal",
+                "0.08,0.17",
+                "-o",
+                str(tmp_path / "x"),
+            ]
+        )
+        == 2
+    )
     assert "cost.kind = 'minjerk'" in capsys.readouterr().err
 
 

@@ -49,7 +49,10 @@ def test_locked_joint_is_folded_into_the_mujoco_body(tmp_path, rng):
 
 
 def test_rpy_inverts_urdf_rotations(rng):
-    for R in [*Rotation.random(20, random_state=3).as_matrix(), Rotation.from_euler("xyz", [0.3, np.pi / 2, -0.4]).as_matrix()]:
+    for R in [
+        *Rotation.random(20, random_state=3).as_matrix(),
+        Rotation.from_euler("xyz", [0.3, np.pi / 2, -0.4]).as_matrix(),
+    ]:
         np.testing.assert_allclose(Rotation.from_euler("xyz", rpy(R)).as_matrix(), R, atol=1e-12)
 
 

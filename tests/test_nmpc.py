@@ -9,6 +9,7 @@ from conftest import require_module  # noqa: E402
 
 require_module("casadi", "mpc")
 
+from conftest import ROOT  # noqa: E402
 from rhnc.baselines.lq import lq_from_problem  # noqa: E402
 from rhnc.baselines.nmpc import NMPC, optimum  # noqa: E402
 from rhnc.baselines.pd import pd_from_problem  # noqa: E402
@@ -19,8 +20,6 @@ from rhnc.problem import build_problem  # noqa: E402
 from rhnc.rollout import finite_horizon_cost  # noqa: E402
 from rhnc.runtime import Controller  # noqa: E402
 from rhnc.simulate import ClosedLoop  # noqa: E402
-
-from conftest import ROOT  # noqa: E402
 
 SOLVERS = ("ipopt", "ipopt-shooting", "fatrop", "sqp-qrqp", "sqp-osqp")
 
@@ -44,14 +43,22 @@ def test_nmpc_matches_riccati_on_lq_instance(lq_problem, solver):
         np.testing.assert_allclose(sol.us, u_ref, atol=1e-5 * lq_problem.u_max)
 
 
-@pytest.mark.parametrize("path, overrides, dims", [
-    ("configs/icub_track.toml", {"cost.energy": "quadratic", "bounds.u_max": 50.0, "cost.q_pos": 1.0},
-     (9, 3)),  # 3-D, with the target's acceleration (constant_acceleration predictor)
-    ("configs/planar_minjerk.toml", {}, (6, 2)),  # order 3, minimum jerk: LQ with stiff terminal weights
-    ("configs/planar_track.toml", {"cost.energy": "quadratic", "bounds.u_max": 20.0, "dynamics.delay_steps": 2,
-                                   "cost.q_pos": 1.0},
-     (10, 2)),  # delay-aware: the state carries the target's acceleration and the 2 commands in flight
-])
+@pytest.mark.parametrize(
+    "path, overrides, dims",
+    [
+        (
+            "configs/icub_track.toml",
+            {"cost.energy": "quadratic", "bounds.u_max": 50.0, "cost.q_pos": 1.0},
+            (9, 3),
+        ),  # 3-D, with the target's acceleration (constant_acceleration predictor)
+        ("configs/planar_minjerk.toml", {}, (6, 2)),  # order 3, minimum jerk: LQ with stiff terminal weights
+        (
+            "configs/planar_track.toml",
+            {"cost.energy": "quadratic", "bounds.u_max": 20.0, "dynamics.delay_steps": 2, "cost.q_pos": 1.0},
+            (10, 2),
+        ),  # delay-aware: the state carries the target's acceleration and the 2 commands in flight
+    ],
+)
 def test_nmpc_matches_riccati_on_other_tasks(path, overrides, dims, rng):
     from rhnc.config import load_config
 
@@ -137,7 +144,9 @@ def test_optimum_is_never_worse_than_the_networks(small_trained):
 
     from rhnc.train import make_rollout
 
-    j_jax = jax.vmap(make_rollout(problem, "float64"), (None, None, 0))(small_trained.params, small_trained.scale, x0)[2]
+    j_jax = jax.vmap(make_rollout(problem, "float64"), (None, None, 0))(small_trained.params, small_trained.scale, x0)[
+        2
+    ]
     np.testing.assert_allclose(j_nn, np.asarray(j_jax), rtol=1e-6)
 
 
@@ -145,7 +154,7 @@ def test_pd_floor_is_first_riccati_gain_when_unsaturated(planar_cfg):
     problem = build_problem(planar_cfg)
     pd = pd_from_problem(problem)
     K0 = lq_from_problem(problem).K[0]
-    x = np.array([0.001, -0.002, 0.005, 0.003, 0.02, -0.01])[:problem.n]
+    x = np.array([0.001, -0.002, 0.005, 0.003, 0.02, -0.01])[: problem.n]
     np.testing.assert_allclose(pd.control(x), -K0 @ x, rtol=1e-12)
     assert np.all(np.abs(pd.control(100 * x)) <= problem.u_max)
 
@@ -159,9 +168,19 @@ def test_closed_loop_cost_of_a_still_arm(planar_cfg):
     p = arm.position(q)
     target = np.tile(p + np.array([0.03, -0.04]), (K + 1, 1))
     z = np.zeros((K + 1, 2))
-    run = ClosedLoop(t=0.02 * np.arange(K + 1), target=target, target_measured=target, target_estimate=target,
-                     ee=np.tile(p, (K + 1, 1)), q=np.tile(q, (K + 1, 1)), qd=z, u=z, step_time_s=np.zeros(K + 1),
-                     joint_limit_violations=0, dt=0.02)
+    run = ClosedLoop(
+        t=0.02 * np.arange(K + 1),
+        target=target,
+        target_measured=target,
+        target_estimate=target,
+        ee=np.tile(p, (K + 1, 1)),
+        q=np.tile(q, (K + 1, 1)),
+        qd=z,
+        u=z,
+        step_time_s=np.zeros(K + 1),
+        joint_limit_violations=0,
+        dt=0.02,
+    )
     assert closed_loop_cost(run, problem, arm) == pytest.approx(K * planar_cfg.cost.q_pos * 0.05**2, rel=1e-12)
 
 
@@ -175,8 +194,26 @@ def test_bench_quick_cli_tiny_budget(tmp_path, capsys):
     from rhnc.cli import main
 
     out = tmp_path / "bench"
-    argv = ["bench", "--quick", "-o", str(out), "--steps", "30", "--samples", "12", "--duration", "0.4",
-            "--seeds", "1", "--motions", "lissajous", "--solvers", "sqp-qrqp,ipopt", "--survey-duration", "0.2"]
+    argv = [
+        "bench",
+        "--quick",
+        "-o",
+        str(out),
+        "--steps",
+        "30",
+        "--samples",
+        "12",
+        "--duration",
+        "0.4",
+        "--seeds",
+        "1",
+        "--motions",
+        "lissajous",
+        "--solvers",
+        "sqp-qrqp,ipopt",
+        "--survey-duration",
+        "0.2",
+    ]
     assert main(argv) == 0
     data = json.loads((out / "bench.json").read_text())
     r = data["tasks"]["planar_track"]

@@ -66,7 +66,7 @@ def test_casadi_kinematics_is_fkine(name, rng):
     q = ca.SX.sym("q", arm.n_joints)
     f = ca.Function("f", [q], [casadi_position(problem, q)])
     for qv in rng.uniform(arm.q_min, arm.q_max, (20, arm.n_joints)):
-        np.testing.assert_allclose(f(qv).full().ravel(), arm.fkine(qv)[:arm.nc, 3], atol=1e-13)
+        np.testing.assert_allclose(f(qv).full().ravel(), arm.fkine(qv)[: arm.nc, 3], atol=1e-13)
 
 
 def test_optimum_is_stationary_and_never_worse_than_its_starts(planar_short):

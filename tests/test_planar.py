@@ -43,8 +43,10 @@ def test_projection_is_the_nearest_reachable_point(rng):
     """Against a dense sampling of the joint box: no sampled point is nearer than the projection."""
     arm = planar_arm()
     g = np.linspace(0, 1, 400)
-    qq = np.stack(np.meshgrid(arm.q_min[0] + g * (arm.q_max[0] - arm.q_min[0]),
-                              arm.q_min[1] + g * (arm.q_max[1] - arm.q_min[1])), -1).reshape(-1, 2)
+    qq = np.stack(
+        np.meshgrid(arm.q_min[0] + g * (arm.q_max[0] - arm.q_min[0]), arm.q_min[1] + g * (arm.q_max[1] - arm.q_min[1])),
+        -1,
+    ).reshape(-1, 2)
     cloud = np.stack([arm.position(q) for q in qq[::7]])
     for p in rng.uniform(-0.35, 0.35, size=(60, 2)):
         proj = arm.project_reachable(p)

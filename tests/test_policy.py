@@ -10,8 +10,13 @@ from rhnc.policy import init_params, input_scale, mlp
 def test_bound_holds_for_any_input(rng):
     p = {k: np.array(v) for k, v in init_params(jax.random.PRNGKey(0), 3, 4, 2, 16, "float64").items()}
     p["W2"] *= 100.0  # push the output layer into saturation
-    x = np.concatenate([rng.normal(size=(200, 4)) * 10.0 ** rng.integers(-3, 300, size=(200, 1)),
-                        np.full((1, 4), 1e308), np.full((1, 4), -1e308)])
+    x = np.concatenate(
+        [
+            rng.normal(size=(200, 4)) * 10.0 ** rng.integers(-3, 300, size=(200, 1)),
+            np.full((1, 4), 1e308),
+            np.full((1, 4), -1e308),
+        ]
+    )
     u = mlp(p["W1"][0], p["b1"][0], p["W2"][0], p["b2"][0], np.ones(4), x, 2.5)
     assert np.all(np.isfinite(u)) and np.all(np.abs(u) <= 2.5)
 

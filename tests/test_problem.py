@@ -19,7 +19,7 @@ def test_exact_discretisation_is_the_matrix_exponential(order):
     # expm of the augmented matrix gives A and the zero-order-hold integral B at once
     M = expm(np.block([[Ac, Bc], [np.zeros((nc, order * nc + nc))]]) * dt)
     np.testing.assert_allclose(A, M[: order * nc, : order * nc], atol=1e-14)
-    np.testing.assert_allclose(B, M[: order * nc, order * nc:], atol=1e-14)
+    np.testing.assert_allclose(B, M[: order * nc, order * nc :], atol=1e-14)
 
 
 def test_euler_discretisation():
@@ -45,8 +45,11 @@ def test_samples_lie_in_the_reachable_workspace(planar_cfg):
     x = np.asarray(p.sample_x0(jax.random.PRNGKey(0), 4000))[:, :4]  # (e_p, e_v; the target's acceleration)
     # Differences of two reachable points: bounded by the workspace diameter, and not a box (corners empty).
     assert np.max(np.linalg.norm(x[:, :2], axis=1)) <= 2 * (arm.l1 + arm.l2) + 1e-9
-    far = np.asarray(build_problem(with_overrides(planar_cfg, {"sampling.near_fraction": 0.0})).sample_x0(
-        jax.random.PRNGKey(4), 20000))[:, :2]
+    far = np.asarray(
+        build_problem(with_overrides(planar_cfg, {"sampling.near_fraction": 0.0})).sample_x0(
+            jax.random.PRNGKey(4), 20000
+        )
+    )[:, :2]
     u = (far - far.min(0)) / (far.max(0) - far.min(0))  # position errors in their bounding box
     corners = ((u[:, 0] < 0.15) | (u[:, 0] > 0.85)) & ((u[:, 1] < 0.15) | (u[:, 1] > 0.85))
     assert corners.mean() < 0.01  # a uniform box would put 9% there
@@ -67,8 +70,9 @@ def test_hold_predictor_samples_a_target_at_rest(planar_cfg):
 def test_rollout_cost_is_eq2(planar_cfg, rng):
     p = build_problem(planar_cfg)
     xs, us = rng.normal(size=(p.horizon + 1, p.n)), rng.normal(size=(p.horizon, p.m))
-    direct = sum(p.control_cost(us[t]) + np.sum((p.q if t < p.horizon - 1 else p.qf) * xs[t + 1] ** 2)
-                 for t in range(p.horizon))
+    direct = sum(
+        p.control_cost(us[t]) + np.sum((p.q if t < p.horizon - 1 else p.qf) * xs[t + 1] ** 2) for t in range(p.horizon)
+    )
     assert p.rollout_cost(xs, us) == pytest.approx(direct, rel=1e-12)
 
 
@@ -91,8 +95,9 @@ def test_constant_acceleration_error_dynamics_match_a_direct_simulation(planar_c
         u = us[k - delay] if k >= delay else np.zeros(2)
         pe, ve = pe + dt * ve + 0.5 * dt**2 * u, ve + dt * u
         t = dt * (k + 1)
-        np.testing.assert_allclose(x[:6], np.concatenate([pg + vg * t + 0.5 * a * t**2 - pe, vg + a * t - ve, a]),
-                                   atol=1e-12)
+        np.testing.assert_allclose(
+            x[:6], np.concatenate([pg + vg * t + 0.5 * a * t**2 - pe, vg + a * t - ve, a]), atol=1e-12
+        )
 
 
 def test_constant_acceleration_samples_the_target_acceleration(planar_cfg):

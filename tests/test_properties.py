@@ -34,8 +34,11 @@ def test_runtime_command_is_finite_and_bounded_for_any_state(controller, x):
 
 
 @SETTINGS
-@given(q=arrays(np.float64, 2, elements=st.floats(0, 1)), qd=arrays(np.float64, 2, elements=st.floats(-3, 3)),
-       xdot=arrays(np.float64, 2, elements=ANY_FLOAT))
+@given(
+    q=arrays(np.float64, 2, elements=st.floats(0, 1)),
+    qd=arrays(np.float64, 2, elements=st.floats(-3, 3)),
+    xdot=arrays(np.float64, 2, elements=ANY_FLOAT),
+)
 def test_resolved_rate_is_finite_and_within_its_bounds(q, qd, xdot):
     arm = planar_arm()
     q = arm.q_min + q * (arm.q_max - arm.q_min)
@@ -49,8 +52,10 @@ def test_resolved_rate_is_finite_and_within_its_bounds(q, qd, xdot):
 
 
 @SETTINGS
-@given(bad=st.lists(st.one_of(st.none(), arrays(np.float64, 2, elements=ANY_FLOAT)), min_size=0, max_size=60),
-       kind=st.sampled_from(["kalman", "alpha_beta"]))
+@given(
+    bad=st.lists(st.one_of(st.none(), arrays(np.float64, 2, elements=ANY_FLOAT)), min_size=0, max_size=60),
+    kind=st.sampled_from(["kalman", "alpha_beta"]),
+)
 def test_estimator_recovers_after_bad_measurements(bad, kind):
     f = KalmanFilter(0.02, 3.0, 0.002) if kind == "kalman" else AlphaBetaFilter(0.02, 0.5, 0.1)
     f.update(np.array([0.1, 0.1]))

@@ -5,8 +5,14 @@ import pytest
 from scipy.optimize import minimize_scalar
 
 from rhnc.arms import icub_left_arm, planar_arm
-from rhnc.resolved_rate import (JointConstraints, constraint_velocity_bounds, dls_pinv, joint_velocity_bounds,
-                                resolved_rate, secondary_velocity)
+from rhnc.resolved_rate import (
+    JointConstraints,
+    constraint_velocity_bounds,
+    dls_pinv,
+    joint_velocity_bounds,
+    resolved_rate,
+    secondary_velocity,
+)
 from rhnc.simulate import KinematicPlant
 
 DAMPING = 0.02
@@ -26,8 +32,12 @@ def test_dls_bounded_at_exact_singularities(rng):
         return wrist.jacob0(np.array([-0.3, 0.5, 0.2, elbow, 0.0, 0.0, 0.0]))
 
     # The elbow angle (near 0, the link offsets shift it) where the wrist loses its radial motion.
-    elbow = minimize_scalar(lambda e: np.linalg.svd(wrist_at(e), compute_uv=False)[-1], bounds=(-0.3, 0.3),
-                            method="bounded", options={"xatol": 1e-13}).x
+    elbow = minimize_scalar(
+        lambda e: np.linalg.svd(wrist_at(e), compute_uv=False)[-1],
+        bounds=(-0.3, 0.3),
+        method="bounded",
+        options={"xatol": 1e-13},
+    ).x
     Js = [arm.jacob0(np.array([0.4, 0.0])), arm.jacob0(np.array([0.4, np.pi])), wrist_at(elbow)]
     for _ in range(20):  # and random rank-deficient ones, with singular values near the damping threshold
         U, _, Vt = np.linalg.svd(rng.normal(size=(3, 7)))
@@ -37,8 +47,9 @@ def test_dls_bounded_at_exact_singularities(rng):
     for J in Js:
         # Closed form: with lambda^2 = d^2 - s^2/4 below eps = 2d, s/(s^2+lambda^2) peaks at 1/(sqrt(3) d).
         assert np.linalg.norm(dls_pinv(J, DAMPING), 2) <= 1.0 / (np.sqrt(3.0) * DAMPING) + 1e-9
-        qd = resolved_rate(J, rng.normal(size=J.shape[0]), np.full(J.shape[1], -np.inf), np.full(J.shape[1], np.inf),
-                           damping=DAMPING)
+        qd = resolved_rate(
+            J, rng.normal(size=J.shape[0]), np.full(J.shape[1], -np.inf), np.full(J.shape[1], np.inf), damping=DAMPING
+        )
         assert np.all(np.isfinite(qd))
     # Along the lost direction of an exact singularity the command gives no joint motion at all.
     J = Js[0]
@@ -78,8 +89,9 @@ def test_planar_without_active_bounds_is_plain_dls(rng):
     q = arm.q_home
     lo, hi = joint_velocity_bounds(q, np.zeros(2), np.zeros(2), arm.q_min, arm.q_max, 0.02, 0.02, 0.0, 3.0)
     xdot = np.array([0.05, -0.02])
-    np.testing.assert_allclose(resolved_rate(arm.jacob0(q), xdot, lo, hi), np.linalg.solve(arm.jacob0(q), xdot),
-                               atol=1e-12)
+    np.testing.assert_allclose(
+        resolved_rate(arm.jacob0(q), xdot, lo, hi), np.linalg.solve(arm.jacob0(q), xdot), atol=1e-12
+    )
 
 
 def test_held_joint_is_compensated_by_the_others():
@@ -121,8 +133,9 @@ def test_limits_and_cable_constraints_hold_over_long_random_runs(tau, delay, rng
             xdot = rng.normal(scale=0.4, size=3)
         q, qd = plant.q, plant.qd
         lo, hi = constraint_velocity_bounds(q, qd, plant.in_flight(), cons, dt, tau, margin)
-        cmd = resolved_rate(arm.jacob0(q), xdot, lo, hi, G=cons.G, speed_max=speed,
-                            qd_null=secondary_velocity(q, cons, arm.q_home))
+        cmd = resolved_rate(
+            arm.jacob0(q), xdot, lo, hi, G=cons.G, speed_max=speed, qd_null=secondary_velocity(q, cons, arm.q_home)
+        )
         plant.step(cmd)
         worst = max(worst, cons.violation(plant.q).max())
         top = max(top, np.max(np.abs(cmd)))

@@ -26,8 +26,12 @@ def test_linear_closed_loop_matches_matrix_powers(rng):
 def test_scan_twin_equals_the_numpy_rollout(planar_cfg, rng):
     problem = build_problem(planar_cfg)
     T, n, m, nu = problem.horizon, problem.n, problem.m, 6
-    params = {"W1": rng.normal(size=(T, nu, n)), "b1": rng.normal(size=(T, nu)),
-              "W2": rng.normal(size=(T, m, nu)), "b2": rng.normal(size=(T, m))}
+    params = {
+        "W1": rng.normal(size=(T, nu, n)),
+        "b1": rng.normal(size=(T, nu)),
+        "W2": rng.normal(size=(T, m, nu)),
+        "b2": rng.normal(size=(T, m)),
+    }
     scale = rng.uniform(0.5, 2.0, (T, n))
     x0 = rng.normal(size=(7, n)) * 0.1
     U = problem.u_max
@@ -37,9 +41,11 @@ def test_scan_twin_equals_the_numpy_rollout(planar_cfg, rng):
 
     xs, us = rollout(problem.step, stage, x0, T)
     jp = jax.tree_util.tree_map(jnp.asarray, (params, scale))
+
     def one(x):  # one state at a time, vmapped, as training runs it
-        return scan_rollout(problem.step, lambda p, x: mlp(p[0]["W1"], p[0]["b1"], p[0]["W2"], p[0]["b2"], p[1], x, U),
-                            jp, x)
+        return scan_rollout(
+            problem.step, lambda p, x: mlp(p[0]["W1"], p[0]["b1"], p[0]["W2"], p[0]["b2"], p[1], x, U), jp, x
+        )
 
     xj, uj = jax.vmap(one)(jnp.asarray(x0))
     np.testing.assert_allclose(np.asarray(xj), xs, rtol=1e-12, atol=1e-14)

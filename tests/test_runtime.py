@@ -27,8 +27,10 @@ def reference(ctrl, x, stage):
         return [0.0] * ctrl.m
     W1, b1, W2, b2 = (ctrl.params[k][stage].tolist() for k in ("W1", "b1", "W2", "b2"))
     s = ctrl.scale[stage].tolist()
-    z = [min(max(si * xi if abs(xi) < 1e300 else math.copysign(math.inf, si * xi), -INPUT_CLIP), INPUT_CLIP)
-         for si, xi in zip(s, x)]
+    z = [
+        min(max(si * xi if abs(xi) < 1e300 else math.copysign(math.inf, si * xi), -INPUT_CLIP), INPUT_CLIP)
+        for si, xi in zip(s, x)
+    ]
     h = [math.tanh(math.fsum(w * zj for w, zj in zip(row, z)) + b) for row, b in zip(W1, b1)]
     return [U * math.tanh(math.fsum(w * hj for w, hj in zip(row, h)) + b) for row, b, U in zip(W2, b2, ctrl.u_max)]
 
@@ -49,8 +51,12 @@ def test_one_bound_per_component(small_trained, rng):
     u = ctrl.control(X)
     assert np.all(np.abs(u) <= ctrl.u_max) and np.abs(u[:, 0]).max() > 0.25 and np.abs(u[:, 1]).max() > 5.0
     np.testing.assert_allclose(u, [reference(ctrl, x, 0) for x in X.tolist()], rtol=1e-12, atol=1e-13)
-    np.testing.assert_allclose(u / ctrl.u_max, runtime.Controller.from_trained(small_trained).control(X)
-                               / small_trained.u_max, rtol=1e-12, atol=1e-13)
+    np.testing.assert_allclose(
+        u / ctrl.u_max,
+        runtime.Controller.from_trained(small_trained).control(X) / small_trained.u_max,
+        rtol=1e-12,
+        atol=1e-13,
+    )
 
 
 @pytest.mark.parametrize("stage", [0, 7, -1])

@@ -69,12 +69,30 @@ def test_serves_the_page_its_scripts_and_the_controller(server, controller_file,
     assert arm["kind"] == "planar" and arm["l1"] == 0.152 and arm["constraints"]["G"] == [[1.0, 0.0], [0.0, 1.0]]
 
 
-@pytest.mark.parametrize("path", [
-    "/nope", "/controllers/", "/controllers", "/web/", "/web/app.js", "/../README.md", "/..%2fpyproject.toml",
-    "/%2e%2e/%2e%2e/etc/passwd", "/controllers/../serve.py", "//etc/passwd", "/app.js/..", "/./app.js",
-    "/controllers/planar.npz", "/controllers/planar.json/", "/serve.py", "/rhnc/serve.py", "../../etc/passwd",
-    "/index.html%00", "/APP.JS",
-])
+@pytest.mark.parametrize(
+    "path",
+    [
+        "/nope",
+        "/controllers/",
+        "/controllers",
+        "/web/",
+        "/web/app.js",
+        "/../README.md",
+        "/..%2fpyproject.toml",
+        "/%2e%2e/%2e%2e/etc/passwd",
+        "/controllers/../serve.py",
+        "//etc/passwd",
+        "/app.js/..",
+        "/./app.js",
+        "/controllers/planar.npz",
+        "/controllers/planar.json/",
+        "/serve.py",
+        "/rhnc/serve.py",
+        "../../etc/passwd",
+        "/index.html%00",
+        "/APP.JS",
+    ],
+)
 def test_everything_else_is_404(server, path):
     status, _, body = _get(server, path)
     assert status == 404 and body == b"not found\n"
@@ -102,17 +120,23 @@ def test_names_are_made_unique_and_minimum_jerk_is_refused(controller_file, tmp_
     assert [n for n, _ in load_served([str(controller_file)] * 3)] == ["planar", "planar-2", "planar-3"]
     cfg = load_config(ROOT / "configs/planar_minjerk.toml")  # untrained (ones): only its task matters here
     arrays = {k: np.ones(shape) for k, shape in expected_shapes(cfg).items()}
-    mj = save_controller(tmp_path / "mj.npz", Trained(config=cfg, params=arrays, scale=arrays.pop("scale"),
-                                                       u_max=arrays.pop("u_max", np.ones(cfg.nc))))
+    mj = save_controller(
+        tmp_path / "mj.npz",
+        Trained(config=cfg, params=arrays, scale=arrays.pop("scale"), u_max=arrays.pop("u_max", np.ones(cfg.nc))),
+    )
     with pytest.raises(InputError, match="minimum-jerk"):
         load_served([str(mj)])
 
 
 def test_rhnc_serve_prints_the_url_and_serves(controller_file):
     env_path = str(ROOT / "src")
-    proc = subprocess.Popen([sys.executable, "-m", "rhnc.cli", "serve", str(controller_file), "--port", "0"],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            env={**os.environ, "PYTHONPATH": env_path})
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "rhnc.cli", "serve", str(controller_file), "--port", "0"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env={**os.environ, "PYTHONPATH": env_path},
+    )
     try:
         line = proc.stdout.readline()
         assert line.startswith("serving planar at http://127.0.0.1:"), line + proc.stderr.read()

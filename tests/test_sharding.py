@@ -16,8 +16,14 @@ from rhnc.errors import ConfigError
 from rhnc.train import train
 
 ROOT = Path(__file__).resolve().parents[1]
-TINY = {"train.steps": 40, "train.batch": 64, "train.validation": 128, "train.eval_every": 20,
-        "dynamics.horizon": 8, "policy.hidden": 8}
+TINY = {
+    "train.steps": 40,
+    "train.batch": 64,
+    "train.validation": 128,
+    "train.eval_every": 20,
+    "dynamics.horizon": 8,
+    "policy.hidden": 8,
+}
 
 # The XLA flag must be set before JAX starts, so the two-device trainings run in a fresh process.
 TWO_DEVICES = """
@@ -44,10 +50,25 @@ print(json.dumps({"devices": jax.device_count(), "odd": odd, "gauss_newton": gn,
 
 
 def test_two_devices_match_one():
-    env = {**os.environ, "XLA_FLAGS": "--xla_force_host_platform_device_count=2",
-           "PYTHONPATH": os.pathsep.join([str(ROOT / "src"), os.environ.get("PYTHONPATH", "")])}
-    proc = subprocess.run([sys.executable, "-c", TWO_DEVICES, str(ROOT / "configs" / "planar_track.toml"),
-                           json.dumps(TINY), str(ROOT / "configs" / "planar_minjerk.toml")], env=env, capture_output=True, text=True, timeout=600)
+    env = {
+        **os.environ,
+        "XLA_FLAGS": "--xla_force_host_platform_device_count=2",
+        "PYTHONPATH": os.pathsep.join([str(ROOT / "src"), os.environ.get("PYTHONPATH", "")]),
+    }
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-c",
+            TWO_DEVICES,
+            str(ROOT / "configs" / "planar_track.toml"),
+            json.dumps(TINY),
+            str(ROOT / "configs" / "planar_minjerk.toml"),
+        ],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
     assert proc.returncode == 0, proc.stderr
     out = json.loads(proc.stdout.strip().splitlines()[-1])
     assert out["devices"] == 2

@@ -24,7 +24,9 @@ class LinearLaw:
 
 
 def _ideal(cfg, **extra):
-    return with_overrides(cfg, {"plant.servo_tau": 0.0, "plant.delay_steps": 0, "track.measurement_noise": 0.0, **extra})
+    return with_overrides(
+        cfg, {"plant.servo_tau": 0.0, "plant.delay_steps": 0, "track.measurement_noise": 0.0, **extra}
+    )
 
 
 @pytest.mark.parametrize("discretisation", ["exact", "euler"])
@@ -70,11 +72,16 @@ def test_unreachable_target_is_followed_to_the_nearest_reachable_point(planar_cf
     assert run.joint_limit_violations == 0
 
 
-@pytest.mark.parametrize("tau, delay, faults", [
-    (0.0, 0, {}), (0.03, 0, {}), (0.03, 3, {}),
-    (0.02, 0, {"faults.extra_delay_steps": 5}),  # unmodelled delay: the guard covers it
-    (0.02, 1, {"faults.extra_delay_steps": 3, "faults.servo_tau_scale": 3.0}),
-])
+@pytest.mark.parametrize(
+    "tau, delay, faults",
+    [
+        (0.0, 0, {}),
+        (0.03, 0, {}),
+        (0.03, 3, {}),
+        (0.02, 0, {"faults.extra_delay_steps": 5}),  # unmodelled delay: the guard covers it
+        (0.02, 1, {"faults.extra_delay_steps": 3, "faults.servo_tau_scale": 3.0}),
+    ],
+)
 def test_joint_limits_are_never_exceeded(planar_cfg, small_controller_file, tau, delay, faults):
     """Targets swept across and beyond the workspace edges, with lag, delay and faults: the joints never hit a stop."""
     from rhnc.runtime import load
@@ -92,7 +99,9 @@ def test_metrics_are_those_of_the_recorded_trajectory(planar_cfg, small_controll
     from rhnc.runtime import load
 
     arm = planar_arm()
-    target = generate_motion("lissajous", 3.0, planar_cfg.dynamics.dt, 1, arm.workspace_center, arm.workspace_radius, 0.1)
+    target = generate_motion(
+        "lissajous", 3.0, planar_cfg.dynamics.dt, 1, arm.workspace_center, arm.workspace_radius, 0.1
+    )
     run = simulate(load(small_controller_file), arm, planar_cfg, target)
     err = np.linalg.norm(run.target - run.ee, axis=1)
     m = run.metrics
@@ -116,15 +125,21 @@ def test_delay_augmentation_is_the_delayed_system(cv_cfg, rng):
         xa = p.step(xa, us[k])
         x = p0.step(x, us[k - d] if k >= d else np.zeros(2))
         np.testing.assert_allclose(xa[:4], x, atol=1e-12)
-        np.testing.assert_allclose(xa[4:], us[max(0, k - d + 1):k + 1].ravel() if k >= d - 1 else
-                                   np.concatenate([np.zeros(2 * (d - 1 - k)), us[:k + 1].ravel()]), atol=1e-12)
+        np.testing.assert_allclose(
+            xa[4:],
+            us[max(0, k - d + 1) : k + 1].ravel()
+            if k >= d - 1
+            else np.concatenate([np.zeros(2 * (d - 1 - k)), us[: k + 1].ravel()]),
+            atol=1e-12,
+        )
 
 
 @pytest.mark.parametrize("delay", [1, 3])
 def test_delay_aware_loop_reproduces_the_augmented_model(cv_cfg, delay):
     """Plant delayed by d steps, controller state carrying its d commands in flight: the arm follows the model."""
-    cfg = _ideal(cv_cfg, **{"bounds.u_max": 50.0, "dynamics.delay_steps": delay, "plant.delay_steps": delay,
-                            "cost.q_pos": 1.0})  # a gentle move, as above
+    cfg = _ideal(
+        cv_cfg, **{"bounds.u_max": 50.0, "dynamics.delay_steps": delay, "plant.delay_steps": delay, "cost.q_pos": 1.0}
+    )  # a gentle move, as above
     p, arm = build_problem(cfg), planar_arm()
     law = LinearLaw(lq_from_problem(p).K[0], cfg.bounds.u_max)
     goal = arm.position(arm.q_home) + np.array([0.03, 0.02])

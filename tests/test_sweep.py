@@ -40,8 +40,13 @@ def _toml(value) -> str:
     return json.dumps(value)  # numbers, strings, booleans and lists of them read the same in TOML
 
 
-def write_sweep(path: Path, grid: dict, points: list[dict] = (), set_: dict | None = None,
-                evaluate: str = 'motions = ["lissajous"]\nduration = 1.0') -> Path:
+def write_sweep(
+    path: Path,
+    grid: dict,
+    points: list[dict] = (),
+    set_: dict | None = None,
+    evaluate: str = 'motions = ["lissajous"]\nduration = 1.0',
+) -> Path:
     """A sweep file over the planar task with tiny budgets."""
     lines = ["[sweep]", f"base = {_toml(str(BASE))}", "[set]"]
     lines += [f'"{k}" = {_toml(v)}' for k, v in {**TINY, **(set_ or {})}.items()]
@@ -55,9 +60,13 @@ def write_sweep(path: Path, grid: dict, points: list[dict] = (), set_: dict | No
 
 # ---- without Ray ----
 
+
 def test_grid_and_points_expand(tmp_path):
-    path = write_sweep(tmp_path / "s.toml", {"dynamics.horizon": [5, 8], "train.seed": [0, 1, 2]},
-                       points=[{"cost.r": 0.05}, {"policy.hidden": 0}, {"policy.hidden": [8, 4]}])
+    path = write_sweep(
+        tmp_path / "s.toml",
+        {"dynamics.horizon": [5, 8], "train.seed": [0, 1, 2]},
+        points=[{"cost.r": 0.05}, {"policy.hidden": 0}, {"policy.hidden": [8, 4]}],
+    )
     sweep = load_sweep(path)
     assert len(sweep.points) == 9
     assert sweep.points[8].config.policy.layers == (8, 4)  # a list value: two hidden layers
@@ -77,15 +86,18 @@ def test_repeated_point_refused(tmp_path):
         load_sweep(path)
 
 
-@pytest.mark.parametrize("grid, evaluate, extra, named", [
-    ({"policy.hiden": [8]}, "", "", "grid.policy.hiden"),
-    ({"policy.hidden": 8}, "", "", "grid.policy.hidden: must be a non-empty list"),
-    ({"policy.hidden": [8]}, 'motions = ["circle"]', "", "evaluate.motions"),
-    ({"policy.hidden": [8]}, 'targets = ["missing.csv"]', "", "evaluate.targets"),
-    ({"policy.hidden": [8]}, "", "[resources]\ncpus = 0", "resources.cpus"),
-    ({"policy.hidden": [8]}, "", "[extra]\na = 1", "[extra]: unknown table"),
-    ({"policy.hidden": [8]}, "", '[[points]]\nbase = "nowhere.toml"', "points[0].base"),
-])
+@pytest.mark.parametrize(
+    "grid, evaluate, extra, named",
+    [
+        ({"policy.hiden": [8]}, "", "", "grid.policy.hiden"),
+        ({"policy.hidden": 8}, "", "", "grid.policy.hidden: must be a non-empty list"),
+        ({"policy.hidden": [8]}, 'motions = ["circle"]', "", "evaluate.motions"),
+        ({"policy.hidden": [8]}, 'targets = ["missing.csv"]', "", "evaluate.targets"),
+        ({"policy.hidden": [8]}, "", "[resources]\ncpus = 0", "resources.cpus"),
+        ({"policy.hidden": [8]}, "", "[extra]\na = 1", "[extra]: unknown table"),
+        ({"policy.hidden": [8]}, "", '[[points]]\nbase = "nowhere.toml"', "points[0].base"),
+    ],
+)
 def test_invalid_sweep_file_refused_before_anything_starts(tmp_path, capsys, grid, evaluate, extra, named):
     path = write_sweep(tmp_path / "s.toml", grid, evaluate=evaluate)
     path.write_text(path.read_text() + extra + "\n")
@@ -105,6 +117,7 @@ def test_pareto_front():
 
 
 # ---- on a Ray cluster ----
+
 
 @dataclass(frozen=True)
 class Cluster:
@@ -142,17 +155,42 @@ def cluster():
     if not ray_bin.exists():
         pytest.fail(f"{ray_bin} is missing: pip install 'rhnc[sweep]'")
     tmp = Path(tempfile.mkdtemp(prefix="rhnc-ray-"))  # short: Ray's unix sockets live under it
-    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(SRC), os.environ.get("PYTHONPATH", "")]),
-           "RAY_AUTH_TOKEN": secrets.token_hex(32),          # a token of this cluster's own
-           "RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER": "0",         # one node: bind and advertise the loopback address
-           "RAY_GRACEFUL_SHUTDOWN_DRAIN_TIMEOUT_S": "0"}
+    env = {
+        **os.environ,
+        "PYTHONPATH": os.pathsep.join([str(SRC), os.environ.get("PYTHONPATH", "")]),
+        "RAY_AUTH_TOKEN": secrets.token_hex(32),  # a token of this cluster's own
+        "RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER": "0",  # one node: bind and advertise the loopback address
+        "RAY_GRACEFUL_SHUTDOWN_DRAIN_TIMEOUT_S": "0",
+    }
     port = _free_port()
     log = tmp / "ray_start.log"
     proc = subprocess.Popen(
-        [str(ray_bin), "start", "--head", "--block", "--node-ip-address", "127.0.0.1", "--port", str(port),
-         "--num-cpus", "2", "--temp-dir", str(tmp), "--disable-usage-stats", "--include-dashboard", "false",
-         "--dashboard-port", str(_free_port()), "--dashboard-agent-listen-port", str(_free_port())],
-        env=env, start_new_session=True, stdout=open(log, "w"), stderr=subprocess.STDOUT)
+        [
+            str(ray_bin),
+            "start",
+            "--head",
+            "--block",
+            "--node-ip-address",
+            "127.0.0.1",
+            "--port",
+            str(port),
+            "--num-cpus",
+            "2",
+            "--temp-dir",
+            str(tmp),
+            "--disable-usage-stats",
+            "--include-dashboard",
+            "false",
+            "--dashboard-port",
+            str(_free_port()),
+            "--dashboard-agent-listen-port",
+            str(_free_port()),
+        ],
+        env=env,
+        start_new_session=True,
+        stdout=open(log, "w"),
+        stderr=subprocess.STDOUT,
+    )
     try:
         deadline = time.monotonic() + 180
         while "Ray runtime started" not in log.read_text():
@@ -205,7 +243,11 @@ def test_tiny_sweep_matches_single_trainings(cluster, tmp_path):
     assert "4 points ok, 0 failed" in r.stdout and "4/4" in r.stderr and "best rms_error_m" in r.stderr
     rows = read_rows(out)
     assert [(row["dynamics.horizon"], row["train.seed"], row["status"]) for row in rows] == [
-        ("5", "0", "ok"), ("5", "1", "ok"), ("8", "0", "ok"), ("8", "1", "ok")]
+        ("5", "0", "ok"),
+        ("5", "1", "ok"),
+        ("8", "0", "ok"),
+        ("8", "1", "ok"),
+    ]
     for name in ("sweep.json", "sweep_fields.png", "sweep_tradeoff.png"):
         assert (out / name).stat().st_size > 0
     record = json.loads((out / "sweep.json").read_text())
@@ -213,16 +255,39 @@ def test_tiny_sweep_matches_single_trainings(cluster, tmp_path):
 
     # Point 2 again, apart from Ray: its training in a fresh process, its tracking by `rhnc track`.
     row = rows[2]
-    single = subprocess.run([sys.executable, "-c", SINGLE, json.dumps({**TINY, "dynamics.horizon": 8, "train.seed": 0}),
-                             str(BASE)], env=cluster.env, capture_output=True, text=True, timeout=300)
+    single = subprocess.run(
+        [sys.executable, "-c", SINGLE, json.dumps({**TINY, "dynamics.horizon": 8, "train.seed": 0}), str(BASE)],
+        env=cluster.env,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert single.returncode == 0, single.stderr
     single = json.loads(single.stdout.strip().splitlines()[-1])
     assert float(row["val_cost"]) == pytest.approx(single["val_cost"], rel=1e-5)
     assert float(row["reference_cost"]) == pytest.approx(single["reference_cost"], rel=1e-12)
     assert float(row["val_gap"]) == pytest.approx(single["val_cost"] / single["reference_cost"] - 1, rel=1e-4)
-    track = subprocess.run([sys.executable, "-m", "rhnc.cli", "track", str(out / row["controller"]), "--target",
-                            "lissajous", "--seed", "0", "--duration", "1", "-o", str(tmp_path / "track")],
-                           env=cluster.env, capture_output=True, text=True, timeout=300)
+    track = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "rhnc.cli",
+            "track",
+            str(out / row["controller"]),
+            "--target",
+            "lissajous",
+            "--seed",
+            "0",
+            "--duration",
+            "1",
+            "-o",
+            str(tmp_path / "track"),
+        ],
+        env=cluster.env,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert track.returncode == 0, track.stderr
     metrics = json.loads((tmp_path / "track" / "metrics.json").read_text())
     for name in ("rms_error_m", "max_error_m", "effort"):
@@ -232,8 +297,9 @@ def test_tiny_sweep_matches_single_trainings(cluster, tmp_path):
 
 def test_failing_point_and_killed_worker(cluster, tmp_path):
     """A point with an invalid override fails alone; a point whose worker is killed is rerun by Ray."""
-    path = write_sweep(tmp_path / "s.toml", {"dynamics.horizon": [5, 6, 7]}, points=[{"policy.hidden": 0}],
-                       set_={"train.steps": 100})
+    path = write_sweep(
+        tmp_path / "s.toml", {"dynamics.horizon": [5, 6, 7]}, points=[{"policy.hidden": 0}], set_={"train.steps": 100}
+    )
     out = tmp_path / "out"
     proc = sweep_cli(cluster, path, out, "--quiet", popen=True)
     victim = None

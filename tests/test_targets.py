@@ -34,14 +34,17 @@ def test_csv_is_interpolated_at_the_control_period(tmp_path):
     np.testing.assert_allclose(r[-1], [0.2, 0.25])
 
 
-@pytest.mark.parametrize("text, message", [
-    ("x,y\n1,2\n", "header must be 't,x,y'"),
-    ("t,x,y\n", "no samples"),
-    ("t,x,y\n0,1\n", "expected 3 values"),
-    ("t,x,y\n0,a,1\n", "not a number"),
-    ("t,x,y\n0,nan,1\n", "non-finite"),
-    ("t,x,y\n0,1,1\n0,1,1\n", "times must increase"),
-])
+@pytest.mark.parametrize(
+    "text, message",
+    [
+        ("x,y\n1,2\n", "header must be 't,x,y'"),
+        ("t,x,y\n", "no samples"),
+        ("t,x,y\n0,1\n", "expected 3 values"),
+        ("t,x,y\n0,a,1\n", "not a number"),
+        ("t,x,y\n0,nan,1\n", "non-finite"),
+        ("t,x,y\n0,1,1\n0,1,1\n", "times must increase"),
+    ],
+)
 def test_bad_csv_is_refused(tmp_path, text, message):
     f = tmp_path / "bad.csv"
     f.write_text(text)

@@ -35,8 +35,10 @@ def test_lq_variant_comes_within_2_percent_of_riccati(lq_cfg):
 
 @pytest.mark.slow
 def test_reproducible_and_resume_equals_uninterrupted(planar_cfg):
-    cfg = with_overrides(planar_cfg, {"train.steps": 60, "train.eval_every": 30, "train.batch": 32,
-                                      "train.validation": 64, "policy.hidden": 8})
+    cfg = with_overrides(
+        planar_cfg,
+        {"train.steps": 60, "train.eval_every": 30, "train.batch": 32, "train.validation": 64, "policy.hidden": 8},
+    )
     a = train(cfg)
     b = train(cfg)
     for k in a.params:
@@ -56,8 +58,17 @@ def test_reproducible_and_resume_equals_uninterrupted(planar_cfg):
 
 @pytest.mark.parametrize("optimizer, lr", [("sgd", 0.05), ("adam", 0.01)])
 def test_both_optimisers_decrease_the_cost(planar_cfg, optimizer, lr):
-    cfg = with_overrides(planar_cfg, {"train.steps": 200, "train.eval_every": 50, "train.optimizer": optimizer,
-                                      "train.learning_rate": lr, "train.validation": 256, "train.batch": 64})
+    cfg = with_overrides(
+        planar_cfg,
+        {
+            "train.steps": 200,
+            "train.eval_every": 50,
+            "train.optimizer": optimizer,
+            "train.learning_rate": lr,
+            "train.validation": 256,
+            "train.batch": 64,
+        },
+    )
     trained = train(cfg)
     p = build_problem(cfg)
     x0 = np.asarray(p.sample_x0(jax.random.PRNGKey(5), 1000), dtype=float)
@@ -78,10 +89,18 @@ def test_resume_refuses_what_cannot_continue(planar_cfg):
     from rhnc.train import check_resume
     from rhnc.trained import Trained
 
-    good = Trained(config=planar_cfg, params={}, scale=np.ones(1), u_max=np.ones(2), steps_done=100,
-                   history={"step": [100], "train_cost": [1.0], "val_cost": [1.0], "time_s": [1.0]},
-                   opt_state=[np.zeros(1)])
-    check_resume(good, with_overrides(planar_cfg, {"train.steps": 500, "plant.servo_tau": 0.05}))  # run settings may change
+    good = Trained(
+        config=planar_cfg,
+        params={},
+        scale=np.ones(1),
+        u_max=np.ones(2),
+        steps_done=100,
+        history={"step": [100], "train_cost": [1.0], "val_cost": [1.0], "time_s": [1.0]},
+        opt_state=[np.zeros(1)],
+    )
+    check_resume(
+        good, with_overrides(planar_cfg, {"train.steps": 500, "plant.servo_tau": 0.05})
+    )  # run settings may change
     cases = {
         "holds no optimiser state": (replace(good, opt_state=[]), planar_cfg),
         "different task": (good, with_overrides(planar_cfg, {"cost.r": 0.5})),

@@ -39,7 +39,7 @@ def _pinocchio(arm):
         qp = pin.neutral(model)
         for name, v in [*zip(arm.joint_names, q), *arm.locked.items()]:
             j = model.joints[model.getJointId(name)]
-            qp[j.idx_q:j.idx_q + j.nq] = [np.cos(v), np.sin(v)] if j.nq == 2 else [v]  # continuous: (cos, sin)
+            qp[j.idx_q : j.idx_q + j.nq] = [np.cos(v), np.sin(v)] if j.nq == 2 else [v]  # continuous: (cos, sin)
         return qp
 
     def kinematics(q):
@@ -64,8 +64,12 @@ def test_shipped_robots_match_pinocchio(shipped, rng):
 
 def test_shipped_chains_are_the_documented_ones(shipped):
     cfg, arm = shipped
-    expected = {"panda_track": ("panda_joint1", 7), "ur5_track": ("shoulder_pan_joint", 6),
-                "so101_track": ("shoulder_pan", 5), "icub_urdf_track": ("l_shoulder_pitch", 7)}[cfg.task.name]
+    expected = {
+        "panda_track": ("panda_joint1", 7),
+        "ur5_track": ("shoulder_pan_joint", 6),
+        "so101_track": ("shoulder_pan", 5),
+        "icub_urdf_track": ("l_shoulder_pitch", 7),
+    }[cfg.task.name]
     assert (arm.joint_names[0], arm.n_joints) == expected
     assert np.all(arm.q_min <= arm.q_home) and np.all(arm.q_home <= arm.q_max)
     assert arm.nc == 3 and arm.coupled_constraints is None and np.all(arm.qd_max > 0)
@@ -174,8 +178,15 @@ def test_hand_written_three_joint_urdf(tmp_path, rng):
     a1, a2 = np.array([1.0, 1.0, 0.0]) / np.sqrt(2.0), np.array([0.0, 0.6, 0.8])
     ref = _pinocchio(arm)
     for q in rng.uniform(arm.q_min, arm.q_max, (10, 3)):
-        T = (_hom(t=(0.1, 0, 0.2), rpy=(0, 0, 0.5)) @ _hom(t=q[0] * a1) @ _hom(t=(0, 0.05, 0), rpy=(0.3, 0, 0))
-             @ _hom(t=(0, 0, 0.1)) @ _hom(q[1] * a2) @ _hom(t=(0.2, 0, 0), rpy=(0, 0.2, 0)) @ _hom((0, 0, q[2])))
+        T = (
+            _hom(t=(0.1, 0, 0.2), rpy=(0, 0, 0.5))
+            @ _hom(t=q[0] * a1)
+            @ _hom(t=(0, 0.05, 0), rpy=(0.3, 0, 0))
+            @ _hom(t=(0, 0, 0.1))
+            @ _hom(q[1] * a2)
+            @ _hom(t=(0.2, 0, 0), rpy=(0, 0.2, 0))
+            @ _hom((0, 0, q[2]))
+        )
         np.testing.assert_allclose(arm.fkine(q), T, atol=1e-13)
         T_pin, J_pin = ref(q)
         np.testing.assert_allclose(arm.fkine(q), T_pin, atol=1e-12)
@@ -201,21 +212,44 @@ def test_locked_joints_fold_into_the_chain(tmp_path, rng):
         np.testing.assert_allclose(held.fkine(q), full.fkine(np.array([q[0], 0.7, q[1]])), atol=1e-14)
 
 
-@pytest.mark.parametrize("text, message", [
-    ("<robot name='x'><link name='a'/>", "not a valid URDF"),
-    ("this is not XML", "not a valid URDF"),
-    (("<robot name='x'><link name='a'/><link name='b'/><joint name='j' type='fixed'><parent link='a'/>"
-     "<child link='c'/></joint></robot>"), "unknown link 'c'"),
-    (("<robot name='x'><link name='a'/><link name='b'/><link name='c'/>"
-     "<joint name='j1' type='fixed'><parent link='a'/><child link='c'/></joint>"
-     "<joint name='j2' type='fixed'><parent link='b'/><child link='c'/></joint>"
-     "<joint name='j3' type='fixed'><parent link='a'/><child link='b'/></joint></robot>"), "closed kinematic chain"),
-    (("<robot name='x'><link name='a'/><link name='b'/>"
-     "<joint name='j1' type='fixed'><parent link='a'/><child link='b'/></joint>"
-     "<joint name='j2' type='fixed'><parent link='b'/><child link='a'/></joint></robot>"), "closed kinematic chain"),
-    (("<robot name='x'><link name='a'/><link name='b'/>"
-     "<joint name='j' type='floating'><parent link='a'/><child link='b'/></joint></robot>"), "floating"),
-])
+@pytest.mark.parametrize(
+    "text, message",
+    [
+        ("<robot name='x'><link name='a'/>", "not a valid URDF"),
+        ("this is not XML", "not a valid URDF"),
+        (
+            (
+                "<robot name='x'><link name='a'/><link name='b'/><joint name='j' type='fixed'><parent link='a'/>"
+                "<child link='c'/></joint></robot>"
+            ),
+            "unknown link 'c'",
+        ),
+        (
+            (
+                "<robot name='x'><link name='a'/><link name='b'/><link name='c'/>"
+                "<joint name='j1' type='fixed'><parent link='a'/><child link='c'/></joint>"
+                "<joint name='j2' type='fixed'><parent link='b'/><child link='c'/></joint>"
+                "<joint name='j3' type='fixed'><parent link='a'/><child link='b'/></joint></robot>"
+            ),
+            "closed kinematic chain",
+        ),
+        (
+            (
+                "<robot name='x'><link name='a'/><link name='b'/>"
+                "<joint name='j1' type='fixed'><parent link='a'/><child link='b'/></joint>"
+                "<joint name='j2' type='fixed'><parent link='b'/><child link='a'/></joint></robot>"
+            ),
+            "closed kinematic chain",
+        ),
+        (
+            (
+                "<robot name='x'><link name='a'/><link name='b'/>"
+                "<joint name='j' type='floating'><parent link='a'/><child link='b'/></joint></robot>"
+            ),
+            "floating",
+        ),
+    ],
+)
 def test_malformed_urdfs_are_refused(tmp_path, text, message):
     with pytest.raises(InputError, match=message):
         from_urdf(_urdf(tmp_path, text))
@@ -255,21 +289,24 @@ def _cfg_data():
     return tomllib.loads((CONFIGS / "so101_track.toml").read_text())
 
 
-@pytest.mark.parametrize("field, value, message", [
-    ("tip_link", "hand", "arm.tip_link: no link 'hand'; links: base_link, "),
-    ("base_link", "world", "arm.base_link: no link 'world'"),
-    ("locked", {"elbow": 0.0}, "arm.locked: no joint 'elbow' on the chain; its joints: shoulder_pan, "),
-    ("locked", {"elbow_flex": "up"}, "arm.locked: must be a table of numbers .* 'elbow_flex' is 'up'"),
-    ("locked", 3, "arm.locked: must be a table of numbers"),
-    ("q_home", [0.0, 0.0], "arm.q_home: must be 5 finite values"),
-    ("q_home", [9.0, 0.0, 0.0, 0.0, 0.0], "arm.q_home: must be inside the joint limits: shoulder_pan = 9"),
-    ("qd_max", {"wrist_roll": -1.0}, "arm.qd_max: velocity limits must be > 0"),
-    ("q_max", {"shoulder_pan": -3.0}, "arm.q_min: lower limit not below the upper one for shoulder_pan"),
-    ("urdf", "example-robot-data:nope", "arm.urdf: no robot 'nope' in example-robot-data; available: "),
-    ("tool_offset", [0.0, 0.1], r"arm.tool_offset: must be \[x, y, z\]"),
-    ("workspace_radius", 0.1, "arm.workspace_center: give"),
-    ("colour", "red", "arm.colour: unknown field"),
-])
+@pytest.mark.parametrize(
+    "field, value, message",
+    [
+        ("tip_link", "hand", "arm.tip_link: no link 'hand'; links: base_link, "),
+        ("base_link", "world", "arm.base_link: no link 'world'"),
+        ("locked", {"elbow": 0.0}, "arm.locked: no joint 'elbow' on the chain; its joints: shoulder_pan, "),
+        ("locked", {"elbow_flex": "up"}, "arm.locked: must be a table of numbers .* 'elbow_flex' is 'up'"),
+        ("locked", 3, "arm.locked: must be a table of numbers"),
+        ("q_home", [0.0, 0.0], "arm.q_home: must be 5 finite values"),
+        ("q_home", [9.0, 0.0, 0.0, 0.0, 0.0], "arm.q_home: must be inside the joint limits: shoulder_pan = 9"),
+        ("qd_max", {"wrist_roll": -1.0}, "arm.qd_max: velocity limits must be > 0"),
+        ("q_max", {"shoulder_pan": -3.0}, "arm.q_min: lower limit not below the upper one for shoulder_pan"),
+        ("urdf", "example-robot-data:nope", "arm.urdf: no robot 'nope' in example-robot-data; available: "),
+        ("tool_offset", [0.0, 0.1], r"arm.tool_offset: must be \[x, y, z\]"),
+        ("workspace_radius", 0.1, "arm.workspace_center: give"),
+        ("colour", "red", "arm.colour: unknown field"),
+    ],
+)
 def test_bad_arm_sections_are_refused(field, value, message):
     data = _cfg_data()
     data["arm"][field] = value
@@ -319,8 +356,15 @@ def test_resume_refuses_a_checkpoint_of_another_chain():
     from rhnc.trained import Trained
 
     cfg = load_config(CONFIGS / "so101_track.toml")
-    ckpt = Trained(config=pin_workspace(cfg), params={}, scale=np.ones(1), u_max=np.ones(3), history={"step": [5]},
-                   steps_done=5, opt_state=[np.zeros(1)])
+    ckpt = Trained(
+        config=pin_workspace(cfg),
+        params={},
+        scale=np.ones(1),
+        u_max=np.ones(3),
+        history={"step": [5]},
+        steps_done=5,
+        opt_state=[np.zeros(1)],
+    )
     check_resume(ckpt, cfg)  # the pinned workspace ball is no difference
     with pytest.raises(InputError, match="different task"):
         check_resume(ckpt, with_overrides(cfg, {"arm.tip_link": "gripper_link"}))

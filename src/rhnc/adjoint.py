@@ -37,8 +37,9 @@ def expected_cost_gradient(problem: Problem, params: dict, scale: np.ndarray, x0
     A, B, T, U = problem.A, problem.B, problem.horizon, problem.u_max
     N = x0.shape[0]
     # Forward phase: unroll the closed loop; keep the scaled inputs and hidden activations for the backward phase.
-    X, Us = rollout(problem.step, lambda t, x: mlp(p["W1"][t], p["b1"][t], p["W2"][t], p["b2"][t], scale[t], x, U),
-                    x0, T)
+    X, Us = rollout(
+        problem.step, lambda t, x: mlp(p["W1"][t], p["b1"][t], p["W2"][t], p["b2"][t], scale[t], x, U), x0, T
+    )
     xs, us = [X[:, t] for t in range(T + 1)], [Us[:, t] for t in range(T)]
     zs = [np.clip(xs[t] * scale[t], -INPUT_CLIP, INPUT_CLIP) for t in range(T)]
     hs = [np.tanh(zs[t] @ p["W1"][t].T + p["b1"][t]) for t in range(T)]

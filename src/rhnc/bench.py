@@ -44,8 +44,18 @@ from .rollout import finite_horizon_cost
 from .simulate import ClosedLoop, simulate
 from .targets import MOTIONS, target_trajectory
 
-__all__ = ["BenchOptions", "QUICK", "FULL", "held_out_states",
-           "suboptimality", "closed_loop_cost", "survey_solvers", "compare_closed_loop", "BenchResult", "bench_task"]
+__all__ = [
+    "BenchOptions",
+    "QUICK",
+    "FULL",
+    "held_out_states",
+    "suboptimality",
+    "closed_loop_cost",
+    "survey_solvers",
+    "compare_closed_loop",
+    "BenchResult",
+    "bench_task",
+]
 
 Log = Callable[[str], None]
 
@@ -82,8 +92,14 @@ class BenchOptions:
 # Compiled (+jit) variants join the survey where a C compiler is installed.
 _JIT = ("ipopt+jit", "fatrop+jit", "sqp-qrqp+jit") if shutil.which("gcc") else ()
 FULL = BenchOptions(solvers=tuple(SOLVERS) + _JIT)
-QUICK = BenchOptions(samples=500, motions=("lissajous", "random_accel", "jumps"), seeds=(0, 1), duration=5.0,
-                     solvers=("ipopt", "fatrop", "sqp-qrqp", "sqp-osqp") + _JIT[-1:], survey_duration=2.0)
+QUICK = BenchOptions(
+    samples=500,
+    motions=("lissajous", "random_accel", "jumps"),
+    seeds=(0, 1),
+    duration=5.0,
+    solvers=("ipopt", "fatrop", "sqp-qrqp", "sqp-osqp") + _JIT[-1:],
+    survey_duration=2.0,
+)
 
 
 def held_out_states(problem: ProblemInterface, count: int, seed: int) -> np.ndarray:
@@ -95,8 +111,12 @@ def held_out_states(problem: ProblemInterface, count: int, seed: int) -> np.ndar
 
 
 def _quantiles(v: np.ndarray, prefix: str = "", top: str = "max") -> dict:
-    return {f"{prefix}median": float(np.median(v)), f"{prefix}p95": float(np.percentile(v, 95)),
-            f"{prefix}p99": float(np.percentile(v, 99)), f"{prefix}{top}": float(np.max(v))}
+    return {
+        f"{prefix}median": float(np.median(v)),
+        f"{prefix}p95": float(np.percentile(v, 95)),
+        f"{prefix}p99": float(np.percentile(v, 99)),
+        f"{prefix}{top}": float(np.max(v)),
+    }
 
 
 def suboptimality(controller, problem: Problem, x0: np.ndarray) -> dict:
@@ -104,10 +124,16 @@ def suboptimality(controller, problem: Problem, x0: np.ndarray) -> dict:
     j_nn = finite_horizon_cost(problem, controller.policy, x0)
     opt = optimum(problem, x0)
     s = j_nn / opt.cost - 1.0
-    return {"samples": int(len(x0)), **_quantiles(s, top="worst"), "min": float(s.min()),
-            "mean_ratio": float(np.mean(j_nn) / np.mean(opt.cost) - 1.0),
-            "optimum_failures": int(np.sum(~opt.success)), "j_nn_mean": float(np.mean(j_nn)),
-            "j_opt_mean": float(np.mean(opt.cost)), "per_sample": s.tolist()}
+    return {
+        "samples": int(len(x0)),
+        **_quantiles(s, top="worst"),
+        "min": float(s.min()),
+        "mean_ratio": float(np.mean(j_nn) / np.mean(opt.cost) - 1.0),
+        "optimum_failures": int(np.sum(~opt.success)),
+        "j_nn_mean": float(np.mean(j_nn)),
+        "j_opt_mean": float(np.mean(opt.cost)),
+        "per_sample": s.tolist(),
+    }
 
 
 def closed_loop_cost(run: ClosedLoop, problem: Problem, arm) -> float:
@@ -130,8 +156,9 @@ class _Recorder:
         return self.inner.control(x)
 
 
-def survey_solvers(problem: Problem, cfg: TaskConfig, arm, solvers, *, duration: float, tols,
-                   correct_rtol: float, log: Log = print) -> dict:
+def survey_solvers(
+    problem: Problem, cfg: TaskConfig, arm, solvers, *, duration: float, tols, correct_rtol: float, log: Log = print
+) -> dict:
     """Time every NMPC configuration (solver x tolerance) on the same warm-started states; pick the fastest correct.
 
     The states are those of a closed-loop 'jumps' run (the bound becomes active)
@@ -162,23 +189,35 @@ def survey_solvers(problem: Problem, cfg: TaskConfig, arm, solvers, *, duration:
                 costs.append(ctrl.last_solution().cost)
             excess = np.array(costs) / best - 1.0
             key = f"{name} tol={tol:g}"
-            out[key] = {"solver": name, "tol": tol, **_quantiles(1e6 * np.array(times), "step_time_us_"),
-                        "max_cost_excess": float(excess.max()), "failures": ctrl.failures,
-                        "correct": bool(ctrl.failures == 0 and excess.max() <= correct_rtol)}
-            log(f"  {key:22s} {out[key]['step_time_us_median']:9.1f} us/step (median)  "
-                f"cost excess <= {excess.max():.1e}  failures {ctrl.failures}")
+            out[key] = {
+                "solver": name,
+                "tol": tol,
+                **_quantiles(1e6 * np.array(times), "step_time_us_"),
+                "max_cost_excess": float(excess.max()),
+                "failures": ctrl.failures,
+                "correct": bool(ctrl.failures == 0 and excess.max() <= correct_rtol),
+            }
+            log(
+                f"  {key:22s} {out[key]['step_time_us_median']:9.1f} us/step (median)  "
+                f"cost excess <= {excess.max():.1e}  failures {ctrl.failures}"
+            )
 
     def fastest(keys):
         keys = [k for k in keys if out[k]["correct"]]
         k = min(keys, key=lambda k: out[k]["step_time_us_median"]) if keys else None
         return {"solver": out[k]["solver"], "tol": out[k]["tol"]} if k else {"solver": "ipopt", "tol": min(tols)}
 
-    return {"configs": out, "fastest": fastest(list(out)),
-            "fastest_ipopt": fastest([k for k in out if out[k]["solver"].startswith("ipopt")]), "states": states}
+    return {
+        "configs": out,
+        "fastest": fastest(list(out)),
+        "fastest_ipopt": fastest([k for k in out if out[k]["solver"].startswith("ipopt")]),
+        "states": states,
+    }
 
 
-def compare_closed_loop(controllers: dict, problem: Problem, cfg: TaskConfig, arm, *, motions, seeds,
-                        duration: float, log: Log = print) -> dict:
+def compare_closed_loop(
+    controllers: dict, problem: Problem, cfg: TaskConfig, arm, *, motions, seeds, duration: float, log: Log = print
+) -> dict:
     """Every controller on every (motion, seed), interleaved; metrics per run and pooled summaries."""
     runs: dict[str, list[dict]] = {name: [] for name in controllers}
     times: dict[str, list[np.ndarray]] = {name: [] for name in controllers}
@@ -190,23 +229,45 @@ def compare_closed_loop(controllers: dict, problem: Problem, cfg: TaskConfig, ar
                     ctrl.reset()
                 run = simulate(ctrl, arm, cfg, target, seed=seed)
                 m = run.metrics
-                m = {k: m[k] for k in ("rms_error_m", "max_error_m", "effort", "joint_limit_violations",
-                                       "step_time_us_median", "step_time_us_p99", "step_time_us_max")}
-                runs[name].append({"motion": motion, "seed": seed, **m, "cost": closed_loop_cost(run, problem, arm),
-                                   "solver_failures": getattr(ctrl, "failures", 0)})
+                m = {
+                    k: m[k]
+                    for k in (
+                        "rms_error_m",
+                        "max_error_m",
+                        "effort",
+                        "joint_limit_violations",
+                        "step_time_us_median",
+                        "step_time_us_p99",
+                        "step_time_us_max",
+                    )
+                }
+                runs[name].append(
+                    {
+                        "motion": motion,
+                        "seed": seed,
+                        **m,
+                        "cost": closed_loop_cost(run, problem, arm),
+                        "solver_failures": getattr(ctrl, "failures", 0),
+                    }
+                )
                 times[name].append(1e6 * run.step_time_s)
             log(f"  {motion:13s} seed {seed}: " + "  ".join(f"{n} {runs[n][-1]['cost']:.5g}" for n in controllers))
     summary = {}
     for name in controllers:
         r, us = runs[name], np.concatenate(times[name])
-        summary[name] = {"rms_error_m": float(np.mean([x["rms_error_m"] for x in r])),
-                         "max_error_m": float(np.max([x["max_error_m"] for x in r])),
-                         "effort": float(np.mean([x["effort"] for x in r])),
-                         "cost_total": float(np.sum([x["cost"] for x in r])),
-                         "solver_failures": int(np.sum([x["solver_failures"] for x in r])),
-                         **_quantiles(us, "step_time_us_")}
-    return {"runs": runs, "summary": summary,
-            "step_times_us": {n: np.round(np.concatenate(t), 3).tolist() for n, t in times.items()}}
+        summary[name] = {
+            "rms_error_m": float(np.mean([x["rms_error_m"] for x in r])),
+            "max_error_m": float(np.max([x["max_error_m"] for x in r])),
+            "effort": float(np.mean([x["effort"] for x in r])),
+            "cost_total": float(np.sum([x["cost"] for x in r])),
+            "solver_failures": int(np.sum([x["solver_failures"] for x in r])),
+            **_quantiles(us, "step_time_us_"),
+        }
+    return {
+        "runs": runs,
+        "summary": summary,
+        "step_times_us": {n: np.round(np.concatenate(t), 3).tolist() for n, t in times.items()},
+    }
 
 
 @dataclass(frozen=True)
@@ -266,45 +327,75 @@ def bench_task(cfg: TaskConfig, controller, options: BenchOptions = FULL, *, arm
     problem = build_problem(cfg)
     arm = arm if arm is not None else arm_for(cfg)
     log(f"{cfg.task.name}: NMPC solver survey ({options.survey_duration:g} s of 'jumps', warm-started)")
-    survey = survey_solvers(problem, cfg, arm, options.solvers, duration=options.survey_duration, tols=options.tols,
-                            correct_rtol=options.correct_rtol, log=log)
+    survey = survey_solvers(
+        problem,
+        cfg,
+        arm,
+        options.solvers,
+        duration=options.survey_duration,
+        tols=options.tols,
+        correct_rtol=options.correct_rtol,
+        log=log,
+    )
     fastest, ipopt = survey["fastest"], survey["fastest_ipopt"]
     log(f"  fastest correct: {fastest['solver']} (tol {fastest['tol']:g}); IPOPT: tol {ipopt['tol']:g}")
     states = survey.pop("states")
     on_loop = finite_horizon_cost(problem, controller.policy, states) / optimum(problem, states).cost - 1.0
     tic = time.perf_counter()
     sub = suboptimality(controller, problem, held_out_states(problem, options.samples, cfg.train.seed))
-    log(f"suboptimality on {options.samples} held-out x0: median {100 * sub['median']:.3f}%  "
+    log(
+        f"suboptimality on {options.samples} held-out x0: median {100 * sub['median']:.3f}%  "
         f"p95 {100 * sub['p95']:.3f}%  worst {100 * sub['worst']:.3f}%  E-ratio {100 * sub['mean_ratio']:.3f}%  "
         f"({time.perf_counter() - tic:.1f} s); on the {len(states)} closed-loop states of the survey: median "
-        f"{100 * np.median(on_loop):.3f}%  p95 {100 * np.percentile(on_loop, 95):.3f}%")
-    sub["closed_loop_states"] = {"states": int(len(states)), **_quantiles(on_loop, top="worst"), "per_sample": on_loop.tolist()}
+        f"{100 * np.median(on_loop):.3f}%  p95 {100 * np.percentile(on_loop, 95):.3f}%"
+    )
+    sub["closed_loop_states"] = {
+        "states": int(len(states)),
+        **_quantiles(on_loop, top="worst"),
+        "per_sample": on_loop.tolist(),
+    }
     controllers = {"neural": controller, "nmpc": NMPC(problem, fastest["solver"], tol=fastest["tol"])}
     if fastest != ipopt:
         controllers["nmpc_ipopt"] = NMPC(problem, ipopt["solver"], tol=ipopt["tol"])
     controllers["pd"] = pd_from_problem(problem)
-    log(f"closed loops: {len(options.motions)} motions x {len(options.seeds)} seeds x {options.duration:g} s "
-        f"({', '.join(controllers)}); accumulated cost:")
-    cl = compare_closed_loop(controllers, problem, cfg, arm, motions=options.motions, seeds=options.seeds,
-                             duration=options.duration, log=log)
+    log(
+        f"closed loops: {len(options.motions)} motions x {len(options.seeds)} seeds x {options.duration:g} s "
+        f"({', '.join(controllers)}); accumulated cost:"
+    )
+    cl = compare_closed_loop(
+        controllers, problem, cfg, arm, motions=options.motions, seeds=options.seeds, duration=options.duration, log=log
+    )
     s = cl["summary"]
     per_run = np.array([a["cost"] / b["cost"] for a, b in zip(cl["runs"]["neural"], cl["runs"]["nmpc"])])
     result = BenchResult(
-        task=cfg.task.name, nmpc_solver=fastest["solver"], nmpc_tol=fastest["tol"], nmpc_ipopt=ipopt,
+        task=cfg.task.name,
+        nmpc_solver=fastest["solver"],
+        nmpc_tol=fastest["tol"],
+        nmpc_ipopt=ipopt,
         options=asdict(options),
-        suboptimality_median=sub["median"], suboptimality_p95=sub["p95"], suboptimality_worst=sub["worst"],
+        suboptimality_median=sub["median"],
+        suboptimality_p95=sub["p95"],
+        suboptimality_worst=sub["worst"],
         suboptimality_mean_ratio=sub["mean_ratio"],
         closed_loop_cost_ratio=s["neural"]["cost_total"] / s["nmpc"]["cost_total"],
-        closed_loop_cost_ratio_runs={"median": float(np.median(per_run)), "min": float(per_run.min()),
-                                     "max": float(per_run.max())},
+        closed_loop_cost_ratio_runs={
+            "median": float(np.median(per_run)),
+            "min": float(per_run.min()),
+            "max": float(per_run.max()),
+        },
         closed_loop_cost_ratio_pd=s["pd"]["cost_total"] / s["nmpc"]["cost_total"],
         step_time_ratio=s["nmpc"]["step_time_us_median"] / s["neural"]["step_time_us_median"],
-        step_time_ratio_ipopt=(s["nmpc_ipopt"]["step_time_us_median"] / s["neural"]["step_time_us_median"]
-                               if "nmpc_ipopt" in s else None),
+        step_time_ratio_ipopt=(
+            s["nmpc_ipopt"]["step_time_us_median"] / s["neural"]["step_time_us_median"] if "nmpc_ipopt" in s else None
+        ),
         closed_loop={"summary": s, "runs": cl["runs"]},
-        suboptimality=sub, survey=survey, step_times_us=cl["step_times_us"],
+        suboptimality=sub,
+        survey=survey,
+        step_times_us=cl["step_times_us"],
     )
-    log(f"closed-loop cost neural/NMPC {result.closed_loop_cost_ratio:.4f} (per run {per_run.min():.3f}.."
+    log(
+        f"closed-loop cost neural/NMPC {result.closed_loop_cost_ratio:.4f} (per run {per_run.min():.3f}.."
         f"{per_run.max():.3f}), PD/NMPC "
-        f"{result.closed_loop_cost_ratio_pd:.4f}; step time NMPC ({fastest['solver']})/neural {result.step_time_ratio:.0f}x")
+        f"{result.closed_loop_cost_ratio_pd:.4f}; step time NMPC ({fastest['solver']})/neural {result.step_time_ratio:.0f}x"
+    )
     return result

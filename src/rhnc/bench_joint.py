@@ -39,8 +39,18 @@ from .arms.reach import feasible_draw
 from .baselines.nmpc_joint import SOLVERS, JointNMPC, joint_optimum
 from .rollout import rollout
 
-__all__ = ["JointBenchOptions", "JOINT_FULL", "JOINT_QUICK", "PinvLaw", "network_rollout", "joint_suboptimality",
-           "survey_joint_solvers", "model_loop_states", "joint_closed_loop_cost", "c_step_time_us"]
+__all__ = [
+    "JointBenchOptions",
+    "JOINT_FULL",
+    "JOINT_QUICK",
+    "PinvLaw",
+    "network_rollout",
+    "joint_suboptimality",
+    "survey_joint_solvers",
+    "model_loop_states",
+    "joint_closed_loop_cost",
+    "c_step_time_us",
+]
 
 Log = Callable[[str], None]
 
@@ -76,9 +86,17 @@ class JointBenchOptions:
 
 _JIT = ("fatrop+jit", "ipopt-ms+jit", "sqp-hpipm+jit", "rti-hpipm+jit") if shutil.which("gcc") else ()
 JOINT_FULL = JointBenchOptions(solvers=tuple(SOLVERS) + _JIT)
-JOINT_QUICK = JointBenchOptions(samples=100, motions=("lissajous", "jumps"), seeds=(0,), duration=4.0,
-                                plants=("kinematic",), solvers=("ipopt", "ipopt-ms", "fatrop", "sqp-hpipm", "rti-hpipm"),
-                                tols=(1e-8,), survey_duration=1.0, survey_budget_s=10.0)
+JOINT_QUICK = JointBenchOptions(
+    samples=100,
+    motions=("lissajous", "jumps"),
+    seeds=(0,),
+    duration=4.0,
+    plants=("kinematic",),
+    solvers=("ipopt", "ipopt-ms", "fatrop", "sqp-hpipm", "rti-hpipm"),
+    tols=(1e-8,),
+    survey_duration=1.0,
+    survey_budget_s=10.0,
+)
 
 
 class PinvLaw:
@@ -103,8 +121,12 @@ def network_rollout(controller, problem, x0: np.ndarray) -> tuple[np.ndarray, np
 
 
 def _quantiles(v: np.ndarray, prefix: str = "", top: str = "max") -> dict:
-    return {f"{prefix}median": float(np.median(v)), f"{prefix}p95": float(np.percentile(v, 95)),
-            f"{prefix}p99": float(np.percentile(v, 99)), f"{prefix}{top}": float(np.max(v))}
+    return {
+        f"{prefix}median": float(np.median(v)),
+        f"{prefix}p95": float(np.percentile(v, 95)),
+        f"{prefix}p99": float(np.percentile(v, 99)),
+        f"{prefix}{top}": float(np.max(v)),
+    }
 
 
 def _by_decile(j_opt: np.ndarray, j_nn: np.ndarray) -> list[dict]:
@@ -116,10 +138,18 @@ def _by_decile(j_opt: np.ndarray, j_nn: np.ndarray) -> list[dict]:
         if not sel.any():
             continue
         s = j_nn[sel] / j_opt[sel] - 1.0
-        rows.append({"j_opt_min": float(edges[i]), "j_opt_max": float(edges[i + 1]), "samples": int(sel.sum()),
-                     "median": float(np.median(s)), "p95": float(np.percentile(s, 95)), "worst": float(s.max()),
-                     "mean_excess": float(np.mean(j_nn[sel] - j_opt[sel])),
-                     "mean_ratio": float(np.mean(j_nn[sel]) / np.mean(j_opt[sel]) - 1.0)})
+        rows.append(
+            {
+                "j_opt_min": float(edges[i]),
+                "j_opt_max": float(edges[i + 1]),
+                "samples": int(sel.sum()),
+                "median": float(np.median(s)),
+                "p95": float(np.percentile(s, 95)),
+                "worst": float(s.max()),
+                "mean_excess": float(np.mean(j_nn[sel] - j_opt[sel])),
+                "mean_ratio": float(np.mean(j_nn[sel]) / np.mean(j_opt[sel]) - 1.0),
+            }
+        )
     return rows
 
 
@@ -132,16 +162,33 @@ def joint_suboptimality(controller, problem, x0: np.ndarray, *, log: Log = print
     log(f"  per-sample optimum of {len(x0)} states, 3 starts each: {time.perf_counter() - tic:.0f} s")
     s = j_nn / opt.cost - 1.0
     starts = ("zero", "reference", "network")
-    return {"samples": int(len(x0)), **_quantiles(s, top="worst"), "min": float(s.min()),
-            "mean_ratio": float(np.mean(j_nn) / np.mean(opt.cost) - 1.0),
-            "optimum_failures": int(np.sum(~opt.success)), "j_nn_mean": float(np.mean(j_nn)),
-            "j_opt_mean": float(np.mean(opt.cost)), "by_j_opt_decile": _by_decile(opt.cost, j_nn),
-            "best_start": {k: int(np.sum(opt.best_start == i)) for i, k in enumerate(starts)},
-            "per_sample": s.tolist(), "j_opt": opt.cost.tolist(), "j_nn": j_nn.tolist()}
+    return {
+        "samples": int(len(x0)),
+        **_quantiles(s, top="worst"),
+        "min": float(s.min()),
+        "mean_ratio": float(np.mean(j_nn) / np.mean(opt.cost) - 1.0),
+        "optimum_failures": int(np.sum(~opt.success)),
+        "j_nn_mean": float(np.mean(j_nn)),
+        "j_opt_mean": float(np.mean(opt.cost)),
+        "by_j_opt_decile": _by_decile(opt.cost, j_nn),
+        "best_start": {k: int(np.sum(opt.best_start == i)) for i, k in enumerate(starts)},
+        "per_sample": s.tolist(),
+        "j_opt": opt.cost.tolist(),
+        "j_nn": j_nn.tolist(),
+    }
 
 
-def survey_joint_solvers(problem, states: np.ndarray, solvers, *, tols, correct_rtol: float, budget_s: float,
-                         starts: dict[str, np.ndarray] | None = None, log: Log = print) -> dict:
+def survey_joint_solvers(
+    problem,
+    states: np.ndarray,
+    solvers,
+    *,
+    tols,
+    correct_rtol: float,
+    budget_s: float,
+    starts: dict[str, np.ndarray] | None = None,
+    log: Log = print,
+) -> dict:
     """Time every configuration (solver x tolerance) on the same warm-started ``states`` ``(S, n)``.
 
     ``starts`` (name -> ``(S, T, nq)``) are extra starts of the exact optimum at the states.
@@ -168,25 +215,38 @@ def survey_joint_solvers(problem, states: np.ndarray, solvers, *, tols, correct_
                 costs.append(ctrl.last_solution().cost)
                 if time.perf_counter() - start > budget_s:
                     break
-            excess = np.array(costs) / best[:len(costs)] - 1.0
+            excess = np.array(costs) / best[: len(costs)] - 1.0
             complete = len(costs) == len(states)
             key = f"{name} tol={tol:g}"
-            out[key] = {"solver": name, "tol": tol, **_quantiles(1e6 * np.array(times), "step_time_us_"),
-                        "build_s": build, "states": len(costs), "complete": complete,
-                        "max_cost_excess": float(excess.max()), "median_cost_excess": float(np.median(excess)),
-                        "failures": ctrl.failures, "real_time_iteration": SOLVERS[_key(name)].max_iter is not None,
-                        "correct": bool(complete and ctrl.failures == 0 and excess.max() <= correct_rtol)}
-            log(f"  {key:24s} {1e-3 * out[key]['step_time_us_median']:9.2f} ms/step (median, {len(costs)} states)"
-                f"  cost excess <= {excess.max():.1e}  failures {ctrl.failures}  build {build:.0f} s")
+            out[key] = {
+                "solver": name,
+                "tol": tol,
+                **_quantiles(1e6 * np.array(times), "step_time_us_"),
+                "build_s": build,
+                "states": len(costs),
+                "complete": complete,
+                "max_cost_excess": float(excess.max()),
+                "median_cost_excess": float(np.median(excess)),
+                "failures": ctrl.failures,
+                "real_time_iteration": SOLVERS[_key(name)].max_iter is not None,
+                "correct": bool(complete and ctrl.failures == 0 and excess.max() <= correct_rtol),
+            }
+            log(
+                f"  {key:24s} {1e-3 * out[key]['step_time_us_median']:9.2f} ms/step (median, {len(costs)} states)"
+                f"  cost excess <= {excess.max():.1e}  failures {ctrl.failures}  build {build:.0f} s"
+            )
 
     def fastest(keys):
         keys = [k for k in keys if out[k]["correct"]]
         k = min(keys, key=lambda k: out[k]["step_time_us_median"]) if keys else None
         return {"solver": out[k]["solver"], "tol": out[k]["tol"]} if k else None
 
-    return {"configs": out, "fastest": fastest(list(out)),
-            "fastest_ipopt": fastest([k for k in out if out[k]["solver"].startswith("ipopt")]),
-            "optimum_cost": best.tolist()}
+    return {
+        "configs": out,
+        "fastest": fastest(list(out)),
+        "fastest_ipopt": fastest([k for k in out if out[k]["solver"].startswith("ipopt")]),
+        "optimum_cost": best.tolist(),
+    }
 
 
 def model_loop_states(problem, controller, target: np.ndarray) -> np.ndarray:
@@ -207,8 +267,9 @@ def _key(solver: str) -> str:
     return solver[:-4] if solver.endswith("+jit") else solver
 
 
-def joint_closed_loop_cost(problem, q: np.ndarray, qd: np.ndarray, target: np.ndarray, commands: np.ndarray,
-                           dt: float) -> float:
+def joint_closed_loop_cost(
+    problem, q: np.ndarray, qd: np.ndarray, target: np.ndarray, commands: np.ndarray, dt: float
+) -> float:
     """Accumulated stage cost of a run, ``sum_k l(x_{k+1}, u_k)``, on its true states.
 
     ``q``, ``qd`` ``(K+1, nq)`` the measured joints, ``target`` ``(K+1, nc)`` the true target (its velocity
@@ -279,8 +340,13 @@ def c_step_time_us(controller, states: np.ndarray, *, repeat: int = 2000) -> dic
         exe = compile_driver(tmp, "rhnc_joint", "double", tmp / "timing", driver=_TIMING_DRIVER)
         X = np.ascontiguousarray(states, np.float64)
         (tmp / "states.bin").write_bytes(X.tobytes())
-        out = subprocess.run([str(exe), str(len(X)), str(repeat), str(tmp / "states.bin")], check=True,
-                             capture_output=True, text=True, timeout=600).stdout.split()
+        out = subprocess.run(
+            [str(exe), str(len(X)), str(repeat), str(tmp / "states.bin")],
+            check=True,
+            capture_output=True,
+            text=True,
+            timeout=600,
+        ).stdout.split()
     med, p99, worst = (1e-3 * float(v) for v in out)
     return {"median": med, "p99": p99, "max": worst}
 
@@ -328,9 +394,17 @@ def run_cartesian(controller, cfg, arm, target: np.ndarray, *, plant: str, seed:
     cfg = replace(cfg, plant=replace(cfg.plant, model=plant))
     rec = _RecordingPlant(make_plant(arm, cfg))
     run = simulate(controller, arm, cfg, target, plant=rec, seed=seed, q0=q0)
-    return LoopRun(q=run.q, qd=run.qd, target=run.target, ee=run.ee, commands=np.stack(rec.commands),
-                   step_time_s=run.step_time_s, violations=run.joint_limit_violations, guard_activations=None,
-                   dt=run.dt)
+    return LoopRun(
+        q=run.q,
+        qd=run.qd,
+        target=run.target,
+        ee=run.ee,
+        commands=np.stack(rec.commands),
+        step_time_s=run.step_time_s,
+        violations=run.joint_limit_violations,
+        guard_activations=None,
+        dt=run.dt,
+    )
 
 
 def loop_metrics(run: LoopRun, problem) -> dict:
@@ -338,17 +412,31 @@ def loop_metrics(run: LoopRun, problem) -> dict:
     err = np.linalg.norm(run.target - run.ee, axis=1)
     settled = np.arange(len(err)) * run.dt >= 1.0
     us = 1e6 * run.step_time_s
-    return {"rms_error_m": float(np.sqrt(np.mean(err**2))),
-            "rms_error_after_1s_m": float(np.sqrt(np.mean(err[settled] ** 2))) if settled.any() else float("nan"),
-            "max_error_m": float(err.max()), "effort": float(run.dt * np.sum(run.commands**2)),
-            "peak_joint_speed": float(np.abs(run.qd).max()),
-            "cost": joint_closed_loop_cost(problem, run.q, run.qd, run.target, run.commands, run.dt),
-            "joint_limit_violations": int(run.violations), "guard_activations": run.guard_activations,
-            **_quantiles(us, "step_time_us_")}
+    return {
+        "rms_error_m": float(np.sqrt(np.mean(err**2))),
+        "rms_error_after_1s_m": float(np.sqrt(np.mean(err[settled] ** 2))) if settled.any() else float("nan"),
+        "max_error_m": float(err.max()),
+        "effort": float(run.dt * np.sum(run.commands**2)),
+        "peak_joint_speed": float(np.abs(run.qd).max()),
+        "cost": joint_closed_loop_cost(problem, run.q, run.qd, run.target, run.commands, run.dt),
+        "joint_limit_violations": int(run.violations),
+        "guard_activations": run.guard_activations,
+        **_quantiles(us, "step_time_us_"),
+    }
 
 
-def compare_joint_closed_loop(controllers: dict, problem, cfg, *, motions, seeds, duration: float, plants,
-                              cartesian: tuple | None = None, log: Log = print) -> dict:
+def compare_joint_closed_loop(
+    controllers: dict,
+    problem,
+    cfg,
+    *,
+    motions,
+    seeds,
+    duration: float,
+    plants,
+    cartesian: tuple | None = None,
+    log: Log = print,
+) -> dict:
     """Every controller on every (plant, motion, seed), interleaved; metrics per run and pooled per plant.
 
     ``controllers`` are joint-space (name -> object with ``control(x)``); ``cartesian`` is an optional
@@ -367,18 +455,28 @@ def compare_joint_closed_loop(controllers: dict, problem, cfg, *, motions, seeds
                     ctrl = cart_ctrl if name == "cartesian" else controllers[name]
                     if hasattr(ctrl, "reset"):
                         ctrl.reset()
-                    run = (run_cartesian(ctrl, cart_cfg, arm, target, plant=plant, seed=seed) if name == "cartesian"
-                           else run_joint(ctrl, cfg, arm, target, plant=plant, seed=seed))
+                    run = (
+                        run_cartesian(ctrl, cart_cfg, arm, target, plant=plant, seed=seed)
+                        if name == "cartesian"
+                        else run_joint(ctrl, cfg, arm, target, plant=plant, seed=seed)
+                    )
                     m = loop_metrics(run, problem)
-                    runs[plant][name].append({"motion": motion, "seed": seed, **m,
-                                              "solver_failures": getattr(ctrl, "failures", 0)})
+                    runs[plant][name].append(
+                        {"motion": motion, "seed": seed, **m, "solver_failures": getattr(ctrl, "failures", 0)}
+                    )
                     times[name].append(1e6 * run.step_time_s)
-                log(f"  {plant:9s} {motion:12s} seed {seed}: cost " + "  ".join(
-                    f"{n} {runs[plant][n][-1]['cost']:.4g}" for n in names))
+                log(
+                    f"  {plant:9s} {motion:12s} seed {seed}: cost "
+                    + "  ".join(f"{n} {runs[plant][n][-1]['cost']:.4g}" for n in names)
+                )
     summary = {p: {n: _pool(runs[p][n]) for n in names} for p in plants}
     steps = {n: np.concatenate(t) for n, t in times.items()}
-    return {"runs": runs, "summary": summary, "step_time_us": {n: _quantiles(t, "") for n, t in steps.items()},
-            "step_times_us": {n: np.round(t, 3).tolist() for n, t in steps.items()}}
+    return {
+        "runs": runs,
+        "summary": summary,
+        "step_time_us": {n: _quantiles(t, "") for n, t in steps.items()},
+        "step_times_us": {n: np.round(t, 3).tolist() for n, t in steps.items()},
+    }
 
 
 def _pool(rows: list[dict]) -> dict:
@@ -386,11 +484,17 @@ def _pool(rows: list[dict]) -> dict:
         vals = [r[key] for r in rows if r[key] is not None]
         return float(fn(vals)) if vals else None
 
-    return {"rms_error_m": agg("rms_error_m", np.mean), "rms_error_after_1s_m": agg("rms_error_after_1s_m", np.mean),
-            "max_error_m": agg("max_error_m", np.max), "effort": agg("effort", np.mean),
-            "cost_total": agg("cost", np.sum), "joint_limit_violations": int(sum(r["joint_limit_violations"] for r in rows)),
-            "guard_activations": agg("guard_activations", np.sum), "peak_joint_speed": agg("peak_joint_speed", np.max),
-            "solver_failures": int(sum(r["solver_failures"] for r in rows))}
+    return {
+        "rms_error_m": agg("rms_error_m", np.mean),
+        "rms_error_after_1s_m": agg("rms_error_after_1s_m", np.mean),
+        "max_error_m": agg("max_error_m", np.max),
+        "effort": agg("effort", np.mean),
+        "cost_total": agg("cost", np.sum),
+        "joint_limit_violations": int(sum(r["joint_limit_violations"] for r in rows)),
+        "guard_activations": agg("guard_activations", np.sum),
+        "peak_joint_speed": agg("peak_joint_speed", np.max),
+        "solver_failures": int(sum(r["solver_failures"] for r in rows)),
+    }
 
 
 def _target(cfg, arm, motion: str, duration: float, seed: int):
@@ -431,9 +535,14 @@ def hard_cases(problem, duration: float, dt: float, seed: int = 0) -> dict:
     s_path = np.minimum(0.1 * t, far)
     back = t > far / 0.1 + 1.0
     s_path = np.where(back, np.maximum(far - 0.1 * (t - far / 0.1 - 1.0), 0.0), s_path)
-    return {"near_singular": {"target": arm.position(q_sing) + 0.02 * plane, "q0": q_sing,
-                              "smallest_singular_value": float(smin.min())},
-            "beyond_reach": {"target": center + s_path[:, None] * d, "q0": None, "beyond_m": 0.1}}
+    return {
+        "near_singular": {
+            "target": arm.position(q_sing) + 0.02 * plane,
+            "q0": q_sing,
+            "smallest_singular_value": float(smin.min()),
+        },
+        "beyond_reach": {"target": center + s_path[:, None] * d, "q0": None, "beyond_m": 0.1},
+    }
 
 
 def run_joint(controller, cfg, arm, target: np.ndarray, *, plant: str, seed: int, q0=None) -> LoopRun:
@@ -444,13 +553,22 @@ def run_joint(controller, cfg, arm, target: np.ndarray, *, plant: str, seed: int
 
     cfg = replace(cfg, plant=replace(cfg.plant, model=plant))
     run = simulate(controller, arm, cfg, target, seed=seed, q0=q0)
-    return LoopRun(q=run.q, qd=run.qd, target=run.target, ee=run.ee, commands=run.u[:-1],
-                   step_time_s=run.step_time_s, violations=run.joint_limit_violations,
-                   guard_activations=run.metrics.get("guard_activations"), dt=run.dt)
+    return LoopRun(
+        q=run.q,
+        qd=run.qd,
+        target=run.target,
+        ee=run.ee,
+        commands=run.u[:-1],
+        step_time_s=run.step_time_s,
+        violations=run.joint_limit_violations,
+        guard_activations=run.metrics.get("guard_activations"),
+        dt=run.dt,
+    )
 
 
-def bench_joint_task(cfg, controller, options: JointBenchOptions = JOINT_FULL, *, cartesian: tuple | None = None,
-                     log: Log = print) -> dict:
+def bench_joint_task(
+    cfg, controller, options: JointBenchOptions = JOINT_FULL, *, cartesian: tuple | None = None, log: Log = print
+) -> dict:
     """The whole comparison for one joint-space task and its trained ``controller`` (NumPy runtime).
 
     ``cartesian``: an optional ``(controller, cfg)`` of a Cartesian task on the same arm for the closed loops.
@@ -471,20 +589,34 @@ def bench_joint_task(cfg, controller, options: JointBenchOptions = JOINT_FULL, *
     log(f"{cfg.task.name}: NMPC solver survey ({options.survey_duration:g} s of 'jumps' on the model, warm-started)")
     _, target = _target(cfg, arm, "jumps", options.survey_duration, 0)
     states = model_loop_states(problem, JointNMPC(problem, "ipopt-ms", tol=1e-10), target)
-    survey = survey_joint_solvers(problem, states, options.solvers, tols=options.tols,
-                                  correct_rtol=options.correct_rtol, budget_s=options.survey_budget_s,
-                                  starts={"network": network_rollout(controller, problem, states)[1]}, log=log)
+    survey = survey_joint_solvers(
+        problem,
+        states,
+        options.solvers,
+        tols=options.tols,
+        correct_rtol=options.correct_rtol,
+        budget_s=options.survey_budget_s,
+        starts={"network": network_rollout(controller, problem, states)[1]},
+        log=log,
+    )
     fastest = survey["fastest"] or {"solver": "ipopt-ms", "tol": min(options.tols)}
     ipopt = survey["fastest_ipopt"] or {"solver": "ipopt-ms", "tol": min(options.tols)}
-    log(f"  fastest correct: {fastest['solver']} (tol {fastest['tol']:g}); IPOPT: {ipopt['solver']} "
-        f"(tol {ipopt['tol']:g})")
+    log(
+        f"  fastest correct: {fastest['solver']} (tol {fastest['tol']:g}); IPOPT: {ipopt['solver']} "
+        f"(tol {ipopt['tol']:g})"
+    )
     on_loop = problem.rollout_cost(*network_rollout(controller, problem, states)) / np.array(survey["optimum_cost"]) - 1
     log(f"suboptimality on {options.samples} held-out states")
     sub = joint_suboptimality(controller, problem, held_out_states(problem, options.samples, cfg.train.seed), log=log)
-    sub["closed_loop_states"] = {"states": int(len(states)), **_quantiles(on_loop, top="worst"),
-                                 "per_sample": on_loop.tolist()}
-    log(f"  median {100 * sub['median']:.3f}%  p95 {100 * sub['p95']:.2f}%  worst {100 * sub['worst']:.1f}%  "
-        f"E-ratio {100 * sub['mean_ratio']:.3f}%")
+    sub["closed_loop_states"] = {
+        "states": int(len(states)),
+        **_quantiles(on_loop, top="worst"),
+        "per_sample": on_loop.tolist(),
+    }
+    log(
+        f"  median {100 * sub['median']:.3f}%  p95 {100 * sub['p95']:.2f}%  worst {100 * sub['worst']:.1f}%  "
+        f"E-ratio {100 * sub['mean_ratio']:.3f}%"
+    )
     controllers = {"neural": controller, "nmpc": JointNMPC(problem, fastest["solver"], tol=fastest["tol"])}
     if ipopt != fastest:
         controllers["nmpc_ipopt"] = JointNMPC(problem, ipopt["solver"], tol=ipopt["tol"])
@@ -493,54 +625,90 @@ def bench_joint_task(cfg, controller, options: JointBenchOptions = JOINT_FULL, *
         fast_rti = min(rti, key=lambda s: survey["configs"][f"{s} tol={min(options.tols):g}"]["step_time_us_median"])
         controllers["rti"] = JointNMPC(problem, fast_rti, tol=min(options.tols))
     controllers["pd"] = PinvLaw(problem)
-    log(f"closed loops: {len(options.plants)} plants x {len(options.motions)} motions x {len(options.seeds)} seeds x "
-        f"{options.duration:g} s ({', '.join(list(controllers) + (['cartesian'] if cartesian else []))})")
-    cl = compare_joint_closed_loop(controllers, problem, cfg, motions=options.motions, seeds=options.seeds,
-                                   duration=options.duration, plants=options.plants, cartesian=cartesian, log=log)
+    log(
+        f"closed loops: {len(options.plants)} plants x {len(options.motions)} motions x {len(options.seeds)} seeds x "
+        f"{options.duration:g} s ({', '.join(list(controllers) + (['cartesian'] if cartesian else []))})"
+    )
+    cl = compare_joint_closed_loop(
+        controllers,
+        problem,
+        cfg,
+        motions=options.motions,
+        seeds=options.seeds,
+        duration=options.duration,
+        plants=options.plants,
+        cartesian=cartesian,
+        log=log,
+    )
     cases = {}
     cart_cfg = cartesian[1] if cartesian else None
-    for case, spec in {"circle": {"target": circle_target(arm, options.duration, dt), "q0": None},
-                       **hard_cases(problem, options.duration, dt)}.items():
+    for case, spec in {
+        "circle": {"target": circle_target(arm, options.duration, dt), "q0": None},
+        **hard_cases(problem, options.duration, dt),
+    }.items():
         cases[case] = {k: v for k, v in spec.items() if k not in ("target", "q0")}
         for name, ctrl in list(controllers.items()) + ([("cartesian", cartesian[0])] if cartesian else []):
             if hasattr(ctrl, "reset"):
                 ctrl.reset()
-            run = (run_cartesian(ctrl, cart_cfg, arm, spec["target"], plant="kinematic", seed=0, q0=spec["q0"])
-                   if name == "cartesian" else
-                   run_joint(ctrl, cfg, arm, spec["target"], plant="kinematic", seed=0, q0=spec["q0"]))
+            run = (
+                run_cartesian(ctrl, cart_cfg, arm, spec["target"], plant="kinematic", seed=0, q0=spec["q0"])
+                if name == "cartesian"
+                else run_joint(ctrl, cfg, arm, spec["target"], plant="kinematic", seed=0, q0=spec["q0"])
+            )
             m = loop_metrics(run, problem)
             if case == "beyond_reach":
                 reach = np.array([arm.project_reachable(p) for p in run.target])
                 m["rms_error_to_reachable_m"] = float(np.sqrt(np.mean(np.sum((reach - run.ee) ** 2, axis=1))))
             cases[case][name] = m
-        log(f"  {case:14s} RMS after 1 s [mm]: " + "  ".join(
-            f"{n} {1e3 * v['rms_error_after_1s_m']:.2f}" for n, v in cases[case].items() if isinstance(v, dict)))
+        log(
+            f"  {case:14s} RMS after 1 s [mm]: "
+            + "  ".join(
+                f"{n} {1e3 * v['rms_error_after_1s_m']:.2f}" for n, v in cases[case].items() if isinstance(v, dict)
+            )
+        )
     log("generated C: timing harness")
     c_time = c_step_time_us(controller, states)
     first = options.plants[0]
     s, st = cl["summary"][first], cl["step_time_us"]
     per_run = np.array([a["cost"] / b["cost"] for a, b in zip(cl["runs"][first]["neural"], cl["runs"][first]["nmpc"])])
     result = {
-        "task": cfg.task.name, "nmpc_solver": fastest["solver"], "nmpc_tol": fastest["tol"], "nmpc_ipopt": ipopt,
+        "task": cfg.task.name,
+        "nmpc_solver": fastest["solver"],
+        "nmpc_tol": fastest["tol"],
+        "nmpc_ipopt": ipopt,
         "options": asdict(options),
-        "suboptimality_median": sub["median"], "suboptimality_p95": sub["p95"], "suboptimality_worst": sub["worst"],
+        "suboptimality_median": sub["median"],
+        "suboptimality_p95": sub["p95"],
+        "suboptimality_worst": sub["worst"],
         "suboptimality_mean_ratio": sub["mean_ratio"],
         "closed_loop_cost_ratio": s["neural"]["cost_total"] / s["nmpc"]["cost_total"],
-        "closed_loop_cost_ratio_runs": {"median": float(np.median(per_run)), "min": float(per_run.min()),
-                                        "max": float(per_run.max())},
+        "closed_loop_cost_ratio_runs": {
+            "median": float(np.median(per_run)),
+            "min": float(per_run.min()),
+            "max": float(per_run.max()),
+        },
         "closed_loop_cost_ratio_pd": s["pd"]["cost_total"] / s["nmpc"]["cost_total"],
-        "closed_loop_cost_ratio_by_plant": {p: {n: v["cost_total"] / cl["summary"][p]["nmpc"]["cost_total"]
-                                                for n, v in cl["summary"][p].items()} for p in options.plants},
+        "closed_loop_cost_ratio_by_plant": {
+            p: {n: v["cost_total"] / cl["summary"][p]["nmpc"]["cost_total"] for n, v in cl["summary"][p].items()}
+            for p in options.plants
+        },
         "step_time_ratio": st["nmpc"]["median"] / st["neural"]["median"],
-        **({"step_time_ratio_ipopt": st["nmpc_ipopt"]["median"] / st["neural"]["median"]} if "nmpc_ipopt" in st else {}),
+        **(
+            {"step_time_ratio_ipopt": st["nmpc_ipopt"]["median"] / st["neural"]["median"]} if "nmpc_ipopt" in st else {}
+        ),
         "step_time_ratio_c": st["nmpc"]["median"] / c_time["median"] if c_time else None,
         "c_step_time_us": c_time,
         "closed_loop": {"summary": cl["summary"], "runs": cl["runs"], "step_time_us": st},
-        "cases": cases, "suboptimality": sub, "survey": survey, "step_times_us": cl["step_times_us"],
+        "cases": cases,
+        "suboptimality": sub,
+        "survey": survey,
+        "step_times_us": cl["step_times_us"],
     }
-    log(f"closed-loop cost neural/NMPC {result['closed_loop_cost_ratio']:.4f} ({first}); step time NMPC "
+    log(
+        f"closed-loop cost neural/NMPC {result['closed_loop_cost_ratio']:.4f} ({first}); step time NMPC "
         f"({fastest['solver']})/neural {result['step_time_ratio']:.0f}x, NMPC/C "
-        f"{result['step_time_ratio_c'] or float('nan'):.0f}x")
+        f"{result['step_time_ratio_c'] or float('nan'):.0f}x"
+    )
     return result
 
 
@@ -553,8 +721,14 @@ def plot_joint_bench(result: dict, outdir: str | Path) -> list[Path]:
     plt, outdir, name = _plt(), Path(outdir), result["task"]
     sub, paths = result["suboptimality"], []
     fig, (ax, bx) = plt.subplots(1, 2, figsize=(11, 4))
-    suboptimality_cdf(ax, sub, f"{sub['samples']} held-out states", 2.0, "2% (median goal)",
-                      "J_nn / J_opt - 1 [%] (floored at 1e-4 %)")
+    suboptimality_cdf(
+        ax,
+        sub,
+        f"{sub['samples']} held-out states",
+        2.0,
+        "2% (median goal)",
+        "J_nn / J_opt - 1 [%] (floored at 1e-4 %)",
+    )
     ax.set_title(f"{name}: median {100 * sub['median']:.2f}%, E-ratio {100 * sub['mean_ratio']:.2f}%")
     ax.legend(fontsize=8)
     bx.scatter(sub["j_opt"], np.maximum(100 * np.asarray(sub["per_sample"]), 1e-4), s=6, color="k")
@@ -575,8 +749,10 @@ def plot_joint_bench(result: dict, outdir: str | Path) -> list[Path]:
         ax.legend(fontsize=8)
     ax.set_yscale("log")
     ax.set_ylabel("controller time per step [us]")
-    ax.set_title(f"{name}: NMPC/NumPy {result['step_time_ratio']:.0f}x, NMPC/C "
-                 f"{result['step_time_ratio_c'] or float('nan'):.0f}x (medians)")
+    ax.set_title(
+        f"{name}: NMPC/NumPy {result['step_time_ratio']:.0f}x, NMPC/C "
+        f"{result['step_time_ratio_c'] or float('nan'):.0f}x (medians)"
+    )
     paths.append(_save(fig, outdir / f"{name}_step_time.png"))
 
     plants = list(result["closed_loop"]["runs"])
@@ -586,8 +762,12 @@ def plot_joint_bench(result: dict, outdir: str | Path) -> list[Path]:
         keys = [(r["motion"], r["seed"]) for r in runs["nmpc"]]
         width = 0.8 / len(runs)
         for i, (ctrl, rs) in enumerate(runs.items()):
-            ax.bar(np.arange(len(keys)) + i * width, [r["cost"] / b["cost"] for r, b in zip(rs, runs["nmpc"])], width,
-                   label=ctrl)
+            ax.bar(
+                np.arange(len(keys)) + i * width,
+                [r["cost"] / b["cost"] for r, b in zip(rs, runs["nmpc"])],
+                width,
+                label=ctrl,
+            )
         ax.axhline(1.05, color="tab:red", ls="--", lw=1, label="+5% goal")
         ax.set_xticks(np.arange(len(keys)) + 0.4 - width / 2, [f"{m}\n{s}" for m, s in keys], fontsize=7)
         ax.set_yscale("log")

@@ -17,9 +17,17 @@ from .errors import InputError
 
 __all__ = ["CHROMIUM_ARGS", "browser_page", "chromium_path", "js_closed_loop", "js_control"]
 
-CHROMIUM_ARGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networking", "--disable-component-update",
-                 "--disable-sync", "--no-first-run"]
-_INSTALL = "install it with: apt-get update && apt-get install -y chromium (Debian/Ubuntu), then pip install 'rhnc[browser]'"
+CHROMIUM_ARGS = [
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+    "--no-first-run",
+]
+_INSTALL = (
+    "install it with: apt-get update && apt-get install -y chromium (Debian/Ubuntu), then pip install 'rhnc[browser]'"
+)
 
 
 def chromium_path() -> str:
@@ -76,7 +84,9 @@ def js_closed_loop(page, name: str, target: np.ndarray) -> dict[str, np.ndarray]
             const get = (u) => fetch(u).then((r) => r.json());
             const [doc, arm] = await Promise.all([get(`controllers/${name}.json`), get(`controllers/${name}.arm.json`)]);
             return m.simulate(new m.Policy(doc), m.makeArm(arm), doc.config, target);
-        }""", [name, np.asarray(target, float).tolist()])
+        }""",
+        [name, np.asarray(target, float).tolist()],
+    )
     return {k: np.array([r[k] for r in rows], dtype=float) for k in ("t", "ee", "q", "u", "goal")}
 
 
@@ -90,7 +100,7 @@ def probe_states(ctrl, rng: np.random.Generator, count: int = 10_000) -> np.ndar
     """
     x = rng.normal(size=(count, ctrl.n)) / ctrl.scale[0]
     x[: count // 4] *= 10.0 ** rng.uniform(-6, 0, (count // 4, 1))
-    ext, pick = x[count // 2:], rng.uniform(size=(count - count // 2, ctrl.n))
+    ext, pick = x[count // 2 :], rng.uniform(size=(count - count // 2, ctrl.n))
     huge = 10.0 ** rng.uniform(-300, 300, ext.shape) * rng.choice([-1.0, 1.0], ext.shape)
     ext[pick < 0.3] = huge[pick < 0.3]
     ext[(pick > 0.90) & (pick <= 0.92)] = 0.0
@@ -100,8 +110,9 @@ def probe_states(ctrl, rng: np.random.Generator, count: int = 10_000) -> np.ndar
     return x
 
 
-def track_reference(controller: str | Path, position, nc: int, out_dir: str | Path,
-                    duration: float = 10.0) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+def track_reference(
+    controller: str | Path, position, nc: int, out_dir: str | Path, duration: float = 10.0
+) -> tuple[np.ndarray, dict[str, np.ndarray]]:
     """``rhnc track`` (noise off) on a CSV target sampled from ``position(t)`` ``(nc,)`` every 0.05 s.
 
     Returns the target positions at the control instants (as ``rhnc track`` resamples

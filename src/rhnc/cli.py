@@ -31,7 +31,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(
         prog="rhnc",
         description="Receding-horizon neural control: train a chain of small networks off line "
-                    "(Extended Ritz Method), then track a moving target with the first one.",
+        "(Extended Ritz Method), then track a moving target with the first one.",
     )
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for name in COMMANDS:

@@ -21,11 +21,34 @@ from .errors import ConfigError
 from .targets import MOTIONS
 
 __all__ = [
-    "TaskSection", "DynamicsSection", "CostSection", "BoundsSection", "SamplingSection", "JointSection",
-    "PolicySection", "TrainSection", "PlantSection", "EstimatorSection", "TrackSection", "FaultsSection", "ArmSection",
-    "TaskConfig", "ProblemConfig", "RunConfig", "PROBLEM_SECTIONS", "TRAINING_SECTIONS", "RUN_SECTIONS",
-    "DISCRETISATIONS", "OPTIMIZERS", "PLANT_MODELS", "load_config", "config_from_dict", "config_to_dict",
-    "check_field", "read_toml", "with_overrides",
+    "TaskSection",
+    "DynamicsSection",
+    "CostSection",
+    "BoundsSection",
+    "SamplingSection",
+    "JointSection",
+    "PolicySection",
+    "TrainSection",
+    "PlantSection",
+    "EstimatorSection",
+    "TrackSection",
+    "FaultsSection",
+    "ArmSection",
+    "TaskConfig",
+    "ProblemConfig",
+    "RunConfig",
+    "PROBLEM_SECTIONS",
+    "TRAINING_SECTIONS",
+    "RUN_SECTIONS",
+    "DISCRETISATIONS",
+    "OPTIMIZERS",
+    "PLANT_MODELS",
+    "load_config",
+    "config_from_dict",
+    "config_to_dict",
+    "check_field",
+    "read_toml",
+    "with_overrides",
 ]
 
 
@@ -36,8 +59,15 @@ OPTIMIZERS = ("adam", "sgd", "gauss_newton")
 PLANT_MODELS = ("kinematic", "mujoco")
 
 
-def _f(default: Any = MISSING, *, ge: float | None = None, gt: float | None = None,
-       le: float | None = None, choices: tuple | None = None, doc: str = "") -> Any:
+def _f(
+    default: Any = MISSING,
+    *,
+    ge: float | None = None,
+    gt: float | None = None,
+    le: float | None = None,
+    choices: tuple | None = None,
+    doc: str = "",
+) -> Any:
     """A config field with its allowed range or choices kept as metadata (a list or table default is copied)."""
     meta = {"ge": ge, "gt": gt, "le": le, "choices": choices, "doc": doc}
     if isinstance(default, (list, dict)):
@@ -104,8 +134,13 @@ def _checked_value(name: str, type_name: str, value: Any, meta: Mapping[str, Any
 
 def _numbers(name: str, kind: str, value: Any) -> Any:
     """A list of finite numbers, or a table of them by name, as floats (``kind`` ``"list"`` or ``"dict"``)."""
-    items = value.items() if kind == "dict" and isinstance(value, dict) else enumerate(value) if (
-        kind == "list" and isinstance(value, list)) else None
+    items = (
+        value.items()
+        if kind == "dict" and isinstance(value, dict)
+        else enumerate(value)
+        if (kind == "list" and isinstance(value, list))
+        else None
+    )
     what = "a list of numbers" if kind == "list" else "a table of numbers by joint name (name = value)"
     if items is None:
         raise ConfigError(f"{name}: must be {what}, got {value!r}")
@@ -123,30 +158,44 @@ class TaskSection:
     arm: str = _f(choices=("planar", "icub", "urdf"), doc="arm model ('urdf': the chain of the [arm] section)")
     order: int = _f(2, choices=(2, 3), doc="2: state (p, v), command = acceleration; 3: (p, v, a), command = jerk")
     end_effector: str = _f("palm", choices=("palm", "wrist"), doc="iCub end-effector frame (ignored by the planar arm)")
-    space: str = _f("cartesian", choices=("cartesian", "joint"),
-                    doc="cartesian: the networks command the end effector's acceleration, mapped to the joints by "
-                        "resolved rate; joint: they command the joint velocities directly ([joint] section)")
+    space: str = _f(
+        "cartesian",
+        choices=("cartesian", "joint"),
+        doc="cartesian: the networks command the end effector's acceleration, mapped to the joints by "
+        "resolved rate; joint: they command the joint velocities directly ([joint] section)",
+    )
 
 
 @dataclass(frozen=True)
 class DynamicsSection:
     dt: float = _f(gt=0.0, le=1.0, doc="control period [s]")
     horizon: int = _f(ge=1, le=2000, doc="number of stages T of the finite-horizon problem")
-    discretisation: str = _f("exact", choices=DISCRETISATIONS, doc="zero-order hold (exact) or explicit Euler (the paper's)")
-    predictor: str = _f("constant_velocity", choices=("hold", "constant_velocity", "constant_acceleration"),
-                        doc="target prediction over the horizon: stays put (paper), keeps its estimated velocity, or "
-                            "keeps its estimated acceleration (an exogenous state; needs an estimator of it)")
-    delay_steps: int = _f(0, ge=0, le=20, doc="delay-aware training: commands act this many steps late; the state "
-                          "is augmented with the commands in flight (set it to plant.delay_steps)")
+    discretisation: str = _f(
+        "exact", choices=DISCRETISATIONS, doc="zero-order hold (exact) or explicit Euler (the paper's)"
+    )
+    predictor: str = _f(
+        "constant_velocity",
+        choices=("hold", "constant_velocity", "constant_acceleration"),
+        doc="target prediction over the horizon: stays put (paper), keeps its estimated velocity, or "
+        "keeps its estimated acceleration (an exogenous state; needs an estimator of it)",
+    )
+    delay_steps: int = _f(
+        0,
+        ge=0,
+        le=20,
+        doc="delay-aware training: commands act this many steps late; the state "
+        "is augmented with the commands in flight (set it to plant.delay_steps)",
+    )
 
 
 @dataclass(frozen=True)
 class CostSection:
     kind: str = _f(choices=("energy", "minjerk"), doc="eq. (2) energy + proximity, or eq. (1) minimum jerk")
-    energy: str = _f("quadratic_quartic", choices=ENERGY_KINDS,
-                     doc="convex control cost c(u) per axis (energy kind)")
+    energy: str = _f("quadratic_quartic", choices=ENERGY_KINDS, doc="convex control cost c(u) per axis (energy kind)")
     r: float = _f(0.01, ge=0.0, le=1e6, doc="weight of c(u) (energy kind; minjerk uses dt)")
-    shape: float = _f(0.5, gt=0.0, le=1e3, doc="quartic weight kappa in r(u^2 + kappa u^4/U^2), or log-cosh scale as a fraction of U")
+    shape: float = _f(
+        0.5, gt=0.0, le=1e3, doc="quartic weight kappa in r(u^2 + kappa u^4/U^2), or log-cosh scale as a fraction of U"
+    )
     q_pos: float = _f(1.0, ge=0.0, le=1e9, doc="stage weight on the position error [1/m^2] (energy kind)")
     q_vel: float = _f(0.0, ge=0.0, le=1e9, doc="stage weight on the velocity error [s^2/m^2] (energy kind)")
     q_acc: float = _f(0.0, ge=0.0, le=1e9, doc="stage weight on the acceleration error (order 3, energy kind)")
@@ -162,15 +211,27 @@ class BoundsSection:
 
 @dataclass(frozen=True)
 class SamplingSection:
-    ee_speed_max: float = _f(0.3, ge=0.0, le=10.0, doc="end-effector speeds of the initial states drawn up to this [m/s] (order 2)")
-    target_speed_max: float = _f(0.3, ge=0.0, le=10.0, doc="target speeds drawn up to this [m/s] (constant_velocity "
-                                 "and constant_acceleration predictors)")
-    target_accel_max: float = _f(1.0, ge=0.0, le=100.0, doc="target accelerations drawn up to this [m/s^2] "
-                                 "(constant_acceleration predictor)")
+    ee_speed_max: float = _f(
+        0.3, ge=0.0, le=10.0, doc="end-effector speeds of the initial states drawn up to this [m/s] (order 2)"
+    )
+    target_speed_max: float = _f(
+        0.3,
+        ge=0.0,
+        le=10.0,
+        doc="target speeds drawn up to this [m/s] (constant_velocity and constant_acceleration predictors)",
+    )
+    target_accel_max: float = _f(
+        1.0, ge=0.0, le=100.0, doc="target accelerations drawn up to this [m/s^2] (constant_acceleration predictor)"
+    )
     amplitude_min: float = _f(0.02, ge=0.0, le=10.0, doc="smallest start-goal distance [m] (order 3)")
     amplitude_max: float = _f(0.25, gt=0.0, le=10.0, doc="largest start-goal distance [m] (order 3)")
-    near_fraction: float = _f(0.0, ge=0.0, le=1.0, doc="share of order-2 initial states whose error is shrunk by a "
-                              "log-uniform factor in [near_scale_min, 1]: the small errors of closed-loop tracking")
+    near_fraction: float = _f(
+        0.0,
+        ge=0.0,
+        le=1.0,
+        doc="share of order-2 initial states whose error is shrunk by a "
+        "log-uniform factor in [near_scale_min, 1]: the small errors of closed-loop tracking",
+    )
     near_scale_min: float = _f(0.01, gt=0.0, le=1.0, doc="smallest shrink factor of the near states")
 
 
@@ -178,25 +239,45 @@ class SamplingSection:
 class JointSection:
     """Joint-space tasks (``task.space = "joint"``): command bound, network input and cost (see :mod:`rhnc.joint`)."""
 
-    u_max: float | tuple = _f(0.0, ge=0.0, le=100.0, doc="bound U_j on each joint velocity command [rad/s]: one "
-                              "value for every joint or a list with one per joint; 0: the arm's speed limits qd_max within plant.joint_speed_max")
-    features: str = _f("trig", choices=("trig", "state"),
-                       doc="network input: the state and the cos and sin of the joint angles (trig), or the state only")
+    u_max: float | tuple = _f(
+        0.0,
+        ge=0.0,
+        le=100.0,
+        doc="bound U_j on each joint velocity command [rad/s]: one "
+        "value for every joint or a list with one per joint; 0: the arm's speed limits qd_max within plant.joint_speed_max",
+    )
+    features: str = _f(
+        "trig",
+        choices=("trig", "state"),
+        doc="network input: the state and the cos and sin of the joint angles (trig), or the state only",
+    )
     q_e: float = _f(1000.0, ge=0.0, le=1e9, doc="stage weight on the Cartesian error ||e_{t+1}||^2 [1/m^2]")
-    terminal_e: float = _f(1000.0, ge=0.0, le=1e9, doc="terminal weight on ||e_T||^2, added to the last stage's [1/m^2]")
+    terminal_e: float = _f(
+        1000.0, ge=0.0, le=1e9, doc="terminal weight on ||e_T||^2, added to the last stage's [1/m^2]"
+    )
     r: float = _f(0.01, ge=0.0, le=1e6, doc="weight of the effort sum_j (u_j / U_j)^2")
     q_post: float = _f(0.01, ge=0.0, le=1e6, doc="redundant arms: weight on ||q_{t+1} - q_home||^2 [1/rad^2]")
     q_lim: float = _f(100.0, ge=0.0, le=1e9, doc="weight of the barrier on the joint limits and coupled constraints")
-    limit_margin: float = _f(0.0873, gt=0.0, le=1.0, doc="the barrier starts this far inside each limit [rad] "
-                             "(scaled by the row norm for coupled constraints)")
-    speed_fraction: float = _f(0.5, ge=0.0, le=1.0, doc="initial servo velocities drawn uniformly within this "
-                               "fraction of +-U_j")
+    limit_margin: float = _f(
+        0.0873,
+        gt=0.0,
+        le=1.0,
+        doc="the barrier starts this far inside each limit [rad] (scaled by the row norm for coupled constraints)",
+    )
+    speed_fraction: float = _f(
+        0.5, ge=0.0, le=1.0, doc="initial servo velocities drawn uniformly within this fraction of +-U_j"
+    )
 
 
 @dataclass(frozen=True)
 class PolicySection:
-    hidden: int | tuple = _f(32, ge=1, le=4096, doc="hidden units nu of every stage network: one number (one hidden "
-                             "layer, the paper's) or a list, one entry per hidden layer")
+    hidden: int | tuple = _f(
+        32,
+        ge=1,
+        le=4096,
+        doc="hidden units nu of every stage network: one number (one hidden "
+        "layer, the paper's) or a list, one entry per hidden layer",
+    )
 
     @property
     def layers(self) -> tuple[int, ...]:
@@ -208,9 +289,12 @@ class PolicySection:
 class TrainSection:
     steps: int = _f(3000, ge=1, doc="optimisation steps")
     batch: int = _f(256, ge=1, doc="initial states drawn afresh at every step")
-    optimizer: str = _f("adam", choices=OPTIMIZERS,
-                        doc="adam with a decaying step, the paper's stochastic gradient, or Gauss-Newton "
-                            "(Levenberg-Marquardt, for stiff sum-of-squares costs such as minimum jerk)")
+    optimizer: str = _f(
+        "adam",
+        choices=OPTIMIZERS,
+        doc="adam with a decaying step, the paper's stochastic gradient, or Gauss-Newton "
+        "(Levenberg-Marquardt, for stiff sum-of-squares costs such as minimum jerk)",
+    )
     learning_rate: float = _f(0.003, gt=0.0, le=10.0, doc="initial step size (alpha0 for sgd)")
     lr_final: float = _f(0.01, gt=0.0, le=1.0, doc="adam: final step size as a fraction of the initial one")
     momentum: float = _f(0.9, ge=0.0, le=1.0, doc="sgd: momentum eta of eq. (10)")
@@ -218,12 +302,20 @@ class TrainSection:
     validation: int = _f(2048, ge=1, doc="size of the fixed validation set")
     eval_every: int = _f(100, ge=1, doc="validation cost computed every this many steps")
     seed: int = _f(0, ge=0, doc="seed of initialisation and sampling")
-    dtype: str = _f("float32", choices=("float32", "float64"),
-                    doc="floating-point type of training (float64 turns on JAX's x64 mode for the whole process)")
+    dtype: str = _f(
+        "float32",
+        choices=("float32", "float64"),
+        doc="floating-point type of training (float64 turns on JAX's x64 mode for the whole process)",
+    )
     cg_iterations: int = _f(100, ge=1, doc="gauss_newton: conjugate-gradient iterations per step")
     lm_damping: float = _f(1.0, gt=0.0, doc="gauss_newton: initial damping, a multiple of the mean curvature")
-    devices: int | str = _f(1, ge=1, le=4096, doc="devices one training is split across (the batch and the validation "
-                            "set are divided among them; both must be multiples of the count), or 'all' JAX sees")
+    devices: int | str = _f(
+        1,
+        ge=1,
+        le=4096,
+        doc="devices one training is split across (the batch and the validation "
+        "set are divided among them; both must be multiples of the count), or 'all' JAX sees",
+    )
 
 
 @dataclass(frozen=True)
@@ -233,20 +325,36 @@ class PlantSection:
     delay_steps: int = _f(0, ge=0, le=50, doc="transport delay of the joint commands [control steps]")
     joint_speed_max: float = _f(3.0, gt=0.0, le=100.0, doc="joint velocity limit [rad/s]")
     damping: float = _f(0.02, gt=0.0, le=1.0, doc="damped-least-squares lambda_max near singularities")
-    guard_steps: int = _f(5, ge=0, le=50, doc="the joint-limit guard also treats the last this-many applied commands "
-                          "as possibly still in flight (towards a limit only): covers an unmodelled delay that long")
-    posture_gain: float = _f(0.5, ge=0.0, le=100.0, doc="redundant arms: null-space pull towards the home posture [1/s]")
-    limit_gain: float = _f(1.0, ge=0.0, le=100.0, doc="redundant arms: null-space push away from joint limits and cable constraints [rad/s]")
+    guard_steps: int = _f(
+        5,
+        ge=0,
+        le=50,
+        doc="the joint-limit guard also treats the last this-many applied commands "
+        "as possibly still in flight (towards a limit only): covers an unmodelled delay that long",
+    )
+    posture_gain: float = _f(
+        0.5, ge=0.0, le=100.0, doc="redundant arms: null-space pull towards the home posture [1/s]"
+    )
+    limit_gain: float = _f(
+        1.0,
+        ge=0.0,
+        le=100.0,
+        doc="redundant arms: null-space push away from joint limits and cable constraints [rad/s]",
+    )
 
 
 @dataclass(frozen=True)
 class EstimatorSection:
-    kind: str = _f("kalman", choices=("kalman", "kalman_ca", "alpha_beta"),
-                   doc="target estimator: Kalman filter on a constant-velocity model (velocity), on a "
-                       "constant-acceleration model (velocity and acceleration), or an alpha-beta filter")
+    kind: str = _f(
+        "kalman",
+        choices=("kalman", "kalman_ca", "alpha_beta"),
+        doc="target estimator: Kalman filter on a constant-velocity model (velocity), on a "
+        "constant-acceleration model (velocity and acceleration), or an alpha-beta filter",
+    )
     accel_std: float = _f(3.0, gt=0.0, le=1e3, doc="kalman: target acceleration noise [m/s^2]")
-    jerk_std: float = _f(30.0, gt=0.0, le=1e5, doc="kalman_ca: target jerk noise [m/s^3] (larger: less lag, "
-                         "more noise)")
+    jerk_std: float = _f(
+        30.0, gt=0.0, le=1e5, doc="kalman_ca: target jerk noise [m/s^3] (larger: less lag, more noise)"
+    )
     meas_std: float = _f(0.002, gt=0.0, le=10.0, doc="kalman, kalman_ca: position measurement noise assumed [m]")
     alpha: float = _f(0.5, gt=0.0, le=1.0, doc="alpha_beta: position gain")
     beta: float = _f(0.1, gt=0.0, le=2.0, doc="alpha_beta: velocity gain")
@@ -288,15 +396,27 @@ class ArmSection:
     q_min: dict = _f({}, doc="lower joint limits overriding the URDF's")
     q_max: dict = _f({}, doc="upper joint limits overriding the URDF's")
     qd_max: dict = _f({}, doc="joint velocity limits overriding the URDF's [rad/s, m/s]")
-    workspace_center: list = _f([], doc="centre [x, y, z] of the generated target motions [m] (default: computed "
-                                "from the reachable set when training and stored in the controller file)")
+    workspace_center: list = _f(
+        [],
+        doc="centre [x, y, z] of the generated target motions [m] (default: computed "
+        "from the reachable set when training and stored in the controller file)",
+    )
     workspace_radius: float = _f(0.0, ge=0.0, le=10.0, doc="their radius [m] (0: computed with the centre)")
 
 
 _SECTIONS = {
-    "task": TaskSection, "dynamics": DynamicsSection, "cost": CostSection, "bounds": BoundsSection,
-    "sampling": SamplingSection, "joint": JointSection, "policy": PolicySection, "train": TrainSection,
-    "plant": PlantSection, "estimator": EstimatorSection, "track": TrackSection, "faults": FaultsSection,
+    "task": TaskSection,
+    "dynamics": DynamicsSection,
+    "cost": CostSection,
+    "bounds": BoundsSection,
+    "sampling": SamplingSection,
+    "joint": JointSection,
+    "policy": PolicySection,
+    "train": TrainSection,
+    "plant": PlantSection,
+    "estimator": EstimatorSection,
+    "track": TrackSection,
+    "faults": FaultsSection,
     "arm": ArmSection,
 }
 _REQUIRED = ("task", "dynamics", "cost", "bounds")
@@ -402,8 +522,10 @@ def config_from_dict(data: Mapping[str, Any]) -> TaskConfig:
     for key in _REQUIRED:
         if joint and key in _CARTESIAN_ONLY:
             if key in data:
-                raise ConfigError(f"[{key}]: not used with task.space = 'joint' (the cost and the command bound "
-                                  "are in [joint]); remove it")
+                raise ConfigError(
+                    f"[{key}]: not used with task.space = 'joint' (the cost and the command bound "
+                    "are in [joint]); remove it"
+                )
         elif key not in data:
             raise ConfigError(f"[{key}]: missing required section")
     sections = {name: _section(name, data[name]) for name in _SECTIONS if name in data}
@@ -415,12 +537,17 @@ def config_from_dict(data: Mapping[str, Any]) -> TaskConfig:
     if cfg.cost is not None and cfg.cost.kind == "minjerk":
         for key in _ENERGY_ONLY:
             if key in data["cost"]:
-                raise ConfigError(f"cost.{key}: not used with cost.kind = 'minjerk' (its control weight is dt); remove it")
+                raise ConfigError(
+                    f"cost.{key}: not used with cost.kind = 'minjerk' (its control weight is dt); remove it"
+                )
         if cfg.task.order != 3:
             raise ConfigError("task.order: must be 3 with cost.kind = 'minjerk' (the control is the jerk)")
     if (cfg.task.arm == "urdf") != (cfg.arm is not None):
-        raise ConfigError("[arm]: required with task.arm = 'urdf'" if cfg.arm is None
-                          else f"[arm]: only used with task.arm = 'urdf' (task.arm is {cfg.task.arm!r})")
+        raise ConfigError(
+            "[arm]: required with task.arm = 'urdf'"
+            if cfg.arm is None
+            else f"[arm]: only used with task.arm = 'urdf' (task.arm is {cfg.task.arm!r})"
+        )
     if cfg.arm is not None:
         from .arms import check_arm_section
 
@@ -433,12 +560,19 @@ def config_from_dict(data: Mapping[str, Any]) -> TaskConfig:
         if "kind" not in data.get("estimator", {}):  # the estimator it needs is the default
             cfg = dataclasses.replace(cfg, estimator=dataclasses.replace(cfg.estimator, kind="kalman_ca"))
         if cfg.estimator.kind != "kalman_ca":
-            raise ConfigError("estimator.kind: the 'constant_acceleration' predictor needs the target's "
-                              "acceleration: use 'kalman_ca'")
-    if (cfg.train.optimizer == "gauss_newton" and cfg.cost is not None and cfg.cost.kind == "energy"
-            and cfg.cost.energy != "quadratic"):
-        raise ConfigError("train.optimizer: 'gauss_newton' needs a sum-of-squares cost "
-                          "(cost.energy = 'quadratic' or cost.kind = 'minjerk')")
+            raise ConfigError(
+                "estimator.kind: the 'constant_acceleration' predictor needs the target's acceleration: use 'kalman_ca'"
+            )
+    if (
+        cfg.train.optimizer == "gauss_newton"
+        and cfg.cost is not None
+        and cfg.cost.kind == "energy"
+        and cfg.cost.energy != "quadratic"
+    ):
+        raise ConfigError(
+            "train.optimizer: 'gauss_newton' needs a sum-of-squares cost "
+            "(cost.energy = 'quadratic' or cost.kind = 'minjerk')"
+        )
     return cfg
 
 
@@ -447,14 +581,18 @@ def _check_joint(cfg: TaskConfig) -> None:
     if cfg.task.order != 2:
         raise ConfigError("task.order: must be 2 with task.space = 'joint' (the command is a joint velocity)")
     if cfg.dynamics.delay_steps:
-        raise ConfigError("dynamics.delay_steps: delay-aware training is for Cartesian tasks; use 0 with "
-                          "task.space = 'joint' (the joint-limit guard covers the plant's delay)")
+        raise ConfigError(
+            "dynamics.delay_steps: delay-aware training is for Cartesian tasks; use 0 with "
+            "task.space = 'joint' (the joint-limit guard covers the plant's delay)"
+        )
     count = _JOINT_COUNT.get(cfg.task.arm)
     u_max = cfg.joint.u_max
     if isinstance(u_max, tuple):
         if count is not None and len(u_max) != count:
-            raise ConfigError(f"joint.u_max: needs one bound per joint ({count} for the {cfg.task.arm} arm) or one "
-                              f"value for all, got {len(u_max)}")
+            raise ConfigError(
+                f"joint.u_max: needs one bound per joint ({count} for the {cfg.task.arm} arm) or one "
+                f"value for all, got {len(u_max)}"
+            )
         if min(u_max) <= 0:
             raise ConfigError(f"joint.u_max: every bound of a list must be > 0, got {list(u_max)}")
 
@@ -504,7 +642,9 @@ def config_to_dict(cfg: TaskConfig) -> dict[str, dict[str, Any]]:
     data = {name: dataclasses.asdict(getattr(cfg, name)) for name in _SECTIONS if getattr(cfg, name) is not None}
     if cfg.task.space != "joint":
         del data["joint"]
-    if cfg.cost is not None and cfg.cost.kind == "minjerk":  # config_from_dict refuses the energy-only fields with this kind
+    if (
+        cfg.cost is not None and cfg.cost.kind == "minjerk"
+    ):  # config_from_dict refuses the energy-only fields with this kind
         data["cost"] = {k: v for k, v in data["cost"].items() if k not in _ENERGY_ONLY}
     return data
 

@@ -79,9 +79,12 @@ class GaussNewton:
         leaves = jax.tree_util.tree_leaves(diag)
         lam = state["mu"] * sum(jnp.sum(a) for a in leaves) / sum(a.size for a in leaves)
         d, _ = jax.scipy.sparse.linalg.cg(
-            lambda v: tm(lambda a, b: a + lam * b, vjp(jvp(v))[0], v), tm(jnp.negative, g),
-            x0=tm(lambda a: self.warm_start * a, state["step"]), maxiter=self.cg_iterations,
-            M=lambda v: tm(lambda a, b: a / (b + lam), v, diag))
+            lambda v: tm(lambda a, b: a + lam * b, vjp(jvp(v))[0], v),
+            tm(jnp.negative, g),
+            x0=tm(lambda a: self.warm_start * a, state["step"]),
+            maxiter=self.cg_iterations,
+            M=lambda v: tm(lambda a, b: a / (b + lam), v, diag),
+        )
         predicted = value - jnp.sum((r + jvp(d)) ** 2)
         candidate = tm(jnp.add, params, d)
         rho = (value - jnp.sum(res(candidate) ** 2)) / predicted

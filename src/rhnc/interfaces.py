@@ -95,7 +95,6 @@ class Arm(Protocol):
     @property
     def workspace_radius(self) -> float: ...
 
-
     def fkine(self, q: Any) -> Any:
         """End-effector transform ``(4, 4)`` in the arm's base frame (NumPy or JAX ``q``)."""
         ...
@@ -223,7 +222,6 @@ class Plant(Protocol):
 
     @property
     def violations(self) -> int: ...
-
 
     def reset(self, q0: np.ndarray) -> None:
         """Start at rest at ``q0``."""

@@ -46,8 +46,16 @@ from .errors import ConfigError, ControllerFileError
 from .policy import param_names
 from .trained import HISTORY_KEYS, Trained, empty_history
 
-__all__ = ["FORMAT", "VERSION", "MAX_ABS", "save_controller", "load_controller", "expected_shapes", "check_arrays",
-           "trained_from_record"]
+__all__ = [
+    "FORMAT",
+    "VERSION",
+    "MAX_ABS",
+    "save_controller",
+    "load_controller",
+    "expected_shapes",
+    "check_arrays",
+    "trained_from_record",
+]
 
 FORMAT = "rhnc-controller"
 VERSION = 2
@@ -87,9 +95,12 @@ def save_controller(path: str | Path, trained: Trained, *, with_optimizer: bool 
     """
     path = Path(path)
     full = config_to_dict(trained.config)
-    meta = {"config": {k: v for k, v in full.items() if k in PROBLEM_SECTIONS},
-            "training": {**trained.training, "train": full["train"]},
-            "run": {k: v for k, v in full.items() if k in RUN_SECTIONS}, "rhnc_version": _package_version()}
+    meta = {
+        "config": {k: v for k, v in full.items() if k in PROBLEM_SECTIONS},
+        "training": {**trained.training, "train": full["train"]},
+        "run": {k: v for k, v in full.items() if k in RUN_SECTIONS},
+        "rhnc_version": _package_version(),
+    }
     arrays = {k: np.asarray(trained.params[k]) for k in param_names(len(trained.config.policy.layers))}
     arrays["scale"] = np.asarray(trained.scale)
     arrays["u_max"] = np.asarray(trained.u_max, dtype=np.float64)
@@ -98,7 +109,12 @@ def save_controller(path: str | Path, trained: Trained, *, with_optimizer: bool 
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.name + ".tmp")
     with open(tmp, "wb") as fh:
-        members = {"format": np.array(FORMAT), "version": np.array(VERSION), "meta": np.array(json.dumps(meta)), **arrays}
+        members = {
+            "format": np.array(FORMAT),
+            "version": np.array(VERSION),
+            "meta": np.array(json.dumps(meta)),
+            **arrays,
+        }
         np.savez(fh, allow_pickle=False, **members)
     os.replace(tmp, path)
     return path
@@ -109,22 +125,28 @@ def _read_members(fh, where: str) -> dict[str, np.ndarray]:
     magic = fh.read(4)
     if magic != _ZIP_MAGIC:
         if _ZIP_MAGIC.startswith(magic):
-            raise ControllerFileError(f"{where}: " + ("empty file, not a controller" if not magic
-                                                      else f"truncated controller file ({len(magic)} bytes)"))
-        raise ControllerFileError(f"{where}: not an rhnc controller file (not a zip archive; expected an .npz "
-                                  "written by rhnc train)")
+            raise ControllerFileError(
+                f"{where}: "
+                + ("empty file, not a controller" if not magic else f"truncated controller file ({len(magic)} bytes)")
+            )
+        raise ControllerFileError(
+            f"{where}: not an rhnc controller file (not a zip archive; expected an .npz written by rhnc train)"
+        )
     fh.seek(0)
     try:
         with np.load(fh, allow_pickle=False) as z:
             return {k: z[k] for k in z.files}
     except ValueError as exc:
         if "allow_pickle" in str(exc):
-            raise ControllerFileError(f"{where}: holds pickled Python objects, which are never loaded "
-                                      "(a controller file holds plain arrays only)") from None
+            raise ControllerFileError(
+                f"{where}: holds pickled Python objects, which are never loaded "
+                "(a controller file holds plain arrays only)"
+            ) from None
         raise ControllerFileError(f"{where}: not a readable controller file (truncated or corrupt: {exc})") from None
     except Exception as exc:  # noqa: BLE001 - any failure to parse an untrusted archive means it is damaged
-        raise ControllerFileError(f"{where}: not a readable controller file (truncated or corrupt: "
-                                  f"{exc.__class__.__name__}: {exc})") from None
+        raise ControllerFileError(
+            f"{where}: not a readable controller file (truncated or corrupt: {exc.__class__.__name__}: {exc})"
+        ) from None
 
 
 def load_controller(path: str | Path) -> Trained:
@@ -138,8 +160,9 @@ def load_controller(path: str | Path) -> Trained:
     path = Path(path)
     where = f"{path}"
     if not path.is_file():
-        raise ControllerFileError(f"{where}: " + ("is a directory, not a controller file" if path.is_dir()
-                                                  else "no such controller file"))
+        raise ControllerFileError(
+            f"{where}: " + ("is a directory, not a controller file" if path.is_dir() else "no such controller file")
+        )
     try:
         with open(path, "rb") as fh:
             data = _read_members(fh, where)
@@ -155,12 +178,16 @@ def load_controller(path: str | Path) -> Trained:
         raise ControllerFileError(f"{where}: invalid format version {str(data['version'])[:40]!r}")
     version = int(data["version"])
     if version > VERSION:
-        raise ControllerFileError(f"{where}: written by a newer rhnc (format version {version}); this rhnc reads version {VERSION}: upgrade rhnc")
+        raise ControllerFileError(
+            f"{where}: written by a newer rhnc (format version {version}); this rhnc reads version {VERSION}: upgrade rhnc"
+        )
     if version < 1:
         raise ControllerFileError(f"{where}: invalid format version {version}")
     try:
         if data["meta"].shape != () or data["meta"].dtype.kind != "U":
-            raise TypeError(f"'meta' must be a JSON string, got a {data['meta'].dtype} array of shape {data['meta'].shape}")
+            raise TypeError(
+                f"'meta' must be a JSON string, got a {data['meta'].dtype} array of shape {data['meta'].shape}"
+            )
         meta = json.loads(str(data["meta"]))
         training = dict(meta.get("training", {}))
         parts = {**meta["config"], **meta.get("run", {})}
@@ -180,8 +207,9 @@ def load_controller(path: str | Path) -> Trained:
     return trained_from_record(where, config, data, training, opt)
 
 
-def trained_from_record(where: str, config: TaskConfig, arrays: dict, training: dict,
-                        opt_state: list | None = None) -> Trained:
+def trained_from_record(
+    where: str, config: TaskConfig, arrays: dict, training: dict, opt_state: list | None = None
+) -> Trained:
     """A :class:`Trained` from checked arrays and a training record (as a controller file stores them).
 
     A record with missing entries (an export's, an old file's) gives an empty
@@ -192,10 +220,17 @@ def trained_from_record(where: str, config: TaskConfig, arrays: dict, training: 
         history = {k: [float(v) for v in history[k]] for k in HISTORY_KEYS}
         reference = training.get("reference_cost")
         names = param_names(len(config.policy.layers))
-        return Trained(config=config, params={k: arrays[k] for k in names}, scale=arrays["scale"],
-                       u_max=np.asarray(arrays["u_max"], dtype=np.float64), history=history,
-                       steps_done=int(training.get("steps") or 0), wall_time_s=float(training.get("wall_time_s") or 0.0),
-                       reference_cost=None if reference is None else float(reference), opt_state=list(opt_state or []))
+        return Trained(
+            config=config,
+            params={k: arrays[k] for k in names},
+            scale=arrays["scale"],
+            u_max=np.asarray(arrays["u_max"], dtype=np.float64),
+            history=history,
+            steps_done=int(training.get("steps") or 0),
+            wall_time_s=float(training.get("wall_time_s") or 0.0),
+            reference_cost=None if reference is None else float(reference),
+            opt_state=list(opt_state or []),
+        )
     except (KeyError, TypeError, ValueError, AttributeError) as exc:
         raise ControllerFileError(f"{where}: corrupt training record ({exc.__class__.__name__}: {exc})") from None
 
@@ -219,7 +254,9 @@ def check_arrays(where: str, config: TaskConfig, arrays: dict) -> None:
         if not np.all(np.isfinite(a)):
             raise ControllerFileError(f"{where}: array '{key}' holds non-finite values")
         if a.size and np.abs(a).max() > MAX_ABS:
-            raise ControllerFileError(f"{where}: array '{key}' holds implausibly large values "
-                                      f"(|value| up to {np.abs(a).max():.3g} > {MAX_ABS:g})")
+            raise ControllerFileError(
+                f"{where}: array '{key}' holds implausibly large values "
+                f"(|value| up to {np.abs(a).max():.3g} > {MAX_ABS:g})"
+            )
     if not np.all(arrays["u_max"] > 0):
         raise ControllerFileError(f"{where}: array 'u_max' must be positive, got {arrays['u_max'].tolist()}")

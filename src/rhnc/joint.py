@@ -148,8 +148,8 @@ class JointProblem:
     def split(self, x):
         """``(q, qd, e, w)`` of ``x`` ``(..., n)`` (``qd`` is ``None`` when ``tau = 0``)."""
         nq, nc = self.nq, self.nc
-        qd = x[..., nq:2 * nq] if self.tau > 0 else None
-        return x[..., :nq], qd, x[..., -2 * nc:-nc], x[..., -nc:]
+        qd = x[..., nq : 2 * nq] if self.tau > 0 else None
+        return x[..., :nq], qd, x[..., -2 * nc : -nc], x[..., -nc:]
 
     def state(self, q, qd, e, w):
         """The state ``x`` ``(..., n)`` from its parts (``qd`` ignored when ``tau = 0``)."""
@@ -249,12 +249,14 @@ class JointProblem:
         q, qd, e, w = self.split(x)
         J = self.arm.jacob0(q)
         v = (gain * e + w)[..., None]
-        JJt = J @ xp.swapaxes(J, -1, -2) + damping**2 * xp.eye(self.nc).reshape((1,) * (J.ndim - 2) + (self.nc, self.nc))
+        JJt = J @ xp.swapaxes(J, -1, -2) + damping**2 * xp.eye(self.nc).reshape(
+            (1,) * (J.ndim - 2) + (self.nc, self.nc)
+        )
         u = (xp.swapaxes(J, -1, -2) @ xp.linalg.solve(JJt, v))[..., 0]
         # q' = z + (dt - tau a) u with z where the servo's lag carries the joints on its own
         gain_u = self.dt - self.tau * self.lag
         z = q + self.tau * self.lag * qd if self.tau > 0 else q
-        margin = self.d_lim[:self.nq]
+        margin = self.d_lim[: self.nq]
         hi = (_lead(self.arm.q_max - margin, z) - z) / gain_u
         lo = xp.minimum((_lead(self.arm.q_min + margin, z) - z) / gain_u, hi)
         U = _lead(self.u_max, u)
@@ -294,13 +296,29 @@ def build_joint_problem(cfg: TaskConfig, arm: Arm | None = None) -> JointProblem
     j = cfg.joint
     u_max = np.asarray(j.u_max, float)
     if u_max.ndim == 0:
-        u_max = (np.minimum(np.asarray(arm.qd_max, float), cfg.plant.joint_speed_max) if u_max == 0
-                 else np.full(arm.n_joints, float(u_max)))
+        u_max = (
+            np.minimum(np.asarray(arm.qd_max, float), cfg.plant.joint_speed_max)
+            if u_max == 0
+            else np.full(arm.n_joints, float(u_max))
+        )
     if u_max.shape != (arm.n_joints,):
         raise ConfigError(f"joint.u_max: needs one bound per joint ({arm.n_joints}) or one value, got {len(u_max)}")
     A, b, d = barrier_rows(arm, j.limit_margin)
     return JointProblem(
-        arm=arm, dt=cfg.dynamics.dt, horizon=cfg.dynamics.horizon, tau=cfg.plant.servo_tau, u_max=u_max,
-        q_e=j.q_e, terminal_e=j.terminal_e, r=j.r, q_post=j.q_post, q_lim=j.q_lim, A_lim=A, b_lim=b, d_lim=d,
-        features=j.features, sampling=cfg.sampling, speed_fraction=j.speed_fraction,
+        arm=arm,
+        dt=cfg.dynamics.dt,
+        horizon=cfg.dynamics.horizon,
+        tau=cfg.plant.servo_tau,
+        u_max=u_max,
+        q_e=j.q_e,
+        terminal_e=j.terminal_e,
+        r=j.r,
+        q_post=j.q_post,
+        q_lim=j.q_lim,
+        A_lim=A,
+        b_lim=b,
+        d_lim=d,
+        features=j.features,
+        sampling=cfg.sampling,
+        speed_fraction=j.speed_fraction,
     )

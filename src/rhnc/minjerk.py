@@ -41,10 +41,14 @@ def check_minjerk_controller(controller, *, planar: bool = False) -> Problem:
     not one for the planar arm: the CSV columns and the figure of ``rhnc minjerk`` are planar)."""
     cfg = controller.config
     if cfg.cost.kind != "minjerk":
-        raise InputError(f"the controller was trained for cost.kind = {cfg.cost.kind!r}; minimum-jerk reaching "
-                         "needs one trained with cost.kind = 'minjerk' (e.g. configs/planar_minjerk.toml)")
+        raise InputError(
+            f"the controller was trained for cost.kind = {cfg.cost.kind!r}; minimum-jerk reaching "
+            "needs one trained with cost.kind = 'minjerk' (e.g. configs/planar_minjerk.toml)"
+        )
     if controller.stages != cfg.dynamics.horizon:
-        raise InputError(f"the controller has {controller.stages} stage networks, its task {cfg.dynamics.horizon} stages")
+        raise InputError(
+            f"the controller has {controller.stages} stage networks, its task {cfg.dynamics.horizon} stages"
+        )
     if planar and cfg.task.arm != "planar":
         raise InputError(f"rhnc minjerk drives the planar arm; this controller is for the {cfg.task.arm!r} arm")
     return build_problem(cfg)
@@ -114,7 +118,7 @@ def compare(controller, problem: Problem, x0: np.ndarray) -> Comparison:
     shape = minimum_jerk(dt * np.arange(T + 1), np.zeros(1), np.ones(1), duration).p[:, 0]
     p_ref = -d[:, None, :] * (1.0 - shape)[None, :, None]
     p_nn, p_opt = -xs[..., :nc], -xo[..., :nc]
-    speed = np.linalg.norm(xs[..., nc:2 * nc], axis=-1)
+    speed = np.linalg.norm(xs[..., nc : 2 * nc], axis=-1)
     cost, optimal = problem.rollout_cost(xs, us), lq.cost(x0)
     peak_ref = PEAK_SPEED_FACTOR * amp / duration
     return Comparison(
@@ -134,7 +138,9 @@ def compare(controller, problem: Problem, x0: np.ndarray) -> Comparison:
     )
 
 
-def joint_trajectory(arm, p: np.ndarray, v: np.ndarray, dt: float, damping: float = 0.02) -> tuple[np.ndarray, np.ndarray]:
+def joint_trajectory(
+    arm, p: np.ndarray, v: np.ndarray, dt: float, damping: float = 0.02
+) -> tuple[np.ndarray, np.ndarray]:
     """Joint angles and velocities ``(K+1, n_joints)`` realising an end-effector trajectory ``p``, ``v`` ``(K+1, nc)``.
 
     ``q_0`` is the inverse kinematics of ``p_0``; then each step moves the
@@ -146,7 +152,9 @@ def joint_trajectory(arm, p: np.ndarray, v: np.ndarray, dt: float, damping: floa
     """
     start = arm.ik(p[0])
     if not start.success:
-        raise InputError(f"the start point ({', '.join(f'{c:g}' for c in p[0])}) is outside the arm's reachable workspace")
+        raise InputError(
+            f"the start point ({', '.join(f'{c:g}' for c in p[0])}) is outside the arm's reachable workspace"
+        )
     q = start.q
     nq, free = len(q), np.full(len(q), np.inf)
     qs, qds = np.empty((len(p), nq)), np.empty((len(p), nq))
@@ -223,7 +231,9 @@ def reach(controller, start, goal, arm=None) -> Reach:
         if point.shape != (problem.nc,) or not np.all(np.isfinite(point)):
             raise InputError(f"{name} must be {problem.nc} finite coordinates, got {point.tolist()}")
         if not arm.ik(point).success:
-            raise InputError(f"{name} point ({', '.join(f'{c:g}' for c in point)}) is outside the arm's reachable workspace")
+            raise InputError(
+                f"{name} point ({', '.join(f'{c:g}' for c in point)}) is outside the arm's reachable workspace"
+            )
     if np.linalg.norm(goal - start) == 0.0:
         raise InputError("start and goal coincide: there is no movement to make")
     nc, dt, T = problem.nc, problem.dt, problem.horizon
@@ -232,20 +242,45 @@ def reach(controller, start, goal, arm=None) -> Reach:
     xo = lq_from_problem(problem).rollout(x0)[0]
     t = dt * np.arange(T + 1)
     ref = minimum_jerk(t, start, goal, T * dt)
-    ee_p, ee_v, opt_p, opt_v = goal - xs[:, :nc], -xs[:, nc:2 * nc], goal - xo[:, :nc], -xo[:, nc:2 * nc]
+    ee_p, ee_v, opt_p, opt_v = goal - xs[:, :nc], -xs[:, nc : 2 * nc], goal - xo[:, :nc], -xo[:, nc : 2 * nc]
     damping = cfg.plant.damping
     q, qd = joint_trajectory(arm, ee_p, ee_v, dt, damping)
     ref_q, ref_qd = joint_trajectory(arm, ref.p, ref.v, dt, damping)
     opt_q, opt_qd = joint_trajectory(arm, opt_p, opt_v, dt, damping)
     metrics: dict[str, Any] = {k: float(v[0]) for k, v in asdict(compare(controller, problem, x0)).items()}
     amp = metrics["amplitude_m"]
-    metrics.update({
-        "rms_dev_closed_form_rel": metrics["rms_dev_closed_form_m"] / amp,
-        "rms_dev_optimum_rel": metrics["rms_dev_optimum_m"] / amp,
-        "joint_path_error_max_m": float(np.max(np.linalg.norm(np.array([arm.position(qk) for qk in q]) - ee_p, axis=1))),
-        "joint_speed_max_rad_s": float(np.abs(qd).max()),
-        "duration_s": T * dt, "steps": T, "dt": dt, "discretisation": problem.discretisation,
-        "start": start.tolist(), "goal": goal.tolist(),
-    })
-    return Reach(t=t, start=start, goal=goal, ee_p=ee_p, ee_v=ee_v, u=us, ref_p=ref.p, ref_v=ref.v, opt_p=opt_p,
-                 opt_v=opt_v, q=q, qd=qd, ref_q=ref_q, ref_qd=ref_qd, opt_q=opt_q, opt_qd=opt_qd, metrics=metrics)
+    metrics.update(
+        {
+            "rms_dev_closed_form_rel": metrics["rms_dev_closed_form_m"] / amp,
+            "rms_dev_optimum_rel": metrics["rms_dev_optimum_m"] / amp,
+            "joint_path_error_max_m": float(
+                np.max(np.linalg.norm(np.array([arm.position(qk) for qk in q]) - ee_p, axis=1))
+            ),
+            "joint_speed_max_rad_s": float(np.abs(qd).max()),
+            "duration_s": T * dt,
+            "steps": T,
+            "dt": dt,
+            "discretisation": problem.discretisation,
+            "start": start.tolist(),
+            "goal": goal.tolist(),
+        }
+    )
+    return Reach(
+        t=t,
+        start=start,
+        goal=goal,
+        ee_p=ee_p,
+        ee_v=ee_v,
+        u=us,
+        ref_p=ref.p,
+        ref_v=ref.v,
+        opt_p=opt_p,
+        opt_v=opt_v,
+        q=q,
+        qd=qd,
+        ref_q=ref_q,
+        ref_qd=ref_qd,
+        opt_q=opt_q,
+        opt_qd=opt_qd,
+        metrics=metrics,
+    )

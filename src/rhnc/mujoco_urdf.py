@@ -90,8 +90,16 @@ def _rewrite(arm) -> tuple[str, str | None]:
         if link.find("inertial") is None:
             inertial = ElementTree.SubElement(link, "inertial")
             ElementTree.SubElement(inertial, "mass", value=_TINY["mass"])
-            ElementTree.SubElement(inertial, "inertia", ixx=_TINY["inertia"], iyy=_TINY["inertia"],
-                                   izz=_TINY["inertia"], ixy="0", ixz="0", iyz="0")
+            ElementTree.SubElement(
+                inertial,
+                "inertia",
+                ixx=_TINY["inertia"],
+                iyy=_TINY["inertia"],
+                izz=_TINY["inertia"],
+                ixy="0",
+                ixz="0",
+                iyz="0",
+            )
         _repair_inertia(link.find("inertial/inertia"))
     tip_body = None
     for joint in root.findall("joint"):

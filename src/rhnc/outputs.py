@@ -19,17 +19,27 @@ def write_trajectory(run, path: str | Path) -> Path:
     axes = "xyz"[: run.ee.shape[1]]
     nq = run.q.shape[1]
     joint = run.u_cartesian is not None
-    cols = (["t"] + [f"target_{a}" for a in axes] + [f"ee_{a}" for a in axes] + [f"q{i + 1}" for i in range(nq)]
-            + [f"qd{i + 1}" for i in range(nq)] + [f"u_{a}" for a in axes] + [f"target_est_{a}" for a in axes]
-            + ([f"uq{i + 1}" for i in range(run.u.shape[1])] if joint else []))
-    data = np.column_stack([run.t, run.target, run.ee, run.q, run.qd, run.u_cartesian if joint else run.u,
-                            run.target_estimate] + ([run.u] if joint else []))
+    cols = (
+        ["t"]
+        + [f"target_{a}" for a in axes]
+        + [f"ee_{a}" for a in axes]
+        + [f"q{i + 1}" for i in range(nq)]
+        + [f"qd{i + 1}" for i in range(nq)]
+        + [f"u_{a}" for a in axes]
+        + [f"target_est_{a}" for a in axes]
+        + ([f"uq{i + 1}" for i in range(run.u.shape[1])] if joint else [])
+    )
+    data = np.column_stack(
+        [run.t, run.target, run.ee, run.q, run.qd, run.u_cartesian if joint else run.u, run.target_estimate]
+        + ([run.u] if joint else [])
+    )
     np.savetxt(path, data, delimiter=",", header=",".join(cols), comments="", fmt="%.9g")
     return Path(path)
 
 
 def write_json(obj: dict, path: str | Path) -> Path:
     """Indented JSON (NaN written as null)."""
+
     def clean(v):
         if isinstance(v, dict):
             return {k: clean(x) for k, x in v.items()}

@@ -78,18 +78,24 @@ def arm_mjcf(arm, *, timestep: float = 0.001, armature: float = 0.01, gravity_co
     chain, ee_links, masses, radii = _dh_model(arm)
     n = arm.n_joints
     base = np.asarray(chain.base, float)
-    lines = ['<mujoco model="%s">' % arm.name,
-             '  <compiler angle="radian" autolimits="true"/>',
-             f'  <option timestep="{timestep:.9g}" gravity="0 0 -9.81" integrator="implicitfast"/>',
-             '  <default><geom contype="0" conaffinity="0" rgba="0.7 0.7 0.75 1"/></default>',
-             '  <worldbody>']
+    lines = [
+        '<mujoco model="%s">' % arm.name,
+        '  <compiler angle="radian" autolimits="true"/>',
+        f'  <option timestep="{timestep:.9g}" gravity="0 0 -9.81" integrator="implicitfast"/>',
+        '  <default><geom contype="0" conaffinity="0" rgba="0.7 0.7 0.75 1"/></default>',
+        "  <worldbody>",
+    ]
     pos, quat = base[:3, 3], _quat(base[:3, :3])
     for i in range(n):
         indent = "  " * (i + 2)
-        lines.append(f'{indent}<body name="link{i}" pos="{_fmt(pos)}" quat="{_fmt(quat)}" '
-                     f'gravcomp="{int(gravity_compensation)}">')
-        lines.append(f'{indent}  <joint name="j{i}" type="hinge" axis="0 0 1" range="{arm.q_min[i]:.12g} {arm.q_max[i]:.12g}" '
-                     f'armature="{armature:.6g}"/>')
+        lines.append(
+            f'{indent}<body name="link{i}" pos="{_fmt(pos)}" quat="{_fmt(quat)}" '
+            f'gravcomp="{int(gravity_compensation)}">'
+        )
+        lines.append(
+            f'{indent}  <joint name="j{i}" type="hinge" axis="0 0 1" range="{arm.q_min[i]:.12g} {arm.q_max[i]:.12g}" '
+            f'armature="{armature:.6g}"/>'
+        )
         off = _link_offset(chain, i)
         tip = off[:3, 3]
         m, r = float(masses[i]), float(radii[i])
@@ -101,18 +107,18 @@ def arm_mjcf(arm, *, timestep: float = 0.001, armature: float = 0.01, gravity_co
             lines.append(f'{indent}  <site name="ee" pos="{_fmt(tip)}" size="0.008" rgba="0.9 0.2 0.2 1"/>')
         pos, quat = tip, _quat(off[:3, :3])
     lines += ["  " * (i + 2 - k) + "</body>" for k in range(n)]
-    lines.append('  </worldbody>')
+    lines.append("  </worldbody>")
     coupled = arm.coupled_constraints
     if coupled is not None:
-        lines.append('  <tendon>')
+        lines.append("  <tendon>")
         for k, (row, lo, hi) in enumerate(zip(*coupled)):
             lo, hi = max(lo, -_WIDE), min(hi, _WIDE)
             terms = "".join(f'<joint joint="j{j}" coef="{c:.12g}"/>' for j, c in enumerate(row) if c != 0)
             lines.append(f'    <fixed name="coupled{k}" range="{lo:.12g} {hi:.12g}">{terms}</fixed>')
-        lines.append('  </tendon>')
-    lines.append('  <actuator>')
+        lines.append("  </tendon>")
+    lines.append("  <actuator>")
     lines += [f'    <velocity name="vel{i}" joint="j{i}" kv="1"/>' for i in range(n)]
-    lines += ['  </actuator>', '</mujoco>']
+    lines += ["  </actuator>", "</mujoco>"]
     return "\n".join(lines) + "\n"
 
 
@@ -144,8 +150,17 @@ class MujocoPlant:
         constraint was broken (checked at every physics step).
     """
 
-    def __init__(self, arm, dt: float, tau: float, delay: int, *, timestep: float = 0.001,
-                 gravity_compensation: bool = False, soft_limit: float = np.radians(0.5)):
+    def __init__(
+        self,
+        arm,
+        dt: float,
+        tau: float,
+        delay: int,
+        *,
+        timestep: float = 0.001,
+        gravity_compensation: bool = False,
+        soft_limit: float = np.radians(0.5),
+    ):
         import mujoco
 
         self._mj = mujoco
@@ -159,8 +174,12 @@ class MujocoPlant:
 
             self.model, base = urdf_model(arm, timestep=dt / self.substeps, gravity_compensation=gravity_compensation)
         else:
-            self.model, base = mujoco.MjModel.from_xml_string(arm_mjcf(arm, timestep=dt / self.substeps,
-                                                                       gravity_compensation=gravity_compensation)), 0
+            self.model, base = (
+                mujoco.MjModel.from_xml_string(
+                    arm_mjcf(arm, timestep=dt / self.substeps, gravity_compensation=gravity_compensation)
+                ),
+                0,
+            )
         self.data = mujoco.MjData(self.model)
         mujoco.mj_kinematics(self.model, self.data)
         # the arm's base frame in MuJoCo's world (the identity but for a URDF's base link below its root)
@@ -217,8 +236,12 @@ class MujocoPlant:
             self._mj.mj_step(self.model, self.data)
             q = self.data.qpos
             g = C @ q
-            broken |= bool(np.any(q < self.arm.q_min - 1e-9) or np.any(q > self.arm.q_max + 1e-9)
-                           or np.any(g < lo - 1e-9) or np.any(g > hi + 1e-9))
+            broken |= bool(
+                np.any(q < self.arm.q_min - 1e-9)
+                or np.any(q > self.arm.q_max + 1e-9)
+                or np.any(g < lo - 1e-9)
+                or np.any(g > hi + 1e-9)
+            )
         self.violations += broken
 
     def in_flight(self) -> np.ndarray:

@@ -16,8 +16,19 @@ if TYPE_CHECKING:
     from .bench import BenchResult
     from .minjerk import Reach
 
-__all__ = ["save_figure", "plot_tracking", "animate_arm", "plot_training", "workspace_outline", "plot_joints",
-           "plot_reach", "plot_bench", "suboptimality_cdf", "plot_sweep_fields", "plot_tradeoff"]
+__all__ = [
+    "save_figure",
+    "plot_tracking",
+    "animate_arm",
+    "plot_training",
+    "workspace_outline",
+    "plot_joints",
+    "plot_reach",
+    "plot_bench",
+    "suboptimality_cdf",
+    "plot_sweep_fields",
+    "plot_tradeoff",
+]
 
 
 def _plt():
@@ -83,8 +94,11 @@ def _draw_error_and_commands(fig, gs, run) -> None:
     ax1.set_ylabel("tracking error [mm]")
     ax1.grid(alpha=0.3)
     m = run.metrics
-    ax1.set_title(f"RMS {1e3 * m['rms_error_m']:.1f} mm, max {1e3 * m['max_error_m']:.1f} mm, "
-                  f"joint-limit violations {m['joint_limit_violations']}", fontsize=9)
+    ax1.set_title(
+        f"RMS {1e3 * m['rms_error_m']:.1f} mm, max {1e3 * m['max_error_m']:.1f} mm, "
+        f"joint-limit violations {m['joint_limit_violations']}",
+        fontsize=9,
+    )
     ax2 = fig.add_subplot(gs[1, 1], sharex=ax1)
     joint = run.u_cartesian is not None
     names = [f"uq{j + 1}" for j in range(run.u.shape[1])] if joint else [f"u_{a}" for a in "xyz"[: run.u.shape[1]]]
@@ -154,9 +168,9 @@ def animate_arm(run, arm, path: str | Path, fps: int = 15, max_seconds: float = 
     def draw(k):
         _put(links, arm.link_points(run.q[k]))
         lo = max(0, k - int(2.0 / run.dt))
-        _put(trail, run.ee[lo:k + 1])
-        _put(tpath, run.target[lo:k + 1])
-        _put(tdot, run.target[k:k + 1])
+        _put(trail, run.ee[lo : k + 1])
+        _put(tpath, run.target[lo : k + 1])
+        _put(tdot, run.target[k : k + 1])
         label.set_text(f"t = {run.t[k]:.2f} s   error {1e3 * np.linalg.norm(run.target[k] - run.ee[k]):.1f} mm")
         return links, trail, tpath, tdot, label
 
@@ -252,8 +266,9 @@ def plot_sweep_fields(rows: list[dict], fields: list[str], figures: list[str], p
     as in ``sweep.csv``); a field with non-numeric values is drawn as categories.
     """
     plt = _plt()
-    fig, axes = plt.subplots(len(figures), len(fields), figsize=(3.4 * len(fields), 2.6 * len(figures)),
-                             squeeze=False, sharex="col")
+    fig, axes = plt.subplots(
+        len(figures), len(fields), figsize=(3.4 * len(fields), 2.6 * len(figures)), squeeze=False, sharex="col"
+    )
     for j, name in enumerate(fields):
         values = [r[name] for r in rows]
         levels = sorted(set(values), key=lambda v: (str(type(v)), v))
@@ -280,8 +295,9 @@ def plot_sweep_fields(rows: list[dict], fields: list[str], figures: list[str], p
             ax.grid(alpha=0.3)
             ax.tick_params(labelsize=7)
     axes[0, 0].legend(fontsize=7)
-    fig.suptitle(f"{len(rows)} points: each figure against each varied field (line: mean over the other fields)",
-                 fontsize=9)
+    fig.suptitle(
+        f"{len(rows)} points: each figure against each varied field (line: mean over the other fields)", fontsize=9
+    )
     return save_figure(fig, path, dpi=100)
 
 
@@ -297,8 +313,9 @@ def plot_tradeoff(rows: list[dict], front: list[int], labels: dict, path: str | 
     ax.step(effort[on][order], error[on][order], "-", where="post", color="tab:red", lw=1, alpha=0.6)
     ax.plot(effort[on], error[on], "o", color="tab:red", ms=6, label="Pareto front")
     for r, x, y in zip([r for r, o in zip(rows, on) if o], effort[on], error[on]):
-        ax.annotate(labels.get(r["point"], str(r["point"])), (x, y), textcoords="offset points", xytext=(4, 3),
-                    fontsize=7)
+        ax.annotate(
+            labels.get(r["point"], str(r["point"])), (x, y), textcoords="offset points", xytext=(4, 3), fontsize=7
+        )
     ax.set_xlabel("effort sum dt ||u||^2 (mean over runs)")
     ax.set_ylabel("tracking RMS error [mm] (mean over runs)")
     ax.grid(alpha=0.3)
@@ -312,13 +329,18 @@ def plot_reach(r: Reach, arm, path, title: str = ""):
     (neural against closed form and optimum), and the path in the plane with the arm drawn."""
     plt = _plt()
     fig, axes = plt.subplots(2, 3, figsize=(14, 7.5))
-    styles = (("neural", "k", "-", 1.6), ("closed form", "tab:orange", "--", 1.4), ("Riccati optimum", "tab:blue", ":", 1.8))
+    styles = (
+        ("neural", "k", "-", 1.6),
+        ("closed form", "tab:orange", "--", 1.4),
+        ("Riccati optimum", "tab:blue", ":", 1.8),
+    )
 
     def lines(ax, series, ylabel, names):
         for (label, color, ls, lw), data in zip(styles, series):
             for j, name in enumerate(names):
-                ax.plot(r.t, data[:, j], color=color, ls=ls, lw=lw, alpha=1.0 if j == 0 else 0.55,
-                        label=f"{name} {label}")
+                ax.plot(
+                    r.t, data[:, j], color=color, ls=ls, lw=lw, alpha=1.0 if j == 0 else 0.55, label=f"{name} {label}"
+                )
         ax.set_ylabel(ylabel)
         ax.set_xlabel("t [s]")
         ax.grid(alpha=0.3)
@@ -352,16 +374,21 @@ def plot_reach(r: Reach, arm, path, title: str = ""):
     ax.set_xlabel("t [s]")
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7)
-    ax.set_title(f"amplitude {1e3 * m['amplitude_m']:.0f} mm: RMS dev. {100 * m['rms_dev_optimum_rel']:.3f}% (optimum), "
-                 f"{100 * m['rms_dev_closed_form_rel']:.3f}% (closed form)\ncost {100 * m['suboptimality']:+.3f}% "
-                 f"against the optimum, peak speed {100 * m['peak_speed_error']:+.2f}%", fontsize=8)
+    ax.set_title(
+        f"amplitude {1e3 * m['amplitude_m']:.0f} mm: RMS dev. {100 * m['rms_dev_optimum_rel']:.3f}% (optimum), "
+        f"{100 * m['rms_dev_closed_form_rel']:.3f}% (closed form)\ncost {100 * m['suboptimality']:+.3f}% "
+        f"against the optimum, peak speed {100 * m['peak_speed_error']:+.2f}%",
+        fontsize=8,
+    )
     return save_figure(fig, path, dpi=110)
 
 
 def suboptimality_cdf(ax, sub: dict, samples_label: str, goal_pct: float, goal_label: str, xlabel: str) -> None:
     """Cumulative distributions of ``J_nn / J_opt - 1`` [%] on held-out states and on closed-loop states."""
-    for values, label, color in ((sub["per_sample"], samples_label, "k"),
-                                 (sub["closed_loop_states"]["per_sample"], "states of a closed-loop run", "tab:blue")):
+    for values, label, color in (
+        (sub["per_sample"], samples_label, "k"),
+        (sub["closed_loop_states"]["per_sample"], "states of a closed-loop run", "tab:blue"),
+    ):
         v = np.sort(np.maximum(100 * np.asarray(values), 1e-4))
         ax.plot(v, np.arange(1, len(v) + 1) / len(v), color=color, label=label)
     ax.axvline(goal_pct, color="tab:red", ls="--", lw=1, label=goal_label)
@@ -377,8 +404,14 @@ def plot_bench(bench: BenchResult, outdir: str | Path) -> list[Path]:
     paths = []
     sub = result["suboptimality"]
     fig, ax = plt.subplots(figsize=(6, 4))
-    suboptimality_cdf(ax, sub, f"{sub['samples']} held-out x0 (training law)", 1.0, "1% goal",
-                      "suboptimality J_nn / J_opt - 1 [%] (floored at 1e-4 %)")
+    suboptimality_cdf(
+        ax,
+        sub,
+        f"{sub['samples']} held-out x0 (training law)",
+        1.0,
+        "1% goal",
+        "suboptimality J_nn / J_opt - 1 [%] (floored at 1e-4 %)",
+    )
     ax.set_title(f"{name}: median {100 * result['suboptimality_median']:.3f}% on held-out x0")
     ax.legend(fontsize=8)
     paths.append(save_figure(fig, outdir / f"{name}_suboptimality.png"))

@@ -23,8 +23,17 @@ import numpy as np
 
 from ._xp import array_namespace
 
-__all__ = ["PARAM_NAMES", "param_names", "depth", "input_map", "network", "init_params", "mlp", "input_scale",
-           "INPUT_CLIP"]
+__all__ = [
+    "PARAM_NAMES",
+    "param_names",
+    "depth",
+    "input_map",
+    "network",
+    "init_params",
+    "mlp",
+    "input_scale",
+    "INPUT_CLIP",
+]
 
 INPUT_CLIP = 1.0e6  # scaled inputs are clipped here: tanh saturates long before, and W1 @ inf could give NaN
 
@@ -87,7 +96,9 @@ def init_params(key, horizon: int, n: int, m: int, hidden: int | tuple[int, ...]
     for i, (a, b) in enumerate(zip(widths[:-1], widths[1:]), start=1):
         out = i == last
         params[f"W{i}"] = (0.1 if out else 1.0) * a**-0.5 * jax.random.normal(keys[2 * i - 2], (horizon, b, a), dtype)
-        params[f"b{i}"] = jnp.zeros((horizon, b), dtype) if out else 0.1 * jax.random.normal(keys[2 * i - 1], (horizon, b), dtype)
+        params[f"b{i}"] = (
+            jnp.zeros((horizon, b), dtype) if out else 0.1 * jax.random.normal(keys[2 * i - 1], (horizon, b), dtype)
+        )
     return params
 
 

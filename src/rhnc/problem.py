@@ -42,8 +42,15 @@ from .interfaces import Arm
 from .interfaces import Problem as ProblemInterface
 from .rollout import rollout
 
-__all__ = ["Problem", "chain_matrices", "augment_delay", "augment_target_acceleration", "build_problem", "problem_for",
-           "dimensions"]
+__all__ = [
+    "Problem",
+    "chain_matrices",
+    "augment_delay",
+    "augment_target_acceleration",
+    "build_problem",
+    "problem_for",
+    "dimensions",
+]
 
 
 def chain_matrices(order: int, nc: int, dt: float, discretisation: str) -> tuple[np.ndarray, np.ndarray]:
@@ -75,10 +82,10 @@ def augment_delay(A: np.ndarray, B: np.ndarray, delay: int) -> tuple[np.ndarray,
     size = n + delay * m
     Aa, Ba = np.zeros((size, size)), np.zeros((size, m))
     Aa[:n, :n] = A
-    Aa[:n, n:n + m] = -B  # the oldest command in flight acts now
+    Aa[:n, n : n + m] = -B  # the oldest command in flight acts now
     for i in range(delay - 1):  # the others move one place up
-        Aa[n + i * m:n + (i + 1) * m, n + (i + 1) * m:n + (i + 2) * m] = np.eye(m)
-    Ba[n + (delay - 1) * m:] = -np.eye(m)  # the new command joins the end of the queue
+        Aa[n + i * m : n + (i + 1) * m, n + (i + 1) * m : n + (i + 2) * m] = np.eye(m)
+    Ba[n + (delay - 1) * m :] = -np.eye(m)  # the new command joins the end of the queue
     return Aa, Ba
 
 
@@ -170,8 +177,9 @@ class Problem:
         xp = array_namespace(xs, us)
         lead = xs.shape[:-2]
         sqrt_w = np.sqrt(self.state_weights())
-        return xp.concatenate([np.sqrt(self.r) * us.reshape(lead + (-1,)),
-                               (sqrt_w * xs[..., 1:, :]).reshape(lead + (-1,))], axis=-1)
+        return xp.concatenate(
+            [np.sqrt(self.r) * us.reshape(lead + (-1,)), (sqrt_w * xs[..., 1:, :]).reshape(lead + (-1,))], axis=-1
+        )
 
     def reference_rollout(self, x0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Rollouts from ``x0`` ``(N, n)`` of the Riccati law with its commands clipped to the bound.
@@ -298,7 +306,21 @@ def build_problem(cfg: TaskConfig, arm: Arm | None = None) -> Problem:
     # the target's acceleration and the commands in flight are not penalised
     q, qf = (np.concatenate([w, np.zeros(len(A) - len(w))]) for w in (q, qf))
     return Problem(
-        order=order, nc=nc, dt=d.dt, horizon=d.horizon, discretisation=d.discretisation, predictor=d.predictor,
-        A=A, B=B, q=q, qf=qf, energy=energy, r=r, shape=c.shape, u_max=cfg.bounds.u_max, arm=arm,
-        sampling=cfg.sampling, delay=delay,
+        order=order,
+        nc=nc,
+        dt=d.dt,
+        horizon=d.horizon,
+        discretisation=d.discretisation,
+        predictor=d.predictor,
+        A=A,
+        B=B,
+        q=q,
+        qf=qf,
+        energy=energy,
+        r=r,
+        shape=c.shape,
+        u_max=cfg.bounds.u_max,
+        arm=arm,
+        sampling=cfg.sampling,
+        delay=delay,
     )

@@ -27,8 +27,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["JointConstraints", "dls_pinv", "constraint_velocity_bounds", "joint_velocity_bounds", "secondary_velocity",
-           "resolved_rate"]
+__all__ = [
+    "JointConstraints",
+    "dls_pinv",
+    "constraint_velocity_bounds",
+    "joint_velocity_bounds",
+    "secondary_velocity",
+    "resolved_rate",
+]
 
 _RANK_TOL = 1e-9
 
@@ -94,9 +100,16 @@ def dls_pinv(J: np.ndarray, damping: float = 0.02, eps: float | None = None) -> 
     return (Vt.T * s_inv) @ U.T
 
 
-def constraint_velocity_bounds(q: np.ndarray, qd: np.ndarray, in_flight: np.ndarray, constraints: JointConstraints,
-                               dt: float, tau: float, margin: float,
-                               guard: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+def constraint_velocity_bounds(
+    q: np.ndarray,
+    qd: np.ndarray,
+    in_flight: np.ndarray,
+    constraints: JointConstraints,
+    dt: float,
+    tau: float,
+    margin: float,
+    guard: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
     """Bounds ``(lo, hi)`` on ``G @ command`` for the next command that keep the joints inside the constraints.
 
     ``in_flight`` is the sum of the commands issued but not yet applied (delay);
@@ -118,8 +131,17 @@ def constraint_velocity_bounds(q: np.ndarray, qd: np.ndarray, in_flight: np.ndar
     return np.minimum(lo, hi), hi
 
 
-def joint_velocity_bounds(q: np.ndarray, qd: np.ndarray, in_flight: np.ndarray, q_min: np.ndarray, q_max: np.ndarray,
-                          dt: float, tau: float, margin: float, speed_max: float = np.inf) -> tuple[np.ndarray, np.ndarray]:
+def joint_velocity_bounds(
+    q: np.ndarray,
+    qd: np.ndarray,
+    in_flight: np.ndarray,
+    q_min: np.ndarray,
+    q_max: np.ndarray,
+    dt: float,
+    tau: float,
+    margin: float,
+    speed_max: float = np.inf,
+) -> tuple[np.ndarray, np.ndarray]:
     """Per-joint ``(lo, hi)`` on the next command: the joint limits only (see :func:`constraint_velocity_bounds`), within ``speed_max``."""
     box = JointConstraints(np.eye(len(q)), np.asarray(q_min, float), np.asarray(q_max, float))
     lo, hi = constraint_velocity_bounds(q, qd, in_flight, box, dt, tau, margin)
@@ -127,8 +149,15 @@ def joint_velocity_bounds(q: np.ndarray, qd: np.ndarray, in_flight: np.ndarray, 
     return np.minimum(lo, hi), hi
 
 
-def secondary_velocity(q: np.ndarray, constraints: JointConstraints, q_pref: np.ndarray, *, posture_gain: float = 0.5,
-                       limit_gain: float = 1.0, zone: float = np.radians(15.0)) -> np.ndarray:
+def secondary_velocity(
+    q: np.ndarray,
+    constraints: JointConstraints,
+    q_pref: np.ndarray,
+    *,
+    posture_gain: float = 0.5,
+    limit_gain: float = 1.0,
+    zone: float = np.radians(15.0),
+) -> np.ndarray:
     """Joint velocity ``(n,)`` towards the preferred posture and away from the constraints.
 
     ``posture_gain * (q_pref - q)`` plus, for every constraint row whose bound
@@ -161,8 +190,17 @@ def _task_solution(J, xdot, GA, bA, damping, qd_null):
     return q0 + Z @ w
 
 
-def resolved_rate(J: np.ndarray, xdot: np.ndarray, lo: np.ndarray, hi: np.ndarray, *, G: np.ndarray | None = None,
-                  damping: float = 0.02, speed_max: float = np.inf, qd_null: np.ndarray | None = None) -> np.ndarray:
+def resolved_rate(
+    J: np.ndarray,
+    xdot: np.ndarray,
+    lo: np.ndarray,
+    hi: np.ndarray,
+    *,
+    G: np.ndarray | None = None,
+    damping: float = 0.02,
+    speed_max: float = np.inf,
+    qd_null: np.ndarray | None = None,
+) -> np.ndarray:
     """Joint velocities ``(n_joints,)`` realising ``xdot`` ``(nc,)`` as well as the bounds allow.
 
     Parameters

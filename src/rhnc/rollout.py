@@ -17,8 +17,12 @@ import numpy as np
 __all__ = ["rollout", "scan_rollout", "finite_horizon_cost"]
 
 
-def rollout(step: Callable[[Any, Any], Any], policy: Callable[[int, Any], Any], x0: Any, T: int,
-            ) -> tuple[np.ndarray, np.ndarray]:
+def rollout(
+    step: Callable[[Any, Any], Any],
+    policy: Callable[[int, Any], Any],
+    x0: Any,
+    T: int,
+) -> tuple[np.ndarray, np.ndarray]:
     """Roll ``policy`` forward ``T`` stages from ``x0`` ``(..., n)`` in NumPy.
 
     Parameters

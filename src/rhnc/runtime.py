@@ -60,8 +60,7 @@ class Controller:
         The training record (steps, wall time, validation and reference costs, history).
     """
 
-    def __init__(self, config: TaskConfig, params: dict, scale: np.ndarray, u_max: Any,
-                 training: dict | None = None):
+    def __init__(self, config: TaskConfig, params: dict, scale: np.ndarray, u_max: Any, training: dict | None = None):
         self.config = config
         self.training = dict(training or {})
         p = {k: np.ascontiguousarray(v, dtype=np.float64) for k, v in params.items()}
@@ -80,10 +79,15 @@ class Controller:
         # the squared norm); NaN and inf fail that test and take the long path (math.hypot neither overflows
         # nor warns, unlike x @ x).
         self._stage = [{k: v[t] for k, v in p.items()} for t in range(self.stages)]
-        self._folded = [[(p["W1"][t] * self.scale[t], p["b1"][t])]
-                        + [(p[f"W{i}"][t], p[f"b{i}"][t]) for i in range(2, self.depth + 2)] for t in range(self.stages)]
-        self._limit = [math.sqrt(max((INPUT_CLIP / max(float(np.abs(s).max()), 1e-300)) ** 2 - self.angles, 0.0))
-                       for s in self.scale]
+        self._folded = [
+            [(p["W1"][t] * self.scale[t], p["b1"][t])]
+            + [(p[f"W{i}"][t], p[f"b{i}"][t]) for i in range(2, self.depth + 2)]
+            for t in range(self.stages)
+        ]
+        self._limit = [
+            math.sqrt(max((INPUT_CLIP / max(float(np.abs(s).max()), 1e-300)) ** 2 - self.angles, 0.0))
+            for s in self.scale
+        ]
 
     @classmethod
     def from_trained(cls, trained: Trained) -> Controller:

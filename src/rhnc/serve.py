@@ -29,12 +29,20 @@ if TYPE_CHECKING:
 
 __all__ = ["WEB_FILES", "Server", "arm_description", "load_served", "make_server", "routes"]
 
-WEB_FILES = {"index.html": "text/html; charset=utf-8", "app.js": "text/javascript; charset=utf-8",
-             "rhnc.js": "text/javascript; charset=utf-8", "style.css": "text/css; charset=utf-8"}
+WEB_FILES = {
+    "index.html": "text/html; charset=utf-8",
+    "app.js": "text/javascript; charset=utf-8",
+    "rhnc.js": "text/javascript; charset=utf-8",
+    "style.css": "text/css; charset=utf-8",
+}
 _JSON = "application/json"
 # Cross-origin isolation gives the page a 5 us clock (performance.now) for the controller's time per step.
-_HEADERS = {"Cache-Control": "no-store", "X-Content-Type-Options": "nosniff",
-            "Cross-Origin-Opener-Policy": "same-origin", "Cross-Origin-Embedder-Policy": "require-corp"}
+_HEADERS = {
+    "Cache-Control": "no-store",
+    "X-Content-Type-Options": "nosniff",
+    "Cross-Origin-Opener-Policy": "same-origin",
+    "Cross-Origin-Embedder-Policy": "require-corp",
+}
 
 
 def _finite_or_none(a) -> list:
@@ -57,29 +65,51 @@ def arm_description(arm) -> dict:
     from .resolved_rate import JointConstraints
 
     cons = JointConstraints.of_arm(arm)
-    out = {"name": arm.name, "n_joints": arm.n_joints, "nc": arm.nc,
-           "q_min": np.asarray(arm.q_min, float).tolist(), "q_max": np.asarray(arm.q_max, float).tolist(),
-           "q_home": np.asarray(arm.q_home, float).tolist(), "qd_max": _finite_or_none(arm.qd_max),
-           "workspace_center": np.asarray(arm.workspace_center, float).tolist(),
-           "workspace_radius": float(arm.workspace_radius),
-           "constraints": {"G": cons.G.tolist(), "lo": _finite_or_none(cons.lo), "hi": _finite_or_none(cons.hi)}}
+    out = {
+        "name": arm.name,
+        "n_joints": arm.n_joints,
+        "nc": arm.nc,
+        "q_min": np.asarray(arm.q_min, float).tolist(),
+        "q_max": np.asarray(arm.q_max, float).tolist(),
+        "q_home": np.asarray(arm.q_home, float).tolist(),
+        "qd_max": _finite_or_none(arm.qd_max),
+        "workspace_center": np.asarray(arm.workspace_center, float).tolist(),
+        "workspace_radius": float(arm.workspace_radius),
+        "constraints": {"G": cons.G.tolist(), "lo": _finite_or_none(cons.lo), "hi": _finite_or_none(cons.hi)},
+    }
     if isinstance(arm, PlanarArm):
         return {**out, "kind": "planar", "l1": arm.l1, "l2": arm.l2}
     table_q, table_p = joint_table(arm, arm._memo)  # the arm's own table, as its project_reachable uses
     out["ik_table"] = {"q": table_q.tolist(), "p": table_p.tolist()}
     if isinstance(arm, ICubArm):
         ch = arm.chain
-        return {**out, "kind": "icub", "end_effector": arm.end_effector, "ee_links": arm.ee_links,
-                "chain": {"a": ch.a.tolist(), "d": ch.d.tolist(), "alpha": ch.alpha.tolist(),
-                          "offset": ch.offset.tolist(), "base": ch.base.tolist()},
-                "torso_points": np.asarray(arm.torso_points, float).tolist()}
+        return {
+            **out,
+            "kind": "icub",
+            "end_effector": arm.end_effector,
+            "ee_links": arm.ee_links,
+            "chain": {
+                "a": ch.a.tolist(),
+                "d": ch.d.tolist(),
+                "alpha": ch.alpha.tolist(),
+                "offset": ch.offset.tolist(),
+                "base": ch.base.tolist(),
+            },
+            "torso_points": np.asarray(arm.torso_points, float).tolist(),
+        }
     if isinstance(arm, UrdfArm):
         sc = arm.chain
-        return {**out, "kind": "chain",
-                "chain": {"origins": np.asarray(sc.origins, np.float64).tolist(), "kinds": list(sc.kinds),
-                          "axes": np.asarray(sc.axes, np.float64).tolist(),
-                          "base": np.asarray(sc.base, np.float64).tolist(),
-                          "tool": np.asarray(sc.tool, np.float64).tolist()}}
+        return {
+            **out,
+            "kind": "chain",
+            "chain": {
+                "origins": np.asarray(sc.origins, np.float64).tolist(),
+                "kinds": list(sc.kinds),
+                "axes": np.asarray(sc.axes, np.float64).tolist(),
+                "base": np.asarray(sc.base, np.float64).tolist(),
+                "tool": np.asarray(sc.tool, np.float64).tolist(),
+            },
+        }
     raise InputError(f"the page cannot draw a {type(arm).__name__}")
 
 
@@ -99,10 +129,13 @@ def load_served(paths: list[str]) -> list[tuple[str, Controller]]:
         if ctrl.config.task.order != 2:
             raise InputError(f"{path}: a minimum-jerk controller (rhnc minjerk) reaches, it does not track a target")
         if ctrl.depth != 1:
-            raise InputError(f"{path}: the page runs networks of one hidden layer (the JSON export's); "
-                             f"this one has {ctrl.depth}")
+            raise InputError(
+                f"{path}: the page runs networks of one hidden layer (the JSON export's); this one has {ctrl.depth}"
+            )
         if ctrl.config.task.space != "cartesian":
-            raise InputError(f"{path}: the page runs Cartesian tracking controllers; this one is {ctrl.config.task.space}-space")
+            raise InputError(
+                f"{path}: the page runs Cartesian tracking controllers; this one is {ctrl.config.task.space}-space"
+            )
         base = re.sub(r"[^A-Za-z0-9_.-]", "_", Path(path).stem) or "controller"
         name, k = base, 2
         while name in seen:
@@ -123,8 +156,17 @@ def routes(controllers: list[tuple[str, Controller]]) -> dict[str, tuple[str, by
     listing = []
     for name, ctrl in controllers:
         cfg = ctrl.config
-        listing.append({"name": name, "task": cfg.task.name, "arm": cfg.task.arm, "nc": int(ctrl.m),
-                        "dt": ctrl.dt, "policy": f"controllers/{name}.json", "arm_file": f"controllers/{name}.arm.json"})
+        listing.append(
+            {
+                "name": name,
+                "task": cfg.task.name,
+                "arm": cfg.task.arm,
+                "nc": int(ctrl.m),
+                "dt": ctrl.dt,
+                "policy": f"controllers/{name}.json",
+                "arm_file": f"controllers/{name}.arm.json",
+            }
+        )
         doc = policy_json(ctrl, source=name)
         table[f"/controllers/{name}.json"] = (_JSON, json.dumps(doc, allow_nan=False).encode())
         table[f"/controllers/{name}.arm.json"] = (_JSON, json.dumps(arm_description(arm_for(cfg))).encode())

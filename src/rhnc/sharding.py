@@ -41,8 +41,10 @@ def batch_splitter(devices: int | str, sizes: dict[str, int]) -> Callable:
     available = jax.devices()
     count = len(available) if devices == "all" else int(devices)
     if count > len(available):
-        raise ConfigError(f"train.devices: {count} asked, but JAX sees {len(available)} {available[0].platform} "
-                          "device(s) (on CPU, XLA_FLAGS=--xla_force_host_platform_device_count=N makes N)")
+        raise ConfigError(
+            f"train.devices: {count} asked, but JAX sees {len(available)} {available[0].platform} "
+            "device(s) (on CPU, XLA_FLAGS=--xla_force_host_platform_device_count=N makes N)"
+        )
     if count == 1:
         return lambda x: x
     for name, size in sizes.items():

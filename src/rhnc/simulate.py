@@ -46,8 +46,17 @@ from .errors import InputError
 from .estimate import make_estimator
 from .resolved_rate import JointConstraints, constraint_velocity_bounds, resolved_rate, secondary_velocity
 
-__all__ = ["KinematicPlant", "ClosedLoop", "LoopStep", "Loop", "JointLoop", "make_loop", "make_plant", "simulate",
-           "tracking_metrics"]
+__all__ = [
+    "KinematicPlant",
+    "ClosedLoop",
+    "LoopStep",
+    "Loop",
+    "JointLoop",
+    "make_loop",
+    "make_plant",
+    "simulate",
+    "tracking_metrics",
+]
 
 LIMIT_MARGIN = np.radians(1.0)  # the command keeps this far from the joint limits
 
@@ -115,7 +124,6 @@ class ClosedLoop:
     command asks for, ``(K+1, nc)``) and how often the joint-limit guard changed a command
     (``guard_activations``).
     """
-
 
     t: np.ndarray
     target: np.ndarray
@@ -205,8 +213,10 @@ class Loop:
 
     def __init__(self, controller, arm, cfg: TaskConfig, *, plant=None, q0=None, seed: int = 0):
         if cfg.task.order != 2:
-            raise InputError(f"task {cfg.task.name!r} is a minimum-jerk (order {cfg.task.order}) controller: "
-                             "it reaches by its T stage networks in turn (rhnc minjerk), it does not track")
+            raise InputError(
+                f"task {cfg.task.name!r} is a minimum-jerk (order {cfg.task.order}) controller: "
+                "it reaches by its T stage networks in turn (rhnc minjerk), it does not track"
+            )
         self.controller, self.arm, self.cfg = controller, arm, cfg
         self.dt, pc = cfg.dynamics.dt, cfg.plant
         self.plant = make_plant(arm, cfg) if plant is None else plant
@@ -221,8 +231,9 @@ class Loop:
         self.xdot, self.u_applied = np.zeros(nc), np.zeros(nc)
         self.in_flight = deque(np.zeros(nc) for _ in range(cfg.dynamics.delay_steps))  # the model's commands in flight
         # joint commands sent: the last delay_steps are in flight, the guard_steps before may be (unmodelled delay)
-        self.sent = deque((np.zeros(nq) for _ in range(pc.delay_steps + pc.guard_steps)),
-                          maxlen=pc.delay_steps + pc.guard_steps)
+        self.sent = deque(
+            (np.zeros(nq) for _ in range(pc.delay_steps + pc.guard_steps)), maxlen=pc.delay_steps + pc.guard_steps
+        )
         self.time = 0.0
 
     def step(self, measurement, *, advance: bool = True) -> LoopStep:
@@ -262,10 +273,21 @@ class Loop:
         """Map ``u`` to joint velocities within the bounds, send them and advance the plant; the period used [s]."""
         pc, dt = self.cfg.plant, self.dt
         lo, hi = self._safe_bounds(q, qd)
-        qd_null = (secondary_velocity(q, self.cons, self.arm.q_home, posture_gain=pc.posture_gain,
-                                      limit_gain=pc.limit_gain) if self.arm.n_joints > self.arm.nc else None)
-        qd_cmd = resolved_rate(J, self.xdot + self.gamma * dt * u, lo, hi, G=self.cons.G, damping=pc.damping,
-                               speed_max=pc.joint_speed_max, qd_null=qd_null)
+        qd_null = (
+            secondary_velocity(q, self.cons, self.arm.q_home, posture_gain=pc.posture_gain, limit_gain=pc.limit_gain)
+            if self.arm.n_joints > self.arm.nc
+            else None
+        )
+        qd_cmd = resolved_rate(
+            J,
+            self.xdot + self.gamma * dt * u,
+            lo,
+            hi,
+            G=self.cons.G,
+            damping=pc.damping,
+            speed_max=pc.joint_speed_max,
+            qd_null=qd_null,
+        )
         self.xdot = J @ qd_cmd + (1.0 - self.gamma) * dt * u
         if self.in_flight:  # delay-aware: u joins the queue, the oldest acts now
             self.in_flight.append(u)
@@ -278,9 +300,17 @@ class Loop:
         """Bounds ``(lo, hi)`` on ``G @ command`` that keep the joints inside their constraints (the guard)."""
         pc = self.cfg.plant
         sent = list(self.sent)
-        in_flight = np.sum(sent[pc.guard_steps:], axis=0) if pc.delay_steps else np.zeros(len(q))
-        lo, hi = constraint_velocity_bounds(q, qd, in_flight, self.cons, self.dt, pc.servo_tau, LIMIT_MARGIN,
-                                            guard=np.array(sent[:pc.guard_steps]) if pc.guard_steps else None)
+        in_flight = np.sum(sent[pc.guard_steps :], axis=0) if pc.delay_steps else np.zeros(len(q))
+        lo, hi = constraint_velocity_bounds(
+            q,
+            qd,
+            in_flight,
+            self.cons,
+            self.dt,
+            pc.servo_tau,
+            LIMIT_MARGIN,
+            guard=np.array(sent[: pc.guard_steps]) if pc.guard_steps else None,
+        )
         qd_max = self.arm.qd_max
         if np.isfinite(qd_max).any():  # per-joint velocity limits (a URDF's): bounds on the identity rows of G
             n = len(q)
@@ -355,8 +385,18 @@ def make_loop(controller, arm, cfg: TaskConfig, **kwargs) -> Loop:
     return (JointLoop if cfg.task.space == "joint" else Loop)(controller, arm, cfg, **kwargs)
 
 
-def simulate(controller, arm, cfg: TaskConfig, target: np.ndarray, *, plant=None, t0: float = 0.0,
-             measurement_noise: float | None = None, seed: int | None = None, q0: np.ndarray | None = None) -> ClosedLoop:
+def simulate(
+    controller,
+    arm,
+    cfg: TaskConfig,
+    target: np.ndarray,
+    *,
+    plant=None,
+    t0: float = 0.0,
+    measurement_noise: float | None = None,
+    seed: int | None = None,
+    q0: np.ndarray | None = None,
+) -> ClosedLoop:
     """Run the receding-horizon loop against a target trajectory and record every control instant.
 
     Parameters
@@ -396,7 +436,18 @@ def simulate(controller, arm, cfg: TaskConfig, target: np.ndarray, *, plant=None
         u_rows.append(s.u)
     us = np.array(u_rows, dtype=float)
     joint = isinstance(loop, JointLoop)
-    return ClosedLoop(t=t0 + t, target=truth, target_measured=meas, target_estimate=est, ee=ee, q=qs, qd=qds, u=us,
-                      step_time_s=times, joint_limit_violations=loop.plant.violations, dt=dt,
-                      guard_activations=loop.guard_activations if isinstance(loop, JointLoop) else None,
-                      u_cartesian=np.einsum("kij,kj->ki", arm.jacob0(qs), us) if joint else None)
+    return ClosedLoop(
+        t=t0 + t,
+        target=truth,
+        target_measured=meas,
+        target_estimate=est,
+        ee=ee,
+        q=qs,
+        qd=qds,
+        u=us,
+        step_time_s=times,
+        joint_limit_violations=loop.plant.violations,
+        dt=dt,
+        guard_activations=loop.guard_activations if isinstance(loop, JointLoop) else None,
+        u_cartesian=np.einsum("kij,kj->ki", arm.jacob0(qs), us) if joint else None,
+    )

@@ -74,8 +74,19 @@ from .errors import ConfigError, InputError, RhncError
 from .outputs import write_json
 from .targets import MOTIONS, load_target_csv, resample, target_trajectory
 
-__all__ = ["Evaluation", "Resources", "Point", "Sweep", "load_sweep", "run_point", "run_sweep", "pareto_front",
-           "VALIDATION_FIGURES", "TRACKING_FIGURES", "NMPC_FIGURES"]
+__all__ = [
+    "Evaluation",
+    "Resources",
+    "Point",
+    "Sweep",
+    "load_sweep",
+    "run_point",
+    "run_sweep",
+    "pareto_front",
+    "VALIDATION_FIGURES",
+    "TRACKING_FIGURES",
+    "NMPC_FIGURES",
+]
 
 VALIDATION_FIGURES = ("val_cost", "reference_cost", "val_gap")
 TRACKING_FIGURES = ("rms_error_m", "max_error_m", "effort", "joint_limit_violations")
@@ -115,8 +126,7 @@ class Evaluation:
     @property
     def figures(self) -> tuple[str, ...]:
         """Names of the figures every successful point reports."""
-        return (VALIDATION_FIGURES + (TRACKING_FIGURES if self.tracking else ())
-                + (NMPC_FIGURES if self.nmpc else ()))
+        return VALIDATION_FIGURES + (TRACKING_FIGURES if self.tracking else ()) + (NMPC_FIGURES if self.nmpc else ())
 
 
 @dataclass(frozen=True)
@@ -227,8 +237,11 @@ def _overrides(where: str, table: Mapping[str, Any], *, grid: bool) -> dict[str,
 
 def _is_value(v: Any) -> bool:
     """A config field's value: a scalar, a list of scalars (``policy.hidden = [64, 64]``) or a table of them."""
-    return (isinstance(v, _SCALARS) or (isinstance(v, list) and all(isinstance(x, _SCALARS) for x in v))
-            or (isinstance(v, dict) and all(isinstance(x, _SCALARS) for x in v.values())))
+    return (
+        isinstance(v, _SCALARS)
+        or (isinstance(v, list) and all(isinstance(x, _SCALARS) for x in v))
+        or (isinstance(v, dict) and all(isinstance(x, _SCALARS) for x in v.values()))
+    )
 
 
 def _string_list(where: str, value: Any, allowed: tuple[str, ...] | None = None) -> tuple[str, ...]:
@@ -251,18 +264,27 @@ def _evaluation(table: Mapping[str, Any], here: Path) -> Evaluation:
         if not Path(t).is_file():
             raise ConfigError(f"evaluate.targets: {t}: no such target file")
     seeds = table.get("seeds", [0])
-    if (not isinstance(seeds, list) or not seeds
-            or not all(isinstance(s, int) and not isinstance(s, bool) and s >= 0 for s in seeds)):
+    if (
+        not isinstance(seeds, list)
+        or not seeds
+        or not all(isinstance(s, int) and not isinstance(s, bool) and s >= 0 for s in seeds)
+    ):
         raise ConfigError(f"evaluate.seeds: must be a non-empty list of whole numbers >= 0, got {seeds!r}")
     duration = table.get("duration")
-    if duration is not None and (isinstance(duration, bool) or not isinstance(duration, (int, float))
-                                 or not 0 < duration <= 1e6):
+    if duration is not None and (
+        isinstance(duration, bool) or not isinstance(duration, (int, float)) or not 0 < duration <= 1e6
+    ):
         raise ConfigError(f"evaluate.duration: must be a number of seconds in (0, 1e6], got {duration!r}")
     nmpc = table.get("nmpc", False)
     if not isinstance(nmpc, bool):
         raise ConfigError(f"evaluate.nmpc: must be true or false, got {nmpc!r}")
-    return Evaluation(motions=motions, targets=targets, seeds=tuple(seeds),
-                      duration=None if duration is None else float(duration), nmpc=nmpc)
+    return Evaluation(
+        motions=motions,
+        targets=targets,
+        seeds=tuple(seeds),
+        duration=None if duration is None else float(duration),
+        nmpc=nmpc,
+    )
 
 
 def _resources(table: Mapping[str, Any]) -> Resources:
@@ -278,8 +300,11 @@ def _resources(table: Mapping[str, Any]) -> Resources:
 def _point_key(cfg: TaskConfig, evaluation: Evaluation) -> str:
     """Hash of everything a point's result depends on: its config, the evaluation and the target files' content."""
     digests = [hashlib.sha256(Path(t).read_bytes()).hexdigest() for t in evaluation.targets]
-    blob = json.dumps({"config": config_to_dict(cfg), "evaluation": asdict(evaluation), "targets": digests},
-                      sort_keys=True, default=str)
+    blob = json.dumps(
+        {"config": config_to_dict(cfg), "evaluation": asdict(evaluation), "targets": digests},
+        sort_keys=True,
+        default=str,
+    )
     return hashlib.sha256(blob.encode()).hexdigest()[:12]
 
 
@@ -314,7 +339,7 @@ def _parse(data: Mapping[str, Any], path: Path) -> Sweep:
         if key not in ("base", "objective"):
             raise ConfigError(f"sweep.{key}: unknown key; allowed: base, objective")
     if not isinstance(head.get("base"), str):
-        raise ConfigError("sweep.base: missing: the task file the points modify, e.g. base = \"planar_track.toml\"")
+        raise ConfigError('sweep.base: missing: the task file the points modify, e.g. base = "planar_track.toml"')
     common = _overrides("set", _table(data, "set"), grid=False)
     grid = _overrides("grid", _table(data, "grid"), grid=True)
     explicit = data.get("points", [])
@@ -351,20 +376,25 @@ def _parse(data: Mapping[str, Any], path: Path) -> Sweep:
             key = _point_key(cfg, evaluation)
         except ConfigError as exc:
             cfg, error = None, str(exc)
-            key = "invalid-" + hashlib.sha256(json.dumps([str(base_path), fields_only], sort_keys=True)
-                                              .encode()).hexdigest()[:12]
+            key = (
+                "invalid-"
+                + hashlib.sha256(json.dumps([str(base_path), fields_only], sort_keys=True).encode()).hexdigest()[:12]
+            )
         if key in seen:
             raise ConfigError(f"{where}: point {index} repeats point {seen[key]} (the same config)")
         seen[key] = index
-        points.append(Point(index=index, overrides=tuple(overrides.items()), base=base_path, config=cfg,
-                            error=error, key=key))
+        points.append(
+            Point(index=index, overrides=tuple(overrides.items()), base=base_path, config=cfg, error=error, key=key)
+        )
 
     names = list(dict.fromkeys(k for p in points for k, _ in p.overrides))
     varied = tuple(k for k in names if len({json.dumps(_value(p, k), default=str) for p in points}) > 1)
     objective = head.get("objective", "rms_error_m" if evaluation.tracking else "val_gap")
     allowed = evaluation.figures + ("train_time_s",)
     if objective not in allowed:
-        raise ConfigError(f"sweep.objective: {objective!r} is not measured by this sweep; allowed: {', '.join(allowed)}")
+        raise ConfigError(
+            f"sweep.objective: {objective!r} is not measured by this sweep; allowed: {', '.join(allowed)}"
+        )
     targets = {}
     for nc in sorted({p.config.nc for p in points if p.config is not None}):
         for t in evaluation.targets:
@@ -372,11 +402,20 @@ def _parse(data: Mapping[str, Any], path: Path) -> Sweep:
                 targets[(t, nc)] = load_target_csv(t, nc)
             except InputError as exc:
                 raise ConfigError(f"evaluate.targets: {exc}") from None
-    return Sweep(path=path, objective=objective, points=tuple(points), fields=tuple(names), varied=varied,
-                 evaluation=evaluation, resources=resources, targets=targets)
+    return Sweep(
+        path=path,
+        objective=objective,
+        points=tuple(points),
+        fields=tuple(names),
+        varied=varied,
+        evaluation=evaluation,
+        resources=resources,
+        targets=targets,
+    )
 
 
 # ---- one point (runs in a Ray worker, or directly) ----
+
 
 def _tracking(ctrl, cfg: TaskConfig, evaluation: Evaluation, targets: Mapping[str, tuple]) -> tuple[dict, list]:
     """Closed-loop runs of every motion and target CSV with every seed, as ``rhnc track`` runs them."""
@@ -391,13 +430,18 @@ def _tracking(ctrl, cfg: TaskConfig, evaluation: Evaluation, targets: Mapping[st
             if samples is None:
                 t0, target = target_trajectory(cfg, arm, kind=label, duration=evaluation.duration, seed=seed)
             else:
-                t0, target = float(samples[0][0]), resample(samples[0], samples[1], cfg.dynamics.dt, evaluation.duration)
+                t0, target = (
+                    float(samples[0][0]),
+                    resample(samples[0], samples[1], cfg.dynamics.dt, evaluation.duration),
+                )
             m = simulate(ctrl, arm, cfg, target, t0=t0, seed=seed).metrics
             runs.append({"target": label, "seed": seed, **{k: m[k] for k in TRACKING_FIGURES}})
-    figures = {"rms_error_m": float(np.mean([r["rms_error_m"] for r in runs])),
-               "max_error_m": float(np.max([r["max_error_m"] for r in runs])),
-               "effort": float(np.mean([r["effort"] for r in runs])),
-               "joint_limit_violations": int(np.sum([r["joint_limit_violations"] for r in runs]))}
+    figures = {
+        "rms_error_m": float(np.mean([r["rms_error_m"] for r in runs])),
+        "max_error_m": float(np.max([r["max_error_m"] for r in runs])),
+        "effort": float(np.mean([r["effort"] for r in runs])),
+        "joint_limit_violations": int(np.sum([r["joint_limit_violations"] for r in runs])),
+    }
     for label, _ in sources:
         figures[f"rms_error_m[{label}]"] = float(np.mean([r["rms_error_m"] for r in runs if r["target"] == label]))
     return figures, runs
@@ -446,13 +490,25 @@ def run_point(cfg: TaskConfig, evaluation: Evaluation, targets: Mapping[str, tup
 
             r = bench_task(cfg, ctrl, QUICK, log=lambda _: None).to_dict()
             figures.update({k: r[k] for k in NMPC_FIGURES})
-        return {"status": "ok", "figures": figures, "runs": runs, "controller": blob,
-                "train_time_s": trained.wall_time_s, "steps": trained.steps_done,
-                "point_time_s": time.perf_counter() - tic, "worker": worker}
+        return {
+            "status": "ok",
+            "figures": figures,
+            "runs": runs,
+            "controller": blob,
+            "train_time_s": trained.wall_time_s,
+            "steps": trained.steps_done,
+            "point_time_s": time.perf_counter() - tic,
+            "worker": worker,
+        }
     except Exception as exc:  # noqa: BLE001 - a failing point is recorded with its error and the sweep goes on
         message = str(exc) if isinstance(exc, RhncError) else f"{type(exc).__name__}: {exc}"
-        return {"status": "failed", "error": message, "traceback": traceback.format_exc(limit=8),
-                "point_time_s": time.perf_counter() - tic, "worker": worker}
+        return {
+            "status": "failed",
+            "error": message,
+            "traceback": traceback.format_exc(limit=8),
+            "point_time_s": time.perf_counter() - tic,
+            "worker": worker,
+        }
 
 
 def _point_task(cfg: TaskConfig, evaluation: Evaluation, targets: Mapping[str, tuple]) -> dict:
@@ -465,6 +521,7 @@ def _point_task(cfg: TaskConfig, evaluation: Evaluation, targets: Mapping[str, t
 
 
 # ---- the driver ----
+
 
 def pareto_front(error: np.ndarray, effort: np.ndarray) -> np.ndarray:
     """Mask ``(N,)`` of the points no other point beats on both (lower is better; NaN never on the front).
@@ -505,11 +562,27 @@ def _write_tables(sweep: Sweep, out: Path, results: dict[int, dict], extra: dict
         w.writeheader()
         w.writerows(rows)
     os.replace(tmp, out / "sweep.csv")
-    records = [{**r, "overrides": dict(p.overrides), "runs": results.get(p.index, {}).get("runs", []),
-                "worker": results.get(p.index, {}).get("worker")} for r, p in zip(rows, sweep.points)]
-    write_json({"sweep": str(sweep.path.resolve()), "objective": sweep.objective, "varied": list(sweep.varied),
-                "evaluation": asdict(sweep.evaluation), "resources": asdict(sweep.resources), **extra,
-                "points": records}, out / "sweep.json")
+    records = [
+        {
+            **r,
+            "overrides": dict(p.overrides),
+            "runs": results.get(p.index, {}).get("runs", []),
+            "worker": results.get(p.index, {}).get("worker"),
+        }
+        for r, p in zip(rows, sweep.points)
+    ]
+    write_json(
+        {
+            "sweep": str(sweep.path.resolve()),
+            "objective": sweep.objective,
+            "varied": list(sweep.varied),
+            "evaluation": asdict(sweep.evaluation),
+            "resources": asdict(sweep.resources),
+            **extra,
+            "points": records,
+        },
+        out / "sweep.json",
+    )
     return rows
 
 
@@ -548,8 +621,10 @@ def _check_reachable(address: str) -> None:
     try:
         socket.create_connection((host, int(port)), timeout=5).close()
     except OSError as exc:
-        raise InputError(f"--address {address}: no Ray cluster answers there ({exc.strerror or exc}); start one "
-                         "with 'ray start --head', or leave --address out to run Ray on this machine") from None
+        raise InputError(
+            f"--address {address}: no Ray cluster answers there ({exc.strerror or exc}); start one "
+            "with 'ray start --head', or leave --address out to run Ray on this machine"
+        ) from None
 
 
 def _connect(address: str | None):
@@ -567,8 +642,11 @@ def _connect(address: str | None):
     import rhnc
 
     # The workers import the driver's rhnc, shipped with the job: a cluster need not have it installed.
-    options: dict[str, Any] = {"log_to_driver": False, "logging_level": logging.WARNING,
-                               "runtime_env": {"py_modules": [str(Path(rhnc.__file__).parent)]}}
+    options: dict[str, Any] = {
+        "log_to_driver": False,
+        "logging_level": logging.WARNING,
+        "runtime_env": {"py_modules": [str(Path(rhnc.__file__).parent)]},
+    }
     if address is None:
         options["include_dashboard"] = False
     try:
@@ -581,8 +659,15 @@ def _connect(address: str | None):
 Progress = Callable[[Point, dict, "dict | None"], None]  # (point, its result, the best so far)
 
 
-def run_sweep(sweep: Sweep, out: str | Path, *, address: str | None = None, max_parallel: int | None = None,
-              resume: bool = False, progress: Progress | None = None) -> dict:
+def run_sweep(
+    sweep: Sweep,
+    out: str | Path,
+    *,
+    address: str | None = None,
+    max_parallel: int | None = None,
+    resume: bool = False,
+    progress: Progress | None = None,
+) -> dict:
     """Run every point of a sweep as a Ray task and write the results.
 
     Parameters
@@ -656,7 +741,8 @@ def run_sweep(sweep: Sweep, out: str | Path, *, address: str | None = None, max_
                     assert p.config is not None  # a point without a config failed to build and was never queued
                     targets = {t: sweep.targets[(t, p.config.nc)] for t in sweep.evaluation.targets}
                     ref = task.options(num_cpus=res.cpus, num_gpus=res.gpus, name=f"rhnc-sweep-{p.key}").remote(
-                        p.config, sweep.evaluation, targets)
+                        p.config, sweep.evaluation, targets
+                    )
                     pending[ref] = p
                 done, _ = ray.wait(list(pending), num_returns=1)
                 for ref in done:
@@ -664,8 +750,11 @@ def run_sweep(sweep: Sweep, out: str | Path, *, address: str | None = None, max_
                     try:
                         result = ray.get(ref)
                     except ray.exceptions.RayError as exc:  # the worker died beyond its retries, or the node
-                        result = {"status": "failed", "error": f"worker lost after {res.max_retries} retries: "
-                                  f"{type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}"}
+                        result = {
+                            "status": "failed",
+                            "error": f"worker lost after {res.max_retries} retries: "
+                            f"{type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}",
+                        }
                     finish(p, _store(out, p, result))
         finally:
             for ref in pending:
@@ -679,8 +768,14 @@ def run_sweep(sweep: Sweep, out: str | Path, *, address: str | None = None, max_
     if ok and sweep.evaluation.tracking:
         mask = pareto_front(np.array([r["rms_error_m"] for r in ok]), np.array([r["effort"] for r in ok]))
         front = [r["point"] for r, m in zip(ok, mask) if m]
-    summary = {"ok": len(ok), "failed": sum(r["status"] == "failed" for r in rows), "resumed": resumed,
-               "wall_time_s": wall, "best": best, "pareto_points": front}
+    summary = {
+        "ok": len(ok),
+        "failed": sum(r["status"] == "failed" for r in rows),
+        "resumed": resumed,
+        "wall_time_s": wall,
+        "best": best,
+        "pareto_points": front,
+    }
     rows = _write_tables(sweep, out, results, summary)
     figures = _plot(sweep, rows, front, out) if ok else []
     return {"rows": rows, **summary, "figures": [str(f) for f in figures]}
@@ -691,13 +786,17 @@ def _plot(sweep: Sweep, rows: list[dict], front: list[int], out: Path) -> list[P
     from .plots import plot_sweep_fields, plot_tradeoff
 
     ok = [r for r in rows if r["status"] == "ok"]
-    shown = [f for f in ("val_gap", "rms_error_m", "effort", "joint_limit_violations", *NMPC_FIGURES, "train_time_s")
-             if any(isinstance(r.get(f), (int, float)) and math.isfinite(r[f]) for r in ok)]
+    shown = [
+        f
+        for f in ("val_gap", "rms_error_m", "effort", "joint_limit_violations", *NMPC_FIGURES, "train_time_s")
+        if any(isinstance(r.get(f), (int, float)) and math.isfinite(r[f]) for r in ok)
+    ]
     varied = [k for k in sweep.varied if len({json.dumps(r[k], default=str) for r in ok}) > 1]
     paths = []
     if varied:  # lists and tables of values are drawn as categories, by their text
-        shown_rows = [{**r, **{k: r[k] if isinstance(r[k], (int, float, str)) else str(r[k]) for k in varied}}
-                      for r in ok]
+        shown_rows = [
+            {**r, **{k: r[k] if isinstance(r[k], (int, float, str)) else str(r[k]) for k in varied}} for r in ok
+        ]
         paths.append(plot_sweep_fields(shown_rows, varied, shown, out / "sweep_fields.png"))
     if sweep.evaluation.tracking:
         labels = {p.index: p.label(sweep.varied) for p in sweep.points}

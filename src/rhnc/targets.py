@@ -58,7 +58,9 @@ def _reflect(p: np.ndarray, v: np.ndarray, center: np.ndarray, radius: float) ->
     return v
 
 
-def generate_motion(kind: str, duration: float, dt: float, seed: int, center, radius: float, speed: float) -> np.ndarray:
+def generate_motion(
+    kind: str, duration: float, dt: float, seed: int, center, radius: float, speed: float
+) -> np.ndarray:
     """Target positions ``(K+1, nc)`` of a generated motion.
 
     Parameters
@@ -162,8 +164,15 @@ def resample(times: np.ndarray, positions: np.ndarray, dt: float, duration: floa
     return np.stack([np.interp(grid, times, positions[:, j]) for j in range(positions.shape[1])], axis=1)
 
 
-def target_trajectory(cfg, arm, *, kind: str | None = None, csv_path: str | Path | None = None,
-                      duration: float | None = None, seed: int | None = None) -> tuple[float, np.ndarray]:
+def target_trajectory(
+    cfg,
+    arm,
+    *,
+    kind: str | None = None,
+    csv_path: str | Path | None = None,
+    duration: float | None = None,
+    seed: int | None = None,
+) -> tuple[float, np.ndarray]:
     """Start time and true target positions ``(K+1, nc)`` for a run (from a CSV file or a motion).
 
     Defaults come from the config's ``[track]`` section; a CSV file runs for its
@@ -174,6 +183,12 @@ def target_trajectory(cfg, arm, *, kind: str | None = None, csv_path: str | Path
         times, pos = load_target_csv(csv_path, arm.nc)
         return float(times[0]), resample(times, pos, dt, duration)
     motion = tk.target if kind is None else kind
-    return 0.0, generate_motion(motion, tk.duration if duration is None else duration, dt,
-                                tk.seed if seed is None else seed, arm.workspace_center, arm.workspace_radius,
-                                tk.target_speed)
+    return 0.0, generate_motion(
+        motion,
+        tk.duration if duration is None else duration,
+        dt,
+        tk.seed if seed is None else seed,
+        arm.workspace_center,
+        arm.workspace_radius,
+        tk.target_speed,
+    )

@@ -98,8 +98,9 @@ def check_resume(checkpoint: Trained, cfg: TaskConfig) -> None:
         raise InputError("holds no optimiser state, so it cannot be resumed")
     old = checkpoint.config
     # the problem and controller sections (rhnc.config.PROBLEM_SECTIONS) must match; run settings may change
-    if (dataclasses.replace(old.problem, arm=_chain_request(old))
-            != dataclasses.replace(cfg.problem, arm=_chain_request(cfg))):
+    if dataclasses.replace(old.problem, arm=_chain_request(old)) != dataclasses.replace(
+        cfg.problem, arm=_chain_request(cfg)
+    ):
         raise InputError("was trained for a different task")
     if old.train.seed != cfg.train.seed or old.train.optimizer != cfg.train.optimizer:
         raise InputError("was trained with another seed or optimiser")
@@ -107,8 +108,14 @@ def check_resume(checkpoint: Trained, cfg: TaskConfig) -> None:
         raise InputError("its training record is incomplete, so it cannot be resumed")
 
 
-def train(cfg: TaskConfig, *, problem: Problem | None = None, progress: Progress | None = None,
-          resume: Trained | None = None, checkpoint: Callable[[Trained], None] | None = None) -> Trained:
+def train(
+    cfg: TaskConfig,
+    *,
+    problem: Problem | None = None,
+    progress: Progress | None = None,
+    resume: Trained | None = None,
+    checkpoint: Callable[[Trained], None] | None = None,
+) -> Trained:
     """Train the stage networks of a task.
 
     Parameters
@@ -148,8 +155,12 @@ def train(cfg: TaskConfig, *, problem: Problem | None = None, progress: Progress
     key = jax.random.PRNGKey(tc.seed)
     k_init, k_sample, k_val, k_scale = jax.random.split(key, 4)
     x_val = problem.sample_x0(k_val, tc.validation).astype(tc.dtype)
-    scale = input_scale(input_map(np.asarray(problem.scaling_states(np.asarray(problem.sample_x0(k_scale, 4096),
-                                                                                dtype=float))), problem.input_angles))
+    scale = input_scale(
+        input_map(
+            np.asarray(problem.scaling_states(np.asarray(problem.sample_x0(k_scale, 4096), dtype=float))),
+            problem.input_angles,
+        )
+    )
     ref = problem.reference_rollout(np.asarray(x_val, dtype=float))
     reference = None if ref is None else float(np.mean(problem.rollout_cost(*ref)))
     scale_j = jnp.asarray(scale, tc.dtype)
@@ -161,11 +172,13 @@ def train(cfg: TaskConfig, *, problem: Problem | None = None, progress: Progress
         from .gauss_newton import GaussNewton
 
         if problem.rollout_residuals(np.zeros((T + 1, n)), np.zeros((T, m))) is None:
-            raise InputError("train.optimizer: 'gauss_newton' needs a sum-of-squares cost (this problem offers "
-                             "no residuals)")
+            raise InputError(
+                "train.optimizer: 'gauss_newton' needs a sum-of-squares cost (this problem offers no residuals)"
+            )
 
-        opt = GaussNewton(_batch_residuals(problem, rollout, scale_j, split), cg_iterations=tc.cg_iterations,
-                          damping=tc.lm_damping)
+        opt = GaussNewton(
+            _batch_residuals(problem, rollout, scale_j, split), cg_iterations=tc.cg_iterations, damping=tc.lm_damping
+        )
         k_probe = jax.random.fold_in(key, 7)
     else:
         opt = make_optimizer(tc, tc.steps)
@@ -185,9 +198,15 @@ def train(cfg: TaskConfig, *, problem: Problem | None = None, progress: Progress
         if [np.shape(v) for v in resume.opt_state] != shapes:
             raise InputError("the checkpoint's optimiser state does not fit this task's optimiser; train anew")
         treedef = jax.tree_util.tree_structure(template)
-        leaves = [jnp.asarray(v, jnp.asarray(t).dtype) for v, t in zip(resume.opt_state, jax.tree_util.tree_leaves(template))]
+        leaves = [
+            jnp.asarray(v, jnp.asarray(t).dtype) for v, t in zip(resume.opt_state, jax.tree_util.tree_leaves(template))
+        ]
         opt_state = jax.tree_util.tree_unflatten(treedef, leaves)
-        start, history, elapsed0 = resume.steps_done, {k: list(v) for k, v in resume.history.items()}, resume.wall_time_s
+        start, history, elapsed0 = (
+            resume.steps_done,
+            {k: list(v) for k, v in resume.history.items()},
+            resume.wall_time_s,
+        )
 
     def one_step(k, carry):
         params, opt_state, acc = carry
@@ -201,7 +220,9 @@ def train(cfg: TaskConfig, *, problem: Problem | None = None, progress: Progress
 
     @jax.jit
     def run(params, opt_state, first, count):
-        params, opt_state, acc = jax.lax.fori_loop(first, first + count, one_step, (params, opt_state, jnp.zeros((), tc.dtype)))
+        params, opt_state, acc = jax.lax.fori_loop(
+            first, first + count, one_step, (params, opt_state, jnp.zeros((), tc.dtype))
+        )
         return params, opt_state, acc / count
 
     val_loss = jax.jit(loss)
@@ -217,14 +238,21 @@ def train(cfg: TaskConfig, *, problem: Problem | None = None, progress: Progress
             train_cost = float(val_loss(params, x_val))
         val_cost = float(val_loss(params, x_val))
         if not np.isfinite(val_cost):
-            raise TrainingError(f"training diverged at step {step} (validation cost {val_cost}); lower train.learning_rate")
+            raise TrainingError(
+                f"training diverged at step {step} (validation cost {val_cost}); lower train.learning_rate"
+            )
         elapsed = elapsed0 + time.perf_counter() - t0
         for name, v in zip(("step", "train_cost", "val_cost", "time_s"), (step, train_cost, val_cost, elapsed)):
             history[name].append(v)
         trained = Trained(
-            config=cfg, params={k: np.asarray(v) for k, v in params.items()}, scale=scale, u_max=u_max,
+            config=cfg,
+            params={k: np.asarray(v) for k, v in params.items()},
+            scale=scale,
+            u_max=u_max,
             history={k: list(v) for k, v in history.items()},
-            steps_done=step, wall_time_s=elapsed, reference_cost=reference,
+            steps_done=step,
+            wall_time_s=elapsed,
+            reference_cost=reference,
             opt_state=[np.asarray(v) for v in jax.tree_util.tree_leaves(opt_state)],
         )
         if progress is not None:

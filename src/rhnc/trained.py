@@ -67,6 +67,10 @@ class Trained:
     @property
     def training(self) -> dict[str, Any]:
         """The training record as a controller file stores it."""
-        return {"steps": self.steps_done, "wall_time_s": self.wall_time_s,
-                "val_cost": self.val_cost if self.history.get("val_cost") else None,
-                "reference_cost": self.reference_cost, "history": self.history}
+        return {
+            "steps": self.steps_done,
+            "wall_time_s": self.wall_time_s,
+            "val_cost": self.val_cost if self.history.get("val_cost") else None,
+            "reference_cost": self.reference_cost,
+            "history": self.history,
+        }

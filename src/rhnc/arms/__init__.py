@@ -14,8 +14,21 @@ from .icub import ICubArm, icub_left_arm
 from .planar import PlanarArm, planar_arm
 from .urdf import UrdfArm, from_urdf
 
-__all__ = ["DHChain", "ICubArm", "PlanarArm", "SerialChain", "UrdfArm", "arm_for", "chain_of", "check_arm_section",
-           "from_urdf", "icub_left_arm", "make_arm", "pin_workspace", "planar_arm"]
+__all__ = [
+    "DHChain",
+    "ICubArm",
+    "PlanarArm",
+    "SerialChain",
+    "UrdfArm",
+    "arm_for",
+    "chain_of",
+    "check_arm_section",
+    "from_urdf",
+    "icub_left_arm",
+    "make_arm",
+    "pin_workspace",
+    "planar_arm",
+]
 
 
 def make_arm(name: str, **kwargs):
@@ -29,9 +42,18 @@ def make_arm(name: str, **kwargs):
 
 def _urdf_arm(s) -> UrdfArm:
     """The arm of an ``[arm]`` section."""
-    return from_urdf(s.urdf, s.base_link or None, s.tip_link or None, s.locked, s.tool_offset or None,
-                     q_home=s.q_home or None, q_min=s.q_min, q_max=s.q_max, qd_max=s.qd_max,
-                     workspace=(s.workspace_center, s.workspace_radius) if s.workspace_radius > 0 else None)
+    return from_urdf(
+        s.urdf,
+        s.base_link or None,
+        s.tip_link or None,
+        s.locked,
+        s.tool_offset or None,
+        q_home=s.q_home or None,
+        q_min=s.q_min,
+        q_max=s.q_max,
+        qd_max=s.qd_max,
+        workspace=(s.workspace_center, s.workspace_radius) if s.workspace_radius > 0 else None,
+    )
 
 
 def check_arm_section(section) -> None:
@@ -66,5 +88,10 @@ def pin_workspace(cfg):
     from ..config import with_overrides
 
     arm = arm_for(cfg)
-    return with_overrides(cfg, {"arm.workspace_center": [float(v) for v in arm.workspace_center],
-                                "arm.workspace_radius": arm.workspace_radius})
+    return with_overrides(
+        cfg,
+        {
+            "arm.workspace_center": [float(v) for v in arm.workspace_center],
+            "arm.workspace_radius": arm.workspace_radius,
+        },
+    )

@@ -62,8 +62,10 @@ def _compose(A, B):
     ``0 0 0 1`` implied)."""
     if isinstance(A, np.ndarray) and isinstance(B, np.ndarray):  # two constants: one matrix product
         return A @ B
-    return [[_add(*(_mul(A[i][k], B[k][j]) for k in range(3)), A[i][3] if j == 3 else 0.0) for j in range(4)]
-            for i in range(3)]
+    return [
+        [_add(*(_mul(A[i][k], B[k][j]) for k in range(3)), A[i][3] if j == 3 else 0.0) for j in range(4)]
+        for i in range(3)
+    ]
 
 
 def _const(T: np.ndarray) -> np.ndarray:
@@ -81,8 +83,10 @@ def _motion(kind: str, axis: np.ndarray, qi, xp):
     k = (x, y, z)
     # R = c I + s [k]x + (1 - c) k k^T
     skew = ((0.0, -z, y), (z, 0.0, -x), (-y, x, 0.0))
-    rows = [[_add(c if i == j else 0.0, _mul(skew[i][j], s), _mul(k[i] * k[j], v)) for j in range(3)] + [0.0]
-            for i in range(3)]
+    rows = [
+        [_add(c if i == j else 0.0, _mul(skew[i][j], s), _mul(k[i] * k[j], v)) for j in range(3)] + [0.0]
+        for i in range(3)
+    ]
     return np.array(rows + [[0.0, 0.0, 0.0, 1.0]]) if _is_const(qi) else rows
 
 
@@ -94,8 +98,14 @@ def _backend(q):
         def matrix(rows, _):
             return ca.vertcat(*[ca.horzcat(*row) for row in rows])
 
-        return q, SimpleNamespace(cos=ca.cos, sin=ca.sin, item=lambda q, i: q[i], matrix=matrix,
-                                  vector=lambda entries, _: ca.vertcat(*entries), n=q.numel())
+        return q, SimpleNamespace(
+            cos=ca.cos,
+            sin=ca.sin,
+            item=lambda q, i: q[i],
+            matrix=matrix,
+            vector=lambda entries, _: ca.vertcat(*entries),
+            n=q.numel(),
+        )
     xp = array_namespace(q)
     if xp is np and np.ndim(q) == 1:  # one configuration: Python floats, far faster than 0-d arrays
         q = [float(v) for v in q]
@@ -103,8 +113,9 @@ def _backend(q):
         def build(rows, _):
             return np.array(rows, dtype=float)
 
-        return q, SimpleNamespace(cos=math.cos, sin=math.sin, item=lambda q, i: q[i], matrix=build, vector=build,
-                                  n=len(q))
+        return q, SimpleNamespace(
+            cos=math.cos, sin=math.sin, item=lambda q, i: q[i], matrix=build, vector=build, n=len(q)
+        )
     q = xp.asarray(q, dtype=float) if xp is np else q
 
     def matrix(rows, q):
@@ -114,8 +125,9 @@ def _backend(q):
         z = 0.0 * q[..., 0]  # the batch shape, dtype of q
         return xp.stack([z + e for e in entries], axis=-1)
 
-    return q, SimpleNamespace(cos=xp.cos, sin=xp.sin, item=lambda q, i: q[..., i], matrix=matrix, vector=vector,
-                              n=q.shape[-1])
+    return q, SimpleNamespace(
+        cos=xp.cos, sin=xp.sin, item=lambda q, i: q[..., i], matrix=matrix, vector=vector, n=q.shape[-1]
+    )
 
 
 @dataclass(frozen=True, eq=False)
@@ -220,8 +232,12 @@ class SerialChain:
                 cols.append(w)
                 continue
             d = [_add(p[r], _mul(-1.0, o[r])) for r in range(3)]
-            cols.append([_add(_mul(w[(r + 1) % 3], d[(r + 2) % 3]), _mul(-1.0, _mul(w[(r + 2) % 3], d[(r + 1) % 3])))
-                         for r in range(3)])
+            cols.append(
+                [
+                    _add(_mul(w[(r + 1) % 3], d[(r + 2) % 3]), _mul(-1.0, _mul(w[(r + 2) % 3], d[(r + 1) % 3])))
+                    for r in range(3)
+                ]
+            )
         cols += [[0.0, 0.0, 0.0]] * (self.n_joints - self.n)
         return ops.matrix([[c[r] for c in cols] for r in range(3)], q)
 
@@ -242,8 +258,14 @@ def _from_dh(dh, links: int | None = None) -> SerialChain:
     turn = [dh_transform(np.float64(dh.offset[i]), 0.0, 0.0, 0.0) for i in range(k)]
     fixed = [dh_transform(np.float64(0.0), dh.d[i], dh.a[i], dh.alpha[i]) for i in range(k)]
     origins = [turn[0]] + [fixed[i - 1] @ turn[i] for i in range(1, k)]
-    return SerialChain(origins=_snap(np.stack(origins)), kinds=("revolute",) * k, axes=np.tile([0.0, 0.0, 1.0], (k, 1)),
-                       base=np.asarray(dh.base, float), tool=_snap(fixed[-1]), n_q=dh.n)
+    return SerialChain(
+        origins=_snap(np.stack(origins)),
+        kinds=("revolute",) * k,
+        axes=np.tile([0.0, 0.0, 1.0], (k, 1)),
+        base=np.asarray(dh.base, float),
+        tool=_snap(fixed[-1]),
+        n_q=dh.n,
+    )
 
 
 def chain_of(arm) -> SerialChain:
@@ -277,6 +299,10 @@ def chain_of(arm) -> SerialChain:
     if isinstance(arm, PlanarArm):
         reach = [np.eye(4), np.eye(4)]
         reach[0][0, 3], reach[1][0, 3] = arm.l1, arm.l2
-        return SerialChain(origins=np.stack([np.eye(4), reach[0]]), kinds=("revolute", "revolute"),
-                           axes=np.array([[0.0, 0.0, 1.0], [0.0, 0.0, 1.0]]), tool=reach[1])
+        return SerialChain(
+            origins=np.stack([np.eye(4), reach[0]]),
+            kinds=("revolute", "revolute"),
+            axes=np.array([[0.0, 0.0, 1.0], [0.0, 0.0, 1.0]]),
+            tool=reach[1],
+        )
     raise TypeError(f"no serial chain known for {type(arm).__name__}")

@@ -27,18 +27,20 @@ from .reach import IKResult, nearest_reachable, reach_ik
 __all__ = ["ICubArm", "icub_left_arm", "ICUB_LEFT_ARM_DH", "H0"]
 
 # a, d [m]; alpha, offset, min, max [deg]: iKin's iCubArm("left"), version 1.
-ICUB_LEFT_ARM_DH = np.array([
-    [0.032, 0.0, 90.0, 0.0, -22.0, 84.0],            # 0 torso pitch
-    [0.0, -0.0055, 90.0, -90.0, -39.0, 39.0],        # 1 torso roll
-    [0.0233647, -0.1433, -90.0, 105.0, -59.0, 59.0],  # 2 torso yaw
-    [0.0, 0.10774, -90.0, 90.0, -95.5, 5.0],         # 3 shoulder pitch
-    [0.0, 0.0, 90.0, -90.0, 0.0, 160.8],             # 4 shoulder roll
-    [0.015, 0.15228, -90.0, 75.0, -37.0, 100.0],     # 5 shoulder yaw
-    [-0.015, 0.0, 90.0, 0.0, 5.5, 106.0],            # 6 elbow
-    [0.0, 0.1373, 90.0, -90.0, -50.0, 50.0],         # 7 wrist pronosupination
-    [0.0, 0.0, 90.0, 90.0, -65.0, 10.0],             # 8 wrist pitch
-    [0.0625, -0.016, 0.0, 0.0, -25.0, 25.0],         # 9 wrist yaw
-])
+ICUB_LEFT_ARM_DH = np.array(
+    [
+        [0.032, 0.0, 90.0, 0.0, -22.0, 84.0],  # 0 torso pitch
+        [0.0, -0.0055, 90.0, -90.0, -39.0, 39.0],  # 1 torso roll
+        [0.0233647, -0.1433, -90.0, 105.0, -59.0, 59.0],  # 2 torso yaw
+        [0.0, 0.10774, -90.0, 90.0, -95.5, 5.0],  # 3 shoulder pitch
+        [0.0, 0.0, 90.0, -90.0, 0.0, 160.8],  # 4 shoulder roll
+        [0.015, 0.15228, -90.0, 75.0, -37.0, 100.0],  # 5 shoulder yaw
+        [-0.015, 0.0, 90.0, 0.0, 5.5, 106.0],  # 6 elbow
+        [0.0, 0.1373, 90.0, -90.0, -50.0, 50.0],  # 7 wrist pronosupination
+        [0.0, 0.0, 90.0, 90.0, -65.0, 10.0],  # 8 wrist pitch
+        [0.0625, -0.016, 0.0, 0.0, -25.0, 25.0],  # 9 wrist yaw
+    ]
+)
 H0 = np.array([[0.0, -1.0, 0.0, 0.0], [0.0, 0.0, -1.0, 0.0], [1.0, 0.0, 0.0, 0.0], [0.0, 0.0, 0.0, 1.0]])
 TORSO = 3  # links 0-2, held at 0
 
@@ -56,11 +58,17 @@ _WORKSPACE = {"palm": ((-0.264, -0.121, 0.070), 0.07), "wrist": ((-0.2075, -0.19
 def _chain() -> tuple[DHChain, np.ndarray]:
     """The 7-link arm chain with the blocked torso folded into its base, and the torso frames' origins."""
     tab = ICUB_LEFT_ARM_DH
-    torso = DHChain(a=tab[:TORSO, 0], d=tab[:TORSO, 1], alpha=np.radians(tab[:TORSO, 2]),
-                    offset=np.radians(tab[:TORSO, 3]), base=H0)
+    torso = DHChain(
+        a=tab[:TORSO, 0], d=tab[:TORSO, 1], alpha=np.radians(tab[:TORSO, 2]), offset=np.radians(tab[:TORSO, 3]), base=H0
+    )
     frames = torso.frames(np.zeros(TORSO))
-    arm = DHChain(a=tab[TORSO:, 0], d=tab[TORSO:, 1], alpha=np.radians(tab[TORSO:, 2]),
-                  offset=np.radians(tab[TORSO:, 3]), base=frames[-1])
+    arm = DHChain(
+        a=tab[TORSO:, 0],
+        d=tab[TORSO:, 1],
+        alpha=np.radians(tab[TORSO:, 2]),
+        offset=np.radians(tab[TORSO:, 3]),
+        base=frames[-1],
+    )
     return arm, np.vstack([np.zeros(3), frames[:, :3, 3]])
 
 
@@ -93,8 +101,9 @@ class ICubArm:
     q_min: np.ndarray = field(default_factory=lambda: np.radians(ICUB_LEFT_ARM_DH[TORSO:, 4]))
     q_max: np.ndarray = field(default_factory=lambda: np.radians(ICUB_LEFT_ARM_DH[TORSO:, 5]))
     q_home: np.ndarray = field(default_factory=lambda: np.radians([-30.0, 30.0, 0.0, 45.0, 0.0, 0.0, 0.0]))
-    coupled_constraints: tuple = field(default_factory=lambda: (
-        np.hstack([_CABLE_C, np.zeros((4, 4))]), np.radians(_CABLE_LO), np.radians(_CABLE_HI)))
+    coupled_constraints: tuple = field(
+        default_factory=lambda: (np.hstack([_CABLE_C, np.zeros((4, 4))]), np.radians(_CABLE_LO), np.radians(_CABLE_HI))
+    )
     workspace_center: np.ndarray = field(default_factory=lambda: np.array(_WORKSPACE["palm"][0]))
     workspace_radius: float = _WORKSPACE["palm"][1]
     link_masses: np.ndarray = field(default_factory=lambda: np.array([0.189, 0.179, 0.884, 0.074, 0.525, 0.05, 0.213]))
@@ -103,8 +112,15 @@ class ICubArm:
     name: str = "icub"
     n_joints: int = 7
     nc: int = 3
-    joint_names: tuple[str, ...] = ("shoulder_pitch", "shoulder_roll", "shoulder_yaw", "elbow", "wrist_prosup",
-                                    "wrist_pitch", "wrist_yaw")
+    joint_names: tuple[str, ...] = (
+        "shoulder_pitch",
+        "shoulder_roll",
+        "shoulder_yaw",
+        "elbow",
+        "wrist_prosup",
+        "wrist_pitch",
+        "wrist_yaw",
+    )
     _memo: dict = field(default_factory=dict, repr=False)
 
     @property
@@ -134,7 +150,9 @@ class ICubArm:
         xp = array_namespace(q)
         lead = (1,) * (q.ndim - 1)  # explicit broadcasting (JAX may forbid rank promotion)
         g = q @ xp.asarray(C.T)
-        ok = xp.all((q >= (self.q_min - tol).reshape(lead + (-1,))) & (q <= (self.q_max + tol).reshape(lead + (-1,))), axis=-1)
+        ok = xp.all(
+            (q >= (self.q_min - tol).reshape(lead + (-1,))) & (q <= (self.q_max + tol).reshape(lead + (-1,))), axis=-1
+        )
         return ok & xp.all((g >= (lo - tol).reshape(lead + (-1,))) & (g <= (hi + tol).reshape(lead + (-1,))), axis=-1)
 
     def sample_joints(self, key, count: int):
@@ -148,8 +166,9 @@ class ICubArm:
         import jax
         import jax.numpy as jnp
 
-        q = jax.random.uniform(key, (4 * count, self.n_joints), minval=jnp.asarray(self.q_min),
-                               maxval=jnp.asarray(self.q_max))
+        q = jax.random.uniform(
+            key, (4 * count, self.n_joints), minval=jnp.asarray(self.q_min), maxval=jnp.asarray(self.q_max)
+        )
         return q[jnp.argsort(~self.feasible(q), stable=True)[:count]]
 
     def ik(self, p: np.ndarray, q0: np.ndarray | None = None) -> IKResult:
@@ -160,7 +179,6 @@ class ICubArm:
         """The nearest reachable point to ``p`` (``p`` itself when reachable), found numerically
         (see :func:`~rhnc.arms.reach.nearest_reachable`)."""
         return nearest_reachable(self, p, self._memo)
-
 
 
 def icub_left_arm(end_effector: str = "palm") -> ICubArm:
@@ -176,5 +194,10 @@ def icub_left_arm(end_effector: str = "palm") -> ICubArm:
         raise ValueError(f"unknown end effector {end_effector!r}; allowed: 'palm', 'wrist'")
     chain, torso_points = _chain()
     center, radius = _WORKSPACE[end_effector]
-    return ICubArm(chain=chain, torso_points=torso_points, end_effector=end_effector,
-                   workspace_center=np.array(center), workspace_radius=radius)
+    return ICubArm(
+        chain=chain,
+        torso_points=torso_points,
+        end_effector=end_effector,
+        workspace_center=np.array(center),
+        workspace_radius=radius,
+    )

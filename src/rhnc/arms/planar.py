@@ -78,20 +78,27 @@ class PlanarArm:
         xp = array_namespace(q)
         a, b = q[..., 0], q[..., 0] + q[..., 1]
         s1, c1, s12, c12 = xp.sin(a), xp.cos(a), xp.sin(b), xp.cos(b)
-        return xp.stack([
-            xp.stack([-self.l1 * s1 - self.l2 * s12, -self.l2 * s12], axis=-1),
-            xp.stack([self.l1 * c1 + self.l2 * c12, self.l2 * c12], axis=-1),
-        ], axis=-2)
+        return xp.stack(
+            [
+                xp.stack([-self.l1 * s1 - self.l2 * s12, -self.l2 * s12], axis=-1),
+                xp.stack([self.l1 * c1 + self.l2 * c12, self.l2 * c12], axis=-1),
+            ],
+            axis=-2,
+        )
 
     def fkine(self, q):
         """Homogeneous transform ``(4, 4)`` of the end effector in the base frame (rotation about z)."""
         xp = array_namespace(q)
         p, th = self.position(q), q[0] + q[1]
         c, s, z, o = xp.cos(th), xp.sin(th), xp.zeros(()), xp.ones(())
-        return xp.stack([
-            xp.stack([c, -s, z, p[0]]), xp.stack([s, c, z, p[1]]),
-            xp.stack([z, z, o, z]), xp.stack([z, z, z, o]),
-        ])
+        return xp.stack(
+            [
+                xp.stack([c, -s, z, p[0]]),
+                xp.stack([s, c, z, p[1]]),
+                xp.stack([z, z, o, z]),
+                xp.stack([z, z, z, o]),
+            ]
+        )
 
     def elbow_position(self, q) -> np.ndarray:
         """Position of the elbow ``(2,)``."""
@@ -141,8 +148,9 @@ class PlanarArm:
         import jax
         import jax.numpy as jnp
 
-        return jax.random.uniform(key, (count, self.n_joints), minval=jnp.asarray(self.q_min),
-                                  maxval=jnp.asarray(self.q_max))
+        return jax.random.uniform(
+            key, (count, self.n_joints), minval=jnp.asarray(self.q_min), maxval=jnp.asarray(self.q_max)
+        )
 
     def project_reachable(self, p: np.ndarray) -> np.ndarray:
         """The nearest reachable point to ``p`` (``p`` itself when reachable).

@@ -39,8 +39,9 @@ def solve_ik(arm, p: np.ndarray, q0: np.ndarray, iterations: int = 200, tol: flo
     err = float(np.linalg.norm(p - arm.position(q)))
     for _ in range(iterations):
         g = cons.G @ q
-        step = resolved_rate(arm.jacob0(q), p - arm.position(q), cons.lo - g, cons.hi - g, G=cons.G,
-                             damping=0.01, speed_max=0.3)
+        step = resolved_rate(
+            arm.jacob0(q), p - arm.position(q), cons.lo - g, cons.hi - g, G=cons.G, damping=0.01, speed_max=0.3
+        )
         for _ in range(8):
             new_err = float(np.linalg.norm(p - arm.position(q + step)))
             if new_err < err:
@@ -58,7 +59,7 @@ def joint_table(arm, memo: dict, count: int = 8000) -> tuple[np.ndarray, np.ndar
     """Feasible configurations (a fixed seeded draw, uniform in the joint box) and their end-effector positions."""
     if "table" not in memo:
         q = feasible_draw(arm, np.random.default_rng(0), count)
-        memo["table"] = (q, np.asarray(arm.position(q))[:, :arm.nc])
+        memo["table"] = (q, np.asarray(arm.position(q))[:, : arm.nc])
     return memo["table"]
 
 
@@ -97,12 +98,13 @@ def nearest_reachable(arm, p: np.ndarray, memo: dict) -> np.ndarray:
         res = reach_ik(arm, p, memo)
         if len(answers) > 256:
             answers.clear()
-        answers[key] = p.copy() if res.success else np.asarray(arm.position(res.q), float)[:arm.nc]
+        answers[key] = p.copy() if res.success else np.asarray(arm.position(res.q), float)[: arm.nc]
     return answers[key].copy()
 
 
-def workspace_ball(arm, samples: int = 40000, cells: int = 32, seed: int = 0,
-                   radius_max: float = 0.2) -> tuple[np.ndarray, float]:
+def workspace_ball(
+    arm, samples: int = 40000, cells: int = 32, seed: int = 0, radius_max: float = 0.2
+) -> tuple[np.ndarray, float]:
     """A ball ``(center (nc,), radius)`` inside the well-conditioned part of the reachable set, near the hand's
     home position, from forward kinematics alone.
 
@@ -119,8 +121,8 @@ def workspace_ball(arm, samples: int = 40000, cells: int = 32, seed: int = 0,
     from scipy import ndimage
 
     q = feasible_draw(arm, np.random.default_rng(seed), samples)
-    pts = np.asarray(arm.position(q))[:, :arm.nc]
-    s_min = np.linalg.svd(np.asarray(arm.jacob0(q))[:, :arm.nc], compute_uv=False)[:, -1]
+    pts = np.asarray(arm.position(q))[:, : arm.nc]
+    s_min = np.linalg.svd(np.asarray(arm.jacob0(q))[:, : arm.nc], compute_uv=False)[:, -1]
     pts = pts[s_min >= np.median(s_min)]
     lo, hi = pts.min(0), pts.max(0)
     h = float((hi - lo).max()) / cells
@@ -131,6 +133,6 @@ def workspace_ball(arm, samples: int = 40000, cells: int = 32, seed: int = 0,
     depth = ndimage.distance_transform_edt(grid)
     deep = np.argwhere(depth >= 0.7 * depth.max())
     centers = lo + (deep - 2 + 0.5) * h
-    home = np.asarray(arm.position(np.asarray(arm.q_home, float)))[:arm.nc]
+    home = np.asarray(arm.position(np.asarray(arm.q_home, float)))[: arm.nc]
     k = int(np.argmin(np.sum((centers - home) ** 2, axis=1)))
     return centers[k], min(0.7 * float(depth[tuple(deep[k])] - 0.5) * h, radius_max)

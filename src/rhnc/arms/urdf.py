@@ -69,7 +69,7 @@ def resolve_source(source: str | Path) -> Path:
     """The URDF file ``source`` names: a path, or ``"example-robot-data:<robot>"`` (see :func:`robot_names`)."""
     text = str(source)
     if text.startswith(ERD_PREFIX):
-        name, names = text[len(ERD_PREFIX):], robot_names()
+        name, names = text[len(ERD_PREFIX) :], robot_names()
         if name not in names:
             raise UrdfError("source", f"no robot {name!r} in example-robot-data; available: {', '.join(names)}")
         return names[name]
@@ -100,8 +100,13 @@ def _parse(path: str, _stamp: int):
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            robot = yourdfpy.URDF.load(path, build_scene_graph=False, load_meshes=False,
-                                       build_collision_scene_graph=False, load_collision_meshes=False).robot
+            robot = yourdfpy.URDF.load(
+                path,
+                build_scene_graph=False,
+                load_meshes=False,
+                build_collision_scene_graph=False,
+                load_collision_meshes=False,
+            ).robot
     except Exception as exc:  # noqa: BLE001 - lxml, KeyError, ValueError...: the file is not a URDF we can read
         raise UrdfError("source", f"{path}: not a valid URDF ({exc.__class__.__name__}: {exc})") from None
     if not robot.links:
@@ -118,13 +123,20 @@ def _tree(robot, where: str) -> tuple[dict, str]:
             if end not in links:
                 raise UrdfError("source", f"{where}: joint {j.name!r} refers to the unknown link {end!r}")
         if j.child in parent_joint:
-            raise UrdfError("source", f"{where}: a closed kinematic chain (link {j.child!r} is the child of joints "
-                                      f"{parent_joint[j.child].name!r} and {j.name!r}); only trees are supported")
+            raise UrdfError(
+                "source",
+                f"{where}: a closed kinematic chain (link {j.child!r} is the child of joints "
+                f"{parent_joint[j.child].name!r} and {j.name!r}); only trees are supported",
+            )
         parent_joint[j.child] = j
     roots = sorted(links - set(parent_joint))
     if len(roots) != 1:
-        raise UrdfError("source", f"{where}: a closed kinematic chain (no root link: every link has a parent)" if not roots
-                        else f"{where}: several root links ({', '.join(roots)}); a URDF is one tree")
+        raise UrdfError(
+            "source",
+            f"{where}: a closed kinematic chain (no root link: every link has a parent)"
+            if not roots
+            else f"{where}: several root links ({', '.join(roots)}); a URDF is one tree",
+        )
     return parent_joint, roots[0]
 
 
@@ -145,11 +157,20 @@ def _check_link(name: str, value: str, links: list[str]) -> None:
 
 
 def _default_tip(parent_joint: dict, base: str, links: list[str]) -> str:
-    leaves = [k for k in links if k not in {j.parent for j in parent_joint.values()}
-              and _path_to(parent_joint, base, k) is not None and k != base]
+    leaves = [
+        k
+        for k in links
+        if k not in {j.parent for j in parent_joint.values()}
+        and _path_to(parent_joint, base, k) is not None
+        and k != base
+    ]
     if len(leaves) != 1:
-        raise UrdfError("tip_link", f"the chain from {base!r} has {len(leaves)} end links; choose tip_link among: "
-                                    + ", ".join(leaves) if leaves else f"link {base!r} has no child link")
+        raise UrdfError(
+            "tip_link",
+            f"the chain from {base!r} has {len(leaves)} end links; choose tip_link among: " + ", ".join(leaves)
+            if leaves
+            else f"link {base!r} has no child link",
+        )
     return leaves[0]
 
 
@@ -188,7 +209,9 @@ def _tool(tool_offset) -> np.ndarray:
     elif a.shape == (4, 4):
         T = a
     else:
-        raise UrdfError("tool_offset", f"must be a point (3,) or a transform (4, 4) in the tip link's frame, got shape {a.shape}")
+        raise UrdfError(
+            "tool_offset", f"must be a point (3,) or a transform (4, 4) in the tip link's frame, got shape {a.shape}"
+        )
     if not np.all(np.isfinite(T)):
         raise UrdfError("tool_offset", "must be finite")
     return T
@@ -274,8 +297,9 @@ class UrdfArm:
         import jax
         import jax.numpy as jnp
 
-        return jax.random.uniform(key, (count, self.n_joints), minval=jnp.asarray(self.q_min),
-                                  maxval=jnp.asarray(self.q_max))
+        return jax.random.uniform(
+            key, (count, self.n_joints), minval=jnp.asarray(self.q_min), maxval=jnp.asarray(self.q_max)
+        )
 
     def ik(self, p: np.ndarray, q0: np.ndarray | None = None) -> IKResult:
         """Joint angles within the limits whose tip is nearest ``p`` (see :func:`~rhnc.arms.reach.reach_ik`)."""
@@ -286,11 +310,19 @@ class UrdfArm:
         return nearest_reachable(self, p, self._memo)
 
 
-def from_urdf(source: str | Path, base_link: str | None = None, tip_link: str | None = None,
-              locked: Mapping[str, float] | None = None, tool_offset=None, *,
-              q_home: Sequence[float] | Mapping[str, float] | None = None, q_min: Mapping[str, float] | None = None,
-              q_max: Mapping[str, float] | None = None, qd_max: Mapping[str, float] | None = None,
-              workspace: tuple | None = None) -> UrdfArm:
+def from_urdf(
+    source: str | Path,
+    base_link: str | None = None,
+    tip_link: str | None = None,
+    locked: Mapping[str, float] | None = None,
+    tool_offset=None,
+    *,
+    q_home: Sequence[float] | Mapping[str, float] | None = None,
+    q_min: Mapping[str, float] | None = None,
+    q_max: Mapping[str, float] | None = None,
+    qd_max: Mapping[str, float] | None = None,
+    workspace: tuple | None = None,
+) -> UrdfArm:
     """The serial chain of a URDF from ``base_link`` to ``tip_link`` as an arm.
 
     Parameters
@@ -333,18 +365,26 @@ def from_urdf(source: str | Path, base_link: str | None = None, tip_link: str | 
     _check_link("tip_link", tip, links)
     path_joints = _path_to(parent_joint, base, tip)
     if path_joints is None:
-        raise UrdfError("tip_link", f"link {tip!r} is not below {base!r} in the URDF tree "
-                                    f"(the links below {base!r}: "
-                        + ", ".join(k for k in links if k != base and _path_to(parent_joint, base, k) is not None) + ")")
+        raise UrdfError(
+            "tip_link",
+            f"link {tip!r} is not below {base!r} in the URDF tree "
+            f"(the links below {base!r}: "
+            + ", ".join(k for k in links if k != base and _path_to(parent_joint, base, k) is not None)
+            + ")",
+        )
     for j in path_joints:
         if j.type not in _MOVING and j.type != "fixed":
-            raise UrdfError("source", f"joint {j.name!r} is {j.type}; a chain holds revolute, continuous, "
-                                      "prismatic and fixed joints")
+            raise UrdfError(
+                "source",
+                f"joint {j.name!r} is {j.type}; a chain holds revolute, continuous, prismatic and fixed joints",
+            )
     chain_names = [j.name for j in path_joints if j.type in _MOVING]
     held = _per_joint("locked", locked, chain_names)
     for j in path_joints:
         if j.type in _MOVING and j.name not in held and j.mimic is not None:
-            raise UrdfError("locked", f"joint {j.name!r} mimics {j.mimic.joint!r}; lock it (mimic joints are not supported)")
+            raise UrdfError(
+                "locked", f"joint {j.name!r} mimics {j.mimic.joint!r}; lock it (mimic joints are not supported)"
+            )
     moving = [j for j in path_joints if j.type in _MOVING and j.name not in held]
     if not moving:
         raise UrdfError("tip_link", f"no moving joint between {base!r} and {tip!r}")
@@ -377,9 +417,11 @@ def from_urdf(source: str | Path, base_link: str | None = None, tip_link: str | 
             j_vel = DEFAULT_QD_MAX[kind]
         bounds.append((j_lo, j_hi, j_vel))
     if missing_vel:
-        warnings.warn(f"{path.name}: no velocity limit for {', '.join(missing_vel)}; using "
-                      f"{DEFAULT_QD_MAX['revolute']} rad/s ({DEFAULT_QD_MAX['prismatic']} m/s prismatic)",
-                      stacklevel=2)
+        warnings.warn(
+            f"{path.name}: no velocity limit for {', '.join(missing_vel)}; using "
+            f"{DEFAULT_QD_MAX['revolute']} rad/s ({DEFAULT_QD_MAX['prismatic']} m/s prismatic)",
+            stacklevel=2,
+        )
     lo, hi, vel = (np.array(c) for c in zip(*bounds))
     for arg, override, arr in (("q_min", q_min, lo), ("q_max", q_max, hi), ("qd_max", qd_max, vel)):
         for k, v in _per_joint(arg, override, names).items():
@@ -391,8 +433,20 @@ def from_urdf(source: str | Path, base_link: str | None = None, tip_link: str | 
         raise UrdfError("q_min", f"lower limit not below the upper one for {', '.join(bad)}")
     home = _home(q_home, names, lo, hi)
     chain = SerialChain(origins=np.stack(origins), kinds=tuple(kinds), axes=np.stack(axes), tool=T @ _tool(tool_offset))
-    return UrdfArm(name=robot.name or path.stem, chain=chain, joint_names=tuple(names), q_min=lo, q_max=hi,
-                   q_home=home, qd_max=vel, source=path, base_link=base, tip_link=tip, locked=held, workspace=workspace)
+    return UrdfArm(
+        name=robot.name or path.stem,
+        chain=chain,
+        joint_names=tuple(names),
+        q_min=lo,
+        q_max=hi,
+        q_home=home,
+        qd_max=vel,
+        source=path,
+        base_link=base,
+        tip_link=tip,
+        locked=held,
+        workspace=workspace,
+    )
 
 
 def _home(q_home, names: list[str], lo: np.ndarray, hi: np.ndarray) -> np.ndarray:

@@ -111,12 +111,12 @@ def condensed_least_squares(problem) -> tuple[np.ndarray, np.ndarray]:
     W = np.sqrt(problem.state_weights())
     M = np.zeros((T * (m + n), T * m))
     G = np.zeros((T * (m + n), n))
-    M[:T * m] = np.sqrt(problem.r) * np.eye(T * m)
+    M[: T * m] = np.sqrt(problem.r) * np.eye(T * m)
     powers = [np.linalg.matrix_power(A, k) for k in range(T + 1)]
     for k in range(1, T + 1):
         rows = slice(T * m + (k - 1) * n, T * m + k * n)
         for j in range(k):
-            M[rows, j * m:(j + 1) * m] = -W[k - 1][:, None] * (powers[k - 1 - j] @ B)
+            M[rows, j * m : (j + 1) * m] = -W[k - 1][:, None] * (powers[k - 1 - j] @ B)
         G[rows] = W[k - 1][:, None] * powers[k]
     return M, G
 
@@ -166,8 +166,12 @@ def _data_header(problem, settings: PeerSettings) -> str:
     T, n, m = problem.horizon, problem.n, problem.m
     lines = [
         "/* peer_data.h: the linear-quadratic MPC problem, written by rhnc.baselines.embedded. */",
-        "#ifndef PEER_DATA_H", "#define PEER_DATA_H",
-        f"#define PEER_N {n}", f"#define PEER_M {m}", f"#define PEER_T {T}", f"#define PEER_NU {T * m}",
+        "#ifndef PEER_DATA_H",
+        "#define PEER_DATA_H",
+        f"#define PEER_N {n}",
+        f"#define PEER_M {m}",
+        f"#define PEER_T {T}",
+        f"#define PEER_NU {T * m}",
         f"#define PEER_U_MAX {float(problem.u_max)!r}",
         f"static const double PEER_H[{T * m * T * m}] = {_c_array(H)};",
         f"static const double PEER_F[{T * m * n}] = {_c_array(F)};",
@@ -204,9 +208,23 @@ def fetch_sdist(package: str, cache: Path) -> Path:
         return root
     cache.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(dir=cache) as tmp:
-        _run([sys.executable, "-m", "pip", "download", "--quiet", "--no-binary", ":all:", "--no-deps",
-              f"{package}=={version}", "-d", tmp], f"downloading the {package} {version} sources from PyPI "
-             "(needs network access once; the unpacked sources are cached in " + str(cache) + ")")
+        _run(
+            [
+                sys.executable,
+                "-m",
+                "pip",
+                "download",
+                "--quiet",
+                "--no-binary",
+                ":all:",
+                "--no-deps",
+                f"{package}=={version}",
+                "-d",
+                tmp,
+            ],
+            f"downloading the {package} {version} sources from PyPI "
+            "(needs network access once; the unpacked sources are cached in " + str(cache) + ")",
+        )
         (archive,) = Path(tmp).glob(f"{package}-{version}.tar.gz")
         with tarfile.open(archive) as tar:
             tar.extractall(tmp, filter="data")
@@ -214,24 +232,40 @@ def fetch_sdist(package: str, cache: Path) -> Path:
     return root
 
 
-def _objects(name: str, sources: list[Path], compiler: str, flags: tuple[str, ...], includes: list[Path],
-             out: Path, reuse: bool = False) -> list[Path]:
+def _objects(
+    name: str,
+    sources: list[Path],
+    compiler: str,
+    flags: tuple[str, ...],
+    includes: list[Path],
+    out: Path,
+    reuse: bool = False,
+) -> list[Path]:
     """Compile ``sources`` into ``out``; ``reuse``: keep objects already there (a library's, in the cache)."""
     out.mkdir(parents=True, exist_ok=True)
     objs = []
     for src in sources:
         obj = out / (src.stem + ".o")
         if not (reuse and obj.is_file()):
-            _run([compiler, *flags, *(f"-I{i}" for i in includes), "-c", str(src), "-o", str(obj)],
-                 f"compiling {name} ({src.name})")
+            _run(
+                [compiler, *flags, *(f"-I{i}" for i in includes), "-c", str(src), "-o", str(obj)],
+                f"compiling {name} ({src.name})",
+            )
         objs.append(obj)
     return objs
 
 
 def _daqp_objects(cache: Path) -> tuple[list[Path], Path]:
     csrc = fetch_sdist("daqp", cache) / "csrc"
-    objs = _objects("DAQP", sorted((csrc / "src").glob("*.c")), _tool("gcc"), _DAQP_FLAGS, [csrc / "include"],
-                    cache / f"obj-daqp-{SOURCES['daqp']}", reuse=True)
+    objs = _objects(
+        "DAQP",
+        sorted((csrc / "src").glob("*.c")),
+        _tool("gcc"),
+        _DAQP_FLAGS,
+        [csrc / "include"],
+        cache / f"obj-daqp-{SOURCES['daqp']}",
+        reuse=True,
+    )
     return objs, csrc / "include"
 
 
@@ -239,8 +273,9 @@ def _tinympc_objects(cache: Path) -> tuple[list[Path], list[Path]]:
     tiny = fetch_sdist("tinympc", cache) / "tinympc" / "TinyMPC"
     includes = [tiny / "include" / "Eigen", tiny / "src" / "tinympc"]
     sources = [tiny / "src" / "tinympc" / f"{f}.cpp" for f in ("admm", "tiny_api", "rho_benchmark")]
-    return _objects("TinyMPC", sources, _tool("g++"), _TINY_FLAGS, includes,
-                    cache / f"obj-tinympc-{SOURCES['tinympc']}", reuse=True), includes
+    return _objects(
+        "TinyMPC", sources, _tool("g++"), _TINY_FLAGS, includes, cache / f"obj-tinympc-{SOURCES['tinympc']}", reuse=True
+    ), includes
 
 
 def _osqp_objects(problem, settings: PeerSettings, out: Path) -> tuple[list[Path], list[Path]]:
@@ -254,9 +289,21 @@ def _osqp_objects(problem, settings: PeerSettings, out: Path) -> tuple[list[Path
     H, _ = condensed_qp(problem)
     size, bound = len(H), np.full(len(H), problem.u_max)
     solver = osqp.OSQP()
-    solver.setup(sp.triu(H, format="csc"), np.zeros(size), sp.eye(size, format="csc"), -bound, bound, eps_abs=settings.osqp_eps, eps_rel=settings.osqp_eps,
-                 rho=settings.osqp_rho, adaptive_rho=False, polishing=False, verbose=False, max_iter=20000,
-                 check_termination=settings.osqp_check)
+    solver.setup(
+        sp.triu(H, format="csc"),
+        np.zeros(size),
+        sp.eye(size, format="csc"),
+        -bound,
+        bound,
+        eps_abs=settings.osqp_eps,
+        eps_rel=settings.osqp_eps,
+        rho=settings.osqp_rho,
+        adaptive_rho=False,
+        polishing=False,
+        verbose=False,
+        max_iter=20000,
+        check_termination=settings.osqp_check,
+    )
     folder = out / "osqp"
     solver.codegen(str(folder), prefix="peer_osqp_", extension_name=None, force_rewrite=True)
     includes = [folder / "inc" / "public", folder / "inc" / "private", folder]
@@ -264,8 +311,14 @@ def _osqp_objects(problem, settings: PeerSettings, out: Path) -> tuple[list[Path
     return _objects("OSQP", sources, _tool("gcc"), _OPT, includes, folder / "obj"), includes
 
 
-def build_harness(problem, out_dir: str | Path, controller=None, peers: tuple[str, ...] = PEERS,
-                  settings: PeerSettings = PeerSettings(), cache: str | Path | None = None) -> Path:
+def build_harness(
+    problem,
+    out_dir: str | Path,
+    controller=None,
+    peers: tuple[str, ...] = PEERS,
+    settings: PeerSettings = PeerSettings(),
+    cache: str | Path | None = None,
+) -> Path:
     """Compile the timing harness for ``problem`` with ``peers`` (and ``controller``'s ``mu_0``); returns it.
 
     Parameters
@@ -313,8 +366,9 @@ def build_harness(problem, out_dir: str | Path, controller=None, peers: tuple[st
     if "tinympc" in peers:
         lib, includes = _tinympc_objects(cache)
         (out / "tinympc_peer.cpp").write_text((here / "tinympc_peer.cpp").read_text())
-        objs += lib + _objects("the TinyMPC peer", [out / "tinympc_peer.cpp"], _tool("g++"), _TINY_FLAGS,
-                               [*includes, out], out / "obj")
+        objs += lib + _objects(
+            "the TinyMPC peer", [out / "tinympc_peer.cpp"], _tool("g++"), _TINY_FLAGS, [*includes, out], out / "obj"
+        )
         defines.append("-DPEER_TINYMPC")
     (out / "harness.c").write_text((here / "harness.c").read_text())
     objs += _objects("the harness", [out / "harness.c"], gcc, ("-std=c99", "-O2", *defines), [out], out / "obj")
@@ -350,8 +404,13 @@ def run_harness(exe: str | Path, states: np.ndarray, repeat: int = 10) -> tuple[
     N, n = X.shape
     with tempfile.TemporaryDirectory() as tmp:
         (Path(tmp) / "x.bin").write_bytes(X.tobytes())
-        proc = subprocess.run([str(exe), str(repeat), str(Path(tmp) / "x.bin"), str(N), str(Path(tmp) / "out.bin")],
-                              check=False, capture_output=True, text=True, timeout=3600)
+        proc = subprocess.run(
+            [str(exe), str(repeat), str(Path(tmp) / "x.bin"), str(N), str(Path(tmp) / "out.bin")],
+            check=False,
+            capture_output=True,
+            text=True,
+            timeout=3600,
+        )
         if proc.returncode:
             raise PeerBuildError(f"the peer harness failed (exit {proc.returncode}): {proc.stderr[-500:]}")
         raw = np.frombuffer((Path(tmp) / "out.bin").read_bytes(), np.uint8)
@@ -359,11 +418,11 @@ def run_harness(exe: str | Path, states: np.ndarray, repeat: int = 10) -> tuple[
     m = (raw.size // len(meta["controllers"]) - 4 * N - 8 * repeat * N) // (8 * N)
     runs, pos = {}, 0
     for name in meta["controllers"]:
-        u = raw[pos:pos + 8 * N * m].view(np.float64).reshape(N, m)
+        u = raw[pos : pos + 8 * N * m].view(np.float64).reshape(N, m)
         pos += 8 * N * m
-        it = raw[pos:pos + 4 * N].view(np.intc)
+        it = raw[pos : pos + 4 * N].view(np.intc)
         pos += 4 * N
-        t = raw[pos:pos + 8 * repeat * N].view(np.float64).reshape(repeat, N)
+        t = raw[pos : pos + 8 * repeat * N].view(np.float64).reshape(repeat, N)
         pos += 8 * repeat * N
         runs[name] = PeerRun(u=u.copy(), iterations=it.copy(), times_ns=t.copy())
     if "tinympc_terminal" in meta:

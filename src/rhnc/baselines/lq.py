@@ -69,5 +69,6 @@ def lq_from_problem(problem) -> LQSolution:
     Exact when the problem's ``c`` is quadratic and the bound does not bind;
     otherwise its linear-quadratic approximation.
     """
-    return riccati(problem.A, -problem.B, problem.r * np.eye(problem.m), np.diag(problem.q),
-                   np.diag(problem.qf), problem.horizon)
+    return riccati(
+        problem.A, -problem.B, problem.r * np.eye(problem.m), np.diag(problem.q), np.diag(problem.qf), problem.horizon
+    )

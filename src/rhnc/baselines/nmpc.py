@@ -89,13 +89,13 @@ def _transcribe(problem: Problem, form: str):
     lo: list[float] = []
     hi: list[float] = []
     for t in range(T):
-        parts += [xsym[t * n:(t + 1) * n], usym[t * m:(t + 1) * m]]
+        parts += [xsym[t * n : (t + 1) * n], usym[t * m : (t + 1) * m]]
         lo += [-np.inf] * n + list(-U)
         hi += [np.inf] * n + list(U)
         gaps.append(ca.vertcat(*(xs[t + 1] - problem.step(xs[t], us[t]))))
         if t == 0:
             gaps.append(ca.vertcat(*(xs[0] - x0)))
-    parts.append(xsym[T * n:])
+    parts.append(xsym[T * n :])
     lo += [-np.inf] * n
     hi += [np.inf] * n
     f = problem.rollout_cost(xs, us)
@@ -116,24 +116,51 @@ def _options(solver: str, tol: float, equality: list, warm: bool) -> dict:
     if plugin == "ipopt":
         opts: dict[str, Any] = {"print_time": False, "ipopt.print_level": 0, "ipopt.sb": "yes", "ipopt.tol": tol}
         if warm:  # start near the shifted solution, with a small barrier, instead of IPOPT's default pushes
-            opts.update({"ipopt.warm_start_init_point": "yes", "ipopt.warm_start_bound_push": 1e-9,
-                         "ipopt.warm_start_mult_bound_push": 1e-9, "ipopt.mu_init": 1e-4})
+            opts.update(
+                {
+                    "ipopt.warm_start_init_point": "yes",
+                    "ipopt.warm_start_bound_push": 1e-9,
+                    "ipopt.warm_start_mult_bound_push": 1e-9,
+                    "ipopt.mu_init": 1e-4,
+                }
+            )
         return opts
     if plugin == "fatrop":
-        return {"print_time": False, "structure_detection": "auto", "equality": equality,
-                "fatrop.print_level": 0, "fatrop.tol": tol}
+        return {
+            "print_time": False,
+            "structure_detection": "auto",
+            "equality": equality,
+            "fatrop.print_level": 0,
+            "fatrop.tol": tol,
+        }
     assert qp is not None  # the SQP entries name their QP solver
     by_qp: dict[str, dict[str, Any]] = {
         "qrqp": {"print_iter": False, "print_header": False, "print_info": False},
         "qpoases": {"printLevel": "none"},
         "osqp": {"osqp": {"verbose": False, "eps_abs": 0.01 * tol, "eps_rel": 0.01 * tol, "polish": True}},
-        "hpipm": {"hpipm": {"res_g_max": 0.01 * tol, "res_b_max": 0.01 * tol, "res_d_max": 0.01 * tol,
-                            "res_m_max": 0.01 * tol, "warm_start": 1, "iter_max": 100}},
+        "hpipm": {
+            "hpipm": {
+                "res_g_max": 0.01 * tol,
+                "res_b_max": 0.01 * tol,
+                "res_d_max": 0.01 * tol,
+                "res_m_max": 0.01 * tol,
+                "warm_start": 1,
+                "iter_max": 100,
+            }
+        },
     }
     qp_opts = by_qp[qp]
-    return {"print_time": False, "print_header": False, "print_iteration": False, "print_status": False,
-            "qpsol": qp, "qpsol_options": {**qp_opts, "error_on_fail": False}, "tol_pr": tol, "tol_du": tol,
-            "max_iter": 100}
+    return {
+        "print_time": False,
+        "print_header": False,
+        "print_iteration": False,
+        "print_status": False,
+        "qpsol": qp,
+        "qpsol_options": {**qp_opts, "error_on_fail": False},
+        "tol_pr": tol,
+        "tol_du": tol,
+        "max_iter": 100,
+    }
 
 
 @dataclass(frozen=True)
@@ -197,8 +224,11 @@ class NMPC(WarmStarts):
         # The constant arguments are converted to CasADi matrices once: converting NumPy arrays on every call
         # costs tens of microseconds each, a fair share of a warm-started solve.
         ng = nlp["g"].shape[0]
-        self._const = {"lbx": ca.DM(lbx), "ubx": ca.DM(ubx), **({"lbg": ca.DM.zeros(ng), "ubg": ca.DM.zeros(ng)}
-                                                              if ng else {})}
+        self._const = {
+            "lbx": ca.DM(lbx),
+            "ubx": ca.DM(ubx),
+            **({"lbg": ca.DM.zeros(ng), "ubg": ca.DM.zeros(ng)} if ng else {}),
+        }
         self._ng, self._form = ng, form
         self.reset()
 
@@ -237,8 +267,9 @@ class NMPC(WarmStarts):
             raise InputError("no solve yet: call solve() or control() first")
         x0, us, success, iterations = self._last
         xs, _ = rollout(self.problem.step, lambda t, x: us[t], x0, self.stages)
-        return Solution(us=us, xs=xs, cost=float(self.problem.rollout_cost(xs, us)), success=success,
-                        iterations=iterations)
+        return Solution(
+            us=us, xs=xs, cost=float(self.problem.rollout_cost(xs, us)), success=success, iterations=iterations
+        )
 
     def control(self, x, stage: int = 0) -> np.ndarray:
         """The receding-horizon command: ``u_0`` of the problem solved from ``x`` ``(n,)``.
@@ -273,5 +304,8 @@ def optimum(problem: Problem, x0: np.ndarray, *, tol: float = 1e-10) -> Optimum:
     """
     solver = NMPC(problem, "ipopt", tol=tol, warm_start=False)
     sols = [solver.solve(x) for x in np.atleast_2d(np.asarray(x0, dtype=float))]
-    return Optimum(cost=np.array([s.cost for s in sols]), us=np.stack([s.us for s in sols]),
-                   success=np.array([s.success for s in sols]))
+    return Optimum(
+        cost=np.array([s.cost for s in sols]),
+        us=np.stack([s.us for s in sols]),
+        success=np.array([s.success for s in sols]),
+    )

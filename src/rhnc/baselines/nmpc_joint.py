@@ -87,8 +87,8 @@ def _residuals(problem, x0, q1, u, t: int):
     import casadi as ca
 
     nq, nc, n = problem.nq, problem.nc, problem.n
-    p = x0[n - 2 * nc:n - nc] + casadi_position(problem, x0[:nq])  # the target now, and its velocity
-    e = p + (t + 1) * problem.dt * x0[n - nc:] - casadi_position(problem, q1)
+    p = x0[n - 2 * nc : n - nc] + casadi_position(problem, x0[:nq])  # the target now, and its velocity
+    e = p + (t + 1) * problem.dt * x0[n - nc :] - casadi_position(problem, q1)
     rows = [np.sqrt(problem.q_e) * e, np.sqrt(problem.r) * u / problem.u_max]
     if problem.redundant:
         rows.append(np.sqrt(problem.q_post) * (q1 - problem.arm.q_home))
@@ -130,7 +130,7 @@ def casadi_cost(problem):
 
     nq, T = problem.nq, problem.horizon
     x0, U = ca.SX.sym("x0", problem.n), ca.SX.sym("U", nq, T)
-    (q, qd), res = _split_z(problem, x0[:_nz(problem)]), []
+    (q, qd), res = _split_z(problem, x0[: _nz(problem)]), []
     for t in range(T):
         q, qd = _step(problem, q, qd, U[:, t])
         res.append(_residuals(problem, x0, q, U[:, t], t))
@@ -160,15 +160,23 @@ def _transcribe(problem, form: str, sign: float = 1.0) -> _NLP:
     x0 = ca.SX.sym("x0", problem.n)
     if form == "single":
         w = ca.SX.sym("u", nq * T)
-        (q, qd), res = _split_z(problem, x0[:_nz(problem)]), []
+        (q, qd), res = _split_z(problem, x0[: _nz(problem)]), []
         for t in range(T):
-            u = w[t * nq:(t + 1) * nq]
+            u = w[t * nq : (t + 1) * nq]
             q, qd = _step(problem, q, qd, u)
             res.append(_residuals(problem, x0, q, u, t))
         r = ca.vertcat(*res)
         blocks = np.arange(T * nq).reshape(T, nq)
-        return _NLP({"x": w, "p": x0, "f": ca.sumsqr(r), "g": ca.SX(0, 1)}, r, np.tile(-U, T), np.tile(U, T), 0,
-                    np.concatenate([blocks[1:], blocks[-1:]]).ravel(), np.zeros(0, int), blocks)
+        return _NLP(
+            {"x": w, "p": x0, "f": ca.sumsqr(r), "g": ca.SX(0, 1)},
+            r,
+            np.tile(-U, T),
+            np.tile(U, T),
+            0,
+            np.concatenate([blocks[1:], blocks[-1:]]).ravel(),
+            np.zeros(0, int),
+            blocks,
+        )
     nz = _nz(problem)
     zs = [ca.SX.sym(f"z{t}", nz) for t in range(T + 1)]
     us = [ca.SX.sym(f"u{t}", nq) for t in range(T)]
@@ -193,8 +201,16 @@ def _transcribe(problem, form: str, sign: float = 1.0) -> _NLP:
     shifted = gap_rows[1:] + gap_rows[-1:]
     shift_g = np.concatenate([shifted[0], nz + np.arange(nz), *shifted[1:]])
     g = ca.vertcat(*gaps)
-    return _NLP({"x": ca.vertcat(*parts), "p": x0, "f": ca.sumsqr(r), "g": g}, r, np.array(lbx), np.array(ubx),
-                g.shape[0], shift_w, shift_g, vblocks[:, nz:])
+    return _NLP(
+        {"x": ca.vertcat(*parts), "p": x0, "f": ca.sumsqr(r), "g": g},
+        r,
+        np.array(lbx),
+        np.array(ubx),
+        g.shape[0],
+        shift_w,
+        shift_g,
+        vblocks[:, nz:],
+    )
 
 
 def _gauss_newton(nlp: _NLP, upper: bool):
@@ -206,36 +222,66 @@ def _gauss_newton(nlp: _NLP, upper: bool):
     lam_f, lam_g = ca.SX.sym("lam_f"), ca.SX.sym("lam_g", nlp.ng)
     Jr = ca.jacobian(nlp.residuals, w)
     H = lam_f * 2.0 * ca.mtimes(Jr.T, Jr)
-    return ca.Function("nlp_hess_l", [w, p, lam_f, lam_g], [ca.triu(H) if upper else H],
-                       ["x", "p", "lam_f", "lam_g"], ["triu_hess_gamma_x_x" if upper else "hess_gamma_x_x"])
+    return ca.Function(
+        "nlp_hess_l",
+        [w, p, lam_f, lam_g],
+        [ca.triu(H) if upper else H],
+        ["x", "p", "lam_f", "lam_g"],
+        ["triu_hess_gamma_x_x" if upper else "hess_gamma_x_x"],
+    )
 
 
 def _options(cfg: SolverConfig, tol: float, ng: int, warm: bool, problem) -> dict:
     """Quiet, tolerance-``tol`` options of a configuration."""
     T, nq, nz = problem.horizon, problem.nq, _nz(problem)
     if cfg.plugin == "ipopt":
-        opts = {"print_time": False, "ipopt.print_level": 0, "ipopt.sb": "yes", "ipopt.tol": tol,
-                "ipopt.max_iter": 500}
+        opts = {"print_time": False, "ipopt.print_level": 0, "ipopt.sb": "yes", "ipopt.tol": tol, "ipopt.max_iter": 500}
         if warm:  # start near the shifted solution, with a small barrier, instead of IPOPT's default pushes
-            opts.update({"ipopt.warm_start_init_point": "yes", "ipopt.warm_start_bound_push": 1e-9,
-                         "ipopt.warm_start_mult_bound_push": 1e-9, "ipopt.mu_init": 1e-4})
+            opts.update(
+                {
+                    "ipopt.warm_start_init_point": "yes",
+                    "ipopt.warm_start_bound_push": 1e-9,
+                    "ipopt.warm_start_mult_bound_push": 1e-9,
+                    "ipopt.mu_init": 1e-4,
+                }
+            )
         return opts
     if cfg.plugin == "fatrop":
-        return {"print_time": False, "structure_detection": "auto", "equality": [True] * ng,
-                "fatrop.print_level": 0, "fatrop.tol": tol, "fatrop.max_iter": 500}
+        return {
+            "print_time": False,
+            "structure_detection": "auto",
+            "equality": [True] * ng,
+            "fatrop.print_level": 0,
+            "fatrop.tol": tol,
+            "fatrop.max_iter": 500,
+        }
     by_qp: dict[str, dict[str, Any]] = {
         "qrqp": {"print_iter": False, "print_header": False, "print_info": False},
         "qpoases": {"printLevel": "none"},
         "osqp": {"osqp": {"verbose": False, "eps_abs": tol, "eps_rel": tol, "polish": True, "max_iter": 4000}},
-        "hpipm": {"hpipm": {"mode": "robust", "warm_start": 0, "iter_max": 50},  # hpipm's warm start and tight
-                  # residual targets each made a step 10-20x slower here; the SQP's own tolerance decides
-                  # the stage structure (z_t, u_t; the initial state as stage 0's constraint rows), told not guessed
-                  "N": T, "nx": [nz] * (T + 1), "nu": [nq] * T + [0], "ng": [nz] + [0] * T},
+        "hpipm": {
+            "hpipm": {"mode": "robust", "warm_start": 0, "iter_max": 50},  # hpipm's warm start and tight
+            # residual targets each made a step 10-20x slower here; the SQP's own tolerance decides
+            # the stage structure (z_t, u_t; the initial state as stage 0's constraint rows), told not guessed
+            "N": T,
+            "nx": [nz] * (T + 1),
+            "nu": [nq] * T + [0],
+            "ng": [nz] + [0] * T,
+        },
     }
     qp_opts = by_qp[cfg.qp or ""]
-    return {"print_time": False, "print_header": False, "print_iteration": False, "print_status": False,
-            "qpsol": cfg.qp, "qpsol_options": {**qp_opts, "error_on_fail": False}, "tol_pr": tol, "tol_du": tol,
-            "max_iter": cfg.max_iter or 100, "error_on_fail": False}
+    return {
+        "print_time": False,
+        "print_header": False,
+        "print_iteration": False,
+        "print_status": False,
+        "qpsol": cfg.qp,
+        "qpsol_options": {**qp_opts, "error_on_fail": False},
+        "tol_pr": tol,
+        "tol_du": tol,
+        "max_iter": cfg.max_iter or 100,
+        "error_on_fail": False,
+    }
 
 
 def _parse(solver: str) -> tuple[str, bool]:
@@ -303,11 +349,15 @@ class JointNMPC(WarmStarts):
         # sqpmethod stops with "search direction too small" when the step underflows at a converged point (the
         # Gauss-Newton steps near a solution with nonzero residuals); a real-time iteration stops by design
         self._also_success = {"Search_Direction_Becomes_Too_Small"} | (
-            {"Maximum_Iterations_Exceeded"} if cfg.max_iter is not None else set())
+            {"Maximum_Iterations_Exceeded"} if cfg.max_iter is not None else set()
+        )
         # Constant arguments converted to CasADi matrices once (a NumPy conversion per call costs tens of us).
         ng = self._t.ng
-        self._const = {"lbx": ca.DM(self._t.lbx), "ubx": ca.DM(self._t.ubx),
-                       **({"lbg": ca.DM.zeros(ng), "ubg": ca.DM.zeros(ng)} if ng else {})}
+        self._const = {
+            "lbx": ca.DM(self._t.lbx),
+            "ubx": ca.DM(self._t.ubx),
+            **({"lbg": ca.DM.zeros(ng), "ubg": ca.DM.zeros(ng)} if ng else {}),
+        }
         self.reset()
 
     def initial_guess(self, x0: np.ndarray, us: np.ndarray) -> dict:
@@ -315,7 +365,7 @@ class JointNMPC(WarmStarts):
         us = np.clip(np.asarray(us, float), -self.u_max, self.u_max)
         if self.config.form == "single":
             return {"x0": us.ravel()}
-        (q, qd), parts = _split_z(self.problem, x0[:_nz(self.problem)]), []
+        (q, qd), parts = _split_z(self.problem, x0[: _nz(self.problem)]), []
         for t in range(self.stages):
             parts += [q, qd, us[t]] if qd is not None else [q, us[t]]
             q, qd = _step(self.problem, q, qd, us[t])
@@ -343,8 +393,11 @@ class JointNMPC(WarmStarts):
         if us_guess is not None:
             guess = self.initial_guess(x0, us_guess)
         else:
-            guess = self._guess if (self.warm_start if warm is None else warm) else self.initial_guess(
-                x0, np.zeros((self.stages, self.m)))
+            guess = (
+                self._guess
+                if (self.warm_start if warm is None else warm)
+                else self.initial_guess(x0, np.zeros((self.stages, self.m)))
+            )
         self._solve(x0, guess)
         return self.last_solution()
 
@@ -369,8 +422,9 @@ class JointNMPC(WarmStarts):
             return np.zeros(self.m)
         if not self._guess:
             self._guess = self.initial_guess(x, np.zeros((self.stages, self.m)))
-        return self._solve(x, self._guess if self.warm_start else self.initial_guess(
-            x, np.zeros((self.stages, self.m))))[stage]
+        return self._solve(
+            x, self._guess if self.warm_start else self.initial_guess(x, np.zeros((self.stages, self.m)))
+        )[stage]
 
     __call__ = control
 
@@ -386,8 +440,14 @@ class JointOptimum:
     best_start: np.ndarray
 
 
-def joint_optimum(problem, x0: np.ndarray, starts: dict[str, np.ndarray] | None = None, *, tol: float = 1e-10,
-                  solver: str = "ipopt-ms") -> JointOptimum:
+def joint_optimum(
+    problem,
+    x0: np.ndarray,
+    starts: dict[str, np.ndarray] | None = None,
+    *,
+    tol: float = 1e-10,
+    solver: str = "ipopt-ms",
+) -> JointOptimum:
     """The per-sample optimum of the joint-space problem from each ``x0`` ``(N, n)``, best of several starts.
 
     IPOPT over the whole command sequence (multiple shooting, exact Hessian) to tolerance ``tol``, from

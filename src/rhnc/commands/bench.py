@@ -27,29 +27,48 @@ def register(sub) -> None:
     from ..baselines.nmpc_joint import SOLVERS as JOINT_SOLVERS
     from ..targets import MOTIONS
 
-    p = sub.add_parser("bench", help=HELP, description=HELP + ". Trains each task (or loads --controller), surveys "
-                       "the NMPC solvers and keeps the fastest correct one, measures the suboptimality on held-out "
-                       "initial states against the exact optimum, runs neural, NMPC, IPOPT NMPC and PD in closed loop "
-                       "on the same targets, and writes DIR/bench.json and DIR/<task>_*.png. A joint-space task "
-                       "(task.space = 'joint') is compared with joint-space NMPC (rhnc.baselines.nmpc_joint) on the "
-                       "kinematic and MuJoCo plants, and its entry adds step_time_ratio_c (NMPC over the generated C "
-                       "call). --quick takes a couple of minutes.", formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p = sub.add_parser(
+        "bench",
+        help=HELP,
+        description=HELP + ". Trains each task (or loads --controller), surveys "
+        "the NMPC solvers and keeps the fastest correct one, measures the suboptimality on held-out "
+        "initial states against the exact optimum, runs neural, NMPC, IPOPT NMPC and PD in closed loop "
+        "on the same targets, and writes DIR/bench.json and DIR/<task>_*.png. A joint-space task "
+        "(task.space = 'joint') is compared with joint-space NMPC (rhnc.baselines.nmpc_joint) on the "
+        "kinematic and MuJoCo plants, and its entry adds step_time_ratio_c (NMPC over the generated C "
+        "call). --quick takes a couple of minutes.",
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
     p.add_argument("-o", "--output", required=True, metavar="DIR", help="output directory")
     p.add_argument("--quick", action="store_true", help="fewer motions, seeds and solvers, shorter runs")
     src = p.add_mutually_exclusive_group()
-    src.add_argument("--config", action="append", default=None, metavar="FILE",
-                     help="task file to train and benchmark (repeatable; default configs/planar_track.toml)")
-    src.add_argument("--controller", action="append", default=None, metavar="FILE",
-                     help="benchmark this trained controller file instead of training (repeatable)")
+    src.add_argument(
+        "--config",
+        action="append",
+        default=None,
+        metavar="FILE",
+        help="task file to train and benchmark (repeatable; default configs/planar_track.toml)",
+    )
+    src.add_argument(
+        "--controller",
+        action="append",
+        default=None,
+        metavar="FILE",
+        help="benchmark this trained controller file instead of training (repeatable)",
+    )
     p.add_argument("--steps", type=positive_int, default=None, help="training steps (default: the config's)")
     p.add_argument("--samples", type=positive_int, default=None, help="held-out initial states for the suboptimality")
     p.add_argument("--duration", type=positive_float, default=None, help="length of each closed-loop run [s]")
     p.add_argument("--seeds", type=positive_int, default=None, help="seeds per target motion (0..N-1)")
     p.add_argument("--motions", type=_names(MOTIONS), default=None, help="comma-separated target motions")
     names = tuple(dict.fromkeys([*SOLVERS, *JOINT_SOLVERS]))
-    p.add_argument("--solvers", type=_names(names + tuple(f"{k}+jit" for k in names)), default=None,
-                   help="comma-separated NMPC solvers to survey (+jit: compiled to C); Cartesian tasks: "
-                        f"{', '.join(SOLVERS)}; joint-space tasks: {', '.join(JOINT_SOLVERS)}")
+    p.add_argument(
+        "--solvers",
+        type=_names(names + tuple(f"{k}+jit" for k in names)),
+        default=None,
+        help="comma-separated NMPC solvers to survey (+jit: compiled to C); Cartesian tasks: "
+        f"{', '.join(SOLVERS)}; joint-space tasks: {', '.join(JOINT_SOLVERS)}",
+    )
     p.add_argument("--survey-duration", type=positive_float, default=None, help="length of the survey run [s]")
     p.add_argument("--seed", type=nonneg_int, default=None, help="training seed (default: the config's)")
     p.set_defaults(func=run)
@@ -71,11 +90,18 @@ def run(args) -> int:
     except ImportError:
         raise InputError("rhnc bench needs CasADi: pip install 'rhnc[mpc]'") from None
     options = QUICK if args.quick else FULL
-    given = {"samples": args.samples, "duration": args.duration, "motions": args.motions, "solvers": args.solvers,
-             "survey_duration": args.survey_duration,
-             "seeds": tuple(range(args.seeds)) if args.seeds else None}
+    given = {
+        "samples": args.samples,
+        "duration": args.duration,
+        "motions": args.motions,
+        "solvers": args.solvers,
+        "survey_duration": args.survey_duration,
+        "seeds": tuple(range(args.seeds)) if args.seeds else None,
+    }
     options = replace(options, **{k: v for k, v in given.items() if v is not None})
-    joint_options = replace(JOINT_QUICK if args.quick else JOINT_FULL, **{k: v for k, v in given.items() if v is not None})
+    joint_options = replace(
+        JOINT_QUICK if args.quick else JOINT_FULL, **{k: v for k, v in given.items() if v is not None}
+    )
     out = Path(args.output)
     out.mkdir(parents=True, exist_ok=True)
 
@@ -102,5 +128,7 @@ def run(args) -> int:
         r["training"] = ctrl.training
         results[ctrl.config.task.name] = r
     write_json({"tasks": results}, out / "bench.json")
-    print(f"wrote {out / 'bench.json'} and figures {out}/<task>_suboptimality.png, _step_time.png, _closed_loop_cost.png")
+    print(
+        f"wrote {out / 'bench.json'} and figures {out}/<task>_suboptimality.png, _step_time.png, _closed_loop_cost.png"
+    )
     return 0

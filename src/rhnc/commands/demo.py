@@ -11,8 +11,12 @@ HELP = "train a planar tracking controller, track moving targets, write figures 
 
 
 def register(sub) -> None:
-    p = sub.add_parser("demo", help=HELP, description=HELP + " (about a minute on 2 cores).",
-                       formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p = sub.add_parser(
+        "demo",
+        help=HELP,
+        description=HELP + " (about a minute on 2 cores).",
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
     p.add_argument("-o", "--output", default="out/demo", metavar="DIR", help="output directory")
     p.add_argument("--config", default="configs/planar_track.toml", help="task file")
     p.add_argument("--steps", type=positive_int, default=None, help="training steps (default: the config's)")
@@ -45,8 +49,10 @@ def run(args) -> int:
         bar.close()
     path = save_controller(out / f"{cfg.task.name}.npz", trained)
     plot_training(trained.history, out / "training.png", reference=trained.reference_cost)
-    print(f"trained in {trained.wall_time_s:.1f} s: validation cost {trained.val_cost:.5g} "
-          f"(Riccati reference {trained.reference_cost:.5g}); wrote {path}")
+    print(
+        f"trained in {trained.wall_time_s:.1f} s: validation cost {trained.val_cost:.5g} "
+        f"(Riccati reference {trained.reference_cost:.5g}); wrote {path}"
+    )
     ctrl = Controller.from_trained(trained)
     arm = arm_for(cfg)
     summary = {}
@@ -55,8 +61,10 @@ def run(args) -> int:
         run_ = simulate(ctrl, arm, cfg, target)
         m = write_run(run_, arm, out / kind, title=f"{cfg.task.name}: {kind}", gif=kind == cfg.track.target)
         summary[kind] = m
-        print(f"  {kind:13s} RMS {1e3 * m['rms_error_m']:6.2f} mm  max {1e3 * m['max_error_m']:6.2f} mm  "
-              f"violations {m['joint_limit_violations']}  {m['step_time_us_median']:.1f} us/step")
+        print(
+            f"  {kind:13s} RMS {1e3 * m['rms_error_m']:6.2f} mm  max {1e3 * m['max_error_m']:6.2f} mm  "
+            f"violations {m['joint_limit_violations']}  {m['step_time_us_median']:.1f} us/step"
+        )
     write_json(summary, out / "summary.json")
     print(f"figures in {out}/<motion>/tracking.png, animation {out}/{cfg.track.target}/tracking.gif")
     print(f"play with it in the browser: rhnc serve {path}")

@@ -10,11 +10,19 @@ HELP = "serve a page where the arm follows your mouse, the controller running in
 
 
 def register(sub) -> None:
-    p = sub.add_parser("serve", help=HELP, formatter_class=argparse.ArgumentDefaultsHelpFormatter,
-                       description=HELP + ". Serves only its page, its scripts and the controllers given; "
-                       "prints the URL and runs until interrupted (Ctrl-C).")
-    p.add_argument("controllers", nargs="+", metavar="CONTROLLER",
-                   help="controller files written by rhnc train (or JSON exports), tracking tasks")
+    p = sub.add_parser(
+        "serve",
+        help=HELP,
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+        description=HELP + ". Serves only its page, its scripts and the controllers given; "
+        "prints the URL and runs until interrupted (Ctrl-C).",
+    )
+    p.add_argument(
+        "controllers",
+        nargs="+",
+        metavar="CONTROLLER",
+        help="controller files written by rhnc train (or JSON exports), tracking tasks",
+    )
     p.add_argument("--host", default="127.0.0.1", help="address to listen on")
     p.add_argument("--port", type=nonneg_int, default=8765, help="port (0: a free one)")
     p.add_argument("--open", action="store_true", help="open the page in the default web browser")

@@ -24,8 +24,9 @@ __all__ = ["FORMATS", "PRECISIONS", "export", "export_c", "export_onnx", "export
 FORMATS = ("c", "onnx", "json")
 
 
-def export(ctrl, fmt: str, out_dir: str | Path, name: str = "rhnc_policy", precision: str = "double",
-           source: str = "") -> list[Path]:
+def export(
+    ctrl, fmt: str, out_dir: str | Path, name: str = "rhnc_policy", precision: str = "double", source: str = ""
+) -> list[Path]:
     """Write ``ctrl`` in format ``fmt`` (one of :data:`FORMATS`) into ``out_dir``; returns the files written.
 
     ``precision`` (``"double"`` or ``"float"``) applies to C and ONNX; JSON always holds doubles.

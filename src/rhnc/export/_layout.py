@@ -12,18 +12,21 @@ from ..policy import INPUT_CLIP, param_names
 
 __all__ = ["FORMULA", "state_layout", "command_layout", "checked", "stage_arrays", "bound", "check_name"]
 
-FORMULA = ("z = clip(s * phi(x), -C, C);  h1 = tanh(W1 z + b1);  ..;  hL = tanh(WL h(L-1) + bL);  "
-           "u = U * tanh(W(L+1) hL + b(L+1))  (phi(x) = (x, cos x[0..K-1], sin x[0..K-1]) with K the number of "
-           "angle features, phi(x) = x when K = 0; L the number of hidden layers; s the input scaling, C = %g the "
-           "input clip, U the bounds, one per command component; a state with a non-finite component gets u = 0)"
-           % INPUT_CLIP)
+FORMULA = (
+    "z = clip(s * phi(x), -C, C);  h1 = tanh(W1 z + b1);  ..;  hL = tanh(WL h(L-1) + bL);  "
+    "u = U * tanh(W(L+1) hL + b(L+1))  (phi(x) = (x, cos x[0..K-1], sin x[0..K-1]) with K the number of "
+    "angle features, phi(x) = x when K = 0; L the number of hidden layers; s the input scaling, C = %g the "
+    "input clip, U the bounds, one per command component; a state with a non-finite component gets u = 0)" % INPUT_CLIP
+)
 
 _DERIVATIVES = (("p", "position", "m"), ("v", "velocity", "m/s"), ("a", "acceleration", "m/s^2"))
 _COMMANDS = {2: ("acceleration", "m/s^2"), 3: ("jerk", "m/s^3")}
 # C keywords, and "main", which would overwrite the example main.c
-_RESERVED = frozenset("auto break case char const continue default do double else enum extern float for goto if "
-                        "inline int long register restrict return short signed sizeof static struct switch typedef "
-                        "union unsigned void volatile while main".split())
+_RESERVED = frozenset(
+    "auto break case char const continue default do double else enum extern float for goto if "
+    "inline int long register restrict return short signed sizeof static struct switch typedef "
+    "union unsigned void volatile while main".split()
+)
 
 
 def state_layout(cfg) -> list[dict]:
@@ -36,16 +39,34 @@ def state_layout(cfg) -> list[dict]:
     axes, order, delay = "xyz"[: cfg.nc], cfg.task.order, cfg.dynamics.delay_steps
     if cfg.task.space == "joint":
         return _joint_state_layout(cfg)
-    errors = [{"name": f"e_{sym}_{ax}", "unit": unit,
-               "meaning": f"{word} error along {ax}: target minus end effector, arm base frame"}
-              for sym, word, unit in _DERIVATIVES[:order] for ax in axes]
+    errors = [
+        {
+            "name": f"e_{sym}_{ax}",
+            "unit": unit,
+            "meaning": f"{word} error along {ax}: target minus end effector, arm base frame",
+        }
+        for sym, word, unit in _DERIVATIVES[:order]
+        for ax in axes
+    ]
     if cfg.dynamics.predictor == "constant_acceleration":
-        errors += [{"name": f"a_T_{ax}", "unit": "m/s^2",
-                    "meaning": f"target's estimated acceleration along {ax}, held over the horizon"} for ax in axes]
+        errors += [
+            {
+                "name": f"a_T_{ax}",
+                "unit": "m/s^2",
+                "meaning": f"target's estimated acceleration along {ax}, held over the horizon",
+            }
+            for ax in axes
+        ]
     word, unit = _COMMANDS[order]
-    flight = [{"name": f"w{i}_{ax}", "unit": unit,
-               "meaning": f"command in flight {i} of {delay} along {ax} (w1 acts now, w{delay} was issued last)"}
-              for i in range(1, delay + 1) for ax in axes]
+    flight = [
+        {
+            "name": f"w{i}_{ax}",
+            "unit": unit,
+            "meaning": f"command in flight {i} of {delay} along {ax} (w1 acts now, w{delay} was issued last)",
+        }
+        for i in range(1, delay + 1)
+        for ax in axes
+    ]
     return [{"index": i, **entry} for i, entry in enumerate(errors + flight)]
 
 
@@ -57,8 +78,15 @@ def _joint_state_layout(cfg) -> list[dict]:
     rows = [{"name": f"q_{j}", "unit": "rad", "meaning": f"joint angle {j}, measured"} for j in names]
     if cfg.plant.servo_tau > 0:
         rows += [{"name": f"qd_{j}", "unit": "rad/s", "meaning": f"velocity of joint {j}, measured"} for j in names]
-    rows += [{"name": f"e_{ax}", "unit": "m", "meaning": f"target (nearest reachable point of the estimate) minus "
-              f"end effector f(q) along {ax}, arm base frame"} for ax in axes]
+    rows += [
+        {
+            "name": f"e_{ax}",
+            "unit": "m",
+            "meaning": f"target (nearest reachable point of the estimate) minus "
+            f"end effector f(q) along {ax}, arm base frame",
+        }
+        for ax in axes
+    ]
     rows += [{"name": f"w_{ax}", "unit": "m/s", "meaning": f"estimated target velocity along {ax}"} for ax in axes]
     return [{"index": i, **entry} for i, entry in enumerate(rows)]
 
@@ -68,11 +96,15 @@ def command_layout(cfg) -> list[dict]:
     if cfg.task.space == "joint":
         from ..arms import arm_for
 
-        return [{"index": j, "name": f"u_{name}", "unit": "rad/s", "meaning": f"velocity command of joint {name}"}
-                for j, name in enumerate(arm_for(cfg).joint_names)]
+        return [
+            {"index": j, "name": f"u_{name}", "unit": "rad/s", "meaning": f"velocity command of joint {name}"}
+            for j, name in enumerate(arm_for(cfg).joint_names)
+        ]
     word, unit = _COMMANDS[cfg.task.order]
-    return [{"index": j, "name": f"u_{ax}", "unit": unit, "meaning": f"Cartesian {word} command along {ax}"}
-            for j, ax in enumerate("xyz"[: cfg.nc])]
+    return [
+        {"index": j, "name": f"u_{ax}", "unit": unit, "meaning": f"Cartesian {word} command along {ax}"}
+        for j, ax in enumerate("xyz"[: cfg.nc])
+    ]
 
 
 def checked(ctrl):
@@ -107,6 +139,8 @@ def bound(u_max, precision: str) -> np.ndarray:
 def check_name(name: str) -> str:
     """``name`` if it can prefix C identifiers and file names, else an :class:`InputError`."""
     if not re.fullmatch(r"[A-Za-z_][A-Za-z0-9_]{0,39}", name) or name in _RESERVED:
-        raise InputError(f"--name must be a C identifier of at most 40 letters, digits and '_' "
-                         f"(not a C keyword nor 'main'), got {name!r}")
+        raise InputError(
+            f"--name must be a C identifier of at most 40 letters, digits and '_' "
+            f"(not a C keyword nor 'main'), got {name!r}"
+        )
     return name

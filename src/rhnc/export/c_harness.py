@@ -59,8 +59,15 @@ int main(int argc, char **argv)
 """
 
 
-def compile_driver(src_dir: str | Path, name: str, precision: str, exe: str | Path,
-                   cc: str = "gcc", flags: tuple[str, ...] = CFLAGS, driver: str = DRIVER) -> Path:
+def compile_driver(
+    src_dir: str | Path,
+    name: str,
+    precision: str,
+    exe: str | Path,
+    cc: str = "gcc",
+    flags: tuple[str, ...] = CFLAGS,
+    driver: str = DRIVER,
+) -> Path:
     """Build ``exe`` from a driver (default :data:`DRIVER`; ``NAME``, ``UPPER`` and ``TYPE`` are filled in) and
     ``src_dir/<name>.c``; a compiler diagnostic raises ``CalledProcessError``."""
     compiler = shutil.which(cc)
@@ -69,13 +76,18 @@ def compile_driver(src_dir: str | Path, name: str, precision: str, exe: str | Pa
     src_dir, exe = Path(src_dir), Path(exe)
     source = exe.with_suffix(".driver.c")
     source.write_text(driver.replace("UPPER", name.upper()).replace("NAME", name).replace("TYPE", precision))
-    subprocess.run([compiler, *flags, f"-I{src_dir}", "-o", str(exe), str(source), str(src_dir / f"{name}.c"), "-lm"],
-                   check=True, capture_output=True, text=True)
+    subprocess.run(
+        [compiler, *flags, f"-I{src_dir}", "-o", str(exe), str(source), str(src_dir / f"{name}.c"), "-lm"],
+        check=True,
+        capture_output=True,
+        text=True,
+    )
     return exe
 
 
-def evaluate_c(src_dir: str | Path, name: str, precision: str, X: np.ndarray, exe: str | Path | None = None,
-               **compile_kw) -> tuple[np.ndarray, np.ndarray]:
+def evaluate_c(
+    src_dir: str | Path, name: str, precision: str, X: np.ndarray, exe: str | Path | None = None, **compile_kw
+) -> tuple[np.ndarray, np.ndarray]:
     """Commands ``(N, m)`` (as float64) and return codes ``(N,)`` of the generated C on the states ``X`` ``(N, n)``.
 
     ``X`` is passed in ``precision`` (values beyond the float range become +-inf in float).

@@ -43,14 +43,26 @@ def policy_json(ctrl, source: str = "") -> dict:
     arrays = dict(checked(ctrl).params, scale=ctrl.scale)
     training = {k: ctrl.training.get(k) for k in ("steps", "wall_time_s", "val_cost", "reference_cost")}
     return {
-        "format": FORMAT, "version": VERSION, "source": source,
-        "n": ctrl.n, "m": ctrl.m, "hidden": ctrl.hidden, "angles": ctrl.angles, "stages": ctrl.stages, "u_max": np.asarray(ctrl.u_max, np.float64).tolist(),
+        "format": FORMAT,
+        "version": VERSION,
+        "source": source,
+        "n": ctrl.n,
+        "m": ctrl.m,
+        "hidden": ctrl.hidden,
+        "angles": ctrl.angles,
+        "stages": ctrl.stages,
+        "u_max": np.asarray(ctrl.u_max, np.float64).tolist(),
         "dt": ctrl.dt,
-        "input_clip": INPUT_CLIP, "formula": FORMULA,
-        "state": state_layout(ctrl.config), "command": command_layout(ctrl.config),
-        "networks": [{"stage": t, **{k: np.asarray(arrays[k][t], np.float64).tolist() for k in _arrays(ctrl.depth)}}
-                     for t in range(ctrl.stages)],
-        "config": config_to_dict(ctrl.config), "training": training,
+        "input_clip": INPUT_CLIP,
+        "formula": FORMULA,
+        "state": state_layout(ctrl.config),
+        "command": command_layout(ctrl.config),
+        "networks": [
+            {"stage": t, **{k: np.asarray(arrays[k][t], np.float64).tolist() for k in _arrays(ctrl.depth)}}
+            for t in range(ctrl.stages)
+        ],
+        "config": config_to_dict(ctrl.config),
+        "training": training,
     }
 
 
@@ -92,6 +104,8 @@ def load_json(path: str | Path) -> Trained:
     except ConfigError as exc:
         raise ControllerFileError(f"{where}: its task config is invalid ({exc})") from None
     except (OSError, ValueError, KeyError, TypeError, IndexError) as exc:
-        raise ControllerFileError(f"{where}: not a readable policy JSON file ({exc.__class__.__name__}: {exc})") from None
+        raise ControllerFileError(
+            f"{where}: not a readable policy JSON file ({exc.__class__.__name__}: {exc})"
+        ) from None
     check_arrays(where, config, arrays)
     return trained_from_record(where, config, arrays, dict(doc.get("training") or {}))
