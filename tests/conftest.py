@@ -1,5 +1,7 @@
 """Test setup: JAX strict (float64 available, no silent rank promotion), small fixtures."""
 
+from pathlib import Path
+
 import jax
 import numpy as np
 import pytest
@@ -9,7 +11,30 @@ jax.config.update("jax_numpy_rank_promotion", "raise")
 
 from rhnc.config import load_config, with_overrides  # noqa: E402
 
-PLANAR = "configs/planar_track.toml"
+ROOT = Path(__file__).resolve().parents[1]
+PLANAR = ROOT / "configs" / "planar_track.toml"
+
+
+def require_module(name: str, extra: str):
+    """Import ``name``, or fail (never skip) with how to install it."""
+    import importlib
+
+    try:
+        return importlib.import_module(name)
+    except ImportError:
+        pytest.fail(
+            f"{name} is needed: pip install 'rhnc[{extra}]' (or make test, which installs .[all])", pytrace=False
+        )
+
+
+def require_program(name: str, package: str) -> str:
+    """The path of program ``name``, or fail (never skip) with how to install it."""
+    import shutil
+
+    path = shutil.which(name)
+    if path is None:
+        pytest.fail(f"{name} is needed: apt-get install -y {package}", pytrace=False)
+    return path
 
 
 @pytest.fixture(scope="session")
@@ -19,10 +44,26 @@ def planar_cfg():
 
 
 @pytest.fixture(scope="session")
-def lq_cfg(planar_cfg):
-    """The planar task made linear-quadratic: quadratic c(u) and a bound that never binds."""
-    return with_overrides(planar_cfg, {"cost.energy": "quadratic", "bounds.u_max": 20.0, "train.learning_rate": 0.01,
-                                       "train.eval_every": 50, "train.validation": 1024})
+def cv_cfg(planar_cfg):
+    """The shipped planar task with the constant-velocity predictor and its estimator: the state (e_p, e_v)."""
+    return with_overrides(planar_cfg, {"dynamics.predictor": "constant_velocity", "estimator.kind": "kalman"})
+
+
+@pytest.fixture(scope="session")
+def lq_cfg(cv_cfg):
+    """The planar task (constant-velocity predictor) made linear-quadratic: quadratic c(u), and a position weight
+    (1, the paper's scale) with which the bound U = 20 never binds."""
+    return with_overrides(
+        cv_cfg,
+        {
+            "cost.energy": "quadratic",
+            "bounds.u_max": 20.0,
+            "cost.q_pos": 1.0,
+            "train.learning_rate": 0.01,
+            "train.eval_every": 50,
+            "train.validation": 1024,
+        },
+    )
 
 
 @pytest.fixture(scope="session")

@@ -45,8 +45,15 @@ def test_closed_loop_cost_is_the_stage_cost_of_a_model_rollout(planar, rng):
 def test_survey_keeps_the_fastest_correct_configuration(planar):
     target = circle_target(planar.arm, 0.2, planar.dt)
     states = model_loop_states(planar, JointNMPC(planar, "ipopt-ms", tol=1e-10), target)
-    r = survey_joint_solvers(planar, states, ("ipopt-ms", "fatrop", "rti-hpipm"), tols=(1e-8,), correct_rtol=1e-6,
-                             budget_s=60.0, log=lambda s: None)
+    r = survey_joint_solvers(
+        planar,
+        states,
+        ("ipopt-ms", "fatrop", "rti-hpipm"),
+        tols=(1e-8,),
+        correct_rtol=1e-6,
+        budget_s=60.0,
+        log=lambda s: None,
+    )
     configs = r["configs"]
     assert configs["ipopt-ms tol=1e-08"]["correct"] and configs["fatrop tol=1e-08"]["correct"]
     assert not configs["rti-hpipm tol=1e-08"]["correct"]  # one iteration from rest is not the optimum

@@ -4,6 +4,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from conftest import ROOT
 from rhnc.config import load_config
 from rhnc.gauss_newton import GaussNewton
 from rhnc.policy import init_params
@@ -40,12 +41,12 @@ def test_rejected_step_keeps_the_parameters():
 
 
 def test_batch_residuals_sum_to_the_mean_cost():
-    cfg = load_config("configs/planar_minjerk.toml")
+    cfg = load_config(ROOT / "configs/planar_minjerk.toml")
     problem = build_problem(cfg)
     params = init_params(jax.random.PRNGKey(1), problem.horizon, problem.n, problem.m, 8, "float64")
     scale = jnp.ones((problem.horizon, problem.n))
     x0 = problem.sample_x0(jax.random.PRNGKey(2), 16)
     rollout = make_rollout(problem, "float64")
-    r = _batch_residuals(problem, rollout, scale)(params, x0)
+    r = _batch_residuals(problem, rollout, scale, lambda x: x)(params, x0)  # one device: no split
     cost = jax.vmap(rollout, (None, None, 0))(params, scale, x0)[2]
     np.testing.assert_allclose(jnp.sum(r**2), jnp.mean(cost), rtol=1e-12)

@@ -4,12 +4,13 @@ target of training (the minimum-jerk networks within 1% of its cost)."""
 import numpy as np
 import pytest
 
+from conftest import ROOT
 from rhnc.baselines.lq import lq_from_problem, riccati
 from rhnc.baselines.minjerk import minimum_jerk, minimum_jerk_cost
 from rhnc.config import load_config, with_overrides
 from rhnc.problem import build_problem, chain_matrices
 
-MINJERK = "configs/planar_minjerk.toml"
+MINJERK = ROOT / "configs" / "planar_minjerk.toml"
 
 
 def least_squares_optimum(problem, x0):
@@ -25,7 +26,7 @@ def least_squares_optimum(problem, x0):
     for k in range(1, T + 1):
         G = np.zeros((n, T * m))
         for j in range(k):
-            G[:, j * m:(j + 1) * m] = -powers[k - 1 - j] @ B
+            G[:, j * m : (j + 1) * m] = -powers[k - 1 - j] @ B
         sw = np.sqrt(W[k - 1])[:, None]
         rows.append(sw * G)
         rhs.append(-(sw[:, 0] * (powers[k] @ x0)))
@@ -40,8 +41,14 @@ def test_riccati_matches_direct_least_squares(which, lq_cfg, rng):
         cfg = lq_cfg
         x0 = np.concatenate([rng.uniform(-0.1, 0.1, 2), rng.uniform(-0.3, 0.3, 2)])
     else:
-        cfg = with_overrides(load_config(MINJERK), {"dynamics.horizon": 25, "dynamics.dt": 0.04, "dynamics.discretisation":
-                                                     "euler" if which.endswith("euler") else "exact"})
+        cfg = with_overrides(
+            load_config(MINJERK),
+            {
+                "dynamics.horizon": 25,
+                "dynamics.dt": 0.04,
+                "dynamics.discretisation": "euler" if which.endswith("euler") else "exact",
+            },
+        )
         x0 = np.concatenate([rng.uniform(-0.2, 0.2, 2), np.zeros(4)])
     problem = build_problem(cfg)
     lq = lq_from_problem(problem)
@@ -78,6 +85,7 @@ def test_discrete_optimum_approaches_the_closed_form_as_dt_shrinks():
     np.testing.assert_allclose(_optimum_deviation(50, "exact")[0], 7.1e-5, rtol=0.05)
 
 
+@pytest.mark.slow
 def test_trained_minjerk_networks_within_one_percent_of_riccati():
     """A small budget (a shorter chain, small networks, few Gauss-Newton steps) on held-out start/goal pairs."""
     import jax
@@ -86,10 +94,19 @@ def test_trained_minjerk_networks_within_one_percent_of_riccati():
     from rhnc.runtime import Controller
     from rhnc.train import train
 
-    cfg = with_overrides(load_config(MINJERK), {
-        "dynamics.horizon": 20, "dynamics.dt": 0.05, "policy.hidden": 16, "train.steps": 60, "train.batch": 256,
-        "train.cg_iterations": 60, "train.validation": 256, "train.eval_every": 60,
-    })
+    cfg = with_overrides(
+        load_config(MINJERK),
+        {
+            "dynamics.horizon": 20,
+            "dynamics.dt": 0.05,
+            "policy.hidden": 16,
+            "train.steps": 60,
+            "train.batch": 256,
+            "train.cg_iterations": 60,
+            "train.validation": 256,
+            "train.eval_every": 60,
+        },
+    )
     trained = train(cfg)
     problem = build_problem(cfg)
     x0 = np.asarray(problem.sample_x0(jax.random.PRNGKey(987), 1000))

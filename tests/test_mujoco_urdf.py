@@ -6,7 +6,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
-from test_urdf import THREE
 
 from rhnc.arms import arm_for, from_urdf
 from rhnc.baselines.lq import lq_from_problem
@@ -15,6 +14,7 @@ from rhnc.mujoco_urdf import rpy
 from rhnc.plant_mujoco import MujocoPlant
 from rhnc.problem import build_problem
 from rhnc.simulate import simulate
+from test_urdf import THREE
 
 CONFIGS = Path(__file__).resolve().parent.parent / "configs"
 
@@ -49,7 +49,10 @@ def test_locked_joint_is_folded_into_the_mujoco_body(tmp_path, rng):
 
 
 def test_rpy_inverts_urdf_rotations(rng):
-    for R in [*Rotation.random(20, random_state=3).as_matrix(), Rotation.from_euler("xyz", [0.3, np.pi / 2, -0.4]).as_matrix()]:
+    for R in [
+        *Rotation.random(20, random_state=3).as_matrix(),
+        Rotation.from_euler("xyz", [0.3, np.pi / 2, -0.4]).as_matrix(),
+    ]:
         np.testing.assert_allclose(Rotation.from_euler("xyz", rpy(R)).as_matrix(), R, atol=1e-12)
 
 

@@ -13,6 +13,7 @@ from hypothesis import strategies as st
 from rhnc import runtime
 from rhnc.errors import InputError
 from rhnc.policy import INPUT_CLIP
+from rhnc.problem import dimensions
 
 
 @pytest.fixture(scope="module")
@@ -26,16 +27,17 @@ def reference(ctrl, x, stage):
         return [0.0] * ctrl.m
     W1, b1, W2, b2 = (ctrl.params[k][stage].tolist() for k in ("W1", "b1", "W2", "b2"))
     s = ctrl.scale[stage].tolist()
-    z = [min(max(si * xi if abs(xi) < 1e300 else math.copysign(math.inf, si * xi), -INPUT_CLIP), INPUT_CLIP)
-         for si, xi in zip(s, x)]
+    z = [
+        min(max(si * xi if abs(xi) < 1e300 else math.copysign(math.inf, si * xi), -INPUT_CLIP), INPUT_CLIP)
+        for si, xi in zip(s, x)
+    ]
     h = [math.tanh(math.fsum(w * zj for w, zj in zip(row, z)) + b) for row, b in zip(W1, b1)]
     return [U * math.tanh(math.fsum(w * hj for w, hj in zip(row, h)) + b) for row, b, U in zip(W2, b2, ctrl.u_max)]
 
 
 def test_attributes(ctrl, small_trained):
     cfg = small_trained.config
-    assert (ctrl.n, ctrl.m, ctrl.stages, ctrl.hidden) == (cfg.task.order * cfg.nc, cfg.nc, cfg.dynamics.horizon,
-                                                          cfg.policy.hidden)
+    assert (ctrl.n, ctrl.m, ctrl.stages, ctrl.hidden) == (*dimensions(cfg), cfg.dynamics.horizon, cfg.policy.hidden)
     np.testing.assert_array_equal(ctrl.u_max, np.full(cfg.nc, cfg.bounds.u_max))
     assert ctrl.dt == cfg.dynamics.dt
 
@@ -49,8 +51,12 @@ def test_one_bound_per_component(small_trained, rng):
     u = ctrl.control(X)
     assert np.all(np.abs(u) <= ctrl.u_max) and np.abs(u[:, 0]).max() > 0.25 and np.abs(u[:, 1]).max() > 5.0
     np.testing.assert_allclose(u, [reference(ctrl, x, 0) for x in X.tolist()], rtol=1e-12, atol=1e-13)
-    np.testing.assert_allclose(u / ctrl.u_max, runtime.Controller.from_trained(small_trained).control(X)
-                               / small_trained.u_max, rtol=1e-12, atol=1e-13)
+    np.testing.assert_allclose(
+        u / ctrl.u_max,
+        runtime.Controller.from_trained(small_trained).control(X) / small_trained.u_max,
+        rtol=1e-12,
+        atol=1e-13,
+    )
 
 
 @pytest.mark.parametrize("stage", [0, 7, -1])
@@ -110,7 +116,7 @@ def test_non_finite_and_huge_states(ctrl):
 
 
 @settings(max_examples=200, deadline=None)
-@given(st.lists(st.floats(allow_nan=True, allow_infinity=True, width=64), min_size=4, max_size=4))
+@given(st.lists(st.floats(allow_nan=True, allow_infinity=True, width=64), min_size=6, max_size=6))
 def test_any_state_gives_a_bounded_command(ctrl, x):
     u, ok = ctrl.control(np.array(x), return_status=True)
     assert ok == all(math.isfinite(v) for v in x)

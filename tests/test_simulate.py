@@ -8,7 +8,7 @@ import pytest
 from rhnc.arms import planar_arm
 from rhnc.baselines.lq import lq_from_problem
 from rhnc.config import with_overrides
-from rhnc.problem import build_problem
+from rhnc.problem import build_problem, problem_for
 from rhnc.simulate import KinematicPlant, simulate
 from rhnc.targets import generate_motion
 
@@ -24,13 +24,16 @@ class LinearLaw:
 
 
 def _ideal(cfg, **extra):
-    return with_overrides(cfg, {"plant.servo_tau": 0.0, "plant.delay_steps": 0, "track.measurement_noise": 0.0, **extra})
+    return with_overrides(
+        cfg, {"plant.servo_tau": 0.0, "plant.delay_steps": 0, "track.measurement_noise": 0.0, **extra}
+    )
 
 
 @pytest.mark.parametrize("discretisation", ["exact", "euler"])
-def test_ideal_servos_reproduce_the_cartesian_model(planar_cfg, discretisation):
+def test_ideal_servos_reproduce_the_cartesian_model(cv_cfg, discretisation):
     """With ideal servos the end effector follows the error dynamics x' = A x - B u the controller was designed on."""
-    cfg = _ideal(planar_cfg, **{"dynamics.discretisation": discretisation, "bounds.u_max": 50.0})
+    # q_pos = 1: a gentle move, so that the arm's curvature within a step stays below the tolerance
+    cfg = _ideal(cv_cfg, **{"dynamics.discretisation": discretisation, "bounds.u_max": 50.0, "cost.q_pos": 1.0})
     p, arm = build_problem(cfg), planar_arm()
     law = LinearLaw(lq_from_problem(p).K[0], cfg.bounds.u_max)
     goal = arm.position(arm.q_home) + np.array([0.04, -0.03])
@@ -69,11 +72,16 @@ def test_unreachable_target_is_followed_to_the_nearest_reachable_point(planar_cf
     assert run.joint_limit_violations == 0
 
 
-@pytest.mark.parametrize("tau, delay, faults", [
-    (0.0, 0, {}), (0.03, 0, {}), (0.03, 3, {}),
-    (0.02, 0, {"faults.extra_delay_steps": 5}),  # unmodelled delay: the guard covers it
-    (0.02, 1, {"faults.extra_delay_steps": 3, "faults.servo_tau_scale": 3.0}),
-])
+@pytest.mark.parametrize(
+    "tau, delay, faults",
+    [
+        (0.0, 0, {}),
+        (0.03, 0, {}),
+        (0.03, 3, {}),
+        (0.02, 0, {"faults.extra_delay_steps": 5}),  # unmodelled delay: the guard covers it
+        (0.02, 1, {"faults.extra_delay_steps": 3, "faults.servo_tau_scale": 3.0}),
+    ],
+)
 def test_joint_limits_are_never_exceeded(planar_cfg, small_controller_file, tau, delay, faults):
     """Targets swept across and beyond the workspace edges, with lag, delay and faults: the joints never hit a stop."""
     from rhnc.runtime import load
@@ -91,7 +99,9 @@ def test_metrics_are_those_of_the_recorded_trajectory(planar_cfg, small_controll
     from rhnc.runtime import load
 
     arm = planar_arm()
-    target = generate_motion("lissajous", 3.0, planar_cfg.dynamics.dt, 1, arm.workspace_center, arm.workspace_radius, 0.1)
+    target = generate_motion(
+        "lissajous", 3.0, planar_cfg.dynamics.dt, 1, arm.workspace_center, arm.workspace_radius, 0.1
+    )
     run = simulate(load(small_controller_file), arm, planar_cfg, target)
     err = np.linalg.norm(run.target - run.ee, axis=1)
     m = run.metrics
@@ -102,11 +112,11 @@ def test_metrics_are_those_of_the_recorded_trajectory(planar_cfg, small_controll
     np.testing.assert_allclose(run.ee, [arm.position(q) for q in run.q], atol=1e-12)
 
 
-def test_delay_augmentation_is_the_delayed_system(planar_cfg, rng):
+def test_delay_augmentation_is_the_delayed_system(cv_cfg, rng):
     """x' = A x - B u on the augmented state equals the error dynamics driven by the command of d steps ago."""
     d = 3
-    p0 = build_problem(planar_cfg)
-    p = build_problem(with_overrides(planar_cfg, {"dynamics.delay_steps": d}))
+    p0 = build_problem(cv_cfg)
+    p = build_problem(with_overrides(cv_cfg, {"dynamics.delay_steps": d}))
     assert p.n == p0.n + d * p0.m
     us = rng.normal(size=(20, 2))
     xa = np.concatenate([rng.normal(size=4), np.zeros(2 * d)])
@@ -115,14 +125,21 @@ def test_delay_augmentation_is_the_delayed_system(planar_cfg, rng):
         xa = p.step(xa, us[k])
         x = p0.step(x, us[k - d] if k >= d else np.zeros(2))
         np.testing.assert_allclose(xa[:4], x, atol=1e-12)
-        np.testing.assert_allclose(xa[4:], us[max(0, k - d + 1):k + 1].ravel() if k >= d - 1 else
-                                   np.concatenate([np.zeros(2 * (d - 1 - k)), us[:k + 1].ravel()]), atol=1e-12)
+        np.testing.assert_allclose(
+            xa[4:],
+            us[max(0, k - d + 1) : k + 1].ravel()
+            if k >= d - 1
+            else np.concatenate([np.zeros(2 * (d - 1 - k)), us[: k + 1].ravel()]),
+            atol=1e-12,
+        )
 
 
 @pytest.mark.parametrize("delay", [1, 3])
-def test_delay_aware_loop_reproduces_the_augmented_model(planar_cfg, delay):
+def test_delay_aware_loop_reproduces_the_augmented_model(cv_cfg, delay):
     """Plant delayed by d steps, controller state carrying its d commands in flight: the arm follows the model."""
-    cfg = _ideal(planar_cfg, **{"bounds.u_max": 50.0, "dynamics.delay_steps": delay, "plant.delay_steps": delay})
+    cfg = _ideal(
+        cv_cfg, **{"bounds.u_max": 50.0, "dynamics.delay_steps": delay, "plant.delay_steps": delay, "cost.q_pos": 1.0}
+    )  # a gentle move, as above
     p, arm = build_problem(cfg), planar_arm()
     law = LinearLaw(lq_from_problem(p).K[0], cfg.bounds.u_max)
     goal = arm.position(arm.q_home) + np.array([0.03, 0.02])
@@ -132,6 +149,37 @@ def test_delay_aware_loop_reproduces_the_augmented_model(planar_cfg, delay):
         model.append(p.step(model[-1], law.control(model[-1])))
     model_ee = goal - np.array(model)[:, :2]
     assert np.max(np.linalg.norm(run.ee - model_ee, axis=1)) < 5e-4  # 1.4% of the move: curvature within steps
+
+
+class _Recording(LinearLaw):
+    """A LinearLaw that keeps the states it is given."""
+
+    def __init__(self, K, u_max):
+        super().__init__(K, u_max)
+        self.states = []
+
+    def control(self, x):
+        self.states.append(np.array(x))
+        return super().control(x)
+
+
+def test_constant_acceleration_state_carries_the_clipped_target_acceleration(planar_cfg):
+    """The loop appends the estimated target acceleration: the true one on a parabola, clipped to the range trained
+    on after a jump."""
+    cfg = _ideal(planar_cfg)
+    assert cfg.dynamics.predictor == "constant_acceleration"
+    p, arm = build_problem(cfg), planar_arm()
+    law = _Recording(lq_from_problem(p).K[0], cfg.bounds.u_max)
+    t = cfg.dynamics.dt * np.arange(151)
+    a = np.array([0.02, 0.01])
+    target = arm.workspace_center - [0.03, 0.0] + 0.5 * np.outer(t**2, a)
+    target[t >= 2.0] += [0.0, 0.04]  # a jump at 2 s
+    simulate(law, arm, cfg, target)
+    x = np.array(law.states)
+    np.testing.assert_allclose(x[(t > 1.5) & (t < 2.0), 4:6], np.tile(a, (24, 1)), atol=1e-3)
+    norms = np.linalg.norm(x[:, 4:6], axis=1)
+    assert norms.max() <= cfg.sampling.target_accel_max * (1 + 1e-12)
+    np.testing.assert_allclose(norms[t >= 2.0].max(), cfg.sampling.target_accel_max)  # the jump saturates it
 
 
 # Joint-space loop (task.space = "joint"): the network's joint command goes to the same plants.
@@ -157,7 +205,7 @@ def test_joint_loop_forms_the_state_the_model_predicts(name):
     from rhnc.config import load_config
 
     cfg = with_overrides(load_config(JOINT_CONFIGS / name), {"estimator.kind": "alpha_beta"})
-    arm, problem = arm_for(cfg), build_problem(cfg)
+    arm, problem = arm_for(cfg), problem_for(cfg)
     ctrl = _Recorder(lambda x: problem.pinv_command(x, 5.0), problem.m)  # keeps 5 deg off the limits
     goal = arm.position(arm.q_home + 0.2)
     run = simulate(ctrl, arm, cfg, np.tile(goal, (40, 1)))
@@ -176,7 +224,7 @@ def test_joint_loop_guard_keeps_the_limits_against_runaway_commands(name, plant_
     from rhnc.resolved_rate import JointConstraints
 
     cfg = with_overrides(load_config(JOINT_CONFIGS / name), {"plant.delay_steps": plant_delay})
-    arm, problem = arm_for(cfg), build_problem(cfg)
+    arm, problem = arm_for(cfg), problem_for(cfg)
     signs = np.where(np.arange(problem.nq) % 2, 1.0, -1.0)
     ctrl = _Recorder(lambda x: problem.u_max * signs * np.sign(np.sin(len(ctrl.states) / 25.0)), problem.m)
     far = arm.workspace_center + 2.0 * np.eye(arm.nc)[0]  # a target far outside the reach

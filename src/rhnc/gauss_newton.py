@@ -22,7 +22,9 @@ Each step draws a fresh batch, like the stochastic methods.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 __all__ = ["GaussNewton"]
 
@@ -45,7 +47,7 @@ class GaussNewton:
         The previous step, scaled by this, starts the CG iterations.
     """
 
-    residuals: object
+    residuals: Callable[..., Any]
     cg_iterations: int = 100
     probes: int = 8
     damping: float = 1.0
@@ -77,9 +79,12 @@ class GaussNewton:
         leaves = jax.tree_util.tree_leaves(diag)
         lam = state["mu"] * sum(jnp.sum(a) for a in leaves) / sum(a.size for a in leaves)
         d, _ = jax.scipy.sparse.linalg.cg(
-            lambda v: tm(lambda a, b: a + lam * b, vjp(jvp(v))[0], v), tm(jnp.negative, g),
-            x0=tm(lambda a: self.warm_start * a, state["step"]), maxiter=self.cg_iterations,
-            M=lambda v: tm(lambda a, b: a / (b + lam), v, diag))
+            lambda v: tm(lambda a, b: a + lam * b, vjp(jvp(v))[0], v),
+            tm(jnp.negative, g),
+            x0=tm(lambda a: self.warm_start * a, state["step"]),
+            maxiter=self.cg_iterations,
+            M=lambda v: tm(lambda a, b: a / (b + lam), v, diag),
+        )
         predicted = value - jnp.sum((r + jvp(d)) ** 2)
         candidate = tm(jnp.add, params, d)
         rho = (value - jnp.sum(res(candidate) ** 2)) / predicted

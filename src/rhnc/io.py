@@ -5,9 +5,13 @@ is read with ``allow_pickle=False``, so no file can run code):
 
 ``format``   string ``"rhnc-controller"``
 ``version``  integer format version (this rhnc reads 1 and 2)
-``meta``     JSON string: ``config`` (the task config as a nested dict),
-             ``training`` (steps, wall time, validation and reference costs,
-             history) and ``rhnc_version``
+``meta``     JSON string: ``config`` (the sections that define the problem
+             and the controller, :data:`rhnc.config.PROBLEM_SECTIONS`), ``training``
+             (steps, wall time, validation and reference costs, history, and the
+             ``train`` section it ran with), ``run`` (the run sections of the task
+             file, :data:`rhnc.config.RUN_SECTIONS`: only the defaults a later
+             closed-loop run starts from) and ``rhnc_version``. A version-1 file
+             has the whole task config in ``config``.
 ``W1`` ``b1`` ``W2`` ``b2`` ``scale``
              stacked stage parameters, shapes of :mod:`rhnc.policy`
              (``T = dynamics.horizon``; Cartesian tasks ``n = order * nc``, ``m = nc``, joint-space
@@ -37,13 +41,21 @@ from pathlib import Path
 
 import numpy as np
 
-from .config import TaskConfig, config_from_dict, config_to_dict
+from .config import PROBLEM_SECTIONS, RUN_SECTIONS, TaskConfig, config_from_dict, config_to_dict
 from .errors import ConfigError, ControllerFileError
 from .policy import param_names
 from .trained import HISTORY_KEYS, Trained, empty_history
 
-__all__ = ["FORMAT", "VERSION", "MAX_ABS", "save_controller", "load_controller", "expected_shapes", "check_arrays",
-           "trained_from_record"]
+__all__ = [
+    "FORMAT",
+    "VERSION",
+    "MAX_ABS",
+    "save_controller",
+    "load_controller",
+    "expected_shapes",
+    "check_arrays",
+    "trained_from_record",
+]
 
 FORMAT = "rhnc-controller"
 VERSION = 2
@@ -57,7 +69,7 @@ def expected_shapes(cfg: TaskConfig) -> dict[str, tuple[int, ...]]:
 
     (n, m), T = dimensions(cfg), cfg.dynamics.horizon
     widths = (n + 2 * input_angles(cfg), *cfg.policy.layers, m)
-    shapes = {}
+    shapes: dict[str, tuple[int, ...]] = {}
     for i, (a, b) in enumerate(zip(widths[:-1], widths[1:]), start=1):
         shapes[f"W{i}"], shapes[f"b{i}"] = (T, b, a), (T, b)
     return {**shapes, "scale": (T, widths[0]), "u_max": (m,)}
@@ -82,7 +94,13 @@ def save_controller(path: str | Path, trained: Trained, *, with_optimizer: bool 
         ``rhnc train --resume`` can continue from.
     """
     path = Path(path)
-    meta = {"config": config_to_dict(trained.config), "training": trained.training, "rhnc_version": _package_version()}
+    full = config_to_dict(trained.config)
+    meta = {
+        "config": {k: v for k, v in full.items() if k in PROBLEM_SECTIONS},
+        "training": {**trained.training, "train": full["train"]},
+        "run": {k: v for k, v in full.items() if k in RUN_SECTIONS},
+        "rhnc_version": _package_version(),
+    }
     arrays = {k: np.asarray(trained.params[k]) for k in param_names(len(trained.config.policy.layers))}
     arrays["scale"] = np.asarray(trained.scale)
     arrays["u_max"] = np.asarray(trained.u_max, dtype=np.float64)
@@ -91,7 +109,13 @@ def save_controller(path: str | Path, trained: Trained, *, with_optimizer: bool 
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.name + ".tmp")
     with open(tmp, "wb") as fh:
-        np.savez(fh, format=np.array(FORMAT), version=np.array(VERSION), meta=np.array(json.dumps(meta)), **arrays)
+        members = {
+            "format": np.array(FORMAT),
+            "version": np.array(VERSION),
+            "meta": np.array(json.dumps(meta)),
+            **arrays,
+        }
+        np.savez(fh, allow_pickle=False, **members)
     os.replace(tmp, path)
     return path
 
@@ -101,22 +125,28 @@ def _read_members(fh, where: str) -> dict[str, np.ndarray]:
     magic = fh.read(4)
     if magic != _ZIP_MAGIC:
         if _ZIP_MAGIC.startswith(magic):
-            raise ControllerFileError(f"{where}: " + ("empty file, not a controller" if not magic
-                                                      else f"truncated controller file ({len(magic)} bytes)"))
-        raise ControllerFileError(f"{where}: not an rhnc controller file (not a zip archive; expected an .npz "
-                                  "written by rhnc train)")
+            raise ControllerFileError(
+                f"{where}: "
+                + ("empty file, not a controller" if not magic else f"truncated controller file ({len(magic)} bytes)")
+            )
+        raise ControllerFileError(
+            f"{where}: not an rhnc controller file (not a zip archive; expected an .npz written by rhnc train)"
+        )
     fh.seek(0)
     try:
         with np.load(fh, allow_pickle=False) as z:
             return {k: z[k] for k in z.files}
     except ValueError as exc:
         if "allow_pickle" in str(exc):
-            raise ControllerFileError(f"{where}: holds pickled Python objects, which are never loaded "
-                                      "(a controller file holds plain arrays only)") from None
+            raise ControllerFileError(
+                f"{where}: holds pickled Python objects, which are never loaded "
+                "(a controller file holds plain arrays only)"
+            ) from None
         raise ControllerFileError(f"{where}: not a readable controller file (truncated or corrupt: {exc})") from None
     except Exception as exc:  # noqa: BLE001 - any failure to parse an untrusted archive means it is damaged
-        raise ControllerFileError(f"{where}: not a readable controller file (truncated or corrupt: "
-                                  f"{exc.__class__.__name__}: {exc})") from None
+        raise ControllerFileError(
+            f"{where}: not a readable controller file (truncated or corrupt: {exc.__class__.__name__}: {exc})"
+        ) from None
 
 
 def load_controller(path: str | Path) -> Trained:
@@ -130,8 +160,9 @@ def load_controller(path: str | Path) -> Trained:
     path = Path(path)
     where = f"{path}"
     if not path.is_file():
-        raise ControllerFileError(f"{where}: " + ("is a directory, not a controller file" if path.is_dir()
-                                                  else "no such controller file"))
+        raise ControllerFileError(
+            f"{where}: " + ("is a directory, not a controller file" if path.is_dir() else "no such controller file")
+        )
     try:
         with open(path, "rb") as fh:
             data = _read_members(fh, where)
@@ -147,28 +178,38 @@ def load_controller(path: str | Path) -> Trained:
         raise ControllerFileError(f"{where}: invalid format version {str(data['version'])[:40]!r}")
     version = int(data["version"])
     if version > VERSION:
-        raise ControllerFileError(f"{where}: written by a newer rhnc (format version {version}); this rhnc reads version {VERSION}: upgrade rhnc")
+        raise ControllerFileError(
+            f"{where}: written by a newer rhnc (format version {version}); this rhnc reads version {VERSION}: upgrade rhnc"
+        )
     if version < 1:
         raise ControllerFileError(f"{where}: invalid format version {version}")
     try:
         if data["meta"].shape != () or data["meta"].dtype.kind != "U":
-            raise TypeError(f"'meta' must be a JSON string, got a {data['meta'].dtype} array of shape {data['meta'].shape}")
+            raise TypeError(
+                f"'meta' must be a JSON string, got a {data['meta'].dtype} array of shape {data['meta'].shape}"
+            )
         meta = json.loads(str(data["meta"]))
-        config = config_from_dict(meta["config"])
         training = dict(meta.get("training", {}))
+        parts = {**meta["config"], **meta.get("run", {})}
+        if "train" in training:
+            parts["train"] = training.pop("train")
+        config = config_from_dict(parts)
     except ConfigError as exc:
         raise ControllerFileError(f"{where}: its task config is invalid ({exc})") from None
     except (ValueError, KeyError, TypeError, AttributeError) as exc:  # ValueError includes json.JSONDecodeError
         raise ControllerFileError(f"{where}: corrupt metadata ({exc.__class__.__name__}: {exc})") from None
-    if version == 1:  # one bound for every component, from the config
-        data["u_max"] = np.full(expected_shapes(config)["u_max"], float(config.bounds.u_max))
+    if version == 1:  # one bound for every component, from the config (version-1 files hold Cartesian tasks)
+        if config.bounds is None:
+            raise ControllerFileError(f"{where}: a version-1 file of a task without [bounds]")
+        data["u_max"] = np.full(config.nc, float(config.bounds.u_max))
     check_arrays(where, config, data)
     opt = [data[k] for k in sorted(n for n in names if n.startswith("opt_"))]
     return trained_from_record(where, config, data, training, opt)
 
 
-def trained_from_record(where: str, config: TaskConfig, arrays: dict, training: dict,
-                        opt_state: list | None = None) -> Trained:
+def trained_from_record(
+    where: str, config: TaskConfig, arrays: dict, training: dict, opt_state: list | None = None
+) -> Trained:
     """A :class:`Trained` from checked arrays and a training record (as a controller file stores them).
 
     A record with missing entries (an export's, an old file's) gives an empty
@@ -179,10 +220,17 @@ def trained_from_record(where: str, config: TaskConfig, arrays: dict, training: 
         history = {k: [float(v) for v in history[k]] for k in HISTORY_KEYS}
         reference = training.get("reference_cost")
         names = param_names(len(config.policy.layers))
-        return Trained(config=config, params={k: arrays[k] for k in names}, scale=arrays["scale"],
-                       u_max=np.asarray(arrays["u_max"], dtype=np.float64), history=history,
-                       steps_done=int(training.get("steps") or 0), wall_time_s=float(training.get("wall_time_s") or 0.0),
-                       reference_cost=None if reference is None else float(reference), opt_state=list(opt_state or []))
+        return Trained(
+            config=config,
+            params={k: arrays[k] for k in names},
+            scale=arrays["scale"],
+            u_max=np.asarray(arrays["u_max"], dtype=np.float64),
+            history=history,
+            steps_done=int(training.get("steps") or 0),
+            wall_time_s=float(training.get("wall_time_s") or 0.0),
+            reference_cost=None if reference is None else float(reference),
+            opt_state=list(opt_state or []),
+        )
     except (KeyError, TypeError, ValueError, AttributeError) as exc:
         raise ControllerFileError(f"{where}: corrupt training record ({exc.__class__.__name__}: {exc})") from None
 
@@ -206,7 +254,9 @@ def check_arrays(where: str, config: TaskConfig, arrays: dict) -> None:
         if not np.all(np.isfinite(a)):
             raise ControllerFileError(f"{where}: array '{key}' holds non-finite values")
         if a.size and np.abs(a).max() > MAX_ABS:
-            raise ControllerFileError(f"{where}: array '{key}' holds implausibly large values "
-                                      f"(|value| up to {np.abs(a).max():.3g} > {MAX_ABS:g})")
+            raise ControllerFileError(
+                f"{where}: array '{key}' holds implausibly large values "
+                f"(|value| up to {np.abs(a).max():.3g} > {MAX_ABS:g})"
+            )
     if not np.all(arrays["u_max"] > 0):
         raise ControllerFileError(f"{where}: array 'u_max' must be positive, got {arrays['u_max'].tolist()}")

@@ -9,7 +9,10 @@ At every control step ``k`` (period ``dt``):
    ``v = J(q) qdot`` (plus the part of the last command's velocity ramp that a
    velocity servo, holding one velocity per step, has not yet shown), and the
    error state ``x`` is formed as the predictor says (``hold``: target
-   velocity taken as zero);
+   velocity taken as zero; ``constant_acceleration``: the estimated target
+   acceleration appended, its norm clipped to the ``sampling.target_accel_max``
+   trained on, so that a jump, which the filter first reads as a huge
+   acceleration, stays within what the networks know);
 3. only the first network is applied, ``u = mu_0(x)`` (the NumPy runtime);
 4. ``u`` is integrated into a Cartesian velocity command (with the midpoint
    of the step for the exact discretisation), mapped to joint velocities by
@@ -21,8 +24,8 @@ At every control step ``k`` (period ``dt``):
 Rollout arrays have ``K+1`` rows, one per control instant; the command on a
 row is the one computed at that instant (the last is computed, not applied).
 
-:class:`Loop` holds the loop's state and advances it one step at a time, in
-constant memory (long soaks); :func:`simulate` runs it over a target
+:class:`Loop` holds the loop's state and advances it one control step per
+call to :meth:`Loop.step`, in constant memory (long soaks); :func:`simulate` runs it over a target
 trajectory and records every row. Faults (``[faults]``: lost measurements,
 unmodelled delay, servo lag and gain errors, period jitter) are injected in
 the plant and the measurements, never told to the controller. With
@@ -43,7 +46,17 @@ from .errors import InputError
 from .estimate import make_estimator
 from .resolved_rate import JointConstraints, constraint_velocity_bounds, resolved_rate, secondary_velocity
 
-__all__ = ["KinematicPlant", "ClosedLoop", "Loop", "JointLoop", "make_loop", "make_plant", "simulate", "tracking_metrics"]
+__all__ = [
+    "KinematicPlant",
+    "ClosedLoop",
+    "LoopStep",
+    "Loop",
+    "JointLoop",
+    "make_loop",
+    "make_plant",
+    "simulate",
+    "tracking_metrics",
+]
 
 LIMIT_MARGIN = np.radians(1.0)  # the command keeps this far from the joint limits
 
@@ -152,8 +165,33 @@ def tracking_metrics(run: ClosedLoop) -> dict:
     }
 
 
+@dataclass(frozen=True)
+class LoopStep:
+    """One control step of a :class:`Loop`.
+
+    Attributes
+    ----------
+    goal
+        The reachable target estimate the state was formed with ``(nc,)``.
+    ee
+        The end-effector position at the step's start ``(nc,)``.
+    u
+        The command computed ``(m,)``.
+    control_time_s
+        The controller's evaluation time [s].
+    period_s
+        The period the plant was advanced by [s] (0 when the step did not advance it).
+    """
+
+    goal: np.ndarray
+    ee: np.ndarray
+    u: np.ndarray
+    control_time_s: float
+    period_s: float
+
+
 class Loop:
-    """The receding-horizon loop's state, advanced one control step at a time.
+    """The receding-horizon loop's state, advanced one control step per :meth:`step`.
 
     Parameters
     ----------
@@ -175,8 +213,10 @@ class Loop:
 
     def __init__(self, controller, arm, cfg: TaskConfig, *, plant=None, q0=None, seed: int = 0):
         if cfg.task.order != 2:
-            raise InputError(f"task {cfg.task.name!r} is a minimum-jerk (order {cfg.task.order}) controller: "
-                             "it reaches by its T stage networks in turn (rhnc minjerk), it does not track")
+            raise InputError(
+                f"task {cfg.task.name!r} is a minimum-jerk (order {cfg.task.order}) controller: "
+                "it reaches by its T stage networks in turn (rhnc minjerk), it does not track"
+            )
         self.controller, self.arm, self.cfg = controller, arm, cfg
         self.dt, pc = cfg.dynamics.dt, cfg.plant
         self.plant = make_plant(arm, cfg) if plant is None else plant
@@ -184,22 +224,27 @@ class Loop:
         self.estimator = make_estimator(cfg.estimator, self.dt)
         self.cons = JointConstraints.of_arm(arm)  # joint limits and coupled (cable) constraints
         self.gamma = 0.5 if cfg.dynamics.discretisation == "exact" else 0.0  # share of u dt sent within the step
-        self.use_velocity = cfg.dynamics.predictor == "constant_velocity"
+        self.use_velocity = cfg.dynamics.predictor != "hold"
+        self.accel_max = cfg.sampling.target_accel_max if cfg.dynamics.predictor == "constant_acceleration" else None
         self.rng = np.random.default_rng(seed)
         nc, nq = arm.nc, arm.n_joints
         self.xdot, self.u_applied = np.zeros(nc), np.zeros(nc)
         self.in_flight = deque(np.zeros(nc) for _ in range(cfg.dynamics.delay_steps))  # the model's commands in flight
         # joint commands sent: the last delay_steps are in flight, the guard_steps before may be (unmodelled delay)
-        self.sent = deque((np.zeros(nq) for _ in range(pc.delay_steps + pc.guard_steps)),
-                          maxlen=pc.delay_steps + pc.guard_steps)
+        self.sent = deque(
+            (np.zeros(nq) for _ in range(pc.delay_steps + pc.guard_steps)), maxlen=pc.delay_steps + pc.guard_steps
+        )
         self.time = 0.0
 
-    def observe(self, measurement) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
-        """Fold in a target measurement and compute the command.
+    def step(self, measurement, *, advance: bool = True) -> LoopStep:
+        """One control step: fold in a target measurement, compute the command, send it and advance the plant.
 
-        Returns the reachable goal the state was formed with ``(nc,)``, the
-        end-effector position ``(nc,)``, the command ``u`` ``(m,)`` and the
-        controller's evaluation time [s].
+        Parameters
+        ----------
+        measurement
+            The measured target position ``(nc,)``, or ``None`` (lost).
+        advance
+            Send the command and advance the plant (``False``: only compute it, as at a run's last instant).
         """
         f = self.cfg.faults
         if f.dropout and self.rng.uniform() < f.dropout:
@@ -212,38 +257,60 @@ class Loop:
         if p_g is None:  # no target seen yet: hold still
             p_g, v_g = p, np.zeros_like(p)
         goal = self.arm.project_reachable(p_g)
-        x = np.concatenate([goal - p, (v_g if self.use_velocity else 0.0) - v, *self.in_flight])
+        parts = [goal - p, (v_g if self.use_velocity else 0.0) - v]
+        if self.accel_max is not None:
+            a = self.estimator.acceleration
+            a = np.zeros_like(p) if a is None else a
+            parts.append(a * min(1.0, self.accel_max / max(float(np.linalg.norm(a)), 1e-300)))
+        x = np.concatenate([*parts, *self.in_flight])
         tic = time.perf_counter()
         u = self.controller.control(x)
         elapsed = time.perf_counter() - tic
-        self._J, self._u = J, u
-        return goal, p, u, elapsed
+        period = self._send(q, qd, J, u) if advance else 0.0
+        return LoopStep(goal=goal, ee=p, u=u, control_time_s=elapsed, period_s=period)
 
-    def act(self) -> float:
-        """Send the last computed command to the joints and advance the plant; returns the period used [s]."""
-        pc, dt, J, u = self.cfg.plant, self.dt, self._J, self._u
-        q = self.plant.q
-        lo, hi = self._safe_bounds()
-        qd_null = (secondary_velocity(q, self.cons, self.arm.q_home, posture_gain=pc.posture_gain,
-                                      limit_gain=pc.limit_gain) if self.arm.n_joints > self.arm.nc else None)
-        qd_cmd = resolved_rate(J, self.xdot + self.gamma * dt * u, lo, hi, G=self.cons.G, damping=pc.damping,
-                               speed_max=pc.joint_speed_max, qd_null=qd_null)
+    def _send(self, q: np.ndarray, qd: np.ndarray, J: np.ndarray, u: np.ndarray) -> float:
+        """Map ``u`` to joint velocities within the bounds, send them and advance the plant; the period used [s]."""
+        pc, dt = self.cfg.plant, self.dt
+        lo, hi = self._safe_bounds(q, qd)
+        qd_null = (
+            secondary_velocity(q, self.cons, self.arm.q_home, posture_gain=pc.posture_gain, limit_gain=pc.limit_gain)
+            if self.arm.n_joints > self.arm.nc
+            else None
+        )
+        qd_cmd = resolved_rate(
+            J,
+            self.xdot + self.gamma * dt * u,
+            lo,
+            hi,
+            G=self.cons.G,
+            damping=pc.damping,
+            speed_max=pc.joint_speed_max,
+            qd_null=qd_null,
+        )
         self.xdot = J @ qd_cmd + (1.0 - self.gamma) * dt * u
         if self.in_flight:  # delay-aware: u joins the queue, the oldest acts now
             self.in_flight.append(u)
             self.u_applied = self.in_flight.popleft()
         else:
             self.u_applied = u
-        return self._send(qd_cmd)
+        return self._advance(qd_cmd)
 
-    def _safe_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+    def _safe_bounds(self, q: np.ndarray, qd: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Bounds ``(lo, hi)`` on ``G @ command`` that keep the joints inside their constraints (the guard)."""
         pc = self.cfg.plant
-        q, qd = self.plant.q, self.plant.qd
         sent = list(self.sent)
-        in_flight = np.sum(sent[pc.guard_steps:], axis=0) if pc.delay_steps else np.zeros(len(q))
-        lo, hi = constraint_velocity_bounds(q, qd, in_flight, self.cons, self.dt, pc.servo_tau, LIMIT_MARGIN,
-                                            guard=np.array(sent[:pc.guard_steps]) if pc.guard_steps else None)
+        in_flight = np.sum(sent[pc.guard_steps :], axis=0) if pc.delay_steps else np.zeros(len(q))
+        lo, hi = constraint_velocity_bounds(
+            q,
+            qd,
+            in_flight,
+            self.cons,
+            self.dt,
+            pc.servo_tau,
+            LIMIT_MARGIN,
+            guard=np.array(sent[: pc.guard_steps]) if pc.guard_steps else None,
+        )
         qd_max = self.arm.qd_max
         if np.isfinite(qd_max).any():  # per-joint velocity limits (a URDF's): bounds on the identity rows of G
             n = len(q)
@@ -251,7 +318,7 @@ class Loop:
             lo[:n] = np.minimum(np.maximum(lo[:n], -qd_max), hi[:n])
         return lo, hi
 
-    def _send(self, qd_cmd: np.ndarray) -> float:
+    def _advance(self, qd_cmd: np.ndarray) -> float:
         """Send a joint velocity command and advance the plant one period (with jitter); returns the period [s]."""
         f, dt = self.cfg.faults, self.dt
         if self.sent.maxlen:
@@ -283,8 +350,8 @@ class JointLoop(Loop):
         self.guard_activations = 0
         self._eye = np.eye(arm.n_joints)
 
-    def observe(self, measurement) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
-        """Fold in a target measurement and compute the joint command; returns as :meth:`Loop.observe`."""
+    def step(self, measurement, *, advance: bool = True) -> LoopStep:
+        """One control step of the joint-space loop (see :meth:`Loop.step`)."""
         f = self.cfg.faults
         if f.dropout and self.rng.uniform() < f.dropout:
             measurement = None
@@ -299,18 +366,18 @@ class JointLoop(Loop):
         tic = time.perf_counter()
         u = self.controller.control(x)
         elapsed = time.perf_counter() - tic
-        self._u = u
-        return goal, p, u, elapsed
+        period = self._guarded(q, qd, u) if advance else 0.0
+        return LoopStep(goal=goal, ee=p, u=u, control_time_s=elapsed, period_s=period)
 
-    def act(self) -> float:
-        """Send the last command, through the guard, to the joints and advance the plant; returns the period [s]."""
-        u, G = self._u, self.cons.G
-        lo, hi = self._safe_bounds()
+    def _guarded(self, q: np.ndarray, qd: np.ndarray, u: np.ndarray) -> float:
+        """Send ``u`` through the guard and advance the plant; the period used [s]."""
+        G = self.cons.G
+        lo, hi = self._safe_bounds(q, qd)
         g, speed = G @ u, self.cfg.plant.joint_speed_max
         if np.any(g < lo - 1e-12) or np.any(g > hi + 1e-12) or np.max(np.abs(u)) > speed:
             self.guard_activations += 1
             u = resolved_rate(self._eye, u, lo, hi, G=G, damping=self.cfg.plant.damping, speed_max=speed)
-        return self._send(u)
+        return self._advance(u)
 
 
 def make_loop(controller, arm, cfg: TaskConfig, **kwargs) -> Loop:
@@ -318,8 +385,18 @@ def make_loop(controller, arm, cfg: TaskConfig, **kwargs) -> Loop:
     return (JointLoop if cfg.task.space == "joint" else Loop)(controller, arm, cfg, **kwargs)
 
 
-def simulate(controller, arm, cfg: TaskConfig, target: np.ndarray, *, plant=None, t0: float = 0.0,
-             measurement_noise: float | None = None, seed: int | None = None, q0: np.ndarray | None = None) -> ClosedLoop:
+def simulate(
+    controller,
+    arm,
+    cfg: TaskConfig,
+    target: np.ndarray,
+    *,
+    plant=None,
+    t0: float = 0.0,
+    measurement_noise: float | None = None,
+    seed: int | None = None,
+    q0: np.ndarray | None = None,
+) -> ClosedLoop:
     """Run the receding-horizon loop against a target trajectory and record every control instant.
 
     Parameters
@@ -348,19 +425,29 @@ def simulate(controller, arm, cfg: TaskConfig, target: np.ndarray, *, plant=None
     t, truth, meas = np.empty(rows), np.empty((rows, nc)), np.empty((rows, nc))
     est, ee, times = np.empty((rows, nc)), np.empty((rows, nc)), np.empty(rows)
     qs, qds = np.empty((rows, arm.n_joints)), np.empty((rows, arm.n_joints))
-    us = []
+    u_rows: list[np.ndarray] = []  # (rows, m): m = nc for Cartesian tasks, n_joints for joint-space ones
     for k in range(rows):
         t[k] = loop.time
         truth[k] = target[k] if not cfg.faults.jitter else [np.interp(loop.time, grid, target[:, j]) for j in range(nc)]
         meas[k] = truth[k] + noise * rng.normal(size=nc)
         qs[k], qds[k] = loop.plant.q, loop.plant.qd
-        est[k], ee[k], u, times[k] = loop.observe(meas[k])
-        us.append(u)
-        if k < rows - 1:
-            loop.act()
-    us = np.array(us, dtype=float)
+        s = loop.step(meas[k], advance=k < rows - 1)
+        est[k], ee[k], times[k] = s.goal, s.ee, s.control_time_s
+        u_rows.append(s.u)
+    us = np.array(u_rows, dtype=float)
     joint = isinstance(loop, JointLoop)
-    return ClosedLoop(t=t0 + t, target=truth, target_measured=meas, target_estimate=est, ee=ee, q=qs, qd=qds, u=us,
-                      step_time_s=times, joint_limit_violations=loop.plant.violations, dt=dt,
-                      guard_activations=loop.guard_activations if joint else None,
-                      u_cartesian=np.einsum("kij,kj->ki", arm.jacob0(qs), us) if joint else None)
+    return ClosedLoop(
+        t=t0 + t,
+        target=truth,
+        target_measured=meas,
+        target_estimate=est,
+        ee=ee,
+        q=qs,
+        qd=qds,
+        u=us,
+        step_time_s=times,
+        joint_limit_violations=loop.plant.violations,
+        dt=dt,
+        guard_activations=loop.guard_activations if isinstance(loop, JointLoop) else None,
+        u_cartesian=np.einsum("kij,kj->ki", arm.jacob0(qs), us) if joint else None,
+    )

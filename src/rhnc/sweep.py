@@ -62,7 +62,6 @@ import os
 import socket
 import tempfile
 import time
-import tomllib
 import traceback
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
@@ -70,13 +69,24 @@ from typing import Any, Callable, Mapping
 
 import numpy as np
 
-from .config import TaskConfig, _check, _f, check_field, config_to_dict, load_config, with_overrides
+from .config import TaskConfig, _check, _f, check_field, config_to_dict, load_config, read_toml, with_overrides
 from .errors import ConfigError, InputError, RhncError
 from .outputs import write_json
 from .targets import MOTIONS, load_target_csv, resample, target_trajectory
 
-__all__ = ["Evaluation", "Resources", "Point", "Sweep", "load_sweep", "run_point", "run_sweep", "pareto_front",
-           "VALIDATION_FIGURES", "TRACKING_FIGURES", "NMPC_FIGURES"]
+__all__ = [
+    "Evaluation",
+    "Resources",
+    "Point",
+    "Sweep",
+    "load_sweep",
+    "run_point",
+    "run_sweep",
+    "pareto_front",
+    "VALIDATION_FIGURES",
+    "TRACKING_FIGURES",
+    "NMPC_FIGURES",
+]
 
 VALIDATION_FIGURES = ("val_cost", "reference_cost", "val_gap")
 TRACKING_FIGURES = ("rms_error_m", "max_error_m", "effort", "joint_limit_violations")
@@ -116,8 +126,7 @@ class Evaluation:
     @property
     def figures(self) -> tuple[str, ...]:
         """Names of the figures every successful point reports."""
-        return (VALIDATION_FIGURES + (TRACKING_FIGURES if self.tracking else ())
-                + (NMPC_FIGURES if self.nmpc else ()))
+        return VALIDATION_FIGURES + (TRACKING_FIGURES if self.tracking else ()) + (NMPC_FIGURES if self.nmpc else ())
 
 
 @dataclass(frozen=True)
@@ -187,13 +196,15 @@ def _value(point: Point, key: str) -> Any:
 
 
 def _flatten(table: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
-    """Nested TOML tables as dotted keys (``[grid] policy.hidden = ...`` and ``"policy.hidden" = ...`` alike)."""
+    """Nested TOML tables as dotted keys (``[grid] policy.hidden = ...`` and ``"policy.hidden" = ...`` alike);
+    below ``section.field`` a table is a value (``"arm.locked" = { torso_pitch = 0.0 }``)."""
     out: dict[str, Any] = {}
     for key, value in table.items():
-        if isinstance(value, dict):
-            out.update(_flatten(value, f"{prefix}{key}."))
+        name = f"{prefix}{key}"
+        if isinstance(value, dict) and "." not in name:
+            out.update(_flatten(value, f"{name}."))
         else:
-            out[f"{prefix}{key}"] = value
+            out[name] = value
     return out
 
 
@@ -215,13 +226,22 @@ def _overrides(where: str, table: Mapping[str, Any], *, grid: bool) -> dict[str,
             except ConfigError as exc:
                 raise ConfigError(f"{where}.{exc}") from None
         if grid:
-            if not isinstance(value, list) or not value or not all(isinstance(v, _SCALARS) for v in value):
+            if not isinstance(value, list) or not value or not all(_is_value(v) for v in value):
                 raise ConfigError(f"{name}: must be a non-empty list of values, got {value!r}")
             if len({json.dumps(v) for v in value}) < len(value):
                 raise ConfigError(f"{name}: lists a value twice: {value!r}")
-        elif not isinstance(value, _SCALARS):
-            raise ConfigError(f"{name}: must be a single value (a number, string or boolean), got {value!r}")
+        elif not _is_value(value):
+            raise ConfigError(f"{name}: must be one value (a number, string, boolean or a list of them), got {value!r}")
     return out
+
+
+def _is_value(v: Any) -> bool:
+    """A config field's value: a scalar, a list of scalars (``policy.hidden = [64, 64]``) or a table of them."""
+    return (
+        isinstance(v, _SCALARS)
+        or (isinstance(v, list) and all(isinstance(x, _SCALARS) for x in v))
+        or (isinstance(v, dict) and all(isinstance(x, _SCALARS) for x in v.values()))
+    )
 
 
 def _string_list(where: str, value: Any, allowed: tuple[str, ...] | None = None) -> tuple[str, ...]:
@@ -244,18 +264,27 @@ def _evaluation(table: Mapping[str, Any], here: Path) -> Evaluation:
         if not Path(t).is_file():
             raise ConfigError(f"evaluate.targets: {t}: no such target file")
     seeds = table.get("seeds", [0])
-    if (not isinstance(seeds, list) or not seeds
-            or not all(isinstance(s, int) and not isinstance(s, bool) and s >= 0 for s in seeds)):
+    if (
+        not isinstance(seeds, list)
+        or not seeds
+        or not all(isinstance(s, int) and not isinstance(s, bool) and s >= 0 for s in seeds)
+    ):
         raise ConfigError(f"evaluate.seeds: must be a non-empty list of whole numbers >= 0, got {seeds!r}")
     duration = table.get("duration")
-    if duration is not None and (isinstance(duration, bool) or not isinstance(duration, (int, float))
-                                 or not 0 < duration <= 1e6):
+    if duration is not None and (
+        isinstance(duration, bool) or not isinstance(duration, (int, float)) or not 0 < duration <= 1e6
+    ):
         raise ConfigError(f"evaluate.duration: must be a number of seconds in (0, 1e6], got {duration!r}")
     nmpc = table.get("nmpc", False)
     if not isinstance(nmpc, bool):
         raise ConfigError(f"evaluate.nmpc: must be true or false, got {nmpc!r}")
-    return Evaluation(motions=motions, targets=targets, seeds=tuple(seeds),
-                      duration=None if duration is None else float(duration), nmpc=nmpc)
+    return Evaluation(
+        motions=motions,
+        targets=targets,
+        seeds=tuple(seeds),
+        duration=None if duration is None else float(duration),
+        nmpc=nmpc,
+    )
 
 
 def _resources(table: Mapping[str, Any]) -> Resources:
@@ -271,8 +300,11 @@ def _resources(table: Mapping[str, Any]) -> Resources:
 def _point_key(cfg: TaskConfig, evaluation: Evaluation) -> str:
     """Hash of everything a point's result depends on: its config, the evaluation and the target files' content."""
     digests = [hashlib.sha256(Path(t).read_bytes()).hexdigest() for t in evaluation.targets]
-    blob = json.dumps({"config": config_to_dict(cfg), "evaluation": asdict(evaluation), "targets": digests},
-                      sort_keys=True, default=str)
+    blob = json.dumps(
+        {"config": config_to_dict(cfg), "evaluation": asdict(evaluation), "targets": digests},
+        sort_keys=True,
+        default=str,
+    )
     return hashlib.sha256(blob.encode()).hexdigest()[:12]
 
 
@@ -290,14 +322,7 @@ def load_sweep(path: str | Path) -> Sweep:
         Naming ``path`` and the first malformed field; nothing has run.
     """
     path = Path(path)
-    try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise ConfigError(f"{path}: no such sweep file") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ConfigError(f"{path}: cannot read the sweep file ({exc})") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{path}: not valid TOML ({exc})") from None
+    data = read_toml(path, "sweep")
     try:
         return _parse(data, path)
     except ConfigError as exc:
@@ -314,7 +339,7 @@ def _parse(data: Mapping[str, Any], path: Path) -> Sweep:
         if key not in ("base", "objective"):
             raise ConfigError(f"sweep.{key}: unknown key; allowed: base, objective")
     if not isinstance(head.get("base"), str):
-        raise ConfigError("sweep.base: missing: the task file the points modify, e.g. base = \"planar_track.toml\"")
+        raise ConfigError('sweep.base: missing: the task file the points modify, e.g. base = "planar_track.toml"')
     common = _overrides("set", _table(data, "set"), grid=False)
     grid = _overrides("grid", _table(data, "grid"), grid=True)
     explicit = data.get("points", [])
@@ -328,7 +353,8 @@ def _parse(data: Mapping[str, Any], path: Path) -> Sweep:
 
     combos = [dict(zip(grid, values)) for values in itertools.product(*grid.values())] if grid else []
     bases: dict[str, TaskConfig] = {}
-    points, seen = [], {}
+    points: list = []
+    seen: dict = {}
     for index, given in enumerate(combos + explicit):
         overrides = {**common, **given}
         where = f"points[{index - len(combos)}]" if index >= len(combos) else "grid"
@@ -342,25 +368,33 @@ def _parse(data: Mapping[str, Any], path: Path) -> Sweep:
             except ConfigError as exc:
                 raise ConfigError(f"{'sweep' if base_name == head['base'] else where}.base: {exc}") from None
         fields_only = {k: v for k, v in overrides.items() if k != "base"}
+        urdf = fields_only.get("arm.urdf")
+        if isinstance(urdf, str) and not urdf.startswith("example-robot-data:"):
+            fields_only["arm.urdf"] = str((here / urdf).resolve())  # relative to the sweep file, as in a task file
         try:
             cfg, error = with_overrides(bases[str(base_path)], fields_only), None
             key = _point_key(cfg, evaluation)
         except ConfigError as exc:
             cfg, error = None, str(exc)
-            key = "invalid-" + hashlib.sha256(json.dumps([str(base_path), fields_only], sort_keys=True)
-                                              .encode()).hexdigest()[:12]
+            key = (
+                "invalid-"
+                + hashlib.sha256(json.dumps([str(base_path), fields_only], sort_keys=True).encode()).hexdigest()[:12]
+            )
         if key in seen:
             raise ConfigError(f"{where}: point {index} repeats point {seen[key]} (the same config)")
         seen[key] = index
-        points.append(Point(index=index, overrides=tuple(overrides.items()), base=base_path, config=cfg,
-                            error=error, key=key))
+        points.append(
+            Point(index=index, overrides=tuple(overrides.items()), base=base_path, config=cfg, error=error, key=key)
+        )
 
     names = list(dict.fromkeys(k for p in points for k, _ in p.overrides))
     varied = tuple(k for k in names if len({json.dumps(_value(p, k), default=str) for p in points}) > 1)
     objective = head.get("objective", "rms_error_m" if evaluation.tracking else "val_gap")
     allowed = evaluation.figures + ("train_time_s",)
     if objective not in allowed:
-        raise ConfigError(f"sweep.objective: {objective!r} is not measured by this sweep; allowed: {', '.join(allowed)}")
+        raise ConfigError(
+            f"sweep.objective: {objective!r} is not measured by this sweep; allowed: {', '.join(allowed)}"
+        )
     targets = {}
     for nc in sorted({p.config.nc for p in points if p.config is not None}):
         for t in evaluation.targets:
@@ -368,11 +402,20 @@ def _parse(data: Mapping[str, Any], path: Path) -> Sweep:
                 targets[(t, nc)] = load_target_csv(t, nc)
             except InputError as exc:
                 raise ConfigError(f"evaluate.targets: {exc}") from None
-    return Sweep(path=path, objective=objective, points=tuple(points), fields=tuple(names), varied=varied,
-                 evaluation=evaluation, resources=resources, targets=targets)
+    return Sweep(
+        path=path,
+        objective=objective,
+        points=tuple(points),
+        fields=tuple(names),
+        varied=varied,
+        evaluation=evaluation,
+        resources=resources,
+        targets=targets,
+    )
 
 
 # ---- one point (runs in a Ray worker, or directly) ----
+
 
 def _tracking(ctrl, cfg: TaskConfig, evaluation: Evaluation, targets: Mapping[str, tuple]) -> tuple[dict, list]:
     """Closed-loop runs of every motion and target CSV with every seed, as ``rhnc track`` runs them."""
@@ -387,13 +430,18 @@ def _tracking(ctrl, cfg: TaskConfig, evaluation: Evaluation, targets: Mapping[st
             if samples is None:
                 t0, target = target_trajectory(cfg, arm, kind=label, duration=evaluation.duration, seed=seed)
             else:
-                t0, target = float(samples[0][0]), resample(samples[0], samples[1], cfg.dynamics.dt, evaluation.duration)
+                t0, target = (
+                    float(samples[0][0]),
+                    resample(samples[0], samples[1], cfg.dynamics.dt, evaluation.duration),
+                )
             m = simulate(ctrl, arm, cfg, target, t0=t0, seed=seed).metrics
             runs.append({"target": label, "seed": seed, **{k: m[k] for k in TRACKING_FIGURES}})
-    figures = {"rms_error_m": float(np.mean([r["rms_error_m"] for r in runs])),
-               "max_error_m": float(np.max([r["max_error_m"] for r in runs])),
-               "effort": float(np.mean([r["effort"] for r in runs])),
-               "joint_limit_violations": int(np.sum([r["joint_limit_violations"] for r in runs]))}
+    figures = {
+        "rms_error_m": float(np.mean([r["rms_error_m"] for r in runs])),
+        "max_error_m": float(np.max([r["max_error_m"] for r in runs])),
+        "effort": float(np.mean([r["effort"] for r in runs])),
+        "joint_limit_violations": int(np.sum([r["joint_limit_violations"] for r in runs])),
+    }
     for label, _ in sources:
         figures[f"rms_error_m[{label}]"] = float(np.mean([r["rms_error_m"] for r in runs if r["target"] == label]))
     return figures, runs
@@ -440,18 +488,40 @@ def run_point(cfg: TaskConfig, evaluation: Evaluation, targets: Mapping[str, tup
         if evaluation.nmpc:
             from .bench import QUICK, bench_task
 
-            r = bench_task(cfg, ctrl, QUICK, log=lambda _: None)
+            r = bench_task(cfg, ctrl, QUICK, log=lambda _: None).to_dict()
             figures.update({k: r[k] for k in NMPC_FIGURES})
-        return {"status": "ok", "figures": figures, "runs": runs, "controller": blob,
-                "train_time_s": trained.wall_time_s, "steps": trained.steps_done,
-                "point_time_s": time.perf_counter() - tic, "worker": worker}
+        return {
+            "status": "ok",
+            "figures": figures,
+            "runs": runs,
+            "controller": blob,
+            "train_time_s": trained.wall_time_s,
+            "steps": trained.steps_done,
+            "point_time_s": time.perf_counter() - tic,
+            "worker": worker,
+        }
     except Exception as exc:  # noqa: BLE001 - a failing point is recorded with its error and the sweep goes on
         message = str(exc) if isinstance(exc, RhncError) else f"{type(exc).__name__}: {exc}"
-        return {"status": "failed", "error": message, "traceback": traceback.format_exc(limit=8),
-                "point_time_s": time.perf_counter() - tic, "worker": worker}
+        return {
+            "status": "failed",
+            "error": message,
+            "traceback": traceback.format_exc(limit=8),
+            "point_time_s": time.perf_counter() - tic,
+            "worker": worker,
+        }
+
+
+def _point_task(cfg: TaskConfig, evaluation: Evaluation, targets: Mapping[str, tuple]) -> dict:
+    """:func:`run_point` as a Ray task: each point starts as in a fresh process (a float64 point turns on
+    JAX's x64 mode for the whole worker, which would change the float32 points it runs next)."""
+    import jax
+
+    jax.config.update("jax_enable_x64", False)
+    return run_point(cfg, evaluation, targets)
 
 
 # ---- the driver ----
+
 
 def pareto_front(error: np.ndarray, effort: np.ndarray) -> np.ndarray:
     """Mask ``(N,)`` of the points no other point beats on both (lower is better; NaN never on the front).
@@ -492,11 +562,27 @@ def _write_tables(sweep: Sweep, out: Path, results: dict[int, dict], extra: dict
         w.writeheader()
         w.writerows(rows)
     os.replace(tmp, out / "sweep.csv")
-    records = [{**r, "overrides": dict(p.overrides), "runs": results.get(p.index, {}).get("runs", []),
-                "worker": results.get(p.index, {}).get("worker")} for r, p in zip(rows, sweep.points)]
-    write_json({"sweep": str(sweep.path.resolve()), "objective": sweep.objective, "varied": list(sweep.varied),
-                "evaluation": asdict(sweep.evaluation), "resources": asdict(sweep.resources), **extra,
-                "points": records}, out / "sweep.json")
+    records = [
+        {
+            **r,
+            "overrides": dict(p.overrides),
+            "runs": results.get(p.index, {}).get("runs", []),
+            "worker": results.get(p.index, {}).get("worker"),
+        }
+        for r, p in zip(rows, sweep.points)
+    ]
+    write_json(
+        {
+            "sweep": str(sweep.path.resolve()),
+            "objective": sweep.objective,
+            "varied": list(sweep.varied),
+            "evaluation": asdict(sweep.evaluation),
+            "resources": asdict(sweep.resources),
+            **extra,
+            "points": records,
+        },
+        out / "sweep.json",
+    )
     return rows
 
 
@@ -527,6 +613,20 @@ def _stored(out: Path, point: Point) -> dict | None:
     return result
 
 
+def _check_reachable(address: str) -> None:
+    """Refuse at once a ``host:port`` where nothing listens (Ray itself would retry for minutes)."""
+    host, sep, port = address.rpartition(":")
+    if "://" in address or not sep or not port.isdigit():  # 'auto', or a client address: left to Ray
+        return
+    try:
+        socket.create_connection((host, int(port)), timeout=5).close()
+    except OSError as exc:
+        raise InputError(
+            f"--address {address}: no Ray cluster answers there ({exc.strerror or exc}); start one "
+            "with 'ray start --head', or leave --address out to run Ray on this machine"
+        ) from None
+
+
 def _connect(address: str | None):
     """Ray, initialised here (locally, or on the cluster at ``address``) unless it already is; and whether we did."""
     import logging
@@ -537,11 +637,16 @@ def _connect(address: str | None):
         raise InputError("rhnc sweep needs Ray: pip install 'rhnc[sweep]'") from None
     if ray.is_initialized():
         return ray, False
+    if address is not None:
+        _check_reachable(address)
     import rhnc
 
     # The workers import the driver's rhnc, shipped with the job: a cluster need not have it installed.
-    options: dict[str, Any] = {"log_to_driver": False, "logging_level": logging.WARNING,
-                               "runtime_env": {"py_modules": [str(Path(rhnc.__file__).parent)]}}
+    options: dict[str, Any] = {
+        "log_to_driver": False,
+        "logging_level": logging.WARNING,
+        "runtime_env": {"py_modules": [str(Path(rhnc.__file__).parent)]},
+    }
     if address is None:
         options["include_dashboard"] = False
     try:
@@ -554,8 +659,15 @@ def _connect(address: str | None):
 Progress = Callable[[Point, dict, "dict | None"], None]  # (point, its result, the best so far)
 
 
-def run_sweep(sweep: Sweep, out: str | Path, *, address: str | None = None, max_parallel: int | None = None,
-              resume: bool = False, progress: Progress | None = None) -> dict:
+def run_sweep(
+    sweep: Sweep,
+    out: str | Path,
+    *,
+    address: str | None = None,
+    max_parallel: int | None = None,
+    resume: bool = False,
+    progress: Progress | None = None,
+) -> dict:
     """Run every point of a sweep as a Ray task and write the results.
 
     Parameters
@@ -584,7 +696,6 @@ def run_sweep(sweep: Sweep, out: str | Path, *, address: str | None = None, max_
     out = Path(out)
     if (out / "points").is_dir() and any((out / "points").iterdir()) and not resume:
         raise InputError(f"{out}: holds results of a sweep; add --resume to continue it, or choose another directory")
-    out.mkdir(parents=True, exist_ok=True)
     tic = time.perf_counter()
     results: dict[int, dict] = {}
     for p in sweep.points:
@@ -594,6 +705,8 @@ def run_sweep(sweep: Sweep, out: str | Path, *, address: str | None = None, max_
             results[p.index] = {**stored, "resumed": True}
     resumed = sum(1 for r in results.values() if r.get("resumed"))
     todo = [p for p in sweep.points if p.index not in results]
+    ray, started = _connect(address) if todo else (None, False)  # first: a wrong address leaves nothing behind
+    out.mkdir(parents=True, exist_ok=True)
     best: dict | None = None
 
     def better(row: dict) -> bool:
@@ -616,18 +729,20 @@ def run_sweep(sweep: Sweep, out: str | Path, *, address: str | None = None, max_
             finish(p, results[p.index], write=False)
     _write_tables(sweep, out, results, {})
     if todo:
-        ray, started = _connect(address)
+        assert ray is not None  # connected above whenever there is work to do
         res = sweep.resources
-        task = ray.remote(max_retries=res.max_retries, retry_exceptions=False)(run_point)
+        task = ray.remote(max_retries=res.max_retries, retry_exceptions=False)(_point_task)
         pending: dict = {}
         queue = list(todo)
         try:
             while queue or pending:
                 while queue and (max_parallel is None or len(pending) < max_parallel):
                     p = queue.pop(0)
+                    assert p.config is not None  # a point without a config failed to build and was never queued
                     targets = {t: sweep.targets[(t, p.config.nc)] for t in sweep.evaluation.targets}
                     ref = task.options(num_cpus=res.cpus, num_gpus=res.gpus, name=f"rhnc-sweep-{p.key}").remote(
-                        p.config, sweep.evaluation, targets)
+                        p.config, sweep.evaluation, targets
+                    )
                     pending[ref] = p
                 done, _ = ray.wait(list(pending), num_returns=1)
                 for ref in done:
@@ -635,8 +750,11 @@ def run_sweep(sweep: Sweep, out: str | Path, *, address: str | None = None, max_
                     try:
                         result = ray.get(ref)
                     except ray.exceptions.RayError as exc:  # the worker died beyond its retries, or the node
-                        result = {"status": "failed", "error": f"worker lost after {res.max_retries} retries: "
-                                  f"{type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}"}
+                        result = {
+                            "status": "failed",
+                            "error": f"worker lost after {res.max_retries} retries: "
+                            f"{type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}",
+                        }
                     finish(p, _store(out, p, result))
         finally:
             for ref in pending:
@@ -650,8 +768,14 @@ def run_sweep(sweep: Sweep, out: str | Path, *, address: str | None = None, max_
     if ok and sweep.evaluation.tracking:
         mask = pareto_front(np.array([r["rms_error_m"] for r in ok]), np.array([r["effort"] for r in ok]))
         front = [r["point"] for r, m in zip(ok, mask) if m]
-    summary = {"ok": len(ok), "failed": sum(r["status"] == "failed" for r in rows), "resumed": resumed,
-               "wall_time_s": wall, "best": best, "pareto_points": front}
+    summary = {
+        "ok": len(ok),
+        "failed": sum(r["status"] == "failed" for r in rows),
+        "resumed": resumed,
+        "wall_time_s": wall,
+        "best": best,
+        "pareto_points": front,
+    }
     rows = _write_tables(sweep, out, results, summary)
     figures = _plot(sweep, rows, front, out) if ok else []
     return {"rows": rows, **summary, "figures": [str(f) for f in figures]}
@@ -662,11 +786,18 @@ def _plot(sweep: Sweep, rows: list[dict], front: list[int], out: Path) -> list[P
     from .plots import plot_sweep_fields, plot_tradeoff
 
     ok = [r for r in rows if r["status"] == "ok"]
-    shown = [f for f in ("val_gap", "rms_error_m", "effort", "joint_limit_violations", *NMPC_FIGURES, "train_time_s")
-             if any(isinstance(r.get(f), (int, float)) and math.isfinite(r[f]) for r in ok)]
+    shown = [
+        f
+        for f in ("val_gap", "rms_error_m", "effort", "joint_limit_violations", *NMPC_FIGURES, "train_time_s")
+        if any(isinstance(r.get(f), (int, float)) and math.isfinite(r[f]) for r in ok)
+    ]
+    varied = [k for k in sweep.varied if len({json.dumps(r[k], default=str) for r in ok}) > 1]
     paths = []
-    if sweep.varied:
-        paths.append(plot_sweep_fields(ok, list(sweep.varied), shown, out / "sweep_fields.png"))
+    if varied:  # lists and tables of values are drawn as categories, by their text
+        shown_rows = [
+            {**r, **{k: r[k] if isinstance(r[k], (int, float, str)) else str(r[k]) for k in varied}} for r in ok
+        ]
+        paths.append(plot_sweep_fields(shown_rows, varied, shown, out / "sweep_fields.png"))
     if sweep.evaluation.tracking:
         labels = {p.index: p.label(sweep.varied) for p in sweep.points}
         paths.append(plot_tradeoff(ok, front, labels, out / "sweep_tradeoff.png"))

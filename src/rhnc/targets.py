@@ -58,7 +58,9 @@ def _reflect(p: np.ndarray, v: np.ndarray, center: np.ndarray, radius: float) ->
     return v
 
 
-def generate_motion(kind: str, duration: float, dt: float, seed: int, center, radius: float, speed: float) -> np.ndarray:
+def generate_motion(
+    kind: str, duration: float, dt: float, seed: int, center, radius: float, speed: float
+) -> np.ndarray:
     """Target positions ``(K+1, nc)`` of a generated motion.
 
     Parameters
@@ -103,8 +105,8 @@ def generate_motion(kind: str, duration: float, dt: float, seed: int, center, ra
         if kind == "turns" and t[k] >= next_event:
             v, next_event = speed * _unit(rng, nc), t[k] + rng.exponential(0.8)
         if kind == "random_accel":
-            a = rng.normal(scale=4.0 * speed, size=nc)
-            v = v + dt * a
+            acc = rng.normal(scale=4.0 * speed, size=nc)
+            v = v + dt * acc
             s = np.linalg.norm(v)
             v = v if s <= speed else v * (speed / s)
         v = _reflect(p, v, center, radius)
@@ -130,14 +132,14 @@ def load_target_csv(path: str | Path, nc: int) -> tuple[np.ndarray, np.ndarray]:
         raise InputError(f"{path}: no such target file") from None
     except (OSError, UnicodeDecodeError) as exc:
         raise InputError(f"{path}: cannot read target file ({exc})") from None
-    rows = [(i, r) for i, r in enumerate(rows, start=1) if r and any(c.strip() for c in r)]  # keep file line numbers
-    if not rows or [c.strip().lower() for c in rows[0][1]] != want:
-        got = ",".join(rows[0][1]) if rows else "an empty file"
+    numbered = [(i, r) for i, r in enumerate(rows, start=1) if r and any(c.strip() for c in r)]  # file line numbers
+    if not numbered or [c.strip().lower() for c in numbered[0][1]] != want:
+        got = ",".join(numbered[0][1]) if numbered else "an empty file"
         raise InputError(f"{path}: header must be '{','.join(want)}', got '{got}'")
-    if len(rows) < 2:
+    if len(numbered) < 2:
         raise InputError(f"{path}: no samples after the header")
-    data = np.empty((len(rows) - 1, nc + 1))
-    for k, (i, row) in enumerate(rows[1:]):
+    data = np.empty((len(numbered) - 1, nc + 1))
+    for k, (i, row) in enumerate(numbered[1:]):
         if len(row) != nc + 1:
             raise InputError(f"{path}:{i}: expected {nc + 1} values, got {len(row)}")
         try:
@@ -150,7 +152,7 @@ def load_target_csv(path: str | Path, nc: int) -> tuple[np.ndarray, np.ndarray]:
             raise InputError(f"{path}:{i}: position beyond {MAX_POSITION:g} m in {row}: not a target for an arm")
     bad = np.diff(data[:, 0]) <= 0
     if np.any(bad):
-        raise InputError(f"{path}:{rows[int(np.argmax(bad)) + 2][0]}: times must increase strictly")
+        raise InputError(f"{path}:{numbered[int(np.argmax(bad)) + 2][0]}: times must increase strictly")
     return data[:, 0], data[:, 1:]
 
 
@@ -162,8 +164,15 @@ def resample(times: np.ndarray, positions: np.ndarray, dt: float, duration: floa
     return np.stack([np.interp(grid, times, positions[:, j]) for j in range(positions.shape[1])], axis=1)
 
 
-def target_trajectory(cfg, arm, *, kind: str | None = None, csv_path: str | Path | None = None,
-                      duration: float | None = None, seed: int | None = None) -> tuple[float, np.ndarray]:
+def target_trajectory(
+    cfg,
+    arm,
+    *,
+    kind: str | None = None,
+    csv_path: str | Path | None = None,
+    duration: float | None = None,
+    seed: int | None = None,
+) -> tuple[float, np.ndarray]:
     """Start time and true target positions ``(K+1, nc)`` for a run (from a CSV file or a motion).
 
     Defaults come from the config's ``[track]`` section; a CSV file runs for its
@@ -174,6 +183,12 @@ def target_trajectory(cfg, arm, *, kind: str | None = None, csv_path: str | Path
         times, pos = load_target_csv(csv_path, arm.nc)
         return float(times[0]), resample(times, pos, dt, duration)
     motion = tk.target if kind is None else kind
-    return 0.0, generate_motion(motion, tk.duration if duration is None else duration, dt,
-                                tk.seed if seed is None else seed, arm.workspace_center, arm.workspace_radius,
-                                tk.target_speed)
+    return 0.0, generate_motion(
+        motion,
+        tk.duration if duration is None else duration,
+        dt,
+        tk.seed if seed is None else seed,
+        arm.workspace_center,
+        arm.workspace_radius,
+        tk.target_speed,
+    )

@@ -16,6 +16,7 @@ states and residuals), so any problem that has them trains the same way.
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from typing import Callable
 
@@ -25,8 +26,9 @@ from .config import TaskConfig, TrainSection
 from .errors import InputError, TrainingError
 from .interfaces import Problem
 from .policy import init_params, input_map, input_scale, network, param_names
-from .problem import build_problem
+from .problem import problem_for
 from .rollout import scan_rollout
+from .sharding import batch_splitter
 from .trained import Trained, empty_history
 
 __all__ = ["Trained", "make_rollout", "make_optimizer", "check_resume", "train"]
@@ -64,8 +66,9 @@ def make_optimizer(tc: TrainSection, total_steps: int):
     return optax.chain(optax.scale_by_schedule(lambda k: -alpha0 * c / (c + k)), optax.trace(decay=tc.momentum))
 
 
-def _batch_residuals(problem: Problem, rollout, scale):
-    """Residuals of a batch ``(N, n)`` whose sum of squares is the mean cost (:meth:`Problem.rollout_residuals`)."""
+def _batch_residuals(problem: Problem, rollout, scale, split):
+    """Residuals of a batch ``(N, n)`` (laid across devices by ``split``) whose sum of squares is the mean cost
+    (:meth:`Problem.rollout_residuals`)."""
     import jax
 
     def one(params, x0):
@@ -73,9 +76,14 @@ def _batch_residuals(problem: Problem, rollout, scale):
         return problem.rollout_residuals(xs, us).astype(x0.dtype)
 
     def batch(params, x0s):
-        return jax.vmap(one, (None, 0))(params, x0s).ravel() / np.sqrt(x0s.shape[0])
+        return jax.vmap(one, (None, 0))(params, split(x0s)).ravel() / np.sqrt(x0s.shape[0])
 
     return batch
+
+
+def _chain_request(cfg: TaskConfig):
+    """The ``[arm]`` section without the workspace ball training writes into it (``None`` without a URDF arm)."""
+    return None if cfg.arm is None else dataclasses.replace(cfg.arm, workspace_center=[], workspace_radius=0.0)
 
 
 def check_resume(checkpoint: Trained, cfg: TaskConfig) -> None:
@@ -89,8 +97,10 @@ def check_resume(checkpoint: Trained, cfg: TaskConfig) -> None:
     if not checkpoint.opt_state:
         raise InputError("holds no optimiser state, so it cannot be resumed")
     old = checkpoint.config
-    if (old.task, old.dynamics, old.cost, old.bounds, old.joint, old.policy, old.sampling) != (
-            cfg.task, cfg.dynamics, cfg.cost, cfg.bounds, cfg.joint, cfg.policy, cfg.sampling):
+    # the problem and controller sections (rhnc.config.PROBLEM_SECTIONS) must match; run settings may change
+    if dataclasses.replace(old.problem, arm=_chain_request(old)) != dataclasses.replace(
+        cfg.problem, arm=_chain_request(cfg)
+    ):
         raise InputError("was trained for a different task")
     if old.train.seed != cfg.train.seed or old.train.optimizer != cfg.train.optimizer:
         raise InputError("was trained with another seed or optimiser")
@@ -98,8 +108,14 @@ def check_resume(checkpoint: Trained, cfg: TaskConfig) -> None:
         raise InputError("its training record is incomplete, so it cannot be resumed")
 
 
-def train(cfg: TaskConfig, *, problem: Problem | None = None, progress: Progress | None = None,
-          resume: Trained | None = None, checkpoint: Callable[[Trained], None] | None = None) -> Trained:
+def train(
+    cfg: TaskConfig,
+    *,
+    problem: Problem | None = None,
+    progress: Progress | None = None,
+    resume: Trained | None = None,
+    checkpoint: Callable[[Trained], None] | None = None,
+) -> Trained:
     """Train the stage networks of a task.
 
     Parameters
@@ -108,7 +124,7 @@ def train(cfg: TaskConfig, *, problem: Problem | None = None, progress: Progress
         The task; ``cfg.train`` sets steps, batch, optimiser, seed and validation, ``cfg.policy`` the networks.
     problem
         The problem to train on (any :class:`rhnc.interfaces.Problem`); default the one ``cfg`` describes
-        (:func:`rhnc.problem.build_problem`).
+        (:func:`rhnc.problem.problem_for`).
     progress
         Called after every chunk of ``cfg.train.eval_every`` steps.
     resume
@@ -131,14 +147,20 @@ def train(cfg: TaskConfig, *, problem: Problem | None = None, progress: Progress
     tc = cfg.train
     if tc.dtype == "float64":
         jax.config.update("jax_enable_x64", True)
-    problem = build_problem(cfg) if problem is None else problem
+    split = batch_splitter(tc.devices, {"batch": tc.batch, "validation": tc.validation})
+    if problem is None:
+        problem = problem_for(cfg)
     T, n, m = problem.horizon, problem.n, problem.m
     u_max = np.broadcast_to(np.asarray(problem.u_max, dtype=float), (m,)).copy()
     key = jax.random.PRNGKey(tc.seed)
     k_init, k_sample, k_val, k_scale = jax.random.split(key, 4)
     x_val = problem.sample_x0(k_val, tc.validation).astype(tc.dtype)
-    scale = input_scale(input_map(np.asarray(problem.scaling_states(np.asarray(problem.sample_x0(k_scale, 4096),
-                                                                                dtype=float))), problem.input_angles))
+    scale = input_scale(
+        input_map(
+            np.asarray(problem.scaling_states(np.asarray(problem.sample_x0(k_scale, 4096), dtype=float))),
+            problem.input_angles,
+        )
+    )
     ref = problem.reference_rollout(np.asarray(x_val, dtype=float))
     reference = None if ref is None else float(np.mean(problem.rollout_cost(*ref)))
     scale_j = jnp.asarray(scale, tc.dtype)
@@ -150,17 +172,19 @@ def train(cfg: TaskConfig, *, problem: Problem | None = None, progress: Progress
         from .gauss_newton import GaussNewton
 
         if problem.rollout_residuals(np.zeros((T + 1, n)), np.zeros((T, m))) is None:
-            raise InputError("train.optimizer: 'gauss_newton' needs a sum-of-squares cost (this problem offers "
-                             "no residuals)")
+            raise InputError(
+                "train.optimizer: 'gauss_newton' needs a sum-of-squares cost (this problem offers no residuals)"
+            )
 
-        opt = GaussNewton(_batch_residuals(problem, rollout, scale_j), cg_iterations=tc.cg_iterations,
-                          damping=tc.lm_damping)
+        opt = GaussNewton(
+            _batch_residuals(problem, rollout, scale_j, split), cg_iterations=tc.cg_iterations, damping=tc.lm_damping
+        )
         k_probe = jax.random.fold_in(key, 7)
     else:
         opt = make_optimizer(tc, tc.steps)
 
     def loss(params, x0s):
-        return jnp.mean(batched(params, scale_j, x0s)[2])
+        return jnp.mean(batched(params, scale_j, split(x0s))[2])
 
     if resume is None:
         params = init_params(k_init, T, scale.shape[-1], m, cfg.policy.hidden, tc.dtype)
@@ -174,9 +198,15 @@ def train(cfg: TaskConfig, *, problem: Problem | None = None, progress: Progress
         if [np.shape(v) for v in resume.opt_state] != shapes:
             raise InputError("the checkpoint's optimiser state does not fit this task's optimiser; train anew")
         treedef = jax.tree_util.tree_structure(template)
-        leaves = [jnp.asarray(v, jnp.asarray(t).dtype) for v, t in zip(resume.opt_state, jax.tree_util.tree_leaves(template))]
+        leaves = [
+            jnp.asarray(v, jnp.asarray(t).dtype) for v, t in zip(resume.opt_state, jax.tree_util.tree_leaves(template))
+        ]
         opt_state = jax.tree_util.tree_unflatten(treedef, leaves)
-        start, history, elapsed0 = resume.steps_done, {k: list(v) for k, v in resume.history.items()}, resume.wall_time_s
+        start, history, elapsed0 = (
+            resume.steps_done,
+            {k: list(v) for k, v in resume.history.items()},
+            resume.wall_time_s,
+        )
 
     def one_step(k, carry):
         params, opt_state, acc = carry
@@ -190,7 +220,9 @@ def train(cfg: TaskConfig, *, problem: Problem | None = None, progress: Progress
 
     @jax.jit
     def run(params, opt_state, first, count):
-        params, opt_state, acc = jax.lax.fori_loop(first, first + count, one_step, (params, opt_state, jnp.zeros((), tc.dtype)))
+        params, opt_state, acc = jax.lax.fori_loop(
+            first, first + count, one_step, (params, opt_state, jnp.zeros((), tc.dtype))
+        )
         return params, opt_state, acc / count
 
     val_loss = jax.jit(loss)
@@ -206,14 +238,21 @@ def train(cfg: TaskConfig, *, problem: Problem | None = None, progress: Progress
             train_cost = float(val_loss(params, x_val))
         val_cost = float(val_loss(params, x_val))
         if not np.isfinite(val_cost):
-            raise TrainingError(f"training diverged at step {step} (validation cost {val_cost}); lower train.learning_rate")
+            raise TrainingError(
+                f"training diverged at step {step} (validation cost {val_cost}); lower train.learning_rate"
+            )
         elapsed = elapsed0 + time.perf_counter() - t0
         for name, v in zip(("step", "train_cost", "val_cost", "time_s"), (step, train_cost, val_cost, elapsed)):
             history[name].append(v)
         trained = Trained(
-            config=cfg, params={k: np.asarray(v) for k, v in params.items()}, scale=scale, u_max=u_max,
+            config=cfg,
+            params={k: np.asarray(v) for k, v in params.items()},
+            scale=scale,
+            u_max=u_max,
             history={k: list(v) for k, v in history.items()},
-            steps_done=step, wall_time_s=elapsed, reference_cost=reference,
+            steps_done=step,
+            wall_time_s=elapsed,
+            reference_cost=reference,
             opt_state=[np.asarray(v) for v in jax.tree_util.tree_leaves(opt_state)],
         )
         if progress is not None:

@@ -12,15 +12,17 @@ the translation by ``q_i axis_i``. Lengths in metres, angles in radians.
 One product of transforms serves every array kind: the transforms are kept as
 nested lists of entries, each entry a constant (a Python float, folded at
 once: a multiplication by 0 or 1 costs nothing) or an expression of ``q``
-(a NumPy array over the leading batch axes, a JAX array or tracer, a CasADi
-``SX``/``MX`` scalar), and turned into an array of the input's kind at the
-end. So the same code is traceable and ``vmap``-able under JAX and builds the
+(a NumPy array over the leading batch axes, a Python float for a single NumPy
+configuration, a JAX array or tracer, a CasADi ``SX``/``MX`` scalar), and turned into an array of the input's kind at the
+end; constant transforms (the origins, and every joint's for a single NumPy
+configuration) are multiplied as ``(4, 4)`` arrays. So the same code is traceable and ``vmap``-able under JAX and builds the
 small symbolic expressions an NMPC solver wants under CasADi (imported only
 when a CasADi symbol is passed).
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from types import SimpleNamespace
 
@@ -56,27 +58,36 @@ def _add(*terms):
 
 
 def _compose(A, B):
-    """``A @ B`` of two affine transforms held as 3 rows of 4 entries (the last row ``0 0 0 1`` implied)."""
-    return [[_add(*(_mul(A[i][k], B[k][j]) for k in range(3)), A[i][3] if j == 3 else 0.0) for j in range(4)]
-            for i in range(3)]
+    """``A @ B`` of two affine transforms: ``(4, 4)`` arrays of numbers, or 3 rows of 4 entries (the last row
+    ``0 0 0 1`` implied)."""
+    if isinstance(A, np.ndarray) and isinstance(B, np.ndarray):  # two constants: one matrix product
+        return A @ B
+    return [
+        [_add(*(_mul(A[i][k], B[k][j]) for k in range(3)), A[i][3] if j == 3 else 0.0) for j in range(4)]
+        for i in range(3)
+    ]
 
 
-def _const(T: np.ndarray):
-    return [[float(T[i, j]) for j in range(4)] for i in range(3)]
+def _const(T: np.ndarray) -> np.ndarray:
+    return np.asarray(T, dtype=float)
 
 
 def _motion(kind: str, axis: np.ndarray, qi, xp):
     """``M(q_i)``: rotation by ``q_i`` about the unit ``axis`` (Rodrigues) or translation by ``q_i axis``."""
     x, y, z = (float(a) for a in axis)
     if kind == "prismatic":
-        return [[1.0, 0.0, 0.0, _mul(x, qi)], [0.0, 1.0, 0.0, _mul(y, qi)], [0.0, 0.0, 1.0, _mul(z, qi)]]
+        rows = [[1.0, 0.0, 0.0, _mul(x, qi)], [0.0, 1.0, 0.0, _mul(y, qi)], [0.0, 0.0, 1.0, _mul(z, qi)]]
+        return np.array(rows + [[0.0, 0.0, 0.0, 1.0]]) if _is_const(qi) else rows
     c, s = xp.cos(qi), xp.sin(qi)
     v = 1.0 - c
     k = (x, y, z)
     # R = c I + s [k]x + (1 - c) k k^T
     skew = ((0.0, -z, y), (z, 0.0, -x), (-y, x, 0.0))
-    return [[_add(c if i == j else 0.0, _mul(skew[i][j], s), _mul(k[i] * k[j], v)) for j in range(3)] + [0.0]
-            for i in range(3)]
+    rows = [
+        [_add(c if i == j else 0.0, _mul(skew[i][j], s), _mul(k[i] * k[j], v)) for j in range(3)] + [0.0]
+        for i in range(3)
+    ]
+    return np.array(rows + [[0.0, 0.0, 0.0, 1.0]]) if _is_const(qi) else rows
 
 
 def _backend(q):
@@ -87,9 +98,24 @@ def _backend(q):
         def matrix(rows, _):
             return ca.vertcat(*[ca.horzcat(*row) for row in rows])
 
-        return q, SimpleNamespace(cos=ca.cos, sin=ca.sin, item=lambda q, i: q[i], matrix=matrix,
-                                  vector=lambda entries, _: ca.vertcat(*entries), n=q.numel())
+        return q, SimpleNamespace(
+            cos=ca.cos,
+            sin=ca.sin,
+            item=lambda q, i: q[i],
+            matrix=matrix,
+            vector=lambda entries, _: ca.vertcat(*entries),
+            n=q.numel(),
+        )
     xp = array_namespace(q)
+    if xp is np and np.ndim(q) == 1:  # one configuration: Python floats, far faster than 0-d arrays
+        q = [float(v) for v in q]
+
+        def build(rows, _):
+            return np.array(rows, dtype=float)
+
+        return q, SimpleNamespace(
+            cos=math.cos, sin=math.sin, item=lambda q, i: q[i], matrix=build, vector=build, n=len(q)
+        )
     q = xp.asarray(q, dtype=float) if xp is np else q
 
     def matrix(rows, q):
@@ -99,8 +125,9 @@ def _backend(q):
         z = 0.0 * q[..., 0]  # the batch shape, dtype of q
         return xp.stack([z + e for e in entries], axis=-1)
 
-    return q, SimpleNamespace(cos=xp.cos, sin=xp.sin, item=lambda q, i: q[..., i], matrix=matrix, vector=vector,
-                              n=q.shape[-1])
+    return q, SimpleNamespace(
+        cos=xp.cos, sin=xp.sin, item=lambda q, i: q[..., i], matrix=matrix, vector=vector, n=q.shape[-1]
+    )
 
 
 @dataclass(frozen=True, eq=False)
@@ -175,7 +202,7 @@ class SerialChain:
         """Transform ``(..., 4, 4)`` of the tool frame in the base frame (``(4, 4)`` for a CasADi ``q``)."""
         q, ops = _backend(q)
         T = self._frames(q, ops)[-1]
-        return ops.matrix(T + [[0.0, 0.0, 0.0, 1.0]], q)
+        return ops.matrix([list(T[i]) for i in range(3)] + [[0.0, 0.0, 0.0, 1.0]], q)
 
     def position(self, q):
         """Origin ``(..., 3)`` of the tool frame (``(3, 1)`` for a CasADi ``q``)."""
@@ -205,8 +232,12 @@ class SerialChain:
                 cols.append(w)
                 continue
             d = [_add(p[r], _mul(-1.0, o[r])) for r in range(3)]
-            cols.append([_add(_mul(w[(r + 1) % 3], d[(r + 2) % 3]), _mul(-1.0, _mul(w[(r + 2) % 3], d[(r + 1) % 3])))
-                         for r in range(3)])
+            cols.append(
+                [
+                    _add(_mul(w[(r + 1) % 3], d[(r + 2) % 3]), _mul(-1.0, _mul(w[(r + 2) % 3], d[(r + 1) % 3])))
+                    for r in range(3)
+                ]
+            )
         cols += [[0.0, 0.0, 0.0]] * (self.n_joints - self.n)
         return ops.matrix([[c[r] for c in cols] for r in range(3)], q)
 
@@ -227,8 +258,14 @@ def _from_dh(dh, links: int | None = None) -> SerialChain:
     turn = [dh_transform(np.float64(dh.offset[i]), 0.0, 0.0, 0.0) for i in range(k)]
     fixed = [dh_transform(np.float64(0.0), dh.d[i], dh.a[i], dh.alpha[i]) for i in range(k)]
     origins = [turn[0]] + [fixed[i - 1] @ turn[i] for i in range(1, k)]
-    return SerialChain(origins=_snap(np.stack(origins)), kinds=("revolute",) * k, axes=np.tile([0.0, 0.0, 1.0], (k, 1)),
-                       base=np.asarray(dh.base, float), tool=_snap(fixed[-1]), n_q=dh.n)
+    return SerialChain(
+        origins=_snap(np.stack(origins)),
+        kinds=("revolute",) * k,
+        axes=np.tile([0.0, 0.0, 1.0], (k, 1)),
+        base=np.asarray(dh.base, float),
+        tool=_snap(fixed[-1]),
+        n_q=dh.n,
+    )
 
 
 def chain_of(arm) -> SerialChain:
@@ -262,6 +299,10 @@ def chain_of(arm) -> SerialChain:
     if isinstance(arm, PlanarArm):
         reach = [np.eye(4), np.eye(4)]
         reach[0][0, 3], reach[1][0, 3] = arm.l1, arm.l2
-        return SerialChain(origins=np.stack([np.eye(4), reach[0]]), kinds=("revolute", "revolute"),
-                           axes=np.array([[0.0, 0.0, 1.0], [0.0, 0.0, 1.0]]), tool=reach[1])
+        return SerialChain(
+            origins=np.stack([np.eye(4), reach[0]]),
+            kinds=("revolute", "revolute"),
+            axes=np.array([[0.0, 0.0, 1.0], [0.0, 0.0, 1.0]]),
+            tool=reach[1],
+        )
     raise TypeError(f"no serial chain known for {type(arm).__name__}")

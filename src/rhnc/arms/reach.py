@@ -39,8 +39,9 @@ def solve_ik(arm, p: np.ndarray, q0: np.ndarray, iterations: int = 200, tol: flo
     err = float(np.linalg.norm(p - arm.position(q)))
     for _ in range(iterations):
         g = cons.G @ q
-        step = resolved_rate(arm.jacob0(q), p - arm.position(q), cons.lo - g, cons.hi - g, G=cons.G,
-                             damping=0.01, speed_max=0.3)
+        step = resolved_rate(
+            arm.jacob0(q), p - arm.position(q), cons.lo - g, cons.hi - g, G=cons.G, damping=0.01, speed_max=0.3
+        )
         for _ in range(8):
             new_err = float(np.linalg.norm(p - arm.position(q + step)))
             if new_err < err:
@@ -58,7 +59,7 @@ def joint_table(arm, memo: dict, count: int = 8000) -> tuple[np.ndarray, np.ndar
     """Feasible configurations (a fixed seeded draw, uniform in the joint box) and their end-effector positions."""
     if "table" not in memo:
         q = feasible_draw(arm, np.random.default_rng(0), count)
-        memo["table"] = (q, np.asarray(arm.position(q))[:, :arm.nc])
+        memo["table"] = (q, np.asarray(arm.position(q))[:, : arm.nc])
     return memo["table"]
 
 
@@ -70,13 +71,13 @@ def reach_ik(arm, p: np.ndarray, memo: dict, q0: np.ndarray | None = None) -> IK
     near = np.argsort(np.sum((table_p - p) ** 2, axis=1))[:3]
     first = q0 if q0 is not None else memo.get("last_q")
     starts = ([np.asarray(first, float)] if first is not None else []) + [table_q[i] for i in near]
-    best = None
-    for start in starts:
-        res = solve_ik(arm, p, start)
-        if best is None or res.error < best.error:
-            best = res
+    best = solve_ik(arm, p, starts[0])
+    for start in starts[1:]:
         if best.success:
             break
+        res = solve_ik(arm, p, start)
+        if res.error < best.error:
+            best = res
     memo["last_q"] = best.q
     return best
 
@@ -97,28 +98,31 @@ def nearest_reachable(arm, p: np.ndarray, memo: dict) -> np.ndarray:
         res = reach_ik(arm, p, memo)
         if len(answers) > 256:
             answers.clear()
-        answers[key] = p.copy() if res.success else np.asarray(arm.position(res.q), float)[:arm.nc]
+        answers[key] = p.copy() if res.success else np.asarray(arm.position(res.q), float)[: arm.nc]
     return answers[key].copy()
 
 
-def workspace_ball(arm, samples: int = 40000, cells: int = 32, seed: int = 0,
-                   radius_max: float = 0.2) -> tuple[np.ndarray, float]:
-    """A ball ``(center (nc,), radius)`` inside the well-conditioned part of the reachable set, from forward
-    kinematics alone.
+def workspace_ball(
+    arm, samples: int = 40000, cells: int = 32, seed: int = 0, radius_max: float = 0.2
+) -> tuple[np.ndarray, float]:
+    """A ball ``(center (nc,), radius)`` inside the well-conditioned part of the reachable set, near the hand's
+    home position, from forward kinematics alone.
 
     Of ``samples`` configurations drawn uniformly over the feasible joint set,
     the better-conditioned half (smallest singular value of the position
     Jacobian above its median) marks the voxels (``cells`` across the largest
     extent) of a region where the arm is dexterous; its holes closed, the
-    centre is the voxel deepest inside (Euclidean distance transform) and the
-    radius 0.7 of that depth, at most ``radius_max`` [m], so the ball stays
-    clear of the boundary, where the arm is singular or at its limits.
+    centre is, of the voxels at least 0.7 as deep inside as the deepest
+    (Euclidean distance transform), the one nearest the end effector at
+    ``arm.q_home``, and the radius 0.7 of its depth, at most ``radius_max``
+    [m]: the ball stays clear of the boundary, where the arm is singular or at
+    its limits, and lies where the arm starts.
     """
     from scipy import ndimage
 
     q = feasible_draw(arm, np.random.default_rng(seed), samples)
-    pts = np.asarray(arm.position(q))[:, :arm.nc]
-    s_min = np.linalg.svd(np.asarray(arm.jacob0(q))[:, :arm.nc], compute_uv=False)[:, -1]
+    pts = np.asarray(arm.position(q))[:, : arm.nc]
+    s_min = np.linalg.svd(np.asarray(arm.jacob0(q))[:, : arm.nc], compute_uv=False)[:, -1]
     pts = pts[s_min >= np.median(s_min)]
     lo, hi = pts.min(0), pts.max(0)
     h = float((hi - lo).max()) / cells
@@ -127,6 +131,8 @@ def workspace_ball(arm, samples: int = 40000, cells: int = 32, seed: int = 0,
     grid[tuple(idx.T)] = True
     grid = ndimage.binary_fill_holes(ndimage.binary_closing(grid))
     depth = ndimage.distance_transform_edt(grid)
-    best = np.unravel_index(np.argmax(depth), depth.shape)
-    center = lo + (np.array(best) - 2 + 0.5) * h
-    return center, min(0.7 * float(depth[best] - 0.5) * h, radius_max)
+    deep = np.argwhere(depth >= 0.7 * depth.max())
+    centers = lo + (deep - 2 + 0.5) * h
+    home = np.asarray(arm.position(np.asarray(arm.q_home, float)))[: arm.nc]
+    k = int(np.argmin(np.sum((centers - home) ** 2, axis=1)))
+    return centers[k], min(0.7 * float(depth[tuple(deep[k])] - 0.5) * h, radius_max)

@@ -5,8 +5,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from . import nonneg_int, positive_float, positive_int
 from ..errors import InputError
+from . import nonneg_int, positive_float, positive_int
 
 HELP = "compare the trained networks with online NMPC (CasADi): suboptimality, closed loops, controller time"
 
@@ -27,29 +27,48 @@ def register(sub) -> None:
     from ..baselines.nmpc_joint import SOLVERS as JOINT_SOLVERS
     from ..targets import MOTIONS
 
-    p = sub.add_parser("bench", help=HELP, description=HELP + ". Trains each task (or loads --controller), surveys "
-                       "the NMPC solvers and keeps the fastest correct one, measures the suboptimality on held-out "
-                       "initial states against the exact optimum, runs neural, NMPC, IPOPT NMPC and PD in closed loop "
-                       "on the same targets, and writes DIR/bench.json and DIR/<task>_*.png. A joint-space task "
-                       "(task.space = 'joint') is compared with joint-space NMPC (rhnc.baselines.nmpc_joint) on the "
-                       "kinematic and MuJoCo plants, and its entry adds step_time_ratio_c (NMPC over the generated C "
-                       "call). --quick takes a couple of minutes.", formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p = sub.add_parser(
+        "bench",
+        help=HELP,
+        description=HELP + ". Trains each task (or loads --controller), surveys "
+        "the NMPC solvers and keeps the fastest correct one, measures the suboptimality on held-out "
+        "initial states against the exact optimum, runs neural, NMPC, IPOPT NMPC and PD in closed loop "
+        "on the same targets, and writes DIR/bench.json and DIR/<task>_*.png. A joint-space task "
+        "(task.space = 'joint') is compared with joint-space NMPC (rhnc.baselines.nmpc_joint) on the "
+        "kinematic and MuJoCo plants, and its entry adds step_time_ratio_c (NMPC over the generated C "
+        "call). --quick takes a couple of minutes.",
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
     p.add_argument("-o", "--output", required=True, metavar="DIR", help="output directory")
     p.add_argument("--quick", action="store_true", help="fewer motions, seeds and solvers, shorter runs")
     src = p.add_mutually_exclusive_group()
-    src.add_argument("--config", action="append", default=None, metavar="FILE",
-                     help="task file to train and benchmark (repeatable; default configs/planar_track.toml)")
-    src.add_argument("--controller", action="append", default=None, metavar="FILE",
-                     help="benchmark this trained controller file instead of training (repeatable)")
+    src.add_argument(
+        "--config",
+        action="append",
+        default=None,
+        metavar="FILE",
+        help="task file to train and benchmark (repeatable; default configs/planar_track.toml)",
+    )
+    src.add_argument(
+        "--controller",
+        action="append",
+        default=None,
+        metavar="FILE",
+        help="benchmark this trained controller file instead of training (repeatable)",
+    )
     p.add_argument("--steps", type=positive_int, default=None, help="training steps (default: the config's)")
     p.add_argument("--samples", type=positive_int, default=None, help="held-out initial states for the suboptimality")
     p.add_argument("--duration", type=positive_float, default=None, help="length of each closed-loop run [s]")
     p.add_argument("--seeds", type=positive_int, default=None, help="seeds per target motion (0..N-1)")
     p.add_argument("--motions", type=_names(MOTIONS), default=None, help="comma-separated target motions")
     names = tuple(dict.fromkeys([*SOLVERS, *JOINT_SOLVERS]))
-    p.add_argument("--solvers", type=_names(names + tuple(f"{k}+jit" for k in names)), default=None,
-                   help="comma-separated NMPC solvers to survey (+jit: compiled to C); Cartesian tasks: "
-                        f"{', '.join(SOLVERS)}; joint-space tasks: {', '.join(JOINT_SOLVERS)}")
+    p.add_argument(
+        "--solvers",
+        type=_names(names + tuple(f"{k}+jit" for k in names)),
+        default=None,
+        help="comma-separated NMPC solvers to survey (+jit: compiled to C); Cartesian tasks: "
+        f"{', '.join(SOLVERS)}; joint-space tasks: {', '.join(JOINT_SOLVERS)}",
+    )
     p.add_argument("--survey-duration", type=positive_float, default=None, help="length of the survey run [s]")
     p.add_argument("--seed", type=nonneg_int, default=None, help="training seed (default: the config's)")
     p.set_defaults(func=run)
@@ -58,10 +77,11 @@ def register(sub) -> None:
 def run(args) -> int:
     from dataclasses import replace
 
-    from ..bench import FULL, QUICK, bench_task, plot_bench
+    from ..bench import FULL, QUICK, bench_task
     from ..bench_joint import JOINT_FULL, JOINT_QUICK, bench_joint_task, plot_joint_bench
     from ..config import load_config, with_overrides
     from ..outputs import write_json
+    from ..plots import plot_bench
     from ..runtime import Controller, load
     from ..train import train
 
@@ -70,11 +90,18 @@ def run(args) -> int:
     except ImportError:
         raise InputError("rhnc bench needs CasADi: pip install 'rhnc[mpc]'") from None
     options = QUICK if args.quick else FULL
-    given = {"samples": args.samples, "duration": args.duration, "motions": args.motions, "solvers": args.solvers,
-             "survey_duration": args.survey_duration,
-             "seeds": tuple(range(args.seeds)) if args.seeds else None}
+    given = {
+        "samples": args.samples,
+        "duration": args.duration,
+        "motions": args.motions,
+        "solvers": args.solvers,
+        "survey_duration": args.survey_duration,
+        "seeds": tuple(range(args.seeds)) if args.seeds else None,
+    }
     options = replace(options, **{k: v for k, v in given.items() if v is not None})
-    joint_options = replace(JOINT_QUICK if args.quick else JOINT_FULL, **{k: v for k, v in given.items() if v is not None})
+    joint_options = replace(
+        JOINT_QUICK if args.quick else JOINT_FULL, **{k: v for k, v in given.items() if v is not None}
+    )
     out = Path(args.output)
     out.mkdir(parents=True, exist_ok=True)
 
@@ -95,10 +122,13 @@ def run(args) -> int:
             r = bench_joint_task(ctrl.config, ctrl, joint_options)
             plot_joint_bench(r, out)
         else:
-            r = bench_task(ctrl.config, ctrl, options)
-            plot_bench(r, out)
+            res = bench_task(ctrl.config, ctrl, options)
+            plot_bench(res, out)
+            r = res.to_dict()
         r["training"] = ctrl.training
         results[ctrl.config.task.name] = r
     write_json({"tasks": results}, out / "bench.json")
-    print(f"wrote {out / 'bench.json'} and figures {out}/<task>_suboptimality.png, _step_time.png, _closed_loop_cost.png")
+    print(
+        f"wrote {out / 'bench.json'} and figures {out}/<task>_suboptimality.png, _step_time.png, _closed_loop_cost.png"
+    )
     return 0

@@ -84,11 +84,13 @@ function makeViews(arm) {
     const boundary = planarBoundary(arm);
     return { panes: [pane([0, 0, W, H], 0, 1, 1, -1, boundsOf([...boundary, [0, 0]], 0.02), "top view (x, y)")], boundary };
   }
-  // iCub root frame: x backwards, y to the robot's right, z up; both panes put y to the right.
-  const box = boundsOf([...arm.tableP, ...arm.torsoPoints], 0.03);
+  // Seen from behind and from above, forward up. iCub's root frame: x backwards, y to the right, z up;
+  // a URDF robot's base frame (REP 103): x forward, y to the left, z up.
+  const f = arm.xForward ? -1 : 1;
+  const box = boundsOf([...arm.tableP, ...arm.linkPoints(arm.qHome)], 0.03);
   return {
-    panes: [pane([0, 0, W / 2, H], 1, 2, 1, -1, box, "seen from behind (y, z)"),
-      pane([W / 2, 0, W / 2, H], 1, 0, 1, 1, box, "seen from above (y, x; forward is up)")],
+    panes: [pane([0, 0, W / 2, H], 1, 2, f, -1, box, "seen from behind (y, z)"),
+      pane([W / 2, 0, W / 2, H], 1, 0, f, f, box, "seen from above (y, x; forward is up)")],
     boundary: null,
   };
 }
@@ -218,7 +220,7 @@ function plot(canvasEl, series, lo, hi, colors) {
   g.fillStyle = "#fff"; g.fillRect(0, 0, W, H);
   const X = (t) => 30 + (W - 36) * (1 - (t1 - t) / PLOT_S), Y = (v) => 6 + (H - 20) * (1 - (v - lo) / (hi - lo));
   g.strokeStyle = "#eee"; g.fillStyle = "#777"; g.font = "10px sans-serif";
-  for (const v of [lo, 0.5 * (lo + hi), hi]) { g.beginPath(); g.moveTo(30, Y(v)); g.lineTo(W - 6, Y(v)); g.stroke(); g.fillText(v.toPrecision(2), 2, Y(v) + 3); }
+  for (const v of [lo, 0.5 * (lo + hi), hi]) { g.beginPath(); g.moveTo(30, Y(v)); g.lineTo(W - 6, Y(v)); g.stroke(); g.fillText(String(Number(v.toPrecision(3))), 2, Y(v) + 3); }
   series.forEach((s, j) => {
     g.strokeStyle = colors[j]; g.beginPath();
     sim.history.forEach((h, i) => { const y = Y(Math.min(Math.max(s(h), lo), hi)); if (i) g.lineTo(X(h.t), y); else g.moveTo(X(h.t), y); });
@@ -227,7 +229,7 @@ function plot(canvasEl, series, lo, hi, colors) {
 }
 
 function drawPlots() {
-  const top = Math.max(5, ...sim.history.map((h) => 1e3 * h.err)), U = sim.policy.uMax;
+  const top = Math.max(5, ...sim.history.map((h) => 1e3 * h.err)), U = Math.max(...sim.policy.uMax);
   plot($("plot-error"), [(h) => 1e3 * h.err], 0, Math.ceil(top / 5) * 5, ["#d33"]);
   plot($("plot-u"), [0, 1, 2].slice(0, sim.arm.nc).map((j) => (h) => h.u[j]), -U, U, ["#1e64c8", "#2a2", "#c80"]);
 }
