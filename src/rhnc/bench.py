@@ -119,21 +119,25 @@ def _quantiles(v: np.ndarray, prefix: str = "", top: str = "max") -> dict:
     }
 
 
-def suboptimality(controller, problem: Problem, x0: np.ndarray) -> dict:
-    """Per-sample ``J_nn / J_opt - 1`` on ``x0`` ``(N, n)``: its distribution and ``E[J_nn] / E[J_opt] - 1``."""
-    j_nn = finite_horizon_cost(problem, controller.policy, x0)
-    opt = optimum(problem, x0)
-    s = j_nn / opt.cost - 1.0
+def suboptimality_summary(j_nn: np.ndarray, j_opt: np.ndarray, success: np.ndarray, floor: float = 0.0) -> dict:
+    """The distribution of the per-sample excess ``(J_nn - J_opt) / max(J_opt, floor)`` and ``E[J_nn] / E[J_opt] - 1``."""
+    s = (j_nn - j_opt) / np.maximum(j_opt, floor)
     return {
-        "samples": int(len(x0)),
+        "samples": int(len(j_nn)),
         **_quantiles(s, top="worst"),
         "min": float(s.min()),
-        "mean_ratio": float(np.mean(j_nn) / np.mean(opt.cost) - 1.0),
-        "optimum_failures": int(np.sum(~opt.success)),
+        "mean_ratio": float(np.mean(j_nn) / np.mean(j_opt) - 1.0),
+        "optimum_failures": int(np.sum(~success)),
         "j_nn_mean": float(np.mean(j_nn)),
-        "j_opt_mean": float(np.mean(opt.cost)),
+        "j_opt_mean": float(np.mean(j_opt)),
         "per_sample": s.tolist(),
     }
+
+
+def suboptimality(controller, problem: Problem, x0: np.ndarray) -> dict:
+    """Per-sample ``J_nn / J_opt - 1`` on ``x0`` ``(N, n)``: its distribution and ``E[J_nn] / E[J_opt] - 1``."""
+    opt = optimum(problem, x0)
+    return suboptimality_summary(finite_horizon_cost(problem, controller.policy, x0), opt.cost, opt.success)
 
 
 def closed_loop_cost(run: ClosedLoop, problem: Problem, arm) -> float:

@@ -36,7 +36,7 @@ import numpy as np
 
 from .arms.reach import feasible_draw
 from .baselines.nmpc_joint import SOLVERS, JointNMPC, joint_optimum
-from .bench import Log, _quantiles
+from .bench import Log, _quantiles, suboptimality_summary
 from .rollout import rollout
 
 __all__ = [
@@ -149,19 +149,11 @@ def joint_suboptimality(controller, problem, x0: np.ndarray, *, log: Log = print
     tic = time.perf_counter()
     opt = joint_optimum(problem, x0, {"reference": problem.reference_rollout(x0)[1], "network": us})
     log(f"  per-sample optimum of {len(x0)} states, 3 starts each: {time.perf_counter() - tic:.0f} s")
-    s = (j_nn - opt.cost) / np.maximum(opt.cost, _J_FLOOR)
     starts = ("zero", "reference", "network")
     return {
-        "samples": int(len(x0)),
-        **_quantiles(s, top="worst"),
-        "min": float(s.min()),
-        "mean_ratio": float(np.mean(j_nn) / np.mean(opt.cost) - 1.0),
-        "optimum_failures": int(np.sum(~opt.success)),
-        "j_nn_mean": float(np.mean(j_nn)),
-        "j_opt_mean": float(np.mean(opt.cost)),
+        **suboptimality_summary(j_nn, opt.cost, opt.success, _J_FLOOR),
         "by_j_opt_decile": _by_decile(opt.cost, j_nn),
         "best_start": {k: int(np.sum(opt.best_start == i)) for i, k in enumerate(starts)},
-        "per_sample": s.tolist(),
         "j_opt": opt.cost.tolist(),
         "j_nn": j_nn.tolist(),
     }
