@@ -2,7 +2,15 @@
 
 from __future__ import annotations
 
-__all__ = ["WarmStarts"]
+__all__ = ["IPOPT_WARM", "WarmStarts"]
+
+# IPOPT warm-started near the shifted solution, with a small barrier, instead of its default pushes off the bounds.
+IPOPT_WARM = {
+    "ipopt.warm_start_init_point": "yes",
+    "ipopt.warm_start_bound_push": 1e-9,
+    "ipopt.warm_start_mult_bound_push": 1e-9,
+    "ipopt.mu_init": 1e-4,
+}
 
 
 class WarmStarts:

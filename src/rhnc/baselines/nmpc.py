@@ -40,7 +40,7 @@ import numpy as np
 from ..errors import InputError
 from ..problem import Problem
 from ..rollout import rollout
-from ._warm import WarmStarts
+from ._warm import IPOPT_WARM, WarmStarts
 from .nmpc_joint import JointNMPC, joint_optimum
 
 __all__ = ["SOLVERS", "NMPC", "Optimum", "optimum", "JointNMPC", "joint_optimum"]
@@ -115,15 +115,8 @@ def _options(solver: str, tol: float, equality: list, warm: bool) -> dict:
     plugin, qp, _ = SOLVERS[solver]
     if plugin == "ipopt":
         opts: dict[str, Any] = {"print_time": False, "ipopt.print_level": 0, "ipopt.sb": "yes", "ipopt.tol": tol}
-        if warm:  # start near the shifted solution, with a small barrier, instead of IPOPT's default pushes
-            opts.update(
-                {
-                    "ipopt.warm_start_init_point": "yes",
-                    "ipopt.warm_start_bound_push": 1e-9,
-                    "ipopt.warm_start_mult_bound_push": 1e-9,
-                    "ipopt.mu_init": 1e-4,
-                }
-            )
+        if warm:
+            opts.update(IPOPT_WARM)
         return opts
     if plugin == "fatrop":
         return {

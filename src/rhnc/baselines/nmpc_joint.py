@@ -42,7 +42,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import InputError
-from ._warm import WarmStarts
+from ._warm import IPOPT_WARM, WarmStarts
 
 __all__ = ["SOLVERS", "JointNMPC", "JointOptimum", "SolverConfig", "casadi_cost", "casadi_position", "joint_optimum"]
 
@@ -237,15 +237,8 @@ def _options(cfg: SolverConfig, tol: float, ng: int, warm: bool, problem) -> dic
     T, nq, nz = problem.horizon, problem.nq, _nz(problem)
     if cfg.plugin == "ipopt":
         opts = {"print_time": False, "ipopt.print_level": 0, "ipopt.sb": "yes", "ipopt.tol": tol, "ipopt.max_iter": 500}
-        if warm:  # start near the shifted solution, with a small barrier, instead of IPOPT's default pushes
-            opts.update(
-                {
-                    "ipopt.warm_start_init_point": "yes",
-                    "ipopt.warm_start_bound_push": 1e-9,
-                    "ipopt.warm_start_mult_bound_push": 1e-9,
-                    "ipopt.mu_init": 1e-4,
-                }
-            )
+        if warm:
+            opts.update(IPOPT_WARM)
         return opts
     if cfg.plugin == "fatrop":
         return {
