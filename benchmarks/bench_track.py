@@ -36,6 +36,7 @@ from rhnc.baselines.lq import lq_from_problem  # noqa: E402
 from rhnc.bench import closed_loop_cost  # noqa: E402
 from rhnc.config import load_config, with_overrides  # noqa: E402
 from rhnc.estimate import ca_latency, ca_steady_gains  # noqa: E402
+from rhnc.plots import save_figure  # noqa: E402
 from rhnc.problem import build_problem  # noqa: E402
 from rhnc.simulate import simulate  # noqa: E402
 from rhnc.targets import generate_motion  # noqa: E402
@@ -208,10 +209,7 @@ def plot_tradeoff(sweep: dict, chosen: float, path: Path) -> Path:
     ax.set_ylabel("RMS error after 1 s [mm]")
     ax.set_title("planar_track, Riccati law, smooth motions: q_pos swept")
     ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path)
 
 
 def plot_figure_eight(old, new, path: Path) -> Path:
@@ -236,10 +234,7 @@ def plot_figure_eight(old, new, path: Path) -> Path:
     b.set_yscale("log")
     b.set_title("tracking error")
     b.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path)
 
 
 def nmpc_ratios() -> dict | None:
