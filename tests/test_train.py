@@ -110,3 +110,37 @@ def test_resume_refuses_what_cannot_continue(planar_cfg):
     for message, (checkpoint, cfg) in cases.items():
         with pytest.raises(InputError, match=message):
             check_resume(checkpoint, cfg)
+
+
+def test_log_loss_weighs_the_small_cost_states():
+    """``train.loss = "log"`` minimises E[log(J + eps)]: every sample counts by its own scale, so after the same
+    budget the networks are relatively better on the states of small cost (near the target, where closed-loop
+    tracking lives), which the mean cost E[J] hardly sees; and the recorded costs stay the mean cost."""
+    from rhnc.config import load_config
+    from rhnc.joint import REFERENCE_GAIN, build_joint_problem
+
+    base = with_overrides(
+        load_config("configs/planar_joint.toml"),
+        {
+            "dynamics.horizon": 10,
+            "policy.hidden": 16,
+            "train.steps": 600,
+            "train.batch": 128,
+            "train.eval_every": 600,
+            "train.validation": 256,
+            "train.learning_rate": 0.01,
+        },
+    )
+    problem = build_joint_problem(base)
+    x0 = np.asarray(problem.sample_x0(jax.random.PRNGKey(5), 1000), float)
+    j_ref = problem.rollout_cost(*problem.rollout_law(lambda x: problem.pinv_command(x, REFERENCE_GAIN), x0))
+    small = j_ref < np.quantile(j_ref, 0.3)
+    ratio = {}
+    for loss in ("mean", "log"):
+        trained = train(with_overrides(base, {"train.loss": loss}))
+        j_nn = networks_cost(problem, trained, x0)
+        ratio[loss] = np.median(j_nn[small] / j_ref[small])
+        # the history records the mean cost whatever the objective (a log would be some 50 times smaller)
+        h = trained.history
+        assert 0.5 < h["train_cost"][-1] / h["val_cost"][-1] < 2.0
+    assert ratio["log"] < 0.8 * ratio["mean"]

@@ -299,6 +299,13 @@ class TrainSection:
     lr_final: float = _f(0.01, gt=0.0, le=1.0, doc="adam: final step size as a fraction of the initial one")
     momentum: float = _f(0.9, ge=0.0, le=1.0, doc="sgd: momentum eta of eq. (10)")
     rm_c: float = _f(1000.0, gt=0.0, le=1e9, doc="sgd: Robbins-Monro step alpha0 * c / (c + k)")
+    loss: str = _f(
+        "mean",
+        choices=("mean", "log"),
+        doc="training objective: the mean cost E[J] (eq. 8), or the mean log cost E[log(J + eps)], which "
+        "weighs every sample by its own scale (the per-sample optimum is the same; small-cost states count)",
+    )
+    loss_eps: float = _f(1e-4, gt=0.0, le=1e6, doc="log loss: eps of log(J + eps)")
     validation: int = _f(2048, ge=1, doc="size of the fixed validation set")
     eval_every: int = _f(100, ge=1, doc="validation cost computed every this many steps")
     seed: int = _f(0, ge=0, doc="seed of initialisation and sampling")
@@ -573,6 +580,8 @@ def config_from_dict(data: Mapping[str, Any]) -> TaskConfig:
             "train.optimizer: 'gauss_newton' needs a sum-of-squares cost "
             "(cost.energy = 'quadratic' or cost.kind = 'minjerk')"
         )
+    if cfg.train.optimizer == "gauss_newton" and cfg.train.loss != "mean":
+        raise ConfigError("train.loss: 'gauss_newton' minimises the mean cost (a sum of squares); use loss = 'mean'")
     return cfg
 
 

@@ -183,8 +183,14 @@ def train(
     else:
         opt = make_optimizer(tc, tc.steps)
 
-    def loss(params, x0s):
+    def mean_cost(params, x0s):
         return jnp.mean(batched(params, scale_j, split(x0s))[2])
+
+    def loss(params, x0s):
+        """The objective and the batch's mean cost (what the history records, whatever the objective)."""
+        costs = batched(params, scale_j, split(x0s))[2]
+        mean = jnp.mean(costs)
+        return (jnp.mean(jnp.log(costs + tc.loss_eps)) if tc.loss == "log" else mean), mean
 
     if resume is None:
         params = init_params(k_init, T, scale.shape[-1], m, cfg.policy.hidden, tc.dtype)
@@ -214,7 +220,7 @@ def train(
         if gauss_newton:
             params, opt_state, value = opt.update(params, opt_state, x0s, jax.random.fold_in(k_probe, k))
             return params, opt_state, acc + value.astype(acc.dtype)
-        value, grads = jax.value_and_grad(loss)(params, x0s)
+        (_, value), grads = jax.value_and_grad(loss, has_aux=True)(params, x0s)
         updates, opt_state = opt.update(grads, opt_state, params)
         return optax.apply_updates(params, updates), opt_state, acc + value.astype(acc.dtype)
 
@@ -225,7 +231,7 @@ def train(
         )
         return params, opt_state, acc / count
 
-    val_loss = jax.jit(loss)
+    val_loss = jax.jit(mean_cost)
     t0 = time.perf_counter()
     step, trained = start, None
     while step < tc.steps or trained is None:
