@@ -73,7 +73,8 @@ def task_section(name: str, r: dict) -> list[str]:
         f"Training: {r['training']['steps']} steps in {r['training']['wall_time_s']:.0f} s "
         f"(the Cartesian controller compared below: {r['cartesian_training']['wall_time_s']:.0f} s).\n",
         f"**Solver survey** ({len(sv['optimum_cost'])} warm-started states of a 'jumps' run, interleaved; correct "
-        f"= every cost within a relative {r['options']['correct_rtol']:g} of the per-sample optimum and no failed "
+        f"= every cost within {r['options']['correct_rtol']:g} of the per-sample optimum, relative to max(J_opt, 1), "
+        "and no failed "
         f"solve; a configuration is stopped after {r['options']['survey_budget_s']:g} s of solving):\n",
         "| configuration | tol | median [ms] | p99 [ms] | max [ms] | states | max cost excess | failures | correct |",
         "|---|---|---|---|---|---|---|---|---|",

@@ -57,7 +57,7 @@ def test_survey_keeps_the_fastest_correct_configuration(planar):
     configs = r["configs"]
     assert configs["ipopt-ms tol=1e-08"]["correct"] and configs["fatrop tol=1e-08"]["correct"]
     assert not configs["rti-hpipm tol=1e-08"]["correct"]  # one iteration from rest is not the optimum
-    assert configs["rti-hpipm tol=1e-08"]["max_cost_excess"] > 1e-3
+    assert configs["rti-hpipm tol=1e-08"]["max_cost_excess"] > 1e-4  # far from the 1e-6 of a converged solve
     fastest = min(("ipopt-ms", "fatrop"), key=lambda s: configs[f"{s} tol=1e-08"]["step_time_us_median"])
     assert r["fastest"] == {"solver": fastest, "tol": 1e-8}
 

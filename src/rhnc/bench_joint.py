@@ -7,7 +7,8 @@ Used by ``rhnc bench`` for joint-space tasks and by ``benchmarks/bench_joint.py`
    NMPC are replayed, in order, by every configuration of :data:`rhnc.baselines.nmpc_joint.SOLVERS` at every
    tolerance, interleaved state by state, each warm-starting itself; each solve is timed and its cost compared with the exact optimum there (:func:`joint_optimum`,
    started also from the replayed solution and the networks' rollout). A configuration is *correct* when
-   every one of its costs is within ``correct_rtol`` (relative) of the optimum and no solve failed; the
+   every one of its costs is within ``correct_rtol`` of the optimum, relative to ``max(J_opt, 1)`` (so absolute
+   below a cost of 1, where a state at rest on the target has ``J_opt = 0`` exactly), and no solve failed; the
    fastest correct one is the NMPC baseline. A configuration that exceeds its time budget is stopped and
    reported with the states it solved (not correct; its first states are the hardest, from rest). Real-time iterations (``rti-*``) are not meant to
    converge: their closed-loop cost is reported instead.
@@ -116,6 +117,9 @@ class PinvLaw:
 # Relative excesses are taken over max(J_opt, this): a state at rest on the target of a non-redundant arm has
 # J_opt = 0 exactly, where any ratio is meaningless.
 _J_FLOOR = 1e-12
+# The survey's correctness is relative above a cost of 1, absolute below (a tracking error of about 6 um over
+# the horizon at the shipped weights costs 1e-6): a relative test would fail exact solves of J_opt = 0.
+_SURVEY_FLOOR = 1.0
 
 
 def _by_decile(j_opt: np.ndarray, j_nn: np.ndarray) -> list[dict]:
@@ -206,7 +210,7 @@ def survey_joint_solvers(
     out = {}
     for (name, tol), ctrl in ctrls.items():
         c = np.array(costs[(name, tol)])
-        excess = (c - best[: len(c)]) / np.maximum(best[: len(c)], _J_FLOOR)
+        excess = (c - best[: len(c)]) / np.maximum(best[: len(c)], _SURVEY_FLOOR)
         complete = len(c) == len(states)
         key = f"{name} tol={tol:g}"
         out[key] = {

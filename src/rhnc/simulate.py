@@ -176,7 +176,8 @@ class LoopStep:
     ee
         The end-effector position at the step's start ``(nc,)``.
     u
-        The command computed ``(m,)``.
+        The command ``(m,)``: the controller's (Cartesian loop), or the joint command sent after the
+        joint-limit guard (joint loop; the controller's own when the guard left it alone).
     control_time_s
         The controller's evaluation time [s].
     period_s
@@ -366,18 +367,18 @@ class JointLoop(Loop):
         tic = time.perf_counter()
         u = self.controller.control(x)
         elapsed = time.perf_counter() - tic
-        period = self._guarded(q, qd, u) if advance else 0.0
+        period, u = self._guarded(q, qd, u) if advance else (0.0, u)
         return LoopStep(goal=goal, ee=p, u=u, control_time_s=elapsed, period_s=period)
 
-    def _guarded(self, q: np.ndarray, qd: np.ndarray, u: np.ndarray) -> float:
-        """Send ``u`` through the guard and advance the plant; the period used [s]."""
+    def _guarded(self, q: np.ndarray, qd: np.ndarray, u: np.ndarray) -> tuple[float, np.ndarray]:
+        """Send ``u`` through the guard and advance the plant: the period used [s] and the command sent."""
         G = self.cons.G
         lo, hi = self._safe_bounds(q, qd)
         g, speed = G @ u, self.cfg.plant.joint_speed_max
         if np.any(g < lo - 1e-12) or np.any(g > hi + 1e-12) or np.max(np.abs(u)) > speed:
             self.guard_activations += 1
             u = resolved_rate(self._eye, u, lo, hi, G=G, damping=self.cfg.plant.damping, speed_max=speed)
-        return self._advance(u)
+        return self._advance(u), u
 
 
 def make_loop(controller, arm, cfg: TaskConfig, **kwargs) -> Loop:
