@@ -19,7 +19,7 @@ demo: $(STAMP)
 
 # Lint, format check and type check, then the tests.
 lint: $(STAMP)
-	$(BIN)/ruff check src
+	$(BIN)/ruff check src tests benchmarks examples
 	$(BIN)/ruff format --check src tests benchmarks examples
 	$(BIN)/mypy
 

@@ -99,7 +99,7 @@ def soak(ctrl, cfg, arm, steps: int, window: int) -> dict:
     """A long run on a moving target: memory, estimator and integrator drift, time per step, per window."""
     loop = Loop(ctrl, arm, with_overrides(cfg, {"faults.dropout": 0.1}), seed=5)
     rng = np.random.default_rng(6)
-    c, r, dt = arm.workspace_center, arm.workspace_radius, cfg.dynamics.dt
+    c, r = arm.workspace_center, arm.workspace_radius
     w = 2 * np.pi * np.array([0.11, 0.17])
 
     def rss_mb() -> float:

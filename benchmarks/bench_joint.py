@@ -29,7 +29,6 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import RESULTS, write_result  # noqa: E402
-
 from rhnc.bench_joint import JOINT_FULL, JOINT_QUICK, bench_joint_task, plot_joint_bench  # noqa: E402
 from rhnc.config import load_config  # noqa: E402
 from rhnc.runtime import Controller  # noqa: E402
@@ -168,7 +167,7 @@ def task_section(name: str, r: dict) -> list[str]:
         "by plant: " + "; ".join(f"{p} {v['neural']:.3f}" for p, v in r["closed_loop_cost_ratio_by_plant"].items()),
         f"- per-step time >= 1000x shorter with the NumPy runtime: NMPC ({r['nmpc_solver']})/neural = "
         f"{r['step_time_ratio']:.0f}x ({_met(r['step_time_ratio'] >= GOALS['step_time_ratio'])})",
-        f"- >= 10000x with the generated C: NMPC/C = "
+        "- >= 10000x with the generated C: NMPC/C = "
         + (f"{ratio_c:.0f}x ({_met(ratio_c >= GOALS['step_time_ratio_c'])})" if ratio_c else "not measured (no gcc)"),
         f"- 3 cm, 0.25 Hz circle within 5 mm RMS after the first second: {1e3 * circle:.2f} mm "
         f"({_met(circle <= GOALS['circle_rms_after_1s_m'])})",

@@ -53,7 +53,7 @@ def section(results: dict) -> str:
             "| solver | tol | median [us] | p99 [us] | max [us] | max cost excess | failures | correct |",
             "|---|---|---|---|---|---|---|---|",
         ]
-        for s, v in sorted(sv["configs"].items(), key=lambda kv: kv[1]["step_time_us_median"]):
+        for _, v in sorted(sv["configs"].items(), key=lambda kv: kv[1]["step_time_us_median"]):
             chosen = v["solver"] == r["nmpc_solver"] and v["tol"] == r["nmpc_tol"]
             md.append(
                 f"| {v['solver']}{' (chosen)' if chosen else ''} | {v['tol']:g} | {v['step_time_us_median']:.0f} | "

@@ -80,3 +80,45 @@ def test_pinv_law_is_the_problem_reference_law(planar, rng):
     law = PinvLaw(planar)
     x = planar.state(np.array(planar.arm.q_home), np.zeros(2), np.array([0.01, 0.02]), np.zeros(2))
     np.testing.assert_allclose(law.control(x), planar.reference_rollout(x[None])[1][0, 0])
+
+
+@pytest.mark.slow
+def test_bench_cli_on_a_joint_task(tmp_path):
+    """``rhnc bench`` on a joint-space controller: the Cartesian task's keys plus ``step_time_ratio_c``, finite,
+    the per-sample optimum never worse than the networks, one step time per closed-loop step, the figures."""
+    import dataclasses
+    import json
+
+    from rhnc.bench import BenchResult
+    from rhnc.cli import main
+    from rhnc.io import save_controller
+    from rhnc.train import train
+
+    cfg = with_overrides(
+        load_config(CONFIGS / "planar_joint.toml"),
+        {
+            "dynamics.horizon": 8,
+            "policy.hidden": 8,
+            "train.steps": 30,
+            "train.batch": 32,
+            "train.eval_every": 30,
+            "train.validation": 64,
+        },
+    )
+    path = save_controller(tmp_path / "small.npz", train(cfg))
+    out = tmp_path / "bench"
+    argv = ["bench", "--quick", "--controller", str(path), "-o", str(out), "--samples", "6", "--duration", "0.4"]
+    argv += ["--seeds", "1", "--motions", "lissajous", "--solvers", "ipopt-ms", "--survey-duration", "0.2"]
+    assert main(argv) == 0
+    r = json.loads((out / "bench.json").read_text())["tasks"]["planar_joint"]
+    assert {f.name for f in dataclasses.fields(BenchResult)} - {"step_time_ratio_ipopt"} <= set(r)
+    for key in ("closed_loop_cost_ratio", "step_time_ratio", "step_time_ratio_c"):
+        assert np.isfinite(r[key]) and r[key] > 0
+    assert (
+        np.isfinite(r["suboptimality_median"]) and r["suboptimality"]["min"] >= -1e-9
+    )  # J_opt is started from the networks' own rollout too
+    assert r["nmpc_solver"] == "ipopt-ms"
+    steps = round(0.4 / cfg.dynamics.dt) + 1
+    assert len(r["step_times_us"]["neural"]) == len(r["step_times_us"]["nmpc"]) == steps
+    for suffix in ("suboptimality", "step_time", "closed_loop_cost"):
+        assert (out / f"planar_joint_{suffix}.png").stat().st_size > 0

@@ -103,7 +103,7 @@ def test_bounded_optimum_meets_kkt_conditions(planar_cfg, energy, solver):
     for x in x0:
         sol = NMPC(problem, solver, tol=1e-10, warm_start=False).solve(x)
 
-        def cost(us):
+        def cost(us, x=x):
             return float(finite_horizon_cost(problem, lambda t, _: us[t], x))
 
         g = _numerical_grad(cost, sol.us)

@@ -81,7 +81,7 @@ def test_against_jax(ctrl, small_trained, rng):
     p = {k: jnp.asarray(np.asarray(small_trained.params[k], np.float64)) for k in ("W1", "b1", "W2", "b2")}
     s = jnp.asarray(np.asarray(small_trained.scale, np.float64))
     for t in (0, ctrl.stages - 1):
-        one = jax.jit(jax.vmap(lambda x: mlp(p["W1"][t], p["b1"][t], p["W2"][t], p["b2"][t], s[t], x, ctrl.u_max)))
+        one = jax.jit(jax.vmap(lambda x, t=t: mlp(p["W1"][t], p["b1"][t], p["W2"][t], p["b2"][t], s[t], x, ctrl.u_max)))
         u_jax = np.asarray(one(jnp.asarray(X)))
         np.testing.assert_allclose(ctrl.control(X, stage=t), u_jax, rtol=1e-12, atol=1e-13)
 

@@ -234,3 +234,33 @@ def test_joint_loop_guard_keeps_the_limits_against_runaway_commands(name, plant_
     assert np.all(cons.violation(run.q) <= 1e-9)
     assert run.guard_activations > 20
     assert run.metrics["guard_activations"] == run.guard_activations
+
+
+@pytest.mark.parametrize("name", ["planar_joint.toml", "icub_joint.toml"])
+def test_start_configuration_is_checked_by_the_loop(name):
+    """A start outside the joint limits, against iCub's cable constraints, of the wrong length or not finite is
+    refused with its reason; a feasible one is where the run starts."""
+    from rhnc.arms import arm_for
+    from rhnc.config import load_config
+    from rhnc.errors import InputError
+    from rhnc.resolved_rate import JointConstraints
+
+    cfg = load_config(JOINT_CONFIGS / name)
+    arm, problem = arm_for(cfg), problem_for(cfg)
+    ctrl = _Recorder(lambda x: np.zeros(problem.m), problem.m)
+    target = np.tile(arm.position(arm.q_home), (3, 1))
+    beyond = arm.q_home.copy()
+    beyond[0] = arm.q_max[0] + 0.1
+    with pytest.raises(InputError, match="outside the joint limits"):
+        simulate(ctrl, arm, cfg, target, q0=beyond)
+    for bad in (arm.q_home[:-1], np.full(arm.n_joints, np.nan)):
+        with pytest.raises(InputError, match="finite joint angles"):
+            simulate(ctrl, arm, cfg, target, q0=bad)
+    if arm.coupled_constraints is not None:  # inside every joint's range, outside a cable constraint
+        rng, cons = np.random.default_rng(0), JointConstraints.of_arm(arm)
+        box = rng.uniform(arm.q_min, arm.q_max, (2000, arm.n_joints))
+        cable = box[cons.violation(box).max(axis=1) > 1e-3][0]
+        with pytest.raises(InputError, match="cable"):
+            simulate(ctrl, arm, cfg, target, q0=cable)
+    start = arm.q_home + 0.1
+    np.testing.assert_allclose(simulate(ctrl, arm, cfg, target, q0=start).q[0], start)

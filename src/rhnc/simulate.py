@@ -221,9 +221,9 @@ class Loop:
         self.controller, self.arm, self.cfg = controller, arm, cfg
         self.dt, pc = cfg.dynamics.dt, cfg.plant
         self.plant = make_plant(arm, cfg) if plant is None else plant
-        self.plant.reset(arm.q_home if q0 is None else np.asarray(q0, float))
-        self.estimator = make_estimator(cfg.estimator, self.dt)
         self.cons = JointConstraints.of_arm(arm)  # joint limits and coupled (cable) constraints
+        self.plant.reset(arm.q_home if q0 is None else _start(arm, self.cons, q0))
+        self.estimator = make_estimator(cfg.estimator, self.dt)
         self.gamma = 0.5 if cfg.dynamics.discretisation == "exact" else 0.0  # share of u dt sent within the step
         self.use_velocity = cfg.dynamics.predictor != "hold"
         self.accel_max = cfg.sampling.target_accel_max if cfg.dynamics.predictor == "constant_acceleration" else None
@@ -379,6 +379,18 @@ class JointLoop(Loop):
             self.guard_activations += 1
             u = resolved_rate(self._eye, u, lo, hi, G=G, damping=self.cfg.plant.damping, speed_max=speed)
         return self._advance(u), u
+
+
+def _start(arm, cons: JointConstraints, q0) -> np.ndarray:
+    """``q0`` as a start configuration: ``n_joints`` finite angles inside the limits and coupled constraints."""
+    q = np.asarray(q0, dtype=float)
+    if q.shape != (arm.n_joints,) or not np.all(np.isfinite(q)):
+        raise InputError(f"q0: expected {arm.n_joints} finite joint angles [rad], got {np.array2string(q)}")
+    if np.any(cons.violation(q) > 1e-9):
+        lims = ", ".join(f"[{a:.1f}, {b:.1f}]" for a, b in zip(np.degrees(arm.q_min), np.degrees(arm.q_max)))
+        extra = " and the coupled (cable) constraints" if arm.coupled_constraints is not None else ""
+        raise InputError(f"q0: outside the joint limits {lims} deg{extra}")
+    return q
 
 
 def make_loop(controller, arm, cfg: TaskConfig, **kwargs) -> Loop:

@@ -76,7 +76,7 @@ def register(sub) -> None:
 
 
 def _q0(text: str | None, arm):
-    """Start configuration from comma-separated degrees, checked against the arm's limits."""
+    """Start configuration from comma-separated degrees."""
     import numpy as np
 
     from ..errors import InputError
@@ -89,10 +89,7 @@ def _q0(text: str | None, arm):
         raise InputError(f"--q0: expected {arm.n_joints} comma-separated angles in degrees, got {text!r}") from None
     if q.shape != (arm.n_joints,) or not np.all(np.isfinite(q)):
         raise InputError(f"--q0: expected {arm.n_joints} finite angles in degrees, got {text!r}")
-    if np.any(q < arm.q_min) or np.any(q > arm.q_max):
-        lims = ", ".join(f"[{a:.1f}, {b:.1f}]" for a, b in zip(np.degrees(arm.q_min), np.degrees(arm.q_max)))
-        raise InputError(f"--q0: outside the joint limits {lims} deg")
-    return q
+    return q  # the loop checks it against the limits and coupled constraints (rhnc.simulate.Loop)
 
 
 def run(args) -> int:
