@@ -62,3 +62,20 @@ def test_sample_joints_is_feasible_and_fills_the_joint_range(arm):
     assert JointConstraints.of_arm(arm).violation(q).max() < 1e-9
     span = (q.max(0) - q.min(0)) / (arm.q_max - arm.q_min)
     assert span.min() > 0.55  # spread over each joint's range, not stuck at one corner
+
+
+def test_estimators_meet_their_protocols():
+    """Every estimator kind is an Estimator; the constant-acceleration Kalman filter also an AccelerationEstimator,
+    and its acceleration follows a target that accelerates."""
+    from rhnc.config import EstimatorSection
+    from rhnc.estimate import make_estimator
+    from rhnc.interfaces import AccelerationEstimator, Estimator
+
+    dt = 0.02
+    kinds = {kind: make_estimator(EstimatorSection(kind=kind), dt) for kind in ("kalman", "alpha_beta", "kalman_ca")}
+    assert all(isinstance(e, Estimator) for e in kinds.values())
+    assert [k for k, e in kinds.items() if isinstance(e, AccelerationEstimator)] == ["kalman_ca"]
+    ca = kinds["kalman_ca"]
+    for k in range(200):
+        ca.update(np.array([0.5 * 0.4 * (k * dt) ** 2, 0.0]))
+    np.testing.assert_allclose(ca.acceleration, [0.4, 0.0], atol=0.02)

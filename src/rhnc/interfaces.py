@@ -16,7 +16,7 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
-__all__ = ["IKResult", "Arm", "Problem", "Controller", "Plant", "Estimator"]
+__all__ = ["IKResult", "Arm", "Problem", "Controller", "Plant", "Estimator", "AccelerationEstimator"]
 
 
 @dataclass(frozen=True)
@@ -232,9 +232,21 @@ class Plant(Protocol):
         ...
 
 
+@runtime_checkable
 class Estimator(Protocol):
     """Target position and velocity from measured positions."""
 
     def update(self, z: np.ndarray | None) -> tuple[np.ndarray, np.ndarray] | tuple[None, None]:
         """Fold in one measurement ``(nc,)`` (``None`` or non-finite: lost); the estimate or ``(None, None)``."""
+        ...
+
+
+@runtime_checkable
+class AccelerationEstimator(Estimator, Protocol):
+    """An :class:`Estimator` that also estimates the target's acceleration (the ``constant_acceleration``
+    predictor's tasks need it, :class:`rhnc.estimate.ConstantAccelerationKalman`)."""
+
+    @property
+    def acceleration(self) -> np.ndarray | None:
+        """The estimated acceleration ``(nc,)`` after the last update (``None`` before the first measurement)."""
         ...
