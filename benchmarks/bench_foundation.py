@@ -19,6 +19,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import RESULTS, write_result  # noqa: E402
 from rhnc.arms import planar_arm  # noqa: E402
 from rhnc.config import load_config, with_overrides  # noqa: E402
+from rhnc.plots import save_figure  # noqa: E402
 from rhnc.runtime import Controller  # noqa: E402
 from rhnc.simulate import simulate  # noqa: E402
 from rhnc.targets import MOTIONS, target_trajectory  # noqa: E402
@@ -91,9 +92,8 @@ def main() -> None:
     ax.set_ylabel("validation cost / Riccati optimum - 1")
     ax.legend()
     ax.grid(alpha=0.3, which="both")
-    fig.tight_layout()
     RESULTS.mkdir(parents=True, exist_ok=True)
-    fig.savefig(RESULTS / "foundation_optimizers.png", dpi=110)
+    save_figure(fig, RESULTS / "foundation_optimizers.png", dpi=110)
 
     # Closed-loop tracking with the shipped task at its default budget.
     cfg = base if not args.quick else with_overrides(base, {"train.steps": 1000})

@@ -111,7 +111,7 @@ def training_record(trained, total: tuple[float, float]) -> dict:
 
 
 def figure(runs: dict, rels: dict, path: Path) -> None:
-    from rhnc.plots import _plt
+    from rhnc.plots import _plt, save_figure
 
     plt = _plt()
     fig, axes = plt.subplots(1, 3, figsize=(15, 4.3))
@@ -147,9 +147,7 @@ def figure(runs: dict, rels: dict, path: Path) -> None:
         ax.set_title(f"neural trajectory {title}", fontsize=10)
         ax.grid(alpha=0.3, which="both")
         ax.legend(fontsize=7, markerscale=3)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save_figure(fig, path, dpi=110)
 
 
 def pct(x: float) -> str:
