@@ -87,6 +87,23 @@ def test_same_commands_give_the_kinematic_plants_motion(rng):
     assert mj.violations == 0 and kin.violations == 0
 
 
+def test_jittered_periods_follow_the_kinematic_plant():
+    """A period other than dt (the jitter fault) runs the nearest whole number of physics steps: over periods of
+    1.5 dt the motion stays with the kinematic plant's advanced by the same durations (one dt each would leave
+    it a third behind)."""
+    arm = icub_left_arm()
+    mj, kin = MujocoPlant(arm, DT, TAU, 0, gravity_compensation=True), KinematicPlant(arm, DT, TAU, 0)
+    for p in (mj, kin):
+        p.reset(arm.q_home)
+    cmd = 0.1 * np.where(np.arange(7) % 2, 1.0, -1.0)
+    for _ in range(40):
+        mj.step(cmd, 1.5 * DT)
+        kin.step(cmd, 1.5 * DT)
+    moved = np.abs(kin.q - arm.q_home).max()
+    assert np.abs(mj.q - kin.q).max() < 0.05 * moved
+    assert mj.violations == 0
+
+
 def test_delay_holds_commands_in_flight():
     arm = icub_left_arm()
     plant = MujocoPlant(arm, DT, TAU, 2, gravity_compensation=True)

@@ -223,14 +223,15 @@ class MujocoPlant:
     def qd(self) -> np.ndarray:
         return self.data.qvel.copy()
 
-    def step(self, command: np.ndarray) -> None:
-        """Apply one joint velocity command (after the delay) for one period."""
+    def step(self, command: np.ndarray, duration: float | None = None) -> None:
+        """Apply one joint velocity command (after the delay) for one period, or for ``duration`` [s] (a
+        jittered period: the nearest whole number of physics steps, at least one)."""
         self.queue.append(np.asarray(command, float))
         c = self.queue.popleft()
         h = self.dt / self.substeps
         C, lo, hi = self._coupled
         broken = False
-        for _ in range(self.substeps):
+        for _ in range(self.substeps if duration is None else max(1, round(duration / h))):
             self.q_ref = np.clip(self.q_ref + h * c, self._ref_lo, self._ref_hi)
             self.data.ctrl[:] = (self.q_ref - self.data.qpos) / self.tau
             self._mj.mj_step(self.model, self.data)
