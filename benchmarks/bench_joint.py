@@ -27,6 +27,8 @@ import sys
 from dataclasses import replace
 from pathlib import Path
 
+import numpy as np
+
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import RESULTS, write_result  # noqa: E402
 from rhnc.bench_joint import JOINT_FULL, JOINT_QUICK, bench_joint_task, plot_joint_bench  # noqa: E402
@@ -65,8 +67,17 @@ def _mm(v) -> str:
     return "-" if v is None else f"{1e3 * v:.2f}"
 
 
+def loop_excess(sub: dict, survey: dict) -> np.ndarray:
+    """``(J_nn - J_opt) / max(J_opt, 1)`` on the survey's closed-loop states (runs before the floor was stored
+    kept their ratios over ``max(J_opt, 1e-12)``: converted)."""
+    cl, best = sub["closed_loop_states"], np.array(survey["optimum_cost"])
+    floor = cl.get("floor", 1e-12)
+    return np.array(cl["per_sample"]) * np.maximum(best, floor) / np.maximum(best, 1.0)
+
+
 def task_section(name: str, r: dict) -> list[str]:
     sub, sv, st = r["suboptimality"], r["survey"], r["closed_loop"]["step_time_us"]
+    loop = loop_excess(sub, sv)
     md = [
         f"### {name}\n",
         f"Training: {r['training']['steps']} steps in {r['training']['wall_time_s']:.0f} s "
@@ -93,8 +104,9 @@ def task_section(name: str, r: dict) -> list[str]:
         f"uses), `J_opt` the best of IPOPT (tol 1e-10, multiple shooting) from zero commands, the reference "
         f"law's rollout and the networks' rollout: median {100 * sub['median']:.2f}%, p95 "
         f"{100 * sub['p95']:.1f}%, worst {100 * sub['worst']:.0f}%, `E[J_nn]/E[J_opt] - 1` = "
-        f"{100 * sub['mean_ratio']:.2f}% (best start: {sub['best_start']}). On the survey's closed-loop states: "
-        f"median {100 * sub['closed_loop_states']['median']:.2f}%, p95 {100 * sub['closed_loop_states']['p95']:.1f}%. "
+        f"{100 * sub['mean_ratio']:.2f}% (best start: {sub['best_start']}). On the survey's "
+        f"{len(loop)} closed-loop states (near the target, `J_opt` near 0), `(J_nn - J_opt) / max(J_opt, 1)`: "
+        f"median {np.median(loop):.3g}, p95 {np.percentile(loop, 95):.3g}. "
         "Per decile of `J_opt` (the large ratios are states whose optimum is nearly zero):\n",
         "| J_opt range | median | p95 | worst | E-ratio | mean J_nn - J_opt |",
         "|---|---|---|---|---|---|",

@@ -602,11 +602,13 @@ def bench_joint_task(
         f"(tol {ipopt['tol']:g})"
     )
     best = np.array(survey["optimum_cost"])
-    on_loop = (problem.rollout_cost(xs=xs_nn, us=us_nn) - best) / np.maximum(best, _J_FLOOR)
+    # closed-loop states sit on the target, J_opt near 0: relative above a cost of 1, absolute below (as the survey)
+    on_loop = (problem.rollout_cost(xs=xs_nn, us=us_nn) - best) / np.maximum(best, _SURVEY_FLOOR)
     log(f"suboptimality on {options.samples} held-out states")
     sub = joint_suboptimality(controller, problem, held_out_states(problem, options.samples, cfg.train.seed), log=log)
     sub["closed_loop_states"] = {
         "states": int(len(states)),
+        "floor": _SURVEY_FLOOR,
         **_quantiles(on_loop, top="worst"),
         "per_sample": on_loop.tolist(),
     }

@@ -385,9 +385,11 @@ def plot_reach(r: Reach, arm, path, title: str = ""):
 
 def suboptimality_cdf(ax, sub: dict, samples_label: str, goal_pct: float, goal_label: str, xlabel: str) -> None:
     """Cumulative distributions of ``J_nn / J_opt - 1`` [%] on held-out states and on closed-loop states."""
+    loop = sub["closed_loop_states"]
+    floor = f" (over max(J_opt, {loop['floor']:g}))" if loop.get("floor", 0) >= 1e-6 else ""
     for values, label, color in (
         (sub["per_sample"], samples_label, "k"),
-        (sub["closed_loop_states"]["per_sample"], "states of a closed-loop run", "tab:blue"),
+        (loop["per_sample"], "states of a closed-loop run" + floor, "tab:blue"),
     ):
         v = np.sort(np.maximum(100 * np.asarray(values), 1e-4))
         ax.plot(v, np.arange(1, len(v) + 1) / len(v), color=color, label=label)

@@ -131,13 +131,12 @@ function stepOnce() {
   const loop = sim.loop, t = loop.time;
   if (sim.script) sim.target = sim.script(t);
   const meas = sim.target.map((v) => v + sim.faults.noise * gauss(rand));
-  const { goal, ee, u, elapsed_ms: ms } = loop.observe(meas);
+  const { goal, ee, u, elapsed_ms: ms } = loop.step(meas);
   sim.goal = goal; sim.u = u;
   sim.stepMs.push(ms); if (sim.stepMs.length > 100) sim.stepMs.shift();
   const err = Math.hypot(...sim.target.map((v, i) => v - ee[i]));
   sim.history.push({ t, err, u }); while (sim.history.length && sim.history[0].t < t - PLOT_S) sim.history.shift();
   sim.trail.push(ee); if (sim.trail.length > TRAIL_S / loop.dt) sim.trail.shift();
-  loop.act();
 }
 
 async function load(name) {

@@ -587,8 +587,9 @@ export class Loop {
     this.time = 0;
   }
 
-  /** Fold in a target measurement (or null) and compute the command: {goal, ee, u, elapsed_ms}. */
-  observe(measurement) {
+  /** rhnc.simulate.Loop.step: fold in a target measurement (or null), compute the command and, with `advance`,
+   * send it and advance the plant one period: {goal, ee, u, x, elapsed_ms, period}. */
+  step(measurement, { advance = true } = {}) {
     const arm = this.arm, q = this.plant.q, qd = this.plant.qd;
     const J = arm.jacob0(q);
     const p = arm.position(q), v = add(matvec(J, qd), scale(this.uApplied, (1 - this.gamma) * this.dt));
@@ -604,13 +605,13 @@ export class Loop {
     const tic = performance.now();
     const u = this.policy.control(x);
     const elapsed = performance.now() - tic;
-    this._J = J; this._u = u;
-    return { goal, ee: p, u, x, elapsed_ms: elapsed };
+    const period = advance ? this._send(J, u) : 0;
+    return { goal, ee: p, u, x, elapsed_ms: elapsed, period };
   }
 
-  /** Send the last computed command to the joints and advance the plant one period. */
-  act() {
-    const pc = this.cfg.plant, dt = this.dt, J = this._J, u = this._u, arm = this.arm;
+  /** Map the command `u` through the resolved rate at the Jacobian `J`, send it, advance one period [s]. */
+  _send(J, u) {
+    const pc = this.cfg.plant, dt = this.dt, arm = this.arm;
     const q = this.plant.q, qd = this.plant.qd;
     const inFlight = pc.delay_steps ? this.sent.slice(pc.guard_steps).reduce(add, zeros(q.length)) : zeros(q.length);
     const [lo, hi] = constraintVelocityBounds(q, qd, inFlight, this.cons, dt, pc.servo_tau, LIMIT_MARGIN,
@@ -636,9 +637,8 @@ export function simulate(policy, arm, cfg, target) {
   const rows = [];
   target.forEach((pt, k) => {
     const t = loop.time, q = loop.plant.q.slice(), qd = loop.plant.qd.slice();
-    const { goal, ee, u } = loop.observe(pt.slice());
+    const { goal, ee, u } = loop.step(pt.slice(), { advance: k < target.length - 1 });
     rows.push({ t, target: pt, ee, q, qd, u, goal });
-    if (k < target.length - 1) loop.act();
   });
   return rows;
 }
