@@ -159,6 +159,7 @@ def test_small_training_beats_the_pseudo_inverse_law():
             "train.eval_every": 400,
             "train.validation": 256,
             "train.learning_rate": 0.01,
+            "train.loss": "mean",  # the training cost the comparison is on
         },
     )
     problem = build_joint_problem(cfg)

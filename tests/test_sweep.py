@@ -322,7 +322,8 @@ def test_failing_point_and_killed_worker(cluster, tmp_path):
 
 
 def test_resume_after_interruption(cluster, tmp_path):
-    path = write_sweep(tmp_path / "s.toml", {"dynamics.horizon": [5, 6, 7, 8]})
+    # points of a few seconds each, one at a time: the interrupt lands while the sweep is still running
+    path = write_sweep(tmp_path / "s.toml", {"dynamics.horizon": [5, 6, 7, 8]}, set_={"train.steps": 1500})
     out = tmp_path / "out"
     proc = sweep_cli(cluster, path, out, "--max-parallel", "1", "--quiet", popen=True)
     deadline = time.monotonic() + 300
