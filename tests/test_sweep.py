@@ -216,7 +216,16 @@ def cluster():
 def sweep_cli(cluster: Cluster, path: Path, out: Path, *extra: str, popen: bool = False):
     cmd = [sys.executable, "-m", "rhnc.cli", "sweep", str(path), "-o", str(out), "--address", cluster.address, *extra]
     if popen:
-        return subprocess.Popen(cmd, env=cluster.env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        # a suite started in the background by a non-interactive shell inherits SIGINT ignored, and Python then
+        # never raises KeyboardInterrupt: give the sweep the default disposition, as a terminal would
+        return subprocess.Popen(
+            cmd,
+            env=cluster.env,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+        )
     return subprocess.run(cmd, env=cluster.env, capture_output=True, text=True, timeout=900)
 
 
