@@ -213,19 +213,16 @@ def cluster():
         shutil.rmtree(tmp, ignore_errors=True)
 
 
+# The sweep's command line, with Python's own SIGINT handler: a suite started in the background by a
+# non-interactive shell inherits SIGINT ignored, and the sweep would then never see an interrupt.
+_CLI = "import signal, sys; signal.signal(signal.SIGINT, signal.default_int_handler); from rhnc.cli import main; "
+_CLI += "sys.exit(main(sys.argv[1:]))"
+
+
 def sweep_cli(cluster: Cluster, path: Path, out: Path, *extra: str, popen: bool = False):
-    cmd = [sys.executable, "-m", "rhnc.cli", "sweep", str(path), "-o", str(out), "--address", cluster.address, *extra]
+    cmd = [sys.executable, "-c", _CLI, "sweep", str(path), "-o", str(out), "--address", cluster.address, *extra]
     if popen:
-        # a suite started in the background by a non-interactive shell inherits SIGINT ignored, and Python then
-        # never raises KeyboardInterrupt: give the sweep the default disposition, as a terminal would
-        return subprocess.Popen(
-            cmd,
-            env=cluster.env,
-            stdout=subprocess.PIPE,
-            stderr=subprocess.PIPE,
-            text=True,
-            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
-        )
+        return subprocess.Popen(cmd, env=cluster.env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     return subprocess.run(cmd, env=cluster.env, capture_output=True, text=True, timeout=900)
 
 
