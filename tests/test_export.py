@@ -96,28 +96,38 @@ def test_c_matches_numpy(ctrl, states, tmp_path, precision, rtol):
 @needs_gcc
 @pytest.mark.parametrize("precision", ["double", "float"])
 def test_c_code_is_self_contained(ctrl, tmp_path, precision):
-    """Strict warnings clean; only <math.h>; every file-scope object static const; nothing writable in the object."""
+    """Strict warnings clean; only <math.h> and <stdint.h>; every file-scope object static const; nothing writable
+    in the object (vector, and plain -D<NAME>_PORTABLE, variants)."""
     export_c(ctrl, tmp_path, precision=precision)
     c_text = (tmp_path / "rhnc_policy.c").read_text()
     h_text = (tmp_path / "rhnc_policy.h").read_text()
-    assert re.findall(r"#include\s*\S+", c_text) == ["#include <math.h>", '#include "rhnc_policy.h"']
+    assert re.findall(r"#include\s*\S+", c_text) == [
+        "#include <math.h>",
+        "#include <stdint.h>",
+        '#include "rhnc_policy.h"',
+    ]
     assert "#include" not in h_text
     assert not re.search(r"\b(malloc|calloc|realloc|free|alloca)\b", c_text)
     statics = [line for line in c_text.splitlines() if line.startswith("static")]
     assert all(line.startswith("static const ") for line in statics if "(" not in line)
-    assert [line for line in statics if "(" in line] == [f"static {precision} rhnc_policy_tanh({precision} a)"]
+    assert [line for line in statics if "(" in line] == [
+        f"static {precision} rhnc_policy_tanh({precision} a)",
+        f"static void rhnc_policy_tanh_n({precision} *v, int blocks)",
+    ]
     assert f"int rhnc_policy_control(const {precision} x[RHNC_POLICY_N], {precision} u[RHNC_POLICY_M]);" in h_text
     for needle in ("stage 0", "x[0]  e_p_x   [m]", "e_v_y   [m/s]", "[m/s^2]", "RHNC_POLICY_U_MAX", "scale s ="):
         assert needle in h_text, needle
-    obj = tmp_path / "rhnc_policy.o"
-    subprocess.run(
-        [GCC, *STRICT, "-c", "-o", str(obj), str(tmp_path / "rhnc_policy.c")],
-        check=True,
-        capture_output=True,
-        text=True,
-    )
-    nm = shutil.which("nm")
-    if nm:
+    for variant in ([], ["-DRHNC_POLICY_PORTABLE"], ["-march=native"]):
+        obj = tmp_path / "rhnc_policy.o"
+        subprocess.run(
+            [GCC, *STRICT, *variant, "-c", "-o", str(obj), str(tmp_path / "rhnc_policy.c")],
+            check=True,
+            capture_output=True,
+            text=True,
+        )
+        nm = shutil.which("nm")
+        if not nm:
+            continue
         symbols = subprocess.run([nm, "--defined-only", str(obj)], check=True, capture_output=True, text=True).stdout
         kinds = [tuple(line.split()[1:]) for line in symbols.splitlines()]
         assert [name for kind, name in kinds if kind == "T"] == ["rhnc_policy_control"]  # the only global symbol
@@ -357,13 +367,18 @@ def test_joint_runtime_is_the_network_of_the_angle_features(joint_ctrl, rng):
 
 @needs_gcc
 @pytest.mark.parametrize("precision, rtol", [("double", 1e-9), ("float", 1e-4)])
-def test_joint_c_matches_numpy(joint_ctrl, joint_states, tmp_path, precision, rtol):
+@pytest.mark.parametrize(
+    "extra",
+    [(), ("-O3", "-march=native", "-ffp-contract=fast"), ("-DJOINT_CTRL_PORTABLE",)],
+    ids=["O2", "native", "portable"],
+)
+def test_joint_c_matches_numpy(joint_ctrl, joint_states, tmp_path, precision, rtol, extra):
     src = tmp_path / "gen"
     export_c(joint_ctrl, src, name="joint_ctrl", precision=precision)
     header = (src / "joint_ctrl.h").read_text()
     assert "q_" in header and "e_x" in header and "JOINT_CTRL_ANGLES" in header and "pseudo" in header
     X = _to_precision(joint_states, precision)
-    u, codes = evaluate_c(src, "joint_ctrl", precision, X)
+    u, codes = evaluate_c(src, "joint_ctrl", precision, X, flags=CFLAGS + extra)
     _check_against_runtime(joint_ctrl, X, u, codes == 0, rtol)
 
 

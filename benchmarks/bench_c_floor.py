@@ -1,0 +1,336 @@
+"""The generated C network against the floor of its arithmetic on this CPU (issue 20, item 4).
+
+For the network shape of every shipped config (random weights: no branch of the generated code depends on their
+values, so the time does not either) and both precisions, one timing harness per compiler flag set holds
+
+* ``new``: ``<name>_control`` as :mod:`rhnc.export.c` generates it now (transposed, padded, register-blocked
+  vector layers, branch-free vectorised tanh);
+* ``old``: the generator before issue 20 (row dot products, Cephes tanh with branches), taken from git, when
+  the checkout has that commit;
+* ``floor``: a hand-written kernel doing the same arithmetic with nothing else: the network's multiply-adds as
+  one contiguous stream of vectors (the same number of weight bytes, read once, 8 accumulators, one broadcast
+  per 8 vector multiply-adds), then the network's tanh count through the generated tanh over a vector-aligned
+  array. It has no layers, no padding, no input features, no clipping, no checks;
+* ``peak``: the multiply-add throughput of the vector units with every operand in registers (10 independent
+  chains of the widest vectors the flags allow), which times the multiply-add count gives the arithmetic-only
+  bound (no weight traffic, no tanh).
+
+Each is timed as a median (and best) of ``R`` passes of ``K`` calls over a pool of states, per call; the ratios are
+of medians. The flag sets: ``O2`` (``-std=c99 -O2``, what the tests compile with: SSE2 only on x86-64),
+``v3`` (``-O3 -march=x86-64-v3 -ffp-contract=fast``: AVX2 and FMA, any x86 since 2013) and ``native``
+(``-O3 -march=native -ffp-contract=fast``: here AVX-512).
+
+    python benchmarks/bench_c_floor.py            # every shipped config (about two minutes)
+    python benchmarks/bench_c_floor.py --quick    # iCub and planar joint only, fewer passes
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib.util
+import json
+import shutil
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _common import write_result  # noqa: E402
+from rhnc import runtime  # noqa: E402
+from rhnc.export.c import TANH_MAX_ERROR, export_c, tanh_source  # noqa: E402
+
+ROOT = Path(__file__).resolve().parent.parent
+BEFORE = "fe26757"  # the last commit before issue 20's generator
+FLAGS = {
+    "O2": ["-std=c99", "-O2"],
+    "v3": ["-std=c99", "-O3", "-march=x86-64-v3", "-ffp-contract=fast"],
+    "native": ["-std=c99", "-O3", "-march=native", "-ffp-contract=fast"],
+}
+CONFIGS = ["icub_joint", "planar_joint", "planar_track", "icub_track", "panda_track", "ur5_track", "so101_track"]
+
+HARNESS = r"""
+#define _POSIX_C_SOURCE 199309L
+#include <math.h>
+#include <stdint.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <time.h>
+#include "net.h"
+#ifdef WITH_OLD
+#include "old.h"
+#endif
+
+#if defined(__AVX512F__)
+#define VB 64
+#elif defined(__AVX__)
+#define VB 32
+#else
+#define VB 16
+#endif
+typedef TYPE fv __attribute__((vector_size(VB)));
+#define LN (VB / (int)sizeof(TYPE))
+#define NVEC ((((MACS) + LN - 1) / LN + 7) / 8 * 8)
+#define NT (((NTANH) + 15) / 16 * 16)
+
+TANH_SOURCE
+
+static fv FW[NVEC];
+static TYPE FT[NT] __attribute__((aligned(64)));
+static void floor_call(const TYPE *x, TYPE *u)
+{
+    fv a0 = {0}, a1 = {0}, a2 = {0}, a3 = {0}, a4 = {0}, a5 = {0}, a6 = {0}, a7 = {0};
+    int t, i;
+    for (t = 0; t < NVEC; t += 8) {
+        const TYPE s = x[(t >> 3) % NET_N];
+        a0 += FW[t] * s; a1 += FW[t + 1] * s; a2 += FW[t + 2] * s; a3 += FW[t + 3] * s;
+        a4 += FW[t + 4] * s; a5 += FW[t + 5] * s; a6 += FW[t + 6] * s; a7 += FW[t + 7] * s;
+    }
+    a0 = ((a0 + a1) + (a2 + a3)) + ((a4 + a5) + (a6 + a7));
+    for (i = 0; i < NT; i += 16) {
+        int k;
+        for (k = 0; k < 16; ++k) FT[i + k] = fl_tanh(FT[i + k] + a0[k % LN]);
+    }
+    u[0] = FT[0];
+    u[1 % NET_M] = FT[NT - 1];
+}
+
+#define NS 1024
+#define K 32
+#define RMAX 20000
+static TYPE xs[NS][NET_N];
+static double times[RMAX];
+static volatile double sink;
+static double now(void) { struct timespec t; clock_gettime(CLOCK_MONOTONIC, &t); return t.tv_sec * 1e9 + t.tv_nsec; }
+static int cmp(const void *a, const void *b) { double d = *(const double *)a - *(const double *)b; return (d > 0) - (d < 0); }
+static void report(const char *name, int R, int last)
+{
+    qsort(times, (size_t)R, sizeof *times, cmp);
+    printf("\"%s\": [%.3f, %.3f]%s", name, times[R / 2] / K, times[0] / K, last ? "}\n" : ", ");
+}
+#define TIME(call) for (r = 0; r < R; ++r) { int o = (r % (NS / K)) * K; double t0 = now(); \
+    for (k = o; k < o + K; ++k) { call(xs[k], u); acc += (double)u[0]; } times[r] = now() - t0; }
+
+int main(int argc, char **argv)
+{
+    int r, k, j, R = argc > 1 ? atoi(argv[1]) : 2000;
+    TYPE u[NET_M + 1];
+    double acc = 0.0;
+    FILE *in = fopen(argv[2], "rb");
+    if (R > RMAX || !in || fread(xs, sizeof xs, 1, in) != 1) return 2;
+    fclose(in);
+    for (k = 0; k < NVEC; ++k) for (j = 0; j < LN; ++j) FW[k][j] = (TYPE)(((k * 7 + j * 3) % 17) - 8) * (TYPE)0.01;
+    for (k = 0; k < NT; ++k) FT[k] = (TYPE)((k % 13) - 6) * (TYPE)0.2;
+    printf("{");
+    TIME(net_control) report("new", R, 0);
+#ifdef WITH_OLD
+    TIME(old_control) report("old", R, 0);
+#endif
+    TIME(floor_call) report("floor", R, 0);
+    {   /* peak: 10 chains of vector multiply-adds in registers, K * 100 per pass */
+        fv p[10], m, c;
+        for (j = 0; j < LN; ++j) { m[j] = (TYPE)0.999; c[j] = (TYPE)1e-6; }
+        for (k = 0; k < 10; ++k) p[k] = c * (TYPE)k;
+        for (r = 0; r < R; ++r) {
+            double t0 = now();
+            for (k = 0; k < K * 10; ++k) {
+                p[0] = p[0] * m + c; p[1] = p[1] * m + c; p[2] = p[2] * m + c; p[3] = p[3] * m + c;
+                p[4] = p[4] * m + c; p[5] = p[5] * m + c; p[6] = p[6] * m + c; p[7] = p[7] * m + c;
+                p[8] = p[8] * m + c; p[9] = p[9] * m + c;
+            }
+            times[r] = (now() - t0) / (100.0 * LN); /* per scalar multiply-add, times K (undone by report) */
+        }
+        for (k = 0; k < 10; ++k) acc += (double)p[k][0];
+    }
+    report("peak_ns_per_madd", R, 1);
+    sink = acc;
+    return 0;
+}
+"""
+
+
+def random_controller(config: str) -> runtime.Controller:
+    """The network shape of a shipped config with random weights (the C time does not depend on their values)."""
+    import jax
+
+    from rhnc.config import load_config
+    from rhnc.io import expected_shapes
+    from rhnc.policy import init_params
+    from rhnc.trained import Trained
+
+    jax.config.update("jax_enable_x64", True)
+    cfg = load_config(ROOT / "configs" / f"{config}.toml")
+    shapes = expected_shapes(cfg)
+    T, n_in = shapes["scale"]
+    m = shapes["u_max"][0]
+    params = {
+        k: np.asarray(v)
+        for k, v in init_params(jax.random.PRNGKey(0), T, n_in, m, cfg.policy.hidden, "float64").items()
+    }
+    scale = np.random.default_rng(0).uniform(0.5, 4.0, (T, n_in))
+    return runtime.Controller.from_trained(
+        Trained(config=cfg, params=params, scale=scale, u_max=np.linspace(1.0, 2.0, m))
+    )
+
+
+def old_generator():
+    """:func:`c_sources` of the generator before issue 20, from git (``None`` if this checkout lacks it)."""
+    try:
+        text = subprocess.run(
+            ["git", "-C", str(ROOT), "show", f"{BEFORE}:src/rhnc/export/c.py"],
+            capture_output=True,
+            text=True,
+            check=True,
+        ).stdout
+    except (OSError, subprocess.CalledProcessError):
+        return None
+    path = Path(tempfile.mkdtemp()) / "_c_before.py"
+    path.write_text(text)
+    spec = importlib.util.spec_from_file_location("rhnc.export._c_before", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod.c_sources
+
+
+def counts(ctrl) -> dict:
+    sizes = [ctrl.n + 2 * ctrl.angles] + [ctrl.params[f"W{i}"].shape[1] for i in range(1, ctrl.depth + 2)]
+    return {
+        "layers": sizes,
+        "multiply_adds": int(sum(a * b for a, b in zip(sizes[:-1], sizes[1:]))),
+        "tanh": int(sum(sizes[1:])),
+        "weight_bytes_double": int(8 * sum(a * b + b for a, b in zip(sizes[:-1], sizes[1:]))),
+    }
+
+
+def time_one(ctrl, precision: str, flags: list[str], old, out: Path, repeat: int) -> dict:
+    gcc = shutil.which("gcc")
+    out.mkdir(parents=True, exist_ok=True)
+    export_c(ctrl, out, name="net", precision=precision)
+    objs = [out / "net.c"]
+    extra = []
+    if old is not None:
+        for fname, text in old(ctrl, "old", precision).items():
+            if fname.startswith("old."):
+                (out / fname).write_text(text)
+        objs.append(out / "old.c")
+        extra.append("-DWITH_OLD")
+    c = counts(ctrl)
+    (out / "harness.c").write_text(
+        HARNESS.replace("TANH_SOURCE", tanh_source("fl", precision).replace("#include <stdint.h>", ""))
+        .replace("TYPE", precision)
+        .replace("MACS", str(c["multiply_adds"]))
+        .replace("NTANH", str(c["tanh"]))
+    )
+    exe = out / "harness"
+    subprocess.run(
+        [gcc, *flags, *extra, f"-I{out}", "-o", str(exe), str(out / "harness.c"), *map(str, objs), "-lm"], check=True
+    )
+    rng = np.random.default_rng(1)
+    X = (rng.normal(size=(1024, ctrl.n)) * 0.3).astype(np.float64 if precision == "double" else np.float32)
+    (out / "states.bin").write_bytes(X.tobytes())
+    res = json.loads(
+        subprocess.run(
+            [str(exe), str(repeat), str(out / "states.bin")], capture_output=True, text=True, check=True
+        ).stdout
+    )
+    peak = res.pop("peak_ns_per_madd")
+    row = {k: {"median_ns": v[0], "best_ns": v[1]} for k, v in res.items()}
+    row["peak_bound_ns"] = {"median_ns": peak[0] * c["multiply_adds"], "best_ns": peak[1] * c["multiply_adds"]}
+    row["new_over_floor"] = row["new"]["median_ns"] / row["floor"]["median_ns"]
+    row["new_over_peak_bound"] = row["new"]["median_ns"] / row["peak_bound_ns"]["median_ns"]
+    if "old" in row:
+        row["old_over_new"] = row["old"]["median_ns"] / row["new"]["median_ns"]
+    if shutil.which("size"):
+        obj = out / "net.o"
+        subprocess.run([gcc, *flags, "-c", "-o", str(obj), str(out / "net.c")], check=True)
+        text, data, bss = (
+            subprocess.run(["size", str(obj)], capture_output=True, text=True, check=True)
+            .stdout.splitlines()[1]
+            .split()[:3]
+        )
+        row["object_bytes"] = {"text": int(text), "data": int(data), "bss": int(bss)}
+    return row
+
+
+def section(d: dict) -> str:
+    lines = [
+        "## The generated C network at the floor",
+        "",
+        "Time per call of `mu_0` as `rhnc export --format c` generates it (`new`), as it was generated before issue 20 "
+        "(`old`), a hand-written kernel of the same multiply-adds and tanh count with nothing else (`floor`: the "
+        "weights as one contiguous stream, 8 vector accumulators, the same tanh), and the multiply-adds alone at the "
+        "vector units' register-to-register peak (`peak`: no weight traffic, no tanh). Medians of passes of "
+        f"{d['calls_per_pass']} calls, ns; ratios of medians. Network shapes of the shipped configs, random weights. "
+        "Flags: " + "; ".join(f"`{k}` = `{' '.join(v)}`" for k, v in FLAGS.items()) + ".",
+        "",
+        "| config | layers | madds | tanh | prec | flags | new [ns] | old [ns] | floor [ns] | peak [ns] | new/floor | old/new |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for name, r in d["controllers"].items():
+        c = r["counts"]
+        for prec in ("float", "double"):
+            for fl in FLAGS:
+                t = r[prec][fl]
+                old = t.get("old", {}).get("median_ns")
+                speedup = "" if old is None else f"{t['old_over_new']:.1f}"
+                lines.append(
+                    f"| {name} | {'-'.join(map(str, c['layers']))} | {c['multiply_adds']} | {c['tanh']} | {prec} | {fl} | "
+                    f"{t['new']['median_ns']:.0f} | {'' if old is None else f'{old:.0f}'} | {t['floor']['median_ns']:.0f} | "
+                    f"{t['peak_bound_ns']['median_ns']:.0f} | {t['new_over_floor']:.2f} | "
+                    f"{speedup} |"
+                )
+    lines += [
+        "",
+        f"tanh: largest error of the generated tanh against long-double tanhl: float {TANH_MAX_ERROR['float']['ulp']} ulp "
+        f"(exhaustive over [0, 10]), double {TANH_MAX_ERROR['double']['ulp']} ulp (2e7 samples); `<math.h>`'s tanhf/tanh "
+        "2.19/2.17 ulp measured the same way. `-D<NAME>_EXACT_TANH` uses `<math.h>`.",
+        "",
+        f"CPU: {d['cpu_flags']}.",
+    ]
+    return "\n".join(lines) + "\n"
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--repeat", type=int, default=None, help="passes per measurement")
+    args = ap.parse_args()
+    if shutil.which("gcc") is None:
+        raise SystemExit("bench_c_floor needs gcc")
+    repeat = args.repeat or (300 if args.quick else 2000)
+    configs = CONFIGS[:2] if args.quick else CONFIGS
+    old = old_generator()
+    flags_line = next((ln for ln in Path("/proc/cpuinfo").read_text().splitlines() if ln.startswith("flags")), "")
+    vec = [f for f in ("sse2", "avx", "avx2", "fma", "avx512f") if f in flags_line.split()]
+    mhz = next((ln.split(":")[1].strip() for ln in Path("/proc/cpuinfo").read_text().splitlines() if "MHz" in ln), "?")
+    data = {
+        "calls_per_pass": 32,
+        "passes": repeat,
+        "cpu_flags": f"vector extensions {', '.join(vec)}; nominal {mhz} MHz",
+        "tanh_max_error": TANH_MAX_ERROR,
+        "old_generator_commit": BEFORE if old else None,
+        "controllers": {},
+    }
+    with tempfile.TemporaryDirectory() as tmp:
+        for config in configs:
+            ctrl = random_controller(config)
+            entry = {"counts": counts(ctrl)}
+            for prec in ("float", "double"):
+                entry[prec] = {}
+                for fl, flags in FLAGS.items():
+                    entry[prec][fl] = time_one(ctrl, prec, flags, old, Path(tmp) / f"{config}_{prec}_{fl}", repeat)
+                    t = entry[prec][fl]
+                    print(
+                        f"{config:13s} {prec:6s} {fl:6s} new {t['new']['median_ns']:8.1f} ns  floor {t['floor']['median_ns']:7.1f}"
+                        f"  peak {t['peak_bound_ns']['median_ns']:6.1f}  new/floor {t['new_over_floor']:.2f}"
+                        + (f"  old {t['old']['median_ns']:8.1f}" if "old" in t else ""),
+                        flush=True,
+                    )
+            data["controllers"][config] = entry
+    write_result("c_floor", data, section(data))
+
+
+if __name__ == "__main__":
+    main()
