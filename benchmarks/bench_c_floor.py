@@ -78,6 +78,14 @@ typedef TYPE fv __attribute__((vector_size(VB)));
 TANH_SOURCE
 
 static fv FW[NVEC];
+static void fl_tanh_n(TYPE *v)
+{
+    int b, k;
+    for (b = 0; b < NT; b += 16) {
+        TYPE *w = v + b;
+        for (k = 0; k < 16; ++k) w[k] = fl_tanh(w[k]);
+    }
+}
 static TYPE FT[NT] __attribute__((aligned(64)));
 static void floor_call(const TYPE *x, TYPE *u)
 {
@@ -89,10 +97,8 @@ static void floor_call(const TYPE *x, TYPE *u)
         a4 += FW[t + 4] * s; a5 += FW[t + 5] * s; a6 += FW[t + 6] * s; a7 += FW[t + 7] * s;
     }
     a0 = ((a0 + a1) + (a2 + a3)) + ((a4 + a5) + (a6 + a7));
-    for (i = 0; i < NT; i += 16) {
-        int k;
-        for (k = 0; k < 16; ++k) FT[i + k] = fl_tanh(FT[i + k] + a0[k % LN]);
-    }
+    for (i = 0; i < LN; ++i) FT[i] = a0[i];
+    fl_tanh_n(FT);
     u[0] = FT[0];
     u[1 % NET_M] = FT[NT - 1];
 }
@@ -110,8 +116,15 @@ static void report(const char *name, int R, int last)
     qsort(times, (size_t)R, sizeof *times, cmp);
     printf("\"%s\": [%.3f, %.3f]%s", name, times[R / 2] / K, times[0] / K, last ? "}\n" : ", ");
 }
-#define TIME(call) for (r = 0; r < R; ++r) { int o = (r % (NS / K)) * K; double t0 = now(); \
-    for (k = o; k < o + K; ++k) { call(xs[k], u); acc += (double)u[0]; } times[r] = now() - t0; }
+#define PASS(call, t) { int o = (r % (NS / K)) * K; double t0 = now(); \
+    for (k = o; k < o + K; ++k) { call(xs[k], u); acc += (double)u[0]; } t[r] = now() - t0; }
+static double t_new[RMAX], t_old[RMAX], t_floor[RMAX], t_peak[RMAX];
+static void put(const char *name, const double *t, int R, int last)
+{
+    int i;
+    for (i = 0; i < R; ++i) times[i] = t[i];
+    report(name, R, last);
+}
 
 int main(int argc, char **argv)
 {
@@ -124,27 +137,34 @@ int main(int argc, char **argv)
     for (k = 0; k < NVEC; ++k) for (j = 0; j < LN; ++j) FW[k][j] = (TYPE)(((k * 7 + j * 3) % 17) - 8) * (TYPE)0.01;
     for (k = 0; k < NT; ++k) FT[k] = (TYPE)((k % 13) - 6) * (TYPE)0.2;
     printf("{");
-    TIME(net_control) report("new", R, 0);
-#ifdef WITH_OLD
-    TIME(old_control) report("old", R, 0);
-#endif
-    TIME(floor_call) report("floor", R, 0);
-    {   /* peak: 10 chains of vector multiply-adds in registers, K * 100 per pass */
+    {
         fv p[10], m, c;
         for (j = 0; j < LN; ++j) { m[j] = (TYPE)0.999; c[j] = (TYPE)1e-6; }
         for (k = 0; k < 10; ++k) p[k] = c * (TYPE)k;
+        /* the four timed in turn within each pass, so that a change of the machine's load hits them alike */
         for (r = 0; r < R; ++r) {
-            double t0 = now();
+            double t0;
+            PASS(net_control, t_new)
+#ifdef WITH_OLD
+            PASS(old_control, t_old)
+#endif
+            PASS(floor_call, t_floor)
+            t0 = now(); /* peak: 10 chains of vector multiply-adds in registers, K * 100 per pass */
             for (k = 0; k < K * 10; ++k) {
                 p[0] = p[0] * m + c; p[1] = p[1] * m + c; p[2] = p[2] * m + c; p[3] = p[3] * m + c;
                 p[4] = p[4] * m + c; p[5] = p[5] * m + c; p[6] = p[6] * m + c; p[7] = p[7] * m + c;
                 p[8] = p[8] * m + c; p[9] = p[9] * m + c;
             }
-            times[r] = (now() - t0) / (100.0 * LN); /* per scalar multiply-add, times K (undone by report) */
+            t_peak[r] = (now() - t0) / (100.0 * LN); /* per scalar multiply-add, times K (undone by report) */
         }
         for (k = 0; k < 10; ++k) acc += (double)p[k][0];
     }
-    report("peak_ns_per_madd", R, 1);
+    put("new", t_new, R, 0);
+#ifdef WITH_OLD
+    put("old", t_old, R, 0);
+#endif
+    put("floor", t_floor, R, 0);
+    put("peak_ns_per_madd", t_peak, R, 1);
     sink = acc;
     return 0;
 }
