@@ -288,7 +288,7 @@ def test_c_step_lost_measurements_and_no_target_yet(tmp_path):
 @pytest.mark.parametrize("config", ["planar_joint.toml", "icub_joint.toml"])
 def test_c_step_object_has_no_writable_globals(tmp_path, precision, config):
     """Strict warnings clean; the objects hold code and read-only data only (no D/B/d/b symbols); the only global
-    symbols are the three entry points. Prints the flash/RAM footprint from `size`."""
+    symbols are the four entry points. Prints the flash/RAM footprint from `size`."""
     require_program("gcc", "gcc")
     nm = require_program("nm", "binutils")
     ctrl = random_joint_controller(config, {}, [64, 64], 1.0)
@@ -312,7 +312,7 @@ def test_c_step_object_has_no_writable_globals(tmp_path, precision, config):
         globals_ += [name for kind, name in kinds if kind == "T"]
         if shutil.which("size"):
             print(fname, subprocess.run(["size", str(obj)], capture_output=True, text=True).stdout.splitlines()[1])
-    assert sorted(globals_) == ["ctl_control", "ctl_step", "ctl_step_init"]
+    assert sorted(globals_) == ["ctl_control", "ctl_step", "ctl_step_init", "ctl_step_position"]
 
 
 def test_c_step_refuses_cartesian_controllers(tmp_path):
@@ -320,3 +320,26 @@ def test_c_step_refuses_cartesian_controllers(tmp_path):
 
     with pytest.raises(InputError, match="joint-space"):
         export_c_step(random_joint_controller("planar_track.toml", {}, 8, 1.0), tmp_path)
+
+
+def test_c_step_example_runs_against_a_csv_target(tmp_path):
+    """The generated Makefile builds step_example, which follows a CSV target in closed loop."""
+    require_program("make", "make")
+    ctrl = random_joint_controller("planar_joint.toml", {}, [16], 1.0)
+    export_c_step(ctrl, tmp_path, name="ctl")
+    arm = arm_for(ctrl.config)
+    t = np.linspace(0.0, 2.0, 41)
+    c, r = arm.workspace_center, 0.5 * arm.workspace_radius
+    rows = np.column_stack([t, c[0] + r * np.cos(t), c[1] + r * np.sin(t)])
+    (tmp_path / "target.csv").write_text(
+        "t,x,y\n" + "\n".join(",".join(f"{v:.6f}" for v in row) for row in rows) + "\n"
+    )
+    subprocess.run(
+        ["make", "-C", str(tmp_path), f"CFLAGS={' '.join(STRICT)}", "step_example"], check=True, capture_output=True
+    )
+    out = subprocess.run(
+        [str(tmp_path / "step_example"), str(tmp_path / "target.csv")], check=True, capture_output=True, text=True
+    ).stdout
+    data = np.array([[float(v) for v in line.split(",")] for line in out.splitlines()])
+    assert data.shape == (101, 1 + 2 + 2 + 2)  # t, q, u, error, rc every 20 ms over 2 s
+    assert np.all(np.isfinite(data)) and np.all(np.abs(data[:, 3:5]) <= 2.0 + 1e-12)

@@ -2,7 +2,9 @@
 
 Each takes a :class:`rhnc.runtime.Controller` and writes into a directory:
 
-``c``     ``<name>.h``, ``<name>.c`` (``mu_0`` in float or double), ``main.c``, ``Makefile`` (:mod:`rhnc.export.c`)
+``c``     ``<name>.h``, ``<name>.c`` (``mu_0`` in float or double), ``main.c``, ``Makefile`` (:mod:`rhnc.export.c`);
+          for a joint-space controller also the whole on-line step ``<name>_step.h``, ``<name>_step.c`` and a
+          closed-loop example ``step_main.c`` (:mod:`rhnc.export.c_step`)
 ``onnx``  ``<name>.onnx`` (``mu_0``; needs ``onnx``) (:mod:`rhnc.export.onnx`)
 ``json``  ``<name>.json`` (every stage, with the config and layout) (:mod:`rhnc.export.json`)
 
@@ -32,6 +34,13 @@ def export(
     ``precision`` (``"double"`` or ``"float"``) applies to C and ONNX; JSON always holds doubles.
     """
     if fmt == "c":
+        if ctrl.config.task.space == "joint":
+            from ..arms import arm_for
+            from .c_step import export_c_step, step_supported
+
+            arm = arm_for(ctrl.config)
+            if step_supported(arm):  # the planar arm and DH arms; otherwise the network alone
+                return export_c_step(ctrl, out_dir, name, precision, source, arm=arm)
         return export_c(ctrl, out_dir, name, precision, source)
     if fmt == "onnx":
         return export_onnx(ctrl, out_dir, name, precision, source)
