@@ -214,6 +214,97 @@ def old_generator():
     return mod.c_sources
 
 
+STEP_HARNESS = r"""
+#define _POSIX_C_SOURCE 199309L
+#include <stdio.h>
+#include <stdlib.h>
+#include <time.h>
+#include "net_step.h"
+#define RMAX 20000
+static double times[RMAX], guarded[RMAX];
+static int cmp(const void *a, const void *b) { double d = *(const double *)a - *(const double *)b; return (d > 0) - (d < 0); }
+static double now(void) { struct timespec t; clock_gettime(CLOCK_MONOTONIC, &t); return t.tv_sec * 1e9 + t.tv_nsec; }
+static volatile double sink;
+
+int main(int argc, char **argv)
+{
+    long K = atol(argv[1]), k;
+    int R = atoi(argv[3]), r, j, ng = 0;
+    TYPE *in = malloc((size_t)K * (NET_NC + 2 * NET_NJ) * sizeof *in), u[NET_NJ];
+    double acc = 0.0;
+    net_step_state st;
+    FILE *f = fopen(argv[2], "rb");
+    if (!in || !f || fread(in, sizeof *in, (size_t)K * (NET_NC + 2 * NET_NJ), f) != (size_t)K * (NET_NC + 2 * NET_NJ)) return 2;
+    fclose(f);
+    /* R passes over the recorded run (measurement, q, qd per step), each step timed on its own */
+    for (r = 0; r < R; ++r) {
+        net_step_init(&st);
+        for (k = 0; k < K; ++k) {
+            const TYPE *row = in + k * (NET_NC + 2 * NET_NJ);
+            double t0 = now();
+            int rc = net_step(&st, row, row + NET_NC, row + NET_NC + NET_NJ, u);
+            double t = now() - t0;
+            acc += (double)u[0];
+            if (r == R - 1) {
+                if (rc & 2) guarded[ng++] = t; else times[k - ng] = t;
+            }
+        }
+    }
+    qsort(times, (size_t)(K - ng), sizeof *times, cmp);
+    qsort(guarded, (size_t)ng, sizeof *guarded, cmp);
+    printf("{\"median_ns\": %.1f, \"p99_ns\": %.1f, \"guarded_steps\": %d, \"guarded_median_ns\": %.1f, \"guarded_max_ns\": %.1f, \"state_bytes\": %d}\n",
+           times[(K - ng) / 2], times[(long)(0.99 * (double)(K - ng))], ng, ng ? guarded[ng / 2] : 0.0, ng ? guarded[ng - 1] : 0.0, (int)sizeof st);
+    sink = acc;
+    return 0;
+}
+"""
+
+
+def time_step(config: str, precision: str, flags: list[str], out: Path, passes: int) -> dict:
+    """The whole C step (rhnc.export.c_step) replayed over a 10 s NumPy closed loop of the config's task (random
+    weights): the median and p99 of the steps the guard left alone, the guarded steps apart; the state's size
+    and the objects' sizes and stack use."""
+    from rhnc.arms import arm_for
+    from rhnc.export.c_step import export_c_step
+    from rhnc.simulate import simulate
+    from rhnc.targets import target_trajectory
+
+    gcc = shutil.which("gcc")
+    ctrl = random_controller(config)
+    arm = arm_for(ctrl.config)
+    _, target = target_trajectory(ctrl.config, arm, duration=10.0, seed=5)
+    run = simulate(ctrl, arm, ctrl.config, target, seed=5)
+    out.mkdir(parents=True, exist_ok=True)
+    export_c_step(ctrl, out, name="net", precision=precision, arm=arm)
+    rows = np.hstack([run.target_measured, run.q, run.qd]).astype(np.float64 if precision == "double" else np.float32)
+    (out / "run.bin").write_bytes(rows.tobytes())
+    (out / "harness.c").write_text(STEP_HARNESS.replace("TYPE", precision))
+    exe = out / "harness"
+    cmd = [gcc, *flags, f"-I{out}", "-o", str(exe), str(out / "harness.c"), str(out / "net_step.c"), str(out / "net.c")]
+    subprocess.run([*cmd, "-lm"], check=True)
+    res = json.loads(
+        subprocess.run(
+            [str(exe), str(len(rows)), str(out / "run.bin"), str(passes)], capture_output=True, text=True, check=True
+        ).stdout
+    )
+    res["python_guard_activations"] = run.guard_activations
+    res["numpy_loop_controller_us_median"] = float(np.median(run.step_time_s) * 1e6)
+    sizes = {}
+    for src in ("net_step.c", "net.c"):
+        obj = out / src.replace(".c", ".o")
+        subprocess.run([gcc, *flags, "-fstack-usage", "-c", "-o", str(obj), str(out / src)], check=True, cwd=out)
+        text, data, bss = (
+            subprocess.run(["size", str(obj)], capture_output=True, text=True, check=True)
+            .stdout.splitlines()[1]
+            .split()[:3]
+        )
+        su = (out / src.replace(".c", ".su")).read_text() if (out / src.replace(".c", ".su")).exists() else ""
+        stack = {ln.split("\t")[0].split(":")[-1]: int(ln.split("\t")[1]) for ln in su.splitlines() if ln.strip()}
+        sizes[src] = {"text": int(text), "data": int(data), "bss": int(bss), "stack_bytes": stack}
+    res["objects"] = sizes
+    return res
+
+
 def counts(ctrl) -> dict:
     sizes = [ctrl.n + 2 * ctrl.angles] + [ctrl.params[f"W{i}"].shape[1] for i in range(1, ctrl.depth + 2)]
     return {
@@ -301,6 +392,29 @@ def section(d: dict) -> str:
                     f"{t['peak_bound_ns']['median_ns']:.0f} | {t['new_over_floor']:.2f} | "
                     f"{speedup} |"
                 )
+    if "step" in d:
+        lines += [
+            "",
+            "**The whole C step** (`rhnc.export.c_step`: estimator, projection, features, network, guard), replayed over "
+            "a 10 s NumPy closed loop of the task (random weights), each step timed on its own: the median and p99 of "
+            "the steps the guard left alone, and the guarded steps apart (the guard's Jacobi-SVD solve). Sizes from "
+            "`size` (text includes the read-only weights; data and bss are 0: no writable globals) and `-fstack-usage`.",
+            "",
+            "| config | prec | flags | step median [ns] | p99 [ns] | guarded steps | guarded median [ns] | state [B] | "
+            "step.o text [B] | network.o text [B] | stack: step + network [B] |",
+            "|---|---|---|---|---|---|---|---|---|---|---|",
+        ]
+        for config, per in d["step"].items():
+            for prec, fl_ in per.items():
+                for fl, r in fl_.items():
+                    o = r["objects"]
+                    stack = max(o["net_step.c"]["stack_bytes"].values(), default=0) + max(
+                        o["net.c"]["stack_bytes"].values(), default=0
+                    )
+                    lines.append(
+                        f"| {config} | {prec} | {fl} | {r['median_ns']:.0f} | {r['p99_ns']:.0f} | {r['guarded_steps']} | "
+                        f"{r['guarded_median_ns']:.0f} | {r['state_bytes']} | {o['net_step.c']['text']} | {o['net.c']['text']} | {stack} |"
+                    )
     lines += [
         "",
         f"tanh: largest error of the generated tanh against long-double tanhl: float {TANH_MAX_ERROR['float']['ulp']} ulp "
@@ -349,6 +463,21 @@ def main() -> None:
                         flush=True,
                     )
             data["controllers"][config] = entry
+        data["step"] = {}
+        for config in ("icub_joint", "planar_joint"):
+            data["step"][config] = {}
+            for prec in ("float", "double"):
+                data["step"][config][prec] = {}
+                for fl in ("O2", "native"):
+                    r = time_step(
+                        config, prec, FLAGS[fl], Path(tmp) / f"step_{config}_{prec}_{fl}", 20 if args.quick else 200
+                    )
+                    data["step"][config][prec][fl] = r
+                    print(
+                        f"step {config:13s} {prec:6s} {fl:6s} median {r['median_ns']:7.1f} ns  p99 {r['p99_ns']:7.1f}  "
+                        f"guarded {r['guarded_steps']} steps, median {r['guarded_median_ns']:.0f} ns  state {r['state_bytes']} B",
+                        flush=True,
+                    )
     write_result("c_floor", data, section(data))
 
 
