@@ -125,8 +125,10 @@ _TANH = {
 }
 
 # tanh over a whole (padded) layer: one call site of NAME_tanh, so it is inlined and the loop vectorised; the
-# inner loop's fixed count keeps that true at -O2 too.
-_TANH_N = """static void NAME_tanh_n(T *v, int blocks)
+# inner loop's fixed count keeps that true at -O2 too. Not cloned per call site (GCC's -O3 -fipa-cp-clone would
+# make a copy per block count, which for one or two blocks it compiles five times slower).
+_TANH_N = """UPPER_NOCLONE
+static void NAME_tanh_n(T *v, int blocks)
 {
     int b, i;
     for (b = 0; b < blocks; ++b) {
@@ -320,6 +322,11 @@ int {name}_control(const {T} x[{up}_N], {T} u[{up}_M]);
 #else
 #define {up}_ALIGN
 #endif
+#if defined(__GNUC__) && !defined(__clang__)
+#define {up}_NOCLONE __attribute__((noclone))
+#else
+#define {up}_NOCLONE
+#endif
 
 /* Stage-0 weights of rhnc.policy, transposed: W<i>[j] holds the weights from input j to every unit of layer i
  * (columns padded with zeros to whole vectors of {lanes_}), B<i> the biases (padded likewise); input scaling S
@@ -331,7 +338,7 @@ static const {T} {name}_CLIP = {_literal(INPUT_CLIP, T)};
 
 {_tanh_def(name, T)}
 
-{_TANH_N.replace("NAME", name).replace("LANES", str(lanes_)).replace("T *", T + " *")}
+{_TANH_N.replace("UPPER", up).replace("NAME", name).replace("LANES", str(lanes_)).replace("T *", T + " *")}
 
 int {name}_control(const {T} x[{up}_N], {T} u[{up}_M])
 {{
