@@ -262,8 +262,8 @@ int main(int argc, char **argv)
 
 def time_step(config: str, precision: str, flags: list[str], out: Path, passes: int) -> dict:
     """The whole C step (rhnc.export.c_step) replayed over a 10 s NumPy closed loop of the config's task (random
-    weights): the median and p99 of the steps the guard left alone, the guarded steps apart; the state's size
-    and the objects' sizes and stack use."""
+    weights): the median and p99 of the steps the joint-space guard left alone, the guarded steps apart (a
+    Cartesian step always runs its resolved-rate solve); the state's size and the objects' sizes and stack use."""
     from rhnc.arms import arm_for
     from rhnc.export.c_step import export_c_step
     from rhnc.simulate import simulate
@@ -464,7 +464,7 @@ def main() -> None:
                     )
             data["controllers"][config] = entry
         data["step"] = {}
-        for config in ("icub_joint", "planar_joint"):
+        for config in ("icub_joint", "planar_joint", "icub_track", "planar_track"):
             data["step"][config] = {}
             for prec in ("float", "double"):
                 data["step"][config][prec] = {}

@@ -46,7 +46,7 @@ int main(int argc, char **argv)
     if (argc != 4 && argc != 5) return 2;
     K = atol(argv[1]);
     meas = malloc((size_t)(K * CTL_NC) * sizeof *meas);
-    rec = malloc((size_t)(K * (3 * CTL_NJ + 1)) * sizeof *rec);
+    rec = malloc((size_t)(K * (3 * CTL_NJ + 1 + CTL_NC)) * sizeof *rec);
     in = fopen(argv[2], "rb");
     if (!meas || !rec || !in || fread(meas, sizeof *meas, (size_t)(K * CTL_NC), in) != (size_t)(K * CTL_NC)) return 3;
     fclose(in);
@@ -74,8 +74,8 @@ int main(int argc, char **argv)
         for (j = 0; j < CTL_NJ; ++j) {
             tq[j] = (TYPE)q[j];
             tqd[j] = (TYPE)qd[j];
-            rec[k * (3 * CTL_NJ + 1) + j] = q[j];
-            rec[k * (3 * CTL_NJ + 1) + CTL_NJ + j] = qd[j];
+            rec[k * (3 * CTL_NJ + 1 + CTL_NC) + j] = q[j];
+            rec[k * (3 * CTL_NJ + 1 + CTL_NC) + CTL_NJ + j] = qd[j];
         }
         for (j = 0; j < CTL_NC; ++j) {
             tm[j] = (TYPE)meas[k * CTL_NC + j];
@@ -84,8 +84,9 @@ int main(int argc, char **argv)
         /* a second state stepped in between: the step keeps nothing outside its state */
         ctl_step(&other, tm, tq, tqd, u);
         rc = ctl_step(&st, lost ? NULL : tm, tq, tqd, u);
-        for (j = 0; j < CTL_NJ; ++j) rec[k * (3 * CTL_NJ + 1) + 2 * CTL_NJ + j] = (double)u[j];
-        rec[k * (3 * CTL_NJ + 1) + 3 * CTL_NJ] = rc;
+        for (j = 0; j < CTL_NJ; ++j) rec[k * (3 * CTL_NJ + 1 + CTL_NC) + 2 * CTL_NJ + j] = (double)u[j];
+        rec[k * (3 * CTL_NJ + 1 + CTL_NC) + 3 * CTL_NJ] = rc;
+        for (j = 0; j < CTL_NC; ++j) rec[k * (3 * CTL_NJ + 1 + CTL_NC) + 3 * CTL_NJ + 1 + j] = CARTESIAN_U;
         /* the plant: the command joins the delay queue, the oldest acts for one period */
         for (j = 0; j < CTL_NJ; ++j) queue[DELAY][j] = (double)u[j];
         for (j = 0; j < CTL_NJ; ++j) {
@@ -101,9 +102,9 @@ int main(int argc, char **argv)
         for (d = 0; d < DELAY; ++d) for (j = 0; j < CTL_NJ; ++j) queue[d][j] = queue[d + 1][j];
     }
     out = fopen(argv[3], "wb");
-    if (!out || fwrite(rec, sizeof *rec, (size_t)(K * (3 * CTL_NJ + 1)), out) != (size_t)(K * (3 * CTL_NJ + 1))) return 5;
+    if (!out || fwrite(rec, sizeof *rec, (size_t)(K * (3 * CTL_NJ + 1 + CTL_NC)), out) != (size_t)(K * (3 * CTL_NJ + 1 + CTL_NC))) return 5;
     fclose(out);
-    printf("%ld\n", st.guard_activations);
+    printf("%ld\n", GUARDS);
     free(meas);
     free(rec);
     return 0;
@@ -157,6 +158,8 @@ def run_c_step(ctrl, arm, meas, tmp_path, precision="double", flags=CFLAGS, q0=N
         .replace("TAU", repr(float(cfg.plant.servo_tau)))
         .replace("DT", repr(float(cfg.dynamics.dt)))
         .replace("TYPE", precision)
+        .replace("GUARDS", "st.guard_activations" if cfg.task.space == "joint" else "0L")
+        .replace("CARTESIAN_U", "(double)st.u[j]" if cfg.task.space != "joint" else "0.0")
     )
     (src / "harness.c").write_text(text)
     exe = src / "harness"
@@ -183,8 +186,11 @@ def run_c_step(ctrl, arm, meas, tmp_path, precision="double", flags=CFLAGS, q0=N
         args.append(str(src / "replay.bin"))
     res = subprocess.run(args, check=True, capture_output=True, text=True)
     nj = arm.n_joints
-    rec = np.frombuffer((src / "out.bin").read_bytes(), np.float64).reshape(len(meas), 3 * nj + 1)
-    return rec[:, :nj], rec[:, nj : 2 * nj], rec[:, 2 * nj : 3 * nj], rec[:, -1].astype(int), int(res.stdout)
+    nc = arm.nc
+    rec = np.frombuffer((src / "out.bin").read_bytes(), np.float64).reshape(len(meas), 3 * nj + 1 + nc)
+    if cfg.task.space != "joint":  # the command is the network's Cartesian one; the joint command drives the plant
+        return rec[:, :nj], rec[:, nj : 2 * nj], rec[:, 3 * nj + 1 :], rec[:, 3 * nj].astype(int), int(res.stdout)
+    return rec[:, :nj], rec[:, nj : 2 * nj], rec[:, 2 * nj : 3 * nj], rec[:, 3 * nj].astype(int), int(res.stdout)
 
 
 CASES = {
@@ -285,7 +291,7 @@ def test_c_step_lost_measurements_and_no_target_yet(tmp_path):
 
 
 @pytest.mark.parametrize("precision", ["double", "float"])
-@pytest.mark.parametrize("config", ["planar_joint.toml", "icub_joint.toml"])
+@pytest.mark.parametrize("config", ["planar_joint.toml", "icub_joint.toml", "planar_track.toml", "icub_track.toml"])
 def test_c_step_object_has_no_writable_globals(tmp_path, precision, config):
     """Strict warnings clean; the objects hold code and read-only data only (no D/B/d/b symbols); the only global
     symbols are the four entry points. Prints the flash/RAM footprint from `size`."""
@@ -315,11 +321,65 @@ def test_c_step_object_has_no_writable_globals(tmp_path, precision, config):
     assert sorted(globals_) == ["ctl_control", "ctl_step", "ctl_step_init", "ctl_step_position"]
 
 
-def test_c_step_refuses_cartesian_controllers(tmp_path):
+def test_c_step_refuses_minimum_jerk_controllers(tmp_path):
     from rhnc.errors import InputError
 
-    with pytest.raises(InputError, match="joint-space"):
-        export_c_step(random_joint_controller("planar_track.toml", {}, 8, 1.0), tmp_path)
+    with pytest.raises(InputError, match="minimum-jerk"):
+        export_c_step(random_joint_controller("planar_minjerk.toml", {}, 8, 1.0), tmp_path)
+
+
+CARTESIAN = {
+    # config, overrides, hidden: the resolved-rate step (Loop), with the estimators and predictors it pairs with
+    "planar-ca": ("planar_track.toml", {}, 32),
+    "planar-cv-euler": (
+        "planar_track.toml",
+        {"dynamics.predictor": "constant_velocity", "estimator.kind": "kalman", "dynamics.discretisation": "euler"},
+        16,
+    ),
+    "planar-delay-aware-jumps": (
+        "planar_track.toml",
+        {"dynamics.delay_steps": 2, "plant.delay_steps": 2, "track.target": "jumps"},
+        16,
+    ),
+    "planar-hold-alpha_beta": ("planar_track.toml", {"dynamics.predictor": "hold", "estimator.kind": "alpha_beta"}, 16),
+    "icub-ca": ("icub_track.toml", {}, 32),  # redundant: the posture and limit-avoidance velocity in the null space
+}
+
+
+@pytest.mark.parametrize("label", sorted(CARTESIAN))
+def test_c_step_cartesian_equals_the_numpy_loop_step_by_step(label, tmp_path):
+    """A Cartesian controller's step (estimator, projection, error state, network, resolved rate within the
+    joint-limit-safe bounds, the secondary velocity of a redundant arm) on the joint states of a 10 s NumPy run
+    (rhnc.simulate.Loop): every network command equals the NumPy loop's to 1e-12. (A random network's Cartesian
+    closed loop is unstable, so it amplifies rounding differences without bound: the closed loop is compared
+    with a trained controller below.)"""
+    config, overrides, hidden = CARTESIAN[label]
+    ctrl = random_joint_controller(config, overrides, hidden, 1.0, u_max=(3.0, 3.0))
+    cfg = ctrl.config
+    arm = arm_for(cfg)
+    _, target = target_trajectory(cfg, arm, duration=10.0, seed=11)
+    run = simulate(ctrl, arm, cfg, target, seed=11)
+    _, _, u, rc, _ = run_c_step(ctrl, arm, run.target_measured.copy(), tmp_path, replay=(run.q, run.qd))
+    print(label, "largest difference: u", np.abs(u - run.u).max())
+    np.testing.assert_allclose(u, run.u, rtol=0, atol=1e-12)
+
+
+def test_c_step_cartesian_closed_loop_equals_the_numpy_loop(small_controller_file, tmp_path):
+    """The trained planar controller (conftest) in closed loop over 10 s with the C step's own plant: joint
+    trajectory and network commands equal the NumPy loop's to 1e-12."""
+    ctrl = runtime.load(small_controller_file)
+    cfg = ctrl.config
+    arm = arm_for(cfg)
+    _, target = target_trajectory(cfg, arm, duration=10.0, seed=11)
+    run = simulate(ctrl, arm, cfg, target, seed=11)
+    q, qd, u, rc, _ = run_c_step(ctrl, arm, run.target_measured.copy(), tmp_path)
+    print("trained planar: largest differences: q", np.abs(q - run.q).max(), "u", np.abs(u - run.u).max())
+    np.testing.assert_allclose(q, run.q, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(qd, run.qd, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(u, run.u, rtol=0, atol=1e-12)
+    q, _, u, _, _ = run_c_step(ctrl, arm, run.target_measured.copy(), tmp_path, precision="float")
+    print("trained planar, float: largest differences: q", np.abs(q - run.q).max(), "u", np.abs(u - run.u).max())
+    assert np.max(np.abs(q - run.q)) < FLOAT_TOL
 
 
 def test_c_step_example_runs_against_a_csv_target(tmp_path):

@@ -258,7 +258,15 @@ def test_cli_export(small_controller_file, tmp_path, capsys):
         )
         == 0
     )
-    assert sorted(p.name for p in (tmp_path / "c").iterdir()) == ["Makefile", "arm.c", "arm.h", "main.c"]
+    assert sorted(p.name for p in (tmp_path / "c").iterdir()) == [
+        "Makefile",
+        "arm.c",
+        "arm.h",
+        "arm_step.c",
+        "arm_step.h",
+        "main.c",
+        "step_main.c",
+    ]  # the network, and the whole step (rhnc.export.c_step)
     assert "int arm_control(const float x[ARM_N], float u[ARM_M]);" in (tmp_path / "c" / "arm.h").read_text()
     for fmt, suffix in (("onnx", ".onnx"), ("json", ".json")):
         assert main(["export", str(small_controller_file), "--format", fmt, "-o", str(tmp_path / fmt)]) == 0

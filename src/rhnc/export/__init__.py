@@ -3,8 +3,8 @@
 Each takes a :class:`rhnc.runtime.Controller` and writes into a directory:
 
 ``c``     ``<name>.h``, ``<name>.c`` (``mu_0`` in float or double), ``main.c``, ``Makefile`` (:mod:`rhnc.export.c`);
-          for a joint-space controller also the whole on-line step ``<name>_step.h``, ``<name>_step.c`` and a
-          closed-loop example ``step_main.c`` (:mod:`rhnc.export.c_step`)
+          for a tracking controller on the planar arm or a DH arm also the whole on-line step ``<name>_step.h``,
+          ``<name>_step.c`` and a closed-loop example ``step_main.c`` (:mod:`rhnc.export.c_step`)
 ``onnx``  ``<name>.onnx`` (``mu_0``; needs ``onnx``) (:mod:`rhnc.export.onnx`)
 ``json``  ``<name>.json`` (every stage, with the config and layout) (:mod:`rhnc.export.json`)
 
@@ -34,7 +34,7 @@ def export(
     ``precision`` (``"double"`` or ``"float"``) applies to C and ONNX; JSON always holds doubles.
     """
     if fmt == "c":
-        if ctrl.config.task.space == "joint":
+        if ctrl.config.task.order == 2:  # tracking (joint space or Cartesian), not minimum jerk
             from ..arms import arm_for
             from .c_step import export_c_step, step_supported
 

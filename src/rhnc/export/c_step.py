@@ -1,4 +1,4 @@
-"""C99 source of the whole on-line step of a joint-space controller: estimator, projection, features, network, guard.
+"""C99 source of the whole on-line step of a tracking controller: estimator, projection, state, network, guard.
 
 Beside the network ``<name>_control`` of :mod:`rhnc.export.c`, :func:`step_sources` generates
 ``<name>_step.h`` / ``<name>_step.c`` with
@@ -7,10 +7,12 @@ Beside the network ``<name>_control`` of :mod:`rhnc.export.c`, :func:`step_sourc
 
     void <name>_step_init(<name>_step_state *st);
     int  <name>_step(<name>_step_state *st, const T target[NC], const T q[NJ], const T qd[NJ], T u[NJ]);
+    void <name>_step_position(const T q[NJ], T p[NC]);
 
-one control step of :class:`rhnc.simulate.JointLoop` (the loop ``rhnc track`` runs), from the measured target
-position (``NULL``, or a non-finite or implausible one, counts as lost) and the measured joint angles and
-velocities to the joint velocity command to send:
+one control step of the loop ``rhnc track`` runs, from the measured target position (``NULL``, or a non-finite or
+implausible one, counts as lost) and the measured joint angles and velocities to the joint velocity command to send.
+
+Joint-space controllers (:class:`rhnc.simulate.JointLoop`):
 
 1. the target estimator of the config (``kalman``, ``kalman_ca`` or ``alpha_beta``, :mod:`rhnc.estimate`); before
    the first good measurement the arm holds still (the goal is the end effector, at rest);
@@ -27,10 +29,17 @@ velocities to the joint velocity command to send:
    does not, by the identity-task :func:`rhnc.resolved_rate.resolved_rate` (a one-sided Jacobi SVD stands for
    LAPACK's).
 
-Everything the step remembers (the estimator, the commands sent, the guard count) lives in the caller's
-``<name>_step_state``: no allocation, no global or static mutable data, so it is reentrant (one state per arm).
-Return value: a bit set, 0 when all went normally; 1 the network saw a non-finite state (its command was zero);
-2 the guard changed the command; 4 no target seen yet.
+Cartesian controllers (:class:`rhnc.simulate.Loop`): the same estimator and projection, the error state (with
+the clipped target acceleration of the ``constant_acceleration`` predictor and the commands in flight of a
+delay-aware controller), the network's acceleration integrated into a velocity command (the step's midpoint for
+the exact discretisation), and :func:`rhnc.resolved_rate.resolved_rate` with the position Jacobian, damped least
+squares, the joint-limit-safe bounds and, for a redundant arm, :func:`rhnc.resolved_rate.secondary_velocity` in
+the null space; the network's command is left in ``st.u``.
+
+Everything the step remembers (the estimator, the commands sent, the guard count, the velocity command) lives in
+the caller's ``<name>_step_state``: no allocation, no global or static mutable data, so it is reentrant (one state
+per arm). Return value: a bit set, 0 when all went normally; 1 the network saw a non-finite state (its command
+was zero); 2 the guard changed the command (joint space); 4 no target seen yet.
 """
 
 from __future__ import annotations
@@ -383,8 +392,9 @@ static int {name}_estimate({name}_step_state *st, const {T} *z, {T} pg[NC], {T} 
     )
 
 
-def _guard_source(cfg, arm, name: str, T: str) -> str:
-    """The bounds and the identity-task resolved-rate solve of :class:`rhnc.simulate.JointLoop`'s guard."""
+def _guard_source(cfg, arm, name: str, T: str, identity_solve: bool = True) -> str:
+    """The bounds and (``identity_solve``) the identity-task resolved-rate solve of
+    :class:`rhnc.simulate.JointLoop`'s guard."""
     from ..resolved_rate import JointConstraints
     from ..simulate import LIMIT_MARGIN
 
@@ -407,7 +417,7 @@ def _guard_source(cfg, arm, name: str, T: str) -> str:
             if np.isfinite(v)
         )
     L, gs, delay = pc.delay_steps + pc.guard_steps, pc.guard_steps, pc.delay_steps
-    return f"""static const {T} {name}_G[NK][NJ] = {_arr(G, T)};
+    text = f"""static const {T} {name}_G[NK][NJ] = {_arr(G, T)};
 static const {T} {name}_GLO[NK] = {_arr(lo, T)};
 static const {T} {name}_GHI[NK] = {_arr(hi, T)};
 static const {T} {name}_GM[NK] = {_arr(margins, T)}; /* LIMIT_MARGIN * |G row| */
@@ -633,6 +643,9 @@ static void {name}_guard_solve(const {T} u[NJ], const {T} lo[NK], const {T} hi[N
         out[j] = s * qd[j];
     }}
 }}"""
+    if not identity_solve:
+        text = text[: text.index("/* rhnc.resolved_rate._task_solution on the identity task")].rstrip() + "\n"
+    return text
 
 
 def step_sources(ctrl, arm, name: str = "rhnc_policy", precision: str = "double", source: str = "") -> dict[str, str]:
@@ -642,10 +655,13 @@ def step_sources(ctrl, arm, name: str = "rhnc_policy", precision: str = "double"
     if precision not in PRECISIONS:
         raise ValueError(f"precision must be one of {PRECISIONS}, got {precision!r}")
     cfg = ctrl.config
-    if cfg.task.space != "joint":
-        raise InputError("the C step is generated for joint-space controllers (task.space = 'joint') only, so far")
     T, up, f = precision, name.upper(), "f" if precision == "float" else ""
     files = c_sources(ctrl, name, precision, source)
+    if cfg.task.space != "joint":
+        if cfg.task.order != 2:
+            raise InputError("the C step is generated for tracking controllers (chain order 2), not minimum-jerk ones")
+        files[f"{name}_step.h"], files[f"{name}_step.c"] = _cartesian_step(ctrl, arm, name, T, source)
+        return _with_example(files, cfg, arm, name, T)
     nj, nc = arm.n_joints, arm.nc
     from ..resolved_rate import JointConstraints
 
@@ -819,6 +835,11 @@ int {name}_step({name}_step_state *st, const {T} target[NC], const {T} q[NJ], co
 """
     files[f"{name}_step.h"] = header
     files[f"{name}_step.c"] = body
+    return _with_example(files, cfg, arm, name, T)
+
+
+def _with_example(files: dict, cfg, arm, name: str, T: str) -> dict:
+    """``files`` with the closed-loop example ``step_main.c`` and its Makefile target ``step_example``."""
     files["step_main.c"] = _example_source(cfg, arm, name, T)
     files["Makefile"] = (
         files["Makefile"]
@@ -946,3 +967,597 @@ def export_c_step(ctrl, out_dir, name: str = "rhnc_policy", precision: str = "do
         (out / fname).write_text(text)
         paths.append(out / fname)
     return paths
+
+
+def _jacobian_source(arm, name: str, T: str) -> str:
+    """``static void <name>_jac(const T q[NJ], T J[NC][NJ])``: the position Jacobian (``arm.jacob0``)."""
+    f = "f" if T == "float" else ""
+    if type(arm).__name__ == "PlanarArm":
+        l1, l2 = _lit(arm.l1, T), _lit(arm.l2, T)
+        return f"""static void {name}_jac(const {T} q[NJ], {T} J[NC][NJ])
+{{
+    const {T} a = q[0], b = q[0] + q[1];
+    const {T} s1 = sin{f}(a), c1 = cos{f}(a), s12 = sin{f}(b), c12 = cos{f}(b);
+    J[0][0] = -{l1} * s1 - {l2} * s12;
+    J[0][1] = -{l2} * s12;
+    J[1][0] = {l1} * c1 + {l2} * c12;
+    J[1][1] = {l2} * c12;
+}}"""
+    links = arm.ee_links
+    return f"""/* z_i x (p - o_i) over the frames 0..links-1 (rhnc.arms.dh.DHChain.jacob0), zero beyond */
+static void {name}_jac(const {T} q[NJ], {T} J[NC][NJ])
+{{
+    {T} R[3][3], M[3][3], S[3][3], o[{links}][3], z[{links}][3], p[3];
+    int i, r, j;
+    for (r = 0; r < 3; ++r) {{
+        p[r] = {name}_BASE_P[r];
+        for (j = 0; j < 3; ++j) {{
+            R[r][j] = {name}_BASE_R[r][j];
+        }}
+    }}
+    for (i = 0; i < {links}; ++i) {{
+        const {T} th = q[i] + {name}_DH[i][4], c = cos{f}(th), s = sin{f}(th);
+        const {T} ca = {name}_DH[i][0], sa = {name}_DH[i][1], a = {name}_DH[i][2], d = {name}_DH[i][3];
+        for (r = 0; r < 3; ++r) {{
+            o[i][r] = p[r];
+            z[i][r] = R[r][2];
+            p[r] = p[r] + a * (R[r][0] * c + R[r][1] * s) + d * R[r][2];
+        }}
+        M[0][0] = c;
+        M[0][1] = -s * ca;
+        M[0][2] = s * sa;
+        M[1][0] = s;
+        M[1][1] = c * ca;
+        M[1][2] = -c * sa;
+        M[2][0] = {_lit(0.0, T)};
+        M[2][1] = sa;
+        M[2][2] = ca;
+        for (r = 0; r < 3; ++r) {{
+            for (j = 0; j < 3; ++j) {{
+                S[r][j] = R[r][0] * M[0][j] + R[r][1] * M[1][j] + R[r][2] * M[2][j];
+            }}
+        }}
+        for (r = 0; r < 3; ++r) {{
+            for (j = 0; j < 3; ++j) {{
+                R[r][j] = S[r][j];
+            }}
+        }}
+    }}
+    for (j = 0; j < NJ; ++j) {{
+        for (r = 0; r < 3; ++r) {{
+            J[r][j] = {_lit(0.0, T)};
+        }}
+    }}
+    for (i = 0; i < {links}; ++i) {{
+        const {T} e0 = p[0] - o[i][0], e1 = p[1] - o[i][1], e2 = p[2] - o[i][2];
+        J[0][i] = z[i][1] * e2 - z[i][2] * e1;
+        J[1][i] = z[i][2] * e0 - z[i][0] * e2;
+        J[2][i] = z[i][0] * e1 - z[i][1] * e0;
+    }}
+}}"""
+
+
+def _cartesian_source(cfg, arm, name: str, T: str) -> str:
+    """The general resolved-rate step (:func:`rhnc.resolved_rate.resolved_rate` with ``J``, damping and the
+    secondary velocity) and :func:`rhnc.resolved_rate.secondary_velocity`."""
+    from ..resolved_rate import JointConstraints
+
+    f = "f" if T == "float" else ""
+    pc = cfg.plant
+    cons = JointConstraints.of_arm(arm)
+    norms = np.linalg.norm(cons.G, axis=1)
+    eps = float(np.finfo(np.float32 if T == "float" else np.float64).eps)
+    rank_tol = 1e-9 if T == "double" else 1e-5
+    d = float(pc.damping)
+    z0 = _lit(0.0, T)
+    secondary = ""
+    if arm.n_joints > arm.nc:
+        secondary = f"""
+static const {T} {name}_QHOME[NJ] = {_arr(arm.q_home, T)};
+static const {T} {name}_GN[NK] = {_arr(norms, T)};
+
+/* rhnc.resolved_rate.secondary_velocity: towards the home posture, away from the constraints within 15 deg */
+static void {name}_secondary(const {T} q[NJ], {T} out[NJ])
+{{
+    int i, j;
+    for (j = 0; j < NJ; ++j) {{
+        out[j] = {_lit(pc.posture_gain, T)} * ({name}_QHOME[j] - q[j]);
+    }}
+    for (i = 0; i < NK; ++i) {{
+        {T} g = {z0}, lo, hi, w;
+        for (j = 0; j < NJ; ++j) {{
+            g += {name}_G[i][j] * q[j];
+        }}
+        lo = {_lit(1.0, T)} - (g - {name}_GLO[i]) / ({name}_GN[i] * {_lit(math.radians(15.0), T)});
+        hi = {_lit(1.0, T)} - ({name}_GHI[i] - g) / ({name}_GN[i] * {_lit(math.radians(15.0), T)});
+        lo = lo < {z0} ? {z0} : (lo > {_lit(1.0, T)} ? {_lit(1.0, T)} : lo);
+        hi = hi < {z0} ? {z0} : (hi > {_lit(1.0, T)} ? {_lit(1.0, T)} : hi);
+        w = (lo - hi) / {name}_GN[i];
+        for (j = 0; j < NJ; ++j) {{
+            out[j] += {_lit(pc.limit_gain, T)} * (w * {name}_G[i][j]);
+        }}
+    }}
+}}
+"""
+    return f"""{secondary}
+/* Jacobi SVD of the NC x m matrix A (columns 0..m-1 used), singular values sorted down: A V = W */
+static void {name}_svd_nc(int m, {T} W[NC][NJ], {T} V[NJ][NJ], {T} sv[NJ], int order[NJ])
+{{
+    int sweep, p, r, c;
+    for (r = 0; r < m; ++r) {{
+        for (c = 0; c < m; ++c) {{
+            V[r][c] = r == c ? {_lit(1.0, T)} : {z0};
+        }}
+    }}
+    for (sweep = 0; sweep < 60; ++sweep) {{
+        int rotated = 0;
+        for (p = 0; p < m - 1; ++p) {{
+            for (c = p + 1; c < m; ++c) {{
+                {T} al = {z0}, be = {z0}, ga = {z0}, zeta, t, cs, sn;
+                for (r = 0; r < NC; ++r) {{
+                    al += W[r][p] * W[r][p];
+                    be += W[r][c] * W[r][c];
+                    ga += W[r][p] * W[r][c];
+                }}
+                if (ga == {z0} || fabs{f}(ga) <= {_lit(eps, T)} * sqrt{f}(al * be)) {{
+                    continue;
+                }}
+                rotated = 1;
+                zeta = (be - al) / ({_lit(2.0, T)} * ga);
+                t = fabs{f}(zeta) > {_lit(1e15 if T == "double" else 1e7, T)}
+                        ? {_lit(0.5, T)} / zeta
+                        : copysign{f}({_lit(1.0, T)}, zeta) / (fabs{f}(zeta) + sqrt{f}({_lit(1.0, T)} + zeta * zeta));
+                cs = {_lit(1.0, T)} / sqrt{f}({_lit(1.0, T)} + t * t);
+                sn = cs * t;
+                for (r = 0; r < NC; ++r) {{
+                    const {T} wp = W[r][p], wc = W[r][c];
+                    W[r][p] = cs * wp - sn * wc;
+                    W[r][c] = sn * wp + cs * wc;
+                }}
+                for (r = 0; r < m; ++r) {{
+                    const {T} vp = V[r][p], vc = V[r][c];
+                    V[r][p] = cs * vp - sn * vc;
+                    V[r][c] = sn * vp + cs * vc;
+                }}
+            }}
+        }}
+        if (!rotated) {{
+            break;
+        }}
+    }}
+    for (c = 0; c < m; ++c) {{
+        {T} acc = {z0};
+        for (r = 0; r < NC; ++r) {{
+            acc += W[r][c] * W[r][c];
+        }}
+        sv[c] = sqrt{f}(acc);
+        order[c] = c;
+    }}
+    for (p = 0; p < m; ++p) {{ /* selection sort of the order, largest first */
+        int best = p;
+        for (c = p + 1; c < m; ++c) {{
+            if (sv[order[c]] > sv[order[best]]) {{
+                best = c;
+            }}
+        }}
+        c = order[p];
+        order[p] = order[best];
+        order[best] = c;
+    }}
+}}
+
+/* rhnc.resolved_rate._task_solution: the held rows met, then J qd = x by damped least squares in their null
+ * space Z, then the secondary velocity in what remains */
+static void {name}_task_j({T} J[NC][NJ], const {T} x[NC], const int held[NK], const {T} b[NK],
+                          const {T} *qnull, {T} qd[NJ])
+{{
+    {T} W[NK][NJ], V[NJ][NJ], sv[NJ], bh[NK], q0[NJ], Z[NJ][NJ], M[NC][NJ], V2[NJ][NJ], s2[NJ], rhs[NC], w[NJ];
+    {T} smax = {z0}, smin, lam2 = {z0};
+    int i, j, c, k, h = 0, m = 0, r, rank = 0, order[NJ];
+    for (i = 0; i < NK; ++i) {{
+        if (held[i]) {{
+            for (j = 0; j < NJ; ++j) {{
+                W[h][j] = {name}_G[i][j];
+            }}
+            bh[h] = b[i];
+            ++h;
+        }}
+    }}
+    for (j = 0; j < NJ; ++j) {{
+        q0[j] = {z0};
+    }}
+    if (h == 0) {{
+        m = NJ;
+        for (j = 0; j < NJ; ++j) {{
+            for (c = 0; c < NJ; ++c) {{
+                Z[j][c] = j == c ? {_lit(1.0, T)} : {z0};
+            }}
+        }}
+    }} else {{
+        {name}_svd(h, W, V, sv);
+        for (c = 0; c < NJ; ++c) {{
+            smax = sv[c] > smax ? sv[c] : smax;
+        }}
+        for (c = 0; c < NJ; ++c) {{
+            if (sv[c] > {_lit(eps, T)} * ({T})(h > NJ ? h : NJ) * smax) {{
+                {T} wb = {z0};
+                for (i = 0; i < h; ++i) {{
+                    wb += W[i][c] * bh[i];
+                }}
+                wb = wb / (sv[c] * sv[c]);
+                for (j = 0; j < NJ; ++j) {{
+                    q0[j] += V[j][c] * wb;
+                }}
+            }}
+            if (!(sv[c] > {_lit(rank_tol, T)} * (smax > {_lit(1.0, T)} ? smax : {_lit(1.0, T)}))) {{
+                for (j = 0; j < NJ; ++j) {{
+                    Z[j][m] = V[j][c];
+                }}
+                ++m;
+            }}
+        }}
+    }}
+    if (m == 0) {{
+        for (j = 0; j < NJ; ++j) {{
+            qd[j] = q0[j];
+        }}
+        return;
+    }}
+    for (i = 0; i < NC; ++i) {{ /* M = J Z, rhs = x - J q0 */
+        {T} acc = {z0};
+        for (c = 0; c < m; ++c) {{
+            {T} s = {z0};
+            for (j = 0; j < NJ; ++j) {{
+                s += J[i][j] * Z[j][c];
+            }}
+            M[i][c] = s;
+        }}
+        for (j = 0; j < NJ; ++j) {{
+            acc += J[i][j] * q0[j];
+        }}
+        rhs[i] = x[i] - acc;
+    }}
+    {name}_svd_nc(m, M, V2, s2, order);
+    r = m < NC ? m : NC;
+    smin = s2[order[r - 1]];
+    if (smin < {_lit(2.0 * d, T)}) {{
+        lam2 = {_lit(d * d, T)} * ({_lit(1.0, T)} - (smin / {_lit(2.0 * d, T)}) * (smin / {_lit(2.0 * d, T)}));
+    }}
+    for (c = 0; c < m; ++c) {{
+        rank += s2[c] > {_lit(1e-9 if T == "double" else 1e-5, T)} * (s2[order[0]] > {_lit(1.0, T)} ? s2[order[0]] : {_lit(1.0, T)});
+        w[c] = {z0};
+    }}
+    for (k = 0; k < r; ++k) {{ /* w = V diag(s / (s^2 + lam2)) U' rhs, U_k = M V_k / s_k */
+        const int o = order[k];
+        {T} mv = {z0};
+        for (i = 0; i < NC; ++i) {{
+            mv += M[i][o] * rhs[i];
+        }}
+        mv = mv / (s2[o] * s2[o] + lam2);
+        for (c = 0; c < m; ++c) {{
+            w[c] += V2[c][o] * mv;
+        }}
+    }}
+    if (qnull && rank < m) {{ /* + N N' Z' qnull, N the null space of J Z */
+        {T} zq[NJ];
+        for (c = 0; c < m; ++c) {{
+            zq[c] = {z0};
+            for (j = 0; j < NJ; ++j) {{
+                zq[c] += Z[j][c] * qnull[j];
+            }}
+        }}
+        for (k = rank; k < m; ++k) {{
+            const int o = order[k];
+            {T} nz = {z0};
+            for (c = 0; c < m; ++c) {{
+                nz += V2[c][o] * zq[c];
+            }}
+            for (c = 0; c < m; ++c) {{
+                w[c] += V2[c][o] * nz;
+            }}
+        }}
+    }}
+    for (j = 0; j < NJ; ++j) {{
+        {T} acc = {z0};
+        for (c = 0; c < m; ++c) {{
+            acc += Z[j][c] * w[c];
+        }}
+        qd[j] = q0[j] + acc;
+    }}
+}}
+
+/* rhnc.resolved_rate.resolved_rate(J, x, lo, hi, G=G, damping, speed_max, qd_null) */
+static void {name}_resolved_rate({T} J[NC][NJ], const {T} xd[NC], const {T} lo[NK], const {T} hi[NK],
+                                 const {T} *qnull, {T} out[NJ])
+{{
+    {T} x[NC], qd[NJ], g[NK], b[NK], peak = {z0}, s = {_lit(1.0, T)};
+    int held[NK], over[NK], it, i, j, any;
+    for (i = 0; i < NC; ++i) {{
+        x[i] = isfinite(xd[i]) ? xd[i] : {z0};
+        peak = fabs{f}(x[i]) > peak ? fabs{f}(x[i]) : peak;
+    }}
+    if (peak > {_lit(1.0e3, T)}) {{
+        for (i = 0; i < NC; ++i) {{
+            x[i] = x[i] * ({_lit(1.0e3, T)} / peak);
+        }}
+    }}
+    for (i = 0; i < NK; ++i) {{
+        held[i] = 0;
+        b[i] = {z0};
+    }}
+    for (it = 0; it < NJ; ++it) {{
+        {name}_task_j(J, x, held, b, qnull, qd);
+        any = 0;
+        for (i = 0; i < NK; ++i) {{
+            g[i] = {z0};
+            for (j = 0; j < NJ; ++j) {{
+                g[i] += {name}_G[i][j] * qd[j];
+            }}
+            over[i] = !held[i] && (g[i] < lo[i] - {_lit(1e-12, T)} || g[i] > hi[i] + {_lit(1e-12, T)});
+            any |= over[i];
+        }}
+        if (!any) {{
+            break;
+        }}
+        for (i = 0; i < NK; ++i) {{
+            if (over[i]) {{
+                b[i] = g[i] < lo[i] ? lo[i] : (g[i] > hi[i] ? hi[i] : g[i]);
+                held[i] = 1;
+            }}
+        }}
+    }}
+    peak = {z0};
+    for (j = 0; j < NJ; ++j) {{
+        peak = fabs{f}(qd[j]) > peak ? fabs{f}(qd[j]) : peak;
+    }}
+    if (peak > {_lit(pc.joint_speed_max, T)}) {{
+        s = {_lit(pc.joint_speed_max, T)} / peak;
+    }}
+    for (i = 0; i < NK; ++i) {{
+        const {T} lo0 = lo[i] < {z0} ? lo[i] : {z0};
+        const {T} hi0 = hi[i] > {z0} ? hi[i] : {z0};
+        {T} gi = {z0}, ratio = {_lit(1.0, T)};
+        for (j = 0; j < NJ; ++j) {{
+            gi += {name}_G[i][j] * qd[j];
+        }}
+        if (gi > hi0) {{
+            ratio = hi0 / gi;
+        }} else if (gi < lo0) {{
+            ratio = lo0 / gi;
+        }}
+        s = ratio < s ? ratio : s;
+    }}
+    for (j = 0; j < NJ; ++j) {{
+        out[j] = s * qd[j];
+    }}
+}}"""
+
+
+def _cartesian_step(ctrl, arm, name: str, T: str, source: str) -> tuple[str, str]:
+    """``<name>_step.h`` and ``<name>_step.c`` of a Cartesian controller: one step of :class:`rhnc.simulate.Loop`."""
+    from ..resolved_rate import JointConstraints
+
+    cfg, pc = ctrl.config, ctrl.config.plant
+    up, f, z0 = name.upper(), "f" if T == "float" else "", _lit(0.0, T)
+    nj, nc = arm.n_joints, arm.nc
+    nk = len(JointConstraints.of_arm(arm).G)
+    L = pc.delay_steps + pc.guard_steps
+    dd = cfg.dynamics.delay_steps
+    dt = cfg.dynamics.dt
+    gamma = 0.5 if cfg.dynamics.discretisation == "exact" else 0.0
+    estimate, rows = _estimator_source(cfg, name, T, nc)
+    velocity = cfg.dynamics.predictor != "hold"
+    accel = cfg.dynamics.predictor == "constant_acceleration"
+    if accel and rows != 3:
+        raise InputError("the constant_acceleration predictor needs the kalman_ca estimator")
+    redundant = nj > nc
+    header = f"""/* {name}_step.h: the whole on-line step of the Cartesian controller {name} (generated by rhnc from
+ * {source or "a controller file"}): target estimator ({cfg.estimator.kind}), nearest reachable point, error state,
+ * network {name}_control (a Cartesian acceleration), its integration into a velocity command and the resolved-rate
+ * step to joint velocities within the joint-limit-safe bounds; one call per period dt = {ctrl.dt:g} s, as
+ * rhnc.simulate.Loop.
+ *
+ *   {name}_step_state st;
+ *   {name}_step_init(&st);
+ *   rc = {name}_step(&st, target, q, qd, qd_cmd);   target [m] (NULL when lost), q [rad], qd [rad/s] measured;
+ *                                                 qd_cmd: the joint velocity command to send [rad/s];
+ *                                                 st.u: the network's command [m/s^2]
+ *
+ * rc: 0 normal; bit 1 the network saw a non-finite state (command zero); bit 4 no target seen yet. No heap, no
+ * global or static mutable data, reentrant. Link with {name}.c and -lm.
+ */
+#ifndef {up}_STEP_H
+#define {up}_STEP_H
+
+#include "{name}.h"
+
+#ifdef __cplusplus
+extern "C" {{
+#endif
+
+#define {up}_NJ {nj}
+#define {up}_NC {nc}
+#define {up}_NK {nk}
+#define {up}_SENT {max(L, 1)}
+#define {up}_FLIGHT {max(dd, 1)}
+
+typedef struct {{
+    int started;                             /* the estimator has had a good measurement */
+    {T} s[{rows}][{up}_NC];                      /* estimator rows: position, velocity{", acceleration" if rows == 3 else ""} */
+    {T} P[{rows}][{rows}];                        /* estimator covariance (Kalman filters) */
+    {T} sent[{up}_SENT][{up}_NJ];                 /* the last {L} joint commands sent (a ring, oldest at head) */
+    int head;
+    {T} xdot[{up}_NC];                           /* the Cartesian velocity command being integrated */
+    {T} u_applied[{up}_NC];                      /* the command acting now */
+    {T} flight[{up}_FLIGHT][{up}_NC];             /* the {dd} network commands in flight (a ring, oldest at fhead) */
+    int fhead;
+    {T} u[{up}_NC];                              /* the network's last command */
+}} {name}_step_state;
+
+void {name}_step_init({name}_step_state *st);
+void {name}_step_position(const {T} q[{up}_NJ], {T} p[{up}_NC]); /* the end effector f(q) [m] */
+int {name}_step({name}_step_state *st, const {T} target[{up}_NC], const {T} q[{up}_NJ], const {T} qd[{up}_NJ],
+{" " * (len(name) + 10)}{T} qd_cmd[{up}_NJ]);
+
+#ifdef __cplusplus
+}}
+#endif
+
+#endif /* {up}_STEP_H */
+"""
+    accel_part = ""
+    if accel:
+        accel_part = f"""
+    {{ /* the estimated target acceleration, its norm clipped to target_accel_max */
+        {T} nrm = {z0}, sc;
+        for (i = 0; i < NC; ++i) {{
+            a[i] = st->started ? st->s[2][i] : {z0};
+            nrm += a[i] * a[i];
+        }}
+        nrm = sqrt{f}(nrm);
+        sc = {_lit(cfg.sampling.target_accel_max, T)} / (nrm > {_lit(1e-300 if T == "double" else 1e-37, T)} ? nrm : {_lit(1e-300 if T == "double" else 1e-37, T)});
+        sc = sc < {_lit(1.0, T)} ? sc : {_lit(1.0, T)};
+        for (i = 0; i < NC; ++i) {{
+            x[2 * NC + i] = a[i] * sc;
+        }}
+    }}"""
+    flight0 = 3 if accel else 2
+    flight_part = (
+        f"""
+    for (k = 0; k < {dd}; ++k) {{ /* the commands in flight, oldest first */
+        for (i = 0; i < NC; ++i) {{
+            x[({flight0} + k) * NC + i] = st->flight[(st->fhead + k) % {dd}][i];
+        }}
+    }}"""
+        if dd
+        else ""
+    )
+    applied = (
+        f"""
+    for (i = 0; i < NC; ++i) {{ /* u joins the commands in flight, the oldest acts now */
+        st->u_applied[i] = st->flight[st->fhead][i];
+        st->flight[st->fhead][i] = u[i];
+    }}
+    st->fhead = (st->fhead + 1) % {dd};"""
+        if dd
+        else """
+    for (i = 0; i < NC; ++i) {
+        st->u_applied[i] = u[i];
+    }"""
+    )
+    body = f"""/* {name}_step.c: generated by rhnc; see {name}_step.h. */
+#include <math.h>
+
+#include "{name}_step.h"
+
+#define NJ {up}_NJ
+#define NC {up}_NC
+#define NK {up}_NK
+
+{_fk_source(arm, name, T)}
+
+{_jacobian_source(arm, name, T)}
+
+{_project_source(arm, name, T)}
+
+{estimate}
+
+{_guard_source(cfg, arm, name, T, identity_solve=False)}
+{_cartesian_source(cfg, arm, name, T)}
+
+void {name}_step_position(const {T} q[NJ], {T} p[NC])
+{{
+    {name}_fk(q, p);
+}}
+
+void {name}_step_init({name}_step_state *st)
+{{
+    int a, b;
+    st->started = 0;
+    st->head = 0;
+    st->fhead = 0;
+    for (a = 0; a < {rows}; ++a) {{
+        for (b = 0; b < NC; ++b) {{
+            st->s[a][b] = {z0};
+        }}
+        for (b = 0; b < {rows}; ++b) {{
+            st->P[a][b] = {z0};
+        }}
+    }}
+    for (a = 0; a < {up}_SENT; ++a) {{
+        for (b = 0; b < NJ; ++b) {{
+            st->sent[a][b] = {z0};
+        }}
+    }}
+    for (b = 0; b < NC; ++b) {{
+        st->xdot[b] = {z0};
+        st->u_applied[b] = {z0};
+        st->u[b] = {z0};
+        for (a = 0; a < {up}_FLIGHT; ++a) {{
+            st->flight[a][b] = {z0};
+        }}
+    }}
+}}
+
+int {name}_step({name}_step_state *st, const {T} target[NC], const {T} q[NJ], const {T} qd[NJ], {T} qd_cmd[NJ])
+{{
+    {T} J[NC][NJ], p[NC], v[NC], pg[NC], vg[NC], goal[NC], x[{up}_N], u[NC], lo[NK], hi[NK], xd[NC]{
+        ", a[NC]" if accel else ""
+    };
+    {T} {"qnull[NJ], " if redundant else ""}dummy = {z0};
+    int rc = 0, i, j{", k" if dd else ""};
+    (void)dummy;
+    {name}_jac(q, J);
+    {name}_fk(q, p);
+    for (i = 0; i < NC; ++i) {{ /* v = J qd + (1 - gamma) dt u_applied */
+        {T} acc = {z0};
+        for (j = 0; j < NJ; ++j) {{
+            acc += J[i][j] * qd[j];
+        }}
+        v[i] = acc + {_lit((1.0 - gamma) * dt, T)} * st->u_applied[i];
+    }}
+    if (!{name}_estimate(st, target, pg, vg)) {{ /* no target seen yet: hold still */
+        rc |= 4;
+        for (i = 0; i < NC; ++i) {{
+            pg[i] = p[i];
+            vg[i] = {z0};
+        }}
+    }}
+    {name}_project(pg, goal);
+    for (i = 0; i < NC; ++i) {{
+        x[i] = goal[i] - p[i];
+        x[NC + i] = {"vg[i]" if velocity else z0} - v[i];
+    }}{accel_part}{flight_part}
+    if ({name}_control(x, u)) {{
+        rc |= 1;
+    }}
+    {name}_bounds(st, q, qd, lo, hi);{
+        f'''
+    {name}_secondary(q, qnull);'''
+        if redundant
+        else ""
+    }
+    for (i = 0; i < NC; ++i) {{
+        xd[i] = st->xdot[i] + {_lit(gamma * dt, T)} * u[i];
+    }}
+    {name}_resolved_rate(J, xd, lo, hi, {"qnull" if redundant else "0"}, qd_cmd);
+    for (i = 0; i < NC; ++i) {{ /* xdot = J qd_cmd + (1 - gamma) dt u */
+        {T} acc = {z0};
+        for (j = 0; j < NJ; ++j) {{
+            acc += J[i][j] * qd_cmd[j];
+        }}
+        st->xdot[i] = acc + {_lit((1.0 - gamma) * dt, T)} * u[i];
+        st->u[i] = u[i];
+    }}{applied}
+{
+        ""
+        if not L
+        else f'''    for (j = 0; j < NJ; ++j) {{ /* the joint command joins the ring, replacing the oldest */
+        st->sent[st->head][j] = qd_cmd[j];
+    }}
+    st->head = (st->head + 1) % {L};
+'''
+    }    return rc;
+}}
+"""
+    return header, body
