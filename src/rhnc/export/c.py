@@ -231,7 +231,9 @@ def c_sources(ctrl, name: str = "rhnc_policy", precision: str = "double", source
  *
  * Return value: 0 if every x[j] is finite; 1 if some x[j] is NaN or infinite, and then u is all zero.{float_note}
  * Every u[j] written is finite and within [-U[j], U[j]].
- * No heap, no global mutable state (reentrant, thread-safe), only <math.h>: link with -lm.
+ * No heap, no global mutable state (reentrant, thread-safe), only <math.h> and <stdint.h>: link with -lm.
+ * Fast: -O3 -march=native -ffp-contract=fast (vector layers and tanh); -D{up}_PORTABLE: plain C99 loops;
+ * -D{up}_EXACT_TANH: <math.h>'s tanh (the generated one is within {TANH_MAX_ERROR[T]["ulp"]} ulp).
  * Do not compile with -ffast-math or -ffinite-math-only: they remove the non-finite test.
  */
 #ifndef {up}_H

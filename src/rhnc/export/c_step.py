@@ -465,10 +465,16 @@ static void {name}_bounds(const {name}_step_state *st, const {T} q[NJ], const {T
 /* One-sided Jacobi SVD of the held rows A (h x NJ): A V = W with orthogonal columns; |W_j| the singular values. */
 static void {name}_svd(int h, {T} W[NK][NJ], {T} V[NJ][NJ], {T} sv[NJ])
 {{
+    {T} fro = {_lit(0.0, T)};
     int sweep, p, r, c;
     for (r = 0; r < NJ; ++r) {{
         for (c = 0; c < NJ; ++c) {{
             V[r][c] = r == c ? {_lit(1.0, T)} : {_lit(0.0, T)};
+        }}
+    }}
+    for (r = 0; r < h; ++r) {{
+        for (c = 0; c < NJ; ++c) {{
+            fro += W[r][c] * W[r][c];
         }}
     }}
     for (sweep = 0; sweep < 60; ++sweep) {{
@@ -481,7 +487,9 @@ static void {name}_svd(int h, {T} W[NK][NJ], {T} V[NJ][NJ], {T} sv[NJ])
                     be += W[r][c] * W[r][c];
                     ga += W[r][p] * W[r][c];
                 }}
-                if (ga == {_lit(0.0, T)} || fabs{f}(ga) <= {_lit(eps, T)} * sqrt{f}(al * be)) {{
+                /* converged pair, or a column that is zero to rounding (rotating noise would never converge) */
+                if (ga == {_lit(0.0, T)} || fabs{f}(ga) <= {_lit(eps, T)} * sqrt{f}(al * be) || al <= {_lit((64 * eps) ** 2, T)} * fro
+                    || be <= {_lit((64 * eps) ** 2, T)} * fro) {{
                     continue;
                 }}
                 rotated = 1;
@@ -1080,26 +1088,35 @@ static void {name}_secondary(const {T} q[NJ], {T} out[NJ])
 }}
 """
     return f"""{secondary}
-/* Jacobi SVD of the NC x m matrix A (columns 0..m-1 used), singular values sorted down: A V = W */
-static void {name}_svd_nc(int m, {T} W[NC][NJ], {T} V[NJ][NJ], {T} sv[NJ], int order[NJ])
+/* Jacobi SVD of M (NC x m) through its transpose A = M' (m x NC, NC columns): A U = W with orthogonal columns,
+ * |W_k| the singular values (sorted down in order), U the left and W_k / |W_k| the right singular vectors */
+static void {name}_svd_t(int m, {T} A[NJ][NC], {T} U[NC][NC], {T} sv[NC], int order[NC])
 {{
+    {T} fro = {z0};
     int sweep, p, r, c;
+    for (r = 0; r < NC; ++r) {{
+        for (c = 0; c < NC; ++c) {{
+            U[r][c] = r == c ? {_lit(1.0, T)} : {z0};
+        }}
+    }}
     for (r = 0; r < m; ++r) {{
-        for (c = 0; c < m; ++c) {{
-            V[r][c] = r == c ? {_lit(1.0, T)} : {z0};
+        for (c = 0; c < NC; ++c) {{
+            fro += A[r][c] * A[r][c];
         }}
     }}
     for (sweep = 0; sweep < 60; ++sweep) {{
         int rotated = 0;
-        for (p = 0; p < m - 1; ++p) {{
-            for (c = p + 1; c < m; ++c) {{
+        for (p = 0; p < NC - 1; ++p) {{
+            for (c = p + 1; c < NC; ++c) {{
                 {T} al = {z0}, be = {z0}, ga = {z0}, zeta, t, cs, sn;
-                for (r = 0; r < NC; ++r) {{
-                    al += W[r][p] * W[r][p];
-                    be += W[r][c] * W[r][c];
-                    ga += W[r][p] * W[r][c];
+                for (r = 0; r < m; ++r) {{
+                    al += A[r][p] * A[r][p];
+                    be += A[r][c] * A[r][c];
+                    ga += A[r][p] * A[r][c];
                 }}
-                if (ga == {z0} || fabs{f}(ga) <= {_lit(eps, T)} * sqrt{f}(al * be)) {{
+                /* converged pair, or a column that is zero to rounding (rotating noise would never converge) */
+                if (ga == {z0} || fabs{f}(ga) <= {_lit(eps, T)} * sqrt{f}(al * be) || al <= {_lit((64 * eps) ** 2, T)} * fro
+                    || be <= {_lit((64 * eps) ** 2, T)} * fro) {{
                     continue;
                 }}
                 rotated = 1;
@@ -1109,15 +1126,15 @@ static void {name}_svd_nc(int m, {T} W[NC][NJ], {T} V[NJ][NJ], {T} sv[NJ], int o
                         : copysign{f}({_lit(1.0, T)}, zeta) / (fabs{f}(zeta) + sqrt{f}({_lit(1.0, T)} + zeta * zeta));
                 cs = {_lit(1.0, T)} / sqrt{f}({_lit(1.0, T)} + t * t);
                 sn = cs * t;
-                for (r = 0; r < NC; ++r) {{
-                    const {T} wp = W[r][p], wc = W[r][c];
-                    W[r][p] = cs * wp - sn * wc;
-                    W[r][c] = sn * wp + cs * wc;
-                }}
                 for (r = 0; r < m; ++r) {{
-                    const {T} vp = V[r][p], vc = V[r][c];
-                    V[r][p] = cs * vp - sn * vc;
-                    V[r][c] = sn * vp + cs * vc;
+                    const {T} wp = A[r][p], wc = A[r][c];
+                    A[r][p] = cs * wp - sn * wc;
+                    A[r][c] = sn * wp + cs * wc;
+                }}
+                for (r = 0; r < NC; ++r) {{
+                    const {T} vp = U[r][p], vc = U[r][c];
+                    U[r][p] = cs * vp - sn * vc;
+                    U[r][c] = sn * vp + cs * vc;
                 }}
             }}
         }}
@@ -1125,17 +1142,17 @@ static void {name}_svd_nc(int m, {T} W[NC][NJ], {T} V[NJ][NJ], {T} sv[NJ], int o
             break;
         }}
     }}
-    for (c = 0; c < m; ++c) {{
+    for (c = 0; c < NC; ++c) {{
         {T} acc = {z0};
-        for (r = 0; r < NC; ++r) {{
-            acc += W[r][c] * W[r][c];
+        for (r = 0; r < m; ++r) {{
+            acc += A[r][c] * A[r][c];
         }}
         sv[c] = sqrt{f}(acc);
         order[c] = c;
     }}
-    for (p = 0; p < m; ++p) {{ /* selection sort of the order, largest first */
+    for (p = 0; p < NC; ++p) {{ /* selection sort of the order, largest first */
         int best = p;
-        for (c = p + 1; c < m; ++c) {{
+        for (c = p + 1; c < NC; ++c) {{
             if (sv[order[c]] > sv[order[best]]) {{
                 best = c;
             }}
@@ -1151,9 +1168,9 @@ static void {name}_svd_nc(int m, {T} W[NC][NJ], {T} V[NJ][NJ], {T} sv[NJ], int o
 static void {name}_task_j({T} J[NC][NJ], const {T} x[NC], const int held[NK], const {T} b[NK],
                           const {T} *qnull, {T} qd[NJ])
 {{
-    {T} W[NK][NJ], V[NJ][NJ], sv[NJ], bh[NK], q0[NJ], Z[NJ][NJ], M[NC][NJ], V2[NJ][NJ], s2[NJ], rhs[NC], w[NJ];
+    {T} W[NK][NJ], V[NJ][NJ], sv[NJ], bh[NK], q0[NJ], Z[NJ][NJ], M[NC][NJ], A[NJ][NC], U[NC][NC], s2[NC], rhs[NC], w[NJ];
     {T} smax = {z0}, smin, lam2 = {z0};
-    int i, j, c, k, h = 0, m = 0, r, rank = 0, order[NJ];
+    int i, j, c, k, h = 0, m = 0, r, rank = 0, order[NC];
     for (i = 0; i < NK; ++i) {{
         if (held[i]) {{
             for (j = 0; j < NJ; ++j) {{
@@ -1217,28 +1234,38 @@ static void {name}_task_j({T} J[NC][NJ], const {T} x[NC], const int held[NK], co
         }}
         rhs[i] = x[i] - acc;
     }}
-    {name}_svd_nc(m, M, V2, s2, order);
+    for (i = 0; i < NC; ++i) {{
+        for (c = 0; c < m; ++c) {{
+            A[c][i] = M[i][c];
+        }}
+    }}
+    {name}_svd_t(m, A, U, s2, order);
     r = m < NC ? m : NC;
     smin = s2[order[r - 1]];
     if (smin < {_lit(2.0 * d, T)}) {{
         lam2 = {_lit(d * d, T)} * ({_lit(1.0, T)} - (smin / {_lit(2.0 * d, T)}) * (smin / {_lit(2.0 * d, T)}));
     }}
     for (c = 0; c < m; ++c) {{
-        rank += s2[c] > {_lit(1e-9 if T == "double" else 1e-5, T)} * (s2[order[0]] > {_lit(1.0, T)} ? s2[order[0]] : {_lit(1.0, T)});
         w[c] = {z0};
     }}
-    for (k = 0; k < r; ++k) {{ /* w = V diag(s / (s^2 + lam2)) U' rhs, U_k = M V_k / s_k */
+    for (k = 0; k < NC; ++k) {{
+        rank += s2[k] > {_lit(1e-9 if T == "double" else 1e-5, T)} * (s2[order[0]] > {_lit(1.0, T)} ? s2[order[0]] : {_lit(1.0, T)});
+    }}
+    for (k = 0; k < r; ++k) {{ /* w = V diag(s / (s^2 + lam2)) U' rhs, V_k = A_k / s_k */
         const int o = order[k];
-        {T} mv = {z0};
-        for (i = 0; i < NC; ++i) {{
-            mv += M[i][o] * rhs[i];
+        {T} ur = {z0};
+        if (s2[o] == {z0}) {{
+            continue;
         }}
-        mv = mv / (s2[o] * s2[o] + lam2);
+        for (i = 0; i < NC; ++i) {{
+            ur += U[i][o] * rhs[i];
+        }}
+        ur = ur / (s2[o] * s2[o] + lam2);
         for (c = 0; c < m; ++c) {{
-            w[c] += V2[c][o] * mv;
+            w[c] += A[c][o] * ur;
         }}
     }}
-    if (qnull && rank < m) {{ /* + N N' Z' qnull, N the null space of J Z */
+    if (qnull && rank < m) {{ /* + N N' Z' qnull = (I - V_r V_r') Z' qnull, N the null space of J Z */
         {T} zq[NJ];
         for (c = 0; c < m; ++c) {{
             zq[c] = {z0};
@@ -1246,14 +1273,18 @@ static void {name}_task_j({T} J[NC][NJ], const {T} x[NC], const int held[NK], co
                 zq[c] += Z[j][c] * qnull[j];
             }}
         }}
-        for (k = rank; k < m; ++k) {{
+        for (c = 0; c < m; ++c) {{
+            w[c] += zq[c];
+        }}
+        for (k = 0; k < rank; ++k) {{
             const int o = order[k];
-            {T} nz = {z0};
+            {T} vz = {z0};
             for (c = 0; c < m; ++c) {{
-                nz += V2[c][o] * zq[c];
+                vz += A[c][o] * zq[c];
             }}
+            vz = vz / (s2[o] * s2[o]);
             for (c = 0; c < m; ++c) {{
-                w[c] += V2[c][o] * nz;
+                w[c] -= A[c][o] * vz;
             }}
         }}
     }}
