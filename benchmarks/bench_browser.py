@@ -4,7 +4,7 @@ For the planar, the iCub and the Panda (a URDF arm) tracking controllers, served
 server and driven through ``window.rhnc`` by Playwright:
 
 - ``rhnc.control`` against the NumPy runtime on 10,000 states (half typical,
-  half extreme: huge, tiny, 0, inf, NaN; :func:`rhnc.browser.probe_states`);
+  half extreme: huge, tiny, 0, inf, NaN; :func:`rhnc.web.browser.probe_states`);
 - the page's closed loop (``rhnc.js`` ``simulate``) against ``rhnc track`` on
   the same 10 s CSV target (noise off), one that leaves the reachable set, at
   every control step;
@@ -37,8 +37,8 @@ DOCS = ROOT / "docs"
 def _controller(name: str, quick: bool, given: Path | None, work: Path) -> Path:
     """A controller file: the one given, the iCub benchmark's, or one trained now."""
     from rhnc.config import load_config, with_overrides
-    from rhnc.io import save_controller
-    from rhnc.train import train
+    from rhnc.policy.files import save_controller
+    from rhnc.training.trainer import train
 
     if given is not None:
         return given
@@ -62,8 +62,8 @@ def _target(arm):
 
 def measure(page, name: str, ctrl, path: Path, work: Path) -> dict:
     from rhnc.arms import arm_for
-    from rhnc.browser import js_closed_loop, js_control, probe_states, track_reference
-    from rhnc.simulate import simulate
+    from rhnc.online.loop import simulate
+    from rhnc.web.browser import js_closed_loop, js_control, probe_states, track_reference
 
     page.evaluate("(n) => rhnc.load(n)", name)
     x = probe_states(ctrl, np.random.default_rng(0))
@@ -200,8 +200,8 @@ def main() -> None:
     ap.add_argument("--panda", type=Path, default=None, help="use this Panda (URDF) controller file")
     args = ap.parse_args()
 
-    from rhnc.browser import browser_page
-    from rhnc.serve import load_served, make_server, routes
+    from rhnc.web.browser import browser_page
+    from rhnc.web.server import load_served, make_server, routes
 
     with tempfile.TemporaryDirectory() as tmp:
         work = Path(tmp)

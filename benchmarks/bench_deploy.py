@@ -40,7 +40,7 @@ import numpy as np  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import RESULTS, write_result  # noqa: E402
-from rhnc import runtime  # noqa: E402
+from rhnc.policy import runtime  # noqa: E402
 from rhnc.export import export_c, export_json, export_onnx  # noqa: E402
 from rhnc.export.c import tanh_source  # noqa: E402
 from rhnc.export.c_harness import CFLAGS, evaluate_c  # noqa: E402
@@ -122,8 +122,8 @@ def controller(args) -> tuple[runtime.Controller, str, Path]:
     if args.controller:
         return runtime.load(args.controller), str(args.controller), Path(args.controller)
     from rhnc.config import load_config, with_overrides
-    from rhnc.io import save_controller
-    from rhnc.train import train
+    from rhnc.policy.files import save_controller
+    from rhnc.training.trainer import train
 
     steps = 100 if args.quick else 500  # the weights' values do not change the timings; sizes do
     cfg = with_overrides(
@@ -161,7 +161,7 @@ def time_jax(ctrl, states, repeat):
     jax.config.update("jax_enable_x64", True)
     import jax.numpy as jnp
 
-    from rhnc.policy import mlp
+    from rhnc.policy.network import mlp
 
     p = {k: jnp.asarray(ctrl.params[k][0]) for k in ("W1", "b1", "W2", "b2")}
     s, u_max = jnp.asarray(ctrl.scale[0]), ctrl.u_max

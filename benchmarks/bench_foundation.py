@@ -17,13 +17,13 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import RESULTS, write_result  # noqa: E402
+from rhnc.analysis.plots import save_figure  # noqa: E402
 from rhnc.arms import planar_arm  # noqa: E402
 from rhnc.config import load_config, with_overrides  # noqa: E402
-from rhnc.plots import save_figure  # noqa: E402
-from rhnc.runtime import Controller  # noqa: E402
-from rhnc.simulate import simulate  # noqa: E402
-from rhnc.targets import MOTIONS, target_trajectory  # noqa: E402
-from rhnc.train import train  # noqa: E402
+from rhnc.online.loop import simulate  # noqa: E402
+from rhnc.online.targets import MOTIONS, target_trajectory  # noqa: E402
+from rhnc.policy.runtime import Controller  # noqa: E402
+from rhnc.training.trainer import train  # noqa: E402
 
 CONFIG = Path(__file__).resolve().parent.parent / "configs" / "planar_track.toml"
 # The linear-quadratic variant of the first planar task (position weight 1, constant-velocity predictor), whose bound

@@ -34,13 +34,13 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import write_result  # noqa: E402
 from rhnc.arms import icub_left_arm  # noqa: E402
+from rhnc.arms.resolved_rate import JointConstraints, constraint_velocity_bounds, resolved_rate  # noqa: E402
 from rhnc.config import load_config, with_overrides  # noqa: E402
-from rhnc.io import save_controller  # noqa: E402
-from rhnc.resolved_rate import JointConstraints, constraint_velocity_bounds, resolved_rate  # noqa: E402
-from rhnc.runtime import Controller  # noqa: E402
-from rhnc.simulate import LIMIT_MARGIN, make_plant, simulate  # noqa: E402
-from rhnc.targets import MOTIONS, target_trajectory  # noqa: E402
-from rhnc.train import train  # noqa: E402
+from rhnc.online.loop import LIMIT_MARGIN, make_plant, simulate  # noqa: E402
+from rhnc.online.targets import MOTIONS, target_trajectory  # noqa: E402
+from rhnc.policy.files import save_controller  # noqa: E402
+from rhnc.policy.runtime import Controller  # noqa: E402
+from rhnc.training.trainer import train  # noqa: E402
 
 CONFIG = Path(__file__).resolve().parent.parent / "configs" / "icub_track.toml"
 PLANTS = ("kinematic", "mujoco")

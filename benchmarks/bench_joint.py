@@ -2,14 +2,14 @@
 controller with the pseudo-inverse.
 
 For ``configs/icub_joint.toml`` and ``configs/planar_joint.toml`` (shipped settings): the training time; the
-NMPC solver survey (every configuration of ``rhnc.baselines.nmpc_joint.SOLVERS`` at two tolerances, with
+NMPC solver survey (every configuration of ``rhnc.baselines.nmpc.joint.SOLVERS`` at two tolerances, with
 compiled ``+jit`` variants when gcc is present, on the same warm-started states; the fastest correct one is
 the baseline); the suboptimality on held-out states against the multi-start per-sample optimum; closed loops
 of neural, NMPC, IPOPT NMPC, the real-time iteration, the pseudo-inverse law and the Cartesian neural
 controller (``configs/icub_track.toml`` / ``configs/planar_track.toml``, trained here too) on the same
 targets, seeds and plants (kinematic and MuJoCo); the slow 3 cm, 0.25 Hz circle, a start near a singular
 configuration and a target beyond reach; the per-step times of the same run and the generated C call.
-All of it is :func:`rhnc.bench_joint.bench_joint_task`.
+All of it is :func:`rhnc.analysis.joint_benchmark.bench_joint_task`.
 
 Writes ``benchmarks/results/joint.json``, ``joint.md``, ``joint_<task>_*.png`` and rebuilds
 ``benchmarks/RESULTS.md``.
@@ -31,10 +31,10 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import RESULTS, write_result  # noqa: E402
-from rhnc.bench_joint import JOINT_FULL, JOINT_QUICK, bench_joint_task, plot_joint_bench  # noqa: E402
+from rhnc.analysis.joint_benchmark import JOINT_FULL, JOINT_QUICK, bench_joint_task, plot_joint_bench  # noqa: E402
 from rhnc.config import load_config  # noqa: E402
-from rhnc.runtime import Controller  # noqa: E402
-from rhnc.train import train  # noqa: E402
+from rhnc.policy.runtime import Controller  # noqa: E402
+from rhnc.training.trainer import train  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 TASKS = {
@@ -211,7 +211,7 @@ def section(results: dict) -> str:
         "## Joint-space control (issue 10)\n",
         "The networks command the joint velocities (the forward kinematics inside the cost, the joint limits and "
         "cable constraints as a barrier, no pseudo-inverse on line); the same finite-horizon problem is solved on "
-        "line at every step by CasADi (`rhnc.baselines.nmpc_joint`), warm-started from the shifted previous "
+        "line at every step by CasADi (`rhnc.baselines.nmpc.joint`), warm-started from the shifted previous "
         "solution, the limits entering through the same barrier (only the command bound is a hard constraint), so "
         "the costs compare. All controllers run on the same targets, seeds and plants, interleaved in one "
         "process.\n",

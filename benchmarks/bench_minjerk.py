@@ -50,9 +50,9 @@ def stats(values: np.ndarray) -> dict:
 
 def evaluate(trained, starts: np.ndarray, goals: np.ndarray) -> tuple[dict, object, dict]:
     """Per-pair comparison of a trained controller, its summary and the NumPy runtime controller."""
-    from rhnc.minjerk import compare
-    from rhnc.problem import build_problem
-    from rhnc.runtime import Controller
+    from rhnc.analysis.reaching import compare
+    from rhnc.policy.runtime import Controller
+    from rhnc.problems.cartesian import build_problem
 
     ctrl = Controller.from_trained(trained)
     problem = build_problem(ctrl.config)
@@ -86,7 +86,7 @@ def evaluate(trained, starts: np.ndarray, goals: np.ndarray) -> tuple[dict, obje
 
 
 def train_timed(cfg) -> tuple[object, float]:
-    from rhnc.train import train
+    from rhnc.training.trainer import train
 
     t0, c0 = time.perf_counter(), time.process_time()
     trained = train(cfg)
@@ -111,7 +111,7 @@ def training_record(trained, total: tuple[float, float]) -> dict:
 
 
 def figure(runs: dict, rels: dict, path: Path) -> None:
-    from rhnc.plots import _plt, save_figure
+    from rhnc.analysis.plots import _plt, save_figure
 
     plt = _plt()
     fig, axes = plt.subplots(1, 3, figsize=(15, 4.3))
@@ -276,10 +276,10 @@ def main(argv=None) -> int:
     import jax
 
     jax.config.update("jax_enable_x64", True)
+    from rhnc.analysis.plots import plot_reach
+    from rhnc.analysis.reaching import reach
     from rhnc.arms import planar_arm
     from rhnc.config import load_config, with_overrides
-    from rhnc.minjerk import reach
-    from rhnc.plots import plot_reach
 
     cfg = load_config(CONFIG)
     if args.quick:

@@ -1,7 +1,7 @@
 """The neural receding horizon against online NMPC (CasADi): suboptimality, closed loops, controller time.
 
 Trains ``configs/planar_track.toml`` with its default budget (and
-``configs/icub_track.toml`` when it exists), then runs :func:`rhnc.bench.bench_task`:
+``configs/icub_track.toml`` when it exists), then runs :func:`rhnc.analysis.benchmark.bench_task`:
 a survey of every NMPC solver configuration (the fastest correct one becomes the
 baseline, IPOPT is kept beside it), the suboptimality on held-out initial states
 against the exact optimum, and neural / NMPC / IPOPT NMPC / PD in closed loop on
@@ -22,11 +22,11 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import RESULTS, write_result  # noqa: E402
-from rhnc.bench import FULL, QUICK, bench_task  # noqa: E402
+from rhnc.analysis.benchmark import FULL, QUICK, bench_task  # noqa: E402
+from rhnc.analysis.plots import plot_bench  # noqa: E402
 from rhnc.config import load_config  # noqa: E402
-from rhnc.plots import plot_bench  # noqa: E402
-from rhnc.runtime import Controller  # noqa: E402
-from rhnc.train import train  # noqa: E402
+from rhnc.policy.runtime import Controller  # noqa: E402
+from rhnc.training.trainer import train  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 CONFIGS = [ROOT / "configs" / "planar_track.toml", ROOT / "configs" / "icub_track.toml"]

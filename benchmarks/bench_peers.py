@@ -28,7 +28,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import RESULTS, write_result  # noqa: E402
 from rhnc.baselines import embedded  # noqa: E402
 from rhnc.config import load_config, with_overrides  # noqa: E402
-from rhnc.problem import build_problem  # noqa: E402
+from rhnc.problems.cartesian import build_problem  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 CONFIG = ROOT / "configs" / "planar_track.toml"
@@ -57,9 +57,9 @@ def closed_loop_states(problem, steps: int, speed: float = 0.15) -> np.ndarray:
 
 
 def train_controller(cfg, steps: int):
-    from rhnc.io import save_controller
-    from rhnc.runtime import load
-    from rhnc.train import train
+    from rhnc.policy.files import save_controller
+    from rhnc.policy.runtime import load
+    from rhnc.training.trainer import train
 
     cfg = with_overrides(cfg, {"train.steps": steps, "train.eval_every": steps, "train.validation": 512})
     path = Path(tempfile.mkdtemp()) / "planar_lq.npz"

@@ -33,10 +33,10 @@ from _common import write_result  # noqa: E402
 from bench_icub import REACH_ALSO, REACH_TIME, REACH_TOL, reaching, tracking  # noqa: E402
 from rhnc.arms import arm_for, icub_left_arm  # noqa: E402
 from rhnc.config import load_config, with_overrides  # noqa: E402
-from rhnc.io import save_controller  # noqa: E402
-from rhnc.runtime import load  # noqa: E402
-from rhnc.targets import MOTIONS  # noqa: E402
-from rhnc.train import train  # noqa: E402
+from rhnc.online.targets import MOTIONS  # noqa: E402
+from rhnc.policy.files import save_controller  # noqa: E402
+from rhnc.policy.runtime import load  # noqa: E402
+from rhnc.training.trainer import train  # noqa: E402
 
 CONFIGS = Path(__file__).resolve().parent.parent / "configs"
 ROBOTS = ("panda_track", "ur5_track", "so101_track", "icub_urdf_track")

@@ -4,7 +4,7 @@ One variable changes at a time from the shipped planar task (``configs/planar_tr
 T = 25, nu = 32, batch 256, Adam); the 3-D task (``configs/icub_track.toml``, n = 6)
 is added when that file exists. The suboptimality is measured on the training
 run's own validation set, ``E[J_nn] / E[J_opt] - 1`` with ``J_opt`` the exact
-optimum of each validation state (IPOPT, :func:`rhnc.baselines.nmpc.optimum`).
+optimum of each validation state (IPOPT, :func:`rhnc.baselines.nmpc.cartesian.optimum`).
 Time per step is the steady-state time (after the first, compiling chunk);
 times to a suboptimality count from the start, compilation included.
 
@@ -25,10 +25,10 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import write_result  # noqa: E402
 from bench_foundation import OPTIMIZERS, time_to  # noqa: E402  (the tuned settings of the paper's SGD)
-from rhnc.baselines.nmpc import optimum  # noqa: E402
+from rhnc.baselines.nmpc.cartesian import optimum  # noqa: E402
 from rhnc.config import load_config, with_overrides  # noqa: E402
-from rhnc.problem import build_problem  # noqa: E402
-from rhnc.train import train  # noqa: E402
+from rhnc.problems.cartesian import build_problem  # noqa: E402
+from rhnc.training.trainer import train  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 PLANAR, ICUB = ROOT / "configs" / "planar_track.toml", ROOT / "configs" / "icub_track.toml"

@@ -8,7 +8,7 @@
    copied to ``benchmarks/results/``.
 2. **Ray's overhead per point**: in the 1-in-flight sweep, the time between
    completions minus the task's own time; and, for a few points run again by
-   calling :func:`rhnc.sweep.run_point` directly in this process (after a warm-up),
+   calling :func:`rhnc.analysis.sweep.run_point` directly in this process (after a warm-up),
    the time between completions minus the direct time.
 3. **Sharded training** (``train.devices``): in a subprocess with
    ``XLA_FLAGS=--xla_force_host_platform_device_count=2`` (the two cores as two
@@ -48,7 +48,7 @@ SHARDED = """
 import json, sys, time
 import numpy as np
 from rhnc.config import load_config, with_overrides
-from rhnc.train import train
+from rhnc.training.trainer import train
 import jax
 out = {"devices_available": jax.device_count(), "runs": []}
 for batch in json.loads(sys.argv[2]):
@@ -96,7 +96,7 @@ duration = 5.0
 
 
 def timed_sweep(sweep, out: Path, max_parallel: int) -> dict:
-    from rhnc.sweep import run_sweep
+    from rhnc.analysis.sweep import run_sweep
 
     done = []
     tic = time.perf_counter()
@@ -119,7 +119,7 @@ def main() -> None:
     os.environ.setdefault("RAY_GRACEFUL_SHUTDOWN_DRAIN_TIMEOUT_S", "0")
     import ray
 
-    from rhnc.sweep import load_sweep, run_point
+    from rhnc.analysis.sweep import load_sweep, run_point
 
     load_start = os.getloadavg()  # the machine is shared: how busy it was, kept with the results
     work = Path(tempfile.mkdtemp(prefix="rhnc-bench-sweep-"))

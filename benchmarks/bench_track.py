@@ -31,15 +31,15 @@ import numpy as np  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import RESULTS, write_result  # noqa: E402
+from rhnc.analysis.benchmark import closed_loop_cost  # noqa: E402
+from rhnc.analysis.plots import save_figure  # noqa: E402
 from rhnc.arms import arm_for  # noqa: E402
 from rhnc.baselines.lq import lq_from_problem  # noqa: E402
-from rhnc.bench import closed_loop_cost  # noqa: E402
 from rhnc.config import load_config, with_overrides  # noqa: E402
-from rhnc.estimate import ca_latency, ca_steady_gains  # noqa: E402
-from rhnc.plots import save_figure  # noqa: E402
-from rhnc.problem import build_problem  # noqa: E402
-from rhnc.simulate import simulate  # noqa: E402
-from rhnc.targets import generate_motion  # noqa: E402
+from rhnc.online.estimate import ca_latency, ca_steady_gains  # noqa: E402
+from rhnc.online.loop import simulate  # noqa: E402
+from rhnc.online.targets import generate_motion  # noqa: E402
+from rhnc.problems.cartesian import build_problem  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 TASKS = {"planar_track": ROOT / "configs" / "planar_track.toml", "icub_track": ROOT / "configs" / "icub_track.toml"}
@@ -143,8 +143,8 @@ class RiccatiLaw:
 
 
 def trained(cfg, steps: int | None):
-    from rhnc.runtime import Controller
-    from rhnc.train import train
+    from rhnc.policy.runtime import Controller
+    from rhnc.training.trainer import train
 
     if steps is not None:
         cfg = with_overrides(cfg, {"train.steps": steps, "train.eval_every": steps, "train.validation": 512})

@@ -6,14 +6,14 @@ python examples/01_train_and_track.py [--steps N] [--out DIR]
 import argparse
 from pathlib import Path
 
-from rhnc import runtime
+from rhnc.policy import runtime
+from rhnc.analysis.outputs import write_run
 from rhnc.arms import planar_arm
 from rhnc.config import load_config, with_overrides
-from rhnc.io import save_controller
-from rhnc.outputs import write_run
-from rhnc.simulate import simulate
-from rhnc.targets import target_trajectory
-from rhnc.train import train
+from rhnc.online.loop import simulate
+from rhnc.online.targets import target_trajectory
+from rhnc.policy.files import save_controller
+from rhnc.training.trainer import train
 
 ROOT = Path(__file__).resolve().parent.parent
 

@@ -11,10 +11,10 @@ import numpy as np
 
 from rhnc.baselines.lq import lq_from_problem
 from rhnc.config import load_config, with_overrides
-from rhnc.problem import build_problem
-from rhnc.rollout import finite_horizon_cost
-from rhnc.runtime import Controller
-from rhnc.train import train
+from rhnc.policy.runtime import Controller
+from rhnc.problems.cartesian import build_problem
+from rhnc.problems.rollout import finite_horizon_cost
+from rhnc.training.trainer import train
 
 ROOT = Path(__file__).resolve().parent.parent
 

@@ -69,14 +69,14 @@ def lq_cfg(cv_cfg):
 @pytest.fixture(scope="session")
 def small_trained(planar_cfg):
     """The planar task trained on a small budget (shared by runtime, CLI and closed-loop tests)."""
-    from rhnc.train import train
+    from rhnc.training.trainer import train
 
     return train(with_overrides(planar_cfg, {"train.steps": 300, "train.eval_every": 100, "train.validation": 512}))
 
 
 @pytest.fixture(scope="session")
 def small_controller_file(small_trained, tmp_path_factory):
-    from rhnc.io import save_controller
+    from rhnc.policy.files import save_controller
 
     return save_controller(tmp_path_factory.mktemp("ctrl") / "planar.npz", small_trained, with_optimizer=True)
 

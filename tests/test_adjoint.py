@@ -5,11 +5,11 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from rhnc.adjoint import expected_cost_gradient
 from rhnc.config import with_overrides
-from rhnc.policy import init_params
-from rhnc.problem import build_problem
-from rhnc.train import make_rollout
+from rhnc.policy.network import init_params
+from rhnc.problems.cartesian import build_problem
+from rhnc.training.adjoint import expected_cost_gradient
+from rhnc.training.trainer import make_rollout
 
 
 @pytest.mark.parametrize("energy", ["quadratic", "quadratic_quartic", "logcosh"])

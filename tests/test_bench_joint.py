@@ -5,8 +5,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from rhnc.baselines.nmpc_joint import JointNMPC
-from rhnc.bench_joint import (
+from rhnc.analysis.joint_benchmark import (
     PinvLaw,
     circle_target,
     hard_cases,
@@ -14,8 +13,9 @@ from rhnc.bench_joint import (
     model_loop_states,
     survey_joint_solvers,
 )
+from rhnc.baselines.nmpc.joint import JointNMPC
 from rhnc.config import load_config, with_overrides
-from rhnc.joint import build_joint_problem
+from rhnc.problems.joint import build_joint_problem
 
 CONFIGS = Path(__file__).resolve().parent.parent / "configs"
 
@@ -89,10 +89,10 @@ def test_bench_cli_on_a_joint_task(tmp_path):
     import dataclasses
     import json
 
-    from rhnc.bench import BenchResult
-    from rhnc.cli import main
-    from rhnc.io import save_controller
-    from rhnc.train import train
+    from rhnc.analysis.benchmark import BenchResult
+    from rhnc.cli.main import main
+    from rhnc.policy.files import save_controller
+    from rhnc.training.trainer import train
 
     cfg = with_overrides(
         load_config(CONFIGS / "planar_joint.toml"),

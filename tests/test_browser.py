@@ -20,8 +20,8 @@ def controllers(small_controller_file, tmp_path_factory):
     """Planar (the shared small one) and iCub tracking controllers trained on tiny budgets: ``{name: path}``."""
     import shutil
 
-    from rhnc.io import save_controller
-    from rhnc.train import train
+    from rhnc.policy.files import save_controller
+    from rhnc.training.trainer import train
 
     out = tmp_path_factory.mktemp("browser")
     icub = with_overrides(
@@ -36,7 +36,7 @@ def controllers(small_controller_file, tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def served(controllers):
-    from rhnc.serve import load_served, make_server, routes
+    from rhnc.web.server import load_served, make_server, routes
 
     ctrls = load_served([str(p) for p in controllers.values()])
     srv = make_server(routes(ctrls), port=0)
@@ -48,7 +48,7 @@ def served(controllers):
 
 @pytest.fixture(scope="module")
 def page(served):
-    from rhnc.browser import browser_page
+    from rhnc.web.browser import browser_page
 
     with browser_page(served[0].url) as (pg, messages):
         pg.evaluate("rhnc.pause()")
@@ -66,7 +66,7 @@ def test_the_page_loads_without_console_errors(page):
 
 @pytest.mark.parametrize("name", ["planar", "icub"])
 def test_control_agrees_with_the_numpy_runtime(page, served, name):
-    from rhnc.browser import js_control, probe_states
+    from rhnc.web.browser import js_control, probe_states
 
     pg, _ = page
     ctrl = served[1][name]
@@ -82,7 +82,7 @@ def test_control_agrees_with_the_numpy_runtime(page, served, name):
 
 @pytest.mark.parametrize("name", ["planar", "icub"])
 def test_closed_loop_follows_rhnc_track(page, served, controllers, name, tmp_path):
-    from rhnc.browser import js_closed_loop, track_reference
+    from rhnc.web.browser import js_closed_loop, track_reference
 
     pg, _ = page
     arm = arm_for(served[1][name].config)
@@ -207,7 +207,7 @@ def test_paths_outside_the_served_files_are_404(page, served, path):
 def test_a_missing_chromium_fails_saying_how_to_install_it(monkeypatch):
     import shutil
 
-    from rhnc import browser
+    from rhnc.web import browser
     from rhnc.errors import InputError
 
     monkeypatch.setattr(browser.Path, "is_file", lambda self: False)
@@ -219,7 +219,7 @@ def test_a_missing_chromium_fails_saying_how_to_install_it(monkeypatch):
 @pytest.mark.parametrize("robot", ["panda", "so101"])
 def test_urdf_chain_kinematics_and_nearest_reachable_point_agree(page, robot):
     """The page's serial chain (a URDF arm) against rhnc.arms: positions, Jacobians, the searched projection."""
-    from rhnc.serve import arm_description
+    from rhnc.web.server import arm_description
 
     pg, _ = page
     arm = arm_for(load_config(ROOT / f"configs/{robot}_track.toml"))

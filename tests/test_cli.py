@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from conftest import PLANAR, ROOT
-from rhnc.cli import COMMANDS, main
+from rhnc.cli.main import COMMANDS, main
 
 
 def _tiny_config(tmp_path):
@@ -54,7 +54,7 @@ def test_resume_continues_a_checkpoint(tmp_path):
     assert main(["train", str(cfg), "-o", str(ctrl), "--steps", "20", "--quiet"]) == 0
     more = tmp_path / "more.npz"
     assert main(["train", str(cfg), "-o", str(more), "--steps", "40", "--resume", str(ctrl), "--quiet"]) == 0
-    from rhnc.io import load_controller
+    from rhnc.policy.files import load_controller
 
     assert load_controller(more).training["steps"] == 40
 
@@ -96,7 +96,7 @@ def test_every_command_explains_its_options(command, capsys):
     assert exc.value.code == 0
     out = " ".join(capsys.readouterr().out.split())  # argparse wraps lines
     assert out.startswith("usage: rhnc " + command)
-    from rhnc.cli import build_parser
+    from rhnc.cli.main import build_parser
 
     sub = next(a for a in build_parser()._actions if a.choices and command in a.choices).choices[command]
     for action in sub._actions:
@@ -136,8 +136,8 @@ def test_demo_smoke(tmp_path, capsys):
 
 def test_a_minimum_jerk_controller_is_not_tracked(tmp_path, capsys):
     from rhnc.config import load_config, with_overrides
-    from rhnc.io import save_controller
-    from rhnc.train import train
+    from rhnc.policy.files import save_controller
+    from rhnc.training.trainer import train
 
     cfg = with_overrides(
         load_config(ROOT / "configs/planar_minjerk.toml"),

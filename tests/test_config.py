@@ -100,8 +100,8 @@ def test_defaults_fill_optional_sections():
         for f in fields(section):
             assert f.default is not MISSING or f.default_factory is not MISSING
     # one registry each: the config's choices are the owning modules' tuples
-    from rhnc.costs import ENERGY_KINDS
-    from rhnc.targets import MOTIONS
+    from rhnc.online.targets import MOTIONS
+    from rhnc.problems.costs import ENERGY_KINDS
 
     meta = {f.name: f.metadata for f in fields(C.CostSection)}
     assert meta["energy"]["choices"] is ENERGY_KINDS

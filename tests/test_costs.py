@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from rhnc.costs import ENERGY_KINDS, control_cost, control_cost_grad
+from rhnc.problems.costs import ENERGY_KINDS, control_cost, control_cost_grad
 
 
 @pytest.mark.parametrize("kind", ENERGY_KINDS)

@@ -13,7 +13,7 @@ import pytest
 from rhnc.baselines import embedded
 from rhnc.baselines.lq import lq_from_problem, riccati
 from rhnc.config import load_config, with_overrides
-from rhnc.problem import build_problem
+from rhnc.problems.cartesian import build_problem
 
 PLANAR = Path(__file__).resolve().parent.parent / "configs" / "planar_track.toml"
 
@@ -66,7 +66,7 @@ def test_box_optimum_satisfies_the_kkt_conditions(problem):
 
 @pytest.fixture(scope="module")
 def harness(problem, small_controller_file, tmp_path_factory):
-    from rhnc.runtime import load
+    from rhnc.policy.runtime import load
 
     ctrl = load(small_controller_file)
     return embedded.build_harness(problem, tmp_path_factory.mktemp("peers"), controller=ctrl), ctrl

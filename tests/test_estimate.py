@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from rhnc.estimate import (
+from rhnc.online.estimate import (
     AlphaBetaFilter,
     ConstantAccelerationKalman,
     KalmanFilter,

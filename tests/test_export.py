@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 
 from conftest import ROOT, require_module, require_program
-from rhnc import runtime
-from rhnc.cli import main
+from rhnc.policy import runtime
+from rhnc.cli.main import main
 from rhnc.errors import ControllerFileError, InputError
 from rhnc.export import export_c, export_json, export_onnx
 from rhnc.export.c_harness import CFLAGS, evaluate_c
@@ -266,7 +266,7 @@ def test_cli_export(small_controller_file, tmp_path, capsys):
 
 def test_export_refuses_unchecked_weights(small_controller_file, tmp_path):
     """A Controller built from unvalidated data with a NaN weight never reaches generated code."""
-    from rhnc.io import load_controller
+    from rhnc.policy.files import load_controller
 
     data = load_controller(small_controller_file)
     data.params["b1"][0, 0] = np.nan
@@ -286,10 +286,10 @@ def test_export_refuses_unchecked_weights(small_controller_file, tmp_path):
     ],
 )
 def test_layout_covers_the_state(config, overrides):
-    """Every state component is named once, in the order of rhnc.problem, with the unit of its derivative."""
+    """Every state component is named once, in the order of rhnc.problems.cartesian, with the unit of its derivative."""
     from rhnc.config import load_config, with_overrides
     from rhnc.export._layout import command_layout, state_layout
-    from rhnc.io import expected_shapes
+    from rhnc.policy.files import expected_shapes
 
     cfg = with_overrides(load_config(ROOT / config), overrides)
     layout = state_layout(cfg)
@@ -314,9 +314,9 @@ def joint_ctrl(request):
     import jax
 
     from rhnc.config import load_config, with_overrides
-    from rhnc.io import expected_shapes
-    from rhnc.policy import init_params
-    from rhnc.trained import Trained
+    from rhnc.policy.files import expected_shapes
+    from rhnc.policy.network import init_params
+    from rhnc.policy.record import Trained
 
     name, hidden = request.param
     cfg = with_overrides(load_config(Path(__file__).resolve().parents[1] / "configs" / name), {"policy.hidden": hidden})

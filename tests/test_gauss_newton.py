@@ -6,10 +6,10 @@ import numpy as np
 
 from conftest import ROOT
 from rhnc.config import load_config
-from rhnc.gauss_newton import GaussNewton
-from rhnc.policy import init_params
-from rhnc.problem import build_problem
-from rhnc.train import _batch_residuals, make_rollout
+from rhnc.policy.network import init_params
+from rhnc.problems.cartesian import build_problem
+from rhnc.training.gauss_newton import GaussNewton
+from rhnc.training.trainer import _batch_residuals, make_rollout
 
 
 def test_one_step_solves_a_linear_least_squares_problem(rng):

@@ -11,9 +11,9 @@ from scipy.spatial.transform import Rotation
 
 from conftest import ROOT
 from rhnc.arms import icub_left_arm, make_arm
+from rhnc.arms.resolved_rate import JointConstraints
 from rhnc.config import load_config, with_overrides
-from rhnc.problem import build_problem
-from rhnc.resolved_rate import JointConstraints
+from rhnc.problems.cartesian import build_problem
 
 # iKin iCubArm("left") v1 (iCub's iKin library, iKinFwd.cpp), typed again independently: a, d [m], alpha, offset [deg].
 IKIN_LEFT = [
@@ -156,8 +156,8 @@ def test_sampler_draws_errors_between_reachable_points():
 
 @pytest.fixture(scope="module")
 def icub_controller(tmp_path_factory):
-    from rhnc.io import save_controller
-    from rhnc.train import train
+    from rhnc.policy.files import save_controller
+    from rhnc.training.trainer import train
 
     cfg = with_overrides(
         load_config(ROOT / "configs/icub_track.toml"),
@@ -168,7 +168,7 @@ def icub_controller(tmp_path_factory):
 
 @pytest.mark.parametrize("plant", ["kinematic", "mujoco"])
 def test_track_a_3d_csv_target_on_both_plants(icub_controller, plant, palm, tmp_path):
-    from rhnc.cli import main
+    from rhnc.cli.main import main
 
     t = np.linspace(0.0, 3.0, 61)
     c, r = palm.workspace_center, 0.8 * palm.workspace_radius

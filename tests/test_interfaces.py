@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 
 from rhnc.arms import arm_for, icub_left_arm, planar_arm
+from rhnc.arms.resolved_rate import JointConstraints
 from rhnc.config import load_config
 from rhnc.interfaces import Arm, IKResult
-from rhnc.resolved_rate import JointConstraints
 
 CONFIGS = Path(__file__).resolve().parents[1] / "configs"
 ARMS = {
@@ -68,8 +68,8 @@ def test_estimators_meet_their_protocols():
     """Every estimator kind is an Estimator; the constant-acceleration Kalman filter also an AccelerationEstimator,
     and its acceleration follows a target that accelerates."""
     from rhnc.config import EstimatorSection
-    from rhnc.estimate import make_estimator
     from rhnc.interfaces import AccelerationEstimator, Estimator
+    from rhnc.online.estimate import make_estimator
 
     dt = 0.02
     kinds = {kind: make_estimator(EstimatorSection(kind=kind), dt) for kind in ("kalman", "alpha_beta", "kalman_ca")}

@@ -9,10 +9,10 @@ import zipfile
 import numpy as np
 import pytest
 
-from rhnc.cli import main
+from rhnc.cli.main import main
 from rhnc.config import PROBLEM_SECTIONS, RUN_SECTIONS, config_to_dict
 from rhnc.errors import ControllerFileError
-from rhnc.io import FORMAT, MAX_ABS, VERSION, load_controller, save_controller
+from rhnc.policy.files import FORMAT, MAX_ABS, VERSION, load_controller, save_controller
 
 
 def members(path):

@@ -7,10 +7,10 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from rhnc.arms.resolved_rate import JointConstraints
 from rhnc.config import load_config, with_overrides
-from rhnc.joint import build_joint_problem
-from rhnc.resolved_rate import JointConstraints
-from rhnc.simulate import KinematicPlant
+from rhnc.online.loop import KinematicPlant
+from rhnc.problems.joint import build_joint_problem
 
 CONFIGS = Path(__file__).resolve().parents[1] / "configs"
 TASKS = ["icub_joint.toml", "planar_joint.toml"]
@@ -145,9 +145,9 @@ def test_samples_are_feasible_and_in_range(problem):
 def test_small_training_beats_the_pseudo_inverse_law():
     """A small budget of train() on the joint problem already beats the clipped proportional law through the
     pseudo-inverse (kept inside the limit margins, best of several gains) on the training cost."""
-    from rhnc.rollout import finite_horizon_cost
-    from rhnc.runtime import Controller
-    from rhnc.train import train
+    from rhnc.policy.runtime import Controller
+    from rhnc.problems.rollout import finite_horizon_cost
+    from rhnc.training.trainer import train
 
     cfg = with_overrides(
         load_config(CONFIGS / "planar_joint.toml"),

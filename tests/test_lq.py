@@ -8,7 +8,7 @@ from conftest import ROOT
 from rhnc.baselines.lq import lq_from_problem, riccati
 from rhnc.baselines.minjerk import minimum_jerk, minimum_jerk_cost
 from rhnc.config import load_config, with_overrides
-from rhnc.problem import build_problem, chain_matrices
+from rhnc.problems.cartesian import build_problem, chain_matrices
 
 MINJERK = ROOT / "configs" / "planar_minjerk.toml"
 
@@ -90,9 +90,9 @@ def test_trained_minjerk_networks_within_one_percent_of_riccati():
     """A small budget (a shorter chain, small networks, few Gauss-Newton steps) on held-out start/goal pairs."""
     import jax
 
-    from rhnc.rollout import finite_horizon_cost
-    from rhnc.runtime import Controller
-    from rhnc.train import train
+    from rhnc.policy.runtime import Controller
+    from rhnc.problems.rollout import finite_horizon_cost
+    from rhnc.training.trainer import train
 
     cfg = with_overrides(
         load_config(MINJERK),

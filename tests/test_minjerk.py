@@ -7,18 +7,18 @@ import numpy as np
 import pytest
 
 from conftest import ROOT
+from rhnc.analysis.reaching import compare, joint_trajectory, reach
 from rhnc.arms import icub_left_arm, planar_arm
 from rhnc.baselines.lq import lq_from_problem
 from rhnc.baselines.minjerk import minimum_jerk, minimum_jerk_cost
-from rhnc.cli import main
+from rhnc.cli.main import main
 from rhnc.config import load_config, with_overrides
 from rhnc.errors import InputError
-from rhnc.io import save_controller
-from rhnc.minjerk import compare, joint_trajectory, reach
-from rhnc.problem import build_problem
-from rhnc.rollout import rollout
-from rhnc.runtime import Controller, load
-from rhnc.trained import Trained
+from rhnc.policy.files import save_controller
+from rhnc.policy.record import Trained
+from rhnc.policy.runtime import Controller, load
+from rhnc.problems.cartesian import build_problem
+from rhnc.problems.rollout import rollout
 
 MINJERK = ROOT / "configs" / "planar_minjerk.toml"
 START, GOAL = np.array([0.16, -0.04]), np.array([0.08, 0.17])
@@ -241,7 +241,7 @@ def test_cli_minjerk_rejects_malformed_point(riccati_file, tmp_path):
 
 
 def test_cli_minjerk_accepts_negative_coordinates():
-    from rhnc.cli import build_parser
+    from rhnc.cli.main import build_parser
 
     args = build_parser().parse_args(["minjerk", "f.npz", "--start", "-0.02,0.25", "--goal", "-1e-2,-0.1", "-o", "x"])
     assert args.start == (-0.02, 0.25) and args.goal == (-0.01, -0.1)

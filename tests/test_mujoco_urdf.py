@@ -10,10 +10,10 @@ from scipy.spatial.transform import Rotation
 from rhnc.arms import arm_for, from_urdf
 from rhnc.baselines.lq import lq_from_problem
 from rhnc.config import load_config, with_overrides
-from rhnc.mujoco_urdf import rpy
-from rhnc.plant_mujoco import MujocoPlant
-from rhnc.problem import build_problem
-from rhnc.simulate import simulate
+from rhnc.online.loop import simulate
+from rhnc.plants.mjcf import rpy
+from rhnc.plants.physics import MujocoPlant
+from rhnc.problems.cartesian import build_problem
 from test_urdf import THREE
 
 CONFIGS = Path(__file__).resolve().parent.parent / "configs"

@@ -10,16 +10,16 @@ from conftest import require_module  # noqa: E402
 require_module("casadi", "mpc")
 
 from conftest import ROOT  # noqa: E402
+from rhnc.analysis.benchmark import closed_loop_cost, held_out_states  # noqa: E402
 from rhnc.baselines.lq import lq_from_problem  # noqa: E402
-from rhnc.baselines.nmpc import NMPC, optimum  # noqa: E402
+from rhnc.baselines.nmpc.cartesian import NMPC, optimum  # noqa: E402
 from rhnc.baselines.pd import pd_from_problem  # noqa: E402
-from rhnc.bench import closed_loop_cost, held_out_states  # noqa: E402
 from rhnc.config import with_overrides  # noqa: E402
 from rhnc.errors import InputError  # noqa: E402
-from rhnc.problem import build_problem  # noqa: E402
-from rhnc.rollout import finite_horizon_cost  # noqa: E402
-from rhnc.runtime import Controller  # noqa: E402
-from rhnc.simulate import ClosedLoop  # noqa: E402
+from rhnc.online.loop import ClosedLoop  # noqa: E402
+from rhnc.policy.runtime import Controller  # noqa: E402
+from rhnc.problems.cartesian import build_problem  # noqa: E402
+from rhnc.problems.rollout import finite_horizon_cost  # noqa: E402
 
 SOLVERS = ("ipopt", "ipopt-shooting", "fatrop", "sqp-qrqp", "sqp-osqp")
 
@@ -142,7 +142,7 @@ def test_optimum_is_never_worse_than_the_networks(small_trained):
     # The networks' rollout cost is the training objective: same as the JAX rollout training differentiates.
     import jax
 
-    from rhnc.train import make_rollout
+    from rhnc.training.trainer import make_rollout
 
     j_jax = jax.vmap(make_rollout(problem, "float64"), (None, None, 0))(small_trained.params, small_trained.scale, x0)[
         2
@@ -191,7 +191,7 @@ def test_unknown_solver_is_refused(planar_cfg):
 
 @pytest.mark.slow
 def test_bench_quick_cli_tiny_budget(tmp_path, capsys):
-    from rhnc.cli import main
+    from rhnc.cli.main import main
 
     out = tmp_path / "bench"
     argv = [
@@ -228,7 +228,7 @@ def test_bench_quick_cli_tiny_budget(tmp_path, capsys):
 
 
 def test_bench_cli_rejects_unknown_solver(tmp_path):
-    from rhnc.cli import main
+    from rhnc.cli.main import main
 
     with pytest.raises(SystemExit) as exc:
         main(["bench", "-o", str(tmp_path), "--solvers", "snopt"])

@@ -1,18 +1,18 @@
-"""Joint-space NMPC and the per-sample optimum against rhnc.joint's own cost, the arms' kinematics and JAX."""
+"""Joint-space NMPC and the per-sample optimum against rhnc.problems.joint's own cost, the arms' kinematics and JAX."""
 
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from rhnc.baselines.nmpc_joint import (
+from rhnc.baselines.nmpc.joint import (
     JointNMPC,
     casadi_cost,
     casadi_position,
     joint_optimum,
 )
 from rhnc.config import load_config, with_overrides
-from rhnc.joint import build_joint_problem
+from rhnc.problems.joint import build_joint_problem
 
 CONFIGS = Path(__file__).resolve().parent.parent / "configs"
 
@@ -72,7 +72,7 @@ def test_casadi_kinematics_is_fkine(name, rng):
 
 
 def test_optimum_is_stationary_and_never_worse_than_its_starts(planar_short):
-    """Projected gradient of rhnc.joint's cost (finite differences) vanishes at the optimum; no start beats it."""
+    """Projected gradient of rhnc.problems.joint's cost (finite differences) vanishes at the optimum; no start beats it."""
     problem = planar_short
     x0 = _states(problem, 8, seed=2)
     law = problem.reference_rollout(x0)[1]
@@ -84,7 +84,7 @@ def test_optimum_is_stationary_and_never_worse_than_its_starts(planar_short):
     def J(us):
         return problem.rollout_cost(us=us, xs=_rollout(problem, x0, us))
 
-    h, grad = 1e-6, np.zeros_like(opt.us)  # central differences of rhnc.joint's NumPy cost, all states at once
+    h, grad = 1e-6, np.zeros_like(opt.us)  # central differences of rhnc.problems.joint's NumPy cost, all states at once
     for t in range(problem.horizon):
         for j in range(problem.nq):
             d = np.zeros_like(opt.us)
@@ -101,9 +101,9 @@ def test_optimum_is_never_worse_than_a_network(planar_short):
     """The networks' own rollout is one of the starts: the optimum is at most its cost, and below it here."""
     import jax
 
-    from rhnc.policy import init_params
-    from rhnc.rollout import rollout
-    from rhnc.runtime import Controller
+    from rhnc.policy.network import init_params
+    from rhnc.policy.runtime import Controller
+    from rhnc.problems.rollout import rollout
 
     problem = planar_short
     cfg = with_overrides(load_config(CONFIGS / "planar_joint.toml"), {"dynamics.horizon": 8})

@@ -4,7 +4,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from rhnc.policy import init_params, input_scale, mlp
+from rhnc.policy.network import init_params, input_scale, mlp
 
 
 def test_bound_holds_for_any_input(rng):

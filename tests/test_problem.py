@@ -7,7 +7,7 @@ from scipy.linalg import expm
 
 from rhnc.arms import planar_arm
 from rhnc.config import with_overrides
-from rhnc.problem import build_problem, chain_matrices
+from rhnc.problems.cartesian import build_problem, chain_matrices
 
 
 @pytest.mark.parametrize("order", [2, 3])

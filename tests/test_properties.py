@@ -7,8 +7,8 @@ from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
 from rhnc.arms import planar_arm
-from rhnc.estimate import AlphaBetaFilter, KalmanFilter
-from rhnc.resolved_rate import JointConstraints, constraint_velocity_bounds, resolved_rate
+from rhnc.arms.resolved_rate import JointConstraints, constraint_velocity_bounds, resolved_rate
+from rhnc.online.estimate import AlphaBetaFilter, KalmanFilter
 
 ANY_FLOAT = st.floats(allow_nan=True, allow_infinity=True, width=64)
 SETTINGS = settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
@@ -16,7 +16,7 @@ SETTINGS = settings(max_examples=300, deadline=None, suppress_health_check=[Heal
 
 @pytest.fixture(scope="module")
 def controller(small_controller_file):
-    from rhnc.runtime import load
+    from rhnc.policy.runtime import load
 
     return load(small_controller_file)
 

@@ -5,7 +5,7 @@ import pytest
 from scipy.optimize import minimize_scalar
 
 from rhnc.arms import icub_left_arm, planar_arm
-from rhnc.resolved_rate import (
+from rhnc.arms.resolved_rate import (
     JointConstraints,
     constraint_velocity_bounds,
     dls_pinv,
@@ -13,7 +13,7 @@ from rhnc.resolved_rate import (
     resolved_rate,
     secondary_velocity,
 )
-from rhnc.simulate import KinematicPlant
+from rhnc.online.loop import KinematicPlant
 
 DAMPING = 0.02
 

@@ -4,9 +4,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from rhnc.policy import mlp
-from rhnc.problem import build_problem
-from rhnc.rollout import finite_horizon_cost, rollout, scan_rollout
+from rhnc.policy.network import mlp
+from rhnc.problems.cartesian import build_problem
+from rhnc.problems.rollout import finite_horizon_cost, rollout, scan_rollout
 
 
 def test_linear_closed_loop_matches_matrix_powers(rng):

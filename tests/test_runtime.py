@@ -10,10 +10,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from rhnc import runtime
+from rhnc.policy import runtime
 from rhnc.errors import InputError
-from rhnc.policy import INPUT_CLIP
-from rhnc.problem import dimensions
+from rhnc.policy.network import INPUT_CLIP
+from rhnc.problems.cartesian import dimensions
 
 
 @pytest.fixture(scope="module")
@@ -75,7 +75,7 @@ def test_against_jax(ctrl, small_trained, rng):
     import jax
     import jax.numpy as jnp
 
-    from rhnc.policy import mlp
+    from rhnc.policy.network import mlp
 
     X = rng.normal(size=(64, ctrl.n)) / ctrl.scale[0]
     p = {k: jnp.asarray(np.asarray(small_trained.params[k], np.float64)) for k in ("W1", "b1", "W2", "b2")}
@@ -138,8 +138,8 @@ def test_bad_arguments(ctrl):
 def test_import_does_not_load_jax(small_controller_file):
     code = (
         "import sys, numpy as np\n"
-        "import rhnc.runtime, rhnc.export\n"
-        f"c = rhnc.runtime.load({str(small_controller_file)!r})\n"
+        "import rhnc.policy.runtime, rhnc.export\n"
+        f"c = rhnc.policy.runtime.load({str(small_controller_file)!r})\n"
         "u = c.control(np.zeros(c.n)); U = c.control(np.zeros((3, c.n)))\n"
         "rhnc.export.c.c_sources(c); rhnc.export.json.policy_json(c)\n"
         "loaded = sorted(m for m in sys.modules if m == 'jax' or m.startswith(('jax.', 'jaxlib')))\n"

@@ -27,7 +27,7 @@ def controller_file(small_controller_file, tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def server(controller_file):
-    from rhnc.serve import load_served, make_server, routes
+    from rhnc.web.server import load_served, make_server, routes
 
     srv = make_server(routes(load_served([str(controller_file)])), port=0)
     srv.serve_in_thread()
@@ -49,7 +49,7 @@ def _get(server, path: str) -> tuple[int, dict, bytes]:
 
 def test_serves_the_page_its_scripts_and_the_controller(server, controller_file, tmp_path):
     from rhnc.export.json import load_json
-    from rhnc.runtime import load
+    from rhnc.policy.runtime import load
 
     status, headers, body = _get(server, "/")
     assert status == 200 and headers["Content-Type"].startswith("text/html") and b"app.js" in body
@@ -113,9 +113,9 @@ def test_query_strings_are_ignored_and_head_has_no_body(server):
 
 def test_names_are_made_unique_and_minimum_jerk_is_refused(controller_file, tmp_path):
     from rhnc.errors import InputError
-    from rhnc.io import expected_shapes, save_controller
-    from rhnc.serve import load_served
-    from rhnc.trained import Trained
+    from rhnc.policy.files import expected_shapes, save_controller
+    from rhnc.policy.record import Trained
+    from rhnc.web.server import load_served
 
     assert [n for n, _ in load_served([str(controller_file)] * 3)] == ["planar", "planar-2", "planar-3"]
     cfg = load_config(ROOT / "configs/planar_minjerk.toml")  # untrained (ones): only its task matters here
@@ -151,7 +151,7 @@ def test_rhnc_serve_prints_the_url_and_serves(controller_file):
 
 
 def test_rhnc_serve_refuses_a_missing_file_and_a_bad_port(tmp_path, controller_file, capsys):
-    from rhnc.cli import main
+    from rhnc.cli.main import main
 
     assert main(["serve", str(tmp_path / "none.npz"), "--port", "0"]) == 2
     assert capsys.readouterr().err.strip() == f"rhnc: error: {tmp_path / 'none.npz'}: no such controller file"

@@ -13,7 +13,7 @@ import pytest
 
 from rhnc.config import with_overrides
 from rhnc.errors import ConfigError
-from rhnc.train import train
+from rhnc.training.trainer import train
 
 ROOT = Path(__file__).resolve().parents[1]
 TINY = {
@@ -32,7 +32,7 @@ import numpy as np
 import jax
 from rhnc.config import load_config, with_overrides
 from rhnc.errors import ConfigError
-from rhnc.train import train
+from rhnc.training.trainer import train
 cfg = with_overrides(load_config(sys.argv[1]), json.loads(sys.argv[2]))
 runs = {d: train(with_overrides(cfg, {"train.devices": d})) for d in (1, 2, "all")}
 try:

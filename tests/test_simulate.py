@@ -8,9 +8,9 @@ import pytest
 from rhnc.arms import planar_arm
 from rhnc.baselines.lq import lq_from_problem
 from rhnc.config import with_overrides
-from rhnc.problem import build_problem, problem_for
-from rhnc.simulate import KinematicPlant, simulate
-from rhnc.targets import generate_motion
+from rhnc.online.loop import KinematicPlant, simulate
+from rhnc.online.targets import generate_motion
+from rhnc.problems.cartesian import build_problem, problem_for
 
 
 class LinearLaw:
@@ -61,7 +61,7 @@ def test_servo_lag_and_delay_match_the_exact_solution():
 
 
 def test_unreachable_target_is_followed_to_the_nearest_reachable_point(planar_cfg, small_controller_file):
-    from rhnc.runtime import load
+    from rhnc.policy.runtime import load
 
     arm = planar_arm()
     far = np.array([0.5, 0.3])
@@ -84,7 +84,7 @@ def test_unreachable_target_is_followed_to_the_nearest_reachable_point(planar_cf
 )
 def test_joint_limits_are_never_exceeded(planar_cfg, small_controller_file, tau, delay, faults):
     """Targets swept across and beyond the workspace edges, with lag, delay and faults: the joints never hit a stop."""
-    from rhnc.runtime import load
+    from rhnc.policy.runtime import load
 
     cfg = with_overrides(planar_cfg, {"plant.servo_tau": tau, "plant.delay_steps": delay, **faults})
     arm = planar_arm()
@@ -96,7 +96,7 @@ def test_joint_limits_are_never_exceeded(planar_cfg, small_controller_file, tau,
 
 
 def test_metrics_are_those_of_the_recorded_trajectory(planar_cfg, small_controller_file):
-    from rhnc.runtime import load
+    from rhnc.policy.runtime import load
 
     arm = planar_arm()
     target = generate_motion(
@@ -220,8 +220,8 @@ def test_joint_loop_forms_the_state_the_model_predicts(name):
 def test_joint_loop_guard_keeps_the_limits_against_runaway_commands(name, plant_delay):
     """Full-speed commands towards every limit, beyond-workspace targets: never a violation; the guard counts."""
     from rhnc.arms import arm_for
+    from rhnc.arms.resolved_rate import JointConstraints
     from rhnc.config import load_config
-    from rhnc.resolved_rate import JointConstraints
 
     cfg = with_overrides(load_config(JOINT_CONFIGS / name), {"plant.delay_steps": plant_delay})
     arm, problem = arm_for(cfg), problem_for(cfg)
@@ -241,9 +241,9 @@ def test_start_configuration_is_checked_by_the_loop(name):
     """A start outside the joint limits, against iCub's cable constraints, of the wrong length or not finite is
     refused with its reason; a feasible one is where the run starts."""
     from rhnc.arms import arm_for
+    from rhnc.arms.resolved_rate import JointConstraints
     from rhnc.config import load_config
     from rhnc.errors import InputError
-    from rhnc.resolved_rate import JointConstraints
 
     cfg = load_config(JOINT_CONFIGS / name)
     arm, problem = arm_for(cfg), problem_for(cfg)

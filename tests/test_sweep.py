@@ -26,9 +26,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from rhnc.cli import main
+from rhnc.analysis.sweep import load_sweep, pareto_front
+from rhnc.cli.main import main
 from rhnc.errors import ConfigError
-from rhnc.sweep import load_sweep, pareto_front
 
 ROOT = Path(__file__).resolve().parents[1]
 SRC = ROOT / "src"
@@ -215,7 +215,7 @@ def cluster():
 
 # The sweep's command line, with Python's own SIGINT handler: a suite started in the background by a
 # non-interactive shell inherits SIGINT ignored, and the sweep would then never see an interrupt.
-_CLI = "import signal, sys; signal.signal(signal.SIGINT, signal.default_int_handler); from rhnc.cli import main; "
+_CLI = "import signal, sys; signal.signal(signal.SIGINT, signal.default_int_handler); from rhnc.cli.main import main; "
 _CLI += "sys.exit(main(sys.argv[1:]))"
 
 
@@ -234,7 +234,7 @@ def read_rows(out: Path) -> list[dict]:
 SINGLE = """
 import json, sys
 from rhnc.config import load_config, with_overrides
-from rhnc.train import train
+from rhnc.training.trainer import train
 overrides = json.loads(sys.argv[1])
 trained = train(with_overrides(load_config(sys.argv[2]), overrides))
 print(json.dumps({"val_cost": trained.val_cost, "reference_cost": trained.reference_cost}))

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from rhnc.errors import InputError
-from rhnc.targets import MOTIONS, generate_motion, load_target_csv, resample
+from rhnc.online.targets import MOTIONS, generate_motion, load_target_csv, resample
 
 
 @pytest.mark.parametrize("kind", MOTIONS)

@@ -6,10 +6,10 @@ import pytest
 
 from rhnc.baselines.lq import lq_from_problem
 from rhnc.config import with_overrides
-from rhnc.problem import build_problem
-from rhnc.rollout import finite_horizon_cost
-from rhnc.runtime import Controller
-from rhnc.train import train
+from rhnc.policy.runtime import Controller
+from rhnc.problems.cartesian import build_problem
+from rhnc.problems.rollout import finite_horizon_cost
+from rhnc.training.trainer import train
 
 
 def networks_cost(problem, trained, x0):
@@ -86,8 +86,8 @@ def test_resume_refuses_what_cannot_continue(planar_cfg):
     from dataclasses import replace
 
     from rhnc.errors import InputError
-    from rhnc.train import check_resume
-    from rhnc.trained import Trained
+    from rhnc.policy.record import Trained
+    from rhnc.training.trainer import check_resume
 
     good = Trained(
         config=planar_cfg,
@@ -117,7 +117,7 @@ def test_log_loss_weighs_the_small_cost_states():
     budget the networks are relatively better on the states of small cost (near the target, where closed-loop
     tracking lives), which the mean cost E[J] hardly sees; and the recorded costs stay the mean cost."""
     from rhnc.config import load_config
-    from rhnc.joint import REFERENCE_GAIN, build_joint_problem
+    from rhnc.problems.joint import REFERENCE_GAIN, build_joint_problem
 
     base = with_overrides(
         load_config("configs/planar_joint.toml"),

@@ -16,8 +16,8 @@ from rhnc.arms.urdf import UrdfError, robot_names
 from rhnc.baselines.lq import lq_from_problem
 from rhnc.config import config_from_dict, load_config, with_overrides
 from rhnc.errors import ConfigError, InputError
-from rhnc.problem import build_problem
-from rhnc.simulate import simulate
+from rhnc.online.loop import simulate
+from rhnc.problems.cartesian import build_problem
 
 CONFIGS = Path(__file__).resolve().parent.parent / "configs"
 SHIPPED = ["panda_track", "ur5_track", "so101_track", "icub_urdf_track"]
@@ -352,8 +352,8 @@ def test_workspace_is_pinned_into_the_config():
 
 
 def test_resume_refuses_a_checkpoint_of_another_chain():
-    from rhnc.train import check_resume
-    from rhnc.trained import Trained
+    from rhnc.policy.record import Trained
+    from rhnc.training.trainer import check_resume
 
     cfg = load_config(CONFIGS / "so101_track.toml")
     ckpt = Trained(

@@ -16,9 +16,9 @@ from dataclasses import MISSING, dataclass, field, fields
 from pathlib import Path
 from typing import Any, Mapping
 
-from .costs import ENERGY_KINDS
-from .errors import ConfigError
-from .targets import MOTIONS
+from rhnc.errors import ConfigError
+from rhnc.online.targets import MOTIONS
+from rhnc.problems.costs import ENERGY_KINDS
 
 __all__ = [
     "TaskSection",
@@ -237,7 +237,7 @@ class SamplingSection:
 
 @dataclass(frozen=True)
 class JointSection:
-    """Joint-space tasks (``task.space = "joint"``): command bound, network input and cost (see :mod:`rhnc.joint`)."""
+    """Joint-space tasks (``task.space = "joint"``): command bound, network input and cost (see :mod:`rhnc.problems.joint`)."""
 
     u_max: float | tuple = _f(
         0.0,
@@ -556,7 +556,7 @@ def config_from_dict(data: Mapping[str, Any]) -> TaskConfig:
             else f"[arm]: only used with task.arm = 'urdf' (task.arm is {cfg.task.arm!r})"
         )
     if cfg.arm is not None:
-        from .arms import check_arm_section
+        from rhnc.arms import check_arm_section
 
         check_arm_section(cfg.arm)
     if cfg.sampling.amplitude_min > cfg.sampling.amplitude_max:

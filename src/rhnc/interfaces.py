@@ -140,7 +140,7 @@ class Problem(Protocol):
         Bound on the commands, ``|u_j| <= u_max_j``: a float (every component) or an ``(m,)`` array.
     input_angles
         Leading state entries that are angles: the networks also see their cos and sin
-        (:func:`rhnc.policy.input_map`); 0 for none.
+        (:func:`rhnc.policy.network.input_map`); 0 for none.
     """
 
     @property
@@ -244,7 +244,7 @@ class Estimator(Protocol):
 @runtime_checkable
 class AccelerationEstimator(Estimator, Protocol):
     """An :class:`Estimator` that also estimates the target's acceleration (the ``constant_acceleration``
-    predictor's tasks need it, :class:`rhnc.estimate.ConstantAccelerationKalman`)."""
+    predictor's tasks need it, :class:`rhnc.online.estimate.ConstantAccelerationKalman`)."""
 
     @property
     def acceleration(self) -> np.ndarray | None:

@@ -8,11 +8,11 @@ nearest reachable point), and ``workspace_center``/``workspace_radius`` (a ball
 inside the reachable set where generated target motions live).
 """
 
-from .chain import SerialChain, chain_of
-from .dh import DHChain
-from .icub import ICubArm, icub_left_arm
-from .planar import PlanarArm, planar_arm
-from .urdf import UrdfArm, from_urdf
+from rhnc.arms.chain import SerialChain, chain_of
+from rhnc.arms.dh import DHChain
+from rhnc.arms.icub import ICubArm, icub_left_arm
+from rhnc.arms.planar import PlanarArm, planar_arm
+from rhnc.arms.urdf import UrdfArm, from_urdf
 
 __all__ = [
     "DHChain",
@@ -58,8 +58,8 @@ def _urdf_arm(s) -> UrdfArm:
 
 def check_arm_section(section) -> None:
     """Build the arm of an ``[arm]`` section to check it; a wrong field is a ConfigError naming it."""
-    from ..errors import ConfigError
-    from .urdf import UrdfError
+    from rhnc.arms.urdf import UrdfError
+    from rhnc.errors import ConfigError
 
     if len(section.tool_offset) not in (0, 3):
         raise ConfigError(f"arm.tool_offset: must be [x, y, z] in metres, got {section.tool_offset}")
@@ -85,7 +85,7 @@ def pin_workspace(cfg):
     the ball its controller was trained and tracked in); other configs unchanged."""
     if cfg.task.arm != "urdf" or cfg.arm.workspace_radius > 0:
         return cfg
-    from ..config import with_overrides
+    from rhnc.config import with_overrides
 
     arm = arm_for(cfg)
     return with_overrides(

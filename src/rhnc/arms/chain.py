@@ -28,7 +28,7 @@ from types import SimpleNamespace
 
 import numpy as np
 
-from .._xp import array_namespace
+from rhnc._xp import array_namespace
 
 __all__ = ["JOINT_KINDS", "SerialChain", "chain_of"]
 
@@ -252,7 +252,7 @@ def _snap(T: np.ndarray) -> np.ndarray:
 def _from_dh(dh, links: int | None = None) -> SerialChain:
     """``Rz(q_i + offset_i) Tz(d_i) Tx(a_i) Rx(alpha_i)`` as a joint rotation ``Rz(offset_i) Rz(q_i)`` then the
     fixed ``Tz Tx Rx``, which becomes the next joint's origin (or the tool)."""
-    from .dh import dh_transform
+    from rhnc.arms.dh import dh_transform
 
     k = dh.n if links is None else links
     turn = [dh_transform(np.float64(dh.offset[i]), 0.0, 0.0, 0.0) for i in range(k)]
@@ -283,10 +283,10 @@ def chain_of(arm) -> SerialChain:
     >>> bool(np.allclose(chain_of(arm).position(q)[:2], arm.position(q)))
     True
     """
-    from .dh import DHChain
-    from .icub import ICubArm
-    from .planar import PlanarArm
-    from .urdf import UrdfArm
+    from rhnc.arms.dh import DHChain
+    from rhnc.arms.icub import ICubArm
+    from rhnc.arms.planar import PlanarArm
+    from rhnc.arms.urdf import UrdfArm
 
     if isinstance(arm, SerialChain):
         return arm

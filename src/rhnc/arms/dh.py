@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .._xp import array_namespace
+from rhnc._xp import array_namespace
 
 __all__ = ["DHChain", "dh_transform"]
 

@@ -10,7 +10,7 @@ the wrist joints then only serve the posture).
 
 Besides the joint limits, the shoulder is bounded by iCub's cable constraints,
 linear in (pitch, roll, yaw): exposed as ``coupled_constraints = (C, lo, hi)``
-with ``lo <= C q <= hi`` (radians), used by :mod:`rhnc.resolved_rate`, the
+with ``lo <= C q <= hi`` (radians), used by :mod:`rhnc.arms.resolved_rate`, the
 training sampler and the MuJoCo model (fixed tendons).
 """
 
@@ -20,9 +20,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .._xp import array_namespace
-from .dh import DHChain
-from .reach import IKResult, nearest_reachable, reach_ik
+from rhnc._xp import array_namespace
+from rhnc.arms.dh import DHChain
+from rhnc.arms.reach import IKResult, nearest_reachable, reach_ik
 
 __all__ = ["ICubArm", "icub_left_arm", "ICUB_LEFT_ARM_DH", "H0"]
 

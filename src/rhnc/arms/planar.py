@@ -12,8 +12,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .._xp import array_namespace
-from ..interfaces import IKResult
+from rhnc._xp import array_namespace
+from rhnc.interfaces import IKResult
 
 __all__ = ["PlanarArm", "planar_arm"]
 

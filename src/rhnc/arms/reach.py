@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..interfaces import IKResult
+from rhnc.interfaces import IKResult
 
 __all__ = ["IKResult", "feasible_draw", "joint_table", "nearest_reachable", "reach_ik", "solve_ik", "workspace_ball"]
 
@@ -18,7 +18,7 @@ SUCCESS_TOL = 1e-6  # [m]: an IK solution this close to the target reaches it
 
 def feasible_draw(arm, rng: np.random.Generator, count: int) -> np.ndarray:
     """``count`` configurations uniform in the joint box, those breaking a coupled constraint left out."""
-    from ..resolved_rate import JointConstraints
+    from rhnc.arms.resolved_rate import JointConstraints
 
     q = rng.uniform(arm.q_min, arm.q_max, (count, arm.n_joints))
     return q[JointConstraints.of_arm(arm).contains(q)]
@@ -27,12 +27,12 @@ def feasible_draw(arm, rng: np.random.Generator, count: int) -> np.ndarray:
 def solve_ik(arm, p: np.ndarray, q0: np.ndarray, iterations: int = 200, tol: float = 1e-10) -> IKResult:
     """Joint angles within the constraints whose end effector is nearest ``p``, from the start ``q0``.
 
-    Damped Gauss-Newton steps solved by :func:`rhnc.resolved_rate.resolved_rate`
+    Damped Gauss-Newton steps solved by :func:`rhnc.arms.resolved_rate.resolved_rate`
     with the constraints as bounds on the step, halved until the distance
     to ``p`` falls (a local solution; every iterate stays feasible, the
     feasible set being convex).
     """
-    from ..resolved_rate import JointConstraints, resolved_rate
+    from rhnc.arms.resolved_rate import JointConstraints, resolved_rate
 
     cons = JointConstraints.of_arm(arm)
     q = np.clip(np.asarray(q0, float), arm.q_min, arm.q_max)

@@ -25,9 +25,9 @@ from xml.etree import ElementTree
 
 import numpy as np
 
-from ..errors import InputError
-from .chain import SerialChain
-from .reach import IKResult, nearest_reachable, reach_ik, workspace_ball
+from rhnc.arms.chain import SerialChain
+from rhnc.arms.reach import IKResult, nearest_reachable, reach_ik, workspace_ball
+from rhnc.errors import InputError
 
 __all__ = ["DEFAULT_QD_MAX", "ERD_PREFIX", "UrdfArm", "UrdfError", "from_urdf", "resolve_source", "robot_names"]
 

@@ -324,11 +324,11 @@ def build_harness(
     Parameters
     ----------
     problem
-        A :class:`rhnc.problem.Problem`; its ``c(u)`` is taken as ``r |u|^2`` (the linear-quadratic variant).
+        A :class:`rhnc.problems.cartesian.Problem`; its ``c(u)`` is taken as ``r |u|^2`` (the linear-quadratic variant).
     out_dir
         Where the problem's files and the executable go.
     controller
-        A :class:`rhnc.runtime.Controller` whose generated C ``mu_0`` is timed beside the peers, or None.
+        A :class:`rhnc.policy.runtime.Controller` whose generated C ``mu_0`` is timed beside the peers, or None.
     peers
         A subset of :data:`PEERS`.
     settings
@@ -347,8 +347,8 @@ def build_harness(
     (out / "peer_data.h").write_text(_data_header(problem, settings))
     gcc, objs, defines = _tool("gcc"), [], []
     if controller is not None:
-        from ..export import export_c
-        from ..export.c_harness import CFLAGS
+        from rhnc.export import export_c
+        from rhnc.export.c_harness import CFLAGS
 
         export_c(controller, out, name="rhnc_mu0", precision="double")
         objs += _objects("mu_0", [out / "rhnc_mu0.c"], gcc, CFLAGS, [out], out / "obj")

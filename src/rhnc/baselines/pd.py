@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..problem import Problem
-from .lq import lq_from_problem
+from rhnc.baselines.lq import lq_from_problem
+from rhnc.problems.cartesian import Problem
 
 __all__ = ["PDController", "pd_from_problem"]
 

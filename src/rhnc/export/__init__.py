@@ -1,6 +1,6 @@
 """Deployment forms of a trained controller: C99 source, ONNX graph, JSON.
 
-Each takes a :class:`rhnc.runtime.Controller` and writes into a directory:
+Each takes a :class:`rhnc.policy.runtime.Controller` and writes into a directory:
 
 ``c``     ``<name>.h``, ``<name>.c`` (``mu_0`` in float or double), ``main.c``, ``Makefile`` (:mod:`rhnc.export.c`)
 ``onnx``  ``<name>.onnx`` (``mu_0``; needs ``onnx``) (:mod:`rhnc.export.onnx`)
@@ -15,9 +15,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from .c import PRECISIONS, export_c
-from .json import export_json
-from .onnx import export_onnx
+from rhnc.export.c import PRECISIONS, export_c
+from rhnc.export.json import export_json
+from rhnc.export.onnx import export_onnx
 
 __all__ = ["FORMATS", "PRECISIONS", "export", "export_c", "export_onnx", "export_json"]
 

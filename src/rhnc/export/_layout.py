@@ -6,9 +6,9 @@ import re
 
 import numpy as np
 
-from ..errors import InputError
-from ..io import check_arrays
-from ..policy import INPUT_CLIP, param_names
+from rhnc.errors import InputError
+from rhnc.policy.files import check_arrays
+from rhnc.policy.network import INPUT_CLIP, param_names
 
 __all__ = ["FORMULA", "state_layout", "command_layout", "checked", "stage_arrays", "bound", "check_name"]
 
@@ -34,7 +34,7 @@ def state_layout(cfg) -> list[dict]:
 
     Laid out by derivative, then (``constant_acceleration`` predictor) the target's acceleration ``a_T``, then
     (delay-aware training, ``dynamics.delay_steps = d``) the ``d`` commands in flight ``w_1 .. w_d``
-    (:mod:`rhnc.problem`).
+    (:mod:`rhnc.problems.cartesian`).
     """
     axes, order, delay = "xyz"[: cfg.nc], cfg.task.order, cfg.dynamics.delay_steps
     if cfg.task.space == "joint":
@@ -71,8 +71,8 @@ def state_layout(cfg) -> list[dict]:
 
 
 def _joint_state_layout(cfg) -> list[dict]:
-    """The joint-space state ``(q, qd, e, w)`` (:mod:`rhnc.joint`; no ``qd`` without servo lag)."""
-    from ..arms import arm_for
+    """The joint-space state ``(q, qd, e, w)`` (:mod:`rhnc.problems.joint`; no ``qd`` without servo lag)."""
+    from rhnc.arms import arm_for
 
     names, axes = arm_for(cfg).joint_names, "xyz"[: cfg.nc]
     rows = [{"name": f"q_{j}", "unit": "rad", "meaning": f"joint angle {j}, measured"} for j in names]
@@ -94,7 +94,7 @@ def _joint_state_layout(cfg) -> list[dict]:
 def command_layout(cfg) -> list[dict]:
     """One entry per command component: ``index``, ``name``, ``unit``, ``meaning``."""
     if cfg.task.space == "joint":
-        from ..arms import arm_for
+        from rhnc.arms import arm_for
 
         return [
             {"index": j, "name": f"u_{name}", "unit": "rad/s", "meaning": f"velocity command of joint {name}"}
@@ -115,7 +115,7 @@ def checked(ctrl):
 
 def stage_arrays(ctrl, stage: int = 0) -> dict[str, np.ndarray]:
     """``W1 (nu_1, n_in)``, ``b1 (nu_1,)``, .., ``W{L+1} (m, nu_L)``, ``b{L+1} (m,)``, ``scale (n_in,)`` of one
-    stage (:mod:`rhnc.policy`), float64, checked."""
+    stage (:mod:`rhnc.policy.network`), float64, checked."""
     checked(ctrl)
     out = {k: np.asarray(ctrl.params[k][stage], np.float64) for k in param_names(ctrl.depth)}
     out["scale"] = np.asarray(ctrl.scale[stage], np.float64)

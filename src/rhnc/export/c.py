@@ -14,8 +14,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..policy import INPUT_CLIP
-from ._layout import FORMULA, bound, check_name, command_layout, stage_arrays, state_layout
+from rhnc.export._layout import FORMULA, bound, check_name, command_layout, stage_arrays, state_layout
+from rhnc.policy.network import INPUT_CLIP
 
 __all__ = ["PRECISIONS", "c_sources", "export_c", "tanh_source"]
 
@@ -83,7 +83,7 @@ def c_sources(ctrl, name: str = "rhnc_policy", precision: str = "double", source
     Parameters
     ----------
     ctrl
-        A :class:`rhnc.runtime.Controller`.
+        A :class:`rhnc.policy.runtime.Controller`.
     name
         Prefix of the files, the function and the macros (a C identifier).
     precision
@@ -193,7 +193,7 @@ int {name}_control(const {T} x[{up}_N], {T} u[{up}_M]);
 
 #include "{name}.h"
 
-/* Stage-0 weights, as in rhnc.policy: W<i> (rows out, columns in), B<i>; input scaling S (N_IN); bounds U (M). */
+/* Stage-0 weights, as in rhnc.policy.network: W<i> (rows out, columns in), B<i>; input scaling S (N_IN); bounds U (M). */
 static const {T} {name}_S[{up}_N_IN] = {_array(w["scale"], T)};
 {weights}
 static const {T} {name}_U[{up}_M] = {_array(u_max, T)};

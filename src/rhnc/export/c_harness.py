@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import InputError
+from rhnc.errors import InputError
 
 __all__ = ["CFLAGS", "DRIVER", "compile_driver", "evaluate_c"]
 

@@ -21,12 +21,12 @@ from pathlib import Path
 
 import numpy as np
 
-from ..config import config_from_dict, config_to_dict
-from ..errors import ConfigError, ControllerFileError
-from ..io import check_arrays, trained_from_record
-from ..policy import INPUT_CLIP, param_names
-from ..trained import Trained
-from ._layout import FORMULA, check_name, checked, command_layout, state_layout
+from rhnc.config import config_from_dict, config_to_dict
+from rhnc.errors import ConfigError, ControllerFileError
+from rhnc.export._layout import FORMULA, check_name, checked, command_layout, state_layout
+from rhnc.policy.files import check_arrays, trained_from_record
+from rhnc.policy.network import INPUT_CLIP, param_names
+from rhnc.policy.record import Trained
 
 __all__ = ["FORMAT", "VERSION", "policy_json", "export_json", "load_json"]
 
@@ -39,7 +39,7 @@ def _arrays(depth: int) -> tuple[str, ...]:
 
 
 def policy_json(ctrl, source: str = "") -> dict:
-    """The JSON document (a dict of plain values) for a :class:`rhnc.runtime.Controller`."""
+    """The JSON document (a dict of plain values) for a :class:`rhnc.policy.runtime.Controller`."""
     arrays = dict(checked(ctrl).params, scale=ctrl.scale)
     training = {k: ctrl.training.get(k) for k in ("steps", "wall_time_s", "val_cost", "reference_cost")}
     return {
@@ -77,9 +77,9 @@ def export_json(ctrl, out_dir: str | Path, name: str = "rhnc_policy", source: st
 
 
 def load_json(path: str | Path) -> Trained:
-    """Read a policy JSON file back, validated like a controller file (:func:`rhnc.io.check_arrays`).
+    """Read a policy JSON file back, validated like a controller file (:func:`rhnc.policy.files.check_arrays`).
 
-    ``rhnc.runtime.Controller.from_trained(load_json(path))`` evaluates it.
+    ``rhnc.policy.runtime.Controller.from_trained(load_json(path))`` evaluates it.
 
     Raises
     ------

@@ -13,9 +13,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import InputError
-from ..policy import INPUT_CLIP
-from ._layout import FORMULA, bound, check_name, command_layout, stage_arrays, state_layout
+from rhnc.errors import InputError
+from rhnc.export._layout import FORMULA, bound, check_name, command_layout, stage_arrays, state_layout
+from rhnc.policy.network import INPUT_CLIP
 
 __all__ = ["OPSET", "onnx_model", "export_onnx"]
 
@@ -31,7 +31,7 @@ def _onnx():
 
 
 def onnx_model(ctrl, name: str = "rhnc_policy", precision: str = "double", source: str = ""):
-    """The ONNX ``ModelProto`` of ``mu_0`` for a :class:`rhnc.runtime.Controller`, checked by ``onnx.checker``."""
+    """The ONNX ``ModelProto`` of ``mu_0`` for a :class:`rhnc.policy.runtime.Controller`, checked by ``onnx.checker``."""
     onnx = _onnx()
     from onnx import TensorProto, helper, numpy_helper
 

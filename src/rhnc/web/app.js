@@ -20,7 +20,7 @@ const gauss = (rand) => Math.sqrt(-2 * Math.log(1 - rand())) * Math.cos(2 * Math
 const unit = (rand, n) => { const d = Array.from({ length: n }, () => gauss(rand)); const s = Math.hypot(...d); return d.map((v) => v / s); };
 const inBall = (rand, c, r) => { const u = unit(rand, c.length), k = r * rand() ** (1 / c.length); return c.map((v, i) => v + k * u[i]); };
 
-/** Scripted target motions like rhnc.targets' (lissajous, jumps, turns), generated step by step. */
+/** Scripted target motions like rhnc.online.targets' (lissajous, jumps, turns), generated step by step. */
 function makeScript(kind, center, radius, speed, seed, t0) {
   const rand = mulberry32(seed), nc = center.length;
   if (kind === "lissajous") {

@@ -1,25 +1,25 @@
-// rhnc in the browser: the receding-horizon loop of rhnc.simulate, step for step, in plain JavaScript.
+// rhnc in the browser: the receding-horizon loop of rhnc.online.loop, step for step, in plain JavaScript.
 //
 // One ES module shared by the page (app.js) and the tests. It mirrors the NumPy code it names, operation for
 // operation, so a run here follows `rhnc track` to rounding:
-//   Policy            rhnc.runtime.Controller.control (the first stage network, mu_0)
+//   Policy            rhnc.policy.runtime.Controller.control (the first stage network, mu_0)
 //   KalmanFilter, ConstantAccelerationKalman,
-//   AlphaBetaFilter   rhnc.estimate
+//   AlphaBetaFilter   rhnc.online.estimate
 //   PlanarArm,
 //   ICubArm, ChainArm rhnc.arms.planar, rhnc.arms.icub (its DH chain), rhnc.arms.chain (a URDF's serial chain)
 //                     and rhnc.arms.reach (the nearest reachable point by search); geometry from the served arm file
 //   resolvedRate, constraintVelocityBounds, secondaryVelocity
-//                     rhnc.resolved_rate (damped least squares, bounds held in the null space)
+//                     rhnc.arms.resolved_rate (damped least squares, bounds held in the null space)
 //   KinematicPlant,
-//   Loop              rhnc.simulate
+//   Loop              rhnc.online.loop
 // Linear algebra is a one-sided Jacobi SVD; every result the loop uses (damped inverse, null-space projector,
 // minimum-norm solution) is independent of the choice of singular vectors, so it matches LAPACK's to rounding.
 
-export const LIMIT_MARGIN = Math.PI / 180;  // 1 degree, as rhnc.simulate.LIMIT_MARGIN
-const ZONE = 15 * (Math.PI / 180);  // rhnc.resolved_rate.secondary_velocity's zone
-const XDOT_MAX = 1.0e3;  // [m/s], rhnc.resolved_rate.XDOT_MAX
+export const LIMIT_MARGIN = Math.PI / 180;  // 1 degree, as rhnc.online.loop.LIMIT_MARGIN
+const ZONE = 15 * (Math.PI / 180);  // rhnc.arms.resolved_rate.secondary_velocity's zone
+const XDOT_MAX = 1.0e3;  // [m/s], rhnc.arms.resolved_rate.XDOT_MAX
 const RANK_TOL = 1e-9;
-const MAX_POSITION = 1.0e3;  // [m], rhnc.estimate.MAX_POSITION
+const MAX_POSITION = 1.0e3;  // [m], rhnc.online.estimate.MAX_POSITION
 const EPS = 2.220446049250313e-16;
 
 // ---------- small dense linear algebra (arrays of rows) ----------
@@ -73,7 +73,7 @@ export function svd(A) {
 
 const rankOf = (s, k) => { const top = k ? s[0] : 1; let n = 0; for (let j = 0; j < k; j++) if (s[j] > RANK_TOL * Math.max(1, top)) n++; return n; };
 
-/** rhnc.resolved_rate._svd_parts: U, s / (s^2 + lambda^2), V (first min(r, c)) and the null-space basis. */
+/** rhnc.arms.resolved_rate._svd_parts: U, s / (s^2 + lambda^2), V (first min(r, c)) and the null-space basis. */
 function svdParts(J, damping) {
   const eps = 2 * damping, r = Math.min(J.length, J[0].length);
   const { s, V, U } = svd(J);
@@ -92,7 +92,7 @@ function lstsq(A, b) {
   return x;
 }
 
-// ---------- resolved-rate control (rhnc.resolved_rate) ----------
+// ---------- resolved-rate control (rhnc.arms.resolved_rate) ----------
 
 /** Joint constraints lo <= G q <= hi from an arm file ({G, lo, hi}, null for an infinite bound). */
 export function jointConstraints(c) {
@@ -151,7 +151,7 @@ function taskSolution(J, xdot, GA, bA, damping, qdNull) {
   return out;
 }
 
-/** rhnc.resolved_rate.resolved_rate: joint velocities realising xdot within lo <= G qd <= hi. */
+/** rhnc.arms.resolved_rate.resolved_rate: joint velocities realising xdot within lo <= G qd <= hi. */
 export function resolvedRate(J, xdot, lo, hi, { G, damping = 0.02, speedMax = Infinity, qdNull = null } = {}) {
   xdot = xdot.map((v) => (Number.isFinite(v) ? v : 0));
   let peak = Math.max(...xdot.map(Math.abs));
@@ -179,7 +179,7 @@ export function resolvedRate(J, xdot, lo, hi, { G, damping = 0.02, speedMax = In
   return scale(qd, Math.min(s, ratio));
 }
 
-// ---------- the network (rhnc.runtime.Controller) ----------
+// ---------- the network (rhnc.policy.runtime.Controller) ----------
 
 export class Policy {
   /** The first stage network mu_0 of a policy JSON document (rhnc export --format json). */
@@ -206,7 +206,7 @@ export class Policy {
   }
 }
 
-// ---------- target estimators (rhnc.estimate) ----------
+// ---------- target estimators (rhnc.online.estimate) ----------
 
 const usable = (z) => z !== null && z.every((v) => Number.isFinite(v) && Math.abs(v) <= MAX_POSITION);
 
@@ -262,7 +262,7 @@ export class AlphaBetaFilter {
 }
 
 export class ConstantAccelerationKalman {
-  /** rhnc.estimate.ConstantAccelerationKalman: state (p, v, a) per axis, white jerk, shared covariance. */
+  /** rhnc.online.estimate.ConstantAccelerationKalman: state (p, v, a) per axis, white jerk, shared covariance. */
   constructor(dt, jerkStd, measStd) {
     this.dt = dt; this.r = measStd ** 2;
     this.F = [[1, dt, dt ** 2 / 2], [0, 1, dt], [0, 0, 1]];
@@ -526,7 +526,7 @@ export class ChainArm extends SearchArm {
 
 export function makeArm(d) { return d.kind === "icub" ? new ICubArm(d) : d.kind === "chain" ? new ChainArm(d) : new PlanarArm(d); }
 
-// ---------- plant and loop (rhnc.simulate) ----------
+// ---------- plant and loop (rhnc.online.loop) ----------
 
 export class KinematicPlant {
   /** Velocity servos: a first-order lag tau after a delay of `delay` steps; hard joint stops. */
@@ -566,7 +566,7 @@ export function makePlant(arm, cfg, faults = {}) {
 }
 
 export class Loop {
-  /** rhnc.simulate.Loop (kinematic plant; dropouts and period jitter are not simulated here). */
+  /** rhnc.online.loop.Loop (kinematic plant; dropouts and period jitter are not simulated here). */
   constructor(policy, arm, cfg, { plant = null, q0 = null } = {}) {
     if (cfg.task.order !== 2) throw new Error(`task ${cfg.task.name} is a minimum-jerk controller: it does not track`);
     this.policy = policy; this.arm = arm; this.cfg = cfg; this.dt = cfg.dynamics.dt;
@@ -587,7 +587,7 @@ export class Loop {
     this.time = 0;
   }
 
-  /** rhnc.simulate.Loop.step: fold in a target measurement (or null), compute the command and, with `advance`,
+  /** rhnc.online.loop.Loop.step: fold in a target measurement (or null), compute the command and, with `advance`,
    * send it and advance the plant one period: {goal, ee, u, x, elapsed_ms, period}. */
   step(measurement, { advance = true } = {}) {
     const arm = this.arm, q = this.plant.q, qd = this.plant.qd;
@@ -631,7 +631,7 @@ export class Loop {
   }
 }
 
-/** rhnc.simulate.simulate without noise: the loop over true target positions (K+1, nc); rows as rhnc track writes. */
+/** rhnc.online.loop.simulate without noise: the loop over true target positions (K+1, nc); rows as rhnc track writes. */
 export function simulate(policy, arm, cfg, target) {
   const loop = new Loop(policy, arm, cfg);
   const rows = [];

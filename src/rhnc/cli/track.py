@@ -1,0 +1,135 @@
+"""``rhnc track FILE -o DIR``: run the receding-horizon loop against a moving target."""
+
+from __future__ import annotations
+
+import argparse
+
+from rhnc.cli.args import nonneg_float, nonneg_int, positive_float
+from rhnc.config import PLANT_MODELS
+from rhnc.online.targets import MOTIONS
+
+HELP = "track a moving target in closed loop with a trained controller"
+
+
+def register(sub) -> None:
+    p = sub.add_parser(
+        "track",
+        help=HELP,
+        description=HELP + ". Writes DIR/trajectory.csv, DIR/metrics.json, "
+        "DIR/tracking.png (and DIR/tracking.gif with --gif).",
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
+    p.add_argument("controller", help="controller file written by rhnc train")
+    src = p.add_mutually_exclusive_group()
+    src.add_argument(
+        "--target",
+        choices=MOTIONS,
+        default=None,
+        help="generated target motion (default: track.target of the controller's config)",
+    )
+    src.add_argument(
+        "--target-file",
+        default=None,
+        metavar="CSV",
+        help="target positions from a CSV file with header t,x,y (t,x,y,z in 3-D), seconds and metres",
+    )
+    p.add_argument(
+        "--duration",
+        type=positive_float,
+        default=None,
+        help="run length [s] (default: track.duration, or the CSV's length)",
+    )
+    p.add_argument("--seed", type=nonneg_int, default=None, help="seed of the target motion and the noise")
+    p.add_argument("--noise", type=nonneg_float, default=None, help="std of the target measurement noise [m]")
+    p.add_argument("-o", "--output", required=True, metavar="DIR", help="output directory")
+    p.add_argument("--gif", action="store_true", help="also write an animated GIF of the arm")
+    p.add_argument(
+        "--plant",
+        choices=PLANT_MODELS,
+        default=None,
+        help="simulated plant: velocity servos on the kinematic model, or MuJoCo physics "
+        "(default: plant.model of the controller's config)",
+    )
+    faults = p.add_argument_group(
+        "faults", "injected in the loop, not told to the controller (range checks as for the [faults] config section)"
+    )
+    faults.add_argument(
+        "--dropout", type=float, default=None, metavar="P", help="probability a target measurement is lost (0-0.9)"
+    )
+    faults.add_argument(
+        "--extra-delay", type=int, default=None, metavar="STEPS", help="actuation delay beyond the model's (0-50 steps)"
+    )
+    faults.add_argument(
+        "--servo-tau-scale", type=float, default=None, metavar="S", help="actual servo lag / modelled lag"
+    )
+    faults.add_argument("--gain-error", type=float, default=None, metavar="E", help="joint servo gain error (-0.5-0.5)")
+    faults.add_argument(
+        "--jitter", type=float, default=None, metavar="J", help="control period jitter, fraction of dt (0-0.5)"
+    )
+    faults.add_argument(
+        "--q0",
+        default=None,
+        metavar="DEG,DEG,...",
+        help="start joint angles [deg] (default: the arm's home); write --q0=-30,45 when the first is negative",
+    )
+    p.set_defaults(func=run)
+
+
+def _q0(text: str | None, arm):
+    """Start configuration from comma-separated degrees."""
+    import numpy as np
+
+    from rhnc.errors import InputError
+
+    if text is None:
+        return None
+    try:
+        q = np.radians([float(v) for v in text.split(",")])
+    except ValueError:
+        raise InputError(f"--q0: expected {arm.n_joints} comma-separated angles in degrees, got {text!r}") from None
+    if q.shape != (arm.n_joints,) or not np.all(np.isfinite(q)):
+        raise InputError(f"--q0: expected {arm.n_joints} finite angles in degrees, got {text!r}")
+    return q  # the loop checks it against the limits and coupled constraints (rhnc.online.loop.Loop)
+
+
+def run(args) -> int:
+    from rhnc.analysis.outputs import write_run
+    from rhnc.arms import arm_for
+    from rhnc.config import with_overrides
+    from rhnc.online.loop import simulate
+    from rhnc.online.targets import target_trajectory
+    from rhnc.policy.runtime import load
+
+    ctrl = load(args.controller)
+    cfg = with_overrides(
+        ctrl.config,
+        {
+            "plant.model": args.plant,
+            "faults.dropout": args.dropout,
+            "faults.extra_delay_steps": args.extra_delay,
+            "faults.servo_tau_scale": args.servo_tau_scale,
+            "faults.gain_error": args.gain_error,
+            "faults.jitter": args.jitter,
+            "track.measurement_noise": args.noise,
+        },
+    )
+    arm = arm_for(cfg)
+    t0, target = target_trajectory(
+        cfg, arm, kind=args.target, csv_path=args.target_file, duration=args.duration, seed=args.seed
+    )
+    run_ = simulate(ctrl, arm, cfg, target, t0=t0, seed=args.seed, q0=_q0(args.q0, arm))
+    label = args.target_file or args.target or cfg.track.target
+    m = write_run(
+        run_,
+        arm,
+        args.output,
+        title=f"{cfg.task.name}: {label} ({cfg.plant.model} plant)",
+        gif=args.gif,
+        extra={"plant": cfg.plant.model},
+    )
+    print(
+        f"wrote {args.output}: RMS error {1e3 * m['rms_error_m']:.2f} mm, max {1e3 * m['max_error_m']:.2f} mm, "
+        f"{m['steps']} steps, joint-limit violations {m['joint_limit_violations']}, "
+        f"controller {m['step_time_us_median']:.1f} us/step (median)"
+    )
+    return 0

@@ -1,0 +1,324 @@
+"""The joint-space finite-horizon problem: the networks command the joint velocities, no pseudo-inverse on line.
+
+Notation: ``nq`` joints, task-space dimension ``nc``. The command ``u`` ``(m,) = (nq,)`` is a joint velocity
+command, ``|u_j| <= U_j`` per joint. The state is::
+
+    x = (q, qd, e, w)      n = 2 nq + 2 nc        (servo lag tau > 0)
+    x = (q, e, w)          n = nq + 2 nc          (tau = 0: ideal servos, no velocity state)
+
+with ``q`` the joint angles [rad], ``qd`` the servo velocities [rad/s], ``e = p - f(q)`` the Cartesian error
+of the end effector ``f(q)`` to the target ``p`` [m] and ``w`` the target's velocity [m/s], both as the
+target estimator gives them.
+
+Plant model: velocity servos with a first-order lag ``tau``, integrated exactly over the step (as
+:class:`rhnc.online.loop.KinematicPlant` does), and the target predicted at constant velocity (certainty
+equivalence)::
+
+    a   = 1 - exp(-dt / tau)
+    q'  = q + dt u + (qd - u) tau a          (tau = 0: q' = q + dt u)
+    qd' = qd + a (u - qd)
+    e'  = e + dt w - (f(q') - f(q))
+    w'  = w
+
+Cost of a rollout, every term a square (so Gauss-Newton applies, :meth:`JointProblem.rollout_residuals`)::
+
+    J = sum_{t<T} l(x_{t+1}, u_t) + l_T(x_T)
+    l(x', u) = q_e ||e'||^2 + r sum_j (u_j / U_j)^2 + q_post ||q' - q_home||^2 + q_lim B(q')
+    l_T(x)   = terminal_e ||e||^2
+    B(q)     = sum_i (relu(a_i q - b_i + d_i) / d_i)^2
+
+where the rows ``a_i q <= b_i`` are the joint limits (``q_j <= q_max_j``, ``-q_j <= -q_min_j``) and the
+arm's coupled constraints ``lo <= C q <= hi`` (iCub's shoulder cables), each finite bound one row, and
+``d_i = delta ||a_i||`` the margin at which the barrier starts (``delta`` = ``joint.limit_margin`` rad).
+The posture term is used by redundant arms only (``nq > nc``).
+
+Every function here is pure and works on NumPy or JAX arrays (JAX: traceable; the kinematics are batched
+over leading axes, constants are reshaped explicitly, so JAX's strict rank promotion holds).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from rhnc._xp import array_namespace
+from rhnc.config import SamplingSection, TaskConfig
+from rhnc.errors import ConfigError
+from rhnc.interfaces import Arm
+
+__all__ = ["REFERENCE_GAIN", "JointProblem", "barrier_rows", "build_joint_problem", "joint_dimensions"]
+
+REFERENCE_GAIN = 10.0  # [1/s]: the reference law closes the Cartesian error with this rate (5 steps at 50 Hz)
+
+
+def _lead(c, like):
+    """Constant ``c`` ``(k,)`` reshaped to broadcast against ``like`` ``(..., k')`` without rank promotion."""
+    return np.reshape(np.asarray(c), (1,) * (like.ndim - 1) + np.shape(c))
+
+
+def barrier_rows(arm, margin: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Rows ``a_i q <= b_i`` of the joint limits and coupled constraints, and their margins ``d_i``.
+
+    Returns ``A (k, nq)``, ``b (k,)``, ``d (k,)``: ``q_j <= q_max_j``, then ``-q_j <= -q_min_j``, then
+    ``C q <= hi`` and ``-C q <= -lo`` for the finite bounds of ``arm.coupled_constraints``.
+    """
+    nq = arm.n_joints
+    rows, rhs = [np.eye(nq), -np.eye(nq)], [np.asarray(arm.q_max, float), -np.asarray(arm.q_min, float)]
+    coupled = arm.coupled_constraints
+    if coupled is not None:
+        C, lo, hi = (np.asarray(v, float) for v in coupled)
+        up, down = np.isfinite(hi), np.isfinite(lo)
+        rows += [C[up], -C[down]]
+        rhs += [hi[up], -lo[down]]
+    A, b = np.concatenate(rows), np.concatenate(rhs)
+    return A, b, margin * np.linalg.norm(A, axis=1)
+
+
+@dataclass(frozen=True, eq=False)
+class JointProblem:
+    """Joint-velocity commands, servo lag, forward kinematics inside the cost (see the module docstring).
+
+    Attributes
+    ----------
+    arm
+        The arm (:mod:`rhnc.arms`): ``n_joints``, ``nc``, limits, ``position``, ``jacob0``, ``q_home``.
+    dt, horizon, tau
+        Control period [s], number of stages ``T``, servo lag [s].
+    u_max
+        Per-joint bounds ``U`` ``(nq,)`` [rad/s].
+    q_e, terminal_e, r, q_post, q_lim
+        Cost weights.
+    A_lim, b_lim, d_lim
+        Barrier rows, bounds and margins (:func:`barrier_rows`).
+    features
+        ``"trig"``: the networks also see ``cos q`` and ``sin q``; ``"state"``: the state only.
+    sampling, speed_fraction
+        The initial-state law (:meth:`sample_x0`).
+    """
+
+    arm: Arm
+    dt: float
+    horizon: int
+    tau: float
+    u_max: np.ndarray
+    q_e: float
+    terminal_e: float
+    r: float
+    q_post: float
+    q_lim: float
+    A_lim: np.ndarray
+    b_lim: np.ndarray
+    d_lim: np.ndarray
+    features: str
+    sampling: SamplingSection
+    speed_fraction: float
+
+    @property
+    def nq(self) -> int:
+        return self.arm.n_joints
+
+    @property
+    def nc(self) -> int:
+        return self.arm.nc
+
+    @property
+    def n(self) -> int:
+        return (2 if self.tau > 0 else 1) * self.nq + 2 * self.nc
+
+    @property
+    def m(self) -> int:
+        return self.nq
+
+    @property
+    def input_angles(self) -> int:
+        """Leading state entries whose cos and sin the networks also see (0 without trig features)."""
+        return self.nq if self.features == "trig" else 0
+
+    @property
+    def lag(self) -> float:
+        """``a = 1 - exp(-dt / tau)``: the share of the step's velocity change the servo shows (1 when ``tau = 0``)."""
+        return 1.0 - math.exp(-self.dt / self.tau) if self.tau > 0 else 1.0
+
+    @property
+    def redundant(self) -> bool:
+        return self.nq > self.nc
+
+    def split(self, x):
+        """``(q, qd, e, w)`` of ``x`` ``(..., n)`` (``qd`` is ``None`` when ``tau = 0``)."""
+        nq, nc = self.nq, self.nc
+        qd = x[..., nq : 2 * nq] if self.tau > 0 else None
+        return x[..., :nq], qd, x[..., -2 * nc : -nc], x[..., -nc:]
+
+    def state(self, q, qd, e, w):
+        """The state ``x`` ``(..., n)`` from its parts (``qd`` ignored when ``tau = 0``)."""
+        xp = array_namespace(q, e)
+        parts = [q, qd, e, w] if self.tau > 0 else [q, e, w]
+        return xp.concatenate([xp.asarray(p) for p in parts], axis=-1)
+
+    def step(self, x, u):
+        """One step of the model, ``x (..., n)``, ``u (..., nq)`` -> ``x' (..., n)``."""
+        q, qd, e, w = self.split(x)
+        if self.tau > 0:
+            a = self.lag
+            q1 = q + self.dt * u + (qd - u) * (self.tau * a)
+            qd1 = qd + a * (u - qd)
+        else:
+            q1, qd1 = q + self.dt * u, None
+        e1 = e + self.dt * w - (self.arm.position(q1) - self.arm.position(q))
+        return self.state(q1, qd1, e1, w)
+
+    def barrier_residuals(self, q):
+        """``relu(a_i q - b_i + d_i) / d_i`` per barrier row, ``(..., k)``; ``B(q)`` is their sum of squares."""
+        xp = array_namespace(q)
+        g = q @ xp.asarray(self.A_lim.T)
+        return xp.maximum(g - _lead(self.b_lim - self.d_lim, g), 0.0) / _lead(self.d_lim, g)
+
+    def stage_residuals(self, x1, u):
+        """Residuals ``(..., k)`` of the stage cost ``l(x_{t+1}, u_t)`` (its value is their sum of squares)."""
+        xp = array_namespace(x1, u)
+        q1, _, e1, _ = self.split(x1)
+        parts = [math.sqrt(self.q_e) * e1, math.sqrt(self.r) * u / _lead(self.u_max, u)]
+        if self.redundant:
+            parts.append(math.sqrt(self.q_post) * (q1 - _lead(self.arm.q_home, q1)))
+        parts.append(math.sqrt(self.q_lim) * self.barrier_residuals(q1))
+        return xp.concatenate(parts, axis=-1)
+
+    def terminal_residuals(self, x):
+        """Residuals ``(..., nc)`` of the terminal cost ``l_T(x_T) = terminal_e ||e_T||^2``."""
+        return math.sqrt(self.terminal_e) * self.split(x)[2]
+
+    def stage_cost(self, x1, u):
+        """``l(x_{t+1}, u_t)``, shape ``(...)``."""
+        xp = array_namespace(x1, u)
+        return xp.sum(self.stage_residuals(x1, u) ** 2, axis=-1)
+
+    def terminal_cost(self, x):
+        """``l_T(x_T)``, shape ``(...)``."""
+        xp = array_namespace(x)
+        return xp.sum(self.terminal_residuals(x) ** 2, axis=-1)
+
+    def rollout_residuals(self, xs, us):
+        """All residuals of a rollout, states ``(..., T+1, n)``, commands ``(..., T, m)`` -> ``(..., R)``: ``J = sum r^2``."""
+        xp = array_namespace(xs, us)
+        stage = self.stage_residuals(xs[..., 1:, :], us)
+        flat = xp.reshape(stage, stage.shape[:-2] + (-1,))
+        return xp.concatenate([flat, self.terminal_residuals(xs[..., -1, :])], axis=-1)
+
+    def rollout_cost(self, xs, us):
+        """Cost ``J`` of a rollout, states ``(..., T+1, n)``, commands ``(..., T, m)`` -> ``(...)``."""
+        xp = array_namespace(xs, us)
+        return xp.sum(self.stage_cost(xs[..., 1:, :], us), axis=-1) + self.terminal_cost(xs[..., -1, :])
+
+    def joints(self, key, count: int):
+        """``count`` joint configurations uniform over the feasible set (JAX): limits and coupled constraints."""
+        return self.arm.sample_joints(key, count)
+
+    def sample_x0(self, key, batch: int):
+        """Draw ``(batch, n)`` initial states (JAX, traceable).
+
+        Joints uniform over the feasible set, servo velocities uniform within ``speed_fraction * U``, the
+        target at the end effector of an independent feasible configuration (so in the workspace), its
+        velocity uniform in a ball of radius ``sampling.target_speed_max``; a share ``near_fraction`` of
+        the errors is shrunk by ``near_scale_min ** U(0, 1)`` (the small errors of closed-loop tracking).
+        """
+        import jax
+        import jax.numpy as jnp
+
+        s, nc = self.sampling, self.nc
+        k1, k2, k3, k4, k5, k6 = jax.random.split(key, 6)
+        q = self.joints(k1, batch)
+        U = jnp.asarray(self.u_max).reshape(1, -1)
+        qd = self.speed_fraction * U * jax.random.uniform(k2, (batch, self.nq), minval=-1.0)
+        e = self.arm.position(self.joints(k3, batch)) - self.arm.position(q)
+        shrink = s.near_scale_min ** jax.random.uniform(k4, (batch, 1))
+        e = jnp.where(jax.random.uniform(k5, (batch, 1)) < s.near_fraction, shrink * e, e)
+        d = jax.random.normal(k6, (batch, nc))
+        d = d / jnp.linalg.norm(d, axis=1, keepdims=True)
+        w = s.target_speed_max * jax.random.uniform(jax.random.fold_in(k6, 1), (batch, 1)) ** (1.0 / nc) * d
+        return self.state(q, qd, e, w)
+
+    def pinv_command(self, x, gain: float, damping: float = 0.01):
+        """A simple law: ``J(q)^# (gain e + w)`` (damped least squares), clipped per joint to ``+-U`` and so
+        that the next joint angles stay inside the barrier's margin; ``x (..., n)`` -> ``(..., nq)``.
+
+        The reference the trained networks must beat, and the law whose rollouts set the input scaling.
+        """
+        xp = array_namespace(x)
+        q, qd, e, w = self.split(x)
+        J = self.arm.jacob0(q)
+        v = (gain * e + w)[..., None]
+        JJt = J @ xp.swapaxes(J, -1, -2) + damping**2 * xp.eye(self.nc).reshape(
+            (1,) * (J.ndim - 2) + (self.nc, self.nc)
+        )
+        u = (xp.swapaxes(J, -1, -2) @ xp.linalg.solve(JJt, v))[..., 0]
+        # q' = z + (dt - tau a) u with z where the servo's lag carries the joints on its own
+        gain_u = self.dt - self.tau * self.lag
+        z = q + self.tau * self.lag * qd if self.tau > 0 else q
+        margin = self.d_lim[: self.nq]
+        hi = (_lead(self.arm.q_max - margin, z) - z) / gain_u
+        lo = xp.minimum((_lead(self.arm.q_min + margin, z) - z) / gain_u, hi)
+        U = _lead(self.u_max, u)
+        return xp.clip(xp.clip(u, lo, hi), -U, U)
+
+    def rollout_law(self, law, x0):
+        """Closed loop of a time-invariant ``law(x) -> u`` from ``x0`` ``(..., n)``: states ``(..., T+1, n)``, commands ``(..., T, m)``."""
+        xp = array_namespace(x0)
+        xs, us = [x0], []
+        for _ in range(self.horizon):
+            us.append(law(xs[-1]))
+            xs.append(self.step(xs[-1], us[-1]))
+        return xp.stack(xs, axis=-2), xp.stack(us, axis=-2)
+
+    def reference_rollout(self, x0):
+        """Rollouts ``(xs, us)`` from ``x0`` ``(N, n)`` of the reference law :meth:`pinv_command` (gain ``REFERENCE_GAIN``)."""
+        return self.rollout_law(lambda x: self.pinv_command(x, REFERENCE_GAIN), np.asarray(x0, dtype=float))
+
+    def scaling_states(self, x0):
+        """States ``(N, T+1, n)`` the input scaling is taken from: the reference law's rollouts from ``x0``."""
+        return self.reference_rollout(x0)[0]
+
+
+def joint_dimensions(n_joints: int, cfg: TaskConfig) -> tuple[int, int]:
+    """State and command dimensions ``(n, m)`` of a joint-space task with ``n_joints`` joints."""
+    nc = cfg.nc
+    return (2 if cfg.plant.servo_tau > 0 else 1) * n_joints + 2 * nc, n_joints
+
+
+def build_joint_problem(cfg: TaskConfig, arm: Arm | None = None) -> JointProblem:
+    """The :class:`JointProblem` of a joint-space task config (``arm`` defaults to the config's arm)."""
+    from rhnc.arms import arm_for
+
+    if cfg.task.space != "joint":
+        raise ConfigError(f"task.space: the task {cfg.task.name!r} is {cfg.task.space!r}, not 'joint'")
+    arm = arm_for(cfg) if arm is None else arm
+    j = cfg.joint
+    u_max = np.asarray(j.u_max, float)
+    if u_max.ndim == 0:
+        u_max = (
+            np.minimum(np.asarray(arm.qd_max, float), cfg.plant.joint_speed_max)
+            if u_max == 0
+            else np.full(arm.n_joints, float(u_max))
+        )
+    if u_max.shape != (arm.n_joints,):
+        raise ConfigError(f"joint.u_max: needs one bound per joint ({arm.n_joints}) or one value, got {len(u_max)}")
+    A, b, d = barrier_rows(arm, j.limit_margin)
+    return JointProblem(
+        arm=arm,
+        dt=cfg.dynamics.dt,
+        horizon=cfg.dynamics.horizon,
+        tau=cfg.plant.servo_tau,
+        u_max=u_max,
+        q_e=j.q_e,
+        terminal_e=j.terminal_e,
+        r=j.r,
+        q_post=j.q_post,
+        q_lim=j.q_lim,
+        A_lim=A,
+        b_lim=b,
+        d_lim=d,
+        features=j.features,
+        sampling=cfg.sampling,
+        speed_fraction=j.speed_fraction,
+    )
