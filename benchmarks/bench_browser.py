@@ -61,7 +61,7 @@ def _target(arm):
 
 
 def measure(page, name: str, ctrl, path: Path, work: Path) -> dict:
-    from rhnc.arms import arm_for
+    from rhnc.factory import arm_for
     from rhnc.online.loop import simulate
     from rhnc.web.browser import js_closed_loop, js_control, probe_states, track_reference
 

@@ -22,8 +22,8 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import write_result  # noqa: E402
-from rhnc.arms import arm_for  # noqa: E402
 from rhnc.config import load_config, with_overrides  # noqa: E402
+from rhnc.factory import arm_for  # noqa: E402
 from rhnc.online.loop import simulate  # noqa: E402
 from rhnc.online.targets import target_trajectory  # noqa: E402
 from rhnc.policy.runtime import Controller  # noqa: E402

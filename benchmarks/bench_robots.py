@@ -31,8 +31,9 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import write_result  # noqa: E402
 from bench_icub import REACH_ALSO, REACH_TIME, REACH_TOL, reaching, tracking  # noqa: E402
-from rhnc.arms import arm_for, icub_left_arm  # noqa: E402
+from rhnc.arms import icub_left_arm  # noqa: E402
 from rhnc.config import load_config, with_overrides  # noqa: E402
+from rhnc.factory import arm_for  # noqa: E402
 from rhnc.online.targets import MOTIONS  # noqa: E402
 from rhnc.policy.files import save_controller  # noqa: E402
 from rhnc.policy.runtime import load  # noqa: E402

@@ -33,9 +33,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import RESULTS, write_result  # noqa: E402
 from rhnc.analysis.benchmark import closed_loop_cost  # noqa: E402
 from rhnc.analysis.plots import save_figure  # noqa: E402
-from rhnc.arms import arm_for  # noqa: E402
 from rhnc.baselines.lq import lq_from_problem  # noqa: E402
 from rhnc.config import load_config, with_overrides  # noqa: E402
+from rhnc.factory import arm_for  # noqa: E402
 from rhnc.online.estimate import ca_latency, ca_steady_gains  # noqa: E402
 from rhnc.online.loop import simulate  # noqa: E402
 from rhnc.online.targets import generate_motion  # noqa: E402

@@ -10,9 +10,10 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from conftest import ROOT
-from rhnc.arms import icub_left_arm, make_arm
+from rhnc.arms import icub_left_arm
 from rhnc.arms.resolved_rate import JointConstraints
 from rhnc.config import load_config, with_overrides
+from rhnc.factory import make_arm
 from rhnc.problems.cartesian import build_problem
 
 # iKin iCubArm("left") v1 (iCub's iKin library, iKinFwd.cpp), typed again independently: a, d [m], alpha, offset [deg].

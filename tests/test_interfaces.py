@@ -6,9 +6,10 @@ import jax
 import numpy as np
 import pytest
 
-from rhnc.arms import arm_for, icub_left_arm, planar_arm
+from rhnc.arms import icub_left_arm, planar_arm
 from rhnc.arms.resolved_rate import JointConstraints
 from rhnc.config import load_config
+from rhnc.factory import arm_for
 from rhnc.interfaces import Arm, IKResult
 
 CONFIGS = Path(__file__).resolve().parents[1] / "configs"

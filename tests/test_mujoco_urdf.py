@@ -7,9 +7,10 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from rhnc.arms import arm_for, from_urdf
+from rhnc.arms import from_urdf
 from rhnc.baselines.lq import lq_from_problem
 from rhnc.config import load_config, with_overrides
+from rhnc.factory import arm_for
 from rhnc.online.loop import simulate
 from rhnc.plants.mjcf import rpy
 from rhnc.plants.physics import MujocoPlant

@@ -161,7 +161,7 @@ def test_pd_floor_is_first_riccati_gain_when_unsaturated(planar_cfg):
 
 def test_closed_loop_cost_of_a_still_arm(planar_cfg):
     """Arm at rest, static target at distance d, zero command: cost = K q_pos d^2."""
-    from rhnc.arms import make_arm
+    from rhnc.factory import make_arm
 
     problem, arm = build_problem(planar_cfg), make_arm("planar")
     K, q = 20, arm.q_home

@@ -201,8 +201,8 @@ class _Recorder:
 @pytest.mark.parametrize("name", ["planar_joint.toml", "icub_joint.toml"])
 def test_joint_loop_forms_the_state_the_model_predicts(name):
     """Static reachable target, exact servo model: x_{k+1} seen by the controller = JointProblem.step(x_k, u_k)."""
-    from rhnc.arms import arm_for
     from rhnc.config import load_config
+    from rhnc.factory import arm_for
 
     cfg = with_overrides(load_config(JOINT_CONFIGS / name), {"estimator.kind": "alpha_beta"})
     arm, problem = arm_for(cfg), problem_for(cfg)
@@ -219,9 +219,9 @@ def test_joint_loop_forms_the_state_the_model_predicts(name):
 @pytest.mark.parametrize("plant_delay", [0, 3])
 def test_joint_loop_guard_keeps_the_limits_against_runaway_commands(name, plant_delay):
     """Full-speed commands towards every limit, beyond-workspace targets: never a violation; the guard counts."""
-    from rhnc.arms import arm_for
     from rhnc.arms.resolved_rate import JointConstraints
     from rhnc.config import load_config
+    from rhnc.factory import arm_for
 
     cfg = with_overrides(load_config(JOINT_CONFIGS / name), {"plant.delay_steps": plant_delay})
     arm, problem = arm_for(cfg), problem_for(cfg)
@@ -240,10 +240,10 @@ def test_joint_loop_guard_keeps_the_limits_against_runaway_commands(name, plant_
 def test_start_configuration_is_checked_by_the_loop(name):
     """A start outside the joint limits, against iCub's cable constraints, of the wrong length or not finite is
     refused with its reason; a feasible one is where the run starts."""
-    from rhnc.arms import arm_for
     from rhnc.arms.resolved_rate import JointConstraints
     from rhnc.config import load_config
     from rhnc.errors import InputError
+    from rhnc.factory import arm_for
 
     cfg = load_config(JOINT_CONFIGS / name)
     arm, problem = arm_for(cfg), problem_for(cfg)

@@ -11,11 +11,12 @@ import pinocchio as pin
 import pytest
 from scipy.spatial.transform import Rotation
 
-from rhnc.arms import arm_for, chain_of, from_urdf, pin_workspace
+from rhnc.arms import chain_of, from_urdf
 from rhnc.arms.urdf import UrdfError, robot_names
 from rhnc.baselines.lq import lq_from_problem
 from rhnc.config import config_from_dict, load_config, with_overrides
 from rhnc.errors import ConfigError, InputError
+from rhnc.factory import arm_for, pin_workspace
 from rhnc.online.loop import simulate
 from rhnc.problems.cartesian import build_problem
 

@@ -326,7 +326,7 @@ def bench_task(cfg: TaskConfig, controller, options: BenchOptions = FULL, *, arm
 
     ``log`` receives one line per stage of the comparison (``print`` by default).
     """
-    from rhnc.arms import arm_for
+    from rhnc.factory import arm_for
 
     problem = build_problem(cfg)
     arm = arm if arm is not None else arm_for(cfg)

@@ -221,7 +221,7 @@ def reach(controller, start, goal, arm=None) -> Reach:
     InputError
         Not a minimum-jerk controller, a point outside the workspace, or ``start == goal``.
     """
-    from rhnc.arms import arm_for
+    from rhnc.factory import arm_for
 
     problem = check_minjerk_controller(controller)
     cfg = controller.config

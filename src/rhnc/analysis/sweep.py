@@ -419,7 +419,7 @@ def _parse(data: Mapping[str, Any], path: Path) -> Sweep:
 
 def _tracking(ctrl, cfg: TaskConfig, evaluation: Evaluation, targets: Mapping[str, tuple]) -> tuple[dict, list]:
     """Closed-loop runs of every motion and target CSV with every seed, as ``rhnc track`` runs them."""
-    from rhnc.arms import arm_for
+    from rhnc.factory import arm_for
     from rhnc.online.loop import simulate
 
     arm = arm_for(cfg)

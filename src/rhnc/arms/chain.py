@@ -242,38 +242,9 @@ class SerialChain:
         return ops.matrix([[c[r] for c in cols] for r in range(3)], q)
 
 
-def _snap(T: np.ndarray) -> np.ndarray:
-    """``T`` with the round-off of right-angle sines and cosines (|x| < 1e-15 off 0 or +-1) removed."""
-    for v in (0.0, 1.0, -1.0):
-        T = np.where(np.abs(T - v) < 1e-15, v, T)
-    return T
-
-
-def _from_dh(dh, links: int | None = None) -> SerialChain:
-    """``Rz(q_i + offset_i) Tz(d_i) Tx(a_i) Rx(alpha_i)`` as a joint rotation ``Rz(offset_i) Rz(q_i)`` then the
-    fixed ``Tz Tx Rx``, which becomes the next joint's origin (or the tool)."""
-    from rhnc.arms.dh import dh_transform
-
-    k = dh.n if links is None else links
-    turn = [dh_transform(np.float64(dh.offset[i]), 0.0, 0.0, 0.0) for i in range(k)]
-    fixed = [dh_transform(np.float64(0.0), dh.d[i], dh.a[i], dh.alpha[i]) for i in range(k)]
-    origins = [turn[0]] + [fixed[i - 1] @ turn[i] for i in range(1, k)]
-    return SerialChain(
-        origins=_snap(np.stack(origins)),
-        kinds=("revolute",) * k,
-        axes=np.tile([0.0, 0.0, 1.0], (k, 1)),
-        base=np.asarray(dh.base, float),
-        tool=_snap(fixed[-1]),
-        n_q=dh.n,
-    )
-
-
 def chain_of(arm) -> SerialChain:
-    """The :class:`SerialChain` of any rhnc arm (or of a :class:`~rhnc.arms.dh.DHChain`).
-
-    The planar arm is two revolute joints about z in the plane (its positions are the first two of the
-    chain's three coordinates); the iCub arm is its DH table up to its end effector; an arm built from a
-    URDF holds its chain.
+    """The :class:`SerialChain` of any rhnc arm (its ``chain``), of a :class:`~rhnc.arms.dh.DHChain`, or the
+    chain itself.
 
     Examples
     --------
@@ -283,26 +254,7 @@ def chain_of(arm) -> SerialChain:
     >>> bool(np.allclose(chain_of(arm).position(q)[:2], arm.position(q)))
     True
     """
-    from rhnc.arms.dh import DHChain
-    from rhnc.arms.icub import ICubArm
-    from rhnc.arms.planar import PlanarArm
-    from rhnc.arms.urdf import UrdfArm
-
-    if isinstance(arm, SerialChain):
-        return arm
-    if isinstance(arm, UrdfArm):
-        return arm.chain
-    if isinstance(arm, ICubArm):
-        return _from_dh(arm.chain, arm.ee_links)
-    if isinstance(arm, DHChain):
-        return _from_dh(arm)
-    if isinstance(arm, PlanarArm):
-        reach = [np.eye(4), np.eye(4)]
-        reach[0][0, 3], reach[1][0, 3] = arm.l1, arm.l2
-        return SerialChain(
-            origins=np.stack([np.eye(4), reach[0]]),
-            kinds=("revolute", "revolute"),
-            axes=np.array([[0.0, 0.0, 1.0], [0.0, 0.0, 1.0]]),
-            tool=reach[1],
-        )
-    raise TypeError(f"no serial chain known for {type(arm).__name__}")
+    chain = arm if isinstance(arm, SerialChain) else getattr(arm, "chain", None)
+    if not isinstance(chain, SerialChain):
+        raise TypeError(f"no serial chain known for {type(arm).__name__}")
+    return chain

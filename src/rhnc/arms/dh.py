@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from rhnc._xp import array_namespace
+from rhnc.arms.chain import SerialChain
 
 __all__ = ["DHChain", "dh_transform"]
 
@@ -37,6 +38,13 @@ def dh_transform(theta, d, a, alpha):
     z = 0.0 * ct
     flat = [ct, -st * ca, st * sa, a * ct, st, ct * ca, -ct * sa, a * st, z, z + sa, z + ca, z + d, z, z, z, z + 1.0]
     return xp.stack(flat, axis=-1).reshape(xp.shape(theta) + (4, 4))
+
+
+def _snap(T: np.ndarray) -> np.ndarray:
+    """``T`` with the round-off of right-angle sines and cosines (|x| < 1e-15 off 0 or +-1) removed."""
+    for v in (0.0, 1.0, -1.0):
+        T = np.where(np.abs(T - v) < 1e-15, v, T)
+    return T
 
 
 @dataclass(frozen=True, eq=False)
@@ -66,6 +74,31 @@ class DHChain:
     @property
     def n(self) -> int:
         return len(self.a)
+
+    @property
+    def chain(self) -> SerialChain:
+        """The whole table as a :class:`~rhnc.arms.chain.SerialChain` (see :meth:`serial`)."""
+        return self.serial()
+
+    def serial(self, links: int | None = None) -> SerialChain:
+        """Links ``0..links-1`` (default all) as a :class:`~rhnc.arms.chain.SerialChain` of ``n`` joints.
+
+        ``Rz(q_i + offset_i) Tz(d_i) Tx(a_i) Rx(alpha_i)`` is a joint rotation ``Rz(offset_i) Rz(q_i)``
+        then the fixed ``Tz Tx Rx``, which becomes the next joint's origin (or the tool); the joints past
+        ``links`` do not move the tool.
+        """
+        k = self.n if links is None else links
+        turn = [dh_transform(np.float64(self.offset[i]), 0.0, 0.0, 0.0) for i in range(k)]
+        fixed = [dh_transform(np.float64(0.0), self.d[i], self.a[i], self.alpha[i]) for i in range(k)]
+        origins = [turn[0]] + [fixed[i - 1] @ turn[i] for i in range(1, k)]
+        return SerialChain(
+            origins=_snap(np.stack(origins)),
+            kinds=("revolute",) * k,
+            axes=np.tile([0.0, 0.0, 1.0], (k, 1)),
+            base=np.asarray(self.base, float),
+            tool=_snap(fixed[-1]),
+            n_q=self.n,
+        )
 
     def links(self, q, links: int | None = None):
         """``A_0(q_0) .. A_{links-1}``, shape ``(..., links, 4, 4)`` (default all ``n``)."""

@@ -21,8 +21,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from rhnc._xp import array_namespace
+from rhnc.arms.chain import SerialChain
 from rhnc.arms.dh import DHChain
-from rhnc.arms.reach import IKResult, nearest_reachable, reach_ik
+from rhnc.arms.reach import IKResult, joint_table, nearest_reachable, reach_ik, uniform_joints
 
 __all__ = ["ICubArm", "icub_left_arm", "ICUB_LEFT_ARM_DH", "H0"]
 
@@ -78,7 +79,7 @@ class ICubArm:
 
     Attributes
     ----------
-    chain
+    dh
         The 7 arm links as a :class:`~rhnc.arms.dh.DHChain` whose base holds ``H0`` and the torso.
     end_effector
         ``"palm"`` or ``"wrist"``.
@@ -95,7 +96,7 @@ class ICubArm:
         Masses [kg] (after iCub's iDyn model) and radii [m] of the links, for the MuJoCo model.
     """
 
-    chain: DHChain
+    dh: DHChain
     torso_points: np.ndarray
     end_effector: str = "palm"
     q_min: np.ndarray = field(default_factory=lambda: np.radians(ICUB_LEFT_ARM_DH[TORSO:, 4]))
@@ -110,6 +111,7 @@ class ICubArm:
     link_radii: np.ndarray = field(default_factory=lambda: np.array([0.03, 0.03, 0.03, 0.025, 0.025, 0.02, 0.02]))
     qd_max: np.ndarray = field(default_factory=lambda: np.full(7, 2.0))
     name: str = "icub"
+    kind: str = "icub"
     n_joints: int = 7
     nc: int = 3
     joint_names: tuple[str, ...] = (
@@ -127,21 +129,48 @@ class ICubArm:
     def ee_links(self) -> int:
         return _EE_LINKS[self.end_effector]
 
+    @property
+    def chain(self) -> SerialChain:
+        """The DH table up to the end effector as a :class:`~rhnc.arms.chain.SerialChain` (made once)."""
+        if "chain" not in self._memo:
+            self._memo["chain"] = self.dh.serial(self.ee_links)
+        return self._memo["chain"]
+
+    def description(self) -> dict:
+        """What the browser page draws and inverts it from: ``kind`` ``"icub"``, the DH chain, the torso and
+        the table of feasible configurations :meth:`project_reachable` starts from."""
+        table_q, table_p = joint_table(self, self._memo)
+        ch = self.dh
+        return {
+            "ik_table": {"q": table_q.tolist(), "p": table_p.tolist()},
+            "kind": "icub",
+            "end_effector": self.end_effector,
+            "ee_links": self.ee_links,
+            "chain": {
+                "a": ch.a.tolist(),
+                "d": ch.d.tolist(),
+                "alpha": ch.alpha.tolist(),
+                "offset": ch.offset.tolist(),
+                "base": ch.base.tolist(),
+            },
+            "torso_points": np.asarray(self.torso_points, float).tolist(),
+        }
+
     def fkine(self, q):
         """Transform ``(4, 4)`` of the end effector in the root frame (``H0`` and the torso included)."""
-        return self.chain.fkine(q, self.ee_links)
+        return self.dh.fkine(q, self.ee_links)
 
     def position(self, q):
         """End-effector position ``(3,)`` (NumPy or JAX ``q`` ``(7,)``; traceable)."""
-        return self.chain.position(q, self.ee_links)
+        return self.dh.position(q, self.ee_links)
 
     def jacob0(self, q):
         """Position Jacobian ``(3, 7)`` in the root frame (zero columns for the joints that cannot move the end effector)."""
-        return self.chain.jacob0(q, self.ee_links)
+        return self.dh.jacob0(q, self.ee_links)
 
     def link_points(self, q) -> np.ndarray:
         """Root, torso, shoulder, elbow, wrist (and palm) positions ``(k, 3)``, for drawing the arm."""
-        pts = self.chain.frames(np.asarray(q, float), self.ee_links)[:, :3, 3]
+        pts = self.dh.frames(np.asarray(q, float), self.ee_links)[:, :3, 3]
         return np.vstack([self.torso_points, pts[1:]])
 
     def feasible(self, q, tol: float = 1e-9):
@@ -163,13 +192,8 @@ class ICubArm:
         of the box is feasible, so 4x oversampling leaves a shortfall with
         negligible probability; a shortfall would repeat box samples).
         """
-        import jax
-        import jax.numpy as jnp
-
-        q = jax.random.uniform(
-            key, (4 * count, self.n_joints), minval=jnp.asarray(self.q_min), maxval=jnp.asarray(self.q_max)
-        )
-        return q[jnp.argsort(~self.feasible(q), stable=True)[:count]]
+        q = uniform_joints(key, 4 * count, self.q_min, self.q_max)
+        return q[(~self.feasible(q)).argsort(stable=True)[:count]]
 
     def ik(self, p: np.ndarray, q0: np.ndarray | None = None) -> IKResult:
         """Joint angles within the constraints whose end effector is nearest ``p`` (see :func:`~rhnc.arms.reach.reach_ik`)."""
@@ -195,7 +219,7 @@ def icub_left_arm(end_effector: str = "palm") -> ICubArm:
     chain, torso_points = _chain()
     center, radius = _WORKSPACE[end_effector]
     return ICubArm(
-        chain=chain,
+        dh=chain,
         torso_points=torso_points,
         end_effector=end_effector,
         workspace_center=np.array(center),

@@ -13,6 +13,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from rhnc._xp import array_namespace
+from rhnc.arms.chain import SerialChain
+from rhnc.arms.dh import DHChain
+from rhnc.arms.reach import uniform_joints
 from rhnc.interfaces import IKResult
 
 __all__ = ["PlanarArm", "planar_arm"]
@@ -45,6 +48,9 @@ class PlanarArm:
     qd_max
         Joint speed limits [rad/s]: 2 rad/s, the bound joint-space tasks
         command within (a chosen figure, not a motor's rating).
+    link_masses, link_radii
+        Masses [kg] (Li & Todorov's iLQR arm, Li & Todorov 2004) and radii [m] of the links, for the
+        MuJoCo model (:attr:`dh`, in the horizontal plane: gravity along -z loads no joint).
 
     Examples
     --------
@@ -61,11 +67,37 @@ class PlanarArm:
     qd_max: np.ndarray = field(default_factory=lambda: np.full(2, 2.0))
     workspace_center: np.ndarray = field(default_factory=lambda: np.array([0.12, 0.10]))
     workspace_radius: float = 0.09
+    link_masses: np.ndarray = field(default_factory=lambda: np.array([1.4, 1.0]))
+    link_radii: np.ndarray = field(default_factory=lambda: np.array([0.03, 0.025]))
     name: str = "planar"
+    kind: str = "planar"
+    ee_links: int = 2
     n_joints: int = 2
     nc: int = 2
     joint_names: tuple[str, ...] = ("shoulder", "elbow")
     coupled_constraints: None = None
+
+    @property
+    def dh(self) -> DHChain:
+        """The two links as a DH table, ``a = (l1, l2)`` about parallel z axes."""
+        return DHChain(a=np.array([self.l1, self.l2]), d=np.zeros(2), alpha=np.zeros(2), offset=np.zeros(2))
+
+    @property
+    def chain(self) -> SerialChain:
+        """Two revolute joints about z in the plane (its positions are the first two of the chain's three
+        coordinates)."""
+        reach = [np.eye(4), np.eye(4)]
+        reach[0][0, 3], reach[1][0, 3] = self.l1, self.l2
+        return SerialChain(
+            origins=np.stack([np.eye(4), reach[0]]),
+            kinds=("revolute", "revolute"),
+            axes=np.array([[0.0, 0.0, 1.0], [0.0, 0.0, 1.0]]),
+            tool=reach[1],
+        )
+
+    def description(self) -> dict:
+        """What the browser page draws it from: ``kind`` ``"planar"`` and the link lengths."""
+        return {"kind": "planar", "l1": self.l1, "l2": self.l2}
 
     def position(self, q):
         """End-effector position ``(..., 2)`` for joint angles ``q`` ``(..., 2)`` (NumPy or JAX)."""
@@ -145,12 +177,7 @@ class PlanarArm:
 
     def sample_joints(self, key, count: int):
         """``count`` configurations uniform in the joint box (JAX, traceable): the feasible set."""
-        import jax
-        import jax.numpy as jnp
-
-        return jax.random.uniform(
-            key, (count, self.n_joints), minval=jnp.asarray(self.q_min), maxval=jnp.asarray(self.q_max)
-        )
+        return uniform_joints(key, count, self.q_min, self.q_max)
 
     def project_reachable(self, p: np.ndarray) -> np.ndarray:
         """The nearest reachable point to ``p`` (``p`` itself when reachable).

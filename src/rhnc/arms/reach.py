@@ -7,21 +7,68 @@ configurations and its last answers).
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 
+from rhnc.arms.resolved_rate import JointConstraints, resolved_rate
 from rhnc.interfaces import IKResult
 
-__all__ = ["IKResult", "feasible_draw", "joint_table", "nearest_reachable", "reach_ik", "solve_ik", "workspace_ball"]
+__all__ = [
+    "SINGULAR_FRACTION",
+    "SingularPostureWarning",
+    "IKResult",
+    "check_posture",
+    "feasible_draw",
+    "joint_table",
+    "nearest_reachable",
+    "reach_ik",
+    "solve_ik",
+    "uniform_joints",
+    "workspace_ball",
+]
 
 SUCCESS_TOL = 1e-6  # [m]: an IK solution this close to the target reaches it
+# A posture is near-singular when the smallest singular value of its position Jacobian [m/rad] is below this
+# fraction of the arm's reach (the length of its chain [m]): the hand then moves less than 1/FRACTION times
+# slower along its worst direction than a stretched link would turn, and resolved rate needs large joint speeds.
+SINGULAR_FRACTION = 0.02
+
+
+class SingularPostureWarning(UserWarning):
+    """A start or home posture close to a singularity (see :func:`check_posture`)."""
+
+
+def check_posture(arm, q, what: str = "q_home") -> float:
+    """The smallest singular value ``sigma_min`` [m/rad] of the position Jacobian at ``q``; warns
+    (:class:`SingularPostureWarning`, naming ``what``) when it is below :data:`SINGULAR_FRACTION` times the
+    arm's reach (the summed lengths of its chain's links, from the first joint to the tool)."""
+    q = np.asarray(q, float)
+    sigma = float(np.linalg.svd(np.asarray(arm.jacob0(q), float)[: arm.nc], compute_uv=False)[-1])
+    reach = float(np.linalg.norm(np.diff(np.asarray(arm.chain.points(q)), axis=0), axis=1).sum())
+    if sigma < SINGULAR_FRACTION * reach:
+        warnings.warn(
+            f"{arm.name}: {what} is near a singularity: the smallest singular value of the position Jacobian is "
+            f"{sigma:.3g} m/rad, below {SINGULAR_FRACTION:g} x the arm's reach {reach:.3g} m; tracking from it "
+            "needs large joint speeds (choose another posture, e.g. [arm] q_home or --q0)",
+            SingularPostureWarning,
+            stacklevel=3,
+        )
+    return sigma
 
 
 def feasible_draw(arm, rng: np.random.Generator, count: int) -> np.ndarray:
     """``count`` configurations uniform in the joint box, those breaking a coupled constraint left out."""
-    from rhnc.arms.resolved_rate import JointConstraints
-
     q = rng.uniform(arm.q_min, arm.q_max, (count, arm.n_joints))
     return q[JointConstraints.of_arm(arm).contains(q)]
+
+
+def uniform_joints(key, count: int, q_min: np.ndarray, q_max: np.ndarray):
+    """``(count, n_joints)`` configurations drawn uniformly in the joint box ``[q_min, q_max]`` (JAX, traceable)."""
+    import jax  # only training draws under JAX; the NumPy paths of the arms must not load it
+    import jax.numpy as jnp
+
+    return jax.random.uniform(key, (count, len(q_min)), minval=jnp.asarray(q_min), maxval=jnp.asarray(q_max))
 
 
 def solve_ik(arm, p: np.ndarray, q0: np.ndarray, iterations: int = 200, tol: float = 1e-10) -> IKResult:
@@ -32,8 +79,6 @@ def solve_ik(arm, p: np.ndarray, q0: np.ndarray, iterations: int = 200, tol: flo
     to ``p`` falls (a local solution; every iterate stays feasible, the
     feasible set being convex).
     """
-    from rhnc.arms.resolved_rate import JointConstraints, resolved_rate
-
     cons = JointConstraints.of_arm(arm)
     q = np.clip(np.asarray(q0, float), arm.q_min, arm.q_max)
     err = float(np.linalg.norm(p - arm.position(q)))

@@ -9,9 +9,12 @@ and prismatic joints about any axis stay. Positions are in metres in the
 base link's frame, joint values in radians (metres for prismatic joints), in
 the order of :attr:`UrdfArm.joint_names` (the chain's order from the base).
 
-Limits: a continuous joint is given ``[-pi, pi]`` (a full turn; every
-position it can reach is reached in it); a joint without a velocity limit is
-given :data:`DEFAULT_QD_MAX` with a warning. Any limit can be overridden.
+Limits: a continuous joint takes the URDF's ``lower``/``upper`` when its
+``<limit>`` gives them, else :data:`CONTINUOUS_RANGE` ``[-pi, pi]`` (a full
+turn; every position it can reach is reached in it) with a warning unless
+``q_min``/``q_max`` set it; a joint without a velocity limit is given
+:data:`DEFAULT_QD_MAX` with a warning. Any limit can be overridden. A home
+posture near a singularity is warned of (:func:`~rhnc.arms.reach.check_posture`).
 """
 
 from __future__ import annotations
@@ -19,159 +22,47 @@ from __future__ import annotations
 import warnings
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
-from functools import lru_cache
 from pathlib import Path
-from xml.etree import ElementTree
 
 import numpy as np
 
 from rhnc.arms.chain import SerialChain
-from rhnc.arms.reach import IKResult, nearest_reachable, reach_ik, workspace_ball
-from rhnc.errors import InputError
+from rhnc.arms.reach import (
+    IKResult,
+    check_posture,
+    joint_table,
+    nearest_reachable,
+    reach_ik,
+    uniform_joints,
+    workspace_ball,
+)
+from rhnc.arms.urdf_source import (
+    ERD_PREFIX,
+    MOVING,
+    UrdfError,
+    _check_link,
+    _default_tip,
+    _load,
+    _path_to,
+    _tree,
+    resolve_source,
+    robot_names,
+)
 
-__all__ = ["DEFAULT_QD_MAX", "ERD_PREFIX", "UrdfArm", "UrdfError", "from_urdf", "resolve_source", "robot_names"]
+__all__ = [
+    "CONTINUOUS_RANGE",
+    "DEFAULT_QD_MAX",
+    "ERD_PREFIX",
+    "UrdfArm",
+    "UrdfError",
+    "from_urdf",
+    "resolve_source",
+    "robot_names",
+]
 
-ERD_PREFIX = "example-robot-data:"
 DEFAULT_QD_MAX = {"revolute": 2.0, "prismatic": 0.5}  # [rad/s], [m/s]
-_MOVING = {"revolute": "revolute", "continuous": "revolute", "prismatic": "prismatic"}
-
-
-class UrdfError(InputError):
-    """A URDF or a chain request is wrong; ``field`` names the argument at fault (``source``, ``base_link``,
-    ``tip_link``, ``locked``, ``q_home``, ``q_min``, ``q_max``, ``qd_max``, ``tool_offset``)."""
-
-    def __init__(self, field_name: str, message: str):
-        super().__init__(message)
-        self.field = field_name
-
-
-def _robots_dir() -> Path:
-    from importlib.metadata import PackageNotFoundError, distribution
-
-    try:
-        root = Path(str(distribution("example-robot-data").locate_file("cmeel.prefix/share/example-robot-data/robots")))
-    except PackageNotFoundError:
-        raise UrdfError("source", "example-robot-data is not installed: pip install 'rhnc[robots]'") from None
-    if not root.is_dir():
-        raise UrdfError("source", f"example-robot-data is installed but has no robots directory ({root})")
-    return root
-
-
-def robot_names() -> dict[str, Path]:
-    """The URDF models of the installed ``example-robot-data``: ``{name: path}``, the name the file's stem
-    (``<package>/<stem>`` where two packages share a stem)."""
-    files = sorted(_robots_dir().glob("*/*/*.urdf"))
-    stems = [f.stem for f in files]
-    return {(f.stem if stems.count(f.stem) == 1 else f"{f.parts[-3]}/{f.stem}"): f for f in files}
-
-
-def resolve_source(source: str | Path) -> Path:
-    """The URDF file ``source`` names: a path, or ``"example-robot-data:<robot>"`` (see :func:`robot_names`)."""
-    text = str(source)
-    if text.startswith(ERD_PREFIX):
-        name, names = text[len(ERD_PREFIX) :], robot_names()
-        if name not in names:
-            raise UrdfError("source", f"no robot {name!r} in example-robot-data; available: {', '.join(names)}")
-        return names[name]
-    path = Path(text)
-    if not path.is_file():
-        raise UrdfError("source", f"{path}: no such URDF file" + (" (a directory)" if path.is_dir() else ""))
-    return path
-
-
-def _load(path: Path):
-    """The URDF's model (``yourdfpy``), no meshes loaded; any failure to parse is an :class:`UrdfError`."""
-    return _parse(str(path.resolve()), path.stat().st_mtime_ns)
-
-
-@lru_cache(maxsize=32)
-def _parse(path: str, _stamp: int):
-    """:func:`_load`, remembered per file and modification time (configs are validated often)."""
-    try:
-        import yourdfpy
-    except ImportError:
-        raise UrdfError("source", "reading URDF needs yourdfpy: pip install 'rhnc[robots]'") from None
-    try:  # strict XML first: yourdfpy would recover a truncated file
-        tag = ElementTree.parse(path).getroot().tag
-    except (ElementTree.ParseError, OSError) as exc:
-        raise UrdfError("source", f"{path}: not a valid URDF (not well-formed XML: {exc})") from None
-    if tag != "robot":
-        raise UrdfError("source", f"{path}: not a valid URDF (the root element is <{tag}>, not <robot>)")
-    try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            robot = yourdfpy.URDF.load(
-                path,
-                build_scene_graph=False,
-                load_meshes=False,
-                build_collision_scene_graph=False,
-                load_collision_meshes=False,
-            ).robot
-    except Exception as exc:  # noqa: BLE001 - lxml, KeyError, ValueError...: the file is not a URDF we can read
-        raise UrdfError("source", f"{path}: not a valid URDF ({exc.__class__.__name__}: {exc})") from None
-    if not robot.links:
-        raise UrdfError("source", f"{path}: not a valid URDF (no links)")
-    return robot
-
-
-def _tree(robot, where: str) -> tuple[dict, str]:
-    """``({child link: joint}, root link)``; a link with two parents or a cycle (a closed chain) is refused."""
-    links = {link.name for link in robot.links}
-    parent_joint: dict = {}
-    for j in robot.joints:
-        for end in (j.parent, j.child):
-            if end not in links:
-                raise UrdfError("source", f"{where}: joint {j.name!r} refers to the unknown link {end!r}")
-        if j.child in parent_joint:
-            raise UrdfError(
-                "source",
-                f"{where}: a closed kinematic chain (link {j.child!r} is the child of joints "
-                f"{parent_joint[j.child].name!r} and {j.name!r}); only trees are supported",
-            )
-        parent_joint[j.child] = j
-    roots = sorted(links - set(parent_joint))
-    if len(roots) != 1:
-        raise UrdfError(
-            "source",
-            f"{where}: a closed kinematic chain (no root link: every link has a parent)"
-            if not roots
-            else f"{where}: several root links ({', '.join(roots)}); a URDF is one tree",
-        )
-    return parent_joint, roots[0]
-
-
-def _path_to(parent_joint: dict, base: str, tip: str) -> list | None:
-    """The joints from ``base`` down to ``tip``, or ``None`` when ``tip`` does not descend from ``base``."""
-    out, link = [], tip
-    while link != base:
-        if link not in parent_joint:
-            return None
-        out.append(parent_joint[link])
-        link = parent_joint[link].parent
-    return out[::-1]
-
-
-def _check_link(name: str, value: str, links: list[str]) -> None:
-    if value not in links:
-        raise UrdfError(name, f"no link {value!r}; links: {', '.join(links)}")
-
-
-def _default_tip(parent_joint: dict, base: str, links: list[str]) -> str:
-    leaves = [
-        k
-        for k in links
-        if k not in {j.parent for j in parent_joint.values()}
-        and _path_to(parent_joint, base, k) is not None
-        and k != base
-    ]
-    if len(leaves) != 1:
-        raise UrdfError(
-            "tip_link",
-            f"the chain from {base!r} has {len(leaves)} end links; choose tip_link among: " + ", ".join(leaves)
-            if leaves
-            else f"link {base!r} has no child link",
-        )
-    return leaves[0]
+# A continuous joint without a range: one full turn, in which every position it can reach is reached.
+CONTINUOUS_RANGE = (-np.pi, np.pi)
 
 
 def _per_joint(name: str, values: Mapping[str, float] | None, names: Sequence[str]) -> dict[str, float]:
@@ -185,18 +76,18 @@ def _per_joint(name: str, values: Mapping[str, float] | None, names: Sequence[st
     return {k: float(v) for k, v in values.items()}
 
 
-def _limits(j) -> tuple[float, float, float | None]:
+def _limits(j) -> tuple[float, float, float | None, bool]:
+    """``(lower, upper, velocity or None, range defaulted)`` of a moving joint; a continuous joint takes the
+    URDF's lower/upper when it gives an interval, else :data:`CONTINUOUS_RANGE`."""
     lim = j.limit
-    lo: float | None
-    hi: float | None
-    if j.type == "continuous":
-        lo, hi = -np.pi, np.pi
-    else:
-        lo, hi = (None, None) if lim is None else (lim.lower, lim.upper)
-        if lo is None or hi is None:
-            raise UrdfError("source", f"joint {j.name!r} ({j.type}) has no lower/upper limit")
+    lo, hi = (None, None) if lim is None else (lim.lower, lim.upper)
+    defaulted = False
+    if j.type == "continuous" and (lo is None or hi is None or not lo < hi):
+        (lo, hi), defaulted = CONTINUOUS_RANGE, True
+    elif lo is None or hi is None:
+        raise UrdfError("source", f"joint {j.name!r} ({j.type}) has no lower/upper limit")
     vel = None if lim is None or lim.velocity is None or not lim.velocity > 0 else float(lim.velocity)
-    return float(lo), float(hi), vel
+    return float(lo), float(hi), vel, defaulted
 
 
 def _tool(tool_offset) -> np.ndarray:
@@ -251,6 +142,7 @@ class UrdfArm:
     locked: dict = field(default_factory=dict)
     workspace: tuple | None = None
     nc: int = 3
+    kind: str = "urdf"
     coupled_constraints: None = None
     _memo: dict = field(default_factory=dict, repr=False)
 
@@ -271,6 +163,23 @@ class UrdfArm:
     @property
     def workspace_radius(self) -> float:
         return self._ball()[1]
+
+    def description(self) -> dict:
+        """What the browser page draws and inverts it from: ``kind`` ``"chain"``, the serial chain, and the
+        table of feasible configurations :meth:`project_reachable` starts from."""
+        table_q, table_p = joint_table(self, self._memo)
+        sc = self.chain
+        return {
+            "ik_table": {"q": table_q.tolist(), "p": table_p.tolist()},
+            "kind": "chain",
+            "chain": {
+                "origins": np.asarray(sc.origins, np.float64).tolist(),
+                "kinds": list(sc.kinds),
+                "axes": np.asarray(sc.axes, np.float64).tolist(),
+                "base": np.asarray(sc.base, np.float64).tolist(),
+                "tool": np.asarray(sc.tool, np.float64).tolist(),
+            },
+        }
 
     def fkine(self, q):
         """Transform ``(..., 4, 4)`` of the tip (with the tool offset) in the base link's frame (NumPy, JAX, CasADi)."""
@@ -294,12 +203,7 @@ class UrdfArm:
 
     def sample_joints(self, key, count: int):
         """``count`` configurations drawn uniformly within the joint limits (JAX, traceable)."""
-        import jax
-        import jax.numpy as jnp
-
-        return jax.random.uniform(
-            key, (count, self.n_joints), minval=jnp.asarray(self.q_min), maxval=jnp.asarray(self.q_max)
-        )
+        return uniform_joints(key, count, self.q_min, self.q_max)
 
     def ik(self, p: np.ndarray, q0: np.ndarray | None = None) -> IKResult:
         """Joint angles within the limits whose tip is nearest ``p`` (see :func:`~rhnc.arms.reach.reach_ik`)."""
@@ -357,6 +261,56 @@ def from_urdf(
     """
     path = resolve_source(source)
     robot = _load(path)
+    base, tip, path_joints = _chain_joints(robot, path, base_link, tip_link)
+    chain_names = [j.name for j in path_joints if j.type in MOVING]
+    held = _per_joint("locked", locked, chain_names)
+    for j in path_joints:
+        if j.type in MOVING and j.name not in held and j.mimic is not None:
+            raise UrdfError(
+                "locked", f"joint {j.name!r} mimics {j.mimic.joint!r}; lock it (mimic joints are not supported)"
+            )
+    names = [j.name for j in path_joints if j.type in MOVING and j.name not in held]
+    if not names:
+        raise UrdfError("tip_link", f"no moving joint between {base!r} and {tip!r}")
+    origins, kinds, axes, bounds, T = _fold(path_joints, held, path)
+    lo, hi, vel = (np.array(c) for c in zip(*bounds))
+    for arg, override, arr in (("q_min", q_min, lo), ("q_max", q_max, hi), ("qd_max", qd_max, vel)):
+        for k, v in _per_joint(arg, override, names).items():
+            arr[names.index(k)] = v
+    if np.any(vel <= 0):
+        raise UrdfError("qd_max", f"velocity limits must be > 0, got {dict(zip(names, vel.tolist()))}")
+    if np.any(lo >= hi):
+        bad = [k for k, a, b in zip(names, lo, hi) if a >= b]
+        raise UrdfError("q_min", f"lower limit not below the upper one for {', '.join(bad)}")
+    chain = SerialChain(origins=np.stack(origins), kinds=tuple(kinds), axes=np.stack(axes), tool=T @ _tool(tool_offset))
+    arm = UrdfArm(
+        name=robot.name or path.stem,
+        chain=chain,
+        joint_names=tuple(names),
+        q_min=lo,
+        q_max=hi,
+        q_home=_home(q_home, names, lo, hi),
+        qd_max=vel,
+        source=path,
+        base_link=base,
+        tip_link=tip,
+        locked=held,
+        workspace=workspace,
+    )
+    defaulted = [k for k, (*_, d) in zip(names, bounds) if d and k not in (q_min or {}) and k not in (q_max or {})]
+    if defaulted:
+        warnings.warn(
+            f"{path.name}: continuous joint(s) {', '.join(defaulted)} have no range in the URDF; using "
+            f"[{CONTINUOUS_RANGE[0]:.4g}, {CONTINUOUS_RANGE[1]:.4g}] rad (one full turn); set another with "
+            "[arm] q_min / q_max",
+            stacklevel=2,
+        )
+    check_posture(arm, arm.q_home, "q_home" if q_home is not None else "q_home (default: the middle of the limits)")
+    return arm
+
+
+def _chain_joints(robot, path: Path, base_link: str | None, tip_link: str | None) -> tuple[str, str, list]:
+    """``(base, tip, joints from base to tip)`` of the chain asked for, its ends checked."""
     parent_joint, root = _tree(robot, str(path))
     links = [link.name for link in robot.links]
     base = root if base_link is None else base_link
@@ -373,34 +327,28 @@ def from_urdf(
             + ")",
         )
     for j in path_joints:
-        if j.type not in _MOVING and j.type != "fixed":
+        if j.type not in MOVING and j.type != "fixed":
             raise UrdfError(
                 "source",
                 f"joint {j.name!r} is {j.type}; a chain holds revolute, continuous, prismatic and fixed joints",
             )
-    chain_names = [j.name for j in path_joints if j.type in _MOVING]
-    held = _per_joint("locked", locked, chain_names)
-    for j in path_joints:
-        if j.type in _MOVING and j.name not in held and j.mimic is not None:
-            raise UrdfError(
-                "locked", f"joint {j.name!r} mimics {j.mimic.joint!r}; lock it (mimic joints are not supported)"
-            )
-    moving = [j for j in path_joints if j.type in _MOVING and j.name not in held]
-    if not moving:
-        raise UrdfError("tip_link", f"no moving joint between {base!r} and {tip!r}")
-    names = [j.name for j in moving]
+    return base, tip, path_joints
 
-    # Fold fixed and locked joints: each moving joint's origin is the product since the previous moving joint.
+
+def _fold(path_joints: list, held: dict[str, float], path: Path) -> tuple[list, list, list, list, np.ndarray]:
+    """``(origins, kinds, axes, bounds, T)`` of the moving joints, the fixed and locked joints folded in: each
+    moving joint's origin is the product since the previous moving joint, ``T`` the rest up to the tip;
+    ``bounds`` ``(lower, upper, velocity, range defaulted)`` per joint."""
     T, origins, kinds, axes, bounds, missing_vel = np.eye(4), [], [], [], [], []
     for j in path_joints:
         T = T @ np.asarray(j.origin if j.origin is not None else np.eye(4), float)
         if j.type == "fixed":
             continue
-        kind, axis = _MOVING[j.type], np.asarray(j.axis if j.axis is not None else [1.0, 0.0, 0.0], float)
+        kind, axis = MOVING[j.type], np.asarray(j.axis if j.axis is not None else [1.0, 0.0, 0.0], float)
         if not np.linalg.norm(axis) > 1e-9:
             raise UrdfError("source", f"joint {j.name!r} has a zero axis")
         axis = axis / np.linalg.norm(axis)
-        j_lo, j_hi, j_vel = _limits(j)
+        j_lo, j_hi, j_vel, defaulted = _limits(j)
         if j.name in held:
             v = held[j.name]
             if not j_lo - 1e-12 <= v <= j_hi + 1e-12:
@@ -415,38 +363,14 @@ def from_urdf(
         if j_vel is None:
             missing_vel.append(j.name)
             j_vel = DEFAULT_QD_MAX[kind]
-        bounds.append((j_lo, j_hi, j_vel))
+        bounds.append((j_lo, j_hi, j_vel, defaulted))
     if missing_vel:
         warnings.warn(
             f"{path.name}: no velocity limit for {', '.join(missing_vel)}; using "
             f"{DEFAULT_QD_MAX['revolute']} rad/s ({DEFAULT_QD_MAX['prismatic']} m/s prismatic)",
-            stacklevel=2,
+            stacklevel=3,
         )
-    lo, hi, vel = (np.array(c) for c in zip(*bounds))
-    for arg, override, arr in (("q_min", q_min, lo), ("q_max", q_max, hi), ("qd_max", qd_max, vel)):
-        for k, v in _per_joint(arg, override, names).items():
-            arr[names.index(k)] = v
-    if np.any(vel <= 0):
-        raise UrdfError("qd_max", f"velocity limits must be > 0, got {dict(zip(names, vel.tolist()))}")
-    if np.any(lo >= hi):
-        bad = [k for k, a, b in zip(names, lo, hi) if a >= b]
-        raise UrdfError("q_min", f"lower limit not below the upper one for {', '.join(bad)}")
-    home = _home(q_home, names, lo, hi)
-    chain = SerialChain(origins=np.stack(origins), kinds=tuple(kinds), axes=np.stack(axes), tool=T @ _tool(tool_offset))
-    return UrdfArm(
-        name=robot.name or path.stem,
-        chain=chain,
-        joint_names=tuple(names),
-        q_min=lo,
-        q_max=hi,
-        q_home=home,
-        qd_max=vel,
-        source=path,
-        base_link=base,
-        tip_link=tip,
-        locked=held,
-        workspace=workspace,
-    )
+    return origins, kinds, axes, bounds, T
 
 
 def _home(q_home, names: list[str], lo: np.ndarray, hi: np.ndarray) -> np.ndarray:

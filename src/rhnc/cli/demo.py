@@ -26,9 +26,9 @@ def register(sub) -> None:
 def run(args) -> int:
     from rhnc.analysis.outputs import write_json, write_run
     from rhnc.analysis.plots import plot_training
-    from rhnc.arms import arm_for
     from rhnc.config import load_config, with_overrides
     from rhnc.errors import InputError
+    from rhnc.factory import arm_for
     from rhnc.online.loop import simulate
     from rhnc.online.targets import MOTIONS, target_trajectory
     from rhnc.policy.files import save_controller

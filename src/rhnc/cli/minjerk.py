@@ -51,8 +51,8 @@ def run(args) -> int:
     from rhnc.analysis.outputs import write_json
     from rhnc.analysis.plots import plot_reach
     from rhnc.analysis.reaching import check_minjerk_controller, reach
-    from rhnc.arms import arm_for
     from rhnc.errors import InputError
+    from rhnc.factory import arm_for
     from rhnc.policy.runtime import load
 
     ctrl = load(args.controller)

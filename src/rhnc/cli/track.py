@@ -94,8 +94,8 @@ def _q0(text: str | None, arm):
 
 def run(args) -> int:
     from rhnc.analysis.outputs import write_run
-    from rhnc.arms import arm_for
     from rhnc.config import with_overrides
+    from rhnc.factory import arm_for
     from rhnc.online.loop import simulate
     from rhnc.online.targets import target_trajectory
     from rhnc.policy.runtime import load

@@ -72,7 +72,7 @@ def state_layout(cfg) -> list[dict]:
 
 def _joint_state_layout(cfg) -> list[dict]:
     """The joint-space state ``(q, qd, e, w)`` (:mod:`rhnc.problems.joint`; no ``qd`` without servo lag)."""
-    from rhnc.arms import arm_for
+    from rhnc.factory import arm_for
 
     names, axes = arm_for(cfg).joint_names, "xyz"[: cfg.nc]
     rows = [{"name": f"q_{j}", "unit": "rad", "meaning": f"joint angle {j}, measured"} for j in names]
@@ -94,7 +94,7 @@ def _joint_state_layout(cfg) -> list[dict]:
 def command_layout(cfg) -> list[dict]:
     """One entry per command component: ``index``, ``name``, ``unit``, ``meaning``."""
     if cfg.task.space == "joint":
-        from rhnc.arms import arm_for
+        from rhnc.factory import arm_for
 
         return [
             {"index": j, "name": f"u_{name}", "unit": "rad/s", "meaning": f"velocity command of joint {name}"}

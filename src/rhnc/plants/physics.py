@@ -51,21 +51,11 @@ def _link_offset(chain, i: int) -> np.ndarray:
 
 
 def _dh_model(arm):
-    """``(chain, ee_links, link_masses, link_radii)`` of an arm.
-
-    A DH arm carries them; the planar arm is the 2-link chain ``a = (l1, l2)``
-    in the horizontal plane (gravity along -z loads no joint) with the masses
-    of Li & Todorov's iLQR arm (Li & Todorov 2004).
-    """
-    from rhnc.arms import ICubArm, PlanarArm
-    from rhnc.arms.dh import DHChain
-
-    if isinstance(arm, ICubArm):
-        return arm.chain, arm.ee_links, arm.link_masses, arm.link_radii
-    if isinstance(arm, PlanarArm):
-        chain = DHChain(a=np.array([arm.l1, arm.l2]), d=np.zeros(2), alpha=np.zeros(2), offset=np.zeros(2))
-        return chain, 2, np.array([1.4, 1.0]), np.array([0.03, 0.025])
-    raise InputError(f"no MuJoCo model for the arm {arm.name!r}")
+    """``(chain, ee_links, link_masses, link_radii)`` of an arm with a DH table (its ``dh``): the iCub, and the
+    planar arm as the 2-link chain ``a = (l1, l2)`` in the horizontal plane (gravity along -z loads no joint)."""
+    if getattr(arm, "dh", None) is None:
+        raise InputError(f"no MuJoCo model for the arm {arm.name!r}")
+    return arm.dh, arm.ee_links, arm.link_masses, arm.link_radii
 
 
 def arm_mjcf(arm, *, timestep: float = 0.001, armature: float = 0.01, gravity_compensation: bool = False) -> str:
@@ -167,9 +157,7 @@ class MujocoPlant:
         self.arm, self.dt, self.delay = arm, dt, delay
         self._ref_lo, self._ref_hi = arm.q_min + soft_limit, arm.q_max - soft_limit
         self.substeps = max(1, int(round(dt / timestep)))
-        from rhnc.arms import UrdfArm
-
-        if isinstance(arm, UrdfArm):  # the robot's own file
+        if arm.kind == "urdf":  # the robot's own file
             from rhnc.plants.mjcf import urdf_model
 
             self.model, base = urdf_model(arm, timestep=dt / self.substeps, gravity_compensation=gravity_compensation)

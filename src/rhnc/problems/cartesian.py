@@ -253,7 +253,7 @@ class Problem:
 def dimensions(cfg: TaskConfig) -> tuple[int, int]:
     """State and command dimensions ``(n, m)`` of the problem a config describes (without building it)."""
     if cfg.task.space == "joint":
-        from rhnc.arms import arm_for
+        from rhnc.factory import arm_for
         from rhnc.problems.joint import joint_dimensions
 
         return joint_dimensions(arm_for(cfg).n_joints, cfg)
@@ -283,7 +283,7 @@ def problem_for(cfg: TaskConfig, arm: Arm | None = None) -> ProblemInterface:
 
 def build_problem(cfg: TaskConfig, arm: Arm | None = None) -> Problem:
     """The :class:`Problem` of a Cartesian task config (``arm`` defaults to the config's arm)."""
-    from rhnc.arms import arm_for
+    from rhnc.factory import arm_for
 
     if cfg.cost is None or cfg.bounds is None:
         raise ConfigError(f"task {cfg.task.name!r}: a Cartesian problem needs [cost] and [bounds]")

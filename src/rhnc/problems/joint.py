@@ -288,7 +288,7 @@ def joint_dimensions(n_joints: int, cfg: TaskConfig) -> tuple[int, int]:
 
 def build_joint_problem(cfg: TaskConfig, arm: Arm | None = None) -> JointProblem:
     """The :class:`JointProblem` of a joint-space task config (``arm`` defaults to the config's arm)."""
-    from rhnc.arms import arm_for
+    from rhnc.factory import arm_for
 
     if cfg.task.space != "joint":
         raise ConfigError(f"task.space: the task {cfg.task.name!r} is {cfg.task.space!r}, not 'joint'")

@@ -141,7 +141,7 @@ def train(
     import jax.numpy as jnp
     import optax
 
-    from rhnc.arms import pin_workspace
+    from rhnc.factory import pin_workspace
 
     cfg = pin_workspace(cfg)  # a URDF arm's target ball, computed once, is kept in the controller file
     tc = cfg.train

@@ -53,17 +53,15 @@ def _finite_or_none(a) -> list:
 def arm_description(arm) -> dict:
     """What the page needs to simulate and draw ``arm``: geometry, limits, constraints (``lo <= G q <= hi``).
 
-    ``kind`` is ``"planar"`` (link lengths), ``"icub"`` (the DH chain) or ``"chain"``
-    (a URDF's serial chain: joint origins, kinds, axes, base and tool). The arms
-    without a closed-form inverse also carry the fixed table of feasible
-    configurations their ``project_reachable`` starts from
-    (:func:`rhnc.arms.reach.joint_table`), so the page finds the same nearest
-    reachable points.
+    The arm's own :meth:`description` gives ``kind``: ``"planar"`` (link lengths), ``"icub"`` (the DH chain) or
+    ``"chain"`` (a URDF's serial chain: joint origins, kinds, axes, base and tool). The arms without a
+    closed-form inverse also carry the fixed table of feasible configurations their ``project_reachable``
+    starts from (:func:`rhnc.arms.reach.joint_table`), so the page finds the same nearest reachable points.
     """
-    from rhnc.arms import ICubArm, PlanarArm, UrdfArm
-    from rhnc.arms.reach import joint_table
     from rhnc.arms.resolved_rate import JointConstraints
 
+    if not hasattr(arm, "description"):
+        raise InputError(f"the page cannot draw a {type(arm).__name__}")
     cons = JointConstraints.of_arm(arm)
     out = {
         "name": arm.name,
@@ -77,40 +75,7 @@ def arm_description(arm) -> dict:
         "workspace_radius": float(arm.workspace_radius),
         "constraints": {"G": cons.G.tolist(), "lo": _finite_or_none(cons.lo), "hi": _finite_or_none(cons.hi)},
     }
-    if isinstance(arm, PlanarArm):
-        return {**out, "kind": "planar", "l1": arm.l1, "l2": arm.l2}
-    table_q, table_p = joint_table(arm, arm._memo)  # the arm's own table, as its project_reachable uses
-    out["ik_table"] = {"q": table_q.tolist(), "p": table_p.tolist()}
-    if isinstance(arm, ICubArm):
-        ch = arm.chain
-        return {
-            **out,
-            "kind": "icub",
-            "end_effector": arm.end_effector,
-            "ee_links": arm.ee_links,
-            "chain": {
-                "a": ch.a.tolist(),
-                "d": ch.d.tolist(),
-                "alpha": ch.alpha.tolist(),
-                "offset": ch.offset.tolist(),
-                "base": ch.base.tolist(),
-            },
-            "torso_points": np.asarray(arm.torso_points, float).tolist(),
-        }
-    if isinstance(arm, UrdfArm):
-        sc = arm.chain
-        return {
-            **out,
-            "kind": "chain",
-            "chain": {
-                "origins": np.asarray(sc.origins, np.float64).tolist(),
-                "kinds": list(sc.kinds),
-                "axes": np.asarray(sc.axes, np.float64).tolist(),
-                "base": np.asarray(sc.base, np.float64).tolist(),
-                "tool": np.asarray(sc.tool, np.float64).tolist(),
-            },
-        }
-    raise InputError(f"the page cannot draw a {type(arm).__name__}")
+    return {**out, **arm.description()}
 
 
 def load_served(paths: list[str]) -> list[tuple[str, Controller]]:
@@ -147,8 +112,8 @@ def load_served(paths: list[str]) -> list[tuple[str, Controller]]:
 
 def routes(controllers: list[tuple[str, Controller]]) -> dict[str, tuple[str, bytes]]:
     """Every served path and its ``(content type, body)``."""
-    from rhnc.arms import arm_for
     from rhnc.export.json import policy_json
+    from rhnc.factory import arm_for
 
     web = files("rhnc") / "web"
     table = {f"/{name}": (ctype, (web / name).read_bytes()) for name, ctype in WEB_FILES.items()}
