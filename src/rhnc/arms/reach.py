@@ -30,8 +30,9 @@ __all__ = [
 
 SUCCESS_TOL = 1e-6  # [m]: an IK solution this close to the target reaches it
 # A posture is near-singular when the smallest singular value of its position Jacobian [m/rad] is below this
-# fraction of the arm's reach (the length of its chain [m]): the hand then moves less than 1/FRACTION times
-# slower along its worst direction than a stretched link would turn, and resolved rate needs large joint speeds.
+# fraction of the arm's reach (the length of its chain [m]): along its worst direction the hand then moves at
+# most 2% of the reach per radian of joint motion, and resolved rate needs large joint speeds to go that way.
+# The shipped arms' homes are at 0.09 (iCub wrist) to 0.33 (planar); a stretched arm is at 0.
 SINGULAR_FRACTION = 0.02
 
 

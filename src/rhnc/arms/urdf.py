@@ -273,7 +273,7 @@ def from_urdf(
     if not names:
         raise UrdfError("tip_link", f"no moving joint between {base!r} and {tip!r}")
     origins, kinds, axes, bounds, T = _fold(path_joints, held, path)
-    lo, hi, vel = (np.array(c) for c in zip(*bounds))
+    lo, hi, vel = (np.array(c, dtype=float) for c in list(zip(*bounds))[:3])
     for arg, override, arr in (("q_min", q_min, lo), ("q_max", q_max, hi), ("qd_max", qd_max, vel)):
         for k, v in _per_joint(arg, override, names).items():
             arr[names.index(k)] = v

@@ -171,8 +171,7 @@ class RobotChains:
     base
         The root link, the default ``base_link``.
     tips
-        ``{tip link: moving joints from the base}``: the end links below ``base`` whose chain has at least
-        ``min_joints`` moving joints, candidate ``tip_link`` values.
+        ``{tip link: moving joints from the base}``: candidate ``tip_link`` values (see :func:`robot_chains`).
     error
         Why the file could not be read as a tree (then ``base`` is ``""`` and ``tips`` empty), else ``None``.
     """
@@ -185,9 +184,9 @@ class RobotChains:
 
 
 def robot_chains(name: str, path: Path, min_joints: int = 2) -> RobotChains:
-    """The root link of the URDF at ``path`` and its end links reached through ``min_joints`` or more moving
-    joints (revolute, continuous, prismatic; mimic joints not counted); a file that does not parse as one tree
-    gives a :class:`RobotChains` with its ``error``."""
+    """The root link of the URDF at ``path`` and its candidate tips: the end links reached from the root through
+    ``min_joints`` or more moving joints (revolute, continuous, prismatic; mimic joints not counted). A file
+    that does not parse as one tree gives a :class:`RobotChains` with its ``error``."""
     try:
         robot = _load(path)
         parent_joint, root = _tree(robot, str(path))
@@ -196,7 +195,7 @@ def robot_chains(name: str, path: Path, min_joints: int = 2) -> RobotChains:
     parents = {j.parent for j in parent_joint.values()}
     tips = {}
     for link in sorted(link.name for link in robot.links):
-        if link in parents or link == root:
+        if link == root or link in parents:
             continue
         path_joints = _path_to(parent_joint, root, link) or []
         count = sum(1 for j in path_joints if j.type in MOVING and j.mimic is None)

@@ -7,6 +7,18 @@ import argparse
 from rhnc.errors import InputError
 
 
+class DefaultsHelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
+    """``--help`` with each option's default said once: argparse's ``(default: X)``, except where the help
+    already says it (``default: ...``) or the default is ``None`` (the value then comes from the config, and
+    the help says so)."""
+
+    def _get_help_string(self, action):
+        text = action.help or ""
+        if "default" in text or action.default is None:
+            return text
+        return super()._get_help_string(action)
+
+
 def _number(kind: type, lowest: float, strict: bool):
     """An argparse type: a finite ``kind`` (int or float) above ``lowest`` (``strict``) or at least it."""
     what = "a whole number" if kind is int else "a number"

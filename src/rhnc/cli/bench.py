@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from rhnc.cli.args import nonneg_int, positive_float, positive_int
+from rhnc.cli.args import DefaultsHelpFormatter, nonneg_int, positive_float, positive_int
 from rhnc.errors import InputError
 
 HELP = "compare the trained networks with online NMPC (CasADi): suboptimality, closed loops, controller time"
@@ -37,7 +37,7 @@ def register(sub) -> None:
         "(task.space = 'joint') is compared with joint-space NMPC (rhnc.baselines.nmpc.joint) on the "
         "kinematic and MuJoCo plants, and its entry adds step_time_ratio_c (NMPC over the generated C "
         "call). --quick takes a couple of minutes.",
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+        formatter_class=DefaultsHelpFormatter,
     )
     p.add_argument("-o", "--output", required=True, metavar="DIR", help="output directory")
     p.add_argument("--quick", action="store_true", help="fewer motions, seeds and solvers, shorter runs")

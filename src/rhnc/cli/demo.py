@@ -2,10 +2,9 @@
 
 from __future__ import annotations
 
-import argparse
 from pathlib import Path
 
-from rhnc.cli.args import positive_int, progress_bar
+from rhnc.cli.args import DefaultsHelpFormatter, positive_int, progress_bar
 
 HELP = "train a planar tracking controller, track moving targets, write figures and a GIF"
 
@@ -15,7 +14,7 @@ def register(sub) -> None:
         "demo",
         help=HELP,
         description=HELP + " (about a minute on 2 cores).",
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+        formatter_class=DefaultsHelpFormatter,
     )
     p.add_argument("-o", "--output", default="out/demo", metavar="DIR", help="output directory")
     p.add_argument("--config", default="configs/planar_track.toml", help="task file")

@@ -2,8 +2,7 @@
 
 from __future__ import annotations
 
-import argparse
-
+from rhnc.cli.args import DefaultsHelpFormatter
 from rhnc.errors import InputError
 
 HELP = "export a trained controller as C99 source, an ONNX graph or JSON"
@@ -15,7 +14,7 @@ def register(sub) -> None:
     p = sub.add_parser(
         "export",
         help=HELP,
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+        formatter_class=DefaultsHelpFormatter,
         description=HELP + ". c: DIR/NAME.h, DIR/NAME.c (the receding-horizon law mu_0, "
         "int NAME_control(const T x[N], T u[M])), DIR/main.c and DIR/Makefile; onnx: DIR/NAME.onnx "
         "(mu_0, input x (batch, n), outputs u and ok); json: DIR/NAME.json (every stage, config, layout).",

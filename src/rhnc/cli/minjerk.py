@@ -7,6 +7,8 @@ import math
 import re
 import sys
 
+from rhnc.cli.args import DefaultsHelpFormatter
+
 HELP = "make one minimum-jerk reaching movement with all stage networks and compare it with the references"
 
 
@@ -28,7 +30,7 @@ def register(sub) -> None:
         description=HELP + " (the Flash-Hogan closed form and the exact "
         "Riccati optimum of the same discrete problem). Writes DIR/trajectory.csv, DIR/metrics.json "
         "and DIR/minjerk.png.",
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+        formatter_class=DefaultsHelpFormatter,
     )
     p.add_argument(
         "controller", help="controller file trained on a minimum-jerk task (e.g. configs/planar_minjerk.toml)"

@@ -2,9 +2,7 @@
 
 from __future__ import annotations
 
-import argparse
-
-from rhnc.cli.args import nonneg_int
+from rhnc.cli.args import DefaultsHelpFormatter, nonneg_int
 
 HELP = "serve a page where the arm follows your mouse, the controller running in the browser"
 
@@ -13,7 +11,7 @@ def register(sub) -> None:
     p = sub.add_parser(
         "serve",
         help=HELP,
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+        formatter_class=DefaultsHelpFormatter,
         description=HELP + ". Serves only its page, its scripts and the controllers given; "
         "prints the URL and runs until interrupted (Ctrl-C).",
     )

@@ -2,9 +2,7 @@
 
 from __future__ import annotations
 
-import argparse
-
-from rhnc.cli.args import new_bar, positive_int
+from rhnc.cli.args import DefaultsHelpFormatter, new_bar, positive_int
 
 HELP = "train and compare many controllers (a grid and/or a list of config overrides), each point a Ray task"
 
@@ -16,7 +14,7 @@ def register(sub) -> None:
         description=HELP + ". Writes DIR/sweep.csv (one row per point), "
         "DIR/sweep.json, DIR/points/<key>/controller.npz, DIR/sweep_fields.png and "
         "DIR/sweep_tradeoff.png. The sweep file is described in rhnc.analysis.sweep (and the README).",
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+        formatter_class=DefaultsHelpFormatter,
     )
     p.add_argument("sweep", help="sweep file, e.g. configs/sweep_planar.toml")
     p.add_argument("-o", "--output", required=True, metavar="DIR", help="output directory")

@@ -2,9 +2,7 @@
 
 from __future__ import annotations
 
-import argparse
-
-from rhnc.cli.args import nonneg_float, nonneg_int, positive_float
+from rhnc.cli.args import DefaultsHelpFormatter, nonneg_float, nonneg_int, positive_float
 from rhnc.config import PLANT_MODELS
 from rhnc.online.targets import MOTIONS
 
@@ -17,7 +15,7 @@ def register(sub) -> None:
         help=HELP,
         description=HELP + ". Writes DIR/trajectory.csv, DIR/metrics.json, "
         "DIR/tracking.png (and DIR/tracking.gif with --gif).",
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+        formatter_class=DefaultsHelpFormatter,
     )
     p.add_argument("controller", help="controller file written by rhnc train")
     src = p.add_mutually_exclusive_group()
@@ -76,9 +74,10 @@ def register(sub) -> None:
 
 
 def _q0(text: str | None, arm):
-    """Start configuration from comma-separated degrees."""
+    """Start configuration from comma-separated degrees (a posture near a singularity is warned of)."""
     import numpy as np
 
+    from rhnc.arms.reach import check_posture
     from rhnc.errors import InputError
 
     if text is None:
@@ -89,6 +88,7 @@ def _q0(text: str | None, arm):
         raise InputError(f"--q0: expected {arm.n_joints} comma-separated angles in degrees, got {text!r}") from None
     if q.shape != (arm.n_joints,) or not np.all(np.isfinite(q)):
         raise InputError(f"--q0: expected {arm.n_joints} finite angles in degrees, got {text!r}")
+    check_posture(arm, q, "--q0")
     return q  # the loop checks it against the limits and coupled constraints (rhnc.online.loop.Loop)
 
 

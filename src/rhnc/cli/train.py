@@ -2,10 +2,9 @@
 
 from __future__ import annotations
 
-import argparse
 from pathlib import Path
 
-from rhnc.cli.args import nonneg_int, positive_int, progress_bar
+from rhnc.cli.args import DefaultsHelpFormatter, nonneg_int, positive_int, progress_bar
 from rhnc.config import OPTIMIZERS
 
 HELP = "train a controller from a task config (TOML) and save it"
@@ -17,7 +16,7 @@ def register(sub) -> None:
         help=HELP,
         description=HELP + ". The file is also a checkpoint: "
         "rhnc train CONFIG --resume FILE --steps N continues a run.",
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+        formatter_class=DefaultsHelpFormatter,
     )
     p.add_argument("config", help="task file, e.g. configs/planar_track.toml")
     p.add_argument("-o", "--output", default=None, help="controller file to write (default: <task name>.npz)")
