@@ -2,6 +2,7 @@
 
 import csv
 import json
+import re
 import subprocess
 import sys
 
@@ -154,3 +155,58 @@ def test_a_minimum_jerk_controller_is_not_tracked(tmp_path, capsys):
     assert main(["track", str(path), "-o", str(tmp_path / "o")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "minimum-jerk" in err[0] and "rhnc minjerk" in err[0]
+
+
+def test_robots_lists_the_example_robot_data_chains(capsys):
+    assert main(["robots"]) == 0
+    lines = {line.split()[0]: line for line in capsys.readouterr().out.splitlines()}
+    assert "base panda_link0;" in lines["panda"] and "panda_hand_tcp (7 joints)" in lines["panda"]
+    assert "base base_link;" in lines["so101"] and "gripper_frame_link (5 joints)" in lines["so101"]
+    assert "j2s6s200_end_effector (6 joints)" in lines["kinova"]
+    assert all(" base " in line or " unparsable: " in line for line in lines.values())
+
+
+def test_robots_lists_a_file_that_does_not_parse(tmp_path, monkeypatch, capsys):
+    from rhnc.arms import urdf_source
+
+    good = tmp_path / "a" / "two" / "two.urdf"
+    good.parent.mkdir(parents=True)
+    good.write_text(
+        '<robot name="two"><link name="b"/><link name="m"/><link name="t"/>'
+        '<joint name="j1" type="revolute"><parent link="b"/><child link="m"/><axis xyz="0 0 1"/>'
+        '<limit lower="-1" upper="1" velocity="1" effort="1"/></joint>'
+        '<joint name="j2" type="revolute"><parent link="m"/><child link="t"/><origin xyz="0.1 0 0"/>'
+        '<axis xyz="0 0 1"/><limit lower="-1" upper="1" velocity="1" effort="1"/></joint></robot>'
+    )
+    bad = tmp_path / "a" / "broken" / "broken.urdf"
+    bad.parent.mkdir()
+    bad.write_text("<robot name='broken'><link name='x'>")
+    monkeypatch.setattr(urdf_source, "_robots_dir", lambda: tmp_path)
+    assert main(["robots"]) == 0
+    out = capsys.readouterr().out.splitlines()
+    assert out[0].split() == ["broken", "unparsable:", *out[0].split()[2:]] and "not well-formed" in out[0]
+    assert out[1].split() == ["two", "base", "b;", "tips", "t", "(2", "joints)"]
+
+
+@pytest.mark.parametrize("command", COMMANDS)
+def test_help_says_each_default_once(command, capsys):
+    with pytest.raises(SystemExit):
+        main([command, "--help"])
+    text = capsys.readouterr().out
+    assert "(default: None)" not in text
+    options = re.split(r"\n  (?=-)", text)  # one chunk per option, its wrapped help included
+    for chunk in options:
+        assert len(re.findall(r"\(?default[: ]", chunk)) <= 1, chunk
+
+
+def test_a_singular_home_is_one_warning_line(tmp_path, capsys):
+    text = (ROOT / "configs" / "so101_track.toml").read_text()
+    start, end = text.index("\n[arm]\n"), text.index("\n[dynamics]\n")
+    text = text[:start] + '\n[arm]\nurdf = "example-robot-data:kinova"\ntip_link = "j2s6s200_end_effector"\n' + text[end:]
+    cfg = tmp_path / "kinova.toml"
+    cfg.write_text(text)
+    assert main(["train", str(cfg), "-o", str(tmp_path)]) == 2  # stops at the output (a directory)
+    err = capsys.readouterr().err.splitlines()
+    assert err[0].startswith("rhnc: warning: kinova: q_home (default: the middle of the limits) is near a singularity")
+    assert "smallest singular value of the position Jacobian is" in err[0]
+    assert err[1].startswith("rhnc: error: ") and len(err) == 2

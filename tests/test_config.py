@@ -6,7 +6,8 @@ import tomllib
 import pytest
 
 from conftest import PLANAR
-from rhnc.config import config_from_dict, config_to_dict, load_config, with_overrides
+from rhnc.config import TaskConfig, config_from_dict, config_to_dict, load_config, with_overrides
+from rhnc.config import task as _C
 from rhnc.errors import ConfigError
 
 
@@ -152,3 +153,116 @@ def test_joint_section_is_refused_on_cartesian_tasks_and_lists_round_trip(planar
     cfg = config_from_dict(_joint_data())
     assert cfg.policy.layers == (64, 64) and cfg.cost is None and cfg.bounds is None
     assert config_from_dict(json.loads(json.dumps(config_to_dict(cfg)))) == cfg
+
+
+def _planar_data():
+    return tomllib.loads(open(PLANAR).read())
+
+
+def _minjerk_data():
+    from pathlib import Path
+
+    return tomllib.loads((Path(PLANAR).parent / "planar_minjerk.toml").read_text())
+
+
+# One case per rule of the table: the data that breaks it and the message it gives.
+RULE_CASES = {
+    "joint tasks are of order 2": (_joint_data, lambda d: d["task"].update(order=3), "task.order: must be 2 with"),
+    "joint tasks have no delay-aware training": (
+        _joint_data,
+        lambda d: d["dynamics"].update(delay_steps=1),
+        "dynamics.delay_steps: delay-aware training is for Cartesian",
+    ),
+    "a list of joint bounds is positive": (
+        _joint_data,
+        lambda d: d["joint"].update(u_max=[1.0] * 6 + [0.0]),
+        "joint.u_max: every bound of a list must be > 0",
+    ),
+    "[joint] only with task.space = 'joint'": (
+        _planar_data,
+        lambda d: d.update(joint={"q_e": 1.0}),
+        r"\[joint\]: only used with task.space = 'joint'",
+    ),
+    "minjerk takes no energy-cost field": (
+        _minjerk_data,
+        lambda d: d["cost"].update(r=0.1),
+        "cost.r: not used with cost.kind = 'minjerk'",
+    ),
+    "minjerk is of order 3": (
+        _minjerk_data,
+        lambda d: d["task"].update(order=2),
+        "task.order: must be 3 with cost.kind = 'minjerk'",
+    ),
+    "[arm] exactly with task.arm = 'urdf'": (
+        _planar_data,
+        lambda d: d.update(arm={"urdf": "example-robot-data:panda"}),
+        r"\[arm\]: only used with task.arm = 'urdf' \(task.arm is 'planar'\)",
+    ),
+    "arm.tool_offset is a point": (
+        _planar_data,
+        lambda d: (d["task"].update(arm="urdf"), d.update(arm={"urdf": "x.urdf", "tool_offset": [0.0]})),
+        r"arm.tool_offset: must be \[x, y, z\]",
+    ),
+    "arm.workspace_center comes with a radius": (
+        _planar_data,
+        lambda d: (d["task"].update(arm="urdf"), d.update(arm={"urdf": "x.urdf", "workspace_radius": 0.1})),
+        "arm.workspace_center: give",
+    ),
+    "sampling amplitudes in order": (
+        _planar_data,
+        lambda d: d.setdefault("sampling", {}).update(amplitude_min=0.3, amplitude_max=0.2),
+        "sampling.amplitude_min: must be <= sampling.amplitude_max",
+    ),
+    "the acceleration predictor is for Cartesian order-2 tasks": (
+        _joint_data,
+        lambda d: d["dynamics"].update(predictor="constant_acceleration"),
+        "dynamics.predictor: 'constant_acceleration' is for Cartesian tasks of order 2",
+    ),
+    "the acceleration predictor has its estimator": (
+        _planar_data,
+        lambda d: (d["dynamics"].update(predictor="constant_acceleration"), d.update(estimator={"kind": "kalman"})),
+        "estimator.kind: the 'constant_acceleration' predictor needs",
+    ),
+    "gauss_newton needs a sum of squares": (
+        _planar_data,
+        lambda d: (d.setdefault("train", {}).update(optimizer="gauss_newton"), d["cost"].update(energy="logcosh")),
+        "train.optimizer: 'gauss_newton' needs a sum-of-squares cost",
+    ),
+    "gauss_newton minimises the mean": (
+        _minjerk_data,
+        lambda d: d.setdefault("train", {}).update(optimizer="gauss_newton", loss="log"),
+        "train.loss: 'gauss_newton' minimises the mean cost",
+    ),
+}
+
+
+def test_every_rule_of_the_table_has_a_case():
+    from rhnc.config.rules import RULES
+
+    assert [r.name for r in RULES] == list(RULE_CASES)
+
+
+@pytest.mark.parametrize("name", list(RULE_CASES))
+def test_each_rule_refuses_what_it_names(name):
+    from rhnc.config.rules import RULES
+
+    make, change, message = RULE_CASES[name]
+    data = make()
+    config_from_dict(data)  # valid before the change
+    change(data)
+    with pytest.raises(ConfigError, match=message):
+        config_from_dict(data)
+    rule = next(r for r in RULES if r.name == name)
+    cfg = TaskConfig(**{k: _C._section(k, v) for k, v in data.items()})
+    with pytest.raises(ConfigError, match=message):  # the rule itself, on the config built without the rules
+        rule.check(cfg, data)
+
+
+def test_the_acceleration_predictor_brings_its_estimator():
+    from rhnc.config.rules import apply_rules
+
+    data = _planar_data()
+    data["dynamics"]["predictor"] = "constant_acceleration"
+    data.pop("estimator", None)
+    cfg = TaskConfig(**{k: _C._section(k, v) for k, v in data.items()})
+    assert cfg.estimator.kind == "kalman" and apply_rules(cfg, data).estimator.kind == "kalman_ca"

@@ -9,6 +9,7 @@ reachable set (the image of the joint box) has no singular point inside.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 
@@ -82,10 +83,10 @@ class PlanarArm:
         """The two links as a DH table, ``a = (l1, l2)`` about parallel z axes."""
         return DHChain(a=np.array([self.l1, self.l2]), d=np.zeros(2), alpha=np.zeros(2), offset=np.zeros(2))
 
-    @property
+    @cached_property
     def chain(self) -> SerialChain:
         """Two revolute joints about z in the plane (its positions are the first two of the chain's three
-        coordinates)."""
+        coordinates); made once."""
         reach = [np.eye(4), np.eye(4)]
         reach[0][0, 3], reach[1][0, 3] = self.l1, self.l2
         return SerialChain(
