@@ -60,10 +60,20 @@ class Arm(Protocol):
         joint limits (iCub's shoulder cables), or ``None``.
     workspace_center, workspace_radius
         A ball inside the reachable set where generated target motions live.
+    kind
+        The ``task.arm`` name of its model (``"planar"``, ``"icub"``, ``"urdf"``).
+    chain
+        Its kinematics as a :class:`rhnc.arms.chain.SerialChain` (what CasADi and MuJoCo models are built from).
     """
 
     @property
     def name(self) -> str: ...
+
+    @property
+    def kind(self) -> str: ...
+
+    @property
+    def chain(self) -> Any: ...
 
     @property
     def n_joints(self) -> int: ...
@@ -109,6 +119,10 @@ class Arm(Protocol):
 
     def link_points(self, q: Any) -> np.ndarray:
         """Joint and end-effector positions ``(k, nc)`` from the base, for drawing the arm."""
+        ...
+
+    def description(self) -> dict:
+        """What the browser page draws (and inverts) it from: its ``kind`` of geometry and the geometry."""
         ...
 
     def project_reachable(self, p: np.ndarray) -> np.ndarray:
