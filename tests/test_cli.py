@@ -202,7 +202,9 @@ def test_help_says_each_default_once(command, capsys):
 def test_a_singular_home_is_one_warning_line(tmp_path, capsys):
     text = (ROOT / "configs" / "so101_track.toml").read_text()
     start, end = text.index("\n[arm]\n"), text.index("\n[dynamics]\n")
-    text = text[:start] + '\n[arm]\nurdf = "example-robot-data:kinova"\ntip_link = "j2s6s200_end_effector"\n' + text[end:]
+    text = (
+        text[:start] + '\n[arm]\nurdf = "example-robot-data:kinova"\ntip_link = "j2s6s200_end_effector"\n' + text[end:]
+    )
     cfg = tmp_path / "kinova.toml"
     cfg.write_text(text)
     assert main(["train", str(cfg), "-o", str(tmp_path)]) == 2  # stops at the output (a directory)

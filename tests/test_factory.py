@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from rhnc.arms import SingularPostureWarning, check_posture, chain_of, from_urdf, icub_left_arm, planar_arm
+from rhnc.arms import SingularPostureWarning, chain_of, check_posture, from_urdf, icub_left_arm, planar_arm
 from rhnc.arms.reach import SINGULAR_FRACTION
 from rhnc.config import config_from_dict, load_config, with_overrides
 from rhnc.config.rules import RULES
