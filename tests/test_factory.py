@@ -134,3 +134,20 @@ def test_importing_the_config_alone_brings_the_arm_rules(tmp_path):
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert out.startswith("arm.tip_link: no link 'hand'")
+
+
+def test_no_code_below_the_cli_tests_an_arm_class():
+    """Callers ask an arm for its ``chain``, ``kind`` or ``description()``, never which class it is."""
+    import ast
+
+    arm_classes = {"PlanarArm", "ICubArm", "UrdfArm", "DHChain"}
+    offenders = []
+    for path in (ROOT / "src" / "rhnc").rglob("*.py"):
+        if "cli" in path.parts:
+            continue
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.Call) and getattr(node.func, "id", None) in ("isinstance", "issubclass"):
+                named = {n.id for n in ast.walk(node.args[1]) if isinstance(n, ast.Name)}
+                if named & arm_classes:
+                    offenders.append(f"{path.name}:{node.lineno}")
+    assert offenders == []
