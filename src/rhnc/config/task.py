@@ -136,10 +136,13 @@ def _section(name: str, table: Any) -> Any:
 def config_from_dict(data: Mapping[str, Any]) -> TaskConfig:
     """Build and validate a :class:`TaskConfig` from a nested mapping (a parsed TOML file).
 
+    The sections are checked field by field, then the config goes through the rules across sections
+    (:func:`rhnc.config.rules.apply_rules`: the config's own, then the arm's registered by :mod:`rhnc.factory`).
+
     Raises
     ------
     ConfigError
-        Naming the first field that is unknown, missing or out of range.
+        Naming the first field that is unknown, missing or out of range, or the first rule broken.
     """
     for key in data:
         if key not in _SECTIONS:
