@@ -23,6 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from rhnc.errors import InputError
+from rhnc.sampling import uniform_in_ball
 
 __all__ = ["MOTIONS", "generate_motion", "load_target_csv", "resample"]
 
@@ -45,7 +46,7 @@ def _unit(rng: np.random.Generator, nc: int) -> np.ndarray:
 
 
 def _in_ball(rng: np.random.Generator, center: np.ndarray, radius: float) -> np.ndarray:
-    return center + radius * rng.uniform() ** (1.0 / len(center)) * _unit(rng, len(center))
+    return center + uniform_in_ball(rng, 1, len(center), radius)[0]
 
 
 def _reflect(p: np.ndarray, v: np.ndarray, center: np.ndarray, radius: float) -> np.ndarray:

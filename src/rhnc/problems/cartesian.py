@@ -41,6 +41,7 @@ from rhnc.interfaces import Arm
 from rhnc.interfaces import Problem as ProblemInterface
 from rhnc.problems.costs import control_cost, quadratic_form
 from rhnc.problems.rollout import rollout
+from rhnc.sampling import uniform_in_ball
 
 __all__ = [
     "Problem",
@@ -220,17 +221,11 @@ class Problem:
         def points(k, count):
             return fk(arm.sample_joints(k, count))
 
-        def ball(k, radius, count):
-            d = jax.random.normal(k, (count, nc))
-            d = d / jnp.linalg.norm(d, axis=1, keepdims=True)
-            rad = radius * jax.random.uniform(jax.random.fold_in(k, 1), (count, 1)) ** (1.0 / nc)
-            return d * rad
-
         k1, k2, k3, k4 = jax.random.split(key, 4)
         if self.order == 2:
             e_p = points(k1, batch) - points(k2, batch)
-            v_ee = ball(k3, s.ee_speed_max, batch)
-            v_tg = ball(k4, s.target_speed_max, batch) if self.predictor != "hold" else 0.0 * v_ee
+            v_ee = uniform_in_ball(k3, batch, nc, s.ee_speed_max)
+            v_tg = uniform_in_ball(k4, batch, nc, s.target_speed_max) if self.predictor != "hold" else 0.0 * v_ee
             # commands in flight (delay-aware training): anything within the bound
             w = self.u_max * jax.random.uniform(jax.random.fold_in(key, 7), (batch, self.delay * nc), minval=-1.0)
             x = jnp.concatenate([e_p, v_tg - v_ee], axis=1)
@@ -239,7 +234,9 @@ class Problem:
                 shrink = s.near_scale_min ** jax.random.uniform(kf, (batch, 1))
                 x = jnp.where(jax.random.uniform(kn, (batch, 1)) < s.near_fraction, shrink * x, x)
             if self.predictor == "constant_acceleration":  # the target's own acceleration: not an error, not shrunk
-                x = jnp.concatenate([x, ball(jax.random.fold_in(key, 13), s.target_accel_max, batch)], axis=1)
+                x = jnp.concatenate(
+                    [x, uniform_in_ball(jax.random.fold_in(key, 13), batch, nc, s.target_accel_max)], axis=1
+                )
             return jnp.concatenate([x, w], axis=1)
         # Order 3: oversample start/goal pairs and keep the first ones whose amplitude is in range.
         over = 8 * batch

@@ -47,6 +47,7 @@ from rhnc._xp import array_namespace
 from rhnc.config import SamplingSection, TaskConfig
 from rhnc.errors import ConfigError
 from rhnc.interfaces import Arm
+from rhnc.sampling import uniform_in_ball
 
 __all__ = ["REFERENCE_GAIN", "JointProblem", "barrier_rows", "build_joint_problem", "joint_dimensions"]
 
@@ -234,9 +235,7 @@ class JointProblem:
         e = self.arm.position(self.joints(k3, batch)) - self.arm.position(q)
         shrink = s.near_scale_min ** jax.random.uniform(k4, (batch, 1))
         e = jnp.where(jax.random.uniform(k5, (batch, 1)) < s.near_fraction, shrink * e, e)
-        d = jax.random.normal(k6, (batch, nc))
-        d = d / jnp.linalg.norm(d, axis=1, keepdims=True)
-        w = s.target_speed_max * jax.random.uniform(jax.random.fold_in(k6, 1), (batch, 1)) ** (1.0 / nc) * d
+        w = uniform_in_ball(k6, batch, nc, s.target_speed_max)
         return self.state(q, qd, e, w)
 
     def pinv_command(self, x, gain: float, damping: float = 0.01):
