@@ -7,6 +7,8 @@ from pathlib import Path
 
 import numpy as np
 
+from rhnc.analysis.plots import animate_arm, plot_joints, plot_tracking
+
 __all__ = ["write_trajectory", "write_json", "write_run"]
 
 
@@ -57,8 +59,6 @@ def write_json(obj: dict, path: str | Path) -> Path:
 
 def write_run(run, arm, outdir: str | Path, *, title: str = "", gif: bool = False, extra: dict | None = None) -> dict:
     """Write trajectory, metrics and the tracking figure (and a GIF) of a run; return the metrics."""
-    from rhnc.analysis.plots import animate_arm, plot_joints, plot_tracking
-
     outdir = Path(outdir)
     outdir.mkdir(parents=True, exist_ok=True)
     metrics = {**run.metrics, **(extra or {})}

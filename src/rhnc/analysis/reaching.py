@@ -26,6 +26,7 @@ from typing import Any
 
 import numpy as np
 
+from rhnc.arms import arm_for
 from rhnc.arms.resolved_rate import joint_velocity_bounds, resolved_rate
 from rhnc.baselines.lq import lq_from_problem
 from rhnc.baselines.minjerk import PEAK_SPEED_FACTOR, minimum_jerk, minimum_jerk_cost
@@ -221,8 +222,6 @@ def reach(controller, start, goal, arm=None) -> Reach:
     InputError
         Not a minimum-jerk controller, a point outside the workspace, or ``start == goal``.
     """
-    from rhnc.arms import arm_for
-
     problem = check_minjerk_controller(controller)
     cfg = controller.config
     arm = arm_for(cfg) if arm is None else arm

@@ -35,8 +35,9 @@ def register(sub) -> None:
         "initial states against the exact optimum, runs neural, NMPC, IPOPT NMPC and PD in closed loop "
         "on the same targets, and writes DIR/bench.json and DIR/<task>_*.png. A joint-space task "
         "(task.space = 'joint') is compared with joint-space NMPC (rhnc.baselines.nmpc.joint) on the "
-        "kinematic and MuJoCo plants, and its entry adds step_time_ratio_c (NMPC over the generated C "
-        "call). --quick takes a couple of minutes.",
+        "kinematic and MuJoCo plants, its simple baseline is the pseudo-inverse law (closed_loop_cost_ratio_pinv; "
+        "a Cartesian task's PD law: closed_loop_cost_ratio_pd), and its entry adds step_time_ratio_c (NMPC over "
+        "the generated C call). --quick takes a couple of minutes.",
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
     p.add_argument("-o", "--output", required=True, metavar="DIR", help="output directory")
@@ -77,8 +78,7 @@ def register(sub) -> None:
 def run(args) -> int:
     from dataclasses import replace
 
-    from rhnc.analysis.benchmark import FULL, QUICK, bench_task
-    from rhnc.analysis.joint_benchmark import JOINT_FULL, JOINT_QUICK, bench_joint_task, plot_joint_bench
+    from rhnc.analysis.bench import bench_task, options_for
     from rhnc.analysis.outputs import write_json
     from rhnc.analysis.plots import plot_bench
     from rhnc.config import load_config, with_overrides
@@ -89,7 +89,6 @@ def run(args) -> int:
         import casadi  # noqa: F401
     except ImportError:
         raise InputError("rhnc bench needs CasADi: pip install 'rhnc[mpc]'") from None
-    options = QUICK if args.quick else FULL
     given = {
         "samples": args.samples,
         "duration": args.duration,
@@ -98,10 +97,7 @@ def run(args) -> int:
         "survey_duration": args.survey_duration,
         "seeds": tuple(range(args.seeds)) if args.seeds else None,
     }
-    options = replace(options, **{k: v for k, v in given.items() if v is not None})
-    joint_options = replace(
-        JOINT_QUICK if args.quick else JOINT_FULL, **{k: v for k, v in given.items() if v is not None}
-    )
+    given = {k: v for k, v in given.items() if v is not None}
     out = Path(args.output)
     out.mkdir(parents=True, exist_ok=True)
 
@@ -118,15 +114,10 @@ def run(args) -> int:
             controllers.append(Controller.from_trained(trained))
     results = {}
     for ctrl in controllers:
-        if ctrl.config.task.space == "joint":
-            r = bench_joint_task(ctrl.config, ctrl, joint_options)
-            plot_joint_bench(r, out)
-        else:
-            res = bench_task(ctrl.config, ctrl, options)
-            plot_bench(res, out)
-            r = res.to_dict()
-        r["training"] = ctrl.training
-        results[ctrl.config.task.name] = r
+        cfg = ctrl.config
+        res = bench_task(cfg, ctrl, replace(options_for(cfg.task.space, args.quick), **given))
+        plot_bench(res, out)
+        results[cfg.task.name] = {**res.to_dict(), "training": ctrl.training}
     write_json({"tasks": results}, out / "bench.json")
     print(
         f"wrote {out / 'bench.json'} and figures {out}/<task>_suboptimality.png, _step_time.png, _closed_loop_cost.png"

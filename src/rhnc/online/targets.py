@@ -25,7 +25,7 @@ import numpy as np
 from rhnc.errors import InputError
 from rhnc.sampling import uniform_in_ball
 
-__all__ = ["MOTIONS", "generate_motion", "load_target_csv", "resample"]
+__all__ = ["MOTIONS", "circle_target", "generate_motion", "load_target_csv", "resample", "target_trajectory"]
 
 MOTIONS = ("random_accel", "turns", "jumps", "lissajous", "static")
 MAX_POSITION = 1.0e3  # [m]
@@ -193,3 +193,12 @@ def target_trajectory(
         arm.workspace_radius,
         tk.target_speed,
     )
+
+
+def circle_target(arm, duration: float, dt: float, radius: float = 0.03, frequency: float = 0.25) -> np.ndarray:
+    """A circle ``(K+1, nc)`` of ``radius`` [m] at ``frequency`` [Hz] about the workspace centre (3-D: in the
+    y-z plane, facing the robot)."""
+    t = dt * np.arange(int(round(duration / dt)) + 1)
+    c, s = np.cos(2 * np.pi * frequency * t), np.sin(2 * np.pi * frequency * t)
+    plane = np.stack([c, s], 1) if arm.nc == 2 else np.stack([0 * c, c, s], 1)
+    return np.asarray(arm.workspace_center, float) + radius * plane
