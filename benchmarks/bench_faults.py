@@ -23,7 +23,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import write_result  # noqa: E402
-from rhnc.analysis.benchmark import closed_loop_cost  # noqa: E402
+from rhnc.analysis.bench import closed_loop_cost  # noqa: E402
 from rhnc.arms import planar_arm  # noqa: E402
 from rhnc.config import load_config, with_overrides  # noqa: E402
 from rhnc.online.loop import Loop, simulate  # noqa: E402
@@ -210,7 +210,7 @@ def main() -> None:
         "",
         f"**Actuation delay**, with and without delay-aware training (motions {', '.join(DELAY_MOTIONS)}; "
         f"degradation against the fault-free run on the same motions, {1e3 * free_d:.2f} mm). *Cost* is the "
-        f"closed-loop cost of the NMPC comparison (`rhnc.analysis.benchmark.closed_loop_cost`: the task's eq. (2) stage "
+        f"closed-loop cost of the NMPC comparison (`rhnc.analysis.bench.closed_loop_cost`: the task's eq. (2) stage "
         f"cost accumulated on the true error states, here over the run and its settling phase; mean per run), "
         f"the figure the training minimises:\n",
         "| fault | RMS error | degradation | cost | max error | joint-limit violations | stable |",

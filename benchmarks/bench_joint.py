@@ -9,7 +9,7 @@ of neural, NMPC, IPOPT NMPC, the real-time iteration, the pseudo-inverse law and
 controller (``configs/icub_track.toml`` / ``configs/planar_track.toml``, trained here too) on the same
 targets, seeds and plants (kinematic and MuJoCo); the slow 3 cm, 0.25 Hz circle, a start near a singular
 configuration and a target beyond reach; the per-step times of the same run and the generated C call.
-All of it is :func:`rhnc.analysis.joint_benchmark.bench_joint_task`.
+All of it is :func:`rhnc.analysis.bench.bench_task` (a joint-space task).
 
 Writes ``benchmarks/results/joint.json``, ``joint.md``, ``joint_<task>_*.png`` and rebuilds
 ``benchmarks/RESULTS.md``.
@@ -31,7 +31,8 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import RESULTS, write_result  # noqa: E402
-from rhnc.analysis.joint_benchmark import JOINT_FULL, JOINT_QUICK, bench_joint_task, plot_joint_bench  # noqa: E402
+from rhnc.analysis.bench import JOINT_FULL, JOINT_QUICK, bench_task  # noqa: E402
+from rhnc.analysis.plots import plot_bench  # noqa: E402
 from rhnc.config import load_config  # noqa: E402
 from rhnc.policy.runtime import Controller  # noqa: E402
 from rhnc.training.trainer import train  # noqa: E402
@@ -201,7 +202,7 @@ def _label(c: str, r: dict) -> str:
         "nmpc": f"nmpc ({r['nmpc_solver']}, tol {r['nmpc_tol']:g})",
         "nmpc_ipopt": f"nmpc ({r['nmpc_ipopt']['solver']}, tol {r['nmpc_ipopt']['tol']:g})",
         "rti": "real-time iteration",
-        "pd": "pseudo-inverse law (joint)",
+        "pinv": "pseudo-inverse law (joint)",
         "cartesian": "Cartesian neural + pseudo-inverse",
     }.get(c, c)
 
@@ -235,11 +236,10 @@ def main() -> None:
         joint_file, cartesian_file = TASKS[name]
         ctrl = trained_controller(ROOT / "configs" / joint_file)
         cart = trained_controller(ROOT / "configs" / cartesian_file)
-        r = bench_joint_task(ctrl.config, ctrl, options, cartesian=(cart, cart.config))
-        r["training"], r["cartesian_training"] = ctrl.training, cart.training
-        for p in plot_joint_bench(r, RESULTS):
+        res = bench_task(ctrl.config, ctrl, options, cartesian=(cart, cart.config))
+        for p in plot_bench(res, RESULTS):
             p.rename(RESULTS / f"joint_{p.name}")
-        results[name] = r
+        results[name] = {**res.to_dict(), "training": ctrl.training, "cartesian_training": cart.training}
     # Tasks may run in separate processes: the other tasks' results already written are kept.
     path = RESULTS / "joint.json"
     written = json.loads(path.read_text()).get("tasks", {}) if path.is_file() else {}

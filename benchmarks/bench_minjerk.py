@@ -111,9 +111,9 @@ def training_record(trained, total: tuple[float, float]) -> dict:
 
 
 def figure(runs: dict, rels: dict, path: Path) -> None:
-    from rhnc.analysis.plots import _plt, save_figure
+    from rhnc.analysis.plots import pyplot, save_figure
 
-    plt = _plt()
+    plt = pyplot()
     fig, axes = plt.subplots(1, 3, figsize=(15, 4.3))
     ax = axes[0]
     for name, rec in runs.items():

@@ -1,7 +1,7 @@
 """The neural receding horizon against online NMPC (CasADi): suboptimality, closed loops, controller time.
 
 Trains ``configs/planar_track.toml`` with its default budget (and
-``configs/icub_track.toml`` when it exists), then runs :func:`rhnc.analysis.benchmark.bench_task`:
+``configs/icub_track.toml`` when it exists), then runs :func:`rhnc.analysis.bench.bench_task`:
 a survey of every NMPC solver configuration (the fastest correct one becomes the
 baseline, IPOPT is kept beside it), the suboptimality on held-out initial states
 against the exact optimum, and neural / NMPC / IPOPT NMPC / PD in closed loop on
@@ -22,7 +22,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import RESULTS, write_result  # noqa: E402
-from rhnc.analysis.benchmark import FULL, QUICK, bench_task  # noqa: E402
+from rhnc.analysis.bench import FULL, QUICK, bench_task  # noqa: E402
 from rhnc.analysis.plots import plot_bench  # noqa: E402
 from rhnc.config import load_config  # noqa: E402
 from rhnc.policy.runtime import Controller  # noqa: E402

@@ -31,7 +31,7 @@ import numpy as np  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import RESULTS, write_result  # noqa: E402
-from rhnc.analysis.benchmark import closed_loop_cost  # noqa: E402
+from rhnc.analysis.bench import closed_loop_cost  # noqa: E402
 from rhnc.analysis.plots import save_figure  # noqa: E402
 from rhnc.arms import arm_for  # noqa: E402
 from rhnc.baselines.lq import lq_from_problem  # noqa: E402

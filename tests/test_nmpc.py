@@ -10,7 +10,7 @@ from conftest import require_module  # noqa: E402
 require_module("casadi", "mpc")
 
 from conftest import ROOT  # noqa: E402
-from rhnc.analysis.benchmark import closed_loop_cost, held_out_states  # noqa: E402
+from rhnc.analysis.bench import closed_loop_cost, held_out_states  # noqa: E402
 from rhnc.baselines.lq import lq_from_problem  # noqa: E402
 from rhnc.baselines.nmpc.cartesian import NMPC, optimum  # noqa: E402
 from rhnc.baselines.pd import pd_from_problem  # noqa: E402

@@ -8,7 +8,7 @@ robots). For every point the training's validation cost is reported against
 the reference law's cost (:meth:`rhnc.interfaces.Problem.reference_rollout`: the clipped Riccati law); optionally
 the point is tracked in closed loop (:func:`rhnc.online.loop.simulate`) on
 generated motions and target CSVs, and compared with online NMPC
-(:func:`rhnc.analysis.benchmark.bench_task`, the ``rhnc bench --quick`` options)::
+(:func:`rhnc.analysis.bench.bench_task`, the ``rhnc bench --quick`` options)::
 
     [sweep]
     base = "planar_track.toml"        # relative to the sweep file
