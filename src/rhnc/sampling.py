@@ -8,6 +8,8 @@ NumPy generator, and must not load JAX. Both go through :func:`uniform_in_ball`.
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
 from rhnc._xp import array_namespace
@@ -35,6 +37,8 @@ def uniform_in_ball(source, count: int, dim: int, radius=1.0):
         NumPy for a generator, JAX for a key: ``(radius u^(1/dim)) d / |d|`` with ``u`` uniform in
         ``[0, 1)`` and ``d`` standard normal.
     """
+    u: Any
+    d: Any
     if isinstance(source, np.random.Generator):
         u = source.uniform(size=(count, 1))
         d = source.normal(size=(count, dim))
