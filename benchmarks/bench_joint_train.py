@@ -18,14 +18,12 @@ import sys
 import time
 from pathlib import Path
 
-import numpy as np
-
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import write_result  # noqa: E402
 from rhnc.arms import arm_for  # noqa: E402
 from rhnc.config import load_config, with_overrides  # noqa: E402
 from rhnc.online.loop import simulate  # noqa: E402
-from rhnc.online.targets import target_trajectory  # noqa: E402
+from rhnc.online.targets import circle_target, target_trajectory  # noqa: E402
 from rhnc.policy.runtime import Controller  # noqa: E402
 from rhnc.training.trainer import train  # noqa: E402
 
@@ -39,15 +37,6 @@ KEYS = (
     "step_time_us_median",
     "step_time_us_p99",
 )
-
-
-def circle(arm, dt: float, duration: float, radius: float = 0.03, hz: float = 0.25) -> np.ndarray:
-    """``(K+1, nc)`` positions on a circle around the workspace centre, in the first two axes."""
-    t = np.arange(int(round(duration / dt)) + 1) * dt
-    p = np.tile(arm.workspace_center, (len(t), 1))
-    p[:, 0] += radius * np.cos(2 * np.pi * hz * t)
-    p[:, 1] += radius * np.sin(2 * np.pi * hz * t)
-    return p
 
 
 def train_and_track(name: str, cfg, plants: tuple[str, ...], label: str, rows: list[str]) -> dict:
@@ -74,7 +63,7 @@ def train_and_track(name: str, cfg, plants: tuple[str, ...], label: str, rows: l
     for plant in plants:
         pcfg = with_overrides(cfg, {"plant.model": plant})
         motions = {
-            "circle": (0.0, circle(arm, cfg.dynamics.dt, 8.0)),
+            "circle": (0.0, circle_target(arm, 8.0, cfg.dynamics.dt, axes=(0, 1))),
             "lissajous": target_trajectory(pcfg, arm, kind="lissajous"),
         }
         for motion, (start, target) in motions.items():

@@ -195,10 +195,14 @@ def target_trajectory(
     )
 
 
-def circle_target(arm, duration: float, dt: float, radius: float = 0.03, frequency: float = 0.25) -> np.ndarray:
-    """A circle ``(K+1, nc)`` of ``radius`` [m] at ``frequency`` [Hz] about the workspace centre (3-D: in the
-    y-z plane, facing the robot)."""
+def circle_target(
+    arm, duration: float, dt: float, radius: float = 0.03, frequency: float = 0.25, axes: tuple[int, int] | None = None
+) -> np.ndarray:
+    """A circle ``(K+1, nc)`` of ``radius`` [m] at ``frequency`` [Hz] about the workspace centre, in the plane of
+    ``axes`` (default: x-y in 2-D, y-z in 3-D, facing the robot)."""
     t = dt * np.arange(int(round(duration / dt)) + 1)
     c, s = np.cos(2 * np.pi * frequency * t), np.sin(2 * np.pi * frequency * t)
-    plane = np.stack([c, s], 1) if arm.nc == 2 else np.stack([0 * c, c, s], 1)
+    plane = np.zeros((len(t), arm.nc))
+    i, j = axes if axes is not None else ((0, 1) if arm.nc == 2 else (1, 2))
+    plane[:, i], plane[:, j] = c, s
     return np.asarray(arm.workspace_center, float) + radius * plane
