@@ -63,6 +63,46 @@ def _connect(address: str | None):
 Progress = Callable[[Point, dict, "dict | None"], None]  # (point, its result, the best so far)
 
 
+def _schedule(ray, sweep: Sweep, todo: list[Point], max_parallel: int | None, done_cb) -> None:
+    """Run the ``todo`` points as Ray tasks, at most ``max_parallel`` in flight; ``done_cb(point, result)`` after
+    each (a worker lost beyond its retries gives a failed result); the tasks still in flight are cancelled on exit."""
+    res = sweep.resources
+    task = ray.remote(max_retries=res.max_retries, retry_exceptions=False)(point_task)
+    pending: dict = {}
+    queue = list(todo)
+    try:
+        while queue or pending:
+            while queue and (max_parallel is None or len(pending) < max_parallel):
+                p = queue.pop(0)
+                assert p.config is not None  # a point without a config failed to build and was never queued
+                targets = {t: sweep.targets[(t, p.config.nc)] for t in sweep.evaluation.targets}
+                ref = task.options(num_cpus=res.cpus, num_gpus=res.gpus, name=f"rhnc-sweep-{p.key}").remote(
+                    p.config, sweep.evaluation, targets
+                )
+                pending[ref] = p
+            done, _ = ray.wait(list(pending), num_returns=1)
+            for ref in done:
+                p = pending.pop(ref)
+                try:
+                    result = ray.get(ref)
+                except ray.exceptions.RayError as exc:  # the worker died beyond its retries, or the node
+                    result = {
+                        "status": "failed",
+                        "error": f"worker lost after {res.max_retries} retries: "
+                        f"{type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}",
+                    }
+                done_cb(p, result)
+    finally:
+        for ref in pending:
+            ray.cancel(ref, force=True)
+
+
+def _pareto_points(ok: list[dict]) -> list[int]:
+    """The indices of the successful points on the front of tracking error against effort."""
+    mask = pareto_front(np.array([r["rms_error_m"] for r in ok]), np.array([r["effort"] for r in ok]))
+    return [r["point"] for r, m in zip(ok, mask) if m]
+
+
 def run_sweep(
     sweep: Sweep,
     out: str | Path,
@@ -134,44 +174,15 @@ def run_sweep(
     write_tables(sweep, out, results, {})
     if todo:
         assert ray is not None  # connected above whenever there is work to do
-        res = sweep.resources
-        task = ray.remote(max_retries=res.max_retries, retry_exceptions=False)(point_task)
-        pending: dict = {}
-        queue = list(todo)
         try:
-            while queue or pending:
-                while queue and (max_parallel is None or len(pending) < max_parallel):
-                    p = queue.pop(0)
-                    assert p.config is not None  # a point without a config failed to build and was never queued
-                    targets = {t: sweep.targets[(t, p.config.nc)] for t in sweep.evaluation.targets}
-                    ref = task.options(num_cpus=res.cpus, num_gpus=res.gpus, name=f"rhnc-sweep-{p.key}").remote(
-                        p.config, sweep.evaluation, targets
-                    )
-                    pending[ref] = p
-                done, _ = ray.wait(list(pending), num_returns=1)
-                for ref in done:
-                    p = pending.pop(ref)
-                    try:
-                        result = ray.get(ref)
-                    except ray.exceptions.RayError as exc:  # the worker died beyond its retries, or the node
-                        result = {
-                            "status": "failed",
-                            "error": f"worker lost after {res.max_retries} retries: "
-                            f"{type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}",
-                        }
-                    finish(p, store_point(out, p, result))
+            _schedule(ray, sweep, todo, max_parallel, lambda p, result: finish(p, store_point(out, p, result)))
         finally:
-            for ref in pending:
-                ray.cancel(ref, force=True)
             if started:
                 ray.shutdown()
     wall = time.perf_counter() - tic
     rows = [table_row(sweep, p, results.get(p.index)) for p in sweep.points]
     ok = [r for r in rows if r["status"] == "ok"]
-    front = []
-    if ok and sweep.evaluation.tracking:
-        mask = pareto_front(np.array([r["rms_error_m"] for r in ok]), np.array([r["effort"] for r in ok]))
-        front = [r["point"] for r, m in zip(ok, mask) if m]
+    front = _pareto_points(ok) if ok and sweep.evaluation.tracking else []
     summary = {
         "ok": len(ok),
         "failed": sum(r["status"] == "failed" for r in rows),
