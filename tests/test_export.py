@@ -10,12 +10,12 @@ import numpy as np
 import pytest
 
 from conftest import ROOT, require_module, require_program
-from rhnc.policy import runtime
 from rhnc.cli.main import main
 from rhnc.errors import ControllerFileError, InputError
 from rhnc.export import export_c, export_json, export_onnx
 from rhnc.export.c_harness import CFLAGS, evaluate_c
 from rhnc.export.json import load_json
+from rhnc.policy import runtime
 
 GCC = shutil.which("gcc")
 STRICT = list(CFLAGS) + ["-pedantic", "-Wconversion", "-Wdouble-promotion", "-Wshadow", "-Wstrict-prototypes"]

@@ -23,8 +23,9 @@ from pathlib import Path
 import numpy as np
 
 from rhnc.errors import InputError
+from rhnc.sampling import uniform_in_ball
 
-__all__ = ["MOTIONS", "generate_motion", "load_target_csv", "resample"]
+__all__ = ["MOTIONS", "circle_target", "generate_motion", "load_target_csv", "resample", "target_trajectory"]
 
 MOTIONS = ("random_accel", "turns", "jumps", "lissajous", "static")
 MAX_POSITION = 1.0e3  # [m]
@@ -45,7 +46,7 @@ def _unit(rng: np.random.Generator, nc: int) -> np.ndarray:
 
 
 def _in_ball(rng: np.random.Generator, center: np.ndarray, radius: float) -> np.ndarray:
-    return center + radius * rng.uniform() ** (1.0 / len(center)) * _unit(rng, len(center))
+    return center + uniform_in_ball(rng, 1, len(center), radius)[0]
 
 
 def _reflect(p: np.ndarray, v: np.ndarray, center: np.ndarray, radius: float) -> np.ndarray:
@@ -192,3 +193,16 @@ def target_trajectory(
         arm.workspace_radius,
         tk.target_speed,
     )
+
+
+def circle_target(
+    arm, duration: float, dt: float, radius: float = 0.03, frequency: float = 0.25, axes: tuple[int, int] | None = None
+) -> np.ndarray:
+    """A circle ``(K+1, nc)`` of ``radius`` [m] at ``frequency`` [Hz] about the workspace centre, in the plane of
+    ``axes`` (default: x-y in 2-D, y-z in 3-D, facing the robot)."""
+    t = dt * np.arange(int(round(duration / dt)) + 1)
+    c, s = np.cos(2 * np.pi * frequency * t), np.sin(2 * np.pi * frequency * t)
+    plane = np.zeros((len(t), arm.nc))
+    i, j = axes if axes is not None else ((0, 1) if arm.nc == 2 else (1, 2))
+    plane[:, i], plane[:, j] = c, s
+    return np.asarray(arm.workspace_center, float) + radius * plane
