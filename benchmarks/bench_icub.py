@@ -36,8 +36,9 @@ from _common import write_result  # noqa: E402
 from rhnc.arms import icub_left_arm  # noqa: E402
 from rhnc.arms.resolved_rate import JointConstraints, constraint_velocity_bounds, resolved_rate  # noqa: E402
 from rhnc.config import load_config, with_overrides  # noqa: E402
-from rhnc.online.loop import LIMIT_MARGIN, make_plant, simulate  # noqa: E402
+from rhnc.online.loop import LIMIT_MARGIN, simulate  # noqa: E402
 from rhnc.online.targets import MOTIONS, target_trajectory  # noqa: E402
+from rhnc.plants.kinematic import make_plant  # noqa: E402
 from rhnc.policy.files import save_controller  # noqa: E402
 from rhnc.policy.runtime import Controller  # noqa: E402
 from rhnc.training.trainer import train  # noqa: E402

@@ -9,7 +9,7 @@ import pytest
 
 from rhnc.arms.resolved_rate import JointConstraints
 from rhnc.config import load_config, with_overrides
-from rhnc.online.loop import KinematicPlant
+from rhnc.plants.kinematic import KinematicPlant
 from rhnc.problems.joint import build_joint_problem
 
 CONFIGS = Path(__file__).resolve().parents[1] / "configs"

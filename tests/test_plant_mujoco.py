@@ -8,7 +8,7 @@ from conftest import require_module  # noqa: E402
 require_module("mujoco", "physics")
 
 from rhnc.arms import icub_left_arm, planar_arm  # noqa: E402
-from rhnc.online.loop import KinematicPlant  # noqa: E402
+from rhnc.plants.kinematic import KinematicPlant  # noqa: E402
 from rhnc.plants.physics import MujocoPlant  # noqa: E402
 
 DT, TAU = 0.02, 0.02

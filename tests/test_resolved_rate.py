@@ -13,7 +13,7 @@ from rhnc.arms.resolved_rate import (
     resolved_rate,
     secondary_velocity,
 )
-from rhnc.online.loop import KinematicPlant
+from rhnc.plants.kinematic import KinematicPlant
 
 DAMPING = 0.02
 

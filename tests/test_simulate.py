@@ -8,9 +8,11 @@ import pytest
 from rhnc.arms import planar_arm
 from rhnc.baselines.lq import lq_from_problem
 from rhnc.config import with_overrides
-from rhnc.online.loop import KinematicPlant, simulate
+from rhnc.online.loop import simulate
 from rhnc.online.targets import generate_motion
-from rhnc.problems.cartesian import build_problem, problem_for
+from rhnc.plants.kinematic import KinematicPlant
+from rhnc.problems.cartesian import build_problem
+from rhnc.problems.factory import problem_for
 
 
 class LinearLaw:

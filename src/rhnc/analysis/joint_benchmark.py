@@ -384,7 +384,8 @@ def run_cartesian(controller, cfg, arm, target: np.ndarray, *, plant: str, seed:
     """The Cartesian controller with the resolved-rate (pseudo-inverse) mapping, on ``plant``."""
     from dataclasses import replace
 
-    from rhnc.online.loop import make_plant, simulate
+    from rhnc.online.loop import simulate
+    from rhnc.plants.kinematic import make_plant
 
     cfg = replace(cfg, plant=replace(cfg.plant, model=plant))
     rec = _RecordingPlant(make_plant(arm, cfg))

@@ -5,19 +5,25 @@ At every control step ``k`` (period ``dt``):
 1. the target is measured (position only, optionally noisy) and the estimator
    gives its position and velocity; the position is replaced by the nearest
    reachable point;
-2. the end-effector state comes from the measured joints, ``p = f(q)``,
-   ``v = J(q) qdot`` (plus the part of the last command's velocity ramp that a
-   velocity servo, holding one velocity per step, has not yet shown), and the
-   error state ``x`` is formed as the predictor says (``hold``: target
+2. the state ``x`` is formed by the problem's layout
+   (:meth:`rhnc.problems.layout.StateLayout.observe`) from the measured joints,
+   the target estimate and the loop's memory of its commands. Cartesian: the
+   end-effector state ``p = f(q)``, ``v = J(q) qdot`` (plus the part of the last
+   command's velocity ramp that a velocity servo, holding one velocity per
+   step, has not yet shown), and the error state as the predictor says (``hold``: target
    velocity taken as zero; ``constant_acceleration``: the estimated target
    acceleration appended, its norm clipped to the ``sampling.target_accel_max``
    trained on, so that a jump, which the filter first reads as a huge
-   acceleration, stays within what the networks know);
+   acceleration, stays within what the networks know); joint space:
+   ``x = (q, qd, e, w)``;
 3. only the first network is applied, ``u = mu_0(x)`` (the NumPy runtime);
-4. ``u`` is integrated into a Cartesian velocity command (with the midpoint
-   of the step for the exact discretisation), mapped to joint velocities by
-   damped least squares within joint-limit-safe bounds, and re-synchronised
-   to what the joints can do (no wind-up);
+4. the actuation (:mod:`rhnc.online.actuation`) makes it a joint velocity
+   command within joint-limit-safe bounds: ``u`` integrated into a Cartesian
+   velocity command (with the midpoint of the step for the exact
+   discretisation) and mapped to joint velocities by damped least squares,
+   re-synchronised to what the joints can do (no wind-up); or, for a
+   joint-space controller (:mod:`rhnc.problems.joint`), ``u`` itself, behind
+   the joint-limit guard;
 5. the plant (velocity servos: first-order lag and a delay of whole steps, or
    a physics engine) moves the joints.
 
@@ -41,128 +47,19 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from rhnc.arms.resolved_rate import JointConstraints, constraint_velocity_bounds, resolved_rate, secondary_velocity
+from rhnc.arms.resolved_rate import JointConstraints, constraint_velocity_bounds
 from rhnc.config import TaskConfig
 from rhnc.errors import InputError
+from rhnc.online.actuation import actuation_for
 from rhnc.online.estimate import make_estimator
+from rhnc.online.metrics import ClosedLoop
+from rhnc.plants.kinematic import make_plant
+from rhnc.problems.factory import layout_for
+from rhnc.problems.layout import TargetEstimate
 
-__all__ = [
-    "KinematicPlant",
-    "ClosedLoop",
-    "LoopStep",
-    "Loop",
-    "JointLoop",
-    "make_loop",
-    "make_plant",
-    "simulate",
-    "tracking_metrics",
-]
+__all__ = ["LIMIT_MARGIN", "LoopStep", "Loop", "make_loop", "simulate"]
 
 LIMIT_MARGIN = np.radians(1.0)  # the command keeps this far from the joint limits
-
-
-class KinematicPlant:
-    """Joints driven by velocity servos: a first-order lag ``tau`` after a delay of ``delay`` steps.
-
-    The lag is integrated exactly over the step. The joint stops are hard: a
-    joint that would pass its limit is stopped there, and the step is counted
-    in ``violations`` (the controller's bounds keep that at zero when its
-    servo model is right).
-    """
-
-    def __init__(self, arm, dt: float, tau: float, delay: int, gain: float = 1.0):
-        self.arm, self.dt, self.tau, self.delay, self.gain = arm, dt, tau, delay, gain
-        self.reset(arm.q_home)
-
-    def reset(self, q0: np.ndarray) -> None:
-        self.q, self.qd = np.array(q0, float), np.zeros(len(q0))
-        self.queue: deque = deque(np.zeros(len(q0)) for _ in range(self.delay))
-        self.violations = 0
-
-    def step(self, command: np.ndarray, duration: float | None = None) -> None:
-        """Apply one joint velocity command (after the delay) for one period (or ``duration`` seconds)."""
-        dt = self.dt if duration is None else duration
-        self.queue.append(self.gain * np.asarray(command, float))
-        c = self.queue.popleft()
-        a = 1.0 - np.exp(-dt / self.tau) if self.tau > 0 else 1.0
-        q = self.q + dt * c + (self.qd - c) * self.tau * a
-        self.qd = self.qd + a * (c - self.qd)
-        out = (q < self.arm.q_min - 1e-9) | (q > self.arm.q_max + 1e-9)
-        if out.any():
-            self.violations += 1
-            q = np.clip(q, self.arm.q_min, self.arm.q_max)
-            self.qd[out] = 0.0
-        self.q = q
-
-    def in_flight(self) -> np.ndarray:
-        """Sum of the commands issued but not yet applied."""
-        return np.sum(list(self.queue), axis=0) if self.queue else np.zeros(len(self.q))
-
-
-def make_plant(arm, cfg: TaskConfig):
-    """The plant ``cfg.plant.model`` names, with the faults of ``cfg.faults``: a :class:`KinematicPlant`
-    or a MuJoCo one (imported only then)."""
-    dt, pc, f = cfg.dynamics.dt, cfg.plant, cfg.faults
-    tau, delay = pc.servo_tau * f.servo_tau_scale, pc.delay_steps + f.extra_delay_steps
-    if pc.model == "mujoco":
-        if f.gain_error or f.jitter:
-            raise InputError("faults.gain_error and faults.jitter are simulated on the kinematic plant only")
-        try:
-            from rhnc.plants.physics import MujocoPlant
-        except ImportError as exc:
-            raise InputError("the MuJoCo plant needs mujoco: pip install 'rhnc[physics]'") from exc
-        return MujocoPlant(arm, dt, tau, delay)
-    return KinematicPlant(arm, dt, tau, delay, gain=1.0 + f.gain_error)
-
-
-@dataclass(frozen=True, eq=False)
-class ClosedLoop:
-    """A closed-loop run: arrays with ``K+1`` rows and its metrics.
-
-    ``u`` holds the controller's commands ``(K+1, m)``: Cartesian accelerations, or joint velocities for a
-    joint-space task, which also records ``u_cartesian = J(q) u`` (the end-effector velocity each joint
-    command asks for, ``(K+1, nc)``) and how often the joint-limit guard changed a command
-    (``guard_activations``).
-    """
-
-    t: np.ndarray
-    target: np.ndarray
-    target_measured: np.ndarray
-    target_estimate: np.ndarray
-    ee: np.ndarray
-    q: np.ndarray
-    qd: np.ndarray
-    u: np.ndarray
-    step_time_s: np.ndarray
-    joint_limit_violations: int
-    dt: float
-    guard_activations: int | None = None
-    u_cartesian: np.ndarray | None = None
-
-    @property
-    def metrics(self) -> dict:
-        return tracking_metrics(self)
-
-
-def tracking_metrics(run: ClosedLoop) -> dict:
-    """Tracking error, effort, joint-limit violations and controller time of a run."""
-    err = np.linalg.norm(run.target - run.ee, axis=1)
-    settled = run.t - run.t[0] >= 1.0
-    us = 1e6 * run.step_time_s
-    return {
-        "rms_error_m": float(np.sqrt(np.mean(err**2))),
-        "rms_error_after_1s_m": float(np.sqrt(np.mean(err[settled] ** 2))) if settled.any() else float("nan"),
-        "max_error_m": float(err.max()),
-        "final_error_m": float(err[-1]),
-        "effort": float(run.dt * np.sum(run.u[:-1] ** 2)),
-        "joint_limit_violations": int(run.joint_limit_violations),
-        **({} if run.guard_activations is None else {"guard_activations": int(run.guard_activations)}),
-        "step_time_us_median": float(np.median(us)),
-        "step_time_us_p99": float(np.percentile(us, 99)),
-        "step_time_us_max": float(us.max()),
-        "steps": int(len(run.t) - 1),
-        "duration_s": float(run.t[-1] - run.t[0]),
-    }
 
 
 @dataclass(frozen=True)
@@ -194,6 +91,9 @@ class LoopStep:
 class Loop:
     """The receding-horizon loop's state, advanced one control step per :meth:`step`.
 
+    The state is formed by the problem's layout (:func:`rhnc.problems.factory.layout_for`), the command
+    sent by the actuation of the task's command space (:func:`rhnc.online.actuation.actuation_for`).
+
     Parameters
     ----------
     controller
@@ -201,11 +101,11 @@ class Loop:
     arm
         The arm model (see :mod:`rhnc.arms`).
     cfg
-        Task config: ``dynamics`` (period, predictor, discretisation, delay
-        the controller was trained for), ``plant`` (the servo model the
-        controller assumes, limits), ``estimator`` and ``faults``.
+        Task config: ``task.space`` (Cartesian or joint commands), ``dynamics`` (period, predictor,
+        discretisation, delay the controller was trained for), ``plant`` (the servo model the controller
+        assumes, limits), ``estimator`` and ``faults``.
     plant
-        The simulated plant; default the one ``cfg`` describes (:func:`make_plant`).
+        The simulated plant; default the one ``cfg`` describes (:func:`rhnc.plants.kinematic.make_plant`).
     q0
         Start configuration (default ``arm.q_home``).
     seed
@@ -224,18 +124,20 @@ class Loop:
         self.cons = JointConstraints.of_arm(arm)  # joint limits and coupled (cable) constraints
         self.plant.reset(arm.q_home if q0 is None else _start(arm, self.cons, q0))
         self.estimator = make_estimator(cfg.estimator, self.dt)
-        self.gamma = 0.5 if cfg.dynamics.discretisation == "exact" else 0.0  # share of u dt sent within the step
-        self.use_velocity = cfg.dynamics.predictor != "hold"
-        self.accel_max = cfg.sampling.target_accel_max if cfg.dynamics.predictor == "constant_acceleration" else None
+        self.layout = layout_for(cfg, arm)
+        self.actuation = actuation_for(arm, cfg, self.cons)
         self.rng = np.random.default_rng(seed)
-        nc, nq = arm.nc, arm.n_joints
-        self.xdot, self.u_applied = np.zeros(nc), np.zeros(nc)
-        self.in_flight = deque(np.zeros(nc) for _ in range(cfg.dynamics.delay_steps))  # the model's commands in flight
         # joint commands sent: the last delay_steps are in flight, the guard_steps before may be (unmodelled delay)
         self.sent = deque(
-            (np.zeros(nq) for _ in range(pc.delay_steps + pc.guard_steps)), maxlen=pc.delay_steps + pc.guard_steps
+            (np.zeros(arm.n_joints) for _ in range(pc.delay_steps + pc.guard_steps)),
+            maxlen=pc.delay_steps + pc.guard_steps,
         )
         self.time = 0.0
+
+    @property
+    def guard_activations(self) -> int | None:
+        """How often the joint-limit guard changed a joint command (``None``: Cartesian commands, no guard)."""
+        return self.actuation.activations
 
     def step(self, measurement, *, advance: bool = True) -> LoopStep:
         """One control step: fold in a target measurement, compute the command, send it and advance the plant.
@@ -251,51 +153,22 @@ class Loop:
         if f.dropout and self.rng.uniform() < f.dropout:
             measurement = None
         q, qd = self.plant.q, self.plant.qd
-        J = self.arm.jacob0(q)
-        # The joints held the last command through the step; the model's velocity is that plus the rest of u's ramp.
-        p, v = self.arm.position(q), J @ qd + (1.0 - self.gamma) * self.dt * self.u_applied
+        p = self.arm.position(q)
         p_g, v_g = self.estimator.update(measurement)
         if p_g is None:  # no target seen yet: hold still
             p_g, v_g = p, np.zeros_like(p)
         goal = self.arm.project_reachable(p_g)
-        parts = [goal - p, (v_g if self.use_velocity else 0.0) - v]
-        if self.accel_max is not None:
-            a = self.estimator.acceleration
-            a = np.zeros_like(p) if a is None else a
-            parts.append(a * min(1.0, self.accel_max / max(float(np.linalg.norm(a)), 1e-300)))
-        x = np.concatenate([*parts, *self.in_flight])
+        # only an acceleration estimator has an acceleration (the constant_acceleration predictor needs one)
+        target = TargetEstimate(goal, v_g, getattr(self.estimator, "acceleration", None))
+        x = self.layout.observe(self.arm, q, qd, target, self.actuation.memory())
         tic = time.perf_counter()
         u = self.controller.control(x)
         elapsed = time.perf_counter() - tic
-        period = self._send(q, qd, J, u) if advance else 0.0
+        period = 0.0
+        if advance:
+            qd_cmd, u = self.actuation.command(q, qd, u, *self._safe_bounds(q, qd))
+            period = self._advance(qd_cmd)
         return LoopStep(goal=goal, ee=p, u=u, control_time_s=elapsed, period_s=period)
-
-    def _send(self, q: np.ndarray, qd: np.ndarray, J: np.ndarray, u: np.ndarray) -> float:
-        """Map ``u`` to joint velocities within the bounds, send them and advance the plant; the period used [s]."""
-        pc, dt = self.cfg.plant, self.dt
-        lo, hi = self._safe_bounds(q, qd)
-        qd_null = (
-            secondary_velocity(q, self.cons, self.arm.q_home, posture_gain=pc.posture_gain, limit_gain=pc.limit_gain)
-            if self.arm.n_joints > self.arm.nc
-            else None
-        )
-        qd_cmd = resolved_rate(
-            J,
-            self.xdot + self.gamma * dt * u,
-            lo,
-            hi,
-            G=self.cons.G,
-            damping=pc.damping,
-            speed_max=pc.joint_speed_max,
-            qd_null=qd_null,
-        )
-        self.xdot = J @ qd_cmd + (1.0 - self.gamma) * dt * u
-        if self.in_flight:  # delay-aware: u joins the queue, the oldest acts now
-            self.in_flight.append(u)
-            self.u_applied = self.in_flight.popleft()
-        else:
-            self.u_applied = u
-        return self._advance(qd_cmd)
 
     def _safe_bounds(self, q: np.ndarray, qd: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Bounds ``(lo, hi)`` on ``G @ command`` that keep the joints inside their constraints (the guard)."""
@@ -333,54 +206,6 @@ class Loop:
         return period
 
 
-class JointLoop(Loop):
-    """The loop of a joint-space controller (:mod:`rhnc.problems.joint`): the network commands the joints directly.
-
-    The state is formed from the measured joints and the target estimate as the training model has it,
-    ``x = (q, qd, e, w)`` (``qd`` only with a servo lag), ``e = goal - f(q)`` with the goal the reachable
-    point nearest the estimated target position and ``w`` its estimated velocity (zero under the ``hold``
-    predictor); no pseudo-inverse is involved. The joint-limit guard of :class:`Loop` stays as the last line
-    of defence: a command that would break the joint limits or the coupled constraints (or exceed
-    ``plant.joint_speed_max``) is replaced by the nearest one that does not, found by
-    :func:`rhnc.arms.resolved_rate.resolved_rate` on the identity task, and the step is counted in
-    ``guard_activations``.
-    """
-
-    def __init__(self, controller, arm, cfg: TaskConfig, *, plant=None, q0=None, seed: int = 0):
-        super().__init__(controller, arm, cfg, plant=plant, q0=q0, seed=seed)
-        self.guard_activations = 0
-        self._eye = np.eye(arm.n_joints)
-
-    def step(self, measurement, *, advance: bool = True) -> LoopStep:
-        """One control step of the joint-space loop (see :meth:`Loop.step`)."""
-        f = self.cfg.faults
-        if f.dropout and self.rng.uniform() < f.dropout:
-            measurement = None
-        q, qd = self.plant.q, self.plant.qd
-        p = self.arm.position(q)
-        p_g, v_g = self.estimator.update(measurement)
-        if p_g is None:  # no target seen yet: hold still
-            p_g, v_g = p, np.zeros_like(p)
-        goal = self.arm.project_reachable(p_g)
-        w = v_g if self.use_velocity else np.zeros_like(p)
-        x = np.concatenate([q, qd, goal - p, w] if self.cfg.plant.servo_tau > 0 else [q, goal - p, w])
-        tic = time.perf_counter()
-        u = self.controller.control(x)
-        elapsed = time.perf_counter() - tic
-        period, u = self._guarded(q, qd, u) if advance else (0.0, u)
-        return LoopStep(goal=goal, ee=p, u=u, control_time_s=elapsed, period_s=period)
-
-    def _guarded(self, q: np.ndarray, qd: np.ndarray, u: np.ndarray) -> tuple[float, np.ndarray]:
-        """Send ``u`` through the guard and advance the plant: the period used [s] and the command sent."""
-        G = self.cons.G
-        lo, hi = self._safe_bounds(q, qd)
-        g, speed = G @ u, self.cfg.plant.joint_speed_max
-        if np.any(g < lo - 1e-12) or np.any(g > hi + 1e-12) or np.max(np.abs(u)) > speed:
-            self.guard_activations += 1
-            u = resolved_rate(self._eye, u, lo, hi, G=G, damping=self.cfg.plant.damping, speed_max=speed)
-        return self._advance(u), u
-
-
 def _start(arm, cons: JointConstraints, q0) -> np.ndarray:
     """``q0`` as a start configuration: ``n_joints`` finite angles inside the limits and coupled constraints."""
     q = np.asarray(q0, dtype=float)
@@ -394,8 +219,8 @@ def _start(arm, cons: JointConstraints, q0) -> np.ndarray:
 
 
 def make_loop(controller, arm, cfg: TaskConfig, **kwargs) -> Loop:
-    """The loop of the task's space: :class:`Loop` (Cartesian) or :class:`JointLoop` (``task.space = "joint"``)."""
-    return (JointLoop if cfg.task.space == "joint" else Loop)(controller, arm, cfg, **kwargs)
+    """The :class:`Loop` of the task (its actuation follows ``task.space``); ``kwargs`` as for :class:`Loop`."""
+    return Loop(controller, arm, cfg, **kwargs)
 
 
 def simulate(
@@ -448,7 +273,7 @@ def simulate(
         est[k], ee[k], times[k] = s.goal, s.ee, s.control_time_s
         u_rows.append(s.u)
     us = np.array(u_rows, dtype=float)
-    joint = isinstance(loop, JointLoop)
+    joint = loop.actuation.joint_commands
     return ClosedLoop(
         t=t0 + t,
         target=truth,
@@ -461,6 +286,6 @@ def simulate(
         step_time_s=times,
         joint_limit_violations=loop.plant.violations,
         dt=dt,
-        guard_activations=loop.guard_activations if isinstance(loop, JointLoop) else None,
+        guard_activations=loop.guard_activations,
         u_cartesian=np.einsum("kij,kj->ki", arm.jacob0(qs), us) if joint else None,
     )

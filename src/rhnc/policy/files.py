@@ -15,7 +15,7 @@ is read with ``allow_pickle=False``, so no file can run code):
 ``W1`` ``b1`` ``W2`` ``b2`` ``scale``
              stacked stage parameters, shapes of :mod:`rhnc.policy.network`
              (``T = dynamics.horizon``; Cartesian tasks ``n = order * nc``, ``m = nc``, joint-space
-             tasks :func:`rhnc.problems.joint.joint_dimensions`; ``nu = policy.hidden``); with several hidden
+             tasks :func:`rhnc.problems.factory.dimensions`; ``nu = policy.hidden``); with several hidden
              layers ``W1 b1 .. W{L+1} b{L+1}``; float, all finite
 ``u_max``    bound of each command component ``(m,)``, positive (version 2;
              a version-1 file has the one bound ``bounds.u_max`` of its config)
@@ -45,6 +45,7 @@ from rhnc.config import PROBLEM_SECTIONS, RUN_SECTIONS, TaskConfig, config_from_
 from rhnc.errors import ConfigError, ControllerFileError
 from rhnc.policy.network import param_names
 from rhnc.policy.record import HISTORY_KEYS, Trained, empty_history
+from rhnc.problems.factory import dimensions, input_angles
 
 __all__ = [
     "FORMAT",
@@ -65,8 +66,6 @@ MAX_ABS = 1.0e12  # largest |weight| or |scale| accepted: far above any trained 
 
 def expected_shapes(cfg: TaskConfig) -> dict[str, tuple[int, ...]]:
     """Array shapes a controller for ``cfg`` must have."""
-    from rhnc.problems.cartesian import dimensions, input_angles
-
     (n, m), T = dimensions(cfg), cfg.dynamics.horizon
     widths = (n + 2 * input_angles(cfg), *cfg.policy.layers, m)
     shapes: dict[str, tuple[int, ...]] = {}

@@ -29,7 +29,7 @@ from rhnc.errors import InputError
 from rhnc.policy.files import load_controller
 from rhnc.policy.network import INPUT_CLIP, depth, input_map, network
 from rhnc.policy.record import Trained
-from rhnc.problems.cartesian import input_angles
+from rhnc.problems.factory import input_angles
 
 __all__ = ["Controller", "load"]
 

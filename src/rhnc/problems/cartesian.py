@@ -31,15 +31,18 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
 from rhnc._xp import array_namespace
+from rhnc.arms import arm_for
 from rhnc.config import DISCRETISATIONS, SamplingSection, TaskConfig
 from rhnc.errors import ConfigError
 from rhnc.interfaces import Arm
-from rhnc.interfaces import Problem as ProblemInterface
 from rhnc.problems.costs import control_cost, quadratic_form
+from rhnc.problems.layout import CartesianLayout
+from rhnc.problems.riccati import lq_from_problem
 from rhnc.problems.rollout import rollout
 
 __all__ = [
@@ -48,8 +51,7 @@ __all__ = [
     "augment_delay",
     "augment_target_acceleration",
     "build_problem",
-    "problem_for",
-    "dimensions",
+    "cartesian_layout",
 ]
 
 
@@ -138,6 +140,11 @@ class Problem:
     sampling: SamplingSection
     delay: int = 0
 
+    @cached_property
+    def layout(self) -> CartesianLayout:
+        """The state's components (:class:`rhnc.problems.layout.CartesianLayout`)."""
+        return CartesianLayout.build(self.order, self.nc, self.predictor, self.delay, self.sampling.target_accel_max)
+
     @property
     def n(self) -> int:
         return len(self.A)
@@ -186,15 +193,11 @@ class Problem:
 
         The exact optimum when ``c`` is quadratic and the bound never binds; a reference otherwise.
         """
-        from rhnc.baselines.lq import lq_from_problem
-
         K = lq_from_problem(self).K
         return rollout(self.step, lambda t, x: np.clip(-x @ K[t].T, -self.u_max, self.u_max), x0, self.horizon)
 
     def scaling_states(self, x0: np.ndarray) -> np.ndarray:
         """States ``(N, T+1, n)`` of the (unclipped) Riccati law from ``x0``: where the networks' inputs lie."""
-        from rhnc.baselines.lq import lq_from_problem
-
         return lq_from_problem(self).rollout(x0)[0]
 
     def sample_x0(self, key, batch: int):
@@ -250,41 +253,14 @@ class Problem:
         return jnp.concatenate([d, jnp.zeros((batch, (self.order - 1 + self.delay) * nc), d.dtype)], axis=1)
 
 
-def dimensions(cfg: TaskConfig) -> tuple[int, int]:
-    """State and command dimensions ``(n, m)`` of the problem a config describes (without building it)."""
-    if cfg.task.space == "joint":
-        from rhnc.arms import arm_for
-        from rhnc.problems.joint import joint_dimensions
-
-        return joint_dimensions(arm_for(cfg).n_joints, cfg)
-    extra = 1 if cfg.dynamics.predictor == "constant_acceleration" else 0
-    return (cfg.task.order + extra + cfg.dynamics.delay_steps) * cfg.nc, cfg.nc
-
-
-def input_angles(cfg: TaskConfig) -> int:
-    """Leading state entries whose cos and sin the networks also see (:func:`rhnc.policy.network.input_map`)."""
-    if cfg.task.space == "joint" and cfg.joint.features == "trig":
-        return dimensions(cfg)[1]  # the joint angles, one per joint command
-    return 0
-
-
-def problem_for(cfg: TaskConfig, arm: Arm | None = None) -> ProblemInterface:
-    """The problem a task config describes, whatever its space (``arm`` defaults to the config's arm).
-
-    A Cartesian task gives a :class:`Problem` (:func:`build_problem`); a joint-space one
-    (``task.space = 'joint'``) a :class:`rhnc.problems.joint.JointProblem`.
-    """
-    if cfg.task.space == "joint":
-        from rhnc.problems.joint import build_joint_problem
-
-        return build_joint_problem(cfg, arm)
-    return build_problem(cfg, arm)
+def cartesian_layout(cfg: TaskConfig) -> CartesianLayout:
+    """The state layout of a Cartesian task config (without building its problem)."""
+    d = cfg.dynamics
+    return CartesianLayout.build(cfg.task.order, cfg.nc, d.predictor, d.delay_steps, cfg.sampling.target_accel_max)
 
 
 def build_problem(cfg: TaskConfig, arm: Arm | None = None) -> Problem:
     """The :class:`Problem` of a Cartesian task config (``arm`` defaults to the config's arm)."""
-    from rhnc.arms import arm_for
-
     if cfg.cost is None or cfg.bounds is None:
         raise ConfigError(f"task {cfg.task.name!r}: a Cartesian problem needs [cost] and [bounds]")
 

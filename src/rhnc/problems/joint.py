@@ -10,9 +10,9 @@ with ``q`` the joint angles [rad], ``qd`` the servo velocities [rad/s], ``e = p 
 of the end effector ``f(q)`` to the target ``p`` [m] and ``w`` the target's velocity [m/s], both as the
 target estimator gives them.
 
-Plant model: velocity servos with a first-order lag ``tau``, integrated exactly over the step (as
-:class:`rhnc.online.loop.KinematicPlant` does), and the target predicted at constant velocity (certainty
-equivalence)::
+Plant model: velocity servos with a first-order lag ``tau``, integrated exactly over the step
+(:func:`rhnc.problems.servo.servo_lag`, as :class:`rhnc.plants.kinematic.KinematicPlant` has them), and the
+target predicted at constant velocity (certainty equivalence)::
 
     a   = 1 - exp(-dt / tau)
     q'  = q + dt u + (qd - u) tau a          (tau = 0: q' = q + dt u)
@@ -40,15 +40,19 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
 from rhnc._xp import array_namespace
+from rhnc.arms import arm_for
 from rhnc.config import SamplingSection, TaskConfig
 from rhnc.errors import ConfigError
 from rhnc.interfaces import Arm
+from rhnc.problems.layout import JointLayout
+from rhnc.problems.servo import lag_share, servo_lag
 
-__all__ = ["REFERENCE_GAIN", "JointProblem", "barrier_rows", "build_joint_problem", "joint_dimensions"]
+__all__ = ["REFERENCE_GAIN", "JointProblem", "barrier_rows", "build_joint_problem", "joint_layout"]
 
 REFERENCE_GAIN = 10.0  # [1/s]: the reference law closes the Cartesian error with this rate (5 steps at 50 Hz)
 
@@ -96,6 +100,8 @@ class JointProblem:
         ``"trig"``: the networks also see ``cos q`` and ``sin q``; ``"state"``: the state only.
     sampling, speed_fraction
         The initial-state law (:meth:`sample_x0`).
+    predictor
+        How the loop forms ``w`` (:class:`rhnc.problems.layout.JointLayout`).
     """
 
     arm: Arm
@@ -114,6 +120,7 @@ class JointProblem:
     features: str
     sampling: SamplingSection
     speed_fraction: float
+    predictor: str = "constant_velocity"
 
     @property
     def nq(self) -> int:
@@ -123,9 +130,14 @@ class JointProblem:
     def nc(self) -> int:
         return self.arm.nc
 
+    @cached_property
+    def layout(self) -> JointLayout:
+        """The state's components (:class:`rhnc.problems.layout.JointLayout`)."""
+        return JointLayout.build(self.arm.joint_names, self.nc, self.tau > 0, self.predictor)
+
     @property
     def n(self) -> int:
-        return (2 if self.tau > 0 else 1) * self.nq + 2 * self.nc
+        return self.layout.n
 
     @property
     def m(self) -> int:
@@ -139,7 +151,7 @@ class JointProblem:
     @property
     def lag(self) -> float:
         """``a = 1 - exp(-dt / tau)``: the share of the step's velocity change the servo shows (1 when ``tau = 0``)."""
-        return 1.0 - math.exp(-self.dt / self.tau) if self.tau > 0 else 1.0
+        return lag_share(self.dt, self.tau)
 
     @property
     def redundant(self) -> bool:
@@ -147,25 +159,16 @@ class JointProblem:
 
     def split(self, x):
         """``(q, qd, e, w)`` of ``x`` ``(..., n)`` (``qd`` is ``None`` when ``tau = 0``)."""
-        nq, nc = self.nq, self.nc
-        qd = x[..., nq : 2 * nq] if self.tau > 0 else None
-        return x[..., :nq], qd, x[..., -2 * nc : -nc], x[..., -nc:]
+        return self.layout.split(x)
 
     def state(self, q, qd, e, w):
         """The state ``x`` ``(..., n)`` from its parts (``qd`` ignored when ``tau = 0``)."""
-        xp = array_namespace(q, e)
-        parts = [q, qd, e, w] if self.tau > 0 else [q, e, w]
-        return xp.concatenate([xp.asarray(p) for p in parts], axis=-1)
+        return self.layout.state(q, qd, e, w)
 
     def step(self, x, u):
         """One step of the model, ``x (..., n)``, ``u (..., nq)`` -> ``x' (..., n)``."""
         q, qd, e, w = self.split(x)
-        if self.tau > 0:
-            a = self.lag
-            q1 = q + self.dt * u + (qd - u) * (self.tau * a)
-            qd1 = qd + a * (u - qd)
-        else:
-            q1, qd1 = q + self.dt * u, None
+        q1, qd1 = servo_lag(q, qd, u, self.dt, self.tau)
         e1 = e + self.dt * w - (self.arm.position(q1) - self.arm.position(q))
         return self.state(q1, qd1, e1, w)
 
@@ -254,8 +257,8 @@ class JointProblem:
         )
         u = (xp.swapaxes(J, -1, -2) @ xp.linalg.solve(JJt, v))[..., 0]
         # q' = z + (dt - tau a) u with z where the servo's lag carries the joints on its own
-        gain_u = self.dt - self.tau * self.lag
-        z = q + self.tau * self.lag * qd if self.tau > 0 else q
+        z = servo_lag(q, qd, 0.0, self.dt, self.tau)[0]
+        gain_u = servo_lag(0.0, 0.0, 1.0, self.dt, self.tau)[0]
         margin = self.d_lim[: self.nq]
         hi = (_lead(self.arm.q_max - margin, z) - z) / gain_u
         lo = xp.minimum((_lead(self.arm.q_min + margin, z) - z) / gain_u, hi)
@@ -280,16 +283,13 @@ class JointProblem:
         return self.reference_rollout(x0)[0]
 
 
-def joint_dimensions(n_joints: int, cfg: TaskConfig) -> tuple[int, int]:
-    """State and command dimensions ``(n, m)`` of a joint-space task with ``n_joints`` joints."""
-    nc = cfg.nc
-    return (2 if cfg.plant.servo_tau > 0 else 1) * n_joints + 2 * nc, n_joints
+def joint_layout(cfg: TaskConfig, arm: Arm) -> JointLayout:
+    """The state layout of a joint-space task config on ``arm`` (without building its problem)."""
+    return JointLayout.build(arm.joint_names, cfg.nc, cfg.plant.servo_tau > 0, cfg.dynamics.predictor)
 
 
 def build_joint_problem(cfg: TaskConfig, arm: Arm | None = None) -> JointProblem:
     """The :class:`JointProblem` of a joint-space task config (``arm`` defaults to the config's arm)."""
-    from rhnc.arms import arm_for
-
     if cfg.task.space != "joint":
         raise ConfigError(f"task.space: the task {cfg.task.name!r} is {cfg.task.space!r}, not 'joint'")
     arm = arm_for(cfg) if arm is None else arm
@@ -321,4 +321,5 @@ def build_joint_problem(cfg: TaskConfig, arm: Arm | None = None) -> JointProblem
         features=j.features,
         sampling=cfg.sampling,
         speed_fraction=j.speed_fraction,
+        predictor=cfg.dynamics.predictor,
     )

@@ -27,7 +27,7 @@ from rhnc.errors import InputError, TrainingError
 from rhnc.interfaces import Problem
 from rhnc.policy.network import init_params, input_map, input_scale, network, param_names
 from rhnc.policy.record import Trained, empty_history
-from rhnc.problems.cartesian import problem_for
+from rhnc.problems.factory import problem_for
 from rhnc.problems.rollout import scan_rollout
 from rhnc.training.sharding import batch_splitter
 
@@ -124,7 +124,7 @@ def train(
         The task; ``cfg.train`` sets steps, batch, optimiser, seed and validation, ``cfg.policy`` the networks.
     problem
         The problem to train on (any :class:`rhnc.interfaces.Problem`); default the one ``cfg`` describes
-        (:func:`rhnc.problems.cartesian.problem_for`).
+        (:func:`rhnc.problems.factory.problem_for`).
     progress
         Called after every chunk of ``cfg.train.eval_every`` steps.
     resume

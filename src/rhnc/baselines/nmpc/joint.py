@@ -43,6 +43,7 @@ import numpy as np
 
 from rhnc.baselines.nmpc.warm import IPOPT_WARM, WarmStarts
 from rhnc.errors import InputError
+from rhnc.problems.servo import servo_lag
 
 __all__ = ["SOLVERS", "JointNMPC", "JointOptimum", "SolverConfig", "casadi_cost", "casadi_position", "joint_optimum"]
 
@@ -87,9 +88,9 @@ def _residuals(problem, x0, q1, u, t: int):
     stage, the terminal ones) whose squares sum to its cost; ``q1`` the joints after ``u``."""
     import casadi as ca
 
-    nq, nc, n = problem.nq, problem.nc, problem.n
-    p = x0[n - 2 * nc : n - nc] + casadi_position(problem, x0[:nq])  # the target now
-    e = p + (t + 1) * problem.dt * x0[n - nc :] - casadi_position(problem, q1)
+    nq, layout = problem.nq, problem.layout
+    p = x0[layout.slice("e")] + casadi_position(problem, x0[:nq])  # the target now
+    e = p + (t + 1) * problem.dt * x0[layout.slice("w")] - casadi_position(problem, q1)
     rows = [np.sqrt(problem.q_e) * e, np.sqrt(problem.r) * u / problem.u_max]
     if problem.redundant:
         rows.append(np.sqrt(problem.q_post) * (q1 - problem.arm.q_home))
@@ -102,15 +103,13 @@ def _residuals(problem, x0, q1, u, t: int):
 
 def _step(problem, q, qd, u):
     """The servo model of :meth:`rhnc.problems.joint.JointProblem.step` on the joints (``qd`` is ``None`` when ``tau = 0``)."""
-    if problem.tau == 0:
-        return q + problem.dt * u, None
-    a = problem.lag
-    return q + problem.dt * u + (qd - u) * (problem.tau * a), qd + a * (u - qd)
+    q1, qd1 = servo_lag(q, qd, u, problem.dt, problem.tau)
+    return q1, (qd1 if problem.tau > 0 else None)
 
 
 def _nz(problem) -> int:
     """Length of the servo state ``z = (q, qd)`` (``q`` alone when ``tau = 0``)."""
-    return problem.n - 2 * problem.nc
+    return problem.layout.slice("e").start
 
 
 def _split_z(problem, z):
