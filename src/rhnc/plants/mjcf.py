@@ -18,6 +18,8 @@ from xml.etree import ElementTree
 
 import numpy as np
 
+from rhnc.arms.chain import SerialChain
+
 __all__ = ["urdf_model", "rpy"]
 
 _TINY = {"mass": "1e-6", "inertia": "1e-9"}  # [kg], [kg m^2]: a massless link's stand-in
@@ -59,8 +61,6 @@ def _origin(joint) -> np.ndarray:
 
 def _fix(joint, value: float, kind: str) -> None:
     """Make ``joint`` fixed, its motion by ``value`` folded into its origin."""
-    from rhnc.arms.chain import SerialChain
-
     if value:
         axis_el = joint.find("axis")
         axis = np.array([float(v) for v in (axis_el.get("xyz") if axis_el is not None else "1 0 0").split()])

@@ -24,7 +24,10 @@ from collections import deque
 
 import numpy as np
 
+from rhnc.arms import ICubArm, PlanarArm, UrdfArm
+from rhnc.arms.dh import DHChain, dh_transform
 from rhnc.errors import InputError
+from rhnc.plants.mjcf import urdf_model
 
 __all__ = ["arm_mjcf", "MujocoPlant"]
 
@@ -45,8 +48,6 @@ def _fmt(v) -> str:
 
 def _link_offset(chain, i: int) -> np.ndarray:
     """``Rz(offset_i) Tz(d_i) Tx(a_i) Rx(alpha_i)``: the fixed part of link ``i``."""
-    from rhnc.arms.dh import dh_transform
-
     return dh_transform(np.float64(chain.offset[i]), chain.d[i], chain.a[i], chain.alpha[i])
 
 
@@ -57,9 +58,6 @@ def _dh_model(arm):
     in the horizontal plane (gravity along -z loads no joint) with the masses
     of Li & Todorov's iLQR arm (Li & Todorov 2004).
     """
-    from rhnc.arms import ICubArm, PlanarArm
-    from rhnc.arms.dh import DHChain
-
     if isinstance(arm, ICubArm):
         return arm.chain, arm.ee_links, arm.link_masses, arm.link_radii
     if isinstance(arm, PlanarArm):
@@ -167,11 +165,7 @@ class MujocoPlant:
         self.arm, self.dt, self.delay = arm, dt, delay
         self._ref_lo, self._ref_hi = arm.q_min + soft_limit, arm.q_max - soft_limit
         self.substeps = max(1, int(round(dt / timestep)))
-        from rhnc.arms import UrdfArm
-
         if isinstance(arm, UrdfArm):  # the robot's own file
-            from rhnc.plants.mjcf import urdf_model
-
             self.model, base = urdf_model(arm, timestep=dt / self.substeps, gravity_compensation=gravity_compensation)
         else:
             self.model, base = (

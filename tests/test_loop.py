@@ -1,18 +1,40 @@
-"""Closed loop: exactness against the Cartesian model, servo plant, reachability, joint limits."""
+"""Closed loop: golden traces, exactness against the Cartesian model, servo plant, reachability, joint limits."""
 
 from pathlib import Path
 
 import numpy as np
 import pytest
 
+from loop_golden import CASES, GOLDEN, run_case
 from rhnc.arms import planar_arm
 from rhnc.baselines.lq import lq_from_problem
 from rhnc.config import with_overrides
 from rhnc.online.loop import simulate
+from rhnc.online.metrics import ClosedLoop
 from rhnc.online.targets import generate_motion
 from rhnc.plants.kinematic import KinematicPlant
 from rhnc.problems.cartesian import build_problem
 from rhnc.problems.factory import problem_for
+
+
+@pytest.fixture(scope="module")
+def golden():
+    with np.load(GOLDEN) as data:
+        return {k: data[k] for k in data.files}
+
+
+@pytest.mark.parametrize("case", sorted(CASES))
+def test_loop_reproduces_its_golden_traces(golden, case):
+    """The loop's every recorded array equals the traces recorded before the Cartesian and joint-space loops
+    were made one (:mod:`loop_golden`), to float rounding; the violation and guard counts exactly."""
+    got = run_case(case)
+    assert sorted(got) == sorted(k.split("/", 1)[1] for k in golden if k.startswith(case + "/"))
+    for key, value in got.items():
+        want = golden[f"{case}/{key}"]
+        if key in ("violations", "guard"):
+            assert int(value) == int(want), key
+        else:
+            np.testing.assert_allclose(value, want, rtol=1e-9, atol=1e-12, err_msg=key)
 
 
 class LinearLaw:
@@ -97,7 +119,36 @@ def test_joint_limits_are_never_exceeded(planar_cfg, small_controller_file, tau,
     assert np.all(np.abs(run.qd) <= cfg.plant.joint_speed_max + 1e-9)
 
 
-def test_metrics_are_those_of_the_recorded_trajectory(planar_cfg, small_controller_file):
+def test_metrics_of_a_run_with_known_answers():
+    """A hand-made run: the error is 3 cm for 1 s and 4 cm after, the command (1, 2) then 0, the controller
+    time 1 us but for one 5 us step; every metric is known without its formula."""
+    dt, rows = 0.01, 301
+    t = 0.5 + dt * np.arange(rows)
+    target = np.zeros((rows, 2))
+    ee = np.where(t[:, None] - t[0] < 1.0 - 1e-9, [0.03, 0.0], [0.0, 0.04])
+    u = np.zeros((rows, 2))
+    u[:100] = [1.0, 2.0]
+    u[-1] = [100.0, 100.0]  # the last row is computed, not applied: no effort
+    times = np.full(rows, 1e-6)
+    times[7] = 5e-6
+    run = ClosedLoop(t, target, target, target, ee, np.zeros((rows, 2)), np.zeros((rows, 2)), u, times, 2, dt)
+    m = run.metrics
+    assert m["steps"] == 300 and m["duration_s"] == pytest.approx(3.0)
+    assert m["rms_error_m"] == pytest.approx(np.sqrt((100 * 0.03**2 + 201 * 0.04**2) / 301))
+    assert m["rms_error_after_1s_m"] == pytest.approx(0.04)
+    assert m["max_error_m"] == pytest.approx(0.04) and m["final_error_m"] == pytest.approx(0.04)
+    assert m["effort"] == pytest.approx(0.01 * 100 * 5.0)
+    assert m["joint_limit_violations"] == 2 and "guard_activations" not in m
+    assert m["step_time_us_median"] == pytest.approx(1.0) and m["step_time_us_max"] == pytest.approx(5.0)
+    assert (
+        ClosedLoop(t, target, target, target, ee, u, u, u, times, 0, dt, guard_activations=4).metrics[
+            "guard_activations"
+        ]
+        == 4
+    )
+
+
+def test_recorded_end_effector_is_the_kinematics_of_the_recorded_joints(planar_cfg, small_controller_file):
     from rhnc.policy.runtime import load
 
     arm = planar_arm()
@@ -105,12 +156,7 @@ def test_metrics_are_those_of_the_recorded_trajectory(planar_cfg, small_controll
         "lissajous", 3.0, planar_cfg.dynamics.dt, 1, arm.workspace_center, arm.workspace_radius, 0.1
     )
     run = simulate(load(small_controller_file), arm, planar_cfg, target)
-    err = np.linalg.norm(run.target - run.ee, axis=1)
-    m = run.metrics
-    assert m["steps"] == 150 and len(run.t) == 151
-    assert m["rms_error_m"] == pytest.approx(np.sqrt(np.mean(err**2)))
-    assert m["max_error_m"] == pytest.approx(err.max())
-    assert m["effort"] == pytest.approx(planar_cfg.dynamics.dt * np.sum(run.u[:-1] ** 2))
+    assert len(run.t) == 151 and run.metrics["steps"] == 150
     np.testing.assert_allclose(run.ee, [arm.position(q) for q in run.q], atol=1e-12)
 
 
