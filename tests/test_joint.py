@@ -7,10 +7,12 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from conftest import require_module
 from rhnc.arms.resolved_rate import JointConstraints
 from rhnc.config import load_config, with_overrides
 from rhnc.plants.kinematic import KinematicPlant
 from rhnc.problems.joint import build_joint_problem
+from rhnc.problems.servo import servo_lag
 
 CONFIGS = Path(__file__).resolve().parents[1] / "configs"
 TASKS = ["icub_joint.toml", "planar_joint.toml"]
@@ -171,3 +173,23 @@ def test_small_training_beats_the_pseudo_inverse_law():
         for g in (2.0, 5.0, 10.0, 20.0, 50.0)
     )
     assert nn < 0.97 * baseline
+
+
+def test_servo_lag_is_the_exact_solution_on_every_back_end():
+    """The one servo model: the closed-form lag response on NumPy, the same numbers under JAX and on CasADi
+    symbols, and the command itself without lag."""
+    ca = require_module("casadi", "nmpc")
+    q, qd, c = np.array([0.1, -0.4]), np.array([0.5, 0.0]), np.array([-0.2, 1.0])
+    dt, tau = 0.01, 0.03
+    a = 1.0 - np.exp(-dt / tau)
+    # qd(t) = c + (qd0 - c) e^{-t/tau}; q(t) = q0 + c t + (qd0 - c) tau (1 - e^{-t/tau})
+    q1, qd1 = servo_lag(q, qd, c, dt, tau)
+    np.testing.assert_allclose(qd1, c + (qd - c) * np.exp(-dt / tau), rtol=1e-14)
+    np.testing.assert_allclose(q1, q + c * dt + (qd - c) * tau * a, rtol=1e-14)
+    jq, jqd = servo_lag(jnp.asarray(q), jnp.asarray(qd), jnp.asarray(c), dt, tau)
+    np.testing.assert_allclose(np.asarray(jq), q1, rtol=1e-14)
+    np.testing.assert_allclose(np.asarray(jqd), qd1, rtol=1e-14)
+    s = [ca.SX.sym(k, 2) for k in "qvc"]
+    f = ca.Function("lag", s, list(servo_lag(*s, dt, tau)))
+    np.testing.assert_allclose(np.asarray(f(q, qd, c)[0]).ravel(), q1, rtol=1e-14)
+    np.testing.assert_array_equal(servo_lag(q, qd, c, dt, 0.0)[1], c)

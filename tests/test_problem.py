@@ -1,5 +1,7 @@
 """Error dynamics, discretisations and the initial-state distribution."""
 
+from pathlib import Path
+
 import jax
 import numpy as np
 import pytest
@@ -105,3 +107,48 @@ def test_constant_acceleration_samples_the_target_acceleration(planar_cfg):
     x = np.asarray(build_problem(cfg).sample_x0(jax.random.PRNGKey(3), 4000))
     a = np.linalg.norm(x[:, 4:6], axis=1)
     assert a.max() <= cfg.sampling.target_accel_max + 1e-9 and a.max() > 0.9 * cfg.sampling.target_accel_max
+
+
+# The state layout each problem owns (rhnc.problems.layout)
+
+
+@pytest.mark.parametrize(
+    "overrides, names",
+    [
+        ({}, ("e_p", "e_v", "a_T")),  # planar_track: constant_acceleration predictor
+        ({"dynamics.predictor": "hold", "estimator.kind": "kalman", "estimator.accel_std": 3.0}, ("e_p", "e_v")),
+        ({"dynamics.delay_steps": 3}, ("e_p", "e_v", "a_T", "w")),
+    ],
+)
+def test_cartesian_layout_tiles_the_state_the_dynamics_move(planar_cfg, overrides, names):
+    """Components in order, without gaps, as long as the state A acts on; the config's layout is the problem's."""
+    from rhnc.problems.factory import dimensions, layout_for
+
+    cfg = with_overrides(planar_cfg, overrides)
+    problem = build_problem(cfg)
+    layout = problem.layout
+    assert layout.names == names and layout == layout_for(cfg)
+    assert layout.n == problem.n == len(problem.A) == dimensions(cfg)[0]
+    stops = [layout.slice(name) for name in names]
+    assert [s.start for s in stops] == [0] + [s.stop for s in stops[:-1]] and stops[-1].stop == layout.n
+    assert [e["name"] for e in layout.entries()][:4] == ["e_p_x", "e_p_y", "e_v_x", "e_v_y"]
+    # only the errors are weighted: the target's acceleration and the commands in flight are not
+    errors = slice(0, layout.slice("e_v").stop)
+    assert np.all(problem.q[errors] > 0) and not np.any(problem.q[errors.stop :])
+
+
+def test_joint_layout_splits_and_joins_the_state():
+    """x = (q, qd, e, w): 2 nq + 2 nc entries with a servo lag, nq + 2 nc without; split inverts state."""
+    from rhnc.config import load_config
+    from rhnc.problems.joint import build_joint_problem
+
+    cfg = load_config(Path(__file__).resolve().parents[1] / "configs" / "icub_joint.toml")
+    for tau, n in ((0.02, 2 * 7 + 2 * 3), (0.0, 7 + 2 * 3)):
+        problem = build_joint_problem(with_overrides(cfg, {"plant.servo_tau": tau}))
+        layout = problem.layout
+        assert layout.n == problem.n == n and layout.nq == 7
+        x = np.arange(2.0 * n).reshape(2, n)
+        q, qd, e, w = layout.split(x)
+        np.testing.assert_array_equal(layout.state(q, qd, e, w), x)
+        np.testing.assert_array_equal(e, x[:, layout.slice("e")])
+        assert (qd is None) == (tau == 0) and w.shape == (2, 3)

@@ -146,7 +146,7 @@ def closed_loop_cost(run: ClosedLoop, problem: Problem, arm) -> float:
     v_target = np.gradient(run.target, run.dt, axis=0)
     v_ee = np.einsum("kij,kj->ki", np.stack([arm.jacob0(q) for q in run.q]), run.qd)
     x = np.concatenate([run.target - run.ee, v_target - v_ee], axis=1)
-    q = problem.q[: x.shape[1]]  # position and velocity weights (commands in flight, if any, weigh nothing)
+    q = problem.q[: problem.layout.slice("e_v").stop]  # position and velocity weights (a_T, w weigh nothing)
     return float(np.sum(problem.control_cost(run.u[:-1])) + np.sum(x[1:] ** 2 * q))
 
 

@@ -9,6 +9,7 @@ import numpy as np
 from rhnc.errors import InputError
 from rhnc.policy.files import check_arrays
 from rhnc.policy.network import INPUT_CLIP, param_names
+from rhnc.problems.factory import layout_for
 
 __all__ = ["FORMULA", "state_layout", "command_layout", "checked", "stage_arrays", "bound", "check_name"]
 
@@ -19,7 +20,6 @@ FORMULA = (
     "input clip, U the bounds, one per command component; a state with a non-finite component gets u = 0)" % INPUT_CLIP
 )
 
-_DERIVATIVES = (("p", "position", "m"), ("v", "velocity", "m/s"), ("a", "acceleration", "m/s^2"))
 _COMMANDS = {2: ("acceleration", "m/s^2"), 3: ("jerk", "m/s^3")}
 # C keywords, and "main", which would overwrite the example main.c
 _RESERVED = frozenset(
@@ -30,65 +30,9 @@ _RESERVED = frozenset(
 
 
 def state_layout(cfg) -> list[dict]:
-    """One entry per state component: ``index``, ``name``, ``unit``, ``meaning``.
-
-    Laid out by derivative, then (``constant_acceleration`` predictor) the target's acceleration ``a_T``, then
-    (delay-aware training, ``dynamics.delay_steps = d``) the ``d`` commands in flight ``w_1 .. w_d``
-    (:mod:`rhnc.problems.cartesian`).
-    """
-    axes, order, delay = "xyz"[: cfg.nc], cfg.task.order, cfg.dynamics.delay_steps
-    if cfg.task.space == "joint":
-        return _joint_state_layout(cfg)
-    errors = [
-        {
-            "name": f"e_{sym}_{ax}",
-            "unit": unit,
-            "meaning": f"{word} error along {ax}: target minus end effector, arm base frame",
-        }
-        for sym, word, unit in _DERIVATIVES[:order]
-        for ax in axes
-    ]
-    if cfg.dynamics.predictor == "constant_acceleration":
-        errors += [
-            {
-                "name": f"a_T_{ax}",
-                "unit": "m/s^2",
-                "meaning": f"target's estimated acceleration along {ax}, held over the horizon",
-            }
-            for ax in axes
-        ]
-    word, unit = _COMMANDS[order]
-    flight = [
-        {
-            "name": f"w{i}_{ax}",
-            "unit": unit,
-            "meaning": f"command in flight {i} of {delay} along {ax} (w1 acts now, w{delay} was issued last)",
-        }
-        for i in range(1, delay + 1)
-        for ax in axes
-    ]
-    return [{"index": i, **entry} for i, entry in enumerate(errors + flight)]
-
-
-def _joint_state_layout(cfg) -> list[dict]:
-    """The joint-space state ``(q, qd, e, w)`` (:mod:`rhnc.problems.joint`; no ``qd`` without servo lag)."""
-    from rhnc.arms import arm_for
-
-    names, axes = arm_for(cfg).joint_names, "xyz"[: cfg.nc]
-    rows = [{"name": f"q_{j}", "unit": "rad", "meaning": f"joint angle {j}, measured"} for j in names]
-    if cfg.plant.servo_tau > 0:
-        rows += [{"name": f"qd_{j}", "unit": "rad/s", "meaning": f"velocity of joint {j}, measured"} for j in names]
-    rows += [
-        {
-            "name": f"e_{ax}",
-            "unit": "m",
-            "meaning": f"target (nearest reachable point of the estimate) minus "
-            f"end effector f(q) along {ax}, arm base frame",
-        }
-        for ax in axes
-    ]
-    rows += [{"name": f"w_{ax}", "unit": "m/s", "meaning": f"estimated target velocity along {ax}"} for ax in axes]
-    return [{"index": i, **entry} for i, entry in enumerate(rows)]
+    """One entry per state component: ``index``, ``name``, ``unit``, ``meaning``, as the problem lays the state out
+    (:meth:`rhnc.problems.layout.StateLayout.entries`)."""
+    return layout_for(cfg).entries()
 
 
 def command_layout(cfg) -> list[dict]:

@@ -16,6 +16,7 @@ import numpy as np
 
 from rhnc.export._layout import FORMULA, bound, check_name, command_layout, stage_arrays, state_layout
 from rhnc.policy.network import INPUT_CLIP
+from rhnc.problems.factory import layout_for
 
 __all__ = ["PRECISIONS", "c_sources", "export_c", "tanh_source"]
 
@@ -290,19 +291,7 @@ clean:
 
 
 def _state_words(cfg) -> str:
-    if cfg.task.space == "joint":
-        return (
-            "the joint angles, "
-            + ("their velocities, " if cfg.plant.servo_tau > 0 else "")
-            + "the target minus the end effector f(q), and the target's velocity"
-        )
-    return (
-        "the error target minus end effector, laid out by derivative (all positions, then all velocities"
-        + (", then all accelerations" if cfg.task.order == 3 else "")
-        + (", then the target's acceleration" if cfg.dynamics.predictor == "constant_acceleration" else "")
-        + (", then the commands in flight" if cfg.dynamics.delay_steps else "")
-        + ")"
-    )
+    return layout_for(cfg).describe()
 
 
 def _feature_words(k: int, up: str, name: str) -> str:

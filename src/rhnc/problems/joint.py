@@ -50,7 +50,7 @@ from rhnc.config import SamplingSection, TaskConfig
 from rhnc.errors import ConfigError
 from rhnc.interfaces import Arm
 from rhnc.problems.layout import JointLayout
-from rhnc.problems.servo import lag_share, servo_lag
+from rhnc.problems.servo import servo_lag
 
 __all__ = ["REFERENCE_GAIN", "JointProblem", "barrier_rows", "build_joint_problem", "joint_layout"]
 
@@ -147,11 +147,6 @@ class JointProblem:
     def input_angles(self) -> int:
         """Leading state entries whose cos and sin the networks also see (0 without trig features)."""
         return self.nq if self.features == "trig" else 0
-
-    @property
-    def lag(self) -> float:
-        """``a = 1 - exp(-dt / tau)``: the share of the step's velocity change the servo shows (1 when ``tau = 0``)."""
-        return lag_share(self.dt, self.tau)
 
     @property
     def redundant(self) -> bool:

@@ -23,7 +23,11 @@ from rhnc._xp import array_namespace
 
 __all__ = ["Component", "TargetEstimate", "LoopMemory", "StateLayout", "CartesianLayout", "JointLayout"]
 
-_DERIVATIVES = (("p", "position", "m"), ("v", "velocity", "m/s"), ("a", "acceleration", "m/s^2"))
+_DERIVATIVES = (
+    ("p", "position", "positions", "m"),
+    ("v", "velocity", "velocities", "m/s"),
+    ("a", "acceleration", "accelerations", "m/s^2"),
+)
 _COMMAND_UNITS = {2: "m/s^2", 3: "m/s^3"}
 _EE_ERROR = "target minus end effector, arm base frame"
 
@@ -115,8 +119,8 @@ class CartesianLayout(StateLayout):
     def build(cls, order: int, nc: int, predictor: str, delay: int, accel_max: float) -> CartesianLayout:
         axes = "xyz"[:nc]
         parts = [
-            _per_axis(f"e_{sym}", unit, axes, f"{word} error along %s: {_EE_ERROR}", f"all {word}s")
-            for sym, word, unit in _DERIVATIVES[:order]
+            _per_axis(f"e_{sym}", unit, axes, f"{word} error along %s: {_EE_ERROR}", f"all {words}")
+            for sym, word, words, unit in _DERIVATIVES[:order]
         ]
         accel = predictor == "constant_acceleration"
         if accel:
