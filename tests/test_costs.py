@@ -1,5 +1,7 @@
 """Control costs: convex, curvature 2r at zero, gradients against finite differences."""
 
+import math
+
 import numpy as np
 import pytest
 
@@ -26,5 +28,22 @@ def test_convex_and_quadratic_near_zero(kind):
     assert control_cost(np.array([small]), kind, 0.3, 0.5, 3.0) == pytest.approx(0.3 * small**2, rel=1e-6)
 
 
-def test_logcosh_does_not_overflow():
-    assert np.isfinite(control_cost(np.array([1e6]), "logcosh", 1.0, 0.5, 1.0))
+def test_costs_at_known_points():
+    """Values by hand: r u^2, r (u^2 + kappa u^4 / U^2), 2 r s^2 log cosh(u / s) (s = shape U), summed over axes."""
+    u = np.array([2.0, -1.0])
+    assert control_cost(u, "quadratic", 0.3, 0.5, 3.0) == pytest.approx(0.3 * 5.0, rel=1e-14)
+    assert control_cost(u, "quadratic_quartic", 0.3, 0.5, 3.0) == pytest.approx(
+        0.3 * (5.0 + 0.5 * 17.0 / 9.0), rel=1e-14
+    )
+    s = 1.5  # shape 0.5 of U = 3
+    want = 2 * 0.3 * s**2 * (math.log(math.cosh(2.0 / s)) + math.log(math.cosh(1.0 / s)))
+    assert control_cost(u, "logcosh", 0.3, 0.5, 3.0) == pytest.approx(want, rel=1e-14)
+
+
+def test_logcosh_is_linear_far_out_without_overflow():
+    """log cosh z = |z| - log 2 + log1p(exp(-2|z|)): at u = 1e6 (cosh overflows) c = 2 s^2 (u / s - log 2)."""
+    s = 0.5
+    for u in (1e6, -1e6):
+        assert control_cost(np.array([u]), "logcosh", 1.0, s, 1.0) == pytest.approx(
+            2 * s**2 * (abs(u) / s - math.log(2.0)), rel=1e-15
+        )

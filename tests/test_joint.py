@@ -132,14 +132,18 @@ def test_samples_are_feasible_and_in_range(problem):
     assert np.all(cons.violation(q) <= 1e-12)
     assert np.all(np.abs(qd) <= problem.speed_fraction * problem.u_max + 1e-12)
     assert np.all(np.linalg.norm(w, axis=1) <= problem.sampling.target_speed_max + 1e-12)
-    # the targets are end effectors of feasible configurations: within the arm's reach of its base
-    reach = np.linalg.norm(problem.arm.position(q) + e, axis=1)
-    assert reach.max() < 0.8
     # the same draw without near states: the near ones are the far ones shrunk by factors in [near_scale_min, 1]
     far = build_joint_problem(
         with_overrides(load_config(CONFIGS / f"{problem.arm.name}_joint.toml"), {"sampling.near_fraction": 0.0})
     )
-    ratio = np.linalg.norm(e, axis=1) / np.linalg.norm(far.split(_states(far, 2000))[2], axis=1)
+    q_far, _, e_far, _ = far.split(_states(far, 2000))
+    # those targets are end effectors of feasible configurations: the reachable set holds them as they are
+    arm = problem.arm
+    targets = arm.position(q_far[:200]) + e_far[:200]
+    assert max(np.linalg.norm(arm.project_reachable(t) - t) for t in targets) < 1e-9
+    beyond = targets[0] * (1.0 + 1.0 / np.linalg.norm(targets[0]))  # 1 m further out: the oracle can fail
+    assert np.linalg.norm(arm.project_reachable(beyond) - beyond) > 0.1
+    ratio = np.linalg.norm(e, axis=1) / np.linalg.norm(e_far, axis=1)
     assert np.all((ratio >= problem.sampling.near_scale_min - 1e-12) & (ratio <= 1 + 1e-12))
     assert np.mean(ratio < 1 - 1e-12) == pytest.approx(problem.sampling.near_fraction, abs=0.04)
 
