@@ -16,7 +16,7 @@ from rhnc.baselines.nmpc.cartesian import NMPC, optimum  # noqa: E402
 from rhnc.baselines.pd import pd_from_problem  # noqa: E402
 from rhnc.config import with_overrides  # noqa: E402
 from rhnc.errors import InputError  # noqa: E402
-from rhnc.online.metrics import ClosedLoop  # noqa: E402
+from rhnc.online.loop import ClosedLoop  # noqa: E402
 from rhnc.policy.runtime import Controller  # noqa: E402
 from rhnc.problems.cartesian import build_problem  # noqa: E402
 from rhnc.problems.rollout import finite_horizon_cost  # noqa: E402

@@ -39,8 +39,7 @@ from rhnc.baselines.nmpc.cartesian import NMPC, SOLVERS, optimum
 from rhnc.baselines.pd import pd_from_problem
 from rhnc.config import TaskConfig
 from rhnc.interfaces import Problem as ProblemInterface
-from rhnc.online.loop import simulate
-from rhnc.online.metrics import ClosedLoop
+from rhnc.online.loop import ClosedLoop, simulate
 from rhnc.online.targets import MOTIONS, target_trajectory
 from rhnc.problems.cartesian import Problem, build_problem
 from rhnc.problems.rollout import finite_horizon_cost

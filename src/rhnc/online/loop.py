@@ -57,7 +57,14 @@ from rhnc.plants.kinematic import make_plant
 from rhnc.problems.factory import layout_for
 from rhnc.problems.layout import TargetEstimate
 
-__all__ = ["LIMIT_MARGIN", "LoopStep", "Loop", "make_loop", "simulate"]
+__all__ = [
+    "LIMIT_MARGIN",
+    "LoopStep",
+    "Loop",
+    "make_loop",
+    "simulate",
+    "ClosedLoop",
+]  # ClosedLoop: what simulate returns
 
 LIMIT_MARGIN = np.radians(1.0)  # the command keeps this far from the joint limits
 
