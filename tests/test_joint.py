@@ -7,10 +7,12 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from conftest import require_module
 from rhnc.arms.resolved_rate import JointConstraints
 from rhnc.config import load_config, with_overrides
-from rhnc.online.loop import KinematicPlant
+from rhnc.plants.kinematic import KinematicPlant
 from rhnc.problems.joint import build_joint_problem
+from rhnc.problems.servo import servo_lag
 
 CONFIGS = Path(__file__).resolve().parents[1] / "configs"
 TASKS = ["icub_joint.toml", "planar_joint.toml"]
@@ -130,14 +132,18 @@ def test_samples_are_feasible_and_in_range(problem):
     assert np.all(cons.violation(q) <= 1e-12)
     assert np.all(np.abs(qd) <= problem.speed_fraction * problem.u_max + 1e-12)
     assert np.all(np.linalg.norm(w, axis=1) <= problem.sampling.target_speed_max + 1e-12)
-    # the targets are end effectors of feasible configurations: within the arm's reach of its base
-    reach = np.linalg.norm(problem.arm.position(q) + e, axis=1)
-    assert reach.max() < 0.8
     # the same draw without near states: the near ones are the far ones shrunk by factors in [near_scale_min, 1]
     far = build_joint_problem(
         with_overrides(load_config(CONFIGS / f"{problem.arm.name}_joint.toml"), {"sampling.near_fraction": 0.0})
     )
-    ratio = np.linalg.norm(e, axis=1) / np.linalg.norm(far.split(_states(far, 2000))[2], axis=1)
+    q_far, _, e_far, _ = far.split(_states(far, 2000))
+    # those targets are end effectors of feasible configurations: the reachable set holds them as they are
+    arm = problem.arm
+    targets = arm.position(q_far[:200]) + e_far[:200]
+    assert max(np.linalg.norm(arm.project_reachable(t) - t) for t in targets) < 1e-9
+    beyond = targets[0] * (1.0 + 1.0 / np.linalg.norm(targets[0]))  # 1 m further out: the oracle can fail
+    assert np.linalg.norm(arm.project_reachable(beyond) - beyond) > 0.1
+    ratio = np.linalg.norm(e, axis=1) / np.linalg.norm(e_far, axis=1)
     assert np.all((ratio >= problem.sampling.near_scale_min - 1e-12) & (ratio <= 1 + 1e-12))
     assert np.mean(ratio < 1 - 1e-12) == pytest.approx(problem.sampling.near_fraction, abs=0.04)
 
@@ -171,3 +177,23 @@ def test_small_training_beats_the_pseudo_inverse_law():
         for g in (2.0, 5.0, 10.0, 20.0, 50.0)
     )
     assert nn < 0.97 * baseline
+
+
+def test_servo_lag_is_the_exact_solution_on_every_back_end():
+    """The one servo model: the closed-form lag response on NumPy, the same numbers under JAX and on CasADi
+    symbols, and the command itself without lag."""
+    ca = require_module("casadi", "nmpc")
+    q, qd, c = np.array([0.1, -0.4]), np.array([0.5, 0.0]), np.array([-0.2, 1.0])
+    dt, tau = 0.01, 0.03
+    a = 1.0 - np.exp(-dt / tau)
+    # qd(t) = c + (qd0 - c) e^{-t/tau}; q(t) = q0 + c t + (qd0 - c) tau (1 - e^{-t/tau})
+    q1, qd1 = servo_lag(q, qd, c, dt, tau)
+    np.testing.assert_allclose(qd1, c + (qd - c) * np.exp(-dt / tau), rtol=1e-14)
+    np.testing.assert_allclose(q1, q + c * dt + (qd - c) * tau * a, rtol=1e-14)
+    jq, jqd = servo_lag(jnp.asarray(q), jnp.asarray(qd), jnp.asarray(c), dt, tau)
+    np.testing.assert_allclose(np.asarray(jq), q1, rtol=1e-14)
+    np.testing.assert_allclose(np.asarray(jqd), qd1, rtol=1e-14)
+    s = [ca.SX.sym(k, 2) for k in "qvc"]
+    f = ca.Function("lag", s, list(servo_lag(*s, dt, tau)))
+    np.testing.assert_allclose(np.asarray(f(q, qd, c)[0]).ravel(), q1, rtol=1e-14)
+    np.testing.assert_array_equal(servo_lag(q, qd, c, dt, 0.0)[1], c)

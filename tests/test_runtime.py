@@ -13,7 +13,7 @@ from hypothesis import strategies as st
 from rhnc.errors import InputError
 from rhnc.policy import runtime
 from rhnc.policy.network import INPUT_CLIP
-from rhnc.problems.cartesian import dimensions
+from rhnc.problems.factory import dimensions
 
 
 @pytest.fixture(scope="module")

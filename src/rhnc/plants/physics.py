@@ -24,7 +24,9 @@ from collections import deque
 
 import numpy as np
 
+from rhnc.arms.dh import dh_transform
 from rhnc.errors import InputError
+from rhnc.plants.mjcf import urdf_model
 
 __all__ = ["arm_mjcf", "MujocoPlant"]
 
@@ -45,8 +47,6 @@ def _fmt(v) -> str:
 
 def _link_offset(chain, i: int) -> np.ndarray:
     """``Rz(offset_i) Tz(d_i) Tx(a_i) Rx(alpha_i)``: the fixed part of link ``i``."""
-    from rhnc.arms.dh import dh_transform
-
     return dh_transform(np.float64(chain.offset[i]), chain.d[i], chain.a[i], chain.alpha[i])
 
 
@@ -158,8 +158,6 @@ class MujocoPlant:
         self._ref_lo, self._ref_hi = arm.q_min + soft_limit, arm.q_max - soft_limit
         self.substeps = max(1, int(round(dt / timestep)))
         if arm.kind == "urdf":  # the robot's own file
-            from rhnc.plants.mjcf import urdf_model
-
             self.model, base = urdf_model(arm, timestep=dt / self.substeps, gravity_compensation=gravity_compensation)
         else:
             self.model, base = (

@@ -18,13 +18,14 @@ import numpy as np
 
 from rhnc.analysis.bench.metrics import closed_loop_cost, loop_metrics, pooled, quantiles
 from rhnc.analysis.bench.suboptimality import Log
-from rhnc.online.loop import ClosedLoop, make_plant, simulate
+from rhnc.online.loop import ClosedLoop, simulate
 from rhnc.online.targets import target_trajectory
+from rhnc.plants.kinematic import make_plant
 from rhnc.problems.joint import REFERENCE_GAIN
 
 __all__ = ["PinvLaw", "compare_closed_loop", "compare_joint_closed_loop", "run_any", "run_cartesian", "run_joint"]
 
-# Per-run figures a Cartesian comparison keeps of :func:`rhnc.online.loop.tracking_metrics`.
+# Per-run figures a Cartesian comparison keeps of :func:`rhnc.online.metrics.tracking_metrics`.
 _CARTESIAN_METRICS = (
     "rms_error_m",
     "max_error_m",

@@ -1,14 +1,14 @@
 """The benchmark's figures of merit: quantiles, suboptimality summaries, accumulated closed-loop costs.
 
 Tracking figures (RMS and maximum error, violations, guard activations) come from
-:func:`rhnc.online.loop.tracking_metrics`; this module adds what only the comparison needs.
+:func:`rhnc.online.metrics.tracking_metrics`; this module adds what only the comparison needs.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from rhnc.online.loop import ClosedLoop, tracking_metrics
+from rhnc.online.metrics import ClosedLoop, tracking_metrics
 
 __all__ = [
     "quantiles",
@@ -80,7 +80,7 @@ def closed_loop_cost(run: ClosedLoop, problem, arm) -> float:
     v_target = np.gradient(run.target, run.dt, axis=0)
     v_ee = np.einsum("kij,kj->ki", np.stack([arm.jacob0(q) for q in run.q]), run.qd)
     x = np.concatenate([run.target - run.ee, v_target - v_ee], axis=1)
-    q = problem.q[: x.shape[1]]  # position and velocity weights (commands in flight, if any, weigh nothing)
+    q = problem.q[: problem.layout.slice("e_v").stop]  # position and velocity weights (a_T, w weigh nothing)
     return float(np.sum(problem.control_cost(run.u[:-1])) + np.sum(x[1:] ** 2 * q))
 
 
