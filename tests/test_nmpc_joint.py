@@ -5,12 +5,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from rhnc.baselines.nmpc.joint import (
-    JointNMPC,
-    casadi_cost,
-    casadi_position,
-    joint_optimum,
-)
+from rhnc._xp import symbols
+from rhnc.baselines.nmpc.joint import JointNMPC, joint_optimum
+from rhnc.baselines.nmpc.transcription import cost_function
 from rhnc.config import load_config, with_overrides
 from rhnc.problems.joint import build_joint_problem
 
@@ -50,13 +47,25 @@ def _states(problem, count: int, seed: int) -> np.ndarray:
     "name, overrides", [("planar_joint", {}), ("icub_joint", {}), ("planar_joint", {"plant.servo_tau": 0.0})]
 )  # ideal servos: x = (q, e, w)
 def test_casadi_cost_is_the_joint_cost(name, overrides, rng):
+    """The problem's own step and cost evaluated on CasADi symbols equal its NumPy evaluation."""
+    import casadi as ca
+
     problem = _problem(name, **overrides)
     x0 = _states(problem, 6, seed=1)
     us = 1.5 * problem.u_max * rng.uniform(-1, 1, (6, problem.horizon, problem.nq))  # beyond the bound too
     expected = problem.rollout_cost(us=us, xs=_rollout(problem, x0, us))
-    cost = casadi_cost(problem)
+    cost = cost_function(problem)
     got = np.array([float(cost(x, u.T)) for x, u in zip(x0, us)])
     np.testing.assert_allclose(got, expected, rtol=1e-12)
+    # one step and the Gauss-Newton residuals, entry by entry
+    xs, es = symbols("x", problem.n)
+    usym, eu = symbols("u", problem.nq)
+    step = ca.Function("step", [xs, usym], [ca.vertcat(*problem.step(es, eu))])
+    res = ca.Function("res", [xs, usym], [ca.vertcat(*problem.stage_residuals(problem.step(es, eu), eu))])
+    for x, u in zip(x0, us[:, 0]):
+        np.testing.assert_allclose(step(x, u).full().ravel(), problem.step(x, u), rtol=1e-13, atol=1e-15)
+        x1 = problem.step(x, u)
+        np.testing.assert_allclose(res(x, u).full().ravel(), problem.stage_residuals(x1, u), rtol=1e-12, atol=1e-14)
 
 
 @pytest.mark.parametrize("name", ["planar_joint", "icub_joint"])
@@ -65,8 +74,8 @@ def test_casadi_kinematics_is_fkine(name, rng):
 
     problem = _problem(name)
     arm = problem.arm
-    q = ca.SX.sym("q", arm.n_joints)
-    f = ca.Function("f", [q], [casadi_position(problem, q)])
+    q, entries = symbols("q", arm.n_joints)
+    f = ca.Function("f", [q], [ca.vertcat(*problem.position(entries))])
     for qv in rng.uniform(arm.q_min, arm.q_max, (20, arm.n_joints)):
         np.testing.assert_allclose(f(qv).full().ravel(), arm.fkine(qv)[: arm.nc, 3], atol=1e-13)
 

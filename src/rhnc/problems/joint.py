@@ -33,7 +33,8 @@ arm's coupled constraints ``lo <= C q <= hi`` (iCub's shoulder cables), each fin
 The posture term is used by redundant arms only (``nq > nc``).
 
 Every function here is pure and works on NumPy or JAX arrays (JAX: traceable; the kinematics are batched
-over leading axes, constants are reshaped explicitly, so JAX's strict rank promotion holds).
+over leading axes, constants are reshaped explicitly, so JAX's strict rank promotion holds); ``step`` and
+the costs also run on CasADi symbols (:mod:`rhnc._xp`), for the NMPC transcription.
 """
 
 from __future__ import annotations
@@ -43,7 +44,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from rhnc._xp import array_namespace
+from rhnc._xp import array_namespace, is_casadi
+from rhnc.arms.chain import chain_of
 from rhnc.config import SamplingSection, TaskConfig
 from rhnc.errors import ConfigError
 from rhnc.interfaces import Arm
@@ -166,8 +168,12 @@ class JointProblem:
             qd1 = qd + a * (u - qd)
         else:
             q1, qd1 = q + self.dt * u, None
-        e1 = e + self.dt * w - (self.arm.position(q1) - self.arm.position(q))
+        e1 = e + self.dt * w - (self.position(q1) - self.position(q))
         return self.state(q1, qd1, e1, w)
+
+    def position(self, q):
+        """End effector ``f(q)`` ``(..., nc)``: the arm's own kinematics, its serial chain's on CasADi symbols."""
+        return chain_of(self.arm).position(q)[..., : self.nc] if is_casadi(q) else self.arm.position(q)
 
     def barrier_residuals(self, q):
         """``relu(a_i q - b_i + d_i) / d_i`` per barrier row, ``(..., k)``; ``B(q)`` is their sum of squares."""

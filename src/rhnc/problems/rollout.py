@@ -14,6 +14,8 @@ from typing import Any, Callable
 
 import numpy as np
 
+from rhnc._xp import is_casadi
+
 __all__ = ["rollout", "scan_rollout", "finite_horizon_cost"]
 
 
@@ -44,7 +46,7 @@ def rollout(
         Commands ``(..., T, m)``.
     """
     x0 = np.asarray(x0)
-    xs, us = [x0 if x0.dtype == object else x0.astype(float)], []  # object arrays: CasADi symbols (NMPC)
+    xs, us = [x0 if is_casadi(x0) else x0.astype(float)], []  # CasADi symbols (NMPC) stay symbols
     for t in range(T):
         us.append(policy(t, xs[-1]))
         xs.append(step(xs[-1], us[-1]))
