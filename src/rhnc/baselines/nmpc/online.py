@@ -8,8 +8,8 @@ Under a :class:`Deadline` (a per-step budget in wall time, in iterations, or bot
 
 - *iterations*: the solver's iteration cap (IPOPT/fatrop ``max_iter``, the SQP method's ``max_iter``;
   1 is the real-time iteration). Stopping there is by design, not a miss.
-- *seconds*: the step's wall time, measured around the whole solve by :func:`time.perf_counter`. IPOPT is
-  told ``max_wall_time`` (it checks it between iterations); the SQP method runs one iteration per call,
+- *seconds*: the step's time, wall or CPU (:class:`Deadline`), measured around the whole solve. IPOPT is
+  told a share of it as its own limit (it checks it between iterations); the SQP method runs one iteration per call,
   warm-started from the last iterate with its multipliers, and stops before an iteration that the last
   one's duration says would overrun; fatrop has no time limit of its own and is only checked afterwards.
   A step that ends without a converged solution is a **deadline miss** (counted in ``deadline_misses``):
@@ -36,16 +36,30 @@ __all__ = ["Deadline", "OnlineNMPC", "Solution", "plan_cost"]
 
 @dataclass(frozen=True)
 class Deadline:
-    """A per-step budget: ``seconds`` of wall time and/or ``iterations`` of the solver (``None``: no limit)."""
+    """A per-step budget: ``seconds`` by ``clock`` and/or ``iterations`` of the solver (``None``: no limit).
+
+    ``clock`` is ``"wall"`` (:func:`time.perf_counter`, what a real-time loop sees) or ``"cpu"`` (the
+    calling thread's CPU time, :func:`time.thread_time`: the same on a dedicated core, and not charged for
+    the time another process holds a shared one). IPOPT is told ``solver_share * seconds`` as its own limit
+    (``max_wall_time`` or ``max_cpu_time``), leaving the rest for its last iteration and CasADi's overhead.
+    """
 
     seconds: float | None = None
     iterations: int | None = None
+    clock: str = "wall"
+    solver_share: float = 0.5
 
     def __post_init__(self):
         if self.seconds is not None and not self.seconds > 0:
             raise InputError(f"deadline seconds must be positive, got {self.seconds}")
         if self.iterations is not None and self.iterations < 1:
             raise InputError(f"deadline iterations must be at least 1, got {self.iterations}")
+        if self.clock not in ("wall", "cpu"):
+            raise InputError(f"deadline clock must be 'wall' or 'cpu', got {self.clock!r}")
+
+    def now(self) -> float:
+        """The current time on the deadline's clock [s]."""
+        return time.perf_counter() if self.clock == "wall" else time.thread_time()
 
 
 @dataclass(frozen=True)
@@ -78,7 +92,7 @@ def _capped(cfg: SolverConfig, deadline: Deadline | None) -> SolverConfig:
     if cap is not None:
         extra[f"{cfg.plugin}.max_iter"] = cap
     if deadline.seconds is not None and cfg.plugin == "ipopt":
-        extra["ipopt.max_wall_time"] = deadline.seconds
+        extra[f"ipopt.max_{deadline.clock}_time"] = deadline.solver_share * deadline.seconds
     return replace(cfg, options={**cfg.options, **extra})
 
 
@@ -110,6 +124,9 @@ class OnlineNMPC:
     deadline_misses, fallbacks
         Steps that ended without a converged solution within the deadline, and those of them whose command
         came from the shifted previous plan.
+    plan
+        The commands ``(T, m)`` applied at the last step (``u_0`` the command), shifted by one stage the
+        fallback of the next.
     """
 
     _what = "NMPC"  # the error messages' and the solver functions' names
@@ -137,6 +154,7 @@ class OnlineNMPC:
         self._nlp = ca.nlpsol(f"{self._prefix}_{key}".replace("-", "_"), cfg.plugin, tr.nlp, opts)
         # an iteration cap reached by design (the real-time iteration, a deadline's iterations) is no failure
         self._by_design = table[key].real_time or (deadline is not None and deadline.iterations is not None)
+        self._stepwise = cfg.plugin == "sqpmethod" and deadline is not None and deadline.seconds is not None
         self._cap = (deadline.iterations if deadline else None) or table[key].max_iter or 100
         self._cost = cost_function(problem) if deadline is not None and deadline.seconds is not None else None
         # Constant arguments converted to CasADi matrices once (a NumPy conversion per call costs tens of us).
@@ -147,11 +165,14 @@ class OnlineNMPC:
         }
         self.reset()
 
-    def reset(self) -> None:
-        """Forget the warm start, the previous plan and the counters (call between independent runs)."""
+    def reset(self, plan: np.ndarray | None = None) -> None:
+        """Forget the warm start and the counters (call between independent runs); the previous plan becomes
+        ``plan`` ``(T, m)`` (default zero commands), the first fallback under a deadline."""
         self._guess: dict = {}
         self._last: tuple | None = None
-        self._plan = np.zeros((self.stages, self.m))
+        self.plan = np.zeros((self.stages, self.m)) if plan is None else np.array(plan, dtype=float)
+        if self.plan.shape != (self.stages, self.m):
+            raise InputError(f"plan must have shape ({self.stages}, {self.m}), got {self.plan.shape}")
         self.failures = self.solves = self.deadline_misses = self.fallbacks = 0
 
     def initial_guess(self, x0: np.ndarray, us: np.ndarray) -> dict:
@@ -174,34 +195,34 @@ class OnlineNMPC:
         status = stats.get("return_status")
         if stats["success"] or status in self.config.accept:
             state = "converged"
-        elif status == "Maximum_Iterations_Exceeded" and self._by_design:
+        elif status == "Maximum_Iterations_Exceeded" and (self._by_design or self._stepwise):
             state = "capped"
         else:
-            state = "timeout" if status == "Maximum_WallTime_Exceeded" else "failed"
+            state = "timeout" if status in ("Maximum_WallTime_Exceeded", "Maximum_CpuTime_Exceeded") else "failed"
         return np.clip(w[t.u_index], -self.u_max, self.u_max), state, int(stats.get("iter_count", -1))
 
     def _timed(self, x0: np.ndarray, guess: dict) -> tuple[np.ndarray, str, int]:
         """A solve under the wall-time budget: the plan to apply, how it ended (``late``: after the budget,
         the shifted previous plan applied) and the iterations."""
         assert self.deadline is not None and self.deadline.seconds is not None and self._cost is not None
-        budget, start = self.deadline.seconds, time.perf_counter()
-        sqp, done = self.config.plugin == "sqpmethod", 0  # SQP: one iteration per call, the clock read between
-        while True:
-            t0 = time.perf_counter()
+        clock = self.deadline.now
+        budget, start, done = self.deadline.seconds, clock(), 0
+        while True:  # one call, or for the SQP method one iteration per call, the clock read between
+            t0 = clock()
             us, state, k = self._call(x0, guess)
             done += k
-            if not sqp or state in ("converged", "failed") or k == 0:
+            if not self._stepwise or state in ("converged", "failed") or k == 0:
                 break
             if done >= self._cap:
                 state = "capped" if self._by_design else "failed"
                 break
-            now = time.perf_counter()
+            now = clock()
             if now - start + (now - t0) > budget:  # the next iteration, as long as the last, would overrun
                 state = "timeout"
                 break
             guess = self._iterate
-        shifted = np.concatenate([self._plan[1:], self._plan[-1:]])
-        if time.perf_counter() - start > budget:
+        shifted = np.concatenate([self.plan[1:], self.plan[-1:]])
+        if clock() - start > budget:
             self.fallbacks += 1
             return shifted, "late", done
         if state != "timeout":
@@ -219,7 +240,7 @@ class OnlineNMPC:
             self.deadline_misses += state in ("timeout", "late")
         self.solves += 1
         self.failures += state == "failed"
-        self._plan = us
+        self.plan = us
         self._last = (x0, us, state in ("converged", "capped"), iterations)
         return us
 
@@ -250,7 +271,9 @@ class OnlineNMPC:
             raise InputError("no solve yet: call solve() or control() first")
         x0, us, success, iterations = self._last
         xs, _ = rollout(self.problem.step, lambda t, x: us[t], x0, self.stages)
-        return Solution(us=us, xs=xs, cost=float(self.problem.rollout_cost(xs, us)), success=success, iterations=iterations)
+        return Solution(
+            us=us, xs=xs, cost=float(self.problem.rollout_cost(xs, us)), success=success, iterations=iterations
+        )
 
     def control(self, x, stage: int = 0) -> np.ndarray:
         """The receding-horizon command: ``u_0`` of the problem solved from ``x`` ``(n,)`` (zero for a state with
