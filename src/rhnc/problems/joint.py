@@ -171,6 +171,19 @@ class JointProblem:
         e1 = e + self.dt * w - (self.position(q1) - self.position(q))
         return self.state(q1, qd1, e1, w)
 
+    @property
+    def shooting_size(self) -> int:
+        """Leading state entries, the servo state ``z = (q, qd)``, that a multiple-shooting NMPC keeps as unknowns:
+        the rest follows from them and the initial state (:meth:`stage_state`)."""
+        return self.n - 2 * self.nc
+
+    def stage_state(self, x0, z, t: int):
+        """The state at stage ``t`` from the initial state ``x0`` and the servo state ``z`` at ``t``: the model of
+        :meth:`step` summed over ``t`` steps, ``e_t = e_0 + t dt w - (f(q_t) - f(q_0))``, ``w_t = w``."""
+        q0, _, e0, w = self.split(x0)
+        q, qd = z[..., : self.nq], (z[..., self.nq :] if self.tau > 0 else None)
+        return self.state(q, qd, e0 + t * self.dt * w - (self.position(q) - self.position(q0)), w)
+
     def position(self, q):
         """End effector ``f(q)`` ``(..., nc)``: the arm's own kinematics, its serial chain's on CasADi symbols."""
         return chain_of(self.arm).position(q)[..., : self.nc] if is_casadi(q) else self.arm.position(q)

@@ -10,9 +10,11 @@ symbols (:mod:`rhnc._xp`), so the NLP is the problem's own model and cost, not a
 Two forms:
 
 - ``single`` shooting: the ``T m`` commands are the only unknowns (bounds only), the states their rollout;
-- ``multiple`` shooting: unknowns ``(x_0, u_0, x_1, u_1, ..., x_T)`` stage by stage, the dynamics as
-  equality constraints ``[gap_0, x_0 - p, gap_1, ..., gap_{T-1}]`` (the order fatrop's structure detection
-  wants), the sparse stage structure fatrop and hpipm exploit.
+- ``multiple`` shooting: unknowns ``(z_0, u_0, z_1, u_1, ..., z_T)`` stage by stage, the dynamics as
+  equality constraints ``[gap_0, z_0 - p_z, gap_1, ..., gap_{T-1}]`` (the order fatrop's structure detection
+  wants), the sparse stage structure fatrop and hpipm exploit. ``z`` is the whole state, or, for a problem
+  that has ``shooting_size`` and ``stage_state(x0, z, t)`` (the joint-space one: ``z = (q, qd)``, the error
+  and the target's velocity following from them and ``x0``), its leading ``shooting_size`` entries.
 
 Hessians: ``exact``, or ``gauss-newton`` (``2 J_r^T J_r`` of the residuals ``r``, ``J = ||r||^2``, positive
 semidefinite; the constraints' curvature left out). A :class:`SolverConfig` names the plugin, its QP
@@ -125,6 +127,7 @@ class Transcription:
     shift_g: np.ndarray
     u_index: np.ndarray
     form: str
+    nz: int  # unknowns per stage state (multiple shooting)
 
     def unknowns(self, problem, x0: np.ndarray, us: np.ndarray) -> np.ndarray:
         """The unknowns of the commands ``us`` ``(T, m)`` from ``x0`` (with their rollout for multiple shooting)."""
@@ -132,9 +135,9 @@ class Transcription:
             return us.ravel()
         xs, _ = rollout(problem.step, lambda t, x: us[t], x0, len(us))
         w = np.empty(len(self.lbx))
-        n, m = problem.n, problem.m
-        stage = np.arange(len(us) * (n + m)).reshape(len(us), n + m)
-        w[stage[:, :n].ravel()], w[self.u_index.ravel()], w[-n:] = xs[:-1].ravel(), us.ravel(), xs[-1]
+        nz, T = self.nz, len(us)
+        stage = np.arange(T * (nz + problem.m)).reshape(T, nz + problem.m)
+        w[stage[:, :nz].ravel()], w[self.u_index.ravel()], w[-nz:] = xs[:-1, :nz].ravel(), us.ravel(), xs[-1, :nz]
         return w
 
 
@@ -164,30 +167,35 @@ def transcribe(problem, cfg: SolverConfig) -> Transcription:
         nlp = {"x": w, "p": p, "f": problem.rollout_cost(xs, us), "g": ca.SX(0, 1)}
         shift_w = np.concatenate([blocks[1:], blocks[-1:]]).ravel()
         res = _residuals(problem, xs, us, cfg.hessian)
-        return Transcription(nlp, res, np.tile(-U, T), np.tile(U, T), 0, shift_w, np.zeros(0, int), blocks, "single")
-    xsym, ex = symbols("x", (T + 1) * n)
+        return Transcription(nlp, res, np.tile(-U, T), np.tile(U, T), 0, shift_w, np.zeros(0, int), blocks, "single", 0)
+    nz = getattr(problem, "shooting_size", n)
+    lift = getattr(problem, "stage_state", None)
+    zsym, ez = symbols("z", (T + 1) * nz)
     usym, eu = symbols("u", T * m)
-    xs, us = ex.reshape(T + 1, n), eu.reshape(T, m)
+    zs, us = ez.reshape(T + 1, nz), eu.reshape(T, m)
+    xs = zs if lift is None else np.stack([lift(x0, zs[t], t) for t in range(T + 1)])
     sign = -1.0 if cfg.stages else 1.0
     parts: list = []
     gaps: list = []
     for t in range(T):
-        parts += [xsym[t * n : (t + 1) * n], usym[t * m : (t + 1) * m]]
-        gaps.append(ca.vertcat(*(sign * (xs[t + 1] - problem.step(xs[t], us[t])))))
+        parts += [zsym[t * nz : (t + 1) * nz], usym[t * m : (t + 1) * m]]
+        gaps.append(ca.vertcat(*(sign * (zs[t + 1] - problem.step(xs[t], us[t])[:nz]))))
         if t == 0:
-            gaps.append(ca.vertcat(*(xs[0] - x0)))  # stage 0: the initial state, as fatrop's structure detection wants
-    parts.append(xsym[T * n :])
-    lbx = np.concatenate([np.tile(np.concatenate([np.full(n, -np.inf), -U]), T), np.full(n, -np.inf)])
-    stage = n + m
+            gaps.append(
+                ca.vertcat(*(zs[0] - x0[:nz]))
+            )  # stage 0: the initial state, as fatrop's structure detection wants
+    parts.append(zsym[T * nz :])
+    lbx = np.concatenate([np.tile(np.concatenate([np.full(nz, -np.inf), -U]), T), np.full(nz, -np.inf)])
+    stage = nz + m
     vblocks = np.arange(T * stage).reshape(T, stage)
-    shift_w = np.concatenate([vblocks[1:].ravel(), vblocks[-1], T * stage + np.arange(n)])
-    gap_rows = [np.arange(n)] + [2 * n + t * n + np.arange(n) for t in range(T - 1)]  # [gap_0, init, gap_1, ..]
+    shift_w = np.concatenate([vblocks[1:].ravel(), vblocks[-1], T * stage + np.arange(nz)])
+    gap_rows = [np.arange(nz)] + [2 * nz + t * nz + np.arange(nz) for t in range(T - 1)]  # [gap_0, init, gap_1, ..]
     shifted = gap_rows[1:] + gap_rows[-1:]
-    shift_g = np.concatenate([shifted[0], n + np.arange(n), *shifted[1:]])
+    shift_g = np.concatenate([shifted[0], nz + np.arange(nz), *shifted[1:]])
     g = ca.vertcat(*gaps)
     nlp = {"x": ca.vertcat(*parts), "p": p, "f": problem.rollout_cost(xs, us), "g": g}
     res = _residuals(problem, xs, us, cfg.hessian)
-    return Transcription(nlp, res, lbx, -lbx, g.shape[0], shift_w, shift_g, vblocks[:, n:], "multiple")
+    return Transcription(nlp, res, lbx, -lbx, g.shape[0], shift_w, shift_g, vblocks[:, nz:], "multiple", nz)
 
 
 def cost_function(problem):
@@ -221,7 +229,7 @@ def _gauss_newton(tr: Transcription, upper: bool):
     )
 
 
-def _qp_options(cfg: SolverConfig, tol: float, problem) -> dict:
+def _qp_options(cfg: SolverConfig, tol: float, problem, nz: int) -> dict:
     qp = cfg.qp or ""
     opts = {k: dict(v) if isinstance(v, dict) else v for k, v in _QP_QUIET[qp].items()}
     inner = opts.get(qp, opts)  # osqp and hpipm take their own options in a dictionary of their name
@@ -229,8 +237,8 @@ def _qp_options(cfg: SolverConfig, tol: float, problem) -> dict:
     if cfg.qp_tol is not None:
         inner.update({k: cfg.qp_tol * tol for k in _QP_TOLERANCES[qp]})
     if cfg.stages:  # (x_t, u_t) per stage, the initial state as stage 0's constraint rows: told, not guessed
-        T, n, m = problem.horizon, problem.n, problem.m
-        opts.update({"N": T, "nx": [n] * (T + 1), "nu": [m] * T + [0], "ng": [n] + [0] * T})
+        T, m = problem.horizon, problem.m
+        opts.update({"N": T, "nx": [nz] * (T + 1), "nu": [m] * T + [0], "ng": [nz] + [0] * T})
     return {**opts, "error_on_fail": False}
 
 
@@ -255,7 +263,7 @@ def solver_options(cfg: SolverConfig, tol: float, tr: Transcription, warm: bool,
             "print_iteration": False,
             "print_status": False,
             "qpsol": cfg.qp,
-            "qpsol_options": _qp_options(cfg, tol, problem),
+            "qpsol_options": _qp_options(cfg, tol, problem, tr.nz),
             "tol_pr": tol,
             "tol_du": tol,
             "max_iter": cfg.max_iter or 100,
