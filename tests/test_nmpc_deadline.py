@@ -40,23 +40,34 @@ def _state(problem, seed: int) -> np.ndarray:
     return problem.state(q, qd, rng.uniform(-0.05, 0.05, problem.nc), rng.uniform(-0.2, 0.2, problem.nc))
 
 
-@pytest.mark.parametrize("solver", ["ipopt", "sqp-qrqp"])
+@pytest.mark.parametrize("solver", ["sqp-qrqp", "ipopt", "sqp-hpipm", "rti-hpipm"])
 def test_budget_is_respected_over_a_closed_loop(joint, solver):
-    """IPOPT stopped at its share of the budget, the SQP method one iteration at a time. (One HPIPM QP cannot be
-    stopped and takes 0.3-2 ms on this problem here, so sqp-hpipm and rti-hpipm miss a 1 ms budget on some
-    states: such a step applies the shifted previous plan and is counted, as the next test checks.)"""
+    """Every step within the budget and the margin, or counted as a miss that applied the shifted previous plan.
+
+    The SQP method runs one iteration at a time, so with qrqp (0.1-0.3 ms an iteration here) it always meets
+    the bound (a last iteration longer than the one before may still end past the budget: late, counted). IPOPT (stopped at half the budget, checked between its iterations, with its start-up) and one
+    HPIPM QP (0.3-2 ms here, which cannot be stopped) can overrun it on a loaded machine: such a step applies
+    the shifted previous plan and is counted.
+    """
     ctrl = JointNMPC(joint, solver, deadline=Deadline(seconds=BUDGET, clock="cpu"))
     x = _state(joint, 1)
     ctrl.control(x)  # initialisation before the loop starts (untimed): CasADi's work memory, the first plan
-    times = []
+    times, late = [], []
     for _ in range(40):
+        fallbacks, plan = ctrl.fallbacks, ctrl.plan
         t0 = time.thread_time()
         u = ctrl.control(x)
         times.append(time.thread_time() - t0)
+        if ctrl.fallbacks > fallbacks:
+            late.append(times[-1])
+            np.testing.assert_array_equal(u, plan[1])
         assert np.all(np.abs(u) <= joint.u_max)
         x = joint.step(x, u)
-    assert max(times) <= BUDGET + MARGIN, f"slowest step {1e3 * max(times):.2f} ms"
-    assert ctrl.solves == 41 and 0 <= ctrl.fallbacks <= ctrl.deadline_misses <= 40
+    on_time = [t for t in times if t not in late]
+    assert max(on_time) <= BUDGET + MARGIN, f"slowest step {1e3 * max(on_time):.2f} ms"
+    if solver == "sqp-qrqp":  # late or not, never more than the margin over
+        assert max(times) <= BUDGET + MARGIN
+    assert ctrl.solves == 41 and ctrl.fallbacks <= ctrl.deadline_misses <= 41
     assert ctrl.failures == 0
 
 

@@ -60,9 +60,16 @@ class CasadiNamespace:
     """
 
     def __init__(self, ca: Any):
+        self._ca = ca
         self.maximum = _entrywise(np.frompyfunc(ca.fmax, 2, 1))
         self.minimum = _entrywise(np.frompyfunc(ca.fmin, 2, 1))
         self.where = _entrywise(np.frompyfunc(ca.if_else, 3, 1))
+
+    def to_casadi(self, a):
+        """The object array ``a`` as one CasADi matrix (a 1-D array as a column)."""
+        a = np.asarray(a, dtype=object)
+        rows = a.reshape(-1, 1) if a.ndim < 2 else a
+        return self._ca.vertcat(*[self._ca.horzcat(*row) for row in rows])
 
     def clip(self, a, lo, hi):
         """``min(max(a, lo), hi)`` entry by entry."""

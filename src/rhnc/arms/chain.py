@@ -16,8 +16,8 @@ once: a multiplication by 0 or 1 costs nothing) or an expression of ``q``
 configuration, a JAX array or tracer, a CasADi ``SX``/``MX`` scalar), and turned into an array of the input's kind at the
 end; constant transforms (the origins, and every joint's for a single NumPy
 configuration) are multiplied as ``(4, 4)`` arrays. So the same code is traceable and ``vmap``-able under JAX and builds the
-small symbolic expressions an NMPC solver wants under CasADi (an object array of CasADi scalars, or a
-CasADi column, in; object arrays out: :mod:`rhnc._xp`).
+small symbolic expressions an NMPC solver wants under CasADi (an object array of CasADi scalars in, one
+out, :mod:`rhnc._xp`; a CasADi column in, CasADi matrices out).
 """
 
 from __future__ import annotations
@@ -93,15 +93,15 @@ def _motion(kind: str, axis: np.ndarray, qi, xp):
 def _backend(q):
     """``(q, ops)``: the input as an array of its kind, and how to index it, take cos/sin and build arrays."""
     xp = array_namespace(q)
-    if is_casadi(q):  # CasADi symbols (rhnc._xp): entries in, object arrays of entries out
+    if is_casadi(q):  # CasADi symbols (rhnc._xp): an object array out of one in, else a CasADi matrix
+        as_is = isinstance(q, np.ndarray)
 
-        def objects(rows, _):
-            return np.array(rows, dtype=object)
+        def build(rows, _):
+            a = np.array(rows, dtype=object)
+            return a if as_is else xp.to_casadi(a)
 
         q = [q[i] for i in range(q.shape[0])]
-        return q, SimpleNamespace(
-            cos=xp.cos, sin=xp.sin, item=lambda q, i: q[i], matrix=objects, vector=objects, n=len(q)
-        )
+        return q, SimpleNamespace(cos=xp.cos, sin=xp.sin, item=lambda q, i: q[i], matrix=build, vector=build, n=len(q))
     if xp is np and np.ndim(q) == 1:  # one configuration: Python floats, far faster than 0-d arrays
         q = [float(v) for v in q]
 
@@ -194,13 +194,15 @@ class SerialChain:
         return out
 
     def fkine(self, q):
-        """Transform ``(..., 4, 4)`` of the tool frame in the base frame (an object array ``(4, 4)`` for CasADi symbols)."""
+        """Transform ``(..., 4, 4)`` of the tool frame in the base frame (``(4, 4)`` for CasADi symbols: an object
+        array, or a CasADi matrix for a CasADi ``q``)."""
         q, ops = _backend(q)
         T = self._frames(q, ops)[-1]
         return ops.matrix([list(T[i]) for i in range(3)] + [[0.0, 0.0, 0.0, 1.0]], q)
 
     def position(self, q):
-        """Origin ``(..., 3)`` of the tool frame (an object array ``(3,)`` for CasADi symbols)."""
+        """Origin ``(..., 3)`` of the tool frame (for CasADi symbols an object array ``(3,)``, or a column
+        ``(3, 1)`` for a CasADi ``q``)."""
         q, ops = _backend(q)
         T = self._frames(q, ops)[-1]
         return ops.vector([T[i][3] for i in range(3)], q)
