@@ -166,3 +166,17 @@ def test_nmpc_with_ideal_servos(solver):
     ctrl = JointNMPC(problem, solver, tol=1e-10)
     for x, j_opt in zip(x0, opt.cost):
         np.testing.assert_allclose(ctrl.solve(x, us_guess=np.zeros((6, problem.nq))).cost, j_opt, rtol=1e-7)
+
+
+@pytest.mark.parametrize("tau", [None, 0.0])
+def test_stage_state_is_the_rollout(tau, rng):
+    """The multiple-shooting transcription keeps z = (q, qd) and rebuilds the rest by stage_state: it must be the
+    state step gives after t steps (NumPy here, the same code on CasADi symbols)."""
+    problem = _problem("icub_joint", **({} if tau is None else {"plant.servo_tau": tau}))
+    x0 = _states(problem, 4, seed=7)
+    us = problem.u_max * rng.uniform(-1, 1, (4, problem.horizon, problem.nq))
+    xs = _rollout(problem, x0, us)
+    nz = problem.shooting_size
+    assert nz == problem.n - 2 * problem.nc
+    for t in range(problem.horizon + 1):
+        np.testing.assert_allclose(problem.stage_state(x0, xs[:, t, :nz], t), xs[:, t], rtol=1e-12, atol=1e-14)
