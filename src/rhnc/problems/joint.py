@@ -33,7 +33,8 @@ arm's coupled constraints ``lo <= C q <= hi`` (iCub's shoulder cables), each fin
 The posture term is used by redundant arms only (``nq > nc``).
 
 Every function here is pure and works on NumPy or JAX arrays (JAX: traceable; the kinematics are batched
-over leading axes, constants are reshaped explicitly, so JAX's strict rank promotion holds).
+over leading axes, constants are reshaped explicitly, so JAX's strict rank promotion holds); ``step`` and
+the costs also run on CasADi symbols (:mod:`rhnc._xp`), for the NMPC transcription.
 """
 
 from __future__ import annotations
@@ -44,7 +45,7 @@ from functools import cached_property
 
 import numpy as np
 
-from rhnc._xp import array_namespace
+from rhnc._xp import array_namespace, is_casadi
 from rhnc.config import SamplingSection, TaskConfig
 from rhnc.errors import ConfigError
 from rhnc.factory import arm_for
@@ -165,8 +166,25 @@ class JointProblem:
         """One step of the model, ``x (..., n)``, ``u (..., nq)`` -> ``x' (..., n)``."""
         q, qd, e, w = self.split(x)
         q1, qd1 = servo_lag(q, qd, u, self.dt, self.tau)
-        e1 = e + self.dt * w - (self.arm.position(q1) - self.arm.position(q))
+        e1 = e + self.dt * w - (self.position(q1) - self.position(q))
         return self.state(q1, qd1, e1, w)
+
+    @property
+    def shooting_size(self) -> int:
+        """Leading state entries, the servo state ``z = (q, qd)``, that a multiple-shooting NMPC keeps as unknowns:
+        the rest follows from them and the initial state (:meth:`stage_state`)."""
+        return self.layout.slice("e").start
+
+    def stage_state(self, x0, z, t: int):
+        """The state at stage ``t`` from the initial state ``x0`` and the servo state ``z`` at ``t``: the model of
+        :meth:`step` summed over ``t`` steps, ``e_t = e_0 + t dt w - (f(q_t) - f(q_0))``, ``w_t = w``."""
+        q0, _, e0, w = self.split(x0)
+        q, qd = z[..., : self.nq], (z[..., self.nq :] if self.tau > 0 else None)
+        return self.state(q, qd, e0 + t * self.dt * w - (self.position(q) - self.position(q0)), w)
+
+    def position(self, q):
+        """End effector ``f(q)`` ``(..., nc)``: the arm's own kinematics, its serial chain's on CasADi symbols."""
+        return self.arm.chain.position(q)[..., : self.nc] if is_casadi(q) else self.arm.position(q)
 
     def barrier_residuals(self, q):
         """``relu(a_i q - b_i + d_i) / d_i`` per barrier row, ``(..., k)``; ``B(q)`` is their sum of squares."""
