@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from rhnc.arms import arm_for
+from rhnc.factory import arm_for
 from rhnc.baselines.lq import lq_from_problem
 from rhnc.config import load_config, with_overrides
 from rhnc.online.loop import simulate

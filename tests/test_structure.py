@@ -3,7 +3,9 @@
 Read from the source with :mod:`ast`, nothing imported: a module-level import of ``rhnc`` code is an edge
 of the dependency graph; the graph must have no cycle. An import inside a function is allowed only for an
 optional extra (a third-party package outside the core dependencies) and in the command line, which
-imports its sub-commands' heavy modules lazily so that ``rhnc --help`` stays fast.
+imports its sub-commands' heavy modules lazily so that ``rhnc --help`` stays fast. JAX (a core dependency)
+may be imported inside a function only in the modules the NumPy-only on-line path loads (the runtime and the
+closed loop), which must run without importing it.
 """
 
 from __future__ import annotations
@@ -22,6 +24,7 @@ EXTRAS = {
     "matplotlib", "tqdm", "PIL", "playwright", "daqp", "osqp", "scipy", "cv2", "viser", "websockets",
     "tinympc", "hpipm_python",
 }  # fmt: skip
+NUMPY_ONLY_ROOTS = ("rhnc.policy.runtime", "rhnc.online.loop")
 
 
 def _module_name(path: Path) -> str:
@@ -68,12 +71,6 @@ def _graph() -> dict[str, set[str]]:
             for target in _imported(node, name, name in packages):
                 if target in modules and target != name:
                     graph[name].add(target)
-        # importing a.b.c runs a/__init__ and a/b/__init__ first
-        parts = name.split(".")
-        for k in range(1, len(parts)):
-            parent = ".".join(parts[:k])
-            if parent in modules and parent != name and not name.startswith(parent + ".__"):
-                pass  # a package's __init__ runs before its children, but is not imported *by* them
     return graph
 
 
@@ -129,18 +126,40 @@ def _function_imports(tree: ast.Module):
                     yield node.name, sub
 
 
+def _closure(graph: dict[str, set[str]], roots) -> set[str]:
+    """The modules that importing ``roots`` loads (with the packages above each)."""
+    seen: set[str] = set()
+    todo = list(roots)
+    while todo:
+        v = todo.pop()
+        if v in seen:
+            continue
+        seen.add(v)
+        parts = v.split(".")
+        todo += [w for w in graph[v] if w not in seen]
+        todo += [p for k in range(1, len(parts)) if (p := ".".join(parts[:k])) in graph and p not in seen]
+    return seen
+
+
 def test_imports_inside_functions_are_optional_extras():
+    numpy_only = _closure(_graph(), NUMPY_ONLY_ROOTS)
     offenders = []
     for name, tree in _modules().items():
         if name.startswith("rhnc.cli"):
             continue
+        allowed = EXTRAS | ({"jax"} if name in numpy_only else set())
         for func, node in _function_imports(tree):
-            roots = (
-                {t.split(".")[0] for t in _imported(node, name, False)} if not node.__dict__.get("level") else {"rhnc"}
-            )
-            if not roots <= EXTRAS:
+            relative = isinstance(node, ast.ImportFrom) and node.level
+            roots = {"rhnc"} if relative else {t.split(".")[0] for t in _imported(node, name, False)}
+            if not roots <= allowed:
                 offenders.append(f"{name}.{func}: {ast.unparse(node)}")
     assert offenders == []
+
+
+def test_the_numpy_only_path_is_what_the_runtime_and_the_loop_load():
+    numpy_only = _closure(_graph(), NUMPY_ONLY_ROOTS)
+    assert {"rhnc", "rhnc.policy", "rhnc.policy.runtime", "rhnc.online.loop", "rhnc.problems.joint"} <= numpy_only
+    assert not any(m.startswith("rhnc.training") for m in numpy_only)
 
 
 def test_modules_are_short():

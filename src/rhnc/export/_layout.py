@@ -7,6 +7,7 @@ import re
 import numpy as np
 
 from rhnc.errors import InputError
+from rhnc.factory import arm_for
 from rhnc.policy.files import check_arrays
 from rhnc.policy.network import INPUT_CLIP, param_names
 from rhnc.problems.factory import layout_for
@@ -38,8 +39,6 @@ def state_layout(cfg) -> list[dict]:
 def command_layout(cfg) -> list[dict]:
     """One entry per command component: ``index``, ``name``, ``unit``, ``meaning``."""
     if cfg.task.space == "joint":
-        from rhnc.factory import arm_for
-
         return [
             {"index": j, "name": f"u_{name}", "unit": "rad/s", "meaning": f"velocity command of joint {name}"}
             for j, name in enumerate(arm_for(cfg).joint_names)

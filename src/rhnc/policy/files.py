@@ -37,6 +37,7 @@ from __future__ import annotations
 
 import json
 import os
+from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 
 import numpy as np
@@ -75,8 +76,6 @@ def expected_shapes(cfg: TaskConfig) -> dict[str, tuple[int, ...]]:
 
 
 def _package_version() -> str:
-    from importlib.metadata import PackageNotFoundError, version
-
     try:
         return version("rhnc")
     except PackageNotFoundError:

@@ -7,13 +7,18 @@ opening connections of its own (updates, sync), so it runs on a closed network.
 
 from __future__ import annotations
 
+import csv
 import shutil
+import subprocess
+import sys
 from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
 
 from rhnc.errors import InputError
+from rhnc.online.targets import load_target_csv, resample
+from rhnc.policy.runtime import load
 
 __all__ = ["CHROMIUM_ARGS", "browser_page", "chromium_path", "js_closed_loop", "js_control"]
 
@@ -118,12 +123,6 @@ def track_reference(
     Returns the target positions at the control instants (as ``rhnc track`` resamples
     them) and the columns of the ``trajectory.csv`` it wrote.
     """
-    import csv
-
-    from rhnc.cli.main import main
-    from rhnc.online.targets import load_target_csv, resample
-    from rhnc.policy.runtime import load
-
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     path = out / "target.csv"
@@ -132,8 +131,11 @@ def track_reference(
         w.writerow(["t", "x", "y", "z"][: nc + 1])
         for t in np.linspace(0.0, duration, round(duration / 0.05) + 1):
             w.writerow([repr(float(t)), *map(repr, np.asarray(position(t), float).tolist())])
-    if main(["track", str(controller), "--target-file", str(path), "--noise", "0", "-o", str(out / "run")]) != 0:
-        raise InputError(f"rhnc track failed on {controller}")
+    # the command a user runs, in its own process (this module sits below the command line)
+    cmd = ["track", str(controller), "--target-file", str(path), "--noise", "0", "-o", str(out / "run")]
+    done = subprocess.run([sys.executable, "-m", "rhnc.cli", *cmd], capture_output=True, text=True)
+    if done.returncode != 0:
+        raise InputError(f"rhnc track failed on {controller}: {done.stderr.strip()}")
     times, pos = load_target_csv(path, nc)
     data = np.genfromtxt(out / "run" / "trajectory.csv", delimiter=",", names=True)
     return resample(times, pos, load(controller).dt), {k: data[k] for k in data.dtype.names or ()}

@@ -17,15 +17,15 @@ import threading
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from importlib.resources import files
 from pathlib import Path
-from typing import TYPE_CHECKING
 from urllib.parse import urlsplit
 
 import numpy as np
 
+from rhnc.arms.resolved_rate import JointConstraints
 from rhnc.errors import InputError
-
-if TYPE_CHECKING:
-    from rhnc.policy.runtime import Controller
+from rhnc.export.json import load_json, policy_json
+from rhnc.factory import arm_for
+from rhnc.policy.runtime import Controller, load
 
 __all__ = ["WEB_FILES", "Server", "arm_description", "load_served", "make_server", "routes"]
 
@@ -58,8 +58,6 @@ def arm_description(arm) -> dict:
     closed-form inverse also carry the fixed table of feasible configurations their ``project_reachable``
     starts from (:func:`rhnc.arms.reach.joint_table`), so the page finds the same nearest reachable points.
     """
-    from rhnc.arms.resolved_rate import JointConstraints
-
     if not hasattr(arm, "description"):
         raise InputError(f"the page cannot draw a {type(arm).__name__}")
     cons = JointConstraints.of_arm(arm)
@@ -85,9 +83,6 @@ def load_served(paths: list[str]) -> list[tuple[str, Controller]]:
     controllers are refused (they reach in T stages, they do not track), and so are
     joint-space ones (the page runs the Cartesian loop).
     """
-    from rhnc.export.json import load_json
-    from rhnc.policy.runtime import load
-
     out, seen = [], set()
     for path in paths:
         ctrl = Controller.from_trained(load_json(path)) if str(path).endswith(".json") else load(path)
@@ -112,9 +107,6 @@ def load_served(paths: list[str]) -> list[tuple[str, Controller]]:
 
 def routes(controllers: list[tuple[str, Controller]]) -> dict[str, tuple[str, bytes]]:
     """Every served path and its ``(content type, body)``."""
-    from rhnc.export.json import policy_json
-    from rhnc.factory import arm_for
-
     web = files("rhnc") / "web"
     table = {f"/{name}": (ctype, (web / name).read_bytes()) for name, ctype in WEB_FILES.items()}
     table["/"] = table["/index.html"]
