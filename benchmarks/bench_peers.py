@@ -3,7 +3,7 @@
 The linear-quadratic variant of `configs/planar_track.toml` (quadratic `c(u)`, the box `|u_j| <= 3 m/s^2`):
 a network trained on it, exported to C, and DAQP (condensed dense QP, warm-started working set), OSQP
 (generated code, condensed QP, warm-started) and TinyMPC (ADMM, cached Riccati gain), all compiled into one
-harness (`rhnc.baselines.embedded`) that calls each controller once per control step along the same closed-loop
+harness (`benchmarks/peers/embedded.py`) that calls each controller once per control step along the same closed-loop
 sequence of states (a target 21 cm away that then moves along a Lissajous curve at 0.15 m/s and jumps by 18 cm
 half-way: the bound binds after the start and the jump), repeated passes, interleaved. Every command is compared
 with the exact optimum (SciPy's bounded least squares on the condensed problem).
@@ -26,7 +26,7 @@ import numpy as np  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import RESULTS, write_result  # noqa: E402
-from rhnc.baselines import embedded  # noqa: E402
+from peers import embedded  # noqa: E402
 from rhnc.config import load_config, with_overrides  # noqa: E402
 from rhnc.problems.cartesian import build_problem  # noqa: E402
 

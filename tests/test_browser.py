@@ -207,8 +207,8 @@ def test_paths_outside_the_served_files_are_404(page, served, path):
 def test_a_missing_chromium_fails_saying_how_to_install_it(monkeypatch):
     import shutil
 
-    from rhnc.web import browser
     from rhnc.errors import InputError
+    from rhnc.web import browser
 
     monkeypatch.setattr(browser.Path, "is_file", lambda self: False)
     monkeypatch.setattr(shutil, "which", lambda name: None)

@@ -2,20 +2,24 @@
 TinyMPC) against it where the bound does not bind, against bounded least squares (SciPy's BVLS) where it does,
 and the generated ``mu_0`` in the same harness against the NumPy runtime.
 
-Building the peers downloads the DAQP and TinyMPC source distributions from PyPI once (cached in the system's
-temporary directory) and needs gcc and g++; a failure says what is missing."""
+The peers are benchmark code (``benchmarks/peers/``). Building them downloads the DAQP and TinyMPC source
+distributions from PyPI once and compiles them (about 5 minutes on 2 cores, then cached in
+``~/.cache/rhnc/peers``); it needs gcc and g++, and a failure says what is missing. The tests that build them are
+``slow`` (``make test-all``); the QP formulation tests run in ``make test``."""
 
-from pathlib import Path
+import sys
 
 import numpy as np
 import pytest
 
-from rhnc.baselines import embedded
+from conftest import PLANAR, ROOT
 from rhnc.baselines.lq import lq_from_problem, riccati
 from rhnc.config import load_config, with_overrides
+from rhnc.policy.runtime import load
 from rhnc.problems.cartesian import build_problem
 
-PLANAR = Path(__file__).resolve().parent.parent / "configs" / "planar_track.toml"
+sys.path.insert(0, str(ROOT / "benchmarks"))
+from peers import embedded  # noqa: E402
 
 
 @pytest.fixture(scope="module")
@@ -66,12 +70,11 @@ def test_box_optimum_satisfies_the_kkt_conditions(problem):
 
 @pytest.fixture(scope="module")
 def harness(problem, small_controller_file, tmp_path_factory):
-    from rhnc.policy.runtime import load
-
     ctrl = load(small_controller_file)
     return embedded.build_harness(problem, tmp_path_factory.mktemp("peers"), controller=ctrl), ctrl
 
 
+@pytest.mark.slow
 def test_peers_equal_the_riccati_optimum_where_the_bound_does_not_bind(problem, harness, rng):
     exe, _ = harness
     X = _free_states(problem, rng, 200)
@@ -90,6 +93,7 @@ def test_peers_equal_the_riccati_optimum_where_the_bound_does_not_bind(problem, 
     np.testing.assert_allclose(runs["tinympc"].u, -X @ tiny.K[0].T, atol=2e-4 * problem.u_max)
 
 
+@pytest.mark.slow
 def test_active_set_and_admm_peers_equal_the_bounded_optimum_where_it_binds(problem, harness):
     exe, _ = harness
     t = np.arange(40) * problem.dt
@@ -105,6 +109,7 @@ def test_active_set_and_admm_peers_equal_the_bounded_optimum_where_it_binds(prob
     assert np.all(np.abs(runs["tinympc"].u) <= problem.u_max * (1 + 1e-9))
 
 
+@pytest.mark.slow
 def test_mu0_in_the_harness_equals_the_numpy_runtime(problem, harness, rng):
     exe, ctrl = harness
     X = _free_states(problem, rng, 50)

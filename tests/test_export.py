@@ -10,12 +10,12 @@ import numpy as np
 import pytest
 
 from conftest import ROOT, require_module, require_program
-from rhnc.policy import runtime
 from rhnc.cli.main import main
 from rhnc.errors import ControllerFileError, InputError
 from rhnc.export import export_c, export_json, export_onnx
 from rhnc.export.c_harness import CFLAGS, evaluate_c
 from rhnc.export.json import load_json
+from rhnc.policy import runtime
 
 GCC = shutil.which("gcc")
 STRICT = list(CFLAGS) + ["-pedantic", "-Wconversion", "-Wdouble-promotion", "-Wshadow", "-Wstrict-prototypes"]
@@ -369,7 +369,7 @@ def test_joint_c_matches_numpy(joint_ctrl, joint_states, tmp_path, precision, rt
 
 @pytest.mark.parametrize("precision, rtol", [("double", 1e-9), ("float", 1e-4)])
 def test_joint_onnx_and_json_match_numpy(joint_ctrl, joint_states, tmp_path, precision, rtol):
-    ort = pytest.importorskip("onnxruntime")
+    ort = require_module("onnxruntime", "export")
     (path,) = export_onnx(joint_ctrl, tmp_path, precision=precision)
     sess = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
     X = _to_precision(joint_states, precision)

@@ -4,12 +4,15 @@ import jax
 import numpy as np
 import pytest
 
+from conftest import PLANAR, ROOT
 from rhnc.baselines.lq import lq_from_problem
-from rhnc.config import with_overrides
+from rhnc.config import load_config, with_overrides
+from rhnc.errors import InputError
+from rhnc.policy.record import Trained
 from rhnc.policy.runtime import Controller
-from rhnc.problems.cartesian import build_problem
+from rhnc.problems.cartesian import build_problem, problem_for
 from rhnc.problems.rollout import finite_horizon_cost
-from rhnc.training.trainer import train
+from rhnc.training.trainer import check_resume, problem_reads, train
 
 
 def networks_cost(problem, trained, x0):
@@ -81,16 +84,10 @@ def test_both_optimisers_decrease_the_cost(planar_cfg, optimizer, lr):
     assert nn < 1.10 * clipped_riccati  # and near the clipped Riccati law after only 200 small steps
 
 
-def test_resume_refuses_what_cannot_continue(planar_cfg):
-    """Checkpoint compatibility is checked by the library: optimiser state, task, seed, optimiser, record."""
-    from dataclasses import replace
-
-    from rhnc.errors import InputError
-    from rhnc.policy.record import Trained
-    from rhnc.training.trainer import check_resume
-
-    good = Trained(
-        config=planar_cfg,
+def _checkpoint(cfg):
+    """A resumable checkpoint of ``cfg`` (100 steps done, optimiser state): what check_resume looks at."""
+    return Trained(
+        config=cfg,
         params={},
         scale=np.ones(1),
         u_max=np.ones(2),
@@ -98,6 +95,13 @@ def test_resume_refuses_what_cannot_continue(planar_cfg):
         history={"step": [100], "train_cost": [1.0], "val_cost": [1.0], "time_s": [1.0]},
         opt_state=[np.zeros(1)],
     )
+
+
+def test_resume_refuses_what_cannot_continue(planar_cfg):
+    """Checkpoint compatibility is checked by the library: optimiser state, task, seed, optimiser, record."""
+    from dataclasses import replace
+
+    good = _checkpoint(planar_cfg)
     check_resume(
         good, with_overrides(planar_cfg, {"train.steps": 500, "plant.servo_tau": 0.05})
     )  # run settings may change
@@ -110,6 +114,26 @@ def test_resume_refuses_what_cannot_continue(planar_cfg):
     for message, (checkpoint, cfg) in cases.items():
         with pytest.raises(InputError, match=message):
             check_resume(checkpoint, cfg)
+
+
+def test_resume_refuses_a_joint_checkpoint_trained_for_another_servo_lag():
+    """The joint-space problem reads plant.servo_tau and plant.joint_speed_max (run sections): a checkpoint is
+    refused when they differ, while the run fields no problem reads may change."""
+    cfg = load_config(ROOT / "configs/planar_joint.toml")
+    assert set(problem_reads(cfg)) == {"plant.servo_tau", "plant.joint_speed_max"}
+    assert problem_for(with_overrides(cfg, {"plant.servo_tau": 0.05})).tau == 0.05  # indeed what it trains for
+    good = _checkpoint(cfg)
+    check_resume(
+        good, with_overrides(cfg, {"train.steps": 500, "plant.delay_steps": 2, "estimator.kind": "alpha_beta"})
+    )
+    with pytest.raises(InputError, match=r"different task: plant\.servo_tau = 0\.02, not 0\.05"):
+        train(with_overrides(cfg, {"plant.servo_tau": 0.05}), resume=good)  # the resume path itself
+    with pytest.raises(InputError, match=r"different task: plant\.servo_tau = 0\.02, not 0\.0\b"):
+        check_resume(good, with_overrides(cfg, {"plant.servo_tau": 0.0}))  # no lag: another state layout, too
+    with pytest.raises(InputError, match=r"different task: plant\.joint_speed_max = 2\.0, not 1\.5"):
+        check_resume(good, with_overrides(cfg, {"plant.joint_speed_max": 1.5}))
+    # a Cartesian problem reads no run field: its servo lag is only the plant's
+    assert problem_reads(load_config(PLANAR)) == []
 
 
 def test_log_loss_weighs_the_small_cost_states():

@@ -18,11 +18,11 @@ from __future__ import annotations
 
 import dataclasses
 import time
-from typing import Callable
+from typing import Any, Callable
 
 import numpy as np
 
-from rhnc.config import TaskConfig, TrainSection
+from rhnc.config import RUN_SECTIONS, TRAINING_SECTIONS, TaskConfig, TrainSection
 from rhnc.errors import InputError, TrainingError
 from rhnc.interfaces import Problem
 from rhnc.policy.network import init_params, input_map, input_scale, network, param_names
@@ -31,7 +31,7 @@ from rhnc.problems.cartesian import problem_for
 from rhnc.problems.rollout import scan_rollout
 from rhnc.training.sharding import batch_splitter
 
-__all__ = ["Trained", "make_rollout", "make_optimizer", "check_resume", "train"]
+__all__ = ["Trained", "make_rollout", "make_optimizer", "check_resume", "problem_reads", "train"]
 
 Progress = Callable[[int, int, float, float], None]  # (step, total, train cost, validation cost)
 
@@ -86,8 +86,42 @@ def _chain_request(cfg: TaskConfig):
     return None if cfg.arm is None else dataclasses.replace(cfg.arm, workspace_center=[], workspace_radius=0.0)
 
 
+class _ReadLog:
+    """A config section that logs the name of each field read from it (for :func:`problem_reads`)."""
+
+    def __init__(self, name: str, section, log: list[str]):
+        self._name, self._section, self._log = name, section, log
+
+    def __getattr__(self, field: str):
+        self._log.append(f"{self._name}.{field}")
+        return getattr(self._section, field)
+
+
+def problem_reads(cfg: TaskConfig) -> list[str]:
+    """The fields outside the problem sections (``"section.field"``) that building ``cfg``'s problem reads.
+
+    A problem may take facts of the run from the config: the joint-space problem trains for the servo lag
+    ``plant.servo_tau`` and caps its commands by ``plant.joint_speed_max``. Found by building the problem
+    (:func:`rhnc.problems.cartesian.problem_for`) with the training and run sections logging each read, so the
+    list follows the code instead of a declaration that can fall behind it.
+    """
+    log: list[str] = []
+    logged: dict[str, Any] = {
+        name: _ReadLog(name, getattr(cfg, name), log) for name in (*TRAINING_SECTIONS, *RUN_SECTIONS)
+    }  # each stands in for its section (Any: the code reads them as the sections they wrap)
+    problem_for(dataclasses.replace(cfg, **logged))
+    return list(dict.fromkeys(log))
+
+
+def _field(cfg: TaskConfig, dotted: str):
+    section, name = dotted.split(".")
+    return getattr(getattr(cfg, section), name)
+
+
 def check_resume(checkpoint: Trained, cfg: TaskConfig) -> None:
     """Refuse a checkpoint that cannot continue as ``cfg``: no optimiser state, another task, seed or optimiser.
+
+    The task is the problem sections and every other field the problem reads (:func:`problem_reads`).
 
     Raises
     ------
@@ -102,6 +136,12 @@ def check_resume(checkpoint: Trained, cfg: TaskConfig) -> None:
         cfg.problem, arm=_chain_request(cfg)
     ):
         raise InputError("was trained for a different task")
+    # the problem sections being equal, building either problem reads the same fields up to the first that differs
+    for dotted in problem_reads(cfg):
+        if _field(old, dotted) != _field(cfg, dotted):
+            raise InputError(
+                f"was trained for a different task: {dotted} = {_field(old, dotted)!r}, not {_field(cfg, dotted)!r}"
+            )
     if old.train.seed != cfg.train.seed or old.train.optimizer != cfg.train.optimizer:
         raise InputError("was trained with another seed or optimiser")
     if not checkpoint.history["step"] or checkpoint.history["step"][-1] != checkpoint.steps_done:
@@ -144,6 +184,8 @@ def train(
     from rhnc.arms import pin_workspace
 
     cfg = pin_workspace(cfg)  # a URDF arm's target ball, computed once, is kept in the controller file
+    if resume is not None:
+        check_resume(resume, cfg)  # before any sampling or compiling: a wrong checkpoint is refused at once
     tc = cfg.train
     if tc.dtype == "float64":
         jax.config.update("jax_enable_x64", True)
@@ -197,7 +239,6 @@ def train(
         opt_state = opt.init(params)
         start, history, elapsed0 = 0, empty_history(), 0.0
     else:
-        check_resume(resume, cfg)
         params = {k: jnp.asarray(resume.params[k], tc.dtype) for k in param_names(len(cfg.policy.layers))}
         template = opt.init(params)
         shapes = [np.shape(t) for t in jax.tree_util.tree_leaves(template)]

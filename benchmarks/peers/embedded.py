@@ -22,8 +22,13 @@ Hessian at every iteration, which the timings here do not include.
 
 Sources come from the package registry: DAQP and TinyMPC from their PyPI source distributions (``pip download
 --no-binary :all:``), OSQP from the code generator of the installed ``osqp`` wheel. Libraries are compiled once
-into a cache directory; :func:`build_harness` writes the problem data and links one timing harness
-(``peers/harness.c``) with the peers and, optionally, the generated ``mu_0``.
+into a cache directory that outlives the process (:func:`default_cache`: ``~/.cache/rhnc/peers/<key>``, the key
+a hash of the source versions, compiler flags and compiler versions, so a changed compiler or flag rebuilds);
+:func:`build_harness` writes the problem data and links one timing harness (``harness.c`` beside this module)
+with the peers and, optionally, the generated ``mu_0``.
+
+This is benchmark code, not part of the ``rhnc`` package: the benchmarks and tests import it with
+``benchmarks/`` on ``sys.path`` (``from peers import embedded``).
 
 >>> exe = build_harness(problem, "build/peers", controller=ctrl)        # doctest: +SKIP
 >>> runs = run_harness(exe, states, repeat=20)                            # doctest: +SKIP
@@ -32,17 +37,24 @@ into a cache directory; :func:`build_harness` writes the problem data and links 
 
 from __future__ import annotations
 
+import fcntl
+import hashlib
 import json
+import os
 import shutil
 import subprocess
 import sys
 import tarfile
 import tempfile
+from contextlib import contextmanager
 from dataclasses import dataclass
-from importlib.resources import files
 from pathlib import Path
 
 import numpy as np
+from scipy.optimize import lsq_linear
+
+from rhnc.export import export_c
+from rhnc.export.c_harness import CFLAGS
 
 __all__ = [
     "LQ_VARIANT",
@@ -55,6 +67,7 @@ __all__ = [
     "build_harness",
     "condensed_least_squares",
     "condensed_qp",
+    "default_cache",
     "run_harness",
     "tinympc_terminal_weight",
 ]
@@ -66,6 +79,7 @@ SOURCES = {"daqp": "0.11.0", "tinympc": "0.0.8"}  # PyPI source distributions th
 _OPT = ("-O3",)
 _DAQP_FLAGS = ("-O3", "-fassociative-math", "-fno-signed-zeros", "-fno-trapping-math")  # as DAQP's setup.py
 _TINY_FLAGS = ("-O3", "-DNDEBUG", "-std=c++17")  # NDEBUG: no Eigen run-time assertions
+HERE = Path(__file__).resolve().parent  # the peers' C sources and the harness
 
 
 class PeerBuildError(RuntimeError):
@@ -139,8 +153,6 @@ def box_qp_optimum(problem, x0: np.ndarray) -> np.ndarray:
     A bounded least-squares problem (:func:`condensed_least_squares`) solved by SciPy's BVLS active-set method,
     independent of the peers.
     """
-    from scipy.optimize import lsq_linear
-
     M, G = condensed_least_squares(problem)
     res = lsq_linear(M, -G @ x0, bounds=(-problem.u_max, problem.u_max), method="bvls", tol=1e-14)
     return res.x.reshape(problem.horizon, problem.m)
@@ -165,7 +177,7 @@ def _data_header(problem, settings: PeerSettings) -> str:
     rho = settings.tinympc_rho
     T, n, m = problem.horizon, problem.n, problem.m
     lines = [
-        "/* peer_data.h: the linear-quadratic MPC problem, written by rhnc.baselines.embedded. */",
+        "/* peer_data.h: the linear-quadratic MPC problem, written by benchmarks/peers/embedded.py. */",
         "#ifndef PEER_DATA_H",
         "#define PEER_DATA_H",
         f"#define PEER_N {n}",
@@ -198,6 +210,34 @@ def _tool(name: str) -> str:
     if path is None:
         raise PeerBuildError(f"the embedded MPC peers need {name!r} (Debian: apt-get install -y build-essential)")
     return path
+
+
+def _compiler_version(name: str) -> str:
+    path = shutil.which(name)
+    if path is None:
+        return f"{name}: missing"  # reported by _tool when it is needed
+    return subprocess.run([path, "--version"], check=False, capture_output=True, text=True).stdout.split("\n")[0]
+
+
+def default_cache() -> Path:
+    """The build cache: ``$XDG_CACHE_HOME/rhnc/peers/<key>`` (``~/.cache`` by default), kept between runs.
+
+    The key hashes what the cached objects depend on (:data:`SOURCES`, the compiler flags, the gcc and g++
+    versions), so a new compiler or flag builds into a fresh folder instead of linking stale objects.
+    """
+    base = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
+    facts = [sorted(SOURCES.items()), _DAQP_FLAGS, _TINY_FLAGS, _compiler_version("gcc"), _compiler_version("g++")]
+    key = hashlib.sha256(json.dumps(facts).encode()).hexdigest()[:16]
+    return base / "rhnc" / "peers" / key
+
+
+@contextmanager
+def _locked(cache: Path):
+    """Hold ``cache``'s lock: test workers and benchmarks running at once build each library once, in turn."""
+    cache.mkdir(parents=True, exist_ok=True)
+    with open(cache / ".lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        yield
 
 
 def fetch_sdist(package: str, cache: Path) -> Path:
@@ -334,43 +374,41 @@ def build_harness(
     settings
         The solvers' settings.
     cache
-        Where the downloaded sources and the compiled libraries are kept (default: ``rhnc-peers`` in the
-        system's temporary directory).
+        Where the downloaded sources and the compiled libraries are kept (default: :func:`default_cache`).
     """
     unknown = set(peers) - set(PEERS)
     if unknown:
         raise ValueError(f"unknown peers {sorted(unknown)}; allowed: {PEERS}")
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    cache = Path(cache) if cache is not None else Path(tempfile.gettempdir()) / "rhnc-peers"
-    here = files("rhnc.baselines") / "peers"
+    cache = Path(cache) if cache is not None else default_cache()
+    with _locked(cache):  # the libraries, fetched and compiled once per cache
+        daqp = _daqp_objects(cache) if "daqp" in peers else None
+        tiny = _tinympc_objects(cache) if "tinympc" in peers else None
     (out / "peer_data.h").write_text(_data_header(problem, settings))
     gcc, objs, defines = _tool("gcc"), [], []
     if controller is not None:
-        from rhnc.export import export_c
-        from rhnc.export.c_harness import CFLAGS
-
         export_c(controller, out, name="rhnc_mu0", precision="double")
         objs += _objects("mu_0", [out / "rhnc_mu0.c"], gcc, CFLAGS, [out], out / "obj")
         defines.append("-DPEER_MU0")
-    if "daqp" in peers:
-        lib, include = _daqp_objects(cache)
-        (out / "daqp_peer.c").write_text((here / "daqp_peer.c").read_text())
+    if daqp is not None:
+        lib, include = daqp
+        (out / "daqp_peer.c").write_text((HERE / "daqp_peer.c").read_text())
         objs += lib + _objects("the DAQP peer", [out / "daqp_peer.c"], gcc, _OPT, [include, out], out / "obj")
         defines.append("-DPEER_DAQP")
     if "osqp" in peers:
         lib, includes = _osqp_objects(problem, settings, out)
-        (out / "osqp_peer.c").write_text((here / "osqp_peer.c").read_text())
+        (out / "osqp_peer.c").write_text((HERE / "osqp_peer.c").read_text())
         objs += lib + _objects("the OSQP peer", [out / "osqp_peer.c"], gcc, _OPT, [*includes, out], out / "obj")
         defines.append("-DPEER_OSQP")
-    if "tinympc" in peers:
-        lib, includes = _tinympc_objects(cache)
-        (out / "tinympc_peer.cpp").write_text((here / "tinympc_peer.cpp").read_text())
+    if tiny is not None:
+        lib, includes = tiny
+        (out / "tinympc_peer.cpp").write_text((HERE / "tinympc_peer.cpp").read_text())
         objs += lib + _objects(
             "the TinyMPC peer", [out / "tinympc_peer.cpp"], _tool("g++"), _TINY_FLAGS, [*includes, out], out / "obj"
         )
         defines.append("-DPEER_TINYMPC")
-    (out / "harness.c").write_text((here / "harness.c").read_text())
+    (out / "harness.c").write_text((HERE / "harness.c").read_text())
     objs += _objects("the harness", [out / "harness.c"], gcc, ("-std=c99", "-O2", *defines), [out], out / "obj")
     exe = out / "harness"
     _run([_tool("g++") if "tinympc" in peers else gcc, "-o", str(exe), *map(str, objs), "-lm"], "linking the harness")

@@ -1,0 +1,1 @@
+"""Embedded MPC peers (DAQP, OSQP, TinyMPC) built from their sources for ``bench_peers.py`` and its tests."""
