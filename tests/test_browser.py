@@ -177,16 +177,38 @@ def test_mouse_in_a_3d_pane_moves_the_target_in_its_plane(page):
     np.testing.assert_allclose(pg.evaluate("rhnc.state()")["target"], want2, atol=1.5e-3)
 
 
-@pytest.mark.parametrize("name", ["planar", "icub"])
-def test_screenshot(page, name):
+def _reddish(img: np.ndarray, x: float, y: float) -> bool:
+    """Whether a red stroke (the target's ``#d33``, antialiased) passes within a pixel of ``(x, y)``."""
+    win = img[round(y) - 1 : round(y) + 2, round(x) - 1 : round(x) + 2].reshape(-1, 3)
+    return bool(np.any((win[:, 0] > 150) & (win[:, 0] - win[:, 1] > 60) & (win[:, 0] - win[:, 2] > 60)))
+
+
+@pytest.mark.parametrize("name, config, panes", [("planar", "planar_track", 1), ("icub", "icub_track", 2)])
+def test_screenshot_draws_the_arm_and_the_target_where_they_are(page, name, config, panes, tmp_path):
+    """The screenshot's pixels: the end-effector dot (``#1e64c8``) where the Python arm's forward kinematics puts
+    the page's joint angles, in every pane, the red crosshair around the target, and a white page elsewhere."""
+    from PIL import Image
+
     pg, _ = page
     pg.evaluate("(n) => rhnc.load(n)", name)
     pg.evaluate("rhnc.source('lissajous')")
-    pg.evaluate("rhnc.step(150)")
-    out = ROOT / "out" / f"browser_{name}.png"
-    out.parent.mkdir(exist_ok=True)
+    st = pg.evaluate("rhnc.step(150)")
+    arm = arm_for(load_config(ROOT / f"configs/{config}.toml"))
+    ee = np.asarray(arm.position(np.asarray(st["q"])), float)
+    np.testing.assert_allclose(st["ee"], ee, atol=1e-9)
+    out = tmp_path / f"browser_{name}.png"
     pg.screenshot(path=str(out))
-    assert out.stat().st_size > 20_000
+    img = np.asarray(Image.open(out).convert("RGB")).astype(int)
+    assert img.shape == (760, 1280, 3)
+    for pane in range(panes):
+        ex, ey = pg.evaluate("([p, i]) => rhnc.canvasPoint(p, i)", [ee.tolist(), pane])
+        np.testing.assert_allclose(img[round(ey), round(ex)], [0x1E, 0x64, 0xC8], atol=8, err_msg=f"pane {pane}")
+        tx, ty = pg.evaluate("([p, i]) => rhnc.canvasPoint(p, i)", [st["target"], pane])
+        arms = [_reddish(img, tx + dx, ty + dy) for dx, dy in ((11, 0), (-11, 0), (0, 11), (0, -11))]
+        assert sum(arms) >= 3, (pane, arms)  # one may lie under the end-effector dot or a link
+    box = pg.locator("#arm").bounding_box()
+    assert not _reddish(img, box["x"] + 3, box["y"] + 3)
+    np.testing.assert_array_equal(img[round(box["y"]) + 3, round(box["x"]) + 3], [255, 255, 255])
 
 
 @pytest.mark.parametrize(
