@@ -1,12 +1,43 @@
-# rhnc: `make demo` and `make test` set everything up in .venv on a fresh machine.
+# rhnc: `make demo`, `make test` and `make test-all` set everything up on a fresh machine with Python >= 3.11:
+# the Python packages in .venv from PyPI, and the system programs the tests run from Debian's packages (installed
+# with apt-get when make runs as root, otherwise make stops at once printing the one command to run).
 PYTHON ?= python3
 VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed-stamp
+# The tests run in parallel, one worker per core; a file's tests stay on one worker (they share its fixtures).
+PYTEST := $(BIN)/python -m pytest -n auto --dist loadfile
+# program:Debian package. gcc and make build the generated C, g++ the TinyMPC peer, Chromium runs the page.
+TEST_PROGRAMS := gcc:gcc g++:g++ make:make chromium:chromium
 
-.PHONY: demo test lint bench install clean
+.PHONY: demo test test-slow test-all lint bench install system-test clean
+
+# $(call need,program:package ...): install the packages of the missing programs, or stop saying how.
+define need
+	@missing=""; for pair in $(1); do \
+	  command -v "$${pair%%:*}" >/dev/null 2>&1 || missing="$$missing $${pair#*:}"; \
+	done; \
+	if [ -n "$$missing" ]; then \
+	  if [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1; then \
+	    echo "make: installing the system packages$$missing (apt-get)"; \
+	    apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq$$missing >/dev/null || exit 1; \
+	  else \
+	    echo "make: missing system packages:$$missing. Run:" >&2; \
+	    echo "    sudo apt-get update && sudo apt-get install -y$$missing" >&2; \
+	    exit 1; \
+	  fi; \
+	fi
+endef
 
 $(STAMP): pyproject.toml
+	@$(PYTHON) -c 'import sys; sys.exit(sys.version_info < (3, 11))' 2>/dev/null || { \
+	  echo "make: rhnc needs Python >= 3.11 ($(PYTHON): $$($(PYTHON) --version 2>&1)). Run: make PYTHON=python3.11 $(MAKECMDGOALS)" >&2; exit 1; }
+	@$(PYTHON) -c 'import ensurepip' 2>/dev/null || { \
+	  pkg=python3-venv; \
+	  if [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1; then \
+	    apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq $$pkg >/dev/null || exit 1; \
+	  else echo "make: $(PYTHON) cannot make a virtual environment. Run:" >&2; \
+	    echo "    sudo apt-get update && sudo apt-get install -y $$pkg" >&2; exit 1; fi; }
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
 	$(BIN)/python -m pip install --quiet -e '.[all]'
@@ -14,17 +45,29 @@ $(STAMP): pyproject.toml
 
 install: $(STAMP)
 
+system-test:
+	$(call need,$(TEST_PROGRAMS))
+
 demo: $(STAMP)
 	$(BIN)/rhnc demo -o out/demo
 
-# Lint, format check and type check, then the tests.
+# Lint, format check and type check.
 lint: $(STAMP)
 	$(BIN)/ruff check src tests benchmarks examples
 	$(BIN)/ruff format --check src tests benchmarks examples
 	$(BIN)/mypy
 
-test: lint
-	$(BIN)/python -m pytest
+# The suite without the tests marked slow (about 5 minutes on 2 cores after the install).
+test: lint system-test
+	$(PYTEST) -m "not slow"
+
+# Only the slow tier: the embedded MPC peers built from source (cached in ~/.cache/rhnc/peers), long trainings.
+test-slow: $(STAMP) system-test
+	$(PYTEST) -m slow
+
+# Every test, both tiers in one run (what CI runs).
+test-all: lint system-test
+	$(PYTEST)
 
 bench: $(STAMP)
 	for b in foundation minjerk icub nmpc scaling deploy faults peers track robots browser sweep joint_train joint; do $(BIN)/python benchmarks/bench_$$b.py || exit 1; done

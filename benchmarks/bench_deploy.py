@@ -40,10 +40,10 @@ import numpy as np  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import RESULTS, write_result  # noqa: E402
-from rhnc.policy import runtime  # noqa: E402
 from rhnc.export import export_c, export_json, export_onnx  # noqa: E402
 from rhnc.export.c import tanh_source  # noqa: E402
 from rhnc.export.c_harness import CFLAGS, evaluate_c  # noqa: E402
+from rhnc.policy import runtime  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 CONFIG = ROOT / "configs" / "planar_track.toml"

@@ -6,12 +6,12 @@ python examples/01_train_and_track.py [--steps N] [--out DIR]
 import argparse
 from pathlib import Path
 
-from rhnc.policy import runtime
 from rhnc.analysis.outputs import write_run
 from rhnc.arms import planar_arm
 from rhnc.config import load_config, with_overrides
 from rhnc.online.loop import simulate
 from rhnc.online.targets import target_trajectory
+from rhnc.policy import runtime
 from rhnc.policy.files import save_controller
 from rhnc.training.trainer import train
 

@@ -8,12 +8,12 @@ from pathlib import Path
 
 import numpy as np
 
-from rhnc.policy import runtime
 from rhnc.analysis.outputs import write_run
 from rhnc.arms import planar_arm
 from rhnc.config import load_config, with_overrides
 from rhnc.online.loop import simulate
 from rhnc.online.targets import target_trajectory
+from rhnc.policy import runtime
 from rhnc.policy.files import save_controller
 from rhnc.training.trainer import train
 

@@ -10,8 +10,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from rhnc.policy import runtime
 from rhnc.errors import InputError
+from rhnc.policy import runtime
 from rhnc.policy.network import INPUT_CLIP
 from rhnc.problems.cartesian import dimensions
 

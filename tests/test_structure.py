@@ -135,7 +135,9 @@ def test_imports_inside_functions_are_optional_extras():
         if name.startswith("rhnc.cli"):
             continue
         for func, node in _function_imports(tree):
-            roots = {t.split(".")[0] for t in _imported(node, name, False)} if not node.__dict__.get("level") else {"rhnc"}
+            roots = (
+                {t.split(".")[0] for t in _imported(node, name, False)} if not node.__dict__.get("level") else {"rhnc"}
+            )
             if not roots <= EXTRAS:
                 offenders.append(f"{name}.{func}: {ast.unparse(node)}")
     assert offenders == []

@@ -21,7 +21,7 @@ is cached for one fixed quadratic ``R``); DAQP and OSQP only within an outer seq
 Hessian at every iteration, which the timings here do not include.
 
 Sources come from the package registry: DAQP and TinyMPC from their PyPI source distributions (``pip download
---no-binary :all:``), OSQP from the code generator of the installed ``osqp`` wheel. Libraries are compiled once
+--no-binary <package>``), OSQP from the code generator of the installed ``osqp`` wheel. Libraries are compiled once
 into a cache directory that outlives the process (:func:`default_cache`: ``~/.cache/rhnc/peers/<key>``, the key
 a hash of the source versions, compiler flags and compiler versions, so a changed compiler or flag rebuilds);
 :func:`build_harness` writes the problem data and links one timing harness (``harness.c`` beside this module)
@@ -255,8 +255,8 @@ def fetch_sdist(package: str, cache: Path) -> Path:
                 "pip",
                 "download",
                 "--quiet",
-                "--no-binary",
-                ":all:",
+                "--no-binary",  # the source distribution of this package only: its build tools come as wheels
+                package,
                 "--no-deps",
                 f"{package}=={version}",
                 "-d",
