@@ -57,7 +57,7 @@ lint: $(STAMP)
 	$(BIN)/ruff format --check src tests benchmarks examples
 	$(BIN)/mypy
 
-# The suite without the tests marked slow (about 5 minutes on 2 cores after the install).
+# The suite without the tests marked slow.
 test: lint system-test
 	$(PYTEST) -m "not slow"
 

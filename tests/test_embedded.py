@@ -3,7 +3,7 @@ TinyMPC) against it where the bound does not bind, against bounded least squares
 and the generated ``mu_0`` in the same harness against the NumPy runtime.
 
 The peers are benchmark code (``benchmarks/peers/``). Building them downloads the DAQP and TinyMPC source
-distributions from PyPI once and compiles them (about 5 minutes on 2 cores, then cached in
+distributions from PyPI once and compiles them (about 3.5 minutes on 2 busy cores, then cached in
 ``~/.cache/rhnc/peers``); it needs gcc and g++, and a failure says what is missing. The tests that build them are
 ``slow`` (``make test-all``); the QP formulation tests run in ``make test``."""
 

@@ -241,6 +241,7 @@ print(json.dumps({"val_cost": trained.val_cost, "reference_cost": trained.refere
 """
 
 
+@pytest.mark.slow  # a Ray cluster and several trainings: the slow tier (make test-all)
 def test_tiny_sweep_matches_single_trainings(cluster, tmp_path):
     path = write_sweep(tmp_path / "s.toml", {"dynamics.horizon": [5, 8], "train.seed": [0, 1]})
     out = tmp_path / "out"
@@ -301,6 +302,7 @@ def test_tiny_sweep_matches_single_trainings(cluster, tmp_path):
     assert int(row["joint_limit_violations"]) == metrics["joint_limit_violations"]
 
 
+@pytest.mark.slow  # a Ray cluster and several trainings: the slow tier (make test-all)
 def test_failing_point_and_killed_worker(cluster, tmp_path):
     """A point with an invalid override fails alone; a point whose worker is killed is rerun by Ray."""
     path = write_sweep(
@@ -327,6 +329,7 @@ def test_failing_point_and_killed_worker(cluster, tmp_path):
     assert result["status"] == "ok" and result["worker"]["pid"] != victim[0]  # finished by another worker
 
 
+@pytest.mark.slow  # a Ray cluster and several trainings: the slow tier (make test-all)
 def test_resume_after_interruption(cluster, tmp_path):
     # points of a few seconds each, one at a time: the interrupt lands while the sweep is still running
     path = write_sweep(tmp_path / "s.toml", {"dynamics.horizon": [5, 6, 7, 8]}, set_={"train.steps": 1500})
