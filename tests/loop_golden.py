@@ -14,9 +14,9 @@ from pathlib import Path
 
 import numpy as np
 
-from rhnc.factory import arm_for
 from rhnc.baselines.lq import lq_from_problem
 from rhnc.config import load_config, with_overrides
+from rhnc.factory import arm_for
 from rhnc.online.loop import simulate
 from rhnc.online.targets import target_trajectory
 from rhnc.problems.factory import problem_for

@@ -10,7 +10,8 @@ from rhnc.config import load_config, with_overrides
 from rhnc.errors import InputError
 from rhnc.policy.record import Trained
 from rhnc.policy.runtime import Controller
-from rhnc.problems.cartesian import build_problem, problem_for
+from rhnc.problems.cartesian import build_problem
+from rhnc.problems.factory import problem_for
 from rhnc.problems.rollout import finite_horizon_cost
 from rhnc.training.trainer import check_resume, problem_reads, train
 

@@ -26,6 +26,9 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
+import jax
+import jax.numpy as jnp
+
 __all__ = ["GaussNewton"]
 
 
@@ -54,17 +57,11 @@ class GaussNewton:
     warm_start: float = 0.9
 
     def init(self, params) -> dict:
-        import jax
-        import jax.numpy as jnp
-
         dtype = jax.tree_util.tree_leaves(params)[0].dtype
         return {"mu": jnp.asarray(self.damping, dtype), "step": jax.tree_util.tree_map(jnp.zeros_like, params)}
 
     def update(self, params, state: dict, x0s, key):
         """One step on the batch ``x0s``: ``(params, state, batch cost before the step)``."""
-        import jax
-        import jax.numpy as jnp
-
         tm = jax.tree_util.tree_map
         res = lambda p: self.residuals(p, x0s)  # noqa: E731
         r, jvp = jax.linearize(res, params)

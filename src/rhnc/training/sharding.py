@@ -12,7 +12,9 @@ from __future__ import annotations
 
 from typing import Callable
 
+import jax
 import numpy as np
+from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 from rhnc.errors import ConfigError
 
@@ -35,8 +37,6 @@ def batch_splitter(devices: int | str, sizes: dict[str, int]) -> Callable:
     ConfigError
         If JAX sees fewer devices than asked, or a size is not a multiple of their count.
     """
-    import jax
-    from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
     available = jax.devices()
     count = len(available) if devices == "all" else int(devices)

@@ -16,19 +16,25 @@ states and residuals), so any problem that has them trains the same way.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import time
-from typing import Any, Callable
+from typing import Any, Callable, NamedTuple
 
+import jax
+import jax.numpy as jnp
 import numpy as np
+import optax
 
 from rhnc.config import RUN_SECTIONS, TRAINING_SECTIONS, TaskConfig, TrainSection
 from rhnc.errors import InputError, TrainingError
+from rhnc.factory import pin_workspace
 from rhnc.interfaces import Problem
 from rhnc.policy.network import init_params, input_map, input_scale, network, param_names
 from rhnc.policy.record import Trained, empty_history
 from rhnc.problems.factory import problem_for
 from rhnc.problems.rollout import scan_rollout
+from rhnc.training.gauss_newton import GaussNewton
 from rhnc.training.sharding import batch_splitter
 
 __all__ = ["Trained", "make_rollout", "make_optimizer", "check_resume", "problem_reads", "train"]
@@ -58,8 +64,6 @@ def make_optimizer(tc: TrainSection, total_steps: int):
     with the Robbins-Monro step ``alpha(k) = alpha0 c / (c + k)``
     (``sum alpha = inf``, ``sum alpha^2 < inf``).
     """
-    import optax
-
     if tc.optimizer == "adam":
         return optax.adam(optax.exponential_decay(tc.learning_rate, max(total_steps, 1), tc.lr_final))
     alpha0, c = tc.learning_rate, tc.rm_c
@@ -69,7 +73,6 @@ def make_optimizer(tc: TrainSection, total_steps: int):
 def _batch_residuals(problem: Problem, rollout, scale, split):
     """Residuals of a batch ``(N, n)`` (laid across devices by ``split``) whose sum of squares is the mean cost
     (:meth:`Problem.rollout_residuals`)."""
-    import jax
 
     def one(params, x0):
         xs, us, _ = rollout(params, scale, x0)
@@ -148,6 +151,95 @@ def check_resume(checkpoint: Trained, cfg: TaskConfig) -> None:
         raise InputError("its training record is incomplete, so it cannot be resumed")
 
 
+class _Data(NamedTuple):
+    """What a run draws once from its seed: the keys, the validation set, the input scaling, the reference."""
+
+    k_init: Any
+    k_sample: Any
+    k_probe: Any
+    x_val: Any
+    scale: np.ndarray
+    reference: float | None
+
+
+def _data(problem: Problem, tc: TrainSection) -> _Data:
+    key = jax.random.PRNGKey(tc.seed)
+    k_init, k_sample, k_val, k_scale = jax.random.split(key, 4)
+    x_val = problem.sample_x0(k_val, tc.validation).astype(tc.dtype)
+    scale = input_scale(
+        input_map(
+            np.asarray(problem.scaling_states(np.asarray(problem.sample_x0(k_scale, 4096), dtype=float))),
+            problem.input_angles,
+        )
+    )
+    ref = problem.reference_rollout(np.asarray(x_val, dtype=float))
+    reference = None if ref is None else float(np.mean(problem.rollout_cost(*ref)))
+    return _Data(k_init, k_sample, jax.random.fold_in(key, 7), x_val, scale, reference)
+
+
+def _optimizer(problem: Problem, tc: TrainSection, rollout, scale_j, split):
+    """The optax optimiser of ``train.optimizer``, or the Gauss-Newton one on the problem's residuals."""
+    if tc.optimizer != "gauss_newton":
+        return make_optimizer(tc, tc.steps)
+    T, n, m = problem.horizon, problem.n, problem.m
+    if problem.rollout_residuals(np.zeros((T + 1, n)), np.zeros((T, m))) is None:
+        raise InputError(
+            "train.optimizer: 'gauss_newton' needs a sum-of-squares cost (this problem offers no residuals)"
+        )
+    residuals = _batch_residuals(problem, rollout, scale_j, split)
+    return GaussNewton(residuals, cg_iterations=tc.cg_iterations, damping=tc.lm_damping)
+
+
+def _start(cfg: TaskConfig, problem: Problem, opt, data: _Data, resume: Trained | None):
+    """``(params, opt_state, first step, history, elapsed)``: fresh, or a checkpoint's."""
+    tc = cfg.train
+    if resume is None:
+        params = init_params(data.k_init, problem.horizon, data.scale.shape[-1], problem.m, cfg.policy.hidden, tc.dtype)
+        return params, opt.init(params), 0, empty_history(), 0.0
+    params = {k: jnp.asarray(resume.params[k], tc.dtype) for k in param_names(len(cfg.policy.layers))}
+    template = jax.tree_util.tree_leaves(opt.init(params))
+    if [np.shape(v) for v in resume.opt_state] != [np.shape(t) for t in template]:
+        raise InputError("the checkpoint's optimiser state does not fit this task's optimiser; train anew")
+    leaves = [jnp.asarray(v, jnp.asarray(t).dtype) for v, t in zip(resume.opt_state, template)]
+    opt_state = jax.tree_util.tree_unflatten(jax.tree_util.tree_structure(opt.init(params)), leaves)
+    history = {k: list(v) for k, v in resume.history.items()}
+    return params, opt_state, resume.steps_done, history, resume.wall_time_s
+
+
+def _compiled(problem: Problem, tc: TrainSection, opt, data: _Data, rollout, scale_j, split):
+    """``run(params, opt_state, first, count) -> (params, opt_state, mean cost)`` (one compiled chunk of steps)
+    and ``val_cost(params, x0s)``."""
+    batched = jax.vmap(rollout, (None, None, 0))
+
+    def mean_cost(params, x0s):
+        return jnp.mean(batched(params, scale_j, split(x0s))[2])
+
+    def loss(params, x0s):
+        """The objective and the batch's mean cost (what the history records, whatever the objective)."""
+        costs = batched(params, scale_j, split(x0s))[2]
+        mean = jnp.mean(costs)
+        return (jnp.mean(jnp.log(costs + tc.loss_eps)) if tc.loss == "log" else mean), mean
+
+    def one_step(k, carry):
+        params, opt_state, acc = carry
+        x0s = problem.sample_x0(jax.random.fold_in(data.k_sample, k), tc.batch).astype(tc.dtype)
+        if isinstance(opt, GaussNewton):
+            params, opt_state, value = opt.update(params, opt_state, x0s, jax.random.fold_in(data.k_probe, k))
+            return params, opt_state, acc + value.astype(acc.dtype)
+        (_, value), grads = jax.value_and_grad(loss, has_aux=True)(params, x0s)
+        updates, opt_state = opt.update(grads, opt_state, params)
+        return optax.apply_updates(params, updates), opt_state, acc + value.astype(acc.dtype)
+
+    @jax.jit
+    def run(params, opt_state, first, count):
+        params, opt_state, acc = jax.lax.fori_loop(
+            first, first + count, one_step, (params, opt_state, jnp.zeros((), tc.dtype))
+        )
+        return params, opt_state, acc / count
+
+    return run, jax.jit(mean_cost)
+
+
 def train(
     cfg: TaskConfig,
     *,
@@ -162,6 +254,8 @@ def train(
     ----------
     cfg
         The task; ``cfg.train`` sets steps, batch, optimiser, seed and validation, ``cfg.policy`` the networks.
+        A URDF arm's workspace ball is computed once and written into the returned record's config
+        (:func:`rhnc.factory.pin_workspace`), so the controller file keeps the ball it was trained in.
     problem
         The problem to train on (any :class:`rhnc.interfaces.Problem`); default the one ``cfg`` describes
         (:func:`rhnc.problems.factory.problem_for`).
@@ -176,105 +270,30 @@ def train(
     Returns
     -------
     Trained
+
+    Notes
+    -----
+    ``train.dtype = "float64"`` trains with JAX's 64-bit mode on for the call only (``jax.enable_x64``).
     """
-    import jax
-    import jax.numpy as jnp
-    import optax
-
-    from rhnc.factory import pin_workspace
-
-    cfg = pin_workspace(cfg)  # a URDF arm's target ball, computed once, is kept in the controller file
+    cfg = pin_workspace(cfg)
     if resume is not None:
         check_resume(resume, cfg)  # before any sampling or compiling: a wrong checkpoint is refused at once
+    x64 = jax.enable_x64(True) if cfg.train.dtype == "float64" else contextlib.nullcontext()
+    with x64:
+        return _train(cfg, problem_for(cfg) if problem is None else problem, progress, resume, checkpoint)
+
+
+def _train(cfg: TaskConfig, problem: Problem, progress, resume, checkpoint) -> Trained:
     tc = cfg.train
-    if tc.dtype == "float64":
-        jax.config.update("jax_enable_x64", True)
     split = batch_splitter(tc.devices, {"batch": tc.batch, "validation": tc.validation})
-    if problem is None:
-        problem = problem_for(cfg)
-    T, n, m = problem.horizon, problem.n, problem.m
-    u_max = np.broadcast_to(np.asarray(problem.u_max, dtype=float), (m,)).copy()
-    key = jax.random.PRNGKey(tc.seed)
-    k_init, k_sample, k_val, k_scale = jax.random.split(key, 4)
-    x_val = problem.sample_x0(k_val, tc.validation).astype(tc.dtype)
-    scale = input_scale(
-        input_map(
-            np.asarray(problem.scaling_states(np.asarray(problem.sample_x0(k_scale, 4096), dtype=float))),
-            problem.input_angles,
-        )
-    )
-    ref = problem.reference_rollout(np.asarray(x_val, dtype=float))
-    reference = None if ref is None else float(np.mean(problem.rollout_cost(*ref)))
-    scale_j = jnp.asarray(scale, tc.dtype)
-
+    data = _data(problem, tc)
+    u_max = np.broadcast_to(np.asarray(problem.u_max, dtype=float), (problem.m,)).copy()
+    scale_j = jnp.asarray(data.scale, tc.dtype)
     rollout = make_rollout(problem, tc.dtype)
-    batched = jax.vmap(rollout, (None, None, 0))
-    gauss_newton = tc.optimizer == "gauss_newton"
-    if gauss_newton:
-        from rhnc.training.gauss_newton import GaussNewton
-
-        if problem.rollout_residuals(np.zeros((T + 1, n)), np.zeros((T, m))) is None:
-            raise InputError(
-                "train.optimizer: 'gauss_newton' needs a sum-of-squares cost (this problem offers no residuals)"
-            )
-
-        opt = GaussNewton(
-            _batch_residuals(problem, rollout, scale_j, split), cg_iterations=tc.cg_iterations, damping=tc.lm_damping
-        )
-        k_probe = jax.random.fold_in(key, 7)
-    else:
-        opt = make_optimizer(tc, tc.steps)
-
-    def mean_cost(params, x0s):
-        return jnp.mean(batched(params, scale_j, split(x0s))[2])
-
-    def loss(params, x0s):
-        """The objective and the batch's mean cost (what the history records, whatever the objective)."""
-        costs = batched(params, scale_j, split(x0s))[2]
-        mean = jnp.mean(costs)
-        return (jnp.mean(jnp.log(costs + tc.loss_eps)) if tc.loss == "log" else mean), mean
-
-    if resume is None:
-        params = init_params(k_init, T, scale.shape[-1], m, cfg.policy.hidden, tc.dtype)
-        opt_state = opt.init(params)
-        start, history, elapsed0 = 0, empty_history(), 0.0
-    else:
-        params = {k: jnp.asarray(resume.params[k], tc.dtype) for k in param_names(len(cfg.policy.layers))}
-        template = opt.init(params)
-        shapes = [np.shape(t) for t in jax.tree_util.tree_leaves(template)]
-        if [np.shape(v) for v in resume.opt_state] != shapes:
-            raise InputError("the checkpoint's optimiser state does not fit this task's optimiser; train anew")
-        treedef = jax.tree_util.tree_structure(template)
-        leaves = [
-            jnp.asarray(v, jnp.asarray(t).dtype) for v, t in zip(resume.opt_state, jax.tree_util.tree_leaves(template))
-        ]
-        opt_state = jax.tree_util.tree_unflatten(treedef, leaves)
-        start, history, elapsed0 = (
-            resume.steps_done,
-            {k: list(v) for k, v in resume.history.items()},
-            resume.wall_time_s,
-        )
-
-    def one_step(k, carry):
-        params, opt_state, acc = carry
-        x0s = problem.sample_x0(jax.random.fold_in(k_sample, k), tc.batch).astype(tc.dtype)
-        if gauss_newton:
-            params, opt_state, value = opt.update(params, opt_state, x0s, jax.random.fold_in(k_probe, k))
-            return params, opt_state, acc + value.astype(acc.dtype)
-        (_, value), grads = jax.value_and_grad(loss, has_aux=True)(params, x0s)
-        updates, opt_state = opt.update(grads, opt_state, params)
-        return optax.apply_updates(params, updates), opt_state, acc + value.astype(acc.dtype)
-
-    @jax.jit
-    def run(params, opt_state, first, count):
-        params, opt_state, acc = jax.lax.fori_loop(
-            first, first + count, one_step, (params, opt_state, jnp.zeros((), tc.dtype))
-        )
-        return params, opt_state, acc / count
-
-    val_loss = jax.jit(mean_cost)
-    t0 = time.perf_counter()
-    step, trained = start, None
+    opt = _optimizer(problem, tc, rollout, scale_j, split)
+    params, opt_state, step, history, elapsed0 = _start(cfg, problem, opt, data, resume)
+    run, val_loss = _compiled(problem, tc, opt, data, rollout, scale_j, split)
+    t0, trained = time.perf_counter(), None
     while step < tc.steps or trained is None:
         count = min(tc.eval_every, tc.steps - step)
         if count > 0:
@@ -282,8 +301,8 @@ def train(
             step += count
             train_cost = float(train_cost)
         else:
-            train_cost = float(val_loss(params, x_val))
-        val_cost = float(val_loss(params, x_val))
+            train_cost = float(val_loss(params, data.x_val))
+        val_cost = float(val_loss(params, data.x_val))
         if not np.isfinite(val_cost):
             raise TrainingError(
                 f"training diverged at step {step} (validation cost {val_cost}); lower train.learning_rate"
@@ -294,12 +313,12 @@ def train(
         trained = Trained(
             config=cfg,
             params={k: np.asarray(v) for k, v in params.items()},
-            scale=scale,
+            scale=data.scale,
             u_max=u_max,
             history={k: list(v) for k, v in history.items()},
             steps_done=step,
             wall_time_s=elapsed,
-            reference_cost=reference,
+            reference_cost=data.reference,
             opt_state=[np.asarray(v) for v in jax.tree_util.tree_leaves(opt_state)],
         )
         if progress is not None:
