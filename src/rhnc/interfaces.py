@@ -16,7 +16,7 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
-__all__ = ["IKResult", "Arm", "Problem", "Controller", "Plant", "Estimator", "AccelerationEstimator"]
+__all__ = ["IKResult", "Arm", "Problem", "FeedbackLaw", "Plant", "Estimator", "AccelerationEstimator"]
 
 
 @dataclass(frozen=True)
@@ -155,10 +155,16 @@ class Problem(Protocol):
     input_angles
         Leading state entries that are angles: the networks also see their cos and sin
         (:func:`rhnc.policy.network.input_map`); 0 for none.
+    layout
+        The state's layout (:class:`rhnc.problems.layout.StateLayout`: names, units, slices, and the state the
+        closed loop observes); the loop, the NMPC, the exports and the benchmarks read the state through it.
     """
 
     @property
     def n(self) -> int: ...
+
+    @property
+    def layout(self) -> Any: ...
 
     @property
     def m(self) -> int: ...
@@ -200,7 +206,7 @@ class Problem(Protocol):
         return None
 
 
-class Controller(Protocol):
+class FeedbackLaw(Protocol):
     """A feedback law, ``u = control(x, stage)``: the receding-horizon law is stage 0.
 
     Every command is finite and within ``|u_j| <= u_max_j``.

@@ -1,6 +1,6 @@
 """Draws uniform in a ball: the one sampler of the problems' training states and of the generated targets.
 
-The training laws (:meth:`rhnc.problems.cartesian.Problem.sample_x0`,
+The training laws (:meth:`rhnc.problems.cartesian.CartesianProblem.sample_x0`,
 :meth:`rhnc.problems.joint.JointProblem.sample_x0`) draw velocities and accelerations in a ball from a JAX
 key, traceably; the target motions (:mod:`rhnc.online.targets`) draw points in the workspace ball from a
 NumPy generator, and must not load JAX. Both go through :func:`uniform_in_ball`.

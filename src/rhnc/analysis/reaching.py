@@ -31,13 +31,13 @@ from rhnc.baselines.lq import lq_from_problem
 from rhnc.baselines.minjerk import PEAK_SPEED_FACTOR, minimum_jerk, minimum_jerk_cost
 from rhnc.errors import InputError
 from rhnc.factory import arm_for
-from rhnc.problems.cartesian import Problem, build_problem
+from rhnc.problems.cartesian import CartesianProblem, build_problem
 from rhnc.problems.rollout import rollout
 
 __all__ = ["Comparison", "Reach", "check_minjerk_controller", "compare", "joint_trajectory", "reach"]
 
 
-def check_minjerk_controller(controller, *, planar: bool = False) -> Problem:
+def check_minjerk_controller(controller, *, planar: bool = False) -> CartesianProblem:
     """The problem of a minimum-jerk controller; :class:`InputError` if it is not one (or, with ``planar``,
     not one for the planar arm: the CSV columns and the figure of ``rhnc minjerk`` are planar)."""
     cfg = controller.config
@@ -97,7 +97,7 @@ class Comparison:
     final_speed_m_s: np.ndarray
 
 
-def compare(controller, problem: Problem, x0: np.ndarray) -> Comparison:
+def compare(controller, problem: CartesianProblem, x0: np.ndarray) -> Comparison:
     """Neural finite-horizon movements from ``x0`` ``(N, n)`` against the closed form and the Riccati optimum.
 
     Positions are taken relative to the goal (``-e_p``), which leaves every

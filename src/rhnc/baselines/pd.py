@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from rhnc.baselines.lq import lq_from_problem
-from rhnc.problems.cartesian import Problem
+from rhnc.problems.cartesian import CartesianProblem
 
 __all__ = ["PDController", "pd_from_problem"]
 
@@ -29,7 +29,7 @@ class PDController:
     __call__ = control
 
 
-def pd_from_problem(problem: Problem) -> PDController:
+def pd_from_problem(problem: CartesianProblem) -> PDController:
     """PD gains from the first-stage Riccati gain of the task's linear-quadratic approximation.
 
     ``u = -K_0 x`` is decoupled per axis, ``K_0 = -kron(g, I)``; ``g`` is read off the first axis.

@@ -47,7 +47,7 @@ from rhnc.problems.rollout import rollout
 from rhnc.sampling import uniform_in_ball
 
 __all__ = [
-    "Problem",
+    "CartesianProblem",
     "chain_matrices",
     "augment_delay",
     "augment_target_acceleration",
@@ -104,7 +104,7 @@ def augment_target_acceleration(A: np.ndarray, B: np.ndarray) -> tuple[np.ndarra
 
 
 @dataclass(frozen=True, eq=False)
-class Problem:
+class CartesianProblem:
     """Linear error dynamics, bounded command, eq. (2)-form cost and the initial-state law.
 
     Attributes
@@ -256,8 +256,8 @@ def cartesian_layout(cfg: TaskConfig) -> CartesianLayout:
     return CartesianLayout.build(cfg.task.order, cfg.nc, d.predictor, d.delay_steps, cfg.sampling.target_accel_max)
 
 
-def build_problem(cfg: TaskConfig, arm: Arm | None = None) -> Problem:
-    """The :class:`Problem` of a Cartesian task config (``arm`` defaults to the config's arm)."""
+def build_problem(cfg: TaskConfig, arm: Arm | None = None) -> CartesianProblem:
+    """The :class:`CartesianProblem` of a Cartesian task config (``arm`` defaults to the config's arm)."""
     if cfg.cost is None or cfg.bounds is None:
         raise ConfigError(f"task {cfg.task.name!r}: a Cartesian problem needs [cost] and [bounds]")
 
@@ -278,7 +278,7 @@ def build_problem(cfg: TaskConfig, arm: Arm | None = None) -> Problem:
     A, B = augment_delay(A, B, delay)
     # the target's acceleration and the commands in flight are not penalised
     q, qf = (np.concatenate([w, np.zeros(len(A) - len(w))]) for w in (q, qf))
-    return Problem(
+    return CartesianProblem(
         order=order,
         nc=nc,
         dt=d.dt,

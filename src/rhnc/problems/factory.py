@@ -8,8 +8,7 @@ from __future__ import annotations
 
 from rhnc.config import TaskConfig
 from rhnc.factory import arm_for
-from rhnc.interfaces import Arm
-from rhnc.interfaces import Problem as ProblemInterface
+from rhnc.interfaces import Arm, Problem
 from rhnc.problems.cartesian import build_problem, cartesian_layout
 from rhnc.problems.joint import build_joint_problem, joint_layout
 from rhnc.problems.layout import StateLayout
@@ -17,10 +16,10 @@ from rhnc.problems.layout import StateLayout
 __all__ = ["problem_for", "layout_for", "dimensions", "input_angles"]
 
 
-def problem_for(cfg: TaskConfig, arm: Arm | None = None) -> ProblemInterface:
+def problem_for(cfg: TaskConfig, arm: Arm | None = None) -> Problem:
     """The problem a task config describes, whatever its space (``arm`` defaults to the config's arm).
 
-    A Cartesian task gives a :class:`rhnc.problems.cartesian.Problem` (:func:`build_problem`); a joint-space one
+    A Cartesian task gives a :class:`rhnc.problems.cartesian.CartesianProblem` (:func:`build_problem`); a joint-space one
     (``task.space = 'joint'``) a :class:`rhnc.problems.joint.JointProblem`.
     """
     if cfg.task.space == "joint":

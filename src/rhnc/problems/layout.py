@@ -1,6 +1,6 @@
 """The state a problem's networks see: its components, their units and slices, and how the loop forms it.
 
-A problem owns its state layout (:attr:`rhnc.problems.cartesian.Problem.layout`,
+A problem owns its state layout (:attr:`rhnc.problems.cartesian.CartesianProblem.layout`,
 :attr:`rhnc.problems.joint.JointProblem.layout`, or :func:`rhnc.problems.factory.layout_for` from a config):
 the loop forms the observation with :meth:`StateLayout.observe`, the exports document the state with
 :meth:`StateLayout.entries` and :meth:`StateLayout.describe`, the benchmarks and the NMPC cut states with

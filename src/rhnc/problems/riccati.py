@@ -64,7 +64,7 @@ def riccati(A: np.ndarray, B: np.ndarray, R: np.ndarray, Q: np.ndarray, Qf: np.n
 
 
 def lq_from_problem(problem) -> LQSolution:
-    """Riccati solution of a :class:`rhnc.problems.cartesian.Problem` with ``c(u)`` replaced by ``r u^2``.
+    """Riccati solution of a :class:`rhnc.problems.cartesian.CartesianProblem` with ``c(u)`` replaced by ``r u^2``.
 
     Exact when the problem's ``c`` is quadratic and the bound does not bind;
     otherwise its linear-quadratic approximation.

@@ -17,14 +17,16 @@ from __future__ import annotations
 import numpy as np
 
 from rhnc.policy.network import INPUT_CLIP, mlp
-from rhnc.problems.cartesian import Problem
+from rhnc.problems.cartesian import CartesianProblem
 from rhnc.problems.costs import control_cost_grad
 from rhnc.problems.rollout import rollout
 
 __all__ = ["expected_cost_gradient"]
 
 
-def expected_cost_gradient(problem: Problem, params: dict, scale: np.ndarray, x0: np.ndarray) -> tuple[float, dict]:
+def expected_cost_gradient(
+    problem: CartesianProblem, params: dict, scale: np.ndarray, x0: np.ndarray
+) -> tuple[float, dict]:
     """Mean cost over ``x0`` ``(N, n)`` and its gradient with respect to the stacked parameters.
 
     Returns

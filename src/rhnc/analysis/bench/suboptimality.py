@@ -18,7 +18,7 @@ import numpy as np
 from rhnc.analysis.bench.metrics import by_decile, suboptimality_summary
 from rhnc.baselines.nmpc.cartesian import optimum
 from rhnc.baselines.nmpc.joint import joint_optimum
-from rhnc.interfaces import Problem as ProblemInterface
+from rhnc.interfaces import Problem
 from rhnc.problems.rollout import finite_horizon_cost, rollout
 
 __all__ = ["J_FLOOR", "SURVEY_FLOOR", "Log", "held_out_states", "suboptimality", "joint_suboptimality"]
@@ -33,7 +33,7 @@ J_FLOOR = 1e-12
 SURVEY_FLOOR = 1.0
 
 
-def held_out_states(problem: ProblemInterface, count: int, seed: int) -> np.ndarray:
+def held_out_states(problem: Problem, count: int, seed: int) -> np.ndarray:
     """``(count, n)`` initial states from the training law, on a key training never uses."""
     key = jax.random.fold_in(jax.random.PRNGKey(seed), 0x0B5E7)  # training splits PRNGKey(seed); this folds in
     return np.asarray(problem.sample_x0(key, count), dtype=float)

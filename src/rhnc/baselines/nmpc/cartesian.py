@@ -6,7 +6,7 @@ is solved from the current state ``x``::
     min_{u_0..u_{T-1}}  sum_{t<T} c(u_t) + ||x_{t+1}||^2_{W_{t+1}}
     s.t.  x_{t+1} = A x_t - B u_t,  x_0 = x,  |u_t,j| <= U_j
 
-with the :class:`~rhnc.problems.cartesian.Problem`'s own ``A``, ``B``, weights, ``c(u)``
+with the :class:`~rhnc.problems.cartesian.CartesianProblem`'s own ``A``, ``B``, weights, ``c(u)``
 (built by :func:`rhnc.problems.costs.control_cost` itself, evaluated on CasADi symbols)
 and bound, and ``u_0`` is applied. The target predictor enters, as for the
 networks, through the state ``x`` the closed loop forms (``hold``: target
@@ -32,7 +32,7 @@ import numpy as np
 from rhnc.baselines.nmpc.joint import JointNMPC, joint_optimum
 from rhnc.baselines.nmpc.online import Deadline, OnlineNMPC, Solution
 from rhnc.baselines.nmpc.transcription import SolverConfig
-from rhnc.problems.cartesian import Problem
+from rhnc.problems.cartesian import CartesianProblem
 
 __all__ = ["SOLVERS", "NMPC", "Deadline", "Optimum", "Solution", "optimum", "JointNMPC", "joint_optimum"]
 
@@ -55,7 +55,7 @@ class NMPC(OnlineNMPC):
     Parameters
     ----------
     problem
-        The task's :class:`~rhnc.problems.cartesian.Problem` (dynamics, cost, bound, horizon).
+        The task's :class:`~rhnc.problems.cartesian.CartesianProblem` (dynamics, cost, bound, horizon).
     solver
         A key of :data:`SOLVERS`; with the suffix ``+jit`` the NLP's functions
         (cost, gradient, Hessian) are compiled to C at construction (needs a C compiler).
@@ -80,7 +80,7 @@ class NMPC(OnlineNMPC):
 
     def __init__(
         self,
-        problem: Problem,
+        problem: CartesianProblem,
         solver: str = "sqp-qrqp",
         *,
         tol: float = 1e-8,
@@ -99,7 +99,7 @@ class Optimum:
     success: np.ndarray
 
 
-def optimum(problem: Problem, x0: np.ndarray, *, tol: float = 1e-10) -> Optimum:
+def optimum(problem: CartesianProblem, x0: np.ndarray, *, tol: float = 1e-10) -> Optimum:
     """The exact optimum of the finite-horizon problem from each ``x0`` ``(N, n)`` (IPOPT, cold start).
 
     IPOPT solves the condensed problem over the whole command sequence to
