@@ -39,8 +39,8 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import write_result  # noqa: E402
-from rhnc import runtime  # noqa: E402
 from rhnc.export.c import TANH_MAX_ERROR, export_c, tanh_source  # noqa: E402
+from rhnc.policy import runtime  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 BEFORE = "fe26757"  # the last commit before issue 20's generator
@@ -176,9 +176,9 @@ def random_controller(config: str) -> runtime.Controller:
     import jax
 
     from rhnc.config import load_config
-    from rhnc.io import expected_shapes
-    from rhnc.policy import init_params
-    from rhnc.trained import Trained
+    from rhnc.policy.files import expected_shapes
+    from rhnc.policy.network import init_params
+    from rhnc.policy.record import Trained
 
     jax.config.update("jax_enable_x64", True)
     cfg = load_config(ROOT / "configs" / f"{config}.toml")
@@ -207,7 +207,12 @@ def old_generator():
     except (OSError, subprocess.CalledProcessError):
         return None
     path = Path(tempfile.mkdtemp()) / "_c_before.py"
-    path.write_text(text)
+    # its imports, from the modules they live in since the re-layering into subpackages
+    path.write_text(
+        text.replace("from ..policy import INPUT_CLIP", "from rhnc.policy.network import INPUT_CLIP").replace(
+            "from ._layout import", "from rhnc.export._layout import"
+        )
+    )
     spec = importlib.util.spec_from_file_location("rhnc.export._c_before", path)
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
@@ -264,10 +269,10 @@ def time_step(config: str, precision: str, flags: list[str], out: Path, passes: 
     """The whole C step (rhnc.export.c_step) replayed over a 10 s NumPy closed loop of the config's task (random
     weights): the median and p99 of the steps the joint-space guard left alone, the guarded steps apart (a
     Cartesian step always runs its resolved-rate solve); the state's size and the objects' sizes and stack use."""
-    from rhnc.arms import arm_for
     from rhnc.export.c_step import export_c_step
-    from rhnc.simulate import simulate
-    from rhnc.targets import target_trajectory
+    from rhnc.factory import arm_for
+    from rhnc.online.loop import simulate
+    from rhnc.online.targets import target_trajectory
 
     gcc = shutil.which("gcc")
     ctrl = random_controller(config)

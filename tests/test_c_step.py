@@ -1,24 +1,29 @@
-"""The generated C step (rhnc.export.c_step) against the NumPy loop rhnc.simulate.JointLoop over 10 s closed loops.
+"""The generated C step (rhnc.export.c_step) against the NumPy loop rhnc.online.loop.Loop over 10 s closed loops.
 
 A harness written here drives the C step with its own kinematic plant (the servo model of
-rhnc.simulate.KinematicPlant, written out in C) on the measurements the NumPy run saw; the joint trajectory and
+rhnc.plants.kinematic.KinematicPlant, written out in C) on the measurements the NumPy run saw; the joint trajectory and
 every command sent must equal the NumPy loop's to 1e-12 in double, and stay within FLOAT_TOL in float.
 """
 
 import shutil
 import subprocess
 
+import jax
 import numpy as np
 import pytest
 
 from conftest import ROOT, require_program
-from rhnc import runtime
-from rhnc.arms import arm_for
 from rhnc.config import load_config, with_overrides
+from rhnc.errors import InputError
 from rhnc.export.c_harness import CFLAGS
 from rhnc.export.c_step import export_c_step
-from rhnc.simulate import simulate
-from rhnc.targets import target_trajectory
+from rhnc.factory import arm_for
+from rhnc.online.loop import make_loop, simulate
+from rhnc.online.targets import target_trajectory
+from rhnc.policy import runtime
+from rhnc.policy.files import expected_shapes
+from rhnc.policy.network import init_params
+from rhnc.policy.record import Trained
 
 # [rad/s] and [rad]: the float step's largest difference from the NumPy loop over 10 s (measured: q 1e-7 rad,
 # u 7e-6 rad/s on the iCub, 3e-8 on the planar arm)
@@ -31,7 +36,7 @@ HARNESS = r"""
 #include <stdlib.h>
 #include "ctl_step.h"
 
-/* rhnc.simulate.KinematicPlant: velocity servos, first-order lag TAU after DELAY whole steps, hard stops */
+/* rhnc.plants.kinematic.KinematicPlant: velocity servos, first-order lag TAU after DELAY whole steps, hard stops */
 static const double QMIN[CTL_NJ] = QMIN_INIT, QMAX[CTL_NJ] = QMAX_INIT, Q0[CTL_NJ] = Q0_INIT;
 
 int main(int argc, char **argv)
@@ -120,13 +125,6 @@ def random_joint_controller(config: str, overrides: dict, hidden, gain: float, s
     """A joint-space controller with random stage networks: the step only evaluates them; a large ``gain``
     saturates the commands (and bounds ``u_max`` above ``plant.joint_speed_max`` = 2 rad/s exceed the speed
     limit), so the arm runs into its limits and the guard works."""
-    import jax
-
-    from rhnc.io import expected_shapes
-    from rhnc.policy import init_params
-    from rhnc.trained import Trained
-
-    jax.config.update("jax_enable_x64", True)
     cfg = with_overrides(load_config(ROOT / "configs" / config), {"policy.hidden": hidden, **overrides})
     shapes = expected_shapes(cfg)
     T, n_in = shapes["scale"]
@@ -216,7 +214,7 @@ CASES = {
 }
 # With the guard at work on nearly every step (the saturated cases: a random network pinning the arm at its
 # limits), the closed loop is chaotic: the guard's active set changes from step to step, and its final scaling
-# into the bounds (rhnc.resolved_rate.resolved_rate) is discontinuous where a bound is 0 to rounding, so the
+# into the bounds (rhnc.arms.resolved_rate.resolved_rate) is discontinuous where a bound is 0 to rounding, so the
 # 1e-15 differences of LAPACK's SVD and the C step's Jacobi SVD grow until a guard decision flips (after about
 # 130 steps on the iCub). Those cases are compared step by step on the NumPy run's joint states (replay): every
 # command to 1e-12 still.
@@ -276,9 +274,7 @@ def test_c_step_lost_measurements_and_no_target_yet(tmp_path):
     meas[20:30] = np.nan  # lost
     meas[40] = [1e4, 0.0]  # implausible (beyond MAX_POSITION)
 
-    from rhnc.simulate import JointLoop
-
-    loop = JointLoop(ctrl, arm, cfg, seed=1)
+    loop = make_loop(ctrl, arm, cfg, seed=1)
     ref_u, ref_q = [], []
     for k in range(len(meas)):
         ref_q.append(loop.plant.q.copy())
@@ -322,8 +318,6 @@ def test_c_step_object_has_no_writable_globals(tmp_path, precision, config):
 
 
 def test_c_step_refuses_minimum_jerk_controllers(tmp_path):
-    from rhnc.errors import InputError
-
     with pytest.raises(InputError, match="minimum-jerk"):
         export_c_step(random_joint_controller("planar_minjerk.toml", {}, 8, 1.0), tmp_path)
 
@@ -350,7 +344,7 @@ CARTESIAN = {
 def test_c_step_cartesian_equals_the_numpy_loop_step_by_step(label, tmp_path):
     """A Cartesian controller's step (estimator, projection, error state, network, resolved rate within the
     joint-limit-safe bounds, the secondary velocity of a redundant arm) on the joint states of a 10 s NumPy run
-    (rhnc.simulate.Loop): every network command equals the NumPy loop's to 1e-12. (A random network's Cartesian
+    (rhnc.online.loop.Loop): every network command equals the NumPy loop's to 1e-12. (A random network's Cartesian
     closed loop is unstable, so it amplifies rounding differences without bound: the closed loop is compared
     with a trained controller below.)"""
     config, overrides, hidden = CARTESIAN[label]

@@ -10,12 +10,12 @@ import numpy as np
 import pytest
 
 from conftest import ROOT, require_module, require_program
-from rhnc import runtime
-from rhnc.cli import main
+from rhnc.cli.main import main
 from rhnc.errors import ControllerFileError, InputError
 from rhnc.export import export_c, export_json, export_onnx
 from rhnc.export.c_harness import CFLAGS, evaluate_c
 from rhnc.export.json import load_json
+from rhnc.policy import runtime
 
 GCC = shutil.which("gcc")
 STRICT = list(CFLAGS) + ["-pedantic", "-Wconversion", "-Wdouble-promotion", "-Wshadow", "-Wstrict-prototypes"]
@@ -284,7 +284,7 @@ def test_cli_export(small_controller_file, tmp_path, capsys):
 
 def test_export_refuses_unchecked_weights(small_controller_file, tmp_path):
     """A Controller built from unvalidated data with a NaN weight never reaches generated code."""
-    from rhnc.io import load_controller
+    from rhnc.policy.files import load_controller
 
     data = load_controller(small_controller_file)
     data.params["b1"][0, 0] = np.nan
@@ -304,10 +304,10 @@ def test_export_refuses_unchecked_weights(small_controller_file, tmp_path):
     ],
 )
 def test_layout_covers_the_state(config, overrides):
-    """Every state component is named once, in the order of rhnc.problem, with the unit of its derivative."""
+    """Every state component is named once, in the order of rhnc.problems.cartesian, with the unit of its derivative."""
     from rhnc.config import load_config, with_overrides
     from rhnc.export._layout import command_layout, state_layout
-    from rhnc.io import expected_shapes
+    from rhnc.policy.files import expected_shapes
 
     cfg = with_overrides(load_config(ROOT / config), overrides)
     layout = state_layout(cfg)
@@ -332,9 +332,9 @@ def joint_ctrl(request):
     import jax
 
     from rhnc.config import load_config, with_overrides
-    from rhnc.io import expected_shapes
-    from rhnc.policy import init_params
-    from rhnc.trained import Trained
+    from rhnc.policy.files import expected_shapes
+    from rhnc.policy.network import init_params
+    from rhnc.policy.record import Trained
 
     name, hidden = request.param
     cfg = with_overrides(load_config(Path(__file__).resolve().parents[1] / "configs" / name), {"policy.hidden": hidden})
@@ -392,7 +392,7 @@ def test_joint_c_matches_numpy(joint_ctrl, joint_states, tmp_path, precision, rt
 
 @pytest.mark.parametrize("precision, rtol", [("double", 1e-9), ("float", 1e-4)])
 def test_joint_onnx_and_json_match_numpy(joint_ctrl, joint_states, tmp_path, precision, rtol):
-    ort = pytest.importorskip("onnxruntime")
+    ort = require_module("onnxruntime", "export")
     (path,) = export_onnx(joint_ctrl, tmp_path, precision=precision)
     sess = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
     X = _to_precision(joint_states, precision)

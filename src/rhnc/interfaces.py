@@ -16,7 +16,7 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
-__all__ = ["IKResult", "Arm", "Problem", "Controller", "Plant", "Estimator", "AccelerationEstimator"]
+__all__ = ["IKResult", "Arm", "Problem", "FeedbackLaw", "Plant", "Estimator", "AccelerationEstimator"]
 
 
 @dataclass(frozen=True)
@@ -60,10 +60,20 @@ class Arm(Protocol):
         joint limits (iCub's shoulder cables), or ``None``.
     workspace_center, workspace_radius
         A ball inside the reachable set where generated target motions live.
+    kind
+        The ``task.arm`` name of its model (``"planar"``, ``"icub"``, ``"urdf"``).
+    chain
+        Its kinematics as a :class:`rhnc.arms.chain.SerialChain` (what CasADi and MuJoCo models are built from).
     """
 
     @property
     def name(self) -> str: ...
+
+    @property
+    def kind(self) -> str: ...
+
+    @property
+    def chain(self) -> Any: ...
 
     @property
     def n_joints(self) -> int: ...
@@ -111,6 +121,10 @@ class Arm(Protocol):
         """Joint and end-effector positions ``(k, nc)`` from the base, for drawing the arm."""
         ...
 
+    def description(self) -> dict:
+        """What the browser page draws (and inverts) it from: its ``kind`` of geometry and the geometry."""
+        ...
+
     def project_reachable(self, p: np.ndarray) -> np.ndarray:
         """The reachable point nearest ``p`` (``p`` itself when reachable)."""
         ...
@@ -140,11 +154,17 @@ class Problem(Protocol):
         Bound on the commands, ``|u_j| <= u_max_j``: a float (every component) or an ``(m,)`` array.
     input_angles
         Leading state entries that are angles: the networks also see their cos and sin
-        (:func:`rhnc.policy.input_map`); 0 for none.
+        (:func:`rhnc.policy.network.input_map`); 0 for none.
+    layout
+        The state's layout (:class:`rhnc.problems.layout.StateLayout`: names, units, slices, and the state the
+        closed loop observes); the loop, the NMPC, the exports and the benchmarks read the state through it.
     """
 
     @property
     def n(self) -> int: ...
+
+    @property
+    def layout(self) -> Any: ...
 
     @property
     def m(self) -> int: ...
@@ -186,7 +206,7 @@ class Problem(Protocol):
         return None
 
 
-class Controller(Protocol):
+class FeedbackLaw(Protocol):
     """A feedback law, ``u = control(x, stage)``: the receding-horizon law is stage 0.
 
     Every command is finite and within ``|u_j| <= u_max_j``.
@@ -244,7 +264,7 @@ class Estimator(Protocol):
 @runtime_checkable
 class AccelerationEstimator(Estimator, Protocol):
     """An :class:`Estimator` that also estimates the target's acceleration (the ``constant_acceleration``
-    predictor's tasks need it, :class:`rhnc.estimate.ConstantAccelerationKalman`)."""
+    predictor's tasks need it, :class:`rhnc.online.estimate.ConstantAccelerationKalman`)."""
 
     @property
     def acceleration(self) -> np.ndarray | None:

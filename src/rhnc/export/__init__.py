@@ -1,6 +1,6 @@
 """Deployment forms of a trained controller: C99 source, ONNX graph, JSON.
 
-Each takes a :class:`rhnc.runtime.Controller` and writes into a directory:
+Each takes a :class:`rhnc.policy.runtime.Controller` and writes into a directory:
 
 ``c``     ``<name>.h``, ``<name>.c`` (``mu_0`` in float or double), ``main.c``, ``Makefile`` (:mod:`rhnc.export.c`);
           for a tracking controller on the planar arm or a DH arm also the whole on-line step ``<name>_step.h``,
@@ -17,9 +17,11 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from .c import PRECISIONS, export_c
-from .json import export_json
-from .onnx import export_onnx
+from rhnc.export.c import PRECISIONS, export_c
+from rhnc.export.c_step import export_c_step, step_supported
+from rhnc.export.json import export_json
+from rhnc.export.onnx import export_onnx
+from rhnc.factory import arm_for
 
 __all__ = ["FORMATS", "PRECISIONS", "export", "export_c", "export_onnx", "export_json"]
 
@@ -35,9 +37,6 @@ def export(
     """
     if fmt == "c":
         if ctrl.config.task.order == 2:  # tracking (joint space or Cartesian), not minimum jerk
-            from ..arms import arm_for
-            from .c_step import export_c_step, step_supported
-
             arm = arm_for(ctrl.config)
             if step_supported(arm):  # the planar arm and DH arms; otherwise the network alone
                 return export_c_step(ctrl, out_dir, name, precision, source, arm=arm)

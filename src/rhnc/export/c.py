@@ -24,8 +24,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ..policy import INPUT_CLIP
-from ._layout import FORMULA, bound, check_name, command_layout, stage_arrays, state_layout
+from rhnc.export._layout import FORMULA, bound, check_name, command_layout, stage_arrays, state_layout
+from rhnc.policy.network import INPUT_CLIP
+from rhnc.problems.factory import layout_for
 
 __all__ = ["PRECISIONS", "TANH_MAX_ERROR", "VECTOR_BYTES", "c_sources", "export_c", "padded", "tanh_source"]
 
@@ -183,7 +184,7 @@ def c_sources(ctrl, name: str = "rhnc_policy", precision: str = "double", source
     Parameters
     ----------
     ctrl
-        A :class:`rhnc.runtime.Controller`.
+        A :class:`rhnc.policy.runtime.Controller`.
     name
         Prefix of the files, the function and the macros (a C identifier).
     precision
@@ -330,7 +331,7 @@ int {name}_control(const {T} x[{up}_N], {T} u[{up}_M]);
 #define {up}_NOCLONE
 #endif
 
-/* Stage-0 weights of rhnc.policy, transposed: W<i>[j] holds the weights from input j to every unit of layer i
+/* Stage-0 weights of rhnc.policy.network, transposed: W<i>[j] holds the weights from input j to every unit of layer i
  * (columns padded with zeros to whole vectors of {lanes_}), B<i> the biases (padded likewise); input scaling S
  * (N_IN); bounds U (M). */
 static const {T} {name}_S[{up}_N_IN] = {_array(w["scale"], T)};
@@ -512,19 +513,7 @@ def _plain_layer(name, T, i, src, out, nin, nout) -> str:
 
 
 def _state_words(cfg) -> str:
-    if cfg.task.space == "joint":
-        return (
-            "the joint angles, "
-            + ("their velocities, " if cfg.plant.servo_tau > 0 else "")
-            + "the target minus the end effector f(q), and the target's velocity"
-        )
-    return (
-        "the error target minus end effector, laid out by derivative (all positions, then all velocities"
-        + (", then all accelerations" if cfg.task.order == 3 else "")
-        + (", then the target's acceleration" if cfg.dynamics.predictor == "constant_acceleration" else "")
-        + (", then the commands in flight" if cfg.dynamics.delay_steps else "")
-        + ")"
-    )
+    return layout_for(cfg).describe()
 
 
 def _feature_words(k: int, up: str, name: str) -> str:

@@ -12,9 +12,9 @@ Beside the network ``<name>_control`` of :mod:`rhnc.export.c`, :func:`step_sourc
 one control step of the loop ``rhnc track`` runs, from the measured target position (``NULL``, or a non-finite or
 implausible one, counts as lost) and the measured joint angles and velocities to the joint velocity command to send.
 
-Joint-space controllers (:class:`rhnc.simulate.JointLoop`):
+Joint-space controllers (:class:`rhnc.online.loop.Loop` with :class:`rhnc.online.actuation.GuardedDirect`):
 
-1. the target estimator of the config (``kalman``, ``kalman_ca`` or ``alpha_beta``, :mod:`rhnc.estimate`); before
+1. the target estimator of the config (``kalman``, ``kalman_ca`` or ``alpha_beta``, :mod:`rhnc.online.estimate`); before
    the first good measurement the arm holds still (the goal is the end effector, at rest);
 2. the nearest reachable point of the estimate: for the planar arm the closed form of
    :meth:`rhnc.arms.planar.PlanarArm.project_reachable`; for a DH arm (the iCub) the estimate itself inside the
@@ -23,17 +23,17 @@ Joint-space controllers (:class:`rhnc.simulate.JointLoop`):
    not search (the two differ only for an unreachable estimate outside the ball);
 3. the state ``(q, qd, goal - f(q), w)`` with the forward kinematics ``f`` and the network ``<name>_control``
    (its angle features, scaling, clip and non-finite check);
-4. the joint-limit guard of :meth:`rhnc.simulate.JointLoop._guarded`: the bounds of
-   :func:`rhnc.resolved_rate.constraint_velocity_bounds` (joint limits, coupled constraints, the last
+4. the joint-limit guard of :meth:`rhnc.online.actuation.GuardedDirect.command`: the bounds of
+   :func:`rhnc.arms.resolved_rate.constraint_velocity_bounds` (joint limits, coupled constraints, the last
    ``guard_steps`` commands sent, the speed limits), and, when the command breaks one, the nearest command that
-   does not, by the identity-task :func:`rhnc.resolved_rate.resolved_rate` (a one-sided Jacobi SVD stands for
+   does not, by the identity-task :func:`rhnc.arms.resolved_rate.resolved_rate` (a one-sided Jacobi SVD stands for
    LAPACK's).
 
-Cartesian controllers (:class:`rhnc.simulate.Loop`): the same estimator and projection, the error state (with
+Cartesian controllers (:class:`rhnc.online.loop.Loop` with :class:`rhnc.online.actuation.ResolvedRate`): the same estimator and projection, the error state (with
 the clipped target acceleration of the ``constant_acceleration`` predictor and the commands in flight of a
 delay-aware controller), the network's acceleration integrated into a velocity command (the step's midpoint for
-the exact discretisation), and :func:`rhnc.resolved_rate.resolved_rate` with the position Jacobian, damped least
-squares, the joint-limit-safe bounds and, for a redundant arm, :func:`rhnc.resolved_rate.secondary_velocity` in
+the exact discretisation), and :func:`rhnc.arms.resolved_rate.resolved_rate` with the position Jacobian, damped least
+squares, the joint-limit-safe bounds and, for a redundant arm, :func:`rhnc.arms.resolved_rate.secondary_velocity` in
 the null space; the network's command is left in ``st.u``.
 
 Everything the step remembers (the estimator, the commands sent, the guard count, the velocity command) lives in
@@ -45,19 +45,25 @@ was zero); 2 the guard changed the command (joint space); 4 no target seen yet.
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 
-from ..errors import InputError
-from ._layout import check_name
-from .c import PRECISIONS, _literal, c_sources
+from rhnc.arms.dh import DHChain
+from rhnc.arms.resolved_rate import JointConstraints
+from rhnc.errors import InputError
+from rhnc.export._layout import check_name
+from rhnc.export.c import PRECISIONS, _literal, c_sources
+from rhnc.factory import arm_for
+from rhnc.online.estimate import MAX_POSITION, make_estimator
+from rhnc.online.loop import LIMIT_MARGIN
 
 __all__ = ["export_c_step", "step_sources", "step_supported"]
 
 
 def step_supported(arm) -> bool:
-    """Whether the C step covers ``arm``'s kinematics: the planar arm, or a DH chain (the iCub)."""
-    return type(arm).__name__ == "PlanarArm" or type(getattr(arm, "chain", None)).__name__ == "DHChain"
+    """Whether the C step covers ``arm``'s kinematics: the planar arm, or an arm with a DH table (the iCub)."""
+    return arm.kind == "planar" or isinstance(getattr(arm, "dh", None), DHChain)
 
 
 def _lit(v: float, T: str) -> str:
@@ -76,19 +82,19 @@ def _arr(a, T: str) -> str:
 def _fk_source(arm, name: str, T: str) -> str:
     """``static void <name>_fk(const T q[NJ], T p[NC])``: the end-effector position."""
     f = "f" if T == "float" else ""
-    kind = type(arm).__name__
-    if kind == "PlanarArm":
+    if arm.kind == "planar":
         return f"""static void {name}_fk(const {T} q[NJ], {T} p[NC])
 {{
     const {T} a = q[0], b = q[0] + q[1];
     p[0] = {_lit(arm.l1, T)} * cos{f}(a) + {_lit(arm.l2, T)} * cos{f}(b);
     p[1] = {_lit(arm.l1, T)} * sin{f}(a) + {_lit(arm.l2, T)} * sin{f}(b);
 }}"""
-    chain = getattr(arm, "chain", None)
     if not step_supported(arm):
         raise InputError(
-            f"the C step supports the planar arm and DH arms (the iCub); arm {getattr(arm, 'name', kind)!r} is neither"
+            f"the C step supports the planar arm and DH arms (the iCub); arm {getattr(arm, 'name', arm.kind)!r} is "
+            "neither"
         )
+    chain = arm.dh
     links = arm.ee_links
     base = np.asarray(chain.base, dtype=np.float64)
     tab = np.array(
@@ -145,7 +151,7 @@ def _project_source(arm, name: str, T: str) -> str:
     """``static void <name>_project(const T p[NC], T out[NC])``: the nearest reachable point (see the module)."""
     f = "f" if T == "float" else ""
     pi, two_pi = _lit(math.pi, T), _lit(2 * math.pi, T)
-    if type(arm).__name__ != "PlanarArm":
+    if arm.kind != "planar":
         return f"""/* DH arm: the estimate itself (inside the workspace ball the NumPy loop returns it too; outside it searches,
  * returning it whenever it is reachable: see {name}_step.h). */
 static void {name}_project(const {T} p[NC], {T} out[NC])
@@ -250,8 +256,6 @@ static void {name}_project(const {T} p[NC], {T} out[NC])
 def _estimator_source(cfg, name: str, T: str, nc: int) -> tuple[str, int]:
     """``static int <name>_estimate(<name>_step_state *st, const T *z, T pg[NC], T vg[NC])`` (1: an estimate) and
     the number of estimator rows (2 or 3)."""
-    from ..estimate import MAX_POSITION, make_estimator
-
     dt = cfg.dynamics.dt
     est = make_estimator(cfg.estimator, dt)
     f = "f" if T == "float" else ""
@@ -265,7 +269,7 @@ def _estimator_source(cfg, name: str, T: str, nc: int) -> tuple[str, int]:
     }}"""
     if cfg.estimator.kind == "alpha_beta":
         return (
-            f"""/* rhnc.estimate.AlphaBetaFilter: rows s[0] position, s[1] velocity */
+            f"""/* rhnc.online.estimate.AlphaBetaFilter: rows s[0] position, s[1] velocity */
 static int {name}_estimate({name}_step_state *st, const {T} *z, {T} pg[NC], {T} vg[NC])
 {{
 {usable}
@@ -301,7 +305,7 @@ static int {name}_estimate({name}_step_state *st, const {T} *z, {T} pg[NC], {T} 
         )
     k = len(est.F)
     return (
-        f"""/* rhnc.estimate.{type(est).__name__}: rows s[0..{k - 1}] (position, velocity{", acceleration" if k == 3 else ""})
+        f"""/* rhnc.online.estimate.{type(est).__name__}: rows s[0..{k - 1}] (position, velocity{", acceleration" if k == 3 else ""})
  * per axis, one covariance P shared by the axes */
 static const {T} {name}_F[{k}][{k}] = {_arr(est.F, T)};
 static const {T} {name}_Q[{k}][{k}] = {_arr(est.Q, T)};
@@ -394,10 +398,7 @@ static int {name}_estimate({name}_step_state *st, const {T} *z, {T} pg[NC], {T} 
 
 def _guard_source(cfg, arm, name: str, T: str, identity_solve: bool = True) -> str:
     """The bounds and (``identity_solve``) the identity-task resolved-rate solve of
-    :class:`rhnc.simulate.JointLoop`'s guard."""
-    from ..resolved_rate import JointConstraints
-    from ..simulate import LIMIT_MARGIN
-
+    :class:`rhnc.online.actuation.GuardedDirect`'s guard."""
     f = "f" if T == "float" else ""
     cons = JointConstraints.of_arm(arm)
     G, lo, hi = cons.G, cons.lo, cons.hi
@@ -405,7 +406,7 @@ def _guard_source(cfg, arm, name: str, T: str, identity_solve: bool = True) -> s
     margins = LIMIT_MARGIN * np.linalg.norm(G, axis=1)
     qd_max = np.asarray(arm.qd_max, dtype=np.float64)
     eps = float(np.finfo(np.float32 if T == "float" else np.float64).eps)
-    rank_tol = 1e-9 if T == "double" else 1e-5  # rhnc.resolved_rate._RANK_TOL; float cannot resolve 1e-9
+    rank_tol = 1e-9 if T == "double" else 1e-5  # rhnc.arms.resolved_rate._RANK_TOL; float cannot resolve 1e-9
     speed_rows = ""
     if np.isfinite(qd_max).any():
         speed_rows = "".join(
@@ -422,7 +423,7 @@ static const {T} {name}_GLO[NK] = {_arr(lo, T)};
 static const {T} {name}_GHI[NK] = {_arr(hi, T)};
 static const {T} {name}_GM[NK] = {_arr(margins, T)}; /* LIMIT_MARGIN * |G row| */
 
-/* rhnc.simulate.Loop._safe_bounds: bounds lo <= G u <= hi on the next command (constraint_velocity_bounds with the
+/* rhnc.online.loop.Loop._safe_bounds: bounds lo <= G u <= hi on the next command (constraint_velocity_bounds with the
  * {delay} command(s) in flight and the {gs} sent before them as possibly in flight, then the speed limits) */
 static void {name}_bounds(const {name}_step_state *st, const {T} q[NJ], const {T} qd[NJ], {T} lo[NK], {T} hi[NK])
 {{
@@ -524,7 +525,7 @@ static void {name}_svd(int h, {T} W[NK][NJ], {T} V[NJ][NJ], {T} sv[NJ])
     }}
 }}
 
-/* rhnc.resolved_rate._task_solution on the identity task: the held rows met (least squares, minimum norm), then
+/* rhnc.arms.resolved_rate._task_solution on the identity task: the held rows met (least squares, minimum norm), then
  * x in their null space: qd = A^+ b + Z Z' (x - A^+ b) */
 static void {name}_task(const {T} x[NJ], const int held[NK], const {T} b[NK], {T} qd[NJ])
 {{
@@ -586,7 +587,7 @@ static void {name}_task(const {T} x[NJ], const int held[NK], const {T} b[NK], {T
     }}
 }}
 
-/* rhnc.resolved_rate.resolved_rate(I, u, lo, hi, G=G, speed_max=...): rows that u would break held at their
+/* rhnc.arms.resolved_rate.resolved_rate(I, u, lo, hi, G=G, speed_max=...): rows that u would break held at their
  * bounds and re-solved, then the whole vector scaled to the speed limit and into the bounds that admit 0 */
 static void {name}_guard_solve(const {T} u[NJ], const {T} lo[NK], const {T} hi[NK], {T} out[NJ])
 {{
@@ -652,7 +653,7 @@ static void {name}_guard_solve(const {T} u[NJ], const {T} lo[NK], const {T} hi[N
     }}
 }}"""
     if not identity_solve:
-        text = text[: text.index("/* rhnc.resolved_rate._task_solution on the identity task")].rstrip() + "\n"
+        text = text[: text.index("/* rhnc.arms.resolved_rate._task_solution on the identity task")].rstrip() + "\n"
     return text
 
 
@@ -671,8 +672,6 @@ def step_sources(ctrl, arm, name: str = "rhnc_policy", precision: str = "double"
         files[f"{name}_step.h"], files[f"{name}_step.c"] = _cartesian_step(ctrl, arm, name, T, source)
         return _with_example(files, cfg, arm, name, T)
     nj, nc = arm.n_joints, arm.nc
-    from ..resolved_rate import JointConstraints
-
     nk = len(JointConstraints.of_arm(arm).G)
     pc = cfg.plant
     L = pc.delay_steps + pc.guard_steps
@@ -689,7 +688,7 @@ def step_sources(ctrl, arm, name: str = "rhnc_policy", precision: str = "double"
     e0 = "2 * NJ" if pc.servo_tau > 0 else "NJ"
     header = f"""/* {name}_step.h: the whole on-line step of the joint-space controller {name} (generated by rhnc from
  * {source or "a controller file"}): target estimator ({cfg.estimator.kind}), nearest reachable point, state, network
- * {name}_control, joint-limit guard; one call per control period dt = {ctrl.dt:g} s, as rhnc.simulate.JointLoop.
+ * {name}_control, joint-limit guard; one call per control period dt = {ctrl.dt:g} s, as rhnc.online.loop.Loop.
  *
  *   {name}_step_state st;
  *   {name}_step_init(&st);                      once, before the first step (and to restart)
@@ -703,7 +702,7 @@ def step_sources(ctrl, arm, name: str = "rhnc_policy", precision: str = "double"
  *
  * Projection onto the reachable set: {
         "closed form, as rhnc.arms.planar"
-        if type(arm).__name__ == "PlanarArm"
+        if arm.kind == "planar"
         else "the estimate is used as it is (the NumPy loop searches numerically outside the workspace ball; it returns the "
         "estimate whenever that is reachable)"
     }.
@@ -962,11 +961,7 @@ int main(int argc, char **argv)
 def export_c_step(ctrl, out_dir, name: str = "rhnc_policy", precision: str = "double", source: str = "", arm=None):
     """Write the network and its step (:func:`step_sources`) into ``out_dir``; returns the paths written.
 
-    ``arm`` defaults to the config's (:func:`rhnc.arms.arm_for`)."""
-    from pathlib import Path
-
-    from ..arms import arm_for
-
+    ``arm`` defaults to the config's (:func:`rhnc.factory.arm_for`)."""
     files = step_sources(ctrl, arm_for(ctrl.config) if arm is None else arm, name, precision, source)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -980,7 +975,7 @@ def export_c_step(ctrl, out_dir, name: str = "rhnc_policy", precision: str = "do
 def _jacobian_source(arm, name: str, T: str) -> str:
     """``static void <name>_jac(const T q[NJ], T J[NC][NJ])``: the position Jacobian (``arm.jacob0``)."""
     f = "f" if T == "float" else ""
-    if type(arm).__name__ == "PlanarArm":
+    if arm.kind == "planar":
         l1, l2 = _lit(arm.l1, T), _lit(arm.l2, T)
         return f"""static void {name}_jac(const {T} q[NJ], {T} J[NC][NJ])
 {{
@@ -1046,10 +1041,8 @@ static void {name}_jac(const {T} q[NJ], {T} J[NC][NJ])
 
 
 def _cartesian_source(cfg, arm, name: str, T: str) -> str:
-    """The general resolved-rate step (:func:`rhnc.resolved_rate.resolved_rate` with ``J``, damping and the
-    secondary velocity) and :func:`rhnc.resolved_rate.secondary_velocity`."""
-    from ..resolved_rate import JointConstraints
-
+    """The general resolved-rate step (:func:`rhnc.arms.resolved_rate.resolved_rate` with ``J``, damping and the
+    secondary velocity) and :func:`rhnc.arms.resolved_rate.secondary_velocity`."""
     f = "f" if T == "float" else ""
     pc = cfg.plant
     cons = JointConstraints.of_arm(arm)
@@ -1064,7 +1057,7 @@ def _cartesian_source(cfg, arm, name: str, T: str) -> str:
 static const {T} {name}_QHOME[NJ] = {_arr(arm.q_home, T)};
 static const {T} {name}_GN[NK] = {_arr(norms, T)};
 
-/* rhnc.resolved_rate.secondary_velocity: towards the home posture, away from the constraints within 15 deg */
+/* rhnc.arms.resolved_rate.secondary_velocity: towards the home posture, away from the constraints within 15 deg */
 static void {name}_secondary(const {T} q[NJ], {T} out[NJ])
 {{
     int i, j;
@@ -1163,7 +1156,7 @@ static void {name}_svd_t(int m, {T} A[NJ][NC], {T} U[NC][NC], {T} sv[NC], int or
     }}
 }}
 
-/* rhnc.resolved_rate._task_solution: the held rows met, then J qd = x by damped least squares in their null
+/* rhnc.arms.resolved_rate._task_solution: the held rows met, then J qd = x by damped least squares in their null
  * space Z, then the secondary velocity in what remains */
 static void {name}_task_j({T} J[NC][NJ], const {T} x[NC], const int held[NK], const {T} b[NK],
                           const {T} *qnull, {T} qd[NJ])
@@ -1297,7 +1290,7 @@ static void {name}_task_j({T} J[NC][NJ], const {T} x[NC], const int held[NK], co
     }}
 }}
 
-/* rhnc.resolved_rate.resolved_rate(J, x, lo, hi, G=G, damping, speed_max, qd_null) */
+/* rhnc.arms.resolved_rate.resolved_rate(J, x, lo, hi, G=G, damping, speed_max, qd_null) */
 static void {name}_resolved_rate({T} J[NC][NJ], const {T} xd[NC], const {T} lo[NK], const {T} hi[NK],
                                  const {T} *qnull, {T} out[NJ])
 {{
@@ -1365,9 +1358,7 @@ static void {name}_resolved_rate({T} J[NC][NJ], const {T} xd[NC], const {T} lo[N
 
 
 def _cartesian_step(ctrl, arm, name: str, T: str, source: str) -> tuple[str, str]:
-    """``<name>_step.h`` and ``<name>_step.c`` of a Cartesian controller: one step of :class:`rhnc.simulate.Loop`."""
-    from ..resolved_rate import JointConstraints
-
+    """``<name>_step.h`` and ``<name>_step.c`` of a Cartesian controller: one step of :class:`rhnc.online.loop.Loop`."""
     cfg, pc = ctrl.config, ctrl.config.plant
     up, f, z0 = name.upper(), "f" if T == "float" else "", _lit(0.0, T)
     nj, nc = arm.n_joints, arm.nc
@@ -1386,7 +1377,7 @@ def _cartesian_step(ctrl, arm, name: str, T: str, source: str) -> tuple[str, str
  * {source or "a controller file"}): target estimator ({cfg.estimator.kind}), nearest reachable point, error state,
  * network {name}_control (a Cartesian acceleration), its integration into a velocity command and the resolved-rate
  * step to joint velocities within the joint-limit-safe bounds; one call per period dt = {ctrl.dt:g} s, as
- * rhnc.simulate.Loop.
+ * rhnc.online.loop.Loop.
  *
  *   {name}_step_state st;
  *   {name}_step_init(&st);
