@@ -266,10 +266,10 @@ int main(int argc, char **argv)
 
 
 def time_step(config: str, precision: str, flags: list[str], out: Path, passes: int) -> dict:
-    """The whole C step (rhnc.export.c_step) replayed over a 10 s NumPy closed loop of the config's task (random
+    """The whole C step (rhnc.export.cstep) replayed over a 10 s NumPy closed loop of the config's task (random
     weights): the median and p99 of the steps the joint-space guard left alone, the guarded steps apart (a
     Cartesian step always runs its resolved-rate solve); the state's size and the objects' sizes and stack use."""
-    from rhnc.export.c_step import export_c_step
+    from rhnc.export.cstep import export_c_step
     from rhnc.factory import arm_for
     from rhnc.online.loop import simulate
     from rhnc.online.targets import target_trajectory
@@ -400,7 +400,7 @@ def section(d: dict) -> str:
     if "step" in d:
         lines += [
             "",
-            "**The whole C step** (`rhnc.export.c_step`: estimator, projection, features, network, guard), replayed over "
+            "**The whole C step** (`rhnc.export.cstep`: estimator, projection, features, network, guard), replayed over "
             "a 10 s NumPy closed loop of the task (random weights), each step timed on its own: the median and p99 of "
             "the steps the guard left alone, and the guarded steps apart (the guard's Jacobi-SVD solve). Sizes from "
             "`size` (text includes the read-only weights; data and bss are 0: no writable globals) and `-fstack-usage`.",

@@ -1,4 +1,4 @@
-"""The generated C step (rhnc.export.c_step) against the NumPy loop rhnc.online.loop.Loop over 10 s closed loops.
+"""The generated C step (rhnc.export.cstep) against the NumPy loop rhnc.online.loop.Loop over 10 s closed loops.
 
 A harness written here drives the C step with its own kinematic plant (the servo model of
 rhnc.plants.kinematic.KinematicPlant, written out in C) on the measurements the NumPy run saw; the joint trajectory and
@@ -16,7 +16,7 @@ from conftest import ROOT, require_program
 from rhnc.config import load_config, with_overrides
 from rhnc.errors import InputError
 from rhnc.export.c_harness import CFLAGS
-from rhnc.export.c_step import export_c_step
+from rhnc.export.cstep import export_c_step
 from rhnc.factory import arm_for
 from rhnc.online.loop import make_loop, simulate
 from rhnc.online.targets import target_trajectory

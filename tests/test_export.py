@@ -266,7 +266,7 @@ def test_cli_export(small_controller_file, tmp_path, capsys):
         "arm_step.h",
         "main.c",
         "step_main.c",
-    ]  # the network, and the whole step (rhnc.export.c_step)
+    ]  # the network, and the whole step (rhnc.export.cstep)
     assert "int arm_control(const float x[ARM_N], float u[ARM_M]);" in (tmp_path / "c" / "arm.h").read_text()
     for fmt, suffix in (("onnx", ".onnx"), ("json", ".json")):
         assert main(["export", str(small_controller_file), "--format", fmt, "-o", str(tmp_path / fmt)]) == 0

@@ -4,7 +4,7 @@ Each takes a :class:`rhnc.policy.runtime.Controller` and writes into a directory
 
 ``c``     ``<name>.h``, ``<name>.c`` (``mu_0`` in float or double), ``main.c``, ``Makefile`` (:mod:`rhnc.export.c`);
           for a tracking controller on the planar arm or a DH arm also the whole on-line step ``<name>_step.h``,
-          ``<name>_step.c`` and a closed-loop example ``step_main.c`` (:mod:`rhnc.export.c_step`)
+          ``<name>_step.c`` and a closed-loop example ``step_main.c`` (:mod:`rhnc.export.cstep`)
 ``onnx``  ``<name>.onnx`` (``mu_0``; needs ``onnx``) (:mod:`rhnc.export.onnx`)
 ``json``  ``<name>.json`` (every stage, with the config and layout) (:mod:`rhnc.export.json`)
 
@@ -18,7 +18,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from rhnc.export.c import PRECISIONS, export_c
-from rhnc.export.c_step import export_c_step, step_supported
+from rhnc.export.cstep import export_c_step, step_supported
 from rhnc.export.json import export_json
 from rhnc.export.onnx import export_onnx
 from rhnc.factory import arm_for

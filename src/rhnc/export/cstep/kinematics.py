@@ -1,0 +1,238 @@
+"""Kinematics of the C step: forward kinematics, position Jacobian and the nearest reachable point.
+
+The planar arm in closed form, a DH arm (the iCub) from its DH table ``arm.dh``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from rhnc.arms.dh import DHChain
+from rhnc.errors import InputError
+from rhnc.export.cstep.literals import arr, lit
+
+__all__ = ["fk_source", "jacobian_source", "project_source", "step_supported"]
+
+
+def step_supported(arm) -> bool:
+    """Whether the C step covers ``arm``'s kinematics: the planar arm, or an arm with a DH table (the iCub)."""
+    return arm.kind == "planar" or isinstance(getattr(arm, "dh", None), DHChain)
+
+
+def fk_source(arm, name: str, T: str) -> str:
+    """``static void <name>_fk(const T q[NJ], T p[NC])``: the end-effector position."""
+    f = "f" if T == "float" else ""
+    if arm.kind == "planar":
+        return f"""static void {name}_fk(const {T} q[NJ], {T} p[NC])
+{{
+    const {T} a = q[0], b = q[0] + q[1];
+    p[0] = {lit(arm.l1, T)} * cos{f}(a) + {lit(arm.l2, T)} * cos{f}(b);
+    p[1] = {lit(arm.l1, T)} * sin{f}(a) + {lit(arm.l2, T)} * sin{f}(b);
+}}"""
+    if not step_supported(arm):
+        raise InputError(
+            f"the C step supports the planar arm and DH arms (the iCub); arm {getattr(arm, 'name', arm.kind)!r} is "
+            "neither"
+        )
+    chain = arm.dh
+    links = arm.ee_links
+    base = np.asarray(chain.base, dtype=np.float64)
+    tab = np.array(
+        [
+            [math.cos(chain.alpha[i]), math.sin(chain.alpha[i]), chain.a[i], chain.d[i], chain.offset[i]]
+            for i in range(links)
+        ]
+    )
+    return f"""/* DH links (cos alpha, sin alpha, a, d, offset), as rhnc.arms.dh.DHChain.position */
+static const {T} {name}_DH[{links}][5] = {arr(tab, T)};
+static const {T} {name}_BASE_R[3][3] = {arr(base[:3, :3], T)};
+static const {T} {name}_BASE_P[3] = {arr(base[:3, 3], T)};
+
+static void {name}_fk(const {T} q[NJ], {T} p[NC])
+{{
+    {T} R[3][3], M[3][3], S[3][3];
+    int i, r, j;
+{_dh_walk(name, T, links)}
+}}"""
+
+
+def jacobian_source(arm, name: str, T: str) -> str:
+    """``static void <name>_jac(const T q[NJ], T J[NC][NJ])``: the position Jacobian (``arm.jacob0``)."""
+    f = "f" if T == "float" else ""
+    if arm.kind == "planar":
+        l1, l2 = lit(arm.l1, T), lit(arm.l2, T)
+        return f"""static void {name}_jac(const {T} q[NJ], {T} J[NC][NJ])
+{{
+    const {T} a = q[0], b = q[0] + q[1];
+    const {T} s1 = sin{f}(a), c1 = cos{f}(a), s12 = sin{f}(b), c12 = cos{f}(b);
+    J[0][0] = -{l1} * s1 - {l2} * s12;
+    J[0][1] = -{l2} * s12;
+    J[1][0] = {l1} * c1 + {l2} * c12;
+    J[1][1] = {l2} * c12;
+}}"""
+    links = arm.ee_links
+    return f"""/* z_i x (p - o_i) over the frames 0..links-1 (rhnc.arms.dh.DHChain.jacob0), zero beyond */
+static void {name}_jac(const {T} q[NJ], {T} J[NC][NJ])
+{{
+    {T} R[3][3], M[3][3], S[3][3], o[{links}][3], z[{links}][3], p[3];
+    int i, r, j;
+{_dh_walk(name, T, links, frames=True)}
+    for (j = 0; j < NJ; ++j) {{
+        for (r = 0; r < 3; ++r) {{
+            J[r][j] = {lit(0.0, T)};
+        }}
+    }}
+    for (i = 0; i < {links}; ++i) {{
+        const {T} e0 = p[0] - o[i][0], e1 = p[1] - o[i][1], e2 = p[2] - o[i][2];
+        J[0][i] = z[i][1] * e2 - z[i][2] * e1;
+        J[1][i] = z[i][2] * e0 - z[i][0] * e2;
+        J[2][i] = z[i][0] * e1 - z[i][1] * e0;
+    }}
+}}"""
+
+
+def project_source(arm, name: str, T: str) -> str:
+    """``static void <name>_project(const T p[NC], T out[NC])``: the nearest reachable point (see the module)."""
+    f = "f" if T == "float" else ""
+    pi, two_pi = lit(math.pi, T), lit(2 * math.pi, T)
+    if arm.kind != "planar":
+        return f"""/* DH arm: the estimate itself (inside the workspace ball the NumPy loop returns it too; outside it searches,
+ * returning it whenever it is reachable: see {name}_step.h). */
+static void {name}_project(const {T} p[NC], {T} out[NC])
+{{
+    int i;
+    for (i = 0; i < NC; ++i) {{
+        out[i] = p[i];
+    }}
+}}"""
+    l1, l2 = float(arm.l1), float(arm.l2)
+    (a_lo, e_lo), (a_hi, e_hi) = np.asarray(arm.q_min, float), np.asarray(arm.q_max, float)
+    beta = [float(arm._beta(e)) for e in (e_lo, e_hi)]
+    reach = [float(arm._reach(e)) for e in (e_lo, e_hi)]
+    return f"""/* Python's float modulo (the result has the divisor's sign) */
+static {T} {name}_pymod({T} x, {T} y)
+{{
+    {T} r = fmod{f}(x, y);
+    if (r != {lit(0.0, T)}) {{
+        if ((y < {lit(0.0, T)}) != (r < {lit(0.0, T)})) {{
+            r += y;
+        }}
+    }} else {{
+        r = copysign{f}({lit(0.0, T)}, y);
+    }}
+    return r;
+}}
+
+/* nearest point to p on the arc of angles [lo, hi] of the circle (c, radius); its squared distance to p */
+static {T} {name}_arc(const {T} p[2], {T} c0, {T} c1, {T} radius, {T} lo, {T} hi, {T} out[2])
+{{
+    const {T} mid = {lit(0.5, T)} * (lo + hi);
+    {T} ang = atan2{f}(p[1] - c1, p[0] - c0);
+    ang = mid + {name}_pymod(ang - mid + {pi}, {two_pi}) - {pi};
+    if (ang < lo || ang > hi) {{
+        const {T} e0 = c0 + radius * cos{f}(lo), e1 = c1 + radius * sin{f}(lo);
+        const {T} f0 = c0 + radius * cos{f}(hi), f1 = c1 + radius * sin{f}(hi);
+        const {T} de = (e0 - p[0]) * (e0 - p[0]) + (e1 - p[1]) * (e1 - p[1]);
+        const {T} df = (f0 - p[0]) * (f0 - p[0]) + (f1 - p[1]) * (f1 - p[1]);
+        if (df < de) {{
+            out[0] = f0;
+            out[1] = f1;
+            return df;
+        }}
+        out[0] = e0;
+        out[1] = e1;
+        return de;
+    }}
+    out[0] = c0 + radius * cos{f}(ang);
+    out[1] = c1 + radius * sin{f}(ang);
+    return (out[0] - p[0]) * (out[0] - p[0]) + (out[1] - p[1]) * (out[1] - p[1]);
+}}
+
+/* rhnc.arms.planar.PlanarArm.project_reachable: p when the elbow-up solution is within the limits, else the
+ * nearest of the four boundary arcs (images of the joint box's edges) */
+static void {name}_project(const {T} p[NC], {T} out[NC])
+{{
+    const {T} r2 = p[0] * p[0] + p[1] * p[1];
+    const {T} c2 = (r2 - {lit(l1 * l1, T)} - {lit(l2 * l2, T)}) / {lit(2 * l1 * l2, T)};
+    {T} best = {lit(0.0, T)}, cand[2], d;
+    int k;
+    out[0] = p[0];
+    out[1] = p[1];
+    if (c2 >= {lit(-1.0, T)} && c2 <= {lit(1.0, T)}) {{
+        const {T} q2 = acos{f}(c2);
+        {T} q1 = atan2{f}(p[1], p[0]) - atan2{f}({lit(l2, T)} * sin{f}(q2), {lit(l1, T)} + {lit(l2, T)} * cos{f}(q2));
+        q1 = {name}_pymod(q1 + {pi}, {two_pi}) - {pi};
+        if (q1 >= {lit(a_lo - 1e-12, T)} && q1 <= {lit(a_hi + 1e-12, T)} && q2 >= {lit(e_lo - 1e-12, T)}
+            && q2 <= {lit(e_hi + 1e-12, T)}) {{
+            out[0] = p[0];
+            out[1] = p[1];
+            return;
+        }}
+    }}
+    for (k = 0; k < 4; ++k) {{
+        switch (k) {{
+        case 0: /* shoulder at its lower limit: the hand circles the elbow */
+            d = {name}_arc(p, {lit(l1 * math.cos(a_lo), T)}, {lit(l1 * math.sin(a_lo), T)}, {lit(l2, T)},
+                           {lit(a_lo + e_lo, T)}, {lit(a_lo + e_hi, T)}, cand);
+            break;
+        case 1:
+            d = {name}_arc(p, {lit(l1 * math.cos(a_hi), T)}, {lit(l1 * math.sin(a_hi), T)}, {lit(l2, T)},
+                           {lit(a_hi + e_lo, T)}, {lit(a_hi + e_hi, T)}, cand);
+            break;
+        case 2: /* elbow at its lower limit: the hand circles the base */
+            d = {name}_arc(p, {lit(0.0, T)}, {lit(0.0, T)}, {lit(reach[0], T)}, {lit(a_lo + beta[0], T)},
+                           {lit(a_hi + beta[0], T)}, cand);
+            break;
+        default:
+            d = {name}_arc(p, {lit(0.0, T)}, {lit(0.0, T)}, {lit(reach[1], T)}, {lit(a_lo + beta[1], T)},
+                           {lit(a_hi + beta[1], T)}, cand);
+            break;
+        }}
+        if (k == 0 || d < best) {{
+            best = d;
+            out[0] = cand[0];
+            out[1] = cand[1];
+        }}
+    }}
+}}"""
+
+
+def _dh_walk(name: str, T: str, links: int, frames: bool = False) -> str:
+    """The C loop over the DH links from the base: ``p`` and ``R`` end as the end effector's position and
+    rotation; with ``frames``, ``o[i]`` and ``z[i]`` keep frame ``i``'s origin and z axis (the joint axis)."""
+    f = "f" if T == "float" else ""
+    record = "\n            o[i][r] = p[r];\n            z[i][r] = R[r][2];" if frames else ""
+    return f"""    for (r = 0; r < 3; ++r) {{
+        p[r] = {name}_BASE_P[r];
+        for (j = 0; j < 3; ++j) {{
+            R[r][j] = {name}_BASE_R[r][j];
+        }}
+    }}
+    for (i = 0; i < {links}; ++i) {{
+        const {T} th = q[i] + {name}_DH[i][4], c = cos{f}(th), s = sin{f}(th);
+        const {T} ca = {name}_DH[i][0], sa = {name}_DH[i][1], a = {name}_DH[i][2], d = {name}_DH[i][3];
+        for (r = 0; r < 3; ++r) {{{record}
+            p[r] = p[r] + a * (R[r][0] * c + R[r][1] * s) + d * R[r][2];
+        }}
+        M[0][0] = c;
+        M[0][1] = -s * ca;
+        M[0][2] = s * sa;
+        M[1][0] = s;
+        M[1][1] = c * ca;
+        M[1][2] = -c * sa;
+        M[2][0] = {lit(0.0, T)};
+        M[2][1] = sa;
+        M[2][2] = ca;
+        for (r = 0; r < 3; ++r) {{
+            for (j = 0; j < 3; ++j) {{
+                S[r][j] = R[r][0] * M[0][j] + R[r][1] * M[1][j] + R[r][2] * M[2][j];
+            }}
+        }}
+        for (r = 0; r < 3; ++r) {{
+            for (j = 0; j < 3; ++j) {{
+                R[r][j] = S[r][j];
+            }}
+        }}
+    }}"""
