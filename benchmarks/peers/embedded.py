@@ -364,7 +364,7 @@ def build_harness(
     Parameters
     ----------
     problem
-        A :class:`rhnc.problems.cartesian.Problem`; its ``c(u)`` is taken as ``r |u|^2`` (the linear-quadratic variant).
+        A :class:`rhnc.problems.cartesian.CartesianProblem`; its ``c(u)`` is taken as ``r |u|^2`` (the linear-quadratic variant).
     out_dir
         Where the problem's files and the executable go.
     controller
