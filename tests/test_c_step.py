@@ -252,12 +252,12 @@ def test_c_step_equals_the_numpy_loop(case, tmp_path):
 
 
 def test_c_step_float_within_tolerance(case, tmp_path):
-    """Float: within FLOAT_TOL of the NumPy loop over the same 10 s (unsaturated cases; with saturation the two
-    loops may take different guard decisions, which a closed loop does not forget)."""
+    """Float: within FLOAT_TOL of the NumPy loop over the same 10 s. With the guard at work the two closed loops
+    may take different guard decisions, which a closed loop does not forget, so those cases are compared step by
+    step on the NumPy run's joint states (replay), as the double test does."""
     label, ctrl, arm, run, meas = case
-    if "saturated" in label:
-        pytest.skip("float closed loops with the guard at work diverge in their decisions; see FLOAT_TOL")
-    q, qd, u, rc, _ = run_c_step(ctrl, arm, meas, tmp_path, precision="float")
+    replay = (run.q, run.qd) if "saturated" in label else None
+    q, qd, u, rc, _ = run_c_step(ctrl, arm, meas, tmp_path, precision="float", replay=replay)
     print(label, "float: largest differences: q", np.abs(q - run.q).max(), "u", np.abs(u[:-1] - run.u[:-1]).max())
     assert np.max(np.abs(q - run.q)) < FLOAT_TOL
     assert np.max(np.abs(u[:-1] - run.u[:-1])) < FLOAT_TOL
