@@ -20,7 +20,7 @@ import numpy as np
 
 from rhnc.arms.chain import SerialChain
 
-__all__ = ["urdf_model", "rpy"]
+__all__ = ["urdf_model", "urdf_spec", "rpy"]
 
 _TINY = {"mass": "1e-6", "inertia": "1e-9"}  # [kg], [kg m^2]: a massless link's stand-in
 
@@ -124,6 +124,14 @@ def urdf_model(arm, *, timestep: float = 0.001, armature: float = 0.01, gravity_
     """
     import mujoco
 
+    model = urdf_spec(arm, timestep=timestep, armature=armature, gravity_compensation=gravity_compensation).compile()
+    return model, mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, arm.base_link)
+
+
+def urdf_spec(arm, *, timestep: float = 0.001, armature: float = 0.01, gravity_compensation: bool = False):
+    """The ``mujoco.MjSpec`` :func:`urdf_model` compiles (for adding to the scene, e.g. cameras)."""
+    import mujoco
+
     text, tip_body = _rewrite(arm)
     spec = mujoco.MjSpec.from_string(text)
     spec.modelname = arm.name
@@ -145,5 +153,4 @@ def urdf_model(arm, *, timestep: float = 0.001, armature: float = 0.01, gravity_
         act = spec.add_actuator()
         act.name, act.target, act.trntype = f"vel{i}", name, mujoco.mjtTrn.mjTRN_JOINT
         act.set_to_velocity(kv=1.0)
-    model = spec.compile()
-    return model, mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, arm.base_link)
+    return spec
