@@ -7,15 +7,22 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed-stamp
 # The tests run in parallel, one worker per core; a file's tests stay on one worker (they share its fixtures).
 PYTEST := $(BIN)/python -m pytest -n auto --dist loadfile
-# program:Debian package. gcc and make build the generated C, g++ the TinyMPC peer, Chromium runs the page.
-TEST_PROGRAMS := gcc:gcc g++:g++ make:make chromium:chromium
+# program:Debian package. gcc and make build the generated C, g++ the TinyMPC peer, Chromium runs the page; the two
+# shared libraries (a name with .so, looked up by ldconfig or among Mesa's DRI drivers) are EGL and Mesa's software
+# rasteriser, for MuJoCo's off-screen rendering of the camera images (rhnc.vision).
+TEST_PROGRAMS := gcc:gcc g++:g++ make:make chromium:chromium libEGL.so.1:libegl1 swrast_dri.so:libgl1-mesa-dri
 
 .PHONY: demo test test-slow test-all lint bench install system-test clean
 
 # $(call need,program:package ...): install the packages of the missing programs, or stop saying how.
 define need
 	@missing=""; for pair in $(1); do \
-	  command -v "$${pair%%:*}" >/dev/null 2>&1 || missing="$$missing $${pair#*:}"; \
+	  name="$${pair%%:*}"; \
+	  case "$$name" in \
+	    *.so*) { { ldconfig -p || /sbin/ldconfig -p; } 2>/dev/null | grep -q "[[:space:]]$$name " \
+	             || ls /usr/lib/*/dri/"$$name" >/dev/null 2>&1; } || missing="$$missing $${pair#*:}";; \
+	    *) command -v "$$name" >/dev/null 2>&1 || missing="$$missing $${pair#*:}";; \
+	  esac; \
 	done; \
 	if [ -n "$$missing" ]; then \
 	  if [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1; then \

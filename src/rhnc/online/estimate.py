@@ -8,6 +8,11 @@ keeps the acceleration (its ``acceleration``), which the
 the next good one. A position farther than ``MAX_POSITION`` from the origin is
 no measurement of an arm's target and is skipped likewise. Until the first
 good measurement there is no estimate (``(None, None)``).
+
+Time-stamped measurements (a camera's: late, at its own rate, sometimes missing) go to
+:meth:`KalmanFilter.update_at` (and :class:`AlphaBetaFilter`'s): the measurement of time ``t_meas`` is folded
+in at ``t_meas``, and the estimate is predicted to the control instant ``t_now`` (latency compensation). A
+filter is fed either by ``update`` (one call per control period) or by ``update_at``, not both.
 """
 
 from __future__ import annotations
@@ -52,6 +57,12 @@ class KalmanFilter:
         self.P0 = np.diag([self.r, 1.0])  # covariance at the first measurement: at rest, give or take 1 m/s
         self.s: np.ndarray | None = None  # (2, nc): position and velocity rows
         self.P: np.ndarray | None = None
+        self.noise_std = accel_std
+        self.t: float | None = None  # the time of s and P (update_at only)
+
+    def model(self, h: float) -> tuple[np.ndarray, np.ndarray]:
+        """``(F, Q)`` of the motion model over ``h`` seconds (``F`` and ``Q`` are ``model(dt)``)."""
+        return np.array([[1.0, h], [0.0, 1.0]]), self.noise_std**2 * np.array([[h**4 / 4, h**3 / 2], [h**3 / 2, h**2]])
 
     def update(self, z) -> tuple[np.ndarray, np.ndarray] | tuple[None, None]:
         """Fold in one measurement; return the estimated ``(position, velocity)``."""
@@ -70,6 +81,44 @@ class KalmanFilter:
             self.s = self.s + np.outer(k, np.asarray(z, float) - self.s[0])
             self.P = self.P - np.outer(k, self.P[0])
         return self.s[0].copy(), self.s[1].copy()
+
+    def update_at(
+        self, z, t_meas: float | None, t_now: float, meas_std: float | None = None
+    ) -> tuple[np.ndarray, np.ndarray] | tuple[None, None]:
+        """Fold in the measurement ``z`` of time ``t_meas`` [s] and return ``(position, velocity)`` at ``t_now``.
+
+        The filter's state stays at the time of its last measurement; the estimate returned is its
+        prediction to ``t_now`` (:meth:`predict`), so a late measurement (``t_meas < t_now``) is compensated
+        for its latency. ``z = None`` (nothing seen) only predicts, the uncertainty growing with the time
+        since the last measurement; a measurement older than the last one folded in is skipped (out of
+        order). ``meas_std`` [m] replaces the filter's measurement noise for this measurement (e.g. a
+        detection's own).
+        """
+        if _usable(z) and t_meas is not None and (self.t is None or t_meas >= self.t):
+            r = self.r if meas_std is None else meas_std**2
+            z = np.asarray(z, float)
+            if self.s is None:
+                self.s = np.vstack([z, np.zeros((len(self.F) - 1, len(z)))])  # at rest
+                self.P = self.P0.copy()
+                self.P[0, 0] = r
+            else:
+                assert self.P is not None and self.t is not None  # set with s
+                F, Q = self.model(t_meas - self.t)
+                s, P = F @ self.s, F @ self.P @ F.T + Q
+                k = P[:, 0] / (P[0, 0] + r)
+                self.s, self.P = s + np.outer(k, z - s[0]), P - np.outer(k, P[0])
+            self.t = t_meas
+        if self.s is None:
+            return None, None
+        s, _ = self.predict(t_now)
+        return s[0].copy(), s[1].copy()
+
+    def predict(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        """``(state, covariance)`` predicted from the last measurement of :meth:`update_at` to time ``t`` (not
+        before it: an earlier ``t`` gives the state at the measurement)."""
+        assert self.s is not None and self.P is not None and self.t is not None, "no measurement yet"
+        F, Q = self.model(max(t - self.t, 0.0))
+        return F @ self.s, F @ self.P @ F.T + Q
 
 
 class ConstantAccelerationKalman(KalmanFilter):
@@ -99,6 +148,13 @@ class ConstantAccelerationKalman(KalmanFilter):
         self.P0 = np.diag([self.r, 1.0, 100.0])  # at rest, give or take 1 m/s and 10 m/s^2
         self.s: np.ndarray | None = None  # (3, nc): position, velocity and acceleration rows
         self.P: np.ndarray | None = None
+        self.noise_std = jerk_std
+        self.t: float | None = None
+
+    def model(self, h: float) -> tuple[np.ndarray, np.ndarray]:
+        """``(F, Q)`` of the constant-acceleration model over ``h`` seconds."""
+        g = self.noise_std * h * np.array([h**2 / 2, h, 1.0])
+        return ca_transition(h), np.outer(g, g)
 
     @property
     def acceleration(self) -> np.ndarray | None:
@@ -153,6 +209,7 @@ class AlphaBetaFilter:
         self.dt, self.alpha, self.beta = dt, alpha, beta
         self.p: np.ndarray | None = None
         self.v: np.ndarray | None = None
+        self.t: float | None = None  # the time of p and v (update_at only)
 
     def update(self, z) -> tuple[np.ndarray, np.ndarray] | tuple[None, None]:
         """Fold in one measurement; return the estimated ``(position, velocity)``."""
@@ -169,6 +226,24 @@ class AlphaBetaFilter:
             self.p = self.p + self.alpha * res
             self.v = self.v + self.beta / self.dt * res
         return self.p.copy(), self.v.copy()
+
+    def update_at(self, z, t_meas: float | None, t_now: float) -> tuple[np.ndarray, np.ndarray] | tuple[None, None]:
+        """Fold in the measurement ``z`` of time ``t_meas`` and return ``(position, velocity)`` at ``t_now``
+        (see :meth:`KalmanFilter.update_at`); the velocity gain is ``beta`` over the time since the last
+        measurement, and a measurement not later than the last one is skipped."""
+        if _usable(z) and t_meas is not None and (self.t is None or t_meas > self.t):
+            z = np.asarray(z, float)
+            if self.p is None or self.v is None or self.t is None:
+                self.p, self.v = z.copy(), np.zeros(len(z))
+            else:
+                h = t_meas - self.t
+                res = z - (self.p + h * self.v)
+                self.p = self.p + h * self.v + self.alpha * res
+                self.v = self.v + self.beta / h * res
+            self.t = t_meas
+        if self.p is None or self.v is None or self.t is None:
+            return None, None
+        return self.p + max(t_now - self.t, 0.0) * self.v, self.v.copy()
 
 
 def make_estimator(cfg, dt: float):

@@ -134,7 +134,9 @@ class StereoRig:
     def reprojection_error(self, p, uv_left, uv_right) -> float:
         """The larger of the two distances [px] between the pixels and the projections of ``p``."""
         return float(
-            max(np.linalg.norm(c.project(p) - np.asarray(uv, float)) for c, uv in zip(self.cameras, (uv_left, uv_right)))
+            max(
+                np.linalg.norm(c.project(p) - np.asarray(uv, float)) for c, uv in zip(self.cameras, (uv_left, uv_right))
+            )
         )
 
     def triangulate(self, uv_left, uv_right, refine: int = 3) -> np.ndarray:
@@ -208,7 +210,16 @@ def icub_eyes(arm, fixation=None, *, width: int = 320, height: int = 240, focal:
     for name, chain in (("left_eye", left), ("right_eye", right)):
         T = chain.fkine(best)
         cams.append(
-            Camera(focal, focal, (width - 1) / 2, (height - 1) / 2, width, height, look_at(T[:3, 3], target, T[:3, 1]), name)
+            Camera(
+                focal,
+                focal,
+                (width - 1) / 2,
+                (height - 1) / 2,
+                width,
+                height,
+                look_at(T[:3, 3], target, T[:3, 1]),
+                name,
+            )
         )
     return StereoRig(*cams)
 
@@ -238,7 +249,9 @@ def fixed_stereo(
     across = np.cross(np.array([0.0, 0.0, 1.0]), h)  # the cameras' x axis: the left camera sits at -across
     f = (width / 2) / np.tan(hfov / 2)
     cams = [
-        Camera(f, f, (width - 1) / 2, (height - 1) / 2, width, height, look_at(middle + s * across, centre, [0, 0, -1]), n)
+        Camera(
+            f, f, (width - 1) / 2, (height - 1) / 2, width, height, look_at(middle + s * across, centre, [0, 0, -1]), n
+        )
         for n, s in (("left", -baseline / 2), ("right", baseline / 2))
     ]
     return StereoRig(*cams)

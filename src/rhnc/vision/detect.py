@@ -127,11 +127,12 @@ def detect(
     final triangulation.
     """
     detector = detector or BallDetector()
-    blobs = [find_ball(im, detector) for im in images]
-    if blobs[0] is None or blobs[1] is None:
+    found = [find_ball(im, detector) for im in images]
+    blobs = [b for b in found if b is not None]
+    if len(blobs) != 2:
         return None
     uv = [np.array(b.uv) for b in blobs]
-    p = rig.triangulate(*uv)
+    p = rig.triangulate(uv[0], uv[1])
     if not all(c.to_camera(p)[2] > ball_radius for c in rig.cameras):
         return None
     shift = [c.sphere_image(p, ball_radius)[0] - c.project(p) for c in rig.cameras]

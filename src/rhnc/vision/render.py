@@ -45,15 +45,17 @@ def _use_backend(name: str) -> None:
 
 
 def _renderer(model, height: int, width: int):
-    """A ``mujoco.Renderer``: the configured backend, else EGL, else OSMesa; :class:`RenderError` if none works."""
+    """A ``mujoco.Renderer`` on an off-screen backend: ``MUJOCO_GL``'s if it names one, else EGL, then OSMesa
+    (never GLFW, which needs a display: MuJoCo picks it when imported without ``MUJOCO_GL``, e.g. by the
+    physics plant before this module); :class:`RenderError` if none works."""
+    configured = os.environ.get("MUJOCO_GL", "").lower()
     errors = []
-    for backend in (None, "egl", "osmesa"):
+    for backend in dict.fromkeys([b for b in (configured, "egl", "osmesa") if b in ("egl", "osmesa")]):
         try:
-            if backend is not None:
-                _use_backend(backend)
+            _use_backend(backend)
             return mujoco.Renderer(model, height, width)
         except Exception as err:  # each backend fails in its own way (ImportError, OSError, RuntimeError)
-            errors.append(f"{backend or os.environ.get('MUJOCO_GL')}: {err}")
+            errors.append(f"{backend}: {err}")
     raise RenderError("no off-screen OpenGL for MuJoCo (" + "; ".join(errors) + f"). Install Mesa: {INSTALL_HINT}")
 
 
@@ -88,7 +90,11 @@ def _add_capsules(spec, arm, radius: float) -> None:
 def _add_camera(body, cam: Camera) -> None:
     """``cam`` on ``body`` (the arm's base frame). MuJoCo's camera looks along its -z with y up: OpenCV's
     axes with y and z flipped. Its vertical field of view gives ``fy``; the principal point is the centre."""
-    if abs(cam.fx - cam.fy) > 1e-9 * cam.fy or abs(cam.cx - (cam.width - 1) / 2) > 1e-9 or abs(cam.cy - (cam.height - 1) / 2) > 1e-9:
+    if (
+        abs(cam.fx - cam.fy) > 1e-9 * cam.fy
+        or abs(cam.cx - (cam.width - 1) / 2) > 1e-9
+        or abs(cam.cy - (cam.height - 1) / 2) > 1e-9
+    ):
         raise InputError(f"camera {cam.name!r}: the renderer draws square pixels and a centred principal point only")
     c = body.add_camera()
     c.name, c.pos = cam.name, cam.pose[:3, 3]
