@@ -114,6 +114,7 @@ def test_detector_on_a_fixed_stereo_pair_of_the_panda():
         assert d is not None
         assert np.linalg.norm(d.position - p) < 3e-3
         scene.set_state(arm.q_home, arm.workspace_center)  # the hand in front of the ball
+        assert min(scene.visible_fraction(c) for c in rig.cameras) < 0.9
         assert detect(rig, [scene.render(c) for c in rig.cameras], 0.0, 0.03) is None
     finally:
         scene.close()
@@ -131,18 +132,45 @@ def test_a_ball_behind_the_forearm_is_not_seen_and_a_partly_hidden_one_never_mis
     ray = (middle - rig.left.center) / np.linalg.norm(middle - rig.left.center)
     side = np.cross(ray, wrist - elbow)
     side /= np.linalg.norm(side)
-    seen = []
+    seen, visible = [], []
     for offset in np.linspace(-0.05, 0.08, 27):
         p = middle + 0.08 * ray + offset * side
         scene.set_state(q, p)
         d = detect(rig, [scene.render(c) for c in rig.cameras], 0.0, BALL)
         seen.append(d is not None)
-        if abs(offset) < 0.02:  # straight behind the forearm
+        visible.append(min(scene.visible_fraction(c) for c in rig.cameras))  # the truth, from segmentation
+        if visible[-1] < 0.9:  # hidden or mostly hidden in an eye
             assert d is None
         if d is not None:
             e = d.position - p
-            assert e @ np.linalg.solve(d.covariance, e) < 3.5**2
-    assert seen[-1] and seen[-2]  # clear of the forearm
+            assert e @ np.linalg.solve(d.covariance, e) < 3.0**2
+    assert min(visible) == 0.0  # the sweep does pass behind the forearm (in one eye at least)
+    assert seen[-1] and seen[-2] and visible[-1] == visible[-2] == 1.0  # clear of the forearm
+
+
+def test_no_false_detection_on_random_frames(icub, rng):
+    """Random arm postures and ball positions: a ball mostly hidden in an eye (the truth from segmentation) is
+    never seen, every detection is within its stated uncertainty, and a fully visible ball is seen."""
+    from rhnc.vision.detect import detect
+
+    arm, rig, scene = icub
+    mid = 0.5 * (rig.left.center + rig.right.center)
+    counts = {"visible": 0, "seen when visible": 0}
+    for _ in range(40):
+        p = mid + rng.uniform(0.6, 2.0) * (arm.workspace_center - mid) + rng.uniform(-0.1, 0.1, 3)
+        scene.set_state(rng.uniform(arm.q_min, arm.q_max), p)
+        d = detect(rig, [scene.render(c) for c in rig.cameras], 0.0, BALL)
+        visible = min(scene.visible_fraction(c) for c in rig.cameras)
+        if visible < 0.9:
+            assert d is None
+        if d is not None:
+            e = d.position - p
+            assert e @ np.linalg.solve(d.covariance, e) < 3.0**2
+        inside = all(c.in_image(c.project(p), 0.15 * c.width) for c in rig.cameras)
+        if visible == 1.0 and inside:
+            counts["visible"] += 1
+            counts["seen when visible"] += d is not None
+    assert counts["visible"] >= 10 and counts["seen when visible"] >= 0.9 * counts["visible"]
 
 
 @pytest.mark.parametrize(

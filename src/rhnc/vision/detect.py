@@ -48,7 +48,7 @@ class BallDetector:
     ----------
     hsv_low, hsv_high
         The ball's colour range in OpenCV's HSV (hue 0-179, saturation and value 0-255); the default is
-        red's low hues (a red whose hue wraps past 179 needs two ranges: not supported).
+        hues 0-20 degrees, the default ball's orange-red (a pure red, whose hue wraps round 0, would need two ranges: not supported).
     min_area
         Smallest blob [px^2].
     border
@@ -61,8 +61,9 @@ class BallDetector:
     max_reprojection
         Largest reprojection error [px] of the triangulated point.
     max_deficit, max_excess
-        Largest relative deficit and excess of a blob's area over the ball's expected image area (a fully
-        seen ball's anti-aliased rim makes its blob 0-2 % larger than expected; a partly hidden one is smaller).
+        Largest relative deficit and excess of a blob's area over the ball's expected image area; the
+        deficit allowed grows by ``0.5 / r`` (``r`` the blob's radius [px]) for the pixel grid's scatter
+        of a small disc's area (a partly hidden ball's blob is smaller than expected).
     pixel_std
         The centroid's noise [px] the covariance assumes.
     """
@@ -73,9 +74,9 @@ class BallDetector:
     border: int = 2
     max_offset: float = 0.03
     min_offset: float = 0.6
-    min_fill: float = 0.8
+    min_fill: float = 0.7
     max_reprojection: float = 1.5
-    max_deficit: float = 0.04
+    max_deficit: float = 0.02
     max_excess: float = 0.15
     pixel_std: float = 0.25
 
@@ -102,19 +103,9 @@ def find_ball(image: np.ndarray, detector: BallDetector | None = None) -> Blob |
     r += 0.5  # the contour runs through boundary pixels' centres, the rim half a pixel beyond
     if np.hypot(uv[0] - cu, uv[1] - cv_) > max(detector.max_offset * r, detector.min_offset):
         return None
-    if m["m00"] < detector.min_fill * np.pi * r * r or _holes(blob, (cu, cv_), r):
+    if m["m00"] < detector.min_fill * np.pi * r * r:
         return None
     return Blob(uv, float(m["m00"]), (float(cu), float(cv_), float(r)))
-
-
-def _holes(blob: np.ndarray, centre, r: float) -> bool:
-    """Whether pixels off the blob lie well inside its enclosing circle (``r - max(1.5, 0.1 r)`` of its centre:
-    an off-axis ball's image is an ellipse up to a few per cent narrower than the circle)."""
-    inner = r - max(1.5, 0.1 * r)
-    lo_v, lo_u = max(int(centre[1] - inner), 0), max(int(centre[0] - inner), 0)
-    patch = blob[lo_v : int(centre[1] + inner) + 2, lo_u : int(centre[0] + inner) + 2]
-    v, u = np.mgrid[lo_v : lo_v + patch.shape[0], lo_u : lo_u + patch.shape[1]]
-    return bool(np.any((patch == 0) & (np.hypot(u - centre[0], v - centre[1]) < inner)))
 
 
 def detect(
@@ -141,6 +132,7 @@ def detect(
         return None
     for cam, blob in zip(rig.cameras, blobs):
         expected = cam.sphere_image(p, ball_radius)[1]
-        if not (1.0 - detector.max_deficit) * expected <= blob.area <= (1.0 + detector.max_excess) * expected:
+        deficit = detector.max_deficit + 0.5 / blob.circle[2]
+        if not (1.0 - deficit) * expected <= blob.area <= (1.0 + detector.max_excess) * expected:
             return None
     return Detection(p, rig.covariance(p, detector.pixel_std), float(t_capture))

@@ -30,7 +30,8 @@ from rhnc.vision.camera import Camera, StereoRig  # noqa: E402
 __all__ = ["RenderError", "Scene", "INSTALL_HINT"]
 
 INSTALL_HINT = "apt-get update && apt-get install -y libegl1 libgl1-mesa-dri  (or libosmesa6 for OSMesa)"
-BALL_RGBA = (0.9, 0.1, 0.1, 1.0)  # the detector's default colour range is this red's
+BALL_RGBA = (0.9, 0.2, 0.05, 1.0)  # hue 11 degrees: inside the detector's default range, clear of red's wrap at 0
+_BALL_GROUP = 2  # the ball's geom group (the arm's are in group 0), to render it alone
 
 
 class RenderError(RuntimeError):
@@ -137,7 +138,7 @@ class Scene:
         ball.name, ball.mocap = "target", True
         geom = ball.add_geom()
         geom.type, geom.size, geom.rgba = mujoco.mjtGeom.mjGEOM_SPHERE, [ball_radius, 0, 0], list(ball_rgba)
-        geom.contype, geom.conaffinity = 0, 0
+        geom.contype, geom.conaffinity, geom.group = 0, 0, _BALL_GROUP
         material = spec.add_material()
         material.name, material.emission, material.specular, material.shininess = "target", 0.8, 0.0, 0.0
         geom.material = "target"
@@ -146,6 +147,7 @@ class Scene:
         light.type, light.castshadow = mujoco.mjtLightType.mjLIGHT_DIRECTIONAL, False
         width, height = self.cameras[0].width, self.cameras[0].height
         spec.visual.global_.offwidth, spec.visual.global_.offheight = max(width, 640), max(height, 480)
+        spec.visual.quality.numslices, spec.visual.quality.numstacks = 64, 32  # a rounder ball (default 28, 16)
         spec.stat.extent = 2.0  # the clip planes scale with it: 0.02 m to 100 m (a URDF model's own is tiny)
         self.model = spec.compile()
         self.data = mujoco.MjData(self.model)
@@ -173,6 +175,24 @@ class Scene:
         if depth:
             r.disable_depth_rendering()
         return image
+
+    def visible_fraction(self, camera: Camera | str) -> float:
+        """The ground truth of occlusion: the fraction of the ball's image pixels not hidden by the arm (from
+        segmentation images with and without the arm); 0 when the ball is out of view."""
+        r, name = self._renderer, camera if isinstance(camera, str) else camera.name
+        ball = self.model.ngeom - 1  # the last geom added
+        r.enable_segmentation_rendering()
+        try:
+            r.update_scene(self.data, camera=name)
+            seen = np.count_nonzero(r.render()[..., 0] == ball)
+            alone = mujoco.MjvOption()
+            alone.geomgroup[:] = 0
+            alone.geomgroup[_BALL_GROUP] = 1
+            r.update_scene(self.data, camera=name, scene_option=alone)
+            whole = np.count_nonzero(r.render()[..., 0] == ball)
+        finally:
+            r.disable_segmentation_rendering()
+        return seen / whole if whole else 0.0
 
     def close(self) -> None:
         """Free the GL context."""
