@@ -227,7 +227,7 @@ def icub_eyes(arm, fixation=None, *, width: int = 320, height: int = 240, focal:
 def fixed_stereo(
     arm,
     *,
-    distance: float = 1.0,
+    distance: float | None = None,
     baseline: float = 0.12,
     elevation: float = np.radians(35.0),
     width: int = 320,
@@ -236,6 +236,9 @@ def fixed_stereo(
 ) -> StereoRig:
     """A fixed stereo pair ``distance`` from the arm's workspace centre, facing the robot across it.
 
+    The default distance puts the workspace ball's diameter across a third of the image's width: three
+    workspace radii over ``tan(hfov / 2)`` (1.04 m for the Panda), at least 0.3 m.
+
     Both cameras sit on the far side of the workspace centre from the base (horizontally; along x when the
     centre is above the base), raised by ``elevation`` above the horizontal, ``baseline`` apart across the
     line of sight, and both look at the centre; z is up in the base frame.
@@ -243,6 +246,8 @@ def fixed_stereo(
     centre = np.asarray(arm.workspace_center, float)
     if len(centre) == 2:  # the planar arm's workspace lies in its z = 0 plane
         centre = np.append(centre, 0.0)
+    if distance is None:
+        distance = max(3.0 * float(arm.workspace_radius) / np.tan(hfov / 2), 0.3)
     h = np.array([centre[0], centre[1], 0.0])
     h = h / np.linalg.norm(h) if np.linalg.norm(h) > 1e-6 else np.array([1.0, 0.0, 0.0])
     middle = centre + distance * (np.cos(elevation) * h + np.sin(elevation) * np.array([0.0, 0.0, 1.0]))
