@@ -9,7 +9,6 @@ import math
 
 import numpy as np
 
-from rhnc.arms.dh import DHChain
 from rhnc.errors import InputError
 from rhnc.export.cstep.literals import arr, lit
 
@@ -18,7 +17,7 @@ __all__ = ["fk_source", "jacobian_source", "project_source", "step_supported"]
 
 def step_supported(arm) -> bool:
     """Whether the C step covers ``arm``'s kinematics: the planar arm, or an arm with a DH table (the iCub)."""
-    return arm.kind == "planar" or isinstance(getattr(arm, "dh", None), DHChain)
+    return arm.kind in ("planar", "icub")
 
 
 def fk_source(arm, name: str, T: str) -> str:
