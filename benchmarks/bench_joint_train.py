@@ -89,10 +89,73 @@ def train_and_track(name: str, cfg, plants: tuple[str, ...], label: str, rows: l
     return task
 
 
+# The ablation of issue 19 (iCub joint task): each variant's config overrides on top of the shipped settings.
+VARIANTS = {
+    "plain (shipped)": {},
+    "residual on DLS": {"policy.residual": "dls"},
+    "residual + on-policy": {"policy.residual": "dls", "train.onpolicy_fraction": 0.3},
+    "residual + teacher": {"policy.residual": "dls", "train.pretrain_steps": 1000},
+    "residual + teacher + on-policy": {
+        "policy.residual": "dls",
+        "train.pretrain_steps": 1000,
+        "train.onpolicy_fraction": 0.3,
+    },
+}
+
+
+def ablation(steps: int, variants: list[str], samples: int) -> None:
+    """Train every variant of :data:`VARIANTS` on ``icub_joint`` for ``steps`` steps and measure it
+    (:mod:`_joint_ablation`): per-state excess over IPOPT's optimum on ``samples`` held-out states, the decile
+    nearest the target, closed-loop cost against cached joint NMPC and the pseudo-inverse law (3 motions x 2
+    seeds x 6 s, kinematic plant), circles in the three coordinate planes."""
+    from _joint_ablation import excess, nmpc_runs, runs_of, summarise
+
+    from rhnc.joint import build_joint_problem
+
+    base_cfg = load_config(CONFIGS / "icub_joint.toml")
+    base = nmpc_runs(base_cfg)
+    rows, data = [], {}
+    for name in variants:
+        cfg = with_overrides(base_cfg, {"train.steps": steps, **VARIANTS[name]})
+        problem = build_joint_problem(cfg)
+        t0 = time.perf_counter()
+        trained = train(cfg)
+        wall = time.perf_counter() - t0
+        ctrl = Controller.from_trained(trained)
+        r = {"train_wall_s": wall, "val_cost": trained.val_cost, **excess(ctrl, problem, samples, cfg.train.seed)}
+        r.update(summarise(runs_of(ctrl, cfg, problem), base))
+        data[name] = r
+        c = r["circle_mm"]
+        rows.append(
+            f"| {name} | {steps} | {wall:.0f} | {trained.val_cost:.4g} | {100 * r['median']:.1f}% | "
+            f"{100 * r['decile_near']:.1f}% | {100 * r['mean_ratio']:.1f}% | {r['cost_vs_nmpc']:.3f} | "
+            f"{r['cost_vs_pd']:.3f} | {r['runs_beating_pd']}/{r['runs']} | {c['xy']:.2f} / {c['xz']:.2f} / {c['yz']:.2f} |"
+        )
+        print(rows[-1], flush=True)
+    md = [
+        "## Joint-space training ablation (icub_joint)",
+        "",
+        f"Pseudo-inverse law: {base['pd'] and summarise(base['pd'], base)['cost_vs_nmpc']:.3f} x NMPC.",
+        "",
+        "| variant | steps | wall [s] | validation cost | median excess | decile nearest | E-ratio - 1 | "
+        "cost / NMPC | cost / law | runs below law | circle xy / xz / yz [mm] |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
+        *rows,
+    ]
+    write_result("joint_ablation", data, "\n".join(md))
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="300 training steps, kinematic plant only")
+    ap.add_argument("--ablation", action="store_true", help="issue 19's ablation on icub_joint (VARIANTS)")
+    ap.add_argument("--steps", type=int, default=6000, help="--ablation: training steps of every variant")
+    ap.add_argument("--samples", type=int, default=100, help="--ablation: held-out states for the excess")
+    ap.add_argument("--variants", nargs="*", default=list(VARIANTS), help="--ablation: which variants")
     args = ap.parse_args()
+    if args.ablation:
+        ablation(args.steps, args.variants, args.samples)
+        return
     data, rows = {"quick": args.quick, "tasks": {}, "mean_objective": {}}, []
     plants = ("kinematic",) if args.quick else ("kinematic", "mujoco")
     for name in ("planar_joint", "icub_joint"):

@@ -278,6 +278,19 @@ class PolicySection:
         doc="hidden units nu of every stage network: one number (one hidden "
         "layer, the paper's) or a list, one entry per hidden layer",
     )
+    residual: str = _f(
+        "none",
+        choices=("none", "dls"),
+        doc="joint tasks: 'dls' makes the networks a residual on the damped-least-squares law, "
+        "u = clip(u_law + residual_scale U tanh(net)) (rhnc.policy_residual); 'none': the networks are the command",
+    )
+    residual_scale: float = _f(1.0, gt=0.0, le=2.0, doc="residual: its largest share rho of the bound U")
+    residual_gate: float = _f(
+        0.0,
+        ge=0.0,
+        le=1.0,
+        doc="residual: shrinks it near the target by ||e|| / sqrt(||e||^2 + gate^2) [m]; 0: no shrinking",
+    )
 
     @property
     def layers(self) -> tuple[int, ...]:
@@ -306,6 +319,23 @@ class TrainSection:
         "weighs every sample by its own scale (the per-sample optimum is the same; small-cost states count)",
     )
     loss_eps: float = _f(1e-4, gt=0.0, le=1e6, doc="log loss: eps of log(J + eps)")
+    pretrain_steps: int = _f(
+        0,
+        ge=0,
+        le=1000000,
+        doc="joint tasks: imitation steps on the batch optimiser's optimal commands (rhnc.training.teacher) "
+        "before the ERIM objective; 0: none",
+    )
+    teacher_states: int = _f(2048, ge=16, le=1000000, doc="pretraining: states solved by the batch optimiser")
+    teacher_iterations: int = _f(30, ge=1, le=10000, doc="pretraining: Levenberg-Marquardt iterations per state")
+    onpolicy_fraction: float = _f(
+        0.0,
+        ge=0.0,
+        le=0.95,
+        doc="joint tasks: share of every batch drawn from the states the current networks' closed loops visit "
+        "on generated target motions (rhnc.training.onpolicy), re-collected every onpolicy_every steps; 0: none",
+    )
+    onpolicy_every: int = _f(500, ge=1, le=1000000, doc="on-policy states re-collected every this many steps")
     validation: int = _f(2048, ge=1, doc="size of the fixed validation set")
     eval_every: int = _f(100, ge=1, doc="validation cost computed every this many steps")
     seed: int = _f(0, ge=0, doc="seed of initialisation and sampling")

@@ -74,6 +74,9 @@ class Controller:
         self.u_max = np.ascontiguousarray(np.broadcast_to(np.asarray(u_max, dtype=np.float64), (self.m,)))
         self.dt = float(self.config.dynamics.dt)
         self._single = (self.n,)
+        from .policy_residual import residual_output
+
+        self.residual = residual_output(config)  # None, or the law the networks correct (rhnc.policy_residual)
         # Short path: W1 @ (s * phi(x)) == (W1 * s) @ phi(x) while no scaled component reaches the clip,
         # which ||phi(x)|| <= INPUT_CLIP / max s guarantees (cos^2 + sin^2 = 1 adds the number of angles to
         # the squared norm); NaN and inf fail that test and take the long path (math.hypot neither overflows
@@ -126,6 +129,8 @@ class Controller:
             for wi, bi in hidden:
                 h = np.tanh(wi @ h + bi)
             u = self.u_max * np.tanh(w @ h + b)
+            if self.residual is not None:
+                u = self.residual(x, u)
             return (u, True) if return_status else u
         if x.shape[-1:] != self._single or x.ndim not in (1, 2):
             raise InputError(f"state must have shape ({self.n},) or (N, {self.n}), got {x.shape}")
@@ -133,6 +138,8 @@ class Controller:
         ok = finite.all(axis=-1)
         with np.errstate(over="ignore"):  # huge states overflow x * scale to inf, which the clip in network bounds
             u = network(self._stage[stage], self.scale[stage], np.where(finite, x, 0.0), self.u_max, self.angles)
+        if self.residual is not None:
+            u = self.residual(np.where(finite, x, 0.0), u)
         u = np.where(ok[..., None], u, 0.0)
         if x.ndim == 1:
             ok = bool(ok)

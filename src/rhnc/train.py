@@ -36,13 +36,27 @@ __all__ = ["Trained", "make_rollout", "make_optimizer", "check_resume", "train"]
 Progress = Callable[[int, int, float, float], None]  # (step, total, train cost, validation cost)
 
 
-def make_rollout(problem: Problem, dtype: str = "float32"):
-    """``rollout(params, scale, x0) -> (xs (T+1, n), us (T, m), cost)`` for one ``x0`` (JAX, differentiable)."""
+def make_command(problem: Problem, dtype: str = "float32", output=None):
+    """``command(stage_params, stage_scale, x) -> u``: one stage's command for one state (JAX), ``output`` as
+    in :func:`make_rollout`."""
     U, angles = np.asarray(problem.u_max, dtype), problem.input_angles
 
+    def command(p, s, x):
+        u = network(p, s, x, U, angles)
+        return u if output is None else output(x, u)
+
+    return command
+
+
+def make_rollout(problem: Problem, dtype: str = "float32", output=None):
+    """``rollout(params, scale, x0) -> (xs (T+1, n), us (T, m), cost)`` for one ``x0`` (JAX, differentiable).
+
+    ``output(x, u_net) -> u`` (JAX, one state) maps the network's output to the command (a residual on a
+    law, :mod:`rhnc.policy_residual`); default the network's output itself."""
+    command = make_command(problem, dtype, output)
+
     def policy(stage, x):
-        p, s = stage
-        return network(p, s, x, U, angles)
+        return command(*stage, x)
 
     def rollout(params, scale, x0):
         xs, us = scan_rollout(problem.step, policy, (params, scale), x0)
@@ -108,6 +122,32 @@ def check_resume(checkpoint: Trained, cfg: TaskConfig) -> None:
         raise InputError("its training record is incomplete, so it cannot be resumed")
 
 
+def _pretrain(cfg: TaskConfig, problem, params, scale, command, u_max, key):
+    """Imitation of the batch optimiser's optima (:mod:`rhnc.training.teacher`) for ``train.pretrain_steps``:
+    ``train.teacher_states`` states of the sampler, warm-started from the reference law's rollout."""
+    import jax
+
+    from .training.teacher import batch_optimum, pretrain
+
+    tc = cfg.train
+    x0 = np.asarray(problem.sample_x0(jax.random.fold_in(key, 11), tc.teacher_states), dtype=float)
+    us0 = problem.reference_rollout(x0)[1]
+    opt = batch_optimum(problem, x0, us0, iterations=tc.teacher_iterations, dtype=tc.dtype)
+    params, _ = pretrain(
+        command,
+        params,
+        scale,
+        opt.xs,
+        opt.us,
+        u_max,
+        steps=tc.pretrain_steps,
+        batch=min(tc.batch, tc.teacher_states),
+        learning_rate=tc.learning_rate,
+        key=jax.random.fold_in(key, 12),
+    )
+    return params
+
+
 def train(
     cfg: TaskConfig,
     *,
@@ -165,7 +205,11 @@ def train(
     reference = None if ref is None else float(np.mean(problem.rollout_cost(*ref)))
     scale_j = jnp.asarray(scale, tc.dtype)
 
-    rollout = make_rollout(problem, tc.dtype)
+    from .policy_residual import residual_output, zero_last_layer
+
+    residual = residual_output(cfg, problem)
+    output = None if residual is None else residual.jax()
+    rollout = make_rollout(problem, tc.dtype, output)
     batched = jax.vmap(rollout, (None, None, 0))
     gauss_newton = tc.optimizer == "gauss_newton"
     if gauss_newton:
@@ -194,8 +238,15 @@ def train(
 
     if resume is None:
         params = init_params(k_init, T, scale.shape[-1], m, cfg.policy.hidden, tc.dtype)
+        if residual is not None:  # the untrained residual is the law
+            params = zero_last_layer(params)
+        pretrain_s = 0.0
+        if tc.pretrain_steps > 0:
+            tic = time.perf_counter()
+            params = _pretrain(cfg, problem, params, scale_j, make_command(problem, tc.dtype, output), u_max, key)
+            pretrain_s = time.perf_counter() - tic
         opt_state = opt.init(params)
-        start, history, elapsed0 = 0, empty_history(), 0.0
+        start, history, elapsed0 = 0, empty_history(), pretrain_s
     else:
         check_resume(resume, cfg)
         params = {k: jnp.asarray(resume.params[k], tc.dtype) for k in param_names(len(cfg.policy.layers))}
@@ -214,9 +265,20 @@ def train(
             resume.wall_time_s,
         )
 
-    def one_step(k, carry):
+    onpolicy = None
+    n_on = int(round(tc.onpolicy_fraction * tc.batch))
+    if n_on > 0:
+        from .training.onpolicy import OnPolicySampler
+
+        onpolicy = OnPolicySampler(cfg, problem, make_command(problem, tc.dtype, output), seed=tc.seed, dtype=tc.dtype)
+    k_pool = jax.random.fold_in(key, 13)
+
+    def one_step(k, carry, pool):
         params, opt_state, acc = carry
         x0s = problem.sample_x0(jax.random.fold_in(k_sample, k), tc.batch).astype(tc.dtype)
+        if n_on > 0:  # a share of the batch from the current policy's closed-loop states
+            idx = jax.random.randint(jax.random.fold_in(k_pool, k), (n_on,), 0, pool.shape[0])
+            x0s = x0s.at[:n_on].set(pool[idx].astype(tc.dtype))
         if gauss_newton:
             params, opt_state, value = opt.update(params, opt_state, x0s, jax.random.fold_in(k_probe, k))
             return params, opt_state, acc + value.astype(acc.dtype)
@@ -225,19 +287,22 @@ def train(
         return optax.apply_updates(params, updates), opt_state, acc + value.astype(acc.dtype)
 
     @jax.jit
-    def run(params, opt_state, first, count):
+    def run(params, opt_state, first, count, pool):
         params, opt_state, acc = jax.lax.fori_loop(
-            first, first + count, one_step, (params, opt_state, jnp.zeros((), tc.dtype))
+            first, first + count, lambda k, c: one_step(k, c, pool), (params, opt_state, jnp.zeros((), tc.dtype))
         )
         return params, opt_state, acc / count
 
     val_loss = jax.jit(mean_cost)
     t0 = time.perf_counter()
     step, trained = start, None
+    pool, collected = jnp.zeros((1, n), tc.dtype), None
     while step < tc.steps or trained is None:
         count = min(tc.eval_every, tc.steps - step)
+        if onpolicy is not None and (collected is None or step - collected >= tc.onpolicy_every):
+            pool, collected = onpolicy.collect(params, scale_j), step
         if count > 0:
-            params, opt_state, train_cost = run(params, opt_state, step, count)
+            params, opt_state, train_cost = run(params, opt_state, step, count, pool)
             step += count
             train_cost = float(train_cost)
         else:

@@ -1,0 +1,86 @@
+"""On-policy training states: the states the current stage-0 network's own closed loop visits.
+
+A bank of target motions (jumps, Lissajous, random acceleration, seeds apart from the benchmarks') is
+generated once and passed through the task's target estimator with measurement noise of the estimator's
+assumed ``meas_std`` (:func:`rhnc.estimate.make_estimator`), so the goals ``goal_k`` (the reachable point
+nearest the estimate, as :class:`rhnc.simulate.JointLoop` forms it) and velocities ``w_k`` carry the
+estimator's lag and noise; they do not depend on the controller. :meth:`OnPolicySampler.collect` then runs
+the closed loop of the *current* receding-horizon law ``u = mu_0(x)`` on the training model
+(``x_k = (q_k, qd_k, goal_k - f(q_k), w_k)``, ``(q, qd)`` advanced by :meth:`JointProblem.step`; the
+joint-limit guard of the real loop is not modelled: the barrier keeps the states inside) in JAX, all
+motions at once, and returns every visited state. :func:`rhnc.train.train` re-collects them every
+``train.onpolicy_every`` steps and draws ``train.onpolicy_fraction`` of each batch from them (DAgger-style
+on-policy resampling, beside the ordinary sampler), so changing the networks changes the states.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["MOTIONS", "target_bank", "OnPolicySampler"]
+
+MOTIONS = ("jumps", "lissajous", "random_accel")
+SEED_OFFSET = 7919  # bank seeds start here: the benchmarks' motions use small seeds
+
+
+def target_bank(cfg, arm, count: int, duration: float, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """Goals and target velocities ``(count, K, nc)`` as the estimator gives them, for ``count`` motions."""
+    from ..estimate import make_estimator
+    from ..targets import target_trajectory
+
+    dt, rng = cfg.dynamics.dt, np.random.default_rng(seed + SEED_OFFSET)
+    noise = cfg.estimator.meas_std
+    goals, vels = [], []
+    for i in range(count):
+        _, p = target_trajectory(cfg, arm, kind=MOTIONS[i % len(MOTIONS)], duration=duration, seed=SEED_OFFSET + seed + i)
+        est = make_estimator(cfg.estimator, dt)
+        g, v = [], []
+        for pk in p:
+            pe, ve = est.update(pk + noise * rng.normal(size=pk.shape))
+            g.append(arm.project_reachable(pe))
+            v.append(ve if cfg.dynamics.predictor != "hold" else 0.0 * ve)
+        goals.append(np.stack(g))
+        vels.append(np.stack(v))
+    return np.stack(goals), np.stack(vels)
+
+
+class OnPolicySampler:
+    """Closed-loop states of the current stage-0 law on a fixed bank of estimated target motions (JAX).
+
+    ``command(stage_params, stage_scale, x) -> u`` is one stage's command for one state, as the training
+    rollout applies it (the residual's law included).
+    """
+
+    def __init__(self, cfg, problem, command, *, motions: int = 24, duration: float = 6.0, seed: int = 0, dtype="float32"):
+        import jax
+        import jax.numpy as jnp
+
+        self.problem = problem
+        goals, vels = target_bank(cfg, problem.arm, motions, duration, seed)
+        self.goals, self.vels = jnp.asarray(goals, dtype), jnp.asarray(vels, dtype)
+        q0 = jnp.asarray(np.broadcast_to(problem.arm.q_home, (motions, problem.nq)), dtype)
+        qd0 = jnp.zeros((motions, problem.nq), dtype)
+
+        def loop(stage0, scale0):
+            def one(goal, vel):
+                def body(carry, gw):
+                    q, qd = carry
+                    g, w = gw
+                    x = problem.state(q, qd, g - problem.arm.position(q), w)
+                    x1 = problem.step(x, command(stage0, scale0, x)).astype(x.dtype)
+                    q1, qd1, _, _ = problem.split(x1)
+                    return (q1, qd1 if qd1 is not None else qd), x
+
+                _, xs = jax.lax.scan(body, (q0[0], qd0[0]), (goal, vel))
+                return xs
+
+            return jax.vmap(one)(self.goals, self.vels).reshape(-1, problem.n)
+
+        self._loop = jax.jit(loop)
+
+    def collect(self, params, scale):
+        """Every state ``(motions * K, n)`` the stage-0 law visits (``params``, ``scale`` stacked over stages)."""
+        import jax
+
+        stage0 = jax.tree_util.tree_map(lambda v: v[0], params)
+        return self._loop(stage0, scale[0])

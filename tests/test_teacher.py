@@ -1,0 +1,114 @@
+"""The training aids of issue 19: the batch optimiser (teacher), the residual on the DLS law, on-policy states."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from rhnc.config import load_config, with_overrides
+from rhnc.joint import REFERENCE_GAIN, build_joint_problem
+from rhnc.policy import init_params, input_map, input_scale
+from rhnc.policy_residual import ResidualOutput, check_exportable, dls_law_jax, zero_last_layer
+from rhnc.runtime import Controller
+from rhnc.train import make_command, make_rollout
+from rhnc.trained import Trained
+from rhnc.training.onpolicy import OnPolicySampler
+from rhnc.training.teacher import batch_optimum, impulse_response
+
+CONFIGS = __import__("pathlib").Path(__file__).resolve().parents[1] / "configs"
+
+
+@pytest.fixture(scope="module")
+def icub():
+    cfg = with_overrides(load_config(CONFIGS / "icub_joint.toml"), {"policy.hidden": [16]})
+    return cfg, build_joint_problem(cfg)
+
+
+def _near_states(problem, count, seed):
+    """States of the tracking regime: errors of a few centimetres at most, as the closed loop meets them."""
+    x = np.asarray(problem.sample_x0(jax.random.PRNGKey(seed), count), float)
+    q, qd, e, w = problem.split(x)
+    e = e * np.minimum(1.0, 0.03 / np.maximum(np.linalg.norm(e, axis=1, keepdims=True), 1e-9))
+    return problem.state(q, qd, e, 0.3 * w)
+
+
+def test_impulse_response_is_the_models(icub):
+    _, P = icub
+    C = impulse_response(P)
+    assert C.shape == (P.horizon, P.horizon)
+    assert np.allclose(np.triu(C, 1), 0.0) and np.all(np.diag(C) > 0)
+
+
+def test_batch_optimum_equals_ipopt_and_never_worse_than_start(icub):
+    from rhnc.baselines.nmpc_joint import joint_optimum
+
+    _, P = icub
+    x0 = _near_states(P, 6, 1)
+    us0 = P.reference_rollout(x0)[1]
+    j0 = P.rollout_cost(*P.reference_rollout(x0))
+    bo = batch_optimum(P, x0, us0, iterations=60)
+    ip = joint_optimum(P, x0, {"reference": us0})
+    assert np.all(bo.cost <= j0 * (1 + 1e-5))
+    # the same optimum, to float32 and Gauss-Newton's convergence: relative above a cost of 1, absolute below
+    assert np.all(np.abs(bo.cost - ip.cost) <= 2e-3 * np.maximum(ip.cost, 1.0)), (bo.cost, ip.cost)
+    assert np.allclose(P.rollout_cost(bo.xs.astype(float), bo.us.astype(float)), bo.cost, rtol=1e-3)
+
+
+def test_batch_optimum_beats_a_network(icub):
+    cfg, P = icub
+    x0 = np.asarray(P.sample_x0(jax.random.PRNGKey(2), 32), float)
+    scale = input_scale(input_map(np.asarray(P.scaling_states(x0)), P.input_angles))
+    params = init_params(jax.random.PRNGKey(0), P.horizon, scale.shape[-1], P.m, (16,))
+    xs, us, j = jax.vmap(make_rollout(P), (None, None, 0))(params, jnp.asarray(scale, jnp.float32), jnp.asarray(x0, jnp.float32))
+    bo = batch_optimum(P, x0, np.asarray(us), iterations=20)
+    assert np.all(bo.cost <= np.asarray(j) * (1 + 1e-5))
+    assert np.mean(bo.cost) < 0.9 * np.mean(np.asarray(j))
+
+
+def test_dls_law_jax_equals_pinv_command(icub):
+    _, P = icub
+    x = np.asarray(P.sample_x0(jax.random.PRNGKey(3), 64), float)
+    u = np.asarray(jax.vmap(dls_law_jax(P, REFERENCE_GAIN))(jnp.asarray(x, jnp.float32)))
+    assert np.allclose(u, P.pinv_command(x, REFERENCE_GAIN), atol=2e-4 * P.u_max.max())
+
+
+def test_untrained_residual_equals_the_law(icub):
+    cfg, P = icub
+    cfg = with_overrides(cfg, {"policy.residual": "dls"})
+    x = np.asarray(P.sample_x0(jax.random.PRNGKey(4), 64), float)
+    scale = input_scale(input_map(np.asarray(P.scaling_states(x)), P.input_angles))
+    params = zero_last_layer(init_params(jax.random.PRNGKey(0), P.horizon, scale.shape[-1], P.m, (16,)))
+    law = P.pinv_command(x, REFERENCE_GAIN)
+    # NumPy runtime, batch and single-state paths
+    ctrl = Controller(cfg, {k: np.asarray(v) for k, v in params.items()}, scale, P.u_max)
+    assert np.allclose(ctrl.control(x), law, atol=1e-12)
+    assert np.allclose(ctrl.control(x[0]), law[0], atol=1e-12)
+    # the training rollout: its cost is the law's
+    out = ResidualOutput(P, 1.0).jax()
+    _, _, j = jax.vmap(make_rollout(P, "float32", out), (None, None, 0))(params, jnp.asarray(scale, jnp.float32), jnp.asarray(x, jnp.float32))
+    j_law = P.rollout_cost(*P.reference_rollout(x))
+    assert np.allclose(np.asarray(j), j_law, rtol=1e-3, atol=1e-3)
+    # gradient reaches the residual where the law sits at its bound
+    command = make_command(P, "float32", out)
+    stage0 = jax.tree_util.tree_map(lambda v: v[0], params)
+    sat = int(np.argmax(np.any(np.abs(law) >= P.u_max * (1 - 1e-9), axis=1)))
+    g = jax.grad(lambda p: jnp.sum(command(p, jnp.asarray(scale[0], jnp.float32), jnp.asarray(x[sat], jnp.float32)) ** 2))(stage0)
+    last = max(k for k in g if k.startswith("b"))
+    assert np.all(np.abs(np.asarray(g[last])) > 0)
+    with pytest.raises(Exception, match="residual"):
+        check_exportable(cfg)
+
+
+def test_onpolicy_states_follow_the_networks(icub):
+    cfg, P = icub
+    x = np.asarray(P.sample_x0(jax.random.PRNGKey(5), 64), float)
+    scale = jnp.asarray(input_scale(input_map(np.asarray(P.scaling_states(x)), P.input_angles)), jnp.float32)
+    sampler = OnPolicySampler(cfg, P, make_command(P), motions=3, duration=1.0)
+    a = init_params(jax.random.PRNGKey(0), P.horizon, scale.shape[-1], P.m, (16,))
+    b = init_params(jax.random.PRNGKey(1), P.horizon, scale.shape[-1], P.m, (16,))
+    sa, sb = np.asarray(sampler.collect(a, scale)), np.asarray(sampler.collect(b, scale))
+    assert sa.shape == (3 * 51, P.n) and np.all(np.isfinite(sa))
+    assert np.allclose(sa, np.asarray(sampler.collect(a, scale)))  # the same networks: the same states
+    assert np.abs(sa - sb).max() > 1e-3  # other networks: other states
+    q = sa[:, : P.nq]
+    assert np.all(q >= P.arm.q_min - 0.05) and np.all(q <= P.arm.q_max + 0.05)
