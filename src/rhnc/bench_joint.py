@@ -327,8 +327,8 @@ def c_step_time_us(controller, states: np.ndarray, *, repeat: int = 2000) -> dic
     from .export import export_c
     from .export.c_harness import compile_driver
 
-    if shutil.which("gcc") is None:
-        return None
+    if shutil.which("gcc") is None or getattr(controller, "residual", None) is not None:
+        return None  # no compiler, or a residual controller (rhnc.policy_residual: no export)
     with tempfile.TemporaryDirectory() as tmp_name:
         tmp = Path(tmp_name)
         export_c(controller, tmp, name="rhnc_joint", precision="double")

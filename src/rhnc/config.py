@@ -326,6 +326,7 @@ class TrainSection:
         doc="joint tasks: imitation steps on the batch optimiser's optimal commands (rhnc.training.teacher) "
         "before the ERIM objective; 0: none",
     )
+    pretrain_learning_rate: float = _f(0.003, gt=0.0, le=10.0, doc="pretraining: Adam's initial step size")
     teacher_states: int = _f(2048, ge=16, le=1000000, doc="pretraining: states solved by the batch optimiser")
     teacher_iterations: int = _f(30, ge=1, le=10000, doc="pretraining: Levenberg-Marquardt iterations per state")
     onpolicy_fraction: float = _f(

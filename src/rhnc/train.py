@@ -142,7 +142,7 @@ def _pretrain(cfg: TaskConfig, problem, params, scale, command, u_max, key):
         u_max,
         steps=tc.pretrain_steps,
         batch=min(tc.batch, tc.teacher_states),
-        learning_rate=tc.learning_rate,
+        learning_rate=tc.pretrain_learning_rate,
         key=jax.random.fold_in(key, 12),
     )
     return params

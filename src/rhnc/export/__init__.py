@@ -31,6 +31,9 @@ def export(
 
     ``precision`` (``"double"`` or ``"float"``) applies to C and ONNX; JSON always holds doubles.
     """
+    from ..policy_residual import check_exportable
+
+    check_exportable(ctrl.config)  # a residual controller needs the kinematics on line: not in the exports
     if fmt == "c":
         return export_c(ctrl, out_dir, name, precision, source)
     if fmt == "onnx":

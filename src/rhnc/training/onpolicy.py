@@ -69,7 +69,7 @@ class OnPolicySampler:
                     x = problem.state(q, qd, g - problem.arm.position(q), w)
                     x1 = problem.step(x, command(stage0, scale0, x)).astype(x.dtype)
                     q1, qd1, _, _ = problem.split(x1)
-                    return (q1, qd1 if qd1 is not None else qd), x
+                    return (q1.astype(q.dtype), (qd1 if qd1 is not None else qd).astype(q.dtype)), x
 
                 _, xs = jax.lax.scan(body, (q0[0], qd0[0]), (goal, vel))
                 return xs

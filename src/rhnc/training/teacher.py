@@ -137,17 +137,17 @@ def make_batch_optimizer(problem, iterations: int = 30, damping0: float = 1e-3):
             Hd = jnp.diag(H)
             Hf = H * free[:, None] * free[None, :] + jnp.diag(1.0 - free) + jnp.diag(free * lam * (Hd + 1e-9))
             step = -jnp.linalg.solve(Hf, 0.5 * g * free)
-            u_new = jnp.clip(uf + step, -Uf, Uf).reshape(T, nq)
-            j_new = cost(u_new)
+            u_new = jnp.clip(uf + step, -Uf, Uf).reshape(T, nq).astype(dt_)
+            j_new = cost(u_new).astype(dt_)
             ok = j_new < j
             return (
                 jnp.where(ok, u_new, u),
                 jnp.where(ok, j_new, j),
-                jnp.clip(jnp.where(ok, lam / 3.0, lam * 4.0), 1e-9, 1e6),
+                jnp.clip(jnp.where(ok, lam / 3.0, lam * 4.0), 1e-9, 1e6).astype(dt_),
             )
 
-        u0 = jnp.clip(u0, -U, U)
-        j0 = cost(u0)
+        u0 = jnp.clip(u0, -U[None], U[None]).astype(dt_)
+        j0 = cost(u0).astype(dt_)
         u, j, lam = jax.lax.fori_loop(0, iterations, iterate, (u0, j0, jnp.asarray(damping0, dt_)))
         return u, traj(u), j, j0, lam
 
@@ -191,7 +191,7 @@ def pretrain(rollout_policy, params, scale, xs, us, u_max, *, steps: int, batch:
 
     def per_stage(p, s, x, y):  # one stage: x (B, n), y (B, m)
         u = jax.vmap(lambda xi: rollout_policy(p, s, xi))(x)
-        return jnp.mean(jnp.sum(((u - y) * inv_u) ** 2, axis=-1))
+        return jnp.mean(jnp.sum(((u - y) * inv_u[None]) ** 2, axis=-1))
 
     def loss(p, idx):
         x, y = jnp.swapaxes(X[idx], 0, 1), jnp.swapaxes(Y[idx], 0, 1)  # (T, B, .)
