@@ -39,15 +39,17 @@ def runs_of(ctrl, cfg, problem, plant="kinematic", motions=MOTIONS, seeds=SEEDS,
             if hasattr(ctrl, "reset"):
                 ctrl.reset()
             m = loop_metrics(run_joint(ctrl, cfg, problem.arm, target, plant=plant, seed=seed), problem)
-            out[f"{motion}/{seed}"] = {k: m[k] for k in ("cost", "rms_error_after_1s_m", "guard_activations",
-                                                         "joint_limit_violations")}
-    for plane in (PLANES if problem.nc == 3 else ("xy",)):
+            out[f"{motion}/{seed}"] = {
+                k: m[k] for k in ("cost", "rms_error_after_1s_m", "guard_activations", "joint_limit_violations")
+            }
+    for plane in PLANES if problem.nc == 3 else ("xy",):
         if hasattr(ctrl, "reset"):
             ctrl.reset()
         target = circle_plane(problem.arm, duration, problem.dt, plane)
         m = loop_metrics(run_joint(ctrl, cfg, problem.arm, target, plant=plant, seed=0), problem)
-        out[f"circle_{plane}"] = {k: m[k] for k in ("cost", "rms_error_after_1s_m", "guard_activations",
-                                                    "joint_limit_violations")}
+        out[f"circle_{plane}"] = {
+            k: m[k] for k in ("cost", "rms_error_after_1s_m", "guard_activations", "joint_limit_violations")
+        }
     return out
 
 

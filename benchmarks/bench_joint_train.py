@@ -90,15 +90,20 @@ def train_and_track(name: str, cfg, plants: tuple[str, ...], label: str, rows: l
 
 
 # The ablation of issue 19 (iCub joint task): each variant's config overrides on top of the shipped settings.
+# the teacher's recipe: imitation of the batch optimum, then the ERIM objective at a tenfold smaller step
+TEACHER = {"train.pretrain_steps": 1500, "train.teacher_iterations": 40, "train.learning_rate": 0.0003}
 VARIANTS = {
     "plain (shipped)": {},
     "residual on DLS": {"policy.residual": "dls"},
-    "residual + on-policy": {"policy.residual": "dls", "train.onpolicy_fraction": 0.3},
-    "residual + teacher": {"policy.residual": "dls", "train.pretrain_steps": 1000},
+    "residual, gate 5 cm": {"policy.residual": "dls", "policy.residual_gate": 0.05},
+    "residual + on-policy": {"policy.residual": "dls", "train.onpolicy_fraction": 0.3, "train.onpolicy_every": 200},
+    "plain + teacher": TEACHER,
+    "residual + teacher": {"policy.residual": "dls", **TEACHER},
     "residual + teacher + on-policy": {
         "policy.residual": "dls",
-        "train.pretrain_steps": 1000,
+        **TEACHER,
         "train.onpolicy_fraction": 0.3,
+        "train.onpolicy_every": 200,
     },
 }
 
@@ -109,7 +114,6 @@ def ablation(steps: int, variants: list[str], samples: int) -> None:
     nearest the target, closed-loop cost against cached joint NMPC and the pseudo-inverse law (3 motions x 2
     seeds x 6 s, kinematic plant), circles in the three coordinate planes."""
     from _joint_ablation import excess, nmpc_runs, runs_of, summarise
-
     from rhnc.joint import build_joint_problem
 
     base_cfg = load_config(CONFIGS / "icub_joint.toml")

@@ -11,7 +11,6 @@ from rhnc.policy import init_params, input_map, input_scale
 from rhnc.policy_residual import ResidualOutput, check_exportable, dls_law_jax, zero_last_layer
 from rhnc.runtime import Controller
 from rhnc.train import make_command, make_rollout
-from rhnc.trained import Trained
 from rhnc.training.onpolicy import OnPolicySampler
 from rhnc.training.teacher import batch_optimum, impulse_response
 
@@ -65,7 +64,9 @@ def test_batch_optimum_beats_a_network(icub):
     x0 = np.asarray(P.sample_x0(jax.random.PRNGKey(2), 32), float)
     scale = input_scale(input_map(np.asarray(P.scaling_states(x0)), P.input_angles))
     params = init_params(jax.random.PRNGKey(0), P.horizon, scale.shape[-1], P.m, (16,))
-    xs, us, j = jax.vmap(make_rollout(P), (None, None, 0))(params, jnp.asarray(scale, jnp.float32), jnp.asarray(x0, jnp.float32))
+    xs, us, j = jax.vmap(make_rollout(P), (None, None, 0))(
+        params, jnp.asarray(scale, jnp.float32), jnp.asarray(x0, jnp.float32)
+    )
     bo = batch_optimum(P, x0, np.asarray(us), iterations=20)
     assert np.all(bo.cost <= np.asarray(j) * (1 + 1e-5))
     assert np.mean(bo.cost) < 0.9 * np.mean(np.asarray(j))
@@ -91,14 +92,18 @@ def test_untrained_residual_equals_the_law(icub):
     assert np.allclose(ctrl.control(x[0]), law[0], atol=1e-12)
     # the training rollout: its cost is the law's
     out = ResidualOutput(P, 1.0).jax()
-    _, _, j = jax.vmap(make_rollout(P, "float32", out), (None, None, 0))(params, jnp.asarray(scale, jnp.float32), jnp.asarray(x, jnp.float32))
+    _, _, j = jax.vmap(make_rollout(P, "float32", out), (None, None, 0))(
+        params, jnp.asarray(scale, jnp.float32), jnp.asarray(x, jnp.float32)
+    )
     j_law = P.rollout_cost(*P.reference_rollout(x))
     assert np.allclose(np.asarray(j), j_law, rtol=1e-3, atol=1e-3)
     # gradient reaches the residual where the law sits at its bound
     command = make_command(P, "float32", out)
     stage0 = jax.tree_util.tree_map(lambda v: v[0], params)
     sat = int(np.argmax(np.any(np.abs(law) >= P.u_max * (1 - 1e-9), axis=1)))
-    g = jax.grad(lambda p: jnp.sum(command(p, jnp.asarray(scale[0], jnp.float32), jnp.asarray(x[sat], jnp.float32)) ** 2))(stage0)
+    g = jax.grad(
+        lambda p: jnp.sum(command(p, jnp.asarray(scale[0], jnp.float32), jnp.asarray(x[sat], jnp.float32)) ** 2)
+    )(stage0)
     last = max(k for k in g if k.startswith("b"))
     assert np.all(np.abs(np.asarray(g[last])) > 0)
     with pytest.raises(Exception, match="residual"):

@@ -162,4 +162,3 @@ def check_exportable(config) -> None:
             "export: a residual controller (policy.residual = "
             f"{config.policy.residual!r}) needs the arm's kinematics on line; the exports hold the networks only"
         )
-

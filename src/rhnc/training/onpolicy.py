@@ -32,7 +32,9 @@ def target_bank(cfg, arm, count: int, duration: float, seed: int = 0) -> tuple[n
     noise = cfg.estimator.meas_std
     goals, vels = [], []
     for i in range(count):
-        _, p = target_trajectory(cfg, arm, kind=MOTIONS[i % len(MOTIONS)], duration=duration, seed=SEED_OFFSET + seed + i)
+        _, p = target_trajectory(
+            cfg, arm, kind=MOTIONS[i % len(MOTIONS)], duration=duration, seed=SEED_OFFSET + seed + i
+        )
         est = make_estimator(cfg.estimator, dt)
         g, v = [], []
         for pk in p:
@@ -51,7 +53,9 @@ class OnPolicySampler:
     rollout applies it (the residual's law included).
     """
 
-    def __init__(self, cfg, problem, command, *, motions: int = 24, duration: float = 6.0, seed: int = 0, dtype="float32"):
+    def __init__(
+        self, cfg, problem, command, *, motions: int = 24, duration: float = 6.0, seed: int = 0, dtype="float32"
+    ):
         import jax
         import jax.numpy as jnp
 

@@ -85,7 +85,7 @@ def make_batch_optimizer(problem, iterations: int = 30, damping0: float = 1e-3):
     import jax
     import jax.numpy as jnp
 
-    T, nq, nc = problem.horizon, problem.nq, problem.nc
+    T, nq = problem.horizon, problem.nq
     C = impulse_response(problem)
     A, b, d = problem.A_lim, problem.b_lim, problem.d_lim
     U0 = np.asarray(problem.u_max, float)
@@ -165,7 +165,10 @@ def batch_optimum(problem, x0s, us0, *, iterations: int = 30, chunk: int = 1024,
     parts, tic = [], time.perf_counter()
     for i in range(0, len(x0s), chunk):
         parts.append(
-            [np.asarray(v) for v in solve(jnp.asarray(x0s[i : i + chunk], dtype), jnp.asarray(us0[i : i + chunk], dtype))]
+            [
+                np.asarray(v)
+                for v in solve(jnp.asarray(x0s[i : i + chunk], dtype), jnp.asarray(us0[i : i + chunk], dtype))
+            ]
         )
     us, xs, cost, j0, lam = (np.concatenate([p[k] for p in parts]) for k in range(5))
     return BatchOptimum(us=us, xs=xs, cost=cost, start_cost=j0, damping=lam, wall_time_s=time.perf_counter() - tic)
