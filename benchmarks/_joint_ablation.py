@@ -11,9 +11,13 @@ from pathlib import Path
 
 import numpy as np
 
-from rhnc.bench import held_out_states
-from rhnc.bench_joint import PinvLaw, _target, loop_metrics, run_joint
-from rhnc.joint import build_joint_problem
+from rhnc.analysis.bench.loops import PinvLaw, run_joint
+from rhnc.analysis.bench.metrics import loop_metrics
+from rhnc.analysis.bench.suboptimality import held_out_states
+from rhnc.baselines.nmpc.joint import JointNMPC, joint_optimum
+from rhnc.online.targets import circle_target, target_trajectory
+from rhnc.problems.joint import build_joint_problem
+from rhnc.problems.rollout import rollout
 
 RESULTS = Path(__file__).resolve().parent / "results"
 MOTIONS = ("lissajous", "random_accel", "jumps")
@@ -22,41 +26,29 @@ DURATION = 6.0
 PLANES = {"xy": (0, 1), "xz": (0, 2), "yz": (1, 2)}
 
 
-def circle_plane(arm, duration: float, dt: float, plane: str, radius: float = 0.03, hz: float = 0.25) -> np.ndarray:
-    t = dt * np.arange(int(round(duration / dt)) + 1)
-    p = np.tile(np.asarray(arm.workspace_center, float), (len(t), 1))
-    a, b = PLANES[plane]
-    p[:, a] += radius * np.cos(2 * np.pi * hz * t)
-    p[:, b] += radius * np.sin(2 * np.pi * hz * t)
-    return p
+def _kept(ctrl, cfg, problem, target, plant: str, seed: int) -> dict:
+    """The figures of one run the ablation keeps."""
+    if hasattr(ctrl, "reset"):
+        ctrl.reset()
+    m = loop_metrics(*run_joint(ctrl, cfg, problem.arm, target, plant=plant, seed=seed), problem)
+    return {k: m[k] for k in ("cost", "rms_error_after_1s_m", "guard_activations", "joint_limit_violations")}
 
 
 def runs_of(ctrl, cfg, problem, plant="kinematic", motions=MOTIONS, seeds=SEEDS, duration=DURATION) -> dict:
+    """Runs of ``ctrl`` on ``motions`` x ``seeds`` and on the 3 cm, 0.25 Hz circle in each coordinate plane."""
     out = {}
     for motion in motions:
         for seed in seeds:
-            _, target = _target(cfg, problem.arm, motion, duration, seed)
-            if hasattr(ctrl, "reset"):
-                ctrl.reset()
-            m = loop_metrics(run_joint(ctrl, cfg, problem.arm, target, plant=plant, seed=seed), problem)
-            out[f"{motion}/{seed}"] = {
-                k: m[k] for k in ("cost", "rms_error_after_1s_m", "guard_activations", "joint_limit_violations")
-            }
+            _, target = target_trajectory(cfg, problem.arm, kind=motion, duration=duration, seed=seed)
+            out[f"{motion}/{seed}"] = _kept(ctrl, cfg, problem, target, plant, seed)
     for plane in PLANES if problem.nc == 3 else ("xy",):
-        if hasattr(ctrl, "reset"):
-            ctrl.reset()
-        target = circle_plane(problem.arm, duration, problem.dt, plane)
-        m = loop_metrics(run_joint(ctrl, cfg, problem.arm, target, plant=plant, seed=0), problem)
-        out[f"circle_{plane}"] = {
-            k: m[k] for k in ("cost", "rms_error_after_1s_m", "guard_activations", "joint_limit_violations")
-        }
+        target = circle_target(problem.arm, duration, problem.dt, axes=PLANES[plane])
+        out[f"circle_{plane}"] = _kept(ctrl, cfg, problem, target, plant, 0)
     return out
 
 
 def nmpc_runs(cfg, plant="kinematic", solver="sqp-hpipm", tol=1e-6, log=print) -> dict:
     """NMPC's and the pseudo-inverse law's runs, cached."""
-    from rhnc.baselines.nmpc_joint import JointNMPC
-
     path = RESULTS / f"joint_ablation_nmpc_{cfg.task.name}_{plant}.json"
     if path.exists():
         return json.loads(path.read_text())
@@ -77,14 +69,10 @@ def nmpc_runs(cfg, plant="kinematic", solver="sqp-hpipm", tol=1e-6, log=print) -
 def excess(ctrl, problem, samples: int, seed: int, optimum=None) -> dict:
     """Per-state excess ``J_nn / J_opt - 1`` on held-out states; ``optimum(x0, starts) -> J_opt`` (default
     IPOPT's multi-start :func:`joint_optimum`)."""
-    from rhnc.rollout import rollout
-
     x0 = held_out_states(problem, samples, seed)
     xs, us = rollout(problem.step, ctrl.policy, x0, problem.horizon)
     j_nn = problem.rollout_cost(xs, us)
     if optimum is None:
-        from rhnc.baselines.nmpc_joint import joint_optimum
-
         j_opt = joint_optimum(problem, x0, {"reference": problem.reference_rollout(x0)[1], "network": us}).cost
     else:
         j_opt = np.minimum(optimum(x0, us), j_nn)

@@ -9,6 +9,12 @@ and ``.md``. The comparison with online NMPC and the suboptimality against the p
 ``benchmarks/bench_joint.py``'s.
 
     python benchmarks/bench_joint_train.py [--quick]
+    python benchmarks/bench_joint_train.py --ablation [--steps N] [--variants NAME ...] [--samples S]
+
+``--ablation`` trains the variants of issue 19 (``VARIANTS``: residual on the DLS law, teacher pre-training,
+on-policy states) on ``icub_joint`` and measures them (``benchmarks/_joint_ablation.py``); writes
+``benchmarks/results/joint_ablation.json`` and ``.md`` (table in ``benchmarks/RESULTS.md``, "Joint-space
+training ablation").
 """
 
 from __future__ import annotations
@@ -18,16 +24,15 @@ import sys
 import time
 from pathlib import Path
 
-import numpy as np
-
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import write_result  # noqa: E402
-from rhnc.arms import arm_for  # noqa: E402
 from rhnc.config import load_config, with_overrides  # noqa: E402
-from rhnc.runtime import Controller  # noqa: E402
-from rhnc.simulate import simulate  # noqa: E402
-from rhnc.targets import target_trajectory  # noqa: E402
-from rhnc.train import train  # noqa: E402
+from rhnc.factory import arm_for  # noqa: E402
+from rhnc.online.loop import simulate  # noqa: E402
+from rhnc.online.targets import circle_target, target_trajectory  # noqa: E402
+from rhnc.policy.runtime import Controller  # noqa: E402
+from rhnc.problems.joint import build_joint_problem  # noqa: E402
+from rhnc.training.trainer import train  # noqa: E402
 
 CONFIGS = Path(__file__).resolve().parents[1] / "configs"
 KEYS = (
@@ -39,15 +44,6 @@ KEYS = (
     "step_time_us_median",
     "step_time_us_p99",
 )
-
-
-def circle(arm, dt: float, duration: float, radius: float = 0.03, hz: float = 0.25) -> np.ndarray:
-    """``(K+1, nc)`` positions on a circle around the workspace centre, in the first two axes."""
-    t = np.arange(int(round(duration / dt)) + 1) * dt
-    p = np.tile(arm.workspace_center, (len(t), 1))
-    p[:, 0] += radius * np.cos(2 * np.pi * hz * t)
-    p[:, 1] += radius * np.sin(2 * np.pi * hz * t)
-    return p
 
 
 def train_and_track(name: str, cfg, plants: tuple[str, ...], label: str, rows: list[str]) -> dict:
@@ -74,7 +70,7 @@ def train_and_track(name: str, cfg, plants: tuple[str, ...], label: str, rows: l
     for plant in plants:
         pcfg = with_overrides(cfg, {"plant.model": plant})
         motions = {
-            "circle": (0.0, circle(arm, cfg.dynamics.dt, 8.0)),
+            "circle": (0.0, circle_target(arm, 8.0, cfg.dynamics.dt, axes=(0, 1))),
             "lissajous": target_trajectory(pcfg, arm, kind="lissajous"),
         }
         for motion, (start, target) in motions.items():
@@ -114,7 +110,6 @@ def ablation(steps: int, variants: list[str], samples: int) -> None:
     nearest the target, closed-loop cost against cached joint NMPC and the pseudo-inverse law (3 motions x 2
     seeds x 6 s, kinematic plant), circles in the three coordinate planes."""
     from _joint_ablation import excess, nmpc_runs, runs_of, summarise
-    from rhnc.joint import build_joint_problem
 
     base_cfg = load_config(CONFIGS / "icub_joint.toml")
     base = nmpc_runs(base_cfg)

@@ -3,7 +3,7 @@
 The linear-quadratic variant of `configs/planar_track.toml` (quadratic `c(u)`, the box `|u_j| <= 3 m/s^2`):
 a network trained on it, exported to C, and DAQP (condensed dense QP, warm-started working set), OSQP
 (generated code, condensed QP, warm-started) and TinyMPC (ADMM, cached Riccati gain), all compiled into one
-harness (`rhnc.baselines.embedded`) that calls each controller once per control step along the same closed-loop
+harness (`benchmarks/peers/embedded.py`) that calls each controller once per control step along the same closed-loop
 sequence of states (a target 21 cm away that then moves along a Lissajous curve at 0.15 m/s and jumps by 18 cm
 half-way: the bound binds after the start and the jump), repeated passes, interleaved. Every command is compared
 with the exact optimum (SciPy's bounded least squares on the condensed problem).
@@ -26,9 +26,9 @@ import numpy as np  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import RESULTS, write_result  # noqa: E402
-from rhnc.baselines import embedded  # noqa: E402
+from peers import embedded  # noqa: E402
 from rhnc.config import load_config, with_overrides  # noqa: E402
-from rhnc.problem import build_problem  # noqa: E402
+from rhnc.problems.cartesian import build_problem  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 CONFIG = ROOT / "configs" / "planar_track.toml"
@@ -57,9 +57,9 @@ def closed_loop_states(problem, steps: int, speed: float = 0.15) -> np.ndarray:
 
 
 def train_controller(cfg, steps: int):
-    from rhnc.io import save_controller
-    from rhnc.runtime import load
-    from rhnc.train import train
+    from rhnc.policy.files import save_controller
+    from rhnc.policy.runtime import load
+    from rhnc.training.trainer import train
 
     cfg = with_overrides(cfg, {"train.steps": steps, "train.eval_every": steps, "train.validation": 512})
     path = Path(tempfile.mkdtemp()) / "planar_lq.npz"

@@ -9,8 +9,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from rhnc.arms import arm_for
 from rhnc.config import load_config, with_overrides
+from rhnc.factory import arm_for
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -20,8 +20,8 @@ def controllers(small_controller_file, tmp_path_factory):
     """Planar (the shared small one) and iCub tracking controllers trained on tiny budgets: ``{name: path}``."""
     import shutil
 
-    from rhnc.io import save_controller
-    from rhnc.train import train
+    from rhnc.policy.files import save_controller
+    from rhnc.training.trainer import train
 
     out = tmp_path_factory.mktemp("browser")
     icub = with_overrides(
@@ -36,7 +36,7 @@ def controllers(small_controller_file, tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def served(controllers):
-    from rhnc.serve import load_served, make_server, routes
+    from rhnc.web.server import load_served, make_server, routes
 
     ctrls = load_served([str(p) for p in controllers.values()])
     srv = make_server(routes(ctrls), port=0)
@@ -48,7 +48,7 @@ def served(controllers):
 
 @pytest.fixture(scope="module")
 def page(served):
-    from rhnc.browser import browser_page
+    from rhnc.web.browser import browser_page
 
     with browser_page(served[0].url) as (pg, messages):
         pg.evaluate("rhnc.pause()")
@@ -66,7 +66,7 @@ def test_the_page_loads_without_console_errors(page):
 
 @pytest.mark.parametrize("name", ["planar", "icub"])
 def test_control_agrees_with_the_numpy_runtime(page, served, name):
-    from rhnc.browser import js_control, probe_states
+    from rhnc.web.browser import js_control, probe_states
 
     pg, _ = page
     ctrl = served[1][name]
@@ -82,7 +82,7 @@ def test_control_agrees_with_the_numpy_runtime(page, served, name):
 
 @pytest.mark.parametrize("name", ["planar", "icub"])
 def test_closed_loop_follows_rhnc_track(page, served, controllers, name, tmp_path):
-    from rhnc.browser import js_closed_loop, track_reference
+    from rhnc.web.browser import js_closed_loop, track_reference
 
     pg, _ = page
     arm = arm_for(served[1][name].config)
@@ -177,16 +177,38 @@ def test_mouse_in_a_3d_pane_moves_the_target_in_its_plane(page):
     np.testing.assert_allclose(pg.evaluate("rhnc.state()")["target"], want2, atol=1.5e-3)
 
 
-@pytest.mark.parametrize("name", ["planar", "icub"])
-def test_screenshot(page, name):
+def _reddish(img: np.ndarray, x: float, y: float) -> bool:
+    """Whether a red stroke (the target's ``#d33``, antialiased) passes within a pixel of ``(x, y)``."""
+    win = img[round(y) - 1 : round(y) + 2, round(x) - 1 : round(x) + 2].reshape(-1, 3)
+    return bool(np.any((win[:, 0] > 150) & (win[:, 0] - win[:, 1] > 60) & (win[:, 0] - win[:, 2] > 60)))
+
+
+@pytest.mark.parametrize("name, config, panes", [("planar", "planar_track", 1), ("icub", "icub_track", 2)])
+def test_screenshot_draws_the_arm_and_the_target_where_they_are(page, name, config, panes, tmp_path):
+    """The screenshot's pixels: the end-effector dot (``#1e64c8``) where the Python arm's forward kinematics puts
+    the page's joint angles, in every pane, the red crosshair around the target, and a white page elsewhere."""
+    from PIL import Image
+
     pg, _ = page
     pg.evaluate("(n) => rhnc.load(n)", name)
     pg.evaluate("rhnc.source('lissajous')")
-    pg.evaluate("rhnc.step(150)")
-    out = ROOT / "out" / f"browser_{name}.png"
-    out.parent.mkdir(exist_ok=True)
+    st = pg.evaluate("rhnc.step(150)")
+    arm = arm_for(load_config(ROOT / f"configs/{config}.toml"))
+    ee = np.asarray(arm.position(np.asarray(st["q"])), float)
+    np.testing.assert_allclose(st["ee"], ee, atol=1e-9)
+    out = tmp_path / f"browser_{name}.png"
     pg.screenshot(path=str(out))
-    assert out.stat().st_size > 20_000
+    img = np.asarray(Image.open(out).convert("RGB")).astype(int)
+    assert img.shape == (760, 1280, 3)
+    for pane in range(panes):
+        ex, ey = pg.evaluate("([p, i]) => rhnc.canvasPoint(p, i)", [ee.tolist(), pane])
+        np.testing.assert_allclose(img[round(ey), round(ex)], [0x1E, 0x64, 0xC8], atol=8, err_msg=f"pane {pane}")
+        tx, ty = pg.evaluate("([p, i]) => rhnc.canvasPoint(p, i)", [st["target"], pane])
+        arms = [_reddish(img, tx + dx, ty + dy) for dx, dy in ((11, 0), (-11, 0), (0, 11), (0, -11))]
+        assert sum(arms) >= 3, (pane, arms)  # one may lie under the end-effector dot or a link
+    box = pg.locator("#arm").bounding_box()
+    assert not _reddish(img, box["x"] + 3, box["y"] + 3)
+    np.testing.assert_array_equal(img[round(box["y"]) + 3, round(box["x"]) + 3], [255, 255, 255])
 
 
 @pytest.mark.parametrize(
@@ -207,8 +229,8 @@ def test_paths_outside_the_served_files_are_404(page, served, path):
 def test_a_missing_chromium_fails_saying_how_to_install_it(monkeypatch):
     import shutil
 
-    from rhnc import browser
     from rhnc.errors import InputError
+    from rhnc.web import browser
 
     monkeypatch.setattr(browser.Path, "is_file", lambda self: False)
     monkeypatch.setattr(shutil, "which", lambda name: None)
@@ -219,7 +241,7 @@ def test_a_missing_chromium_fails_saying_how_to_install_it(monkeypatch):
 @pytest.mark.parametrize("robot", ["panda", "so101"])
 def test_urdf_chain_kinematics_and_nearest_reachable_point_agree(page, robot):
     """The page's serial chain (a URDF arm) against rhnc.arms: positions, Jacobians, the searched projection."""
-    from rhnc.serve import arm_description
+    from rhnc.web.server import arm_description
 
     pg, _ = page
     arm = arm_for(load_config(ROOT / f"configs/{robot}_track.toml"))

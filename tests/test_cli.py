@@ -2,6 +2,7 @@
 
 import csv
 import json
+import re
 import subprocess
 import sys
 
@@ -9,7 +10,7 @@ import numpy as np
 import pytest
 
 from conftest import PLANAR, ROOT
-from rhnc.cli import COMMANDS, main
+from rhnc.cli.main import COMMANDS, main
 
 
 def _tiny_config(tmp_path):
@@ -54,7 +55,7 @@ def test_resume_continues_a_checkpoint(tmp_path):
     assert main(["train", str(cfg), "-o", str(ctrl), "--steps", "20", "--quiet"]) == 0
     more = tmp_path / "more.npz"
     assert main(["train", str(cfg), "-o", str(more), "--steps", "40", "--resume", str(ctrl), "--quiet"]) == 0
-    from rhnc.io import load_controller
+    from rhnc.policy.files import load_controller
 
     assert load_controller(more).training["steps"] == 40
 
@@ -96,7 +97,7 @@ def test_every_command_explains_its_options(command, capsys):
     assert exc.value.code == 0
     out = " ".join(capsys.readouterr().out.split())  # argparse wraps lines
     assert out.startswith("usage: rhnc " + command)
-    from rhnc.cli import build_parser
+    from rhnc.cli.main import build_parser
 
     sub = next(a for a in build_parser()._actions if a.choices and command in a.choices).choices[command]
     for action in sub._actions:
@@ -136,8 +137,8 @@ def test_demo_smoke(tmp_path, capsys):
 
 def test_a_minimum_jerk_controller_is_not_tracked(tmp_path, capsys):
     from rhnc.config import load_config, with_overrides
-    from rhnc.io import save_controller
-    from rhnc.train import train
+    from rhnc.policy.files import save_controller
+    from rhnc.training.trainer import train
 
     cfg = with_overrides(
         load_config(ROOT / "configs/planar_minjerk.toml"),
@@ -154,3 +155,60 @@ def test_a_minimum_jerk_controller_is_not_tracked(tmp_path, capsys):
     assert main(["track", str(path), "-o", str(tmp_path / "o")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "minimum-jerk" in err[0] and "rhnc minjerk" in err[0]
+
+
+def test_robots_lists_the_example_robot_data_chains(capsys):
+    assert main(["robots"]) == 0
+    lines = {line.split()[0]: line for line in capsys.readouterr().out.splitlines()}
+    assert "base panda_link0;" in lines["panda"] and "panda_hand_tcp (7 joints)" in lines["panda"]
+    assert "base base_link;" in lines["so101"] and "gripper_frame_link (5 joints)" in lines["so101"]
+    assert "j2s6s200_end_effector (6 joints)" in lines["kinova"]
+    assert all(" base " in line or " unparsable: " in line for line in lines.values())
+
+
+def test_robots_lists_a_file_that_does_not_parse(tmp_path, monkeypatch, capsys):
+    from rhnc.arms import urdf_source
+
+    good = tmp_path / "a" / "two" / "two.urdf"
+    good.parent.mkdir(parents=True)
+    good.write_text(
+        '<robot name="two"><link name="b"/><link name="m"/><link name="t"/>'
+        '<joint name="j1" type="revolute"><parent link="b"/><child link="m"/><axis xyz="0 0 1"/>'
+        '<limit lower="-1" upper="1" velocity="1" effort="1"/></joint>'
+        '<joint name="j2" type="revolute"><parent link="m"/><child link="t"/><origin xyz="0.1 0 0"/>'
+        '<axis xyz="0 0 1"/><limit lower="-1" upper="1" velocity="1" effort="1"/></joint></robot>'
+    )
+    bad = tmp_path / "a" / "broken" / "broken.urdf"
+    bad.parent.mkdir()
+    bad.write_text("<robot name='broken'><link name='x'>")
+    monkeypatch.setattr(urdf_source, "_robots_dir", lambda: tmp_path)
+    assert main(["robots"]) == 0
+    out = capsys.readouterr().out.splitlines()
+    assert out[0].split() == ["broken", "unparsable:", *out[0].split()[2:]] and "not well-formed" in out[0]
+    assert out[1].split() == ["two", "base", "b;", "tips", "t", "(2", "joints)"]
+
+
+@pytest.mark.parametrize("command", COMMANDS)
+def test_help_says_each_default_once(command, capsys):
+    with pytest.raises(SystemExit):
+        main([command, "--help"])
+    text = capsys.readouterr().out
+    assert "(default: None)" not in text
+    options = re.split(r"\n  (?=-)", text)  # one chunk per option, its wrapped help included
+    for chunk in options:
+        assert len(re.findall(r"\(?default[: ]", chunk)) <= 1, chunk
+
+
+def test_a_singular_home_is_one_warning_line(tmp_path, capsys):
+    text = (ROOT / "configs" / "so101_track.toml").read_text()
+    start, end = text.index("\n[arm]\n"), text.index("\n[dynamics]\n")
+    text = (
+        text[:start] + '\n[arm]\nurdf = "example-robot-data:kinova"\ntip_link = "j2s6s200_end_effector"\n' + text[end:]
+    )
+    cfg = tmp_path / "kinova.toml"
+    cfg.write_text(text)
+    assert main(["train", str(cfg), "-o", str(tmp_path)]) == 2  # stops at the output (a directory)
+    err = capsys.readouterr().err.splitlines()
+    assert err[0].startswith("rhnc: warning: kinova: q_home (default: the middle of the limits) is near a singularity")
+    assert "smallest singular value of the position Jacobian is" in err[0]
+    assert err[1].startswith("rhnc: error: ") and len(err) == 2

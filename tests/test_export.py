@@ -10,12 +10,12 @@ import numpy as np
 import pytest
 
 from conftest import ROOT, require_module, require_program
-from rhnc import runtime
-from rhnc.cli import main
+from rhnc.cli.main import main
 from rhnc.errors import ControllerFileError, InputError
 from rhnc.export import export_c, export_json, export_onnx
 from rhnc.export.c_harness import CFLAGS, evaluate_c
 from rhnc.export.json import load_json
+from rhnc.policy import runtime
 
 GCC = shutil.which("gcc")
 STRICT = list(CFLAGS) + ["-pedantic", "-Wconversion", "-Wdouble-promotion", "-Wshadow", "-Wstrict-prototypes"]
@@ -96,28 +96,38 @@ def test_c_matches_numpy(ctrl, states, tmp_path, precision, rtol):
 @needs_gcc
 @pytest.mark.parametrize("precision", ["double", "float"])
 def test_c_code_is_self_contained(ctrl, tmp_path, precision):
-    """Strict warnings clean; only <math.h>; every file-scope object static const; nothing writable in the object."""
+    """Strict warnings clean; only <math.h> and <stdint.h>; every file-scope object static const; nothing writable
+    in the object (vector, and plain -D<NAME>_PORTABLE, variants)."""
     export_c(ctrl, tmp_path, precision=precision)
     c_text = (tmp_path / "rhnc_policy.c").read_text()
     h_text = (tmp_path / "rhnc_policy.h").read_text()
-    assert re.findall(r"#include\s*\S+", c_text) == ["#include <math.h>", '#include "rhnc_policy.h"']
+    assert re.findall(r"#include\s*\S+", c_text) == [
+        "#include <math.h>",
+        "#include <stdint.h>",
+        '#include "rhnc_policy.h"',
+    ]
     assert "#include" not in h_text
     assert not re.search(r"\b(malloc|calloc|realloc|free|alloca)\b", c_text)
     statics = [line for line in c_text.splitlines() if line.startswith("static")]
     assert all(line.startswith("static const ") for line in statics if "(" not in line)
-    assert [line for line in statics if "(" in line] == [f"static {precision} rhnc_policy_tanh({precision} a)"]
+    assert [line for line in statics if "(" in line] == [
+        f"static {precision} rhnc_policy_tanh({precision} a)",
+        f"static void rhnc_policy_tanh_n({precision} *v, int blocks)",
+    ]
     assert f"int rhnc_policy_control(const {precision} x[RHNC_POLICY_N], {precision} u[RHNC_POLICY_M]);" in h_text
     for needle in ("stage 0", "x[0]  e_p_x   [m]", "e_v_y   [m/s]", "[m/s^2]", "RHNC_POLICY_U_MAX", "scale s ="):
         assert needle in h_text, needle
-    obj = tmp_path / "rhnc_policy.o"
-    subprocess.run(
-        [GCC, *STRICT, "-c", "-o", str(obj), str(tmp_path / "rhnc_policy.c")],
-        check=True,
-        capture_output=True,
-        text=True,
-    )
-    nm = shutil.which("nm")
-    if nm:
+    for variant in ([], ["-DRHNC_POLICY_PORTABLE"], ["-march=native"]):
+        obj = tmp_path / "rhnc_policy.o"
+        subprocess.run(
+            [GCC, *STRICT, *variant, "-c", "-o", str(obj), str(tmp_path / "rhnc_policy.c")],
+            check=True,
+            capture_output=True,
+            text=True,
+        )
+        nm = shutil.which("nm")
+        if not nm:
+            continue
         symbols = subprocess.run([nm, "--defined-only", str(obj)], check=True, capture_output=True, text=True).stdout
         kinds = [tuple(line.split()[1:]) for line in symbols.splitlines()]
         assert [name for kind, name in kinds if kind == "T"] == ["rhnc_policy_control"]  # the only global symbol
@@ -248,7 +258,15 @@ def test_cli_export(small_controller_file, tmp_path, capsys):
         )
         == 0
     )
-    assert sorted(p.name for p in (tmp_path / "c").iterdir()) == ["Makefile", "arm.c", "arm.h", "main.c"]
+    assert sorted(p.name for p in (tmp_path / "c").iterdir()) == [
+        "Makefile",
+        "arm.c",
+        "arm.h",
+        "arm_step.c",
+        "arm_step.h",
+        "main.c",
+        "step_main.c",
+    ]  # the network, and the whole step (rhnc.export.cstep)
     assert "int arm_control(const float x[ARM_N], float u[ARM_M]);" in (tmp_path / "c" / "arm.h").read_text()
     for fmt, suffix in (("onnx", ".onnx"), ("json", ".json")):
         assert main(["export", str(small_controller_file), "--format", fmt, "-o", str(tmp_path / fmt)]) == 0
@@ -266,7 +284,7 @@ def test_cli_export(small_controller_file, tmp_path, capsys):
 
 def test_export_refuses_unchecked_weights(small_controller_file, tmp_path):
     """A Controller built from unvalidated data with a NaN weight never reaches generated code."""
-    from rhnc.io import load_controller
+    from rhnc.policy.files import load_controller
 
     data = load_controller(small_controller_file)
     data.params["b1"][0, 0] = np.nan
@@ -286,10 +304,10 @@ def test_export_refuses_unchecked_weights(small_controller_file, tmp_path):
     ],
 )
 def test_layout_covers_the_state(config, overrides):
-    """Every state component is named once, in the order of rhnc.problem, with the unit of its derivative."""
+    """Every state component is named once, in the order of rhnc.problems.cartesian, with the unit of its derivative."""
     from rhnc.config import load_config, with_overrides
     from rhnc.export._layout import command_layout, state_layout
-    from rhnc.io import expected_shapes
+    from rhnc.policy.files import expected_shapes
 
     cfg = with_overrides(load_config(ROOT / config), overrides)
     layout = state_layout(cfg)
@@ -314,9 +332,9 @@ def joint_ctrl(request):
     import jax
 
     from rhnc.config import load_config, with_overrides
-    from rhnc.io import expected_shapes
-    from rhnc.policy import init_params
-    from rhnc.trained import Trained
+    from rhnc.policy.files import expected_shapes
+    from rhnc.policy.network import init_params
+    from rhnc.policy.record import Trained
 
     name, hidden = request.param
     cfg = with_overrides(load_config(Path(__file__).resolve().parents[1] / "configs" / name), {"policy.hidden": hidden})
@@ -357,19 +375,24 @@ def test_joint_runtime_is_the_network_of_the_angle_features(joint_ctrl, rng):
 
 @needs_gcc
 @pytest.mark.parametrize("precision, rtol", [("double", 1e-9), ("float", 1e-4)])
-def test_joint_c_matches_numpy(joint_ctrl, joint_states, tmp_path, precision, rtol):
+@pytest.mark.parametrize(
+    "extra",
+    [(), ("-O3", "-march=native", "-ffp-contract=fast"), ("-DJOINT_CTRL_PORTABLE",)],
+    ids=["O2", "native", "portable"],
+)
+def test_joint_c_matches_numpy(joint_ctrl, joint_states, tmp_path, precision, rtol, extra):
     src = tmp_path / "gen"
     export_c(joint_ctrl, src, name="joint_ctrl", precision=precision)
     header = (src / "joint_ctrl.h").read_text()
     assert "q_" in header and "e_x" in header and "JOINT_CTRL_ANGLES" in header and "pseudo" in header
     X = _to_precision(joint_states, precision)
-    u, codes = evaluate_c(src, "joint_ctrl", precision, X)
+    u, codes = evaluate_c(src, "joint_ctrl", precision, X, flags=CFLAGS + extra)
     _check_against_runtime(joint_ctrl, X, u, codes == 0, rtol)
 
 
 @pytest.mark.parametrize("precision, rtol", [("double", 1e-9), ("float", 1e-4)])
 def test_joint_onnx_and_json_match_numpy(joint_ctrl, joint_states, tmp_path, precision, rtol):
-    ort = pytest.importorskip("onnxruntime")
+    ort = require_module("onnxruntime", "export")
     (path,) = export_onnx(joint_ctrl, tmp_path, precision=precision)
     sess = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
     X = _to_precision(joint_states, precision)

@@ -1,18 +1,15 @@
-"""Joint-space NMPC and the per-sample optimum against rhnc.joint's own cost, the arms' kinematics and JAX."""
+"""Joint-space NMPC and the per-sample optimum against rhnc.problems.joint's own cost, the arms' kinematics and JAX."""
 
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from rhnc.baselines.nmpc_joint import (
-    JointNMPC,
-    casadi_cost,
-    casadi_position,
-    joint_optimum,
-)
+from rhnc._xp import symbols
+from rhnc.baselines.nmpc.joint import JointNMPC, joint_optimum
+from rhnc.baselines.nmpc.transcription import cost_function
 from rhnc.config import load_config, with_overrides
-from rhnc.joint import build_joint_problem
+from rhnc.problems.joint import build_joint_problem
 
 CONFIGS = Path(__file__).resolve().parent.parent / "configs"
 
@@ -50,13 +47,25 @@ def _states(problem, count: int, seed: int) -> np.ndarray:
     "name, overrides", [("planar_joint", {}), ("icub_joint", {}), ("planar_joint", {"plant.servo_tau": 0.0})]
 )  # ideal servos: x = (q, e, w)
 def test_casadi_cost_is_the_joint_cost(name, overrides, rng):
+    """The problem's own step and cost evaluated on CasADi symbols equal its NumPy evaluation."""
+    import casadi as ca
+
     problem = _problem(name, **overrides)
     x0 = _states(problem, 6, seed=1)
     us = 1.5 * problem.u_max * rng.uniform(-1, 1, (6, problem.horizon, problem.nq))  # beyond the bound too
     expected = problem.rollout_cost(us=us, xs=_rollout(problem, x0, us))
-    cost = casadi_cost(problem)
+    cost = cost_function(problem)
     got = np.array([float(cost(x, u.T)) for x, u in zip(x0, us)])
     np.testing.assert_allclose(got, expected, rtol=1e-12)
+    # one step and the Gauss-Newton residuals, entry by entry
+    xs, es = symbols("x", problem.n)
+    usym, eu = symbols("u", problem.nq)
+    step = ca.Function("step", [xs, usym], [ca.vertcat(*problem.step(es, eu))])
+    res = ca.Function("res", [xs, usym], [ca.vertcat(*problem.stage_residuals(problem.step(es, eu), eu))])
+    for x, u in zip(x0, us[:, 0]):
+        np.testing.assert_allclose(step(x, u).full().ravel(), problem.step(x, u), rtol=1e-13, atol=1e-15)
+        x1 = problem.step(x, u)
+        np.testing.assert_allclose(res(x, u).full().ravel(), problem.stage_residuals(x1, u), rtol=1e-12, atol=1e-14)
 
 
 @pytest.mark.parametrize("name", ["planar_joint", "icub_joint"])
@@ -65,14 +74,14 @@ def test_casadi_kinematics_is_fkine(name, rng):
 
     problem = _problem(name)
     arm = problem.arm
-    q = ca.SX.sym("q", arm.n_joints)
-    f = ca.Function("f", [q], [casadi_position(problem, q)])
+    q, entries = symbols("q", arm.n_joints)
+    f = ca.Function("f", [q], [ca.vertcat(*problem.position(entries))])
     for qv in rng.uniform(arm.q_min, arm.q_max, (20, arm.n_joints)):
         np.testing.assert_allclose(f(qv).full().ravel(), arm.fkine(qv)[: arm.nc, 3], atol=1e-13)
 
 
 def test_optimum_is_stationary_and_never_worse_than_its_starts(planar_short):
-    """Projected gradient of rhnc.joint's cost (finite differences) vanishes at the optimum; no start beats it."""
+    """Projected gradient of rhnc.problems.joint's cost (finite differences) vanishes at the optimum; no start beats it."""
     problem = planar_short
     x0 = _states(problem, 8, seed=2)
     law = problem.reference_rollout(x0)[1]
@@ -84,7 +93,7 @@ def test_optimum_is_stationary_and_never_worse_than_its_starts(planar_short):
     def J(us):
         return problem.rollout_cost(us=us, xs=_rollout(problem, x0, us))
 
-    h, grad = 1e-6, np.zeros_like(opt.us)  # central differences of rhnc.joint's NumPy cost, all states at once
+    h, grad = 1e-6, np.zeros_like(opt.us)  # central differences of rhnc.problems.joint's NumPy cost, all states at once
     for t in range(problem.horizon):
         for j in range(problem.nq):
             d = np.zeros_like(opt.us)
@@ -101,9 +110,9 @@ def test_optimum_is_never_worse_than_a_network(planar_short):
     """The networks' own rollout is one of the starts: the optimum is at most its cost, and below it here."""
     import jax
 
-    from rhnc.policy import init_params
-    from rhnc.rollout import rollout
-    from rhnc.runtime import Controller
+    from rhnc.policy.network import init_params
+    from rhnc.policy.runtime import Controller
+    from rhnc.problems.rollout import rollout
 
     problem = planar_short
     cfg = with_overrides(load_config(CONFIGS / "planar_joint.toml"), {"dynamics.horizon": 8})
@@ -157,3 +166,17 @@ def test_nmpc_with_ideal_servos(solver):
     ctrl = JointNMPC(problem, solver, tol=1e-10)
     for x, j_opt in zip(x0, opt.cost):
         np.testing.assert_allclose(ctrl.solve(x, us_guess=np.zeros((6, problem.nq))).cost, j_opt, rtol=1e-7)
+
+
+@pytest.mark.parametrize("tau", [None, 0.0])
+def test_stage_state_is_the_rollout(tau, rng):
+    """The multiple-shooting transcription keeps z = (q, qd) and rebuilds the rest by stage_state: it must be the
+    state step gives after t steps (NumPy here, the same code on CasADi symbols)."""
+    problem = _problem("icub_joint", **({} if tau is None else {"plant.servo_tau": tau}))
+    x0 = _states(problem, 4, seed=7)
+    us = problem.u_max * rng.uniform(-1, 1, (4, problem.horizon, problem.nq))
+    xs = _rollout(problem, x0, us)
+    nz = problem.shooting_size
+    assert nz == problem.n - 2 * problem.nc
+    for t in range(problem.horizon + 1):
+        np.testing.assert_allclose(problem.stage_state(x0, xs[:, t, :nz], t), xs[:, t], rtol=1e-12, atol=1e-14)

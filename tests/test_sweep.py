@@ -26,9 +26,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from rhnc.cli import main
+from rhnc.analysis.sweep import load_sweep, pareto_front
+from rhnc.cli.main import main
 from rhnc.errors import ConfigError
-from rhnc.sweep import load_sweep, pareto_front
 
 ROOT = Path(__file__).resolve().parents[1]
 SRC = ROOT / "src"
@@ -215,7 +215,7 @@ def cluster():
 
 # The sweep's command line, with Python's own SIGINT handler: a suite started in the background by a
 # non-interactive shell inherits SIGINT ignored, and the sweep would then never see an interrupt.
-_CLI = "import signal, sys; signal.signal(signal.SIGINT, signal.default_int_handler); from rhnc.cli import main; "
+_CLI = "import signal, sys; signal.signal(signal.SIGINT, signal.default_int_handler); from rhnc.cli.main import main; "
 _CLI += "sys.exit(main(sys.argv[1:]))"
 
 
@@ -234,13 +234,14 @@ def read_rows(out: Path) -> list[dict]:
 SINGLE = """
 import json, sys
 from rhnc.config import load_config, with_overrides
-from rhnc.train import train
+from rhnc.training.trainer import train
 overrides = json.loads(sys.argv[1])
 trained = train(with_overrides(load_config(sys.argv[2]), overrides))
 print(json.dumps({"val_cost": trained.val_cost, "reference_cost": trained.reference_cost}))
 """
 
 
+@pytest.mark.slow  # a Ray cluster and several trainings: the slow tier (make test-all)
 def test_tiny_sweep_matches_single_trainings(cluster, tmp_path):
     path = write_sweep(tmp_path / "s.toml", {"dynamics.horizon": [5, 8], "train.seed": [0, 1]})
     out = tmp_path / "out"
@@ -301,6 +302,7 @@ def test_tiny_sweep_matches_single_trainings(cluster, tmp_path):
     assert int(row["joint_limit_violations"]) == metrics["joint_limit_violations"]
 
 
+@pytest.mark.slow  # a Ray cluster and several trainings: the slow tier (make test-all)
 def test_failing_point_and_killed_worker(cluster, tmp_path):
     """A point with an invalid override fails alone; a point whose worker is killed is rerun by Ray."""
     path = write_sweep(
@@ -327,6 +329,7 @@ def test_failing_point_and_killed_worker(cluster, tmp_path):
     assert result["status"] == "ok" and result["worker"]["pid"] != victim[0]  # finished by another worker
 
 
+@pytest.mark.slow  # a Ray cluster and several trainings: the slow tier (make test-all)
 def test_resume_after_interruption(cluster, tmp_path):
     # points of a few seconds each, one at a time: the interrupt lands while the sweep is still running
     path = write_sweep(tmp_path / "s.toml", {"dynamics.horizon": [5, 6, 7, 8]}, set_={"train.steps": 1500})

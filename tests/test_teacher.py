@@ -6,13 +6,14 @@ import numpy as np
 import pytest
 
 from rhnc.config import load_config, with_overrides
-from rhnc.joint import REFERENCE_GAIN, build_joint_problem
-from rhnc.policy import init_params, input_map, input_scale
-from rhnc.policy_residual import ResidualOutput, check_exportable, dls_law_jax, zero_last_layer
-from rhnc.runtime import Controller
-from rhnc.train import make_command, make_rollout
+from rhnc.policy.network import init_params, input_map, input_scale
+from rhnc.policy.residual import ResidualOutput, check_exportable
+from rhnc.policy.runtime import Controller
+from rhnc.problems.joint import REFERENCE_GAIN, build_joint_problem
 from rhnc.training.onpolicy import OnPolicySampler
+from rhnc.training.residual import dls_law_jax, residual_jax, zero_last_layer
 from rhnc.training.teacher import batch_optimum, impulse_response
+from rhnc.training.trainer import make_command, make_rollout
 
 CONFIGS = __import__("pathlib").Path(__file__).resolve().parents[1] / "configs"
 
@@ -39,7 +40,7 @@ def test_impulse_response_is_the_models(icub):
 
 
 def test_batch_optimum_equals_ipopt_and_never_worse_than_start(icub):
-    from rhnc.baselines.nmpc_joint import JointNMPC
+    from rhnc.baselines.nmpc.joint import JointNMPC
 
     _, P = icub
     x0 = _near_states(P, 6, 1)
@@ -47,12 +48,12 @@ def test_batch_optimum_equals_ipopt_and_never_worse_than_start(icub):
     j0 = P.rollout_cost(*P.reference_rollout(x0))
     bo = batch_optimum(P, x0, us0, iterations=60)
     # IPOPT (exact Hessian, tol 1e-10) from the same warm start: the same local optimum (a redundant arm has
-    # several; IPOPT from zero commands may find another, see NOTES_i19.md)
+    # several; IPOPT from zero commands may find another, see benchmarks/RESULTS.md, "Joint-space training ablation")
     nmpc = JointNMPC(P, "ipopt-ms", tol=1e-10, warm_start=False)
     ip = np.array([nmpc.solve(x, us_guess=u).cost for x, u in zip(x0, us0)])
     assert np.all(bo.cost <= j0 * (1 + 1e-5))
     # the same optimum, to float32 and Gauss-Newton's convergence: relative above a cost of 1, absolute below.
-    # Known gap (NOTES_i19.md): in 60 iterations 4 of these 6 states match IPOPT to 2e-5, two stall at 0.7 % and
+    # Known gap (benchmarks/RESULTS.md, the ablation's teacher accuracy): in 60 iterations 4 of these 6 states match IPOPT to 2e-5, two stall at 0.7 % and
     # 7.5 % (Gauss-Newton's slow convergence with the projected bound, float32 refusing tiny steps).
     gap = np.abs(bo.cost - ip) / np.maximum(ip, 1.0)
     assert np.median(gap) <= 2e-3 and np.all(gap <= 0.1), (bo.cost, ip)
@@ -91,7 +92,7 @@ def test_untrained_residual_equals_the_law(icub):
     assert np.allclose(ctrl.control(x), law, atol=1e-12)
     assert np.allclose(ctrl.control(x[0]), law[0], atol=1e-12)
     # the training rollout: its cost is the law's
-    out = ResidualOutput(P, 1.0).jax()
+    out = residual_jax(ResidualOutput(P, 1.0))
     _, _, j = jax.vmap(make_rollout(P, "float32", out), (None, None, 0))(
         params, jnp.asarray(scale, jnp.float32), jnp.asarray(x, jnp.float32)
     )

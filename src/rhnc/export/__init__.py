@@ -1,8 +1,10 @@
 """Deployment forms of a trained controller: C99 source, ONNX graph, JSON.
 
-Each takes a :class:`rhnc.runtime.Controller` and writes into a directory:
+Each takes a :class:`rhnc.policy.runtime.Controller` and writes into a directory:
 
-``c``     ``<name>.h``, ``<name>.c`` (``mu_0`` in float or double), ``main.c``, ``Makefile`` (:mod:`rhnc.export.c`)
+``c``     ``<name>.h``, ``<name>.c`` (``mu_0`` in float or double), ``main.c``, ``Makefile`` (:mod:`rhnc.export.c`);
+          for a tracking controller on the planar arm or a DH arm also the whole on-line step ``<name>_step.h``,
+          ``<name>_step.c`` and a closed-loop example ``step_main.c`` (:mod:`rhnc.export.cstep`)
 ``onnx``  ``<name>.onnx`` (``mu_0``; needs ``onnx``) (:mod:`rhnc.export.onnx`)
 ``json``  ``<name>.json`` (every stage, with the config and layout) (:mod:`rhnc.export.json`)
 
@@ -15,9 +17,12 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from .c import PRECISIONS, export_c
-from .json import export_json
-from .onnx import export_onnx
+from rhnc.export.c import PRECISIONS, export_c
+from rhnc.export.cstep import export_c_step, step_supported
+from rhnc.export.json import export_json
+from rhnc.export.onnx import export_onnx
+from rhnc.factory import arm_for
+from rhnc.policy.residual import check_exportable
 
 __all__ = ["FORMATS", "PRECISIONS", "export", "export_c", "export_onnx", "export_json"]
 
@@ -31,10 +36,12 @@ def export(
 
     ``precision`` (``"double"`` or ``"float"``) applies to C and ONNX; JSON always holds doubles.
     """
-    from ..policy_residual import check_exportable
-
     check_exportable(ctrl.config)  # a residual controller needs the kinematics on line: not in the exports
     if fmt == "c":
+        if ctrl.config.task.order == 2:  # tracking (joint space or Cartesian), not minimum jerk
+            arm = arm_for(ctrl.config)
+            if step_supported(arm):  # the planar arm and DH arms; otherwise the network alone
+                return export_c_step(ctrl, out_dir, name, precision, source, arm=arm)
         return export_c(ctrl, out_dir, name, precision, source)
     if fmt == "onnx":
         return export_onnx(ctrl, out_dir, name, precision, source)

@@ -3,9 +3,20 @@
 The generated function ``int <name>_control(const T x[N], T u[M])`` (``T``
 ``float`` or ``double``) holds the stage-0 weights as ``static const``
 arrays, allocates nothing, keeps no mutable state (so it is reentrant) and
-needs only ``<math.h>``. A state with a NaN or infinite component gives the
+needs only ``<math.h>`` and ``<stdint.h>``. A state with a NaN or infinite component gives the
 zero command and return value 1; otherwise it returns 0. Every command is
 finite and within ``[-U_j, U_j]`` (in float, each ``U_j`` rounded down to a float).
+
+Speed (issue 20, ``benchmarks/bench_c_floor.py``): the weights are stored transposed, one contiguous row per
+input, each row padded with zeros to a whole number of 64-byte vectors, so that a layer is a sequence of
+``a += W[j] * x[j]`` over whole vectors: no reduction, hence nothing the compiler may not reorder. Under GCC or
+Clang that loop is written with vector types, register-blocked (up to 8 vector accumulators, and for a narrow
+layer interleaved partial sums over ``j`` so the multiply-add latency is hidden); any other C99 compiler, or
+``-D<NAME>_PORTABLE``, takes the plain-loop version of the same arithmetic. ``tanh`` is evaluated branch free on
+whole layers so that it vectorises too (see :data:`TANH_MAX_ERROR`); ``-D<NAME>_EXACT_TANH`` uses
+``<math.h>``'s instead. Build with ``-O2`` or ``-O3``; ``-march=native`` (or at least ``-mavx2 -mfma``) lets the
+compiler use the vector units. The layers and literals are written by :mod:`rhnc.export.c_code`, the tanh by
+:mod:`rhnc.export.c_tanh`.
 """
 
 from __future__ import annotations
@@ -14,67 +25,24 @@ from pathlib import Path
 
 import numpy as np
 
-from ..policy import INPUT_CLIP
-from ._layout import FORMULA, bound, check_name, command_layout, stage_arrays, state_layout
+from rhnc.export._layout import FORMULA, bound, check_name, command_layout, stage_arrays, state_layout
+from rhnc.export.c_code import VECTOR_BYTES, array, lanes, layer_code, literal, padded, weight_arrays
+from rhnc.export.c_tanh import TANH_MAX_ERROR, tanh_def, tanh_n_def, tanh_source
+from rhnc.policy.network import INPUT_CLIP
+from rhnc.problems.factory import layout_for
 
-__all__ = ["PRECISIONS", "c_sources", "export_c", "tanh_source"]
+__all__ = [
+    "PRECISIONS",
+    "TANH_MAX_ERROR",
+    "VECTOR_BYTES",
+    "c_sources",
+    "export_c",
+    "padded",
+    "tanh_source",
+    "write_files",
+]
 
 PRECISIONS = ("double", "float")
-
-# tanh by Cephes' method (S. Moshier): a rational form below 0.625, exp above, 1 beyond where tanh rounds to 1.
-# Within about 1 ulp of <math.h>'s tanh/tanhf and two to three times faster, which matters: tanh is most of a call.
-_TANH = {
-    "double": """static double NAME_tanh(double a)
-{
-    double z = fabs(a), t;
-    if (z > 22.0) {
-        t = 1.0;
-    } else if (z > 0.625) {
-        t = 1.0 - 2.0 / (exp(2.0 * z) + 1.0);
-    } else {
-        double s = z * z;
-        t = z + z * s * (((-9.64399179425052238628e-1 * s - 9.92877231001918586564e1) * s - 1.61468768441708447952e3)
-                         / (((s + 1.12811678491632931402e2) * s + 2.23548839060100448583e3) * s
-                            + 4.84406305325125486048e3));
-    }
-    return a < 0.0 ? -t : t;
-}""",
-    "float": """static float NAME_tanh(float a)
-{
-    float z = fabsf(a), t;
-    if (z > 10.0f) {
-        t = 1.0f;
-    } else if (z > 0.625f) {
-        t = 1.0f - 2.0f / (expf(2.0f * z) + 1.0f);
-    } else {
-        float s = z * z;
-        t = ((((-5.70498872745e-3f * s + 2.06390887954e-2f) * s - 5.37397155531e-2f) * s + 1.33314422036e-1f) * s
-             - 3.33332819422e-1f) * s * z + z;
-    }
-    return a < 0.0f ? -t : t;
-}""",
-}
-
-
-def tanh_source(name: str, precision: str) -> str:
-    """The C definition of ``static T <name>_tanh(T a)``, the tanh the generated code uses."""
-    return _TANH[precision].replace("NAME", name)
-
-
-def _literal(value: float, precision: str) -> str:
-    """A C literal that parses back to exactly ``value`` rounded to ``precision`` (shortest round-trip digits).
-
-    Finite values only (the arrays are checked): their repr always holds a ``.`` or an exponent.
-    """
-    return str(np.float32(value)) + "f" if precision == "float" else repr(float(value))
-
-
-def _array(values: np.ndarray, precision: str, indent: str = "    ") -> str:
-    """Brace initialiser of a 1-D or 2-D array, one row per line."""
-    if values.ndim == 1:
-        return "{" + ", ".join(_literal(v, precision) for v in values) + "}"
-    rows = (indent + _array(r, precision) for r in values)
-    return "{\n" + ",\n".join(rows) + "\n}"
 
 
 def c_sources(ctrl, name: str = "rhnc_policy", precision: str = "double", source: str = "") -> dict[str, str]:
@@ -83,7 +51,7 @@ def c_sources(ctrl, name: str = "rhnc_policy", precision: str = "double", source
     Parameters
     ----------
     ctrl
-        A :class:`rhnc.runtime.Controller`.
+        A :class:`rhnc.policy.runtime.Controller`.
     name
         Prefix of the files, the function and the macros (a C identifier).
     precision
@@ -96,8 +64,7 @@ def c_sources(ctrl, name: str = "rhnc_policy", precision: str = "double", source
         raise ValueError(f"precision must be one of {PRECISIONS}, got {precision!r}")
     cfg, w = ctrl.config, stage_arrays(ctrl, 0)
     T, up = precision, name.upper()
-    tanh = f"{name}_tanh"
-    zero = _literal(0.0, T)
+    zero = literal(0.0, T)
     u_max = np.broadcast_to(bound(ctrl.u_max, T), (ctrl.m,))
     n, m, k, depth = ctrl.n, ctrl.m, ctrl.angles, ctrl.depth
     widths = [w[f"W{i}"].shape[0] for i in range(1, depth + 1)]
@@ -132,7 +99,9 @@ def c_sources(ctrl, name: str = "rhnc_policy", precision: str = "double", source
  *
  * Return value: 0 if every x[j] is finite; 1 if some x[j] is NaN or infinite, and then u is all zero.{float_note}
  * Every u[j] written is finite and within [-U[j], U[j]].
- * No heap, no global mutable state (reentrant, thread-safe), only <math.h>: link with -lm.
+ * No heap, no global mutable state (reentrant, thread-safe), only <math.h> and <stdint.h>: link with -lm.
+ * Fast: -O3 -march=native -ffp-contract=fast (vector layers and tanh); -D{up}_PORTABLE: plain C99 loops;
+ * -D{up}_EXACT_TANH: <math.h>'s tanh (the generated one is within {TANH_MAX_ERROR[T]["ulp"]} ulp).
  * Do not compile with -ffast-math or -ffinite-math-only: they remove the non-finite test.
  */
 #ifndef {up}_H
@@ -147,8 +116,8 @@ extern "C" {{
 #define {up}_ANGLES {k}
 #define {up}_N_IN {n + 2 * k}
 {chr(10).join(f"#define {up}_HIDDEN{'' if i == 1 else i} {h}" for i, h in enumerate(widths, start=1))}
-#define {up}_U_MAX {_literal(float(u_max.max()), T)}
-#define {up}_DT {_literal(ctrl.dt, T)}
+#define {up}_U_MAX {literal(float(u_max.max()), T)}
+#define {up}_DT {literal(ctrl.dt, T)}
 
 int {name}_control(const {T} x[{up}_N], {T} u[{up}_M]);
 
@@ -158,13 +127,9 @@ int {name}_control(const {T} x[{up}_N], {T} u[{up}_M]);
 
 #endif /* {up}_H */
 """
-    dims = [f"{up}_N_IN"] + [f"{up}_HIDDEN{'' if i == 1 else i}" for i in range(1, depth + 1)] + [f"{up}_M"]
-    weights = "\n".join(
-        f"static const {T} {name}_W{i}[{dims[i]}][{dims[i - 1]}] = {_array(w[f'W{i}'], T)};\n"
-        f"static const {T} {name}_B{i}[{dims[i]}] = {_array(w[f'b{i}'], T)};"
-        for i in range(1, depth + 2)
-    )
-    buffers = "\n".join(f"    {T} h{i}[{dims[i]}];" for i in range(1, depth + 1))
+    sizes = [n + 2 * k] + widths + [m]
+    weights = weight_arrays(name, T, w, sizes)
+    buffers = "\n".join(f"    {T} h{i}[{padded(sizes[i], T)}] {up}_ALIGN;" for i in range(1, depth + 2))
     trig = (
         ""
         if not k
@@ -176,30 +141,39 @@ int {name}_control(const {T} x[{up}_N], {T} u[{up}_M]);
     )
     if T == "float":
         trig = trig.replace("cos(", "cosf(").replace("sin(", "sinf(")
-    loops = []
-    for i in range(1, depth + 2):
-        src, out = ("z" if i == 1 else f"h{i - 1}"), (f"h{i}" if i <= depth else "u")
-        value = f"{tanh}(a + {name}_B{i}[i])" if i <= depth else f"{name}_U[i] * {tanh}(a + {name}_B{i}[i])"
-        loops.append(f"""    for (i = 0; i < {dims[i]}; ++i) {{
-        {T} a = {zero};
-        for (j = 0; j < {dims[i - 1]}; ++j) {{
-            a += {name}_W{i}[i][j] * {src}[j];
-        }}
-        {out}[i] = {value};
-    }}""")
-    layer_code = "\n".join(loops)
+    vector_select, layers = layer_code(name, T, sizes)
+    out = f"h{depth + 1}"
+    lanes_ = lanes(T)
     body = f"""/* {name}.c: generated by rhnc; see {name}.h for the state layout, units and bound. */
 #include <math.h>
+#include <stdint.h>
 
 #include "{name}.h"
 
-/* Stage-0 weights, as in rhnc.policy: W<i> (rows out, columns in), B<i>; input scaling S (N_IN); bounds U (M). */
-static const {T} {name}_S[{up}_N_IN] = {_array(w["scale"], T)};
-{weights}
-static const {T} {name}_U[{up}_M] = {_array(u_max, T)};
-static const {T} {name}_CLIP = {_literal(INPUT_CLIP, T)};
+/* Under GCC/Clang on a target with SIMD the layers use vector types as wide as the target's (AVX-512, AVX,
+ * SSE2/NEON); -D{up}_PORTABLE (or any other compiler or target) takes plain C99 loops over the same arrays. */
+{vector_select}#ifdef __GNUC__
+#define {up}_ALIGN __attribute__((aligned({VECTOR_BYTES})))
+#else
+#define {up}_ALIGN
+#endif
+#if defined(__GNUC__) && !defined(__clang__)
+#define {up}_NOCLONE __attribute__((noclone))
+#else
+#define {up}_NOCLONE
+#endif
 
-{tanh_source(name, T)}
+/* Stage-0 weights of rhnc.policy.network, transposed: W<i>[j] holds the weights from input j to every unit of layer i
+ * (columns padded with zeros to whole vectors of {lanes_}), B<i> the biases (padded likewise); input scaling S
+ * (N_IN); bounds U (M). */
+static const {T} {name}_S[{up}_N_IN] = {array(w["scale"], T)};
+{weights}
+static const {T} {name}_U[{up}_M] = {array(u_max, T)};
+static const {T} {name}_CLIP = {literal(INPUT_CLIP, T)};
+
+{tanh_def(name, T)}
+
+{tanh_n_def(name, T, lanes_)}
 
 int {name}_control(const {T} x[{up}_N], {T} u[{up}_M])
 {{
@@ -225,7 +199,10 @@ int {name}_control(const {T} x[{up}_N], {T} u[{up}_M])
             z[j] = -{name}_CLIP;
         }}
     }}
-{layer_code}
+{layers}
+    for (i = 0; i < {up}_M; ++i) {{
+        u[i] = {name}_U[i] * {out}[i];
+    }}
     return 0;
 }}
 """
@@ -233,7 +210,7 @@ int {name}_control(const {T} x[{up}_N], {T} u[{up}_M])
     where = (
         ""
         if first["index"] == 0
-        else f"\n    x[{first['index']}] = {_literal(0.05, T)};  /* joints at 0 rad, at rest */"
+        else f"\n    x[{first['index']}] = {literal(0.05, T)};  /* joints at 0 rad, at rest */"
     )
     example = f"""/* Example: one call of the generated controller. Build and run: make && ./example */
 #include <math.h>
@@ -244,7 +221,7 @@ int {name}_control(const {T} x[{up}_N], {T} u[{up}_M])
 int main(void)
 {{
     /* the target 5 cm away along the first axis, both at rest: {first["name"]} = 0.05 m, the rest 0 */
-    {T} x[{up}_N] = {{{_literal(0.05 if first["index"] == 0 else 0.0, T)}}};
+    {T} x[{up}_N] = {{{literal(0.05 if first["index"] == 0 else 0.0, T)}}};
     {T} u[{up}_M];
     int j;
     int rc;
@@ -270,7 +247,8 @@ int main(void)
 """
     makefile = f"""# Builds the example around the generated controller {name}.c (C99, no dependency but libm).
 CC ?= cc
-CFLAGS ?= -std=c99 -Wall -Wextra -O2
+# -O3 -ffp-contract=fast: vectorised, with fused multiply-adds; add -march=native (or -mavx2 -mfma) for this CPU.
+CFLAGS ?= -std=c99 -Wall -Wextra -O3 -ffp-contract=fast
 
 example: main.o {name}.o
 \t$(CC) $(CFLAGS) -o $@ main.o {name}.o -lm
@@ -290,19 +268,7 @@ clean:
 
 
 def _state_words(cfg) -> str:
-    if cfg.task.space == "joint":
-        return (
-            "the joint angles, "
-            + ("their velocities, " if cfg.plant.servo_tau > 0 else "")
-            + "the target minus the end effector f(q), and the target's velocity"
-        )
-    return (
-        "the error target minus end effector, laid out by derivative (all positions, then all velocities"
-        + (", then all accelerations" if cfg.task.order == 3 else "")
-        + (", then the target's acceleration" if cfg.dynamics.predictor == "constant_acceleration" else "")
-        + (", then the commands in flight" if cfg.dynamics.delay_steps else "")
-        + ")"
-    )
+    return layout_for(cfg).describe()
 
 
 def _feature_words(k: int, up: str, name: str) -> str:
@@ -318,7 +284,11 @@ def export_c(
     ctrl, out_dir: str | Path, name: str = "rhnc_policy", precision: str = "double", source: str = ""
 ) -> list[Path]:
     """Write ``out_dir/<name>.h``, ``<name>.c``, ``main.c`` and ``Makefile`` (see :func:`c_sources`)."""
-    files = c_sources(ctrl, name, precision, source)
+    return write_files(c_sources(ctrl, name, precision, source), out_dir)
+
+
+def write_files(files: dict[str, str], out_dir: str | Path) -> list[Path]:
+    """Write ``{file name: text}`` into ``out_dir`` (made if missing); returns the paths written."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     paths = []

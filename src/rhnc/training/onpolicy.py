@@ -2,20 +2,25 @@
 
 A bank of target motions (jumps, Lissajous, random acceleration, seeds apart from the benchmarks') is
 generated once and passed through the task's target estimator with measurement noise of the estimator's
-assumed ``meas_std`` (:func:`rhnc.estimate.make_estimator`), so the goals ``goal_k`` (the reachable point
-nearest the estimate, as :class:`rhnc.simulate.JointLoop` forms it) and velocities ``w_k`` carry the
+assumed ``meas_std`` (:func:`rhnc.online.estimate.make_estimator`), so the goals ``goal_k`` (the reachable point
+nearest the estimate, as :class:`rhnc.online.loop.Loop` forms it on a joint task) and velocities ``w_k`` carry the
 estimator's lag and noise; they do not depend on the controller. :meth:`OnPolicySampler.collect` then runs
 the closed loop of the *current* receding-horizon law ``u = mu_0(x)`` on the training model
 (``x_k = (q_k, qd_k, goal_k - f(q_k), w_k)``, ``(q, qd)`` advanced by :meth:`JointProblem.step`; the
 joint-limit guard of the real loop is not modelled: the barrier keeps the states inside) in JAX, all
-motions at once, and returns every visited state. :func:`rhnc.train.train` re-collects them every
+motions at once, and returns every visited state. :func:`rhnc.training.trainer.train` re-collects them every
 ``train.onpolicy_every`` steps and draws ``train.onpolicy_fraction`` of each batch from them (DAgger-style
 on-policy resampling, beside the ordinary sampler), so changing the networks changes the states.
 """
 
 from __future__ import annotations
 
+import jax
+import jax.numpy as jnp
 import numpy as np
+
+from rhnc.online.estimate import make_estimator
+from rhnc.online.targets import target_trajectory
 
 __all__ = ["MOTIONS", "target_bank", "OnPolicySampler"]
 
@@ -25,9 +30,6 @@ SEED_OFFSET = 7919  # bank seeds start here: the benchmarks' motions use small s
 
 def target_bank(cfg, arm, count: int, duration: float, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
     """Goals and target velocities ``(count, K, nc)`` as the estimator gives them, for ``count`` motions."""
-    from ..estimate import make_estimator
-    from ..targets import target_trajectory
-
     dt, rng = cfg.dynamics.dt, np.random.default_rng(seed + SEED_OFFSET)
     noise = cfg.estimator.meas_std
     goals, vels = [], []
@@ -56,9 +58,6 @@ class OnPolicySampler:
     def __init__(
         self, cfg, problem, command, *, motions: int = 24, duration: float = 6.0, seed: int = 0, dtype="float32"
     ):
-        import jax
-        import jax.numpy as jnp
-
         self.problem = problem
         goals, vels = target_bank(cfg, problem.arm, motions, duration, seed)
         self.goals, self.vels = jnp.asarray(goals, dtype), jnp.asarray(vels, dtype)
@@ -84,7 +83,5 @@ class OnPolicySampler:
 
     def collect(self, params, scale):
         """Every state ``(motions * K, n)`` the stage-0 law visits (``params``, ``scale`` stacked over stages)."""
-        import jax
-
         stage0 = jax.tree_util.tree_map(lambda v: v[0], params)
         return self._loop(stage0, scale[0])

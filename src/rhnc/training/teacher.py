@@ -1,7 +1,7 @@
 """Exact per-state optima of the joint-space problem in batch: projected Levenberg-Marquardt on the open-loop
 command sequence (JAX, ``vmap`` over thousands of states), and imitation pre-training on them.
 
-For one initial state ``x0`` the finite-horizon problem of :class:`rhnc.joint.JointProblem` is
+For one initial state ``x0`` the finite-horizon problem of :class:`rhnc.problems.joint.JointProblem` is
 
     min_{u_0..u_{T-1}}  J(x0, u) = sum_i r_i(u)^2     s.t.  |u_tj| <= U_j
 
@@ -24,7 +24,7 @@ warm-starting there keeps a redundant arm's optimum on the branch the policy is 
 
 :func:`pretrain` fits the stage networks to the optimal commands along the optimal trajectories (stage ``t``
 learns ``u*_t`` at ``x*_t``, which by the principle of optimality is the ``T - t`` stage optimum there), the
-imitation that :func:`rhnc.train.train` runs for ``train.pretrain_steps`` before the ERIM objective.
+imitation that :func:`rhnc.training.trainer.train` runs for ``train.pretrain_steps`` before the ERIM objective.
 """
 
 from __future__ import annotations
@@ -32,9 +32,14 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass
 
+import jax
+import jax.numpy as jnp
 import numpy as np
+import optax
 
-__all__ = ["impulse_response", "BatchOptimum", "batch_optimum", "make_batch_optimizer", "pretrain"]
+from rhnc.config import TaskConfig
+
+__all__ = ["impulse_response", "BatchOptimum", "batch_optimum", "make_batch_optimizer", "pretrain", "teach"]
 
 
 def impulse_response(problem) -> np.ndarray:
@@ -82,8 +87,6 @@ class BatchOptimum:
 
 def make_batch_optimizer(problem, iterations: int = 30, damping0: float = 1e-3):
     """``solve(x0s (N, n), us0 (N, T, nq)) -> (us, xs, cost, start_cost, damping)`` (JAX, jitted, batched)."""
-    import jax
-    import jax.numpy as jnp
 
     T, nq = problem.horizon, problem.nq
     C = impulse_response(problem)
@@ -157,7 +160,6 @@ def make_batch_optimizer(problem, iterations: int = 30, damping0: float = 1e-3):
 def batch_optimum(problem, x0s, us0, *, iterations: int = 30, chunk: int = 1024, dtype=None) -> BatchOptimum:
     """The per-state optimum from each ``x0s`` ``(N, n)``, warm-started from ``us0`` ``(N, T, nq)``
     (:func:`make_batch_optimizer`), solved ``chunk`` states at a time."""
-    import jax.numpy as jnp
 
     dtype = dtype or jnp.asarray(np.zeros(1, np.float32)).dtype
     solve = make_batch_optimizer(problem, iterations)
@@ -181,9 +183,6 @@ def pretrain(rollout_policy, params, scale, xs, us, u_max, *, steps: int, batch:
     ``xs (N, T+1, n)``, ``us (N, T, m)`` the optimal trajectories. Adam, ``steps`` steps of ``batch`` states
     (every stage of each). Returns the parameters and the last imitation loss.
     """
-    import jax
-    import jax.numpy as jnp
-    import optax
 
     X = jnp.asarray(xs[:, :-1, :], scale.dtype)  # (N, T, n)
     Y = jnp.asarray(us, scale.dtype)
@@ -213,3 +212,26 @@ def pretrain(rollout_policy, params, scale, xs, us, u_max, *, steps: int, batch:
 
     params, _, value = run(params, opt.init(params))
     return params, float(value)
+
+
+def teach(cfg: TaskConfig, problem, params, scale, command, key):
+    """The pre-training of :func:`rhnc.training.trainer.train` (``train.pretrain_steps > 0``): imitation
+    (:func:`pretrain`) of the optima of ``train.teacher_states`` sampler states (drawn from ``fold_in(key, 11)``),
+    solved by :func:`batch_optimum` warm-started from the reference law's rollout. Returns the parameters."""
+    tc = cfg.train
+    x0 = np.asarray(problem.sample_x0(jax.random.fold_in(key, 11), tc.teacher_states), dtype=float)
+    us0 = problem.reference_rollout(x0)[1]
+    best = batch_optimum(problem, x0, us0, iterations=tc.teacher_iterations, dtype=tc.dtype)
+    params, _ = pretrain(
+        command,
+        params,
+        scale,
+        best.xs,
+        best.us,
+        problem.u_max,
+        steps=tc.pretrain_steps,
+        batch=min(tc.batch, tc.teacher_states),
+        learning_rate=tc.pretrain_learning_rate,
+        key=jax.random.fold_in(key, 12),
+    )
+    return params

@@ -1,0 +1,388 @@
+"""Training by the Extended Ritz Method: minimise the expected finite-horizon cost, eq. (8).
+
+Each step draws fresh initial states, rolls the ``T`` stage networks forward
+in closed loop (:func:`rhnc.problems.rollout.scan_rollout`, batched by ``vmap``: the forward phase),
+differentiates the mean cost (autodiff: the backward phase of eqs. (12)-(13),
+see :mod:`rhnc.training.adjoint` for the explicit recursion) and updates. Steps run in
+compiled chunks (``lax.fori_loop``; one compilation for the whole run), each
+followed by the cost on a fixed validation set, a progress callback and an
+optional checkpoint. Results are reproducible from the seed: step ``k`` draws
+its states from ``fold_in(key, k)``, so a resumed run repeats an uninterrupted one.
+
+Training sees the problem only through :class:`rhnc.interfaces.Problem`
+(dynamics, cost, sampler, bound, and the optional reference law, scaling
+states and residuals), so any problem that has them trains the same way.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import time
+from typing import Any, Callable, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+
+from rhnc.config import RUN_SECTIONS, TRAINING_SECTIONS, TaskConfig, TrainSection
+from rhnc.errors import InputError, TrainingError
+from rhnc.factory import pin_workspace
+from rhnc.interfaces import Problem
+from rhnc.policy.network import init_params, input_map, input_scale, network, param_names
+from rhnc.policy.record import Trained, empty_history
+from rhnc.policy.residual import residual_output
+from rhnc.problems.factory import problem_for
+from rhnc.problems.rollout import scan_rollout
+from rhnc.training.gauss_newton import GaussNewton
+from rhnc.training.onpolicy import OnPolicySampler
+from rhnc.training.residual import residual_jax, zero_last_layer
+from rhnc.training.sharding import batch_splitter
+from rhnc.training.teacher import teach
+
+__all__ = ["Trained", "make_command", "make_rollout", "make_optimizer", "check_resume", "problem_reads", "train"]
+
+Progress = Callable[[int, int, float, float], None]  # (step, total, train cost, validation cost)
+
+
+def make_command(problem: Problem, dtype: str = "float32", output=None):
+    """``command(stage_params, stage_scale, x) -> u``: one stage's command for one state (JAX), ``output`` as
+    in :func:`make_rollout`."""
+    U, angles = np.asarray(problem.u_max, dtype), problem.input_angles
+
+    def command(p, s, x):
+        u = network(p, s, x, U, angles)
+        return u if output is None else output(x, u)
+
+    return command
+
+
+def make_rollout(problem: Problem, dtype: str = "float32", output=None):
+    """``rollout(params, scale, x0) -> (xs (T+1, n), us (T, m), cost)`` for one ``x0`` (JAX, differentiable).
+
+    ``output(x, u_net) -> u`` (JAX, one state) maps the network's output to the command (a residual on a
+    law, :func:`rhnc.training.residual.residual_jax`); default the network's output itself."""
+    command = make_command(problem, dtype, output)
+
+    def policy(stage, x):
+        return command(*stage, x)
+
+    def rollout(params, scale, x0):
+        xs, us = scan_rollout(problem.step, policy, (params, scale), x0)
+        return xs, us, problem.rollout_cost(xs, us).astype(x0.dtype)
+
+    return rollout
+
+
+def make_optimizer(tc: TrainSection, total_steps: int):
+    """Adam with an exponentially decaying step (default), or the paper's stochastic gradient.
+
+    ``sgd`` is eq. (10) exactly: ``w(k+1) = w(k) - alpha(k) g(k) + eta (w(k) - w(k-1))``
+    with the Robbins-Monro step ``alpha(k) = alpha0 c / (c + k)``
+    (``sum alpha = inf``, ``sum alpha^2 < inf``).
+    """
+    if tc.optimizer == "adam":
+        return optax.adam(optax.exponential_decay(tc.learning_rate, max(total_steps, 1), tc.lr_final))
+    alpha0, c = tc.learning_rate, tc.rm_c
+    return optax.chain(optax.scale_by_schedule(lambda k: -alpha0 * c / (c + k)), optax.trace(decay=tc.momentum))
+
+
+def _batch_residuals(problem: Problem, rollout, scale, split):
+    """Residuals of a batch ``(N, n)`` (laid across devices by ``split``) whose sum of squares is the mean cost
+    (:meth:`Problem.rollout_residuals`)."""
+
+    def one(params, x0):
+        xs, us, _ = rollout(params, scale, x0)
+        return problem.rollout_residuals(xs, us).astype(x0.dtype)
+
+    def batch(params, x0s):
+        return jax.vmap(one, (None, 0))(params, split(x0s)).ravel() / np.sqrt(x0s.shape[0])
+
+    return batch
+
+
+def _chain_request(cfg: TaskConfig):
+    """The ``[arm]`` section without the workspace ball training writes into it (``None`` without a URDF arm)."""
+    return None if cfg.arm is None else dataclasses.replace(cfg.arm, workspace_center=[], workspace_radius=0.0)
+
+
+class _ReadLog:
+    """A config section that logs the name of each field read from it (for :func:`problem_reads`)."""
+
+    def __init__(self, name: str, section, log: list[str]):
+        self._name, self._section, self._log = name, section, log
+
+    def __getattr__(self, field: str):
+        self._log.append(f"{self._name}.{field}")
+        return getattr(self._section, field)
+
+
+def problem_reads(cfg: TaskConfig) -> list[str]:
+    """The fields outside the problem sections (``"section.field"``) that building ``cfg``'s problem reads.
+
+    A problem may take facts of the run from the config: the joint-space problem trains for the servo lag
+    ``plant.servo_tau`` and caps its commands by ``plant.joint_speed_max``. Found by building the problem
+    (:func:`rhnc.problems.cartesian.problem_for`) with the training and run sections logging each read, so the
+    list follows the code instead of a declaration that can fall behind it.
+    """
+    log: list[str] = []
+    logged: dict[str, Any] = {
+        name: _ReadLog(name, getattr(cfg, name), log) for name in (*TRAINING_SECTIONS, *RUN_SECTIONS)
+    }  # each stands in for its section (Any: the code reads them as the sections they wrap)
+    problem_for(dataclasses.replace(cfg, **logged))
+    return list(dict.fromkeys(log))
+
+
+def _field(cfg: TaskConfig, dotted: str):
+    section, name = dotted.split(".")
+    return getattr(getattr(cfg, section), name)
+
+
+def check_resume(checkpoint: Trained, cfg: TaskConfig) -> None:
+    """Refuse a checkpoint that cannot continue as ``cfg``: no optimiser state, another task, seed or optimiser.
+
+    The task is the problem sections and every other field the problem reads (:func:`problem_reads`).
+
+    Raises
+    ------
+    InputError
+        Saying why (the caller adds which file).
+    """
+    if not checkpoint.opt_state:
+        raise InputError("holds no optimiser state, so it cannot be resumed")
+    old = checkpoint.config
+    # the problem and controller sections (rhnc.config.PROBLEM_SECTIONS) must match; run settings may change
+    if dataclasses.replace(old.problem, arm=_chain_request(old)) != dataclasses.replace(
+        cfg.problem, arm=_chain_request(cfg)
+    ):
+        raise InputError("was trained for a different task")
+    # the problem sections being equal, building either problem reads the same fields up to the first that differs
+    for dotted in problem_reads(cfg):
+        if _field(old, dotted) != _field(cfg, dotted):
+            raise InputError(
+                f"was trained for a different task: {dotted} = {_field(old, dotted)!r}, not {_field(cfg, dotted)!r}"
+            )
+    if old.train.seed != cfg.train.seed or old.train.optimizer != cfg.train.optimizer:
+        raise InputError("was trained with another seed or optimiser")
+    if not checkpoint.history["step"] or checkpoint.history["step"][-1] != checkpoint.steps_done:
+        raise InputError("its training record is incomplete, so it cannot be resumed")
+
+
+class _Data(NamedTuple):
+    """What a run draws once from its seed: the keys, the validation set, the input scaling, the reference."""
+
+    key: Any  # the seed's key, from which the teacher's states and the on-policy draws fold their own
+    k_init: Any
+    k_sample: Any
+    k_probe: Any
+    x_val: Any
+    scale: np.ndarray
+    reference: float | None
+
+
+def _data(problem: Problem, tc: TrainSection) -> _Data:
+    key = jax.random.PRNGKey(tc.seed)
+    k_init, k_sample, k_val, k_scale = jax.random.split(key, 4)
+    x_val = problem.sample_x0(k_val, tc.validation).astype(tc.dtype)
+    scale = input_scale(
+        input_map(
+            np.asarray(problem.scaling_states(np.asarray(problem.sample_x0(k_scale, 4096), dtype=float))),
+            problem.input_angles,
+        )
+    )
+    ref = problem.reference_rollout(np.asarray(x_val, dtype=float))
+    reference = None if ref is None else float(np.mean(problem.rollout_cost(*ref)))
+    return _Data(key, k_init, k_sample, jax.random.fold_in(key, 7), x_val, scale, reference)
+
+
+def _optimizer(problem: Problem, tc: TrainSection, rollout, scale_j, split):
+    """The optax optimiser of ``train.optimizer``, or the Gauss-Newton one on the problem's residuals."""
+    if tc.optimizer != "gauss_newton":
+        return make_optimizer(tc, tc.steps)
+    T, n, m = problem.horizon, problem.n, problem.m
+    if problem.rollout_residuals(np.zeros((T + 1, n)), np.zeros((T, m))) is None:
+        raise InputError(
+            "train.optimizer: 'gauss_newton' needs a sum-of-squares cost (this problem offers no residuals)"
+        )
+    residuals = _batch_residuals(problem, rollout, scale_j, split)
+    return GaussNewton(residuals, cg_iterations=tc.cg_iterations, damping=tc.lm_damping)
+
+
+def _output(cfg: TaskConfig, problem: Problem):
+    """The command map ``output(x, u_net) -> u`` of a residual policy (``policy.residual``; JAX), else ``None``."""
+    residual = residual_output(cfg, problem)
+    return None if residual is None else residual_jax(residual)
+
+
+def _fresh(cfg: TaskConfig, problem: Problem, data: _Data, command):
+    """``(params, seconds)``: the initial networks (output layer at zero for a residual, so that the untrained
+    policy is the law), pre-trained on the teacher's optima when ``train.pretrain_steps > 0``."""
+    tc, tic = cfg.train, time.perf_counter()
+    params = init_params(data.k_init, problem.horizon, data.scale.shape[-1], problem.m, cfg.policy.hidden, tc.dtype)
+    if cfg.policy.residual != "none":
+        params = zero_last_layer(params)
+    if tc.pretrain_steps > 0:
+        params = teach(cfg, problem, params, jnp.asarray(data.scale, tc.dtype), command, data.key)
+    return params, time.perf_counter() - tic if tc.pretrain_steps > 0 else 0.0
+
+
+def _start(cfg: TaskConfig, problem: Problem, opt, data: _Data, resume: Trained | None, command):
+    """``(params, opt_state, first step, history, elapsed)``: fresh (:func:`_fresh`), or a checkpoint's."""
+    tc = cfg.train
+    if resume is None:
+        params, elapsed = _fresh(cfg, problem, data, command)
+        return params, opt.init(params), 0, empty_history(), elapsed
+    params = {k: jnp.asarray(resume.params[k], tc.dtype) for k in param_names(len(cfg.policy.layers))}
+    template = jax.tree_util.tree_leaves(opt.init(params))
+    if [np.shape(v) for v in resume.opt_state] != [np.shape(t) for t in template]:
+        raise InputError("the checkpoint's optimiser state does not fit this task's optimiser; train anew")
+    leaves = [jnp.asarray(v, jnp.asarray(t).dtype) for v, t in zip(resume.opt_state, template)]
+    opt_state = jax.tree_util.tree_unflatten(jax.tree_util.tree_structure(opt.init(params)), leaves)
+    history = {k: list(v) for k, v in resume.history.items()}
+    return params, opt_state, resume.steps_done, history, resume.wall_time_s
+
+
+def _compiled(problem: Problem, tc: TrainSection, opt, data: _Data, rollout, scale_j, split):
+    """``run(params, opt_state, first, count, pool) -> (params, opt_state, mean cost)`` (one compiled chunk of
+    steps; ``pool`` the on-policy states a share ``train.onpolicy_fraction`` of each batch is drawn from, unused
+    at 0) and ``val_cost(params, x0s)``."""
+    batched = jax.vmap(rollout, (None, None, 0))
+    n_on, k_pool = _onpolicy_count(tc), jax.random.fold_in(data.key, 13)
+
+    def mean_cost(params, x0s):
+        return jnp.mean(batched(params, scale_j, split(x0s))[2])
+
+    def loss(params, x0s):
+        """The objective and the batch's mean cost (what the history records, whatever the objective)."""
+        costs = batched(params, scale_j, split(x0s))[2]
+        mean = jnp.mean(costs)
+        return (jnp.mean(jnp.log(costs + tc.loss_eps)) if tc.loss == "log" else mean), mean
+
+    def one_step(k, carry, pool):
+        params, opt_state, acc = carry
+        x0s = problem.sample_x0(jax.random.fold_in(data.k_sample, k), tc.batch).astype(tc.dtype)
+        if n_on > 0:  # a share of the batch from the current policy's closed-loop states
+            idx = jax.random.randint(jax.random.fold_in(k_pool, k), (n_on,), 0, pool.shape[0])
+            x0s = x0s.at[:n_on].set(pool[idx].astype(tc.dtype))
+        if isinstance(opt, GaussNewton):
+            params, opt_state, value = opt.update(params, opt_state, x0s, jax.random.fold_in(data.k_probe, k))
+            return params, opt_state, acc + value.astype(acc.dtype)
+        (_, value), grads = jax.value_and_grad(loss, has_aux=True)(params, x0s)
+        updates, opt_state = opt.update(grads, opt_state, params)
+        return optax.apply_updates(params, updates), opt_state, acc + value.astype(acc.dtype)
+
+    @jax.jit
+    def run(params, opt_state, first, count, pool):
+        params, opt_state, acc = jax.lax.fori_loop(
+            first, first + count, lambda k, c: one_step(k, c, pool), (params, opt_state, jnp.zeros((), tc.dtype))
+        )
+        return params, opt_state, acc / count
+
+    return run, jax.jit(mean_cost)
+
+
+def _onpolicy_count(tc: TrainSection) -> int:
+    """How many states of each batch come from the on-policy pool (``train.onpolicy_fraction``)."""
+    return int(round(tc.onpolicy_fraction * tc.batch))
+
+
+def _pool(sampler: OnPolicySampler | None, every: int, step: int, params, scale_j, last):
+    """``(pool, collected at)``: the on-policy states, re-collected when ``every`` steps have passed since
+    ``last`` (or first); without a sampler a one-state placeholder that the compiled step never reads."""
+    if sampler is None:
+        return jnp.zeros((1, 1), scale_j.dtype) if last is None else last[0], step
+    if last is None or step - last[1] >= every:
+        return sampler.collect(params, scale_j), step
+    return last
+
+
+def train(
+    cfg: TaskConfig,
+    *,
+    problem: Problem | None = None,
+    progress: Progress | None = None,
+    resume: Trained | None = None,
+    checkpoint: Callable[[Trained], None] | None = None,
+) -> Trained:
+    """Train the stage networks of a task.
+
+    Parameters
+    ----------
+    cfg
+        The task; ``cfg.train`` sets steps, batch, optimiser, seed and validation, ``cfg.policy`` the networks.
+        A URDF arm's workspace ball is computed once and written into the returned record's config
+        (:func:`rhnc.factory.pin_workspace`), so the controller file keeps the ball it was trained in.
+    problem
+        The problem to train on (any :class:`rhnc.interfaces.Problem`); default the one ``cfg`` describes
+        (:func:`rhnc.problems.factory.problem_for`).
+    progress
+        Called after every chunk of ``cfg.train.eval_every`` steps.
+    resume
+        A checkpoint (a :class:`Trained` with its optimiser state) to continue
+        from; it must come from the same task, seed and optimiser (:func:`check_resume`).
+    checkpoint
+        Called with the current :class:`Trained` after every chunk (to save it).
+
+    Returns
+    -------
+    Trained
+
+    Notes
+    -----
+    ``train.dtype = "float64"`` trains with JAX's 64-bit mode on for the call only (``jax.enable_x64``).
+    """
+    cfg = pin_workspace(cfg)
+    if resume is not None:
+        check_resume(resume, cfg)  # before any sampling or compiling: a wrong checkpoint is refused at once
+    x64 = jax.enable_x64(True) if cfg.train.dtype == "float64" else contextlib.nullcontext()
+    with x64:
+        return _train(cfg, problem_for(cfg) if problem is None else problem, progress, resume, checkpoint)
+
+
+def _train(cfg: TaskConfig, problem: Problem, progress, resume, checkpoint) -> Trained:
+    tc = cfg.train
+    split = batch_splitter(tc.devices, {"batch": tc.batch, "validation": tc.validation})
+    data = _data(problem, tc)
+    u_max = np.broadcast_to(np.asarray(problem.u_max, dtype=float), (problem.m,)).copy()
+    scale_j = jnp.asarray(data.scale, tc.dtype)
+    output = _output(cfg, problem)
+    rollout, command = make_rollout(problem, tc.dtype, output), make_command(problem, tc.dtype, output)
+    opt = _optimizer(problem, tc, rollout, scale_j, split)
+    params, opt_state, step, history, elapsed0 = _start(cfg, problem, opt, data, resume, command)
+    run, val_loss = _compiled(problem, tc, opt, data, rollout, scale_j, split)
+    sampler = OnPolicySampler(cfg, problem, command, seed=tc.seed, dtype=tc.dtype) if _onpolicy_count(tc) else None
+    t0, trained, pool = time.perf_counter(), None, None
+    while step < tc.steps or trained is None:
+        count = min(tc.eval_every, tc.steps - step)
+        pool = _pool(sampler, tc.onpolicy_every, step, params, scale_j, pool)
+        if count > 0:
+            params, opt_state, train_cost = run(params, opt_state, step, count, pool[0])
+            step += count
+            train_cost = float(train_cost)
+        else:
+            train_cost = float(val_loss(params, data.x_val))
+        val_cost = float(val_loss(params, data.x_val))
+        if not np.isfinite(val_cost):
+            raise TrainingError(
+                f"training diverged at step {step} (validation cost {val_cost}); lower train.learning_rate"
+            )
+        elapsed = elapsed0 + time.perf_counter() - t0
+        for name, v in zip(("step", "train_cost", "val_cost", "time_s"), (step, train_cost, val_cost, elapsed)):
+            history[name].append(v)
+        trained = Trained(
+            config=cfg,
+            params={k: np.asarray(v) for k, v in params.items()},
+            scale=data.scale,
+            u_max=u_max,
+            history={k: list(v) for k, v in history.items()},
+            steps_done=step,
+            wall_time_s=elapsed,
+            reference_cost=data.reference,
+            opt_state=[np.asarray(v) for v in jax.tree_util.tree_leaves(opt_state)],
+        )
+        if progress is not None:
+            progress(step, tc.steps, train_cost, val_cost)
+        if checkpoint is not None:
+            checkpoint(trained)
+    return trained
