@@ -233,6 +233,11 @@ RULE_CASES = {
         lambda d: d.setdefault("train", {}).update(optimizer="gauss_newton", loss="log"),
         "train.loss: 'gauss_newton' minimises the mean cost",
     ),
+    "the residual, teacher and on-policy states are for joint tasks": (
+        _planar_data,
+        lambda d: d.setdefault("policy", {}).update(residual="dls"),
+        "policy.residual: 'dls' needs a joint-space task",
+    ),
 }
 
 

@@ -151,6 +151,15 @@ def _gauss_newton_mean_loss(cfg: TaskConfig, data: Mapping[str, Any]) -> None:
         _fail("train.loss: 'gauss_newton' minimises the mean cost (a sum of squares); use loss = 'mean'")
 
 
+def _joint_training_aids(cfg: TaskConfig, data: Mapping[str, Any]) -> None:
+    if _joint(cfg):
+        return
+    if cfg.policy.residual != "none":
+        _fail(f"policy.residual: {cfg.policy.residual!r} needs a joint-space task (task.space = 'joint')")
+    if cfg.train.pretrain_steps > 0 or cfg.train.onpolicy_fraction > 0:
+        _fail("train.pretrain_steps, train.onpolicy_fraction: the teacher and on-policy states are for joint tasks")
+
+
 RULES: tuple[Rule, ...] = (
     Rule("joint tasks are of order 2", _joint_order),
     Rule("joint tasks have no delay-aware training", _joint_no_delay),
@@ -166,6 +175,7 @@ RULES: tuple[Rule, ...] = (
     Rule("the acceleration predictor has its estimator", _acceleration_predictor_estimator),
     Rule("gauss_newton needs a sum of squares", _gauss_newton_sum_of_squares),
     Rule("gauss_newton minimises the mean", _gauss_newton_mean_loss),
+    Rule("the residual, teacher and on-policy states are for joint tasks", _joint_training_aids),
 )
 
 _REGISTERED: dict[str, Rule] = {}

@@ -22,6 +22,7 @@ from rhnc.export.cstep import export_c_step, step_supported
 from rhnc.export.json import export_json
 from rhnc.export.onnx import export_onnx
 from rhnc.factory import arm_for
+from rhnc.policy.residual import check_exportable
 
 __all__ = ["FORMATS", "PRECISIONS", "export", "export_c", "export_onnx", "export_json"]
 
@@ -35,6 +36,7 @@ def export(
 
     ``precision`` (``"double"`` or ``"float"``) applies to C and ONNX; JSON always holds doubles.
     """
+    check_exportable(ctrl.config)  # a residual controller needs the kinematics on line: not in the exports
     if fmt == "c":
         if ctrl.config.task.order == 2:  # tracking (joint space or Cartesian), not minimum jerk
             arm = arm_for(ctrl.config)

@@ -29,6 +29,7 @@ from rhnc.errors import InputError
 from rhnc.policy.files import load_controller
 from rhnc.policy.network import INPUT_CLIP, depth, input_map, network
 from rhnc.policy.record import Trained
+from rhnc.policy.residual import residual_output
 from rhnc.problems.factory import input_angles
 
 __all__ = ["Controller", "load"]
@@ -74,6 +75,7 @@ class Controller:
         self.u_max = np.ascontiguousarray(np.broadcast_to(np.asarray(u_max, dtype=np.float64), (self.m,)))
         self.dt = float(self.config.dynamics.dt)
         self._single = (self.n,)
+        self.residual = residual_output(config)  # None, or the law the networks correct (rhnc.policy.residual)
         # Short path: W1 @ (s * phi(x)) == (W1 * s) @ phi(x) while no scaled component reaches the clip,
         # which ||phi(x)|| <= INPUT_CLIP / max s guarantees (cos^2 + sin^2 = 1 adds the number of angles to
         # the squared norm); NaN and inf fail that test and take the long path (math.hypot neither overflows
@@ -126,6 +128,8 @@ class Controller:
             for wi, bi in hidden:
                 h = np.tanh(wi @ h + bi)
             u = self.u_max * np.tanh(w @ h + b)
+            if self.residual is not None:
+                u = self.residual(x, u)
             return (u, True) if return_status else u
         if x.shape[-1:] != self._single or x.ndim not in (1, 2):
             raise InputError(f"state must have shape ({self.n},) or (N, {self.n}), got {x.shape}")
@@ -133,6 +137,8 @@ class Controller:
         ok = finite.all(axis=-1)
         with np.errstate(over="ignore"):  # huge states overflow x * scale to inf, which the clip in network bounds
             u = network(self._stage[stage], self.scale[stage], np.where(finite, x, 0.0), self.u_max, self.angles)
+        if self.residual is not None:
+            u = self.residual(np.where(finite, x, 0.0), u)
         u = np.where(ok[..., None], u, 0.0)
         if x.ndim == 1:
             ok = bool(ok)

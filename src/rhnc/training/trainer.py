@@ -32,23 +32,41 @@ from rhnc.factory import pin_workspace
 from rhnc.interfaces import Problem
 from rhnc.policy.network import init_params, input_map, input_scale, network, param_names
 from rhnc.policy.record import Trained, empty_history
+from rhnc.policy.residual import residual_output
 from rhnc.problems.factory import problem_for
 from rhnc.problems.rollout import scan_rollout
 from rhnc.training.gauss_newton import GaussNewton
+from rhnc.training.onpolicy import OnPolicySampler
+from rhnc.training.residual import residual_jax, zero_last_layer
 from rhnc.training.sharding import batch_splitter
+from rhnc.training.teacher import teach
 
-__all__ = ["Trained", "make_rollout", "make_optimizer", "check_resume", "problem_reads", "train"]
+__all__ = ["Trained", "make_command", "make_rollout", "make_optimizer", "check_resume", "problem_reads", "train"]
 
 Progress = Callable[[int, int, float, float], None]  # (step, total, train cost, validation cost)
 
 
-def make_rollout(problem: Problem, dtype: str = "float32"):
-    """``rollout(params, scale, x0) -> (xs (T+1, n), us (T, m), cost)`` for one ``x0`` (JAX, differentiable)."""
+def make_command(problem: Problem, dtype: str = "float32", output=None):
+    """``command(stage_params, stage_scale, x) -> u``: one stage's command for one state (JAX), ``output`` as
+    in :func:`make_rollout`."""
     U, angles = np.asarray(problem.u_max, dtype), problem.input_angles
 
+    def command(p, s, x):
+        u = network(p, s, x, U, angles)
+        return u if output is None else output(x, u)
+
+    return command
+
+
+def make_rollout(problem: Problem, dtype: str = "float32", output=None):
+    """``rollout(params, scale, x0) -> (xs (T+1, n), us (T, m), cost)`` for one ``x0`` (JAX, differentiable).
+
+    ``output(x, u_net) -> u`` (JAX, one state) maps the network's output to the command (a residual on a
+    law, :func:`rhnc.training.residual.residual_jax`); default the network's output itself."""
+    command = make_command(problem, dtype, output)
+
     def policy(stage, x):
-        p, s = stage
-        return network(p, s, x, U, angles)
+        return command(*stage, x)
 
     def rollout(params, scale, x0):
         xs, us = scan_rollout(problem.step, policy, (params, scale), x0)
@@ -154,6 +172,7 @@ def check_resume(checkpoint: Trained, cfg: TaskConfig) -> None:
 class _Data(NamedTuple):
     """What a run draws once from its seed: the keys, the validation set, the input scaling, the reference."""
 
+    key: Any  # the seed's key, from which the teacher's states and the on-policy draws fold their own
     k_init: Any
     k_sample: Any
     k_probe: Any
@@ -174,7 +193,7 @@ def _data(problem: Problem, tc: TrainSection) -> _Data:
     )
     ref = problem.reference_rollout(np.asarray(x_val, dtype=float))
     reference = None if ref is None else float(np.mean(problem.rollout_cost(*ref)))
-    return _Data(k_init, k_sample, jax.random.fold_in(key, 7), x_val, scale, reference)
+    return _Data(key, k_init, k_sample, jax.random.fold_in(key, 7), x_val, scale, reference)
 
 
 def _optimizer(problem: Problem, tc: TrainSection, rollout, scale_j, split):
@@ -190,12 +209,30 @@ def _optimizer(problem: Problem, tc: TrainSection, rollout, scale_j, split):
     return GaussNewton(residuals, cg_iterations=tc.cg_iterations, damping=tc.lm_damping)
 
 
-def _start(cfg: TaskConfig, problem: Problem, opt, data: _Data, resume: Trained | None):
-    """``(params, opt_state, first step, history, elapsed)``: fresh, or a checkpoint's."""
+def _output(cfg: TaskConfig, problem: Problem):
+    """The command map ``output(x, u_net) -> u`` of a residual policy (``policy.residual``; JAX), else ``None``."""
+    residual = residual_output(cfg, problem)
+    return None if residual is None else residual_jax(residual)
+
+
+def _fresh(cfg: TaskConfig, problem: Problem, data: _Data, command):
+    """``(params, seconds)``: the initial networks (output layer at zero for a residual, so that the untrained
+    policy is the law), pre-trained on the teacher's optima when ``train.pretrain_steps > 0``."""
+    tc, tic = cfg.train, time.perf_counter()
+    params = init_params(data.k_init, problem.horizon, data.scale.shape[-1], problem.m, cfg.policy.hidden, tc.dtype)
+    if cfg.policy.residual != "none":
+        params = zero_last_layer(params)
+    if tc.pretrain_steps > 0:
+        params = teach(cfg, problem, params, jnp.asarray(data.scale, tc.dtype), command, data.key)
+    return params, time.perf_counter() - tic if tc.pretrain_steps > 0 else 0.0
+
+
+def _start(cfg: TaskConfig, problem: Problem, opt, data: _Data, resume: Trained | None, command):
+    """``(params, opt_state, first step, history, elapsed)``: fresh (:func:`_fresh`), or a checkpoint's."""
     tc = cfg.train
     if resume is None:
-        params = init_params(data.k_init, problem.horizon, data.scale.shape[-1], problem.m, cfg.policy.hidden, tc.dtype)
-        return params, opt.init(params), 0, empty_history(), 0.0
+        params, elapsed = _fresh(cfg, problem, data, command)
+        return params, opt.init(params), 0, empty_history(), elapsed
     params = {k: jnp.asarray(resume.params[k], tc.dtype) for k in param_names(len(cfg.policy.layers))}
     template = jax.tree_util.tree_leaves(opt.init(params))
     if [np.shape(v) for v in resume.opt_state] != [np.shape(t) for t in template]:
@@ -207,9 +244,11 @@ def _start(cfg: TaskConfig, problem: Problem, opt, data: _Data, resume: Trained 
 
 
 def _compiled(problem: Problem, tc: TrainSection, opt, data: _Data, rollout, scale_j, split):
-    """``run(params, opt_state, first, count) -> (params, opt_state, mean cost)`` (one compiled chunk of steps)
-    and ``val_cost(params, x0s)``."""
+    """``run(params, opt_state, first, count, pool) -> (params, opt_state, mean cost)`` (one compiled chunk of
+    steps; ``pool`` the on-policy states a share ``train.onpolicy_fraction`` of each batch is drawn from, unused
+    at 0) and ``val_cost(params, x0s)``."""
     batched = jax.vmap(rollout, (None, None, 0))
+    n_on, k_pool = _onpolicy_count(tc), jax.random.fold_in(data.key, 13)
 
     def mean_cost(params, x0s):
         return jnp.mean(batched(params, scale_j, split(x0s))[2])
@@ -220,9 +259,12 @@ def _compiled(problem: Problem, tc: TrainSection, opt, data: _Data, rollout, sca
         mean = jnp.mean(costs)
         return (jnp.mean(jnp.log(costs + tc.loss_eps)) if tc.loss == "log" else mean), mean
 
-    def one_step(k, carry):
+    def one_step(k, carry, pool):
         params, opt_state, acc = carry
         x0s = problem.sample_x0(jax.random.fold_in(data.k_sample, k), tc.batch).astype(tc.dtype)
+        if n_on > 0:  # a share of the batch from the current policy's closed-loop states
+            idx = jax.random.randint(jax.random.fold_in(k_pool, k), (n_on,), 0, pool.shape[0])
+            x0s = x0s.at[:n_on].set(pool[idx].astype(tc.dtype))
         if isinstance(opt, GaussNewton):
             params, opt_state, value = opt.update(params, opt_state, x0s, jax.random.fold_in(data.k_probe, k))
             return params, opt_state, acc + value.astype(acc.dtype)
@@ -231,13 +273,28 @@ def _compiled(problem: Problem, tc: TrainSection, opt, data: _Data, rollout, sca
         return optax.apply_updates(params, updates), opt_state, acc + value.astype(acc.dtype)
 
     @jax.jit
-    def run(params, opt_state, first, count):
+    def run(params, opt_state, first, count, pool):
         params, opt_state, acc = jax.lax.fori_loop(
-            first, first + count, one_step, (params, opt_state, jnp.zeros((), tc.dtype))
+            first, first + count, lambda k, c: one_step(k, c, pool), (params, opt_state, jnp.zeros((), tc.dtype))
         )
         return params, opt_state, acc / count
 
     return run, jax.jit(mean_cost)
+
+
+def _onpolicy_count(tc: TrainSection) -> int:
+    """How many states of each batch come from the on-policy pool (``train.onpolicy_fraction``)."""
+    return int(round(tc.onpolicy_fraction * tc.batch))
+
+
+def _pool(sampler: OnPolicySampler | None, every: int, step: int, params, scale_j, last):
+    """``(pool, collected at)``: the on-policy states, re-collected when ``every`` steps have passed since
+    ``last`` (or first); without a sampler a one-state placeholder that the compiled step never reads."""
+    if sampler is None:
+        return jnp.zeros((1, 1), scale_j.dtype) if last is None else last[0], step
+    if last is None or step - last[1] >= every:
+        return sampler.collect(params, scale_j), step
+    return last
 
 
 def train(
@@ -289,15 +346,18 @@ def _train(cfg: TaskConfig, problem: Problem, progress, resume, checkpoint) -> T
     data = _data(problem, tc)
     u_max = np.broadcast_to(np.asarray(problem.u_max, dtype=float), (problem.m,)).copy()
     scale_j = jnp.asarray(data.scale, tc.dtype)
-    rollout = make_rollout(problem, tc.dtype)
+    output = _output(cfg, problem)
+    rollout, command = make_rollout(problem, tc.dtype, output), make_command(problem, tc.dtype, output)
     opt = _optimizer(problem, tc, rollout, scale_j, split)
-    params, opt_state, step, history, elapsed0 = _start(cfg, problem, opt, data, resume)
+    params, opt_state, step, history, elapsed0 = _start(cfg, problem, opt, data, resume, command)
     run, val_loss = _compiled(problem, tc, opt, data, rollout, scale_j, split)
-    t0, trained = time.perf_counter(), None
+    sampler = OnPolicySampler(cfg, problem, command, seed=tc.seed, dtype=tc.dtype) if _onpolicy_count(tc) else None
+    t0, trained, pool = time.perf_counter(), None, None
     while step < tc.steps or trained is None:
         count = min(tc.eval_every, tc.steps - step)
+        pool = _pool(sampler, tc.onpolicy_every, step, params, scale_j, pool)
         if count > 0:
-            params, opt_state, train_cost = run(params, opt_state, step, count)
+            params, opt_state, train_cost = run(params, opt_state, step, count, pool[0])
             step += count
             train_cost = float(train_cost)
         else:
