@@ -4,7 +4,8 @@
 Used by ``rhnc bench``, ``rhnc sweep`` (``evaluate.nmpc``) and ``benchmarks/bench_nmpc.py`` /
 ``benchmarks/bench_joint.py``. Modules: ``options`` (what a run covers), ``survey`` (NMPC solver surveys),
 ``suboptimality``, ``loops`` (closed-loop comparisons), ``cases`` (joint-space hard cases), ``ctiming``
-(the generated C's step time), ``metrics``, ``result`` and ``pipeline``.
+(the generated C's step time), ``metrics``, ``result`` and ``pipeline``; ``realtime`` (optimisers under a
+per-step deadline against the networks: ``benchmarks/bench_realtime.py``).
 """
 
 from rhnc.analysis.bench.metrics import closed_loop_cost, joint_closed_loop_cost

@@ -1,0 +1,271 @@
+"""Real time: closed-loop cost against the time per step a controller may use (issue 20, item 2).
+
+For each task, every online optimiser runs under a per-step wall-time budget of 0.05, 0.1, 0.3, 1, 3, 10 and
+20 ms, and at the networks' own step times (NumPy and generated C, measured before the loops): IPOPT stopped
+at the budget (told half of it as ``max_wall_time``), SQP one iteration at a time until the next would overrun,
+and the real-time iteration (one SQP iteration with HPIPM per step). A step without a converged solution is
+a deadline miss; it applies the best plan found, or the shifted previous plan when the solve came back late
+(:mod:`rhnc.baselines.nmpc.online`). All of them, the network and the unlimited NMPC (the fastest correct
+configuration of the ``bench_joint.py`` / ``bench_nmpc.py`` survey, read from their results) run interleaved
+on the same motions, seeds and duration as ``bench_joint.py`` (:mod:`rhnc.analysis.bench.realtime`, built on
+the pipeline's runners and metrics). Per point: closed-loop cost over unlimited NMPC's, RMS after 1 s,
+deadline misses, fallbacks, p99 step time; and the two headline figures of the run.
+
+Tasks: ``icub_joint`` (joint space) and ``planar_track`` (Cartesian); the Panda joint-space task is not
+shipped yet (``--tasks`` takes any joint or Cartesian config of ``configs/``). Controllers are read from
+``benchmarks/results/realtime_<task>.npz`` (trained with the shipped config and written there when absent).
+
+Writes ``benchmarks/results/realtime.json``, ``realtime.md``, ``realtime.png`` and rebuilds
+``benchmarks/RESULTS.md``.
+
+    python benchmarks/bench_realtime.py             # both tasks, bench_joint's full motions and seeds, kinematic
+    python benchmarks/bench_realtime.py --quick     # bench_joint's quick options (2 motions, 1 seed, 4 s)
+    python benchmarks/bench_realtime.py --plants kinematic,mujoco
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _common import RESULTS, write_result  # noqa: E402
+from rhnc.analysis.bench import JOINT_FULL, JOINT_QUICK, held_out_states  # noqa: E402
+from rhnc.analysis.bench.ctiming import c_step_time_us  # noqa: E402
+from rhnc.analysis.bench.realtime import BUDGETS_MS, deadline_controller, frontier_loops, headlines  # noqa: E402
+from rhnc.config import load_config  # noqa: E402
+from rhnc.factory import arm_for  # noqa: E402
+from rhnc.policy.files import save_controller  # noqa: E402
+from rhnc.policy.runtime import Controller, load  # noqa: E402
+from rhnc.problems.cartesian import build_problem  # noqa: E402
+from rhnc.problems.joint import build_joint_problem  # noqa: E402
+from rhnc.training.trainer import train  # noqa: E402
+
+ROOT = Path(__file__).resolve().parent.parent
+TASKS = ("icub_joint", "planar_track")
+# The optimisers of the frontier per space: the fastest correct IPOPT configuration of the surveys
+# (uncompiled), the SQP method with the QP solver of the fastest correct SQP configuration, the real-time iteration.
+OPTIMISERS = {"joint": ("ipopt-gn-ms", "sqp-hpipm", "rti-hpipm"), "cartesian": ("ipopt", "sqp-qrqp", "rti-hpipm")}
+# Unlimited NMPC when the survey's results are absent (the configurations they chose).
+REFERENCE = {"joint": ("sqp-hpipm", 1e-6), "cartesian": ("sqp-qrqp", 1e-8)}
+
+
+def controller_for(task: str) -> Controller:
+    """The task's controller from ``results/realtime_<task>.npz``, trained with the shipped config when absent."""
+    path = RESULTS / f"realtime_{task}.npz"
+    if not path.is_file():
+        trained = train(load_config(ROOT / "configs" / f"{task}.toml"))
+        print(f"trained {task}: {trained.steps_done} steps in {trained.wall_time_s:.1f} s -> {path}")
+        save_controller(path, trained)
+    return load(path)
+
+
+def reference(task: str, space: str) -> tuple[str, float]:
+    """Unlimited NMPC: the configuration the survey of bench_joint.py / bench_nmpc.py chose for ``task``."""
+    path = RESULTS / ("joint.json" if space == "joint" else "nmpc.json")
+    stored = json.loads(path.read_text()).get("tasks", {}).get(task) if path.is_file() else None
+    return (stored["nmpc_solver"], stored["nmpc_tol"]) if stored else REFERENCE[space]
+
+
+def network_times(ctrl, problem, cfg, arm, space: str, motion: str, duration: float, plant: str) -> dict:
+    """The network's step times [s] before the loops (the budgets of the cost ratio at equal time): NumPy, the
+    median of a closed loop; C, the median call of the pipeline's timing harness (``None`` without gcc)."""
+    frontier = frontier_loops(
+        {"neural": ctrl},
+        problem,
+        cfg,
+        arm,
+        space=space,
+        motions=(motion,),
+        seeds=(0,),
+        duration=duration,
+        plant=plant,
+        log=lambda s: None,
+    )
+    c = c_step_time_us(ctrl, held_out_states(problem, 256, cfg.train.seed))
+    return {
+        "numpy": 1e-6 * frontier["summary"]["neural"]["step_time_us_median"],
+        "c": 1e-6 * c["median"] if c else None,
+    }
+
+
+def bench_one(task: str, options, plant: str, clock: str) -> dict:
+    ctrl = controller_for(task)
+    cfg = ctrl.config
+    space = cfg.task.space
+    problem = build_joint_problem(cfg) if space == "joint" else build_problem(cfg)
+    arm = problem.arm if space == "joint" else arm_for(cfg)
+    solver, tol = reference(task, space)
+    times = network_times(ctrl, problem, cfg, arm, space, options.motions[0], options.duration, plant)
+    print(
+        f"{task} ({plant}): unlimited NMPC {solver} tol {tol:g}; network step NumPy "
+        f"{1e6 * times['numpy']:.1f} us, C {1e6 * (times['c'] or np.nan):.2f} us"
+    )
+    budgets = sorted({1e-3 * b for b in BUDGETS_MS} | {t for t in times.values() if t})
+    controllers = {"neural": ctrl, "nmpc": deadline_controller(problem, space, solver, None, tol=tol)}
+    for opt in OPTIMISERS[space]:
+        for b in budgets:
+            controllers[f"{opt}@{b:.6g}"] = deadline_controller(problem, space, opt, b, tol=tol, clock=clock)
+    loops = frontier_loops(
+        controllers,
+        problem,
+        cfg,
+        arm,
+        space=space,
+        motions=options.motions,
+        seeds=options.seeds,
+        duration=options.duration,
+        plant=plant,
+    )
+    s = loops["summary"]
+    ref = s["nmpc"]["cost_total"]
+    frontier = {o: {b: s[f"{o}@{b:.6g}"]["cost_total"] / ref for b in budgets} for o in OPTIMISERS[space]}
+    neural = s["neural"]["cost_total"] / ref
+    head = headlines(frontier, neural, times)
+    return {
+        "space": space,
+        "plant": plant,
+        "reference": {"solver": solver, "tol": tol},
+        "optimisers": list(OPTIMISERS[space]),
+        "budgets_s": budgets,
+        "network_step_s": times,
+        "cost_ratio": {n: v["cost_total"] / ref for n, v in s.items()},
+        "summary": s,
+        "headlines": head,
+        "runs": loops["runs"],
+    }
+
+
+def _ms(us: float) -> str:
+    return f"{1e-3 * us:.3g}"
+
+
+def task_section(name: str, r: dict) -> list[str]:
+    s, ratio, t = r["summary"], r["cost_ratio"], r["network_step_s"]
+    md = [
+        f"### {name} ({r['space']} space, {r['plant']} plant)\n",
+        f"Unlimited NMPC: {r['reference']['solver']} (tol {r['reference']['tol']:g}), median "
+        f"{_ms(s['nmpc']['step_time_us_median'])} ms, p99 {_ms(s['nmpc']['step_time_us_p99'])} ms, max "
+        f"{_ms(s['nmpc']['step_time_us_max'])} ms per step. Network: cost / NMPC {ratio['neural']:.3f}, RMS after 1 s "
+        f"{1e3 * s['neural']['rms_error_after_1s_m']:.2f} mm, NumPy step {s['neural']['step_time_us_median']:.1f} us "
+        f"(median in the loops; {1e6 * t['numpy']:.1f} us measured before them, the budget of the equal-time row), "
+        + (f"C call {1e6 * t['c']:.2f} us." if t["c"] else "no C timing (no gcc)."),
+        "",
+        "| optimiser | budget [ms] | cost / NMPC | RMS after 1 s [mm] | deadline misses | fallbacks | "
+        "median step [ms] | p99 step [ms] |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for opt in r["optimisers"]:
+        for b in r["budgets_s"]:
+            v = s[f"{opt}@{b:.6g}"]
+            md.append(
+                f"| {opt} | {1e3 * b:.4g} | {ratio[f'{opt}@{b:.6g}']:.3g} | {1e3 * v['rms_error_after_1s_m']:.2f} | "
+                f"{v['deadline_misses']} / {v['steps']} | {v['fallbacks']} | {_ms(v['step_time_us_median'])} | "
+                f"{_ms(v['step_time_us_p99'])} |"
+            )
+    h = r["headlines"]
+    if h["matching_budget_s"] is not None:
+        eq_cost = (
+            f"the cheapest budget at which an optimiser matches the network's cost is {1e3 * h['matching_budget_s']:g} "
+            f"ms ({h['matching_optimiser']}), {h['time_ratio_at_equal_cost']:.0f}x the network's "
+            f"{'C call' if h['time_ratio_basis'] == 'c' else 'NumPy step'}"
+        )
+    else:
+        top = max(r["budgets_s"])
+        eq_cost = (
+            f"no optimiser matches the network's cost at any budget up to {1e3 * top:g} ms: the ratio is above "
+            f"{top / t[h['time_ratio_basis']]:.0f}x the network's {h['time_ratio_basis']} step"
+        )
+    eq_time = "; ".join(
+        f"at the {kind} step ({1e6 * v['budget_s']:.2f} us): "
+        + ", ".join(f"{o} {c:.3g}x" for o, c in v.items() if o != "budget_s")
+        for kind, v in h["cost_ratio_at_equal_time"].items()
+    )
+    md += [
+        "",
+        f"**Time ratio at equal closed-loop cost**: {eq_cost}.",
+        "",
+        f"**Cost ratio at equal time** (optimiser's cost over the network's): {eq_time}.",
+        "",
+    ]
+    return md
+
+
+def plot(results: dict, path: Path) -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, len(results), figsize=(6 * len(results), 4.5), squeeze=False)
+    for ax, (name, r) in zip(axes[0], results.items()):
+        ratio, s = r["cost_ratio"], r["summary"]
+        for opt in r["optimisers"]:
+            ax.plot(
+                [1e3 * b for b in r["budgets_s"]],
+                [ratio[f"{opt}@{b:.6g}"] for b in r["budgets_s"]],
+                "o-",
+                label=f"{opt} under a deadline",
+            )
+        ax.plot(1e-3 * s["neural"]["step_time_us_median"], ratio["neural"], "k*", ms=12, label="network, NumPy")
+        if r["network_step_s"]["c"]:
+            ax.plot(1e3 * r["network_step_s"]["c"], ratio["neural"], "kP", ms=10, label="network, generated C")
+        ax.plot(1e-3 * s["nmpc"]["step_time_us_median"], 1.0, "ks", mfc="none", label="unlimited NMPC (median step)")
+        ax.axhline(1.0, color="0.6", ls="--", lw=0.8)
+        ax.set(
+            xscale="log",
+            yscale="log",
+            title=f"{name} ({r['plant']})",
+            xlabel="time per step allowed [ms]",
+            ylabel="closed-loop cost / unlimited NMPC",
+        )
+        ax.grid(True, which="both", alpha=0.3)
+    axes[0][0].legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+def section(results: dict, quick: bool) -> str:
+    o = JOINT_QUICK if quick else JOINT_FULL
+    md = [
+        "## Real time: online optimisers under a deadline (issue 20)\n",
+        "Closed-loop cost against the time per step a controller may use. Each optimiser runs under a wall-time "
+        "budget per step (a step without a converged solution is a deadline miss and applies the best plan found, "
+        "or the shifted previous plan when the solve came back late: a fallback), interleaved with the network and "
+        f"unlimited NMPC in one process on {', '.join(o.motions)} x seeds {list(o.seeds)} x {o.duration:g} s "
+        "(bench_joint.py's motions and seeds). Cost = the task's closed-loop cost summed over the runs, over "
+        "unlimited NMPC's. The machine's 2 cores are shared with other jobs: the wall-clock budgets see that "
+        "load. The Panda joint-space task is not shipped yet.\n",
+        "![cost against time per step](results/realtime.png)\n",
+    ]
+    for name, r in results.items():
+        md += task_section(name, r)
+    return "\n".join(md)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--quick", action="store_true", help="bench_joint.py's quick motions, seeds and duration")
+    ap.add_argument("--tasks", default=",".join(TASKS), help="comma-separated config names (default: %(default)s)")
+    ap.add_argument("--plants", default="kinematic", help="comma-separated plants (default: %(default)s)")
+    ap.add_argument("--clock", default="wall", choices=("wall", "cpu"), help="the deadline's clock")
+    args = ap.parse_args()
+    options = JOINT_QUICK if args.quick else JOINT_FULL
+    results = {}
+    for task in args.tasks.split(","):
+        for plant in args.plants.split(","):
+            key = task if plant == "kinematic" else f"{task}_{plant}"
+            results[key] = bench_one(task, options, plant, args.clock)
+    plot(results, RESULTS / "realtime.png")
+    data = {"quick": args.quick, "clock": args.clock, "budgets_ms": list(BUDGETS_MS), "tasks": results}
+    write_result("realtime", data, section(results, args.quick))
+
+
+if __name__ == "__main__":
+    main()
