@@ -3,7 +3,7 @@
 For each task, every online optimiser runs under a per-step wall-time budget of 0.05, 0.1, 0.3, 1, 3, 10 and
 20 ms, and at the networks' own step times (NumPy and generated C, measured before the loops): IPOPT stopped
 at the budget (told half of it as ``max_wall_time``), SQP one iteration at a time until the next would overrun,
-and the real-time iteration (one SQP iteration with HPIPM per step). A step without a converged solution is
+and the real-time iteration (one SQP iteration per step; HPIPM in joint space, qrqp for the Cartesian task). A step without a converged solution is
 a deadline miss; it applies the best plan found, or the shifted previous plan when the solve came back late
 (:mod:`rhnc.baselines.nmpc.online`). All of them, the network and the unlimited NMPC (the fastest correct
 configuration of the ``bench_joint.py`` / ``bench_nmpc.py`` survey, read from their results) run interleaved
@@ -48,8 +48,10 @@ from rhnc.training.trainer import train  # noqa: E402
 ROOT = Path(__file__).resolve().parent.parent
 TASKS = ("icub_joint", "planar_track")
 # The optimisers of the frontier per space: the fastest correct IPOPT configuration of the surveys
-# (uncompiled), the SQP method with the QP solver of the fastest correct SQP configuration, the real-time iteration.
-OPTIMISERS = {"joint": ("ipopt-gn-ms", "sqp-hpipm", "rti-hpipm"), "cartesian": ("ipopt", "sqp-qrqp", "rti-hpipm")}
+# (uncompiled), the SQP method with the QP solver of the fastest correct SQP configuration, the real-time
+# iteration with that QP solver (Cartesian: qrqp; the stage-wise, warm-started HPIPM configuration of the
+# Cartesian table took 20-30 ms per iteration on the iCub Cartesian task here, qrqp about 1 ms).
+OPTIMISERS = {"joint": ("ipopt-gn-ms", "sqp-hpipm", "rti-hpipm"), "cartesian": ("ipopt", "sqp-qrqp", "rti-qrqp")}
 # Unlimited NMPC when the survey's results are absent (the configurations they chose).
 REFERENCE = {"joint": ("sqp-hpipm", 1e-6), "cartesian": ("sqp-qrqp", 1e-8)}
 
@@ -162,8 +164,9 @@ def task_section(name: str, r: dict) -> list[str]:
     for opt in r["optimisers"]:
         for b in r["budgets_s"]:
             v = s[f"{opt}@{b:.6g}"]
+            at = " (= C call)" if b == t["c"] else " (= NumPy step)" if b == t["numpy"] else ""
             md.append(
-                f"| {opt} | {1e3 * b:.4g} | {ratio[f'{opt}@{b:.6g}']:.3g} | {1e3 * v['rms_error_after_1s_m']:.2f} | "
+                f"| {opt} | {1e3 * b:.4g}{at} | {ratio[f'{opt}@{b:.6g}']:.3g} | {1e3 * v['rms_error_after_1s_m']:.2f} | "
                 f"{v['deadline_misses']} / {v['steps']} | {v['fallbacks']} | {_ms(v['step_time_us_median'])} | "
                 f"{_ms(v['step_time_us_p99'])} |"
             )

@@ -32,9 +32,9 @@ __all__ = [
 
 BUDGETS_MS = (0.05, 0.1, 0.3, 1.0, 3.0, 10.0, 20.0)
 
-# The real-time iteration of a Cartesian problem: the SQP method with HPIPM, one iteration per step (the joint
-# table has its own ``rti-*`` entries).
-_CARTESIAN_RTI = {"rti-hpipm": "sqp-hpipm"}
+# The real-time iterations of a Cartesian problem: the SQP method with that QP solver, one iteration per step
+# (the joint table has its own ``rti-*`` entries).
+_CARTESIAN_RTI = {"rti-hpipm": "sqp-hpipm", "rti-qrqp": "sqp-qrqp"}
 
 
 def deadline_controller(problem, space: str, solver: str, seconds: float | None, *, tol: float, clock: str = "wall"):
