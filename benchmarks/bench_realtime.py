@@ -36,7 +36,13 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import RESULTS, write_result  # noqa: E402
 from rhnc.analysis.bench import JOINT_FULL, JOINT_QUICK, held_out_states  # noqa: E402
 from rhnc.analysis.bench.ctiming import c_step_time_us  # noqa: E402
-from rhnc.analysis.bench.realtime import BUDGETS_MS, deadline_controller, frontier_loops, headlines  # noqa: E402
+from rhnc.analysis.bench.realtime import (  # noqa: E402
+    BUDGETS_MS,
+    Primed,
+    deadline_controller,
+    frontier_loops,
+    headlines,
+)
 from rhnc.config import load_config  # noqa: E402
 from rhnc.factory import arm_for  # noqa: E402
 from rhnc.policy.files import save_controller  # noqa: E402
@@ -109,9 +115,11 @@ def bench_one(task: str, options, plant: str, clock: str) -> dict:
     )
     budgets = sorted({1e-3 * b for b in BUDGETS_MS} | {t for t in times.values() if t})
     controllers = {"neural": ctrl, "nmpc": deadline_controller(problem, space, solver, None, tol=tol)}
+    primer = deadline_controller(problem, space, solver, None, tol=tol)
     for opt in OPTIMISERS[space]:
         for b in budgets:
-            controllers[f"{opt}@{b:.6g}"] = deadline_controller(problem, space, opt, b, tol=tol, clock=clock)
+            timed = deadline_controller(problem, space, opt, b, tol=tol, clock=clock)
+            controllers[f"{opt}@{b:.6g}"] = Primed(timed, primer)
     loops = frontier_loops(
         controllers,
         problem,

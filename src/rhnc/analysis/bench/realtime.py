@@ -23,6 +23,7 @@ from rhnc.online.targets import target_trajectory
 
 __all__ = [
     "BUDGETS_MS",
+    "Primed",
     "deadline_controller",
     "frontier_loops",
     "cheapest_matching_budget",
@@ -45,6 +46,38 @@ def deadline_controller(problem, space: str, solver: str, seconds: float | None,
     if space == "joint":
         return JointNMPC(problem, solver, tol=tol, deadline=deadline)
     return NMPC(problem, _CARTESIAN_RTI.get(solver, solver), tol=tol, deadline=deadline)
+
+
+class Primed:
+    """A controller under a deadline whose every run starts from a converged plan, as a real-time loop is
+    initialised before its clock starts.
+
+    At the first step after :meth:`reset`, ``primer`` (an unlimited NMPC of the same problem) solves from the
+    initial state; that plan becomes the fallback and the warm start of ``ctrl`` (one solve from it), and the
+    counters restart at zero, so the deadline figures count the steps of the run only. The first step's
+    time, which the loop measures, includes the priming.
+    """
+
+    def __init__(self, ctrl, primer):
+        self.ctrl, self.primer, self._fresh = ctrl, primer, True
+
+    def reset(self) -> None:
+        self.ctrl.reset()
+        self._fresh = True
+
+    def control(self, x, stage: int = 0) -> np.ndarray:
+        if self._fresh and np.all(np.isfinite(x)):
+            self._fresh = False
+            us = self.primer.solve(x, warm=False).us
+            self.ctrl.reset(plan=us)
+            self.ctrl.solve(x, us_guess=us)
+            self.ctrl.failures = self.ctrl.solves = self.ctrl.deadline_misses = self.ctrl.fallbacks = 0
+        return self.ctrl.control(x, stage)
+
+    __call__ = control
+
+    def __getattr__(self, name):  # the counters and the plan are the wrapped controller's
+        return getattr(self.ctrl, name)
 
 
 def _one_run(space: str, ctrl, problem, cfg, arm, target, *, plant: str, seed: int) -> tuple[dict, np.ndarray]:
