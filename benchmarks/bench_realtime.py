@@ -21,6 +21,7 @@ Writes ``benchmarks/results/realtime.json``, ``realtime.md``, ``realtime.png`` a
     python benchmarks/bench_realtime.py             # both tasks, bench_joint's full motions and seeds, kinematic
     python benchmarks/bench_realtime.py --quick     # bench_joint's quick options (2 motions, 1 seed, 4 s)
     python benchmarks/bench_realtime.py --plants kinematic,mujoco
+    python benchmarks/bench_realtime.py --from-json # the section and figure again from realtime.json
 """
 
 from __future__ import annotations
@@ -250,8 +251,9 @@ def section(results: dict, quick: bool) -> str:
         "budget per step (a step without a converged solution is a deadline miss and applies the best plan found, "
         "or the shifted previous plan when the solve came back late: a fallback), interleaved with the network and "
         f"unlimited NMPC in one process on {', '.join(o.motions)} x seeds {list(o.seeds)} x {o.duration:g} s "
-        "(bench_joint.py's motions and seeds). Cost = the task's closed-loop cost summed over the runs, over "
-        "unlimited NMPC's. The machine's 2 cores are shared with other jobs: the wall-clock budgets see that "
+        "(bench_joint.py's motions and seeds). Every run under a deadline starts from the converged plan at its "
+        "initial state (computed before the clock starts, as a real-time loop is initialised). Cost = the task's "
+        "closed-loop cost summed over the runs, over unlimited NMPC's. The machine's 2 cores are shared with other jobs: the wall-clock budgets see that "
         "load. The Panda joint-space task is not shipped yet.\n",
         "![cost against time per step](results/realtime.png)\n",
     ]
@@ -266,7 +268,14 @@ def main() -> None:
     ap.add_argument("--tasks", default=",".join(TASKS), help="comma-separated config names (default: %(default)s)")
     ap.add_argument("--plants", default="kinematic", help="comma-separated plants (default: %(default)s)")
     ap.add_argument("--clock", default="wall", choices=("wall", "cpu"), help="the deadline's clock")
+    ap.add_argument("--from-json", action="store_true", help="rebuild the section and figure from realtime.json")
     args = ap.parse_args()
+    if args.from_json:
+        data = json.loads((RESULTS / "realtime.json").read_text())
+        plot(data["tasks"], RESULTS / "realtime.png")
+        keep = {k: data[k] for k in ("quick", "clock", "budgets_ms", "tasks")}
+        write_result("realtime", keep, section(data["tasks"], data["quick"]))
+        return
     options = JOINT_QUICK if args.quick else JOINT_FULL
     results = {}
     for task in args.tasks.split(","):

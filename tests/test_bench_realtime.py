@@ -1,8 +1,10 @@
-"""The frontier's headline figures (:mod:`rhnc.analysis.bench.realtime`) on made-up frontiers with known answers."""
+"""The frontier's headline figures (:mod:`rhnc.analysis.bench.realtime`) on made-up frontiers with known answers,
+and the priming of a run under a deadline (on stand-in controllers)."""
 
+import numpy as np
 import pytest
 
-from rhnc.analysis.bench.realtime import cheapest_matching_budget, cost_at_budget, headlines
+from rhnc.analysis.bench.realtime import Primed, cheapest_matching_budget, cost_at_budget, headlines
 
 # Closed-loop cost relative to unlimited NMPC, per optimiser and budget [s].
 FRONTIER = {
@@ -40,3 +42,52 @@ def test_headlines_without_c_timing_or_match():
     assert h["matching_budget_s"] is None and h["time_ratio_at_equal_cost"] is None
     assert h["time_ratio_basis"] == "numpy"
     assert h["cost_ratio_at_equal_time"] == {"numpy": {"budget_s": 1e-4, "ipopt": 18.0, "sqp": 10.0, "rti": 16.0}}
+
+
+class _Solution:
+    def __init__(self, us):
+        self.us = us
+
+
+class _Timed:
+    """A stand-in for a controller under a deadline: every call is a miss; it records how it was primed."""
+
+    def __init__(self):
+        self.reset()
+
+    def reset(self, plan=None):
+        self.plan, self.guesses = plan, []
+        self.failures = self.solves = self.deadline_misses = self.fallbacks = 0
+
+    def solve(self, x, us_guess=None):
+        self.guesses.append(us_guess)
+        self.solves += 1
+        self.deadline_misses += 1
+        return _Solution(us_guess)
+
+    def control(self, x, stage=0):
+        self.solves += 1
+        self.deadline_misses += 1
+        return self.plan[stage]
+
+
+class _Primer:
+    def __init__(self):
+        self.calls = 0
+
+    def solve(self, x, warm=True):
+        self.calls += 1
+        return _Solution(np.full((3, 1), float(x[0])))
+
+
+def test_primed_runs_start_from_the_primer_plan_with_fresh_counters():
+    timed, primer = _Timed(), _Primer()
+    ctrl = Primed(timed, primer)
+    for run in range(2):
+        ctrl.reset()
+        x0 = np.array([run + 1.0])
+        assert ctrl.control(x0) == pytest.approx([run + 1.0])  # the primer's plan is the fallback
+        ctrl.control(x0)
+        assert primer.calls == run + 1  # once per run, at its first step
+        assert np.array_equal(timed.guesses[-1], np.full((3, 1), run + 1.0))  # and the warm start
+        assert ctrl.deadline_misses == 2 and ctrl.solves == 2  # the priming solve is not counted
