@@ -243,7 +243,7 @@ def plot(results: dict, path: Path) -> Path:
     return path
 
 
-def section(results: dict, quick: bool) -> str:
+def section(results: dict, quick: bool, measured_by: str | None = None) -> str:
     o = JOINT_QUICK if quick else JOINT_FULL
     md = [
         "## Real time: online optimisers under a deadline (issue 20)\n",
@@ -259,6 +259,8 @@ def section(results: dict, quick: bool) -> str:
     ]
     for name, r in results.items():
         md += task_section(name, r)
+    if measured_by:
+        md.append(f"_Numbers measured by `{measured_by}`; this section rebuilt from its JSON._")
     return "\n".join(md)
 
 
@@ -274,7 +276,8 @@ def main() -> None:
         data = json.loads((RESULTS / "realtime.json").read_text())
         plot(data["tasks"], RESULTS / "realtime.png")
         keep = {k: data[k] for k in ("quick", "clock", "budgets_ms", "tasks")}
-        write_result("realtime", keep, section(data["tasks"], data["quick"]))
+        keep["measured_by"] = data.get("measured_by", data["command"])
+        write_result("realtime", keep, section(data["tasks"], data["quick"], keep["measured_by"]))
         return
     options = JOINT_QUICK if args.quick else JOINT_FULL
     results = {}
