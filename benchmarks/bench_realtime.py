@@ -102,7 +102,7 @@ def network_times(ctrl, problem, cfg, arm, space: str, motion: str, duration: fl
     }
 
 
-def bench_one(task: str, options, plant: str, clock: str) -> dict:
+def bench_one(task: str, options, plant: str, clock: str, quick: bool) -> dict:
     ctrl = controller_for(task)
     cfg = ctrl.config
     space = cfg.task.space
@@ -140,6 +140,8 @@ def bench_one(task: str, options, plant: str, clock: str) -> dict:
     return {
         "space": space,
         "plant": plant,
+        "clock": clock,
+        "options": {"quick": quick, "motions": options.motions, "seeds": options.seeds, "duration": options.duration},
         "reference": {"solver": solver, "tol": tol},
         "optimisers": list(OPTIMISERS[space]),
         "budgets_s": budgets,
@@ -159,6 +161,8 @@ def task_section(name: str, r: dict) -> list[str]:
     s, ratio, t = r["summary"], r["cost_ratio"], r["network_step_s"]
     md = [
         f"### {name} ({r['space']} space, {r['plant']} plant)\n",
+        f"Motions {', '.join(r['options']['motions'])}; seeds {list(r['options']['seeds'])}; "
+        f"{r['options']['duration']:g} s each{' (quick options)' if r['options']['quick'] else ''}.",
         f"Unlimited NMPC: {r['reference']['solver']} (tol {r['reference']['tol']:g}), median "
         f"{_ms(s['nmpc']['step_time_us_median'])} ms, p99 {_ms(s['nmpc']['step_time_us_p99'])} ms, max "
         f"{_ms(s['nmpc']['step_time_us_max'])} ms per step. Network: cost / NMPC {ratio['neural']:.3f}, RMS after 1 s "
@@ -243,15 +247,13 @@ def plot(results: dict, path: Path) -> Path:
     return path
 
 
-def section(results: dict, quick: bool, measured_by: str | None = None) -> str:
-    o = JOINT_QUICK if quick else JOINT_FULL
+def section(results: dict, measured_by: str | None = None) -> str:
     md = [
         "## Real time: online optimisers under a deadline (issue 20)\n",
         "Closed-loop cost against the time per step a controller may use. Each optimiser runs under a wall-time "
         "budget per step (a step without a converged solution is a deadline miss and applies the best plan found, "
         "or the shifted previous plan when the solve came back late: a fallback), interleaved with the network and "
-        f"unlimited NMPC in one process on {', '.join(o.motions)} x seeds {list(o.seeds)} x {o.duration:g} s "
-        "(bench_joint.py's motions and seeds). Every run under a deadline starts from the converged plan at its "
+        "unlimited NMPC in one process on bench_joint.py's motions and seeds (each task's below). Every run under a deadline starts from the converged plan at its "
         "initial state (computed before the clock starts, as a real-time loop is initialised). Cost = the task's "
         "closed-loop cost summed over the runs, over unlimited NMPC's. The machine's 2 cores are shared with other jobs: the wall-clock budgets see that "
         "load. The Panda joint-space task is not shipped yet.\n",
@@ -275,19 +277,22 @@ def main() -> None:
     if args.from_json:
         data = json.loads((RESULTS / "realtime.json").read_text())
         plot(data["tasks"], RESULTS / "realtime.png")
-        keep = {k: data[k] for k in ("quick", "clock", "budgets_ms", "tasks")}
+        keep = {k: data[k] for k in ("budgets_ms", "tasks")}
         keep["measured_by"] = data.get("measured_by", data["command"])
-        write_result("realtime", keep, section(data["tasks"], data["quick"], keep["measured_by"]))
+        write_result("realtime", keep, section(data["tasks"], keep["measured_by"]))
         return
     options = JOINT_QUICK if args.quick else JOINT_FULL
     results = {}
     for task in args.tasks.split(","):
         for plant in args.plants.split(","):
             key = task if plant == "kinematic" else f"{task}_{plant}"
-            results[key] = bench_one(task, options, plant, args.clock)
+            results[key] = bench_one(task, options, plant, args.clock, args.quick)
+    # Tasks and plants may run in separate processes: the others' results already written are kept.
+    path = RESULTS / "realtime.json"
+    written = json.loads(path.read_text()).get("tasks", {}) if path.is_file() else {}
+    results = {**{k: v for k, v in written.items() if k not in results}, **results}
     plot(results, RESULTS / "realtime.png")
-    data = {"quick": args.quick, "clock": args.clock, "budgets_ms": list(BUDGETS_MS), "tasks": results}
-    write_result("realtime", data, section(results, args.quick))
+    write_result("realtime", {"budgets_ms": list(BUDGETS_MS), "tasks": results}, section(results))
 
 
 if __name__ == "__main__":
