@@ -141,6 +141,7 @@ def bench_one(task: str, options, plant: str, clock: str, quick: bool) -> dict:
         "space": space,
         "plant": plant,
         "clock": clock,
+        "command": " ".join(["python"] + sys.argv),
         "options": {"quick": quick, "motions": options.motions, "seeds": options.seeds, "duration": options.duration},
         "reference": {"solver": solver, "tol": tol},
         "optimisers": list(OPTIMISERS[space]),
@@ -162,7 +163,8 @@ def task_section(name: str, r: dict) -> list[str]:
     md = [
         f"### {name} ({r['space']} space, {r['plant']} plant)\n",
         f"Motions {', '.join(r['options']['motions'])}; seeds {list(r['options']['seeds'])}; "
-        f"{r['options']['duration']:g} s each{' (quick options)' if r['options']['quick'] else ''}.",
+        f"{r['options']['duration']:g} s each{' (quick options)' if r['options']['quick'] else ''}; {r['clock']} "
+        f"clock; measured by `{r['command']}`.",
         f"Unlimited NMPC: {r['reference']['solver']} (tol {r['reference']['tol']:g}), median "
         f"{_ms(s['nmpc']['step_time_us_median'])} ms, p99 {_ms(s['nmpc']['step_time_us_p99'])} ms, max "
         f"{_ms(s['nmpc']['step_time_us_max'])} ms per step. Network: cost / NMPC {ratio['neural']:.3f}, RMS after 1 s "
@@ -247,7 +249,7 @@ def plot(results: dict, path: Path) -> Path:
     return path
 
 
-def section(results: dict, measured_by: str | None = None) -> str:
+def section(results: dict) -> str:
     md = [
         "## Real time: online optimisers under a deadline (issue 20)\n",
         "Closed-loop cost against the time per step a controller may use. Each optimiser runs under a wall-time "
@@ -261,8 +263,6 @@ def section(results: dict, measured_by: str | None = None) -> str:
     ]
     for name, r in results.items():
         md += task_section(name, r)
-    if measured_by:
-        md.append(f"_Numbers measured by `{measured_by}`; this section rebuilt from its JSON._")
     return "\n".join(md)
 
 
@@ -272,14 +272,14 @@ def main() -> None:
     ap.add_argument("--tasks", default=",".join(TASKS), help="comma-separated config names (default: %(default)s)")
     ap.add_argument("--plants", default="kinematic", help="comma-separated plants (default: %(default)s)")
     ap.add_argument("--clock", default="wall", choices=("wall", "cpu"), help="the deadline's clock")
-    ap.add_argument("--from-json", action="store_true", help="rebuild the section and figure from realtime.json")
+    ap.add_argument(
+        "--from-json", action="store_true", help="rebuild the section and figure from realtime.json (no new run)"
+    )
     args = ap.parse_args()
     if args.from_json:
         data = json.loads((RESULTS / "realtime.json").read_text())
         plot(data["tasks"], RESULTS / "realtime.png")
-        keep = {k: data[k] for k in ("budgets_ms", "tasks")}
-        keep["measured_by"] = data.get("measured_by", data["command"])
-        write_result("realtime", keep, section(data["tasks"], keep["measured_by"]))
+        write_result("realtime", {k: data[k] for k in ("budgets_ms", "tasks")}, section(data["tasks"]))
         return
     options = JOINT_QUICK if args.quick else JOINT_FULL
     results = {}
