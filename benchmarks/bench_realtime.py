@@ -219,8 +219,12 @@ def plot(results: dict, path: Path) -> Path:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(1, len(results), figsize=(6 * len(results), 4.5), squeeze=False)
-    for ax, (name, r) in zip(axes[0], results.items()):
+    cols = min(2, len(results))
+    rows = -(-len(results) // cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(6.5 * cols, 4.5 * rows), squeeze=False)
+    for ax in axes.flat[len(results) :]:
+        ax.set_visible(False)
+    for ax, (name, r) in zip(axes.flat, results.items()):
         ratio, s = r["cost_ratio"], r["summary"]
         for opt in r["optimisers"]:
             ax.plot(
@@ -242,7 +246,7 @@ def plot(results: dict, path: Path) -> Path:
             ylabel="closed-loop cost / unlimited NMPC",
         )
         ax.grid(True, which="both", alpha=0.3)
-    axes[0][0].legend(fontsize=8)
+        ax.legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
