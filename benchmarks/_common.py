@@ -29,11 +29,14 @@ ORDER = [
     "faults",
     "joint",
     "joint_train",
+    "joint_ablation",
     "robots",
     "peers",
     "track",
     "browser",
     "sweep",
+    "c_floor",
+    "realtime",
 ]
 
 
