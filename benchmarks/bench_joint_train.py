@@ -85,70 +85,104 @@ def train_and_track(name: str, cfg, plants: tuple[str, ...], label: str, rows: l
     return task
 
 
-# The ablation of issue 19 (iCub joint task): each variant's config overrides on top of the shipped settings.
+# The ablation of issue 19 (iCub joint task): each variant's overrides on top of the shipped config
+# (configs/icub_joint.toml ships the last variant). PLAIN undoes the shipped training aids.
+PLAIN = {
+    "policy.residual": "none",
+    "train.pretrain_steps": 0,
+    "train.onpolicy_fraction": 0.0,
+    "train.learning_rate": 0.003,
+    "train.steps": 6000,
+}
+RESIDUAL = {**PLAIN, "policy.residual": "dls"}
 # the teacher's recipe: imitation of the batch optimum, then the ERIM objective at a tenfold smaller step
 TEACHER = {"train.pretrain_steps": 1500, "train.teacher_iterations": 40, "train.learning_rate": 0.0003}
+ONPOLICY = {"train.onpolicy_fraction": 0.3, "train.onpolicy_every": 200}
 VARIANTS = {
-    "plain (shipped)": {},
-    "residual on DLS": {"policy.residual": "dls"},
-    "residual, gate 5 cm": {"policy.residual": "dls", "policy.residual_gate": 0.05},
-    "residual + on-policy": {"policy.residual": "dls", "train.onpolicy_fraction": 0.3, "train.onpolicy_every": 200},
-    "plain + teacher": TEACHER,
-    "residual + teacher": {"policy.residual": "dls", **TEACHER},
-    "residual + teacher + on-policy": {
-        "policy.residual": "dls",
-        **TEACHER,
-        "train.onpolicy_fraction": 0.3,
-        "train.onpolicy_every": 200,
-    },
+    "plain (before issue 19)": PLAIN,
+    "residual on DLS": {**RESIDUAL, "train.steps": 1000},
+    "residual + on-policy": {**RESIDUAL, **ONPOLICY, "train.steps": 800},
+    "plain + teacher": {**PLAIN, **TEACHER, "train.steps": 600},
+    "residual + teacher": {**RESIDUAL, **TEACHER, "train.steps": 600},
+    "residual + teacher + on-policy (shipped)": {},
 }
 
 
-def ablation(steps: int, variants: list[str], samples: int) -> None:
-    """Train every variant of :data:`VARIANTS` on ``icub_joint`` for ``steps`` steps and measure it
-    (:mod:`_joint_ablation`): per-state excess over IPOPT's optimum on ``samples`` held-out states, the decile
-    nearest the target, closed-loop cost against cached joint NMPC and the pseudo-inverse law (3 motions x 2
-    seeds x 6 s, kinematic plant), circles in the three coordinate planes."""
+def _ablation_row(name: str, r: dict) -> str:
+    c = r["circle_mm"]
+    return (
+        f"| {name} | {r['steps']} | {r['train_wall_s']:.0f} | {r['val_cost']:.4g} | {100 * r['median']:.1f}% | "
+        f"{100 * r['decile_near']:.1f}% | {100 * r['mean_ratio']:.1f}% | {r['cost_vs_nmpc']:.3f} | "
+        f"{r['per_run_max']:.2f} | {r['cost_vs_pd']:.3f} | {r['runs_beating_pd']}/{r['runs']} | "
+        f"{c['xy']:.2f} / {c['xz']:.2f} / {c['yz']:.2f} | {r['guard']} / {r['guard_nmpc']} | {r['violations']} |"
+    )
+
+
+def ablation(steps: int | None, variants: list[str], samples: int) -> None:
+    """Train every variant of :data:`VARIANTS` on ``icub_joint`` (``steps`` ERIM steps each if given, else the
+    variant's own) and measure it (:mod:`_joint_ablation`): per-state excess over IPOPT's optimum on ``samples``
+    held-out states, the decile nearest the target, closed-loop cost against cached joint NMPC and the
+    pseudo-inverse law (3 motions x 2 seeds x 6 s, kinematic plant), circles in the three coordinate planes.
+    Writes ``benchmarks/results/joint_ablation.json`` and ``.md`` from the measured numbers."""
+    import os
+
     from _joint_ablation import excess, nmpc_runs, runs_of, summarise
 
     base_cfg = load_config(CONFIGS / "icub_joint.toml")
     base = nmpc_runs(base_cfg)
-    rows, data = [], {}
+    load0, rows, data = os.getloadavg()[1], [], {}
     for name in variants:
-        cfg = with_overrides(base_cfg, {"train.steps": steps, **VARIANTS[name]})
+        over = {**VARIANTS[name], **({} if steps is None else {"train.steps": steps})}
+        cfg = with_overrides(base_cfg, over)
         problem = build_joint_problem(cfg)
         t0 = time.perf_counter()
         trained = train(cfg)
         wall = time.perf_counter() - t0
         ctrl = Controller.from_trained(trained)
-        r = {"train_wall_s": wall, "val_cost": trained.val_cost, **excess(ctrl, problem, samples, cfg.train.seed)}
+        r = {"overrides": over, "steps": trained.steps_done, "train_wall_s": wall, "val_cost": trained.val_cost}
+        r.update(excess(ctrl, problem, samples, cfg.train.seed))
         r.update(summarise(runs_of(ctrl, cfg, problem), base))
         data[name] = r
-        c = r["circle_mm"]
-        rows.append(
-            f"| {name} | {steps} | {wall:.0f} | {trained.val_cost:.4g} | {100 * r['median']:.1f}% | "
-            f"{100 * r['decile_near']:.1f}% | {100 * r['mean_ratio']:.1f}% | {r['cost_vs_nmpc']:.3f} | "
-            f"{r['cost_vs_pd']:.3f} | {r['runs_beating_pd']}/{r['runs']} | {c['xy']:.2f} / {c['xz']:.2f} / {c['yz']:.2f} |"
-        )
+        rows.append(_ablation_row(name, r))
         print(rows[-1], flush=True)
+    law = summarise(base["pd"], base)
+    nmpc_circle = {k[7:]: 1e3 * v["rms_error_after_1s_m"] for k, v in base["nmpc"].items() if k.startswith("circle")}
+    load1 = os.getloadavg()[1]
     md = [
         "## Joint-space training ablation (icub_joint)",
         "",
-        f"Pseudo-inverse law: {base['pd'] and summarise(base['pd'], base)['cost_vs_nmpc']:.3f} x NMPC.",
+        "`python benchmarks/bench_joint_train.py --ablation` (`benchmarks/_joint_ablation.py`): each variant of "
+        "issue 19's training aids on `configs/icub_joint.toml` (overrides in `VARIANTS`), one run each, seed 0. "
+        "Excess columns: `J_nn / J_opt - 1` on "
+        f"{samples} held-out states against IPOPT's multi-start optimum (the decile nearest the target is "
+        f"{max(samples // 10, 1)} states: noisy); cost columns: the joint problem's stage cost summed over 3 motions "
+        "(Lissajous, random acceleration, jumps) x 2 seeds x 6 s on the kinematic plant, against NMPC (sqp-hpipm, "
+        f"tol {base['tol']:g}) and the pseudo-inverse (DLS) law; circles: 3 cm, 0.25 Hz about the workspace centre, "
+        "RMS after 1 s; guard activations over all runs, the network's / NMPC's. Wall time includes the teacher's "
+        f"solve and pre-training and JAX's compilation, on 2 shared cores (5-minute load average {load0:.1f} at "
+        f"the start, {load1:.1f} at the end: other jobs ran beside it).",
         "",
-        "| variant | steps | wall [s] | validation cost | median excess | decile nearest | E-ratio - 1 | "
-        "cost / NMPC | cost / law | runs below law | circle xy / xz / yz [mm] |",
-        "|---|---|---|---|---|---|---|---|---|---|---|",
+        f"References: NMPC 1.000 (circle {nmpc_circle['xy']:.2f} / {nmpc_circle['xz']:.2f} / "
+        f"{nmpc_circle['yz']:.2f} mm); pseudo-inverse law {law['cost_vs_nmpc']:.3f} x NMPC (per run at most "
+        f"{law['per_run_max']:.2f}, circle {law['circle_mm']['xy']:.2f} / {law['circle_mm']['xz']:.2f} / "
+        f"{law['circle_mm']['yz']:.2f} mm).",
+        "",
+        "| variant | ERIM steps | wall [s] | validation cost | median excess | decile nearest | E-ratio - 1 | "
+        "cost / NMPC | worst run / NMPC | cost / law | runs below law | circle xy / xz / yz [mm] | "
+        "guard (nn / NMPC) | violations |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
         *rows,
     ]
-    write_result("joint_ablation", data, "\n".join(md))
+    write_result("joint_ablation", {"samples": samples, "law": law, "variants": data}, "\n".join(md))
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="300 training steps, kinematic plant only")
     ap.add_argument("--ablation", action="store_true", help="issue 19's ablation on icub_joint (VARIANTS)")
-    ap.add_argument("--steps", type=int, default=6000, help="--ablation: training steps of every variant")
+    ap.add_argument(
+        "--steps", type=int, default=None, help="--ablation: ERIM steps of every variant (default: each its own)"
+    )
     ap.add_argument("--samples", type=int, default=100, help="--ablation: held-out states for the excess")
     ap.add_argument("--variants", nargs="*", default=list(VARIANTS), help="--ablation: which variants")
     args = ap.parse_args()
