@@ -1,12 +1,12 @@
 """Joint-space control: the trained joint-space networks against joint-space online NMPC and the Cartesian
 controller with the pseudo-inverse.
 
-For ``configs/icub_joint.toml`` and ``configs/planar_joint.toml`` (shipped settings): the training time; the
+For ``configs/icub_joint.toml``, ``configs/planar_joint.toml`` and ``configs/panda_joint.toml`` (shipped settings): the training time; the
 NMPC solver survey (every configuration of ``rhnc.baselines.nmpc.joint.SOLVERS`` at two tolerances, with
 compiled ``+jit`` variants when gcc is present, on the same warm-started states; the fastest correct one is
 the baseline); the suboptimality on held-out states against the multi-start per-sample optimum; closed loops
 of neural, NMPC, IPOPT NMPC, the real-time iteration, the pseudo-inverse law and the Cartesian neural
-controller (``configs/icub_track.toml`` / ``configs/planar_track.toml``, trained here too) on the same
+controller (``configs/icub_track.toml`` / ``planar_track.toml`` / ``panda_track.toml``, trained here too) on the same
 targets, seeds and plants (kinematic and MuJoCo); the slow 3 cm, 0.25 Hz circle, a start near a singular
 configuration and a target beyond reach; the per-step times of the same run and the generated C call.
 All of it is :func:`rhnc.analysis.bench.bench_task` (a joint-space task).
@@ -14,7 +14,7 @@ All of it is :func:`rhnc.analysis.bench.bench_task` (a joint-space task).
 Writes ``benchmarks/results/joint.json``, ``joint.md``, ``joint_<task>_*.png`` and rebuilds
 ``benchmarks/RESULTS.md``.
 
-    python benchmarks/bench_joint.py            # both tasks, full survey (about 15-20 minutes on 2 cores)
+    python benchmarks/bench_joint.py            # every task, full survey (about 15-20 minutes a task on 2 cores)
     python benchmarks/bench_joint.py --quick    # the quick options of rhnc bench
     python benchmarks/bench_joint.py --tasks planar_joint   # one task (the others' results in joint.json are kept)
 """
@@ -41,6 +41,7 @@ ROOT = Path(__file__).resolve().parent.parent
 TASKS = {
     "icub_joint": ("icub_joint.toml", "icub_track.toml"),
     "planar_joint": ("planar_joint.toml", "planar_track.toml"),
+    "panda_joint": ("panda_joint.toml", "panda_track.toml"),
 }
 GOALS = {
     "suboptimality_median": 0.02,
@@ -225,7 +226,7 @@ def section(results: dict) -> str:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--quick", action="store_true", help="the quick options of rhnc bench")
-    ap.add_argument("--tasks", default=",".join(TASKS), help="comma-separated tasks (default: both)")
+    ap.add_argument("--tasks", default=",".join(TASKS), help="comma-separated tasks (default: all)")
     ap.add_argument("--samples", type=int, default=None, help="held-out states for the suboptimality")
     args = ap.parse_args()
     options = JOINT_QUICK if args.quick else JOINT_FULL

@@ -3,12 +3,21 @@
 import json
 import tomllib
 
+import numpy as np
 import pytest
 
-from conftest import PLANAR
+from conftest import PLANAR, ROOT
 from rhnc.config import TaskConfig, config_from_dict, config_to_dict, load_config, with_overrides
 from rhnc.config import task as _C
+from rhnc.config.rules import RULES
 from rhnc.errors import ConfigError
+from rhnc.factory import ARM_RULES
+from rhnc.problems.joint import build_joint_problem
+
+# Every shipped joint-space task, found by its [task] space (a new file is covered without a list to update).
+JOINT_TASKS = sorted(
+    p for p in (ROOT / "configs").glob("*.toml") if tomllib.loads(p.read_text()).get("task", {}).get("space") == "joint"
+)
 
 
 def _data():
@@ -19,6 +28,26 @@ def _data():
 def test_shipped_config_loads_and_round_trips(planar_cfg):
     assert planar_cfg.task.arm == "planar" and planar_cfg.nc == 2
     assert config_from_dict(config_to_dict(planar_cfg)) == planar_cfg
+
+
+def test_the_shipped_joint_tasks_are_all_found():
+    assert {"planar_joint", "icub_joint", "panda_joint"} <= {p.stem for p in JOINT_TASKS}
+
+
+@pytest.mark.parametrize("path", JOINT_TASKS, ids=lambda p: p.stem)
+def test_every_shipped_joint_task_passes_its_own_config_checks(path):
+    data = tomllib.loads(path.read_text())
+    cfg = load_config(path)  # every field's range and choices, then the rule table with the arm's rules
+    assert cfg.task.name == path.stem  # benchmarks and controller files go by the task's name
+    for rule in RULES + ARM_RULES:  # each rule passes and fills in nothing the file leaves to it
+        assert (rule.check(cfg, data) or cfg) == cfg, rule.name
+    assert config_from_dict(json.loads(json.dumps(config_to_dict(cfg)))) == cfg  # as a controller file keeps it
+    problem = build_joint_problem(cfg)  # the bounds match the arm's joints
+    arm = problem.arm
+    assert np.all(problem.u_max > 0)
+    assert np.all(problem.u_max <= np.minimum(arm.qd_max, cfg.plant.joint_speed_max) + 1e-12)  # the plant's limits
+    # home strictly inside every barrier margin: the posture term never pulls the arm into the barrier
+    assert np.all(problem.A_lim @ arm.q_home < problem.b_lim - problem.d_lim)
 
 
 @pytest.mark.parametrize(
