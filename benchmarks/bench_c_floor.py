@@ -5,6 +5,9 @@ values, so the time does not either) and both precisions, one timing harness per
 
 * ``new``: ``<name>_control`` as :mod:`rhnc.export.c` generates it now (transposed, padded, register-blocked
   vector layers, branch-free vectorised tanh);
+* ``law``: for a residual controller (``policy.residual = "dls"``, the shipped iCub joint task), ``<name>_control``
+  with its damped-least-squares law (:mod:`rhnc.export.cstep.law`: the arm's Jacobian, the solve, the clips);
+  ``new`` is then the network alone, so ``law - new`` is what the law adds per call;
 * ``old``: the generator before issue 20 (row dot products, Cephes tanh with branches), taken from git, when
   the checkout has that commit;
 * ``floor``: a hand-written kernel doing the same arithmetic with nothing else: the network's multiply-adds as
@@ -39,6 +42,8 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import write_result  # noqa: E402
+from rhnc.config import with_overrides  # noqa: E402
+from rhnc.export import export_c as export_network  # noqa: E402
 from rhnc.export.c import TANH_MAX_ERROR, export_c, tanh_source  # noqa: E402
 from rhnc.policy import runtime  # noqa: E402
 
@@ -61,6 +66,9 @@ HARNESS = r"""
 #include "net.h"
 #ifdef WITH_OLD
 #include "old.h"
+#endif
+#ifdef WITH_LAW
+#include "law.h"
 #endif
 
 #if defined(__AVX512F__)
@@ -118,7 +126,7 @@ static void report(const char *name, int R, int last)
 }
 #define PASS(call, t) { int o = (r % (NS / K)) * K; double t0 = now(); \
     for (k = o; k < o + K; ++k) { call(xs[k], u); acc += (double)u[0]; } t[r] = now() - t0; }
-static double t_new[RMAX], t_old[RMAX], t_floor[RMAX], t_peak[RMAX];
+static double t_new[RMAX], t_old[RMAX], t_law[RMAX], t_floor[RMAX], t_peak[RMAX];
 static void put(const char *name, const double *t, int R, int last)
 {
     int i;
@@ -148,6 +156,9 @@ int main(int argc, char **argv)
 #ifdef WITH_OLD
             PASS(old_control, t_old)
 #endif
+#ifdef WITH_LAW
+            PASS(law_control, t_law)
+#endif
             PASS(floor_call, t_floor)
             t0 = now(); /* peak: 10 chains of vector multiply-adds in registers, K * 100 per pass */
             for (k = 0; k < K * 10; ++k) {
@@ -162,6 +173,9 @@ int main(int argc, char **argv)
     put("new", t_new, R, 0);
 #ifdef WITH_OLD
     put("old", t_old, R, 0);
+#endif
+#ifdef WITH_LAW
+    put("law", t_law, R, 0);
 #endif
     put("floor", t_floor, R, 0);
     put("peak_ns_per_madd", t_peak, R, 1);
@@ -323,9 +337,16 @@ def counts(ctrl) -> dict:
 def time_one(ctrl, precision: str, flags: list[str], old, out: Path, repeat: int) -> dict:
     gcc = shutil.which("gcc")
     out.mkdir(parents=True, exist_ok=True)
-    export_c(ctrl, out, name="net", precision=precision)
     objs = [out / "net.c"]
     extra = []
+    if ctrl.residual is not None:  # "net": the network alone; "law": the controller, network and law
+        plain = with_overrides(ctrl.config, {"policy.residual": "none"})
+        export_c(runtime.Controller(plain, ctrl.params, ctrl.scale, ctrl.u_max), out, name="net", precision=precision)
+        export_network(ctrl, out, name="law", precision=precision)
+        objs.append(out / "law.c")
+        extra.append("-DWITH_LAW")
+    else:
+        export_c(ctrl, out, name="net", precision=precision)
     if old is not None:
         for fname, text in old(ctrl, "old", precision).items():
             if fname.startswith("old."):
@@ -358,6 +379,8 @@ def time_one(ctrl, precision: str, flags: list[str], old, out: Path, repeat: int
     row["new_over_peak_bound"] = row["new"]["median_ns"] / row["peak_bound_ns"]["median_ns"]
     if "old" in row:
         row["old_over_new"] = row["old"]["median_ns"] / row["new"]["median_ns"]
+    if "law" in row:
+        row["law_added_ns"] = row["law"]["median_ns"] - row["new"]["median_ns"]
     if shutil.which("size"):
         obj = out / "net.o"
         subprocess.run([gcc, *flags, "-c", "-o", str(obj), str(out / "net.c")], check=True)
@@ -377,12 +400,15 @@ def section(d: dict) -> str:
         "Time per call of `mu_0` as `rhnc export --format c` generates it (`new`), as it was generated before issue 20 "
         "(`old`), a hand-written kernel of the same multiply-adds and tanh count with nothing else (`floor`: the "
         "weights as one contiguous stream, 8 vector accumulators, the same tanh), and the multiply-adds alone at the "
-        "vector units' register-to-register peak (`peak`: no weight traffic, no tanh). Medians of passes of "
+        "vector units' register-to-register peak (`peak`: no weight traffic, no tanh); for a residual controller (the "
+        "shipped iCub joint task) `new` is the network alone and `with law` the controller's call, network plus its "
+        "damped-least-squares law (the arm's Jacobian, the solve, the clips). Medians of passes of "
         f"{d['calls_per_pass']} calls, ns; ratios of medians. Network shapes of the shipped configs, random weights. "
         "Flags: " + "; ".join(f"`{k}` = `{' '.join(v)}`" for k, v in FLAGS.items()) + ".",
         "",
-        "| config | layers | madds | tanh | prec | flags | new [ns] | old [ns] | floor [ns] | peak [ns] | new/floor | old/new |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "| config | layers | madds | tanh | prec | flags | new [ns] | old [ns] | floor [ns] | peak [ns] | new/floor | old/new "
+        "| with law [ns] |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for name, r in d["controllers"].items():
         c = r["counts"]
@@ -391,11 +417,12 @@ def section(d: dict) -> str:
                 t = r[prec][fl]
                 old = t.get("old", {}).get("median_ns")
                 speedup = "" if old is None else f"{t['old_over_new']:.1f}"
+                with_law = f"{t['law']['median_ns']:.0f}" if "law" in t else ""
                 lines.append(
                     f"| {name} | {'-'.join(map(str, c['layers']))} | {c['multiply_adds']} | {c['tanh']} | {prec} | {fl} | "
                     f"{t['new']['median_ns']:.0f} | {'' if old is None else f'{old:.0f}'} | {t['floor']['median_ns']:.0f} | "
                     f"{t['peak_bound_ns']['median_ns']:.0f} | {t['new_over_floor']:.2f} | "
-                    f"{speedup} |"
+                    f"{speedup} | {with_law} |"
                 )
     if "step" in d:
         lines += [
@@ -464,7 +491,8 @@ def main() -> None:
                     print(
                         f"{config:13s} {prec:6s} {fl:6s} new {t['new']['median_ns']:8.1f} ns  floor {t['floor']['median_ns']:7.1f}"
                         f"  peak {t['peak_bound_ns']['median_ns']:6.1f}  new/floor {t['new_over_floor']:.2f}"
-                        + (f"  old {t['old']['median_ns']:8.1f}" if "old" in t else ""),
+                        + (f"  old {t['old']['median_ns']:8.1f}" if "old" in t else "")
+                        + (f"  with law {t['law']['median_ns']:8.1f}" if "law" in t else ""),
                         flush=True,
                     )
             data["controllers"][config] = entry

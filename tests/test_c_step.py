@@ -25,8 +25,9 @@ from rhnc.policy.files import expected_shapes
 from rhnc.policy.network import init_params
 from rhnc.policy.record import Trained
 
-# [rad/s] and [rad]: the float step's largest difference from the NumPy loop over 10 s (measured: q 1e-7 rad,
-# u 7e-6 rad/s on the iCub, 3e-8 on the planar arm)
+# [rad/s] and [rad]: the float step's largest difference from the NumPy loop over 10 s (measured: q 6e-7 rad,
+# u 7e-5 rad/s on the iCub, whose shipped controller is a residual on the damped-least-squares law: the law's
+# solve amplifies float rounding by the Jacobian's conditioning; 3e-8 on the planar arm)
 FLOAT_TOL = 1e-4
 STRICT = list(CFLAGS) + ["-pedantic", "-Wconversion", "-Wdouble-promotion", "-Wshadow", "-Wstrict-prototypes"]
 
@@ -236,6 +237,7 @@ def case(request):
 def test_c_step_equals_the_numpy_loop(case, tmp_path):
     """Double: every command sent and the joint trajectory equal the NumPy loop's to 1e-12 over 10 s (500 steps)."""
     label, ctrl, arm, run, meas = case
+    assert (ctrl.residual is not None) == label.startswith("icub")  # the shipped iCub task: network plus law
     saturated = "saturated" in label
     q, qd, u, rc, guards = run_c_step(ctrl, arm, meas, tmp_path, replay=(run.q, run.qd) if saturated else None)
     assert len(run.t) == 501

@@ -72,13 +72,15 @@ def _to_precision(X, precision):
         return X.astype(np.float32).astype(np.float64)
 
 
-def _check_against_runtime(ctrl, X, u, ok, rtol):
-    """Compare a back end's (u, ok) with the NumPy runtime: relative tolerance, U as the scale near zero."""
+def _check_against_runtime(ctrl, X, u, ok, rtol, law_atol=0.0):
+    """Compare a back end's (u, ok) with the NumPy runtime: relative tolerance, U as the scale near zero (plus
+    ``law_atol``, per state, for a residual controller's law: :func:`law_rounding`)."""
     ref, ref_ok = ctrl.control(X, return_status=True)
     np.testing.assert_array_equal(ok, ref_ok)
     np.testing.assert_array_equal(u[~ref_ok], 0.0)
     assert np.all(np.isfinite(u)) and np.all(np.abs(u) <= ctrl.u_max)
-    np.testing.assert_allclose(u, ref, rtol=rtol, atol=rtol * float(ctrl.u_max.max()))
+    bad = np.abs(u - ref) > rtol * np.abs(ref) + rtol * float(ctrl.u_max.max()) + law_atol
+    assert not bad.any(), f"{bad.sum()} commands differ, e.g. {u[bad][:3]} against {ref[bad][:3]}"
 
 
 @needs_gcc
@@ -324,9 +326,18 @@ def test_layout_covers_the_state(config, overrides):
 # Joint-space controllers: angle features (cos, sin of the joints), several hidden layers, per-joint bounds.
 
 
-@pytest.fixture(scope="module", params=[("planar_joint.toml", [6, 5]), ("icub_joint.toml", 4)], ids=["planar", "icub"])
+@pytest.fixture(
+    scope="module",
+    params=[
+        ("planar_joint.toml", [6, 5], {}),
+        ("icub_joint.toml", 4, {}),  # as shipped: a residual on the damped-least-squares law
+        ("icub_joint.toml", 4, {"policy.residual_gate": 0.03, "policy.residual_scale": 0.5}),
+    ],
+    ids=["planar", "icub", "icub-gated"],
+)
 def joint_ctrl(request):
-    """A joint-space controller with random stage networks (the exports only evaluate them)."""
+    """A joint-space controller with random stage networks (the exports only evaluate them); the iCub's is a
+    residual controller, as its shipped config says, and once more with the gate and a scale."""
     from pathlib import Path
 
     import jax
@@ -336,17 +347,18 @@ def joint_ctrl(request):
     from rhnc.policy.network import init_params
     from rhnc.policy.record import Trained
 
-    name, hidden = request.param
-    cfg = with_overrides(load_config(Path(__file__).resolve().parents[1] / "configs" / name), {"policy.hidden": hidden})
-    shapes = expected_shapes(cfg)
-    T, n_in = shapes["scale"]
-    m = shapes["u_max"][0]
+    name, hidden, overrides = request.param
+    cfg = with_overrides(load_config(Path(__file__).resolve().parents[1] / "configs" / name), overrides)
+    m = expected_shapes(cfg)["u_max"][0]
+    u_max = np.linspace(1.0, 2.0, m)
+    # the controller's bounds are its task's (as training writes them), which a residual's law clips to
+    cfg = with_overrides(cfg, {"policy.hidden": hidden, "joint.u_max": u_max.tolist()})
+    T, n_in = expected_shapes(cfg)["scale"]
     params = {
         k: 3.0 * np.asarray(v)
         for k, v in init_params(jax.random.PRNGKey(2), T, n_in, m, cfg.policy.hidden, "float64").items()
     }
     scale = np.random.default_rng(3).uniform(0.5, 4.0, (T, n_in))
-    u_max = np.linspace(1.0, 2.0, m)
     return runtime.Controller.from_trained(Trained(config=cfg, params=params, scale=scale, u_max=u_max))
 
 
@@ -359,8 +371,56 @@ def joint_states(joint_ctrl):
     return X
 
 
+def dls_law_by_hand(ctrl, x):
+    """The damped-least-squares law of a residual controller written out here: the Jacobian by JAX's forward
+    differentiation of the arm's position (not the arm's jacob0), ``(J^T J + lambda^2 I)^-1 J^T v`` (the other
+    side of the push-through identity from the runtime's ``J^T (J J^T + lambda^2 I)^-1 v``), the servo's lag and
+    the clips from the config."""
+    import jax
+
+    from rhnc.factory import arm_for
+    from rhnc.problems.factory import problem_for
+    from rhnc.problems.joint import REFERENCE_GAIN
+
+    cfg = ctrl.config
+    arm, problem = arm_for(cfg), problem_for(cfg)
+    nq, nc = arm.n_joints, arm.nc
+    q, qd, e, w = x[:nq], x[nq : 2 * nq], x[-2 * nc : -nc], x[-nc:]
+    J = np.asarray(jax.jacfwd(arm.position)(jax.numpy.asarray(q)))  # float64: conftest enables x64
+    lam = 0.01
+    u = np.linalg.solve(J.T @ J + lam**2 * np.eye(nq), J.T @ (REFERENCE_GAIN * e + w))
+    tau, dt = cfg.plant.servo_tau, cfg.dynamics.dt
+    a = 1 - np.exp(-dt / tau)
+    z, gain_u = q + qd * tau * a, dt - tau * a  # q' = z + gain_u u
+    margin = cfg.joint.limit_margin
+    hi = (arm.q_max - margin - z) / gain_u
+    lo = np.minimum((arm.q_min + margin - z) / gain_u, hi)
+    return np.clip(np.clip(u, lo, hi), -problem.u_max, problem.u_max)
+
+
+def law_rounding(ctrl, X, precision):
+    """``(N, 1)``: what rounding in ``precision`` may move a residual controller's damped-least-squares law by,
+    ``8 eps kappa(J J^T + lambda^2 I) |J^T (J J^T + lambda^2 I)^-1 v|_inf`` (the forward error of the solve and of
+    the Jacobian's own rounding, amplified by the conditioning); 0 for a plain controller. In double it is below
+    1e-11 on the test's states; in float it reaches 5e-4 rad/s on a few random states with |e| ~ 0.7 m and a
+    near-singular arm (typical ones: 7e-6)."""
+    if ctrl.residual is None:
+        return 0.0
+    from rhnc.factory import arm_for
+
+    arm, nc = arm_for(ctrl.config), ctrl.config.nc
+    Z = np.where(np.isfinite(X), X, 0.0)
+    J = arm.jacob0(Z[:, : arm.n_joints])
+    A = J @ np.swapaxes(J, 1, 2) + ctrl.residual.damping**2 * np.eye(nc)
+    v = ctrl.residual.gain * Z[:, -2 * nc : -nc] + Z[:, -nc:]
+    raw = np.einsum("nij,ni->nj", J, np.linalg.solve(A, v[..., None])[..., 0])
+    eps = float(np.finfo(np.float64 if precision == "double" else np.float32).eps)
+    return 8 * eps * np.linalg.cond(A)[:, None] * np.abs(raw).max(axis=1, keepdims=True)
+
+
 def test_joint_runtime_is_the_network_of_the_angle_features(joint_ctrl, rng):
-    """The fast single-state path and the batch path both evaluate phi(x) = (x, cos q, sin q) by hand."""
+    """The fast single-state path and the batch path both evaluate phi(x) = (x, cos q, sin q) by hand; a residual
+    controller (the shipped iCub joint task) adds the gated network to the damped-least-squares law, by hand too."""
     x = rng.normal(size=joint_ctrl.n)
     k, p, s = joint_ctrl.angles, joint_ctrl.params, joint_ctrl.scale[0]
     assert k == joint_ctrl.m  # one angle per joint command
@@ -369,6 +429,14 @@ def test_joint_runtime_is_the_network_of_the_angle_features(joint_ctrl, rng):
         h = np.tanh(p[f"W{i}"][0] @ h + p[f"b{i}"][0])
     last = joint_ctrl.depth + 1
     expected = joint_ctrl.u_max * np.tanh(p[f"W{last}"][0] @ h + p[f"b{last}"][0])
+    pc = joint_ctrl.config.policy
+    assert (pc.residual == "dls") == (joint_ctrl.config.task.arm == "icub")  # as shipped
+    if pc.residual == "dls":
+        e = x[-2 * joint_ctrl.config.nc : -joint_ctrl.config.nc]
+        gate = 1.0 if pc.residual_gate == 0 else np.linalg.norm(e) / np.hypot(np.linalg.norm(e), pc.residual_gate)
+        law = dls_law_by_hand(joint_ctrl, x)
+        expected = np.clip(law + pc.residual_scale * gate * expected, -joint_ctrl.u_max, joint_ctrl.u_max)
+        assert np.abs(expected - law).max() > 1e-3  # the network counts
     np.testing.assert_allclose(joint_ctrl.control(x), expected, rtol=1e-12, atol=1e-14)
     np.testing.assert_allclose(joint_ctrl.control(x[None])[0], expected, rtol=1e-12, atol=1e-14)
 
@@ -387,7 +455,7 @@ def test_joint_c_matches_numpy(joint_ctrl, joint_states, tmp_path, precision, rt
     assert "q_" in header and "e_x" in header and "JOINT_CTRL_ANGLES" in header and "pseudo" in header
     X = _to_precision(joint_states, precision)
     u, codes = evaluate_c(src, "joint_ctrl", precision, X, flags=CFLAGS + extra)
-    _check_against_runtime(joint_ctrl, X, u, codes == 0, rtol)
+    _check_against_runtime(joint_ctrl, X, u, codes == 0, rtol, law_rounding(joint_ctrl, X, precision))
 
 
 @pytest.mark.parametrize("precision, rtol", [("double", 1e-9), ("float", 1e-4)])
@@ -397,7 +465,7 @@ def test_joint_onnx_and_json_match_numpy(joint_ctrl, joint_states, tmp_path, pre
     sess = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
     X = _to_precision(joint_states, precision)
     u, ok = sess.run(None, {"x": X.astype(np.float64 if precision == "double" else np.float32)})
-    _check_against_runtime(joint_ctrl, X, u.astype(np.float64), ok, rtol)
+    _check_against_runtime(joint_ctrl, X, u.astype(np.float64), ok, rtol, law_rounding(joint_ctrl, X, precision))
     (jpath,) = export_json(joint_ctrl, tmp_path, name="joint")
     back = runtime.Controller.from_trained(load_json(jpath))
     assert json.loads(jpath.read_text())["angles"] == joint_ctrl.angles

@@ -9,20 +9,22 @@ Each takes a :class:`rhnc.policy.runtime.Controller` and writes into a directory
 ``json``  ``<name>.json`` (every stage, with the config and layout) (:mod:`rhnc.export.json`)
 
 C and ONNX hold only ``mu_0``, the receding-horizon law used on line; JSON
-holds all ``T`` stages. ``rhnc export FILE --format c|onnx|json -o DIR`` is
-the command line.
+holds all ``T`` stages. A residual controller (``policy.residual = "dls"``, :mod:`rhnc.policy.residual`) is
+exported with its damped-least-squares law: in C inside ``<name>_control`` (:mod:`rhnc.export.cstep.law`), in the
+ONNX graph (:mod:`rhnc.export.onnx_law`), and as numbers in the JSON file's ``residual``.
+``rhnc export FILE --format c|onnx|json -o DIR`` is the command line.
 """
 
 from __future__ import annotations
 
 from pathlib import Path
 
-from rhnc.export.c import PRECISIONS, export_c
+from rhnc.export.c import PRECISIONS
 from rhnc.export.cstep import export_c_step, step_supported
+from rhnc.export.cstep.law import export_network as export_c
 from rhnc.export.json import export_json
 from rhnc.export.onnx import export_onnx
 from rhnc.factory import arm_for
-from rhnc.policy.residual import check_exportable
 
 __all__ = ["FORMATS", "PRECISIONS", "export", "export_c", "export_onnx", "export_json"]
 
@@ -36,7 +38,6 @@ def export(
 
     ``precision`` (``"double"`` or ``"float"``) applies to C and ONNX; JSON always holds doubles.
     """
-    check_exportable(ctrl.config)  # a residual controller needs the kinematics on line: not in the exports
     if fmt == "c":
         if ctrl.config.task.order == 2:  # tracking (joint space or Cartesian), not minimum jerk
             arm = arm_for(ctrl.config)

@@ -25,6 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
+from rhnc.errors import InputError
 from rhnc.export._layout import FORMULA, bound, check_name, command_layout, stage_arrays, state_layout
 from rhnc.export.c_code import VECTOR_BYTES, array, lanes, layer_code, literal, padded, weight_arrays
 from rhnc.export.c_tanh import TANH_MAX_ERROR, tanh_def, tanh_n_def, tanh_source
@@ -45,7 +46,9 @@ __all__ = [
 PRECISIONS = ("double", "float")
 
 
-def c_sources(ctrl, name: str = "rhnc_policy", precision: str = "double", source: str = "") -> dict[str, str]:
+def c_sources(
+    ctrl, name: str = "rhnc_policy", precision: str = "double", source: str = "", law: tuple[str, str] | None = None
+) -> dict[str, str]:
     """The generated files as ``{file name: text}``.
 
     Parameters
@@ -58,10 +61,21 @@ def c_sources(ctrl, name: str = "rhnc_policy", precision: str = "double", source
         ``"double"`` or ``"float"``: the type ``T`` of the state, the command, the weights and the arithmetic.
     source
         The controller file's name, quoted in the header.
+    law
+        A residual controller's law (:mod:`rhnc.policy.residual`): the C definitions of
+        ``static int <name>_law(const T x[N], T u[M])`` and the header's words on it, from
+        :func:`rhnc.export.cstep.law.network_sources` (``rhnc.export.export_c``); required for such a controller.
     """
     name = check_name(name)
     if precision not in PRECISIONS:
         raise ValueError(f"precision must be one of {PRECISIONS}, got {precision!r}")
+    if (ctrl.residual is None) != (law is None):
+        raise InputError(
+            "a residual controller's C needs its law (rhnc.export.export_c writes both); a plain one has none"
+            if law is None
+            else "a law was given for a controller that is not a residual one"
+        )
+    law_code, law_text = law or ("", "")
     cfg, w = ctrl.config, stage_arrays(ctrl, 0)
     T, up = precision, name.upper()
     zero = literal(0.0, T)
@@ -94,8 +108,8 @@ def c_sources(ctrl, name: str = "rhnc_policy", precision: str = "double", source
  * (largest: {up}_U_MAX):
 {chr(10).join(cmds)}
  *
- * Evaluation ({" x ".join(map(str, widths))} hidden units, {T} arithmetic, no pseudo-inverse nor kinematics):
- *   {FORMULA}
+ * Evaluation ({" x ".join(map(str, widths))} hidden units, {T} arithmetic, {"the law below" if law else "no pseudo-inverse nor kinematics"}):
+ *   {FORMULA}{f"{chr(10)} * {law_text}" if law else ""}
  *
  * Return value: 0 if every x[j] is finite; 1 if some x[j] is NaN or infinite, and then u is all zero.{float_note}
  * Every u[j] written is finite and within [-U[j], U[j]].
@@ -174,7 +188,7 @@ static const {T} {name}_CLIP = {literal(INPUT_CLIP, T)};
 {tanh_def(name, T)}
 
 {tanh_n_def(name, T, lanes_)}
-
+{f"{chr(10)}{law_code}{chr(10)}" if law else ""}
 int {name}_control(const {T} x[{up}_N], {T} u[{up}_M])
 {{
     {T} z[{up}_N_IN];
@@ -202,7 +216,7 @@ int {name}_control(const {T} x[{up}_N], {T} u[{up}_M])
 {layers}
     for (i = 0; i < {up}_M; ++i) {{
         u[i] = {name}_U[i] * {out}[i];
-    }}
+    }}{_law_call(name, zero) if law else ""}
     return 0;
 }}
 """
@@ -265,6 +279,17 @@ clean:
 .PHONY: clean
 """
     return {f"{name}.h": header, f"{name}.c": body, "main.c": example, "Makefile": makefile}
+
+
+def _law_call(name: str, zero: str) -> str:
+    """The call of a residual controller's law on the network's command (a command that is not finite: zero, 1)."""
+    return f"""
+    if ({name}_law(x, u)) {{
+        for (i = 0; i < {name.upper()}_M; ++i) {{
+            u[i] = {zero};
+        }}
+        return 1;
+    }}"""
 
 
 def _state_words(cfg) -> str:

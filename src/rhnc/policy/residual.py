@@ -20,9 +20,10 @@ residual is 1 wherever ``|u| <= U`` (the clip passes the gradient on its boundar
 law at its bound can be pulled back into the range.
 
 On line the law needs the arm's Jacobian and a ``nc x nc`` solve per step (NumPy, :class:`ResidualOutput`;
-the training's JAX form is :mod:`rhnc.training.residual`):
-the exports (C, ONNX, JSON) hold the networks only, so they refuse a residual controller
-(:func:`check_exportable`).
+the training's JAX form is :mod:`rhnc.training.residual`). The exports evaluate it too, from the numbers of
+:meth:`ResidualOutput.parameters` and the arm's serial chain: the C network and step in C
+(:mod:`rhnc.export.cstep.law`), the ONNX graph (:mod:`rhnc.export.onnx_law`), and the JSON file carries them for
+its reader (:mod:`rhnc.export.json`).
 """
 
 from __future__ import annotations
@@ -31,12 +32,14 @@ import numpy as np
 
 from rhnc._xp import array_namespace
 from rhnc.config import TaskConfig
-from rhnc.errors import ConfigError
 from rhnc.interfaces import Problem
 from rhnc.problems.factory import problem_for
 from rhnc.problems.joint import REFERENCE_GAIN, JointProblem
+from rhnc.problems.servo import servo_lag
 
-__all__ = ["ResidualOutput", "check_exportable", "clip_keep", "residual_output"]
+__all__ = ["DAMPING", "ResidualOutput", "clip_keep", "residual_output"]
+
+DAMPING = 0.01  # [m]: the law's damping lambda, (J J^T + lambda^2 I); JointProblem.pinv_command's default
 
 
 def clip_keep(v, lo, hi):
@@ -58,10 +61,38 @@ class ResidualOutput:
 
     def __init__(self, problem: JointProblem, scale: float, gate: float = 0.0):
         self.problem, self.scale, self.gain, self.gate = problem, float(scale), REFERENCE_GAIN, float(gate)
+        self.damping = DAMPING
         self.u_max = np.asarray(problem.u_max, float)
 
     def law(self, x):
-        return self.problem.pinv_command(np.asarray(x, float), self.gain)
+        return self.problem.pinv_command(np.asarray(x, float), self.gain, self.damping)
+
+    def parameters(self) -> dict:
+        """The numbers the law and the residual are evaluated from, for the exports (floats and lists):
+
+        ``gain`` ``k`` [1/s], ``damping`` ``lambda`` [m], ``scale`` ``rho``, ``gate`` ``e0`` [m], ``u_max`` ``U``
+        ``(nq,)``; the joint bounds ``q_hi = q_max - margin`` and ``q_lo = q_min + margin`` ``(nq,)`` [rad] of the
+        law's clip; ``lag_qd`` and ``gain_u``, the servo's ``q' = z + gain_u u`` with ``z = q + lag_qd qd``
+        (:func:`rhnc.problems.servo.servo_lag`; ``lag_qd = 0`` without a servo lag). With them::
+
+            v = k e + w;   u_law = J^T (J J^T + lambda^2 I)^{-1} v   (J the position Jacobian at q)
+            hi = (q_hi - z) / gain_u;   lo = min((q_lo - z) / gain_u, hi)
+            u_law = clip(clip(u_law, lo, hi), -U, U)
+            u = clip(u_law + rho g(e) u_net, -U, U),   g(e) = sqrt(|e|^2 / (|e|^2 + e0^2))  (1 when e0 = 0)
+        """
+        p = self.problem
+        margin = np.asarray(p.d_lim[: p.nq], float)
+        return {
+            "gain": float(self.gain),
+            "damping": float(self.damping),
+            "scale": self.scale,
+            "gate": self.gate,
+            "u_max": self.u_max.tolist(),
+            "q_hi": (np.asarray(p.arm.q_max, float) - margin).tolist(),
+            "q_lo": (np.asarray(p.arm.q_min, float) + margin).tolist(),
+            "lag_qd": float(servo_lag(0.0, 1.0, 0.0, p.dt, p.tau)[0]) if p.tau > 0 else 0.0,
+            "gain_u": float(servo_lag(0.0, 0.0, 1.0, p.dt, p.tau)[0]),
+        }
 
     def shrink(self, x):
         """``||e|| / sqrt(||e||^2 + e0^2)`` ``(..., 1)`` with ``e0 = policy.residual_gate`` (1 when ``e0 = 0``)."""
@@ -86,12 +117,3 @@ def residual_output(cfg: TaskConfig, problem: Problem | None = None) -> Residual
     problem = problem_for(cfg) if problem is None else problem
     assert isinstance(problem, JointProblem)
     return ResidualOutput(problem, cfg.policy.residual_scale, cfg.policy.residual_gate)
-
-
-def check_exportable(config: TaskConfig) -> None:
-    """Refuse to export a residual controller: the exports hold the networks, not the law's kinematics."""
-    if config.policy.residual != "none":
-        raise ConfigError(
-            "export: a residual controller (policy.residual = "
-            f"{config.policy.residual!r}) needs the arm's kinematics on line; the exports hold the networks only"
-        )

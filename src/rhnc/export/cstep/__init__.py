@@ -24,7 +24,8 @@ Joint-space controllers (:class:`rhnc.online.loop.Loop` with :class:`rhnc.online
    NumPy loop runs a numerical inverse-kinematics search, which returns the estimate whenever it is reachable; the
    C step does not search (the two differ only for an unreachable estimate outside the ball);
 3. the state ``(q, qd, goal - f(q), w)`` with the forward kinematics ``f`` and the network ``<name>_control``
-   (its angle features, scaling, clip and non-finite check);
+   (its angle features, scaling, clip and non-finite check; for a residual controller also its
+   damped-least-squares law, :mod:`~rhnc.export.cstep.law`);
 4. the joint-limit guard of :meth:`rhnc.online.actuation.GuardedDirect.command` (:mod:`~rhnc.export.cstep.guard`):
    the bounds of :func:`rhnc.arms.resolved_rate.constraint_velocity_bounds` (joint limits, coupled constraints, the
    last ``guard_steps`` commands sent, the speed limits), and, when the command breaks one, the nearest command
@@ -52,11 +53,12 @@ from pathlib import Path
 
 from rhnc.errors import InputError
 from rhnc.export._layout import check_name
-from rhnc.export.c import PRECISIONS, c_sources, write_files
+from rhnc.export.c import PRECISIONS, write_files
 from rhnc.export.cstep.cartesian import cartesian_step
 from rhnc.export.cstep.example import with_example
 from rhnc.export.cstep.joint import joint_step
 from rhnc.export.cstep.kinematics import step_supported
+from rhnc.export.cstep.law import network_sources
 from rhnc.factory import arm_for
 
 __all__ = ["export_c_step", "step_sources", "step_supported"]
@@ -70,7 +72,7 @@ def step_sources(ctrl, arm, name: str = "rhnc_policy", precision: str = "double"
     if precision not in PRECISIONS:
         raise ValueError(f"precision must be one of {PRECISIONS}, got {precision!r}")
     cfg = ctrl.config
-    files = c_sources(ctrl, name, precision, source)
+    files = network_sources(ctrl, name, precision, source, arm=arm)  # with a residual controller's law
     if cfg.task.space != "joint":
         if cfg.task.order != 2:
             raise InputError("the C step is generated for tracking controllers (chain order 2), not minimum-jerk ones")

@@ -1,0 +1,161 @@
+"""The damped-least-squares law of a residual controller in C (``policy.residual = "dls"``, :mod:`rhnc.policy.residual`).
+
+A residual controller's command is ``clip(u_law(x) + rho g(e) U tanh(net(x)), -U, U)``: the network alone is not
+the controller. :func:`law_source` writes ``static int <name>_law(const T x[N], T u[M])``, which
+``<name>_control`` (:mod:`rhnc.export.c`) calls on the network's output, so the generated network function, and the
+whole step of :mod:`rhnc.export.cstep` that calls it, return the residual's command as
+:class:`rhnc.policy.residual.ResidualOutput` does. Per call it costs the position Jacobian at ``q`` (the C step's own
+kinematics, :func:`rhnc.export.cstep.kinematics.jacobian_source`: for the iCub seven sines and cosines and the DH
+walk), ``J J^T + lambda^2 I`` and its Cholesky solve (``nc x nc``, SPD: ``lambda > 0``), ``J^T y``, the gate and
+the two clips (``benchmarks/bench_c_floor.py`` times it against the network).
+
+:func:`network_sources` and :func:`export_network` are :func:`rhnc.export.c.c_sources` and
+:func:`rhnc.export.c.export_c` with the law when the controller has one (``rhnc.export.export_c`` is
+:func:`export_network`); the generator of the network cannot import this module itself (the step package imports
+it), hence the hook.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from rhnc.export._layout import bound
+from rhnc.export.c import c_sources, write_files
+from rhnc.export.cstep.kinematics import fk_source, jacobian_source
+from rhnc.export.cstep.literals import arr, lit
+from rhnc.factory import arm_for
+
+__all__ = ["export_network", "law_source", "law_words", "network_sources"]
+
+
+def law_words(ctrl) -> str:
+    """What the generated header says of the law (its formula and numbers)."""
+    p = ctrl.residual.parameters()
+    gate = f"sqrt(|e|^2 / (|e|^2 + {p['gate']:g}^2))" if p["gate"] > 0 else "1"
+    return (
+        f"then the residual on the damped-least-squares pseudo-inverse law (rhnc.policy.residual), with the arm's\n"
+        f" * position Jacobian J at q computed here:\n"
+        f" *   u_law = J^T (J J^T + {p['damping']:g}^2 I)^-1 ({p['gain']:g} e + w), clipped to the joint bounds of the next step\n"
+        f" *           and to +-U_law; u = clip(u_law + {p['scale']:g} g(e) u_net, -U_law, U_law), g(e) = {gate},\n"
+        f" *   U_law = {{{', '.join(repr(v) for v in p['u_max'])}}}, u_net the network's U tanh(.) above.\n"
+        f" * A finite state whose law overflows (|e| beyond about 1e300 in double) is treated as non-finite"
+    )
+
+
+def law_source(ctrl, arm, name: str, T: str) -> str:
+    """The C definitions of ``static int <name>_law(const T x[<NAME>_N], T u[<NAME>_M])`` (``T`` ``"double"`` or
+    ``"float"``): ``u`` holds the network's ``U tanh(.)`` on entry and the residual's command on return; returns 1
+    (``u`` then undefined) if that command is not finite, else 0."""
+    res, up = ctrl.residual, name.upper()
+    p = res.parameters()
+    f = "f" if T == "float" else ""
+    nq, nc = arm.n_joints, arm.nc
+    n = ctrl.n
+    e0, w0 = n - 2 * nc, n - nc  # rhnc.problems.layout.JointLayout.split
+    z = f"x[j] + {lit(p['lag_qd'], T)} * x[NJ + j]" if p["lag_qd"] else "x[j]"
+    gate = (
+        f"""
+    g = sqrt{f}(e2 / (e2 + {lit(p["gate"] ** 2, T)}));"""
+        if p["gate"] > 0
+        else ""
+    )
+    return f"""/* The residual's damped-least-squares law (rhnc.policy.residual.ResidualOutput) and the arm's kinematics. */
+#define NJ {nq}
+#define NC {nc}
+
+{_jacobian(arm, name, T)}
+
+/* the law's joint bounds q_max - margin, q_min + margin [rad] and command bounds U_law [rad/s] */
+static const {T} {name}_QHI[NJ] = {arr(p["q_hi"], T)};
+static const {T} {name}_QLO[NJ] = {arr(p["q_lo"], T)};
+static const {T} {name}_UL[NJ] = {arr(bound(p["u_max"], T), T)};
+
+/* u (the network's U tanh(.)) -> clip(u_law(x) + rho g(e) u, -U_law, U_law); 1 if that is not finite */
+static int {name}_law(const {T} x[{up}_N], {T} u[{up}_M])
+{{
+    {T} J[NC][NJ], A[NC][NC], y[NC], e2 = {lit(0.0, T)}, g = {lit(1.0, T)}, s;
+    int i, j, k, bad = 0;
+    {name}_jac(x, J); /* q = x[0 .. NJ-1] */
+    for (i = 0; i < NC; ++i) {{ /* y = k e + w, A = J J^T + lambda^2 I (lower triangle) */
+        const {T} e = x[{e0} + i];
+        y[i] = {lit(p["gain"], T)} * e + x[{w0} + i];
+        e2 += e * e;
+        for (k = 0; k <= i; ++k) {{
+            s = i == k ? {lit(p["damping"] ** 2, T)} : {lit(0.0, T)};
+            for (j = 0; j < NJ; ++j) {{
+                s += J[i][j] * J[k][j];
+            }}
+            A[i][k] = s;
+        }}
+    }}
+    for (i = 0; i < NC; ++i) {{ /* Cholesky A = L L^T, L in place */
+        for (k = 0; k < i; ++k) {{
+            s = A[i][k];
+            for (j = 0; j < k; ++j) {{
+                s -= A[i][j] * A[k][j];
+            }}
+            A[i][k] = s / A[k][k];
+        }}
+        s = A[i][i];
+        for (j = 0; j < i; ++j) {{
+            s -= A[i][j] * A[i][j];
+        }}
+        A[i][i] = sqrt{f}(s);
+    }}
+    for (i = 0; i < NC; ++i) {{ /* L L^T y = v */
+        for (j = 0; j < i; ++j) {{
+            y[i] -= A[i][j] * y[j];
+        }}
+        y[i] /= A[i][i];
+    }}
+    for (i = NC - 1; i >= 0; --i) {{
+        for (j = i + 1; j < NC; ++j) {{
+            y[i] -= A[j][i] * y[j];
+        }}
+        y[i] /= A[i][i];
+    }}{gate}
+    for (j = 0; j < NJ; ++j) {{
+        const {T} z = {z}; /* where the servo's lag carries joint j on its own */
+        const {T} hi = ({name}_QHI[j] - z) / {lit(p["gain_u"], T)};
+        {T} lo = ({name}_QLO[j] - z) / {lit(p["gain_u"], T)}, v = {lit(0.0, T)};
+        for (i = 0; i < NC; ++i) {{
+            v += J[i][j] * y[i];
+        }}
+        lo = lo < hi ? lo : hi;
+        v = v < lo ? lo : (v > hi ? hi : v);
+        v = v < -{name}_UL[j] ? -{name}_UL[j] : (v > {name}_UL[j] ? {name}_UL[j] : v);
+        v = v + {lit(p["scale"], T)} * g * u[j];
+        u[j] = v < -{name}_UL[j] ? -{name}_UL[j] : (v > {name}_UL[j] ? {name}_UL[j] : v);
+        bad |= !isfinite(u[j]);
+    }}
+    return bad;
+}}
+#undef NJ
+#undef NC"""
+
+
+def _jacobian(arm, name: str, T: str) -> str:
+    """``static void <name>_jac`` of the C step's kinematics, with the constant tables it reads (a DH arm's walk
+    shares them with ``<name>_fk``, which the network does not need)."""
+    jac = jacobian_source(arm, name, T)
+    if f"{name}_DH[" not in jac:
+        return jac
+    return fk_source(arm, name, T).split(f"static void {name}_fk(")[0] + jac
+
+
+def network_sources(
+    ctrl, name: str = "rhnc_policy", precision: str = "double", source: str = "", arm=None
+) -> dict[str, str]:
+    """:func:`rhnc.export.c.c_sources` of ``ctrl``, with the law of a residual controller (``arm`` defaults to the
+    config's, :func:`rhnc.factory.arm_for`)."""
+    if ctrl.residual is None:
+        return c_sources(ctrl, name, precision, source)
+    arm = arm_for(ctrl.config) if arm is None else arm
+    return c_sources(ctrl, name, precision, source, law=(law_source(ctrl, arm, name, precision), law_words(ctrl)))
+
+
+def export_network(
+    ctrl, out_dir: str | Path, name: str = "rhnc_policy", precision: str = "double", source: str = ""
+) -> list[Path]:
+    """Write ``out_dir/<name>.h``, ``<name>.c``, ``main.c`` and ``Makefile`` (:func:`network_sources`)."""
+    return write_files(network_sources(ctrl, name, precision, source), out_dir)
