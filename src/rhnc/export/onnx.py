@@ -3,7 +3,8 @@
 Input ``x``: ``(batch, n)`` float or double (one state is a batch of one).
 Outputs ``u``: ``(batch, m)``, finite, ``|u_j| <= U_j``, zero on rows with a
 non-finite component; ``ok``: ``(batch,)`` bool, ``False`` on those rows. The
-graph's doc string and metadata give the state layout, units and bound.
+graph's doc string and metadata give the state layout, units and bound. A residual controller's graph also
+evaluates its damped-least-squares law, the arm's kinematics included (:mod:`rhnc.export.onnx_law`).
 """
 
 from __future__ import annotations
@@ -15,6 +16,8 @@ import numpy as np
 
 from rhnc.errors import InputError
 from rhnc.export._layout import FORMULA, bound, check_name, command_layout, stage_arrays, state_layout
+from rhnc.export.onnx_law import law_nodes
+from rhnc.factory import arm_for
 from rhnc.policy.network import INPUT_CLIP
 
 __all__ = ["OPSET", "onnx_model", "export_onnx"]
@@ -89,8 +92,12 @@ def onnx_model(ctrl, name: str = "rhnc_policy", precision: str = "double", sourc
         node("Clip", ["sx", "clip_lo", "clip_hi"], ["z"]),
         *layers,
         node("Mul", ["t_out", "U"], ["u_net"]),
-        node("Where", ["row_ok", "u_net", "zero"], ["u"]),
     ]
+    command = "u_net"
+    if ctrl.residual is not None:  # the network corrects the damped-least-squares law: the law in the graph too
+        law, law_inits = law_nodes(ctrl, arm_for(ctrl.config), helper, numpy_helper, dtype, "x_safe", "u_net", "u_res")
+        nodes, inits, command = nodes + law, inits + law_inits, "u_res"
+    nodes.append(node("Where", ["row_ok", command, "zero"], ["u"]))
     layout = {"state": state_layout(ctrl.config), "command": command_layout(ctrl.config)}
     doc = (
         f"rhnc receding-horizon controller, stage 0 (mu_0) of {ctrl.stages}, task '{ctrl.config.task.name}', "
@@ -100,6 +107,12 @@ def onnx_model(ctrl, name: str = "rhnc_policy", precision: str = "double", sourc
         + ", ".join(f"{c['name']} [{c['unit']}]" for c in layout["command"])
         + f", |u_j| <= U_j, U = {[float(b) for b in u_max]!r}; ok (batch,) false where x had a non-finite entry (u = 0 there). "
         + FORMULA
+        + (
+            ""
+            if ctrl.residual is None
+            else "; then the residual on the damped-least-squares law, in the graph (rhnc.policy.residual): "
+            + json.dumps(ctrl.residual.parameters())
+        )
     )
     graph = helper.make_graph(
         nodes,
