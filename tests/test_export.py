@@ -398,6 +398,65 @@ def dls_law_by_hand(ctrl, x):
     return np.clip(np.clip(u, lo, hi), -problem.u_max, problem.u_max)
 
 
+def _kinematics_from_json(kin, q):
+    """End effector ``(N, nc)`` and position Jacobian ``(N, nc, nq)`` at ``q`` ``(N, nq)`` as the file's
+    ``residual.kinematics.formula`` says."""
+    N, nq = q.shape
+    T = np.broadcast_to(np.array(kin["base"]), (N, 4, 4))
+    axes, origins, kinds = [], [], []
+    for i, joint in enumerate(kin["joints"]):
+        F = T @ np.array(joint["pre"])
+        k, th = np.array(joint["axis"]), q[:, i] + joint["offset"]
+        M = np.broadcast_to(np.eye(4), (N, 4, 4)).copy()
+        if joint["kind"] == "revolute":
+            K = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
+            c, s = np.cos(th)[:, None, None], np.sin(th)[:, None, None]
+            M[:, :3, :3] = c * np.eye(3) + s * K + (1 - c) * np.outer(k, k)  # Rodrigues
+        else:
+            M[:, :3, 3] = th[:, None] * k
+        axes.append(F[:, :3, :3] @ k)
+        origins.append(F[:, :3, 3])
+        kinds.append(joint["kind"])
+        T = F @ M @ np.array(joint["post"])
+    p = (T @ np.array(kin["tool"]))[:, :3, 3]
+    J = np.zeros((N, 3, nq))
+    for i, (z, o, kind) in enumerate(zip(axes, origins, kinds)):
+        J[:, :, i] = np.cross(z, p - o) if kind == "revolute" else z
+    nc = kin["nc"]
+    return p[:, :nc], J[:, :nc]
+
+
+def evaluate_policy_json(doc, X):
+    """``(u, ok)`` of a policy JSON file's ``mu_0`` on the states ``X`` ``(N, n)``, from the file alone (its
+    ``formula``, and for a residual controller ``residual.formula`` and ``residual.kinematics.formula``)."""
+    ok = np.isfinite(X).all(axis=1)
+    X = np.where(np.isfinite(X), X, 0.0)
+    net, K = doc["networks"][0], doc["angles"]
+    depth = len(doc["hidden"]) if isinstance(doc["hidden"], list) else 1
+    h = np.clip(np.array(net["scale"]) * np.hstack([X, np.cos(X[:, :K]), np.sin(X[:, :K])]), -1e6, 1e6)
+    assert doc["input_clip"] == 1e6
+    for i in range(1, depth + 2):
+        h = np.tanh(h @ np.array(net[f"W{i}"]).T + np.array(net[f"b{i}"]))
+    u = np.array(doc["u_max"]) * h
+    r = doc["residual"]
+    if r is not None:
+        sl = {k: slice(*v) for k, v in r["state"].items()}
+        q, e, w = X[:, sl["q"]], X[:, sl["e"]], X[:, sl["w"]]
+        qd = X[:, sl["qd"]] if "qd" in sl else np.zeros_like(q)
+        _, J = _kinematics_from_json(r["kinematics"], q)
+        A = J @ np.swapaxes(J, 1, 2) + r["damping"] ** 2 * np.eye(J.shape[1])
+        law = np.einsum("nij,ni->nj", J, np.linalg.solve(A, (r["gain"] * e + w)[..., None])[..., 0])
+        z = q + r["lag_qd"] * qd
+        hi = (np.array(r["q_hi"]) - z) / r["gain_u"]
+        lo = np.minimum((np.array(r["q_lo"]) - z) / r["gain_u"], hi)
+        U = np.array(r["u_max"])
+        law = np.clip(np.clip(law, lo, hi), -U, U)
+        e2 = (e**2).sum(axis=1, keepdims=True)
+        g = np.sqrt(e2 / (e2 + r["gate"] ** 2)) if r["gate"] > 0 else 1.0
+        u = np.clip(law + r["scale"] * g * u, -U, U)
+    return np.where(ok[:, None], u, 0.0), ok
+
+
 def law_rounding(ctrl, X, precision):
     """``(N, 1)``: what rounding in ``precision`` may move a residual controller's damped-least-squares law by,
     ``8 eps kappa(J J^T + lambda^2 I) |J^T (J J^T + lambda^2 I)^-1 v|_inf`` (the forward error of the solve and of
@@ -468,5 +527,12 @@ def test_joint_onnx_and_json_match_numpy(joint_ctrl, joint_states, tmp_path, pre
     _check_against_runtime(joint_ctrl, X, u.astype(np.float64), ok, rtol, law_rounding(joint_ctrl, X, precision))
     (jpath,) = export_json(joint_ctrl, tmp_path, name="joint")
     back = runtime.Controller.from_trained(load_json(jpath))
-    assert json.loads(jpath.read_text())["angles"] == joint_ctrl.angles
+    doc = json.loads(jpath.read_text())
+    assert doc["angles"] == joint_ctrl.angles
+    assert (doc["residual"] is None) == (joint_ctrl.residual is None)
+    # a reader without rhnc: the network and the law from the file's numbers and formulas alone
+    u_doc, ok_doc = evaluate_policy_json(doc, joint_states)
+    _check_against_runtime(
+        joint_ctrl, joint_states, u_doc, ok_doc, 1e-12, law_rounding(joint_ctrl, joint_states, "double")
+    )
     np.testing.assert_array_equal(back.control(joint_states), joint_ctrl.control(joint_states))

@@ -8,7 +8,12 @@ component); ``networks``, one object per stage ``t`` (``networks[0]`` is
 ``mu_0``, the receding-horizon law) with ``W1`` (``hidden`` rows of ``n_in``),
 ``b1``, ``W2`` (``m`` rows of ``hidden``), ``b2``, ``scale`` (``n_in``) — with several hidden layers
 (``hidden`` a list) ``W1 b1 .. W{L+1} b{L+1}`` —; ``angles`` (the number ``K`` of leading state entries
-whose cos and sin the networks also see, ``n_in = n + 2 K``: see ``formula``); ``config`` (the
+whose cos and sin the networks also see, ``n_in = n + 2 K``: see ``formula``); ``residual``: ``null``, or
+for a residual controller (``policy.residual = "dls"``, :mod:`rhnc.policy.residual`) what its damped-least-squares
+law needs, the command being ``clip(u_law(x) + scale g(e) u_net, -u_max, u_max)`` with ``u_net`` the network's
+output: ``formula``, ``gain``, ``damping``, ``scale``, ``gate``, ``u_max``, ``q_hi``, ``q_lo``, ``lag_qd``,
+``gain_u``, ``state`` (``[start, stop)`` of ``q``, ``qd``, ``e``, ``w``) and ``kinematics`` (the arm: ``base``,
+``joints`` (``pre``, ``kind``, ``axis``, ``offset``, ``post``), ``tool``, ``nc`` and its ``formula``); ``config`` (the
 task config), ``training`` (steps, wall time, validation and reference costs)
 and ``source``. Numbers are written with 17 significant digits, so reading
 them back gives the weights bit for bit (:func:`load_json`).
@@ -23,6 +28,7 @@ import numpy as np
 
 from rhnc.config import config_from_dict, config_to_dict
 from rhnc.errors import ConfigError, ControllerFileError
+from rhnc.export._law import law_document
 from rhnc.export._layout import FORMULA, check_name, checked, command_layout, state_layout
 from rhnc.policy.files import check_arrays, trained_from_record
 from rhnc.policy.network import INPUT_CLIP, param_names
@@ -61,6 +67,7 @@ def policy_json(ctrl, source: str = "") -> dict:
             {"stage": t, **{k: np.asarray(arrays[k][t], np.float64).tolist() for k in _arrays(ctrl.depth)}}
             for t in range(ctrl.stages)
         ],
+        "residual": law_document(ctrl),
         "config": config_to_dict(ctrl.config),
         "training": training,
     }

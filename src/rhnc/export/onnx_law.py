@@ -14,8 +14,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from rhnc.arms.dh import dh_transform
 from rhnc.errors import InputError
+from rhnc.export._law import kinematic_links
 from rhnc.export._layout import bound
 
 __all__ = ["law_nodes"]
@@ -78,25 +78,6 @@ def _motion_terms(kind: str, axis) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return K0, K1, K2
 
 
-def _links(arm) -> tuple[np.ndarray, list, np.ndarray, np.ndarray]:
-    """The arm's kinematics as the runtime evaluates them (``arm.jacob0``): ``(base, links, offsets, tool)``, each
-    link ``(pre, kind, axis, post)`` with the joint's frame ``T pre`` and the next ``T pre M(q_i + offset_i) post``.
-    A DH arm from its DH table (``Rz(q_i + offset_i)``, then ``Tz(d) Tx(a) Rx(alpha)``: the angle summed as the
-    table does, which a serial chain's constant ``Rz(offset_i)`` rounds differently for huge ``q_i``), any other from
-    its serial chain."""
-    eye = np.eye(4)
-    if hasattr(arm, "dh"):
-        dh, k = arm.dh, arm.ee_links
-        post = [dh_transform(np.float64(0.0), dh.d[i], dh.a[i], dh.alpha[i]) for i in range(k)]
-        links = [(eye, "revolute", np.array([0.0, 0.0, 1.0]), post[i]) for i in range(k)]
-        offsets = np.zeros(arm.n_joints)
-        offsets[:k] = dh.offset[:k]
-        return np.asarray(dh.base, float), links, offsets, eye
-    ch = arm.chain
-    links = [(ch.origins[i], ch.kinds[i], ch.axes[i], eye) for i in range(ch.n)]
-    return np.asarray(ch.base, float), links, np.zeros(arm.n_joints), np.asarray(ch.tool, float)
-
-
 def _times(g: _Graph, T, M: np.ndarray):
     """``T @ M`` for a constant ``M``: folded when ``T`` is a constant too, nothing when ``M`` is the identity."""
     if np.array_equal(M, np.eye(4)):
@@ -106,7 +87,7 @@ def _times(g: _Graph, T, M: np.ndarray):
 
 def _jacobian_t(g: _Graph, arm, q: str, ones: str, nq: int, nc: int) -> str:
     """``J^T`` ``(batch, nq, nc)`` of the end effector at ``q`` ``(batch, nq)``."""
-    base, links, offsets, tool = _links(arm)
+    base, links, offsets, tool = kinematic_links(arm)
     theta = g.op("Add", q, g.const(offsets)) if offsets.any() else q
     c, s = g.op("Cos", theta), g.op("Sin", theta)
     T, frames, unsq = base, [], g.const([2], np.int64)
@@ -123,6 +104,7 @@ def _jacobian_t(g: _Graph, arm, q: str, ones: str, nq: int, nc: int) -> str:
             si = g.op("Unsqueeze", g.slice(s, i, i + 1, 1), unsq)
             M = g.op("Add", K0, g.op("Add", g.op("Mul", ci, K1), g.op("Mul", si, K2)))
         T = _times(g, g.op("MatMul", F, M), post)
+    assert isinstance(T, str)  # at least one joint moves the end effector
     end = g.op("MatMul", T, g.const(tool[:, 3:]))  # (batch, 4, 1): the end effector
     p = g.op("Transpose", g.slice(end, 0, 3, 1), perm=[0, 2, 1])  # (batch, 1, 3)
     F = g.op("Concat", *frames, axis=1)  # (batch, links, 3, 2)
