@@ -63,6 +63,7 @@ def run_cases(controllers: dict, problem, cfgs: dict, duration: float, *, log: L
         **hard_cases(arm, duration, dt),
     }
     cases: dict = {}
+    nearest: dict = {}  # the nearest reachable points of a true target (every controller's run has the same one)
     for case, spec in specs.items():
         cases[case] = {k: v for k, v in spec.items() if k not in ("target", "q0")}
         for name, ctrl in controllers.items():
@@ -71,7 +72,10 @@ def run_cases(controllers: dict, problem, cfgs: dict, duration: float, *, log: L
             run, commands = run_any(name, ctrl, cfgs, arm, spec["target"], plant="kinematic", seed=0, q0=spec["q0"])
             m = loop_metrics(run, commands, problem)
             if case == "beyond_reach":
-                reach = np.array([arm.project_reachable(p) for p in run.target])
+                key = run.target.tobytes()
+                if key not in nearest:  # an IK per point (minutes a run on a 7-joint arm): once per target
+                    nearest[key] = np.array([arm.project_reachable(p) for p in run.target])
+                reach = nearest[key]
                 m["rms_error_to_reachable_m"] = float(np.sqrt(np.mean(np.sum((reach - run.ee) ** 2, axis=1))))
             cases[case][name] = m
         log(
