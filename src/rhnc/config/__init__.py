@@ -29,6 +29,7 @@ from rhnc.config.sections import (  # noqa: F401
     TaskSection,
     TrackSection,
     TrainSection,
+    VisionSection,
 )
 from rhnc.config.task import (
     PROBLEM_SECTIONS,
@@ -58,6 +59,7 @@ __all__ = [
     "EstimatorSection",
     "TrackSection",
     "FaultsSection",
+    "VisionSection",
     "ArmSection",
     "TaskConfig",
     "ProblemConfig",

@@ -22,6 +22,7 @@ __all__ = [
     "EstimatorSection",
     "TrackSection",
     "FaultsSection",
+    "VisionSection",
     "ArmSection",
 ]
 
@@ -293,6 +294,43 @@ class FaultsSection:
 
 
 @dataclass(frozen=True)
+class VisionSection:
+    """The target as cameras see it (:mod:`rhnc.vision`): rendered, detected, late; off by default."""
+
+    source: str = _f(
+        "perfect",
+        choices=("perfect", "stereo"),
+        doc="target measurements: its true position every control step (plus track.measurement_noise), or "
+        "a stereo rig's detections of a ball rendered in the arm's MuJoCo scene, at camera_rate, latency late",
+    )
+    rig: str = _f(
+        "auto",
+        choices=("auto", "icub_eyes", "fixed_stereo"),
+        doc="the cameras: the iCub's eyes (auto for the iCub) or a fixed stereo pair facing the robot (auto "
+        "for the other arms)",
+    )
+    camera_rate: float = _f(30.0, gt=0.0, le=1000.0, doc="frames per second [Hz]")
+    latency: float = _f(0.05, ge=0.0, le=1.0, doc="exposure-plus-processing latency: capture to estimator [s]")
+    compensation: str = _f(
+        "predict",
+        choices=("predict", "none"),
+        doc="latency compensation: fold each detection in at its capture time and predict to the control "
+        "instant, or take it as a measurement of its arrival time",
+    )
+    ball_radius: float = _f(0.02, ge=0.005, le=0.2, doc="the target ball's radius [m]")
+    ball_color: str = _f(
+        "orange", choices=("orange", "green", "blue"), doc="the ball's colour (the detector's hue range follows)"
+    )
+    ball_offset: float = _f(
+        0.06,
+        ge=0.0,
+        le=0.5,
+        doc="the hand tracks the point this far behind the ball as the cameras see it (from the workspace "
+        "centre towards the cameras, one fixed direction): a hand on the ball would hide it [m]",
+    )
+
+
+@dataclass(frozen=True)
 class ArmSection:
     """A serial chain of a URDF robot model, the arm of ``task.arm = "urdf"`` (see :func:`rhnc.arms.from_urdf`).
 
@@ -329,5 +367,6 @@ _SECTIONS = {
     "estimator": EstimatorSection,
     "track": TrackSection,
     "faults": FaultsSection,
+    "vision": VisionSection,
     "arm": ArmSection,
 }

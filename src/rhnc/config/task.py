@@ -29,6 +29,7 @@ from rhnc.config.sections import (
     TaskSection,
     TrackSection,
     TrainSection,
+    VisionSection,
 )
 from rhnc.errors import ConfigError
 
@@ -67,6 +68,7 @@ class TaskConfig:
     estimator: EstimatorSection = field(default_factory=EstimatorSection)
     track: TrackSection = field(default_factory=TrackSection)
     faults: FaultsSection = field(default_factory=FaultsSection)
+    vision: VisionSection = field(default_factory=VisionSection)
     arm: ArmSection | None = None
 
     @property
@@ -90,7 +92,7 @@ class TaskConfig:
 # problem takes its servo lag from plant.servo_tau, the servo model it is trained for.
 PROBLEM_SECTIONS = ("task", "dynamics", "cost", "bounds", "joint", "sampling", "policy", "arm")
 TRAINING_SECTIONS = ("train",)
-RUN_SECTIONS = ("plant", "estimator", "track", "faults")
+RUN_SECTIONS = ("plant", "estimator", "track", "faults", "vision")
 
 
 @dataclass(frozen=True)
@@ -109,12 +111,14 @@ class ProblemConfig:
 
 @dataclass(frozen=True)
 class RunConfig:
-    """The sections of a :class:`TaskConfig` that only a closed-loop run reads: plant, estimator, target, faults."""
+    """The sections of a :class:`TaskConfig` that only a closed-loop run reads: plant, estimator, target, faults,
+    cameras."""
 
     plant: PlantSection
     estimator: EstimatorSection
     track: TrackSection
     faults: FaultsSection
+    vision: VisionSection
 
 
 def _section(name: str, table: Any) -> Any:

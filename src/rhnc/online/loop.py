@@ -51,8 +51,8 @@ from rhnc.arms.resolved_rate import JointConstraints, constraint_velocity_bounds
 from rhnc.config import TaskConfig
 from rhnc.errors import InputError
 from rhnc.online.actuation import actuation_for
-from rhnc.online.estimate import make_estimator
-from rhnc.online.metrics import ClosedLoop
+from rhnc.online.estimate import KalmanFilter, make_estimator
+from rhnc.online.metrics import ClosedLoop, VisionRecorder
 from rhnc.plants.kinematic import make_plant
 from rhnc.problems.factory import layout_for
 from rhnc.problems.layout import TargetEstimate
@@ -86,6 +86,13 @@ class LoopStep:
         The controller's evaluation time [s].
     period_s
         The period the plant was advanced by [s] (0 when the step did not advance it).
+    arrivals
+        With a camera: the detections folded in at this step (:class:`rhnc.vision.source.Arrival`: position,
+        std, capture and arrival times), none when nothing arrived.
+    estimate_std
+        With a camera: the std [m] of the target position estimate predicted to this instant (per axis, the
+        axes sharing one covariance; NaN for the alpha-beta filter, which keeps none, or before the first
+        detection).
     """
 
     goal: np.ndarray
@@ -93,6 +100,8 @@ class LoopStep:
     u: np.ndarray
     control_time_s: float
     period_s: float
+    arrivals: tuple = ()
+    estimate_std: float = float("nan")
 
 
 class Loop:
@@ -117,9 +126,17 @@ class Loop:
         Start configuration (default ``arm.q_home``).
     seed
         Seed of the measurement dropouts and the period jitter.
+    camera
+        A measurement source in place of the measured positions handed to :meth:`step`: an object with
+        ``observe(t, q, target)`` returning the measurements that have arrived by the control instant ``t``
+        (each with ``position``, ``std``, ``t_capture``), given the joint angles and the true target there
+        (:class:`rhnc.vision.source.CameraSource`: rendered, detected, late). Each is folded in with the
+        estimator's ``update_at`` at its capture time (``vision.compensation = "predict"``) or its arrival
+        (``"none"``), and the estimate predicted to the control instant; a lost one (``faults.dropout``) is
+        dropped. Default: none.
     """
 
-    def __init__(self, controller, arm, cfg: TaskConfig, *, plant=None, q0=None, seed: int = 0):
+    def __init__(self, controller, arm, cfg: TaskConfig, *, plant=None, q0=None, seed: int = 0, camera=None):
         if cfg.task.order != 2:
             raise InputError(
                 f"task {cfg.task.name!r} is a minimum-jerk (order {cfg.task.order}) controller: "
@@ -140,6 +157,7 @@ class Loop:
             maxlen=pc.delay_steps + pc.guard_steps,
         )
         self.time = 0.0
+        self.camera = camera
 
     @property
     def guard_activations(self) -> int | None:
@@ -157,11 +175,15 @@ class Loop:
             Send the command and advance the plant (``False``: only compute it, as at a run's last instant).
         """
         f = self.cfg.faults
-        if f.dropout and self.rng.uniform() < f.dropout:
-            measurement = None
         q, qd = self.plant.q, self.plant.qd
+        arrivals: tuple = ()
+        if self.camera is None:
+            if f.dropout and self.rng.uniform() < f.dropout:
+                measurement = None
+            p_g, v_g = self.estimator.update(measurement)
+        else:
+            p_g, v_g, arrivals = self._see(q, measurement)
         p = self.arm.position(q)
-        p_g, v_g = self.estimator.update(measurement)
         if p_g is None:  # no target seen yet: hold still
             p_g, v_g = p, np.zeros_like(p)
         goal = self.arm.project_reachable(p_g)
@@ -175,7 +197,36 @@ class Loop:
         if advance:
             qd_cmd, u = self.actuation.command(q, qd, u, *self._safe_bounds(q, qd))
             period = self._advance(qd_cmd)
-        return LoopStep(goal=goal, ee=p, u=u, control_time_s=elapsed, period_s=period)
+        std = self._estimate_std() if self.camera is not None else float("nan")
+        return LoopStep(
+            goal=goal, ee=p, u=u, control_time_s=elapsed, period_s=period, arrivals=arrivals, estimate_std=std
+        )
+
+    def _see(self, q: np.ndarray, truth) -> tuple:
+        """``(position, velocity, arrivals)``: the camera's measurements arrived by now folded into the
+        estimator, and its estimate predicted to now (``(None, None, ...)`` before the first)."""
+        if truth is None:
+            raise InputError("a loop with a camera needs the true target position at every step (what it renders)")
+        f, now = self.cfg.faults, self.time
+        arrivals = tuple(
+            a for a in self.camera.observe(now, q, truth) if not (f.dropout and self.rng.uniform() < f.dropout)
+        )
+        compensate = self.cfg.vision.compensation == "predict"
+        # the Kalman filters take each measurement's own noise; the alpha-beta filter has fixed gains
+        kalman = isinstance(self.estimator, KalmanFilter)
+        p_g, v_g = self.estimator.update_at(None, None, now)
+        for a in arrivals:
+            t_meas = a.t_capture if compensate else now  # uncompensated: as if measured when read
+            extra = {"meas_std": a.std} if kalman else {}
+            p_g, v_g = self.estimator.update_at(a.position, t_meas, now, **extra)
+        return p_g, v_g, arrivals
+
+    def _estimate_std(self) -> float:
+        """The std [m] of the position estimate predicted to now (NaN: no covariance, or no estimate yet)."""
+        est = self.estimator
+        if not isinstance(est, KalmanFilter) or est.t is None:
+            return float("nan")
+        return float(np.sqrt(est.predict(self.time)[1][0, 0]))
 
     def _safe_bounds(self, q: np.ndarray, qd: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Bounds ``(lo, hi)`` on ``G @ command`` that keep the joints inside their constraints (the guard)."""
@@ -241,13 +292,14 @@ def simulate(
     measurement_noise: float | None = None,
     seed: int | None = None,
     q0: np.ndarray | None = None,
+    camera=None,
 ) -> ClosedLoop:
     """Run the receding-horizon loop against a target trajectory and record every control instant.
 
     Parameters
     ----------
-    controller, arm, cfg, plant, q0
-        As for :class:`Loop`.
+    controller, arm, cfg, plant, q0, camera
+        As for :class:`Loop`; with a camera the run records what it saw (``ClosedLoop.vision``).
     target
         True target positions ``(K+1, nc)`` at the nominal control instants
         ``t0 + k dt``; with period jitter the target is interpolated at the actual instants.
@@ -264,13 +316,14 @@ def simulate(
     noise = cfg.track.measurement_noise if measurement_noise is None else measurement_noise
     seed = cfg.track.seed if seed is None else seed
     rng = np.random.default_rng(seed)
-    loop = make_loop(controller, arm, cfg, plant=plant, q0=q0, seed=seed + 1)
+    loop = make_loop(controller, arm, cfg, plant=plant, q0=q0, seed=seed + 1, camera=camera)
     target = np.asarray(target, float)
     grid = dt * np.arange(rows)
     t, truth, meas = np.empty(rows), np.empty((rows, nc)), np.empty((rows, nc))
     est, ee, times = np.empty((rows, nc)), np.empty((rows, nc)), np.empty(rows)
     qs, qds = np.empty((rows, arm.n_joints)), np.empty((rows, arm.n_joints))
     u_rows: list[np.ndarray] = []  # (rows, m): m = nc for Cartesian tasks, n_joints for joint-space ones
+    seen = VisionRecorder(rows, nc, t0) if camera is not None else None
     for k in range(rows):
         t[k] = loop.time
         truth[k] = target[k] if not cfg.faults.jitter else [np.interp(loop.time, grid, target[:, j]) for j in range(nc)]
@@ -279,6 +332,8 @@ def simulate(
         s = loop.step(meas[k], advance=k < rows - 1)
         est[k], ee[k], times[k] = s.goal, s.ee, s.control_time_s
         u_rows.append(s.u)
+        if seen is not None:
+            seen.record(k, s, camera)
     us = np.array(u_rows, dtype=float)
     joint = loop.actuation.joint_commands
     return ClosedLoop(
@@ -295,4 +350,5 @@ def simulate(
         dt=dt,
         guard_activations=loop.guard_activations,
         u_cartesian=np.einsum("kij,kj->ki", arm.jacob0(qs), us) if joint else None,
+        vision=None if seen is None else seen.trace(camera, cfg.vision),
     )

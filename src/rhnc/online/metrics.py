@@ -6,7 +6,77 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["ClosedLoop", "tracking_metrics"]
+__all__ = ["ClosedLoop", "VisionTrace", "VisionRecorder", "tracking_metrics", "vision_metrics"]
+
+
+@dataclass(frozen=True, eq=False)
+class VisionTrace:
+    """What a run's camera saw (:class:`rhnc.vision.source.CameraSource`), by control instant.
+
+    Attributes
+    ----------
+    detected
+        ``(K+1, nc)``: the newest detection (the tracked point) folded in at each instant, NaN where none
+        arrived.
+    t_capture
+        ``(K+1,)``: its capture time [s] (the run's clock), NaN where none arrived.
+    estimate_std
+        ``(K+1,)``: the std [m] of the target estimate predicted to the instant (NaN: no covariance yet).
+    frames, frames_seen
+        Frames rendered, and those in which the ball was detected.
+    camera_rate_hz, latency_s
+        The camera's rate and latency.
+    render_s, detect_s
+        Per frame: the time to render both images, and to detect [s].
+    images
+        Row index: ``(image, uv)``, the left camera's latest frame and the pixel of its detection (``None``:
+        not seen), at a few rows (for an animation; empty unless asked for).
+    """
+
+    detected: np.ndarray
+    t_capture: np.ndarray
+    estimate_std: np.ndarray
+    frames: int
+    frames_seen: int
+    camera_rate_hz: float
+    latency_s: float
+    render_s: np.ndarray
+    detect_s: np.ndarray
+    images: dict
+
+
+class VisionRecorder:
+    """Fills a :class:`VisionTrace` row by row from the loop's steps (``t0``: the run's clock at the loop's 0;
+    ``image_every``: keep the camera's image every this many rows, when the camera keeps images)."""
+
+    def __init__(self, rows: int, nc: int, t0: float = 0.0, image_every: int = 4):
+        self.detected, self.t_capture = np.full((rows, nc), np.nan), np.full(rows, np.nan)
+        self.std, self.t0, self.every = np.full(rows, np.nan), t0, image_every
+        self.images: dict = {}
+
+    def record(self, k: int, step, camera) -> None:
+        """Row ``k`` from a :class:`rhnc.online.loop.LoopStep` and the camera after it."""
+        if step.arrivals:
+            self.detected[k], self.t_capture[k] = step.arrivals[-1].position, self.t0 + step.arrivals[-1].t_capture
+        self.std[k] = step.estimate_std
+        if getattr(camera, "image", None) is not None and k % self.every == 0:
+            d = camera.last_detection
+            self.images[k] = (camera.image, None if d is None else camera.rig.left.project(d.position))
+
+    def trace(self, camera, vision) -> VisionTrace:
+        """The trace, with the camera's counts and timings (``vision``: the ``[vision]`` section)."""
+        return VisionTrace(
+            detected=self.detected,
+            t_capture=self.t_capture,
+            estimate_std=self.std,
+            frames=int(camera.frames),
+            frames_seen=int(camera.seen),
+            camera_rate_hz=float(vision.camera_rate),
+            latency_s=float(vision.latency),
+            render_s=np.asarray(camera.render_s, float),
+            detect_s=np.asarray(camera.detect_s, float),
+            images=self.images,
+        )
 
 
 @dataclass(frozen=True, eq=False)
@@ -16,7 +86,7 @@ class ClosedLoop:
     ``u`` holds the controller's commands ``(K+1, m)``: Cartesian accelerations, or joint velocities for a
     joint-space task, which also records ``u_cartesian = J(q) u`` (the end-effector velocity each joint
     command asks for, ``(K+1, nc)``) and how often the joint-limit guard changed a command
-    (``guard_activations``).
+    (``guard_activations``). A run with a camera records what it saw (``vision``).
     """
 
     t: np.ndarray
@@ -32,6 +102,7 @@ class ClosedLoop:
     dt: float
     guard_activations: int | None = None
     u_cartesian: np.ndarray | None = None
+    vision: VisionTrace | None = None
 
     @property
     def metrics(self) -> dict:
@@ -56,4 +127,31 @@ def tracking_metrics(run: ClosedLoop) -> dict:
         "step_time_us_max": float(us.max()),
         "steps": int(len(run.t) - 1),
         "duration_s": float(run.t[-1] - run.t[0]),
+        **({} if run.vision is None else vision_metrics(run)),
+    }
+
+
+def vision_metrics(run: ClosedLoop) -> dict:
+    """Of a run with a camera: the detection rate, the latency (configured, and the age of the detections when
+    folded in, which adds the wait for the next control instant), the detections' error against the true
+    target at their capture times, the longest time without a detection, and the render and detection
+    times per frame."""
+    v = run.vision
+    assert v is not None
+    got = np.isfinite(v.t_capture)
+    ages = run.t[got] - v.t_capture[got]
+    truth = np.column_stack([np.interp(v.t_capture[got], run.t, run.target[:, j]) for j in range(run.target.shape[1])])
+    arrivals = np.concatenate([[run.t[0]], run.t[got], [run.t[-1]]])
+    return {
+        "vision_frames": v.frames,
+        "detection_rate": v.frames_seen / v.frames if v.frames else float("nan"),
+        "camera_rate_hz": v.camera_rate_hz,
+        "vision_latency_s": v.latency_s,
+        "vision_age_s_median": float(np.median(ages)) if got.any() else float("nan"),
+        "detection_error_rms_m": float(np.sqrt(np.mean(np.sum((v.detected[got] - truth) ** 2, 1))))
+        if got.any()
+        else float("nan"),
+        "longest_unseen_s": float(np.max(np.diff(arrivals))),
+        "render_ms_median": float(1e3 * np.median(v.render_s)) if len(v.render_s) else float("nan"),
+        "detect_ms_median": float(1e3 * np.median(v.detect_s)) if len(v.detect_s) else float("nan"),
     }
