@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 from pathlib import Path
 
 import numpy as np
@@ -16,7 +17,10 @@ def write_trajectory(run, path: str | Path) -> Path:
     """``trajectory.csv``: ``t``, ``target_*``, ``ee_*``, ``q1..``, ``qd1..``, ``u_*``, ``target_est_*``.
 
     ``u_*`` is the Cartesian command (acceleration); a joint-space run writes there the end-effector
-    velocity its joint commands ask for, ``J(q) u``, and adds the joint commands ``uq1..`` [rad/s].
+    velocity its joint commands ask for, ``J(q) u``, and adds the joint commands ``uq1..`` [rad/s]. A run
+    with a camera adds ``detected_*`` (the detection folded in at the row, the tracked point; empty when none
+    arrived), ``t_capture`` (its capture time [s], empty likewise) and ``target_est_std`` (the std [m] of
+    the target estimate predicted to the row, per axis; empty while there is none).
     """
     axes = "xyz"[: run.ee.shape[1]]
     nq = run.q.shape[1]
@@ -31,11 +35,18 @@ def write_trajectory(run, path: str | Path) -> Path:
         + [f"target_est_{a}" for a in axes]
         + ([f"uq{i + 1}" for i in range(run.u.shape[1])] if joint else [])
     )
+    v = run.vision
+    if v is not None:
+        cols += [f"detected_{a}" for a in axes] + ["t_capture", "target_est_std"]
     data = np.column_stack(
         [run.t, run.target, run.ee, run.q, run.qd, run.u_cartesian if joint else run.u, run.target_estimate]
         + ([run.u] if joint else [])
+        + ([] if v is None else [v.detected, v.t_capture, v.estimate_std])
     )
     np.savetxt(path, data, delimiter=",", header=",".join(cols), comments="", fmt="%.9g")
+    if v is not None:  # nothing measured: an empty field, not "nan"
+        text = Path(path).read_text()
+        Path(path).write_text(re.sub(r"(?<=,)nan(?=,|$)", "", text, flags=re.MULTILINE))
     return Path(path)
 
 

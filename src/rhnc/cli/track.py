@@ -48,6 +48,28 @@ def register(sub) -> None:
         help="simulated plant: velocity servos on the kinematic model, or MuJoCo physics "
         "(default: plant.model of the controller's config)",
     )
+    vision = p.add_argument_group(
+        "vision",
+        "the target seen by a stereo rig in the arm's MuJoCo scene, rendered off screen, detected, late "
+        "(the [vision] config section; needs the extras physics and vision)",
+    )
+    vision.add_argument(
+        "--vision",
+        action="store_true",
+        help="measure the target by the cameras (vision.source = 'stereo'), not its true position",
+    )
+    vision.add_argument("--camera-rate", type=positive_float, default=None, metavar="HZ", help="frames per second")
+    vision.add_argument(
+        "--latency", type=nonneg_float, default=None, metavar="S", help="capture-to-estimator latency [s]"
+    )
+    vision.add_argument(
+        "--ball-offset",
+        type=nonneg_float,
+        default=None,
+        metavar="M",
+        help="the hand tracks the point this far behind the ball, seen from the cameras [m] (0: the ball "
+        "itself, which the hand then hides)",
+    )
     faults = p.add_argument_group(
         "faults", "injected in the loop, not told to the controller (range checks as for the [faults] config section)"
     )
@@ -111,13 +133,22 @@ def run(args) -> int:
             "faults.gain_error": args.gain_error,
             "faults.jitter": args.jitter,
             "track.measurement_noise": args.noise,
+            "vision.source": "stereo" if args.vision else None,
+            "vision.camera_rate": args.camera_rate,
+            "vision.latency": args.latency,
+            "vision.ball_offset": args.ball_offset,
         },
     )
     arm = arm_for(cfg)
     t0, target = target_trajectory(
         cfg, arm, kind=args.target, csv_path=args.target_file, duration=args.duration, seed=args.seed
     )
-    run_ = simulate(ctrl, arm, cfg, target, t0=t0, seed=args.seed, q0=_q0(args.q0, arm))
+    camera = _camera(cfg, arm, args.gif)
+    try:
+        run_ = simulate(ctrl, arm, cfg, target, t0=t0, seed=args.seed, q0=_q0(args.q0, arm), camera=camera)
+    finally:
+        if camera is not None:
+            camera.close()
     label = args.target_file or args.target or cfg.track.target
     m = write_run(
         run_,
@@ -125,11 +156,37 @@ def run(args) -> int:
         args.output,
         title=f"{cfg.task.name}: {label} ({cfg.plant.model} plant)",
         gif=args.gif,
-        extra={"plant": cfg.plant.model},
+        extra={"plant": cfg.plant.model, **({"vision": cfg.vision.source} if camera is not None else {})},
     )
     print(
         f"wrote {args.output}: RMS error {1e3 * m['rms_error_m']:.2f} mm, max {1e3 * m['max_error_m']:.2f} mm, "
         f"{m['steps']} steps, joint-limit violations {m['joint_limit_violations']}, "
         f"controller {m['step_time_us_median']:.1f} us/step (median)"
+        + (
+            f"; camera {m['camera_rate_hz']:g} Hz, {1e3 * m['vision_latency_s']:g} ms late, ball detected in "
+            f"{100 * m['detection_rate']:.1f} % of {m['vision_frames']} frames"
+            if camera is not None
+            else ""
+        )
     )
     return 0
+
+
+def _camera(cfg, arm, keep_images: bool):
+    """The task's camera (``None`` unless ``vision.source`` asks for one); a missing extra or OpenGL is a
+    user error naming what to install."""
+    from rhnc.errors import InputError
+
+    if cfg.vision.source == "perfect":
+        return None
+    try:
+        from rhnc.vision.render import RenderError
+        from rhnc.vision.source import camera_source
+    except ImportError as err:
+        raise InputError(
+            f"--vision needs the extras physics and vision: pip install 'rhnc[physics,vision]' ({err})"
+        ) from None
+    try:
+        return camera_source(cfg, arm, keep_images=keep_images)
+    except RenderError as err:
+        raise InputError(str(err)) from None

@@ -47,11 +47,12 @@ class VisionTrace:
 
 class VisionRecorder:
     """Fills a :class:`VisionTrace` row by row from the loop's steps (``t0``: the run's clock at the loop's 0;
-    ``image_every``: keep the camera's image every this many rows, when the camera keeps images)."""
+    ``image_every``: keep the camera's image every this many rows, when the camera keeps images, at most
+    ``max_images`` of them: an animation's worth)."""
 
-    def __init__(self, rows: int, nc: int, t0: float = 0.0, image_every: int = 4):
+    def __init__(self, rows: int, nc: int, t0: float = 0.0, image_every: int = 4, max_images: int = 200):
         self.detected, self.t_capture = np.full((rows, nc), np.nan), np.full(rows, np.nan)
-        self.std, self.t0, self.every = np.full(rows, np.nan), t0, image_every
+        self.std, self.t0, self.every, self.max_images = np.full(rows, np.nan), t0, image_every, max_images
         self.images: dict = {}
 
     def record(self, k: int, step, camera) -> None:
@@ -59,7 +60,8 @@ class VisionRecorder:
         if step.arrivals:
             self.detected[k], self.t_capture[k] = step.arrivals[-1].position, self.t0 + step.arrivals[-1].t_capture
         self.std[k] = step.estimate_std
-        if getattr(camera, "image", None) is not None and k % self.every == 0:
+        keep = k % self.every == 0 and len(self.images) < self.max_images
+        if keep and getattr(camera, "image", None) is not None:
             d = camera.last_detection
             self.images[k] = (camera.image, None if d is None else camera.rig.left.project(d.position))
 

@@ -81,22 +81,25 @@ def _put(line, pts: np.ndarray) -> None:
 
 
 def animate_arm(run, arm, path: str | Path, fps: int = 15, max_seconds: float = 12.0) -> Path:
-    """Animated GIF of the arm following the target, in the plane or in 3-D (frames subsampled to ``fps``)."""
+    """Animated GIF of the arm following the target, in the plane or in 3-D (frames subsampled to ``fps``); a
+    run with a camera that kept its images (``run.vision.images``) shows the left camera's latest frame and
+    its detection beside the arm."""
     plt = pyplot()
     from matplotlib.animation import FuncAnimation, PillowWriter
 
     step = max(1, int(round(1.0 / (fps * run.dt))))
     frames = np.arange(0, len(run.t), step)[: int(max_seconds * fps)]
     space = run.ee.shape[1] == 3
-    fig = plt.figure(figsize=(4.8, 4.8))
+    shots = run.vision.images if getattr(run, "vision", None) is not None else {}
+    fig = plt.figure(figsize=(10.4 if shots else 4.8, 4.8))
     if space:
-        ax = fig.add_subplot(projection="3d")
+        ax = fig.add_subplot(1, 2 if shots else 1, 1, projection="3d")
         equal_3d(ax, np.vstack([run.target, run.ee] + [arm.link_points(run.q[k]) for k in frames[::10]]))
         ax.set_xlabel("x [m]")
         ax.set_ylabel("y [m]")
         ax.set_zlabel("z [m]")
     else:
-        ax = fig.add_subplot()
+        ax = fig.add_subplot(1, 2 if shots else 1, 1)
         outline = workspace_outline(arm)
         ax.fill(outline[:, 0], outline[:, 1], color="0.93", zorder=0)
         pad = 0.02
@@ -109,6 +112,7 @@ def animate_arm(run, arm, path: str | Path, fps: int = 15, max_seconds: float = 
     (tpath,) = ax.plot(*empty, color="tab:green", lw=1, alpha=0.6)
     (tdot,) = ax.plot(*empty, "o", color="tab:green", ms=8)
     label = (ax.text2D if space else ax.text)(0.02, 0.96, "", transform=ax.transAxes, va="top", fontsize=9)
+    camera = _camera_panel(fig, shots) if shots else None
 
     def draw(k):
         _put(links, arm.link_points(run.q[k]))
@@ -117,12 +121,31 @@ def animate_arm(run, arm, path: str | Path, fps: int = 15, max_seconds: float = 
         _put(tpath, run.target[lo : k + 1])
         _put(tdot, run.target[k : k + 1])
         label.set_text(f"t = {run.t[k]:.2f} s   error {1e3 * np.linalg.norm(run.target[k] - run.ee[k]):.1f} mm")
-        return links, trail, tpath, tdot, label
+        return (links, trail, tpath, tdot, label) + (camera(k) if camera else ())
 
     anim = FuncAnimation(fig, draw, frames=frames, blit=not space)  # 3-D axes do not blit
     anim.save(path, writer=PillowWriter(fps=fps), dpi=80)
     plt.close(fig)
     return Path(path)
+
+
+def _camera_panel(fig, shots: dict):
+    """The right-hand panel of :func:`animate_arm`: ``draw(k)`` shows the latest camera frame kept at or
+    before row ``k`` with a cross on its detection (none when not seen)."""
+    rows = sorted(shots)
+    ax = fig.add_subplot(1, 2, 2)
+    image = ax.imshow(shots[rows[0]][0])
+    (mark,) = ax.plot([], [], "+", color="cyan", ms=16, mew=2)
+    ax.set_title("left camera (+: detection)", fontsize=9)
+    ax.set_axis_off()
+
+    def draw(k):
+        frame, uv = shots[rows[max(int(np.searchsorted(rows, k, side="right")) - 1, 0)]]
+        image.set_data(frame)
+        mark.set_data([], []) if uv is None else mark.set_data([uv[0]], [uv[1]])
+        return image, mark
+
+    return draw
 
 
 def plot_training(history: dict, path: str | Path, reference: float | None = None, label: str = "validation") -> Path:
