@@ -213,6 +213,11 @@ RULE_CASES = {
         lambda d: d.setdefault("sampling", {}).update(amplitude_min=0.3, amplitude_max=0.2),
         "sampling.amplitude_min: must be <= sampling.amplitude_max",
     ),
+    "vision.occlusion is an interval": (
+        _planar_data,
+        lambda d: d.setdefault("vision", {}).update(occlusion=[1.0, -0.5]),
+        "vision.occlusion: must be",
+    ),
     "the acceleration predictor is for Cartesian order-2 tasks": (
         _joint_data,
         lambda d: d["dynamics"].update(predictor="constant_acceleration"),

@@ -70,6 +70,12 @@ def register(sub) -> None:
         help="the hand tracks the point this far behind the ball, seen from the cameras [m] (0: the ball "
         "itself, which the hand then hides)",
     )
+    vision.add_argument(
+        "--occlusion",
+        default=None,
+        metavar="START,DURATION",
+        help="hide the ball from the cameras from START for DURATION seconds",
+    )
     faults = p.add_argument_group(
         "faults", "injected in the loop, not told to the controller (range checks as for the [faults] config section)"
     )
@@ -93,6 +99,21 @@ def register(sub) -> None:
         help="start joint angles [deg] (default: the arm's home); write --q0=-30,45 when the first is negative",
     )
     p.set_defaults(func=run)
+
+
+def _numbers(text: str | None, option: str, count: int):
+    """``count`` comma-separated numbers, or ``None`` for no text."""
+    from rhnc.errors import InputError
+
+    if text is None:
+        return None
+    try:
+        values = [float(v) for v in text.split(",")]
+    except ValueError:
+        values = []
+    if len(values) != count:
+        raise InputError(f"{option}: expected {count} comma-separated numbers, got {text!r}")
+    return values
 
 
 def _q0(text: str | None, arm):
@@ -137,6 +158,7 @@ def run(args) -> int:
             "vision.camera_rate": args.camera_rate,
             "vision.latency": args.latency,
             "vision.ball_offset": args.ball_offset,
+            "vision.occlusion": _numbers(args.occlusion, "--occlusion", 2),
         },
     )
     arm = arm_for(cfg)

@@ -112,6 +112,12 @@ def _arm_workspace_ball(cfg: TaskConfig, data: Mapping[str, Any]) -> None:
         _fail("arm.workspace_center: give [x, y, z] together with arm.workspace_radius > 0, or neither")
 
 
+def _vision_occlusion(cfg: TaskConfig, data: Mapping[str, Any]) -> None:
+    o = cfg.vision.occlusion
+    if o and (len(o) != 2 or o[0] < 0.0 or o[1] <= 0.0):
+        _fail(f"vision.occlusion: must be [start, duration] in seconds, start >= 0, duration > 0, got {o}")
+
+
 def _amplitudes_ordered(cfg: TaskConfig, data: Mapping[str, Any]) -> None:
     if cfg.sampling.amplitude_min > cfg.sampling.amplitude_max:
         _fail("sampling.amplitude_min: must be <= sampling.amplitude_max")
@@ -171,6 +177,7 @@ RULES: tuple[Rule, ...] = (
     Rule("arm.tool_offset is a point", _arm_tool_offset_point),
     Rule("arm.workspace_center comes with a radius", _arm_workspace_ball),
     Rule("sampling amplitudes in order", _amplitudes_ordered),
+    Rule("vision.occlusion is an interval", _vision_occlusion),
     Rule("the acceleration predictor is for Cartesian order-2 tasks", _acceleration_predictor_task),
     Rule("the acceleration predictor has its estimator", _acceleration_predictor_estimator),
     Rule("gauss_newton needs a sum of squares", _gauss_newton_sum_of_squares),

@@ -328,6 +328,11 @@ class VisionSection:
         doc="the hand tracks the point this far behind the ball as the cameras see it (from the workspace "
         "centre towards the cameras, one fixed direction): a hand on the ball would hide it [m]",
     )
+    occlusion: list = _f(
+        [],
+        doc="[start, duration] [s]: the ball hidden from the cameras for this long (frames captured then show "
+        "no ball); default none",
+    )
 
 
 @dataclass(frozen=True)

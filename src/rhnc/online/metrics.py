@@ -6,7 +6,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["ClosedLoop", "VisionTrace", "VisionRecorder", "tracking_metrics", "vision_metrics"]
+RECOVERY_TOLERANCE = 0.005  # [m]: the error an occlusion's recovery is timed to (issue 22's goal)
+
+__all__ = ["RECOVERY_TOLERANCE", "ClosedLoop", "VisionTrace", "VisionRecorder", "tracking_metrics", "vision_metrics"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -28,6 +30,8 @@ class VisionTrace:
         The camera's rate and latency.
     render_s, detect_s
         Per frame: the time to render both images, and to detect [s].
+    occlusion
+        ``(start, end)`` [s] (the run's clock) of the interval the ball was hidden from the cameras, or ``None``.
     images
         Row index: ``(image, uv)``, the left camera's latest frame and the pixel of its detection (``None``:
         not seen), at a few rows (for an animation; empty unless asked for).
@@ -42,6 +46,7 @@ class VisionTrace:
     latency_s: float
     render_s: np.ndarray
     detect_s: np.ndarray
+    occlusion: tuple[float, float] | None
     images: dict
 
 
@@ -77,6 +82,9 @@ class VisionRecorder:
             latency_s=float(vision.latency),
             render_s=np.asarray(camera.render_s, float),
             detect_s=np.asarray(camera.detect_s, float),
+            occlusion=None
+            if camera.occlusion is None
+            else (self.t0 + camera.occlusion[0], self.t0 + camera.occlusion[1]),
             images=self.images,
         )
 
@@ -156,4 +164,23 @@ def vision_metrics(run: ClosedLoop) -> dict:
         "longest_unseen_s": float(np.max(np.diff(arrivals))),
         "render_ms_median": float(1e3 * np.median(v.render_s)) if len(v.render_s) else float("nan"),
         "detect_ms_median": float(1e3 * np.median(v.detect_s)) if len(v.detect_s) else float("nan"),
+        **({} if v.occlusion is None else _recovery(run, *v.occlusion)),
+    }
+
+
+def _recovery(run: ClosedLoop, start: float, end: float) -> dict:
+    """The largest error from the occlusion's start to 1 s after its end, and the time from its end until the
+    error stays within :data:`RECOVERY_TOLERANCE` (NaN: not by the run's end)."""
+    err = np.linalg.norm(run.target - run.ee, axis=1)
+    window = (run.t >= start) & (run.t <= end + 1.0)
+    out = np.flatnonzero((run.t >= end) & (err > RECOVERY_TOLERANCE))
+    after = run.t >= end
+    if not after.any() or (len(out) and out[-1] == len(err) - 1):
+        recovery = float("nan")
+    else:
+        recovery = float(run.t[out[-1] + 1] - end) if len(out) else 0.0
+    return {
+        "occlusion_s": [start, end],
+        "max_error_occluded_m": float(err[window].max()) if window.any() else float("nan"),
+        "recovery_to_5mm_s": recovery,
     }

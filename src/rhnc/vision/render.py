@@ -165,12 +165,15 @@ class Scene:
         self.data.mocap_pos[0] = self._base_R @ ball + self._base_p
         mujoco.mj_forward(self.model, self.data)
 
-    def render(self, camera: Camera | str, depth: bool = False) -> np.ndarray:
-        """The image ``(height, width, 3)`` uint8 RGB seen by ``camera`` (or its depth ``(height, width)`` [m])."""
+    def render(self, camera: Camera | str, depth: bool = False, ball: bool = True) -> np.ndarray:
+        """The image ``(height, width, 3)`` uint8 RGB seen by ``camera`` (or its depth ``(height, width)`` [m]);
+        ``ball = False`` leaves the ball out (something hides it from the cameras)."""
         r = self._renderer
         if depth:
             r.enable_depth_rendering()
-        r.update_scene(self.data, camera=camera if isinstance(camera, str) else camera.name)
+        option = mujoco.MjvOption()
+        option.geomgroup[_BALL_GROUP] = int(ball)
+        r.update_scene(self.data, camera=camera if isinstance(camera, str) else camera.name, scene_option=option)
         image = r.render()
         if depth:
             r.disable_depth_rendering()

@@ -80,6 +80,13 @@ class CameraSource:
         The detector's settings.
     keep_images
         Keep the left image of the latest frame (:attr:`image`), for an animation.
+    occlusion
+        ``(start, end)`` [s]: frames captured in this interval do not show the ball (something passes in front
+        of the cameras).
+    truth
+        Also record each frame's ground truth of visibility (:attr:`visible`: the smaller of the two
+        cameras' visible fractions of the ball, :meth:`~rhnc.vision.render.Scene.visible_fraction`; two more
+        renders per camera) and whether it was detected (:attr:`detected`).
     """
 
     def __init__(
@@ -93,6 +100,8 @@ class CameraSource:
         offset=None,
         detector: BallDetector | None = None,
         keep_images: bool = False,
+        occlusion: tuple[float, float] | None = None,
+        truth: bool = False,
     ):
         if camera_rate <= 0.0 or latency < 0.0:
             raise InputError(f"camera rate must be > 0 and latency >= 0, got {camera_rate} Hz, {latency} s")
@@ -100,7 +109,9 @@ class CameraSource:
         self.camera_rate, self.latency = float(camera_rate), float(latency)
         self.offset = np.zeros(3) if offset is None else np.asarray(offset, float)
         self.detector = detector or BallDetector()
-        self.keep_images = keep_images
+        self.keep_images, self.occlusion, self.truth = keep_images, occlusion, truth
+        self.visible: list[float] = []  # per frame (truth): the ball's visible fraction, the smaller camera's
+        self.detected: list[bool] = []  # per frame (truth): whether it was detected
         self.queue: deque[Arrival] = deque()  # detections in flight, in capture order
         self.frames = 0  # frames rendered
         self.seen = 0  # frames with a detection
@@ -117,7 +128,8 @@ class CameraSource:
         ball[: self.nc] = target
         tic = time.perf_counter()
         self.scene.set_state(q, ball + self.offset)
-        images = [self.scene.render(c) for c in self.rig.cameras]
+        shown = self.occlusion is None or not self.occlusion[0] <= t_capture < self.occlusion[1]
+        images = [self.scene.render(c, ball=shown) for c in self.rig.cameras]
         toc = time.perf_counter()
         d = detect(self.rig, images, t_capture, self.scene.ball_radius, self.detector)
         self.render_s.append(toc - tic)
@@ -126,6 +138,9 @@ class CameraSource:
         self.last_detection = d
         if self.keep_images:
             self.image = images[0]
+        if self.truth:
+            self.visible.append(min(self.scene.visible_fraction(c) for c in self.rig.cameras) if shown else 0.0)
+            self.detected.append(d is not None)
         if d is not None:
             self.seen += 1
             cov = d.covariance[: self.nc, : self.nc]
@@ -168,8 +183,9 @@ class CameraSource:
         self.scene.close()
 
 
-def camera_source(cfg, arm, *, keep_images: bool = False) -> CameraSource:
-    """The :class:`CameraSource` of a task's ``[vision]`` section (its rig, rate, latency, ball)."""
+def camera_source(cfg, arm, *, keep_images: bool = False, truth: bool = False) -> CameraSource:
+    """The :class:`CameraSource` of a task's ``[vision]`` section (its rig, rate, latency, ball, occlusion);
+    ``keep_images`` and ``truth`` as for :class:`CameraSource`."""
     v = cfg.vision
     rig = rig_for(arm, v.rig)
     rgba, low, high = BALL_COLORS[v.ball_color]
@@ -187,4 +203,6 @@ def camera_source(cfg, arm, *, keep_images: bool = False) -> CameraSource:
         offset=offset,
         detector=BallDetector(hsv_low=low, hsv_high=high),
         keep_images=keep_images,
+        occlusion=(v.occlusion[0], v.occlusion[0] + v.occlusion[1]) if v.occlusion else None,
+        truth=truth,
     )
