@@ -1,0 +1,315 @@
+"""Visual feedback (issue 22): tracking with the target seen by cameras, late, at the camera's rate.
+
+The shipped controllers (``icub_track``, ``icub_joint``, ``panda_track``, ``panda_joint``) track with the
+target measured by the stereo rig of their arm (:mod:`rhnc.vision.source`: the arm's MuJoCo scene rendered
+off screen, the ball detected and triangulated, each detection delivered ``latency`` after its capture and
+folded into the estimator at its capture time), on the kinematic plant. Measured:
+
+- tracking error (RMS after 1 s) against the camera rate (10, 30, 60, 120 Hz at 50 ms) and the latency (0,
+  25, 50, 100 ms at 30 Hz), with latency compensation (``vision.compensation = "predict"``) and without
+  (``"none"``: a detection taken as a measurement of the instant it is read), beside the same controller's
+  perfect-measurement run on the same target (the Lissajous motion of ``track``);
+- issue 22's goals at 30 Hz and 50 ms: a 3 cm circle at 0.25 Hz and the Lissajous motion (RMS after 1 s
+  against the perfect-measurement figure), the recovery after a 0.5 s occlusion (the ball hidden from the
+  cameras on the circle; time until the error stays within 5 mm), joint-limit violations;
+- the detector on rendered frames of random arm postures and ball positions (a fifth of the frames without
+  the ball): 3-D error by distance, misses of a fully visible ball, detections of a hidden ball, detections
+  farther than 3 standard deviations of their stated covariance, and any detection in a frame without a
+  ball (false detections); render and detection time per frame.
+
+Controllers: ``results/icub_controller.npz`` for ``icub_track`` (``bench_icub.py``'s, the shipped config),
+``results/vision_<task>.npz`` for the others (trained with the shipped config when absent: minutes each).
+
+    python benchmarks/bench_vision.py              # every task, 5 s runs, 150 detector frames per rig
+    python benchmarks/bench_vision.py --quick      # 3 s runs, 40 frames per rig
+    python benchmarks/bench_vision.py --tasks icub_track,panda_track
+    python benchmarks/bench_vision.py --from-json  # the section and figure again from vision.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _common import RESULTS, write_result  # noqa: E402
+from rhnc.config import load_config, with_overrides  # noqa: E402
+from rhnc.factory import arm_for  # noqa: E402
+from rhnc.online.loop import simulate  # noqa: E402
+from rhnc.online.targets import circle_target, target_trajectory  # noqa: E402
+from rhnc.policy.files import save_controller  # noqa: E402
+from rhnc.policy.runtime import Controller, load  # noqa: E402
+from rhnc.training.trainer import train  # noqa: E402
+from rhnc.vision.detect import detect  # noqa: E402
+from rhnc.vision.render import Scene  # noqa: E402
+from rhnc.vision.source import camera_source, rig_for  # noqa: E402
+
+ROOT = Path(__file__).resolve().parent.parent
+TASKS = ("icub_track", "icub_joint", "panda_track", "panda_joint")
+RATES_HZ = (10.0, 30.0, 60.0, 120.0)
+LATENCIES_S = (0.0, 0.025, 0.05, 0.1)
+NOMINAL = {"vision.camera_rate": 30.0, "vision.latency": 0.05}
+OCCLUSION = (2.0, 0.5)  # [s]: start, duration
+KEYS = ("rms_error_after_1s_m", "max_error_m", "joint_limit_violations", "detection_rate", "detection_error_rms_m")
+
+
+def controller_for(task: str) -> Controller:
+    """The task's controller, cached under ``results/`` (trained with the shipped config when absent)."""
+    path = RESULTS / ("icub_controller.npz" if task == "icub_track" else f"vision_{task}.npz")
+    if not path.is_file():
+        trained = train(load_config(ROOT / "configs" / f"{task}.toml"))
+        print(f"trained {task}: {trained.steps_done} steps in {trained.wall_time_s:.1f} s -> {path}", flush=True)
+        save_controller(path, trained)
+    return load(path)
+
+
+def _run(ctrl, arm, cfg, target, overrides: dict | None) -> dict:
+    """Metrics of one closed loop: perfect measurements (``overrides`` None) or the camera with ``overrides``."""
+    if overrides is None:
+        return simulate(ctrl, arm, cfg, target).metrics
+    vcfg = with_overrides(cfg, {"vision.source": "stereo", **overrides})
+    camera = camera_source(vcfg, arm)
+    try:
+        return simulate(ctrl, arm, vcfg, target, camera=camera).metrics
+    finally:
+        camera.close()
+
+
+def _pick(m: dict) -> dict:
+    extra = ("recovery_to_5mm_s", "max_error_occluded_m", "render_ms_median", "detect_ms_median")
+    return {k: m[k] for k in (*KEYS, *extra) if k in m}
+
+
+def bench_task(task: str, duration: float) -> dict:
+    """The sweeps and goals of one task."""
+    ctrl = controller_for(task)
+    cfg = with_overrides(ctrl.config, {"track.duration": duration, "plant.model": "kinematic"})
+    arm = arm_for(cfg)
+    lissajous = target_trajectory(cfg, arm, kind="lissajous")[1]
+    circle = circle_target(arm, max(duration, 5.0), cfg.dynamics.dt)
+    out: dict = {"perfect": {"lissajous": _pick(_run(ctrl, arm, cfg, lissajous, None))}, "rate": {}, "latency": {}}
+    for comp in ("predict", "none"):
+        for hz in RATES_HZ:
+            m = _run(ctrl, arm, cfg, lissajous, {**NOMINAL, "vision.camera_rate": hz, "vision.compensation": comp})
+            out["rate"][f"{comp}/{hz:g}"] = _pick(m)
+            print(f"{task} {comp} {hz:g} Hz: {1e3 * m['rms_error_after_1s_m']:.2f} mm", flush=True)
+        for lat in LATENCIES_S:
+            key = f"{comp}/{1e3 * lat:g}"
+            if lat == NOMINAL["vision.latency"]:  # the rate sweep's 30 Hz point
+                out["latency"][key] = out["rate"][f"{comp}/30"]
+                continue
+            m = _run(ctrl, arm, cfg, lissajous, {**NOMINAL, "vision.latency": lat, "vision.compensation": comp})
+            out["latency"][key] = _pick(m)
+            print(f"{task} {comp} {1e3 * lat:g} ms: {1e3 * m['rms_error_after_1s_m']:.2f} mm", flush=True)
+    out["perfect"]["circle"] = _pick(_run(ctrl, arm, cfg, circle, None))
+    out["goals"] = {
+        "circle": _pick(_run(ctrl, arm, cfg, circle, NOMINAL)),
+        "lissajous": out["rate"]["predict/30"],
+        "occlusion": _pick(_run(ctrl, arm, cfg, circle, {**NOMINAL, "vision.occlusion": list(OCCLUSION)})),
+    }
+    return out
+
+
+def _ball_positions(rig, arm, n: int, rng) -> np.ndarray:
+    """``n`` ball centres in the rig's view: directions within 15 degrees of the workspace centre's, at 0.5 to
+    2 times its distance from the cameras' midpoint."""
+    mid = 0.5 * (rig.left.center + rig.right.center)
+    centre = np.zeros(3)
+    centre[: len(arm.workspace_center)] = arm.workspace_center
+    axis = (centre - mid) / np.linalg.norm(centre - mid)
+    d = np.linalg.norm(centre - mid) * rng.uniform(0.5, 2.0, n)
+    side = rng.normal(size=(n, 3))
+    side -= np.outer(side @ axis, axis)  # across the axis, of a uniform length up to tan(15 deg)
+    side *= np.tan(np.radians(15.0)) * rng.uniform(0.0, 1.0, (n, 1)) / np.linalg.norm(side, axis=1, keepdims=True)
+    tilt = axis + side
+    return mid + d[:, None] * tilt / np.linalg.norm(tilt, axis=1, keepdims=True)
+
+
+def detector_accuracy(task: str, frames: int, radius: float = 0.02, seed: int = 0) -> dict:
+    """The detector on rendered frames of the task's rig (see the module docstring)."""
+    cfg = load_config(ROOT / "configs" / f"{task}.toml")
+    arm = arm_for(cfg)
+    rig = rig_for(arm)
+    rng = np.random.default_rng(seed)
+    scene = Scene(arm, rig, ball_radius=radius)
+    rows, render_s, detect_s = [], [], []
+    try:
+        for p in _ball_positions(rig, arm, frames, rng):
+            q = rng.uniform(arm.q_min, arm.q_max)
+            shown = rng.uniform() >= 0.2
+            scene.set_state(q, p)
+            tic = time.perf_counter()
+            images = [scene.render(c, ball=shown) for c in rig.cameras]
+            toc = time.perf_counter()
+            d = detect(rig, images, 0.0, radius)
+            detect_s.append(time.perf_counter() - toc)
+            render_s.append(toc - tic)
+            visible = min(scene.visible_fraction(c) for c in rig.cameras) if shown else 0.0
+            e = None if d is None else d.position - p
+            rows.append(
+                {
+                    "distance_m": float(np.linalg.norm(p - rig.left.center)),
+                    "shown": shown,
+                    "visible": visible,
+                    "seen": d is not None,
+                    "error_m": None if e is None else float(np.linalg.norm(e)),
+                    "sigmas": None if e is None else float(np.sqrt(e @ np.linalg.solve(d.covariance, e))),
+                }
+            )
+    finally:
+        scene.close()
+    return {"frames": rows, "render_ms_median": 1e3 * float(np.median(render_s)),
+            "detect_ms_median": 1e3 * float(np.median(detect_s))}  # fmt: skip
+
+
+def _accuracy_table(name: str, acc: dict) -> list[str]:
+    rows = acc["frames"]
+    full = [r for r in rows if r["shown"] and r["visible"] >= 0.999]
+    edges = np.quantile([r["distance_m"] for r in full], [0, 0.25, 0.5, 0.75, 1.0]) if full else []
+    lines = []
+    for lo, hi in zip(edges[:-1], edges[1:]):
+        part = [r for r in full if lo <= r["distance_m"] <= hi]
+        errs = [1e3 * r["error_m"] for r in part if r["seen"]]
+        lines.append(
+            f"| {name} | {lo:.2f}-{hi:.2f} | {len(part)} | {100 * len(errs) / len(part):.0f} % | "
+            + (f"{np.median(errs):.2f} | {max(errs):.2f} |" if errs else "- | - |")
+        )
+    hidden = [r for r in rows if r["shown"] and r["visible"] < 0.9]
+    absent = [r for r in rows if not r["shown"]]
+    far = [r for r in rows if r["seen"] and r["sigmas"] > 3.0]
+    lines.append(
+        f"| {name} | hidden (< 90 % visible in an eye): {len(hidden)} frames, {sum(r['seen'] for r in hidden)} "
+        f"detected; no ball: {len(absent)} frames, {sum(r['seen'] for r in absent)} detected (false); "
+        f"detections beyond 3 sigma: {len(far)} of {sum(r['seen'] for r in rows)} | | | | |"
+    )
+    return lines
+
+
+def _mm(m: dict, key: str = "rms_error_after_1s_m") -> str:
+    v = m.get(key)
+    return "-" if v is None or not np.isfinite(v) else f"{1e3 * v:.2f}"
+
+
+def section(data: dict) -> str:
+    tasks, acc = data["tasks"], data["detector"]
+    lines = [
+        "## Visual feedback: tracking with the target seen by cameras",
+        "",
+        "The target measured by the arm's stereo rig (iCub: its eyes, 0.068 m baseline; Panda: a fixed pair 1.04 m "
+        "from the workspace centre) in the arm's MuJoCo scene rendered off screen, the ball detected, each detection "
+        "delivered `latency` after its capture; kinematic plant, "
+        f"{data['duration_s']:g} s runs, RMS after 1 s [mm]. `predict`: each detection folded in at its capture "
+        "time and the estimate predicted to the control instant; `none`: taken as a measurement of the instant "
+        "it is read.",
+        "",
+        "| task | perfect | " + " | ".join(f"{hz:g} Hz" for hz in RATES_HZ) + " | "
+        + " | ".join(f"{1e3 * lat:g} ms" for lat in LATENCIES_S) + " |",
+        "|---|---|" + "---|" * (len(RATES_HZ) + len(LATENCIES_S)),
+    ]  # fmt: skip
+    for task, r in tasks.items():
+        for comp in ("predict", "none"):
+            rates = " | ".join(_mm(r["rate"][f"{comp}/{hz:g}"]) for hz in RATES_HZ)
+            lats = " | ".join(_mm(r["latency"][f"{comp}/{1e3 * lat:g}"]) for lat in LATENCIES_S)
+            lines.append(f"| {task} ({comp}) | {_mm(r['perfect']['lissajous'])} | {rates} | {lats} |")
+    lines += [
+        "",
+        "Rates at 50 ms latency, latencies at 30 Hz (Lissajous motion). Issue 22's goals at 30 Hz and 50 ms "
+        f"(RMS after 1 s within 3 mm; after a {OCCLUSION[1]:g} s occlusion from t = {OCCLUSION[0]:g} s on the "
+        "circle, the error back within 5 mm in 1 s; 0 joint-limit violations):",
+        "",
+        "| task | circle: perfect | circle: vision | Lissajous: perfect | Lissajous: vision | occlusion: max "
+        "error [mm] | recovery to 5 mm [s] | violations | detection rate |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for task, r in tasks.items():
+        g = r["goals"]
+        viol = sum(int(g[k]["joint_limit_violations"]) for k in g)
+        rec = g["occlusion"].get("recovery_to_5mm_s")
+        lines.append(
+            f"| {task} | {_mm(r['perfect']['circle'])} | {_mm(g['circle'])} | {_mm(r['perfect']['lissajous'])} | "
+            f"{_mm(g['lissajous'])} | {_mm(g['occlusion'], 'max_error_occluded_m')} | "
+            f"{'never' if rec is None or not np.isfinite(rec) else f'{rec:.2f}'} | {viol} | "
+            f"{100 * g['lissajous']['detection_rate']:.1f} % |"
+        )
+    lines += [
+        "",
+        f"Detector on rendered frames ({data['frames_per_rig']} per rig: random postures within the joint limits, "
+        "2 cm ball within 15 degrees of the workspace centre's direction at 0.5-2 times its distance, a fifth "
+        "of the frames without the ball); fully visible ball by distance from the left camera:",
+        "",
+        "| rig | distance [m] | frames | detected | error median [mm] | error max [mm] |",
+        "|---|---|---|---|---|---|",
+    ]
+    for name, a in acc.items():
+        lines += _accuracy_table(name, a)
+    times = ", ".join(
+        f"{name}: render {a['render_ms_median']:.1f} ms (both images), detect {a['detect_ms_median']:.1f} ms"
+        for name, a in acc.items()
+    )
+    lines += ["", f"Per frame (median, 320 x 240, loaded 2-core machine): {times}.", "", "![](results/vision.png)"]
+    return "\n".join(lines)
+
+
+def plot(tasks: dict, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4.2), sharey=True)
+    colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    for i, (task, r) in enumerate(tasks.items()):
+        c = colors[i % len(colors)]
+        for comp, ls in (("predict", "-"), ("none", "--")):
+            label = f"{task} ({comp})"
+            axes[0].plot(RATES_HZ, [1e3 * r["rate"][f"{comp}/{hz:g}"]["rms_error_after_1s_m"] for hz in RATES_HZ],
+                         ls, marker="o", color=c, label=label)  # fmt: skip
+            axes[1].plot([1e3 * x for x in LATENCIES_S],
+                         [1e3 * r["latency"][f"{comp}/{1e3 * x:g}"]["rms_error_after_1s_m"] for x in LATENCIES_S],
+                         ls, marker="o", color=c)  # fmt: skip
+        for ax in axes:
+            ax.axhline(1e3 * r["perfect"]["lissajous"]["rms_error_after_1s_m"], color=c, ls=":", lw=1)
+    axes[0].set_xscale("log")
+    axes[0].set_xticks(RATES_HZ, [f"{hz:g}" for hz in RATES_HZ])
+    axes[0].set_xlabel("camera rate [Hz] (latency 50 ms)")
+    axes[1].set_xlabel("latency [ms] (30 Hz)")
+    axes[0].set_ylabel("RMS error after 1 s [mm]")
+    fig.suptitle("solid: latency compensated (predict), dashed: none, dotted: perfect measurements", fontsize=9)
+    axes[0].set_yscale("log")
+    axes[0].legend(fontsize=7)
+    for ax in axes:
+        ax.grid(alpha=0.3, which="both")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--quick", action="store_true", help="3 s runs, 40 detector frames per rig")
+    ap.add_argument("--tasks", default=",".join(TASKS), help="comma-separated config names (default: %(default)s)")
+    ap.add_argument("--from-json", action="store_true", help="rebuild the section and figure from vision.json")
+    args = ap.parse_args()
+    if args.from_json:
+        data = json.loads((RESULTS / "vision.json").read_text())
+    else:
+        duration, frames = (3.0, 40) if args.quick else (5.0, 150)
+        tasks = {}
+        for task in args.tasks.split(","):
+            tasks[task] = bench_task(task, duration)
+        acc = {
+            "iCub eyes": detector_accuracy("icub_track", frames),
+            "Panda pair": detector_accuracy("panda_track", frames),
+        }
+        data = {"duration_s": duration, "frames_per_rig": frames, "tasks": tasks, "detector": acc}
+    plot(data["tasks"], RESULTS / "vision.png")
+    write_result("vision", {k: data[k] for k in ("duration_s", "frames_per_rig", "tasks", "detector")}, section(data))
+
+
+if __name__ == "__main__":
+    main()
