@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from conftest import ROOT, require_program
-from rhnc.config import load_config, with_overrides
+from rhnc.config import TaskConfig, load_config, with_overrides
 from rhnc.errors import InputError
 from rhnc.export.c_harness import CFLAGS
 from rhnc.export.cstep import export_c_step
@@ -121,11 +121,15 @@ def _c_array(values) -> str:
     return "{" + ", ".join(repr(float(v)) for v in values) + "}"
 
 
-def random_joint_controller(config: str, overrides: dict, hidden, gain: float, seed: int = 2, u_max=(1.0, 2.0)):
-    """A joint-space controller with random stage networks: the step only evaluates them; a large ``gain``
-    saturates the commands (and bounds ``u_max`` above ``plant.joint_speed_max`` = 2 rad/s exceed the speed
-    limit), so the arm runs into its limits and the guard works."""
-    cfg = with_overrides(load_config(ROOT / "configs" / config), {"policy.hidden": hidden, **overrides})
+def random_joint_controller(
+    config: str | TaskConfig, overrides: dict, hidden, gain: float, seed: int = 2, u_max=(1.0, 2.0)
+):
+    """A controller with random stage networks for ``config`` (a file of configs/, or a config): the step only
+    evaluates them; a large ``gain`` saturates the commands (and bounds ``u_max`` above
+    ``plant.joint_speed_max`` = 2 rad/s exceed the speed limit), so the arm runs into its limits and the guard
+    works."""
+    base = config if isinstance(config, TaskConfig) else load_config(ROOT / "configs" / config)
+    cfg = with_overrides(base, {"policy.hidden": hidden, **overrides})
     shapes = expected_shapes(cfg)
     T, n_in = shapes["scale"]
     m = shapes["u_max"][0]
@@ -287,7 +291,9 @@ def test_c_step_lost_measurements_and_no_target_yet(tmp_path):
 
 
 @pytest.mark.parametrize("precision", ["double", "float"])
-@pytest.mark.parametrize("config", ["planar_joint.toml", "icub_joint.toml", "planar_track.toml", "icub_track.toml"])
+@pytest.mark.parametrize(
+    "config", ["planar_joint.toml", "icub_joint.toml", "planar_track.toml", "icub_track.toml", "panda_track.toml"]
+)
 def test_c_step_object_has_no_writable_globals(tmp_path, precision, config):
     """Strict warnings clean; the objects hold code and read-only data only (no D/B/d/b symbols); the only global
     symbols are the four entry points. Prints the flash/RAM footprint from `size`."""

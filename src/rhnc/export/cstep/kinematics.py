@@ -1,6 +1,7 @@
 """Kinematics of the C step: forward kinematics, position Jacobian and the nearest reachable point.
 
-The planar arm in closed form, a DH arm (the iCub) from its DH table ``arm.dh``.
+The planar arm in closed form, a DH arm (the iCub) from its DH table ``arm.dh``, any other arm (a URDF arm) from
+its serial chain ``arm.chain`` (:mod:`rhnc.export.cstep.chain`).
 """
 
 from __future__ import annotations
@@ -9,15 +10,20 @@ import math
 
 import numpy as np
 
+from rhnc.arms.chain import SerialChain
 from rhnc.errors import InputError
+from rhnc.export.cstep.chain import chain_fk_source, chain_jacobian_source
 from rhnc.export.cstep.literals import arr, lit
 
 __all__ = ["fk_source", "jacobian_source", "project_source", "step_supported"]
 
 
 def step_supported(arm) -> bool:
-    """Whether the C step covers ``arm``'s kinematics: the planar arm, or an arm with a DH table (the iCub)."""
-    return arm.kind in ("planar", "icub")
+    """Whether the C step covers ``arm``'s kinematics: the planar arm, an arm with a DH table (the iCub), or an
+    arm with a serial chain (a URDF arm) whose end effector is a point in 3-D."""
+    if arm.kind in ("planar", "icub"):
+        return True
+    return isinstance(getattr(arm, "chain", None), SerialChain) and arm.nc == 3
 
 
 def fk_source(arm, name: str, T: str) -> str:
@@ -32,9 +38,11 @@ def fk_source(arm, name: str, T: str) -> str:
 }}"""
     if not step_supported(arm):
         raise InputError(
-            f"the C step supports the planar arm and DH arms (the iCub); arm {getattr(arm, 'name', arm.kind)!r} is "
-            "neither"
+            f"the C step supports the planar arm, DH arms (the iCub) and serial chains in 3-D (URDF arms); arm "
+            f"{getattr(arm, 'name', arm.kind)!r} is none of them"
         )
+    if not hasattr(arm, "dh"):
+        return chain_fk_source(arm, name, T)
     chain = arm.dh
     links = arm.ee_links
     base = np.asarray(chain.base, dtype=np.float64)
@@ -71,6 +79,8 @@ def jacobian_source(arm, name: str, T: str) -> str:
     J[1][0] = {l1} * c1 + {l2} * c12;
     J[1][1] = {l2} * c12;
 }}"""
+    if not hasattr(arm, "dh"):
+        return chain_jacobian_source(arm, name, T)
     links = arm.ee_links
     return f"""/* z_i x (p - o_i) over the frames 0..links-1 (rhnc.arms.dh.DHChain.jacob0), zero beyond */
 static void {name}_jac(const {T} q[NJ], {T} J[NC][NJ])
@@ -97,7 +107,7 @@ def project_source(arm, name: str, T: str) -> str:
     f = "f" if T == "float" else ""
     pi, two_pi = lit(math.pi, T), lit(2 * math.pi, T)
     if arm.kind != "planar":
-        return f"""/* DH arm: the estimate itself (inside the workspace ball the NumPy loop returns it too; outside it searches,
+        return f"""/* DH or URDF arm: the estimate itself (inside the workspace ball the NumPy loop returns it too; outside it searches,
  * returning it whenever it is reachable: see {name}_step.h). */
 static void {name}_project(const {T} p[NC], {T} out[NC])
 {{
