@@ -50,7 +50,14 @@ $(STAMP): pyproject.toml
 	$(BIN)/python -m pip install --quiet -e '.[all]'
 	touch $(STAMP)
 
-install: $(STAMP)
+# The page's script: three.js and urdf-loader from npm (package-lock.json), bundled by esbuild into the package.
+BUNDLE := src/rhnc/web/static/app.bundle.js
+$(BUNDLE): package.json package-lock.json src/rhnc/web/app.js src/rhnc/web/plot.js
+	$(call need,node:nodejs npm:npm)
+	npm ci --no-audit --no-fund --silent
+	npm run --silent build
+
+install: $(STAMP) $(BUNDLE)
 
 system-test:
 	$(call need,$(TEST_PROGRAMS))
@@ -65,19 +72,19 @@ lint: $(STAMP)
 	$(BIN)/mypy
 
 # The suite without the tests marked slow.
-test: lint system-test
+test: lint system-test $(BUNDLE)
 	$(PYTEST) -m "not slow"
 
 # Only the slow tier: the embedded MPC peers built from source (cached in ~/.cache/rhnc/peers), long trainings.
-test-slow: $(STAMP) system-test
+test-slow: $(STAMP) system-test $(BUNDLE)
 	$(PYTEST) -m slow
 
 # Every test, both tiers in one run (what CI runs).
-test-all: lint system-test
+test-all: lint system-test $(BUNDLE)
 	$(PYTEST)
 
-bench: $(STAMP)
+bench: $(STAMP) $(BUNDLE)
 	for b in foundation minjerk icub nmpc scaling deploy faults peers track robots browser sweep joint_train joint; do $(BIN)/python benchmarks/bench_$$b.py || exit 1; done
 
 clean:
-	rm -rf out build *.egg-info src/*.egg-info .pytest_cache
+	rm -rf out build *.egg-info src/*.egg-info .pytest_cache node_modules src/rhnc/web/static

@@ -1,326 +1,347 @@
-// The page: draws the arm, turns the mouse into the target, runs the loop of rhnc.js at the control period,
-// and offers window.rhnc (ready, control, setTarget, state, load, step, pause) for scripts and tests.
-import { Loop, Policy, makeArm, makePlant } from "./rhnc.js";
+// The page of `rhnc serve`: a view of the closed loop that runs in Python. It draws the robot (a URDF's own
+// meshes through urdf-loader, or link geometry of a DH arm from the joint positions the server sends), the
+// target ball (dragged with a transform gizmo), the end-effector trail, the predicted plan, the joint-limit
+// margins and live plots, and sends the user's target and settings over the session's WebSocket. No numerics
+// of the controller or the loop live here. window.rhnc offers the same to scripts and tests (README).
+import * as THREE from "three";
+import { OrbitControls } from "three/examples/jsm/controls/OrbitControls.js";
+import { TransformControls } from "three/examples/jsm/controls/TransformControls.js";
+import URDFLoader from "urdf-loader";
+import { Plot } from "./plot.js";
 
 const $ = (id) => document.getElementById(id);
-const canvas = $("arm"), ctx = canvas.getContext("2d");
-const TRAIL_S = 2.0, PLOT_S = 5.0;
+const TRAIL = 150, KEEP = 20000;
+const view = $("view");
 
-// ---------- seeded randomness for the scripted targets and the measurement noise ----------
+// ---------- three.js scene: z up (ROS), camera orbiting the workspace ----------
 
-function mulberry32(seed) {
-  return () => {
-    seed = (seed + 0x6d2b79f5) | 0;
-    let t = Math.imul(seed ^ (seed >>> 15), 1 | seed);
-    t = (t + Math.imul(t ^ (t >>> 7), 61 | t)) ^ t;
-    return ((t ^ (t >>> 14)) >>> 0) / 4294967296;
-  };
-}
-const gauss = (rand) => Math.sqrt(-2 * Math.log(1 - rand())) * Math.cos(2 * Math.PI * rand());
-const unit = (rand, n) => { const d = Array.from({ length: n }, () => gauss(rand)); const s = Math.hypot(...d); return d.map((v) => v / s); };
-const inBall = (rand, c, r) => { const u = unit(rand, c.length), k = r * rand() ** (1 / c.length); return c.map((v, i) => v + k * u[i]); };
+const renderer = new THREE.WebGLRenderer({ antialias: true });
+renderer.setPixelRatio(1);
+view.appendChild(renderer.domElement);
+const scene = new THREE.Scene();
+scene.background = new THREE.Color(0xf4f5f7);
+const camera = new THREE.PerspectiveCamera(40, 1, 0.01, 50);
+camera.up.set(0, 0, 1);
+scene.add(new THREE.HemisphereLight(0xffffff, 0x8a8f99, 2.2));
+const sun = new THREE.DirectionalLight(0xffffff, 1.6);
+sun.position.set(2, -3, 4);
+scene.add(sun);
+const grid = new THREE.GridHelper(2, 20, 0xb8bcc4, 0xd6d9de);
+grid.rotation.x = Math.PI / 2;
+scene.add(grid);
+const orbit = new OrbitControls(camera, renderer.domElement);
+orbit.enableDamping = false;
+const gizmo = new TransformControls(camera, renderer.domElement);
+gizmo.setSize(0.8);
+gizmo.addEventListener("dragging-changed", (e) => { orbit.enabled = !e.value; });
+scene.add(gizmo.getHelper());
 
-/** Scripted target motions like rhnc.online.targets' (lissajous, jumps, turns), generated step by step. */
-function makeScript(kind, center, radius, speed, seed, t0) {
-  const rand = mulberry32(seed), nc = center.length;
-  if (kind === "lissajous") {
-    const [a, b] = [[1, 2], [3, 2], [3, 4], [5, 4], [2, 3]][Math.floor(rand() * 5)];
-    const w = [a, b, (a + b) / 2].slice(0, nc).map((v) => (speed / radius / Math.max(a, b)) * v);
-    const phase = center.map(() => 2 * Math.PI * rand());
-    return (t) => center.map((c, i) => c + (radius / Math.sqrt(nc)) * Math.sin(w[i] * (t - t0) + phase[i]));
-  }
-  let p = inBall(rand, center, radius), v = kind === "turns" ? unit(rand, nc).map((x) => speed * x) : null;
-  let next = t0 + (kind === "jumps" ? 1 + rand() : -0.8 * Math.log(1 - rand())), last = t0;
-  return (t) => {
-    if (kind === "jumps") {
-      if (t >= next) { p = inBall(rand, center, radius); next = t + 1 + rand(); }
-      return p.slice();
-    }
-    if (t >= next) { v = unit(rand, nc).map((x) => speed * x); next = t - 0.8 * Math.log(1 - rand()); }
-    const d = p.map((x, i) => x - center[i]), dist = Math.hypot(...d);
-    const vd = v.reduce((s, x, i) => s + x * d[i], 0);
-    if (dist > radius && vd > 0) v = v.map((x, i) => x - (2 * vd / (dist * dist)) * d[i]);  // reflect into the ball
-    const dt = t - last; last = t;
-    p = p.map((x, i) => x + dt * v[i]);
-    return p.slice();
-  };
-}
-
-// ---------- views: world coordinates to canvas pixels ----------
-
-/** A pane showing world axes (h, v) of the arm's frame; sh, sv the screen directions (+1 right/down). */
-function pane(rect, h, v, sh, sv, box, label) {
-  const [x, y, w, hgt] = rect, pad = 18;
-  const spanH = box.max[h] - box.min[h], spanV = box.max[v] - box.min[v];
-  const k = Math.min((w - 2 * pad) / spanH, (hgt - 2 * pad) / spanV);
-  const ch = 0.5 * (box.max[h] + box.min[h]), cv = 0.5 * (box.max[v] + box.min[v]);
-  return {
-    rect, h, v, label, k,
-    toScreen: (P) => [x + w / 2 + sh * k * (P[h] - ch), y + hgt / 2 + sv * k * (P[v] - cv)],
-    toWorld: (px, py) => [ch + sh * (px - x - w / 2) / k, cv + sv * (py - y - hgt / 2) / k],
-    lo: [ch - (w / 2 - pad) / k, cv - (hgt / 2 - pad) / k], hi: [ch + (w / 2 - pad) / k, cv + (hgt / 2 - pad) / k],
-    contains: (px, py) => px >= x && px <= x + w && py >= y && py <= y + hgt,
-  };
-}
-
-function boundsOf(points, extra) {
-  const n = points[0].length, min = Array(n).fill(Infinity), max = Array(n).fill(-Infinity);
-  for (const p of points) for (let i = 0; i < n; i++) { min[i] = Math.min(min[i], p[i]); max[i] = Math.max(max[i], p[i]); }
-  return { min: min.map((v) => v - extra), max: max.map((v) => v + extra) };
-}
-
-/** The reachable set of the planar arm: the image of the joint box's boundary (no singular point inside). */
-function planarBoundary(arm) {
-  const [a0, e0] = arm.qMin, [a1, e1] = arm.qMax, pts = [], N = 64;
-  const edge = (f) => { for (let i = 0; i < N; i++) pts.push(arm.position(f(i / N))); };
-  edge((s) => [a0 + s * (a1 - a0), e0]); edge((s) => [a1, e0 + s * (e1 - e0)]);
-  edge((s) => [a1 - s * (a1 - a0), e1]); edge((s) => [a0, e1 - s * (e1 - e0)]);
-  return pts;
-}
-
-function makeViews(arm) {
-  const W = canvas.width, H = canvas.height;
-  if (arm.nc === 2) {
-    const boundary = planarBoundary(arm);
-    return { panes: [pane([0, 0, W, H], 0, 1, 1, -1, boundsOf([...boundary, [0, 0]], 0.02), "top view (x, y)")], boundary };
-  }
-  // Seen from behind and from above, forward up. iCub's root frame: x backwards, y to the right, z up;
-  // a URDF robot's base frame (REP 103): x forward, y to the left, z up.
-  const f = arm.xForward ? -1 : 1;
-  const box = boundsOf([...arm.tableP, ...arm.linkPoints(arm.qHome)], 0.03);
-  return {
-    panes: [pane([0, 0, W / 2, H], 1, 2, f, -1, box, "seen from behind (y, z)"),
-      pane([W / 2, 0, W / 2, H], 1, 0, f, f, box, "seen from above (y, x; forward is up)")],
-    boundary: null,
-  };
-}
+const mat = (color, extra = {}) => new THREE.MeshStandardMaterial({ color, roughness: 0.55, metalness: 0.05, ...extra });
+const line = (color, opacity) => new THREE.Line(new THREE.BufferGeometry(),
+  new THREE.LineBasicMaterial({ color, transparent: opacity < 1, opacity }));
 
 // ---------- state ----------
 
-const sim = { list: [], name: null, loop: null, arm: null, cfg: null, policy: null, views: null, background: null,
-  target: null, goal: null, u: null, source: "mouse", script: null, paused: false, seed: 1,
-  faults: { noise: 0, extra_delay_steps: 0, servo_tau_scale: 1 }, trail: [], history: [], stepMs: [] };
-let rand = mulberry32(7);
+const app = { scenes: [], desc: null, ws: null, last: null, rows: [], pending: new Map(), nextId: 1, robot: null,
+  overlay: null, frame: null, ball: null, estimate: null, ee: null, trail: [], trailLine: null, planLine: null,
+  links: null, jointTint: [], overloaded: false, readyResolve: null, sceneResolve: null };
+const ready = new Promise((res) => { app.readyResolve = res; });
+const plots = {
+  error: new Plot($("plot-error"), { label: "error [mm]", span: 5 }),
+  speed: new Plot($("plot-speed"), { label: "joint speed / limit", span: 5, max: 1.1, limit: 1 }),
+  time: new Plot($("plot-time"), { label: "server step [ms]", span: 5 }),
+};
 
-function plant() {
-  return makePlant(sim.arm, sim.cfg, { extra_delay_steps: sim.faults.extra_delay_steps, servo_tau_scale: sim.faults.servo_tau_scale });
+function send(msg) {
+  const id = app.nextId++;
+  app.ws.send(JSON.stringify({ ...msg, id }));
+  return new Promise((resolve, reject) => app.pending.set(id, { resolve, reject }));
 }
 
-function reset() {
-  sim.loop = new Loop(sim.policy, sim.arm, sim.cfg, { plant: plant() });
-  sim.target = sim.arm.position(sim.arm.qHome);
-  sim.goal = sim.target.slice(); sim.u = Array(sim.arm.nc).fill(0);
-  sim.trail = []; sim.history = []; sim.stepMs = [];
-  startScript();
-  rand = mulberry32(7);
+// ---------- building the scene of a controller ----------
+
+function clearRobot() {
+  app.drawable = false;
+  gizmo.detach();
+  if (app.frame) scene.remove(app.frame);
+  app.robot = null; app.links = null; app.jointTint = []; app.trail = [];
 }
 
-function startScript() {
-  sim.script = sim.source === "mouse" ? null : makeScript(sim.source, sim.arm.workspaceCenter, sim.arm.workspaceRadius,
-    sim.cfg.track.target_speed, sim.seed++, sim.loop.time);
+/** The overlay (target, trail, plan) lives in the arm's base frame: a URDF arm's base link, else the root. */
+function buildOverlay(parent, d) {
+  const g = new THREE.Group();
+  parent.add(g);
+  const r = Math.max(0.012, 0.06 * d.workspace_radius);
+  app.ball = new THREE.Mesh(new THREE.SphereGeometry(r, 24, 16), mat(0xd93a32, { emissive: 0x400000 }));
+  app.estimate = new THREE.Mesh(new THREE.SphereGeometry(0.5 * r, 16, 12), mat(0xf0a000, { transparent: true, opacity: 0.6 }));
+  app.ee = new THREE.Mesh(new THREE.SphereGeometry(0.55 * r, 16, 12), mat(0x1e64c8));
+  const ws = new THREE.Mesh(new THREE.SphereGeometry(d.workspace_radius, 32, 16),
+    new THREE.MeshBasicMaterial({ color: 0x1e64c8, wireframe: true, transparent: true, opacity: 0.06 }));
+  ws.position.fromArray(pad3(d.workspace_center));
+  app.trailLine = line(0x1e64c8, 0.9);
+  app.planLine = line(0x2a9d4a, 0.45);
+  g.add(app.ball, app.estimate, app.ee, ws, app.trailLine, app.planLine);
+  gizmo.attach(app.ball);
+  gizmo.showZ = d.nc === 3;  // a planar arm's target stays in its plane
+  return g;
 }
 
-/** Swap the plant for one with the faults now dialled in, keeping the joints where they are. */
-function applyFaults() {
-  const old = sim.loop.plant, next = plant();
-  next.reset(old.q, old.qd);
-  sim.loop.plant = next;
+const pad3 = (p) => (p.length === 2 ? [p[0], p[1], 0] : p.slice());
+
+async function loadUrdf(d) {
+  const text = await fetch(d.urdf).then((r) => { if (!r.ok) throw new Error(`${d.urdf}: ${r.status}`); return r.text(); });
+  const loader = new URDFLoader();
+  let pending = 0, done;
+  const all = new Promise((res) => { done = res; });
+  loader.loadMeshCb = (path, manager, material, onDone) => {
+    pending++;
+    loader.defaultMeshLoader(path, manager, material, (obj, err) => {
+      // own materials per mesh (the limit tint is per link); the model's colours are kept
+      if (obj) obj.traverse((c) => { if (c.isMesh) c.material = Array.isArray(c.material) ? c.material.map((m) => m.clone()) : c.material.clone(); });
+      onDone(obj, err);
+      if (--pending === 0) done();
+    });
+  };
+  const robot = loader.parse(text, "");
+  if (pending === 0) done();
+  await all;
+  for (const [name, v] of Object.entries(d.locked)) robot.setJointValue(name, v);
+  return robot;
 }
 
-function stepOnce() {
-  const loop = sim.loop, t = loop.time;
-  if (sim.script) sim.target = sim.script(t);
-  const meas = sim.target.map((v) => v + sim.faults.noise * gauss(rand));
-  const { goal, ee, u, elapsed_ms: ms } = loop.step(meas);
-  sim.goal = goal; sim.u = u;
-  sim.stepMs.push(ms); if (sim.stepMs.length > 100) sim.stepMs.shift();
-  const err = Math.hypot(...sim.target.map((v, i) => v - ee[i]));
-  sim.history.push({ t, err, u }); while (sim.history.length && sim.history[0].t < t - PLOT_S) sim.history.shift();
-  sim.trail.push(ee); if (sim.trail.length > TRAIL_S / loop.dt) sim.trail.shift();
+/** The meshes a joint moves and nothing downstream of its child link's own visuals (for the limit tint). */
+function ownMeshes(link) {
+  const out = [];
+  const walk = (o) => { for (const c of o.children) { if (c.isURDFJoint) continue; if (c.isMesh) out.push(c); walk(c); } };
+  walk(link);
+  return out;
 }
 
-async function load(name) {
-  const entry = sim.list.find((c) => c.name === name);
-  if (!entry) throw new Error(`no controller ${JSON.stringify(name)}; served: ${sim.list.map((c) => c.name).join(", ")}`);
-  const [doc, armDoc] = await Promise.all([entry.policy, entry.arm_file].map((u) => fetch(u).then((r) => {
-    if (!r.ok) throw new Error(`${u}: HTTP ${r.status}`);
-    return r.json();
-  })));
-  sim.name = name; sim.cfg = doc.config; sim.policy = new Policy(doc); sim.arm = makeArm(armDoc);
-  sim.views = makeViews(sim.arm); sim.background = null;
+async function buildScene(name) {
+  const d = app.scenes.find((s) => s.name === name);
+  clearRobot();
+  app.desc = d;
+  app.frame = new THREE.Group();
+  scene.add(app.frame);
+  if (d.draw === "urdf") {
+    app.robot = await loadUrdf(d);
+    app.frame.add(app.robot);
+    app.robot.updateMatrixWorld(true);
+    app.overlay = buildOverlay(app.robot.links[d.base_link] || app.robot, d);
+    app.jointTint = d.joint_names.map((j) => ownMeshes(app.robot.joints[j].children.find((c) => c.isURDFLink) || app.robot.joints[j]));
+  } else {
+    app.overlay = buildOverlay(app.frame, d);
+    app.links = { bars: [], balls: [], group: new THREE.Group() };
+    app.overlay.add(app.links.group);
+  }
+  aimCamera(d);
+  app.drawable = true;
   $("controller").value = name;
-  reset();
+  $("about").textContent = `${d.task}: ${d.arm} arm, ${d.space}-space controller, ${d.n_joints} joints, ` +
+    `${d.horizon} stages (depth ${d.depth}), ${(1 / d.dt).toFixed(0)} Hz, ${d.plant} plant`;
 }
 
-// ---------- drawing ----------
+function aimCamera(d) {
+  const c = new THREE.Vector3().fromArray(pad3(d.workspace_center));
+  app.overlay.updateMatrixWorld(true);
+  c.applyMatrix4(app.overlay.matrixWorld);
+  const reach = Math.max(0.35, 4 * d.workspace_radius + c.length());
+  const dir = d.nc === 2 ? new THREE.Vector3(0.15, -0.55, 1) : new THREE.Vector3(1.4, -1.0, 0.7);
+  camera.position.copy(c).add(dir.normalize().multiplyScalar(1.6 * reach));
+  orbit.target.copy(c);
+  grid.position.set(0, 0, d.nc === 2 ? -0.002 : 0);
+  orbit.update();
+}
 
-function drawBackground() {
-  const bg = document.createElement("canvas");
-  bg.width = canvas.width; bg.height = canvas.height;
-  const g = bg.getContext("2d");
-  g.fillStyle = "#fff"; g.fillRect(0, 0, bg.width, bg.height);
-  for (const p of sim.views.panes) {
-    g.save(); g.beginPath(); g.rect(...p.rect); g.clip();
-    if (sim.views.boundary) {
-      g.beginPath();
-      sim.views.boundary.forEach((P, i) => { const [x, y] = p.toScreen(P); if (i) g.lineTo(x, y); else g.moveTo(x, y); });
-      g.closePath(); g.fillStyle = "#e8f0fa"; g.fill(); g.strokeStyle = "#9bb5d6"; g.stroke();
-    } else {
-      g.fillStyle = "rgba(80, 120, 180, 0.10)";
-      for (const P of sim.arm.tableP) { const [x, y] = p.toScreen(P); g.fillRect(x - 1, y - 1, 2, 2); }
-    }
-    const [cx, cy] = p.toScreen(sim.arm.workspaceCenter);
-    g.setLineDash([4, 4]); g.strokeStyle = "#bbb"; g.beginPath();
-    g.arc(cx, cy, p.k * sim.arm.workspaceRadius, 0, 2 * Math.PI); g.stroke(); g.setLineDash([]);
-    const [x0, y0] = p.toScreen(Array(sim.arm.nc).fill(0)), bar = 0.05 * p.k;  // a 5 cm scale bar
-    g.fillStyle = "#555"; g.font = "12px sans-serif";
-    g.fillText(p.label, p.rect[0] + 8, p.rect[1] + 16);
-    g.fillRect(p.rect[0] + 10, p.rect[1] + p.rect[3] - 14, bar, 3); g.fillText("5 cm", p.rect[0] + 14 + bar, p.rect[1] + p.rect[3] - 9);
-    g.beginPath(); g.arc(x0, y0, 4, 0, 2 * Math.PI); g.fill();
-    g.restore();
-    if (p.rect[0] > 0) { g.strokeStyle = "#ccc"; g.beginPath(); g.moveTo(p.rect[0], 0); g.lineTo(p.rect[0], bg.height); g.stroke(); }
+// ---------- drawing a state ----------
+
+const v3 = (p) => new THREE.Vector3(...pad3(p));
+
+function setLine(obj, points) {
+  obj.geometry.dispose();
+  obj.geometry = new THREE.BufferGeometry().setFromPoints(points.map(v3));
+}
+
+/** Joint-limit margin as a colour: green well inside, red at the limit (the closer end, a tenth of the range). */
+function marginColor(q, lo, hi) {
+  if (lo === null || hi === null) return new THREE.Color(0x3aa35a);
+  const m = Math.min(q - lo, hi - q) / (0.1 * (hi - lo));
+  return new THREE.Color().lerpColors(new THREE.Color(0xe03020), new THREE.Color(0x3aa35a), Math.max(0, Math.min(1, m)));
+}
+
+function drawLinks(points, q) {
+  const L = app.links, d = app.desc, r = Math.max(0.008, 0.035 * d.workspace_radius);
+  while (L.bars.length < points.length - 1) {
+    const bar = new THREE.Mesh(new THREE.CylinderGeometry(r, r, 1, 20), mat(0x8f96a3));
+    L.bars.push(bar); L.group.add(bar);
   }
-  return bg;
-}
-
-function draw() {
-  if (!sim.loop) return;
-  sim.background = sim.background || drawBackground();
-  ctx.drawImage(sim.background, 0, 0);
-  const q = sim.loop.plant.q, links = sim.arm.linkPoints(q), ee = sim.arm.position(q);
-  for (const p of sim.views.panes) {
-    ctx.save(); ctx.beginPath(); ctx.rect(...p.rect); ctx.clip();
-    ctx.strokeStyle = "rgba(30, 100, 200, 0.5)"; ctx.lineWidth = 1.5; ctx.beginPath();
-    sim.trail.forEach((P, i) => { const [x, y] = p.toScreen(P); if (i) ctx.lineTo(x, y); else ctx.moveTo(x, y); });
-    ctx.stroke();
-    ctx.strokeStyle = "#333"; ctx.lineWidth = 6; ctx.lineCap = "round"; ctx.lineJoin = "round"; ctx.beginPath();
-    links.forEach((P, i) => { const [x, y] = p.toScreen(P); if (i) ctx.lineTo(x, y); else ctx.moveTo(x, y); });
-    ctx.stroke();
-    ctx.fillStyle = "#777";
-    for (const P of links) { const [x, y] = p.toScreen(P); ctx.beginPath(); ctx.arc(x, y, 4, 0, 2 * Math.PI); ctx.fill(); }
-    const [gx, gy] = p.toScreen(sim.goal), [tx, ty] = p.toScreen(sim.target), [ex, ey] = p.toScreen(ee);
-    ctx.lineWidth = 1.5; ctx.strokeStyle = "#d33";
-    ctx.beginPath(); ctx.arc(tx, ty, 8, 0, 2 * Math.PI); ctx.moveTo(tx - 12, ty); ctx.lineTo(tx + 12, ty); ctx.moveTo(tx, ty - 12); ctx.lineTo(tx, ty + 12); ctx.stroke();
-    if (Math.hypot(gx - tx, gy - ty) > 2) { ctx.setLineDash([3, 3]); ctx.beginPath(); ctx.moveTo(tx, ty); ctx.lineTo(gx, gy); ctx.stroke(); ctx.setLineDash([]); }
-    ctx.fillStyle = "#1e64c8"; ctx.beginPath(); ctx.arc(ex, ey, 5, 0, 2 * Math.PI); ctx.fill();
-    ctx.restore();
+  while (L.balls.length < points.length) {
+    const ball = new THREE.Mesh(new THREE.SphereGeometry(1.5 * r, 20, 14), mat(0x3aa35a));
+    L.balls.push(ball); L.group.add(ball);
   }
-  drawPlots();
-  const st = state(), ms = [...sim.stepMs].sort((a, b) => a - b);
-  const us = ms.length ? 1e3 * ms.reduce((a, b) => a + b, 0) / ms.length : NaN;
-  $("stats").textContent = `t ${st.t.toFixed(2)} s   error ${(1e3 * st.error_m).toFixed(1)} mm\n`
-    + `controller ${us.toFixed(1)} us/step (mean of ${ms.length})\n`
-    + `${sim.cfg.task.name}: dt ${sim.loop.dt} s, ${sim.policy.n} inputs, ${sim.policy.W1.length} hidden units\n`
-    + `joint-limit stops ${sim.loop.plant.violations}${sim.paused ? "   (paused)" : ""}`;
-}
-
-function plot(canvasEl, series, lo, hi, colors) {
-  const g = canvasEl.getContext("2d"), W = canvasEl.width, H = canvasEl.height, t1 = sim.loop.time;
-  g.fillStyle = "#fff"; g.fillRect(0, 0, W, H);
-  const X = (t) => 30 + (W - 36) * (1 - (t1 - t) / PLOT_S), Y = (v) => 6 + (H - 20) * (1 - (v - lo) / (hi - lo));
-  g.strokeStyle = "#eee"; g.fillStyle = "#777"; g.font = "10px sans-serif";
-  for (const v of [lo, 0.5 * (lo + hi), hi]) { g.beginPath(); g.moveTo(30, Y(v)); g.lineTo(W - 6, Y(v)); g.stroke(); g.fillText(String(Number(v.toPrecision(3))), 2, Y(v) + 3); }
-  series.forEach((s, j) => {
-    g.strokeStyle = colors[j]; g.beginPath();
-    sim.history.forEach((h, i) => { const y = Y(Math.min(Math.max(s(h), lo), hi)); if (i) g.lineTo(X(h.t), y); else g.moveTo(X(h.t), y); });
-    g.stroke();
+  const up = new THREE.Vector3(0, 1, 0);
+  for (let i = 0; i < points.length - 1; i++) {
+    const a = v3(points[i]), b = v3(points[i + 1]), len = a.distanceTo(b), bar = L.bars[i];
+    bar.visible = len > 1e-6;
+    if (!bar.visible) continue;
+    bar.position.copy(a).add(b).multiplyScalar(0.5);
+    bar.scale.set(1, len, 1);
+    bar.quaternion.setFromUnitVectors(up, b.clone().sub(a).normalize());
+  }
+  // The joint balls: the last n_joints + 1 points are the joints and the tip (a DH arm's torso points come first).
+  const first = points.length - d.n_joints - 1;
+  points.forEach((p, i) => {
+    const ball = L.balls[i];
+    ball.position.copy(v3(p));
+    const j = i - first;
+    ball.material.color = j >= 0 && j < d.n_joints ? marginColor(q[j], d.q_min[j], d.q_max[j]) : new THREE.Color(0x5b6270);
   });
 }
 
-function drawPlots() {
-  const top = Math.max(5, ...sim.history.map((h) => 1e3 * h.err)), U = Math.max(...sim.policy.uMax);
-  plot($("plot-error"), [(h) => 1e3 * h.err], 0, Math.ceil(top / 5) * 5, ["#d33"]);
-  plot($("plot-u"), [0, 1, 2].slice(0, sim.arm.nc).map((j) => (h) => h.u[j]), -U, U, ["#1e64c8", "#2a2", "#c80"]);
+function draw(st) {
+  const d = app.desc;
+  if (!gizmo.dragging) app.ball.position.copy(v3(st.target));
+  app.estimate.position.copy(v3(st.estimate));
+  app.ee.position.copy(v3(st.ee));
+  app.trail.push(st.ee);
+  if (app.trail.length > TRAIL) app.trail.shift();
+  setLine(app.trailLine, app.trail);
+  if (st.plan) setLine(app.planLine, st.plan);
+  if (app.robot) {
+    d.joint_names.forEach((name, i) => app.robot.setJointValue(name, st.q[i]));
+    app.jointTint.forEach((meshes, i) => {
+      const c = marginColor(st.q[i], d.q_min[i], d.q_max[i]);
+      const near = c.r > 0.5 ? 0.6 : 0;  // tint only the links of joints near a limit
+      for (const m of meshes) for (const x of [m.material].flat()) if (x.emissive) x.emissive.copy(c).multiplyScalar(near);
+    });
+  } else if (st.links) drawLinks(st.links, st.q);
+  const speed = Math.max(0, ...st.qd.map((v, i) => Math.abs(v) / Math.min(d.qd_max[i] ?? Infinity, d.joint_speed_max)));
+  plots.error.add(st.t, 1e3 * st.error_m);
+  plots.speed.add(st.t, speed);
+  plots.time.add(st.t, st.step_ms, 1e3 * d.dt);
+  $("stats").textContent = `t ${st.t.toFixed(2)} s   error ${(1e3 * st.error_m).toFixed(2)} mm   ` +
+    `step ${st.step_ms.toFixed(2)} ms (period ${(1e3 * d.dt).toFixed(0)} ms)   late ${(st.late_ms ?? 0).toFixed(1)} ms`;
+  app.dirty = true;
+}
+
+// ---------- the WebSocket ----------
+
+function onMessage(ev) {
+  const msg = JSON.parse(ev.data);
+  if (msg.type === "state" && "step" in msg) {
+    app.last = msg;
+    if (msg.step >= 0) { app.rows.push(msg); if (app.rows.length > KEEP) app.rows.shift(); }
+    if (app.drawable && msg.controller === app.desc.name) draw(msg);
+  } else if (msg.type === "hello") {
+    app.scenes = msg.controllers;
+    $("controller").replaceChildren(...app.scenes.map((s) => new Option(`${s.name} (${s.arm}, ${s.space})`, s.name)));
+    app.last = msg.state;
+    buildScene(msg.state.controller).then(() => { draw(msg.state); app.readyResolve(true); }, (e) => console.error(e));
+  } else if (msg.type === "scene") {
+    app.rows = [];
+    buildScene(msg.controller).then(() => app.sceneResolve && app.sceneResolve(), (e) => console.error(e));
+  } else if (msg.type === "status") {
+    app.overloaded = msg.overloaded;
+    $("overload").hidden = !msg.overloaded;
+  }
+  if (msg.id != null && app.pending.has(msg.id) && (msg.type === "ack" || msg.type === "error")) {
+    const p = app.pending.get(msg.id);
+    app.pending.delete(msg.id);
+    msg.type === "ack" ? p.resolve(msg) : p.reject(new Error(msg.message));
+  } else if (msg.type === "error") {
+    $("message").textContent = msg.message;
+  }
+}
+
+function connect() {
+  const ws = new WebSocket(`${location.protocol === "https:" ? "wss" : "ws"}://${location.host}/ws`);
+  ws.onmessage = onMessage;
+  ws.onclose = () => { $("message").textContent = "disconnected from the server (reload to start a new session)"; };
+  app.ws = ws;
 }
 
 // ---------- input ----------
 
-function canvasXY(ev) {
-  const r = canvas.getBoundingClientRect();
-  return [(ev.clientX - r.left) * (canvas.width / r.width), (ev.clientY - r.top) * (canvas.height / r.height)];
+/** Put the target at p (base frame): the gizmo's drag and scripts both come here. */
+function setTarget(p) {
+  const q = app.desc.nc === 2 ? [p[0], p[1]] : [p[0], p[1], p[2]];
+  app.ball.position.copy(v3(q));
+  return send({ type: "target", p: q });
 }
 
-function onPointer(ev) {
-  if (sim.source !== "mouse" || !sim.views) return;
-  const [px, py] = canvasXY(ev), p = sim.views.panes.find((v) => v.contains(px, py));
-  if (!p) return;
-  const w = p.toWorld(px, py), t = sim.target.slice();
-  t[p.h] = Math.min(Math.max(w[0], p.lo[0]), p.hi[0]);  // clamped to the drawing
-  t[p.v] = Math.min(Math.max(w[1], p.lo[1]), p.hi[1]);
-  sim.target = t;
-  ev.preventDefault();
+gizmo.addEventListener("objectChange", () => {
+  const b = app.ball.position;
+  if (app.desc.nc === 2) b.z = 0;
+  setTarget(app.desc.nc === 2 ? [b.x, b.y] : [b.x, b.y, b.z]).catch((e) => { $("message").textContent = e.message; });
+});
+
+async function load(name) {
+  const scened = new Promise((res) => { app.sceneResolve = res; });
+  await send({ type: "settings", controller: name });
+  if (app.desc.name !== name) await scened;
 }
 
-// ---------- the API ----------
-
-function state() {
-  const q = sim.loop.plant.q.slice(), ee = sim.arm.position(q);
-  return { t: sim.loop.time, target: sim.target.slice(), ee, q, goal: sim.goal.slice(), u: sim.u.slice(),
-    error_m: Math.hypot(...sim.target.map((v, i) => v - ee[i])), controller: sim.name };
-}
-
-function setTarget(x, y, z) {
-  const p = [x, y, z === undefined ? sim.target[2] : z].slice(0, sim.arm.nc);
-  if (!p.every((v) => typeof v === "number")) throw new TypeError(`setTarget takes ${sim.arm.nc} numbers (metres)`);
-  setSource("mouse");
-  sim.target = p;
-}
-
-function setSource(kind) {
-  if (!["mouse", "lissajous", "jumps", "turns"].includes(kind)) throw new TypeError(`unknown target source ${kind}`);
-  if (kind !== sim.source) { sim.source = kind; $("source").value = kind; startScript(); }
-}
-
-function pause(on = true) { sim.paused = !!on; $("pause").textContent = sim.paused ? "run" : "pause"; }
-
-let resolveReady;
-window.rhnc = {
-  ready: new Promise((r) => { resolveReady = r; }),
-  control: (x) => sim.policy.control(Array.from(x)),
-  setTarget, state, step: (k = 1) => { for (let i = 0; i < k; i++) stepOnce(); draw(); return state(); },
-  load: (name) => load(name).then(() => { draw(); return state(); }),
-  pause, reset: () => { reset(); draw(); }, source: setSource,
-  controllers: () => sim.list.map((c) => c.name),
-  canvasPoint: (P, paneIndex = 0) => {  // client coordinates of world point P in a pane (tests move the mouse there)
-    const [x, y] = sim.views.panes[paneIndex].toScreen(P), r = canvas.getBoundingClientRect();
-    return [r.left + x * (r.width / canvas.width), r.top + y * (r.height / canvas.height)];
-  },
+const settings = (s) => send({ type: "settings", ...s }).catch((e) => { $("message").textContent = e.message; });
+$("controller").onchange = (e) => load(e.target.value);
+$("pause").onclick = () => {
+  const paused = !app.last.settings.paused;
+  settings({ paused }).then(() => { app.last.settings.paused = paused; $("pause").textContent = paused ? "run" : "pause"; });
 };
-
-async function main() {
-  sim.list = await fetch("controllers.json").then((r) => r.json());
-  const sel = $("controller");
-  for (const c of sim.list) sel.add(new Option(`${c.name} (${c.task})`, c.name));
-  sel.addEventListener("change", () => load(sel.value));
-  $("pause").addEventListener("click", () => pause(!sim.paused));
-  $("reset").addEventListener("click", () => reset());
-  $("source").addEventListener("change", (e) => setSource(e.target.value));
-  const slider = (id, fmt, set) => {
-    const el = $(id), out = $(`${id}-out`);
-    el.addEventListener("input", () => { const v = Number(el.value); set(v); out.textContent = fmt(v); });
+$("reset").onclick = () => send({ type: "reset" }).then(() => { app.trail = []; });
+$("motion").onchange = (e) => settings({ motion: e.target.value });
+$("plan").onchange = (e) => { settings({ plan: e.target.checked }); app.planLine.visible = e.target.checked; };
+for (const [id, key, scale, unit] of [["noise", "noise_mm", 1, " mm"], ["delay", "extra_delay_steps", 1, " steps"],
+  ["lag", "servo_tau_scale", 1, "x"], ["camera", "camera_hz", 1, " Hz"]]) {
+  $(id).oninput = (e) => {
+    const v = Number(e.target.value) * scale;
+    $(`${id}-out`).textContent = key === "camera_hz" && v === 0 ? "every step" : `${v}${unit}`;
   };
-  slider("noise", (v) => `${v} mm`, (v) => { sim.faults.noise = v / 1e3; });
-  slider("delay", (v) => `${v} steps`, (v) => { sim.faults.extra_delay_steps = v; applyFaults(); });
-  slider("lag", (v) => `\u00d7${v}`, (v) => { sim.faults.servo_tau_scale = v; applyFaults(); });
-  canvas.addEventListener("pointermove", onPointer);
-  canvas.addEventListener("pointerdown", onPointer);
-  await load(sim.list[0].name);
-  let last = null, acc = 0;
-  const frame = (ts) => {
-    if (last !== null && !sim.paused) {
-      acc += Math.min((ts - last) / 1000, 0.25);  // fixed control period, at most a quarter second caught up
-      const start = performance.now();
-      while (acc >= sim.loop.dt) {
-        stepOnce(); acc -= sim.loop.dt;
-        if (performance.now() - start > 40) { acc = 0; break; }  // too slow for real time: slow the clock, not the page
-      }
-    }
-    last = ts;
-    draw();
-    requestAnimationFrame(frame);
-  };
-  requestAnimationFrame(frame);
-  resolveReady(window.rhnc);
+  $(id).onchange = (e) => settings({ [key]: Number(e.target.value) * scale });
 }
 
-main().catch((err) => { console.error(err); $("stats").textContent = `error: ${err.message}`; });
+function resize() {
+  const w = view.clientWidth, h = view.clientHeight;
+  renderer.setSize(w, h, false);
+  camera.aspect = w / h;
+  camera.updateProjectionMatrix();
+}
+
+// Drawn only when something changed (a state, the view, the size): a paused or hidden tab costs nothing.
+orbit.addEventListener("change", () => { app.dirty = true; });
+gizmo.addEventListener("change", () => { app.dirty = true; });
+let size = [0, 0];
+function frame() {
+  if (view.clientWidth !== size[0] || view.clientHeight !== size[1]) { size = [view.clientWidth, view.clientHeight]; resize(); app.dirty = true; }
+  if (app.dirty) {
+    app.dirty = false;
+    renderer.render(scene, camera);
+    for (const p of Object.values(plots)) p.draw();
+  }
+  requestAnimationFrame(frame);
+}
+
+/** Page coordinates of base-frame point p (to aim a scripted mouse at the scene). */
+function screenPoint(p) {
+  app.overlay.updateMatrixWorld(true);
+  const w = v3(p).applyMatrix4(app.overlay.matrixWorld).project(camera);
+  const r = renderer.domElement.getBoundingClientRect();
+  return [r.left + (0.5 + 0.5 * w.x) * r.width, r.top + (0.5 - 0.5 * w.y) * r.height];
+}
+
+window.rhnc = {
+  ready,
+  state: () => app.last,
+  rows: (from = 0) => app.rows.filter((r) => r.step >= from),
+  send,
+  setTarget,
+  load,
+  settings: (s) => send({ type: "settings", ...s }),
+  step: (steps) => send({ type: "step", steps }).then(() => app.last),
+  scene: () => app.desc,
+  controllers: () => app.scenes.map((s) => s.name),
+  screenPoint,
+  meshCount: () => { let n = 0; if (app.robot) app.robot.traverse((c) => { if (c.isMesh) n++; }); return n; },
+  overloaded: () => app.overloaded,
+};
+connect();
+requestAnimationFrame(frame);

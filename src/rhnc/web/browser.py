@@ -1,5 +1,7 @@
 """Driving the served page in headless Chromium (Playwright): what the tests and the browser benchmark share.
 
+WebGL runs on Chromium's software renderer (SwiftShader), so the 3-D scene draws without a GPU.
+
 Chromium comes from the system's packages (Debian: ``apt-get install -y
 chromium``), not from Playwright's own download. The flags keep it from
 opening connections of its own (updates, sync), so it runs on a closed network.
@@ -20,11 +22,13 @@ from rhnc.errors import InputError
 from rhnc.online.targets import load_target_csv, resample
 from rhnc.policy.runtime import load
 
-__all__ = ["CHROMIUM_ARGS", "browser_page", "chromium_path", "js_closed_loop", "js_control"]
+__all__ = ["CHROMIUM_ARGS", "browser_page", "chromium_path", "track_reference"]
 
 CHROMIUM_ARGS = [
     "--no-sandbox",
     "--disable-gpu",
+    "--use-angle=swiftshader",  # WebGL without a GPU: Chromium's software renderer
+    "--enable-unsafe-swiftshader",
     "--disable-background-networking",
     "--disable-component-update",
     "--disable-sync",
@@ -65,54 +69,10 @@ def browser_page(url: str, *, width: int = 1280, height: int = 760):
             page.on("console", lambda m: messages.append(f"console.{m.type}: {m.text}") if m.type == "error" else None)
             page.on("pageerror", lambda e: messages.append(f"uncaught: {e}"))
             page.goto(url)
-            page.evaluate("window.rhnc.ready.then(() => true)")
+            page.evaluate("window.rhnc.ready.then(() => true)")  # the first scene built, its meshes loaded
             yield page, messages
         finally:
             browser.close()
-
-
-def js_control(page, states: np.ndarray) -> np.ndarray:
-    """``rhnc.control`` of the loaded controller on every row of ``states`` ``(N, n)`` (NaN and inf carried over)."""
-    out = page.evaluate("(xs) => xs.map((x) => window.rhnc.control(x))", np.asarray(states, float).tolist())
-    return np.array(out, dtype=float)
-
-
-def js_closed_loop(page, name: str, target: np.ndarray) -> dict[str, np.ndarray]:
-    """The page's loop (``rhnc.js`` ``simulate``) on controller ``name`` over true target positions ``(K+1, nc)``.
-
-    Returns ``t``, ``ee``, ``q``, ``u`` and ``goal`` arrays with one row per control instant, as
-    :func:`rhnc.online.loop.simulate` records them.
-    """
-    rows = page.evaluate(
-        """async ([name, target]) => {
-            const m = await import("./rhnc.js");
-            const get = (u) => fetch(u).then((r) => r.json());
-            const [doc, arm] = await Promise.all([get(`controllers/${name}.json`), get(`controllers/${name}.arm.json`)]);
-            return m.simulate(new m.Policy(doc), m.makeArm(arm), doc.config, target);
-        }""",
-        [name, np.asarray(target, float).tolist()],
-    )
-    return {k: np.array([r[k] for r in rows], dtype=float) for k in ("t", "ee", "q", "u", "goal")}
-
-
-def probe_states(ctrl, rng: np.random.Generator, count: int = 10_000) -> np.ndarray:
-    """States ``(count, n)`` to compare back ends on: half typical, half extreme.
-
-    Typical: normal at the first stage's input scale (a quarter of them shrunk
-    by up to 1e-6, the small errors of closed-loop tracking). Extreme: components
-    replaced at random by magnitudes from 1e-300 to 1e300 of either sign, 0,
-    +-inf and NaN.
-    """
-    x = rng.normal(size=(count, ctrl.n)) / ctrl.scale[0]
-    x[: count // 4] *= 10.0 ** rng.uniform(-6, 0, (count // 4, 1))
-    ext, pick = x[count // 2 :], rng.uniform(size=(count - count // 2, ctrl.n))
-    huge = 10.0 ** rng.uniform(-300, 300, ext.shape) * rng.choice([-1.0, 1.0], ext.shape)
-    ext[pick < 0.3] = huge[pick < 0.3]
-    ext[(pick > 0.90) & (pick <= 0.92)] = 0.0
-    ext[(pick > 0.92) & (pick <= 0.94)] = -np.inf
-    ext[(pick > 0.94) & (pick <= 0.97)] = np.inf
-    ext[pick > 0.97] = np.nan
-    return x
 
 
 def track_reference(

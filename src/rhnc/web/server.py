@@ -1,182 +1,284 @@
-"""A local web server for the page where the user's mouse is the target (``rhnc serve``).
+"""``rhnc serve``: the page, and one closed loop in Python per browser tab, streamed over a WebSocket.
 
-It serves a fixed set of files and nothing else: the page and its scripts
-(package data under ``rhnc/web/``), ``controllers.json`` (the list), and for
-each controller ``controllers/<name>.json`` (the JSON export,
-:func:`rhnc.export.json.policy_json`) and ``controllers/<name>.arm.json`` (the
-arm's geometry, limits and constraints, :func:`arm_description`). Every other
-path, a directory or a path outside those files gets 404; there is no listing.
-All responses are built once, at start.
+The server (aiohttp) answers a fixed set of paths and nothing else: the page (``/``, ``index.html``,
+``style.css``, ``app.bundle.js``), ``controllers.json`` (what each served controller is and how to draw it,
+:func:`rhnc.web.scene.scene_description`), for a URDF arm ``robots/<name>.urdf`` and its meshes
+``meshes/<name>/<k>.<ext>`` (:func:`rhnc.web.scene.urdf_files`), and the WebSocket ``/ws``. Every other
+path gets 404; there is no listing.
+
+Each WebSocket is a :class:`rhnc.web.session.Session`, stepped by its own asyncio task at the control
+period, each step streamed to the page as ``{"type": "state", ...}`` (the row of
+:meth:`~rhnc.web.session.Session.step`, plus ``links``, the joint positions of a DH arm, ``plan`` when
+one was computed, and ``late_ms``, ``overloaded``). A step that starts more than half a period after its
+instant is late; a session with a late step in its last second reports ``overloaded`` (a
+``{"type": "status"}`` message when that changes) and, if a whole period behind, resynchronises its clock
+(the simulation then runs slower than real time, saying so) rather than lagging silently. A closed socket
+cancels its task. Messages from the page are checked by :func:`rhnc.web.protocol.parse_message`; a
+refused one is answered with an error to that socket only. A WebSocket from a page of another origin
+(another site open in the user's browser) is refused.
 """
 
 from __future__ import annotations
 
+import asyncio
 import json
-import re
 import threading
-from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
+from collections import deque
+from dataclasses import dataclass, field
 from importlib.resources import files
-from pathlib import Path
-from urllib.parse import urlsplit
 
-import numpy as np
+from aiohttp import WSMsgType, web
 
-from rhnc.arms.resolved_rate import JointConstraints
 from rhnc.errors import InputError
-from rhnc.export.json import load_json, policy_json
-from rhnc.factory import arm_for
-from rhnc.policy.runtime import Controller, load
+from rhnc.web.protocol import MAX_MESSAGE, MAX_STEPS, ProtocolError, parse_message
+from rhnc.web.scene import MESH_TYPES, scene_description, urdf_files
+from rhnc.web.session import PLAN_EVERY, Session
 
-__all__ = ["WEB_FILES", "Server", "arm_description", "load_served", "make_server", "routes"]
+__all__ = ["BUNDLE", "MAX_SESSIONS", "ServerThread", "make_app", "routes", "serve"]
 
-WEB_FILES = {
+BUNDLE = "static/app.bundle.js"  # built by `npm ci && npm run build` (make install)
+MAX_SESSIONS = 64
+_PAGE = {
     "index.html": "text/html; charset=utf-8",
-    "app.js": "text/javascript; charset=utf-8",
-    "rhnc.js": "text/javascript; charset=utf-8",
     "style.css": "text/css; charset=utf-8",
+    BUNDLE: "text/javascript; charset=utf-8",
 }
-_JSON = "application/json"
-# Cross-origin isolation gives the page a 5 us clock (performance.now) for the controller's time per step.
 _HEADERS = {
     "Cache-Control": "no-store",
     "X-Content-Type-Options": "nosniff",
-    "Cross-Origin-Opener-Policy": "same-origin",
-    "Cross-Origin-Embedder-Policy": "require-corp",
+    "Content-Security-Policy": "default-src 'self'; img-src 'self' data: blob:; connect-src 'self'; "
+    "style-src 'self' 'unsafe-inline'",
 }
+_JSON = "application/json"
+_LATE = 0.5  # a step starting this many periods after its instant is late
+_WINDOW = 50  # steps over which lateness is remembered (1 s at 50 Hz)
+_OVERLOAD_STEPS = 3  # late steps in the window that make a session overloaded (one hiccup does not)
 
 
-def _finite_or_none(a) -> list:
-    """A list for JSON, infinite bounds as ``null``."""
-    return [None if not np.isfinite(v) else float(v) for v in np.asarray(a, float)]
-
-
-def arm_description(arm) -> dict:
-    """What the page needs to simulate and draw ``arm``: geometry, limits, constraints (``lo <= G q <= hi``).
-
-    The arm's own :meth:`description` gives ``kind``: ``"planar"`` (link lengths), ``"icub"`` (the DH chain) or
-    ``"chain"`` (a URDF's serial chain: joint origins, kinds, axes, base and tool). The arms without a
-    closed-form inverse also carry the fixed table of feasible configurations their ``project_reachable``
-    starts from (:func:`rhnc.arms.reach.joint_table`), so the page finds the same nearest reachable points.
-    """
-    if not hasattr(arm, "description"):
-        raise InputError(f"the page cannot draw a {type(arm).__name__}")
-    cons = JointConstraints.of_arm(arm)
-    out = {
-        "name": arm.name,
-        "n_joints": arm.n_joints,
-        "nc": arm.nc,
-        "q_min": np.asarray(arm.q_min, float).tolist(),
-        "q_max": np.asarray(arm.q_max, float).tolist(),
-        "q_home": np.asarray(arm.q_home, float).tolist(),
-        "qd_max": _finite_or_none(arm.qd_max),
-        "workspace_center": np.asarray(arm.workspace_center, float).tolist(),
-        "workspace_radius": float(arm.workspace_radius),
-        "constraints": {"G": cons.G.tolist(), "lo": _finite_or_none(cons.lo), "hi": _finite_or_none(cons.hi)},
-    }
-    return {**out, **arm.description()}
-
-
-def load_served(paths: list[str]) -> list[tuple[str, Controller]]:
-    """``(name, controller)`` for each controller file (``.npz`` from rhnc train, or a JSON export).
-
-    Names are the file stems (made URL-safe, numbered when repeated). Minimum-jerk
-    controllers are refused (they reach in T stages, they do not track), and so are
-    joint-space ones (the page runs the Cartesian loop).
-    """
-    out, seen = [], set()
-    for path in paths:
-        ctrl = Controller.from_trained(load_json(path)) if str(path).endswith(".json") else load(path)
-        if ctrl.config.task.order != 2:
-            raise InputError(f"{path}: a minimum-jerk controller (rhnc minjerk) reaches, it does not track a target")
-        if ctrl.depth != 1:
-            raise InputError(
-                f"{path}: the page runs networks of one hidden layer (the JSON export's); this one has {ctrl.depth}"
-            )
-        if ctrl.config.task.space != "cartesian":
-            raise InputError(
-                f"{path}: the page runs Cartesian tracking controllers; this one is {ctrl.config.task.space}-space"
-            )
-        base = re.sub(r"[^A-Za-z0-9_.-]", "_", Path(path).stem) or "controller"
-        name, k = base, 2
-        while name in seen:
-            name, k = f"{base}-{k}", k + 1
-        seen.add(name)
-        out.append((name, ctrl))
-    return out
-
-
-def routes(controllers: list[tuple[str, Controller]]) -> dict[str, tuple[str, bytes]]:
-    """Every served path and its ``(content type, body)``."""
-    web = files("rhnc") / "web"
-    table = {f"/{name}": (ctype, (web / name).read_bytes()) for name, ctype in WEB_FILES.items()}
-    table["/"] = table["/index.html"]
-    listing = []
-    for name, ctrl in controllers:
-        cfg = ctrl.config
-        listing.append(
-            {
-                "name": name,
-                "task": cfg.task.name,
-                "arm": cfg.task.arm,
-                "nc": int(ctrl.m),
-                "dt": ctrl.dt,
-                "policy": f"controllers/{name}.json",
-                "arm_file": f"controllers/{name}.arm.json",
-            }
+def routes(served) -> dict[str, tuple[str, object]]:
+    """Every served path and its ``(content type, body)``; a body is bytes, or the path of a mesh file."""
+    web_dir = files("rhnc") / "web"
+    bundle = web_dir / BUNDLE
+    if not bundle.is_file():
+        raise InputError(
+            f"the page's script {BUNDLE} is not built: run `make install`, or `npm ci && npm run build` "
+            "in the source tree (Node.js and npm: apt-get install -y nodejs npm)"
         )
-        doc = policy_json(ctrl, source=name)
-        table[f"/controllers/{name}.json"] = (_JSON, json.dumps(doc, allow_nan=False).encode())
-        table[f"/controllers/{name}.arm.json"] = (_JSON, json.dumps(arm_description(arm_for(cfg))).encode())
-    table["/controllers.json"] = (_JSON, json.dumps(listing).encode())
+    table: dict[str, tuple[str, object]] = {
+        f"/{name.rsplit('/', 1)[-1]}": (ctype, (web_dir / name).read_bytes()) for name, ctype in _PAGE.items()
+    }
+    table["/"] = table["/index.html"]
+    scenes = [scene_description(s) for s in served]
+    table["/controllers.json"] = (_JSON, json.dumps(scenes, allow_nan=False).encode())
+    for s in served:
+        if getattr(s.arm, "kind", "") == "urdf":
+            model = urdf_files(s.name, s.arm.source)
+            table[f"/robots/{s.name}.urdf"] = ("application/xml", model.urdf)
+            for mesh, path in model.meshes.items():
+                table[f"/meshes/{s.name}/{mesh}"] = (MESH_TYPES[path.suffix.lower()], path)
     return table
 
 
-class Server(ThreadingHTTPServer):
-    """The HTTP server; ``url`` is the page's address."""
+class _Runner:
+    """A session's task: steps it at the control period, streams the rows, answers the page's messages."""
 
-    daemon_threads = True
+    def __init__(self, session: Session, ws: web.WebSocketResponse):
+        self.session, self.ws = session, ws
+        self.wake = asyncio.Event()
+        self.late: deque[bool] = deque(maxlen=_WINDOW)
+        self.overloaded = False
+
+    def _frame(self, row: dict, late_s: float) -> dict:
+        s = self.session
+        out = {
+            "type": "state",
+            **row,
+            "controller": s.current.name,
+            "late_ms": 1e3 * late_s,
+            "overloaded": self.overloaded,
+        }
+        if getattr(s.arm, "kind", "") != "urdf":
+            out["links"] = s.arm.link_points(row["q"]).tolist()
+        if s.settings["plan"] and s.plan is not None and row["step"] == s.steps - 1 and row["step"] % PLAN_EVERY == 0:
+            out["plan"] = s.plan
+        return out
+
+    async def run(self) -> None:
+        """Step at the control period until cancelled; a failure ends this session only, saying why."""
+        try:
+            await self._run()
+        except (ConnectionResetError, asyncio.CancelledError):
+            raise
+        except Exception as exc:  # noqa: BLE001 - any failure of this loop ends this session, not the server
+            await self.ws.send_json({"type": "error", "message": f"the session stopped: {exc}", "id": None})
+            await self.ws.close()
+
+    async def _run(self) -> None:
+        clock = asyncio.get_running_loop()
+        deadline = clock.time()
+        while True:
+            if self.session.settings["paused"]:
+                self.wake.clear()
+                await self.wake.wait()
+                deadline = clock.time()
+                continue
+            dt = self.session.dt
+            if (wait := deadline - clock.time()) > 0:
+                await asyncio.sleep(wait)
+            late = max(0.0, clock.time() - deadline)
+            self.late.append(late > _LATE * dt)
+            (row,) = self.session.step()
+            await self._status(sum(self.late) >= _OVERLOAD_STEPS)
+            await self.ws.send_str(json.dumps(self._frame(row, late)))
+            deadline += dt
+            if clock.time() - deadline > dt:  # a period behind: resynchronise (reported as overloaded)
+                deadline = clock.time()
+
+    async def _status(self, overloaded: bool) -> None:
+        if overloaded != self.overloaded:
+            self.overloaded = overloaded
+            await self.ws.send_json({"type": "status", "overloaded": overloaded, "late_steps": sum(self.late)})
+
+    async def handle(self, data) -> None:
+        """Act on one message from the page and answer it (an error changes nothing)."""
+        s, msg_id = self.session, None
+        try:
+            kind, fields, msg_id = parse_message(data)
+            name = s.current.name
+            if kind == "target":
+                s.set_target(fields["p"])
+            elif kind == "settings":
+                s.configure(**fields)
+            elif kind == "reset":
+                s.reset()
+            elif kind == "step":
+                if not s.settings["paused"]:
+                    raise ProtocolError("step: only a paused session is stepped by message", msg_id)
+                for row in s.step(fields["steps"]):
+                    await self.ws.send_str(json.dumps(self._frame(row, 0.0)))
+            if s.current.name != name:
+                await self.ws.send_json({"type": "scene", "controller": s.current.name})
+            if kind == "state":
+                await self.ws.send_json({"type": "state", **s.state()})
+            self.wake.set()
+            await self.ws.send_json({"type": "ack", "of": kind, "id": msg_id})
+        except InputError as exc:
+            await self.ws.send_json({"type": "error", "message": str(exc), "id": getattr(exc, "id", None) or msg_id})
+
+
+def _same_origin(request: web.Request) -> bool:
+    """A browser's WebSocket from this server's own page (scripts without an Origin header pass)."""
+    origin = request.headers.get("Origin")
+    return origin is None or origin in (f"http://{request.host}", f"https://{request.host}")
+
+
+async def _socket(request: web.Request) -> web.StreamResponse:
+    state = request.app[_STATE]
+    sessions = state.sessions
+    if not _same_origin(request):
+        return web.Response(status=403, text="cross-origin WebSocket refused\n")
+    if len(sessions) >= state.max_sessions:
+        return web.Response(status=503, text=f"too many sessions (at most {state.max_sessions})\n")
+    ws = web.WebSocketResponse(max_msg_size=16 * MAX_MESSAGE, compress=False)
+    await ws.prepare(request)
+    runner = _Runner(Session(state.served), ws)
+    sessions.add(runner)
+    await ws.send_json({"type": "hello", "controllers": state.scenes, "state": runner.session.state(),
+                        "limits": {"message_bytes": MAX_MESSAGE, "steps": MAX_STEPS}})  # fmt: skip
+    task = asyncio.create_task(runner.run())
+    try:
+        async for msg in ws:
+            if msg.type in (WSMsgType.TEXT, WSMsgType.BINARY):
+                await runner.handle(msg.data)
+    finally:
+        task.cancel()
+        sessions.discard(runner)
+        await ws.close()
+    return ws
+
+
+@dataclass
+class _State:
+    """The application's: the controllers offered, their scene descriptions, the sessions running."""
+
+    served: list
+    scenes: list
+    sessions: set = field(default_factory=set)
+    max_sessions: int = MAX_SESSIONS
+
+
+_STATE = web.AppKey("rhnc", _State)
+
+
+def make_app(served, *, max_sessions: int = MAX_SESSIONS) -> web.Application:
+    """The aiohttp application serving ``served`` (:func:`rhnc.web.session.load_served`)."""
+    table = routes(served)
+
+    async def page(request: web.Request) -> web.StreamResponse:
+        entry = table.get(request.path)  # exact match: no directory, no '..', no encoded path
+        if entry is None:
+            return web.Response(status=404, text="not found\n", headers=_HEADERS)
+        ctype, body = entry
+        if isinstance(body, bytes):
+            return web.Response(body=body, content_type=ctype.split(";")[0], charset=None, headers=_HEADERS)
+        return web.FileResponse(body, headers={**_HEADERS, "Content-Type": ctype})  # type: ignore[arg-type]
+
+    app = web.Application(client_max_size=MAX_MESSAGE)
+    app[_STATE] = _State(list(served), [scene_description(s) for s in served], max_sessions=max_sessions)
+    app.router.add_get("/ws", _socket)
+    app.router.add_get("/{path:.*}", page)
+    return app
+
+
+class ServerThread:
+    """The server in a background thread with its own event loop (tests, benchmarks); ``url``, ``stop()``."""
+
+    def __init__(self, served, host: str = "127.0.0.1", port: int = 0, **kwargs):
+        self._loop = asyncio.new_event_loop()
+        self._runner = web.AppRunner(make_app(served, **kwargs), access_log=None)
+        self._loop.run_until_complete(self._runner.setup())
+        site = web.TCPSite(self._runner, host, port)
+        try:
+            self._loop.run_until_complete(site.start())
+        except OSError as exc:
+            raise InputError(f"cannot listen on {host}:{port}: {exc.strerror or exc}") from None
+        sock = site._server.sockets[0]  # type: ignore[union-attr]
+        self.host, self.port = host, sock.getsockname()[1]
+        self._thread = threading.Thread(target=self._loop.run_forever, daemon=True)
+        self._thread.start()
 
     @property
     def url(self) -> str:
-        host, port = str(self.server_address[0]), self.server_address[1]
-        return f"http://{host}:{port}/"
+        return f"http://{self.host}:{self.port}/"
 
-    def serve_in_thread(self) -> threading.Thread:
-        """Serve from a daemon thread (tests); stop with ``shutdown()``."""
-        thread = threading.Thread(target=self.serve_forever, daemon=True)
-        thread.start()
-        return thread
+    @property
+    def sessions(self) -> int:
+        """How many sessions (open WebSockets) the server runs now."""
+        return len(self._runner.app[_STATE].sessions)
+
+    def stop(self) -> None:
+        asyncio.run_coroutine_threadsafe(self._runner.cleanup(), self._loop).result(timeout=30)
+        self._loop.call_soon_threadsafe(self._loop.stop)
+        self._thread.join(timeout=10)
+        self._loop.close()
 
 
-def make_server(table: dict[str, tuple[str, bytes]], host: str = "127.0.0.1", port: int = 8765) -> Server:
-    """A server answering exactly the paths of ``table`` (404 for the rest); port 0 picks a free one."""
+def serve(served, host: str, port: int, on_ready) -> None:
+    """Serve until interrupted; ``on_ready(url)`` once listening."""
 
-    class Handler(BaseHTTPRequestHandler):
-        server_version = "rhnc"
-        sys_version = ""
+    async def main() -> None:
+        runner = web.AppRunner(make_app(served), access_log=None)
+        await runner.setup()
+        site = web.TCPSite(runner, host, port)
+        try:
+            await site.start()
+        except OSError as exc:
+            raise InputError(f"cannot listen on {host}:{port}: {exc.strerror or exc}") from None
+        bound = site._server.sockets[0].getsockname()[1]  # type: ignore[union-attr]
+        on_ready(f"http://{host}:{bound}/")
+        try:
+            await asyncio.Event().wait()
+        finally:
+            await runner.cleanup()
 
-        def _answer(self, body: bool) -> None:
-            entry = table.get(urlsplit(self.path).path)  # exact match: no directory, no '..', no encoded path
-            status, (ctype, data) = (200, entry) if entry else (404, ("text/plain; charset=utf-8", b"not found\n"))
-            self.send_response(status)
-            self.send_header("Content-Type", ctype)
-            self.send_header("Content-Length", str(len(data)))
-            for k, v in _HEADERS.items():
-                self.send_header(k, v)
-            self.end_headers()
-            if body:
-                self.wfile.write(data)
-
-        def do_GET(self) -> None:
-            self._answer(True)
-
-        def do_HEAD(self) -> None:
-            self._answer(False)
-
-        def log_message(self, format, *args) -> None:  # quiet: the terminal shows the URL, not every request
-            pass
-
-    try:
-        return Server((host, port), Handler)
-    except OSError as exc:
-        raise InputError(f"cannot listen on {host}:{port}: {exc.strerror or exc}") from None
+    asyncio.run(main())
