@@ -17,6 +17,8 @@ Writes ``benchmarks/results/joint.json``, ``joint.md``, ``joint_<task>_*.png`` a
     python benchmarks/bench_joint.py            # both tasks, full survey (about 15-20 minutes on 2 cores)
     python benchmarks/bench_joint.py --quick    # the quick options of rhnc bench
     python benchmarks/bench_joint.py --tasks planar_joint   # one task (the others' results in joint.json are kept)
+    python benchmarks/bench_joint.py --quick --plants kinematic,mujoco   # quick options on both plants
+    python benchmarks/bench_joint.py --tasks icub_joint --controller C.npz   # a trained controller, not trained here
 """
 
 from __future__ import annotations
@@ -34,7 +36,7 @@ from _common import RESULTS, write_result  # noqa: E402
 from rhnc.analysis.bench import JOINT_FULL, JOINT_QUICK, bench_task  # noqa: E402
 from rhnc.analysis.plots import plot_bench  # noqa: E402
 from rhnc.config import load_config  # noqa: E402
-from rhnc.policy.runtime import Controller  # noqa: E402
+from rhnc.policy.runtime import Controller, load  # noqa: E402
 from rhnc.training.trainer import train  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -227,14 +229,28 @@ def main() -> None:
     ap.add_argument("--quick", action="store_true", help="the quick options of rhnc bench")
     ap.add_argument("--tasks", default=",".join(TASKS), help="comma-separated tasks (default: both)")
     ap.add_argument("--samples", type=int, default=None, help="held-out states for the suboptimality")
+    ap.add_argument("--plants", default=None, help="comma-separated plants (default: the options'; quick: kinematic)")
+    ap.add_argument(
+        "--controller",
+        type=Path,
+        default=None,
+        help="with one task: its trained controller file (rhnc train -o), instead of training it here",
+    )
     args = ap.parse_args()
     options = JOINT_QUICK if args.quick else JOINT_FULL
     if args.samples:
         options = replace(options, samples=args.samples)
+    if args.plants:
+        options = replace(options, plants=tuple(args.plants.split(",")))
+    if args.controller is not None and "," in args.tasks:
+        ap.error("--controller: give one task (--tasks NAME)")
     results = {}
     for name in args.tasks.split(","):
         joint_file, cartesian_file = TASKS[name]
-        ctrl = trained_controller(ROOT / "configs" / joint_file)
+        if args.controller is not None:
+            ctrl = load(args.controller)
+        else:
+            ctrl = trained_controller(ROOT / "configs" / joint_file)
         cart = trained_controller(ROOT / "configs" / cartesian_file)
         res = bench_task(ctrl.config, ctrl, options, cartesian=(cart, cart.config))
         for p in plot_bench(res, RESULTS):

@@ -20,6 +20,7 @@ training ablation").
 from __future__ import annotations
 
 import argparse
+import re
 import sys
 import time
 from pathlib import Path
@@ -30,11 +31,13 @@ from rhnc.config import load_config, with_overrides  # noqa: E402
 from rhnc.factory import arm_for  # noqa: E402
 from rhnc.online.loop import simulate  # noqa: E402
 from rhnc.online.targets import circle_target, target_trajectory  # noqa: E402
+from rhnc.policy.files import save_controller  # noqa: E402
 from rhnc.policy.runtime import Controller  # noqa: E402
 from rhnc.problems.joint import build_joint_problem  # noqa: E402
 from rhnc.training.trainer import train  # noqa: E402
 
 CONFIGS = Path(__file__).resolve().parents[1] / "configs"
+RESULTS = Path(__file__).resolve().parent / "results"
 KEYS = (
     "rms_error_m",
     "rms_error_after_1s_m",
@@ -105,6 +108,8 @@ VARIANTS = {
     "plain + teacher": {**PLAIN, **TEACHER, "train.steps": 600},
     "residual + teacher": {**RESIDUAL, **TEACHER, "train.steps": 600},
     "residual + teacher + on-policy (shipped)": {},
+    # DAgger proper: the teacher's labels on the on-policy states, an imitation term kept with a decaying weight
+    "shipped + DAgger": {"train.imitation_weight": 10.0, "train.onpolicy_labels": 512},
 }
 
 
@@ -118,36 +123,48 @@ def _ablation_row(name: str, r: dict) -> str:
     )
 
 
-def ablation(steps: int | None, variants: list[str], samples: int) -> None:
+def ablation(steps: int | None, variants: list[str], samples: int, save: Path | None = None) -> None:
     """Train every variant of :data:`VARIANTS` on ``icub_joint`` (``steps`` ERIM steps each if given, else the
     variant's own) and measure it (:mod:`_joint_ablation`): per-state excess over IPOPT's optimum on ``samples``
     held-out states, the decile nearest the target, closed-loop cost against cached joint NMPC and the
     pseudo-inverse law (3 motions x 2 seeds x 6 s, kinematic plant), circles in the three coordinate planes.
-    Writes ``benchmarks/results/joint_ablation.json`` and ``.md`` from the measured numbers."""
+    Writes ``benchmarks/results/joint_ablation.json`` and ``.md`` from the measured numbers, keeping the rows
+    of variants measured before and not run now (each row says when it was measured). ``save``: a directory
+    the trained controllers are written to (``<variant>.npz``, for ``bench_joint.py --controller``)."""
+    import json
     import os
 
     from _joint_ablation import excess, nmpc_runs, runs_of, summarise
 
     base_cfg = load_config(CONFIGS / "icub_joint.toml")
     base = nmpc_runs(base_cfg)
-    load0, rows, data = os.getloadavg()[1], [], {}
+    old = RESULTS / "joint_ablation.json"
+    data = json.loads(old.read_text()).get("variants", {}) if old.exists() else {}
     for name in variants:
         over = {**VARIANTS[name], **({} if steps is None else {"train.steps": steps})}
         cfg = with_overrides(base_cfg, over)
         problem = build_joint_problem(cfg)
-        t0 = time.perf_counter()
+        load0, t0 = os.getloadavg()[1], time.perf_counter()
         trained = train(cfg)
         wall = time.perf_counter() - t0
         ctrl = Controller.from_trained(trained)
-        r = {"overrides": over, "steps": trained.steps_done, "train_wall_s": wall, "val_cost": trained.val_cost}
+        if save is not None:
+            save_controller(save / f"{re.sub('[^a-z0-9]+', '_', name.lower()).strip('_')}.npz", trained)
+        r = {
+            "overrides": over,
+            "steps": trained.steps_done,
+            "train_wall_s": wall,
+            "val_cost": trained.val_cost,
+            "load_average_5min": [load0, os.getloadavg()[1]],
+            "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
+        }
         r.update(excess(ctrl, problem, samples, cfg.train.seed))
         r.update(summarise(runs_of(ctrl, cfg, problem), base))
         data[name] = r
-        rows.append(_ablation_row(name, r))
-        print(rows[-1], flush=True)
+        print(_ablation_row(name, r), flush=True)
+    rows = [_ablation_row(name, data[name]) for name in VARIANTS if name in data]
     law = summarise(base["pd"], base)
     nmpc_circle = {k[7:]: 1e3 * v["rms_error_after_1s_m"] for k, v in base["nmpc"].items() if k.startswith("circle")}
-    load1 = os.getloadavg()[1]
     md = [
         "## Joint-space training ablation (icub_joint)",
         "",
@@ -159,8 +176,10 @@ def ablation(steps: int | None, variants: list[str], samples: int) -> None:
         "(Lissajous, random acceleration, jumps) x 2 seeds x 6 s on the kinematic plant, against NMPC (sqp-hpipm, "
         f"tol {base['tol']:g}) and the pseudo-inverse (DLS) law; circles: 3 cm, 0.25 Hz about the workspace centre, "
         "RMS after 1 s; guard activations over all runs, the network's / NMPC's. Wall time includes the teacher's "
-        f"solve and pre-training and JAX's compilation, on 2 shared cores (5-minute load average {load0:.1f} at "
-        f"the start, {load1:.1f} at the end: other jobs ran beside it).",
+        "solve and pre-training and JAX's compilation, on 2 shared cores with other jobs beside it (5-minute load "
+        "averages before and after each run: "
+        + "; ".join(f"{k} {v['load_average_5min'][0]:.1f}-{v['load_average_5min'][1]:.1f}" for k, v in data.items())
+        + "): loaded-machine times, not the 15-minute budget's.",
         "",
         f"References: NMPC 1.000 (circle {nmpc_circle['xy']:.2f} / {nmpc_circle['xz']:.2f} / "
         f"{nmpc_circle['yz']:.2f} mm); pseudo-inverse law {law['cost_vs_nmpc']:.3f} x NMPC (per run at most "
@@ -185,9 +204,10 @@ def main() -> None:
     )
     ap.add_argument("--samples", type=int, default=100, help="--ablation: held-out states for the excess")
     ap.add_argument("--variants", nargs="*", default=list(VARIANTS), help="--ablation: which variants")
+    ap.add_argument("--save", type=Path, default=None, help="--ablation: write the trained controllers here")
     args = ap.parse_args()
     if args.ablation:
-        ablation(args.steps, args.variants, args.samples)
+        ablation(args.steps, args.variants, args.samples, args.save)
         return
     data, rows = {"quick": args.quick, "tasks": {}, "mean_objective": {}}, []
     plants = ("kinematic",) if args.quick else ("kinematic", "mujoco")

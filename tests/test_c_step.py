@@ -125,7 +125,10 @@ def random_joint_controller(config: str, overrides: dict, hidden, gain: float, s
     """A joint-space controller with random stage networks: the step only evaluates them; a large ``gain``
     saturates the commands (and bounds ``u_max`` above ``plant.joint_speed_max`` = 2 rad/s exceed the speed
     limit), so the arm runs into its limits and the guard works."""
-    cfg = with_overrides(load_config(ROOT / "configs" / config), {"policy.hidden": hidden, **overrides})
+    # plain networks: the exports hold the networks only (a residual on the DLS law, icub_joint's, is refused)
+    cfg = with_overrides(
+        load_config(ROOT / "configs" / config), {"policy.hidden": hidden, "policy.residual": "none", **overrides}
+    )
     shapes = expected_shapes(cfg)
     T, n_in = shapes["scale"]
     m = shapes["u_max"][0]

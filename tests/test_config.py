@@ -238,6 +238,11 @@ RULE_CASES = {
         lambda d: d.setdefault("policy", {}).update(residual="dls"),
         "policy.residual: 'dls' needs a joint-space task",
     ),
+    "the imitation term has labels": (
+        _joint_data,
+        lambda d: d.setdefault("train", {}).update(imitation_weight=1.0, pretrain_steps=0),
+        "train.imitation_weight: the imitation term needs labels",
+    ),
 }
 
 

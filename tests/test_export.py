@@ -337,7 +337,10 @@ def joint_ctrl(request):
     from rhnc.policy.record import Trained
 
     name, hidden = request.param
-    cfg = with_overrides(load_config(Path(__file__).resolve().parents[1] / "configs" / name), {"policy.hidden": hidden})
+    cfg = with_overrides(  # plain networks: the exports refuse icub_joint's residual on the DLS law
+        load_config(Path(__file__).resolve().parents[1] / "configs" / name),
+        {"policy.hidden": hidden, "policy.residual": "none"},
+    )
     shapes = expected_shapes(cfg)
     T, n_in = shapes["scale"]
     m = shapes["u_max"][0]

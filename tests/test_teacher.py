@@ -5,15 +5,19 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from rhnc.analysis.bench.loops import PinvLaw, run_joint
+from rhnc.analysis.bench.metrics import loop_metrics
 from rhnc.config import load_config, with_overrides
+from rhnc.online.targets import target_trajectory
 from rhnc.policy.network import init_params, input_map, input_scale
 from rhnc.policy.residual import ResidualOutput, check_exportable
 from rhnc.policy.runtime import Controller
 from rhnc.problems.joint import REFERENCE_GAIN, build_joint_problem
-from rhnc.training.onpolicy import OnPolicySampler
+from rhnc.training._imitation import Imitation
+from rhnc.training.onpolicy import OnPolicySampler, target_bank
 from rhnc.training.residual import dls_law_jax, residual_jax, zero_last_layer
 from rhnc.training.teacher import batch_optimum, impulse_response
-from rhnc.training.trainer import make_command, make_rollout
+from rhnc.training.trainer import make_command, make_rollout, train
 
 CONFIGS = __import__("pathlib").Path(__file__).resolve().parents[1] / "configs"
 
@@ -124,3 +128,111 @@ def test_onpolicy_states_follow_the_networks(icub):
     assert np.abs(sa - sb).max() > 1e-3  # other networks: other states
     q = sa[:, : P.nq]
     assert np.all(q >= P.arm.q_min - 0.05) and np.all(q <= P.arm.q_max + 0.05)
+
+
+# The shipped training method: the fields configs/icub_joint.toml sets beyond the plain networks'.
+SHIPPED = load_config(CONFIGS / "icub_joint.toml")
+METHOD = {
+    "policy.residual": SHIPPED.policy.residual,
+    **{
+        f"train.{k}": getattr(SHIPPED.train, k)
+        for k in ("learning_rate", "pretrain_steps", "teacher_iterations", "onpolicy_fraction", "onpolicy_every")
+    },
+}
+TINY = {
+    "policy.hidden": [16],
+    "train.steps": 150,
+    "train.eval_every": 50,
+    "train.batch": 128,
+    "train.validation": 128,
+    "train.pretrain_steps": 300,
+    "train.teacher_states": 256,
+    "train.teacher_iterations": 15,
+    "train.onpolicy_every": 50,
+}
+
+
+def _closed_loop_cost(ctrl, cfg, problem, seconds):
+    """Summed stage cost of the joint problem over a Lissajous motion and jumps (kinematic plant)."""
+    total = 0.0
+    for kind in ("lissajous", "jumps"):
+        _, target = target_trajectory(cfg, problem.arm, kind=kind, duration=seconds, seed=3)
+        total += loop_metrics(*run_joint(ctrl, cfg, problem.arm, target, plant="kinematic", seed=3), problem)["cost"]
+    return total
+
+
+def test_shipped_method_at_a_small_budget_beats_the_pseudo_inverse_law_in_closed_loop():
+    """The shipped recipe (residual on DLS, teacher pre-training, on-policy fine-tuning), on the planar joint task
+    (cheap to compile) with tiny budgets: its closed-loop cost is below the law it starts from."""
+    assert SHIPPED.policy.residual == "dls" and SHIPPED.train.pretrain_steps > 0 and SHIPPED.train.onpolicy_fraction > 0
+    cfg = with_overrides(load_config(CONFIGS / "planar_joint.toml"), {**METHOD, **TINY})
+    problem = build_joint_problem(cfg)
+    ctrl = Controller.from_trained(train(cfg))
+    nn, law = _closed_loop_cost(ctrl, cfg, problem, 3.0), _closed_loop_cost(PinvLaw(problem), cfg, problem, 3.0)
+    assert nn < 0.95 * law, (nn, law)
+
+
+@pytest.mark.slow
+def test_shipped_method_at_a_small_budget_beats_the_law_on_the_icub():
+    cfg = with_overrides(SHIPPED, TINY)
+    problem = build_joint_problem(cfg)
+    ctrl = Controller.from_trained(train(cfg))
+    nn, law = _closed_loop_cost(ctrl, cfg, problem, 3.0), _closed_loop_cost(PinvLaw(problem), cfg, problem, 3.0)
+    assert nn < law, (nn, law)
+
+
+def test_dagger_labels_are_the_optima_at_the_policys_own_states(icub):
+    """The imitation set grows by the optima of on-policy states, warm-started from the networks' rollouts (so
+    never worse than them), and the imitation weight decays from w0 to w0 * imitation_final."""
+    cfg, P = icub
+    cfg = with_overrides(
+        cfg,
+        {
+            "train.onpolicy_labels": 8,
+            "train.imitation_weight": 2.0,
+            "train.onpolicy_fraction": 0.3,
+            "train.teacher_iterations": 5,
+        },
+    )
+    x = np.asarray(P.sample_x0(jax.random.PRNGKey(6), 64), float)
+    scale = jnp.asarray(input_scale(input_map(np.asarray(P.scaling_states(x)), P.input_angles)), jnp.float32)
+    params = init_params(jax.random.PRNGKey(0), P.horizon, scale.shape[-1], P.m, (16,))
+    rollout, command = make_rollout(P), make_command(P)
+    im = Imitation(cfg, P, rollout, command, params, None, collections=2)
+    pool = np.asarray(OnPolicySampler(cfg, P, command, motions=2, duration=1.0).collect(params, scale))
+    im.label(pool, params, scale, jax.random.PRNGKey(1))
+    assert im.count == 8 and len(im.X) == 16
+    rows = [np.argmin(np.abs(pool - xi).sum(1)) for xi in im.X[:8, 0]]
+    np.testing.assert_allclose(im.X[:8, 0], pool[rows], atol=1e-6)  # the labelled states are the pool's
+    _, _, j_nn = jax.vmap(rollout, (None, None, 0))(params, scale, jnp.asarray(pool[rows], jnp.float32))
+    xs = np.concatenate([im.X[:8], P.step(im.X[:8, -1].astype(float), im.Y[:8, -1].astype(float))[:, None]], 1)
+    j_label = P.rollout_cost(xs.astype(float), im.Y[:8].astype(float))
+    assert np.all(j_label <= np.asarray(j_nn) * (1 + 1e-4)) and np.mean(j_label) < np.mean(np.asarray(j_nn))
+    w = [float(im.weight(k)) for k in (0, cfg.train.steps)]
+    assert w == pytest.approx([2.0, 2.0 * cfg.train.imitation_final], rel=1e-6)
+
+
+@pytest.mark.parametrize("path", sorted(CONFIGS.glob("*_joint.toml")), ids=lambda p: p.stem)
+def test_every_shipped_joint_task_passes_its_own_checks(path):
+    """Each shipped joint task loads under the config rules, and what its training uses holds for it: the
+    teacher's linear, decoupled servo model (``impulse_response`` raises otherwise), an untrained residual equal to
+    the law (and a teacher beside it: a residual trained alone loses the law's precision near the target), the
+    on-policy target bank."""
+    cfg = load_config(path)
+    problem = build_joint_problem(cfg)
+    tc = cfg.train
+    if tc.pretrain_steps > 0 or tc.imitation_weight > 0:
+        C = impulse_response(problem)
+        assert np.all(np.diag(C) > 0)
+    if cfg.policy.residual != "none":
+        x = np.asarray(problem.sample_x0(jax.random.PRNGKey(0), 16), float)
+        scale = input_scale(input_map(np.asarray(problem.scaling_states(x)), problem.input_angles))
+        params = zero_last_layer(
+            init_params(jax.random.PRNGKey(0), problem.horizon, scale.shape[-1], problem.m, cfg.policy.layers)
+        )
+        ctrl = Controller(cfg, {k: np.asarray(v) for k, v in params.items()}, scale, problem.u_max)
+        np.testing.assert_allclose(ctrl.control(x), problem.pinv_command(x, REFERENCE_GAIN), atol=1e-12)
+        assert tc.pretrain_steps > 0
+    if tc.onpolicy_fraction > 0:
+        goals, vels = target_bank(cfg, problem.arm, 3, 1.0)
+        assert np.all(np.isfinite(goals)) and np.all(np.isfinite(vels))

@@ -156,8 +156,22 @@ def _joint_training_aids(cfg: TaskConfig, data: Mapping[str, Any]) -> None:
         return
     if cfg.policy.residual != "none":
         _fail(f"policy.residual: {cfg.policy.residual!r} needs a joint-space task (task.space = 'joint')")
-    if cfg.train.pretrain_steps > 0 or cfg.train.onpolicy_fraction > 0:
-        _fail("train.pretrain_steps, train.onpolicy_fraction: the teacher and on-policy states are for joint tasks")
+    if cfg.train.pretrain_steps > 0 or cfg.train.onpolicy_fraction > 0 or cfg.train.imitation_weight > 0:
+        _fail(
+            "train.pretrain_steps, train.onpolicy_fraction, train.imitation_weight: the teacher and on-policy "
+            "states are for joint tasks"
+        )
+
+
+def _imitation_has_labels(cfg: TaskConfig, data: Mapping[str, Any]) -> None:
+    tc = cfg.train
+    if tc.imitation_weight > 0 and tc.pretrain_steps == 0 and tc.onpolicy_labels == 0:
+        _fail("train.imitation_weight: the imitation term needs labels (train.pretrain_steps or onpolicy_labels > 0)")
+    if tc.onpolicy_labels > 0 and (tc.imitation_weight == 0 or tc.onpolicy_fraction == 0):
+        _fail(
+            "train.onpolicy_labels: labels the on-policy states for the imitation term (needs imitation_weight "
+            "> 0 and onpolicy_fraction > 0)"
+        )
 
 
 RULES: tuple[Rule, ...] = (
@@ -176,6 +190,7 @@ RULES: tuple[Rule, ...] = (
     Rule("gauss_newton needs a sum of squares", _gauss_newton_sum_of_squares),
     Rule("gauss_newton minimises the mean", _gauss_newton_mean_loss),
     Rule("the residual, teacher and on-policy states are for joint tasks", _joint_training_aids),
+    Rule("the imitation term has labels", _imitation_has_labels),
 )
 
 _REGISTERED: dict[str, Rule] = {}

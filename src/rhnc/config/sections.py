@@ -211,6 +211,26 @@ class TrainSection:
         "on generated target motions (rhnc.training.onpolicy), re-collected every onpolicy_every steps; 0: none",
     )
     onpolicy_every: int = _f(500, ge=1, le=1000000, doc="on-policy states re-collected every this many steps")
+    teacher_dtype: str = _f(
+        "float32",
+        choices=("float32", "float64"),
+        doc="pretraining: floating-point type of the batch optimiser's solve (float64 for the solve only)",
+    )
+    imitation_weight: float = _f(
+        0.0,
+        ge=0.0,
+        le=1e6,
+        doc="joint tasks: weight w0 of the imitation term kept beside the ERIM objective after pretraining, "
+        "w0 * imitation_final**(k / steps) at step k (rhnc.training._imitation); 0: none",
+    )
+    imitation_final: float = _f(0.01, gt=0.0, le=1.0, doc="imitation term: final weight as a fraction of w0")
+    onpolicy_labels: int = _f(
+        0,
+        ge=0,
+        le=100000,
+        doc="joint tasks: on-policy states labelled by the batch optimiser at each re-collection and added to "
+        "the imitation set (DAgger; needs imitation_weight > 0 and onpolicy_fraction > 0); 0: none",
+    )
     validation: int = _f(2048, ge=1, doc="size of the fixed validation set")
     eval_every: int = _f(100, ge=1, doc="validation cost computed every this many steps")
     seed: int = _f(0, ge=0, doc="seed of initialisation and sampling")

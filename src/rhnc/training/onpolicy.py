@@ -22,7 +22,7 @@ import numpy as np
 from rhnc.online.estimate import make_estimator
 from rhnc.online.targets import target_trajectory
 
-__all__ = ["MOTIONS", "target_bank", "OnPolicySampler"]
+__all__ = ["MOTIONS", "target_bank", "OnPolicySampler", "onpolicy_count", "onpolicy_pool"]
 
 MOTIONS = ("jumps", "lissajous", "random_accel")
 SEED_OFFSET = 7919  # bank seeds start here: the benchmarks' motions use small seeds
@@ -85,3 +85,18 @@ class OnPolicySampler:
         """Every state ``(motions * K, n)`` the stage-0 law visits (``params``, ``scale`` stacked over stages)."""
         stage0 = jax.tree_util.tree_map(lambda v: v[0], params)
         return self._loop(stage0, scale[0])
+
+
+def onpolicy_count(tc) -> int:
+    """How many states of each batch come from the on-policy pool (``train.onpolicy_fraction``)."""
+    return int(round(tc.onpolicy_fraction * tc.batch))
+
+
+def onpolicy_pool(sampler: OnPolicySampler | None, every: int, step: int, params, scale, last):
+    """``(pool, collected at)``: the on-policy states, re-collected when ``every`` steps have passed since
+    ``last`` (or first); without a sampler a one-state placeholder that the compiled step never reads."""
+    if sampler is None:
+        return jnp.zeros((1, 1), scale.dtype) if last is None else last[0], step
+    if last is None or step - last[1] >= every:
+        return sampler.collect(params, scale), step
+    return last

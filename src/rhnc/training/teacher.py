@@ -29,6 +29,7 @@ imitation that :func:`rhnc.training.trainer.train` runs for ``train.pretrain_ste
 
 from __future__ import annotations
 
+import contextlib
 import time
 from dataclasses import dataclass
 
@@ -39,7 +40,16 @@ import optax
 
 from rhnc.config import TaskConfig
 
-__all__ = ["impulse_response", "BatchOptimum", "batch_optimum", "make_batch_optimizer", "pretrain", "teach"]
+__all__ = [
+    "impulse_response",
+    "BatchOptimum",
+    "batch_optimum",
+    "make_batch_optimizer",
+    "imitation_loss",
+    "pretrain",
+    "teacher_labels",
+    "teach",
+]
 
 
 def impulse_response(problem) -> np.ndarray:
@@ -157,23 +167,41 @@ def make_batch_optimizer(problem, iterations: int = 30, damping0: float = 1e-3):
     return jax.jit(jax.vmap(one))
 
 
-def batch_optimum(problem, x0s, us0, *, iterations: int = 30, chunk: int = 1024, dtype=None) -> BatchOptimum:
+def batch_optimum(
+    problem, x0s, us0, *, iterations: int = 30, chunk: int = 1024, dtype=None, solve=None
+) -> BatchOptimum:
     """The per-state optimum from each ``x0s`` ``(N, n)``, warm-started from ``us0`` ``(N, T, nq)``
-    (:func:`make_batch_optimizer`), solved ``chunk`` states at a time."""
+    (:func:`make_batch_optimizer`, or ``solve``, one made before: a repeated call then compiles nothing anew),
+    solved ``chunk`` states at a time. ``dtype="float64"`` solves in JAX's 64-bit mode (for the call only)."""
 
     dtype = dtype or jnp.asarray(np.zeros(1, np.float32)).dtype
-    solve = make_batch_optimizer(problem, iterations)
-    x0s, us0 = np.asarray(x0s), np.asarray(us0)
-    parts, tic = [], time.perf_counter()
-    for i in range(0, len(x0s), chunk):
-        parts.append(
-            [
-                np.asarray(v)
-                for v in solve(jnp.asarray(x0s[i : i + chunk], dtype), jnp.asarray(us0[i : i + chunk], dtype))
-            ]
-        )
+    x64 = jax.enable_x64(True) if np.dtype(dtype) == np.float64 else contextlib.nullcontext()
+    with x64:
+        solve = solve or make_batch_optimizer(problem, iterations)
+        x0s, us0 = np.asarray(x0s), np.asarray(us0)
+        parts, tic = [], time.perf_counter()
+        for i in range(0, len(x0s), chunk):
+            x_i, u_i = jnp.asarray(x0s[i : i + chunk], dtype), jnp.asarray(us0[i : i + chunk], dtype)
+            parts.append([np.asarray(v) for v in solve(x_i, u_i)])
     us, xs, cost, j0, lam = (np.concatenate([p[k] for p in parts]) for k in range(5))
     return BatchOptimum(us=us, xs=xs, cost=cost, start_cost=j0, damping=lam, wall_time_s=time.perf_counter() - tic)
+
+
+def imitation_loss(command, u_max, params):
+    """``loss(p, scale, X (T, B, n), Y (T, B, m)) -> mean_t,i ||(mu_t(x_ti) - y_ti) / U||^2`` (JAX): the stage
+    networks' distance from the optimal commands, ``command`` as in :func:`pretrain`; ``params`` only for the
+    structure of the stacked parameters."""
+    inv_u = 1.0 / np.asarray(u_max, float)
+    stage_axes = jax.tree_util.tree_map(lambda _: 0, params)
+
+    def per_stage(p, s, x, y):  # one stage: x (B, n), y (B, m)
+        u = jax.vmap(lambda xi: command(p, s, xi))(x)
+        return jnp.mean(jnp.sum(((u - y) * inv_u.astype(u.dtype)[None]) ** 2, axis=-1))
+
+    def loss(p, scale, x, y):
+        return jnp.mean(jax.vmap(per_stage, (stage_axes, 0, 0, 0))(p, scale, x, y))
+
+    return loss
 
 
 def pretrain(rollout_policy, params, scale, xs, us, u_max, *, steps: int, batch: int, learning_rate: float, key):
@@ -186,18 +214,12 @@ def pretrain(rollout_policy, params, scale, xs, us, u_max, *, steps: int, batch:
 
     X = jnp.asarray(xs[:, :-1, :], scale.dtype)  # (N, T, n)
     Y = jnp.asarray(us, scale.dtype)
-    inv_u = jnp.asarray(1.0 / np.asarray(u_max, float), scale.dtype)
     N = X.shape[0]
     opt = optax.adam(optax.exponential_decay(learning_rate, max(steps, 1), 0.1))
-    stage_axes = jax.tree_util.tree_map(lambda _: 0, params)
-
-    def per_stage(p, s, x, y):  # one stage: x (B, n), y (B, m)
-        u = jax.vmap(lambda xi: rollout_policy(p, s, xi))(x)
-        return jnp.mean(jnp.sum(((u - y) * inv_u[None]) ** 2, axis=-1))
+    imitation = imitation_loss(rollout_policy, u_max, params)
 
     def loss(p, idx):
-        x, y = jnp.swapaxes(X[idx], 0, 1), jnp.swapaxes(Y[idx], 0, 1)  # (T, B, .)
-        return jnp.mean(jax.vmap(per_stage, (stage_axes, 0, 0, 0))(p, scale, x, y))
+        return imitation(p, scale, jnp.swapaxes(X[idx], 0, 1), jnp.swapaxes(Y[idx], 0, 1))  # (T, B, .)
 
     @jax.jit
     def run(p, state):
@@ -214,14 +236,21 @@ def pretrain(rollout_policy, params, scale, xs, us, u_max, *, steps: int, batch:
     return params, float(value)
 
 
-def teach(cfg: TaskConfig, problem, params, scale, command, key):
-    """The pre-training of :func:`rhnc.training.trainer.train` (``train.pretrain_steps > 0``): imitation
-    (:func:`pretrain`) of the optima of ``train.teacher_states`` sampler states (drawn from ``fold_in(key, 11)``),
-    solved by :func:`batch_optimum` warm-started from the reference law's rollout. Returns the parameters."""
+def teacher_labels(cfg: TaskConfig, problem, key) -> BatchOptimum:
+    """The optima of ``train.teacher_states`` sampler states (drawn from ``fold_in(key, 11)``), solved by
+    :func:`batch_optimum` in float64 if ``train.teacher_dtype`` or ``train.dtype`` is, warm-started from the reference law's rollout."""
     tc = cfg.train
     x0 = np.asarray(problem.sample_x0(jax.random.fold_in(key, 11), tc.teacher_states), dtype=float)
     us0 = problem.reference_rollout(x0)[1]
-    best = batch_optimum(problem, x0, us0, iterations=tc.teacher_iterations, dtype=tc.dtype)
+    dtype = "float64" if "float64" in (tc.dtype, tc.teacher_dtype) else "float32"
+    return batch_optimum(problem, x0, us0, iterations=tc.teacher_iterations, dtype=dtype)
+
+
+def teach(cfg: TaskConfig, problem, params, scale, command, key):
+    """The pre-training of :func:`rhnc.training.trainer.train` (``train.pretrain_steps > 0``): imitation
+    (:func:`pretrain`) of :func:`teacher_labels`. Returns the parameters and the labels."""
+    tc = cfg.train
+    best = teacher_labels(cfg, problem, key)
     params, _ = pretrain(
         command,
         params,
@@ -234,4 +263,4 @@ def teach(cfg: TaskConfig, problem, params, scale, command, key):
         learning_rate=tc.pretrain_learning_rate,
         key=jax.random.fold_in(key, 12),
     )
-    return params
+    return params, best

@@ -35,11 +35,12 @@ from rhnc.policy.record import Trained, empty_history
 from rhnc.policy.residual import residual_output
 from rhnc.problems.factory import problem_for
 from rhnc.problems.rollout import scan_rollout
+from rhnc.training._imitation import Imitation
 from rhnc.training.gauss_newton import GaussNewton
-from rhnc.training.onpolicy import OnPolicySampler
+from rhnc.training.onpolicy import OnPolicySampler, onpolicy_count, onpolicy_pool
 from rhnc.training.residual import residual_jax, zero_last_layer
 from rhnc.training.sharding import batch_splitter
-from rhnc.training.teacher import teach
+from rhnc.training.teacher import teach, teacher_labels
 
 __all__ = ["Trained", "make_command", "make_rollout", "make_optimizer", "check_resume", "problem_reads", "train"]
 
@@ -216,23 +217,28 @@ def _output(cfg: TaskConfig, problem: Problem):
 
 
 def _fresh(cfg: TaskConfig, problem: Problem, data: _Data, command):
-    """``(params, seconds)``: the initial networks (output layer at zero for a residual, so that the untrained
-    policy is the law), pre-trained on the teacher's optima when ``train.pretrain_steps > 0``."""
+    """``(params, seconds, labels)``: the initial networks (output layer at zero for a residual, so that the
+    untrained policy is the law), pre-trained on the teacher's optima ``labels`` when ``train.pretrain_steps > 0``
+    (else ``labels`` is ``None``)."""
     tc, tic = cfg.train, time.perf_counter()
     params = init_params(data.k_init, problem.horizon, data.scale.shape[-1], problem.m, cfg.policy.hidden, tc.dtype)
     if cfg.policy.residual != "none":
         params = zero_last_layer(params)
-    if tc.pretrain_steps > 0:
-        params = teach(cfg, problem, params, jnp.asarray(data.scale, tc.dtype), command, data.key)
-    return params, time.perf_counter() - tic if tc.pretrain_steps > 0 else 0.0
+    if tc.pretrain_steps == 0:
+        return params, 0.0, None
+    params, labels = teach(cfg, problem, params, jnp.asarray(data.scale, tc.dtype), command, data.key)
+    return params, time.perf_counter() - tic, labels
 
 
 def _start(cfg: TaskConfig, problem: Problem, opt, data: _Data, resume: Trained | None, command):
-    """``(params, opt_state, first step, history, elapsed)``: fresh (:func:`_fresh`), or a checkpoint's."""
+    """``(params, opt_state, first step, history, elapsed, labels)``: fresh (:func:`_fresh`), or a checkpoint's
+    (the teacher's labels solved again for the imitation term, the on-policy ones not kept)."""
     tc = cfg.train
     if resume is None:
-        params, elapsed = _fresh(cfg, problem, data, command)
-        return params, opt.init(params), 0, empty_history(), elapsed
+        params, elapsed, labels = _fresh(cfg, problem, data, command)
+        return params, opt.init(params), 0, empty_history(), elapsed, labels
+    use_labels = tc.imitation_weight > 0 and tc.pretrain_steps > 0
+    labels = teacher_labels(cfg, problem, data.key) if use_labels else None
     params = {k: jnp.asarray(resume.params[k], tc.dtype) for k in param_names(len(cfg.policy.layers))}
     template = jax.tree_util.tree_leaves(opt.init(params))
     if [np.shape(v) for v in resume.opt_state] != [np.shape(t) for t in template]:
@@ -240,26 +246,33 @@ def _start(cfg: TaskConfig, problem: Problem, opt, data: _Data, resume: Trained 
     leaves = [jnp.asarray(v, jnp.asarray(t).dtype) for v, t in zip(resume.opt_state, template)]
     opt_state = jax.tree_util.tree_unflatten(jax.tree_util.tree_structure(opt.init(params)), leaves)
     history = {k: list(v) for k, v in resume.history.items()}
-    return params, opt_state, resume.steps_done, history, resume.wall_time_s
+    return params, opt_state, resume.steps_done, history, resume.wall_time_s, labels
 
 
-def _compiled(problem: Problem, tc: TrainSection, opt, data: _Data, rollout, scale_j, split):
-    """``run(params, opt_state, first, count, pool) -> (params, opt_state, mean cost)`` (one compiled chunk of
-    steps; ``pool`` the on-policy states a share ``train.onpolicy_fraction`` of each batch is drawn from, unused
-    at 0) and ``val_cost(params, x0s)``."""
+def _compiled(problem: Problem, tc: TrainSection, opt, data: _Data, rollout, scale_j, split, imitation):
+    """``run(params, opt_state, first, count, pool, labels) -> (params, opt_state, mean cost)`` (one compiled
+    chunk of steps; ``pool`` the on-policy states a share ``train.onpolicy_fraction`` of each batch is drawn
+    from, unused at 0; ``labels`` the imitation term's ``(X, Y, count)``, unused without ``imitation``, an
+    :class:`rhnc.training._imitation.Imitation`) and ``val_cost(params, x0s)``."""
     batched = jax.vmap(rollout, (None, None, 0))
-    n_on, k_pool = _onpolicy_count(tc), jax.random.fold_in(data.key, 13)
+    n_on, k_pool = onpolicy_count(tc), jax.random.fold_in(data.key, 13)
 
     def mean_cost(params, x0s):
         return jnp.mean(batched(params, scale_j, split(x0s))[2])
 
-    def loss(params, x0s):
+    def loss(params, x0s, k, labels):
         """The objective and the batch's mean cost (what the history records, whatever the objective)."""
         costs = batched(params, scale_j, split(x0s))[2]
         mean = jnp.mean(costs)
-        return (jnp.mean(jnp.log(costs + tc.loss_eps)) if tc.loss == "log" else mean), mean
+        objective = jnp.mean(jnp.log(costs + tc.loss_eps)) if tc.loss == "log" else mean
+        if imitation is not None:  # the decaying imitation term on a batch of labelled trajectories
+            X, Y, count = labels
+            idx = jax.random.randint(jax.random.fold_in(data.key, 1_000_003 + k), (tc.batch,), 0, count)
+            fit = imitation.loss(params, scale_j, jnp.swapaxes(X[idx], 0, 1), jnp.swapaxes(Y[idx], 0, 1))
+            objective = objective + imitation.weight(k).astype(objective.dtype) * fit
+        return objective, mean
 
-    def one_step(k, carry, pool):
+    def one_step(k, carry, pool, labels):
         params, opt_state, acc = carry
         x0s = problem.sample_x0(jax.random.fold_in(data.k_sample, k), tc.batch).astype(tc.dtype)
         if n_on > 0:  # a share of the batch from the current policy's closed-loop states
@@ -268,33 +281,21 @@ def _compiled(problem: Problem, tc: TrainSection, opt, data: _Data, rollout, sca
         if isinstance(opt, GaussNewton):
             params, opt_state, value = opt.update(params, opt_state, x0s, jax.random.fold_in(data.k_probe, k))
             return params, opt_state, acc + value.astype(acc.dtype)
-        (_, value), grads = jax.value_and_grad(loss, has_aux=True)(params, x0s)
+        (_, value), grads = jax.value_and_grad(loss, has_aux=True)(params, x0s, k, labels)
         updates, opt_state = opt.update(grads, opt_state, params)
         return optax.apply_updates(params, updates), opt_state, acc + value.astype(acc.dtype)
 
     @jax.jit
-    def run(params, opt_state, first, count, pool):
+    def run(params, opt_state, first, count, pool, labels):
         params, opt_state, acc = jax.lax.fori_loop(
-            first, first + count, lambda k, c: one_step(k, c, pool), (params, opt_state, jnp.zeros((), tc.dtype))
+            first,
+            first + count,
+            lambda k, c: one_step(k, c, pool, labels),
+            (params, opt_state, jnp.zeros((), tc.dtype)),
         )
         return params, opt_state, acc / count
 
     return run, jax.jit(mean_cost)
-
-
-def _onpolicy_count(tc: TrainSection) -> int:
-    """How many states of each batch come from the on-policy pool (``train.onpolicy_fraction``)."""
-    return int(round(tc.onpolicy_fraction * tc.batch))
-
-
-def _pool(sampler: OnPolicySampler | None, every: int, step: int, params, scale_j, last):
-    """``(pool, collected at)``: the on-policy states, re-collected when ``every`` steps have passed since
-    ``last`` (or first); without a sampler a one-state placeholder that the compiled step never reads."""
-    if sampler is None:
-        return jnp.zeros((1, 1), scale_j.dtype) if last is None else last[0], step
-    if last is None or step - last[1] >= every:
-        return sampler.collect(params, scale_j), step
-    return last
 
 
 def train(
@@ -349,15 +350,23 @@ def _train(cfg: TaskConfig, problem: Problem, progress, resume, checkpoint) -> T
     output = _output(cfg, problem)
     rollout, command = make_rollout(problem, tc.dtype, output), make_command(problem, tc.dtype, output)
     opt = _optimizer(problem, tc, rollout, scale_j, split)
-    params, opt_state, step, history, elapsed0 = _start(cfg, problem, opt, data, resume, command)
-    run, val_loss = _compiled(problem, tc, opt, data, rollout, scale_j, split)
-    sampler = OnPolicySampler(cfg, problem, command, seed=tc.seed, dtype=tc.dtype) if _onpolicy_count(tc) else None
-    t0, trained, pool = time.perf_counter(), None, None
+    params, opt_state, step, history, elapsed0, labels = _start(cfg, problem, opt, data, resume, command)
+    imitation = None
+    if tc.imitation_weight > 0:
+        collections = -(-(tc.steps - step) // tc.onpolicy_every) if onpolicy_count(tc) else 0
+        imitation = Imitation(cfg, problem, rollout, command, params, labels, collections)
+    run, val_loss = _compiled(problem, tc, opt, data, rollout, scale_j, split, imitation)
+    sampler = OnPolicySampler(cfg, problem, command, seed=tc.seed, dtype=tc.dtype) if onpolicy_count(tc) else None
+    t0, trained, pool, fits = time.perf_counter(), None, None, jnp.zeros(1, tc.dtype)
     while step < tc.steps or trained is None:
         count = min(tc.eval_every, tc.steps - step)
-        pool = _pool(sampler, tc.onpolicy_every, step, params, scale_j, pool)
+        pool = onpolicy_pool(sampler, tc.onpolicy_every, step, params, scale_j, pool)
+        if imitation is not None:
+            if sampler is not None and pool[1] == step and count > 0:  # DAgger: label the states just collected
+                imitation.label(pool[0], params, scale_j, jax.random.fold_in(data.key, 2_000_003 + step))
+            fits = imitation.arrays()
         if count > 0:
-            params, opt_state, train_cost = run(params, opt_state, step, count, pool[0])
+            params, opt_state, train_cost = run(params, opt_state, step, count, pool[0], fits)
             step += count
             train_cost = float(train_cost)
         else:
