@@ -297,16 +297,17 @@ def main() -> None:
     args = ap.parse_args()
     if args.from_json:
         data = json.loads((RESULTS / "vision.json").read_text())
-    else:
-        duration, frames = (3.0, 40) if args.quick else (5.0, 150)
-        tasks = {}
-        for task in args.tasks.split(","):
-            tasks[task] = bench_task(task, duration)
-        acc = {
-            "iCub eyes": detector_accuracy("icub_track", frames),
-            "Panda pair": detector_accuracy("panda_track", frames),
-        }
-        data = {"duration_s": duration, "frames_per_rig": frames, "tasks": tasks, "detector": acc}
+        _write(data)
+        return
+    duration, frames = (3.0, 40) if args.quick else (5.0, 150)
+    acc = {"iCub eyes": detector_accuracy("icub_track", frames), "Panda pair": detector_accuracy("panda_track", frames)}
+    data = {"duration_s": duration, "frames_per_rig": frames, "tasks": {}, "detector": acc}
+    for task in args.tasks.split(","):
+        data["tasks"][task] = bench_task(task, duration)
+        _write(data)  # after each task: a long run's results so far
+
+
+def _write(data: dict) -> None:
     plot(data["tasks"], RESULTS / "vision.png")
     write_result("vision", {k: data[k] for k in ("duration_s", "frames_per_rig", "tasks", "detector")}, section(data))
 

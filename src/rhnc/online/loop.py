@@ -329,7 +329,8 @@ def simulate(
         truth[k] = target[k] if not cfg.faults.jitter else [np.interp(loop.time, grid, target[:, j]) for j in range(nc)]
         meas[k] = truth[k] + noise * rng.normal(size=nc)
         qs[k], qds[k] = loop.plant.q, loop.plant.qd
-        s = loop.step(meas[k], advance=k < rows - 1)
+        # a camera renders the true target (its own errors are the measurement noise)
+        s = loop.step(meas[k] if camera is None else truth[k], advance=k < rows - 1)
         est[k], ee[k], times[k] = s.goal, s.ee, s.control_time_s
         u_rows.append(s.u)
         if seen is not None:
