@@ -58,9 +58,19 @@ def register(sub) -> None:
         action="store_true",
         help="measure the target by the cameras (vision.source = 'stereo'), not its true position",
     )
-    vision.add_argument("--camera-rate", type=positive_float, default=None, metavar="HZ", help="frames per second")
     vision.add_argument(
-        "--latency", type=nonneg_float, default=None, metavar="S", help="capture-to-estimator latency [s]"
+        "--camera-rate",
+        type=positive_float,
+        default=None,
+        metavar="HZ",
+        help="frames per second (default: vision.camera_rate, 30)",
+    )
+    vision.add_argument(
+        "--latency",
+        type=nonneg_float,
+        default=None,
+        metavar="S",
+        help="capture-to-estimator latency [s] (default: vision.latency, 0.05)",
     )
     vision.add_argument(
         "--ball-offset",
@@ -68,7 +78,7 @@ def register(sub) -> None:
         default=None,
         metavar="M",
         help="the hand tracks the point this far behind the ball, seen from the cameras [m] (0: the ball "
-        "itself, which the hand then hides)",
+        "itself, which the hand then hides; default: vision.ball_offset, 0.06)",
     )
     vision.add_argument(
         "--occlusion",
