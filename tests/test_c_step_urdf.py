@@ -34,7 +34,7 @@ KINEMATICS_MAIN = r"""
 int main(int argc, char **argv)
 {
     long n, k;
-    double q[NJ], p[NC], J[NC][NJ], *all, *out;
+    double q[NJ], p[NC], p2[NC], J[NC][NJ], *all, *out;
     FILE *f;
     int j, r;
     if (argc != 4) return 2;
@@ -47,7 +47,8 @@ int main(int argc, char **argv)
     for (k = 0; k < n; ++k) {
         for (j = 0; j < NJ; ++j) q[j] = all[k * NJ + j];
         fk(q, p);
-        jac(q, J);
+        jac(q, J, p2);
+        for (r = 0; r < NC; ++r) if (p2[r] != p[r]) return 5; /* the Jacobian's walk gives the same position */
         for (r = 0; r < NC; ++r) {
             out[k * NC * (NJ + 1) + r] = p[r];
             for (j = 0; j < NJ; ++j) out[k * NC * (NJ + 1) + NC + r * NJ + j] = J[r][j];

@@ -3,7 +3,7 @@
 Each takes a :class:`rhnc.policy.runtime.Controller` and writes into a directory:
 
 ``c``     ``<name>.h``, ``<name>.c`` (``mu_0`` in float or double), ``main.c``, ``Makefile`` (:mod:`rhnc.export.c`);
-          for a tracking controller (any shipped arm: planar, DH, URDF chain) also the whole on-line step ``<name>_step.h``,
+          for a tracking controller (any shipped arm: planar, iCub, URDF) also the whole on-line step ``<name>_step.h``,
           ``<name>_step.c`` and a closed-loop example ``step_main.c`` (:mod:`rhnc.export.cstep`)
 ``onnx``  ``<name>.onnx`` (``mu_0``; needs ``onnx``) (:mod:`rhnc.export.onnx`)
 ``json``  ``<name>.json`` (every stage, with the config and layout) (:mod:`rhnc.export.json`)
@@ -40,7 +40,7 @@ def export(
     if fmt == "c":
         if ctrl.config.task.order == 2:  # tracking (joint space or Cartesian), not minimum jerk
             arm = arm_for(ctrl.config)
-            if step_supported(arm):  # planar, DH and 3-D serial-chain arms; otherwise the network alone
+            if step_supported(arm):  # the planar arm and 3-D serial chains; else the network alone
                 return export_c_step(ctrl, out_dir, name, precision, source, arm=arm)
         return export_c(ctrl, out_dir, name, precision, source)
     if fmt == "onnx":

@@ -19,13 +19,13 @@ Joint-space controllers (:class:`rhnc.online.loop.Loop` with :class:`rhnc.online
    :mod:`~rhnc.export.cstep.estimators`); before the first good measurement the arm holds still (the goal is the
    end effector, at rest);
 2. the nearest reachable point of the estimate (:mod:`~rhnc.export.cstep.kinematics`): for the planar arm the
-   closed form of :meth:`rhnc.arms.planar.PlanarArm.project_reachable`; for a DH arm (the iCub) or a URDF arm the
-   estimate itself inside the workspace ball, as in :func:`rhnc.arms.reach.nearest_reachable`, *and outside it
-   too*: there the NumPy loop runs a numerical inverse-kinematics search, which returns the estimate whenever it is reachable; the
-   C step does not search (the two differ only for an unreachable estimate outside the ball);
-3. the state ``(q, qd, goal - f(q), w)`` with the forward kinematics ``f`` (closed form, the DH table, or a URDF
-   arm's serial chain written out by :mod:`~rhnc.export.cstep.chain`) and the network ``<name>_control``
-   (its angle features, scaling, clip and non-finite check);
+   closed form of :meth:`rhnc.arms.planar.PlanarArm.project_reachable`; for the iCub or a URDF arm the estimate
+   itself inside the workspace ball, as in :func:`rhnc.arms.reach.nearest_reachable`, *and outside it too*: there
+   the NumPy loop runs a numerical inverse-kinematics search, which returns the estimate whenever it is
+   reachable; the C step does not search (the two differ only for an unreachable estimate outside the ball);
+3. the state ``(q, qd, goal - f(q), w)`` with the forward kinematics ``f`` (the planar arm's closed form, or the
+   serial chain of the iCub or a URDF arm written out by :mod:`~rhnc.export.cstep.chain`) and the network
+   ``<name>_control`` (its angle features, scaling, clip and non-finite check);
 4. the joint-limit guard of :meth:`rhnc.online.actuation.GuardedDirect.command` (:mod:`~rhnc.export.cstep.guard`):
    the bounds of :func:`rhnc.arms.resolved_rate.constraint_velocity_bounds` (joint limits, coupled constraints, the
    last ``guard_steps`` commands sent, the speed limits), and, when the command breaks one, the nearest command

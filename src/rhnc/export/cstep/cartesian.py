@@ -164,8 +164,7 @@ int {name}_step({name}_step_state *st, const {T} target[NC], const {T} q[NJ], co
     {T} {"qnull[NJ], " if redundant else ""}dummy = {z0};
     int rc = 0, i, j{", k" if dd else ""};
     (void)dummy;
-    {name}_jac(q, J);
-    {name}_fk(q, p);
+    {name}_jac(q, J, p); /* and the end effector f(q) */
     for (i = 0; i < NC; ++i) {{ /* v = J qd + (1 - gamma) dt u_applied */
         {T} acc = {z0};
         for (j = 0; j < NJ; ++j) {{

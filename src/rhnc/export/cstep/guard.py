@@ -12,7 +12,21 @@ from rhnc.export.cstep.linalg import held_rows_body, held_svd_source
 from rhnc.export.cstep.literals import arr, lit
 from rhnc.online.loop import LIMIT_MARGIN
 
-__all__ = ["bounds_source", "guard_source", "identity_solve_source"]
+__all__ = ["bounds_source", "gmul_source", "guard_source", "identity_solve_source"]
+
+
+def gmul_source(G: np.ndarray, name: str, T: str) -> str:
+    """``static void <name>_gmul(const T v[NJ], T out[NK])``: ``out = G v`` with the zeros of ``G`` left out and
+    its ones as no multiplication (mostly joint-limit rows: one entry each), the sums in ``j`` order as the dense
+    loop has them."""
+    rows = []
+    for i, row in enumerate(np.asarray(G, dtype=np.float64)):
+        terms = [f"v[{j}]" if g == 1.0 else f"{lit(g, T)} * v[{j}]" for j, g in enumerate(row) if g != 0.0]
+        rows.append(f"    out[{i}] = {' + '.join(terms) if terms else lit(0.0, T)};")
+    return f"""static void {name}_gmul(const {T} v[NJ], {T} out[NK])
+{{
+{chr(10).join(rows)}
+}}"""
 
 
 def bounds_source(cfg, arm, name: str, T: str) -> str:
@@ -39,11 +53,13 @@ static const {T} {name}_GLO[NK] = {arr(lo, T)};
 static const {T} {name}_GHI[NK] = {arr(hi, T)};
 static const {T} {name}_GM[NK] = {arr(margins, T)}; /* LIMIT_MARGIN * |G row| */
 
+{gmul_source(G, name, T)}
+
 /* rhnc.online.loop.Loop._safe_bounds: bounds lo <= G u <= hi on the next command (constraint_velocity_bounds with the
  * {delay} command(s) in flight and the {gs} sent before them as possibly in flight, then the speed limits) */
 static void {name}_bounds(const {name}_step_state *st, const {T} q[NJ], const {T} qd[NJ], {T} lo[NK], {T} hi[NK])
 {{
-    {T} y[NJ], up[NK], down[NK];
+    {T} y[NJ], z[NK], g[NK], up[NK], down[NK];
     int i, j, h;
     for (j = 0; j < NJ; ++j) {{
         {T} flight = {lit(0.0, T)};
@@ -52,29 +68,26 @@ static void {name}_bounds(const {name}_step_state *st, const {T} q[NJ], const {T
         }}
         y[j] = q[j] + {lit(pc.servo_tau, T)} * qd[j] + {lit(cfg.dynamics.dt, T)} * flight;
     }}
+    {name}_gmul(y, z);
     for (i = 0; i < NK; ++i) {{
-        {T} z = {lit(0.0, T)};
-        for (j = 0; j < NJ; ++j) {{
-            z += {name}_G[i][j] * y[j];
-        }}
         up[i] = {lit(0.0, T)};
         down[i] = {lit(0.0, T)};
-        for (h = 0; h < {gs}; ++h) {{ /* the older guard_steps commands: each only towards its bound */
-            const {T} *c = st->sent[(st->head + h) % {max(L, 1)}];
-            {T} g = {lit(0.0, T)};
-            for (j = 0; j < NJ; ++j) {{
-                g += c[j] * {name}_G[i][j];
-            }}
-            if (g > {lit(0.0, T)}) {{
-                up[i] += g;
+    }}
+    for (h = 0; h < {gs}; ++h) {{ /* the older guard_steps commands: each only towards its bound */
+        {name}_gmul(st->sent[(st->head + h) % {max(L, 1)}], g);
+        for (i = 0; i < NK; ++i) {{
+            if (g[i] > {lit(0.0, T)}) {{
+                up[i] += g[i];
             }} else {{
-                down[i] += g;
+                down[i] += g[i];
             }}
         }}
+    }}
+    for (i = 0; i < NK; ++i) {{
         up[i] = {lit(cfg.dynamics.dt, T)} * up[i];
         down[i] = {lit(cfg.dynamics.dt, T)} * down[i];
-        lo[i] = ({name}_GLO[i] + {name}_GM[i] - z - down[i]) / {lit(cfg.dynamics.dt, T)};
-        hi[i] = ({name}_GHI[i] - {name}_GM[i] - z - up[i]) / {lit(cfg.dynamics.dt, T)};
+        lo[i] = ({name}_GLO[i] + {name}_GM[i] - z[i] - down[i]) / {lit(cfg.dynamics.dt, T)};
+        hi[i] = ({name}_GHI[i] - {name}_GM[i] - z[i] - up[i]) / {lit(cfg.dynamics.dt, T)};
         lo[i] = lo[i] < hi[i] ? lo[i] : hi[i];
     }}{speed_rows}
 }}"""

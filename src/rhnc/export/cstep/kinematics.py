@@ -1,7 +1,7 @@
 """Kinematics of the C step: forward kinematics, position Jacobian and the nearest reachable point.
 
-The planar arm in closed form, a DH arm (the iCub) from its DH table ``arm.dh``, any other arm (a URDF arm) from
-its serial chain ``arm.chain`` (:mod:`rhnc.export.cstep.chain`).
+The planar arm in closed form, any other (the iCub's DH chain, a URDF arm) from its serial chain ``arm.chain``
+written out by :mod:`rhnc.export.cstep.chain`.
 """
 
 from __future__ import annotations
@@ -13,17 +13,15 @@ import numpy as np
 from rhnc.arms.chain import SerialChain
 from rhnc.errors import InputError
 from rhnc.export.cstep.chain import chain_fk_source, chain_jacobian_source
-from rhnc.export.cstep.literals import arr, lit
+from rhnc.export.cstep.literals import lit
 
 __all__ = ["fk_source", "jacobian_source", "project_source", "step_supported"]
 
 
 def step_supported(arm) -> bool:
-    """Whether the C step covers ``arm``'s kinematics: the planar arm, an arm with a DH table (the iCub), or an
-    arm with a serial chain (a URDF arm) whose end effector is a point in 3-D."""
-    if arm.kind in ("planar", "icub"):
-        return True
-    return isinstance(getattr(arm, "chain", None), SerialChain) and arm.nc == 3
+    """Whether the C step covers ``arm``'s kinematics: the planar arm, or an arm with a serial chain whose end
+    effector is a point in 3-D (the iCub, a URDF arm)."""
+    return arm.kind == "planar" or (isinstance(getattr(arm, "chain", None), SerialChain) and arm.nc == 3)
 
 
 def fk_source(arm, name: str, T: str) -> str:
@@ -38,68 +36,30 @@ def fk_source(arm, name: str, T: str) -> str:
 }}"""
     if not step_supported(arm):
         raise InputError(
-            f"the C step supports the planar arm, DH arms (the iCub) and serial chains in 3-D (URDF arms); arm "
+            f"the C step supports the planar arm and serial chains in 3-D (the iCub, URDF arms); arm "
             f"{getattr(arm, 'name', arm.kind)!r} is none of them"
         )
-    if not hasattr(arm, "dh"):
-        return chain_fk_source(arm, name, T)
-    chain = arm.dh
-    links = arm.ee_links
-    base = np.asarray(chain.base, dtype=np.float64)
-    tab = np.array(
-        [
-            [math.cos(chain.alpha[i]), math.sin(chain.alpha[i]), chain.a[i], chain.d[i], chain.offset[i]]
-            for i in range(links)
-        ]
-    )
-    return f"""/* DH links (cos alpha, sin alpha, a, d, offset), as rhnc.arms.dh.DHChain.position */
-static const {T} {name}_DH[{links}][5] = {arr(tab, T)};
-static const {T} {name}_BASE_R[3][3] = {arr(base[:3, :3], T)};
-static const {T} {name}_BASE_P[3] = {arr(base[:3, 3], T)};
-
-static void {name}_fk(const {T} q[NJ], {T} p[NC])
-{{
-    {T} R[3][3], M[3][3], S[3][3];
-    int i, r, j;
-{_dh_walk(name, T, links)}
-}}"""
+    return chain_fk_source(arm, name, T)
 
 
 def jacobian_source(arm, name: str, T: str) -> str:
-    """``static void <name>_jac(const T q[NJ], T J[NC][NJ])``: the position Jacobian (``arm.jacob0``)."""
+    """``static void <name>_jac(const T q[NJ], T J[NC][NJ], T p[NC])``: the position Jacobian (``arm.jacob0``) and,
+    from the same walk along the chain, the end-effector position (what ``<name>_fk`` computes)."""
     f = "f" if T == "float" else ""
     if arm.kind == "planar":
         l1, l2 = lit(arm.l1, T), lit(arm.l2, T)
-        return f"""static void {name}_jac(const {T} q[NJ], {T} J[NC][NJ])
+        return f"""static void {name}_jac(const {T} q[NJ], {T} J[NC][NJ], {T} p[NC])
 {{
     const {T} a = q[0], b = q[0] + q[1];
     const {T} s1 = sin{f}(a), c1 = cos{f}(a), s12 = sin{f}(b), c12 = cos{f}(b);
+    p[0] = {l1} * c1 + {l2} * c12;
+    p[1] = {l1} * s1 + {l2} * s12;
     J[0][0] = -{l1} * s1 - {l2} * s12;
     J[0][1] = -{l2} * s12;
     J[1][0] = {l1} * c1 + {l2} * c12;
     J[1][1] = {l2} * c12;
 }}"""
-    if not hasattr(arm, "dh"):
-        return chain_jacobian_source(arm, name, T)
-    links = arm.ee_links
-    return f"""/* z_i x (p - o_i) over the frames 0..links-1 (rhnc.arms.dh.DHChain.jacob0), zero beyond */
-static void {name}_jac(const {T} q[NJ], {T} J[NC][NJ])
-{{
-    {T} R[3][3], M[3][3], S[3][3], o[{links}][3], z[{links}][3], p[3];
-    int i, r, j;
-{_dh_walk(name, T, links, frames=True)}
-    for (j = 0; j < NJ; ++j) {{
-        for (r = 0; r < 3; ++r) {{
-            J[r][j] = {lit(0.0, T)};
-        }}
-    }}
-    for (i = 0; i < {links}; ++i) {{
-        const {T} e0 = p[0] - o[i][0], e1 = p[1] - o[i][1], e2 = p[2] - o[i][2];
-        J[0][i] = z[i][1] * e2 - z[i][2] * e1;
-        J[1][i] = z[i][2] * e0 - z[i][0] * e2;
-        J[2][i] = z[i][0] * e1 - z[i][1] * e0;
-    }}
-}}"""
+    return chain_jacobian_source(arm, name, T)
 
 
 def project_source(arm, name: str, T: str) -> str:
@@ -107,7 +67,7 @@ def project_source(arm, name: str, T: str) -> str:
     f = "f" if T == "float" else ""
     pi, two_pi = lit(math.pi, T), lit(2 * math.pi, T)
     if arm.kind != "planar":
-        return f"""/* DH or URDF arm: the estimate itself (inside the workspace ball the NumPy loop returns it too; outside it searches,
+        return f"""/* a 3-D chain: the estimate itself (inside the workspace ball the NumPy loop returns it too; outside it searches,
  * returning it whenever it is reachable: see {name}_step.h). */
 static void {name}_project(const {T} p[NC], {T} out[NC])
 {{
@@ -206,42 +166,3 @@ static void {name}_project(const {T} p[NC], {T} out[NC])
         }}
     }}
 }}"""
-
-
-def _dh_walk(name: str, T: str, links: int, frames: bool = False) -> str:
-    """The C loop over the DH links from the base: ``p`` and ``R`` end as the end effector's position and
-    rotation; with ``frames``, ``o[i]`` and ``z[i]`` keep frame ``i``'s origin and z axis (the joint axis)."""
-    f = "f" if T == "float" else ""
-    record = "\n            o[i][r] = p[r];\n            z[i][r] = R[r][2];" if frames else ""
-    return f"""    for (r = 0; r < 3; ++r) {{
-        p[r] = {name}_BASE_P[r];
-        for (j = 0; j < 3; ++j) {{
-            R[r][j] = {name}_BASE_R[r][j];
-        }}
-    }}
-    for (i = 0; i < {links}; ++i) {{
-        const {T} th = q[i] + {name}_DH[i][4], c = cos{f}(th), s = sin{f}(th);
-        const {T} ca = {name}_DH[i][0], sa = {name}_DH[i][1], a = {name}_DH[i][2], d = {name}_DH[i][3];
-        for (r = 0; r < 3; ++r) {{{record}
-            p[r] = p[r] + a * (R[r][0] * c + R[r][1] * s) + d * R[r][2];
-        }}
-        M[0][0] = c;
-        M[0][1] = -s * ca;
-        M[0][2] = s * sa;
-        M[1][0] = s;
-        M[1][1] = c * ca;
-        M[1][2] = -c * sa;
-        M[2][0] = {lit(0.0, T)};
-        M[2][1] = sa;
-        M[2][2] = ca;
-        for (r = 0; r < 3; ++r) {{
-            for (j = 0; j < 3; ++j) {{
-                S[r][j] = R[r][0] * M[0][j] + R[r][1] * M[1][j] + R[r][2] * M[2][j];
-            }}
-        }}
-        for (r = 0; r < 3; ++r) {{
-            for (j = 0; j < 3; ++j) {{
-                R[r][j] = S[r][j];
-            }}
-        }}
-    }}"""

@@ -99,11 +99,8 @@ def held_rows_body(name: str, T: str, task: str, speed_max: float) -> str:
     for (it = 0; it < NJ; ++it) {{
         {task}
         any = 0;
+        {name}_gmul(qd, g);
         for (i = 0; i < NK; ++i) {{
-            g[i] = {z0};
-            for (j = 0; j < NJ; ++j) {{
-                g[i] += {name}_G[i][j] * qd[j];
-            }}
             over[i] = !held[i] && (g[i] < lo[i] - {lit(1e-12, T)} || g[i] > hi[i] + {lit(1e-12, T)});
             any |= over[i];
         }}
@@ -124,13 +121,11 @@ def held_rows_body(name: str, T: str, task: str, speed_max: float) -> str:
     if (peak > {lit(speed_max, T)}) {{
         s = {lit(speed_max, T)} / peak;
     }}
-    for (i = 0; i < NK; ++i) {{
+    for (i = 0; i < NK; ++i) {{ /* g = G qd of the final qd (the loop ends with it, by break or exhaustion) */
         const {T} lo0 = lo[i] < {z0} ? lo[i] : {z0};
         const {T} hi0 = hi[i] > {z0} ? hi[i] : {z0};
-        {T} gi = {z0}, ratio = {lit(1.0, T)};
-        for (j = 0; j < NJ; ++j) {{
-            gi += {name}_G[i][j] * qd[j];
-        }}
+        const {T} gi = g[i];
+        {T} ratio = {lit(1.0, T)};
         if (gi > hi0) {{
             ratio = hi0 / gi;
         }} else if (gi < lo0) {{

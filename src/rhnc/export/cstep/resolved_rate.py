@@ -35,17 +35,16 @@ static const {T} {name}_GN[NK] = {arr(norms, T)};
 /* rhnc.arms.resolved_rate.secondary_velocity: towards the home posture, away from the constraints within 15 deg */
 static void {name}_secondary(const {T} q[NJ], {T} out[NJ])
 {{
+    {T} g[NK];
     int i, j;
     for (j = 0; j < NJ; ++j) {{
         out[j] = {lit(pc.posture_gain, T)} * ({name}_QHOME[j] - q[j]);
     }}
+    {name}_gmul(q, g);
     for (i = 0; i < NK; ++i) {{
-        {T} g = {z0}, lo, hi, w;
-        for (j = 0; j < NJ; ++j) {{
-            g += {name}_G[i][j] * q[j];
-        }}
-        lo = {lit(1.0, T)} - (g - {name}_GLO[i]) / ({name}_GN[i] * {lit(math.radians(15.0), T)});
-        hi = {lit(1.0, T)} - ({name}_GHI[i] - g) / ({name}_GN[i] * {lit(math.radians(15.0), T)});
+        {T} lo, hi, w;
+        lo = {lit(1.0, T)} - (g[i] - {name}_GLO[i]) / ({name}_GN[i] * {lit(math.radians(15.0), T)});
+        hi = {lit(1.0, T)} - ({name}_GHI[i] - g[i]) / ({name}_GN[i] * {lit(math.radians(15.0), T)});
         lo = lo < {z0} ? {z0} : (lo > {lit(1.0, T)} ? {lit(1.0, T)} : lo);
         hi = hi < {z0} ? {z0} : (hi > {lit(1.0, T)} ? {lit(1.0, T)} : hi);
         w = (lo - hi) / {name}_GN[i];
@@ -79,7 +78,7 @@ static void {name}_svd_t(int m, {T} A[NJ][NC], {T} U[NC][NC], {T} sv[NC], int or
 static void {name}_task_j({T} J[NC][NJ], const {T} x[NC], const int held[NK], const {T} b[NK],
                           const {T} *qnull, {T} qd[NJ])
 {{
-    {T} W[NK][NJ], V[NJ][NJ], sv[NJ], bh[NK], q0[NJ], Z[NJ][NJ], M[NC][NJ], A[NJ][NC], U[NC][NC], s2[NC], rhs[NC], w[NJ];
+    {T} W[NK][NJ], V[NJ][NJ], sv[NJ], bh[NK], q0[NJ], Z[NJ][NJ], A[NJ][NC], U[NC][NC], s2[NC], rhs[NC], w[NJ];
     {T} smax = {z0}, smin, lam2 = {z0};
     int i, j, c, k, h = 0, m = 0, r, rank = 0, order[NC];
     for (i = 0; i < NK; ++i) {{
@@ -94,13 +93,8 @@ static void {name}_task_j({T} J[NC][NJ], const {T} x[NC], const int held[NK], co
     for (j = 0; j < NJ; ++j) {{
         q0[j] = {z0};
     }}
-    if (h == 0) {{
+    if (h == 0) {{ /* Z = I: not formed, its products taken as the identity's */
         m = NJ;
-        for (j = 0; j < NJ; ++j) {{
-            for (c = 0; c < NJ; ++c) {{
-                Z[j][c] = j == c ? {lit(1.0, T)} : {z0};
-            }}
-        }}
     }} else {{
         {name}_svd(h, W, V, sv);
         for (c = 0; c < NJ; ++c) {{
@@ -131,24 +125,23 @@ static void {name}_task_j({T} J[NC][NJ], const {T} x[NC], const int held[NK], co
         }}
         return;
     }}
-    for (i = 0; i < NC; ++i) {{ /* M = J Z, rhs = x - J q0 */
+    for (i = 0; i < NC; ++i) {{ /* A = (J Z)', rhs = x - J q0 */
         {T} acc = {z0};
         for (c = 0; c < m; ++c) {{
             {T} s = {z0};
-            for (j = 0; j < NJ; ++j) {{
-                s += J[i][j] * Z[j][c];
+            if (h == 0) {{
+                s = J[i][c];
+            }} else {{
+                for (j = 0; j < NJ; ++j) {{
+                    s += J[i][j] * Z[j][c];
+                }}
             }}
-            M[i][c] = s;
+            A[c][i] = s;
         }}
         for (j = 0; j < NJ; ++j) {{
             acc += J[i][j] * q0[j];
         }}
         rhs[i] = x[i] - acc;
-    }}
-    for (i = 0; i < NC; ++i) {{
-        for (c = 0; c < m; ++c) {{
-            A[c][i] = M[i][c];
-        }}
     }}
     {name}_svd_t(m, A, U, s2, order);
     r = m < NC ? m : NC;
@@ -180,8 +173,12 @@ static void {name}_task_j({T} J[NC][NJ], const {T} x[NC], const int held[NK], co
         {T} zq[NJ];
         for (c = 0; c < m; ++c) {{
             zq[c] = {z0};
-            for (j = 0; j < NJ; ++j) {{
-                zq[c] += Z[j][c] * qnull[j];
+            if (h == 0) {{
+                zq[c] = qnull[c];
+            }} else {{
+                for (j = 0; j < NJ; ++j) {{
+                    zq[c] += Z[j][c] * qnull[j];
+                }}
             }}
         }}
         for (c = 0; c < m; ++c) {{
@@ -201,8 +198,12 @@ static void {name}_task_j({T} J[NC][NJ], const {T} x[NC], const int held[NK], co
     }}
     for (j = 0; j < NJ; ++j) {{
         {T} acc = {z0};
-        for (c = 0; c < m; ++c) {{
-            acc += Z[j][c] * w[c];
+        if (h == 0) {{
+            acc = w[j];
+        }} else {{
+            for (c = 0; c < m; ++c) {{
+                acc += Z[j][c] * w[c];
+            }}
         }}
         qd[j] = q0[j] + acc;
     }}
