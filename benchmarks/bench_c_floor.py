@@ -40,6 +40,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import write_result  # noqa: E402
 from rhnc.export.c import TANH_MAX_ERROR, export_c, tanh_source  # noqa: E402
+from rhnc.export.c_harness import time_bodies  # noqa: E402
 from rhnc.policy import runtime  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -50,14 +51,26 @@ FLAGS = {
     "native": ["-std=c99", "-O3", "-march=native", "-ffp-contract=fast"],
 }
 CONFIGS = ["icub_joint", "planar_joint", "planar_track", "icub_track", "panda_track", "ur5_track", "so101_track"]
+# The trained controllers the whole step is also timed with (benchmarks/results/), by config
+TRAINED = {
+    "icub_joint": "benchmarks/results/realtime_icub_joint.npz",
+    "icub_track": "benchmarks/results/icub_controller.npz",
+    "panda_track": "benchmarks/results/robots_panda_track.npz",
+}
+STEP_CASES = [
+    "icub_joint",
+    "planar_joint",
+    "icub_track",
+    "planar_track",
+    "panda_track",
+    "icub_joint trained",
+    "icub_track trained",
+    "panda_track trained",
+]
 
-HARNESS = r"""
-#define _POSIX_C_SOURCE 199309L
-#include <math.h>
-#include <stdint.h>
-#include <stdio.h>
-#include <stdlib.h>
-#include <time.h>
+# The data and kernels of the timing harness (rhnc.export.c_harness.time_bodies): the states, the floor's weight
+# stream and tanh array, the peak's registers.
+PRELUDE = r"""
 #include "net.h"
 #ifdef WITH_OLD
 #include "old.h"
@@ -105,70 +118,42 @@ static void floor_call(const TYPE *x, TYPE *u)
 
 #define NS 1024
 #define K 32
-#define RMAX 20000
-static TYPE xs[NS][NET_N];
-static double times[RMAX];
-static volatile double sink;
-static double now(void) { struct timespec t; clock_gettime(CLOCK_MONOTONIC, &t); return t.tv_sec * 1e9 + t.tv_nsec; }
-static int cmp(const void *a, const void *b) { double d = *(const double *)a - *(const double *)b; return (d > 0) - (d < 0); }
-static void report(const char *name, int R, int last)
+static TYPE xs[NS][NET_N], u[NET_M + 1];
+static fv pk[10], pm, pc;
+static int setup(int argc, char **argv)
 {
-    qsort(times, (size_t)R, sizeof *times, cmp);
-    printf("\"%s\": [%.3f, %.3f]%s", name, times[R / 2] / K, times[0] / K, last ? "}\n" : ", ");
-}
-#define PASS(call, t) { int o = (r % (NS / K)) * K; double t0 = now(); \
-    for (k = o; k < o + K; ++k) { call(xs[k], u); acc += (double)u[0]; } t[r] = now() - t0; }
-static double t_new[RMAX], t_old[RMAX], t_floor[RMAX], t_peak[RMAX];
-static void put(const char *name, const double *t, int R, int last)
-{
-    int i;
-    for (i = 0; i < R; ++i) times[i] = t[i];
-    report(name, R, last);
-}
-
-int main(int argc, char **argv)
-{
-    int r, k, j, R = argc > 1 ? atoi(argv[1]) : 2000;
-    TYPE u[NET_M + 1];
-    double acc = 0.0;
-    FILE *in = fopen(argv[2], "rb");
-    if (R > RMAX || !in || fread(xs, sizeof xs, 1, in) != 1) return 2;
+    int k, j;
+    FILE *in = argc > 2 ? fopen(argv[2], "rb") : NULL;
+    if (!in || fread(xs, sizeof xs, 1, in) != 1) return 1;
     fclose(in);
     for (k = 0; k < NVEC; ++k) for (j = 0; j < LN; ++j) FW[k][j] = (TYPE)(((k * 7 + j * 3) % 17) - 8) * (TYPE)0.01;
     for (k = 0; k < NT; ++k) FT[k] = (TYPE)((k % 13) - 6) * (TYPE)0.2;
-    printf("{");
-    {
-        fv p[10], m, c;
-        for (j = 0; j < LN; ++j) { m[j] = (TYPE)0.999; c[j] = (TYPE)1e-6; }
-        for (k = 0; k < 10; ++k) p[k] = c * (TYPE)k;
-        /* the four timed in turn within each pass, so that a change of the machine's load hits them alike */
-        for (r = 0; r < R; ++r) {
-            double t0;
-            PASS(net_control, t_new)
-#ifdef WITH_OLD
-            PASS(old_control, t_old)
-#endif
-            PASS(floor_call, t_floor)
-            t0 = now(); /* peak: 10 chains of vector multiply-adds in registers, K * 100 per pass */
-            for (k = 0; k < K * 10; ++k) {
-                p[0] = p[0] * m + c; p[1] = p[1] * m + c; p[2] = p[2] * m + c; p[3] = p[3] * m + c;
-                p[4] = p[4] * m + c; p[5] = p[5] * m + c; p[6] = p[6] * m + c; p[7] = p[7] * m + c;
-                p[8] = p[8] * m + c; p[9] = p[9] * m + c;
-            }
-            t_peak[r] = (now() - t0) / (100.0 * LN); /* per scalar multiply-add, times K (undone by report) */
-        }
-        for (k = 0; k < 10; ++k) acc += (double)p[k][0];
-    }
-    put("new", t_new, R, 0);
-#ifdef WITH_OLD
-    put("old", t_old, R, 0);
-#endif
-    put("floor", t_floor, R, 0);
-    put("peak_ns_per_madd", t_peak, R, 1);
-    sink = acc;
+    for (j = 0; j < LN; ++j) { pm[j] = (TYPE)0.999; pc[j] = (TYPE)1e-6; }
+    for (k = 0; k < 10; ++k) pk[k] = pc * (TYPE)k;
     return 0;
 }
 """
+
+
+def _pass(call: str) -> tuple[str, str]:
+    """A body of K calls of ``call`` over the pass's slice of the state pool."""
+    return (
+        f"int k, o = (r % (NS / K)) * K;\nfor (k = o; k < o + K; ++k) {{ {call}(xs[k], u); acc += (double)u[0]; }}",
+        "K",
+    )
+
+
+# 10 chains of vector multiply-adds in registers, K * 100 per pass: per scalar multiply-add
+PEAK = (
+    """int k;
+for (k = 0; k < K * 10; ++k) {
+    pk[0] = pk[0] * pm + pc; pk[1] = pk[1] * pm + pc; pk[2] = pk[2] * pm + pc; pk[3] = pk[3] * pm + pc;
+    pk[4] = pk[4] * pm + pc; pk[5] = pk[5] * pm + pc; pk[6] = pk[6] * pm + pc; pk[7] = pk[7] * pm + pc;
+    pk[8] = pk[8] * pm + pc; pk[9] = pk[9] * pm + pc;
+}
+acc += (double)pk[0][0];""",
+    "100.0 * K * LN",
+)
 
 
 def random_controller(config: str) -> runtime.Controller:
@@ -265,17 +250,25 @@ int main(int argc, char **argv)
 """
 
 
-def time_step(config: str, precision: str, flags: list[str], out: Path, passes: int) -> dict:
-    """The whole C step (rhnc.export.cstep) replayed over a 10 s NumPy closed loop of the config's task (random
-    weights): the median and p99 of the steps the joint-space guard left alone, the guarded steps apart (a
-    Cartesian step always runs its resolved-rate solve); the state's size and the objects' sizes and stack use."""
+def step_controller(case: str) -> runtime.Controller:
+    """The controller of a step case: ``<config>`` (random weights) or ``<config> trained`` (its trained file)."""
+    config, _, trained = case.partition(" ")
+    return runtime.load(ROOT / TRAINED[config]) if trained else random_controller(config)
+
+
+def time_step(case: str, precision: str, flags: list[str], out: Path, passes: int) -> dict:
+    """The whole C step (rhnc.export.cstep) replayed over a 10 s NumPy closed loop of the case's controller
+    (:func:`step_controller`): the median and p99 of the steps the joint-space guard left alone, the guarded
+    steps apart (a Cartesian step always runs its resolved-rate solve, whose active-set iterations depend on how
+    often the arm meets its limits: more with random weights); the state's size and the objects' sizes and stack
+    use."""
     from rhnc.export.cstep import export_c_step
     from rhnc.factory import arm_for
     from rhnc.online.loop import simulate
     from rhnc.online.targets import target_trajectory
 
     gcc = shutil.which("gcc")
-    ctrl = random_controller(config)
+    ctrl = step_controller(case)
     arm = arm_for(ctrl.config)
     _, target = target_trajectory(ctrl.config, arm, duration=10.0, seed=5)
     run = simulate(ctrl, arm, ctrl.config, target, seed=5)
@@ -321,53 +314,54 @@ def counts(ctrl) -> dict:
 
 
 def time_one(ctrl, precision: str, flags: list[str], old, out: Path, repeat: int) -> dict:
-    gcc = shutil.which("gcc")
     out.mkdir(parents=True, exist_ok=True)
     export_c(ctrl, out, name="net", precision=precision)
-    objs = [out / "net.c"]
+    sources = [out / "net.c"]
+    bodies = {"new": _pass("net_control")}
     extra = []
     if old is not None:
         for fname, text in old(ctrl, "old", precision).items():
             if fname.startswith("old."):
                 (out / fname).write_text(text)
-        objs.append(out / "old.c")
+        sources.append(out / "old.c")
         extra.append("-DWITH_OLD")
+        bodies["old"] = _pass("old_control")
+    bodies["floor"] = _pass("floor_call")
+    bodies["peak"] = PEAK
     c = counts(ctrl)
-    (out / "harness.c").write_text(
-        HARNESS.replace("TANH_SOURCE", tanh_source("fl", precision).replace("#include <stdint.h>", ""))
+    prelude = (
+        PRELUDE.replace("TANH_SOURCE", tanh_source("fl", precision).replace("#include <stdint.h>", ""))
         .replace("TYPE", precision)
         .replace("MACS", str(c["multiply_adds"]))
         .replace("NTANH", str(c["tanh"]))
     )
-    exe = out / "harness"
-    subprocess.run(
-        [gcc, *flags, *extra, f"-I{out}", "-o", str(exe), str(out / "harness.c"), *map(str, objs), "-lm"], check=True
-    )
     rng = np.random.default_rng(1)
     X = (rng.normal(size=(1024, ctrl.n)) * 0.3).astype(np.float64 if precision == "double" else np.float32)
     (out / "states.bin").write_bytes(X.tobytes())
-    res = json.loads(
-        subprocess.run(
-            [str(exe), str(repeat), str(out / "states.bin")], capture_output=True, text=True, check=True
-        ).stdout
+    row = time_bodies(
+        out, prelude, bodies, repeat, sources=tuple(sources), flags=(*flags, *extra), args=(str(out / "states.bin"),)
     )
-    peak = res.pop("peak_ns_per_madd")
-    row = {k: {"median_ns": v[0], "best_ns": v[1]} for k, v in res.items()}
-    row["peak_bound_ns"] = {"median_ns": peak[0] * c["multiply_adds"], "best_ns": peak[1] * c["multiply_adds"]}
+    peak = row.pop("peak")
+    row["peak_bound_ns"] = {k: v * c["multiply_adds"] for k, v in peak.items()}
     row["new_over_floor"] = row["new"]["median_ns"] / row["floor"]["median_ns"]
     row["new_over_peak_bound"] = row["new"]["median_ns"] / row["peak_bound_ns"]["median_ns"]
     if "old" in row:
         row["old_over_new"] = row["old"]["median_ns"] / row["new"]["median_ns"]
     if shutil.which("size"):
-        obj = out / "net.o"
-        subprocess.run([gcc, *flags, "-c", "-o", str(obj), str(out / "net.c")], check=True)
-        text, data, bss = (
-            subprocess.run(["size", str(obj)], capture_output=True, text=True, check=True)
-            .stdout.splitlines()[1]
-            .split()[:3]
-        )
-        row["object_bytes"] = {"text": int(text), "data": int(data), "bss": int(bss)}
+        row["object_bytes"] = object_sizes(out / "net.c", flags)
     return row
+
+
+def object_sizes(source: Path, flags) -> dict:
+    """``text``, ``data``, ``bss`` bytes of ``source`` compiled with ``flags`` (``size``, Berkeley format)."""
+    obj = source.with_suffix(".o")
+    subprocess.run([shutil.which("gcc"), *flags, "-c", "-o", str(obj), str(source)], check=True)
+    text, data, bss = (
+        subprocess.run(["size", str(obj)], capture_output=True, text=True, check=True)
+        .stdout.splitlines()[1]
+        .split()[:3]
+    )
+    return {"text": int(text), "data": int(data), "bss": int(bss)}
 
 
 def section(d: dict) -> str:
@@ -401,7 +395,9 @@ def section(d: dict) -> str:
         lines += [
             "",
             "**The whole C step** (`rhnc.export.cstep`: estimator, projection, features, network, guard), replayed over "
-            "a 10 s NumPy closed loop of the task (random weights), each step timed on its own: the median and p99 of "
+            "a 10 s NumPy closed loop of the task, with random weights (whose commands saturate, so the arm meets its "
+            "limits often and the Cartesian resolved rate iterates its active set more) or the trained controller "
+            "(`trained`, benchmarks/results/), each step timed on its own: the median and p99 of "
             "the steps the guard left alone, and the guarded steps apart (the guard's Jacobi-SVD solve). Sizes from "
             "`size` (text includes the read-only weights; data and bss are 0: no writable globals) and `-fstack-usage`.",
             "",
@@ -435,11 +431,25 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--repeat", type=int, default=None, help="passes per measurement")
+    ap.add_argument(
+        "--configs",
+        nargs="+",
+        default=None,
+        metavar="CONFIG",
+        help=f"network shapes to time (default: {' '.join(CONFIGS)})",
+    )
+    ap.add_argument(
+        "--steps",
+        nargs="+",
+        default=STEP_CASES,
+        metavar="CASE",
+        help="whole C steps to time: CONFIG (random weights) or 'CONFIG trained' (its file in TRAINED)",
+    )
     args = ap.parse_args()
     if shutil.which("gcc") is None:
         raise SystemExit("bench_c_floor needs gcc")
     repeat = args.repeat or (300 if args.quick else 2000)
-    configs = CONFIGS[:2] if args.quick else CONFIGS
+    configs = args.configs or (CONFIGS[:2] if args.quick else CONFIGS)
     old = old_generator()
     flags_line = next((ln for ln in Path("/proc/cpuinfo").read_text().splitlines() if ln.startswith("flags")), "")
     vec = [f for f in ("sse2", "avx", "avx2", "fma", "avx512f") if f in flags_line.split()]
@@ -469,7 +479,7 @@ def main() -> None:
                     )
             data["controllers"][config] = entry
         data["step"] = {}
-        for config in ("icub_joint", "planar_joint", "icub_track", "planar_track"):
+        for config in args.steps:
             data["step"][config] = {}
             for prec in ("float", "double"):
                 data["step"][config][prec] = {}

@@ -42,20 +42,15 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import RESULTS, write_result  # noqa: E402
 from rhnc.export import export_c, export_json, export_onnx  # noqa: E402
 from rhnc.export.c import tanh_source  # noqa: E402
-from rhnc.export.c_harness import CFLAGS, evaluate_c  # noqa: E402
+from rhnc.export.c_harness import CFLAGS, evaluate_c, time_bodies  # noqa: E402
 from rhnc.policy import runtime  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 CONFIG = ROOT / "configs" / "planar_track.toml"
 
-# Times R passes of K calls (K states from a pool of NS), for each body; prints the per-call median and best pass in
-# ns as one JSON line. Short passes keep a preemption on a shared machine to one pass, which the median ignores.
-HARNESS = r"""
-#define _POSIX_C_SOURCE 199309L
-#include <math.h>
-#include <stdio.h>
-#include <stdlib.h>
-#include <time.h>
+# The data of the timing harness (rhnc.export.c_harness.time_bodies): passes of K calls over states from a pool of
+# NS; short passes keep a preemption on a shared machine to one pass, which the median ignores.
+PRELUDE = r"""
 #include "rhnc_d.h"
 #include "rhnc_f.h"
 
@@ -63,58 +58,44 @@ TANH_SOURCES
 
 #define NS 4096
 #define K 256
-#define RMAX 20000
-static double xd[NS][RHNC_D_N], ad[NS], bd[NS];
-static float xf[NS][RHNC_F_N], af[NS];
-static double times[RMAX];
-static volatile double sink;
-
-static double now(void) { struct timespec t; clock_gettime(CLOCK_MONOTONIC, &t); return t.tv_sec * 1e9 + t.tv_nsec; }
-static int cmp(const void *a, const void *b) { double d = *(const double *)a - *(const double *)b; return (d > 0) - (d < 0); }
-
-static void report(const char *name, int R, int last)
+static double xd[NS][RHNC_D_N], ad[NS], bd[NS], u[RHNC_D_M], s8[8];
+static float xf[NS][RHNC_F_N], af[NS], uf[RHNC_F_M];
+static int setup(int argc, char **argv)
 {
-    qsort(times, (size_t)R, sizeof *times, cmp);
-    printf("\"%s\": [%.4f, %.4f]%s", name, times[R / 2] / K, times[0] / K, last ? "}\n" : ", ");
-}
-
-#define TIME(body) for (r = 0; r < R; ++r) { int o = (r % (NS / K)) * K; double t0 = now(); \
-    for (k = o; k < o + K; ++k) { body; } times[r] = now() - t0; }
-
-int main(int argc, char **argv)
-{
-    int r, k, j, R = argc > 1 ? atoi(argv[1]) : 1000;
-    double u[RHNC_D_M], acc = 0.0, s[8] = {0.0};
-    float uf[RHNC_F_M], accf = 0.0f;
-    FILE *in = fopen(argv[2], "rb");
-    if (R > RMAX || !in || fread(xd, sizeof xd, 1, in) != 1) return 2;
+    int k, j;
+    FILE *in = argc > 2 ? fopen(argv[2], "rb") : NULL;
+    if (!in || fread(xd, sizeof xd, 1, in) != 1) return 1;
     fclose(in);
     for (k = 0; k < NS; ++k) {
         for (j = 0; j < RHNC_D_N; ++j) xf[k][j] = (float)xd[k][j];
         ad[k] = xd[k][0] * 50.0; af[k] = (float)ad[k]; bd[k] = xd[k][1];
     }
-    printf("{");
-    TIME(rhnc_d_control(xd[k], u); acc += u[0]) report("c_double_ns", R, 0);
-    TIME(rhnc_f_control(xf[k], uf); accf += uf[0]) report("c_float_ns", R, 0);
-    TIME(acc += gen_tanh(ad[k])) report("tanh_ns", R, 0);
-    TIME(accf += genf_tanh(af[k])) report("tanhf_ns", R, 0);
-    TIME(acc += tanh(ad[k])) report("libm_tanh_ns", R, 0);
-    TIME(accf += tanhf(af[k])) report("libm_tanhf_ns", R, 0);
-    /* 8 independent chains: the throughput of a multiply-add, not its latency */
-    for (r = 0; r < R; ++r) {
-        int o = (r % (NS / K)) * K;
-        double t0 = now();
-        for (k = o; k < o + K; k += 8) {
-            for (j = 0; j < 8; ++j) s[j] += ad[k + j] * bd[k + j];
-        }
-        times[r] = now() - t0;
-    }
-    report("madd_ns", R, 1);
-    for (j = 0; j < 8; ++j) acc += s[j];
-    sink = acc + (double)accf;
     return 0;
 }
 """
+
+
+def _loop(body: str, float_acc: bool = False) -> tuple[str, str]:
+    """A body of K iterations of ``body`` (which adds to ``a``) over the pass's slice of the pool."""
+    acc = "float a = 0.0f;" if float_acc else "double a = 0.0;"
+    return f"int k, o = (r % (NS / K)) * K;\n{acc}\nfor (k = o; k < o + K; ++k) {{ {body}; }}\nacc += (double)a;", "K"
+
+
+BODIES = {
+    "c_double_ns": _loop("rhnc_d_control(xd[k], u); a += u[0]"),
+    "c_float_ns": _loop("rhnc_f_control(xf[k], uf); a += uf[0]", float_acc=True),
+    "tanh_ns": _loop("a += gen_tanh(ad[k])"),
+    "tanhf_ns": _loop("a += genf_tanh(af[k])", float_acc=True),
+    "libm_tanh_ns": _loop("a += tanh(ad[k])"),
+    "libm_tanhf_ns": _loop("a += tanhf(af[k])", float_acc=True),
+    # 8 independent chains: the throughput of a multiply-add, not its latency
+    "madd_ns": (
+        "int k, j, o = (r % (NS / K)) * K;\n"
+        "for (k = o; k < o + K; k += 8) { for (j = 0; j < 8; ++j) s8[j] += ad[k + j] * bd[k + j]; }\n"
+        "acc += s8[0];",
+        "K",
+    ),
+}
 
 
 def controller(args) -> tuple[runtime.Controller, str, Path]:
@@ -194,9 +175,6 @@ def time_c(ctrl, states, out: Path, repeat: int):
         return None
     export_c(ctrl, out, name="rhnc_d", precision="double")
     export_c(ctrl, out, name="rhnc_f", precision="float")
-    (out / "harness.c").write_text(
-        HARNESS.replace("TANH_SOURCES", tanh_source("gen", "double") + "\n\n" + tanh_source("genf", "float"))
-    )
     X = np.ascontiguousarray(np.resize(np.asarray(states), (4096, ctrl.n)), np.float64)  # the harness's pool NS
     (out / "states.bin").write_bytes(X.tobytes())
     sizes = {}
@@ -210,25 +188,11 @@ def time_c(ctrl, states, out: Path, repeat: int):
                 .split()[:3]
             )
             sizes[prec] = {"text": int(text), "data": int(data), "bss": int(bss)}
-    subprocess.run(
-        [
-            gcc,
-            *CFLAGS,
-            f"-I{out}",
-            "-o",
-            str(out / "harness"),
-            str(out / "harness.c"),
-            str(out / "rhnc_d.o"),
-            str(out / "rhnc_f.o"),
-            "-lm",
-        ],
-        check=True,
+    prelude = PRELUDE.replace("TANH_SOURCES", tanh_source("gen", "double") + "\n\n" + tanh_source("genf", "float"))
+    timed = time_bodies(
+        out, prelude, BODIES, repeat, sources=(out / "rhnc_d.o", out / "rhnc_f.o"), args=(str(out / "states.bin"),)
     )
-    res = json.loads(
-        subprocess.run(
-            [str(out / "harness"), str(repeat), str(out / "states.bin")], check=True, capture_output=True, text=True
-        ).stdout
-    )
+    res = {k: [v["median_ns"], v["best_ns"]] for k, v in timed.items()}
     return res, sizes, subprocess.run([gcc, "--version"], capture_output=True, text=True).stdout.split("\n")[0]
 
 

@@ -13,7 +13,7 @@ from conftest import ROOT, require_module, require_program
 from rhnc.cli.main import main
 from rhnc.errors import ControllerFileError, InputError
 from rhnc.export import export_c, export_json, export_onnx
-from rhnc.export.c_harness import CFLAGS, evaluate_c
+from rhnc.export.c_harness import CFLAGS, evaluate_c, time_bodies
 from rhnc.export.json import load_json
 from rhnc.policy import runtime
 
@@ -402,3 +402,19 @@ def test_joint_onnx_and_json_match_numpy(joint_ctrl, joint_states, tmp_path, pre
     back = runtime.Controller.from_trained(load_json(jpath))
     assert json.loads(jpath.read_text())["angles"] == joint_ctrl.angles
     np.testing.assert_array_equal(back.control(joint_states), joint_ctrl.control(joint_states))
+
+
+def test_timing_harness_times_each_body_per_operation(tmp_path):
+    """rhnc.export.c_harness.time_bodies: one figure per body, in order, per counted operation: a body of 64
+    square roots counted as 64 is not timed as 64 times one counted once (the count divides), and a body that
+    does not compile says why."""
+    require_program("gcc", "gcc")
+    prelude = "static double xs[64];\nstatic int setup(int argc, char **argv) { (void)argc; (void)argv; return 0; }"
+    loop = "int k; for (k = 0; k < 64; ++k) { xs[k] = sqrt(xs[k] + 1.0); } acc += xs[0];"
+    res = time_bodies(tmp_path, prelude, {"each": (loop, "64"), "pass": (loop, "1")}, 200)
+    assert list(res) == ["each", "pass"]
+    for v in res.values():
+        assert 0 < v["best_ns"] <= v["median_ns"]
+    assert res["pass"]["median_ns"] > 8 * res["each"]["median_ns"]  # the same work, counted 64 times fewer
+    with pytest.raises(RuntimeError, match="does not compile"):
+        time_bodies(tmp_path, prelude, {"bad": ("undeclared += 1;", "1")}, 10)
