@@ -11,9 +11,14 @@ on the same motions, seeds and duration as ``bench_joint.py`` (:mod:`rhnc.analys
 the pipeline's runners and metrics). Per point: closed-loop cost over unlimited NMPC's, RMS after 1 s,
 deadline misses, fallbacks, p99 step time; and the two headline figures of the run.
 
-Tasks: ``icub_joint`` (joint space) and ``planar_track`` (Cartesian); the Panda joint-space task is not
-shipped yet (``--tasks`` takes any joint or Cartesian config of ``configs/``). Controllers are read from
-``benchmarks/results/realtime_<task>.npz`` (trained with the shipped config and written there when absent).
+Tasks: ``icub_joint`` and ``panda_joint`` (joint space) and ``planar_track`` (Cartesian) (``--tasks`` takes any
+joint or Cartesian config of ``configs/``). Controllers are read from ``benchmarks/results/realtime_<task>.npz``
+(trained with the shipped config and written there when absent).
+
+``--clock cpu`` puts the deadlines on the thread's CPU time instead of the wall clock: time the machine's other
+jobs take from this process then does not count against a budget. Its results are kept beside the wall-clock
+ones (as ``<task>_cpu``), and the section compares the two: where they agree, the load does not drive the
+frontier.
 
 Writes ``benchmarks/results/realtime.json``, ``realtime.md``, ``realtime.png`` and rebuilds
 ``benchmarks/RESULTS.md``.
@@ -21,6 +26,7 @@ Writes ``benchmarks/results/realtime.json``, ``realtime.md``, ``realtime.png`` a
     python benchmarks/bench_realtime.py             # both tasks, bench_joint's full motions and seeds, kinematic
     python benchmarks/bench_realtime.py --quick     # bench_joint's quick options (2 motions, 1 seed, 4 s)
     python benchmarks/bench_realtime.py --plants kinematic,mujoco
+    python benchmarks/bench_realtime.py --clock cpu --tasks icub_joint   # the cross-check of the clock
     python benchmarks/bench_realtime.py --from-json # the section and figure again from realtime.json
 """
 
@@ -53,7 +59,7 @@ from rhnc.problems.joint import build_joint_problem  # noqa: E402
 from rhnc.training.trainer import train  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
-TASKS = ("icub_joint", "planar_track")
+TASKS = ("icub_joint", "panda_joint", "planar_track")
 # The optimisers of the frontier per space: the fastest correct IPOPT configuration of the surveys
 # (uncompiled), the SQP method with the QP solver of the fastest correct SQP configuration, the real-time
 # iteration with that QP solver (Cartesian: qrqp; the stage-wise, warm-started HPIPM configuration of the
@@ -253,6 +259,37 @@ def plot(results: dict, path: Path) -> Path:
     return path
 
 
+def clock_section(results: dict) -> list[str]:
+    """The cross-check of the clock: each run on the CPU clock beside its wall-clock run, budget by budget."""
+    pairs = [(k[: -len("_cpu")], k) for k in results if k.endswith("_cpu") and k[: -len("_cpu")] in results]
+    if not pairs:
+        return []
+    md = [
+        "### The clock: wall time against CPU time\n",
+        "The same frontier with the deadlines on the thread's CPU time (`--clock cpu`: what the machine's other jobs "
+        "take from this process does not count) beside the wall-clock run above: closed-loop cost / unlimited NMPC "
+        "and deadline misses per budget. Where the two agree, the load does not drive the result.\n",
+        "| task | optimiser | budget [ms] | cost / NMPC, wall | cost / NMPC, CPU | misses, wall | misses, CPU |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for wall, cpu in pairs:
+        w, c = results[wall], results[cpu]
+        for opt in w["optimisers"]:
+            for b in BUDGETS_MS:
+                key = f"{opt}@{1e-3 * b:.6g}"
+                if key in w["summary"] and key in c["summary"]:
+                    md.append(
+                        f"| {wall} | {opt} | {b:g} | {w['cost_ratio'][key]:.3g} | {c['cost_ratio'][key]:.3g} | "
+                        f"{w['summary'][key]['deadline_misses']} | {c['summary'][key]['deadline_misses']} |"
+                    )
+        hw, hc = w["headlines"]["matching_budget_s"], c["headlines"]["matching_budget_s"]
+        md.append(
+            f"| {wall} | cheapest matching budget | | {'none' if hw is None else f'{1e3 * hw:g} ms'} | "
+            f"{'none' if hc is None else f'{1e3 * hc:g} ms'} | | |"
+        )
+    return md + [""]
+
+
 def section(results: dict) -> str:
     md = [
         "## Real time: online optimisers under a deadline (issue 20)\n",
@@ -262,12 +299,13 @@ def section(results: dict) -> str:
         "unlimited NMPC in one process on bench_joint.py's motions and seeds (each task's below). Every run under a deadline starts from the converged plan at its "
         "initial state (computed before the clock starts, as a real-time loop is initialised). Cost = the task's "
         "closed-loop cost summed over the runs, over unlimited NMPC's. The machine's 2 cores are shared with other jobs: the wall-clock budgets see that "
-        "load. The Panda joint-space task is not shipped yet.\n",
+        "load (the CPU-clock cross-check below, where run, shows how much).\n",
         "![cost against time per step](results/realtime.png)\n",
     ]
     for name, r in results.items():
-        md += task_section(name, r)
-    return "\n".join(md)
+        if r["clock"] == "wall":
+            md += task_section(name, r)
+    return "\n".join(md + clock_section(results))
 
 
 def main() -> None:
@@ -282,20 +320,20 @@ def main() -> None:
     args = ap.parse_args()
     if args.from_json:
         data = json.loads((RESULTS / "realtime.json").read_text())
-        plot(data["tasks"], RESULTS / "realtime.png")
+        plot({k: v for k, v in data["tasks"].items() if v["clock"] == "wall"}, RESULTS / "realtime.png")
         write_result("realtime", {k: data[k] for k in ("budgets_ms", "tasks")}, section(data["tasks"]))
         return
     options = JOINT_QUICK if args.quick else JOINT_FULL
     results = {}
     for task in args.tasks.split(","):
         for plant in args.plants.split(","):
-            key = task if plant == "kinematic" else f"{task}_{plant}"
+            key = (task if plant == "kinematic" else f"{task}_{plant}") + ("_cpu" if args.clock == "cpu" else "")
             results[key] = bench_one(task, options, plant, args.clock, args.quick)
     # Tasks and plants may run in separate processes: the others' results already written are kept.
     path = RESULTS / "realtime.json"
     written = json.loads(path.read_text()).get("tasks", {}) if path.is_file() else {}
     results = {**{k: v for k, v in written.items() if k not in results}, **results}
-    plot(results, RESULTS / "realtime.png")
+    plot({k: v for k, v in results.items() if v["clock"] == "wall"}, RESULTS / "realtime.png")
     write_result("realtime", {"budgets_ms": list(BUDGETS_MS), "tasks": results}, section(results))
 
 
