@@ -112,6 +112,12 @@ def _arm_workspace_ball(cfg: TaskConfig, data: Mapping[str, Any]) -> None:
         _fail("arm.workspace_center: give [x, y, z] together with arm.workspace_radius > 0, or neither")
 
 
+def _vision_occlusion(cfg: TaskConfig, data: Mapping[str, Any]) -> None:
+    o = cfg.vision.occlusion
+    if o and (len(o) != 2 or o[0] < 0.0 or o[1] <= 0.0):
+        _fail(f"vision.occlusion: must be [start, duration] in seconds, start >= 0, duration > 0, got {o}")
+
+
 def _amplitudes_ordered(cfg: TaskConfig, data: Mapping[str, Any]) -> None:
     if cfg.sampling.amplitude_min > cfg.sampling.amplitude_max:
         _fail("sampling.amplitude_min: must be <= sampling.amplitude_max")
@@ -156,8 +162,22 @@ def _joint_training_aids(cfg: TaskConfig, data: Mapping[str, Any]) -> None:
         return
     if cfg.policy.residual != "none":
         _fail(f"policy.residual: {cfg.policy.residual!r} needs a joint-space task (task.space = 'joint')")
-    if cfg.train.pretrain_steps > 0 or cfg.train.onpolicy_fraction > 0:
-        _fail("train.pretrain_steps, train.onpolicy_fraction: the teacher and on-policy states are for joint tasks")
+    if cfg.train.pretrain_steps > 0 or cfg.train.onpolicy_fraction > 0 or cfg.train.imitation_weight > 0:
+        _fail(
+            "train.pretrain_steps, train.onpolicy_fraction, train.imitation_weight: the teacher and on-policy "
+            "states are for joint tasks"
+        )
+
+
+def _imitation_has_labels(cfg: TaskConfig, data: Mapping[str, Any]) -> None:
+    tc = cfg.train
+    if tc.imitation_weight > 0 and tc.pretrain_steps == 0 and tc.onpolicy_labels == 0:
+        _fail("train.imitation_weight: the imitation term needs labels (train.pretrain_steps or onpolicy_labels > 0)")
+    if tc.onpolicy_labels > 0 and (tc.imitation_weight == 0 or tc.onpolicy_fraction == 0):
+        _fail(
+            "train.onpolicy_labels: labels the on-policy states for the imitation term (needs imitation_weight "
+            "> 0 and onpolicy_fraction > 0)"
+        )
 
 
 RULES: tuple[Rule, ...] = (
@@ -171,11 +191,13 @@ RULES: tuple[Rule, ...] = (
     Rule("arm.tool_offset is a point", _arm_tool_offset_point),
     Rule("arm.workspace_center comes with a radius", _arm_workspace_ball),
     Rule("sampling amplitudes in order", _amplitudes_ordered),
+    Rule("vision.occlusion is an interval", _vision_occlusion),
     Rule("the acceleration predictor is for Cartesian order-2 tasks", _acceleration_predictor_task),
     Rule("the acceleration predictor has its estimator", _acceleration_predictor_estimator),
     Rule("gauss_newton needs a sum of squares", _gauss_newton_sum_of_squares),
     Rule("gauss_newton minimises the mean", _gauss_newton_mean_loss),
     Rule("the residual, teacher and on-policy states are for joint tasks", _joint_training_aids),
+    Rule("the imitation term has labels", _imitation_has_labels),
 )
 
 _REGISTERED: dict[str, Rule] = {}

@@ -22,6 +22,7 @@ __all__ = [
     "EstimatorSection",
     "TrackSection",
     "FaultsSection",
+    "VisionSection",
     "ArmSection",
 ]
 
@@ -211,6 +212,26 @@ class TrainSection:
         "on generated target motions (rhnc.training.onpolicy), re-collected every onpolicy_every steps; 0: none",
     )
     onpolicy_every: int = _f(500, ge=1, le=1000000, doc="on-policy states re-collected every this many steps")
+    teacher_dtype: str = _f(
+        "float32",
+        choices=("float32", "float64"),
+        doc="pretraining: floating-point type of the batch optimiser's solve (float64 for the solve only)",
+    )
+    imitation_weight: float = _f(
+        0.0,
+        ge=0.0,
+        le=1e6,
+        doc="joint tasks: weight w0 of the imitation term kept beside the ERIM objective after pretraining, "
+        "w0 * imitation_final**(k / steps) at step k (rhnc.training._imitation); 0: none",
+    )
+    imitation_final: float = _f(0.01, gt=0.0, le=1.0, doc="imitation term: final weight as a fraction of w0")
+    onpolicy_labels: int = _f(
+        0,
+        ge=0,
+        le=100000,
+        doc="joint tasks: on-policy states labelled by the batch optimiser at each re-collection and added to "
+        "the imitation set (DAgger; needs imitation_weight > 0 and onpolicy_fraction > 0); 0: none",
+    )
     validation: int = _f(2048, ge=1, doc="size of the fixed validation set")
     eval_every: int = _f(100, ge=1, doc="validation cost computed every this many steps")
     seed: int = _f(0, ge=0, doc="seed of initialisation and sampling")
@@ -293,6 +314,48 @@ class FaultsSection:
 
 
 @dataclass(frozen=True)
+class VisionSection:
+    """The target as cameras see it (:mod:`rhnc.vision`): rendered, detected, late; off by default."""
+
+    source: str = _f(
+        "perfect",
+        choices=("perfect", "stereo"),
+        doc="target measurements: its true position every control step (plus track.measurement_noise), or "
+        "a stereo rig's detections of a ball rendered in the arm's MuJoCo scene, at camera_rate, latency late",
+    )
+    rig: str = _f(
+        "auto",
+        choices=("auto", "icub_eyes", "fixed_stereo"),
+        doc="the cameras: the iCub's eyes (auto for the iCub) or a fixed stereo pair facing the robot (auto "
+        "for the other arms)",
+    )
+    camera_rate: float = _f(30.0, gt=0.0, le=1000.0, doc="frames per second [Hz]")
+    latency: float = _f(0.05, ge=0.0, le=1.0, doc="exposure-plus-processing latency: capture to estimator [s]")
+    compensation: str = _f(
+        "predict",
+        choices=("predict", "none"),
+        doc="latency compensation: fold each detection in at its capture time and predict to the control "
+        "instant, or take it as a measurement of its arrival time",
+    )
+    ball_radius: float = _f(0.02, ge=0.005, le=0.2, doc="the target ball's radius [m]")
+    ball_color: str = _f(
+        "orange", choices=("orange", "green", "blue"), doc="the ball's colour (the detector's hue range follows)"
+    )
+    ball_offset: float = _f(
+        0.06,
+        ge=0.0,
+        le=0.5,
+        doc="the hand tracks the point this far behind the ball as the cameras see it (from the workspace "
+        "centre towards the cameras, one fixed direction): a hand on the ball would hide it [m]",
+    )
+    occlusion: list = _f(
+        [],
+        doc="[start, duration] [s]: the ball hidden from the cameras for this long (frames captured then show "
+        "no ball); default none",
+    )
+
+
+@dataclass(frozen=True)
 class ArmSection:
     """A serial chain of a URDF robot model, the arm of ``task.arm = "urdf"`` (see :func:`rhnc.arms.from_urdf`).
 
@@ -329,5 +392,6 @@ _SECTIONS = {
     "estimator": EstimatorSection,
     "track": TrackSection,
     "faults": FaultsSection,
+    "vision": VisionSection,
     "arm": ArmSection,
 }
