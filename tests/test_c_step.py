@@ -216,6 +216,7 @@ CASES = {
     "planar-saturated": ("planar_joint.toml", {"track.target": "jumps"}, [16, 16], 20.0, (2.5, 3.0)),
     "icub-kalman": ("icub_joint.toml", {}, [32, 32], 1.0, (1.0, 2.0)),
     "icub-saturated-ca": ("icub_joint.toml", {"estimator.kind": "kalman_ca"}, [32, 32], 4.0, (2.5, 3.0)),
+    "panda-kalman": ("panda_joint.toml", {}, [32, 32], 1.0, (1.0, 2.0)),  # a URDF arm's serial chain in the law
 }
 # With the guard at work on nearly every step (the saturated cases: a random network pinning the arm at its
 # limits), the closed loop is chaotic: the guard's active set changes from step to step, and its final scaling
@@ -241,7 +242,7 @@ def case(request):
 def test_c_step_equals_the_numpy_loop(case, tmp_path):
     """Double: every command sent and the joint trajectory equal the NumPy loop's to 1e-12 over 10 s (500 steps)."""
     label, ctrl, arm, run, meas = case
-    assert (ctrl.residual is not None) == label.startswith("icub")  # the shipped iCub task: network plus law
+    assert (ctrl.residual is not None) == (not label.startswith("planar"))  # as shipped: network plus law
     saturated = "saturated" in label
     q, qd, u, rc, guards = run_c_step(ctrl, arm, meas, tmp_path, replay=(run.q, run.qd) if saturated else None)
     assert len(run.t) == 501

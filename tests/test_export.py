@@ -332,12 +332,14 @@ def test_layout_covers_the_state(config, overrides):
         ("planar_joint.toml", [6, 5], {}),
         ("icub_joint.toml", 4, {}),  # as shipped: a residual on the damped-least-squares law
         ("icub_joint.toml", 4, {"policy.residual_gate": 0.03, "policy.residual_scale": 0.5}),
+        ("panda_joint.toml", 4, {}),  # a residual too, on a URDF arm's serial chain
     ],
-    ids=["planar", "icub", "icub-gated"],
+    ids=["planar", "icub", "icub-gated", "panda"],
 )
 def joint_ctrl(request):
-    """A joint-space controller with random stage networks (the exports only evaluate them); the iCub's is a
-    residual controller, as its shipped config says, and once more with the gate and a scale."""
+    """A joint-space controller with random stage networks (the exports only evaluate them); the iCub's and the
+    Panda's are residual controllers, as their shipped configs say (the iCub's once more with the gate and a
+    scale)."""
     from pathlib import Path
 
     import jax
@@ -459,9 +461,12 @@ def evaluate_policy_json(doc, X):
 
 def law_rounding(ctrl, X, precision):
     """``(N, 1)``: what rounding in ``precision`` may move a residual controller's damped-least-squares law by,
-    ``8 eps kappa(J J^T + lambda^2 I) |J^T (J J^T + lambda^2 I)^-1 v|_inf`` (the forward error of the solve and of
-    the Jacobian's own rounding, amplified by the conditioning); 0 for a plain controller. In double it is below
-    1e-11 on the test's states; in float it reaches 5e-4 rad/s on a few random states with |e| ~ 0.7 m and a
+    ``8 eps max(1, |q|_inf) kappa(J J^T + lambda^2 I) |J^T (J J^T + lambda^2 I)^-1 v|_inf``: the forward error of
+    the solve and of the Jacobian's own rounding, amplified by the conditioning, the Jacobian's error growing with
+    the angles' (an angle q carries eps |q| rad: the runtime takes cos(q + offset) of the DH table, the C code the
+    serial chain's cos(q) then the offset's rotation, which differ by that); 0 for a plain controller. In double it
+    is below 1e-10 on the test's states of ordinary angles (the angles of 1e300 rad have no digit left: no bound);
+    in float the law's own difference reaches 5e-4 rad/s on a few random states with |e| ~ 0.7 m and a
     near-singular arm (typical ones: 7e-6)."""
     if ctrl.residual is None:
         return 0.0
@@ -474,7 +479,8 @@ def law_rounding(ctrl, X, precision):
     v = ctrl.residual.gain * Z[:, -2 * nc : -nc] + Z[:, -nc:]
     raw = np.einsum("nij,ni->nj", J, np.linalg.solve(A, v[..., None])[..., 0])
     eps = float(np.finfo(np.float64 if precision == "double" else np.float32).eps)
-    return 8 * eps * np.linalg.cond(A)[:, None] * np.abs(raw).max(axis=1, keepdims=True)
+    angle = np.maximum(1.0, np.abs(Z[:, : arm.n_joints]).max(axis=1, keepdims=True))
+    return 8 * eps * angle * np.linalg.cond(A)[:, None] * np.abs(raw).max(axis=1, keepdims=True)
 
 
 def test_joint_runtime_is_the_network_of_the_angle_features(joint_ctrl, rng):
@@ -489,15 +495,16 @@ def test_joint_runtime_is_the_network_of_the_angle_features(joint_ctrl, rng):
     last = joint_ctrl.depth + 1
     expected = joint_ctrl.u_max * np.tanh(p[f"W{last}"][0] @ h + p[f"b{last}"][0])
     pc = joint_ctrl.config.policy
-    assert (pc.residual == "dls") == (joint_ctrl.config.task.arm == "icub")  # as shipped
+    assert (pc.residual == "dls") == (joint_ctrl.config.task.arm != "planar")  # as shipped
     if pc.residual == "dls":
         e = x[-2 * joint_ctrl.config.nc : -joint_ctrl.config.nc]
         gate = 1.0 if pc.residual_gate == 0 else np.linalg.norm(e) / np.hypot(np.linalg.norm(e), pc.residual_gate)
         law = dls_law_by_hand(joint_ctrl, x)
         expected = np.clip(law + pc.residual_scale * gate * expected, -joint_ctrl.u_max, joint_ctrl.u_max)
         assert np.abs(expected - law).max() > 1e-3  # the network counts
-    np.testing.assert_allclose(joint_ctrl.control(x), expected, rtol=1e-12, atol=1e-14)
-    np.testing.assert_allclose(joint_ctrl.control(x[None])[0], expected, rtol=1e-12, atol=1e-14)
+    tol = 1e-14 + float(np.max(law_rounding(joint_ctrl, x[None], "double")))  # two solves of the law: rounding
+    np.testing.assert_allclose(joint_ctrl.control(x), expected, rtol=1e-12, atol=tol)
+    np.testing.assert_allclose(joint_ctrl.control(x[None])[0], expected, rtol=1e-12, atol=tol)
 
 
 @needs_gcc

@@ -5,8 +5,8 @@ the controller. :func:`law_source` writes ``static int <name>_law(const T x[N], 
 ``<name>_control`` (:mod:`rhnc.export.c`) calls on the network's output, so the generated network function, and the
 whole step of :mod:`rhnc.export.cstep` that calls it, return the residual's command as
 :class:`rhnc.policy.residual.ResidualOutput` does. Per call it costs the position Jacobian at ``q`` (the C step's own
-kinematics, :func:`rhnc.export.cstep.kinematics.jacobian_source`: for the iCub seven sines and cosines and the DH
-walk), ``J J^T + lambda^2 I`` and its Cholesky solve (``nc x nc``, SPD: ``lambda > 0``), ``J^T y``, the gate and
+kinematics, :func:`rhnc.export.cstep.kinematics.jacobian_source`: for the iCub seven sines and cosines and the
+serial chain's products, constants folded), ``J J^T + lambda^2 I`` and its Cholesky solve (``nc x nc``, SPD: ``lambda > 0``), ``J^T y``, the gate and
 the two clips (``benchmarks/bench_c_floor.py`` times it against the network).
 
 :func:`network_sources` and :func:`export_network` are :func:`rhnc.export.c.c_sources` and
@@ -21,7 +21,7 @@ from pathlib import Path
 
 from rhnc.export._layout import bound
 from rhnc.export.c import c_sources, write_files
-from rhnc.export.cstep.kinematics import fk_source, jacobian_source
+from rhnc.export.cstep.kinematics import jacobian_source
 from rhnc.export.cstep.literals import arr, lit
 from rhnc.factory import arm_for
 
@@ -63,7 +63,7 @@ def law_source(ctrl, arm, name: str, T: str) -> str:
 #define NJ {nq}
 #define NC {nc}
 
-{_jacobian(arm, name, T)}
+{jacobian_source(arm, name, T)}
 
 /* the law's joint bounds q_max - margin, q_min + margin [rad] and command bounds U_law [rad/s] */
 static const {T} {name}_QHI[NJ] = {arr(p["q_hi"], T)};
@@ -73,9 +73,9 @@ static const {T} {name}_UL[NJ] = {arr(bound(p["u_max"], T), T)};
 /* u (the network's U tanh(.)) -> clip(u_law(x) + rho g(e) u, -U_law, U_law); 1 if that is not finite */
 static int {name}_law(const {T} x[{up}_N], {T} u[{up}_M])
 {{
-    {T} J[NC][NJ], A[NC][NC], y[NC], e2 = {lit(0.0, T)}, g = {lit(1.0, T)}, s;
+    {T} J[NC][NJ], p[NC], A[NC][NC], y[NC], e2 = {lit(0.0, T)}, g = {lit(1.0, T)}, s;
     int i, j, k, bad = 0;
-    {name}_jac(x, J); /* q = x[0 .. NJ-1] */
+    {name}_jac(x, J, p); /* at q = x[0 .. NJ-1]; the end effector p is not needed */
     for (i = 0; i < NC; ++i) {{ /* y = k e + w, A = J J^T + lambda^2 I (lower triangle) */
         const {T} e = x[{e0} + i];
         y[i] = {lit(p["gain"], T)} * e + x[{w0} + i];
@@ -132,15 +132,6 @@ static int {name}_law(const {T} x[{up}_N], {T} u[{up}_M])
 }}
 #undef NJ
 #undef NC"""
-
-
-def _jacobian(arm, name: str, T: str) -> str:
-    """``static void <name>_jac`` of the C step's kinematics, with the constant tables it reads (a DH arm's walk
-    shares them with ``<name>_fk``, which the network does not need)."""
-    jac = jacobian_source(arm, name, T)
-    if f"{name}_DH[" not in jac:
-        return jac
-    return fk_source(arm, name, T).split(f"static void {name}_fk(")[0] + jac
 
 
 def network_sources(
