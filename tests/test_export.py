@@ -461,7 +461,7 @@ def evaluate_policy_json(doc, X):
 
 def law_rounding(ctrl, X, precision):
     """``(N, 1)``: what rounding in ``precision`` may move a residual controller's damped-least-squares law by,
-    ``8 eps max(1, |q|_inf) kappa(J J^T + lambda^2 I) |J^T (J J^T + lambda^2 I)^-1 v|_inf``: the forward error of
+    ``2 eps max(1, |q|_inf) kappa(J J^T + lambda^2 I) |J^T (J J^T + lambda^2 I)^-1 v|_inf``: the forward error of
     the solve and of the Jacobian's own rounding, amplified by the conditioning, the Jacobian's error growing with
     the angles' (an angle q carries eps |q| rad: the runtime takes cos(q + offset) of the DH table, the C code the
     serial chain's cos(q) then the offset's rotation, which differ by that); 0 for a plain controller. In double it
@@ -480,7 +480,7 @@ def law_rounding(ctrl, X, precision):
     raw = np.einsum("nij,ni->nj", J, np.linalg.solve(A, v[..., None])[..., 0])
     eps = float(np.finfo(np.float64 if precision == "double" else np.float32).eps)
     angle = np.maximum(1.0, np.abs(Z[:, : arm.n_joints]).max(axis=1, keepdims=True))
-    return 8 * eps * angle * np.linalg.cond(A)[:, None] * np.abs(raw).max(axis=1, keepdims=True)
+    return 2 * eps * angle * np.linalg.cond(A)[:, None] * np.abs(raw).max(axis=1, keepdims=True)
 
 
 def test_joint_runtime_is_the_network_of_the_angle_features(joint_ctrl, rng):
@@ -559,3 +559,20 @@ def test_timing_harness_times_each_body_per_operation(tmp_path):
     assert res["pass"]["median_ns"] > 8 * res["each"]["median_ns"]  # the same work, counted 64 times fewer
     with pytest.raises(RuntimeError, match="does not compile"):
         time_bodies(tmp_path, prelude, {"bad": ("undeclared += 1;", "1")}, 10)
+
+
+def test_export_takes_residual_controllers(joint_ctrl, tmp_path):
+    """``rhnc export`` (rhnc.export.export) writes a joint controller, residual or not, in every format: C with the
+    whole step, ONNX, JSON; the network generator alone refuses a residual controller without its law."""
+    from rhnc.export import export
+    from rhnc.export.c import c_sources
+
+    c_files = {p.name for p in export(joint_ctrl, "c", tmp_path / "c", name="ctl")}
+    assert {"ctl.c", "ctl_step.c", "step_main.c"} <= c_files
+    assert "ctl_law" in (tmp_path / "c" / "ctl.c").read_text() or joint_ctrl.residual is None
+    require_module("onnx", "export")
+    assert [p.name for p in export(joint_ctrl, "onnx", tmp_path / "o", name="ctl")] == ["ctl.onnx"]
+    assert [p.name for p in export(joint_ctrl, "json", tmp_path / "j", name="ctl")] == ["ctl.json"]
+    if joint_ctrl.residual is not None:
+        with pytest.raises(InputError, match="needs its law"):
+            c_sources(joint_ctrl, "ctl")

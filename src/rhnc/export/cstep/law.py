@@ -4,10 +4,12 @@ A residual controller's command is ``clip(u_law(x) + rho g(e) U tanh(net(x)), -U
 the controller. :func:`law_source` writes ``static int <name>_law(const T x[N], T u[M])``, which
 ``<name>_control`` (:mod:`rhnc.export.c`) calls on the network's output, so the generated network function, and the
 whole step of :mod:`rhnc.export.cstep` that calls it, return the residual's command as
-:class:`rhnc.policy.residual.ResidualOutput` does. Per call it costs the position Jacobian at ``q`` (the C step's own
-kinematics, :func:`rhnc.export.cstep.kinematics.jacobian_source`: for the iCub seven sines and cosines and the
-serial chain's products, constants folded), ``J J^T + lambda^2 I`` and its Cholesky solve (``nc x nc``, SPD: ``lambda > 0``), ``J^T y``, the gate and
-the two clips (``benchmarks/bench_c_floor.py`` times it against the network).
+:class:`rhnc.policy.residual.ResidualOutput` does. Per call it costs the position Jacobian at ``q`` (the C step's
+own kinematics, :func:`rhnc.export.cstep.kinematics.jacobian_source`: for the iCub seven sines and cosines and the
+serial chain's products, constants folded), ``J J^T + lambda^2 I`` and its Cholesky solve (``nc x nc``, SPD since
+``lambda > 0``), ``J^T y``, the gate and the two clips: 0.11-0.24 us on the iCub here, against 0.3-0.7 us for the
+network (``benchmarks/bench_c_floor.py``, ``with law``). In float the solve amplifies rounding by the conditioning
+of ``J J^T + lambda^2 I``.
 
 :func:`network_sources` and :func:`export_network` are :func:`rhnc.export.c.c_sources` and
 :func:`rhnc.export.c.export_c` with the law when the controller has one (``rhnc.export.export_c`` is
@@ -38,7 +40,7 @@ def law_words(ctrl) -> str:
         f" *   u_law = J^T (J J^T + {p['damping']:g}^2 I)^-1 ({p['gain']:g} e + w), clipped to the joint bounds of the next step\n"
         f" *           and to +-U_law; u = clip(u_law + {p['scale']:g} g(e) u_net, -U_law, U_law), g(e) = {gate},\n"
         f" *   U_law = {{{', '.join(repr(v) for v in p['u_max'])}}}, u_net the network's U tanh(.) above.\n"
-        f" * A finite state whose law overflows (|e| beyond about 1e300 in double) is treated as non-finite"
+        f" * A finite state whose law overflows (an error |e| near the type's range) is treated as non-finite"
     )
 
 
