@@ -29,7 +29,7 @@ from importlib.resources import files
 
 from aiohttp import WSMsgType, web
 
-from rhnc.errors import InputError
+from rhnc.errors import InputError, RhncError
 from rhnc.web.protocol import MAX_MESSAGE, MAX_STEPS, ProtocolError, parse_message
 from rhnc.web.scene import MESH_TYPES, scene_description, urdf_files
 from rhnc.web.session import PLAN_EVERY, Session
@@ -125,6 +125,8 @@ class _Runner:
             dt = self.session.dt
             if (wait := deadline - clock.time()) > 0:
                 await asyncio.sleep(wait)
+                if self.session.settings["paused"]:  # paused while asleep: no step
+                    continue
             late = max(0.0, clock.time() - deadline)
             self.late.append(late > _LATE * dt)
             (row,) = self.session.step()
@@ -162,8 +164,9 @@ class _Runner:
                 await self.ws.send_json({"type": "state", **s.state()})
             self.wake.set()
             await self.ws.send_json({"type": "ack", "of": kind, "id": msg_id})
-        except InputError as exc:
-            await self.ws.send_json({"type": "error", "message": str(exc), "id": getattr(exc, "id", None) or msg_id})
+        except RhncError as exc:
+            known = getattr(exc, "id", None)
+            await self.ws.send_json({"type": "error", "message": str(exc), "id": msg_id if known is None else known})
 
 
 def _same_origin(request: web.Request) -> bool:

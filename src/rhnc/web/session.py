@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 
 from rhnc.config import PLANT_MODELS, with_overrides
-from rhnc.errors import InputError
+from rhnc.errors import InputError, RhncError
 from rhnc.export.json import load_json
 from rhnc.factory import arm_for
 from rhnc.online.loop import make_loop
@@ -173,7 +173,10 @@ class Session:
         self.target = p
 
     def configure(self, **changes) -> None:
-        """Change settings (:data:`SETTINGS`); a bad value raises :class:`InputError` and changes nothing."""
+        """Change settings (:data:`SETTINGS`); a bad value raises :class:`~rhnc.errors.InputError` (or
+        :class:`~rhnc.errors.ConfigError`, a fault out of the config's range) and changes nothing."""
+        if "controller" in changes and changes["controller"] not in self.served:
+            raise InputError(f"controller: no controller {changes['controller']!r}; served: {', '.join(self.served)}")
         new = dict(self.settings)
         for key, value in changes.items():
             new[key] = _check_setting(key, value)
@@ -184,7 +187,7 @@ class Session:
         if rebuild:
             try:
                 self._start(changes.get("controller", self.current.name), q0=self._q_now(changes))
-            except InputError:
+            except RhncError:  # a fault out of its range (ConfigError), ...: the old loop runs on
                 self.settings = old
                 raise
         if new["motion"] != old["motion"]:
