@@ -84,7 +84,11 @@ def task_section(name: str, r: dict) -> list[str]:
     md = [
         f"### {name}\n",
         f"Training: {r['training']['steps']} steps in {r['training']['wall_time_s']:.0f} s "
-        f"(the Cartesian controller compared below: {r['cartesian_training']['wall_time_s']:.0f} s).\n",
+        + (
+            f"(the Cartesian controller compared below: {r['cartesian_training']['wall_time_s']:.0f} s).\n"
+            if r.get("cartesian_training")
+            else "(no Cartesian controller compared: --no-cartesian).\n"
+        ),
         f"**Solver survey** ({len(sv['optimum_cost'])} warm-started states of a 'jumps' run, interleaved; correct "
         f"= every cost within {r['options']['correct_rtol']:g} of the per-sample optimum, relative to max(J_opt, 1), "
         "and no failed "
@@ -236,6 +240,7 @@ def main() -> None:
         default=None,
         help="with one task: its trained controller file (rhnc train -o), instead of training it here",
     )
+    ap.add_argument("--no-cartesian", action="store_true", help="leave out the Cartesian controller (not trained)")
     args = ap.parse_args()
     options = JOINT_QUICK if args.quick else JOINT_FULL
     if args.samples:
@@ -251,11 +256,15 @@ def main() -> None:
             ctrl = load(args.controller)
         else:
             ctrl = trained_controller(ROOT / "configs" / joint_file)
-        cart = trained_controller(ROOT / "configs" / cartesian_file)
-        res = bench_task(ctrl.config, ctrl, options, cartesian=(cart, cart.config))
+        cart = None if args.no_cartesian else trained_controller(ROOT / "configs" / cartesian_file)
+        res = bench_task(ctrl.config, ctrl, options, cartesian=None if cart is None else (cart, cart.config))
         for p in plot_bench(res, RESULTS):
             p.rename(RESULTS / f"joint_{p.name}")
-        results[name] = {**res.to_dict(), "training": ctrl.training, "cartesian_training": cart.training}
+        results[name] = {
+            **res.to_dict(),
+            "training": ctrl.training,
+            "cartesian_training": None if cart is None else cart.training,
+        }
     # Tasks may run in separate processes: the other tasks' results already written are kept.
     path = RESULTS / "joint.json"
     written = json.loads(path.read_text()).get("tasks", {}) if path.is_file() else {}

@@ -115,8 +115,9 @@ VARIANTS = {
 
 def _ablation_row(name: str, r: dict) -> str:
     c = r["circle_mm"]
+    cpu = f"{r['train_cpu_s']:.0f}" if "train_cpu_s" in r else "-"  # not recorded by the first runs
     return (
-        f"| {name} | {r['steps']} | {r['train_wall_s']:.0f} | {r['val_cost']:.4g} | {100 * r['median']:.1f}% | "
+        f"| {name} | {r['steps']} | {r['train_wall_s']:.0f} ({cpu}) | {r['val_cost']:.4g} | {100 * r['median']:.1f}% | "
         f"{100 * r['decile_near']:.1f}% | {100 * r['mean_ratio']:.1f}% | {r['cost_vs_nmpc']:.3f} | "
         f"{r['per_run_max']:.2f} | {r['cost_vs_pd']:.3f} | {r['runs_beating_pd']}/{r['runs']} | "
         f"{c['xy']:.2f} / {c['xz']:.2f} / {c['yz']:.2f} | {r['guard']} / {r['guard_nmpc']} | {r['violations']} |"
@@ -144,9 +145,9 @@ def ablation(steps: int | None, variants: list[str], samples: int, save: Path | 
         over = {**VARIANTS[name], **({} if steps is None else {"train.steps": steps})}
         cfg = with_overrides(base_cfg, over)
         problem = build_joint_problem(cfg)
-        load0, t0 = os.getloadavg()[1], time.perf_counter()
+        load0, t0, cpu0 = os.getloadavg()[1], time.perf_counter(), time.process_time()
         trained = train(cfg)
-        wall = time.perf_counter() - t0
+        wall, cpu = time.perf_counter() - t0, time.process_time() - cpu0
         ctrl = Controller.from_trained(trained)
         if save is not None:
             save_controller(save / f"{re.sub('[^a-z0-9]+', '_', name.lower()).strip('_')}.npz", trained)
@@ -154,6 +155,7 @@ def ablation(steps: int | None, variants: list[str], samples: int, save: Path | 
             "overrides": over,
             "steps": trained.steps_done,
             "train_wall_s": wall,
+            "train_cpu_s": cpu,  # all threads of the process: the load of other jobs does not inflate it
             "val_cost": trained.val_cost,
             "load_average_5min": [load0, os.getloadavg()[1]],
             "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
@@ -175,7 +177,8 @@ def ablation(steps: int | None, variants: list[str], samples: int, save: Path | 
         f"{max(samples // 10, 1)} states: noisy); cost columns: the joint problem's stage cost summed over 3 motions "
         "(Lissajous, random acceleration, jumps) x 2 seeds x 6 s on the kinematic plant, against NMPC (sqp-hpipm, "
         f"tol {base['tol']:g}) and the pseudo-inverse (DLS) law; circles: 3 cm, 0.25 Hz about the workspace centre, "
-        "RMS after 1 s; guard activations over all runs, the network's / NMPC's. Wall time includes the teacher's "
+        "RMS after 1 s; guard activations over all runs, the network's / NMPC's. Training wall time (and the "
+        "process's CPU time over all threads, which other jobs' load does not inflate) includes the teacher's "
         "solve and pre-training and JAX's compilation, on 2 shared cores with other jobs beside it (5-minute load "
         "averages before and after each run: "
         + "; ".join(f"{k} {v['load_average_5min'][0]:.1f}-{v['load_average_5min'][1]:.1f}" for k, v in data.items())
@@ -186,7 +189,7 @@ def ablation(steps: int | None, variants: list[str], samples: int, save: Path | 
         f"{law['per_run_max']:.2f}, circle {law['circle_mm']['xy']:.2f} / {law['circle_mm']['xz']:.2f} / "
         f"{law['circle_mm']['yz']:.2f} mm).",
         "",
-        "| variant | ERIM steps | wall [s] | validation cost | median excess | decile nearest | E-ratio - 1 | "
+        "| variant | ERIM steps | wall (CPU) [s] | validation cost | median excess | decile nearest | E-ratio - 1 | "
         "cost / NMPC | worst run / NMPC | cost / law | runs below law | circle xy / xz / yz [mm] | "
         "guard (nn / NMPC) | violations |",
         "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
