@@ -230,6 +230,7 @@ function onMessage(ev) {
   const msg = JSON.parse(ev.data);
   if (msg.type === "state" && "step" in msg) {
     app.last = msg;
+    if (msg.step === 0) app.rows = [];  // a run starts (reset, new controller, changed plant or faults)
     if (msg.step >= 0) { app.rows.push(msg); if (app.rows.length > KEEP) app.rows.shift(); }
     if (app.drawable && msg.controller === app.desc.name) draw(msg);
   } else if (msg.type === "hello") {
@@ -328,6 +329,23 @@ function screenPoint(p) {
   return [r.left + (0.5 + 0.5 * w.x) * r.width, r.top + (0.5 - 0.5 * w.y) * r.height];
 }
 
+/** Page coordinates of a handle of the target's gizmo ("XY", "XYZ", "X", ...), where a mouse grabs it. */
+function handlePoint(name) {
+  renderer.render(scene, camera);  // the gizmo places and sizes its handles for the camera while drawn
+  const handle = gizmo._gizmo.picker.translate.children.find((c) => c.name === name);
+  handle.geometry.computeBoundingBox();
+  const c = handle.geometry.boundingBox.getCenter(new THREE.Vector3()).applyMatrix4(handle.matrixWorld).project(camera);
+  const r = renderer.domElement.getBoundingClientRect();
+  return [r.left + (0.5 + 0.5 * c.x) * r.width, r.top + (0.5 - 0.5 * c.y) * r.height];
+}
+
+/** Show or hide the robot (its meshes or link geometry), the rest of the scene staying: for pixel checks. */
+function showRobot(on = true) {
+  if (app.robot) app.robot.traverse((o) => { if (o.isURDFVisual) o.visible = on; });  // the overlay stays
+  if (app.links) app.links.group.visible = on;
+  renderer.render(scene, camera);
+}
+
 window.rhnc = {
   ready,
   state: () => app.last,
@@ -340,6 +358,8 @@ window.rhnc = {
   scene: () => app.desc,
   controllers: () => app.scenes.map((s) => s.name),
   screenPoint,
+  handlePoint,
+  showRobot,
   meshCount: () => { let n = 0; if (app.robot) app.robot.traverse((c) => { if (c.isMesh) n++; }); return n; },
   overloaded: () => app.overloaded,
 };

@@ -55,11 +55,12 @@ SCRIPT_S = 60.0  # length of a scripted motion before it is drawn anew [s]
 
 @dataclass(frozen=True)
 class Served:
-    """A controller the server offers: its name, the NumPy controller, its arm (built once)."""
+    """A controller the server offers: its name, the NumPy controller, its arm (built once), its file."""
 
     name: str
     controller: Controller
     arm: Any  # an rhnc arm (rhnc.interfaces.Arm)
+    path: str = ""
 
     @property
     def cfg(self):
@@ -85,7 +86,7 @@ def load_served(paths: Sequence[str | Path]) -> list[Served]:
         while name in seen:
             name, k = f"{base}-{k}", k + 1
         seen.add(name)
-        served = Served(name, ctrl, arm_for(ctrl.config))
+        served = Served(name, ctrl, arm_for(ctrl.config), str(path))
         Session([served]).step()  # builds what the arm computes once (tables of the nearest-point search)
         out.append(served)
     return out
