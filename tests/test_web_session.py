@@ -74,17 +74,25 @@ def test_reset_repeats_the_run_and_a_fault_changes_it(served):
 
 
 def test_plan_starts_at_the_end_effector_and_ends_near_a_still_target(served):
-    from rhnc.web.session import Session
+    """The plan is rolled out over PLAN_EVERY steps from the state of the first; it starts where the end
+    effector was then (e_p = goal - p) and closes in on the target."""
+    from rhnc.web.session import PLAN_EVERY, Session
 
     s = Session(served)
     arm = s.arm
     goal = arm.workspace_center + np.array([0.3, -0.2]) * arm.workspace_radius
     s.set_target(goal)
-    (row,) = s.step()
+    rows = s.step(PLAN_EVERY)
+    while s.plan_step < 0:  # fewer stages per step when the machine is slow (PLAN_BUDGET)
+        rows += s.step()
+    assert s.plan_step >= PLAN_EVERY - 1 and s.state()["plan"] is not None
     plan = np.array(s.state()["plan"])
     assert plan.shape == (s.current.controller.stages + 1, 2)
-    np.testing.assert_allclose(plan[0], row["ee"], atol=1e-12)  # e_p = goal - p: the plan's first point is p
+    np.testing.assert_allclose(plan[0], rows[0]["ee"], atol=1e-12)
     assert np.linalg.norm(plan[-1] - goal) < 0.3 * np.linalg.norm(plan[0] - goal)
+    first = s.plan_step
+    rows = s.step(first + 1)
+    assert s.plan_step > first  # the next one
 
 
 def test_scripted_motion_and_camera_rate(served):

@@ -32,7 +32,7 @@ from aiohttp import WSMsgType, web
 from rhnc.errors import InputError, RhncError
 from rhnc.web.protocol import MAX_MESSAGE, MAX_STEPS, ProtocolError, parse_message
 from rhnc.web.scene import MESH_TYPES, scene_description, urdf_files
-from rhnc.web.session import PLAN_EVERY, Session
+from rhnc.web.session import Session
 
 __all__ = ["BUNDLE", "MAX_SESSIONS", "ServerThread", "make_app", "routes", "serve"]
 
@@ -99,7 +99,7 @@ class _Runner:
         }
         if getattr(s.arm, "kind", "") != "urdf":
             out["links"] = s.arm.link_points(row["q"]).tolist()
-        if s.settings["plan"] and s.plan is not None and row["step"] == s.steps - 1 and row["step"] % PLAN_EVERY == 0:
+        if s.settings["plan"] and s.plan is not None and row["step"] == s.plan_step:
             out["plan"] = s.plan
         return out
 

@@ -31,7 +31,6 @@ from rhnc.online.loop import make_loop
 from rhnc.online.targets import MOTIONS, generate_motion
 from rhnc.policy.runtime import Controller, load
 from rhnc.problems.factory import problem_for
-from rhnc.problems.rollout import rollout
 from rhnc.web.protocol import is_number
 
 __all__ = ["FAULTS", "SETTINGS", "Served", "Session", "load_served"]
@@ -49,7 +48,8 @@ SETTINGS: dict[str, tuple[type, str]] = {
     "plan": (bool, "stream the stage networks' predicted plan over the horizon"),
     **{f: (int if f == "extra_delay_steps" else float, f"faults.{f} (range as in the config)") for f in FAULTS},
 }
-PLAN_EVERY = 5  # steps between predicted plans (10 Hz at 50 Hz control): T network calls each
+PLAN_EVERY = 5  # a predicted plan is rolled out over this many steps (T/5 stages each): 10 Hz at 50 Hz
+PLAN_BUDGET = 0.1  # at most this fraction of the period goes to the plan (fewer stages per step, a slower plan)
 SCRIPT_S = 60.0  # length of a scripted motion before it is drawn anew [s]
 
 
@@ -128,7 +128,10 @@ class Session:
         self.settings: dict = {"paused": False, "motion": "user", "noise_mm": 0.0, "camera_hz": 0.0, "plan": True}
         self.settings.update({f: None for f in FAULTS} | {"plant": None})
         self.target: Any = None  # the user's target (nc,), the end effector until one is set
-        self.plan: list | None = None
+        self.plan: list | None = None  # the last predicted plan, end-effector positions (T+1, nc)
+        self.plan_step = -1  # the step it was completed at
+        self._planning: _Plan | None = None
+        self.stage_s = 0.0  # the time a plan stage took [s] (0: not yet measured)
         self._start(controller or served[0].name, q0=None)
 
     # ---- building the loop ----
@@ -147,7 +150,7 @@ class Session:
         self.loop = make_loop(self._rec, self.arm, self.cfg, q0=q0, seed=self.seed + 1)
         self.problem = problem_for(self.cfg, self.arm)
         self.steps = 0
-        self.plan = None
+        self.plan, self.plan_step, self._planning = None, -1, None
         self.target = self._fit(self.target)
         self._script: Any = None
         self._script_t0 = 0.0
@@ -233,11 +236,13 @@ class Session:
             t, q, qd = loop.time, np.array(loop.plant.q, float), np.array(loop.plant.qd, float)
             truth = np.array(self._true_target(), float)
             meas = self._measured(truth)
-            want_plan = self.settings["plan"] and self.steps % PLAN_EVERY == 0
-            v_ee = arm.jacob0(q) @ qd + loop.actuation.memory().ramp if want_plan else 0.0
+            start_plan = self.settings["plan"] and self._planning is None
+            v_ee = arm.jacob0(q) @ qd + loop.actuation.memory().ramp if start_plan else 0.0
             s = loop.step(meas)
-            if want_plan:
-                self.plan = self._plan(s.goal, v_ee)
+            if start_plan and self._rec.x is not None and np.all(np.isfinite(self._rec.x)):
+                self._planning = _Plan(self, self._rec.x, s.goal, v_ee)
+            if self._planning is not None and self._planning.advance():
+                self.plan, self.plan_step, self._planning = self._planning.points(), self.steps, None
             self.steps += 1
             row = {
                 "t": t, "step": self.steps - 1, "target": _finite(truth),
@@ -250,20 +255,6 @@ class Session:
         self.last = rows[-1] if rows else self.last
         return rows
 
-    def _plan(self, goal: np.ndarray, v_ee: Any) -> list[list[float]]:
-        """End-effector positions ``(T+1, nc)`` the stage networks plan from the state just sent, by the
-        problem's model: joint space ``f(q_t)``; Cartesian the predicted target minus ``e_p``."""
-        ctrl, x = self.current.controller, self._rec.x
-        if x is None or not np.all(np.isfinite(x)):
-            return []
-        xs, _ = rollout(self.problem.step, lambda t, z: ctrl.control(z, stage=t), x, ctrl.stages)
-        if self.cfg.task.space == "joint":
-            return np.asarray(self.arm.position(xs[:, : self.arm.n_joints]), float).tolist()
-        nc, tau = self.arm.nc, self.dt * np.arange(len(xs))[:, None]
-        v_t = x[nc : 2 * nc] + v_ee if self.cfg.dynamics.predictor != "hold" else 0.0
-        a_t = x[2 * nc : 3 * nc] if self.cfg.dynamics.predictor == "constant_acceleration" else 0.0
-        return (goal + tau * v_t + 0.5 * tau**2 * a_t - xs[:, :nc]).tolist()
-
     def state(self) -> dict:
         """The last row (before any step: the start), the settings and the arm's joint-speed limits."""
         row = self.last
@@ -274,6 +265,47 @@ class Session:
                    "q": _finite(q), "qd": [0.0] * len(q), "u": None, "error_m": float(np.linalg.norm(self.target - ee)),
                    "control_us": 0.0, "step_ms": 0.0}  # fmt: skip
         return {**row, "controller": self.current.name, "settings": dict(self.settings), "plan": self.plan}
+
+
+class _Plan:
+    """The stage networks' plan from one state, rolled out by the problem's model a few stages per control
+    step, so that no step pays the whole horizon at once: :data:`PLAN_EVERY` steps for the horizon, or
+    fewer stages per step when a stage costs more than :data:`PLAN_BUDGET` of the period allows (a URDF
+    arm's joint-space model: its forward kinematics twice a stage)."""
+
+    def __init__(self, session: Session, x: np.ndarray, goal: np.ndarray, v_ee):
+        self.s, self.goal, self.v_ee = session, goal, v_ee
+        self.xs = [np.asarray(x, float)]
+        stages = session.current.controller.stages
+        most = -(-stages // PLAN_EVERY)
+        afford = int(PLAN_BUDGET * session.dt / session.stage_s) if session.stage_s > 0 else most
+        self.chunk = min(most, max(1, afford))
+
+    def advance(self) -> bool:
+        """Roll out the next stages; whether the horizon is complete."""
+        ctrl, step = self.s.current.controller, self.s.problem.step
+        tic, done = time.perf_counter(), 0
+        for _ in range(self.chunk):
+            t = len(self.xs) - 1
+            if t == ctrl.stages:
+                break
+            self.xs.append(step(self.xs[-1], ctrl.control(self.xs[-1], stage=t)))
+            done += 1
+        if done:  # what a stage costs, remembered for the next plan's pace
+            self.s.stage_s = (time.perf_counter() - tic) / done
+        return len(self.xs) == ctrl.stages + 1
+
+    def points(self) -> list[list[float]]:
+        """End-effector positions ``(T+1, nc)`` of the plan: joint space ``f(q_t)``; Cartesian the predicted
+        target (estimate, velocity, acceleration as the predictor holds them) minus ``e_p``."""
+        s, xs = self.s, np.array(self.xs)
+        if s.cfg.task.space == "joint":
+            return np.asarray(s.arm.position(xs[:, : s.arm.n_joints]), float).tolist()
+        nc, x, tau = s.arm.nc, xs[0], s.dt * np.arange(len(xs))[:, None]
+        predictor = s.cfg.dynamics.predictor
+        v_t = x[nc : 2 * nc] + self.v_ee if predictor != "hold" else 0.0  # e_v = v_T - v
+        a_t = x[2 * nc : 3 * nc] if predictor == "constant_acceleration" else 0.0
+        return (self.goal + tau * v_t + 0.5 * tau**2 * a_t - xs[:, :nc]).tolist()
 
 
 def _check_setting(key: str, value):
