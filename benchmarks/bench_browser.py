@@ -1,28 +1,33 @@
-"""The page's JavaScript loop against the Python one, in headless Chromium: agreement, speed, screenshots.
+"""``rhnc serve``: the server's time per step, its period keeping with many sessions, agreement, screenshots.
 
-For the planar, the iCub and the Panda (a URDF arm) tracking controllers, served by ``rhnc serve``'s
-server and driven through ``window.rhnc`` by Playwright:
+For the planar (Cartesian), the iCub (joint space, two hidden layers) and the Panda (Cartesian, URDF) tracking
+controllers, each a browser session's closed loop (:class:`rhnc.web.session.Session`, the loop of
+``rhnc track``):
 
-- ``rhnc.control`` against the NumPy runtime on 10,000 states (half typical,
-  half extreme: huge, tiny, 0, inf, NaN; :func:`rhnc.web.browser.probe_states`);
-- the page's closed loop (``rhnc.js`` ``simulate``) against ``rhnc track`` on
-  the same 10 s CSV target (noise off), one that leaves the reachable set, at
-  every control step;
-- the time per call of ``mu_0`` and per loop step in the page and in Python,
-  measured in this run (ratios);
-- screenshots of the page for the README (``docs/browser_planar.png``, ``docs/browser_icub.png``).
+- the server's time per control step (the loop, the predicted plan's share, the row), without and with the
+  plan, interleaved;
+- agreement: the rows of a session, driven directly and over the WebSocket (aiohttp's client), against
+  :func:`rhnc.online.loop.simulate` on the same 10 s target sequence (one that leaves the reachable set);
+- period keeping: 1, 5, 10 and 20 concurrent WebSocket sessions for 5 s each, against ``rhnc serve`` in its
+  own process: the simulated time each advanced per second, its late steps (started more than half a period
+  after their instant) and whether it reported itself overloaded;
+- screenshots of the page in headless Chromium for the README (``docs/browser_panda.png``,
+  ``docs/browser_planar.png``, ``docs/browser_icub.png``).
 
-    python benchmarks/bench_browser.py            # planar trained at the config's budget, the iCub bench's
-                                                  # controller, the Panda trained for 300 steps
-    python benchmarks/bench_browser.py --quick    # tiny training budgets
+    python benchmarks/bench_browser.py      # the controllers the benchmarks committed (results/*.npz)
+    python benchmarks/bench_browser.py --planar FILE --icub FILE --panda FILE
 """
 
 from __future__ import annotations
 
 import argparse
+import asyncio
+import json
+import subprocess
 import sys
 import tempfile
 import time
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
@@ -32,161 +37,209 @@ from _common import RESULTS, write_result
 
 ROOT = Path(__file__).resolve().parents[1]
 DOCS = ROOT / "docs"
+DEFAULTS = {
+    "planar": RESULTS / "realtime_planar_track.npz",
+    "icub": RESULTS / "realtime_icub_joint.npz",
+    "panda": RESULTS / "robots_panda_track.npz",
+}
+COUNTS = (1, 5, 10, 20)
 
 
-def _controller(name: str, quick: bool, given: Path | None, work: Path) -> Path:
-    """A controller file: the one given, the iCub benchmark's, or one trained now."""
-    from rhnc.config import load_config, with_overrides
-    from rhnc.policy.files import save_controller
-    from rhnc.training.trainer import train
-
-    if given is not None:
-        return given
-    if name == "icub" and not quick and (RESULTS / "icub_controller.npz").is_file():
-        return RESULTS / "icub_controller.npz"
-    cfg = load_config(ROOT / f"configs/{name}_track.toml")
-    if quick or name == "panda":  # the URDF arm is here for the agreement, which needs no long training
-        cfg = with_overrides(
-            cfg, {"train.steps": 300 if name == "planar" else 200, "train.eval_every": 100, "train.validation": 512}
-        )
-    return save_controller(work / f"{name}.npz", train(cfg))
-
-
-def _target(arm):
+def _target(arm, rows: int, dt: float) -> np.ndarray:
     """A 10 s path that leaves the workspace ball (and, for the planar arm, the reachable set)."""
-    c, r = arm.workspace_center, arm.workspace_radius
+    c, r, t = arm.workspace_center, arm.workspace_radius, dt * np.arange(rows)[:, None]
     if arm.nc == 2:
-        return lambda t: c + np.array([2.2 * r * np.sin(0.9 * t), 2.0 * r * np.sin(1.3 * t + 0.4)])
-    return lambda t: c + 1.6 * r * np.array([np.cos(1.1 * t), np.sin(1.1 * t), 0.5 * np.sin(1.7 * t)])
+        return c + np.hstack([2.2 * r * np.sin(0.9 * t), 2.0 * r * np.sin(1.3 * t + 0.4)])
+    return c + 1.2 * r * np.hstack([np.cos(1.1 * t), np.sin(1.1 * t), 0.5 * np.sin(1.7 * t)])
 
 
-def measure(page, name: str, ctrl, path: Path, work: Path) -> dict:
-    from rhnc.factory import arm_for
-    from rhnc.online.loop import simulate
-    from rhnc.web.browser import js_closed_loop, js_control, probe_states, track_reference
+def step_times(served, steps: int = 500) -> dict:
+    """Server time per step [ms] (median, 99th percentile) without and with the plan, interleaved in blocks."""
+    from rhnc.web.session import Session
 
-    page.evaluate("(n) => rhnc.load(n)", name)
-    x = probe_states(ctrl, np.random.default_rng(0))
-    u_js, u_py = js_control(page, x), np.array([ctrl.control(row) for row in x])
-    d = np.abs(u_js - u_py)
-    nz = u_py != 0
-    rel = d[nz] / np.abs(u_py[nz])
-    batch = ctrl.control(x)
-    own = np.abs(batch - u_py)[nz] / np.abs(u_py[nz])  # NumPy's batch path against its single-state one
-    bad = ~np.isfinite(x).all(axis=1)
-    control = {
-        "states": len(x),
-        "nonfinite_states": int(bad.sum()),
-        "nonfinite_give_zero": bool(np.all(u_js[bad] == 0.0)),
-        "max_abs_diff": float(d.max()),
-        "max_diff_over_U": float(np.max(d / ctrl.u_max)),
-        "max_rel_diff_floored": float(np.max(d / np.maximum(np.abs(u_py), 1e-3 * ctrl.u_max))),
-        "max_rel_diff_elementwise": float(rel.max()),
-        "components_rel_over_1e-12": int(np.sum(rel > 1e-12)),
-        "numpy_batch_vs_single_max_rel": float(own.max()),
-    }
-    arm = arm_for(ctrl.config)
-    target, data = track_reference(path, _target(arm), arm.nc, work / name)
-    tic = time.perf_counter()
-    js = js_closed_loop(page, name, target)
-    js_s = time.perf_counter() - tic
-    tic = time.perf_counter()
-    simulate(ctrl, arm, ctrl.config, target, measurement_noise=0.0)
-    py_s = time.perf_counter() - tic
-    axes = "xyz"[: arm.nc]
-    ee = np.stack([data[f"ee_{a}"] for a in axes], axis=1)
-    q = np.stack([data[f"q{i + 1}"] for i in range(arm.n_joints)], axis=1)
-    tr = np.stack([data[f"target_{a}"] for a in axes], axis=1)
-    if arm.nc == 2:  # steps where the nearest reachable point replaces the target
-        inside = arm.is_reachable
-    else:  # steps where the search for it runs (outside the workspace ball)
-
-        def inside(p):
-            return np.linalg.norm(p - arm.workspace_center) <= arm.workspace_radius
-
-    steps = len(ee) - 1
-    loop = {
-        "steps": steps,
-        "max_ee_diff_m": float(np.abs(js["ee"] - ee).max()),
-        "max_q_diff_rad": float(np.abs(js["q"] - q).max()),
-        "rms_error_m": float(np.sqrt(np.mean(np.sum((tr - ee) ** 2, axis=1)))),
-        "steps_outside": int(np.sum([not inside(p) for p in target])),
-        "js_ms_per_step": 1e3 * js_s / len(ee),
-        "python_ms_per_step": 1e3 * py_s / len(ee),
-    }
-    typical = x[: len(x) // 2].tolist()
-    js_us = page.evaluate(
-        """(xs) => { let best = Infinity;  // the best of 5 passes (JIT warm-up, a shared machine)
-        for (let r = 0; r < 5; r++) {
-          const t0 = performance.now();
-          for (const s of xs) rhnc.control(s);
-          best = Math.min(best, (performance.now() - t0) / xs.length);
-        }
-        return 1e3 * best; }""",
-        typical,
-    )
-    py_us = np.inf
-    for _ in range(5):
-        tic = time.perf_counter()
-        for s in x[: len(x) // 2]:
-            ctrl.control(s)
-        py_us = min(py_us, 1e6 * (time.perf_counter() - tic) / (len(x) // 2))
+    sessions = {plan: Session([served]) for plan in (False, True)}
+    for plan, s in sessions.items():
+        s.configure(plan=plan, motion="lissajous")
+        s.step(20)  # warm
+    ms: dict[bool, list] = {False: [], True: []}
+    for _ in range(steps // 50):
+        for plan, s in sessions.items():
+            ms[plan] += [r["step_ms"] for r in s.step(50)]
     return {
-        "control": control,
-        "closed_loop": loop,
-        "control_us": {"js": js_us, "numpy": py_us, "numpy_over_js": py_us / js_us},
+        ("with_plan" if plan else "loop_only"): {
+            "median_ms": float(np.median(v)),
+            "p99_ms": float(np.percentile(v, 99)),
+        }
+        for plan, v in ms.items()
+    } | {"period_ms": 1e3 * served.cfg.dynamics.dt}
+
+
+def agreement(served, url: str) -> dict:
+    """Largest differences of the session's rows, direct and over the WebSocket, from simulate's."""
+    import aiohttp
+
+    from rhnc.online.loop import simulate
+    from rhnc.web.session import Session
+
+    arm, dt = served.arm, served.cfg.dynamics.dt
+    target = _target(arm, 501, dt)
+    run = simulate(served.controller, arm, served.cfg, target, measurement_noise=0.0)
+    s = Session([served])
+    direct = []
+    for p in target:
+        s.set_target(p)
+        direct += s.step()
+
+    async def over_socket():
+        rows: list = []
+        async with aiohttp.ClientSession() as http_, http_.ws_connect(url + "ws") as ws:
+
+            async def command(msg):
+                await ws.send_str(json.dumps(msg))
+                while True:
+                    got = json.loads((await ws.receive()).data)
+                    if got["type"] == "state" and got.get("step", -1) >= 0 and "late_ms" in got:
+                        rows.append(got)
+                    if got["type"] in ("ack", "error") and got.get("id") == msg["id"]:
+                        return got
+
+            await command({"type": "settings", "controller": served.name, "paused": True, "id": "s"})
+            await command({"type": "reset", "id": "r"})
+            rows.clear()
+            for k, p in enumerate(target):
+                await command({"type": "target", "p": p.tolist(), "id": 2 * k})
+                await command({"type": "step", "steps": 1, "id": 2 * k + 1})
+        return rows
+
+    socket = asyncio.run(over_socket())
+
+    def diff(rows, key, want):
+        return float(np.abs(np.array([r[key] for r in rows]) - want).max())
+
+    return {
+        "steps": len(target),
+        "direct_max_ee_m": diff(direct, "ee", run.ee),
+        "direct_max_q_rad": diff(direct, "q", run.q),
+        "socket_rows": len(socket),
+        "socket_max_ee_m": diff(socket, "ee", run.ee),
+        "socket_max_q_rad": diff(socket, "q", run.q),
+        "target_projected_max_m": float(np.abs(run.target_estimate - target).max()),
     }
 
 
-def screenshot(page, name: str, out: Path) -> None:
-    page.evaluate("(n) => rhnc.load(n)", name)
-    page.evaluate("rhnc.source('lissajous')")
-    page.evaluate("rhnc.step(200)")
-    out.parent.mkdir(parents=True, exist_ok=True)
-    page.screenshot(path=str(out), clip={"x": 0, "y": 0, "width": 1240, "height": 680})
+def period_keeping(url: str, controller: str, dt: float, count: int, seconds: float = 5.0) -> dict:
+    """``count`` concurrent sessions of ``controller`` streaming for ``seconds``: simulated time per second."""
+    import aiohttp
+
+    async def crowd():
+        async with aiohttp.ClientSession() as http_:
+            sockets = [await http_.ws_connect(url + "ws") for _ in range(count)]
+            for ws in sockets:
+                await ws.send_str(json.dumps({"type": "settings", "controller": controller, "motion": "lissajous"}))
+
+            async def watch(ws):
+                clock = asyncio.get_running_loop()
+                t_sim, late, over, end = [], 0, False, clock.time() + seconds + 1.0
+                while clock.time() < end:
+                    msg = json.loads((await ws.receive()).data)
+                    if msg["type"] == "state" and msg.get("controller") == controller and "late_ms" in msg:
+                        if clock.time() > end - seconds:  # the first second: the controller switch settles
+                            t_sim.append((clock.time(), msg["t"]))
+                            late += msg["late_ms"] > 0.5e3 * dt  # the server's own criterion
+                            over |= msg["overloaded"]
+                return t_sim, late, over
+
+            out = await asyncio.gather(*(watch(ws) for ws in sockets))
+            for ws in sockets:
+                await ws.close()
+            return out
+
+    rates, lates, overs = [], [], []
+    for t_sim, late, over in asyncio.run(crowd()):
+        (w0, s0), (w1, s1) = t_sim[0], t_sim[-1]
+        rates.append((s1 - s0) / (w1 - w0))
+        lates.append(late / max(1, len(t_sim)))
+        overs.append(over)
+    return {
+        "sessions": count,
+        "sim_s_per_s_min": float(min(rates)),
+        "sim_s_per_s_median": float(np.median(rates)),
+        "late_fraction_max": float(max(lates)),
+        "overloaded_sessions": int(sum(overs)),
+    }
+
+
+@contextmanager
+def serve_process(paths: list[str]):
+    """``rhnc serve`` in its own process (the clients here must not share its interpreter); yields the URL."""
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "rhnc.cli", "serve", *paths, "--port", "0"], stdout=subprocess.PIPE, text=True
+    )
+    try:
+        line = proc.stdout.readline() if proc.stdout else ""
+        if " at http://" not in line:
+            raise RuntimeError(f"rhnc serve did not start: {line!r}")
+        yield line.split(" at ")[1].split()[0]
+    finally:
+        proc.terminate()
+        proc.wait(timeout=30)
+
+
+def screenshots(url: str, names: dict[str, str]) -> str:
+    """The page for each controller after a few seconds of a scripted motion; returns Chromium's version."""
     from PIL import Image
 
-    Image.open(out).convert("RGB").quantize(256, method=Image.Quantize.FASTOCTREE).save(
-        out, optimize=True
-    )  # a small file for the repository
+    from rhnc.web.browser import browser_page
+
+    DOCS.mkdir(parents=True, exist_ok=True)
+    with browser_page(url) as (page, messages):
+        for task, name in names.items():
+            page.evaluate("(n) => rhnc.load(n)", name)
+            page.evaluate("rhnc.settings({motion: 'lissajous', paused: false})")
+            page.wait_for_timeout(4000)
+            page.evaluate("rhnc.settings({paused: true})")
+            page.wait_for_timeout(300)
+            out = DOCS / f"browser_{task}.png"
+            page.screenshot(path=str(out))
+            Image.open(out).convert("RGB").quantize(256, method=Image.Quantize.FASTOCTREE).save(out, optimize=True)
+        if messages:
+            raise RuntimeError(f"console errors: {messages}")
+        return page.context.browser.version
 
 
 def section(data: dict) -> str:
     rows = []
-    for name, r in data["tasks"].items():
-        c, lp, t = r["control"], r["closed_loop"], r["control_us"]
-        rows.append(
-            f"| {name} | {c['max_diff_over_U']:.1e} | {c['max_rel_diff_floored']:.1e} | "
-            f"{c['max_rel_diff_elementwise']:.1e} ({c['components_rel_over_1e-12']}) | "
-            f"{c['numpy_batch_vs_single_max_rel']:.1e} | {c['nonfinite_states']} -> 0 | "
-            f"{lp['max_ee_diff_m']:.1e} m | {lp['max_q_diff_rad']:.1e} | {lp['steps_outside']} / {lp['steps'] + 1} | "
-            f"{t['js']:.2f} / {t['numpy']:.2f} us | {lp['js_ms_per_step']:.2f} / {lp['python_ms_per_step']:.2f} ms |"
+    for task, r in data["tasks"].items():
+        st, ag = r["step_times"], r["agreement"]
+        keep = " / ".join(
+            f"{k['sim_s_per_s_min']:.2f}{'*' if k['overloaded_sessions'] else ''}" for k in r["period_keeping"]
         )
+        rows.append(
+            f"| {task} ({r['space']}) | {st['loop_only']['median_ms']:.2f} / {st['loop_only']['p99_ms']:.1f} | "
+            f"{st['with_plan']['median_ms']:.2f} / {st['with_plan']['p99_ms']:.1f} | {st['period_ms']:.0f} | "
+            f"{ag['direct_max_ee_m']:.0e} / {ag['socket_max_ee_m']:.0e} m | {keep} |"
+        )
+    counts = " / ".join(str(c) for c in COUNTS)
     return "\n".join(
         [
-            "## In the browser (issue 12)",
+            "## In the browser",
             "",
             (
-                "The page's JavaScript (`src/rhnc/web/rhnc.js`) against the Python loop, in headless Chromium "
-                f"{data['chromium']}. Control: `rhnc.control` against the NumPy runtime on {data['states']:,} states (half "
-                "typical, half extreme); columns: largest difference over the bound U; over max(|u|, 1e-3 U); over |u| "
-                "per component (how many above 1e-12); the same for NumPy's batch path against its single-state path "
-                "(rounding alone); non-finite states (all get the zero command). Closed loop: the page's loop against "
-                "`rhnc track` on the same 10 s CSV target, noise off, at every step (trajectory.csv holds 9 significant "
-                "digits); steps with the target outside the reachable set (planar: its nearest reachable point replaces "
-                "it) or outside the workspace ball (iCub: the search for that point runs); "
-                "time per `mu_0` "
-                "call and per loop step, page / Python, this run."
+                "`rhnc serve`: each browser tab a session of the loop of `rhnc track`, stepped by the server at the "
+                "control period and streamed over a WebSocket. Server time per step (median / 99th percentile, "
+                "ms) without and with the predicted plan; agreement of the session's rows, driven directly and "
+                "over the WebSocket, with `simulate` on the same 10 s target (largest end-effector difference); "
+                f"period keeping with {counts} concurrent sessions of the controller for 5 s: the least simulated "
+                "time any session advanced per second of wall time (1.00 keeps the period; * some session said "
+                f"it was overloaded). Chromium {data['chromium']} for the screenshots. Timings on a shared "
+                "2-core machine, other jobs running."
             ),
             "",
-            (
-                "| task | control: / U | / max(abs u, 1e-3 U) | / abs u (n > 1e-12) | NumPy batch vs single | non-finite | "
-                "closed loop: max ee diff | max q diff [rad] | target outside | mu_0 page / NumPy | loop step page / Python |"
-            ),
-            "|---|---|---|---|---|---|---|---|---|---|---|",
+            f"| task | loop [ms] | loop + plan [ms] | period [ms] | agreement direct / socket | sim s per s, {counts} sessions |",
+            "|---|---|---|---|---|---|",
             *rows,
             "",
-            "![the page, planar arm](../docs/browser_planar.png)",
+            "![the page, Panda](../docs/browser_panda.png)",
             "",
         ]
     )
@@ -194,46 +247,45 @@ def section(data: dict) -> str:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--quick", action="store_true", help="tiny training budgets")
-    ap.add_argument("--planar", type=Path, default=None, help="use this planar controller file")
-    ap.add_argument("--icub", type=Path, default=None, help="use this iCub controller file")
-    ap.add_argument("--panda", type=Path, default=None, help="use this Panda (URDF) controller file")
+    for task, path in DEFAULTS.items():
+        ap.add_argument(f"--{task}", type=Path, default=path, help=f"{task} controller file (default: {path.name})")
     args = ap.parse_args()
 
-    from rhnc.web.browser import browser_page
-    from rhnc.web.server import load_served, make_server, routes
+    from rhnc.web.server import ServerThread
+    from rhnc.web.session import load_served
 
     with tempfile.TemporaryDirectory() as tmp:
-        work = Path(tmp)
-        paths = {n: _controller(n, args.quick, getattr(args, n), work) for n in ("planar", "icub", "panda")}
-        served = load_served([str(p) for p in paths.values()])
-        names = [n for n, _ in served]
-        srv = make_server(routes(served), port=0)
-        srv.serve_in_thread()
+        paths = {}
+        for task in DEFAULTS:  # the file names are the page's controller names
+            paths[task] = Path(tmp) / f"{task}.npz"
+            paths[task].write_bytes(getattr(args, task).read_bytes())
+        served = dict(zip(DEFAULTS, load_served([str(p) for p in paths.values()])))
+        srv = ServerThread(list(served.values()), max_sessions=32)
         try:
-            with browser_page(srv.url) as (page, messages):
-                page.evaluate("rhnc.pause()")
-                version = page.context.browser.version
-                tasks = {
-                    task: measure(page, name, ctrl, paths[task], work) for task, (name, ctrl) in zip(paths, served)
+            tasks = {}
+            for task, sv in served.items():
+                tasks[task] = {
+                    "space": sv.cfg.task.space,
+                    "step_times": step_times(sv),
+                    "agreement": agreement(sv, srv.url),
                 }
-                for task, name in zip(("planar", "icub"), names):
-                    screenshot(page, name, DOCS / f"browser_{task}.png")
-                if messages:
-                    raise RuntimeError(f"console errors: {messages}")
+            version = screenshots(srv.url, {"panda": "panda", "planar": "planar", "icub": "icub"})
         finally:
-            srv.shutdown()
-            srv.server_close()
+            srv.stop()
+        with serve_process([str(p) for p in paths.values()]) as url:
+            for task, sv in served.items():
+                tic = time.perf_counter()
+                tasks[task]["period_keeping"] = [period_keeping(url, sv.name, sv.cfg.dynamics.dt, n) for n in COUNTS]
+                print(task, json.dumps(tasks[task]), f"({time.perf_counter() - tic:.0f} s)", flush=True)
     data = {
         "chromium": version,
-        "states": 10_000,
-        "quick": args.quick,
-        "controllers": {k: str(v.relative_to(ROOT)) if v.is_relative_to(ROOT) else v.name for k, v in paths.items()},
+        "controllers": {
+            k: str(v.resolve().relative_to(ROOT)) if v.resolve().is_relative_to(ROOT) else v.name
+            for k, v in ((k, getattr(args, k)) for k in DEFAULTS)
+        },
         "tasks": tasks,
     }
     write_result("browser", data, section(data))
-    for task, r in tasks.items():
-        print(task, r)
 
 
 if __name__ == "__main__":

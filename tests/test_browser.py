@@ -21,7 +21,10 @@ FILES = {"icub_joint": RESULTS / "realtime_icub_joint.npz", "panda": RESULTS / "
 
 @pytest.fixture(scope="module")
 def served(small_controller_file, tmp_path_factory):
+    from conftest import require_module
     from rhnc.web.session import load_served
+
+    require_module("aiohttp", "web")
 
     out = tmp_path_factory.mktemp("browser")
     paths = [shutil.copy(small_controller_file, out / "planar.npz")]

@@ -23,7 +23,10 @@ PANDA = ROOT / "benchmarks/results/robots_panda_track.npz"  # a trained Panda (U
 
 @pytest.fixture(scope="module")
 def served(small_controller_file, tmp_path_factory):
+    from conftest import require_module
     from rhnc.web.session import load_served
+
+    require_module("aiohttp", "web")
 
     planar = shutil.copy(small_controller_file, tmp_path_factory.mktemp("serve") / "planar.npz")
     return load_served([planar, PANDA])
