@@ -23,6 +23,7 @@ from __future__ import annotations
 import argparse
 import asyncio
 import json
+import os
 import subprocess
 import sys
 import tempfile
@@ -54,24 +55,37 @@ def _target(arm, rows: int, dt: float) -> np.ndarray:
 
 
 def step_times(served, steps: int = 500) -> dict:
-    """Server time per step [ms] (median, 99th percentile) without and with the plan, interleaved in blocks."""
+    """The server's work per streamed step, without and with the plan (interleaved in blocks): wall time of
+    the loop step (median, 99th percentile) and CPU time of the step with its frame built and serialised
+    (median), which gives the sessions one core keeps at the period (the GIL: one core for all)."""
+    from rhnc.web.server import _Runner
     from rhnc.web.session import Session
 
     sessions = {plan: Session([served]) for plan in (False, True)}
     for plan, s in sessions.items():
         s.configure(plan=plan, motion="lissajous")
         s.step(20)  # warm
-    ms: dict[bool, list] = {False: [], True: []}
+    wall: dict[bool, list] = {False: [], True: []}
+    cpu: dict[bool, list] = {False: [], True: []}
     for _ in range(steps // 50):
         for plan, s in sessions.items():
-            ms[plan] += [r["step_ms"] for r in s.step(50)]
+            runner = _Runner(s, None)  # only its frame is used: what the server sends per step
+            for _ in range(50):
+                tic = time.process_time()
+                (row,) = s.step()
+                json.dumps(runner._frame(row, 0.0))
+                cpu[plan].append(time.process_time() - tic)
+                wall[plan].append(row["step_ms"])
+    period = served.cfg.dynamics.dt
     return {
         ("with_plan" if plan else "loop_only"): {
-            "median_ms": float(np.median(v)),
-            "p99_ms": float(np.percentile(v, 99)),
+            "median_ms": float(np.median(wall[plan])),
+            "p99_ms": float(np.percentile(wall[plan], 99)),
+            "cpu_ms_per_frame": 1e3 * float(np.mean(cpu[plan])),
+            "sessions_per_core": float(period / max(np.mean(cpu[plan]), 1e-9)),
         }
-        for plan, v in ms.items()
-    } | {"period_ms": 1e3 * served.cfg.dynamics.dt}
+        for plan in (False, True)
+    } | {"period_ms": 1e3 * period}
 
 
 def agreement(served, url: str) -> dict:
@@ -214,9 +228,11 @@ def section(data: dict) -> str:
         keep = " / ".join(
             f"{k['sim_s_per_s_min']:.2f}{'*' if k['overloaded_sessions'] else ''}" for k in r["period_keeping"]
         )
+        lo, hi = st["loop_only"], st["with_plan"]
         rows.append(
-            f"| {task} ({r['space']}) | {st['loop_only']['median_ms']:.2f} / {st['loop_only']['p99_ms']:.1f} | "
-            f"{st['with_plan']['median_ms']:.2f} / {st['with_plan']['p99_ms']:.1f} | {st['period_ms']:.0f} | "
+            f"| {task} ({r['space']}) | {lo['median_ms']:.2f} / {lo['p99_ms']:.1f} | "
+            f"{hi['median_ms']:.2f} / {hi['p99_ms']:.1f} | {lo['cpu_ms_per_frame']:.2f} / {hi['cpu_ms_per_frame']:.2f} | "
+            f"{lo['sessions_per_core']:.0f} / {hi['sessions_per_core']:.0f} | "
             f"{ag['direct_max_ee_m']:.0e} / {ag['socket_max_ee_m']:.0e} m | {keep} |"
         )
     counts = " / ".join(str(c) for c in COUNTS)
@@ -227,16 +243,19 @@ def section(data: dict) -> str:
             (
                 "`rhnc serve`: each browser tab a session of the loop of `rhnc track`, stepped by the server at the "
                 "control period and streamed over a WebSocket. Server time per step (median / 99th percentile, "
-                "ms) without and with the predicted plan; agreement of the session's rows, driven directly and "
+                "ms) without and with the predicted plan; CPU time per streamed step (the step, its frame built "
+                "and serialised), without / with the plan, and the sessions one core keeps at the 20 ms period "
+                "at that cost (all sessions share one core: the GIL); agreement of the session's rows, driven directly and "
                 "over the WebSocket, with `simulate` on the same 10 s target (largest end-effector difference); "
                 f"period keeping with {counts} concurrent sessions of the controller for 5 s: the least simulated "
                 "time any session advanced per second of wall time (1.00 keeps the period; * some session said "
                 f"it was overloaded). Chromium {data['chromium']} for the screenshots. Timings on a shared "
-                "2-core machine, other jobs running."
+                f"2-core machine, other jobs running (load average {data['load_average']:.1f} at the start): "
+                "the wall-time columns measure that load as much as the server."
             ),
             "",
-            f"| task | loop [ms] | loop + plan [ms] | period [ms] | agreement direct / socket | sim s per s, {counts} sessions |",
-            "|---|---|---|---|---|---|",
+            f"| task | loop [ms] | loop + plan [ms] | CPU per step [ms] | sessions per core | agreement direct / socket | sim s per s, {counts} sessions |",
+            "|---|---|---|---|---|---|---|",
             *rows,
             "",
             "![the page, Panda](../docs/browser_panda.png)",
@@ -254,6 +273,7 @@ def main() -> None:
     from rhnc.web.server import ServerThread
     from rhnc.web.session import load_served
 
+    load = os.getloadavg()[0]
     with tempfile.TemporaryDirectory() as tmp:
         paths = {}
         for task in DEFAULTS:  # the file names are the page's controller names
@@ -279,6 +299,7 @@ def main() -> None:
                 print(task, json.dumps(tasks[task]), f"({time.perf_counter() - tic:.0f} s)", flush=True)
     data = {
         "chromium": version,
+        "load_average": load,
         "controllers": {
             k: str(v.resolve().relative_to(ROOT)) if v.resolve().is_relative_to(ROOT) else v.name
             for k, v in ((k, getattr(args, k)) for k in DEFAULTS)

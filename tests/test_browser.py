@@ -163,6 +163,24 @@ def test_the_rows_the_page_receives_are_rhnc_track(page, served, name, tmp_path)
     np.testing.assert_allclose([row["q"] for row in rows], q, atol=1e-6)
 
 
+def test_the_pause_button_and_the_motion_control_drive_the_session(page):
+    pg, _ = page
+    _load(pg, "planar", paused=False)
+    _wait(pg, "rhnc.state().step > 5")
+    pg.click("#pause")
+    pg.wait_for_timeout(300)
+    held = pg.evaluate("rhnc.state().step")
+    pg.wait_for_timeout(300)
+    assert pg.evaluate("rhnc.state().step") == held and pg.inner_text("#pause") == "run"
+    before = pg.evaluate("rhnc.state().target")  # the user's (the end effector at the start)
+    pg.select_option("#motion", "jumps")
+    pg.click("#pause")
+    _wait(pg, f"rhnc.state().step > {held + 10}")
+    assert pg.inner_text("#pause") == "pause"
+    assert pg.evaluate("rhnc.state().target") != before  # the scripted jumps drive the target now
+    pg.select_option("#motion", "user")
+
+
 def test_a_missing_chromium_fails_saying_how_to_install_it(monkeypatch):
     import shutil as sh
 

@@ -79,7 +79,9 @@ function buildOverlay(parent, d) {
     new THREE.MeshBasicMaterial({ color: 0x1e64c8, wireframe: true, transparent: true, opacity: 0.06 }));
   ws.position.fromArray(pad3(d.workspace_center));
   app.trailLine = line(0x1e64c8, 0.9);
-  app.planLine = line(0x2a9d4a, 0.45);
+  app.planLine = line(0x1f9e3f, 0.6);
+  app.trailLine.renderOrder = app.planLine.renderOrder = 2;  // drawn over the robot: the paths stay visible
+  for (const l of [app.trailLine, app.planLine]) l.material.depthTest = false;
   g.add(app.ball, app.estimate, app.ee, ws, app.trailLine, app.planLine);
   gizmo.attach(app.ball);
   gizmo.showZ = d.nc === 3;  // a planar arm's target stays in its plane
@@ -145,9 +147,9 @@ function aimCamera(d) {
   const c = new THREE.Vector3().fromArray(pad3(d.workspace_center));
   app.overlay.updateMatrixWorld(true);
   c.applyMatrix4(app.overlay.matrixWorld);
-  const reach = Math.max(0.35, 4 * d.workspace_radius + c.length());
+  const reach = Math.max(0.35, 3 * d.workspace_radius + 0.8 * c.length());
   const dir = d.nc === 2 ? new THREE.Vector3(0.15, -0.55, 1) : new THREE.Vector3(1.4, -1.0, 0.7);
-  camera.position.copy(c).add(dir.normalize().multiplyScalar(1.6 * reach));
+  camera.position.copy(c).add(dir.normalize().multiplyScalar(1.5 * reach));
   orbit.target.copy(c);
   grid.position.set(0, 0, d.nc === 2 ? -0.002 : 0);
   orbit.update();
@@ -237,6 +239,7 @@ function onMessage(ev) {
     app.scenes = msg.controllers;
     $("controller").replaceChildren(...app.scenes.map((s) => new Option(`${s.name} (${s.arm}, ${s.space})`, s.name)));
     app.last = msg.state;
+    app.paused = msg.state.settings.paused;
     buildScene(msg.state.controller).then(() => { draw(msg.state); app.readyResolve(true); }, (e) => console.error(e));
   } else if (msg.type === "scene") {
     app.rows = [];
@@ -285,11 +288,12 @@ async function load(name) {
 const settings = (s) => send({ type: "settings", ...s }).catch((e) => { $("message").textContent = e.message; });
 $("controller").onchange = (e) => load(e.target.value);
 $("pause").onclick = () => {
-  const paused = !app.last.settings.paused;
-  settings({ paused }).then(() => { app.last.settings.paused = paused; $("pause").textContent = paused ? "run" : "pause"; });
+  const paused = !app.paused;
+  settings({ paused }).then(() => syncControls({ paused }));
 };
 $("reset").onclick = () => send({ type: "reset" }).then(() => { app.trail = []; });
 $("motion").onchange = (e) => settings({ motion: e.target.value });
+$("plant").onchange = (e) => settings({ plant: e.target.value || null });
 $("plan").onchange = (e) => { settings({ plan: e.target.checked }); app.planLine.visible = e.target.checked; };
 for (const [id, key, scale, unit] of [["noise", "noise_mm", 1, " mm"], ["delay", "extra_delay_steps", 1, " steps"],
   ["lag", "servo_tau_scale", 1, "x"], ["camera", "camera_hz", 1, " Hz"]]) {
@@ -319,6 +323,14 @@ function frame() {
     for (const p of Object.values(plots)) p.draw();
   }
   requestAnimationFrame(frame);
+}
+
+/** The controls show settings a script changed. */
+function syncControls(s) {
+  if ("motion" in s) $("motion").value = s.motion;
+  if ("plan" in s) $("plan").checked = s.plan;
+  if ("paused" in s) { app.paused = s.paused; $("pause").textContent = s.paused ? "run" : "pause"; }
+  if ("plant" in s) $("plant").value = s.plant ?? "";
 }
 
 /** Page coordinates of base-frame point p (to aim a scripted mouse at the scene). */
@@ -353,7 +365,7 @@ window.rhnc = {
   send,
   setTarget,
   load,
-  settings: (s) => send({ type: "settings", ...s }),
+  settings: (s) => send({ type: "settings", ...s }).then((ack) => { syncControls(s); return ack; }),
   step: (steps) => send({ type: "step", steps }).then(() => app.last),
   scene: () => app.desc,
   controllers: () => app.scenes.map((s) => s.name),

@@ -12,7 +12,8 @@ period, each step streamed to the page as ``{"type": "state", ...}`` (the row of
 one was computed, and ``late_ms``, ``overloaded``). A step that starts more than half a period after its
 instant is late; a session with a late step in its last second reports ``overloaded`` (a
 ``{"type": "status"}`` message when that changes) and, if a whole period behind, resynchronises its clock
-(the simulation then runs slower than real time, saying so) rather than lagging silently. A closed socket
+(the simulation then runs slower than real time, saying so) rather than lagging silently; while overloaded
+it computes no predicted plan. A closed socket
 cancels its task. Messages from the page are checked by :func:`rhnc.web.protocol.parse_message`; a
 refused one is answered with an error to that socket only. A WebSocket from a page of another origin
 (another site open in the user's browser) is refused.
@@ -139,6 +140,7 @@ class _Runner:
     async def _status(self, overloaded: bool) -> None:
         if overloaded != self.overloaded:
             self.overloaded = overloaded
+            self.session.plan_held = overloaded  # the plan is drawn only when the loop keeps its period
             await self.ws.send_json({"type": "status", "overloaded": overloaded, "late_steps": sum(self.late)})
 
     async def handle(self, data) -> None:

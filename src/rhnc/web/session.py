@@ -132,6 +132,7 @@ class Session:
         self.plan_step = -1  # the step it was completed at
         self._planning: _Plan | None = None
         self.stage_s = 0.0  # the time a plan stage took [s] (0: not yet measured)
+        self.plan_held = False  # no plan work (the server holds it while the session is overloaded)
         self._start(controller or served[0].name, q0=None)
 
     # ---- building the loop ----
@@ -236,12 +237,12 @@ class Session:
             t, q, qd = loop.time, np.array(loop.plant.q, float), np.array(loop.plant.qd, float)
             truth = np.array(self._true_target(), float)
             meas = self._measured(truth)
-            start_plan = self.settings["plan"] and self._planning is None
+            start_plan = self.settings["plan"] and not self.plan_held and self._planning is None
             v_ee = arm.jacob0(q) @ qd + loop.actuation.memory().ramp if start_plan else 0.0
             s = loop.step(meas)
             if start_plan and self._rec.x is not None and np.all(np.isfinite(self._rec.x)):
                 self._planning = _Plan(self, self._rec.x, s.goal, v_ee)
-            if self._planning is not None and self._planning.advance():
+            if self._planning is not None and not self.plan_held and self._planning.advance():
                 self.plan, self.plan_step, self._planning = self._planning.points(), self.steps, None
             self.steps += 1
             row = {
