@@ -24,6 +24,7 @@ Controllers: ``results/icub_controller.npz`` for ``icub_track`` (``bench_icub.py
     python benchmarks/bench_vision.py --quick      # 3 s runs, 40 frames per rig
     python benchmarks/bench_vision.py --tasks icub_track,panda_track
     python benchmarks/bench_vision.py --from-json  # the section and figure again from vision.json
+    python benchmarks/bench_vision.py --on-target  # add the circle's goals started on the circle
 """
 
 from __future__ import annotations
@@ -68,14 +69,15 @@ def controller_for(task: str) -> Controller:
     return load(path)
 
 
-def _run(ctrl, arm, cfg, target, overrides: dict | None) -> dict:
-    """Metrics of one closed loop: perfect measurements (``overrides`` None) or the camera with ``overrides``."""
+def _run(ctrl, arm, cfg, target, overrides: dict | None, q0=None) -> dict:
+    """Metrics of one closed loop: perfect measurements (``overrides`` None) or the camera with ``overrides``;
+    from ``q0`` (default the arm's home)."""
     if overrides is None:
-        return simulate(ctrl, arm, cfg, target).metrics
+        return simulate(ctrl, arm, cfg, target, q0=q0).metrics
     vcfg = with_overrides(cfg, {"vision.source": "stereo", **overrides})
     camera = camera_source(vcfg, arm)
     try:
-        return simulate(ctrl, arm, vcfg, target, camera=camera).metrics
+        return simulate(ctrl, arm, vcfg, target, camera=camera, q0=q0).metrics
     finally:
         camera.close()
 
@@ -113,6 +115,22 @@ def bench_task(task: str, duration: float) -> dict:
         "occlusion": _pick(_run(ctrl, arm, cfg, circle, {**NOMINAL, "vision.occlusion": list(OCCLUSION)})),
     }
     return out
+
+
+def circle_goals_on_target(task: str, duration: float) -> dict:
+    """The circle's goals started with the hand on the circle's first point (the IK posture), not at home: from
+    the Panda's home posture its hand hides the workspace centre from the fixed pair, so the circle about it is
+    never seen and the arm, holding still until it sees a target, never moves out of the way."""
+    ctrl = controller_for(task)
+    cfg = with_overrides(ctrl.config, {"track.duration": duration, "plant.model": "kinematic"})
+    arm = arm_for(cfg)
+    circle = circle_target(arm, max(duration, 5.0), cfg.dynamics.dt)
+    q0 = arm.ik(circle[0]).q
+    return {
+        "perfect": _pick(_run(ctrl, arm, cfg, circle, None, q0)),
+        "circle": _pick(_run(ctrl, arm, cfg, circle, NOMINAL, q0)),
+        "occlusion": _pick(_run(ctrl, arm, cfg, circle, {**NOMINAL, "vision.occlusion": list(OCCLUSION)}, q0)),
+    }
 
 
 def _ball_positions(rig, arm, n: int, rng) -> np.ndarray:
@@ -236,6 +254,26 @@ def section(data: dict) -> str:
             f"{'never' if rec is None or not np.isfinite(rec) else f'{rec:.2f}'} | {viol} | "
             f"{100 * g['lissajous']['detection_rate']:.1f} % |"
         )
+    started = {t: r["on_target"] for t, r in tasks.items() if "on_target" in r}
+    if started:
+        lines += [
+            "",
+            "The circle again, started with the hand on its first point (the IK posture) instead of at home "
+            "(from its home posture the Panda's hand hides the workspace centre from the fixed pair: the circle "
+            "is never seen, and the arm, holding still until it sees a target, never moves out of the way):",
+            "",
+            "| task | circle: perfect | circle: vision | occlusion: max error [mm] | recovery to 5 mm [s] | "
+            "violations | detection rate |",
+            "|---|---|---|---|---|---|---|",
+        ]
+        for task, g in started.items():
+            rec = g["occlusion"].get("recovery_to_5mm_s")
+            viol = sum(int(g[k]["joint_limit_violations"]) for k in g)
+            lines.append(
+                f"| {task} | {_mm(g['perfect'])} | {_mm(g['circle'])} | {_mm(g['occlusion'], 'max_error_occluded_m')} | "
+                f"{'never' if rec is None or not np.isfinite(rec) else f'{rec:.2f}'} | {viol} | "
+                f"{100 * g['circle']['detection_rate']:.1f} % |"
+            )
     lines += [
         "",
         f"Detector on rendered frames ({data['frames_per_rig']} per rig: random postures within the joint limits, "
@@ -294,9 +332,17 @@ def main() -> None:
     ap.add_argument("--quick", action="store_true", help="3 s runs, 40 detector frames per rig")
     ap.add_argument("--tasks", default=",".join(TASKS), help="comma-separated config names (default: %(default)s)")
     ap.add_argument("--from-json", action="store_true", help="rebuild the section and figure from vision.json")
+    ap.add_argument(
+        "--on-target",
+        action="store_true",
+        help="add to vision.json the circle's goals started on the circle (circle_goals_on_target) for --tasks",
+    )
     args = ap.parse_args()
-    if args.from_json:
+    if args.from_json or args.on_target:
         data = json.loads((RESULTS / "vision.json").read_text())
+        for task in args.tasks.split(",") if args.on_target else ():
+            data["tasks"][task]["on_target"] = circle_goals_on_target(task, data["duration_s"])
+            _write(data)
         _write(data)
         return
     duration, frames = (3.0, 40) if args.quick else (5.0, 150)
