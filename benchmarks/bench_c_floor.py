@@ -50,7 +50,18 @@ FLAGS = {
     "v3": ["-std=c99", "-O3", "-march=x86-64-v3", "-ffp-contract=fast"],
     "native": ["-std=c99", "-O3", "-march=native", "-ffp-contract=fast"],
 }
-CONFIGS = ["icub_joint", "planar_joint", "planar_track", "icub_track", "panda_track", "ur5_track", "so101_track"]
+CONFIGS = [
+    "icub_joint",
+    "panda_joint",
+    "planar_joint",
+    "planar_track",
+    "icub_track",
+    "panda_track",
+    "ur5_track",
+    "so101_track",
+]
+# The issue's goal: these joint networks' calls within 2x of the floor
+GOAL_2X = ("icub_joint", "panda_joint")
 # The trained controllers the whole step is also timed with (benchmarks/results/), by config
 TRAINED = {
     "icub_joint": "benchmarks/results/realtime_icub_joint.npz",
@@ -59,6 +70,7 @@ TRAINED = {
 }
 STEP_CASES = [
     "icub_joint",
+    "panda_joint",
     "planar_joint",
     "icub_track",
     "planar_track",
@@ -160,13 +172,14 @@ def random_controller(config: str) -> runtime.Controller:
     """The network shape of a shipped config with random weights (the C time does not depend on their values)."""
     import jax
 
-    from rhnc.config import load_config
+    from rhnc.config import load_config, with_overrides
     from rhnc.policy.files import expected_shapes
     from rhnc.policy.network import init_params
     from rhnc.policy.record import Trained
 
     jax.config.update("jax_enable_x64", True)
-    cfg = load_config(ROOT / "configs" / f"{config}.toml")
+    # plain networks (icub_joint ships a residual on the DLS law, which the exports refuse)
+    cfg = with_overrides(load_config(ROOT / "configs" / f"{config}.toml"), {"policy.residual": "none"})
     shapes = expected_shapes(cfg)
     T, n_in = shapes["scale"]
     m = shapes["u_max"][0]
@@ -391,6 +404,21 @@ def section(d: dict) -> str:
                     f"{t['peak_bound_ns']['median_ns']:.0f} | {t['new_over_floor']:.2f} | "
                     f"{speedup} |"
                 )
+    goals = [
+        f"{name} {prec} {fl} {r[prec][fl]['new_over_floor']:.2f}"
+        for name, r in d["controllers"].items()
+        if name in GOAL_2X
+        for prec in ("float", "double")
+        for fl in FLAGS
+    ]
+    if goals:
+        worst = max(float(g.split()[-1]) for g in goals)
+        lines += [
+            "",
+            f"**Goal: within 2x of the floor** ({', '.join(n for n in GOAL_2X if n in d['controllers'])}): "
+            f"new/floor {'; '.join(goals)}: the largest is {worst:.2f}, "
+            + ("within the goal." if worst <= 2.0 else "beyond it."),
+        ]
     if "step" in d:
         lines += [
             "",

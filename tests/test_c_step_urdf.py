@@ -142,7 +142,8 @@ def tracking_trained():
 @pytest.mark.parametrize("config", URDF_TASKS)
 def test_c_step_urdf_cartesian_closed_loop_equals_the_numpy_loop(config, tracking_trained, tmp_path):
     """A trained Cartesian controller on each URDF arm, in closed loop for 10 s with the C step's plant: joint
-    trajectory and commands equal the NumPy loop's to 1e-12 (double) and within FLOAT_TOL (float); the network
+    trajectory and commands equal the NumPy loop's to 1e-12 (double) and within FLOAT_TOL (float: the commands
+    within FLOAT_TOL U); the network
     tracks (RMS error under 3 cm), so the loop is not merely at rest."""
     cfg = load_config(ROOT / "configs" / config)
     tr = tracking_trained
@@ -160,7 +161,8 @@ def test_c_step_urdf_cartesian_closed_loop_equals_the_numpy_loop(config, trackin
     q, _, u, _, _ = run_c_step(ctrl, arm, run.target_measured.copy(), tmp_path, precision="float")
     print(config, "float: largest differences: q", np.abs(q - run.q).max(), "u", np.abs(u - run.u).max())
     assert np.max(np.abs(q - run.q)) < FLOAT_TOL
-    assert np.max(np.abs(u - run.u)) < FLOAT_TOL
+    # the network's command [m/s^2] relative to its bound (float's network alone is within 1e-5 U)
+    assert np.max(np.abs(u - run.u)) < FLOAT_TOL * float(np.max(ctrl.u_max))
 
 
 def urdf_joint_config(track_config: str) -> TaskConfig:
@@ -173,14 +175,16 @@ def urdf_joint_config(track_config: str) -> TaskConfig:
     return config_from_dict(data)
 
 
-@pytest.mark.parametrize("config", ["panda_track.toml", "ur5_track.toml"])
+@pytest.mark.parametrize("config", ["panda_joint.toml", "ur5_track.toml"])
 @pytest.mark.parametrize("saturated", [False, True], ids=["free", "saturated"])
 def test_c_step_urdf_joint_space_equals_the_numpy_loop(config, saturated, tmp_path):
-    """A joint-space controller (random networks) on a URDF arm: every command and the joint trajectory equal the
+    """A joint-space controller (random networks) on a URDF arm (the shipped Panda task; the UR5 with the iCub's
+    joint problem): every command and the joint trajectory equal the
     NumPy loop's to 1e-12 over 10 s; saturated (the guard at work on most steps) on the NumPy run's joint states,
     as in test_c_step.py."""
     gain, u_max = (4.0, (2.5, 3.0)) if saturated else (1.0, (1.0, 2.0))
-    ctrl = random_joint_controller(urdf_joint_config(config), {}, [32, 32], gain, u_max=u_max)
+    joint = config if config.endswith("_joint.toml") else urdf_joint_config(config)  # shipped, or made here
+    ctrl = random_joint_controller(joint, {}, [32, 32], gain, u_max=u_max)
     cfg = ctrl.config
     arm = arm_for(cfg)
     _, target = target_trajectory(cfg, arm, duration=10.0, seed=11)

@@ -6,6 +6,7 @@ from scipy.optimize import minimize_scalar
 
 from rhnc.arms import icub_left_arm, planar_arm
 from rhnc.arms.resolved_rate import (
+    BOUND_TOL,
     JointConstraints,
     constraint_velocity_bounds,
     dls_pinv,
@@ -145,3 +146,31 @@ def test_limits_and_cable_constraints_hold_over_long_random_runs(tau, delay, rng
     assert plant.violations == 0 and worst == 0.0
     assert top <= speed + 1e-12
     assert near_joint < np.radians(1.5) and near_cable < np.radians(3.0)  # the runs did press on the bounds
+
+
+def test_scaling_into_the_bounds_is_continuous_at_a_bound_of_zero():
+    """A coupled row's upper bound swept over [-1e-15, 1e-15] (zero to rounding: a joint resting at its limit):
+    the command changes by rounding only. Before BOUND_TOL the final scaling divided by the bound itself, so
+    as it crossed 0, or as G qd (its row held at the bound) came out 1e-17 above it, the whole command was
+    scaled by 0 or by bound / (G qd) instead of 1: jumps of up to 1.7 rad/s in these cases. Each row is still
+    met to within BOUND_TOL."""
+    rng = np.random.default_rng(0)
+    worst = 0.0
+    for _ in range(100):
+        n = 4
+        J = rng.normal(size=(2, n))
+        G = np.vstack([np.eye(n), rng.normal(size=(2, n))])
+        x = rng.normal(size=2)
+        lo = -np.abs(rng.normal(size=len(G))) - 0.5
+        hi = np.abs(rng.normal(size=len(G))) + 0.5
+        outs = []
+        for h in np.linspace(-1e-15, 1e-15, 41):
+            hi[n] = h
+            qd = resolved_rate(J, x, lo, hi, G=G)
+            g = G @ qd  # each row met to within BOUND_TOL (and rounding)
+            assert np.all(g <= np.maximum(hi, 0.0) + 1.01 * BOUND_TOL) and np.all(
+                g >= np.minimum(lo, 0.0) - 1.01 * BOUND_TOL
+            )
+            outs.append(qd)
+        worst = max(worst, float(np.abs(np.diff(outs, axis=0)).max()))
+    assert worst < 1e-12, worst

@@ -28,6 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 
 __all__ = [
+    "BOUND_TOL",
     "JointConstraints",
     "dls_pinv",
     "constraint_velocity_bounds",
@@ -37,6 +38,10 @@ __all__ = [
 ]
 
 _RANK_TOL = 1e-9
+# [units of G qd]: a row within this of its bound meets it. The active set holds a row only when the command
+# breaks it by more, and the final scaling into the bounds meets each row to within it: so a bound that is zero
+# to rounding (a joint resting at its limit) neither holds a row nor scales the command on rounding's say-so.
+BOUND_TOL = 1e-12
 
 XDOT_MAX = 1.0e3  # [m/s]: far beyond any arm; larger commands are scaled to it
 
@@ -231,7 +236,7 @@ def resolved_rate(
     for _ in range(n):
         qd = _task_solution(J, xdot, G[held], b[held], damping, qd_null)
         g = G @ qd
-        over = ~held & ((g < lo - 1e-12) | (g > hi + 1e-12))
+        over = ~held & ((g < lo - BOUND_TOL) | (g > hi + BOUND_TOL))
         if not over.any():
             break
         b[over] = np.clip(g[over], lo[over], hi[over])  # hold those rows at their bound, re-solve with the rest
@@ -241,7 +246,10 @@ def resolved_rate(
     if peak > speed_max:
         s = speed_max / peak
     g = G @ qd
-    lo0, hi0 = np.minimum(lo, 0.0), np.maximum(hi, 0.0)  # scaling keeps the rows that admit the zero command
+    # scaling keeps the rows that admit the zero command, each met to within BOUND_TOL: the scale is continuous
+    # in g and the bounds (it is 1 where a row is just met), where scaling to the bound itself would jump from 1
+    # to 0 as a bound of 0 to rounding changed sign, or as g crossed it by 1e-17
+    lo0, hi0 = np.minimum(lo, 0.0) - BOUND_TOL, np.maximum(hi, 0.0) + BOUND_TOL
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         ratio = np.where(g > hi0, hi0 / g, np.where(g < lo0, lo0 / g, 1.0))
     return min(s, float(np.min(ratio))) * qd

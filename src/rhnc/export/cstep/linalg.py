@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from rhnc.arms.resolved_rate import BOUND_TOL
 from rhnc.export.cstep.literals import lit
 
 __all__ = ["held_rows_body", "held_svd_source", "jacobi_svd_body"]
@@ -91,7 +92,7 @@ def held_rows_body(name: str, T: str, task: str, speed_max: float) -> str:
     again with each constraint row it breaks held at its bound, then ``qd`` scaled to ``speed_max`` and into the
     bounds that admit 0, into ``out``."""
     f = "f" if T == "float" else ""
-    z0 = lit(0.0, T)
+    z0, tol = lit(0.0, T), lit(BOUND_TOL, T)
     return f"""    for (i = 0; i < NK; ++i) {{
         held[i] = 0;
         b[i] = {z0};
@@ -101,7 +102,7 @@ def held_rows_body(name: str, T: str, task: str, speed_max: float) -> str:
         any = 0;
         {name}_gmul(qd, g);
         for (i = 0; i < NK; ++i) {{
-            over[i] = !held[i] && (g[i] < lo[i] - {lit(1e-12, T)} || g[i] > hi[i] + {lit(1e-12, T)});
+            over[i] = !held[i] && (g[i] < lo[i] - {tol} || g[i] > hi[i] + {tol});
             any |= over[i];
         }}
         if (!any) {{
@@ -122,8 +123,8 @@ def held_rows_body(name: str, T: str, task: str, speed_max: float) -> str:
         s = {lit(speed_max, T)} / peak;
     }}
     for (i = 0; i < NK; ++i) {{ /* g = G qd of the final qd (the loop ends with it, by break or exhaustion) */
-        const {T} lo0 = lo[i] < {z0} ? lo[i] : {z0};
-        const {T} hi0 = hi[i] > {z0} ? hi[i] : {z0};
+        const {T} lo0 = (lo[i] < {z0} ? lo[i] : {z0}) - {tol}; /* each row met to within BOUND_TOL */
+        const {T} hi0 = (hi[i] > {z0} ? hi[i] : {z0}) + {tol};
         const {T} gi = g[i];
         {T} ratio = {lit(1.0, T)};
         if (gi > hi0) {{
