@@ -218,12 +218,12 @@ CASES = {
     "icub-saturated-ca": ("icub_joint.toml", {"estimator.kind": "kalman_ca"}, [32, 32], 4.0, (2.5, 3.0)),
 }
 # With the guard at work on nearly every step (the saturated cases: a random network pinning the arm at its
-# limits), the closed loop is chaotic: the guard's active set changes from step to step, and its final scaling
-# into the bounds (rhnc.arms.resolved_rate.resolved_rate) is discontinuous where a bound is 0 to rounding, so the
-# 1e-15 differences of LAPACK's SVD and the C step's Jacobi SVD grow until a guard decision flips (after about
-# 130 steps on the iCub). Those cases are compared step by step on the NumPy run's joint states (replay): every
-# command to 1e-12 still.
-SATURATED_U_TOL = 1e-12
+# limits) the planar closed loop still equals the NumPy loop to 1e-12, but the iCub's is chaotic: the guard's
+# active set over the joint limits and the coupled cable rows changes from step to step, so the 1e-15 differences
+# of LAPACK's SVD and the C step's Jacobi SVD grow until a decision to hold a row flips (after about 120 steps).
+# That case is compared step by step on the NumPy run's joint states (replay): every command to 1e-12 still.
+# (The final scaling into the bounds no longer jumps where a bound is 0 to rounding: resolved_rate's BOUND_TOL.)
+REPLAYED = ("icub-saturated-ca",)
 
 
 @pytest.fixture(scope="module", params=sorted(CASES), ids=sorted(CASES))
@@ -242,12 +242,11 @@ def test_c_step_equals_the_numpy_loop(case, tmp_path):
     """Double: every command sent and the joint trajectory equal the NumPy loop's to 1e-12 over 10 s (500 steps)."""
     label, ctrl, arm, run, meas = case
     saturated = "saturated" in label
-    q, qd, u, rc, guards = run_c_step(ctrl, arm, meas, tmp_path, replay=(run.q, run.qd) if saturated else None)
+    q, qd, u, rc, guards = run_c_step(ctrl, arm, meas, tmp_path, replay=(run.q, run.qd) if label in REPLAYED else None)
     assert len(run.t) == 501
     np.testing.assert_allclose(q, run.q, rtol=0, atol=1e-12)
     np.testing.assert_allclose(qd, run.qd, rtol=0, atol=1e-12)
-    u_tol = SATURATED_U_TOL if saturated else 1e-12
-    np.testing.assert_allclose(u[:-1], run.u[:-1], rtol=0, atol=u_tol)  # the last row: NumPy does not send it
+    np.testing.assert_allclose(u[:-1], run.u[:-1], rtol=0, atol=1e-12)  # the last row: NumPy does not send it
     # the guard acted on the same steps (the last, not sent, aside)
     assert guards - (rc[-1] & 2) // 2 == run.guard_activations
     if saturated:
@@ -261,7 +260,7 @@ def test_c_step_float_within_tolerance(case, tmp_path):
     may take different guard decisions, which a closed loop does not forget, so those cases are compared step by
     step on the NumPy run's joint states (replay), as the double test does."""
     label, ctrl, arm, run, meas = case
-    replay = (run.q, run.qd) if "saturated" in label else None
+    replay = (run.q, run.qd) if "saturated" in label else None  # float rounding can flip a guard decision
     q, qd, u, rc, _ = run_c_step(ctrl, arm, meas, tmp_path, precision="float", replay=replay)
     print(label, "float: largest differences: q", np.abs(q - run.q).max(), "u", np.abs(u[:-1] - run.u[:-1]).max())
     assert np.max(np.abs(q - run.q)) < FLOAT_TOL
