@@ -180,14 +180,13 @@ def random_controller(config: str) -> runtime.Controller:
     """The network shape of a shipped config with random weights (the C time does not depend on their values)."""
     import jax
 
-    from rhnc.config import load_config, with_overrides
+    from rhnc.config import load_config
     from rhnc.policy.files import expected_shapes
     from rhnc.policy.network import init_params
     from rhnc.policy.record import Trained
 
     jax.config.update("jax_enable_x64", True)
-    # plain networks (icub_joint ships a residual on the DLS law, which the exports refuse)
-    cfg = with_overrides(load_config(ROOT / "configs" / f"{config}.toml"), {"policy.residual": "none"})
+    cfg = load_config(ROOT / "configs" / f"{config}.toml")  # as shipped: icub_joint's and panda_joint's residual
     shapes = expected_shapes(cfg)
     T, n_in = shapes["scale"]
     m = shapes["u_max"][0]
