@@ -184,7 +184,10 @@ def test_c_step_urdf_joint_space_equals_the_numpy_loop(config, saturated, tmp_pa
     as in test_c_step.py."""
     gain, u_max = (4.0, (2.5, 3.0)) if saturated else (1.0, (1.0, 2.0))
     joint = config if config.endswith("_joint.toml") else urdf_joint_config(config)  # shipped, or made here
-    ctrl = random_joint_controller(joint, {}, [32, 32], gain, u_max=u_max)
+    # the shipped Panda task as it is (a residual on the damped-least-squares law); the UR5 task made here with
+    # plain networks, so that a saturated one drives the arm into the guard (the law stays inside its bounds)
+    plain = {} if config.endswith("_joint.toml") else {"policy.residual": "none"}
+    ctrl = random_joint_controller(joint, plain, [32, 32], gain, u_max=u_max)
     cfg = ctrl.config
     arm = arm_for(cfg)
     _, target = target_trajectory(cfg, arm, duration=10.0, seed=11)
