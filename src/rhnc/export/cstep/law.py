@@ -7,7 +7,7 @@ whole step of :mod:`rhnc.export.cstep` that calls it, return the residual's comm
 :class:`rhnc.policy.residual.ResidualOutput` does. Per call it costs the position Jacobian at ``q`` (the C step's
 own kinematics, :func:`rhnc.export.cstep.kinematics.jacobian_source`: for the iCub seven sines and cosines and the
 serial chain's products, constants folded), ``J J^T + lambda^2 I`` and its Cholesky solve (``nc x nc``, SPD since
-``lambda > 0``), ``J^T y``, the gate and the two clips: 0.11-0.24 us on the iCub here, against 0.3-0.7 us for the
+``lambda > 0``), ``J^T y``, the gate and the two clips: 0.1-0.27 us on the iCub here, against 0.3-0.7 us for the
 network (``benchmarks/bench_c_floor.py``, ``with law``). In float the solve amplifies rounding by the conditioning
 of ``J J^T + lambda^2 I``.
 
