@@ -14,7 +14,7 @@ import pytest
 
 from conftest import ROOT, require_program
 from rhnc.config import TaskConfig, load_config, with_overrides
-from rhnc.errors import ConfigError, InputError
+from rhnc.errors import InputError
 from rhnc.export.c_harness import CFLAGS
 from rhnc.export.cstep import export_c_step
 from rhnc.factory import arm_for
@@ -130,8 +130,7 @@ def random_joint_controller(
     ``plant.joint_speed_max`` = 2 rad/s exceed the speed limit), so the arm runs into its limits and the guard
     works."""
     base = config if isinstance(config, TaskConfig) else load_config(ROOT / "configs" / config)
-    # plain networks: the C step, like every export, refuses icub_joint's residual on the DLS law
-    cfg = with_overrides(base, {"policy.hidden": hidden, "policy.residual": "none", **overrides})
+    cfg = with_overrides(base, {"policy.hidden": hidden, **overrides})  # icub_joint's: a residual on the DLS law
     shapes = expected_shapes(cfg)
     T, n_in = shapes["scale"]
     m = shapes["u_max"][0]
@@ -326,11 +325,9 @@ def test_c_step_object_has_no_writable_globals(tmp_path, precision, config):
     assert sorted(globals_) == ["ctl_control", "ctl_step", "ctl_step_init", "ctl_step_position"]
 
 
-def test_c_step_refuses_minimum_jerk_and_residual_controllers(tmp_path):
+def test_c_step_refuses_minimum_jerk_controllers(tmp_path):
     with pytest.raises(InputError, match="minimum-jerk"):
         export_c_step(random_joint_controller("planar_minjerk.toml", {}, 8, 1.0), tmp_path)
-    with pytest.raises(ConfigError, match="residual"):
-        export_c_step(random_joint_controller("icub_joint.toml", {"policy.residual": "dls"}, 8, 1.0), tmp_path)
 
 
 CARTESIAN = {

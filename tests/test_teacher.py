@@ -10,7 +10,7 @@ from rhnc.analysis.bench.metrics import loop_metrics
 from rhnc.config import load_config, with_overrides
 from rhnc.online.targets import target_trajectory
 from rhnc.policy.network import init_params, input_map, input_scale
-from rhnc.policy.residual import ResidualOutput, check_exportable
+from rhnc.policy.residual import ResidualOutput
 from rhnc.policy.runtime import Controller
 from rhnc.problems.joint import REFERENCE_GAIN, build_joint_problem
 from rhnc.training._imitation import Imitation
@@ -113,8 +113,6 @@ def test_untrained_residual_equals_the_law(icub):
     )(stage0)
     last = max(k for k in g if k.startswith("b"))
     assert np.all(np.abs(np.asarray(g[last])) > 0)
-    with pytest.raises(Exception, match="residual"):
-        check_exportable(cfg)
 
 
 def test_onpolicy_states_follow_the_networks(icub):

@@ -61,7 +61,6 @@ from rhnc.export.cstep.joint import joint_step
 from rhnc.export.cstep.kinematics import step_supported
 from rhnc.export.cstep.law import network_sources
 from rhnc.factory import arm_for
-from rhnc.policy.residual import check_exportable
 
 __all__ = ["export_c_step", "step_sources", "step_supported"]
 
@@ -71,7 +70,6 @@ def step_sources(ctrl, arm, name: str = "rhnc_policy", precision: str = "double"
     ``<name>_step.h`` / ``<name>_step.c``, with the example ``step_main.c``, for a tracking controller ``ctrl``
     (joint space or Cartesian) on ``arm``."""
     name = check_name(name)
-    check_exportable(ctrl.config)  # a residual controller's law is not in the C step
     if precision not in PRECISIONS:
         raise ValueError(f"precision must be one of {PRECISIONS}, got {precision!r}")
     cfg = ctrl.config
