@@ -347,7 +347,11 @@ def main() -> None:
         return
     duration, frames = (3.0, 40) if args.quick else (5.0, 150)
     acc = {"iCub eyes": detector_accuracy("icub_track", frames), "Panda pair": detector_accuracy("panda_track", frames)}
-    data = {"duration_s": duration, "frames_per_rig": frames, "tasks": {}, "detector": acc}
+    path = RESULTS / "vision.json"
+    written = json.loads(path.read_text()) if path.is_file() and not args.quick else {}
+    # tasks run in separate processes: the others' results of the same duration are kept
+    kept = written.get("tasks", {}) if written.get("duration_s") == duration else {}
+    data = {"duration_s": duration, "frames_per_rig": frames, "tasks": kept, "detector": acc}
     for task in args.tasks.split(","):
         data["tasks"][task] = bench_task(task, duration)
         _write(data)  # after each task: a long run's results so far
