@@ -13,8 +13,8 @@ import numpy as np
 import pytest
 
 from conftest import ROOT, require_program
-from rhnc.config import load_config, with_overrides
-from rhnc.errors import InputError
+from rhnc.config import TaskConfig, load_config, with_overrides
+from rhnc.errors import ConfigError, InputError
 from rhnc.export.c_harness import CFLAGS
 from rhnc.export.cstep import export_c_step
 from rhnc.factory import arm_for
@@ -25,8 +25,9 @@ from rhnc.policy.files import expected_shapes
 from rhnc.policy.network import init_params
 from rhnc.policy.record import Trained
 
-# [rad/s] and [rad]: the float step's largest difference from the NumPy loop over 10 s (measured: q 1e-7 rad,
-# u 7e-6 rad/s on the iCub, 3e-8 on the planar arm)
+# [rad/s] and [rad]: the float step's largest difference from the NumPy loop over 10 s (measured: q 6e-7 rad,
+# u 7e-5 rad/s on the iCub, whose shipped controller is a residual on the damped-least-squares law: the law's
+# solve amplifies float rounding by the Jacobian's conditioning; 3e-8 on the planar arm)
 FLOAT_TOL = 1e-4
 STRICT = list(CFLAGS) + ["-pedantic", "-Wconversion", "-Wdouble-promotion", "-Wshadow", "-Wstrict-prototypes"]
 
@@ -121,11 +122,16 @@ def _c_array(values) -> str:
     return "{" + ", ".join(repr(float(v)) for v in values) + "}"
 
 
-def random_joint_controller(config: str, overrides: dict, hidden, gain: float, seed: int = 2, u_max=(1.0, 2.0)):
-    """A joint-space controller with random stage networks: the step only evaluates them; a large ``gain``
-    saturates the commands (and bounds ``u_max`` above ``plant.joint_speed_max`` = 2 rad/s exceed the speed
-    limit), so the arm runs into its limits and the guard works."""
-    cfg = with_overrides(load_config(ROOT / "configs" / config), {"policy.hidden": hidden, **overrides})
+def random_joint_controller(
+    config: str | TaskConfig, overrides: dict, hidden, gain: float, seed: int = 2, u_max=(1.0, 2.0)
+):
+    """A controller with random stage networks for ``config`` (a file of configs/, or a config): the step only
+    evaluates them; a large ``gain`` saturates the commands (and bounds ``u_max`` above
+    ``plant.joint_speed_max`` = 2 rad/s exceed the speed limit), so the arm runs into its limits and the guard
+    works."""
+    base = config if isinstance(config, TaskConfig) else load_config(ROOT / "configs" / config)
+    # plain networks: the C step, like every export, refuses icub_joint's residual on the DLS law
+    cfg = with_overrides(base, {"policy.hidden": hidden, "policy.residual": "none", **overrides})
     shapes = expected_shapes(cfg)
     T, n_in = shapes["scale"]
     m = shapes["u_max"][0]
@@ -211,14 +217,15 @@ CASES = {
     "planar-saturated": ("planar_joint.toml", {"track.target": "jumps"}, [16, 16], 20.0, (2.5, 3.0)),
     "icub-kalman": ("icub_joint.toml", {}, [32, 32], 1.0, (1.0, 2.0)),
     "icub-saturated-ca": ("icub_joint.toml", {"estimator.kind": "kalman_ca"}, [32, 32], 4.0, (2.5, 3.0)),
+    "panda-kalman": ("panda_joint.toml", {}, [32, 32], 1.0, (1.0, 2.0)),  # a URDF arm's serial chain in the law
 }
 # With the guard at work on nearly every step (the saturated cases: a random network pinning the arm at its
-# limits), the closed loop is chaotic: the guard's active set changes from step to step, and its final scaling
-# into the bounds (rhnc.arms.resolved_rate.resolved_rate) is discontinuous where a bound is 0 to rounding, so the
-# 1e-15 differences of LAPACK's SVD and the C step's Jacobi SVD grow until a guard decision flips (after about
-# 130 steps on the iCub). Those cases are compared step by step on the NumPy run's joint states (replay): every
-# command to 1e-12 still.
-SATURATED_U_TOL = 1e-12
+# limits) the planar closed loop still equals the NumPy loop to 1e-12, but the iCub's is chaotic: the guard's
+# active set over the joint limits and the coupled cable rows changes from step to step, so the 1e-15 differences
+# of LAPACK's SVD and the C step's Jacobi SVD grow until a decision to hold a row flips (after about 120 steps).
+# That case is compared step by step on the NumPy run's joint states (replay): every command to 1e-12 still.
+# (The final scaling into the bounds no longer jumps where a bound is 0 to rounding: resolved_rate's BOUND_TOL.)
+REPLAYED = ("icub-saturated-ca",)
 
 
 @pytest.fixture(scope="module", params=sorted(CASES), ids=sorted(CASES))
@@ -236,13 +243,13 @@ def case(request):
 def test_c_step_equals_the_numpy_loop(case, tmp_path):
     """Double: every command sent and the joint trajectory equal the NumPy loop's to 1e-12 over 10 s (500 steps)."""
     label, ctrl, arm, run, meas = case
+    assert (ctrl.residual is not None) == (not label.startswith("planar"))  # as shipped: network plus law
     saturated = "saturated" in label
-    q, qd, u, rc, guards = run_c_step(ctrl, arm, meas, tmp_path, replay=(run.q, run.qd) if saturated else None)
+    q, qd, u, rc, guards = run_c_step(ctrl, arm, meas, tmp_path, replay=(run.q, run.qd) if label in REPLAYED else None)
     assert len(run.t) == 501
     np.testing.assert_allclose(q, run.q, rtol=0, atol=1e-12)
     np.testing.assert_allclose(qd, run.qd, rtol=0, atol=1e-12)
-    u_tol = SATURATED_U_TOL if saturated else 1e-12
-    np.testing.assert_allclose(u[:-1], run.u[:-1], rtol=0, atol=u_tol)  # the last row: NumPy does not send it
+    np.testing.assert_allclose(u[:-1], run.u[:-1], rtol=0, atol=1e-12)  # the last row: NumPy does not send it
     # the guard acted on the same steps (the last, not sent, aside)
     assert guards - (rc[-1] & 2) // 2 == run.guard_activations
     if saturated:
@@ -256,7 +263,7 @@ def test_c_step_float_within_tolerance(case, tmp_path):
     may take different guard decisions, which a closed loop does not forget, so those cases are compared step by
     step on the NumPy run's joint states (replay), as the double test does."""
     label, ctrl, arm, run, meas = case
-    replay = (run.q, run.qd) if "saturated" in label else None
+    replay = (run.q, run.qd) if "saturated" in label else None  # float rounding can flip a guard decision
     q, qd, u, rc, _ = run_c_step(ctrl, arm, meas, tmp_path, precision="float", replay=replay)
     print(label, "float: largest differences: q", np.abs(q - run.q).max(), "u", np.abs(u[:-1] - run.u[:-1]).max())
     assert np.max(np.abs(q - run.q)) < FLOAT_TOL
@@ -287,7 +294,9 @@ def test_c_step_lost_measurements_and_no_target_yet(tmp_path):
 
 
 @pytest.mark.parametrize("precision", ["double", "float"])
-@pytest.mark.parametrize("config", ["planar_joint.toml", "icub_joint.toml", "planar_track.toml", "icub_track.toml"])
+@pytest.mark.parametrize(
+    "config", ["planar_joint.toml", "icub_joint.toml", "planar_track.toml", "icub_track.toml", "panda_track.toml"]
+)
 def test_c_step_object_has_no_writable_globals(tmp_path, precision, config):
     """Strict warnings clean; the objects hold code and read-only data only (no D/B/d/b symbols); the only global
     symbols are the four entry points. Prints the flash/RAM footprint from `size`."""
@@ -317,9 +326,11 @@ def test_c_step_object_has_no_writable_globals(tmp_path, precision, config):
     assert sorted(globals_) == ["ctl_control", "ctl_step", "ctl_step_init", "ctl_step_position"]
 
 
-def test_c_step_refuses_minimum_jerk_controllers(tmp_path):
+def test_c_step_refuses_minimum_jerk_and_residual_controllers(tmp_path):
     with pytest.raises(InputError, match="minimum-jerk"):
         export_c_step(random_joint_controller("planar_minjerk.toml", {}, 8, 1.0), tmp_path)
+    with pytest.raises(ConfigError, match="residual"):
+        export_c_step(random_joint_controller("icub_joint.toml", {"policy.residual": "dls"}, 8, 1.0), tmp_path)
 
 
 CARTESIAN = {
