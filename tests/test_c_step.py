@@ -130,7 +130,7 @@ def random_joint_controller(
     ``plant.joint_speed_max`` = 2 rad/s exceed the speed limit), so the arm runs into its limits and the guard
     works."""
     base = config if isinstance(config, TaskConfig) else load_config(ROOT / "configs" / config)
-    cfg = with_overrides(base, {"policy.hidden": hidden, **overrides})  # icub_joint's: a residual on the DLS law
+    cfg = with_overrides(base, {"policy.hidden": hidden, **overrides})  # as shipped: icub_joint's residual too
     shapes = expected_shapes(cfg)
     T, n_in = shapes["scale"]
     m = shapes["u_max"][0]
