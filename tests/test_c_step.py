@@ -14,7 +14,7 @@ import pytest
 
 from conftest import ROOT, require_program
 from rhnc.config import TaskConfig, load_config, with_overrides
-from rhnc.errors import ConfigError, InputError
+from rhnc.errors import InputError
 from rhnc.export.c_harness import CFLAGS
 from rhnc.export.cstep import export_c_step
 from rhnc.factory import arm_for
@@ -129,7 +129,7 @@ def random_joint_controller(
     ``plant.joint_speed_max`` = 2 rad/s exceed the speed limit), so the arm runs into its limits and the guard
     works."""
     base = config if isinstance(config, TaskConfig) else load_config(ROOT / "configs" / config)
-    # plain networks: the C step, like every export, refuses icub_joint's residual on the DLS law
+    # plain networks unless the overrides ask for icub_joint's residual on the DLS law
     cfg = with_overrides(base, {"policy.hidden": hidden, "policy.residual": "none", **overrides})
     shapes = expected_shapes(cfg)
     T, n_in = shapes["scale"]
@@ -216,6 +216,15 @@ CASES = {
     "planar-saturated": ("planar_joint.toml", {"track.target": "jumps"}, [16, 16], 20.0, (2.5, 3.0)),
     "icub-kalman": ("icub_joint.toml", {}, [32, 32], 1.0, (1.0, 2.0)),
     "icub-saturated-ca": ("icub_joint.toml", {"estimator.kind": "kalman_ca"}, [32, 32], 4.0, (2.5, 3.0)),
+    # the shipped residual on the damped-least-squares law, with and without the gate
+    "icub-residual": ("icub_joint.toml", {"policy.residual": "dls"}, [32, 32], 1.0, (1.0, 2.0)),
+    "planar-residual-gate": (
+        "planar_joint.toml",
+        {"policy.residual": "dls", "policy.residual_scale": 0.5, "policy.residual_gate": 0.02},
+        [16],
+        1.0,
+        (1.0, 2.0),
+    ),
 }
 # With the guard at work on nearly every step (the saturated cases: a random network pinning the arm at its
 # limits) the planar closed loop still equals the NumPy loop to 1e-12, but the iCub's is chaotic: the guard's
@@ -323,11 +332,9 @@ def test_c_step_object_has_no_writable_globals(tmp_path, precision, config):
     assert sorted(globals_) == ["ctl_control", "ctl_step", "ctl_step_init", "ctl_step_position"]
 
 
-def test_c_step_refuses_minimum_jerk_and_residual_controllers(tmp_path):
+def test_c_step_refuses_minimum_jerk_controllers(tmp_path):
     with pytest.raises(InputError, match="minimum-jerk"):
         export_c_step(random_joint_controller("planar_minjerk.toml", {}, 8, 1.0), tmp_path)
-    with pytest.raises(ConfigError, match="residual"):
-        export_c_step(random_joint_controller("icub_joint.toml", {"policy.residual": "dls"}, 8, 1.0), tmp_path)
 
 
 CARTESIAN = {

@@ -36,12 +36,12 @@ def export(
 
     ``precision`` (``"double"`` or ``"float"``) applies to C and ONNX; JSON always holds doubles.
     """
-    check_exportable(ctrl.config)  # a residual controller needs the kinematics on line: not in the exports
+    if fmt == "c" and ctrl.config.task.order == 2:  # tracking (joint space or Cartesian), not minimum jerk
+        arm = arm_for(ctrl.config)
+        if step_supported(arm):  # the planar arm and 3-D serial chains (the step holds a residual's law too)
+            return export_c_step(ctrl, out_dir, name, precision, source, arm=arm)
+    check_exportable(ctrl.config)  # a residual controller needs the law's kinematics on line: only the C step has them
     if fmt == "c":
-        if ctrl.config.task.order == 2:  # tracking (joint space or Cartesian), not minimum jerk
-            arm = arm_for(ctrl.config)
-            if step_supported(arm):  # the planar arm and 3-D serial chains; else the network alone
-                return export_c_step(ctrl, out_dir, name, precision, source, arm=arm)
         return export_c(ctrl, out_dir, name, precision, source)
     if fmt == "onnx":
         return export_onnx(ctrl, out_dir, name, precision, source)

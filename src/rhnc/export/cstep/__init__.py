@@ -69,7 +69,8 @@ def step_sources(ctrl, arm, name: str = "rhnc_policy", precision: str = "double"
     ``<name>_step.h`` / ``<name>_step.c``, with the example ``step_main.c``, for a tracking controller ``ctrl``
     (joint space or Cartesian) on ``arm``."""
     name = check_name(name)
-    check_exportable(ctrl.config)  # a residual controller's law is not in the C step
+    if ctrl.config.task.space != "joint":  # the residual law is a joint-space one (the config's rules say so too)
+        check_exportable(ctrl.config)
     if precision not in PRECISIONS:
         raise ValueError(f"precision must be one of {PRECISIONS}, got {precision!r}")
     cfg = ctrl.config
