@@ -194,6 +194,11 @@ def ablation(steps: int | None, variants: list[str], samples: int, save: Path | 
         "guard (nn / NMPC) | violations |",
         "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
         *rows,
+        "",
+        "Variants of `VARIANTS` without a row were not run in this record (each run of the shipped budget takes "
+        "20 minutes or more on the loaded machine); the previous session measured them with the same protocol "
+        "(table: `git show e960ab3:benchmarks/results/joint_ablation.md`). `--variants` with no name rewrites "
+        "this table from the JSON.",
     ]
     write_result("joint_ablation", {"samples": samples, "law": law, "variants": data}, "\n".join(md))
 

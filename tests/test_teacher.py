@@ -138,7 +138,15 @@ METHOD = {
     "policy.residual": SHIPPED.policy.residual,
     **{
         f"train.{k}": getattr(SHIPPED.train, k)
-        for k in ("learning_rate", "pretrain_steps", "teacher_iterations", "onpolicy_fraction", "onpolicy_every")
+        for k in (
+            "learning_rate",
+            "pretrain_steps",
+            "teacher_iterations",
+            "onpolicy_fraction",
+            "onpolicy_every",
+            "imitation_weight",
+            "onpolicy_labels",
+        )
     },
 }
 # Small budgets (measured on the planar task: 150 ERIM steps after 300 imitation steps on 256 states solved in 15
@@ -153,6 +161,7 @@ TINY = {
     "train.teacher_states": 512,
     "train.teacher_iterations": 40,
     "train.onpolicy_every": 100,
+    "train.onpolicy_labels": 64,
 }
 
 
@@ -166,9 +175,12 @@ def _closed_loop_cost(ctrl, cfg, problem, seconds):
 
 
 def test_shipped_method_at_a_small_budget_beats_the_pseudo_inverse_law_in_closed_loop():
-    """The shipped recipe (residual on DLS, teacher pre-training, on-policy fine-tuning), on the planar joint task
+    """The shipped recipe (residual on DLS, teacher pre-training, on-policy fine-tuning with DAgger), on the planar task
     (cheap to compile) with tiny budgets: its closed-loop cost is below the law it starts from."""
-    assert SHIPPED.policy.residual == "dls" and SHIPPED.train.pretrain_steps > 0 and SHIPPED.train.onpolicy_fraction > 0
+    tc = SHIPPED.train
+    assert (
+        SHIPPED.policy.residual == "dls" and tc.pretrain_steps > 0 and tc.onpolicy_fraction > 0 and tc.onpolicy_labels
+    )
     cfg = with_overrides(load_config(CONFIGS / "planar_joint.toml"), {**METHOD, **TINY})
     problem = build_joint_problem(cfg)
     ctrl = Controller.from_trained(train(cfg))
