@@ -94,12 +94,20 @@ PLAIN = {
     "policy.residual": "none",
     "train.pretrain_steps": 0,
     "train.onpolicy_fraction": 0.0,
+    "train.imitation_weight": 0.0,
+    "train.onpolicy_labels": 0,
     "train.learning_rate": 0.003,
     "train.steps": 6000,
 }
 RESIDUAL = {**PLAIN, "policy.residual": "dls"}
 # the teacher's recipe: imitation of the batch optimum, then the ERIM objective at a tenfold smaller step
-TEACHER = {"train.pretrain_steps": 1500, "train.teacher_iterations": 40, "train.learning_rate": 0.0003}
+TEACHER = {
+    "train.pretrain_steps": 1500,
+    "train.teacher_iterations": 40,
+    "train.learning_rate": 0.0003,
+    "train.imitation_weight": 0.0,
+    "train.onpolicy_labels": 0,
+}
 ONPOLICY = {"train.onpolicy_fraction": 0.3, "train.onpolicy_every": 200}
 VARIANTS = {
     "plain (before issue 19)": PLAIN,
@@ -107,9 +115,9 @@ VARIANTS = {
     "residual + on-policy": {**RESIDUAL, **ONPOLICY, "train.steps": 800},
     "plain + teacher": {**PLAIN, **TEACHER, "train.steps": 600},
     "residual + teacher": {**RESIDUAL, **TEACHER, "train.steps": 600},
-    "residual + teacher + on-policy (shipped)": {},
+    "residual + teacher + on-policy": {"train.imitation_weight": 0.0, "train.onpolicy_labels": 0},
     # DAgger proper: the teacher's labels on the on-policy states, an imitation term kept with a decaying weight
-    "shipped + DAgger": {"train.imitation_weight": 10.0, "train.onpolicy_labels": 512},
+    "residual + teacher + on-policy + DAgger (shipped)": {},
 }
 
 
