@@ -130,7 +130,8 @@ def markdown(data: dict) -> str:
         "## Robots from URDF (issue 11)",
         "",
         "Each shipped URDF task (Cartesian 3-D tracking, budgets as shipped: "
-        f"{data['steps']} Adam steps of batch 256, T = 25, dt = 0.02 s) trained once; reaching "
+        f"{data['steps']} Adam steps of batch 256, T = 25, dt = 0.02 s; predictor {data['predictor']}, estimator "
+        f"{data['estimator']}, q_pos {data['q_pos']:g}) trained once; reaching "
         f"{data['targets']} targets per robot and plant (the end effector of joint configurations drawn uniformly "
         f"within the limits, from home at rest; success = within {1e3 * REACH_TOL:.0f} mm at "
         f"t = {REACH_TIME:g} s); tracking every built-in motion (10 s, {data['seeds']} seed(s)) in the arm's "
@@ -214,13 +215,17 @@ def main() -> None:
     t0 = time.perf_counter()
     n = args.targets or (50 if args.quick else 1000)
     seeds = args.seeds or 1
+    first = load_config(CONFIGS / f"{args.robots[0]}.toml")  # the shipped URDF tasks share budget and tuning
     data = {
         "quick": args.quick,
         "targets": n,
         "seeds": seeds,
         "reach_time_s": REACH_TIME,
         "reach_tolerance_m": REACH_TOL,
-        "steps": 300 if args.quick else load_config(CONFIGS / f"{args.robots[0]}.toml").train.steps,
+        "steps": 300 if args.quick else first.train.steps,
+        "predictor": first.dynamics.predictor,
+        "estimator": first.estimator.kind,
+        "q_pos": first.cost.q_pos,
         "icub_comparison": icub_comparison(),
         "robots": {},
     }
