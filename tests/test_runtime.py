@@ -115,6 +115,38 @@ def test_non_finite_and_huge_states(ctrl):
         np.testing.assert_allclose(us, reference(ctrl, row.tolist(), 0), rtol=1e-12, atol=1e-13)
 
 
+def test_residual_controller_is_bounded_on_absurd_states():
+    """A residual controller (icub_joint's, random networks): finite, bounded commands, zero only where the state
+    is non-finite or the damped-least-squares law has no finite value (an error of 1e308 m overflows it)."""
+    import jax
+
+    from conftest import ROOT
+    from rhnc.config import load_config
+    from rhnc.policy.files import expected_shapes
+    from rhnc.policy.network import init_params
+    from rhnc.policy.record import Trained
+    from rhnc.problems.factory import problem_for
+
+    cfg = load_config(ROOT / "configs" / "icub_joint.toml")
+    T, n_in = expected_shapes(cfg)["scale"]
+    m = dimensions(cfg)[1]  # the task's bounds, as training writes them: the law clips to those
+    params = {k: np.asarray(v) for k, v in init_params(jax.random.PRNGKey(0), T, n_in, m, (8,), "float64").items()}
+    ctrl = runtime.Controller.from_trained(
+        Trained(config=cfg, params=params, scale=np.ones((T, n_in)), u_max=np.asarray(problem_for(cfg).u_max))
+    )
+    assert ctrl.residual is not None
+    X = np.random.default_rng(0).uniform(-1, 1, (5, ctrl.n))
+    X[1], X[2], X[3, 0], X[4] = 1e308, -1e300, np.nan, 1e150
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        u, ok = ctrl.control(X, return_status=True)
+        singles = [ctrl.control(x) for x in X]
+    np.testing.assert_array_equal(ok, [True, True, True, False, True])
+    assert np.all(np.isfinite(u)) and np.all(np.abs(u) <= ctrl.u_max)
+    assert np.any(u[0] != 0.0) and np.all(u[3] == 0.0)
+    np.testing.assert_allclose(np.array(singles), u, rtol=1e-13, atol=1e-14)
+
+
 @settings(max_examples=200, deadline=None)
 @given(st.lists(st.floats(allow_nan=True, allow_infinity=True, width=64), min_size=6, max_size=6))
 def test_any_state_gives_a_bounded_command(ctrl, x):

@@ -104,7 +104,10 @@ class ResidualOutput:
 
     def __call__(self, x, u_net):
         x = np.asarray(x, float)
-        u = self.law(x) + self.scale * self.shrink(x) * np.asarray(u_net, float)
+        with np.errstate(over="ignore", invalid="ignore"):  # a finite but absurd error (1e308 m) overflows the law
+            u = self.law(x) + self.scale * self.shrink(x) * np.asarray(u_net, float)
+        # where the law has no finite value the command is zero, as the generated C's (which returns 1 there)
+        u = np.where(np.isfinite(u).all(axis=-1, keepdims=True), u, 0.0)
         return np.clip(u, -self.u_max, self.u_max)
 
 
