@@ -25,8 +25,9 @@ from rhnc.policy.files import expected_shapes
 from rhnc.policy.network import init_params
 from rhnc.policy.record import Trained
 
-# [rad/s] and [rad]: the float step's largest difference from the NumPy loop over 10 s (measured: q 1e-7 rad,
-# u 7e-6 rad/s on the iCub, 3e-8 on the planar arm)
+# [rad/s] and [rad]: the float step's largest difference from the NumPy loop over 10 s (measured: q 6e-7 rad,
+# u 7e-5 rad/s on the iCub, whose shipped controller is a residual on the damped-least-squares law: the law's
+# solve amplifies float rounding by the Jacobian's conditioning; 3e-8 on the planar arm)
 FLOAT_TOL = 1e-4
 STRICT = list(CFLAGS) + ["-pedantic", "-Wconversion", "-Wdouble-promotion", "-Wshadow", "-Wstrict-prototypes"]
 
@@ -129,8 +130,7 @@ def random_joint_controller(
     ``plant.joint_speed_max`` = 2 rad/s exceed the speed limit), so the arm runs into its limits and the guard
     works."""
     base = config if isinstance(config, TaskConfig) else load_config(ROOT / "configs" / config)
-    # plain networks unless the overrides ask for icub_joint's residual on the DLS law
-    cfg = with_overrides(base, {"policy.hidden": hidden, "policy.residual": "none", **overrides})
+    cfg = with_overrides(base, {"policy.hidden": hidden, **overrides})  # as shipped: icub_joint's residual too
     shapes = expected_shapes(cfg)
     T, n_in = shapes["scale"]
     m = shapes["u_max"][0]
@@ -216,15 +216,7 @@ CASES = {
     "planar-saturated": ("planar_joint.toml", {"track.target": "jumps"}, [16, 16], 20.0, (2.5, 3.0)),
     "icub-kalman": ("icub_joint.toml", {}, [32, 32], 1.0, (1.0, 2.0)),
     "icub-saturated-ca": ("icub_joint.toml", {"estimator.kind": "kalman_ca"}, [32, 32], 4.0, (2.5, 3.0)),
-    # the shipped residual on the damped-least-squares law, with and without the gate
-    "icub-residual": ("icub_joint.toml", {"policy.residual": "dls"}, [32, 32], 1.0, (1.0, 2.0)),
-    "planar-residual-gate": (
-        "planar_joint.toml",
-        {"policy.residual": "dls", "policy.residual_scale": 0.5, "policy.residual_gate": 0.02},
-        [16],
-        1.0,
-        (1.0, 2.0),
-    ),
+    "panda-kalman": ("panda_joint.toml", {}, [32, 32], 1.0, (1.0, 2.0)),  # a URDF arm's serial chain in the law
 }
 # With the guard at work on nearly every step (the saturated cases: a random network pinning the arm at its
 # limits) the planar closed loop still equals the NumPy loop to 1e-12, but the iCub's is chaotic: the guard's
@@ -250,6 +242,7 @@ def case(request):
 def test_c_step_equals_the_numpy_loop(case, tmp_path):
     """Double: every command sent and the joint trajectory equal the NumPy loop's to 1e-12 over 10 s (500 steps)."""
     label, ctrl, arm, run, meas = case
+    assert (ctrl.residual is not None) == (not label.startswith("planar"))  # as shipped: network plus law
     saturated = "saturated" in label
     q, qd, u, rc, guards = run_c_step(ctrl, arm, meas, tmp_path, replay=(run.q, run.qd) if label in REPLAYED else None)
     assert len(run.t) == 501

@@ -72,13 +72,15 @@ def _to_precision(X, precision):
         return X.astype(np.float32).astype(np.float64)
 
 
-def _check_against_runtime(ctrl, X, u, ok, rtol):
-    """Compare a back end's (u, ok) with the NumPy runtime: relative tolerance, U as the scale near zero."""
+def _check_against_runtime(ctrl, X, u, ok, rtol, law_atol=0.0):
+    """Compare a back end's (u, ok) with the NumPy runtime: relative tolerance, U as the scale near zero (plus
+    ``law_atol``, per state, for a residual controller's law: :func:`law_rounding`)."""
     ref, ref_ok = ctrl.control(X, return_status=True)
     np.testing.assert_array_equal(ok, ref_ok)
     np.testing.assert_array_equal(u[~ref_ok], 0.0)
     assert np.all(np.isfinite(u)) and np.all(np.abs(u) <= ctrl.u_max)
-    np.testing.assert_allclose(u, ref, rtol=rtol, atol=rtol * float(ctrl.u_max.max()))
+    bad = np.abs(u - ref) > rtol * np.abs(ref) + rtol * float(ctrl.u_max.max()) + law_atol
+    assert not bad.any(), f"{bad.sum()} commands differ, e.g. {u[bad][:3]} against {ref[bad][:3]}"
 
 
 @needs_gcc
@@ -324,9 +326,20 @@ def test_layout_covers_the_state(config, overrides):
 # Joint-space controllers: angle features (cos, sin of the joints), several hidden layers, per-joint bounds.
 
 
-@pytest.fixture(scope="module", params=[("planar_joint.toml", [6, 5]), ("icub_joint.toml", 4)], ids=["planar", "icub"])
+@pytest.fixture(
+    scope="module",
+    params=[
+        ("planar_joint.toml", [6, 5], {}),
+        ("icub_joint.toml", 4, {}),  # as shipped: a residual on the damped-least-squares law
+        ("icub_joint.toml", 4, {"policy.residual_gate": 0.03, "policy.residual_scale": 0.5}),
+        ("panda_joint.toml", 4, {}),  # a residual too, on a URDF arm's serial chain
+    ],
+    ids=["planar", "icub", "icub-gated", "panda"],
+)
 def joint_ctrl(request):
-    """A joint-space controller with random stage networks (the exports only evaluate them)."""
+    """A joint-space controller with random stage networks (the exports only evaluate them); the iCub's and the
+    Panda's are residual controllers, as their shipped configs say (the iCub's once more with the gate and a
+    scale)."""
     from pathlib import Path
 
     import jax
@@ -336,20 +349,18 @@ def joint_ctrl(request):
     from rhnc.policy.network import init_params
     from rhnc.policy.record import Trained
 
-    name, hidden = request.param
-    cfg = with_overrides(  # plain networks: the exports refuse icub_joint's residual on the DLS law
-        load_config(Path(__file__).resolve().parents[1] / "configs" / name),
-        {"policy.hidden": hidden, "policy.residual": "none"},
-    )
-    shapes = expected_shapes(cfg)
-    T, n_in = shapes["scale"]
-    m = shapes["u_max"][0]
+    name, hidden, overrides = request.param
+    cfg = with_overrides(load_config(Path(__file__).resolve().parents[1] / "configs" / name), overrides)
+    m = expected_shapes(cfg)["u_max"][0]
+    u_max = np.linspace(1.0, 2.0, m)
+    # the controller's bounds are its task's (as training writes them), which a residual's law clips to
+    cfg = with_overrides(cfg, {"policy.hidden": hidden, "joint.u_max": u_max.tolist()})
+    T, n_in = expected_shapes(cfg)["scale"]
     params = {
         k: 3.0 * np.asarray(v)
         for k, v in init_params(jax.random.PRNGKey(2), T, n_in, m, cfg.policy.hidden, "float64").items()
     }
     scale = np.random.default_rng(3).uniform(0.5, 4.0, (T, n_in))
-    u_max = np.linspace(1.0, 2.0, m)
     return runtime.Controller.from_trained(Trained(config=cfg, params=params, scale=scale, u_max=u_max))
 
 
@@ -362,8 +373,119 @@ def joint_states(joint_ctrl):
     return X
 
 
+def dls_law_by_hand(ctrl, x):
+    """The damped-least-squares law of a residual controller written out here: the Jacobian by JAX's forward
+    differentiation of the arm's position (not the arm's jacob0), ``(J^T J + lambda^2 I)^-1 J^T v`` (the other
+    side of the push-through identity from the runtime's ``J^T (J J^T + lambda^2 I)^-1 v``), the servo's lag and
+    the clips from the config."""
+    import jax
+
+    from rhnc.factory import arm_for
+    from rhnc.problems.factory import problem_for
+    from rhnc.problems.joint import REFERENCE_GAIN
+
+    cfg = ctrl.config
+    arm, problem = arm_for(cfg), problem_for(cfg)
+    nq, nc = arm.n_joints, arm.nc
+    q, qd, e, w = x[:nq], x[nq : 2 * nq], x[-2 * nc : -nc], x[-nc:]
+    J = np.asarray(jax.jacfwd(arm.position)(jax.numpy.asarray(q)))  # float64: conftest enables x64
+    lam = 0.01
+    u = np.linalg.solve(J.T @ J + lam**2 * np.eye(nq), J.T @ (REFERENCE_GAIN * e + w))
+    tau, dt = cfg.plant.servo_tau, cfg.dynamics.dt
+    a = 1 - np.exp(-dt / tau)
+    z, gain_u = q + qd * tau * a, dt - tau * a  # q' = z + gain_u u
+    margin = cfg.joint.limit_margin
+    hi = (arm.q_max - margin - z) / gain_u
+    lo = np.minimum((arm.q_min + margin - z) / gain_u, hi)
+    return np.clip(np.clip(u, lo, hi), -problem.u_max, problem.u_max)
+
+
+def _kinematics_from_json(kin, q):
+    """End effector ``(N, nc)`` and position Jacobian ``(N, nc, nq)`` at ``q`` ``(N, nq)`` as the file's
+    ``residual.kinematics.formula`` says."""
+    N, nq = q.shape
+    T = np.broadcast_to(np.array(kin["base"]), (N, 4, 4))
+    axes, origins, kinds = [], [], []
+    for i, joint in enumerate(kin["joints"]):
+        F = T @ np.array(joint["pre"])
+        k, th = np.array(joint["axis"]), q[:, i] + joint["offset"]
+        M = np.broadcast_to(np.eye(4), (N, 4, 4)).copy()
+        if joint["kind"] == "revolute":
+            K = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
+            c, s = np.cos(th)[:, None, None], np.sin(th)[:, None, None]
+            M[:, :3, :3] = c * np.eye(3) + s * K + (1 - c) * np.outer(k, k)  # Rodrigues
+        else:
+            M[:, :3, 3] = th[:, None] * k
+        axes.append(F[:, :3, :3] @ k)
+        origins.append(F[:, :3, 3])
+        kinds.append(joint["kind"])
+        T = F @ M @ np.array(joint["post"])
+    p = (T @ np.array(kin["tool"]))[:, :3, 3]
+    J = np.zeros((N, 3, nq))
+    for i, (z, o, kind) in enumerate(zip(axes, origins, kinds)):
+        J[:, :, i] = np.cross(z, p - o) if kind == "revolute" else z
+    nc = kin["nc"]
+    return p[:, :nc], J[:, :nc]
+
+
+def evaluate_policy_json(doc, X):
+    """``(u, ok)`` of a policy JSON file's ``mu_0`` on the states ``X`` ``(N, n)``, from the file alone (its
+    ``formula``, and for a residual controller ``residual.formula`` and ``residual.kinematics.formula``)."""
+    ok = np.isfinite(X).all(axis=1)
+    X = np.where(np.isfinite(X), X, 0.0)
+    net, K = doc["networks"][0], doc["angles"]
+    depth = len(doc["hidden"]) if isinstance(doc["hidden"], list) else 1
+    h = np.clip(np.array(net["scale"]) * np.hstack([X, np.cos(X[:, :K]), np.sin(X[:, :K])]), -1e6, 1e6)
+    assert doc["input_clip"] == 1e6
+    for i in range(1, depth + 2):
+        h = np.tanh(h @ np.array(net[f"W{i}"]).T + np.array(net[f"b{i}"]))
+    u = np.array(doc["u_max"]) * h
+    r = doc["residual"]
+    if r is not None:
+        sl = {k: slice(*v) for k, v in r["state"].items()}
+        q, e, w = X[:, sl["q"]], X[:, sl["e"]], X[:, sl["w"]]
+        qd = X[:, sl["qd"]] if "qd" in sl else np.zeros_like(q)
+        _, J = _kinematics_from_json(r["kinematics"], q)
+        A = J @ np.swapaxes(J, 1, 2) + r["damping"] ** 2 * np.eye(J.shape[1])
+        law = np.einsum("nij,ni->nj", J, np.linalg.solve(A, (r["gain"] * e + w)[..., None])[..., 0])
+        z = q + r["lag_qd"] * qd
+        hi = (np.array(r["q_hi"]) - z) / r["gain_u"]
+        lo = np.minimum((np.array(r["q_lo"]) - z) / r["gain_u"], hi)
+        U = np.array(r["u_max"])
+        law = np.clip(np.clip(law, lo, hi), -U, U)
+        e2 = (e**2).sum(axis=1, keepdims=True)
+        g = np.sqrt(e2 / (e2 + r["gate"] ** 2)) if r["gate"] > 0 else 1.0
+        u = np.clip(law + r["scale"] * g * u, -U, U)
+    return np.where(ok[:, None], u, 0.0), ok
+
+
+def law_rounding(ctrl, X, precision):
+    """``(N, 1)``: what rounding in ``precision`` may move a residual controller's damped-least-squares law by,
+    ``2 eps max(1, |q|_inf) kappa(J J^T + lambda^2 I) |J^T (J J^T + lambda^2 I)^-1 v|_inf``: the forward error of
+    the solve and of the Jacobian's own rounding, amplified by the conditioning, the Jacobian's error growing with
+    the angles' (an angle q carries eps |q| rad: the runtime takes cos(q + offset) of the DH table, the C code the
+    serial chain's cos(q) then the offset's rotation, which differ by that); 0 for a plain controller. In double it
+    is below 1e-10 on the test's states of ordinary angles (the angles of 1e300 rad have no digit left: no bound);
+    in float the law's own difference reaches 5e-4 rad/s on a few random states with |e| ~ 0.7 m and a
+    near-singular arm (typical ones: 7e-6)."""
+    if ctrl.residual is None:
+        return 0.0
+    from rhnc.factory import arm_for
+
+    arm, nc = arm_for(ctrl.config), ctrl.config.nc
+    Z = np.where(np.isfinite(X), X, 0.0)
+    J = arm.jacob0(Z[:, : arm.n_joints])
+    A = J @ np.swapaxes(J, 1, 2) + ctrl.residual.damping**2 * np.eye(nc)
+    v = ctrl.residual.gain * Z[:, -2 * nc : -nc] + Z[:, -nc:]
+    raw = np.einsum("nij,ni->nj", J, np.linalg.solve(A, v[..., None])[..., 0])
+    eps = float(np.finfo(np.float64 if precision == "double" else np.float32).eps)
+    angle = np.maximum(1.0, np.abs(Z[:, : arm.n_joints]).max(axis=1, keepdims=True))
+    return 2 * eps * angle * np.linalg.cond(A)[:, None] * np.abs(raw).max(axis=1, keepdims=True)
+
+
 def test_joint_runtime_is_the_network_of_the_angle_features(joint_ctrl, rng):
-    """The fast single-state path and the batch path both evaluate phi(x) = (x, cos q, sin q) by hand."""
+    """The fast single-state path and the batch path both evaluate phi(x) = (x, cos q, sin q) by hand; a residual
+    controller (the shipped iCub joint task) adds the gated network to the damped-least-squares law, by hand too."""
     x = rng.normal(size=joint_ctrl.n)
     k, p, s = joint_ctrl.angles, joint_ctrl.params, joint_ctrl.scale[0]
     assert k == joint_ctrl.m  # one angle per joint command
@@ -372,8 +494,17 @@ def test_joint_runtime_is_the_network_of_the_angle_features(joint_ctrl, rng):
         h = np.tanh(p[f"W{i}"][0] @ h + p[f"b{i}"][0])
     last = joint_ctrl.depth + 1
     expected = joint_ctrl.u_max * np.tanh(p[f"W{last}"][0] @ h + p[f"b{last}"][0])
-    np.testing.assert_allclose(joint_ctrl.control(x), expected, rtol=1e-12, atol=1e-14)
-    np.testing.assert_allclose(joint_ctrl.control(x[None])[0], expected, rtol=1e-12, atol=1e-14)
+    pc = joint_ctrl.config.policy
+    assert (pc.residual == "dls") == (joint_ctrl.config.task.arm != "planar")  # as shipped
+    if pc.residual == "dls":
+        e = x[-2 * joint_ctrl.config.nc : -joint_ctrl.config.nc]
+        gate = 1.0 if pc.residual_gate == 0 else np.linalg.norm(e) / np.hypot(np.linalg.norm(e), pc.residual_gate)
+        law = dls_law_by_hand(joint_ctrl, x)
+        expected = np.clip(law + pc.residual_scale * gate * expected, -joint_ctrl.u_max, joint_ctrl.u_max)
+        assert np.abs(expected - law).max() > 1e-3  # the network counts
+    tol = 1e-14 + float(np.max(law_rounding(joint_ctrl, x[None], "double")))  # two solves of the law: rounding
+    np.testing.assert_allclose(joint_ctrl.control(x), expected, rtol=1e-12, atol=tol)
+    np.testing.assert_allclose(joint_ctrl.control(x[None])[0], expected, rtol=1e-12, atol=tol)
 
 
 @needs_gcc
@@ -390,7 +521,7 @@ def test_joint_c_matches_numpy(joint_ctrl, joint_states, tmp_path, precision, rt
     assert "q_" in header and "e_x" in header and "JOINT_CTRL_ANGLES" in header and "pseudo" in header
     X = _to_precision(joint_states, precision)
     u, codes = evaluate_c(src, "joint_ctrl", precision, X, flags=CFLAGS + extra)
-    _check_against_runtime(joint_ctrl, X, u, codes == 0, rtol)
+    _check_against_runtime(joint_ctrl, X, u, codes == 0, rtol, law_rounding(joint_ctrl, X, precision))
 
 
 @pytest.mark.parametrize("precision, rtol", [("double", 1e-9), ("float", 1e-4)])
@@ -400,10 +531,17 @@ def test_joint_onnx_and_json_match_numpy(joint_ctrl, joint_states, tmp_path, pre
     sess = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
     X = _to_precision(joint_states, precision)
     u, ok = sess.run(None, {"x": X.astype(np.float64 if precision == "double" else np.float32)})
-    _check_against_runtime(joint_ctrl, X, u.astype(np.float64), ok, rtol)
+    _check_against_runtime(joint_ctrl, X, u.astype(np.float64), ok, rtol, law_rounding(joint_ctrl, X, precision))
     (jpath,) = export_json(joint_ctrl, tmp_path, name="joint")
     back = runtime.Controller.from_trained(load_json(jpath))
-    assert json.loads(jpath.read_text())["angles"] == joint_ctrl.angles
+    doc = json.loads(jpath.read_text())
+    assert doc["angles"] == joint_ctrl.angles
+    assert (doc["residual"] is None) == (joint_ctrl.residual is None)
+    # a reader without rhnc: the network and the law from the file's numbers and formulas alone
+    u_doc, ok_doc = evaluate_policy_json(doc, joint_states)
+    _check_against_runtime(
+        joint_ctrl, joint_states, u_doc, ok_doc, 1e-12, law_rounding(joint_ctrl, joint_states, "double")
+    )
     np.testing.assert_array_equal(back.control(joint_states), joint_ctrl.control(joint_states))
 
 
@@ -421,3 +559,20 @@ def test_timing_harness_times_each_body_per_operation(tmp_path):
     assert res["pass"]["median_ns"] > 8 * res["each"]["median_ns"]  # the same work, counted 64 times fewer
     with pytest.raises(RuntimeError, match="does not compile"):
         time_bodies(tmp_path, prelude, {"bad": ("undeclared += 1;", "1")}, 10)
+
+
+def test_export_takes_residual_controllers(joint_ctrl, tmp_path):
+    """``rhnc export`` (rhnc.export.export) writes a joint controller, residual or not, in every format: C with the
+    whole step, ONNX, JSON; the network generator alone refuses a residual controller without its law."""
+    from rhnc.export import export
+    from rhnc.export.c import c_sources
+
+    c_files = {p.name for p in export(joint_ctrl, "c", tmp_path / "c", name="ctl")}
+    assert {"ctl.c", "ctl_step.c", "step_main.c"} <= c_files
+    assert "ctl_law" in (tmp_path / "c" / "ctl.c").read_text() or joint_ctrl.residual is None
+    require_module("onnx", "export")
+    assert [p.name for p in export(joint_ctrl, "onnx", tmp_path / "o", name="ctl")] == ["ctl.onnx"]
+    assert [p.name for p in export(joint_ctrl, "json", tmp_path / "j", name="ctl")] == ["ctl.json"]
+    if joint_ctrl.residual is not None:
+        with pytest.raises(InputError, match="needs its law"):
+            c_sources(joint_ctrl, "ctl")

@@ -12,7 +12,8 @@ period, each step streamed to the page as ``{"type": "state", ...}`` (the row of
 one was computed, and ``late_ms``, ``overloaded``). A step that starts more than half a period after its
 instant is late; a session with a late step in its last second reports ``overloaded`` (a
 ``{"type": "status"}`` message when that changes) and, if a whole period behind, resynchronises its clock
-(the simulation then runs slower than real time, saying so) rather than lagging silently. A closed socket
+(the simulation then runs slower than real time, saying so) rather than lagging silently; while overloaded
+it computes no predicted plan. A closed socket
 cancels its task. Messages from the page are checked by :func:`rhnc.web.protocol.parse_message`; a
 refused one is answered with an error to that socket only. A WebSocket from a page of another origin
 (another site open in the user's browser) is refused.
@@ -29,10 +30,10 @@ from importlib.resources import files
 
 from aiohttp import WSMsgType, web
 
-from rhnc.errors import InputError
+from rhnc.errors import InputError, RhncError
 from rhnc.web.protocol import MAX_MESSAGE, MAX_STEPS, ProtocolError, parse_message
 from rhnc.web.scene import MESH_TYPES, scene_description, urdf_files
-from rhnc.web.session import PLAN_EVERY, Session
+from rhnc.web.session import Session
 
 __all__ = ["BUNDLE", "MAX_SESSIONS", "ServerThread", "make_app", "routes", "serve"]
 
@@ -99,7 +100,7 @@ class _Runner:
         }
         if getattr(s.arm, "kind", "") != "urdf":
             out["links"] = s.arm.link_points(row["q"]).tolist()
-        if s.settings["plan"] and s.plan is not None and row["step"] == s.steps - 1 and row["step"] % PLAN_EVERY == 0:
+        if s.settings["plan"] and s.plan is not None and row["step"] == s.plan_step:
             out["plan"] = s.plan
         return out
 
@@ -125,6 +126,8 @@ class _Runner:
             dt = self.session.dt
             if (wait := deadline - clock.time()) > 0:
                 await asyncio.sleep(wait)
+                if self.session.settings["paused"]:  # paused while asleep: no step
+                    continue
             late = max(0.0, clock.time() - deadline)
             self.late.append(late > _LATE * dt)
             (row,) = self.session.step()
@@ -137,6 +140,7 @@ class _Runner:
     async def _status(self, overloaded: bool) -> None:
         if overloaded != self.overloaded:
             self.overloaded = overloaded
+            self.session.plan_held = overloaded  # the plan is drawn only when the loop keeps its period
             await self.ws.send_json({"type": "status", "overloaded": overloaded, "late_steps": sum(self.late)})
 
     async def handle(self, data) -> None:
@@ -162,8 +166,9 @@ class _Runner:
                 await self.ws.send_json({"type": "state", **s.state()})
             self.wake.set()
             await self.ws.send_json({"type": "ack", "of": kind, "id": msg_id})
-        except InputError as exc:
-            await self.ws.send_json({"type": "error", "message": str(exc), "id": getattr(exc, "id", None) or msg_id})
+        except RhncError as exc:
+            known = getattr(exc, "id", None)
+            await self.ws.send_json({"type": "error", "message": str(exc), "id": msg_id if known is None else known})
 
 
 def _same_origin(request: web.Request) -> bool:

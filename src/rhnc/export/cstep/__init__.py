@@ -25,7 +25,8 @@ Joint-space controllers (:class:`rhnc.online.loop.Loop` with :class:`rhnc.online
    reachable; the C step does not search (the two differ only for an unreachable estimate outside the ball);
 3. the state ``(q, qd, goal - f(q), w)`` with the forward kinematics ``f`` (the planar arm's closed form, or the
    serial chain of the iCub or a URDF arm written out by :mod:`~rhnc.export.cstep.chain`) and the network
-   ``<name>_control`` (its angle features, scaling, clip and non-finite check);
+   ``<name>_control`` (its angle features, scaling, clip and non-finite check; for a residual controller also its
+   damped-least-squares law, :mod:`~rhnc.export.cstep.law`);
 4. the joint-limit guard of :meth:`rhnc.online.actuation.GuardedDirect.command` (:mod:`~rhnc.export.cstep.guard`):
    the bounds of :func:`rhnc.arms.resolved_rate.constraint_velocity_bounds` (joint limits, coupled constraints, the
    last ``guard_steps`` commands sent, the speed limits), and, when the command breaks one, the nearest command
@@ -53,13 +54,13 @@ from pathlib import Path
 
 from rhnc.errors import InputError
 from rhnc.export._layout import check_name
-from rhnc.export.c import PRECISIONS, c_sources, write_files
+from rhnc.export.c import PRECISIONS, write_files
 from rhnc.export.cstep.cartesian import cartesian_step
 from rhnc.export.cstep.example import with_example
 from rhnc.export.cstep.joint import joint_step
 from rhnc.export.cstep.kinematics import step_supported
+from rhnc.export.cstep.law import network_sources
 from rhnc.factory import arm_for
-from rhnc.policy.residual import check_exportable
 
 __all__ = ["export_c_step", "step_sources", "step_supported"]
 
@@ -69,12 +70,10 @@ def step_sources(ctrl, arm, name: str = "rhnc_policy", precision: str = "double"
     ``<name>_step.h`` / ``<name>_step.c``, with the example ``step_main.c``, for a tracking controller ``ctrl``
     (joint space or Cartesian) on ``arm``."""
     name = check_name(name)
-    if ctrl.config.task.space != "joint":  # the residual law is a joint-space one (the config's rules say so too)
-        check_exportable(ctrl.config)
     if precision not in PRECISIONS:
         raise ValueError(f"precision must be one of {PRECISIONS}, got {precision!r}")
     cfg = ctrl.config
-    files = c_sources(ctrl, name, precision, source)
+    files = network_sources(ctrl, name, precision, source, arm=arm)  # with a residual controller's law
     if cfg.task.space != "joint":
         if cfg.task.order != 2:
             raise InputError("the C step is generated for tracking controllers (chain order 2), not minimum-jerk ones")
