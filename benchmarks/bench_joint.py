@@ -188,11 +188,7 @@ def task_section(name: str, r: dict) -> list[str]:
         f"- per-step time >= 1000x shorter with the NumPy runtime: NMPC ({r['nmpc_solver']})/neural = "
         f"{r['step_time_ratio']:.0f}x ({_met(r['step_time_ratio'] >= GOALS['step_time_ratio'])})",
         "- >= 10000x with the generated C: NMPC/C = "
-        + (
-            f"{ratio_c:.0f}x ({_met(ratio_c >= GOALS['step_time_ratio_c'])})"
-            if ratio_c
-            else "not measured (no gcc, or a residual controller: no C export)"
-        ),
+        + (f"{ratio_c:.0f}x ({_met(ratio_c >= GOALS['step_time_ratio_c'])})" if ratio_c else "not measured (no gcc)"),
         f"- 3 cm, 0.25 Hz circle within 5 mm RMS after the first second: {1e3 * circle:.2f} mm "
         f"({_met(circle <= GOALS['circle_rms_after_1s_m'])})",
         f"- 0 joint-limit violations (every run above): {violations} ({_met(violations == 0)})",

@@ -60,9 +60,9 @@ int main(int argc, char **argv)
 
 def c_step_time_us(controller, states: np.ndarray, *, repeat: int = 2000) -> dict | None:
     """Per-call time [us] of the generated C (double) on ``states`` ``(S, n)``: median, p99 and max over
-    ``repeat`` passes of 64 calls (per-call means of a pass); ``None`` without a C compiler or for a residual
-    controller (:mod:`rhnc.policy.residual`: the law's kinematics are not in the exports)."""
-    if shutil.which("gcc") is None or controller.residual is not None:
+    ``repeat`` passes of 64 calls (per-call means of a pass), a residual controller's with its law
+    (:mod:`rhnc.policy.residual`); ``None`` without a C compiler."""
+    if shutil.which("gcc") is None:
         return None
     with tempfile.TemporaryDirectory() as tmp_name:
         tmp = Path(tmp_name)
