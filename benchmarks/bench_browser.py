@@ -250,7 +250,8 @@ def section(data: dict) -> str:
                 f"period keeping with {counts} concurrent sessions of the controller for 5 s: the least simulated "
                 "time any session advanced per second of wall time (1.00 keeps the period; * some session said "
                 f"it was overloaded). Chromium {data['chromium']} for the screenshots. Timings on a shared "
-                f"2-core machine, other jobs running (load average {data['load_average']:.1f} at the start): "
+                f"2-core machine, other jobs running (load average {data['load_average']:.1f} at the start, "
+                f"{data['load_average_end']:.1f} at the end): "
                 "the wall-time columns measure that load as much as the server."
             ),
             "",
@@ -300,6 +301,7 @@ def main() -> None:
     data = {
         "chromium": version,
         "load_average": load,
+        "load_average_end": os.getloadavg()[0],
         "controllers": {
             k: str(v.resolve().relative_to(ROOT)) if v.resolve().is_relative_to(ROOT) else v.name
             for k, v in ((k, getattr(args, k)) for k in DEFAULTS)
