@@ -84,3 +84,27 @@ def small_controller_file(small_trained, tmp_path_factory):
 @pytest.fixture
 def rng():
     return np.random.default_rng(1234)
+
+
+@pytest.fixture(scope="session")
+def panda_joint_file(tmp_path_factory):
+    """A joint-space Panda controller file (configs/panda_joint.toml) without training: a residual controller
+    whose output layers are zero (as training starts them) is exactly the damped-least-squares law."""
+    from rhnc.factory import pin_workspace
+    from rhnc.policy.files import expected_shapes, save_controller
+    from rhnc.policy.network import init_params
+    from rhnc.policy.record import Trained
+    from rhnc.problems.factory import problem_for
+    from rhnc.training.residual import zero_last_layer
+
+    cfg = pin_workspace(load_config(ROOT / "configs" / "panda_joint.toml"))  # the file keeps its target ball
+    T, n_in = expected_shapes(cfg)["scale"]
+    problem = problem_for(cfg)
+    params = zero_last_layer(init_params(jax.random.PRNGKey(0), T, n_in, problem.m, cfg.policy.hidden, "float64"))
+    trained = Trained(
+        config=cfg,
+        params={k: np.asarray(v) for k, v in params.items()},
+        scale=np.ones((T, n_in)),
+        u_max=np.asarray(problem.u_max),
+    )
+    return save_controller(tmp_path_factory.mktemp("ctrl") / "panda_joint.npz", trained)

@@ -15,12 +15,19 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "benchmarks/results"
-# Trained controllers the benchmarks committed: the iCub in joint space (two hidden layers), the Panda from its URDF.
-FILES = {"icub_joint": RESULTS / "realtime_icub_joint.npz", "panda": RESULTS / "robots_panda_track.npz"}
+# Trained controllers the benchmarks committed: the iCub in joint space (two hidden layers; a plain network and
+# the shipped residual one), the Panda from its URDF in Cartesian space. The joint-space Panda is built untrained
+# (conftest's panda_joint_file: the damped-least-squares law).
+FILES = {
+    "icub_joint": RESULTS / "realtime_icub_joint.npz",
+    "icub_residual": RESULTS / "joint_icub_joint.npz",
+    "panda": RESULTS / "robots_panda_track.npz",
+}
+NAMES = ["planar", *FILES, "panda_joint"]
 
 
 @pytest.fixture(scope="module")
-def served(small_controller_file, tmp_path_factory):
+def served(small_controller_file, panda_joint_file, tmp_path_factory):
     from conftest import require_module
     from rhnc.web.session import load_served
 
@@ -29,6 +36,7 @@ def served(small_controller_file, tmp_path_factory):
     out = tmp_path_factory.mktemp("browser")
     paths = [shutil.copy(small_controller_file, out / "planar.npz")]
     paths += [shutil.copy(path, out / f"{name}.npz") for name, path in FILES.items()]
+    paths.append(shutil.copy(panda_joint_file, out / "panda_joint.npz"))
     return {s.name: s for s in load_served(paths)}
 
 
@@ -64,11 +72,13 @@ def _load(pg, name: str, paused: bool = True) -> None:
 
 
 @pytest.mark.parametrize(
-    "name, joints, draw", [("planar", 2, "links"), ("icub_joint", 7, "links"), ("panda", 7, "urdf")]
-)
+    "name, joints, draw",
+    [("planar", 2, "links"), ("icub_joint", 7, "links"), ("icub_residual", 7, "links"), ("panda", 7, "urdf"),
+     ("panda_joint", 7, "urdf")],
+)  # fmt: skip
 def test_the_page_loads_each_controller_without_console_errors(page, name, joints, draw):
     pg, messages = page
-    assert pg.evaluate("rhnc.controllers()") == ["planar", "icub_joint", "panda"]
+    assert pg.evaluate("rhnc.controllers()") == NAMES
     _load(pg, name, paused=False)
     _wait(pg, "rhnc.state().step > 20")
     st, scene = pg.evaluate("rhnc.state()"), pg.evaluate("rhnc.scene()")
@@ -77,7 +87,7 @@ def test_the_page_loads_each_controller_without_console_errors(page, name, joint
     assert messages == []
 
 
-@pytest.mark.parametrize("name", ["planar", "icub_joint", "panda"])
+@pytest.mark.parametrize("name", ["planar", "icub_joint", "panda", "panda_joint"])
 def test_the_screenshot_shows_the_robot_where_it_is(page, name, tmp_path):
     """Pixels: with the robot drawn and without it, the screenshots differ over a robot-sized area around
     the projected end effector, and elsewhere (the page around the view) not at all."""
@@ -128,7 +138,7 @@ def test_dragging_the_target_with_the_mouse_moves_the_arm_to_it(page, served):
     assert st["target"] == target.tolist() and np.linalg.norm(np.subtract(st["ee"], target)) < 2e-3
 
 
-@pytest.mark.parametrize("name", ["planar", pytest.param("panda", marks=pytest.mark.slow)])
+@pytest.mark.parametrize("name", ["planar", "panda_joint", pytest.param("panda", marks=pytest.mark.slow)])
 def test_the_rows_the_page_receives_are_rhnc_track(page, served, name, tmp_path):
     """Paused, the page sets each target and steps once (window.rhnc, the WebSocket): its rows are those of
     ``rhnc track`` on the same CSV target (trajectory.csv holds 9 significant digits)."""

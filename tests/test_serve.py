@@ -22,14 +22,14 @@ PANDA = ROOT / "benchmarks/results/robots_panda_track.npz"  # a trained Panda (U
 
 
 @pytest.fixture(scope="module")
-def served(small_controller_file, tmp_path_factory):
+def served(small_controller_file, panda_joint_file, tmp_path_factory):
     from conftest import require_module
     from rhnc.web.session import load_served
 
     require_module("aiohttp", "web")
 
     planar = shutil.copy(small_controller_file, tmp_path_factory.mktemp("serve") / "planar.npz")
-    return load_served([planar, PANDA])
+    return load_served([planar, PANDA, panda_joint_file])
 
 
 @pytest.fixture(scope="module")
@@ -59,8 +59,8 @@ def test_serves_the_page_the_scenes_the_urdf_and_its_meshes(server, served):
     status, headers, script = _get(server, "/app.bundle.js")
     assert status == 200 and headers["Content-Type"].startswith("text/javascript") and b"window.rhnc" in script
     scenes = json.loads(_get(server, "/controllers.json")[2])
-    assert [s["name"] for s in scenes] == ["planar", "robots_panda_track"]
-    assert scenes[0]["draw"] == "links" and scenes[1]["draw"] == "urdf" and len(scenes[1]["joint_names"]) == 7
+    assert [s["name"] for s in scenes] == ["planar", "robots_panda_track", "panda_joint"]
+    assert [s["draw"] for s in scenes] == ["links", "urdf", "urdf"] and len(scenes[2]["joint_names"]) == 7
     urdf = _get(server, "/robots/robots_panda_track.urdf")[2].decode()
     meshes = urdf_files("robots_panda_track", served[1].arm.source).meshes
     assert len(meshes) >= 8 and "<collision" not in urdf and "package://" not in urdf
@@ -128,20 +128,23 @@ def _run(coro):
     return asyncio.run(coro)
 
 
-def test_a_websocket_session_streams_simulate_rows(server, served):
+@pytest.mark.parametrize("index, links", [(0, 3), (2, None)])  # the planar arm; the joint-space Panda
+def test_a_websocket_session_streams_simulate_rows(server, served, index, links):
     """Paused, one target and one step per message: the streamed rows are simulate's on the same targets."""
     import aiohttp
 
-    sv = served[0]
+    sv = served[index]
     arm, dt = sv.arm, sv.cfg.dynamics.dt
     t = dt * np.arange(120)
-    target = arm.workspace_center + arm.workspace_radius * np.stack([np.cos(2 * t), 1.5 * np.sin(3 * t)], axis=1)
+    wave = np.stack([np.cos(2 * t), 1.5 * np.sin(3 * t), 0.5 * np.sin(t)], axis=1)[:, : arm.nc]
+    target = arm.workspace_center + arm.workspace_radius * wave  # leaves the reachable set
 
     async def drive():
         async with aiohttp.ClientSession() as http_, http_.ws_connect(server.url + "ws") as ws:
             hello = await _recv(ws, "hello")
             assert hello["state"]["controller"] == "planar" and hello["limits"]["message_bytes"] == 4096
-            assert (await _command(ws, {"type": "settings", "paused": True, "id": 1}))["type"] == "ack"
+            settings = {"type": "settings", "paused": True, "controller": sv.name, "id": 1}
+            assert (await _command(ws, settings))["type"] == "ack"
             await _command(ws, {"type": "reset", "id": 2})
             rows: list = []
             for k, p in enumerate(target):
@@ -155,7 +158,10 @@ def test_a_websocket_session_streams_simulate_rows(server, served):
     np.testing.assert_allclose([r["ee"] for r in rows], run.ee, rtol=0, atol=1e-15)
     np.testing.assert_allclose([r["q"] for r in rows], run.q, rtol=0, atol=1e-15)
     np.testing.assert_allclose([r["t"] for r in rows], run.t, rtol=0, atol=1e-12)
-    assert all(len(r["links"]) == 3 for r in rows)  # base, elbow, end effector of the planar arm
+    if links is None:  # a URDF robot: the page poses its meshes from q
+        assert not any("links" in r for r in rows)
+        return
+    assert all(len(r["links"]) == links for r in rows)  # a DH arm's base, elbow, end effector
     np.testing.assert_allclose(rows[-1]["links"][-1], rows[-1]["ee"], atol=1e-12)
 
 

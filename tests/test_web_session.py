@@ -55,6 +55,27 @@ def test_session_rows_are_simulate_rows(served, noise_mm):
     assert np.abs(run.target_estimate - target).max() > 0.01  # the projection did act
 
 
+def test_a_joint_space_panda_session_is_simulate_and_tracks(panda_joint_file):
+    """The joint-space Panda (untrained residual networks: the damped-least-squares law), a 3-D target that
+    leaves its ball: the session's rows are simulate's, and the hand follows the target."""
+    from rhnc.web.session import Session, load_served
+
+    (sv,) = load_served([panda_joint_file])
+    ctrl, arm, dt = sv.controller, sv.arm, sv.cfg.dynamics.dt
+    x = np.random.default_rng(0).normal(0.0, 0.3, (4, ctrl.n))
+    np.testing.assert_array_equal(ctrl.control(x), np.clip(ctrl.residual.law(x), -ctrl.u_max, ctrl.u_max))
+    t = dt * np.arange(201)
+    c, r = arm.workspace_center, arm.workspace_radius
+    target = c + r * np.stack([1.2 * np.cos(1.1 * t), 0.8 * np.sin(1.1 * t), 0.5 * np.sin(1.7 * t)], axis=1)
+    got = _drive(Session([sv]), target)
+    run = simulate(ctrl, arm, sv.cfg, target, measurement_noise=0.0)
+    for key, want in (("t", run.t), ("ee", run.ee), ("q", run.q), ("qd", run.qd), ("estimate", run.target_estimate)):
+        np.testing.assert_allclose(got[key], want, rtol=0, atol=1e-15, err_msg=key)
+    np.testing.assert_array_equal(got["u"][:-1], run.u[:-1])
+    late = np.linalg.norm(got["ee"][100:] - got["estimate"][100:], axis=1)
+    assert late.max() < 0.3 * r, late.max()  # a controller, not just any motion: it tracks
+
+
 def test_reset_repeats_the_run_and_a_fault_changes_it(served):
     from rhnc.web.session import Session
 

@@ -14,22 +14,25 @@ def register(sub) -> None:
         formatter_class=DefaultsHelpFormatter,
         description=HELP + ". Each browser tab is a session: its own closed loop (the one rhnc track runs), "
         "stepped at the control period and streamed to the page over a WebSocket. Serves only its page, "
-        "its script, the controllers' descriptions and the URDF robots' meshes; prints the URL and runs until "
+        "its script, the controllers' descriptions and the URDF robots' meshes, and the WebSocket /ws (JSON "
+        "messages: README, In the browser); at most 64 sessions at once. Prints the URL and runs until "
         "interrupted (Ctrl-C).",
     )
     p.add_argument(
         "controllers",
         nargs="+",
         metavar="CONTROLLER",
-        help="controller files written by rhnc train (or JSON exports): tracking tasks, Cartesian or joint space",
+        help="controller files written by rhnc train (or JSON exports of them): tracking tasks, Cartesian or joint "
+        "space, any arm; several are selectable in the page, each named by its file name without .npz",
     )
     p.add_argument(
         "--host",
         default="127.0.0.1",
-        help="address to listen on (anything but loopback lets anyone on that network drive the simulation)",
+        help="address to listen on; anything but loopback (127.0.0.1, ::1, localhost) prints a warning: anyone "
+        "who can reach that address can open the page and drive the simulation",
     )
-    p.add_argument("--port", type=nonneg_int, default=8765, help="port (0: a free one)")
-    p.add_argument("--open", action="store_true", help="open the page in the default web browser")
+    p.add_argument("--port", type=nonneg_int, default=8765, help="TCP port, 0-65535 (0: a free one, printed with the URL)")
+    p.add_argument("--open", action="store_true", help="also open the page in this machine's default web browser")
     p.set_defaults(func=run)
 
 
