@@ -31,7 +31,9 @@ def register(sub) -> None:
         help="address to listen on; anything but loopback (127.0.0.1, ::1, localhost) prints a warning: anyone "
         "who can reach that address can open the page and drive the simulation",
     )
-    p.add_argument("--port", type=nonneg_int, default=8765, help="TCP port, 0-65535 (0: a free one, printed with the URL)")
+    p.add_argument(
+        "--port", type=nonneg_int, default=8765, help="TCP port, 0-65535 (0: a free one, printed with the URL)"
+    )
     p.add_argument("--open", action="store_true", help="also open the page in this machine's default web browser")
     p.set_defaults(func=run)
 
