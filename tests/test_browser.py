@@ -138,7 +138,9 @@ def test_dragging_the_target_with_the_mouse_moves_the_arm_to_it(page, served):
     assert st["target"] == target.tolist() and np.linalg.norm(np.subtract(st["ee"], target)) < 2e-3
 
 
-@pytest.mark.parametrize("name", ["planar", "panda_joint", pytest.param("panda", marks=pytest.mark.slow)])
+@pytest.mark.parametrize(
+    "name", ["planar", *(pytest.param(n, marks=pytest.mark.slow) for n in ("panda_joint", "panda"))]
+)
 def test_the_rows_the_page_receives_are_rhnc_track(page, served, name, tmp_path):
     """Paused, the page sets each target and steps once (window.rhnc, the WebSocket): its rows are those of
     ``rhnc track`` on the same CSV target (trajectory.csv holds 9 significant digits)."""
