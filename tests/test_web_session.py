@@ -73,7 +73,7 @@ def test_a_joint_space_panda_session_is_simulate_and_tracks(panda_joint_file):
         np.testing.assert_allclose(got[key], want, rtol=0, atol=1e-15, err_msg=key)
     np.testing.assert_array_equal(got["u"][:-1], run.u[:-1])
     late = np.linalg.norm(got["ee"][100:] - got["estimate"][100:], axis=1)
-    assert late.max() < 0.02, late.max()  # it tracks (8 mm behind at most; the target circles 0.2 m wide)
+    assert late.max() < 0.02, late.max()  # it tracks: 7.7 mm at most, on a target swinging +-0.24 m
 
 
 def test_reset_repeats_the_run_and_a_fault_changes_it(served):
