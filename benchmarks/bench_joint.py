@@ -1,13 +1,13 @@
 """Joint-space control: the trained joint-space networks against joint-space online NMPC and the Cartesian
 controller with the pseudo-inverse.
 
-For ``configs/icub_joint.toml``, ``configs/planar_joint.toml`` and ``configs/panda_joint.toml`` (shipped settings): the training time; the
-NMPC solver survey (every configuration of ``rhnc.baselines.nmpc.joint.SOLVERS`` at two tolerances, with
+For ``configs/icub_joint.toml``, ``configs/planar_joint.toml`` and ``configs/panda_joint.toml`` (shipped
+settings): the training time; the NMPC solver survey (every configuration of ``rhnc.baselines.nmpc.joint.SOLVERS`` at two tolerances, with
 compiled ``+jit`` variants when gcc is present, on the same warm-started states; the fastest correct one is
 the baseline); the suboptimality on held-out states against the multi-start per-sample optimum; closed loops
 of neural, NMPC, IPOPT NMPC, the real-time iteration, the pseudo-inverse law and the Cartesian neural
-controller (``configs/icub_track.toml`` / ``planar_track.toml`` / ``panda_track.toml``, trained here too) on the same
-targets, seeds and plants (kinematic and MuJoCo); the slow 3 cm, 0.25 Hz circle, a start near a singular
+controller (``configs/icub_track.toml`` / ``planar_track.toml`` / ``panda_track.toml``, trained here too) on
+the same targets, seeds and plants (kinematic and MuJoCo); the slow 3 cm, 0.25 Hz circle, a start near a singular
 configuration and a target beyond reach; the per-step times of the same run and the generated C call.
 All of it is :func:`rhnc.analysis.bench.bench_task` (a joint-space task).
 
@@ -17,6 +17,8 @@ Writes ``benchmarks/results/joint.json``, ``joint.md``, ``joint_<task>_*.png`` a
     python benchmarks/bench_joint.py            # every task, full survey (about 15-20 minutes a task on 2 cores)
     python benchmarks/bench_joint.py --quick    # the quick options of rhnc bench
     python benchmarks/bench_joint.py --tasks planar_joint   # one task (the others' results in joint.json are kept)
+    python benchmarks/bench_joint.py --quick --plants kinematic,mujoco   # quick options on both plants
+    python benchmarks/bench_joint.py --tasks icub_joint --controller C.npz   # a trained controller, not trained here
 """
 
 from __future__ import annotations
@@ -34,7 +36,7 @@ from _common import RESULTS, write_result  # noqa: E402
 from rhnc.analysis.bench import JOINT_FULL, JOINT_QUICK, bench_task  # noqa: E402
 from rhnc.analysis.plots import plot_bench  # noqa: E402
 from rhnc.config import load_config  # noqa: E402
-from rhnc.policy.runtime import Controller  # noqa: E402
+from rhnc.policy.runtime import Controller, load  # noqa: E402
 from rhnc.training.trainer import train  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -83,7 +85,11 @@ def task_section(name: str, r: dict) -> list[str]:
     md = [
         f"### {name}\n",
         f"Training: {r['training']['steps']} steps in {r['training']['wall_time_s']:.0f} s "
-        f"(the Cartesian controller compared below: {r['cartesian_training']['wall_time_s']:.0f} s).\n",
+        + (
+            f"(the Cartesian controller compared below: {r['cartesian_training']['wall_time_s']:.0f} s).\n"
+            if r.get("cartesian_training")
+            else "(no Cartesian controller compared: --no-cartesian).\n"
+        ),
         f"**Solver survey** ({len(sv['optimum_cost'])} warm-started states of a 'jumps' run, interleaved; correct "
         f"= every cost within {r['options']['correct_rtol']:g} of the per-sample optimum, relative to max(J_opt, 1), "
         "and no failed "
@@ -185,7 +191,7 @@ def task_section(name: str, r: dict) -> list[str]:
         + (
             f"{ratio_c:.0f}x ({_met(ratio_c >= GOALS['step_time_ratio_c'])})"
             if ratio_c
-            else "not measured (no gcc, or a residual controller: no C export)"
+            else "not measured (no gcc, or a residual controller, which has no C export)"
         ),
         f"- 3 cm, 0.25 Hz circle within 5 mm RMS after the first second: {1e3 * circle:.2f} mm "
         f"({_met(circle <= GOALS['circle_rms_after_1s_m'])})",
@@ -232,19 +238,38 @@ def main() -> None:
     ap.add_argument("--quick", action="store_true", help="the quick options of rhnc bench")
     ap.add_argument("--tasks", default=",".join(TASKS), help="comma-separated tasks (default: all)")
     ap.add_argument("--samples", type=int, default=None, help="held-out states for the suboptimality")
+    ap.add_argument("--plants", default=None, help="comma-separated plants (default: the options'; quick: kinematic)")
+    ap.add_argument(
+        "--controller",
+        type=Path,
+        default=None,
+        help="with one task: its trained controller file (rhnc train -o), instead of training it here",
+    )
+    ap.add_argument("--no-cartesian", action="store_true", help="leave out the Cartesian controller (not trained)")
     args = ap.parse_args()
     options = JOINT_QUICK if args.quick else JOINT_FULL
     if args.samples:
         options = replace(options, samples=args.samples)
+    if args.plants:
+        options = replace(options, plants=tuple(args.plants.split(",")))
+    if args.controller is not None and "," in args.tasks:
+        ap.error("--controller: give one task (--tasks NAME)")
     results = {}
     for name in args.tasks.split(","):
         joint_file, cartesian_file = TASKS[name]
-        ctrl = trained_controller(ROOT / "configs" / joint_file)
-        cart = trained_controller(ROOT / "configs" / cartesian_file)
-        res = bench_task(ctrl.config, ctrl, options, cartesian=(cart, cart.config))
+        if args.controller is not None:
+            ctrl = load(args.controller)
+        else:
+            ctrl = trained_controller(ROOT / "configs" / joint_file)
+        cart = None if args.no_cartesian else trained_controller(ROOT / "configs" / cartesian_file)
+        res = bench_task(ctrl.config, ctrl, options, cartesian=None if cart is None else (cart, cart.config))
         for p in plot_bench(res, RESULTS):
             p.rename(RESULTS / f"joint_{p.name}")
-        results[name] = {**res.to_dict(), "training": ctrl.training, "cartesian_training": cart.training}
+        results[name] = {
+            **res.to_dict(),
+            "training": ctrl.training,
+            "cartesian_training": None if cart is None else cart.training,
+        }
     # Tasks may run in separate processes: the other tasks' results already written are kept.
     path = RESULTS / "joint.json"
     written = json.loads(path.read_text()).get("tasks", {}) if path.is_file() else {}
