@@ -274,7 +274,7 @@ RULE_CASES = {
     ),
     "the imitation term has labels": (
         _joint_data,
-        lambda d: d.setdefault("train", {}).update(imitation_weight=1.0, pretrain_steps=0),
+        lambda d: d.setdefault("train", {}).update(imitation_weight=1.0, pretrain_steps=0, onpolicy_labels=0),
         "train.imitation_weight: the imitation term needs labels",
     ),
 }
