@@ -1,13 +1,13 @@
 """Joint-space control: the trained joint-space networks against joint-space online NMPC and the Cartesian
 controller with the pseudo-inverse.
 
-For ``configs/icub_joint.toml``, ``configs/planar_joint.toml`` and ``configs/panda_joint.toml`` (shipped settings): the training time; the
-NMPC solver survey (every configuration of ``rhnc.baselines.nmpc.joint.SOLVERS`` at two tolerances, with
+For ``configs/icub_joint.toml``, ``configs/planar_joint.toml`` and ``configs/panda_joint.toml`` (shipped
+settings): the training time; the NMPC solver survey (every configuration of ``rhnc.baselines.nmpc.joint.SOLVERS`` at two tolerances, with
 compiled ``+jit`` variants when gcc is present, on the same warm-started states; the fastest correct one is
 the baseline); the suboptimality on held-out states against the multi-start per-sample optimum; closed loops
 of neural, NMPC, IPOPT NMPC, the real-time iteration, the pseudo-inverse law and the Cartesian neural
-controller (``configs/icub_track.toml`` / ``planar_track.toml`` / ``panda_track.toml``, trained here too) on the same
-targets, seeds and plants (kinematic and MuJoCo); the slow 3 cm, 0.25 Hz circle, a start near a singular
+controller (``configs/icub_track.toml`` / ``planar_track.toml`` / ``panda_track.toml``, trained here too) on
+the same targets, seeds and plants (kinematic and MuJoCo); the slow 3 cm, 0.25 Hz circle, a start near a singular
 configuration and a target beyond reach; the per-step times of the same run and the generated C call.
 All of it is :func:`rhnc.analysis.bench.bench_task` (a joint-space task).
 
