@@ -300,3 +300,16 @@ def test_rhnc_serve_prints_the_url_warns_off_loopback_and_refuses_bad_input(serv
     assert capsys.readouterr().err.strip() == f"rhnc: error: {tmp_path / 'none.npz'}: no such controller file"
     assert main(["serve", planar, "--port", "70000"]) == 2
     assert capsys.readouterr().err.strip() == "rhnc: error: --port must be in 0..65535, got 70000"
+
+
+def test_the_readme_websocket_client_runs(server, capsys):
+    """README "In the browser": the aiohttp client, pasted as it is (its URL this server's), steps 100 rows."""
+    text = (ROOT / "README.md").read_text()
+    start = text.index("```python\n", text.index("**Over the WebSocket**")) + len("```python\n")
+    code = text[start : text.index("```", start)]
+    assert code.count("http://127.0.0.1:8765/") == 1
+    exec(compile(code.replace("http://127.0.0.1:8765/", server.url), "README", "exec"), {"__name__": "readme"})
+    out = capsys.readouterr().out.splitlines()
+    assert out[0] == "controllers: ['planar', 'robots_panda_track', 'panda_joint']"
+    assert out[1].startswith("100 rows; end effector [0.15")
+    assert float(out[1].split(" error ")[1].split()[0]) < 5e-3  # 2 s on (2 mm: the test controller trained briefly)
