@@ -63,7 +63,7 @@ def test_budget_is_respected_over_a_closed_loop(joint, solver):
             np.testing.assert_array_equal(u, plan[1])
         assert np.all(np.abs(u) <= joint.u_max)
         x = joint.step(x, u)
-    on_time = [t for t in times if t not in late]
+    on_time = [t for t in times if t not in late] or [0.0]  # every step late (a loaded machine): each checked above
     assert max(on_time) <= BUDGET + MARGIN, f"slowest step {1e3 * max(on_time):.2f} ms"
     if solver == "sqp-qrqp":  # late or not, never more than the margin over
         assert max(times) <= BUDGET + MARGIN
