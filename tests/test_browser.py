@@ -65,6 +65,10 @@ def _wait(pg, expression: str, timeout: float = 30.0) -> None:
         pg.wait_for_timeout(50)
 
 
+# two animation frames: whatever the page has received is drawn in the next screenshot
+FRAMES = "() => new Promise((r) => requestAnimationFrame(() => requestAnimationFrame(r)))"
+
+
 def _load(pg, name: str, paused: bool = True) -> None:
     pg.evaluate("(n) => rhnc.load(n)", name)
     pg.evaluate("(p) => rhnc.settings({paused: p, motion: 'user'})", paused)
@@ -99,6 +103,7 @@ def test_the_screenshot_shows_the_robot_where_it_is(page, name, tmp_path):
     shots = []
     for on in (True, False):
         pg.evaluate("(on) => rhnc.showRobot(on)", on)
+        pg.evaluate(FRAMES)  # the pose of the last step and the toggle drawn, on a loaded machine too
         pg.screenshot(path=str(tmp_path / f"{on}.png"))
         shots.append(np.asarray(Image.open(tmp_path / f"{on}.png").convert("RGB")).astype(int))
     pg.evaluate("rhnc.showRobot(true)")
