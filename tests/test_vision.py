@@ -11,6 +11,7 @@ from rhnc.arms import icub_left_arm
 from rhnc.config import load_config
 from rhnc.factory import arm_for
 from rhnc.online.estimate import AlphaBetaFilter, ConstantAccelerationKalman, KalmanFilter
+from rhnc.online.targets import circle_target
 from rhnc.vision.camera import ICUB_EYE_BASELINE, Camera, StereoRig, fixed_stereo, icub_eyes, look_at
 
 CONFIGS = Path(__file__).resolve().parent.parent / "configs"
@@ -98,24 +99,27 @@ def test_detector_finds_the_ball_within_a_pixel_at_several_distances(icub, scale
     assert e @ np.linalg.solve(d.covariance, e) < 3.0**2
 
 
-def test_detector_on_a_fixed_stereo_pair_of_the_panda():
+def test_the_panda_pair_sees_the_circle_from_home_and_not_a_ball_behind_the_hand():
+    """The assumed placement: from the home posture the pair sees the circle about the workspace centre (as
+    the loop draws it: offset towards the cameras) and detects it within 3 mm; a ball behind the hand, as the
+    cameras look, is hidden and not seen."""
     from rhnc.vision.detect import detect
 
     arm = arm_for(load_config(CONFIGS / "panda_track.toml"))
-    rig = fixed_stereo(arm, distance=0.8)
-    scene = _scene(arm, rig, ball_radius=0.03)
+    rig = fixed_stereo(arm)
+    scene = _scene(arm, rig, ball_radius=BALL)
+    towards = 0.5 * (rig.left.center + rig.right.center) - arm.workspace_center
+    towards /= np.linalg.norm(towards)
     try:
-        q = arm.q_home.copy()
-        q[0] += 1.2  # the arm turned aside
-        p = arm.workspace_center + np.array([0.0, 0.0, 0.1])
-        scene.set_state(q, p)
-        images = [scene.render(c) for c in rig.cameras]
-        d = detect(rig, images, 0.0, 0.03)
-        assert d is not None
-        assert np.linalg.norm(d.position - p) < 3e-3
-        scene.set_state(arm.q_home, arm.workspace_center)  # the hand in front of the ball
-        assert min(scene.visible_fraction(c) for c in rig.cameras) < 0.9
-        assert detect(rig, [scene.render(c) for c in rig.cameras], 0.0, 0.03) is None
+        for p in circle_target(arm, 4.0, 0.5)[:-1] + 0.06 * towards:
+            scene.set_state(arm.q_home, p)
+            assert min(scene.visible_fraction(c) for c in rig.cameras) > 0.99
+            d = detect(rig, [scene.render(c) for c in rig.cameras], 0.0, BALL)
+            assert d is not None and np.linalg.norm(d.position - p) < 3e-3
+        hand = arm.position(arm.q_home)
+        scene.set_state(arm.q_home, hand - 0.1 * towards)
+        assert min(scene.visible_fraction(c) for c in rig.cameras) < 0.5
+        assert detect(rig, [scene.render(c) for c in rig.cameras], 0.0, BALL) is None
     finally:
         scene.close()
 
@@ -220,3 +224,45 @@ def test_alpha_beta_update_at_on_the_control_clock_is_update(rng):
     for k in range(50):
         z = rng.normal(size=2)
         np.testing.assert_allclose(a.update(z), b.update_at(z, k * 0.02, k * 0.02), rtol=1e-12, atol=1e-15)
+
+
+@pytest.mark.parametrize(
+    "make", [lambda: ConstantAccelerationKalman(0.01, 30.0, 1e-3), lambda: KalmanFilter(0.01, 3.0, 1e-3)]
+)
+def test_beyond_hold_after_the_prediction_holds_its_position_and_its_uncertainty_keeps_growing(make):
+    """An accelerating target seen for 1 s, then unseen: within ``hold_after`` the prediction is the filter's
+    own (as without a bound); beyond it the position is the one predicted at ``hold_after``, the velocity and
+    acceleration zero, and the covariance the unbounded filter's."""
+    free, held = make(), make()
+    held.hold_after = 0.2
+    for k in range(51):
+        t = 0.02 * k
+        z = np.array([0.1 * t + 0.5 * t * t, -0.2 * t])
+        free.update_at(z, t, t)
+        held.update_at(z, t, t)
+    t_last = 1.0
+    for h in (0.1, 0.2):
+        np.testing.assert_array_equal(held.update_at(None, None, t_last + h), free.update_at(None, None, t_last + h))
+    p_hold = free.update_at(None, None, t_last + 0.2)[0]
+    for h in (0.5, 3.0):
+        p, v = held.update_at(None, None, t_last + h)
+        np.testing.assert_allclose(p, p_hold, rtol=0, atol=1e-15)
+        assert np.all(v == 0.0) and held.held
+        assert np.linalg.norm(free.update_at(None, None, t_last + h)[0] - p_hold) > 0.1 * h  # it would drift
+        np.testing.assert_array_equal(held.predict(t_last + h)[1], free.predict(t_last + h)[1])
+    if isinstance(held, ConstantAccelerationKalman):
+        assert np.all(held.acceleration == 0.0) and np.any(free.acceleration != 0.0)
+    z = np.array([3.0, 0.0])  # a detection again: the estimate jumps to it (the held prior is very uncertain)
+    p, _ = held.update_at(z, t_last + 3.0, t_last + 3.0)
+    assert np.linalg.norm(p - z) < 1e-2 and not held.held
+
+
+def test_alpha_beta_holds_beyond_hold_after():
+    f = AlphaBetaFilter(0.02, 0.5, 0.1)
+    f.hold_after = 0.1
+    for k in range(20):
+        f.update_at(np.array([0.02 * k]), 0.02 * k, 0.02 * k)
+    p0, v0 = f.update_at(None, None, 0.38 + 0.1)
+    p, v = f.update_at(None, None, 0.38 + 2.0)
+    np.testing.assert_allclose(p, p0, atol=1e-15)
+    assert v0[0] > 0.5 and v[0] == 0.0

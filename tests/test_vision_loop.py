@@ -132,3 +132,23 @@ def test_track_cli_with_vision_writes_detections_and_vision_metrics(small_contro
         rows = list(csv.DictReader(fh))
     assert {"detected_x", "detected_y", "t_capture", "target_est_std"} <= set(rows[0])
     assert rows[0]["detected_x"] == ""  # nothing can have arrived at t = 0
+
+
+def test_a_long_occlusion_holds_the_commanded_target_near_the_last_detection():
+    """The ball hidden for 1.5 s on a fast target: the target estimate the controller is given stays within
+    the distance the target covers in ``hold_after`` plus the latency of the last detection; without the
+    bound (``hold_after`` 60 s) the constant-acceleration filter carries it much farther."""
+    hidden = {"vision.occlusion": [1.0, 1.5], "track.duration": 2.6, "track.target_speed": 0.15}
+    cfg, _, held, _ = _runs(hidden)
+    _, _, free, _ = _runs({**hidden, "vision.hold_after": 60.0})
+    v = held.vision
+    last = np.flatnonzero(np.isfinite(v.t_capture) & (v.t_capture < 1.0))[-1]  # the last detection before
+    t = held.t
+    during = (t > t[last]) & (t < 2.5 + cfg.vision.latency)
+    speed = np.max(np.linalg.norm(np.diff(held.target, axis=0), axis=1)) / cfg.dynamics.dt
+    bound = speed * (cfg.vision.hold_after + cfg.vision.latency + 2 * cfg.dynamics.dt) + 5e-3
+    drift = np.linalg.norm(held.target_estimate[during] - v.detected[last], axis=1)
+    drift_free = np.linalg.norm(free.target_estimate[during] - v.detected[last], axis=1)
+    assert drift.max() < bound, (drift.max(), bound)
+    assert drift_free.max() > 2.0 * bound, (drift_free.max(), bound)
+    assert held.metrics["joint_limit_violations"] == 0

@@ -12,7 +12,12 @@ good measurement there is no estimate (``(None, None)``).
 Time-stamped measurements (a camera's: late, at its own rate, sometimes missing) go to
 :meth:`KalmanFilter.update_at` (and :class:`AlphaBetaFilter`'s): the measurement of time ``t_meas`` is folded
 in at ``t_meas``, and the estimate is predicted to the control instant ``t_now`` (latency compensation). A
-filter is fed either by ``update`` (one call per control period) or by ``update_at``, not both.
+filter is fed either by ``update`` (one call per control period) or by ``update_at``, not both. A
+filter's ``hold_after`` [s] (default ``None``: no bound) bounds that prediction: longer than ``hold_after``
+after the last measurement, the estimate stops extrapolating and holds the position predicted at
+``hold_after``, with zero velocity (and acceleration), while its uncertainty keeps growing as the motion model
+says; so a target unseen for long is not extrapolated off course (a constant-acceleration prediction grows
+quadratically with the time unseen).
 """
 
 from __future__ import annotations
@@ -59,6 +64,8 @@ class KalmanFilter:
         self.P: np.ndarray | None = None
         self.noise_std = accel_std
         self.t: float | None = None  # the time of s and P (update_at only)
+        self.hold_after: float | None = None  # [s]: bound on the prediction's extrapolation (update_at only)
+        self.held = False  # whether the last update_at's estimate was held (unseen for longer than hold_after)
 
     def model(self, h: float) -> tuple[np.ndarray, np.ndarray]:
         """``(F, Q)`` of the motion model over ``h`` seconds (``F`` and ``Q`` are ``model(dt)``)."""
@@ -102,23 +109,30 @@ class KalmanFilter:
                 self.P = self.P0.copy()
                 self.P[0, 0] = r
             else:
-                assert self.P is not None and self.t is not None  # set with s
-                F, Q = self.model(t_meas - self.t)
-                s, P = F @ self.s, F @ self.P @ F.T + Q
+                s, P = self.predict(t_meas)
                 k = P[:, 0] / (P[0, 0] + r)
                 self.s, self.P = s + np.outer(k, z - s[0]), P - np.outer(k, P[0])
             self.t = t_meas
         if self.s is None:
             return None, None
+        assert self.t is not None  # set with s
         s, _ = self.predict(t_now)
+        self.held = self.hold_after is not None and t_now - self.t > self.hold_after
         return s[0].copy(), s[1].copy()
 
     def predict(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         """``(state, covariance)`` predicted from the last measurement of :meth:`update_at` to time ``t`` (not
-        before it: an earlier ``t`` gives the state at the measurement)."""
+        before it: an earlier ``t`` gives the state at the measurement); beyond ``hold_after`` the state is
+        held (see the module docstring), the covariance is the model's over the whole time."""
         assert self.s is not None and self.P is not None and self.t is not None, "no measurement yet"
-        F, Q = self.model(max(t - self.t, 0.0))
-        return F @ self.s, F @ self.P @ F.T + Q
+        h = max(t - self.t, 0.0)
+        F, Q = self.model(h)
+        P = F @ self.P @ F.T + Q
+        if self.hold_after is None or h <= self.hold_after:
+            return F @ self.s, P
+        s = self.model(self.hold_after)[0] @ self.s
+        s[1:] = 0.0  # held: no velocity, no acceleration
+        return s, P
 
 
 class ConstantAccelerationKalman(KalmanFilter):
@@ -150,6 +164,8 @@ class ConstantAccelerationKalman(KalmanFilter):
         self.P: np.ndarray | None = None
         self.noise_std = jerk_std
         self.t: float | None = None
+        self.hold_after: float | None = None
+        self.held = False
 
     def model(self, h: float) -> tuple[np.ndarray, np.ndarray]:
         """``(F, Q)`` of the constant-acceleration model over ``h`` seconds."""
@@ -158,8 +174,11 @@ class ConstantAccelerationKalman(KalmanFilter):
 
     @property
     def acceleration(self) -> np.ndarray | None:
-        """The estimated acceleration ``(nc,)`` after the last :meth:`update` (None before the first measurement)."""
-        return None if self.s is None else self.s[2].copy()
+        """The estimated acceleration ``(nc,)`` after the last :meth:`update` or :meth:`update_at` (None before
+        the first measurement; zero while the estimate is held, see ``hold_after``)."""
+        if self.s is None:
+            return None
+        return np.zeros_like(self.s[2]) if self.held else self.s[2].copy()
 
 
 def ca_transition(dt: float) -> np.ndarray:
@@ -210,6 +229,7 @@ class AlphaBetaFilter:
         self.p: np.ndarray | None = None
         self.v: np.ndarray | None = None
         self.t: float | None = None  # the time of p and v (update_at only)
+        self.hold_after: float | None = None  # [s]: bound on the prediction's extrapolation (update_at only)
 
     def update(self, z) -> tuple[np.ndarray, np.ndarray] | tuple[None, None]:
         """Fold in one measurement; return the estimated ``(position, velocity)``."""
@@ -230,20 +250,30 @@ class AlphaBetaFilter:
     def update_at(self, z, t_meas: float | None, t_now: float) -> tuple[np.ndarray, np.ndarray] | tuple[None, None]:
         """Fold in the measurement ``z`` of time ``t_meas`` and return ``(position, velocity)`` at ``t_now``
         (see :meth:`KalmanFilter.update_at`); the velocity gain is ``beta`` over the time since the last
-        measurement, and a measurement not later than the last one is skipped."""
+        measurement, and a measurement not later than the last one is skipped; beyond ``hold_after`` the
+        position is held with zero velocity."""
         if _usable(z) and t_meas is not None and (self.t is None or t_meas > self.t):
             z = np.asarray(z, float)
             if self.p is None or self.v is None or self.t is None:
                 self.p, self.v = z.copy(), np.zeros(len(z))
             else:
                 h = t_meas - self.t
-                res = z - (self.p + h * self.v)
-                self.p = self.p + h * self.v + self.alpha * res
+                p = self._predict(t_meas)[0]
+                res = z - p
+                self.p = p + self.alpha * res
                 self.v = self.v + self.beta / h * res
             self.t = t_meas
         if self.p is None or self.v is None or self.t is None:
             return None, None
-        return self.p + max(t_now - self.t, 0.0) * self.v, self.v.copy()
+        return self._predict(t_now)
+
+    def _predict(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        """``(position, velocity)`` predicted from the last measurement to ``t`` (held beyond ``hold_after``)."""
+        assert self.p is not None and self.v is not None and self.t is not None, "no measurement yet"
+        h = max(t - self.t, 0.0)
+        if self.hold_after is not None and h > self.hold_after:
+            return self.p + self.hold_after * self.v, np.zeros_like(self.v)
+        return self.p + h * self.v, self.v.copy()
 
 
 def make_estimator(cfg, dt: float):

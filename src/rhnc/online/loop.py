@@ -132,7 +132,8 @@ class Loop:
         (each with ``position``, ``std``, ``t_capture``), given the joint angles and the true target there
         (:class:`rhnc.vision.source.CameraSource`: rendered, detected, late). Each is folded in with the
         estimator's ``update_at`` at its capture time (``vision.compensation = "predict"``) or its arrival
-        (``"none"``), and the estimate predicted to the control instant; a lost one (``faults.dropout``) is
+        (``"none"``), and the estimate predicted to the control instant, extrapolated for at most
+        ``vision.hold_after`` after the last detection (then held); a lost one (``faults.dropout``) is
         dropped. Default: none.
     """
 
@@ -158,6 +159,8 @@ class Loop:
         )
         self.time = 0.0
         self.camera = camera
+        if camera is not None:  # a camera's detections come late and may stop for long: bound the extrapolation
+            self.estimator.hold_after = cfg.vision.hold_after
 
     @property
     def guard_activations(self) -> int | None:

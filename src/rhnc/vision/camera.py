@@ -11,7 +11,8 @@ The iCub's rig is its two eyes, 0.068 m apart: iKin's ``iCubEye`` kinematics (ve
 ``icub-main``, ``src/libraries/iKin/src/iKinFwd.cpp``: the eyes' last-but-one links have ``d = +-0.034 m``),
 whose eye frame is already OpenCV's; the intrinsics are an ideal 320 x 240 camera with ``f = 220 px``, close
 to the iCub's calibrated eyes (``fx`` 215-226 px in icub-main's calibration examples). Other arms get a
-fixed stereo pair facing the robot across its workspace (an assumption, not a robot's camera).
+fixed stereo pair beside and in front of the robot, looking at its workspace (an assumed placement, not
+a robot's camera: :func:`fixed_stereo`).
 """
 
 from __future__ import annotations
@@ -228,28 +229,36 @@ def fixed_stereo(
     arm,
     *,
     distance: float | None = None,
-    baseline: float = 0.12,
-    elevation: float = np.radians(35.0),
+    baseline: float = 0.25,
+    elevation: float = np.radians(25.0),
+    azimuth: float = np.radians(60.0),
     width: int = 320,
     height: int = 240,
     hfov: float = np.radians(60.0),
 ) -> StereoRig:
-    """A fixed stereo pair ``distance`` from the arm's workspace centre, facing the robot across it.
+    """A fixed stereo pair ``distance`` from the arm's workspace centre, beside and in front of the robot.
 
-    The default distance puts the workspace ball's diameter across a third of the image's width: three
-    workspace radii over ``tan(hfov / 2)`` (1.04 m for the Panda), at least 0.3 m.
+    An assumed placement (not a robot's camera), chosen so that the arm does not come between the pair and
+    the target's workspace: the cameras look at the workspace centre from ``azimuth`` (about the vertical)
+    off the horizontal line from the base through the centre, towards the robot's left (+y when the centre
+    lies along +x), raised by ``elevation`` above the horizontal. From straight in front (``azimuth = 0``)
+    or above, the Panda's hand and forearm at its home posture hide the workspace centre; from the side the
+    arm's links lie behind the ball (which the loop draws offset towards the cameras,
+    :mod:`rhnc.vision.source`). The two cameras sit ``baseline`` apart across the line of sight, and both
+    look at the centre; z is up in the base frame.
 
-    Both cameras sit on the far side of the workspace centre from the base (horizontally; along x when the
-    centre is above the base), raised by ``elevation`` above the horizontal, ``baseline`` apart across the
-    line of sight, and both look at the centre; z is up in the base frame.
+    The default distance puts the workspace ball's diameter across 43 % of the image's width: 2.3 workspace
+    radii over ``tan(hfov / 2)`` (0.80 m for the Panda), at least 0.3 m; with the 0.25 m baseline the depth
+    error of a 0.25 px centroid noise is about 3 mm (1 standard deviation) at the centre.
     """
     centre = np.asarray(arm.workspace_center, float)
     if len(centre) == 2:  # the planar arm's workspace lies in its z = 0 plane
         centre = np.append(centre, 0.0)
     if distance is None:
-        distance = max(3.0 * float(arm.workspace_radius) / np.tan(hfov / 2), 0.3)
+        distance = max(2.3 * float(arm.workspace_radius) / np.tan(hfov / 2), 0.3)
     h = np.array([centre[0], centre[1], 0.0])
     h = h / np.linalg.norm(h) if np.linalg.norm(h) > 1e-6 else np.array([1.0, 0.0, 0.0])
+    h = np.cos(azimuth) * h + np.sin(azimuth) * np.cross(np.array([0.0, 0.0, 1.0]), h)
     middle = centre + distance * (np.cos(elevation) * h + np.sin(elevation) * np.array([0.0, 0.0, 1.0]))
     across = np.cross(np.array([0.0, 0.0, 1.0]), h)  # the cameras' x axis: the left camera sits at -across
     f = (width / 2) / np.tan(hfov / 2)
