@@ -18,10 +18,12 @@ folded into the estimator at its capture time), on the kinematic plant. Measured
   ball (false detections); render and detection time per frame.
 
 Controllers: ``results/icub_controller.npz`` for ``icub_track`` (``bench_icub.py``'s, the shipped config),
-``results/vision_<task>.npz`` for the others (trained with the shipped config when absent: minutes each).
+``results/joint_icub_joint.npz`` for ``icub_joint`` (the shipped joint-space controller: residual, teacher,
+on-policy, DAgger), ``results/vision_<task>.npz`` for the others (trained with the shipped config when absent: minutes each).
 
     python benchmarks/bench_vision.py              # every task, 5 s runs, 150 detector frames per rig
     python benchmarks/bench_vision.py --quick      # 3 s runs, 40 frames per rig
+    python benchmarks/bench_vision.py --duration 4 --frames 80  # sizes between
     python benchmarks/bench_vision.py --tasks icub_track,panda_track
     python benchmarks/bench_vision.py --from-json  # the section and figure again from vision.json
     python benchmarks/bench_vision.py --on-target  # add the circle's goals started on the circle
@@ -59,9 +61,14 @@ OCCLUSION = (2.0, 0.5)  # [s]: start, duration
 KEYS = ("rms_error_after_1s_m", "max_error_m", "joint_limit_violations", "detection_rate", "detection_error_rms_m")
 
 
+# the shipped controllers the other benchmarks trained (bench_icub.py; bench_joint.py, the issue-19 recipe)
+SHIPPED = {"icub_track": "icub_controller.npz", "icub_joint": "joint_icub_joint.npz"}
+
+
 def controller_for(task: str) -> Controller:
-    """The task's controller, cached under ``results/`` (trained with the shipped config when absent)."""
-    path = RESULTS / ("icub_controller.npz" if task == "icub_track" else f"vision_{task}.npz")
+    """The task's controller: a shipped one (:data:`SHIPPED`), else cached under ``results/`` (trained with the
+    shipped config when absent)."""
+    path = RESULTS / SHIPPED.get(task, f"vision_{task}.npz")
     if not path.is_file():
         trained = train(load_config(ROOT / "configs" / f"{task}.toml"))
         print(f"trained {task}: {trained.steps_done} steps in {trained.wall_time_s:.1f} s -> {path}", flush=True)
@@ -218,9 +225,10 @@ def section(data: dict) -> str:
     lines = [
         "## Visual feedback: tracking with the target seen by cameras",
         "",
-        "The target measured by the arm's stereo rig (iCub: its eyes, 0.068 m baseline; Panda: a fixed pair 1.04 m "
-        "from the workspace centre) in the arm's MuJoCo scene rendered off screen, the ball detected, each detection "
-        "delivered `latency` after its capture; kinematic plant, "
+        "The target measured by the arm's stereo rig (iCub: its eyes, 0.068 m baseline; Panda: an assumed fixed pair "
+        "beside and in front of the robot, 0.80 m from the workspace centre, 0.25 m baseline) in the arm's MuJoCo "
+        "scene rendered off screen, the ball detected, each detection delivered `latency` after its capture (an "
+        "unseen target's prediction held after `hold_after`); kinematic plant, "
         f"{data['duration_s']:g} s runs, RMS after 1 s [mm]. `predict`: each detection folded in at its capture "
         "time and the estimate predicted to the control instant; `none`: taken as a measurement of the instant "
         "it is read.",
@@ -330,6 +338,8 @@ def plot(tasks: dict, path: Path) -> None:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--quick", action="store_true", help="3 s runs, 40 detector frames per rig")
+    ap.add_argument("--duration", type=float, help="run length [s] (default 5, --quick 3)")
+    ap.add_argument("--frames", type=int, help="detector frames per rig (default 150, --quick 40)")
     ap.add_argument("--tasks", default=",".join(TASKS), help="comma-separated config names (default: %(default)s)")
     ap.add_argument("--from-json", action="store_true", help="rebuild the section and figure from vision.json")
     ap.add_argument(
@@ -346,6 +356,7 @@ def main() -> None:
         _write(data)
         return
     duration, frames = (3.0, 40) if args.quick else (5.0, 150)
+    duration, frames = args.duration or duration, args.frames or frames
     acc = {"iCub eyes": detector_accuracy("icub_track", frames), "Panda pair": detector_accuracy("panda_track", frames)}
     path = RESULTS / "vision.json"
     written = json.loads(path.read_text()) if path.is_file() and not args.quick else {}

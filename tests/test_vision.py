@@ -266,3 +266,33 @@ def test_alpha_beta_holds_beyond_hold_after():
     p, v = f.update_at(None, None, 0.38 + 2.0)
     np.testing.assert_allclose(p, p0, atol=1e-15)
     assert v0[0] > 0.5 and v[0] == 0.0
+
+
+def test_a_small_partly_hidden_disc_is_not_seen_on_the_panda_pair(rng):
+    """The Panda pair images the ball to discs of 6-8 px radius, where a partly hidden ball's shape is still
+    nearly round: random balls beside and behind the hand and postures near home; none under 88 % visible in an
+    eye is reported seen (the blob's area against the area expected at the triangulated depth), and a fully
+    visible one is."""
+    from rhnc.vision.detect import detect
+
+    arm = arm_for(load_config(CONFIGS / "panda_track.toml"))
+    rig = fixed_stereo(arm)
+    scene = _scene(arm, rig, ball_radius=BALL)
+    towards = 0.5 * (rig.left.center + rig.right.center) - arm.workspace_center
+    towards /= np.linalg.norm(towards)
+    hand = arm.position(arm.q_home)
+    partly, full = [], []
+    try:
+        for _ in range(150):
+            side = rng.normal(size=3)
+            side -= side @ towards * towards
+            p = hand - rng.uniform(0.05, 0.25) * towards + rng.uniform(0.03, 0.09) * side / np.linalg.norm(side)
+            scene.set_state(arm.q_home + rng.normal(0.0, 0.1, arm.n_joints), p)
+            visible = min(scene.visible_fraction(c) for c in rig.cameras)
+            if 0.3 < visible < 0.88 or visible == 1.0:
+                seen = detect(rig, [scene.render(c) for c in rig.cameras], 0.0, BALL) is not None
+                (full if visible == 1.0 else partly).append(seen)
+    finally:
+        scene.close()
+    assert len(partly) >= 15 and len(full) >= 15, (len(partly), len(full))
+    assert not any(partly) and np.mean(full) > 0.95, (sum(partly), np.mean(full))

@@ -61,9 +61,15 @@ class BallDetector:
     max_reprojection
         Largest reprojection error [px] of the triangulated point.
     max_deficit, max_excess
-        Largest relative deficit and excess of a blob's area over the ball's expected image area; the
-        deficit allowed grows by ``0.5 / r`` (``r`` the blob's radius [px]) for the pixel grid's scatter
-        of a small disc's area (a partly hidden ball's blob is smaller than expected).
+        Largest relative deficit and excess of a blob's area over the ball's expected image area at the
+        triangulated point (a partly hidden ball's blob is smaller than expected); the deficit allowed grows
+        by ``deficit_px / r`` (``r`` the blob's radius [px]) for the pixel grid's scatter of a small disc's
+        area. Measured on the Panda pair's rendered frames (6-8 px discs, 825 fully visible, 168 under 90 %
+        visible in an eye): a fully visible ball's blob is 0.986-1.08 of the expected area (median 1.034:
+        the mask takes every pixel whose centre the disc covers), a partly hidden one's at most 0.946 of it;
+        the default allows 2.8 % below at 6.5 px.
+    deficit_px
+        See ``max_deficit`` [px].
     pixel_std
         The centroid's noise [px] the covariance assumes.
     """
@@ -76,7 +82,8 @@ class BallDetector:
     min_offset: float = 0.6
     min_fill: float = 0.7
     max_reprojection: float = 1.5
-    max_deficit: float = 0.02
+    max_deficit: float = 0.01
+    deficit_px: float = 0.12
     max_excess: float = 0.15
     pixel_std: float = 0.25
 
@@ -132,7 +139,7 @@ def detect(
         return None
     for cam, blob in zip(rig.cameras, blobs):
         expected = cam.sphere_image(p, ball_radius)[1]
-        deficit = detector.max_deficit + 0.5 / blob.circle[2]
+        deficit = detector.max_deficit + detector.deficit_px / blob.circle[2]
         if not (1.0 - deficit) * expected <= blob.area <= (1.0 + detector.max_excess) * expected:
             return None
     return Detection(p, rig.covariance(p, detector.pixel_std), float(t_capture))
