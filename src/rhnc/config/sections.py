@@ -337,14 +337,7 @@ class VisionSection:
         doc="latency compensation: fold each detection in at its capture time and predict to the control "
         "instant, or take it as a measurement of its arrival time",
     )
-    hold_after: float = _f(
-        0.2,
-        ge=0.0,
-        le=60.0,
-        doc="while nothing is seen, the estimate extrapolates the target's velocity (and acceleration) for at "
-        "most this long after the last detection, then holds that position, its uncertainty still growing: a "
-        "long occlusion does not drive the arm away [s]",
-    )
+    hold_after: float = _f(0.2, ge=0.0, le=60.0, doc="unseen for longer, the estimate holds its position [s]")
     ball_radius: float = _f(0.02, ge=0.005, le=0.2, doc="the target ball's radius [m]")
     ball_color: str = _f(
         "orange", choices=("orange", "green", "blue"), doc="the ball's colour (the detector's hue range follows)"
