@@ -125,9 +125,9 @@ def bench_task(task: str, duration: float) -> dict:
 
 
 def circle_goals_on_target(task: str, duration: float) -> dict:
-    """The circle's goals started with the hand on the circle's first point (the IK posture), not at home: from
-    the Panda's home posture its hand hides the workspace centre from the fixed pair, so the circle about it is
-    never seen and the arm, holding still until it sees a target, never moves out of the way."""
+    """The circle's goals started with the hand on the circle's first point (the IK posture), not at home: a
+    start that does not depend on the arm standing clear of the cameras at home (the Panda's hand hid the
+    workspace centre from a pair placed in front of the robot)."""
     ctrl = controller_for(task)
     cfg = with_overrides(ctrl.config, {"track.duration": duration, "plant.model": "kinematic"})
     arm = arm_for(cfg)
@@ -266,9 +266,7 @@ def section(data: dict) -> str:
     if started:
         lines += [
             "",
-            "The circle again, started with the hand on its first point (the IK posture) instead of at home "
-            "(from its home posture the Panda's hand hides the workspace centre from the fixed pair: the circle "
-            "is never seen, and the arm, holding still until it sees a target, never moves out of the way):",
+            "The circle again, started with the hand on its first point (the IK posture) instead of at home:",
             "",
             "| task | circle: perfect | circle: vision | occlusion: max error [mm] | recovery to 5 mm [s] | "
             "violations | detection rate |",

@@ -326,8 +326,8 @@ class VisionSection:
     rig: str = _f(
         "auto",
         choices=("auto", "icub_eyes", "fixed_stereo"),
-        doc="the cameras: the iCub's eyes (auto for the iCub) or a fixed stereo pair facing the robot (auto "
-        "for the other arms)",
+        doc="the cameras: the iCub's eyes (auto for the iCub) or a fixed stereo pair beside and in front of "
+        "the robot (auto for the other arms)",
     )
     camera_rate: float = _f(30.0, gt=0.0, le=1000.0, doc="frames per second [Hz]")
     latency: float = _f(0.05, ge=0.0, le=1.0, doc="exposure-plus-processing latency: capture to estimator [s]")
