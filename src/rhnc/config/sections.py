@@ -326,8 +326,8 @@ class VisionSection:
     rig: str = _f(
         "auto",
         choices=("auto", "icub_eyes", "fixed_stereo"),
-        doc="the cameras: the iCub's eyes (auto for the iCub) or a fixed stereo pair facing the robot (auto "
-        "for the other arms)",
+        doc="the cameras: the iCub's eyes (auto for the iCub) or a fixed stereo pair beside and in front of "
+        "the robot (auto for the other arms)",
     )
     camera_rate: float = _f(30.0, gt=0.0, le=1000.0, doc="frames per second [Hz]")
     latency: float = _f(0.05, ge=0.0, le=1.0, doc="exposure-plus-processing latency: capture to estimator [s]")
@@ -337,6 +337,7 @@ class VisionSection:
         doc="latency compensation: fold each detection in at its capture time and predict to the control "
         "instant, or take it as a measurement of its arrival time",
     )
+    hold_after: float = _f(0.2, ge=0.0, le=60.0, doc="unseen for longer, the estimate holds its position [s]")
     ball_radius: float = _f(0.02, ge=0.005, le=0.2, doc="the target ball's radius [m]")
     ball_color: str = _f(
         "orange", choices=("orange", "green", "blue"), doc="the ball's colour (the detector's hue range follows)"
