@@ -11,9 +11,11 @@ on the same motions, seeds and duration as ``bench_joint.py`` (:mod:`rhnc.analys
 the pipeline's runners and metrics). Per point: closed-loop cost over unlimited NMPC's, RMS after 1 s,
 deadline misses, fallbacks, p99 step time; and the two headline figures of the run.
 
-Tasks: ``icub_joint`` and ``panda_joint`` (joint space) and ``planar_track`` (Cartesian) (``--tasks`` takes any
-joint or Cartesian config of ``configs/``). Controllers are read from ``benchmarks/results/realtime_<task>.npz``
-(trained with the shipped config and written there when absent).
+Tasks: ``icub_joint`` (joint space) and ``planar_track`` (Cartesian) (``--tasks`` takes any
+joint or Cartesian config of ``configs/``). Controllers are the shipped ones where committed trained
+(``benchmarks/results/joint_<task>.npz``: the iCub joint task's residual controller, timed in C with its law),
+else this script's cache ``benchmarks/results/realtime_<task>.npz``; a file whose config differs from
+``configs/<task>.toml`` is refused, and without a fitting one the shipped config is trained into the cache.
 
 ``--clock cpu`` puts the deadlines on the thread's CPU time instead of the wall clock: time the machine's other
 jobs take from this process then does not count against a budget. Its results are kept beside the wall-clock
@@ -26,6 +28,7 @@ Writes ``benchmarks/results/realtime.json``, ``realtime.md``, ``realtime.png`` a
     python benchmarks/bench_realtime.py             # both tasks, bench_joint's full motions and seeds, kinematic
     python benchmarks/bench_realtime.py --quick     # bench_joint's quick options (2 motions, 1 seed, 4 s)
     python benchmarks/bench_realtime.py --plants kinematic,mujoco
+    python benchmarks/bench_realtime.py --tasks icub_joint --seeds 0   # a reduced run (said in the section)
     python benchmarks/bench_realtime.py --clock cpu --tasks icub_joint   # the cross-check of the clock
     python benchmarks/bench_realtime.py --from-json # the section and figure again from realtime.json
 """
@@ -35,6 +38,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -47,6 +51,7 @@ from rhnc.analysis.bench.realtime import (  # noqa: E402
     BUDGETS_MS,
     Primed,
     deadline_controller,
+    fitting_controller,
     frontier_loops,
     headlines,
 )
@@ -59,7 +64,9 @@ from rhnc.problems.joint import build_joint_problem  # noqa: E402
 from rhnc.training.trainer import train  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
-TASKS = ("icub_joint", "panda_joint", "planar_track")
+# The Panda joint task is left out: its shipped controller is not good (4.3x NMPC's closed-loop cost: the iCub
+# recipe does not carry over, issue 19), and a frontier against it would measure that, not real time.
+TASKS = ("icub_joint", "planar_track")
 # The optimisers of the frontier per space: the fastest correct IPOPT configuration of the surveys
 # (uncompiled), the SQP method with the QP solver of the fastest correct SQP configuration, the real-time
 # iteration with that QP solver (Cartesian: qrqp; the stage-wise, warm-started HPIPM configuration of the
@@ -70,13 +77,19 @@ REFERENCE = {"joint": ("sqp-hpipm", 1e-6), "cartesian": ("sqp-qrqp", 1e-8)}
 
 
 def controller_for(task: str) -> Controller:
-    """The task's controller from ``results/realtime_<task>.npz``, trained with the shipped config when absent."""
-    path = RESULTS / f"realtime_{task}.npz"
-    if not path.is_file():
-        trained = train(load_config(ROOT / "configs" / f"{task}.toml"))
-        print(f"trained {task}: {trained.steps_done} steps in {trained.wall_time_s:.1f} s -> {path}")
-        save_controller(path, trained)
-    return load(path)
+    """The task's controller: the shipped one (``results/joint_<task>.npz``, committed trained by the joint
+    benchmark's issue) or this script's cache (``results/realtime_<task>.npz``), the first present whose config
+    equals ``configs/<task>.toml`` section by section; a stale file is refused (said, never used), and when no
+    file fits, the shipped config is trained and the cache written."""
+    cfg = load_config(ROOT / "configs" / f"{task}.toml")
+    cache = RESULTS / f"realtime_{task}.npz"
+    ctrl = fitting_controller((RESULTS / f"joint_{task}.npz", cache), cfg)
+    if ctrl is not None:
+        return ctrl
+    trained = train(cfg)
+    print(f"trained {task}: {trained.steps_done} steps in {trained.wall_time_s:.1f} s -> {cache}")
+    save_controller(cache, trained)
+    return load(cache)
 
 
 def reference(task: str, space: str) -> tuple[str, float]:
@@ -164,12 +177,21 @@ def _ms(us: float) -> str:
     return f"{1e-3 * us:.3g}"
 
 
+def _reduced(options: dict) -> str:
+    """How a run's motions, seeds and duration differ from bench_joint.py's full ones ('' when they do not)."""
+    if options["quick"]:
+        return " (bench_joint.py's quick options)"
+    full = {"motions": list(JOINT_FULL.motions), "seeds": list(JOINT_FULL.seeds), "duration": JOINT_FULL.duration}
+    cut = [k for k, v in full.items() if (list(options[k]) if k != "duration" else options[k]) != v]
+    return f" (a reduced run: {' and '.join(cut)} cut from bench_joint.py's {full})" if cut else ""
+
+
 def task_section(name: str, r: dict) -> list[str]:
     s, ratio, t = r["summary"], r["cost_ratio"], r["network_step_s"]
     md = [
         f"### {name} ({r['space']} space, {r['plant']} plant)\n",
         f"Motions {', '.join(r['options']['motions'])}; seeds {list(r['options']['seeds'])}; "
-        f"{r['options']['duration']:g} s each{' (quick options)' if r['options']['quick'] else ''}; {r['clock']} "
+        f"{r['options']['duration']:g} s each{_reduced(r['options'])}; {r['clock']} "
         f"clock; measured by `{r['command']}`.",
         f"Unlimited NMPC: {r['reference']['solver']} (tol {r['reference']['tol']:g}), median "
         f"{_ms(s['nmpc']['step_time_us_median'])} ms, p99 {_ms(s['nmpc']['step_time_us_p99'])} ms, max "
@@ -299,7 +321,10 @@ def section(results: dict) -> str:
         "unlimited NMPC in one process on bench_joint.py's motions and seeds (each task's below). Every run under a deadline starts from the converged plan at its "
         "initial state (computed before the clock starts, as a real-time loop is initialised). Cost = the task's "
         "closed-loop cost summed over the runs, over unlimited NMPC's. The machine's 2 cores are shared with other jobs: the wall-clock budgets see that "
-        "load (the CPU-clock cross-check below, where run, shows how much).\n",
+        "load (the CPU-clock cross-check below, where run, shows how much). The iCub joint task's network is its "
+        "shipped residual controller (benchmarks/results/joint_icub_joint.npz, the damped-least-squares law plus a "
+        "network), its C call timed with the law. The Panda joint task is not run: its shipped controller is not "
+        "good yet (4.3x unlimited NMPC's cost in bench_joint.py; the iCub recipe does not carry over).\n",
         "![cost against time per step](results/realtime.png)\n",
     ]
     for name, r in results.items():
@@ -314,6 +339,8 @@ def main() -> None:
     ap.add_argument("--tasks", default=",".join(TASKS), help="comma-separated config names (default: %(default)s)")
     ap.add_argument("--plants", default="kinematic", help="comma-separated plants (default: %(default)s)")
     ap.add_argument("--clock", default="wall", choices=("wall", "cpu"), help="the deadline's clock")
+    ap.add_argument("--motions", help="comma-separated motions instead of the options' (a reduced run: stated)")
+    ap.add_argument("--seeds", help="comma-separated integer seeds instead of the options' (a reduced run: stated)")
     ap.add_argument(
         "--from-json", action="store_true", help="rebuild the section and figure from realtime.json (no new run)"
     )
@@ -324,6 +351,13 @@ def main() -> None:
         write_result("realtime", {k: data[k] for k in ("budgets_ms", "tasks")}, section(data["tasks"]))
         return
     options = JOINT_QUICK if args.quick else JOINT_FULL
+    if args.motions:
+        options = replace(options, motions=tuple(args.motions.split(",")))
+    if args.seeds:
+        try:
+            options = replace(options, seeds=tuple(int(v) for v in args.seeds.split(",")))
+        except ValueError:
+            ap.error(f"--seeds: comma-separated integers expected, got {args.seeds!r}")
     results = {}
     for task in args.tasks.split(","):
         for plant in args.plants.split(","):

@@ -1,10 +1,24 @@
 """The frontier's headline figures (:mod:`rhnc.analysis.bench.realtime`) on made-up frontiers with known answers,
-and the priming of a run under a deadline (on stand-in controllers)."""
+and the priming of a run under a deadline (on stand-in controllers); the choice of a controller file that fits the
+config."""
+
+import dataclasses
+from pathlib import Path
 
 import numpy as np
 import pytest
 
-from rhnc.analysis.bench.realtime import Primed, cheapest_matching_budget, cost_at_budget, headlines
+from rhnc.analysis.bench.realtime import (
+    Primed,
+    cheapest_matching_budget,
+    cost_at_budget,
+    fitting_controller,
+    headlines,
+)
+from rhnc.config import load_config, with_overrides
+from rhnc.policy.files import load_controller, save_controller
+
+ROOT = Path(__file__).resolve().parent.parent
 
 # Closed-loop cost relative to unlimited NMPC, per optimiser and budget [s].
 FRONTIER = {
@@ -91,3 +105,16 @@ def test_primed_runs_start_from_the_primer_plan_with_fresh_counters():
         assert primer.calls == run + 1  # once per run, at its first step
         assert np.array_equal(timed.guesses[-1], np.full((3, 1), run + 1.0))  # and the warm start
         assert ctrl.deadline_misses == 2 and ctrl.solves == 2  # the priming solve is not counted
+
+
+def test_fitting_controller_refuses_a_file_trained_with_other_settings(tmp_path):
+    cfg = load_config(ROOT / "configs" / "icub_joint.toml")
+    shipped = load_controller(ROOT / "benchmarks" / "results" / "joint_icub_joint.npz")
+    other = with_overrides(cfg, {"train.steps": cfg.train.steps + 1, "policy.residual_scale": 0.5})
+    stale = save_controller(tmp_path / "stale.npz", dataclasses.replace(shipped, config=other))
+    fits = save_controller(tmp_path / "fits.npz", shipped)
+    said: list[str] = []
+    ctrl = fitting_controller((tmp_path / "absent.npz", stale, fits), cfg, log=said.append)
+    assert ctrl is not None and ctrl.config == cfg
+    assert len(said) == 1 and "stale.npz refused" in said[0] and "[policy], [train]" in said[0]
+    assert fitting_controller((stale,), cfg, log=said.append) is None

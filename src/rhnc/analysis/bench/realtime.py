@@ -19,11 +19,14 @@ from rhnc.analysis.bench.suboptimality import Log
 from rhnc.baselines.nmpc.cartesian import NMPC
 from rhnc.baselines.nmpc.joint import JointNMPC
 from rhnc.baselines.nmpc.online import Deadline
+from rhnc.config import TaskConfig, config_to_dict
 from rhnc.online.targets import target_trajectory
+from rhnc.policy.runtime import Controller, load
 
 __all__ = [
     "BUDGETS_MS",
     "Primed",
+    "fitting_controller",
     "deadline_controller",
     "frontier_loops",
     "cheapest_matching_budget",
@@ -36,6 +39,23 @@ BUDGETS_MS = (0.05, 0.1, 0.3, 1.0, 3.0, 10.0, 20.0)
 # The real-time iterations of a Cartesian problem: the SQP method with that QP solver, one iteration per step
 # (the joint table has its own ``rti-*`` entries).
 _CARTESIAN_RTI = {"rti-hpipm": "sqp-hpipm", "rti-qrqp": "sqp-qrqp"}
+
+
+def fitting_controller(paths, cfg: TaskConfig, log: Log = print) -> Controller | None:
+    """The controller of the first present file of ``paths`` whose task config equals ``cfg`` in every section
+    (``None`` if none does): a file trained with other settings is refused, with the sections that differ
+    logged, so a stale controller is never benchmarked as the shipped one."""
+    want = config_to_dict(cfg)
+    for path in paths:
+        if not path.is_file():
+            continue
+        ctrl = load(path)
+        have = config_to_dict(ctrl.config)
+        stale = sorted(k for k in {*want, *have} if want.get(k) != have.get(k))
+        if not stale:
+            return ctrl
+        log(f"{path} refused: its [{'], ['.join(stale)}] differ from the config's")
+    return None
 
 
 def deadline_controller(problem, space: str, solver: str, seconds: float | None, *, tol: float, clock: str = "wall"):
