@@ -182,8 +182,9 @@ def _reduced(options: dict) -> str:
     if options["quick"]:
         return " (bench_joint.py's quick options)"
     full = {"motions": list(JOINT_FULL.motions), "seeds": list(JOINT_FULL.seeds), "duration": JOINT_FULL.duration}
-    cut = [k for k, v in full.items() if (list(options[k]) if k != "duration" else options[k]) != v]
-    return f" (a reduced run: {' and '.join(cut)} cut from bench_joint.py's {full})" if cut else ""
+    mine = {k: list(v) if k != "duration" else v for k, v in options.items() if k in full}
+    cut = [f"{k} {mine[k]} of bench_joint.py's {v}" for k, v in full.items() if mine[k] != v]
+    return f" (a reduced run: {'; '.join(cut)})" if cut else ""
 
 
 def task_section(name: str, r: dict) -> list[str]:
