@@ -243,7 +243,11 @@ function onMessage(ev) {
     buildScene(msg.state.controller).then(() => { draw(msg.state); app.readyResolve(true); }, (e) => console.error(e));
   } else if (msg.type === "scene") {
     app.rows = [];
-    buildScene(msg.controller).then(() => app.sceneResolve && app.sceneResolve(), (e) => console.error(e));
+    buildScene(msg.controller).then(() => {
+      // states that came while the meshes loaded were not drawn: draw the latest
+      if (app.last && app.last.controller === msg.controller && "step" in app.last) draw(app.last);
+      if (app.sceneResolve) app.sceneResolve();
+    }, (e) => console.error(e));
   } else if (msg.type === "status") {
     app.overloaded = msg.overloaded;
     $("overload").hidden = !msg.overloaded;
@@ -282,7 +286,7 @@ gizmo.addEventListener("objectChange", () => {
 async function load(name) {
   const scened = new Promise((res) => { app.sceneResolve = res; });
   await send({ type: "settings", controller: name });
-  if (app.desc.name !== name) await scened;
+  if (app.desc.name !== name || !app.drawable) await scened;  // the scene may have started building before the ack
 }
 
 const settings = (s) => send({ type: "settings", ...s }).catch((e) => { $("message").textContent = e.message; });
