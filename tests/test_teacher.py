@@ -253,5 +253,5 @@ def test_every_shipped_joint_task_passes_its_own_checks(path):
         np.testing.assert_allclose(ctrl.control(x), problem.pinv_command(x, REFERENCE_GAIN), atol=1e-12)
         assert tc.pretrain_steps > 0
     if tc.onpolicy_fraction > 0:
-        goals, vels = target_bank(cfg, problem.arm, 3, 1.0)
+        goals, vels, _ = target_bank(cfg, problem.arm, 3, 1.0)
         assert np.all(np.isfinite(goals)) and np.all(np.isfinite(vels))

@@ -167,6 +167,8 @@ def _joint_training_aids(cfg: TaskConfig, data: Mapping[str, Any]) -> None:
             "train.pretrain_steps, train.onpolicy_fraction, train.imitation_weight: the teacher and on-policy "
             "states are for joint tasks"
         )
+    if cfg.train.select != "last":
+        _fail(f"train.select: {cfg.train.select!r} (closed-loop model selection) needs a joint-space task")
 
 
 def _imitation_has_labels(cfg: TaskConfig, data: Mapping[str, Any]) -> None:

@@ -194,13 +194,7 @@ class TrainSection:
         "weighs every sample by its own scale (the per-sample optimum is the same; small-cost states count)",
     )
     loss_eps: float = _f(1e-4, gt=0.0, le=1e6, doc="log loss: eps of log(J + eps)")
-    pretrain_steps: int = _f(
-        0,
-        ge=0,
-        le=1000000,
-        doc="joint tasks: imitation steps on the batch optimiser's optimal commands (rhnc.training.teacher) "
-        "before the ERIM objective; 0: none",
-    )
+    pretrain_steps: int = _f(0, ge=0, le=1000000, doc="joint tasks: imitation steps on the teacher's optima first")
     pretrain_learning_rate: float = _f(0.003, gt=0.0, le=10.0, doc="pretraining: Adam's initial step size")
     teacher_states: int = _f(2048, ge=16, le=1000000, doc="pretraining: states solved by the batch optimiser")
     teacher_iterations: int = _f(30, ge=1, le=10000, doc="pretraining: Levenberg-Marquardt iterations per state")
@@ -212,11 +206,7 @@ class TrainSection:
         "on generated target motions (rhnc.training.onpolicy), re-collected every onpolicy_every steps; 0: none",
     )
     onpolicy_every: int = _f(500, ge=1, le=1000000, doc="on-policy states re-collected every this many steps")
-    teacher_dtype: str = _f(
-        "float32",
-        choices=("float32", "float64"),
-        doc="pretraining: floating-point type of the batch optimiser's solve (float64 for the solve only)",
-    )
+    teacher_dtype: str = _f("float32", choices=("float32", "float64"), doc="pretraining: the teacher's float type")
     imitation_weight: float = _f(
         0.0,
         ge=0.0,
@@ -232,6 +222,15 @@ class TrainSection:
         doc="joint tasks: on-policy states labelled by the batch optimiser at each re-collection and added to "
         "the imitation set (DAgger; needs imitation_weight > 0 and onpolicy_fraction > 0); 0: none",
     )
+    select: str = _f(
+        "last",
+        choices=("last", "closed_loop"),
+        doc="joint tasks: the networks returned: the last, or the "
+        "candidate (the law, the start, every select_every steps) whose closed loop costs least on held-out "
+        "target motions (rhnc.training.select)",
+    )
+    select_every: int = _f(100, ge=1, le=1000000, doc="closed-loop selection: a candidate every this many steps")
+    select_motions: int = _f(24, ge=1, le=10000, doc="closed-loop selection: held-out target motions (6 s each)")
     validation: int = _f(2048, ge=1, doc="size of the fixed validation set")
     eval_every: int = _f(100, ge=1, doc="validation cost computed every this many steps")
     seed: int = _f(0, ge=0, doc="seed of initialisation and sampling")

@@ -11,9 +11,14 @@ joint-limit guard of the real loop is not modelled: the barrier keeps the states
 motions at once, and returns every visited state. :func:`rhnc.training.trainer.train` re-collects them every
 ``train.onpolicy_every`` steps and draws ``train.onpolicy_fraction`` of each batch from them (DAgger-style
 on-policy resampling, beside the ordinary sampler), so changing the networks changes the states.
+:meth:`OnPolicySampler.closed_loop_costs` scores the same closed loops as the benchmarks do
+(:func:`rhnc.analysis.bench.metrics.joint_closed_loop_cost`): the stage cost summed on the *true* target
+motion, its velocity by central differences (closed-loop model selection, :mod:`rhnc.training.select`).
 """
 
 from __future__ import annotations
+
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -22,17 +27,26 @@ import numpy as np
 from rhnc.online.estimate import make_estimator
 from rhnc.online.targets import target_trajectory
 
-__all__ = ["MOTIONS", "target_bank", "OnPolicySampler", "onpolicy_count", "onpolicy_pool"]
+__all__ = ["MOTIONS", "Bank", "target_bank", "OnPolicySampler", "onpolicy_count", "onpolicy_pool"]
 
 MOTIONS = ("jumps", "lissajous", "random_accel")
 SEED_OFFSET = 7919  # bank seeds start here: the benchmarks' motions use small seeds
 
 
-def target_bank(cfg, arm, count: int, duration: float, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
-    """Goals and target velocities ``(count, K, nc)`` as the estimator gives them, for ``count`` motions."""
+class Bank(NamedTuple):
+    """A bank of target motions, each ``(count, K, nc)``: the goals and velocities the estimator gives, the truth."""
+
+    goals: np.ndarray
+    vels: np.ndarray
+    truth: np.ndarray
+
+
+def target_bank(cfg, arm, count: int, duration: float, seed: int = 0, noise: float | None = None) -> Bank:
+    """The :class:`Bank` of ``count`` motions, measured with noise of std ``noise`` [m] (default the estimator's
+    assumed ``meas_std``)."""
     dt, rng = cfg.dynamics.dt, np.random.default_rng(seed + SEED_OFFSET)
-    noise = cfg.estimator.meas_std
-    goals, vels = [], []
+    noise = cfg.estimator.meas_std if noise is None else noise
+    goals, vels, truth = [], [], []
     for i in range(count):
         _, p = target_trajectory(
             cfg, arm, kind=MOTIONS[i % len(MOTIONS)], duration=duration, seed=SEED_OFFSET + seed + i
@@ -45,22 +59,35 @@ def target_bank(cfg, arm, count: int, duration: float, seed: int = 0) -> tuple[n
             v.append(ve if cfg.dynamics.predictor != "hold" else 0.0 * ve)
         goals.append(np.stack(g))
         vels.append(np.stack(v))
-    return np.stack(goals), np.stack(vels)
+        truth.append(p)
+    return Bank(np.stack(goals), np.stack(vels), np.stack(truth))
 
 
 class OnPolicySampler:
     """Closed-loop states of the current stage-0 law on a fixed bank of estimated target motions (JAX).
 
     ``command(stage_params, stage_scale, x) -> u`` is one stage's command for one state, as the training
-    rollout applies it (the residual's law included).
+    rollout applies it (the residual's law included). ``motions``, ``duration`` [s], ``seed`` and ``noise`` make
+    the bank (:func:`target_bank`).
     """
 
     def __init__(
-        self, cfg, problem, command, *, motions: int = 24, duration: float = 6.0, seed: int = 0, dtype="float32"
+        self,
+        cfg,
+        problem,
+        command,
+        *,
+        motions: int = 24,
+        duration: float = 6.0,
+        seed: int = 0,
+        dtype="float32",
+        noise: float | None = None,
     ):
         self.problem = problem
-        goals, vels = target_bank(cfg, problem.arm, motions, duration, seed)
-        self.goals, self.vels = jnp.asarray(goals, dtype), jnp.asarray(vels, dtype)
+        bank = target_bank(cfg, problem.arm, motions, duration, seed, noise)
+        self.goals, self.vels = jnp.asarray(bank.goals, dtype), jnp.asarray(bank.vels, dtype)
+        self.truth = jnp.asarray(bank.truth, dtype)
+        self.truth_vels = jnp.asarray(np.gradient(bank.truth, cfg.dynamics.dt, axis=1), dtype)
         q0 = jnp.asarray(np.broadcast_to(problem.arm.q_home, (motions, problem.nq)), dtype)
         qd0 = jnp.zeros((motions, problem.nq), dtype)
 
@@ -70,21 +97,41 @@ class OnPolicySampler:
                     q, qd = carry
                     g, w = gw
                     x = problem.state(q, qd, g - problem.arm.position(q), w)
-                    x1 = problem.step(x, command(stage0, scale0, x)).astype(x.dtype)
+                    u = command(stage0, scale0, x)
+                    x1 = problem.step(x, u).astype(x.dtype)
                     q1, qd1, _, _ = problem.split(x1)
-                    return (q1.astype(q.dtype), (qd1 if qd1 is not None else qd).astype(q.dtype)), x
+                    return (q1.astype(q.dtype), (qd1 if qd1 is not None else qd).astype(q.dtype)), (x, u, x1)
 
-                _, xs = jax.lax.scan(body, (q0[0], qd0[0]), (goal, vel))
-                return xs
+                _, xux = jax.lax.scan(body, (q0[0], qd0[0]), (goal, vel))
+                return xux
 
-            return jax.vmap(one)(self.goals, self.vels).reshape(-1, problem.n)
+            return jax.vmap(one)(self.goals, self.vels)  # (motions, K, .) each
 
-        self._loop = jax.jit(loop)
+        def costs(stage0, scale0):
+            _, us, x1s = loop(stage0, scale0)
+            # the state after each command but the last, on the true motion (the benchmark's metric)
+            q1, qd1, _, _ = problem.split(x1s[:, :-1])
+            truth, w = self.truth[:, 1:], self.truth_vels[:, 1:]
+            x_true = problem.state(q1, qd1, truth - jax.vmap(jax.vmap(problem.arm.position))(q1), w)
+            return jnp.sum(problem.stage_cost(x_true, us[:, :-1]), axis=1)
+
+        self._loop = jax.jit(lambda stage0, scale0: loop(stage0, scale0)[0].reshape(-1, problem.n))
+        self._costs = jax.jit(costs)
 
     def collect(self, params, scale):
         """Every state ``(motions * K, n)`` the stage-0 law visits (``params``, ``scale`` stacked over stages)."""
-        stage0 = jax.tree_util.tree_map(lambda v: v[0], params)
-        return self._loop(stage0, scale[0])
+        return self._loop(*_stage0(params, scale))
+
+    def closed_loop_costs(self, params, scale):
+        """Each motion's closed-loop cost ``(motions,)``: ``sum_k l(x_{k+1}, u_k)`` over the ``K - 1`` commands,
+        ``x_{k+1}`` the joints reached with the error and velocity of the true target (as
+        :func:`rhnc.analysis.bench.metrics.joint_closed_loop_cost` scores a run of ``K`` instants)."""
+        return self._costs(*_stage0(params, scale))
+
+
+def _stage0(params, scale):
+    """The first stage's parameters and input scale of stacked ``params``, ``scale``: the one acting on line."""
+    return jax.tree_util.tree_map(lambda v: v[0], params), scale[0]
 
 
 def onpolicy_count(tc) -> int:

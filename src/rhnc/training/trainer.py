@@ -1,17 +1,16 @@
 """Training by the Extended Ritz Method: minimise the expected finite-horizon cost, eq. (8).
 
-Each step draws fresh initial states, rolls the ``T`` stage networks forward
-in closed loop (:func:`rhnc.problems.rollout.scan_rollout`, batched by ``vmap``: the forward phase),
-differentiates the mean cost (autodiff: the backward phase of eqs. (12)-(13),
-see :mod:`rhnc.training.adjoint` for the explicit recursion) and updates. Steps run in
-compiled chunks (``lax.fori_loop``; one compilation for the whole run), each
-followed by the cost on a fixed validation set, a progress callback and an
-optional checkpoint. Results are reproducible from the seed: step ``k`` draws
-its states from ``fold_in(key, k)``, so a resumed run repeats an uninterrupted one.
+Each step draws fresh initial states, rolls the ``T`` stage networks forward in closed loop
+(:func:`rhnc.problems.rollout.scan_rollout`, batched by ``vmap``: the forward phase), differentiates the mean cost
+(autodiff: the backward phase of eqs. (12)-(13), see :mod:`rhnc.training.adjoint` for the explicit recursion) and
+updates. Steps run in compiled chunks (``lax.fori_loop``; one compilation for the whole run), each followed by the
+cost on a fixed validation set, a progress callback and an optional checkpoint. Results are reproducible from the
+seed: step ``k`` draws its states from ``fold_in(key, k)``, so a resumed run repeats an uninterrupted one. The
+networks returned are the last, or with ``train.select = "closed_loop"`` the candidate whose closed loop costs
+least on held-out motions (:mod:`rhnc.training.select`).
 
-Training sees the problem only through :class:`rhnc.interfaces.Problem`
-(dynamics, cost, sampler, bound, and the optional reference law, scaling
-states and residuals), so any problem that has them trains the same way.
+Training sees the problem only through :class:`rhnc.interfaces.Problem` (dynamics, cost, sampler, bound, and the
+optional reference law, scaling states and residuals), so any problem that has them trains the same way.
 """
 
 from __future__ import annotations
@@ -39,6 +38,7 @@ from rhnc.training._imitation import Imitation
 from rhnc.training.gauss_newton import GaussNewton
 from rhnc.training.onpolicy import OnPolicySampler, onpolicy_count, onpolicy_pool
 from rhnc.training.residual import residual_jax, zero_last_layer
+from rhnc.training.select import Selection
 from rhnc.training.sharding import batch_splitter
 from rhnc.training.teacher import teach, teacher_labels
 
@@ -79,9 +79,8 @@ def make_rollout(problem: Problem, dtype: str = "float32", output=None):
 def make_optimizer(tc: TrainSection, total_steps: int):
     """Adam with an exponentially decaying step (default), or the paper's stochastic gradient.
 
-    ``sgd`` is eq. (10) exactly: ``w(k+1) = w(k) - alpha(k) g(k) + eta (w(k) - w(k-1))``
-    with the Robbins-Monro step ``alpha(k) = alpha0 c / (c + k)``
-    (``sum alpha = inf``, ``sum alpha^2 < inf``).
+    ``sgd`` is eq. (10) exactly: ``w(k+1) = w(k) - alpha(k) g(k) + eta (w(k) - w(k-1))`` with the Robbins-Monro
+    step ``alpha(k) = alpha0 c / (c + k)`` (``sum alpha = inf``, ``sum alpha^2 < inf``).
     """
     if tc.optimizer == "adam":
         return optax.adam(optax.exponential_decay(tc.learning_rate, max(total_steps, 1), tc.lr_final))
@@ -357,6 +356,7 @@ def _train(cfg: TaskConfig, problem: Problem, progress, resume, checkpoint) -> T
         imitation = Imitation(cfg, problem, rollout, command, params, labels, collections)
     run, val_loss = _compiled(problem, tc, opt, data, rollout, scale_j, split, imitation)
     sampler = OnPolicySampler(cfg, problem, command, seed=tc.seed, dtype=tc.dtype) if onpolicy_count(tc) else None
+    select = Selection(cfg, problem, command, step, params, scale_j) if tc.select == "closed_loop" else None
     t0, trained, pool, fits = time.perf_counter(), None, None, jnp.zeros(1, tc.dtype)
     while step < tc.steps or trained is None:
         count = min(tc.eval_every, tc.steps - step)
@@ -369,6 +369,8 @@ def _train(cfg: TaskConfig, problem: Problem, progress, resume, checkpoint) -> T
             params, opt_state, train_cost = run(params, opt_state, step, count, pool[0], fits)
             step += count
             train_cost = float(train_cost)
+            if select is not None:
+                select.offer(step, params, scale_j, final=step >= tc.steps)
         else:
             train_cost = float(val_loss(params, data.x_val))
         val_cost = float(val_loss(params, data.x_val))
@@ -394,4 +396,4 @@ def _train(cfg: TaskConfig, problem: Problem, progress, resume, checkpoint) -> T
             progress(step, tc.steps, train_cost, val_cost)
         if checkpoint is not None:
             checkpoint(trained)
-    return trained
+    return trained if select is None else select.chosen(trained)
