@@ -9,12 +9,13 @@ and ``.md``. The comparison with online NMPC and the suboptimality against the p
 ``benchmarks/bench_joint.py``'s.
 
     python benchmarks/bench_joint_train.py [--quick]
-    python benchmarks/bench_joint_train.py --ablation [--steps N] [--variants NAME ...] [--samples S]
+    python benchmarks/bench_joint_train.py --ablation [--task T] [--steps N] [--variants NAME ...] [--samples S]
 
 ``--ablation`` trains the variants of issue 19 (``VARIANTS``: residual on the DLS law, teacher pre-training,
-on-policy states) on ``icub_joint`` and measures them (``benchmarks/_joint_ablation.py``); writes
-``benchmarks/results/joint_ablation.json`` and ``.md`` (table in ``benchmarks/RESULTS.md``, "Joint-space
-training ablation").
+on-policy states, closed-loop model selection) on ``icub_joint`` (or ``--task``, e.g. ``panda_joint``: each
+variant's overrides on top of that task's shipped config) and measures them (``benchmarks/_joint_ablation.py``);
+writes ``benchmarks/results/joint_ablation.json`` and ``.md`` (``joint_ablation_<task>.*`` for another task;
+table in ``benchmarks/RESULTS.md``, "Joint-space training ablation").
 """
 
 from __future__ import annotations
@@ -118,6 +119,8 @@ VARIANTS = {
     "residual + teacher + on-policy": {"train.imitation_weight": 0.0, "train.onpolicy_labels": 0},
     # DAgger proper: the teacher's labels on the on-policy states, an imitation term kept with a decaying weight
     "residual + teacher + on-policy + DAgger (shipped)": {},
+    # the networks returned are the candidate of least closed-loop cost on held-out motions (rhnc.training.select)
+    "shipped + closed-loop selection": {"train.select": "closed_loop", "train.select_every": 100},
 }
 
 
@@ -132,8 +135,10 @@ def _ablation_row(name: str, r: dict) -> str:
     )
 
 
-def ablation(steps: int | None, variants: list[str], samples: int, save: Path | None = None) -> None:
-    """Train every variant of :data:`VARIANTS` on ``icub_joint`` (``steps`` ERIM steps each if given, else the
+def ablation(
+    steps: int | None, variants: list[str], samples: int, save: Path | None = None, task: str = "icub_joint"
+) -> None:
+    """Train every variant of :data:`VARIANTS` on ``task`` (``steps`` ERIM steps each if given, else the
     variant's own) and measure it (:mod:`_joint_ablation`): per-state excess over IPOPT's optimum on ``samples``
     held-out states, the decile nearest the target, closed-loop cost against cached joint NMPC and the
     pseudo-inverse law (3 motions x 2 seeds x 6 s, kinematic plant), circles in the three coordinate planes.
@@ -145,9 +150,10 @@ def ablation(steps: int | None, variants: list[str], samples: int, save: Path | 
 
     from _joint_ablation import excess, nmpc_runs, runs_of, summarise
 
-    base_cfg = load_config(CONFIGS / "icub_joint.toml")
+    base_cfg = load_config(CONFIGS / f"{task}.toml")
     base = nmpc_runs(base_cfg)
-    old = RESULTS / "joint_ablation.json"
+    result = "joint_ablation" if task == "icub_joint" else f"joint_ablation_{task}"
+    old = RESULTS / f"{result}.json"
     data = json.loads(old.read_text()).get("variants", {}) if old.exists() else {}
     for name in variants:
         over = {**VARIANTS[name], **({} if steps is None else {"train.steps": steps})}
@@ -167,6 +173,8 @@ def ablation(steps: int | None, variants: list[str], samples: int, save: Path | 
             "val_cost": trained.val_cost,
             "load_average_5min": [load0, os.getloadavg()[1]],
             "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
+            # closed-loop selection's candidates (step -1: the law) and their cost on its held-out bank
+            "selection": {k: trained.history[k] for k in ("select_step", "select_cost") if k in trained.history},
         }
         r.update(excess(ctrl, problem, samples, cfg.train.seed))
         r.update(summarise(runs_of(ctrl, cfg, problem), base))
@@ -176,10 +184,11 @@ def ablation(steps: int | None, variants: list[str], samples: int, save: Path | 
     law = summarise(base["pd"], base)
     nmpc_circle = {k[7:]: 1e3 * v["rms_error_after_1s_m"] for k, v in base["nmpc"].items() if k.startswith("circle")}
     md = [
-        "## Joint-space training ablation (icub_joint)",
+        f"## Joint-space training ablation ({task})",
         "",
-        "`python benchmarks/bench_joint_train.py --ablation` (`benchmarks/_joint_ablation.py`): each variant of "
-        "issue 19's training aids on `configs/icub_joint.toml` (overrides in `VARIANTS`), one run each, seed 0. "
+        f"`python benchmarks/bench_joint_train.py --ablation{'' if task == 'icub_joint' else ' --task ' + task}` "
+        "(`benchmarks/_joint_ablation.py`): each variant of "
+        f"issue 19's training aids on `configs/{task}.toml` (overrides in `VARIANTS`), one run each, seed 0. "
         "Excess columns: `J_nn / J_opt - 1` on "
         f"{samples} held-out states against IPOPT's multi-start optimum (the decile nearest the target is "
         f"{max(samples // 10, 1)} states: noisy); cost columns: the joint problem's stage cost summed over 3 motions "
@@ -208,7 +217,7 @@ def ablation(steps: int | None, variants: list[str], samples: int, save: Path | 
         "(table: `git show e960ab3:benchmarks/results/joint_ablation.md`). `--variants` with no name rewrites "
         "this table from the JSON.",
     ]
-    write_result("joint_ablation", {"samples": samples, "law": law, "variants": data}, "\n".join(md))
+    write_result(result, {"samples": samples, "law": law, "variants": data}, "\n".join(md))
 
 
 def main() -> None:
@@ -221,9 +230,10 @@ def main() -> None:
     ap.add_argument("--samples", type=int, default=100, help="--ablation: held-out states for the excess")
     ap.add_argument("--variants", nargs="*", default=list(VARIANTS), help="--ablation: which variants")
     ap.add_argument("--save", type=Path, default=None, help="--ablation: write the trained controllers here")
+    ap.add_argument("--task", default="icub_joint", help="--ablation: the joint task (configs/<task>.toml)")
     args = ap.parse_args()
     if args.ablation:
-        ablation(args.steps, args.variants, args.samples, args.save)
+        ablation(args.steps, args.variants, args.samples, args.save, args.task)
         return
     data, rows = {"quick": args.quick, "tasks": {}, "mean_objective": {}}, []
     plants = ("kinematic",) if args.quick else ("kinematic", "mujoco")

@@ -16,6 +16,7 @@ from rhnc.problems.joint import REFERENCE_GAIN, build_joint_problem
 from rhnc.training._imitation import Imitation
 from rhnc.training.onpolicy import OnPolicySampler, target_bank
 from rhnc.training.residual import dls_law_jax, residual_jax, zero_last_layer
+from rhnc.training.select import LAW_STEP
 from rhnc.training.teacher import batch_optimum, impulse_response
 from rhnc.training.trainer import make_command, make_rollout, train
 
@@ -198,6 +199,20 @@ def test_shipped_method_at_a_small_budget_beats_the_law_on_the_icub():
     ctrl = Controller.from_trained(train(cfg))
     nn, law = _closed_loop_cost(ctrl, cfg, problem, 3.0), _closed_loop_cost(PinvLaw(problem), cfg, problem, 3.0)
     assert nn < law, (nn, law)
+
+
+@pytest.mark.slow
+def test_with_closed_loop_selection_the_small_budget_recipe_is_never_worse_than_the_law_on_the_icub():
+    """With train.select = "closed_loop" the TINY-budget recipe returns its best candidate on the held-out bank, the
+    law among them: never worse than the law there, nor (the generalisation this checks) in the test's closed loop."""
+    cfg = with_overrides(SHIPPED, {**TINY, "train.select": "closed_loop", "train.select_every": 100})
+    problem = build_joint_problem(cfg)
+    trained = train(cfg)
+    h = trained.history
+    assert h["select_step"][0] == LAW_STEP and min(h["select_cost"]) <= h["select_cost"][0]
+    ctrl = Controller.from_trained(trained)
+    nn, law = _closed_loop_cost(ctrl, cfg, problem, 3.0), _closed_loop_cost(PinvLaw(problem), cfg, problem, 3.0)
+    assert nn <= law * (1 + 1e-9), (nn, law, h["select_step"], h["select_cost"])
 
 
 def test_dagger_labels_are_the_optima_at_the_policys_own_states(icub):

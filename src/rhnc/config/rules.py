@@ -167,6 +167,8 @@ def _joint_training_aids(cfg: TaskConfig, data: Mapping[str, Any]) -> None:
             "train.pretrain_steps, train.onpolicy_fraction, train.imitation_weight: the teacher and on-policy "
             "states are for joint tasks"
         )
+    if cfg.train.closed_loop_weight > 0:
+        _fail("train.closed_loop_weight: the closed-loop objective (on-policy bank) is for joint tasks")
     if cfg.train.select != "last":
         _fail(f"train.select: {cfg.train.select!r} (closed-loop model selection) needs a joint-space task")
 

@@ -27,7 +27,7 @@ import numpy as np
 from rhnc.online.estimate import make_estimator
 from rhnc.online.targets import target_trajectory
 
-__all__ = ["MOTIONS", "Bank", "target_bank", "OnPolicySampler", "onpolicy_count", "onpolicy_pool"]
+__all__ = ["MOTIONS", "Bank", "target_bank", "OnPolicySampler", "first_stage", "onpolicy_count", "onpolicy_pool"]
 
 MOTIONS = ("jumps", "lissajous", "random_accel")
 SEED_OFFSET = 7919  # bank seeds start here: the benchmarks' motions use small seeds
@@ -116,20 +116,21 @@ class OnPolicySampler:
             return jnp.sum(problem.stage_cost(x_true, us[:, :-1]), axis=1)
 
         self._loop = jax.jit(lambda stage0, scale0: loop(stage0, scale0)[0].reshape(-1, problem.n))
+        self.costs = costs  # (stage-0 params, scale) -> (motions,), differentiable: the closed-loop objective's
         self._costs = jax.jit(costs)
 
     def collect(self, params, scale):
         """Every state ``(motions * K, n)`` the stage-0 law visits (``params``, ``scale`` stacked over stages)."""
-        return self._loop(*_stage0(params, scale))
+        return self._loop(*first_stage(params, scale))
 
     def closed_loop_costs(self, params, scale):
         """Each motion's closed-loop cost ``(motions,)``: ``sum_k l(x_{k+1}, u_k)`` over the ``K - 1`` commands,
         ``x_{k+1}`` the joints reached with the error and velocity of the true target (as
         :func:`rhnc.analysis.bench.metrics.joint_closed_loop_cost` scores a run of ``K`` instants)."""
-        return self._costs(*_stage0(params, scale))
+        return self._costs(*first_stage(params, scale))
 
 
-def _stage0(params, scale):
+def first_stage(params, scale):
     """The first stage's parameters and input scale of stacked ``params``, ``scale``: the one acting on line."""
     return jax.tree_util.tree_map(lambda v: v[0], params), scale[0]
 

@@ -16,7 +16,6 @@ optional reference law, scaling states and residuals), so any problem that has t
 from __future__ import annotations
 
 import contextlib
-import dataclasses
 import time
 from typing import Any, Callable, NamedTuple
 
@@ -25,7 +24,7 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
-from rhnc.config import RUN_SECTIONS, TRAINING_SECTIONS, TaskConfig, TrainSection
+from rhnc.config import TaskConfig, TrainSection
 from rhnc.errors import InputError, TrainingError
 from rhnc.factory import pin_workspace
 from rhnc.interfaces import Problem
@@ -36,8 +35,9 @@ from rhnc.problems.factory import problem_for
 from rhnc.problems.rollout import scan_rollout
 from rhnc.training._imitation import Imitation
 from rhnc.training.gauss_newton import GaussNewton
-from rhnc.training.onpolicy import OnPolicySampler, onpolicy_count, onpolicy_pool
+from rhnc.training.onpolicy import OnPolicySampler, first_stage, onpolicy_count, onpolicy_pool
 from rhnc.training.residual import residual_jax, zero_last_layer
+from rhnc.training.resume import check_resume, problem_reads
 from rhnc.training.select import Selection
 from rhnc.training.sharding import batch_splitter
 from rhnc.training.teacher import teach, teacher_labels
@@ -100,73 +100,6 @@ def _batch_residuals(problem: Problem, rollout, scale, split):
         return jax.vmap(one, (None, 0))(params, split(x0s)).ravel() / np.sqrt(x0s.shape[0])
 
     return batch
-
-
-def _chain_request(cfg: TaskConfig):
-    """The ``[arm]`` section without the workspace ball training writes into it (``None`` without a URDF arm)."""
-    return None if cfg.arm is None else dataclasses.replace(cfg.arm, workspace_center=[], workspace_radius=0.0)
-
-
-class _ReadLog:
-    """A config section that logs the name of each field read from it (for :func:`problem_reads`)."""
-
-    def __init__(self, name: str, section, log: list[str]):
-        self._name, self._section, self._log = name, section, log
-
-    def __getattr__(self, field: str):
-        self._log.append(f"{self._name}.{field}")
-        return getattr(self._section, field)
-
-
-def problem_reads(cfg: TaskConfig) -> list[str]:
-    """The fields outside the problem sections (``"section.field"``) that building ``cfg``'s problem reads.
-
-    A problem may take facts of the run from the config: the joint-space problem trains for the servo lag
-    ``plant.servo_tau`` and caps its commands by ``plant.joint_speed_max``. Found by building the problem
-    (:func:`rhnc.problems.cartesian.problem_for`) with the training and run sections logging each read, so the
-    list follows the code instead of a declaration that can fall behind it.
-    """
-    log: list[str] = []
-    logged: dict[str, Any] = {
-        name: _ReadLog(name, getattr(cfg, name), log) for name in (*TRAINING_SECTIONS, *RUN_SECTIONS)
-    }  # each stands in for its section (Any: the code reads them as the sections they wrap)
-    problem_for(dataclasses.replace(cfg, **logged))
-    return list(dict.fromkeys(log))
-
-
-def _field(cfg: TaskConfig, dotted: str):
-    section, name = dotted.split(".")
-    return getattr(getattr(cfg, section), name)
-
-
-def check_resume(checkpoint: Trained, cfg: TaskConfig) -> None:
-    """Refuse a checkpoint that cannot continue as ``cfg``: no optimiser state, another task, seed or optimiser.
-
-    The task is the problem sections and every other field the problem reads (:func:`problem_reads`).
-
-    Raises
-    ------
-    InputError
-        Saying why (the caller adds which file).
-    """
-    if not checkpoint.opt_state:
-        raise InputError("holds no optimiser state, so it cannot be resumed")
-    old = checkpoint.config
-    # the problem and controller sections (rhnc.config.PROBLEM_SECTIONS) must match; run settings may change
-    if dataclasses.replace(old.problem, arm=_chain_request(old)) != dataclasses.replace(
-        cfg.problem, arm=_chain_request(cfg)
-    ):
-        raise InputError("was trained for a different task")
-    # the problem sections being equal, building either problem reads the same fields up to the first that differs
-    for dotted in problem_reads(cfg):
-        if _field(old, dotted) != _field(cfg, dotted):
-            raise InputError(
-                f"was trained for a different task: {dotted} = {_field(old, dotted)!r}, not {_field(cfg, dotted)!r}"
-            )
-    if old.train.seed != cfg.train.seed or old.train.optimizer != cfg.train.optimizer:
-        raise InputError("was trained with another seed or optimiser")
-    if not checkpoint.history["step"] or checkpoint.history["step"][-1] != checkpoint.steps_done:
-        raise InputError("its training record is incomplete, so it cannot be resumed")
 
 
 class _Data(NamedTuple):
@@ -248,11 +181,13 @@ def _start(cfg: TaskConfig, problem: Problem, opt, data: _Data, resume: Trained 
     return params, opt_state, resume.steps_done, history, resume.wall_time_s, labels
 
 
-def _compiled(problem: Problem, tc: TrainSection, opt, data: _Data, rollout, scale_j, split, imitation):
+def _compiled(problem: Problem, tc: TrainSection, opt, data: _Data, rollout, scale_j, split, imitation, sampler):
     """``run(params, opt_state, first, count, pool, labels) -> (params, opt_state, mean cost)`` (one compiled
     chunk of steps; ``pool`` the on-policy states a share ``train.onpolicy_fraction`` of each batch is drawn
     from, unused at 0; ``labels`` the imitation term's ``(X, Y, count)``, unused without ``imitation``, an
-    :class:`rhnc.training._imitation.Imitation`) and ``val_cost(params, x0s)``."""
+    :class:`rhnc.training._imitation.Imitation`) and ``val_cost(params, x0s)``. With ``train.closed_loop_weight``
+    the objective adds that weight times the mean log closed-loop cost of the on-policy ``sampler``'s motions
+    (:meth:`OnPolicySampler.closed_loop_costs`, differentiated through the whole closed loop)."""
     batched = jax.vmap(rollout, (None, None, 0))
     n_on, k_pool = onpolicy_count(tc), jax.random.fold_in(data.key, 13)
 
@@ -269,6 +204,9 @@ def _compiled(problem: Problem, tc: TrainSection, opt, data: _Data, rollout, sca
             idx = jax.random.randint(jax.random.fold_in(data.key, 1_000_003 + k), (tc.batch,), 0, count)
             fit = imitation.loss(params, scale_j, jnp.swapaxes(X[idx], 0, 1), jnp.swapaxes(Y[idx], 0, 1))
             objective = objective + imitation.weight(k).astype(objective.dtype) * fit
+        if tc.closed_loop_weight > 0:  # the closed loops' own cost, each motion by its own scale
+            loop_costs = sampler.costs(*first_stage(params, scale_j))
+            objective = objective + tc.closed_loop_weight * jnp.mean(jnp.log(loop_costs)).astype(objective.dtype)
         return objective, mean
 
     def one_step(k, carry, pool, labels):
@@ -354,8 +292,9 @@ def _train(cfg: TaskConfig, problem: Problem, progress, resume, checkpoint) -> T
     if tc.imitation_weight > 0:
         collections = -(-(tc.steps - step) // tc.onpolicy_every) if onpolicy_count(tc) else 0
         imitation = Imitation(cfg, problem, rollout, command, params, labels, collections)
-    run, val_loss = _compiled(problem, tc, opt, data, rollout, scale_j, split, imitation)
-    sampler = OnPolicySampler(cfg, problem, command, seed=tc.seed, dtype=tc.dtype) if onpolicy_count(tc) else None
+    use_sampler = onpolicy_count(tc) or tc.closed_loop_weight > 0
+    sampler = OnPolicySampler(cfg, problem, command, seed=tc.seed, dtype=tc.dtype) if use_sampler else None
+    run, val_loss = _compiled(problem, tc, opt, data, rollout, scale_j, split, imitation, sampler)
     select = Selection(cfg, problem, command, step, params, scale_j) if tc.select == "closed_loop" else None
     t0, trained, pool, fits = time.perf_counter(), None, None, jnp.zeros(1, tc.dtype)
     while step < tc.steps or trained is None:
