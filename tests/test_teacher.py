@@ -250,8 +250,8 @@ def test_dagger_labels_are_the_optima_at_the_policys_own_states(icub):
 def test_every_shipped_joint_task_passes_its_own_checks(path):
     """Each shipped joint task loads under the config rules, and what its training uses holds for it: the
     teacher's linear, decoupled servo model (``impulse_response`` raises otherwise), an untrained residual equal to
-    the law (and a teacher beside it: a residual trained alone loses the law's precision near the target), the
-    on-policy target bank."""
+    the law (and a teacher or closed-loop selection beside it: a residual trained alone loses the law's precision near
+    the target), the on-policy target bank."""
     cfg = load_config(path)
     problem = build_joint_problem(cfg)
     tc = cfg.train
@@ -266,7 +266,9 @@ def test_every_shipped_joint_task_passes_its_own_checks(path):
         )
         ctrl = Controller(cfg, {k: np.asarray(v) for k, v in params.items()}, scale, problem.u_max)
         np.testing.assert_allclose(ctrl.control(x), problem.pinv_command(x, REFERENCE_GAIN), atol=1e-12)
-        assert tc.pretrain_steps > 0
+        # a residual trained by ERIM alone lost the law's precision near the target (iCub): a teacher beside it, or
+        # closed-loop selection, which keeps the law unless a candidate beats it in closed loop
+        assert tc.pretrain_steps > 0 or tc.select == "closed_loop"
     if tc.onpolicy_fraction > 0:
         goals, vels, _ = target_bank(cfg, problem.arm, 3, 1.0)
         assert np.all(np.isfinite(goals)) and np.all(np.isfinite(vels))
