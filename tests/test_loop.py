@@ -10,7 +10,7 @@ from rhnc.arms import planar_arm
 from rhnc.baselines.lq import lq_from_problem
 from rhnc.config import with_overrides
 from rhnc.online.loop import simulate
-from rhnc.online.metrics import ClosedLoop
+from rhnc.online.metrics import ClosedLoop, jump_settling
 from rhnc.online.targets import generate_motion
 from rhnc.plants.kinematic import KinematicPlant
 from rhnc.problems.cartesian import build_problem
@@ -117,6 +117,28 @@ def test_joint_limits_are_never_exceeded(planar_cfg, small_controller_file, tau,
     assert run.joint_limit_violations == 0
     assert np.all(run.q >= arm.q_min - 1e-12) and np.all(run.q <= arm.q_max + 1e-12)
     assert np.all(np.abs(run.qd) <= cfg.plant.joint_speed_max + 1e-9)
+
+
+def test_jump_settling_reads_the_error_a_fixed_time_after_each_jump():
+    """A target jumping 5 cm along x at 1 s and 3 cm along y at 2 s, an end effector whose error shrinks by
+    ``f`` per step: the error 1.5 s after the first jump is known in closed form and is the larger; 3 s after,
+    only the first jump has run left; a smooth target at 1 m/s has no jumps."""
+    dt, rows = 0.01, 401
+    t = dt * np.arange(rows)
+    target = np.zeros((rows, 3))
+    target[100:, 0], target[200:, 1] = 0.05, 0.03
+    f = 0.5 ** (dt / 0.5)
+    ee = np.zeros_like(target)
+    for k in range(1, rows):
+        ee[k] = target[k] + (ee[k - 1] - target[k]) * f
+    zeros = np.zeros((rows, 3))
+    run = ClosedLoop(t, target, target, target, ee, zeros, zeros, zeros, np.zeros(rows), 0, dt)
+    m = run.metrics
+    assert m["jumps"] == 2
+    assert m["jump_settle_error_m"] == pytest.approx(np.hypot(0.05 * f**151, 0.03 * f**51), rel=1e-9)
+    assert jump_settling(run, after=3.0)["jumps"] == 1
+    smooth = np.column_stack([0.1 * np.sin(10 * t), 0.1 * np.cos(10 * t), zeros[:, 0]])
+    assert "jumps" not in ClosedLoop(t, smooth, smooth, smooth, smooth, zeros, zeros, zeros, zeros[:, 0], 0, dt).metrics
 
 
 def test_metrics_of_a_run_with_known_answers():

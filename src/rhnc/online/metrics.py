@@ -7,8 +7,18 @@ from dataclasses import dataclass
 import numpy as np
 
 RECOVERY_TOLERANCE = 0.005  # [m]: the error an occlusion's recovery is timed to (issue 22's goal)
+SETTLE_TIME = 1.5  # [s]: a jump's error is read this long after it (issue 19's goal: within 5 mm)
+JUMP_MIN = 0.01  # [m]: a step of the target this large, and ten times its median step, is a jump
 
-__all__ = ["RECOVERY_TOLERANCE", "ClosedLoop", "VisionTrace", "VisionRecorder", "tracking_metrics", "vision_metrics"]
+__all__ = [
+    "RECOVERY_TOLERANCE",
+    "ClosedLoop",
+    "VisionTrace",
+    "VisionRecorder",
+    "tracking_metrics",
+    "jump_settling",
+    "vision_metrics",
+]
 
 
 @dataclass(frozen=True, eq=False)
@@ -137,8 +147,26 @@ def tracking_metrics(run: ClosedLoop) -> dict:
         "step_time_us_max": float(us.max()),
         "steps": int(len(run.t) - 1),
         "duration_s": float(run.t[-1] - run.t[0]),
+        **jump_settling(run),
         **({} if run.vision is None else vision_metrics(run)),
     }
+
+
+def jump_settling(run: ClosedLoop, after: float = SETTLE_TIME) -> dict:
+    """Of a run whose target jumps: the number of jumps followed by ``after`` seconds of run, and the largest
+    error ``after`` seconds after one of them (``{}`` for a target that never jumps).
+
+    A jump is a control period in which the true target moves at least ``JUMP_MIN`` and ten times its median
+    move: a step target moves only there, a smooth one of any speed moves about as much in every period.
+    """
+    step = np.linalg.norm(np.diff(run.target, axis=0), axis=1)
+    jumps = np.flatnonzero((step >= JUMP_MIN) & (step > 10.0 * np.median(step))) + 1
+    lag = int(round(after / run.dt))
+    read = jumps[jumps + lag < len(run.t)] + lag
+    if not len(read):
+        return {}
+    err = np.linalg.norm(run.target[read] - run.ee[read], axis=1)
+    return {"jumps": int(len(read)), "jump_settle_error_m": float(err.max())}
 
 
 def vision_metrics(run: ClosedLoop) -> dict:

@@ -108,6 +108,7 @@ def loop_metrics(run: ClosedLoop, commands: np.ndarray, problem) -> dict:
         "rms_error_m": m["rms_error_m"],
         "rms_error_after_1s_m": m["rms_error_after_1s_m"],
         "max_error_m": m["max_error_m"],
+        "jump_settle_error_m": m.get("jump_settle_error_m"),  # None: the target never jumps
         "effort": float(run.dt * np.sum(commands**2)),  # joint commands: the same measure for every controller
         "peak_joint_speed": float(np.abs(run.qd).max()),
         "cost": joint_closed_loop_cost(problem, run.q, run.qd, run.target, commands, run.dt),
@@ -121,13 +122,14 @@ def pooled(rows: list[dict]) -> dict:
     """The runs of one controller pooled: mean errors and effort, summed cost and counts, worst error and speed."""
 
     def agg(key, fn):
-        vals = [r[key] for r in rows if r[key] is not None]
+        vals = [r[key] for r in rows if r.get(key) is not None]
         return float(fn(vals)) if vals else None
 
     return {
         "rms_error_m": agg("rms_error_m", np.mean),
         "rms_error_after_1s_m": agg("rms_error_after_1s_m", np.mean),
         "max_error_m": agg("max_error_m", np.max),
+        "jump_settle_error_m": agg("jump_settle_error_m", np.max),
         "effort": agg("effort", np.mean),
         "cost_total": agg("cost", np.sum),
         "joint_limit_violations": int(sum(r["joint_limit_violations"] for r in rows)),
