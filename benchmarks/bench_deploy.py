@@ -11,7 +11,8 @@ gives a floor for the C call. Also: the bytes of the stage-0 weights, the code
 and data size of the compiled object, the file sizes of every export, the
 largest difference of each back end from the NumPy runtime on 10,000 states,
 and, when ``benchmarks/results/nmpc.json`` exists, the ratio of the online NMPC
-step time to the C and NumPy call.
+step time to the C and NumPy call. Apart: the NumPy step of the shipped residual
+controllers (iCub and Panda joint) against their networks alone, interleaved.
 
     python benchmarks/bench_deploy.py                      # full (about a minute)
     python benchmarks/bench_deploy.py --quick              # shorter training and timing
@@ -47,6 +48,8 @@ from rhnc.policy import runtime  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 CONFIG = ROOT / "configs" / "planar_track.toml"
+# The shipped residual controllers whose NumPy step is timed against their networks alone (benchmarks/results/)
+RESIDUAL = {"icub_joint": "joint_icub_joint.npz", "panda_joint": "joint_panda_joint.npz"}
 
 # The data of the timing harness (rhnc.export.c_harness.time_bodies): passes of K calls over states from a pool of
 # NS; short passes keep a preemption on a shared machine to one pass, which the median ignores.
@@ -129,6 +132,46 @@ def per_call_us(fn, items, repeat: int, pass_size: int = 50) -> dict:
             fn(it)
         times.append((time.perf_counter() - t0) / len(chunk) * 1e6)
     return {"median": statistics.median(times), "min": min(times)}
+
+
+def time_residual(repeat: int, pass_size: int = 50) -> dict:
+    """The NumPy step of the shipped residual controllers (``RESIDUAL``), one state per call, in interleaved passes
+    over sampler states: ``controller`` (the network, then its law on the straight-line short path of
+    :class:`rhnc.policy.residual.ResidualOutput`), ``network`` (the same network without the law) and ``generic``
+    (the network, then the law through the generic NumPy code, as a batch of one: what one state cost before the
+    short path). Medians over passes [us], the ratio of the medians, and the load average when it ran."""
+    import jax
+
+    out: dict = {"load_average": list(os.getloadavg())}
+    for task, file in RESIDUAL.items():
+        if not (RESULTS / file).is_file():
+            continue
+        ctrl, plain = runtime.load(RESULTS / file), runtime.load(RESULTS / file)
+        res, plain.residual = ctrl.residual, None
+        x = np.array(res.problem.sample_x0(jax.random.PRNGKey(0), 1000), dtype=float)
+        states = [s for s in x if float(np.linalg.norm(s)) <= ctrl._limit[0]]  # the network's own short path
+        variants = {
+            "controller": ctrl.control,
+            "network": plain.control,
+            "generic": lambda s, res=res, plain=plain: res(s[None], plain.control(s)[None])[0],
+        }
+        times: dict[str, list[float]] = {k: [] for k in variants}
+        for r in range(20 * repeat):
+            chunk = [states[(r * pass_size + i) % len(states)] for i in range(pass_size)]
+            for k, fn in variants.items():
+                t0 = time.perf_counter()
+                for st in chunk:
+                    fn(st)
+                times[k].append((time.perf_counter() - t0) / pass_size * 1e6)
+        med = {k: statistics.median(v) for k, v in times.items()}
+        out[task] = {
+            "file": file,
+            "median_us": med,
+            "controller_over_network": med["controller"] / med["network"],
+            "generic_over_network": med["generic"] / med["network"],
+        }
+    out["load_average"] += list(os.getloadavg())
+    return out
 
 
 def batch_us(fn, X, repeat: int) -> dict:
@@ -301,6 +344,22 @@ def section(d: dict) -> str:
             + ", ".join(f"{k.replace('_', ' ')} {v:.1e}" for k, v in acc.items())
             + ".",
         ]
+    rs = {k: v for k, v in (d.get("residual") or {}).items() if k != "load_average"}
+    if rs:
+        load = d["residual"]["load_average"]
+        md += [
+            "",
+            "**Residual controllers, NumPy, one state** (the shipped controllers whose networks correct the "
+            "damped-least-squares law, `rhnc.policy.residual`; sampler states, passes of the three interleaved in "
+            f"one run, load average {load[0]:.1f} at the start and {load[3]:.1f} at the end on 2 cores): "
+            + "; ".join(
+                f"{task} (`{r['file']}`): the controller {r['median_us']['controller']:.1f} us, its network alone "
+                f"{r['median_us']['network']:.1f} us ({r['controller_over_network']:.2f}x), the law through the "
+                f"generic NumPy code {r['median_us']['generic']:.0f} us ({r['generic_over_network']:.0f}x)"
+                for task, r in rs.items()
+            )
+            + ".",
+        ]
     nm = d.get("nmpc")
     if nm:
         parts = []
@@ -387,6 +446,7 @@ def main() -> None:
         memory["onnx_bytes"] = (out / "onnx" / "rhnc_policy.onnx").stat().st_size
     data["memory"] = memory
     data["accuracy"] = accuracy(ctrl, out / "acc", rng)
+    data["residual"] = time_residual(2 if args.quick else 5)
     nm = nmpc_step_times()
     for v in (s for r in (nm or {}).values() for s in r["solvers"].values()):
         v["ratio_to_numpy_single"] = v["step_time_us_median"] / times["numpy_single"]["median"]

@@ -252,7 +252,9 @@ def test_c_step_equals_the_numpy_loop(case, tmp_path):
     # the guard acted on the same steps (the last, not sent, aside)
     assert guards - (rc[-1] & 2) // 2 == run.guard_activations
     if saturated:
-        assert run.guard_activations > 100  # the guard's solve was exercised
+        # the guard's solve was exercised (how often depends on rounding in the chaotic iCub case: 71 of 500 steps
+        # with the residual's straight-line NumPy law, over 100 before)
+        assert run.guard_activations > 50
     assert np.all(np.abs(u) <= ctrl.config.plant.joint_speed_max + 1e-12)
     print(label, "largest differences: q", np.abs(q - run.q).max(), "u", np.abs(u[:-1] - run.u[:-1]).max())
 

@@ -7,8 +7,11 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
+from conftest import ROOT
 from rhnc.arms import icub_left_arm, planar_arm
 from rhnc.arms.chain import SerialChain, chain_of
+from rhnc.config import load_config
+from rhnc.factory import arm_for
 
 ARMS = {"planar": planar_arm, "icub_palm": lambda: icub_left_arm("palm"), "icub_wrist": lambda: icub_left_arm("wrist")}
 
@@ -104,6 +107,21 @@ def test_icub_casadi_chain_matches_numpy(rng):
     f = ca.Function("p", [x], [chain_of(arm).position(x)])
     for q in rng.uniform(arm.q_min, arm.q_max, (5, 7)):
         np.testing.assert_allclose(np.array(f(q)).ravel(), arm.position(q), atol=1e-12)
+
+
+@pytest.mark.parametrize("name", [*ARMS, "mixed", "panda"])
+def test_one_configuration_straight_line_is_the_batch(name, mixed, rng):
+    """SerialChain.kinematics_one (the product traced into straight-line Python) against the batched product, on
+    the built-in arms, a chain with a prismatic joint and oblique axes, and the Panda's URDF chain."""
+    if name == "panda":
+        chain = chain_of(arm_for(load_config(ROOT / "configs" / "panda_joint.toml")))
+    else:
+        chain = mixed if name == "mixed" else chain_of(ARMS[name]())
+    Q = rng.uniform(-2.5, 2.5, (50, chain.n_joints))
+    p, J = (np.array(v) for v in zip(*(chain.kinematics_one(q.tolist()) for q in Q)))
+    np.testing.assert_allclose(p, chain.position(Q), rtol=0, atol=1e-15)
+    np.testing.assert_allclose(J, chain.jacob0(Q), rtol=0, atol=1e-15)
+    assert chain.kinematics_one is chain.kinematics_one  # compiled once per chain
 
 
 def test_trailing_joints_do_not_move_the_tool(rng):

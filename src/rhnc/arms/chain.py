@@ -23,12 +23,15 @@ out, :mod:`rhnc._xp`; a CasADi column in, CasADi matrices out).
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from functools import cached_property
 from types import SimpleNamespace
 
 import numpy as np
 
 from rhnc._xp import array_namespace, is_casadi
+from rhnc.arms.straight import Tape
 
 __all__ = ["JOINT_KINDS", "SerialChain", "chain_of"]
 
@@ -219,7 +222,11 @@ class SerialChain:
         ``w_i`` the joint's axis and ``o_i`` its origin in the base frame.
         """
         q, ops = _backend(q)
-        F = self._frames(q, ops)
+        cols = self._columns(self._frames(q, ops))
+        return ops.matrix([[c[r] for c in cols] for r in range(3)], q)
+
+    def _columns(self, F) -> list:
+        """The Jacobian's ``n_joints`` columns (3 entries each) from the frames of :meth:`_frames`."""
         p = [F[-1][r][3] for r in range(3)]
         cols = []
         for i, kind in enumerate(self.kinds):
@@ -235,8 +242,28 @@ class SerialChain:
                     for r in range(3)
                 ]
             )
-        cols += [[0.0, 0.0, 0.0]] * (self.n_joints - self.n)
-        return ops.matrix([[c[r] for c in cols] for r in range(3)], q)
+        return cols + [[0.0, 0.0, 0.0]] * (self.n_joints - self.n)
+
+    def trace(self, tape: Tape, q: Sequence) -> tuple[list, list[list]]:
+        """The tool's origin (3 entries) and the rows of its position Jacobian (3 lists of ``n_joints``) of the
+        symbols ``q`` of ``tape`` (:class:`rhnc.arms.straight.Tape`): this chain's product, recorded."""
+        ops = SimpleNamespace(cos=tape.call("cos"), sin=tape.call("sin"), item=lambda q, i: q[i], n=len(q))
+        F = self._frames(q, ops)
+        cols = self._columns(F)
+        return [F[-1][r][3] for r in range(3)], [[c[r] for c in cols] for r in range(3)]
+
+    @cached_property
+    def kinematics_one(self) -> Callable[[Sequence[float]], tuple[tuple[float, ...], tuple[tuple[float, ...], ...]]]:
+        """``f(q) -> (p, J)`` for one configuration ``q`` (a sequence of ``n_joints`` floats): the tool's origin
+        ``p`` (3 floats) and the rows of its position Jacobian (3 tuples of ``n_joints`` floats).
+
+        The same sums as :meth:`position` and :meth:`jacob0` on a batch (the constant zeros and ones folded
+        away), as one straight-line Python function of floats compiled once per chain from :meth:`trace`: a few
+        microseconds a call, where the NumPy products of one configuration take tens to hundreds.
+        """
+        tape = Tape()
+        q = tape.inputs(self.n_joints)
+        return tape.function(q, list(self.trace(tape, q)))
 
 
 def chain_of(arm) -> SerialChain:

@@ -20,7 +20,12 @@ residual is 1 wherever ``|u| <= U`` (the clip passes the gradient on its boundar
 law at its bound can be pulled back into the range.
 
 On line the law needs the arm's Jacobian and a ``nc x nc`` solve per step (NumPy, :class:`ResidualOutput`;
-the training's JAX form is :mod:`rhnc.training.residual`). The exports evaluate it too, from the numbers of
+the training's JAX form is :mod:`rhnc.training.residual`). For one state the generic NumPy code spends 150-260 us
+on the calls of its small arrays, so one finite state takes a short path instead: the same arithmetic traced once
+into one straight-line function of floats (:mod:`rhnc.arms.straight`: the arm's serial chain, ``J J^T`` and its
+Cholesky solve, the clips), about 8 us on the iCub. The two agree to rounding amplified by the conditioning of
+``J J^T + lambda^2 I`` (up to ``1e4`` near a singular posture): at most 1.2e-12 rad/s over 20,000 sampler
+states (``tests/test_residual.py``); batches take the generic code. The exports evaluate it too, from the numbers of
 :meth:`ResidualOutput.parameters` and the arm's serial chain: the C network and step in C
 (:mod:`rhnc.export.cstep.law`), the ONNX graph (:mod:`rhnc.export.onnx_law`), and the JSON file carries them for
 its reader (:mod:`rhnc.export.json`).
@@ -28,9 +33,17 @@ its reader (:mod:`rhnc.export.json`).
 
 from __future__ import annotations
 
+import functools
+import math
+import operator
+from collections.abc import Callable
+from functools import cached_property
+
 import numpy as np
 
 from rhnc._xp import array_namespace
+from rhnc.arms.chain import chain_of
+from rhnc.arms.straight import Tape
 from rhnc.config import TaskConfig
 from rhnc.interfaces import Problem
 from rhnc.problems.factory import problem_for
@@ -39,6 +52,7 @@ from rhnc.problems.servo import servo_lag
 
 __all__ = ["DAMPING", "ResidualOutput", "clip_keep", "residual_output"]
 
+SHORT_PATH_BOUND = 1e100  # |(x, u_net)| below which one state takes the straight-line path (no overflow there)
 DAMPING = 0.01  # [m]: the law's damping lambda, (J J^T + lambda^2 I); JointProblem.pinv_command's default
 
 
@@ -63,6 +77,7 @@ class ResidualOutput:
         self.problem, self.scale, self.gain, self.gate = problem, float(scale), REFERENCE_GAIN, float(gate)
         self.damping = DAMPING
         self.u_max = np.asarray(problem.u_max, float)
+        self._size = problem.n + problem.nq  # of a state and its network output, for the short path's test
 
     def law(self, x):
         return self.problem.pinv_command(np.asarray(x, float), self.gain, self.damping)
@@ -94,6 +109,41 @@ class ResidualOutput:
             "gain_u": float(servo_lag(0.0, 0.0, 1.0, p.dt, p.tau)[0]),
         }
 
+    @cached_property
+    def _command_one(self) -> Callable[[list[float]], tuple[float, ...]]:
+        """``f(x + u_net) -> u`` of one state ``x`` and its network output (a list of ``n + nq`` floats): the
+        arithmetic of :meth:`__call__` on a finite state, as one straight-line function of floats (the arm's
+        traced kinematics, :meth:`rhnc.arms.chain.SerialChain.trace`, then the law), made at the first call."""
+        prob, par = self.problem, self.parameters()
+        tape = Tape()
+        values = tape.inputs(prob.n + prob.nq)
+        parts = [v if v is None else v.tolist() for v in prob.split(np.array(values[: prob.n], dtype=object))]
+        q, qd, e, w = (p if p is not None else [] for p in parts)  # qd [] without a servo lag (then unread)
+        u_net, nc = values[prob.n :], prob.nc
+        J = chain_of(prob.arm).trace(tape, q)[1][:nc]
+        v = [self.gain * e[r] + w[r] for r in range(nc)]
+        A = [[_sum([a * b for a, b in zip(J[r], J[s])]) for s in range(r + 1)] for r in range(nc)]  # J J^T, lower
+        y = _cholesky_solve(
+            tape, [[A[r][s] + (self.damping**2 if r == s else 0.0) for s in range(r + 1)] for r in range(nc)], v
+        )
+        floor, cap = tape.call("max"), tape.call("min")  # np.clip(a, lo, hi) is min(max(a, lo), hi)
+        gain_u, u = par["gain_u"], []
+        for j in range(prob.nq):
+            z = q[j] + qd[j] * par["lag_qd"] if prob.tau > 0 else q[j]
+            hi = (par["q_hi"][j] - z) / gain_u
+            lo = cap((par["q_lo"][j] - z) / gain_u, hi)
+            law = _sum([J[r][j] * y[r] for r in range(nc)])
+            u.append(cap(floor(cap(floor(law, lo), hi), -self.u_max[j]), self.u_max[j]))
+        if self.gate > 0:
+            e2 = _sum([e[r] * e[r] for r in range(nc)])
+            g = tape.call("sqrt")(e2 / (e2 + self.gate**2))
+        else:
+            g = 1.0
+        rho = self.scale * g
+        return tape.function(
+            values, [cap(floor(u[j] + rho * u_net[j], -self.u_max[j]), self.u_max[j]) for j in range(prob.nq)]
+        )
+
     def shrink(self, x):
         """``||e|| / sqrt(||e||^2 + e0^2)`` ``(..., 1)`` with ``e0 = policy.residual_gate`` (1 when ``e0 = 0``)."""
         if self.gate <= 0:
@@ -104,11 +154,40 @@ class ResidualOutput:
 
     def __call__(self, x, u_net):
         x = np.asarray(x, float)
+        if x.ndim == 1:
+            values = x.tolist() + np.asarray(u_net, float).tolist()
+            # the short path's arithmetic stays far from overflow; NaN and inf fail the test (math.hypot is
+            # inf with an inf, NaN with a NaN) and take the long path
+            if len(values) == self._size and math.hypot(*values) < SHORT_PATH_BOUND:
+                return np.array(self._command_one(values))
         with np.errstate(over="ignore", invalid="ignore"):  # a finite but absurd error (1e308 m) overflows the law
             u = self.law(x) + self.scale * self.shrink(x) * np.asarray(u_net, float)
         # where the law has no finite value the command is zero, as the generated C's (which returns 1 there)
         u = np.where(np.isfinite(u).all(axis=-1, keepdims=True), u, 0.0)
         return np.clip(u, -self.u_max, self.u_max)
+
+
+def _cholesky_solve(tape: Tape, A: list[list], b: list) -> list:
+    """``A^{-1} b`` of a small symmetric positive definite ``A`` (its lower triangle: row ``i`` has ``i + 1``
+    entries) by its Cholesky factor ``L L^T``, as entries."""
+    sqrt, n = tape.call("sqrt"), len(b)
+    L: list[list] = [[0.0] * n for _ in range(n)]
+    for i in range(n):
+        for j in range(i + 1):
+            s = A[i][j] - _sum([L[i][k] * L[j][k] for k in range(j)])
+            L[i][j] = sqrt(s) if i == j else s / L[j][j]
+    y: list = []
+    for i in range(n):
+        y.append((b[i] - _sum([L[i][k] * y[k] for k in range(i)])) / L[i][i])
+    out: list = [0.0] * n
+    for i in reversed(range(n)):
+        out[i] = (y[i] - _sum([L[k][i] * out[k] for k in range(i + 1, n)])) / L[i][i]
+    return out
+
+
+def _sum(terms: list):
+    """``terms[0] + terms[1] + ...`` left to right (``0.0`` when empty), as NumPy sums a short row."""
+    return functools.reduce(operator.add, terms, 0.0)
 
 
 def residual_output(cfg: TaskConfig, problem: Problem | None = None) -> ResidualOutput | None:
