@@ -3,13 +3,16 @@
 import numpy as np
 import pytest
 
-from conftest import require_module  # noqa: E402
+from conftest import ROOT, require_module  # noqa: E402
 
 require_module("mujoco", "physics")
 
 from rhnc.arms import icub_left_arm, planar_arm  # noqa: E402
+from rhnc.config import load_config  # noqa: E402
+from rhnc.factory import arm_for  # noqa: E402
 from rhnc.plants.kinematic import KinematicPlant  # noqa: E402
 from rhnc.plants.physics import MujocoPlant  # noqa: E402
+from rhnc.problems.factory import problem_for  # noqa: E402
 
 DT, TAU = 0.02, 0.02
 
@@ -125,3 +128,79 @@ def test_a_joint_pushed_through_its_limit_is_counted():
     plant.data.qvel[3] = 5.0  # thrown against the stop
     plant.step(np.zeros(7))
     assert plant.violations == 1
+
+
+@pytest.fixture(scope="module")
+def joint_tasks():
+    """The arm, servo lag and joint speed bounds of the shipped joint-space tasks, and feasible postures."""
+    import jax
+
+    out = {}
+    for name in ("icub_joint", "panda_joint"):
+        cfg = load_config(ROOT / "configs" / f"{name}.toml")
+        arm = arm_for(cfg)
+        postures = np.vstack([arm.q_home, np.asarray(arm.sample_joints(jax.random.PRNGKey(1), 4))])
+        out[name] = (arm, cfg.plant.servo_tau, problem_for(cfg).u_max, postures)
+    return out
+
+
+@pytest.mark.parametrize("name", ["icub_joint", "panda_joint"])
+def test_step_response_has_the_tasks_servo_lag(name, joint_tasks):
+    """A 0.5 rad/s velocity step on one joint at a time, from home and four random postures, sampled every physics
+    step: the velocity reaches 63% of the step within [0.9, 1.4] tau (the first-order lag of the task: tau; the
+    velocity loop inside it adds about 10%, 40% where a joint's inertia is 2.5 times its home value), overshoots
+    by at most 8% and settles within 1.5%; the joint trails the integrated command by ``c tau`` within 10% (the
+    ramp error of the lag, whatever the loop inside; the loop's setpoint, one physics step old, adds 5%). Steps during which the motor meets its torque limit (the
+    Panda's shoulder carrying the extended arm) are torque-bound, not the servo's lag: at most 1 in 10."""
+    arm, tau, _, postures = joint_tasks[name]
+    plant = MujocoPlant(arm, DT, tau, 0)
+    h, nj, n = DT / plant.substeps, arm.n_joints, round(6 * tau / (DT / plant.substeps))
+    bound, checked = 0, 0
+    for q0 in postures:
+        for j in range(nj):
+            plant.reset(q0)
+            for _ in range(200):  # settle under gravity
+                plant.step(np.zeros(nj), duration=h)
+            qj0, qd0 = plant.q[j], plant.qd[j]
+            c = np.zeros(nj)
+            c[j] = 0.5 if q0[j] < 0.5 * (arm.q_min[j] + arm.q_max[j]) else -0.5  # towards the middle
+            v, saturated = np.empty(n), False
+            for k in range(n):
+                plant.step(c, duration=h)
+                v[k] = (plant.qd[j] - qd0) / c[j]
+                lo, hi = plant.model.jnt_actfrcrange[j]
+                f = plant.data.qfrc_actuator[j]
+                saturated |= bool(plant.model.jnt_actfrclimited[j]) and not lo + 1e-6 < f < hi - 1e-6
+            if saturated:
+                bound += 1
+                continue
+            checked += 1
+            t63 = h * (1 + np.argmax(v >= 1 - np.exp(-1)))
+            assert 0.9 * tau <= t63 <= 1.4 * tau, (j, q0, t63 / tau)
+            assert v.max() <= 1.08 and abs(v[-n // 6 :].mean() - 1.0) <= 0.015, (j, q0, v.max(), v[-10:])
+            trail = c[j] * n * h - (plant.q[j] - qj0)
+            assert abs(trail / (c[j] * tau) - 1.0) <= 0.1, (j, q0, trail / (c[j] * tau))
+    assert bound <= 0.1 * (bound + checked)
+    assert bound == 0 or name == "panda_joint"  # the iCub's motors have no torque limit in the model
+
+
+def test_a_torque_bound_joint_does_not_wind_up(joint_tasks):
+    """Full-speed steps of one Panda joint at a time from home, reversed after 0.3 s and stopped after 0.1 s more:
+    where the motor meets its torque limit the servo's reference waits for the joint, so the joint never runs
+    faster than the command (a reference integrated on would make it catch up afterwards: 1.7 U on the shoulder)
+    and the joint comes to rest."""
+    arm, tau, U, _ = joint_tasks["panda_joint"]
+    plant = MujocoPlant(arm, DT, tau, 0)
+    saturated = 0
+    for j in range(arm.n_joints):
+        plant.reset(arm.q_home)
+        c = np.zeros(arm.n_joints)
+        c[j] = U[j] if arm.q_home[j] < 0.5 * (arm.q_min[j] + arm.q_max[j]) else -U[j]
+        fastest = 0.0
+        for k in range(40):
+            plant.step(c if k < 15 else -c if k < 20 else 0.0 * c)
+            fastest = max(fastest, float(np.abs(plant.qd).max() / U[j]))
+            saturated += int(np.any(np.abs(plant.data.qfrc_actuator) >= plant.model.jnt_actfrcrange[:, 1] - 1e-6))
+        assert fastest <= 1.06, (j, fastest)
+        assert np.abs(plant.qd).max() < 0.01
+    assert saturated > 0  # the torque limits were met

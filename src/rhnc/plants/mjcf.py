@@ -8,7 +8,7 @@ into the joint's origin), and a link without an inertial gets a negligible
 one. Static links are kept as bodies (no fusing), so the end-effector site
 sits on the body of the last moving joint's child link at the chain's tool
 transform. An inertia tensor that is not positive definite is raised to
-one that is. Joint limits, damping and friction come from the URDF; the chain's
+one that is. Joint limits, damping, friction and the motors' torque limits (``effort``) come from the URDF; the chain's
 joints get the motor armature and a velocity actuator each, as the DH plant's.
 """
 

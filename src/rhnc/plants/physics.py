@@ -13,8 +13,16 @@ them, a first-order lag ``tau``: ``q + tau qdot`` follows the integrated
 command ``q_ref`` (kept just inside the joint limits, like the software limits
 of the robot's joint controllers). A MuJoCo ``velocity`` actuator per joint
 (the joint's velocity loop, time constant ``tau / 5`` at the joint's inertia
-at home) tracks the setpoint ``(q_ref - q) / tau`` against gravity and the
-arm's dynamics; gravity leaves a small steady following error.
+at home, its gain raised where the posture's inertia would leave the servo
+under-damped: ``ZETA_MIN``) tracks the setpoint ``(q_ref - q) / tau`` against
+gravity and the arm's dynamics; gravity leaves a small steady following error.
+A URDF arm's motors have its torque limits (``effort``: the Panda's 87 and
+12 N m): where a motor meets its limit and the command would widen the servo's
+error, ``q_ref`` waits for the joint (anti-windup), so the servo's state stays
+the ``q + tau qdot`` the controllers model instead of running ahead of the arm.
+Without that, full-speed command reversals (an NMPC's bang-bang plans) wound
+the reference up while the Panda's shoulder was torque-bound, and the joints
+then caught up at several times the commanded speed (``tests/test_plant_mujoco.py``).
 :class:`MujocoPlant` has the interface of :class:`rhnc.online.loop.KinematicPlant`.
 """
 
@@ -31,6 +39,7 @@ from rhnc.plants.mjcf import urdf_model
 __all__ = ["arm_mjcf", "MujocoPlant"]
 
 _WIDE = 1e3  # stands for an infinite bound of a one-sided tendon range [rad]
+ZETA_MIN = 0.7  # the servo's damping ratio the velocity loops' gains keep at every posture (5% overshoot)
 
 
 def _quat(R: np.ndarray) -> np.ndarray:
@@ -182,14 +191,33 @@ class MujocoPlant:
         mj, m, d = self._mj, self.model, self.data
         d.qpos[:] = self.arm.q_home
         mj.mj_forward(m, d)
+        self._kv_home = self._inertia() * bandwidth
+        self._set_kv(self._kv_home)
+
+    def _inertia(self) -> np.ndarray:
+        """The diagonal of the joint-space inertia matrix at the state of the last ``mj_forward`` or step."""
+        m, d = self.model, self.data
         inertia, e, Me = np.empty(m.nv), np.zeros(m.nv), np.zeros(m.nv)
         for i in range(m.nv):  # diag(M) by products (mj_mulM's signature is the same across MuJoCo versions)
             e[:] = 0.0
             e[i] = 1.0
-            mj.mj_mulM(m, d, Me, e)
+            self._mj.mj_mulM(m, d, Me, e)
             inertia[i] = Me[i]
-        kv = inertia * bandwidth
-        m.actuator_gainprm[:, 0], m.actuator_biasprm[:, 2] = kv, -kv
+        return inertia
+
+    def _set_kv(self, kv: np.ndarray) -> None:
+        self.model.actuator_gainprm[:, 0], self.model.actuator_biasprm[:, 2] = kv, -kv
+
+    def _schedule_gains(self) -> None:
+        """Keep each loop damped at the posture's inertia: ``kv = max(kv_home, 4 zeta^2 I(q) / tau)``.
+
+        The velocity loop (time constant ``T = I / kv``) inside the servo's ``(q_ref - q) / tau`` is a second-order
+        loop of damping ratio ``zeta = sqrt(tau / T) / 2``: ``sqrt(5) / 2`` at home, below ``ZETA_MIN`` where the
+        joint's inertia exceeds ``5 / (4 ZETA_MIN^2) = 2.55`` times its home value. There the gain follows the
+        inertia. The iCub's inertias stay within 1.5 times home over its joint set (the home gains hold
+        everywhere); the Panda's first joint's reaches 6.8 times (an under-damped servo, 20% overshoot).
+        """
+        self._set_kv(np.maximum(self._kv_home, 4.0 * ZETA_MIN**2 * self._inertia() / self.tau))
 
     def reset(self, q0: np.ndarray) -> None:
         """Start at rest at ``q0``."""
@@ -217,8 +245,15 @@ class MujocoPlant:
         h = self.dt / self.substeps
         C, lo, hi = self._coupled
         broken = False
+        m, d = self.model, self.data
+        self._schedule_gains()
         for _ in range(self.substeps if duration is None else max(1, round(duration / h))):
-            self.q_ref = np.clip(self.q_ref + h * c, self._ref_lo, self._ref_hi)
+            # anti-windup: where a joint's motor is at its torque limit (a URDF's effort) and the command would
+            # widen the servo's error, the reference waits for the joint
+            lag = self.q_ref - d.qpos - self.tau * d.qvel
+            f, (lo_f, hi_f) = d.qfrc_actuator, m.jnt_actfrcrange.T
+            held = m.jnt_actfrclimited.astype(bool) & ((f >= hi_f - 1e-9) | (f <= lo_f + 1e-9)) & (c * lag > 0)
+            self.q_ref = np.clip(self.q_ref + np.where(held, 0.0, h * c), self._ref_lo, self._ref_hi)
             self.data.ctrl[:] = (self.q_ref - self.data.qpos) / self.tau
             self._mj.mj_step(self.model, self.data)
             q = self.data.qpos
