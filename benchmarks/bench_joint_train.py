@@ -121,6 +121,12 @@ VARIANTS = {
     "residual + teacher + on-policy + DAgger (shipped)": {},
     # the networks returned are the candidate of least closed-loop cost on held-out motions (rhnc.training.select)
     "shipped + closed-loop selection": {"train.select": "closed_loop", "train.select_every": 100},
+    # beside the ERIM objective, the closed loops' own cost on the on-policy bank (backprop through the JAX loop)
+    "shipped + closed-loop selection + closed-loop objective": {
+        "train.select": "closed_loop",
+        "train.select_every": 100,
+        "train.closed_loop_weight": 3.0,
+    },
 }
 
 
