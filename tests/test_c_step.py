@@ -300,7 +300,7 @@ def test_c_step_lost_measurements_and_no_target_yet(tmp_path):
 )
 def test_c_step_object_has_no_writable_globals(tmp_path, precision, config):
     """Strict warnings clean; the objects hold code and read-only data only (no D/B/d/b symbols); the only global
-    symbols are the four entry points. Prints the flash/RAM footprint from `size`."""
+    symbols are the entry points. Prints the flash/RAM footprint from `size`."""
     require_program("gcc", "gcc")
     nm = require_program("nm", "binutils")
     ctrl = random_joint_controller(config, {}, [64, 64], 1.0)
@@ -324,7 +324,9 @@ def test_c_step_object_has_no_writable_globals(tmp_path, precision, config):
         globals_ += [name for kind, name in kinds if kind == "T"]
         if shutil.which("size"):
             print(fname, subprocess.run(["size", str(obj)], capture_output=True, text=True).stdout.splitlines()[1])
-    assert sorted(globals_) == ["ctl_control", "ctl_step", "ctl_step_init", "ctl_step_position"]
+    # and a residual controller's call with the Jacobian given, which the step uses (one walk along the chain)
+    law = ["ctl_control_jac"] if ctrl.residual is not None else []
+    assert sorted(globals_) == sorted(["ctl_control", "ctl_step", "ctl_step_init", "ctl_step_position", *law])
 
 
 def test_c_step_refuses_minimum_jerk_controllers(tmp_path):

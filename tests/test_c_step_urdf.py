@@ -16,6 +16,7 @@ from rhnc.arms.chain import SerialChain
 from rhnc.config import TaskConfig, load_config, with_overrides
 from rhnc.config.task import config_from_dict, config_to_dict
 from rhnc.export.c_harness import CFLAGS
+from rhnc.export.c_trig import sincos_def
 from rhnc.export.cstep import step_sources, step_supported
 from rhnc.export.cstep.chain import chain_fk_source, chain_jacobian_source
 from rhnc.factory import arm_for
@@ -68,6 +69,8 @@ def _c_kinematics(arm, q: np.ndarray, tmp_path) -> tuple[np.ndarray, np.ndarray]
     nj = arm.chain.n_joints
     text = (
         f"#include <math.h>\n#define NJ {nj}\n#define NC 3\n"
+        + sincos_def("k", "double")
+        + "\n"
         + chain_fk_source(arm, "k", "double")
         + "\n"
         + chain_jacobian_source(arm, "k", "double")

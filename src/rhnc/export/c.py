@@ -29,6 +29,7 @@ from rhnc.errors import InputError
 from rhnc.export._layout import FORMULA, bound, check_name, command_layout, stage_arrays, state_layout
 from rhnc.export.c_code import VECTOR_BYTES, array, lanes, layer_code, literal, padded, weight_arrays
 from rhnc.export.c_tanh import TANH_MAX_ERROR, tanh_def, tanh_n_def, tanh_source
+from rhnc.export.c_trig import sincos_def
 from rhnc.policy.network import INPUT_CLIP
 from rhnc.problems.factory import layout_for
 
@@ -47,7 +48,11 @@ PRECISIONS = ("double", "float")
 
 
 def c_sources(
-    ctrl, name: str = "rhnc_policy", precision: str = "double", source: str = "", law: tuple[str, str] | None = None
+    ctrl,
+    name: str = "rhnc_policy",
+    precision: str = "double",
+    source: str = "",
+    law: tuple[str, str, str] | None = None,
 ) -> dict[str, str]:
     """The generated files as ``{file name: text}``.
 
@@ -62,9 +67,10 @@ def c_sources(
     source
         The controller file's name, quoted in the header.
     law
-        A residual controller's law (:mod:`rhnc.policy.residual`): the C definitions of
-        ``static int <name>_law(const T x[N], T u[M])`` and the header's words on it, from
-        :func:`rhnc.export.cstep.law.network_sources` (``rhnc.export.export_c``); required for such a controller.
+        A residual controller's law (:mod:`rhnc.policy.residual`): the C definitions of its calls ``<name>_control``
+        and ``<name>_control_jac`` (on the network, here ``static int <name>_network(const T x[N], T u[M])``), the
+        header's words on it and its declarations, from :func:`rhnc.export.cstep.law.network_sources`
+        (``rhnc.export.export_c``); required for such a controller.
     """
     name = check_name(name)
     if precision not in PRECISIONS:
@@ -75,7 +81,7 @@ def c_sources(
             if law is None
             else "a law was given for a controller that is not a residual one"
         )
-    law_code, law_text = law or ("", "")
+    law_code, law_text, law_decl = law or ("", "", "")
     cfg, w = ctrl.config, stage_arrays(ctrl, 0)
     T, up = precision, name.upper()
     zero = literal(0.0, T)
@@ -115,7 +121,7 @@ def c_sources(
  * Every u[j] written is finite and within [-U[j], U[j]].
  * No heap, no global mutable state (reentrant, thread-safe), only <math.h> and <stdint.h>: link with -lm.
  * Fast: -O3 -march=native -ffp-contract=fast (vector layers and tanh); -D{up}_PORTABLE: plain C99 loops;
- * -D{up}_EXACT_TANH: <math.h>'s tanh (the generated one is within {TANH_MAX_ERROR[T]["ulp"]} ulp).
+ * -D{up}_EXACT_TANH: <math.h>'s tanh (the generated one is within {TANH_MAX_ERROR[T]["ulp"]} ulp){"; -D" + up + "_EXACT_TRIG: <math.h>'s cosf and sinf (the generated ones: Cephes', vectorised)" if T == "float" and (k or law) else ""}.
  * Do not compile with -ffast-math or -ffinite-math-only: they remove the non-finite test.
  */
 #ifndef {up}_H
@@ -133,7 +139,7 @@ extern "C" {{
 #define {up}_U_MAX {literal(float(u_max.max()), T)}
 #define {up}_DT {literal(ctrl.dt, T)}
 
-int {name}_control(const {T} x[{up}_N], {T} u[{up}_M]);
+int {name}_control(const {T} x[{up}_N], {T} u[{up}_M]);{chr(10) + law_decl if law else ""}
 
 #ifdef __cplusplus
 }}
@@ -144,17 +150,7 @@ int {name}_control(const {T} x[{up}_N], {T} u[{up}_M]);
     sizes = [n + 2 * k] + widths + [m]
     weights = weight_arrays(name, T, w, sizes)
     buffers = "\n".join(f"    {T} h{i}[{padded(sizes[i], T)}] {up}_ALIGN;" for i in range(1, depth + 2))
-    trig = (
-        ""
-        if not k
-        else f"""
-    for (j = 0; j < {up}_ANGLES; ++j) {{
-        z[{up}_N + j] = cos(x[j]);
-        z[{up}_N + {up}_ANGLES + j] = sin(x[j]);
-    }}"""
-    )
-    if T == "float":
-        trig = trig.replace("cos(", "cosf(").replace("sin(", "sinf(")
+    trig = "" if not k else f"\n    {name}_sincos(x, z + {up}_N, z + {up}_N + {up}_ANGLES, {up}_ANGLES);"
     vector_select, layers = layer_code(name, T, sizes)
     out = f"h{depth + 1}"
     lanes_ = lanes(T)
@@ -188,8 +184,8 @@ static const {T} {name}_CLIP = {literal(INPUT_CLIP, T)};
 {tanh_def(name, T)}
 
 {tanh_n_def(name, T, lanes_)}
-{f"{chr(10)}{law_code}{chr(10)}" if law else ""}
-int {name}_control(const {T} x[{up}_N], {T} u[{up}_M])
+{f"{chr(10)}{sincos_def(name, T)}{chr(10)}" if k or law else ""}
+{f"static int {name}_network" if law else f"int {name}_control"}(const {T} x[{up}_N], {T} u[{up}_M])
 {{
     {T} z[{up}_N_IN];
 {buffers}
@@ -216,10 +212,10 @@ int {name}_control(const {T} x[{up}_N], {T} u[{up}_M])
 {layers}
     for (i = 0; i < {up}_M; ++i) {{
         u[i] = {name}_U[i] * {out}[i];
-    }}{_law_call(name, zero) if law else ""}
+    }}
     return 0;
 }}
-"""
+{f"{chr(10)}{law_code}{chr(10)}" if law else ""}"""
     first = next(s for s in state_layout(cfg) if s["unit"] == "m")  # the first position error
     where = (
         ""
@@ -279,17 +275,6 @@ clean:
 .PHONY: clean
 """
     return {f"{name}.h": header, f"{name}.c": body, "main.c": example, "Makefile": makefile}
-
-
-def _law_call(name: str, zero: str) -> str:
-    """The call of a residual controller's law on the network's command (a command that is not finite: zero, 1)."""
-    return f"""
-    if ({name}_law(x, u)) {{
-        for (i = 0; i < {name.upper()}_M; ++i) {{
-            u[i] = {zero};
-        }}
-        return 1;
-    }}"""
 
 
 def _state_words(cfg) -> str:

@@ -2,7 +2,8 @@
 
 The generated code is the product of :meth:`rhnc.arms.chain.SerialChain.position` written out: the fixed
 transforms (the base, each joint's origin, the tool) are literals, each joint's motion is Rodrigues' rotation
-about its axis (or a translation along it), and a product with a constant entry of 0 or 1 is folded away while
+about its axis (the cosines and sines of all the angles first, in one loop: ``<name>_sincos``, which the including
+file defines, :mod:`rhnc.export.c_trig`) or a translation along it, and a product with a constant entry of 0 or 1 is folded away while
 generating, as the chain folds it for symbolic inputs (``rhnc.arms.chain._mul``, ``_add``): the same sums as
 the NumPy chain's ``(4, 4)`` products without their terms that are zero, so the two agree to rounding. The code
 is straight-line, one temporary per entry that depends on ``q``: no loops, no tables, no multiplications by
@@ -97,8 +98,7 @@ def _motion(w: _Writer, kind: str, axis, i: int):
     if kind == "prismatic":
         return [[1.0, 0.0, 0.0, w.bind(w.mul(x, qi))], [0.0, 1.0, 0.0, w.bind(w.mul(y, qi))],
                 [0.0, 0.0, 1.0, w.bind(w.mul(z, qi))]]  # fmt: skip
-    f = "f" if w.T == "float" else ""
-    c, s = w.define(f"c{i}", f"cos{f}(q[{i}])"), w.define(f"s{i}", f"sin{f}(q[{i}])")
+    c, s = w.define(f"c{i}", f"cq[{i}]"), w.define(f"s{i}", f"sq[{i}]")  # <name>_sincos's, at the top
     v = w.define(f"v{i}", f"{lit(1.0, w.T)} - c{i}")
     k = (x, y, z)
     skew = ((0.0, -z, y), (z, 0.0, -x), (-y, x, 0.0))
@@ -129,6 +129,7 @@ def chain_fk_source(arm, name: str, T: str) -> str:
     return f"""/* the serial chain of rhnc.arms.chain.SerialChain.position, written out (constants folded as it folds them) */
 static void {name}_fk(const {T} q[NJ], {T} p[NC])
 {{
+{_trig(name, T)}
 {body}
 }}"""
 
@@ -162,5 +163,11 @@ def chain_jacobian_source(arm, name: str, T: str) -> str:
     return f"""/* rhnc.arms.chain.SerialChain.jacob0 written out: column i is w_i x (p - o_i) (revolute) or w_i (prismatic) */
 static void {name}_jac(const {T} q[NJ], {T} J[NC][NJ], {T} p[NC])
 {{
+{_trig(name, T)}
 {w.body(out)}
 }}"""
+
+
+def _trig(name: str, T: str) -> str:
+    """The cosines and sines of every joint angle, in one loop (:func:`rhnc.export.c_trig.sincos_def`)."""
+    return f"    {T} cq[NJ], sq[NJ];\n    {name}_sincos(q, cq, sq, NJ);"

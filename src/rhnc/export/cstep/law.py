@@ -1,15 +1,17 @@
 """The damped-least-squares law of a residual controller in C (``policy.residual = "dls"``, :mod:`rhnc.policy.residual`).
 
 A residual controller's command is ``clip(u_law(x) + rho g(e) U tanh(net(x)), -U, U)``: the network alone is not
-the controller. :func:`law_source` writes ``static int <name>_law(const T x[N], T u[M])``, which
-``<name>_control`` (:mod:`rhnc.export.c`) calls on the network's output, so the generated network function, and the
-whole step of :mod:`rhnc.export.cstep` that calls it, return the residual's command as
-:class:`rhnc.policy.residual.ResidualOutput` does. Per call it costs the position Jacobian at ``q`` (the C step's
-own kinematics, :func:`rhnc.export.cstep.kinematics.jacobian_source`: for the iCub seven sines and cosines and the
-serial chain's products, constants folded), ``J J^T + lambda^2 I`` and its Cholesky solve (``nc x nc``, SPD since
-``lambda > 0``), ``J^T y``, the gate and the two clips: 0.1-0.27 us on the iCub here, against 0.3-0.7 us for the
-network (``benchmarks/bench_c_floor.py``, ``with law``). In float the solve amplifies rounding by the conditioning
-of ``J J^T + lambda^2 I``.
+the controller. :func:`law_source` writes its calls around the network (``<name>_network``): ``<name>_control(x, u)``
+computes the position Jacobian at ``q`` (the C step's own kinematics,
+:func:`rhnc.export.cstep.kinematics.jacobian_source`: for the iCub the seven angles' cosines and sines in one
+vectorised loop, :mod:`rhnc.export.c_trig`, and the serial chain's products, constants folded) and calls
+``<name>_control_jac(x, J, u)``, which the whole step of :mod:`rhnc.export.cstep` calls with the Jacobian it has from
+the walk along the chain that gives it the end effector (one walk per step). Both return the residual's command as
+:class:`rhnc.policy.residual.ResidualOutput` does. The law: ``J J^T + lambda^2 I`` and its Cholesky solve (``nc x
+nc``, SPD since ``lambda > 0``; one division per row), ``J^T y``, the gate and the two clips, before the network in
+program order. It adds 0.12 us to the iCub network's 0.29 us in float with ``-march=native``
+(``benchmarks/bench_c_floor.py``, ``with law``). In float the solve amplifies rounding by the conditioning of
+``J J^T + lambda^2 I``.
 
 :func:`network_sources` and :func:`export_network` are :func:`rhnc.export.c.c_sources` and
 :func:`rhnc.export.c.export_c` with the law when the controller has one (``rhnc.export.export_c`` is
@@ -27,7 +29,7 @@ from rhnc.export.cstep.kinematics import jacobian_source
 from rhnc.export.cstep.literals import arr, lit
 from rhnc.factory import arm_for
 
-__all__ = ["export_network", "law_source", "law_words", "network_sources"]
+__all__ = ["export_network", "law_declaration", "law_source", "law_words", "network_sources"]
 
 
 def law_words(ctrl) -> str:
@@ -44,10 +46,27 @@ def law_words(ctrl) -> str:
     )
 
 
+def law_declaration(ctrl, arm, name: str, T: str) -> str:
+    """The header's declaration of ``<name>_control_jac``, the controller's call with the Jacobian given."""
+    up = name.upper()
+    return (
+        f"/* the same with the position Jacobian J at q = x[0 .. {arm.n_joints - 1}] given (as <name>_jac computes "
+        f"it: the C step, which\n * has it from the walk along the chain that gives the end effector) */\n"
+        f"int {name}_control_jac(const {T} x[{up}_N], const {T} J[{arm.nc}][{arm.n_joints}], {T} u[{up}_M]);"
+    )
+
+
 def law_source(ctrl, arm, name: str, T: str) -> str:
-    """The C definitions of ``static int <name>_law(const T x[<NAME>_N], T u[<NAME>_M])`` (``T`` ``"double"`` or
-    ``"float"``): ``u`` holds the network's ``U tanh(.)`` on entry and the residual's command on return; returns 1
-    (``u`` then undefined) if that command is not finite, else 0."""
+    """The C definitions of a residual controller's calls (``T`` ``"double"`` or ``"float"``), after the network's
+    ``static int <name>_network(const T x[N], T u[M])`` (:mod:`rhnc.export.c`):
+
+    * ``static void <name>_law_pre(x, J, ul, &g)``: the law clipped, ``ul``, and the gate ``g`` from the state and
+      the Jacobian; called before the network, so that the processor overlaps the law's chain of dependent
+      operations (the solve, the divisions) with the network's independent ones;
+    * ``int <name>_control_jac(x, J, u)``: the network, then ``u = clip(ul + rho g u_net, -U, U)``; 1 (and the zero
+      command) for a non-finite state or command, else 0;
+    * ``int <name>_control(x, u)``: the Jacobian at ``q`` (:func:`rhnc.export.cstep.kinematics.jacobian_source`),
+      then ``<name>_control_jac``."""
     res, up = ctrl.residual, name.upper()
     p = res.parameters()
     f = "f" if T == "float" else ""
@@ -57,10 +76,13 @@ def law_source(ctrl, arm, name: str, T: str) -> str:
     z = f"x[j] + {lit(p['lag_qd'], T)} * x[NJ + j]" if p["lag_qd"] else "x[j]"
     gate = (
         f"""
-    g = sqrt{f}(e2 / (e2 + {lit(p["gate"] ** 2, T)}));"""
+    *gate = sqrt{f}(e2 / (e2 + {lit(p["gate"] ** 2, T)}));"""
         if p["gate"] > 0
-        else ""
+        else f"""
+    *gate = {lit(1.0, T)};
+    (void)e2;"""
     )
+    zero = lit(0.0, T)
     return f"""/* The residual's damped-least-squares law (rhnc.policy.residual.ResidualOutput) and the arm's kinematics. */
 #define NJ {nq}
 #define NC {nc}
@@ -72,65 +94,89 @@ static const {T} {name}_QHI[NJ] = {arr(p["q_hi"], T)};
 static const {T} {name}_QLO[NJ] = {arr(p["q_lo"], T)};
 static const {T} {name}_UL[NJ] = {arr(bound(p["u_max"], T), T)};
 
-/* u (the network's U tanh(.)) -> clip(u_law(x) + rho g(e) u, -U_law, U_law); 1 if that is not finite */
-static int {name}_law(const {T} x[{up}_N], {T} u[{up}_M])
+/* the law u_law(x), clipped, and the gate g(e), from x and the Jacobian J at q */
+static void {name}_law_pre(const {T} x[{up}_N], const {T} J[NC][NJ], {T} ul[NJ], {T} *gate)
 {{
-    {T} J[NC][NJ], p[NC], A[NC][NC], y[NC], e2 = {lit(0.0, T)}, g = {lit(1.0, T)}, s;
-    int i, j, k, bad = 0;
-    {name}_jac(x, J, p); /* at q = x[0 .. NJ-1]; the end effector p is not needed */
+    {T} A[NC][NC], y[NC], d[NC], e2 = {zero}, s;
+    int i, j, k;
     for (i = 0; i < NC; ++i) {{ /* y = k e + w, A = J J^T + lambda^2 I (lower triangle) */
         const {T} e = x[{e0} + i];
         y[i] = {lit(p["gain"], T)} * e + x[{w0} + i];
         e2 += e * e;
         for (k = 0; k <= i; ++k) {{
-            s = i == k ? {lit(p["damping"] ** 2, T)} : {lit(0.0, T)};
+            s = i == k ? {lit(p["damping"] ** 2, T)} : {zero};
             for (j = 0; j < NJ; ++j) {{
                 s += J[i][j] * J[k][j];
             }}
             A[i][k] = s;
         }}
     }}
-    for (i = 0; i < NC; ++i) {{ /* Cholesky A = L L^T, L in place */
+    for (i = 0; i < NC; ++i) {{ /* Cholesky A = L L^T, L in place, d = 1 / diag(L): one division per row */
         for (k = 0; k < i; ++k) {{
             s = A[i][k];
             for (j = 0; j < k; ++j) {{
                 s -= A[i][j] * A[k][j];
             }}
-            A[i][k] = s / A[k][k];
+            A[i][k] = s * d[k];
         }}
         s = A[i][i];
         for (j = 0; j < i; ++j) {{
             s -= A[i][j] * A[i][j];
         }}
-        A[i][i] = sqrt{f}(s);
+        d[i] = {lit(1.0, T)} / sqrt{f}(s);
     }}
     for (i = 0; i < NC; ++i) {{ /* L L^T y = v */
         for (j = 0; j < i; ++j) {{
             y[i] -= A[i][j] * y[j];
         }}
-        y[i] /= A[i][i];
+        y[i] *= d[i];
     }}
     for (i = NC - 1; i >= 0; --i) {{
         for (j = i + 1; j < NC; ++j) {{
             y[i] -= A[j][i] * y[j];
         }}
-        y[i] /= A[i][i];
+        y[i] *= d[i];
     }}{gate}
     for (j = 0; j < NJ; ++j) {{
         const {T} z = {z}; /* where the servo's lag carries joint j on its own */
-        const {T} hi = ({name}_QHI[j] - z) / {lit(p["gain_u"], T)};
-        {T} lo = ({name}_QLO[j] - z) / {lit(p["gain_u"], T)}, v = {lit(0.0, T)};
+        const {T} hi = ({name}_QHI[j] - z) * {lit(1.0 / p["gain_u"], T)}; /* / gain_u */
+        {T} lo = ({name}_QLO[j] - z) * {lit(1.0 / p["gain_u"], T)}, v = {zero};
         for (i = 0; i < NC; ++i) {{
             v += J[i][j] * y[i];
         }}
         lo = lo < hi ? lo : hi;
         v = v < lo ? lo : (v > hi ? hi : v);
-        v = v < -{name}_UL[j] ? -{name}_UL[j] : (v > {name}_UL[j] ? {name}_UL[j] : v);
-        v = v + {lit(p["scale"], T)} * g * u[j];
+        ul[j] = v < -{name}_UL[j] ? -{name}_UL[j] : (v > {name}_UL[j] ? {name}_UL[j] : v);
+    }}
+}}
+
+int {name}_control_jac(const {T} x[{up}_N], const {T} J[NC][NJ], {T} u[{up}_M])
+{{
+    {T} ul[NJ], g;
+    int j, bad = 0;
+    {name}_law_pre(x, J, ul, &g);
+    if ({name}_network(x, u)) {{
+        return 1;
+    }}
+    for (j = 0; j < NJ; ++j) {{ /* u = clip(u_law + rho g u_net, -U_law, U_law) */
+        const {T} v = ul[j] + {lit(p["scale"], T)} * g * u[j];
         u[j] = v < -{name}_UL[j] ? -{name}_UL[j] : (v > {name}_UL[j] ? {name}_UL[j] : v);
         bad |= !isfinite(u[j]);
     }}
-    return bad;
+    if (bad) {{ /* a finite state whose law overflows */
+        for (j = 0; j < NJ; ++j) {{
+            u[j] = {zero};
+        }}
+        return 1;
+    }}
+    return 0;
+}}
+
+int {name}_control(const {T} x[{up}_N], {T} u[{up}_M])
+{{
+    {T} J[NC][NJ], p[NC];
+    {name}_jac(x, J, p); /* at q = x[0 .. NJ-1]; the end effector p is not needed */
+    return {name}_control_jac(x, (const {T}(*)[NJ])J, u);
 }}
 #undef NJ
 #undef NC"""
@@ -144,7 +190,8 @@ def network_sources(
     if ctrl.residual is None:
         return c_sources(ctrl, name, precision, source)
     arm = arm_for(ctrl.config) if arm is None else arm
-    return c_sources(ctrl, name, precision, source, law=(law_source(ctrl, arm, name, precision), law_words(ctrl)))
+    law = (law_source(ctrl, arm, name, precision), law_words(ctrl), law_declaration(ctrl, arm, name, precision))
+    return c_sources(ctrl, name, precision, source, law=law)
 
 
 def export_network(
