@@ -247,6 +247,11 @@ RULE_CASES = {
         lambda d: d.setdefault("vision", {}).update(occlusion=[1.0, -0.5]),
         "vision.occlusion: must be",
     ),
+    "delay-aware vision training acts on the on-policy states": (
+        _planar_data,
+        lambda d: d.setdefault("vision", {}).update(training="camera"),
+        "vision.training: 'camera' sees the on-policy states",
+    ),
     "the acceleration predictor is for Cartesian order-2 tasks": (
         _joint_data,
         lambda d: d["dynamics"].update(predictor="constant_acceleration"),

@@ -1,8 +1,11 @@
 """Target estimators recover the velocity from positions and predict through dropouts."""
 
+import hashlib
+
 import numpy as np
 import pytest
 
+from rhnc.errors import InputError
 from rhnc.online.estimate import (
     AlphaBetaFilter,
     ConstantAccelerationKalman,
@@ -80,3 +83,114 @@ def test_constant_acceleration_kalman_recovers_a_parabola_through_dropouts(rng):
         acc = f.acceleration
     np.testing.assert_allclose(acc, a, atol=1e-3)
     np.testing.assert_allclose(v, 0.05 + a * t, atol=1e-4)
+
+
+FILTERS = {
+    "kalman": lambda: KalmanFilter(0.02, 3.0, 0.002),
+    "kalman_ca": lambda: ConstantAccelerationKalman(0.02, 30.0, 0.001),
+}
+
+
+def _late_irregular_run(f, cov=None) -> np.ndarray:
+    """Camera-like measurements (every third step, 50 ms late, a gap) through ``update_at``; the outputs."""
+    rng = np.random.default_rng(7)
+    f.hold_after = 0.2
+    for k in range(60):
+        t_now = 0.02 * k
+        if k % 3 == 0 and not 30 <= k < 45:
+            tm = t_now - 0.05 + 0.001 * rng.uniform()
+            z = np.array([0.1, -0.2, 0.3]) + 0.05 * np.sin(tm) + 1e-3 * rng.normal(size=3)
+            std = None if k % 2 else 1e-3 * (1 + rng.uniform())
+            extra = {"meas_std": std} if cov is None else {"meas_cov": cov * (f.r if std is None else std**2)}
+            p, v = f.update_at(z, tm, t_now, **extra)
+        else:
+            p, v = f.update_at(None, None, t_now)
+    return np.concatenate([p, v, f.s.ravel(), f.P.ravel(), f.predict(t_now + 0.1)[1].ravel()])
+
+
+@pytest.mark.parametrize(
+    "kind, digest", [("kalman", "53bd06d566c27c7361551b8d1f164766"), ("kalman_ca", "3f03b6d549b8aa0e6402de9a7dff3959")]
+)
+def test_scalar_noise_path_of_update_at_is_unchanged_bit_for_bit(kind, digest):
+    """Golden values (recorded before the full measurement covariance came): the scalar path is the same."""
+    out = _late_irregular_run(FILTERS[kind]())
+    assert hashlib.sha256(out.tobytes()).hexdigest()[:32] == digest
+
+
+def _rotation(rng) -> np.ndarray:
+    q, _ = np.linalg.qr(rng.normal(size=(3, 3)))
+    return q * np.sign(np.linalg.det(q))
+
+
+@pytest.mark.parametrize("kind", sorted(FILTERS))
+def test_full_covariance_is_three_one_axis_filters_in_its_principal_frame(kind, rng):
+    """A diagonal ``R`` in a rotated frame: the motion model being the same on every axis, the coupled filter
+    is three independent one-axis filters in that frame (each with its own scalar noise), rotated back."""
+    rot, stds = _rotation(rng), np.array([2e-4, 5e-4, 3e-3])  # lateral, lateral, depth
+    R = rot @ np.diag(stds**2) @ rot.T
+    full, axes = FILTERS[kind](), [FILTERS[kind]() for _ in range(3)]
+    for k in range(80):
+        t_now = 0.02 * k
+        tm = t_now - 0.05 + 0.01 * rng.uniform()
+        z = (
+            np.array([0.1, -0.2, 0.3])
+            + 0.05 * np.array([np.sin(3 * tm), np.cos(2 * tm), tm])
+            + rot @ (stds * rng.normal(size=3))
+        )
+        seen = k % 3 == 0 and not 30 <= k < 50
+        p, v = full.update_at(z if seen else None, tm, t_now, meas_cov=R)
+        one = [
+            f.update_at((rot.T @ z)[i : i + 1] if seen else None, tm, t_now, meas_std=stds[i])
+            for i, f in enumerate(axes)
+        ]
+        np.testing.assert_allclose(p, rot @ np.concatenate([o[0] for o in one]), rtol=0, atol=1e-12)
+        np.testing.assert_allclose(v, rot @ np.concatenate([o[1] for o in one]), rtol=0, atol=1e-10)
+    assert full.coupled
+    P_pos = full.predict(t_now)[1][:3, :3]
+    np.testing.assert_allclose(rot.T @ P_pos @ rot, np.diag([f.predict(t_now)[1][0, 0] for f in axes]), atol=1e-15)
+    assert full.position_std(t_now) == pytest.approx(np.sqrt(np.linalg.eigvalsh(P_pos)[-1]), rel=1e-12)
+
+
+def test_full_covariance_update_is_the_information_form_least_squares(rng):
+    """Three measurements of a constant-velocity target (no process noise), each with its own full ``R``: the
+    estimate and covariance equal the information-form (weighted least-squares) solution with the prior."""
+    f, ts, nc = KalmanFilter(0.02, 1e-12, 0.01), np.array([0.0, 0.07, 0.19]), 3
+    Rs = [(lambda a: a @ a.T + 1e-6 * np.eye(nc))(1e-2 * rng.normal(size=(nc, nc))) for _ in ts]
+    zs = [rng.normal(size=nc) * 0.1 for _ in ts]
+    for t, z, R in zip(ts, zs, Rs):
+        p, v = f.update_at(z, t, 0.25, meas_cov=R)
+    # unknowns x = (p0, v) (6,); the first measurement is the prior's position, the velocity's prior N(0, 1 I)
+    info, vec = np.zeros((6, 6)), np.zeros(6)
+    for t, z, R in zip(ts, zs, Rs):
+        H = np.hstack([np.eye(nc), (t - ts[0]) * np.eye(nc)])
+        info += H.T @ np.linalg.solve(R, H)
+        vec += H.T @ np.linalg.solve(R, z)
+    info[3:, 3:] += np.eye(nc)
+    x, cov = np.linalg.solve(info, vec), np.linalg.inv(info)
+    A = np.hstack([np.eye(nc), (0.25 - ts[0]) * np.eye(nc)])  # to the position at t_now = 0.25
+    np.testing.assert_allclose(p, A @ x, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(v, x[3:], rtol=0, atol=1e-7)
+    P = f.predict(ts[-1])[1]  # at the last measurement; states ordered (p_x, p_y, p_z, v_x, v_y, v_z)
+    B = np.vstack([np.hstack([np.eye(nc), (ts[-1] - ts[0]) * np.eye(nc)]), np.hstack([np.zeros((nc, nc)), np.eye(nc)])])
+    np.testing.assert_allclose(P, B @ cov @ B.T, rtol=1e-6, atol=1e-14)
+
+
+@pytest.mark.parametrize("kind", sorted(FILTERS))
+def test_isotropic_full_covariance_is_the_scalar_noise(kind):
+    """``meas_cov = std^2 I`` gives the scalar ``meas_std`` path's estimates to rounding."""
+    a = _late_irregular_run(FILTERS[kind]())
+    f = FILTERS[kind]()
+    b = _late_irregular_run(f, cov=np.eye(3))
+    assert f.coupled
+    n = 6 + f.s.size  # position, velocity and the state (the covariances differ in shape)
+    np.testing.assert_allclose(b[:n], a[:n], rtol=1e-12, atol=1e-15)
+
+
+def test_bad_measurement_covariance_is_refused():
+    f = KalmanFilter(0.02, 3.0, 0.002)
+    z = np.zeros(3)
+    for bad in (np.eye(2), np.diag([1.0, -1.0, 1.0]), np.array([[1.0, 0.5, 0], [0, 1, 0], [0, 0, 1]])):
+        with pytest.raises(InputError):
+            f.update_at(z, 0.0, 0.0, meas_cov=bad)
+    with pytest.raises(InputError):
+        f.update_at(z, 0.0, 0.0, meas_std=0.001, meas_cov=np.eye(3))

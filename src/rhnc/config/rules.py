@@ -118,6 +118,14 @@ def _vision_occlusion(cfg: TaskConfig, data: Mapping[str, Any]) -> None:
         _fail(f"vision.occlusion: must be [start, duration] in seconds, start >= 0, duration > 0, got {o}")
 
 
+def _vision_training_onpolicy(cfg: TaskConfig, data: Mapping[str, Any]) -> None:
+    if cfg.vision.training == "camera" and cfg.train.onpolicy_fraction == 0:
+        _fail(
+            "vision.training: 'camera' sees the on-policy states' target motions through the camera; it needs "
+            "train.onpolicy_fraction > 0 (a joint task)"
+        )
+
+
 def _amplitudes_ordered(cfg: TaskConfig, data: Mapping[str, Any]) -> None:
     if cfg.sampling.amplitude_min > cfg.sampling.amplitude_max:
         _fail("sampling.amplitude_min: must be <= sampling.amplitude_max")
@@ -192,6 +200,7 @@ RULES: tuple[Rule, ...] = (
     Rule("arm.workspace_center comes with a radius", _arm_workspace_ball),
     Rule("sampling amplitudes in order", _amplitudes_ordered),
     Rule("vision.occlusion is an interval", _vision_occlusion),
+    Rule("delay-aware vision training acts on the on-policy states", _vision_training_onpolicy),
     Rule("the acceleration predictor is for Cartesian order-2 tasks", _acceleration_predictor_task),
     Rule("the acceleration predictor has its estimator", _acceleration_predictor_estimator),
     Rule("gauss_newton needs a sum of squares", _gauss_newton_sum_of_squares),

@@ -338,22 +338,17 @@ class VisionSection:
         "instant, or take it as a measurement of its arrival time",
     )
     hold_after: float = _f(0.2, ge=0.0, le=60.0, doc="unseen for longer, the estimate holds its position [s]")
+    covariance: str = _f("full", choices=("full", "largest"), doc="detection noise: its 3x3 covariance, or largest std")
+    process_noise_scale: float = _f(0.1, gt=0.0, le=10.0, doc="with a camera, the estimator's process noise times this")
+    training: str = _f("off", choices=("off", "camera"), doc="joint tasks' on-policy targets seen through this camera")
     ball_radius: float = _f(0.02, ge=0.005, le=0.2, doc="the target ball's radius [m]")
     ball_color: str = _f(
         "orange", choices=("orange", "green", "blue"), doc="the ball's colour (the detector's hue range follows)"
     )
     ball_offset: float = _f(
-        0.06,
-        ge=0.0,
-        le=0.5,
-        doc="the hand tracks the point this far behind the ball as the cameras see it (from the workspace "
-        "centre towards the cameras, one fixed direction): a hand on the ball would hide it [m]",
+        0.06, ge=0.0, le=0.5, doc="the hand tracks the point this far behind the ball, towards the cameras [m]"
     )
-    occlusion: list = _f(
-        [],
-        doc="[start, duration] [s]: the ball hidden from the cameras for this long (frames captured then show "
-        "no ball); default none",
-    )
+    occlusion: list = _f([], doc="[start, duration] [s]: the ball hidden from the cameras (default: never)")
 
 
 @dataclass(frozen=True)

@@ -13,6 +13,9 @@ Time-stamped measurements (a camera's: late, at its own rate, sometimes missing)
 :meth:`KalmanFilter.update_at` (and :class:`AlphaBetaFilter`'s): the measurement of time ``t_meas`` is folded
 in at ``t_meas``, and the estimate is predicted to the control instant ``t_now`` (latency compensation). A
 filter is fed either by ``update`` (one call per control period) or by ``update_at``, not both. A
+measurement there may come with its own noise: a scalar ``meas_std`` (the axes keep sharing one covariance)
+or a full covariance ``meas_cov`` ``(nc, nc)`` (a stereo detection's: its depth much less certain than its
+lateral position), from which on the filter keeps the full covariance of all the axes' states (coupled). A
 filter's ``hold_after`` [s] (default ``None``: no bound) bounds that prediction: longer than ``hold_after``
 after the last measurement, the estimate stops extrapolating and holds the position predicted at
 ``hold_after``, with zero velocity (and acceleration), while its uncertainty keeps growing as the motion model
@@ -24,6 +27,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from rhnc.errors import InputError
+
 __all__ = [
     "MAX_POSITION",
     "AlphaBetaFilter",
@@ -32,6 +37,7 @@ __all__ = [
     "ca_latency",
     "ca_steady_gains",
     "ca_transition",
+    "fold_detections",
     "make_estimator",
 ]
 
@@ -66,6 +72,8 @@ class KalmanFilter:
         self.t: float | None = None  # the time of s and P (update_at only)
         self.hold_after: float | None = None  # [s]: bound on the prediction's extrapolation (update_at only)
         self.held = False  # whether the last update_at's estimate was held (unseen for longer than hold_after)
+        # P over all the axes' states (x = s.ravel(), (ns nc, ns nc)) once a full meas_cov came; else (ns, ns)
+        self.coupled = False
 
     def model(self, h: float) -> tuple[np.ndarray, np.ndarray]:
         """``(F, Q)`` of the motion model over ``h`` seconds (``F`` and ``Q`` are ``model(dt)``)."""
@@ -90,7 +98,7 @@ class KalmanFilter:
         return self.s[0].copy(), self.s[1].copy()
 
     def update_at(
-        self, z, t_meas: float | None, t_now: float, meas_std: float | None = None
+        self, z, t_meas: float | None, t_now: float, meas_std: float | None = None, meas_cov=None
     ) -> tuple[np.ndarray, np.ndarray] | tuple[None, None]:
         """Fold in the measurement ``z`` of time ``t_meas`` [s] and return ``(position, velocity)`` at ``t_now``.
 
@@ -99,19 +107,28 @@ class KalmanFilter:
         for its latency. ``z = None`` (nothing seen) only predicts, the uncertainty growing with the time
         since the last measurement; a measurement older than the last one folded in is skipped (out of
         order). ``meas_std`` [m] replaces the filter's measurement noise for this measurement (e.g. a
-        detection's own).
+        detection's own); ``meas_cov`` ``(nc, nc)`` [m^2] (symmetric positive definite, not with
+        ``meas_std``) replaces it by a full covariance, and the filter becomes :attr:`coupled`.
         """
+        if meas_std is not None and meas_cov is not None:
+            raise InputError("update_at takes meas_std or meas_cov, not both")
         if _usable(z) and t_meas is not None and (self.t is None or t_meas >= self.t):
-            r = self.r if meas_std is None else meas_std**2
             z = np.asarray(z, float)
+            r = self.r if meas_std is None else meas_std**2
+            R = None if meas_cov is None else _covariance(meas_cov, len(z))
             if self.s is None:
                 self.s = np.vstack([z, np.zeros((len(self.F) - 1, len(z)))])  # at rest
                 self.P = self.P0.copy()
                 self.P[0, 0] = r
-            else:
+                if R is not None:
+                    self.P, self.coupled = np.kron(self.P, np.eye(len(z))), True
+                    self.P[: len(z), : len(z)] = R
+            elif R is None and not self.coupled:
                 s, P = self.predict(t_meas)
                 k = P[:, 0] / (P[0, 0] + r)
                 self.s, self.P = s + np.outer(k, z - s[0]), P - np.outer(k, P[0])
+            else:
+                self._fold_coupled(z, t_meas, r * np.eye(len(z)) if R is None else R)
             self.t = t_meas
         if self.s is None:
             return None, None
@@ -120,19 +137,55 @@ class KalmanFilter:
         self.held = self.hold_after is not None and t_now - self.t > self.hold_after
         return s[0].copy(), s[1].copy()
 
+    def _fold_coupled(self, z: np.ndarray, t_meas: float, R: np.ndarray) -> None:
+        """The Kalman update with a full measurement covariance ``R`` over the coupled state ``s.ravel()``
+        (``H`` picks its first ``nc`` entries, the position), a shared covariance first spread to the axes."""
+        s, P = self.predict(t_meas)
+        nc = len(z)
+        if not self.coupled:
+            P, self.coupled = np.kron(P, np.eye(nc)), True
+        K = np.linalg.solve(P[:nc, :nc] + R, P[:nc]).T  # P H^T S^-1 (P and S symmetric)
+        self.s = s + (K @ (z - s[0])).reshape(s.shape)
+        P = P - K @ P[:nc]
+        self.P = 0.5 * (P + P.T)  # the subtraction's rounding would make it drift from symmetric
+
+    def position_std(self, t: float) -> float:
+        """The std [m] of the position estimate predicted to ``t`` along its least certain direction (the
+        square root of the largest eigenvalue of its covariance; the axes' common one while not coupled)."""
+        P = self.predict(t)[1]
+        if not self.coupled:
+            return float(np.sqrt(P[0, 0]))
+        nc = self.s.shape[1] if self.s is not None else 1
+        return float(np.sqrt(np.linalg.eigvalsh(P[:nc, :nc])[-1]))
+
     def predict(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         """``(state, covariance)`` predicted from the last measurement of :meth:`update_at` to time ``t`` (not
         before it: an earlier ``t`` gives the state at the measurement); beyond ``hold_after`` the state is
-        held (see the module docstring), the covariance is the model's over the whole time."""
+        held (see the module docstring), the covariance is the model's over the whole time (over the state
+        ``s.ravel()`` once :attr:`coupled`)."""
         assert self.s is not None and self.P is not None and self.t is not None, "no measurement yet"
         h = max(t - self.t, 0.0)
         F, Q = self.model(h)
-        P = F @ self.P @ F.T + Q
+        if self.coupled:  # the same model on every axis, over the state s.ravel()
+            eye = np.eye(self.s.shape[1])
+            P = np.kron(F, eye) @ self.P @ np.kron(F, eye).T + np.kron(Q, eye)
+        else:
+            P = F @ self.P @ F.T + Q
         if self.hold_after is None or h <= self.hold_after:
             return F @ self.s, P
         s = self.model(self.hold_after)[0] @ self.s
         s[1:] = 0.0  # held: no velocity, no acceleration
         return s, P
+
+
+def _covariance(cov, nc: int) -> np.ndarray:
+    """``cov`` as a measurement covariance ``(nc, nc)``: symmetric positive definite, else an InputError."""
+    R = np.asarray(cov, float)
+    if R.shape != (nc, nc) or not np.all(np.isfinite(R)) or not np.allclose(R, R.T, rtol=1e-9, atol=0.0):
+        raise InputError(f"meas_cov must be a finite symmetric ({nc}, {nc}) matrix, got {R.tolist()}")
+    if np.linalg.eigvalsh(R)[0] <= 0.0:
+        raise InputError(f"meas_cov must be positive definite, got eigenvalues {np.linalg.eigvalsh(R).tolist()}")
+    return R
 
 
 class ConstantAccelerationKalman(KalmanFilter):
@@ -166,6 +219,7 @@ class ConstantAccelerationKalman(KalmanFilter):
         self.t: float | None = None
         self.hold_after: float | None = None
         self.held = False
+        self.coupled = False
 
     def model(self, h: float) -> tuple[np.ndarray, np.ndarray]:
         """``(F, Q)`` of the constant-acceleration model over ``h`` seconds."""
@@ -276,10 +330,26 @@ class AlphaBetaFilter:
         return self.p + h * self.v, self.v.copy()
 
 
-def make_estimator(cfg, dt: float):
-    """The estimator an ``[estimator]`` config section describes."""
+def make_estimator(cfg, dt: float, noise_scale: float = 1.0):
+    """The estimator an ``[estimator]`` config section describes, a Kalman filter's process noise
+    (``accel_std``, ``jerk_std``) times ``noise_scale`` (e.g. ``vision.process_noise_scale`` with a camera)."""
     if cfg.kind == "kalman":
-        return KalmanFilter(dt, cfg.accel_std, cfg.meas_std)
+        return KalmanFilter(dt, noise_scale * cfg.accel_std, cfg.meas_std)
     if cfg.kind == "kalman_ca":
-        return ConstantAccelerationKalman(dt, cfg.jerk_std, cfg.meas_std)
+        return ConstantAccelerationKalman(dt, noise_scale * cfg.jerk_std, cfg.meas_std)
     return AlphaBetaFilter(dt, cfg.alpha, cfg.beta)
+
+
+def fold_detections(estimator, arrivals, now: float, *, compensate: bool = True, full: bool = True):
+    """Fold the time-stamped detections ``arrivals`` (each with ``position``, ``std``, ``t_capture`` and
+    optionally ``covariance``) into ``estimator`` with its ``update_at`` and return its ``(position,
+    velocity)`` predicted to ``now`` (``(None, None)`` before the first). ``compensate``: each at its capture
+    time (else as if measured ``now``); a Kalman filter takes each detection's own noise, its full
+    ``covariance`` when ``full`` and it has one, else its ``std`` (the alpha-beta filter has fixed gains)."""
+    kalman = isinstance(estimator, KalmanFilter)
+    p, v = estimator.update_at(None, None, now)
+    for a in arrivals:
+        cov = getattr(a, "covariance", None)
+        extra = {} if not kalman else {"meas_cov": cov} if full and cov is not None else {"meas_std": a.std}
+        p, v = estimator.update_at(a.position, a.t_capture if compensate else now, now, **extra)
+    return p, v

@@ -51,7 +51,7 @@ from rhnc.arms.resolved_rate import JointConstraints, constraint_velocity_bounds
 from rhnc.config import TaskConfig
 from rhnc.errors import InputError
 from rhnc.online.actuation import actuation_for
-from rhnc.online.estimate import KalmanFilter, make_estimator
+from rhnc.online.estimate import KalmanFilter, fold_detections, make_estimator
 from rhnc.online.metrics import ClosedLoop, VisionRecorder
 from rhnc.plants.kinematic import make_plant
 from rhnc.problems.factory import layout_for
@@ -90,9 +90,9 @@ class LoopStep:
         With a camera: the detections folded in at this step (:class:`rhnc.vision.source.Arrival`: position,
         std, capture and arrival times), none when nothing arrived.
     estimate_std
-        With a camera: the std [m] of the target position estimate predicted to this instant (per axis, the
-        axes sharing one covariance; NaN for the alpha-beta filter, which keeps none, or before the first
-        detection).
+        With a camera: the std [m] of the target position estimate predicted to this instant, along its
+        least certain direction (:meth:`~rhnc.online.estimate.KalmanFilter.position_std`; NaN for the
+        alpha-beta filter, which keeps none, or before the first detection).
     """
 
     goal: np.ndarray
@@ -148,7 +148,10 @@ class Loop:
         self.plant = make_plant(arm, cfg) if plant is None else plant
         self.cons = JointConstraints.of_arm(arm)  # joint limits and coupled (cable) constraints
         self.plant.reset(arm.q_home if q0 is None else _start(arm, self.cons, q0))
-        self.estimator = make_estimator(cfg.estimator, self.dt)
+        # a camera's noisy detections call for a smoother estimate than perfect measurements
+        self.estimator = make_estimator(
+            cfg.estimator, self.dt, 1.0 if camera is None else cfg.vision.process_noise_scale
+        )
         self.layout = layout_for(cfg, arm)
         self.actuation = actuation_for(arm, cfg, self.cons)
         self.rng = np.random.default_rng(seed)
@@ -214,14 +217,10 @@ class Loop:
         arrivals = tuple(
             a for a in self.camera.observe(now, q, truth) if not (f.dropout and self.rng.uniform() < f.dropout)
         )
-        compensate = self.cfg.vision.compensation == "predict"
-        # the Kalman filters take each measurement's own noise; the alpha-beta filter has fixed gains
-        kalman = isinstance(self.estimator, KalmanFilter)
-        p_g, v_g = self.estimator.update_at(None, None, now)
-        for a in arrivals:
-            t_meas = a.t_capture if compensate else now  # uncompensated: as if measured when read
-            extra = {"meas_std": a.std} if kalman else {}
-            p_g, v_g = self.estimator.update_at(a.position, t_meas, now, **extra)
+        v = self.cfg.vision
+        p_g, v_g = fold_detections(
+            self.estimator, arrivals, now, compensate=v.compensation == "predict", full=v.covariance == "full"
+        )
         return p_g, v_g, arrivals
 
     def _estimate_std(self) -> float:
@@ -229,7 +228,7 @@ class Loop:
         est = self.estimator
         if not isinstance(est, KalmanFilter) or est.t is None:
             return float("nan")
-        return float(np.sqrt(est.predict(self.time)[1][0, 0]))
+        return est.position_std(self.time)
 
     def _safe_bounds(self, q: np.ndarray, qd: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Bounds ``(lo, hi)`` on ``G @ command`` that keep the joints inside their constraints (the guard)."""

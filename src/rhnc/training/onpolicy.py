@@ -21,6 +21,7 @@ import numpy as np
 
 from rhnc.online.estimate import make_estimator
 from rhnc.online.targets import target_trajectory
+from rhnc.vision.model import vision_target_bank
 
 __all__ = ["MOTIONS", "target_bank", "OnPolicySampler", "onpolicy_count", "onpolicy_pool"]
 
@@ -32,6 +33,11 @@ def target_bank(cfg, arm, count: int, duration: float, seed: int = 0) -> tuple[n
     """Goals and target velocities ``(count, K, nc)`` as the estimator gives them, for ``count`` motions."""
     dt, rng = cfg.dynamics.dt, np.random.default_rng(seed + SEED_OFFSET)
     noise = cfg.estimator.meas_std
+    if cfg.vision.training == "camera":  # delay-aware: the motions as the [vision] camera and estimator see them
+        seeds = [SEED_OFFSET + seed + i for i in range(count)]
+        kinds = [MOTIONS[i % len(MOTIONS)] for i in range(count)]
+        trajs = [target_trajectory(cfg, arm, kind=k, duration=duration, seed=s)[1] for k, s in zip(kinds, seeds)]
+        return vision_target_bank(cfg, arm, trajs, seed=seed + SEED_OFFSET)
     goals, vels = [], []
     for i in range(count):
         _, p = target_trajectory(

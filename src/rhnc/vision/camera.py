@@ -24,9 +24,19 @@ import numpy as np
 from rhnc.arms.dh import DHChain
 from rhnc.arms.icub import H0
 
-__all__ = ["Camera", "StereoRig", "look_at", "icub_eyes", "fixed_stereo", "camera_rig", "ICUB_EYE_BASELINE"]
+__all__ = [
+    "Camera",
+    "StereoRig",
+    "look_at",
+    "icub_eyes",
+    "fixed_stereo",
+    "camera_rig",
+    "ICUB_EYE_BASELINE",
+    "PIXEL_STD",
+]
 
 ICUB_EYE_BASELINE = 0.068  # [m], iKin iCubEye v1: d = +-0.034 m
+PIXEL_STD = 0.25  # [px]: the centroid noise a detection's covariance assumes (the detector's default)
 # iKin's iCubEye (v1) DH table, torso and head: a, d [m]; alpha, offset [rad]. The eye's sign of d goes last.
 _EYE_A = np.array([0.032, 0.0, 0.00231, 0.033, 0.0, -0.054, 0.0, 0.0])
 _EYE_D = np.array([0.0, -0.0055, -0.1933, 0.0, 0.001, 0.0825, 0.0, 0.0])

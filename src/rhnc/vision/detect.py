@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from rhnc.vision.camera import StereoRig
+from rhnc.vision.camera import PIXEL_STD, StereoRig
 
 __all__ = ["Blob", "Detection", "BallDetector", "find_ball", "detect"]
 
@@ -85,7 +85,7 @@ class BallDetector:
     max_deficit: float = 0.01
     deficit_px: float = 0.12
     max_excess: float = 0.15
-    pixel_std: float = 0.25
+    pixel_std: float = PIXEL_STD
 
 
 def find_ball(image: np.ndarray, detector: BallDetector | None = None) -> Blob | None:
