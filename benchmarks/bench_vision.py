@@ -27,6 +27,7 @@ on-policy, DAgger), ``results/vision_<task>.npz`` for the others (trained with t
     python benchmarks/bench_vision.py --tasks icub_track,panda_track
     python benchmarks/bench_vision.py --from-json  # the section and figure again from vision.json
     python benchmarks/bench_vision.py --on-target  # add the circle's goals started on the circle
+    python benchmarks/bench_vision.py --trained    # add the delay-aware training pairs (TRAINED)
 """
 
 from __future__ import annotations
@@ -49,6 +50,7 @@ from rhnc.policy.files import save_controller  # noqa: E402
 from rhnc.policy.runtime import Controller, load  # noqa: E402
 from rhnc.training.trainer import train  # noqa: E402
 from rhnc.vision.detect import detect  # noqa: E402
+from rhnc.vision.model import model_camera  # noqa: E402
 from rhnc.vision.render import Scene  # noqa: E402
 from rhnc.vision.source import camera_source, rig_for  # noqa: E402
 
@@ -58,6 +60,14 @@ RATES_HZ = (10.0, 30.0, 60.0, 120.0)
 LATENCIES_S = (0.0, 0.025, 0.05, 0.1)
 NOMINAL = {"vision.camera_rate": 30.0, "vision.latency": 0.05}
 OCCLUSION = (2.0, 0.5)  # [s]: start, duration
+ESTIMATORS = (("largest", 1.0), ("full", 1.0), ("largest", 0.1), ("full", 0.1))  # covariance, process noise scale
+# delay-aware training (vision.training): the same task and reduced budget without and with it
+TRAINED = {
+    "icub_joint": {
+        "off": "vision_icub_joint_train_off.npz",
+        "camera": "vision_icub_joint_train_camera.npz",
+    },
+}
 KEYS = ("rms_error_after_1s_m", "max_error_m", "joint_limit_violations", "detection_rate", "detection_error_rms_m")
 
 
@@ -76,32 +86,82 @@ def controller_for(task: str) -> Controller:
     return load(path)
 
 
-def _run(ctrl, arm, cfg, target, overrides: dict | None, q0=None) -> dict:
-    """Metrics of one closed loop: perfect measurements (``overrides`` None) or the camera with ``overrides``;
-    from ``q0`` (default the arm's home)."""
+def _run(ctrl, arm, cfg, target, overrides: dict | None, q0=None, model: bool = False) -> dict:
+    """Metrics of one closed loop: perfect measurements (``overrides`` None) or the camera with ``overrides``
+    (``model``: the noise-free camera model, :class:`rhnc.vision.model.ModelCamera`, instead of rendered
+    frames); from ``q0`` (default the arm's home). Adds the estimate's RMS error after 1 s."""
     if overrides is None:
-        return simulate(ctrl, arm, cfg, target, q0=q0).metrics
-    vcfg = with_overrides(cfg, {"vision.source": "stereo", **overrides})
-    camera = camera_source(vcfg, arm)
-    try:
-        return simulate(ctrl, arm, vcfg, target, camera=camera, q0=q0).metrics
-    finally:
-        camera.close()
+        run = simulate(ctrl, arm, cfg, target, q0=q0)
+    else:
+        vcfg = with_overrides(cfg, {"vision.source": "stereo", **overrides})
+        camera = model_camera(vcfg, arm, noise=False) if model else camera_source(vcfg, arm)
+        try:
+            run = simulate(ctrl, arm, vcfg, target, camera=camera, q0=q0)
+        finally:
+            camera.close()
+    late = run.t - run.t[0] >= 1.0
+    e = run.target_estimate[late] - run.target[late]
+    return {**run.metrics, "estimate_rms_after_1s_m": float(np.sqrt(np.mean(np.sum(e * e, axis=1))))}
 
 
 def _pick(m: dict) -> dict:
-    extra = ("recovery_to_5mm_s", "max_error_occluded_m", "render_ms_median", "detect_ms_median")
+    extra = (
+        "recovery_to_5mm_s",
+        "max_error_occluded_m",
+        "render_ms_median",
+        "detect_ms_median",
+        "estimate_rms_after_1s_m",
+    )
     return {k: m[k] for k in (*KEYS, *extra) if k in m}
 
 
-def bench_task(task: str, duration: float) -> dict:
-    """The sweeps and goals of one task."""
-    ctrl = controller_for(task)
+def _setup(ctrl: Controller, duration: float):
+    """``(cfg, arm, lissajous, circle)`` of a controller's benchmark runs."""
     cfg = with_overrides(ctrl.config, {"track.duration": duration, "plant.model": "kinematic"})
     arm = arm_for(cfg)
     lissajous = target_trajectory(cfg, arm, kind="lissajous")[1]
-    circle = circle_target(arm, max(duration, 5.0), cfg.dynamics.dt)
-    out: dict = {"perfect": {"lissajous": _pick(_run(ctrl, arm, cfg, lissajous, None))}, "rate": {}, "latency": {}}
+    return cfg, arm, lissajous, circle_target(arm, max(duration, 5.0), cfg.dynamics.dt)
+
+
+def goals(ctrl: Controller, duration: float) -> dict:
+    """Issue 22's goals of a controller at 30 Hz and 50 ms: perfect and vision on the circle and the
+    Lissajous motion, and the occlusion on the circle."""
+    cfg, arm, lissajous, circle = _setup(ctrl, duration)
+    return {
+        "perfect": {k: _pick(_run(ctrl, arm, cfg, t, None)) for k, t in (("lissajous", lissajous), ("circle", circle))},
+        "goals": {
+            "circle": _pick(_run(ctrl, arm, cfg, circle, NOMINAL)),
+            "lissajous": _pick(_run(ctrl, arm, cfg, lissajous, NOMINAL)),
+            "occlusion": _pick(_run(ctrl, arm, cfg, circle, {**NOMINAL, "vision.occlusion": list(OCCLUSION)})),
+        },
+    }
+
+
+def estimator_study(ctrl: Controller, duration: float) -> dict:
+    """At 30 Hz and 50 ms, per estimator setting (:data:`ESTIMATORS`: the detection's full covariance or its
+    largest std; the process noise scaled by 1 or 0.1): the rendered camera, and the noise-free camera model
+    (the error that the rate, the latency and the filter's lag leave; the rest is the detections' noise)."""
+    cfg, arm, lissajous, circle = _setup(ctrl, duration)
+    out = {}
+    for cov, scale in ESTIMATORS:
+        o = {**NOMINAL, "vision.covariance": cov, "vision.process_noise_scale": scale}
+        out[f"{cov}/{scale:g}"] = {
+            f"{kind}{name}": _pick(_run(ctrl, arm, cfg, t, o, model=bool(kind)))
+            for kind in ("", "model_")
+            for name, t in (("lissajous", lissajous), ("circle", circle))
+        }
+        print(
+            f"estimator {cov} x{scale:g}: {1e3 * out[f'{cov}/{scale:g}']['lissajous']['rms_error_after_1s_m']:.2f} mm",
+            flush=True,
+        )
+    return out
+
+
+def bench_task(task: str, duration: float) -> dict:
+    """The sweeps, goals and estimator study of one task."""
+    ctrl = controller_for(task)
+    cfg, arm, lissajous, _ = _setup(ctrl, duration)
+    out = {**goals(ctrl, duration), "rate": {}, "latency": {}}
     for comp in ("predict", "none"):
         for hz in RATES_HZ:
             m = _run(ctrl, arm, cfg, lissajous, {**NOMINAL, "vision.camera_rate": hz, "vision.compensation": comp})
@@ -115,13 +175,14 @@ def bench_task(task: str, duration: float) -> dict:
             m = _run(ctrl, arm, cfg, lissajous, {**NOMINAL, "vision.latency": lat, "vision.compensation": comp})
             out["latency"][key] = _pick(m)
             print(f"{task} {comp} {1e3 * lat:g} ms: {1e3 * m['rms_error_after_1s_m']:.2f} mm", flush=True)
-    out["perfect"]["circle"] = _pick(_run(ctrl, arm, cfg, circle, None))
-    out["goals"] = {
-        "circle": _pick(_run(ctrl, arm, cfg, circle, NOMINAL)),
-        "lissajous": out["rate"]["predict/30"],
-        "occlusion": _pick(_run(ctrl, arm, cfg, circle, {**NOMINAL, "vision.occlusion": list(OCCLUSION)})),
-    }
+    out["estimator"] = estimator_study(ctrl, duration)
     return out
+
+
+def bench_trained(name: str, duration: float) -> dict:
+    """The goals of a delay-aware training pair (:data:`TRAINED`): the controller trained without and with
+    ``vision.training = 'camera'`` at the same budget."""
+    return {mode: goals(load(RESULTS / f), duration) for mode, f in TRAINED[name].items()}
 
 
 def circle_goals_on_target(task: str, duration: float) -> dict:
@@ -280,6 +341,7 @@ def section(data: dict) -> str:
                 f"{'never' if rec is None or not np.isfinite(rec) else f'{rec:.2f}'} | {viol} | "
                 f"{100 * g['circle']['detection_rate']:.1f} % |"
             )
+    lines += _estimator_table(tasks) + _trained_table(data.get("trained", {}))
     lines += [
         "",
         f"Detector on rendered frames ({data['frames_per_rig']} per rig: random postures within the joint limits, "
@@ -297,6 +359,60 @@ def section(data: dict) -> str:
     )
     lines += ["", f"Per frame (median, 320 x 240, loaded 2-core machine): {times}.", "", "![](results/vision.png)"]
     return "\n".join(lines)
+
+
+def _estimator_table(tasks: dict) -> list[str]:
+    studied = {t: r["estimator"] for t, r in tasks.items() if "estimator" in r}
+    if not studied:
+        return []
+    lines = [
+        "",
+        "Where the vision error comes from (30 Hz, 50 ms, compensated): per estimator setting, the rendered camera "
+        "against the noise-free camera model (`rhnc.vision.model`: the true point at each frame, as late; what the "
+        "rate, the latency and the filter's lag leave); the rest is the detections' noise. `covariance`: the "
+        "Kalman update with each detection's full 3 x 3 covariance or its largest std on every axis; `process "
+        "noise`: the estimator's jerk (acceleration) noise times `vision.process_noise_scale`. Shipped: full, 0.1.",
+        "",
+        "| task | covariance | process noise | Lissajous: vision | estimate error | noise-free model | noise share "
+        "of the MSE | circle: vision | noise-free model |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for task, st in studied.items():
+        for key, r in st.items():
+            cov, scale = key.split("/")
+            vis, ideal = (r[k]["rms_error_after_1s_m"] for k in ("lissajous", "model_lissajous"))
+            lines.append(
+                f"| {task} | {cov} | x{scale} | {_mm(r['lissajous'])} | {_mm(r['lissajous'], 'estimate_rms_after_1s_m')} "
+                f"| {_mm(r['model_lissajous'])} | {100 * max(0.0, 1 - (ideal / vis) ** 2):.0f} % | {_mm(r['circle'])} "
+                f"| {_mm(r['model_circle'])} |"
+            )
+    return lines
+
+
+def _trained_table(trained: dict) -> list[str]:
+    if not trained:
+        return []
+    lines = [
+        "",
+        "Delay-aware training (`vision.training = 'camera'`: the on-policy states' target motions seen through the "
+        "camera model and the estimator, as on line) against the same recipe and budget without it (both at the "
+        "reduced budget `train.teacher_states = 1024`, `train.onpolicy_labels = 256`; 30 Hz, 50 ms):",
+        "",
+        "| controller | training | Lissajous: perfect | vision | circle: perfect | vision | occlusion: max error "
+        "[mm] | recovery to 5 mm [s] | violations |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for name, modes in trained.items():
+        for mode, r in modes.items():
+            g = r["goals"]
+            rec = g["occlusion"].get("recovery_to_5mm_s")
+            lines.append(
+                f"| {name} | {mode} | {_mm(r['perfect']['lissajous'])} | {_mm(g['lissajous'])} | "
+                f"{_mm(r['perfect']['circle'])} | {_mm(g['circle'])} | {_mm(g['occlusion'], 'max_error_occluded_m')} | "
+                f"{'never' if rec is None or not np.isfinite(rec) else f'{rec:.2f}'} | "
+                f"{sum(int(g[k]['joint_limit_violations']) for k in g)} |"
+            )
+    return lines
 
 
 def plot(tasks: dict, path: Path) -> None:
@@ -341,15 +457,23 @@ def main() -> None:
     ap.add_argument("--tasks", default=",".join(TASKS), help="comma-separated config names (default: %(default)s)")
     ap.add_argument("--from-json", action="store_true", help="rebuild the section and figure from vision.json")
     ap.add_argument(
+        "--trained",
+        action="store_true",
+        help="add to vision.json the goals of the delay-aware training pairs (TRAINED; their files must exist)",
+    )
+    ap.add_argument(
         "--on-target",
         action="store_true",
         help="add to vision.json the circle's goals started on the circle (circle_goals_on_target) for --tasks",
     )
     args = ap.parse_args()
-    if args.from_json or args.on_target:
+    if args.from_json or args.on_target or args.trained:
         data = json.loads((RESULTS / "vision.json").read_text())
         for task in args.tasks.split(",") if args.on_target else ():
             data["tasks"][task]["on_target"] = circle_goals_on_target(task, data["duration_s"])
+            _write(data)
+        for name in TRAINED if args.trained else ():
+            data.setdefault("trained", {})[name] = bench_trained(name, data["duration_s"])
             _write(data)
         _write(data)
         return
@@ -361,6 +485,8 @@ def main() -> None:
     # tasks run in separate processes: the others' results of the same duration are kept
     kept = written.get("tasks", {}) if written.get("duration_s") == duration else {}
     data = {"duration_s": duration, "frames_per_rig": frames, "tasks": kept, "detector": acc}
+    if written.get("duration_s") == duration and "trained" in written:
+        data["trained"] = written["trained"]
     for task in args.tasks.split(","):
         data["tasks"][task] = bench_task(task, duration)
         _write(data)  # after each task: a long run's results so far
@@ -368,7 +494,8 @@ def main() -> None:
 
 def _write(data: dict) -> None:
     plot(data["tasks"], RESULTS / "vision.png")
-    write_result("vision", {k: data[k] for k in ("duration_s", "frames_per_rig", "tasks", "detector")}, section(data))
+    keys = ("duration_s", "frames_per_rig", "tasks", "detector", "trained")
+    write_result("vision", {k: data[k] for k in keys if k in data}, section(data))
 
 
 if __name__ == "__main__":
