@@ -116,10 +116,17 @@ def test_the_on_policy_bank_with_vision_training_is_the_vision_bank(icub):
     """The training hook: ``vision.training = 'camera'`` makes the on-policy bank the model camera's."""
     cfg = with_overrides(load_config(CONFIGS / "icub_joint.toml"), {"vision.training": "camera"})
     arm = arm_for(cfg)
-    goals, vels = target_bank(cfg, arm, 2, 1.0, seed=4)
+    goals, vels, truth = target_bank(cfg, arm, 2, 1.0, seed=4)
     off = target_bank(with_overrides(cfg, {"vision.training": "off"}), arm, 2, 1.0, seed=4)
     trajs = [target_trajectory(cfg, arm, kind=MOTIONS[i], duration=1.0, seed=SEED_OFFSET + 4 + i)[1] for i in range(2)]
     g2, v2 = vision_target_bank(cfg, arm, trajs, seed=4 + SEED_OFFSET)
     np.testing.assert_array_equal(goals, g2)
     np.testing.assert_array_equal(vels, v2)
-    assert goals.shape == off[0].shape and not np.allclose(goals, off[0])
+    np.testing.assert_array_equal(truth, off.truth)
+    np.testing.assert_array_equal(truth, np.stack(trajs))
+    assert goals.shape == off.goals.shape and not np.allclose(goals, off.goals)
+    # a bank with its noise given (closed-loop model selection's) stays the perfect measurements'
+    np.testing.assert_array_equal(
+        target_bank(cfg, arm, 2, 1.0, seed=4, noise=0.0).goals,
+        target_bank(with_overrides(cfg, {"vision.training": "off"}), arm, 2, 1.0, seed=4, noise=0.0).goals,
+    )
