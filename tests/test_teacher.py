@@ -16,6 +16,7 @@ from rhnc.problems.joint import REFERENCE_GAIN, build_joint_problem
 from rhnc.training._imitation import Imitation
 from rhnc.training.onpolicy import OnPolicySampler, target_bank
 from rhnc.training.residual import dls_law_jax, residual_jax, zero_last_layer
+from rhnc.training.select import LAW_STEP
 from rhnc.training.teacher import batch_optimum, impulse_response
 from rhnc.training.trainer import make_command, make_rollout, train
 
@@ -200,6 +201,20 @@ def test_shipped_method_at_a_small_budget_beats_the_law_on_the_icub():
     assert nn < law, (nn, law)
 
 
+@pytest.mark.slow
+def test_with_closed_loop_selection_the_small_budget_recipe_is_never_worse_than_the_law_on_the_icub():
+    """With train.select = "closed_loop" the TINY-budget recipe returns its best candidate on the held-out bank, the
+    law among them: never worse than the law there, nor (the generalisation this checks) in the test's closed loop."""
+    cfg = with_overrides(SHIPPED, {**TINY, "train.select": "closed_loop", "train.select_every": 100})
+    problem = build_joint_problem(cfg)
+    trained = train(cfg)
+    h = trained.history
+    assert h["select_step"][0] == LAW_STEP and min(h["select_cost"]) <= h["select_cost"][0]
+    ctrl = Controller.from_trained(trained)
+    nn, law = _closed_loop_cost(ctrl, cfg, problem, 3.0), _closed_loop_cost(PinvLaw(problem), cfg, problem, 3.0)
+    assert nn <= law * (1 + 1e-9), (nn, law, h["select_step"], h["select_cost"])
+
+
 def test_dagger_labels_are_the_optima_at_the_policys_own_states(icub):
     """The imitation set grows by the optima of on-policy states, warm-started from the networks' rollouts (so
     never worse than them), and the imitation weight decays from w0 to w0 * imitation_final."""
@@ -235,8 +250,8 @@ def test_dagger_labels_are_the_optima_at_the_policys_own_states(icub):
 def test_every_shipped_joint_task_passes_its_own_checks(path):
     """Each shipped joint task loads under the config rules, and what its training uses holds for it: the
     teacher's linear, decoupled servo model (``impulse_response`` raises otherwise), an untrained residual equal to
-    the law (and a teacher beside it: a residual trained alone loses the law's precision near the target), the
-    on-policy target bank."""
+    the law (and a teacher or closed-loop selection beside it: a residual trained alone loses the law's precision near
+    the target), the on-policy target bank."""
     cfg = load_config(path)
     problem = build_joint_problem(cfg)
     tc = cfg.train
@@ -251,7 +266,9 @@ def test_every_shipped_joint_task_passes_its_own_checks(path):
         )
         ctrl = Controller(cfg, {k: np.asarray(v) for k, v in params.items()}, scale, problem.u_max)
         np.testing.assert_allclose(ctrl.control(x), problem.pinv_command(x, REFERENCE_GAIN), atol=1e-12)
-        assert tc.pretrain_steps > 0
+        # a residual trained by ERIM alone lost the law's precision near the target (iCub): a teacher beside it, or
+        # closed-loop selection, which keeps the law unless a candidate beats it in closed loop
+        assert tc.pretrain_steps > 0 or tc.select == "closed_loop"
     if tc.onpolicy_fraction > 0:
         goals, vels, _ = target_bank(cfg, problem.arm, 3, 1.0)
         assert np.all(np.isfinite(goals)) and np.all(np.isfinite(vels))
