@@ -26,6 +26,7 @@ import numpy as np
 
 from rhnc.online.estimate import make_estimator
 from rhnc.online.targets import target_trajectory
+from rhnc.vision.model import vision_target_bank
 
 __all__ = ["MOTIONS", "Bank", "target_bank", "OnPolicySampler", "first_stage", "onpolicy_count", "onpolicy_pool"]
 
@@ -43,8 +44,14 @@ class Bank(NamedTuple):
 
 def target_bank(cfg, arm, count: int, duration: float, seed: int = 0, noise: float | None = None) -> Bank:
     """The :class:`Bank` of ``count`` motions, measured with noise of std ``noise`` [m] (default the estimator's
-    assumed ``meas_std``)."""
+    assumed ``meas_std``; with ``vision.training = 'camera'`` and no ``noise`` given, seen through the camera
+    model instead: :func:`rhnc.vision.model.vision_target_bank`)."""
     dt, rng = cfg.dynamics.dt, np.random.default_rng(seed + SEED_OFFSET)
+    if cfg.vision.training == "camera" and noise is None:  # delay-aware: as the [vision] camera and estimator see them
+        seeds = [SEED_OFFSET + seed + i for i in range(count)]
+        kinds = [MOTIONS[i % len(MOTIONS)] for i in range(count)]
+        trajs = [target_trajectory(cfg, arm, kind=k, duration=duration, seed=s)[1] for k, s in zip(kinds, seeds)]
+        return Bank(*vision_target_bank(cfg, arm, trajs, seed=seed + SEED_OFFSET), np.stack(trajs))
     noise = cfg.estimator.meas_std if noise is None else noise
     goals, vels, truth = [], [], []
     for i in range(count):
