@@ -11,9 +11,9 @@ on the same motions, seeds and duration as ``bench_joint.py`` (:mod:`rhnc.analys
 the pipeline's runners and metrics). Per point: closed-loop cost over unlimited NMPC's, RMS after 1 s,
 deadline misses, fallbacks, p99 step time; and the two headline figures of the run.
 
-Tasks: ``icub_joint`` (joint space) and ``planar_track`` (Cartesian) (``--tasks`` takes any
+Tasks: ``icub_joint`` and ``panda_joint`` (joint space) and ``planar_track`` (Cartesian) (``--tasks`` takes any
 joint or Cartesian config of ``configs/``). Controllers are the shipped ones where committed trained
-(``benchmarks/results/joint_<task>.npz``: the iCub joint task's residual controller, timed in C with its law),
+(``benchmarks/results/joint_<task>.npz``: the joint tasks' residual controllers, timed in C with their law),
 else this script's cache ``benchmarks/results/realtime_<task>.npz``; a file whose config differs from
 ``configs/<task>.toml`` is refused, and without a fitting one the shipped config is trained into the cache.
 
@@ -56,7 +56,7 @@ from rhnc.analysis.bench.realtime import (  # noqa: E402
     headlines,
 )
 from rhnc.config import load_config  # noqa: E402
-from rhnc.factory import arm_for  # noqa: E402
+from rhnc.factory import arm_for, pin_workspace  # noqa: E402
 from rhnc.policy.files import save_controller  # noqa: E402
 from rhnc.policy.runtime import Controller, load  # noqa: E402
 from rhnc.problems.cartesian import build_problem  # noqa: E402
@@ -64,9 +64,7 @@ from rhnc.problems.joint import build_joint_problem  # noqa: E402
 from rhnc.training.trainer import train  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
-# The Panda joint task is left out: its shipped controller is not good (4.3x NMPC's closed-loop cost: the iCub
-# recipe does not carry over, issue 19), and a frontier against it would measure that, not real time.
-TASKS = ("icub_joint", "planar_track")
+TASKS = ("icub_joint", "panda_joint", "planar_track")
 # The optimisers of the frontier per space: the fastest correct IPOPT configuration of the surveys
 # (uncompiled), the SQP method with the QP solver of the fastest correct SQP configuration, the real-time
 # iteration with that QP solver (Cartesian: qrqp; the stage-wise, warm-started HPIPM configuration of the
@@ -81,7 +79,8 @@ def controller_for(task: str) -> Controller:
     benchmark's issue) or this script's cache (``results/realtime_<task>.npz``), the first present whose config
     equals ``configs/<task>.toml`` section by section; a stale file is refused (said, never used), and when no
     file fits, the shipped config is trained and the cache written."""
-    cfg = load_config(ROOT / "configs" / f"{task}.toml")
+    # a URDF arm's file keeps the workspace ball it was trained in ([arm], rhnc.factory.pin_workspace)
+    cfg = pin_workspace(load_config(ROOT / "configs" / f"{task}.toml"))
     cache = RESULTS / f"realtime_{task}.npz"
     ctrl = fitting_controller((RESULTS / f"joint_{task}.npz", cache), cfg)
     if ctrl is not None:
@@ -324,8 +323,8 @@ def section(results: dict) -> str:
         "closed-loop cost summed over the runs, over unlimited NMPC's. The machine's 2 cores are shared with other jobs: the wall-clock budgets see that "
         "load (the CPU-clock cross-check below, where run, shows how much). The iCub joint task's network is its "
         "shipped residual controller (benchmarks/results/joint_icub_joint.npz, the damped-least-squares law plus a "
-        "network), its C call timed with the law. The Panda joint task is not run: its shipped controller is not "
-        "good yet (4.3x unlimited NMPC's cost in bench_joint.py; the iCub recipe does not carry over).\n",
+        "network), its C call timed with the law; the Panda joint task's (benchmarks/results/joint_panda_joint.npz) is "
+        "that law itself (its networks' output layers are zero: training selected the law on held-out motions).\n",
         "![cost against time per step](results/realtime.png)\n",
     ]
     for name, r in results.items():
