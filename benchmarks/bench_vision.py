@@ -18,8 +18,8 @@ folded into the estimator at its capture time), on the kinematic plant. Measured
   ball (false detections); render and detection time per frame.
 
 Controllers: ``results/icub_controller.npz`` for ``icub_track`` (``bench_icub.py``'s, the shipped config),
-``results/joint_icub_joint.npz`` for ``icub_joint`` (the shipped joint-space controller: residual, teacher,
-on-policy, DAgger), ``results/vision_<task>.npz`` for the others (trained with the shipped config when absent: minutes each).
+``results/joint_icub_joint.npz`` for ``icub_joint`` and ``results/joint_panda_joint.npz`` for ``panda_joint`` (the
+shipped joint-space controllers: residual, teacher, on-policy, DAgger), ``results/vision_<task>.npz`` for the others (trained with the shipped config when absent: minutes each).
 
     python benchmarks/bench_vision.py              # every task, 5 s runs, 150 detector frames per rig
     python benchmarks/bench_vision.py --quick      # 3 s runs, 40 frames per rig
@@ -62,17 +62,26 @@ NOMINAL = {"vision.camera_rate": 30.0, "vision.latency": 0.05}
 OCCLUSION = (2.0, 0.5)  # [s]: start, duration
 ESTIMATORS = (("largest", 1.0), ("full", 1.0), ("largest", 0.1), ("full", 0.1))  # covariance, process noise scale
 # delay-aware training (vision.training): the same task and reduced budget without and with it
+# (the shipped budget's "off" is the shipped controller, bench_joint.py's)
 TRAINED = {
-    "icub_joint": {
+    "icub_joint (reduced budget)": {
         "off": "vision_icub_joint_train_off.npz",
         "camera": "vision_icub_joint_train_camera.npz",
+    },
+    "icub_joint (shipped budget)": {
+        "off": "joint_icub_joint.npz",
+        "camera": "vision_icub_joint_shipped_camera.npz",
     },
 }
 KEYS = ("rms_error_after_1s_m", "max_error_m", "joint_limit_violations", "detection_rate", "detection_error_rms_m")
 
 
 # the shipped controllers the other benchmarks trained (bench_icub.py; bench_joint.py, the issue-19 recipe)
-SHIPPED = {"icub_track": "icub_controller.npz", "icub_joint": "joint_icub_joint.npz"}
+SHIPPED = {
+    "icub_track": "icub_controller.npz",
+    "icub_joint": "joint_icub_joint.npz",
+    "panda_joint": "joint_panda_joint.npz",
+}
 
 
 def controller_for(task: str) -> Controller:
@@ -395,8 +404,9 @@ def _trained_table(trained: dict) -> list[str]:
     lines = [
         "",
         "Delay-aware training (`vision.training = 'camera'`: the on-policy states' target motions seen through the "
-        "camera model and the estimator, as on line) against the same recipe and budget without it (both at the "
-        "reduced budget `train.teacher_states = 1024`, `train.onpolicy_labels = 256`; 30 Hz, 50 ms):",
+        "camera model and the estimator, as on line) against the same recipe and budget without it (reduced budget: "
+        "`train.teacher_states = 1024`, `train.onpolicy_labels = 256`; shipped budget: the task file's, whose run "
+        "without it is the shipped controller; 30 Hz, 50 ms):",
         "",
         "| controller | training | Lissajous: perfect | vision | circle: perfect | vision | occlusion: max error "
         "[mm] | recovery to 5 mm [s] | violations |",
@@ -473,7 +483,8 @@ def main() -> None:
             data["tasks"][task]["on_target"] = circle_goals_on_target(task, data["duration_s"])
             _write(data)
         for name in TRAINED if args.trained else ():
-            data.setdefault("trained", {})[name] = bench_trained(name, data["duration_s"])
+            if all((RESULTS / f).is_file() for f in TRAINED[name].values()):
+                data.setdefault("trained", {})[name] = bench_trained(name, data["duration_s"])
             _write(data)
         _write(data)
         return
