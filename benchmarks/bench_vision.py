@@ -25,6 +25,7 @@ shipped joint-space controllers: residual, teacher, on-policy, DAgger), ``result
     python benchmarks/bench_vision.py --quick      # 3 s runs, 40 frames per rig
     python benchmarks/bench_vision.py --duration 4 --frames 80  # sizes between
     python benchmarks/bench_vision.py --tasks icub_track,panda_track
+    python benchmarks/bench_vision.py --tasks panda_joint --keep-detector  # add a task, the detector table kept
     python benchmarks/bench_vision.py --from-json  # the section and figure again from vision.json
     python benchmarks/bench_vision.py --on-target  # add the circle's goals started on the circle
     python benchmarks/bench_vision.py --trained    # add the delay-aware training pairs (TRAINED)
@@ -467,6 +468,11 @@ def main() -> None:
     ap.add_argument("--tasks", default=",".join(TASKS), help="comma-separated config names (default: %(default)s)")
     ap.add_argument("--from-json", action="store_true", help="rebuild the section and figure from vision.json")
     ap.add_argument(
+        "--keep-detector",
+        action="store_true",
+        help="keep vision.json's detector table (same --frames) instead of rerunning it",
+    )
+    ap.add_argument(
         "--trained",
         action="store_true",
         help="add to vision.json the goals of the delay-aware training pairs (TRAINED; their files must exist)",
@@ -490,9 +496,15 @@ def main() -> None:
         return
     duration, frames = (3.0, 40) if args.quick else (5.0, 150)
     duration, frames = args.duration or duration, args.frames or frames
-    acc = {"iCub eyes": detector_accuracy("icub_track", frames), "Panda pair": detector_accuracy("panda_track", frames)}
     path = RESULTS / "vision.json"
     written = json.loads(path.read_text()) if path.is_file() and not args.quick else {}
+    if args.keep_detector and written.get("frames_per_rig") == frames:
+        acc = written["detector"]
+    else:
+        acc = {
+            rig: detector_accuracy(task, frames)
+            for rig, task in (("iCub eyes", "icub_track"), ("Panda pair", "panda_track"))
+        }
     # tasks run in separate processes: the others' results of the same duration are kept
     kept = written.get("tasks", {}) if written.get("duration_s") == duration else {}
     data = {"duration_s": duration, "frames_per_rig": frames, "tasks": kept, "detector": acc}
