@@ -381,7 +381,7 @@ def _estimator_table(tasks: dict) -> list[str]:
         "against the noise-free camera model (`rhnc.vision.model`: the true point at each frame, as late; what the "
         "rate, the latency and the filter's lag leave); the rest is the detections' noise. `covariance`: the "
         "Kalman update with each detection's full 3 x 3 covariance or its largest std on every axis; `process "
-        "noise`: the estimator's jerk (acceleration) noise times `vision.process_noise_scale`. Shipped: full, 0.1.",
+        "noise`: the estimator's jerk (acceleration) noise times `vision.process_noise_scale`. Shipped: full; x0.1 for Cartesian tasks, x1 for joint tasks (auto).",
         "",
         "| task | covariance | process noise | Lissajous: vision | estimate error | noise-free model | noise share "
         "of the MSE | circle: vision | noise-free model |",

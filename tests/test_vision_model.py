@@ -10,6 +10,7 @@ from conftest import require_module
 from rhnc.config import load_config, with_overrides
 from rhnc.errors import ConfigError
 from rhnc.factory import arm_for
+from rhnc.online.estimate import vision_noise_scale
 from rhnc.online.targets import target_trajectory
 from rhnc.training.onpolicy import MOTIONS, SEED_OFFSET, target_bank
 
@@ -130,3 +131,10 @@ def test_the_on_policy_bank_with_vision_training_is_the_vision_bank(icub):
         target_bank(cfg, arm, 2, 1.0, seed=4, noise=0.0).goals,
         target_bank(with_overrides(cfg, {"vision.training": "off"}), arm, 2, 1.0, seed=4, noise=0.0).goals,
     )
+
+
+def test_vision_noise_scale_is_auto_by_task_space_unless_given():
+    """0 (the default): 0.1 for Cartesian tasks, 1 for joint tasks; a value given is used."""
+    cart, joint = (load_config(CONFIGS / f"{t}.toml") for t in ("icub_track", "icub_joint"))
+    assert (vision_noise_scale(cart), vision_noise_scale(joint)) == (0.1, 1.0)
+    assert vision_noise_scale(with_overrides(joint, {"vision.process_noise_scale": 0.3})) == 0.3

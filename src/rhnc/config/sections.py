@@ -339,7 +339,7 @@ class VisionSection:
     )
     hold_after: float = _f(0.2, ge=0.0, le=60.0, doc="unseen for longer, the estimate holds its position [s]")
     covariance: str = _f("full", choices=("full", "largest"), doc="detection noise: its 3x3 covariance, or largest std")
-    process_noise_scale: float = _f(0.1, gt=0.0, le=10.0, doc="with a camera, the estimator's process noise times this")
+    process_noise_scale: float = _f(0.0, ge=0.0, le=10.0, doc="with a camera, estimator process noise x this (0: auto)")
     training: str = _f("off", choices=("off", "camera"), doc="joint tasks' on-policy targets seen through this camera")
     ball_radius: float = _f(0.02, ge=0.005, le=0.2, doc="the target ball's radius [m]")
     ball_color: str = _f(

@@ -39,6 +39,7 @@ __all__ = [
     "ca_transition",
     "fold_detections",
     "make_estimator",
+    "vision_noise_scale",
 ]
 
 MAX_POSITION = 1.0e3  # [m]
@@ -330,9 +331,18 @@ class AlphaBetaFilter:
         return self.p + h * self.v, self.v.copy()
 
 
+def vision_noise_scale(cfg) -> float:
+    """The factor on the estimator's process noise with a camera: ``vision.process_noise_scale``, or when 0
+    (auto) 0.1 for Cartesian tasks and 1 for joint tasks. Measured (``benchmarks/bench_vision.py``): the
+    Cartesian controllers' vision error is mostly the detections' noise, which a smoother estimate halves on
+    the Panda; the joint controllers' is mostly lag, which it adds to (``panda_joint`` 1.33 -> 1.93 mm)."""
+    scale = cfg.vision.process_noise_scale
+    return scale if scale > 0 else (0.1 if cfg.task.space == "cartesian" else 1.0)
+
+
 def make_estimator(cfg, dt: float, noise_scale: float = 1.0):
     """The estimator an ``[estimator]`` config section describes, a Kalman filter's process noise
-    (``accel_std``, ``jerk_std``) times ``noise_scale`` (e.g. ``vision.process_noise_scale`` with a camera)."""
+    (``accel_std``, ``jerk_std``) times ``noise_scale`` (with a camera: :func:`vision_noise_scale`)."""
     if cfg.kind == "kalman":
         return KalmanFilter(dt, noise_scale * cfg.accel_std, cfg.meas_std)
     if cfg.kind == "kalman_ca":

@@ -51,7 +51,7 @@ from rhnc.arms.resolved_rate import JointConstraints, constraint_velocity_bounds
 from rhnc.config import TaskConfig
 from rhnc.errors import InputError
 from rhnc.online.actuation import actuation_for
-from rhnc.online.estimate import KalmanFilter, fold_detections, make_estimator
+from rhnc.online.estimate import KalmanFilter, fold_detections, make_estimator, vision_noise_scale
 from rhnc.online.metrics import ClosedLoop, VisionRecorder
 from rhnc.plants.kinematic import make_plant
 from rhnc.problems.factory import layout_for
@@ -149,9 +149,7 @@ class Loop:
         self.cons = JointConstraints.of_arm(arm)  # joint limits and coupled (cable) constraints
         self.plant.reset(arm.q_home if q0 is None else _start(arm, self.cons, q0))
         # a camera's noisy detections call for a smoother estimate than perfect measurements
-        self.estimator = make_estimator(
-            cfg.estimator, self.dt, 1.0 if camera is None else cfg.vision.process_noise_scale
-        )
+        self.estimator = make_estimator(cfg.estimator, self.dt, 1.0 if camera is None else vision_noise_scale(cfg))
         self.layout = layout_for(cfg, arm)
         self.actuation = actuation_for(arm, cfg, self.cons)
         self.rng = np.random.default_rng(seed)

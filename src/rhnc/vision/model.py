@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from rhnc.online.estimate import fold_detections, make_estimator
+from rhnc.online.estimate import fold_detections, make_estimator, vision_noise_scale
 from rhnc.vision.camera import PIXEL_STD
 from rhnc.vision.frames import Arrival, FrameSource, rig_for, source_settings
 
@@ -86,7 +86,7 @@ def vision_estimates(cfg, camera, target: np.ndarray) -> tuple[np.ndarray, np.nd
     :class:`rhnc.online.loop.Loop` folds them: :func:`~rhnc.online.estimate.fold_detections`); before the
     first detection the first position, at rest; zero acceleration for a filter without one."""
     dt, v = cfg.dynamics.dt, cfg.vision
-    est = make_estimator(cfg.estimator, dt, v.process_noise_scale)
+    est = make_estimator(cfg.estimator, dt, vision_noise_scale(cfg))
     est.hold_after = v.hold_after
     nc = target.shape[1]
     out = np.zeros((3, len(target), nc))
