@@ -18,13 +18,14 @@ folded into the estimator at its capture time), on the kinematic plant. Measured
   ball (false detections); render and detection time per frame.
 
 Controllers: ``results/icub_controller.npz`` for ``icub_track`` (``bench_icub.py``'s, the shipped config),
-``results/joint_icub_joint.npz`` for ``icub_joint`` (the shipped joint-space controller: residual, teacher,
-on-policy, DAgger), ``results/vision_<task>.npz`` for the others (trained with the shipped config when absent: minutes each).
+``results/joint_icub_joint.npz`` for ``icub_joint`` and ``results/joint_panda_joint.npz`` for ``panda_joint`` (the
+shipped joint-space controllers: residual, teacher, on-policy, DAgger), ``results/vision_<task>.npz`` for the others (trained with the shipped config when absent: minutes each).
 
     python benchmarks/bench_vision.py              # every task, 5 s runs, 150 detector frames per rig
     python benchmarks/bench_vision.py --quick      # 3 s runs, 40 frames per rig
     python benchmarks/bench_vision.py --duration 4 --frames 80  # sizes between
     python benchmarks/bench_vision.py --tasks icub_track,panda_track
+    python benchmarks/bench_vision.py --tasks panda_joint --keep-detector  # add a task, the detector table kept
     python benchmarks/bench_vision.py --from-json  # the section and figure again from vision.json
     python benchmarks/bench_vision.py --on-target  # add the circle's goals started on the circle
     python benchmarks/bench_vision.py --trained    # add the delay-aware training pairs (TRAINED)
@@ -62,17 +63,26 @@ NOMINAL = {"vision.camera_rate": 30.0, "vision.latency": 0.05}
 OCCLUSION = (2.0, 0.5)  # [s]: start, duration
 ESTIMATORS = (("largest", 1.0), ("full", 1.0), ("largest", 0.1), ("full", 0.1))  # covariance, process noise scale
 # delay-aware training (vision.training): the same task and reduced budget without and with it
+# (the shipped budget's "off" is the shipped controller, bench_joint.py's)
 TRAINED = {
-    "icub_joint": {
+    "icub_joint (reduced budget)": {
         "off": "vision_icub_joint_train_off.npz",
         "camera": "vision_icub_joint_train_camera.npz",
+    },
+    "icub_joint (shipped budget)": {
+        "off": "joint_icub_joint.npz",
+        "camera": "vision_icub_joint_shipped_camera.npz",
     },
 }
 KEYS = ("rms_error_after_1s_m", "max_error_m", "joint_limit_violations", "detection_rate", "detection_error_rms_m")
 
 
 # the shipped controllers the other benchmarks trained (bench_icub.py; bench_joint.py, the issue-19 recipe)
-SHIPPED = {"icub_track": "icub_controller.npz", "icub_joint": "joint_icub_joint.npz"}
+SHIPPED = {
+    "icub_track": "icub_controller.npz",
+    "icub_joint": "joint_icub_joint.npz",
+    "panda_joint": "joint_panda_joint.npz",
+}
 
 
 def controller_for(task: str) -> Controller:
@@ -371,7 +381,7 @@ def _estimator_table(tasks: dict) -> list[str]:
         "against the noise-free camera model (`rhnc.vision.model`: the true point at each frame, as late; what the "
         "rate, the latency and the filter's lag leave); the rest is the detections' noise. `covariance`: the "
         "Kalman update with each detection's full 3 x 3 covariance or its largest std on every axis; `process "
-        "noise`: the estimator's jerk (acceleration) noise times `vision.process_noise_scale`. Shipped: full, 0.1.",
+        "noise`: the estimator's jerk (acceleration) noise times `vision.process_noise_scale`. Shipped: full; x0.1 for Cartesian tasks, x1 for joint tasks (auto).",
         "",
         "| task | covariance | process noise | Lissajous: vision | estimate error | noise-free model | noise share "
         "of the MSE | circle: vision | noise-free model |",
@@ -395,8 +405,9 @@ def _trained_table(trained: dict) -> list[str]:
     lines = [
         "",
         "Delay-aware training (`vision.training = 'camera'`: the on-policy states' target motions seen through the "
-        "camera model and the estimator, as on line) against the same recipe and budget without it (both at the "
-        "reduced budget `train.teacher_states = 1024`, `train.onpolicy_labels = 256`; 30 Hz, 50 ms):",
+        "camera model and the estimator, as on line) against the same recipe and budget without it (reduced budget: "
+        "`train.teacher_states = 1024`, `train.onpolicy_labels = 256`; shipped budget: the task file's, whose run "
+        "without it is the shipped controller; 30 Hz, 50 ms):",
         "",
         "| controller | training | Lissajous: perfect | vision | circle: perfect | vision | occlusion: max error "
         "[mm] | recovery to 5 mm [s] | violations |",
@@ -457,6 +468,11 @@ def main() -> None:
     ap.add_argument("--tasks", default=",".join(TASKS), help="comma-separated config names (default: %(default)s)")
     ap.add_argument("--from-json", action="store_true", help="rebuild the section and figure from vision.json")
     ap.add_argument(
+        "--keep-detector",
+        action="store_true",
+        help="keep vision.json's detector table (same --frames) instead of rerunning it",
+    )
+    ap.add_argument(
         "--trained",
         action="store_true",
         help="add to vision.json the goals of the delay-aware training pairs (TRAINED; their files must exist)",
@@ -473,15 +489,22 @@ def main() -> None:
             data["tasks"][task]["on_target"] = circle_goals_on_target(task, data["duration_s"])
             _write(data)
         for name in TRAINED if args.trained else ():
-            data.setdefault("trained", {})[name] = bench_trained(name, data["duration_s"])
+            if all((RESULTS / f).is_file() for f in TRAINED[name].values()):
+                data.setdefault("trained", {})[name] = bench_trained(name, data["duration_s"])
             _write(data)
         _write(data)
         return
     duration, frames = (3.0, 40) if args.quick else (5.0, 150)
     duration, frames = args.duration or duration, args.frames or frames
-    acc = {"iCub eyes": detector_accuracy("icub_track", frames), "Panda pair": detector_accuracy("panda_track", frames)}
     path = RESULTS / "vision.json"
     written = json.loads(path.read_text()) if path.is_file() and not args.quick else {}
+    if args.keep_detector and written.get("frames_per_rig") == frames:
+        acc = written["detector"]
+    else:
+        acc = {
+            rig: detector_accuracy(task, frames)
+            for rig, task in (("iCub eyes", "icub_track"), ("Panda pair", "panda_track"))
+        }
     # tasks run in separate processes: the others' results of the same duration are kept
     kept = written.get("tasks", {}) if written.get("duration_s") == duration else {}
     data = {"duration_s": duration, "frames_per_rig": frames, "tasks": kept, "detector": acc}
