@@ -133,10 +133,12 @@ def _setup(ctrl: Controller, duration: float):
     return cfg, arm, lissajous, circle_target(arm, max(duration, 5.0), cfg.dynamics.dt)
 
 
-def goals(ctrl: Controller, duration: float) -> dict:
+def goals(ctrl: Controller, duration: float, vision: dict | None = None) -> dict:
     """Issue 22's goals of a controller at 30 Hz and 50 ms: perfect and vision on the circle and the
-    Lissajous motion, and the occlusion on the circle."""
+    Lissajous motion, and the occlusion on the circle (``vision``: overrides of the controller's own
+    ``[vision]`` section)."""
     cfg, arm, lissajous, circle = _setup(ctrl, duration)
+    cfg = with_overrides(cfg, vision or {})
     return {
         "perfect": {k: _pick(_run(ctrl, arm, cfg, t, None)) for k, t in (("lissajous", lissajous), ("circle", circle))},
         "goals": {
@@ -192,7 +194,9 @@ def bench_task(task: str, duration: float) -> dict:
 def bench_trained(name: str, duration: float) -> dict:
     """The goals of a delay-aware training pair (:data:`TRAINED`): the controller trained without and with
     ``vision.training = 'camera'`` at the same budget."""
-    return {mode: goals(load(RESULTS / f), duration) for mode, f in TRAINED[name].items()}
+    # a controller file keeps the [vision] section it was trained with: the same estimator settings for both
+    same = {"vision.process_noise_scale": 0.0, "vision.covariance": "full"}
+    return {mode: goals(load(RESULTS / f), duration, same) for mode, f in TRAINED[name].items()}
 
 
 def circle_goals_on_target(task: str, duration: float) -> dict:
