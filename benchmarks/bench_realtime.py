@@ -324,7 +324,7 @@ def section(results: dict) -> str:
         "load (the CPU-clock cross-check below, where run, shows how much). The iCub joint task's network is its "
         "shipped residual controller (benchmarks/results/joint_icub_joint.npz, the damped-least-squares law plus a "
         "network), its C call timed with the law; the Panda joint task's (benchmarks/results/joint_panda_joint.npz) is "
-        "that law itself (its networks' output layers are zero: training selected the law on held-out motions).\n",
+        "the same kind, its network trained with the closed-loop objective (configs/panda_joint.toml).\n",
         "![cost against time per step](results/realtime.png)\n",
     ]
     for name, r in results.items():
