@@ -103,3 +103,39 @@ def test_the_closed_loop_objective_lowers_the_banks_closed_loop_cost():
         params = {k: jnp.asarray(v) for k, v in trained.params.items()}
         scores[w] = float(jnp.sum(sampler.closed_loop_costs(params, jnp.asarray(trained.scale, jnp.float32))))
     assert scores[1.0] < 0.9 * scores[0.0], scores
+
+
+def test_truncated_closed_loop_gradient():
+    """``truncate``: the values stay, a window as long as the loop is the whole gradient, and a window of one step
+    is the gradient of each command's own stage cost with the states it acted in held fixed (a reference computed
+    here from the visited states; float64, planar arm, 1 s motions)."""
+    cfg = with_overrides(load_config(CONFIGS / "planar_joint.toml"), RESIDUAL)
+    problem = build_joint_problem(cfg)
+    with jax.enable_x64(True):
+        params, scale = _networks(problem, 5, 0.3)
+        command = make_command(problem, "float64", residual_jax(residual_output(cfg, problem)))
+
+        def sampler(truncate):
+            return OnPolicySampler(
+                cfg, problem, command, motions=2, duration=1.0, seed=3, dtype="float64", truncate=truncate
+            )
+
+        full, whole, one = sampler(0), sampler(10_000), sampler(1)
+        stage0, scale0 = first_stage(params, jnp.asarray(scale))
+        np.testing.assert_array_equal(np.asarray(one.costs(stage0, scale0)), np.asarray(full.costs(stage0, scale0)))
+        xs = full.collect(params, jnp.asarray(scale)).reshape(full.goals.shape[:2] + (problem.n,))
+
+        def own_stage_costs(p):
+            us = jax.vmap(jax.vmap(lambda x: command(p, scale0, x)))(xs[:, :-1])
+            q1, qd1, _, _ = problem.split(problem.step(xs[:, :-1], us))
+            e1 = full.truth[:, 1:] - jax.vmap(jax.vmap(problem.arm.position))(q1)
+            return jnp.sum(problem.stage_cost(problem.state(q1, qd1, e1, full.truth_vels[:, 1:]), us))
+
+        def grad(s):
+            return jax.grad(lambda p: jnp.sum(s.costs(p, scale0)))(stage0)
+
+        g_full, g_whole, g_one, g_ref = grad(full), grad(whole), grad(one), jax.grad(own_stage_costs)(stage0)
+    for k in stage0:
+        np.testing.assert_allclose(g_whole[k], g_full[k], rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(g_one[k], g_ref[k], rtol=1e-9, atol=1e-9)
+    assert any(not np.allclose(g_one[k], g_full[k], rtol=1e-3) for k in stage0)  # the cut changes the gradient

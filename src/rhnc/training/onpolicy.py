@@ -75,7 +75,9 @@ class OnPolicySampler:
 
     ``command(stage_params, stage_scale, x) -> u`` is one stage's command for one state, as the training
     rollout applies it (the residual's law included). ``motions``, ``duration`` [s], ``seed`` and ``noise`` make
-    the bank (:func:`target_bank`).
+    the bank (:func:`target_bank`). ``truncate > 0`` cuts the gradient of :attr:`costs` at the joint state every
+    ``truncate`` steps (truncated backpropagation through time: a command's effect is followed to the end of its
+    window of ``truncate`` steps); the values are the same, and 0 follows the whole loop.
     """
 
     def __init__(
@@ -89,6 +91,7 @@ class OnPolicySampler:
         seed: int = 0,
         dtype="float32",
         noise: float | None = None,
+        truncate: int = 0,
     ):
         self.problem = problem
         bank = target_bank(cfg, problem.arm, motions, duration, seed, noise)
@@ -100,16 +103,19 @@ class OnPolicySampler:
 
         def loop(stage0, scale0):
             def one(goal, vel):
-                def body(carry, gw):
+                def body(carry, gwk):
                     q, qd = carry
-                    g, w = gw
+                    g, w, k = gwk
+                    if truncate > 0:  # a long loop's Jacobian products explode: windows
+                        cut = (k % truncate == 0) & (k > 0)
+                        q, qd = (jnp.where(cut, jax.lax.stop_gradient(v), v) for v in (q, qd))
                     x = problem.state(q, qd, g - problem.arm.position(q), w)
                     u = command(stage0, scale0, x)
                     x1 = problem.step(x, u).astype(x.dtype)
                     q1, qd1, _, _ = problem.split(x1)
                     return (q1.astype(q.dtype), (qd1 if qd1 is not None else qd).astype(q.dtype)), (x, u, x1)
 
-                _, xux = jax.lax.scan(body, (q0[0], qd0[0]), (goal, vel))
+                _, xux = jax.lax.scan(body, (q0[0], qd0[0]), (goal, vel, jnp.arange(goal.shape[0])))
                 return xux
 
             return jax.vmap(one)(self.goals, self.vels)  # (motions, K, .) each

@@ -293,7 +293,11 @@ def _train(cfg: TaskConfig, problem: Problem, progress, resume, checkpoint) -> T
         collections = -(-(tc.steps - step) // tc.onpolicy_every) if onpolicy_count(tc) else 0
         imitation = Imitation(cfg, problem, rollout, command, params, labels, collections)
     use_sampler = onpolicy_count(tc) or tc.closed_loop_weight > 0
-    sampler = OnPolicySampler(cfg, problem, command, seed=tc.seed, dtype=tc.dtype) if use_sampler else None
+    sampler = (
+        OnPolicySampler(cfg, problem, command, seed=tc.seed, dtype=tc.dtype, truncate=tc.closed_loop_truncate)
+        if use_sampler
+        else None
+    )
     run, val_loss = _compiled(problem, tc, opt, data, rollout, scale_j, split, imitation, sampler)
     select = Selection(cfg, problem, command, step, params, scale_j) if tc.select == "closed_loop" else None
     t0, trained, pool, fits = time.perf_counter(), None, None, jnp.zeros(1, tc.dtype)
