@@ -233,11 +233,7 @@ class TrainSection:
     select_motions: int = _f(24, ge=1, le=10000, doc="closed-loop selection: held-out target motions (6 s each)")
     closed_loop_weight: float = _f(0.0, ge=0.0, le=1e6, doc="joint tasks: weight of the mean log closed-loop cost")
     closed_loop_truncate: int = _f(
-        0,
-        ge=0,
-        le=1000000,
-        doc="closed-loop objective: its gradient is cut at the joint state every this many control steps "
-        "(truncated backpropagation through the loop); 0: through the whole loop",
+        0, ge=0, le=1000000, doc="closed-loop objective: gradient cut every this many steps (0: the whole loop)"
     )
     validation: int = _f(2048, ge=1, doc="size of the fixed validation set")
     eval_every: int = _f(100, ge=1, doc="validation cost computed every this many steps")
