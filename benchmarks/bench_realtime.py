@@ -31,6 +31,8 @@ Writes ``benchmarks/results/realtime.json``, ``realtime.md``, ``realtime.png`` a
     python benchmarks/bench_realtime.py --tasks icub_joint --seeds 0   # a reduced run (said in the section)
     python benchmarks/bench_realtime.py --clock cpu --tasks icub_joint   # the cross-check of the clock
     python benchmarks/bench_realtime.py --from-json # the section and figure again from realtime.json
+    python benchmarks/bench_realtime.py --network-only --tasks icub_joint --plants kinematic,mujoco
+                                                    # the network's points alone, into the stored runs
 """
 
 from __future__ import annotations
@@ -172,6 +174,51 @@ def bench_one(task: str, options, plant: str, clock: str, quick: bool) -> dict:
     }
 
 
+def rerun_network(task: str, r: dict, plant: str) -> dict:
+    """``r`` (a stored run of ``task`` on ``plant``) with the network's points measured again: its closed loops on
+    the run's motions, seeds and duration, its NumPy step and C call before them, and the headlines from the stored
+    optimisers' costs (which do not depend on the network: they and unlimited NMPC are not rerun). The equal-time
+    rows stay at the budgets the optimisers were run at (the network's step times of the run before); the time
+    ratio at equal cost is over the new C call."""
+    ctrl = controller_for(task)
+    cfg, space, o = ctrl.config, r["space"], r["options"]
+    problem = build_joint_problem(cfg) if space == "joint" else build_problem(cfg)
+    arm = problem.arm if space == "joint" else arm_for(cfg)
+    times = network_times(ctrl, problem, cfg, arm, space, o["motions"][0], o["duration"], plant)
+    loops = frontier_loops(
+        {"neural": ctrl},
+        problem,
+        cfg,
+        arm,
+        space=space,
+        motions=o["motions"],
+        seeds=o["seeds"],
+        duration=o["duration"],
+        plant=plant,
+    )
+    summary = {**r["summary"], "neural": loops["summary"]["neural"]}
+    neural = summary["neural"]["cost_total"] / summary["nmpc"]["cost_total"]
+    frontier = {opt: {b: r["cost_ratio"][f"{opt}@{b:.6g}"] for b in r["budgets_s"]} for opt in r["optimisers"]}
+    head = headlines(frontier, neural, r["network_step_s"])
+    basis = "c" if times["c"] else "numpy"
+    if head["matching_budget_s"] is not None:
+        head.update(time_ratio_at_equal_cost=head["matching_budget_s"] / times[basis], time_ratio_basis=basis)
+    print(f"{task} ({plant}): network rerun, cost / NMPC {neural:.3f} (was {r['cost_ratio']['neural']:.3f})")
+    return {
+        **r,
+        "summary": summary,
+        "cost_ratio": {**r["cost_ratio"], "neural": neural},
+        "runs": {**r["runs"], "neural": loops["runs"]["neural"]},
+        "headlines": head,
+        "network_rerun": {"command": " ".join(["python"] + sys.argv), "network_step_s": times},
+    }
+
+
+def _network_s(r: dict) -> dict:
+    """The network's step times of its last measurement (a network-only rerun's, else the run's)."""
+    return r.get("network_rerun", {}).get("network_step_s", r["network_step_s"])
+
+
 def _ms(us: float) -> str:
     return f"{1e-3 * us:.3g}"
 
@@ -187,7 +234,8 @@ def _reduced(options: dict) -> str:
 
 
 def task_section(name: str, r: dict) -> list[str]:
-    s, ratio, t = r["summary"], r["cost_ratio"], r["network_step_s"]
+    s, ratio, t, budget_t = r["summary"], r["cost_ratio"], _network_s(r), r["network_step_s"]
+    rerun = r.get("network_rerun")
     md = [
         f"### {name} ({r['space']} space, {r['plant']} plant)\n",
         f"Motions {', '.join(r['options']['motions'])}; seeds {list(r['options']['seeds'])}; "
@@ -197,8 +245,18 @@ def task_section(name: str, r: dict) -> list[str]:
         f"{_ms(s['nmpc']['step_time_us_median'])} ms, p99 {_ms(s['nmpc']['step_time_us_p99'])} ms, max "
         f"{_ms(s['nmpc']['step_time_us_max'])} ms per step. Network: cost / NMPC {ratio['neural']:.3f}, RMS after 1 s "
         f"{1e3 * s['neural']['rms_error_after_1s_m']:.2f} mm, NumPy step {s['neural']['step_time_us_median']:.1f} us "
-        f"(median in the loops; {1e6 * t['numpy']:.1f} us measured before them, the budget of the equal-time row), "
-        + (f"C call {1e6 * t['c']:.2f} us." if t["c"] else "no C timing (no gcc)."),
+        f"(median in the loops; {1e6 * t['numpy']:.1f} us measured before them"
+        + ("), " if rerun else ", the budget of the equal-time row), ")
+        + (f"C call {1e6 * t['c']:.2f} us." if t["c"] else "no C timing (no gcc).")
+        + (
+            f" The network's points were measured again by `{rerun['command']}` (its closed loops, NumPy step and C "
+            "call); the optimisers' and unlimited NMPC's are the run's above, so the equal-time rows stay at that "
+            f"run's network step times ({1e6 * budget_t['numpy']:.1f} us NumPy"
+            + (f", {1e6 * budget_t['c']:.2f} us C" if budget_t["c"] else "")
+            + ")."
+            if rerun
+            else ""
+        ),
         "",
         "| optimiser | budget [ms] | cost / NMPC | RMS after 1 s [mm] | deadline misses | fallbacks | "
         "median step [ms] | p99 step [ms] |",
@@ -207,7 +265,7 @@ def task_section(name: str, r: dict) -> list[str]:
     for opt in r["optimisers"]:
         for b in r["budgets_s"]:
             v = s[f"{opt}@{b:.6g}"]
-            at = " (= C call)" if b == t["c"] else " (= NumPy step)" if b == t["numpy"] else ""
+            at = " (= C call)" if b == budget_t["c"] else " (= NumPy step)" if b == budget_t["numpy"] else ""
             md.append(
                 f"| {opt} | {1e3 * b:.4g}{at} | {ratio[f'{opt}@{b:.6g}']:.3g} | {1e3 * v['rms_error_after_1s_m']:.2f} | "
                 f"{v['deadline_misses']} / {v['steps']} | {v['fallbacks']} | {_ms(v['step_time_us_median'])} | "
@@ -262,8 +320,8 @@ def plot(results: dict, path: Path) -> Path:
                 label=f"{opt} under a deadline",
             )
         ax.plot(1e-3 * s["neural"]["step_time_us_median"], ratio["neural"], "k*", ms=12, label="network, NumPy")
-        if r["network_step_s"]["c"]:
-            ax.plot(1e3 * r["network_step_s"]["c"], ratio["neural"], "kP", ms=10, label="network, generated C")
+        if _network_s(r)["c"]:
+            ax.plot(1e3 * _network_s(r)["c"], ratio["neural"], "kP", ms=10, label="network, generated C")
         ax.plot(1e-3 * s["nmpc"]["step_time_us_median"], 1.0, "ks", mfc="none", label="unlimited NMPC (median step)")
         ax.axhline(1.0, color="0.6", ls="--", lw=0.8)
         ax.set(
@@ -344,6 +402,13 @@ def main() -> None:
     ap.add_argument(
         "--from-json", action="store_true", help="rebuild the section and figure from realtime.json (no new run)"
     )
+    ap.add_argument(
+        "--network-only",
+        action="store_true",
+        help="measure only the network's points again (its loops, NumPy step and C call: minutes, not the hour of "
+        "the optimisers) into the stored runs of --tasks x --plants, on their motions and seeds; the optimisers' "
+        "points stay (they do not depend on the network), and the section says so",
+    )
     args = ap.parse_args()
     if args.from_json:
         data = json.loads((RESULTS / "realtime.json").read_text())
@@ -359,13 +424,18 @@ def main() -> None:
         except ValueError:
             ap.error(f"--seeds: comma-separated integers expected, got {args.seeds!r}")
     results = {}
-    for task in args.tasks.split(","):
-        for plant in args.plants.split(","):
-            key = (task if plant == "kinematic" else f"{task}_{plant}") + ("_cpu" if args.clock == "cpu" else "")
-            results[key] = bench_one(task, options, plant, args.clock, args.quick)
     # Tasks and plants may run in separate processes: the others' results already written are kept.
     path = RESULTS / "realtime.json"
     written = json.loads(path.read_text()).get("tasks", {}) if path.is_file() else {}
+    for task in args.tasks.split(","):
+        for plant in args.plants.split(","):
+            key = (task if plant == "kinematic" else f"{task}_{plant}") + ("_cpu" if args.clock == "cpu" else "")
+            if not args.network_only:
+                results[key] = bench_one(task, options, plant, args.clock, args.quick)
+            elif key in written:
+                results[key] = rerun_network(task, written[key], plant)
+            else:
+                ap.error(f"--network-only: no stored run {key!r} in {path} to put the network's points into")
     results = {**{k: v for k, v in written.items() if k not in results}, **results}
     plot({k: v for k, v in results.items() if v["clock"] == "wall"}, RESULTS / "realtime.png")
     write_result("realtime", {"budgets_ms": list(BUDGETS_MS), "tasks": results}, section(results))

@@ -5,7 +5,11 @@ sine of every joint angle. ``<math.h>``'s ``sincosf`` is a call per angle (about
 iCub joint controller's 0.43 us call for its 2 x 7); in float :func:`sincos_def` writes one loop over the angles with
 Cephes' ``sinf``/``cosf`` (Moshier: the argument reduced by pi/4 in three parts, exact for ``|x| <= 8192``, then
 the minimax polynomials of degree 7 and 8 on ``[-pi/4, pi/4]``; relative error below 2 ulp), branch-free so that
-it vectorises, and ``<math.h>`` for the angles beyond 8192 rad or not finite. ``-D<NAME>_EXACT_TRIG`` uses
+it vectorises, and ``<math.h>`` for the angles beyond 8192 rad or not finite. The loop reads the angles where
+they are, however many: gathering them into a zeroed block of 8 first (as it did) writes each angle on its own and
+reads the block back as one vector, which the processor cannot forward from the pending stores, so it waits for
+them (the iCub's 7 angles: 27 ns that way, 11 ns read in place, ``-O3 -march=native``; at ``-O2``, where GCC
+vectorises only loops of a fixed count, the block of 8 was 37 ns and the scalar loop is 48 ns). ``-D<NAME>_EXACT_TRIG`` uses
 ``<math.h>`` throughout. In double the loop is ``<math.h>``'s ``cos`` and ``sin`` (so the C step equals the NumPy
 loop, which calls the same functions, to rounding).
 """
@@ -35,10 +39,10 @@ def sincos_def(name: str, T: str) -> str:
 #ifdef {up}_EXACT_TRIG
 {exact}
 #else
-static inline void {name}_sincos8(const float *x, float *c, float *s)
+static inline void {name}_sincos(const float *x, float *c, float *s, int n)
 {{
     int j;
-    for (j = 0; j < 8; ++j) {{ /* the octant's choices as bit operations: no branch, so it vectorises */
+    for (j = 0; j < n; ++j) {{ /* the octant's choices as bit operations: no branch, so it vectorises */
         union {{
             float f;
             uint32_t u;
@@ -63,23 +67,6 @@ static inline void {name}_sincos8(const float *x, float *c, float *s)
         C.u = cb ^ ((((k >> 2) ^ (k >> 1)) & 1u) << 31);
         s[j] = S.f;
         c[j] = C.f;
-    }}
-}}
-
-static inline void {name}_sincos(const float *x, float *c, float *s, int n)
-{{
-    int b, j;
-    for (b = 0; b < n; b += 8) {{ /* blocks of 8: whole vectors */
-        const int m = n - b < 8 ? n - b : 8;
-        float xb[8] = {{0.0f}}, cb[8], sb[8];
-        for (j = 0; j < m; ++j) {{
-            xb[j] = x[b + j];
-        }}
-        {name}_sincos8(xb, cb, sb);
-        for (j = 0; j < m; ++j) {{
-            c[b + j] = cb[j];
-            s[b + j] = sb[j];
-        }}
     }}
     for (j = 0; j < n; ++j) {{
         if (!(fabsf(x[j]) <= {TRIG_REDUCED_MAX:.1f}f)) {{

@@ -5,7 +5,11 @@ transforms (the base, each joint's origin, the tool) are literals, each joint's 
 about its axis (the cosines and sines of all the angles first, in one loop: ``<name>_sincos``, which the including
 file defines, :mod:`rhnc.export.c_trig`) or a translation along it, and a product with a constant entry of 0 or 1 is folded away while
 generating, as the chain folds it for symbolic inputs (``rhnc.arms.chain._mul``, ``_add``): the same sums as
-the NumPy chain's ``(4, 4)`` products without their terms that are zero, so the two agree to rounding. The code
+the NumPy chain's ``(4, 4)`` products without their terms that are zero, so the two agree to rounding. Two more
+folds than the NumPy chain's: a fixed rotation's entries within ``ROUND_TO_AXIS`` of 0 or +-1 are taken as exactly
+that (a DH table's ``cos(pi/2)`` is 6e-17; the Panda's URDF has them on six joints), and a rotation about a
+coordinate axis keeps that axis's diagonal entry 1 (where Rodrigues' formula sums ``c + (1 - c)``): each was a
+product on the walk's chain of dependent operations, and they change the result by about one rounding. The code
 is straight-line, one temporary per entry that depends on ``q``: no loops, no tables, no multiplications by
 the zeros of the axes and origins.
 """
@@ -20,6 +24,7 @@ from rhnc.export.cstep.literals import lit
 
 __all__ = ["chain_fk_source", "chain_jacobian_source"]
 
+ROUND_TO_AXIS = 1e-15  # a fixed rotation's entry this close to 0 or +-1 is taken as exactly that (_fixed)
 Entry = float | str  # a constant (folded while generating) or the name of a C value that depends on q
 
 
@@ -103,21 +108,40 @@ def _motion(w: _Writer, kind: str, axis, i: int):
     k = (x, y, z)
     skew = ((0.0, -z, y), (z, 0.0, -x), (-y, x, 0.0))
     rows = [
-        [w.bind(w.add(c if r == j else 0.0, w.mul(skew[r][j], s), w.mul(k[r] * k[j], v))) for j in range(3)] + [0.0]
+        # about a coordinate axis its own diagonal entry c + (1 - c) is 1: a constant, not a sum on the walk's path
+        [
+            1.0
+            if r == j and abs(k[r]) == 1.0
+            else w.bind(w.add(c if r == j else 0.0, w.mul(skew[r][j], s), w.mul(k[r] * k[j], v)))
+            for j in range(3)
+        ]
+        + [0.0]
         for r in range(3)
     ]
     return rows + [[0.0, 0.0, 0.0, 1.0]]
 
 
+def _fixed(T) -> np.ndarray:
+    """A constant transform with its rotation's entries within ``ROUND_TO_AXIS`` of 0 or +-1 made exact: a DH
+    table's ``cos(pi/2)`` is 6e-17, not 0, so without this each such entry would be one more product on the walk
+    (the NumPy chain keeps them; the two then differ by that much, relative, far below the tests' 1e-14)."""
+    T = np.array(T, dtype=float)
+    R = T[:3, :3]
+    R[np.abs(R) <= ROUND_TO_AXIS] = 0.0
+    unit = np.abs(np.abs(R) - 1.0) <= ROUND_TO_AXIS
+    R[unit] = np.sign(R[unit])
+    return T
+
+
 def _frames(w: _Writer, chain) -> list:
     """Each joint's frame before its motion, then the tool frame (``SerialChain._frames``), as entries."""
     F: list = []
-    T = np.asarray(chain.base, dtype=float)[:3].tolist()
+    T = _fixed(chain.base)[:3].tolist()
     for i, kind in enumerate(chain.kinds):
-        T = w.compose(T, np.asarray(chain.origins[i], dtype=float))
+        T = w.compose(T, _fixed(chain.origins[i]))
         F.append(T)
         T = w.compose(T, _motion(w, kind, chain.axes[i], i))
-    F.append(w.compose(T, np.asarray(chain.tool, dtype=float)))
+    F.append(w.compose(T, _fixed(chain.tool)))
     return F
 
 

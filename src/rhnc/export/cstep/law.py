@@ -7,11 +7,21 @@ computes the position Jacobian at ``q`` (the C step's own kinematics,
 vectorised loop, :mod:`rhnc.export.c_trig`, and the serial chain's products, constants folded) and calls
 ``<name>_control_jac(x, J, u)``, which the whole step of :mod:`rhnc.export.cstep` calls with the Jacobian it has from
 the walk along the chain that gives it the end effector (one walk per step). Both return the residual's command as
-:class:`rhnc.policy.residual.ResidualOutput` does. The law: ``J J^T + lambda^2 I`` and its Cholesky solve (``nc x
-nc``, SPD since ``lambda > 0``; one division per row), ``J^T y``, the gate and the two clips, before the network in
-program order. It adds 0.12 us to the iCub network's 0.29 us in float with ``-march=native``
-(``benchmarks/bench_c_floor.py``, ``with law``). In float the solve amplifies rounding by the conditioning of
-``J J^T + lambda^2 I``.
+:class:`rhnc.policy.residual.ResidualOutput` does. The law: ``J J^T + lambda^2 I`` (``nc x nc``, SPD since
+``lambda > 0``) solved in closed form, its adjugate over its determinant (one division, no square root:
+:func:`_adjugate_solve`), ``J^T y``, the gate and the two clips, before the network in program order so that the
+processor overlaps the law's chain of dependent operations with the network's independent ones. In float the
+solve amplifies rounding by the conditioning of ``J J^T + lambda^2 I``, as the Cholesky solve it replaced did.
+
+What the law costs (``-O3 -march=native``, float, the iCub, random weights, one harness timing each piece in turn,
+medians of 3000 passes of 32 calls): the network alone 0.29 us, with the law 0.39 us (before: 0.31 and 0.46 us).
+The Jacobian (the cosines and sines, then the walk along the chain) 44 ns, was 72 ns: 16 of it the cosines and
+sines read in place (:mod:`rhnc.export.c_trig`), 7 the fixed rotations' near-zero and near-one entries made exact
+(:mod:`rhnc.export.cstep.chain`); the solve and the clips 32 ns, was 40 ns with the Cholesky factor's three square
+roots and divisions in a row. Tried and not kept: the network's cosines shared with the Jacobian's (394 against
+388 ns), the network first in program order (407 ns), ``J J^T`` summed in two interleaved chains with the
+division moved after ``J^T y`` (385 ns: within noise). ``bench_c_floor.py`` (``with law``) measures the call
+itself.
 
 :func:`network_sources` and :func:`export_network` are :func:`rhnc.export.c.c_sources` and
 :func:`rhnc.export.c.export_c` with the law when the controller has one (``rhnc.export.export_c`` is
@@ -97,7 +107,7 @@ static const {T} {name}_UL[NJ] = {arr(bound(p["u_max"], T), T)};
 /* the law u_law(x), clipped, and the gate g(e), from x and the Jacobian J at q */
 static void {name}_law_pre(const {T} x[{up}_N], const {T} J[NC][NJ], {T} ul[NJ], {T} *gate)
 {{
-    {T} A[NC][NC], y[NC], d[NC], e2 = {zero}, s;
+    {T} A[NC][NC], y[NC], e2 = {zero}, s;
     int i, j, k;
     for (i = 0; i < NC; ++i) {{ /* y = k e + w, A = J J^T + lambda^2 I (lower triangle) */
         const {T} e = x[{e0} + i];
@@ -111,32 +121,7 @@ static void {name}_law_pre(const {T} x[{up}_N], const {T} J[NC][NJ], {T} ul[NJ],
             A[i][k] = s;
         }}
     }}
-    for (i = 0; i < NC; ++i) {{ /* Cholesky A = L L^T, L in place, d = 1 / diag(L): one division per row */
-        for (k = 0; k < i; ++k) {{
-            s = A[i][k];
-            for (j = 0; j < k; ++j) {{
-                s -= A[i][j] * A[k][j];
-            }}
-            A[i][k] = s * d[k];
-        }}
-        s = A[i][i];
-        for (j = 0; j < i; ++j) {{
-            s -= A[i][j] * A[i][j];
-        }}
-        d[i] = {lit(1.0, T)} / sqrt{f}(s);
-    }}
-    for (i = 0; i < NC; ++i) {{ /* L L^T y = v */
-        for (j = 0; j < i; ++j) {{
-            y[i] -= A[i][j] * y[j];
-        }}
-        y[i] *= d[i];
-    }}
-    for (i = NC - 1; i >= 0; --i) {{
-        for (j = i + 1; j < NC; ++j) {{
-            y[i] -= A[j][i] * y[j];
-        }}
-        y[i] *= d[i];
-    }}{gate}
+{_adjugate_solve(nc, T)}{gate}
     for (j = 0; j < NJ; ++j) {{
         const {T} z = {z}; /* where the servo's lag carries joint j on its own */
         const {T} hi = ({name}_QHI[j] - z) * {lit(1.0 / p["gain_u"], T)}; /* / gain_u */
@@ -180,6 +165,40 @@ int {name}_control(const {T} x[{up}_N], {T} u[{up}_M])
 }}
 #undef NJ
 #undef NC"""
+
+
+def _adjugate_solve(nc: int, T: str) -> str:
+    """C that overwrites ``y`` with ``A^-1 y`` for the ``nc x nc`` (2 or 3) symmetric ``A`` given by its lower
+    triangle: the adjugate (the cofactors, each a difference of two products) over the determinant, one division
+    and no square root, so the law's chain of dependent operations is short (the Cholesky factor it replaced took a
+    square root and a division per row, one after the other)."""
+    if nc not in (2, 3):
+        raise ValueError(f"the law's closed-form solve is written for 2 or 3 task coordinates, got {nc}")
+
+    def a(i: int, j: int) -> str:
+        return f"A[{max(i, j)}][{min(i, j)}]"
+
+    if nc == 2:
+        cof = {(0, 0): a(1, 1), (1, 0): f"-{a(1, 0)}", (1, 1): a(0, 0)}
+    else:  # cofactor (i, j) of a symmetric 3 x 3: the minor without row i and column j, signed
+        cof = {}
+        for i in range(3):
+            for j in range(i + 1):
+                r, c = [k for k in range(3) if k != i], [k for k in range(3) if k != j]
+                first, second = f"{a(r[0], c[0])} * {a(r[1], c[1])}", f"{a(r[0], c[1])} * {a(r[1], c[0])}"
+                cof[i, j] = f"{first} - {second}" if (i + j) % 2 == 0 else f"{second} - {first}"
+    det = " + ".join(f"{a(0, j)} * c{j}0" if j else "A[0][0] * c00" for j in range(nc))
+    v = ", ".join(f"v{i} = y[{i}]" for i in range(nc))
+    rows = "\n".join(
+        f"        y[{i}] = ({' + '.join(f'c{max(i, j)}{min(i, j)} * v{j}' for j in range(nc))}) * r;" for i in range(nc)
+    )
+    cofs = "\n".join(f"        const {T} c{i}{j} = {e};" for (i, j), e in cof.items())
+    return f"""    {{ /* y = A^-1 v = adj(A) v / det(A): the cofactors c, one division */
+{cofs}
+        const {T} r = {lit(1.0, T)} / ({det});
+        const {T} {v};
+{rows}
+    }}"""
 
 
 def network_sources(
