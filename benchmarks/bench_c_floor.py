@@ -65,8 +65,10 @@ CONFIGS = [
     "ur5_track",
     "so101_track",
 ]
-# The issue's goal: these joint networks' calls within 2x of the floor
+# The issue's goals: these joint networks' calls within 2x of the floor; the iCub joint controller's call (with its
+# law: it is a residual controller) under 0.4 us in float, with the fastest flags
 GOAL_2X = ("icub_joint", "panda_joint")
+GOAL_NS = ("icub_joint", "float", "native", 400.0)
 # The trained controllers the whole step is also timed with (benchmarks/results/), by config
 TRAINED = {
     "icub_joint": "benchmarks/results/realtime_icub_joint.npz",
@@ -439,6 +441,16 @@ def section(d: dict) -> str:
             f"**Goal: within 2x of the floor** ({', '.join(n for n in GOAL_2X if n in d['controllers'])}): "
             f"new/floor {'; '.join(goals)}: the largest is {worst:.2f}, "
             + ("within the goal." if worst <= 2.0 else "beyond it."),
+        ]
+    config, prec, fl, ns = GOAL_NS
+    if config in d["controllers"]:
+        t = d["controllers"][config][prec][fl]
+        call, what = (t["law"], "the call with its law") if "law" in t else (t["new"], "the call")
+        lines += [
+            "",
+            f"**Goal: the {config} call under {ns / 1e3:g} us in {prec}** ({fl}, {what}): median "
+            f"{call['median_ns']:.0f} ns, best pass {call['best_ns']:.0f} ns: "
+            + ("within the goal." if call["median_ns"] < ns else "beyond it."),
         ]
     if "step" in d:
         lines += [

@@ -158,10 +158,11 @@ static void {name}_fk(const {T} q[NJ], {T} p[NC])
 }}"""
 
 
-def chain_jacobian_source(arm, name: str, T: str) -> str:
+def chain_jacobian_source(arm, name: str, T: str, storage: str = "static") -> str:
     """``static void <name>_jac(const T q[NJ], T J[NC][NJ], T p[NC])``: the position Jacobian
     (:meth:`rhnc.arms.chain.SerialChain.jacob0`: ``w_i x (p - o_i)`` for a revolute joint, ``w_i`` for a prismatic
-    one, zero columns for the joints beyond the tool) and the tool's position ``p``, as ``<name>_fk`` has it."""
+    one, zero columns for the joints beyond the tool) and the tool's position ``p``, as ``<name>_fk`` has it;
+    ``storage`` replaces ``static``."""
     chain = arm.chain
     w = _Writer(T)
     F = _frames(w, chain)
@@ -185,7 +186,7 @@ def chain_jacobian_source(arm, name: str, T: str) -> str:
     out = [f"    J[{r}][{j}] = {w.c(col[r])};" for j, col in enumerate(cols) for r in range(3)]
     out += [f"    p[{r}] = {w.c(p[r])};" for r in range(3)]
     return f"""/* rhnc.arms.chain.SerialChain.jacob0 written out: column i is w_i x (p - o_i) (revolute) or w_i (prismatic) */
-static void {name}_jac(const {T} q[NJ], {T} J[NC][NJ], {T} p[NC])
+{storage} void {name}_jac(const {T} q[NJ], {T} J[NC][NJ], {T} p[NC])
 {{
 {_trig(name, T)}
 {w.body(out)}

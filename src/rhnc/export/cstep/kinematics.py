@@ -42,13 +42,14 @@ def fk_source(arm, name: str, T: str) -> str:
     return chain_fk_source(arm, name, T)
 
 
-def jacobian_source(arm, name: str, T: str) -> str:
+def jacobian_source(arm, name: str, T: str, storage: str = "static") -> str:
     """``static void <name>_jac(const T q[NJ], T J[NC][NJ], T p[NC])``: the position Jacobian (``arm.jacob0``) and,
-    from the same walk along the chain, the end-effector position (what ``<name>_fk`` computes)."""
+    from the same walk along the chain, the end-effector position (what ``<name>_fk`` computes); ``storage``
+    replaces ``static`` (a caller that wants it inlined)."""
     f = "f" if T == "float" else ""
     if arm.kind == "planar":
         l1, l2 = lit(arm.l1, T), lit(arm.l2, T)
-        return f"""static void {name}_jac(const {T} q[NJ], {T} J[NC][NJ], {T} p[NC])
+        return f"""{storage} void {name}_jac(const {T} q[NJ], {T} J[NC][NJ], {T} p[NC])
 {{
     const {T} a = q[0], b = q[0] + q[1];
     const {T} s1 = sin{f}(a), c1 = cos{f}(a), s12 = sin{f}(b), c12 = cos{f}(b);
@@ -59,7 +60,7 @@ def jacobian_source(arm, name: str, T: str) -> str:
     J[1][0] = {l1} * c1 + {l2} * c12;
     J[1][1] = {l2} * c12;
 }}"""
-    return chain_jacobian_source(arm, name, T)
+    return chain_jacobian_source(arm, name, T, storage)
 
 
 def project_source(arm, name: str, T: str) -> str:

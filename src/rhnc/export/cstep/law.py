@@ -96,8 +96,15 @@ def law_source(ctrl, arm, name: str, T: str) -> str:
     return f"""/* The residual's damped-least-squares law (rhnc.policy.residual.ResidualOutput) and the arm's kinematics. */
 #define NJ {nq}
 #define NC {nc}
+/* the Jacobian and the law inlined into their caller, no call and no J through memory between them (the iCub's
+ * call in float, -march=native: 387 -> 380 ns timing the pieces in turn; within noise in bench_c_floor.py) */
+#ifdef __GNUC__
+#define {up}_INLINE inline __attribute__((always_inline))
+#else
+#define {up}_INLINE inline
+#endif
 
-{jacobian_source(arm, name, T)}
+{jacobian_source(arm, name, T, f"static {up}_INLINE")}
 
 /* the law's joint bounds q_max - margin, q_min + margin [rad] and command bounds U_law [rad/s] */
 static const {T} {name}_QHI[NJ] = {arr(p["q_hi"], T)};
@@ -105,7 +112,7 @@ static const {T} {name}_QLO[NJ] = {arr(p["q_lo"], T)};
 static const {T} {name}_UL[NJ] = {arr(bound(p["u_max"], T), T)};
 
 /* the law u_law(x), clipped, and the gate g(e), from x and the Jacobian J at q */
-static void {name}_law_pre(const {T} x[{up}_N], const {T} J[NC][NJ], {T} ul[NJ], {T} *gate)
+static {up}_INLINE void {name}_law_pre(const {T} x[{up}_N], const {T} J[NC][NJ], {T} ul[NJ], {T} *gate)
 {{
     {T} A[NC][NC], y[NC], e2 = {zero}, s;
     int i, j, k;
@@ -164,7 +171,8 @@ int {name}_control(const {T} x[{up}_N], {T} u[{up}_M])
     return {name}_control_jac(x, (const {T}(*)[NJ])J, u);
 }}
 #undef NJ
-#undef NC"""
+#undef NC
+#undef {up}_INLINE"""
 
 
 def _adjugate_solve(nc: int, T: str) -> str:
