@@ -14,7 +14,9 @@ processor overlaps the law's chain of dependent operations with the network's in
 solve amplifies rounding by the conditioning of ``J J^T + lambda^2 I``, as the Cholesky solve it replaced did.
 
 What the law costs (``-O3 -march=native``, float, the iCub, random weights, one harness timing each piece in turn,
-medians of 3000 passes of 32 calls): the network alone 0.29 us, with the law 0.39 us (before: 0.31 and 0.46 us).
+medians of 3000 passes of 32 calls): the network alone 0.29 us, with the law 0.39 us (before: 0.31 and 0.46 us;
+the two generators' calls interleaved in one harness: 451 -> 388 ns, the Panda's 446 -> 359 ns, in double
+816 -> 783 and 800 -> 739 ns; at ``-O2`` unchanged, 887 -> 886 ns).
 The Jacobian (the cosines and sines, then the walk along the chain) 44 ns, was 72 ns: 16 of it the cosines and
 sines read in place (:mod:`rhnc.export.c_trig`), 7 the fixed rotations' near-zero and near-one entries made exact
 (:mod:`rhnc.export.cstep.chain`); the solve and the clips 32 ns, was 40 ns with the Cholesky factor's three square
