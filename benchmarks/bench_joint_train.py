@@ -127,6 +127,18 @@ VARIANTS = {
         "train.select_every": 100,
         "train.closed_loop_weight": 3.0,
     },
+    # the Panda's from-scratch recipe (no teacher, the law as the start) with the closed-loop objective's gradient
+    # cut every 25 control steps (train.closed_loop_truncate: the whole loop's gradient explodes on the iCub)
+    "residual + on-policy + truncated closed-loop objective (no teacher)": {
+        **RESIDUAL,
+        **ONPOLICY,
+        "train.learning_rate": 0.001,
+        "train.steps": 600,
+        "train.closed_loop_weight": 1.0,
+        "train.closed_loop_truncate": 25,
+        "train.select": "closed_loop",
+        "train.select_every": 50,
+    },
 }
 
 

@@ -175,8 +175,11 @@ def _joint_training_aids(cfg: TaskConfig, data: Mapping[str, Any]) -> None:
             "train.pretrain_steps, train.onpolicy_fraction, train.imitation_weight: the teacher and on-policy "
             "states are for joint tasks"
         )
-    if cfg.train.closed_loop_weight > 0:
-        _fail("train.closed_loop_weight: the closed-loop objective (on-policy bank) is for joint tasks")
+    if cfg.train.closed_loop_weight > 0 or cfg.train.finetune_steps > 0:
+        _fail(
+            "train.closed_loop_weight, train.finetune_steps: the closed-loop objective (on-policy bank) is for "
+            "joint tasks"
+        )
     if cfg.train.select != "last":
         _fail(f"train.select: {cfg.train.select!r} (closed-loop model selection) needs a joint-space task")
 
@@ -190,6 +193,11 @@ def _imitation_has_labels(cfg: TaskConfig, data: Mapping[str, Any]) -> None:
             "train.onpolicy_labels: labels the on-policy states for the imitation term (needs imitation_weight "
             "> 0 and onpolicy_fraction > 0)"
         )
+
+
+def _finetune_on_the_closed_loop(cfg: TaskConfig, data: Mapping[str, Any]) -> None:
+    if cfg.train.finetune_steps > 0 and cfg.train.closed_loop_weight == 0:
+        _fail("train.finetune_steps: the fine-tune phase trains on the closed-loop objective (closed_loop_weight > 0)")
 
 
 RULES: tuple[Rule, ...] = (
@@ -211,6 +219,7 @@ RULES: tuple[Rule, ...] = (
     Rule("gauss_newton minimises the mean", _gauss_newton_mean_loss),
     Rule("the residual, teacher and on-policy states are for joint tasks", _joint_training_aids),
     Rule("the imitation term has labels", _imitation_has_labels),
+    Rule("a fine-tune phase has its closed-loop objective", _finetune_on_the_closed_loop),
 )
 
 _REGISTERED: dict[str, Rule] = {}

@@ -235,6 +235,8 @@ class TrainSection:
     closed_loop_truncate: int = _f(
         0, ge=0, le=1000000, doc="closed-loop objective: gradient cut every this many steps (0: the whole loop)"
     )
+    finetune_steps: int = _f(0, ge=0, le=1000000, doc="joint tasks: a phase after `steps` (rhnc.training.trainer)")
+    finetune_learning_rate: float = _f(0.0003, gt=0.0, le=10.0, doc="fine-tune phase: its fresh Adam's step size")
     validation: int = _f(2048, ge=1, doc="size of the fixed validation set")
     eval_every: int = _f(100, ge=1, doc="validation cost computed every this many steps")
     seed: int = _f(0, ge=0, doc="seed of initialisation and sampling")

@@ -9,6 +9,13 @@ seed: step ``k`` draws its states from ``fold_in(key, k)``, so a resumed run rep
 networks returned are the last, or with ``train.select = "closed_loop"`` the candidate whose closed loop costs
 least on held-out motions (:mod:`rhnc.training.select`).
 
+``train.finetune_steps = N > 0`` adds a second phase (:func:`_phases`): after the ``train.steps`` steps (with the
+teacher and the imitation term if set, without the closed-loop objective), ``N`` more steps on the ERIM objective
+plus ``train.closed_loop_weight`` times the closed-loop objective, imitation off, from a fresh Adam at
+``train.finetune_learning_rate`` decaying over the ``N`` steps; ``train.select`` chooses among the phase's
+candidates (its start among them). On the iCub the whole-loop gradient of that objective explodes from the law,
+but from networks already near it, and truncated (``train.closed_loop_truncate``), it converges.
+
 Training sees the problem only through :class:`rhnc.interfaces.Problem` (dynamics, cost, sampler, bound, and the
 optional reference law, scaling states and residuals), so any problem that has them trains the same way.
 """
@@ -16,6 +23,7 @@ optional reference law, scaling states and residuals), so any problem that has t
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import time
 from typing import Any, Callable, NamedTuple
 
@@ -129,10 +137,11 @@ def _data(problem: Problem, tc: TrainSection) -> _Data:
     return _Data(key, k_init, k_sample, jax.random.fold_in(key, 7), x_val, scale, reference)
 
 
-def _optimizer(problem: Problem, tc: TrainSection, rollout, scale_j, split):
-    """The optax optimiser of ``train.optimizer``, or the Gauss-Newton one on the problem's residuals."""
+def _optimizer(problem: Problem, tc: TrainSection, rollout, scale_j, split, horizon: int):
+    """The optax optimiser of ``train.optimizer`` (its step decaying over ``horizon`` steps), or the Gauss-Newton
+    one on the problem's residuals."""
     if tc.optimizer != "gauss_newton":
-        return make_optimizer(tc, tc.steps)
+        return make_optimizer(tc, horizon)
     T, n, m = problem.horizon, problem.n, problem.m
     if problem.rollout_residuals(np.zeros((T + 1, n)), np.zeros((T, m))) is None:
         raise InputError(
@@ -172,12 +181,13 @@ def _start(cfg: TaskConfig, problem: Problem, opt, data: _Data, resume: Trained 
     use_labels = tc.imitation_weight > 0 and tc.pretrain_steps > 0
     labels = teacher_labels(cfg, problem, data.key) if use_labels else None
     params = {k: jnp.asarray(resume.params[k], tc.dtype) for k in param_names(len(cfg.policy.layers))}
-    template = jax.tree_util.tree_leaves(opt.init(params))
+    template, history = jax.tree_util.tree_leaves(opt.init(params)), {k: list(v) for k, v in resume.history.items()}
+    if not resume.opt_state:  # the fine-tune phase's start (_phases): a fresh optimiser
+        return params, opt.init(params), resume.steps_done, history, resume.wall_time_s, labels
     if [np.shape(v) for v in resume.opt_state] != [np.shape(t) for t in template]:
         raise InputError("the checkpoint's optimiser state does not fit this task's optimiser; train anew")
     leaves = [jnp.asarray(v, jnp.asarray(t).dtype) for v, t in zip(resume.opt_state, template)]
     opt_state = jax.tree_util.tree_unflatten(jax.tree_util.tree_structure(opt.init(params)), leaves)
-    history = {k: list(v) for k, v in resume.history.items()}
     return params, opt_state, resume.steps_done, history, resume.wall_time_s, labels
 
 
@@ -275,10 +285,37 @@ def train(
         check_resume(resume, cfg)  # before any sampling or compiling: a wrong checkpoint is refused at once
     x64 = jax.enable_x64(True) if cfg.train.dtype == "float64" else contextlib.nullcontext()
     with x64:
-        return _train(cfg, problem_for(cfg) if problem is None else problem, progress, resume, checkpoint)
+        return _phases(cfg, problem_for(cfg) if problem is None else problem, progress, resume, checkpoint)
 
 
-def _train(cfg: TaskConfig, problem: Problem, progress, resume, checkpoint) -> Trained:
+def _phases(cfg: TaskConfig, problem: Problem, progress, resume, checkpoint) -> Trained:
+    """The run, and with ``train.finetune_steps`` its fine-tune phase (module docstring), numbered on from
+    ``train.steps``: a checkpoint before ``train.steps`` first ends phase one, one past it resumes in the phase
+    (the on-policy states collected anew, as in any resumed run)."""
+    tc = cfg.train
+    if tc.finetune_steps == 0:
+        return _train(cfg, problem, progress, resume, checkpoint, tc.steps)
+    first = dataclasses.replace(cfg, train=dataclasses.replace(tc, select="last", closed_loop_weight=0.0))
+    phase = dataclasses.replace(
+        tc,
+        steps=tc.steps + tc.finetune_steps,
+        learning_rate=tc.finetune_learning_rate,
+        pretrain_steps=0,
+        imitation_weight=0.0,
+        onpolicy_labels=0,
+    )
+    keep = None if checkpoint is None else (lambda t: checkpoint(dataclasses.replace(t, config=cfg)))
+    if resume is None or resume.steps_done < tc.steps:
+        resume = _train(first, problem, progress, resume, keep, tc.steps)
+    if resume.steps_done == tc.steps:  # phase one's end: its optimiser state is not the phase's
+        resume = dataclasses.replace(resume, opt_state=[])
+    trained = _train(dataclasses.replace(cfg, train=phase), problem, progress, resume, keep, tc.finetune_steps)
+    return dataclasses.replace(trained, config=cfg)
+
+
+def _train(cfg: TaskConfig, problem: Problem, progress, resume, checkpoint, horizon: int) -> Trained:
+    """One phase: steps from ``resume``'s (or 0) to ``train.steps``, the optimiser's step decaying over
+    ``horizon`` steps."""
     tc = cfg.train
     split = batch_splitter(tc.devices, {"batch": tc.batch, "validation": tc.validation})
     data = _data(problem, tc)
@@ -286,7 +323,7 @@ def _train(cfg: TaskConfig, problem: Problem, progress, resume, checkpoint) -> T
     scale_j = jnp.asarray(data.scale, tc.dtype)
     output = _output(cfg, problem)
     rollout, command = make_rollout(problem, tc.dtype, output), make_command(problem, tc.dtype, output)
-    opt = _optimizer(problem, tc, rollout, scale_j, split)
+    opt = _optimizer(problem, tc, rollout, scale_j, split, horizon)
     params, opt_state, step, history, elapsed0, labels = _start(cfg, problem, opt, data, resume, command)
     imitation = None
     if tc.imitation_weight > 0:

@@ -1,0 +1,105 @@
+"""The fine-tune phase of a training run (train.finetune_steps, rhnc.training.trainer._phases): off by default and
+at 0 steps, its first update Adam's on the gradient of the ERIM objective plus the closed-loop objective, its
+checkpoints resumable."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from rhnc.config import load_config, with_overrides
+from rhnc.errors import ConfigError
+from rhnc.policy.residual import residual_output
+from rhnc.problems.joint import build_joint_problem
+from rhnc.training.onpolicy import OnPolicySampler, first_stage
+from rhnc.training.residual import residual_jax
+from rhnc.training.trainer import make_command, make_rollout, train
+
+CONFIGS = __import__("pathlib").Path(__file__).resolve().parents[1] / "configs"
+SMALL = {
+    "policy.hidden": [16],
+    "policy.residual": "dls",
+    "train.steps": 20,
+    "train.eval_every": 10,
+    "train.batch": 32,
+    "train.validation": 32,
+}
+
+
+@pytest.fixture(scope="module")
+def base():
+    return with_overrides(load_config(CONFIGS / "planar_joint.toml"), SMALL)
+
+
+def _same(a, b):
+    for k in a.params:
+        np.testing.assert_array_equal(a.params[k], b.params[k])
+
+
+def test_no_phase_changes_nothing(base):
+    """Off (the default) or at 0 steps, whatever its other field: the run of the same config without it."""
+    plain = train(base)
+    assert base.train.finetune_steps == 0
+    _same(train(with_overrides(base, {"train.finetune_learning_rate": 0.05})), plain)
+    assert len(plain.history["step"]) == 2 and plain.steps_done == 20
+
+
+def test_the_phases_first_step_follows_the_closed_loop_objectives_gradient(base):
+    """One phase step from the networks phase one ends with: Adam's first update ``-lr g / (|g| + eps)``, ``g`` the
+    gradient of the log ERIM loss on step 20's batch plus ``closed_loop_weight`` times the mean log closed-loop cost
+    of the on-policy bank, recomputed here; a fresh Adam (a carried-over state would not give it) and the closed
+    loop's term included (the ERIM gradient alone points elsewhere)."""
+    w, lr = 2.0, 1e-3
+    cfg = with_overrides(
+        base,
+        {
+            "train.closed_loop_weight": w,
+            "train.closed_loop_truncate": 10,
+            "train.finetune_steps": 1,
+            "train.finetune_learning_rate": lr,
+        },
+    )
+    first, both = train(base), train(cfg)
+    assert both.steps_done == 21 and both.config == cfg
+    problem = build_joint_problem(cfg)
+    output = residual_jax(residual_output(cfg, problem))
+    rollout, command = make_rollout(problem, "float32", output), make_command(problem, "float32", output)
+    sampler = OnPolicySampler(cfg, problem, command, seed=cfg.train.seed, truncate=10)
+    scale = jnp.asarray(first.scale, jnp.float32)
+    k_sample = jax.random.split(jax.random.PRNGKey(cfg.train.seed), 4)[1]
+    x0s = problem.sample_x0(jax.random.fold_in(k_sample, 20), cfg.train.batch).astype(jnp.float32)
+
+    def objective(params, weight):
+        costs = jax.vmap(rollout, (None, None, 0))(params, scale, x0s)[2]
+        erim = jnp.mean(jnp.log(costs + cfg.train.loss_eps))
+        return erim + weight * jnp.mean(jnp.log(sampler.costs(*first_stage(params, scale))))
+
+    p1 = {k: jnp.asarray(v) for k, v in first.params.items()}
+    g, g_erim = jax.grad(objective)(p1, w), jax.grad(objective)(p1, 0.0)
+    for k in p1:
+        step = both.params[k] - first.params[k]
+        gk = np.asarray(g[k], float)
+        big = np.abs(gk) > 1e-3 * np.abs(gk).max()  # where float32 rounding cannot flip the sign
+        np.testing.assert_allclose(step[big], (-lr * gk / (np.abs(gk) + 1e-8))[big], rtol=1e-3, atol=1e-3 * lr)
+    flips = sum(int(np.sum(np.sign(g[k]) != np.sign(g_erim[k]))) for k in p1)
+    assert flips > 10  # the closed loop's term changes the update
+
+
+@pytest.mark.slow
+def test_a_checkpoint_in_the_phase_resumes_as_the_uninterrupted_run(base):
+    """Checkpoints carry the run's config; one at phase one's end and one inside the phase both continue to the
+    uninterrupted run's networks and record."""
+    cfg = with_overrides(base, {"train.closed_loop_weight": 1.0, "train.finetune_steps": 20})
+    saved = []
+    whole = train(cfg, checkpoint=saved.append)
+    assert [t.steps_done for t in saved] == [10, 20, 30, 40] and all(t.config == cfg for t in saved)
+    for at in (1, 2):  # phase one's end (its optimiser state is not the phase's), and inside the phase
+        resumed = train(cfg, resume=saved[at])
+        for k in whole.params:
+            np.testing.assert_allclose(resumed.params[k], whole.params[k], rtol=1e-5, atol=1e-7)
+        assert resumed.history["step"] == whole.history["step"]
+
+
+def test_the_phase_needs_its_closed_loop_objective(base):
+    with pytest.raises(ConfigError, match="finetune_steps"):
+        with_overrides(base, {"train.finetune_steps": 10})
