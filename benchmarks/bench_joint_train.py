@@ -139,6 +139,17 @@ VARIANTS = {
         "train.select": "closed_loop",
         "train.select_every": 50,
     },
+    # the shipped recipe, then a second phase (train.finetune_steps): 300 steps of ERIM + the truncated closed-loop
+    # objective from a fresh Adam at 3e-4, imitation off, the phase's candidates selected every 50 steps
+    "shipped + truncated closed-loop fine-tune phase": {
+        "train.finetune_steps": 300,
+        "train.finetune_learning_rate": 0.0003,
+        "train.finetune_closed_loop_weight": 1.0,
+        "train.closed_loop_truncate": 25,
+        "train.select": "closed_loop",
+        "train.select_every": 50,
+        "train.eval_every": 50,
+    },
 }
 
 

@@ -46,14 +46,14 @@ def test_no_phase_changes_nothing(base):
 
 def test_the_phases_first_step_follows_the_closed_loop_objectives_gradient(base):
     """One phase step from the networks phase one ends with: Adam's first update ``-lr g / (|g| + eps)``, ``g`` the
-    gradient of the log ERIM loss on step 20's batch plus ``closed_loop_weight`` times the mean log closed-loop cost
+    gradient of the log ERIM loss on step 20's batch plus ``finetune_closed_loop_weight`` times the mean log closed-loop cost
     of the on-policy bank, recomputed here; a fresh Adam (a carried-over state would not give it) and the closed
     loop's term included (the ERIM gradient alone points elsewhere)."""
     w, lr = 2.0, 1e-3
     cfg = with_overrides(
         base,
         {
-            "train.closed_loop_weight": w,
+            "train.finetune_closed_loop_weight": w,
             "train.closed_loop_truncate": 10,
             "train.finetune_steps": 1,
             "train.finetune_learning_rate": lr,
@@ -89,7 +89,7 @@ def test_the_phases_first_step_follows_the_closed_loop_objectives_gradient(base)
 def test_a_checkpoint_in_the_phase_resumes_as_the_uninterrupted_run(base):
     """Checkpoints carry the run's config; one at phase one's end and one inside the phase both continue to the
     uninterrupted run's networks and record."""
-    cfg = with_overrides(base, {"train.closed_loop_weight": 1.0, "train.finetune_steps": 20})
+    cfg = with_overrides(base, {"train.finetune_steps": 20})
     saved = []
     whole = train(cfg, checkpoint=saved.append)
     assert [t.steps_done for t in saved] == [10, 20, 30, 40] and all(t.config == cfg for t in saved)
@@ -100,6 +100,6 @@ def test_a_checkpoint_in_the_phase_resumes_as_the_uninterrupted_run(base):
         assert resumed.history["step"] == whole.history["step"]
 
 
-def test_the_phase_needs_its_closed_loop_objective(base):
+def test_the_phase_is_for_joint_tasks(planar_cfg):
     with pytest.raises(ConfigError, match="finetune_steps"):
-        with_overrides(base, {"train.finetune_steps": 10})
+        with_overrides(planar_cfg, {"train.finetune_steps": 10})

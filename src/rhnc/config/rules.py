@@ -195,11 +195,6 @@ def _imitation_has_labels(cfg: TaskConfig, data: Mapping[str, Any]) -> None:
         )
 
 
-def _finetune_on_the_closed_loop(cfg: TaskConfig, data: Mapping[str, Any]) -> None:
-    if cfg.train.finetune_steps > 0 and cfg.train.closed_loop_weight == 0:
-        _fail("train.finetune_steps: the fine-tune phase trains on the closed-loop objective (closed_loop_weight > 0)")
-
-
 RULES: tuple[Rule, ...] = (
     Rule("joint tasks are of order 2", _joint_order),
     Rule("joint tasks have no delay-aware training", _joint_no_delay),
@@ -219,7 +214,6 @@ RULES: tuple[Rule, ...] = (
     Rule("gauss_newton minimises the mean", _gauss_newton_mean_loss),
     Rule("the residual, teacher and on-policy states are for joint tasks", _joint_training_aids),
     Rule("the imitation term has labels", _imitation_has_labels),
-    Rule("a fine-tune phase has its closed-loop objective", _finetune_on_the_closed_loop),
 )
 
 _REGISTERED: dict[str, Rule] = {}

@@ -237,6 +237,7 @@ class TrainSection:
     )
     finetune_steps: int = _f(0, ge=0, le=1000000, doc="joint tasks: a phase after `steps` (rhnc.training.trainer)")
     finetune_learning_rate: float = _f(0.0003, gt=0.0, le=10.0, doc="fine-tune phase: its fresh Adam's step size")
+    finetune_closed_loop_weight: float = _f(1.0, gt=0.0, le=1e6, doc="fine-tune phase: its closed_loop_weight")
     validation: int = _f(2048, ge=1, doc="size of the fixed validation set")
     eval_every: int = _f(100, ge=1, doc="validation cost computed every this many steps")
     seed: int = _f(0, ge=0, doc="seed of initialisation and sampling")

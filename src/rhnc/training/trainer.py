@@ -10,8 +10,8 @@ networks returned are the last, or with ``train.select = "closed_loop"`` the can
 least on held-out motions (:mod:`rhnc.training.select`).
 
 ``train.finetune_steps = N > 0`` adds a second phase (:func:`_phases`): after the ``train.steps`` steps (with the
-teacher and the imitation term if set, without the closed-loop objective), ``N`` more steps on the ERIM objective
-plus ``train.closed_loop_weight`` times the closed-loop objective, imitation off, from a fresh Adam at
+teacher and the imitation term if set), ``N`` more steps on the ERIM objective plus
+``train.finetune_closed_loop_weight`` times the closed-loop objective, imitation off, from a fresh Adam at
 ``train.finetune_learning_rate`` decaying over the ``N`` steps; ``train.select`` chooses among the phase's
 candidates (its start among them). On the iCub the whole-loop gradient of that objective explodes from the law,
 but from networks already near it, and truncated (``train.closed_loop_truncate``), it converges.
@@ -295,11 +295,12 @@ def _phases(cfg: TaskConfig, problem: Problem, progress, resume, checkpoint) -> 
     tc = cfg.train
     if tc.finetune_steps == 0:
         return _train(cfg, problem, progress, resume, checkpoint, tc.steps)
-    first = dataclasses.replace(cfg, train=dataclasses.replace(tc, select="last", closed_loop_weight=0.0))
+    first = dataclasses.replace(cfg, train=dataclasses.replace(tc, select="last"))
     phase = dataclasses.replace(
         tc,
         steps=tc.steps + tc.finetune_steps,
         learning_rate=tc.finetune_learning_rate,
+        closed_loop_weight=tc.finetune_closed_loop_weight,
         pretrain_steps=0,
         imitation_weight=0.0,
         onpolicy_labels=0,
