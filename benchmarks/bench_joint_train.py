@@ -89,14 +89,18 @@ def train_and_track(name: str, cfg, plants: tuple[str, ...], label: str, rows: l
     return task
 
 
-# The ablation of issue 19 (iCub joint task): each variant's overrides on top of the shipped config
-# (configs/icub_joint.toml ships the last variant). PLAIN undoes the shipped training aids.
+# The ablation of issue 19: each variant's overrides on top of the task's shipped config (configs/icub_joint.toml
+# ships "... + DAgger (shipped)", configs/panda_joint.toml the PANDA recipe). PLAIN undoes every training aid
+# either task ships (the Panda's closed-loop objective and selection too), so the variants built on it mean the
+# same on both tasks.
 PLAIN = {
     "policy.residual": "none",
     "train.pretrain_steps": 0,
     "train.onpolicy_fraction": 0.0,
     "train.imitation_weight": 0.0,
     "train.onpolicy_labels": 0,
+    "train.closed_loop_weight": 0.0,
+    "train.select": "last",
     "train.learning_rate": 0.003,
     "train.steps": 6000,
 }
@@ -110,13 +114,24 @@ TEACHER = {
     "train.onpolicy_labels": 0,
 }
 ONPOLICY = {"train.onpolicy_fraction": 0.3, "train.onpolicy_every": 200}
+# configs/panda_joint.toml's recipe: ERIM from the law at 1e-3 with on-policy states, the closed-loop objective
+# beside it and closed-loop selection, no teacher
+SELECTION = {"train.select": "closed_loop", "train.select_every": 100}
+PANDA = {
+    **RESIDUAL,
+    **ONPOLICY,
+    **SELECTION,
+    "train.closed_loop_weight": 3.0,
+    "train.learning_rate": 0.001,
+    "train.steps": 600,
+}
 VARIANTS = {
     "plain (before issue 19)": PLAIN,
     "residual on DLS": {**RESIDUAL, "train.steps": 1000},
     "residual + on-policy": {**RESIDUAL, **ONPOLICY, "train.steps": 800},
     "plain + teacher": {**PLAIN, **TEACHER, "train.steps": 600},
     "residual + teacher": {**RESIDUAL, **TEACHER, "train.steps": 600},
-    "residual + teacher + on-policy": {"train.imitation_weight": 0.0, "train.onpolicy_labels": 0},
+    "residual + teacher + on-policy": {**RESIDUAL, **TEACHER, **ONPOLICY, "train.steps": 600},
     # DAgger proper: the teacher's labels on the on-policy states, an imitation term kept with a decaying weight
     "residual + teacher + on-policy + DAgger (shipped)": {},
     # the networks returned are the candidate of least closed-loop cost on held-out motions (rhnc.training.select)
@@ -127,6 +142,9 @@ VARIANTS = {
         "train.select_every": 100,
         "train.closed_loop_weight": 3.0,
     },
+    "Panda recipe: residual + on-policy + closed-loop objective + selection (panda_joint shipped)": PANDA,
+    "Panda recipe without selection": {**PANDA, "train.select": "last"},
+    "Panda recipe without the closed-loop objective": {**PANDA, "train.closed_loop_weight": 0.0},
 }
 
 

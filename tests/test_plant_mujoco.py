@@ -130,6 +130,22 @@ def test_a_joint_pushed_through_its_limit_is_counted():
     assert plant.violations == 1
 
 
+def test_a_broken_cable_constraint_is_counted_inside_the_joint_limits(rng):
+    arm = icub_left_arm()
+    C, lo, hi = arm.coupled_constraints
+    plant = MujocoPlant(arm, DT, TAU, 0)
+    for q in rng.uniform(arm.q_min + 0.05, arm.q_max - 0.05, (2000, 7)):
+        g = C @ q
+        if np.any(g < lo - 0.05) or np.any(g > hi + 0.05):  # well outside a cable constraint, not a joint limit
+            break
+    plant.reset(q)
+    plant.step(np.zeros(7))
+    assert plant.violations == 1
+    plant.reset(arm.q_home)
+    plant.step(np.zeros(7))
+    assert plant.violations == 0
+
+
 @pytest.fixture(scope="module")
 def joint_tasks():
     """The arm, servo lag and joint speed bounds of the shipped joint-space tasks, and feasible postures."""

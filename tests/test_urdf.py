@@ -369,3 +369,20 @@ def test_resume_refuses_a_checkpoint_of_another_chain():
     check_resume(ckpt, cfg)  # the pinned workspace ball is no difference
     with pytest.raises(InputError, match="different task"):
         check_resume(ckpt, with_overrides(cfg, {"arm.tip_link": "gripper_link"}))
+
+
+def test_one_configuration_is_the_chains_product_to_rounding(shipped, rng):
+    """A closed loop's one NumPy configuration goes through the chain's straight-line function
+    (``kinematics_one``): the product of transforms' numbers to rounding, arrays of the same shapes, and the
+    same refusal of a wrong length."""
+    _, arm = shipped
+    Q = rng.uniform(arm.q_min, arm.q_max, (20, arm.n_joints))
+    for q in Q:
+        p, J = arm.position(q), arm.jacob0(q)
+        assert p.shape == (3,) and J.shape == (3, arm.n_joints)
+        np.testing.assert_allclose(p, arm.chain.position(q), rtol=0, atol=1e-15)
+        np.testing.assert_allclose(J, arm.chain.jacob0(q), rtol=0, atol=1e-15)
+    np.testing.assert_allclose(np.array([arm.position(q) for q in Q]), arm.position(Q), rtol=0, atol=1e-15)
+    np.testing.assert_allclose(arm.position(Q[0].astype(np.float32)), arm.position(Q[0]), atol=1e-6)
+    with pytest.raises(ValueError, match="entries"):
+        arm.position(np.zeros(arm.n_joints + 1))

@@ -187,11 +187,16 @@ class UrdfArm:
 
     def position(self, q):
         """Tip position ``(..., 3)`` in the base link's frame (traceable under JAX)."""
-        return self.chain.position(q)
+        return np.array(self.chain.kinematics_one(q.tolist())[0]) if self._one(q) else self.chain.position(q)
 
     def jacob0(self, q):
         """Position Jacobian ``(..., 3, n_joints)`` in the base link's frame."""
-        return self.chain.jacob0(q)
+        return np.array(self.chain.kinematics_one(q.tolist())[1]) if self._one(q) else self.chain.jacob0(q)
+
+    def _one(self, q) -> bool:
+        """One NumPy configuration (what a closed loop asks every step): the chain's straight-line function, the
+        same sums to rounding at a hundredth of the time of the product of transforms."""
+        return isinstance(q, np.ndarray) and q.shape == (self.n_joints,) and q.dtype.kind in "fiu"
 
     def link_points(self, q) -> np.ndarray:
         """Base, joint origins and tip ``(n_joints + 2, 3)``, for drawing the arm."""

@@ -247,23 +247,23 @@ class MujocoPlant:
         broken = False
         m, d = self.model, self.data
         self._schedule_gains()
+        # the loop's constants out of it (the substeps' Python dominates a MuJoCo run's time, not mj_step)
+        limited, (lo_f, hi_f) = m.jnt_actfrclimited.astype(bool), m.jnt_actfrcrange.T - [[-1e-9], [1e-9]]
+        q_lo, q_hi, g_lo, g_hi, hc = self.arm.q_min - 1e-9, self.arm.q_max + 1e-9, lo - 1e-9, hi + 1e-9, h * c
         for _ in range(self.substeps if duration is None else max(1, round(duration / h))):
             # anti-windup: where a joint's motor is at its torque limit (a URDF's effort) and the command would
             # widen the servo's error, the reference waits for the joint
             lag = self.q_ref - d.qpos - self.tau * d.qvel
-            f, (lo_f, hi_f) = d.qfrc_actuator, m.jnt_actfrcrange.T
-            held = m.jnt_actfrclimited.astype(bool) & ((f >= hi_f - 1e-9) | (f <= lo_f + 1e-9)) & (c * lag > 0)
-            self.q_ref = np.clip(self.q_ref + np.where(held, 0.0, h * c), self._ref_lo, self._ref_hi)
-            self.data.ctrl[:] = (self.q_ref - self.data.qpos) / self.tau
-            self._mj.mj_step(self.model, self.data)
-            q = self.data.qpos
-            g = C @ q
-            broken |= bool(
-                np.any(q < self.arm.q_min - 1e-9)
-                or np.any(q > self.arm.q_max + 1e-9)
-                or np.any(g < lo - 1e-9)
-                or np.any(g > hi + 1e-9)
-            )
+            f = d.qfrc_actuator
+            held = limited & ((f >= hi_f) | (f <= lo_f)) & (c * lag > 0)
+            self.q_ref = np.minimum(np.maximum(self.q_ref + np.where(held, 0.0, hc), self._ref_lo), self._ref_hi)
+            d.ctrl[:] = (self.q_ref - d.qpos) / self.tau
+            self._mj.mj_step(m, d)
+            q = d.qpos
+            broken = broken or bool((q < q_lo).any() or (q > q_hi).any())
+            if len(C) and not broken:
+                g = C @ q
+                broken = bool((g < g_lo).any() or (g > g_hi).any())
         self.violations += broken
 
     def in_flight(self) -> np.ndarray:
