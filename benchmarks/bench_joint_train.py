@@ -237,9 +237,14 @@ def ablation(
         *rows,
         "",
         "Variants of `VARIANTS` without a row were not run in this record (each run of the shipped budget takes "
-        "20 minutes or more on the loaded machine); the previous session measured them with the same protocol "
-        "(table: `git show e960ab3:benchmarks/results/joint_ablation.md`). `--variants` with no name rewrites "
-        "this table from the JSON.",
+        "20 minutes or more on the loaded machine)"
+        + (
+            "; the previous session measured them with the same protocol "
+            "(table: `git show e960ab3:benchmarks/results/joint_ablation.md`)"
+            if task == "icub_joint"
+            else ""
+        )
+        + ". `--variants` with no name rewrites this table from the JSON.",
     ]
     write_result(result, {"samples": samples, "law": law, "variants": data}, "\n".join(md))
 
