@@ -100,7 +100,9 @@ PLAIN = {
     "train.learning_rate": 0.003,
     "train.steps": 6000,
 }
-RESIDUAL = {**PLAIN, "policy.residual": "dls"}
+# the recipe before the closed-loop fine-tune phase shipped: no phase, no selection, chunks of 100 steps
+NO_PHASE = {"train.finetune_steps": 0, "train.select": "last", "train.eval_every": 100, "train.closed_loop_truncate": 0}
+RESIDUAL = {**PLAIN, **NO_PHASE, "policy.residual": "dls"}
 # the teacher's recipe: imitation of the batch optimum, then the ERIM objective at a tenfold smaller step
 TEACHER = {
     "train.pretrain_steps": 1500,
@@ -111,18 +113,19 @@ TEACHER = {
 }
 ONPOLICY = {"train.onpolicy_fraction": 0.3, "train.onpolicy_every": 200}
 VARIANTS = {
-    "plain (before issue 19)": PLAIN,
+    "plain (before issue 19)": {**PLAIN, **NO_PHASE},
     "residual on DLS": {**RESIDUAL, "train.steps": 1000},
     "residual + on-policy": {**RESIDUAL, **ONPOLICY, "train.steps": 800},
-    "plain + teacher": {**PLAIN, **TEACHER, "train.steps": 600},
+    "plain + teacher": {**PLAIN, **NO_PHASE, **TEACHER, "train.steps": 600},
     "residual + teacher": {**RESIDUAL, **TEACHER, "train.steps": 600},
-    "residual + teacher + on-policy": {"train.imitation_weight": 0.0, "train.onpolicy_labels": 0},
+    "residual + teacher + on-policy": {**NO_PHASE, "train.imitation_weight": 0.0, "train.onpolicy_labels": 0},
     # DAgger proper: the teacher's labels on the on-policy states, an imitation term kept with a decaying weight
-    "residual + teacher + on-policy + DAgger (shipped)": {},
+    "residual + teacher + on-policy + DAgger": NO_PHASE,
     # the networks returned are the candidate of least closed-loop cost on held-out motions (rhnc.training.select)
-    "shipped + closed-loop selection": {"train.select": "closed_loop", "train.select_every": 100},
+    "DAgger + closed-loop selection": {**NO_PHASE, "train.select": "closed_loop", "train.select_every": 100},
     # beside the ERIM objective, the closed loops' own cost on the on-policy bank (backprop through the JAX loop)
-    "shipped + closed-loop selection + closed-loop objective": {
+    "DAgger + closed-loop selection + closed-loop objective": {
+        **NO_PHASE,
         "train.select": "closed_loop",
         "train.select_every": 100,
         "train.closed_loop_weight": 3.0,
@@ -139,17 +142,9 @@ VARIANTS = {
         "train.select": "closed_loop",
         "train.select_every": 50,
     },
-    # the shipped recipe, then a second phase (train.finetune_steps): 300 steps of ERIM + the truncated closed-loop
-    # objective from a fresh Adam at 3e-4, imitation off, the phase's candidates selected every 50 steps
-    "shipped + truncated closed-loop fine-tune phase": {
-        "train.finetune_steps": 300,
-        "train.finetune_learning_rate": 0.0003,
-        "train.finetune_closed_loop_weight": 1.0,
-        "train.closed_loop_truncate": 25,
-        "train.select": "closed_loop",
-        "train.select_every": 50,
-        "train.eval_every": 50,
-    },
+    # DAgger, then a second phase (train.finetune_steps): 300 steps of ERIM + the truncated closed-loop objective
+    # from a fresh Adam at 3e-4, imitation off, the phase's candidates selected every 50 steps
+    "DAgger + truncated closed-loop fine-tune phase (shipped)": {},
 }
 
 

@@ -161,6 +161,10 @@ TINY = {
     "train.teacher_iterations": 40,
     "train.onpolicy_every": 100,
     "train.onpolicy_labels": 64,
+    # the recipe up to DAgger: the closed-loop fine-tune phase shipped after it (train.finetune_steps) and the
+    # phase's selection are left out (tested in test_training_finetune.py), so these runs cost what they did
+    "train.finetune_steps": 0,
+    "train.select": "last",
 }
 
 
