@@ -90,7 +90,7 @@ def train_and_track(name: str, cfg, plants: tuple[str, ...], label: str, rows: l
 
 
 # The ablation of issue 19: each variant's overrides on top of the task's shipped config (configs/icub_joint.toml
-# ships "... + DAgger (shipped)", configs/panda_joint.toml the PANDA recipe). PLAIN undoes every training aid
+# ships "DAgger + truncated closed-loop fine-tune phase (shipped)", configs/panda_joint.toml the PANDA recipe). PLAIN undoes every training aid
 # either task ships (the Panda's closed-loop objective and selection too), so the variants built on it mean the
 # same on both tasks.
 PLAIN = {
@@ -104,7 +104,9 @@ PLAIN = {
     "train.learning_rate": 0.003,
     "train.steps": 6000,
 }
-RESIDUAL = {**PLAIN, "policy.residual": "dls"}
+# the recipe before the closed-loop fine-tune phase shipped: no phase, no selection, chunks of 100 steps
+NO_PHASE = {"train.finetune_steps": 0, "train.select": "last", "train.eval_every": 100, "train.closed_loop_truncate": 0}
+RESIDUAL = {**PLAIN, **NO_PHASE, "policy.residual": "dls"}
 # the teacher's recipe: imitation of the batch optimum, then the ERIM objective at a tenfold smaller step
 TEACHER = {
     "train.pretrain_steps": 1500,
@@ -126,18 +128,19 @@ PANDA = {
     "train.steps": 600,
 }
 VARIANTS = {
-    "plain (before issue 19)": PLAIN,
+    "plain (before issue 19)": {**PLAIN, **NO_PHASE},
     "residual on DLS": {**RESIDUAL, "train.steps": 1000},
     "residual + on-policy": {**RESIDUAL, **ONPOLICY, "train.steps": 800},
-    "plain + teacher": {**PLAIN, **TEACHER, "train.steps": 600},
+    "plain + teacher": {**PLAIN, **NO_PHASE, **TEACHER, "train.steps": 600},
     "residual + teacher": {**RESIDUAL, **TEACHER, "train.steps": 600},
     "residual + teacher + on-policy": {**RESIDUAL, **TEACHER, **ONPOLICY, "train.steps": 600},
     # DAgger proper: the teacher's labels on the on-policy states, an imitation term kept with a decaying weight
-    "residual + teacher + on-policy + DAgger (shipped)": {},
+    "residual + teacher + on-policy + DAgger": NO_PHASE,
     # the networks returned are the candidate of least closed-loop cost on held-out motions (rhnc.training.select)
-    "shipped + closed-loop selection": {"train.select": "closed_loop", "train.select_every": 100},
+    "DAgger + closed-loop selection": {**NO_PHASE, "train.select": "closed_loop", "train.select_every": 100},
     # beside the ERIM objective, the closed loops' own cost on the on-policy bank (backprop through the JAX loop)
-    "shipped + closed-loop selection + closed-loop objective": {
+    "DAgger + closed-loop selection + closed-loop objective": {
+        **NO_PHASE,
         "train.select": "closed_loop",
         "train.select_every": 100,
         "train.closed_loop_weight": 3.0,
@@ -154,17 +157,9 @@ VARIANTS = {
         "train.select": "closed_loop",
         "train.select_every": 50,
     },
-    # the shipped recipe, then a second phase (train.finetune_steps): 300 steps of ERIM + the truncated closed-loop
-    # objective from a fresh Adam at 3e-4, imitation off, the phase's candidates selected every 50 steps
-    "shipped + truncated closed-loop fine-tune phase": {
-        "train.finetune_steps": 300,
-        "train.finetune_learning_rate": 0.0003,
-        "train.finetune_closed_loop_weight": 1.0,
-        "train.closed_loop_truncate": 25,
-        "train.select": "closed_loop",
-        "train.select_every": 50,
-        "train.eval_every": 50,
-    },
+    # DAgger, then a second phase (train.finetune_steps): 300 steps of ERIM + the truncated closed-loop objective
+    # from a fresh Adam at 3e-4, imitation off, the phase's candidates selected every 50 steps
+    "DAgger + truncated closed-loop fine-tune phase (shipped)": {},
     "Panda recipe: residual + on-policy + closed-loop objective + selection (panda_joint shipped)": PANDA,
     "Panda recipe without selection": {**PANDA, "train.select": "last"},
     "Panda recipe without the closed-loop objective": {**PANDA, "train.closed_loop_weight": 0.0},
