@@ -11,7 +11,7 @@ from rhnc.config import load_config, with_overrides
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "benchmarks"))
-from bench_joint_train import PANDA, PLAIN, VARIANTS  # noqa: E402
+from bench_joint_train import NO_PHASE, PANDA, PLAIN, VARIANTS  # noqa: E402
 
 TASKS = ("icub_joint", "panda_joint")
 
@@ -32,9 +32,7 @@ def test_plain_undoes_every_training_aid(shipped, task):
     assert t.train.closed_loop_weight == 0 and t.train.select == "last" and t.train.imitation_weight == 0
 
 
-@pytest.mark.parametrize(
-    "name", [n for n, v in VARIANTS.items() if v and ("plain" in n or "residual" in n or "Panda" in n)]
-)
+@pytest.mark.parametrize("name", [n for n, v in VARIANTS.items() if set(PLAIN) <= set(v)])
 def test_variants_built_on_plain_mean_the_same_on_both_tasks(shipped, name):
     """The training and policy sections a variant sets are the same on the iCub and the Panda task but for the
     fields neither it nor PLAIN sets (the tasks' own batch, teacher states, ...)."""
@@ -47,11 +45,11 @@ def test_variants_built_on_plain_mean_the_same_on_both_tasks(shipped, name):
 
 def test_shipped_recipes_are_their_variants(shipped):
     """configs/panda_joint.toml is the PANDA recipe; the iCub's "residual + teacher + on-policy" is its shipped
-    config without DAgger's imitation (what the row meant before it was spelled out)."""
+    config without DAgger's imitation and the fine-tune phase (what the row meant before it was spelled out)."""
     assert with_overrides(shipped["panda_joint"], PANDA) == shipped["panda_joint"]
-    name = "residual + teacher + on-policy + DAgger (shipped)"
+    name = "DAgger + truncated closed-loop fine-tune phase (shipped)"
     assert with_overrides(shipped["icub_joint"], VARIANTS[name]) == shipped["icub_joint"]
-    no_dagger = {"train.imitation_weight": 0.0, "train.onpolicy_labels": 0}
+    no_dagger = {**NO_PHASE, "train.imitation_weight": 0.0, "train.onpolicy_labels": 0}
     assert with_overrides(shipped["icub_joint"], VARIANTS["residual + teacher + on-policy"]) == with_overrides(
         shipped["icub_joint"], no_dagger
     )
