@@ -89,18 +89,24 @@ def train_and_track(name: str, cfg, plants: tuple[str, ...], label: str, rows: l
     return task
 
 
-# The ablation of issue 19 (iCub joint task): each variant's overrides on top of the shipped config
-# (configs/icub_joint.toml ships the last variant). PLAIN undoes the shipped training aids.
+# The ablation of issue 19: each variant's overrides on top of the task's shipped config (configs/icub_joint.toml
+# ships "DAgger + truncated closed-loop fine-tune phase (shipped)", configs/panda_joint.toml the PANDA recipe). PLAIN undoes every training aid
+# either task ships (the Panda's closed-loop objective and selection too), so the variants built on it mean the
+# same on both tasks.
 PLAIN = {
     "policy.residual": "none",
     "train.pretrain_steps": 0,
     "train.onpolicy_fraction": 0.0,
     "train.imitation_weight": 0.0,
     "train.onpolicy_labels": 0,
+    "train.closed_loop_weight": 0.0,
+    "train.select": "last",
     "train.learning_rate": 0.003,
     "train.steps": 6000,
 }
-RESIDUAL = {**PLAIN, "policy.residual": "dls"}
+# the recipe before the closed-loop fine-tune phase shipped: no phase, no selection, chunks of 100 steps
+NO_PHASE = {"train.finetune_steps": 0, "train.select": "last", "train.eval_every": 100, "train.closed_loop_truncate": 0}
+RESIDUAL = {**PLAIN, **NO_PHASE, "policy.residual": "dls"}
 # the teacher's recipe: imitation of the batch optimum, then the ERIM objective at a tenfold smaller step
 TEACHER = {
     "train.pretrain_steps": 1500,
@@ -110,23 +116,53 @@ TEACHER = {
     "train.onpolicy_labels": 0,
 }
 ONPOLICY = {"train.onpolicy_fraction": 0.3, "train.onpolicy_every": 200}
+# configs/panda_joint.toml's recipe: ERIM from the law at 1e-3 with on-policy states, the closed-loop objective
+# beside it and closed-loop selection, no teacher
+SELECTION = {"train.select": "closed_loop", "train.select_every": 100}
+PANDA = {
+    **RESIDUAL,
+    **ONPOLICY,
+    **SELECTION,
+    "train.closed_loop_weight": 3.0,
+    "train.learning_rate": 0.001,
+    "train.steps": 600,
+}
 VARIANTS = {
-    "plain (before issue 19)": PLAIN,
+    "plain (before issue 19)": {**PLAIN, **NO_PHASE},
     "residual on DLS": {**RESIDUAL, "train.steps": 1000},
     "residual + on-policy": {**RESIDUAL, **ONPOLICY, "train.steps": 800},
-    "plain + teacher": {**PLAIN, **TEACHER, "train.steps": 600},
+    "plain + teacher": {**PLAIN, **NO_PHASE, **TEACHER, "train.steps": 600},
     "residual + teacher": {**RESIDUAL, **TEACHER, "train.steps": 600},
-    "residual + teacher + on-policy": {"train.imitation_weight": 0.0, "train.onpolicy_labels": 0},
+    "residual + teacher + on-policy": {**RESIDUAL, **TEACHER, **ONPOLICY, "train.steps": 600},
     # DAgger proper: the teacher's labels on the on-policy states, an imitation term kept with a decaying weight
-    "residual + teacher + on-policy + DAgger (shipped)": {},
+    "residual + teacher + on-policy + DAgger": NO_PHASE,
     # the networks returned are the candidate of least closed-loop cost on held-out motions (rhnc.training.select)
-    "shipped + closed-loop selection": {"train.select": "closed_loop", "train.select_every": 100},
+    "DAgger + closed-loop selection": {**NO_PHASE, "train.select": "closed_loop", "train.select_every": 100},
     # beside the ERIM objective, the closed loops' own cost on the on-policy bank (backprop through the JAX loop)
-    "shipped + closed-loop selection + closed-loop objective": {
+    "DAgger + closed-loop selection + closed-loop objective": {
+        **NO_PHASE,
         "train.select": "closed_loop",
         "train.select_every": 100,
         "train.closed_loop_weight": 3.0,
     },
+    # the Panda's from-scratch recipe (no teacher, the law as the start) with the closed-loop objective's gradient
+    # cut every 25 control steps (train.closed_loop_truncate: the whole loop's gradient explodes on the iCub)
+    "residual + on-policy + truncated closed-loop objective (no teacher)": {
+        **RESIDUAL,
+        **ONPOLICY,
+        "train.learning_rate": 0.001,
+        "train.steps": 600,
+        "train.closed_loop_weight": 1.0,
+        "train.closed_loop_truncate": 25,
+        "train.select": "closed_loop",
+        "train.select_every": 50,
+    },
+    # DAgger, then a second phase (train.finetune_steps): 300 steps of ERIM + the truncated closed-loop objective
+    # from a fresh Adam at 3e-4, imitation off, the phase's candidates selected every 50 steps
+    "DAgger + truncated closed-loop fine-tune phase (shipped)": {},
+    "Panda recipe: residual + on-policy + closed-loop objective + selection (panda_joint shipped)": PANDA,
+    "Panda recipe without selection": {**PANDA, "train.select": "last"},
+    "Panda recipe without the closed-loop objective": {**PANDA, "train.closed_loop_weight": 0.0},
 }
 
 
@@ -219,9 +255,14 @@ def ablation(
         *rows,
         "",
         "Variants of `VARIANTS` without a row were not run in this record (each run of the shipped budget takes "
-        "20 minutes or more on the loaded machine); the previous session measured them with the same protocol "
-        "(table: `git show e960ab3:benchmarks/results/joint_ablation.md`). `--variants` with no name rewrites "
-        "this table from the JSON.",
+        "20 minutes or more on the loaded machine)"
+        + (
+            "; the previous session measured them with the same protocol "
+            "(table: `git show e960ab3:benchmarks/results/joint_ablation.md`)"
+            if task == "icub_joint"
+            else ""
+        )
+        + ". `--variants` with no name rewrites this table from the JSON.",
     ]
     write_result(result, {"samples": samples, "law": law, "variants": data}, "\n".join(md))
 
