@@ -59,8 +59,10 @@ def test_the_phases_first_step_follows_the_closed_loop_objectives_gradient(base)
             "train.finetune_learning_rate": lr,
         },
     )
-    first, both = train(base), train(cfg)
+    seen = []
+    first, both = train(base), train(cfg, progress=lambda step, total, *_: seen.append((step, total)))
     assert both.steps_done == 21 and both.config == cfg
+    assert seen == [(10, 21), (20, 21), (21, 21)]  # progress counts the whole run in both phases
     problem = build_joint_problem(cfg)
     output = residual_jax(residual_output(cfg, problem))
     rollout, command = make_rollout(problem, "float32", output), make_command(problem, "float32", output)

@@ -57,7 +57,7 @@ def progress_bar(total: int, desc: str):
     bar = new_bar(total, desc, "step")
 
     def update(step: int, total_: int, train_cost: float, val_cost: float) -> None:
-        bar.n = step
+        bar.n, bar.total = step, total_  # a run with a fine-tune phase counts its steps too
         bar.set_postfix(cost=f"{train_cost:.5g}", val=f"{val_cost:.5g}")
         bar.refresh()
 

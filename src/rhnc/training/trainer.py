@@ -306,11 +306,13 @@ def _phases(cfg: TaskConfig, problem: Problem, progress, resume, checkpoint) -> 
         onpolicy_labels=0,
     )
     keep = None if checkpoint is None else (lambda t: checkpoint(dataclasses.replace(t, config=cfg)))
+    total = tc.steps + tc.finetune_steps  # what progress reports in both phases: the whole run's steps
+    report = None if progress is None else (lambda step, _, c, v: progress(step, total, c, v))
     if resume is None or resume.steps_done < tc.steps:
-        resume = _train(first, problem, progress, resume, keep, tc.steps)
+        resume = _train(first, problem, report, resume, keep, tc.steps)
     if resume.steps_done == tc.steps:  # phase one's end: its optimiser state is not the phase's
         resume = dataclasses.replace(resume, opt_state=[])
-    trained = _train(dataclasses.replace(cfg, train=phase), problem, progress, resume, keep, tc.finetune_steps)
+    trained = _train(dataclasses.replace(cfg, train=phase), problem, report, resume, keep, tc.finetune_steps)
     return dataclasses.replace(trained, config=cfg)
 
 
