@@ -160,6 +160,8 @@ VARIANTS = {
     # DAgger, then a second phase (train.finetune_steps): 300 steps of ERIM + the truncated closed-loop objective
     # from a fresh Adam at 3e-4, imitation off, the phase's candidates selected every 50 steps
     "DAgger + truncated closed-loop fine-tune phase (shipped)": {},
+    # the same phase twice as long (its candidates were still falling at the shipped 300 steps)
+    "DAgger + fine-tune phase of 600 steps": {"train.finetune_steps": 600},
     "Panda recipe: residual + on-policy + closed-loop objective + selection (panda_joint shipped)": PANDA,
     "Panda recipe without selection": {**PANDA, "train.select": "last"},
     "Panda recipe without the closed-loop objective": {**PANDA, "train.closed_loop_weight": 0.0},
