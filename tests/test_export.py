@@ -332,9 +332,15 @@ def test_layout_covers_the_state(config, overrides):
         ("planar_joint.toml", [6, 5], {}),
         ("icub_joint.toml", 4, {}),  # as shipped: a residual on the damped-least-squares law
         ("icub_joint.toml", 4, {"policy.residual_gate": 0.03, "policy.residual_scale": 0.5}),
+        # the gate on the residual's task-space part only, and a gain of the law other than the default
+        (
+            "icub_joint.toml",
+            4,
+            {"policy.residual_gate": 0.01, "policy.residual_gate_space": "task", "policy.residual_gain": 30.0},
+        ),
         ("panda_joint.toml", 4, {}),  # a residual too, on a URDF arm's serial chain
     ],
-    ids=["planar", "icub", "icub-gated", "panda"],
+    ids=["planar", "icub", "icub-gated", "icub-task-gated", "panda"],
 )
 def joint_ctrl(request):
     """A joint-space controller with random stage networks (the exports only evaluate them); the iCub's and the
@@ -382,7 +388,6 @@ def dls_law_by_hand(ctrl, x):
 
     from rhnc.factory import arm_for
     from rhnc.problems.factory import problem_for
-    from rhnc.problems.joint import REFERENCE_GAIN
 
     cfg = ctrl.config
     arm, problem = arm_for(cfg), problem_for(cfg)
@@ -390,7 +395,7 @@ def dls_law_by_hand(ctrl, x):
     q, qd, e, w = x[:nq], x[nq : 2 * nq], x[-2 * nc : -nc], x[-nc:]
     J = np.asarray(jax.jacfwd(arm.position)(jax.numpy.asarray(q)))  # float64: conftest enables x64
     lam = 0.01
-    u = np.linalg.solve(J.T @ J + lam**2 * np.eye(nq), J.T @ (REFERENCE_GAIN * e + w))
+    u = np.linalg.solve(J.T @ J + lam**2 * np.eye(nq), J.T @ (cfg.policy.residual_gain * e + w))
     tau, dt = cfg.plant.servo_tau, cfg.dynamics.dt
     a = 1 - np.exp(-dt / tau)
     z, gain_u = q + qd * tau * a, dt - tau * a  # q' = z + gain_u u
@@ -455,6 +460,10 @@ def evaluate_policy_json(doc, X):
         law = np.clip(np.clip(law, lo, hi), -U, U)
         e2 = (e**2).sum(axis=1, keepdims=True)
         g = np.sqrt(e2 / (e2 + r["gate"] ** 2)) if r["gate"] > 0 else 1.0
+        if r["gate"] > 0 and r["gate_space"] == "task":
+            Ju = np.einsum("nij,nj->ni", J, u)
+            u = u - (1.0 - g) * np.einsum("nij,ni->nj", J, np.linalg.solve(A, Ju[..., None])[..., 0])
+            g = 1.0
         u = np.clip(law + r["scale"] * g * u, -U, U)
     return np.where(ok[:, None], u, 0.0), ok
 
@@ -500,6 +509,11 @@ def test_joint_runtime_is_the_network_of_the_angle_features(joint_ctrl, rng):
         e = x[-2 * joint_ctrl.config.nc : -joint_ctrl.config.nc]
         gate = 1.0 if pc.residual_gate == 0 else np.linalg.norm(e) / np.hypot(np.linalg.norm(e), pc.residual_gate)
         law = dls_law_by_hand(joint_ctrl, x)
+        if pc.residual_gate_space == "task" and pc.residual_gate > 0:  # the gate on the task-space part only
+            J, lam = joint_ctrl.residual.problem.arm.jacob0(x[: joint_ctrl.m]), joint_ctrl.residual.damping
+            # J^# J u_net by the push-through side (J^T J + lambda^2 I)^-1 J^T J, as the law by hand
+            part = np.linalg.solve(J.T @ J + lam**2 * np.eye(joint_ctrl.m), J.T @ (J @ expected))
+            expected, gate = expected - (1.0 - gate) * part, 1.0
         expected = np.clip(law + pc.residual_scale * gate * expected, -joint_ctrl.u_max, joint_ctrl.u_max)
         assert np.abs(expected - law).max() > 1e-3  # the network counts
     tol = 1e-14 + float(np.max(law_rounding(joint_ctrl, x[None], "double")))  # two solves of the law: rounding

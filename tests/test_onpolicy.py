@@ -139,3 +139,30 @@ def test_truncated_closed_loop_gradient():
         np.testing.assert_allclose(g_whole[k], g_full[k], rtol=1e-12, atol=1e-12)
         np.testing.assert_allclose(g_one[k], g_ref[k], rtol=1e-9, atol=1e-9)
     assert any(not np.allclose(g_one[k], g_full[k], rtol=1e-3) for k in stage0)  # the cut changes the gradient
+
+
+def test_window_costs_partition_each_motions_cost():
+    """``window_costs``: the windows of a motion add up to its cost, a window of one command is that command's stage
+    cost (recomputed here from the visited states), the last window holds the rest, and 0 is the whole motion
+    (float64, planar arm, 1 s motions: 50 commands, windows of 12 -> 5, the last of 2)."""
+    cfg = with_overrides(load_config(CONFIGS / "planar_joint.toml"), RESIDUAL)
+    problem = build_joint_problem(cfg)
+    with jax.enable_x64(True):
+        params, scale = _networks(problem, 6, 0.3)
+        command = make_command(problem, "float64", residual_jax(residual_output(cfg, problem)))
+        bank = OnPolicySampler(cfg, problem, command, motions=2, duration=1.0, seed=4, dtype="float64")
+        stage0, scale0 = first_stage(params, jnp.asarray(scale))
+        whole = np.asarray(bank.closed_loop_costs(params, jnp.asarray(scale)))
+        tens, ones = (np.asarray(bank.window_costs(stage0, scale0, w)) for w in (12, 1))
+        xs = bank.collect(params, jnp.asarray(scale)).reshape(bank.goals.shape[:2] + (problem.n,))
+        us = jax.vmap(jax.vmap(lambda x: command(stage0, scale0, x)))(xs[:, :-1])
+        q1, qd1, _, _ = problem.split(problem.step(xs[:, :-1], us))
+        e1 = bank.truth[:, 1:] - jax.vmap(jax.vmap(problem.arm.position))(q1)
+        own = np.asarray(problem.stage_cost(problem.state(q1, qd1, e1, bank.truth_vels[:, 1:]), us))
+        zero = np.asarray(bank.window_costs(stage0, scale0, 0))
+    assert tens.shape == (2, 5) and ones.shape == own.shape == (2, 50)
+    np.testing.assert_allclose(ones, own, rtol=1e-12)
+    np.testing.assert_allclose(tens.sum(axis=1), whole, rtol=1e-12)
+    np.testing.assert_allclose(tens[:, -1], own[:, 48:].sum(axis=1), rtol=1e-12)
+    np.testing.assert_allclose(zero[:, 0], whole, rtol=1e-12)
+    assert np.ptp(tens[0]) > 0.1 * tens[0].mean()  # the windows differ: the reach, then tracking

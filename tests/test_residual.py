@@ -12,8 +12,9 @@ import pytest
 
 from conftest import ROOT
 from rhnc.config import load_config, with_overrides
-from rhnc.policy.residual import SHORT_PATH_BOUND, ResidualOutput
+from rhnc.policy.residual import SHORT_PATH_BOUND, ResidualOutput, residual_output
 from rhnc.problems.factory import problem_for
+from rhnc.problems.joint import REFERENCE_GAIN
 
 TOL = 1e-12  # [rad/s]
 
@@ -35,17 +36,35 @@ def _one_by_one(res: ResidualOutput, x: np.ndarray, u_net: np.ndarray) -> np.nda
     return np.array([res(a, b) for a, b in zip(x, u_net)])
 
 
-@pytest.mark.parametrize("gate", [0.0, 0.01])
-def test_one_state_is_the_generic_law_on_sampler_states(problem, states, gate, rng):
-    res = ResidualOutput(problem, 0.5, gate)
+@pytest.mark.parametrize(
+    "gate, gain, space", [(0.0, 10.0, "all"), (0.01, 10.0, "all"), (0.005, 30.0, "all"), (0.01, 30.0, "task")]
+)
+def test_one_state_is_the_generic_law_on_sampler_states(problem, states, gate, gain, space, rng):
+    res = ResidualOutput(problem, 0.5, gate, gain, space)
     x = states
     u_net = rng.uniform(-1.0, 1.0, (500, problem.nq)) * res.u_max
     batch = res(x, u_net)  # the generic NumPy code
     np.testing.assert_allclose(_one_by_one(res, x, u_net), batch, rtol=0, atol=TOL)
     # and the batch is the law plus the gated residual, clipped (the formula of the module docstring)
     law = problem.pinv_command(x, res.gain, res.damping)
-    np.testing.assert_allclose(batch, np.clip(law + 0.5 * res.shrink(x) * u_net, -res.u_max, res.u_max), atol=1e-15)
+    gated = res.shrink(x) * u_net
+    if space == "task":  # only the part that moves the end effector shrinks: J^# J u_net by the pseudo-inverse
+        J = problem.arm.jacob0(problem.split(x)[0])
+        pinv = np.swapaxes(J, 1, 2) @ np.linalg.inv(J @ np.swapaxes(J, 1, 2) + res.damping**2 * np.eye(problem.nc))
+        gated = u_net - (1.0 - res.shrink(x)) * np.einsum("kij,kjl,kl->ki", pinv, J, u_net)
+    tol = 1e-15 if space == "all" else 1e-12  # the projection's solve: rounding amplified by its conditioning
+    np.testing.assert_allclose(batch, np.clip(law + 0.5 * gated, -res.u_max, res.u_max), atol=tol)
     assert 0.05 < np.mean(np.abs(batch) == res.u_max) < 0.95  # the clip at +-U is met, and not always
+    assert res.parameters()["gain"] == gain  # what the exports read
+    if gain != 10.0:  # the gain is the law's: another gain commands otherwise on the states it does not clip
+        assert np.abs(law - problem.pinv_command(x, 10.0, res.damping)).max() > 1e-3
+
+
+def test_the_configs_gain_is_the_laws():
+    """``policy.residual_gain`` reaches the law (default the pseudo-inverse baseline's REFERENCE_GAIN)."""
+    cfg = load_config(ROOT / "configs" / "icub_joint.toml")
+    assert residual_output(cfg).gain == REFERENCE_GAIN
+    assert residual_output(with_overrides(cfg, {"policy.residual_gain": 30.0})).gain == 30.0
 
 
 def test_one_state_at_the_clips(problem, states):

@@ -160,11 +160,24 @@ class PolicySection:
         "u = clip(u_law + residual_scale U tanh(net)) (rhnc.policy.residual); 'none': the networks are the command",
     )
     residual_scale: float = _f(1.0, gt=0.0, le=2.0, doc="residual: its largest share rho of the bound U")
+    residual_gain: float = _f(
+        10.0,
+        gt=0.0,
+        le=1000.0,
+        doc="residual: the law's gain k [1/s] in J^# (k e + w) (10: the pseudo-inverse baseline's; higher tracks "
+        "closer, the law's clip bounds the far reaches)",
+    )
     residual_gate: float = _f(
         0.0,
         ge=0.0,
         le=1.0,
         doc="residual: shrinks it near the target by ||e|| / sqrt(||e||^2 + gate^2) [m]; 0: no shrinking",
+    )
+    residual_gate_space: str = _f(
+        "all",
+        choices=("all", "task"),
+        doc="residual: what the gate shrinks: 'all' the whole residual, 'task' only its part J^# J that moves the "
+        "end effector (its null-space part, posture, passes whole)",
     )
 
     @property
@@ -234,6 +247,13 @@ class TrainSection:
     closed_loop_weight: float = _f(0.0, ge=0.0, le=1e6, doc="joint tasks: weight of the mean log closed-loop cost")
     closed_loop_truncate: int = _f(
         0, ge=0, le=1000000, doc="closed-loop objective: gradient cut every this many steps (0: the whole loop)"
+    )
+    closed_loop_window: int = _f(
+        0,
+        ge=0,
+        le=1000000,
+        doc="closed-loop objective: the mean log cost of every window of this many control steps, so the "
+        "tracking between transients counts (0: the log of each motion's whole cost)",
     )
     finetune_steps: int = _f(0, ge=0, le=1000000, doc="joint tasks: a phase after `steps` (rhnc.training.trainer)")
     finetune_learning_rate: float = _f(0.0003, gt=0.0, le=10.0, doc="fine-tune phase: its fresh Adam's step size")

@@ -21,8 +21,10 @@ KINEMATICS_FORMULA = (
 LAW_FORMULA = (
     "v = gain e + w; u_law = J^T (J J^T + damping^2 I)^-1 v (J at q); z = q + lag_qd qd (qd = 0 without a servo "
     "lag); hi = (q_hi - z) / gain_u; lo = min((q_lo - z) / gain_u, hi); u_law = clip(clip(u_law, lo, hi), -u_max, "
-    "u_max); g = sqrt(|e|^2 / (|e|^2 + gate^2)) (1 when gate = 0); u = clip(u_law + scale g u_net, -u_max, u_max) "
-    "with u_net the network's output U tanh(.) (see formula); q, qd, e, w the slices of the state given in 'state'"
+    "u_max); g = sqrt(|e|^2 / (|e|^2 + gate^2)) (1 when gate = 0); with gate_space 'task' and gate > 0, u_net = u_net "
+    "- (1 - g) J^T (J J^T + damping^2 I)^-1 J u_net, then g = 1 (the gate on u_net's task-space part only); u = "
+    "clip(u_law + scale g u_net, -u_max, u_max) with u_net the network's output U tanh(.) (see formula); q, qd, e, "
+    "w the slices of the state given in 'state'"
 )
 
 

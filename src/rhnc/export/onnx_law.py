@@ -159,7 +159,14 @@ def law_nodes(ctrl, arm, helper, numpy_helper, dtype, x: str, u_net: str, out: s
     if p["gate"] > 0:
         e2 = g.op("ReduceSum", g.op("Mul", e, e), g.const([1], np.int64), keepdims=1)
         gate = g.op("Sqrt", g.op("Div", e2, g.op("Add", e2, g.const(p["gate"] ** 2))))
-        share = g.op("Mul", share, gate)
+        if p["gate_space"] == "task":  # u_net -= (1 - g) J^T A^-1 J u_net: the gate on its task part only
+            Ju = g.op("MatMul", g.op("Transpose", JT, perm=[0, 2, 1]), g.op("Unsqueeze", u_net, g.const([2], np.int64)))
+            part = g.op(
+                "Squeeze", g.op("MatMul", JT, g.op("Div", g.op("MatMul", adj, Ju), det)), g.const([2], np.int64)
+            )
+            u_net = g.op("Sub", u_net, g.op("Mul", g.op("Sub", g.const(1.0), gate), part))
+        else:
+            share = g.op("Mul", share, gate)
     u = g.clip(g.op("Add", law, g.op("Mul", share, u_net)), U_lo, U_hi)
     g.nodes.append(helper.make_node("Identity", [u], [out]))
     return g.nodes, g.inits

@@ -3,9 +3,10 @@
 For a joint-space task (:class:`rhnc.problems.joint.JointProblem`) the stage networks can output a correction to
 the problem's own reference law instead of the command itself::
 
-    u_law(x) = JointProblem.pinv_command(x, REFERENCE_GAIN)        clip(J^# (k e + w)) within +-U and the limits
+    u_law(x) = JointProblem.pinv_command(x, k)                     clip(J^# (k e + w)) within +-U and the limits
     u(x)     = clip(u_law(x) + rho g(e) U tanh(net(x)), -U, U)      rho = policy.residual_scale
     g(e)     = ||e|| / sqrt(||e||^2 + e0^2)                          e0 = policy.residual_gate (0: g = 1)
+    k = policy.residual_gain (default REFERENCE_GAIN, the pseudo-inverse baseline's)
 
 The gate ``g`` shrinks the residual near the target, where the law already tracks to a fraction of a
 millimetre and a network would need a resolution of a per cent of ``U`` to do as well (an ungated residual
@@ -73,8 +74,11 @@ class ResidualOutput:
     ``problem`` a :class:`rhnc.problems.joint.JointProblem`; ``u_net`` the network's ``U tanh(.)`` output.
     """
 
-    def __init__(self, problem: JointProblem, scale: float, gate: float = 0.0):
-        self.problem, self.scale, self.gain, self.gate = problem, float(scale), REFERENCE_GAIN, float(gate)
+    def __init__(
+        self, problem: JointProblem, scale: float, gate: float = 0.0, gain: float = REFERENCE_GAIN, space: str = "all"
+    ):
+        self.problem, self.scale, self.gain, self.gate = problem, float(scale), float(gain), float(gate)
+        self.space = space
         self.damping = DAMPING
         self.u_max = np.asarray(problem.u_max, float)
         self._size = problem.n + problem.nq  # of a state and its network output, for the short path's test
@@ -94,6 +98,9 @@ class ResidualOutput:
             hi = (q_hi - z) / gain_u;   lo = min((q_lo - z) / gain_u, hi)
             u_law = clip(clip(u_law, lo, hi), -U, U)
             u = clip(u_law + rho g(e) u_net, -U, U),   g(e) = sqrt(|e|^2 / (|e|^2 + e0^2))  (1 when e0 = 0)
+
+        with ``gate_space = "task"`` (and ``e0 > 0``) ``g(e) u_net`` is ``u_net - (1 - g(e)) J^# J u_net``,
+        ``J^# = J^T (J J^T + lambda^2 I)^{-1}``: the gate on the residual's task-space part only.
         """
         p = self.problem
         margin = np.asarray(p.d_lim[: p.nq], float)
@@ -102,6 +109,7 @@ class ResidualOutput:
             "damping": float(self.damping),
             "scale": self.scale,
             "gate": self.gate,
+            "gate_space": self.space,
             "u_max": self.u_max.tolist(),
             "q_hi": (np.asarray(p.arm.q_max, float) - margin).tolist(),
             "q_lo": (np.asarray(p.arm.q_min, float) + margin).tolist(),
@@ -123,9 +131,8 @@ class ResidualOutput:
         J = chain_of(prob.arm).trace(tape, q)[1][:nc]
         v = [self.gain * e[r] + w[r] for r in range(nc)]
         A = [[_sum([a * b for a, b in zip(J[r], J[s])]) for s in range(r + 1)] for r in range(nc)]  # J J^T, lower
-        y = _cholesky_solve(
-            tape, [[A[r][s] + (self.damping**2 if r == s else 0.0) for s in range(r + 1)] for r in range(nc)], v
-        )
+        L = _cholesky(tape, [[A[r][s] + (self.damping**2 if r == s else 0.0) for s in range(r + 1)] for r in range(nc)])
+        y = _solve(L, v)
         floor, cap = tape.call("max"), tape.call("min")  # np.clip(a, lo, hi) is min(max(a, lo), hi)
         gain_u, u = par["gain_u"], []
         for j in range(prob.nq):
@@ -138,6 +145,10 @@ class ResidualOutput:
             e2 = _sum([e[r] * e[r] for r in range(nc)])
             g = tape.call("sqrt")(e2 / (e2 + self.gate**2))
         else:
+            g = 1.0
+        if self.space == "task" and self.gate > 0:  # only the part J^# J u_net that moves the end effector shrinks
+            y = _solve(L, [_sum([J[r][j] * u_net[j] for j in range(prob.nq)]) for r in range(nc)])
+            u_net = [u_net[j] - (1.0 - g) * _sum([J[r][j] * y[r] for r in range(nc)]) for j in range(prob.nq)]
             g = 1.0
         rho = self.scale * g
         return tape.function(
@@ -152,6 +163,14 @@ class ResidualOutput:
         e2 = xp.sum(self.problem.split(x)[2] ** 2, axis=-1, keepdims=True)
         return xp.sqrt(e2 / (e2 + self.gate**2))
 
+    def gated(self, x, u_net):
+        """The residual ``u_net`` through the gate: ``g(e) u_net`` (``space = "all"``), or with only its part that
+        moves the end effector shrunk, ``u_net - (1 - g(e)) J^# J u_net`` (``"task"``). NumPy or JAX."""
+        g = self.shrink(x)
+        if self.space == "all" or self.gate <= 0:
+            return g * u_net
+        return u_net - (1.0 - g) * self.problem.task_part(self.problem.split(x)[0], u_net, self.damping)
+
     def __call__(self, x, u_net):
         x = np.asarray(x, float)
         if x.ndim == 1:
@@ -161,21 +180,27 @@ class ResidualOutput:
             if len(values) == self._size and math.hypot(*values) < SHORT_PATH_BOUND:
                 return np.array(self._command_one(values))
         with np.errstate(over="ignore", invalid="ignore"):  # a finite but absurd error (1e308 m) overflows the law
-            u = self.law(x) + self.scale * self.shrink(x) * np.asarray(u_net, float)
+            u = self.law(x) + self.scale * self.gated(x, np.asarray(u_net, float))
         # where the law has no finite value the command is zero, as the generated C's (which returns 1 there)
         u = np.where(np.isfinite(u).all(axis=-1, keepdims=True), u, 0.0)
         return np.clip(u, -self.u_max, self.u_max)
 
 
-def _cholesky_solve(tape: Tape, A: list[list], b: list) -> list:
-    """``A^{-1} b`` of a small symmetric positive definite ``A`` (its lower triangle: row ``i`` has ``i + 1``
-    entries) by its Cholesky factor ``L L^T``, as entries."""
-    sqrt, n = tape.call("sqrt"), len(b)
+def _cholesky(tape: Tape, A: list[list]) -> list[list]:
+    """The Cholesky factor ``L`` (``A = L L^T``) of a small symmetric positive definite ``A`` (its lower triangle:
+    row ``i`` has ``i + 1`` entries), as entries."""
+    sqrt, n = tape.call("sqrt"), len(A)
     L: list[list] = [[0.0] * n for _ in range(n)]
     for i in range(n):
         for j in range(i + 1):
             s = A[i][j] - _sum([L[i][k] * L[j][k] for k in range(j)])
             L[i][j] = sqrt(s) if i == j else s / L[j][j]
+    return L
+
+
+def _solve(L: list[list], b: list) -> list:
+    """``A^{-1} b`` from ``A``'s Cholesky factor ``L`` (:func:`_cholesky`), as entries."""
+    n = len(b)
     y: list = []
     for i in range(n):
         y.append((b[i] - _sum([L[i][k] * y[k] for k in range(i)])) / L[i][i])
@@ -198,4 +223,5 @@ def residual_output(cfg: TaskConfig, problem: Problem | None = None) -> Residual
         return None
     problem = problem_for(cfg) if problem is None else problem
     assert isinstance(problem, JointProblem)
-    return ResidualOutput(problem, cfg.policy.residual_scale, cfg.policy.residual_gate)
+    pc = cfg.policy
+    return ResidualOutput(problem, pc.residual_scale, pc.residual_gate, pc.residual_gain, pc.residual_gate_space)

@@ -262,12 +262,7 @@ class JointProblem:
         """
         xp = array_namespace(x)
         q, qd, e, w = self.split(x)
-        J = self.arm.jacob0(q)
-        v = (gain * e + w)[..., None]
-        JJt = J @ xp.swapaxes(J, -1, -2) + damping**2 * xp.eye(self.nc).reshape(
-            (1,) * (J.ndim - 2) + (self.nc, self.nc)
-        )
-        u = (xp.swapaxes(J, -1, -2) @ xp.linalg.solve(JJt, v))[..., 0]
+        u = self.dls(q, gain * e + w, damping)
         # q' = z + (dt - tau a) u with z where the servo's lag carries the joints on its own
         z = servo_lag(q, qd, 0.0, self.dt, self.tau)[0]
         gain_u = servo_lag(0.0, 0.0, 1.0, self.dt, self.tau)[0]
@@ -276,6 +271,21 @@ class JointProblem:
         lo = xp.minimum((_lead(self.arm.q_min + margin, z) - z) / gain_u, hi)
         U = _lead(self.u_max, u)
         return xp.clip(xp.clip(u, lo, hi), -U, U)
+
+    def dls(self, q, v, damping: float = 0.01):
+        """``J^# v = J^T (J J^T + damping^2 I)^{-1} v``: the damped least-squares joint velocity ``(..., nq)`` for
+        the task velocity ``v`` ``(..., nc)`` at joints ``q`` ``(..., nq)`` (``J`` the position Jacobian)."""
+        xp = array_namespace(q, v)
+        J = self.arm.jacob0(q)
+        JJt = J @ xp.swapaxes(J, -1, -2) + damping**2 * xp.eye(self.nc).reshape(
+            (1,) * (J.ndim - 2) + (self.nc, self.nc)
+        )
+        return (xp.swapaxes(J, -1, -2) @ xp.linalg.solve(JJt, v[..., None]))[..., 0]
+
+    def task_part(self, q, z, damping: float = 0.01):
+        """``J^# J z`` ``(..., nq)``: the part of the joint velocity ``z`` that moves the end effector (``z`` minus
+        its projection on the damped null space of ``J``)."""
+        return self.dls(q, (self.arm.jacob0(q) @ z[..., None])[..., 0], damping)
 
     def rollout_law(self, law, x0):
         """Closed loop of a time-invariant ``law(x) -> u`` from ``x0`` ``(..., n)``: states ``(..., T+1, n)``, commands ``(..., T, m)``."""

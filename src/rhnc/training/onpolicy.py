@@ -120,17 +120,31 @@ class OnPolicySampler:
 
             return jax.vmap(one)(self.goals, self.vels)  # (motions, K, .) each
 
-        def costs(stage0, scale0):
+        def step_costs(stage0, scale0):
             _, us, x1s = loop(stage0, scale0)
             # the state after each command but the last, on the true motion (the benchmark's metric)
             q1, qd1, _, _ = problem.split(x1s[:, :-1])
             truth, w = self.truth[:, 1:], self.truth_vels[:, 1:]
             x_true = problem.state(q1, qd1, truth - jax.vmap(jax.vmap(problem.arm.position))(q1), w)
-            return jnp.sum(problem.stage_cost(x_true, us[:, :-1]), axis=1)
+            return problem.stage_cost(x_true, us[:, :-1])
+
+        def costs(stage0, scale0):
+            return jnp.sum(step_costs(stage0, scale0), axis=1)
 
         self._loop = jax.jit(lambda stage0, scale0: loop(stage0, scale0)[0].reshape(-1, problem.n))
         self.costs = costs  # (stage-0 params, scale) -> (motions,), differentiable: the closed-loop objective's
+        self.step_costs = step_costs  # (stage-0 params, scale) -> (motions, K - 1), each command's stage cost
         self._costs = jax.jit(costs)
+
+    def window_costs(self, stage0, scale0, window: int):
+        """Each motion's cost summed over windows of ``window`` commands ``(motions, ceil((K - 1) / window))`` (the
+        last window the rest), differentiable; ``window = 0``: the whole motion's ``(motions, 1)``."""
+        if window == 0:
+            return self.costs(stage0, scale0)[:, None]
+        c = self.step_costs(stage0, scale0)
+        pad = -c.shape[1] % window
+        c = jnp.concatenate([c, jnp.zeros((c.shape[0], pad), c.dtype)], axis=1)
+        return jnp.sum(c.reshape(c.shape[0], -1, window), axis=2)
 
     def collect(self, params, scale):
         """Every state ``(motions * K, n)`` the stage-0 law visits (``params``, ``scale`` stacked over stages)."""

@@ -36,6 +36,13 @@ def dls_law_jax(problem: JointProblem, gain: float, damping: float = 0.01):
     """``law(x) -> u`` for one state ``x`` ``(n,)`` (JAX): :meth:`JointProblem.pinv_command`, its Jacobian by
     forward differentiation of the fused kinematics and a closed-form solve (about 1.75 times cheaper inside a
     rollout than the batched frame products). Equal to ``pinv_command`` to rounding (tested)."""
+    parts = _dls_parts(problem, gain, damping)
+    return lambda x: parts(x)[0]
+
+
+def _dls_parts(problem: JointProblem, gain: float, damping: float):
+    """``parts(x) -> (u_law, dls)``: :func:`dls_law_jax`'s law and ``dls(b) = J^T (J J^T + damping^2 I)^{-1} b``
+    with its Jacobian ``J`` and solve at ``x``, for the residual's projection (:func:`residual_jax`)."""
     nc, nq = problem.nc, problem.nq
     U = jnp.asarray(problem.u_max)
     gain_u = servo_lag(0.0, 0.0, 1.0, problem.dt, problem.tau)[0]  # dq' / du
@@ -43,27 +50,35 @@ def dls_law_jax(problem: JointProblem, gain: float, damping: float = 0.01):
     q_hi = jnp.asarray(problem.arm.q_max - margin)
     q_lo = jnp.asarray(problem.arm.q_min + margin)
 
-    def law(x):
+    def parts(x):
         q, qd, e, w = problem.split(x)
         J = jax.jacfwd(problem.arm.position)(q)  # (nc, nq)
-        v = gain * e + w
         A = J @ J.T + damping**2 * jnp.eye(nc, dtype=x.dtype)
-        u = J.T @ _solve_small(A, v)
+
+        def dls(b):  # b (nc,) or J times a joint velocity: the damped least-squares joint velocity
+            return J.T @ _solve_small(A, b)
+
+        u = dls(gain * e + w)
         z = servo_lag(q, qd, 0.0, problem.dt, problem.tau)[0]  # where the servo's lag carries the joints
         hi = (q_hi - z) / gain_u
         lo = jnp.minimum((q_lo - z) / gain_u, hi)
-        return jnp.clip(jnp.clip(u, lo, hi), -U, U).astype(x.dtype)
+        return jnp.clip(jnp.clip(u, lo, hi), -U, U).astype(x.dtype), lambda v: dls(J @ v)
 
-    return law
+    return parts
 
 
 def residual_jax(residual: ResidualOutput):
     """``out(x, u_net) -> u`` for one state (JAX): ``residual``'s command, the gradient kept on the clip's
     boundary (:func:`rhnc.policy.residual.clip_keep`)."""
-    law, U, rho = dls_law_jax(residual.problem, residual.gain), jnp.asarray(residual.u_max), residual.scale
+    parts, rho = _dls_parts(residual.problem, residual.gain, residual.damping), residual.scale
+    task, U = residual.space == "task" and residual.gate > 0, jnp.asarray(residual.u_max)
 
     def out(x, u_net):
-        return clip_keep(law(x) + rho * residual.shrink(x) * u_net, -U.astype(x.dtype), U.astype(x.dtype))
+        u_law, task_part = parts(x)
+        g = residual.shrink(x)
+        # "task": only the part J^# J u_net that moves the end effector shrinks (the law's Jacobian and solve)
+        r = u_net - (1.0 - g) * task_part(u_net) if task else g * u_net
+        return clip_keep(u_law + rho * r, -U.astype(x.dtype), U.astype(x.dtype))
 
     return out
 

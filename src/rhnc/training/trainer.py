@@ -214,9 +214,11 @@ def _compiled(problem: Problem, tc: TrainSection, opt, data: _Data, rollout, sca
             idx = jax.random.randint(jax.random.fold_in(data.key, 1_000_003 + k), (tc.batch,), 0, count)
             fit = imitation.loss(params, scale_j, jnp.swapaxes(X[idx], 0, 1), jnp.swapaxes(Y[idx], 0, 1))
             objective = objective + imitation.weight(k).astype(objective.dtype) * fit
-        if tc.closed_loop_weight > 0:  # the closed loops' own cost, each motion by its own scale
-            loop_costs = sampler.costs(*first_stage(params, scale_j))
-            objective = objective + tc.closed_loop_weight * jnp.mean(jnp.log(loop_costs)).astype(objective.dtype)
+        if tc.closed_loop_weight > 0:  # the closed loops' own cost, each motion (or window) by its own scale
+            window = tc.closed_loop_window
+            loop_costs = sampler.window_costs(*first_stage(params, scale_j), window)
+            logs = jnp.log(loop_costs) if window == 0 else jnp.log(loop_costs + tc.loss_eps)
+            objective = objective + tc.closed_loop_weight * jnp.mean(logs).astype(objective.dtype)
         return objective, mean
 
     def one_step(k, carry, pool, labels):

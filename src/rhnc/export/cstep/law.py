@@ -48,6 +48,8 @@ def law_words(ctrl) -> str:
     """What the generated header says of the law (its formula and numbers)."""
     p = ctrl.residual.parameters()
     gate = f"sqrt(|e|^2 / (|e|^2 + {p['gate']:g}^2))" if p["gate"] > 0 else "1"
+    if p["gate"] > 0 and p["gate_space"] == "task":
+        gate += ",\n *           g on u_net's task part J^T (J J^T + lambda^2 I)^-1 J u_net only (its null-space part whole)"
     return (
         f"then the residual on the damped-least-squares pseudo-inverse law (rhnc.policy.residual), with the arm's\n"
         f" * position Jacobian J at q computed here:\n"
@@ -95,6 +97,34 @@ def law_source(ctrl, arm, name: str, T: str) -> str:
     (void)e2;"""
     )
     zero = lit(0.0, T)
+    task = p["gate"] > 0 and p["gate_space"] == "task"
+    keep_arg, keep_decl, keep_pass, project = "", "", "", ""
+    if task:  # only the part J^# J u_net of the residual that moves the end effector is gated
+        keep_arg, keep_decl, keep_pass = f", {T} Ai[NC][NC]", ", Ai[NC][NC]", ", Ai"
+        project = f"""
+    {{ /* u_net -= (1 - g) J^T A^-1 J u_net, then g = 1: the gate on the task-space part only */
+        {T} t[NC], r[NC];
+        int i, k;
+        for (i = 0; i < NC; ++i) {{
+            t[i] = {zero};
+            for (j = 0; j < NJ; ++j) {{
+                t[i] += J[i][j] * u[j];
+            }}
+        }}
+        for (i = 0; i < NC; ++i) {{
+            r[i] = {zero};
+            for (k = 0; k < NC; ++k) {{
+                r[i] += Ai[i][k] * t[k];
+            }}
+            r[i] *= {lit(1.0, T)} - g;
+        }}
+        for (j = 0; j < NJ; ++j) {{
+            for (i = 0; i < NC; ++i) {{
+                u[j] -= J[i][j] * r[i];
+            }}
+        }}
+        g = {lit(1.0, T)};
+    }}"""
     return f"""/* The residual's damped-least-squares law (rhnc.policy.residual.ResidualOutput) and the arm's kinematics. */
 #define NJ {nq}
 #define NC {nc}
@@ -114,7 +144,7 @@ static const {T} {name}_QLO[NJ] = {arr(p["q_lo"], T)};
 static const {T} {name}_UL[NJ] = {arr(bound(p["u_max"], T), T)};
 
 /* the law u_law(x), clipped, and the gate g(e), from x and the Jacobian J at q */
-static {up}_INLINE void {name}_law_pre(const {T} x[{up}_N], const {T} J[NC][NJ], {T} ul[NJ], {T} *gate)
+static {up}_INLINE void {name}_law_pre(const {T} x[{up}_N], const {T} J[NC][NJ], {T} ul[NJ], {T} *gate{keep_arg})
 {{
     {T} A[NC][NC], y[NC], e2 = {zero}, s;
     int i, j, k;
@@ -130,7 +160,7 @@ static {up}_INLINE void {name}_law_pre(const {T} x[{up}_N], const {T} J[NC][NJ],
             A[i][k] = s;
         }}
     }}
-{_adjugate_solve(nc, T)}{gate}
+{_adjugate_solve(nc, T, task)}{gate}
     for (j = 0; j < NJ; ++j) {{
         const {T} z = {z}; /* where the servo's lag carries joint j on its own */
         const {T} hi = ({name}_QHI[j] - z) * {lit(1.0 / p["gain_u"], T)}; /* / gain_u */
@@ -146,12 +176,12 @@ static {up}_INLINE void {name}_law_pre(const {T} x[{up}_N], const {T} J[NC][NJ],
 
 int {name}_control_jac(const {T} x[{up}_N], const {T} J[NC][NJ], {T} u[{up}_M])
 {{
-    {T} ul[NJ], g;
+    {T} ul[NJ], g{keep_decl};
     int j, bad = 0;
-    {name}_law_pre(x, J, ul, &g);
+    {name}_law_pre(x, J, ul, &g{keep_pass});
     if ({name}_network(x, u)) {{
         return 1;
-    }}
+    }}{project}
     for (j = 0; j < NJ; ++j) {{ /* u = clip(u_law + rho g u_net, -U_law, U_law) */
         const {T} v = ul[j] + {lit(p["scale"], T)} * g * u[j];
         u[j] = v < -{name}_UL[j] ? -{name}_UL[j] : (v > {name}_UL[j] ? {name}_UL[j] : v);
@@ -177,11 +207,12 @@ int {name}_control(const {T} x[{up}_N], {T} u[{up}_M])
 #undef {up}_INLINE"""
 
 
-def _adjugate_solve(nc: int, T: str) -> str:
+def _adjugate_solve(nc: int, T: str, keep: bool = False) -> str:
     """C that overwrites ``y`` with ``A^-1 y`` for the ``nc x nc`` (2 or 3) symmetric ``A`` given by its lower
     triangle: the adjugate (the cofactors, each a difference of two products) over the determinant, one division
     and no square root, so the law's chain of dependent operations is short (the Cholesky factor it replaced took a
-    square root and a division per row, one after the other)."""
+    square root and a division per row, one after the other). ``keep``: also ``Ai = A^-1`` (whole), for the
+    residual's projection."""
     if nc not in (2, 3):
         raise ValueError(f"the law's closed-form solve is written for 2 or 3 task coordinates, got {nc}")
 
@@ -203,11 +234,16 @@ def _adjugate_solve(nc: int, T: str) -> str:
         f"        y[{i}] = ({' + '.join(f'c{max(i, j)}{min(i, j)} * v{j}' for j in range(nc))}) * r;" for i in range(nc)
     )
     cofs = "\n".join(f"        const {T} c{i}{j} = {e};" for (i, j), e in cof.items())
+    kept = (
+        "".join(f"\n        Ai[{i}][{j}] = c{max(i, j)}{min(i, j)} * r;" for i in range(nc) for j in range(nc))
+        if keep
+        else ""
+    )
     return f"""    {{ /* y = A^-1 v = adj(A) v / det(A): the cofactors c, one division */
 {cofs}
         const {T} r = {lit(1.0, T)} / ({det});
         const {T} {v};
-{rows}
+{rows}{kept}
     }}"""
 
 
