@@ -90,7 +90,7 @@ def train_and_track(name: str, cfg, plants: tuple[str, ...], label: str, rows: l
 
 
 # The ablation of issue 19: each variant's overrides on top of the task's shipped config (configs/icub_joint.toml
-# ships "DAgger + truncated closed-loop fine-tune phase (shipped)", configs/panda_joint.toml the PANDA recipe). PLAIN undoes every training aid
+# ships ICUB_SHIPPED, configs/panda_joint.toml the PANDA recipe). PLAIN undoes every training aid
 # either task ships (the Panda's closed-loop objective and selection too), so the variants built on it mean the
 # same on both tasks.
 PLAIN = {
@@ -127,6 +127,8 @@ PANDA = {
     "train.learning_rate": 0.001,
     "train.steps": 600,
 }
+# the variant configs/icub_joint.toml ships (tested: its overrides change nothing there)
+ICUB_SHIPPED = "DAgger + fine-tune phase, 300 steps at 3e-4"
 VARIANTS = {
     "plain (before issue 19)": {**PLAIN, **NO_PHASE},
     "residual on DLS": {**RESIDUAL, "train.steps": 1000},
@@ -159,9 +161,17 @@ VARIANTS = {
     },
     # DAgger, then a second phase (train.finetune_steps): 300 steps of ERIM + the truncated closed-loop objective
     # from a fresh Adam at 3e-4, imitation off, the phase's candidates selected every 50 steps
-    "DAgger + truncated closed-loop fine-tune phase (shipped)": {},
-    # the same phase twice as long (its candidates were still falling at the shipped 300 steps)
-    "DAgger + fine-tune phase of 600 steps": {"train.finetune_steps": 600},
+    "DAgger + fine-tune phase, 300 steps at 3e-4": {"train.finetune_steps": 300, "train.finetune_learning_rate": 3e-4},
+    # the same phase twice as long (its candidates were still falling at 300 steps)
+    "DAgger + fine-tune phase, 600 steps at 3e-4": {"train.finetune_steps": 600, "train.finetune_learning_rate": 3e-4},
+    # the phase at a larger step: ten times (at 1e-2 the bank's cost rose above the law's: not a row)
+    "DAgger + fine-tune phase, 300 steps at 3e-3": {"train.finetune_steps": 300, "train.finetune_learning_rate": 3e-3},
+    "DAgger + fine-tune phase, 600 steps at 1e-3": {"train.finetune_steps": 600, "train.finetune_learning_rate": 1e-3},
+    # two phases, each from a fresh Adam: the 3e-4 phase, then 300 steps at 3e-3 from the networks it returned
+    "DAgger + fine-tune phases, 300 steps at 3e-4 then 300 at 3e-3": {
+        "train.finetune_steps": [300, 300],
+        "train.finetune_learning_rate": [3e-4, 3e-3],
+    },
     "Panda recipe: residual + on-policy + closed-loop objective + selection (panda_joint shipped)": PANDA,
     "Panda recipe without selection": {**PANDA, "train.select": "last"},
     "Panda recipe without the closed-loop objective": {**PANDA, "train.closed_loop_weight": 0.0},
@@ -224,6 +234,11 @@ def ablation(
         r.update(summarise(runs_of(ctrl, cfg, problem), base))
         data[name] = r
         print(_ablation_row(name, r), flush=True)
+    # read again: another process may have written rows since this one started (concurrent ablations of a task)
+    data = {
+        **(json.loads(old.read_text()).get("variants", {}) if old.exists() else {}),
+        **{n: data[n] for n in variants},
+    }
     rows = [_ablation_row(name, data[name]) for name in VARIANTS if name in data]
     law = summarise(base["pd"], base)
     nmpc_circle = {k[7:]: 1e3 * v["rms_error_after_1s_m"] for k, v in base["nmpc"].items() if k.startswith("circle")}

@@ -105,3 +105,28 @@ def test_a_checkpoint_in_the_phase_resumes_as_the_uninterrupted_run(base):
 def test_the_phase_is_for_joint_tasks(planar_cfg):
     with pytest.raises(ConfigError, match="finetune_steps"):
         with_overrides(planar_cfg, {"train.finetune_steps": 10})
+
+
+def test_phases_one_after_another(base):
+    """``finetune_steps = [10, 10]`` with a step size each: the first phase is the one-phase run (the checkpoint at
+    its end, bit for bit), the second starts from its networks with a fresh Adam at its own step size (so the run
+    is not one phase of 20 steps), and its checkpoint inside the second phase resumes to the uninterrupted run."""
+    two = with_overrides(base, {"train.finetune_steps": [10, 10], "train.finetune_learning_rate": [1e-3, 3e-2]})
+    saved = []
+    whole = train(two, checkpoint=saved.append)
+    assert [t.steps_done for t in saved] == [10, 20, 30, 40] and whole.steps_done == 40
+    one = train(with_overrides(base, {"train.finetune_steps": 10, "train.finetune_learning_rate": 1e-3}))
+    _same(saved[2], one)
+    longer = train(with_overrides(base, {"train.finetune_steps": 20, "train.finetune_learning_rate": 1e-3}))
+    assert any(not np.allclose(whole.params[k], longer.params[k]) for k in whole.params)
+    resumed = train(two, resume=saved[2])  # the second phase's start
+    for k in whole.params:
+        np.testing.assert_allclose(resumed.params[k], whole.params[k], rtol=1e-5, atol=1e-7)
+
+
+def test_one_step_size_per_phase(base):
+    with pytest.raises(ConfigError, match="one per phase"):
+        with_overrides(base, {"train.finetune_steps": [10, 10], "train.finetune_learning_rate": [1e-3]})
+    cfg = with_overrides(base, {"train.finetune_steps": [10, 0, 5], "train.finetune_learning_rate": [1e-3, 1.0, 2e-3]})
+    assert cfg.train.finetune_phases == ((10, 1e-3), (5, 2e-3))  # a phase of 0 steps is none
+    assert with_overrides(base, {"train.finetune_steps": [4, 6]}).train.finetune_phases == ((4, 3e-4), (6, 3e-4))

@@ -175,13 +175,23 @@ def _joint_training_aids(cfg: TaskConfig, data: Mapping[str, Any]) -> None:
             "train.pretrain_steps, train.onpolicy_fraction, train.imitation_weight: the teacher and on-policy "
             "states are for joint tasks"
         )
-    if cfg.train.closed_loop_weight > 0 or cfg.train.finetune_steps > 0:
+    if cfg.train.closed_loop_weight > 0 or cfg.train.finetune_phases:
         _fail(
             "train.closed_loop_weight, train.finetune_steps: the closed-loop objective (on-policy bank) is for "
             "joint tasks"
         )
     if cfg.train.select != "last":
         _fail(f"train.select: {cfg.train.select!r} (closed-loop model selection) needs a joint-space task")
+
+
+def _one_step_size_per_phase(cfg: TaskConfig, data: Mapping[str, Any]) -> None:
+    tc = cfg.train
+    lr, steps = tc.finetune_learning_rate, tc.finetune_steps
+    if isinstance(lr, tuple) and len(lr) != (len(steps) if isinstance(steps, tuple) else 1):
+        _fail(
+            f"train.finetune_learning_rate: {len(lr)} step sizes for the phases of train.finetune_steps = "
+            f"{steps!r}: give one per phase, or one number for all"
+        )
 
 
 def _imitation_has_labels(cfg: TaskConfig, data: Mapping[str, Any]) -> None:
@@ -214,6 +224,7 @@ RULES: tuple[Rule, ...] = (
     Rule("gauss_newton minimises the mean", _gauss_newton_mean_loss),
     Rule("the residual, teacher and on-policy states are for joint tasks", _joint_training_aids),
     Rule("the imitation term has labels", _imitation_has_labels),
+    Rule("one fine-tune step size per phase", _one_step_size_per_phase),
 )
 
 _REGISTERED: dict[str, Rule] = {}

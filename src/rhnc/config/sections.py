@@ -255,8 +255,19 @@ class TrainSection:
         doc="closed-loop objective: the mean log cost of every window of this many control steps, so the "
         "tracking between transients counts (0: the log of each motion's whole cost)",
     )
-    finetune_steps: int = _f(0, ge=0, le=1000000, doc="joint tasks: a phase after `steps` (rhnc.training.trainer)")
-    finetune_learning_rate: float = _f(0.0003, gt=0.0, le=10.0, doc="fine-tune phase: its fresh Adam's step size")
+    finetune_steps: int | tuple = _f(
+        0,
+        ge=0,
+        le=1000000,
+        doc="joint tasks: a phase of this many steps after `steps` (rhnc.training.trainer), or a list, one phase "
+        "after another",
+    )
+    finetune_learning_rate: float | tuple = _f(
+        0.0003,
+        gt=0.0,
+        le=10.0,
+        doc="fine-tune phase: its fresh Adam's step size (a list: one per phase of finetune_steps)",
+    )
     finetune_closed_loop_weight: float = _f(1.0, gt=0.0, le=1e6, doc="fine-tune phase: its closed_loop_weight")
     validation: int = _f(2048, ge=1, doc="size of the fixed validation set")
     eval_every: int = _f(100, ge=1, doc="validation cost computed every this many steps")
@@ -275,6 +286,15 @@ class TrainSection:
         doc="devices one training is split across (the batch and the validation "
         "set are divided among them; both must be multiples of the count), or 'all' JAX sees",
     )
+
+    @property
+    def finetune_phases(self) -> tuple[tuple[int, float], ...]:
+        """``(steps, learning rate)`` of each fine-tune phase in order (``finetune_steps``, ``finetune_learning_rate``;
+        none when the steps are 0; the config's rules check that the two lists are as long)."""
+        steps = self.finetune_steps if isinstance(self.finetune_steps, tuple) else (self.finetune_steps,)
+        lr = self.finetune_learning_rate
+        rates = lr if isinstance(lr, tuple) else (lr,) * len(steps)
+        return tuple((n, r) for n, r in zip(steps, rates) if n > 0)
 
 
 @dataclass(frozen=True)

@@ -13,7 +13,8 @@ least on held-out motions (:mod:`rhnc.training.select`).
 teacher and the imitation term if set), ``N`` more steps on the ERIM objective plus
 ``train.finetune_closed_loop_weight`` times the closed-loop objective, imitation off, from a fresh Adam at
 ``train.finetune_learning_rate`` decaying over the ``N`` steps; ``train.select`` chooses among the phase's
-candidates (its start among them). On the iCub the whole-loop gradient of that objective explodes from the law,
+candidates (its start among them). A list of steps (and of step sizes) makes phases one after another, each from
+the networks the one before returned. On the iCub the whole-loop gradient of that objective explodes from the law,
 but from networks already near it, and truncated (``train.closed_loop_truncate``), it converges.
 
 Training sees the problem only through :class:`rhnc.interfaces.Problem` (dynamics, cost, sampler, bound, and the
@@ -291,31 +292,38 @@ def train(
 
 
 def _phases(cfg: TaskConfig, problem: Problem, progress, resume, checkpoint) -> Trained:
-    """The run, and with ``train.finetune_steps`` its fine-tune phase (module docstring), numbered on from
-    ``train.steps``: a checkpoint before ``train.steps`` first ends phase one, one past it resumes in the phase
-    (the on-policy states collected anew, as in any resumed run)."""
+    """The run, and with ``train.finetune_steps`` its fine-tune phases (module docstring), one after another,
+    numbered on from ``train.steps``: each starts from the networks the one before returned, with a fresh Adam;
+    a checkpoint inside a phase resumes there (the on-policy states collected anew, as in any resumed run)."""
     tc = cfg.train
-    if tc.finetune_steps == 0:
+    phases = tc.finetune_phases
+    if not phases:
         return _train(cfg, problem, progress, resume, checkpoint, tc.steps)
-    first = dataclasses.replace(cfg, train=dataclasses.replace(tc, select="last"))
-    phase = dataclasses.replace(
-        tc,
-        steps=tc.steps + tc.finetune_steps,
-        learning_rate=tc.finetune_learning_rate,
-        closed_loop_weight=tc.finetune_closed_loop_weight,
-        pretrain_steps=0,
-        imitation_weight=0.0,
-        onpolicy_labels=0,
-    )
     keep = None if checkpoint is None else (lambda t: checkpoint(dataclasses.replace(t, config=cfg)))
-    total = tc.steps + tc.finetune_steps  # what progress reports in both phases: the whole run's steps
+    total = tc.steps + sum(n for n, _ in phases)  # what progress reports in every phase: the whole run's steps
     report = None if progress is None else (lambda step, _, c, v: progress(step, total, c, v))
     if resume is None or resume.steps_done < tc.steps:
+        first = dataclasses.replace(cfg, train=dataclasses.replace(tc, select="last"))
         resume = _train(first, problem, report, resume, keep, tc.steps)
-    if resume.steps_done == tc.steps:  # phase one's end: its optimiser state is not the phase's
-        resume = dataclasses.replace(resume, opt_state=[])
-    trained = _train(dataclasses.replace(cfg, train=phase), problem, report, resume, keep, tc.finetune_steps)
-    return dataclasses.replace(trained, config=cfg)
+    start = tc.steps
+    for n, lr in phases:
+        if resume.steps_done >= start + n:  # a checkpoint past this phase
+            start += n
+            continue
+        if resume.steps_done == start:  # the phase's start: the optimiser state before it is not the phase's
+            resume = dataclasses.replace(resume, opt_state=[])
+        phase = dataclasses.replace(
+            tc,
+            steps=start + n,
+            learning_rate=lr,
+            closed_loop_weight=tc.finetune_closed_loop_weight,
+            pretrain_steps=0,
+            imitation_weight=0.0,
+            onpolicy_labels=0,
+        )
+        resume = _train(dataclasses.replace(cfg, train=phase), problem, report, resume, keep, n)
+        start += n
+    return dataclasses.replace(resume, config=cfg)
 
 
 def _train(cfg: TaskConfig, problem: Problem, progress, resume, checkpoint, horizon: int) -> Trained:
