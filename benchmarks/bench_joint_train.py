@@ -128,7 +128,7 @@ PANDA = {
     "train.steps": 600,
 }
 # the variant configs/icub_joint.toml ships (tested: its overrides change nothing there)
-ICUB_SHIPPED = "DAgger + fine-tune phase, 300 steps at 3e-4"
+ICUB_SHIPPED = "DAgger + fine-tune phases, 300 steps at 3e-4 then 300 at 3e-3"
 VARIANTS = {
     "plain (before issue 19)": {**PLAIN, **NO_PHASE},
     "residual on DLS": {**RESIDUAL, "train.steps": 1000},

@@ -130,3 +130,5 @@ def test_one_step_size_per_phase(base):
     cfg = with_overrides(base, {"train.finetune_steps": [10, 0, 5], "train.finetune_learning_rate": [1e-3, 1.0, 2e-3]})
     assert cfg.train.finetune_phases == ((10, 1e-3), (5, 2e-3))  # a phase of 0 steps is none
     assert with_overrides(base, {"train.finetune_steps": [4, 6]}).train.finetune_phases == ((4, 3e-4), (6, 3e-4))
+    off = {"train.finetune_steps": 0, "train.finetune_learning_rate": [1e-3, 2e-3]}  # phases off: the list unread
+    assert with_overrides(base, off).train.finetune_phases == ()

@@ -187,7 +187,8 @@ def _joint_training_aids(cfg: TaskConfig, data: Mapping[str, Any]) -> None:
 def _one_step_size_per_phase(cfg: TaskConfig, data: Mapping[str, Any]) -> None:
     tc = cfg.train
     lr, steps = tc.finetune_learning_rate, tc.finetune_steps
-    if isinstance(lr, tuple) and len(lr) != (len(steps) if isinstance(steps, tuple) else 1):
+    # no phase (0 steps) reads no step size: a task that turns its phases off keeps its list
+    if isinstance(lr, tuple) and steps != 0 and len(lr) != (len(steps) if isinstance(steps, tuple) else 1):
         _fail(
             f"train.finetune_learning_rate: {len(lr)} step sizes for the phases of train.finetune_steps = "
             f"{steps!r}: give one per phase, or one number for all"
