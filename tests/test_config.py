@@ -282,6 +282,11 @@ RULE_CASES = {
         lambda d: d.setdefault("train", {}).update(imitation_weight=1.0, pretrain_steps=0, onpolicy_labels=0),
         "train.imitation_weight: the imitation term needs labels",
     ),
+    "one fine-tune step size per phase": (
+        _joint_data,
+        lambda d: d.setdefault("train", {}).update(finetune_steps=[10, 10], finetune_learning_rate=[1e-3]),
+        "train.finetune_learning_rate: 1 step sizes for the phases",
+    ),
 }
 
 

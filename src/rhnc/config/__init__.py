@@ -7,7 +7,8 @@ missing field is refused with a :class:`~rhnc.errors.ConfigError` naming it
 (``cost.r: must be >= 0, got -1``). Units are SI: metres, seconds, radians.
 
 The package: :mod:`~rhnc.config.fields` (a field's range and the check of a value),
-:mod:`~rhnc.config.sections` (one frozen dataclass per section), :mod:`~rhnc.config.rules` (the rules
+:mod:`~rhnc.config.sections` (one frozen dataclass per section; ``[policy]`` and ``[train]`` in
+:mod:`~rhnc.config.training`), :mod:`~rhnc.config.rules` (the rules
 across sections, a table) and :mod:`~rhnc.config.task` (the whole config, TOML in and out, overrides).
 The rules that need the arm are added by :mod:`rhnc.factory` (imported by ``import rhnc``).
 """
