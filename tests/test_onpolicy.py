@@ -31,6 +31,15 @@ def _networks(problem, seed: int, out_scale: float):
     return {**params, last: out_scale * params[last]}, scale
 
 
+def _stage_costs_at(problem, bank, command, stage0, scale0, xs):
+    """Each command's stage cost ``(motions, K - 1)`` recomputed from the visited states ``xs`` ``(motions, K, n)``
+    held fixed: the command of ``stage0`` at each, one model step, scored on the bank's true target."""
+    us = jax.vmap(jax.vmap(lambda x: command(stage0, scale0, x)))(xs[:, :-1])
+    q1, qd1, _, _ = problem.split(problem.step(xs[:, :-1], us))
+    e1 = bank.truth[:, 1:] - jax.vmap(jax.vmap(problem.arm.position))(q1)
+    return problem.stage_cost(problem.state(q1, qd1, e1, bank.truth_vels[:, 1:]), us)
+
+
 # (task, relative tolerance): the planar arm never meets the real loop's joint-limit guard, so the two loops are the
 # same to rounding; the iCub's guard (its shoulder cable constraints, which the DLS law's box clip does not see)
 # acts a few times a second from the start, and the JAX loop does not model it (measured: 0.1-2.3% apart)
@@ -126,10 +135,7 @@ def test_truncated_closed_loop_gradient():
         xs = full.collect(params, jnp.asarray(scale)).reshape(full.goals.shape[:2] + (problem.n,))
 
         def own_stage_costs(p):
-            us = jax.vmap(jax.vmap(lambda x: command(p, scale0, x)))(xs[:, :-1])
-            q1, qd1, _, _ = problem.split(problem.step(xs[:, :-1], us))
-            e1 = full.truth[:, 1:] - jax.vmap(jax.vmap(problem.arm.position))(q1)
-            return jnp.sum(problem.stage_cost(problem.state(q1, qd1, e1, full.truth_vels[:, 1:]), us))
+            return jnp.sum(_stage_costs_at(problem, full, command, p, scale0, xs))
 
         def grad(s):
             return jax.grad(lambda p: jnp.sum(s.costs(p, scale0)))(stage0)
@@ -155,10 +161,7 @@ def test_window_costs_partition_each_motions_cost():
         whole = np.asarray(bank.closed_loop_costs(params, jnp.asarray(scale)))
         tens, ones = (np.asarray(bank.window_costs(stage0, scale0, w)) for w in (12, 1))
         xs = bank.collect(params, jnp.asarray(scale)).reshape(bank.goals.shape[:2] + (problem.n,))
-        us = jax.vmap(jax.vmap(lambda x: command(stage0, scale0, x)))(xs[:, :-1])
-        q1, qd1, _, _ = problem.split(problem.step(xs[:, :-1], us))
-        e1 = bank.truth[:, 1:] - jax.vmap(jax.vmap(problem.arm.position))(q1)
-        own = np.asarray(problem.stage_cost(problem.state(q1, qd1, e1, bank.truth_vels[:, 1:]), us))
+        own = np.asarray(_stage_costs_at(problem, bank, command, stage0, scale0, xs))
         zero = np.asarray(bank.window_costs(stage0, scale0, 0))
     assert tens.shape == (2, 5) and ones.shape == own.shape == (2, 50)
     np.testing.assert_allclose(ones, own, rtol=1e-12)
