@@ -45,14 +45,19 @@ TASKS = {
     "planar_joint": ("planar_joint.toml", "planar_track.toml"),
     "panda_joint": ("panda_joint.toml", "panda_track.toml"),
 }
+# issue 19's goals for the 7-DOF joint tasks (the planar task is held to the same table); the speed ratios are
+# issue 10's
 GOALS = {
-    "suboptimality_median": 0.02,
-    "suboptimality_mean_ratio": 0.01,
+    "suboptimality_median": 0.03,
+    "suboptimality_mean_ratio": 0.02,
+    "suboptimality_nearest_decile": 0.10,
     "closed_loop_cost_ratio": 1.05,
+    "closed_loop_cost_ratio_per_run": 1.15,
     "step_time_ratio": 1000.0,
     "step_time_ratio_c": 10000.0,
-    "circle_rms_after_1s_m": 0.005,
-    "training_time_s": 600.0,
+    "circle_rms_after_1s_m": 0.001,
+    "jump_settle_error_m": 0.005,
+    "training_time_s": 900.0,
 }
 
 
@@ -175,25 +180,9 @@ def task_section(name: str, r: dict) -> list[str]:
         v["joint_limit_violations"] for rows in r["cases"].values() for v in rows.values() if isinstance(v, dict)
     )
     ratio_c = r.get("step_time_ratio_c")
+    nearest = sub["by_j_opt_decile"][0]["median"]
+    md += ["", "**Goals** (issue 19's):\n", *_goals(r, circle, nearest, violations, ratio_c)]
     md += [
-        "",
-        "**Goals**:\n",
-        f"- median per-sample suboptimality < 2%: {100 * r['suboptimality_median']:.2f}% "
-        f"({_met(r['suboptimality_median'] < GOALS['suboptimality_median'])}); `E[J_nn]/E[J_opt] - 1` < 1%: "
-        f"{100 * r['suboptimality_mean_ratio']:.2f}% ({_met(r['suboptimality_mean_ratio'] < GOALS['suboptimality_mean_ratio'])})",
-        f"- closed-loop cost within 5% of NMPC ({o['plants'][0]} plant): neural/NMPC = "
-        f"{r['closed_loop_cost_ratio']:.3f} ({_met(r['closed_loop_cost_ratio'] <= GOALS['closed_loop_cost_ratio'])}; "
-        f"per run {r['closed_loop_cost_ratio_runs']['min']:.3f} to {r['closed_loop_cost_ratio_runs']['max']:.3f}); "
-        "by plant: " + "; ".join(f"{p} {v['neural']:.3f}" for p, v in r["closed_loop_cost_ratio_by_plant"].items()),
-        f"- per-step time >= 1000x shorter with the NumPy runtime: NMPC ({r['nmpc_solver']})/neural = "
-        f"{r['step_time_ratio']:.0f}x ({_met(r['step_time_ratio'] >= GOALS['step_time_ratio'])})",
-        "- >= 10000x with the generated C: NMPC/C = "
-        + (f"{ratio_c:.0f}x ({_met(ratio_c >= GOALS['step_time_ratio_c'])})" if ratio_c else "not measured (no gcc)"),
-        f"- 3 cm, 0.25 Hz circle within 5 mm RMS after the first second: {1e3 * circle:.2f} mm "
-        f"({_met(circle <= GOALS['circle_rms_after_1s_m'])})",
-        f"- 0 joint-limit violations (every run above): {violations} ({_met(violations == 0)})",
-        f"- training under 10 minutes: {r['training']['wall_time_s']:.0f} s "
-        f"({_met(r['training']['wall_time_s'] < GOALS['training_time_s'])})",
         "",
         " ".join(
             f"![{name} {kind}](results/joint_{name}_{kind}.png)"
@@ -202,6 +191,56 @@ def task_section(name: str, r: dict) -> list[str]:
         "",
     ]
     return md
+
+
+def _per_run(r: dict, plant: str) -> dict[str, list[float]]:
+    """Each controller's cost on every run of ``plant``, in the runs' order."""
+    return {c: [v["cost"] for v in runs] for c, runs in r["closed_loop"]["runs"][plant].items()}
+
+
+def _goals(r: dict, circle: float, nearest: float, violations: int, ratio_c: float | None) -> list[str]:
+    """The goal lines of a task's section, each with what was measured and whether it is met."""
+    summary = r["closed_loop"]["summary"]
+    by_plant = r["closed_loop_cost_ratio_by_plant"]
+    lines = [
+        f"- median per-sample excess < 3%: {100 * r['suboptimality_median']:.2f}% "
+        f"({_met(r['suboptimality_median'] < GOALS['suboptimality_median'])}); `E[J_nn]/E[J_opt] - 1` < 2%: "
+        f"{100 * r['suboptimality_mean_ratio']:.2f}% "
+        f"({_met(r['suboptimality_mean_ratio'] < GOALS['suboptimality_mean_ratio'])}); the decile nearest the "
+        f"target < 10%: {100 * nearest:.1f}% ({_met(nearest < GOALS['suboptimality_nearest_decile'])})",
+    ]
+    for plant, costs in ((p, _per_run(r, p)) for p in summary):
+        worst = max(a / b for a, b in zip(costs["neural"], costs["nmpc"]))
+        below = {c: sum(a < b for a, b in zip(costs["neural"], costs[c])) for c in ("pinv", "rti") if c in costs}
+        n = len(costs["neural"])
+        lines.append(
+            f"- {plant} plant: closed-loop cost within 5% of NMPC: {by_plant[plant]['neural']:.3f} "
+            f"({_met(by_plant[plant]['neural'] <= GOALS['closed_loop_cost_ratio'])}), per run at most 1.15: "
+            f"{worst:.3f} ({_met(worst <= GOALS['closed_loop_cost_ratio_per_run'])}); below the pseudo-inverse law "
+            "and the real-time iteration on every run: "
+            + ", ".join(f"{_label(c, r)} {k} of {n} ({_met(k == n)})" for c, k in below.items())
+            + f"; guard activations {summary[plant]['neural']['guard_activations']:.0f} against NMPC's "
+            f"{summary[plant]['nmpc']['guard_activations']:.0f} "
+            f"({_met(summary[plant]['neural']['guard_activations'] <= summary[plant]['nmpc']['guard_activations'])})"
+        )
+        settle = summary[plant]["neural"].get("jump_settle_error_m")  # older records: not kept
+        if settle is not None:
+            lines.append(
+                f"- {plant} plant: jumps settled within 5 mm 1.5 s after each jump: {_mm(settle)} mm "
+                f"({_met(settle <= GOALS['jump_settle_error_m'])})"
+            )
+    lines += [
+        f"- per-step time >= 1000x shorter with the NumPy runtime: NMPC ({r['nmpc_solver']})/neural = "
+        f"{r['step_time_ratio']:.0f}x ({_met(r['step_time_ratio'] >= GOALS['step_time_ratio'])}; issue 10's goal)",
+        "- >= 10000x with the generated C: NMPC/C = "
+        + (f"{ratio_c:.0f}x ({_met(ratio_c >= GOALS['step_time_ratio_c'])})" if ratio_c else "not measured (no gcc)"),
+        f"- 3 cm, 0.25 Hz circle within 1 mm RMS after the first second: {1e3 * circle:.2f} mm "
+        f"({_met(circle <= GOALS['circle_rms_after_1s_m'])}; this section's one plane, the ablation has all three)",
+        f"- 0 joint-limit violations (every run above): {violations} ({_met(violations == 0)})",
+        f"- training under 15 minutes: {r['training']['wall_time_s']:.0f} s (the training record's wall time) "
+        f"({_met(r['training']['wall_time_s'] < GOALS['training_time_s'])})",
+    ]
+    return lines
 
 
 def _label(c: str, r: dict) -> str:

@@ -287,6 +287,11 @@ RULE_CASES = {
         lambda d: d.setdefault("train", {}).update(finetune_steps=[10, 10], finetune_learning_rate=[1e-3]),
         "train.finetune_learning_rate: 1 step sizes for the phases",
     ),
+    "the tail phase has stages to train": (
+        _planar_data,
+        lambda d: (d["dynamics"].update(horizon=1), d.setdefault("train", {}).update(tail_steps=10)),
+        "train.tail_steps: the tail phase trains stages 1..T-1",
+    ),
 }
 
 

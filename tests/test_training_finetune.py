@@ -10,6 +10,7 @@ import pytest
 from rhnc.config import load_config, with_overrides
 from rhnc.errors import ConfigError
 from rhnc.policy.residual import residual_output
+from rhnc.policy.runtime import Controller
 from rhnc.problems.joint import build_joint_problem
 from rhnc.training.onpolicy import OnPolicySampler, first_stage
 from rhnc.training.residual import residual_jax
@@ -132,3 +133,36 @@ def test_one_step_size_per_phase(base):
     assert with_overrides(base, {"train.finetune_steps": [4, 6]}).train.finetune_phases == ((4, 3e-4), (6, 3e-4))
     off = {"train.finetune_steps": 0, "train.finetune_learning_rate": [1e-3, 2e-3]}  # phases off: the list unread
     assert with_overrides(base, off).train.finetune_phases == ()
+
+
+def test_the_tail_phase_trains_the_later_stages_and_keeps_stage_0(base):
+    """``train.tail_steps``: stage 0 (the network on line) bit for bit the run's without the tail, so the closed
+    loop's command is too; every later stage moved, and the whole chain's validation cost fell over the phase."""
+    before = train(base)
+    cfg = with_overrides(base, {"train.tail_steps": 40, "train.tail_learning_rate": 3e-3})
+    seen = []
+    tail = train(cfg, progress=lambda step, total, *_: seen.append((step, total)))
+    assert tail.steps_done == 60 and tail.config == cfg and seen[-1] == (60, 60)
+    for k in before.params:
+        np.testing.assert_array_equal(tail.params[k][0], before.params[k][0])
+        moved = np.abs(tail.params[k][1:] - before.params[k][1:]).reshape(base.dynamics.horizon - 1, -1).max(1)
+        assert np.all(moved > 0), k
+    x = np.asarray(build_joint_problem(cfg).sample_x0(jax.random.PRNGKey(3), 64), float)
+    np.testing.assert_array_equal(Controller.from_trained(tail).control(x), Controller.from_trained(before).control(x))
+    h = tail.history
+    assert h["step"][1] == 20 and h["val_cost"][-1] < h["val_cost"][1]
+
+
+@pytest.mark.slow
+def test_a_checkpoint_in_the_tail_phase_resumes_as_the_uninterrupted_run(base):
+    """After a fine-tune phase: the checkpoint at the tail's start (a fresh Adam) and one inside it both continue
+    to the uninterrupted run."""
+    cfg = with_overrides(base, {"train.finetune_steps": 10, "train.tail_steps": 20})
+    saved = []
+    whole = train(cfg, checkpoint=saved.append)
+    assert [t.steps_done for t in saved] == [10, 20, 30, 40, 50]
+    for at in (2, 3):
+        resumed = train(cfg, resume=saved[at])
+        for k in whole.params:
+            np.testing.assert_allclose(resumed.params[k], whole.params[k], rtol=1e-5, atol=1e-7)
+        assert resumed.history["step"] == whole.history["step"]

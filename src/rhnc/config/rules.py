@@ -206,6 +206,14 @@ def _imitation_has_labels(cfg: TaskConfig, data: Mapping[str, Any]) -> None:
         )
 
 
+def _tail_has_stages(cfg: TaskConfig, data: Mapping[str, Any]) -> None:
+    if cfg.train.tail_steps > 0 and cfg.dynamics.horizon < 2:
+        _fail(
+            "train.tail_steps: the tail phase trains stages 1..T-1, and with dynamics.horizon = 1 there are none "
+            "(stage 0 is frozen)"
+        )
+
+
 RULES: tuple[Rule, ...] = (
     Rule("joint tasks are of order 2", _joint_order),
     Rule("joint tasks have no delay-aware training", _joint_no_delay),
@@ -226,6 +234,7 @@ RULES: tuple[Rule, ...] = (
     Rule("the residual, teacher and on-policy states are for joint tasks", _joint_training_aids),
     Rule("the imitation term has labels", _imitation_has_labels),
     Rule("one fine-tune step size per phase", _one_step_size_per_phase),
+    Rule("the tail phase has stages to train", _tail_has_stages),
 )
 
 _REGISTERED: dict[str, Rule] = {}

@@ -136,6 +136,15 @@ class TrainSection:
         doc="fine-tune phase: its fresh Adam's step size (a list: one per phase of finetune_steps)",
     )
     finetune_closed_loop_weight: float = _f(1.0, gt=0.0, le=1e6, doc="fine-tune phase: its closed_loop_weight")
+    tail_steps: int = _f(
+        0,
+        ge=0,
+        le=1000000,
+        doc="a last phase of this many ERIM steps on stages 1..T-1 only, stage 0 (the one network run on line) "
+        "frozen: the whole chain's finite-horizon cost falls, the closed loop stays bit for bit (rhnc.training."
+        "trainer); 0: none",
+    )
+    tail_learning_rate: float = _f(0.003, gt=0.0, le=10.0, doc="tail phase: its fresh Adam's step size")
     validation: int = _f(2048, ge=1, doc="size of the fixed validation set")
     eval_every: int = _f(100, ge=1, doc="validation cost computed every this many steps")
     seed: int = _f(0, ge=0, doc="seed of initialisation and sampling")

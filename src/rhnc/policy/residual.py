@@ -126,7 +126,8 @@ class ResidualOutput:
         tape = Tape()
         values = tape.inputs(prob.n + prob.nq)
         parts = [v if v is None else v.tolist() for v in prob.split(np.array(values[: prob.n], dtype=object))]
-        q, qd, e, w = (p if p is not None else [] for p in parts)  # qd [] without a servo lag (then unread)
+        none: list = []  # qd without a servo lag (then unread)
+        q, qd, e, w = (p if p is not None else none for p in parts)
         u_net, nc = values[prob.n :], prob.nc
         J = chain_of(prob.arm).trace(tape, q)[1][:nc]
         v = [self.gain * e[r] + w[r] for r in range(nc)]

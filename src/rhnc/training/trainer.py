@@ -16,6 +16,11 @@ teacher and the imitation term if set), ``N`` more steps on the ERIM objective p
 candidates (its start among them). A list of steps (and of step sizes) makes phases one after another, each from
 the networks the one before returned. On the iCub the whole-loop gradient of that objective explodes from the law,
 but from networks already near it, and truncated (``train.closed_loop_truncate``), it converges.
+``train.tail_steps = N > 0`` ends the run with a tail phase: ``N`` steps of the ERIM objective alone (no
+closed-loop term, no imitation) on stages ``1..T-1``, stage 0 put back after every step, from a fresh Adam at
+``train.tail_learning_rate``; the last networks are returned. Only stage 0 acts on line, so the closed loop is
+bit for bit the one before the phase, while the later stages, which only the finite-horizon cost of the whole
+chain sees, are trained for the states stage 0 leads to.
 
 Training sees the problem only through :class:`rhnc.interfaces.Problem` (dynamics, cost, sampler, bound, and the
 optional reference law, scaling states and residuals), so any problem that has them trains the same way.
@@ -192,13 +197,16 @@ def _start(cfg: TaskConfig, problem: Problem, opt, data: _Data, resume: Trained 
     return params, opt_state, resume.steps_done, history, resume.wall_time_s, labels
 
 
-def _compiled(problem: Problem, tc: TrainSection, opt, data: _Data, rollout, scale_j, split, imitation, sampler):
+def _compiled(
+    problem: Problem, tc: TrainSection, opt, data: _Data, rollout, scale_j, split, imitation, sampler, frozen=False
+):
     """``run(params, opt_state, first, count, pool, labels) -> (params, opt_state, mean cost)`` (one compiled
     chunk of steps; ``pool`` the on-policy states a share ``train.onpolicy_fraction`` of each batch is drawn
     from, unused at 0; ``labels`` the imitation term's ``(X, Y, count)``, unused without ``imitation``, an
     :class:`rhnc.training._imitation.Imitation`) and ``val_cost(params, x0s)``. With ``train.closed_loop_weight``
     the objective adds that weight times the mean log closed-loop cost of the on-policy ``sampler``'s motions
-    (:meth:`OnPolicySampler.closed_loop_costs`, differentiated through the whole closed loop)."""
+    (:meth:`OnPolicySampler.closed_loop_costs`, differentiated through the whole closed loop). ``frozen``: every
+    step puts stage 0's parameters back (bit for bit, whatever the optimiser)."""
     batched = jax.vmap(rollout, (None, None, 0))
     n_on, k_pool = onpolicy_count(tc), jax.random.fold_in(data.key, 13)
 
@@ -229,11 +237,14 @@ def _compiled(problem: Problem, tc: TrainSection, opt, data: _Data, rollout, sca
             idx = jax.random.randint(jax.random.fold_in(k_pool, k), (n_on,), 0, pool.shape[0])
             x0s = x0s.at[:n_on].set(pool[idx].astype(tc.dtype))
         if isinstance(opt, GaussNewton):
-            params, opt_state, value = opt.update(params, opt_state, x0s, jax.random.fold_in(data.k_probe, k))
-            return params, opt_state, acc + value.astype(acc.dtype)
-        (_, value), grads = jax.value_and_grad(loss, has_aux=True)(params, x0s, k, labels)
-        updates, opt_state = opt.update(grads, opt_state, params)
-        return optax.apply_updates(params, updates), opt_state, acc + value.astype(acc.dtype)
+            new, opt_state, value = opt.update(params, opt_state, x0s, jax.random.fold_in(data.k_probe, k))
+        else:
+            (_, value), grads = jax.value_and_grad(loss, has_aux=True)(params, x0s, k, labels)
+            updates, opt_state = opt.update(grads, opt_state, params)
+            new = optax.apply_updates(params, updates)
+        if frozen:
+            new = jax.tree_util.tree_map(lambda a, b: a.at[0].set(b[0]), new, params)
+        return new, opt_state, acc + value.astype(acc.dtype)
 
     @jax.jit
     def run(params, opt_state, first, count, pool, labels):
@@ -292,22 +303,29 @@ def train(
 
 
 def _phases(cfg: TaskConfig, problem: Problem, progress, resume, checkpoint) -> Trained:
-    """The run, and with ``train.finetune_steps`` its fine-tune phases (module docstring), one after another,
-    numbered on from ``train.steps``: each starts from the networks the one before returned, with a fresh Adam;
-    a checkpoint inside a phase resumes there (the on-policy states collected anew, as in any resumed run)."""
+    """The run, and with ``train.finetune_steps`` its fine-tune phases, then with ``train.tail_steps`` the tail
+    phase (module docstring), one after another, numbered on from ``train.steps``: each starts from the networks
+    the one before returned, with a fresh Adam; a checkpoint inside a phase resumes there (the on-policy states
+    collected anew, as in any resumed run)."""
     tc = cfg.train
     phases = tc.finetune_phases
-    if not phases:
+    if not phases and tc.tail_steps == 0:
         return _train(cfg, problem, progress, resume, checkpoint, tc.steps)
     keep = None if checkpoint is None else (lambda t: checkpoint(dataclasses.replace(t, config=cfg)))
-    total = tc.steps + sum(n for n, _ in phases)  # what progress reports in every phase: the whole run's steps
+    total = tc.steps + sum(n for n, _ in phases) + tc.tail_steps  # what progress reports: the whole run's steps
     report = None if progress is None else (lambda step, _, c, v: progress(step, total, c, v))
     if resume is None or resume.steps_done < tc.steps:
-        first = dataclasses.replace(cfg, train=dataclasses.replace(tc, select="last"))
+        first = dataclasses.replace(cfg, train=dataclasses.replace(tc, select="last")) if phases else cfg
         resume = _train(first, problem, report, resume, keep, tc.steps)
     start = tc.steps
-    for n, lr in phases:
-        if resume.steps_done >= start + n:  # a checkpoint past this phase
+    # the tail phase: ERIM alone on the later stages, stage 0 frozen, so closed-loop selection could not tell its
+    # candidates apart (the last networks are returned)
+    tail = (tc.tail_steps, tc.tail_learning_rate, 0.0, "last", True)
+    for n, lr, weight, select, frozen in (
+        *((n, lr, tc.finetune_closed_loop_weight, tc.select, False) for n, lr in phases),
+        tail,
+    ):
+        if n == 0 or resume.steps_done >= start + n:  # no tail phase, or a checkpoint past this phase
             start += n
             continue
         if resume.steps_done == start:  # the phase's start: the optimiser state before it is not the phase's
@@ -316,19 +334,22 @@ def _phases(cfg: TaskConfig, problem: Problem, progress, resume, checkpoint) -> 
             tc,
             steps=start + n,
             learning_rate=lr,
-            closed_loop_weight=tc.finetune_closed_loop_weight,
+            closed_loop_weight=weight,
             pretrain_steps=0,
             imitation_weight=0.0,
             onpolicy_labels=0,
+            select=select,
         )
-        resume = _train(dataclasses.replace(cfg, train=phase), problem, report, resume, keep, n)
+        resume = _train(dataclasses.replace(cfg, train=phase), problem, report, resume, keep, n, frozen)
         start += n
     return dataclasses.replace(resume, config=cfg)
 
 
-def _train(cfg: TaskConfig, problem: Problem, progress, resume, checkpoint, horizon: int) -> Trained:
+def _train(
+    cfg: TaskConfig, problem: Problem, progress, resume, checkpoint, horizon: int, frozen: bool = False
+) -> Trained:
     """One phase: steps from ``resume``'s (or 0) to ``train.steps``, the optimiser's step decaying over
-    ``horizon`` steps."""
+    ``horizon`` steps; ``frozen``: stage 0's parameters kept as they are (the tail phase)."""
     tc = cfg.train
     split = batch_splitter(tc.devices, {"batch": tc.batch, "validation": tc.validation})
     data = _data(problem, tc)
@@ -348,7 +369,7 @@ def _train(cfg: TaskConfig, problem: Problem, progress, resume, checkpoint, hori
         if use_sampler
         else None
     )
-    run, val_loss = _compiled(problem, tc, opt, data, rollout, scale_j, split, imitation, sampler)
+    run, val_loss = _compiled(problem, tc, opt, data, rollout, scale_j, split, imitation, sampler, frozen)
     select = Selection(cfg, problem, command, step, params, scale_j) if tc.select == "closed_loop" else None
     t0, trained, pool, fits = time.perf_counter(), None, None, jnp.zeros(1, tc.dtype)
     while step < tc.steps or trained is None:
