@@ -13,7 +13,7 @@ import numpy as np
 
 from rhnc.analysis.bench.loops import PinvLaw, run_joint
 from rhnc.analysis.bench.metrics import loop_metrics
-from rhnc.analysis.bench.suboptimality import held_out_states
+from rhnc.analysis.bench.suboptimality import applied_command_excess, held_out_states
 from rhnc.baselines.nmpc.joint import JointNMPC, joint_optimum
 from rhnc.online.targets import circle_target, target_trajectory
 from rhnc.problems.joint import build_joint_problem
@@ -66,24 +66,24 @@ def nmpc_runs(cfg, plant="kinematic", solver="sqp-hpipm", tol=1e-6, log=print) -
     return data
 
 
-def excess(ctrl, problem, samples: int, seed: int, optimum=None) -> dict:
-    """Per-state excess ``J_nn / J_opt - 1`` on held-out states; ``optimum(x0, starts) -> J_opt`` (default
-    IPOPT's multi-start :func:`joint_optimum`)."""
+def excess(ctrl, problem, samples: int, seed: int) -> dict:
+    """Per-state excess ``J_nn / J_opt - 1`` on held-out states against IPOPT's multi-start
+    :func:`joint_optimum`, and that of the first command alone (``applied_*``: the networks' first command, then
+    the optimal remaining stages; :func:`applied_command_excess`)."""
     x0 = held_out_states(problem, samples, seed)
     xs, us = rollout(problem.step, ctrl.policy, x0, problem.horizon)
     j_nn = problem.rollout_cost(xs, us)
-    if optimum is None:
-        j_opt = joint_optimum(problem, x0, {"reference": problem.reference_rollout(x0)[1], "network": us}).cost
-    else:
-        j_opt = np.minimum(optimum(x0, us), j_nn)
+    j_opt = joint_optimum(problem, x0, {"reference": problem.reference_rollout(x0)[1], "network": us}).cost
     r = j_nn / np.maximum(j_opt, 1e-12) - 1.0
     near = j_opt <= np.quantile(j_opt, 0.1)
+    applied = applied_command_excess(problem, xs, us, j_opt)
     return {
         "median": float(np.median(r)),
         "mean_ratio": float(np.mean(j_nn) / np.mean(j_opt) - 1.0),
         "decile_near": float(np.median(r[near])),
         "mean_cost": float(np.mean(j_nn)),
         "mean_opt": float(np.mean(j_opt)),
+        **{f"applied_{k}": applied[k] for k in ("median", "mean_ratio", "decile_near", "later_stages_share")},
     }
 
 

@@ -120,7 +120,8 @@ def task_section(name: str, r: dict) -> list[str]:
         f"{100 * sub['mean_ratio']:.2f}% (best start: {sub['best_start']}). On the survey's "
         f"{len(loop)} closed-loop states (near the target, `J_opt` near 0), `(J_nn - J_opt) / max(J_opt, 1)`: "
         f"median {np.median(loop):.3g}, p95 {np.percentile(loop, 95):.3g}. "
-        "Per decile of `J_opt` (the large ratios are states whose optimum is nearly zero):\n",
+        + _applied(sub)
+        + "Per decile of `J_opt` (the large ratios are states whose optimum is nearly zero):\n",
         "| J_opt range | median | p95 | worst | E-ratio | mean J_nn - J_opt |",
         "|---|---|---|---|---|---|",
     ]
@@ -193,6 +194,20 @@ def task_section(name: str, r: dict) -> list[str]:
     return md
 
 
+def _applied(sub: dict) -> str:
+    """The sentence on the first command's own excess (records before it was measured: none)."""
+    a = sub.get("applied")
+    if a is None:
+        return ""
+    return (
+        "The first command alone (the network that acts on line, then the optimal remaining stages from the state "
+        f"it leads to; `rhnc.analysis.bench.suboptimality.applied_command_excess`): median {100 * a['median']:.2f}%, "
+        f"p95 {100 * a['p95']:.1f}%, `E[J_first]/E[J_opt] - 1` = {100 * a['mean_ratio']:.2f}%, the decile nearest "
+        f"the target {100 * a['decile_near']:.1f}%; the later stages, which the closed loop never runs, carry "
+        f"{100 * a['later_stages_share']:.0f}% of the networks' excess over the optimum. "
+    )
+
+
 def _per_run(r: dict, plant: str) -> dict[str, list[float]]:
     """Each controller's cost on every run of ``plant``, in the runs' order."""
     return {c: [v["cost"] for v in runs] for c, runs in r["closed_loop"]["runs"][plant].items()}
@@ -209,6 +224,14 @@ def _goals(r: dict, circle: float, nearest: float, violations: int, ratio_c: flo
         f"({_met(r['suboptimality_mean_ratio'] < GOALS['suboptimality_mean_ratio'])}); the decile nearest the "
         f"target < 10%: {100 * nearest:.1f}% ({_met(nearest < GOALS['suboptimality_nearest_decile'])})",
     ]
+    a = r["suboptimality"].get("applied")
+    if a is not None:
+        lines.append(
+            f"- the same three for the first command alone (then the optimal tail): {100 * a['median']:.2f}% "
+            f"({_met(a['median'] < GOALS['suboptimality_median'])}), {100 * a['mean_ratio']:.2f}% "
+            f"({_met(a['mean_ratio'] < GOALS['suboptimality_mean_ratio'])}), {100 * a['decile_near']:.1f}% "
+            f"({_met(a['decile_near'] < GOALS['suboptimality_nearest_decile'])})"
+        )
     for plant, costs in ((p, _per_run(r, p)) for p in summary):
         worst = max(a / b for a, b in zip(costs["neural"], costs["nmpc"]))
         below = {c: sum(a < b for a, b in zip(costs["neural"], costs[c])) for c in ("pinv", "rti") if c in costs}

@@ -128,7 +128,7 @@ PANDA = {
     "train.steps": 600,
 }
 # the variant configs/icub_joint.toml ships (tested: its overrides change nothing there)
-ICUB_SHIPPED = "DAgger + fine-tune phases, 300 steps at 3e-4 then 300 at 3e-3"
+ICUB_SHIPPED = "DAgger + fine-tune phases, 300 steps at 3e-4 then 300 at 3e-3 twice"
 VARIANTS = {
     "plain (before issue 19)": {**PLAIN, **NO_PHASE},
     "residual on DLS": {**RESIDUAL, "train.steps": 1000},
@@ -172,6 +172,11 @@ VARIANTS = {
         "train.finetune_steps": [300, 300],
         "train.finetune_learning_rate": [3e-4, 3e-3],
     },
+    # a third phase like the second: a warm restart of Adam at 3e-3 from the networks the second returned
+    "DAgger + fine-tune phases, 300 steps at 3e-4 then 300 at 3e-3 twice": {
+        "train.finetune_steps": [300, 300, 300],
+        "train.finetune_learning_rate": [3e-4, 3e-3, 3e-3],
+    },
     "Panda recipe: residual + on-policy + closed-loop objective + selection (panda_joint shipped)": PANDA,
     "Panda recipe without selection": {**PANDA, "train.select": "last"},
     "Panda recipe without the closed-loop objective": {**PANDA, "train.closed_loop_weight": 0.0},
@@ -181,9 +186,14 @@ VARIANTS = {
 def _ablation_row(name: str, r: dict) -> str:
     c = r["circle_mm"]
     cpu = f"{r['train_cpu_s']:.0f}" if "train_cpu_s" in r else "-"  # not recorded by the first runs
+    applied = (  # measured since the tail phase (train.tail_steps)
+        f"{100 * r['applied_median']:.1f}% / {100 * r['applied_mean_ratio']:.1f}% / {100 * r['applied_decile_near']:.1f}%"
+        if "applied_median" in r
+        else "-"
+    )
     return (
         f"| {name} | {r['steps']} | {r['train_wall_s']:.0f} ({cpu}) | {r['val_cost']:.4g} | {100 * r['median']:.1f}% | "
-        f"{100 * r['decile_near']:.1f}% | {100 * r['mean_ratio']:.1f}% | {r['cost_vs_nmpc']:.3f} | "
+        f"{100 * r['decile_near']:.1f}% | {100 * r['mean_ratio']:.1f}% | {applied} | {r['cost_vs_nmpc']:.3f} | "
         f"{r['per_run_max']:.2f} | {r['cost_vs_pd']:.3f} | {r['runs_beating_pd']}/{r['runs']} | "
         f"{c['xy']:.2f} / {c['xz']:.2f} / {c['yz']:.2f} | {r['guard']} / {r['guard_nmpc']} | {r['violations']} |"
     )
@@ -250,7 +260,9 @@ def ablation(
         f"issue 19's training aids on `configs/{task}.toml` (overrides in `VARIANTS`), one run each, seed 0. "
         "Excess columns: `J_nn / J_opt - 1` on "
         f"{samples} held-out states against IPOPT's multi-start optimum (the decile nearest the target is "
-        f"{max(samples // 10, 1)} states: noisy); cost columns: the joint problem's stage cost summed over 3 motions "
+        f"{max(samples // 10, 1)} states: noisy); first command: the same excess of the networks' first command "
+        "followed by the optimal remaining T - 1 stages (IPOPT from the state it leads to), the part of the "
+        "networks that acts on line (the later stages enter `J_nn` but never the closed loop); cost columns: the joint problem's stage cost summed over 3 motions "
         "(Lissajous, random acceleration, jumps) x 2 seeds x 6 s on the kinematic plant, against NMPC (sqp-hpipm, "
         f"tol {base['tol']:g}) and the pseudo-inverse (DLS) law; circles: 3 cm, 0.25 Hz about the workspace centre, "
         "RMS after 1 s; guard activations over all runs, the network's / NMPC's. Training wall time (and the "
@@ -266,9 +278,9 @@ def ablation(
         f"{law['circle_mm']['yz']:.2f} mm).",
         "",
         "| variant | ERIM steps | wall (CPU) [s] | validation cost | median excess | decile nearest | E-ratio - 1 | "
-        "cost / NMPC | worst run / NMPC | cost / law | runs below law | circle xy / xz / yz [mm] | "
-        "guard (nn / NMPC) | violations |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "first command: median / E-ratio / nearest | cost / NMPC | worst run / NMPC | cost / law | runs below law | "
+        "circle xy / xz / yz [mm] | guard (nn / NMPC) | violations |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
         *rows,
         "",
         "Variants of `VARIANTS` without a row were not run in this record (each run of the shipped budget takes "

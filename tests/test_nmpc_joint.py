@@ -180,3 +180,27 @@ def test_stage_state_is_the_rollout(tau, rng):
     assert nz == problem.n - 2 * problem.nc
     for t in range(problem.horizon + 1):
         np.testing.assert_allclose(problem.stage_state(x0, xs[:, t, :nz], t), xs[:, t], rtol=1e-12, atol=1e-14)
+
+
+def test_the_applied_commands_excess_follows_the_principle_of_optimality(planar_short):
+    """``applied_command_excess``: for the optimum's own commands the first command then the optimal tail is the
+    optimum again (Bellman), an excess of zero; for another sequence (the law's) it is the first command's stage
+    cost plus the optimum of the problem built with one stage fewer, between ``J_opt`` and ``J_nn``."""
+    from rhnc.analysis.bench.suboptimality import applied_command_excess
+
+    problem = planar_short
+    x0 = _states(problem, 8, seed=3)
+    law = problem.reference_rollout(x0)[1]
+    opt = joint_optimum(problem, x0, {"pinv": law})
+    exact = applied_command_excess(problem, _rollout(problem, x0, opt.us), opt.us, opt.cost)
+    assert exact["worst"] < 1e-6 and exact["min"] > -1e-6
+    xs = _rollout(problem, x0, law)
+    j_law = problem.rollout_cost(xs, law)
+    r = applied_command_excess(problem, xs, law, opt.cost)
+    shorter = _problem("planar_joint", **{"dynamics.horizon": problem.horizon - 1})
+    tail = joint_optimum(shorter, xs[:, 1], {"pinv": law[:, 1:]}).cost
+    first = problem.rollout_cost(xs[:, :2], law[:, :1]) - problem.terminal_cost(xs[:, 1]) + tail
+    best = np.minimum(opt.cost, first)
+    np.testing.assert_allclose(r["per_sample"], first / best - 1.0, rtol=1e-6, atol=1e-9)
+    assert np.all(best <= first) and np.all(first <= j_law + 1e-9) and np.mean(first) < np.mean(j_law)
+    assert 0.0 < r["later_stages_share"] <= 1.0
