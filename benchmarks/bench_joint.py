@@ -250,7 +250,9 @@ def _goals(r: dict, circle: float, nearest: float, violations: int, ratio_c: flo
         if settle is not None:
             lines.append(
                 f"- {plant} plant: jumps settled within 5 mm 1.5 s after each jump: {_mm(settle)} mm "
-                f"({_met(settle <= GOALS['jump_settle_error_m'])})"
+                f"({_met(settle <= GOALS['jump_settle_error_m'])}; NMPC "
+                f"{_mm(summary[plant]['nmpc']['jump_settle_error_m'])} mm, the pseudo-inverse law "
+                f"{_mm(summary[plant]['pinv']['jump_settle_error_m'])} mm)"
             )
     lines += [
         f"- per-step time >= 1000x shorter with the NumPy runtime: NMPC ({r['nmpc_solver']})/neural = "
