@@ -1,11 +1,15 @@
 """Test setup: JAX strict (float64 available, no silent rank promotion), small fixtures."""
 
+import os
 from pathlib import Path
 
 import jax
 import numpy as np
 import pytest
 
+# JAX's persistent compilation cache (rhnc.training.compile_cache) stays off in the suite, and in the programs it
+# starts: parallel workers do not share one cache (tests/test_compile_cache.py turns it on where it checks it)
+os.environ.setdefault("RHNC_JAX_CACHE", "off")
 jax.config.update("jax_enable_x64", True)
 jax.config.update("jax_numpy_rank_promotion", "raise")
 

@@ -47,6 +47,7 @@ from rhnc.policy.record import Trained, empty_history
 from rhnc.policy.residual import residual_output
 from rhnc.problems.factory import problem_for
 from rhnc.problems.rollout import scan_rollout
+from rhnc.training import compile_cache
 from rhnc.training._imitation import Imitation
 from rhnc.training.gauss_newton import GaussNewton
 from rhnc.training.onpolicy import OnPolicySampler, first_stage, onpolicy_count, onpolicy_pool
@@ -293,7 +294,10 @@ def train(
     Notes
     -----
     ``train.dtype = "float64"`` trains with JAX's 64-bit mode on for the call only (``jax.enable_x64``).
+    JAX's persistent compilation cache is turned on (:mod:`rhnc.training.compile_cache`: ``~/.cache/rhnc/jax``;
+    ``RHNC_JAX_CACHE=off`` leaves it off), so a phase or a run compiled before loads its programs.
     """
+    compile_cache.enable()
     cfg = pin_workspace(cfg)
     if resume is not None:
         check_resume(resume, cfg)  # before any sampling or compiling: a wrong checkpoint is refused at once

@@ -1,0 +1,38 @@
+"""JAX's persistent compilation cache for training runs.
+
+A training run compiles its step function, the on-policy closed loops and the selection's scoring once per
+phase (each phase is a new closure), about 90 s per phase on the iCub joint task on 2 cores; phases of the same
+structure (the same step size and length) compile to the same XLA program. With the cache on, such a phase, and
+every later run of the same task, loads the compiled program instead (measured: a 50-step phase after the
+shipped iCub phases, 139 s cold, 48 s from the cache). The programs are the same, so are the results.
+
+:func:`enable` is called by :func:`rhnc.training.trainer.train`: the cache is ``~/.cache/rhnc/jax`` (or
+``$RHNC_JAX_CACHE``), unless JAX's own ``JAX_COMPILATION_CACHE_DIR`` / ``jax_compilation_cache_dir`` is set
+(then that one is used) or ``RHNC_JAX_CACHE=off``.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import jax
+
+__all__ = ["DEFAULT", "enable"]
+
+DEFAULT = Path.home() / ".cache" / "rhnc" / "jax"
+
+
+def enable() -> Path | None:
+    """Point JAX's persistent compilation cache at rhnc's directory (module docstring); the directory in use, or
+    ``None`` when turned off. Takes effect if called before the process's first compilation (JAX reads the
+    setting once); later it changes nothing."""
+    choice = os.environ.get("RHNC_JAX_CACHE", "")
+    if choice.lower() == "off":
+        return None
+    if jax.config.jax_compilation_cache_dir:  # the user's own JAX setting wins
+        return Path(jax.config.jax_compilation_cache_dir)
+    path = Path(choice) if choice else DEFAULT
+    path.mkdir(parents=True, exist_ok=True)
+    jax.config.update("jax_compilation_cache_dir", str(path))
+    return path
