@@ -30,8 +30,9 @@ def enable() -> Path | None:
     choice = os.environ.get("RHNC_JAX_CACHE", "")
     if choice.lower() == "off":
         return None
-    if jax.config.jax_compilation_cache_dir:  # the user's own JAX setting wins
-        return Path(jax.config.jax_compilation_cache_dir)
+    own = jax.config.jax_compilation_cache_dir  # type: ignore[attr-defined]  # a flag the stubs do not list
+    if own:  # the user's own JAX setting wins
+        return Path(own)
     path = Path(choice) if choice else DEFAULT
     path.mkdir(parents=True, exist_ok=True)
     jax.config.update("jax_compilation_cache_dir", str(path))
