@@ -13,14 +13,16 @@ shipped iCub phases, 139 s cold, 48 s from the cache). The programs are the same
 
 from __future__ import annotations
 
+import importlib.util
 import os
 from pathlib import Path
 
 import jax
 
-__all__ = ["DEFAULT", "enable"]
+__all__ = ["DEFAULT", "MAX_BYTES", "enable"]
 
 DEFAULT = Path.home() / ".cache" / "rhnc" / "jax"
+MAX_BYTES = 2 * 1024**3  # least recently used entries go beyond this (the iCub joint task's run writes 18 MB)
 
 
 def enable() -> Path | None:
@@ -36,4 +38,8 @@ def enable() -> Path | None:
     path = Path(choice) if choice else DEFAULT
     path.mkdir(parents=True, exist_ok=True)
     jax.config.update("jax_compilation_cache_dir", str(path))
+    if importlib.util.find_spec("filelock") is not None:
+        # a bounded cache: JAX then locks each read and write, so that parallel trainings (a Ray sweep's
+        # workers, which bring filelock) never read an entry another is writing
+        jax.config.update("jax_compilation_cache_max_size", MAX_BYTES)
     return path
