@@ -9,7 +9,8 @@ from rhnc.config import load_config
 from rhnc.policy.network import init_params
 from rhnc.problems.cartesian import build_problem
 from rhnc.training.gauss_newton import GaussNewton
-from rhnc.training.trainer import _batch_residuals, make_rollout
+from rhnc.training.optimizers import batch_residuals
+from rhnc.training.trainer import make_rollout
 
 
 def test_one_step_solves_a_linear_least_squares_problem(rng):
@@ -47,6 +48,6 @@ def test_batch_residuals_sum_to_the_mean_cost():
     scale = jnp.ones((problem.horizon, problem.n))
     x0 = problem.sample_x0(jax.random.PRNGKey(2), 16)
     rollout = make_rollout(problem, "float64")
-    r = _batch_residuals(problem, rollout, scale, lambda x: x)(params, x0)  # one device: no split
+    r = batch_residuals(problem, rollout, scale, lambda x: x)(params, x0)  # one device: no split
     cost = jax.vmap(rollout, (None, None, 0))(params, scale, x0)[2]
     np.testing.assert_allclose(jnp.sum(r**2), jnp.mean(cost), rtol=1e-12)

@@ -51,6 +51,7 @@ from rhnc.training import compile_cache
 from rhnc.training._imitation import Imitation
 from rhnc.training.gauss_newton import GaussNewton
 from rhnc.training.onpolicy import OnPolicySampler, first_stage, onpolicy_count, onpolicy_pool
+from rhnc.training.optimizers import make_optimizer, optimizer_for
 from rhnc.training.residual import residual_jax, zero_last_layer
 from rhnc.training.resume import check_resume, problem_reads
 from rhnc.training.select import Selection
@@ -91,32 +92,6 @@ def make_rollout(problem: Problem, dtype: str = "float32", output=None):
     return rollout
 
 
-def make_optimizer(tc: TrainSection, total_steps: int):
-    """Adam with an exponentially decaying step (default), or the paper's stochastic gradient.
-
-    ``sgd`` is eq. (10) exactly: ``w(k+1) = w(k) - alpha(k) g(k) + eta (w(k) - w(k-1))`` with the Robbins-Monro
-    step ``alpha(k) = alpha0 c / (c + k)`` (``sum alpha = inf``, ``sum alpha^2 < inf``).
-    """
-    if tc.optimizer == "adam":
-        return optax.adam(optax.exponential_decay(tc.learning_rate, max(total_steps, 1), tc.lr_final))
-    alpha0, c = tc.learning_rate, tc.rm_c
-    return optax.chain(optax.scale_by_schedule(lambda k: -alpha0 * c / (c + k)), optax.trace(decay=tc.momentum))
-
-
-def _batch_residuals(problem: Problem, rollout, scale, split):
-    """Residuals of a batch ``(N, n)`` (laid across devices by ``split``) whose sum of squares is the mean cost
-    (:meth:`Problem.rollout_residuals`)."""
-
-    def one(params, x0):
-        xs, us, _ = rollout(params, scale, x0)
-        return problem.rollout_residuals(xs, us).astype(x0.dtype)
-
-    def batch(params, x0s):
-        return jax.vmap(one, (None, 0))(params, split(x0s)).ravel() / np.sqrt(x0s.shape[0])
-
-    return batch
-
-
 class _Data(NamedTuple):
     """What a run draws once from its seed: the keys, the validation set, the input scaling, the reference."""
 
@@ -142,20 +117,6 @@ def _data(problem: Problem, tc: TrainSection) -> _Data:
     ref = problem.reference_rollout(np.asarray(x_val, dtype=float))
     reference = None if ref is None else float(np.mean(problem.rollout_cost(*ref)))
     return _Data(key, k_init, k_sample, jax.random.fold_in(key, 7), x_val, scale, reference)
-
-
-def _optimizer(problem: Problem, tc: TrainSection, rollout, scale_j, split, horizon: int):
-    """The optax optimiser of ``train.optimizer`` (its step decaying over ``horizon`` steps), or the Gauss-Newton
-    one on the problem's residuals."""
-    if tc.optimizer != "gauss_newton":
-        return make_optimizer(tc, horizon)
-    T, n, m = problem.horizon, problem.n, problem.m
-    if problem.rollout_residuals(np.zeros((T + 1, n)), np.zeros((T, m))) is None:
-        raise InputError(
-            "train.optimizer: 'gauss_newton' needs a sum-of-squares cost (this problem offers no residuals)"
-        )
-    residuals = _batch_residuals(problem, rollout, scale_j, split)
-    return GaussNewton(residuals, cg_iterations=tc.cg_iterations, damping=tc.lm_damping)
 
 
 def _output(cfg: TaskConfig, problem: Problem):
@@ -361,7 +322,7 @@ def _train(
     scale_j = jnp.asarray(data.scale, tc.dtype)
     output = _output(cfg, problem)
     rollout, command = make_rollout(problem, tc.dtype, output), make_command(problem, tc.dtype, output)
-    opt = _optimizer(problem, tc, rollout, scale_j, split, horizon)
+    opt = optimizer_for(problem, tc, rollout, scale_j, split, horizon)
     params, opt_state, step, history, elapsed0, labels = _start(cfg, problem, opt, data, resume, command)
     imitation = None
     if tc.imitation_weight > 0:
