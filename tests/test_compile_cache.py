@@ -34,10 +34,12 @@ def _run(tmp_path, out: str, **env) -> str:
 
 def test_training_fills_the_cache_and_a_cached_run_trains_the_same_networks(tmp_path):
     cache = tmp_path / "cache"
-    assert _run(tmp_path, "a.npz", RHNC_JAX_CACHE=str(cache)) == str(cache)
+    # every compilation cached, however long it took (JAX's threshold, 1 s, would make the set depend on the load)
+    every = {"RHNC_JAX_CACHE": str(cache), "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS": "0"}
+    assert _run(tmp_path, "a.npz", **every) == str(cache)
     entries = sorted(p.name for p in cache.iterdir())
-    assert entries  # the step function and the validation cost, at least
-    assert _run(tmp_path, "b.npz", RHNC_JAX_CACHE=str(cache)) == str(cache)
+    assert any(name.startswith("jit_run-") for name in entries)  # the training step
+    assert _run(tmp_path, "b.npz", **every) == str(cache)
     assert sorted(p.name for p in cache.iterdir()) == entries  # every program found: nothing compiled anew
     a, b = np.load(tmp_path / "a.npz"), np.load(tmp_path / "b.npz")
     for k in a.files:
