@@ -82,14 +82,13 @@ def joint_suboptimality(controller, problem, x0: np.ndarray, *, log: Log = print
     }
 
 
-def applied_command_excess(problem, xs: np.ndarray, us: np.ndarray, j_opt: np.ndarray, optimum=None) -> dict:
+def applied_command_excess(problem, xs: np.ndarray, us: np.ndarray, j_opt: np.ndarray) -> dict:
     """The excess of the command a receding-horizon controller applies, on the rollouts ``xs`` ``(N, T+1, n)``,
     ``us`` ``(N, T, m)`` of its stage networks from ``xs[:, 0]``, whose optima are ``j_opt`` ``(N,)``.
 
     ``J_first = c(x_0, u_0) + J*_{T-1}(x_1)``: the networks' first command, then the optimum of the problem
-    shortened by one stage from the state it leads to (``optimum(problem, x1, us_tail) -> (N,)`` costs; default
-    IPOPT's multi-start :func:`joint_optimum` from zero, the reference law's rollout and the networks' own
-    tail, so ``J_first <= J_nn``). ``J_first >= J*(x_0)``: where the tail solve beat the whole problem's
+    shortened by one stage from the state it leads to (IPOPT's multi-start :func:`joint_optimum` from zero, the
+    reference law's rollout and the networks' own tail, so ``J_first <= J_nn``). ``J_first >= J*(x_0)``: where the tail solve beat the whole problem's
     (a local optimum there), ``J_opt`` is taken as ``J_first`` (counted in ``improved_optima``). Returns the
     distribution of ``J_first / J_opt - 1`` (as :func:`suboptimality_summary`), the decile nearest the target
     and the share of ``J_nn``'s excess the later stages carry.
@@ -97,11 +96,7 @@ def applied_command_excess(problem, xs: np.ndarray, us: np.ndarray, j_opt: np.nd
     tail = dataclasses.replace(problem, horizon=problem.horizon - 1)
     x1, j_nn = xs[:, 1], problem.rollout_cost(xs, us)
     j_tail_nn = tail.rollout_cost(xs[:, 1:], us[:, 1:])
-    if optimum is None:
-        opt = joint_optimum(tail, x1, {"reference": tail.reference_rollout(x1)[1], "network": us[:, 1:]})
-        j_tail = opt.cost
-    else:
-        j_tail = optimum(tail, x1, us[:, 1:])
+    j_tail = joint_optimum(tail, x1, {"reference": tail.reference_rollout(x1)[1], "network": us[:, 1:]}).cost
     j_first = j_nn - j_tail_nn + np.minimum(j_tail, j_tail_nn)
     best = np.minimum(j_opt, j_first)
     near = best <= np.quantile(best, 0.1)
