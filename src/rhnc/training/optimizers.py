@@ -16,13 +16,20 @@ __all__ = ["make_optimizer", "batch_residuals", "optimizer_for"]
 
 
 def make_optimizer(tc: TrainSection, total_steps: int):
-    """Adam with an exponentially decaying step (default), or the paper's stochastic gradient.
+    """Adam with an exponentially decaying step (default; the initial step held in the optimiser's state), or the
+    paper's stochastic gradient.
 
     ``sgd`` is eq. (10) exactly: ``w(k+1) = w(k) - alpha(k) g(k) + eta (w(k) - w(k-1))`` with the Robbins-Monro
     step ``alpha(k) = alpha0 c / (c + k)`` (``sum alpha = inf``, ``sum alpha^2 < inf``).
     """
     if tc.optimizer == "adam":
-        return optax.adam(optax.exponential_decay(tc.learning_rate, max(total_steps, 1), tc.lr_final))
+        # the initial step is a value of the optimiser's state, not a constant of the compiled program: phases of
+        # one length but different steps (train.finetune_learning_rate) then compile to one XLA program, which the
+        # persistent compilation cache loads instead of compiling again (the same arithmetic: the same networks)
+        def adam(learning_rate):
+            return optax.adam(optax.exponential_decay(learning_rate, max(total_steps, 1), tc.lr_final))
+
+        return optax.inject_hyperparams(adam)(learning_rate=tc.learning_rate)
     alpha0, c = tc.learning_rate, tc.rm_c
     return optax.chain(optax.scale_by_schedule(lambda k: -alpha0 * c / (c + k)), optax.trace(decay=tc.momentum))
 
