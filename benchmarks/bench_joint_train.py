@@ -128,7 +128,7 @@ PANDA = {
     "train.steps": 600,
 }
 # the variant configs/icub_joint.toml ships (tested: its overrides change nothing there)
-ICUB_SHIPPED = "DAgger + fine-tune phases, 300 steps at 3e-4 then 300 at 3e-3 twice"
+ICUB_SHIPPED = "DAgger + fine-tune phases, 300 steps at 3e-4 then 300 at 3e-3 three times"
 VARIANTS = {
     "plain (before issue 19)": {**PLAIN, **NO_PHASE},
     "residual on DLS": {**RESIDUAL, "train.steps": 1000},
@@ -176,6 +176,11 @@ VARIANTS = {
     "DAgger + fine-tune phases, 300 steps at 3e-4 then 300 at 3e-3 twice": {
         "train.finetune_steps": [300, 300, 300],
         "train.finetune_learning_rate": [3e-4, 3e-3, 3e-3],
+    },
+    # a fourth, again a warm restart of Adam at 3e-3 (the bank's cost was still falling at the third's end)
+    "DAgger + fine-tune phases, 300 steps at 3e-4 then 300 at 3e-3 three times": {
+        "train.finetune_steps": [300, 300, 300, 300],
+        "train.finetune_learning_rate": [3e-4, 3e-3, 3e-3, 3e-3],
     },
     "Panda recipe: residual + on-policy + closed-loop objective + selection (panda_joint shipped)": PANDA,
     "Panda recipe without selection": {**PANDA, "train.select": "last"},
