@@ -279,9 +279,10 @@ def _phases(cfg: TaskConfig, problem: Problem, progress, resume, checkpoint) -> 
     keep = None if checkpoint is None else (lambda t: checkpoint(dataclasses.replace(t, config=cfg)))
     total = tc.steps + sum(n for n, _ in phases) + tc.tail_steps  # what progress reports: the whole run's steps
     report = None if progress is None else (lambda step, _, c, v: progress(step, total, c, v))
+    data = _data(problem, tc)  # the phases change none of what it draws: drawn once (the law's rollouts take seconds)
     if resume is None or resume.steps_done < tc.steps:
         first = dataclasses.replace(cfg, train=dataclasses.replace(tc, select="last")) if phases else cfg
-        resume = _train(first, problem, report, resume, keep, tc.steps)
+        resume = _train(first, problem, report, resume, keep, tc.steps, data=data)
     start = tc.steps
     # the tail phase: ERIM alone on the later stages, stage 0 frozen, so closed-loop selection could not tell its
     # candidates apart (the last networks are returned)
@@ -305,19 +306,27 @@ def _phases(cfg: TaskConfig, problem: Problem, progress, resume, checkpoint) -> 
             onpolicy_labels=0,
             select=select,
         )
-        resume = _train(dataclasses.replace(cfg, train=phase), problem, report, resume, keep, n, frozen)
+        resume = _train(dataclasses.replace(cfg, train=phase), problem, report, resume, keep, n, frozen, data)
         start += n
     return dataclasses.replace(resume, config=cfg)
 
 
 def _train(
-    cfg: TaskConfig, problem: Problem, progress, resume, checkpoint, horizon: int, frozen: bool = False
+    cfg: TaskConfig,
+    problem: Problem,
+    progress,
+    resume,
+    checkpoint,
+    horizon: int,
+    frozen: bool = False,
+    data: _Data | None = None,
 ) -> Trained:
     """One phase: steps from ``resume``'s (or 0) to ``train.steps``, the optimiser's step decaying over
-    ``horizon`` steps; ``frozen``: stage 0's parameters kept as they are (the tail phase)."""
+    ``horizon`` steps; ``frozen``: stage 0's parameters kept as they are (the tail phase); ``data``: the run's
+    :func:`_data` if drawn before (the same for every phase of a run)."""
     tc = cfg.train
     split = batch_splitter(tc.devices, {"batch": tc.batch, "validation": tc.validation})
-    data = _data(problem, tc)
+    data = _data(problem, tc) if data is None else data
     u_max = np.broadcast_to(np.asarray(problem.u_max, dtype=float), (problem.m,)).copy()
     scale_j = jnp.asarray(data.scale, tc.dtype)
     output = _output(cfg, problem)
