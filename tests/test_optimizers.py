@@ -1,8 +1,6 @@
 """The optimisers of train.optimizer (rhnc.training.optimizers): Adam's step, held in its state, is optax's
 decaying Adam bit for bit, and phases of different steps compile to one program."""
 
-import dataclasses
-
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -40,7 +38,7 @@ def test_adam_is_optax_decaying_adam_bit_for_bit():
 
 def test_steps_of_one_length_compile_to_one_program():
     def program(lr: float, steps: int = 300) -> str:
-        opt = make_optimizer(dataclasses.replace(TrainSection(), learning_rate=lr), steps)
+        opt = make_optimizer(TrainSection(learning_rate=lr), steps)
         return jax.jit(opt.update).lower(_grads(0), opt.init(PARAMS), PARAMS).as_text()
 
     assert program(3e-4) == program(3e-3)
