@@ -12,6 +12,7 @@ from rhnc.errors import ConfigError
 from rhnc.policy.residual import residual_output
 from rhnc.policy.runtime import Controller
 from rhnc.problems.joint import build_joint_problem
+from rhnc.training import trainer
 from rhnc.training.onpolicy import OnPolicySampler, first_stage
 from rhnc.training.residual import residual_jax
 from rhnc.training.trainer import make_command, make_rollout, train
@@ -108,13 +109,19 @@ def test_the_phase_is_for_joint_tasks(planar_cfg):
         with_overrides(planar_cfg, {"train.finetune_steps": 10})
 
 
-def test_phases_one_after_another(base):
+def test_phases_one_after_another(base, monkeypatch):
     """``finetune_steps = [10, 10]`` with a step size each: the first phase is the one-phase run (the checkpoint at
     its end, bit for bit), the second starts from its networks with a fresh Adam at its own step size (so the run
-    is not one phase of 20 steps), and its checkpoint inside the second phase resumes to the uninterrupted run."""
+    is not one phase of 20 steps), and its checkpoint inside the second phase resumes to the uninterrupted run.
+    The two phases, of one length, share one compiled step (built for the first, reused by the second at its own
+    step size: the resumed run, which builds its own, ends at the same networks)."""
     two = with_overrides(base, {"train.finetune_steps": [10, 10], "train.finetune_learning_rate": [1e-3, 3e-2]})
-    saved = []
+    saved, built = [], []
+    machinery = trainer._machinery
+    monkeypatch.setattr(trainer, "_machinery", lambda *a: built.append(a[0].train.learning_rate) or machinery(*a))
     whole = train(two, checkpoint=saved.append)
+    monkeypatch.undo()
+    assert built == [base.train.learning_rate, 1e-3]  # the run's first steps, then both phases
     assert [t.steps_done for t in saved] == [10, 20, 30, 40] and whole.steps_done == 40
     one = train(with_overrides(base, {"train.finetune_steps": 10, "train.finetune_learning_rate": 1e-3}))
     _same(saved[2], one)

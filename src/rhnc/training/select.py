@@ -31,11 +31,19 @@ from rhnc.policy.record import Trained
 from rhnc.training.onpolicy import OnPolicySampler
 from rhnc.training.residual import zero_last_layer
 
-__all__ = ["HELD_OUT", "LAW_STEP", "Selection"]
+__all__ = ["HELD_OUT", "LAW_STEP", "Selection", "selection_bank"]
 
 HELD_OUT = 100_003  # added to train.seed for the selection bank: apart from the on-policy bank's seeds
 LAW_STEP = -1  # the step recorded for the law itself (a residual's output layer at zero)
 DURATION = 6.0  # [s] per motion
+
+
+def selection_bank(cfg: TaskConfig, problem, command) -> OnPolicySampler:
+    """The held-out bank of ``train.select_motions`` motions (module docstring) that :class:`Selection` scores on."""
+    tc = cfg.train
+    return OnPolicySampler(
+        cfg, problem, command, motions=tc.select_motions, duration=DURATION, seed=tc.seed + HELD_OUT, dtype=tc.dtype
+    )
 
 
 class Selection:
@@ -51,14 +59,14 @@ class Selection:
     step, params, scale
         The networks (stacked) when the ERIM steps start, and their step: the first candidates, scored at once
         (for a residual policy the law first).
+    bank
+        The held-out bank (:func:`selection_bank`), if made before (a run's phases share it); default made here.
     """
 
-    def __init__(self, cfg: TaskConfig, problem, command, step: int, params, scale):
+    def __init__(self, cfg: TaskConfig, problem, command, step: int, params, scale, bank=None):
         tc = cfg.train
         self.every, self.residual = tc.select_every, cfg.policy.residual != "none"
-        self.bank = OnPolicySampler(
-            cfg, problem, command, motions=tc.select_motions, duration=DURATION, seed=tc.seed + HELD_OUT, dtype=tc.dtype
-        )
+        self.bank = selection_bank(cfg, problem, command) if bank is None else bank
         self.best: dict | None = None
         self.best_cost, self.last_step = float("inf"), step
         self.record: dict[str, list] = {"select_step": [], "select_cost": [], "select_kept": []}

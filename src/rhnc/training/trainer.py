@@ -54,7 +54,7 @@ from rhnc.training.onpolicy import OnPolicySampler, first_stage, onpolicy_count,
 from rhnc.training.optimizers import make_optimizer, optimizer_for
 from rhnc.training.residual import residual_jax, zero_last_layer
 from rhnc.training.resume import check_resume, problem_reads
-from rhnc.training.select import Selection
+from rhnc.training.select import Selection, selection_bank
 from rhnc.training.sharding import batch_splitter
 from rhnc.training.teacher import teach, teacher_labels
 
@@ -221,6 +221,33 @@ def _compiled(
     return run, jax.jit(mean_cost)
 
 
+def _structure(tc: TrainSection, horizon: int, frozen: bool):
+    """What a phase's compiled step depends on beyond the run: its section but the steps and, for Adam, the
+    step size (a value of the optimiser's state there, :func:`make_optimizer`), its decay horizon, ``frozen``."""
+    lr = 0.0 if tc.optimizer == "adam" else tc.learning_rate
+    return dataclasses.replace(tc, steps=0, learning_rate=lr), horizon, frozen
+
+
+def _machinery(
+    cfg: TaskConfig, problem: Problem, opt, data: _Data, rollout, command, scale_j, split, imitation, frozen
+):
+    """``(sampler, run, val_loss, bank)``: a phase's on-policy sampler (``None`` without on-policy states or the
+    closed-loop objective), its compiled chunk and validation (:func:`_compiled`) and, with
+    ``train.select = "closed_loop"``, the selection's held-out bank (else ``None``). Built once per structure
+    (:func:`_structure`): a phase of the same structure reuses them, the programs neither traced nor compiled
+    again and the banks not drawn again (the same arithmetic: the same networks)."""
+    tc = cfg.train
+    use_sampler = onpolicy_count(tc) or tc.closed_loop_weight > 0
+    sampler = (
+        OnPolicySampler(cfg, problem, command, seed=tc.seed, dtype=tc.dtype, truncate=tc.closed_loop_truncate)
+        if use_sampler
+        else None
+    )
+    run, val_loss = _compiled(problem, tc, opt, data, rollout, scale_j, split, imitation, sampler, frozen)
+    bank = selection_bank(cfg, problem, command) if tc.select == "closed_loop" else None
+    return sampler, run, val_loss, bank
+
+
 def train(
     cfg: TaskConfig,
     *,
@@ -280,9 +307,10 @@ def _phases(cfg: TaskConfig, problem: Problem, progress, resume, checkpoint) -> 
     total = tc.steps + sum(n for n, _ in phases) + tc.tail_steps  # what progress reports: the whole run's steps
     report = None if progress is None else (lambda step, _, c, v: progress(step, total, c, v))
     data = _data(problem, tc)  # the phases change none of what it draws: drawn once (the law's rollouts take seconds)
+    shared: dict = {}  # phases of one structure share their compiled programs and banks (_train)
     if resume is None or resume.steps_done < tc.steps:
         first = dataclasses.replace(cfg, train=dataclasses.replace(tc, select="last")) if phases else cfg
-        resume = _train(first, problem, report, resume, keep, tc.steps, data=data)
+        resume = _train(first, problem, report, resume, keep, tc.steps, data=data, shared=shared)
     start = tc.steps
     # the tail phase: ERIM alone on the later stages, stage 0 frozen, so closed-loop selection could not tell its
     # candidates apart (the last networks are returned)
@@ -306,7 +334,7 @@ def _phases(cfg: TaskConfig, problem: Problem, progress, resume, checkpoint) -> 
             onpolicy_labels=0,
             select=select,
         )
-        resume = _train(dataclasses.replace(cfg, train=phase), problem, report, resume, keep, n, frozen, data)
+        resume = _train(dataclasses.replace(cfg, train=phase), problem, report, resume, keep, n, frozen, data, shared)
         start += n
     return dataclasses.replace(resume, config=cfg)
 
@@ -320,10 +348,12 @@ def _train(
     horizon: int,
     frozen: bool = False,
     data: _Data | None = None,
+    shared: dict | None = None,
 ) -> Trained:
     """One phase: steps from ``resume``'s (or 0) to ``train.steps``, the optimiser's step decaying over
     ``horizon`` steps; ``frozen``: stage 0's parameters kept as they are (the tail phase); ``data``: the run's
-    :func:`_data` if drawn before (the same for every phase of a run)."""
+    :func:`_data` if drawn before (the same for every phase of a run); ``shared``: the run's earlier phases'
+    compiled step, validation and banks by their structure (:func:`_machinery`), added to and reused."""
     tc = cfg.train
     split = batch_splitter(tc.devices, {"batch": tc.batch, "validation": tc.validation})
     data = _data(problem, tc) if data is None else data
@@ -337,14 +367,13 @@ def _train(
     if tc.imitation_weight > 0:
         collections = -(-(tc.steps - step) // tc.onpolicy_every) if onpolicy_count(tc) else 0
         imitation = Imitation(cfg, problem, rollout, command, params, labels, collections)
-    use_sampler = onpolicy_count(tc) or tc.closed_loop_weight > 0
-    sampler = (
-        OnPolicySampler(cfg, problem, command, seed=tc.seed, dtype=tc.dtype, truncate=tc.closed_loop_truncate)
-        if use_sampler
-        else None
-    )
-    run, val_loss = _compiled(problem, tc, opt, data, rollout, scale_j, split, imitation, sampler, frozen)
-    select = Selection(cfg, problem, command, step, params, scale_j) if tc.select == "closed_loop" else None
+    key = None if imitation is not None or shared is None else _structure(tc, horizon, frozen)
+    if key is None or key not in shared:
+        made = _machinery(cfg, problem, opt, data, rollout, command, scale_j, split, imitation, frozen)
+        if key is not None:
+            shared[key] = made
+    sampler, run, val_loss, bank = made if key is None else shared[key]
+    select = Selection(cfg, problem, command, step, params, scale_j, bank) if bank is not None else None
     t0, trained, pool, fits = time.perf_counter(), None, None, jnp.zeros(1, tc.dtype)
     while step < tc.steps or trained is None:
         count = min(tc.eval_every, tc.steps - step)
