@@ -1,10 +1,10 @@
 """JAX's persistent compilation cache for training runs.
 
-A training run compiles its step function, the on-policy closed loops and the selection's scoring once per
-phase (each phase is a new closure), about 90 s per phase on the iCub joint task on 2 cores; phases of the same
-structure (the same step size and length) compile to the same XLA program. With the cache on, such a phase, and
-every later run of the same task, loads the compiled program instead (measured: a 50-step phase after the
-shipped iCub phases, 139 s cold, 48 s from the cache). The programs are the same, so are the results.
+A training run compiles its step function, the on-policy closed loops and the selection's scoring once for
+each structure of phase (phases of one structure share them within a run: :func:`rhnc.training.trainer.train`),
+about 90 s on the iCub joint task on 2 cores. With the cache on, every later run of the same task, or a phase of
+a structure compiled before, loads the compiled program instead (measured: a 50-step phase after the shipped
+iCub phases, 139 s cold, 48 s from the cache). The programs are the same, so are the results.
 
 :func:`enable` is called by :func:`rhnc.training.trainer.train`: the cache is ``~/.cache/rhnc/jax`` (or
 ``$RHNC_JAX_CACHE``), unless JAX's own ``JAX_COMPILATION_CACHE_DIR`` / ``jax_compilation_cache_dir`` is set

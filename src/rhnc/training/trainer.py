@@ -14,7 +14,8 @@ teacher and the imitation term if set), ``N`` more steps on the ERIM objective p
 ``train.finetune_closed_loop_weight`` times the closed-loop objective, imitation off, from a fresh Adam at
 ``train.finetune_learning_rate`` decaying over the ``N`` steps; ``train.select`` chooses among the phase's
 candidates (its start among them). A list of steps (and of step sizes) makes phases one after another, each from
-the networks the one before returned. On the iCub the whole-loop gradient of that objective explodes from the law,
+the networks the one before returned; phases of one structure (length and objective, any Adam step size) share
+one compiled step, on-policy sampler and selection bank (:func:`_machinery`). On the iCub the whole-loop gradient of that objective explodes from the law,
 but from networks already near it, and truncated (``train.closed_loop_truncate``), it converges.
 ``train.tail_steps = N > 0`` ends the run with a tail phase: ``N`` steps of the ERIM objective alone (no
 closed-loop term, no imitation) on stages ``1..T-1``, stage 0 put back after every step, from a fresh Adam at
