@@ -6,6 +6,8 @@ import numpy as np
 import pytest
 
 from rhnc.config import load_config, with_overrides
+from rhnc.policy.files import load_controller, save_controller
+from rhnc.policy.record import SELECTION_KEYS
 from rhnc.policy.residual import residual_output
 from rhnc.problems.joint import build_joint_problem
 from rhnc.training.onpolicy import OnPolicySampler
@@ -72,3 +74,30 @@ def test_default_returns_the_last_networks_and_records_no_selection():
 def test_selection_is_for_joint_tasks():
     with pytest.raises(Exception, match="train.select"):
         with_overrides(load_config(CONFIGS / "planar_track.toml"), {"train.select": "closed_loop"})
+
+
+def test_every_phases_candidates_are_recorded_and_kept_in_the_file(tmp_path):
+    """Two selecting phases: the history lists the first phase's candidates (the law, its start, its end), then
+    the second's, and the controller file keeps them as they are."""
+    cfg = with_overrides(
+        load_config(CONFIGS / "planar_joint.toml"),
+        {
+            **RESIDUAL,
+            "train.steps": 20,
+            "train.eval_every": 10,
+            "train.batch": 32,
+            "train.validation": 32,
+            "train.finetune_steps": [10, 10],
+            "train.select": "closed_loop",
+            "train.select_every": 10,
+            "train.select_motions": 2,
+        },
+    )
+    trained = train(cfg)
+    h = trained.history
+    assert h["select_step"] == [LAW_STEP, 20, 30, LAW_STEP, 30, 40]
+    assert h["select_cost"][0] == pytest.approx(h["select_cost"][3], rel=1e-6)  # the same law, the same bank
+    assert h["select_cost"][4] == pytest.approx(min(h["select_cost"][:3]), rel=1e-6)  # phase 2 starts from the pick
+    save_controller(tmp_path / "c.npz", trained)
+    loaded = load_controller(tmp_path / "c.npz").history
+    assert {k: loaded[k] for k in SELECTION_KEYS} == {k: [float(v) for v in h[k]] for k in SELECTION_KEYS}

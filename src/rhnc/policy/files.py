@@ -45,7 +45,7 @@ import numpy as np
 from rhnc.config import PROBLEM_SECTIONS, RUN_SECTIONS, TaskConfig, config_from_dict, config_to_dict
 from rhnc.errors import ConfigError, ControllerFileError
 from rhnc.policy.network import param_names
-from rhnc.policy.record import HISTORY_KEYS, Trained, empty_history
+from rhnc.policy.record import HISTORY_KEYS, SELECTION_KEYS, Trained, empty_history
 from rhnc.problems.factory import dimensions, input_angles
 
 __all__ = [
@@ -215,7 +215,8 @@ def trained_from_record(
     """
     try:
         history = training.get("history") or empty_history()
-        history = {k: [float(v) for v in history[k]] for k in HISTORY_KEYS}
+        keys = HISTORY_KEYS + tuple(k for k in SELECTION_KEYS if k in history)  # selection's: where it ran
+        history = {k: [float(v) for v in history[k]] for k in keys}
         reference = training.get("reference_cost")
         names = param_names(len(config.policy.layers))
         return Trained(

@@ -14,9 +14,11 @@ import numpy as np
 
 from rhnc.config import TaskConfig
 
-__all__ = ["Trained", "HISTORY_KEYS", "empty_history"]
+__all__ = ["Trained", "HISTORY_KEYS", "SELECTION_KEYS", "empty_history"]
 
 HISTORY_KEYS = ("step", "train_cost", "val_cost", "time_s")
+# closed-loop selection's record (rhnc.training.select), one entry per candidate, in runs that select
+SELECTION_KEYS = ("select_step", "select_cost", "select_kept")
 
 
 def empty_history() -> dict[str, list]:
@@ -37,7 +39,8 @@ class Trained:
     u_max
         Bound of each command component ``(m,)``: the ``U`` of the ``U tanh`` output layer.
     history
-        ``step``, ``train_cost``, ``val_cost``, ``time_s`` lists, one entry per validation.
+        ``step``, ``train_cost``, ``val_cost``, ``time_s`` lists, one entry per validation; with closed-loop
+        selection also the :data:`SELECTION_KEYS` lists, one entry per candidate of every phase.
     steps_done, wall_time_s
         Optimisation steps taken and their wall time [s] (over resumed runs too).
     reference_cost

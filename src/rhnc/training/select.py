@@ -15,8 +15,9 @@ validation cost fell while its closed loop rose to four times the law's). With `
   ERIM steps start (after the teacher's pre-training, if any), every ``train.select_every`` steps and the last.
 
 So a residual policy trained this way is never worse than its law on the bank, and a fine-tune that drifts
-returns its best point instead of its end. The scores are kept in the training history (``select_step``: -1 the
-law; ``select_cost``; ``select_kept``: 1 where the candidate became the best so far).
+returns its best point instead of its end. The scores are kept in the training history, every phase's after the
+one before, and in the controller file (``select_step``: -1 the law; ``select_cost``; ``select_kept``: 1 where the
+candidate became the best so far in its phase).
 """
 
 from __future__ import annotations
@@ -96,11 +97,12 @@ class Selection:
             self.record[name].append(v)
 
     def chosen(self, trained: Trained) -> Trained:
-        """``trained`` (the run's end) with the best candidate's networks and the scores added to its history.
+        """``trained`` (the run's end) with the best candidate's networks and the scores added to its history
+        (after an earlier phase's).
 
         The optimiser state, steps and validation history stay the run's end (a resumed run continues the run;
         its selection starts anew)."""
-        history = {**trained.history, **{k: list(v) for k, v in self.record.items()}}
+        history = {**trained.history, **{k: [*trained.history.get(k, []), *v] for k, v in self.record.items()}}
         if self.best is None:  # no finite closed loop: nothing to choose
             return dataclasses.replace(trained, history=history)
         return dataclasses.replace(trained, params={k: np.asarray(v) for k, v in self.best.items()}, history=history)
