@@ -368,12 +368,11 @@ def _train(
     if tc.imitation_weight > 0:
         collections = -(-(tc.steps - step) // tc.onpolicy_every) if onpolicy_count(tc) else 0
         imitation = Imitation(cfg, problem, rollout, command, params, labels, collections)
-    key = None if imitation is not None or shared is None else _structure(tc, horizon, frozen)
-    if key is None or key not in shared:
-        made = _machinery(cfg, problem, opt, data, rollout, command, scale_j, split, imitation, frozen)
-        if key is not None:
-            shared[key] = made
-    sampler, run, val_loss, bank = made if key is None else shared[key]
+    built = {} if shared is None or imitation is not None else shared  # imitation's schedule is the phase's own
+    key = _structure(tc, horizon, frozen)
+    if key not in built:
+        built[key] = _machinery(cfg, problem, opt, data, rollout, command, scale_j, split, imitation, frozen)
+    sampler, run, val_loss, bank = built[key]
     select = Selection(cfg, problem, command, step, params, scale_j, bank) if bank is not None else None
     t0, trained, pool, fits = time.perf_counter(), None, None, jnp.zeros(1, tc.dtype)
     while step < tc.steps or trained is None:
