@@ -90,11 +90,12 @@ def train_and_track(name: str, cfg, plants: tuple[str, ...], label: str, rows: l
 
 
 # The ablation of issue 19: each variant's overrides on top of the task's shipped config (configs/icub_joint.toml
-# ships ICUB_SHIPPED, configs/panda_joint.toml the PANDA recipe). PLAIN undoes every training aid
-# either task ships (the Panda's closed-loop objective and selection too), so the variants built on it mean the
+# ships ICUB_SHIPPED, configs/panda_joint.toml the PANDA recipe). PLAIN undoes every training aid either task
+# ships (the Panda's closed-loop objective, selection and law gain too), so the variants built on it mean the
 # same on both tasks.
 PLAIN = {
     "policy.residual": "none",
+    "policy.residual_gain": 10.0,  # the law's reference gain (a residual's; the pseudo-inverse baseline's)
     "train.pretrain_steps": 0,
     "train.onpolicy_fraction": 0.0,
     "train.imitation_weight": 0.0,
@@ -185,6 +186,9 @@ VARIANTS = {
     "Panda recipe: residual + on-policy + closed-loop objective + selection (panda_joint shipped)": PANDA,
     "Panda recipe without selection": {**PANDA, "train.select": "last"},
     "Panda recipe without the closed-loop objective": {**PANDA, "train.closed_loop_weight": 0.0},
+    # the same recipe on a law three times faster (policy.residual_gain): the law alone reaches from rest sooner;
+    # not shipped: with the cameras in the loop its circle is 16 mm off and it never recovers from the occlusion
+    "Panda recipe on the law at gain 30 (not shipped)": {**PANDA, "policy.residual_gain": 30.0},
 }
 
 
