@@ -32,7 +32,7 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import time
-from typing import Any, Callable, NamedTuple
+from typing import Callable
 
 import jax
 import jax.numpy as jnp
@@ -43,13 +43,14 @@ from rhnc.config import TaskConfig, TrainSection
 from rhnc.errors import InputError, TrainingError
 from rhnc.factory import pin_workspace
 from rhnc.interfaces import Problem
-from rhnc.policy.network import init_params, input_map, input_scale, network, param_names
+from rhnc.policy.network import init_params, network, param_names
 from rhnc.policy.record import Trained, empty_history
 from rhnc.policy.residual import residual_output
 from rhnc.problems.factory import problem_for
 from rhnc.problems.rollout import scan_rollout
 from rhnc.training import compile_cache
 from rhnc.training._imitation import Imitation
+from rhnc.training.draws import Draws, draws
 from rhnc.training.gauss_newton import GaussNewton
 from rhnc.training.onpolicy import OnPolicySampler, first_stage, onpolicy_count, onpolicy_pool
 from rhnc.training.optimizers import make_optimizer, optimizer_for
@@ -93,40 +94,13 @@ def make_rollout(problem: Problem, dtype: str = "float32", output=None):
     return rollout
 
 
-class _Data(NamedTuple):
-    """What a run draws once from its seed: the keys, the validation set, the input scaling, the reference."""
-
-    key: Any  # the seed's key, from which the teacher's states and the on-policy draws fold their own
-    k_init: Any
-    k_sample: Any
-    k_probe: Any
-    x_val: Any
-    scale: np.ndarray
-    reference: float | None
-
-
-def _data(problem: Problem, tc: TrainSection) -> _Data:
-    key = jax.random.PRNGKey(tc.seed)
-    k_init, k_sample, k_val, k_scale = jax.random.split(key, 4)
-    x_val = problem.sample_x0(k_val, tc.validation).astype(tc.dtype)
-    scale = input_scale(
-        input_map(
-            np.asarray(problem.scaling_states(np.asarray(problem.sample_x0(k_scale, 4096), dtype=float))),
-            problem.input_angles,
-        )
-    )
-    ref = problem.reference_rollout(np.asarray(x_val, dtype=float))
-    reference = None if ref is None else float(np.mean(problem.rollout_cost(*ref)))
-    return _Data(key, k_init, k_sample, jax.random.fold_in(key, 7), x_val, scale, reference)
-
-
 def _output(cfg: TaskConfig, problem: Problem):
     """The command map ``output(x, u_net) -> u`` of a residual policy (``policy.residual``; JAX), else ``None``."""
     residual = residual_output(cfg, problem)
     return None if residual is None else residual_jax(residual)
 
 
-def _fresh(cfg: TaskConfig, problem: Problem, data: _Data, command):
+def _fresh(cfg: TaskConfig, problem: Problem, data: Draws, command):
     """``(params, seconds, labels)``: the initial networks (output layer at zero for a residual, so that the
     untrained policy is the law), pre-trained on the teacher's optima ``labels`` when ``train.pretrain_steps > 0``
     (else ``labels`` is ``None``)."""
@@ -140,7 +114,7 @@ def _fresh(cfg: TaskConfig, problem: Problem, data: _Data, command):
     return params, time.perf_counter() - tic, labels
 
 
-def _start(cfg: TaskConfig, problem: Problem, opt, data: _Data, resume: Trained | None, command):
+def _start(cfg: TaskConfig, problem: Problem, opt, data: Draws, resume: Trained | None, command):
     """``(params, opt_state, first step, history, elapsed, labels)``: fresh (:func:`_fresh`), or a checkpoint's
     (the teacher's labels solved again for the imitation term, the on-policy ones not kept)."""
     tc = cfg.train
@@ -161,7 +135,7 @@ def _start(cfg: TaskConfig, problem: Problem, opt, data: _Data, resume: Trained 
 
 
 def _compiled(
-    problem: Problem, tc: TrainSection, opt, data: _Data, rollout, scale_j, split, imitation, sampler, frozen=False
+    problem: Problem, tc: TrainSection, opt, data: Draws, rollout, scale_j, split, imitation, sampler, frozen=False
 ):
     """``run(params, opt_state, first, count, pool, labels) -> (params, opt_state, mean cost)`` (one compiled
     chunk of steps; ``pool`` the on-policy states a share ``train.onpolicy_fraction`` of each batch is drawn
@@ -230,7 +204,7 @@ def _structure(tc: TrainSection, horizon: int, frozen: bool):
 
 
 def _machinery(
-    cfg: TaskConfig, problem: Problem, opt, data: _Data, rollout, command, scale_j, split, imitation, frozen
+    cfg: TaskConfig, problem: Problem, opt, data: Draws, rollout, command, scale_j, split, imitation, frozen
 ):
     """``(sampler, run, val_loss, bank)``: a phase's on-policy sampler (``None`` without on-policy states or the
     closed-loop objective), its compiled chunk and validation (:func:`_compiled`) and, with
@@ -307,7 +281,7 @@ def _phases(cfg: TaskConfig, problem: Problem, progress, resume, checkpoint) -> 
     keep = None if checkpoint is None else (lambda t: checkpoint(dataclasses.replace(t, config=cfg)))
     total = tc.steps + sum(n for n, _ in phases) + tc.tail_steps  # what progress reports: the whole run's steps
     report = None if progress is None else (lambda step, _, c, v: progress(step, total, c, v))
-    data = _data(problem, tc)  # the phases change none of what it draws: drawn once (the law's rollouts take seconds)
+    data = draws(problem, tc)  # the phases change none of what it draws: drawn once (the law's rollouts take seconds)
     shared: dict = {}  # phases of one structure share their compiled programs and banks (_train)
     if resume is None or resume.steps_done < tc.steps:
         first = dataclasses.replace(cfg, train=dataclasses.replace(tc, select="last")) if phases else cfg
@@ -348,16 +322,16 @@ def _train(
     checkpoint,
     horizon: int,
     frozen: bool = False,
-    data: _Data | None = None,
+    data: Draws | None = None,
     shared: dict | None = None,
 ) -> Trained:
     """One phase: steps from ``resume``'s (or 0) to ``train.steps``, the optimiser's step decaying over
     ``horizon`` steps; ``frozen``: stage 0's parameters kept as they are (the tail phase); ``data``: the run's
-    :func:`_data` if drawn before (the same for every phase of a run); ``shared``: the run's earlier phases'
+    :func:`rhnc.training.draws.draws` if drawn before (the same for every phase of a run); ``shared``: the run's earlier phases'
     compiled step, validation and banks by their structure (:func:`_machinery`), added to and reused."""
     tc = cfg.train
     split = batch_splitter(tc.devices, {"batch": tc.batch, "validation": tc.validation})
-    data = _data(problem, tc) if data is None else data
+    data = draws(problem, tc) if data is None else data
     u_max = np.broadcast_to(np.asarray(problem.u_max, dtype=float), (problem.m,)).copy()
     scale_j = jnp.asarray(data.scale, tc.dtype)
     output = _output(cfg, problem)
