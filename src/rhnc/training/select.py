@@ -28,7 +28,7 @@ import jax
 import numpy as np
 
 from rhnc.config import TaskConfig
-from rhnc.policy.record import Trained
+from rhnc.policy.record import SELECTION_KEYS, Trained
 from rhnc.training.onpolicy import OnPolicySampler
 from rhnc.training.residual import zero_last_layer
 
@@ -40,7 +40,9 @@ DURATION = 6.0  # [s] per motion
 
 
 def selection_bank(cfg: TaskConfig, problem, command) -> OnPolicySampler:
-    """The held-out bank of ``train.select_motions`` motions (module docstring) that :class:`Selection` scores on."""
+    """The held-out bank of ``train.select_motions`` motions (module docstring) that :class:`Selection` scores on:
+    ``problem`` the joint problem, ``command(stage_params, stage_scale, x) -> u`` as the training rollout applies it
+    (``train.seed``, ``train.dtype`` set the bank's seeds and type)."""
     tc = cfg.train
     return OnPolicySampler(
         cfg, problem, command, motions=tc.select_motions, duration=DURATION, seed=tc.seed + HELD_OUT, dtype=tc.dtype
@@ -52,25 +54,22 @@ class Selection:
 
     Parameters
     ----------
-    cfg, problem
-        The task (``train.select_motions``, ``train.select_every``, ``train.seed``, ``train.dtype``) and its
-        joint problem.
-    command
-        ``command(stage_params, stage_scale, x) -> u`` as the training rollout applies it.
+    cfg
+        The task (``train.select_every``; ``policy.residual``: a residual's law is the first candidate).
     step, params, scale
         The networks (stacked) when the ERIM steps start, and their step: the first candidates, scored at once
         (for a residual policy the law first).
     bank
-        The held-out bank (:func:`selection_bank`), if made before (a run's phases share it); default made here.
+        The held-out bank (:func:`selection_bank`; a run's phases of one structure share it).
     """
 
-    def __init__(self, cfg: TaskConfig, problem, command, step: int, params, scale, bank=None):
+    def __init__(self, cfg: TaskConfig, step: int, params, scale, bank: OnPolicySampler):
         tc = cfg.train
         self.every, self.residual = tc.select_every, cfg.policy.residual != "none"
-        self.bank = selection_bank(cfg, problem, command) if bank is None else bank
+        self.bank = bank
         self.best: dict | None = None
         self.best_cost, self.last_step = float("inf"), step
-        self.record: dict[str, list] = {"select_step": [], "select_cost": [], "select_kept": []}
+        self.record: dict[str, list] = {k: [] for k in SELECTION_KEYS}
         if self.residual:
             self._consider(LAW_STEP, zero_last_layer(params), scale)
         self._consider(step, params, scale)

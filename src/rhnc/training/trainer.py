@@ -15,8 +15,9 @@ teacher and the imitation term if set), ``N`` more steps on the ERIM objective p
 ``train.finetune_learning_rate`` decaying over the ``N`` steps; ``train.select`` chooses among the phase's
 candidates (its start among them). A list of steps (and of step sizes) makes phases one after another, each from
 the networks the one before returned; phases of one structure (length and objective, any Adam step size) share
-one compiled step, on-policy sampler and selection bank (:func:`_machinery`). On the iCub the whole-loop gradient of that objective explodes from the law,
-but from networks already near it, and truncated (``train.closed_loop_truncate``), it converges.
+one compiled step, on-policy sampler and selection bank (:func:`_machinery`). On the iCub the whole-loop gradient
+of that objective explodes from the law, but from networks already near it, and truncated
+(``train.closed_loop_truncate``), it converges.
 ``train.tail_steps = N > 0`` ends the run with a tail phase: ``N`` steps of the ERIM objective alone (no
 closed-loop term, no imitation) on stages ``1..T-1``, stage 0 put back after every step, from a fresh Adam at
 ``train.tail_learning_rate``; the last networks are returned. Only stage 0 acts on line, so the closed loop is
@@ -327,8 +328,9 @@ def _train(
 ) -> Trained:
     """One phase: steps from ``resume``'s (or 0) to ``train.steps``, the optimiser's step decaying over
     ``horizon`` steps; ``frozen``: stage 0's parameters kept as they are (the tail phase); ``data``: the run's
-    :func:`rhnc.training.draws.draws` if drawn before (the same for every phase of a run); ``shared``: the run's earlier phases'
-    compiled step, validation and banks by their structure (:func:`_machinery`), added to and reused."""
+    :func:`rhnc.training.draws.draws` if drawn before (the same for every phase of a run); ``shared``: the run's
+    earlier phases' compiled step, validation and banks by their structure (:func:`_machinery`), added to and
+    reused."""
     tc = cfg.train
     split = batch_splitter(tc.devices, {"batch": tc.batch, "validation": tc.validation})
     data = draws(problem, tc) if data is None else data
@@ -347,7 +349,7 @@ def _train(
     if key not in built:
         built[key] = _machinery(cfg, problem, opt, data, rollout, command, scale_j, split, imitation, frozen)
     sampler, run, val_loss, bank = built[key]
-    select = Selection(cfg, problem, command, step, params, scale_j, bank) if bank is not None else None
+    select = Selection(cfg, step, params, scale_j, bank) if bank is not None else None
     t0, trained, pool, fits = time.perf_counter(), None, None, jnp.zeros(1, tc.dtype)
     while step < tc.steps or trained is None:
         count = min(tc.eval_every, tc.steps - step)
