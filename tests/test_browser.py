@@ -163,7 +163,8 @@ def test_the_rows_the_page_receives_are_rhnc_track(page, served, name, tmp_path)
         def fn(t):
             return c + 0.8 * r * np.array([np.cos(1.1 * t), np.sin(1.1 * t), 0.5 * np.sin(1.7 * t)])
 
-    target, data = track_reference(sv.path, fn, sv.arm.nc, tmp_path, 4.0)
+    # the 7-joint arms' URDF meshes take the software renderer most of a step: 1.5 s of their motion, 4 s of the plane's
+    target, data = track_reference(sv.path, fn, sv.arm.nc, tmp_path, 4.0 if sv.arm.nc == 2 else 1.5)
     _load(pg, name)
     rows = pg.evaluate(
         """async (target) => {

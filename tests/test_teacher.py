@@ -191,29 +191,34 @@ def test_shipped_method_at_a_small_budget_beats_the_pseudo_inverse_law_in_closed
     assert nn < law, (nn, law)
 
 
+@pytest.fixture(scope="module")
+def tiny_icub():
+    """The TINY-budget recipe on the iCub with closed-loop selection: one training for the two tests below (the
+    selection only scores the candidates, so its last one is the run's last networks)."""
+    cfg = with_overrides(SHIPPED, {**TINY, "train.select": "closed_loop", "train.select_every": 100})
+    return cfg, build_joint_problem(cfg), train(cfg)
+
+
 @pytest.mark.slow
 @pytest.mark.xfail(
     strict=True,
-    reason="measured: at the TINY budget the shipped recipe costs 140 on the iCub against the law's 117 in this closed "
-    "loop (it beats the law at its full budget); a known gap of issue 19, held here so that closing it shows",
+    reason="measured: at the TINY budget the recipe's last networks cost 3682 on the iCub's held-out bank against the "
+    "law's 3058 (it beats the law at its full budget); a known gap of issue 19, held here so that closing it shows",
 )
-def test_shipped_method_at_a_small_budget_beats_the_law_on_the_icub():
-    cfg = with_overrides(SHIPPED, TINY)
-    problem = build_joint_problem(cfg)
-    ctrl = Controller.from_trained(train(cfg))
-    nn, law = _closed_loop_cost(ctrl, cfg, problem, 3.0), _closed_loop_cost(PinvLaw(problem), cfg, problem, 3.0)
-    assert nn < law, (nn, law)
+def test_shipped_method_at_a_small_budget_beats_the_law_on_the_icub(tiny_icub):
+    """The run's last networks (what ``train.select = "last"`` returns) cost less than the law on the held-out bank."""
+    h = tiny_icub[2].history
+    assert h["select_cost"][-1] < h["select_cost"][h["select_step"].index(LAW_STEP)], h["select_cost"]
 
 
 @pytest.mark.slow
-def test_with_closed_loop_selection_the_small_budget_recipe_is_never_worse_than_the_law_on_the_icub():
+def test_with_closed_loop_selection_the_small_budget_recipe_is_never_worse_than_the_law_on_the_icub(tiny_icub):
     """With train.select = "closed_loop" the TINY-budget recipe returns its best candidate on the held-out bank, the
     law among them: never worse than the law there, nor (the generalisation this checks) in the test's closed loop."""
-    cfg = with_overrides(SHIPPED, {**TINY, "train.select": "closed_loop", "train.select_every": 100})
-    problem = build_joint_problem(cfg)
-    trained = train(cfg)
+    cfg, problem, trained = tiny_icub
     h = trained.history
-    assert h["select_step"][0] == LAW_STEP and min(h["select_cost"]) <= h["select_cost"][0]
+    assert h["select_step"] == [LAW_STEP, 0, 100, 200, 300], h["select_step"]
+    assert min(h["select_cost"]) <= h["select_cost"][0]
     ctrl = Controller.from_trained(trained)
     nn, law = _closed_loop_cost(ctrl, cfg, problem, 3.0), _closed_loop_cost(PinvLaw(problem), cfg, problem, 3.0)
     assert nn <= law * (1 + 1e-9), (nn, law, h["select_step"], h["select_cost"])
