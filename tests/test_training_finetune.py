@@ -33,20 +33,25 @@ def base():
     return with_overrides(load_config(CONFIGS / "planar_joint.toml"), SMALL)
 
 
+@pytest.fixture(scope="module")
+def plain(base):
+    """The run of ``base`` (no phase): what the phases start from (trained once for the file's tests)."""
+    return train(base)
+
+
 def _same(a, b):
     for k in a.params:
         np.testing.assert_array_equal(a.params[k], b.params[k])
 
 
-def test_no_phase_changes_nothing(base):
+def test_no_phase_changes_nothing(base, plain):
     """Off (the default) or at 0 steps, whatever its other field: the run of the same config without it."""
-    plain = train(base)
     assert base.train.finetune_steps == 0
     _same(train(with_overrides(base, {"train.finetune_learning_rate": 0.05})), plain)
     assert len(plain.history["step"]) == 2 and plain.steps_done == 20
 
 
-def test_the_phases_first_step_follows_the_closed_loop_objectives_gradient(base):
+def test_the_phases_first_step_follows_the_closed_loop_objectives_gradient(base, plain):
     """One phase step from the networks phase one ends with: Adam's first update ``-lr g / (|g| + eps)``, ``g`` the
     gradient of the log ERIM loss on step 20's batch plus ``finetune_closed_loop_weight`` times the mean log closed-loop cost
     of the on-policy bank, recomputed here; a fresh Adam (a carried-over state would not give it) and the closed
@@ -62,7 +67,7 @@ def test_the_phases_first_step_follows_the_closed_loop_objectives_gradient(base)
         },
     )
     seen = []
-    first, both = train(base), train(cfg, progress=lambda step, total, *_: seen.append((step, total)))
+    first, both = plain, train(cfg, progress=lambda step, total, *_: seen.append((step, total)))
     assert both.steps_done == 21 and both.config == cfg
     assert seen == [(10, 21), (20, 21), (21, 21)]  # progress counts the whole run in both phases
     problem = build_joint_problem(cfg)
@@ -142,20 +147,19 @@ def test_one_step_size_per_phase(base):
     assert with_overrides(base, off).train.finetune_phases == ()
 
 
-def test_the_tail_phase_trains_the_later_stages_and_keeps_stage_0(base):
+def test_the_tail_phase_trains_the_later_stages_and_keeps_stage_0(base, plain):
     """``train.tail_steps``: stage 0 (the network on line) bit for bit the run's without the tail, so the closed
     loop's command is too; every later stage moved, and the whole chain's validation cost fell over the phase."""
-    before = train(base)
     cfg = with_overrides(base, {"train.tail_steps": 40, "train.tail_learning_rate": 3e-3})
     seen = []
     tail = train(cfg, progress=lambda step, total, *_: seen.append((step, total)))
     assert tail.steps_done == 60 and tail.config == cfg and seen[-1] == (60, 60)
-    for k in before.params:
-        np.testing.assert_array_equal(tail.params[k][0], before.params[k][0])
-        moved = np.abs(tail.params[k][1:] - before.params[k][1:]).reshape(base.dynamics.horizon - 1, -1).max(1)
+    for k in plain.params:
+        np.testing.assert_array_equal(tail.params[k][0], plain.params[k][0])
+        moved = np.abs(tail.params[k][1:] - plain.params[k][1:]).reshape(base.dynamics.horizon - 1, -1).max(1)
         assert np.all(moved > 0), k
     x = np.asarray(build_joint_problem(cfg).sample_x0(jax.random.PRNGKey(3), 64), float)
-    np.testing.assert_array_equal(Controller.from_trained(tail).control(x), Controller.from_trained(before).control(x))
+    np.testing.assert_array_equal(Controller.from_trained(tail).control(x), Controller.from_trained(plain).control(x))
     h = tail.history
     assert h["step"][1] == 20 and h["val_cost"][-1] < h["val_cost"][1]
 
