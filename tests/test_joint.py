@@ -105,6 +105,7 @@ def test_cost_gradient_matches_finite_differences(problem):
         * jnp.sin(jnp.arange(problem.horizon * problem.nq).reshape(problem.horizon, -1))
     )
 
+    @jax.jit  # traced once for the 24 differences (an eager scan traces and compiles its body at every call)
     def cost(us):
         def body(x, u):
             x1 = problem.step(x, u)
