@@ -1,6 +1,6 @@
 """The joint-space training ablation's measurements (``bench_joint_train.py --ablation``): per-state excess over
 the exact optimum, closed-loop cost against cached joint-space NMPC and the pseudo-inverse law, circles in the
-three coordinate planes. NMPC's runs do not depend on the networks: they are computed once per task and
+three coordinate planes, the generated C call of the variant's structure. NMPC's runs do not depend on the networks: they are computed once per task and
 options and cached in ``benchmarks/results/joint_ablation_nmpc_<task>.json``."""
 
 from __future__ import annotations
@@ -9,13 +9,19 @@ import json
 import time
 from pathlib import Path
 
+import jax
 import numpy as np
 
+from rhnc.analysis.bench.ctiming import c_step_time_us
 from rhnc.analysis.bench.loops import PinvLaw, run_joint
 from rhnc.analysis.bench.metrics import loop_metrics
 from rhnc.analysis.bench.suboptimality import applied_command_excess, held_out_states
 from rhnc.baselines.nmpc.joint import JointNMPC, joint_optimum
 from rhnc.online.targets import circle_target, target_trajectory
+from rhnc.policy.files import expected_shapes
+from rhnc.policy.network import init_params
+from rhnc.policy.record import Trained
+from rhnc.policy.runtime import Controller
 from rhnc.problems.joint import build_joint_problem
 from rhnc.problems.rollout import rollout
 
@@ -106,3 +112,38 @@ def summarise(mine: dict, base: dict) -> dict:
         "guard_nmpc": int(sum(base["nmpc"][k]["guard_activations"] or 0 for k in mine)),
         "violations": int(sum(mine[k]["joint_limit_violations"] for k in mine)),
     }
+
+
+def _untrained(cfg) -> Controller:
+    """A controller of ``cfg``'s structure with untrained networks (the C's time does not depend on the weights)."""
+    T, n_in = expected_shapes(cfg)["scale"]
+    problem = build_joint_problem(cfg)
+    params = init_params(jax.random.PRNGKey(0), T, n_in, problem.m, cfg.policy.hidden)
+    return Controller.from_trained(
+        Trained(
+            config=cfg,
+            params={k: np.asarray(v) for k, v in params.items()},
+            scale=np.ones((T, n_in)),
+            u_max=np.asarray(problem.u_max),
+        )
+    )
+
+
+def c_calls_us(cfgs: dict, rounds: int = 10) -> dict:
+    """Per-call time [us] of the generated C (double) of each config's stage-0 network (a residual's with its law)
+    on 256 held-out states: the least median of :func:`rhnc.analysis.bench.ctiming.c_step_time_us` over
+    ``rounds`` rounds that time every config in turn (the shared host's speed moves one median by up to 2x for
+    seconds at a time; taking turns gives every structure the same chances); ``None`` without a C compiler.
+
+    The networks are untrained ones of each structure: the generated C is branch free (its tanh too), so its time
+    depends on the structure (layers, inputs, the law), not on the weights' values."""
+    ctrls = {
+        k: (_untrained(cfg), held_out_states(build_joint_problem(cfg), 256, cfg.train.seed)) for k, cfg in cfgs.items()
+    }
+    best: dict = dict.fromkeys(cfgs)
+    for _ in range(rounds):
+        for k, (ctrl, states) in ctrls.items():
+            timed = c_step_time_us(ctrl, states, runs=2)
+            if timed is not None:
+                best[k] = timed["median"] if best[k] is None else min(best[k], timed["median"])
+    return best

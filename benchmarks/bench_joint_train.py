@@ -192,6 +192,11 @@ VARIANTS = {
 }
 
 
+def _us(t: float | None) -> str:
+    """A C call's time [us], or "-" without a C compiler."""
+    return "-" if t is None else f"{t:.2f}"
+
+
 def _ablation_row(name: str, r: dict) -> str:
     c = r["circle_mm"]
     cpu = f"{r['train_cpu_s']:.0f}" if "train_cpu_s" in r else "-"  # not recorded by the first runs
@@ -204,7 +209,8 @@ def _ablation_row(name: str, r: dict) -> str:
         f"| {name} | {r['steps']} | {r['train_wall_s']:.0f} ({cpu}) | {r['val_cost']:.4g} | {100 * r['median']:.1f}% | "
         f"{100 * r['decile_near']:.1f}% | {100 * r['mean_ratio']:.1f}% | {applied} | {r['cost_vs_nmpc']:.3f} | "
         f"{r['per_run_max']:.2f} | {r['cost_vs_pd']:.3f} | {r['runs_beating_pd']}/{r['runs']} | "
-        f"{c['xy']:.2f} / {c['xz']:.2f} / {c['yz']:.2f} | {r['guard']} / {r['guard_nmpc']} | {r['violations']} |"
+        f"{c['xy']:.2f} / {c['xz']:.2f} / {c['yz']:.2f} | {r['guard']} / {r['guard_nmpc']} | {r['violations']} | "
+        f"{_us(r.get('c_call_us'))} |"
     )
 
 
@@ -221,7 +227,7 @@ def ablation(
     import json
     import os
 
-    from _joint_ablation import excess, nmpc_runs, runs_of, summarise
+    from _joint_ablation import c_calls_us, excess, nmpc_runs, runs_of, summarise
 
     base_cfg = load_config(CONFIGS / f"{task}.toml")
     base = nmpc_runs(base_cfg)
@@ -258,6 +264,18 @@ def ablation(
         **(json.loads(old.read_text()).get("variants", {}) if old.exists() else {}),
         **{n: data[n] for n in variants},
     }
+    # the C call per structure (the task's with a variant's networks and inputs; training fields do not enter
+    # the C), timed in this run for every row and beside the task's networks with and without the law
+    structure = {
+        n: with_overrides(base_cfg, {k: v for k, v in r["overrides"].items() if k.startswith(("policy.", "joint."))})
+        for n, r in data.items()
+    }
+    refs = {r: with_overrides(base_cfg, {"policy.residual": r}) for r in ("none", "dls")}
+    cfgs = {(c.policy, c.joint.features): c for c in [*structure.values(), *refs.values()]}
+    timed = c_calls_us(cfgs)
+    for n, c in structure.items():
+        data[n]["c_call_us"] = timed[(c.policy, c.joint.features)]
+    plain_c, shipped_c = (timed[(c.policy, c.joint.features)] for c in refs.values())
     rows = [_ablation_row(name, data[name]) for name in VARIANTS if name in data]
     law = summarise(base["pd"], base)
     nmpc_circle = {k[7:]: 1e3 * v["rms_error_after_1s_m"] for k, v in base["nmpc"].items() if k.startswith("circle")}
@@ -274,7 +292,10 @@ def ablation(
         "networks that acts on line (the later stages enter `J_nn` but never the closed loop); cost columns: the joint problem's stage cost summed over 3 motions "
         "(Lissajous, random acceleration, jumps) x 2 seeds x 6 s on the kinematic plant, against NMPC (sqp-hpipm, "
         f"tol {base['tol']:g}) and the pseudo-inverse (DLS) law; circles: 3 cm, 0.25 Hz about the workspace centre, "
-        "RMS after 1 s; guard activations over all runs, the network's / NMPC's. Training wall time (and the "
+        "RMS after 1 s; guard activations over all runs, the network's / NMPC's; C call: the generated C (double, "
+        "a residual's with its law) of the variant's structure, per call on 256 held-out states, the least median of ten rounds that "
+        "time every structure in turn, timed for every row in the run that wrote this table (untrained networks of the variant's shapes: "
+        "the C is branch free, its time depends on layers, inputs and law, not on the weights). Training wall time (and the "
         "process's CPU time over all threads, which other jobs' load does not inflate) includes the teacher's "
         "solve and pre-training and JAX's compilation, on 2 shared cores with other jobs beside it (5-minute load "
         "averages before and after each run: "
@@ -284,12 +305,13 @@ def ablation(
         f"References: NMPC 1.000 (circle {nmpc_circle['xy']:.2f} / {nmpc_circle['xz']:.2f} / "
         f"{nmpc_circle['yz']:.2f} mm); pseudo-inverse law {law['cost_vs_nmpc']:.3f} x NMPC (per run at most "
         f"{law['per_run_max']:.2f}, circle {law['circle_mm']['xy']:.2f} / {law['circle_mm']['xz']:.2f} / "
-        f"{law['circle_mm']['yz']:.2f} mm).",
+        f"{law['circle_mm']['yz']:.2f} mm); the task's networks as the command (no law) in C {_us(plain_c)} us "
+        f"per call, with the law {_us(shipped_c)} us (timed beside the rows).",
         "",
         "| variant | ERIM steps | wall (CPU) [s] | validation cost | median excess | decile nearest | E-ratio - 1 | "
         "first command: median / E-ratio / nearest | cost / NMPC | worst run / NMPC | cost / law | runs below law | "
-        "circle xy / xz / yz [mm] | guard (nn / NMPC) | violations |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "circle xy / xz / yz [mm] | guard (nn / NMPC) | violations | C call [us] |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
         *rows,
         "",
         "Variants of `VARIANTS` without a row were not run in this record (each run of the shipped budget takes "

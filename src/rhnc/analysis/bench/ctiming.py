@@ -58,10 +58,12 @@ int main(int argc, char **argv)
 """
 
 
-def c_step_time_us(controller, states: np.ndarray, *, repeat: int = 2000) -> dict | None:
+def c_step_time_us(controller, states: np.ndarray, *, repeat: int = 2000, runs: int = 1) -> dict | None:
     """Per-call time [us] of the generated C (double) on ``states`` ``(S, n)``: median, p99 and max over
     ``repeat`` passes of 64 calls (per-call means of a pass), a residual controller's with its law
-    (:mod:`rhnc.policy.residual`); ``None`` without a C compiler."""
+    (:mod:`rhnc.policy.residual`); ``None`` without a C compiler. ``runs`` > 1 runs the compiled harness that
+    many times and returns the figures of the run of least median (a shared host's speed can move one run's
+    median by 2x)."""
     if shutil.which("gcc") is None:
         return None
     with tempfile.TemporaryDirectory() as tmp_name:
@@ -70,12 +72,18 @@ def c_step_time_us(controller, states: np.ndarray, *, repeat: int = 2000) -> dic
         exe = compile_driver(tmp, "rhnc_joint", "double", tmp / "timing", driver=_TIMING_DRIVER)
         X = np.ascontiguousarray(states, np.float64)
         (tmp / "states.bin").write_bytes(X.tobytes())
-        out = subprocess.run(
-            [str(exe), str(len(X)), str(repeat), str(tmp / "states.bin")],
-            check=True,
-            capture_output=True,
-            text=True,
-            timeout=600,
-        ).stdout.split()
-    med, p99, worst = (1e-3 * float(v) for v in out)
+        figures = [
+            [
+                1e-3 * float(v)
+                for v in subprocess.run(
+                    [str(exe), str(len(X)), str(repeat), str(tmp / "states.bin")],
+                    check=True,
+                    capture_output=True,
+                    text=True,
+                    timeout=600,
+                ).stdout.split()
+            ]
+            for _ in range(runs)
+        ]
+    med, p99, worst = min(figures)
     return {"median": med, "p99": p99, "max": worst}
