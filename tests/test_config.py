@@ -277,6 +277,11 @@ RULE_CASES = {
         lambda d: d.setdefault("policy", {}).update(residual="dls"),
         "policy.residual: 'dls' needs a joint-space task",
     ),
+    "one gate on the residual": (
+        _joint_data,
+        lambda d: d.setdefault("policy", {}).update(residual="dls", residual_gate=0.005, deploy_gate=0.01),
+        "policy.deploy_gate: a gate set after training is on a residual",
+    ),
     "the imitation term has labels": (
         _joint_data,
         lambda d: d.setdefault("train", {}).update(imitation_weight=1.0, pretrain_steps=0, onpolicy_labels=0),

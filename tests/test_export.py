@@ -338,9 +338,10 @@ def test_layout_covers_the_state(config, overrides):
             4,
             {"policy.residual_gate": 0.01, "policy.residual_gate_space": "task", "policy.residual_gain": 30.0},
         ),
+        ("icub_joint.toml", 4, {"policy.deploy_gate": 0.01}),  # the task-space gate set after training
         ("panda_joint.toml", 4, {}),  # a residual too, on a URDF arm's serial chain
     ],
-    ids=["planar", "icub", "icub-gated", "icub-task-gated", "panda"],
+    ids=["planar", "icub", "icub-gated", "icub-task-gated", "icub-deploy-gated", "panda"],
 )
 def joint_ctrl(request):
     """A joint-space controller with random stage networks (the exports only evaluate them); the iCub's and the
@@ -507,9 +508,11 @@ def test_joint_runtime_is_the_network_of_the_angle_features(joint_ctrl, rng):
     assert (pc.residual == "dls") == (joint_ctrl.config.task.arm != "planar")  # as shipped
     if pc.residual == "dls":
         e = x[-2 * joint_ctrl.config.nc : -joint_ctrl.config.nc]
-        gate = 1.0 if pc.residual_gate == 0 else np.linalg.norm(e) / np.hypot(np.linalg.norm(e), pc.residual_gate)
+        # the controller's gate: policy.deploy_gate (on the task-space part) if set, else the trained one
+        e0, space = (pc.deploy_gate, "task") if pc.deploy_gate > 0 else (pc.residual_gate, pc.residual_gate_space)
+        gate = 1.0 if e0 == 0 else np.linalg.norm(e) / np.hypot(np.linalg.norm(e), e0)
         law = dls_law_by_hand(joint_ctrl, x)
-        if pc.residual_gate_space == "task" and pc.residual_gate > 0:  # the gate on the task-space part only
+        if space == "task" and e0 > 0:  # the gate on the task-space part only
             J, lam = joint_ctrl.residual.problem.arm.jacob0(x[: joint_ctrl.m]), joint_ctrl.residual.damping
             # J^# J u_net by the push-through side (J^T J + lambda^2 I)^-1 J^T J, as the law by hand
             part = np.linalg.solve(J.T @ J + lam**2 * np.eye(joint_ctrl.m), J.T @ (J @ expected))

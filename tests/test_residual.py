@@ -12,6 +12,7 @@ import pytest
 
 from conftest import ROOT
 from rhnc.config import load_config, with_overrides
+from rhnc.errors import ConfigError
 from rhnc.policy.residual import SHORT_PATH_BOUND, ResidualOutput, residual_output
 from rhnc.problems.factory import problem_for
 from rhnc.problems.joint import REFERENCE_GAIN
@@ -65,6 +66,18 @@ def test_the_configs_gain_is_the_laws():
     cfg = load_config(ROOT / "configs" / "icub_joint.toml")
     assert residual_output(cfg).gain == REFERENCE_GAIN
     assert residual_output(with_overrides(cfg, {"policy.residual_gain": 30.0})).gain == 30.0
+
+
+def test_the_deploy_gate_is_the_controllers_not_the_trainings():
+    """``policy.deploy_gate``: the controller's output gets a task-space gate of that size (the exports read it),
+    the output training optimises none; it needs a residual that has no gate of its own."""
+    cfg = with_overrides(load_config(ROOT / "configs" / "icub_joint.toml"), {"policy.deploy_gate": 0.01})
+    on, trained = residual_output(cfg), residual_output(cfg, deployed=False)
+    assert (on.gate, on.space, on.parameters()["gate"]) == (0.01, "task", 0.01)
+    assert trained.gate == 0.0 and trained.gain == on.gain == cfg.policy.residual_gain
+    for bad in ({"policy.residual_gate": 0.005}, {"policy.residual": "none"}):
+        with pytest.raises(ConfigError, match="deploy_gate"):
+            with_overrides(cfg, bad)
 
 
 def test_one_state_at_the_clips(problem, states):

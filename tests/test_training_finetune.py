@@ -51,6 +51,20 @@ def test_no_phase_changes_nothing(base, plain):
     assert len(plain.history["step"]) == 2 and plain.steps_done == 20
 
 
+def test_the_deploy_gate_leaves_training_alone(base, plain):
+    """``policy.deploy_gate`` is set after training: the same networks, bit for bit; the controller's commands
+    change near the target, where the gate shrinks the residual's end-effector part, and hardly far from it."""
+    gated = train(with_overrides(base, {"policy.deploy_gate": 0.01}))
+    _same(gated, plain)
+    problem = build_joint_problem(base)
+    q, qd, e, w = problem.split(np.asarray(problem.sample_x0(jax.random.PRNGKey(4), 256), float))
+    unit = e / np.linalg.norm(e, axis=1, keepdims=True)
+    ctrl, ctrl_gated = Controller.from_trained(plain), Controller.from_trained(gated)
+    near, far = (problem.state(q, qd, d * unit, w) for d in (1e-3, 0.2))
+    assert np.abs(ctrl_gated.control(near) - ctrl.control(near)).max() > 1e-3
+    assert np.abs(ctrl_gated.control(far) - ctrl.control(far)).max() < 0.01 * np.max(problem.u_max)
+
+
 def test_the_phases_first_step_follows_the_closed_loop_objectives_gradient(base, plain):
     """One phase step from the networks phase one ends with: Adam's first update ``-lr g / (|g| + eps)``, ``g`` the
     gradient of the log ERIM loss on step 20's batch plus ``finetune_closed_loop_weight`` times the mean log closed-loop cost

@@ -165,6 +165,15 @@ def _gauss_newton_mean_loss(cfg: TaskConfig, data: Mapping[str, Any]) -> None:
         _fail("train.loss: 'gauss_newton' minimises the mean cost (a sum of squares); use loss = 'mean'")
 
 
+def _one_gate(cfg: TaskConfig, data: Mapping[str, Any]) -> None:
+    pc = cfg.policy
+    if pc.deploy_gate > 0 and (pc.residual == "none" or pc.residual_gate > 0):
+        _fail(
+            "policy.deploy_gate: a gate set after training is on a residual (policy.residual = 'dls') that has no "
+            "gate of its own (policy.residual_gate = 0)"
+        )
+
+
 def _joint_training_aids(cfg: TaskConfig, data: Mapping[str, Any]) -> None:
     if _joint(cfg):
         return
@@ -232,6 +241,7 @@ RULES: tuple[Rule, ...] = (
     Rule("gauss_newton needs a sum of squares", _gauss_newton_sum_of_squares),
     Rule("gauss_newton minimises the mean", _gauss_newton_mean_loss),
     Rule("the residual, teacher and on-policy states are for joint tasks", _joint_training_aids),
+    Rule("one gate on the residual", _one_gate),
     Rule("the imitation term has labels", _imitation_has_labels),
     Rule("one fine-tune step size per phase", _one_step_size_per_phase),
     Rule("the tail phase has stages to train", _tail_has_stages),

@@ -40,6 +40,14 @@ class PolicySection:
         le=1.0,
         doc="residual: shrinks it near the target by ||e|| / sqrt(||e||^2 + gate^2) [m]; 0: no shrinking",
     )
+    deploy_gate: float = _f(
+        0.0,
+        ge=0.0,
+        le=1.0,
+        doc="residual: a task-space gate [m] set on line only, after training (the networks are trained without "
+        "it): the residual's end-effector part J^# J u_net shrunk by ||e|| / sqrt(||e||^2 + deploy_gate^2), so "
+        "that its push off the target cannot hold the arm there; 0: none. Needs residual_gate = 0",
+    )
     residual_gate_space: str = _f(
         "all",
         choices=("all", "task"),

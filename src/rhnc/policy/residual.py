@@ -8,6 +8,10 @@ the problem's own reference law instead of the command itself::
     g(e)     = ||e|| / sqrt(||e||^2 + e0^2)                          e0 = policy.residual_gate (0: g = 1)
     k = policy.residual_gain (default REFERENCE_GAIN, the pseudo-inverse baseline's)
 
+``policy.deploy_gate`` sets a task-space gate on the controller only, after training (:func:`residual_output`,
+``deployed``): the networks' push off the target, which the law's gain balances at a millimetre on a slow circle,
+then has no error to balance it but zero.
+
 The gate ``g`` shrinks the residual near the target, where the law already tracks to a fraction of a
 millimetre and a network would need a resolution of a per cent of ``U`` to do as well (an ungated residual
 trained on the sampler lost the law's tracking: 15 mm on the circle against the law's 0.45 mm).
@@ -216,13 +220,18 @@ def _sum(terms: list):
     return functools.reduce(operator.add, terms, 0.0)
 
 
-def residual_output(cfg: TaskConfig, problem: Problem | None = None) -> ResidualOutput | None:
+def residual_output(cfg: TaskConfig, problem: Problem | None = None, *, deployed: bool = True) -> ResidualOutput | None:
     """The residual output of a task config (``None`` when ``policy.residual = "none"``); ``problem`` the task's
     (default built from ``cfg``). The config's rules (:mod:`rhnc.config.rules`) allow a residual on joint-space
-    tasks only, whose problem is a :class:`~rhnc.problems.joint.JointProblem`."""
+    tasks only, whose problem is a :class:`~rhnc.problems.joint.JointProblem`.
+
+    ``deployed``: the controller's output, with ``policy.deploy_gate`` (a task-space gate set after training) if
+    there is one; ``False``: the output training optimises, without it."""
     if cfg.policy.residual == "none":
         return None
     problem = problem_for(cfg) if problem is None else problem
     assert isinstance(problem, JointProblem)
     pc = cfg.policy
+    if deployed and pc.deploy_gate > 0:
+        return ResidualOutput(problem, pc.residual_scale, pc.deploy_gate, pc.residual_gain, "task")
     return ResidualOutput(problem, pc.residual_scale, pc.residual_gate, pc.residual_gain, pc.residual_gate_space)

@@ -97,7 +97,7 @@ def make_rollout(problem: Problem, dtype: str = "float32", output=None):
 
 def _output(cfg: TaskConfig, problem: Problem):
     """The command map ``output(x, u_net) -> u`` of a residual policy (``policy.residual``; JAX), else ``None``."""
-    residual = residual_output(cfg, problem)
+    residual = residual_output(cfg, problem, deployed=False)  # policy.deploy_gate is set after training
     return None if residual is None else residual_jax(residual)
 
 
