@@ -341,7 +341,7 @@ def time_one(ctrl, precision: str, flags: list[str], old, out: Path, repeat: int
     bodies = {"new": _pass("net_control")}
     extra = []
     if ctrl.residual is not None:  # "new": the network alone; "law": the controller's call, network and law
-        plain = with_overrides(ctrl.config, {"policy.residual": "none"})
+        plain = with_overrides(ctrl.config, {"policy.residual": "none", "policy.deploy_gate": 0.0})
         export_c(runtime.Controller(plain, ctrl.params, ctrl.scale, ctrl.u_max), out, name="net", precision=precision)
         export_network(ctrl, out, name="law", precision=precision)
         sources.append(out / "law.c")

@@ -92,8 +92,12 @@ def train_and_track(name: str, cfg, plants: tuple[str, ...], label: str, rows: l
 # The ablation of issue 19: each variant's overrides on top of the task's shipped config (configs/icub_joint.toml
 # ships ICUB_SHIPPED, configs/panda_joint.toml the PANDA recipe). PLAIN undoes every training aid either task
 # ships (the Panda's closed-loop objective, selection and law gain too), so the variants built on it mean the
-# same on both tasks.
+# same on both tasks. policy.deploy_gate is set on a controller after training (configs/icub_joint.toml ships one):
+# every variant is measured without it (UNGATED, as the rows were measured before it existed) but the one that
+# sets it, the shipped row.
+UNGATED = {"policy.deploy_gate": 0.0}
 PLAIN = {
+    **UNGATED,
     "policy.residual": "none",
     "policy.residual_gain": 10.0,  # the law's reference gain (a residual's; the pseudo-inverse baseline's)
     "train.pretrain_steps": 0,
@@ -128,8 +132,10 @@ PANDA = {
     "train.learning_rate": 0.001,
     "train.steps": 600,
 }
+# four phases: 300 steps at 3e-4, then 300 at 3e-3 three times, each from a fresh Adam
+FOUR_PHASES = {"train.finetune_steps": [300, 300, 300, 300], "train.finetune_learning_rate": [3e-4, 3e-3, 3e-3, 3e-3]}
 # the variant configs/icub_joint.toml ships (tested: its overrides change nothing there)
-ICUB_SHIPPED = "DAgger + fine-tune phases, 300 steps at 3e-4 then 300 at 3e-3 three times"
+ICUB_SHIPPED = "DAgger + fine-tune phases, 300 steps at 3e-4 then 300 at 3e-3 three times, 1 cm deploy gate"
 VARIANTS = {
     "plain (before issue 19)": {**PLAIN, **NO_PHASE},
     "residual on DLS": {**RESIDUAL, "train.steps": 1000},
@@ -179,10 +185,10 @@ VARIANTS = {
         "train.finetune_learning_rate": [3e-4, 3e-3, 3e-3],
     },
     # a fourth, again a warm restart of Adam at 3e-3 (the bank's cost was still falling at the third's end)
-    "DAgger + fine-tune phases, 300 steps at 3e-4 then 300 at 3e-3 three times": {
-        "train.finetune_steps": [300, 300, 300, 300],
-        "train.finetune_learning_rate": [3e-4, 3e-3, 3e-3, 3e-3],
-    },
+    "DAgger + fine-tune phases, 300 steps at 3e-4 then 300 at 3e-3 three times": FOUR_PHASES,
+    # the same networks with a task-space gate set after training (policy.deploy_gate): the residual's
+    # end-effector part shrunk within 1 cm of the target, where it held the arm ~1 mm off
+    ICUB_SHIPPED: {**FOUR_PHASES, "policy.deploy_gate": 0.01},
     "Panda recipe: residual + on-policy + closed-loop objective + selection (panda_joint shipped)": PANDA,
     "Panda recipe without selection": {**PANDA, "train.select": "last"},
     "Panda recipe without the closed-loop objective": {**PANDA, "train.closed_loop_weight": 0.0},
@@ -235,7 +241,7 @@ def ablation(
     old = RESULTS / f"{result}.json"
     data = json.loads(old.read_text()).get("variants", {}) if old.exists() else {}
     for name in variants:
-        over = {**VARIANTS[name], **({} if steps is None else {"train.steps": steps})}
+        over = {**UNGATED, **VARIANTS[name], **({} if steps is None else {"train.steps": steps})}
         cfg = with_overrides(base_cfg, over)
         problem = build_joint_problem(cfg)
         load0, t0, cpu0 = os.getloadavg()[1], time.perf_counter(), time.process_time()
@@ -267,10 +273,12 @@ def ablation(
     # the C call per structure (the task's with a variant's networks and inputs; training fields do not enter
     # the C), timed in this run for every row and beside the task's networks with and without the law
     structure = {
-        n: with_overrides(base_cfg, {k: v for k, v in r["overrides"].items() if k.startswith(("policy.", "joint."))})
+        n: with_overrides(
+            base_cfg, {**UNGATED, **{k: v for k, v in r["overrides"].items() if k.startswith(("policy.", "joint."))}}
+        )
         for n, r in data.items()
     }
-    refs = {r: with_overrides(base_cfg, {"policy.residual": r}) for r in ("none", "dls")}
+    refs = {r: with_overrides(base_cfg, {**UNGATED, "policy.residual": r}) for r in ("none", "dls")}
     cfgs = {(c.policy, c.joint.features): c for c in [*structure.values(), *refs.values()]}
     timed = c_calls_us(cfgs)
     for n, c in structure.items():

@@ -11,7 +11,7 @@ from rhnc.config import load_config, with_overrides
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "benchmarks"))
-from bench_joint_train import ICUB_SHIPPED, NO_PHASE, PANDA, PLAIN, VARIANTS  # noqa: E402
+from bench_joint_train import ICUB_SHIPPED, NO_PHASE, PANDA, PLAIN, UNGATED, VARIANTS  # noqa: E402
 
 TASKS = ("icub_joint", "panda_joint")
 
@@ -45,10 +45,11 @@ def test_variants_built_on_plain_mean_the_same_on_both_tasks(shipped, name):
 
 def test_shipped_recipes_are_their_variants(shipped):
     """configs/panda_joint.toml is the PANDA recipe; the iCub's "residual + teacher + on-policy" is its shipped
-    config without DAgger's imitation and the fine-tune phase (what the row meant before it was spelled out)."""
+    config without DAgger's imitation, the fine-tune phase and the gate set after training (what the row meant
+    before they were spelled out)."""
     assert with_overrides(shipped["panda_joint"], PANDA) == shipped["panda_joint"]
     assert with_overrides(shipped["icub_joint"], VARIANTS[ICUB_SHIPPED]) == shipped["icub_joint"]
-    no_dagger = {**NO_PHASE, "train.imitation_weight": 0.0, "train.onpolicy_labels": 0}
+    no_dagger = {**NO_PHASE, **UNGATED, "train.imitation_weight": 0.0, "train.onpolicy_labels": 0}
     assert with_overrides(shipped["icub_joint"], VARIANTS["residual + teacher + on-policy"]) == with_overrides(
         shipped["icub_joint"], no_dagger
     )

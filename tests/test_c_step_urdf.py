@@ -189,7 +189,7 @@ def test_c_step_urdf_joint_space_equals_the_numpy_loop(config, saturated, tmp_pa
     joint = config if config.endswith("_joint.toml") else urdf_joint_config(config)  # shipped, or made here
     # the shipped Panda task as it is (a residual on the damped-least-squares law); the UR5 task made here with
     # plain networks, so that a saturated one drives the arm into the guard (the law stays inside its bounds)
-    plain = {} if config.endswith("_joint.toml") else {"policy.residual": "none"}
+    plain = {} if config.endswith("_joint.toml") else {"policy.residual": "none", "policy.deploy_gate": 0.0}
     ctrl = random_joint_controller(joint, plain, [32, 32], gain, u_max=u_max)
     cfg = ctrl.config
     arm = arm_for(cfg)

@@ -330,18 +330,25 @@ def test_layout_covers_the_state(config, overrides):
     scope="module",
     params=[
         ("planar_joint.toml", [6, 5], {}),
-        ("icub_joint.toml", 4, {}),  # as shipped: a residual on the damped-least-squares law
-        ("icub_joint.toml", 4, {"policy.residual_gate": 0.03, "policy.residual_scale": 0.5}),
+        # as shipped: a residual on the damped-least-squares law, a task-space gate set after training
+        ("icub_joint.toml", 4, {}),
+        ("icub_joint.toml", 4, {"policy.deploy_gate": 0.0}),  # the output as trained, no gate
+        # a gate trained with the networks (the gate set after training is then refused)
+        ("icub_joint.toml", 4, {"policy.deploy_gate": 0.0, "policy.residual_gate": 0.03, "policy.residual_scale": 0.5}),
         # the gate on the residual's task-space part only, and a gain of the law other than the default
         (
             "icub_joint.toml",
             4,
-            {"policy.residual_gate": 0.01, "policy.residual_gate_space": "task", "policy.residual_gain": 30.0},
+            {
+                "policy.deploy_gate": 0.0,
+                "policy.residual_gate": 0.01,
+                "policy.residual_gate_space": "task",
+                "policy.residual_gain": 30.0,
+            },
         ),
-        ("icub_joint.toml", 4, {"policy.deploy_gate": 0.01}),  # the task-space gate set after training
         ("panda_joint.toml", 4, {}),  # a residual too, on a URDF arm's serial chain
     ],
-    ids=["planar", "icub", "icub-gated", "icub-task-gated", "icub-deploy-gated", "panda"],
+    ids=["planar", "icub-deploy-gated", "icub-ungated", "icub-gated", "icub-task-gated", "panda"],
 )
 def joint_ctrl(request):
     """A joint-space controller with random stage networks (the exports only evaluate them); the iCub's and the

@@ -170,7 +170,8 @@ def _one_gate(cfg: TaskConfig, data: Mapping[str, Any]) -> None:
     if pc.deploy_gate > 0 and (pc.residual == "none" or pc.residual_gate > 0):
         _fail(
             "policy.deploy_gate: a gate set after training is on a residual (policy.residual = 'dls') that has no "
-            "gate of its own (policy.residual_gate = 0)"
+            f"gate of its own (policy.residual_gate = 0); here residual = {pc.residual!r}, residual_gate = "
+            f"{pc.residual_gate:g}: set policy.deploy_gate = 0 with them (configs/icub_joint.toml sets one)"
         )
 
 
